@@ -1,0 +1,125 @@
+"""Argument parsing and dispatch behind ``python -m pipeline.stage``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from pipeline import artifacts
+from pipeline.config import apply_overrides, describe_config, load_params
+from pipeline.errors import DexforgeError
+from pipeline.executors import EXECUTORS, make_executor
+from pipeline.registry import all_stages, get_stage, load_stage_package
+from pipeline.runner import RunSpec, load_configs, run_stage
+
+__all__ = ["build_parser", "run", "repo_root"]
+
+
+def repo_root() -> Path:
+    """The project root: the directory holding params.yaml (cwd or above), else cwd."""
+    here = Path.cwd().resolve()
+    for d in (here, *here.parents):
+        if (d / "params.yaml").is_file() and (d / "pipeline").is_dir():
+            return d
+    return here
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m pipeline.stage",
+        description="Run one dexforge stage (or list the stage graph, or verify an artifact).",
+    )
+    p.add_argument("name", nargs="?", help="stage to run (see --list)")
+    p.add_argument("--list", action="store_true", help="print the stage graph and exit")
+    p.add_argument("--verify", metavar="PATH", help="verify an artifact tree (data/<stage>)")
+    p.add_argument("--describe", action="store_true", help="print the stage's parameters")
+    p.add_argument("--shard", type=int, help="run only this shard index (0-based)")
+    p.add_argument("--num-shards", type=int, help="override the stage's num_shards param")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
+    p.add_argument("--executor", default="local", help=f"one of {', '.join(EXECUTORS)}")
+    p.add_argument("--params", type=Path, default=None, help="params file (default params.yaml)")
+    p.add_argument("--profile", default="default", help="params profile: default or full")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one parameter (repeatable)",
+    )
+    p.add_argument("--data", type=Path, default=None, help="artifact root (default data/)")
+    p.add_argument("--force", action="store_true", help="recompute shards that verify")
+    return p
+
+
+def _print_graph() -> None:
+    stages = all_stages()
+    width = max((len(n) for n in stages), default=0)
+    print("dexforge stage graph (run order):")
+    for name, cls in stages.items():
+        reads = ", ".join(cls.inputs) or "-"
+        print(f"  {name:<{width}}  reads: {reads}")
+        print(f"  {'':<{width}}  writes: data/{name}/shard-*/  {cls.outputs}")
+        if cls.summary:
+            print(f"  {'':<{width}}  {cls.summary}")
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    try:
+        load_stage_package()
+        if args.list:
+            _print_graph()
+            return 0
+        if args.verify:
+            manifests = artifacts.verify_tree(Path(args.verify))
+            for m in manifests:
+                print(
+                    f"ok {m['stage']} shard {m['shard']['index']}/{m['shard']['count']} "
+                    f"{m['artifact_id']} files={len(m['files'])} counts={json.dumps(m['counts'])}"
+                )
+            return 0
+        if not args.name:
+            parser.error("a stage name is required (or --list / --verify PATH)")
+        stage_cls = get_stage(args.name)
+        if args.describe:
+            print(f"{args.name}: {stage_cls.summary}")
+            print("\n".join(describe_config(stage_cls.config)))
+            return 0
+        root = repo_root()
+        params_path = args.params or root / "params.yaml"
+        sections = load_params(params_path, args.profile)
+        known = list(all_stages())
+        unknown = sorted(set(sections) - set(known))
+        if unknown:
+            from pipeline.errors import ConfigError
+
+            raise ConfigError(
+                f"{params_path}: unknown section '{unknown[0]}'; valid sections: "
+                + ", ".join(known)
+            )
+        sections = apply_overrides(sections, args.overrides, known)
+        load_configs(sections, known)  # validate every section before any work
+        spec = RunSpec(
+            stage=args.name,
+            sections=sections,
+            data_root=(args.data or root / "data").resolve(),
+            repo_root=root,
+            shard=args.shard,
+            num_shards=args.num_shards,
+            force=args.force,
+            metrics_dir=root / "metrics" if args.data is None else None,
+        )
+        with make_executor(args.executor, args.workers) as executor:
+            run_stage(spec, executor)
+        return 0
+    except DexforgeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(
+            "error: interrupted; completed shards are kept, partial work was discarded",
+            file=sys.stderr,
+        )
+        return 130

@@ -1,0 +1,111 @@
+"""Executors: how work items run. One interface, a local process pool by default.
+
+An executor maps a picklable function over picklable items and yields results **in item
+order**, whatever order workers finish in, so results never depend on the worker count. A
+distributed engine plugs in by implementing :class:`Executor` and registering it under a name
+(``--executor NAME``); no stage changes.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any
+
+from pipeline.errors import UsageError
+
+__all__ = ["Executor", "SerialExecutor", "LocalExecutor", "make_executor", "EXECUTORS"]
+
+
+class Executor:
+    """Runs ``fn(item)`` for each item and yields the results in item order."""
+
+    workers: int = 1
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Releases workers."""
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class SerialExecutor(Executor):
+    """Runs everything in this process (``--workers 1``); the reference for every other one."""
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
+        for item in items:
+            yield fn(item)
+
+
+class LocalExecutor(Executor):
+    """A pool of worker processes on this machine.
+
+    Workers are started with ``spawn`` (no inherited threads or MuJoCo state) and live for the
+    whole invocation, so per-process caches (compiled models) are reused across shards. At most
+    ``2 * workers`` items are in flight, which bounds memory for large payloads.
+    """
+
+    def __init__(self, workers: int):
+        if workers < 1:
+            raise UsageError(f"--workers must be at least 1, got {workers}")
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _ensure_pool(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=mp.get_context("spawn")
+            )
+        return self._pool
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
+        pool = self._ensure_pool()
+        pending: dict[int, Future] = {}
+        done: dict[int, Any] = {}
+        next_submit = 0
+        next_yield = 0
+        limit = 2 * self.workers
+        try:
+            while next_yield < len(items):
+                while next_submit < len(items) and len(pending) < limit:
+                    pending[next_submit] = pool.submit(fn, items[next_submit])
+                    next_submit += 1
+                if next_yield in done:
+                    yield done.pop(next_yield)
+                    next_yield += 1
+                    continue
+                finished, _ = wait(list(pending.values()), return_when=FIRST_COMPLETED)
+                for idx in [i for i, f in pending.items() if f in finished]:
+                    done[idx] = pending.pop(idx).result()  # re-raises a worker's exception
+        finally:
+            for fut in pending.values():
+                fut.cancel()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+EXECUTORS: dict[str, Callable[[int], Executor]] = {
+    "local": lambda workers: SerialExecutor() if workers == 1 else LocalExecutor(workers),
+}
+
+
+def make_executor(name: str, workers: int | None) -> Executor:
+    """Builds a registered executor; ``workers=None`` means one per CPU core."""
+    if name not in EXECUTORS:
+        raise UsageError(f"unknown executor '{name}'; valid executors: {', '.join(EXECUTORS)}")
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {workers}")
+    return EXECUTORS[name](workers)

@@ -1,0 +1,228 @@
+"""Stage base class and the registry stages add themselves to.
+
+A stage is a class with a name, a config dataclass, the names of the stages it reads, and three
+methods the runner calls:
+
+- ``plan(cfg, upstream)`` returns the stage's global, deterministically ordered work items;
+  the runner slices them into shards (contiguous blocks of the global list);
+- ``process(item, ctx)`` does one item in a worker process and returns an :class:`ItemResult`;
+  it may write files under ``ctx.out_dir`` (the shard's temporary directory);
+- ``write_shard(results, ctx)`` runs in the main process with every item's result in global
+  order and writes the shard-level files (tables, indexes) under ``ctx.out_dir``.
+
+Stages never see the CLI, manifests or renames: the runner owns storage.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, NamedTuple
+
+import numpy as np
+
+from pipeline.errors import UsageError
+
+__all__ = [
+    "Stage",
+    "ItemResult",
+    "ItemContext",
+    "ShardContext",
+    "ShardOutput",
+    "register",
+    "get_stage",
+    "all_stages",
+    "load_stage_package",
+    "item_rng",
+    "item_seed",
+]
+
+STAGES_PACKAGE_ENV = "DEXFORGE_STAGES"
+DEFAULT_STAGES_PACKAGE = "stages"
+
+
+class ItemResult(NamedTuple):
+    """The outcome of one work item.
+
+    Attributes:
+        key: a stable name of the item (object id, sample index) used in events.
+        accepted: False when the item was rejected (the reason says why).
+        reason: why it was rejected (or an optional note when accepted).
+        record: small JSON-ready facts about the item (go to the events log and summary).
+        payload: anything picklable ``write_shard`` needs (arrays, rows).
+    """
+
+    key: str
+    accepted: bool = True
+    reason: str | None = None
+    record: Mapping[str, Any] | None = None
+    payload: Any = None
+
+
+class ShardOutput(NamedTuple):
+    """What ``write_shard`` reports: record counts and a JSON-ready summary for the manifest."""
+
+    counts: Mapping[str, int]
+    summary: Mapping[str, Any]
+
+
+def item_seed(base_seed: int, index: int) -> int:
+    """A 63-bit seed for global item ``index``; independent of shard and worker counts."""
+    state = np.random.SeedSequence([int(base_seed) & 0xFFFFFFFF, int(index)]).generate_state(2)
+    return int((int(state[0]) << 31) ^ int(state[1])) & ((1 << 63) - 1)
+
+
+def item_rng(base_seed: int, index: int) -> np.random.Generator:
+    """The random generator for global item ``index`` (PCG64 over (base seed, index))."""
+    return np.random.Generator(
+        np.random.PCG64(np.random.SeedSequence([int(base_seed) & 0xFFFFFFFF, int(index)]))
+    )
+
+
+@dataclass(frozen=True)
+class UpstreamView:
+    """A verified upstream stage artifact as seen by a stage.
+
+    Attributes:
+        stage: the upstream stage's name.
+        shard_dirs: its shard directories in shard order (each verified).
+        manifests: the manifests of those shards.
+        config: the upstream stage's validated config.
+    """
+
+    stage: str
+    shard_dirs: tuple[Path, ...]
+    manifests: tuple[Mapping[str, Any], ...]
+    config: Any
+
+    def glob(self, pattern: str) -> list[Path]:
+        """All paths matching ``pattern`` inside the shards, in shard order then name order."""
+        out: list[Path] = []
+        for d in self.shard_dirs:
+            out.extend(sorted(d.glob(pattern)))
+        return out
+
+
+@dataclass(frozen=True)
+class ItemContext:
+    """What a worker knows while processing one item."""
+
+    stage: str
+    cfg: Any
+    index: int  # global item index
+    seed: int  # per-item seed from (cfg.seed, index)
+    out_dir: Path  # the shard's temporary directory: write files under it
+    upstream: Mapping[str, UpstreamView]
+    cache_dir: Path | None = None  # content-addressed cache for this stage, if any
+    repo_root: Path = field(default_factory=Path.cwd)
+
+    def rng(self) -> np.random.Generator:
+        """The item's random generator; the same for this item in any shard layout."""
+        return item_rng(getattr(self.cfg, "seed", 0), self.index)
+
+
+@dataclass(frozen=True)
+class ShardContext:
+    """What ``write_shard`` knows."""
+
+    stage: str
+    cfg: Any
+    shard: int
+    num_shards: int
+    item_range: tuple[int, int]  # [start, stop) in the global item list
+    out_dir: Path
+    upstream: Mapping[str, UpstreamView]
+    repo_root: Path = field(default_factory=Path.cwd)
+
+
+class Stage:
+    """Base class of every stage. Subclasses set the class attributes and override methods."""
+
+    name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    config: ClassVar[type]
+    inputs: ClassVar[tuple[str, ...]] = ()
+    outputs: ClassVar[str] = ""
+    uses_cache: ClassVar[bool] = False
+
+    def plan(
+        self, cfg: Any, upstream: Mapping[str, UpstreamView], repo_root: Path
+    ) -> Sequence[Any]:
+        """Returns the global work items (picklable, deterministic order)."""
+        raise NotImplementedError
+
+    def process(self, item: Any, ctx: ItemContext) -> ItemResult:
+        """Processes one work item in a worker process."""
+        raise NotImplementedError
+
+    def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
+        """Writes shard-level files from the items' results (global order)."""
+        accepted = sum(1 for r in results if r.accepted)
+        return ShardOutput({"items": len(results), "accepted": accepted}, {})
+
+    def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+        """Stage-level metrics (for ``dvc metrics show``) from every shard's summary."""
+        return {}
+
+
+_REGISTRY: dict[str, type[Stage]] = {}
+
+
+def register(cls: type[Stage]) -> type[Stage]:
+    """Class decorator: adds a stage to the registry under ``cls.name``."""
+    if not cls.name:
+        raise ValueError(f"{cls.__qualname__} has no name")
+    existing = _REGISTRY.get(cls.name)
+    if existing is not None and existing.__qualname__ != cls.__qualname__:
+        raise ValueError(f"stage '{cls.name}' registered twice ({existing.__qualname__})")
+    _REGISTRY[cls.name] = cls
+    return cls
+
+
+def load_stage_package() -> None:
+    """Imports the stages package (``$DEXFORGE_STAGES``, default ``stages``) so stages register."""
+    importlib.import_module(os.environ.get(STAGES_PACKAGE_ENV, DEFAULT_STAGES_PACKAGE))
+
+
+def all_stages() -> dict[str, type[Stage]]:
+    """Registered stages in topological order (inputs before the stages that read them)."""
+    order: list[str] = []
+    seen: set[str] = set()
+
+    def visit(name: str) -> None:
+        if name in seen:
+            return
+        seen.add(name)
+        for dep in _REGISTRY[name].inputs:
+            if dep in _REGISTRY:
+                visit(dep)
+        order.append(name)
+
+    for name in sorted(_REGISTRY):
+        visit(name)
+    return {name: _REGISTRY[name] for name in order}
+
+
+def get_stage(name: str) -> type[Stage]:
+    """Looks a stage up by name; an unknown name lists the valid ones."""
+    if name not in _REGISTRY:
+        valid = ", ".join(all_stages()) or "(none registered)"
+        raise UsageError(f"unknown stage '{name}'; valid stages: {valid}")
+    return _REGISTRY[name]
+
+
+def upstream_closure(name: str) -> list[str]:
+    """The stage and every stage it transitively reads, in topological order."""
+    out: list[str] = []
+
+    def visit(n: str) -> None:
+        for dep in get_stage(n).inputs:
+            visit(dep)
+        if n not in out:
+            out.append(n)
+
+    visit(name)
+    return out

@@ -1,0 +1,364 @@
+"""Runs a stage: plan, slice into shards, execute items, publish shards atomically.
+
+A shard is skipped when its published manifest verifies and records the same parameter hash
+and upstream artifact ids as this run would (resume after a crash or kill); ``force`` redoes it.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pipeline import artifacts
+from pipeline.config import build_config, config_to_dict, params_hash
+from pipeline.errors import ArtifactError, DexforgeError, InputError, UsageError
+from pipeline.executors import Executor, SerialExecutor
+from pipeline.logging import EventLog, info, progress
+from pipeline.registry import (
+    ItemContext,
+    ItemResult,
+    ShardContext,
+    Stage,
+    UpstreamView,
+    get_stage,
+    item_seed,
+    upstream_closure,
+)
+
+__all__ = ["RunSpec", "ShardReport", "run_stage", "load_configs", "load_upstream", "shard_range"]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One invocation of a stage.
+
+    Attributes:
+        stage: registered stage name.
+        sections: raw params per section (profile and overrides applied).
+        data_root: where ``<stage>/`` artifacts live.
+        repo_root: the project root (assets, code).
+        shard: run only this shard (None: all).
+        num_shards: override of the stage's ``num_shards`` param.
+        force: recompute shards whose manifest verifies.
+        metrics_dir: where ``<stage>.json`` metrics go after a full run (None: not written).
+    """
+
+    stage: str
+    sections: Mapping[str, Mapping[str, Any]]
+    data_root: Path
+    repo_root: Path
+    shard: int | None = None
+    num_shards: int | None = None
+    force: bool = False
+    metrics_dir: Path | None = None
+
+
+@dataclass(frozen=True)
+class ShardReport:
+    shard: int
+    skipped: bool
+    path: Path
+    manifest: Mapping[str, Any]
+
+
+def shard_range(n_items: int, shard: int, num_shards: int) -> tuple[int, int]:
+    """Contiguous block [start, stop) of the global item list for ``shard`` of ``num_shards``."""
+    return (shard * n_items) // num_shards, ((shard + 1) * n_items) // num_shards
+
+
+def load_configs(sections: Mapping[str, Mapping[str, Any]], names: Sequence[str]) -> dict[str, Any]:
+    """Validated configs for the named stages (missing sections take every default)."""
+    return {name: build_config(get_stage(name).config, sections.get(name), name) for name in names}
+
+
+def stage_params_hash(name: str, configs: Mapping[str, Any]) -> str:
+    """Hash of a stage's own section and all its upstream sections."""
+    return params_hash({n: configs[n] for n in upstream_closure(name)})
+
+
+def num_shards_of(cfg: Any) -> int:
+    return int(getattr(cfg, "num_shards", 1))
+
+
+def load_upstream(name: str, cfg: Any, data_root: Path, expected_hash: str) -> UpstreamView:
+    """Verifies and returns an upstream stage's artifact; refuses stale or partial ones."""
+    root = data_root / name
+    n = num_shards_of(cfg)
+    dirs, manifests = [], []
+    for k in range(n):
+        d = root / artifacts.shard_dir_name(k)
+        if not d.exists():
+            raise ArtifactError(
+                f"{d}: upstream artifact missing; run `python -m pipeline.stage {name}` first"
+            )
+        m = artifacts.verify_shard(d)
+        if m["shard"]["count"] != n:
+            raise ArtifactError(
+                f"{d / artifacts.MANIFEST}: made with {m['shard']['count']} shards, "
+                f"params say {n}; "
+                f"rerun `python -m pipeline.stage {name}`"
+            )
+        if m["params_hash"] != expected_hash:
+            raise ArtifactError(
+                f"{d / artifacts.MANIFEST}: made with other parameters than params.yaml now has; "
+                f"rerun `python -m pipeline.stage {name}`"
+            )
+        dirs.append(d)
+        manifests.append(m)
+    return UpstreamView(name, tuple(dirs), tuple(manifests), cfg)
+
+
+def _upstream_ids(upstream: Mapping[str, UpstreamView]) -> list[dict[str, Any]]:
+    return [
+        {"stage": v.stage, "shard": m["shard"]["index"], "artifact_id": m["artifact_id"]}
+        for v in upstream.values()
+        for m in v.manifests
+    ]
+
+
+class _ItemTask:
+    """Picklable callable run in workers: looks the stage up and processes one item."""
+
+    def __init__(self, stage_name: str, base: Mapping[str, Any]):
+        self.stage_name = stage_name
+        self.base = dict(base)
+
+    def __call__(self, job: tuple[int, Any]) -> tuple[ItemResult, float]:
+        from pipeline.registry import load_stage_package
+
+        index, item = job
+        try:
+            stage_cls = get_stage(self.stage_name)
+        except UsageError:
+            load_stage_package()
+            stage_cls = get_stage(self.stage_name)
+        stage = _instance(stage_cls)
+        cfg = self.base["cfg"]
+        ctx = ItemContext(
+            stage=self.stage_name,
+            cfg=cfg,
+            index=index,
+            seed=item_seed(getattr(cfg, "seed", 0), index),
+            out_dir=self.base["out_dir"],
+            upstream=self.base["upstream"],
+            cache_dir=self.base["cache_dir"],
+            repo_root=self.base["repo_root"],
+        )
+        t0 = time.perf_counter()
+        result = stage.process(item, ctx)
+        return result, time.perf_counter() - t0
+
+
+_INSTANCES: dict[type, Stage] = {}
+
+
+def _instance(cls: type[Stage]) -> Stage:
+    if cls not in _INSTANCES:
+        _INSTANCES[cls] = cls()
+    return _INSTANCES[cls]
+
+
+def run_stage(spec: RunSpec, executor: Executor | None = None) -> list[ShardReport]:
+    """Runs (or resumes) a stage; returns one report per shard it was asked for."""
+    executor = executor or SerialExecutor()
+    stage_cls = get_stage(spec.stage)
+    stage = _instance(stage_cls)
+    names = upstream_closure(spec.stage)
+    configs = load_configs(spec.sections, names)
+    cfg = configs[spec.stage]
+    if spec.num_shards is not None:
+        if spec.num_shards < 1:
+            raise UsageError(f"--num-shards must be at least 1, got {spec.num_shards}")
+        if not hasattr(cfg, "num_shards"):
+            raise UsageError(f"stage '{spec.stage}' is not sharded; drop --num-shards")
+        cfg = type(cfg)(
+            **{
+                **{f: getattr(cfg, f) for f in cfg.__dataclass_fields__},
+                "num_shards": spec.num_shards,
+            }
+        )
+        configs[spec.stage] = cfg
+    n_shards = num_shards_of(cfg)
+    if spec.shard is not None and not 0 <= spec.shard < n_shards:
+        raise UsageError(
+            f"shard {spec.shard} is out of range; valid shards for '{spec.stage}': "
+            f"0..{n_shards - 1} (num_shards={n_shards})"
+        )
+    own_hash = stage_params_hash(spec.stage, configs)
+    upstream = {
+        dep: load_upstream(dep, configs[dep], spec.data_root, stage_params_hash(dep, configs))
+        for dep in stage_cls.inputs
+    }
+    items = list(stage.plan(cfg, upstream, spec.repo_root))
+    stage_root = spec.data_root / spec.stage
+    artifacts.clean_stale_temp_dirs(stage_root)
+    shards = range(n_shards) if spec.shard is None else [spec.shard]
+    up_ids = _upstream_ids(upstream)
+    reports = []
+    for k in shards:
+        reports.append(
+            _run_shard(
+                stage, cfg, configs, own_hash, upstream, up_ids, items, k, n_shards, spec, executor
+            )
+        )
+    if spec.shard is None:
+        _drop_surplus_shards(stage_root, n_shards)
+        if spec.metrics_dir is not None:
+            _write_metrics(stage, spec.metrics_dir, stage_root, n_shards)
+    return reports
+
+
+def _run_shard(
+    stage: Stage,
+    cfg: Any,
+    configs: Mapping[str, Any],
+    own_hash: str,
+    upstream: Mapping[str, UpstreamView],
+    up_ids: list[dict[str, Any]],
+    items: list[Any],
+    k: int,
+    n_shards: int,
+    spec: RunSpec,
+    executor: Executor,
+) -> ShardReport:
+    stage_root = spec.data_root / spec.stage
+    final = stage_root / artifacts.shard_dir_name(k)
+    if final.exists() and not spec.force:
+        try:
+            m = artifacts.verify_shard(final)
+            if (
+                m["params_hash"] == own_hash
+                and m["upstream"] == up_ids
+                and m["shard"] == {"index": k, "count": n_shards}
+            ):
+                info(f"{spec.stage} shard {k}/{n_shards}: up to date ({final})")
+                return ShardReport(k, True, final, m)
+        except ArtifactError as exc:
+            info(f"{spec.stage} shard {k}/{n_shards}: recomputing ({exc})")
+    start, stop = shard_range(len(items), k, n_shards)
+    tmp = artifacts.new_temp_dir(stage_root, final.name)
+    t_start = time.time()
+    t0 = time.perf_counter()
+    try:
+        cache_dir = spec.data_root / ".cache" / spec.stage if stage.uses_cache else None
+        task = _ItemTask(
+            spec.stage,
+            {
+                "cfg": cfg,
+                "out_dir": tmp,
+                "upstream": upstream,
+                "cache_dir": cache_dir,
+                "repo_root": spec.repo_root,
+            },
+        )
+        results: list[ItemResult] = []
+        rejected: dict[str, int] = {}
+        item_seconds = 0.0
+        with EventLog(tmp / artifacts.EVENTS) as events:
+            events.emit(
+                "start",
+                stage=spec.stage,
+                shard=k,
+                num_shards=n_shards,
+                items=stop - start,
+                first_item=start,
+                workers=executor.workers,
+            )
+            bar = progress(stop - start, f"{spec.stage} {k}/{n_shards}")
+            jobs = [(i, items[i]) for i in range(start, stop)]
+            for (index, _), (result, secs) in zip(jobs, executor.map(task, jobs), strict=True):
+                item_seconds += secs
+                results.append(result)
+                if result.accepted:
+                    events.emit(
+                        "item",
+                        index=index,
+                        key=result.key,
+                        seconds=round(secs, 4),
+                        **dict(result.record or {}),
+                    )
+                else:
+                    reason = result.reason or "unspecified"
+                    rejected[reason] = rejected.get(reason, 0) + 1
+                    events.emit(
+                        "rejected",
+                        index=index,
+                        key=result.key,
+                        reason=reason,
+                        seconds=round(secs, 4),
+                        **dict(result.record or {}),
+                    )
+                bar.update(1)
+            bar.close()
+            shard_ctx = ShardContext(
+                spec.stage, cfg, k, n_shards, (start, stop), tmp, upstream, spec.repo_root
+            )
+            out = stage.write_shard(results, shard_ctx)
+            events.emit(
+                "end",
+                counts=dict(out.counts),
+                rejected=rejected,
+                seconds=round(time.perf_counter() - t0, 3),
+            )
+        manifest = artifacts.write_manifest(
+            tmp,
+            stage=spec.stage,
+            shard={"index": k, "count": n_shards},
+            item_range=[start, stop],
+            params_hash=own_hash,
+            params={n: config_to_dict(configs[n]) for n in configs},
+            code_version=artifacts.code_version(
+                [spec.repo_root / "pipeline", spec.repo_root / "stages"]
+            ),
+            upstream=up_ids,
+            counts={**dict(out.counts), "rejected": sum(rejected.values())},
+            rejected_by_reason=rejected,
+            summary=dict(out.summary),
+            timings={
+                "started": t_start,
+                "wall_s": round(time.perf_counter() - t0, 3),
+                "item_cpu_s": round(item_seconds, 3),
+            },
+        )
+        artifacts.publish_dir(tmp, final)
+    except BaseException as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, DexforgeError | KeyboardInterrupt):
+            raise
+        if isinstance(exc, ValueError):
+            raise InputError(f"{spec.stage} shard {k}: {exc}") from exc
+        raise
+    info(
+        f"{spec.stage} shard {k}/{n_shards}: wrote {final} "
+        f"({manifest['counts']}, {manifest['timings']['wall_s']} s)"
+    )
+    return ShardReport(k, False, final, manifest)
+
+
+def _drop_surplus_shards(stage_root: Path, n_shards: int) -> None:
+    """After a full run with N shards, shard directories >= N are stale: remove them."""
+    for p in stage_root.glob("shard-*"):
+        try:
+            idx = int(p.name.split("-")[1])
+        except (IndexError, ValueError):
+            continue
+        if idx >= n_shards:
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _write_metrics(stage: Stage, metrics_dir: Path, stage_root: Path, n_shards: int) -> None:
+    manifests = [
+        artifacts.read_manifest(stage_root / artifacts.shard_dir_name(k)) for k in range(n_shards)
+    ]
+    metrics = dict(stage.metrics([m.get("summary", {}) for m in manifests]))
+    totals: dict[str, int] = {}
+    for m in manifests:
+        for key, val in m.get("counts", {}).items():
+            if isinstance(val, int):
+                totals[key] = totals.get(key, 0) + val
+    metrics = {"counts": totals, **metrics}
+    artifacts.write_json_atomic(metrics_dir / f"{stage.name}.json", metrics)

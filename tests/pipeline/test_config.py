@@ -1,0 +1,87 @@
+from dataclasses import dataclass, field
+from typing import Literal
+
+import pytest
+
+from pipeline.config import (
+    ConfigError,
+    apply_overrides,
+    build_config,
+    load_params,
+    params_hash,
+)
+
+
+@dataclass(frozen=True)
+class Inner:
+    threshold: float = field(default=0.05, metadata={"range": (0.01, 1.0)})
+
+
+@dataclass(frozen=True)
+class Cfg:
+    count: int = field(default=3, metadata={"range": (1, 10)})
+    name: str = "a"
+    kind: Literal["push", "grasp"] = "push"
+    modes: tuple[str, ...] = field(default=("x",), metadata={"choices": ("x", "y")})
+    flag: bool = False
+    inner: Inner = Inner()
+
+
+def test_defaults_and_values():
+    cfg = build_config(Cfg, {"count": 5, "inner": {"threshold": 0.1}, "modes": ["x", "y"]}, "s")
+    assert cfg == Cfg(count=5, inner=Inner(0.1), modes=("x", "y"))
+    assert build_config(Cfg, None, "s") == Cfg()
+
+
+@pytest.mark.parametrize(
+    "raw, message",
+    [
+        ({"cuont": 1}, "unknown key 's.cuont'; valid keys in 's': count, flag, inner, kind"),
+        ({"count": "three"}, "s.count: expected an integer, got 'three'"),
+        ({"count": 11}, "s.count: 11 is out of range; valid range: [1, 10]"),
+        ({"count": True}, "s.count: expected an integer"),
+        ({"kind": "poke"}, "s.kind: 'poke' is not valid; valid values: 'push', 'grasp'"),
+        ({"modes": ["z"]}, "s.modes: 'z' is not valid; valid values: 'x', 'y'"),
+        ({"modes": "x"}, "s.modes: expected a list"),
+        ({"flag": "yes"}, "s.flag: expected true or false"),
+        ({"inner": {"threshold": 5}}, "s.inner.threshold: 5.0 is out of range"),
+        ({"inner": {"thresh": 5}}, "unknown key 's.inner.thresh'"),
+    ],
+)
+def test_errors_name_the_key(raw, message):
+    with pytest.raises(ConfigError) as err:
+        build_config(Cfg, raw, "s")
+    assert message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_profiles_and_overrides(tmp_path):
+    p = tmp_path / "params.yaml"
+    p.write_text("a:\n  count: 2\n  inner: {threshold: 0.2}\nprofiles:\n  full:\n"
+                 "    a: {inner: {threshold: 0.5}}\n")
+    assert load_params(p)["a"] == {"count": 2, "inner": {"threshold": 0.2}}
+    assert load_params(p, "full")["a"] == {"count": 2, "inner": {"threshold": 0.5}}
+    with pytest.raises(ConfigError, match="unknown profile 'huge'; valid profiles: default, full"):
+        load_params(p, "huge")
+    out = apply_overrides(load_params(p), ["a.inner.threshold=0.3", "a.name=b"], ["a"])
+    assert out["a"]["inner"]["threshold"] == 0.3 and out["a"]["name"] == "b"
+    with pytest.raises(ConfigError, match="unknown section 'b'; valid sections: a"):
+        apply_overrides(load_params(p), ["b.x=1"], ["a"])
+    with pytest.raises(ConfigError, match="section.key=value"):
+        apply_overrides(load_params(p), ["count"], ["a"])
+
+
+def test_bad_yaml_and_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="params file not found"):
+        load_params(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("a: [1, 2\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_params(bad)
+
+
+def test_params_hash_changes_with_values_only():
+    a = params_hash({"s": Cfg()})
+    assert a == params_hash({"s": Cfg()})
+    assert a != params_hash({"s": Cfg(count=4)})
+    assert a != params_hash({"s": Cfg(inner=Inner(0.06))})

@@ -1,0 +1,82 @@
+"""Two tiny stages used to test the framework: ``toy_numbers`` -> ``toy_total``."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+
+from pipeline.errors import InputError
+from pipeline.registry import ItemResult, ShardOutput, Stage, register
+
+
+@dataclass(frozen=True)
+class NumbersConfig:
+    n_items: int = field(default=10, metadata={"range": (0, 10_000)})
+    num_shards: int = field(default=1, metadata={"range": (1, 1000)})
+    seed: int = 0
+    sleep: float = field(default=0.0, metadata={"range": (0.0, 60.0)})
+    reject_every: int = field(default=0, metadata={"range": (0, 1000)})
+    fail_on: int = -1
+    mode: str = field(default="uniform", metadata={"choices": ("uniform", "normal")})
+    scale: tuple[float, ...] = (1.0,)
+
+
+@register
+class ToyNumbers(Stage):
+    name = "toy_numbers"
+    summary = "draws one random number per item"
+    config = NumbersConfig
+    outputs = "values.json"
+
+    def plan(self, cfg, upstream, repo_root):
+        return [f"item-{i}" for i in range(cfg.n_items)]
+
+    def process(self, item, ctx):
+        if ctx.index == ctx.cfg.fail_on:
+            raise InputError(f"{item}: bad input on purpose")
+        time.sleep(ctx.cfg.sleep)
+        rng = ctx.rng()
+        value = float(rng.uniform() if ctx.cfg.mode == "uniform" else rng.normal())
+        value *= ctx.cfg.scale[0]
+        (ctx.out_dir / "items").mkdir(exist_ok=True)
+        (ctx.out_dir / "items" / f"{item}.txt").write_text(repr(value))
+        if ctx.cfg.reject_every and ctx.index % ctx.cfg.reject_every == 0:
+            return ItemResult(item, False, "divisible", {"value": value})
+        return ItemResult(item, True, None, {"value": value}, payload=value)
+
+    def write_shard(self, results, ctx):
+        values = {r.key: r.payload for r in results if r.accepted}
+        (ctx.out_dir / "values.json").write_text(json.dumps(values, sort_keys=True))
+        return ShardOutput({"items": len(results), "accepted": len(values)},
+                           {"sum": sum(values.values())})
+
+    def metrics(self, summaries):
+        return {"sum": sum(s["sum"] for s in summaries)}
+
+
+@dataclass(frozen=True)
+class TotalConfig:
+    offset: float = 0.0
+
+
+@register
+class ToyTotal(Stage):
+    name = "toy_total"
+    summary = "sums the numbers"
+    config = TotalConfig
+    inputs = ("toy_numbers",)
+    outputs = "total.json"
+
+    def plan(self, cfg, upstream, repo_root):
+        return ["total"]
+
+    def process(self, item, ctx):
+        total = ctx.cfg.offset
+        for path in ctx.upstream["toy_numbers"].glob("values.json"):
+            total += sum(json.loads(path.read_text()).values())
+        return ItemResult(item, True, None, {"total": total}, payload=total)
+
+    def write_shard(self, results, ctx):
+        (ctx.out_dir / "total.json").write_text(json.dumps({"total": results[0].payload}))
+        return ShardOutput({"items": 1}, {"total": results[0].payload})
