@@ -123,6 +123,21 @@ class ItemContext:
         """The item's random generator; the same for this item in any shard layout."""
         return item_rng(getattr(self.cfg, "seed", 0), self.index)
 
+    def restore(self, key: str, dest: Path) -> bool:
+        """Fills ``dest`` from the stage's content cache; False when ``key`` is not cached."""
+        if self.cache_dir is None:
+            return False
+        from pipeline.artifacts import ContentCache
+
+        return ContentCache(self.cache_dir).lookup(key, dest)
+
+    def remember(self, key: str, src: Path) -> None:
+        """Stores the finished directory ``src`` in the stage's content cache under ``key``."""
+        if self.cache_dir is not None:
+            from pipeline.artifacts import ContentCache
+
+            ContentCache(self.cache_dir).store(key, src)
+
 
 @dataclass(frozen=True)
 class ShardContext:
