@@ -1,0 +1,420 @@
+"""Tabletop scene builder: table, one object from a decompose artifact, the hand, a goal marker.
+
+:func:`build_scene` assembles the scene with ``mujoco.MjSpec`` (attach, no XML string pasting),
+so the same arguments always give an identical model. The object is placed so that its lowest
+collision point rests on the table top. A hand without its own wrist is mounted on the actuated
+6-DoF wrist of :mod:`stages.sim.wrist_mount`. The returned :class:`Scene` holds the model and the
+index arrays every stage needs (action-ordered actuator ids, joint addresses, fingertip bodies,
+pad sites, object and table ids).
+
+World frame: z up, the table top centred at (0, 0, ``table.height``); the hand starts above the
+table at ``hand_pos`` with the palm facing down and the fingers pointing along +x.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, HandSpec
+from stages.sim.wrist_mount import DEFAULT_WRIST_GAINS, WristGains, add_wrist_mount
+
+__all__ = ["OBJECT_PREFIX", "Scene", "SceneError", "SimParams", "TableParams", "build_scene"]
+
+_CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+_INTEGRATORS = {
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+}
+_SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
+# palm down, fingers along +x: hand x -> world y, hand y -> world z, hand z -> world x
+_PALM_DOWN_QUAT = (0.5, 0.5, 0.5, 0.5)
+OBJECT_PREFIX = "object/"
+"""Prefix of every name that comes from the object MJCF (its body is ``object/object``)."""
+
+
+class SceneError(ValueError):
+    """Invalid scene parameters or object file."""
+
+
+def _choice(value: str, table: dict, key: str) -> None:
+    if value not in table:
+        raise SceneError(f"{key} must be one of {sorted(table)}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TableParams:
+    """The table.
+
+    Attributes:
+        size: table top extents along x and y [m].
+        height: height of the table top above the floor [m].
+        friction: sliding, torsional and rolling friction of the table surface; the table has
+            contact priority, so these are the coefficients of every contact with it.
+    """
+
+    size: tuple[float, float] = (0.8, 0.8)
+    height: float = 0.4
+    friction: tuple[float, float, float] = (0.8, 0.005, 0.0001)
+
+    def __post_init__(self):
+        if len(self.size) != 2 or min(self.size) <= 0:
+            raise SceneError(f"table size must be two positive extents [m], got {self.size}")
+        if self.height <= 0:
+            raise SceneError(f"table height must be > 0 [m], got {self.height}")
+        if len(self.friction) != 3 or min(self.friction) < 0 or self.friction[0] <= 0:
+            raise SceneError(
+                f"table friction must be (sliding > 0, torsional >= 0, rolling >= 0), "
+                f"got {self.friction}"
+            )
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Simulation options.
+
+    Attributes:
+        timestep: physics timestep [s].
+        cone: friction cone, "pyramidal" or "elliptic".
+        impratio: ratio of frictional to normal constraint impedance.
+        iterations: maximum main solver iterations.
+        ls_iterations: maximum line-search iterations.
+        solver: "newton" or "cg".
+        integrator: "implicitfast", "implicit", "euler" or "rk4".
+        hand_gravcomp: compensate gravity on every hand body (the arm carries the hand).
+        multiccd: multiple contact points for convex-convex collisions (slower, smoother).
+    """
+
+    timestep: float = 0.002
+    cone: str = "pyramidal"
+    impratio: float = 1.0
+    iterations: int = 50
+    ls_iterations: int = 20
+    solver: str = "newton"
+    integrator: str = "implicitfast"
+    hand_gravcomp: bool = True
+    multiccd: bool = False
+
+    def __post_init__(self):
+        if not 0 < self.timestep <= 0.02:
+            raise SceneError(f"timestep must be in (0, 0.02] [s], got {self.timestep}")
+        _choice(self.cone, _CONES, "cone")
+        _choice(self.integrator, _INTEGRATORS, "integrator")
+        _choice(self.solver, _SOLVERS, "solver")
+        if self.impratio < 1:
+            raise SceneError(f"impratio must be >= 1, got {self.impratio}")
+        if self.iterations < 1 or self.ls_iterations < 1:
+            raise SceneError("iterations and ls_iterations must be >= 1")
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A compiled tabletop scene and the indices the stages use.
+
+    Attributes:
+        model: the compiled model.
+        hand: the hand spec it was built from.
+        actuator_ids: actuator id of each action dimension, in action order.  # (n_action,)
+        wrist_qpos_adr: qpos addresses of the 6 wrist joints.  # (6,)
+        wrist_dof_adr: dof addresses of the 6 wrist joints.  # (6,)
+        finger_qpos_adr: qpos addresses of the finger joints (spec.finger_joints order).  # (J,)
+        finger_dof_adr: dof addresses of the finger joints.  # (J,)
+        tip_body_ids: fingertip body ids in finger order.  # (F,)
+        pad_site_ids: pad site ids in finger order.  # (F,)
+        palm_body_id: palm body id.
+        table_geom_id: the table top geom.
+        object_body_id: the object body, or -1 without an object.
+        object_qpos_adr: qpos address of the object freejoint (pos, quat), or -1.
+        object_dof_adr: dof address of the object freejoint, or -1.
+        object_rest_pose: (x, y, z, qw, qx, qy, qz) of the object resting on the table.  # (7,)
+        goal_mocap_id: mocap index of the goal marker, or -1.
+        hand_pos: world position of the wrist origin at zero wrist action [m].  # (3,)
+    """
+
+    model: mujoco.MjModel
+    hand: HandSpec
+    actuator_ids: np.ndarray
+    wrist_qpos_adr: np.ndarray
+    wrist_dof_adr: np.ndarray
+    finger_qpos_adr: np.ndarray
+    finger_dof_adr: np.ndarray
+    tip_body_ids: np.ndarray
+    pad_site_ids: np.ndarray
+    palm_body_id: int
+    table_geom_id: int
+    object_body_id: int
+    object_qpos_adr: int
+    object_dof_adr: int
+    object_rest_pose: np.ndarray
+    goal_mocap_id: int
+    hand_pos: np.ndarray
+
+    @property
+    def table_top(self) -> float:
+        """Height of the table top [m]."""
+        gid = self.table_geom_id
+        return float(self.model.geom_pos[gid, 2] + self.model.geom_size[gid, 2])
+
+    def pose_ctrl(self, data: mujoco.MjData, q: np.ndarray, wrist=None) -> np.ndarray:
+        """Action that holds a hand configuration (targets equal the actuator lengths).
+
+        Works for tendon-coupled actuators too. Uses ``data`` as scratch: it leaves the hand
+        at ``q`` and calls ``mj_kinematics``/``mj_transmission``.
+
+        Args:
+            data: data of this scene.
+            q: finger joint angles in spec.finger_joints order [rad].  # (J,)
+            wrist: wrist joint values (tx, ty, tz [m], rx, ry, rz [rad]); zeros if None.  # (6,)
+
+        Returns:
+            (n_action,) action vector.
+        """
+        data.qpos[self.finger_qpos_adr] = q
+        data.qpos[self.wrist_qpos_adr] = np.zeros(6) if wrist is None else wrist
+        mujoco.mj_kinematics(self.model, data)
+        mujoco.mj_comPos(self.model, data)
+        mujoco.mj_tendon(self.model, data)
+        mujoco.mj_transmission(self.model, data)
+        gear = self.model.actuator_gear[self.actuator_ids, 0]
+        return data.actuator_length[self.actuator_ids] / gear
+
+    def set_action(self, data: mujoco.MjData, action: np.ndarray) -> None:
+        """Write an action vector (p [m], r [rad], q targets) into ``data.ctrl``.
+
+        Args:
+            data: data of this scene.
+            action: (n_action,) action in the spec's layout.
+        """
+        data.ctrl[self.actuator_ids] = action
+
+    def reset(
+        self,
+        data: mujoco.MjData,
+        q: np.ndarray | None = None,
+        wrist: np.ndarray | None = None,
+        object_pose: np.ndarray | None = None,
+    ) -> None:
+        """Reset ``data``: hand at ``q`` (open pose if None) with matching ctrl, object at rest.
+
+        Args:
+            data: data of this scene.
+            q: finger joint angles [rad].  # (J,)
+            wrist: wrist joint values.  # (6,)
+            object_pose: (x, y, z, qw, qx, qy, qz); the resting pose if None.  # (7,)
+        """
+        mujoco.mj_resetData(self.model, data)
+        q = self.hand.pose_vector("open") if q is None else np.asarray(q, dtype=np.float64)
+        target = self.pose_ctrl(data, q, wrist)
+        # actuators outside the action (e.g. a hand's own wrist) hold their current length
+        data.ctrl[:] = data.actuator_length / self.model.actuator_gear[:, 0]
+        data.ctrl[self.actuator_ids] = target
+        if self.object_qpos_adr >= 0:
+            pose = self.object_rest_pose if object_pose is None else object_pose
+            data.qpos[self.object_qpos_adr : self.object_qpos_adr + 7] = pose
+        mujoco.mj_forward(self.model, data)
+
+
+def _object_spec(object_xml: Path) -> mujoco.MjSpec:
+    path = Path(object_xml)
+    if not path.is_file():
+        raise SceneError(f"object MJCF {str(path)!r} does not exist")
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except ValueError as exc:
+        raise SceneError(f"object MJCF {str(path)!r} does not parse: {exc}") from None
+    meshdir = (path.parent / (spec.meshdir or ".")).resolve()
+    for mesh in spec.meshes:
+        if mesh.file:
+            mesh.file = str((meshdir / mesh.file).resolve())
+    spec.meshdir = ""
+    if spec.body("object") is None:
+        names = [b.name for b in spec.bodies if b.name and b.name != "world"]
+        raise SceneError(f"object MJCF {str(path)!r} has no body 'object'; bodies: {names}")
+    return spec
+
+
+def _lowest_point(spec: mujoco.MjSpec) -> float:
+    """Lowest z of the object's colliding geoms in its body frame [m]."""
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object")
+    data.qpos[:] = model.qpos0
+    jnt = model.body_jntadr[bid]
+    if jnt >= 0:  # freejoint: put the body at the origin, identity orientation
+        adr = model.jnt_qposadr[jnt]
+        data.qpos[adr : adr + 7] = (0, 0, 0, 1, 0, 0, 0)
+    mujoco.mj_kinematics(model, data)
+    zmin = np.inf
+    for g in np.flatnonzero(model.geom_bodyid == bid):
+        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
+            continue
+        rot, pos = data.geom_xmat[g].reshape(3, 3), data.geom_xpos[g]
+        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+            mid = model.geom_dataid[g]
+            adr, n = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
+            local = model.mesh_vert[adr : adr + n].astype(np.float64)  # (n, 3)
+        else:
+            center, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
+            signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+            local = center + signs * half  # (8, 3)
+        zmin = min(zmin, float((local @ rot.T + pos)[:, 2].min()))
+    if not np.isfinite(zmin):
+        raise SceneError("object has no colliding geom to rest on the table")
+    return zmin
+
+
+def _names_of(spec_items) -> list[str]:
+    return [x.name for x in spec_items]
+
+
+def build_scene(
+    hand: HandSpec,
+    object_xml: Path | None,
+    table: TableParams = TableParams(),
+    sim: SimParams = SimParams(),
+    goal: bool = True,
+    object_xy: tuple[float, float] = (0.0, 0.0),
+    hand_pos: tuple[float, float, float] | None = None,
+    wrist_gains: WristGains = DEFAULT_WRIST_GAINS,
+) -> Scene:
+    """Build the tabletop scene.
+
+    Args:
+        hand: hand spec.
+        object_xml: object.xml of a decompose artifact, or None for an empty table.
+        table: table parameters.
+        sim: simulation options.
+        goal: add a mocap goal marker (visual only, collides with nothing).
+        object_xy: object position on the table top [m].
+        hand_pos: wrist origin at zero wrist action [m]; default 0.15 m behind and 0.12 m above
+            the table centre.
+        wrist_gains: gains of the mounted wrist (used only when the hand has no wrist).
+
+    Returns:
+        The compiled scene.
+    """
+    top = table.height
+    if hand_pos is None:
+        hand_pos = (-0.15, 0.0, top + 0.12)
+    # the hand MJCF is the base spec, so hand names stay as the hand spec gives them
+    scene = mujoco.MjSpec.from_file(str(hand.mjcf))
+    scene.modelname = f"tabletop_{hand.name}"
+    if sim.hand_gravcomp:
+        for body in scene.bodies:
+            if body.name != "world":
+                body.gravcomp = 1.0
+    if hand.has_wrist:
+        root = scene.body(hand.root_body)
+        root.pos = (np.asarray(root.pos) + np.asarray(hand_pos)).tolist()
+    else:
+        quat = _quat_mul(_PALM_DOWN_QUAT, hand.mount_quat)
+        add_wrist_mount(scene, hand.root_body, hand_pos, hand.mount_pos, quat, wrist_gains)
+    opt = scene.option
+    opt.timestep = sim.timestep
+    opt.cone = _CONES[sim.cone]
+    opt.impratio = sim.impratio
+    opt.iterations = sim.iterations
+    opt.ls_iterations = sim.ls_iterations
+    opt.solver = _SOLVERS[sim.solver]
+    opt.integrator = _INTEGRATORS[sim.integrator]
+    if sim.multiccd:
+        opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_MULTICCD)
+    scene.stat.center = [0.0, 0.0, top]
+    scene.stat.extent = 0.6
+    world = scene.worldbody
+    world.add_light(name="key", pos=[0, -0.5, top + 1.2], dir=[0, 0.4, -1])
+    world.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[2, 2, 0.05],
+        rgba=[0.8, 0.8, 0.8, 1],
+        contype=1,
+        conaffinity=1,
+    )
+    world.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[table.size[0] / 2, table.size[1] / 2, top / 2],
+        pos=[0, 0, top / 2],
+        friction=list(table.friction),
+        priority=1,
+        rgba=[0.55, 0.42, 0.3, 1],
+        contype=1,
+        conaffinity=1,
+    )
+
+    rest = np.zeros(7)
+    if object_xml is not None:
+        obj = _object_spec(Path(object_xml))
+        zmin = _lowest_point(obj)
+        rest = np.array([object_xy[0], object_xy[1], top - zmin, 1.0, 0.0, 0.0, 0.0])
+        obj_frame = world.add_frame(pos=rest[:3].tolist())
+        scene.attach(obj, frame=obj_frame, prefix=OBJECT_PREFIX)
+    if goal:
+        body = world.add_body(name="goal", mocap=True, pos=[0, 0, top + 0.05])
+        body.add_geom(
+            name="goal_marker",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[0.01, 0, 0],
+            rgba=[0.1, 0.8, 0.2, 0.4],
+            contype=0,
+            conaffinity=0,
+            group=2,
+            density=0,
+        )
+    try:
+        model = scene.compile()
+    except ValueError as exc:
+        raise SceneError(f"scene for hand {hand.name!r} does not compile: {exc}") from None
+    return _index(model, hand, rest, np.asarray(hand_pos, dtype=np.float64))
+
+
+def _quat_mul(a, b) -> np.ndarray:
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+    return out
+
+
+def _index(model: mujoco.MjModel, hand: HandSpec, rest: np.ndarray, hand_pos) -> Scene:
+    def oid(objtype, name):
+        i = mujoco.mj_name2id(model, objtype, name)
+        if i < 0:
+            raise SceneError(f"scene has no {objtype.name[6:].lower()} {name!r}")
+        return i
+
+    J, A, B, S = (
+        mujoco.mjtObj.mjOBJ_JOINT,
+        mujoco.mjtObj.mjOBJ_ACTUATOR,
+        mujoco.mjtObj.mjOBJ_BODY,
+        mujoco.mjtObj.mjOBJ_SITE,
+    )
+    wrist = hand.wrist_joints or MOUNT_WRIST_JOINTS
+    wj = np.array([oid(J, j) for j in wrist])
+    fj = np.array([oid(J, j) for j in hand.finger_joints])
+    obj = mujoco.mj_name2id(model, B, OBJECT_PREFIX + "object")
+    obj_jnt = model.body_jntadr[obj] if obj >= 0 else -1
+    goal = mujoco.mj_name2id(model, B, "goal")
+    return Scene(
+        model=model,
+        hand=hand,
+        actuator_ids=np.array([oid(A, a) for a in hand.actuators]),
+        wrist_qpos_adr=model.jnt_qposadr[wj],
+        wrist_dof_adr=model.jnt_dofadr[wj],
+        finger_qpos_adr=model.jnt_qposadr[fj],
+        finger_dof_adr=model.jnt_dofadr[fj],
+        tip_body_ids=np.array([oid(B, f.tip_body) for f in hand.fingers]),
+        pad_site_ids=np.array([oid(S, f.pad_site) for f in hand.fingers]),
+        palm_body_id=oid(B, hand.palm_body),
+        table_geom_id=oid(mujoco.mjtObj.mjOBJ_GEOM, "table"),
+        object_body_id=int(obj),
+        object_qpos_adr=int(model.jnt_qposadr[obj_jnt]) if obj_jnt >= 0 else -1,
+        object_dof_adr=int(model.jnt_dofadr[obj_jnt]) if obj_jnt >= 0 else -1,
+        object_rest_pose=rest,
+        goal_mocap_id=int(model.body_mocapid[goal]) if goal >= 0 else -1,
+        hand_pos=hand_pos,
+    )

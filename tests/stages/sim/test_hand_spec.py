@@ -1,0 +1,158 @@
+"""Tests of stages.sim.hand_spec: loading, validation errors, action layout helpers."""
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import yaml
+
+from stages.sim.hand_spec import HAND_ROOT, HandSpecError, available_hands, load_hand_spec
+from stages.sim.scene import build_scene
+
+SHADOW_FINGER_JOINTS = (
+    [f"FFJ{i}" for i in (4, 3, 2, 1)]
+    + [f"MFJ{i}" for i in (4, 3, 2, 1)]
+    + [f"RFJ{i}" for i in (4, 3, 2, 1)]
+    + [f"LFJ{i}" for i in (5, 4, 3, 2, 1)]
+    + [f"THJ{i}" for i in (5, 4, 3, 2, 1)]
+)
+
+
+def _spec_copy(tmp_path: Path, name: str = "dexforge_right", **changes) -> Path:
+    raw = yaml.safe_load((HAND_ROOT / name / "hand.yaml").read_text())
+    raw["mjcf"] = str(HAND_ROOT / name / raw["mjcf"])
+    raw.update(changes)
+    path = tmp_path / "hand.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def test_shipped_hands_are_listed():
+    assert {"dexforge_right", "dexforge_left"} <= set(available_hands())
+
+
+@pytest.mark.parametrize("name", ["dexforge_right", "dexforge_left"])
+def test_action_layout_is_shadow_like(name):
+    spec = load_hand_spec(name)
+    assert spec.n_action == 28
+    layout = spec.action_layout()
+    assert layout[:6] == ("wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz")
+    assert list(layout[6:]) == SHADOW_FINGER_JOINTS
+    assert list(spec.finger_joints) == SHADOW_FINGER_JOINTS
+    assert spec.finger_names == ("ff", "mf", "rf", "lf", "th")
+    assert spec.pad.n_markers == 33
+    assert spec.has_wrist == (name == "dexforge_right")
+
+
+def test_load_by_path_equals_by_name():
+    assert load_hand_spec(HAND_ROOT / "dexforge_right" / "hand.yaml") == load_hand_spec(
+        "dexforge_right"
+    )
+
+
+def test_indices_and_masks():
+    spec = load_hand_spec("dexforge_right")
+    np.testing.assert_array_equal(spec.finger_action_indices("th"), [23, 24, 25, 26, 27])
+    np.testing.assert_array_equal(spec.finger_joint_indices("lf"), [12, 13, 14, 15, 16])
+    mask = spec.finger_mask_to_action_mask([True, False, False, False, True])
+    assert mask.sum() == 9 and not mask[:6].any() and mask[6:10].all() and mask[23:].all()
+    assert spec.finger_mask_to_action_mask([0] * 5, wrist=True).sum() == 6
+    with pytest.raises(HandSpecError, match="5 fingers"):
+        spec.finger_mask_to_action_mask([1, 0])
+    with pytest.raises(HandSpecError, match="fingers: \\['ff'"):
+        spec.finger_index("pinky")
+
+
+def test_pose_vectors_are_in_range():
+    spec = load_hand_spec("dexforge_right")
+    for pose in ("open", "neutral"):
+        q = spec.pose_vector(pose)
+        lo, hi = np.array([spec.joint_ranges[j] for j in spec.finger_joints]).T
+        assert q.shape == (22,) and np.all(q >= lo) and np.all(q <= hi)
+    assert spec.pose_vector("neutral").sum() > spec.pose_vector("open").sum()
+
+
+def test_missing_body_is_named_with_the_available_ones(tmp_path):
+    raw = yaml.safe_load((HAND_ROOT / "dexforge_right" / "hand.yaml").read_text())
+    raw["fingers"][2]["tip_body"] = "rfdistl"
+    path = _spec_copy(tmp_path, fingers=raw["fingers"])
+    with pytest.raises(HandSpecError) as err:
+        load_hand_spec(path)
+    msg = str(err.value)
+    assert "fingers[2].tip_body" in msg and "'rfdistl'" in msg
+    assert "available bodys: wrist, palm, ffknuckle" in msg and "rfdistal" in msg
+    assert "\n" not in msg
+
+
+def test_other_spec_errors(tmp_path):
+    with pytest.raises(HandSpecError, match="unknown key\\(s\\) \\['colour'\\]"):
+        load_hand_spec(_spec_copy(tmp_path, colour="red"))
+    with pytest.raises(HandSpecError, match="joint 'XXJ1'.*available joints: wrist_tx"):
+        load_hand_spec(_spec_copy(tmp_path, wrist={"joints": ["XXJ1"] * 6}))
+    with pytest.raises(HandSpecError, match="outside the joint range"):
+        load_hand_spec(_spec_copy(tmp_path, poses={"open": {"FFJ3": 3.0}}))
+    with pytest.raises(HandSpecError, match="no hand 'nope'.*dexforge_right"):
+        load_hand_spec("nope")
+
+
+TENDON_HAND = """<mujoco model="two_link_finger">
+  <compiler angle="degree"/>
+  <worldbody>
+    <body name="base">
+      <geom type="box" size="0.03 0.01 0.03" mass="0.2"/>
+      <body name="prox" pos="0 0 0.03">
+        <joint name="J2" axis="1 0 0" range="0 90" armature="0.001"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.04" size="0.009" mass="0.03"/>
+        <body name="dist" pos="0 0 0.04">
+          <joint name="J1" axis="1 0 0" range="0 90" armature="0.001"/>
+          <geom type="capsule" fromto="0 0 0 0 0 0.02" size="0.008" mass="0.01"/>
+          <site name="pad" pos="0 -0.008 0.01" quat="0.5 0.5 -0.5 0.5"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <tendon><fixed name="J0"><joint joint="J1" coef="1"/><joint joint="J2" coef="1"/></fixed></tendon>
+  <actuator><position name="A_J0" tendon="J0" kp="1" ctrlrange="0 3.1"/></actuator>
+</mujoco>
+"""
+
+
+def test_wristless_tendon_coupled_hand_is_mounted(tmp_path):
+    """A foreign MJCF (degrees, no wrist, one tendon actuator) plugs in through its spec."""
+    (tmp_path / "finger.xml").write_text(TENDON_HAND)
+    spec_path = tmp_path / "hand.yaml"
+    spec_path.write_text(
+        yaml.safe_dump(
+            {
+                "name": "two_link",
+                "mjcf": "finger.xml",
+                "root_body": "base",
+                "palm_body": "base",
+                "fingers": [
+                    {
+                        "name": "ff",
+                        "joints": ["J2", "J1"],
+                        "tip_body": "dist",
+                        "pad_site": "pad",
+                        "actuators": ["A_J0"],
+                    }
+                ],
+                "poses": {"neutral": {"J1": 0.3, "J2": 0.3}},
+            }
+        )
+    )
+    spec = load_hand_spec(spec_path)
+    assert spec.n_action == 7 and spec.action_layout()[6] == "A_J0"
+    scene = build_scene(spec, None, goal=False)
+    model, data = scene.model, mujoco.MjData(scene.model)
+    assert model.nu == 7
+    scene.reset(data, q=spec.pose_vector("neutral"))
+    action = scene.pose_ctrl(mujoco.MjData(model), spec.pose_vector("neutral"))
+    assert action[6] == pytest.approx(0.6)  # the tendon target holds J1 + J2
+    action[2] = 0.05  # lift the mounted wrist by 5 cm
+    start = data.xpos[scene.palm_body_id].copy()
+    scene.set_action(data, action)
+    for _ in range(500):
+        mujoco.mj_step(model, data)
+    np.testing.assert_allclose(data.xpos[scene.palm_body_id] - start, [0, 0, 0.05], atol=2e-3)

@@ -1,0 +1,110 @@
+"""Tests of stages.sim.tactile: zero without contact, monotone in pressing, shear when sliding."""
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from stages.sim.hand_spec import load_hand_spec
+from stages.sim.scene import build_scene
+from stages.sim.tactile import TactilePads
+
+BOX = """<mujoco model="small_box"><compiler angle="radian" meshdir="."/><worldbody>
+<body name="object"><freejoint name="object_free"/>
+<inertial pos="0 0 0" mass="0.5" diaginertia="1e-4 1e-4 1e-4"/>
+<geom name="hull_000" type="box" size="0.012 0.012 0.02" group="3" density="0"
+      friction="0.8 0.005 0.0001"/></body></worldbody></mujoco>"""
+
+
+@pytest.fixture(scope="module", params=["dexforge_right", "dexforge_left"])
+def pressing(request, tmp_path_factory):
+    """Scene with a small box right under the index pad (y mirrored for the left hand)."""
+    path = tmp_path_factory.mktemp("box") / "object.xml"
+    path.write_text(BOX)
+    spec = load_hand_spec(request.param)
+    y = 0.033 if spec.side == "right" else -0.033
+    scene = build_scene(spec, Path(path), object_xy=(0.036, y))
+    return scene
+
+
+def _settle(scene, data, pads, steps):
+    for _ in range(steps):
+        mujoco.mj_step(scene.model, data)
+        field = pads.field(data)
+    return field
+
+
+def _gap(scene, data):
+    """Height of the index pad above the box top [m]."""
+    return data.site_xpos[scene.pad_site_ids[0], 2] - (scene.object_rest_pose[2] + 0.02)
+
+
+def test_zero_without_contact(pressing):
+    data = mujoco.MjData(pressing.model)
+    pressing.reset(data)
+    pads = TactilePads(pressing)
+    field = _settle(pressing, data, pads, 100)
+    assert field.shape == (5, 33, 4)
+    assert not field.any()
+    assert not pads.finger_forces(data).any()
+
+
+def test_depth_and_force_grow_monotonically_with_pressing(pressing):
+    data = mujoco.MjData(pressing.model)
+    pressing.reset(data)
+    pads = TactilePads(pressing)
+    gap, base = _gap(pressing, data), data.ctrl.copy()
+    depths, forces = [], []
+    for extra in (0.001, 0.003, 0.006, 0.01):
+        data.ctrl[:] = base
+        data.ctrl[pressing.actuator_ids[2]] = -(gap + extra)
+        field = _settle(pressing, data, pads, 300)
+        depths.append(field[0, :, 0].max())
+        forces.append(pads.finger_forces(data)[0])
+        assert np.array_equal(field[..., 3] > 0, field[..., 0] > 0)
+        assert not field[1:4].any()  # only the index finger touches the box
+    assert depths[0] > 0 and forces[0] > 0
+    assert np.all(np.diff(depths) > 0), depths
+    assert np.all(np.diff(forces) > 0), forces
+    assert depths[-1] < 0.003  # sub-millimetre soft contact, not a tunnel through the box
+    # the wrist pushes with kp * offset: the measured force must be of that order
+    assert 1.0 < forces[-1] < 1500 * 0.01 * 1.5
+
+
+def test_pressing_flat_depth_matches_contact_penetration(pressing):
+    data = mujoco.MjData(pressing.model)
+    pressing.reset(data)
+    pads = TactilePads(pressing)
+    data.ctrl[pressing.actuator_ids[2]] = -(_gap(pressing, data) + 0.002)
+    field = _settle(pressing, data, pads, 300)
+    pad_geom = mujoco.mj_name2id(pressing.model, mujoco.mjtObj.mjOBJ_GEOM, "ffpad")
+    con = data.contact
+    dist = [con.dist[i] for i in range(data.ncon) if pad_geom in con.geom[i]]
+    assert dist
+    np.testing.assert_allclose(field[0, :, 0].max(), -min(dist), rtol=0.2)
+
+
+def test_shear_when_sliding_and_reset(pressing):
+    data = mujoco.MjData(pressing.model)
+    pressing.reset(data)
+    pads = TactilePads(pressing)
+    data.ctrl[pressing.actuator_ids[2]] = -(_gap(pressing, data) + 0.004)
+    field = _settle(pressing, data, pads, 300)
+    touching = field[0, :, 3] > 0
+    pressed = field[0, touching, 1].mean()  # the compliant finger drags a little while pressing
+    assert abs(pressed) < 1e-3
+    x_act = pressing.actuator_ids[0]
+    for _ in range(150):  # drag the pad along +x (its own x axis, toward the fingertip)
+        data.ctrl[x_act] += 5e-5
+        field = _settle(pressing, data, pads, 1)
+    touching = field[0, :, 3] > 0
+    assert touching.sum() > 10
+    shear = field[0, touching, 1:3]
+    # the surface point stays behind the moving marker: negative pad-x shear, capped
+    assert shear[:, 0].mean() < min(pressed - 5e-4, -1e-3)
+    assert np.abs(shear[:, 1]).mean() < 0.3 * np.abs(shear[:, 0]).mean()
+    assert np.linalg.norm(shear, axis=1).max() <= pressing.hand.pad.max_shear + 1e-9
+    pads.reset()
+    fresh = pads.field(data)
+    assert np.abs(fresh[..., 1:3]).max() < 1e-12  # a new episode starts from fresh touch points
