@@ -1,0 +1,175 @@
+"""Benchmark of the contacts-stage IK: batched solver vs the per-configuration mink loop.
+
+Both solvers get identical problems: the real dexforge_right hand in the tabletop scene (6-DoF
+wrist + finger joints optimised, every pad site a position target, posture regulariser), targets
+from forward kinematics of random feasible configurations, and the same start pose (the hand
+spec's neutral pose, wrist at zero). Everything runs on one thread; the table reports
+configurations per second per core, fingertip (pad) errors, iterations and the throughput ratio.
+
+Run from the repository root:  python -m benchmarks.contacts [--batch 512] [--mink 50] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import importlib.util  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from stages.ik import IKProblem, IKResult, forward_points, solve_batched, solve_mink  # noqa: E402
+
+HAND = "dexforge_right"
+TOL = 1e-3  # [m]
+WRIST_SLIDE_WEIGHT = 3e-3  # [1/m]
+WRIST_HINGE_WEIGHT = 1e-3  # [1/rad]
+FINGER_WEIGHT = 3e-4  # [1/rad]
+
+
+def _real_hand_problem() -> tuple[IKProblem, str] | None:
+    """The IK problem on the real hand's tabletop scene, or None when it is not there yet."""
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "assets" / "hands" / HAND).is_dir():
+        return None
+    if importlib.util.find_spec("stages.sim.scene") is None:
+        return None
+    from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, load_hand_spec
+    from stages.sim.scene import build_scene
+
+    spec = load_hand_spec(HAND)
+    scene = build_scene(spec, None, goal=False)
+    model = scene.model
+    joints = [*(spec.wrist_joints or MOUNT_WRIST_JOINTS), *spec.finger_joints]
+    weights = np.array(
+        [WRIST_SLIDE_WEIGHT] * 3
+        + [WRIST_HINGE_WEIGHT] * 3
+        + [FINGER_WEIGHT] * len(spec.finger_joints)
+    )
+    reference = np.concatenate([np.zeros(6), spec.pose_vector("neutral")])
+    problem = IKProblem.from_names(
+        model,
+        joints,
+        [f.pad_site for f in spec.fingers],
+        posture_weights=weights,
+        posture_reference=reference,
+    )
+    label = f"{HAND} tabletop scene: {problem.n_dof} dof, {problem.n_targets} pad targets"
+    return problem, label
+
+
+def _random_q(problem: IKProblem, rng: np.random.Generator, batch: int) -> np.ndarray:
+    """Feasible configurations: fingers anywhere in range, wrist within 5 cm / 0.5 rad."""
+    lower, upper = problem.lower.copy(), problem.upper.copy()
+    lower[:3], upper[:3] = -0.05, 0.05
+    lower[3:6], upper[3:6] = -0.5, 0.5
+    return rng.uniform(lower, upper, size=(batch, problem.n_dof))
+
+
+def _timed(run, repeat: int) -> tuple[IKResult, float]:
+    """Result and fastest CPU time [s] of this single-threaded process over ``repeat`` runs.
+
+    CPU time rather than wall time: it is the per-core cost and ignores other processes.
+    """
+    best = np.inf
+    for _ in range(repeat):
+        start = time.process_time()
+        result = run()
+        best = min(best, time.process_time() - start)
+    return result, best
+
+
+def _stats(name: str, result: IKResult, seconds: float, count: int) -> list[str]:
+    err = result.tip_error * 1e3
+    return [
+        name,
+        f"{count}",
+        f"{count / seconds:.1f}",
+        f"{np.median(err):.3f}",
+        f"{np.percentile(err, 95):.3f}",
+        f"{np.median(err.max(axis=1)):.3f}",
+        f"{100 * np.mean(result.converged):.1f}",
+        f"{np.median(result.iterations):.0f}",
+    ]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, default=512, help="configurations for the batch")
+    parser.add_argument("--mink", type=int, default=50, help="configurations for the mink loop")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--max-iters", type=int, default=50, help="iteration cap of both solvers")
+    parser.add_argument("--repeat", type=int, default=3, help="timed runs; the fastest counts")
+    args = parser.parse_args()
+    if args.mink > args.batch or args.mink < 1:
+        parser.error("--mink must be in 1..--batch")
+    if args.max_iters < 1 or args.repeat < 1:
+        parser.error("--max-iters and --repeat must be >= 1")
+    found = _real_hand_problem()
+    if found is None:
+        print(f"contacts benchmark skipped: hand {HAND!r} or stages.sim.scene not present")
+        return 0
+    problem, label = found
+    rng = np.random.default_rng(args.seed)
+    targets = forward_points(problem, _random_q(problem, rng, args.batch))
+    q0 = np.tile(problem.clip(problem.posture_reference), (args.batch, 1))
+
+    # warm-up: both solvers build their per-problem caches (kinematic plan, mink objects)
+    solve_batched(problem, q0[:2], targets[:2], max_iters=2, tol=TOL)
+    solve_mink(problem, q0[0], targets[0], max_iters=2, tol=TOL)
+
+    def run_batched() -> IKResult:
+        return solve_batched(problem, q0, targets, max_iters=args.max_iters, tol=TOL)
+
+    def run_mink() -> IKResult:
+        results = [
+            solve_mink(problem, q0[b], targets[b], max_iters=args.max_iters, tol=TOL)
+            for b in range(args.mink)
+        ]
+        return IKResult(*(np.stack(field) for field in zip(*results, strict=True)))
+
+    batched, batched_s = _timed(run_batched, args.repeat)
+    mink, mink_s = _timed(run_mink, args.repeat)
+    qp_rate = mink.iterations.sum() / mink_s
+
+    subset = IKResult(*(field[: args.mink] for field in batched))
+    rows = [
+        [
+            "solver",
+            "configs",
+            "configs/s/core",
+            "tip err med [mm]",
+            "tip err p95 [mm]",
+            "worst tip med [mm]",
+            "converged %",
+            "iters med",
+        ],
+        _stats("batched (all)", batched, batched_s, args.batch),
+        _stats("batched (mink subset)", subset, batched_s * args.mink / args.batch, args.mink),
+        _stats("mink loop (daqp)", mink, mink_s, args.mink),
+    ]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    print(label)
+    print(
+        f"tolerance {TOL * 1e3:.1f} mm, iteration cap {args.max_iters}, one thread, CPU time "
+        f"(best of {args.repeat}), seed {args.seed}"
+    )
+    for i, row in enumerate(rows):
+        print("  ".join(c.rjust(w) for c, w in zip(row, widths, strict=True)))
+        if i == 0:
+            print("  ".join("-" * w for w in widths))
+    both = batched.converged[: args.mink] & mink.converged
+    print(f"mink QP solves/s: {qp_rate:.0f}; both converged on {both.sum()}/{args.mink}")
+    ratio = (args.batch / batched_s) / (args.mink / mink_s)
+    print(f"throughput ratio batched / mink: {ratio:.1f}x (target >= 10x at median error <= 1 mm)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

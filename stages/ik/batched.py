@@ -1,0 +1,161 @@
+"""Batched Levenberg-Marquardt IK over many configurations at once (NumPy, CPU).
+
+Each iteration runs one vectorised forward-kinematics pass (:mod:`stages.ik.kinematics`) for
+every still-active configuration, builds the Gauss-Newton system of the objective in
+:mod:`stages.ik.problem` and solves it with per-configuration adaptive damping. Box joint limits
+are kept by active-set clamping: dofs at a bound whose step points outwards are frozen, the
+system is solved again without them, and the step is clipped into the box. Configurations leave
+the batch once every tip is within ``tol`` (converged), or when their steps stall or the damping
+explodes (not converged).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stages.ik.kinematics import forward_kinematics, jacobians_from
+from stages.ik.problem import IKProblem, IKProblemError, IKResult
+
+__all__ = ["solve_batched"]
+
+_DAMPING_MAX = 1e6
+_DAMPING_MIN = 1e-7
+
+
+def _check_inputs(problem: IKProblem, q0: np.ndarray, targets_world: np.ndarray):
+    q0 = np.asarray(q0, dtype=float)
+    targets_world = np.asarray(targets_world, dtype=float)
+    if q0.ndim != 2 or q0.shape[1] != problem.n_dof:
+        raise IKProblemError(f"q0 must have shape (B, {problem.n_dof}), got {q0.shape}")
+    expected = (q0.shape[0], problem.n_targets, 3)
+    if targets_world.shape != expected:
+        raise IKProblemError(f"targets_world must have shape {expected}, got {targets_world.shape}")
+    if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(targets_world))):
+        raise IKProblemError("q0 and targets_world must be finite")
+    return problem.clip(q0), targets_world
+
+
+def _cost(problem: IKProblem, points, targets, q) -> tuple[np.ndarray, np.ndarray]:
+    """Objective value and tip distances [m] per configuration."""
+    delta = points - targets  # (b, n_targets, 3)
+    sq = np.einsum("btk,btk->bt", delta, delta)
+    posture = problem.posture_weights * (q - problem.posture_reference)
+    cost = sq @ problem.target_weights**2 + np.einsum("bd,bd->b", posture, posture)
+    return cost, np.sqrt(sq)
+
+
+def _damped_solve(jw, grad, inv_diag) -> np.ndarray:
+    """Solve ``(Jw^T Jw + D) dq = grad`` through the task-space system (Woodbury).
+
+    ``D`` is diagonal and given by its inverse; a zero there freezes that dof (``dq = 0``). The
+    task space (3 per target) is smaller than the joint space, so this solves the
+    ``m x m`` matrix ``I + Jw D^-1 Jw^T`` instead of the ``n x n`` Hessian.  # (b, n_dof)
+    """
+    u = inv_diag * grad  # (b, n_dof)
+    scaled = jw * inv_diag[:, None, :]  # (b, m, n_dof)
+    system = np.matmul(scaled, np.swapaxes(jw, 1, 2))  # (b, m, m)
+    np.einsum("bii->bi", system)[...] += 1.0
+    y = np.linalg.solve(system, np.matmul(jw, u[..., None]))[..., 0]  # (b, m)
+    return u - np.matmul(np.swapaxes(scaled, 1, 2), y[..., None])[..., 0]
+
+
+def _step(problem: IKProblem, jac, points, targets, q, damping) -> np.ndarray:
+    """Damped Gauss-Newton step with active-set clamping of the joint limits.  # (b, n_dof)"""
+    w = problem.target_weights[None, :, None]
+    jw = (jac * w[..., None]).reshape(len(q), -1, problem.n_dof)  # (b, 3 n_targets, n_dof)
+    ew = ((targets - points) * w).reshape(len(q), -1)  # (b, 3 n_targets)
+    c2 = problem.posture_weights**2
+    grad = np.matmul(ew[:, None, :], jw)[:, 0] - c2 * (q - problem.posture_reference)
+    inv_diag = 1.0 / (c2 + damping[:, None])  # (b, n_dof)
+    at_lower, at_upper = q <= problem.lower + 1e-12, q >= problem.upper - 1e-12
+    # first guess of the active set from the gradient, then fix what the step still violates
+    blocked = (at_lower & (grad < 0.0)) | (at_upper & (grad > 0.0))
+    dq = _damped_solve(jw, grad, inv_diag * ~blocked)
+    blocked |= (at_lower & (dq < 0.0)) | (at_upper & (dq > 0.0))
+    rows = np.flatnonzero(((dq != 0.0) & blocked).any(axis=1))
+    if rows.size:
+        dq[rows] = _damped_solve(jw[rows], grad[rows], inv_diag[rows] * ~blocked[rows])
+    return dq
+
+
+def solve_batched(
+    problem: IKProblem,
+    q0: np.ndarray,
+    targets_world: np.ndarray,
+    *,
+    max_iters: int = 100,
+    tol: float = 1e-3,
+    damping: float = 1e-4,
+    step_tol: float = 1e-10,
+    stall_window: int = 5,
+    stall_rel: float = 1e-2,
+) -> IKResult:
+    """Solve many IK problems that share one :class:`IKProblem` at once.
+
+    Args:
+        problem: Model, optimised joints, tip points, weights and regulariser.
+        q0: Initial joint values, dof order [m | rad]; clipped into the limits.  # (B, n_dof)
+        targets_world: World target of each tip point [m].  # (B, n_targets, 3)
+        max_iters: Most iterations (forward-kinematics evaluations) per configuration.
+        tol: A configuration converges when every tip is within this distance [m].
+        damping: Initial Levenberg-Marquardt damping [cost units]; adapted per configuration.
+        step_tol: A configuration stops when an accepted step is below this (inf-norm) size.
+        stall_window: Iterations over which progress is checked.
+        stall_rel: A configuration stops (not converged) when its objective fell by less than
+            this fraction over the last ``stall_window`` iterations (a local minimum or an
+            unreachable target); 0 disables the check.
+
+    Returns:
+        Final joint values, tip errors [m], iterations and convergence flags, per configuration.
+    """
+    if min(max_iters, stall_window) < 1 or tol <= 0.0 or min(damping, step_tol, stall_rel) < 0:
+        raise IKProblemError(
+            "need max_iters >= 1, stall_window >= 1, tol > 0 and damping, step_tol, stall_rel "
+            f">= 0; got {max_iters}, {stall_window}, {tol}, {damping}, {step_tol}, {stall_rel}"
+        )
+    q, targets = _check_inputs(problem, q0, targets_world)
+    batch = q.shape[0]
+    kin = forward_kinematics(problem, q)
+    jac = jacobians_from(problem, kin)
+    points = kin.points
+    cost, tip_error = _cost(problem, points, targets, q)
+    lam = np.full(batch, max(damping, _DAMPING_MIN))
+    iterations = np.ones(batch, dtype=int)
+    converged = tip_error.max(axis=1) < tol
+    active = np.flatnonzero(~converged)
+    checkpoint = cost.copy()  # objective at the start of the current stall window
+
+    for iteration in range(1, max_iters):
+        if active.size == 0:
+            break
+        qa, ta = q[active], targets[active]
+        dq = _step(problem, jac[active], points[active], ta, qa, lam[active])
+        q_try = problem.clip(qa + dq)
+        kin_try = forward_kinematics(problem, q_try)
+        cost_try, err_try = _cost(problem, kin_try.points, ta, q_try)
+        iterations[active] += 1
+        accept = cost_try < cost[active]
+        acc = active[accept]
+        q[acc] = q_try[accept]
+        points[acc] = kin_try.points[accept]
+        cost[acc] = cost_try[accept]
+        tip_error[acc] = err_try[accept]
+        if accept.any():
+            jac[acc] = jacobians_from(
+                problem, kin_try._replace(**{k: v[accept] for k, v in kin_try._asdict().items()})
+            )
+        lam[active] = np.where(
+            accept,
+            np.maximum(lam[active] / 3.0, _DAMPING_MIN),
+            lam[active] * 5.0,
+        )
+        converged[acc] = tip_error[acc].max(axis=1) < tol
+        stalled = (accept & (np.abs(q_try - qa).max(axis=1) < step_tol)) | (
+            lam[active] > _DAMPING_MAX
+        )
+        if stall_rel > 0.0 and iteration % stall_window == 0:
+            stalled |= cost[active] > (1.0 - stall_rel) * checkpoint[active]
+            checkpoint[active] = cost[active]
+        done = converged[active] | stalled
+        active = active[~done]
+    return IKResult(q=q, tip_error=tip_error, iterations=iterations, converged=converged)
