@@ -1,0 +1,81 @@
+"""Convex decomposition with CoACD, and the volume of the resulting hull set."""
+
+from __future__ import annotations
+
+import coacd
+import manifold3d as m3d
+import numpy as np
+import trimesh
+
+from .config import DecomposeConfig
+from .procedural import TriMesh
+
+__all__ = ["decompose_convex", "hull_union_volume", "run_coacd_default"]
+
+#: Hulls smaller than this fraction of the total hull volume are dropped (slivers that only
+#: make MuJoCo's mesh inertia ill-conditioned and add no contact surface of note).
+_MIN_HULL_FRACTION = 1e-4
+
+coacd.set_log_level("error")
+
+
+def _convex(vertices: np.ndarray) -> TriMesh | None:
+    """Exact convex hull (outward winding) of a point set, or None if it is degenerate."""
+    try:
+        hull = trimesh.convex.convex_hull(vertices, qhull_options="QbB Pp Qt")
+    except Exception:  # qhull raises on flat or tiny point sets
+        return None
+    if hull.volume <= 0:
+        return None
+    return TriMesh(np.asarray(hull.vertices, np.float64), np.asarray(hull.faces, np.int64))
+
+
+def decompose_convex(mesh: TriMesh, cfg: DecomposeConfig) -> list[TriMesh]:
+    """Runs CoACD with the config's parameters and returns clean convex hulls.
+
+    Args:
+        mesh: cleaned (and usually decimated) mesh in [m].
+        cfg: decompose config (threshold, max_convex_hull, preprocess_*, resolution, mcts_*,
+            max_ch_vertex, seed).
+
+    Returns:
+        Convex hulls (each re-hulled with qhull so it is exactly convex and outward wound),
+        ordered as CoACD returned them, slivers removed.
+    """
+    parts = coacd.run_coacd(
+        coacd.Mesh(mesh.vertices, mesh.faces),
+        threshold=cfg.threshold,
+        max_convex_hull=cfg.max_convex_hull,
+        preprocess_mode=cfg.preprocess_mode,
+        preprocess_resolution=cfg.preprocess_resolution,
+        resolution=cfg.resolution,
+        mcts_nodes=cfg.mcts_nodes,
+        mcts_iterations=cfg.mcts_iterations,
+        mcts_max_depth=cfg.mcts_max_depth,
+        max_ch_vertex=cfg.max_ch_vertex,
+        seed=cfg.seed,
+    )
+    hulls = [h for h in (_convex(np.asarray(v)) for v, _ in parts) if h is not None]
+    if not hulls:
+        return []
+    volumes = np.array([_volume(h) for h in hulls])
+    keep = volumes >= _MIN_HULL_FRACTION * volumes.sum()
+    return [h for h, k in zip(hulls, keep, strict=True) if k]
+
+
+def run_coacd_default(mesh: TriMesh, seed: int = 0) -> list[TriMesh]:
+    """Plain CoACD with its default parameters (the benchmark baseline)."""
+    parts = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), seed=seed)
+    return [TriMesh(np.asarray(v, np.float64), np.asarray(f, np.int64)) for v, f in parts]
+
+
+def _volume(hull: TriMesh) -> float:
+    return float(trimesh.Trimesh(hull.vertices, hull.faces, process=False).volume)
+
+
+def hull_union_volume(hulls: list[TriMesh]) -> float:
+    """Volume of the union of convex hulls in [m^3] (overlaps counted once)."""
+    if not hulls:
+        return 0.0
+    solids = [m3d.Manifold.hull_points(np.asarray(h.vertices, np.float64)) for h in hulls]
+    return float(m3d.Manifold.batch_boolean(solids, m3d.OpType.Add).volume())

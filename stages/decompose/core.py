@@ -1,0 +1,200 @@
+"""One object through the decompose stage: mesh -> hulls -> MJCF -> self-check -> props."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import SHAPE_FIELDS, DecomposeConfig
+from .convex import decompose_convex, hull_union_volume
+from .mesh import MeshError, check_units, clean_mesh, decimate, load_mesh, mass_properties
+from .mjcf import hull_name, self_check, write_obj, write_object_mjcf
+from .procedural import TriMesh, generate
+from .sources import ObjectSource
+
+__all__ = ["CODE_VERSION", "SelfCheckError", "decompose_object", "source_key"]
+
+#: Bump when a code change alters the files decompose_object writes (invalidates caches).
+CODE_VERSION = "decompose-1"
+
+_PARTIAL = ".partial"
+
+
+class SelfCheckError(MeshError):
+    """The produced MJCF failed the drop-on-a-plane self-check."""
+
+
+def _spec_json(spec: dict[str, Any]) -> str:
+    return json.dumps(spec, sort_keys=True, separators=(",", ":"))
+
+
+def source_key(source: ObjectSource, cfg: DecomposeConfig) -> str:
+    """Cache key of one object: sha256 over the mesh content (or the procedural spec), the
+    object id and every config field that shapes the output (not the selection fields).
+
+    Raises:
+        MeshError: the mesh file cannot be read.
+    """
+    h = hashlib.sha256()
+    h.update(f"{CODE_VERSION}\0{source.kind}\0{source.object_id}\0".encode())
+    if source.kind == "ycb":
+        path = Path(source.path_or_spec)
+        try:
+            h.update(hashlib.sha256(path.read_bytes()).digest())
+        except OSError as exc:
+            raise MeshError(f"{path}: cannot read mesh file ({exc.strerror})") from None
+    else:
+        h.update(_spec_json(source.path_or_spec).encode())
+    params = {f: getattr(cfg, f) for f in SHAPE_FIELDS}
+    h.update(json.dumps(params, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def _physical(source: ObjectSource, cfg: DecomposeConfig, volume: float) -> tuple[float, float]:
+    """Returns (mass [kg], friction) from the catalog entry, else from the config."""
+    spec = source.path_or_spec if source.kind == "procedural" else {}
+    friction = float(spec.get("friction", cfg.friction))
+    if "mass" in spec:
+        return float(spec["mass"]), friction
+    if "density" in spec:
+        return float(spec["density"]) * volume, friction
+    return (cfg.mass if cfg.mass > 0 else cfg.density * volume), friction
+
+
+def _load(source: ObjectSource) -> tuple[TriMesh, str]:
+    if source.kind == "ycb":
+        return load_mesh(source.path_or_spec), str(source.path_or_spec)
+    name = f"catalog:{source.object_id}"
+    try:
+        return generate(source.path_or_spec["shape"], source.path_or_spec["dims"]), name
+    except ValueError as exc:
+        raise MeshError(f"{name}: {exc}") from None
+
+
+def decompose_object(source: ObjectSource, cfg: DecomposeConfig, out_dir: Path) -> dict:
+    """Decomposes one object and writes object.xml, visual.obj, hull_*.obj and props.json.
+
+    Files are written to ``out_dir/.partial`` and moved into ``out_dir`` only after the
+    self-check passed; on any error nothing is left in ``out_dir``.
+
+    Args:
+        source: the object (from list_sources).
+        cfg: decompose config.
+        out_dir: existing, empty directory.
+
+    Returns:
+        The props dict (also written as props.json), including "self_check".
+
+    Raises:
+        MeshError: bad input mesh (one line naming the file and the problem).
+        SelfCheckError: the produced MJCF does not compile or does not settle on a plane.
+    """
+    t0 = time.perf_counter()
+    timings: dict[str, float] = {}
+
+    def lap(name: str, since: float) -> float:
+        now = time.perf_counter()
+        timings[name] = round(now - since, 4)
+        return now
+
+    raw, name = _load(source)
+    mesh = clean_mesh(raw, name)
+    units = check_units(mesh, cfg.units, cfg.min_extent, cfg.max_extent, name)
+    mesh = units.mesh
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    centre = (lo + hi) / 2
+    mesh = TriMesh(mesh.vertices - centre, mesh.faces)  # body origin = bbox centre
+    extents = hi - lo
+    t = lap("load_clean", t0)
+    mp = mass_properties(mesh, grid=cfg.fill_grid)
+    if not mp.volume > 1e-6 * float(np.prod(np.maximum(extents, 1e-9))):
+        raise MeshError(
+            f"{name}: zero filled volume ({mp.volume:.3g} m^3; flat or open surface), need a solid"
+        )
+    t = lap("filled_volume", t)
+    coarse = decimate(mesh, cfg.decimate_faces)
+    t = lap("decimate", t)
+    hulls = decompose_convex(coarse, cfg)
+    if not hulls:
+        raise MeshError(f"{name}: CoACD produced no non-degenerate convex hull")
+    t = lap("coacd", t)
+    hull_volume = hull_union_volume(hulls)
+    mass, friction = _physical(source, cfg, mp.volume)
+    density = mass / mp.volume
+    inertia = mp.inertia * density
+    t = lap("hull_volume", t)
+
+    out_dir = Path(out_dir)
+    partial = out_dir / _PARTIAL
+    partial.mkdir()
+    try:
+        write_obj(partial / "visual.obj", mesh)
+        for i, hull in enumerate(hulls):
+            write_obj(partial / f"{hull_name(i)}.obj", hull)
+        xml = write_object_mjcf(
+            partial, source.object_id, len(hulls), mass, mp.com, inertia, friction
+        )
+        check = self_check(xml, cfg.settle_time, cfg.timestep, cfg.sink_tolerance, cfg.settle_speed)
+        t = lap("self_check", t)
+        if not check.ok:
+            raise SelfCheckError(f"{name}: self-check failed: {check.reason}")
+        props = {
+            "object_id": source.object_id,
+            "source": source.kind if source.kind == "ycb" else "procedural",
+            "mesh": name,
+            "extents": [float(x) for x in extents],
+            "volume": mp.volume,
+            "volume_method": mp.method,
+            "hull_volume": hull_volume,
+            "volume_error": abs(hull_volume - mp.volume) / mp.volume,
+            "mass": mass,
+            "density": density,
+            "com": [float(x) for x in mp.com],
+            "inertia": [
+                float(inertia[i, j]) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+            ],
+            "friction": friction,
+            "hull_count": len(hulls),
+            "faces": len(mesh.faces),
+            "faces_decimated": len(coarse.faces),
+            "unit_scale": units.scale,
+            "unit_note": units.note,
+            "bbox_centre_in_source": [float(x) for x in centre],
+            "coacd": {f: getattr(cfg, f) for f in _COACD_FIELDS},
+            "self_check": check.as_dict(),
+            "seconds": round(time.perf_counter() - t0, 4),
+            "timings": timings,
+        }
+        (partial / "props.json").write_text(json.dumps(props, indent=2, sort_keys=True) + "\n")
+        for f in sorted(partial.iterdir()):
+            f.rename(out_dir / f.name)
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
+    return props
+
+
+_COACD_FIELDS = tuple(
+    f.name
+    for f in dataclasses.fields(DecomposeConfig)
+    if f.name
+    in (
+        "threshold",
+        "max_convex_hull",
+        "preprocess_mode",
+        "preprocess_resolution",
+        "resolution",
+        "mcts_nodes",
+        "mcts_iterations",
+        "mcts_max_depth",
+        "max_ch_vertex",
+        "seed",
+        "decimate_faces",
+    )
+)

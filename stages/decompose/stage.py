@@ -1,0 +1,112 @@
+"""The decompose stage: one work item per object, one directory per object in the shard.
+
+Shard layout::
+
+    objects/<object_id>/{object.xml, visual.obj, hull_*.obj, props.json}
+    objects.json            index: object id -> props (hull count, mass, errors, seconds, ...)
+
+Objects whose mesh content and shaping params are unchanged are restored from the stage's
+content cache instead of being decomposed again.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import statistics
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
+from stages.decompose.config import DecomposeConfig
+from stages.decompose.core import SelfCheckError, decompose_object, source_key
+from stages.decompose.sources import ObjectSource, list_sources
+
+__all__ = ["Decompose", "OBJECTS_DIR", "INDEX_FILE", "object_dirs"]
+
+OBJECTS_DIR = "objects"
+INDEX_FILE = "objects.json"
+
+
+@register
+class Decompose(Stage):
+    name = "decompose"
+    summary = "object meshes -> MuJoCo objects: CoACD convex hulls, MJCF, physical properties"
+    config = DecomposeConfig
+    inputs = ()
+    outputs = "objects/<id>/{object.xml,visual.obj,hull_*.obj,props.json}, objects.json"
+    uses_cache = True
+
+    def plan(self, cfg: DecomposeConfig, upstream: Mapping, repo_root: Path) -> list[ObjectSource]:
+        return list_sources(cfg, repo_root)
+
+    def process(self, item: ObjectSource, ctx: ItemContext) -> ItemResult:
+        out = ctx.out_dir / OBJECTS_DIR / item.object_id
+        out.mkdir(parents=True)
+        key = source_key(item, ctx.cfg)
+        t0 = time.perf_counter()
+        cached = ctx.restore(key, out)
+        if cached:
+            props = json.loads((out / "props.json").read_text())
+        else:
+            try:
+                props = decompose_object(item, ctx.cfg, out)
+            except SelfCheckError as exc:
+                shutil.rmtree(out, ignore_errors=True)
+                return ItemResult(item.object_id, False, "self_check_failed", {"error": str(exc)})
+            ctx.remember(key, out)
+        record = {
+            "hulls": props.get("hull_count"),
+            "volume_error": props.get("volume_error"),
+            "decompose_seconds": props.get("seconds"),
+            "cached": cached,
+            "wall_seconds": round(time.perf_counter() - t0, 4),
+        }
+        return ItemResult(item.object_id, True, None, record, payload=props)
+
+    def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
+        index = {r.key: r.payload for r in results if r.accepted}
+        (ctx.out_dir / INDEX_FILE).write_text(json.dumps(index, indent=2, sort_keys=True))
+        failed = {r.key: (r.record or {}).get("error", r.reason) for r in results if not r.accepted}
+        summary = {
+            "objects": {
+                k: {
+                    "hulls": p.get("hull_count"),
+                    "volume_error": p.get("volume_error"),
+                    "mass": p.get("mass"),
+                    "seconds": p.get("seconds"),
+                }
+                for k, p in index.items()
+            },
+            "failed": failed,
+        }
+        counts = {"items": len(results), "objects": len(index), "failed": len(failed)}
+        return ShardOutput(counts, summary)
+
+    def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+        objs = {k: v for s in summaries for k, v in s.get("objects", {}).items()}
+        if not objs:
+            return {"objects": 0}
+        hulls = [v["hulls"] for v in objs.values()]
+        errors = [v["volume_error"] for v in objs.values()]
+        return {
+            "objects": len(objs),
+            "failed": sum(len(s.get("failed", {})) for s in summaries),
+            "hulls_mean": round(statistics.fmean(hulls), 2),
+            "hulls_max": max(hulls),
+            "volume_error_mean": round(statistics.fmean(errors), 4),
+            "volume_error_max": round(max(errors), 4),
+            "decompose_seconds": round(sum(v["seconds"] or 0 for v in objs.values()), 2),
+        }
+
+
+def object_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:
+    """Object id -> its directory, across an upstream decompose artifact's shards."""
+    out: dict[str, Path] = {}
+    for d in shard_dirs:
+        index = json.loads((d / INDEX_FILE).read_text())
+        for object_id in sorted(index):
+            out[object_id] = d / OBJECTS_DIR / object_id
+    return out

@@ -1,0 +1,210 @@
+"""End-to-end decompose_object, sources and cache keys (stages/decompose/core.py, sources.py)."""
+
+import dataclasses
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from stages.decompose import (
+    DecomposeConfig,
+    MeshError,
+    ObjectSource,
+    SelfCheckError,
+    decompose_object,
+    list_sources,
+    source_key,
+)
+
+REPO = Path(__file__).resolve().parents[3]
+YCB = REPO.parent / "shared" / "ycb"
+
+#: Cheap CoACD settings so the whole procedural set runs in seconds.
+CHEAP = DecomposeConfig(
+    decimate_faces=300,
+    threshold=0.15,
+    max_convex_hull=6,
+    resolution=500,
+    mcts_nodes=5,
+    mcts_iterations=10,
+    mcts_max_depth=1,
+    settle_time=0.5,
+)
+
+
+@pytest.fixture(scope="module")
+def procedural(tmp_path_factory):
+    root = tmp_path_factory.mktemp("procedural")
+    out = {}
+    for src in list_sources(CHEAP, REPO):
+        d = root / src.object_id
+        d.mkdir()
+        out[src.object_id] = (d, decompose_object(src, CHEAP, d))
+    return out
+
+
+def test_catalog_has_the_required_shapes():
+    ids = [s.object_id for s in list_sources(DecomposeConfig(), REPO)]
+    assert ids == ["can_large", "can_small", "box", "book", "mug", "bowl", "ball", "stick", "brick"]
+
+
+@pytest.mark.slow
+def test_procedural_set_compiles_settles_and_follows_contract(procedural):
+    for object_id, (d, props) in procedural.items():
+        assert props["self_check"]["ok"], object_id
+        assert props["self_check"]["penetration"] < CHEAP.sink_tolerance
+        hulls = sorted(p.name for p in d.glob("hull_*.obj"))
+        assert hulls == [f"hull_{i:03d}.obj" for i in range(props["hull_count"])]
+        assert {p.name for p in d.iterdir()} == {"object.xml", "visual.obj", "props.json", *hulls}
+        assert json.loads((d / "props.json").read_text()) == props
+        model = mujoco.MjModel.from_xml_path(str(d / "object.xml"))
+        assert model.body("object").mass[0] == pytest.approx(props["mass"], rel=1e-6)
+        root = ET.parse(d / "object.xml").getroot()
+        assert root.get("model") == object_id
+        # body origin is the bbox centre: visual vertices are symmetric about 0
+        v = trimesh.load(d / "visual.obj", process=False).vertices
+        np.testing.assert_allclose(v.min(axis=0), -v.max(axis=0), atol=1e-9)
+        np.testing.assert_allclose(v.max(axis=0) - v.min(axis=0), props["extents"], atol=1e-9)
+        # the hulls cover the solid (CoACD hulls enclose their parts)
+        assert props["hull_volume"] >= 0.97 * props["volume"], object_id
+
+
+@pytest.mark.slow
+def test_catalog_masses_and_volumes_are_physical(procedural):
+    can = procedural["can_large"][1]
+    assert can["mass"] == pytest.approx(0.414)
+    assert can["volume"] == pytest.approx(np.pi * 0.051**2 * 0.139, rel=0.01)  # 48-gon
+    brick = procedural["brick"][1]
+    assert brick["mass"] == pytest.approx(1050.0 * brick["volume"])
+    assert procedural["box"][1]["hull_count"] == 1
+
+
+@pytest.mark.slow
+def test_concave_objects_get_several_hulls(procedural):
+    assert procedural["mug"][1]["hull_count"] > 1
+    assert procedural["bowl"][1]["hull_count"] > 1
+
+
+def test_determinism(tmp_path):
+    cfg = dataclasses.replace(CHEAP, objects=("bowl",), max_convex_hull=4, threshold=0.2)
+    (src,) = list_sources(cfg, REPO)
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        decompose_object(src, cfg, tmp_path / name)
+    for f in sorted((tmp_path / "a").iterdir()):
+        other = tmp_path / "b" / f.name
+        if f.name == "props.json":
+            a, b = (json.loads(p.read_text()) for p in (f, other))
+            for timing in ("seconds", "timings"):
+                a.pop(timing), b.pop(timing)
+            assert a == b
+        else:
+            assert f.read_bytes() == other.read_bytes(), f.name
+
+
+def _box_obj(path: Path, size=(0.05, 0.04, 0.03), scale=1.0):
+    box = trimesh.creation.box(size)
+    box.apply_scale(scale)
+    box.export(path)
+    return ObjectSource(path.stem, "ycb", str(path))
+
+
+def test_source_key_changes_with_params_and_content(tmp_path):
+    src = _box_obj(tmp_path / "obj_a.obj")
+    cfg = DecomposeConfig()
+    key = source_key(src, cfg)
+    assert key == source_key(src, DecomposeConfig())
+    assert key != source_key(src, dataclasses.replace(cfg, seed=1))
+    assert key != source_key(src, dataclasses.replace(cfg, threshold=0.06))
+    assert key != source_key(src, dataclasses.replace(cfg, friction=0.5))
+    # selection params do not shape an object
+    assert key == source_key(src, dataclasses.replace(cfg, objects=("obj_a",)))
+    _box_obj(tmp_path / "obj_a.obj", size=(0.05, 0.04, 0.031))
+    assert key != source_key(src, cfg)
+    spec = list_sources(cfg, REPO)[0]
+    bigger = spec._replace(path_or_spec={**spec.path_or_spec, "mass": 1.0})
+    assert source_key(spec, cfg) != source_key(bigger, cfg)
+
+
+def _flat(path: Path):
+    path.write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0.1 0.1 0\nf 1 2 3\nf 2 4 3\n")
+
+
+@pytest.mark.parametrize(
+    ("make", "needle"),
+    [
+        (lambda p: p.write_text(""), "empty"),
+        (lambda p: p.write_text("not a mesh at all\n"), "not a mesh"),
+        (_flat, "zero filled volume"),
+        (lambda p: p.write_text("v 0 0 0\nv 1 0 0\nv 0 nan 1\nf 1 2 3\n"), "NaN"),
+        (lambda p: _box_obj(p, scale=1000.0), "millimetres"),
+    ],
+    ids=["empty", "not_a_mesh", "zero_volume", "nan", "millimetres"],
+)
+def test_bad_meshes_raise_and_write_nothing(tmp_path, make, needle):
+    path = tmp_path / "bad.obj"
+    make(path)
+    out = tmp_path / "out"
+    out.mkdir()
+    with pytest.raises(MeshError, match=needle) as info:
+        decompose_object(ObjectSource("bad", "ycb", str(path)), CHEAP, out)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+    assert list(out.iterdir()) == []
+
+
+def test_self_check_failure_writes_nothing(tmp_path):
+    src = _box_obj(tmp_path / "box.obj")
+    out = tmp_path / "out"
+    out.mkdir()
+    # a settle speed no falling object meets after 0.1 s
+    cfg = dataclasses.replace(CHEAP, settle_time=0.1, settle_speed=1e-4, sink_tolerance=1e-5)
+    with pytest.raises(SelfCheckError, match="self-check failed"):
+        decompose_object(src, cfg, out)
+    assert list(out.iterdir()) == []
+
+
+def test_sources_errors(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        list_sources(DecomposeConfig(source="ycb", ycb_root=str(tmp_path / "nope")), REPO)
+    with pytest.raises(ValueError, match="no scans found"):
+        list_sources(DecomposeConfig(source="ycb", ycb_root=str(tmp_path)), REPO)
+    with pytest.raises(ValueError, match="valid:"):
+        list_sources(DecomposeConfig(objects=("teapot",)), REPO)
+    scan = tmp_path / "077_rubiks_cube" / "google_16k"
+    scan.mkdir(parents=True)
+    _box_obj(scan / "textured.obj")
+    (tmp_path / "notes").mkdir()
+    (src,) = list_sources(DecomposeConfig(source="ycb", ycb_root=str(tmp_path)), REPO)
+    assert src.object_id == "077_rubiks_cube" and src.kind == "ycb"
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="decompose.units"):
+        DecomposeConfig(units="inch")
+    with pytest.raises(ValueError, match="decompose.max_convex_hull"):
+        DecomposeConfig(max_convex_hull=0)
+    with pytest.raises(ValueError, match="decompose.ycb_root"):
+        DecomposeConfig(source="ycb")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not YCB.is_dir(), reason="no real YCB scans at ../shared/ycb")
+def test_real_scan_decomposes(tmp_path):
+    cfg = DecomposeConfig(
+        source="ycb",
+        ycb_root=str(YCB),
+        objects=("061_foam_brick",),
+        decimate_faces=1000,
+        mcts_iterations=20,
+    )
+    (src,) = list_sources(cfg, REPO)
+    props = decompose_object(src, cfg, tmp_path)
+    assert props["self_check"]["ok"]
+    assert 1 <= props["hull_count"] <= cfg.max_convex_hull
+    assert props["volume_error"] < 0.15
+    assert props["mass"] == pytest.approx(cfg.density * props["volume"])
+    np.testing.assert_allclose(props["extents"], [0.053, 0.078, 0.051], atol=0.003)
