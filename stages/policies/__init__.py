@@ -1,0 +1,60 @@
+"""Policy networks of dexforge: TaFo-Net, DexMove-Policy, the contact-building policy.
+
+Modules (imports point downwards only):
+
+- :mod:`~stages.policies.common` - errors, strict config dicts, batch checks, pose features;
+- :mod:`~stages.policies.normalize` - per-feature statistics stored in the state dict;
+- :mod:`~stages.policies.layers` - small nn building blocks;
+- :mod:`~stages.policies.flow` - generic conditional flow matching: loss and K-step sampler;
+- :mod:`~stages.policies.base` - the :class:`PolicyModel` interface and the registry of kinds;
+- :mod:`~stages.policies.tafonet`, :mod:`~stages.policies.dexmove_policy`,
+  :mod:`~stages.policies.contact_policy` - the three networks;
+- :mod:`~stages.policies.checkpoint` - state dict + JSON config, atomic, resumable;
+- :mod:`~stages.policies.training` - a seeded, resumable AdamW loop over numpy arrays.
+
+Nothing here imports :mod:`pipeline`; the train and evaluate stages import this package.
+"""
+
+from stages.policies.base import MODEL_KINDS, PolicyModel, model_class
+from stages.policies.checkpoint import (
+    CheckpointError,
+    latest_checkpoint,
+    load_model,
+    save_checkpoint,
+)
+from stages.policies.common import BatchError, PolicyConfigError, PolicyError
+from stages.policies.contact_policy import ContactPolicy, ContactPolicyConfig
+from stages.policies.dexmove_policy import DexMoveAction, DexMoveConfig, DexMovePolicy
+from stages.policies.flow import flow_matching_loss, sample_flow
+from stages.policies.normalize import Normalizer, NormalizerNotFittedError
+from stages.policies.tafonet import TACTILE_CHANNELS, TaFoNet, TaFoNetConfig, TaFoPrediction
+from stages.policies.training import TrainConfig, Trainer, TrainResult
+
+__all__ = [
+    "BatchError",
+    "CheckpointError",
+    "ContactPolicy",
+    "ContactPolicyConfig",
+    "DexMoveAction",
+    "DexMoveConfig",
+    "DexMovePolicy",
+    "MODEL_KINDS",
+    "Normalizer",
+    "NormalizerNotFittedError",
+    "PolicyConfigError",
+    "PolicyError",
+    "PolicyModel",
+    "TACTILE_CHANNELS",
+    "TaFoNet",
+    "TaFoNetConfig",
+    "TaFoPrediction",
+    "TrainConfig",
+    "TrainResult",
+    "Trainer",
+    "flow_matching_loss",
+    "latest_checkpoint",
+    "load_model",
+    "model_class",
+    "sample_flow",
+    "save_checkpoint",
+]

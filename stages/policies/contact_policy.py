@@ -1,0 +1,178 @@
+"""Contact-building policy: flow matching from an object point cloud and goal to a hand pose.
+
+The generated quantity is the initial hand configuration ``(wrist x, y, z [m], roll, pitch,
+yaw [rad], finger joints [rad])`` in the object frame, as stored in the contacts artifact. The
+condition is a PointNet embedding (shared per-point MLP, max-pool; invariant to point order) of
+the object point cloud in the object frame [m] together with the goal pose features
+(x, y [m], sin, cos of yaw). The velocity network is a residual MLP whose blocks are modulated
+(FiLM) by the condition and the flow-time embedding. Contact configurations are multi-modal
+(several good grasps per object), which the flow models without mode averaging.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from stages.policies import flow
+from stages.policies.base import PolicyModel, as_tensor_dict, seeded
+from stages.policies.common import check_batch, require, require_choice
+from stages.policies.layers import TimeEmbedding, mlp
+from stages.policies.normalize import Normalizer
+
+__all__ = ["ContactPolicy", "ContactPolicyConfig"]
+
+
+@dataclass(frozen=True)
+class ContactPolicyConfig:
+    """Contact-building policy hyperparameters.
+
+    Attributes:
+        n_points: points per object cloud.
+        n_joints: finger joints of the hand.
+        point_width: width of the PointNet per-point features.
+        d_model: width of the condition and of the velocity MLP.
+        n_blocks: residual FiLM blocks of the velocity MLP.
+        sampler_steps: default K of the ODE sampler.
+        sampler: ``"euler"`` or ``"heun"``.
+        time_sampling: flow-time distribution in training, one of ``flow.TIME_SAMPLINGS``.
+        init_seed: seed of the parameter initialization.
+    """
+
+    n_points: int = 256
+    n_joints: int = 22
+    point_width: int = 128
+    d_model: int = 128
+    n_blocks: int = 3
+    sampler_steps: int = 10
+    sampler: str = "euler"
+    time_sampling: str = "uniform"
+    init_seed: int = 0
+
+    def __post_init__(self) -> None:
+        for key in ("n_points", "n_joints", "point_width", "d_model", "n_blocks", "sampler_steps"):
+            v = getattr(self, key)
+            require(isinstance(v, int) and v >= 1, f"ContactPolicyConfig.{key}", v, "an int >= 1")
+        require_choice("ContactPolicyConfig.sampler", self.sampler, flow.SAMPLERS)
+        require_choice("ContactPolicyConfig.time_sampling", self.time_sampling, flow.TIME_SAMPLINGS)
+
+    @property
+    def hand_dim(self) -> int:
+        """Hand-configuration width: wrist pose (6) + finger joints."""
+        return 6 + self.n_joints
+
+
+class _FiLMBlock(nn.Module):
+    def __init__(self, d: int) -> None:
+        super().__init__()
+        self.norm = nn.LayerNorm(d, elementwise_affine=False)
+        self.film = nn.Linear(d, 2 * d)
+        self.net = mlp([d, 2 * d, d])
+        nn.init.zeros_(self.net[-1].weight)
+        nn.init.zeros_(self.net[-1].bias)
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        scale, shift = self.film(cond).chunk(2, dim=-1)
+        return x + self.net(self.norm(x) * (1.0 + scale) + shift)
+
+
+class ContactPolicy(PolicyModel):
+    """Flow-matching contact-building policy; see the module docstring."""
+
+    kind = "contact"
+    config_cls = ContactPolicyConfig
+
+    def __init__(self, config: ContactPolicyConfig) -> None:
+        super().__init__()
+        require(
+            isinstance(config, ContactPolicyConfig), "config", type(config), "a ContactPolicyConfig"
+        )
+        self.config = c = config
+        d = c.d_model
+        with seeded(c.init_seed):
+            self.point_norm = Normalizer((3,), "points")
+            self.goal_norm = Normalizer((4,), "goal_features")
+            self.hand_norm = Normalizer((c.hand_dim,), "hand")
+            self.point_net = mlp([3, c.point_width // 2, c.point_width])
+            self.cond_net = mlp([c.point_width + 4, d, d])
+            self.time_emb = TimeEmbedding(d)
+            self.hand_in = nn.Linear(c.hand_dim, d)
+            self.blocks = nn.ModuleList(_FiLMBlock(d) for _ in range(c.n_blocks))
+            self.out_norm = nn.LayerNorm(d)
+            self.velocity_out = nn.Linear(d, c.hand_dim)
+
+    def batch_spec(self) -> dict[str, tuple[int, ...]]:
+        c = self.config
+        return {"points": (c.n_points, 3), "goal": (3,), "hand": (c.hand_dim,)}
+
+    @staticmethod
+    def _goal_features(goal: torch.Tensor) -> torch.Tensor:
+        return torch.stack(
+            [goal[:, 0], goal[:, 1], torch.sin(goal[:, 2]), torch.cos(goal[:, 2])], dim=-1
+        )
+
+    def fit_normalization(self, arrays: Mapping[str, np.ndarray]) -> None:
+        """Fit point, goal and hand-configuration statistics from training arrays."""
+        spec = self.batch_spec()
+        t = as_tensor_dict(arrays, tuple(spec))
+        check_batch(t, spec, self.kind)
+        self.point_norm.fit(t["points"])
+        self.goal_norm.fit(self._goal_features(t["goal"]))
+        self.hand_norm.fit(t["hand"])
+
+    def encode(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """Condition vector of an object cloud and goal.  # (B, d_model)"""
+        self.check_batch(batch, ("points", "goal"))
+        per_point = self.point_net(self.point_norm.normalize(batch["points"]))  # (B, N, W)
+        goal = self.goal_norm.normalize(self._goal_features(batch["goal"]))
+        return self.cond_net(torch.cat([per_point.amax(dim=1), goal], dim=-1))
+
+    def velocity(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """Flow velocity of normalized hand configurations ``x`` (B, Dh) at times ``t`` (B,)."""
+        c = cond + self.time_emb(t)
+        h = self.hand_in(x)
+        for block in self.blocks:
+            h = block(h, c)
+        return self.velocity_out(self.out_norm(h))
+
+    def loss(
+        self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """Flow-matching loss of a batch keyed as :meth:`batch_spec`."""
+        self.check_batch(batch, tuple(self.batch_spec()))
+        cond = self.encode(batch)
+        x1 = self.hand_norm.normalize(batch["hand"])
+        return flow.flow_matching_loss(
+            lambda x, t: self.velocity(x, t, cond), x1, generator, self.config.time_sampling
+        )
+
+    @torch.no_grad()
+    def sample(
+        self,
+        batch: Mapping[str, torch.Tensor],
+        steps: int | None = None,
+        method: str | None = None,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """Sample initial hand configurations (wrist pose, finger joints).  # (B, 6 + n_joints)
+
+        Args:
+            batch: ``points`` (B, N, 3) [m] in the object frame and ``goal`` (B, 3).
+            steps: sampler steps K (default ``config.sampler_steps``).
+            method: ``"euler"`` or ``"heun"`` (default ``config.sampler``).
+            generator: source of the initial noise.
+        """
+        c = self.config
+        cond = self.encode(batch)
+        x0 = torch.randn((cond.shape[0], c.hand_dim), generator=generator)
+        x1 = flow.sample_flow(
+            lambda x, t: self.velocity(x, t, cond),
+            x0,
+            steps or c.sampler_steps,
+            method or c.sampler,
+        )
+        return self.hand_norm.denormalize(x1)

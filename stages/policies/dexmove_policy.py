@@ -1,0 +1,295 @@
+"""DexMove-Policy: conditional flow matching over the next Tf frames of hand states.
+
+The generated quantity is the chunk of future hand states ``s = (q, wrist)`` (finger joints
+[rad], wrist x, y, z [m], roll, pitch, yaw [rad]) as offsets from the last history state,
+normalized per (future frame, feature). The condition is
+
+- the state history, one token per frame: joints, wrist pose, object pose (positions relative to
+  the current object position, so the policy is invariant to planar translation), the causal
+  SE(2) object/goal features, contact flags and finger forces;
+- a goal token (target pose relative to the current object pose);
+- Tf desired-force tokens (TaFo-Net's forecast G_{1:Tf}; the ground truth during training),
+  dropped with ``use_desired_forces=False``.
+
+A transformer encoder fuses the condition tokens once; a transformer decoder over the Tf noisy
+state tokens (plus the flow-time embedding) cross-attends to them and outputs the velocity. The
+sampler integrates K steps reusing the encoded condition, so one action chunk costs one encoder
+pass and K (Euler) or 2K (Heun) decoder passes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+
+from stages.policies import flow
+from stages.policies.base import PolicyModel, as_tensor_dict, seeded
+from stages.policies.common import (
+    check_batch,
+    require,
+    require_choice,
+    se2_pose_features,
+    wrap_angle,
+)
+from stages.policies.layers import TimeEmbedding, transformer_encoder
+from stages.policies.normalize import Normalizer
+
+__all__ = ["CONDITION_KEYS", "DexMoveAction", "DexMoveConfig", "DexMovePolicy"]
+
+CONDITION_KEYS = ("joints", "wrist", "object_pose", "contacts", "forces", "goal", "desired_forces")
+TARGET_KEYS = ("future_joints", "future_wrist")
+
+
+@dataclass(frozen=True)
+class DexMoveConfig:
+    """DexMove-Policy hyperparameters.
+
+    Attributes:
+        n_joints: finger joints of the hand (16 or 22 for the hands in assets/).
+        n_fingers: fingers with a contact flag and a force.
+        history: H, history frames.
+        future: Tf, frames per action chunk.
+        d_model: token width.
+        n_heads: attention heads (divides ``d_model``).
+        encoder_layers: layers of the condition encoder.
+        decoder_layers: layers of the velocity decoder.
+        ff_mult: feed-forward width as a multiple of ``d_model``.
+        use_desired_forces: condition on TaFo-Net's desired forces.
+        sampler_steps: default K of the ODE sampler.
+        sampler: ``"euler"`` or ``"heun"``.
+        time_sampling: flow-time distribution in training, one of ``flow.TIME_SAMPLINGS``.
+        dropout: dropout probability in the transformer layers.
+        init_seed: seed of the parameter initialization.
+    """
+
+    n_joints: int = 22
+    n_fingers: int = 5
+    history: int = 8
+    future: int = 8
+    d_model: int = 64
+    n_heads: int = 4
+    encoder_layers: int = 2
+    decoder_layers: int = 2
+    ff_mult: int = 2
+    use_desired_forces: bool = True
+    sampler_steps: int = 10
+    sampler: str = "euler"
+    time_sampling: str = "uniform"
+    dropout: float = 0.0
+    init_seed: int = 0
+
+    def __post_init__(self) -> None:
+        for key in (
+            "n_joints",
+            "n_fingers",
+            "history",
+            "future",
+            "d_model",
+            "n_heads",
+            "encoder_layers",
+            "decoder_layers",
+            "ff_mult",
+            "sampler_steps",
+        ):
+            v = getattr(self, key)
+            require(isinstance(v, int) and v >= 1, f"DexMoveConfig.{key}", v, "an int >= 1")
+        require(
+            self.d_model % self.n_heads == 0,
+            "DexMoveConfig.d_model",
+            self.d_model,
+            f"a multiple of n_heads={self.n_heads}",
+        )
+        require_choice("DexMoveConfig.sampler", self.sampler, flow.SAMPLERS)
+        require_choice("DexMoveConfig.time_sampling", self.time_sampling, flow.TIME_SAMPLINGS)
+        require(0.0 <= self.dropout < 1.0, "DexMoveConfig.dropout", self.dropout, "in [0, 1)")
+        require(
+            isinstance(self.use_desired_forces, bool),
+            "DexMoveConfig.use_desired_forces",
+            self.use_desired_forces,
+            "true or false",
+        )
+
+    @property
+    def state_dim(self) -> int:
+        """Hand-state width: finger joints + wrist pose (6)."""
+        return self.n_joints + 6
+
+    @property
+    def history_feature_dim(self) -> int:
+        """Width of one history token's raw features."""
+        return self.state_dim + 2 + 2 + 7 + 2 * self.n_fingers
+
+
+class DexMoveAction(NamedTuple):
+    """One sampled action chunk in physical units."""
+
+    joints: torch.Tensor  # (B, Tf, n_joints) finger joint targets [rad]
+    wrist: torch.Tensor  # (B, Tf, 6) wrist x, y, z [m], roll, pitch, yaw [rad]
+
+
+class DexMovePolicy(PolicyModel):
+    """Flow-matching trajectory policy; see the module docstring."""
+
+    kind = "dexmove"
+    config_cls = DexMoveConfig
+
+    def __init__(self, config: DexMoveConfig) -> None:
+        super().__init__()
+        require(isinstance(config, DexMoveConfig), "config", type(config), "a DexMoveConfig")
+        self.config = c = config
+        d = c.d_model
+        with seeded(c.init_seed):
+            self.history_norm = Normalizer((c.history_feature_dim,), "history_features")
+            self.goal_norm = Normalizer((4,), "goal_features")
+            self.force_norm = Normalizer((c.n_fingers,), "desired_forces")
+            self.offset_norm = Normalizer((c.future, c.state_dim), "future_offsets")
+            self.history_in = nn.Linear(c.history_feature_dim, d)
+            self.goal_in = nn.Linear(4, d)
+            self.force_in = nn.Linear(c.n_fingers, d)
+            n_tokens = c.history + 1 + (c.future if c.use_desired_forces else 0)
+            self.cond_pos = nn.Parameter(0.02 * torch.randn(n_tokens, d))
+            self.encoder = transformer_encoder(d, c.n_heads, c.encoder_layers, c.ff_mult, c.dropout)
+            self.state_in = nn.Linear(c.state_dim, d)
+            self.future_pos = nn.Parameter(0.02 * torch.randn(c.future, d))
+            self.time_emb = TimeEmbedding(d)
+            layer = nn.TransformerDecoderLayer(
+                d,
+                c.n_heads,
+                c.ff_mult * d,
+                c.dropout,
+                activation="gelu",
+                batch_first=True,
+                norm_first=True,
+            )
+            self.decoder = nn.TransformerDecoder(layer, c.decoder_layers, norm=nn.LayerNorm(d))
+            self.velocity_out = nn.Linear(d, c.state_dim)
+            nn.init.zeros_(self.velocity_out.weight)
+            nn.init.zeros_(self.velocity_out.bias)
+
+    def batch_spec(self) -> dict[str, tuple[int, ...]]:
+        c = self.config
+        h, tf, f = c.history, c.future, c.n_fingers
+        return {
+            "joints": (h, c.n_joints),
+            "wrist": (h, 6),
+            "object_pose": (h, 3),
+            "contacts": (h, f),
+            "forces": (h, f),
+            "goal": (3,),
+            "desired_forces": (tf, f),
+            "future_joints": (tf, c.n_joints),
+            "future_wrist": (tf, 6),
+        }
+
+    def _features(
+        self, batch: Mapping[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Raw history features (B, H, Dh), goal features (B, 4) and last state (B, Ds)."""
+        pose = batch["object_pose"]
+        ref = pose[:, -1:, :2]  # current object position (B, 1, 2)
+        wrist = batch["wrist"].clone()
+        wrist[..., :2] = wrist[..., :2] - ref
+        yaw = pose[..., 2]
+        hist = torch.cat(
+            [
+                batch["joints"],
+                wrist,
+                pose[..., :2] - ref,
+                torch.sin(yaw)[..., None],
+                torch.cos(yaw)[..., None],
+                se2_pose_features(pose, batch["goal"]),
+                batch["contacts"],
+                batch["forces"],
+            ],
+            dim=-1,
+        )
+        dgoal = batch["goal"] - pose[:, -1]
+        goal = torch.stack(
+            [dgoal[:, 0], dgoal[:, 1], torch.sin(dgoal[:, 2]), torch.cos(dgoal[:, 2])], dim=-1
+        )
+        last = torch.cat([batch["joints"][:, -1], batch["wrist"][:, -1]], dim=-1)
+        return hist, goal, last
+
+    def _targets(self, batch: Mapping[str, torch.Tensor], last: torch.Tensor) -> torch.Tensor:
+        future = torch.cat([batch["future_joints"], batch["future_wrist"]], dim=-1)
+        offsets = future - last[:, None]  # (B, Tf, Ds)
+        # wrist roll, pitch, yaw offsets across the +-pi seam are small turns, not 2 pi jumps
+        angles = wrap_angle(offsets[..., -3:])
+        return torch.cat([offsets[..., :-3], angles], dim=-1)
+
+    def fit_normalization(self, arrays: Mapping[str, np.ndarray]) -> None:
+        """Fit history, goal, desired-force and future-offset statistics from training arrays."""
+        spec = self.batch_spec()
+        t = as_tensor_dict(arrays, tuple(spec))
+        check_batch(t, spec, self.kind)
+        hist, goal, last = self._features(t)
+        c = self.config
+        contacts_start = c.history_feature_dim - 2 * c.n_fingers
+        self.history_norm.fit(hist, identity=range(contacts_start, contacts_start + c.n_fingers))
+        self.goal_norm.fit(goal)
+        self.force_norm.fit(t["desired_forces"])
+        self.offset_norm.fit(self._targets(t, last))
+
+    def encode(self, batch: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Encoded condition tokens (B, S, D) and the last history state (B, Ds)."""
+        self.check_batch(batch, CONDITION_KEYS)
+        hist, goal, last = self._features(batch)
+        tokens = [
+            self.history_in(self.history_norm.normalize(hist)),
+            self.goal_in(self.goal_norm.normalize(goal))[:, None],
+        ]
+        if self.config.use_desired_forces:
+            tokens.append(self.force_in(self.force_norm.normalize(batch["desired_forces"])))
+        return self.encoder(torch.cat(tokens, dim=1) + self.cond_pos), last
+
+    def velocity(self, x: torch.Tensor, t: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
+        """Flow velocity of normalized offsets ``x`` (B, Tf, Ds) at times ``t`` (B,)."""
+        h = self.state_in(x) + self.future_pos + self.time_emb(t)[:, None]
+        return self.velocity_out(self.decoder(h, memory))
+
+    def loss(
+        self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """Flow-matching loss of a batch keyed as :meth:`batch_spec`."""
+        self.check_batch(batch, tuple(self.batch_spec()))
+        memory, last = self.encode(batch)
+        x1 = self.offset_norm.normalize(self._targets(batch, last))
+        return flow.flow_matching_loss(
+            lambda x, t: self.velocity(x, t, memory), x1, generator, self.config.time_sampling
+        )
+
+    @torch.no_grad()
+    def sample(
+        self,
+        batch: Mapping[str, torch.Tensor],
+        steps: int | None = None,
+        method: str | None = None,
+        generator: torch.Generator | None = None,
+    ) -> DexMoveAction:
+        """Sample the next action chunk.
+
+        Args:
+            batch: the condition keys (:data:`CONDITION_KEYS`) as in :meth:`batch_spec`.
+            steps: sampler steps K (default ``config.sampler_steps``).
+            method: ``"euler"`` or ``"heun"`` (default ``config.sampler``).
+            generator: source of the initial noise.
+
+        Returns:
+            Future finger joints and wrist poses, Tf frames.
+        """
+        c = self.config
+        memory, last = self.encode(batch)
+        x0 = torch.randn((last.shape[0], c.future, c.state_dim), generator=generator)
+        x1 = flow.sample_flow(
+            lambda x, t: self.velocity(x, t, memory),
+            x0,
+            steps or c.sampler_steps,
+            method or c.sampler,
+        )
+        states = self.offset_norm.denormalize(x1) + last[:, None]
+        return DexMoveAction(states[..., : c.n_joints], states[..., c.n_joints :])

@@ -1,0 +1,66 @@
+"""Tests of the contact-building policy."""
+
+import numpy as np
+import pytest
+import torch
+
+from stages.policies import BatchError, ContactPolicy
+from stages.policies.training import TrainConfig, Trainer
+from tests.stages.policies.synthetic import contact_arrays, tiny_contact_config
+
+
+def fitted(n: int = 8, **kw):
+    config = tiny_contact_config(**kw)
+    arrays = contact_arrays(n, config, seed=1)
+    model = ContactPolicy(config)
+    model.fit_normalization(arrays)
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():  # residual branches start at zero; make the condition visible
+        for block in model.blocks:
+            block.net[-1].weight.normal_(0.0, 0.3, generator=gen)
+    batch = {k: torch.from_numpy(v.astype(np.float32)) for k, v in arrays.items()}
+    return model.eval(), batch
+
+
+@pytest.mark.parametrize("n_joints", [16, 22])
+def test_sample_shape_is_wrist_pose_plus_joints(n_joints):
+    model, batch = fitted(n_joints=n_joints)
+    hand = model.sample(batch, generator=torch.Generator().manual_seed(0))
+    assert hand.shape == (8, 6 + n_joints)
+    assert torch.isfinite(hand).all()
+
+
+def test_sample_is_invariant_to_point_order():
+    model, batch = fitted()
+    perm = torch.randperm(batch["points"].shape[1], generator=torch.Generator().manual_seed(2))
+    shuffled = dict(batch, points=batch["points"][:, perm])
+    a = model.sample(batch, generator=torch.Generator().manual_seed(0))
+    b = model.sample(shuffled, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
+    c = model.sample(
+        dict(batch, points=2.0 * batch["points"]), generator=torch.Generator().manual_seed(0)
+    )
+    assert (c - a).abs().max() > 1e-4  # the cloud's shape matters
+
+
+def test_loss_decreases_and_samples_track_the_object_size():
+    config = tiny_contact_config()
+    arrays = contact_arrays(512, config, seed=0)
+    model = ContactPolicy(config)
+    model.fit_normalization(arrays)
+    cfg = TrainConfig(steps=300, batch_size=64, lr=3e-3, schedule="cosine")
+    losses = Trainer(model, arrays, cfg).run().losses
+    assert np.mean(losses[-30:]) < 0.6 * np.mean(losses[:30])
+    test = contact_arrays(64, config, seed=9)
+    batch = {k: torch.from_numpy(v.astype(np.float32)) for k, v in test.items()}
+    hand = model.sample(batch, steps=10, generator=torch.Generator().manual_seed(0)).numpy()
+    truth = test["hand"]
+    # joints open with the box width in the synthetic data; the policy must pick that up
+    corr = np.corrcoef(hand[:, 6], truth[:, 6])[0, 1]
+    assert corr > 0.8
+
+
+def test_wrong_point_count_is_a_clear_error():
+    model, batch = fitted()
+    with pytest.raises(BatchError, match="points"):
+        model.sample(dict(batch, points=batch["points"][:, :10]))

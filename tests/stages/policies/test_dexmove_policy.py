@@ -1,0 +1,117 @@
+"""Tests of DexMove-Policy: shapes, conditioning, invariance, determinism, learning."""
+
+import numpy as np
+import pytest
+import torch
+
+from stages.policies import BatchError, DexMoveConfig, DexMovePolicy, PolicyConfigError
+from stages.policies.training import TrainConfig, Trainer
+from tests.stages.policies.synthetic import dexmove_arrays, tiny_dexmove_config
+
+
+def fitted(n: int = 8, randomize_head: bool = True, **kw):
+    config = tiny_dexmove_config(**kw)
+    arrays = dexmove_arrays(n, config, seed=1)
+    model = DexMovePolicy(config)
+    model.fit_normalization(arrays)
+    if randomize_head:  # the output layer starts at zero; make the condition visible
+        with torch.no_grad():
+            model.velocity_out.weight.normal_(0.0, 0.3, generator=torch.Generator().manual_seed(0))
+    batch = {k: torch.from_numpy(v.astype(np.float32)) for k, v in arrays.items()}
+    return model.eval(), batch
+
+
+def sample(model, batch, seed=0, **kw):
+    return model.sample(batch, generator=torch.Generator().manual_seed(seed), **kw)
+
+
+@pytest.mark.parametrize("n_joints", [16, 22])
+def test_sample_shapes_follow_the_joint_count(n_joints):
+    model, batch = fitted(n_joints=n_joints)
+    action = sample(model, batch)
+    assert action.joints.shape == (8, model.config.future, n_joints)
+    assert action.wrist.shape == (8, model.config.future, 6)
+    assert torch.isfinite(action.joints).all() and torch.isfinite(action.wrist).all()
+
+
+def test_zero_velocity_at_init_samples_the_offset_prior():
+    model, batch = fitted(randomize_head=False)
+    gen = torch.Generator().manual_seed(0)
+    x0 = torch.randn((8, model.config.future, model.config.state_dim), generator=gen)
+    action = sample(model, batch)
+    states = torch.cat([action.joints, action.wrist], -1)
+    last = torch.cat([batch["joints"][:, -1], batch["wrist"][:, -1]], -1)
+    torch.testing.assert_close(states, model.offset_norm.denormalize(x0) + last[:, None])
+
+
+def test_sampling_is_deterministic_given_the_generator_and_depends_on_k():
+    model, batch = fitted()
+    a, b = sample(model, batch, seed=5), sample(model, batch, seed=5)
+    assert torch.equal(a.joints, b.joints) and torch.equal(a.wrist, b.wrist)
+    assert not torch.equal(a.joints, sample(model, batch, seed=6).joints)
+    assert not torch.equal(a.joints, sample(model, batch, seed=5, steps=1).joints)
+    assert not torch.equal(a.joints, sample(model, batch, seed=5, method="heun").joints)
+
+
+@pytest.mark.parametrize("use_forces", [True, False])
+def test_desired_forces_condition_the_sample_only_when_enabled(use_forces):
+    model, batch = fitted(use_desired_forces=use_forces)
+    a = sample(model, batch)
+    other = dict(batch, desired_forces=batch["desired_forces"] + 0.002)
+    b = sample(model, other)
+    changed = not torch.equal(a.joints, b.joints)
+    assert changed == use_forces
+
+
+def test_goal_conditions_the_sample():
+    model, batch = fitted()
+    b = sample(model, dict(batch, goal=batch["goal"] + torch.tensor([0.05, 0.0, 0.5])))
+    assert (b.wrist - sample(model, batch).wrist).abs().max() > 1e-4
+
+
+def test_sample_is_equivariant_to_planar_translation():
+    model, batch = fitted()
+    shift = torch.tensor([0.3, -0.2])
+    moved = dict(batch)
+    moved["object_pose"] = batch["object_pose"].clone()
+    moved["object_pose"][..., :2] += shift
+    moved["wrist"] = batch["wrist"].clone()
+    moved["wrist"][..., :2] += shift
+    moved["goal"] = batch["goal"].clone()
+    moved["goal"][:, :2] += shift
+    a, b = sample(model, batch), sample(model, moved)
+    torch.testing.assert_close(b.joints, a.joints, atol=1e-5, rtol=0)
+    torch.testing.assert_close(b.wrist[..., :2], a.wrist[..., :2] + shift, atol=1e-5, rtol=0)
+    torch.testing.assert_close(b.wrist[..., 2:], a.wrist[..., 2:], atol=1e-5, rtol=0)
+
+
+def test_flow_matching_loss_decreases_on_learnable_data():
+    config = tiny_dexmove_config()
+    arrays = dexmove_arrays(256, config, seed=0)
+    model = DexMovePolicy(config)
+    model.fit_normalization(arrays)
+    cfg = TrainConfig(steps=150, batch_size=64, lr=3e-3, schedule="constant")
+    losses = Trainer(model, arrays, cfg).run().losses
+    assert np.mean(losses[-20:]) < 0.8 * np.mean(losses[:20])
+
+
+def test_bad_configs_and_batches_raise_clear_errors():
+    with pytest.raises(PolicyConfigError, match="sampler"):
+        DexMoveConfig(sampler="rk45")
+    with pytest.raises(PolicyConfigError, match="n_joints"):
+        DexMoveConfig(n_joints=0)
+    model, batch = fitted()
+    with pytest.raises(BatchError, match="joints"):
+        model.sample(dict(batch, joints=batch["joints"][..., :-1]))
+    with pytest.raises(BatchError, match="future_wrist"):
+        model.loss({k: v for k, v in batch.items() if k != "future_wrist"})
+
+
+def test_wrist_angle_offsets_wrap_across_the_seam():
+    model, batch = fitted()
+    b = {k: v.clone() for k, v in batch.items()}
+    b["wrist"][:, -1, 5] = torch.pi - 0.01
+    b["future_wrist"][:, :, 5] = -torch.pi + 0.01
+    last = torch.cat([b["joints"][:, -1], b["wrist"][:, -1]], -1)
+    offsets = model._targets(b, last)
+    torch.testing.assert_close(offsets[..., -1], torch.full_like(offsets[..., -1], 0.02))
