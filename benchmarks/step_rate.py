@@ -4,8 +4,9 @@ For the shipped hand with each procedural object on the table, under random posi
 (new targets every 50 ms, wrist sweeping over the object), it measures:
 
 * steps/s on one core (``mj_step`` loop);
-* steps/s with the tactile field computed after every step, and the field's cost as a fraction
-  of a step (over the same trajectory);
+* steps/s with the tactile field computed after every step, the field's own time per call
+  [us] (timed around each call) and its cost as a fraction of a bare step (over the same
+  trajectory), and the share of steps in which a fingertip marker touches something;
 * steps/s with MuJoCo's multithreaded ``rollout`` on all cores;
 
 and, as the baseline measured in the same run, the same hand with mesh fingertips (each distal
@@ -16,6 +17,7 @@ catalog's shapes, each as one convex hull (run decompose for the CoACD hulls and
 
 Usage (from the repository root):
     python -m benchmarks.step_rate [--steps 4000] [--objects DIR] [--hand dexforge_right]
+        [--object NAME]
 """
 
 from __future__ import annotations
@@ -116,19 +118,23 @@ def measure(scene, nstep: int, seed: int = 0) -> dict:
     ctrl = random_controls(scene, nstep, seed)
     pads = TactilePads(scene)
 
-    def run(with_field: bool) -> float:
+    def run(with_field: bool) -> tuple[float, float, int]:
         scene.reset(data)
         pads.reset()
-        t0 = time.perf_counter()
+        t_calls, touching = 0.0, 0
+        clock = time.perf_counter
+        t0 = clock()
         for i in range(nstep):
             data.ctrl[:] = ctrl[i]
             mujoco.mj_step(model, data)
             if with_field:
-                pads.field(data)
-        return time.perf_counter() - t0
+                t1 = clock()
+                touching += bool(pads.field(data)[..., 3].any())
+                t_calls += clock() - t1
+        return clock() - t0, t_calls, touching
 
-    t_step = min(run(False) for _ in range(2))
-    t_field = min(run(True) for _ in range(2))
+    t_step = min(run(False)[0] for _ in range(2))
+    t_field, t_calls, touching = min(run(True) for _ in range(2))
     nthread = os.cpu_count() or 1
     nbatch = 4 * nthread
     scene.reset(data)
@@ -145,7 +151,9 @@ def measure(scene, nstep: int, seed: int = 0) -> dict:
     return {
         "one_core": nstep / t_step,
         "with_field": nstep / t_field,
-        "field_cost": (t_field - t_step) / t_step,
+        "field_us": 1e6 * t_calls / nstep,
+        "field_cost": t_calls / t_step,
+        "touching": touching / nstep,
         "rollout": nbatch * nstep / t_roll,
         "nthread": nthread,
     }
@@ -156,6 +164,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=4000, help="steps per measurement")
     parser.add_argument("--objects", type=Path, help="decompose objects/ directory")
     parser.add_argument("--hand", default="dexforge_right", help="shipped hand name")
+    parser.add_argument("--object", help="run only this object (folder name, e.g. box)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -163,6 +172,11 @@ def main() -> None:
             objects = sorted(args.objects.glob("*/object.xml"))
         else:
             objects = procedural_objects(tmp / "objects")
+        if args.object:
+            names = [o.parent.name for o in objects]
+            if args.object not in names:
+                raise SystemExit(f"unknown object {args.object!r}; valid: {', '.join(names)}")
+            objects = [o for o in objects if o.parent.name == args.object]
         (tmp / "mesh_tips").mkdir()
         hands = {
             "primitive tips": load_hand_spec(args.hand),
@@ -171,7 +185,7 @@ def main() -> None:
         print(f"MuJoCo {mujoco.__version__}, {os.cpu_count()} cores, {args.steps} steps, 2 ms")
         header = (
             f"{'object':<14} {'hand':<22} {'steps/s 1 core':>15} {'+tactile':>10} "
-            f"{'tactile cost':>13} {'rollout steps/s':>16}"
+            f"{'tactile us':>11} {'tactile cost':>13} {'touching':>9} {'rollout steps/s':>16}"
         )
         print(header)
         print("-" * len(header))
@@ -182,7 +196,8 @@ def main() -> None:
                 totals[label].append(r["one_core"])
                 print(
                     f"{obj.parent.name:<14} {label:<22} {r['one_core']:>15,.0f} "
-                    f"{r['with_field']:>10,.0f} {r['field_cost']:>12.0%} "
+                    f"{r['with_field']:>10,.0f} {r['field_us']:>11.1f} {r['field_cost']:>12.0%} "
+                    f"{r['touching']:>9.0%} "
                     f"{r['rollout']:>12,.0f} ({r['nthread']}t)"
                 )
         prim, mesh = (np.mean(totals[k]) for k in hands)

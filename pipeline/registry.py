@@ -182,6 +182,17 @@ class Stage:
         """Stage-level metrics (for ``dvc metrics show``) from every shard's summary."""
         return {}
 
+    def export_episode(
+        self,
+        shard_dirs: Sequence[Path],
+        cfg: Any,
+        upstream: Mapping[str, UpstreamView],
+        episode: int,
+        output: Path,
+    ) -> Path:
+        """Writes one stored episode as a log for people (``python -m pipeline.inspect``)."""
+        raise UsageError(f"stage '{self.name}' stores no episodes to inspect")
+
 
 _REGISTRY: dict[str, type[Stage]] = {}
 

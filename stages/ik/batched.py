@@ -35,11 +35,11 @@ def _check_inputs(problem: IKProblem, q0: np.ndarray, targets_world: np.ndarray)
     return problem.clip(q0), targets_world
 
 
-def _cost(problem: IKProblem, points, targets, q) -> tuple[np.ndarray, np.ndarray]:
+def _cost(problem: IKProblem, points, targets, q, ref) -> tuple[np.ndarray, np.ndarray]:
     """Objective value and tip distances [m] per configuration."""
     delta = points - targets  # (b, n_targets, 3)
     sq = np.einsum("btk,btk->bt", delta, delta)
-    posture = problem.posture_weights * (q - problem.posture_reference)
+    posture = problem.posture_weights * (q - ref)
     cost = sq @ problem.target_weights**2 + np.einsum("bd,bd->b", posture, posture)
     return cost, np.sqrt(sq)
 
@@ -59,13 +59,13 @@ def _damped_solve(jw, grad, inv_diag) -> np.ndarray:
     return u - np.matmul(np.swapaxes(scaled, 1, 2), y[..., None])[..., 0]
 
 
-def _step(problem: IKProblem, jac, points, targets, q, damping) -> np.ndarray:
+def _step(problem: IKProblem, jac, points, targets, q, ref, damping) -> np.ndarray:
     """Damped Gauss-Newton step with active-set clamping of the joint limits.  # (b, n_dof)"""
     w = problem.target_weights[None, :, None]
     jw = (jac * w[..., None]).reshape(len(q), -1, problem.n_dof)  # (b, 3 n_targets, n_dof)
     ew = ((targets - points) * w).reshape(len(q), -1)  # (b, 3 n_targets)
     c2 = problem.posture_weights**2
-    grad = np.matmul(ew[:, None, :], jw)[:, 0] - c2 * (q - problem.posture_reference)
+    grad = np.matmul(ew[:, None, :], jw)[:, 0] - c2 * (q - ref)
     inv_diag = 1.0 / (c2 + damping[:, None])  # (b, n_dof)
     at_lower, at_upper = q <= problem.lower + 1e-12, q >= problem.upper - 1e-12
     # first guess of the active set from the gradient, then fix what the step still violates
@@ -89,6 +89,7 @@ def solve_batched(
     step_tol: float = 1e-10,
     stall_window: int = 5,
     stall_rel: float = 1e-2,
+    posture_reference: np.ndarray | None = None,
 ) -> IKResult:
     """Solve many IK problems that share one :class:`IKProblem` at once.
 
@@ -104,6 +105,8 @@ def solve_batched(
         stall_rel: A configuration stops (not converged) when its objective fell by less than
             this fraction over the last ``stall_window`` iterations (a local minimum or an
             unreachable target); 0 disables the check.
+        posture_reference: per-configuration regulariser reference, overriding the problem's
+            (e.g. a simulated trajectory the solution should stay near).  # (B, n_dof)
 
     Returns:
         Final joint values, tip errors [m], iterations and convergence flags, per configuration.
@@ -115,10 +118,16 @@ def solve_batched(
         )
     q, targets = _check_inputs(problem, q0, targets_world)
     batch = q.shape[0]
+    if posture_reference is None:
+        ref = np.broadcast_to(problem.posture_reference, q.shape)
+    else:
+        ref = np.asarray(posture_reference, dtype=np.float64)
+        if ref.shape != q.shape:
+            raise IKProblemError(f"posture_reference must have shape {q.shape}, got {ref.shape}")
     kin = forward_kinematics(problem, q)
     jac = jacobians_from(problem, kin)
     points = kin.points
-    cost, tip_error = _cost(problem, points, targets, q)
+    cost, tip_error = _cost(problem, points, targets, q, ref)
     lam = np.full(batch, max(damping, _DAMPING_MIN))
     iterations = np.ones(batch, dtype=int)
     converged = tip_error.max(axis=1) < tol
@@ -128,11 +137,11 @@ def solve_batched(
     for iteration in range(1, max_iters):
         if active.size == 0:
             break
-        qa, ta = q[active], targets[active]
-        dq = _step(problem, jac[active], points[active], ta, qa, lam[active])
+        qa, ta, ra = q[active], targets[active], ref[active]
+        dq = _step(problem, jac[active], points[active], ta, qa, ra, lam[active])
         q_try = problem.clip(qa + dq)
         kin_try = forward_kinematics(problem, q_try)
-        cost_try, err_try = _cost(problem, kin_try.points, ta, q_try)
+        cost_try, err_try = _cost(problem, kin_try.points, ta, q_try, ra)
         iterations[active] += 1
         accept = cost_try < cost[active]
         acc = active[accept]

@@ -35,13 +35,25 @@ from stages.sim.scene import Scene
 __all__ = ["TactilePads"]
 
 
-def _rotate_t(rot: np.ndarray, vec: np.ndarray) -> np.ndarray:
+_SIDE_SIGN = np.array([-1.0, 1.0])  # u = n * sign: the fingertip is geom1 (0) or geom2 (1)
+
+
+def _rot_t(rot: np.ndarray, vec: np.ndarray) -> np.ndarray:
     """``rot[n].T @ vec[n]`` for stacks of rotations (N, 3, 3) and vectors (N, 3)."""
-    return (rot * vec[:, :, None]).sum(axis=1)
+    return np.einsum("nji,nj->ni", rot, vec)
+
+
+def _rot(rot: np.ndarray, vec: np.ndarray) -> np.ndarray:
+    """``rot[n] @ vec[n]`` for stacks of rotations (N, 3, 3) and vectors (N, 3)."""
+    return np.einsum("nij,nj->ni", rot, vec)
 
 
 class TactilePads:
     """The tactile pads of a scene's hand.
+
+    :meth:`field` works on all (finger, contact, marker) triples at once: a handful of array
+    operations whose count does not grow with the number of contacts, and an early return when
+    no fingertip touches anything.
 
     Args:
         scene: the scene (gives the model, fingertip bodies, pad sites and pad geometry).
@@ -55,16 +67,34 @@ class TactilePads:
         self.pad = scene.hand.pad
         self.n_fingers = len(scene.tip_body_ids)
         self.markers = self.pad.marker_positions()  # (M, 3) in the pad frame
-        self._markers_t = np.ascontiguousarray(self.markers.T)  # (3, M)
+        if np.any(self.markers[:, 2] != 0.0):
+            raise ValueError("pad markers must lie on the pad surface (z = 0 in the pad frame)")
+        self._markers_xy = np.ascontiguousarray(self.markers[:, :2])  # (M, 2)
         self.n_markers = len(self.markers)
         self.site_ids = np.asarray(scene.pad_site_ids)
-        # geom -> finger index, for every geom on a fingertip body
+        # geom -> finger index, for every geom on a fingertip body; geom -> body
         self.geom_finger = np.full(model.ngeom, -1, dtype=np.int64)
         for f, body in enumerate(scene.tip_body_ids):
             self.geom_finger[model.geom_bodyid == body] = f
+        self._geom_body = np.asarray(model.geom_bodyid, dtype=np.int64)
         self._radius2 = float(self.pad.contact_radius) ** 2
         self._max_shear = float(self.pad.max_shear)
-        self._fingers = np.arange(self.n_fingers)
+        self._finger_col = np.arange(self.n_fingers)[:, None, None]  # (F, 1, 1)
+        # finger of each flat (finger, marker) index
+        self._marker_finger = np.repeat(np.arange(self.n_fingers), self.n_markers)  # (F M,)
+        # marker_rows[(f, m)] picks x_m, y_m, 1 against the basis rows of finger f
+        F, M = self.n_fingers, self.n_markers
+        self._marker_rows = np.zeros((F * M, 3 * F))  # (F M, 3 F)
+        for f in range(F):
+            block = self._marker_rows[f * M : (f + 1) * M, 3 * f : 3 * f + 3]
+            block[:, :2] = self._markers_xy
+            block[:, 2] = 1.0
+        self._basis = np.empty((F, 3, 3))
+        self._aug = np.zeros((F * M, 5 + F))  # [w, |w|^2, 1, one-hot finger] per marker
+        self._aug[:, 4] = 1.0
+        self._aug[np.arange(F * M), 5 + self._marker_finger] = 1.0
+        self._other_finger = 1.0 - np.eye(F)  # (F, F)
+        self._flat_rows = np.arange(F * M)
         self.reset()
 
     @property
@@ -74,8 +104,9 @@ class TactilePads:
 
     def reset(self) -> None:
         """Forget every marker's touch point (call at the start of an episode)."""
-        self._anchor_body = np.full((self.n_fingers, self.n_markers), -1, dtype=np.int64)
-        self._anchor_local = np.zeros((self.n_fingers, self.n_markers, 3))
+        n = self.n_fingers * self.n_markers
+        self._anchor_body = np.full(n, -1, dtype=np.int64)  # flat (finger, marker)
+        self._anchor_local = np.zeros((n, 3))  # touch point in the touched body's frame
 
     def marker_world(self, data: mujoco.MjData) -> np.ndarray:
         """Marker positions in the world [m].
@@ -83,26 +114,34 @@ class TactilePads:
         Returns:
             (F, M, 3) array.
         """
-        rot = data.site_xmat[self.site_ids].reshape(-1, 3, 3)  # (F, 3, 3)
-        pos = data.site_xpos[self.site_ids]  # (F, 3)
-        return pos[:, None, :] + (rot @ self._markers_t).transpose(0, 2, 1)
+        return self._pad_frames(data)[1].reshape(self.n_fingers, self.n_markers, 3)
+
+    def _pad_frames(self, data: mujoco.MjData):
+        """Pad rotations (F, 3, 3) and marker world positions (F M, 3), flat (finger, marker)."""
+        rot = data.site_xmat.take(self.site_ids, axis=0).reshape(-1, 3, 3)
+        # rows: pad x axis, pad y axis and origin of each finger; markers have z = 0, so
+        # w = x * (pad x axis) + y * (pad y axis) + origin, one matmul for all fingers
+        basis = self._basis
+        basis[:, :2] = rot.transpose(0, 2, 1)[:, :2]
+        basis[:, 2] = data.site_xpos.take(self.site_ids, axis=0)
+        return rot, self._marker_rows @ basis.reshape(-1, 3)
 
     def _pad_contacts(self, data: mujoco.MjData):
         """Contacts touching a fingertip, one entry per (contact, fingertip side).
 
         Returns:
-            None without such contacts, else (contact index, sigma, finger, other geom), each
-            (K,); sigma is +1 where the fingertip is the contact's geom1, -1 where it is geom2.
+            None without such contacts, else (contact index, side, finger, other geom), each
+            (K,); side is 0 where the fingertip is the contact's geom1, 1 where it is geom2.
         """
         ncon = data.ncon
         if ncon == 0:
             return None
         geom = data.contact.geom[:ncon].ravel()  # (2 ncon,)
-        fing = self.geom_finger[geom]
-        sel = np.flatnonzero(fing >= 0)
+        fing = self.geom_finger.take(geom)
+        sel = (fing >= 0).nonzero()[0]
         if sel.size == 0:
             return None
-        return sel >> 1, 1.0 - 2.0 * (sel & 1), fing[sel], geom[sel ^ 1]
+        return sel >> 1, sel & 1, fing[sel], geom[sel ^ 1]
 
     def field(self, data: mujoco.MjData) -> np.ndarray:
         """Tactile field of the current contacts; updates the shear anchors.
@@ -113,73 +152,78 @@ class TactilePads:
         Returns:
             (F, M, 4) array: depth [m], shear x, shear y [m] in the pad frame, contact flag.
         """
-        out = np.zeros((self.n_fingers, self.n_markers, 4))
+        F, M = self.n_fingers, self.n_markers
+        out = np.zeros((F, M, 4))
         entries = self._pad_contacts(data)
         if entries is None:
             self._anchor_body.fill(-1)
             return out
-        idx, sigma, finger, other = entries
+        idx, side, finger, other = entries
         con = data.contact
-        normal = con.frame[idx, :3]  # (K, 3), from geom1 to geom2
-        surf = con.pos[idx] + (0.5 * sigma * con.dist[idx])[:, None] * normal  # (K, 3)
-        sites = self.site_ids[finger]
-        rot = data.site_xmat[sites].reshape(-1, 3, 3)  # (K, 3, 3) pad frames
-        # in the pad frame: surface point -> pad origin, and the surface normal toward the pad
-        origin = (rot * (data.site_xpos[sites] - surf)[:, :, None]).sum(axis=1)  # (K, 3)
-        up = (rot * (normal * -sigma[:, None])[:, :, None]).sum(axis=1)  # (K, 3)
-        rel = origin[:, None, :] + self.markers  # (K, M, 3) marker - surface point
-        height = (rel @ up[:, :, None])[..., 0]  # (K, M), < 0 inside the surface
-        reach = (rel * rel).sum(axis=2) - height * height <= self._radius2
-        depth = np.where(reach, -height, 0.0)  # (K, M)
-        if idx.size == 1:
-            best = np.zeros((1, self.n_markers), dtype=np.int64)
-            rows = finger
-        else:  # best contact per (finger, marker)
-            rows = np.unique(finger)
-            depth = np.where(finger[None, :, None] == rows[:, None, None], depth, 0.0)
-            best = depth.argmax(axis=1)  # (R, M)
-            depth = np.take_along_axis(depth, best[:, None, :], axis=1)[:, 0, :]
-        touching = depth > 0.0
-        out[rows, :, 0] = np.where(touching, depth, 0.0)
-        out[rows, :, 3] = touching
-        body = np.full((self.n_fingers, self.n_markers), -1, dtype=np.int64)
-        body[rows] = np.where(touching, self.model.geom_bodyid[other][best], -1)
-        self._update_shear(data, body, out)
+        u = con.frame[idx, :3] * _SIDE_SIGN.take(side)[:, None]  # (K, 3) out of the other surface
+        surf = con.pos[idx] - (0.5 * con.dist[idx])[:, None] * u  # (K, 3) its surface point
+        rot, world = self._pad_frames(data)  # (F, 3, 3), (F M, 3)
+        # every (marker, contact) pair in one matmul of augmented vectors:
+        # [w, |w|^2, 1] . [-u, 0, s.u] = (s - w) . u = depth and
+        # [w, |w|^2, 1] . [-2 s, 1, |s|^2] = |w - s|^2
+        # every (marker, contact) pair in one matmul of augmented vectors:
+        # [w, |w|^2, 1, e_f] . [-u, 0, s.u, 0] = (s - w) . u = depth and
+        # [w, |w|^2, 1, e_f] . [-2 s, 1, |s|^2, 1 - e_k] = |w - s|^2 (+ 1 m^2 on other fingers)
+        K = len(idx)
+        coef = np.zeros((5 + F, 2 * K))
+        coef[:3, :K] = -u.T
+        coef[4, :K] = np.einsum("ij,ij->i", surf, u)
+        coef[:3, K:] = -2.0 * surf.T
+        coef[3, K:] = 1.0
+        coef[4, K:] = np.einsum("ij,ij->i", surf, surf)
+        coef[5:, K:] = self._other_finger.take(finger, axis=1)
+        aug = self._aug
+        aug[:, :3] = world
+        aug[:, 3] = np.einsum("ij,ij->i", world, world)
+        prod = aug @ coef  # (F M, 2K)
+        depth = prod[:, :K]
+        depth = depth * (prod[:, K:] - depth * depth <= self._radius2)  # within contact_radius
+        best = depth.argmax(axis=1)  # (F M,) deepest contact per marker
+        deepest = depth.ravel().take(best + K * self._flat_rows).reshape(F, M)
+        touching = deepest > 0.0
+        out[..., 0] = deepest * touching
+        out[..., 3] = touching
+        body = self._geom_body.take(other).take(best)  # (F M,)
+        self._update_shear(data, rot, world, touching.ravel(), body, out.reshape(-1, 4))
         return out
 
-    def _update_shear(self, data, body, out) -> None:
+    def _update_shear(self, data, rot, world, touching, body, out) -> None:
+        """Shear of the touching markers (flat (finger, marker) arrays); moves the anchors."""
         anchor_body, anchor_local = self._anchor_body, self._anchor_local
-        touching = body >= 0
-        if not touching.any():
+        tid = np.flatnonzero(touching)
+        if tid.size == 0:
             anchor_body.fill(-1)
             return
-        world = self.marker_world(data)  # (F, M, 3)
-        fresh = touching & (anchor_body != body)
-        xpos, xmat = data.xpos, data.xmat.reshape(-1, 3, 3)
-        if fresh.any():
-            b = body[fresh]
-            anchor_local[fresh] = _rotate_t(xmat[b], world[fresh] - xpos[b])
-        anchor_body[:] = body
-        b = body[touching]
-        anchor = xpos[b] + (xmat[b] @ anchor_local[touching][:, :, None])[..., 0]  # (N, 3)
-        rot = data.site_xmat[self.site_ids].reshape(-1, 3, 3)  # (F, 3, 3)
-        finger_of = np.nonzero(touching)[0]
-        frame = rot[finger_of]  # (N, 3, 3)
-        disp = anchor - world[touching]  # (N, 3)
-        shear = _rotate_t(frame, disp)[:, :2]  # (N, 2) pad x, y
-        norm2 = (shear * shear).sum(axis=1)
+        b = body[tid]  # (n,) touched bodies
+        fresh = anchor_body[tid] != b
+        anchor_body.fill(-1)
+        anchor_body[tid] = b
+        xpos, xmat = (
+            data.xpos.take(b, axis=0),
+            data.xmat.take(b, axis=0).reshape(-1, 3, 3),
+        )  # (n, 3), (n, 3, 3)
+        w = world.take(tid, axis=0)  # (n, 3)
+        if fresh.all():
+            anchor_local[tid] = _rot_t(xmat, w - xpos)
+        elif fresh.any():
+            anchor_local[tid[fresh]] = _rot_t(xmat[fresh], w[fresh] - xpos[fresh])
+        disp = xpos + _rot(xmat, anchor_local[tid]) - w  # (n, 3) touch point - marker
+        frame = rot.take(self._marker_finger.take(tid), axis=0)  # (n, 3, 3) pad frames
+        local = _rot_t(frame, disp)  # (n, 3) in the pad frame
+        norm2 = np.einsum("ij,ij->i", local[:, :2], local[:, :2])
         slip = norm2 > self._max_shear**2
         if slip.any():
             # drag the anchor along: keep its normal offset, clamp the tangential one
-            shear[slip] *= (self._max_shear / np.sqrt(norm2[slip]))[:, None]
-            fs = frame[slip]
-            offset = (fs[:, :, :2] @ shear[slip][:, :, None])[..., 0]
-            offset += fs[:, :, 2] * (disp[slip] * fs[:, :, 2]).sum(axis=1)[:, None]
-            new = world[touching][slip] + offset
-            sb = b[slip]
-            flat = np.flatnonzero(touching.ravel())[slip]
-            anchor_local.reshape(-1, 3)[flat] = _rotate_t(xmat[sb], new - xpos[sb])
-        out[touching, 1:3] = shear
+            s = np.flatnonzero(slip)
+            local[s, :2] *= (self._max_shear / np.sqrt(norm2[s]))[:, None]
+            new = w[s] + _rot(frame[s], local[s])
+            anchor_local[tid[s]] = _rot_t(xmat[s], new - xpos[s])
+        out[tid, 1:3] = local[:, :2]
 
     def finger_forces(self, data: mujoco.MjData) -> np.ndarray:
         """Total contact normal force on each fingertip [N].

@@ -108,3 +108,93 @@ def test_shear_when_sliding_and_reset(pressing):
     pads.reset()
     fresh = pads.field(data)
     assert np.abs(fresh[..., 1:3]).max() < 1e-12  # a new episode starts from fresh touch points
+
+
+SPHERE = """<mujoco model="small_ball"><compiler angle="radian"/><worldbody>
+<body name="object"><freejoint name="object_free"/>
+<geom name="hull_000" type="sphere" size="0.03" group="3" mass="0.3"
+      friction="0.8 0.005 0.0001"/></body></worldbody></mujoco>"""
+
+
+class ReferenceField:
+    """The documented tactile field, written out contact by contact and marker by marker."""
+
+    def __init__(self, pads):
+        self.pads = pads
+        self.anchors = {}  # (finger, marker) -> (body, touch point in the body frame)
+
+    def __call__(self, data):
+        pads, model = self.pads, self.pads.model
+        out = np.zeros(pads.shape)
+        anchors = {}
+        for f in range(pads.n_fingers):
+            site = pads.site_ids[f]
+            rot, origin = data.site_xmat[site].reshape(3, 3), data.site_xpos[site]
+            for i, marker in enumerate(pads.markers):
+                w = origin + rot @ marker
+                best, best_body = 0.0, -1
+                for c in range(data.ncon):
+                    con = data.contact[c]
+                    normal = con.frame[:3]  # from geom1 to geom2
+                    for side in (0, 1):
+                        if pads.geom_finger[con.geom[side]] != f:
+                            continue
+                        other = con.geom[1 - side]
+                        # the other geom's surface point, and its outward normal (toward the pad)
+                        if side == 0:
+                            surf, up = con.pos + 0.5 * con.dist * normal, -normal
+                        else:
+                            surf, up = con.pos - 0.5 * con.dist * normal, normal
+                        height = (w - surf) @ up
+                        tangential2 = (w - surf) @ (w - surf) - height**2
+                        if tangential2 <= pads.pad.contact_radius**2 and -height > best:
+                            best, best_body = -height, model.geom_bodyid[other]
+                if best_body < 0:
+                    continue
+                out[f, i, 0], out[f, i, 3] = best, 1.0
+                xb, rb = data.xpos[best_body], data.xmat[best_body].reshape(3, 3)
+                body, local = self.anchors.get((f, i), (-1, None))
+                if body != best_body:
+                    local = rb.T @ (w - xb)
+                disp = rot.T @ (xb + rb @ local - w)  # touch point - marker, pad frame
+                norm = np.hypot(disp[0], disp[1])
+                if norm > pads.pad.max_shear:
+                    disp[:2] *= pads.pad.max_shear / norm
+                    local = rb.T @ (w + rot @ disp - xb)
+                anchors[(f, i)] = (best_body, local)
+                out[f, i, 1:3] = disp[:2]
+        self.anchors = anchors
+        return out
+
+
+@pytest.mark.parametrize("shape", [BOX, SPHERE], ids=["box", "sphere"])
+def test_fast_field_matches_reference_on_random_contacts(shape, tmp_path):
+    path = tmp_path / "object.xml"
+    path.write_text(shape)
+    scene = build_scene(load_hand_spec("dexforge_right"), path, object_xy=(0.036, 0.033))
+    model, data = scene.model, mujoco.MjData(scene.model)
+    rng = np.random.default_rng(7)
+    lo, hi = model.actuator_ctrlrange[scene.actuator_ids].T
+    touched = slipped = 0
+    for _ in range(4):
+        scene.reset(data)
+        pads = TactilePads(scene)
+        ref = ReferenceField(pads)
+        base = data.ctrl.copy()
+        gap = _gap(scene, data)
+        for step in range(60):
+            if step % 15 == 0:  # new random target: press down at a random pose
+                data.ctrl[:] = base
+                act = scene.actuator_ids
+                data.ctrl[act[:2]] += rng.uniform(-0.02, 0.02, 2)
+                data.ctrl[act[2]] = -(gap + rng.uniform(0.0, 0.015))
+                data.ctrl[act[3:6]] = rng.uniform(-0.3, 0.3, 3)
+                data.ctrl[act[6:]] = rng.uniform(lo[6:], hi[6:]) * 0.5
+            mujoco.mj_step(model, data)
+            fast, slow = pads.field(data), ref(data)
+            np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
+            touched += int(slow[..., 3].sum())
+            slipped += int(
+                (np.hypot(slow[..., 1], slow[..., 2]) > 0.999 * pads.pad.max_shear).sum()
+            )
+    assert touched > 500 and slipped > 20, (touched, slipped)  # the situations were not trivial
