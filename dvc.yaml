@@ -18,3 +18,47 @@ stages:
     metrics:
       - metrics/decompose.json:
           cache: false
+  contacts:
+    cmd: python -m pipeline.stage contacts
+    deps:
+      - pipeline
+      - stages/contacts
+      - stages/ik
+      - stages/sim
+      - assets/hands
+      - data/decompose
+    params:
+      - contacts
+    outs:
+      - data/contacts:
+          persist: true
+    metrics:
+      - metrics/contacts.json:
+          cache: false
+  synthesize:
+    matrix:
+      shard: ["00000", "00001", "00002", "00003"]   # synthesize.num_shards shards
+    cmd: python -m pipeline.stage synthesize --shard ${item.shard}
+    deps:
+      - pipeline
+      - stages/synthesize
+      - stages/datasets
+      - stages/sim
+      - stages/ik
+      - data/decompose
+      - data/contacts
+    params:
+      - synthesize
+    outs:
+      - data/synthesize/shard-${item.shard}:
+          persist: true
+  synthesize_metrics:
+    cmd: python -m pipeline.stage synthesize --metrics
+    deps:
+      - data/synthesize/shard-00000
+      - data/synthesize/shard-00001
+      - data/synthesize/shard-00002
+      - data/synthesize/shard-00003
+    metrics:
+      - metrics/synthesize.json:
+          cache: false

@@ -13,6 +13,26 @@ decompose:
   preprocess_resolution: 50
   seed: 0
 
+contacts:
+  hand: dexforge_right
+  modes: [push, grasp]
+  push_samples: 32            # per object
+  grasp_samples: 32
+  chunk_size: 64
+  num_shards: 1
+  seed: 0
+  solver: batched
+  table: {size: [0.8, 0.8], height: 0.4, friction: [0.8, 0.005, 0.0001]}   # friction A
+  sim: {timestep: 0.002, cone: pyramidal}
+
+synthesize:
+  num_shards: 4
+  seed: 0
+  configs_per_object: 12      # 0 = every push configuration
+  distance: 0.10              # [m] wrist travel (paper: 0.5)
+  augment_sigmas: [0.0, 0.002]
+  mcap_episodes: 1
+
 profiles:
   full:
     decompose:
@@ -20,3 +40,12 @@ profiles:
       ycb_root: ../ycb          # the 88-object YCB download (see README)
       decimate_faces: 4000
       threshold: 0.04
+    contacts:
+      push_samples: 14000       # 88 objects x 28k samples -> ~412k accepted at ~17 % acceptance
+      grasp_samples: 14000
+      num_shards: 64
+    synthesize:
+      num_shards: 1000
+      configs_per_object: 0
+      distance: 0.5
+      augment_sigmas: [0.0, 0.001, 0.002, 0.003, 0.004]   # 412k configs x 5 -> ~2M trajectories

@@ -106,6 +106,18 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-iters", type=int, default=50, help="iteration cap of both solvers")
     parser.add_argument("--repeat", type=int, default=3, help="timed runs; the fastest counts")
+    parser.add_argument(
+        "--stage-samples",
+        type=int,
+        default=32,
+        help="contacts-stage samples per object and mode (0 skips the stage benchmark)",
+    )
+    parser.add_argument(
+        "--objects",
+        nargs="*",
+        default=["ball", "book", "bowl", "box", "brick", "can_large", "can_small", "mug", "stick"],
+        help="procedural objects of the stage benchmark",
+    )
     args = parser.parse_args()
     if args.mink > args.batch or args.mink < 1:
         parser.error("--mink must be in 1..--batch")
@@ -168,7 +180,85 @@ def main() -> int:
     print(f"mink QP solves/s: {qp_rate:.0f}; both converged on {both.sum()}/{args.mink}")
     ratio = (args.batch / batched_s) / (args.mink / mink_s)
     print(f"throughput ratio batched / mink: {ratio:.1f}x (target >= 10x at median error <= 1 mm)")
+    if args.stage_samples > 0:
+        _stage_benchmark(args)
     return 0
+
+
+def _stage_benchmark(args) -> None:
+    """Contacts-stage targets: solvers on identical sampled contact targets, acceptance rates."""
+    import tempfile
+
+    from pipeline.registry import item_rng
+    from pipeline.runner import RunSpec, run_stage
+    from stages.contacts.chunk import WorkItem, object_context, run_chunk
+    from stages.contacts.config import ContactsConfig
+    from stages.contacts.sampling import sample_targets
+    from stages.contacts.solve import solve_samples
+    from stages.decompose import stage as _decompose  # noqa: F401  (registers it)
+    from stages.decompose.stage import object_dirs
+
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        sections = {"decompose": {"objects": list(args.objects)}}
+        run_stage(RunSpec("decompose", sections, Path(tmp), root))
+        objects = object_dirs(sorted((Path(tmp) / "decompose").glob("shard-*")))
+        cfg = ContactsConfig(push_samples=args.stage_samples, grasp_samples=args.stage_samples)
+        # 1. solvers on identical contact targets (first object, push + grasp)
+        first = str(objects[sorted(objects)[0]] / "object.xml")
+        scene, surface, acc = object_context(cfg, first)
+        samples = [
+            sample_targets(cfg, mode, scene, surface, item_rng(args.seed, i), acc.blocked)
+            for mode in ("push", "grasp")
+            for i in range(args.stage_samples)
+        ]
+        solve_samples(cfg, samples[:2], "batched")
+        solve_samples(cfg, samples[:2], "mink")
+        t0 = time.process_time()
+        b = solve_samples(cfg, samples, "batched")
+        t1 = time.process_time()
+        m = solve_samples(cfg, samples[: args.mink], "mink")
+        t2 = time.process_time()
+        rb, rm = len(samples) / (t1 - t0), args.mink / (t2 - t1)
+        print(f"\ncontact targets ({sorted(objects)[0]}, push+grasp, {len(samples)} samples)")
+        print("solver      configs/s/core  pad err med [mm]  pad err p95 [mm]")
+        for name, rate, res in (("batched", rb, b.residual), ("mink loop", rm, m.residual)):
+            print(
+                f"{name:10s}  {rate:14.1f}  {np.median(res) * 1e3:16.3f}  "
+                f"{np.percentile(res, 95) * 1e3:16.3f}"
+            )
+        print(f"contact-target throughput ratio batched / mink: {rb / rm:.1f}x")
+        # 2. the whole stage per object: acceptance, independent tolerance check, time
+        print("\nobject       mode   samples  accepted  rate   pads<=2mm&depth<=1mm  s/config")
+        total_s, total_n, accepted_total = 0.0, 0, 0
+        for obj in sorted(objects):
+            xml = str(objects[obj] / "object.xml")
+            for mode in cfg.modes:
+                t = time.process_time()
+                res = run_chunk(cfg, WorkItem(obj, xml, mode, 0, cfg.samples(mode), 0))
+                dt = time.process_time() - t
+                total_s, total_n = total_s + dt, total_n + cfg.samples(mode)
+                rows = res.rows
+                n = len(rows["config_id"])
+                accepted_total += n
+                ok = np.all(
+                    np.where(rows["in_contact"], np.abs(rows["surface_distance"]) <= 2e-3, True),
+                    axis=1,
+                ) & (rows["max_depth"] <= 1e-3)
+                frac = f"{100 * ok.mean():.0f} %" if n else "-"
+                print(
+                    f"{obj:12s} {mode:5s}  {cfg.samples(mode):7d}  {n:8d}  "
+                    f"{n / cfg.samples(mode):4.2f}  {frac:>20s}  {dt / cfg.samples(mode):8.4f}"
+                )
+        per = total_s / total_n
+        print(f"stage cost {per * 1e3:.1f} ms CPU per sampled configuration")
+        acc_rate = accepted_total / total_n
+        if acc_rate > 0:
+            hours = 412_000 / acc_rate * per / 3600
+            print(
+                f"acceptance {100 * acc_rate:.1f} %; full profile 412k accepted configurations "
+                f"projected at {hours:.1f} CPU-hours ({hours / 2:.1f} h on 2 cores)"
+            )
 
 
 if __name__ == "__main__":

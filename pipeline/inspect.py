@@ -46,8 +46,12 @@ def export(artifact: Path, episode: int, output: Path | None = None) -> Path:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m pipeline.inspect", description=__doc__)
     p.add_argument("artifact", type=Path, help="data/<stage> or one of its shard directories")
-    p.add_argument("--episode", type=int, required=True,
-                   help="episode position in the artifact (0-based, shards in order)")
+    p.add_argument(
+        "--episode",
+        type=int,
+        required=True,
+        help="episode position in the artifact (0-based, shards in order)",
+    )
     p.add_argument("-o", "--output", type=Path, default=None, help="output .mcap file")
     args = p.parse_args(argv)
     try:

@@ -29,7 +29,15 @@ from pipeline.registry import (
     upstream_closure,
 )
 
-__all__ = ["RunSpec", "ShardReport", "run_stage", "load_configs", "load_upstream", "shard_range"]
+__all__ = [
+    "RunSpec",
+    "ShardReport",
+    "run_stage",
+    "load_configs",
+    "load_upstream",
+    "shard_range",
+    "write_stage_metrics",
+]
 
 
 @dataclass(frozen=True)
@@ -348,6 +356,20 @@ def _drop_surplus_shards(stage_root: Path, n_shards: int) -> None:
             continue
         if idx >= n_shards:
             shutil.rmtree(p, ignore_errors=True)
+
+
+def write_stage_metrics(spec: RunSpec) -> Path:
+    """Verifies every shard of a stage (as a downstream stage would) and writes its metrics."""
+    names = upstream_closure(spec.stage)
+    configs = load_configs(spec.sections, names)
+    view = load_upstream(
+        spec.stage, configs[spec.stage], spec.data_root, stage_params_hash(spec.stage, configs)
+    )
+    if spec.metrics_dir is None:
+        raise UsageError("--metrics needs the default data directory (no --data)")
+    stage = _instance(get_stage(spec.stage))
+    _write_metrics(stage, spec.metrics_dir, spec.data_root / spec.stage, len(view.shard_dirs))
+    return spec.metrics_dir / f"{spec.stage}.json"
 
 
 def _write_metrics(stage: Stage, metrics_dir: Path, stage_root: Path, n_shards: int) -> None:

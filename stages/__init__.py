@@ -7,7 +7,7 @@ pads, MCAP episodes), ``stages.ik`` (IK solvers) and ``stages.policies`` (networ
 
 import importlib
 
-STAGE_MODULES = ("decompose.stage",)
+STAGE_MODULES = ("decompose.stage", "contacts.stage", "synthesize.stage")
 
 for _module in STAGE_MODULES:
     importlib.import_module(f"stages.{_module}")

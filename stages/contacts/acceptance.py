@@ -1,0 +1,211 @@
+"""Acceptance of solved contact configurations, checked in MuJoCo.
+
+A configuration (wrist, finger joints, object at rest) is set in the object scene and
+``mj_fwdPosition`` computes every contact. It is rejected, with the first reason that applies:
+
+- ``self_collision``: two hand geoms penetrate (the model filters parent-child pairs and lets
+  links touch only fingertips, so any hand-hand contact is a real collision);
+- ``table_penetration``: a hand geom is deeper than ``penetration_tolerance`` in the table/floor;
+- ``pad_too_deep``: a contacting pad is deeper than ``pad_depth`` in the object;
+- ``object_penetration``: any other hand geom is deeper than ``penetration_tolerance``;
+- ``pad_off_surface``: a contacting pad is farther than ``pad_tolerance`` from the surface
+  (signed distance pad box - hulls by ``mj_geomDistance``);
+- ``contact_off_pad``: the surface point nearest the pad lies outside the pad's marker region;
+- ``not_clear``: a non-contacting fingertip is closer than ``clearance`` to the object;
+- ``not_side`` (push): a contact is on a face whose normal points up (``n_z > 0.7``);
+- ``no_opposition`` (grasp): the thumb's contact normal does not oppose the fingers' mean normal.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from stages.contacts.surface import ObjectSurface
+from stages.sim.scene import Scene
+
+__all__ = ["REASONS", "Acceptor", "ContactInfo"]
+
+REASONS = (
+    "ik_failed",
+    "self_collision",
+    "table_penetration",
+    "pad_too_deep",
+    "object_penetration",
+    "pad_off_surface",
+    "contact_off_pad",
+    "not_clear",
+    "not_side",
+    "no_opposition",
+)
+_SIDE_NZ = 0.7
+
+
+class ContactInfo(NamedTuple):
+    """Per-finger contact facts of one accepted configuration (object frame).
+
+    Attributes:
+        point: surface point nearest each pad [m].  # (F, 3)
+        normal: outward normal there.  # (F, 3)
+        distance: signed pad-surface distance [m] (negative: penetration).  # (F,)
+        pad_uv: that point in the pad frame (x toward the tip, y) [m].  # (F, 2)
+        depth: deepest penetration of any hand geom into object or table [m] (>= 0).
+    """
+
+    point: np.ndarray
+    normal: np.ndarray
+    distance: np.ndarray
+    pad_uv: np.ndarray
+    depth: float
+
+
+class Acceptor:
+    """MuJoCo acceptance checks of one object scene.
+
+    Args:
+        cfg: the contacts config (tolerances).
+        scene: the object scene built by :func:`stages.contacts.config.scene_from_config`.
+        surface: surface queries of the same object.
+    """
+
+    def __init__(self, cfg, scene: Scene, surface: ObjectSurface):
+        self.cfg, self.scene, self.surface = cfg, scene, surface
+        self.model = scene.model
+        self.data = mujoco.MjData(self.model)
+        self._fromto = np.zeros(6)
+
+    @cached_property
+    def _geoms(self):
+        m, sc = self.model, self.scene
+        root = int(m.body_rootid[sc.palm_body_id])
+        hand = np.array([m.body_rootid[m.geom_bodyid[g]] == root for g in range(m.ngeom)])
+        obj = m.geom_bodyid == sc.object_body_id
+        hulls = np.flatnonzero(obj & ((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
+        pads, tips = [], []
+        for f, body in enumerate(sc.tip_body_ids):
+            geoms = np.flatnonzero(m.geom_bodyid == body)
+            local = m.site_pos[sc.pad_site_ids[f]]
+            pads.append(int(geoms[np.argmin(np.linalg.norm(m.geom_pos[geoms] - local, axis=1))]))
+            tips.append(geoms)
+        return hand, obj, hulls, np.array(pads), tips
+
+    def set(self, wrist: np.ndarray, q: np.ndarray) -> mujoco.MjData:
+        """Put a configuration (object at rest) into the scene data and run the collisions."""
+        d, sc = self.data, self.scene
+        mujoco.mj_resetData(self.model, d)
+        d.qpos[sc.wrist_qpos_adr] = wrist
+        d.qpos[sc.finger_qpos_adr] = q
+        adr = sc.object_qpos_adr
+        d.qpos[adr : adr + 7] = sc.object_rest_pose
+        mujoco.mj_fwdPosition(self.model, d)
+        return d
+
+    def blocked(self, wrist: np.ndarray, q: np.ndarray, object_depth: float = 0.005) -> bool:
+        """Whether a start pose is plainly infeasible: any hand geom in the table, or a geom
+        deeper than ``object_depth`` [m] in the object (the IK moves fingertips a few mm only).
+        """
+        d = self.set(wrist, q)
+        hand, obj, _, _, _ = self._geoms
+        for c in d.contact[: d.ncon]:
+            g1, g2 = int(c.geom[0]), int(c.geom[1])
+            if hand[g1] == hand[g2]:
+                continue
+            other = g2 if hand[g1] else g1
+            if obj[other] and c.dist < -object_depth:
+                return True
+            if not obj[other] and c.dist < 0.0:
+                return True
+        return False
+
+    def pad_distance(self, finger: int, distmax: float = 0.05) -> tuple[float, np.ndarray]:
+        """Signed distance of a finger's pad to the object and the nearest object point (world)."""
+        _, _, hulls, pads, _ = self._geoms
+        best, point = distmax, None
+        for h in hulls:
+            dist = mujoco.mj_geomDistance(
+                self.model, self.data, int(pads[finger]), int(h), distmax, self._fromto
+            )
+            if dist < best:
+                best, point = dist, self._fromto[3:].copy()
+        return float(best), point
+
+    def check(
+        self, mode: str, wrist: np.ndarray, q: np.ndarray, contact: np.ndarray, normals
+    ) -> tuple[str | None, ContactInfo | None]:
+        """Check one configuration.
+
+        Args:
+            mode: "push" or "grasp".
+            wrist: wrist joint values.  # (6,)
+            q: finger joints [rad].  # (J,)
+            contact: contacting fingers.  # (F,)
+            normals: sampled target normals (world), a hint for the normal query.  # (F, 3)
+
+        Returns:
+            (reason, None) for a rejection, (None, info) for an acceptance.
+        """
+        cfg, sc = self.cfg, self.scene
+        d = self.set(wrist, q)
+        hand, obj, _, pads, tips = self._geoms
+        allowed = set(pads[contact].tolist())
+        depth = 0.0
+        worst: str | None = None
+        order = {r: i for i, r in enumerate(REASONS)}
+        for c in d.contact[: d.ncon]:
+            g1, g2, dist = int(c.geom[0]), int(c.geom[1]), float(c.dist)
+            if not (hand[g1] or hand[g2]):
+                continue
+            other = g2 if hand[g1] else g1
+            mine = g1 if hand[g1] else g2
+            reason = None
+            if hand[g1] and hand[g2]:
+                reason = "self_collision" if dist < -1e-5 else None
+            elif obj[other]:
+                depth = max(depth, -dist) if mine not in allowed else depth
+                if mine in allowed:
+                    reason = "pad_too_deep" if -dist > cfg.pad_depth else None
+                elif -dist > cfg.penetration_tolerance:
+                    reason = "object_penetration"
+            else:
+                depth = max(depth, -dist)
+                if -dist > cfg.penetration_tolerance:
+                    reason = "table_penetration"
+            if reason and (worst is None or order[reason] < order[worst]):
+                worst = reason
+        if worst:
+            return worst, None
+        n_f = len(contact)
+        obj_pos = sc.object_rest_pose[:3]
+        point, normal = np.zeros((n_f, 3)), np.zeros((n_f, 3))
+        dist_out, uv = np.zeros(n_f), np.zeros((n_f, 2))
+        hx, hy = sc.hand.pad.half_size
+        for f in range(n_f):
+            dist, p = self.pad_distance(f, distmax=0.05)
+            dist_out[f] = dist
+            if not contact[f]:
+                if dist < cfg.clearance:
+                    return "not_clear", None
+                continue
+            if dist > cfg.pad_tolerance or p is None:
+                return "pad_off_surface", None
+            site = sc.pad_site_ids[f]
+            rel = d.site_xmat[site].reshape(3, 3).T @ (p - d.site_xpos[site])
+            if abs(rel[0]) > hx + 1e-3 or abs(rel[1]) > hy + 1e-3:
+                return "contact_off_pad", None
+            uv[f] = rel[:2]
+            point[f] = p - obj_pos
+            normal[f] = self.surface.nearest((point[f] + 0.005 * normals[f])[None]).normal[0]
+        if mode == "push" and np.any(normal[contact, 2] > _SIDE_NZ):
+            return "not_side", None
+        if mode == "grasp":
+            thumb = n_f - 1
+            fingers = contact.copy()
+            fingers[thumb] = False
+            mean = normal[fingers].mean(axis=0)
+            mean /= max(np.linalg.norm(mean), 1e-9)
+            if float(normal[thumb] @ mean) > cfg.opposition:
+                return "no_opposition", None
+        return None, ContactInfo(point, normal, dist_out, uv, depth)

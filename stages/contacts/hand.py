@@ -1,0 +1,133 @@
+"""The hand as the contacts stage sees it: wrist-pose conversions and per-finger-set IK problems.
+
+The wrist of every dexforge scene is 3 world-axis slides from ``scene.hand_pos`` and 3 hinges
+(intrinsic x-y-z), so a wrist pose (rotation ``R``, origin ``p``) maps to joint values
+``(p - hand_pos, euler_xyz(R))``. The IK problems are built on the hand-only scene (the object's
+free joint would only be held fixed), one per set of contacting fingers, and cached per process.
+
+Targets of a problem, in order: per contacting finger its pad-site origin (the pad centre) and an
+*alignment point* ``align_depth`` behind the pad (inside the finger, on the pad normal) whose
+target lies ``align_depth`` outside the surface along the outward normal, which turns the pad to
+face the surface; then three points of the wrist body whose targets are their sampled positions
+(the wrist regulariser, per configuration).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from stages.ik import IKProblem, TipTarget
+from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, HandSpec, load_hand_spec
+from stages.sim.scene import Scene, build_scene
+
+__all__ = [
+    "WRIST_POINTS",
+    "hand_scene",
+    "ik_problem",
+    "wrist_from_pose",
+    "wrist_pose",
+]
+
+WRIST_POINTS = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.0, 0.08, 0.0]])
+"""Points of the wrist body (wrist frame [m]) whose targets regularise the wrist pose."""
+
+
+@lru_cache(maxsize=8)
+def hand_scene(hand: str) -> Scene:
+    """The hand-only tabletop scene (no object, no goal) of a hand, cached per process."""
+    return build_scene(load_hand_spec(hand), None, goal=False)
+
+
+def wrist_from_pose(scene: Scene, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """Wrist joint values of a wrist frame pose.
+
+    Args:
+        scene: the scene (its ``hand_pos`` is the slide origin).
+        rot: wrist frame orientation in the world.  # (B, 3, 3)
+        pos: wrist frame origin in the world [m].  # (B, 3)
+
+    Returns:
+        (tx, ty, tz [m], rx, ry, rz [rad]) per pose.  # (B, 6)
+    """
+    euler = Rotation.from_matrix(np.asarray(rot)).as_euler("XYZ")
+    return np.concatenate([np.asarray(pos) - scene.hand_pos, euler], axis=-1)
+
+
+def wrist_pose(scene: Scene, wrist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Wrist frame orientation and origin of wrist joint values (inverse of the above).
+
+    Args:
+        scene: the scene.
+        wrist: wrist joint values.  # (B, 6)
+
+    Returns:
+        Rotations (B, 3, 3) and origins (B, 3) [m].
+    """
+    wrist = np.asarray(wrist, dtype=np.float64)
+    rot = Rotation.from_euler("XYZ", wrist[:, 3:]).as_matrix()
+    return rot, wrist[:, :3] + scene.hand_pos
+
+
+def _wrist_body(scene: Scene, spec: HandSpec) -> int:
+    joint = (spec.wrist_joints or MOUNT_WRIST_JOINTS)[-1]
+    jid = mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+    return int(scene.model.jnt_bodyid[jid])
+
+
+@lru_cache(maxsize=64)
+def ik_problem(
+    hand: str,
+    fingers: tuple[int, ...],
+    align_depth: float,
+    align_weight: float,
+    wrist_weight: float,
+    finger_posture_weight: float,
+) -> IKProblem:
+    """The IK problem of one set of contacting fingers (cached per process).
+
+    Args:
+        hand: hand name.
+        fingers: indices of the contacting fingers (sorted).
+        align_depth: distance of the alignment point behind the pad [m].
+        align_weight: weight of the alignment targets [1/m] (pad targets have weight 1).
+        wrist_weight: weight of the wrist regulariser points [1/m].
+        finger_posture_weight: posture weight of the optimised finger joints toward the
+            neutral pose [1/rad].
+
+    Returns:
+        The problem; optimised joints: the 6 wrist joints and the contacting fingers' joints.
+    """
+    scene = hand_scene(hand)
+    spec, model = scene.hand, scene.model
+    wrist_names = spec.wrist_joints or MOUNT_WRIST_JOINTS
+    joints = list(wrist_names)
+    for i in fingers:
+        joints.extend(spec.fingers[i].joints)
+    targets, weights = [], []
+    for i in fingers:
+        site = int(scene.pad_site_ids[i])
+        targets.append(TipTarget("site", site))
+        targets.append(TipTarget("site", site, np.array([0.0, 0.0, -align_depth])))
+        weights.extend([1.0, align_weight])
+    body = _wrist_body(scene, spec)
+    for point in WRIST_POINTS:
+        targets.append(TipTarget("body", body, point))
+        weights.append(wrist_weight)
+    neutral = dict(zip(spec.finger_joints, spec.pose_vector("neutral"), strict=True))
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joints]
+    order = np.argsort(model.jnt_dofadr[ids], kind="stable")
+    names = [joints[k] for k in order]
+    reference = np.array([neutral.get(j, 0.0) for j in names])
+    posture = np.array([0.0 if j in wrist_names else finger_posture_weight for j in names])
+    return IKProblem(
+        model=model,
+        qpos_indices=model.jnt_qposadr[np.asarray(ids)[order]],
+        targets=tuple(targets),
+        target_weights=np.asarray(weights),
+        posture_weights=posture,
+        posture_reference=reference,
+    )

@@ -1,0 +1,152 @@
+"""Nearest points and outward normals on an object's convex collision hulls, via MuJoCo.
+
+The object MJCF of a decompose artifact is loaded on its own with one extra probe: a tiny sphere
+geom. A query writes the probe's position and asks ``mj_geomDistance`` (GJK on the convex hull
+meshes) for the nearest point of every hull; the closest one wins. For a point outside the object
+that is the exact nearest point of the union of hulls. All coordinates are in the object frame
+(the object body at the origin with identity orientation, as in the Parquet columns).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+__all__ = ["ObjectSurface", "SurfaceError", "SurfacePoint"]
+
+_PROBE_RADIUS = 1e-5  # [m]
+_NORMAL_EPS = 1e-7  # [m]
+
+
+class SurfaceError(ValueError):
+    """The object MJCF is missing, does not parse or has no colliding hull."""
+
+
+class SurfacePoint(NamedTuple):
+    """Nearest surface points of a batch of query points (object frame).
+
+    Attributes:
+        point: nearest point on the surface [m].  # (N, 3)
+        normal: outward unit normal there.  # (N, 3)
+        distance: signed distance of the query to the surface [m] (negative inside).  # (N,)
+    """
+
+    point: np.ndarray
+    normal: np.ndarray
+    distance: np.ndarray
+
+
+def _object_spec(object_xml: Path) -> mujoco.MjSpec:
+    if not object_xml.is_file():
+        raise SurfaceError(f"object MJCF {str(object_xml)!r} does not exist")
+    try:
+        spec = mujoco.MjSpec.from_file(str(object_xml))
+    except ValueError as exc:
+        raise SurfaceError(f"object MJCF {str(object_xml)!r} does not parse: {exc}") from None
+    meshdir = (object_xml.parent / (spec.meshdir or ".")).resolve()
+    for mesh in spec.meshes:
+        if mesh.file:
+            mesh.file = str((meshdir / mesh.file).resolve())
+    spec.meshdir = ""
+    return spec
+
+
+class ObjectSurface:
+    """Surface queries on one object's collision hulls.
+
+    Args:
+        object_xml: the object.xml of a decompose artifact (body ``object``).
+
+    Raises:
+        SurfaceError: for a missing/invalid file or an object without colliding geoms.
+    """
+
+    def __init__(self, object_xml: Path | str):
+        path = Path(object_xml)
+        spec = _object_spec(path)
+        body = spec.body("object")
+        if body is None:
+            raise SurfaceError(f"object MJCF {str(path)!r} has no body 'object'")
+        for joint in list(body.joints):
+            spec.delete(joint)
+        probe = spec.worldbody.add_body(name="probe", mocap=True)
+        probe.add_geom(name="probe", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[_PROBE_RADIUS, 0, 0])
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, self.data)
+        m = self.model
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+        self.hulls = np.array(
+            [
+                g
+                for g in np.flatnonzero(m.geom_bodyid == bid)
+                if m.geom_contype[g] or m.geom_conaffinity[g]
+            ],
+            dtype=int,
+        )
+        if self.hulls.size == 0:
+            raise SurfaceError(f"object MJCF {str(path)!r} has no colliding hull geom")
+        self.probe = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "probe")
+        verts = []
+        for g in self.hulls:
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                mid = m.geom_dataid[g]
+                adr, n = m.mesh_vertadr[mid], m.mesh_vertnum[mid]
+                rot = self.data.geom_xmat[g].reshape(3, 3)
+                local = m.mesh_vert[adr : adr + n].astype(np.float64)
+                verts.append(local @ rot.T + self.data.geom_xpos[g])
+            else:
+                c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+                verts.append(self.data.geom_xpos[g] + c + np.array([-h, h]).reshape(2, 3))
+        self.vertices = np.concatenate(verts)  # (V, 3) hull vertices, object frame
+        self._fromto = np.zeros(6)
+
+    @property
+    def bbox(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper corners of the hull vertices [m].  # (3,), (3,)"""
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
+    def support(self, direction: np.ndarray) -> float:
+        """Largest extent of the object along a unit direction from the bbox centre [m]."""
+        lo, hi = self.bbox
+        return float(((self.vertices - (lo + hi) / 2) @ np.asarray(direction)).max())
+
+    def nearest(self, points: np.ndarray, distmax: float = 1.0) -> SurfacePoint:
+        """Nearest surface point, outward normal and signed distance of each query point.
+
+        Args:
+            points: query points in the object frame [m].  # (N, 3)
+            distmax: search radius [m]; farther queries report ``distmax``.
+        """
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        n = len(points)
+        out_p, out_n, out_d = np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, np.inf)
+        m, d, ft = self.model, self.data, self._fromto
+        for i, x in enumerate(points):
+            d.geom_xpos[self.probe] = x
+            best, best_to = np.inf, None
+            for g in self.hulls:
+                dist = mujoco.mj_geomDistance(m, d, int(g), self.probe, distmax, ft)
+                if dist < best:
+                    best, best_to = dist, ft[:3].copy()  # point on the hull
+            if best_to is None:  # beyond distmax
+                out_d[i] = distmax
+                continue
+            out_p[i], out_d[i] = best_to, best
+            delta = x - best_to
+            norm = np.linalg.norm(delta)
+            if norm > _NORMAL_EPS:
+                out_n[i] = delta / norm * (1.0 if best >= 0 else -1.0)
+        bad = np.linalg.norm(out_n, axis=1) < 0.5
+        if bad.any():  # query on the surface: step out along the direction from the centre
+            lo, hi = self.bbox
+            centre = (lo + hi) / 2
+            for i in np.flatnonzero(bad):
+                away = points[i] - centre
+                away /= max(np.linalg.norm(away), _NORMAL_EPS)
+                again = self.nearest(points[i] + 1e-3 * away, distmax)
+                out_n[i] = again.normal[0]
+        return SurfacePoint(out_p, out_n, out_d + _PROBE_RADIUS * (out_d < distmax))

@@ -1,0 +1,122 @@
+"""Configuration of the held_states stage (frozen dataclasses validated by field metadata)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from stages.held_states.skills import SKILLS, SkillError
+
+__all__ = ["DisturbanceParams", "GraspPhases", "HeldStatesConfig", "HeldStatesConfigError"]
+
+
+class HeldStatesConfigError(ValueError):
+    """A held_states parameter out of range."""
+
+
+def _f(default, help: str, **meta):
+    if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
+        return field(default_factory=lambda: default, metadata={"help": help, **meta})
+    return field(default=default, metadata={"help": help, **meta})
+
+
+def _check_ranges(obj) -> None:
+    for f in dataclasses.fields(obj):
+        lo_hi = f.metadata.get("range")
+        value = getattr(obj, f.name)
+        if lo_hi and isinstance(value, (int, float)) and not lo_hi[0] <= value <= lo_hi[1]:
+            raise HeldStatesConfigError(
+                f"{type(obj).__name__}.{f.name} = {value} is outside [{lo_hi[0]}, {lo_hi[1]}]"
+            )
+
+
+@dataclass(frozen=True)
+class GraspPhases:
+    """Timing and shaping of approach, close and squeeze, lift, tilt and hold."""
+
+    approach: tuple[float, float, float] = _f(
+        (0.0, 0.0, 0.04), "Wrist offset of the start pose from the grasp pose, world [m]."
+    )
+    preshape: float = _f(
+        0.3, "Start finger targets: fraction of the way from open to the grasp.", range=(0.0, 1.0)
+    )
+    approach_seconds: float = _f(0.3, "Duration of the approach [s].", range=(0.01, 5.0))
+    close_seconds: float = _f(0.3, "Duration of close and squeeze [s].", range=(0.01, 5.0))
+    squeeze: float = _f(
+        0.3, "Finger targets continue this far past the grasp, per finger [rad].", range=(0, 1.5)
+    )
+    settle_seconds: float = _f(0.15, "Hold after squeezing, before lifting [s].", range=(0, 5))
+    lift_seconds: float = _f(0.5, "Duration of the lift [s].", range=(0.01, 5.0))
+    tilt_seconds: float = _f(0.5, "Duration of the tilt (PourMug) [s].", range=(0.01, 5.0))
+    hold_seconds: float = _f(0.3, "Hold before storing the state [s].", range=(0.01, 5.0))
+    max_start_depth: float = _f(
+        0.004, "Most penetration allowed in the start pose [m].", range=(0.0, 0.05)
+    )
+    contact_force: float = _f(
+        0.05, "Normal force above which a finger counts as touching [N].", range=(0.0, 10.0)
+    )
+    min_fingers: int = _f(2, "Fingers that must touch the object to count as a grasp.", range=(1, 5))
+    min_lift_fraction: float = _f(
+        0.7, "The object must rise at least this fraction of the lift height.", range=(0.0, 1.0)
+    )
+    max_hold_drift: float = _f(
+        0.01, "Most object motion during the final hold [m].", range=(0.0, 0.5)
+    )
+
+    def __post_init__(self):
+        _check_ranges(self)
+
+
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """The disturbance test (DexGraspBench style): one push along each of +-x, +-y, +-z."""
+
+    force_scale: float = _f(
+        0.5, "Push magnitude in units of the object's weight (m g).", range=(0.0, 20.0)
+    )
+    seconds: float = _f(0.5, "Duration of each push [s].", range=(0.01, 10.0))
+    max_translation: float = _f(
+        0.05, "Pass: object moves less than this per push [m].", range=(0.0, 1.0)
+    )
+    max_rotation_deg: float = _f(
+        15.0, "Pass: object turns less than this per push [deg].", range=(0.0, 180.0)
+    )
+    recheck_jitter: float = _f(
+        0.1, "Re-check: push magnitude jittered by up to this fraction.", range=(0.0, 1.0)
+    )
+
+    def __post_init__(self):
+        _check_ranges(self)
+
+
+@dataclass(frozen=True)
+class HeldStatesConfig:
+    """Every parameter of the held_states stage. Defaults form the small default profile."""
+
+    hand: str = _f("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
+    skills: tuple[str, ...] = _f(tuple(SKILLS), "Task-A skills to collect held states for.")
+    objects: dict[str, str] = _f(
+        {}, "Per-skill object override, e.g. {PickCan: can_large} or a YCB id (default: catalog)."
+    )
+    max_attempts: int = _f(
+        64, "Grasp configurations tried per skill (the first ones contacts has); every one "
+        "that passes is stored.",
+        range=(1, 1_000_000),
+    )
+    chunk_size: int = _f(8, "Grasp attempts per work item.", range=(1, 4096))
+    phases: GraspPhases = _f(GraspPhases(), "Grasp execution phases.")
+    disturbance: DisturbanceParams = _f(DisturbanceParams(), "Disturbance test.")
+    timestep: float = _f(0.002, "Physics timestep [s].", range=(1e-4, 0.01))
+    num_shards: int = _f(1, "Shards the attempt chunks are split into.", range=(1, 10_000))
+    seed: int = _f(0, "Base seed.", range=(0, 2**31 - 1))
+
+    def __post_init__(self):
+        _check_ranges(self)
+        for name in self.skills:
+            if name not in SKILLS:
+                raise SkillError(f"unknown Task-A skill {name!r}; valid skills: {sorted(SKILLS)}")
+        for name in self.objects:
+            if name not in SKILLS:
+                raise SkillError(f"objects: unknown skill {name!r}; valid skills: {sorted(SKILLS)}")
+        if not self.skills:
+            raise HeldStatesConfigError(f"skills must name at least one of {sorted(SKILLS)}")

@@ -1,0 +1,303 @@
+"""Grasp execution and the disturbance test, in MuJoCo.
+
+A grasp-mode configuration gives the hand action (wrist + finger targets) of a grasp. The
+held-state pipeline of one configuration is:
+
+1. **approach**: the hand starts backed off from the grasp (``approach`` offset of the wrist)
+   with the fingers pre-shaped part of the way from the open pose to the grasp, the object
+   resting on the table; the wrist moves to the grasp pose.
+2. **close and squeeze**: the finger targets move to the grasp and on past it by ``squeeze``
+   [rad] (per finger, along the closing direction), so the position actuators press the pads
+   into the object.
+3. **lift** the wrist by the skill's lift height, then (PourMug) **tilt** it about the world x
+   axis into the pouring pose, then **hold** with the final targets (the reference grasp).
+
+The **disturbance test** (as in DexGraspBench) restores the held state and pushes the object
+with an external force along +x, -x, +y, -y, +z, -z in turn (each from the held state) for a
+fixed time; the grasp passes when in every direction the object moves less than
+``max_translation`` and turns less than ``max_rotation``.
+
+Gravity acts on the object; the hand is gravity-compensated (the scene's ``hand_gravcomp``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from stages.held_states.config import DisturbanceParams, GraspPhases
+from stages.held_states.skills import Skill
+from stages.sim.scene import Scene
+
+__all__ = [
+    "DIRECTIONS",
+    "DisturbanceResult",
+    "GraspOutcome",
+    "FingerMap",
+    "disturbance_test",
+    "execute_grasp",
+    "finger_forces",
+    "object_pose",
+    "rotation_angle",
+    "squeeze_targets",
+]
+
+DIRECTIONS = np.array(
+    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
+)
+"""The six disturbance directions (world frame), in test order."""
+
+
+class FingerMap:
+    """Which finger each body and geom of a scene belongs to (-1: none), and the object geoms.
+
+    Args:
+        scene: the scene.
+    """
+
+    def __init__(self, scene: Scene):
+        model = scene.model
+        body_finger = np.full(model.nbody, -1, dtype=int)
+        for i, finger in enumerate(scene.hand.fingers):
+            for joint in finger.joints:
+                body_finger[model.jnt_bodyid[model.joint(joint).id]] = i
+        # bodies below a finger's joints (e.g. a distal body without its own joint)
+        for b in range(1, model.nbody):
+            parent = model.body_parentid[b]
+            if body_finger[b] < 0 and body_finger[parent] >= 0:
+                body_finger[b] = body_finger[parent]
+        self.body_finger = body_finger
+        self.geom_finger = body_finger[model.geom_bodyid]
+        self.object_geom = model.geom_bodyid == scene.object_body_id
+        self.n_fingers = len(scene.hand.fingers)
+
+
+def finger_forces(scene: Scene, data: mujoco.MjData, fmap: FingerMap) -> np.ndarray:
+    """Total normal contact force between each finger and the object [N].
+
+    Returns:
+        (F,) forces in finger order.
+    """
+    out = np.zeros(fmap.n_fingers)
+    wrench = np.zeros(6)
+    for i in range(data.ncon):
+        c = data.contact[i]
+        g1, g2 = c.geom1, c.geom2
+        if fmap.object_geom[g1]:
+            finger = fmap.geom_finger[g2]
+        elif fmap.object_geom[g2]:
+            finger = fmap.geom_finger[g1]
+        else:
+            continue
+        if finger < 0 or c.efc_address < 0:
+            continue
+        mujoco.mj_contactForce(scene.model, data, i, wrench)
+        out[finger] += wrench[0]
+    return out
+
+
+def object_pose(scene: Scene, data: mujoco.MjData) -> np.ndarray:
+    """The object's (x, y, z, qw, qx, qy, qz).  # (7,)"""
+    adr = scene.object_qpos_adr
+    return data.qpos[adr : adr + 7].copy()
+
+
+def rotation_angle(q1: np.ndarray, q2: np.ndarray) -> float:
+    """Angle between two unit quaternions (w, x, y, z) [rad]."""
+    dot = abs(float(np.dot(q1, q2)) / (np.linalg.norm(q1) * np.linalg.norm(q2)))
+    return 2.0 * float(np.arccos(min(1.0, dot)))
+
+
+def squeeze_targets(scene: Scene, grasp: np.ndarray, preshape: np.ndarray, squeeze: float):
+    """Finger targets continued past the grasp along each finger's closing direction.
+
+    Args:
+        scene: the scene.
+        grasp: the grasp action.  # (n_action,)
+        preshape: the pre-shape action the fingers close from.  # (n_action,)
+        squeeze: joint-space distance past the grasp, per finger [rad].
+
+    Returns:
+        (n_action,) action with squeezed finger targets (wrist unchanged), clipped into the
+        actuators' control ranges.
+    """
+    out = np.array(grasp, dtype=np.float64)
+    for finger in scene.hand.fingers:
+        idx = scene.hand.finger_action_indices(finger.name)
+        step = grasp[idx] - preshape[idx]
+        norm = np.linalg.norm(step)
+        if norm > 1e-6:
+            out[idx] += squeeze * step / norm
+    model = scene.model
+    ids = scene.actuator_ids
+    limited = model.actuator_ctrllimited[ids].astype(bool)
+    lo, hi = model.actuator_ctrlrange[ids, 0], model.actuator_ctrlrange[ids, 1]
+    return np.where(limited, np.clip(out, lo, hi), out)
+
+
+class GraspOutcome(NamedTuple):
+    """Result of :func:`execute_grasp`.
+
+    Attributes:
+        ok: whether the object ended up held (lifted and still).
+        reason: rejection reason ("" when ok).
+        reference: the held reference action (final targets).  # (n_action,)
+        forces: final normal force per finger [N].  # (F,)
+    """
+
+    ok: bool
+    reason: str
+    reference: np.ndarray
+    forces: np.ndarray
+
+
+def _ramp(scene, data, start, end, seconds):
+    steps = max(1, int(round(seconds / scene.model.opt.timestep)))
+    for k in range(1, steps + 1):
+        s = k / steps
+        s = s * s * (3.0 - 2.0 * s)  # smoothstep: zero velocity at both ends
+        scene.set_action(data, (1.0 - s) * start + s * end)
+        mujoco.mj_step(scene.model, data)
+
+
+def _hold(scene, data, action, seconds):
+    scene.set_action(data, action)
+    for _ in range(max(0, int(round(seconds / scene.model.opt.timestep)))):
+        mujoco.mj_step(scene.model, data)
+
+
+def execute_grasp(
+    scene: Scene,
+    data: mujoco.MjData,
+    grasp: np.ndarray,
+    skill: Skill,
+    phases: GraspPhases,
+    fmap: FingerMap,
+    start_pose: np.ndarray | None = None,
+) -> GraspOutcome:
+    """Run approach, close and squeeze, lift, tilt and hold from a grasp configuration.
+
+    Args:
+        scene: the scene (object resting on the table).
+        data: data of the scene; left in the held state on success.
+        grasp: grasp action (wrist 6 + finger targets).  # (n_action,)
+        skill: the Task-A skill (lift height, tilt).
+        phases: timing and shaping of the phases.
+        fmap: finger map of the scene.
+        start_pose: the object's start pose (x, y, z, qw, qx, qy, qz); resting if None.
+
+    Returns:
+        The outcome; on rejection ``reason`` is one of "start_penetration",
+        "too_few_contacts", "lift_failed", "hold_slipped", "unstable".
+    """
+    hand = scene.hand
+    grasp = np.asarray(grasp, dtype=np.float64)
+    open_q = scene.pose_ctrl(data, hand.pose_vector("open"))[6:]
+    preshape = grasp.copy()
+    preshape[6:] = open_q + phases.preshape * (grasp[6:] - open_q)
+    start = preshape.copy()
+    start[:3] += np.asarray(phases.approach)
+    scene.reset(data, q=_finger_q(scene, data, start), wrist=start[:6], object_pose=start_pose)
+    if data.ncon and min(data.contact[i].dist for i in range(data.ncon)) < -phases.max_start_depth:
+        return GraspOutcome(False, "start_penetration", grasp, np.zeros(fmap.n_fingers))
+    _ramp(scene, data, start, preshape, phases.approach_seconds)
+    squeezed = squeeze_targets(scene, grasp, preshape, phases.squeeze)
+    _ramp(scene, data, preshape, squeezed, phases.close_seconds)
+    _hold(scene, data, squeezed, phases.settle_seconds)
+    forces = finger_forces(scene, data, fmap)
+    if int(np.sum(forces > phases.contact_force)) < phases.min_fingers:
+        return GraspOutcome(False, "too_few_contacts", squeezed, forces)
+    z0 = object_pose(scene, data)[2]
+    lifted = squeezed.copy()
+    lifted[2] += skill.lift_height
+    _ramp(scene, data, squeezed, lifted, phases.lift_seconds)
+    final = lifted
+    if skill.tilt != 0.0:
+        final = lifted.copy()
+        final[3] += skill.tilt
+        _ramp(scene, data, lifted, final, phases.tilt_seconds)
+    before = object_pose(scene, data)
+    _hold(scene, data, final, phases.hold_seconds)
+    after = object_pose(scene, data)
+    forces = finger_forces(scene, data, fmap)
+    if not np.all(np.isfinite(data.qpos)) or data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
+        return GraspOutcome(False, "unstable", final, forces)
+    if after[2] - z0 < phases.min_lift_fraction * skill.lift_height:
+        return GraspOutcome(False, "lift_failed", final, forces)
+    moved = np.linalg.norm(after[:3] - before[:3])
+    if moved > phases.max_hold_drift or np.sum(forces > phases.contact_force) < phases.min_fingers:
+        return GraspOutcome(False, "hold_slipped", final, forces)
+    return GraspOutcome(True, "", final, forces)
+
+
+def _finger_q(scene: Scene, data: mujoco.MjData, action: np.ndarray) -> np.ndarray:
+    """Finger joint angles that realise a finger action (joint actuators: the targets)."""
+    q = np.zeros(len(scene.finger_qpos_adr))
+    model = scene.model
+    for k, aid in enumerate(scene.actuator_ids[6:]):
+        if model.actuator_trntype[aid] == mujoco.mjtTrn.mjTRN_JOINT:
+            jid = model.actuator_trnid[aid, 0]
+            where = np.flatnonzero(scene.finger_qpos_adr == model.jnt_qposadr[jid])
+            if where.size:
+                q[where[0]] = action[6 + k] * model.actuator_gear[aid, 0]
+    return q
+
+
+class DisturbanceResult(NamedTuple):
+    """Result of :func:`disturbance_test`.
+
+    Attributes:
+        passed: every direction passed.
+        translation: object displacement per direction [m].  # (6,)
+        rotation: object rotation per direction [rad].  # (6,)
+        failed_direction: index into :data:`DIRECTIONS` of the first failure, or -1.
+    """
+
+    passed: bool
+    translation: np.ndarray
+    rotation: np.ndarray
+    failed_direction: int
+
+
+def disturbance_test(
+    scene: Scene,
+    data: mujoco.MjData,
+    state: np.ndarray,
+    params: DisturbanceParams,
+    force_scale: float = 1.0,
+) -> DisturbanceResult:
+    """Push the held object along each of the six directions from a held state.
+
+    Args:
+        scene: the scene the state belongs to.
+        data: scratch data of the scene (overwritten).
+        state: held state (:data:`stages.held_states.states.STATE_SPEC`).  # (n_state,)
+        params: force, duration and pass thresholds.
+        force_scale: multiplies the force (the re-check uses a slightly different force).
+
+    Returns:
+        Translation and rotation per direction and whether all passed. Directions are all
+        run (no early exit), so the result table is complete.
+    """
+    from stages.held_states.states import restore_state
+
+    body = scene.object_body_id
+    mass = float(scene.model.body_subtreemass[body])
+    magnitude = params.force_scale * mass * float(np.linalg.norm(scene.model.opt.gravity))
+    steps = max(1, int(round(params.seconds / scene.model.opt.timestep)))
+    trans, rot = np.zeros(len(DIRECTIONS)), np.zeros(len(DIRECTIONS))
+    for k, direction in enumerate(DIRECTIONS):
+        restore_state(scene.model, data, state)
+        start = object_pose(scene, data)
+        data.xfrc_applied[body, :3] = force_scale * magnitude * direction
+        for _ in range(steps):
+            mujoco.mj_step(scene.model, data)
+        end = object_pose(scene, data)
+        data.xfrc_applied[body] = 0.0
+        trans[k] = np.linalg.norm(end[:3] - start[:3])
+        rot[k] = rotation_angle(start[3:], end[3:])
+    ok = (trans < params.max_translation) & (rot < np.deg2rad(params.max_rotation_deg))
+    failed = int(np.argmin(ok)) if not ok.all() else -1
+    return DisturbanceResult(bool(ok.all()), trans, rot, failed)

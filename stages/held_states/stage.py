@@ -1,0 +1,269 @@
+"""The held_states stage: per Task-A skill, a library of held states that pass a disturbance test.
+
+Work items are chunks of ``chunk_size`` grasp attempts over (skill, attempt index): skills in
+``cfg.skills`` order, attempts in contacts ``config_id`` order (the first ``max_attempts``
+grasp-mode configurations of the skill's object). Each attempt closes, squeezes, lifts (and
+tilts), holds and runs the disturbance test (:mod:`stages.held_states.simulate`); a state that
+passes is stored and re-checked in a freshly built model with a jittered push (the re-check is
+recorded, not used to filter). Shard layout::
+
+    held_states/<skill>.npz     states of the shard (stages.held_states.states)
+    attempts.parquet            one row per attempt: skill, config_id, outcome, test results
+"""
+
+from __future__ import annotations
+
+import functools
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import mujoco
+import numpy as np
+
+from pipeline.registry import (
+    ItemContext,
+    ItemResult,
+    ShardContext,
+    ShardOutput,
+    Stage,
+    item_rng,
+    register,
+)
+from stages.decompose.stage import object_dirs
+from stages.held_states.config import HeldStatesConfig
+from stages.held_states.library import (
+    LIBRARY_DIR,
+    fresh_scene,
+    read_grasp_configs,
+    skill_scene,
+)
+from stages.held_states.simulate import FingerMap, disturbance_test, execute_grasp, object_pose
+from stages.held_states.skills import get_skill
+from stages.held_states.states import (
+    HeldStateLibrary,
+    capture_state,
+    model_fingerprint,
+    restore_state,
+    save_library,
+)
+
+__all__ = ["ATTEMPTS_FILE", "DIRECTION_NAMES", "HeldItem", "HeldStates", "HeldStatesInputError"]
+
+ATTEMPTS_FILE = "attempts.parquet"
+DIRECTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
+class HeldStatesInputError(ValueError):
+    """The upstream artifacts cannot serve the configured skills."""
+
+
+class HeldItem(NamedTuple):
+    """A chunk of grasp attempts of one skill.
+
+    Attributes:
+        skill: Task-A skill name.
+        object_id: object held.
+        object_xml: its object.xml.
+        scene_cfg: the contacts stage's scene config (rebuilds its scene).
+        first_attempt: skill-local index of the first attempt.
+        global_base: global attempt index of the first attempt (seeds).
+        config_id: grasp configuration ids.  # (n,)
+        hand_q: grasp actions.  # (n, n_action)
+        object_pose: object start poses.  # (n, 7)
+    """
+
+    skill: str
+    object_id: str
+    object_xml: str
+    scene_cfg: Any
+    first_attempt: int
+    global_base: int
+    config_id: np.ndarray
+    hand_q: np.ndarray
+    object_pose: np.ndarray
+
+
+def plan_items(
+    cfg: HeldStatesConfig, objects: Mapping[str, Path], grasps: Mapping, scene_cfg
+) -> list[HeldItem]:
+    """The global work items (skills in config order, attempts in config_id order)."""
+    items, base = [], 0
+    for name in cfg.skills:
+        skill = get_skill(name, cfg.objects.get(name))
+        if skill.object_id not in objects:
+            raise HeldStatesInputError(
+                f"skill {name} holds object {skill.object_id!r}, which the decompose artifact "
+                f"lacks; decomposed objects: {sorted(objects)}"
+            )
+        configs = grasps.get(skill.object_id)
+        if configs is None or len(configs.config_id) == 0:
+            raise HeldStatesInputError(
+                f"the contacts artifact has no grasp-mode configuration of {skill.object_id!r} "
+                f"(skill {name}); objects with grasps: {sorted(grasps)}"
+            )
+        n = min(cfg.max_attempts, len(configs.config_id))
+        xml = str(Path(objects[skill.object_id]) / "object.xml")
+        for start in range(0, n, cfg.chunk_size):
+            sl = slice(start, min(n, start + cfg.chunk_size))
+            items.append(
+                HeldItem(
+                    name,
+                    skill.object_id,
+                    xml,
+                    scene_cfg,
+                    start,
+                    base + start,
+                    configs.config_id[sl],
+                    configs.hand_q[sl],
+                    configs.object_pose[sl],
+                )
+            )
+        base += n
+    return items
+
+
+@functools.lru_cache(maxsize=16)
+def _scene_tools(scene_cfg, object_xml: str):
+    scene = skill_scene(scene_cfg, object_xml)
+    return scene, FingerMap(scene), model_fingerprint(scene.model)
+
+
+def run_attempts(cfg: HeldStatesConfig, item: HeldItem) -> tuple[list[dict], list[dict]]:
+    """Run a chunk of attempts.
+
+    Returns:
+        (attempt rows, stored-state rows): one row per attempt (outcome and test results) and
+        one per stored state (arrays for the library).
+    """
+    scene, fmap, fingerprint = _scene_tools(item.scene_cfg, item.object_xml)
+    skill = get_skill(item.skill, cfg.objects.get(item.skill))
+    model = scene.model
+    data, scratch = mujoco.MjData(model), mujoco.MjData(model)
+    fresh = None
+    attempts, stored = [], []
+    for k in range(len(item.config_id)):
+        row = {
+            "skill": item.skill,
+            "object_id": item.object_id,
+            "config_id": int(item.config_id[k]),
+            "attempt": item.first_attempt + k,
+        }
+        outcome = execute_grasp(
+            scene, data, item.hand_q[k], skill, cfg.phases, fmap, item.object_pose[k]
+        )
+        row.update(reason=outcome.reason, stored=False, recheck_passed=False)
+        row.update(max_translation=float("nan"), max_rotation_deg=float("nan"))
+        if outcome.ok:
+            state = capture_state(model, data)
+            test = disturbance_test(scene, scratch, state, cfg.disturbance)
+            row.update(
+                max_translation=float(test.translation.max()),
+                max_rotation_deg=float(np.rad2deg(test.rotation.max())),
+            )
+            if not test.passed:
+                row["reason"] = f"disturbance_{DIRECTION_NAMES[test.failed_direction]}"
+            else:
+                if fresh is None:
+                    fresh = fresh_scene(item.scene_cfg, item.object_xml)
+                    restore_state(fresh.model, mujoco.MjData(fresh.model), state, fingerprint)
+                rng = item_rng(cfg.seed, item.global_base + k)
+                scale = 1.0 + cfg.disturbance.recheck_jitter * rng.uniform(-1.0, 1.0)
+                fresh_data = mujoco.MjData(fresh.model)
+                again = disturbance_test(fresh, fresh_data, state, cfg.disturbance, scale)
+                row.update(stored=True, recheck_passed=bool(again.passed))
+                forces = outcome.forces
+                stored.append(
+                    {
+                        "state": state,
+                        "reference": outcome.reference,
+                        "finger_q": data.qpos[scene.finger_qpos_adr].copy(),
+                        "object_pose": object_pose(scene, data),
+                        "in_contact": forces > cfg.phases.contact_force,
+                        "finger_force": forces,
+                        "translation": test.translation,
+                        "rotation": test.rotation,
+                        "config_id": int(item.config_id[k]),
+                        "fingerprint": fingerprint,
+                    }
+                )
+        attempts.append(row)
+    return attempts, stored
+
+
+@register
+class HeldStates(Stage):
+    name = "held_states"
+    summary = "per Task-A skill: grasp, lift, hold; keep states that pass a disturbance test"
+    config = HeldStatesConfig
+    inputs = ("decompose", "contacts")
+    outputs = "held_states/<skill>.npz (MuJoCo states + references), attempts.parquet"
+
+    def plan(self, cfg: HeldStatesConfig, upstream: Mapping, repo_root: Path) -> list[HeldItem]:
+        objects = object_dirs(upstream["decompose"].shard_dirs)
+        contacts = upstream["contacts"]
+        grasps = read_grasp_configs(contacts.shard_dirs)
+        return plan_items(cfg, objects, grasps, contacts.config.scene)
+
+    def process(self, item: HeldItem, ctx: ItemContext) -> ItemResult:
+        attempts, stored = run_attempts(ctx.cfg, item)
+        reasons = Counter(r["reason"] for r in attempts if not r["stored"])
+        key = f"{item.skill}/{item.first_attempt}"
+        record = {"attempts": len(attempts), "stored": len(stored), "rejected": dict(reasons)}
+        reason = None if stored else "no_state_passed"
+        return ItemResult(key, bool(stored), reason, record, payload=(item.skill, attempts, stored))
+
+    def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        by_skill: dict[str, list[dict]] = {}
+        rows: list[dict] = []
+        for r in results:
+            skill, attempts, stored = r.payload
+            by_skill.setdefault(skill, []).extend(stored)
+            rows.extend(attempts)
+        summary: dict[str, Any] = {"skills": {}}
+        for skill, stored in by_skill.items():
+            save_library(ctx.out_dir / LIBRARY_DIR / f"{skill}.npz", _library(skill, stored, rows))
+        for skill in by_skill:
+            mine = [r for r in rows if r["skill"] == skill]
+            summary["skills"][skill] = {
+                "attempts": len(mine),
+                "stored": sum(r["stored"] for r in mine),
+                "recheck_passed": sum(r["recheck_passed"] for r in mine),
+                "rejected": dict(Counter(r["reason"] for r in mine if not r["stored"])),
+            }
+        pq.write_table(pa.Table.from_pylist(rows), ctx.out_dir / ATTEMPTS_FILE)
+        counts = {
+            "attempts": len(rows),
+            "states": sum(len(v) for v in by_skill.values()),
+        }
+        return ShardOutput(counts, summary)
+
+    def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+        total: dict[str, Counter] = {}
+        for s in summaries:
+            for skill, v in s.get("skills", {}).items():
+                c = total.setdefault(skill, Counter())
+                c.update({k: v[k] for k in ("attempts", "stored", "recheck_passed")})
+                c.update({f"rejected/{k}": n for k, n in v["rejected"].items()})
+        out = {}
+        for skill, c in total.items():
+            out[skill] = {
+                **dict(c),
+                "success_rate": round(c["stored"] / max(1, c["attempts"]), 4),
+                "recheck_survival": round(c["recheck_passed"] / max(1, c["stored"]), 4),
+            }
+        return out
+
+
+def _library(skill: str, stored: list[dict], rows: list[dict]) -> HeldStateLibrary:
+    object_id = next((r["object_id"] for r in rows if r["skill"] == skill), "")
+    fingerprint = stored[0]["fingerprint"] if stored else ""
+    arrays = {}
+    for name in HeldStateLibrary._fields[3:]:
+        values = [s[name] for s in stored]
+        arrays[name] = np.asarray(values) if values else np.zeros((0,))
+    return HeldStateLibrary(skill, object_id, fingerprint, **arrays)

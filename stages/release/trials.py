@@ -1,0 +1,168 @@
+"""One release trial and the per-mask statistics over many.
+
+A trial restores a held state (exactly, fingerprint-checked), then for ``horizon_seconds`` the
+preserved fingers keep the reference grasp targets while the released fingers' targets move
+smoothly from the reference to the hand's open pose; a random push on the object (a new
+direction and size every ``disturbance_interval``, up to ``disturbance_scale`` times its weight)
+acts throughout. After ``settle_seconds`` without pushes the trial is judged:
+
+- **retained**: the object is within ``retain_translation`` of its held position;
+- **clean release**: every released finger's normal force on the object is below
+  ``clean_force`` (vacuously true when no finger is released);
+- **open fraction**: how far the released joints got toward the open pose (1 = all the way;
+  a finger blocked by the object stays lower). With the released finger and joint counts this
+  is the residual dexterity Task B gets.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from stages.held_states.simulate import FingerMap, finger_forces, object_pose
+from stages.held_states.states import restore_state
+from stages.release.config import TrialParams
+from stages.sim.scene import Scene
+
+__all__ = ["MaskStats", "TrialOutcome", "mask_statistics", "run_trial"]
+
+
+class TrialOutcome(NamedTuple):
+    """Result of one release trial.
+
+    Attributes:
+        retained: the object is still held.
+        clean: no released finger presses on the object.
+        displacement: object distance from its held position [m].
+        finger_force: final normal force per finger [N].  # (F,)
+        open_fraction: released joints' progress toward the open pose (nan: none released).
+    """
+
+    retained: bool
+    clean: bool
+    displacement: float
+    finger_force: np.ndarray
+    open_fraction: float
+
+
+def run_trial(
+    scene: Scene,
+    fmap: FingerMap,
+    data: mujoco.MjData,
+    state: np.ndarray,
+    reference: np.ndarray,
+    fingerprint: str,
+    mask: np.ndarray,
+    params: TrialParams,
+    rng: np.random.Generator,
+) -> TrialOutcome:
+    """Run one release trial from a held state.
+
+    Args:
+        scene: the scene the state belongs to.
+        fmap: its finger map.
+        data: scratch data (overwritten).
+        state: held state vector.  # (n_state,)
+        reference: the held reference action.  # (n_action,)
+        fingerprint: the state's model fingerprint (checked).
+        mask: finger mask, True = preserved.  # (F,)
+        params: trial parameters.
+        rng: the trial's random generator (pushes).
+    """
+    model, hand = scene.model, scene.hand
+    mask = np.asarray(mask, dtype=bool)
+    restore_state(model, data, state, fingerprint)
+    held = object_pose(scene, data)
+    released = ~hand.finger_mask_to_action_mask(mask, wrist=False)
+    released[:6] = False
+    open_action = scene.pose_ctrl(mujoco.MjData(model), hand.pose_vector("open"), reference[:6])
+    goal = np.where(released, open_action, reference)
+    dt = model.opt.timestep
+    steps = max(1, int(round(params.horizon_seconds / dt)))
+    every = max(1, int(round(params.disturbance_interval / dt)))
+    body = scene.object_body_id
+    weight = float(model.body_subtreemass[body]) * float(np.linalg.norm(model.opt.gravity))
+    for k in range(steps):
+        if k % every == 0:
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            data.xfrc_applied[body, :3] = params.disturbance_scale * weight * rng.uniform() * direction
+        s = (k + 1) / steps
+        s = s * s * (3.0 - 2.0 * s)
+        scene.set_action(data, reference + s * (goal - reference))
+        mujoco.mj_step(model, data)
+    data.xfrc_applied[body] = 0.0
+    for _ in range(int(round(params.settle_seconds / dt))):
+        mujoco.mj_step(model, data)
+    end = object_pose(scene, data)
+    displacement = float(np.linalg.norm(end[:3] - held[:3]))
+    forces = finger_forces(scene, data, fmap)
+    clean = bool(np.all(forces[~mask] < params.clean_force))
+    joints = np.concatenate(
+        [hand.finger_joint_indices(f.name) for f, m in zip(hand.fingers, mask) if not m] or [[]]
+    ).astype(int)
+    if joints.size:
+        q_end = data.qpos[scene.finger_qpos_adr[joints]]
+        q_open = hand.pose_vector("open")[joints]
+        q_ref = reference[6:][joints]
+        span = np.abs(q_ref - q_open).sum()
+        frac = 1.0 - np.abs(q_end - q_open).sum() / span if span > 1e-9 else 1.0
+        open_fraction = float(np.clip(frac, 0.0, 1.0))
+    else:
+        open_fraction = float("nan")
+    retained = bool(displacement < params.retain_translation and np.all(np.isfinite(end)))
+    return TrialOutcome(retained, clean, displacement, forces, open_fraction)
+
+
+class MaskStats(NamedTuple):
+    """Release statistics of one (skill, mask).
+
+    Attributes:
+        skill: Task-A skill.
+        mask: finger mask digits (1 = preserved).
+        trials: number of trials.
+        retention: fraction of trials that kept the object.
+        clean_release: fraction of trials whose released fingers let go.
+        released_fingers: fingers released to Task B.
+        released_joints: finger joints released to Task B.
+        open_fraction: mean progress of the released joints toward open (nan: none released).
+    """
+
+    skill: str
+    mask: str
+    trials: int
+    retention: float
+    clean_release: float
+    released_fingers: int
+    released_joints: int
+    open_fraction: float
+
+
+def mask_statistics(rows: list[dict], joints_per_finger: tuple[int, ...]) -> list[MaskStats]:
+    """Aggregate per-trial rows (keys skill, mask, retained, clean, open_fraction) per mask.
+
+    Returns:
+        One :class:`MaskStats` per (skill, mask) present, sorted by skill then mask.
+    """
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["skill"], r["mask"]), []).append(r)
+    out = []
+    for (skill, mask), rs in sorted(groups.items()):
+        released = [i for i, c in enumerate(mask) if c == "0"]
+        fracs = [r["open_fraction"] for r in rs if np.isfinite(r["open_fraction"])]
+        out.append(
+            MaskStats(
+                skill,
+                mask,
+                len(rs),
+                float(np.mean([r["retained"] for r in rs])),
+                float(np.mean([r["clean"] for r in rs])),
+                len(released),
+                int(sum(joints_per_finger[i] for i in released)),
+                float(np.mean(fracs)) if fracs else float("nan"),
+            )
+        )
+    return out

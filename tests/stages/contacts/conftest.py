@@ -1,0 +1,27 @@
+"""Fixtures: a real decompose artifact of one cheap procedural object in a tmp data dir."""
+
+from pathlib import Path
+
+import pytest
+
+import stages.contacts.stage  # noqa: F401  (registers the stage)
+import stages.decompose.stage  # noqa: F401
+from pipeline.runner import RunSpec, run_stage
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+def run(stage, data, sections, **kw):
+    return run_stage(RunSpec(stage=stage, sections=sections, data_root=data, repo_root=REPO, **kw))
+
+
+@pytest.fixture(scope="session")
+def decomposed(tmp_path_factory):
+    data = tmp_path_factory.mktemp("contacts_data")
+    run("decompose", data, {"decompose": {"objects": ["can_small"]}})
+    return data
+
+
+@pytest.fixture(scope="session")
+def can_xml(decomposed):
+    return next((decomposed / "decompose").glob("shard-*/objects/can_small/object.xml"))

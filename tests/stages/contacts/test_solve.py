@@ -1,0 +1,44 @@
+import numpy as np
+
+from pipeline.registry import item_rng
+from stages.contacts.acceptance import Acceptor
+from stages.contacts.config import ContactsConfig, scene_from_config
+from stages.contacts.sampling import sample_targets
+from stages.contacts.solve import solve_samples
+from stages.contacts.surface import ObjectSurface
+
+
+def test_batched_and_mink_agree_on_identical_targets(can_xml):
+    cfg = ContactsConfig(max_iters=100)
+    scene = scene_from_config(cfg, can_xml)
+    surface = ObjectSurface(can_xml)
+    acc = Acceptor(cfg, scene, surface)
+    samples = [
+        sample_targets(cfg, "push", scene, surface, item_rng(1, i), acc.blocked) for i in range(6)
+    ]
+    batched = solve_samples(cfg, samples, "batched")
+    mink = solve_samples(cfg, samples, "mink")
+    # the same objective on the same targets: the same pad residuals (a few fall short of the
+    # targets in both, where pad alignment and wrist regulariser compete with position)
+    assert np.median(batched.residual) < 1e-3 and np.median(mink.residual) < 1e-3
+    diff = np.abs(batched.residual - mink.residual)
+    assert np.sum(diff < 2e-4) >= 5, diff
+    assert np.all(batched.residual <= mink.residual + 1e-3)
+    # and the non-optimised fingers keep their sampled joints in both
+    for b, s in enumerate(samples):
+        for f in np.flatnonzero(~s.contact):
+            idx = scene.hand.finger_joint_indices(scene.hand.fingers[f].name)
+            np.testing.assert_allclose(batched.q[b, idx], s.q[idx])
+            np.testing.assert_allclose(mink.q[b, idx], s.q[idx])
+
+
+def test_samples_are_deterministic(can_xml):
+    cfg = ContactsConfig()
+    scene = scene_from_config(cfg, can_xml)
+    surface = ObjectSurface(can_xml)
+    a = sample_targets(cfg, "grasp", scene, surface, item_rng(0, 5))
+    b = sample_targets(cfg, "grasp", scene, surface, item_rng(0, 5))
+    c = sample_targets(cfg, "grasp", scene, surface, item_rng(0, 6))
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.allclose(a.wrist, c.wrist)

@@ -1,0 +1,52 @@
+import shutil
+
+import numpy as np
+import pytest
+
+from pipeline.errors import ArtifactError, InputError
+from stages.contacts.table import read_contacts, read_meta, to_numpy
+from stages.sim.hand_spec import HandSpecError
+from tests.stages.contacts.conftest import run
+
+
+def _sections(**contacts):
+    base = {"push_samples": 12, "grasp_samples": 12, "chunk_size": 8}
+    return {"decompose": {"objects": ["can_small"]}, "contacts": {**base, **contacts}}
+
+
+def test_shards_and_chunking_do_not_change_the_table(decomposed, tmp_path):
+    one, two = tmp_path / "one", tmp_path / "two"
+    for d in (one, two):
+        shutil.copytree(decomposed / "decompose", d / "decompose")
+    run("contacts", one, _sections())
+    run("contacts", two, _sections(num_shards=3, chunk_size=5))
+    a = read_contacts(sorted((one / "contacts").glob("shard-*")))
+    b = read_contacts(sorted((two / "contacts").glob("shard-*")))
+    assert a.num_rows > 0
+    assert a.equals(b)
+    ids = to_numpy(a, "config_id")
+    assert np.all(np.diff(ids) > 0) and ids.max() < 24
+    meta = read_meta(next((one / "contacts").glob("shard-*")))
+    assert meta["n_action"] == 28 and len(meta["action_layout"]) == 28
+    q = to_numpy(a, "hand_q")
+    assert q.shape == (a.num_rows, 28)
+    np.testing.assert_allclose(q[:, 6:], to_numpy(a, "finger_q"))  # joint actuators: q = target
+    # every accepted row meets the tolerances, measured independently of the stage
+    contact = to_numpy(a, "in_contact")
+    dist = to_numpy(a, "surface_distance")
+    assert np.all(np.abs(dist[contact]) <= 2e-3 + 1e-9)
+    assert np.all(to_numpy(a, "max_depth") <= 1e-3 + 1e-9)
+    modes = to_numpy(a, "mode")
+    assert set(modes) <= {"push", "grasp"}
+    assert np.all(contact[modes == "grasp", 4])  # the thumb touches in every grasp
+
+
+def test_missing_decompose_artifact_is_a_clear_error(tmp_path):
+    with pytest.raises((ArtifactError, InputError), match="decompose"):
+        run("contacts", tmp_path, _sections())
+
+
+def test_invalid_hand_spec_is_a_clear_error(decomposed, tmp_path):
+    shutil.copytree(decomposed / "decompose", tmp_path / "decompose")
+    with pytest.raises((HandSpecError, InputError), match="no hand 'nohand'"):
+        run("contacts", tmp_path, _sections(hand="nohand"))

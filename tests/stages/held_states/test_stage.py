@@ -1,0 +1,115 @@
+"""The held_states stage: contacts Parquet in, held-state libraries out, physics checked."""
+
+import mujoco
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.registry import ItemContext, ShardContext, UpstreamView
+from stages.held_states.config import HeldStatesConfig
+from stages.held_states.library import load_held_states, read_grasp_configs, skill_scene
+from stages.held_states.simulate import disturbance_test
+from stages.held_states.skills import SkillError
+from stages.held_states.stage import HeldStates, HeldStatesInputError, plan_items
+from stages.held_states.states import LibraryError
+
+
+def write_contacts(path, grasps):
+    rows = []
+    for object_id, g in grasps.items():
+        for k in range(len(g.config_id)):
+            for mode in ("grasp", "push"):
+                rows.append(
+                    {
+                        "config_id": int(g.config_id[k]) + (0 if mode == "grasp" else 500),
+                        "object_id": object_id,
+                        "mode": mode,
+                        "hand_q": g.hand_q[k].tolist(),
+                        "object_pose": g.object_pose[k].tolist(),
+                        "in_contact": g.in_contact[k].tolist(),
+                        "contact_point_obj": np.zeros((5, 3)).tolist(),
+                        "contact_normal_obj": np.zeros((5, 3)).tolist(),
+                    }
+                )
+    path.mkdir(parents=True)
+    pq.write_table(pa.Table.from_pylist(rows), path / "contacts.parquet")
+    return path
+
+
+def test_reader_keeps_grasp_mode_rows_in_config_order(tmp_path, grasps):
+    shard = write_contacts(tmp_path / "shard-00000", grasps)
+    got = read_grasp_configs([shard])
+    assert sorted(got) == sorted(grasps)
+    for object_id, g in grasps.items():
+        assert np.array_equal(got[object_id].config_id, g.config_id)
+        assert np.allclose(got[object_id].hand_q, g.hand_q)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(LibraryError, match="contacts.parquet"):
+        read_grasp_configs([tmp_path / "empty"])
+
+
+def test_stored_states_are_lifted_held_and_survive_a_fresh_recheck(ball_run, decomposed, scene_cfg):
+    cfg, items, attempts, stored = ball_run
+    assert len(attempts) == 8 and len(stored) >= 6
+    scene = skill_scene(scene_cfg, items[0].object_xml)
+    rest_z = scene.object_rest_pose[2]
+    for s in stored:
+        assert s["object_pose"][2] - rest_z > 0.7 * 0.10  # lifted by the skill's 10 cm
+        assert s["in_contact"].sum() >= 2 and s["finger_force"].max() > 0.5
+        assert s["translation"].max() < cfg.disturbance.max_translation
+    survived = [r["recheck_passed"] for r in attempts if r["stored"]]
+    assert np.mean(survived) >= 0.95
+
+
+def test_disturbance_test_fails_a_grasp_pushed_too_hard(ball_run, scene_cfg):
+    cfg, items, _, stored = ball_run
+    scene = skill_scene(scene_cfg, items[0].object_xml)
+    data = mujoco.MjData(scene.model)
+    hard = cfg.disturbance.__class__(force_scale=30.0 / (0.148 * 9.81) / 4)  # ~7.5 N pushes
+    ok = disturbance_test(scene, data, stored[0]["state"], cfg.disturbance)
+    bad = disturbance_test(scene, data, stored[0]["state"], hard)
+    assert ok.passed and not bad.passed
+    assert bad.translation.max() > ok.translation.max()
+
+
+def test_stage_writes_libraries_and_counts(ball_run, tmp_path, decomposed, grasps):
+    cfg = HeldStatesConfig(skills=("GraspBall", "PourMug"), max_attempts=2, chunk_size=2)
+    contacts = write_contacts(tmp_path / "contacts" / "shard-00000", grasps)
+    from stages.contacts.config import ContactsConfig
+
+    upstream = {
+        "decompose": UpstreamView("decompose", (decomposed[0],), ({},), None),
+        "contacts": UpstreamView("contacts", (contacts,), ({},), ContactsConfig()),
+    }
+    stage = HeldStates()
+    items = stage.plan(cfg, upstream, tmp_path)
+    assert [(i.skill, i.first_attempt) for i in items] == [("GraspBall", 0), ("PourMug", 0)]
+    out = tmp_path / "out"
+    out.mkdir()
+    results = []
+    for k, item in enumerate(items):
+        ctx = ItemContext("held_states", cfg, k, k, out, upstream)
+        results.append(stage.process(item, ctx))
+    shard = stage.write_shard(
+        results, ShardContext("held_states", cfg, 0, 1, (0, len(items)), out, upstream)
+    )
+    skills = shard.summary["skills"]
+    assert skills["GraspBall"]["attempts"] == 2
+    lib = load_held_states([out], "GraspBall")
+    assert lib.size == skills["GraspBall"]["stored"] > 0 and lib.object_id == "ball"
+    metrics = stage.metrics([shard.summary])
+    assert 0.0 <= metrics["PourMug"]["success_rate"] <= 1.0
+    with pytest.raises(LibraryError, match="no held state for skill 'PickCan'"):
+        load_held_states([out], "PickCan")
+
+
+def test_bad_inputs_give_clear_errors(decomposed, grasps, scene_cfg):
+    with pytest.raises(SkillError, match="unknown Task-A skill 'Juggle'.*valid skills"):
+        HeldStatesConfig(skills=("Juggle",))
+    cfg = HeldStatesConfig(skills=("PickCan",))
+    with pytest.raises(HeldStatesInputError, match="lacks; decomposed objects"):
+        plan_items(cfg, decomposed[1], grasps, scene_cfg)
+    cfg = HeldStatesConfig(skills=("GraspBall",))
+    with pytest.raises(HeldStatesInputError, match="no grasp-mode configuration of 'ball'"):
+        plan_items(cfg, decomposed[1], {"mug": grasps["mug"]}, scene_cfg)
