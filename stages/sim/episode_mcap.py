@@ -77,17 +77,24 @@ def write_episode_mcap(
     names = scene.hand.finger_names
     joints = scene.hand.finger_joints
     n = len(frames["observation.wrist"])
-    with EpisodeWriter(path, model, metadata=dict(metadata or {}), overwrite=True) as writer:
+    mocap_goal = scene.goal_mocap_id >= 0  # the scene has a goal body: move it, else a frame
+    with EpisodeWriter(
+        path, model, metadata=dict(metadata or {}), overwrite=True, goal_body=scene.object_body_id
+    ) as writer:
         for t in range(n):
             data.qpos[scene.wrist_qpos_adr] = frames["observation.wrist"][t]
             data.qpos[scene.finger_qpos_adr] = frames["observation.finger_joints"][t]
             a = scene.object_qpos_adr
             data.qpos[a : a + 7] = frames["observation.object_pose"][t]
+            goal = frames["observation.goal_pose"][t]
+            goal_pos = np.array([goal[0], goal[1], frames["observation.object_pose"][t][2]])
+            if mocap_goal:
+                data.mocap_pos[scene.goal_mocap_id] = goal_pos
+                data.mocap_quat[scene.goal_mocap_id] = _yaw_quat(float(goal[2]))
             mujoco.mj_kinematics(model, data)
             mujoco.mj_collision(model, data)
             force = np.asarray(frames["observation.force"][t], dtype=np.float64)
             tactile = np.asarray(frames["observation.tactile"][t], dtype=np.float64)
-            goal = frames["observation.goal_pose"][t]
             planar = frames["observation.object_pose_planar"][t]
             err = np.array(goal[:2] - planar[:2])
             dyaw = float(np.arctan2(np.sin(goal[2] - planar[2]), np.cos(goal[2] - planar[2])))
@@ -125,16 +132,6 @@ def write_episode_mcap(
                 },
             }
             contacts = _contacts(scene, data, force * force_scale)
-            goal_pos = [
-                float(goal[0]),
-                float(goal[1]),
-                float(frames["observation.object_pose"][t][2]),
-            ]
-            writer.write_frame(
-                t / fps,
-                data,
-                contacts=contacts,
-                numeric=numeric,
-                frames={"goal": (goal_pos, _yaw_quat(float(goal[2])))},
-            )
+            extra = None if mocap_goal else {"goal": (goal_pos, _yaw_quat(float(goal[2])))}
+            writer.write_frame(t / fps, data, contacts=contacts, numeric=numeric, frames=extra)
     return path
