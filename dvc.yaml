@@ -62,3 +62,42 @@ stages:
     metrics:
       - metrics/synthesize.json:
           cache: false
+  held_states:
+    cmd: python -m pipeline.stage held_states
+    deps:
+      - pipeline
+      - stages/held_states
+      - stages/sim
+      - stages/ik
+      - assets/hands
+      - data/decompose
+      - data/contacts
+    params:
+      - held_states
+      - contacts
+    outs:
+      - data/held_states:
+          persist: true
+    metrics:
+      - metrics/held_states.json:
+          cache: false
+  release:
+    cmd: python -m pipeline.stage release
+    deps:
+      - pipeline
+      - stages/release
+      - stages/held_states
+      - stages/sim
+      - data/decompose
+      - data/contacts
+      - data/held_states
+    params:
+      - release
+      - held_states
+      - contacts
+    outs:
+      - data/release:
+          persist: true
+    metrics:
+      - metrics/release.json:
+          cache: false

@@ -33,6 +33,21 @@ synthesize:
   augment_sigmas: [0.0, 0.002]
   mcap_episodes: 1
 
+held_states:
+  grasp_source: ik_seed       # IK grasps with thumb opposition (contacts' grasps do not survive lifting yet)
+  skills: [GraspBall, PickStick, PickCan, PourMug]
+  max_attempts: 64
+  chunk_size: 8
+  seed: 0
+
+release:
+  skills: [GraspBall, PourMug]   # skills whose held-state library is non-empty
+  task_b: [OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
+  trials_per_mask: 4
+  chunk_size: 32
+  selector: {kind: heuristic, min_released: 2}
+  seed: 0
+
 profiles:
   full:
     decompose:
@@ -49,3 +64,5 @@ profiles:
       configs_per_object: 0
       distance: 0.5
       augment_sigmas: [0.0, 0.001, 0.002, 0.003, 0.004]   # 412k configs x 5 -> ~2M trajectories
+    held_states: {max_attempts: 5120, chunk_size: 64}   # ~4096 states per skill at 80-92 % success
+    release: {trials_per_mask: 64, chunk_size: 256}

@@ -7,7 +7,13 @@ pads, MCAP episodes), ``stages.ik`` (IK solvers) and ``stages.policies`` (networ
 
 import importlib
 
-STAGE_MODULES = ("decompose.stage", "contacts.stage", "synthesize.stage")
+STAGE_MODULES = (
+    "decompose.stage",
+    "contacts.stage",
+    "synthesize.stage",
+    "held_states.stage",
+    "release.stage",
+)
 
 for _module in STAGE_MODULES:
     importlib.import_module(f"stages.{_module}")

@@ -55,7 +55,9 @@ class GraspPhases:
     contact_force: float = _f(
         0.05, "Normal force above which a finger counts as touching [N].", range=(0.0, 10.0)
     )
-    min_fingers: int = _f(2, "Fingers that must touch the object to count as a grasp.", range=(1, 5))
+    min_fingers: int = _f(
+        2, "Fingers that must touch the object to count as a grasp.", range=(1, 5)
+    )
     min_lift_fraction: float = _f(
         0.7, "The object must rise at least this fraction of the lift height.", range=(0.0, 1.0)
     )
@@ -91,27 +93,40 @@ class DisturbanceParams:
 
 @dataclass(frozen=True)
 class HeldStatesConfig:
-    """Every parameter of the held_states stage. Defaults form the small default profile."""
+    """Every parameter of the held_states stage. Defaults form the small default profile.
 
-    hand: str = _f("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
+    The scene (hand, table, simulation options) is the contacts stage's (``contacts.hand``,
+    ``contacts.table``, ``contacts.sim``), so the grasps run in the model they were made in.
+    """
+
     skills: tuple[str, ...] = _f(tuple(SKILLS), "Task-A skills to collect held states for.")
     objects: dict[str, str] = _f(
         {}, "Per-skill object override, e.g. {PickCan: can_large} or a YCB id (default: catalog)."
     )
+    grasp_source: str = _f(
+        "contacts",
+        "Where grasps come from: the contacts artifact's grasp-mode configurations, or "
+        "thumb-opposed IK seed grasps (stages.held_states.seed_grasps) in the same scene.",
+        choices=("contacts", "ik_seed"),
+    )
     max_attempts: int = _f(
-        64, "Grasp configurations tried per skill (the first ones contacts has); every one "
+        64,
+        "Grasp configurations tried per skill (the first ones contacts has); every one "
         "that passes is stored.",
         range=(1, 1_000_000),
     )
     chunk_size: int = _f(8, "Grasp attempts per work item.", range=(1, 4096))
     phases: GraspPhases = _f(GraspPhases(), "Grasp execution phases.")
     disturbance: DisturbanceParams = _f(DisturbanceParams(), "Disturbance test.")
-    timestep: float = _f(0.002, "Physics timestep [s].", range=(1e-4, 0.01))
     num_shards: int = _f(1, "Shards the attempt chunks are split into.", range=(1, 10_000))
     seed: int = _f(0, "Base seed.", range=(0, 2**31 - 1))
 
     def __post_init__(self):
         _check_ranges(self)
+        if self.grasp_source not in ("contacts", "ik_seed"):
+            raise HeldStatesConfigError(
+                f"grasp_source must be 'contacts' or 'ik_seed', got {self.grasp_source!r}"
+            )
         for name in self.skills:
             if name not in SKILLS:
                 raise SkillError(f"unknown Task-A skill {name!r}; valid skills: {sorted(SKILLS)}")

@@ -1,8 +1,8 @@
 """What the held_states and release stages read: grasp configurations, scenes, held states.
 
-- :func:`read_grasp_configs` reads the grasp-mode rows of a contacts artifact (Parquet columns
-  ``config_id, object_id, mode, hand_q, object_pose, in_contact, contact_point_obj,
-  contact_normal_obj``).
+- :func:`read_grasp_configs` reads the grasp-mode rows of a contacts artifact (columns
+  ``config_id, object_id, mode, hand_q, object_pose, in_contact``) with the contacts stage's
+  reader.
 - :func:`skill_scene` builds (and caches per process) the scene of one object exactly as the
   contacts stage built it, so grasps and held states belong to the same model.
 - :func:`load_held_states` gathers one skill's held states across the shards of a held_states
@@ -22,16 +22,12 @@ from stages.held_states.states import HeldStateLibrary, LibraryError, load_libra
 from stages.sim.scene import Scene
 
 __all__ = [
-    "CONTACTS_FILE",
     "LIBRARY_DIR",
     "GraspConfigs",
     "load_held_states",
     "read_grasp_configs",
     "skill_scene",
 ]
-
-CONTACTS_FILE = "contacts.parquet"
-"""File name of a contacts shard's table."""
 
 LIBRARY_DIR = "held_states"
 """Folder of a held_states shard that holds one ``<skill>.npz`` per skill."""
@@ -53,53 +49,38 @@ class GraspConfigs(NamedTuple):
     in_contact: np.ndarray
 
 
-def _column(table, name: str, rows: int) -> np.ndarray:
-    """A (nested) list column as a (rows, k) float array."""
-    return np.asarray(table.column(name).to_pylist(), dtype=np.float64).reshape(rows, -1)
-
-
 def read_grasp_configs(shard_dirs: Sequence[Path]) -> dict[str, GraspConfigs]:
     """Grasp-mode configurations per object id from a contacts artifact's shards.
 
-    Raises:
-        LibraryError: a shard has no contacts table or the table lacks a column.
-    """
-    import pyarrow.compute as pc
-    import pyarrow.parquet as pq
+    Uses the contacts stage's reader (:func:`stages.contacts.table.read_contacts`).
 
-    need = ("config_id", "object_id", "mode", "hand_q", "object_pose", "in_contact")
-    parts: dict[str, list] = {}
-    for d in shard_dirs:
-        path = Path(d) / CONTACTS_FILE
-        if not path.is_file():
-            raise LibraryError(f"contacts shard {str(d)!r} has no {CONTACTS_FILE}")
-        table = pq.read_table(path)
-        missing = [c for c in need if c not in table.column_names]
-        if missing:
-            raise LibraryError(
-                f"{str(path)!r} lacks column(s) {missing}; it has {table.column_names}"
-            )
-        table = table.filter(pc.equal(table.column("mode"), "grasp"))
-        n = table.num_rows
-        if n == 0:
-            continue
-        objects = np.asarray(table.column("object_id").to_pylist())
-        cols = {c: _column(table, c, n) for c in ("hand_q", "object_pose", "in_contact")}
-        ids = np.asarray(table.column("config_id").to_numpy(zero_copy_only=False))
-        for object_id in np.unique(objects):
-            sel = objects == object_id
-            parts.setdefault(str(object_id), []).append(
-                (ids[sel], cols["hand_q"][sel], cols["object_pose"][sel], cols["in_contact"][sel])
-            )
+    Raises:
+        LibraryError: a shard is missing its table or meta, or has another schema version.
+    """
+    from stages.contacts.table import ContactsTableError, read_contacts, to_numpy
+
+    try:
+        table = read_contacts([Path(d) for d in shard_dirs])
+    except ContactsTableError as exc:
+        raise LibraryError(str(exc)) from None
+    modes = np.asarray(table.column("mode").to_pylist())
+    keep = np.flatnonzero(modes == "grasp")
+    if keep.size == 0:
+        return {}
+    objects = np.asarray(table.column("object_id").to_pylist())[keep]
+    ids = to_numpy(table, "config_id")[keep]
+    hand_q = to_numpy(table, "hand_q")[keep]
+    pose = to_numpy(table, "object_pose")[keep]
+    contact = to_numpy(table, "in_contact")[keep]
     out = {}
-    for object_id, chunks in parts.items():
-        ids, hand_q, pose, contact = (np.concatenate(x) for x in zip(*chunks, strict=True))
-        order = np.argsort(ids, kind="stable")
-        out[object_id] = GraspConfigs(
-            ids[order],
-            hand_q[order].astype(np.float64),
-            pose[order].astype(np.float64),
-            contact[order].astype(bool),
+    for object_id in np.unique(objects):
+        sel = np.flatnonzero(objects == object_id)
+        sel = sel[np.argsort(ids[sel], kind="stable")]
+        out[str(object_id)] = GraspConfigs(
+            ids[sel],
+            hand_q[sel].astype(np.float64),
+            pose[sel].astype(np.float64),
+            contact[sel].astype(bool),
         )
     return out
 

@@ -21,7 +21,7 @@ import numpy as np
 from stages.ik import IKProblem, TipTarget, solve_batched
 from stages.sim.scene import Scene
 
-__all__ = ["SHAPES", "SeedGrasp", "seed_grasps"]
+__all__ = ["SHAPES", "SeedGrasp", "seed_grasps", "shape_size"]
 
 SHAPES = ("sphere", "cylinder", "lying_cylinder")
 """Grasped shapes: a sphere, an upright (z-axis) cylinder, a cylinder lying along x."""
@@ -77,6 +77,23 @@ def _surface(shape: str, size: tuple[float, ...], angles: np.ndarray, heights: n
     return p, n
 
 
+def shape_size(shape: str, extents) -> tuple[float, ...]:
+    """Seed-shape size from an object's bounding-box extents (x, y, z) [m].
+
+    A sphere's radius is half its x extent; an upright cylinder's radius is half its smaller
+    horizontal extent (a mug's handle does not count) and its half height half the z extent;
+    a lying cylinder (axis x) has radius half the y extent and half length half the x extent.
+    """
+    ex, ey, ez = (float(v) for v in extents)
+    if shape == "sphere":
+        return (ex / 2,)
+    if shape == "cylinder":
+        return (min(ex, ey) / 2, ez / 2)
+    if shape == "lying_cylinder":
+        return (ey / 2, ex / 2)
+    raise ValueError(f"shape must be one of {SHAPES}, got {shape!r}")
+
+
 def seed_grasps(
     scene: Scene,
     shape: str,
@@ -116,9 +133,7 @@ def seed_grasps(
         along = along + rng.normal(0.0, 0.05 * half, size=(count, n_f))
         elev = np.array([0.5, 0.45, 0.45, 0.5, 0.5])[:n_f] + rng.normal(0, 0.08, (count, n_f))
         side = np.array([1.0, 1.0, 1.0, 1.0, -1.0])[:n_f]
-        normals = np.stack(
-            [np.zeros_like(elev), side * np.cos(elev), np.sin(elev)], axis=-1
-        )
+        normals = np.stack([np.zeros_like(elev), side * np.cos(elev), np.sin(elev)], axis=-1)
         points = size[0] * normals
         points[..., 0] = along
     elif shape == "sphere":

@@ -20,6 +20,7 @@ class Skill(NamedTuple):
         lift_height: wrist lift after the grasp [m].
         tilt: wrist rotation about the world x axis after the lift [rad] (pouring pose).
         description: one sentence for people and language models.
+        seed_shape: the shape IK seed grasps assume (:data:`stages.held_states.seed_grasps.SHAPES`).
     """
 
     name: str
@@ -27,15 +28,34 @@ class Skill(NamedTuple):
     lift_height: float
     tilt: float
     description: str
+    seed_shape: str
 
 
 SKILLS: dict[str, Skill] = {
     s.name: s
     for s in (
-        Skill("GraspBall", "ball", 0.10, 0.0, "grasp a ball and hold it lifted off the table"),
-        Skill("PickStick", "stick", 0.10, 0.0, "pick up a thin stick (marker) and hold it"),
-        Skill("PickCan", "can_small", 0.10, 0.0, "pick up a soup can and hold it upright"),
-        Skill("PourMug", "mug", 0.10, 1.0, "pick up a mug and tilt it into a pouring pose"),
+        Skill(
+            "GraspBall",
+            "ball",
+            0.10,
+            0.0,
+            "grasp a ball and hold it lifted off the table",
+            "sphere",
+        ),
+        Skill(
+            "PickStick",
+            "stick",
+            0.10,
+            0.0,
+            "pick up a thin stick (marker) and hold it",
+            "lying_cylinder",
+        ),
+        Skill(
+            "PickCan", "can_small", 0.10, 0.0, "pick up a soup can and hold it upright", "cylinder"
+        ),
+        Skill(
+            "PourMug", "mug", 0.10, 1.0, "pick up a mug and tilt it into a pouring pose", "cylinder"
+        ),
     )
 }
 """The four Task-A skills with their default objects (procedural catalog ids)."""

@@ -14,6 +14,7 @@ recorded, not used to filter). Shard layout::
 from __future__ import annotations
 
 import functools
+import json
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -35,10 +36,12 @@ from stages.decompose.stage import object_dirs
 from stages.held_states.config import HeldStatesConfig
 from stages.held_states.library import (
     LIBRARY_DIR,
+    GraspConfigs,
     fresh_scene,
     read_grasp_configs,
     skill_scene,
 )
+from stages.held_states.seed_grasps import seed_grasps, shape_size
 from stages.held_states.simulate import FingerMap, disturbance_test, execute_grasp, object_pose
 from stages.held_states.skills import get_skill
 from stages.held_states.states import (
@@ -49,7 +52,16 @@ from stages.held_states.states import (
     save_library,
 )
 
-__all__ = ["ATTEMPTS_FILE", "DIRECTION_NAMES", "HeldItem", "HeldStates", "HeldStatesInputError"]
+__all__ = [
+    "ATTEMPTS_FILE",
+    "DIRECTION_NAMES",
+    "HeldItem",
+    "HeldStates",
+    "HeldStatesInputError",
+    "plan_items",
+    "run_attempts",
+    "seed_configs",
+]
 
 ATTEMPTS_FILE = "attempts.parquet"
 DIRECTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
@@ -122,6 +134,27 @@ def plan_items(
             )
         base += n
     return items
+
+
+def seed_configs(cfg: HeldStatesConfig, objects: Mapping[str, Path], scene_cfg) -> dict:
+    """IK seed grasps (``grasp_source: ik_seed``): ``max_attempts`` per skill's object.
+
+    The seed of skill ``k`` is ``item_rng(cfg.seed, 2**40 + k)``, apart from every attempt seed.
+    """
+    out = {}
+    for k, name in enumerate(cfg.skills):
+        skill = get_skill(name, cfg.objects.get(name))
+        if skill.object_id not in objects or skill.object_id in out:
+            continue
+        d = Path(objects[skill.object_id])
+        extents = json.loads((d / "props.json").read_text())["extents"]
+        scene = skill_scene(scene_cfg, str(d / "object.xml"))
+        size = shape_size(skill.seed_shape, extents)
+        rng = item_rng(cfg.seed, 2**40 + k)
+        g = seed_grasps(scene, skill.seed_shape, size, cfg.max_attempts, rng, standoff=0.006)
+        ids = np.arange(cfg.max_attempts)
+        out[skill.object_id] = GraspConfigs(ids, g.hand_q, g.object_pose, g.in_contact)
+    return out
 
 
 @functools.lru_cache(maxsize=16)
@@ -203,8 +236,12 @@ class HeldStates(Stage):
     def plan(self, cfg: HeldStatesConfig, upstream: Mapping, repo_root: Path) -> list[HeldItem]:
         objects = object_dirs(upstream["decompose"].shard_dirs)
         contacts = upstream["contacts"]
-        grasps = read_grasp_configs(contacts.shard_dirs)
-        return plan_items(cfg, objects, grasps, contacts.config.scene)
+        scene_cfg = contacts.config.scene
+        if cfg.grasp_source == "ik_seed":
+            grasps = seed_configs(cfg, objects, scene_cfg)
+        else:
+            grasps = read_grasp_configs(contacts.shard_dirs)
+        return plan_items(cfg, objects, grasps, scene_cfg)
 
     def process(self, item: HeldItem, ctx: ItemContext) -> ItemResult:
         attempts, stored = run_attempts(ctx.cfg, item)

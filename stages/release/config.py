@@ -68,11 +68,13 @@ class TrialParams:
         0.1, "A new random push direction and size every this long [s].", range=(0.002, 10.0)
     )
     retain_translation: float = _f(
-        0.05, "Retained: object ends within this distance of its held position [m].",
+        0.05,
+        "Retained: object ends within this distance of its held position [m].",
         range=(0.001, 1.0),
     )
     clean_force: float = _f(
-        0.2, "Clean release: every released finger's normal force below this [N].",
+        0.2,
+        "Clean release: every released finger's normal force below this [N].",
         range=(0.0, 100.0),
     )
 
@@ -85,12 +87,14 @@ class SelectorConfig:
     """Mask selection per (Task A, Task B) pair."""
 
     kind: str = _f(
-        "heuristic", "Selector: heuristic, task_aware or external.",
+        "heuristic",
+        "Selector: heuristic, task_aware or external.",
         choices=("heuristic", "task_aware", "external"),
     )
     min_released: int = _f(2, "Every selector releases at least this many fingers.", range=(0, 5))
     min_retention: float = _f(
-        0.8, "task_aware: masks below this retention are only used if none reaches it.",
+        0.8,
+        "task_aware: masks below this retention are only used if none reaches it.",
         range=(0.0, 1.0),
     )
     w_retention: float = _f(1.0, "task_aware weight of the retention rate.", range=(0, 100))
@@ -105,7 +109,7 @@ class SelectorConfig:
         dict(_DEFAULT_NEEDS), "Fingers each Task B needs released (finger names)."
     )
     choices_file: str = _f(
-        "", "external: JSON file {\"<TaskA>/<TaskB>\": \"<mask digits>\"} (relative to repo)."
+        "", 'external: JSON file {"<TaskA>/<TaskB>": "<mask digits>"} (relative to repo).'
     )
 
     def __post_init__(self):
@@ -128,8 +132,9 @@ class ReleaseConfig:
     trial: TrialParams = _f(TrialParams(), "Release trials.")
     selector: SelectorConfig = _f(SelectorConfig(), "Mask selection.")
     num_shards: int = _f(1, "Shards the trial chunks are split into.", range=(1, 10_000))
-    seed: int = _f(0, "Base seed; trial seeds come from (seed, global trial index).",
-                   range=(0, 2**31 - 1))
+    seed: int = _f(
+        0, "Base seed; trial seeds come from (seed, global trial index).", range=(0, 2**31 - 1)
+    )
 
     def __post_init__(self):
         _check_ranges(self)

@@ -71,6 +71,4 @@ def expand_mask(hand: HandSpec, mask) -> ActionMasks:
         mask: one bool per finger (1 = preserved for Task A).  # (F,)
     """
     task_a = hand.finger_mask_to_action_mask(mask, wrist=False)
-    task_b = ~task_a
-    assert task_b[:6].all() and not (task_a & task_b).any() and (task_a | task_b).all()
-    return ActionMasks(task_a, task_b)
+    return ActionMasks(task_a, ~task_a)

@@ -88,7 +88,9 @@ def run_trial(
         if k % every == 0:
             direction = rng.normal(size=3)
             direction /= np.linalg.norm(direction)
-            data.xfrc_applied[body, :3] = params.disturbance_scale * weight * rng.uniform() * direction
+            data.xfrc_applied[body, :3] = (
+                params.disturbance_scale * weight * rng.uniform() * direction
+            )
         s = (k + 1) / steps
         s = s * s * (3.0 - 2.0 * s)
         scene.set_action(data, reference + s * (goal - reference))
@@ -100,8 +102,9 @@ def run_trial(
     displacement = float(np.linalg.norm(end[:3] - held[:3]))
     forces = finger_forces(scene, data, fmap)
     clean = bool(np.all(forces[~mask] < params.clean_force))
+    released_fingers = [f.name for f, m in zip(hand.fingers, mask, strict=True) if not m]
     joints = np.concatenate(
-        [hand.finger_joint_indices(f.name) for f, m in zip(hand.fingers, mask) if not m] or [[]]
+        [hand.finger_joint_indices(name) for name in released_fingers] or [[]]
     ).astype(int)
     if joints.size:
         q_end = data.qpos[scene.finger_qpos_adr[joints]]

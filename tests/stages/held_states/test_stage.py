@@ -2,8 +2,6 @@
 
 import mujoco
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 
 from pipeline.registry import ItemContext, ShardContext, UpstreamView
@@ -16,24 +14,34 @@ from stages.held_states.states import LibraryError
 
 
 def write_contacts(path, grasps):
-    rows = []
+    """A contacts shard (the contacts stage's writer) with grasp and push rows per grasp."""
+    from stages.contacts.table import write_contacts as write
+
+    cols = {
+        k: [] for k in ("config_id", "object_id", "mode", "hand_q", "object_pose", "in_contact")
+    }
     for object_id, g in grasps.items():
-        for k in range(len(g.config_id)):
-            for mode in ("grasp", "push"):
-                rows.append(
-                    {
-                        "config_id": int(g.config_id[k]) + (0 if mode == "grasp" else 500),
-                        "object_id": object_id,
-                        "mode": mode,
-                        "hand_q": g.hand_q[k].tolist(),
-                        "object_pose": g.object_pose[k].tolist(),
-                        "in_contact": g.in_contact[k].tolist(),
-                        "contact_point_obj": np.zeros((5, 3)).tolist(),
-                        "contact_normal_obj": np.zeros((5, 3)).tolist(),
-                    }
-                )
+        for mode, offset in (("grasp", 0), ("push", 500)):
+            cols["config_id"] += list(g.config_id + offset)
+            cols["object_id"] += [object_id] * len(g.config_id)
+            cols["mode"] += [mode] * len(g.config_id)
+            cols["hand_q"] += list(g.hand_q)
+            cols["object_pose"] += list(g.object_pose)
+            cols["in_contact"] += list(g.in_contact)
+    n = len(cols["config_id"])
+    rows = {k: np.asarray(v) for k, v in cols.items()}
+    rows.update(
+        finger_q=np.zeros((n, 22)),
+        contact_point_obj=np.zeros((n, 5, 3)),
+        contact_normal_obj=np.zeros((n, 5, 3)),
+        surface_distance=np.zeros((n, 5)),
+        pad_uv=np.zeros((n, 5, 2)),
+        residual=np.zeros(n),
+        iterations=np.zeros(n, np.int32),
+        max_depth=np.zeros(n),
+    )
     path.mkdir(parents=True)
-    pq.write_table(pa.Table.from_pylist(rows), path / "contacts.parquet")
+    write(path, rows, {"n_action": 28, "n_joints": 22})
     return path
 
 
@@ -45,7 +53,7 @@ def test_reader_keeps_grasp_mode_rows_in_config_order(tmp_path, grasps):
         assert np.array_equal(got[object_id].config_id, g.config_id)
         assert np.allclose(got[object_id].hand_q, g.hand_q)
     (tmp_path / "empty").mkdir()
-    with pytest.raises(LibraryError, match="contacts.parquet"):
+    with pytest.raises(LibraryError, match="meta.json"):
         read_grasp_configs([tmp_path / "empty"])
 
 
@@ -113,3 +121,18 @@ def test_bad_inputs_give_clear_errors(decomposed, grasps, scene_cfg):
     cfg = HeldStatesConfig(skills=("GraspBall",))
     with pytest.raises(HeldStatesInputError, match="no grasp-mode configuration of 'ball'"):
         plan_items(cfg, decomposed[1], {"mug": grasps["mug"]}, scene_cfg)
+
+
+def test_ik_seed_source_plans_seed_grasps_without_contacts_rows(decomposed, tmp_path):
+    from stages.contacts.config import ContactsConfig
+
+    cfg = HeldStatesConfig(grasp_source="ik_seed", skills=("PourMug",), max_attempts=3)
+    upstream = {
+        "decompose": UpstreamView("decompose", (decomposed[0],), ({},), None),
+        "contacts": UpstreamView("contacts", (tmp_path,), ({},), ContactsConfig()),
+    }
+    (item,) = HeldStates().plan(cfg, upstream, tmp_path)
+    assert item.object_id == "mug" and list(item.config_id) == [0, 1, 2]
+    assert item.hand_q.shape == (3, 28) and np.all(np.isfinite(item.hand_q))
+    again = HeldStates().plan(cfg, upstream, tmp_path)[0]
+    assert np.array_equal(again.hand_q, item.hand_q)  # deterministic plan

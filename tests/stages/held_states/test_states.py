@@ -59,7 +59,10 @@ def test_restored_state_reproduces_the_original_rollout_bit_for_bit(held, scene_
 
 def test_state_holds_ctrl_and_warmstart(held):
     _, scene, data = held
-    assert mujoco.mj_stateSize(scene.model, STATE_SPEC) > scene.model.nq + scene.model.nv + scene.model.nu
+    assert (
+        mujoco.mj_stateSize(scene.model, STATE_SPEC)
+        > scene.model.nq + scene.model.nv + scene.model.nu
+    )
 
 
 def test_two_builds_share_a_fingerprint_and_other_models_are_refused(held, scene_cfg, decomposed):
@@ -81,10 +84,17 @@ def test_library_roundtrip_and_empty_library_error(tmp_path, held):
     _, scene, data = held
     state = capture_state(scene.model, data)
     lib = HeldStateLibrary(
-        "GraspBall", "ball", model_fingerprint(scene.model),
-        state=state[None], reference=np.zeros((1, 28)), finger_q=np.zeros((1, 22)),
-        object_pose=np.zeros((1, 7)), in_contact=np.ones((1, 5), bool),
-        finger_force=np.ones((1, 5)), translation=np.zeros((1, 6)), rotation=np.zeros((1, 6)),
+        "GraspBall",
+        "ball",
+        model_fingerprint(scene.model),
+        state=state[None],
+        reference=np.zeros((1, 28)),
+        finger_q=np.zeros((1, 22)),
+        object_pose=np.zeros((1, 7)),
+        in_contact=np.ones((1, 5), bool),
+        finger_force=np.ones((1, 5)),
+        translation=np.zeros((1, 6)),
+        rotation=np.zeros((1, 6)),
         config_id=np.array([7]),
     )
     save_library(tmp_path / "a.npz", lib)

@@ -40,7 +40,7 @@ def test_inspect_exports_a_valid_log_of_any_episode(upstream, tmp_path):
     report = check_mcap(
         out,
         require_topics=("/tf", "/contacts", "/fingers/force", "/tactile/field", "/scene/collision"),
-        require_metadata=("episode",),
+        require_metadata=("object_id", "seed", "reason", "artifact_id"),
     )
     frames = len(ds.episode(n - 1)["observation.force"])
     assert report.channels["/tf"].message_count == frames

@@ -1,0 +1,9 @@
+"""The held_states stage (DexCompose): held-state libraries of the Task-A skills.
+
+Modules: ``skills`` (skill -> object, lift, tilt), ``config``, ``simulate`` (close, squeeze,
+lift, hold; the disturbance test), ``states`` (state vectors, model fingerprints, exact
+restore, library files), ``library`` (reading grasps, scenes and libraries), ``seed_grasps``
+(IK grasp seeds) and ``stage`` (the registered stage).
+"""
+
+__all__: list[str] = []

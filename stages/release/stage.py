@@ -1,0 +1,277 @@
+"""The release stage: release tests of every finger mask on every Task-A skill, mask selection.
+
+Work items are chunks of ``chunk_size`` trials over (skill, mask, trial): skills in config
+order, then the 32 masks in :func:`stages.release.masks.all_masks` order, then trial index.
+Trial ``t`` of a skill tests mask ``t // N`` (``N = trials_per_mask``) and restores a held state
+drawn by its own seed (``item_seed(seed, global trial index)``). Shard layout::
+
+    trials.parquet                    one row per trial
+    mask_table.parquet                per (skill, mask): retention, clean release, dexterity
+    prompts/<TaskA>__<TaskB>.md       what an external chooser reads
+    masks/<TaskA>__<TaskB>/mask.json  chosen finger mask and its joint-level action masks
+
+The table, prompts and masks need every trial, so they are written when the stage runs as one
+shard; with several shards each shard's summary carries its per-mask counts and
+:func:`finalize` writes them from the shard directories.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import mujoco
+import numpy as np
+
+from pipeline.registry import (
+    ItemContext,
+    ItemResult,
+    ShardContext,
+    ShardOutput,
+    Stage,
+    item_rng,
+    register,
+)
+from stages.decompose.stage import object_dirs
+from stages.held_states.library import load_held_states
+from stages.held_states.skills import SKILLS
+from stages.held_states.stage import _scene_tools
+from stages.held_states.states import FingerprintMismatch
+from stages.release.config import ReleaseConfig
+from stages.release.masks import all_masks, expand_mask, mask_name
+from stages.release.selectors import make_selector, pair_key, render_prompt
+from stages.release.trials import MaskStats, run_trial
+
+__all__ = ["MASK_TABLE", "TRIALS_FILE", "Release", "ReleaseItem", "finalize", "tables_from_rows"]
+
+TRIALS_FILE = "trials.parquet"
+MASK_TABLE = "mask_table.parquet"
+
+
+class ReleaseItem(NamedTuple):
+    """A chunk of release trials of one skill (skill-local trial indices [start, stop))."""
+
+    skill: str
+    object_xml: str
+    scene_cfg: Any
+    held_dirs: tuple[str, ...]
+    start: int
+    stop: int
+    global_base: int
+    trials_per_mask: int
+
+
+@functools.lru_cache(maxsize=8)
+def _library(held_dirs: tuple[str, ...], skill: str):
+    return load_held_states([Path(d) for d in held_dirs], skill)
+
+
+@register
+class Release(Stage):
+    name = "release"
+    summary = "release tests of all finger masks per Task-A skill; one chosen mask per task pair"
+    config = ReleaseConfig
+    inputs = ("decompose", "contacts", "held_states")
+    outputs = "trials.parquet, mask_table.parquet, prompts/*.md, masks/<A>__<B>/mask.json"
+
+    def plan(self, cfg: ReleaseConfig, upstream: Mapping, repo_root: Path) -> list[ReleaseItem]:
+        objects = object_dirs(upstream["decompose"].shard_dirs)
+        scene_cfg = upstream["contacts"].config.scene
+        held_dirs = tuple(str(d) for d in upstream["held_states"].shard_dirs)
+        items, base = [], 0
+        per_skill = 32 * cfg.trials_per_mask
+        for skill in cfg.skills:
+            lib = _library(held_dirs, skill)  # a skill without states fails here, clearly
+            xml = str(Path(objects[lib.object_id]) / "object.xml")
+            _, _, fingerprint = _scene_tools(scene_cfg, xml)
+            if fingerprint != lib.fingerprint:
+                raise FingerprintMismatch(
+                    f"held states of {skill} belong to model {lib.fingerprint[:12]}, but the "
+                    f"current decompose/contacts artifacts build {fingerprint[:12]}; rerun "
+                    "held_states"
+                )
+            for start in range(0, per_skill, cfg.chunk_size):
+                stop = min(per_skill, start + cfg.chunk_size)
+                items.append(
+                    ReleaseItem(
+                        skill,
+                        xml,
+                        scene_cfg,
+                        held_dirs,
+                        start,
+                        stop,
+                        base + start,
+                        cfg.trials_per_mask,
+                    )
+                )
+            base += per_skill
+        return items
+
+    def process(self, item: ReleaseItem, ctx: ItemContext) -> ItemResult:
+        cfg: ReleaseConfig = ctx.cfg
+        lib = _library(item.held_dirs, item.skill)
+        scene, fmap, fingerprint = _scene_tools(item.scene_cfg, item.object_xml)
+        data = mujoco.MjData(scene.model)
+        masks = all_masks(len(scene.hand.fingers))
+        rows = []
+        for t in range(item.start, item.stop):
+            rng = item_rng(cfg.seed, item.global_base + t - item.start)
+            mask = masks[t // item.trials_per_mask]
+            k = int(rng.integers(lib.size))
+            out = run_trial(
+                scene,
+                fmap,
+                data,
+                lib.state[k],
+                lib.reference[k],
+                lib.fingerprint,
+                mask,
+                cfg.trial,
+                rng,
+            )
+            rows.append(
+                {
+                    "skill": item.skill,
+                    "mask": mask_name(mask),
+                    "trial": t % item.trials_per_mask,
+                    "state_index": k,
+                    "config_id": int(lib.config_id[k]),
+                    "retained": out.retained,
+                    "clean": out.clean,
+                    "displacement": out.displacement,
+                    "open_fraction": out.open_fraction,
+                    "finger_force": out.finger_force.tolist(),
+                }
+            )
+        key = f"{item.skill}/{item.start}"
+        record = {"trials": len(rows), "retained": sum(r["retained"] for r in rows)}
+        return ItemResult(key, True, None, record, payload=rows)
+
+    def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        rows = [row for r in results for row in r.payload]
+        pq.write_table(pa.Table.from_pylist(rows), ctx.out_dir / TRIALS_FILE)
+        summary: dict[str, Any] = {"counts": _counts(rows)}
+        if ctx.num_shards == 1:
+            summary["chosen"] = finalize(ctx.cfg, rows, _hand_name(ctx), ctx.out_dir, ctx.repo_root)
+        return ShardOutput({"trials": len(rows)}, summary)
+
+    def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+        counts: dict[str, dict[str, list[float]]] = {}
+        for s in summaries:
+            for skill, masks in s.get("counts", {}).items():
+                for mask, c in masks.items():
+                    acc = counts.setdefault(skill, {}).setdefault(mask, [0, 0, 0])
+                    for i in range(3):
+                        acc[i] += c[i]
+        out: dict[str, Any] = {}
+        for skill, masks in counts.items():
+            table = {
+                m: {"retention": round(c[1] / c[0], 4), "clean": round(c[2] / c[0], 4)}
+                for m, c in sorted(masks.items())
+            }
+            out[skill] = table
+        for s in summaries:
+            if "chosen" in s:
+                out["chosen"] = s["chosen"]
+        return out
+
+
+def _counts(rows: Sequence[dict]) -> dict[str, dict[str, list[int]]]:
+    out: dict[str, dict[str, list[int]]] = {}
+    for r in rows:
+        c = out.setdefault(r["skill"], {}).setdefault(r["mask"], [0, 0, 0])
+        c[0] += 1
+        c[1] += int(r["retained"])
+        c[2] += int(r["clean"])
+    return out
+
+
+def _hand_name(ctx: ShardContext) -> str:
+    return ctx.upstream["contacts"].config.hand
+
+
+def tables_from_rows(rows: Sequence[dict], joints_per_finger: Sequence[int]) -> list[MaskStats]:
+    """Per (skill, mask) statistics from per-trial rows (see :func:`mask_statistics`)."""
+    from stages.release.trials import mask_statistics
+
+    return mask_statistics(list(rows), tuple(joints_per_finger))
+
+
+def finalize(
+    cfg: ReleaseConfig, rows: Sequence[dict], hand_name: str, out_dir: Path, repo_root: Path
+) -> dict[str, str]:
+    """Write the per-mask table, the prompts and one mask.json per task pair.
+
+    Args:
+        cfg: the release config.
+        rows: every trial row of the stage (e.g. all shards' trials.parquet).
+        hand_name: the hand the masks are expanded over (``contacts.hand``).
+        out_dir: where to write.
+        repo_root: base of a relative external choice file.
+
+    Returns:
+        Pair name -> chosen mask digits.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from stages.sim.hand_spec import load_hand_spec
+
+    hand = load_hand_spec(hand_name)
+    fingers = hand.finger_names
+    table = tables_from_rows(rows, [len(f.joints) for f in hand.fingers])
+    out_dir = Path(out_dir)
+    pq.write_table(pa.Table.from_pylist([s._asdict() for s in table]), out_dir / MASK_TABLE)
+    selector = make_selector(cfg.selector, fingers, repo_root)
+    chosen = {}
+    for task_a in cfg.skills:
+        mine = [s for s in table if s.skill == task_a]
+        for task_b in cfg.task_b:
+            name = f"{task_a}__{task_b}"
+            prompt = render_prompt(
+                task_a,
+                SKILLS[task_a].description,
+                task_b,
+                mine,
+                fingers,
+                cfg.selector.task_b_needs,
+            )
+            (out_dir / "prompts").mkdir(exist_ok=True)
+            (out_dir / "prompts" / f"{name}.md").write_text(prompt)
+            pick = selector.select(task_a, task_b, mine)
+            finger_mask = np.array([c == "1" for c in pick.mask])
+            am = expand_mask(hand, finger_mask)
+            layout = hand.action_layout()
+            stats = next(s for s in mine if s.mask == pick.mask)
+            doc = {
+                "task_a": task_a,
+                "task_b": task_b,
+                "selector": cfg.selector.kind,
+                "mask": pick.mask,
+                "score": pick.score,
+                "why": pick.why,
+                "fingers": list(fingers),
+                "task_a_fingers": [f for f, m in zip(fingers, finger_mask, strict=True) if m],
+                "task_b_fingers": [f for f, m in zip(fingers, finger_mask, strict=True) if not m],
+                "action_layout": list(layout),
+                "task_a_action_mask": am.task_a.astype(int).tolist(),
+                "task_b_action_mask": am.task_b.astype(int).tolist(),
+                "task_a_actions": [n for n, m in zip(layout, am.task_a, strict=True) if m],
+                "task_b_actions": [n for n, m in zip(layout, am.task_b, strict=True) if m],
+                "stats": {
+                    k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+                    for k, v in stats._asdict().items()
+                    if k not in ("skill", "mask")
+                },
+            }
+            path = out_dir / "masks" / name / "mask.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(doc, indent=2, allow_nan=False))
+            chosen[pair_key(task_a, task_b)] = pick.mask
+    return chosen

@@ -1,0 +1,106 @@
+"""Mask expansion and the three selectors on hand-made statistics tables."""
+
+import json
+
+import numpy as np
+import pytest
+
+from stages.release.config import SelectorConfig
+from stages.release.masks import MaskError, all_masks, expand_mask, mask_name, parse_mask
+from stages.release.selectors import SelectorError, make_selector, render_prompt
+from stages.release.trials import MaskStats
+from stages.sim.hand_spec import load_hand_spec
+
+FINGERS = ("ff", "mf", "rf", "lf", "th")
+JOINTS = (4, 4, 4, 5, 5)
+
+
+def table(retention: dict[str, float], clean: float = 1.0) -> list[MaskStats]:
+    out = []
+    for m in all_masks():
+        name = mask_name(m)
+        released = [i for i, c in enumerate(name) if c == "0"]
+        out.append(
+            MaskStats(
+                "GraspBall",
+                name,
+                4,
+                retention.get(name, 0.0),
+                clean,
+                len(released),
+                sum(JOINTS[i] for i in released),
+                1.0,
+            )
+        )
+    return out
+
+
+def test_every_mask_expands_to_exclusive_ownership_with_wrist_on_task_b():
+    hand = load_hand_spec("dexforge_right")
+    layout = hand.action_layout()
+    for m in all_masks():
+        a, b = expand_mask(hand, m)
+        assert a.shape == (28,) and np.all(a ^ b) and b[:6].all()
+        for finger, keep in zip(hand.fingers, m, strict=True):
+            idx = hand.finger_action_indices(finger.name)
+            assert np.all(a[idx] == keep) and np.all(b[idx] != keep)
+            assert all(layout[i] in finger.joints for i in idx)
+    assert len(all_masks()) == 32 and len({mask_name(m) for m in all_masks()}) == 32
+    assert np.array_equal(parse_mask("10001"), [True, False, False, False, True])
+    for bad in ("1000", "10002", 10001):
+        with pytest.raises(MaskError, match="5 digits"):
+            parse_mask(bad)
+
+
+def test_heuristic_maximises_retention_releasing_at_least_two():
+    cfg = SelectorConfig(kind="heuristic")
+    # 11110 releases only the thumb: best retention but not allowed
+    t = table({"11111": 1.0, "11110": 0.95, "00111": 0.9, "01011": 0.9, "10011": 0.5})
+    pick = make_selector(cfg, FINGERS).select("GraspBall", "OpenDoor", t)
+    # two masks tie at 0.9 with equal clean release and released count: the smaller name wins
+    assert pick.mask == "00111" and pick.score == 0.9
+    t = table({"00111": 0.9, "01011": 0.9})
+    t = [s._replace(clean_release=0.5) if s.mask == "00111" else s for s in t]
+    assert make_selector(cfg, FINGERS).select("GraspBall", "OpenDoor", t).mask == "01011"
+    strict = SelectorConfig(min_released=5)
+    assert make_selector(strict, FINGERS).select("GraspBall", "OpenDoor", t).mask == "00000"
+
+
+def test_task_aware_prefers_masks_that_free_the_fingers_task_b_needs():
+    cfg = SelectorConfig(kind="task_aware")
+    t = table({"00111": 0.9, "10011": 0.9, "11100": 0.95})
+    selector = make_selector(cfg, FINGERS)
+    assert selector.select("GraspBall", "PushButton", t).mask[0] == "0"  # index finger released
+    low = SelectorConfig(kind="task_aware", min_retention=0.99)
+    pick = make_selector(low, FINGERS).select("GraspBall", "PushButton", t)
+    assert "no mask retains" in pick.why
+    with pytest.raises(SelectorError, match="unknown finger"):
+        make_selector(
+            SelectorConfig(kind="task_aware", task_b_needs={"OpenDoor": ("pinky",)}), FINGERS
+        )
+
+
+def test_external_reads_a_choice_file_and_refuses_malformed_ones(tmp_path):
+    t = table({"00111": 0.9})
+    prompt = render_prompt(
+        "GraspBall", "hold a ball", "OpenDoor", t, FINGERS, {"OpenDoor": ("ff",)}
+    )
+    assert "| 00111 | 0.90 |" in prompt and '"GraspBall/OpenDoor"' in prompt
+    choice = tmp_path / "choice.json"
+    choice.write_text(json.dumps({"GraspBall/OpenDoor": "00111"}))
+    cfg = SelectorConfig(kind="external", choices_file=str(choice))
+    assert make_selector(cfg, FINGERS, tmp_path).select("GraspBall", "OpenDoor", t).mask == "00111"
+    with pytest.raises(SelectorError, match="no entry for 'GraspBall/PushButton'"):
+        make_selector(cfg, FINGERS, tmp_path).select("GraspBall", "PushButton", t)
+    for text, match in (
+        ("{not json", "not valid JSON"),
+        ('["00111"]', "must map"),
+        ('{"GraspBall/OpenDoor": "0011"}', "5 digits"),
+    ):
+        choice.write_text(text)
+        with pytest.raises(SelectorError, match=match):
+            make_selector(cfg, FINGERS, tmp_path).select("GraspBall", "OpenDoor", t)
+    with pytest.raises(SelectorError, match="needs selector.choices_file"):
+        make_selector(SelectorConfig(kind="external"), FINGERS)
+    with pytest.raises(SelectorError, match="does not exist"):
+        make_selector(SelectorConfig(kind="external", choices_file="nope.json"), FINGERS, tmp_path)

@@ -1,0 +1,84 @@
+"""The release stage on real held states: statistics, physics, masks, bad input."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.registry import ItemContext, UpstreamView
+from stages.held_states.skills import SkillError
+from stages.held_states.states import LibraryError
+from stages.release.config import TASK_B, ReleaseConfig
+from stages.release.stage import Release
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+def test_statistics_are_rates_consistent_with_the_trials(release_run):
+    cfg, items, results, shard, out = release_run
+    trials = pq.read_table(out / "trials.parquet").to_pylist()
+    assert len(trials) == 2 * 32 * cfg.trials_per_mask
+    table = pq.read_table(out / "mask_table.parquet").to_pylist()
+    assert len(table) == 2 * 32
+    for row in table:
+        mine = [t for t in trials if t["skill"] == row["skill"] and t["mask"] == row["mask"]]
+        assert row["trials"] == len(mine) == cfg.trials_per_mask
+        assert 0.0 <= row["retention"] <= 1.0 and 0.0 <= row["clean_release"] <= 1.0
+        assert row["retention"] == pytest.approx(np.mean([t["retained"] for t in mine]))
+        assert row["clean_release"] == pytest.approx(np.mean([t["clean"] for t in mine]))
+        assert row["released_fingers"] == row["mask"].count("0")
+    assert Release().metrics([shard.summary])["GraspBall"]["11111"]["retention"] == next(
+        r["retention"] for r in table if r["skill"] == "GraspBall" and r["mask"] == "11111"
+    )
+
+
+def test_releasing_everything_drops_and_keeping_everything_holds(release_run):
+    *_, out = release_run
+    table = {
+        (r["skill"], r["mask"]): r for r in pq.read_table(out / "mask_table.parquet").to_pylist()
+    }
+    for skill in ("GraspBall", "PourMug"):
+        assert table[(skill, "00000")]["retention"] == 0.0
+        assert table[(skill, "11111")]["retention"] == 1.0
+        assert table[(skill, "00000")]["open_fraction"] > 0.9  # nothing blocks open fingers
+    trials = pq.read_table(out / "trials.parquet").to_pylist()
+    dropped = [t["displacement"] for t in trials if t["mask"] == "00000"]
+    assert min(dropped) > 0.05  # the object fell, it did not just wobble
+
+
+def test_one_mask_json_per_pair_with_exclusive_ownership(release_run):
+    cfg, *_, out = release_run
+    for skill in cfg.skills:
+        for task_b in TASK_B:
+            doc = json.loads((out / "masks" / f"{skill}__{task_b}" / "mask.json").read_text())
+            a, b = np.array(doc["task_a_action_mask"]), np.array(doc["task_b_action_mask"])
+            assert a.shape == b.shape == (28,)
+            assert np.all(a + b == 1) and np.all(b[:6] == 1)
+            assert doc["mask"].count("0") >= cfg.selector.min_released
+            assert len(doc["task_b_fingers"]) == doc["mask"].count("0")
+            assert (out / "prompts" / f"{skill}__{task_b}.md").is_file()
+
+
+def test_trials_do_not_depend_on_the_chunking(release_run, held_upstream):
+    cfg, items, results, *_ = release_run
+    upstream, root = held_upstream
+    stage = Release()
+    rechunked = ReleaseConfig(skills=cfg.skills, trials_per_mask=cfg.trials_per_mask, chunk_size=7)
+    other = stage.plan(rechunked, upstream, REPO)
+    assert len(other) > len(items)
+    rows = []
+    for k, item in enumerate(other[:6]):  # the first 42 trials are enough to compare
+        rows += stage.process(item, ItemContext("release", rechunked, k, k, root, upstream)).payload
+    first = [row for r in results for row in r.payload][: len(rows)]
+    assert rows == first
+
+
+def test_bad_inputs_give_clear_errors(held_upstream, tmp_path):
+    upstream, _ = held_upstream
+    with pytest.raises(SkillError, match="unknown Task-A skill 'Juggle'"):
+        ReleaseConfig(skills=("Juggle",))
+    empty = {**upstream, "held_states": UpstreamView("held_states", (tmp_path,), ({},), None)}
+    with pytest.raises(LibraryError, match="no held state for skill 'GraspBall'"):
+        Release().plan(ReleaseConfig(skills=("GraspBall",)), empty, REPO)
