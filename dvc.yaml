@@ -53,7 +53,7 @@ stages:
       - data/synthesize/shard-${item.shard}:
           persist: true
   synthesize_metrics:
-    cmd: python -m pipeline.stage synthesize --metrics
+    cmd: python -m pipeline.stage synthesize --gather
     deps:
       - data/synthesize/shard-00000
       - data/synthesize/shard-00001

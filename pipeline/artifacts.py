@@ -171,6 +171,8 @@ def verify_tree(root: Path) -> list[dict[str, Any]]:
     if not shards:
         raise ArtifactError(f"{root}: no shard directories (the stage has not run)")
     manifests = [verify_shard(p) for p in shards]
+    if (root / "gathered").is_dir():
+        verify_shard(root / "gathered")
     counts = {m["shard"]["count"] for m in manifests}
     if len(counts) != 1:
         raise ArtifactError(

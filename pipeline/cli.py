@@ -12,7 +12,7 @@ from pipeline.config import apply_overrides, describe_config, load_params
 from pipeline.errors import DexforgeError
 from pipeline.executors import EXECUTORS, make_executor
 from pipeline.registry import all_stages, get_stage, load_stage_package
-from pipeline.runner import RunSpec, load_configs, run_stage, write_stage_metrics
+from pipeline.runner import RunSpec, gather_stage, load_configs, run_stage
 
 __all__ = ["build_parser", "run", "repo_root"]
 
@@ -52,9 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=Path, default=None, help="artifact root (default data/)")
     p.add_argument("--force", action="store_true", help="recompute shards that verify")
     p.add_argument(
-        "--metrics",
+        "--gather",
         action="store_true",
-        help="only write metrics/<stage>.json from the stage's verified shards",
+        help="after per-shard runs (e.g. a DVC matrix): verify every shard, write the "
+        "stage-level outputs (data/<stage>/gathered) and metrics/<stage>.json",
     )
     return p
 
@@ -116,8 +117,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             force=args.force,
             metrics_dir=root / "metrics" if args.data is None else None,
         )
-        if args.metrics:
-            write_stage_metrics(spec)
+        if args.gather:
+            gather_stage(spec)
             return 0
         with make_executor(args.executor, args.workers) as executor:
             run_stage(spec, executor)

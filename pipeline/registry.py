@@ -97,6 +97,7 @@ class UpstreamView:
     shard_dirs: tuple[Path, ...]
     manifests: tuple[Mapping[str, Any], ...]
     config: Any
+    gathered: Path | None = None  # data/<stage>/gathered when the stage gathers, else None
 
     def glob(self, pattern: str) -> list[Path]:
         """All paths matching ``pattern`` inside the shards, in shard order then name order."""
@@ -181,6 +182,21 @@ class Stage:
     def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
         """Stage-level metrics (for ``dvc metrics show``) from every shard's summary."""
         return {}
+
+    def gather(
+        self,
+        shard_dirs: Sequence[Path],
+        cfg: Any,
+        upstream: Mapping[str, UpstreamView],
+        out_dir: Path,
+    ) -> Mapping[str, Any] | None:
+        """Optional stage-level outputs computed from every verified shard (tables over all
+        shards, final choices), written under ``out_dir``; returns a JSON-ready summary.
+
+        The runner calls it after a full run (or ``--gather``) and publishes ``out_dir`` as
+        ``data/<stage>/gathered/`` with its own manifest. ``None`` (the default) gathers nothing.
+        """
+        return None
 
     def export_episode(
         self,

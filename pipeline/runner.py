@@ -36,7 +36,8 @@ __all__ = [
     "load_configs",
     "load_upstream",
     "shard_range",
-    "write_stage_metrics",
+    "gather_stage",
+    "GATHERED",
 ]
 
 
@@ -73,6 +74,9 @@ class ShardReport:
     manifest: Mapping[str, Any]
 
 
+GATHERED = "gathered"
+
+
 def shard_range(n_items: int, shard: int, num_shards: int) -> tuple[int, int]:
     """Contiguous block [start, stop) of the global item list for ``shard`` of ``num_shards``."""
     return (shard * n_items) // num_shards, ((shard + 1) * n_items) // num_shards
@@ -92,7 +96,9 @@ def num_shards_of(cfg: Any) -> int:
     return int(getattr(cfg, "num_shards", 1))
 
 
-def load_upstream(name: str, cfg: Any, data_root: Path, expected_hash: str) -> UpstreamView:
+def load_upstream(
+    name: str, cfg: Any, data_root: Path, expected_hash: str, check_gathered: bool = True
+) -> UpstreamView:
     """Verifies and returns an upstream stage's artifact; refuses stale or partial ones."""
     root = data_root / name
     n = num_shards_of(cfg)
@@ -117,7 +123,16 @@ def load_upstream(name: str, cfg: Any, data_root: Path, expected_hash: str) -> U
             )
         dirs.append(d)
         manifests.append(m)
-    return UpstreamView(name, tuple(dirs), tuple(manifests), cfg)
+    gathered = root / GATHERED
+    if not (check_gathered and gathered.exists()):
+        return UpstreamView(name, tuple(dirs), tuple(manifests), cfg)
+    g = artifacts.verify_shard(gathered)
+    if [u["artifact_id"] for u in g.get("upstream", [])] != [m["artifact_id"] for m in manifests]:
+        raise ArtifactError(
+            f"{gathered / artifacts.MANIFEST}: gathered from other shards than those present; "
+            f"rerun `python -m pipeline.stage {name} --gather`"
+        )
+    return UpstreamView(name, tuple(dirs), tuple(manifests), cfg, gathered)
 
 
 def _upstream_ids(upstream: Mapping[str, UpstreamView]) -> list[dict[str, Any]]:
@@ -215,8 +230,7 @@ def run_stage(spec: RunSpec, executor: Executor | None = None) -> list[ShardRepo
         )
     if spec.shard is None:
         _drop_surplus_shards(stage_root, n_shards)
-        if spec.metrics_dir is not None:
-            _write_metrics(stage, spec.metrics_dir, stage_root, n_shards)
+        gather_stage(spec)
     return reports
 
 
@@ -358,18 +372,56 @@ def _drop_surplus_shards(stage_root: Path, n_shards: int) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
-def write_stage_metrics(spec: RunSpec) -> Path:
-    """Verifies every shard of a stage (as a downstream stage would) and writes its metrics."""
+def gather_stage(spec: RunSpec) -> Path | None:
+    """Verifies every shard of a stage (as a downstream stage would), runs the stage's
+    ``gather`` into ``data/<stage>/gathered/`` and writes its metrics; returns the gathered dir.
+    """
+    stage_cls = get_stage(spec.stage)
+    stage = _instance(stage_cls)
     names = upstream_closure(spec.stage)
     configs = load_configs(spec.sections, names)
-    view = load_upstream(
-        spec.stage, configs[spec.stage], spec.data_root, stage_params_hash(spec.stage, configs)
-    )
-    if spec.metrics_dir is None:
-        raise UsageError("--metrics needs the default data directory (no --data)")
-    stage = _instance(get_stage(spec.stage))
-    _write_metrics(stage, spec.metrics_dir, spec.data_root / spec.stage, len(view.shard_dirs))
-    return spec.metrics_dir / f"{spec.stage}.json"
+    cfg = configs[spec.stage]
+    own_hash = stage_params_hash(spec.stage, configs)
+    view = load_upstream(spec.stage, cfg, spec.data_root, own_hash, check_gathered=False)
+    upstream = {
+        dep: load_upstream(dep, configs[dep], spec.data_root, stage_params_hash(dep, configs))
+        for dep in stage_cls.inputs
+    }
+    stage_root = spec.data_root / spec.stage
+    final: Path | None = stage_root / GATHERED
+    tmp = artifacts.new_temp_dir(stage_root, GATHERED)
+    try:
+        summary = stage.gather(view.shard_dirs, cfg, upstream, tmp)
+        if summary is None:
+            shutil.rmtree(tmp, ignore_errors=True)
+            final = None
+        else:
+            artifacts.write_manifest(
+                tmp,
+                stage=spec.stage,
+                shard={"index": -1, "count": len(view.shard_dirs)},
+                kind="gather",
+                params_hash=own_hash,
+                upstream=[
+                    {
+                        "stage": spec.stage,
+                        "shard": m["shard"]["index"],
+                        "artifact_id": m["artifact_id"],
+                    }
+                    for m in view.manifests
+                ],
+                counts={},
+                summary=dict(summary),
+            )
+            artifacts.publish_dir(tmp, stage_root / GATHERED)
+    except BaseException as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, ValueError) and not isinstance(exc, DexforgeError):
+            raise InputError(f"{spec.stage} gather: {exc}") from exc
+        raise
+    if spec.metrics_dir is not None:
+        _write_metrics(stage, spec.metrics_dir, stage_root, len(view.shard_dirs))
+    return final
 
 
 def _write_metrics(stage: Stage, metrics_dir: Path, stage_root: Path, n_shards: int) -> None:

@@ -148,3 +148,27 @@ def test_kill_mid_shard_leaves_nothing_partial_and_rerun_completes(toy, tmp_path
     assert rerun.returncode == 0, rerun.stderr
     assert not list((data / "toy_numbers").glob(".tmp-*"))
     assert len(all_values(data)) == 10
+
+
+def test_gather_writes_a_verified_stage_level_artifact(toy, tmp_path):
+    from pipeline.runner import gather_stage
+
+    run_stage(spec(toy, tmp_path, set={"num_shards": 3}))
+    gathered = tmp_path / "toy_numbers" / "gathered"
+    m = artifacts.verify_shard(gathered)
+    assert m["kind"] == "gather" and m["summary"] == {"n": 10}
+    assert json.loads((gathered / "all_values.json").read_text()) == all_values(tmp_path)
+    assert [u["shard"] for u in m["upstream"]] == [0, 1, 2]
+    assert len(artifacts.verify_tree(tmp_path / "toy_numbers")) == 3
+    # a shard rerun alone (e.g. a DVC matrix entry) leaves the gathered output stale: refused
+    run_stage(spec(toy, tmp_path, set={"num_shards": 3, "mode": "normal"}, shard=1))
+    run_stage(spec(toy, tmp_path, set={"num_shards": 3, "mode": "normal"}, shard=0))
+    run_stage(spec(toy, tmp_path, set={"num_shards": 3, "mode": "normal"}, shard=2))
+    sec = {"num_shards": 3, "mode": "normal"}
+    with pytest.raises(ArtifactError, match="gathered from other shards"):
+        run_stage(spec(toy, tmp_path, stage="toy_total", set=sec))
+    gather_stage(spec(toy, tmp_path, set=sec))
+    run_stage(spec(toy, tmp_path, stage="toy_total", set=sec))
+    (gathered / "all_values.json").write_text("{}")
+    with pytest.raises(ArtifactError, match="all_values.json"):
+        artifacts.verify_tree(tmp_path / "toy_numbers")

@@ -54,6 +54,13 @@ class ToyNumbers(Stage):
     def metrics(self, summaries):
         return {"sum": sum(s["sum"] for s in summaries)}
 
+    def gather(self, shard_dirs, cfg, upstream, out_dir):
+        values = {}
+        for d in shard_dirs:
+            values.update(json.loads((d / "values.json").read_text()))
+        (out_dir / "all_values.json").write_text(json.dumps(values, sort_keys=True))
+        return {"n": len(values)}
+
 
 @dataclass(frozen=True)
 class TotalConfig:
