@@ -229,7 +229,10 @@ def _stage_benchmark(args) -> None:
             )
         print(f"contact-target throughput ratio batched / mink: {rb / rm:.1f}x")
         # 2. the whole stage per object: acceptance, independent tolerance check, time
-        print("\nobject       mode   samples  accepted  rate   pads<=2mm&depth<=1mm  s/config")
+        print(
+            "\nobject       mode   samples  accepted  rate   pads<=2mm&depth<=1mm  s/config  "
+            "main rejections"
+        )
         total_s, total_n, accepted_total = 0.0, 0, 0
         for obj in sorted(objects):
             xml = str(objects[obj] / "object.xml")
@@ -246,9 +249,11 @@ def _stage_benchmark(args) -> None:
                     axis=1,
                 ) & (rows["max_depth"] <= 1e-3)
                 frac = f"{100 * ok.mean():.0f} %" if n else "-"
+                top = sorted(res.rejected.items(), key=lambda kv: -kv[1])[:3]
                 print(
                     f"{obj:12s} {mode:5s}  {cfg.samples(mode):7d}  {n:8d}  "
-                    f"{n / cfg.samples(mode):4.2f}  {frac:>20s}  {dt / cfg.samples(mode):8.4f}"
+                    f"{n / cfg.samples(mode):4.2f}  {frac:>20s}  {dt / cfg.samples(mode):8.4f}  "
+                    + ", ".join(f"{r} {k}" for r, k in top)
                 )
         per = total_s / total_n
         print(f"stage cost {per * 1e3:.1f} ms CPU per sampled configuration")

@@ -6,7 +6,8 @@ For the shipped hand with each procedural object on the table, under random posi
 * steps/s on one core (``mj_step`` loop);
 * steps/s with the tactile field computed after every step, the field's own time per call
   [us] (timed around each call) and its cost as a fraction of a bare step (over the same
-  trajectory), and the share of steps in which a fingertip marker touches something;
+  trajectory), for each backend of :class:`stages.sim.tactile.TactilePads` (numba, numpy),
+  and the share of steps in which a fingertip marker touches something;
 * steps/s with MuJoCo's multithreaded ``rollout`` on all cores;
 
 and, as the baseline measured in the same run, the same hand with mesh fingertips (each distal
@@ -37,7 +38,7 @@ from mujoco import rollout
 
 from stages.sim.hand_spec import HAND_ROOT, load_hand_spec
 from stages.sim.scene import build_scene
-from stages.sim.tactile import TactilePads
+from stages.sim.tactile import BACKENDS, TactilePads
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -116,25 +117,42 @@ def measure(scene, nstep: int, seed: int = 0) -> dict:
     model = scene.model
     data = mujoco.MjData(model)
     ctrl = random_controls(scene, nstep, seed)
-    pads = TactilePads(scene)
+    pads = {b: TactilePads(scene, backend=b) for b in BACKENDS}  # numba compiles at import
 
-    def run(with_field: bool) -> tuple[float, float, int]:
+    def run(backend: str | None) -> tuple[float, float, int]:
         scene.reset(data)
-        pads.reset()
+        field = None
+        if backend is not None:
+            field = pads[backend].field
+            pads[backend].reset()
         t_calls, touching = 0.0, 0
         clock = time.perf_counter
         t0 = clock()
         for i in range(nstep):
             data.ctrl[:] = ctrl[i]
             mujoco.mj_step(model, data)
-            if with_field:
+            if field is not None:
                 t1 = clock()
-                touching += bool(pads.field(data)[..., 3].any())
+                tactile = field(data)
                 t_calls += clock() - t1
+                touching += bool(tactile[..., 3].any())
         return clock() - t0, t_calls, touching
 
-    t_step = min(run(False)[0] for _ in range(2))
-    t_field, t_calls, touching = min(run(True) for _ in range(2))
+    # interleaved repeats, best of each, so that load from other processes hits all alike
+    runs = {b: [] for b in (None, *BACKENDS)}
+    for _ in range(2):
+        for b in runs:
+            runs[b].append(run(b))
+    t_step = min(r[0] for r in runs[None])
+    out = {"one_core": nstep / t_step}
+    for b in BACKENDS:
+        t_field, t_calls, touching = min(runs[b])
+        out[b] = {
+            "with_field": nstep / t_field,
+            "field_us": 1e6 * t_calls / nstep,
+            "field_cost": t_calls / t_step,
+        }
+        out["touching"] = touching / nstep
     nthread = os.cpu_count() or 1
     nbatch = 4 * nthread
     scene.reset(data)
@@ -148,15 +166,8 @@ def measure(scene, nstep: int, seed: int = 0) -> dict:
         t0 = time.perf_counter()
         pool.rollout(model, datas, states, controls)
         t_roll = time.perf_counter() - t0
-    return {
-        "one_core": nstep / t_step,
-        "with_field": nstep / t_field,
-        "field_us": 1e6 * t_calls / nstep,
-        "field_cost": t_calls / t_step,
-        "touching": touching / nstep,
-        "rollout": nbatch * nstep / t_roll,
-        "nthread": nthread,
-    }
+    out.update(rollout=nbatch * nstep / t_roll, nthread=nthread)
+    return out
 
 
 def main() -> None:
@@ -183,9 +194,10 @@ def main() -> None:
             "mesh tips (baseline)": load_hand_spec(mesh_tip_hand(args.hand, tmp / "mesh_tips")),
         }
         print(f"MuJoCo {mujoco.__version__}, {os.cpu_count()} cores, {args.steps} steps, 2 ms")
+        tactile_cols = "".join(f" {'+' + b:>8} {b + ' us':>9} {b + ' cost':>10}" for b in BACKENDS)
         header = (
-            f"{'object':<14} {'hand':<22} {'steps/s 1 core':>15} {'+tactile':>10} "
-            f"{'tactile us':>11} {'tactile cost':>13} {'touching':>9} {'rollout steps/s':>16}"
+            f"{'object':<14} {'hand':<22} {'steps/s 1 core':>15}{tactile_cols} "
+            f"{'touching':>9} {'rollout steps/s':>16}"
         )
         print(header)
         print("-" * len(header))
@@ -194,9 +206,13 @@ def main() -> None:
             for label, spec in hands.items():
                 r = measure(build_scene(spec, obj), args.steps)
                 totals[label].append(r["one_core"])
+                tactile = "".join(
+                    f" {r[b]['with_field']:>8,.0f} {r[b]['field_us']:>9.1f}"
+                    f" {r[b]['field_cost']:>10.0%}"
+                    for b in BACKENDS
+                )
                 print(
-                    f"{obj.parent.name:<14} {label:<22} {r['one_core']:>15,.0f} "
-                    f"{r['with_field']:>10,.0f} {r['field_us']:>11.1f} {r['field_cost']:>12.0%} "
+                    f"{obj.parent.name:<14} {label:<22} {r['one_core']:>15,.0f}{tactile} "
                     f"{r['touching']:>9.0%} "
                     f"{r['rollout']:>12,.0f} ({r['nthread']}t)"
                 )

@@ -141,7 +141,16 @@ class ContactsConfig:
         0.02, "Alignment point depth behind the pad in [m].", range=(0.001, 0.1)
     )
     align_weight: float = _f(0.5, "Weight of the pad-normal alignment targets.", range=(0.0, 10))
-    wrist_weight: float = _f(0.05, "Weight of the wrist regulariser.", range=(0.0, 10.0))
+    wrist_weight: float = _f(
+        0.02,
+        "Posture weight of the wrist slides toward the sampled wrist [1/m].",
+        range=(0.0, 10.0),
+    )
+    wrist_rot_weight: float = _f(
+        0.002,
+        "Posture weight of the wrist hinges toward the sampled wrist [1/rad].",
+        range=(0.0, 10.0),
+    )
     finger_posture_weight: float = _f(
         3e-4,
         "Posture weight of contacting finger joints toward neutral [1/rad].",

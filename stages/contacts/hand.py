@@ -8,8 +8,9 @@ free joint would only be held fixed), one per set of contacting fingers, and cac
 Targets of a problem, in order: per contacting finger its pad-site origin (the pad centre) and an
 *alignment point* ``align_depth`` behind the pad (inside the finger, on the pad normal) whose
 target lies ``align_depth`` outside the surface along the outward normal, which turns the pad to
-face the surface; then three points of the wrist body whose targets are their sampled positions
-(the wrist regulariser, per configuration).
+face the surface. The wrist is regularised by the posture term toward each configuration's
+sampled wrist (the solvers' per-configuration ``posture_reference``), so only the pad targets
+need to reach their tolerance for a solve to converge.
 """
 
 from __future__ import annotations
@@ -21,19 +22,15 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from stages.ik import IKProblem, TipTarget
-from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, HandSpec, load_hand_spec
+from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, load_hand_spec
 from stages.sim.scene import Scene, build_scene
 
 __all__ = [
-    "WRIST_POINTS",
     "hand_scene",
     "ik_problem",
     "wrist_from_pose",
     "wrist_pose",
 ]
-
-WRIST_POINTS = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.0, 0.08, 0.0]])
-"""Points of the wrist body (wrist frame [m]) whose targets regularise the wrist pose."""
 
 
 @lru_cache(maxsize=8)
@@ -72,12 +69,6 @@ def wrist_pose(scene: Scene, wrist: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return rot, wrist[:, :3] + scene.hand_pos
 
 
-def _wrist_body(scene: Scene, spec: HandSpec) -> int:
-    joint = (spec.wrist_joints or MOUNT_WRIST_JOINTS)[-1]
-    jid = mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
-    return int(scene.model.jnt_bodyid[jid])
-
-
 @lru_cache(maxsize=64)
 def ik_problem(
     hand: str,
@@ -85,6 +76,7 @@ def ik_problem(
     align_depth: float,
     align_weight: float,
     wrist_weight: float,
+    wrist_rot_weight: float,
     finger_posture_weight: float,
 ) -> IKProblem:
     """The IK problem of one set of contacting fingers (cached per process).
@@ -94,12 +86,15 @@ def ik_problem(
         fingers: indices of the contacting fingers (sorted).
         align_depth: distance of the alignment point behind the pad [m].
         align_weight: weight of the alignment targets [1/m] (pad targets have weight 1).
-        wrist_weight: weight of the wrist regulariser points [1/m].
+        wrist_weight: posture weight of the wrist slides toward the sampled wrist [1/m].
+        wrist_rot_weight: posture weight of the wrist hinges toward the sampled wrist [1/rad].
         finger_posture_weight: posture weight of the optimised finger joints toward the
             neutral pose [1/rad].
 
     Returns:
-        The problem; optimised joints: the 6 wrist joints and the contacting fingers' joints.
+        The problem; optimised joints: the 6 wrist joints and the contacting fingers' joints;
+        targets: pad centre and alignment point per finger of ``fingers``; posture reference:
+        wrist 0 (give each configuration its sampled wrist), fingers neutral.
     """
     scene = hand_scene(hand)
     spec, model = scene.hand, scene.model
@@ -113,16 +108,13 @@ def ik_problem(
         targets.append(TipTarget("site", site))
         targets.append(TipTarget("site", site, np.array([0.0, 0.0, -align_depth])))
         weights.extend([1.0, align_weight])
-    body = _wrist_body(scene, spec)
-    for point in WRIST_POINTS:
-        targets.append(TipTarget("body", body, point))
-        weights.append(wrist_weight)
     neutral = dict(zip(spec.finger_joints, spec.pose_vector("neutral"), strict=True))
     ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joints]
     order = np.argsort(model.jnt_dofadr[ids], kind="stable")
     names = [joints[k] for k in order]
     reference = np.array([neutral.get(j, 0.0) for j in names])
-    posture = np.array([0.0 if j in wrist_names else finger_posture_weight for j in names])
+    wrist_w = dict(zip(wrist_names, [wrist_weight] * 3 + [wrist_rot_weight] * 3, strict=True))
+    posture = np.array([wrist_w.get(j, finger_posture_weight) for j in names])
     return IKProblem(
         model=model,
         qpos_indices=model.jnt_qposadr[np.asarray(ids)[order]],

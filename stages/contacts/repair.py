@@ -9,7 +9,9 @@ a few damped Gauss-Newton steps over every hand dof (wrist and all fingers) of
 where ``dist_c`` is the signed distance of a MuJoCo contact (row ``n_c^T (J_2 - J_1)`` from
 ``mj_jac`` at the contact point), the margin is ``-pad_depth / 2`` for a contacting pad on the
 object and ``+0.2 mm`` for everything else, and the pad / alignment targets are those of the IK.
-Steps stop once no contact is below its margin.
+Steps stop once no contact is below its margin *and* every contacting pad is within 1 mm of its
+target: a step that clears a penetration can overshoot (it is a linearisation), so the pads are
+pulled back onto their targets afterwards instead of being left off the surface.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ __all__ = ["repair"]
 _PENALTY_WEIGHT = 3.0
 _DAMPING = 1e-5
 _CLEAR = 2e-4  # [m]
+_PAD_SETTLED = 1e-3  # [m] pads this close to their targets need no more steps
 
 
 def _point_jac(m, d, body: int, point: np.ndarray, dofs: np.ndarray) -> np.ndarray:
@@ -83,7 +86,11 @@ def repair(
             rows.append(n @ (j2 - j1))
             res.append(margin - c.dist)
             wts.append(_PENALTY_WEIGHT)
-        if not rows:
+        pad_error = 0.0
+        for f in np.flatnonzero(contact):
+            site = int(sc.pad_site_ids[f])
+            pad_error = max(pad_error, float(np.linalg.norm(d.site_xpos[site] - target[f])))
+        if not rows and pad_error < _PAD_SETTLED:
             break
         for f in np.flatnonzero(contact):
             site = int(sc.pad_site_ids[f])

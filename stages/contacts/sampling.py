@@ -13,16 +13,22 @@ Per sample (its own generator from ``item_seed(seed, global index)``):
    found by stepping out along the normal and projecting back, so targets stay on the surface.
 4. Contacting fingers: push picks ``k`` of the five pads that are nearest and face the surface;
    grasp takes the thumb and ``k`` opposing fingers. Push-mode non-contacting fingers open.
+
+Grasp mode on an object with flat opposing faces that fit the hand uses the opposing-face
+sampler of :mod:`stages.contacts.faces` instead of steps 1-4.
 """
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 
-from stages.contacts.hand import WRIST_POINTS, hand_scene, ik_problem, wrist_from_pose
+from stages.contacts.faces import ELEVATION as FACE_ELEVATION
+from stages.contacts.faces import face_start, face_targets, flat_axes
+from stages.contacts.hand import hand_scene, ik_problem, wrist_from_pose
 from stages.contacts.surface import ObjectSurface
 from stages.ik import forward_points
 from stages.sim.scene import Scene
@@ -70,7 +76,7 @@ def _frame(u: np.ndarray, phi: float) -> np.ndarray:
 
 def _all_fingers(hand: str):
     spec = hand_scene(hand).hand
-    return ik_problem(hand, tuple(range(len(spec.fingers))), 0.02, 1.0, 1.0, 0.0)
+    return ik_problem(hand, tuple(range(len(spec.fingers))), 0.02, 1.0, 1.0, 1.0, 0.0)
 
 
 def pad_frames(hand: str, wrist: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,7 +92,7 @@ def pad_frames(hand: str, wrist: np.ndarray, q: np.ndarray) -> tuple[np.ndarray,
     """
     problem = _all_fingers(hand)
     pts = forward_points(problem, np.concatenate([wrist, q], axis=1))
-    n_f = (problem.n_targets - len(WRIST_POINTS)) // 2
+    n_f = problem.n_targets // 2
     centre, behind = pts[:, 0 : 2 * n_f : 2], pts[:, 1 : 2 * n_f : 2]
     return centre, (centre - behind) / 0.02
 
@@ -112,11 +118,60 @@ def sample_targets(
             (the hand in the table or deep in the object); such wrist poses are redrawn.
         tries: most wrist poses drawn before the last one is kept anyway.
     """
+    axes = _flat_axes(surface) if mode == "grasp" else []
     for _ in range(tries):
-        wrist, q = _start_pose(cfg, mode, scene, surface, rng)
+        if axes:
+            wrist, q, grasp = _face_start_pose(cfg, scene, surface, rng, axes)
+        else:
+            wrist, q = _start_pose(cfg, mode, scene, surface, rng)
         if blocked is None or not blocked(wrist, q):
             break
+    if axes:
+        return _face_sample(cfg, scene, surface, rng, wrist, q, grasp)
     return _targets(cfg, mode, scene, surface, rng, wrist, q)
+
+
+_FLAT_AXES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _flat_axes(surface: ObjectSurface) -> list[tuple[int, float]]:
+    if surface not in _FLAT_AXES:
+        _FLAT_AXES[surface] = flat_axes(surface)
+    return _FLAT_AXES[surface]
+
+
+def _face_start_pose(cfg, scene, surface, rng, axes):
+    """Start pose of an opposing-face grasp (see :mod:`stages.contacts.faces`)."""
+    spec = scene.hand
+    thumb = len(spec.fingers) - 1
+    obj_pos = scene.object_rest_pose[:3]
+    a, u, centre = face_start(surface, rng, axes, FACE_ELEVATION)
+    f = -a
+    s = np.cross(u, f)
+    rot = np.stack([f, s, u], axis=1)  # fingers along -a, palm facing -u
+    alpha = rng.uniform(0.3, 1.0)
+    q = (1 - alpha) * spec.pose_vector("open") + alpha * spec.pose_vector("neutral")
+    pads0, _ = pad_frames(cfg.hand, np.zeros((1, 6)), q[None])
+    local = pads0[0] - scene.hand_pos
+    anchor_local = 0.5 * (local[thumb] + local[:thumb].mean(axis=0))
+    wrist_pos = obj_pos + centre - rot @ anchor_local
+    wrist = wrist_from_pose(scene, rot[None], wrist_pos[None])[0]
+    across_offsets = (local[:thumb] @ rot.T) @ s
+    return wrist, q, (a, centre, s, across_offsets)
+
+
+def _face_sample(cfg, scene, surface, rng, wrist, q, grasp) -> Sample:
+    a, centre, across, offsets = grasp
+    k = int(rng.integers(cfg.grasp_fingers[0], cfg.grasp_fingers[1] + 1))
+    contact, point, normal = face_targets(
+        surface, rng, a, centre, across, offsets, k, cfg.noise_sigma
+    )
+    obj_pos = scene.object_rest_pose[:3]
+    spec, q = scene.hand, q.copy()
+    for i in np.flatnonzero(~contact):
+        idx = spec.finger_joint_indices(spec.fingers[i].name)
+        q[idx] = spec.pose_vector("open")[idx]
+    return Sample(wrist=wrist, q=q, contact=contact, target=point + obj_pos, normal=normal)
 
 
 def _start_pose(cfg, mode, scene, surface, rng) -> tuple[np.ndarray, np.ndarray]:

@@ -1,8 +1,14 @@
-"""IK of sampled contact problems: batched solver or the mink loop, grouped by finger set.
+"""IK of sampled contact problems: the batched solver or the mink loop, on the same objective.
 
-Samples that share a set of contacting fingers share one :class:`stages.ik.IKProblem` (see
-:mod:`stages.contacts.hand`), so a chunk is solved as a few batches. Non-contacting fingers are
-not optimised (they do not move any target) and keep the sampled joint values.
+Per sample the objective has a pad-centre and an alignment target per contacting finger (see
+:mod:`stages.contacts.hand`) and a posture regulariser: wrist toward the sample's sampled wrist,
+contacting finger joints toward neutral. Only the pad targets decide convergence. Non-contacting
+fingers are not optimised and keep their sampled joint values.
+
+- ``batched``: one batch for every sample of a chunk, on the all-finger problem: a sample's
+  non-contacting fingers get target weight 0 and frozen joints (``dof_mask``), which is exactly
+  its own finger set's objective, so rows stay independent while the batch stays large.
+- ``mink``: one solve per sample on the problem of its own finger set (the reference loop).
 """
 
 from __future__ import annotations
@@ -12,9 +18,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from stages.contacts.hand import WRIST_POINTS, hand_scene, ik_problem, wrist_pose
+from stages.contacts.hand import hand_scene, ik_problem
 from stages.contacts.sampling import Sample
-from stages.ik import IKProblem, forward_points, solve_batched, solve_mink
+from stages.ik import IKProblem, solve_batched, solve_mink
 
 __all__ = ["Solution", "problem_for", "solve_samples", "targets_for"]
 
@@ -36,7 +42,7 @@ class Solution(NamedTuple):
 
 
 def problem_for(cfg, contact: np.ndarray) -> IKProblem:
-    """The cached IK problem of one contact set."""
+    """The cached IK problem of one contact set (all True: the batched all-finger problem)."""
     fingers = tuple(int(i) for i in np.flatnonzero(contact))
     return ik_problem(
         cfg.hand,
@@ -44,23 +50,23 @@ def problem_for(cfg, contact: np.ndarray) -> IKProblem:
         float(cfg.align_depth),
         float(cfg.align_weight),
         float(cfg.wrist_weight),
+        float(cfg.wrist_rot_weight),
         float(cfg.finger_posture_weight),
     )
 
 
-def targets_for(cfg, samples: Sequence[Sample]) -> np.ndarray:
-    """World targets of the problem's points for samples sharing a contact set.  # (B, T, 3)"""
-    scene = hand_scene(cfg.hand)
-    rot, pos = wrist_pose(scene, np.stack([s.wrist for s in samples]))
-    out = []
-    for b, s in enumerate(samples):
-        rows = []
-        for i in np.flatnonzero(s.contact):
-            rows.append(s.target[i])
-            rows.append(s.target[i] + cfg.align_depth * s.normal[i])
-        rows.extend(pos[b] + WRIST_POINTS @ rot[b].T)
-        out.append(rows)
-    return np.asarray(out, dtype=np.float64)
+def targets_for(cfg, sample: Sample, fingers: np.ndarray) -> np.ndarray:
+    """World targets (pad centre, alignment point) of ``fingers``' problem points.  # (2F', 3)"""
+    rows = []
+    for i in fingers:
+        rows.append(sample.target[i])
+        rows.append(sample.target[i] + cfg.align_depth * sample.normal[i])
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+
+
+def _dof_columns(spec, fingers) -> np.ndarray:
+    """Finger-joint columns (spec.finger_joints order) of the fingers, problem dof order."""
+    return np.concatenate([spec.finger_joint_indices(spec.fingers[i].name) for i in fingers])
 
 
 def solve_samples(cfg, samples: Sequence[Sample], solver: str | None = None) -> Solution:
@@ -75,41 +81,70 @@ def solve_samples(cfg, samples: Sequence[Sample], solver: str | None = None) -> 
         Per-sample solution in the order of ``samples``.
     """
     solver = solver or cfg.solver
-    scene = hand_scene(cfg.hand)
-    spec = scene.hand
+    spec = hand_scene(cfg.hand).hand
     n = len(samples)
     wrist = np.stack([s.wrist for s in samples]) if n else np.zeros((0, 6))
     q = np.stack([s.q for s in samples]).copy() if n else np.zeros((0, len(spec.finger_joints)))
     residual, iterations = np.zeros(n), np.zeros(n, dtype=np.int32)
-    groups: dict[tuple[bool, ...], list[int]] = {}
+    if n == 0:
+        return Solution(wrist, q, residual, iterations)
+    if solver == "batched":
+        _solve_batched(cfg, spec, samples, wrist, q, residual, iterations)
+        return Solution(wrist, q, residual, iterations)
     for b, s in enumerate(samples):
-        groups.setdefault(tuple(bool(c) for c in s.contact), []).append(b)
-    for key in sorted(groups):
-        idx = groups[key]
-        contact = np.array(key)
-        problem = problem_for(cfg, contact)
-        cols = np.concatenate(
-            [spec.finger_joint_indices(spec.fingers[i].name) for i in np.flatnonzero(contact)]
+        fingers = np.flatnonzero(s.contact)
+        problem = problem_for(cfg, s.contact)
+        cols = _dof_columns(spec, fingers)
+        q0 = np.concatenate([wrist[b], q[b, cols]])
+        ref = problem.posture_reference.copy()
+        ref[:6] = wrist[b]
+        targets = targets_for(cfg, s, fingers)
+        pad = np.arange(len(targets)) % 2 == 0
+        res = solve_mink(
+            problem,
+            q0,
+            targets,
+            max_iters=cfg.max_iters,
+            tol=cfg.ik_tol,
+            posture_reference=ref,
+            converge_mask=pad,
         )
-        q0 = np.concatenate([wrist[idx], q[idx][:, cols]], axis=1)
-        targets = targets_for(cfg, [samples[b] for b in idx])
-        if solver == "batched":
-            res = solve_batched(problem, q0, targets, max_iters=cfg.max_iters, tol=cfg.ik_tol)
-            sol_q, its = res.q, res.iterations
-        else:
-            runs = [
-                solve_mink(problem, q0[j], targets[j], max_iters=cfg.max_iters, tol=cfg.ik_tol)
-                for j in range(len(idx))
-            ]
-            sol_q = np.stack([r.q for r in runs])
-            its = np.array([int(r.iterations) for r in runs])
-        pts = forward_points(problem, sol_q)
-        n_pad = 2 * int(contact.sum())
-        err = np.linalg.norm(pts[:, 0:n_pad:2] - targets[:, 0:n_pad:2], axis=-1)
-        wrist[idx] = sol_q[:, :6]
-        sub = q[idx]
-        sub[:, cols] = sol_q[:, 6:]
-        q[idx] = sub
-        residual[idx] = err.max(axis=1)
-        iterations[idx] = its
-    return Solution(wrist=wrist, q=q, residual=residual, iterations=iterations)
+        wrist[b], q[b, cols] = res.q[:6], res.q[6:]
+        residual[b] = res.tip_error[pad].max()
+        iterations[b] = int(res.iterations)
+    return Solution(wrist, q, residual, iterations)
+
+
+def _solve_batched(cfg, spec, samples, wrist, q, residual, iterations) -> None:
+    """The batched branch of :func:`solve_samples` (fills its arrays in place)."""
+    n, n_f = len(samples), len(spec.fingers)
+    every = np.arange(n_f)
+    problem = problem_for(cfg, np.ones(n_f, dtype=bool))
+    cols = _dof_columns(spec, every)
+    contact = np.stack([s.contact for s in samples])  # (B, F)
+    q0 = np.concatenate([wrist, q[:, cols]], axis=1)
+    ref = np.tile(problem.posture_reference, (n, 1))
+    ref[:, :6] = wrist
+    targets = np.stack([targets_for(cfg, s, every) for s in samples])  # (B, 2F, 3)
+    weights = np.tile(problem.target_weights, (n, 1)) * np.repeat(contact, 2, axis=1)
+    finger_of_col = np.concatenate(
+        [np.full(len(spec.fingers[i].joints), i) for i in every]
+    )  # finger of each finger dof, problem order
+    dof_mask = np.concatenate([np.ones((n, 6), bool), contact[:, finger_of_col]], axis=1)
+    pad = np.arange(2 * n_f) % 2 == 0
+    res = solve_batched(
+        problem,
+        q0,
+        targets,
+        max_iters=cfg.max_iters,
+        tol=cfg.ik_tol,
+        posture_reference=ref,
+        target_weights=weights,
+        dof_mask=dof_mask,
+        converge_mask=pad & (weights > 0),
+    )
+    wrist[:] = res.q[:, :6]
+    q[:, cols] = res.q[:, 6:]
+    err = np.where(contact, res.tip_error[:, pad], 0.0)
+    residual[:] = err.max(axis=1)
+    iterations[:] = res.iterations

@@ -35,12 +35,12 @@ def _check_inputs(problem: IKProblem, q0: np.ndarray, targets_world: np.ndarray)
     return problem.clip(q0), targets_world
 
 
-def _cost(problem: IKProblem, points, targets, q, ref) -> tuple[np.ndarray, np.ndarray]:
-    """Objective value and tip distances [m] per configuration."""
+def _cost(problem: IKProblem, points, targets, q, ref, tw) -> tuple[np.ndarray, np.ndarray]:
+    """Objective value and tip distances [m] per configuration (``tw``: target weights)."""
     delta = points - targets  # (b, n_targets, 3)
     sq = np.einsum("btk,btk->bt", delta, delta)
     posture = problem.posture_weights * (q - ref)
-    cost = sq @ problem.target_weights**2 + np.einsum("bd,bd->b", posture, posture)
+    cost = np.einsum("bt,bt->b", sq, tw * tw) + np.einsum("bd,bd->b", posture, posture)
     return cost, np.sqrt(sq)
 
 
@@ -59,9 +59,10 @@ def _damped_solve(jw, grad, inv_diag) -> np.ndarray:
     return u - np.matmul(np.swapaxes(scaled, 1, 2), y[..., None])[..., 0]
 
 
-def _step(problem: IKProblem, jac, points, targets, q, ref, damping) -> np.ndarray:
-    """Damped Gauss-Newton step with active-set clamping of the joint limits.  # (b, n_dof)"""
-    w = problem.target_weights[None, :, None]
+def _step(problem: IKProblem, jac, points, targets, q, ref, damping, tw, frozen) -> np.ndarray:
+    """Damped Gauss-Newton step with active-set clamping of the joint limits; ``frozen`` dofs
+    do not move.  # (b, n_dof)"""
+    w = tw[:, :, None]
     jw = (jac * w[..., None]).reshape(len(q), -1, problem.n_dof)  # (b, 3 n_targets, n_dof)
     ew = ((targets - points) * w).reshape(len(q), -1)  # (b, 3 n_targets)
     c2 = problem.posture_weights**2
@@ -69,13 +70,30 @@ def _step(problem: IKProblem, jac, points, targets, q, ref, damping) -> np.ndarr
     inv_diag = 1.0 / (c2 + damping[:, None])  # (b, n_dof)
     at_lower, at_upper = q <= problem.lower + 1e-12, q >= problem.upper - 1e-12
     # first guess of the active set from the gradient, then fix what the step still violates
-    blocked = (at_lower & (grad < 0.0)) | (at_upper & (grad > 0.0))
+    blocked = frozen | (at_lower & (grad < 0.0)) | (at_upper & (grad > 0.0))
     dq = _damped_solve(jw, grad, inv_diag * ~blocked)
     blocked |= (at_lower & (dq < 0.0)) | (at_upper & (dq > 0.0))
     rows = np.flatnonzero(((dq != 0.0) & blocked).any(axis=1))
     if rows.size:
         dq[rows] = _damped_solve(jw[rows], grad[rows], inv_diag[rows] * ~blocked[rows])
     return dq
+
+
+def _per_config(value, default, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """A per-configuration array of ``shape`` from None (default), a row or the full array."""
+    if value is None:
+        return np.broadcast_to(np.asarray(default, dtype=np.float64), shape)
+    array = np.asarray(value)
+    if array.shape == shape[1:]:
+        array = np.broadcast_to(array, shape)
+    if array.shape != shape:
+        raise IKProblemError(f"{name} must have shape {shape} or {shape[1:]}, got {array.shape}")
+    return array
+
+
+def _worst(tip_error: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Largest error over the targets that decide convergence.  # (b,)"""
+    return np.where(mask, tip_error, 0.0).max(axis=1)
 
 
 def solve_batched(
@@ -90,6 +108,9 @@ def solve_batched(
     stall_window: int = 5,
     stall_rel: float = 1e-2,
     posture_reference: np.ndarray | None = None,
+    target_weights: np.ndarray | None = None,
+    dof_mask: np.ndarray | None = None,
+    converge_mask: np.ndarray | None = None,
 ) -> IKResult:
     """Solve many IK problems that share one :class:`IKProblem` at once.
 
@@ -107,6 +128,13 @@ def solve_batched(
             unreachable target); 0 disables the check.
         posture_reference: per-configuration regulariser reference, overriding the problem's
             (e.g. a simulated trajectory the solution should stay near).  # (B, n_dof)
+        target_weights: per-configuration target weights [1/m], overriding the problem's; a
+            zero drops a target from that configuration's objective.  # (B, n_targets)
+        dof_mask: per-configuration optimised dofs; a False dof stays at its (clipped) ``q0``,
+            so one batch can hold configurations that move different joints.  # (B, n_dof)
+        converge_mask: targets whose errors decide convergence (default: all); the others
+            (e.g. soft orientation aids) still count in the objective.  # (n_targets,) or
+            (B, n_targets)
 
     Returns:
         Final joint values, tip errors [m], iterations and convergence flags, per configuration.
@@ -124,24 +152,34 @@ def solve_batched(
         ref = np.asarray(posture_reference, dtype=np.float64)
         if ref.shape != q.shape:
             raise IKProblemError(f"posture_reference must have shape {q.shape}, got {ref.shape}")
+    tw = _per_config(
+        target_weights, problem.target_weights, (batch, problem.n_targets), "target_weights"
+    )
+    if np.any(tw < 0) or not np.all(np.isfinite(tw)):
+        raise IKProblemError("target_weights must be finite and >= 0")
+    frozen = ~_per_config(dof_mask, True, q.shape, "dof_mask").astype(bool)
+    cmask = _per_config(converge_mask, True, (batch, problem.n_targets), "converge_mask")
+    cmask = cmask.astype(bool)
     kin = forward_kinematics(problem, q)
     jac = jacobians_from(problem, kin)
     points = kin.points
-    cost, tip_error = _cost(problem, points, targets, q, ref)
+    cost, tip_error = _cost(problem, points, targets, q, ref, tw)
     lam = np.full(batch, max(damping, _DAMPING_MIN))
     iterations = np.ones(batch, dtype=int)
-    converged = tip_error.max(axis=1) < tol
+    converged = _worst(tip_error, cmask) < tol
     active = np.flatnonzero(~converged)
     checkpoint = cost.copy()  # objective at the start of the current stall window
 
     for iteration in range(1, max_iters):
         if active.size == 0:
             break
-        qa, ta, ra = q[active], targets[active], ref[active]
-        dq = _step(problem, jac[active], points[active], ta, qa, ra, lam[active])
-        q_try = problem.clip(qa + dq)
+        qa, ta, ra, twa = q[active], targets[active], ref[active], tw[active]
+        dq = _step(
+            problem, jac[active], points[active], ta, qa, ra, lam[active], twa, frozen[active]
+        )
+        q_try = np.where(frozen[active], qa, problem.clip(qa + dq))
         kin_try = forward_kinematics(problem, q_try)
-        cost_try, err_try = _cost(problem, kin_try.points, ta, q_try, ra)
+        cost_try, err_try = _cost(problem, kin_try.points, ta, q_try, ra, twa)
         iterations[active] += 1
         accept = cost_try < cost[active]
         acc = active[accept]
@@ -158,7 +196,7 @@ def solve_batched(
             np.maximum(lam[active] / 3.0, _DAMPING_MIN),
             lam[active] * 5.0,
         )
-        converged[acc] = tip_error[acc].max(axis=1) < tol
+        converged[acc] = _worst(tip_error[acc], cmask[acc]) < tol
         stalled = (accept & (np.abs(q_try - qa).max(axis=1) < step_tol)) | (
             lam[active] > _DAMPING_MAX
         )

@@ -147,6 +147,8 @@ def solve_mink(
     solver: str = "daqp",
     damping: float = 1e-6,
     limit_gain: float = 0.95,
+    posture_reference: np.ndarray | None = None,
+    converge_mask: np.ndarray | None = None,
 ) -> IKResult:
     """Solve one IK problem with mink, iterating differential-IK steps until every tip is close.
 
@@ -161,6 +163,9 @@ def solve_mink(
         solver: qpsolvers backend name (``"daqp"`` recommended).
         damping: mink's global Levenberg-Marquardt damping [cost units].
         limit_gain: :class:`mink.ConfigurationLimit` gain in (0, 1].
+        posture_reference: this configuration's regulariser reference, overriding the
+            problem's (the PostureTask target).  # (n_dof,)
+        converge_mask: targets whose errors decide convergence (default: all).  # (n_targets,)
 
     Returns:
         Joint values, tip errors [m], QP solves used and the convergence flag (0-d arrays).
@@ -178,8 +183,23 @@ def solve_mink(
             "need max_iters >= 1, tol > 0, dt > 0, 0 < limit_gain <= 1; got "
             f"{max_iters}, {tol}, {dt}, {limit_gain}"
         )
+    reference = problem.posture_reference
+    if posture_reference is not None:
+        reference = np.asarray(posture_reference, dtype=float)
+        if reference.shape != (problem.n_dof,) or not np.all(np.isfinite(reference)):
+            raise IKProblemError(
+                f"posture_reference must be {problem.n_dof} finite numbers, got {reference.shape}"
+            )
+    mask = np.ones(problem.n_targets, dtype=bool)
+    if converge_mask is not None:
+        mask = np.asarray(converge_mask, dtype=bool)
+        if mask.shape != (problem.n_targets,):
+            raise IKProblemError(
+                f"converge_mask must have shape ({problem.n_targets},), got {mask.shape}"
+            )
     ctx = _context(problem, limit_gain)
     configuration, tip_tasks = ctx.configuration, ctx.tip_tasks
+    ctx.posture.set_target(problem.full_qpos(reference))  # the context is shared: set every call
     configuration.update(problem.full_qpos(problem.clip(q0)))
     for task, target in zip(tip_tasks, targets_world, strict=True):
         if isinstance(task, _PointTask):
@@ -189,7 +209,7 @@ def solve_mink(
     while True:
         points = _tip_points(configuration.data, problem, tip_tasks)
         tip_error = np.linalg.norm(points - targets_world, axis=1)
-        converged = bool(tip_error.max() < tol)
+        converged = bool(np.where(mask, tip_error, 0.0).max() < tol)
         if converged or iterations >= max_iters:
             break
         for target, task, goal in zip(problem.targets, tip_tasks, targets_world, strict=True):

@@ -23,16 +23,55 @@ see :class:`stages.sim.hand_spec.PadSpec`). Every call of :meth:`TactilePads.fie
 
 :meth:`TactilePads.finger_forces` gives per finger the total contact normal force [N] that the
 constraint solver applied to the fingertip geoms (not a proxy).
+
+Two backends compute the same field: ``"numba"`` (default where numba is importable), one
+compiled kernel in :mod:`stages.sim.tactile_kernel` that costs a few microseconds per call, and
+``"numpy"``, vectorised array code whose per-call overhead (tens of array operations) dominates.
 """
 
 from __future__ import annotations
+
+import functools
+import warnings
 
 import mujoco
 import numpy as np
 
 from stages.sim.scene import Scene
 
-__all__ = ["TactilePads"]
+__all__ = ["BACKENDS", "TactileError", "TactilePads", "default_backend"]
+
+BACKENDS = ("numba", "numpy")
+"""Valid ``backend`` arguments of :class:`TactilePads`."""
+
+
+@functools.cache
+def _numba_kernel():
+    """The compiled field kernel, or the ImportError that keeps numba from giving it."""
+    try:
+        from stages.sim.tactile_kernel import tactile_field_kernel
+    except ImportError as err:
+        return err
+    return tactile_field_kernel
+
+
+def default_backend() -> str:
+    """The backend :class:`TactilePads` uses unless told: "numba" where it imports, else "numpy".
+
+    The first call imports numba and loads (or compiles) the kernel.
+    """
+    return "numpy" if isinstance(_numba_kernel(), ImportError) else "numba"
+
+
+class TactileError(ValueError):
+    """Invalid tactile pad arguments."""
+
+
+def _require_numba_kernel():
+    kernel = _numba_kernel()
+    if isinstance(kernel, ImportError):
+        raise TactileError(f"tactile backend 'numba' is unavailable ({kernel}); use 'numpy'")
+    return kernel
 
 
 _SIDE_SIGN = np.array([-1.0, 1.0])  # u = n * sign: the fingertip is geom1 (0) or geom2 (1)
@@ -51,17 +90,34 @@ def _rot(rot: np.ndarray, vec: np.ndarray) -> np.ndarray:
 class TactilePads:
     """The tactile pads of a scene's hand.
 
-    :meth:`field` works on all (finger, contact, marker) triples at once: a handful of array
-    operations whose count does not grow with the number of contacts, and an early return when
-    no fingertip touches anything.
+    With the numpy backend, :meth:`field` works on all (finger, contact, marker) triples at once:
+    a handful of array operations whose count does not grow with the number of contacts, and an
+    early return when no fingertip touches anything. The numba backend runs one compiled loop.
 
     Args:
         scene: the scene (gives the model, fingertip bodies, pad sites and pad geometry).
+        backend: "numba" (compiled kernel) or "numpy"; both give the same field. None picks
+            :func:`default_backend` (numba where it imports, with a warning where it does not).
     """
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, backend: str | None = None):
         if not isinstance(scene, Scene):
             raise TypeError(f"TactilePads needs a stages.sim.scene.Scene, got {type(scene)}")
+        if backend is not None and backend not in BACKENDS:
+            raise TactileError(f"tactile backend must be one of {BACKENDS}, got {backend!r}")
+        self._kernel = None
+        if backend is None:
+            backend = default_backend()
+            if backend != "numba":
+                warnings.warn(
+                    f"numba unavailable ({_numba_kernel()}): the tactile field uses the slower "
+                    "numpy backend",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+        if backend == "numba":
+            self._kernel = _require_numba_kernel()
+        self.backend = backend
         model = scene.model
         self.model = model
         self.pad = scene.hand.pad
@@ -95,7 +151,44 @@ class TactilePads:
         self._aug[np.arange(F * M), 5 + self._marker_finger] = 1.0
         self._other_finger = 1.0 - np.eye(F)  # (F, F)
         self._flat_rows = np.arange(F * M)
-        self.reset()
+        self._site_ids64 = self.site_ids.astype(np.int64)
+        # shear anchors, flat (finger, marker): touched body (-1 for none), touch point in its frame
+        self._anchor_body = np.full(F * M, -1, dtype=np.int64)  # (F M,)
+        self._anchor_local = np.zeros((F * M, 3))  # (F M, 3)
+        self._bound_data = None  # the MjData whose arrays self._call has bound
+        self._call = None
+
+    def _bind(self, data: mujoco.MjData) -> None:
+        """Bind the kernel to this scene's constants, the anchors and ``data``'s arrays.
+
+        MjData's arrays keep their memory for its lifetime, so the views stay valid; binding
+        saves their lookups and the argument passing on every call.
+        """
+        self._bound_data = data
+        self._call = functools.partial(
+            self._kernel,
+            self._site_ids64,
+            self._markers_xy,
+            self.geom_finger,
+            self._geom_body,
+            self._radius2,
+            self._max_shear,
+            self._anchor_body,
+            self._anchor_local,
+            data.site_xpos,
+            data.site_xmat,
+            data.xpos,
+            data.xmat,
+        )
+
+    def __getstate__(self) -> dict:
+        # the compiled kernel is process-local: pickles carry the backend name and reload it
+        return {**self.__dict__, "_kernel": None, "_call": None, "_bound_data": None}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self.backend == "numba":
+            self._kernel = _require_numba_kernel()
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -104,9 +197,8 @@ class TactilePads:
 
     def reset(self) -> None:
         """Forget every marker's touch point (call at the start of an episode)."""
-        n = self.n_fingers * self.n_markers
-        self._anchor_body = np.full(n, -1, dtype=np.int64)  # flat (finger, marker)
-        self._anchor_local = np.zeros((n, 3))  # touch point in the touched body's frame
+        self._anchor_body.fill(-1)
+        self._anchor_local.fill(0.0)
 
     def marker_world(self, data: mujoco.MjData) -> np.ndarray:
         """Marker positions in the world [m].
@@ -154,6 +246,15 @@ class TactilePads:
         """
         F, M = self.n_fingers, self.n_markers
         out = np.zeros((F, M, 4))
+        if self._kernel is not None:
+            if data.ncon == 0:
+                self._anchor_body.fill(-1)
+                return out
+            if data is not self._bound_data:
+                self._bind(data)
+            con = data.contact
+            self._call(con.geom, con.pos, con.frame, con.dist, out)
+            return out
         entries = self._pad_contacts(data)
         if entries is None:
             self._anchor_body.fill(-1)

@@ -1,14 +1,17 @@
 """Tests of stages.sim.tactile: zero without contact, monotone in pressing, shear when sliding."""
 
+import pickle
 from pathlib import Path
+from types import SimpleNamespace
 
 import mujoco
 import numpy as np
 import pytest
 
+from stages.sim import tactile
 from stages.sim.hand_spec import load_hand_spec
 from stages.sim.scene import build_scene
-from stages.sim.tactile import TactilePads
+from stages.sim.tactile import BACKENDS, TactileError, TactilePads, default_backend
 
 BOX = """<mujoco model="small_box"><compiler angle="radian" meshdir="."/><worldbody>
 <body name="object"><freejoint name="object_free"/>
@@ -28,6 +31,12 @@ def pressing(request, tmp_path_factory):
     return scene
 
 
+@pytest.fixture(params=BACKENDS)
+def backend(request):
+    """Every tactile backend: each must give the documented field."""
+    return request.param
+
+
 def _settle(scene, data, pads, steps):
     for _ in range(steps):
         mujoco.mj_step(scene.model, data)
@@ -40,20 +49,20 @@ def _gap(scene, data):
     return data.site_xpos[scene.pad_site_ids[0], 2] - (scene.object_rest_pose[2] + 0.02)
 
 
-def test_zero_without_contact(pressing):
+def test_zero_without_contact(pressing, backend):
     data = mujoco.MjData(pressing.model)
     pressing.reset(data)
-    pads = TactilePads(pressing)
+    pads = TactilePads(pressing, backend=backend)
     field = _settle(pressing, data, pads, 100)
     assert field.shape == (5, 33, 4)
     assert not field.any()
     assert not pads.finger_forces(data).any()
 
 
-def test_depth_and_force_grow_monotonically_with_pressing(pressing):
+def test_depth_and_force_grow_monotonically_with_pressing(pressing, backend):
     data = mujoco.MjData(pressing.model)
     pressing.reset(data)
-    pads = TactilePads(pressing)
+    pads = TactilePads(pressing, backend=backend)
     gap, base = _gap(pressing, data), data.ctrl.copy()
     depths, forces = [], []
     for extra in (0.001, 0.003, 0.006, 0.01):
@@ -72,10 +81,10 @@ def test_depth_and_force_grow_monotonically_with_pressing(pressing):
     assert 1.0 < forces[-1] < 1500 * 0.01 * 1.5
 
 
-def test_pressing_flat_depth_matches_contact_penetration(pressing):
+def test_pressing_flat_depth_matches_contact_penetration(pressing, backend):
     data = mujoco.MjData(pressing.model)
     pressing.reset(data)
-    pads = TactilePads(pressing)
+    pads = TactilePads(pressing, backend=backend)
     data.ctrl[pressing.actuator_ids[2]] = -(_gap(pressing, data) + 0.002)
     field = _settle(pressing, data, pads, 300)
     pad_geom = mujoco.mj_name2id(pressing.model, mujoco.mjtObj.mjOBJ_GEOM, "ffpad")
@@ -85,10 +94,10 @@ def test_pressing_flat_depth_matches_contact_penetration(pressing):
     np.testing.assert_allclose(field[0, :, 0].max(), -min(dist), rtol=0.2)
 
 
-def test_shear_when_sliding_and_reset(pressing):
+def test_shear_when_sliding_and_reset(pressing, backend):
     data = mujoco.MjData(pressing.model)
     pressing.reset(data)
-    pads = TactilePads(pressing)
+    pads = TactilePads(pressing, backend=backend)
     data.ctrl[pressing.actuator_ids[2]] = -(_gap(pressing, data) + 0.004)
     field = _settle(pressing, data, pads, 300)
     touching = field[0, :, 3] > 0
@@ -108,6 +117,47 @@ def test_shear_when_sliding_and_reset(pressing):
     pads.reset()
     fresh = pads.field(data)
     assert np.abs(fresh[..., 1:3]).max() < 1e-12  # a new episode starts from fresh touch points
+
+
+def test_backend_is_validated_and_numba_is_the_default(pressing):
+    with pytest.raises(TactileError, match="numba.*numpy"):
+        TactilePads(pressing, backend="cuda")
+    pytest.importorskip("numba")
+    assert default_backend() == "numba"
+    assert TactilePads(pressing).backend == "numba"
+
+
+def test_without_numba_the_default_falls_back_to_numpy(pressing, monkeypatch):
+    monkeypatch.setattr(tactile, "_numba_kernel", lambda: ImportError("No module named 'numba'"))
+    with pytest.warns(RuntimeWarning, match="numpy backend"):
+        assert TactilePads(pressing).backend == "numpy"
+    with pytest.raises(TactileError, match="'numba' is unavailable"):
+        TactilePads(pressing, backend="numba")
+
+
+def test_backends_agree_on_one_contact_in_contiguous_arrays(pressing):
+    """A lone contact gives C-contiguous (1, k) arrays instead of strided views of mjContact."""
+    data = mujoco.MjData(pressing.model)
+    pressing.reset(data)
+    data.ctrl[pressing.actuator_ids[2]] = -(_gap(pressing, data) + 0.003)
+    _settle(pressing, data, TactilePads(pressing, backend="numpy"), 300)
+    pad_geom = mujoco.mj_name2id(pressing.model, mujoco.mjtObj.mjOBJ_GEOM, "ffpad")
+    c = next(i for i in range(data.ncon) if pad_geom in data.contact.geom[i])
+    con = data.contact
+    one = SimpleNamespace(
+        ncon=1,
+        contact=SimpleNamespace(
+            **{k: np.array(getattr(con, k)[c : c + 1]) for k in ("geom", "pos", "frame", "dist")}
+        ),
+        **{k: getattr(data, k) for k in ("site_xpos", "site_xmat", "xpos", "xmat")},
+    )
+    pads = [TactilePads(pressing, backend=b) for b in BACKENDS]
+    pads += [pickle.loads(pickle.dumps(p)) for p in pads]  # e.g. sent to a worker process
+    fields = [p.field(one) for p in pads]
+    assert [p.backend for p in pads] == [*BACKENDS, *BACKENDS]
+    assert fields[0][0, :, 3].sum() > 5  # the pad contact covers several markers
+    for other in fields[1:]:
+        np.testing.assert_allclose(other, fields[0], rtol=0, atol=1e-12)
 
 
 SPHERE = """<mujoco model="small_ball"><compiler angle="radian"/><worldbody>
@@ -167,8 +217,9 @@ class ReferenceField:
         return out
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("shape", [BOX, SPHERE], ids=["box", "sphere"])
-def test_fast_field_matches_reference_on_random_contacts(shape, tmp_path):
+def test_fast_field_matches_reference_on_random_contacts(shape, backend, tmp_path):
     path = tmp_path / "object.xml"
     path.write_text(shape)
     scene = build_scene(load_hand_spec("dexforge_right"), path, object_xy=(0.036, 0.033))
@@ -178,7 +229,7 @@ def test_fast_field_matches_reference_on_random_contacts(shape, tmp_path):
     touched = slipped = 0
     for _ in range(4):
         scene.reset(data)
-        pads = TactilePads(scene)
+        pads = TactilePads(scene, backend=backend)
         ref = ReferenceField(pads)
         base = data.ctrl.copy()
         gap = _gap(scene, data)

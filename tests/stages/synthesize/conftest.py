@@ -10,9 +10,9 @@ from pipeline.runner import RunSpec, run_stage
 
 REPO = Path(__file__).resolve().parents[3]
 SECTIONS = {
-    "decompose": {"objects": ["can_small", "box"]},
-    "contacts": {"push_samples": 24, "grasp_samples": 0, "modes": ["push"]},
-    "synthesize": {"num_shards": 1, "configs_per_object": 6, "chunk_size": 2, "mcap_episodes": 1},
+    "decompose": {"objects": ["can_small", "can_large"]},
+    "contacts": {"push_samples": 32, "grasp_samples": 0, "modes": ["push"]},
+    "synthesize": {"num_shards": 1, "configs_per_object": 8, "chunk_size": 2, "mcap_episodes": 1},
 }
 
 

@@ -59,7 +59,7 @@ def test_inspect_exports_a_valid_log_of_any_episode(upstream, tmp_path):
         assert d.returncode == 0, d.stdout + d.stderr
     # out of range: one clear line, exit 2, no file
     bad = subprocess.run(
-        cmd[:-3] + ["--episode", str(n), "-o", str(tmp_path / "x.mcap")],
+        cmd[:-4] + ["--episode", str(n), "-o", str(tmp_path / "x.mcap")],
         cwd=REPO,
         env=env,
         capture_output=True,

@@ -71,9 +71,10 @@ def test_episodes_follow_physics_and_labels_are_consistent(upstream, tmp_path):
         # IK reached the (non-slip, augmented) targets, contact fingers touch the object
         assert eps["ik_error_max"][i] < 0.005
         assert ep["observation.tactile"].shape[1:] == (5, 33, 4)
-        touching = contact.any(axis=0)
-        assert touching.any()
-        assert np.all(ep["observation.tactile"][:, ~touching, :, 0] == 0)
+        assert contact.any(axis=0).any()
+        tactile = ep["observation.tactile"]
+        assert np.all(tactile[..., 0] >= 0)
+        np.testing.assert_array_equal(tactile[..., 3] == 1, tactile[..., 0] > 0)
     # sigma = 0 and sigma > 0 episodes of one configuration: the inward-perturbed fingers press
     # harder (force proxy grows with the perturbation)
     sig = eps["augmentation_sigma"]

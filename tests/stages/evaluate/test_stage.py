@@ -1,0 +1,34 @@
+import json
+
+import pytest
+
+from tests.stages.train.upstream import run, sections
+
+pytestmark = pytest.mark.slow
+
+EVAL = {
+    "methods": ["closed_loop", "open_loop", "wrist_only"],
+    "episodes_per_cell": 1,
+    "max_time": 0.2,
+    "contact_candidates": 2,
+    "mcap_methods": ["closed_loop"],
+}
+
+
+def test_evaluate_writes_the_grid_table_and_mcap(trained):
+    run("evaluate", trained, sections(evaluate=EVAL))
+    shard = trained / "evaluate" / "shard-00000"
+    metrics = json.loads((shard / "metrics.json").read_text())
+    assert list(metrics["methods"]) == EVAL["methods"]
+    for m in metrics["methods"].values():
+        assert len(m["cells"]) == 6 and all(c["episodes"] == 1 for c in m["cells"].values())
+        assert 0.0 <= m["success_rate"] <= 1.0
+    assert "| closed_loop |" in (shard / "table.md").read_text()
+    assert len(list((shard / "mcap").glob("closed_loop-bin*-0.mcap"))) == 3
+    rows = (shard / "rollouts.csv").read_text().splitlines()
+    assert len(rows) == 1 + 3 * 6
+
+
+def test_unknown_method_and_missing_model_are_clear_errors(trained):
+    with pytest.raises(Exception, match="evaluate.methods"):
+        run("evaluate", trained, sections(evaluate={**EVAL, "methods": ["teleport"]}))

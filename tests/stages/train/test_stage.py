@@ -1,0 +1,92 @@
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from pipeline.config import ConfigError
+from pipeline.registry import UpstreamView
+from stages.policies import load_model
+from stages.train.data import DataError
+from stages.train.stage import train_model
+from tests.stages.train.upstream import SECTIONS, run, sections
+
+pytestmark = pytest.mark.slow
+
+
+def _views(data: Path):
+    from pipeline.runner import load_configs, load_upstream, stage_params_hash
+
+    configs = load_configs(sections(), ["decompose", "contacts", "synthesize", "train"])
+    views = {
+        name: load_upstream(name, configs[name], data, stage_params_hash(name, configs))
+        for name in ("decompose", "contacts", "synthesize")
+    }
+    return configs["train"], views
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    return load_model(path).state_dict()
+
+
+def test_stage_writes_every_model_deterministically(upstream, tmp_path):
+    secs = sections()
+    for data in (tmp_path / "a", tmp_path / "b"):
+        import shutil
+
+        shutil.copytree(upstream, data, ignore=shutil.ignore_patterns(".cache"))
+        run("train", data, secs)
+    shard_a = tmp_path / "a" / "train" / "shard-00000"
+    shard_b = tmp_path / "b" / "train" / "shard-00000"
+    metrics = json.loads((shard_a / "metrics.json").read_text())
+    assert sorted(metrics) == sorted(
+        ["tafonet", "tafonet_no_cross", "tafonet_no_shear", "dexmove", "contact"]
+    )
+    for name in metrics:
+        wa, wb = _weights(shard_a / "models" / name), _weights(shard_b / "models" / name)
+        assert all(torch.equal(wa[k], wb[k]) for k in wa), name
+        curve = (shard_a / "plots" / f"{name}_loss.csv").read_text().splitlines()
+        assert curve[0] == "step,loss,lr" and len(curve) == 1 + 2  # 4 steps, a point per 2
+    # normalization statistics travel with the model
+    assert load_model(shard_a / "models" / "dexmove").history_norm.fitted.item()
+
+
+def test_resume_equals_uninterrupted(upstream, tmp_path):
+    cfg, views = _views(upstream)
+    cache = tmp_path / "cache"
+    first = train_model("dexmove", cfg, views, tmp_path / "full", cache)
+    assert first["resumed_from_step"] == 0
+    # simulate a kill after the step-2 checkpoint: drop the final one
+    (last,) = [p for p in cache.rglob("step_00000004")]
+    import shutil
+
+    shutil.rmtree(last)
+    resumed = train_model("dexmove", cfg, views, tmp_path / "resumed", cache)
+    assert resumed["resumed_from_step"] == 2 and resumed["steps"] == 4
+    train_model("dexmove", cfg, views, tmp_path / "fresh", None)
+    wa = _weights(tmp_path / "resumed" / "models" / "dexmove")
+    wb = _weights(tmp_path / "fresh" / "models" / "dexmove")
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_heldout_objects_are_left_out_and_all_heldout_is_an_error(upstream, tmp_path):
+    cfg, views = _views(upstream)
+    from dataclasses import replace
+
+    from stages.train.stage import model_arrays
+
+    n_all = len(model_arrays("tafonet", replace(cfg, heldout_objects=()), views)["goal"])
+    n_kept = len(model_arrays("tafonet", cfg, views)["goal"])
+    assert 0 < n_kept < n_all
+    with pytest.raises(DataError, match="held-out objects"):
+        model_arrays("dexmove", replace(cfg, heldout_objects=("box", "book", "can_small")), views)
+
+
+def test_bad_params_and_missing_upstream_are_clear_errors(tmp_path):
+    with pytest.raises((ConfigError, ValueError), match="train.models"):
+        run("train", tmp_path, sections(train={"models": ["tafonet", "nope"]}))
+    with pytest.raises(Exception, match="decompose|contacts|synthesize"):
+        run("train", tmp_path / "empty", {k: v for k, v in SECTIONS.items()})
+
+
+_ = UpstreamView
