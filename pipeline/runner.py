@@ -8,15 +8,16 @@ from __future__ import annotations
 
 import shutil
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from pipeline import artifacts
-from pipeline.config import build_config, config_to_dict, params_hash
+from pipeline.config import config_to_dict
 from pipeline.errors import ArtifactError, DexforgeError, InputError, UsageError
 from pipeline.executors import Executor, SerialExecutor
+from pipeline.gather import gather_stage
 from pipeline.logging import EventLog, info, progress
 from pipeline.registry import (
     ItemContext,
@@ -27,6 +28,14 @@ from pipeline.registry import (
     get_stage,
     item_seed,
     upstream_closure,
+)
+from pipeline.upstream import (
+    GATHERED,
+    load_configs,
+    load_upstream,
+    num_shards_of,
+    stage_instance,
+    stage_params_hash,
 )
 
 __all__ = [
@@ -74,65 +83,9 @@ class ShardReport:
     manifest: Mapping[str, Any]
 
 
-GATHERED = "gathered"
-
-
 def shard_range(n_items: int, shard: int, num_shards: int) -> tuple[int, int]:
     """Contiguous block [start, stop) of the global item list for ``shard`` of ``num_shards``."""
     return (shard * n_items) // num_shards, ((shard + 1) * n_items) // num_shards
-
-
-def load_configs(sections: Mapping[str, Mapping[str, Any]], names: Sequence[str]) -> dict[str, Any]:
-    """Validated configs for the named stages (missing sections take every default)."""
-    return {name: build_config(get_stage(name).config, sections.get(name), name) for name in names}
-
-
-def stage_params_hash(name: str, configs: Mapping[str, Any]) -> str:
-    """Hash of a stage's own section and all its upstream sections."""
-    return params_hash({n: configs[n] for n in upstream_closure(name)})
-
-
-def num_shards_of(cfg: Any) -> int:
-    return int(getattr(cfg, "num_shards", 1))
-
-
-def load_upstream(
-    name: str, cfg: Any, data_root: Path, expected_hash: str, check_gathered: bool = True
-) -> UpstreamView:
-    """Verifies and returns an upstream stage's artifact; refuses stale or partial ones."""
-    root = data_root / name
-    n = num_shards_of(cfg)
-    dirs, manifests = [], []
-    for k in range(n):
-        d = root / artifacts.shard_dir_name(k)
-        if not d.exists():
-            raise ArtifactError(
-                f"{d}: upstream artifact missing; run `python -m pipeline.stage {name}` first"
-            )
-        m = artifacts.verify_shard(d)
-        if m["shard"]["count"] != n:
-            raise ArtifactError(
-                f"{d / artifacts.MANIFEST}: made with {m['shard']['count']} shards, "
-                f"params say {n}; "
-                f"rerun `python -m pipeline.stage {name}`"
-            )
-        if m["params_hash"] != expected_hash:
-            raise ArtifactError(
-                f"{d / artifacts.MANIFEST}: made with other parameters than params.yaml now has; "
-                f"rerun `python -m pipeline.stage {name}`"
-            )
-        dirs.append(d)
-        manifests.append(m)
-    gathered = root / GATHERED
-    if not (check_gathered and gathered.exists()):
-        return UpstreamView(name, tuple(dirs), tuple(manifests), cfg)
-    g = artifacts.verify_shard(gathered)
-    if [u["artifact_id"] for u in g.get("upstream", [])] != [m["artifact_id"] for m in manifests]:
-        raise ArtifactError(
-            f"{gathered / artifacts.MANIFEST}: gathered from other shards than those present; "
-            f"rerun `python -m pipeline.stage {name} --gather`"
-        )
-    return UpstreamView(name, tuple(dirs), tuple(manifests), cfg, gathered)
 
 
 def _upstream_ids(upstream: Mapping[str, UpstreamView]) -> list[dict[str, Any]]:
@@ -159,7 +112,7 @@ class _ItemTask:
         except UsageError:
             load_stage_package()
             stage_cls = get_stage(self.stage_name)
-        stage = _instance(stage_cls)
+        stage = stage_instance(stage_cls)
         cfg = self.base["cfg"]
         ctx = ItemContext(
             stage=self.stage_name,
@@ -176,20 +129,11 @@ class _ItemTask:
         return result, time.perf_counter() - t0
 
 
-_INSTANCES: dict[type, Stage] = {}
-
-
-def _instance(cls: type[Stage]) -> Stage:
-    if cls not in _INSTANCES:
-        _INSTANCES[cls] = cls()
-    return _INSTANCES[cls]
-
-
 def run_stage(spec: RunSpec, executor: Executor | None = None) -> list[ShardReport]:
     """Runs (or resumes) a stage; returns one report per shard it was asked for."""
     executor = executor or SerialExecutor()
     stage_cls = get_stage(spec.stage)
-    stage = _instance(stage_cls)
+    stage = stage_instance(stage_cls)
     names = upstream_closure(spec.stage)
     configs = load_configs(spec.sections, names)
     cfg = configs[spec.stage]
@@ -370,69 +314,3 @@ def _drop_surplus_shards(stage_root: Path, n_shards: int) -> None:
             continue
         if idx >= n_shards:
             shutil.rmtree(p, ignore_errors=True)
-
-
-def gather_stage(spec: RunSpec) -> Path | None:
-    """Verifies every shard of a stage (as a downstream stage would), runs the stage's
-    ``gather`` into ``data/<stage>/gathered/`` and writes its metrics; returns the gathered dir.
-    """
-    stage_cls = get_stage(spec.stage)
-    stage = _instance(stage_cls)
-    names = upstream_closure(spec.stage)
-    configs = load_configs(spec.sections, names)
-    cfg = configs[spec.stage]
-    own_hash = stage_params_hash(spec.stage, configs)
-    view = load_upstream(spec.stage, cfg, spec.data_root, own_hash, check_gathered=False)
-    upstream = {
-        dep: load_upstream(dep, configs[dep], spec.data_root, stage_params_hash(dep, configs))
-        for dep in stage_cls.inputs
-    }
-    stage_root = spec.data_root / spec.stage
-    final: Path | None = stage_root / GATHERED
-    tmp = artifacts.new_temp_dir(stage_root, GATHERED)
-    try:
-        summary = stage.gather(view.shard_dirs, cfg, upstream, tmp)
-        if summary is None:
-            shutil.rmtree(tmp, ignore_errors=True)
-            final = None
-        else:
-            artifacts.write_manifest(
-                tmp,
-                stage=spec.stage,
-                shard={"index": -1, "count": len(view.shard_dirs)},
-                kind="gather",
-                params_hash=own_hash,
-                upstream=[
-                    {
-                        "stage": spec.stage,
-                        "shard": m["shard"]["index"],
-                        "artifact_id": m["artifact_id"],
-                    }
-                    for m in view.manifests
-                ],
-                counts={},
-                summary=dict(summary),
-            )
-            artifacts.publish_dir(tmp, stage_root / GATHERED)
-    except BaseException as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if isinstance(exc, ValueError) and not isinstance(exc, DexforgeError):
-            raise InputError(f"{spec.stage} gather: {exc}") from exc
-        raise
-    if spec.metrics_dir is not None:
-        _write_metrics(stage, spec.metrics_dir, stage_root, len(view.shard_dirs))
-    return final
-
-
-def _write_metrics(stage: Stage, metrics_dir: Path, stage_root: Path, n_shards: int) -> None:
-    manifests = [
-        artifacts.read_manifest(stage_root / artifacts.shard_dir_name(k)) for k in range(n_shards)
-    ]
-    metrics = dict(stage.metrics([m.get("summary", {}) for m in manifests]))
-    totals: dict[str, int] = {}
-    for m in manifests:
-        for key, val in m.get("counts", {}).items():
-            if isinstance(val, int):
-                totals[key] = totals.get(key, 0) + val
-    metrics = {"counts": totals, **metrics}
-    artifacts.write_json_atomic(metrics_dir / f"{stage.name}.json", metrics)

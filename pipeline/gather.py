@@ -1,0 +1,85 @@
+"""The gather step: stage-level outputs and metrics from every verified shard of a stage."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from pipeline import artifacts
+from pipeline.errors import DexforgeError, InputError
+from pipeline.registry import Stage, get_stage, upstream_closure
+from pipeline.upstream import (
+    GATHERED,
+    load_configs,
+    load_upstream,
+    stage_instance,
+    stage_params_hash,
+)
+
+__all__ = ["gather_stage", "write_metrics"]
+
+
+def gather_stage(spec) -> Path | None:  # spec: pipeline.runner.RunSpec
+    """Verifies every shard of a stage (as a downstream stage would), runs the stage's
+    ``gather`` into ``data/<stage>/gathered/`` and writes its metrics; returns the gathered dir.
+    """
+    stage_cls = get_stage(spec.stage)
+    stage = stage_instance(stage_cls)
+    names = upstream_closure(spec.stage)
+    configs = load_configs(spec.sections, names)
+    cfg = configs[spec.stage]
+    own_hash = stage_params_hash(spec.stage, configs)
+    view = load_upstream(spec.stage, cfg, spec.data_root, own_hash, check_gathered=False)
+    upstream = {
+        dep: load_upstream(dep, configs[dep], spec.data_root, stage_params_hash(dep, configs))
+        for dep in stage_cls.inputs
+    }
+    stage_root = spec.data_root / spec.stage
+    final: Path | None = stage_root / GATHERED
+    tmp = artifacts.new_temp_dir(stage_root, GATHERED)
+    try:
+        summary = stage.gather(view.shard_dirs, cfg, upstream, tmp)
+        if summary is None:
+            shutil.rmtree(tmp, ignore_errors=True)
+            final = None
+        else:
+            artifacts.write_manifest(
+                tmp,
+                stage=spec.stage,
+                shard={"index": -1, "count": len(view.shard_dirs)},
+                kind="gather",
+                params_hash=own_hash,
+                upstream=[
+                    {
+                        "stage": spec.stage,
+                        "shard": m["shard"]["index"],
+                        "artifact_id": m["artifact_id"],
+                    }
+                    for m in view.manifests
+                ],
+                counts={},
+                summary=dict(summary),
+            )
+            artifacts.publish_dir(tmp, stage_root / GATHERED)
+    except BaseException as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, ValueError) and not isinstance(exc, DexforgeError):
+            raise InputError(f"{spec.stage} gather: {exc}") from exc
+        raise
+    if spec.metrics_dir is not None:
+        write_metrics(stage, spec.metrics_dir, stage_root, len(view.shard_dirs))
+    return final
+
+
+def write_metrics(stage: Stage, metrics_dir: Path, stage_root: Path, n_shards: int) -> None:
+    manifests = [
+        artifacts.read_manifest(stage_root / artifacts.shard_dir_name(k)) for k in range(n_shards)
+    ]
+    metrics = dict(stage.metrics([m.get("summary", {}) for m in manifests]))
+    totals: dict[str, int] = {}
+    for m in manifests:
+        for key, val in m.get("counts", {}).items():
+            if isinstance(val, int):
+                totals[key] = totals.get(key, 0) + val
+    metrics = {"counts": totals, **metrics}
+    artifacts.write_json_atomic(metrics_dir / f"{stage.name}.json", metrics)
