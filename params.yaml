@@ -41,12 +41,40 @@ held_states:
   seed: 0
 
 release:
-  skills: [GraspBall, PourMug]   # skills whose held-state library is non-empty
+  skills: [GraspBall, PickCan, PourMug]   # PickStick has no held states yet (see metrics/held_states.json)
   task_b: [OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
   trials_per_mask: 4
   chunk_size: 32
+  trial: {clean_force: 0.2, clean_displacement: 0.01, clean_window: 0.25}
   selector: {kind: heuristic, min_released: 2}
   seed: 0
+
+train:
+  num_shards: 5               # = len(models): shard k trains models[k] (one DVC sub-stage each)
+  seed: 0
+  models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact]
+  heldout_objects: [can_large]   # never trained on; evaluate uses them
+  history: 4
+  future: 4
+  threads: 1
+  checkpoint_every: 100
+  log_every: 10
+  tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 150, batch_size: 16, lr: 0.001}
+  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, steps: 800, batch_size: 64, lr: 0.001}
+  contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 500, batch_size: 64, lr: 0.001}
+
+evaluate:
+  num_shards: 1
+  seed: 0
+  episodes_per_cell: 4
+  yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
+  friction_unseen: 0.4        # friction B (A is the contacts/synthesize table friction)
+  goal_distance: [0.05, 0.09]
+  success_position: 0.02      # [m]
+  success_yaw: 10.0           # [deg]
+  max_time: 2.0
+  replan_every: 2
+  contact_candidates: 8
 
 profiles:
   full:
@@ -66,3 +94,11 @@ profiles:
       augment_sigmas: [0.0, 0.001, 0.002, 0.003, 0.004]   # 412k configs x 5 -> ~2M trajectories
     held_states: {max_attempts: 5120, chunk_size: 64}   # ~4096 states per skill at 80-92 % success
     release: {trials_per_mask: 64, chunk_size: 256}
+    train:
+      history: 8
+      future: 8
+      threads: 16
+      tafonet: {d_model: 128, n_heads: 8, spatial_dim: 64, spatial_heads: 4, spatial_layers: 2, fusion_layers: 4, steps: 200000, batch_size: 256, lr: 0.0003}
+      dexmove: {d_model: 256, n_heads: 8, encoder_layers: 4, decoder_layers: 4, sampler_steps: 10, steps: 300000, batch_size: 256, lr: 0.0003}
+      contact: {n_points: 1024, point_width: 256, d_model: 256, n_blocks: 4, steps: 200000, batch_size: 256, lr: 0.0003}
+    evaluate: {episodes_per_cell: 50, max_time: 10.0, num_shards: 8}

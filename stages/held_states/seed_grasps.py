@@ -1,14 +1,31 @@
-"""IK grasp seeds: thumb-opposed pad placements on a ball, stick, can or mug, solved with IK.
+"""IK grasp seeds: pad placements on a ball, stick, can or mug, solved with IK.
 
-The held_states stage reads its grasps from the contacts artifact. This module makes grasp-mode
-configurations of the same shape (hand action, object pose, per-finger contact points and
-normals) without that stage, for tests, benchmarks and development: the fingers' pads go on the
-far side of the object (+x in the world, the direction the fingers point), the thumb's pad on
-the near side, each pad facing the surface. Two points per pad are placed by the batched IK
-solver (:func:`stages.ik.solve_batched`) over the wrist and every finger joint: the pad centre
-on the surface offset by ``standoff`` along the outward normal, and a point 8 mm behind the pad
-centre (inside the finger) further out along the same normal, which turns the pad to face the
-object.
+The held_states stage reads its grasps from the contacts artifact (``grasp_source:
+contacts``) or makes them here (``grasp_source: ik_seed``): configurations of the same shape
+(hand action, object pose, per-finger contact points and normals) placed by a
+:class:`GraspLayout` per grasped shape. A layout names, per finger, where its pad goes on the
+surface (azimuth and height on a sphere or upright cylinder; position along the axis and
+elevation on a lying cylinder), how much that finger's placement weighs in the IK (0: the
+finger is not placed and keeps its posture reference), the initial wrist pose and the wrist
+yaw. Two points per placed pad are solved by the batched IK solver
+(:func:`stages.ik.solve_batched`) over the wrist and every finger joint: the pad centre on the
+surface offset by ``standoff`` along the outward normal, and a point 8 mm behind the pad centre
+(inside the finger) further out along the same normal, which turns the pad to face the object.
+
+Layouts (:data:`LAYOUTS`):
+
+- ``sphere``: a top-side grasp, four fingers fanned on the far side, the thumb opposite.
+- ``cylinder`` (mug): four fingers fanned over the height of the body on the far side, the
+  thumb on the near side.
+- ``can``: a top-side grasp of a heavy upright can: four fingers wider apart (+-52 deg) in
+  the upper half, the little finger lower, the thumb straight opposite the fingers (azimuth
+  180 deg), so the thumb pushes through the can's axis and the pull of the fingers does not
+  turn the can about it. With the extra squeeze of the PickCan skill (its heavier weight,
+  3.4 N, needs more normal force) it lifts; mid-height wraps are out of reach of an IK that
+  knows no collisions (the proximal links pass through the can's top).
+- ``lying_cylinder``: the hand turned 90 deg about z, fingers across a lying stick, pads on its
+  far side, the thumb pad on the near side. (The 18 mm stick is below this hand's minimum
+  thumb-finger pinch aperture with pads facing: the IK misses by ~12 mm.)
 """
 
 from __future__ import annotations
@@ -21,12 +38,74 @@ import numpy as np
 from stages.ik import IKProblem, TipTarget, solve_batched
 from stages.sim.scene import Scene
 
-__all__ = ["SHAPES", "SeedGrasp", "seed_grasps", "shape_size"]
+__all__ = ["LAYOUTS", "SHAPES", "GraspLayout", "SeedGrasp", "seed_grasps", "shape_size"]
 
 SHAPES = ("sphere", "cylinder", "lying_cylinder")
 """Grasped shapes: a sphere, an upright (z-axis) cylinder, a cylinder lying along x."""
 
 _BEHIND = 0.008  # [m] depth of the orientation point behind the pad centre
+
+
+class GraspLayout(NamedTuple):
+    """Where the pads go on one shape, and how the IK starts (per finger: ff mf rf lf th).
+
+    Attributes:
+        shape: one of :data:`SHAPES`.
+        azimuth: pad azimuth about the shape's axis [rad] (lying cylinder: unused).
+        height: sphere: elevation [rad]; cylinder: z as a fraction of the half height;
+            lying cylinder: elevation of the normal above the horizontal [rad].
+        along: lying cylinder: position along the axis as a fraction of the half length.
+        side: lying cylinder: +1 pad on the +y side of the stick, -1 on the -y side.
+        weight: IK weight of each finger's pad-centre target (0: not placed).
+        orient: IK weight of each finger's pad-orientation point.
+        jitter_azimuth: std of the azimuth jitter [rad].
+        jitter_height: std of the height jitter (units of ``height``).
+        wrist_offset: initial wrist position relative to the object centre [m].  # (3,)
+        wrist_rot: initial (and posture-reference) wrist rotation rx, ry, rz [rad].
+        curl: posture reference of unplaced fingers: fraction of the way from neutral to
+            fully flexed (> 0) or to the open pose (< 0).
+        guide: IK weight of a guide point per finger: the origin of the body before the tip
+            (the last-but-one joint) goes ``guide_out`` further out along the pad normal and
+            ``guide_up`` higher than the pad, so the finger wraps around the surface instead of
+            passing through it (the IK knows no collisions); 0: no guide.
+        guide_out: radial clearance of the guide point [m].
+        guide_up: height of the guide point above the pad [m].
+    """
+
+    shape: str
+    azimuth: tuple[float, ...]
+    height: tuple[float, ...]
+    along: tuple[float, ...] = (0.0,) * 5
+    side: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, -1.0)
+    weight: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 2.0)
+    orient: tuple[float, ...] = (0.5, 0.5, 0.5, 0.5, 0.5)
+    jitter_azimuth: float = 0.08
+    jitter_height: float = 0.08
+    wrist_offset: tuple[float, float, float] = (-0.06, 0.0, 0.05)
+    wrist_rot: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    curl: float = 0.0
+    guide: tuple[float, ...] = (0.0,) * 5
+    guide_out: float = 0.012
+    guide_up: float = 0.025
+
+
+_FAN = (0.85, 0.28, -0.28, -0.85, np.pi - 0.35)
+LAYOUTS: dict[str, GraspLayout] = {
+    "sphere": GraspLayout("sphere", _FAN, (0.25, 0.2, 0.2, 0.25, 0.05)),
+    "mug": GraspLayout("cylinder", _FAN, (0.35, 0.15, -0.05, -0.25, 0.1)),
+    "cylinder": GraspLayout("cylinder", _FAN, (0.35, 0.15, -0.05, -0.25, 0.1)),
+    "can": GraspLayout("cylinder", (0.9, 0.3, -0.3, -0.9, np.pi), (0.3, 0.3, 0.3, 0.1, 0.3)),
+    "lying_cylinder": GraspLayout(
+        "lying_cylinder",
+        (0.0,) * 5,
+        (0.5, 0.45, 0.45, 0.5, 0.5),
+        along=(-0.4, -0.15, 0.1, 0.35, -0.1),
+        orient=(0.5, 0.5, 0.5, 0.5, 0.0),
+        wrist_offset=(0.0, -0.06, 0.05),
+        wrist_rot=(0.0, 0.0, np.pi / 2),
+    ),
+}
+"""Layouts by name (see the module docstring)."""
 
 
 class SeedGrasp(NamedTuple):
@@ -35,7 +114,7 @@ class SeedGrasp(NamedTuple):
     Attributes:
         hand_q: wrist (6) + finger actuator targets, action order.  # (B, n_action)
         object_pose: object pose (x, y, z, qw, qx, qy, qz) the grasp was made for.  # (B, 7)
-        in_contact: which fingers touch the object.  # (B, 5)
+        in_contact: which fingers are placed on the object.  # (B, 5)
         contact_point_obj: pad contact points in the object frame [m].  # (B, 5, 3)
         contact_normal_obj: outward surface normals there (object frame).  # (B, 5, 3)
         tip_error: IK distance of every placed point to its target [m].  # (B, 10)
@@ -47,34 +126,6 @@ class SeedGrasp(NamedTuple):
     contact_point_obj: np.ndarray
     contact_normal_obj: np.ndarray
     tip_error: np.ndarray
-
-
-def _surface(shape: str, size: tuple[float, ...], angles: np.ndarray, heights: np.ndarray):
-    """Surface points and outward normals of a sphere or z-axis cylinder (object frame).
-
-    Args:
-        shape: "sphere" or "cylinder".
-        size: (radius,) or (radius, half_height) [m].
-        angles: azimuth of each point about z [rad].  # (B, 5)
-        heights: height of each point: elevation [rad] for a sphere, z [m] for a cylinder.
-
-    Returns:
-        points, normals.  # (B, 5, 3) each
-    """
-    if shape == "sphere":
-        n = np.stack(
-            [
-                np.cos(heights) * np.cos(angles),
-                np.cos(heights) * np.sin(angles),
-                np.sin(heights),
-            ],
-            axis=-1,
-        )
-        return size[0] * n, n
-    n = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
-    p = size[0] * n
-    p[..., 2] = heights
-    return p, n
 
 
 def shape_size(shape: str, extents) -> tuple[float, ...]:
@@ -94,6 +145,27 @@ def shape_size(shape: str, extents) -> tuple[float, ...]:
     raise ValueError(f"shape must be one of {SHAPES}, got {shape!r}")
 
 
+def _pad_surface(layout: GraspLayout, size, count: int, rng: np.random.Generator, n_f: int):
+    """Jittered pad points and outward normals of a layout (object frame).  # (B, F, 3) x2"""
+    az = np.asarray(layout.azimuth[:n_f]) + rng.normal(0.0, layout.jitter_azimuth, (count, n_f))
+    h = np.asarray(layout.height[:n_f]) + rng.normal(0.0, layout.jitter_height, (count, n_f))
+    if layout.shape == "sphere":
+        n = np.stack([np.cos(h) * np.cos(az), np.cos(h) * np.sin(az), np.sin(h)], axis=-1)
+        return size[0] * n, n
+    if layout.shape == "cylinder":
+        n = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], axis=-1)
+        p = size[0] * n
+        p[..., 2] = h * size[1]
+        return p, n
+    along = np.asarray(layout.along[:n_f]) * size[1]
+    along = along + rng.normal(0.0, 0.05 * size[1], size=(count, n_f))
+    side = np.asarray(layout.side[:n_f])
+    n = np.stack([np.zeros_like(h), side * np.cos(h), np.sin(h)], axis=-1)
+    p = size[0] * n
+    p[..., 0] = along
+    return p, n
+
+
 def seed_grasps(
     scene: Scene,
     shape: str,
@@ -102,48 +174,32 @@ def seed_grasps(
     rng: np.random.Generator,
     standoff: float = 0.002,
     centre_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    layout: GraspLayout | None = None,
 ) -> SeedGrasp:
-    """Solve ``count`` randomised thumb-opposed grasps of the scene's object.
+    """Solve ``count`` randomised grasps of the scene's object.
 
     Args:
         scene: a scene with an object.
-        shape: the object's shape near the grasp, "sphere" or "cylinder" (axis along z).
-        size: (radius,) for a sphere, (radius, half_height) for a cylinder [m].
+        shape: the object's shape near the grasp (:data:`SHAPES`).
+        size: (radius,) for a sphere, (radius, half_height) for a cylinder, (radius,
+            half_length) for a lying cylinder [m].
         count: number of grasps.
-        rng: random generator (azimuth and height jitter).
+        rng: random generator (placement jitter).
         standoff: distance of the pad centres from the surface along the normal [m].
         centre_offset: centre of the grasped shape in the object frame [m].  # (3,)
+        layout: the pad layout; the shape's default (:data:`LAYOUTS`) if None.
 
     Returns:
         The solved grasps (not filtered: callers check ``tip_error``).
     """
     if shape not in SHAPES:
         raise ValueError(f"shape must be one of {SHAPES}, got {shape!r}")
+    layout = LAYOUTS[shape] if layout is None else layout
+    if layout.shape != shape:
+        raise ValueError(f"layout is for shape {layout.shape!r}, not {shape!r}")
     model, hand = scene.model, scene.hand
     n_f = len(hand.fingers)
-    # fingers fan out on the far (+x) side, little finger lowest; the thumb sits on the near side
-    base_angle = np.array([0.85, 0.28, -0.28, -0.85, np.pi - 0.35])[:n_f]
-    angles = base_angle + rng.normal(0.0, 0.08, size=(count, n_f))
-    wrist_yaw, orient_thumb = 0.0, 0.5
-    if shape == "lying_cylinder":
-        # the hand turns 90 deg about z: fingers across the stick from -y, pads on its +y side
-        wrist_yaw, orient_thumb = np.pi / 2, 0.0
-        half = size[1]
-        along = np.array([-0.4, -0.15, 0.1, 0.35, -0.1])[:n_f] * half
-        along = along + rng.normal(0.0, 0.05 * half, size=(count, n_f))
-        elev = np.array([0.5, 0.45, 0.45, 0.5, 0.5])[:n_f] + rng.normal(0, 0.08, (count, n_f))
-        side = np.array([1.0, 1.0, 1.0, 1.0, -1.0])[:n_f]
-        normals = np.stack([np.zeros_like(elev), side * np.cos(elev), np.sin(elev)], axis=-1)
-        points = size[0] * normals
-        points[..., 0] = along
-    elif shape == "sphere":
-        heights = np.array([0.25, 0.2, 0.2, 0.25, 0.05])[:n_f] + rng.normal(0, 0.08, (count, n_f))
-    else:
-        half = size[1]
-        heights = np.array([0.35, 0.15, -0.05, -0.25, 0.1])[:n_f] * half
-        heights = heights + rng.normal(0.0, 0.08 * half, size=(count, n_f))
-    if shape != "lying_cylinder":
-        points, normals = _surface(shape, size, angles, heights)
+    points, normals = _pad_surface(layout, size, count, rng, n_f)
     points = points + np.asarray(centre_offset)
     rest = scene.object_rest_pose
     world_pts = points + rest[:3]  # object at rest, identity orientation
@@ -151,31 +207,51 @@ def seed_grasps(
     for sid in scene.pad_site_ids:
         targets.append(TipTarget("site", int(sid)))
         targets.append(TipTarget("site", int(sid), np.array([0.0, 0.0, -_BEHIND])))
-    goal = np.empty((count, 2 * n_f, 3))
-    goal[:, 0::2] = world_pts + standoff * normals
-    goal[:, 1::2] = world_pts + (standoff + _BEHIND) * normals
+    weight = np.asarray(layout.weight[:n_f], dtype=np.float64)
+    guide = np.asarray(layout.guide[:n_f], dtype=np.float64)
+    goal = np.empty((count, 3 * n_f, 3))
+    goal[:, 0 : 2 * n_f : 2] = world_pts + standoff * normals
+    goal[:, 1 : 2 * n_f : 2] = world_pts + (standoff + _BEHIND) * normals
+    goal[:, 2 * n_f :] = world_pts + layout.guide_out * normals
+    goal[:, 2 * n_f :, 2] += layout.guide_up
+    for finger in hand.fingers:
+        tip = model.body(finger.tip_body).id
+        targets.append(TipTarget("body", int(model.body_parentid[tip])))
+    tw = np.stack([weight, np.asarray(layout.orient[:n_f]) * (weight > 0)], axis=1).reshape(-1)
+    tw = np.concatenate([tw, guide * (weight > 0)])
     qpos_idx = np.concatenate([scene.wrist_qpos_adr, scene.finger_qpos_adr])
     order = np.argsort(qpos_idx)
     neutral = hand.pose_vector("neutral")
-    reference = np.concatenate([np.zeros(6), neutral])
+    posture = neutral.copy()
+    if layout.curl != 0:
+        lo_hi = model.jnt_range[_finger_joint_ids(scene)]
+        end = lo_hi[:, 1] if layout.curl > 0 else hand.pose_vector("open")
+        for i, finger in enumerate(hand.fingers):
+            if weight[i] == 0:
+                idx = hand.finger_joint_indices(finger.name)
+                posture[idx] = neutral[idx] + abs(layout.curl) * (end[idx] - neutral[idx])
+    reference = np.concatenate([np.zeros(6), posture])
+    reference[3:6] = layout.wrist_rot
     weights = np.concatenate([np.full(6, 0.02), np.full(neutral.size, 0.05)])
+    for i, finger in enumerate(hand.fingers):
+        if weight[i] == 0:  # an unplaced finger holds its posture firmly
+            weights[6 + hand.finger_joint_indices(finger.name)] = 1.0
     fixed = model.qpos0.copy()
     fixed[scene.object_qpos_adr : scene.object_qpos_adr + 7] = rest
     problem = IKProblem(
         model=model,
         qpos_indices=qpos_idx[order],
         targets=tuple(targets),
-        target_weights=np.concatenate([np.tile([1.0, 0.5], n_f - 1), [2.0, orient_thumb]]),
+        target_weights=tw,
         posture_weights=weights[order],
         posture_reference=reference[order],
         fixed_qpos=fixed,
     )
     q0 = np.tile(reference[order], (count, 1))
-    q0[:, :3] = rest[:3] - scene.hand_pos + np.array([-0.06, 0.0, 0.05])  # palm above, behind
-    if wrist_yaw:
-        q0[:, :3] = rest[:3] - scene.hand_pos + np.array([0.0, -0.06, 0.05])
-        q0[:, int(np.flatnonzero(order == 5)[0])] = wrist_yaw
-    result = solve_batched(problem, q0, goal, max_iters=200, tol=1e-3)
+    q0[:, :3] = rest[:3] + np.asarray(centre_offset) - scene.hand_pos + layout.wrist_offset
+    placed = np.repeat(weight > 0, 2)
+    converge = np.concatenate([placed, np.zeros(n_f, dtype=bool)])
+    result = solve_batched(problem, q0, goal, max_iters=200, tol=1e-3, converge_mask=converge)
     q = np.empty_like(result.q)
     q[:, order] = result.q
     data = mujoco.MjData(model)
@@ -183,8 +259,15 @@ def seed_grasps(
     return SeedGrasp(
         hand_q=actions,
         object_pose=np.tile(rest, (count, 1)),
-        in_contact=np.ones((count, n_f), dtype=bool),
+        in_contact=np.tile(weight > 0, (count, 1)),
         contact_point_obj=points,
         contact_normal_obj=normals,
-        tip_error=result.tip_error,
+        tip_error=result.tip_error[:, : 2 * n_f],
     )
+
+
+def _finger_joint_ids(scene: Scene) -> np.ndarray:
+    """Joint ids of the finger joints, hand finger-joint order.  # (J,)"""
+    model = scene.model
+    adr = np.asarray(scene.finger_qpos_adr)
+    return np.array([int(np.flatnonzero(model.jnt_qposadr == a)[0]) for a in adr])

@@ -21,6 +21,10 @@ class Skill(NamedTuple):
         tilt: wrist rotation about the world x axis after the lift [rad] (pouring pose).
         description: one sentence for people and language models.
         seed_shape: the shape IK seed grasps assume (:data:`stages.held_states.seed_grasps.SHAPES`).
+        seed_layout: the IK seed pad layout (:data:`stages.held_states.seed_grasps.LAYOUTS`);
+            empty: the shape's default.
+        squeeze: the skill's finger squeeze past the grasp [rad], overriding
+            ``phases.squeeze`` (a heavier object needs more normal force); None: the phases'.
     """
 
     name: str
@@ -29,6 +33,8 @@ class Skill(NamedTuple):
     tilt: float
     description: str
     seed_shape: str
+    seed_layout: str = ""
+    squeeze: float | None = None
 
 
 SKILLS: dict[str, Skill] = {
@@ -51,7 +57,14 @@ SKILLS: dict[str, Skill] = {
             "lying_cylinder",
         ),
         Skill(
-            "PickCan", "can_small", 0.10, 0.0, "pick up a soup can and hold it upright", "cylinder"
+            "PickCan",
+            "can_small",
+            0.10,
+            0.0,
+            "pick up a soup can and hold it upright",
+            "cylinder",
+            seed_layout="can",
+            squeeze=0.5,
         ),
         Skill(
             "PourMug", "mug", 0.10, 1.0, "pick up a mug and tilt it into a pouring pose", "cylinder"

@@ -13,6 +13,7 @@ recorded, not used to filter). Shard layout::
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 from collections import Counter
@@ -41,7 +42,7 @@ from stages.held_states.library import (
     read_grasp_configs,
     skill_scene,
 )
-from stages.held_states.seed_grasps import seed_grasps, shape_size
+from stages.held_states.seed_grasps import LAYOUTS, seed_grasps, shape_size
 from stages.held_states.simulate import FingerMap, disturbance_test, execute_grasp, object_pose
 from stages.held_states.skills import get_skill
 from stages.held_states.states import (
@@ -151,7 +152,10 @@ def seed_configs(cfg: HeldStatesConfig, objects: Mapping[str, Path], scene_cfg) 
         scene = skill_scene(scene_cfg, str(d / "object.xml"))
         size = shape_size(skill.seed_shape, extents)
         rng = item_rng(cfg.seed, 2**40 + k)
-        g = seed_grasps(scene, skill.seed_shape, size, cfg.max_attempts, rng, standoff=0.006)
+        layout = LAYOUTS[skill.seed_layout or skill.seed_shape]
+        g = seed_grasps(
+            scene, skill.seed_shape, size, cfg.max_attempts, rng, standoff=0.006, layout=layout
+        )
         ids = np.arange(cfg.max_attempts)
         out[skill.object_id] = GraspConfigs(ids, g.hand_q, g.object_pose, g.in_contact)
     return out
@@ -173,6 +177,9 @@ def run_attempts(cfg: HeldStatesConfig, item: HeldItem) -> tuple[list[dict], lis
     scene, fmap, fingerprint = _scene_tools(item.scene_cfg, item.object_xml)
     skill = get_skill(item.skill, cfg.objects.get(item.skill))
     model = scene.model
+    phases = cfg.phases
+    if skill.squeeze is not None:
+        phases = dataclasses.replace(phases, squeeze=skill.squeeze)
     data, scratch = mujoco.MjData(model), mujoco.MjData(model)
     fresh = None
     attempts, stored = [], []
@@ -184,7 +191,7 @@ def run_attempts(cfg: HeldStatesConfig, item: HeldItem) -> tuple[list[dict], lis
             "attempt": item.first_attempt + k,
         }
         outcome = execute_grasp(
-            scene, data, item.hand_q[k], skill, cfg.phases, fmap, item.object_pose[k]
+            scene, data, item.hand_q[k], skill, phases, fmap, item.object_pose[k]
         )
         row.update(reason=outcome.reason, stored=False, recheck_passed=False)
         row.update(max_translation=float("nan"), max_rotation_deg=float("nan"))

@@ -74,8 +74,19 @@ class TrialParams:
     )
     clean_force: float = _f(
         0.2,
-        "Clean release: every released finger's normal force below this [N].",
+        "Clean release: every released finger's normal force stays below this [N].",
         range=(0.0, 100.0),
+    )
+
+    clean_displacement: float = _f(
+        0.01,
+        "Clean release: the object also ends within this distance of its held position [m].",
+        range=(0.0, 1.0),
+    )
+    clean_window: float = _f(
+        0.25,
+        "Clean release is judged over this last fraction of the horizon (and the settle).",
+        range=(0.0, 1.0),
     )
 
     def __post_init__(self):

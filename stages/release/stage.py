@@ -6,13 +6,15 @@ Trial ``t`` of a skill tests mask ``t // N`` (``N = trials_per_mask``) and resto
 drawn by its own seed (``item_seed(seed, global trial index)``). Shard layout::
 
     trials.parquet                    one row per trial
+
+The stage-level outputs need every trial, so :meth:`Release.gather` writes them after all
+shards exist, under ``data/release/gathered/`` (with its own manifest)::
+
     mask_table.parquet                per (skill, mask): retention, clean release, dexterity
     prompts/<TaskA>__<TaskB>.md       what an external chooser reads
     masks/<TaskA>__<TaskB>/mask.json  chosen finger mask and its joint-level action masks
 
-The table, prompts and masks need every trial, so they are written when the stage runs as one
-shard; with several shards each shard's summary carries its per-mask counts and
-:func:`finalize` writes them from the shard directories.
+One shard or many give the same gathered files.
 """
 
 from __future__ import annotations
@@ -45,10 +47,23 @@ from stages.release.masks import all_masks, expand_mask, mask_name
 from stages.release.selectors import make_selector, pair_key, render_prompt
 from stages.release.trials import MaskStats, run_trial
 
-__all__ = ["MASK_TABLE", "TRIALS_FILE", "Release", "ReleaseItem", "finalize", "tables_from_rows"]
+__all__ = [
+    "MASK_TABLE",
+    "TRIALS_FILE",
+    "Release",
+    "ReleaseInputError",
+    "ReleaseItem",
+    "finalize",
+    "gather_rows",
+    "tables_from_rows",
+]
 
 TRIALS_FILE = "trials.parquet"
 MASK_TABLE = "mask_table.parquet"
+
+
+class ReleaseInputError(ValueError):
+    """A release shard is missing what the gather step needs."""
 
 
 class ReleaseItem(NamedTuple):
@@ -157,9 +172,19 @@ class Release(Stage):
         rows = [row for r in results for row in r.payload]
         pq.write_table(pa.Table.from_pylist(rows), ctx.out_dir / TRIALS_FILE)
         summary: dict[str, Any] = {"counts": _counts(rows)}
-        if ctx.num_shards == 1:
-            summary["chosen"] = finalize(ctx.cfg, rows, _hand_name(ctx), ctx.out_dir, ctx.repo_root)
         return ShardOutput({"trials": len(rows)}, summary)
+
+    def gather(
+        self,
+        shard_dirs: Sequence[Path],
+        cfg: ReleaseConfig,
+        upstream: Mapping,
+        out_dir: Path,
+    ) -> Mapping[str, Any]:
+        """Mask table, prompts and one mask.json per task pair from every shard's trials."""
+        rows = gather_rows(shard_dirs)
+        chosen = finalize(cfg, rows, upstream["contacts"].config.hand, out_dir, Path.cwd())
+        return {"trials": len(rows), "chosen": chosen}
 
     def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
         counts: dict[str, dict[str, list[float]]] = {}
@@ -176,9 +201,6 @@ class Release(Stage):
                 for m, c in sorted(masks.items())
             }
             out[skill] = table
-        for s in summaries:
-            if "chosen" in s:
-                out["chosen"] = s["chosen"]
         return out
 
 
@@ -192,8 +214,21 @@ def _counts(rows: Sequence[dict]) -> dict[str, dict[str, list[int]]]:
     return out
 
 
-def _hand_name(ctx: ShardContext) -> str:
-    return ctx.upstream["contacts"].config.hand
+def gather_rows(shard_dirs: Sequence[Path]) -> list[dict]:
+    """Every trial row of a release artifact, in shard order (= global trial order).
+
+    Raises:
+        ReleaseInputError: a shard lacks its trials table.
+    """
+    import pyarrow.parquet as pq
+
+    rows: list[dict] = []
+    for d in shard_dirs:
+        path = Path(d) / TRIALS_FILE
+        if not path.is_file():
+            raise ReleaseInputError(f"release shard {str(d)!r} has no {TRIALS_FILE}")
+        rows.extend(pq.read_table(path).to_pylist())
+    return rows
 
 
 def tables_from_rows(rows: Sequence[dict], joints_per_finger: Sequence[int]) -> list[MaskStats]:

@@ -7,8 +7,10 @@ direction and size every ``disturbance_interval``, up to ``disturbance_scale`` t
 acts throughout. After ``settle_seconds`` without pushes the trial is judged:
 
 - **retained**: the object is within ``retain_translation`` of its held position;
-- **clean release**: every released finger's normal force on the object is below
-  ``clean_force`` (vacuously true when no finger is released);
+- **clean release**: during the last ``clean_window`` of the horizon and the settle time every
+  released finger's normal force on the object stays below ``clean_force``, and at the end no
+  released finger touches the object at all, and the object stayed within
+  ``clean_displacement`` of its held position (the release did not jostle or drop it);
 - **open fraction**: how far the released joints got toward the open pose (1 = all the way;
   a finger blocked by the object stays lower). With the released finger and joint counts this
   is the residual dexterity Task B gets.
@@ -34,7 +36,7 @@ class TrialOutcome(NamedTuple):
 
     Attributes:
         retained: the object is still held.
-        clean: no released finger presses on the object.
+        clean: the released fingers came free and the object stayed put.
         displacement: object distance from its held position [m].
         finger_force: final normal force per finger [N].  # (F,)
         open_fraction: released joints' progress toward the open pose (nan: none released).
@@ -84,6 +86,8 @@ def run_trial(
     every = max(1, int(round(params.disturbance_interval / dt)))
     body = scene.object_body_id
     weight = float(model.body_subtreemass[body]) * float(np.linalg.norm(model.opt.gravity))
+    window = max(1, int(round(params.clean_window * steps)))
+    peak = np.zeros(len(hand.fingers))  # released fingers' peak force late in the horizon
     for k in range(steps):
         if k % every == 0:
             direction = rng.normal(size=3)
@@ -95,13 +99,19 @@ def run_trial(
         s = s * s * (3.0 - 2.0 * s)
         scene.set_action(data, reference + s * (goal - reference))
         mujoco.mj_step(model, data)
+        if k >= steps - window:
+            peak = np.maximum(peak, finger_forces(scene, data, fmap))
     data.xfrc_applied[body] = 0.0
     for _ in range(int(round(params.settle_seconds / dt))):
         mujoco.mj_step(model, data)
+        peak = np.maximum(peak, finger_forces(scene, data, fmap))
     end = object_pose(scene, data)
     displacement = float(np.linalg.norm(end[:3] - held[:3]))
     forces = finger_forces(scene, data, fmap)
-    clean = bool(np.all(forces[~mask] < params.clean_force))
+    # clean: no released finger pushes on the object late in the horizon or while settling,
+    # and none still touches it at the end (any contact, however light)
+    touching = fmap_touching(scene, data, fmap)
+    free = bool(np.all(peak[~mask] < params.clean_force) and not np.any(touching[~mask]))
     released_fingers = [f.name for f, m in zip(hand.fingers, mask, strict=True) if not m]
     joints = np.concatenate(
         [hand.finger_joint_indices(name) for name in released_fingers] or [[]]
@@ -116,7 +126,21 @@ def run_trial(
     else:
         open_fraction = float("nan")
     retained = bool(displacement < params.retain_translation and np.all(np.isfinite(end)))
+    clean = free and bool(displacement < params.clean_displacement) and retained
     return TrialOutcome(retained, clean, displacement, forces, open_fraction)
+
+
+def fmap_touching(scene: Scene, data: mujoco.MjData, fmap: FingerMap) -> np.ndarray:
+    """Which fingers have any contact with the object (distance <= 0).  # (F,) bool"""
+    out = np.zeros(fmap.n_fingers, dtype=bool)
+    for i in range(data.ncon):
+        c = data.contact[i]
+        if c.dist > 0:
+            continue
+        for a, b in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+            if fmap.object_geom[a] and fmap.geom_finger[b] >= 0:
+                out[fmap.geom_finger[b]] = True
+    return out
 
 
 class MaskStats(NamedTuple):

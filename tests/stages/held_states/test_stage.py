@@ -115,7 +115,7 @@ def test_stage_writes_libraries_and_counts(ball_run, tmp_path, decomposed, grasp
 def test_bad_inputs_give_clear_errors(decomposed, grasps, scene_cfg):
     with pytest.raises(SkillError, match="unknown Task-A skill 'Juggle'.*valid skills"):
         HeldStatesConfig(skills=("Juggle",))
-    cfg = HeldStatesConfig(skills=("PickCan",))
+    cfg = HeldStatesConfig(skills=("PickStick",))
     with pytest.raises(HeldStatesInputError, match="lacks; decomposed objects"):
         plan_items(cfg, decomposed[1], grasps, scene_cfg)
     cfg = HeldStatesConfig(skills=("GraspBall",))
@@ -136,3 +136,23 @@ def test_ik_seed_source_plans_seed_grasps_without_contacts_rows(decomposed, tmp_
     assert item.hand_q.shape == (3, 28) and np.all(np.isfinite(item.hand_q))
     again = HeldStates().plan(cfg, upstream, tmp_path)[0]
     assert np.array_equal(again.hand_q, item.hand_q)  # deterministic plan
+
+
+def test_pick_can_ik_seeds_lift_the_heavy_can_and_hold_it(decomposed, scene_cfg, tmp_path):
+    from stages.held_states.stage import run_attempts, seed_configs
+
+    cfg = HeldStatesConfig(
+        grasp_source="ik_seed", skills=("PickCan",), max_attempts=6, chunk_size=6
+    )
+    grasps = seed_configs(cfg, decomposed[1], scene_cfg)
+    (item,) = plan_items(cfg, decomposed[1], grasps, scene_cfg)
+    attempts, stored = run_attempts(cfg, item)
+    assert len(stored) >= 3, [r["reason"] for r in attempts]
+    scene = skill_scene(scene_cfg, item.object_xml)
+    weight = 0.349 * 9.81
+    for s in stored:
+        assert s["object_pose"][2] - scene.object_rest_pose[2] > 0.07  # really lifted
+        # the thumb pushes and at least two fingers push back, hard enough to carry 3.4 N
+        assert s["in_contact"][4] and s["in_contact"][:4].sum() >= 2
+        assert s["finger_force"].sum() > weight
+    assert np.mean([r["recheck_passed"] for r in attempts if r["stored"]]) >= 0.95

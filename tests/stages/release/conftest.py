@@ -55,4 +55,7 @@ def release_run(held_upstream):
     stage = Release()
     items = stage.plan(cfg, upstream, REPO)
     results, shard = run_items(stage, cfg, items, upstream, root / "release" / "shard-00000")
-    return cfg, items, results, shard, root / "release" / "shard-00000"
+    gathered = root / "release" / "gathered"
+    gathered.mkdir()
+    stage.gather([root / "release" / "shard-00000"], cfg, upstream, gathered)
+    return cfg, items, results, shard, root / "release" / "shard-00000", gathered

@@ -17,10 +17,10 @@ REPO = Path(__file__).resolve().parents[3]
 
 
 def test_statistics_are_rates_consistent_with_the_trials(release_run):
-    cfg, items, results, shard, out = release_run
+    cfg, items, results, shard, out, gathered = release_run
     trials = pq.read_table(out / "trials.parquet").to_pylist()
     assert len(trials) == 2 * 32 * cfg.trials_per_mask
-    table = pq.read_table(out / "mask_table.parquet").to_pylist()
+    table = pq.read_table(gathered / "mask_table.parquet").to_pylist()
     assert len(table) == 2 * 32
     for row in table:
         mine = [t for t in trials if t["skill"] == row["skill"] and t["mask"] == row["mask"]]
@@ -35,30 +35,67 @@ def test_statistics_are_rates_consistent_with_the_trials(release_run):
 
 
 def test_releasing_everything_drops_and_keeping_everything_holds(release_run):
-    *_, out = release_run
+    *_, out, gathered = release_run
     table = {
-        (r["skill"], r["mask"]): r for r in pq.read_table(out / "mask_table.parquet").to_pylist()
+        (r["skill"], r["mask"]): r
+        for r in pq.read_table(gathered / "mask_table.parquet").to_pylist()
     }
     for skill in ("GraspBall", "PourMug"):
         assert table[(skill, "00000")]["retention"] == 0.0
         assert table[(skill, "11111")]["retention"] == 1.0
         assert table[(skill, "00000")]["open_fraction"] > 0.9  # nothing blocks open fingers
+        assert (
+            table[(skill, "00000")]["clean_release"] == 0.0
+        )  # a dropped object is no clean release
+        assert table[(skill, "11111")]["clean_release"] == 1.0  # nothing released, nothing moved
+    # clean release discriminates masks and is never above retention
+    clean = [r["clean_release"] for r in table.values()]
+    assert len(set(clean)) > 1
+    assert all(r["clean_release"] <= r["retention"] for r in table.values())
     trials = pq.read_table(out / "trials.parquet").to_pylist()
     dropped = [t["displacement"] for t in trials if t["mask"] == "00000"]
     assert min(dropped) > 0.05  # the object fell, it did not just wobble
 
 
 def test_one_mask_json_per_pair_with_exclusive_ownership(release_run):
-    cfg, *_, out = release_run
+    cfg, *_, out, gathered = release_run
+    assert not (out / "masks").exists()  # stage-level outputs live in gathered/ only
     for skill in cfg.skills:
         for task_b in TASK_B:
-            doc = json.loads((out / "masks" / f"{skill}__{task_b}" / "mask.json").read_text())
+            path = gathered / "masks" / f"{skill}__{task_b}" / "mask.json"
+            doc = json.loads(path.read_text())
             a, b = np.array(doc["task_a_action_mask"]), np.array(doc["task_b_action_mask"])
             assert a.shape == b.shape == (28,)
             assert np.all(a + b == 1) and np.all(b[:6] == 1)
             assert doc["mask"].count("0") >= cfg.selector.min_released
             assert len(doc["task_b_fingers"]) == doc["mask"].count("0")
-            assert (out / "prompts" / f"{skill}__{task_b}.md").is_file()
+            assert (gathered / "prompts" / f"{skill}__{task_b}.md").is_file()
+
+
+def test_three_shards_gather_the_same_outputs_as_one(release_run, held_upstream, tmp_path):
+    from pipeline.registry import ShardContext
+    from pipeline.runner import shard_range
+
+    cfg, items, results, _, _, gathered = release_run
+    upstream, _ = held_upstream
+    stage = Release()
+    dirs = []
+    for k in range(3):
+        lo, hi = shard_range(len(items), k, 3)
+        d = tmp_path / f"shard-{k:05d}"
+        d.mkdir()
+        stage.write_shard(results[lo:hi], ShardContext("release", cfg, k, 3, (lo, hi), d, upstream))
+        dirs.append(d)
+    assert len(pq.read_table(dirs[0] / "trials.parquet")) < len(items) * cfg.chunk_size
+    out = tmp_path / "gathered"
+    out.mkdir()
+    summary = stage.gather(dirs, cfg, upstream, out)
+    assert summary["trials"] == 2 * 32 * cfg.trials_per_mask and len(summary["chosen"]) == 8
+    one = sorted(p.relative_to(gathered) for p in gathered.rglob("*") if p.is_file())
+    three = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert one == three and len(one) == 1 + 8 + 8
+    for rel in one:
+        assert (gathered / rel).read_bytes() == (out / rel).read_bytes(), rel
 
 
 def test_trials_do_not_depend_on_the_chunking(release_run, held_upstream):
