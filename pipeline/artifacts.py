@@ -43,6 +43,7 @@ __all__ = [
     "new_temp_dir",
     "clean_stale_temp_dirs",
     "code_version",
+    "source_hash",
     "ContentCache",
     "write_json_atomic",
 ]
@@ -240,16 +241,23 @@ def publish_dir(tmp: Path, final: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+def source_hash(roots: Iterable[Path]) -> str:
+    """sha256 (16 hex) of every .py file under ``roots``: relative paths and contents."""
+    h = hashlib.sha256()
+    for root in roots:
+        root = Path(root)
+        for path in sorted(root.rglob("*.py")):
+            h.update(f"{root.name}/{path.relative_to(root).as_posix()}".encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def code_version(roots: Iterable[Path]) -> dict[str, str]:
     """The package version, the git commit (when in a git checkout) and a hash of the sources."""
     from pipeline import __version__
 
-    h = hashlib.sha256()
-    for root in roots:
-        for path in sorted(Path(root).rglob("*.py")):
-            h.update(path.as_posix().encode())
-            h.update(path.read_bytes())
-    out = {"package": __version__, "source_sha256": h.hexdigest()[:16]}
+    roots = list(roots)
+    out = {"package": __version__, "source_sha256": source_hash(roots)}
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"],

@@ -163,6 +163,23 @@ class Stage:
     inputs: ClassVar[tuple[str, ...]] = ()
     outputs: ClassVar[str] = ""
     uses_cache: ClassVar[bool] = False
+    #: Directories (relative to the repository) whose code shapes this stage's output, besides
+    #: the stage's own package: a change there makes a rerun recompute instead of skipping.
+    code_paths: ClassVar[tuple[str, ...]] = (
+        "stages/sim",
+        "stages/ik",
+        "stages/datasets",
+        "stages/policies",
+    )
+
+    @classmethod
+    def code_dirs(cls, repo_root: Path) -> list[Path]:
+        """The stage's package directory and its ``code_paths`` that exist."""
+        import sys
+
+        own = Path(sys.modules[cls.__module__].__file__).resolve().parent
+        dirs = [own] + [repo_root / p for p in cls.code_paths]
+        return [d for d in dirs if d.is_dir()]
 
     def plan(
         self, cfg: Any, upstream: Mapping[str, UpstreamView], repo_root: Path

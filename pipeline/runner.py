@@ -193,11 +193,13 @@ def _run_shard(
 ) -> ShardReport:
     stage_root = spec.data_root / spec.stage
     final = stage_root / artifacts.shard_dir_name(k)
+    stage_code = artifacts.source_hash(type(stage).code_dirs(spec.repo_root))
     if final.exists() and not spec.force:
         try:
             m = artifacts.verify_shard(final)
             if (
                 m["params_hash"] == own_hash
+                and m.get("code_version", {}).get("stage_code") == stage_code
                 and m["upstream"] == up_ids
                 and m["shard"] == {"index": k, "count": n_shards}
             ):
@@ -277,9 +279,10 @@ def _run_shard(
             item_range=[start, stop],
             params_hash=own_hash,
             params={n: config_to_dict(configs[n]) for n in configs},
-            code_version=artifacts.code_version(
-                [spec.repo_root / "pipeline", spec.repo_root / "stages"]
-            ),
+            code_version={
+                **artifacts.code_version([spec.repo_root / "pipeline", spec.repo_root / "stages"]),
+                "stage_code": stage_code,
+            },
             upstream=up_ids,
             counts={**dict(out.counts), "rejected": sum(rejected.values())},
             rejected_by_reason=rejected,

@@ -172,3 +172,16 @@ def test_gather_writes_a_verified_stage_level_artifact(toy, tmp_path):
     (gathered / "all_values.json").write_text("{}")
     with pytest.raises(ArtifactError, match="all_values.json"):
         artifacts.verify_tree(tmp_path / "toy_numbers")
+
+
+def test_code_change_of_the_stage_recomputes_instead_of_skipping(toy, tmp_path, monkeypatch):
+    from tests.pipeline import toy_stages
+
+    first = run_stage(spec(toy, tmp_path))[0]
+    assert first.manifest["code_version"]["stage_code"]
+    assert run_stage(spec(toy, tmp_path))[0].skipped
+    real = artifacts.source_hash
+    monkeypatch.setattr(artifacts, "source_hash", lambda roots: "edited" + real(roots)[:10])
+    again = run_stage(spec(toy, tmp_path))[0]
+    assert not again.skipped
+    assert toy_stages.ToyNumbers.code_dirs(REPO)[0] == Path(toy_stages.__file__).parent
