@@ -101,3 +101,65 @@ stages:
     metrics:
       - metrics/release.json:
           cache: false
+  train:
+    matrix:
+      shard: ["00000", "00001", "00002", "00003", "00004"]   # models: tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact
+    cmd: python -m pipeline.stage train --shard ${item.shard}
+    deps:
+      - pipeline
+      - stages/train
+      - stages/policies
+      - stages/datasets
+      - data/decompose
+      - data/contacts
+      - data/synthesize
+    params:
+      - train
+    outs:
+      - data/train/shard-${item.shard}:
+          persist: true
+  train_metrics:
+    cmd: python -m pipeline.stage train --gather
+    deps:
+      - data/train/shard-00000
+      - data/train/shard-00001
+      - data/train/shard-00002
+      - data/train/shard-00003
+      - data/train/shard-00004
+    metrics:
+      - metrics/train.json:
+          cache: false
+  evaluate:
+    cmd: python -m pipeline.stage evaluate
+    deps:
+      - pipeline
+      - stages/evaluate
+      - stages/sim
+      - stages/policies
+      - data/decompose
+      - data/contacts
+      - data/synthesize
+      - data/train
+    params:
+      - evaluate
+      - train
+    outs:
+      - data/evaluate:
+          persist: true
+    metrics:
+      - metrics/evaluate.json:
+          cache: false
+plots:
+  - data/train/shard-00000/plots/tafonet_loss.csv:
+      x: step
+      y: loss
+  - data/train/shard-00003/plots/dexmove_loss.csv:
+      x: step
+      y: loss
+  - data/train/shard-00004/plots/contact_loss.csv:
+      x: step
+      y: loss
+  - data/evaluate/shard-00000/plots/success.csv:
+      x: cell
+      y: success_rate
+      template: bar_horizontal

@@ -13,6 +13,8 @@ STAGE_MODULES = (
     "synthesize.stage",
     "held_states.stage",
     "release.stage",
+    "train.stage",
+    "evaluate.stage",
 )
 
 for _module in STAGE_MODULES:

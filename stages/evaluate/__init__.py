@@ -1,0 +1,1 @@
+"""The evaluate stage (see :mod:`stages.evaluate.stage`); harness, methods and report modules."""

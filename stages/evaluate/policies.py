@@ -1,0 +1,196 @@
+"""The evaluated methods: DexMove (TaFo-Net + DexMove-Policy), baselines and ablations.
+
+Every method places the hand with the contact-building policy (best of ``contact_candidates``
+samples by a kinematic check) and then plans with its own planner:
+
+- ``closed_loop``: TaFo-Net forecasts the desired finger forces from the live tactile history;
+  DexMove-Policy samples the next action chunk conditioned on them;
+- ``no_cross_finger`` / ``no_shear``: the same with the TaFo-Net ablation trained without
+  cross-finger attention / without the shear channels;
+- ``heuristic_force``: a constant desired force on every finger in contact instead of TaFo-Net;
+- ``wrist_only``: DexMove's wrist chunk, finger joints locked at the placement;
+- ``open_loop``: replay of the synthesized training trajectory whose goal (relative to its start)
+  is nearest to the task's, as offsets from the placed hand, without feedback.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from stages.evaluate.harness import Chunk, EvaluationError, Planner, Simulation
+from stages.policies import ContactPolicy, DexMovePolicy, PolicyModel, TaFoNet
+from stages.train.data import goal_in_start_frame
+
+__all__ = ["METHOD_MODELS", "Library", "make_planner", "place_hand", "required_models"]
+
+METHOD_MODELS = {
+    "closed_loop": ("dexmove", "tafonet"),
+    "no_cross_finger": ("dexmove", "tafonet_no_cross"),
+    "no_shear": ("dexmove", "tafonet_no_shear"),
+    "heuristic_force": ("dexmove",),
+    "wrist_only": ("dexmove", "tafonet"),
+    "open_loop": (),
+}
+"""Trained models each method needs besides the contact policy."""
+
+
+class Library(NamedTuple):
+    """Synthesized training trajectories for the open-loop baseline."""
+
+    goals: np.ndarray  # (E, 3) goal relative to the start, start frame
+    wrist: list[np.ndarray]  # E arrays (T, 6)
+    joints: list[np.ndarray]  # E arrays (T, J)
+
+
+def required_models(methods: Sequence[str]) -> list[str]:
+    """Model names the methods need (the contact policy always)."""
+    out = ["contact"]
+    for m in methods:
+        if m not in METHOD_MODELS:
+            raise EvaluationError(f"unknown method {m!r}; valid methods: {list(METHOD_MODELS)}")
+        out += [x for x in METHOD_MODELS[m] if x not in out]
+    return out
+
+
+def place_hand(
+    policy: ContactPolicy,
+    sim: Simulation,
+    points: np.ndarray,
+    goal_rel: np.ndarray,
+    candidates: int,
+    penetration_limit: float,
+    generator: torch.Generator,
+    approach_travel: float = 0.0,
+) -> np.ndarray:
+    """The best of ``candidates`` sampled placements (wrist 6 + joints), approached.  # (28,)
+
+    Placements within ``penetration_limit`` beat deeper ones; then more touching fingertips,
+    then a smaller fingertip-object gap, then less penetration. The winner then slides toward
+    the object until a fingertip touches (:meth:`Simulation.approach`, at most
+    ``approach_travel`` [m]; 0 keeps the sampled placement).
+    """
+    batch = {
+        "points": torch.as_tensor(np.repeat(points[None], candidates, axis=0)),
+        "goal": torch.as_tensor(np.repeat(goal_rel[None], candidates, axis=0), dtype=torch.float32),
+    }
+    hands = policy.sample(batch, generator=generator).numpy().astype(np.float64)
+    scores = []
+    for h in hands:
+        touching, pen = sim.check_placement(h)
+        scores.append((pen <= penetration_limit, touching, -sim.placement_gap(h), -pen))
+    best = hands[max(range(candidates), key=lambda i: scores[i])]
+    return sim.approach(best, approach_travel, penetration_limit)
+
+
+def _stack(history: list[dict[str, np.ndarray]], key: str, n: int) -> np.ndarray:
+    """The last ``n`` frames of ``key``, padded at the front with the first frame."""
+    frames = history[-n:]
+    frames = [frames[0]] * (n - len(frames)) + frames
+    return np.stack([f[key] for f in frames]).astype(np.float32)
+
+
+class _DexMovePlanner:
+    def __init__(
+        self,
+        dexmove: DexMovePolicy,
+        tafonet: TaFoNet | None,
+        force_rule: float | None,
+        lock_fingers: np.ndarray | None,
+        generator: torch.Generator,
+    ):
+        self.dexmove, self.tafonet = dexmove, tafonet
+        self.force_rule, self.lock = force_rule, lock_fingers
+        self.gen = generator
+        self.h, self.tf = dexmove.config.history, dexmove.config.future
+
+    def __call__(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
+        h = self.h
+        t = {
+            "joints": _stack(history, "observation.finger_joints", h),
+            "wrist": _stack(history, "observation.wrist", h),
+            "object_pose": _stack(history, "observation.object_pose_planar", h),
+            "contacts": _stack(history, "observation.contact", h),
+            "forces": _stack(history, "observation.force", h),
+        }
+        batch = {k: torch.from_numpy(v)[None] for k, v in t.items()}
+        batch["goal"] = torch.as_tensor(goal, dtype=torch.float32)[None]
+        if self.tafonet is not None:
+            tactile = torch.from_numpy(_stack(history, "observation.tactile", h))[None]
+            pred = self.tafonet.predict(tactile, batch["object_pose"], batch["goal"])
+            batch["desired_forces"] = pred.forces
+        else:
+            flags = torch.from_numpy(t["contacts"][-1])
+            batch["desired_forces"] = (self.force_rule * flags).expand(1, self.tf, -1).clone()
+        action = self.dexmove.sample(batch, generator=self.gen)
+        joints = action.joints[0].numpy().astype(np.float64)
+        if self.lock is not None:
+            joints = np.repeat(self.lock[None], len(joints), axis=0)
+        return Chunk(joints, action.wrist[0].numpy().astype(np.float64))
+
+
+class _OpenLoopPlanner:
+    def __init__(self, library: Library, goal_rel: np.ndarray, yaw_weight: float = 0.05):
+        d = library.goals - goal_rel
+        d[:, 2] = np.angle(np.exp(1j * d[:, 2])) * yaw_weight  # [rad] -> [m]-like
+        self.episode = int(np.argmin(np.linalg.norm(d, axis=1)))
+        self.wrist = library.wrist[self.episode]
+        self.joints = library.joints[self.episode]
+        self.origin: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __call__(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
+        if self.origin is None:  # offsets are applied to the placed hand, never to feedback
+            self.origin = (history[0]["observation.wrist"], history[0]["observation.finger_joints"])
+        n = len(self.wrist)
+        # frame t of the rollout (history holds frames 0..t) targets episode frame t + 1
+        idx = np.clip(np.arange(len(history), len(history) + n), 0, n - 1)
+        wrist = self.origin[0] + self.wrist[idx] - self.wrist[0]
+        joints = self.origin[1] + self.joints[idx] - self.joints[0]
+        return Chunk(joints, wrist)
+
+
+def make_planner(
+    method: str,
+    models: Mapping[str, PolicyModel],
+    library: Library,
+    goal_rel: np.ndarray,
+    placed_joints: np.ndarray,
+    force_rule: float,
+    generator: torch.Generator,
+) -> Planner:
+    """The planner of ``method`` for one rollout."""
+    if method == "open_loop":
+        return _OpenLoopPlanner(library, goal_rel)
+    if method not in METHOD_MODELS:
+        raise EvaluationError(f"unknown method {method!r}; valid methods: {list(METHOD_MODELS)}")
+    dexmove = models["dexmove"]
+    tafonet = {
+        "closed_loop": "tafonet",
+        "wrist_only": "tafonet",
+        "no_cross_finger": "tafonet_no_cross",
+        "no_shear": "tafonet_no_shear",
+    }.get(method)
+    lock = placed_joints if method == "wrist_only" else None
+    return _DexMovePlanner(
+        dexmove,  # type: ignore[arg-type]
+        models[tafonet] if tafonet else None,  # type: ignore[arg-type]
+        force_rule,
+        lock,
+        generator,
+    )
+
+
+def library_from_sequences(frames: Mapping[str, np.ndarray], lengths: Sequence[int]) -> Library:
+    """The open-loop library from training episodes' frames (flat) and lengths."""
+    starts = np.cumsum(lengths) - np.asarray(lengths)
+    goals, wrist, joints = [], [], []
+    for s, n in zip(starts, lengths, strict=True):
+        sl = slice(int(s), int(s + n))
+        p = frames["observation.object_pose_planar"][sl]
+        goals.append(goal_in_start_frame(p[0], frames["observation.goal_pose"][sl][0])[0])
+        wrist.append(np.asarray(frames["observation.wrist"][sl], dtype=np.float64))
+        joints.append(np.asarray(frames["observation.finger_joints"][sl], dtype=np.float64))
+    return Library(np.asarray(goals), wrist, joints)

@@ -1,0 +1,130 @@
+"""Evaluation outputs: aggregated metrics, the paper-style markdown table, plot rows."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FRICTIONS", "aggregate", "bin_label", "markdown_table", "plot_rows"]
+
+FRICTIONS = ("A", "B")
+
+
+def bin_label(edges: Sequence[float], i: int) -> str:
+    """``"0-30"`` for bin ``i`` of ``edges``."""
+    return f"{edges[i]:g}-{edges[i + 1]:g}"
+
+
+def _mean(values: Sequence[float]) -> float | None:
+    return float(np.mean(values)) if len(values) else None
+
+
+def aggregate(
+    records: Sequence[Mapping[str, Any]], methods: Sequence[str], edges: Sequence[float]
+) -> dict[str, Any]:
+    """Success rates per method and (yaw bin, friction) cell, averages, latency and targets.
+
+    Args:
+        records: one dict per rollout with ``method``, ``friction``, ``bin``, ``success``,
+            ``completion_time``, ``position_error``, ``yaw_error``, ``plan_ms``.
+        methods: the methods in table order.
+        edges: yaw-bin edges [deg].
+    """
+    out: dict[str, Any] = {"methods": {}}
+    for m in methods:
+        mine = [r for r in records if r["method"] == m]
+        cells = {}
+        for b in range(len(edges) - 1):
+            for f in FRICTIONS:
+                rs = [r for r in mine if r["bin"] == b and r["friction"] == f]
+                ok = [r for r in rs if r["success"]]
+                cells[f"{bin_label(edges, b)}/{f}"] = {
+                    "episodes": len(rs),
+                    "success_rate": _mean([float(r["success"]) for r in rs]),
+                    "completion_time_s": _mean([r["completion_time"] for r in ok]),
+                    "position_error_m": _mean([r["position_error"] for r in rs]),
+                    "yaw_error_deg": _mean([r["yaw_error"] for r in rs]),
+                }
+        rates = {
+            f: [c["success_rate"] for k, c in cells.items() if k.endswith(f"/{f}")]
+            for f in FRICTIONS
+        }
+        valid = {f: [x for x in v if x is not None] for f, v in rates.items()}
+        plan = [t for r in mine for t in r.get("plan_ms", [])]
+        out["methods"][m] = {
+            "cells": cells,
+            "success_rate": _mean(valid["A"] + valid["B"]),
+            "success_rate_A": _mean(valid["A"]),
+            "success_rate_B": _mean(valid["B"]),
+            "completion_time_s": _mean([r["completion_time"] for r in mine if r["success"]]),
+            "plan_ms_mean": _mean(plan),
+            "plan_ms_p95": float(np.percentile(plan, 95)) if plan else None,
+        }
+    out["targets"] = _targets(out["methods"])
+    return out
+
+
+def _targets(methods: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """The issue's targets, checked on the measured numbers (None where a method is missing)."""
+    cl = methods.get("closed_loop")
+    if cl is None or cl["success_rate"] is None:
+        return {}
+    t: dict[str, Any] = {"closed_loop_at_least_80pct": cl["success_rate"] >= 0.8}
+    if cl["success_rate_A"] is not None and cl["success_rate_B"] is not None:
+        t["friction_B_within_10_points"] = cl["success_rate_A"] - cl["success_rate_B"] <= 0.10
+    for base in ("wrist_only", "open_loop"):
+        if base in methods and methods[base]["success_rate"] is not None:
+            gap = cl["success_rate"] - methods[base]["success_rate"]
+            t[f"35_points_above_{base}"] = gap >= 0.35
+    if cl["plan_ms_p95"] is not None:
+        t["replan_10hz_one_core"] = cl["plan_ms_p95"] < 100.0
+    return t
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.0f}"
+
+
+def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
+    """Success rates [%] like the paper's table: rows methods, columns yaw bin x friction."""
+    cols = [f"{bin_label(edges, b)}/{f}" for b in range(len(edges) - 1) for f in FRICTIONS]
+    head = [
+        "Method",
+        *[f"{c.replace('/', ' deg, ')}" for c in cols],
+        "Avg",
+        "Time [s]",
+        "Plan [ms]",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m, v in metrics["methods"].items():
+        t = v["completion_time_s"]
+        p = v["plan_ms_mean"]
+        row = [
+            m,
+            *[_pct(v["cells"][c]["success_rate"]) for c in cols],
+            _pct(v["success_rate"]),
+            "-" if t is None else f"{t:.2f}",
+            "-" if p is None else f"{p:.1f}",
+        ]
+        lines.append("| " + " | ".join(row) + " |")
+    n = {c["episodes"] for v in metrics["methods"].values() for c in v["cells"].values()}
+    lines.append("")
+    per_cell = "/".join(map(str, sorted(n)))
+    lines.append(
+        f"Success [%] of closed-loop relocation on held-out objects ({per_cell}"
+        " rollouts per cell); friction A seen in training, B unseen. Time: mean completion time of"
+        " successful rollouts. Plan: mean wall time of one re-plan."
+    )
+    return "\n".join(lines) + "\n"
+
+
+def plot_rows(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Rows ``method, cell, success_rate`` for ``dvc plots`` (bar chart per cell)."""
+    rows = []
+    for m, v in metrics["methods"].items():
+        for cell, c in v["cells"].items():
+            rate = c["success_rate"]
+            rows.append({"method": m, "cell": cell, "success_rate": 0.0 if rate is None else rate})
+    return rows

@@ -1,0 +1,256 @@
+"""The evaluate stage: closed-loop relocation in MuJoCo on objects held out from training.
+
+Work items are rollouts ``(method, friction, yaw bin, episode)``. The task of a
+(friction, bin, episode) cell, its object and its goal, comes from ``(seed, task index)`` and
+is the same for every method, so methods are compared on identical tasks. The held-out objects
+are the train stage's ``heldout_objects``.
+
+Shard layout::
+
+    metrics.json        aggregated success rates, errors, completion times, re-plan latency,
+                        the issue's targets checked on the measured numbers
+    table.md            the paper-style success table
+    plots/success.csv   method, cell, success_rate (``dvc plots``)
+    rollouts.csv        one row per rollout
+    mcap/<method>-bin<b>-<j>.mcap   sample rollouts (friction A) for Foxglove
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import functools
+import io
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.registry import (
+    ItemContext,
+    ItemResult,
+    ShardContext,
+    ShardOutput,
+    Stage,
+    item_rng,
+    item_seed,
+    register,
+)
+from stages.contacts.config import scene_from_config
+from stages.datasets import EpisodeDataset
+from stages.decompose.stage import object_dirs
+from stages.evaluate import policies
+from stages.evaluate.config import EvaluateConfig
+from stages.evaluate.harness import EvaluationError, Rollout, Simulation, Task, sample_goal
+from stages.evaluate.report import FRICTIONS, aggregate, markdown_table, plot_rows
+from stages.policies import load_model
+from stages.sim.episode_mcap import write_episode_mcap
+from stages.synthesize.push import planar_yaw
+from stages.train.data import goal_in_start_frame, goal_offset, object_points
+
+__all__ = ["Evaluate", "model_dirs"]
+
+
+def model_dirs(train_shards: Sequence[Path]) -> dict[str, Path]:
+    """Model name -> checkpoint directory over the train artifact's shards."""
+    out = {}
+    for d in train_shards:
+        for cfg in sorted((Path(d) / "models").glob("*/config.json")):
+            out[cfg.parent.name] = cfg.parent
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _models(dirs: tuple[tuple[str, str], ...]) -> dict[str, Any]:
+    torch.set_num_threads(1)  # the 10 Hz target is for one core
+    return {name: load_model(path) for name, path in dirs}
+
+
+@functools.lru_cache(maxsize=4)
+def _library(synth: tuple[str, ...], heldout: tuple[str, ...]) -> tuple[policies.Library, float]:
+    ds = EpisodeDataset([Path(p) for p in synth])
+    meta = ds.episodes()
+    keep = ~np.isin(meta["object_id"].astype(str), list(heldout))
+    lengths = meta["length"].astype(int)
+    starts = np.cumsum(lengths) - lengths
+    rows = np.concatenate(
+        [np.arange(s, s + n) for s, n in zip(starts[keep], lengths[keep], strict=True)]
+    )
+    names = (
+        "observation.object_pose_planar",
+        "observation.goal_pose",
+        "observation.wrist",
+        "observation.finger_joints",
+    )
+    frames = {k: ds.frames(k)[rows] for k in names}
+    force, contact = ds.frames("observation.force")[rows], ds.frames("observation.contact")[rows]
+    mean_force = float(force[contact > 0].mean()) if (contact > 0).any() else 0.0
+    return policies.library_from_sequences(frames, lengths[keep]), mean_force
+
+
+@functools.lru_cache(maxsize=8)
+def _simulation(contacts_cfg: Any, object_xml: str, friction: float, fps: float, tol: float):
+    table = dataclasses.replace(
+        contacts_cfg.table, friction=(friction, *contacts_cfg.table.friction[1:])
+    )
+    scene = scene_from_config(dataclasses.replace(contacts_cfg, table=table), Path(object_xml))
+    return Simulation(scene, fps, tol)
+
+
+@functools.lru_cache(maxsize=8)
+def _points(object_xml: str, n_points: int, rest: tuple[float, ...], height: float) -> np.ndarray:
+    return object_points(Path(object_xml), n_points, np.asarray(rest), height)
+
+
+@register
+class Evaluate(Stage):
+    name = "evaluate"
+    summary = "closed-loop relocation on held-out objects: DexMove vs baselines and ablations"
+    config = EvaluateConfig
+    inputs = ("decompose", "contacts", "synthesize", "train")
+    outputs = "metrics.json, table.md, plots/success.csv, rollouts.csv, mcap/*.mcap"
+
+    def plan(self, cfg: EvaluateConfig, upstream: Mapping, repo_root: Path) -> list[tuple]:
+        train_cfg = upstream["train"].config
+        heldout = tuple(train_cfg.heldout_objects)
+        if not heldout:
+            raise EvaluationError(
+                "train.heldout_objects is empty; evaluation needs held-out objects"
+            )
+        objects = object_dirs(upstream["decompose"].shard_dirs)
+        missing = [o for o in heldout if o not in objects]
+        if missing:
+            raise EvaluationError(
+                f"held-out objects {missing} are not in the decompose artifact; "
+                f"valid objects: {sorted(objects)}"
+            )
+        have = model_dirs(upstream["train"].shard_dirs)
+        need = [m for m in policies.required_models(cfg.methods) if m not in have]
+        if need:
+            raise EvaluationError(
+                f"the train artifact lacks model(s) {need} for methods {list(cfg.methods)}; "
+                f"it holds {sorted(have)} (add them to train.models)"
+            )
+        if cfg.replan_every > train_cfg.future:
+            raise EvaluationError(
+                f"evaluate.replan_every={cfg.replan_every} exceeds the action chunk "
+                f"train.future={train_cfg.future}"
+            )
+        items = []
+        for method in cfg.methods:
+            for fi, fric in enumerate(FRICTIONS):
+                for b in range(cfg.n_bins):
+                    for j in range(cfg.episodes_per_cell):
+                        task = (fi * cfg.n_bins + b) * cfg.episodes_per_cell + j
+                        items.append((method, fric, b, j, task, heldout[j % len(heldout)]))
+        return items
+
+    def process(self, item: tuple, ctx: ItemContext) -> ItemResult:
+        method, fric, b, j, task_index, object_id = item
+        cfg: EvaluateConfig = ctx.cfg
+        up = ctx.upstream
+        contacts_cfg = up["contacts"].config
+        synth_cfg = up["synthesize"].config
+        train_cfg = up["train"].config
+        xml = str(object_dirs(up["decompose"].shard_dirs)[object_id] / "object.xml")
+        seen = float(contacts_cfg.table.friction[0])
+        friction = seen if fric == "A" else cfg.friction_unseen
+        sim = _simulation(contacts_cfg, xml, friction, synth_cfg.fps, synth_cfg.contact_tolerance)
+        dirs = model_dirs(up["train"].shard_dirs)
+        models = _models(tuple((k, str(v)) for k, v in sorted(dirs.items())))
+        library, mean_force = _library(
+            tuple(str(p) for p in up["synthesize"].shard_dirs), tuple(train_cfg.heldout_objects)
+        )
+        rest = sim.scene.object_rest_pose
+        start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
+        goal = sample_goal(start, b, cfg, item_rng(cfg.seed, task_index))
+        task = Task(object_id, fric, b, goal, start)
+        gen = torch.Generator().manual_seed(item_seed(cfg.seed, task_index))
+        points = _points(
+            xml, models["contact"].config.n_points, tuple(rest), contacts_cfg.table.height
+        )
+        goal_rel = goal_in_start_frame(start, goal)[0].astype(np.float32)
+        hand = policies.place_hand(
+            models["contact"],
+            sim,
+            points,
+            goal_offset(start, goal)[0].astype(np.float32),
+            cfg.contact_candidates,
+            cfg.penetration_limit,
+            gen,
+            cfg.approach_travel,
+        )
+        force_rule = cfg.heuristic_force or mean_force
+        planner = policies.make_planner(
+            method, models, library, goal_rel, hand[6:], force_rule, gen
+        )
+        result = Rollout(sim, cfg).run(task, hand, planner)
+        record = {
+            "method": method,
+            "friction": fric,
+            "friction_value": friction,
+            "bin": b,
+            "episode": j,
+            "object_id": object_id,
+            "goal": [round(float(x), 5) for x in goal],
+            "initial_yaw_error": round(float(np.degrees(abs(goal[2] - start[2]))), 3),
+            "success": bool(result.success),
+            "reason": result.reason,
+            "completion_time": round(result.completion_time, 4),
+            "position_error": round(result.position_error, 5),
+            "yaw_error": round(result.yaw_error, 3),
+            "plan_ms": [round(1000 * t, 3) for t in result.plan_times],
+        }
+        if method in cfg.mcap_methods and fric == "A" and j < cfg.mcap_per_cell:
+            path = ctx.out_dir / "mcap" / f"{method}-bin{b}-{j}.mcap"
+            meta = {k: str(v) for k, v in record.items() if k != "plan_ms"}
+            write_episode_mcap(path, sim.scene, result.frames, synth_cfg.fps, meta)
+        return ItemResult(f"{method}/{fric}/{b}/{j}", True, None, record=None, payload=record)
+
+    def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
+        cfg: EvaluateConfig = ctx.cfg
+        records = [r.payload for r in results]
+        metrics = aggregate(records, cfg.methods, cfg.yaw_bins)
+        out = ctx.out_dir
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
+        (out / "table.md").write_text(markdown_table(metrics, cfg.yaw_bins))
+        (out / "plots").mkdir(exist_ok=True)
+        _write_csv(out / "plots" / "success.csv", plot_rows(metrics))
+        flat = [{k: v for k, v in r.items() if k not in ("plan_ms", "goal")} for r in records]
+        _write_csv(out / "rollouts.csv", flat)
+        counts = {
+            "rollouts": len(records),
+            "successes": sum(r["success"] for r in records),
+            "mcap": len(list((out / "mcap").glob("*.mcap"))) if (out / "mcap").exists() else 0,
+        }
+        summary = {
+            "records": records,
+            "methods": list(cfg.methods),
+            "yaw_bins": list(cfg.yaw_bins),
+        }
+        return ShardOutput(counts, summary)
+
+    def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+        records = [r for s in summaries for r in s.get("records", [])]
+        if not summaries or not records:
+            return {}
+        first = summaries[0]
+        metrics = aggregate(records, first["methods"], first["yaw_bins"])
+        keys = ("success_rate", "success_rate_A", "success_rate_B", "completion_time_s")
+        out: dict[str, Any] = {
+            m: {k: v[k] for k in (*keys, "plan_ms_p95")} for m, v in metrics["methods"].items()
+        }
+        out["targets"] = metrics["targets"]
+        return out
+
+
+def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    buf = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    path.write_text(buf.getvalue())

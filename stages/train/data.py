@@ -1,0 +1,315 @@
+"""Training arrays of the three networks, built from the synthesize and contacts artifacts.
+
+Sequence models see windows of ``H + Tf`` consecutive frames of one episode: the window of
+position i holds frames ``i-H+1 .. i+Tf``. Indices outside the episode are clamped to its first
+or last frame (the hand waits before the push and holds after it), so a window never mixes two
+episodes. Positions run over ``0 .. T-2`` (at least one real future frame).
+
+The contact-building policy learns, per synthesized push configuration, the initial hand
+configuration (contacts' ``hand_q``) from the object point cloud and the push's goal relative to
+the start pose. Clouds are hull vertices placed at the object's rest pose, in the *table frame*
+(origin at the table-top centre, world axes), the frame in which the wrist coordinates live.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from stages.contacts.surface import ObjectSurface
+from stages.contacts.table import read_contacts, to_numpy
+from stages.datasets import EpisodeDataset
+
+__all__ = [
+    "ContactArrays",
+    "DataError",
+    "SequenceArrays",
+    "contact_arrays",
+    "dexmove_arrays",
+    "goal_in_start_frame",
+    "goal_offset",
+    "load_sequences",
+    "object_points",
+    "rotate_sample",
+    "tafonet_arrays",
+    "window_indices",
+]
+
+_SEQ_FEATURES = (
+    "observation.finger_joints",
+    "observation.wrist",
+    "observation.object_pose_planar",
+    "observation.goal_pose",
+    "observation.contact",
+    "observation.force",
+    "observation.tactile",
+)
+
+
+class DataError(ValueError):
+    """Training data that is missing or unusable (the message says which and why)."""
+
+
+class SequenceArrays(NamedTuple):
+    """Frames of the training episodes and the windows over them."""
+
+    frames: dict[str, np.ndarray]  # feature -> (N_frames, ...)
+    windows: np.ndarray  # (N_windows, H + Tf) flat frame indices
+    episode: np.ndarray  # (N_windows,) storage index of each window's episode
+
+
+class ContactArrays(NamedTuple):
+    """Samples of the contact-building policy (one per synthesized push configuration)."""
+
+    points: np.ndarray  # (N, P, 3) object clouds, table frame [m]
+    goal: np.ndarray  # (N, 3) goal relative to the start pose (x, y [m], yaw [rad])
+    hand: np.ndarray  # (N, 28) initial wrist pose + finger joints
+    config_id: np.ndarray  # (N,)
+
+
+def window_indices(lengths: Sequence[int], history: int, future: int) -> tuple[np.ndarray, ...]:
+    """Flat frame indices of every ``history + future`` window inside each episode.
+
+    Args:
+        lengths: frames per episode, in storage order.
+        history: H, frames up to and including the current one.
+        future: Tf, frames after it.
+
+    Returns:
+        (windows (N, H + Tf) int64, episode (N,) int64).
+    """
+    if history < 1 or future < 1:
+        raise DataError(f"history and future must be >= 1, got {history}, {future}")
+    offsets = np.arange(-history + 1, future + 1)  # (H + Tf,)
+    out, ep = [], []
+    start = 0
+    for e, t in enumerate(int(n) for n in lengths):
+        if t >= 2:
+            pos = np.arange(t - 1)[:, None] + offsets[None]  # (T - 1, H + Tf)
+            out.append(start + np.clip(pos, 0, t - 1))
+            ep.append(np.full(t - 1, e))
+        start += t
+    if not out:
+        return np.zeros((0, history + future), np.int64), np.zeros(0, np.int64)
+    return np.concatenate(out).astype(np.int64), np.concatenate(ep).astype(np.int64)
+
+
+def load_sequences(
+    shard_dirs: Sequence[Path], heldout: Sequence[str], history: int, future: int
+) -> SequenceArrays:
+    """Windows over the synthesized episodes of every object not in ``heldout``."""
+    ds = EpisodeDataset(shard_dirs)
+    meta = ds.episodes()
+    if ds.num_episodes == 0:
+        raise DataError(f"the synthesize artifact {list(map(str, shard_dirs))} has no episodes")
+    keep = ~np.isin(meta["object_id"].astype(str), list(heldout))
+    if not keep.any():
+        objects = sorted(set(meta["object_id"].astype(str)))
+        raise DataError(
+            f"no synthesized episodes left for training: held-out objects {list(heldout)} "
+            f"cover every object of the artifact {objects}"
+        )
+    lengths = meta["length"].astype(int)
+    rows = np.concatenate(
+        [
+            np.arange(s, s + n)
+            for s, n, k in zip(np.cumsum(lengths) - lengths, lengths, keep, strict=True)
+            if k
+        ]
+    )
+    frames = {name: np.asarray(ds.frames(name)[rows]) for name in _SEQ_FEATURES}
+    windows, episode = window_indices(lengths[keep], history, future)
+    if len(windows) == 0:
+        raise DataError("the training episodes are all shorter than 2 frames")
+    return SequenceArrays(frames, windows, np.flatnonzero(keep)[episode])
+
+
+def tafonet_arrays(seq: SequenceArrays, history: int) -> dict[str, np.ndarray]:
+    """TaFo-Net batch arrays (``TaFoNet.batch_spec`` keys) of every window."""
+    f, w = seq.frames, seq.windows
+    return {
+        "tactile": f["observation.tactile"][w],
+        "forces": f["observation.force"][w],
+        "object_pose": f["observation.object_pose_planar"][w[:, :history]],
+        "goal": f["observation.goal_pose"][w[:, 0]],
+    }
+
+
+def dexmove_arrays(seq: SequenceArrays, history: int) -> dict[str, np.ndarray]:
+    """DexMove-Policy batch arrays (``DexMovePolicy.batch_spec`` keys) of every window.
+
+    The desired forces of training are the recorded future forces (TaFo-Net's targets).
+    """
+    f, w = seq.frames, seq.windows
+    hist, fut = w[:, :history], w[:, history:]
+    return {
+        "joints": f["observation.finger_joints"][hist],
+        "wrist": f["observation.wrist"][hist],
+        "object_pose": f["observation.object_pose_planar"][hist],
+        "contacts": f["observation.contact"][hist].astype(np.float32),
+        "forces": f["observation.force"][hist],
+        "goal": f["observation.goal_pose"][w[:, 0]],
+        "desired_forces": f["observation.force"][fut],
+        "future_joints": f["observation.finger_joints"][fut],
+        "future_wrist": f["observation.wrist"][fut],
+    }
+
+
+def goal_in_start_frame(start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Goal poses relative to start poses, in the start frame (x, y [m], yaw [rad]).  # (N, 3)"""
+    start, goal = np.atleast_2d(start), np.atleast_2d(goal)
+    c, s = np.cos(start[:, 2]), np.sin(start[:, 2])
+    d = goal[:, :2] - start[:, :2]
+    dyaw = np.angle(np.exp(1j * (goal[:, 2] - start[:, 2])))
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], dyaw], axis=1)
+
+
+def goal_offset(start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Goal relative to the start in the table frame's axes (dx, dy [m], dyaw [rad]).  # (N, 3)
+
+    The contact policy's goal: the same axes as its object cloud and wrist coordinates, so a
+    rotation of the whole scene about the vertical rotates all three alike.
+    """
+    start, goal = np.atleast_2d(start), np.atleast_2d(goal)
+    dyaw = np.angle(np.exp(1j * (goal[:, 2] - start[:, 2])))
+    return np.column_stack([goal[:, :2] - start[:, :2], dyaw])
+
+
+def rotate_sample(
+    points: np.ndarray,
+    goal: np.ndarray,
+    hand: np.ndarray,
+    angle: float,
+    centre: np.ndarray,
+    hand_pos: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A contact-policy sample with object, hand and goal turned by ``angle`` about the vertical.
+
+    Args:
+        points: object cloud, table frame [m].  # (P, 3)
+        goal: :func:`goal_offset` of the push.  # (3,)
+        hand: wrist (slides along world axes [m], intrinsic x-y-z hinges [rad]) + joints.
+        angle: turn about world z [rad].
+        centre: planar point the turn is about (the object's position) [m].  # (2,)
+        hand_pos: world position of the wrist origin at zero wrist action [m].  # (3,)
+
+    Returns:
+        (points (P, 3), goal (3,), hand) of the turned scene.
+    """
+    c, s = np.cos(angle), np.sin(angle)
+    rz = np.array([[c, -s], [s, c]])
+    centre = np.asarray(centre, dtype=np.float64)[:2]
+    pts = np.array(points, dtype=np.float64)
+    pts[:, :2] = (pts[:, :2] - centre) @ rz.T + centre
+    g = np.array(goal, dtype=np.float64)
+    g[:2] = rz @ g[:2]
+    h = np.array(hand, dtype=np.float64)
+    origin = np.asarray(hand_pos, dtype=np.float64)[:2] + h[:2]
+    h[:2] = rz @ (origin - centre) + centre - np.asarray(hand_pos, dtype=np.float64)[:2]
+    rot = Rotation.from_euler("z", angle) * Rotation.from_euler("XYZ", h[3:6])
+    h[3:6] = rot.as_euler("XYZ")
+    return pts.astype(np.float32), g.astype(np.float32), h.astype(np.float32)
+
+
+def object_points(
+    object_xml: Path, n_points: int, rest_pose: np.ndarray, table_height: float
+) -> np.ndarray:
+    """A fixed subset of hull vertices at ``rest_pose``, in the table frame [m].  # (P, 3)
+
+    Args:
+        object_xml: the object's MJCF (decompose artifact).
+        n_points: points to return (drawn without replacement when there are enough).
+        rest_pose: the object pose on the table (x, y, z [m], qw, qx, qy, qz).  # (7,)
+        table_height: height of the table top [m].
+    """
+    verts = ObjectSurface(object_xml).vertices
+    rng = np.random.default_rng(0)  # the same cloud in training and evaluation
+    idx = rng.choice(len(verts), n_points, replace=len(verts) < n_points)
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(rest_pose[3:], dtype=np.float64))
+    pts = verts[np.sort(idx)] @ rot.reshape(3, 3).T + rest_pose[:3]
+    return (pts - np.array([0.0, 0.0, table_height])).astype(np.float32)
+
+
+def contact_arrays(
+    synth_dirs: Sequence[Path],
+    contacts_dirs: Sequence[Path],
+    objects: Mapping[str, Path],
+    heldout: Sequence[str],
+    n_points: int,
+    table_height: float,
+    rotations: int = 1,
+    hand_pos: np.ndarray | None = None,
+) -> ContactArrays:
+    """Contact-policy samples of every synthesized push configuration not on a held-out object.
+
+    Each configuration gives ``rotations`` samples: the scene turned about the object's vertical
+    axis by ``2 pi k / rotations`` (:func:`rotate_sample`), so the few pushes of the data cover
+    every goal direction. Goals are :func:`goal_offset` (table-frame axes).
+
+    Args:
+        synth_dirs: synthesize shard directories.
+        contacts_dirs: contacts shard directories.
+        objects: object id -> decompose object directory (with object.xml).
+        heldout: object ids to leave out.
+        n_points: points per cloud.
+        table_height: height of the table top [m].
+        rotations: turned copies per configuration (1: the data as recorded).
+        hand_pos: world position of the wrist origin at zero wrist action [m] (needed when
+            ``rotations`` > 1).  # (3,)
+    """
+    if rotations < 1:
+        raise DataError(f"rotations must be >= 1, got {rotations}")
+    if rotations > 1 and hand_pos is None:
+        raise DataError("rotations > 1 needs hand_pos, the wrist origin at zero action")
+    ds = EpisodeDataset(synth_dirs)
+    meta = ds.episodes()
+    planar = ds.frames("observation.object_pose_planar")
+    goal = ds.frames("observation.goal_pose")
+    starts = np.r_[0, np.cumsum(meta["length"])[:-1]].astype(int)
+    table = read_contacts(contacts_dirs)
+    cid = to_numpy(table, "config_id")
+    row_of = {int(c): i for i, c in enumerate(cid)}
+    hand_q, pose = to_numpy(table, "hand_q"), to_numpy(table, "object_pose")
+    clouds: dict[str, np.ndarray] = {}
+    pts, goals, hands, ids = [], [], [], []
+    seen: set[int] = set()
+    for e, (obj, config) in enumerate(zip(meta["object_id"], meta["config_id"], strict=True)):
+        obj, config = str(obj), int(config)
+        if obj in heldout or config in seen:
+            continue
+        if config not in row_of:
+            raise DataError(f"synthesized episode {e} names config_id {config}, not in contacts")
+        seen.add(config)
+        row = row_of[config]
+        if obj not in clouds:
+            if obj not in objects:
+                raise DataError(f"object {obj!r} is not in the decompose artifact")
+            clouds[obj] = object_points(
+                objects[obj] / "object.xml", n_points, pose[row], table_height
+            )
+        g = goal_offset(planar[starts[e]], goal[starts[e]])[0]
+        for k in range(rotations):
+            if k == 0:
+                p, gk, h = clouds[obj], g.astype(np.float32), hand_q[row].astype(np.float32)
+            else:
+                p, gk, h = rotate_sample(
+                    clouds[obj], g, hand_q[row], 2 * np.pi * k / rotations, pose[row][:2], hand_pos
+                )
+            pts.append(p)
+            goals.append(gk)
+            hands.append(h)
+            ids.append(config)
+    if not pts:
+        raise DataError(f"no push configurations left for training outside {list(heldout)}")
+    return ContactArrays(
+        np.stack(pts),
+        np.stack(goals).astype(np.float32),
+        np.stack(hands).astype(np.float32),
+        np.asarray(ids),
+    )

@@ -1,0 +1,266 @@
+"""The train stage: TaFo-Net (and its ablations), DexMove-Policy and the contact policy.
+
+Work items are model names (``train.models``); each trains one network in its own worker, so
+with ``num_shards = len(models)`` every DVC sub-stage trains one model. A model is a pure
+function of (params, seed, upstream artifacts, torch thread count).
+
+Shard layout::
+
+    models/<name>/config.json, model.pt   checkpoint: JSON config + state dict (normalization
+                                          statistics are buffers of the state dict)
+    plots/<name>_loss.csv                 loss curve (step, loss, lr) for ``dvc plots``
+    metrics.json                          final metrics of the shard's models
+
+Resume: the :class:`~stages.policies.Trainer` checkpoints every ``checkpoint_every`` steps into
+``<data>/.cache/train/resume/<key>/<name>/`` (outside the artifact), keyed by the model and
+training configs and the upstream artifact ids; a rerun after a crash continues from the last
+checkpoint and ends with the same weights as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
+from stages.contacts.config import scene_from_config
+from stages.decompose.stage import object_dirs
+from stages.policies import (
+    ContactPolicy,
+    ContactPolicyConfig,
+    DexMoveConfig,
+    DexMovePolicy,
+    PolicyModel,
+    TaFoNet,
+    TaFoNetConfig,
+    TrainConfig,
+    Trainer,
+    save_checkpoint,
+)
+from stages.policies.common import config_to_dict
+from stages.policies.training import lr_at
+from stages.sim.hand_spec import load_hand_spec
+from stages.train import data
+from stages.train.config import TrainStageConfig
+
+__all__ = ["MODELS_DIR", "PLOTS_DIR", "Train", "build_model", "model_arrays", "train_config"]
+
+MODELS_DIR = "models"
+PLOTS_DIR = "plots"
+
+
+def build_model(name: str, cfg: TrainStageConfig, hand: str) -> PolicyModel:
+    """An untrained network ``name`` of ``cfg`` for the hand ``hand``."""
+    spec = load_hand_spec(hand)
+    n_fingers, n_joints = len(spec.fingers), len(spec.finger_joints)
+    if name.startswith("tafonet"):
+        s = cfg.tafonet
+        config = TaFoNetConfig(
+            n_fingers=n_fingers,
+            n_markers=spec.pad.n_markers,
+            history=cfg.history,
+            future=cfg.future,
+            d_model=s.d_model,
+            n_heads=s.n_heads,
+            spatial_dim=s.spatial_dim,
+            spatial_heads=s.spatial_heads,
+            spatial_layers=s.spatial_layers,
+            fusion_layers=s.fusion_layers,
+            cross_finger=name != "tafonet_no_cross",
+            use_shear=name != "tafonet_no_shear",
+            init_seed=cfg.seed,
+        )
+        return TaFoNet(config, spec.pad.marker_positions()[:, :2])
+    if name == "dexmove":
+        s = cfg.dexmove
+        return DexMovePolicy(
+            DexMoveConfig(
+                n_joints=n_joints,
+                n_fingers=n_fingers,
+                history=cfg.history,
+                future=cfg.future,
+                d_model=s.d_model,
+                n_heads=s.n_heads,
+                encoder_layers=s.encoder_layers,
+                decoder_layers=s.decoder_layers,
+                sampler_steps=s.sampler_steps,
+                init_seed=cfg.seed,
+            )
+        )
+    if name == "contact":
+        s = cfg.contact
+        return ContactPolicy(
+            ContactPolicyConfig(
+                n_points=s.n_points,
+                n_joints=n_joints,
+                point_width=s.point_width,
+                d_model=s.d_model,
+                n_blocks=s.n_blocks,
+                sampler_steps=s.sampler_steps,
+                init_seed=cfg.seed,
+            )
+        )
+    from stages.train.config import MODELS
+
+    raise ValueError(f"unknown model {name!r}; valid models: {list(MODELS)}")
+
+
+def train_config(name: str, cfg: TrainStageConfig) -> TrainConfig:
+    """The training-loop parameters of model ``name``."""
+    s = cfg.contact if name == "contact" else cfg.dexmove if name == "dexmove" else cfg.tafonet
+    return TrainConfig(
+        steps=s.steps,
+        batch_size=s.batch_size,
+        lr=s.lr,
+        schedule="cosine",
+        warmup_steps=min(20, s.steps // 10),
+        seed=cfg.seed,
+        checkpoint_every=cfg.checkpoint_every,
+        log_every=0,
+    )
+
+
+def model_arrays(name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any]) -> dict[str, Any]:
+    """Training arrays of model ``name`` from the upstream views."""
+    if name == "contact":
+        contacts = upstream["contacts"]
+        objects = object_dirs(upstream["decompose"].shard_dirs)
+        hand_pos = None
+        if cfg.contact.rotations > 1:
+            first = objects[sorted(objects)[0]] / "object.xml"
+            hand_pos = scene_from_config(contacts.config, first).hand_pos
+        arr = data.contact_arrays(
+            upstream["synthesize"].shard_dirs,
+            contacts.shard_dirs,
+            objects,
+            cfg.heldout_objects,
+            cfg.contact.n_points,
+            contacts.config.table.height,
+            cfg.contact.rotations,
+            hand_pos,
+        )
+        return {"points": arr.points, "goal": arr.goal, "hand": arr.hand}
+    seq = data.load_sequences(
+        upstream["synthesize"].shard_dirs, cfg.heldout_objects, cfg.history, cfg.future
+    )
+    if name == "dexmove":
+        return data.dexmove_arrays(seq, cfg.history)
+    return data.tafonet_arrays(seq, cfg.history)
+
+
+def _resume_key(name: str, model: PolicyModel, tc: TrainConfig, upstream: Mapping) -> str:
+    ids = [
+        m.get("artifact_id")
+        for dep in ("decompose", "contacts", "synthesize")
+        for m in upstream[dep].manifests
+    ]
+    fixed = {k: v for k, v in config_to_dict(tc).items() if k != "checkpoint_every"}
+    text = json.dumps(
+        [name, config_to_dict(model.config), fixed, ids, torch.get_num_threads()], sort_keys=True
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def loss_curve(losses: Sequence[float], tc: TrainConfig, every: int) -> list[dict[str, float]]:
+    """Loss averaged over each block of ``every`` steps, with the lr of its last step."""
+    out = []
+    for end in range(every, len(losses) + 1, every):
+        block = losses[end - every : end]
+        out.append({"step": end, "loss": sum(block) / len(block), "lr": lr_at(tc, end - 1)})
+    if len(losses) % every:
+        block = losses[len(losses) - len(losses) % every :]
+        out.append(
+            {"step": len(losses), "loss": sum(block) / len(block), "lr": lr_at(tc, len(losses) - 1)}
+        )
+    return out
+
+
+def train_model(
+    name: str, cfg: TrainStageConfig, upstream: Mapping, out_dir: Path, cache_dir: Path | None
+) -> dict[str, Any]:
+    """Train one model, write its checkpoint and loss curve under ``out_dir``; its metrics."""
+    torch.set_num_threads(cfg.threads)
+    t0 = time.perf_counter()
+    arrays = model_arrays(name, cfg, upstream)
+    model = build_model(name, cfg, upstream["contacts"].config.hand)
+    model.fit_normalization(arrays)
+    tc = train_config(name, cfg)
+    root = None
+    if cache_dir is not None:
+        root = cache_dir / "resume" / _resume_key(name, model, tc, upstream) / name
+    if root is None and tc.checkpoint_every:
+        tc = TrainConfig(**{**config_to_dict(tc), "checkpoint_every": 0})
+    trainer = Trainer(model, arrays, tc, root)
+    resumed = trainer.resume()
+    resumed_step = trainer.step if resumed else 0
+    result = trainer.run()
+    n = len(next(iter(arrays.values())))
+    tail = result.losses[-max(1, len(result.losses) // 10) :]
+    metrics = {
+        "samples": int(n),
+        "steps": int(result.step),
+        "parameters": int(model.n_parameters()),
+        "first_loss": float(result.losses[0]),
+        "final_loss": float(sum(tail) / len(tail)),
+        "resumed_from_step": int(resumed_step),
+        "train_time_s": round(time.perf_counter() - t0, 3),
+    }
+    save_checkpoint(
+        out_dir / MODELS_DIR / name,
+        model,
+        extra={
+            "model": name,
+            "train_config": config_to_dict(tc),
+            "history": cfg.history,
+            "future": cfg.future,
+            "heldout_objects": list(cfg.heldout_objects),
+            "samples": int(n),
+            "final_loss": metrics["final_loss"],
+        },
+    )
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=["step", "loss", "lr"], lineterminator="\n")
+    writer.writeheader()
+    for row in loss_curve(result.losses, tc, cfg.log_every):
+        writer.writerow({k: f"{v:.6g}" for k, v in row.items()})
+    (out_dir / PLOTS_DIR).mkdir(parents=True, exist_ok=True)
+    (out_dir / PLOTS_DIR / f"{name}_loss.csv").write_text(buf.getvalue())
+    return metrics
+
+
+@register
+class Train(Stage):
+    name = "train"
+    summary = "TaFo-Net (+ ablations), DexMove-Policy, contact policy -> checkpoints + curves"
+    config = TrainStageConfig
+    inputs = ("decompose", "contacts", "synthesize")
+    outputs = "models/<model>/{config.json,model.pt}, plots/<model>_loss.csv, metrics.json"
+    uses_cache = True
+
+    def plan(self, cfg: TrainStageConfig, upstream: Mapping, repo_root: Path) -> list[str]:
+        return list(cfg.models)
+
+    def process(self, item: str, ctx: ItemContext) -> ItemResult:
+        metrics = train_model(item, ctx.cfg, ctx.upstream, ctx.out_dir, ctx.cache_dir)
+        return ItemResult(item, True, None, record=metrics, payload=metrics)
+
+    def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
+        models = {r.key: r.payload for r in results}
+        (ctx.out_dir / "metrics.json").write_text(json.dumps(models, indent=2, sort_keys=True))
+        counts = {"models": len(models), "samples": sum(m["samples"] for m in models.values())}
+        return ShardOutput(counts, {"models": models})
+
+    def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+        out: dict[str, Any] = {}
+        for s in summaries:
+            for name, m in s.get("models", {}).items():
+                out[name] = {k: m[k] for k in ("final_loss", "first_loss", "steps", "samples")}
+        return {"models": out}
