@@ -30,6 +30,7 @@ synthesize:
   seed: 0
   configs_per_object: 12      # 0 = every push configuration
   distance: 0.10              # [m] wrist travel (paper: 0.5)
+  yaw_range: 30.0             # [deg] wrist yaw over a push, drawn per attempt (0 = translation only)
   augment_sigmas: [0.0, 0.002]
   mcap_episodes: 1
 

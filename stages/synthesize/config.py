@@ -37,6 +37,12 @@ class SynthesizeConfig:
         "Push directions are drawn within +-this angle of the contacts' inward normal [deg].",
         range=(0.0, 180.0),
     )
+    yaw_range: float = _f(
+        0.0,
+        "Wrist yaw over the push, drawn per attempt from U(-this, this) [deg]; the hand "
+        "turns about the object's vertical axis while it translates (0 = translation only).",
+        range=(0.0, 180.0),
+    )
     attempts: int = _f(4, "Directions tried per configuration before giving up.", range=(1, 64))
     segments: int = _f(
         4, "Rollout segments (checks between them end failed pushes early).", range=(1, 64)

@@ -45,6 +45,7 @@ class PushResult(NamedTuple):
         frames: per recorded frame (T of them): ``time`` (T,), ``hand_q`` (T, n_action) in
             action coordinates, ``object_pose`` (T, 7), ``pad_pos`` (T, F, 3) world,
             ``tip_contact`` (T, F) bool, ``wrist_target`` (T, 2); only for accepted pushes.
+        yaw: the commanded wrist yaw over the push [rad].
     """
 
     accepted: bool
@@ -52,6 +53,7 @@ class PushResult(NamedTuple):
     direction: np.ndarray
     steps: int
     frames: dict | None
+    yaw: float = 0.0  # commanded wrist yaw over the push [rad]
 
 
 def planar_yaw(quat: np.ndarray) -> np.ndarray:
@@ -145,27 +147,59 @@ class PushSimulator:
         )
 
     # -- the push --------------------------------------------------------------------------------
-    def controls(self, ctrl0: np.ndarray, direction: np.ndarray) -> np.ndarray:
-        """Open-loop controls for settle + push.  # (n_settle + n_push, nu)"""
+    def controls(
+        self,
+        ctrl0: np.ndarray,
+        direction: np.ndarray,
+        yaw: float = 0.0,
+        start: ContactConfig | None = None,
+    ) -> np.ndarray:
+        """Open-loop controls for settle + push.  # (n_settle + n_push, nu)
+
+        Args:
+            ctrl0: controls holding the start configuration.  # (nu,)
+            direction: planar push direction (world).  # (2,)
+            yaw: wrist rotation about the object's vertical axis over the push [rad].
+            start: the start configuration (needed when ``yaw`` is not 0).
+        """
         cfg = self.cfg
         n = self.n_settle + self.n_push
         ctrl = np.repeat(ctrl0[None], n, axis=0)
         offset = np.empty(n)
         ramp = np.arange(1, self.n_settle + 1) / max(1, self.n_settle)
+        progress = np.zeros(n)
+        progress[self.n_settle :] = np.arange(1, self.n_push + 1) / self.n_push
         offset[: self.n_settle] = cfg.press_depth * ramp
-        offset[self.n_settle :] = cfg.press_depth + cfg.distance * (
-            np.arange(1, self.n_push + 1) / self.n_push
-        )
-        ctrl[:, self.wrist_x] += offset * direction[0]
-        ctrl[:, self.wrist_y] += offset * direction[1]
+        offset[self.n_settle :] = cfg.press_depth + cfg.distance * progress[self.n_settle :]
+        if yaw == 0.0:
+            ctrl[:, self.wrist_x] += offset * direction[0]
+            ctrl[:, self.wrist_y] += offset * direction[1]
+            return ctrl
+        from stages.contacts.hand import wrist_from_pose, wrist_pose
+
+        wrist0 = np.asarray(start.hand_q[:6], dtype=np.float64)
+        rot0, pos0 = wrist_pose(self.scene, wrist0[None])
+        pivot0 = np.asarray(start.object_pose[:3], dtype=np.float64)
+        angle = yaw * progress  # (n,)
+        c, s = np.cos(angle), np.sin(angle)
+        rz = np.zeros((n, 3, 3))
+        rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = c, -s, s, c, 1.0
+        shift = np.zeros((n, 3))
+        shift[:, :2] = offset[:, None] * direction[None, :]
+        pos = pivot0 + shift + rz @ (pos0[0] - pivot0)
+        joints = wrist_from_pose(self.scene, rz @ rot0[0], pos)  # (n, 6)
+        joints[:, 3:] = np.unwrap(np.vstack([wrist0[3:], joints[:, 3:]]), axis=0)[1:]
+        wrist_act = self.scene.actuator_ids[:6]
+        ctrl[:, wrist_act] = joints + (ctrl0[wrist_act] - wrist0)
         return ctrl
 
-    def simulate(self, cfg: ContactConfig, direction: np.ndarray) -> PushResult:
-        """Runs one push of ``cfg`` along ``direction``; checks it at every recorded frame."""
+    def simulate(self, cfg: ContactConfig, direction: np.ndarray, yaw: float = 0.0) -> PushResult:
+        """Runs one push of ``cfg`` along ``direction`` turning by ``yaw`` [rad]; checks it at
+        every recorded frame."""
         c = self.cfg
         ctrl0 = self._start(cfg)
         contacting = np.asarray(cfg.in_contact, bool)
-        ctrl = self.controls(ctrl0, direction)
+        ctrl = self.controls(ctrl0, direction, yaw, cfg)
         state = np.empty(mujoco.mj_stateSize(self.model, _STATE))
         mujoco.mj_getState(self.model, self.data, state, _STATE)
         bounds = np.linspace(0, len(ctrl), c.segments + 1).round().astype(int)
@@ -188,7 +222,7 @@ class PushSimulator:
             steps += b - a
             state = states[-1]
             if not np.all(np.isfinite(state)):
-                return PushResult(False, "unstable", direction, steps, None)
+                return PushResult(False, "unstable", direction, steps, None, yaw)
             for k in range(a, b):
                 t_rel = k + 1 - self.n_settle  # steps since the push began
                 if t_rel < 0 or t_rel % self.frame_every:
@@ -196,16 +230,16 @@ class PushSimulator:
                 hq, obj, pads, touching = self._frame(states[k - a])
                 rot = _quat_to_mat(obj[3:])
                 if np.degrees(np.arccos(np.clip(rot[:, 2] @ up0, -1, 1))) > c.max_tilt:
-                    return PushResult(False, "tipped", direction, steps, None)
+                    return PushResult(False, "tipped", direction, steps, None, yaw)
                 if not touching[contacting].all():
                     reason = "no_contact" if ref is None else "lost_contact"
-                    return PushResult(False, reason, direction, steps, None)
+                    return PushResult(False, reason, direction, steps, None, yaw)
                 local = (pads - obj[:3]) @ rot  # pads in the object frame
                 if ref is None:
                     ref = (obj.copy(), local)
                 drift = np.linalg.norm(local - ref[1], axis=1)[contacting]
                 if drift.size and drift.max() > c.slip_tolerance:
-                    return PushResult(False, "slip", direction, steps, None)
+                    return PushResult(False, "slip", direction, steps, None, yaw)
                 frames["time"].append(t_rel * self.dt)
                 frames["hand_q"].append(hq)
                 frames["object_pose"].append(obj)
@@ -214,6 +248,6 @@ class PushSimulator:
                 frames["wrist_target"].append(ctrl[k, [self.wrist_x, self.wrist_y]])
         travelled = (frames["object_pose"][-1][:2] - ref[0][:2]) @ direction
         if travelled < c.min_follow * c.distance:
-            return PushResult(False, "left_behind", direction, steps, None)
+            return PushResult(False, "left_behind", direction, steps, None, yaw)
         out = {k: np.asarray(v) for k, v in frames.items()}
-        return PushResult(True, "accepted", direction, steps, out)
+        return PushResult(True, "accepted", direction, steps, out, yaw)

@@ -113,7 +113,8 @@ def synthesize_config(
     steps = 0
     for _ in range(cfg.attempts):
         direction = push_direction(contact, cfg.direction_spread, rng)
-        result = wb.sim.simulate(contact, direction)
+        yaw = np.deg2rad(rng.uniform(-cfg.yaw_range, cfg.yaw_range)) if cfg.yaw_range else 0.0
+        result = wb.sim.simulate(contact, direction, yaw)
         steps += result.steps
         reasons.append(result.reason)
         if result.accepted:

@@ -171,3 +171,28 @@ def test_bad_inputs_write_nothing(data):
     with pytest.raises(ArtifactError, match="upstream artifact missing"):
         run("synthesize", data, secs)
     assert not (data / "synthesize").exists() or not list((data / "synthesize").glob("shard-*"))
+
+
+def test_yaw_controls_turn_the_wrist_about_the_object(data):
+    from stages.contacts.hand import wrist_pose
+
+    secs = sections()
+    views, configs = upstream_views(data, secs)
+    contact = push_configs(views, configs["synthesize"])[0]
+    sim = simulator(data, secs, contact)
+    ctrl0 = sim._start(contact)
+    d = np.array([1.0, 0.0])
+    straight = sim.controls(ctrl0, d)
+    np.testing.assert_allclose(sim.controls(ctrl0, d, 0.0, contact), straight)
+    turned = sim.controls(ctrl0, d, 0.4, contact)
+    act = sim.scene.actuator_ids[:6]
+    rot0, pos0 = wrist_pose(sim.scene, contact.hand_q[None, :6])
+    rot1, pos1 = wrist_pose(sim.scene, turned[-1, act][None])
+    # the final wrist is the start wrist turned by 0.4 rad about the object's vertical axis
+    np.testing.assert_allclose(rot1[0], rot_z(0.4) @ rot0[0], atol=1e-9)
+    pivot = contact.object_pose[:3] + np.array([sim.cfg.press_depth + sim.cfg.distance, 0, 0])
+    expect = pivot + rot_z(0.4) @ (pos0[0] - contact.object_pose[:3])
+    np.testing.assert_allclose(pos1[0], expect, atol=1e-9)
+    # no jumps in the commanded angles (unwrapped) and settle phase unchanged
+    assert np.abs(np.diff(turned[:, act[3:]], axis=0)).max() < 0.01
+    np.testing.assert_allclose(turned[: sim.n_settle], straight[: sim.n_settle], atol=1e-9)
