@@ -35,19 +35,21 @@ synthesize:
   mcap_episodes: 1
 
 held_states:
-  grasp_source: ik_seed       # IK grasps with thumb opposition (contacts' grasps do not survive lifting yet)
+  grasp_source: ik_seed       # IK grasp layouts per skill (contacts' grasp mode does not survive lifting yet)
   skills: [GraspBall, PickStick, PickCan, PourMug]
   max_attempts: 64
   chunk_size: 8
+  mcap_samples: 1             # disturbance tests per shard also written as MCAP
   seed: 0
 
 release:
-  skills: [GraspBall, PickCan, PourMug]   # PickStick has no held states yet (see metrics/held_states.json)
+  skills: [GraspBall, PickStick, PickCan, PourMug]
   task_b: [OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
   trials_per_mask: 4
   chunk_size: 32
   trial: {clean_force: 0.2, clean_displacement: 0.01, clean_window: 0.25}
   selector: {kind: heuristic, min_released: 2}
+  mcap_samples: 1
   seed: 0
 
 train:

@@ -5,8 +5,8 @@ seed grasps (:mod:`stages.held_states.seed_grasps`), then runs release trials ov
 finger masks (:func:`stages.release.trials.run_trial`: exact restore, finger opening, random
 pushes, judging). In the same run it measures plain ``mj_step`` on the same model from a held
 state with the controls fixed. The ratio ``trial steps/s / raw steps/s`` is the share of the
-raw physics rate the trial loop keeps (restore, control updates and contact-force evaluation
-are the overhead).
+raw physics rate the trial loop keeps (restore, control updates, contact-force evaluation
+and the end-of-trial free-range sweep of the released joints are the overhead).
 
 Usage:
     python -m benchmarks.release [--trials 64] [--states 4]

@@ -118,6 +118,12 @@ class HeldStatesConfig:
     chunk_size: int = _f(8, "Grasp attempts per work item.", range=(1, 4096))
     phases: GraspPhases = _f(GraspPhases(), "Grasp execution phases.")
     disturbance: DisturbanceParams = _f(DisturbanceParams(), "Disturbance test.")
+    mcap_samples: int = _f(
+        1,
+        "Disturbance tests per shard (of its first stored states) also written as MCAP "
+        "under mcap/.",
+        range=(0, 10_000),
+    )
     num_shards: int = _f(1, "Shards the attempt chunks are split into.", range=(1, 10_000))
     seed: int = _f(0, "Base seed.", range=(0, 2**31 - 1))
 

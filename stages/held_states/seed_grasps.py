@@ -104,6 +104,17 @@ LAYOUTS: dict[str, GraspLayout] = {
         wrist_offset=(0.0, -0.06, 0.05),
         wrist_rot=(0.0, 0.0, np.pi / 2),
     ),
+    "stick_pinch": GraspLayout(
+        "lying_cylinder",
+        (0.0,) * 5,
+        (0.2, 0.2, 0.0, 0.0, 0.2),
+        along=(-0.2, 0.2, 0.0, 0.0, 0.0),
+        weight=(5.0, 5.0, 0.0, 0.0, 10.0),
+        orient=(2.5, 2.5, 0.0, 0.0, 2.5),
+        wrist_offset=(0.0, -0.06, 0.05),
+        wrist_rot=(0.0, 0.0, np.pi / 2),
+        curl=-1.0,
+    ),
 }
 """Layouts by name (see the module docstring)."""
 

@@ -267,6 +267,7 @@ def disturbance_test(
     state: np.ndarray,
     params: DisturbanceParams,
     force_scale: float = 1.0,
+    on_step=None,
 ) -> DisturbanceResult:
     """Push the held object along each of the six directions from a held state.
 
@@ -276,6 +277,8 @@ def disturbance_test(
         state: held state (:data:`stages.held_states.states.STATE_SPEC`).  # (n_state,)
         params: force, duration and pass thresholds.
         force_scale: multiplies the force (the re-check uses a slightly different force).
+        on_step: called with ``data`` after every simulation step (e.g. an MCAP recorder);
+            it must not change ``data``.
 
     Returns:
         Translation and rotation per direction and whether all passed. Directions are all
@@ -294,6 +297,8 @@ def disturbance_test(
         data.xfrc_applied[body, :3] = force_scale * magnitude * direction
         for _ in range(steps):
             mujoco.mj_step(scene.model, data)
+            if on_step is not None:
+                on_step(data)
         end = object_pose(scene, data)
         data.xfrc_applied[body] = 0.0
         trans[k] = np.linalg.norm(end[:3] - start[:3])

@@ -55,6 +55,8 @@ SKILLS: dict[str, Skill] = {
             0.0,
             "pick up a thin stick (marker) and hold it",
             "lying_cylinder",
+            seed_layout="stick_pinch",
+            squeeze=0.1,
         ),
         Skill(
             "PickCan",

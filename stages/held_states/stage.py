@@ -9,6 +9,8 @@ recorded, not used to filter). Shard layout::
 
     held_states/<skill>.npz     states of the shard (stages.held_states.states)
     attempts.parquet            one row per attempt: skill, config_id, outcome, test results
+    mcap/<skill>_<config>.mcap  the disturbance tests of the shard's first ``mcap_samples``
+                                stored states, replayed exactly (stages.held_states.recording)
 """
 
 from __future__ import annotations
@@ -256,7 +258,8 @@ class HeldStates(Stage):
         key = f"{item.skill}/{item.first_attempt}"
         record = {"attempts": len(attempts), "stored": len(stored), "rejected": dict(reasons)}
         reason = None if stored else "no_state_passed"
-        return ItemResult(key, bool(stored), reason, record, payload=(item.skill, attempts, stored))
+        payload = (item.skill, attempts, stored, item.object_xml, item.scene_cfg)
+        return ItemResult(key, bool(stored), reason, record, payload=payload)
 
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
         import pyarrow as pa
@@ -265,7 +268,7 @@ class HeldStates(Stage):
         by_skill: dict[str, list[dict]] = {}
         rows: list[dict] = []
         for r in results:
-            skill, attempts, stored = r.payload
+            skill, attempts, stored = r.payload[:3]
             by_skill.setdefault(skill, []).extend(stored)
             rows.extend(attempts)
         summary: dict[str, Any] = {"skills": {}}
@@ -280,6 +283,7 @@ class HeldStates(Stage):
                 "rejected": dict(Counter(r["reason"] for r in mine if not r["stored"])),
             }
         pq.write_table(pa.Table.from_pylist(rows), ctx.out_dir / ATTEMPTS_FILE)
+        summary["mcap"] = _write_samples(ctx.cfg, [r.payload for r in results], ctx.out_dir)
         counts = {
             "attempts": len(rows),
             "states": sum(len(v) for v in by_skill.values()),
@@ -301,6 +305,35 @@ class HeldStates(Stage):
                 "recheck_survival": round(c["recheck_passed"] / max(1, c["stored"]), 4),
             }
         return out
+
+
+def _write_samples(cfg: HeldStatesConfig, payloads, out_dir: Path) -> list[str]:
+    """Re-run the disturbance tests of the shard's first ``cfg.mcap_samples`` stored states
+    with an MCAP recorder (exact restore: the same test as the stored one)."""
+    from stages.held_states.recording import MCAP_DIR, EpisodeRecorder
+
+    written: list[str] = []
+    for skill, _, stored, object_xml, scene_cfg in payloads:
+        for s in stored:
+            if len(written) >= cfg.mcap_samples:
+                return written
+            scene, fmap, _ = _scene_tools(scene_cfg, object_xml)
+            name = f"{skill}_{s['config_id']:06d}.mcap"
+            meta = {
+                "stage": "held_states",
+                "skill": skill,
+                "config_id": str(s["config_id"]),
+                "episode": "disturbance test: +x -x +y -y +z -z pushes",
+            }
+            with EpisodeRecorder(Path(out_dir) / MCAP_DIR / name, scene, fmap, meta) as rec:
+                test = disturbance_test(
+                    scene, mujoco.MjData(scene.model), s["state"], cfg.disturbance, on_step=rec
+                )
+                rec.update_metadata({"passed": str(test.passed)})
+            if not np.array_equal(test.translation, s["translation"]):
+                raise RuntimeError(f"disturbance test of {skill}/{s['config_id']} did not replay")
+            written.append(f"{MCAP_DIR}/{name}")
+    return written
 
 
 def _library(skill: str, stored: list[dict], rows: list[dict]) -> HeldStateLibrary:

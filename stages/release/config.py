@@ -142,6 +142,11 @@ class ReleaseConfig:
     chunk_size: int = _f(32, "Trials per work item (does not change results).", range=(1, 4096))
     trial: TrialParams = _f(TrialParams(), "Release trials.")
     selector: SelectorConfig = _f(SelectorConfig(), "Mask selection.")
+    mcap_samples: int = _f(
+        1,
+        "Release trials per shard (its first ones) also written as MCAP under mcap/.",
+        range=(0, 10_000),
+    )
     num_shards: int = _f(1, "Shards the trial chunks are split into.", range=(1, 10_000))
     seed: int = _f(
         0, "Base seed; trial seeds come from (seed, global trial index).", range=(0, 2**31 - 1)

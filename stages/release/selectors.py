@@ -231,14 +231,19 @@ def render_prompt(
         "for Task A; 0 = released to Task B. The wrist always belongs to Task B.",
         f"Fingers Task B is expected to need: {', '.join(needs.get(task_b, ())) or 'none listed'}.",
         "",
-        "| mask | retention | clean release | released fingers | released joints | open fraction |",
-        "|---|---|---|---|---|---|",
+        "Residual dexterity: share of the released joints' ranges not blocked by contact at "
+        "the end of the trials.",
+        "",
+        "| mask | retention | clean release | released fingers | released joints | open fraction "
+        "| residual dexterity |",
+        "|---|---|---|---|---|---|---|",
     ]
     for s in table:
         of = "-" if not np.isfinite(s.open_fraction) else f"{s.open_fraction:.2f}"
+        rd = "-" if not np.isfinite(s.residual_dexterity) else f"{s.residual_dexterity:.2f}"
         lines.append(
             f"| {s.mask} | {s.retention:.2f} | {s.clean_release:.2f} | {s.released_fingers} | "
-            f"{s.released_joints} | {of} |"
+            f"{s.released_joints} | {of} | {rd} |"
         )
     lines += [
         "",

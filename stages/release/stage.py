@@ -5,12 +5,14 @@ order, then the 32 masks in :func:`stages.release.masks.all_masks` order, then t
 Trial ``t`` of a skill tests mask ``t // N`` (``N = trials_per_mask``) and restores a held state
 drawn by its own seed (``item_seed(seed, global trial index)``). Shard layout::
 
-    trials.parquet                    one row per trial
+    trials.parquet                    one row per trial (incl. free_range, see trials)
+    mcap/<skill>_<mask>_<t>.mcap      the shard's first ``mcap_samples`` trials, replayed
 
 The stage-level outputs need every trial, so :meth:`Release.gather` writes them after all
 shards exist, under ``data/release/gathered/`` (with its own manifest)::
 
-    mask_table.parquet                per (skill, mask): retention, clean release, dexterity
+    mask_table.parquet                per (skill, mask): retention, clean release, open
+                                      fraction, residual dexterity (free range share)
     prompts/<TaskA>__<TaskB>.md       what an external chooser reads
     masks/<TaskA>__<TaskB>/mask.json  chosen finger mask and its joint-level action masks
 
@@ -127,51 +129,19 @@ class Release(Stage):
 
     def process(self, item: ReleaseItem, ctx: ItemContext) -> ItemResult:
         cfg: ReleaseConfig = ctx.cfg
-        lib = _library(item.held_dirs, item.skill)
-        scene, fmap, fingerprint = _scene_tools(item.scene_cfg, item.object_xml)
-        data = mujoco.MjData(scene.model)
-        masks = all_masks(len(scene.hand.fingers))
-        rows = []
-        for t in range(item.start, item.stop):
-            rng = item_rng(cfg.seed, item.global_base + t - item.start)
-            mask = masks[t // item.trials_per_mask]
-            k = int(rng.integers(lib.size))
-            out = run_trial(
-                scene,
-                fmap,
-                data,
-                lib.state[k],
-                lib.reference[k],
-                lib.fingerprint,
-                mask,
-                cfg.trial,
-                rng,
-            )
-            rows.append(
-                {
-                    "skill": item.skill,
-                    "mask": mask_name(mask),
-                    "trial": t % item.trials_per_mask,
-                    "state_index": k,
-                    "config_id": int(lib.config_id[k]),
-                    "retained": out.retained,
-                    "clean": out.clean,
-                    "displacement": out.displacement,
-                    "open_fraction": out.open_fraction,
-                    "finger_force": out.finger_force.tolist(),
-                }
-            )
+        rows = [run_item_trial(cfg, item, t) for t in range(item.start, item.stop)]
         key = f"{item.skill}/{item.start}"
         record = {"trials": len(rows), "retained": sum(r["retained"] for r in rows)}
-        return ItemResult(key, True, None, record, payload=rows)
+        return ItemResult(key, True, None, record, payload=(item, rows))
 
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        rows = [row for r in results for row in r.payload]
+        rows = [row for r in results for row in r.payload[1]]
         pq.write_table(pa.Table.from_pylist(rows), ctx.out_dir / TRIALS_FILE)
-        summary: dict[str, Any] = {"counts": _counts(rows)}
+        written = _write_samples(ctx.cfg, [r.payload for r in results], ctx.out_dir)
+        summary: dict[str, Any] = {"counts": _counts(rows), "mcap": written}
         return ShardOutput({"trials": len(rows)}, summary)
 
     def gather(
@@ -202,6 +172,82 @@ class Release(Stage):
             }
             out[skill] = table
         return out
+
+
+def run_item_trial(cfg: ReleaseConfig, item: ReleaseItem, t: int, on_step=None) -> dict:
+    """Run skill-local trial ``t`` of an item (seeded by its global index) and return its row.
+
+    Args:
+        cfg: the release config.
+        item: the work item holding trial ``t``.
+        t: skill-local trial index in [item.start, item.stop).
+        on_step: per-step callback passed to :func:`stages.release.trials.run_trial`.
+    """
+    lib = _library(item.held_dirs, item.skill)
+    scene, fmap, _ = _scene_tools(item.scene_cfg, item.object_xml)
+    masks = all_masks(len(scene.hand.fingers))
+    rng = item_rng(cfg.seed, item.global_base + t - item.start)
+    mask = masks[t // item.trials_per_mask]
+    k = int(rng.integers(lib.size))
+    data = mujoco.MjData(scene.model)
+    out = run_trial(
+        scene,
+        fmap,
+        data,
+        lib.state[k],
+        lib.reference[k],
+        lib.fingerprint,
+        mask,
+        cfg.trial,
+        rng,
+        on_step=on_step,
+    )
+    return {
+        "skill": item.skill,
+        "mask": mask_name(mask),
+        "trial": t % item.trials_per_mask,
+        "state_index": k,
+        "config_id": int(lib.config_id[k]),
+        "retained": out.retained,
+        "clean": out.clean,
+        "displacement": out.displacement,
+        "open_fraction": out.open_fraction,
+        "free_range": out.free_range,
+        "finger_force": out.finger_force.tolist(),
+    }
+
+
+def _write_samples(cfg: ReleaseConfig, payloads: Sequence, out_dir: Path) -> list[str]:
+    """Re-run the shard's first ``cfg.mcap_samples`` trials with an MCAP recorder.
+
+    The re-run is the same trial (same seed, exact restore), so its outcome is the row's.
+    """
+    from stages.held_states.recording import MCAP_DIR, EpisodeRecorder
+
+    written: list[str] = []
+    for item, rows in payloads:
+        for t, row in zip(range(item.start, item.stop), rows, strict=True):
+            if len(written) >= cfg.mcap_samples:
+                return written
+            scene, fmap, _ = _scene_tools(item.scene_cfg, item.object_xml)
+            name = f"{item.skill}_{row['mask']}_{t:06d}.mcap"
+            meta = {
+                "stage": "release",
+                "skill": item.skill,
+                "mask": row["mask"],
+                "trial": str(t),
+                "config_id": str(row["config_id"]),
+            }
+            path = Path(out_dir) / MCAP_DIR / name
+            with EpisodeRecorder(path, scene, fmap, meta) as rec:
+                again = run_item_trial(cfg, item, t, on_step=rec)
+                rec.update_metadata(
+                    {"retained": str(again["retained"]), "clean": str(again["clean"])}
+                )
+            if again["retained"] != row["retained"] or again["displacement"] != row["displacement"]:
+                raise RuntimeError(f"release trial {item.skill}/{t} did not replay exactly")
+            written.append(f"{MCAP_DIR}/{name}")
+    return written
 
 
 def _counts(rows: Sequence[dict]) -> dict[str, dict[str, list[int]]]:

@@ -12,12 +12,19 @@ acts throughout. After ``settle_seconds`` without pushes the trial is judged:
   released finger touches the object at all, and the object stayed within
   ``clean_displacement`` of its held position (the release did not jostle or drop it);
 - **open fraction**: how far the released joints got toward the open pose (1 = all the way;
-  a finger blocked by the object stays lower). With the released finger and joint counts this
-  is the residual dexterity Task B gets.
+  a finger blocked by the object stays lower).
+- **free range** (residual dexterity): at the end of the trial, each released joint is swept
+  over its whole range (``FREE_RANGE_SAMPLES`` evenly spaced values, one joint at a time, the
+  rest of the hand as it ended) in kinematics; the fraction of the values at which that
+  finger does not penetrate the object or the table is the joint's free range, and the mean
+  over the released joints is the trial's. 1 = Task B can drive every released joint over
+  its full range; a joint pinned against the object gets the share of its range on the free
+  side only. (Fingers touching each other do not count: the neighbour may move too.)
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import mujoco
@@ -28,7 +35,17 @@ from stages.held_states.states import restore_state
 from stages.release.config import TrialParams
 from stages.sim.scene import Scene
 
-__all__ = ["MaskStats", "TrialOutcome", "mask_statistics", "run_trial"]
+__all__ = [
+    "FREE_RANGE_SAMPLES",
+    "MaskStats",
+    "TrialOutcome",
+    "free_range",
+    "mask_statistics",
+    "run_trial",
+]
+
+FREE_RANGE_SAMPLES = 9
+"""Values per released joint at which :func:`free_range` checks for contact."""
 
 
 class TrialOutcome(NamedTuple):
@@ -40,6 +57,8 @@ class TrialOutcome(NamedTuple):
         displacement: object distance from its held position [m].
         finger_force: final normal force per finger [N].  # (F,)
         open_fraction: released joints' progress toward the open pose (nan: none released).
+        free_range: mean share of the released joints' ranges clear of object and table at the end
+            (:func:`free_range`; nan: none released).
     """
 
     retained: bool
@@ -47,6 +66,7 @@ class TrialOutcome(NamedTuple):
     displacement: float
     finger_force: np.ndarray
     open_fraction: float
+    free_range: float = float("nan")
 
 
 def run_trial(
@@ -59,6 +79,7 @@ def run_trial(
     mask: np.ndarray,
     params: TrialParams,
     rng: np.random.Generator,
+    on_step: Callable[[mujoco.MjData], None] | None = None,
 ) -> TrialOutcome:
     """Run one release trial from a held state.
 
@@ -72,6 +93,8 @@ def run_trial(
         mask: finger mask, True = preserved.  # (F,)
         params: trial parameters.
         rng: the trial's random generator (pushes).
+        on_step: called with ``data`` after every simulation step (e.g. an MCAP recorder);
+            it must not change ``data``.
     """
     model, hand = scene.model, scene.hand
     mask = np.asarray(mask, dtype=bool)
@@ -99,11 +122,15 @@ def run_trial(
         s = s * s * (3.0 - 2.0 * s)
         scene.set_action(data, reference + s * (goal - reference))
         mujoco.mj_step(model, data)
+        if on_step is not None:
+            on_step(data)
         if k >= steps - window:
             peak = np.maximum(peak, finger_forces(scene, data, fmap))
     data.xfrc_applied[body] = 0.0
     for _ in range(int(round(params.settle_seconds / dt))):
         mujoco.mj_step(model, data)
+        if on_step is not None:
+            on_step(data)
         peak = np.maximum(peak, finger_forces(scene, data, fmap))
     end = object_pose(scene, data)
     displacement = float(np.linalg.norm(end[:3] - held[:3]))
@@ -127,7 +154,61 @@ def run_trial(
         open_fraction = float("nan")
     retained = bool(displacement < params.retain_translation and np.all(np.isfinite(end)))
     clean = free and bool(displacement < params.clean_displacement) and retained
-    return TrialOutcome(retained, clean, displacement, forces, open_fraction)
+    free_frac = free_range(scene, fmap, data, joints) if joints.size else float("nan")
+    return TrialOutcome(retained, clean, displacement, forces, open_fraction, free_frac)
+
+
+def free_range(scene: Scene, fmap: FingerMap, data: mujoco.MjData, joints: np.ndarray) -> float:
+    """Mean fraction of each joint's range over which its finger clears object and table.
+
+    Args:
+        scene: the scene.
+        fmap: its finger map.
+        data: the state to sweep from (not changed; a copy is swept).
+        joints: finger-joint indices (spec.finger_joints order) to sweep.  # (K,)
+
+    Returns:
+        The mean over ``joints`` of the free share of ``FREE_RANGE_SAMPLES`` values spread
+        evenly over the joint's range [0, 1].
+    """
+    model = scene.model
+    scratch = mujoco.MjData(model)
+    scratch.qpos[:] = data.qpos
+    adr = scene.finger_qpos_adr
+    jids = [int(np.flatnonzero(model.jnt_qposadr == adr[j])[0]) for j in joints]
+    owner = {
+        int(j): i
+        for i, f in enumerate(scene.hand.fingers)
+        for j in scene.hand.finger_joint_indices(f.name)
+    }
+    fracs = []
+    for j, jid in zip(joints, jids, strict=True):
+        finger = owner[int(j)]
+        lo, hi = model.jnt_range[jid]
+        free = 0
+        for value in np.linspace(lo, hi, FREE_RANGE_SAMPLES):
+            scratch.qpos[adr[j]] = value
+            mujoco.mj_kinematics(model, scratch)
+            mujoco.mj_collision(model, scratch)
+            free += not _finger_blocked(scene, scratch, fmap, finger)
+        scratch.qpos[adr[j]] = data.qpos[adr[j]]
+        fracs.append(free / FREE_RANGE_SAMPLES)
+    return float(np.mean(fracs))
+
+
+def _finger_blocked(scene: Scene, data: mujoco.MjData, fmap: FingerMap, finger: int) -> bool:
+    """Whether one finger penetrates the object or the table."""
+    ncon = int(data.ncon)
+    if ncon == 0:
+        return False
+    g1 = np.asarray(data.contact.geom1[:ncon])
+    g2 = np.asarray(data.contact.geom2[:ncon])
+    dist = np.asarray(data.contact.dist[:ncon])
+    outside = fmap.object_geom.copy()
+    outside[scene.table_geom_id] = True
+    f1, f2 = fmap.geom_finger[g1], fmap.geom_finger[g2]
+    hit = ((f1 == finger) & outside[g2]) | ((f2 == finger) & outside[g1])
+    return bool(np.any(hit & (dist < 0)))
 
 
 def fmap_touching(scene: Scene, data: mujoco.MjData, fmap: FingerMap) -> np.ndarray:
@@ -155,6 +236,9 @@ class MaskStats(NamedTuple):
         released_fingers: fingers released to Task B.
         released_joints: finger joints released to Task B.
         open_fraction: mean progress of the released joints toward open (nan: none released).
+        residual_dexterity: mean free range of the released joints at the end of the trials
+            (:func:`free_range`: share of their ranges not blocked by the object or the
+            table; nan: none released).
     """
 
     skill: str
@@ -165,6 +249,7 @@ class MaskStats(NamedTuple):
     released_fingers: int
     released_joints: int
     open_fraction: float
+    residual_dexterity: float = float("nan")
 
 
 def mask_statistics(rows: list[dict], joints_per_finger: tuple[int, ...]) -> list[MaskStats]:
@@ -180,6 +265,7 @@ def mask_statistics(rows: list[dict], joints_per_finger: tuple[int, ...]) -> lis
     for (skill, mask), rs in sorted(groups.items()):
         released = [i for i, c in enumerate(mask) if c == "0"]
         fracs = [r["open_fraction"] for r in rs if np.isfinite(r["open_fraction"])]
+        free = [r["free_range"] for r in rs if np.isfinite(r.get("free_range", float("nan")))]
         out.append(
             MaskStats(
                 skill,
@@ -190,6 +276,7 @@ def mask_statistics(rows: list[dict], joints_per_finger: tuple[int, ...]) -> lis
                 len(released),
                 int(sum(joints_per_finger[i] for i in released)),
                 float(np.mean(fracs)) if fracs else float("nan"),
+                float(np.mean(free)) if free else float("nan"),
             )
         )
     return out

@@ -19,7 +19,12 @@ REPO = Path(__file__).resolve().parents[3]
 def decomposed(tmp_path_factory):
     data = tmp_path_factory.mktemp("decompose_data")
     (rep,) = run_stage(
-        RunSpec("decompose", {"decompose": {"objects": ["ball", "mug", "can_small"]}}, data, REPO)
+        RunSpec(
+            "decompose",
+            {"decompose": {"objects": ["ball", "mug", "can_small", "stick"]}},
+            data,
+            REPO,
+        )
     )
     return rep.path, object_dirs([rep.path])
 

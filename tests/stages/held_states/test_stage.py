@@ -11,6 +11,7 @@ from stages.held_states.simulate import disturbance_test
 from stages.held_states.skills import SkillError
 from stages.held_states.stage import HeldStates, HeldStatesInputError, plan_items
 from stages.held_states.states import LibraryError
+from stages.sim.mcap_check import check_mcap
 
 
 def write_contacts(path, grasps):
@@ -106,6 +107,18 @@ def test_stage_writes_libraries_and_counts(ball_run, tmp_path, decomposed, grasp
     assert skills["GraspBall"]["attempts"] == 2
     lib = load_held_states([out], "GraspBall")
     assert lib.size == skills["GraspBall"]["stored"] > 0 and lib.object_id == "ball"
+    # the shard's first stored state's disturbance test as a valid Foxglove MCAP
+    (name,) = shard.summary["mcap"]
+    report = check_mcap(
+        out / name,
+        require_topics=("/tf", "/contacts", "/fingers/force", "/object/displacement"),
+        require_metadata=("skill", "config_id", "passed"),
+    )
+    assert report.metadata["episode"]["passed"] == "True"
+    # six pushes of 0.5 s at 10 steps per frame
+    steps = 6 * round(cfg.disturbance.seconds / 0.002)  # contacts timestep
+    assert report.channels["/fingers/force"].message_count == steps // 10
+    assert report.end_time == pytest.approx(steps * 0.002, abs=1e-6)
     metrics = stage.metrics([shard.summary])
     assert 0.0 <= metrics["PourMug"]["success_rate"] <= 1.0
     with pytest.raises(LibraryError, match="no held state for skill 'PickCan'"):
@@ -115,7 +128,7 @@ def test_stage_writes_libraries_and_counts(ball_run, tmp_path, decomposed, grasp
 def test_bad_inputs_give_clear_errors(decomposed, grasps, scene_cfg):
     with pytest.raises(SkillError, match="unknown Task-A skill 'Juggle'.*valid skills"):
         HeldStatesConfig(skills=("Juggle",))
-    cfg = HeldStatesConfig(skills=("PickStick",))
+    cfg = HeldStatesConfig(skills=("PickStick",), objects={"PickStick": "brick"})
     with pytest.raises(HeldStatesInputError, match="lacks; decomposed objects"):
         plan_items(cfg, decomposed[1], grasps, scene_cfg)
     cfg = HeldStatesConfig(skills=("GraspBall",))
@@ -156,3 +169,33 @@ def test_pick_can_ik_seeds_lift_the_heavy_can_and_hold_it(decomposed, scene_cfg,
         assert s["in_contact"][4] and s["in_contact"][:4].sum() >= 2
         assert s["finger_force"].sum() > weight
     assert np.mean([r["recheck_passed"] for r in attempts if r["stored"]]) >= 0.95
+
+
+def test_pick_stick_pinch_lifts_the_thin_stick_with_two_fingers_and_the_thumb(
+    decomposed, scene_cfg
+):
+    from stages.held_states.stage import run_attempts, seed_configs
+
+    cfg = HeldStatesConfig(
+        grasp_source="ik_seed", skills=("PickStick",), max_attempts=6, chunk_size=6
+    )
+    grasps = seed_configs(cfg, decomposed[1], scene_cfg)
+    (item,) = plan_items(cfg, decomposed[1], grasps, scene_cfg)
+    attempts, stored = run_attempts(cfg, item)
+    assert len(stored) >= 5, [r["reason"] for r in attempts]
+    scene = skill_scene(scene_cfg, item.object_xml)
+    weight = 0.0158 * 9.81
+    for s in stored:
+        assert s["object_pose"][2] - scene.object_rest_pose[2] > 0.07  # really lifted
+        # ff and mf on the far side, the thumb on the near side: a real three-finger pinch
+        assert s["in_contact"][4] and s["in_contact"][:2].all()
+        assert not s["in_contact"][2:4].any()  # rf and lf are held open
+        assert s["finger_force"][4] > weight and s["finger_force"].sum() > 5 * weight
+        assert s["translation"].max() < cfg.disturbance.max_translation
+        assert np.rad2deg(s["rotation"].max()) < cfg.disturbance.max_rotation_deg
+    # the stick stays level in the pinch (its axis within 15 deg of horizontal)
+    for s in stored:
+        w, x, y, z = s["object_pose"][3:]
+        axis_z = 2 * (x * z - w * y)  # z component of the body x axis
+        assert abs(axis_z) < np.sin(np.deg2rad(15))
+    assert all(r["recheck_passed"] for r in attempts if r["stored"])

@@ -57,6 +57,42 @@ def test_releasing_everything_drops_and_keeping_everything_holds(release_run):
     assert min(dropped) > 0.05  # the object fell, it did not just wobble
 
 
+def test_residual_dexterity_is_the_free_share_of_the_released_joint_ranges(release_run):
+    *_, out, gathered = release_run
+    table = {
+        (r["skill"], r["mask"]): r
+        for r in pq.read_table(gathered / "mask_table.parquet").to_pylist()
+    }
+    for (_skill, mask), r in table.items():
+        if mask == "11111":
+            assert np.isnan(r["residual_dexterity"])  # nothing released
+        else:
+            assert 0.0 <= r["residual_dexterity"] <= 1.0
+    for skill in ("GraspBall", "PourMug"):
+        # with the object dropped nothing blocks the open hand high above the table
+        assert table[(skill, "00000")]["residual_dexterity"] > 0.95
+    # a held object blocks part of the released fingers' ranges: the free share differs by mask
+    free = [r["residual_dexterity"] for r in table.values() if r["mask"] != "11111"]
+    assert min(free) < max(free) - 0.05
+
+
+def test_first_trial_of_each_shard_is_a_valid_mcap_that_replays_the_row(release_run):
+    from stages.sim.mcap_check import check_mcap
+
+    cfg, items, results, shard, out, _ = release_run
+    (name,) = shard.summary["mcap"]
+    report = check_mcap(
+        out / name,
+        require_topics=("/tf", "/contacts", "/fingers/force", "/object/displacement"),
+        require_metadata=("skill", "mask", "retained", "clean"),
+    )
+    first = results[0].payload[1][0]
+    assert report.metadata["episode"]["mask"] == first["mask"] == "00000"
+    assert report.metadata["episode"]["retained"] == str(first["retained"])
+    steps = round((cfg.trial.horizon_seconds + cfg.trial.settle_seconds) / 0.002)
+    assert report.channels["/tf"].message_count == steps // 10
+
+
 def test_one_mask_json_per_pair_with_exclusive_ownership(release_run):
     cfg, *_, out, gathered = release_run
     assert not (out / "masks").exists()  # stage-level outputs live in gathered/ only
@@ -107,8 +143,9 @@ def test_trials_do_not_depend_on_the_chunking(release_run, held_upstream):
     assert len(other) > len(items)
     rows = []
     for k, item in enumerate(other[:6]):  # the first 42 trials are enough to compare
-        rows += stage.process(item, ItemContext("release", rechunked, k, k, root, upstream)).payload
-    first = [row for r in results for row in r.payload][: len(rows)]
+        ctx = ItemContext("release", rechunked, k, k, root, upstream)
+        rows += stage.process(item, ctx).payload[1]
+    first = [row for r in results for row in r.payload[1]][: len(rows)]
     assert rows == first
 
 
