@@ -66,8 +66,13 @@ class DecomposeConfig:
     threshold: float = _f(
         0.05, "CoACD concavity threshold (fraction of the bbox diagonal).", range=(0.01, 1.0)
     )
-    max_convex_hull: int = _f(
-        24, "Most convex hulls per object (CoACD merges down to it).", range=(1, 256)
+    max_convex_hull: int = _f(24, "Most convex hulls per object.", range=(1, 256))
+    merge: str = _f(
+        "volume",
+        "How hulls are merged down to max_convex_hull: 'volume' runs CoACD uncapped and merges "
+        "the pair whose joint hull adds the least volume (keeps thin walls thin); 'coacd' uses "
+        "CoACD's own concavity-based merge.",
+        choices=("volume", "coacd"),
     )
     preprocess_mode: str = _f(
         "off",

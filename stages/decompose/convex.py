@@ -8,6 +8,7 @@ import numpy as np
 import trimesh
 
 from .config import DecomposeConfig
+from .merge import merge_by_volume
 from .procedural import TriMesh
 
 __all__ = ["decompose_convex", "hull_union_volume", "run_coacd_default"]
@@ -35,17 +36,20 @@ def decompose_convex(mesh: TriMesh, cfg: DecomposeConfig) -> list[TriMesh]:
 
     Args:
         mesh: cleaned (and usually decimated) mesh in [m].
-        cfg: decompose config (threshold, max_convex_hull, preprocess_*, resolution, mcts_*,
-            max_ch_vertex, seed).
+        cfg: decompose config (threshold, max_convex_hull, merge, preprocess_*, resolution,
+            mcts_*, max_ch_vertex, seed). With merge='volume' CoACD runs uncapped and the parts
+            are merged down to max_convex_hull by least added volume (merge.py).
 
     Returns:
         Convex hulls (each re-hulled with qhull so it is exactly convex and outward wound),
-        ordered as CoACD returned them, slivers removed.
+        ordered as CoACD returned them (a merged hull takes its first part's place), slivers
+        removed.
     """
+    by_volume = cfg.merge == "volume"
     parts = coacd.run_coacd(
         coacd.Mesh(mesh.vertices, mesh.faces),
         threshold=cfg.threshold,
-        max_convex_hull=cfg.max_convex_hull,
+        max_convex_hull=-1 if by_volume else cfg.max_convex_hull,
         preprocess_mode=cfg.preprocess_mode,
         preprocess_resolution=cfg.preprocess_resolution,
         resolution=cfg.resolution,
@@ -55,7 +59,16 @@ def decompose_convex(mesh: TriMesh, cfg: DecomposeConfig) -> list[TriMesh]:
         max_ch_vertex=cfg.max_ch_vertex,
         seed=cfg.seed,
     )
-    hulls = [h for h in (_convex(np.asarray(v)) for v, _ in parts) if h is not None]
+    hulls = _drop_slivers([h for h in (_convex(np.asarray(v)) for v, _ in parts) if h is not None])
+    if by_volume and len(hulls) > cfg.max_convex_hull:
+        merged = merge_by_volume(
+            [h.vertices for h in hulls], cfg.max_convex_hull, cfg.max_ch_vertex
+        )
+        hulls = _drop_slivers([h for h in (_convex(p) for p in merged.hulls) if h is not None])
+    return hulls
+
+
+def _drop_slivers(hulls: list[TriMesh]) -> list[TriMesh]:
     if not hulls:
         return []
     volumes = np.array([_volume(h) for h in hulls])

@@ -22,7 +22,7 @@ from .sources import ObjectSource
 __all__ = ["CODE_VERSION", "SelfCheckError", "decompose_object", "source_key"]
 
 #: Bump when a code change alters the files decompose_object writes (invalidates caches).
-CODE_VERSION = "decompose-1"
+CODE_VERSION = "decompose-2"
 
 _PARTIAL = ".partial"
 
@@ -187,6 +187,7 @@ _COACD_FIELDS = tuple(
     in (
         "threshold",
         "max_convex_hull",
+        "merge",
         "preprocess_mode",
         "preprocess_resolution",
         "resolution",

@@ -106,6 +106,23 @@ def test_determinism(tmp_path):
             assert f.read_bytes() == other.read_bytes(), f.name
 
 
+@pytest.mark.slow
+def test_volume_merge_fills_less_of_a_thin_mug_than_coacd_merge(tmp_path):
+    base = dataclasses.replace(CHEAP, objects=("mug",), max_convex_hull=8, threshold=0.1)
+    (src,) = list_sources(base, REPO)
+    props = {}
+    for merge in ("volume", "coacd"):
+        (tmp_path / merge).mkdir()
+        cfg = dataclasses.replace(base, merge=merge)
+        props[merge] = decompose_object(src, cfg, tmp_path / merge)
+        assert 1 < props[merge]["hull_count"] <= cfg.max_convex_hull
+        assert props[merge]["coacd"]["merge"] == merge
+    # both cover the walls; the least-added-volume merge fills less of the hollow inside
+    # (measured: 57 % vs 81 % volume error)
+    assert props["volume"]["hull_volume"] >= 0.97 * props["volume"]["volume"]
+    assert props["volume"]["hull_volume"] < 0.92 * props["coacd"]["hull_volume"]
+
+
 def _box_obj(path: Path, size=(0.05, 0.04, 0.03), scale=1.0):
     box = trimesh.creation.box(size)
     box.apply_scale(scale)

@@ -1,0 +1,134 @@
+"""Greedy merge of convex hulls down to a cap, by least added volume.
+
+CoACD's own merge (``max_convex_hull``) picks the pair with the smallest concavity metric, a
+surface-distance measure. On thin curved walls (bowls, mugs, hollow bricks) that happily merges
+two wall pieces whose joint hull fills the hollow side, and the union volume grows by a multiple
+of the wall volume. Here CoACD runs uncapped and the pair whose merged hull adds the least volume
+is merged instead:
+
+    added(i, j) = vol(hull(H_i u H_j)) - vol(H_i u H_j)
+    vol(H_i u H_j) = V_i + V_j - vol(H_i n H_j)
+
+Hull volumes are exact (qhull); the pairwise intersection is exact (manifold3d) and only
+computed for hulls whose bounding boxes overlap. Only pairs whose boxes, padded by a small gap,
+overlap are candidates (neighbours), unless no candidates remain. Ties break on hull indices,
+so the result is deterministic.
+"""
+
+from __future__ import annotations
+
+import heapq
+from typing import NamedTuple
+
+import manifold3d as m3d
+import numpy as np
+from scipy.spatial import ConvexHull
+
+__all__ = ["MergeResult", "merge_by_volume"]
+
+#: Neighbour gap as a fraction of the bounding-box diagonal of all hulls.
+_GAP_FRACTION = 0.02
+
+
+class MergeResult(NamedTuple):
+    """Outcome of merge_by_volume."""
+
+    hulls: list[np.ndarray]  # each (V_k, 3) hull vertices [m]
+    added_volume: float  # sum of the accepted merges' added volume [m^3]
+    merges: int  # number of pair merges done
+
+
+def _hull(points: np.ndarray) -> tuple[np.ndarray, float]:
+    hull = ConvexHull(points, qhull_options="Qt")
+    return np.ascontiguousarray(points[hull.vertices]), float(hull.volume)
+
+
+def _boxes_overlap(lo_a, hi_a, lo_b, hi_b) -> bool:
+    return bool(np.all(lo_a <= hi_b) and np.all(lo_b <= hi_a))
+
+
+def merge_by_volume(hulls: list[np.ndarray], cap: int, max_vertices: int = 0) -> MergeResult:
+    """Merges convex hulls pairwise until at most ``cap`` remain.
+
+    Args:
+        hulls: convex point sets, each (V_k, 3) [m], non-degenerate.
+        cap: most hulls to return (>= 1).
+        max_vertices: merges whose hull has more vertices than this are taken only when no
+            other candidate is left (0 = no limit).
+
+    Returns:
+        The hulls (merged ones as their hull vertices), ordered by first appearance of their
+        oldest member, the total added volume and the merge count.
+
+    Raises:
+        ValueError: cap < 1 or max_vertices < 0.
+    """
+    if cap < 1:
+        raise ValueError(f"merge cap={cap} is invalid; valid: an integer >= 1")
+    if max_vertices < 0:
+        raise ValueError(f"merge max_vertices={max_vertices} is invalid; valid: 0 (off) or >= 1")
+    pts: list[np.ndarray] = []
+    vols: list[float] = []
+    for h in hulls:
+        p, v = _hull(np.asarray(h, np.float64))
+        pts.append(p)
+        vols.append(v)
+    if len(pts) <= cap:
+        return MergeResult(pts, 0.0, 0)
+    solids: list[m3d.Manifold | None] = [None] * len(pts)
+    every = np.concatenate(pts)
+    pad = _GAP_FRACTION * float(np.linalg.norm(np.ptp(every, axis=0)))
+    lo = [p.min(axis=0) for p in pts]
+    hi = [p.max(axis=0) for p in pts]
+    order = list(range(len(pts)))  # first-appearance rank of each hull's oldest member
+    alive = [True] * len(pts)
+
+    def solid(k: int) -> m3d.Manifold:
+        if solids[k] is None:
+            solids[k] = m3d.Manifold.hull_points(pts[k])
+        return solids[k]
+
+    heap: list[tuple[int, float, int, int]] = []
+
+    def push(i: int, j: int, force: bool = False) -> None:
+        if not force and not _boxes_overlap(lo[i] - pad, hi[i] + pad, lo[j], hi[j]):
+            return
+        merged, volume = _hull(np.concatenate([pts[i], pts[j]]))
+        overlap = 0.0
+        if _boxes_overlap(lo[i], hi[i], lo[j], hi[j]):
+            overlap = float((solid(i) ^ solid(j)).volume())
+        added = volume - (vols[i] + vols[j] - overlap)
+        too_big = int(max_vertices > 0 and len(merged) > max_vertices)
+        heapq.heappush(heap, (too_big, added, i, j))
+
+    for i in range(len(pts)):
+        for j in range(i + 1, len(pts)):
+            push(i, j)
+    count, total, merges = len(pts), 0.0, 0
+    while count > cap:
+        if not heap:  # the neighbour graph is disconnected: every pair becomes a candidate
+            live = [k for k in range(len(pts)) if alive[k]]
+            for a, i in enumerate(live):
+                for j in live[a + 1 :]:
+                    push(i, j, force=True)
+        _, added, i, j = heapq.heappop(heap)
+        if not (alive[i] and alive[j]):
+            continue
+        merged, volume = _hull(np.concatenate([pts[i], pts[j]]))
+        alive[i] = alive[j] = False
+        k = len(pts)
+        pts.append(merged)
+        vols.append(volume)
+        solids.append(None)
+        lo.append(merged.min(axis=0))
+        hi.append(merged.max(axis=0))
+        order.append(min(order[i], order[j]))
+        alive.append(True)
+        count -= 1
+        merges += 1
+        total += added
+        for m in range(k):
+            if alive[m]:
+                push(m, k)
+    live = sorted((k for k in range(len(pts)) if alive[k]), key=lambda k: order[k])
+    return MergeResult([pts[k] for k in live], total, merges)
