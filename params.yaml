@@ -18,7 +18,7 @@ contacts:
   modes: [push, grasp]
   push_samples: 32            # per object
   grasp_samples: 32
-  chunk_size: 64
+  chunk_size: 256
   num_shards: 1
   seed: 0
   solver: batched

@@ -204,30 +204,45 @@ def _stage_benchmark(args) -> None:
         run_stage(RunSpec("decompose", sections, Path(tmp), root))
         objects = object_dirs(sorted((Path(tmp) / "decompose").glob("shard-*")))
         cfg = ContactsConfig(push_samples=args.stage_samples, grasp_samples=args.stage_samples)
-        # 1. solvers on identical contact targets (first object, push + grasp)
+        # 1. solvers on identical contact targets (first object, push + grasp): the batched
+        # solver on the benchmark's samples and on a batch of the stage's chunk size, mink on
+        # a subset of the former
         first = str(objects[sorted(objects)[0]] / "object.xml")
         scene, surface, acc = object_context(cfg, first)
-        samples = [
-            sample_targets(cfg, mode, scene, surface, item_rng(args.seed, i), acc.blocked)
+        per_mode = max(args.stage_samples, cfg.chunk_size // 2)
+        drawn = {
+            mode: [
+                sample_targets(cfg, mode, scene, surface, item_rng(args.seed, i), acc.blocked)
+                for i in range(per_mode)
+            ]
             for mode in ("push", "grasp")
-            for i in range(args.stage_samples)
-        ]
+        }
+        samples = [s for mode in drawn for s in drawn[mode][: args.stage_samples]]
+        chunk = [s for mode in drawn for s in drawn[mode][: cfg.chunk_size // 2]]
         solve_samples(cfg, samples[:2], "batched")
         solve_samples(cfg, samples[:2], "mink")
-        t0 = time.process_time()
-        b = solve_samples(cfg, samples, "batched")
-        t1 = time.process_time()
-        m = solve_samples(cfg, samples[: args.mink], "mink")
-        t2 = time.process_time()
-        rb, rm = len(samples) / (t1 - t0), args.mink / (t2 - t1)
-        print(f"\ncontact targets ({sorted(objects)[0]}, push+grasp, {len(samples)} samples)")
-        print("solver      configs/s/core  pad err med [mm]  pad err p95 [mm]")
-        for name, rate, res in (("batched", rb, b.residual), ("mink loop", rm, m.residual)):
+        b, b_s = _timed(lambda: solve_samples(cfg, samples, "batched"), args.repeat)
+        c, c_s = _timed(lambda: solve_samples(cfg, chunk, "batched"), args.repeat)
+        m, m_s = _timed(lambda: solve_samples(cfg, samples[: args.mink], "mink"), args.repeat)
+        rm = args.mink / m_s
+        print(
+            f"\ncontact targets ({sorted(objects)[0]}, push+grasp, align_weight "
+            f"{cfg.align_weight}, ik_tol {cfg.ik_tol * 1e3:.1f} mm, max_iters {cfg.max_iters})"
+        )
+        print("solver                  configs  configs/s/core  pad err med [mm]  pad err p95 [mm]")
+        for name, n, rate, res in (
+            ("batched", len(samples), len(samples) / b_s, b.residual),
+            ("batched (chunk size)", len(chunk), len(chunk) / c_s, c.residual),
+            ("mink loop", args.mink, rm, m.residual),
+        ):
             print(
-                f"{name:10s}  {rate:14.1f}  {np.median(res) * 1e3:16.3f}  "
+                f"{name:22s}  {n:7d}  {rate:14.1f}  {np.median(res) * 1e3:16.3f}  "
                 f"{np.percentile(res, 95) * 1e3:16.3f}"
             )
-        print(f"contact-target throughput ratio batched / mink: {rb / rm:.1f}x")
+        print(
+            f"contact-target throughput ratio batched / mink: {len(samples) / b_s / rm:.1f}x "
+            f"({len(samples)} samples), {len(chunk) / c_s / rm:.1f}x (chunk of {len(chunk)})"
+        )
         # 2. the whole stage per object: acceptance, independent tolerance check, time
         print(
             "\nobject       mode   samples  accepted  rate   pads<=2mm&depth<=1mm  s/config  "

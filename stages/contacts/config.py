@@ -105,7 +105,11 @@ class ContactsConfig:
     modes: tuple[str, ...] = _f(MODES, "Sampling modes to run.", choices=MODES)
     push_samples: int = _f(32, "Push-mode samples per object.", range=(0, 10_000_000))
     grasp_samples: int = _f(32, "Grasp-mode samples per object.", range=(0, 10_000_000))
-    chunk_size: int = _f(64, "Samples per work item (does not change results).", range=(1, 4096))
+    chunk_size: int = _f(
+        256,
+        "Samples per work item (does not change results); the batched IK solves a chunk at once.",
+        range=(1, 4096),
+    )
     num_shards: int = _f(1, "Shards the work items are split into.", range=(1, 100_000))
     seed: int = _f(
         0, "Base seed; per-sample seeds come from (seed, sample index).", range=(0, 2**31 - 1)

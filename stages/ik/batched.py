@@ -11,6 +11,8 @@ explodes (not converged).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from stages.ik.kinematics import forward_kinematics, jacobians_from
@@ -44,19 +46,26 @@ def _cost(problem: IKProblem, points, targets, q, ref, tw) -> tuple[np.ndarray, 
     return cost, np.sqrt(sq)
 
 
-def _damped_solve(jw, grad, inv_diag) -> np.ndarray:
-    """Solve ``(Jw^T Jw + D) dq = grad`` through the task-space system (Woodbury).
+def _damped_solve(jw, grad, diag, free) -> np.ndarray:
+    """Solve ``(Jw^T Jw + diag(d)) dq = grad`` over the ``free`` dofs; the others get ``dq = 0``.
 
-    ``D`` is diagonal and given by its inverse; a zero there freezes that dof (``dq = 0``). The
-    task space (3 per target) is smaller than the joint space, so this solves the
-    ``m x m`` matrix ``I + Jw D^-1 Jw^T`` instead of the ``n x n`` Hessian.  # (b, n_dof)
+    Uses the smaller of the joint-space normal equations (``n x n``) and the task-space system
+    ``I + Jw D^-1 Jw^T`` (``m x m``, Woodbury), decided by the problem's shape alone so every row's
+    result is independent of the batch it is solved in.  # (b, n_dof)
     """
-    u = inv_diag * grad  # (b, n_dof)
-    scaled = jw * inv_diag[:, None, :]  # (b, m, n_dof)
-    system = np.matmul(scaled, np.swapaxes(jw, 1, 2))  # (b, m, m)
-    np.einsum("bii->bi", system)[...] += 1.0
-    y = np.linalg.solve(system, np.matmul(jw, u[..., None]))[..., 0]  # (b, m)
-    return u - np.matmul(np.swapaxes(scaled, 1, 2), y[..., None])[..., 0]
+    batch, rows, n_dof = jw.shape
+    if rows < n_dof:
+        inv_diag = free / diag  # a zero freezes the dof
+        u = inv_diag * grad  # (b, n_dof)
+        scaled = jw * inv_diag[:, None, :]  # (b, m, n_dof)
+        system = np.matmul(scaled, np.ascontiguousarray(np.swapaxes(jw, 1, 2)))  # (b, m, m)
+        np.einsum("bii->bi", system)[...] += 1.0
+        y = np.linalg.solve(system, np.matmul(jw, u[..., None]))  # (b, m, 1)
+        return u - np.matmul(np.swapaxes(scaled, 1, 2), y)[..., 0]
+    jf = jw * free[:, None, :]  # blocked columns out: their rows of the system become diagonal
+    hessian = np.matmul(np.ascontiguousarray(np.swapaxes(jf, 1, 2)), jf)  # (b, n_dof, n_dof)
+    np.einsum("bii->bi", hessian)[...] += np.where(free, diag, 1.0)
+    return np.linalg.solve(hessian, (grad * free)[..., None])[..., 0] * free
 
 
 def _step(problem: IKProblem, jac, points, targets, q, ref, damping, tw, frozen) -> np.ndarray:
@@ -67,15 +76,15 @@ def _step(problem: IKProblem, jac, points, targets, q, ref, damping, tw, frozen)
     ew = ((targets - points) * w).reshape(len(q), -1)  # (b, 3 n_targets)
     c2 = problem.posture_weights**2
     grad = np.matmul(ew[:, None, :], jw)[:, 0] - c2 * (q - ref)
-    inv_diag = 1.0 / (c2 + damping[:, None])  # (b, n_dof)
+    diag = c2 + damping[:, None]  # (b, n_dof)
     at_lower, at_upper = q <= problem.lower + 1e-12, q >= problem.upper - 1e-12
     # first guess of the active set from the gradient, then fix what the step still violates
     blocked = frozen | (at_lower & (grad < 0.0)) | (at_upper & (grad > 0.0))
-    dq = _damped_solve(jw, grad, inv_diag * ~blocked)
+    dq = _damped_solve(jw, grad, diag, ~blocked)
     blocked |= (at_lower & (dq < 0.0)) | (at_upper & (dq > 0.0))
     rows = np.flatnonzero(((dq != 0.0) & blocked).any(axis=1))
     if rows.size:
-        dq[rows] = _damped_solve(jw[rows], grad[rows], inv_diag[rows] * ~blocked[rows])
+        dq[rows] = _damped_solve(jw[rows], grad[rows], diag[rows], ~blocked[rows])
     return dq
 
 
@@ -164,45 +173,63 @@ def solve_batched(
     jac = jacobians_from(problem, kin)
     points = kin.points
     cost, tip_error = _cost(problem, points, targets, q, ref, tw)
-    lam = np.full(batch, max(damping, _DAMPING_MIN))
     iterations = np.ones(batch, dtype=int)
     converged = _worst(tip_error, cmask) < tol
+    # working copies of the still-active rows, compacted whenever some finish
     active = np.flatnonzero(~converged)
-    checkpoint = cost.copy()  # objective at the start of the current stall window
-
+    w = _Work(
+        q[active], targets[active], ref[active], tw[active], frozen[active], cmask[active],
+        jac[active], points[active], cost[active], tip_error[active],
+        np.full(active.size, max(damping, _DAMPING_MIN)), cost[active].copy(),
+    )  # fmt: skip
     for iteration in range(1, max_iters):
         if active.size == 0:
             break
-        qa, ta, ra, twa = q[active], targets[active], ref[active], tw[active]
-        dq = _step(
-            problem, jac[active], points[active], ta, qa, ra, lam[active], twa, frozen[active]
-        )
-        q_try = np.where(frozen[active], qa, problem.clip(qa + dq))
+        dq = _step(problem, w.jac, w.points, w.targets, w.q, w.ref, w.lam, w.tw, w.frozen)
+        q_try = np.where(w.frozen, w.q, problem.clip(w.q + dq))
         kin_try = forward_kinematics(problem, q_try)
-        cost_try, err_try = _cost(problem, kin_try.points, ta, q_try, ra, twa)
+        cost_try, err_try = _cost(problem, kin_try.points, w.targets, q_try, w.ref, w.tw)
         iterations[active] += 1
-        accept = cost_try < cost[active]
-        acc = active[accept]
-        q[acc] = q_try[accept]
-        points[acc] = kin_try.points[accept]
-        cost[acc] = cost_try[accept]
-        tip_error[acc] = err_try[accept]
-        if accept.any():
-            jac[acc] = jacobians_from(
-                problem, kin_try._replace(**{k: v[accept] for k, v in kin_try._asdict().items()})
-            )
-        lam[active] = np.where(
-            accept,
-            np.maximum(lam[active] / 3.0, _DAMPING_MIN),
-            lam[active] * 5.0,
-        )
-        converged[acc] = _worst(tip_error[acc], cmask[acc]) < tol
-        stalled = (accept & (np.abs(q_try - qa).max(axis=1) < step_tol)) | (
-            lam[active] > _DAMPING_MAX
-        )
+        accept = cost_try < w.cost
+        step_size = np.abs(q_try - w.q).max(axis=1)
+        w.lam[:] = np.where(accept, np.maximum(w.lam / 3.0, _DAMPING_MIN), w.lam * 5.0)
+        conv = accept & (_worst(err_try, w.cmask) < tol)
+        stalled = (accept & (step_size < step_tol)) | (w.lam > _DAMPING_MAX)
+        w.q[accept] = q_try[accept]
+        w.points[accept] = kin_try.points[accept]
+        w.cost[accept] = cost_try[accept]
+        w.tip_error[accept] = err_try[accept]
         if stall_rel > 0.0 and iteration % stall_window == 0:
-            stalled |= cost[active] > (1.0 - stall_rel) * checkpoint[active]
-            checkpoint[active] = cost[active]
-        done = converged[active] | stalled
-        active = active[~done]
+            stalled |= w.cost > (1.0 - stall_rel) * w.checkpoint
+            w.checkpoint[:] = w.cost
+        done = conv | stalled
+        moved = accept & ~done  # rows that go on from a new point need its Jacobian
+        if moved.any():
+            w.jac[moved] = jacobians_from(
+                problem, kin_try._replace(**{k: v[moved] for k, v in kin_try._asdict().items()})
+            )
+        if done.any():
+            rows = active[done]
+            q[rows], tip_error[rows], converged[rows] = w.q[done], w.tip_error[done], conv[done]
+            keep = ~done
+            active = active[keep]
+            w = _Work(*(field[keep] for field in w))
+    q[active], tip_error[active] = w.q, w.tip_error
     return IKResult(q=q, tip_error=tip_error, iterations=iterations, converged=converged)
+
+
+class _Work(NamedTuple):
+    """Working arrays of the active configurations (row i: the i-th active one)."""
+
+    q: np.ndarray
+    targets: np.ndarray
+    ref: np.ndarray
+    tw: np.ndarray
+    frozen: np.ndarray
+    cmask: np.ndarray
+    jac: np.ndarray
+    points: np.ndarray
+    cost: np.ndarray
+    tip_error: np.ndarray
+    lam: np.ndarray
+    checkpoint: np.ndarray

@@ -100,3 +100,24 @@ def test_solvers_reject_bad_shapes(problem):
         solve_batched(problem, np.zeros((2, problem.n_dof)), np.zeros((2, 1, 3)))
     with pytest.raises(ValueError, match="q0 must have shape"):
         solve_mink(problem, np.zeros(2), np.zeros((problem.n_targets, 3)))
+
+
+@pytest.mark.parametrize("rows", [9, 40])  # task space smaller / larger than the joint space
+def test_damped_step_solves_the_restricted_system(rows):
+    """Both branches of the step solve (Jw^T Jw + D) dq = g over the free dofs only."""
+    from stages.ik.batched import _damped_solve
+
+    rng = np.random.default_rng(7)
+    batch, n_dof = 5, 20
+    jw = rng.normal(size=(batch, rows, n_dof))
+    grad = rng.normal(size=(batch, n_dof))
+    diag = 10.0 ** rng.uniform(-6, 0, size=(batch, n_dof))
+    free = rng.uniform(size=(batch, n_dof)) > 0.3
+    dq = _damped_solve(jw, grad, diag, free)
+    for b in range(batch):
+        f = free[b]
+        hessian = jw[b][:, f].T @ jw[b][:, f] + np.diag(diag[b, f])
+        np.testing.assert_allclose(dq[b, f], np.linalg.solve(hessian, grad[b, f]), rtol=1e-8)
+        assert np.all(dq[b, ~f] == 0.0)
+    alone = _damped_solve(jw[2:3], grad[2:3], diag[2:3], free[2:3])
+    np.testing.assert_array_equal(alone[0], dq[2])  # a row's step does not depend on the batch
