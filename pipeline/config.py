@@ -36,6 +36,8 @@ from pipeline.errors import ConfigError
 
 __all__ = [
     "ConfigError",
+    "param",
+    "check_metadata",
     "build_config",
     "config_to_dict",
     "load_params",
@@ -46,6 +48,45 @@ __all__ = [
 ]
 
 PROFILES_KEY = "profiles"
+
+
+def param(default: Any, help: str, **meta: Any) -> Any:
+    """A config field with a default, its help text and validation metadata.
+
+    Args:
+        default: the default value; lists, dicts and dataclass instances get a factory.
+        help: one line of documentation (shown by ``--describe``).
+        **meta: ``range=(lo, hi)`` and/or ``choices=(...)``.
+    """
+    metadata = {"help": help, **meta}
+    if isinstance(default, list | dict) or dataclasses.is_dataclass(default):
+        value = default
+        return dataclasses.field(default_factory=lambda: value, metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def check_metadata(cfg: Any, section: str, error: type[Exception] = ValueError) -> None:
+    """Checks every field's ``choices`` and numeric ``range`` (tuples element by element).
+
+    For dataclasses built directly in code (``build_config`` checks the same for params files).
+
+    Raises:
+        error: naming ``section.field``, the value and what is valid.
+    """
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        items = value if isinstance(value, tuple) else (value,)
+        choices = f.metadata.get("choices")
+        if choices is not None and any(v not in choices for v in items):
+            raise error(f"{section}.{f.name}={value!r} is invalid; valid values: {tuple(choices)}")
+        lo_hi = f.metadata.get("range")
+        if lo_hi is None:
+            continue
+        lo, hi = lo_hi
+        for v in items:
+            if isinstance(v, int | float) and not isinstance(v, bool):
+                if (lo is not None and v < lo) or (hi is not None and v > hi):
+                    raise error(f"{section}.{f.name}={value!r} is out of range [{lo}, {hi}]")
 
 
 def load_params(path: Path, profile: str = "default") -> dict[str, dict[str, Any]]:

@@ -8,9 +8,10 @@ The nested ``table`` and ``sim`` sections mirror :class:`stages.sim.scene.TableP
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
+from pipeline.config import check_metadata, param
 from stages.sim.hand_spec import load_hand_spec
 from stages.sim.scene import Scene, SimParams, TableParams, build_scene
 
@@ -26,37 +27,18 @@ __all__ = [
 MODES = ("push", "grasp")
 
 
-def _f(default, help: str, **meta):
-    if isinstance(default, tuple | list) or dataclasses.is_dataclass(default):
-        value = default
-        return field(default_factory=lambda: value, metadata={"help": help, **meta})
-    return field(default=default, metadata={"help": help, **meta})
-
-
-def _validate(cfg, section: str) -> None:
-    for f in dataclasses.fields(cfg):
-        value = getattr(cfg, f.name)
-        items = value if isinstance(value, tuple) else (value,)
-        choices = f.metadata.get("choices")
-        if choices is not None and any(v not in choices for v in items):
-            raise ValueError(f"{section}.{f.name}={value!r} is invalid; valid: {choices}")
-        lo_hi = f.metadata.get("range")
-        if lo_hi is not None and any(not lo_hi[0] <= v <= lo_hi[1] for v in items):
-            raise ValueError(f"{section}.{f.name}={value!r} is out of range {lo_hi}")
-
-
 @dataclass(frozen=True)
 class TableConfig:
     """The table (mirrors :class:`stages.sim.scene.TableParams`)."""
 
-    size: tuple[float, float] = _f((0.8, 0.8), "Table top extents along x, y in [m].")
-    height: float = _f(0.4, "Table top height above the floor in [m].", range=(0.01, 2.0))
-    friction: tuple[float, float, float] = _f(
+    size: tuple[float, float] = param((0.8, 0.8), "Table top extents along x, y in [m].")
+    height: float = param(0.4, "Table top height above the floor in [m].", range=(0.01, 2.0))
+    friction: tuple[float, float, float] = param(
         (0.8, 0.005, 0.0001), "Sliding, torsional, rolling friction of the table."
     )
 
     def __post_init__(self) -> None:
-        _validate(self, "contacts.table")
+        check_metadata(self, "contacts.table")
         self.params()  # the scene's own checks
 
     def params(self) -> TableParams:
@@ -68,20 +50,20 @@ class TableConfig:
 class SimConfig:
     """Simulation options (mirrors :class:`stages.sim.scene.SimParams`)."""
 
-    timestep: float = _f(0.002, "Physics timestep in [s].", range=(1e-5, 0.02))
-    cone: str = _f("pyramidal", "Friction cone.", choices=("pyramidal", "elliptic"))
-    impratio: float = _f(1.0, "Frictional to normal impedance ratio.", range=(1.0, 100.0))
-    iterations: int = _f(50, "Main solver iterations.", range=(1, 1000))
-    ls_iterations: int = _f(20, "Line-search iterations.", range=(1, 1000))
-    solver: str = _f("newton", "Constraint solver.", choices=("newton", "cg"))
-    integrator: str = _f(
+    timestep: float = param(0.002, "Physics timestep in [s].", range=(1e-5, 0.02))
+    cone: str = param("pyramidal", "Friction cone.", choices=("pyramidal", "elliptic"))
+    impratio: float = param(1.0, "Frictional to normal impedance ratio.", range=(1.0, 100.0))
+    iterations: int = param(50, "Main solver iterations.", range=(1, 1000))
+    ls_iterations: int = param(20, "Line-search iterations.", range=(1, 1000))
+    solver: str = param("newton", "Constraint solver.", choices=("newton", "cg"))
+    integrator: str = param(
         "implicitfast", "Integrator.", choices=("euler", "implicitfast", "implicit", "rk4")
     )
-    hand_gravcomp: bool = _f(True, "Compensate gravity on every hand body.")
-    multiccd: bool = _f(False, "Multiple contact points for convex-convex collisions.")
+    hand_gravcomp: bool = param(True, "Compensate gravity on every hand body.")
+    multiccd: bool = param(False, "Multiple contact points for convex-convex collisions.")
 
     def __post_init__(self) -> None:
-        _validate(self, "contacts.sim")
+        check_metadata(self, "contacts.sim")
 
     def params(self) -> SimParams:
         """As the scene builder's parameters."""
@@ -92,106 +74,106 @@ class SimConfig:
 class SceneConfig:
     """What any stage needs to rebuild the contacts stage's scene."""
 
-    hand: str = _f("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
-    table: TableConfig = _f(TableConfig(), "The table.")
-    sim: SimConfig = _f(SimConfig(), "Simulation options.")
+    hand: str = param("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
+    table: TableConfig = param(TableConfig(), "The table.")
+    sim: SimConfig = param(SimConfig(), "Simulation options.")
 
 
 @dataclass(frozen=True)
 class ContactsConfig:
     """Every parameter of the contacts stage. Defaults form the small default profile."""
 
-    hand: str = _f("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
-    modes: tuple[str, ...] = _f(MODES, "Sampling modes to run.", choices=MODES)
-    push_samples: int = _f(32, "Push-mode samples per object.", range=(0, 10_000_000))
-    grasp_samples: int = _f(32, "Grasp-mode samples per object.", range=(0, 10_000_000))
-    chunk_size: int = _f(
+    hand: str = param("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
+    modes: tuple[str, ...] = param(MODES, "Sampling modes to run.", choices=MODES)
+    push_samples: int = param(32, "Push-mode samples per object.", range=(0, 10_000_000))
+    grasp_samples: int = param(32, "Grasp-mode samples per object.", range=(0, 10_000_000))
+    chunk_size: int = param(
         256,
         "Samples per work item (does not change results); the batched IK solves a chunk at once.",
         range=(1, 4096),
     )
-    num_shards: int = _f(1, "Shards the work items are split into.", range=(1, 100_000))
-    seed: int = _f(
+    num_shards: int = param(1, "Shards the work items are split into.", range=(1, 100_000))
+    seed: int = param(
         0, "Base seed; per-sample seeds come from (seed, sample index).", range=(0, 2**31 - 1)
     )
     # --- sampling ------------------------------------------------------------------------
-    noise_sigma: float = _f(
+    noise_sigma: float = param(
         0.004,
         "Std of the Gaussian noise eps on each finger's displacement d in [m].",
         range=(0.0, 0.05),
     )
-    standoff: tuple[float, float] = _f(
+    standoff: tuple[float, float] = param(
         (0.0, 0.015),
         "Range of the initial pads' distance outside the surface in [m].",
         range=(-0.02, 0.1),
     )
-    push_fingers: tuple[int, int] = _f(
+    push_fingers: tuple[int, int] = param(
         (1, 3), "Range of contacting fingertips in push mode.", range=(1, 5)
     )
-    grasp_fingers: tuple[int, int] = _f(
+    grasp_fingers: tuple[int, int] = param(
         (1, 4), "Range of fingers opposing the thumb in grasp mode.", range=(1, 4)
     )
     # --- optimisation --------------------------------------------------------------------
-    solver: str = _f(
+    solver: str = param(
         "batched",
         "IK solver: the batched solver or the mink reference loop.",
         choices=("batched", "mink"),
     )
-    max_iters: int = _f(60, "Most IK iterations per configuration.", range=(1, 10_000))
-    ik_tol: float = _f(
+    max_iters: int = param(60, "Most IK iterations per configuration.", range=(1, 10_000))
+    ik_tol: float = param(
         5e-4, "IK stops once every pad is within this distance in [m].", range=(1e-6, 0.01)
     )
-    align_depth: float = _f(
+    align_depth: float = param(
         0.02, "Alignment point depth behind the pad in [m].", range=(0.001, 0.1)
     )
-    align_weight: float = _f(0.5, "Weight of the pad-normal alignment targets.", range=(0.0, 10))
-    wrist_weight: float = _f(
+    align_weight: float = param(0.5, "Weight of the pad-normal alignment targets.", range=(0.0, 10))
+    wrist_weight: float = param(
         0.02,
         "Posture weight of the wrist slides toward the sampled wrist [1/m].",
         range=(0.0, 10.0),
     )
-    wrist_rot_weight: float = _f(
+    wrist_rot_weight: float = param(
         0.002,
         "Posture weight of the wrist hinges toward the sampled wrist [1/rad].",
         range=(0.0, 10.0),
     )
-    finger_posture_weight: float = _f(
+    finger_posture_weight: float = param(
         3e-4,
         "Posture weight of contacting finger joints toward neutral [1/rad].",
         range=(0.0, 1.0),
     )
-    repair_iters: int = _f(
+    repair_iters: int = param(
         8, "Collision-repair iterations (penetration penalties) after the IK.", range=(0, 100)
     )
     # --- acceptance ------------------------------------------------------------------------
-    pad_tolerance: float = _f(
+    pad_tolerance: float = param(
         0.002, "Largest distance of a contacting pad to the surface in [m].", range=(1e-5, 0.02)
     )
-    pad_depth: float = _f(
+    pad_depth: float = param(
         0.002,
         "Largest penetration of a contacting pad into the object in [m].",
         range=(0.0, 0.02),
     )
-    penetration_tolerance: float = _f(
+    penetration_tolerance: float = param(
         0.001,
         "Largest penetration of any other hand geom into object or table in [m].",
         range=(0.0, 0.02),
     )
-    clearance: float = _f(
+    clearance: float = param(
         0.003,
         "Smallest distance of a non-contacting fingertip to the object in [m].",
         range=(0.0, 0.05),
     )
-    opposition: float = _f(
+    opposition: float = param(
         -0.3,
         "Grasp mode: largest dot product of thumb and finger contact normals.",
         range=(-1.0, 1.0),
     )
-    table: TableConfig = _f(TableConfig(), "The table.")
-    sim: SimConfig = _f(SimConfig(), "Simulation options.")
+    table: TableConfig = param(TableConfig(), "The table.")
+    sim: SimConfig = param(SimConfig(), "Simulation options.")
 
     def __post_init__(self) -> None:
-        _validate(self, "contacts")
+        check_metadata(self, "contacts")
         if not self.modes or len(set(self.modes)) != len(self.modes):
             raise ValueError(f"contacts.modes must be distinct values of {MODES}, got {self.modes}")
         for key in ("standoff", "push_fingers", "grasp_fingers"):

@@ -8,13 +8,11 @@ safe to build directly) and adds the cross-field constraints.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+from pipeline.config import check_metadata, param
 
 __all__ = ["DecomposeConfig", "SHAPE_FIELDS"]
-
-
-def _f(default, help: str, **meta):
-    return field(default=default, metadata={"help": help, **meta})
 
 
 @dataclass(frozen=True)
@@ -22,105 +20,100 @@ class DecomposeConfig:
     """Every parameter of the decompose stage. Defaults form the small default profile."""
 
     # --- which objects -------------------------------------------------------------------
-    source: str = _f(
+    source: str = param(
         "procedural",
         "Object source: the procedural catalog in assets/objects/ or a YCB root.",
         choices=("procedural", "ycb"),
     )
-    ycb_root: str = _f(
+    ycb_root: str = param(
         "", "YCB root (<id>_<name>/<ycb_mesh>/textured.obj); '' = none. Needed for source=ycb."
     )
-    objects: tuple[str, ...] = _f((), "Object ids to include (empty = all, in catalog order).")
-    num_shards: int = _f(
+    objects: tuple[str, ...] = param((), "Object ids to include (empty = all, in catalog order).")
+    num_shards: int = param(
         1, "Shards the object list is split into (objects are work items).", range=(1, 10_000)
     )
-    ycb_mesh: str = _f(
+    ycb_mesh: str = param(
         "google_16k", "Which YCB mesh variant to read.", choices=("google_16k", "tsdf")
     )
     # --- mesh preparation ---------------------------------------------------------------
-    units: str = _f(
+    units: str = param(
         "auto_reject",
         "Mesh units: 'm' trust metres, 'mm' convert from millimetres, 'auto_reject' reject a "
         "mesh that is plainly in millimetres, 'auto_convert' convert such a mesh (noted in props).",
         choices=("m", "mm", "auto_reject", "auto_convert"),
     )
-    max_extent: float = _f(
+    max_extent: float = param(
         1.5,
         "Largest plausible object extent in [m]; larger is taken as millimetres.",
         range=(0.05, 10.0),
     )
-    min_extent: float = _f(
+    min_extent: float = param(
         0.002, "Smallest plausible largest-extent of an object in [m].", range=(1e-4, 0.05)
     )
-    decimate_faces: int = _f(
+    decimate_faces: int = param(
         2000,
         "Target face count of the mesh given to CoACD (0 = no decimation).",
         range=(0, 1_000_000),
     )
-    fill_grid: int = _f(
+    fill_grid: int = param(
         24,
         "Samples per axis of the winding-number grid used for open meshes' filled volume.",
         range=(8, 256),
     )
     # --- CoACD ----------------------------------------------------------------------------
-    threshold: float = _f(
+    threshold: float = param(
         0.05, "CoACD concavity threshold (fraction of the bbox diagonal).", range=(0.01, 1.0)
     )
-    max_convex_hull: int = _f(24, "Most convex hulls per object.", range=(1, 256))
-    merge: str = _f(
+    max_convex_hull: int = param(24, "Most convex hulls per object.", range=(1, 256))
+    merge: str = param(
         "volume",
         "How hulls are merged down to max_convex_hull: 'volume' runs CoACD uncapped and merges "
         "the pair whose joint hull adds the least volume (keeps thin walls thin); 'coacd' uses "
         "CoACD's own concavity-based merge.",
         choices=("volume", "coacd"),
     )
-    preprocess_mode: str = _f(
+    preprocess_mode: str = param(
         "off",
         "CoACD manifold preprocessing ('off' keeps thin walls; 'on'/'auto' remesh).",
         choices=("auto", "on", "off"),
     )
-    preprocess_resolution: int = _f(50, "CoACD preprocessing voxel resolution.", range=(20, 200))
-    resolution: int = _f(
+    preprocess_resolution: int = param(50, "CoACD preprocessing voxel resolution.", range=(20, 200))
+    resolution: int = param(
         2000, "CoACD surface samples for the concavity metric.", range=(100, 100_000)
     )
-    mcts_nodes: int = _f(10, "CoACD MCTS child nodes per expansion.", range=(1, 100))
-    mcts_iterations: int = _f(60, "CoACD MCTS iterations.", range=(10, 2000))
-    mcts_max_depth: int = _f(2, "CoACD MCTS search depth.", range=(1, 8))
-    max_ch_vertex: int = _f(128, "Most vertices per convex hull.", range=(8, 1024))
-    seed: int = _f(0, "CoACD random seed (CoACD is deterministic given it).", range=(0, 2**31 - 1))
+    mcts_nodes: int = param(10, "CoACD MCTS child nodes per expansion.", range=(1, 100))
+    mcts_iterations: int = param(60, "CoACD MCTS iterations.", range=(10, 2000))
+    mcts_max_depth: int = param(2, "CoACD MCTS search depth.", range=(1, 8))
+    max_ch_vertex: int = param(128, "Most vertices per convex hull.", range=(8, 1024))
+    seed: int = param(
+        0, "CoACD random seed (CoACD is deterministic given it).", range=(0, 2**31 - 1)
+    )
     # --- physical properties ------------------------------------------------------------------
-    density: float = _f(
+    density: float = param(
         500.0,
         "Density in [kg/m^3] for objects without a catalog mass/density.",
         range=(1.0, 25_000.0),
     )
-    mass: float = _f(
+    mass: float = param(
         0.0,
         "Mass in [kg] for objects without a catalog mass/density (0 = from density).",
         range=(0.0, 100.0),
     )
-    friction: float = _f(
+    friction: float = param(
         0.8, "Sliding friction for objects without a catalog friction.", range=(0.0, 5.0)
     )
     # --- self-check ---------------------------------------------------------------------------
-    settle_time: float = _f(1.0, "Simulated drop-and-settle time in [s].", range=(0.1, 10.0))
-    timestep: float = _f(0.002, "Self-check simulation timestep in [s].", range=(1e-4, 0.01))
-    sink_tolerance: float = _f(
+    settle_time: float = param(1.0, "Simulated drop-and-settle time in [s].", range=(0.1, 10.0))
+    timestep: float = param(0.002, "Self-check simulation timestep in [s].", range=(1e-4, 0.01))
+    sink_tolerance: float = param(
         0.002, "Largest allowed penetration of the plane after settling in [m].", range=(1e-5, 0.05)
     )
-    settle_speed: float = _f(
+    settle_speed: float = param(
         0.05, "Largest linear speed in [m/s] counted as settled.", range=(1e-4, 1.0)
     )
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            choices = f.metadata.get("choices")
-            if choices is not None and value not in choices:
-                raise ValueError(f"decompose.{f.name}={value!r} is invalid; valid: {choices}")
-            lo_hi = f.metadata.get("range")
-            if lo_hi is not None and not (lo_hi[0] <= value <= lo_hi[1]):
-                raise ValueError(f"decompose.{f.name}={value!r} is out of range {lo_hi}")
+        check_metadata(self, "decompose")
         if not isinstance(self.objects, tuple) or not all(isinstance(o, str) for o in self.objects):
             raise ValueError(f"decompose.objects must be a tuple of ids, got {self.objects!r}")
         if self.source == "ycb" and not self.ycb_root:

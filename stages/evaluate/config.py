@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+from pipeline.config import param
 
 __all__ = ["METHODS", "EvaluateConfig"]
 
@@ -18,13 +19,6 @@ METHODS = (
 """Methods of the grid: DexMove (TaFo-Net + DexMove-Policy), the baselines, the ablations."""
 
 
-def _f(default, help: str, **meta):
-    if isinstance(default, tuple | list) or dataclasses.is_dataclass(default):
-        value = default
-        return field(default_factory=lambda: value, metadata={"help": help, **meta})
-    return field(default=default, metadata={"help": help, **meta})
-
-
 @dataclass(frozen=True)
 class EvaluateConfig:
     """Every parameter of the evaluate stage; defaults are the small default profile.
@@ -34,52 +28,56 @@ class EvaluateConfig:
     ``friction_unseen``.
     """
 
-    num_shards: int = _f(1, "Shards over the rollouts.", range=(1, 100_000))
-    seed: int = _f(
+    num_shards: int = param(1, "Shards over the rollouts.", range=(1, 100_000))
+    seed: int = param(
         0, "Base seed; a task's goal comes from (seed, task index).", range=(0, 2**31 - 1)
     )
-    methods: tuple[str, ...] = _f(METHODS, "Methods to evaluate.", choices=METHODS)
-    episodes_per_cell: int = _f(
+    methods: tuple[str, ...] = param(METHODS, "Methods to evaluate.", choices=METHODS)
+    episodes_per_cell: int = param(
         4, "Rollouts per (yaw bin, friction) cell and method.", range=(1, 100_000)
     )
-    yaw_bins: tuple[float, ...] = _f(
+    yaw_bins: tuple[float, ...] = param(
         (0.0, 30.0, 60.0, 90.0), "Edges of the initial yaw-error bins [deg].", range=(0.0, 180.0)
     )
-    friction_unseen: float = _f(0.4, "Sliding friction B of the table (unseen).", range=(0.01, 5.0))
-    goal_distance: tuple[float, float] = _f(
+    friction_unseen: float = param(
+        0.4, "Sliding friction B of the table (unseen).", range=(0.01, 5.0)
+    )
+    goal_distance: tuple[float, float] = param(
         (0.05, 0.09), "Range of the goal's distance from the start [m].", range=(0.0, 0.5)
     )
-    success_position: float = _f(
+    success_position: float = param(
         0.02, "Success: final position error below [m].", range=(1e-4, 1.0)
     )
-    success_yaw: float = _f(10.0, "Success: final yaw error below [deg].", range=(0.1, 180.0))
-    max_time: float = _f(2.0, "Rollout time limit [s].", range=(0.05, 120.0))
-    replan_every: int = _f(
+    success_yaw: float = param(10.0, "Success: final yaw error below [deg].", range=(0.1, 180.0))
+    max_time: float = param(2.0, "Rollout time limit [s].", range=(0.05, 120.0))
+    replan_every: int = param(
         2, "Frames between re-plans (2 at 20 fps: 10 Hz); <= train.future.", range=(1, 256)
     )
-    settle_time: float = _f(0.1, "Hold time after placing the hand [s].", range=(0.0, 5.0))
-    contact_candidates: int = _f(
+    settle_time: float = param(0.1, "Hold time after placing the hand [s].", range=(0.0, 5.0))
+    contact_candidates: int = param(
         8, "Hand placements sampled by the contact policy; the best is used.", range=(1, 1024)
     )
-    penetration_limit: float = _f(
+    penetration_limit: float = param(
         0.005, "A placement may penetrate object or table by at most [m].", range=(0.0, 0.1)
     )
-    approach_travel: float = _f(
+    approach_travel: float = param(
         0.15,
         "Guarded approach after placement: the hand slides toward the object until a fingertip "
         "touches, at most this far [m] (0: use the sampled placement as is).",
         range=(0.0, 0.5),
     )
-    heuristic_force: float = _f(
+    heuristic_force: float = param(
         0.0,
         "Desired force proxy of the heuristic rule [m] (0: mean contact force of training).",
         range=(0.0, 0.1),
     )
-    max_tilt: float = _f(
+    max_tilt: float = param(
         30.0, "A rollout fails once the object tilts more [deg].", range=(1.0, 90.0)
     )
-    mcap_per_cell: int = _f(1, "Rollouts per cell of friction A written as MCAP.", range=(0, 1000))
-    mcap_methods: tuple[str, ...] = _f(
+    mcap_per_cell: int = param(
+        1, "Rollouts per cell of friction A written as MCAP.", range=(0, 1000)
+    )
+    mcap_methods: tuple[str, ...] = param(
         ("closed_loop", "open_loop", "wrist_only"),
         "Methods whose rollouts get MCAP.",
         choices=METHODS,

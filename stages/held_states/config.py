@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
+from pipeline.config import check_metadata, param
 from stages.held_states.skills import SKILLS, SkillError
 
 __all__ = ["DisturbanceParams", "GraspPhases", "HeldStatesConfig", "HeldStatesConfigError"]
@@ -14,81 +14,65 @@ class HeldStatesConfigError(ValueError):
     """A held_states parameter out of range."""
 
 
-def _f(default, help: str, **meta):
-    if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
-        return field(default_factory=lambda: default, metadata={"help": help, **meta})
-    return field(default=default, metadata={"help": help, **meta})
-
-
-def _check_ranges(obj) -> None:
-    for f in dataclasses.fields(obj):
-        lo_hi = f.metadata.get("range")
-        value = getattr(obj, f.name)
-        if lo_hi and isinstance(value, (int, float)) and not lo_hi[0] <= value <= lo_hi[1]:
-            raise HeldStatesConfigError(
-                f"{type(obj).__name__}.{f.name} = {value} is outside [{lo_hi[0]}, {lo_hi[1]}]"
-            )
-
-
 @dataclass(frozen=True)
 class GraspPhases:
     """Timing and shaping of approach, close and squeeze, lift, tilt and hold."""
 
-    approach: tuple[float, float, float] = _f(
+    approach: tuple[float, float, float] = param(
         (0.0, 0.0, 0.04), "Wrist offset of the start pose from the grasp pose, world [m]."
     )
-    preshape: float = _f(
+    preshape: float = param(
         0.3, "Start finger targets: fraction of the way from open to the grasp.", range=(0.0, 1.0)
     )
-    approach_seconds: float = _f(0.3, "Duration of the approach [s].", range=(0.01, 5.0))
-    close_seconds: float = _f(0.3, "Duration of close and squeeze [s].", range=(0.01, 5.0))
-    squeeze: float = _f(
+    approach_seconds: float = param(0.3, "Duration of the approach [s].", range=(0.01, 5.0))
+    close_seconds: float = param(0.3, "Duration of close and squeeze [s].", range=(0.01, 5.0))
+    squeeze: float = param(
         0.3, "Finger targets continue this far past the grasp, per finger [rad].", range=(0, 1.5)
     )
-    settle_seconds: float = _f(0.15, "Hold after squeezing, before lifting [s].", range=(0, 5))
-    lift_seconds: float = _f(0.5, "Duration of the lift [s].", range=(0.01, 5.0))
-    tilt_seconds: float = _f(0.5, "Duration of the tilt (PourMug) [s].", range=(0.01, 5.0))
-    hold_seconds: float = _f(0.3, "Hold before storing the state [s].", range=(0.01, 5.0))
-    max_start_depth: float = _f(
+    settle_seconds: float = param(0.15, "Hold after squeezing, before lifting [s].", range=(0, 5))
+    lift_seconds: float = param(0.5, "Duration of the lift [s].", range=(0.01, 5.0))
+    tilt_seconds: float = param(0.5, "Duration of the tilt (PourMug) [s].", range=(0.01, 5.0))
+    hold_seconds: float = param(0.3, "Hold before storing the state [s].", range=(0.01, 5.0))
+    max_start_depth: float = param(
         0.004, "Most penetration allowed in the start pose [m].", range=(0.0, 0.05)
     )
-    contact_force: float = _f(
+    contact_force: float = param(
         0.05, "Normal force above which a finger counts as touching [N].", range=(0.0, 10.0)
     )
-    min_fingers: int = _f(
+    min_fingers: int = param(
         2, "Fingers that must touch the object to count as a grasp.", range=(1, 5)
     )
-    min_lift_fraction: float = _f(
+    min_lift_fraction: float = param(
         0.7, "The object must rise at least this fraction of the lift height.", range=(0.0, 1.0)
     )
-    max_hold_drift: float = _f(
+    max_hold_drift: float = param(
         0.01, "Most object motion during the final hold [m].", range=(0.0, 0.5)
     )
 
     def __post_init__(self):
-        _check_ranges(self)
+        check_metadata(self, type(self).__name__, HeldStatesConfigError)
 
 
 @dataclass(frozen=True)
 class DisturbanceParams:
     """The disturbance test (DexGraspBench style): one push along each of +-x, +-y, +-z."""
 
-    force_scale: float = _f(
+    force_scale: float = param(
         0.5, "Push magnitude in units of the object's weight (m g).", range=(0.0, 20.0)
     )
-    seconds: float = _f(0.5, "Duration of each push [s].", range=(0.01, 10.0))
-    max_translation: float = _f(
+    seconds: float = param(0.5, "Duration of each push [s].", range=(0.01, 10.0))
+    max_translation: float = param(
         0.05, "Pass: object moves less than this per push [m].", range=(0.0, 1.0)
     )
-    max_rotation_deg: float = _f(
+    max_rotation_deg: float = param(
         15.0, "Pass: object turns less than this per push [deg].", range=(0.0, 180.0)
     )
-    recheck_jitter: float = _f(
+    recheck_jitter: float = param(
         0.1, "Re-check: push magnitude jittered by up to this fraction.", range=(0.0, 1.0)
     )
 
     def __post_init__(self):
-        _check_ranges(self)
+        check_metadata(self, type(self).__name__, HeldStatesConfigError)
 
 
 @dataclass(frozen=True)
@@ -99,36 +83,36 @@ class HeldStatesConfig:
     ``contacts.table``, ``contacts.sim``), so the grasps run in the model they were made in.
     """
 
-    skills: tuple[str, ...] = _f(tuple(SKILLS), "Task-A skills to collect held states for.")
-    objects: dict[str, str] = _f(
+    skills: tuple[str, ...] = param(tuple(SKILLS), "Task-A skills to collect held states for.")
+    objects: dict[str, str] = param(
         {}, "Per-skill object override, e.g. {PickCan: can_large} or a YCB id (default: catalog)."
     )
-    grasp_source: str = _f(
+    grasp_source: str = param(
         "contacts",
         "Where grasps come from: the contacts artifact's grasp-mode configurations, or "
         "thumb-opposed IK seed grasps (stages.held_states.seed_grasps) in the same scene.",
         choices=("contacts", "ik_seed"),
     )
-    max_attempts: int = _f(
+    max_attempts: int = param(
         64,
         "Grasp configurations tried per skill (the first ones contacts has); every one "
         "that passes is stored.",
         range=(1, 1_000_000),
     )
-    chunk_size: int = _f(8, "Grasp attempts per work item.", range=(1, 4096))
-    phases: GraspPhases = _f(GraspPhases(), "Grasp execution phases.")
-    disturbance: DisturbanceParams = _f(DisturbanceParams(), "Disturbance test.")
-    mcap_samples: int = _f(
+    chunk_size: int = param(8, "Grasp attempts per work item.", range=(1, 4096))
+    phases: GraspPhases = param(GraspPhases(), "Grasp execution phases.")
+    disturbance: DisturbanceParams = param(DisturbanceParams(), "Disturbance test.")
+    mcap_samples: int = param(
         1,
         "Disturbance tests per shard (of its first stored states) also written as MCAP "
         "under mcap/.",
         range=(0, 10_000),
     )
-    num_shards: int = _f(1, "Shards the attempt chunks are split into.", range=(1, 10_000))
-    seed: int = _f(0, "Base seed.", range=(0, 2**31 - 1))
+    num_shards: int = param(1, "Shards the attempt chunks are split into.", range=(1, 10_000))
+    seed: int = param(0, "Base seed.", range=(0, 2**31 - 1))
 
     def __post_init__(self):
-        _check_ranges(self)
+        check_metadata(self, type(self).__name__, HeldStatesConfigError)
         if self.grasp_source not in ("contacts", "ik_seed"):
             raise HeldStatesConfigError(
                 f"grasp_source must be 'contacts' or 'ik_seed', got {self.grasp_source!r}"

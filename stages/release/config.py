@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
+from pipeline.config import check_metadata, param
 from stages.held_states.skills import SKILLS, SkillError
 
 __all__ = [
@@ -35,96 +35,82 @@ class ReleaseConfigError(ValueError):
     """A release parameter out of range or naming an unknown task."""
 
 
-def _f(default, help: str, **meta):
-    if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
-        return field(default_factory=lambda: default, metadata={"help": help, **meta})
-    return field(default=default, metadata={"help": help, **meta})
-
-
-def _check_ranges(obj) -> None:
-    for f in dataclasses.fields(obj):
-        lo_hi = f.metadata.get("range")
-        value = getattr(obj, f.name)
-        if lo_hi and isinstance(value, (int, float)) and not lo_hi[0] <= value <= lo_hi[1]:
-            raise ReleaseConfigError(
-                f"{type(obj).__name__}.{f.name} = {value} is outside [{lo_hi[0]}, {lo_hi[1]}]"
-            )
-
-
 @dataclass(frozen=True)
 class TrialParams:
     """One release trial: restore, open the released fingers over a horizon, disturb, judge."""
 
-    horizon_seconds: float = _f(
+    horizon_seconds: float = param(
         0.5, "H: released fingers open toward the open pose over this time [s].", range=(0.01, 10)
     )
-    settle_seconds: float = _f(
+    settle_seconds: float = param(
         0.3, "Time after the horizon before judging (a lost object falls) [s].", range=(0, 10)
     )
-    disturbance_scale: float = _f(
+    disturbance_scale: float = param(
         0.3, "Random push on the object: up to this many times its weight.", range=(0.0, 10.0)
     )
-    disturbance_interval: float = _f(
+    disturbance_interval: float = param(
         0.1, "A new random push direction and size every this long [s].", range=(0.002, 10.0)
     )
-    retain_translation: float = _f(
+    retain_translation: float = param(
         0.05,
         "Retained: object ends within this distance of its held position [m].",
         range=(0.001, 1.0),
     )
-    clean_force: float = _f(
+    clean_force: float = param(
         0.2,
         "Clean release: every released finger's normal force stays below this [N].",
         range=(0.0, 100.0),
     )
 
-    clean_displacement: float = _f(
+    clean_displacement: float = param(
         0.01,
         "Clean release: the object also ends within this distance of its held position [m].",
         range=(0.0, 1.0),
     )
-    clean_window: float = _f(
+    clean_window: float = param(
         0.25,
         "Clean release is judged over this last fraction of the horizon (and the settle).",
         range=(0.0, 1.0),
     )
 
     def __post_init__(self):
-        _check_ranges(self)
+        check_metadata(self, type(self).__name__, ReleaseConfigError)
 
 
 @dataclass(frozen=True)
 class SelectorConfig:
     """Mask selection per (Task A, Task B) pair."""
 
-    kind: str = _f(
+    kind: str = param(
         "heuristic",
         "Selector: heuristic, task_aware or external.",
         choices=("heuristic", "task_aware", "external"),
     )
-    min_released: int = _f(2, "Every selector releases at least this many fingers.", range=(0, 5))
-    min_retention: float = _f(
+    min_released: int = param(
+        2, "Every selector releases at least this many fingers.", range=(0, 5)
+    )
+    min_retention: float = param(
         0.8,
         "task_aware: masks below this retention are only used if none reaches it.",
         range=(0.0, 1.0),
     )
-    w_retention: float = _f(1.0, "task_aware weight of the retention rate.", range=(0, 100))
-    w_clean: float = _f(0.5, "task_aware weight of the clean-release rate.", range=(0, 100))
-    w_needs: float = _f(
+    w_retention: float = param(1.0, "task_aware weight of the retention rate.", range=(0, 100))
+    w_clean: float = param(0.5, "task_aware weight of the clean-release rate.", range=(0, 100))
+    w_needs: float = param(
         1.0, "task_aware weight of the fraction of Task B's fingers released.", range=(0, 100)
     )
-    w_dexterity: float = _f(
+    w_dexterity: float = param(
         0.2, "task_aware weight of the fraction of all fingers released.", range=(0, 100)
     )
-    task_b_needs: dict[str, tuple[str, ...]] = _f(
+    task_b_needs: dict[str, tuple[str, ...]] = param(
         dict(_DEFAULT_NEEDS), "Fingers each Task B needs released (finger names)."
     )
-    choices_file: str = _f(
+    choices_file: str = param(
         "", 'external: JSON file {"<TaskA>/<TaskB>": "<mask digits>"} (relative to repo).'
     )
 
     def __post_init__(self):
-        _check_ranges(self)
+        check_metadata(self, type(self).__name__, ReleaseConfigError)
         unknown = sorted(set(self.task_b_needs) - set(TASK_B))
         if unknown:
             raise ReleaseConfigError(
@@ -136,24 +122,24 @@ class SelectorConfig:
 class ReleaseConfig:
     """Every parameter of the release stage. Defaults form the small default profile."""
 
-    skills: tuple[str, ...] = _f(tuple(SKILLS), "Task-A skills to test (need held states).")
-    task_b: tuple[str, ...] = _f(tuple(TASK_B), "Task-B skills to pair with.")
-    trials_per_mask: int = _f(4, "N: release trials per skill and mask.", range=(1, 100_000))
-    chunk_size: int = _f(32, "Trials per work item (does not change results).", range=(1, 4096))
-    trial: TrialParams = _f(TrialParams(), "Release trials.")
-    selector: SelectorConfig = _f(SelectorConfig(), "Mask selection.")
-    mcap_samples: int = _f(
+    skills: tuple[str, ...] = param(tuple(SKILLS), "Task-A skills to test (need held states).")
+    task_b: tuple[str, ...] = param(tuple(TASK_B), "Task-B skills to pair with.")
+    trials_per_mask: int = param(4, "N: release trials per skill and mask.", range=(1, 100_000))
+    chunk_size: int = param(32, "Trials per work item (does not change results).", range=(1, 4096))
+    trial: TrialParams = param(TrialParams(), "Release trials.")
+    selector: SelectorConfig = param(SelectorConfig(), "Mask selection.")
+    mcap_samples: int = param(
         1,
         "Release trials per shard (its first ones) also written as MCAP under mcap/.",
         range=(0, 10_000),
     )
-    num_shards: int = _f(1, "Shards the trial chunks are split into.", range=(1, 10_000))
-    seed: int = _f(
+    num_shards: int = param(1, "Shards the trial chunks are split into.", range=(1, 10_000))
+    seed: int = param(
         0, "Base seed; trial seeds come from (seed, global trial index).", range=(0, 2**31 - 1)
     )
 
     def __post_init__(self):
-        _check_ranges(self)
+        check_metadata(self, type(self).__name__, ReleaseConfigError)
         for name in self.skills:
             if name not in SKILLS:
                 raise SkillError(f"unknown Task-A skill {name!r}; valid skills: {sorted(SKILLS)}")

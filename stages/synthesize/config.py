@@ -2,83 +2,85 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+from pipeline.config import param
 
 __all__ = ["SynthesizeConfig"]
-
-
-def _f(default, help: str, **meta):
-    return field(default=default, metadata={"help": help, **meta})
 
 
 @dataclass(frozen=True)
 class SynthesizeConfig:
     """Every parameter of the synthesize stage; defaults are the small default profile."""
 
-    num_shards: int = _f(4, "Shards over the push-mode contact configurations.", range=(1, 100_000))
-    seed: int = _f(0, "Base seed; per-configuration seeds derive from (seed, config index).")
-    configs_per_object: int = _f(
+    num_shards: int = param(
+        4, "Shards over the push-mode contact configurations.", range=(1, 100_000)
+    )
+    seed: int = param(0, "Base seed; per-configuration seeds derive from (seed, config index).")
+    configs_per_object: int = param(
         12,
         "Push configurations used per object (0 = all in the contacts artifact).",
         range=(0, 10_000_000),
     )
-    chunk_size: int = _f(4, "Contact configurations per work item.", range=(1, 4096))
+    chunk_size: int = param(4, "Contact configurations per work item.", range=(1, 4096))
     # --- the push ---------------------------------------------------------------------------
-    distance: float = _f(0.10, "Travel distance of the wrist [m] (paper: 0.5).", range=(0.01, 2.0))
-    speed: float = _f(0.20, "Wrist speed during the push [m/s].", range=(0.01, 2.0))
-    settle_time: float = _f(0.10, "Hold time before the push [s].", range=(0.0, 2.0))
-    press_depth: float = _f(
+    distance: float = param(
+        0.10, "Travel distance of the wrist [m] (paper: 0.5).", range=(0.01, 2.0)
+    )
+    speed: float = param(0.20, "Wrist speed during the push [m/s].", range=(0.01, 2.0))
+    settle_time: float = param(0.10, "Hold time before the push [s].", range=(0.0, 2.0))
+    press_depth: float = param(
         0.004,
         "Extra wrist travel into the object during settling [m] (builds contact force).",
         range=(0.0, 0.03),
     )
-    direction_spread: float = _f(
+    direction_spread: float = param(
         60.0,
         "Push directions are drawn within +-this angle of the contacts' inward normal [deg].",
         range=(0.0, 180.0),
     )
-    yaw_range: float = _f(
+    yaw_range: float = param(
         0.0,
         "Wrist yaw over the push, drawn per attempt from U(-this, this) [deg]; the hand "
         "turns about the object's vertical axis while it translates (0 = translation only).",
         range=(0.0, 180.0),
     )
-    attempts: int = _f(4, "Directions tried per configuration before giving up.", range=(1, 64))
-    segments: int = _f(
+    attempts: int = param(4, "Directions tried per configuration before giving up.", range=(1, 64))
+    segments: int = param(
         4, "Rollout segments (checks between them end failed pushes early).", range=(1, 64)
     )
     # --- acceptance ---------------------------------------------------------------------------
-    slip_tolerance: float = _f(
+    slip_tolerance: float = param(
         0.01, "Largest drift of a contacting pad relative to the object [m].", range=(1e-4, 0.2)
     )
-    contact_tolerance: float = _f(
+    contact_tolerance: float = param(
         0.003,
         "A contacting pad must stay within this distance of the surface [m].",
         range=(0.0, 0.05),
     )
-    max_tilt: float = _f(
+    max_tilt: float = param(
         15.0, "Largest object tilt before the push counts as tipped [deg].", range=(1.0, 90.0)
     )
-    min_follow: float = _f(
+    min_follow: float = param(
         0.7,
         "Object travel along the push direction / wrist travel (object moves with the hand).",
         range=(0.0, 1.0),
     )
     # --- labels -----------------------------------------------------------------------------------
-    fps: float = _f(20.0, "Recorded frames per second.", range=(1.0, 500.0))
-    augment_sigmas: tuple[float, ...] = _f(
+    fps: float = param(20.0, "Recorded frames per second.", range=(1.0, 500.0))
+    augment_sigmas: tuple[float, ...] = param(
         (0.0, 0.002),
         "Force augmentation: one episode per sigma; pads perturbed along the "
         "surface normal by N(0, sigma) [m] (0 = the unperturbed trajectory).",
         range=(0.0, 0.02),
     )
-    wrist_weight: float = _f(
+    wrist_weight: float = param(
         0.05, "IK regularizer weight of the wrist (high: fingers move instead).", range=(0.0, 10.0)
     )
-    finger_weight: float = _f(
+    finger_weight: float = param(
         1e-3, "IK regularizer weight of the finger joints.", range=(0.0, 10.0)
     )
-    ik_iterations: int = _f(50, "Batched IK iterations per frame set.", range=(1, 1000))
-    mcap_episodes: int = _f(
+    ik_iterations: int = param(50, "Batched IK iterations per frame set.", range=(1, 1000))
+    mcap_episodes: int = param(
         1, "Episodes per shard also written as MCAP (0 = none).", range=(0, 1000)
     )

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+from pipeline.config import param
 
 __all__ = [
     "MODELS",
@@ -17,55 +18,48 @@ MODELS = ("tafonet", "tafonet_no_cross", "tafonet_no_shear", "dexmove", "contact
 """Trainable model names: TaFo-Net, its two ablations, DexMove-Policy, the contact policy."""
 
 
-def _f(default, help: str, **meta):
-    if isinstance(default, tuple | list) or dataclasses.is_dataclass(default):
-        value = default
-        return field(default_factory=lambda: value, metadata={"help": help, **meta})
-    return field(default=default, metadata={"help": help, **meta})
-
-
 @dataclass(frozen=True)
 class TaFoSection:
     """TaFo-Net size and optimization (the two ablations share it)."""
 
-    d_model: int = _f(32, "Finger-token width.", range=(4, 4096))
-    n_heads: int = _f(2, "Attention heads of the finger-token layers.", range=(1, 64))
-    spatial_dim: int = _f(16, "Marker-token width.", range=(4, 1024))
-    spatial_heads: int = _f(2, "Attention heads of the spatial encoder.", range=(1, 64))
-    spatial_layers: int = _f(1, "Transformer layers over the markers of a pad.", range=(1, 16))
-    fusion_layers: int = _f(1, "(cross-finger, temporal) layer pairs.", range=(1, 16))
-    steps: int = _f(150, "Optimizer steps.", range=(1, 10_000_000))
-    batch_size: int = _f(16, "Windows per step.", range=(1, 65_536))
-    lr: float = _f(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
+    d_model: int = param(32, "Finger-token width.", range=(4, 4096))
+    n_heads: int = param(2, "Attention heads of the finger-token layers.", range=(1, 64))
+    spatial_dim: int = param(16, "Marker-token width.", range=(4, 1024))
+    spatial_heads: int = param(2, "Attention heads of the spatial encoder.", range=(1, 64))
+    spatial_layers: int = param(1, "Transformer layers over the markers of a pad.", range=(1, 16))
+    fusion_layers: int = param(1, "(cross-finger, temporal) layer pairs.", range=(1, 16))
+    steps: int = param(150, "Optimizer steps.", range=(1, 10_000_000))
+    batch_size: int = param(16, "Windows per step.", range=(1, 65_536))
+    lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
 
 
 @dataclass(frozen=True)
 class DexMoveSection:
     """DexMove-Policy size and optimization."""
 
-    d_model: int = _f(64, "Token width.", range=(4, 4096))
-    n_heads: int = _f(4, "Attention heads.", range=(1, 64))
-    encoder_layers: int = _f(2, "Condition-encoder layers.", range=(1, 32))
-    decoder_layers: int = _f(2, "Velocity-decoder layers.", range=(1, 32))
-    sampler_steps: int = _f(8, "Euler steps of the flow sampler at inference.", range=(1, 256))
-    steps: int = _f(800, "Optimizer steps.", range=(1, 10_000_000))
-    batch_size: int = _f(64, "Windows per step.", range=(1, 65_536))
-    lr: float = _f(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
+    d_model: int = param(64, "Token width.", range=(4, 4096))
+    n_heads: int = param(4, "Attention heads.", range=(1, 64))
+    encoder_layers: int = param(2, "Condition-encoder layers.", range=(1, 32))
+    decoder_layers: int = param(2, "Velocity-decoder layers.", range=(1, 32))
+    sampler_steps: int = param(8, "Euler steps of the flow sampler at inference.", range=(1, 256))
+    steps: int = param(800, "Optimizer steps.", range=(1, 10_000_000))
+    batch_size: int = param(64, "Windows per step.", range=(1, 65_536))
+    lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
 
 
 @dataclass(frozen=True)
 class ContactSection:
     """Contact-building policy size and optimization."""
 
-    n_points: int = _f(128, "Points per object cloud (hull vertices).", range=(8, 65_536))
-    point_width: int = _f(64, "PointNet feature width.", range=(4, 4096))
-    d_model: int = _f(64, "Condition and velocity-MLP width.", range=(4, 4096))
-    n_blocks: int = _f(2, "Residual FiLM blocks.", range=(1, 32))
-    sampler_steps: int = _f(10, "Euler steps of the flow sampler at inference.", range=(1, 256))
-    steps: int = _f(500, "Optimizer steps.", range=(1, 10_000_000))
-    batch_size: int = _f(64, "Samples per step.", range=(1, 65_536))
-    lr: float = _f(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
-    rotations: int = _f(
+    n_points: int = param(128, "Points per object cloud (hull vertices).", range=(8, 65_536))
+    point_width: int = param(64, "PointNet feature width.", range=(4, 4096))
+    d_model: int = param(64, "Condition and velocity-MLP width.", range=(4, 4096))
+    n_blocks: int = param(2, "Residual FiLM blocks.", range=(1, 32))
+    sampler_steps: int = param(10, "Euler steps of the flow sampler at inference.", range=(1, 256))
+    steps: int = param(500, "Optimizer steps.", range=(1, 10_000_000))
+    batch_size: int = param(64, "Samples per step.", range=(1, 65_536))
+    lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
+    rotations: int = param(
         1,
         "Turned copies of each push configuration about the object's vertical axis "
         "(1: the data as recorded).",
@@ -81,26 +75,26 @@ class TrainStageConfig:
     trains ``models[k]`` (one DVC sub-stage per model).
     """
 
-    num_shards: int = _f(
+    num_shards: int = param(
         1, "Shards over the models (len(models): one model per shard).", range=(1, len(MODELS))
     )
-    seed: int = _f(
+    seed: int = param(
         0, "Seed of initialization, batch sampling and flow noise.", range=(0, 2**31 - 1)
     )
-    models: tuple[str, ...] = _f(MODELS, "Models to train.", choices=MODELS)
-    heldout_objects: tuple[str, ...] = _f(
+    models: tuple[str, ...] = param(MODELS, "Models to train.", choices=MODELS)
+    heldout_objects: tuple[str, ...] = param(
         ("can_large",), "Objects excluded from training (the evaluate stage tests on them)."
     )
-    history: int = _f(4, "H: history frames of TaFo-Net and DexMove-Policy.", range=(1, 256))
-    future: int = _f(4, "Tf: forecast / action-chunk frames.", range=(1, 256))
-    threads: int = _f(1, "Torch CPU threads per model (results depend on it).", range=(1, 256))
-    checkpoint_every: int = _f(
+    history: int = param(4, "H: history frames of TaFo-Net and DexMove-Policy.", range=(1, 256))
+    future: int = param(4, "Tf: forecast / action-chunk frames.", range=(1, 256))
+    threads: int = param(1, "Torch CPU threads per model (results depend on it).", range=(1, 256))
+    checkpoint_every: int = param(
         100, "Resume checkpoint every this many steps (0: only at the end).", range=(0, 10**9)
     )
-    log_every: int = _f(10, "Loss-curve point every this many steps.", range=(1, 10**9))
-    tafonet: TaFoSection = _f(TaFoSection(), "TaFo-Net (and its ablations).")
-    dexmove: DexMoveSection = _f(DexMoveSection(), "DexMove-Policy.")
-    contact: ContactSection = _f(ContactSection(), "Contact-building policy.")
+    log_every: int = param(10, "Loss-curve point every this many steps.", range=(1, 10**9))
+    tafonet: TaFoSection = param(TaFoSection(), "TaFo-Net (and its ablations).")
+    dexmove: DexMoveSection = param(DexMoveSection(), "DexMove-Policy.")
+    contact: ContactSection = param(ContactSection(), "Contact-building policy.")
 
     def __post_init__(self) -> None:
         if not self.models or len(set(self.models)) != len(self.models):

@@ -85,3 +85,25 @@ def test_params_hash_changes_with_values_only():
     assert a == params_hash({"s": Cfg()})
     assert a != params_hash({"s": Cfg(count=4)})
     assert a != params_hash({"s": Cfg(inner=Inner(0.06))})
+
+
+def test_param_and_check_metadata_for_directly_built_configs():
+    from pipeline.config import check_metadata, param
+
+    @dataclass(frozen=True)
+    class Direct:
+        n: int = param(2, "a count", range=(1, 5))
+        pair: tuple[float, float] = param((0.1, 0.2), "two numbers", range=(0.0, 1.0))
+        mode: str = param("a", "a mode", choices=("a", "b"))
+
+        def __post_init__(self):
+            check_metadata(self, "direct")
+
+    assert Direct().n == 2
+    assert [f.metadata["help"] for f in __import__("dataclasses").fields(Direct)][0] == "a count"
+    with pytest.raises(ValueError, match=r"direct.n=9 is out of range \[1, 5\]"):
+        Direct(n=9)
+    with pytest.raises(ValueError, match="direct.pair"):
+        Direct(pair=(0.5, 2.0))
+    with pytest.raises(ValueError, match="direct.mode='c' is invalid; valid values"):
+        Direct(mode="c")
