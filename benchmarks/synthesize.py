@@ -52,8 +52,8 @@ def raw_rate(wb: synth.Workbench, contact, direction) -> tuple[int, float]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--objects", nargs="+", default=["can_small", "can_large", "box", "mug"])
-    p.add_argument("--configs", type=int, default=8, help="push configurations per object")
-    p.add_argument("--samples", type=int, default=48, help="contacts push samples per object")
+    p.add_argument("--configs", type=int, default=64, help="push configurations per object")
+    p.add_argument("--samples", type=int, default=256, help="contacts push samples per object")
     args = p.parse_args()
     data = Path(tempfile.mkdtemp(prefix="dexforge-bench-synth-"))
     sections = {

@@ -130,7 +130,7 @@ def label_push(
         q0.copy(),
         targets.reshape(K * T, F, 3),
         max_iters=iterations,
-        tol=2e-4,
+        tol=5e-4,
         posture_reference=q0,
     )
     q_act = res.q[:, ik.action_order].reshape(K, T, -1)
