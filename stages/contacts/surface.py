@@ -15,6 +15,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from stages.sim.scene import SceneError, load_object_spec
+
 __all__ = ["ObjectSurface", "SurfaceError", "SurfacePoint"]
 
 _PROBE_RADIUS = 1e-5  # [m]
@@ -40,18 +42,10 @@ class SurfacePoint(NamedTuple):
 
 
 def _object_spec(object_xml: Path) -> mujoco.MjSpec:
-    if not object_xml.is_file():
-        raise SurfaceError(f"object MJCF {str(object_xml)!r} does not exist")
     try:
-        spec = mujoco.MjSpec.from_file(str(object_xml))
-    except ValueError as exc:
-        raise SurfaceError(f"object MJCF {str(object_xml)!r} does not parse: {exc}") from None
-    meshdir = (object_xml.parent / (spec.meshdir or ".")).resolve()
-    for mesh in spec.meshes:
-        if mesh.file:
-            mesh.file = str((meshdir / mesh.file).resolve())
-    spec.meshdir = ""
-    return spec
+        return load_object_spec(object_xml)
+    except SceneError as exc:
+        raise SurfaceError(str(exc)) from None
 
 
 class ObjectSurface:

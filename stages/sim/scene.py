@@ -22,7 +22,15 @@ import numpy as np
 from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, HandSpec
 from stages.sim.wrist_mount import DEFAULT_WRIST_GAINS, WristGains, add_wrist_mount
 
-__all__ = ["OBJECT_PREFIX", "Scene", "SceneError", "SimParams", "TableParams", "build_scene"]
+__all__ = [
+    "OBJECT_PREFIX",
+    "Scene",
+    "SceneError",
+    "SimParams",
+    "TableParams",
+    "build_scene",
+    "load_object_spec",
+]
 
 _CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
 _INTEGRATORS = {
@@ -219,7 +227,12 @@ class Scene:
         mujoco.mj_forward(self.model, data)
 
 
-def _object_spec(object_xml: Path) -> mujoco.MjSpec:
+def load_object_spec(object_xml: Path) -> mujoco.MjSpec:
+    """The object MJCF of a decompose artifact as an MjSpec, mesh paths made absolute.
+
+    Raises:
+        SceneError: the file is missing, does not parse or has no body ``object``.
+    """
     path = Path(object_xml)
     if not path.is_file():
         raise SceneError(f"object MJCF {str(path)!r} does not exist")
@@ -350,7 +363,7 @@ def build_scene(
 
     rest = np.zeros(7)
     if object_xml is not None:
-        obj = _object_spec(Path(object_xml))
+        obj = load_object_spec(Path(object_xml))
         zmin = _lowest_point(obj)
         rest = np.array([object_xy[0], object_xy[1], top - zmin, 1.0, 0.0, 0.0, 0.0])
         obj_frame = world.add_frame(pos=rest[:3].tolist())
