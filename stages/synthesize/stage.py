@@ -31,7 +31,7 @@ from pipeline.registry import (
     register,
 )
 from stages.contacts.config import scene_from_config
-from stages.contacts.table import read_contacts
+from stages.contacts.table import read_contacts, to_numpy
 from stages.datasets import EpisodeDataset, write_episodes
 from stages.decompose.stage import object_dirs
 from stages.sim.episode_mcap import write_episode_mcap
@@ -53,10 +53,10 @@ def push_configs(upstream: Mapping, cfg: SynthesizeConfig) -> list[ContactConfig
     """Push-mode configurations of the contacts artifact, ``configs_per_object`` per object."""
     table = read_contacts(upstream["contacts"].shard_dirs)
     cols = {name: table.column(name).to_pylist() for name in ("config_id", "object_id", "mode")}
-    hand_q = _matrix(table, "hand_q")
-    pose = _matrix(table, "object_pose")
-    contact = _matrix(table, "in_contact").astype(bool)
-    normal = _matrix(table, "contact_normal_obj")
+    hand_q = to_numpy(table, "hand_q")
+    pose = to_numpy(table, "object_pose")
+    contact = to_numpy(table, "in_contact").astype(bool)
+    normal = to_numpy(table, "contact_normal_obj")
     order = np.argsort(np.asarray(cols["config_id"]), kind="stable")
     taken: Counter = Counter()
     out = []
@@ -78,14 +78,6 @@ def push_configs(upstream: Mapping, cfg: SynthesizeConfig) -> list[ContactConfig
             )
         )
     return out
-
-
-def _matrix(table, name: str) -> np.ndarray:
-    col = table.column(name).combine_chunks()
-    flat = col
-    while hasattr(flat, "flatten") and hasattr(flat.type, "list_size"):
-        flat = flat.flatten()
-    return np.asarray(flat.to_numpy(zero_copy_only=False)).reshape(len(col), -1)
 
 
 class Workbench:
