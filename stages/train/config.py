@@ -65,6 +65,12 @@ class ContactSection:
         "(1: the data as recorded).",
         range=(1, 360),
     )
+    all_push_configs: bool = param(
+        True,
+        "Also train on the contacts artifact's push configurations that were not synthesized "
+        "(goal: the push they afford, synthesize.distance along the mean inward contact "
+        "normal); false: synthesized configurations only.",
+    )
 
 
 @dataclass(frozen=True)

@@ -5,10 +5,12 @@ position i holds frames ``i-H+1 .. i+Tf``. Indices outside the episode are clamp
 or last frame (the hand waits before the push and holds after it), so a window never mixes two
 episodes. Positions run over ``0 .. T-2`` (at least one real future frame).
 
-The contact-building policy learns, per synthesized push configuration, the initial hand
-configuration (contacts' ``hand_q``) from the object point cloud and the push's goal relative to
-the start pose. Clouds are hull vertices placed at the object's rest pose, in the *table frame*
-(origin at the table-top centre, world axes), the frame in which the wrist coordinates live.
+The contact-building policy learns, per push configuration, the initial hand configuration
+(contacts' ``hand_q``) from the object point cloud and the push's goal relative to the start
+pose (see :func:`contact_arrays` for where the goals of configurations that were never
+synthesized come from). Clouds are hull vertices placed at the object's rest pose, in the
+*table frame* (origin at the table-top centre, world axes), the frame in which the wrist
+coordinates live.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ __all__ = [
     "goal_offset",
     "load_sequences",
     "object_points",
+    "push_goal",
     "rotate_sample",
     "tafonet_arrays",
     "window_indices",
@@ -64,12 +67,13 @@ class SequenceArrays(NamedTuple):
 
 
 class ContactArrays(NamedTuple):
-    """Samples of the contact-building policy (one per synthesized push configuration)."""
+    """Samples of the contact-building policy (``rotations`` per push configuration)."""
 
     points: np.ndarray  # (N, P, 3) object clouds, table frame [m]
     goal: np.ndarray  # (N, 3) goal relative to the start pose (x, y [m], yaw [rad])
     hand: np.ndarray  # (N, 28) initial wrist pose + finger joints
     config_id: np.ndarray  # (N,)
+    synthesized: np.ndarray  # (N,) bool: goal from a synthesized push (else afforded)
 
 
 def window_indices(lengths: Sequence[int], history: int, future: int) -> tuple[np.ndarray, ...]:
@@ -236,6 +240,37 @@ def object_points(
     return (pts - np.array([0.0, 0.0, table_height])).astype(np.float32)
 
 
+def push_goal(
+    object_pose: np.ndarray, in_contact: np.ndarray, normal_obj: np.ndarray, distance: float
+) -> np.ndarray | None:
+    """The planar goal of the push a configuration affords (x, y [m], yaw [rad]).  # (3,)
+
+    The object moves ``distance`` along the contacting pads' mean inward normal, projected on
+    the table (the centre direction the synthesize stage draws its pushes around), at the
+    same yaw.
+
+    Args:
+        object_pose: object pose, world (x, y, z [m], qw, qx, qy, qz).  # (7,)
+        in_contact: pads in contact.  # (F,) bool
+        normal_obj: outward contact normals, object frame.  # (F, 3)
+        distance: push distance [m].
+
+    Returns:
+        The goal, or None when no pad touches or the inward normals cancel on the table.
+    """
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(object_pose[3:], dtype=np.float64))
+    normals = np.asarray(normal_obj, dtype=np.float64)[np.asarray(in_contact, bool)]
+    inward = -(normals @ rot.reshape(3, 3).T)[:, :2].sum(axis=0)  # (2,)
+    norm = float(np.linalg.norm(inward))
+    if norm < 1e-9:
+        return None
+    w, x, y, z = np.asarray(object_pose[3:], dtype=np.float64)
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    xy = np.asarray(object_pose[:2], dtype=np.float64) + distance * inward / norm
+    return np.array([xy[0], xy[1], yaw])
+
+
 def contact_arrays(
     synth_dirs: Sequence[Path],
     contacts_dirs: Sequence[Path],
@@ -245,12 +280,27 @@ def contact_arrays(
     table_height: float,
     rotations: int = 1,
     hand_pos: np.ndarray | None = None,
+    all_push_configs: bool = False,
+    push_distance: float = 0.10,
 ) -> ContactArrays:
-    """Contact-policy samples of every synthesized push configuration not on a held-out object.
+    """Contact-policy samples of the push configurations not on a held-out object.
 
-    Each configuration gives ``rotations`` samples: the scene turned about the object's vertical
-    axis by ``2 pi k / rotations`` (:func:`rotate_sample`), so the few pushes of the data cover
-    every goal direction. Goals are :func:`goal_offset` (table-frame axes).
+    The samples come from every synthesized push configuration and, with
+    ``all_push_configs``, from every other push-mode configuration of the contacts artifact
+    too. Their goals (:func:`goal_offset`, table-frame axes) are:
+
+    - synthesized configurations: the synthesized episode's goal (its final object pose)
+      relative to the episode's first frame, as recorded;
+    - the others (never pushed, or whose pushes were all rejected): the push the
+      configuration affords, :func:`push_goal` -- the object pose moved ``push_distance``
+      along the contacting pads' mean inward normal (on the table plane), same yaw --
+      relative to the configuration's object pose. Configurations without a usable inward
+      normal are skipped.
+
+    Clouds are :func:`object_points` at the object's contacts pose (the first configuration
+    of each object met), the same for both kinds. Each configuration gives ``rotations``
+    samples: the scene turned about the object's vertical axis by ``2 pi k / rotations``
+    (:func:`rotate_sample`), so the pushes of the data cover every goal direction.
 
     Args:
         synth_dirs: synthesize shard directories.
@@ -262,11 +312,15 @@ def contact_arrays(
         rotations: turned copies per configuration (1: the data as recorded).
         hand_pos: world position of the wrist origin at zero wrist action [m] (needed when
             ``rotations`` > 1).  # (3,)
+        all_push_configs: also use the push configurations that were not synthesized.
+        push_distance: object travel of their afforded pushes [m] (the synthesize distance).
     """
     if rotations < 1:
         raise DataError(f"rotations must be >= 1, got {rotations}")
     if rotations > 1 and hand_pos is None:
         raise DataError("rotations > 1 needs hand_pos, the wrist origin at zero action")
+    if push_distance <= 0:
+        raise DataError(f"push_distance must be > 0 [m], got {push_distance}")
     ds = EpisodeDataset(synth_dirs)
     meta = ds.episodes()
     planar = ds.frames("observation.object_pose_planar")
@@ -276,8 +330,8 @@ def contact_arrays(
     cid = to_numpy(table, "config_id")
     row_of = {int(c): i for i, c in enumerate(cid)}
     hand_q, pose = to_numpy(table, "hand_q"), to_numpy(table, "object_pose")
-    clouds: dict[str, np.ndarray] = {}
-    pts, goals, hands, ids = [], [], [], []
+    # (row, object, goal offset, synthesized) per configuration, synthesized ones first
+    samples: list[tuple[int, str, np.ndarray, bool]] = []
     seen: set[int] = set()
     for e, (obj, config) in enumerate(zip(meta["object_id"], meta["config_id"], strict=True)):
         obj, config = str(obj), int(config)
@@ -286,14 +340,29 @@ def contact_arrays(
         if config not in row_of:
             raise DataError(f"synthesized episode {e} names config_id {config}, not in contacts")
         seen.add(config)
-        row = row_of[config]
+        g = goal_offset(planar[starts[e]], goal[starts[e]])[0]
+        samples.append((row_of[config], obj, g, True))
+    if all_push_configs:
+        modes, owner = to_numpy(table, "mode"), to_numpy(table, "object_id")
+        contact = to_numpy(table, "in_contact")
+        normal = to_numpy(table, "contact_normal_obj")
+        for row, (config, mode, obj) in enumerate(zip(cid, modes, owner, strict=True)):
+            if str(mode) != "push" or str(obj) in heldout or int(config) in seen:
+                continue
+            target = push_goal(pose[row], contact[row], normal[row], push_distance)
+            if target is None:
+                continue
+            start = np.append(pose[row][:2], target[2])  # same yaw as the goal
+            samples.append((row, str(obj), goal_offset(start, target)[0], False))
+    clouds: dict[str, np.ndarray] = {}
+    pts, goals, hands, ids, synth = [], [], [], [], []
+    for row, obj, g, synthesized in samples:
         if obj not in clouds:
             if obj not in objects:
                 raise DataError(f"object {obj!r} is not in the decompose artifact")
             clouds[obj] = object_points(
                 objects[obj] / "object.xml", n_points, pose[row], table_height
             )
-        g = goal_offset(planar[starts[e]], goal[starts[e]])[0]
         for k in range(rotations):
             if k == 0:
                 p, gk, h = clouds[obj], g.astype(np.float32), hand_q[row].astype(np.float32)
@@ -304,7 +373,8 @@ def contact_arrays(
             pts.append(p)
             goals.append(gk)
             hands.append(h)
-            ids.append(config)
+            ids.append(int(cid[row]))
+            synth.append(synthesized)
     if not pts:
         raise DataError(f"no push configurations left for training outside {list(heldout)}")
     return ContactArrays(
@@ -312,4 +382,5 @@ def contact_arrays(
         np.stack(goals).astype(np.float32),
         np.stack(hands).astype(np.float32),
         np.asarray(ids),
+        np.asarray(synth, dtype=bool),
     )

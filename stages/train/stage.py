@@ -146,6 +146,8 @@ def model_arrays(name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any]) 
             contacts.config.table.height,
             cfg.contact.rotations,
             hand_pos,
+            all_push_configs=cfg.contact.all_push_configs,
+            push_distance=upstream["synthesize"].config.distance,
         )
         return {"points": arr.points, "goal": arr.goal, "hand": arr.hand}
     seq = data.load_sequences(
@@ -156,7 +158,12 @@ def model_arrays(name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any]) 
     return data.tafonet_arrays(seq, cfg.history)
 
 
-def _resume_key(name: str, model: PolicyModel, tc: TrainConfig, upstream: Mapping) -> str:
+def _resume_key(
+    name: str, model: PolicyModel, tc: TrainConfig, upstream: Mapping, cfg: TrainStageConfig
+) -> str:
+    """Key of a model's resume checkpoints: everything its weights depend on."""
+    # the params that shape the training arrays (rotations, all_push_configs, held-out objects)
+    arrays = [config_to_dict(cfg.contact), list(cfg.heldout_objects), cfg.history, cfg.future]
     ids = [
         m.get("artifact_id")
         for dep in ("decompose", "contacts", "synthesize")
@@ -164,7 +171,8 @@ def _resume_key(name: str, model: PolicyModel, tc: TrainConfig, upstream: Mappin
     ]
     fixed = {k: v for k, v in config_to_dict(tc).items() if k != "checkpoint_every"}
     text = json.dumps(
-        [name, config_to_dict(model.config), fixed, ids, torch.get_num_threads()], sort_keys=True
+        [name, config_to_dict(model.config), fixed, ids, arrays, torch.get_num_threads()],
+        sort_keys=True,
     )
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -195,7 +203,7 @@ def train_model(
     tc = train_config(name, cfg)
     root = None
     if cache_dir is not None:
-        root = cache_dir / "resume" / _resume_key(name, model, tc, upstream) / name
+        root = cache_dir / "resume" / _resume_key(name, model, tc, upstream, cfg) / name
     if root is None and tc.checkpoint_every:
         tc = TrainConfig(**{**config_to_dict(tc), "checkpoint_every": 0})
     trainer = Trainer(model, arrays, tc, root)

@@ -1,7 +1,13 @@
 import numpy as np
 import pytest
 
-from stages.train.data import DataError, goal_in_start_frame, window_indices
+from stages.train.data import (
+    DataError,
+    contact_arrays,
+    goal_in_start_frame,
+    push_goal,
+    window_indices,
+)
 
 
 def test_windows_stay_inside_their_episode_and_clamp_at_the_ends():
@@ -57,3 +63,57 @@ def test_rotate_sample_turns_cloud_goal_and_wrist_rigidly():
     r1 = Rotation.from_euler("XYZ", h1[3:6]).as_matrix()
     np.testing.assert_allclose(r1, rz.as_matrix() @ r0, atol=1e-5)
     np.testing.assert_array_equal(h1[6:], hand[6:])
+
+
+def test_push_goal_moves_along_the_mean_inward_normal_at_the_same_yaw():
+    yaw = 0.5
+    pose = np.array([0.1, -0.2, 0.05, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+    normals = np.zeros((5, 3))
+    normals[:, 0] = 1.0  # outward +x of the object frame on every pad
+    normals[4] = [0.0, 0.0, 1.0]  # a pad not in contact, on the top face: ignored
+    contact = np.array([True, True, False, False, False])
+    goal = push_goal(pose, contact, normals, 0.08)
+    inward = -np.array([np.cos(yaw), np.sin(yaw)])  # object-frame -x, in world axes
+    np.testing.assert_allclose(goal[:2], pose[:2] + 0.08 * inward, atol=1e-12)
+    assert goal[2] == pytest.approx(yaw)
+    assert push_goal(pose, np.zeros(5, bool), normals, 0.08) is None
+
+
+@pytest.mark.slow
+def test_contact_arrays_add_unsynthesized_push_configs_outside_heldout(upstream):
+    from stages.contacts.table import read_contacts, to_numpy
+    from stages.decompose.stage import object_dirs
+
+    synth = sorted((upstream / "synthesize").glob("shard-*"))
+    cont = sorted((upstream / "contacts").glob("shard-*"))
+    objects = object_dirs(sorted((upstream / "decompose").glob("shard-*")))
+    args = (synth, cont, objects, ("box",), 16, 0.7)
+    old = contact_arrays(*args)
+    new = contact_arrays(*args, all_push_configs=True, push_distance=0.07)
+    n = len(old.config_id)
+    assert old.synthesized.all() and new.synthesized[:n].all()
+    for a, b in zip(old, new, strict=True):  # the synthesized samples are unchanged
+        np.testing.assert_array_equal(a, b[:n])
+    table = read_contacts(cont)
+    owner = dict(zip(to_numpy(table, "config_id"), to_numpy(table, "object_id"), strict=True))
+    mode = dict(zip(to_numpy(table, "config_id"), to_numpy(table, "mode"), strict=True))
+    push = {c for c, o in owner.items() if mode[c] == "push" and o != "box"}
+    assert len(new.config_id) > n, "no unsynthesized push configs in the tiny artifact"
+    assert set(new.config_id) == push and len(set(new.config_id)) == len(new.config_id)
+    added = ~new.synthesized
+    np.testing.assert_allclose(np.linalg.norm(new.goal[added, :2], axis=1), 0.07, rtol=1e-5)
+    np.testing.assert_array_equal(new.goal[added, 2], 0.0)
+    for c, pts in zip(new.config_id[added], new.points[added], strict=True):
+        same = old.points[[owner[i] == owner[c] for i in old.config_id]]
+        if len(same):  # the same cloud as the object's synthesized samples
+            np.testing.assert_array_equal(pts, same[0])
+    with pytest.raises(DataError, match="no push configurations"):
+        contact_arrays(
+            synth,
+            cont,
+            objects,
+            ("box", "can_small", "book"),
+            16,
+            0.7,
+            **{"all_push_configs": True},
+        )

@@ -1,6 +1,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -90,3 +91,22 @@ def test_bad_params_and_missing_upstream_are_clear_errors(tmp_path):
 
 
 _ = UpstreamView
+
+
+def test_contact_model_trains_on_every_push_config_unless_switched_off(upstream):
+    import dataclasses
+
+    from stages.train.stage import model_arrays
+
+    cfg, views = _views(upstream)
+    assert cfg.contact.all_push_configs
+    every = model_arrays("contact", cfg, views)
+    off = dataclasses.replace(cfg, contact=dataclasses.replace(cfg.contact, all_push_configs=False))
+    synthesized = model_arrays("contact", off, views)
+    n = len(synthesized["hand"])
+    assert len(every["hand"]) > n
+    for key, value in synthesized.items():
+        np.testing.assert_array_equal(every[key][:n], value)
+    # the afforded goals travel synthesize.distance
+    dist = np.linalg.norm(every["goal"][n:, :2], axis=1)
+    np.testing.assert_allclose(dist, views["synthesize"].config.distance, rtol=1e-5)
