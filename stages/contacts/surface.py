@@ -15,7 +15,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from stages.sim.scene import SceneError, load_object_spec
+from stages.sim.object_mjcf import SceneError, load_object_spec
 
 __all__ = ["ObjectSurface", "SurfaceError", "SurfacePoint"]
 

@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, HandSpec
+from stages.sim.object_mjcf import SceneError, load_object_spec, lowest_point
 from stages.sim.wrist_mount import DEFAULT_WRIST_GAINS, WristGains, add_wrist_mount
 
 __all__ = [
@@ -44,10 +45,6 @@ _SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSO
 _PALM_DOWN_QUAT = (0.5, 0.5, 0.5, 0.5)
 OBJECT_PREFIX = "object/"
 """Prefix of every name that comes from the object MJCF (its body is ``object/object``)."""
-
-
-class SceneError(ValueError):
-    """Invalid scene parameters or object file."""
 
 
 def _choice(value: str, table: dict, key: str) -> None:
@@ -227,60 +224,6 @@ class Scene:
         mujoco.mj_forward(self.model, data)
 
 
-def load_object_spec(object_xml: Path) -> mujoco.MjSpec:
-    """The object MJCF of a decompose artifact as an MjSpec, mesh paths made absolute.
-
-    Raises:
-        SceneError: the file is missing, does not parse or has no body ``object``.
-    """
-    path = Path(object_xml)
-    if not path.is_file():
-        raise SceneError(f"object MJCF {str(path)!r} does not exist")
-    try:
-        spec = mujoco.MjSpec.from_file(str(path))
-    except ValueError as exc:
-        raise SceneError(f"object MJCF {str(path)!r} does not parse: {exc}") from None
-    meshdir = (path.parent / (spec.meshdir or ".")).resolve()
-    for mesh in spec.meshes:
-        if mesh.file:
-            mesh.file = str((meshdir / mesh.file).resolve())
-    spec.meshdir = ""
-    if spec.body("object") is None:
-        names = [b.name for b in spec.bodies if b.name and b.name != "world"]
-        raise SceneError(f"object MJCF {str(path)!r} has no body 'object'; bodies: {names}")
-    return spec
-
-
-def _lowest_point(spec: mujoco.MjSpec) -> float:
-    """Lowest z of the object's colliding geoms in its body frame [m]."""
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object")
-    data.qpos[:] = model.qpos0
-    jnt = model.body_jntadr[bid]
-    if jnt >= 0:  # freejoint: put the body at the origin, identity orientation
-        adr = model.jnt_qposadr[jnt]
-        data.qpos[adr : adr + 7] = (0, 0, 0, 1, 0, 0, 0)
-    mujoco.mj_kinematics(model, data)
-    zmin = np.inf
-    for g in np.flatnonzero(model.geom_bodyid == bid):
-        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
-            continue
-        rot, pos = data.geom_xmat[g].reshape(3, 3), data.geom_xpos[g]
-        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
-            mid = model.geom_dataid[g]
-            adr, n = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
-            local = model.mesh_vert[adr : adr + n].astype(np.float64)  # (n, 3)
-        else:
-            center, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
-            signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
-            local = center + signs * half  # (8, 3)
-        zmin = min(zmin, float((local @ rot.T + pos)[:, 2].min()))
-    if not np.isfinite(zmin):
-        raise SceneError("object has no colliding geom to rest on the table")
-    return zmin
-
-
 def _names_of(spec_items) -> list[str]:
     return [x.name for x in spec_items]
 
@@ -364,7 +307,7 @@ def build_scene(
     rest = np.zeros(7)
     if object_xml is not None:
         obj = load_object_spec(Path(object_xml))
-        zmin = _lowest_point(obj)
+        zmin = lowest_point(obj)
         rest = np.array([object_xy[0], object_xy[1], top - zmin, 1.0, 0.0, 0.0, 0.0])
         obj_frame = world.add_frame(pos=rest[:3].tolist())
         scene.attach(obj, frame=obj_frame, prefix=OBJECT_PREFIX)
