@@ -23,6 +23,7 @@ stages:
     deps:
       - pipeline
       - stages/contacts
+      - stages/decompose
       - stages/ik
       - stages/sim
       - assets/hands
@@ -42,6 +43,8 @@ stages:
     deps:
       - pipeline
       - stages/synthesize
+      - stages/contacts
+      - stages/decompose
       - stages/datasets
       - stages/sim
       - stages/ik
@@ -68,6 +71,8 @@ stages:
       - pipeline
       - stages/held_states
       - stages/sim
+      - stages/contacts
+      - stages/decompose
       - stages/ik
       - assets/hands
       - data/decompose
@@ -87,6 +92,8 @@ stages:
       - pipeline
       - stages/release
       - stages/held_states
+      - stages/contacts
+      - stages/decompose
       - stages/sim
       - data/decompose
       - data/contacts
@@ -108,7 +115,12 @@ stages:
     deps:
       - pipeline
       - stages/train
+      - stages/synthesize
+      - stages/contacts
+      - stages/decompose
       - stages/policies
+      - stages/sim
+      - stages/ik
       - stages/datasets
       - data/decompose
       - data/contacts
@@ -134,6 +146,12 @@ stages:
     deps:
       - pipeline
       - stages/evaluate
+      - stages/train
+      - stages/synthesize
+      - stages/contacts
+      - stages/decompose
+      - stages/ik
+      - stages/datasets
       - stages/sim
       - stages/policies
       - data/decompose
@@ -143,6 +161,7 @@ stages:
     params:
       - evaluate
       - train
+      - synthesize
     outs:
       - data/evaluate:
           persist: true

@@ -28,9 +28,11 @@ contacts:
 synthesize:
   num_shards: 4
   seed: 0
-  configs_per_object: 12      # 0 = every push configuration
-  distance: 0.10              # [m] wrist travel (paper: 0.5)
-  yaw_range: 30.0             # [deg] wrist yaw over a push, drawn per attempt (0 = translation only)
+  configs_per_object: 0       # 0 = every push configuration
+  distance: 0.09              # [m] wrist travel (paper: 0.5); covers evaluate.goal_distance
+  yaw_range: 90.0             # [deg] wrist yaw over a push, drawn per attempt (covers evaluate.yaw_bins)
+  attempts: 32                # push directions tried per configuration
+  pushes_per_config: 8        # accepted pushes kept per configuration
   augment_sigmas: [0.0, 0.002]
   mcap_episodes: 1
 
@@ -63,8 +65,8 @@ train:
   checkpoint_every: 100
   log_every: 10
   tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 150, batch_size: 16, lr: 0.001}
-  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, steps: 800, batch_size: 64, lr: 0.001}
-  contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 500, batch_size: 64, lr: 0.001}
+  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 4, steps: 2000, batch_size: 64, lr: 0.001}
+  contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8}
 
 evaluate:
   num_shards: 1
@@ -77,7 +79,7 @@ evaluate:
   success_yaw: 10.0           # [deg]
   max_time: 2.0
   replan_every: 2
-  contact_candidates: 8
+  contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check
 
 profiles:
   full:
@@ -94,6 +96,8 @@ profiles:
       num_shards: 1000
       configs_per_object: 0
       distance: 0.5
+      pushes_per_config: 1      # one accepted push per configuration, as in the paper
+      attempts: 8
       augment_sigmas: [0.0, 0.001, 0.002, 0.003, 0.004]   # 412k configs x 5 -> ~2M trajectories
     held_states: {max_attempts: 5120, chunk_size: 64}   # ~4096 states per skill at 80-92 % success
     release: {trials_per_mask: 64, chunk_size: 256}

@@ -174,12 +174,18 @@ class Stage:
 
     @classmethod
     def code_dirs(cls, repo_root: Path) -> list[Path]:
-        """The stage's package directory and its ``code_paths`` that exist."""
+        """The code whose hash versions this stage's output: its package directory, the
+        packages of its input stages (a stage reads its upstreams with their own readers, so
+        a change there can change its output) and its ``code_paths`` that exist."""
         import sys
 
-        own = Path(sys.modules[cls.__module__].__file__).resolve().parent
-        dirs = [own] + [repo_root / p for p in cls.code_paths]
-        return [d for d in dirs if d.is_dir()]
+        def package(stage: type[Stage]) -> Path:
+            return Path(sys.modules[stage.__module__].__file__).resolve().parent
+
+        dirs = [package(cls)]
+        dirs += [package(_REGISTRY[n]) for n in cls.inputs if n in _REGISTRY]
+        dirs += [repo_root / p for p in cls.code_paths]
+        return [d for d in dict.fromkeys(dirs) if d.is_dir()]
 
     def plan(
         self, cfg: Any, upstream: Mapping[str, UpstreamView], repo_root: Path

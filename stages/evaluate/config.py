@@ -15,8 +15,10 @@ METHODS = (
     "no_cross_finger",
     "no_shear",
     "heuristic_force",
+    "scripted",
 )
-"""Methods of the grid: DexMove (TaFo-Net + DexMove-Policy), the baselines, the ablations."""
+"""Methods of the grid: DexMove (TaFo-Net + DexMove-Policy), the baselines, the ablations, and
+``scripted``, a privileged scripted controller (the harness's feasibility reference)."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,16 @@ class EvaluateConfig:
     )
     penetration_limit: float = param(
         0.005, "A placement may penetrate object or table by at most [m].", range=(0.0, 0.1)
+    )
+    project_pads: bool = param(
+        True,
+        "Post-process the contact policy's placements: project the pads meant to touch onto "
+        "the object's surface with the contacts IK (false: the sampled placements as they are).",
+    )
+    command_history: bool = param(
+        True,
+        "DexMove's planners see the commanded hand states (the position targets; the "
+        "training hand states are kinematic labels) instead of the measured, lagging ones.",
     )
     approach_travel: float = param(
         0.15,

@@ -259,6 +259,44 @@ class Simulation:
                 break
         return best
 
+    def push_alignment(self, hand: np.ndarray, direction: np.ndarray) -> float:
+        """Cosine between the push a placement affords and a planar ``direction`` (kinematics
+        only): the push runs from the fingertips nearest the object (within 1 cm of the
+        closest) to the object's centre.  # (2,) direction"""
+        d = self._pose_hand(hand)
+        dist = self.tip_distances(d)
+        near = dist <= dist.min() + 0.01
+        tips = d.xpos[self.scene.tip_body_ids[near], :2].mean(axis=0)
+        push = self.scene.object_rest_pose[:2] - tips
+        want = np.asarray(direction, dtype=np.float64)[:2]
+        return float(push @ want / max(np.linalg.norm(push) * np.linalg.norm(want), 1e-12))
+
+    def retreat(
+        self, hand: np.ndarray, penetration_limit: float, max_travel: float = 0.03, step=0.002
+    ) -> np.ndarray:
+        """Back a placement off until the hand penetrates object and table by at most
+        ``penetration_limit`` [m] (kinematics only): each step moves the wrist ``step`` [m]
+        away from the object's axis or up, whichever leaves less penetration; at most
+        ``max_travel`` [m]. A placement within the limit is returned unchanged.  # (6 + J,)"""
+        hand = np.asarray(hand, dtype=np.float64).copy()
+        pen = self.hand_penetration(self._pose_hand(hand))
+        centre = self.scene.object_rest_pose[:2]
+        for _ in range(int(max_travel / step)):
+            if pen <= penetration_limit:
+                break
+            tips = self._pose_hand(hand).xpos[self.scene.tip_body_ids, :2].mean(axis=0)
+            out = tips - centre
+            out = out / max(float(np.linalg.norm(out)), 1e-9)
+            best = None
+            for move in ((out[0], out[1], 0.0), (0.0, 0.0, 1.0)):
+                cand = hand.copy()
+                cand[:3] += step * np.asarray(move)
+                p = self.hand_penetration(self._pose_hand(cand))
+                if best is None or p < best[0]:
+                    best = (p, cand)
+            pen, hand = best
+        return hand
+
     def place(self, hand: np.ndarray, settle_time: float) -> None:
         """Reset with the hand at ``hand`` (wrist 6 + joints), object at rest; hold it."""
         s = self.scene

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from stages.evaluate.harness import Chunk, EvaluationError, Planner, Simulation
+from stages.evaluate.placement import PadProjector
 from stages.policies import ContactPolicy, DexMovePolicy, PolicyModel, TaFoNet
 from stages.train.data import goal_in_start_frame
 
@@ -34,6 +35,7 @@ METHOD_MODELS = {
     "heuristic_force": ("dexmove",),
     "wrist_only": ("dexmove", "tafonet"),
     "open_loop": (),
+    "scripted": (),
 }
 """Trained models each method needs besides the contact policy."""
 
@@ -65,23 +67,34 @@ def place_hand(
     penetration_limit: float,
     generator: torch.Generator,
     approach_travel: float = 0.0,
+    projector: PadProjector | None = None,
 ) -> np.ndarray:
     """The best of ``candidates`` sampled placements (wrist 6 + joints), approached.  # (28,)
 
-    Placements within ``penetration_limit`` beat deeper ones; then more touching fingertips,
-    then a smaller fingertip-object gap, then less penetration. The winner then slides toward
-    the object until a fingertip touches (:meth:`Simulation.approach`, at most
-    ``approach_travel`` [m]; 0 keeps the sampled placement).
+    With a ``projector`` every sample's pads are first projected onto the object by IK
+    (:class:`~stages.evaluate.placement.PadProjector`, the method's post-processing) and backed
+    off until no hand link sinks deeper than ``penetration_limit``. Placements within
+    ``penetration_limit`` beat deeper ones; then those whose afforded push points within 45 deg
+    of the goal direction (:meth:`Simulation.push_alignment`); then more touching fingertips,
+    then better alignment, then a smaller fingertip-object gap, then less penetration. The
+    winner then slides toward the object until a fingertip touches
+    (:meth:`Simulation.approach`, at most ``approach_travel`` [m]; 0 keeps the sampled
+    placement).
     """
     batch = {
         "points": torch.as_tensor(np.repeat(points[None], candidates, axis=0)),
         "goal": torch.as_tensor(np.repeat(goal_rel[None], candidates, axis=0), dtype=torch.float32),
     }
     hands = policy.sample(batch, generator=generator).numpy().astype(np.float64)
+    if projector is not None:
+        hands = projector.project(hands).hands
+        hands = np.stack([sim.retreat(h, penetration_limit) for h in hands])
     scores = []
     for h in hands:
         touching, pen = sim.check_placement(h)
-        scores.append((pen <= penetration_limit, touching, -sim.placement_gap(h), -pen))
+        cos = sim.push_alignment(h, goal_rel[:2]) if np.any(goal_rel[:2]) else 1.0
+        gap = sim.placement_gap(h)
+        scores.append((pen <= penetration_limit, cos >= 0.7, touching, round(cos, 1), -gap, -pen))
     best = hands[max(range(candidates), key=lambda i: scores[i])]
     return sim.approach(best, approach_travel, penetration_limit)
 
@@ -101,13 +114,34 @@ class _DexMovePlanner:
         force_rule: float | None,
         lock_fingers: np.ndarray | None,
         generator: torch.Generator,
+        command_history: bool = True,
     ):
         self.dexmove, self.tafonet = dexmove, tafonet
         self.force_rule, self.lock = force_rule, lock_fingers
         self.gen = generator
         self.h, self.tf = dexmove.config.history, dexmove.config.future
+        self.command_history = command_history
+        self.chunks: list[tuple[int, Chunk]] = []  # (frame it was planned at, chunk)
+
+    def _commanded(self, history: list[dict[str, np.ndarray]]) -> list[dict[str, np.ndarray]]:
+        """The history with the hand state replaced by the commanded one: frame k >= 1 holds
+        the target executed at frame k - 1 (frame 0: the measured placement)."""
+        out = [history[0]]
+        for k in range(1, len(history)):
+            start, chunk = next((s, c) for s, c in reversed(self.chunks) if s <= k - 1)
+            i = min(k - 1 - start, len(chunk.joints) - 1)
+            frame = dict(history[k])
+            frame["observation.finger_joints"] = chunk.joints[i]
+            frame["observation.wrist"] = chunk.wrist[i]
+            out.append(frame)
+        return out
 
     def __call__(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
+        chunk = self._plan(self._commanded(history) if self.command_history else history, goal)
+        self.chunks.append((len(history) - 1, chunk))
+        return chunk
+
+    def _plan(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
         h = self.h
         t = {
             "joints": _stack(history, "observation.finger_joints", h),
@@ -160,8 +194,15 @@ def make_planner(
     placed_joints: np.ndarray,
     force_rule: float,
     generator: torch.Generator,
+    command_history: bool = True,
 ) -> Planner:
-    """The planner of ``method`` for one rollout."""
+    """The planner of ``method`` for one rollout.
+
+    With ``command_history`` DexMove's planners condition on the commanded hand states (the
+    targets the position controllers track; the training data's hand states are kinematic
+    labels too) instead of the measured, lagging ones; object pose, contacts, forces and
+    tactile stay live measurements.
+    """
     if method == "open_loop":
         return _OpenLoopPlanner(library, goal_rel)
     if method not in METHOD_MODELS:
@@ -180,6 +221,7 @@ def make_planner(
         force_rule,
         lock,
         generator,
+        command_history,
     )
 
 

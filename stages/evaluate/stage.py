@@ -24,6 +24,7 @@ import io
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -44,11 +45,21 @@ from stages.datasets import EpisodeDataset
 from stages.decompose.stage import object_dirs
 from stages.evaluate import policies
 from stages.evaluate.config import EvaluateConfig
+from stages.evaluate.diagnose import (
+    failure_breakdown,
+    failure_mode,
+    placement_report,
+    rollout_diagnostics,
+)
 from stages.evaluate.harness import EvaluationError, Rollout, Simulation, Task, sample_goal
+from stages.evaluate.placement import PadProjector
 from stages.evaluate.report import FRICTIONS, aggregate, markdown_table, plot_rows
+from stages.evaluate.scripted import ScriptedPlanner, scripted_placement
 from stages.policies import load_model
 from stages.sim.episode_mcap import write_episode_mcap
-from stages.synthesize.push import planar_yaw
+from stages.synthesize.config import SynthesizeConfig
+from stages.synthesize.push import ContactConfig, planar_yaw
+from stages.synthesize.stage import push_configs
 from stages.train.data import goal_in_start_frame, goal_offset, object_points
 
 __all__ = ["Evaluate", "model_dirs"]
@@ -103,6 +114,19 @@ def _simulation(contacts_cfg: Any, object_xml: str, friction: float, fps: float,
 @functools.lru_cache(maxsize=8)
 def _points(object_xml: str, n_points: int, rest: tuple[float, ...], height: float) -> np.ndarray:
     return object_points(Path(object_xml), n_points, np.asarray(rest), height)
+
+
+@functools.lru_cache(maxsize=8)
+def _projector(sim: Simulation, object_xml: str) -> PadProjector:
+    return PadProjector(sim.scene, object_xml)
+
+
+@functools.lru_cache(maxsize=4)
+def _object_configs(contacts_dirs: tuple[Path, ...], object_id: str) -> tuple[ContactConfig, ...]:
+    """The object's push-mode configurations (for the privileged scripted controller only)."""
+    view = SimpleNamespace(shard_dirs=contacts_dirs)
+    every = push_configs({"contacts": view}, SynthesizeConfig(configs_per_object=0))
+    return tuple(c for c in every if c.object_id == object_id)
 
 
 @register
@@ -173,21 +197,30 @@ class Evaluate(Stage):
             xml, models["contact"].config.n_points, tuple(rest), contacts_cfg.table.height
         )
         goal_rel = goal_in_start_frame(start, goal)[0].astype(np.float32)
-        hand = policies.place_hand(
-            models["contact"],
-            sim,
-            points,
-            goal_offset(start, goal)[0].astype(np.float32),
-            cfg.contact_candidates,
-            cfg.penetration_limit,
-            gen,
-            cfg.approach_travel,
-        )
-        force_rule = cfg.heuristic_force or mean_force
-        planner = policies.make_planner(
-            method, models, library, goal_rel, hand[6:], force_rule, gen
-        )
+        if method == "scripted":
+            hand = scripted_placement(
+                sim.scene, _object_configs(tuple(up["contacts"].shard_dirs), object_id), start, goal
+            )
+            planner = ScriptedPlanner(sim.scene, hand, synth_cfg.fps, cfg.replan_every)
+        else:
+            hand = policies.place_hand(
+                models["contact"],
+                sim,
+                points,
+                goal_offset(start, goal)[0].astype(np.float32),
+                cfg.contact_candidates,
+                cfg.penetration_limit,
+                gen,
+                cfg.approach_travel,
+                _projector(sim, xml) if cfg.project_pads else None,
+            )
+            force_rule = cfg.heuristic_force or mean_force
+            planner = policies.make_planner(
+                method, models, library, goal_rel, hand[6:], force_rule, gen, cfg.command_history
+            )
+        placement = placement_report(sim, hand, goal)
         result = Rollout(sim, cfg).run(task, hand, planner)
+        diag = rollout_diagnostics(result, task, synth_cfg.fps)
         record = {
             "method": method,
             "friction": fric,
@@ -203,6 +236,12 @@ class Evaluate(Stage):
             "position_error": round(result.position_error, 5),
             "yaw_error": round(result.yaw_error, 3),
             "plan_ms": [round(1000 * t, 3) for t in result.plan_times],
+            "placement_touching": placement.touching,
+            "placement_penetration": round(placement.penetration, 5),
+            "placement_gap": round(placement.gap, 5),
+            "placement_alignment": round(placement.alignment, 4),
+            **{k: round(v, 5) for k, v in diag.items()},
+            "failure": failure_mode(result, placement, diag, cfg),
         }
         if method in cfg.mcap_methods and fric == "A" and j < cfg.mcap_per_cell:
             path = ctx.out_dir / "mcap" / f"{method}-bin{b}-{j}.mcap"
@@ -214,6 +253,7 @@ class Evaluate(Stage):
         cfg: EvaluateConfig = ctx.cfg
         records = [r.payload for r in results]
         metrics = aggregate(records, cfg.methods, cfg.yaw_bins)
+        metrics["failures"] = failure_breakdown(records)
         out = ctx.out_dir
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
         (out / "table.md").write_text(markdown_table(metrics, cfg.yaw_bins))
@@ -244,6 +284,7 @@ class Evaluate(Stage):
             m: {k: v[k] for k in (*keys, "plan_ms_p95")} for m, v in metrics["methods"].items()
         }
         out["targets"] = metrics["targets"]
+        out["failures"] = {m: v["modes"] for m, v in failure_breakdown(records).items()}
         return out
 
 

@@ -45,7 +45,15 @@ class SynthesizeConfig:
         "turns about the object's vertical axis while it translates (0 = translation only).",
         range=(0.0, 180.0),
     )
-    attempts: int = param(4, "Directions tried per configuration before giving up.", range=(1, 64))
+    attempts: int = param(
+        4, "Push directions tried per configuration (rejection sampling).", range=(1, 256)
+    )
+    pushes_per_config: int = param(
+        1,
+        "Accepted pushes kept per configuration (each its own direction and yaw; the attempts "
+        "stop once this many are accepted).",
+        range=(1, 256),
+    )
     segments: int = param(
         4, "Rollout segments (checks between them end failed pushes early).", range=(1, 64)
     )

@@ -77,8 +77,10 @@ def episode_arrays(
     friction: float,
     index: int,
     cfg: SynthesizeConfig,
+    push_index: int = 0,
 ) -> dict[str, Any]:
-    """Frames and metadata of one episode (augmentation ``k`` of configuration ``index``)."""
+    """Frames and metadata of one episode (augmentation ``k`` of accepted push ``push_index``
+    of configuration ``index``)."""
     fr = push.frames
     obj = fr["object_pose"]
     planar = np.column_stack([obj[:, 0], obj[:, 1], planar_yaw(obj[:, 3:])])
@@ -100,7 +102,7 @@ def episode_arrays(
     }
     n_aug = len(cfg.augment_sigmas)
     meta = {
-        "episode_index": int(contact.config_id) * n_aug + k,
+        "episode_index": (int(contact.config_id) * cfg.pushes_per_config + push_index) * n_aug + k,
         "object_id": contact.object_id,
         "config_id": int(contact.config_id),
         "config_index": int(index),

@@ -99,10 +99,12 @@ def _workbench(contacts_cfg: Any, object_xml: str, cfg: SynthesizeConfig) -> Wor
 def synthesize_config(
     contact: ContactConfig, index: int, wb: Workbench, cfg: SynthesizeConfig
 ) -> dict[str, Any]:
-    """Rejection-samples a stable push for one configuration and labels it."""
+    """Rejection-samples up to ``pushes_per_config`` stable pushes of one configuration and
+    labels each."""
     rng = item_rng(cfg.seed, index)
     reasons: list[str] = []
     steps = 0
+    episodes: list[dict[str, Any]] = []
     for _ in range(cfg.attempts):
         direction = push_direction(contact, cfg.direction_spread, rng)
         yaw = np.deg2rad(rng.uniform(-cfg.yaw_range, cfg.yaw_range)) if cfg.yaw_range else 0.0
@@ -120,17 +122,19 @@ def synthesize_config(
                 rng,
                 cfg.ik_iterations,
             )
-            episodes = [
-                episode_arrays(contact, result, lab, sigma, k, wb.friction, index, cfg)
+            p = len(episodes) // len(cfg.augment_sigmas)
+            episodes += [
+                episode_arrays(contact, result, lab, sigma, k, wb.friction, index, cfg, p)
                 for k, (lab, sigma) in enumerate(zip(labels, cfg.augment_sigmas, strict=True))
             ]
-            return {
-                "object_id": contact.object_id,
-                "reasons": reasons,
-                "steps": steps,
-                "episodes": episodes,
-            }
-    return {"object_id": contact.object_id, "reasons": reasons, "steps": steps, "episodes": []}
+            if p + 1 >= cfg.pushes_per_config:
+                break
+    return {
+        "object_id": contact.object_id,
+        "reasons": reasons,
+        "steps": steps,
+        "episodes": episodes,
+    }
 
 
 @register

@@ -42,6 +42,12 @@ class DexMoveSection:
     encoder_layers: int = param(2, "Condition-encoder layers.", range=(1, 32))
     decoder_layers: int = param(2, "Velocity-decoder layers.", range=(1, 32))
     sampler_steps: int = param(8, "Euler steps of the flow sampler at inference.", range=(1, 256))
+    rotations: int = param(
+        1,
+        "Copies of every window with the scene turned about the vertical by 2 pi k / rotations "
+        "(1: the data as recorded).",
+        range=(1, 360),
+    )
     steps: int = param(800, "Optimizer steps.", range=(1, 10_000_000))
     batch_size: int = param(64, "Windows per step.", range=(1, 65_536))
     lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))

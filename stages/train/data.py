@@ -39,6 +39,7 @@ __all__ = [
     "object_points",
     "push_goal",
     "rotate_sample",
+    "rotate_windows",
     "tafonet_arrays",
     "window_indices",
 ]
@@ -218,6 +219,54 @@ def rotate_sample(
     rot = Rotation.from_euler("z", angle) * Rotation.from_euler("XYZ", h[3:6])
     h[3:6] = rot.as_euler("XYZ")
     return pts.astype(np.float32), g.astype(np.float32), h.astype(np.float32)
+
+
+def _turn_wrist(wrist: np.ndarray, rz: Rotation, centre: np.ndarray, hand_pos: np.ndarray):
+    """Wrist joint values (..., 6) of the wrist turned by ``rz`` about the vertical through
+    ``centre`` (..., 2); Euler angles unwrapped along the second-to-last (time) axis."""
+    w = np.array(wrist, dtype=np.float64)
+    c, s = rz.as_matrix()[0, 0], rz.as_matrix()[1, 0]
+    origin = hand_pos[:2] + w[..., :2] - centre
+    w[..., 0] = c * origin[..., 0] - s * origin[..., 1] + centre[..., 0] - hand_pos[0]
+    w[..., 1] = s * origin[..., 0] + c * origin[..., 1] + centre[..., 1] - hand_pos[1]
+    shape = w.shape[:-1]
+    euler = (rz * Rotation.from_euler("XYZ", w[..., 3:].reshape(-1, 3))).as_euler("XYZ")
+    w[..., 3:] = np.unwrap(euler.reshape(*shape, 3), axis=-2)
+    return w
+
+
+def rotate_windows(
+    arrays: Mapping[str, np.ndarray], angle: float, hand_pos: np.ndarray
+) -> dict[str, np.ndarray]:
+    """DexMove-Policy windows with the whole scene turned by ``angle`` [rad] about the vertical
+    through each window's current object position (a symmetry of the flat, isotropic table).
+
+    Wrist poses (slides and intrinsic x-y-z hinges, as :func:`rotate_sample`), object poses and
+    goals turn; finger joints, contacts and forces are hand- or contact-frame quantities and
+    stay. Keys as :func:`dexmove_arrays`.
+    """
+    hand_pos = np.asarray(hand_pos, dtype=np.float64)
+    rz = Rotation.from_euler("z", angle)
+    c, s = np.cos(angle), np.sin(angle)
+    out = dict(arrays)
+    pose = np.asarray(arrays["object_pose"], dtype=np.float64)  # (N, H, 3)
+    centre = pose[:, -1, :2]  # (N, 2)
+
+    def planar(p: np.ndarray, ctr: np.ndarray) -> np.ndarray:
+        q = np.array(p, dtype=np.float64)
+        d = q[..., :2] - ctr
+        q[..., 0] = c * d[..., 0] - s * d[..., 1] + ctr[..., 0]
+        q[..., 1] = s * d[..., 0] + c * d[..., 1] + ctr[..., 1]
+        q[..., 2] = np.angle(np.exp(1j * (q[..., 2] + angle)))
+        return q
+
+    out["object_pose"] = planar(pose, centre[:, None]).astype(np.float32)
+    out["goal"] = planar(arrays["goal"], centre).astype(np.float32)
+    both = np.concatenate([arrays["wrist"], arrays["future_wrist"]], axis=1)  # (N, H + Tf, 6)
+    turned = _turn_wrist(both, rz, centre[:, None], hand_pos).astype(np.float32)
+    h = arrays["wrist"].shape[1]
+    out["wrist"], out["future_wrist"] = turned[:, :h], turned[:, h:]
+    return out
 
 
 def object_points(

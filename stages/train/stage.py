@@ -28,6 +28,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
@@ -154,7 +155,17 @@ def model_arrays(name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any]) 
         upstream["synthesize"].shard_dirs, cfg.heldout_objects, cfg.history, cfg.future
     )
     if name == "dexmove":
-        return data.dexmove_arrays(seq, cfg.history)
+        arr = data.dexmove_arrays(seq, cfg.history)
+        if cfg.dexmove.rotations > 1:
+            objects = object_dirs(upstream["decompose"].shard_dirs)
+            first = objects[sorted(objects)[0]] / "object.xml"
+            hand_pos = scene_from_config(upstream["contacts"].config, first).hand_pos
+            turned = [
+                data.rotate_windows(arr, 2 * np.pi * k / cfg.dexmove.rotations, hand_pos)
+                for k in range(1, cfg.dexmove.rotations)
+            ]
+            arr = {key: np.concatenate([arr[key], *(t[key] for t in turned)]) for key in arr}
+        return arr
     return data.tafonet_arrays(seq, cfg.history)
 
 
@@ -163,7 +174,13 @@ def _resume_key(
 ) -> str:
     """Key of a model's resume checkpoints: everything its weights depend on."""
     # the params that shape the training arrays (rotations, all_push_configs, held-out objects)
-    arrays = [config_to_dict(cfg.contact), list(cfg.heldout_objects), cfg.history, cfg.future]
+    arrays = [
+        config_to_dict(cfg.contact),
+        cfg.dexmove.rotations,
+        list(cfg.heldout_objects),
+        cfg.history,
+        cfg.future,
+    ]
     ids = [
         m.get("artifact_id")
         for dep in ("decompose", "contacts", "synthesize")

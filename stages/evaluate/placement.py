@@ -1,0 +1,110 @@
+"""Post-processing of the contact-building policy's placements: pads projected onto the object.
+
+The contact policy samples a whole hand configuration; a few millimetres to centimetres off in
+28 dimensions and its pads hover beside the object or sink into it. This step keeps the
+policy's choice of *which* pads touch and *where* (the pads within ``reach`` of the surface, or
+the nearest one), moves each of those pad targets to the nearest point of the actual object's
+surface (``press`` inside it, so the pad carries a small normal force), and re-solves the hand
+with the batched IK of the contacts/synthesize stages, regularised toward the sampled
+configuration (the wrist weighs more than the fingers, so mostly the fingers move). Pads that
+are not meant to touch are free. It is part of the contact-building method, not of the harness.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from stages.contacts.surface import ObjectSurface
+from stages.ik import solve_batched
+from stages.sim.scene import Scene
+from stages.synthesize.config import SynthesizeConfig
+from stages.synthesize.labels import HandIK, hand_ik_problem
+
+__all__ = ["PadProjector", "Projection"]
+
+
+class Projection(NamedTuple):
+    """Projected placements."""
+
+    hands: np.ndarray  # (B, 6 + J) wrist 6 + finger joints
+    touching: np.ndarray  # (B, F) bool: pads projected onto the surface
+    tip_error: np.ndarray  # (B,) largest distance of a projected pad to its target [m]
+
+
+@functools.lru_cache(maxsize=8)
+def _surface(object_xml: str) -> ObjectSurface:
+    return ObjectSurface(object_xml)
+
+
+class PadProjector:
+    """Projects placements' pads onto one object at its rest pose.
+
+    Args:
+        scene: the evaluation scene (object at ``object_rest_pose``).
+        object_xml: the object's MJCF (decompose artifact).
+        reach: pads closer to the surface than this are meant to touch [m].
+        press: depth of the pad targets inside the surface [m].
+        iterations: IK iterations.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        object_xml: Path | str,
+        reach: float = 0.03,
+        press: float = 0.001,
+        iterations: int = 60,
+    ):
+        if reach <= 0 or press < 0 or iterations < 1:
+            raise ValueError(
+                f"need reach > 0 [m], press >= 0 [m], iterations >= 1; "
+                f"got {reach}, {press}, {iterations}"
+            )
+        self.scene, self.reach, self.press, self.iterations = scene, reach, press, iterations
+        self.surface = _surface(str(object_xml))
+        self.ik: HandIK = hand_ik_problem(scene, SynthesizeConfig())
+        self.data = mujoco.MjData(scene.model)
+        rest = np.asarray(scene.object_rest_pose, dtype=np.float64)
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, rest[3:])
+        self.obj_pos, self.obj_rot = rest[:3], rot.reshape(3, 3)
+
+    def pads(self, hand: np.ndarray) -> np.ndarray:
+        """World pad positions of a placement (wrist 6 + joints) [m].  # (F, 3)"""
+        s, d = self.scene, self.data
+        d.qpos[s.wrist_qpos_adr], d.qpos[s.finger_qpos_adr] = hand[:6], hand[6:]
+        mujoco.mj_kinematics(s.model, d)
+        return d.site_xpos[s.pad_site_ids].copy()
+
+    def project(self, hands: np.ndarray) -> Projection:
+        """Projected placements of ``hands`` (B, 6 + J)."""
+        hands = np.asarray(hands, dtype=np.float64)
+        b = len(hands)
+        pads = np.stack([self.pads(h) for h in hands])  # (B, F, 3)
+        f = pads.shape[1]
+        local = (pads.reshape(-1, 3) - self.obj_pos) @ self.obj_rot  # object frame
+        near = self.surface.nearest(local, distmax=1.0)
+        dist = near.distance.reshape(b, f)
+        touch = dist < self.reach
+        touch[np.arange(b), np.argmin(dist, axis=1)] = True  # at least the nearest pad
+        target_local = near.point - self.press * near.normal  # (B F, 3)
+        targets = (target_local @ self.obj_rot.T + self.obj_pos).reshape(b, f, 3)
+        targets = np.where(touch[..., None], targets, pads)
+        q0 = hands[:, self.ik.qpos_order]
+        res = solve_batched(
+            self.ik.problem,
+            q0.copy(),
+            targets,
+            max_iters=self.iterations,
+            tol=5e-4,
+            posture_reference=q0,
+            target_weights=np.where(touch, 1.0, 0.0),
+        )
+        out = res.q[:, self.ik.action_order]
+        err = np.where(touch, res.tip_error, 0.0).max(axis=1)
+        return Projection(out, touch, err)

@@ -1,0 +1,126 @@
+"""A scripted, privileged relocation controller: the feasibility reference of the harness.
+
+It is no learned method and sees what no policy is given: the held-out object's own push-mode
+contact configurations from the contacts artifact (IK placements of its pads on the object's
+surface) and the exact object pose at every frame. It answers one question: with this hand,
+scene, goal distribution and ``max_time``, can a controller that knows everything relocate the
+object at all? If it cannot, the task parameters or the simulation are the problem, not the
+learned policies.
+
+- Placement: the configuration whose contacting pads' mean inward normal is nearest to the
+  object-to-goal direction, turned about the object's vertical axis so that it points exactly
+  along it (:func:`~stages.train.data.rotate_sample`; exact for bodies of revolution).
+- Control: every re-plan, the commanded wrist moves along the current object-to-goal line
+  (proportional, at most ``speed``) and turns about the object's current vertical axis by the
+  remaining yaw error (at most ``turn_rate``); the fingers hold the placement.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from stages.evaluate.harness import Chunk
+from stages.sim.scene import Scene
+from stages.synthesize.push import ContactConfig, push_direction
+from stages.train.data import rotate_sample
+
+__all__ = ["ScriptedPlanner", "scripted_placement"]
+
+
+def _inward_angle(cfg: ContactConfig) -> float:
+    return float(np.arctan2(*push_direction(cfg, 0.0, np.random.default_rng(0))[::-1]))
+
+
+def scripted_placement(
+    scene: Scene, configs: Sequence[ContactConfig], start: np.ndarray, goal: np.ndarray
+) -> np.ndarray:
+    """The contact configuration best aligned with the push the goal needs, turned onto it.
+
+    Args:
+        scene: the evaluation scene (its ``hand_pos`` is the wrist slide origin).
+        configs: push-mode configurations of the object, at its rest pose.
+        start: the object's planar start pose (x, y [m], yaw [rad]).  # (3,)
+        goal: the planar goal pose.  # (3,)
+
+    Returns:
+        The placement (wrist 6 + finger joints).  # (6 + J,)
+    """
+    if not configs:
+        raise ValueError("scripted placement needs at least one push configuration")
+    want = math.atan2(goal[1] - start[1], goal[0] - start[0])
+    angles = np.array([_inward_angle(c) for c in configs])
+    diff = np.angle(np.exp(1j * (want - angles)))
+    k = int(np.argmin(np.abs(diff)))
+    c = configs[k]
+    centre = np.asarray(c.object_pose[:2], dtype=np.float64)
+    empty = np.zeros((1, 3), np.float32)
+    _, _, hand = rotate_sample(empty, np.zeros(3), c.hand_q, float(diff[k]), centre, scene.hand_pos)
+    return hand.astype(np.float64)
+
+
+class ScriptedPlanner:
+    """Proportional wrist pushes along the object-to-goal line, turning about the object.
+
+    Args:
+        scene: the evaluation scene.
+        hand: the placement (wrist 6 + finger joints).  # (6 + J,)
+        fps: control rate [Hz].
+        frames: frames per chunk (the harness's ``replan_every``).
+        speed: largest wrist speed [m/s].
+        turn_rate: largest wrist turn rate [rad/s].
+        gain: proportional gain of position and yaw errors [1/s].
+        press: the commanded wrist sits this far past its tracked pose toward the object's
+            axis, so the contacts carry a normal force (and friction) while turning [m].
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        hand: np.ndarray,
+        fps: float,
+        frames: int,
+        speed: float = 0.15,
+        turn_rate: float = 1.5,
+        gain: float = 4.0,
+        press: float = 0.0,
+    ):
+        self.hand_pos = np.asarray(scene.hand_pos, dtype=np.float64)
+        self.joints = np.asarray(hand[6:], dtype=np.float64)
+        self.origin = self.hand_pos + np.asarray(hand[:3], dtype=np.float64)  # commanded
+        self.rot = Rotation.from_euler("XYZ", hand[3:6])
+        self.euler = np.asarray(hand[3:6], dtype=np.float64)
+        self.dt, self.frames = 1.0 / fps, frames
+        self.speed, self.turn_rate, self.gain, self.press = speed, turn_rate, gain, press
+
+    def __call__(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
+        pose = history[-1]["observation.object_pose_planar"]
+        wrist, joints = [], []
+        for _ in range(self.frames):
+            err = np.asarray(goal[:2], dtype=np.float64) - pose[:2]
+            step = self.gain * self.dt * err
+            cap = self.speed * self.dt
+            if np.linalg.norm(step) > cap:
+                step *= cap / np.linalg.norm(step)
+            dyaw = math.atan2(math.sin(goal[2] - pose[2]), math.cos(goal[2] - pose[2]))
+            turn = float(np.clip(self.gain * self.dt * dyaw, -1, 1) * 1.0)
+            turn = float(np.clip(turn, -self.turn_rate * self.dt, self.turn_rate * self.dt))
+            c, s = math.cos(turn), math.sin(turn)
+            rel = self.origin[:2] - pose[:2]
+            self.origin[:2] = pose[:2] + np.array(
+                [c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]]
+            )
+            self.origin[:2] += step
+            self.rot = Rotation.from_euler("z", turn) * self.rot
+            euler = self.rot.as_euler("XYZ")
+            self.euler = self.euler + np.angle(np.exp(1j * (euler - self.euler)))
+            toward = pose[:2] - self.origin[:2]
+            cmd = self.origin.copy()
+            cmd[:2] += self.press * toward / max(float(np.linalg.norm(toward)), 1e-9)
+            wrist.append(np.concatenate([cmd - self.hand_pos, self.euler]))
+            joints.append(self.joints)
+            # the next frame's errors are the same observation: the chunk is open-loop
+        return Chunk(np.stack(joints), np.stack(wrist))

@@ -1,0 +1,119 @@
+"""Placement post-processing (pad projection, retreat), the scripted reference, diagnostics."""
+
+import numpy as np
+import pytest
+
+from pipeline.config import build_config
+from stages.contacts.config import ContactsConfig, scene_from_config
+from stages.contacts.table import read_contacts, to_numpy
+from stages.decompose.stage import object_dirs
+from stages.evaluate.config import EvaluateConfig
+from stages.evaluate.diagnose import Placement, failure_breakdown, failure_mode
+from stages.evaluate.harness import Rollout, RolloutResult, Simulation, Task
+from stages.evaluate.placement import PadProjector
+from stages.evaluate.scripted import ScriptedPlanner, scripted_placement
+from stages.synthesize.config import SynthesizeConfig
+from stages.synthesize.push import planar_yaw
+from stages.synthesize.stage import push_configs
+from tests.stages.train.upstream import SECTIONS
+
+pytestmark = pytest.mark.slow
+
+
+def _scene(trained, obj=None):
+    contacts = build_config(ContactsConfig, SECTIONS["contacts"], "contacts")
+    synth = build_config(SynthesizeConfig, SECTIONS["synthesize"], "synthesize")
+    table = read_contacts(sorted((trained / "contacts").glob("shard-*")))
+    objects = object_dirs(sorted((trained / "decompose").glob("shard-*")))
+    ids = table.column("object_id").to_pylist()
+    obj = obj or ids[0]
+    row = ids.index(obj)
+    xml = objects[obj] / "object.xml"
+    scene = scene_from_config(contacts, xml)
+    sim = Simulation(scene, synth.fps, synth.contact_tolerance)
+    return sim, xml, to_numpy(table, "hand_q")[row].astype(np.float64)
+
+
+def _shift_toward(sim, hand, distance):
+    d = sim._pose_hand(hand)
+    tip = d.xpos[sim.scene.tip_body_ids[int(np.argmin(sim.tip_distances(d)))], :2]
+    toward = sim.scene.object_rest_pose[:2] - tip
+    out = hand.copy()
+    out[:2] += distance * toward / np.linalg.norm(toward)
+    return out
+
+
+def test_projection_puts_a_hovering_pad_back_on_the_surface(trained):
+    sim, xml, hand = _scene(trained)
+    away = _shift_toward(sim, hand, -0.015)
+    assert sim.placement_gap(away) > 0.01
+    proj = PadProjector(sim.scene, xml).project(away[None])
+    assert proj.touching[0].any() and proj.tip_error[0] < 2e-3
+    assert sim.placement_gap(proj.hands[0]) < 0.003
+    with pytest.raises(ValueError, match="reach"):
+        PadProjector(sim.scene, xml, reach=0.0)
+
+
+def test_retreat_backs_a_penetrating_hand_off_to_the_limit(trained):
+    sim, _, hand = _scene(trained)
+    deep = _shift_toward(sim, hand, 0.02)
+    assert sim.check_placement(deep)[1] > 0.005
+    out = sim.retreat(deep, 0.005)
+    assert sim.check_placement(out)[1] <= 0.005
+    assert np.linalg.norm(out[:3] - deep[:3]) <= 0.03 + 1e-9
+    np.testing.assert_array_equal(sim.retreat(hand, 0.05), hand)  # within the limit: unchanged
+
+
+def test_scripted_controller_pushes_the_object_to_a_near_goal(trained):
+    contacts = type("View", (), {})()
+    contacts.shard_dirs = tuple(sorted((trained / "contacts").glob("shard-*")))
+    every = push_configs({"contacts": contacts}, SynthesizeConfig(configs_per_object=0))
+    obj = next(c.object_id for c in every if c.object_id.startswith("can"))
+    configs = [c for c in every if c.object_id == obj]
+    sim, _, _ = _scene(trained, obj)
+    rest = sim.scene.object_rest_pose
+    start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
+    goal = start + np.array([0.05, 0.0, 0.0])
+    hand = scripted_placement(sim.scene, configs, start, goal)
+    assert sim.push_alignment(hand, goal[:2] - start[:2]) > 0.9  # pads behind the object
+    cfg = EvaluateConfig(max_time=1.5)
+    res = Rollout(sim, cfg).run(
+        Task(obj, "A", 0, goal, start), hand, ScriptedPlanner(sim.scene, hand, sim.fps, 2)
+    )
+    start_err = 0.05
+    assert res.position_error < start_err - 0.02, res  # moved most of the way toward the goal
+
+
+def _result(success, reason, pos, yaw):
+    return RolloutResult(success, reason, 1.0, pos, yaw, [], {})
+
+
+def test_failure_modes_follow_the_documented_order():
+    cfg = EvaluateConfig()
+    good = Placement(2, 0.0, 0.0, 1.0)
+    moved = {"object_travel": 0.05, "progress": 0.03}
+    assert failure_mode(_result(True, "success", 0.01, 1), good, moved, cfg) == "success"
+    assert failure_mode(_result(False, "tipped", 0.1, 1), good, moved, cfg) == "tipped"
+    deep = Placement(2, 0.02, -0.02, 1.0)
+    assert failure_mode(_result(False, "timeout", 0.1, 1), deep, moved, cfg) == (
+        "placement_penetrates"
+    )
+    far = Placement(0, 0.0, 0.05, 1.0)
+    assert failure_mode(_result(False, "timeout", 0.1, 1), far, moved, cfg) == "placement_miss"
+    side = Placement(1, 0.0, 0.0, -0.3)
+    assert failure_mode(_result(False, "timeout", 0.1, 1), side, moved, cfg) == (
+        "placement_wrong_side"
+    )
+    still = {"object_travel": 0.001, "progress": 0.0}
+    assert failure_mode(_result(False, "timeout", 0.06, 1), good, still, cfg) == "no_motion"
+    back = {"object_travel": 0.05, "progress": -0.01}
+    assert failure_mode(_result(False, "timeout", 0.08, 1), good, back, cfg) == "wrong_way"
+    assert failure_mode(_result(False, "timeout", 0.01, 30), good, moved, cfg) == "yaw_short"
+    assert failure_mode(_result(False, "timeout", 0.04, 3), good, moved, cfg) == "position_short"
+    recs = [
+        {"method": "m", "failure": "success", "placement_touching": 1, "progress": 0.05},
+        {"method": "m", "failure": "no_motion", "placement_touching": 0, "progress": 0.0},
+    ]
+    out = failure_breakdown(recs)["m"]
+    assert out["modes"]["success"] == 1 and out["modes"]["no_motion"] == 1
+    assert out["placement_touching_rate"] == 0.5 and out["mean_progress_m"] == 0.025

@@ -1,0 +1,24 @@
+"""Every stage's code version covers the packages of the stages it reads (their readers)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pipeline import registry
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_code_dirs_cover_own_and_input_stage_packages():
+    registry.load_stage_package()
+    stages = registry.all_stages()
+    assert {"decompose", "contacts", "evaluate"} <= set(stages)
+    for name, cls in stages.items():
+        dirs = cls.code_dirs(REPO)
+        assert dirs[0] == REPO / "stages" / name, name
+        for up in cls.inputs:
+            assert REPO / "stages" / up in dirs, (name, up)
+        assert len(dirs) == len(set(dirs)), name
+    evaluate = stages["evaluate"].code_dirs(REPO)
+    assert REPO / "stages" / "train" in evaluate and REPO / "stages" / "sim" in evaluate
+    assert REPO / "stages" / "decompose" not in stages["decompose"].code_dirs(REPO)[1:]
