@@ -11,6 +11,11 @@ single-threaded (OMP_NUM_THREADS=1), so the baseline never takes more than one c
 
 Targets: total time on the real scans <= 1/5 of the baseline's, <= 24 hulls per object,
 volume error <= 15 %, cached rerun of the whole set < 2 s.
+
+Columns: "parts" / "p err" are CoACD's own hulls before the least-added-volume merge and their
+volume error (where the error comes from). For the thin shells of revolution named by
+--shell-bound (bowls) a curvature estimate of the least error ANY max_convex_hull convex pieces
+covering the shell can reach is printed (stages/decompose/bounds.py).
 """
 
 from __future__ import annotations
@@ -35,7 +40,9 @@ from stages.decompose import (  # noqa: E402
     list_sources,
     source_key,
 )
+from stages.decompose.bounds import shell_excess_bound  # noqa: E402
 from stages.decompose.convex import hull_union_volume, run_coacd_default  # noqa: E402
+from stages.decompose.core import load_object_mesh  # noqa: E402
 from stages.decompose.mesh import load_mesh  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -67,6 +74,36 @@ def _baseline(source: ObjectSource, filled_volume: float) -> dict:
     }
 
 
+def _shell_bounds(
+    sources: list[tuple[DecomposeConfig, ObjectSource]], rows: list[dict], wanted: set[str]
+) -> list[dict]:
+    """Prints the curvature estimate of the least volume error for the named shells."""
+    errors = {r["object"]: r["volume_error"] for r in rows if "error" not in r}
+    volumes = {r["object"]: r["volume"] for r in rows if "error" not in r}
+    out = []
+    for cfg, src in sources:
+        if src.object_id not in wanted or src.object_id not in errors:
+            continue
+        mesh, volume = load_object_mesh(src, cfg), volumes[src.object_id]
+        bound = shell_excess_bound(mesh, cfg.max_convex_hull)
+        out.append(
+            {
+                "object": src.object_id,
+                "hulls": cfg.max_convex_hull,
+                "least_volume_error": bound.excess / volume,
+                "hulls_for_15pct": bound.hulls_for(0.15 * volume),
+                "volume_error": errors[src.object_id],
+            }
+        )
+        print(
+            f"shell bound {src.object_id}: any {cfg.max_convex_hull} convex pieces covering it "
+            f"add >= ~{bound.excess / volume:.0%} of its filled volume {volume * 1e6:.1f} cm^3 "
+            f"(ours {errors[src.object_id]:.1%}); <= 15 % needs >= ~"
+            f"{bound.hulls_for(0.15 * volume)} pieces"
+        )
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--objects", default="", help="comma-separated ids (YCB or catalog)")
@@ -75,6 +112,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ycb-root", default=str(DEFAULT_YCB), help="YCB root ('' = none)")
     ap.add_argument("--cache", default="", help="cache dir (default: a fresh temporary dir)")
     ap.add_argument("--json", default="", help="also write the results to this JSON file")
+    ap.add_argument(
+        "--shell-bound",
+        default="024_bowl,bowl",
+        help="comma-separated ids of thin shells of revolution to bound ('' = none)",
+    )
     args = ap.parse_args(argv)
     wanted = {o for o in args.objects.split(",") if o}
 
@@ -92,8 +134,8 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = []
     header = (
-        f"{'object':22s} {'src':4s} {'ours s':>7s} {'hulls':>5s} {'vol err':>7s} "
-        f"{'check':>5s} {'base s':>7s} {'b hulls':>7s} {'b err':>7s} {'speedup':>7s}"
+        f"{'object':22s} {'src':4s} {'ours s':>7s} {'hulls':>5s} {'vol err':>7s} {'parts':>5s} "
+        f"{'p err':>7s} {'check':>5s} {'base s':>7s} {'b hulls':>7s} {'b err':>7s} {'speedup':>7s}"
     )
     print(header)
     print("-" * len(header))
@@ -111,7 +153,10 @@ def main(argv: list[str] | None = None) -> int:
             "kind": src.kind,
             "seconds": ours,
             "hulls": props["hull_count"],
+            "volume": props["volume"],
             "volume_error": props["volume_error"],
+            "parts": props["coacd_parts"],
+            "parts_volume_error": props["coacd_parts_volume_error"],
             "self_check": props["self_check"]["ok"],
         }
         if src.kind == "ycb" and not args.skip_baseline:
@@ -119,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
         b = row.get("baseline")
         print(
             f"{src.object_id:22s} {src.kind[:4]:4s} {ours:7.2f} {row['hulls']:5d} "
-            f"{row['volume_error']:7.1%} {'ok' if row['self_check'] else 'FAIL':>5s} "
+            f"{row['volume_error']:7.1%} {row['parts']:5d} {row['parts_volume_error']:7.1%} "
+            f"{'ok' if row['self_check'] else 'FAIL':>5s} "
             + (
                 f"{b['seconds']:7.1f} {b['hulls']:7d} {b['volume_error']:7.1%} "
                 f"{b['seconds'] / ours:6.1f}x"
@@ -158,8 +204,11 @@ def main(argv: list[str] | None = None) -> int:
         f"cached rerun of all {len(sources)} objects: {cached_s:.3f} s, {hits} cache hits "
         "(target < 2 s)"
     )
+    bounds = _shell_bounds(sources, rows, {o for o in args.shell_bound.split(",") if o})
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "cached_seconds": cached_s}, indent=2))
+        Path(args.json).write_text(
+            json.dumps({"rows": rows, "cached_seconds": cached_s, "shell_bounds": bounds}, indent=2)
+        )
     if not args.cache:
         shutil.rmtree(cache, ignore_errors=True)
     return 0

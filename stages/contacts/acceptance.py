@@ -120,6 +120,79 @@ class Acceptor:
                 return True
         return False
 
+    @cached_property
+    def _geom_finger(self) -> np.ndarray:
+        """Finger index of every geom (-1: not a finger geom).  # (ngeom,)"""
+        m, spec = self.model, self.scene.hand
+        body = np.full(m.nbody, -1)
+        for i, finger in enumerate(spec.fingers):
+            for joint in finger.joints:
+                body[m.jnt_bodyid[m.joint(joint).id]] = i
+        for b in range(1, m.nbody):  # bodies below a finger's joints
+            if body[b] < 0 and body[m.body_parentid[b]] >= 0:
+                body[b] = body[m.body_parentid[b]]
+        return body[m.geom_bodyid]
+
+    def first_touch(
+        self, wrist: np.ndarray, q: np.ndarray, finger: int, closed: np.ndarray, steps: int = 24
+    ) -> tuple[float, bool]:
+        """Close one finger from ``q`` toward ``closed`` until it first touches the object.
+
+        Args:
+            wrist: wrist joint values.  # (6,)
+            q: finger joints at the start of the closure [rad].  # (J,)
+            finger: the finger's index.
+            closed: finger joints at the end of the closure [rad] (only this finger's are
+                used).  # (J,)
+            steps: grid steps along the path before a bisection refines the touch.
+
+        Returns:
+            (t, on_tip): the path fraction of the last pose clear of the object (1.0 when the
+            finger never touches) and whether the first touch is by its tip body (pad or
+            distal link) rather than a link nearer the palm.
+        """
+        spec = self.scene.hand
+        idx = spec.finger_joint_indices(spec.fingers[finger].name)
+        _, obj, _, _, tips = self._geoms
+        mine = self._geom_finger == finger
+        tip = np.zeros(len(mine), dtype=bool)
+        tip[tips[finger]] = True
+
+        hand = self._geoms[0]
+
+        def touch(t: float) -> int:
+            """0: clear; 1: the tip body touches the object; 2: blocked (another link touches
+            the object, or the finger hits the table or another finger)."""
+            qq = q.copy()
+            qq[idx] = q[idx] + t * (closed[idx] - q[idx])
+            d = self.set(wrist, qq)
+            hit = 0
+            for c in d.contact[: d.ncon]:
+                g1, g2 = int(c.geom[0]), int(c.geom[1])
+                if c.dist >= 0 or not (mine[g1] or mine[g2]):
+                    continue
+                other = g2 if mine[g1] else g1
+                if obj[other]:
+                    hit = max(hit, 1 if tip[g1 if mine[g1] else g2] else 2)
+                elif not (mine[g1] and mine[g2]) and (not hand[other] or c.dist < -1e-5):
+                    hit = 2
+            return hit
+
+        lo = 0.0
+        for t in np.linspace(0.0, 1.0, steps + 1)[1:]:
+            hit = touch(float(t))
+            if hit:
+                hi = float(t)
+                for _ in range(4):
+                    mid = 0.5 * (lo + hi)
+                    if touch(mid):
+                        hi = mid
+                    else:
+                        lo = mid
+                return lo, hit == 1 and touch(hi) == 1
+            lo = float(t)
+        return 1.0, False
+
     def pad_distance(self, finger: int, distmax: float = 0.05) -> tuple[float, np.ndarray]:
         """Signed distance of a finger's pad to the object and the nearest object point (world)."""
         _, _, hulls, pads, _ = self._geoms
@@ -204,6 +277,8 @@ class Acceptor:
             thumb = n_f - 1
             fingers = contact.copy()
             fingers[thumb] = False
+            if not fingers.any():
+                return "no_opposition", None
             mean = normal[fingers].mean(axis=0)
             mean /= max(np.linalg.norm(mean), 1e-9)
             if float(normal[thumb] @ mean) > cfg.opposition:

@@ -21,11 +21,12 @@ from stages.contacts.acceptance import Acceptor
 from stages.contacts.config import ContactsConfig, scene_from_config
 from stages.contacts.repair import repair
 from stages.contacts.sampling import sample_targets
-from stages.contacts.solve import solve_samples
+from stages.contacts.solve import Solution, solve_samples
 from stages.contacts.surface import ObjectSurface
 
 __all__ = ["ChunkResult", "WorkItem", "object_context", "run_chunk"]
 
+_GRASP_REPAIR = {"max_step": 0.02, "iters": 24}  # grasps wrap: more, trust-region steps
 _REPAIRABLE = {"self_collision", "table_penetration", "pad_too_deep", "object_penetration"}
 
 
@@ -64,10 +65,20 @@ def run_chunk(cfg: ContactsConfig, item: WorkItem, solver: str | None = None) ->
     scene, surface, acc = object_context(cfg, item.object_xml)
     ids = np.arange(item.start, item.stop) + item.base
     samples = [
-        sample_targets(cfg, item.mode, scene, surface, item_rng(cfg.seed, int(i)), acc.blocked)
+        sample_targets(
+            cfg, item.mode, scene, surface, item_rng(cfg.seed, int(i)), acc.blocked, acceptor=acc
+        )
         for i in ids
     ]
-    sol = solve_samples(cfg, samples, solver)
+    mode_cfg = cfg.for_mode(item.mode)
+    if item.mode == "grasp" and samples:
+        # one batch per grasp: the batched kinematics vectorise over the batch axis, and a row's
+        # last bits can depend on its place in the batch (SIMD lane or tail); grasp solves run
+        # long enough (grasp_max_iters) for that to change a result, which chunking must not
+        parts = [solve_samples(mode_cfg, [s], solver) for s in samples]
+        sol = Solution(*(np.concatenate(f) for f in zip(*parts, strict=True)))
+    else:
+        sol = solve_samples(mode_cfg, samples, solver)
     rejected: Counter[str] = Counter()
     keep: list[tuple] = []
     data = mujoco.MjData(scene.model)
@@ -75,7 +86,10 @@ def run_chunk(cfg: ContactsConfig, item: WorkItem, solver: str | None = None) ->
         wrist, q, extra = sol.wrist[b], sol.q[b], 0
         reason, info = acc.check(item.mode, wrist, q, s.contact, s.normal)
         if reason in _REPAIRABLE and cfg.repair_iters > 0:
-            wrist, q, extra = repair(acc, cfg, wrist, q, s.contact, s.target, s.normal)
+            extra_kw = _GRASP_REPAIR if item.mode == "grasp" else {}
+            wrist, q, extra = repair(
+                acc, mode_cfg, wrist, q, s.contact, s.target, s.normal, **extra_kw
+            )
             reason, info = acc.check(item.mode, wrist, q, s.contact, s.normal)
         if reason is not None:
             rejected[reason] += 1

@@ -113,6 +113,12 @@ class ContactsConfig:
     grasp_fingers: tuple[int, int] = param(
         (1, 4), "Range of fingers opposing the thumb in grasp mode.", range=(1, 4)
     )
+    grasp_noise_sigma: float = param(
+        0.001,
+        "Grasp mode: std of the noise on the targets (the surface points nearest the pads of "
+        "the closed hand) in [m].",
+        range=(0.0, 0.05),
+    )
     # --- optimisation --------------------------------------------------------------------
     solver: str = param(
         "batched",
@@ -127,6 +133,7 @@ class ContactsConfig:
         0.02, "Alignment point depth behind the pad in [m].", range=(0.001, 0.1)
     )
     align_weight: float = param(0.5, "Weight of the pad-normal alignment targets.", range=(0.0, 10))
+    grasp_max_iters: int = param(150, "Grasp mode: most IK iterations.", range=(1, 10_000))
     wrist_weight: float = param(
         0.02,
         "Posture weight of the wrist slides toward the sampled wrist [1/m].",
@@ -180,6 +187,12 @@ class ContactsConfig:
             lo, hi = getattr(self, key)
             if lo > hi:
                 raise ValueError(f"contacts.{key}={(lo, hi)} must be (low, high) with low <= high")
+
+    def for_mode(self, mode: str) -> ContactsConfig:
+        """The config the IK and repair of a mode use (grasp: its own iteration limit)."""
+        if mode != "grasp":
+            return self
+        return dataclasses.replace(self, max_iters=self.grasp_max_iters)
 
     def samples(self, mode: str) -> int:
         """Samples per object of a mode."""

@@ -44,6 +44,8 @@ def repair(
     contact: np.ndarray,
     target: np.ndarray,
     normal: np.ndarray,
+    max_step: float | None = None,
+    iters: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Push a configuration out of collisions while keeping its pads on their targets.
 
@@ -55,6 +57,10 @@ def repair(
         contact: contacting fingers.  # (F,)
         target: pad targets, world [m].  # (F, 3)
         normal: outward normals at the targets, world.  # (F, 3)
+        max_step: largest change of any dof per step [m or rad] (a trust region: without it
+            a step on a badly conditioned contact row can throw the hand far off); None: no
+            limit (push mode).
+        iters: most steps; default ``cfg.repair_iters``.
 
     Returns:
         Repaired wrist, finger joints and the number of steps taken.
@@ -68,7 +74,7 @@ def repair(
     x = np.concatenate([wrist, q]).astype(np.float64)
     allowed = set(pads[contact].tolist())
     steps = 0
-    for _ in range(cfg.repair_iters):
+    for _ in range(cfg.repair_iters if iters is None else iters):
         d = acceptor.set(x[:6], x[6:])
         rows, res, wts = [], [], []
         for c in d.contact[: d.ncon]:
@@ -107,6 +113,9 @@ def repair(
                 wts.extend([w] * 3)
         jac, r, w2 = np.asarray(rows), np.asarray(res), np.asarray(wts) ** 2
         h = jac.T @ (w2[:, None] * jac) + _DAMPING * np.eye(len(dofs))
-        x = np.clip(x + np.linalg.solve(h, jac.T @ (w2 * r)), lo, hi)
+        dx = np.linalg.solve(h, jac.T @ (w2 * r))
+        if max_step is not None:
+            dx *= min(1.0, max_step / max(float(np.abs(dx).max()), 1e-12))
+        x = np.clip(x + dx, lo, hi)
         steps += 1
     return x[:6], x[6:], steps

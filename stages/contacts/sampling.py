@@ -2,20 +2,16 @@
 
 Per sample (its own generator from ``item_seed(seed, global index)``):
 
-1. An approach direction ``u`` from the object centre (push: near-horizontal, the side of the
-   object; grasp: from the side to straight above), the palm facing ``-u``, the fingers pointing
-   at a random angle about ``u``, and a finger pose between the open and neutral poses.
-2. The wrist is placed so that an anchor of the hand reaches a point along ``u``: push puts the
-   index/middle/ring pads ``standoff`` outside the surface; grasp puts the point between thumb
-   and fingers inside the object, so the object sits between them.
-3. Per finger, the nearest surface point ``s`` of its pad centre ``p`` and the displacement
-   ``d = s - p``; the target is the surface point nearest to ``p + d + eps`` (Gaussian ``eps``),
-   found by stepping out along the normal and projecting back, so targets stay on the surface.
-4. Contacting fingers: push picks ``k`` of the five pads that are nearest and face the surface;
-   grasp takes the thumb and ``k`` opposing fingers. Push-mode non-contacting fingers open.
-
-Grasp mode on an object with flat opposing faces that fit the hand uses the opposing-face
-sampler of :mod:`stages.contacts.faces` instead of steps 1-4.
+- ``push``: an approach direction ``u`` from the object centre (near-horizontal, the side of
+  the object), the palm facing ``-u``, the fingers at a random angle about ``u``, a finger pose
+  between the open and neutral poses; the wrist placed so the index/middle/ring pads are
+  ``standoff`` outside the surface. Per finger, the nearest surface point ``s`` of its pad
+  centre ``p`` and the displacement ``d = s - p``; the target is the surface point nearest to
+  ``p + d + eps`` (Gaussian ``eps``), found by stepping out along the normal and projecting
+  back, so targets stay on the surface. ``k`` of the five pads that are nearest and face the
+  surface touch; the other fingers open.
+- ``grasp``: a retention grasp, the thumb opposing ``k`` fingers across the object or across
+  a thin rim (:mod:`stages.contacts.grasp`); the fingers that do not touch open.
 """
 
 from __future__ import annotations
@@ -25,9 +21,12 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from stages.contacts.faces import ELEVATION as FACE_ELEVATION
-from stages.contacts.faces import face_start, face_targets, flat_axes
+from stages.contacts.faces import flat_axes
+from stages.contacts.grasp import STANDOFF as GRASP_STANDOFF
+from stages.contacts.grasp import TWIST as GRASP_TWIST
+from stages.contacts.grasp import closed_pose, fit_pose, grasp_site, site_targets, squeezable
 from stages.contacts.hand import hand_scene, ik_problem, wrist_from_pose
 from stages.contacts.surface import ObjectSurface
 from stages.ik import forward_points
@@ -36,7 +35,6 @@ from stages.sim.scene import Scene
 __all__ = ["Sample", "sample_targets"]
 
 _PUSH_ELEVATION = (0.0, np.radians(35.0))
-_GRASP_ELEVATION = (np.radians(15.0), np.radians(90.0))
 _MIN_SPACING = 0.02  # [m] between two contacting pads' targets (pads are 13 mm wide)
 _PROJECT_OUT = 0.02  # [m] step out along the normal before projecting a perturbed target
 
@@ -105,6 +103,7 @@ def sample_targets(
     rng: np.random.Generator,
     blocked: Callable[[np.ndarray, np.ndarray], bool] | None = None,
     tries: int = 16,
+    acceptor=None,
 ) -> Sample:
     """Draw one sample (see the module docstring).
 
@@ -117,18 +116,30 @@ def sample_targets(
         blocked: ``blocked(wrist, q)`` is True for a start pose that is plainly infeasible
             (the hand in the table or deep in the object); such wrist poses are redrawn.
         tries: most wrist poses drawn before the last one is kept anyway.
+        acceptor: the object scene's :class:`stages.contacts.acceptance.Acceptor` (grasp mode
+            closes the fingers with its collision queries); built here if None.
     """
-    axes = _flat_axes(surface) if mode == "grasp" else []
+    if mode == "grasp":
+        if acceptor is None:
+            from stages.contacts.acceptance import Acceptor
+
+            acceptor = Acceptor(cfg, scene, surface)
+        axes = _flat_axes(surface)
+        for attempt in range(tries):
+            wrist = _grasp_start_pose(cfg, scene, surface, rng, axes)
+            last = attempt == tries - 1
+            if not last and blocked is not None and blocked(wrist, scene.hand.pose_vector("open")):
+                continue
+            q, reach, on_tip = _close(scene, acceptor, wrist)
+            on_tip &= _on_side(cfg, scene, surface, wrist, q)
+            if on_tip[-1] and on_tip[:-1].any():
+                break
+        return _grasp_sample(cfg, scene, surface, rng, wrist, q, reach, on_tip)
     for _ in range(tries):
-        if axes:
-            wrist, q, grasp = _face_start_pose(cfg, scene, surface, rng, axes)
-        else:
-            wrist, q = _start_pose(cfg, mode, scene, surface, rng)
+        wrist, q = _push_start_pose(cfg, scene, surface, rng)
         if blocked is None or not blocked(wrist, q):
             break
-    if axes:
-        return _face_sample(cfg, scene, surface, rng, wrist, q, grasp)
-    return _targets(cfg, mode, scene, surface, rng, wrist, q)
+    return _push_targets(cfg, scene, surface, rng, wrist, q)
 
 
 _FLAT_AXES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -140,69 +151,101 @@ def _flat_axes(surface: ObjectSurface) -> list[tuple[int, float]]:
     return _FLAT_AXES[surface]
 
 
-def _face_start_pose(cfg, scene, surface, rng, axes):
-    """Start pose of an opposing-face grasp (see :mod:`stages.contacts.faces`)."""
+def _grasp_start_pose(cfg, scene, surface, rng, axes) -> np.ndarray:
+    """Wrist of a grasp's start pose (see :mod:`stages.contacts.grasp`): the neutral hand
+    fitted onto a grasp site, pads ``STANDOFF`` outside the surface.  # (6,)"""
     spec = scene.hand
     thumb = len(spec.fingers) - 1
     obj_pos = scene.object_rest_pose[:3]
-    a, u, centre = face_start(surface, rng, axes, FACE_ELEVATION)
-    f = -a
-    s = np.cross(u, f)
-    rot = np.stack([f, s, u], axis=1)  # fingers along -a, palm facing -u
-    alpha = rng.uniform(0.3, 1.0)
-    q = (1 - alpha) * spec.pose_vector("open") + alpha * spec.pose_vector("neutral")
-    pads0, _ = pad_frames(cfg.hand, np.zeros((1, 6)), q[None])
-    local = pads0[0] - scene.hand_pos
-    anchor_local = 0.5 * (local[thumb] + local[:thumb].mean(axis=0))
-    wrist_pos = obj_pos + centre - rot @ anchor_local
-    wrist = wrist_from_pose(scene, rot[None], wrist_pos[None])[0]
-    across_offsets = (local[:thumb] @ rot.T) @ s
-    return wrist, q, (a, centre, s, across_offsets)
+    site = grasp_site(surface, rng, axes)
+    pads0, _ = pad_frames(cfg.hand, np.zeros((1, 6)), spec.pose_vector("neutral")[None])
+    local = pads0[0] - scene.hand_pos  # wrist frame, x along the fingers, y toward the thumb
+    across = np.cross([0.0, 0.0, 1.0], site.a)  # hand y when the fingers point along -a
+    point, normal = site_targets(surface, site, across, local[:thumb, 1])
+    goal = point + GRASP_STANDOFF * normal + obj_pos
+    rot, pos = fit_pose(local, goal)
+    twist = rng.normal(0.0, GRASP_TWIST)  # [rad] palm tilt about the grasp axis
+    spin = Rotation.from_rotvec(twist * site.a).as_matrix()
+    centre = goal.mean(axis=0)
+    rot, pos = spin @ rot, centre + spin @ (pos - centre)
+    return wrist_from_pose(scene, rot[None], pos[None])[0]
 
 
-def _face_sample(cfg, scene, surface, rng, wrist, q, grasp) -> Sample:
-    a, centre, across, offsets = grasp
-    k = int(rng.integers(cfg.grasp_fingers[0], cfg.grasp_fingers[1] + 1))
-    contact, point, normal = face_targets(
-        surface, rng, a, centre, across, offsets, k, cfg.noise_sigma
-    )
-    obj_pos = scene.object_rest_pose[:3]
-    spec, q = scene.hand, q.copy()
-    for i in np.flatnonzero(~contact):
+def _close(scene, acceptor, wrist):
+    """Close every finger from the open pose until it touches (in finger order).
+
+    Returns:
+        Finger joints (J,), each finger's path fraction at the touch (F,) and whether the
+        tip body touched first (F,).
+    """
+    spec = scene.hand
+    n_f = len(spec.fingers)
+    limits = scene.model.jnt_range[[scene.model.joint(j).id for j in spec.finger_joints]]
+    closed = closed_pose(spec, limits)
+    q = spec.pose_vector("open").copy()
+    reach = np.ones(n_f)
+    on_tip = np.zeros(n_f, dtype=bool)
+    for i in range(n_f):
+        reach[i], on_tip[i] = acceptor.first_touch(wrist, q, i, closed)
         idx = spec.finger_joint_indices(spec.fingers[i].name)
-        q[idx] = spec.pose_vector("open")[idx]
-    return Sample(wrist=wrist, q=q, contact=contact, target=point + obj_pos, normal=normal)
+        q[idx] = q[idx] + reach[i] * (closed[idx] - q[idx])
+    return q, reach, on_tip
 
 
-def _start_pose(cfg, mode, scene, surface, rng) -> tuple[np.ndarray, np.ndarray]:
+def _on_side(cfg, scene, surface, wrist, q) -> np.ndarray:
+    """Whether each pad's nearest surface point is on a squeezable side wall.  # (F,)"""
+    pads, _ = pad_frames(cfg.hand, wrist[None], q[None])
+    near = surface.nearest(pads[0] - scene.object_rest_pose[:3])
+    return squeezable(near.normal)
+
+
+def _grasp_sample(cfg, scene, surface, rng, wrist, q, reach, on_tip) -> Sample:
+    """The thumb and the fingers whose tips touched (at most ``k``, the first to touch) make
+    the grasp; their targets are the surface points nearest their pads (perturbed)."""
     spec = scene.hand
     n_f = len(spec.fingers)
     thumb = n_f - 1
+    obj_pos = scene.object_rest_pose[:3]
+    q = q.copy()
+    k = int(rng.integers(cfg.grasp_fingers[0], cfg.grasp_fingers[1] + 1))
+    fingers = np.flatnonzero(on_tip[:thumb])
+    fingers = fingers[np.argsort(reach[fingers], kind="stable")][:k]
+    contact = np.zeros(n_f, dtype=bool)
+    contact[fingers] = True
+    contact[thumb] = True
+    for i in np.flatnonzero(~contact):
+        idx = spec.finger_joint_indices(spec.fingers[i].name)
+        q[idx] = spec.pose_vector("open")[idx]
+    pads, _ = pad_frames(cfg.hand, wrist[None], q[None])
+    rel = pads[0] - obj_pos
+    near = surface.nearest(rel)
+    perturbed = near.point + rng.normal(0.0, cfg.grasp_noise_sigma, size=rel.shape)
+    proj = surface.nearest(perturbed + _PROJECT_OUT * near.normal)
+    target = proj.point + obj_pos
+    return Sample(wrist=wrist, q=q, contact=contact, target=target, normal=proj.normal)
+
+
+def _push_start_pose(cfg, scene, surface, rng) -> tuple[np.ndarray, np.ndarray]:
+    spec = scene.hand
     obj_pos = scene.object_rest_pose[:3]  # identity orientation at rest
     lo, hi = surface.bbox
     centre = obj_pos + (lo + hi) / 2
-    elev = _PUSH_ELEVATION if mode == "push" else _GRASP_ELEVATION
-    az, el = rng.uniform(0.0, 2 * np.pi), rng.uniform(*elev)
+    az, el = rng.uniform(0.0, 2 * np.pi), rng.uniform(*_PUSH_ELEVATION)
     u = np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
     rot = _frame(u, rng.uniform(0.0, 2 * np.pi))
-    alpha = rng.uniform(0.3, 1.0) if mode == "push" else rng.uniform(0.0, 1.0)
+    alpha = rng.uniform(0.3, 1.0)
     q = (1 - alpha) * spec.pose_vector("open") + alpha * spec.pose_vector("neutral")
     pads0, _ = pad_frames(cfg.hand, np.zeros((1, 6)), q[None])
     local = pads0[0] - scene.hand_pos  # wrist frame at zero rotation
-    if mode == "push":
-        anchor_local = local[:3].mean(axis=0)
-        reach = surface.support(u) + rng.uniform(*cfg.standoff)
-    else:
-        anchor_local = 0.5 * (local[thumb] + local[:2].mean(axis=0))
-        reach = surface.support(u) * rng.uniform(0.0, 0.6)
+    anchor_local = local[:3].mean(axis=0)
+    reach = surface.support(u) + rng.uniform(*cfg.standoff)
     wrist_pos = centre + u * reach - rot @ anchor_local
     return wrist_from_pose(scene, rot[None], wrist_pos[None])[0], q
 
 
-def _targets(cfg, mode, scene, surface, rng, wrist, q) -> Sample:
+def _push_targets(cfg, scene, surface, rng, wrist, q) -> Sample:
     spec = scene.hand
     n_f = len(spec.fingers)
-    thumb = n_f - 1
     obj_pos = scene.object_rest_pose[:3]
     q = q.copy()
     pads, pad_n = pad_frames(cfg.hand, wrist[None], q[None])
@@ -214,24 +257,18 @@ def _targets(cfg, mode, scene, surface, rng, wrist, q) -> Sample:
     perturbed = pads - obj_pos + d + rng.normal(0.0, cfg.noise_sigma, size=d.shape)
     proj = surface.nearest(perturbed + _PROJECT_OUT * near.normal)
     contact = np.zeros(n_f, dtype=bool)
-    if mode == "push":
-        k = rng.integers(cfg.push_fingers[0], cfg.push_fingers[1] + 1)
-        order = np.argsort(score, kind="stable")
-    else:
-        k = rng.integers(cfg.grasp_fingers[0], cfg.grasp_fingers[1] + 1)
-        contact[thumb] = True
-        order = np.argsort(score[:thumb], kind="stable")
+    k = rng.integers(cfg.push_fingers[0], cfg.push_fingers[1] + 1)
+    order = np.argsort(score, kind="stable")
     for i in order:  # greedy: nearest first, targets at least min_spacing apart
-        if contact[:thumb].sum() + (mode == "push") * contact[thumb] >= k:
+        if contact.sum() >= k:
             break
         chosen = proj.point[contact]
         if len(chosen) and np.linalg.norm(chosen - proj.point[i], axis=1).min() < _MIN_SPACING:
             continue
         contact[i] = True
-    if mode == "push":
-        for i in np.flatnonzero(~contact):
-            idx = spec.finger_joint_indices(spec.fingers[i].name)
-            q[idx] = spec.pose_vector("open")[idx]
+    for i in np.flatnonzero(~contact):
+        idx = spec.finger_joint_indices(spec.fingers[i].name)
+        q[idx] = spec.pose_vector("open")[idx]
     return Sample(
         wrist=wrist,
         q=q,

@@ -67,9 +67,9 @@ class DecomposeConfig:
     max_convex_hull: int = param(24, "Most convex hulls per object.", range=(1, 256))
     merge: str = param(
         "volume",
-        "How hulls are merged down to max_convex_hull: 'volume' runs CoACD uncapped and merges "
-        "the pair whose joint hull adds the least volume (keeps thin walls thin); 'coacd' uses "
-        "CoACD's own concavity-based merge.",
+        "How hulls are merged down to max_convex_hull: 'volume' runs CoACD uncapped and without "
+        "its merge pass, then merges the pair whose joint hull adds the least volume (keeps thin "
+        "walls thin); 'coacd' uses CoACD's own concavity-based merge.",
         choices=("volume", "coacd"),
     )
     preprocess_mode: str = param(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import coacd
 import manifold3d as m3d
 import numpy as np
@@ -11,13 +13,20 @@ from .config import DecomposeConfig
 from .merge import merge_by_volume
 from .procedural import TriMesh
 
-__all__ = ["decompose_convex", "hull_union_volume", "run_coacd_default"]
+__all__ = ["ConvexResult", "decompose_convex", "hull_union_volume", "run_coacd_default"]
 
 #: Hulls smaller than this fraction of the total hull volume are dropped (slivers that only
 #: make MuJoCo's mesh inertia ill-conditioned and add no contact surface of note).
 _MIN_HULL_FRACTION = 1e-4
 
 coacd.set_log_level("error")
+
+
+class ConvexResult(NamedTuple):
+    """Outcome of decompose_convex."""
+
+    hulls: list[TriMesh]  # the final convex hulls (at most max_convex_hull)
+    parts: list[TriMesh]  # CoACD's own hulls before merge_by_volume (== hulls for 'coacd')
 
 
 def _convex(vertices: np.ndarray) -> TriMesh | None:
@@ -31,19 +40,22 @@ def _convex(vertices: np.ndarray) -> TriMesh | None:
     return TriMesh(np.asarray(hull.vertices, np.float64), np.asarray(hull.faces, np.int64))
 
 
-def decompose_convex(mesh: TriMesh, cfg: DecomposeConfig) -> list[TriMesh]:
+def decompose_convex(mesh: TriMesh, cfg: DecomposeConfig) -> ConvexResult:
     """Runs CoACD with the config's parameters and returns clean convex hulls.
 
     Args:
         mesh: cleaned (and usually decimated) mesh in [m].
         cfg: decompose config (threshold, max_convex_hull, merge, preprocess_*, resolution,
-            mcts_*, max_ch_vertex, seed). With merge='volume' CoACD runs uncapped and the parts
-            are merged down to max_convex_hull by least added volume (merge.py).
+            mcts_*, max_ch_vertex, seed). With merge='volume' CoACD runs uncapped and without
+            its own concavity-based merge pass (its parts go straight to merge_by_volume, which
+            merges them down to max_convex_hull by least added volume; CoACD's pass would only
+            pre-merge them by a different criterion and costs ~30 % of CoACD's time on real
+            scans). With merge='coacd' CoACD's merge caps the count itself.
 
     Returns:
-        Convex hulls (each re-hulled with qhull so it is exactly convex and outward wound),
-        ordered as CoACD returned them (a merged hull takes its first part's place), slivers
-        removed.
+        ConvexResult: the final hulls (each re-hulled with qhull so it is exactly convex and
+        outward wound, ordered as CoACD returned them, a merged hull in its first part's
+        place, slivers removed) and CoACD's parts before the volume merge.
     """
     by_volume = cfg.merge == "volume"
     parts = coacd.run_coacd(
@@ -57,15 +69,17 @@ def decompose_convex(mesh: TriMesh, cfg: DecomposeConfig) -> list[TriMesh]:
         mcts_iterations=cfg.mcts_iterations,
         mcts_max_depth=cfg.mcts_max_depth,
         max_ch_vertex=cfg.max_ch_vertex,
+        merge=not by_volume,
         seed=cfg.seed,
     )
-    hulls = _drop_slivers([h for h in (_convex(np.asarray(v)) for v, _ in parts) if h is not None])
-    if by_volume and len(hulls) > cfg.max_convex_hull:
+    pieces = _drop_slivers([h for h in (_convex(np.asarray(v)) for v, _ in parts) if h is not None])
+    hulls = pieces
+    if by_volume and len(pieces) > cfg.max_convex_hull:
         merged = merge_by_volume(
-            [h.vertices for h in hulls], cfg.max_convex_hull, cfg.max_ch_vertex
+            [h.vertices for h in pieces], cfg.max_convex_hull, cfg.max_ch_vertex
         )
         hulls = _drop_slivers([h for h in (_convex(p) for p in merged.hulls) if h is not None])
-    return hulls
+    return ConvexResult(hulls, pieces)
 
 
 def _drop_slivers(hulls: list[TriMesh]) -> list[TriMesh]:

@@ -19,10 +19,10 @@ from .mjcf import hull_name, self_check, write_obj, write_object_mjcf
 from .procedural import TriMesh, generate
 from .sources import ObjectSource
 
-__all__ = ["CODE_VERSION", "SelfCheckError", "decompose_object", "source_key"]
+__all__ = ["CODE_VERSION", "SelfCheckError", "decompose_object", "load_object_mesh", "source_key"]
 
 #: Bump when a code change alters the files decompose_object writes (invalidates caches).
-CODE_VERSION = "decompose-2"
+CODE_VERSION = "decompose-3"
 
 _PARTIAL = ".partial"
 
@@ -78,6 +78,16 @@ def _load(source: ObjectSource) -> tuple[TriMesh, str]:
         raise MeshError(f"{name}: {exc}") from None
 
 
+def load_object_mesh(source: ObjectSource, cfg: DecomposeConfig) -> TriMesh:
+    """The object's mesh as decompose_object sees it: loaded, cleaned, unit-checked, in [m].
+
+    Raises:
+        MeshError: bad input mesh.
+    """
+    raw, name = _load(source)
+    return check_units(clean_mesh(raw, name), cfg.units, cfg.min_extent, cfg.max_extent, name).mesh
+
+
 def decompose_object(source: ObjectSource, cfg: DecomposeConfig, out_dir: Path) -> dict:
     """Decomposes one object and writes object.xml, visual.obj, hull_*.obj and props.json.
 
@@ -121,11 +131,12 @@ def decompose_object(source: ObjectSource, cfg: DecomposeConfig, out_dir: Path) 
     t = lap("filled_volume", t)
     coarse = decimate(mesh, cfg.decimate_faces)
     t = lap("decimate", t)
-    hulls = decompose_convex(coarse, cfg)
+    hulls, parts = decompose_convex(coarse, cfg)
     if not hulls:
         raise MeshError(f"{name}: CoACD produced no non-degenerate convex hull")
     t = lap("coacd", t)
     hull_volume = hull_union_volume(hulls)
+    parts_volume = hull_volume if parts is hulls else hull_union_volume(parts)
     mass, friction = _physical(source, cfg, mp.volume)
     density = mass / mp.volume
     inertia = mp.inertia * density
@@ -162,6 +173,9 @@ def decompose_object(source: ObjectSource, cfg: DecomposeConfig, out_dir: Path) 
             ],
             "friction": friction,
             "hull_count": len(hulls),
+            # CoACD's own hulls before merge_by_volume: where the volume error comes from
+            "coacd_parts": len(parts),
+            "coacd_parts_volume_error": abs(parts_volume - mp.volume) / mp.volume,
             "faces": len(mesh.faces),
             "faces_decimated": len(coarse.faces),
             "unit_scale": units.scale,

@@ -3,7 +3,8 @@
 Modules: ``skills`` (skill -> object, lift, tilt), ``config``, ``simulate`` (close, squeeze,
 lift, hold; the disturbance test), ``states`` (state vectors, model fingerprints, exact
 restore, library files), ``library`` (reading grasps, scenes and libraries), ``seed_grasps``
-(IK grasp seeds), ``recording`` (MCAP samples of disturbance tests and release trials) and
+(IK grasp seeds: ``grasp_source: ik_seed``), ``recording`` (MCAP samples of disturbance
+tests and release trials) and
 ``stage`` (the registered stage).
 """
 

@@ -29,6 +29,11 @@ class GraspPhases:
     squeeze: float = param(
         0.3, "Finger targets continue this far past the grasp, per finger [rad].", range=(0, 1.5)
     )
+    wrap_free_fingers: bool = param(
+        True,
+        "Fingers a contacts grasp does not place close too: their targets are the neutral "
+        "pose (then squeezed past it), so they wrap around the object as in a power grasp.",
+    )
     settle_seconds: float = param(0.15, "Hold after squeezing, before lifting [s].", range=(0, 5))
     lift_seconds: float = param(0.5, "Duration of the lift [s].", range=(0.01, 5.0))
     tilt_seconds: float = param(0.5, "Duration of the tilt (PourMug) [s].", range=(0.01, 5.0))

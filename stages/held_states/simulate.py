@@ -42,6 +42,7 @@ __all__ = [
     "object_pose",
     "rotation_angle",
     "squeeze_targets",
+    "wrap_targets",
 ]
 
 DIRECTIONS = np.array(
@@ -137,6 +138,49 @@ def squeeze_targets(scene: Scene, grasp: np.ndarray, preshape: np.ndarray, squee
     return np.where(limited, np.clip(out, lo, hi), out)
 
 
+def wrap_targets(
+    scene: Scene, data: mujoco.MjData, grasp: np.ndarray, free: np.ndarray
+) -> np.ndarray:
+    """A grasp whose free fingers target the neutral pose (the squeeze then closes them on).
+
+    Args:
+        scene: the scene.
+        data: scratch data of the scene.
+        grasp: the grasp action.  # (n_action,)
+        free: fingers to wrap.  # (F,)
+
+    Returns:
+        (n_action,) action.
+    """
+    hand = scene.hand
+    neutral = scene.pose_ctrl(data, hand.pose_vector("neutral"), grasp[:6])
+    out = np.array(grasp, dtype=np.float64)
+    for i in np.flatnonzero(free):
+        idx = hand.finger_action_indices(hand.fingers[i].name)
+        trial = out.copy()
+        trial[idx] = neutral[idx]
+        if not _self_collides(scene, data, trial):  # e.g. a cupped little finger on the ring
+            out = trial
+    return out
+
+
+def _self_collides(scene: Scene, data: mujoco.MjData, action: np.ndarray) -> bool:
+    """Whether two hand geoms penetrate in the pose that realises ``action``."""
+    q = _finger_q(scene, data, action)
+    mujoco.mj_resetData(scene.model, data)
+    data.qpos[scene.finger_qpos_adr] = q
+    data.qpos[scene.wrist_qpos_adr] = action[:6]
+    mujoco.mj_fwdPosition(scene.model, data)
+    body = scene.model.geom_bodyid
+    root = scene.model.body_rootid
+    hand_root = root[scene.palm_body_id]
+    for c in data.contact[: data.ncon]:
+        g1, g2 = int(c.geom[0]), int(c.geom[1])
+        if c.dist < -1e-4 and root[body[g1]] == hand_root and root[body[g2]] == hand_root:
+            return True
+    return False
+
+
 class GraspOutcome(NamedTuple):
     """Result of :func:`execute_grasp`.
 
@@ -176,6 +220,7 @@ def execute_grasp(
     phases: GraspPhases,
     fmap: FingerMap,
     start_pose: np.ndarray | None = None,
+    free: np.ndarray | None = None,
 ) -> GraspOutcome:
     """Run approach, close and squeeze, lift, tilt and hold from a grasp configuration.
 
@@ -187,6 +232,8 @@ def execute_grasp(
         phases: timing and shaping of the phases.
         fmap: finger map of the scene.
         start_pose: the object's start pose (x, y, z, qw, qx, qy, qz); resting if None.
+        free: fingers the grasp does not place (F,); with ``phases.wrap_free_fingers`` their
+            targets become the neutral pose (:func:`wrap_targets`). None: all placed.
 
     Returns:
         The outcome; on rejection ``reason`` is one of "start_penetration",
@@ -194,6 +241,8 @@ def execute_grasp(
     """
     hand = scene.hand
     grasp = np.asarray(grasp, dtype=np.float64)
+    if free is not None and phases.wrap_free_fingers:
+        grasp = wrap_targets(scene, data, grasp, free)
     open_q = scene.pose_ctrl(data, hand.pose_vector("open"))[6:]
     preshape = grasp.copy()
     preshape[6:] = open_q + phases.preshape * (grasp[6:] - open_q)

@@ -87,6 +87,9 @@ class HeldItem(NamedTuple):
         config_id: grasp configuration ids.  # (n,)
         hand_q: grasp actions.  # (n, n_action)
         object_pose: object start poses.  # (n, 7)
+        free: fingers each grasp does not place, closed onto the object by
+            ``phases.wrap_free_fingers`` (contacts grasps); None: the grasps are used as
+            they are (IK seeds).  # (n, F)
     """
 
     skill: str
@@ -98,12 +101,25 @@ class HeldItem(NamedTuple):
     config_id: np.ndarray
     hand_q: np.ndarray
     object_pose: np.ndarray
+    free: np.ndarray | None = None
 
 
 def plan_items(
-    cfg: HeldStatesConfig, objects: Mapping[str, Path], grasps: Mapping, scene_cfg
+    cfg: HeldStatesConfig,
+    objects: Mapping[str, Path],
+    grasps: Mapping,
+    scene_cfg,
+    wrap: bool = False,
 ) -> list[HeldItem]:
-    """The global work items (skills in config order, attempts in config_id order)."""
+    """The global work items (skills in config order, attempts in config_id order).
+
+    Args:
+        cfg: the held_states config.
+        objects: object id -> decompose object directory.
+        grasps: object id -> :class:`GraspConfigs`.
+        scene_cfg: the contacts stage's scene config.
+        wrap: give the items the grasps' free fingers (``~in_contact``) to wrap.
+    """
     items, base = [], 0
     for name in cfg.skills:
         skill = get_skill(name, cfg.objects.get(name))
@@ -133,6 +149,7 @@ def plan_items(
                     configs.config_id[sl],
                     configs.hand_q[sl],
                     configs.object_pose[sl],
+                    ~configs.in_contact[sl] if wrap else None,
                 )
             )
         base += n
@@ -192,8 +209,9 @@ def run_attempts(cfg: HeldStatesConfig, item: HeldItem) -> tuple[list[dict], lis
             "config_id": int(item.config_id[k]),
             "attempt": item.first_attempt + k,
         }
+        free = None if item.free is None else item.free[k]
         outcome = execute_grasp(
-            scene, data, item.hand_q[k], skill, phases, fmap, item.object_pose[k]
+            scene, data, item.hand_q[k], skill, phases, fmap, item.object_pose[k], free
         )
         row.update(reason=outcome.reason, stored=False, recheck_passed=False)
         row.update(max_translation=float("nan"), max_rotation_deg=float("nan"))
@@ -250,7 +268,8 @@ class HeldStates(Stage):
             grasps = seed_configs(cfg, objects, scene_cfg)
         else:
             grasps = read_grasp_configs(contacts.shard_dirs)
-        return plan_items(cfg, objects, grasps, scene_cfg)
+        wrap = cfg.grasp_source == "contacts"
+        return plan_items(cfg, objects, grasps, scene_cfg, wrap=wrap)
 
     def process(self, item: HeldItem, ctx: ItemContext) -> ItemResult:
         attempts, stored = run_attempts(ctx.cfg, item)

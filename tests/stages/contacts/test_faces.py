@@ -2,8 +2,10 @@ import numpy as np
 import pytest
 
 from pipeline.registry import item_rng
+from stages.contacts.acceptance import Acceptor
 from stages.contacts.config import ContactsConfig, scene_from_config
 from stages.contacts.faces import flat_axes
+from stages.contacts.grasp import squeezable
 from stages.contacts.sampling import sample_targets
 from stages.contacts.surface import ObjectSurface
 from tests.stages.contacts.conftest import run
@@ -23,18 +25,26 @@ def test_flat_axes_find_the_book_faces_not_the_can(book_xml, can_xml):
     assert all(axis in (0, 1) for axis, _ in axes)
 
 
-def test_face_grasps_oppose_thumb_and_spread_fingers(book_xml):
+@pytest.mark.parametrize("name", ["book", "can"])
+def test_grasp_samples_oppose_the_thumb_on_side_walls(name, book_xml, can_xml):
+    xml = {"book": book_xml, "can": can_xml}[name]
     cfg = ContactsConfig()
-    scene = scene_from_config(cfg, book_xml)
-    surface = ObjectSurface(book_xml)
+    scene = scene_from_config(cfg, xml)
+    surface = ObjectSurface(xml)
+    acc = Acceptor(cfg, scene, surface)
     table_z = scene.object_rest_pose[2] + surface.bbox[0][2]
-    for i in range(12):
-        s = sample_targets(cfg, "grasp", scene, surface, item_rng(2, i))
+    opposed = 0
+    for i in range(8):
+        s = sample_targets(cfg, "grasp", scene, surface, item_rng(2, i), acc.blocked, acceptor=acc)
         fingers = np.flatnonzero(s.contact[:4])
-        assert s.contact[4] and 1 <= len(fingers) <= 4
-        for f in fingers:  # opposite faces
-            assert s.normal[4] @ s.normal[f] < -0.9
-        pts = s.target[fingers]
-        gaps = np.linalg.norm(pts[:, None] - pts[None], axis=-1)[np.triu_indices(len(pts), 1)]
-        assert np.all(gaps > 0.015)  # neighbouring pads apart
+        assert s.contact[4] and len(fingers) <= cfg.grasp_fingers[1]
         assert np.all(s.target[s.contact, 2] > table_z + 0.005)  # pads above the table
+        if len(fingers):
+            assert squeezable(s.normal[s.contact]).all()  # side walls, not the top
+            mean = s.normal[fingers].mean(axis=0)
+            opposed += s.normal[4] @ mean / np.linalg.norm(mean) < -0.5
+            # the fingers that do not touch are opened (clear of the object)
+            for f in np.flatnonzero(~s.contact):
+                idx = scene.hand.finger_joint_indices(scene.hand.fingers[f].name)
+                np.testing.assert_array_equal(s.q[idx], scene.hand.pose_vector("open")[idx])
+    assert opposed >= 5, opposed

@@ -121,6 +121,13 @@ def test_volume_merge_fills_less_of_a_thin_mug_than_coacd_merge(tmp_path):
     # (measured: 57 % vs 81 % volume error)
     assert props["volume"]["hull_volume"] >= 0.97 * props["volume"]["volume"]
     assert props["volume"]["hull_volume"] < 0.92 * props["coacd"]["hull_volume"]
+    # CoACD's own parts are reported: the volume merge starts from more of them and only adds
+    # volume (every merged hull contains its parts); CoACD's merge reports its capped hulls
+    vol, coa = props["volume"], props["coacd"]
+    assert vol["coacd_parts"] > vol["hull_count"]
+    assert vol["coacd_parts_volume_error"] < vol["volume_error"]
+    assert coa["coacd_parts"] == coa["hull_count"]
+    assert coa["coacd_parts_volume_error"] == coa["volume_error"]
 
 
 def _box_obj(path: Path, size=(0.05, 0.04, 0.03), scale=1.0):

@@ -1,0 +1,257 @@
+"""Grasp mode: a neutral hand fitted around a grasp site, then closed until its fingers touch.
+
+A retention grasp of this hand (what the held_states stage lifts) is a top-side grasp: the
+palm above the object, the fingers curling down onto its far side, the thumb on the near side
+pressing back toward them. Why the earlier "thumb-finger midpoint inside the object" sampler
+did not hold in the lift (issue 4): most of its grasps were thumb + one finger,
+often on a sphere's shoulder (normals 20-40 deg up: the squeeze pushes the object down and out),
+with the IK free to put the wrist low, so the fingers' proximal links went through the object.
+
+Per sample (:mod:`stages.contacts.sampling`):
+
+1. A *grasp site* from the object's geometry (:func:`grasp_site`): the thumb direction ``a``
+   (horizontal) and the grasp centre. Across grasps: ``a`` along a flat-face axis
+   (:func:`stages.contacts.faces.flat_axes`) or, for a non-flat object, a random azimuth along
+   which the object fits the hand's aperture and is not much wider than at its narrowest (a
+   stick is grasped across, not along); the centre on the object's vertical axis, in the upper
+   part of the object, where both walls are squeezable (:func:`squeezable`). Rim grasps, for an
+   object too wide for the hand (a bowl): the thumb inside a thin wall near the top, the
+   fingers outside, ``a`` pointing inward.
+2. Where a neutral hand's pads go on the site (:func:`site_targets`): the fingers side by side
+   on the ``-a`` wall at their own lateral offsets, the thumb on the ``+a`` wall opposite their
+   centroid, each ``STANDOFF`` outside the surface; the wrist is the rigid fit of the neutral
+   pads onto them with the palm facing down (:func:`fit_pose`), tilted about ``a`` at random.
+3. Every finger closes from the open pose along its own curl (:func:`closed_pose`) until it
+   first touches the object, the table or another finger
+   (:meth:`stages.contacts.acceptance.Acceptor.first_touch`). The thumb and the fingers whose
+   tips touched first on a squeezable wall make the grasp; the other fingers open. Start poses
+   are redrawn until the thumb and at least one finger touch that way.
+4. Targets: the surface points nearest the touching pads (small noise); the IK then turns the
+   pads to face the surface.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from stages.contacts.surface import ObjectSurface
+
+__all__ = [
+    "APERTURE",
+    "CLOSE_GAIN",
+    "STANDOFF",
+    "TWIST",
+    "GraspSite",
+    "closed_pose",
+    "fit_pose",
+    "grasp_site",
+    "site_targets",
+    "squeezable",
+]
+
+APERTURE = 0.11  # [m] widest object the thumb and fingers close around
+_NARROW = 0.5  # across grasps: width at most narrowest + this fraction of the spare aperture
+_WALL_NZ = 0.35  # largest -n_z of a squeezable wall (the pads lift from below)
+_WALL_UP = 0.15  # largest n_z: above the widest section a squeeze pushes the object out down
+_TABLE_CLEAR = 0.013  # [m] lowest target height above the object's base (at most half height)
+_TOP_CLEAR = 0.008  # [m] below the top (at most a quarter of the height)
+_REACH = 0.03  # [m] deepest grasp centre below the top clearance (the palm stays above)
+_OUT = 0.005  # [m] probe distance outside the surface
+_RIM_DROP = (0.006, 0.014)  # [m] rim grasp height below the top
+_MAX_WALL = 0.03  # [m] thickest wall a rim grasp pinches
+_TRIES = 32
+_UP_ARM = 0.05  # [m] lever of the virtual points that keep the palm facing down
+_MARCH_STEPS = 16
+_MARCH_TOL = 5e-4  # [m] a ray ends this close to the surface
+_MARCH_BACK = 2e-3  # [m] the surface point is queried from this far back along the ray
+STANDOFF = 0.006
+"""Distance [m] of the fitted neutral pads outside the surface (the fingers then close)."""
+CLOSE_GAIN = 2.2
+"""The closure path runs from the open pose through neutral to ``open + CLOSE_GAIN * (neutral -
+open)`` (clipped to the joint limits): each finger's own curl, the thumb's opposition."""
+TWIST = 0.15
+"""Std [rad] of a random tilt of the fitted hand about the grasp axis."""
+
+
+class GraspSite(NamedTuple):
+    """Where a grasp closes (object frame).
+
+    Attributes:
+        a: thumb direction, horizontal unit vector (fingers on the ``-a`` side).  # (3,)
+        centre: grasp centre, between thumb and finger surfaces [m].  # (3,)
+        thumb_depth: distance of the thumb-side surface from the centre along ``a`` [m].
+        finger_depth: distance of the finger-side surface from the centre along ``-a`` [m].
+        flat: whether the finger side is a flat face (targets must fit on it).
+        rim: whether this is a rim grasp (thumb inside a wall).
+    """
+
+    a: np.ndarray
+    centre: np.ndarray
+    thumb_depth: float
+    finger_depth: float
+    flat: bool
+    rim: bool
+
+
+def _horizontal(psi: float) -> np.ndarray:
+    return np.array([np.cos(psi), np.sin(psi), 0.0])
+
+
+def _width(surface: ObjectSurface, a: np.ndarray) -> float:
+    return surface.support(a) + surface.support(-a)
+
+
+def _band(lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
+    """Heights a grasp centre may take: the upper part of the object above the table."""
+    height = hi[2] - lo[2]
+    z_lo = lo[2] + min(_TABLE_CLEAR, 0.5 * height)
+    z_hi = hi[2] - min(_TOP_CLEAR, 0.25 * height)
+    return max(z_lo, z_hi - _REACH), z_hi
+
+
+def _across(surface, rng, axes) -> GraspSite | None:
+    lo, hi = surface.bbox
+    centre = (lo + hi) / 2
+    if axes:
+        axis, sign = axes[rng.integers(len(axes))]
+        a = sign * np.eye(3)[axis]
+    else:
+        widths = np.array([_width(surface, _horizontal(p)) for p in np.linspace(0, np.pi, 13)])
+        limit = min(APERTURE, widths.min() + _NARROW * (APERTURE - widths.min()))
+        a = _horizontal(rng.uniform(0.0, 2 * np.pi))
+        if _width(surface, a) > limit:
+            return None
+    z_lo, z_hi = _band(lo, hi)
+    centre[2] = rng.uniform(z_lo, z_hi) if z_hi > z_lo else (lo[2] + hi[2]) / 2
+    d_t, d_f = surface.support(a), surface.support(-a)
+    near = surface.nearest(np.stack([centre + a * (d_t + _OUT), centre - a * (d_f + _OUT)]))
+    if not squeezable(near.normal).all():
+        return None
+    return GraspSite(a, centre, d_t, d_f, bool(axes), False)
+
+
+def _rim(surface, rng) -> GraspSite | None:
+    lo, hi = surface.bbox
+    centre = (lo + hi) / 2
+    r = _horizontal(rng.uniform(0.0, 2 * np.pi))
+    z = hi[2] - rng.uniform(*_RIM_DROP)
+    reach = surface.support(r)
+    axis = np.array([centre[0], centre[1], z])
+    probes = np.stack([axis + r * (reach + _OUT), axis + r * (reach - _MAX_WALL)])
+    near = surface.nearest(probes)
+    inner_ok = near.distance[1] > 0 and near.normal[1] @ r < -0.5
+    if not inner_ok or near.normal[0] @ r < 0.5:
+        return None
+    p_out, p_in = near.point
+    wall = float((p_out - p_in) @ r)
+    if not 0.0 < wall < _MAX_WALL:
+        return None
+    mid = 0.5 * (p_out + p_in)
+    mid[2] = z
+    return GraspSite(-r, mid, 0.5 * wall, 0.5 * wall, False, True)
+
+
+def grasp_site(
+    surface: ObjectSurface, rng: np.random.Generator, axes: list[tuple[int, float]]
+) -> GraspSite:
+    """Draw a grasp site (see the module docstring, step 1).
+
+    Args:
+        surface: the object's surface queries.
+        rng: the sample's generator.
+        axes: flat-face axes of the object (:func:`stages.contacts.faces.flat_axes`).
+
+    Returns:
+        The site; after ``_TRIES`` failed draws the last across site regardless of its walls.
+    """
+    lo, hi = surface.bbox
+    too_wide = (
+        not axes
+        and min(_width(surface, _horizontal(p)) for p in np.linspace(0, np.pi, 13)) > APERTURE
+    )
+    for _ in range(_TRIES):
+        site = _rim(surface, rng) if too_wide else _across(surface, rng, axes)
+        if site is not None:
+            return site
+    a = _horizontal(rng.uniform(0.0, 2 * np.pi))
+    centre = (lo + hi) / 2
+    return GraspSite(a, centre, surface.support(a), surface.support(-a), False, False)
+
+
+def squeezable(normal: np.ndarray) -> np.ndarray:
+    """Whether outward normals belong to walls a pinch can squeeze.  # (N,) from (N, 3)"""
+    nz = np.asarray(normal)[..., 2]
+    return (nz >= -_WALL_NZ) & (nz <= _WALL_UP)
+
+
+def closed_pose(spec, limits: np.ndarray) -> np.ndarray:
+    """End of the closure path (see :data:`CLOSE_GAIN`), spec.finger_joints order [rad].
+
+    Args:
+        spec: the hand spec.
+        limits: finger joint ranges, spec.finger_joints order.  # (J, 2)
+    """
+    open_q, neutral = spec.pose_vector("open"), spec.pose_vector("neutral")
+    return np.clip(open_q + CLOSE_GAIN * (neutral - open_q), limits[:, 0], limits[:, 1])
+
+
+def site_targets(
+    surface: ObjectSurface, site: GraspSite, across: np.ndarray, offsets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where the pads of a neutral hand go on a grasp site (object frame).
+
+    The fingers side by side on the ``-a`` side at their lateral ``offsets`` (centred on the
+    site), the thumb on the ``+a`` side opposite their centroid; each the first surface point
+    along a ray toward the other side at the site's height (the point the finger meets when
+    it curls in its own plane), or the nearest surface point where the ray misses.
+
+    Args:
+        surface: the object's surface queries.
+        site: the grasp site.
+        across: unit horizontal direction across the fingers.  # (3,)
+        offsets: the fingers' pad positions along ``across`` [m] (thumb excluded).  # (F-1,)
+
+    Returns:
+        Points (F, 3) [m] and outward normals (F, 3), the thumb last.
+    """
+    n_f = len(offsets) + 1
+    lateral = np.append(offsets - offsets.mean(), 0.0)
+    starts = site.centre + np.outer(lateral, across)
+    depth = np.full(n_f, site.finger_depth + _OUT)
+    depth[-1] = site.thumb_depth + _OUT
+    side = np.where(np.arange(n_f) == n_f - 1, 1.0, -1.0)  # thumb on +a, fingers on -a
+    start = starts + np.outer(side * depth, site.a)
+    direction = -np.outer(side, site.a)
+    t = np.zeros(n_f)
+    for _ in range(_MARCH_STEPS):  # sphere tracing on the hulls' distance
+        near = surface.nearest(start + t[:, None] * direction)
+        live = (near.distance > _MARCH_TOL) & (t < depth)
+        if not live.any():
+            break
+        t = np.where(live, np.minimum(t + np.maximum(near.distance, 0.0), depth), t)
+    near = surface.nearest(start + np.maximum(t - _MARCH_BACK, 0.0)[:, None] * direction)
+    return near.point, near.normal  # queried just outside: on the surface the normal is vague
+
+
+def fit_pose(local: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid transform that best maps hand-frame points onto world points (Kabsch), with the
+    hand's z axis (the back of the hand) kept near the world's z (the palm faces down).
+
+    Args:
+        local: points in the wrist frame [m].  # (N, 3)
+        world: their goals [m].  # (N, 3)
+
+    Returns:
+        Rotation (3, 3) and translation (3,) with ``R @ local + p ~= world``.
+    """
+    cl, cw = local.mean(axis=0), world.mean(axis=0)
+    up = np.array([0.0, 0.0, _UP_ARM])  # the back of the hand up: pads alone are coplanar
+    local = np.vstack([local, cl + up, cl - up])
+    world = np.vstack([world, cw + up, cw - up])
+    h = (local - cl).T @ (world - cw)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rot, cw - rot @ cl

@@ -1,0 +1,84 @@
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from pipeline.registry import item_rng
+from stages.contacts.acceptance import Acceptor
+from stages.contacts.config import ContactsConfig, scene_from_config
+from stages.contacts.grasp import closed_pose, fit_pose, grasp_site, site_targets, squeezable
+from stages.contacts.hand import hand_scene
+from stages.contacts.surface import ObjectSurface
+
+
+def test_fit_pose_recovers_a_rigid_transform_and_keeps_the_palm_down():
+    rng = np.random.default_rng(0)
+    local = rng.normal(0.0, 0.05, size=(5, 3))
+    local[:, 2] = -0.047  # coplanar, like the pads of a hand
+    rot = Rotation.from_euler("z", 0.7).as_matrix()
+    pos = np.array([0.1, -0.2, 0.45])
+    r, p = fit_pose(local, local @ rot.T + pos)
+    np.testing.assert_allclose(r, rot, atol=1e-9)
+    np.testing.assert_allclose(p, pos, atol=1e-9)
+    assert np.linalg.det(r) > 0.999
+
+
+def test_squeezable_walls_and_closed_pose_within_limits():
+    n = np.array([[1.0, 0, 0], [0, 0, 1.0], [0.8, 0, -0.6], [0.95, 0, 0.3]])
+    np.testing.assert_array_equal(squeezable(n), [True, False, False, False])
+    scene = hand_scene("dexforge_right")
+    spec, m = scene.hand, scene.model
+    limits = m.jnt_range[[m.joint(j).id for j in spec.finger_joints]]
+    closed = closed_pose(spec, limits)
+    assert np.all(closed >= limits[:, 0]) and np.all(closed <= limits[:, 1])
+    flexion = closed - spec.pose_vector("neutral")
+    assert flexion.max() > 0.3  # beyond neutral: the closure curls the fingers on
+
+
+def test_can_sites_put_thumb_and_fingers_on_opposite_walls(can_xml):
+    surface = ObjectSurface(can_xml)
+    lo, hi = surface.bbox
+    for i in range(6):
+        site = grasp_site(surface, item_rng(1, i), [])
+        assert not site.rim and abs(site.a[2]) < 1e-12
+        assert lo[2] < site.centre[2] < hi[2]
+        across = np.cross([0.0, 0.0, 1.0], site.a)
+        point, normal = site_targets(surface, site, across, np.array([0.03, 0.01, -0.01, -0.03]))
+        assert normal[4] @ site.a > 0.8  # thumb on the +a wall, facing out
+        assert np.all(normal[:4] @ site.a < -0.3)  # fingers on the -a wall
+        lateral = (point[:4] - site.centre) @ across
+        assert np.all(np.diff(lateral) < 0)  # in the hand's order across the fingers
+        assert np.all(np.abs(surface.nearest(point).distance) < 1e-3)  # on the surface
+
+
+def test_first_touch_stops_a_closing_finger_at_the_surface(can_xml):
+    cfg = ContactsConfig()
+    scene = scene_from_config(cfg, can_xml)
+    surface = ObjectSurface(can_xml)
+    acc = Acceptor(cfg, scene, surface)
+    spec, m = scene.hand, scene.model
+    closed = closed_pose(spec, m.jnt_range[[m.joint(j).id for j in spec.finger_joints]])
+    open_q = spec.pose_vector("open")
+    touched = 0
+    from stages.contacts.sampling import _flat_axes, _grasp_start_pose
+
+    for i in range(4):
+        wrist = _grasp_start_pose(cfg, scene, surface, item_rng(4, i), _flat_axes(surface))
+        for f in range(len(spec.fingers)):
+            t, _ = acc.first_touch(wrist, open_q, f, closed)
+            if t >= 1.0:
+                continue
+            touched += 1
+            idx = spec.finger_joint_indices(spec.fingers[f].name)
+            for frac, clear in ((t, True), (min(1.0, t + 0.1), False)):
+                q = open_q.copy()
+                q[idx] += frac * (closed[idx] - open_q[idx])
+                d = acc.set(wrist, q)
+                hit = any(
+                    c.dist < 0
+                    and acc._geom_finger[
+                        c.geom[0] if acc._geom_finger[c.geom[0]] == f else c.geom[1]
+                    ]
+                    == f
+                    for c in d.contact[: d.ncon]
+                )
+                assert hit != clear
+    assert touched >= 4
