@@ -37,7 +37,7 @@ synthesize:
   mcap_episodes: 1
 
 held_states:
-  grasp_source: ik_seed       # IK grasp layouts per skill (contacts' grasp mode does not survive lifting yet)
+  grasp_source: ik_seed       # contacts' grasps hold 0-13 % (ball/can/mug) vs 59-88 % for the IK seed layouts (issue 4)
   skills: [GraspBall, PickStick, PickCan, PourMug]
   max_attempts: 64
   chunk_size: 8
@@ -65,7 +65,7 @@ train:
   checkpoint_every: 100
   log_every: 10
   tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 150, batch_size: 16, lr: 0.001}
-  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 4, steps: 2000, batch_size: 64, lr: 0.001}
+  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, steps: 2000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects
   contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8}
 
 evaluate:
@@ -79,6 +79,7 @@ evaluate:
   success_yaw: 10.0           # [deg]
   max_time: 2.0
   replan_every: 2
+  temperature: 0.0            # DexMove sampler noise scale (0: deterministic, mode-seeking)
   contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check
 
 profiles:
@@ -106,6 +107,6 @@ profiles:
       future: 8
       threads: 16
       tafonet: {d_model: 128, n_heads: 8, spatial_dim: 64, spatial_heads: 4, spatial_layers: 2, fusion_layers: 4, steps: 200000, batch_size: 256, lr: 0.0003}
-      dexmove: {d_model: 256, n_heads: 8, encoder_layers: 4, decoder_layers: 4, sampler_steps: 10, steps: 300000, batch_size: 256, lr: 0.0003}
+      dexmove: {d_model: 256, n_heads: 8, encoder_layers: 4, decoder_layers: 4, sampler_steps: 10, demo_max_time: 10.0, steps: 300000, batch_size: 256, lr: 0.0003}
       contact: {n_points: 1024, point_width: 256, d_model: 256, n_blocks: 4, steps: 200000, batch_size: 256, lr: 0.0003}
     evaluate: {episodes_per_cell: 50, max_time: 10.0, num_shards: 8}

@@ -55,6 +55,12 @@ class EvaluateConfig:
     replan_every: int = param(
         2, "Frames between re-plans (2 at 20 fps: 10 Hz); <= train.future.", range=(1, 256)
     )
+    temperature: float = param(
+        1.0,
+        "Scale of DexMove-Policy's initial sampler noise (0: the flow's deterministic, "
+        "mode-seeking sample; 1: the trained prior).",
+        range=(0.0, 10.0),
+    )
     settle_time: float = param(0.1, "Hold time after placing the hand [s].", range=(0.0, 5.0))
     contact_candidates: int = param(
         8, "Hand placements sampled by the contact policy; the best is used.", range=(1, 1024)

@@ -24,7 +24,7 @@ import torch
 from stages.evaluate.harness import Chunk, EvaluationError, Planner, Simulation
 from stages.evaluate.placement import PadProjector
 from stages.policies import ContactPolicy, DexMovePolicy, PolicyModel, TaFoNet
-from stages.train.data import goal_in_start_frame
+from stages.train.geometry import goal_in_start_frame
 
 __all__ = ["METHOD_MODELS", "Library", "make_planner", "place_hand", "required_models"]
 
@@ -115,8 +115,10 @@ class _DexMovePlanner:
         lock_fingers: np.ndarray | None,
         generator: torch.Generator,
         command_history: bool = True,
+        temperature: float = 1.0,
     ):
         self.dexmove, self.tafonet = dexmove, tafonet
+        self.temperature = temperature
         self.force_rule, self.lock = force_rule, lock_fingers
         self.gen = generator
         self.h, self.tf = dexmove.config.history, dexmove.config.future
@@ -159,7 +161,7 @@ class _DexMovePlanner:
         else:
             flags = torch.from_numpy(t["contacts"][-1])
             batch["desired_forces"] = (self.force_rule * flags).expand(1, self.tf, -1).clone()
-        action = self.dexmove.sample(batch, generator=self.gen)
+        action = self.dexmove.sample(batch, generator=self.gen, temperature=self.temperature)
         joints = action.joints[0].numpy().astype(np.float64)
         if self.lock is not None:
             joints = np.repeat(self.lock[None], len(joints), axis=0)
@@ -195,13 +197,14 @@ def make_planner(
     force_rule: float,
     generator: torch.Generator,
     command_history: bool = True,
+    temperature: float = 1.0,
 ) -> Planner:
     """The planner of ``method`` for one rollout.
 
     With ``command_history`` DexMove's planners condition on the commanded hand states (the
     targets the position controllers track; the training data's hand states are kinematic
     labels too) instead of the measured, lagging ones; object pose, contacts, forces and
-    tactile stay live measurements.
+    tactile stay live measurements. ``temperature`` scales DexMove's sampler noise.
     """
     if method == "open_loop":
         return _OpenLoopPlanner(library, goal_rel)
@@ -222,6 +225,7 @@ def make_planner(
         lock,
         generator,
         command_history,
+        temperature,
     )
 
 

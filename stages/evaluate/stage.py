@@ -60,7 +60,8 @@ from stages.sim.episode_mcap import write_episode_mcap
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.push import ContactConfig, planar_yaw
 from stages.synthesize.stage import push_configs
-from stages.train.data import goal_in_start_frame, goal_offset, object_points
+from stages.train.data import object_points
+from stages.train.geometry import goal_in_start_frame, goal_offset
 
 __all__ = ["Evaluate", "model_dirs"]
 
@@ -216,7 +217,15 @@ class Evaluate(Stage):
             )
             force_rule = cfg.heuristic_force or mean_force
             planner = policies.make_planner(
-                method, models, library, goal_rel, hand[6:], force_rule, gen, cfg.command_history
+                method,
+                models,
+                library,
+                goal_rel,
+                hand[6:],
+                force_rule,
+                gen,
+                cfg.command_history,
+                cfg.temperature,
             )
         placement = placement_report(sim, hand, goal)
         result = Rollout(sim, cfg).run(task, hand, planner)

@@ -6,6 +6,7 @@ Modules (imports point downwards only):
 - :mod:`~stages.policies.normalize` - per-feature statistics stored in the state dict;
 - :mod:`~stages.policies.layers` - small nn building blocks;
 - :mod:`~stages.policies.flow` - generic conditional flow matching: loss and K-step sampler;
+- :mod:`~stages.policies.frames` - DexMove-Policy's object-centric frame (torch);
 - :mod:`~stages.policies.base` - the :class:`PolicyModel` interface and the registry of kinds;
 - :mod:`~stages.policies.tafonet`, :mod:`~stages.policies.dexmove_policy`,
   :mod:`~stages.policies.contact_policy` - the three networks;

@@ -2,12 +2,17 @@
 
 The generated quantity is the chunk of future hand states ``s = (q, wrist)`` (finger joints
 [rad], wrist x, y, z [m], roll, pitch, yaw [rad]) as offsets from the last history state,
-normalized per (future frame, feature). The condition is
+normalized per (future frame, feature). With ``object_frame`` (the default) every pose-like
+quantity, inputs and generated wrist states alike, lives in the current object frame
+(:mod:`~stages.policies.frames`: origin at the object's position at the last history frame,
+x along its yaw), so the policy is exactly invariant to where the task is on the table and to
+turning the scene about the vertical; without it only the planar positions are taken relative
+to the current object position (world axes). The condition is
 
-- the state history, one token per frame: joints, wrist pose, object pose (positions relative to
-  the current object position, so the policy is invariant to planar translation), the causal
-  SE(2) object/goal features, contact flags and finger forces;
-- a goal token (target pose relative to the current object pose);
+- the state history, one token per frame: joints, wrist pose (object frame: position and a
+  6D rotation encoding), object pose, the causal SE(2) object/goal features, contact flags and
+  finger forces;
+- a goal token (target pose relative to the current object pose, object frame);
 - Tf desired-force tokens (TaFo-Net's forecast G_{1:Tf}; the ground truth during training),
   dropped with ``use_desired_forces=False``.
 
@@ -27,7 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from stages.policies import flow
+from stages.policies import flow, frames
 from stages.policies.base import PolicyModel, as_tensor_dict, seeded
 from stages.policies.common import (
     check_batch,
@@ -65,6 +70,12 @@ class DexMoveConfig:
         time_sampling: flow-time distribution in training, one of ``flow.TIME_SAMPLINGS``.
         dropout: dropout probability in the transformer layers.
         init_seed: seed of the parameter initialization.
+        object_frame: express poses and the generated wrist states in the current object frame.
+        hand_history: condition on the hand-state history; false: every history token holds
+            the current hand state (object poses, contacts and forces keep their history), so
+            the policy cannot just extrapolate the hand's own motion.
+        wrist_origin: world position of the wrist at zero wrist action [m] (the scene's
+            ``hand_pos``; needed to turn wrist slides into the object frame).
     """
 
     n_joints: int = 22
@@ -82,6 +93,9 @@ class DexMoveConfig:
     time_sampling: str = "uniform"
     dropout: float = 0.0
     init_seed: int = 0
+    object_frame: bool = True
+    hand_history: bool = True
+    wrist_origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         for key in (
@@ -113,6 +127,18 @@ class DexMoveConfig:
             self.use_desired_forces,
             "true or false",
         )
+        require(
+            isinstance(self.object_frame, bool),
+            "DexMoveConfig.object_frame",
+            self.object_frame,
+            "true or false",
+        )
+        require(
+            len(self.wrist_origin) == 3,
+            "DexMoveConfig.wrist_origin",
+            self.wrist_origin,
+            "three coordinates [m]",
+        )
 
     @property
     def state_dim(self) -> int:
@@ -122,7 +148,8 @@ class DexMoveConfig:
     @property
     def history_feature_dim(self) -> int:
         """Width of one history token's raw features."""
-        return self.state_dim + 2 + 2 + 7 + 2 * self.n_fingers
+        wrist = 9 if self.object_frame else 6  # position + 6D rotation, or the joint values
+        return self.n_joints + wrist + 2 + 2 + 7 + 2 * self.n_fingers
 
 
 class DexMoveAction(NamedTuple):
@@ -190,6 +217,12 @@ class DexMovePolicy(PolicyModel):
         self, batch: Mapping[str, torch.Tensor]
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Raw history features (B, H, Dh), goal features (B, 4) and last state (B, Ds)."""
+        if not self.config.hand_history:
+            batch = dict(batch)
+            for key in ("joints", "wrist"):
+                batch[key] = batch[key][:, -1:].expand_as(batch[key])
+        if self.config.object_frame:
+            return self._object_frame_features(batch)
         pose = batch["object_pose"]
         ref = pose[:, -1:, :2]  # current object position (B, 1, 2)
         wrist = batch["wrist"].clone()
@@ -215,8 +248,45 @@ class DexMovePolicy(PolicyModel):
         last = torch.cat([batch["joints"][:, -1], batch["wrist"][:, -1]], dim=-1)
         return hist, goal, last
 
+    def _origin(self) -> torch.Tensor:
+        return torch.tensor(self.config.wrist_origin, dtype=torch.float32)
+
+    def _object_frame_features(
+        self, batch: Mapping[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`_features` in the current object frame; the last state's wrist part is its
+        object-frame position and x-y-z angles."""
+        pose = batch["object_pose"]
+        ref = pose[:, -1]  # (B, 3)
+        local = frames.planar_in_frame(pose, ref[:, None])  # (B, H, 3)
+        pos, rot = frames.wrist_in_frame(batch["wrist"], ref[:, None], self._origin())
+        hist = torch.cat(
+            [
+                batch["joints"],
+                pos,
+                frames.rotation_6d(rot),
+                local[..., :2],
+                torch.sin(local[..., 2:3]),
+                torch.cos(local[..., 2:3]),
+                se2_pose_features(pose, batch["goal"]),
+                batch["contacts"],
+                batch["forces"],
+            ],
+            dim=-1,
+        )
+        g = frames.planar_in_frame(batch["goal"], ref)  # (B, 3)
+        goal = torch.stack([g[:, 0], g[:, 1], torch.sin(g[:, 2]), torch.cos(g[:, 2])], dim=-1)
+        euler = frames.matrix_to_euler(rot[:, -1])
+        last = torch.cat([batch["joints"][:, -1], pos[:, -1], euler], dim=-1)
+        return hist, goal, last
+
     def _targets(self, batch: Mapping[str, torch.Tensor], last: torch.Tensor) -> torch.Tensor:
-        future = torch.cat([batch["future_joints"], batch["future_wrist"]], dim=-1)
+        wrist = batch["future_wrist"]
+        if self.config.object_frame:
+            ref = batch["object_pose"][:, -1:]  # (B, 1, 3)
+            pos, rot = frames.wrist_in_frame(wrist, ref, self._origin())
+            wrist = torch.cat([pos, frames.matrix_to_euler(rot)], dim=-1)
+        future = torch.cat([batch["future_joints"], wrist], dim=-1)
         offsets = future - last[:, None]  # (B, Tf, Ds)
         # wrist roll, pitch, yaw offsets across the +-pi seam are small turns, not 2 pi jumps
         angles = wrap_angle(offsets[..., -3:])
@@ -270,6 +340,7 @@ class DexMovePolicy(PolicyModel):
         steps: int | None = None,
         method: str | None = None,
         generator: torch.Generator | None = None,
+        temperature: float = 1.0,
     ) -> DexMoveAction:
         """Sample the next action chunk.
 
@@ -278,13 +349,16 @@ class DexMovePolicy(PolicyModel):
             steps: sampler steps K (default ``config.sampler_steps``).
             method: ``"euler"`` or ``"heun"`` (default ``config.sampler``).
             generator: source of the initial noise.
+            temperature: scale of the initial noise (0: the flow's deterministic mode-seeking
+                sample from the mean of the prior).
 
         Returns:
             Future finger joints and wrist poses, Tf frames.
         """
         c = self.config
         memory, last = self.encode(batch)
-        x0 = torch.randn((last.shape[0], c.future, c.state_dim), generator=generator)
+        require(temperature >= 0.0, "temperature", temperature, "a value >= 0")
+        x0 = temperature * torch.randn((last.shape[0], c.future, c.state_dim), generator=generator)
         x1 = flow.sample_flow(
             lambda x, t: self.velocity(x, t, memory),
             x0,
@@ -292,4 +366,11 @@ class DexMovePolicy(PolicyModel):
             method or c.sampler,
         )
         states = self.offset_norm.denormalize(x1) + last[:, None]
-        return DexMoveAction(states[..., : c.n_joints], states[..., c.n_joints :])
+        joints, wrist = states[..., : c.n_joints], states[..., c.n_joints :]
+        if c.object_frame:
+            ref = batch["object_pose"][:, -1:]  # (B, 1, 3)
+            near = batch["wrist"][:, -1:, 3:]
+            wrist = frames.wrist_from_frame(
+                wrist[..., :3], wrist[..., 3:], ref, self._origin(), near
+            )
+        return DexMoveAction(joints, wrist)

@@ -45,8 +45,27 @@ class DexMoveSection:
     rotations: int = param(
         1,
         "Copies of every window with the scene turned about the vertical by 2 pi k / rotations "
-        "(1: the data as recorded).",
+        "(1: the data as recorded; with object_frame the policy is invariant to such turns).",
         range=(1, 360),
+    )
+    object_frame: bool = param(
+        True,
+        "Express poses and the generated wrist states in the current object frame (false: "
+        "positions relative to the object, world axes).",
+    )
+    demos_per_object: int = param(
+        0,
+        "Closed-loop demonstrations of the scripted privileged controller per training object "
+        "added to the synthesized windows (successful rollouts only; 0: none).",
+        range=(0, 100_000),
+    )
+    demo_max_time: float = param(
+        2.0, "Time limit of a demonstration rollout [s].", range=(0.05, 120.0)
+    )
+    hand_history: bool = param(
+        True,
+        "Condition on the hand-state history (false: only the current hand state; object "
+        "poses, contacts and forces keep their history).",
     )
     steps: int = param(800, "Optimizer steps.", range=(1, 10_000_000))
     batch_size: int = param(64, "Windows per step.", range=(1, 65_536))

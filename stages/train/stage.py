@@ -49,17 +49,31 @@ from stages.policies import (
 from stages.policies.common import config_to_dict
 from stages.policies.training import lr_at
 from stages.sim.hand_spec import load_hand_spec
-from stages.train import data
+from stages.train import data, demos, geometry
 from stages.train.config import TrainStageConfig
 
-__all__ = ["MODELS_DIR", "PLOTS_DIR", "Train", "build_model", "model_arrays", "train_config"]
+__all__ = [
+    "MODELS_DIR",
+    "PLOTS_DIR",
+    "Train",
+    "build_model",
+    "model_arrays",
+    "scene_wrist_origin",
+    "train_config",
+]
 
 MODELS_DIR = "models"
 PLOTS_DIR = "plots"
 
 
-def build_model(name: str, cfg: TrainStageConfig, hand: str) -> PolicyModel:
-    """An untrained network ``name`` of ``cfg`` for the hand ``hand``."""
+def build_model(
+    name: str,
+    cfg: TrainStageConfig,
+    hand: str,
+    wrist_origin: Sequence[float] = (0.0, 0.0, 0.0),
+) -> PolicyModel:
+    """An untrained network ``name`` of ``cfg`` for the hand ``hand``; ``wrist_origin`` is the
+    scene's wrist position at zero action [m] (DexMove's object frame needs it)."""
     spec = load_hand_spec(hand)
     n_fingers, n_joints = len(spec.fingers), len(spec.finger_joints)
     if name.startswith("tafonet"):
@@ -94,6 +108,9 @@ def build_model(name: str, cfg: TrainStageConfig, hand: str) -> PolicyModel:
                 decoder_layers=s.decoder_layers,
                 sampler_steps=s.sampler_steps,
                 init_seed=cfg.seed,
+                object_frame=s.object_frame,
+                hand_history=s.hand_history,
+                wrist_origin=tuple(float(x) for x in wrist_origin),
             )
         )
     if name == "contact":
@@ -129,15 +146,33 @@ def train_config(name: str, cfg: TrainStageConfig) -> TrainConfig:
     )
 
 
+def scene_wrist_origin(upstream: Mapping[str, Any]) -> np.ndarray:
+    """The scene's wrist position at zero wrist action [m] (the same for every object).  # (3,)"""
+    objects = object_dirs(upstream["decompose"].shard_dirs)
+    first = objects[sorted(objects)[0]] / "object.xml"
+    return np.asarray(scene_from_config(upstream["contacts"].config, first).hand_pos, float)
+
+
+def dexmove_demos(cfg: TrainStageConfig, upstream: Mapping[str, Any]) -> demos.Demos:
+    """The scripted closed-loop demonstrations of ``cfg.dexmove`` (training objects only)."""
+    return demos.scripted_demos(
+        object_dirs(upstream["decompose"].shard_dirs),
+        upstream["contacts"].config,
+        upstream["contacts"].shard_dirs,
+        upstream["synthesize"].config,
+        cfg.heldout_objects,
+        cfg.dexmove.demos_per_object,
+        cfg.seed,
+        cfg.dexmove.demo_max_time,
+    )
+
+
 def model_arrays(name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any]) -> dict[str, Any]:
     """Training arrays of model ``name`` from the upstream views."""
     if name == "contact":
         contacts = upstream["contacts"]
         objects = object_dirs(upstream["decompose"].shard_dirs)
-        hand_pos = None
-        if cfg.contact.rotations > 1:
-            first = objects[sorted(objects)[0]] / "object.xml"
-            hand_pos = scene_from_config(contacts.config, first).hand_pos
+        hand_pos = scene_wrist_origin(upstream) if cfg.contact.rotations > 1 else None
         arr = data.contact_arrays(
             upstream["synthesize"].shard_dirs,
             contacts.shard_dirs,
@@ -155,13 +190,13 @@ def model_arrays(name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any]) 
         upstream["synthesize"].shard_dirs, cfg.heldout_objects, cfg.history, cfg.future
     )
     if name == "dexmove":
+        if cfg.dexmove.demos_per_object:
+            seq = demos.merge_demos(seq, dexmove_demos(cfg, upstream), cfg.history, cfg.future)
         arr = data.dexmove_arrays(seq, cfg.history)
         if cfg.dexmove.rotations > 1:
-            objects = object_dirs(upstream["decompose"].shard_dirs)
-            first = objects[sorted(objects)[0]] / "object.xml"
-            hand_pos = scene_from_config(upstream["contacts"].config, first).hand_pos
+            hand_pos = scene_wrist_origin(upstream)
             turned = [
-                data.rotate_windows(arr, 2 * np.pi * k / cfg.dexmove.rotations, hand_pos)
+                geometry.rotate_windows(arr, 2 * np.pi * k / cfg.dexmove.rotations, hand_pos)
                 for k in range(1, cfg.dexmove.rotations)
             ]
             arr = {key: np.concatenate([arr[key], *(t[key] for t in turned)]) for key in arr}
@@ -173,10 +208,11 @@ def _resume_key(
     name: str, model: PolicyModel, tc: TrainConfig, upstream: Mapping, cfg: TrainStageConfig
 ) -> str:
     """Key of a model's resume checkpoints: everything its weights depend on."""
-    # the params that shape the training arrays (rotations, all_push_configs, held-out objects)
+    # the params that shape the training arrays (rotations, demonstrations, all_push_configs,
+    # held-out objects)
     arrays = [
         config_to_dict(cfg.contact),
-        cfg.dexmove.rotations,
+        config_to_dict(cfg.dexmove),
         list(cfg.heldout_objects),
         cfg.history,
         cfg.future,
@@ -215,7 +251,7 @@ def train_model(
     torch.set_num_threads(cfg.threads)
     t0 = time.perf_counter()
     arrays = model_arrays(name, cfg, upstream)
-    model = build_model(name, cfg, upstream["contacts"].config.hand)
+    model = build_model(name, cfg, upstream["contacts"].config.hand, scene_wrist_origin(upstream))
     model.fit_normalization(arrays)
     tc = train_config(name, cfg)
     root = None
@@ -269,6 +305,8 @@ class Train(Stage):
     inputs = ("decompose", "contacts", "synthesize")
     outputs = "models/<model>/{config.json,model.pt}, plots/<model>_loss.csv, metrics.json"
     uses_cache = True
+    # the scripted demonstrations run the evaluation harness and its scripted controller
+    code_paths = (*Stage.code_paths, "stages/evaluate")
 
     def plan(self, cfg: TrainStageConfig, upstream: Mapping, repo_root: Path) -> list[str]:
         return list(cfg.models)

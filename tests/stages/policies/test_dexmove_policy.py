@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 
 from stages.policies import BatchError, DexMoveConfig, DexMovePolicy, PolicyConfigError
 from stages.policies.training import TrainConfig, Trainer
@@ -35,7 +36,7 @@ def test_sample_shapes_follow_the_joint_count(n_joints):
 
 
 def test_zero_velocity_at_init_samples_the_offset_prior():
-    model, batch = fitted(randomize_head=False)
+    model, batch = fitted(randomize_head=False, object_frame=False)
     gen = torch.Generator().manual_seed(0)
     x0 = torch.randn((8, model.config.future, model.config.state_dim), generator=gen)
     action = sample(model, batch)
@@ -108,10 +109,67 @@ def test_bad_configs_and_batches_raise_clear_errors():
 
 
 def test_wrist_angle_offsets_wrap_across_the_seam():
-    model, batch = fitted()
+    model, batch = fitted(object_frame=False)
     b = {k: v.clone() for k, v in batch.items()}
     b["wrist"][:, -1, 5] = torch.pi - 0.01
     b["future_wrist"][:, :, 5] = -torch.pi + 0.01
     last = torch.cat([b["joints"][:, -1], b["wrist"][:, -1]], -1)
     offsets = model._targets(b, last)
     torch.testing.assert_close(offsets[..., -1], torch.full_like(offsets[..., -1], 0.02))
+
+
+def _turned(batch, angle, origin):
+    """The batch with the scene turned by ``angle`` about the vertical through the world origin."""
+    rz = Rotation.from_euler("z", angle)
+    out = {k: v.clone() for k, v in batch.items()}
+    for key in [k for k in ("object_pose", "goal") if k in batch]:
+        p = batch[key].double().numpy()
+        xy = p[..., :2] @ rz.as_matrix()[:2, :2].T
+        out[key] = torch.from_numpy(np.concatenate([xy, p[..., 2:] + angle], -1)).float()
+    for key in ("wrist", "future_wrist"):
+        w = batch[key].double().numpy()
+        xy = (w[..., :2] + origin[:2]) @ rz.as_matrix()[:2, :2].T - origin[:2]
+        rot = rz * Rotation.from_euler("XYZ", w[..., 3:].reshape(-1, 3))
+        euler = rot.as_euler("XYZ").reshape(w[..., 3:].shape)
+        out[key] = torch.from_numpy(np.concatenate([xy, w[..., 2:3], euler], -1)).float()
+    return out
+
+
+def g():
+    return torch.Generator().manual_seed(0)
+
+
+def test_object_frame_sample_is_equivariant_to_turning_the_scene():
+    origin = np.array([-0.15, 0.02, 0.3])
+    model, batch = fitted(wrist_origin=tuple(origin))
+    angle = 1.1
+    turned = _turned(batch, angle, origin)
+    torch.testing.assert_close(model.loss(turned, g()), model.loss(batch, g()), atol=1e-4, rtol=0)
+    a, b = sample(model, batch), sample(model, turned)
+    torch.testing.assert_close(b.joints, a.joints, atol=1e-4, rtol=0)
+    expect = _turned({"wrist": a.wrist, "future_wrist": a.wrist}, angle, origin)["wrist"]
+    torch.testing.assert_close(b.wrist[..., :3], expect[..., :3], atol=1e-4, rtol=0)
+    r_b = Rotation.from_euler("XYZ", b.wrist[..., 3:].reshape(-1, 3).double().numpy())
+    r_e = Rotation.from_euler("XYZ", expect[..., 3:].reshape(-1, 3).double().numpy())
+    assert np.max((r_b.inv() * r_e).magnitude()) < 1e-3
+    # the world-frame variant is not invariant: the test would catch a frame that does nothing
+    world, _ = fitted(object_frame=False)
+    assert (world.loss(_turned(batch, angle, origin), g()) - world.loss(batch, g())).abs() > 1e-3
+
+
+def test_zero_temperature_sampling_ignores_the_noise():
+    model, batch = fitted()
+    a = sample(model, batch, seed=0, temperature=0.0)
+    b = sample(model, batch, seed=1, temperature=0.0)
+    torch.testing.assert_close(a.wrist, b.wrist)
+    assert (sample(model, batch, seed=1).wrist - a.wrist).abs().max() > 1e-4
+    with pytest.raises(PolicyConfigError, match="temperature"):
+        sample(model, batch, temperature=-1.0)
+
+
+def test_without_hand_history_only_the_current_hand_state_conditions():
+    model, batch = fitted(hand_history=False)
+    changed = {k: v.clone() for k, v in batch.items()}
+    changed["wrist"][:, :-1] += 0.05
+    changed["joints"][:, :-1] += 0.2
+    torch.testing.assert_close(sample(model, changed).wrist, sample(model, batch).wrist)

@@ -110,3 +110,25 @@ def test_contact_model_trains_on_every_push_config_unless_switched_off(upstream)
     # the afforded goals travel synthesize.distance
     dist = np.linalg.norm(every["goal"][n:, :2], axis=1)
     np.testing.assert_allclose(dist, views["synthesize"].config.distance, rtol=1e-5)
+
+
+def test_resume_key_covers_the_demonstrations_and_frame(upstream):
+    import dataclasses
+
+    from stages.train.stage import _resume_key, build_model, train_config
+
+    cfg, views = _views(upstream)
+
+    def key(c):
+        return _resume_key(
+            "dexmove",
+            build_model("dexmove", c, views["contacts"].config.hand),
+            train_config("dexmove", c),
+            views,
+            c,
+        )
+
+    base = key(cfg)
+    for change in ({"demos_per_object": 3}, {"demo_max_time": 1.0}, {"object_frame": False}):
+        other = dataclasses.replace(cfg, dexmove=dataclasses.replace(cfg.dexmove, **change))
+        assert key(other) != base, change

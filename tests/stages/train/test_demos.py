@@ -1,0 +1,55 @@
+"""Scripted closed-loop demonstrations for DexMove-Policy (stages/train/demos.py)."""
+
+import numpy as np
+
+from pipeline.config import build_config
+from stages.contacts.config import ContactsConfig
+from stages.decompose.stage import object_dirs
+from stages.synthesize.config import SynthesizeConfig
+from stages.train.data import load_sequences
+from stages.train.demos import merge_demos, scripted_demos
+from tests.stages.train.upstream import SECTIONS
+
+
+def _demos(upstream, per_object=3, heldout=("box",)):
+    contacts = build_config(ContactsConfig, SECTIONS["contacts"], "contacts")
+    synth = build_config(SynthesizeConfig, SECTIONS["synthesize"], "synthesize")
+    objects = object_dirs(sorted((upstream / "decompose").glob("shard-*")))
+    contacts_dirs = sorted((upstream / "contacts").glob("shard-*"))
+    return scripted_demos(objects, contacts, contacts_dirs, synth, heldout, per_object, seed=0)
+
+
+def test_demonstrations_are_successful_commanded_relocations_of_training_objects(upstream):
+    demos = _demos(upstream)
+    assert demos.tried == 3 * 2  # can_small and book; the held-out box never
+    assert len(demos.lengths) <= demos.tried
+    n = int(demos.lengths.sum())
+    assert all(len(v) == n for v in demos.frames.values())
+    assert n > 0  # 2 of 6 succeed on these tiny artifacts
+    if n:
+        starts = np.cumsum(demos.lengths) - demos.lengths
+        last = starts + demos.lengths - 1
+        pose, goal = (
+            demos.frames["observation.object_pose_planar"],
+            demos.frames["observation.goal_pose"],
+        )
+        # a kept demonstration ends at its success frame: within 2 cm of its (constant) goal
+        assert np.all(np.hypot(*(goal[last, :2] - pose[last, :2]).T) < 0.02)
+        assert np.all(goal[starts] == goal[last])
+        # hand states are the commanded targets: they move between frames
+        wrist = demos.frames["observation.wrist"]
+        assert np.abs(wrist[last] - wrist[starts]).max() > 1e-3
+    again = _demos(upstream)
+    np.testing.assert_array_equal(again.lengths, demos.lengths)
+
+
+def test_merge_appends_windows_inside_the_demonstrations(upstream):
+    shards = sorted((upstream / "synthesize").glob("shard-*"))
+    seq = load_sequences(shards, ["box"], 2, 2)
+    demos = _demos(upstream, per_object=4)
+    merged = merge_demos(seq, demos, 2, 2)
+    n0 = len(seq.frames["observation.wrist"])
+    extra = int(np.sum(np.maximum(demos.lengths - 1, 0)))
+    assert len(merged.windows) == len(seq.windows) + extra
+    assert merged.windows[len(seq.windows) :].min(initial=n0) >= n0
+    assert np.all(merged.episode[len(seq.windows) :] == -1)
