@@ -46,6 +46,7 @@ stages:
       - stages/contacts
       - stages/decompose
       - stages/datasets
+      - stages/relocation
       - stages/sim
       - stages/ik
       - data/decompose
@@ -119,6 +120,7 @@ stages:
       - stages/contacts
       - stages/decompose
       - stages/policies
+      - stages/relocation
       - stages/sim
       - stages/ik
       - stages/datasets
@@ -146,6 +148,7 @@ stages:
     deps:
       - pipeline
       - stages/evaluate
+      - stages/relocation
       - stages/train
       - stages/synthesize
       - stages/contacts

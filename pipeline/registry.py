@@ -35,6 +35,7 @@ __all__ = [
     "register",
     "get_stage",
     "all_stages",
+    "declare_shared_code",
     "load_stage_package",
     "item_rng",
     "item_seed",
@@ -164,19 +165,16 @@ class Stage:
     outputs: ClassVar[str] = ""
     uses_cache: ClassVar[bool] = False
     #: Directories (relative to the repository) whose code shapes this stage's output, besides
-    #: the stage's own package: a change there makes a rerun recompute instead of skipping.
-    code_paths: ClassVar[tuple[str, ...]] = (
-        "stages/sim",
-        "stages/ik",
-        "stages/datasets",
-        "stages/policies",
-    )
+    #: its own package, its input stages' packages and the shared code the stages package
+    #: declares (:func:`declare_shared_code`): a change there makes a rerun recompute.
+    code_paths: ClassVar[tuple[str, ...]] = ()
 
     @classmethod
     def code_dirs(cls, repo_root: Path) -> list[Path]:
         """The code whose hash versions this stage's output: its package directory, the
         packages of its input stages (a stage reads its upstreams with their own readers, so
-        a change there can change its output) and its ``code_paths`` that exist."""
+        a change there can change its output), the shared code the stages package declares
+        (:func:`declare_shared_code`) and its ``code_paths``; those that exist."""
         import sys
 
         def package(stage: type[Stage]) -> Path:
@@ -184,7 +182,7 @@ class Stage:
 
         dirs = [package(cls)]
         dirs += [package(_REGISTRY[n]) for n in cls.inputs if n in _REGISTRY]
-        dirs += [repo_root / p for p in cls.code_paths]
+        dirs += [repo_root / p for p in (*_SHARED_CODE, *cls.code_paths)]
         return [d for d in dict.fromkeys(dirs) if d.is_dir()]
 
     def plan(
@@ -234,6 +232,14 @@ class Stage:
 
 
 _REGISTRY: dict[str, type[Stage]] = {}
+_SHARED_CODE: tuple[str, ...] = ()
+
+
+def declare_shared_code(*paths: str) -> None:
+    """Declares directories (relative to the repository) of domain code that stages share:
+    they are part of every stage's code version. Called by the stages package."""
+    global _SHARED_CODE
+    _SHARED_CODE = tuple(dict.fromkeys((*_SHARED_CODE, *paths)))
 
 
 def register(cls: type[Stage]) -> type[Stage]:

@@ -2,10 +2,23 @@
 
 Importing this package registers every stage with :mod:`pipeline.registry`. Shared domain code
 lives in subpackages that register nothing: ``stages.sim`` (hand spec, scene builder, tactile
-pads, MCAP episodes), ``stages.ik`` (IK solvers) and ``stages.policies`` (networks).
+pads, MCAP episodes), ``stages.ik`` (IK solvers), ``stages.policies`` (networks),
+``stages.datasets`` (the episode format) and ``stages.relocation`` (the tabletop relocation task:
+harness, scripted controller, planar geometry); they are part of every stage's code version.
 """
 
 import importlib
+
+from pipeline.registry import declare_shared_code
+
+SHARED_CODE = (
+    "stages/sim",
+    "stages/ik",
+    "stages/datasets",
+    "stages/policies",
+    "stages/relocation",
+)
+declare_shared_code(*SHARED_CODE)
 
 STAGE_MODULES = (
     "decompose.stage",

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.config import param
+from stages.relocation.harness import TaskSpec
 
 __all__ = ["METHODS", "EvaluateConfig"]
 
@@ -117,3 +118,16 @@ class EvaluateConfig:
     def n_bins(self) -> int:
         """Number of yaw bins."""
         return len(self.yaw_bins) - 1
+
+    def task_spec(self) -> TaskSpec:
+        """The relocation task these params define (for :mod:`stages.relocation.harness`)."""
+        return TaskSpec(
+            yaw_bins=self.yaw_bins,
+            goal_distance=self.goal_distance,
+            success_position=self.success_position,
+            success_yaw=self.success_yaw,
+            settle_time=self.settle_time,
+            max_time=self.max_time,
+            max_tilt=self.max_tilt,
+            replan_every=self.replan_every,
+        )

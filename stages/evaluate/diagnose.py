@@ -24,7 +24,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from stages.evaluate.config import EvaluateConfig
-from stages.evaluate.harness import RolloutResult, Simulation, Task, goal_errors
+from stages.relocation.harness import RolloutResult, Simulation, Task, goal_errors
 
 __all__ = [
     "FAILURE_MODES",

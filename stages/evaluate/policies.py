@@ -21,10 +21,10 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from stages.evaluate.harness import Chunk, EvaluationError, Planner, Simulation
 from stages.evaluate.placement import PadProjector
 from stages.policies import ContactPolicy, DexMovePolicy, PolicyModel, TaFoNet
-from stages.train.geometry import goal_in_start_frame
+from stages.relocation.geometry import goal_in_start_frame
+from stages.relocation.harness import Chunk, EvaluationError, Planner, Simulation
 
 __all__ = ["METHOD_MODELS", "Library", "make_planner", "place_hand", "required_models"]
 

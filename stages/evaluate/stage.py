@@ -51,17 +51,17 @@ from stages.evaluate.diagnose import (
     placement_report,
     rollout_diagnostics,
 )
-from stages.evaluate.harness import EvaluationError, Rollout, Simulation, Task, sample_goal
 from stages.evaluate.placement import PadProjector
 from stages.evaluate.report import FRICTIONS, aggregate, markdown_table, plot_rows
-from stages.evaluate.scripted import ScriptedPlanner, scripted_placement
 from stages.policies import load_model
+from stages.relocation.contact import ContactConfig, planar_yaw
+from stages.relocation.geometry import goal_in_start_frame, goal_offset
+from stages.relocation.harness import EvaluationError, Rollout, Simulation, Task, sample_goal
+from stages.relocation.scripted import ScriptedPlanner, scripted_placement
 from stages.sim.episode_mcap import write_episode_mcap
 from stages.synthesize.config import SynthesizeConfig
-from stages.synthesize.push import ContactConfig, planar_yaw
 from stages.synthesize.stage import push_configs
 from stages.train.data import object_points
-from stages.train.geometry import goal_in_start_frame, goal_offset
 
 __all__ = ["Evaluate", "model_dirs"]
 
@@ -191,7 +191,7 @@ class Evaluate(Stage):
         )
         rest = sim.scene.object_rest_pose
         start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
-        goal = sample_goal(start, b, cfg, item_rng(cfg.seed, task_index))
+        goal = sample_goal(start, b, cfg.task_spec(), item_rng(cfg.seed, task_index))
         task = Task(object_id, fric, b, goal, start)
         gen = torch.Generator().manual_seed(item_seed(cfg.seed, task_index))
         points = _points(
@@ -228,7 +228,7 @@ class Evaluate(Stage):
                 cfg.temperature,
             )
         placement = placement_report(sim, hand, goal)
-        result = Rollout(sim, cfg).run(task, hand, planner)
+        result = Rollout(sim, cfg.task_spec()).run(task, hand, planner)
         diag = rollout_diagnostics(result, task, synth_cfg.fps)
         record = {
             "method": method,

@@ -14,23 +14,13 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
+from stages.relocation.contact import ContactConfig, planar_yaw, push_direction, quat_to_mat
 from stages.sim.scene import Scene
 from stages.synthesize.config import SynthesizeConfig
 
 __all__ = ["ContactConfig", "PushResult", "PushSimulator", "planar_yaw", "push_direction"]
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
-
-class ContactConfig(NamedTuple):
-    """A push-mode contact configuration (one row of the contacts artifact)."""
-
-    config_id: int
-    object_id: str
-    hand_q: np.ndarray  # (n_action,) wrist 6 + finger joints
-    object_pose: np.ndarray  # (7,) pos + quat wxyz
-    in_contact: np.ndarray  # (F,) bool
-    contact_normal_obj: np.ndarray  # (F, 3) outward normals, object frame
 
 
 class PushResult(NamedTuple):
@@ -54,28 +44,6 @@ class PushResult(NamedTuple):
     steps: int
     frames: dict | None
     yaw: float = 0.0  # commanded wrist yaw over the push [rad]
-
-
-def planar_yaw(quat: np.ndarray) -> np.ndarray:
-    """Yaw [rad] of wxyz quaternions about world z.  # (...,)"""
-    w, x, y, z = np.moveaxis(np.asarray(quat), -1, 0)
-    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
-def _quat_to_mat(quat: np.ndarray) -> np.ndarray:
-    out = np.zeros(9)
-    mujoco.mju_quat2Mat(out, np.asarray(quat, dtype=np.float64))
-    return out.reshape(3, 3)
-
-
-def push_direction(cfg: ContactConfig, spread_deg: float, rng: np.random.Generator) -> np.ndarray:
-    """A planar push direction around the contacting pads' mean inward normal.  # (2,)"""
-    rot = _quat_to_mat(cfg.object_pose[3:])
-    normals = cfg.contact_normal_obj[np.asarray(cfg.in_contact, bool)] @ rot.T
-    inward = -normals[:, :2].sum(axis=0)
-    base = np.arctan2(inward[1], inward[0]) if np.linalg.norm(inward) > 1e-9 else 0.0
-    angle = base + np.deg2rad(spread_deg) * rng.uniform(-1.0, 1.0)
-    return np.array([np.cos(angle), np.sin(angle)])
 
 
 class PushSimulator:
@@ -213,7 +181,7 @@ class PushSimulator:
         }
         steps = 0
         ref = None  # (object pose, pad positions in the object frame) at the push start
-        up0 = _quat_to_mat(cfg.object_pose[3:])[:, 2]
+        up0 = quat_to_mat(cfg.object_pose[3:])[:, 2]
         for a, b in zip(bounds[:-1], bounds[1:], strict=True):
             if b <= a:
                 continue
@@ -228,7 +196,7 @@ class PushSimulator:
                 if t_rel < 0 or t_rel % self.frame_every:
                     continue
                 hq, obj, pads, touching = self._frame(states[k - a])
-                rot = _quat_to_mat(obj[3:])
+                rot = quat_to_mat(obj[3:])
                 if np.degrees(np.arccos(np.clip(rot[:, 2] @ up0, -1, 1))) > c.max_tilt:
                     return PushResult(False, "tipped", direction, steps, None, yaw)
                 if not touching[contacting].all():

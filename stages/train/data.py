@@ -11,7 +11,7 @@ pose (see :func:`contact_arrays` for where the goals of configurations that were
 synthesized come from). Clouds are hull vertices placed at the object's rest pose, in the
 *table frame* (origin at the table-top centre, world axes), the frame in which the wrist
 coordinates live. The planar frames and scene turns of the samples are
-:mod:`~stages.train.geometry`.
+:mod:`~stages.relocation.geometry`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 from stages.contacts.surface import ObjectSurface
 from stages.contacts.table import read_contacts, to_numpy
 from stages.datasets import EpisodeDataset
-from stages.train.geometry import goal_offset, rotate_sample
+from stages.relocation.geometry import goal_offset, rotate_sample
 
 __all__ = [
     "ContactArrays",

@@ -5,8 +5,8 @@ The synthesized episodes are single open-loop pushes (``synthesize.distance`` of
 half a second at the default profile); a policy trained on them alone never sees what follows
 a push that fell short, turned the object too far or lost contact, which is exactly where a
 closed-loop rollout ends up. These demonstrations fill that gap DAgger-style with an expert:
-:class:`~stages.evaluate.scripted.ScriptedPlanner` relocates each *training* object (never a
-held-out one) to goals drawn like the evaluation's (:func:`~stages.evaluate.harness.sample_goal`,
+:class:`~stages.relocation.scripted.ScriptedPlanner` relocates each *training* object (never a
+held-out one) to goals drawn like the evaluation's (:func:`~stages.relocation.harness.sample_goal`,
 every yaw bin, friction A only so that B stays unseen), with live feedback, from its
 push-mode contact configurations. Only successful rollouts are kept, up to their success frame.
 
@@ -26,11 +26,10 @@ import numpy as np
 
 from pipeline.registry import item_rng
 from stages.contacts.config import scene_from_config
-from stages.evaluate.config import EvaluateConfig
-from stages.evaluate.harness import Rollout, Simulation, Task, sample_goal
-from stages.evaluate.scripted import ScriptedPlanner, scripted_placement
+from stages.relocation.contact import planar_yaw
+from stages.relocation.harness import Rollout, Simulation, Task, TaskSpec, sample_goal
+from stages.relocation.scripted import ScriptedPlanner, scripted_placement
 from stages.synthesize.config import SynthesizeConfig
-from stages.synthesize.push import planar_yaw
 from stages.synthesize.stage import push_configs
 
 __all__ = ["Demos", "merge_demos", "scripted_demos"]
@@ -81,7 +80,7 @@ def scripted_demos(
     Returns:
         The kept demonstrations.
     """
-    ecfg = EvaluateConfig(max_time=max_time, replan_every=replan_every)
+    ecfg = TaskSpec(max_time=max_time, replan_every=replan_every)
     every = push_configs(
         {"contacts": SimpleNamespace(shard_dirs=list(contacts_dirs))},
         SynthesizeConfig(configs_per_object=0),

@@ -48,8 +48,9 @@ from stages.policies import (
 )
 from stages.policies.common import config_to_dict
 from stages.policies.training import lr_at
+from stages.relocation import geometry
 from stages.sim.hand_spec import load_hand_spec
-from stages.train import data, demos, geometry
+from stages.train import data, demos
 from stages.train.config import TrainStageConfig
 
 __all__ = [
@@ -305,8 +306,6 @@ class Train(Stage):
     inputs = ("decompose", "contacts", "synthesize")
     outputs = "models/<model>/{config.json,model.pt}, plots/<model>_loss.csv, metrics.json"
     uses_cache = True
-    # the scripted demonstrations run the evaluation harness and its scripted controller
-    code_paths = (*Stage.code_paths, "stages/evaluate")
 
     def plan(self, cfg: TrainStageConfig, upstream: Mapping, repo_root: Path) -> list[str]:
         return list(cfg.models)

@@ -22,3 +22,13 @@ def test_code_dirs_cover_own_and_input_stage_packages():
     evaluate = stages["evaluate"].code_dirs(REPO)
     assert REPO / "stages" / "train" in evaluate and REPO / "stages" / "sim" in evaluate
     assert REPO / "stages" / "decompose" not in stages["decompose"].code_dirs(REPO)[1:]
+
+
+def test_shared_domain_packages_are_in_every_code_version():
+    registry.load_stage_package()
+    import stages
+
+    for cls in registry.all_stages().values():
+        dirs = cls.code_dirs(REPO)
+        for shared in stages.SHARED_CODE:
+            assert REPO / shared in dirs, (cls.name, shared)

@@ -9,8 +9,8 @@ from stages.contacts.table import read_contacts, to_numpy
 from stages.datasets import EpisodeDataset
 from stages.decompose.stage import object_dirs
 from stages.evaluate.config import EvaluateConfig
-from stages.evaluate.harness import Rollout, Simulation, Task
 from stages.evaluate.policies import library_from_sequences, make_planner
+from stages.relocation.harness import Rollout, Simulation, Task
 from stages.synthesize.config import SynthesizeConfig
 from tests.stages.train.upstream import SECTIONS
 
@@ -27,7 +27,7 @@ _KEYS = (
 def test_oracle_replay_of_a_training_push_reaches_its_final_pose(trained):
     contacts = build_config(ContactsConfig, SECTIONS["contacts"], "contacts")
     synth = build_config(SynthesizeConfig, SECTIONS["synthesize"], "synthesize")
-    cfg = EvaluateConfig(max_time=1.0)
+    cfg = EvaluateConfig(max_time=1.0).task_spec()
     ds = EpisodeDataset(sorted((trained / "synthesize").glob("shard-*")))
     meta = ds.episodes()
     lengths = meta["length"].astype(int)

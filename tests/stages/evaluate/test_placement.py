@@ -9,11 +9,11 @@ from stages.contacts.table import read_contacts, to_numpy
 from stages.decompose.stage import object_dirs
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import Placement, failure_breakdown, failure_mode
-from stages.evaluate.harness import Rollout, RolloutResult, Simulation, Task
 from stages.evaluate.placement import PadProjector
-from stages.evaluate.scripted import ScriptedPlanner, scripted_placement
+from stages.relocation.contact import planar_yaw
+from stages.relocation.harness import Rollout, RolloutResult, Simulation, Task
+from stages.relocation.scripted import ScriptedPlanner, scripted_placement
 from stages.synthesize.config import SynthesizeConfig
-from stages.synthesize.push import planar_yaw
 from stages.synthesize.stage import push_configs
 from tests.stages.train.upstream import SECTIONS
 
@@ -76,7 +76,7 @@ def test_scripted_controller_pushes_the_object_to_a_near_goal(trained):
     goal = start + np.array([0.05, 0.0, 0.0])
     hand = scripted_placement(sim.scene, configs, start, goal)
     assert sim.push_alignment(hand, goal[:2] - start[:2]) > 0.9  # pads behind the object
-    cfg = EvaluateConfig(max_time=1.5)
+    cfg = EvaluateConfig(max_time=1.5).task_spec()
     res = Rollout(sim, cfg).run(
         Task(obj, "A", 0, goal, start), hand, ScriptedPlanner(sim.scene, hand, sim.fps, 2)
     )

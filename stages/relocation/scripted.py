@@ -9,7 +9,7 @@ learned policies.
 
 - Placement: the configuration whose contacting pads' mean inward normal is nearest to the
   object-to-goal direction, turned about the object's vertical axis so that it points exactly
-  along it (:func:`~stages.train.geometry.rotate_sample`; exact for bodies of revolution).
+  along it (:func:`~stages.relocation.geometry.rotate_sample`; exact for bodies of revolution).
 - Control: every re-plan, the commanded wrist moves along the current object-to-goal line
   (proportional, at most ``speed``) and turns about the object's current vertical axis by the
   remaining yaw error (at most ``turn_rate``); the fingers hold the placement.
@@ -23,10 +23,10 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stages.evaluate.harness import Chunk
+from stages.relocation.contact import ContactConfig, push_direction
+from stages.relocation.geometry import rotate_sample
+from stages.relocation.harness import Chunk
 from stages.sim.scene import Scene
-from stages.synthesize.push import ContactConfig, push_direction
-from stages.train.geometry import rotate_sample
 
 __all__ = ["ScriptedPlanner", "scripted_placement"]
 

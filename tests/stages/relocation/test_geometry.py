@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from stages.train.geometry import goal_in_start_frame, goal_offset, rotate_sample, rotate_windows
+from stages.relocation.geometry import (
+    goal_in_start_frame,
+    goal_offset,
+    rotate_sample,
+    rotate_windows,
+)
 
 
 def _windows(rng, n=6, h=3, tf=2):

@@ -3,10 +3,16 @@ import math
 import numpy as np
 import pytest
 
-from stages.evaluate.config import EvaluateConfig
-from stages.evaluate.harness import EvaluationError, goal_errors, is_success, sample_goal, yaw_bin
 from stages.evaluate.policies import required_models
 from stages.evaluate.report import aggregate, markdown_table
+from stages.relocation.harness import (
+    EvaluationError,
+    TaskSpec,
+    goal_errors,
+    is_success,
+    sample_goal,
+    yaw_bin,
+)
 
 
 def test_yaw_bins_and_success_criterion():
@@ -14,7 +20,7 @@ def test_yaw_bins_and_success_criterion():
     assert [yaw_bin(x, edges) for x in (0, 29.9, 30, -45, 90)] == [0, 0, 1, 1, 2]
     with pytest.raises(EvaluationError, match="outside the bins"):
         yaw_bin(91, edges)
-    cfg = EvaluateConfig()
+    cfg = TaskSpec()
     assert is_success(0.019, 9.9, cfg) and not is_success(0.021, 1, cfg)
     assert not is_success(0.001, 10.0, cfg)
     pos, yaw = goal_errors(np.array([0, 0, math.radians(175)]), np.array([0.03, 0.04, -math.pi]))
@@ -22,7 +28,7 @@ def test_yaw_bins_and_success_criterion():
 
 
 def test_sampled_goals_fall_in_their_bin():
-    cfg = EvaluateConfig()
+    cfg = TaskSpec()
     rng = np.random.default_rng(0)
     start = np.array([0.1, -0.2, 0.3])
     for b in range(cfg.n_bins):

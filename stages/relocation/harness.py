@@ -14,15 +14,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
-from stages.evaluate.config import EvaluateConfig
+from stages.relocation.contact import planar_yaw
 from stages.sim.scene import Scene
 from stages.sim.tactile import TactilePads
-from stages.synthesize.push import planar_yaw
 
 __all__ = [
     "Chunk",
@@ -31,6 +31,7 @@ __all__ = [
     "RolloutResult",
     "Simulation",
     "Task",
+    "TaskSpec",
     "goal_errors",
     "is_success",
     "sample_goal",
@@ -40,6 +41,36 @@ __all__ = [
 
 class EvaluationError(ValueError):
     """Bad evaluation input (unknown method, missing model or object); the message says which."""
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """What a relocation task is and when a rollout ends (the evaluate stage's params).
+
+    Attributes:
+        yaw_bins: edges of the initial yaw-error bins [deg].
+        goal_distance: range of the goal's distance from the start [m].
+        success_position: success: final position error below [m].
+        success_yaw: success: final yaw error below [deg].
+        settle_time: hold time after placing the hand [s].
+        max_time: rollout time limit [s].
+        max_tilt: a rollout fails once the object tilts more [deg].
+        replan_every: frames between re-plans.
+    """
+
+    yaw_bins: tuple[float, ...] = (0.0, 30.0, 60.0, 90.0)
+    goal_distance: tuple[float, float] = (0.05, 0.09)
+    success_position: float = 0.02
+    success_yaw: float = 10.0
+    settle_time: float = 0.1
+    max_time: float = 2.0
+    max_tilt: float = 30.0
+    replan_every: int = 2
+
+    @property
+    def n_bins(self) -> int:
+        """Number of yaw bins."""
+        return len(self.yaw_bins) - 1
 
 
 class Task(NamedTuple):
@@ -91,13 +122,13 @@ def goal_errors(pose: np.ndarray, goal: np.ndarray) -> tuple[float, float]:
     return pos, yaw
 
 
-def is_success(position_error: float, yaw_error: float, cfg: EvaluateConfig) -> bool:
+def is_success(position_error: float, yaw_error: float, cfg: TaskSpec) -> bool:
     """The paper's criterion: position error < ``success_position`` and yaw < ``success_yaw``."""
     return position_error < cfg.success_position and yaw_error < cfg.success_yaw
 
 
 def sample_goal(
-    start: np.ndarray, bin_index: int, cfg: EvaluateConfig, rng: np.random.Generator
+    start: np.ndarray, bin_index: int, cfg: TaskSpec, rng: np.random.Generator
 ) -> np.ndarray:
     """A goal: a random planar direction at a distance in ``goal_distance``, yaw from the bin.
 
@@ -346,7 +377,7 @@ Planner = Callable[[list[dict[str, np.ndarray]], np.ndarray], Chunk]
 class Rollout:
     """Runs tasks in one :class:`Simulation`."""
 
-    def __init__(self, sim: Simulation, cfg: EvaluateConfig):
+    def __init__(self, sim: Simulation, cfg: TaskSpec):
         self.sim, self.cfg = sim, cfg
 
     def run(self, task: Task, hand: np.ndarray, plan: Planner) -> RolloutResult:

@@ -1,0 +1,11 @@
+"""The tabletop relocation task, shared by the stages that simulate it.
+
+Domain code (like :mod:`stages.sim`), imported by synthesize, train and evaluate, never
+importing a stage itself:
+
+- :mod:`~stages.relocation.contact`: push-mode contact configurations, planar yaw, push directions;
+- :mod:`~stages.relocation.geometry`: planar frames and scene turns of training samples;
+- :mod:`~stages.relocation.harness`: tasks, the success criterion and closed-loop rollouts;
+- :mod:`~stages.relocation.scripted`: the privileged scripted controller (the reference row of
+  the evaluation and the expert of train's closed-loop demonstrations).
+"""
