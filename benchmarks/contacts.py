@@ -185,16 +185,74 @@ def main() -> int:
     return 0
 
 
+def _grasp_fit(cfg, scene, surface, rng):
+    """The IK problem of a grasp's fit: the placed pads ``STANDOFF`` off the surface."""
+    from stages.contacts.grasp import STANDOFF
+    from stages.contacts.sampling import Sample, _flat_axes, _grasp_start_pose
+
+    wrist, q, placed, point, normal = _grasp_start_pose(
+        cfg, scene, surface, rng, _flat_axes(surface)
+    )
+    goal = point + STANDOFF * normal + scene.object_rest_pose[:3]
+    return Sample(wrist, q, placed, goal, normal)
+
+
+def _solver_table(args, cfg, mode, name, scene, surface, acc) -> None:
+    """Batched vs mink on identical sampled targets of one mode, at that mode's iteration cap."""
+    from pipeline.registry import item_rng
+    from stages.contacts.sampling import sample_targets
+    from stages.contacts.solve import solve_samples
+
+    mcfg = cfg.for_mode(mode)
+    per_mode = max(args.stage_samples, cfg.chunk_size)
+    if mode == "grasp":  # the grasp's IK is its fit (the closed pads are then their own targets)
+        drawn = [_grasp_fit(cfg, scene, surface, item_rng(args.seed, i)) for i in range(per_mode)]
+    else:
+        drawn = [
+            sample_targets(cfg, mode, scene, surface, item_rng(args.seed, i), acc.blocked)
+            for i in range(per_mode)
+        ]
+    samples, chunk = drawn[: args.stage_samples], drawn[: cfg.chunk_size]
+    n_mink = min(args.mink, len(samples))
+    solve_samples(mcfg, samples[:2], "batched")
+    solve_samples(mcfg, samples[:2], "mink")
+    b, b_s = _timed(lambda: solve_samples(mcfg, samples, "batched"), args.repeat)
+    c, c_s = _timed(lambda: solve_samples(mcfg, chunk, "batched"), args.repeat)
+    m, m_s = _timed(lambda: solve_samples(mcfg, samples[:n_mink], "mink"), args.repeat)
+    rows = [
+        ("batched", len(samples), len(samples) / b_s, b.residual),
+        ("batched (chunk size)", len(chunk), len(chunk) / c_s, c.residual),
+    ]
+    if mode == "grasp":
+        one = lambda: [solve_samples(mcfg, [x], "batched") for x in samples]  # noqa: E731
+        o, o_s = _timed(one, args.repeat)
+        res = np.concatenate([r.residual for r in o])
+        rows.append(("batched (1 per solve)", len(samples), len(samples) / o_s, res))
+    rm = n_mink / m_s
+    rows.append(("mink loop", n_mink, rm, m.residual))
+    print(
+        f"\ncontact targets ({name}, {'grasp fit' if mode == 'grasp' else mode}, align_weight "
+        f"{cfg.align_weight}, ik_tol {cfg.ik_tol * 1e3:.1f} mm, max_iters "
+        f"{mcfg.max_iters})"
+    )
+    print(
+        "solver                  configs  configs/s/core  pad err med [mm]  "
+        "pad err p95 [mm]  ratio vs mink"
+    )
+    for label, n, rate, res in rows:
+        print(
+            f"{label:22s}  {n:7d}  {rate:14.1f}  {np.median(res) * 1e3:16.3f}  "
+            f"{np.percentile(res, 95) * 1e3:16.3f}  {rate / rm:12.1f}x"
+        )
+
+
 def _stage_benchmark(args) -> None:
     """Contacts-stage targets: solvers on identical sampled contact targets, acceptance rates."""
     import tempfile
 
-    from pipeline.registry import item_rng
     from pipeline.runner import RunSpec, run_stage
     from stages.contacts.chunk import WorkItem, object_context, run_chunk
     from stages.contacts.config import ContactsConfig
-    from stages.contacts.sampling import sample_targets
-    from stages.contacts.solve import solve_samples
     from stages.decompose import stage as _decompose  # noqa: F401  (registers it)
     from stages.decompose.stage import object_dirs
 
@@ -204,45 +262,14 @@ def _stage_benchmark(args) -> None:
         run_stage(RunSpec("decompose", sections, Path(tmp), root))
         objects = object_dirs(sorted((Path(tmp) / "decompose").glob("shard-*")))
         cfg = ContactsConfig(push_samples=args.stage_samples, grasp_samples=args.stage_samples)
-        # 1. solvers on identical contact targets (first object, push + grasp): the batched
-        # solver on the benchmark's samples and on a batch of the stage's chunk size, mink on
-        # a subset of the former
+        # 1. solvers on identical contact targets (first object), per mode at the stage's own
+        # iteration cap of that mode (cfg.for_mode): the batched solver on the benchmark's
+        # samples and on a batch of the stage's chunk size, mink on a subset of the former;
+        # grasp mode also one sample per batched solve, as the stage runs it
         first = str(objects[sorted(objects)[0]] / "object.xml")
         scene, surface, acc = object_context(cfg, first)
-        per_mode = max(args.stage_samples, cfg.chunk_size // 2)
-        drawn = {
-            mode: [
-                sample_targets(cfg, mode, scene, surface, item_rng(args.seed, i), acc.blocked)
-                for i in range(per_mode)
-            ]
-            for mode in ("push", "grasp")
-        }
-        samples = [s for mode in drawn for s in drawn[mode][: args.stage_samples]]
-        chunk = [s for mode in drawn for s in drawn[mode][: cfg.chunk_size // 2]]
-        solve_samples(cfg, samples[:2], "batched")
-        solve_samples(cfg, samples[:2], "mink")
-        b, b_s = _timed(lambda: solve_samples(cfg, samples, "batched"), args.repeat)
-        c, c_s = _timed(lambda: solve_samples(cfg, chunk, "batched"), args.repeat)
-        m, m_s = _timed(lambda: solve_samples(cfg, samples[: args.mink], "mink"), args.repeat)
-        rm = args.mink / m_s
-        print(
-            f"\ncontact targets ({sorted(objects)[0]}, push+grasp, align_weight "
-            f"{cfg.align_weight}, ik_tol {cfg.ik_tol * 1e3:.1f} mm, max_iters {cfg.max_iters})"
-        )
-        print("solver                  configs  configs/s/core  pad err med [mm]  pad err p95 [mm]")
-        for name, n, rate, res in (
-            ("batched", len(samples), len(samples) / b_s, b.residual),
-            ("batched (chunk size)", len(chunk), len(chunk) / c_s, c.residual),
-            ("mink loop", args.mink, rm, m.residual),
-        ):
-            print(
-                f"{name:22s}  {n:7d}  {rate:14.1f}  {np.median(res) * 1e3:16.3f}  "
-                f"{np.percentile(res, 95) * 1e3:16.3f}"
-            )
-        print(
-            f"contact-target throughput ratio batched / mink: {len(samples) / b_s / rm:.1f}x "
-            f"({len(samples)} samples), {len(chunk) / c_s / rm:.1f}x (chunk of {len(chunk)})"
-        )
+        for mode in ("push", "grasp"):
+            _solver_table(args, cfg, mode, sorted(objects)[0], scene, surface, acc)
         # 2. the whole stage per object: acceptance, independent tolerance check, time
         print(
             "\nobject       mode   samples  accepted  rate   pads<=2mm&depth<=1mm  s/config  "

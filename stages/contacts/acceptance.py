@@ -205,6 +205,18 @@ class Acceptor:
                 best, point = dist, self._fromto[3:].copy()
         return float(best), point
 
+    def on_pad(self, finger: int) -> bool:
+        """Whether the finger's pad touches the object (within ``pad_tolerance``) at a point
+        inside its pad region, as :meth:`check` asks of a contacting finger (after :meth:`set`).
+        """
+        dist, p = self.pad_distance(finger, distmax=0.05)
+        if p is None or dist > self.cfg.pad_tolerance:
+            return False
+        d, site = self.data, self.scene.pad_site_ids[finger]
+        rel = d.site_xmat[site].reshape(3, 3).T @ (p - d.site_xpos[site])
+        hx, hy = self.scene.hand.pad.half_size
+        return bool(abs(rel[0]) <= hx + 1e-3 and abs(rel[1]) <= hy + 1e-3)
+
     def check(
         self, mode: str, wrist: np.ndarray, q: np.ndarray, contact: np.ndarray, normals
     ) -> tuple[str | None, ContactInfo | None]:

@@ -7,7 +7,8 @@ did not hold in the lift (issue 4): most of its grasps were thumb + one finger,
 often on a sphere's shoulder (normals 20-40 deg up: the squeeze pushes the object down and out),
 with the IK free to put the wrist low, so the fingers' proximal links went through the object.
 
-Per sample (:mod:`stages.contacts.sampling`):
+Per sample (:mod:`stages.contacts.sampling`) the recipe of the held_states stage's IK seed
+grasps, generalised by geometry:
 
 1. A *grasp site* from the object's geometry (:func:`grasp_site`): the thumb direction ``a``
    (horizontal) and the grasp centre. Across grasps: ``a`` along a flat-face axis
@@ -16,18 +17,22 @@ Per sample (:mod:`stages.contacts.sampling`):
    stick is grasped across, not along); the centre on the object's vertical axis, in the upper
    part of the object, where both walls are squeezable (:func:`squeezable`). Rim grasps, for an
    object too wide for the hand (a bowl): the thumb inside a thin wall near the top, the
-   fingers outside, ``a`` pointing inward.
-2. Where a neutral hand's pads go on the site (:func:`site_targets`): the fingers side by side
-   on the ``-a`` wall at their own lateral offsets, the thumb on the ``+a`` wall opposite their
-   centroid, each ``STANDOFF`` outside the surface; the wrist is the rigid fit of the neutral
-   pads onto them with the palm facing down (:func:`fit_pose`), tilted about ``a`` at random.
-3. Every finger closes from the open pose along its own curl (:func:`closed_pose`) until it
+   fingers outside, ``a`` pointing inward. A site narrower than :data:`PINCH_WIDTH` is a pinch
+   (thumb, index and middle finger) on the object's upper shoulders (:data:`PINCH_ELEVATION`).
+2. Where the pads go (:func:`site_targets`): the fingers on the ``-a`` side, fanned around a
+   round object :data:`PITCH` apart or side by side on a flat face (:data:`FLAT_PITCH`), the
+   thumb on the ``+a`` side opposite their centre. The neutral hand is fitted onto those
+   points (:func:`fit_pose`, palm facing down, tilted about ``a`` at random), then the IK puts
+   every placed pad a few mm (:data:`STANDOFFS`) off its point, facing the surface.
+3. Every placed finger closes from there along its own curl (:func:`closed_pose`) until it
    first touches the object, the table or another finger
    (:meth:`stages.contacts.acceptance.Acceptor.first_touch`). The thumb and the fingers whose
-   tips touched first on a squeezable wall make the grasp; the other fingers open. Start poses
-   are redrawn until the thumb and at least one finger touch that way.
-4. Targets: the surface points nearest the touching pads (small noise); the IK then turns the
-   pads to face the surface.
+   pads touched first, on a squeezable wall and inside the pad region
+   (:meth:`stages.contacts.acceptance.Acceptor.on_pad`), make the grasp; a placed finger that
+   did not goes back to its fitted pose (clear of the object: the held_states stage wraps it
+   on) or opens. Start poses are redrawn until the thumb and at least one finger touch so.
+4. Targets: the closed pads themselves (the alignment points where they face), so the IK
+   keeps the closed configuration; acceptance then checks it like any other.
 """
 
 from __future__ import annotations
@@ -41,7 +46,13 @@ from stages.contacts.surface import ObjectSurface
 __all__ = [
     "APERTURE",
     "CLOSE_GAIN",
+    "FLAT_PITCH",
+    "PINCH_ELEVATION",
+    "PINCH_UP",
+    "PINCH_WIDTH",
+    "PITCH",
     "STANDOFF",
+    "STANDOFFS",
     "TWIST",
     "GraspSite",
     "closed_pose",
@@ -52,6 +63,19 @@ __all__ = [
 ]
 
 APERTURE = 0.11  # [m] widest object the thumb and fingers close around
+PITCH = 0.026
+"""Arc spacing [m] of the fingers' pads fanned around a round object (13 mm wide pads)."""
+FLAT_PITCH = 0.02
+"""Spacing [m] of the fingers' pads side by side on a flat face or along a stick."""
+PINCH_ELEVATION = 0.6
+"""Elevation [rad] of the pinch pads' normals on a thin object: on its upper shoulders, so the
+fingertips stay above the table (pads facing sideways would need the space below the axis)."""
+PINCH_UP = 0.75
+"""Largest upward normal component of a pinch pad's wall."""
+PINCH_WIDTH = 0.035
+"""Width [m] across a grasp below which it is a pinch: thumb, index and middle finger (the
+ring and little finger stay open), as the thumb cannot close its pad onto four fingers' pads
+across a thin stick."""
 _NARROW = 0.5  # across grasps: width at most narrowest + this fraction of the spare aperture
 _WALL_NZ = 0.35  # largest -n_z of a squeezable wall (the pads lift from below)
 _WALL_UP = 0.15  # largest n_z: above the widest section a squeeze pushes the object out down
@@ -66,8 +90,13 @@ _UP_ARM = 0.05  # [m] lever of the virtual points that keep the palm facing down
 _MARCH_STEPS = 16
 _MARCH_TOL = 5e-4  # [m] a ray ends this close to the surface
 _MARCH_BACK = 2e-3  # [m] the surface point is queried from this far back along the ray
+_FAN_MAX = 1.2  # [rad] widest azimuth of a finger from -a on a round object
+_RAY_MARGIN = 0.03  # [m] radial rays start this far outside the deeper wall
 STANDOFF = 0.006
-"""Distance [m] of the fitted neutral pads outside the surface (the fingers then close)."""
+"""Distance [m] of the fitted pads outside the surface (the fingers then close)."""
+STANDOFFS = (STANDOFF, 0.003)
+"""Fit distances [m] tried in turn by a sample's redraws: from 6 mm a finger closing on a
+vertical wall rolls onto its tip's edge, from 3 mm a pad tilted by the fit can sit too deep."""
 CLOSE_GAIN = 2.2
 """The closure path runs from the open pose through neutral to ``open + CLOSE_GAIN * (neutral -
 open)`` (clipped to the joint limits): each finger's own curl, the thumb's opposition."""
@@ -180,10 +209,16 @@ def grasp_site(
     return GraspSite(a, centre, surface.support(a), surface.support(-a), False, False)
 
 
-def squeezable(normal: np.ndarray) -> np.ndarray:
-    """Whether outward normals belong to walls a pinch can squeeze.  # (N,) from (N, 3)"""
+def squeezable(normal: np.ndarray, up: float = _WALL_UP) -> np.ndarray:
+    """Whether outward normals belong to walls a grasp can squeeze.  # (N,) from (N, 3)
+
+    Args:
+        normal: outward normals.  # (N, 3)
+        up: largest upward component (a pinch of a thin object takes its shoulders:
+            :data:`PINCH_UP`).
+    """
     nz = np.asarray(normal)[..., 2]
-    return (nz >= -_WALL_NZ) & (nz <= _WALL_UP)
+    return (nz >= -_WALL_NZ) & (nz <= up)
 
 
 def closed_pose(spec, limits: np.ndarray) -> np.ndarray:
@@ -197,42 +232,68 @@ def closed_pose(spec, limits: np.ndarray) -> np.ndarray:
     return np.clip(open_q + CLOSE_GAIN * (neutral - open_q), limits[:, 0], limits[:, 1])
 
 
-def site_targets(
-    surface: ObjectSurface, site: GraspSite, across: np.ndarray, offsets: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Where the pads of a neutral hand go on a grasp site (object frame).
-
-    The fingers side by side on the ``-a`` side at their lateral ``offsets`` (centred on the
-    site), the thumb on the ``+a`` side opposite their centroid; each the first surface point
-    along a ray toward the other side at the site's height (the point the finger meets when
-    it curls in its own plane), or the nearest surface point where the ray misses.
-
-    Args:
-        surface: the object's surface queries.
-        site: the grasp site.
-        across: unit horizontal direction across the fingers.  # (3,)
-        offsets: the fingers' pad positions along ``across`` [m] (thumb excluded).  # (F-1,)
-
-    Returns:
-        Points (F, 3) [m] and outward normals (F, 3), the thumb last.
-    """
-    n_f = len(offsets) + 1
-    lateral = np.append(offsets - offsets.mean(), 0.0)
-    starts = site.centre + np.outer(lateral, across)
-    depth = np.full(n_f, site.finger_depth + _OUT)
-    depth[-1] = site.thumb_depth + _OUT
-    side = np.where(np.arange(n_f) == n_f - 1, 1.0, -1.0)  # thumb on +a, fingers on -a
-    start = starts + np.outer(side * depth, site.a)
-    direction = -np.outer(side, site.a)
-    t = np.zeros(n_f)
-    for _ in range(_MARCH_STEPS):  # sphere tracing on the hulls' distance
+def _march(surface: ObjectSurface, start: np.ndarray, direction: np.ndarray, depth: np.ndarray):
+    """First surface points along rays (sphere tracing on the hulls' distance), queried just
+    outside (on the surface the normal is vague); the nearest point where a ray misses."""
+    t = np.zeros(len(start))
+    for _ in range(_MARCH_STEPS):
         near = surface.nearest(start + t[:, None] * direction)
         live = (near.distance > _MARCH_TOL) & (t < depth)
         if not live.any():
             break
         t = np.where(live, np.minimum(t + np.maximum(near.distance, 0.0), depth), t)
     near = surface.nearest(start + np.maximum(t - _MARCH_BACK, 0.0)[:, None] * direction)
-    return near.point, near.normal  # queried just outside: on the surface the normal is vague
+    return near.point, near.normal
+
+
+def site_targets(
+    surface: ObjectSurface,
+    site: GraspSite,
+    across: np.ndarray,
+    offsets: np.ndarray,
+    placed: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where the pads of a neutral hand go on a grasp site (object frame).
+
+    The fingers at their lateral ``offsets`` (centred on the placed fingers), the thumb on the
+    ``+a`` side opposite their centroid; each the first surface point along a ray toward the
+    site's axis at the site's height, or the nearest surface point where the ray misses. On a
+    flat site (or for a pinch) the rays are parallel, the fingers side by side on the ``-a``
+    face :data:`FLAT_PITCH` apart; otherwise they are radial, the fingers fanned around the
+    object :data:`PITCH` apart along its surface, as a hand wraps a ball or a can.
+
+    Args:
+        surface: the object's surface queries.
+        site: the grasp site.
+        across: unit horizontal direction across the fingers.  # (3,)
+        offsets: the fingers' pad positions along ``across`` [m] (thumb excluded).  # (F-1,)
+        placed: which fingers (thumb excluded) are placed; all if None.  # (F-1,)
+
+    Returns:
+        Points (F, 3) [m] and outward normals (F, 3), the thumb last.
+    """
+    n_f = len(offsets) + 1
+    placed = np.ones(n_f - 1, dtype=bool) if placed is None else np.asarray(placed, dtype=bool)
+    lateral = np.zeros(n_f)
+    parallel = site.flat or site.rim or not placed.all()  # a pinch: side by side along a stick
+    # evenly spread at a pitch, in the fingers' own order across the hand (a neutral hand's
+    # ring and little finger nearly touch: the IK spreads them)
+    rank = np.argsort(np.argsort(-offsets[placed]))
+    lateral[:-1][placed] = (FLAT_PITCH if parallel else PITCH) * ((placed.sum() - 1) / 2 - rank)
+    if parallel:
+        starts = site.centre + np.outer(lateral, across)
+        depth = np.full(n_f, site.finger_depth + _OUT)
+        depth[-1] = site.thumb_depth + _OUT
+        side = np.where(np.arange(n_f) == n_f - 1, 1.0, -1.0)  # thumb on +a, fingers on -a
+        return _march(
+            surface, starts + np.outer(side * depth, site.a), -np.outer(side, site.a), depth
+        )
+    radius = site.finger_depth + STANDOFF
+    theta = np.clip(lateral / radius, -_FAN_MAX, _FAN_MAX)
+    theta[-1] = np.pi + theta[:-1][placed].mean()  # the thumb opposite the fingers' centroid
+    out = -np.outer(np.cos(theta), site.a) + np.outer(np.sin(theta), across)  # (F, 3)
+    reach = np.full(n_f, max(site.finger_depth, site.thumb_depth) + _RAY_MARGIN)
+    return _march(surface, site.centre + out * reach[:, None], -out, reach)
 
 
 def fit_pose(local: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

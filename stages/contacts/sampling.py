@@ -10,8 +10,9 @@ Per sample (its own generator from ``item_seed(seed, global index)``):
   ``p + d + eps`` (Gaussian ``eps``), found by stepping out along the normal and projecting
   back, so targets stay on the surface. ``k`` of the five pads that are nearest and face the
   surface touch; the other fingers open.
-- ``grasp``: a retention grasp, the thumb opposing ``k`` fingers across the object or across
-  a thin rim (:mod:`stages.contacts.grasp`); the fingers that do not touch open.
+- ``grasp``: a retention grasp: a hand fitted with every pad a few mm off the object, closed
+  finger by finger to first touch; the thumb opposes the fingers that touched with their pads
+  (:mod:`stages.contacts.grasp`); the others stay fitted off the object or open.
 """
 
 from __future__ import annotations
@@ -24,9 +25,18 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from stages.contacts.faces import flat_axes
-from stages.contacts.grasp import STANDOFF as GRASP_STANDOFF
+from stages.contacts.grasp import (
+    PINCH_ELEVATION,
+    PINCH_UP,
+    PINCH_WIDTH,
+    closed_pose,
+    fit_pose,
+    grasp_site,
+    site_targets,
+    squeezable,
+)
+from stages.contacts.grasp import STANDOFFS as GRASP_STANDOFFS
 from stages.contacts.grasp import TWIST as GRASP_TWIST
-from stages.contacts.grasp import closed_pose, fit_pose, grasp_site, site_targets, squeezable
 from stages.contacts.hand import hand_scene, ik_problem, wrist_from_pose
 from stages.contacts.surface import ObjectSurface
 from stages.ik import forward_points
@@ -36,6 +46,7 @@ __all__ = ["Sample", "sample_targets"]
 
 _PUSH_ELEVATION = (0.0, np.radians(35.0))
 _MIN_SPACING = 0.02  # [m] between two contacting pads' targets (pads are 13 mm wide)
+_CLEAR_MARGIN = 0.001  # [m] a free finger's pad this much beyond the clearance stays fitted
 _PROJECT_OUT = 0.02  # [m] step out along the normal before projecting a perturbed target
 
 
@@ -124,17 +135,7 @@ def sample_targets(
             from stages.contacts.acceptance import Acceptor
 
             acceptor = Acceptor(cfg, scene, surface)
-        axes = _flat_axes(surface)
-        for attempt in range(tries):
-            wrist = _grasp_start_pose(cfg, scene, surface, rng, axes)
-            last = attempt == tries - 1
-            if not last and blocked is not None and blocked(wrist, scene.hand.pose_vector("open")):
-                continue
-            q, reach, on_tip = _close(scene, acceptor, wrist)
-            on_tip &= _on_side(cfg, scene, surface, wrist, q)
-            if on_tip[-1] and on_tip[:-1].any():
-                break
-        return _grasp_sample(cfg, scene, surface, rng, wrist, q, reach, on_tip)
+        return _grasp(cfg, scene, surface, rng, blocked, tries, acceptor)
     for _ in range(tries):
         wrist, q = _push_start_pose(cfg, scene, surface, rng)
         if blocked is None or not blocked(wrist, q):
@@ -151,28 +152,77 @@ def _flat_axes(surface: ObjectSurface) -> list[tuple[int, float]]:
     return _FLAT_AXES[surface]
 
 
-def _grasp_start_pose(cfg, scene, surface, rng, axes) -> np.ndarray:
-    """Wrist of a grasp's start pose (see :mod:`stages.contacts.grasp`): the neutral hand
-    fitted onto a grasp site, pads ``STANDOFF`` outside the surface.  # (6,)"""
+def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
+    """A grasp sample (see :mod:`stages.contacts.grasp`): fit, close, keep what touches."""
+    from stages.contacts.solve import solve_samples
+
     spec = scene.hand
     thumb = len(spec.fingers) - 1
     obj_pos = scene.object_rest_pose[:3]
+    axes = _flat_axes(surface)
+    open_q = spec.pose_vector("open")
+    for attempt in range(tries):
+        wrist, q, placed, point, normal = _grasp_start_pose(cfg, scene, surface, rng, axes)
+        last = attempt == tries - 1
+        if not last and blocked is not None and blocked(wrist, open_q):
+            continue
+        # the placed pads a few mm off the surface, facing it (the IK seed recipe)
+        noise = rng.normal(0.0, cfg.grasp_noise_sigma, size=point.shape)
+        standoff = GRASP_STANDOFFS[attempt % len(GRASP_STANDOFFS)]
+        goal = point + standoff * normal + noise + obj_pos
+        fit = Sample(wrist, q, placed, goal, normal)
+        sol = solve_samples(cfg.for_mode("grasp"), [fit])
+        wrist, q_fit = sol.wrist[0], sol.q[0]
+        # then every placed finger closes along its curl until it first touches
+        q, reach, on_tip = _close(scene, acceptor, wrist, q_fit, placed)
+        on_tip &= _on_side(cfg, scene, surface, wrist, q, pinch=not placed.all())
+        acceptor.set(wrist, q)
+        on_tip &= np.array([acceptor.on_pad(f) for f in range(len(on_tip))])
+        if on_tip[thumb] and on_tip[:thumb].sum() >= cfg.grasp_fingers[0]:
+            break
+    return _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
+
+
+def _grasp_start_pose(cfg, scene, surface, rng, axes):
+    """A grasp's start pose (see :mod:`stages.contacts.grasp`): the neutral hand fitted onto a
+    grasp site, the placed pads ``STANDOFF`` outside the surface.
+
+    Returns:
+        Wrist (6,), finger joints (J,) (neutral; unplaced fingers open), the placed fingers
+        (F,) and the pad targets on the surface (F, 3) [m, object frame] with their normals.
+    """
+    spec = scene.hand
+    n_f = len(spec.fingers)
+    thumb = n_f - 1
+    obj_pos = scene.object_rest_pose[:3]
     site = grasp_site(surface, rng, axes)
+    placed = np.ones(n_f, dtype=bool)
+    if site.thumb_depth + site.finger_depth < PINCH_WIDTH:
+        placed[2:thumb] = False  # a pinch: thumb, index and middle, on the upper shoulders
+        lo, hi = surface.bbox
+        centre = site.centre.copy()
+        centre[2] = 0.5 * (lo[2] + hi[2]) + 0.5 * (hi[2] - lo[2]) * np.sin(PINCH_ELEVATION)
+        site = site._replace(centre=centre)
+    q = spec.pose_vector("neutral").copy()
+    for i in np.flatnonzero(~placed):
+        idx = spec.finger_joint_indices(spec.fingers[i].name)
+        q[idx] = spec.pose_vector("open")[idx]
     pads0, _ = pad_frames(cfg.hand, np.zeros((1, 6)), spec.pose_vector("neutral")[None])
     local = pads0[0] - scene.hand_pos  # wrist frame, x along the fingers, y toward the thumb
-    across = np.cross([0.0, 0.0, 1.0], site.a)  # hand y when the fingers point along -a
-    point, normal = site_targets(surface, site, across, local[:thumb, 1])
-    goal = point + GRASP_STANDOFF * normal + obj_pos
-    rot, pos = fit_pose(local, goal)
+    across = np.cross(site.a, [0.0, 0.0, 1.0])  # hand y when the fingers point along -a
+    point, normal = site_targets(surface, site, across, local[:thumb, 1], placed[:thumb])
+    goal = point + GRASP_STANDOFFS[0] * normal + obj_pos
+    rot, pos = fit_pose(local[placed], goal[placed])
     twist = rng.normal(0.0, GRASP_TWIST)  # [rad] palm tilt about the grasp axis
     spin = Rotation.from_rotvec(twist * site.a).as_matrix()
-    centre = goal.mean(axis=0)
+    centre = goal[placed].mean(axis=0)
     rot, pos = spin @ rot, centre + spin @ (pos - centre)
-    return wrist_from_pose(scene, rot[None], pos[None])[0]
+    wrist = wrist_from_pose(scene, rot[None], pos[None])[0]
+    return wrist, q, placed, point, normal
 
 
-def _close(scene, acceptor, wrist):
-    """Close every finger from the open pose until it touches (in finger order).
+def _close(scene, acceptor, wrist, q, placed):
+    """Close every placed finger from ``q`` until it touches (in finger order).
 
     Returns:
         Finger joints (J,), each finger's path fraction at the touch (F,) and whether the
@@ -182,47 +232,50 @@ def _close(scene, acceptor, wrist):
     n_f = len(spec.fingers)
     limits = scene.model.jnt_range[[scene.model.joint(j).id for j in spec.finger_joints]]
     closed = closed_pose(spec, limits)
-    q = spec.pose_vector("open").copy()
+    q = q.copy()
     reach = np.ones(n_f)
     on_tip = np.zeros(n_f, dtype=bool)
-    for i in range(n_f):
+    for i in np.flatnonzero(placed):
         reach[i], on_tip[i] = acceptor.first_touch(wrist, q, i, closed)
         idx = spec.finger_joint_indices(spec.fingers[i].name)
         q[idx] = q[idx] + reach[i] * (closed[idx] - q[idx])
     return q, reach, on_tip
 
 
-def _on_side(cfg, scene, surface, wrist, q) -> np.ndarray:
-    """Whether each pad's nearest surface point is on a squeezable side wall.  # (F,)"""
+def _on_side(cfg, scene, surface, wrist, q, pinch: bool) -> np.ndarray:
+    """Whether each pad's nearest surface point is on a squeezable wall (a pinch: also the
+    shoulders).  # (F,)"""
     pads, _ = pad_frames(cfg.hand, wrist[None], q[None])
     near = surface.nearest(pads[0] - scene.object_rest_pose[:3])
-    return squeezable(near.normal)
+    return squeezable(near.normal, PINCH_UP) if pinch else squeezable(near.normal)
 
 
-def _grasp_sample(cfg, scene, surface, rng, wrist, q, reach, on_tip) -> Sample:
-    """The thumb and the fingers whose tips touched (at most ``k``, the first to touch) make
-    the grasp; their targets are the surface points nearest their pads (perturbed)."""
+def _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip) -> Sample:
+    """The closed hand as the grasp: the thumb and the fingers whose tips touched a side wall
+    (at most ``grasp_fingers[1]``, the first to touch) contact; their targets are their pads'
+    own centres (moved along the surface by the noise), so the IK keeps the closed pose. A
+    placed finger that did not touch goes back to the fitted pose (pad about ``STANDOFF`` off,
+    where the held_states stage wraps it on) or opens where that pose is not clear."""
     spec = scene.hand
     n_f = len(spec.fingers)
     thumb = n_f - 1
-    obj_pos = scene.object_rest_pose[:3]
     q = q.copy()
-    k = int(rng.integers(cfg.grasp_fingers[0], cfg.grasp_fingers[1] + 1))
     fingers = np.flatnonzero(on_tip[:thumb])
-    fingers = fingers[np.argsort(reach[fingers], kind="stable")][:k]
+    fingers = fingers[np.argsort(reach[fingers], kind="stable")][: cfg.grasp_fingers[1]]
     contact = np.zeros(n_f, dtype=bool)
     contact[fingers] = True
     contact[thumb] = True
     for i in np.flatnonzero(~contact):
         idx = spec.finger_joint_indices(spec.fingers[i].name)
-        q[idx] = spec.pose_vector("open")[idx]
-    pads, _ = pad_frames(cfg.hand, wrist[None], q[None])
-    rel = pads[0] - obj_pos
-    near = surface.nearest(rel)
-    perturbed = near.point + rng.normal(0.0, cfg.grasp_noise_sigma, size=rel.shape)
-    proj = surface.nearest(perturbed + _PROJECT_OUT * near.normal)
-    target = proj.point + obj_pos
-    return Sample(wrist=wrist, q=q, contact=contact, target=target, normal=proj.normal)
+        q[idx] = q_fit[idx]
+    acceptor.set(wrist, q)
+    for i in np.flatnonzero(~contact):
+        if acceptor.pad_distance(i)[0] < cfg.clearance + _CLEAR_MARGIN:
+            idx = spec.finger_joint_indices(spec.fingers[i].name)
+            q[idx] = spec.pose_vector("open")[idx]
+    pads, pad_n = pad_frames(cfg.hand, wrist[None], q[None])
+    facing = -pad_n[0]  # the alignment points stay where the pads face: the IK keeps the pose
+    return Sample(wrist=wrist, q=q, contact=contact, target=pads[0], normal=facing)
 
 
 def _push_start_pose(cfg, scene, surface, rng) -> tuple[np.ndarray, np.ndarray]:

@@ -25,3 +25,10 @@ def decomposed(tmp_path_factory):
 @pytest.fixture(scope="session")
 def can_xml(decomposed):
     return next((decomposed / "decompose").glob("shard-*/objects/can_small/object.xml"))
+
+
+@pytest.fixture(scope="session")
+def ball_xml(tmp_path_factory):
+    data = tmp_path_factory.mktemp("ball_data")
+    run("decompose", data, {"decompose": {"objects": ["ball"]}})
+    return next((data / "decompose").glob("shard-*/objects/ball/object.xml"))

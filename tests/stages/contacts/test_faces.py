@@ -25,26 +25,31 @@ def test_flat_axes_find_the_book_faces_not_the_can(book_xml, can_xml):
     assert all(axis in (0, 1) for axis, _ in axes)
 
 
-@pytest.mark.parametrize("name", ["book", "can"])
-def test_grasp_samples_oppose_the_thumb_on_side_walls(name, book_xml, can_xml):
-    xml = {"book": book_xml, "can": can_xml}[name]
+@pytest.mark.parametrize("name", ["ball", "can"])
+def test_grasp_samples_oppose_the_thumb_on_side_walls(name, ball_xml, can_xml):
+    xml = {"ball": ball_xml, "can": can_xml}[name]
     cfg = ContactsConfig()
     scene = scene_from_config(cfg, xml)
     surface = ObjectSurface(xml)
     acc = Acceptor(cfg, scene, surface)
-    table_z = scene.object_rest_pose[2] + surface.bbox[0][2]
-    opposed = 0
-    for i in range(8):
+    obj_pos = scene.object_rest_pose[:3]
+    table_z = obj_pos[2] + surface.bbox[0][2]
+    opposed, fingers_placed = 0, 0
+    for i in range(6):
         s = sample_targets(cfg, "grasp", scene, surface, item_rng(2, i), acc.blocked, acceptor=acc)
         fingers = np.flatnonzero(s.contact[:4])
         assert s.contact[4] and len(fingers) <= cfg.grasp_fingers[1]
         assert np.all(s.target[s.contact, 2] > table_z + 0.005)  # pads above the table
+        normal = surface.nearest(s.target - obj_pos).normal  # the surface's own normals
         if len(fingers):
-            assert squeezable(s.normal[s.contact]).all()  # side walls, not the top
-            mean = s.normal[fingers].mean(axis=0)
-            opposed += s.normal[4] @ mean / np.linalg.norm(mean) < -0.5
-            # the fingers that do not touch are opened (clear of the object)
-            for f in np.flatnonzero(~s.contact):
-                idx = scene.hand.finger_joint_indices(scene.hand.fingers[f].name)
-                np.testing.assert_array_equal(s.q[idx], scene.hand.pose_vector("open")[idx])
-    assert opposed >= 5, opposed
+            assert squeezable(normal[s.contact]).all()  # side walls, not the top
+            mean = normal[fingers].mean(axis=0)
+            opposed += normal[4] @ mean / np.linalg.norm(mean) < -0.5
+            fingers_placed += len(fingers)
+        # the fingers that do not touch are clear of the object (fitted off it, or open)
+        acc.set(s.wrist, s.q)
+        for f in np.flatnonzero(~s.contact):
+            assert acc.pad_distance(f)[0] >= cfg.clearance
+    assert opposed >= 3, opposed
+    if name == "ball":  # the fitted hand closes every finger on a ball
+        assert fingers_placed >= 4 * 4, fingers_placed

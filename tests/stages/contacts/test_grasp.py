@@ -4,7 +4,16 @@ from scipy.spatial.transform import Rotation
 from pipeline.registry import item_rng
 from stages.contacts.acceptance import Acceptor
 from stages.contacts.config import ContactsConfig, scene_from_config
-from stages.contacts.grasp import closed_pose, fit_pose, grasp_site, site_targets, squeezable
+from stages.contacts.grasp import (
+    FLAT_PITCH,
+    PINCH_UP,
+    PITCH,
+    closed_pose,
+    fit_pose,
+    grasp_site,
+    site_targets,
+    squeezable,
+)
 from stages.contacts.hand import hand_scene
 from stages.contacts.surface import ObjectSurface
 
@@ -24,6 +33,7 @@ def test_fit_pose_recovers_a_rigid_transform_and_keeps_the_palm_down():
 def test_squeezable_walls_and_closed_pose_within_limits():
     n = np.array([[1.0, 0, 0], [0, 0, 1.0], [0.8, 0, -0.6], [0.95, 0, 0.3]])
     np.testing.assert_array_equal(squeezable(n), [True, False, False, False])
+    np.testing.assert_array_equal(squeezable(n, PINCH_UP), [True, False, False, True])  # shoulders
     scene = hand_scene("dexforge_right")
     spec, m = scene.hand, scene.model
     limits = m.jnt_range[[m.joint(j).id for j in spec.finger_joints]]
@@ -40,13 +50,24 @@ def test_can_sites_put_thumb_and_fingers_on_opposite_walls(can_xml):
         site = grasp_site(surface, item_rng(1, i), [])
         assert not site.rim and abs(site.a[2]) < 1e-12
         assert lo[2] < site.centre[2] < hi[2]
-        across = np.cross([0.0, 0.0, 1.0], site.a)
+        across = np.cross(site.a, [0.0, 0.0, 1.0])
         point, normal = site_targets(surface, site, across, np.array([0.03, 0.01, -0.01, -0.03]))
         assert normal[4] @ site.a > 0.8  # thumb on the +a wall, facing out
         assert np.all(normal[:4] @ site.a < -0.3)  # fingers on the -a wall
         lateral = (point[:4] - site.centre) @ across
         assert np.all(np.diff(lateral) < 0)  # in the hand's order across the fingers
         assert np.all(np.abs(surface.nearest(point).distance) < 1e-3)  # on the surface
+        # fanned around the round can about PITCH apart (chords of the arc at the pads)
+        gaps = np.linalg.norm(np.diff(point[:4], axis=0), axis=1)
+        assert np.all(gaps > 0.6 * PITCH) and np.all(gaps < PITCH), gaps
+        # a pinch (index and middle only) puts them side by side along parallel rays
+        placed = np.array([True, True, False, False])
+        point, normal = site_targets(
+            surface, site, across, np.array([0.03, 0.01, -0.01, -0.03]), placed
+        )
+        np.testing.assert_allclose(
+            (point[:2] - site.centre) @ across, [FLAT_PITCH / 2, -FLAT_PITCH / 2], atol=1e-3
+        )
 
 
 def test_first_touch_stops_a_closing_finger_at_the_surface(can_xml):
@@ -61,7 +82,7 @@ def test_first_touch_stops_a_closing_finger_at_the_surface(can_xml):
     from stages.contacts.sampling import _flat_axes, _grasp_start_pose
 
     for i in range(4):
-        wrist = _grasp_start_pose(cfg, scene, surface, item_rng(4, i), _flat_axes(surface))
+        wrist = _grasp_start_pose(cfg, scene, surface, item_rng(4, i), _flat_axes(surface))[0]
         for f in range(len(spec.fingers)):
             t, _ = acc.first_touch(wrist, open_q, f, closed)
             if t >= 1.0:
