@@ -9,9 +9,14 @@ from pipeline import registry
 REPO = Path(__file__).resolve().parents[2]
 
 
-def test_code_dirs_cover_own_and_input_stage_packages():
+def _dexforge_stages() -> dict:
+    """The stages package's stages (other tests may register toy stages in this process)."""
     registry.load_stage_package()
-    stages = registry.all_stages()
+    return {n: c for n, c in registry.all_stages().items() if c.__module__.startswith("stages.")}
+
+
+def test_code_dirs_cover_own_and_input_stage_packages():
+    stages = _dexforge_stages()
     assert {"decompose", "contacts", "evaluate"} <= set(stages)
     for name, cls in stages.items():
         dirs = cls.code_dirs(REPO)
@@ -25,10 +30,9 @@ def test_code_dirs_cover_own_and_input_stage_packages():
 
 
 def test_shared_domain_packages_are_in_every_code_version():
-    registry.load_stage_package()
     import stages
 
-    for cls in registry.all_stages().values():
+    for cls in _dexforge_stages().values():
         dirs = cls.code_dirs(REPO)
         for shared in stages.SHARED_CODE:
             assert REPO / shared in dirs, (cls.name, shared)
