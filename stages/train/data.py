@@ -29,6 +29,7 @@ from stages.datasets import EpisodeDataset
 from stages.relocation.geometry import goal_offset, rotate_sample
 
 __all__ = [
+    "SEQ_FEATURES",
     "ContactArrays",
     "DataError",
     "SequenceArrays",
@@ -41,7 +42,7 @@ __all__ = [
     "window_indices",
 ]
 
-_SEQ_FEATURES = (
+SEQ_FEATURES = (
     "observation.finger_joints",
     "observation.wrist",
     "observation.object_pose_planar",
@@ -124,7 +125,7 @@ def load_sequences(
             if k
         ]
     )
-    frames = {name: np.asarray(ds.frames(name)[rows]) for name in _SEQ_FEATURES}
+    frames = {name: np.asarray(ds.frames(name)[rows]) for name in SEQ_FEATURES}
     windows, episode = window_indices(lengths[keep], history, future)
     if len(windows) == 0:
         raise DataError("the training episodes are all shorter than 2 frames")

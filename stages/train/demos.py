@@ -31,18 +31,9 @@ from stages.relocation.harness import Rollout, Simulation, Task, TaskSpec, sampl
 from stages.relocation.scripted import ScriptedPlanner, scripted_placement
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.stage import push_configs
+from stages.train.data import SEQ_FEATURES, SequenceArrays, window_indices
 
 __all__ = ["Demos", "merge_demos", "scripted_demos"]
-
-_FEATURES = (
-    "observation.finger_joints",
-    "observation.wrist",
-    "observation.object_pose_planar",
-    "observation.goal_pose",
-    "observation.contact",
-    "observation.force",
-    "observation.tactile",
-)
 
 
 class Demos(NamedTuple):
@@ -85,7 +76,7 @@ def scripted_demos(
         {"contacts": SimpleNamespace(shard_dirs=list(contacts_dirs))},
         SynthesizeConfig(configs_per_object=0),
     )
-    frames: dict[str, list[np.ndarray]] = {k: [] for k in _FEATURES}
+    frames: dict[str, list[np.ndarray]] = {k: [] for k in SEQ_FEATURES}
     lengths, tried = [], 0
     for obj in sorted(objects):
         configs = [c for c in every if c.object_id == obj]
@@ -118,11 +109,11 @@ def scripted_demos(
             rec = dict(f)
             rec["observation.wrist"] = commanded[:, :n_wrist]
             rec["observation.finger_joints"] = commanded[:, n_wrist:]
-            for key in _FEATURES:
+            for key in SEQ_FEATURES:
                 frames[key].append(np.asarray(rec[key]))
             lengths.append(len(action))
     if not lengths:
-        return Demos({k: np.zeros((0,)) for k in _FEATURES}, np.zeros(0, np.int64), tried)
+        return Demos({k: np.zeros((0,)) for k in SEQ_FEATURES}, np.zeros(0, np.int64), tried)
     out = {k: np.concatenate(v).astype(np.float32) for k, v in frames.items()}
     out["observation.contact"] = out["observation.contact"].astype(np.uint8)
     return Demos(out, np.asarray(lengths, np.int64), tried)
@@ -131,8 +122,6 @@ def scripted_demos(
 def merge_demos(seq, demos: Demos, history: int, future: int):
     """``seq`` (:class:`~stages.train.data.SequenceArrays`) with the demonstrations' frames
     and windows appended (their episode index is -1)."""
-    from stages.train.data import SequenceArrays, window_indices
-
     if len(demos.lengths) == 0:
         return seq
     n0 = len(next(iter(seq.frames.values())))
