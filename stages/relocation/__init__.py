@@ -5,7 +5,8 @@ importing a stage itself:
 
 - :mod:`~stages.relocation.contact`: push-mode contact configurations, planar yaw, push directions;
 - :mod:`~stages.relocation.geometry`: planar frames and scene turns of training samples;
-- :mod:`~stages.relocation.harness`: tasks, the success criterion and closed-loop rollouts;
+- :mod:`~stages.relocation.task`: tasks, their parameters, goal sampling, the success criterion;
+- :mod:`~stages.relocation.harness`: the live simulation and closed-loop rollouts;
 - :mod:`~stages.relocation.scripted`: the privileged scripted controller (the reference row of
   the evaluation and the expert of train's closed-loop demonstrations).
 """

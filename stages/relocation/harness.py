@@ -1,4 +1,4 @@
-"""The relocation harness: tasks, success criterion, and closed-loop rollouts in MuJoCo.
+"""The relocation harness: closed-loop rollouts of a task (stages.relocation.task) in MuJoCo.
 
 A rollout places the hand (a configuration from a policy's placement step), holds it for the
 settle time, then runs at the dataset frame rate: every ``replan_every`` frames the policy gets
@@ -14,13 +14,21 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
 from stages.relocation.contact import planar_yaw
+from stages.relocation.task import (
+    EvaluationError,
+    Task,
+    TaskSpec,
+    goal_errors,
+    is_success,
+    sample_goal,
+    yaw_bin,
+)
 from stages.sim.scene import Scene
 from stages.sim.tactile import TactilePads
 
@@ -37,50 +45,6 @@ __all__ = [
     "sample_goal",
     "yaw_bin",
 ]
-
-
-class EvaluationError(ValueError):
-    """Bad evaluation input (unknown method, missing model or object); the message says which."""
-
-
-@dataclass(frozen=True)
-class TaskSpec:
-    """What a relocation task is and when a rollout ends (the evaluate stage's params).
-
-    Attributes:
-        yaw_bins: edges of the initial yaw-error bins [deg].
-        goal_distance: range of the goal's distance from the start [m].
-        success_position: success: final position error below [m].
-        success_yaw: success: final yaw error below [deg].
-        settle_time: hold time after placing the hand [s].
-        max_time: rollout time limit [s].
-        max_tilt: a rollout fails once the object tilts more [deg].
-        replan_every: frames between re-plans.
-    """
-
-    yaw_bins: tuple[float, ...] = (0.0, 30.0, 60.0, 90.0)
-    goal_distance: tuple[float, float] = (0.05, 0.09)
-    success_position: float = 0.02
-    success_yaw: float = 10.0
-    settle_time: float = 0.1
-    max_time: float = 2.0
-    max_tilt: float = 30.0
-    replan_every: int = 2
-
-    @property
-    def n_bins(self) -> int:
-        """Number of yaw bins."""
-        return len(self.yaw_bins) - 1
-
-
-class Task(NamedTuple):
-    """One relocation task."""
-
-    object_id: str
-    friction: str  # "A" (seen) or "B" (unseen)
-    bin_index: int
-    goal: np.ndarray  # (3,) goal object pose, world (x, y [m], yaw [rad])
-    start: np.ndarray  # (3,) start object pose, world
 
 
 class Chunk(NamedTuple):
@@ -100,54 +64,6 @@ class RolloutResult(NamedTuple):
     yaw_error: float  # final, absolute [deg]
     plan_times: list[float]  # wall time of each re-plan [s]
     frames: dict[str, np.ndarray]  # recorded frames, synthesize feature names
-
-
-def yaw_bin(yaw_error_deg: float, edges: tuple[float, ...]) -> int:
-    """Index of the bin ``[edges[i], edges[i+1])`` holding ``|yaw_error_deg|`` (last one closed).
-
-    Raises:
-        EvaluationError: if the error lies outside every bin.
-    """
-    a = abs(float(yaw_error_deg))
-    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
-        if lo <= a < hi or (i == len(edges) - 2 and a == hi):
-            return i
-    raise EvaluationError(f"yaw error {a} deg lies outside the bins {list(edges)}")
-
-
-def goal_errors(pose: np.ndarray, goal: np.ndarray) -> tuple[float, float]:
-    """Position error [m] and absolute yaw error [deg] of a planar pose to the goal."""
-    pos = float(np.hypot(goal[0] - pose[0], goal[1] - pose[1]))
-    yaw = math.degrees(abs(math.atan2(math.sin(goal[2] - pose[2]), math.cos(goal[2] - pose[2]))))
-    return pos, yaw
-
-
-def is_success(position_error: float, yaw_error: float, cfg: TaskSpec) -> bool:
-    """The paper's criterion: position error < ``success_position`` and yaw < ``success_yaw``."""
-    return position_error < cfg.success_position and yaw_error < cfg.success_yaw
-
-
-def sample_goal(
-    start: np.ndarray, bin_index: int, cfg: TaskSpec, rng: np.random.Generator
-) -> np.ndarray:
-    """A goal: a random planar direction at a distance in ``goal_distance``, yaw from the bin.
-
-    Returns:
-        (x, y [m], yaw [rad]) in the world.  # (3,)
-    """
-    if not 0 <= bin_index < cfg.n_bins:
-        raise EvaluationError(f"yaw bin {bin_index} out of range 0..{cfg.n_bins - 1}")
-    lo, hi = cfg.yaw_bins[bin_index], cfg.yaw_bins[bin_index + 1]
-    direction = rng.uniform(-math.pi, math.pi)
-    dist = rng.uniform(*cfg.goal_distance)
-    dyaw = math.radians(rng.uniform(lo, hi)) * rng.choice([-1.0, 1.0])
-    return np.array(
-        [
-            start[0] + dist * math.cos(direction),
-            start[1] + dist * math.sin(direction),
-            start[2] + dyaw,
-        ]
-    )
 
 
 class Simulation:

@@ -1,3 +1,5 @@
+"""The relocation task: goal sampling per yaw bin, the success criterion, yaw bins."""
+
 import math
 
 import numpy as np
@@ -5,7 +7,7 @@ import pytest
 
 from stages.evaluate.policies import required_models
 from stages.evaluate.report import aggregate, markdown_table
-from stages.relocation.harness import (
+from stages.relocation.task import (
     EvaluationError,
     TaskSpec,
     goal_errors,
