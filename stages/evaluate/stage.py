@@ -57,11 +57,12 @@ from stages.policies import load_model
 from stages.relocation.contact import ContactConfig, planar_yaw
 from stages.relocation.geometry import goal_in_start_frame, goal_offset
 from stages.relocation.harness import EvaluationError, Rollout, Simulation, Task, sample_goal
-from stages.relocation.scripted import ScriptedPlanner, scripted_placement
+from stages.relocation.scripted import scripted_controller
 from stages.sim.episode_mcap import write_episode_mcap
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.stage import push_configs
 from stages.train.data import object_points
+from stages.train.demos import grasp_configs
 
 __all__ = ["Evaluate", "model_dirs"]
 
@@ -128,6 +129,12 @@ def _object_configs(contacts_dirs: tuple[Path, ...], object_id: str) -> tuple[Co
     view = SimpleNamespace(shard_dirs=contacts_dirs)
     every = push_configs({"contacts": view}, SynthesizeConfig(configs_per_object=0))
     return tuple(c for c in every if c.object_id == object_id)
+
+
+@functools.lru_cache(maxsize=4)
+def _object_grasps(contacts_dirs: tuple[Path, ...], object_id: str) -> tuple[ContactConfig, ...]:
+    """The object's grasp-mode configurations (for the privileged scripted controller only)."""
+    return tuple(c for c in grasp_configs(contacts_dirs) if c.object_id == object_id)
 
 
 @register
@@ -199,10 +206,16 @@ class Evaluate(Stage):
         )
         goal_rel = goal_in_start_frame(start, goal)[0].astype(np.float32)
         if method == "scripted":
-            hand = scripted_placement(
-                sim.scene, _object_configs(tuple(up["contacts"].shard_dirs), object_id), start, goal
+            dirs_c = tuple(up["contacts"].shard_dirs)
+            hand, planner, _ = scripted_controller(
+                sim.scene,
+                _object_configs(dirs_c, object_id),
+                _object_grasps(dirs_c, object_id),
+                start,
+                goal,
+                synth_cfg.fps,
+                cfg.replan_every,
             )
-            planner = ScriptedPlanner(sim.scene, hand, synth_cfg.fps, cfg.replan_every)
         else:
             hand = policies.place_hand(
                 models["contact"],

@@ -13,22 +13,29 @@ learned policies.
 - Control: every re-plan, the commanded wrist moves along the current object-to-goal line
   (proportional, at most ``speed``) and turns about the object's current vertical axis by the
   remaining yaw error (at most ``turn_rate``); the fingers hold the placement.
+
+That one-sided push cannot turn a body of revolution (normal forces pass through its axis) and
+tips tall objects, so :func:`scripted_controller` prefers the caging pinch of
+:mod:`~stages.relocation.carry` (a grasp-mode configuration squeezed and carried while the object
+slides on the table) and falls back to the push only for objects without a grasp configuration.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stages.relocation.carry import CarryPlanner, grasp_placement, squeeze_for
 from stages.relocation.contact import ContactConfig, push_direction
 from stages.relocation.geometry import rotate_sample
 from stages.relocation.harness import Chunk
 from stages.sim.scene import Scene
 
-__all__ = ["ScriptedPlanner", "scripted_placement"]
+__all__ = ["ScriptedControl", "ScriptedPlanner", "scripted_controller", "scripted_placement"]
 
 
 def _inward_angle(cfg: ContactConfig) -> float:
@@ -124,3 +131,46 @@ class ScriptedPlanner:
             joints.append(self.joints)
             # the next frame's errors are the same observation: the chunk is open-loop
         return Chunk(np.stack(joints), np.stack(wrist))
+
+
+class ScriptedControl(NamedTuple):
+    """A scripted rollout's placement and planner."""
+
+    hand: np.ndarray  # (6 + J,) placement: wrist 6 + finger joints
+    planner: ScriptedPlanner | CarryPlanner
+    mode: str  # "grasp" (caging pinch, carried) or "push"
+
+
+def scripted_controller(
+    scene: Scene,
+    push: Sequence[ContactConfig],
+    grasp: Sequence[ContactConfig],
+    start: np.ndarray,
+    goal: np.ndarray,
+    fps: float,
+    frames: int,
+) -> ScriptedControl:
+    """The privileged reference for one task: the caging pinch of a grasp configuration where
+    the object has one (:func:`~stages.relocation.carry.grasp_placement`), else the push.
+
+    Args:
+        scene: the evaluation scene.
+        push: the object's push-mode configurations.
+        grasp: the object's grasp-mode configurations (may be empty).
+        start: the object's planar start pose (x, y [m], yaw [rad]).  # (3,)
+        goal: the planar goal pose.  # (3,)
+        fps: control rate [Hz].
+        frames: frames per chunk (the harness's ``replan_every``).
+
+    Raises:
+        ValueError: if the object has neither kind of configuration.
+    """
+    hand = grasp_placement(scene, grasp, start, goal) if grasp else None
+    if hand is not None:
+        return ScriptedControl(
+            hand, CarryPlanner(scene, hand, fps, frames, squeeze_for(scene)), "grasp"
+        )
+    if not push:
+        raise ValueError("scripted control needs a push or a grasp configuration of the object")
+    hand = scripted_placement(scene, push, start, goal)
+    return ScriptedControl(hand, ScriptedPlanner(scene, hand, fps, frames), "push")

@@ -96,6 +96,14 @@ class ContactSection:
         "(goal: the push they afford, synthesize.distance along the mean inward contact "
         "normal); false: synthesized configurations only.",
     )
+    expert_placements: int = param(
+        8,
+        "Per grasp-mode configuration of a training object: this many placements of the "
+        "scripted expert (its caging pinch, turned onto random evaluation-like goals); objects "
+        "with such a pinch then train on these instead of their push configurations (the "
+        "expert and its demonstrations use the pinch there). 0: push configurations only.",
+        range=(0, 10_000),
+    )
 
 
 @dataclass(frozen=True)

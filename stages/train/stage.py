@@ -174,11 +174,23 @@ def model_arrays(name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any]) 
         contacts = upstream["contacts"]
         objects = object_dirs(upstream["decompose"].shard_dirs)
         hand_pos = scene_wrist_origin(upstream) if cfg.contact.rotations > 1 else None
+        expert = demos.expert_placements(
+            objects,
+            contacts.config,
+            contacts.shard_dirs,
+            cfg.heldout_objects,
+            cfg.contact.expert_placements,
+            cfg.contact.n_points,
+            cfg.seed,
+        )
+        skip = (*cfg.heldout_objects, *expert.objects)
+        if expert.objects and all(o in skip for o in objects):  # every one pinched: no pushes
+            return {"points": expert.points, "goal": expert.goal, "hand": expert.hand}
         arr = data.contact_arrays(
             upstream["synthesize"].shard_dirs,
             contacts.shard_dirs,
             objects,
-            cfg.heldout_objects,
+            skip,
             cfg.contact.n_points,
             contacts.config.table.height,
             cfg.contact.rotations,
@@ -186,7 +198,11 @@ def model_arrays(name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any]) 
             all_push_configs=cfg.contact.all_push_configs,
             push_distance=upstream["synthesize"].config.distance,
         )
-        return {"points": arr.points, "goal": arr.goal, "hand": arr.hand}
+        return {
+            "points": np.concatenate([arr.points, expert.points]),
+            "goal": np.concatenate([arr.goal, expert.goal]),
+            "hand": np.concatenate([arr.hand, expert.hand.reshape(-1, arr.hand.shape[1])]),
+        }
     seq = data.load_sequences(
         upstream["synthesize"].shard_dirs, cfg.heldout_objects, cfg.history, cfg.future
     )

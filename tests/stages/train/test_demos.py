@@ -1,13 +1,16 @@
 """Scripted closed-loop demonstrations for DexMove-Policy (stages/train/demos.py)."""
 
 import numpy as np
+import pytest
 
 from pipeline.config import build_config
 from stages.contacts.config import ContactsConfig
 from stages.decompose.stage import object_dirs
 from stages.synthesize.config import SynthesizeConfig
 from stages.train.data import load_sequences
-from stages.train.demos import merge_demos, scripted_demos
+from stages.train.demos import expert_placements, grasp_configs, merge_demos, scripted_demos
+from tests.stages.relocation.pinch import SECS as PINCH
+from tests.stages.relocation.pinch import pinch_artifacts
 from tests.stages.train.upstream import SECTIONS
 
 
@@ -53,3 +56,29 @@ def test_merge_appends_windows_inside_the_demonstrations(upstream):
     assert len(merged.windows) == len(seq.windows) + extra
     assert merged.windows[len(seq.windows) :].min(initial=n0) >= n0
     assert np.all(merged.episode[len(seq.windows) :] == -1)
+
+
+@pytest.mark.slow
+def test_expert_placements_and_demos_use_the_pinch_where_the_object_has_one(tmp_path_factory):
+    data = pinch_artifacts(tmp_path_factory)
+    contacts = build_config(ContactsConfig, PINCH["contacts"], "contacts")
+    objects = object_dirs(sorted((data / "decompose").glob("shard-*")))
+    contacts_dirs = sorted((data / "contacts").glob("shard-*"))
+    n_grasps = len(grasp_configs(contacts_dirs))
+    placed = expert_placements(objects, contacts, contacts_dirs, (), 3, 16, seed=0)
+    assert placed.objects == ("can_large",)
+    assert placed.points.shape == (3 * n_grasps, 16, 3) and placed.hand.shape == (3 * n_grasps, 28)
+    dist = np.hypot(placed.goal[:, 0], placed.goal[:, 1])
+    assert np.all((dist >= 0.05 - 1e-6) & (dist <= 0.09 + 1e-6))
+    # the whole grasp turned about the can's axis: finger joints as in a configuration
+    joints = np.stack([c.hand_q[6:] for c in grasp_configs(contacts_dirs)])
+    assert np.abs(placed.hand[:, None, 6:] - joints[None]).min(axis=1).max() < 1e-5
+    assert (
+        expert_placements(objects, contacts, contacts_dirs, ("can_large",), 3, 16, 0).objects == ()
+    )
+    synth = build_config(SynthesizeConfig, SECTIONS["synthesize"], "synthesize")
+    demos = scripted_demos(objects, contacts, contacts_dirs, synth, (), 6, seed=0)
+    assert demos.tried == 6 and len(demos.lengths) >= 4  # the pinch carries most of them
+    joints = demos.frames["observation.finger_joints"]
+    first = np.cumsum(demos.lengths) - demos.lengths
+    assert np.abs(joints[first + 4] - joints[first]).max() > 0.04  # the fingers squeeze first

@@ -1,0 +1,231 @@
+"""The caging pinch of the scripted reference: a grasp-mode placement carried in the plane.
+
+Why a pinch. A body of revolution cannot be turned by pushing: every normal force at its side
+passes through its axis, so only fingertip friction turns it, and a one-sided push has almost
+no normal load to carry that friction (the object slides away first). Pushing high on a tall
+object also tips it (a can of 0.14 m tips once its contact is above ``R / mu`` ~ 6 cm). A
+grasp-mode configuration of the contacts artifact (thumb opposing the fingers) closed a little
+past contact squeezes the object from both sides: the squeeze is the normal load, the fingertip
+friction it allows turns the object about its axis, the fingers on the far side push it, and the
+hand holds it upright against the table friction at its base. The object keeps resting on the
+table and slides (the wrist height is held, nothing is lifted).
+
+- Placement (:func:`grasp_placement`): among the object's grasp configurations, those whose
+  wrist hinges stay in range over the whole turn the goal needs (the wrist is a chain of
+  limited hinges; a turn that runs into a limit stalls); then most touching pads (a
+  thumb + one finger pinch is a hinge the object swings about). For a body of revolution
+  (:func:`is_revolution`) the configuration is turned about the object's axis, an exact
+  symmetry, so that the fingers push along the object-to-goal line (the thumb in front).
+- Control (:class:`CarryPlanner`): the fingers close ``squeeze`` [rad] past the placement over
+  the first frames (more for a heavier object: the grip must carry its table friction), then
+  the wrist moves the object in SE(2): along the object-to-goal line and about the object's
+  current vertical axis by the remaining yaw (proportional, capped), from live object poses.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from stages.relocation.contact import ContactConfig, quat_to_mat
+from stages.relocation.geometry import rotate_sample
+from stages.relocation.harness import Chunk
+from stages.sim.scene import Scene
+
+__all__ = [
+    "CarryPlanner",
+    "grasp_placement",
+    "is_revolution",
+    "pinch_axis",
+    "squeeze_for",
+    "wrist_turn_feasible",
+]
+
+_TURN_PAST = math.radians(20.0)  # the turn check covers this overshoot [rad]
+
+
+def is_revolution(scene: Scene, tol: float = 0.002) -> bool:
+    """Whether the object's collision hulls form a body of revolution about its vertical axis.
+
+    Every 1 mm height slice of the hull vertices must lie on one circle (radii within
+    ``tol`` [m]) and some slice must hold at least 12 of them (a box's 4 corners also lie on
+    a circle).
+    """
+    m = scene.model
+    pts = []
+    for g in np.flatnonzero(m.geom_bodyid == scene.object_body_id):
+        collides = m.geom_contype[g] or m.geom_conaffinity[g]
+        if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH or not collides:
+            continue
+        mid = m.geom_dataid[g]
+        v = m.mesh_vert[m.mesh_vertadr[mid] : m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
+        pts.append(v @ quat_to_mat(m.geom_quat[g]).T + m.geom_pos[g])
+    if not pts:
+        return False
+    p = np.concatenate(pts)
+    r = np.hypot(p[:, 0], p[:, 1])
+    z = np.round(p[:, 2] / 0.001).astype(np.int64)
+    many = False
+    for zz in np.unique(z):
+        rr = r[z == zz]
+        if len(rr) >= 8 and rr.min() > tol and rr.max() - rr.min() > tol:
+            return False
+        many |= len(rr) >= 12
+    return bool(many)
+
+
+def pinch_axis(cfg: ContactConfig) -> float:
+    """Planar direction [rad] the fingers push along (their mean inward normal minus the
+    thumb's), world axes at the configuration's object pose. The thumb is the last pad."""
+    n = cfg.contact_normal_obj @ quat_to_mat(cfg.object_pose[3:]).T
+    touch = np.asarray(cfg.in_contact, bool)
+    fingers = -n[:-1][touch[:-1], :2].mean(axis=0)
+    v = fingers + n[-1, :2]
+    return math.atan2(v[1], v[0])
+
+
+def wrist_turn_feasible(hand: np.ndarray, turn: float, margin: float = 0.15) -> bool:
+    """Whether turning the wrist by ``turn`` [rad] (and 20 deg past) about the vertical keeps
+    its three hinges (intrinsic x-y-z, limited to +-pi) ``margin`` [rad] inside their range."""
+    r0 = Rotation.from_euler("XYZ", hand[3:6])
+    e = np.asarray(hand[3:6], dtype=np.float64)
+    for a in np.linspace(0.0, turn + math.copysign(_TURN_PAST, turn), 24):
+        new = (Rotation.from_euler("z", a) * r0).as_euler("XYZ")
+        e = e + np.angle(np.exp(1j * (new - e)))
+        if np.abs(e).max() > math.pi - margin:
+            return False
+    return True
+
+
+def grasp_placement(
+    scene: Scene,
+    configs: Sequence[ContactConfig],
+    start: np.ndarray,
+    goal: np.ndarray,
+) -> np.ndarray | None:
+    """The grasp configuration to carry the object with (None without a usable one).
+
+    Args:
+        scene: the evaluation scene.
+        configs: grasp-mode configurations of the object (thumb and a finger touching), at
+            its rest pose.
+        start: the object's planar start pose (x, y [m], yaw [rad]).  # (3,)
+        goal: the planar goal pose.  # (3,)
+
+    Returns:
+        The placement (wrist 6 + finger joints) or None.  # (6 + J,)
+    """
+    usable = [c for c in configs if c.in_contact[-1] and np.any(c.in_contact[:-1])]
+    if not usable:
+        return None
+    want = math.atan2(goal[1] - start[1], goal[0] - start[0])
+    dyaw = math.atan2(math.sin(goal[2] - start[2]), math.cos(goal[2] - start[2]))
+    revolution = is_revolution(scene)
+    empty = np.zeros((1, 3), np.float32)
+    best = None
+    for c in usable:
+        turns = [0.0]
+        if revolution:
+            d = float(np.angle(np.exp(1j * (want - pinch_axis(c)))))
+            turns = [d, float(np.angle(np.exp(1j * (d + math.pi))))]  # fingers, then thumb push
+        for rank, d in enumerate(turns):
+            centre = np.asarray(c.object_pose[:2], dtype=np.float64)
+            _, _, hand = rotate_sample(empty, np.zeros(3), c.hand_q, d, centre, scene.hand_pos)
+            hand = hand.astype(np.float64)
+            key = (not wrist_turn_feasible(hand, dyaw), -int(np.sum(c.in_contact)), rank)
+            if best is None or key < best[0]:
+                best = (key, hand)
+    return best[1]
+
+
+def squeeze_for(scene: Scene, per_kg: float = 0.75, lo: float = 0.05, hi: float = 0.4) -> float:
+    """Finger squeeze past contact [rad] for the scene's object: ``per_kg`` times its mass,
+    within [lo, hi] (a 16 g marker is flicked away by a hard squeeze, a 0.4 kg can needs it)."""
+    return float(np.clip(per_kg * scene.model.body_mass[scene.object_body_id], lo, hi))
+
+
+class CarryPlanner:
+    """Close the pinch, then move the wrist so the object follows toward the goal in SE(2).
+
+    Args:
+        scene: the evaluation scene.
+        hand: the placement (wrist 6 + finger joints).  # (6 + J,)
+        fps: control rate [Hz].
+        frames: frames per chunk (the harness's ``replan_every``).
+        squeeze: finger closing past the placement, per finger in joint space [rad].
+        close_frames: frames over which the fingers close.
+        speed: largest wrist speed [m/s].
+        turn_rate: largest wrist turn rate [rad/s].
+        gain: proportional gain of position and yaw errors [1/s].
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        hand: np.ndarray,
+        fps: float,
+        frames: int,
+        squeeze: float = 0.3,
+        close_frames: int = 4,
+        speed: float = 0.15,
+        turn_rate: float = 1.5,
+        gain: float = 4.0,
+    ):
+        if squeeze < 0 or close_frames < 1 or min(speed, turn_rate, gain, fps) <= 0:
+            raise ValueError(
+                "need squeeze >= 0 [rad], close_frames >= 1 and positive speed [m/s], "
+                f"turn_rate [rad/s], gain [1/s], fps [Hz]; got {squeeze}, {close_frames}, "
+                f"{speed}, {turn_rate}, {gain}, {fps}"
+            )
+        self.hand_pos = np.asarray(scene.hand_pos, dtype=np.float64)
+        self.open_joints = np.asarray(hand[6:], dtype=np.float64)
+        closed = self.open_joints.copy()
+        open_pose = scene.hand.pose_vector("open")
+        for finger in scene.hand.fingers:  # each finger on along its own curl (open -> placed)
+            idx = scene.hand.finger_action_indices(finger.name) - 6
+            step = closed[idx] - open_pose[idx]
+            norm = float(np.linalg.norm(step))
+            if norm > 1e-6:
+                closed[idx] += squeeze * step / norm
+        self.closed = closed
+        self.origin = self.hand_pos + np.asarray(hand[:3], dtype=np.float64)  # commanded
+        self.rot = Rotation.from_euler("XYZ", hand[3:6])
+        self.euler = np.asarray(hand[3:6], dtype=np.float64)
+        self.dt, self.frames, self.close_frames = 1.0 / fps, frames, close_frames
+        self.speed, self.turn_rate, self.gain = speed, turn_rate, gain
+        self.frame = 0
+
+    def __call__(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
+        pose = history[-1]["observation.object_pose_planar"]
+        wrist, joints = [], []
+        for _ in range(self.frames):
+            self.frame += 1
+            if self.frame <= self.close_frames:
+                a = self.frame / self.close_frames
+                joints.append(self.open_joints + a * (self.closed - self.open_joints))
+                wrist.append(np.concatenate([self.origin - self.hand_pos, self.euler]))
+                continue
+            err = np.asarray(goal[:2], dtype=np.float64) - pose[:2]
+            step = self.gain * self.dt * err
+            cap = self.speed * self.dt
+            if np.linalg.norm(step) > cap:
+                step *= cap / np.linalg.norm(step)
+            dyaw = math.atan2(math.sin(goal[2] - pose[2]), math.cos(goal[2] - pose[2]))
+            lim = self.turn_rate * self.dt
+            turn = float(np.clip(self.gain * self.dt * dyaw, -lim, lim))
+            c, s = math.cos(turn), math.sin(turn)
+            rel = self.origin[:2] - pose[:2]
+            self.origin[:2] = pose[:2] + np.array(
+                [c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]]
+            )
+            self.origin[:2] += step
+            self.rot = Rotation.from_euler("z", turn) * self.rot
+            self.euler = self.euler + np.angle(np.exp(1j * (self.rot.as_euler("XYZ") - self.euler)))
+            wrist.append(np.concatenate([self.origin - self.hand_pos, self.euler]))
+            joints.append(self.closed)
+            # the chunk is open-loop: its frames share one observation
+        return Chunk(np.stack(joints), np.stack(wrist))
