@@ -66,7 +66,7 @@ train:
   log_every: 10
   tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 150, batch_size: 16, lr: 0.001}
   dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, steps: 2000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects
-  contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8}
+  contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8, expert_placements: 8}   # expert placements: the scripted expert's pinches (per grasp config) replace the pushes of objects that have one
 
 evaluate:
   num_shards: 1
@@ -90,8 +90,8 @@ profiles:
       decimate_faces: 4000
       threshold: 0.04
     contacts:
-      push_samples: 14000       # 88 objects x 28k samples -> ~412k accepted at ~17 % acceptance
-      grasp_samples: 14000
+      push_samples: 7500        # 88 objects x 15k samples -> ~412k accepted at ~31 % acceptance
+      grasp_samples: 7500       # (projected ~16.5 CPU-h: 0.008 / 0.082 CPU-s per push / grasp sample)
       num_shards: 64
     synthesize:
       num_shards: 1000
@@ -108,5 +108,5 @@ profiles:
       threads: 16
       tafonet: {d_model: 128, n_heads: 8, spatial_dim: 64, spatial_heads: 4, spatial_layers: 2, fusion_layers: 4, steps: 200000, batch_size: 256, lr: 0.0003}
       dexmove: {d_model: 256, n_heads: 8, encoder_layers: 4, decoder_layers: 4, sampler_steps: 10, demo_max_time: 10.0, steps: 300000, batch_size: 256, lr: 0.0003}
-      contact: {n_points: 1024, point_width: 256, d_model: 256, n_blocks: 4, steps: 200000, batch_size: 256, lr: 0.0003}
+      contact: {n_points: 1024, point_width: 256, d_model: 256, n_blocks: 4, steps: 200000, batch_size: 256, lr: 0.0003, expert_placements: 64}
     evaluate: {episodes_per_cell: 50, max_time: 10.0, num_shards: 8}

@@ -166,17 +166,25 @@ class Acceptor:
             qq = q.copy()
             qq[idx] = q[idx] + t * (closed[idx] - q[idx])
             d = self.set(wrist, qq)
-            hit = 0
-            for c in d.contact[: d.ncon]:
-                g1, g2 = int(c.geom[0]), int(c.geom[1])
-                if c.dist >= 0 or not (mine[g1] or mine[g2]):
-                    continue
-                other = g2 if mine[g1] else g1
-                if obj[other]:
-                    hit = max(hit, 1 if tip[g1 if mine[g1] else g2] else 2)
-                elif not (mine[g1] and mine[g2]) and (not hand[other] or c.dist < -1e-5):
-                    hit = 2
-            return hit
+            n = d.ncon
+            if n == 0:
+                return 0
+            geom, dist = d.contact.geom[:n], d.contact.dist[:n]
+            m1, m2 = mine[geom[:, 0]], mine[geom[:, 1]]
+            live = (dist < 0) & (m1 | m2)
+            if not live.any():
+                return 0
+            own = np.where(m1, geom[:, 0], geom[:, 1])[live]
+            other = np.where(m1, geom[:, 1], geom[:, 0])[live]
+            on_obj = obj[other]
+            if (on_obj & ~tip[own]).any():
+                return 2
+            # another body: the table, or another finger/the palm pressed in (not merely
+            # touching); the finger's own geoms never count
+            foreign = ~on_obj & ~(m1 & m2)[live]
+            if (foreign & (~hand[other] | (dist[live] < -1e-5))).any():
+                return 2
+            return 1 if on_obj.any() else 0
 
         lo = 0.0
         for t in np.linspace(0.0, 1.0, steps + 1)[1:]:

@@ -18,7 +18,8 @@ grasps, generalised by geometry:
    part of the object, where both walls are squeezable (:func:`squeezable`). Rim grasps, for an
    object too wide for the hand (a bowl): the thumb inside a thin wall near the top, the
    fingers outside, ``a`` pointing inward. A site narrower than :data:`PINCH_WIDTH` is a pinch
-   (thumb, index and middle finger) on the object's upper shoulders (:data:`PINCH_ELEVATION`).
+   (thumb, index and middle finger) on the object's upper shoulders (:data:`PINCH_ELEVATION`):
+   the index and middle finger side by side along the object, straddling the thumb.
 2. Where the pads go (:func:`site_targets`): the fingers on the ``-a`` side, fanned around a
    round object :data:`PITCH` apart or side by side on a flat face (:data:`FLAT_PITCH`), the
    thumb on the ``+a`` side opposite their centre. The neutral hand is fitted onto those
@@ -31,6 +32,9 @@ grasps, generalised by geometry:
    (:meth:`stages.contacts.acceptance.Acceptor.on_pad`), make the grasp; a placed finger that
    did not goes back to its fitted pose (clear of the object: the held_states stage wraps it
    on) or opens. Start poses are redrawn until the thumb and at least one finger touch so.
+   A pinch does not close: the IK puts its pads :data:`PINCH_STANDOFF` off the surface (a curl
+   from further out drives a fingertip's end into the table beside a thin object), and it
+   needs :data:`PINCH_FINGERS` fingers; a pinch that never gets them is no grasp.
 4. Targets: the closed pads themselves (the alignment points where they face), so the IK
    keeps the closed configuration; acceptance then checks it like any other.
 """
@@ -48,6 +52,8 @@ __all__ = [
     "CLOSE_GAIN",
     "FLAT_PITCH",
     "PINCH_ELEVATION",
+    "PINCH_FINGERS",
+    "PINCH_STANDOFF",
     "PINCH_UP",
     "PINCH_WIDTH",
     "PITCH",
@@ -67,9 +73,15 @@ PITCH = 0.026
 """Arc spacing [m] of the fingers' pads fanned around a round object (13 mm wide pads)."""
 FLAT_PITCH = 0.02
 """Spacing [m] of the fingers' pads side by side on a flat face or along a stick."""
-PINCH_ELEVATION = 0.6
+PINCH_ELEVATION = 0.35
 """Elevation [rad] of the pinch pads' normals on a thin object: on its upper shoulders, so the
 fingertips stay above the table (pads facing sideways would need the space below the axis)."""
+PINCH_FINGERS = 2
+"""Fingers a pinch needs on the object besides the thumb: a thumb and one finger leave the
+object free to pivot about the line through their contacts (point contacts carry no torsional
+friction), so a lifted stick swings out; two fingers straddling the thumb hold it."""
+PINCH_STANDOFF = 0.003
+"""Distance [m] off the surface the IK puts a pinch's pads at (no curl closure follows)."""
 PINCH_UP = 0.75
 """Largest upward normal component of a pinch pad's wall."""
 PINCH_WIDTH = 0.035

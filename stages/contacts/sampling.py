@@ -27,6 +27,8 @@ from scipy.spatial.transform import Rotation
 from stages.contacts.faces import flat_axes
 from stages.contacts.grasp import (
     PINCH_ELEVATION,
+    PINCH_FINGERS,
+    PINCH_STANDOFF,
     PINCH_UP,
     PINCH_WIDTH,
     closed_pose,
@@ -153,7 +155,13 @@ def _flat_axes(surface: ObjectSurface) -> list[tuple[int, float]]:
 
 
 def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
-    """A grasp sample (see :mod:`stages.contacts.grasp`): fit, close, keep what touches."""
+    """A grasp sample (see :mod:`stages.contacts.grasp`): fit, close, keep what touches.
+
+    Every start pose of the sample is drawn first (the generator's draws in the order a
+    one-by-one loop makes them) and their fits are solved in one batch (the batched IK's rows
+    do not depend on each other); then they are closed in order and the first that grasps is
+    the sample, exactly as if each had been solved when its turn came.
+    """
     from stages.contacts.solve import solve_samples
 
     spec = scene.hand
@@ -161,6 +169,7 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     obj_pos = scene.object_rest_pose[:3]
     axes = _flat_axes(surface)
     open_q = spec.pose_vector("open")
+    draws: list[Sample] = []
     for attempt in range(tries):
         wrist, q, placed, point, normal = _grasp_start_pose(cfg, scene, surface, rng, axes)
         last = attempt == tries - 1
@@ -168,18 +177,29 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
             continue
         # the placed pads a few mm off the surface, facing it (the IK seed recipe)
         noise = rng.normal(0.0, cfg.grasp_noise_sigma, size=point.shape)
-        standoff = GRASP_STANDOFFS[attempt % len(GRASP_STANDOFFS)]
-        goal = point + standoff * normal + noise + obj_pos
-        fit = Sample(wrist, q, placed, goal, normal)
-        sol = solve_samples(cfg.for_mode("grasp"), [fit])
-        wrist, q_fit = sol.wrist[0], sol.q[0]
-        # then every placed finger closes along its curl until it first touches
-        q, reach, on_tip = _close(scene, acceptor, wrist, q_fit, placed)
-        on_tip &= _on_side(cfg, scene, surface, wrist, q, pinch=not placed.all())
+        pinch = not placed.all()
+        standoff = PINCH_STANDOFF if pinch else GRASP_STANDOFFS[attempt % len(GRASP_STANDOFFS)]
+        draws.append(Sample(wrist, q, placed, point + standoff * normal + noise + obj_pos, normal))
+    sol = solve_samples(cfg.for_mode("grasp"), draws)
+    for k, fit in enumerate(draws):
+        placed, pinch = fit.contact, not fit.contact.all()
+        wrist, q_fit = sol.wrist[k], sol.q[k]
+        if pinch:
+            # a pinch's pads go (almost) onto the surface by the IK itself: closing along the
+            # curl from a standoff drives a fingertip's end into the table beside a thin object
+            q, reach, on_tip = q_fit.copy(), np.zeros(len(placed)), placed.copy()
+        else:
+            # then every placed finger closes along its curl until it first touches
+            q, reach, on_tip = _close(scene, acceptor, wrist, q_fit, placed)
+        on_tip &= _on_side(cfg, scene, surface, wrist, q, pinch=pinch)
         acceptor.set(wrist, q)
         on_tip &= np.array([acceptor.on_pad(f) for f in range(len(on_tip))])
-        if on_tip[thumb] and on_tip[:thumb].sum() >= cfg.grasp_fingers[0]:
+        need = max(cfg.grasp_fingers[0], PINCH_FINGERS if pinch else 1)
+        if on_tip[thumb] and on_tip[:thumb].sum() >= need:
             break
+    else:
+        if pinch:  # a thumb and one finger pinching a thin object pivot it out: no grasp
+            on_tip[:thumb] = False  # (rejected as no_opposition)
     return _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
 
 

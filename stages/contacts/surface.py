@@ -96,17 +96,19 @@ class ObjectSurface:
                 c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
                 verts.append(self.data.geom_xpos[g] + c + np.array([-h, h]).reshape(2, 3))
         self.vertices = np.concatenate(verts)  # (V, 3) hull vertices, object frame
+        self.vertices.flags.writeable = False  # bbox and support are computed once from them
+        self._lo, self._hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        self._centred = self.vertices - (self._lo + self._hi) / 2
         self._fromto = np.zeros(6)
 
     @property
     def bbox(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper corners of the hull vertices [m].  # (3,), (3,)"""
-        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+        return self._lo.copy(), self._hi.copy()
 
     def support(self, direction: np.ndarray) -> float:
         """Largest extent of the object along a unit direction from the bbox centre [m]."""
-        lo, hi = self.bbox
-        return float(((self.vertices - (lo + hi) / 2) @ np.asarray(direction)).max())
+        return float((self._centred @ np.asarray(direction)).max())
 
     def nearest(self, points: np.ndarray, distmax: float = 1.0) -> SurfacePoint:
         """Nearest surface point, outward normal and signed distance of each query point.

@@ -111,31 +111,54 @@ def rotation_angle(q1: np.ndarray, q2: np.ndarray) -> float:
     return 2.0 * float(np.arccos(min(1.0, dot)))
 
 
-def squeeze_targets(scene: Scene, grasp: np.ndarray, preshape: np.ndarray, squeeze: float):
+def squeeze_targets(
+    scene: Scene,
+    grasp: np.ndarray,
+    preshape: np.ndarray,
+    squeeze: float,
+    curl: np.ndarray | None = None,
+):
     """Finger targets continued past the grasp along each finger's closing direction.
+
+    A finger's closing direction is its way from the pre-shape to the grasp. Joints at their
+    control limit cannot go on (a pinching finger whose knuckle is fully flexed would not press
+    at all): the part of the squeeze they lose is carried on by the finger's other joints along
+    its ``curl``, so every squeezing finger presses.
 
     Args:
         scene: the scene.
         grasp: the grasp action.  # (n_action,)
         preshape: the pre-shape action the fingers close from.  # (n_action,)
         squeeze: joint-space distance past the grasp, per finger [rad].
+        curl: the hand's curl direction in action space (e.g. neutral - open targets); None:
+            no redistribution.  # (n_action,)
 
     Returns:
         (n_action,) action with squeezed finger targets (wrist unchanged), clipped into the
         actuators' control ranges.
     """
+    model = scene.model
+    ids = scene.actuator_ids
+    limited = model.actuator_ctrllimited[ids].astype(bool)
+    lo = np.where(limited, model.actuator_ctrlrange[ids, 0], -np.inf)
+    hi = np.where(limited, model.actuator_ctrlrange[ids, 1], np.inf)
     out = np.array(grasp, dtype=np.float64)
     for finger in scene.hand.fingers:
         idx = scene.hand.finger_action_indices(finger.name)
         step = grasp[idx] - preshape[idx]
         norm = np.linalg.norm(step)
-        if norm > 1e-6:
-            out[idx] += squeeze * step / norm
-    model = scene.model
-    ids = scene.actuator_ids
-    limited = model.actuator_ctrllimited[ids].astype(bool)
-    lo, hi = model.actuator_ctrlrange[ids, 0], model.actuator_ctrlrange[ids, 1]
-    return np.where(limited, np.clip(out, lo, hi), out)
+        if norm <= 1e-6:
+            continue
+        target = np.clip(out[idx] + squeeze * step / norm, lo[idx], hi[idx])
+        lost = squeeze - float(np.linalg.norm(target - out[idx]))
+        if curl is not None and lost > 1e-6:
+            c = np.asarray(curl, dtype=np.float64)[idx]
+            room = np.where(c > 0, target < hi[idx] - 1e-9, target > lo[idx] + 1e-9)
+            c = np.where(room, c, 0.0)
+            if np.linalg.norm(c) > 1e-6:
+                target = np.clip(target + lost * c / np.linalg.norm(c), lo[idx], hi[idx])
+        out[idx] = target
+    return out
 
 
 def wrap_targets(
@@ -244,6 +267,8 @@ def execute_grasp(
     if free is not None and phases.wrap_free_fingers:
         grasp = wrap_targets(scene, data, grasp, free)
     open_q = scene.pose_ctrl(data, hand.pose_vector("open"))[6:]
+    curl = scene.pose_ctrl(data, hand.pose_vector("neutral"))  # (before the reset: scratch)
+    curl[6:] -= open_q
     preshape = grasp.copy()
     preshape[6:] = open_q + phases.preshape * (grasp[6:] - open_q)
     start = preshape.copy()
@@ -252,7 +277,7 @@ def execute_grasp(
     if data.ncon and min(data.contact[i].dist for i in range(data.ncon)) < -phases.max_start_depth:
         return GraspOutcome(False, "start_penetration", grasp, np.zeros(fmap.n_fingers))
     _ramp(scene, data, start, preshape, phases.approach_seconds)
-    squeezed = squeeze_targets(scene, grasp, preshape, phases.squeeze)
+    squeezed = squeeze_targets(scene, grasp, preshape, phases.squeeze, curl)
     _ramp(scene, data, preshape, squeezed, phases.close_seconds)
     _hold(scene, data, squeezed, phases.settle_seconds)
     forces = finger_forces(scene, data, fmap)

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
 from pipeline.registry import item_rng
@@ -103,3 +104,29 @@ def test_first_touch_stops_a_closing_finger_at_the_surface(can_xml):
                 )
                 assert hit != clear
     assert touched >= 4
+
+
+@pytest.fixture(scope="module")
+def stick_xml(tmp_path_factory):
+    from tests.stages.contacts.conftest import run
+
+    data = tmp_path_factory.mktemp("stick_data")
+    run("decompose", data, {"decompose": {"objects": ["stick"]}})
+    return next((data / "decompose").glob("shard-*/objects/stick/object.xml"))
+
+
+def test_a_stick_pinch_takes_two_fingers_straddling_the_thumb(stick_xml):
+    # a thumb and one finger let a lifted stick pivot out (issue 4): an accepted pinch has the
+    # index and middle finger on the far side, one on each side of the thumb along the stick
+    from stages.contacts.chunk import WorkItem, run_chunk
+
+    res = run_chunk(ContactsConfig(), WorkItem("stick", str(stick_xml), "grasp", 0, 12, 0))
+    rows = res.rows
+    assert len(rows["config_id"]) >= 2, res.rejected
+    for contact, point, normal in zip(
+        rows["in_contact"], rows["contact_point_obj"], rows["contact_normal_obj"], strict=True
+    ):
+        assert contact.tolist() == [True, True, False, False, True]
+        x = point[:, 0]  # the stick lies along x
+        assert min(x[0], x[1]) < x[4] < max(x[0], x[1])
+        assert np.sign(normal[0, 1]) == np.sign(normal[1, 1]) == -np.sign(normal[4, 1])
