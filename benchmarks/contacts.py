@@ -265,7 +265,9 @@ def _stage_benchmark(args) -> None:
         # 1. solvers on identical contact targets (first object), per mode at the stage's own
         # iteration cap of that mode (cfg.for_mode): the batched solver on the benchmark's
         # samples and on a batch of the stage's chunk size, mink on a subset of the former;
-        # grasp mode also one sample per batched solve, as the stage runs it
+        # grasp mode also one fit per batched solve, for reference: the stage solves all of a
+        # chunk's samples in one batch in both modes, since a row's result is bit for bit
+        # independent of its batch (tests/stages/ik/test_batch_independence.py)
         first = str(objects[sorted(objects)[0]] / "object.xml")
         scene, surface, acc = object_context(cfg, first)
         for mode in ("push", "grasp"):

@@ -2,8 +2,9 @@
 
 Sample ``i`` of (object, mode) has the global ``config_id = base + i`` and draws from
 ``item_rng(cfg.seed, config_id)``; the IK of a chunk is batched, but every configuration's
-result depends only on its own sample (the batched solver treats rows independently), so the
-chunking never changes the output.
+result depends only on its own sample (the batched solver's rows are bit for bit independent of
+the batch they are solved in, see tests/stages/ik/test_batch_independence.py), so the chunking
+never changes the output.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from stages.contacts.acceptance import Acceptor
 from stages.contacts.config import ContactsConfig, scene_from_config
 from stages.contacts.repair import repair
 from stages.contacts.sampling import sample_targets
-from stages.contacts.solve import Solution, solve_samples
+from stages.contacts.solve import solve_samples
 from stages.contacts.surface import ObjectSurface
 
 __all__ = ["ChunkResult", "WorkItem", "object_context", "run_chunk"]
@@ -71,14 +72,7 @@ def run_chunk(cfg: ContactsConfig, item: WorkItem, solver: str | None = None) ->
         for i in ids
     ]
     mode_cfg = cfg.for_mode(item.mode)
-    if item.mode == "grasp" and samples:
-        # one batch per grasp: the batched kinematics vectorise over the batch axis, and a row's
-        # last bits can depend on its place in the batch (SIMD lane or tail); grasp solves run
-        # long enough (grasp_max_iters) for that to change a result, which chunking must not
-        parts = [solve_samples(mode_cfg, [s], solver) for s in samples]
-        sol = Solution(*(np.concatenate(f) for f in zip(*parts, strict=True)))
-    else:
-        sol = solve_samples(mode_cfg, samples, solver)
+    sol = solve_samples(mode_cfg, samples, solver)  # one batch; rows are bit-independent
     rejected: Counter[str] = Counter()
     keep: list[tuple] = []
     data = mujoco.MjData(scene.model)

@@ -8,6 +8,11 @@ the paths from the world to the tip points, one level per tree depth: every fing
 Internally every array is batch-last (the batch axis innermost and contiguous, so each
 operation is one long vector loop) and the hinge rotations of all joints are built in one step
 before the levels are composed; the public arrays carry a leading batch axis ``B``.
+
+Every row's arithmetic is independent of the batch it is computed in (bit for bit): the small
+3x3 products are written out as elementwise multiplies and adds in a fixed order (``_matmul3``)
+rather than ``np.einsum``, whose loop (and so its summation order) depends on the operand
+shapes; e.g. with a batch of one it sums ``(a0 + a2) + a1``, with more ``(a0 + a1) + a2``.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from stages.ik.plan import BALL, HINGE, SLIDE, JointGroup, Plan, plan_of
+from stages.ik.plan import BALL, HINGE, SLIDE, JointGroup, Plan, Terms, plan_of
 from stages.ik.problem import IKProblem, IKProblemError
 
 __all__ = ["Kinematics", "forward_kinematics", "forward_points", "point_jacobians"]
@@ -54,11 +59,13 @@ def forward_kinematics(problem: IKProblem, q: np.ndarray) -> Kinematics:
         World points, joint axes and joint anchors.
     """
     q = _check_q(problem, q)
-    points, axes, anchors = _forward_last(plan_of(problem), q)
+    plan = plan_of(problem)
+    points, axes, anchors = _forward_last(plan, q)
+    dofs = plan.dof_rows
     return Kinematics(
         points=np.ascontiguousarray(points.transpose(2, 0, 1)),
-        axes=np.ascontiguousarray(axes.transpose(2, 0, 1)),
-        anchors=np.ascontiguousarray(anchors.transpose(2, 0, 1)),
+        axes=np.ascontiguousarray(axes.transpose(2, 0, 1)[:, dofs]),
+        anchors=np.ascontiguousarray(anchors.transpose(2, 0, 1)[:, dofs]),
     )
 
 
@@ -67,45 +74,80 @@ def _forward_last(plan: Plan, q: np.ndarray):
     contiguous batch vectors (a trailing axis of 3 makes NumPy's inner loops short and slow).
 
     Returns:
-        points (n_targets, 3, B), axes (n_dof, 3, B), anchors (n_dof, 3, B).
+        points (n_targets, 3, B); axes and anchors (J + 1, 3, B) of every hinge/slide joint in
+        the plan's joint-row order, then a zero row (``plan.dof_rows`` picks the dofs' rows).
     """
     batch, n_dof = q.shape
-    axes = np.zeros((n_dof, 3, batch))
-    anchors = np.zeros((n_dof, 3, batch))
-    n_slots = len(plan.bodies)
-    frame_pos = np.zeros((n_slots + 1, 3, batch))  # the last slot is the world
-    frame_rot = np.zeros((n_slots + 1, 3, 3, batch))
-    frame_rot[n_slots] = np.eye(3)[..., None]
+    n_joints = len(plan.joint_values)
+    axes = np.zeros((n_joints + 1, 3, batch))  # the last row stays zero (dofs off every path)
+    anchors = np.zeros((n_joints + 1, 3, batch))
+    world = len(plan.bodies)
+    frame_pos = np.zeros((world + 1, 3, batch))  # level by level; the last frame is the world
+    frame_rot = np.zeros((world + 1, 3, 3, batch))
+    frame_rot[world] = np.eye(3)[..., None]
     values = np.empty((n_dof + plan.fixed_values.size, batch))
     values[:n_dof] = q.T
     values[n_dof:] = plan.fixed_values[:, None]
     angle = values[plan.joint_values] - plan.joint_qpos0[:, None]  # (J, B) [rad | m]
-    coef = np.empty((len(angle), 3, batch))  # Rot(a, t) = I + sin(t) [a]x + (1 - cos(t)) [a]x^2
-    coef[:, 0] = 1.0
-    np.sin(angle, out=coef[:, 1])
-    np.cos(angle, out=coef[:, 2])
-    np.subtract(1.0, coef[:, 2], out=coef[:, 2])
-    joint_rot = np.einsum("jnkl,jnb->jklb", plan.rodrigues, coef)  # (J, 3, 3, B) every hinge
+    # every hinge at once: Rot(a, t) = I + sin(t) [a]x + (1 - cos(t)) [a]x^2  # (J, 3, 3, B)
+    rodrigues = plan.rodrigues[..., None]
+    joint_rot = rodrigues[:, 1] * np.sin(angle)[:, None, None]
+    joint_rot += rodrigues[:, 0]
+    joint_rot += rodrigues[:, 2] * (1.0 - np.cos(angle))[:, None, None]
     for level in plan.levels:
-        parent_rot = frame_rot[level.parents]  # (k, 3, 3, B)
-        pos = frame_pos[level.parents] + _apply(parent_rot, level.pos)
+        parent_rot = frame_rot[level.parent_frames]  # (k, 3, 3, B), a view if consecutive
+        pos = _offset(frame_pos[level.parent_frames], parent_rot, level.pos_terms)
         rot = parent_rot if level.rot_is_identity else _compose(parent_rot, level.rot)
+        if not all(group.whole for group in level.groups):
+            pos, rot = pos.copy(), rot.copy()  # updated in place: no views of parent frames
         for group in level.groups:
             pos, rot = _apply_group(group, angle, joint_rot, pos, rot, axes, anchors)
-        frame_pos[level.slots] = pos
-        frame_rot[level.slots] = rot
-    points = frame_pos[plan.target_slots] + _apply(frame_rot[plan.target_slots], plan.target_local)
+        frame_pos[level.frames] = pos
+        frame_rot[level.frames] = rot
+    frames = plan.target_frames
+    points = _offset(frame_pos[frames], frame_rot[frames], plan.target_terms)
     return points, axes, anchors
 
 
-def _apply(rot: np.ndarray, vec: np.ndarray) -> np.ndarray:
-    """Rotate one constant vector per frame: (k, 3, 3, B) and (k, 3) -> (k, 3, B)."""
-    return np.einsum("kijb,kj->kib", rot, vec)
+def _matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` over axes 1-2 of (broadcasting) stacks of 3x3 matrices, batch last:
+    (k, 3, 3, B) and (k, 3, 3, B or 1) -> (k, 3, 3, B).
+
+    Summed as ``(a0 b0 + a1 b1) + a2 b2`` by elementwise ufuncs, which round every element
+    the same way whatever the shapes, so a row's result never depends on its batch (unlike
+    ``np.einsum``, whose loop order, and so summation order, follows the operand shapes).
+    """
+    out = a[:, :, 0, None] * b[:, None, 0]
+    term = np.multiply(a[:, :, 1, None], b[:, None, 1])
+    out += term
+    out += np.multiply(a[:, :, 2, None], b[:, None, 2], out=term)
+    return out
+
+
+def _apply(rot: np.ndarray, terms: Terms) -> np.ndarray:
+    """Rotate one constant vector per frame, given as its :data:`~stages.ik.plan.Terms`:
+    (k, 3, 3, B) -> (k, 3, B). Summed in column order as :func:`_matmul3` sums: only the zero
+    terms are left out (and a unit column is taken as it is), which changes no value."""
+    out, owned = None, False
+    for j, coef in terms:
+        term = rot[:, :, j] if coef is None else rot[:, :, j] * coef
+        if out is None:
+            out, owned = term, coef is not None
+        elif owned:
+            out += term
+        else:
+            out, owned = out + term, True
+    return out
+
+
+def _offset(origin: np.ndarray, rot: np.ndarray, terms: Terms) -> np.ndarray:
+    """``origin + rot @ v`` for constant vectors ``v`` (as their terms).  # (k, 3, B)"""
+    return origin + _apply(rot, terms) if terms else origin
 
 
 def _compose(rot: np.ndarray, mat: np.ndarray) -> np.ndarray:
     """``rot @ mat`` per frame: (k, 3, 3, B) and constant (k, 3, 3) -> (k, 3, 3, B)."""
-    return np.einsum("kijb,kjl->kilb", rot, mat)
+    return _matmul3(rot, mat[..., None])
 
 
 def _apply_group(group: JointGroup, angle, joint_rot, pos, rot, axes, anchors):
@@ -117,26 +159,21 @@ def _apply_group(group: JointGroup, angle, joint_rot, pos, rot, axes, anchors):
     """
     r = rot if group.whole else rot[group.local]  # (g, 3, 3, B)
     p = pos if group.whole else pos[group.local]  # (g, 3, B)
-    anchor = p + _apply(r, group.pos) if group.has_offset else p
+    anchor = _offset(p, r, group.pos_terms)
     rows = slice(group.start, group.start + len(group.local))
     if group.kind != BALL:
-        axis_world = _apply(r, group.axis)  # (g, 3, B)
-        if group.all_optimised:
-            axes[group.columns] = axis_world
-            anchors[group.columns] = anchor
-        else:
-            optimised = group.columns >= 0
-            axes[group.columns[optimised]] = axis_world[optimised]
-            anchors[group.columns[optimised]] = anchor[optimised]
+        axis_world = _apply(r, group.axis_terms)  # (g, 3, B)
+        axes[rows] = axis_world
+        anchors[rows] = anchor
     if group.kind == SLIDE:
         p = p + axis_world * angle[rows, None]
     else:
         if group.kind == HINGE:
-            r = np.einsum("gijb,gjlb->gilb", r, joint_rot[rows])
+            r = _matmul3(r, joint_rot[rows])
         else:
             r = _compose(r, group.fixed_rot)
-        if group.has_offset:
-            p = anchor - _apply(r, group.pos)
+        if group.pos_terms:
+            p = anchor - _apply(r, group.pos_terms)
     if group.whole:
         return p, r
     pos[group.local], rot[group.local] = p, r
@@ -164,16 +201,20 @@ def jacobians_from(problem: IKProblem, kin: Kinematics) -> np.ndarray:
     """
     plan = plan_of(problem)
     # hinge column: axis x (p - anchor) = axis x p + anchor x axis; slide column: axis
-    hinge = plan.hinge[:, None]
-    cross_axes = np.where(hinge, kin.axes, 0.0)  # (B, n_dof, 3)
-    constant = np.where(hinge, np.cross(kin.anchors, kin.axes), kin.axes)  # (B, n_dof, 3)
-    a = np.swapaxes(cross_axes, 1, 2)[:, None]  # (B, 1, 3, n_dof)
+    u, w = np.swapaxes(kin.anchors, 1, 2), np.swapaxes(kin.axes, 1, 2)  # (B, 3, n_dof)
+    moment = np.empty(u.shape)  # anchor x axis, written out (np.cross is slow on small arrays)
+    moment[:, 0] = u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1]
+    moment[:, 1] = u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2]
+    moment[:, 2] = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]
+    constant = np.where(plan.hinge, moment, w)  # (B, 3, n_dof)
+    a = np.where(plan.hinge, w, 0.0)[:, None]  # (B, 1, 3, n_dof)
     p = kin.points[..., None]  # (B, n_targets, 3, 1)
     jac = np.empty((len(p), problem.n_targets, 3, problem.n_dof))
-    jac[:, :, 0] = a[:, :, 1] * p[:, :, 2] - a[:, :, 2] * p[:, :, 1]
-    jac[:, :, 1] = a[:, :, 2] * p[:, :, 0] - a[:, :, 0] * p[:, :, 2]
-    jac[:, :, 2] = a[:, :, 0] * p[:, :, 1] - a[:, :, 1] * p[:, :, 0]
-    jac += np.swapaxes(constant, 1, 2)[:, None]
+    term = np.empty((len(p), problem.n_targets, problem.n_dof))
+    for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # (axis x p)_k = a_i p_j - a_j p_i
+        np.multiply(a[:, :, i], p[:, :, j], out=jac[:, :, k])
+        jac[:, :, k] -= np.multiply(a[:, :, j], p[:, :, i], out=term)
+    jac += constant[:, None]
     jac *= plan.ancestor[None, :, None, :]
     return jac
 

@@ -17,12 +17,29 @@ import numpy as np
 
 from stages.ik.problem import IKProblem
 
-__all__ = ["BALL", "HINGE", "SLIDE", "JointGroup", "Level", "Plan", "plan_of"]
+__all__ = ["BALL", "HINGE", "SLIDE", "JointGroup", "Level", "Plan", "Terms", "plan_of", "terms_of"]
 
 HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
 SLIDE = int(mujoco.mjtJoint.mjJNT_SLIDE)
 BALL = int(mujoco.mjtJoint.mjJNT_BALL)
 _FREE = int(mujoco.mjtJoint.mjJNT_FREE)
+
+
+Terms = tuple[tuple[int, "np.ndarray | None"], ...]
+"""The nonzero columns ``j`` of constant vectors ``v`` (k, 3), each with its coefficients
+``v[:, j]`` shaped (k, 1, 1) for batch-last broadcasting, or None where every one is 1."""
+
+
+def terms_of(vectors: np.ndarray) -> Terms:
+    """The :data:`Terms` of constant vectors (k, 3): a product ``R v`` then sums only the
+    columns of ``R`` that can contribute (dropping ``0 * x`` terms keeps every value)."""
+    vectors = np.asarray(vectors, dtype=float).reshape(-1, 3)
+    terms = []
+    for j in range(3):
+        column = vectors[:, j]
+        if np.any(column != 0.0):
+            terms.append((j, None if np.all(column == 1.0) else column[:, None, None].copy()))
+    return tuple(terms)
 
 
 @dataclass(frozen=True)
@@ -60,6 +77,8 @@ class JointGroup:
     whole: bool  # the group holds every body of its level, in order
     start: int  # first row of the group's joints in the pass's joint-value arrays
     fixed_rot: np.ndarray  # (g, 3, 3) rotation of a fixed ball joint
+    axis_terms: Terms  # of ``axis``
+    pos_terms: Terms  # of ``pos``
 
 
 @dataclass(frozen=True)
@@ -70,6 +89,9 @@ class Level:
     rot: np.ndarray  # (k, 3, 3) body_quat as a matrix
     rot_is_identity: bool
     groups: tuple[JointGroup, ...]
+    pos_terms: Terms  # of ``pos``
+    frames: slice | np.ndarray  # where the pass keeps these bodies' frames (level-major order)
+    parent_frames: slice | np.ndarray  # and where their parents' frames are
 
 
 @dataclass(frozen=True)
@@ -82,6 +104,9 @@ class Plan:
     rodrigues: np.ndarray  # (J, 3, 3, 3) I, [a]x, [a]x^2 of each (zero for slides)
     target_slots: np.ndarray  # (n_targets,) plan slot of each target's body
     target_local: np.ndarray  # (n_targets, 3) point in its body frame [m]
+    target_terms: Terms  # of ``target_local``
+    target_frames: np.ndarray  # (n_targets,) frame of each target's body in the pass
+    dof_rows: np.ndarray  # (n_dof,) row of each optimised dof in the joint-value arrays, J if none
     hinge: np.ndarray  # (n_dof,) bool
     ancestor: np.ndarray  # (n_targets, n_dof) bool: dof moves the target
 
@@ -168,7 +193,13 @@ def _build_plan(problem: IKProblem) -> Plan:
     for t, body in enumerate(target_bodies):
         ancestor[t, sorted(ancestor_cols[body])] = True
     hinge = model.jnt_type[problem.joint_ids] == HINGE
-    levels, fixed_values, (values, qpos0, rodrigues) = _build_levels(bodies, problem.n_dof)
+    levels, fixed_values, (values, qpos0, rodrigues), frame_of = _build_levels(bodies, n_dof)
+    dof_rows = np.full(n_dof, len(values))  # a dof that moves no target: the zero row
+    for level in levels:
+        for group in level.groups:
+            for i, column in enumerate(group.columns):
+                if group.kind != BALL and column >= 0:
+                    dof_rows[column] = group.start + i
     return Plan(
         joint_values=values,
         joint_qpos0=qpos0,
@@ -178,6 +209,9 @@ def _build_plan(problem: IKProblem) -> Plan:
         fixed_values=fixed_values,
         target_slots=np.array([slot_of[b] for b in target_bodies]),
         target_local=np.array(target_local, dtype=float).reshape(-1, 3),
+        target_terms=terms_of(np.array(target_local, dtype=float)),
+        target_frames=np.array([frame_of[slot_of[b]] for b in target_bodies]),
+        dof_rows=dof_rows,
         hinge=hinge,
         ancestor=ancestor,
     )
@@ -194,8 +228,10 @@ def _build_levels(bodies: list[_Body], n_dof: int):
     joint_qpos0: list[float] = []
     rodrigues: list[np.ndarray] = []
     levels = []
+    frame_of = {world: world}  # plan slot -> frame in the pass, numbered level by level
     for d in range(max(depth) + 1):
         slots = [s for s, dd in enumerate(depth) if dd == d]
+        frame_of.update((s, len(frame_of) - 1) for s in slots)
         members = [bodies[s] for s in slots]
         parents, pos, rot, joint_lists = [], [], [], []
         for body in members:
@@ -235,12 +271,16 @@ def _build_levels(bodies: list[_Body], n_dof: int):
                     rodrigues.extend(
                         np.stack([np.eye(3), j.skew, j.skew2]) * (kind == HINGE) for _, j in picked
                     )
+                axis = np.array([j.axis for _, j in picked])
+                pos_j = np.array([j.pos for _, j in picked])
                 groups.append(
                     JointGroup(
                         kind=kind,
                         local=np.array([i for i, _ in picked]),
-                        axis=np.array([j.axis for _, j in picked]),
-                        pos=np.array([j.pos for _, j in picked]),
+                        axis=axis,
+                        pos=pos_j,
+                        axis_terms=terms_of(axis),
+                        pos_terms=terms_of(pos_j),
                         has_offset=any(j.has_offset for _, j in picked),
                         columns=np.array([j.column for _, j in picked]),
                         all_optimised=all(j.column >= 0 for _, j in picked),
@@ -265,6 +305,9 @@ def _build_levels(bodies: list[_Body], n_dof: int):
                 rot=rot_arr,
                 rot_is_identity=bool(np.allclose(rot_arr, np.eye(3), rtol=0, atol=0)),
                 groups=tuple(groups),
+                pos_terms=terms_of(np.array(pos, dtype=float)),
+                frames=_index([frame_of[s] for s in slots]),
+                parent_frames=_index([frame_of[s] for s in parents]),
             )
         )
     joints = (
@@ -272,7 +315,15 @@ def _build_levels(bodies: list[_Body], n_dof: int):
         np.array(joint_qpos0, dtype=float),
         np.array(rodrigues, dtype=float).reshape(-1, 3, 3, 3),
     )
-    return tuple(levels), np.array(fixed_values), joints
+    return tuple(levels), np.array(fixed_values), joints, frame_of
+
+
+def _index(rows: list[int]) -> slice | np.ndarray:
+    """``rows`` as a slice where they are consecutive (a view instead of a gather), else as
+    an index array."""
+    if rows == list(range(rows[0], rows[0] + len(rows))):
+        return slice(rows[0], rows[0] + len(rows))
+    return np.array(rows)
 
 
 def _skew(v: np.ndarray) -> np.ndarray:

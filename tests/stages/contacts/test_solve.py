@@ -42,3 +42,24 @@ def test_samples_are_deterministic(can_xml):
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)
     assert not np.allclose(a.wrist, c.wrist)
+
+
+def test_batched_rows_do_not_depend_on_the_chunk(can_xml):
+    """What chunking relies on: a sample's solution is bit for bit the same solved alone, in
+    the whole chunk or in any split of it (grasp mode's iteration cap)."""
+    cfg = ContactsConfig(ik_tol=1e-5).for_mode("grasp")  # tight: rows stop at different times
+    scene = scene_from_config(cfg, can_xml)
+    surface = ObjectSurface(can_xml)
+    acc = Acceptor(cfg, scene, surface)
+    samples = [
+        sample_targets(cfg, "push", scene, surface, item_rng(3, i), acc.blocked) for i in range(12)
+    ]
+    whole = solve_samples(cfg, samples, "batched")
+    assert len(set(whole.iterations.tolist())) >= 4 and whole.iterations.max() > 20
+    for sizes in ([1] * 12, [2, 3, 7], [5, 1, 6], [11, 1]):
+        bounds = np.cumsum([0, *sizes])
+        splits = zip(bounds[:-1], bounds[1:], strict=True)
+        parts = [solve_samples(cfg, samples[a:b], "batched") for a, b in splits]
+        for field, want in zip(whole._fields, whole, strict=True):
+            got = np.concatenate([getattr(p, field) for p in parts])
+            assert np.array_equal(got, want), (field, sizes)

@@ -15,11 +15,13 @@ def _sections(**contacts):
 
 
 def test_shards_and_chunking_do_not_change_the_table(decomposed, tmp_path):
+    """Chunks of 8 (8 + 4 samples per mode) vs 3 shards in chunks of 11 (11 + 1): each mode's
+    samples, grasps included, are solved in differently sized batches, one of them alone."""
     one, two = tmp_path / "one", tmp_path / "two"
     for d in (one, two):
         shutil.copytree(decomposed / "decompose", d / "decompose")
     run("contacts", one, _sections())
-    run("contacts", two, _sections(num_shards=3, chunk_size=5))
+    run("contacts", two, _sections(num_shards=3, chunk_size=11))
     a = read_contacts(sorted((one / "contacts").glob("shard-*")))
     b = read_contacts(sorted((two / "contacts").glob("shard-*")))
     assert a.num_rows > 0
@@ -38,6 +40,7 @@ def test_shards_and_chunking_do_not_change_the_table(decomposed, tmp_path):
     assert np.all(to_numpy(a, "max_depth") <= 1e-3 + 1e-9)
     modes = to_numpy(a, "mode")
     assert set(modes) <= {"push", "grasp"}
+    assert np.sum(modes == "grasp") >= 3 and np.sum(modes == "push") >= 3  # both compared
     assert np.all(contact[modes == "grasp", 4])  # the thumb touches in every grasp
 
 

@@ -45,7 +45,7 @@ def test_dof_mask_freezes_dofs_and_zero_weights_drop_targets(problem):
         dof_mask=mask[2:3],
         converge_mask=conv[2:3],
     )
-    np.testing.assert_allclose(alone.q[0], res.q[2], atol=1e-10)
+    np.testing.assert_array_equal(alone.q[0], res.q[2])
 
 
 def test_convergence_mask_and_posture_reference_in_both_solvers(problem):

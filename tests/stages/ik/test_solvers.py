@@ -91,8 +91,8 @@ def test_batched_is_deterministic_and_batch_independent(problem):
     for a, b in zip(first, second, strict=True):
         np.testing.assert_array_equal(a, b)
     alone = solve_batched(problem, q0[4:5], targets[4:5], max_iters=50, tol=TOL)
-    np.testing.assert_allclose(alone.q[0], first.q[4], atol=1e-10)
-    assert alone.iterations[0] == first.iterations[4]
+    for a, b in zip(alone, first, strict=True):  # bit for bit (test_batch_independence.py)
+        np.testing.assert_array_equal(a[0], b[4])
 
 
 def test_solvers_reject_bad_shapes(problem):
