@@ -214,11 +214,12 @@ class Acceptor:
         return float(best), point
 
     def on_pad(self, finger: int) -> bool:
-        """Whether the finger's pad touches the object (within ``pad_tolerance``) at a point
-        inside its pad region, as :meth:`check` asks of a contacting finger (after :meth:`set`).
+        """Whether the finger's pad touches the object (within ``pad_tolerance``, at most
+        ``pad_depth`` deep) at a point inside its pad region, as :meth:`check` asks of a
+        contacting finger (after :meth:`set`).
         """
         dist, p = self.pad_distance(finger, distmax=0.05)
-        if p is None or dist > self.cfg.pad_tolerance:
+        if p is None or not -self.cfg.pad_depth <= dist <= self.cfg.pad_tolerance:
             return False
         d, site = self.data, self.scene.pad_site_ids[finger]
         rel = d.site_xmat[site].reshape(3, 3).T @ (p - d.site_xpos[site])

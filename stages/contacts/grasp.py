@@ -34,7 +34,9 @@ grasps, generalised by geometry:
    on) or opens. Start poses are redrawn until the thumb and at least one finger touch so.
    A pinch does not close: the IK puts its pads :data:`PINCH_STANDOFF` off the surface (a curl
    from further out drives a fingertip's end into the table beside a thin object), and it
-   needs :data:`PINCH_FINGERS` fingers; a pinch that never gets them is no grasp.
+   needs :data:`PINCH_FINGERS` fingers; a pinch that never gets them is no grasp. Neither
+   does a grasp of a flat face: the IK puts the pads :data:`FLAT_STANDOFF` off it (a finger
+   curling onto a flat face touches it with its pad's tip edge, outside the tactile grid).
 4. Targets: the closed pads themselves (the alignment points where they face), so the IK
    keeps the closed configuration; acceptance then checks it like any other.
 """
@@ -51,6 +53,7 @@ __all__ = [
     "APERTURE",
     "CLOSE_GAIN",
     "FLAT_PITCH",
+    "FLAT_STANDOFF",
     "PINCH_ELEVATION",
     "PINCH_FINGERS",
     "PINCH_STANDOFF",
@@ -82,6 +85,9 @@ object free to pivot about the line through their contacts (point contacts carry
 friction), so a lifted stick swings out; two fingers straddling the thumb hold it."""
 PINCH_STANDOFF = 0.003
 """Distance [m] off the surface the IK puts a pinch's pads at (no curl closure follows)."""
+FLAT_STANDOFF = 0.0015
+"""Distance [m] off a flat face the IK puts the pads at (no curl closure follows: a finger
+curling onto a flat face touches it with its pad's tip edge first)."""
 PINCH_UP = 0.75
 """Largest upward normal component of a pinch pad's wall."""
 PINCH_WIDTH = 0.035

@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from stages.contacts.faces import flat_axes
 from stages.contacts.grasp import (
+    FLAT_STANDOFF,
     PINCH_ELEVATION,
     PINCH_FINGERS,
     PINCH_STANDOFF,
@@ -160,7 +161,10 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     Every start pose of the sample is drawn first (the generator's draws in the order a
     one-by-one loop makes them) and their fits are solved in one batch (the batched IK's rows
     do not depend on each other); then they are closed in order and the first that grasps is
-    the sample, exactly as if each had been solved when its turn came.
+    the sample, exactly as if each had been solved when its turn came. A start pose that is
+    no pinch has two fits: its pads placed on the surface by the IK and the curl closure (on
+    a flat face the placement first, on a round object the closure first; every start pose's
+    first fit is tried before any second one).
     """
     from stages.contacts.solve import solve_samples
 
@@ -170,23 +174,39 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     axes = _flat_axes(surface)
     open_q = spec.pose_vector("open")
     draws: list[Sample] = []
+    direct: list[bool] = []
+    order: list[tuple[int, int]] = []
     for attempt in range(tries):
-        wrist, q, placed, point, normal = _grasp_start_pose(cfg, scene, surface, rng, axes)
+        wrist, q, placed, point, normal, flat = _grasp_start_pose(cfg, scene, surface, rng, axes)
         last = attempt == tries - 1
         if not last and blocked is not None and blocked(wrist, open_q):
             continue
         # the placed pads a few mm off the surface, facing it (the IK seed recipe)
         noise = rng.normal(0.0, cfg.grasp_noise_sigma, size=point.shape)
         pinch = not placed.all()
-        standoff = PINCH_STANDOFF if pinch else GRASP_STANDOFFS[attempt % len(GRASP_STANDOFFS)]
-        draws.append(Sample(wrist, q, placed, point + standoff * normal + noise + obj_pos, normal))
+        # (standoff, placed directly): a pinch is placed; a flat face is placed first and
+        # closed onto where that fails, a round object the other way round
+        curl = (GRASP_STANDOFFS[attempt % len(GRASP_STANDOFFS)], False)
+        if pinch:
+            fits = [(PINCH_STANDOFF, True)]
+        else:
+            fits = [(FLAT_STANDOFF, True), curl] if flat else [curl, (FLAT_STANDOFF, True)]
+        for rank, (standoff, how) in enumerate(fits):
+            goal = point + standoff * normal + noise + obj_pos
+            draws.append(Sample(wrist, q, placed, goal, normal))
+            direct.append(how)
+            order.append((rank, len(order)))
+    # every start pose's first fit in turn, then the second ones
+    keep = [k for _, k in sorted(order)]
+    draws, direct = [draws[k] for k in keep], [direct[k] for k in keep]
     sol = solve_samples(cfg.for_mode("grasp"), draws)
     for k, fit in enumerate(draws):
         placed, pinch = fit.contact, not fit.contact.all()
         wrist, q_fit = sol.wrist[k], sol.q[k]
-        if pinch:
-            # a pinch's pads go (almost) onto the surface by the IK itself: closing along the
-            # curl from a standoff drives a fingertip's end into the table beside a thin object
+        if direct[k]:
+            # a pinch's or a flat face's pads go (almost) onto the surface by the IK itself:
+            # closing along the curl from a standoff drives a fingertip's end into the table
+            # beside a thin object, and onto a flat face the pad's tip edge touches first
             q, reach, on_tip = q_fit.copy(), np.zeros(len(placed)), placed.copy()
         else:
             # then every placed finger closes along its curl until it first touches
@@ -209,7 +229,8 @@ def _grasp_start_pose(cfg, scene, surface, rng, axes):
 
     Returns:
         Wrist (6,), finger joints (J,) (neutral; unplaced fingers open), the placed fingers
-        (F,) and the pad targets on the surface (F, 3) [m, object frame] with their normals.
+        (F,), the pad targets on the surface (F, 3) [m, object frame] with their normals, and
+        whether the fingers' side is a flat face.
     """
     spec = scene.hand
     n_f = len(spec.fingers)
@@ -238,7 +259,7 @@ def _grasp_start_pose(cfg, scene, surface, rng, axes):
     centre = goal[placed].mean(axis=0)
     rot, pos = spin @ rot, centre + spin @ (pos - centre)
     wrist = wrist_from_pose(scene, rot[None], pos[None])[0]
-    return wrist, q, placed, point, normal
+    return wrist, q, placed, point, normal, site.flat
 
 
 def _close(scene, acceptor, wrist, q, placed):

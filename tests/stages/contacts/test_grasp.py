@@ -130,3 +130,61 @@ def test_a_stick_pinch_takes_two_fingers_straddling_the_thumb(stick_xml):
         x = point[:, 0]  # the stick lies along x
         assert min(x[0], x[1]) < x[4] < max(x[0], x[1])
         assert np.sign(normal[0, 1]) == np.sign(normal[1, 1]) == -np.sign(normal[4, 1])
+
+
+@pytest.fixture(scope="module")
+def box_xml(tmp_path_factory):
+    from tests.stages.contacts.conftest import run
+
+    data = tmp_path_factory.mktemp("box_data")
+    run("decompose", data, {"decompose": {"objects": ["box"]}})
+    return next((data / "decompose").glob("shard-*/objects/box/object.xml"))
+
+
+def test_flat_faces_are_grasped_with_pads_inside_their_tactile_grid(box_xml):
+    # a finger curling onto a flat face touches it with its pad's tip edge, outside the
+    # tactile grid (the box had no accepted grasp that way); placing the pads by the IK does
+    from stages.contacts.chunk import WorkItem, run_chunk
+
+    cfg = ContactsConfig()
+    res = run_chunk(cfg, WorkItem("box", str(box_xml), "grasp", 0, 16, 0))
+    rows = res.rows
+    assert len(rows["config_id"]) >= 4, res.rejected
+    hx, hy = hand_scene(cfg.hand).hand.pad.half_size
+    for contact, uv, dist, normal in zip(
+        rows["in_contact"],
+        rows["pad_uv"],
+        rows["surface_distance"],
+        rows["contact_normal_obj"],
+        strict=True,
+    ):
+        assert contact[4] and contact[:4].any()
+        assert np.all(np.abs(uv[contact]) <= np.array([hx, hy]) + 1e-3)
+        assert np.all(np.abs(dist[contact]) <= cfg.pad_tolerance + 1e-9)
+        # thumb and fingers on the two opposite faces of the box's thin axis (x)
+        assert normal[4, 0] * normal[contact[:4].argmax(), 0] < -0.9
+
+
+def test_on_pad_rejects_a_pad_pressed_deeper_than_the_pad_depth(ball_xml):
+    cfg = ContactsConfig()
+    scene = scene_from_config(cfg, ball_xml)
+    acc = Acceptor(cfg, scene, ObjectSurface(ball_xml))
+    res = None
+    from stages.contacts.chunk import WorkItem, run_chunk
+
+    res = run_chunk(cfg, WorkItem("ball", str(ball_xml), "grasp", 0, 4, 0))
+    wrist, q = res.rows["hand_q"][0][:6], res.rows["finger_q"][0]
+    acc.set(wrist, q)
+    thumb = 4
+    assert acc.on_pad(thumb)
+    # push the whole hand toward the ball along the thumb pad's normal until it is too deep
+    d = acc.data
+    n = d.site_xmat[scene.pad_site_ids[thumb]].reshape(3, 3)[:, 2]
+    for depth in np.linspace(0.0, 0.01, 41):
+        acc.set(wrist + np.concatenate([depth * n, np.zeros(3)]), q)
+        dist, _ = acc.pad_distance(thumb)
+        if dist < -cfg.pad_depth - 5e-4:
+            assert not acc.on_pad(thumb)
+            break
+    else:
+        raise AssertionError("the thumb pad never got deeper than the pad depth")
