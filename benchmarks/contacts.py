@@ -186,14 +186,17 @@ def main() -> int:
 
 
 def _grasp_fit(cfg, scene, surface, rng):
-    """The IK problem of a grasp's fit: the placed pads ``STANDOFF`` off the surface."""
-    from stages.contacts.grasp import STANDOFF
+    """The IK problem of a grasp's first fit, as the stage draws it: a pinch's pads
+    ``PINCH_STANDOFF`` off the surface, a flat face's ``FLAT_STANDOFF``, otherwise ``STANDOFF``
+    (where the curl closure starts)."""
+    from stages.contacts.grasp import FLAT_STANDOFF, PINCH_STANDOFF, STANDOFF
     from stages.contacts.sampling import Sample, _flat_axes, _grasp_start_pose
 
-    wrist, q, placed, point, normal = _grasp_start_pose(
+    wrist, q, placed, point, normal, flat = _grasp_start_pose(
         cfg, scene, surface, rng, _flat_axes(surface)
     )
-    goal = point + STANDOFF * normal + scene.object_rest_pose[:3]
+    standoff = PINCH_STANDOFF if not placed.all() else FLAT_STANDOFF if flat else STANDOFF
+    goal = point + standoff * normal + scene.object_rest_pose[:3]
     return Sample(wrist, q, placed, goal, normal)
 
 
