@@ -74,6 +74,19 @@ class EvaluateConfig:
         "Post-process the contact policy's placements: project the pads meant to touch onto "
         "the object's surface with the contacts IK (false: the sampled placements as they are).",
     )
+    fit_pinch: bool = param(
+        True,
+        "Post-process the contact policy's placements: also refit each into a thumb-versus-"
+        "fingers pinch of the object's surface (stages.evaluate.pinch); pinches that can make "
+        "the goal's turn win the selection (false: pad projection only).",
+    )
+    pinch_standoff: float = param(
+        0.0015,
+        "Distance of the pinch fitter's pad targets outside the surface [m] (the squeeze "
+        "closes it; from 3 mm, the contacts stage's pinch standoff, DexMove's squeeze held "
+        "fewer cans: 42 vs 50-58 % closed-loop success at 0-1.5 mm, 24 rollouts each).",
+        range=(0.0, 0.02),
+    )
     command_history: bool = param(
         True,
         "DexMove's planners see the commanded hand states (the position targets; the "

@@ -25,7 +25,7 @@ from stages.sim.scene import Scene
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.labels import HandIK, hand_ik_problem
 
-__all__ = ["PadProjector", "Projection"]
+__all__ = ["PadProjector", "Pinch", "Projection"]
 
 
 class Projection(NamedTuple):
@@ -34,6 +34,21 @@ class Projection(NamedTuple):
     hands: np.ndarray  # (B, 6 + J) wrist 6 + finger joints
     touching: np.ndarray  # (B, F) bool: pads projected onto the surface
     tip_error: np.ndarray  # (B,) largest distance of a projected pad to its target [m]
+
+
+class Pinch(NamedTuple):
+    """Kinematic pinch check of a placement (object at rest)."""
+
+    thumb: bool  # the thumb pad (the last pad) is on the surface
+    fingers: int  # other pads on the surface
+    opposition: float  # cos between the thumb's outward normal and the touching fingers' mean
+    #                    (-1: squeezing straight at each other; 1 without a thumb or finger)
+
+    @property
+    def ok(self) -> bool:
+        """The thumb and at least one finger on the surface, squeezing against each other
+        within 60 deg (a caging pinch that can carry a normal load)."""
+        return self.thumb and self.fingers >= 1 and self.opposition < -0.5
 
 
 @functools.lru_cache(maxsize=8)
@@ -80,6 +95,19 @@ class PadProjector:
         d.qpos[s.wrist_qpos_adr], d.qpos[s.finger_qpos_adr] = hand[:6], hand[6:]
         mujoco.mj_kinematics(s.model, d)
         return d.site_xpos[s.pad_site_ids].copy()
+
+    def pinch(self, hand: np.ndarray, touch: float = 0.005) -> Pinch:
+        """Whether placement ``hand`` pinches the object: pads within ``touch`` [m] of its
+        surface (either side) count as on it; the thumb is the last pad."""
+        local = (self.pads(np.asarray(hand, dtype=np.float64)) - self.obj_pos) @ self.obj_rot
+        near = self.surface.nearest(local, distmax=1.0)
+        on = np.abs(near.distance) < touch
+        fingers = on[:-1]
+        if not (on[-1] and fingers.any()):
+            return Pinch(bool(on[-1]), int(fingers.sum()), 1.0)
+        n_f = near.normal[:-1][fingers].mean(axis=0)
+        n_f = n_f / max(float(np.linalg.norm(n_f)), 1e-9)
+        return Pinch(True, int(fingers.sum()), float(near.normal[-1] @ n_f))
 
     def project(self, hands: np.ndarray) -> Projection:
         """Projected placements of ``hands`` (B, 6 + J)."""

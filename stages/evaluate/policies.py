@@ -21,8 +21,10 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from stages.evaluate.pinch import PinchFitter
 from stages.evaluate.placement import PadProjector
 from stages.policies import ContactPolicy, DexMovePolicy, PolicyModel, TaFoNet
+from stages.relocation.carry import wrist_turn_feasible
 from stages.relocation.geometry import goal_in_start_frame
 from stages.relocation.harness import Chunk, EvaluationError, Planner, Simulation
 
@@ -68,35 +70,70 @@ def place_hand(
     generator: torch.Generator,
     approach_travel: float = 0.0,
     projector: PadProjector | None = None,
+    fitter: PinchFitter | None = None,
 ) -> np.ndarray:
     """The best of ``candidates`` sampled placements (wrist 6 + joints), approached.  # (28,)
 
     With a ``projector`` every sample's pads are first projected onto the object by IK
     (:class:`~stages.evaluate.placement.PadProjector`, the method's post-processing) and backed
-    off until no hand link sinks deeper than ``penetration_limit``. Placements within
-    ``penetration_limit`` beat deeper ones; then those whose afforded push points within 45 deg
-    of the goal direction (:meth:`Simulation.push_alignment`); then more touching fingertips,
-    then better alignment, then a smaller fingertip-object gap, then less penetration. The
-    winner then slides toward the object until a fingertip touches
-    (:meth:`Simulation.approach`, at most ``approach_travel`` [m]; 0 keeps the sampled
-    placement).
+    off until no hand link sinks deeper than ``penetration_limit``. With a ``fitter`` every
+    sample is also refitted into a thumb-versus-fingers pinch
+    (:class:`~stages.evaluate.pinch.PinchFitter`) and backed off alike; both versions compete.
+    Placements within ``penetration_limit`` beat deeper ones; then pinches (the fitter's
+    kinematic check: thumb and a finger on the surface, opposed) whose wrist can make the turn
+    the goal needs (:func:`~stages.relocation.carry.wrist_turn_feasible`) and whose fingers
+    push within 45 deg of the goal direction (from the fingers toward the thumb, the carry of
+    the demonstrations); then those whose afforded push points within 45 deg of the goal
+    direction (:meth:`Simulation.push_alignment`); then more touching fingertips, then better
+    alignment, then a smaller fingertip-object gap, then less penetration. The fitter also
+    refits every sample turned about the object's vertical axis so that its fingers push along
+    the goal direction, and so that its thumb does (:meth:`PinchFitter.aim`: the sample's pinch
+    at another azimuth of the object; a wrist hinge limit may rule one of them out). A winner
+    that is no pinch then slides toward the object until a fingertip touches
+    (:meth:`Simulation.approach`, at most ``approach_travel`` [m]; 0 keeps the placement).
     """
     batch = {
         "points": torch.as_tensor(np.repeat(points[None], candidates, axis=0)),
         "goal": torch.as_tensor(np.repeat(goal_rel[None], candidates, axis=0), dtype=torch.float32),
     }
-    hands = policy.sample(batch, generator=generator).numpy().astype(np.float64)
+    raw = policy.sample(batch, generator=generator).numpy().astype(np.float64)
+    hands = raw
     if projector is not None:
-        hands = projector.project(hands).hands
+        hands = projector.project(raw).hands
         hands = np.stack([sim.retreat(h, penetration_limit) for h in hands])
+    want = np.asarray(goal_rel[:2], dtype=np.float64)
+    if fitter is not None:
+        aimed = [raw]
+        if np.any(want):
+            aimed += [fitter.aim(raw, want), fitter.aim(raw, want, flip=True)]
+        fitted = fitter.fit(np.concatenate(aimed))
+        retreated = np.stack([sim.retreat(h, penetration_limit) for h in fitted])
+        hands = np.concatenate([retreated, hands])
     scores = []
     for h in hands:
         touching, pen = sim.check_placement(h)
-        cos = sim.push_alignment(h, goal_rel[:2]) if np.any(goal_rel[:2]) else 1.0
+        cos = sim.push_alignment(h, want) if np.any(want) else 1.0
         gap = sim.placement_gap(h)
-        scores.append((pen <= penetration_limit, cos >= 0.7, touching, round(cos, 1), -gap, -pen))
-    best = hands[max(range(candidates), key=lambda i: scores[i])]
-    return sim.approach(best, approach_travel, penetration_limit)
+        pinch = fitter is not None and _carry_ready(fitter, h, want, float(goal_rel[2]))
+        scores.append(
+            (pen <= penetration_limit, pinch, cos >= 0.7, touching, round(cos, 1), -gap, -pen)
+        )
+    k = max(range(len(hands)), key=lambda i: scores[i])
+    if scores[k][1]:
+        return hands[k]
+    return sim.approach(hands[k], approach_travel, penetration_limit)
+
+
+def _carry_ready(fitter: PinchFitter, hand: np.ndarray, want: np.ndarray, turn: float) -> bool:
+    """Whether ``hand`` pinches the object, its wrist can turn by ``turn`` [rad] and its
+    fingers push within 45 deg of the planar direction ``want``."""
+    if not fitter.pinch(hand).ok or not wrist_turn_feasible(hand, turn):
+        return False
+    if not np.any(want):
+        return True
+    pads = fitter.proj.pads(hand)
+    push = pads[-1, :2] - pads[:-1, :2][fitter.pinch_fingers(hand)].mean(axis=0)
+    return float(push @ want) >= 0.7 * float(np.linalg.norm(push) * np.linalg.norm(want))
 
 
 def _stack(history: list[dict[str, np.ndarray]], key: str, n: int) -> np.ndarray:

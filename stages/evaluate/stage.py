@@ -51,6 +51,7 @@ from stages.evaluate.diagnose import (
     placement_report,
     rollout_diagnostics,
 )
+from stages.evaluate.pinch import PinchFitter
 from stages.evaluate.placement import PadProjector
 from stages.evaluate.report import FRICTIONS, aggregate, markdown_table, plot_rows
 from stages.policies import load_model
@@ -121,6 +122,11 @@ def _points(object_xml: str, n_points: int, rest: tuple[float, ...], height: flo
 @functools.lru_cache(maxsize=8)
 def _projector(sim: Simulation, object_xml: str) -> PadProjector:
     return PadProjector(sim.scene, object_xml)
+
+
+@functools.lru_cache(maxsize=8)
+def _fitter(sim: Simulation, object_xml: str, standoff: float) -> PinchFitter:
+    return PinchFitter(_projector(sim, object_xml), standoff=standoff)
 
 
 @functools.lru_cache(maxsize=4)
@@ -227,6 +233,7 @@ class Evaluate(Stage):
                 gen,
                 cfg.approach_travel,
                 _projector(sim, xml) if cfg.project_pads else None,
+                _fitter(sim, xml, cfg.pinch_standoff) if cfg.fit_pinch else None,
             )
             force_rule = cfg.heuristic_force or mean_force
             planner = policies.make_planner(

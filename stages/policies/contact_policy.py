@@ -7,6 +7,13 @@ the object point cloud in the object frame [m] together with the goal pose featu
 (x, y [m], sin, cos of yaw). The velocity network is a residual MLP whose blocks are modulated
 (FiLM) by the condition and the flow-time embedding. Contact configurations are multi-modal
 (several good grasps per object), which the flow models without mode averaging.
+
+With ``anchor = "top"`` the generated wrist position is relative to an anchor read off the
+cloud itself: the centre of its bounding box on the table (x, y) and its highest point (z).
+Hands sit at a similar height above the top of every object (the fingers reach down over it),
+so a taller or shorter object shifts the placement with its top instead of leaving the wrist
+at the heights seen in training; the flow then only models the object-relative part. The
+anchor is a pure function of the cloud the policy is given, so it adds no information.
 """
 
 from __future__ import annotations
@@ -24,7 +31,10 @@ from stages.policies.common import check_batch, require, require_choice
 from stages.policies.layers import TimeEmbedding, mlp
 from stages.policies.normalize import Normalizer
 
-__all__ = ["ContactPolicy", "ContactPolicyConfig"]
+__all__ = ["ANCHORS", "ContactPolicy", "ContactPolicyConfig"]
+
+ANCHORS = ("none", "top")
+"""Frames of the generated wrist position: the cloud's frame as given, or its top anchor."""
 
 
 @dataclass(frozen=True)
@@ -41,6 +51,8 @@ class ContactPolicyConfig:
         sampler: ``"euler"`` or ``"heun"``.
         time_sampling: flow-time distribution in training, one of ``flow.TIME_SAMPLINGS``.
         init_seed: seed of the parameter initialization.
+        anchor: one of :data:`ANCHORS`: ``"top"`` generates the wrist position relative to
+            the cloud's bounding-box centre (x, y) and highest point (z); ``"none"`` as given.
     """
 
     n_points: int = 256
@@ -52,6 +64,7 @@ class ContactPolicyConfig:
     sampler: str = "euler"
     time_sampling: str = "uniform"
     init_seed: int = 0
+    anchor: str = "none"
 
     def __post_init__(self) -> None:
         for key in ("n_points", "n_joints", "point_width", "d_model", "n_blocks", "sampler_steps"):
@@ -59,6 +72,7 @@ class ContactPolicyConfig:
             require(isinstance(v, int) and v >= 1, f"ContactPolicyConfig.{key}", v, "an int >= 1")
         require_choice("ContactPolicyConfig.sampler", self.sampler, flow.SAMPLERS)
         require_choice("ContactPolicyConfig.time_sampling", self.time_sampling, flow.TIME_SAMPLINGS)
+        require_choice("ContactPolicyConfig.anchor", self.anchor, ANCHORS)
 
     @property
     def hand_dim(self) -> int:
@@ -115,6 +129,19 @@ class ContactPolicy(PolicyModel):
             [goal[:, 0], goal[:, 1], torch.sin(goal[:, 2]), torch.cos(goal[:, 2])], dim=-1
         )
 
+    def anchor(self, points: torch.Tensor) -> torch.Tensor:
+        """The wrist-position anchor of clouds ``points`` (B, N, 3) [m]: bounding-box centre
+        x, y and highest z with ``anchor = "top"``, else zeros.  # (B, 3)"""
+        if self.config.anchor == "none":
+            return torch.zeros(points.shape[0], 3, dtype=points.dtype)
+        lo, hi = points.amin(dim=1), points.amax(dim=1)
+        return torch.cat([0.5 * (lo[:, :2] + hi[:, :2]), hi[:, 2:]], dim=-1)
+
+    def _shift(self, hand: torch.Tensor, points: torch.Tensor, sign: float) -> torch.Tensor:
+        """``hand`` with ``sign`` times the anchor added to its wrist position."""
+        a = self.anchor(points)
+        return torch.cat([hand[:, :3] + sign * a, hand[:, 3:]], dim=-1)
+
     def fit_normalization(self, arrays: Mapping[str, np.ndarray]) -> None:
         """Fit point, goal and hand-configuration statistics from training arrays."""
         spec = self.batch_spec()
@@ -122,7 +149,7 @@ class ContactPolicy(PolicyModel):
         check_batch(t, spec, self.kind)
         self.point_norm.fit(t["points"])
         self.goal_norm.fit(self._goal_features(t["goal"]))
-        self.hand_norm.fit(t["hand"])
+        self.hand_norm.fit(self._shift(t["hand"], t["points"], -1.0))
 
     def encode(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """Condition vector of an object cloud and goal.  # (B, d_model)"""
@@ -145,7 +172,7 @@ class ContactPolicy(PolicyModel):
         """Flow-matching loss of a batch keyed as :meth:`batch_spec`."""
         self.check_batch(batch, tuple(self.batch_spec()))
         cond = self.encode(batch)
-        x1 = self.hand_norm.normalize(batch["hand"])
+        x1 = self.hand_norm.normalize(self._shift(batch["hand"], batch["points"], -1.0))
         return flow.flow_matching_loss(
             lambda x, t: self.velocity(x, t, cond), x1, generator, self.config.time_sampling
         )
@@ -175,4 +202,4 @@ class ContactPolicy(PolicyModel):
             steps or c.sampler_steps,
             method or c.sampler,
         )
-        return self.hand_norm.denormalize(x1)
+        return self._shift(self.hand_norm.denormalize(x1), batch["points"], 1.0)

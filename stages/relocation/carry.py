@@ -17,7 +17,9 @@ table and slides (the wrist height is held, nothing is lifted).
   (:func:`is_revolution`) the configuration is turned about the object's axis, an exact
   symmetry, so that the fingers push along the object-to-goal line (the thumb in front).
 - Control (:class:`CarryPlanner`): the fingers close ``squeeze`` [rad] past the placement over
-  the first frames (more for a heavier object: the grip must carry its table friction), then
+  the first frames (the scripted controller uses one value for every object,
+  :data:`~stages.relocation.scripted.PINCH_SQUEEZE`, that its learned imitators can reproduce
+  without knowing the mass; :func:`squeeze_for` scales it by mass instead), then
   the wrist moves the object in SE(2): along the object-to-goal line and about the object's
   current vertical axis by the remaining yaw (proportional, capped), from live object poses.
 """

@@ -35,7 +35,24 @@ from stages.relocation.geometry import rotate_sample
 from stages.relocation.harness import Chunk
 from stages.sim.scene import Scene
 
-__all__ = ["ScriptedControl", "ScriptedPlanner", "scripted_controller", "scripted_placement"]
+__all__ = [
+    "PINCH_SQUEEZE",
+    "ScriptedControl",
+    "ScriptedPlanner",
+    "scripted_controller",
+    "scripted_placement",
+]
+
+
+PINCH_SQUEEZE = 0.25
+"""Finger closing past a pinch placement [rad], the same for every object. The scripted
+controller is also the demonstrator of the learned policies, and they do not know an object's
+mass: a squeeze by mass (:func:`~stages.relocation.carry.squeeze_for`, 0.05 rad for a 16 g
+stick to 0.31 rad for the 0.41 kg can) left them averaging the training objects' squeezes,
+far too little for a heavy held-out object (it slid out of the pinch and tipped). One value
+that carries every catalog object works as well for the reference (the six pinch objects, 4
+rollouts per friction x yaw cell: 96 % at 0.25 rad, 94 % at 0.3, 95 % by mass; at 0.35 the
+stick is flicked away)."""
 
 
 def _inward_angle(cfg: ContactConfig) -> float:
@@ -149,6 +166,7 @@ def scripted_controller(
     goal: np.ndarray,
     fps: float,
     frames: int,
+    squeeze: float | None = PINCH_SQUEEZE,
 ) -> ScriptedControl:
     """The privileged reference for one task: the caging pinch of a grasp configuration where
     the object has one (:func:`~stages.relocation.carry.grasp_placement`), else the push.
@@ -161,15 +179,16 @@ def scripted_controller(
         goal: the planar goal pose.  # (3,)
         fps: control rate [Hz].
         frames: frames per chunk (the harness's ``replan_every``).
+        squeeze: finger closing past the pinch placement [rad]; None: by the object's mass
+            (:func:`~stages.relocation.carry.squeeze_for`).
 
     Raises:
         ValueError: if the object has neither kind of configuration.
     """
     hand = grasp_placement(scene, grasp, start, goal) if grasp else None
     if hand is not None:
-        return ScriptedControl(
-            hand, CarryPlanner(scene, hand, fps, frames, squeeze_for(scene)), "grasp"
-        )
+        squeeze = squeeze_for(scene) if squeeze is None else squeeze
+        return ScriptedControl(hand, CarryPlanner(scene, hand, fps, frames, squeeze), "grasp")
     if not push:
         raise ValueError("scripted control needs a push or a grasp configuration of the object")
     hand = scripted_placement(scene, push, start, goal)

@@ -31,6 +31,12 @@ class TaFoSection:
     steps: int = param(150, "Optimizer steps.", range=(1, 10_000_000))
     batch_size: int = param(16, "Windows per step.", range=(1, 65_536))
     lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
+    demos: bool = param(
+        True,
+        "Also train on DexMove-Policy's scripted demonstrations (dexmove.demos_per_object): "
+        "the forces of the pinches it must forecast at evaluation (false: synthesized pushes "
+        "only).",
+    )
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,13 @@ class DexMoveSection:
     )
     demo_max_time: float = param(
         2.0, "Time limit of a demonstration rollout [s].", range=(0.05, 120.0)
+    )
+    demo_fitted_every: int = param(
+        2,
+        "Every this many pinch demonstrations of an object start from a placement refitted by "
+        "the evaluation's pinch fitter (the expert's pinch turned and shifted at random) "
+        "instead of the contacts artifact's (0: never).",
+        range=(0, 100_000),
     )
     hand_history: bool = param(
         True,
@@ -95,6 +108,13 @@ class ContactSection:
         "Also train on the contacts artifact's push configurations that were not synthesized "
         "(goal: the push they afford, synthesize.distance along the mean inward contact "
         "normal); false: synthesized configurations only.",
+    )
+    anchor: str = param(
+        "top",
+        "Frame of the generated wrist position: 'top' relative to the object cloud's "
+        "bounding-box centre (x, y) and highest point (z), so placements follow the object's "
+        "size; 'none' the table frame as recorded.",
+        choices=("none", "top"),
     )
     expert_placements: int = param(
         8,

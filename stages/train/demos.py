@@ -10,8 +10,11 @@ drawn like the evaluation's (:func:`~stages.relocation.harness.sample_goal`, eve
 friction A only so that B stays unseen), with live feedback, from its contact configurations
 (:func:`~stages.relocation.scripted.scripted_controller`: the caging pinch of a grasp-mode
 configuration where the object has one, else a push-mode push). Only successful rollouts are
-kept, up to their success frame. :func:`expert_placements` gives the contact-building policy
-the expert's pinch placements of the same objects.
+kept, up to their success frame. TaFo-Net and its ablations train on them too
+(``train.tafonet.demos``): trained on the synthesized pushes alone, TaFo-Net forecast push-level
+forces for a pinch, and DexMove-Policy, conditioned on that forecast, hardly closed its fingers.
+:func:`expert_placements` gives the contact-building policy the expert's pinch placements of
+the same objects.
 
 The hand states of a demonstration are the *commanded* ones (frame k >= 1 holds the target
 executed at frame k - 1; frame 0 the measured placement): the synthesized episodes' hand states
@@ -20,29 +23,35 @@ are kinematic labels too, and the evaluation planners condition on commanded sta
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import SimpleNamespace
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from pipeline.registry import item_rng
 from stages.contacts.config import scene_from_config
 from stages.contacts.table import read_contacts, to_numpy
-from stages.relocation.carry import grasp_placement
+from stages.decompose.stage import object_dirs
+from stages.relocation.carry import CarryPlanner, grasp_placement, wrist_turn_feasible
 from stages.relocation.contact import ContactConfig, planar_yaw
-from stages.relocation.geometry import goal_offset
+from stages.relocation.geometry import goal_offset, rotate_sample
 from stages.relocation.harness import Rollout, Simulation, Task, TaskSpec, sample_goal
-from stages.relocation.scripted import scripted_controller
+from stages.relocation.scripted import PINCH_SQUEEZE, scripted_controller
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.stage import push_configs
 from stages.train.data import SEQ_FEATURES, SequenceArrays, object_points, window_indices
 
 __all__ = [
     "Demos",
+    "dexmove_demos",
     "ExpertPlacements",
     "expert_placements",
+    "fitted_placement",
     "grasp_configs",
     "merge_demos",
     "scripted_demos",
@@ -92,8 +101,16 @@ def scripted_demos(
     seed: int,
     max_time: float = 2.0,
     replan_every: int = 2,
+    fitted_every: int = 0,
 ) -> Demos:
     """Successful scripted relocations of every object not in ``heldout``.
+
+    With ``fitted_every`` = n > 0, every n-th pinch rollout of an object starts instead from a
+    placement made the way the evaluation makes the learned one (:func:`fitted_placement`):
+    the expert's pinch turned and shifted at random, then refitted onto the surface by the
+    contact-building method's pinch fitter, so DexMove-Policy also learns to close and carry
+    from the fitter's pinches (pads a standoff off the wall, other fingers where the sample
+    left them), not only from the contacts artifact's.
 
     Args:
         objects: object id -> decompose object directory (with object.xml).
@@ -105,6 +122,8 @@ def scripted_demos(
         seed: base seed; rollout k of an object draws its goal from (seed, k).
         max_time: rollout time limit [s].
         replan_every: frames per scripted chunk.
+        fitted_every: every this many rollouts of an object start from a fitted placement
+            (0: never).
 
     Returns:
         The kept demonstrations.
@@ -129,9 +148,20 @@ def scripted_demos(
         for k in range(per_object):
             b = k % ecfg.n_bins
             goal = sample_goal(start, b, ecfg, item_rng(seed, k))
-            hand, planner, _ = scripted_controller(
+            hand, planner, mode = scripted_controller(
                 scene, configs, grasp, start, goal, synth_cfg.fps, replan_every
             )
+            if fitted_every and mode == "grasp" and k % fitted_every == fitted_every - 1:
+                fitted = fitted_placement(
+                    sim,
+                    objects[obj] / "object.xml",
+                    hand,
+                    goal_offset(start, goal)[0],
+                    item_rng(seed + 1, k),
+                )
+                if fitted is not None:
+                    hand = fitted
+                    planner = CarryPlanner(scene, hand, synth_cfg.fps, replan_every, PINCH_SQUEEZE)
             result = Rollout(sim, ecfg).run(Task(obj, "A", b, goal, start), hand, planner)
             tried += 1
             if not result.success:
@@ -158,6 +188,46 @@ def scripted_demos(
     out = {k: np.concatenate(v).astype(np.float32) for k, v in frames.items()}
     out["observation.contact"] = out["observation.contact"].astype(np.uint8)
     return Demos(out, np.asarray(lengths, np.int64), tried)
+
+
+def fitted_placement(
+    sim: Simulation,
+    object_xml: Path,
+    hand: np.ndarray,
+    goal: np.ndarray,
+    rng: np.random.Generator,
+    turn: float = 0.5,
+    shift: float = 0.01,
+    penetration_limit: float = 0.005,
+) -> np.ndarray | None:
+    """A pinch placement as the evaluation's contact-building method makes it, from the
+    expert's ``hand``: turned about the object's axis by U(-turn, turn) [rad] and shifted by
+    N(0, shift) [m] per axis (a sample's error), aimed along the goal offset ``goal`` (3,) and
+    refitted by :class:`~stages.evaluate.pinch.PinchFitter`, backed off to
+    ``penetration_limit`` [m]; None unless it is a pinch whose wrist can make the goal's turn
+    (:func:`~stages.evaluate.policies.place_hand`'s first criteria)."""
+    from stages.evaluate.pinch import PinchFitter
+    from stages.evaluate.placement import PadProjector
+
+    scene = sim.scene
+    empty = np.zeros((1, 3), np.float32)
+    _, _, h = rotate_sample(
+        empty,
+        np.zeros(3),
+        hand,
+        float(rng.uniform(-turn, turn)),
+        scene.object_rest_pose[:2],
+        scene.hand_pos,
+    )
+    h = np.asarray(h, dtype=np.float64)
+    h[:3] += rng.normal(0.0, shift, 3)
+    fitter = PinchFitter(PadProjector(scene, object_xml))
+    if np.any(goal[:2]):
+        h = fitter.aim(h[None], np.asarray(goal[:2], dtype=np.float64))[0]
+    out = sim.retreat(fitter.fit(h[None])[0], penetration_limit)
+    if sim.check_placement(out)[1] > penetration_limit or not fitter.pinch(out).ok:
+        return None
+    return out if wrist_turn_feasible(out, float(goal[2])) else None
 
 
 class ExpertPlacements(NamedTuple):
@@ -247,3 +317,60 @@ def merge_demos(seq, demos: Demos, history: int, future: int):
         np.concatenate([seq.windows, w + n0]),
         np.concatenate([seq.episode, np.full(len(w), -1, np.int64)]),
     )
+
+
+def _demos_key(cfg, upstream: Mapping[str, Any]) -> str:
+    """Key of the demonstrations: the params that shape them and the upstream artifact ids."""
+    ids = [
+        m.get("artifact_id")
+        for dep in ("decompose", "contacts", "synthesize")
+        for m in upstream[dep].manifests
+    ]
+    d = cfg.dexmove
+    text = json.dumps(
+        [
+            ids,
+            list(cfg.heldout_objects),
+            d.demos_per_object,
+            d.demo_max_time,
+            d.demo_fitted_every,
+            cfg.seed,
+        ],
+        sort_keys=True,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def dexmove_demos(cfg, upstream: Mapping[str, Any], cache_dir: Path | None = None) -> Demos:
+    """The scripted closed-loop demonstrations of ``cfg.dexmove`` (training objects only).
+
+    With a ``cache_dir`` they are computed once and shared by the models that train on them
+    (DexMove-Policy and TaFo-Net with its ablations, each in its own shard): stored as
+    ``<cache_dir>/demos/<key>.npz`` (written atomically; the key covers every param and
+    upstream artifact that shapes them).
+    """
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / "demos" / f"{_demos_key(cfg, upstream)}.npz"
+        if path.exists():
+            with np.load(path) as z:
+                frames = {k[2:]: z[k] for k in z.files if k.startswith("f:")}
+                return Demos(frames, z["lengths"], int(z["tried"]))
+    out = scripted_demos(
+        object_dirs(upstream["decompose"].shard_dirs),
+        upstream["contacts"].config,
+        upstream["contacts"].shard_dirs,
+        upstream["synthesize"].config,
+        cfg.heldout_objects,
+        cfg.dexmove.demos_per_object,
+        cfg.seed,
+        cfg.dexmove.demo_max_time,
+        fitted_every=cfg.dexmove.demo_fitted_every,
+    )
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+        arrays = {f"f:{k}": v for k, v in out.frames.items()}
+        np.savez(tmp, lengths=out.lengths, tried=np.int64(out.tried), **arrays)
+        os.replace(tmp, path)
+    return out

@@ -14,7 +14,9 @@ Shard layout::
 Resume: the :class:`~stages.policies.Trainer` checkpoints every ``checkpoint_every`` steps into
 ``<data>/.cache/train/resume/<key>/<name>/`` (outside the artifact), keyed by the model and
 training configs and the upstream artifact ids; a rerun after a crash continues from the last
-checkpoint and ends with the same weights as an uninterrupted run.
+checkpoint and ends with the same weights as an uninterrupted run. The scripted demonstrations
+(DexMove-Policy's and TaFo-Net's) are computed once per key into ``<data>/.cache/train/demos/``
+and shared by the shards (:func:`~stages.train.demos.dexmove_demos`).
 """
 
 from __future__ import annotations
@@ -125,6 +127,7 @@ def build_model(
                 n_blocks=s.n_blocks,
                 sampler_steps=s.sampler_steps,
                 init_seed=cfg.seed,
+                anchor=s.anchor,
             )
         )
     from stages.train.config import MODELS
@@ -154,22 +157,11 @@ def scene_wrist_origin(upstream: Mapping[str, Any]) -> np.ndarray:
     return np.asarray(scene_from_config(upstream["contacts"].config, first).hand_pos, float)
 
 
-def dexmove_demos(cfg: TrainStageConfig, upstream: Mapping[str, Any]) -> demos.Demos:
-    """The scripted closed-loop demonstrations of ``cfg.dexmove`` (training objects only)."""
-    return demos.scripted_demos(
-        object_dirs(upstream["decompose"].shard_dirs),
-        upstream["contacts"].config,
-        upstream["contacts"].shard_dirs,
-        upstream["synthesize"].config,
-        cfg.heldout_objects,
-        cfg.dexmove.demos_per_object,
-        cfg.seed,
-        cfg.dexmove.demo_max_time,
-    )
-
-
-def model_arrays(name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any]) -> dict[str, Any]:
-    """Training arrays of model ``name`` from the upstream views."""
+def model_arrays(
+    name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any], cache_dir: Path | None = None
+) -> dict[str, Any]:
+    """Training arrays of model ``name`` from the upstream views (``cache_dir``: where the
+    demonstrations are shared, :func:`~stages.train.demos.dexmove_demos`)."""
     if name == "contact":
         contacts = upstream["contacts"]
         objects = object_dirs(upstream["decompose"].shard_dirs)
@@ -206,9 +198,11 @@ def model_arrays(name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any]) 
     seq = data.load_sequences(
         upstream["synthesize"].shard_dirs, cfg.heldout_objects, cfg.history, cfg.future
     )
+    with_demos = cfg.dexmove.demos_per_object and (name == "dexmove" or cfg.tafonet.demos)
+    if with_demos:
+        demo = demos.dexmove_demos(cfg, upstream, cache_dir)
+        seq = demos.merge_demos(seq, demo, cfg.history, cfg.future)
     if name == "dexmove":
-        if cfg.dexmove.demos_per_object:
-            seq = demos.merge_demos(seq, dexmove_demos(cfg, upstream), cfg.history, cfg.future)
         arr = data.dexmove_arrays(seq, cfg.history)
         if cfg.dexmove.rotations > 1:
             hand_pos = scene_wrist_origin(upstream)
@@ -225,11 +219,17 @@ def _resume_key(
     name: str, model: PolicyModel, tc: TrainConfig, upstream: Mapping, cfg: TrainStageConfig
 ) -> str:
     """Key of a model's resume checkpoints: everything its weights depend on."""
-    # the params that shape the training arrays (rotations, demonstrations, all_push_configs,
-    # held-out objects)
+    # the params that shape the model's training arrays (its own section: rotations,
+    # demonstrations, all_push_configs, ...; held-out objects, windows); another model's
+    # section does not, so retuning one model keeps the others' checkpoints
+    if name == "contact":
+        section: Any = config_to_dict(cfg.contact)
+    elif name == "dexmove" or cfg.tafonet.demos:  # TaFo-Net: the demonstrations' params
+        section = [config_to_dict(cfg.dexmove), cfg.tafonet.demos]
+    else:
+        section = None
     arrays = [
-        config_to_dict(cfg.contact),
-        config_to_dict(cfg.dexmove),
+        section,
         list(cfg.heldout_objects),
         cfg.history,
         cfg.future,
@@ -267,7 +267,7 @@ def train_model(
     """Train one model, write its checkpoint and loss curve under ``out_dir``; its metrics."""
     torch.set_num_threads(cfg.threads)
     t0 = time.perf_counter()
-    arrays = model_arrays(name, cfg, upstream)
+    arrays = model_arrays(name, cfg, upstream, cache_dir)
     model = build_model(name, cfg, upstream["contacts"].config.hand, scene_wrist_origin(upstream))
     model.fit_normalization(arrays)
     tc = train_config(name, cfg)

@@ -64,3 +64,30 @@ def test_wrong_point_count_is_a_clear_error():
     model, batch = fitted()
     with pytest.raises(BatchError, match="points"):
         model.sample(dict(batch, points=batch["points"][:, :10]))
+
+
+def test_top_anchor_reads_the_cloud_and_carries_placements_to_a_taller_object():
+    config = tiny_contact_config(anchor="top")
+    model = ContactPolicy(config)
+    pts = torch.tensor([[[0.0, 0.0, 0.0], [0.02, 0.04, 0.1]]])
+    torch.testing.assert_close(model.anchor(pts), torch.tensor([[0.01, 0.02, 0.1]]))
+    assert not ContactPolicy(tiny_contact_config()).anchor(pts).any()
+    # the synthetic hands sit 3 cm above the box top; train on low boxes, test on a tall one
+    arrays = contact_arrays(512, config, seed=0)
+    arrays["points"][..., 2] = np.abs(arrays["points"][..., 2])  # boxes resting on z = 0
+    noise = np.random.default_rng(3).normal(0.0, 0.005, len(arrays["hand"]))
+    arrays["hand"][:, 2] = arrays["points"][..., 2].max(axis=1) + 0.03 + noise
+    tall = {k: v[:16].copy() for k, v in arrays.items()}
+    tall["points"][..., 2] *= 3.0
+    top = tall["points"][..., 2].max(axis=1)
+    batch = {k: torch.from_numpy(v.astype(np.float32)) for k, v in tall.items()}
+    errors = {}
+    for anchor in ("none", "top"):
+        m = ContactPolicy(tiny_contact_config(anchor=anchor))
+        m.fit_normalization(arrays)
+        Trainer(m, arrays, TrainConfig(steps=150, batch_size=64, lr=3e-3)).run()
+        z = m.sample(batch, generator=torch.Generator().manual_seed(0)).numpy()[:, 2]
+        errors[anchor] = float(np.abs(z - (top + 0.03)).mean())
+    assert errors["top"] < 0.01 < errors["none"]
+    with pytest.raises(ValueError, match="anchor"):
+        tiny_contact_config(anchor="bottom")

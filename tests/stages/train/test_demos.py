@@ -82,3 +82,44 @@ def test_expert_placements_and_demos_use_the_pinch_where_the_object_has_one(tmp_
     joints = demos.frames["observation.finger_joints"]
     first = np.cumsum(demos.lengths) - demos.lengths
     assert np.abs(joints[first + 4] - joints[first]).max() > 0.04  # the fingers squeeze first
+
+
+@pytest.mark.slow
+def test_fitted_demonstrations_start_from_pinch_fitted_placements(tmp_path_factory):
+    from stages.evaluate.pinch import PinchFitter
+    from stages.evaluate.placement import PadProjector
+    from stages.relocation.harness import Simulation
+    from stages.train.demos import fitted_placement
+
+    data = pinch_artifacts(tmp_path_factory)
+    contacts = build_config(ContactsConfig, PINCH["contacts"], "contacts")
+    synth = build_config(SynthesizeConfig, SECTIONS["synthesize"], "synthesize")
+    objects = object_dirs(sorted((data / "decompose").glob("shard-*")))
+    contacts_dirs = sorted((data / "contacts").glob("shard-*"))
+    xml = objects["can_large"] / "object.xml"
+    from stages.contacts.config import scene_from_config
+
+    sim = Simulation(scene_from_config(contacts, xml), synth.fps, synth.contact_tolerance)
+    hand = np.asarray(grasp_configs(contacts_dirs)[0].hand_q, dtype=np.float64)
+    goal = np.array([0.06, 0.0, 0.3])
+    made = [fitted_placement(sim, xml, hand, goal, np.random.default_rng(s)) for s in range(4)]
+    fitter = PinchFitter(PadProjector(sim.scene, xml))
+    ok = [h for h in made if h is not None]
+    assert ok and all(fitter.pinch(h).ok for h in ok)
+    assert all(sim.check_placement(h)[1] <= 0.005 for h in ok)
+    assert all(np.abs(h - hand).max() > 1e-3 for h in ok)  # not the expert's own placement
+    again = fitted_placement(sim, xml, hand, goal, np.random.default_rng(0))
+    assert (again is None) == (made[0] is None)
+    assert again is None or np.array_equal(again, made[0])
+    # every 2nd demonstration of the pinch object starts from such a placement
+    starts = []
+    for every in (0, 2):
+        demos = scripted_demos(
+            objects, contacts, contacts_dirs, synth, (), 4, 0, fitted_every=every
+        )
+        assert demos.tried == 4 and len(demos.lengths) >= 2
+        first = np.cumsum(demos.lengths) - demos.lengths
+        starts.append(demos.frames["observation.finger_joints"][first])
+    plain, fitted = starts
+    gap = np.abs(fitted[:, None] - plain[None]).max(axis=2).min(axis=1)  # to the nearest plain
+    assert gap.max() > 1e-3  # some start from a placement the expert never makes

@@ -132,3 +132,29 @@ def test_resume_key_covers_the_demonstrations_and_frame(upstream):
     for change in ({"demos_per_object": 3}, {"demo_max_time": 1.0}, {"object_frame": False}):
         other = dataclasses.replace(cfg, dexmove=dataclasses.replace(cfg.dexmove, **change))
         assert key(other) != base, change
+    # another model's section does not shape DexMove's arrays: its checkpoints stay valid
+    other = dataclasses.replace(cfg, contact=dataclasses.replace(cfg.contact, anchor="none"))
+    assert key(other) == base
+
+
+def test_tafonet_trains_on_the_shared_demonstrations(upstream, tmp_path):
+    import dataclasses
+
+    from stages.train.demos import dexmove_demos
+    from stages.train.stage import model_arrays
+
+    cfg, views = _views(upstream)
+    cfg = dataclasses.replace(
+        cfg, dexmove=dataclasses.replace(cfg.dexmove, demos_per_object=1, demo_max_time=0.5)
+    )
+    off = dataclasses.replace(cfg, tafonet=dataclasses.replace(cfg.tafonet, demos=False))
+    demo = dexmove_demos(cfg, views, tmp_path)
+    assert demo.tried == 2 and len(list((tmp_path / "demos").glob("*.npz"))) == 1
+    cached = dexmove_demos(cfg, views, tmp_path)  # read back, not rerun
+    assert cached.tried == demo.tried and np.array_equal(cached.lengths, demo.lengths)
+    for k, v in demo.frames.items():
+        np.testing.assert_array_equal(cached.frames[k], v)
+    assert len(demo.lengths) >= 1  # at least one kept demonstration
+    n_on = len(model_arrays("tafonet", cfg, views, tmp_path)["goal"])
+    n_off = len(model_arrays("tafonet", off, views, tmp_path)["goal"])
+    assert n_on - n_off == int(np.sum(np.maximum(demo.lengths - 1, 0)))
