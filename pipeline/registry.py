@@ -120,6 +120,9 @@ class ItemContext:
     upstream: Mapping[str, UpstreamView]
     cache_dir: Path | None = None  # content-addressed cache for this stage, if any
     repo_root: Path = field(default_factory=Path.cwd)
+    #: hash of the code that versions this stage's output (:meth:`Stage.code_dirs`): caches a
+    #: stage keeps across runs key on it, so a code change never reuses a stale entry
+    stage_code: str = ""
 
     def rng(self) -> np.random.Generator:
         """The item's random generator; the same for this item in any shard layout."""

@@ -123,6 +123,7 @@ class _ItemTask:
             upstream=self.base["upstream"],
             cache_dir=self.base["cache_dir"],
             repo_root=self.base["repo_root"],
+            stage_code=self.base.get("stage_code", ""),
         )
         t0 = time.perf_counter()
         result = stage.process(item, ctx)
@@ -221,6 +222,7 @@ def _run_shard(
                 "upstream": upstream,
                 "cache_dir": cache_dir,
                 "repo_root": spec.repo_root,
+                "stage_code": stage_code,
             },
         )
         results: list[ItemResult] = []

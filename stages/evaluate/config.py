@@ -77,7 +77,7 @@ class EvaluateConfig:
     fit_pinch: bool = param(
         True,
         "Post-process the contact policy's placements: also refit each into a thumb-versus-"
-        "fingers pinch of the object's surface (stages.evaluate.pinch); pinches that can make "
+        "fingers pinch of the object's surface (stages.train.pinch); pinches that can make "
         "the goal's turn win the selection (false: pad projection only).",
     )
     pinch_standoff: float = param(

@@ -21,12 +21,12 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from stages.evaluate.pinch import PinchFitter
-from stages.evaluate.placement import PadProjector
 from stages.policies import ContactPolicy, DexMovePolicy, PolicyModel, TaFoNet
 from stages.relocation.carry import wrist_turn_feasible
 from stages.relocation.geometry import goal_in_start_frame
 from stages.relocation.harness import Chunk, EvaluationError, Planner, Simulation
+from stages.train.pinch import PinchFitter
+from stages.train.placement import PadProjector
 
 __all__ = ["METHOD_MODELS", "Library", "make_planner", "place_hand", "required_models"]
 
@@ -75,10 +75,10 @@ def place_hand(
     """The best of ``candidates`` sampled placements (wrist 6 + joints), approached.  # (28,)
 
     With a ``projector`` every sample's pads are first projected onto the object by IK
-    (:class:`~stages.evaluate.placement.PadProjector`, the method's post-processing) and backed
+    (:class:`~stages.train.placement.PadProjector`, the method's post-processing) and backed
     off until no hand link sinks deeper than ``penetration_limit``. With a ``fitter`` every
     sample is also refitted into a thumb-versus-fingers pinch
-    (:class:`~stages.evaluate.pinch.PinchFitter`) and backed off alike; both versions compete.
+    (:class:`~stages.train.pinch.PinchFitter`) and backed off alike; both versions compete.
     Placements within ``penetration_limit`` beat deeper ones; then pinches (the fitter's
     kinematic check: thumb and a finger on the surface, opposed) whose wrist can make the turn
     the goal needs (:func:`~stages.relocation.carry.wrist_turn_feasible`) and whose fingers

@@ -73,7 +73,8 @@ def _targets(methods: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
         return {}
     t: dict[str, Any] = {"closed_loop_at_least_80pct": cl["success_rate"] >= 0.8}
     if cl["success_rate_A"] is not None and cl["success_rate_B"] is not None:
-        t["friction_B_within_10_points"] = cl["success_rate_A"] - cl["success_rate_B"] <= 0.10
+        gap = abs(cl["success_rate_A"] - cl["success_rate_B"])
+        t["friction_B_within_10_points"] = bool(gap <= 0.10 + 1e-9)  # either way
     for base in ("wrist_only", "open_loop"):
         if base in methods and methods[base]["success_rate"] is not None:
             gap = cl["success_rate"] - methods[base]["success_rate"]

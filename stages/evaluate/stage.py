@@ -51,8 +51,6 @@ from stages.evaluate.diagnose import (
     placement_report,
     rollout_diagnostics,
 )
-from stages.evaluate.pinch import PinchFitter
-from stages.evaluate.placement import PadProjector
 from stages.evaluate.report import FRICTIONS, aggregate, markdown_table, plot_rows
 from stages.policies import load_model
 from stages.relocation.contact import ContactConfig, planar_yaw
@@ -64,6 +62,8 @@ from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.stage import push_configs
 from stages.train.data import object_points
 from stages.train.demos import grasp_configs
+from stages.train.pinch import PinchFitter
+from stages.train.placement import PadProjector
 
 __all__ = ["Evaluate", "model_dirs"]
 

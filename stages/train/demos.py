@@ -203,11 +203,11 @@ def fitted_placement(
     """A pinch placement as the evaluation's contact-building method makes it, from the
     expert's ``hand``: turned about the object's axis by U(-turn, turn) [rad] and shifted by
     N(0, shift) [m] per axis (a sample's error), aimed along the goal offset ``goal`` (3,) and
-    refitted by :class:`~stages.evaluate.pinch.PinchFitter`, backed off to
+    refitted by :class:`~stages.train.pinch.PinchFitter`, backed off to
     ``penetration_limit`` [m]; None unless it is a pinch whose wrist can make the goal's turn
     (:func:`~stages.evaluate.policies.place_hand`'s first criteria)."""
-    from stages.evaluate.pinch import PinchFitter
-    from stages.evaluate.placement import PadProjector
+    from stages.train.pinch import PinchFitter
+    from stages.train.placement import PadProjector
 
     scene = sim.scene
     empty = np.zeros((1, 3), np.float32)

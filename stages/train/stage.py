@@ -12,11 +12,12 @@ Shard layout::
     metrics.json                          final metrics of the shard's models
 
 Resume: the :class:`~stages.policies.Trainer` checkpoints every ``checkpoint_every`` steps into
-``<data>/.cache/train/resume/<key>/<name>/`` (outside the artifact), keyed by the model and
-training configs and the upstream artifact ids; a rerun after a crash continues from the last
-checkpoint and ends with the same weights as an uninterrupted run. The scripted demonstrations
-(DexMove-Policy's and TaFo-Net's) are computed once per key into ``<data>/.cache/train/demos/``
-and shared by the shards (:func:`~stages.train.demos.dexmove_demos`).
+``<data>/.cache/train/code/<code>/resume/<key>/<name>/`` (outside the artifact), keyed by the
+stage's code version, the model and training configs and the upstream artifact ids; a rerun
+after a crash continues from the last checkpoint and ends with the same weights as an
+uninterrupted run. The scripted demonstrations (DexMove-Policy's and TaFo-Net's) are computed
+once per key into ``<data>/.cache/train/code/<code>/demos/`` and shared by the shards
+(:func:`~stages.train.demos.dexmove_demos`); a code change never reuses either.
 """
 
 from __future__ import annotations
@@ -327,7 +328,10 @@ class Train(Stage):
         return list(cfg.models)
 
     def process(self, item: str, ctx: ItemContext) -> ItemResult:
-        metrics = train_model(item, ctx.cfg, ctx.upstream, ctx.out_dir, ctx.cache_dir)
+        cache = ctx.cache_dir
+        if cache is not None and ctx.stage_code:  # entries of other code are never reused
+            cache = cache / "code" / ctx.stage_code[:16]
+        metrics = train_model(item, ctx.cfg, ctx.upstream, ctx.out_dir, cache)
         return ItemResult(item, True, None, record=metrics, payload=metrics)
 
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:

@@ -178,7 +178,10 @@ def test_code_change_of_the_stage_recomputes_instead_of_skipping(toy, tmp_path, 
     from tests.pipeline import toy_stages
 
     first = run_stage(spec(toy, tmp_path))[0]
-    assert first.manifest["code_version"]["stage_code"]
+    code = first.manifest["code_version"]["stage_code"]
+    assert code
+    # workers see the same code version (caches a stage keeps across runs key on it)
+    assert (first.path / "items" / "item-0.code").read_text() == code
     assert run_stage(spec(toy, tmp_path))[0].skipped
     real = artifacts.source_hash
     monkeypatch.setattr(artifacts, "source_hash", lambda roots: "edited" + real(roots)[:10])

@@ -41,6 +41,7 @@ class ToyNumbers(Stage):
         value *= ctx.cfg.scale[0]
         (ctx.out_dir / "items").mkdir(exist_ok=True)
         (ctx.out_dir / "items" / f"{item}.txt").write_text(repr(value))
+        (ctx.out_dir / "items" / f"{item}.code").write_text(ctx.stage_code)
         if ctx.cfg.reject_every and ctx.index % ctx.cfg.reject_every == 0:
             return ItemResult(item, False, "divisible", {"value": value})
         return ItemResult(item, True, None, {"value": value}, payload=value)

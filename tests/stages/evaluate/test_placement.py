@@ -9,12 +9,12 @@ from stages.contacts.table import read_contacts, to_numpy
 from stages.decompose.stage import object_dirs
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import Placement, failure_breakdown, failure_mode
-from stages.evaluate.placement import PadProjector
 from stages.relocation.contact import planar_yaw
 from stages.relocation.harness import Rollout, RolloutResult, Simulation, Task
 from stages.relocation.scripted import ScriptedPlanner, scripted_placement
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.stage import push_configs
+from stages.train.placement import PadProjector
 from tests.stages.train.upstream import SECTIONS
 
 pytestmark = pytest.mark.slow

@@ -86,10 +86,10 @@ def test_expert_placements_and_demos_use_the_pinch_where_the_object_has_one(tmp_
 
 @pytest.mark.slow
 def test_fitted_demonstrations_start_from_pinch_fitted_placements(tmp_path_factory):
-    from stages.evaluate.pinch import PinchFitter
-    from stages.evaluate.placement import PadProjector
     from stages.relocation.harness import Simulation
     from stages.train.demos import fitted_placement
+    from stages.train.pinch import PinchFitter
+    from stages.train.placement import PadProjector
 
     data = pinch_artifacts(tmp_path_factory)
     contacts = build_config(ContactsConfig, PINCH["contacts"], "contacts")

@@ -1,4 +1,4 @@
-"""Pinch fitting of contact-policy placements (stages/evaluate/pinch.py) on the real can."""
+"""Pinch fitting of contact-policy placements (stages/train/pinch.py) on the real can."""
 
 import numpy as np
 import pytest
@@ -6,9 +6,9 @@ import pytest
 from pipeline.config import build_config
 from stages.contacts.config import ContactsConfig, scene_from_config
 from stages.decompose.stage import object_dirs
-from stages.evaluate.pinch import PinchFitter
-from stages.evaluate.placement import PadProjector
 from stages.train.demos import grasp_configs
+from stages.train.pinch import PinchFitter
+from stages.train.placement import PadProjector
 from tests.stages.relocation.pinch import SECS, pinch_artifacts
 
 pytestmark = pytest.mark.slow

@@ -4,7 +4,7 @@ The contact policy is trained on few objects that are pinched (the scripted expe
 pinches), so on an object of another size its sample is a pinch *for that other size*: the
 thumb on the near side, roughly where it belongs, the fingers short of the far side by the
 difference in width, or the whole hand too low. Projecting each pad onto its nearest surface
-point (:class:`~stages.evaluate.placement.PadProjector`) cannot repair that: the fingers are
+point (:class:`~stages.train.placement.PadProjector`) cannot repair that: the fingers are
 centimetres off, so they are left hovering and the placement touches with one pad.
 
 This post-processing keeps what the sample chose, its wrist orientation, the side the thumb is
@@ -37,11 +37,11 @@ import math
 import numpy as np
 
 from stages.contacts.grasp import PINCH_STANDOFF, GraspSite, fit_pose, site_targets
-from stages.evaluate.placement import PadProjector, Pinch
 from stages.ik import solve_batched
 from stages.relocation.geometry import rotate_sample
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.labels import hand_ik_problem
+from stages.train.placement import PadProjector, Pinch
 
 __all__ = ["PinchFitter"]
 

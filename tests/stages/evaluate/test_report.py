@@ -1,0 +1,39 @@
+"""The issue's targets as the evaluation checks them on measured rates."""
+
+from stages.evaluate.report import aggregate
+
+
+def _records(method, rate_a, rate_b, n=10):
+    out = []
+    for fric, rate in (("A", rate_a), ("B", rate_b)):
+        for j in range(n):
+            out.append(
+                {
+                    "method": method,
+                    "friction": fric,
+                    "bin": 0,
+                    "success": j < round(rate * n),
+                    "completion_time": 1.0,
+                    "position_error": 0.01,
+                    "yaw_error": 5.0,
+                    "plan_ms": [10.0],
+                }
+            )
+    return out
+
+
+def test_friction_gap_counts_either_way_and_baselines_need_35_points():
+    edges = (0.0, 30.0)
+    # B better than A by 20 points is as far from "within 10 points" as B worse by 20
+    for a, b in ((0.5, 0.7), (0.7, 0.5)):
+        recs = _records("closed_loop", a, b) + _records("wrist_only", 0.1, 0.1)
+        t = aggregate(recs, ["closed_loop", "wrist_only"], edges)["targets"]
+        assert t["friction_B_within_10_points"] is False
+        assert t["35_points_above_wrist_only"] is True  # 60 % vs 10 %
+        assert t["closed_loop_at_least_80pct"] is False
+    recs = _records("closed_loop", 0.8, 0.9) + _records("wrist_only", 0.6, 0.6)
+    t = aggregate(recs, ["closed_loop", "wrist_only"], edges)["targets"]
+    assert t["friction_B_within_10_points"] is True
+    assert t["closed_loop_at_least_80pct"] is True
+    assert t["35_points_above_wrist_only"] is False  # 85 % vs 60 %
+    assert t["replan_10hz_one_core"] is True
