@@ -36,6 +36,7 @@ from scipy.spatial.transform import Rotation
 from stages.relocation.contact import ContactConfig, quat_to_mat
 from stages.relocation.geometry import rotate_sample
 from stages.relocation.harness import Chunk
+from stages.relocation.tracking import WristTracker
 from stages.sim.scene import Scene
 
 __all__ = [
@@ -183,7 +184,6 @@ class CarryPlanner:
                 f"turn_rate [rad/s], gain [1/s], fps [Hz]; got {squeeze}, {close_frames}, "
                 f"{speed}, {turn_rate}, {gain}, {fps}"
             )
-        self.hand_pos = np.asarray(scene.hand_pos, dtype=np.float64)
         self.open_joints = np.asarray(hand[6:], dtype=np.float64)
         closed = self.open_joints.copy()
         open_pose = scene.hand.pose_vector("open")
@@ -194,11 +194,8 @@ class CarryPlanner:
             if norm > 1e-6:
                 closed[idx] += squeeze * step / norm
         self.closed = closed
-        self.origin = self.hand_pos + np.asarray(hand[:3], dtype=np.float64)  # commanded
-        self.rot = Rotation.from_euler("XYZ", hand[3:6])
-        self.euler = np.asarray(hand[3:6], dtype=np.float64)
-        self.dt, self.frames, self.close_frames = 1.0 / fps, frames, close_frames
-        self.speed, self.turn_rate, self.gain = speed, turn_rate, gain
+        self.track = WristTracker(scene, hand, fps, speed, turn_rate, gain)
+        self.frames, self.close_frames = frames, close_frames
         self.frame = 0
 
     def __call__(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
@@ -209,25 +206,10 @@ class CarryPlanner:
             if self.frame <= self.close_frames:
                 a = self.frame / self.close_frames
                 joints.append(self.open_joints + a * (self.closed - self.open_joints))
-                wrist.append(np.concatenate([self.origin - self.hand_pos, self.euler]))
+                wrist.append(self.track.wrist())
                 continue
-            err = np.asarray(goal[:2], dtype=np.float64) - pose[:2]
-            step = self.gain * self.dt * err
-            cap = self.speed * self.dt
-            if np.linalg.norm(step) > cap:
-                step *= cap / np.linalg.norm(step)
-            dyaw = math.atan2(math.sin(goal[2] - pose[2]), math.cos(goal[2] - pose[2]))
-            lim = self.turn_rate * self.dt
-            turn = float(np.clip(self.gain * self.dt * dyaw, -lim, lim))
-            c, s = math.cos(turn), math.sin(turn)
-            rel = self.origin[:2] - pose[:2]
-            self.origin[:2] = pose[:2] + np.array(
-                [c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]]
-            )
-            self.origin[:2] += step
-            self.rot = Rotation.from_euler("z", turn) * self.rot
-            self.euler = self.euler + np.angle(np.exp(1j * (self.rot.as_euler("XYZ") - self.euler)))
-            wrist.append(np.concatenate([self.origin - self.hand_pos, self.euler]))
+            self.track.advance(pose, goal)
+            wrist.append(self.track.wrist())
             joints.append(self.closed)
             # the chunk is open-loop: its frames share one observation
         return Chunk(np.stack(joints), np.stack(wrist))

@@ -27,12 +27,12 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from stages.relocation.carry import CarryPlanner, grasp_placement, squeeze_for
 from stages.relocation.contact import ContactConfig, push_direction
 from stages.relocation.geometry import rotate_sample
 from stages.relocation.harness import Chunk
+from stages.relocation.tracking import WristTracker
 from stages.sim.scene import Scene
 
 __all__ = [
@@ -112,39 +112,19 @@ class ScriptedPlanner:
         gain: float = 4.0,
         press: float = 0.0,
     ):
-        self.hand_pos = np.asarray(scene.hand_pos, dtype=np.float64)
         self.joints = np.asarray(hand[6:], dtype=np.float64)
-        self.origin = self.hand_pos + np.asarray(hand[:3], dtype=np.float64)  # commanded
-        self.rot = Rotation.from_euler("XYZ", hand[3:6])
-        self.euler = np.asarray(hand[3:6], dtype=np.float64)
-        self.dt, self.frames = 1.0 / fps, frames
-        self.speed, self.turn_rate, self.gain, self.press = speed, turn_rate, gain, press
+        self.track = WristTracker(scene, hand, fps, speed, turn_rate, gain)
+        self.frames, self.press = frames, press
 
     def __call__(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
         pose = history[-1]["observation.object_pose_planar"]
         wrist, joints = [], []
         for _ in range(self.frames):
-            err = np.asarray(goal[:2], dtype=np.float64) - pose[:2]
-            step = self.gain * self.dt * err
-            cap = self.speed * self.dt
-            if np.linalg.norm(step) > cap:
-                step *= cap / np.linalg.norm(step)
-            dyaw = math.atan2(math.sin(goal[2] - pose[2]), math.cos(goal[2] - pose[2]))
-            turn = float(np.clip(self.gain * self.dt * dyaw, -1, 1) * 1.0)
-            turn = float(np.clip(turn, -self.turn_rate * self.dt, self.turn_rate * self.dt))
-            c, s = math.cos(turn), math.sin(turn)
-            rel = self.origin[:2] - pose[:2]
-            self.origin[:2] = pose[:2] + np.array(
-                [c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]]
-            )
-            self.origin[:2] += step
-            self.rot = Rotation.from_euler("z", turn) * self.rot
-            euler = self.rot.as_euler("XYZ")
-            self.euler = self.euler + np.angle(np.exp(1j * (euler - self.euler)))
-            toward = pose[:2] - self.origin[:2]
-            cmd = self.origin.copy()
+            self.track.advance(pose, goal)
+            toward = pose[:2] - self.track.origin[:2]
+            cmd = self.track.origin.copy()
             cmd[:2] += self.press * toward / max(float(np.linalg.norm(toward)), 1e-9)
-            wrist.append(np.concatenate([cmd - self.hand_pos, self.euler]))
+            wrist.append(self.track.wrist(cmd))
             joints.append(self.joints)
             # the next frame's errors are the same observation: the chunk is open-loop
         return Chunk(np.stack(joints), np.stack(wrist))
