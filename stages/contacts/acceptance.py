@@ -14,6 +14,9 @@ A configuration (wrist, finger joints, object at rest) is set in the object scen
 - ``not_clear``: a non-contacting fingertip is closer than ``clearance`` to the object;
 - ``not_side`` (push): a contact is on a face whose normal points up (``n_z > 0.7``);
 - ``no_opposition`` (grasp): the thumb's contact normal does not oppose the fingers' mean normal.
+
+Accepted grasps also get their force-closure quality (:meth:`Acceptor.quality`, the
+Ferrari–Canny epsilon of :mod:`stages.contacts.quality` with MuJoCo's pad–object friction).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from stages.contacts.quality import epsilon_quality
 from stages.contacts.surface import ObjectSurface
 from stages.sim.scene import Scene
 
@@ -200,6 +204,23 @@ class Acceptor:
                 return lo, hit == 1 and touch(hi) == 1
             lo = float(t)
         return 1.0, False
+
+    @cached_property
+    def friction(self) -> np.ndarray:
+        """Sliding friction of each finger's pad on the object (MuJoCo's default pair rule:
+        the larger of the two geoms' coefficients).  # (F,)"""
+        _, _, hulls, pads, _ = self._geoms
+        obj = float(self.model.geom_friction[hulls, 0].max())
+        return np.maximum(self.model.geom_friction[pads, 0], obj)
+
+    def quality(self, info: ContactInfo, contact: np.ndarray) -> float:
+        """Force-closure quality of an accepted configuration's contacting pads (Ferrari–Canny
+        epsilon about the object's centre of mass, torques per object radius; 0: not in force
+        closure)."""
+        s = self.surface
+        return epsilon_quality(
+            info.point[contact], info.normal[contact], self.friction[contact], s.com, s.radius
+        )
 
     def pad_distance(self, finger: int, distmax: float = 0.05) -> tuple[float, np.ndarray]:
         """Signed distance of a finger's pad to the object and the nearest object point (world)."""

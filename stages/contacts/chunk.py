@@ -89,7 +89,10 @@ def run_chunk(cfg: ContactsConfig, item: WorkItem, solver: str | None = None) ->
             rejected[reason] += 1
             continue
         action = scene.pose_ctrl(data, q, wrist)
-        keep.append((int(ids[b]), s, action, q, info, sol.residual[b], sol.iterations[b] + extra))
+        quality = acc.quality(info, s.contact)
+        keep.append(
+            (int(ids[b]), s, action, q, info, sol.residual[b], sol.iterations[b] + extra, quality)
+        )
     n_f, n_j = len(scene.hand.fingers), len(scene.hand.finger_joints)
     rows = {
         "config_id": np.array([k[0] for k in keep], dtype=np.int64),
@@ -106,5 +109,6 @@ def run_chunk(cfg: ContactsConfig, item: WorkItem, solver: str | None = None) ->
         "residual": np.array([k[5] for k in keep], dtype=np.float64),
         "iterations": np.array([k[6] for k in keep], dtype=np.int32),
         "max_depth": np.array([k[4].depth for k in keep], dtype=np.float64),
+        "closure_quality": np.array([k[7] for k in keep], dtype=np.float64),
     }
     return ChunkResult(rows, dict(sorted(rejected.items())), time.perf_counter() - t0)

@@ -77,6 +77,7 @@ class Contacts(Stage):
             "mode": item.mode,
             "samples": item.stop - item.start,
             "accepted": accepted,
+            "force_closure": int((res.rows["closure_quality"] > 0).sum()),
             "rejected": res.rejected,
             "chunk_seconds": round(res.seconds, 4),
         }
@@ -92,10 +93,11 @@ class Contacts(Stage):
         for r in results:
             rec = r.record or {}
             entry = per.setdefault(rec["object"], {}).setdefault(
-                rec["mode"], {"samples": 0, "accepted": 0, "rejected": {}}
+                rec["mode"], {"samples": 0, "accepted": 0, "force_closure": 0, "rejected": {}}
             )
             entry["samples"] += rec["samples"]
             entry["accepted"] += rec["accepted"]
+            entry["force_closure"] += rec["force_closure"]
             for reason, n in rec["rejected"].items():
                 entry["rejected"][reason] = entry["rejected"].get(reason, 0) + n
                 totals[f"rejected_{reason}"] += n
@@ -144,17 +146,21 @@ class Contacts(Stage):
             "residual": np.zeros(0),
             "iterations": np.zeros(0, np.int32),
             "max_depth": np.zeros(0),
+            "closure_quality": np.zeros(0),
         }
 
     def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
-        samples, accepted = Counter(), Counter()
+        samples, accepted, grasps, closed = Counter(), Counter(), Counter(), Counter()
         reasons: Counter[str] = Counter()
         for s in summaries:
             for obj, modes in s.get("objects", {}).items():
-                for e in modes.values():
+                for mode, e in modes.items():
                     samples[obj] += e["samples"]
                     accepted[obj] += e["accepted"]
                     reasons.update(e["rejected"])
+                    if mode == "grasp":
+                        grasps[obj] += e["accepted"]
+                        closed[obj] += e.get("force_closure", 0)
         total, acc = sum(samples.values()), sum(accepted.values())
         return {
             "samples": total,
@@ -163,5 +169,9 @@ class Contacts(Stage):
             "rejected": dict(sorted(reasons.items())),
             "acceptance_rate_per_object": {
                 o: round(accepted[o] / samples[o], 4) for o in sorted(samples) if samples[o]
+            },
+            # fraction of accepted grasps whose contacting pads are in force closure
+            "grasp_force_closure_per_object": {
+                o: round(closed[o] / grasps[o], 4) for o in sorted(grasps) if grasps[o]
             },
         }

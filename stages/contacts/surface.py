@@ -54,6 +54,11 @@ class ObjectSurface:
     Args:
         object_xml: the object.xml of a decompose artifact (body ``object``).
 
+    Attributes:
+        vertices: hull vertices, object frame [m].  # (V, 3)
+        com: the body's centre of mass, object frame [m].  # (3,)
+        radius: largest distance of a hull vertex from ``com`` [m].
+
     Raises:
         SurfaceError: for a missing/invalid file or an object without colliding geoms.
     """
@@ -100,6 +105,9 @@ class ObjectSurface:
         self._lo, self._hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         self._centred = self.vertices - (self._lo + self._hi) / 2
         self._fromto = np.zeros(6)
+        self.com = self.data.xipos[bid].copy()  # centre of mass, object frame
+        self.com.flags.writeable = False
+        self.radius = float(np.linalg.norm(self.vertices - self.com, axis=1).max())
 
     @property
     def bbox(self) -> tuple[np.ndarray, np.ndarray]:

@@ -31,7 +31,7 @@ __all__ = [
 
 TABLE_FILE = "contacts.parquet"
 META_FILE = "meta.json"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: closure_quality
 N_FINGERS = 5
 
 
@@ -65,6 +65,8 @@ def schema(n_action: int, n_joints: int, n_fingers: int = N_FINGERS) -> pa.Schem
             ("residual", pa.float64()),  # largest pad-target distance after IK [m]
             ("iterations", pa.int32()),  # IK iterations + repair steps
             ("max_depth", pa.float64()),  # deepest non-pad penetration into object/table [m]
+            # force-closure epsilon of the contacting pads (0: not in force closure)
+            ("closure_quality", pa.float64()),
         ]
     )
 

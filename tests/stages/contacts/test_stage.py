@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ArtifactError, InputError
+from stages.contacts.quality import epsilon_quality
+from stages.contacts.surface import ObjectSurface
 from stages.contacts.table import read_contacts, read_meta, to_numpy
 from stages.sim.hand_spec import HandSpecError
 from tests.stages.contacts.conftest import run
@@ -42,6 +44,16 @@ def test_shards_and_chunking_do_not_change_the_table(decomposed, tmp_path):
     assert set(modes) <= {"push", "grasp"}
     assert np.sum(modes == "grasp") >= 3 and np.sum(modes == "push") >= 3  # both compared
     assert np.all(contact[modes == "grasp", 4])  # the thumb touches in every grasp
+    # force-closure quality, recomputed here from the stored contacts
+    quality = to_numpy(a, "closure_quality")
+    assert np.all(quality >= 0)
+    surface = ObjectSurface(decomposed / "decompose/shard-00000/objects/can_small/object.xml")
+    points, normals = to_numpy(a, "contact_point_obj"), to_numpy(a, "contact_normal_obj")
+    for i in range(len(modes)):
+        c = contact[i]
+        expect = epsilon_quality(points[i, c], normals[i, c], 1.0, surface.com, surface.radius)
+        assert quality[i] == pytest.approx(expect, abs=1e-12)
+        assert (quality[i] > 0) <= (c.sum() >= 3)  # two point contacts never close
 
 
 def test_missing_decompose_artifact_is_a_clear_error(tmp_path):

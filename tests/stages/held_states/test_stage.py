@@ -40,6 +40,7 @@ def write_contacts(path, grasps):
         residual=np.zeros(n),
         iterations=np.zeros(n, np.int32),
         max_depth=np.zeros(n),
+        closure_quality=np.zeros(n),
     )
     path.mkdir(parents=True)
     write(path, rows, {"n_action": 28, "n_joints": 22})
