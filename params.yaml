@@ -71,7 +71,7 @@ train:
 evaluate:
   num_shards: 1
   seed: 0
-  episodes_per_cell: 4
+  episodes_per_cell: 8         # 48 rollouts per method
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
   friction_unseen: 0.4        # friction B (A is the contacts/synthesize table friction)
   goal_distance: [0.05, 0.09]
@@ -83,6 +83,7 @@ evaluate:
   contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check
   fit_pinch: true             # also refit each sample into a thumb-vs-fingers pinch of the surface (aimed along the goal)
   pinch_standoff: 0.0015      # [m] the fitted pads' distance off the surface
+  penetration_step: 0.0       # 0.001 (shallower placements first): can_small + mug 51 -> 79 %, held-out can_large 50 -> 40 %
 
 profiles:
   full:

@@ -28,7 +28,14 @@ from stages.relocation.harness import Chunk, EvaluationError, Planner, Simulatio
 from stages.train.pinch import PinchFitter
 from stages.train.placement import PadProjector
 
-__all__ = ["METHOD_MODELS", "Library", "make_planner", "place_hand", "required_models"]
+__all__ = [
+    "METHOD_MODELS",
+    "Library",
+    "make_planner",
+    "place_hand",
+    "placement_rank",
+    "required_models",
+]
 
 METHOD_MODELS = {
     "closed_loop": ("dexmove", "tafonet"),
@@ -71,6 +78,7 @@ def place_hand(
     approach_travel: float = 0.0,
     projector: PadProjector | None = None,
     fitter: PinchFitter | None = None,
+    penetration_step: float = 0.0,
 ) -> np.ndarray:
     """The best of ``candidates`` sampled placements (wrist 6 + joints), approached.  # (28,)
 
@@ -84,8 +92,10 @@ def place_hand(
     the goal needs (:func:`~stages.relocation.carry.wrist_turn_feasible`) and whose fingers
     push within 45 deg of the goal direction (from the fingers toward the thumb, the carry of
     the demonstrations); then those whose afforded push points within 45 deg of the goal
-    direction (:meth:`Simulation.push_alignment`); then more touching fingertips, then better
-    alignment, then a smaller fingertip-object gap, then less penetration. The fitter also
+    direction (:meth:`Simulation.push_alignment`); then (with a ``penetration_step`` > 0)
+    shallower ones, in steps of ``penetration_step`` [m]; then more touching fingertips, then
+    better alignment, then a smaller fingertip-object gap, then less penetration
+    (:func:`placement_rank`). The fitter also
     refits every sample turned about the object's vertical axis so that its fingers push along
     the goal direction, and so that its thumb does (:meth:`PinchFitter.aim`: the sample's pinch
     at another azimuth of the object; a wrist hinge limit may rule one of them out). A winner
@@ -116,12 +126,46 @@ def place_hand(
         gap = sim.placement_gap(h)
         pinch = fitter is not None and _carry_ready(fitter, h, want, float(goal_rel[2]))
         scores.append(
-            (pen <= penetration_limit, pinch, cos >= 0.7, touching, round(cos, 1), -gap, -pen)
+            placement_rank(pen, penetration_limit, penetration_step, pinch, cos, touching, gap)
         )
     k = max(range(len(hands)), key=lambda i: scores[i])
     if scores[k][1]:
         return hands[k]
     return sim.approach(hands[k], approach_travel, penetration_limit)
+
+
+def placement_rank(
+    penetration: float,
+    limit: float,
+    step: float,
+    pinch: bool,
+    alignment: float,
+    touching: int,
+    gap: float,
+) -> tuple:
+    """The sort key of a candidate placement in :func:`place_hand` (larger is better).
+
+    Args:
+        penetration: deepest hand penetration into object or table [m].
+        limit: the penetration limit [m].
+        step: penetration ranked, rounded to steps of this size, before ``touching`` [m]
+            (0: not ranked so).
+        pinch: whether it is a carry-ready pinch.
+        alignment: cosine of its afforded push with the goal direction.
+        touching: touching fingertips.
+        gap: smallest fingertip-object distance [m].
+    """
+    depth = -round(penetration / step) if step > 0 else 0
+    return (
+        penetration <= limit,
+        pinch,
+        alignment >= 0.7,
+        depth,
+        touching,
+        round(alignment, 1),
+        -gap,
+        -penetration,
+    )
 
 
 def _carry_ready(fitter: PinchFitter, hand: np.ndarray, want: np.ndarray, turn: float) -> bool:

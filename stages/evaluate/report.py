@@ -113,8 +113,14 @@ def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
     n = {c["episodes"] for v in metrics["methods"].values() for c in v["cells"].values()}
     lines.append("")
     per_cell = "/".join(map(str, sorted(n)))
+    objects = ", ".join(metrics.get("objects", [])) or "-"
+    where = (
+        f"held-out objects ({objects})"
+        if metrics.get("held_out", True)
+        else f"VALIDATION objects seen in training ({objects}), not the held-out ones"
+    )
     lines.append(
-        f"Success [%] of closed-loop relocation on held-out objects ({per_cell}"
+        f"Success [%] of closed-loop relocation on {where} ({per_cell}"
         " rollouts per cell); friction A seen in training, B unseen. Time: mean completion time of"
         " successful rollouts. Plan: mean wall time of one re-plan."
     )

@@ -165,6 +165,14 @@ class Evaluate(Stage):
                 f"held-out objects {missing} are not in the decompose artifact; "
                 f"valid objects: {sorted(objects)}"
             )
+        evaluated = tuple(cfg.validation_objects) or heldout
+        bad = [o for o in cfg.validation_objects if o not in objects or o in heldout]
+        if bad:
+            valid = sorted(o for o in objects if o not in heldout)
+            raise EvaluationError(
+                f"evaluate.validation_objects {bad} must be training objects of the decompose "
+                f"artifact (not held out); valid: {valid}"
+            )
         have = model_dirs(upstream["train"].shard_dirs)
         need = [m for m in policies.required_models(cfg.methods) if m not in have]
         if need:
@@ -183,7 +191,8 @@ class Evaluate(Stage):
                 for b in range(cfg.n_bins):
                     for j in range(cfg.episodes_per_cell):
                         task = (fi * cfg.n_bins + b) * cfg.episodes_per_cell + j
-                        items.append((method, fric, b, j, task, heldout[j % len(heldout)]))
+                        obj = evaluated[j % len(evaluated)]
+                        items.append((method, fric, b, j, task, obj))
         return items
 
     def process(self, item: tuple, ctx: ItemContext) -> ItemResult:
@@ -234,6 +243,7 @@ class Evaluate(Stage):
                 cfg.approach_travel,
                 _projector(sim, xml) if cfg.project_pads else None,
                 _fitter(sim, xml, cfg.pinch_standoff) if cfg.fit_pinch else None,
+                cfg.penetration_step,
             )
             force_rule = cfg.heuristic_force or mean_force
             planner = policies.make_planner(
@@ -283,6 +293,8 @@ class Evaluate(Stage):
         records = [r.payload for r in results]
         metrics = aggregate(records, cfg.methods, cfg.yaw_bins)
         metrics["failures"] = failure_breakdown(records)
+        metrics["objects"] = sorted({str(r["object_id"]) for r in records})
+        metrics["held_out"] = not cfg.validation_objects
         out = ctx.out_dir
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
         (out / "table.md").write_text(markdown_table(metrics, cfg.yaw_bins))
@@ -313,6 +325,7 @@ class Evaluate(Stage):
             m: {k: v[k] for k in (*keys, "plan_ms_p95")} for m, v in metrics["methods"].items()
         }
         out["targets"] = metrics["targets"]
+        out["objects"] = sorted({str(r["object_id"]) for r in records})
         out["failures"] = {m: v["modes"] for m, v in failure_breakdown(records).items()}
         return out
 

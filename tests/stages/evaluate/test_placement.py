@@ -117,3 +117,21 @@ def test_failure_modes_follow_the_documented_order():
     out = failure_breakdown(recs)["m"]
     assert out["modes"]["success"] == 1 and out["modes"]["no_motion"] == 1
     assert out["placement_touching_rate"] == 0.5 and out["mean_progress_m"] == 0.025
+
+
+def test_placement_rank_prefers_shallow_pinches_then_touching_fingertips():
+    from stages.evaluate.policies import placement_rank
+
+    def rank(pen, touching, pinch=True, step=0.001, cos=0.9, gap=0.0):
+        return placement_rank(pen, 0.005, step, pinch, cos, touching, gap)
+
+    # a pinch 1 mm deep beats one 5 mm deep that touches with more fingertips ...
+    assert rank(0.001, 3) > rank(0.0049, 4)
+    # ... within the same millimetre more touching fingertips win, then less penetration
+    assert rank(0.0012, 4) > rank(0.0008, 3)
+    assert rank(0.0008, 3) > rank(0.0012, 3)
+    # over the limit loses to anything within it; a pinch beats no pinch whatever its depth
+    assert rank(0.0049, 1) > rank(0.006, 5)
+    assert rank(0.0049, 3) > rank(0.0, 5, pinch=False)
+    # step 0: touching fingertips before depth (the ranking without the depth criterion)
+    assert rank(0.0049, 4, step=0.0) > rank(0.001, 3, step=0.0)

@@ -32,3 +32,20 @@ def test_evaluate_writes_the_grid_table_and_mcap(trained):
 def test_unknown_method_and_missing_model_are_clear_errors(trained):
     with pytest.raises(Exception, match="evaluate.methods"):
         run("evaluate", trained, sections(evaluate={**EVAL, "methods": ["teleport"]}))
+
+
+def test_validation_objects_replace_the_held_out_ones_and_must_be_training_objects(trained):
+    from tests.stages.train.upstream import sections as secs
+
+    base = secs()
+    heldout = base["train"]["heldout_objects"]
+    training = [o for o in base["decompose"]["objects"] if o not in heldout]
+    cfg = {**EVAL, "methods": ["open_loop"], "validation_objects": training[:1]}
+    run("evaluate", trained, secs(evaluate=cfg))
+    shard = trained / "evaluate" / "shard-00000"
+    metrics = json.loads((shard / "metrics.json").read_text())
+    assert metrics["objects"] == training[:1] and metrics["held_out"] is False
+    assert "VALIDATION objects seen in training" in (shard / "table.md").read_text()
+    for bad in (heldout[:1], ["teapot"]):
+        with pytest.raises(Exception, match="validation_objects"):
+            run("evaluate", trained, secs(evaluate={**cfg, "validation_objects": bad}))
