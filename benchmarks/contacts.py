@@ -5,6 +5,8 @@ wrist + finger joints optimised, every pad site a position target, posture regul
 from forward kinematics of random feasible configurations, and the same start pose (the hand
 spec's neutral pose, wrist at zero). Everything runs on one thread; the table reports
 configurations per second per core, fingertip (pad) errors, iterations and the throughput ratio.
+Then the whole stage per object and mode: acceptance, an independent tolerance check, the share
+of accepted configurations in force closure (``closure_quality`` > 0) and CPU time.
 
 Run from the repository root:  python -m benchmarks.contacts [--batch 512] [--mink 50] [--seed 0]
 """
@@ -277,8 +279,8 @@ def _stage_benchmark(args) -> None:
             _solver_table(args, cfg, mode, sorted(objects)[0], scene, surface, acc)
         # 2. the whole stage per object: acceptance, independent tolerance check, time
         print(
-            "\nobject       mode   samples  accepted  rate   pads<=2mm&depth<=1mm  s/config  "
-            "main rejections"
+            "\nobject       mode   samples  accepted  rate   pads<=2mm&depth<=1mm  closure  "
+            "s/config  main rejections"
         )
         total_s, total_n, accepted_total = 0.0, 0, 0
         for obj in sorted(objects):
@@ -296,11 +298,12 @@ def _stage_benchmark(args) -> None:
                     axis=1,
                 ) & (rows["max_depth"] <= 1e-3)
                 frac = f"{100 * ok.mean():.0f} %" if n else "-"
+                closed = f"{100 * (rows['closure_quality'] > 0).mean():.0f} %" if n else "-"
                 top = sorted(res.rejected.items(), key=lambda kv: -kv[1])[:3]
                 print(
                     f"{obj:12s} {mode:5s}  {cfg.samples(mode):7d}  {n:8d}  "
-                    f"{n / cfg.samples(mode):4.2f}  {frac:>20s}  {dt / cfg.samples(mode):8.4f}  "
-                    + ", ".join(f"{r} {k}" for r, k in top)
+                    f"{n / cfg.samples(mode):4.2f}  {frac:>20s}  {closed:>7s}  "
+                    f"{dt / cfg.samples(mode):8.4f}  " + ", ".join(f"{r} {k}" for r, k in top)
                 )
         per = total_s / total_n
         print(f"stage cost {per * 1e3:.1f} ms CPU per sampled configuration")
