@@ -15,7 +15,7 @@ A configuration (wrist, finger joints, object at rest) is set in the object scen
 - ``not_side`` (push): a contact is on a face whose normal points up (``n_z > 0.7``);
 - ``no_opposition`` (grasp): the thumb's contact normal does not oppose the fingers' mean normal.
 
-Accepted grasps also get their force-closure quality (:meth:`Acceptor.quality`, the
+Every accepted configuration also gets its force-closure quality (:meth:`Acceptor.quality`, the
 Ferrari–Canny epsilon of :mod:`stages.contacts.quality` with MuJoCo's pad–object friction).
 """
 

@@ -48,6 +48,7 @@ from stages.train.data import SEQ_FEATURES, SequenceArrays, object_points, windo
 
 __all__ = [
     "Demos",
+    "demos_key",
     "dexmove_demos",
     "ExpertPlacements",
     "expert_placements",
@@ -319,7 +320,7 @@ def merge_demos(seq, demos: Demos, history: int, future: int):
     )
 
 
-def _demos_key(cfg, upstream: Mapping[str, Any]) -> str:
+def demos_key(cfg, upstream: Mapping[str, Any]) -> str:
     """Key of the demonstrations: the params that shape them and the upstream artifact ids."""
     ids = [
         m.get("artifact_id")
@@ -351,7 +352,7 @@ def dexmove_demos(cfg, upstream: Mapping[str, Any], cache_dir: Path | None = Non
     """
     path = None
     if cache_dir is not None:
-        path = Path(cache_dir) / "demos" / f"{_demos_key(cfg, upstream)}.npz"
+        path = Path(cache_dir) / "demos" / f"{demos_key(cfg, upstream)}.npz"
         if path.exists():
             with np.load(path) as z:
                 frames = {k[2:]: z[k] for k in z.files if k.startswith("f:")}

@@ -222,11 +222,15 @@ def _resume_key(
     """Key of a model's resume checkpoints: everything its weights depend on."""
     # the params that shape the model's training arrays (its own section: rotations,
     # demonstrations, all_push_configs, ...; held-out objects, windows); another model's
-    # section does not, so retuning one model keeps the others' checkpoints
+    # section does not, so retuning one model keeps the others' checkpoints. TaFo-Net trains
+    # on DexMove's demonstrations, so their key (the params and upstream artifacts that shape
+    # them) is part of its key, and the rest of DexMove's section (its network, its steps) not.
     if name == "contact":
         section: Any = config_to_dict(cfg.contact)
-    elif name == "dexmove" or cfg.tafonet.demos:  # TaFo-Net: the demonstrations' params
+    elif name == "dexmove":
         section = [config_to_dict(cfg.dexmove), cfg.tafonet.demos]
+    elif cfg.tafonet.demos and cfg.dexmove.demos_per_object:
+        section = ["demos", demos.demos_key(cfg, upstream)]
     else:
         section = None
     arrays = [

@@ -137,6 +137,42 @@ def test_resume_key_covers_the_demonstrations_and_frame(upstream):
     assert key(other) == base
 
 
+def test_tafonet_resume_key_follows_the_demonstrations_not_dexmoves_network(upstream):
+    import dataclasses
+
+    from stages.train.stage import _resume_key, build_model, train_config
+
+    cfg, views = _views(upstream)
+    cfg = dataclasses.replace(
+        cfg,
+        dexmove=dataclasses.replace(cfg.dexmove, demos_per_object=2),
+        tafonet=dataclasses.replace(cfg.tafonet, demos=True),
+    )
+
+    def key(c, name="tafonet"):
+        return _resume_key(
+            name,
+            build_model(name, c, views["contacts"].config.hand),
+            train_config(name, c),
+            views,
+            c,
+        )
+
+    base = key(cfg)
+    # retuning DexMove-Policy's network or schedule keeps TaFo-Net's checkpoints ...
+    for change in ({"steps": 7}, {"d_model": 24}, {"rotations": 2}):
+        other = dataclasses.replace(cfg, dexmove=dataclasses.replace(cfg.dexmove, **change))
+        assert key(other) == base, change
+        assert key(other, "dexmove") != key(cfg, "dexmove"), change
+    # ... the demonstrations it trains on do not
+    for change in ({"demos_per_object": 3}, {"demo_max_time": 1.0}, {"demo_fitted_every": 1}):
+        other = dataclasses.replace(cfg, dexmove=dataclasses.replace(cfg.dexmove, **change))
+        assert key(other) != base, change
+    assert key(dataclasses.replace(cfg, seed=cfg.seed + 1)) != base
+    off = dataclasses.replace(cfg, tafonet=dataclasses.replace(cfg.tafonet, demos=False))
+    assert key(off) != base
+
+
 def test_tafonet_trains_on_the_shared_demonstrations(upstream, tmp_path):
     import dataclasses
 
