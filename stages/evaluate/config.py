@@ -16,10 +16,13 @@ METHODS = (
     "no_cross_finger",
     "no_shear",
     "heuristic_force",
+    "oracle_placement",
     "scripted",
 )
-"""Methods of the grid: DexMove (TaFo-Net + DexMove-Policy), the baselines, the ablations, and
-``scripted``, a privileged scripted controller (the harness's feasibility reference)."""
+"""Methods of the grid: DexMove (TaFo-Net + DexMove-Policy), the baselines, the ablations,
+``oracle_placement`` (DexMove from the scripted expert's privileged placement: the share of the
+failures that is the contact-building policy's), and ``scripted``, a privileged scripted
+controller (the harness's feasibility reference)."""
 
 
 @dataclass(frozen=True)

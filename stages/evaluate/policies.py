@@ -10,7 +10,11 @@ samples by a kinematic check) and then plans with its own planner:
 - ``heuristic_force``: a constant desired force on every finger in contact instead of TaFo-Net;
 - ``wrist_only``: DexMove's wrist chunk, finger joints locked at the placement;
 - ``open_loop``: replay of the synthesized training trajectory whose goal (relative to its start)
-  is nearest to the task's, as offsets from the placed hand, without feedback.
+  is nearest to the task's, as offsets from the placed hand, without feedback;
+- ``oracle_placement``: ``closed_loop``'s planner from the scripted expert's privileged
+  placement instead of the contact-building policy's (a diagnostic, not a method: the gap to
+  ``closed_loop`` is the placement's share of the failures, the gap to ``scripted`` the
+  policy's).
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ METHOD_MODELS = {
     "heuristic_force": ("dexmove",),
     "wrist_only": ("dexmove", "tafonet"),
     "open_loop": (),
+    "oracle_placement": ("dexmove", "tafonet"),
     "scripted": (),
 }
 """Trained models each method needs besides the contact policy."""
@@ -294,6 +299,7 @@ def make_planner(
     dexmove = models["dexmove"]
     tafonet = {
         "closed_loop": "tafonet",
+        "oracle_placement": "tafonet",
         "wrist_only": "tafonet",
         "no_cross_finger": "tafonet_no_cross",
         "no_shear": "tafonet_no_shear",

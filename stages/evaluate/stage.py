@@ -131,7 +131,8 @@ def _fitter(sim: Simulation, object_xml: str, standoff: float) -> PinchFitter:
 
 @functools.lru_cache(maxsize=4)
 def _object_configs(contacts_dirs: tuple[Path, ...], object_id: str) -> tuple[ContactConfig, ...]:
-    """The object's push-mode configurations (for the privileged scripted controller only)."""
+    """The object's push-mode configurations (privileged: the scripted controller and the
+    oracle placement only)."""
     view = SimpleNamespace(shard_dirs=contacts_dirs)
     every = push_configs({"contacts": view}, SynthesizeConfig(configs_per_object=0))
     return tuple(c for c in every if c.object_id == object_id)
@@ -139,7 +140,8 @@ def _object_configs(contacts_dirs: tuple[Path, ...], object_id: str) -> tuple[Co
 
 @functools.lru_cache(maxsize=4)
 def _object_grasps(contacts_dirs: tuple[Path, ...], object_id: str) -> tuple[ContactConfig, ...]:
-    """The object's grasp-mode configurations (for the privileged scripted controller only)."""
+    """The object's grasp-mode configurations (privileged: the scripted controller and the
+    oracle placement only)."""
     return tuple(c for c in grasp_configs(contacts_dirs) if c.object_id == object_id)
 
 
@@ -220,9 +222,10 @@ class Evaluate(Stage):
             xml, models["contact"].config.n_points, tuple(rest), contacts_cfg.table.height
         )
         goal_rel = goal_in_start_frame(start, goal)[0].astype(np.float32)
-        if method == "scripted":
+        force_rule = cfg.heuristic_force or mean_force
+        if method in ("scripted", "oracle_placement"):
             dirs_c = tuple(up["contacts"].shard_dirs)
-            hand, planner, _ = scripted_controller(
+            hand, scripted, _ = scripted_controller(
                 sim.scene,
                 _object_configs(dirs_c, object_id),
                 _object_grasps(dirs_c, object_id),
@@ -245,7 +248,9 @@ class Evaluate(Stage):
                 _fitter(sim, xml, cfg.pinch_standoff) if cfg.fit_pinch else None,
                 cfg.penetration_step,
             )
-            force_rule = cfg.heuristic_force or mean_force
+        if method == "scripted":
+            planner = scripted
+        else:  # a learned method's planner (oracle_placement: from the expert's placement)
             planner = policies.make_planner(
                 method,
                 models,

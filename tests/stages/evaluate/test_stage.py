@@ -1,3 +1,5 @@
+import csv
+import io
 import json
 
 import pytest
@@ -49,3 +51,22 @@ def test_validation_objects_replace_the_held_out_ones_and_must_be_training_objec
     for bad in (heldout[:1], ["teapot"]):
         with pytest.raises(Exception, match="validation_objects"):
             run("evaluate", trained, secs(evaluate={**cfg, "validation_objects": bad}))
+
+
+def test_oracle_placement_is_the_scripted_placement_with_dexmoves_planner(trained):
+    cfg = {**EVAL, "methods": ["oracle_placement", "scripted"], "mcap_methods": []}
+    run("evaluate", trained, sections(evaluate=cfg))
+    shard = trained / "evaluate" / "shard-00000"
+    rows = list(csv.DictReader(io.StringIO((shard / "rollouts.csv").read_text())))
+    by = {(r["method"], r["friction"], r["bin"], r["episode"]): r for r in rows}
+    cells = {k[1:] for k in by}
+    assert len(rows) == 2 * 6 and len(cells) == 6
+    placed = ("placement_touching", "placement_penetration", "placement_gap")
+    for c in cells:  # the same privileged placement on the same task...
+        a, b = by[("oracle_placement", *c)], by[("scripted", *c)]
+        assert [a[k] for k in placed] == [b[k] for k in placed]
+    # ...then another planner: the rollouts part ways
+    assert any(
+        by[("oracle_placement", *c)]["wrist_speed"] != by[("scripted", *c)]["wrist_speed"]
+        for c in cells
+    )
