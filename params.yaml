@@ -7,6 +7,7 @@ decompose:
   source: procedural          # procedural catalog in assets/objects/ | ycb
   ycb_root: ""                # e.g. /data/ycb (<id>_<name>/google_16k/textured.obj)
   objects: []                 # empty = every object of the source
+  scales: [1.25]              # size augmentation: every object also at 1.25x (<id>_x125, same density; never trained on for a held-out object)
   decimate_faces: 2000
   threshold: 0.05
   max_convex_hull: 24

@@ -29,6 +29,14 @@ class DecomposeConfig:
         "", "YCB root (<id>_<name>/<ycb_mesh>/textured.obj); '' = none. Needed for source=ycb."
     )
     objects: tuple[str, ...] = param((), "Object ids to include (empty = all, in catalog order).")
+    scales: tuple[float, ...] = param(
+        (),
+        "Size augmentation: every selected object also at each of these uniform scale factors "
+        "(same density, so mass grows with the cube), as object '<id>_x<percent>' (1.2 -> "
+        "'_x120'); the train stage never trains on a variant of a held-out object. Empty: the "
+        "objects as they are.",
+        range=(0.25, 4.0),
+    )
     num_shards: int = param(
         1, "Shards the object list is split into (objects are work items).", range=(1, 10_000)
     )
@@ -116,6 +124,18 @@ class DecomposeConfig:
         check_metadata(self, "decompose")
         if not isinstance(self.objects, tuple) or not all(isinstance(o, str) for o in self.objects):
             raise ValueError(f"decompose.objects must be a tuple of ids, got {self.objects!r}")
+        if not isinstance(self.scales, tuple) or len(set(self.scales)) != len(self.scales):
+            raise ValueError(f"decompose.scales must be distinct factors, got {self.scales!r}")
+        if any(round(100 * s) == 100 for s in self.scales):
+            raise ValueError(
+                f"decompose.scales={list(self.scales)}: 1.0 is the object itself; list only the "
+                "extra sizes"
+            )
+        if len({round(100 * s) for s in self.scales}) != len(self.scales):
+            raise ValueError(
+                f"decompose.scales={list(self.scales)}: factors must differ in percent "
+                "(they name the variants '<id>_x<percent>')"
+            )
         if self.source == "ycb" and not self.ycb_root:
             raise ValueError("decompose.ycb_root must be set when decompose.source='ycb'")
         if self.min_extent >= self.max_extent:
@@ -129,7 +149,7 @@ class DecomposeConfig:
 
 
 #: Fields that select objects but do not shape any object's output (excluded from cache keys).
-_SELECTION_FIELDS = frozenset({"source", "ycb_root", "objects", "num_shards"})
+_SELECTION_FIELDS = frozenset({"source", "ycb_root", "objects", "scales", "num_shards"})
 
 #: Fields that shape an object's output files (part of its cache key).
 SHAPE_FIELDS: tuple[str, ...] = tuple(

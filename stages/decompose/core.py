@@ -22,7 +22,7 @@ from .sources import ObjectSource
 __all__ = ["CODE_VERSION", "SelfCheckError", "decompose_object", "load_object_mesh", "source_key"]
 
 #: Bump when a code change alters the files decompose_object writes (invalidates caches).
-CODE_VERSION = "decompose-3"
+CODE_VERSION = "decompose-4"
 
 _PARTIAL = ".partial"
 
@@ -44,6 +44,8 @@ def source_key(source: ObjectSource, cfg: DecomposeConfig) -> str:
     """
     h = hashlib.sha256()
     h.update(f"{CODE_VERSION}\0{source.kind}\0{source.object_id}\0".encode())
+    if source.scale != 1.0:  # (unscaled objects keep their earlier keys)
+        h.update(f"scale={source.scale!r}\0".encode())
     if source.kind == "ycb":
         path = Path(source.path_or_spec)
         try:
@@ -58,14 +60,19 @@ def source_key(source: ObjectSource, cfg: DecomposeConfig) -> str:
 
 
 def _physical(source: ObjectSource, cfg: DecomposeConfig, volume: float) -> tuple[float, float]:
-    """Returns (mass [kg], friction) from the catalog entry, else from the config."""
+    """Returns (mass [kg], friction) from the catalog entry, else from the config.
+
+    ``volume`` is the (scaled) object's; a given mass is scaled with the cube of the object's
+    scale, so a scaled variant keeps the density of the original.
+    """
     spec = source.path_or_spec if source.kind == "procedural" else {}
     friction = float(spec.get("friction", cfg.friction))
+    cube = source.scale**3
     if "mass" in spec:
-        return float(spec["mass"]), friction
+        return float(spec["mass"]) * cube, friction
     if "density" in spec:
         return float(spec["density"]) * volume, friction
-    return (cfg.mass if cfg.mass > 0 else cfg.density * volume), friction
+    return (cfg.mass * cube if cfg.mass > 0 else cfg.density * volume), friction
 
 
 def _load(source: ObjectSource) -> tuple[TriMesh, str]:
@@ -85,7 +92,12 @@ def load_object_mesh(source: ObjectSource, cfg: DecomposeConfig) -> TriMesh:
         MeshError: bad input mesh.
     """
     raw, name = _load(source)
-    return check_units(clean_mesh(raw, name), cfg.units, cfg.min_extent, cfg.max_extent, name).mesh
+    mesh = check_units(clean_mesh(raw, name), cfg.units, cfg.min_extent, cfg.max_extent, name).mesh
+    return _scaled(mesh, source.scale)
+
+
+def _scaled(mesh: TriMesh, scale: float) -> TriMesh:
+    return mesh if scale == 1.0 else TriMesh(mesh.vertices * scale, mesh.faces)
 
 
 def decompose_object(source: ObjectSource, cfg: DecomposeConfig, out_dir: Path) -> dict:
@@ -117,7 +129,7 @@ def decompose_object(source: ObjectSource, cfg: DecomposeConfig, out_dir: Path) 
     raw, name = _load(source)
     mesh = clean_mesh(raw, name)
     units = check_units(mesh, cfg.units, cfg.min_extent, cfg.max_extent, name)
-    mesh = units.mesh
+    mesh = _scaled(units.mesh, source.scale)
     lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
     centre = (lo + hi) / 2
     mesh = TriMesh(mesh.vertices - centre, mesh.faces)  # body origin = bbox centre
@@ -158,6 +170,8 @@ def decompose_object(source: ObjectSource, cfg: DecomposeConfig, out_dir: Path) 
             raise SelfCheckError(f"{name}: self-check failed: {check.reason}")
         props = {
             "object_id": source.object_id,
+            "base_id": source.base_id or source.object_id,
+            "scale": source.scale,
             "source": source.kind if source.kind == "ycb" else "procedural",
             "mesh": name,
             "extents": [float(x) for x in extents],

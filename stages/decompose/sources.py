@@ -11,7 +11,7 @@ import yaml
 from .config import DecomposeConfig
 from .procedural import SHAPE_KINDS
 
-__all__ = ["CATALOG_PATH", "ObjectSource", "list_sources", "load_catalog"]
+__all__ = ["CATALOG_PATH", "ObjectSource", "list_sources", "load_catalog", "variant_id"]
 
 #: Catalog location relative to the repository root.
 CATALOG_PATH = Path("assets/objects/catalog.yaml")
@@ -26,6 +26,31 @@ class ObjectSource(NamedTuple):
     object_id: str
     kind: str  # "procedural" or "ycb"
     path_or_spec: str | dict[str, Any]  # mesh file path (ycb) or catalog entry (procedural)
+    scale: float = 1.0  # uniform size factor (decompose.scales)
+    base_id: str = ""  # the object a scaled variant is made from ("": itself)
+
+
+def variant_id(object_id: str, scale: float) -> str:
+    """Id of ``object_id`` at size factor ``scale``: ``'<id>_x<percent>'``."""
+    return f"{object_id}_x{round(100 * scale)}"
+
+
+def _with_variants(sources: list[ObjectSource], scales: tuple[float, ...]) -> list[ObjectSource]:
+    """The sources, then their scaled variants (per scale in ``scales`` order, the objects in
+    theirs): appended, so adding scales leaves every original object's place (and the work
+    items and seeds of later stages) as it was."""
+    ids = {s.object_id for s in sources}
+    out = list(sources)
+    for k in scales:
+        for src in sources:
+            vid = variant_id(src.object_id, k)
+            if vid in ids:
+                raise ValueError(
+                    f"decompose.scales: variant id {vid!r} of {src.object_id!r} is already an "
+                    "object id; rename that object or choose other scales"
+                )
+            out.append(src._replace(object_id=vid, scale=float(k), base_id=src.object_id))
+    return out
 
 
 def load_catalog(path: Path) -> list[dict[str, Any]]:
@@ -70,17 +95,20 @@ def _select(ids: list[str], wanted: tuple[str, ...], what: str) -> set[str]:
 def list_sources(cfg: DecomposeConfig, repo_root: Path) -> list[ObjectSource]:
     """Lists the objects the config selects, in a deterministic order.
 
-    Procedural objects come in catalog order; YCB objects sorted by folder name. A relative
-    ``ycb_root`` is taken relative to ``repo_root``.
+    Procedural objects come in catalog order; YCB objects sorted by folder name; then their
+    ``decompose.scales`` variants. A relative ``ycb_root`` is taken relative to
+    ``repo_root``.
 
     Raises:
-        ValueError: missing catalog or YCB root, a YCB root holding no scans, unknown ids.
+        ValueError: missing catalog or YCB root, a YCB root holding no scans, unknown ids, a
+            variant id that is already an object's.
     """
     repo_root = Path(repo_root)
     if cfg.source == "procedural":
         entries = load_catalog(repo_root / CATALOG_PATH)
         keep = _select([e["id"] for e in entries], cfg.objects, "catalog")
-        return [ObjectSource(e["id"], "procedural", e) for e in entries if e["id"] in keep]
+        chosen = [ObjectSource(e["id"], "procedural", e) for e in entries if e["id"] in keep]
+        return _with_variants(chosen, cfg.scales)
     root = Path(cfg.ycb_root)
     root = root if root.is_absolute() else repo_root / root
     if not root.is_dir():
@@ -96,4 +124,5 @@ def list_sources(cfg: DecomposeConfig, repo_root: Path) -> list[ObjectSource]:
             f"<id>_<name>/{cfg.ycb_mesh}/textured.obj under {root})"
         )
     keep = _select(list(found), cfg.objects, "YCB")
-    return [ObjectSource(k, "ycb", str(p)) for k, p in found.items() if k in keep]
+    chosen = [ObjectSource(k, "ycb", str(p)) for k, p in found.items() if k in keep]
+    return _with_variants(chosen, cfg.scales)

@@ -24,7 +24,7 @@ from stages.decompose.config import DecomposeConfig
 from stages.decompose.core import SelfCheckError, decompose_object, source_key
 from stages.decompose.sources import ObjectSource, list_sources
 
-__all__ = ["Decompose", "OBJECTS_DIR", "INDEX_FILE", "object_dirs"]
+__all__ = ["Decompose", "OBJECTS_DIR", "INDEX_FILE", "held_out_ids", "object_dirs"]
 
 OBJECTS_DIR = "objects"
 INDEX_FILE = "objects.json"
@@ -110,3 +110,16 @@ def object_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:
         for object_id in sorted(index):
             out[object_id] = d / OBJECTS_DIR / object_id
     return out
+
+
+def held_out_ids(heldout: Sequence[str], shard_dirs: Sequence[Path]) -> tuple[str, ...]:
+    """The held-out objects and every scaled variant of one (``decompose.scales``): what no
+    model may train on.  # ``heldout`` first, then the variants in index order"""
+    base = set(heldout)
+    out = list(heldout)
+    for d in shard_dirs:
+        index = json.loads((d / INDEX_FILE).read_text())
+        for object_id in sorted(index):
+            if index[object_id].get("base_id", object_id) in base and object_id not in out:
+                out.append(object_id)
+    return tuple(out)

@@ -42,7 +42,7 @@ from pipeline.registry import (
 )
 from stages.contacts.config import scene_from_config
 from stages.datasets import EpisodeDataset
-from stages.decompose.stage import object_dirs
+from stages.decompose.stage import held_out_ids, object_dirs
 from stages.evaluate import policies
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import (
@@ -168,9 +168,10 @@ class Evaluate(Stage):
                 f"valid objects: {sorted(objects)}"
             )
         evaluated = tuple(cfg.validation_objects) or heldout
-        bad = [o for o in cfg.validation_objects if o not in objects or o in heldout]
+        held = held_out_ids(heldout, upstream["decompose"].shard_dirs)  # with their variants
+        bad = [o for o in cfg.validation_objects if o not in objects or o in held]
         if bad:
-            valid = sorted(o for o in objects if o not in heldout)
+            valid = sorted(o for o in objects if o not in held)
             raise EvaluationError(
                 f"evaluate.validation_objects {bad} must be training objects of the decompose "
                 f"artifact (not held out); valid: {valid}"
@@ -211,7 +212,8 @@ class Evaluate(Stage):
         dirs = model_dirs(up["train"].shard_dirs)
         models = _models(tuple((k, str(v)) for k, v in sorted(dirs.items())))
         library, mean_force = _library(
-            tuple(str(p) for p in up["synthesize"].shard_dirs), tuple(train_cfg.heldout_objects)
+            tuple(str(p) for p in up["synthesize"].shard_dirs),
+            held_out_ids(train_cfg.heldout_objects, up["decompose"].shard_dirs),
         )
         rest = sim.scene.object_rest_pose
         start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])

@@ -23,6 +23,7 @@ once per key into ``<data>/.cache/train/code/<code>/demos/`` and shared by the s
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -36,7 +37,7 @@ import torch
 
 from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
 from stages.contacts.config import scene_from_config
-from stages.decompose.stage import object_dirs
+from stages.decompose.stage import held_out_ids, object_dirs
 from stages.policies import (
     ContactPolicy,
     ContactPolicyConfig,
@@ -162,7 +163,10 @@ def model_arrays(
     name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any], cache_dir: Path | None = None
 ) -> dict[str, Any]:
     """Training arrays of model ``name`` from the upstream views (``cache_dir``: where the
-    demonstrations are shared, :func:`~stages.train.demos.dexmove_demos`)."""
+    demonstrations are shared, :func:`~stages.train.demos.dexmove_demos`). Scaled variants of
+    a held-out object (``decompose.scales``) are held out with it."""
+    held = held_out_ids(cfg.heldout_objects, upstream["decompose"].shard_dirs)
+    cfg = dataclasses.replace(cfg, heldout_objects=held)
     if name == "contact":
         contacts = upstream["contacts"]
         objects = object_dirs(upstream["decompose"].shard_dirs)

@@ -232,3 +232,47 @@ def test_real_scan_decomposes(tmp_path):
     assert props["volume_error"] < 0.15
     assert props["mass"] == pytest.approx(cfg.density * props["volume"])
     np.testing.assert_allclose(props["extents"], [0.053, 0.078, 0.051], atol=0.003)
+
+
+def test_scaled_variants_follow_each_object_at_the_same_density(tmp_path):
+    cfg = dataclasses.replace(CHEAP, objects=("can_small", "box"), scales=(0.8, 1.25))
+    sources = list_sources(cfg, REPO)
+    assert [s.object_id for s in sources] == [
+        "can_small",
+        "box",
+        "can_small_x80",
+        "box_x80",
+        "can_small_x125",
+        "box_x125",
+    ]
+    base, big = sources[0], sources[4]
+    assert big.base_id == "can_small" and big.scale == 1.25 and base.scale == 1.0
+    assert source_key(big, cfg) != source_key(base, cfg)
+    props = {}
+    for src in (base, big):
+        d = tmp_path / src.object_id
+        d.mkdir()
+        props[src.object_id] = decompose_object(src, cfg, d)
+    p0, p1 = props["can_small"], props["can_small_x125"]
+    np.testing.assert_allclose(p1["extents"], 1.25 * np.asarray(p0["extents"]), rtol=1e-6)
+    np.testing.assert_allclose(p1["volume"], 1.25**3 * p0["volume"], rtol=0.02)
+    np.testing.assert_allclose(p1["mass"], 1.25**3 * p0["mass"], rtol=1e-9)  # catalog mass
+    np.testing.assert_allclose(p1["density"], p0["density"], rtol=0.02)
+    assert p1["base_id"] == "can_small" and p0["base_id"] == "can_small"
+    assert p1["self_check"]["ok"]
+    # the variant's body really is bigger in MuJoCo
+    m0 = mujoco.MjModel.from_xml_path(str(tmp_path / "can_small" / "object.xml"))
+    m1 = mujoco.MjModel.from_xml_path(str(tmp_path / "can_small_x125" / "object.xml"))
+    assert m1.body_mass.sum() == pytest.approx(1.25**3 * m0.body_mass.sum(), rel=1e-6)
+
+
+def test_scales_are_validated():
+    for bad, needle in (
+        ((1.0,), "object itself"),
+        ((1.2, 1.2), "distinct"),
+        ((1.201, 1.2), "percent"),
+    ):
+        with pytest.raises(ValueError, match=needle):
+            DecomposeConfig(scales=bad)
+    with pytest.raises(ValueError, match="decompose.scales"):
+        DecomposeConfig(scales=(10.0,))

@@ -12,7 +12,7 @@ import stages.decompose.stage  # noqa: F401  (registers the stage)
 from pipeline import artifacts
 from pipeline.errors import InputError
 from pipeline.runner import RunSpec, run_stage
-from stages.decompose.stage import object_dirs
+from stages.decompose.stage import held_out_ids, object_dirs
 
 REPO = Path(__file__).resolve().parents[3]
 CHEAP = ["can_small", "box", "ball"]
@@ -38,6 +38,14 @@ def test_objects_become_verified_artifacts_with_compiling_mjcf(tmp_path):
         assert props["hull_count"] >= 1 and props["mass"] > 0
         assert model.body("object").mass[0] == pytest.approx(props["mass"], rel=1e-6)
         assert f"objects/{object_id}/props.json" in manifest["files"]
+
+
+def test_scaled_variants_are_objects_and_held_out_with_their_base(tmp_path):
+    reports = run(tmp_path, objects=["can_small", "ball"], scales=[1.2], num_shards=2)
+    shards = [r.path for r in reports]
+    assert sorted(object_dirs(shards)) == ["ball", "ball_x120", "can_small", "can_small_x120"]
+    assert held_out_ids(["can_small"], shards) == ("can_small", "can_small_x120")
+    assert held_out_ids([], shards) == ()
 
 
 def test_shards_union_equals_single_run_and_cache_is_used(tmp_path):
