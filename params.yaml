@@ -38,7 +38,7 @@ synthesize:
   mcap_episodes: 1
 
 held_states:
-  grasp_source: ik_seed       # contacts' grasps hold ball 66 %, mug 74 %, can 1/26, stick 0/13 vs ik_seed 92/80/64/88 % (issue 4)
+  grasp_source: ik_seed       # contacts' grasps hold ball 21/32, mug 14/17, can 0/24, stick 0/8 vs ik_seed 92/80/64/88 % (issue 4)
   skills: [GraspBall, PickStick, PickCan, PourMug]
   max_attempts: 64
   chunk_size: 8
