@@ -37,8 +37,8 @@ def variant_id(object_id: str, scale: float) -> str:
 
 def _with_variants(sources: list[ObjectSource], scales: tuple[float, ...]) -> list[ObjectSource]:
     """The sources, then their scaled variants (per scale in ``scales`` order, the objects in
-    theirs): appended, so adding scales leaves every original object's place (and the work
-    items and seeds of later stages) as it was."""
+    theirs). Appended, so the originals keep their decompose work items; later stages that
+    order objects by id (contacts) interleave the variants, so their samples change."""
     ids = {s.object_id for s in sources}
     out = list(sources)
     for k in scales:

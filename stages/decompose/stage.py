@@ -114,7 +114,7 @@ def object_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:
 
 def held_out_ids(heldout: Sequence[str], shard_dirs: Sequence[Path]) -> tuple[str, ...]:
     """The held-out objects and every scaled variant of one (``decompose.scales``): what no
-    model may train on.  # ``heldout`` first, then the variants in index order"""
+    model may train on. ``heldout`` first, then the variants in index order."""
     base = set(heldout)
     out = list(heldout)
     for d in shard_dirs:
