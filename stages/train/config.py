@@ -71,9 +71,17 @@ class DexMoveSection:
     demo_fitted_every: int = param(
         2,
         "Every this many pinch demonstrations of an object start from a placement refitted by "
-        "the evaluation's pinch fitter (the expert's pinch turned and shifted at random) "
-        "instead of the contacts artifact's (0: never).",
+        "the evaluation's pinch fitter (the demonstration's starting pinch turned and shifted "
+        "at random) instead of the contacts artifact's (0: never).",
         range=(0, 100_000),
+    )
+    demo_grasps: str = param(
+        "each",
+        "Which grasp configuration a pinch demonstration of an object starts from: best (the "
+        "scripted expert's choice, the most fingers touching) or each (the object's grasp "
+        "configurations in turn, the placements the contact-building policy is trained to "
+        "sample: DexMove-Policy then learns to carry from every one of them).",
+        choices=("best", "each"),
     )
     hand_history: bool = param(
         True,

@@ -103,15 +103,16 @@ def scripted_demos(
     max_time: float = 2.0,
     replan_every: int = 2,
     fitted_every: int = 0,
+    start_grasps: str = "best",
 ) -> Demos:
     """Successful scripted relocations of every object not in ``heldout``.
 
     With ``fitted_every`` = n > 0, every n-th pinch rollout of an object starts instead from a
     placement made the way the evaluation makes the learned one (:func:`fitted_placement`):
-    the expert's pinch turned and shifted at random, then refitted onto the surface by the
-    contact-building method's pinch fitter, so DexMove-Policy also learns to close and carry
-    from the fitter's pinches (pads a standoff off the wall, other fingers where the sample
-    left them), not only from the contacts artifact's.
+    the starting pinch (``start_grasps``) turned and shifted at random, then refitted onto the
+    surface by the contact-building method's pinch fitter, so DexMove-Policy also learns to
+    close and carry from the fitter's pinches (pads a standoff off the wall, other fingers
+    where the sample left them), not only from the contacts artifact's.
 
     Args:
         objects: object id -> decompose object directory (with object.xml).
@@ -125,6 +126,12 @@ def scripted_demos(
         replan_every: frames per scripted chunk.
         fitted_every: every this many rollouts of an object start from a fitted placement
             (0: never).
+        start_grasps: ``best``: pinch rollouts start from the expert's choice of grasp
+            configuration (:func:`~stages.relocation.carry.grasp_placement` over all of
+            them); ``each``: rollout k of an object from its grasp configuration
+            ``(k // yaw bins) mod count`` (every yaw bin sees every configuration), turned
+            onto the goal the same way, as :func:`expert_placements` turns each one for the
+            contact-building policy.
 
     Returns:
         The kept demonstrations.
@@ -152,6 +159,11 @@ def scripted_demos(
             hand, planner, mode = scripted_controller(
                 scene, configs, grasp, start, goal, synth_cfg.fps, replan_every
             )
+            if start_grasps == "each" and mode == "grasp":
+                one = grasp_placement(scene, [grasp[(k // ecfg.n_bins) % len(grasp)]], start, goal)
+                if one is not None:
+                    hand = one
+                    planner = CarryPlanner(scene, hand, synth_cfg.fps, replan_every, PINCH_SQUEEZE)
             if fitted_every and mode == "grasp" and k % fitted_every == fitted_every - 1:
                 fitted = fitted_placement(
                     sim,
@@ -335,6 +347,7 @@ def demos_key(cfg, upstream: Mapping[str, Any]) -> str:
             d.demos_per_object,
             d.demo_max_time,
             d.demo_fitted_every,
+            d.demo_grasps,
             cfg.seed,
         ],
         sort_keys=True,
@@ -367,6 +380,7 @@ def dexmove_demos(cfg, upstream: Mapping[str, Any], cache_dir: Path | None = Non
         cfg.seed,
         cfg.dexmove.demo_max_time,
         fitted_every=cfg.dexmove.demo_fitted_every,
+        start_grasps=cfg.dexmove.demo_grasps,
     )
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)

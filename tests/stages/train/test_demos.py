@@ -123,3 +123,35 @@ def test_fitted_demonstrations_start_from_pinch_fitted_placements(tmp_path_facto
     plain, fitted = starts
     gap = np.abs(fitted[:, None] - plain[None]).max(axis=2).min(axis=1)  # to the nearest plain
     assert gap.max() > 1e-3  # some start from a placement the expert never makes
+
+
+@pytest.mark.slow
+def test_demonstrations_from_each_grasp_configuration_cover_the_policys_placements(
+    tmp_path_factory,
+):
+    """``start_grasps='each'``: pinch demonstrations start from every grasp configuration of
+    the object in turn (the placements the contact-building policy learns), not only from
+    the expert's choice."""
+    data = pinch_artifacts(tmp_path_factory)
+    contacts = build_config(ContactsConfig, PINCH["contacts"], "contacts")
+    synth = build_config(SynthesizeConfig, SECTIONS["synthesize"], "synthesize")
+    objects = object_dirs(sorted((data / "decompose").glob("shard-*")))
+    contacts_dirs = sorted((data / "contacts").glob("shard-*"))
+    configs = grasp_configs(contacts_dirs)
+    joints = np.stack([c.hand_q[6:] for c in configs])
+    distinct = np.unique(np.round(joints, 3), axis=0)
+    assert len(distinct) >= 2  # the fixture has a thumb + index and a thumb + index + ring pinch
+    n = 3 * len(configs)  # every yaw bin from every configuration
+    used = {}
+    for choice in ("best", "each"):
+        demos = scripted_demos(
+            objects, contacts, contacts_dirs, synth, (), n, 0, start_grasps=choice
+        )
+        assert demos.tried == n and len(demos.lengths) > 0
+        first = np.cumsum(demos.lengths) - demos.lengths
+        start = demos.frames["observation.finger_joints"][first]  # the measured placement
+        nearest = np.abs(start[:, None] - joints[None]).max(axis=2)  # (demos, configs)
+        assert np.all(nearest.min(axis=1) < 0.05)  # each starts from some configuration
+        used[choice] = {tuple(np.round(joints[k], 3)) for k in nearest.argmin(axis=1)}
+    assert len(used["best"]) == 1  # the expert always takes the same one
+    assert len(used["each"]) >= 2
