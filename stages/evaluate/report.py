@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FRICTIONS", "aggregate", "bin_label", "markdown_table", "plot_rows"]
+__all__ = ["FRICTIONS", "aggregate", "bin_label", "markdown_table", "plot_rows", "wilson_interval"]
 
 FRICTIONS = ("A", "B")
 
@@ -15,6 +15,19 @@ FRICTIONS = ("A", "B")
 def bin_label(edges: Sequence[float], i: int) -> str:
     """``"0-30"`` for bin ``i`` of ``edges``."""
     return f"{edges[i]:g}-{edges[i + 1]:g}"
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float] | None:
+    """Wilson score interval of a success rate (95 % at the default ``z``); None for n = 0.
+
+    Only the rollouts' sampling noise: a model trained with another seed moves the rate by
+    more than that (the closing notes of issue 8 measure it)."""
+    if n <= 0:
+        return None
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(max(centre - half, 0.0)), float(min(centre + half, 1.0))
 
 
 def _mean(values: Sequence[float]) -> float | None:
@@ -53,9 +66,11 @@ def aggregate(
         }
         valid = {f: [x for x in v if x is not None] for f, v in rates.items()}
         plan = [t for r in mine for t in r.get("plan_ms", [])]
+        ci = wilson_interval(sum(bool(r["success"]) for r in mine), len(mine))
         out["methods"][m] = {
             "cells": cells,
             "success_rate": _mean(valid["A"] + valid["B"]),
+            "success_ci95": None if ci is None else [round(ci[0], 4), round(ci[1], 4)],
             "success_rate_A": _mean(valid["A"]),
             "success_rate_B": _mean(valid["B"]),
             "completion_time_s": _mean([r["completion_time"] for r in mine if r["success"]]),
@@ -88,6 +103,10 @@ def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.0f}"
 
 
+def _interval(ci: Sequence[float] | None) -> str:
+    return "-" if ci is None else f"{_pct(ci[0])}-{_pct(ci[1])}"
+
+
 def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
     """Success rates [%] like the paper's table: rows methods, columns yaw bin x friction."""
     cols = [f"{bin_label(edges, b)}/{f}" for b in range(len(edges) - 1) for f in FRICTIONS]
@@ -95,6 +114,7 @@ def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
         "Method",
         *[f"{c.replace('/', ' deg, ')}" for c in cols],
         "Avg",
+        "95 % CI",
         "Time [s]",
         "Plan [ms]",
     ]
@@ -106,6 +126,7 @@ def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
             m,
             *[_pct(v["cells"][c]["success_rate"]) for c in cols],
             _pct(v["success_rate"]),
+            _interval(v.get("success_ci95")),
             "-" if t is None else f"{t:.2f}",
             "-" if p is None else f"{p:.1f}",
         ]
@@ -122,7 +143,8 @@ def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
     lines.append(
         f"Success [%] of closed-loop relocation on {where} ({per_cell}"
         " rollouts per cell); friction A seen in training, B unseen. Time: mean completion time of"
-        " successful rollouts. Plan: mean wall time of one re-plan."
+        " successful rollouts. Plan: mean wall time of one re-plan. 95 % CI: Wilson interval of"
+        " Avg over the method's rollouts (sampling noise only, not the training seed's)."
     )
     return "\n".join(lines) + "\n"
 

@@ -327,7 +327,13 @@ class Evaluate(Stage):
             return {}
         first = summaries[0]
         metrics = aggregate(records, first["methods"], first["yaw_bins"])
-        keys = ("success_rate", "success_rate_A", "success_rate_B", "completion_time_s")
+        keys = (
+            "success_rate",
+            "success_ci95",
+            "success_rate_A",
+            "success_rate_B",
+            "completion_time_s",
+        )
         out: dict[str, Any] = {
             m: {k: v[k] for k in (*keys, "plan_ms_p95")} for m, v in metrics["methods"].items()
         }

@@ -76,7 +76,7 @@ class DexMoveSection:
         range=(0, 100_000),
     )
     demo_grasps: str = param(
-        "each",
+        "best",
         "Which grasp configuration a pinch demonstration of an object starts from: best (the "
         "scripted expert's choice, the most fingers touching) or each (the object's grasp "
         "configurations in turn, the placements the contact-building policy is trained to "

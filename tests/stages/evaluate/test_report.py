@@ -37,3 +37,25 @@ def test_friction_gap_counts_either_way_and_baselines_need_35_points():
     assert t["closed_loop_at_least_80pct"] is True
     assert t["35_points_above_wrist_only"] is False  # 85 % vs 60 %
     assert t["replan_10hz_one_core"] is True
+
+
+def test_success_interval_is_wilsons_and_shown_in_the_table():
+    from stages.evaluate.report import markdown_table, wilson_interval
+
+    # textbook values: 24 of 48 -> 36.4 % to 63.6 %; 0 of 10 -> 0 to 27.8 %
+    lo, hi = wilson_interval(24, 48)
+    assert abs(lo - 0.3640) < 1e-3 and abs(hi - 0.6360) < 1e-3
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and abs(hi - 0.2775) < 1e-3
+    assert wilson_interval(0, 0) is None
+    # the interval narrows with more rollouts at the same rate and always holds the rate
+    assert (lambda a, b: a[1] - a[0] > b[1] - b[0])(
+        wilson_interval(5, 10), wilson_interval(50, 100)
+    )
+    metrics = aggregate(_records("closed_loop", 0.5, 0.7), ["closed_loop"], (0.0, 30.0))
+    ci = metrics["methods"]["closed_loop"]["success_ci95"]
+    assert ci == [round(x, 4) for x in wilson_interval(12, 20)]
+    assert ci[0] < 0.6 < ci[1]
+    table = markdown_table(metrics, (0.0, 30.0))
+    assert "| 95 % CI |" in table.splitlines()[0]
+    assert f"| 60 | {100 * ci[0]:.0f}-{100 * ci[1]:.0f} |" in table
