@@ -132,6 +132,14 @@ class ContactSection:
         "expert and its demonstrations use the pinch there). 0: push configurations only.",
         range=(0, 10_000),
     )
+    expert_grasps: str = param(
+        "best",
+        "Which grasp configuration an expert placement is made from: each (every grasp "
+        "configuration of the object in turn, expert_placements goals each) or best (the "
+        "expert's own choice for the goal, the grasp DexMove's demonstrations start from; the "
+        "same number of goals).",
+        choices=("each", "best"),
+    )
 
 
 @dataclass(frozen=True)

@@ -260,6 +260,7 @@ def expert_placements(
     per_config: int,
     n_points: int,
     seed: int,
+    grasp_choice: str = "each",
 ) -> ExpertPlacements:
     """The placements :func:`~stages.relocation.carry.grasp_placement` makes for random goals
     (:func:`~stages.relocation.harness.sample_goal`, every yaw bin cycled) from each grasp
@@ -274,6 +275,10 @@ def expert_placements(
         per_config: goals per grasp configuration.
         n_points: points per object cloud.
         seed: base seed; goal k of an object comes from (seed, k).
+        grasp_choice: ``each``: goal k's placement from the configuration it was drawn for;
+            ``best``: from the expert's choice among all of the object's configurations
+            (what :func:`~stages.relocation.scripted.scripted_controller` and so the
+            demonstrations start from), for as many goals.
     """
     spec = TaskSpec()
     pts, goals, hands, covered = [], [], [], []
@@ -293,7 +298,7 @@ def expert_placements(
             for _ in range(per_config):
                 goal = sample_goal(start, k % spec.n_bins, spec, item_rng(seed, k))
                 k += 1
-                hand = grasp_placement(scene, [c], start, goal)
+                hand = grasp_placement(scene, [c] if grasp_choice == "each" else mine, start, goal)
                 if hand is None:
                     continue
                 pts.append(cloud)

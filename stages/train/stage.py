@@ -179,6 +179,7 @@ def model_arrays(
             cfg.contact.expert_placements,
             cfg.contact.n_points,
             cfg.seed,
+            cfg.contact.expert_grasps,
         )
         skip = (*cfg.heldout_objects, *expert.objects)
         if expert.objects and all(o in skip for o in objects):  # every one pinched: no pushes

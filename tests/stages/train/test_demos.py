@@ -155,3 +155,45 @@ def test_demonstrations_from_each_grasp_configuration_cover_the_policys_placemen
         used[choice] = {tuple(np.round(joints[k], 3)) for k in nearest.argmin(axis=1)}
     assert len(used["best"]) == 1  # the expert always takes the same one
     assert len(used["each"]) >= 2
+
+
+@pytest.mark.slow
+def test_expert_placements_from_the_experts_choice_are_the_demonstrations_starts(
+    tmp_path_factory,
+):
+    """``grasp_choice='best'``: every expert placement is the grasp the scripted expert (and so
+    every pinch demonstration) takes for that goal, out of all the object's configurations;
+    ``each`` spreads them over every configuration."""
+    from stages.contacts.config import scene_from_config
+    from stages.relocation.carry import grasp_placement
+    from stages.relocation.contact import planar_yaw
+    from stages.relocation.geometry import goal_offset
+
+    data = pinch_artifacts(tmp_path_factory)
+    contacts = build_config(ContactsConfig, PINCH["contacts"], "contacts")
+    objects = object_dirs(sorted((data / "decompose").glob("shard-*")))
+    contacts_dirs = sorted((data / "contacts").glob("shard-*"))
+    configs = grasp_configs(contacts_dirs)
+    n = len(configs)
+    each = expert_placements(objects, contacts, contacts_dirs, (), 3, 16, seed=0)
+    best = expert_placements(objects, contacts, contacts_dirs, (), 3, 16, 0, grasp_choice="best")
+    assert best.hand.shape == each.hand.shape == (3 * n, 28)
+    np.testing.assert_array_equal(best.goal, each.goal)  # the same goals
+
+    def kinds(hands):
+        return len(np.unique(np.round(hands[:, 6:], 3), axis=0))
+
+    assert kinds(best.hand) < kinds(each.hand)
+    # each one is the expert's own placement for its goal
+    scene = scene_from_config(contacts, objects["can_large"] / "object.xml")
+    rest = scene.object_rest_pose
+    start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
+    from pipeline.registry import item_rng
+    from stages.relocation.harness import TaskSpec, sample_goal
+
+    spec = TaskSpec()
+    for k in range(0, 3 * n, max(1, n // 2)):
+        goal = sample_goal(start, k % spec.n_bins, spec, item_rng(0, k))
+        np.testing.assert_allclose(goal_offset(start, goal)[0], best.goal[k], atol=1e-6)
+        want = grasp_placement(scene, configs, start, goal)
+        np.testing.assert_allclose(best.hand[k], want, atol=1e-5)
