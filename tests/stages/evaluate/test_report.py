@@ -48,10 +48,9 @@ def test_success_interval_is_wilsons_and_shown_in_the_table():
     lo, hi = wilson_interval(0, 10)
     assert lo == 0.0 and abs(hi - 0.2775) < 1e-3
     assert wilson_interval(0, 0) is None
-    # the interval narrows with more rollouts at the same rate and always holds the rate
-    assert (lambda a, b: a[1] - a[0] > b[1] - b[0])(
-        wilson_interval(5, 10), wilson_interval(50, 100)
-    )
+    # the interval narrows with more rollouts at the same rate
+    few, many = wilson_interval(5, 10), wilson_interval(50, 100)
+    assert few[1] - few[0] > many[1] - many[0]
     metrics = aggregate(_records("closed_loop", 0.5, 0.7), ["closed_loop"], (0.0, 30.0))
     ci = metrics["methods"]["closed_loop"]["success_ci95"]
     assert ci == [round(x, 4) for x in wilson_interval(12, 20)]

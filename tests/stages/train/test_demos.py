@@ -164,10 +164,12 @@ def test_expert_placements_from_the_experts_choice_are_the_demonstrations_starts
     """``grasp_choice='best'``: every expert placement is the grasp the scripted expert (and so
     every pinch demonstration) takes for that goal, out of all the object's configurations;
     ``each`` spreads them over every configuration."""
+    from pipeline.registry import item_rng
     from stages.contacts.config import scene_from_config
     from stages.relocation.carry import grasp_placement
     from stages.relocation.contact import planar_yaw
     from stages.relocation.geometry import goal_offset
+    from stages.relocation.harness import TaskSpec, sample_goal
 
     data = pinch_artifacts(tmp_path_factory)
     contacts = build_config(ContactsConfig, PINCH["contacts"], "contacts")
@@ -188,9 +190,6 @@ def test_expert_placements_from_the_experts_choice_are_the_demonstrations_starts
     scene = scene_from_config(contacts, objects["can_large"] / "object.xml")
     rest = scene.object_rest_pose
     start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
-    from pipeline.registry import item_rng
-    from stages.relocation.harness import TaskSpec, sample_goal
-
     spec = TaskSpec()
     for k in range(0, 3 * n, max(1, n // 2)):
         goal = sample_goal(start, k % spec.n_bins, spec, item_rng(0, k))
