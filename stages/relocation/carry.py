@@ -130,6 +130,10 @@ def grasp_placement(
     revolution = is_revolution(scene)
     empty = np.zeros((1, 3), np.float32)
     best = None
+    # most fingers first (stable: ties keep their order, so the winner is the same as in
+    # config order); stop at the first feasible unflipped one of those, no key is smaller
+    usable.sort(key=lambda c: -int(np.sum(c.in_contact)))
+    floor = (False, -int(np.sum(usable[0].in_contact)), 0)
     for c in usable:
         turns = [0.0]
         if revolution:
@@ -142,6 +146,8 @@ def grasp_placement(
             key = (not wrist_turn_feasible(hand, dyaw), -int(np.sum(c.in_contact)), rank)
             if best is None or key < best[0]:
                 best = (key, hand)
+        if best[0] == floor:
+            break
     return best[1]
 
 
