@@ -102,3 +102,37 @@ def test_pinch_turns_and_carries_the_can_that_a_push_cannot_turn(pinch):
     assert tilt.max() < 10.0  # held upright, still sliding on the table
     z = res.frames["observation.object_pose"][:, 2]
     assert np.abs(z - rest[2]).max() < 0.005  # never lifted
+
+
+def test_grasp_placement_is_the_smallest_key_over_every_configuration(pinch):
+    """The early exit of :func:`grasp_placement` (most fingers first) picks what an exhaustive
+    search picks: the first configuration and turn, in config order, with the smallest
+    (wrist turn infeasible, -fingers, thumb-push rank) key."""
+    from stages.relocation.geometry import rotate_sample
+
+    scene, configs = pinch
+    rest = scene.object_rest_pose
+    start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
+    empty = np.zeros((1, 3), np.float32)
+    # reversed: the configurations with the most fingers no longer come first
+    configs = list(reversed(configs))
+    checked = 0
+    for angle in np.linspace(-math.pi, math.pi, 9)[:-1]:
+        for dyaw in (-3.0, -1.4, 0.0, 1.4, 3.0):
+            goal = start + np.array([0.07 * math.cos(angle), 0.07 * math.sin(angle), dyaw])
+            want = math.atan2(goal[1] - start[1], goal[0] - start[0])
+            best = None
+            for c in configs:
+                d = float(np.angle(np.exp(1j * (want - pinch_axis(c)))))
+                for rank, turn in enumerate((d, float(np.angle(np.exp(1j * (d + math.pi)))))):
+                    centre = np.asarray(c.object_pose[:2], dtype=np.float64)
+                    _, _, h = rotate_sample(
+                        empty, np.zeros(3), c.hand_q, turn, centre, scene.hand_pos
+                    )
+                    h = h.astype(np.float64)
+                    key = (not wrist_turn_feasible(h, dyaw), -int(c.in_contact.sum()), rank)
+                    if best is None or key < best[0]:
+                        best = (key, h)
+            np.testing.assert_array_equal(grasp_placement(scene, configs, start, goal), best[1])
+            checked += 1
+    assert checked == 40
