@@ -200,9 +200,24 @@ class CarryPlanner:
             if norm > 1e-6:
                 closed[idx] += squeeze * step / norm
         self.closed = closed
+        self.scene = scene
+        self.fps, self.speed, self.turn_rate, self.gain = fps, speed, turn_rate, gain
         self.track = WristTracker(scene, hand, fps, speed, turn_rate, gain)
         self.frames, self.close_frames = frames, close_frames
         self.frame = 0
+
+    def take_over(self, wrist: np.ndarray, joints: np.ndarray, frame: int) -> CarryPlanner:
+        """Continue from a commanded hand state another controller reached ``frame`` frames
+        after this planner's placement (an expert taking over, DAgger-style): the wrist tracks
+        on from ``wrist`` (6,), the fingers close from ``joints`` (J,) to this pinch's closed
+        posture over the closing frames left (at least one). Returns ``self``."""
+        wrist = np.asarray(wrist, dtype=np.float64)
+        self.open_joints = np.asarray(joints, dtype=np.float64).copy()
+        hand = np.concatenate([wrist, self.open_joints])
+        self.track = WristTracker(self.scene, hand, self.fps, self.speed, self.turn_rate, self.gain)
+        self.close_frames = max(1, self.close_frames - int(frame))
+        self.frame = 0
+        return self
 
     def __call__(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
         pose = history[-1]["observation.object_pose_planar"]

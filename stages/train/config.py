@@ -83,6 +83,22 @@ class DexMoveSection:
         "sample: DexMove-Policy then learns to carry from every one of them).",
         choices=("best", "each"),
     )
+    dagger_per_object: int = param(
+        0,
+        "DAgger round (stages/train/dagger.py): rollouts per pinchable training object of the "
+        "trained policy from randomized pinch placements, finished by the scripted expert from "
+        "a random re-plan on; the successes' expert part is added and the policy fine-tuned "
+        "(0: no round).",
+        range=(0, 100_000),
+    )
+    dagger_takeover: int = param(
+        12,
+        "Most re-plans of the policy before the expert takes over (uniform from 1).",
+        range=(1, 10_000),
+    )
+    dagger_steps: int = param(
+        2000, "Fine-tuning optimizer steps of the DAgger round.", range=(1, 10_000_000)
+    )
     hand_history: bool = param(
         True,
         "Condition on the hand-state history (false: only the current hand state; object "

@@ -48,6 +48,7 @@ from stages.train.data import SEQ_FEATURES, SequenceArrays, object_points, windo
 
 __all__ = [
     "Demos",
+    "commanded_frames",
     "demos_key",
     "dexmove_demos",
     "ExpertPlacements",
@@ -65,6 +66,7 @@ class Demos(NamedTuple):
     frames: dict[str, np.ndarray]  # feature -> (N_frames, ...)
     lengths: np.ndarray  # (E,) frames per demonstration
     tried: int  # rollouts run (kept ones are ``len(lengths)``)
+    first: np.ndarray | None = None  # (E,) first frame a window may be current at (None: 0)
 
 
 def grasp_configs(contacts_dirs: Sequence[Path]) -> list[ContactConfig]:
@@ -179,28 +181,28 @@ def scripted_demos(
             tried += 1
             if not result.success:
                 continue
-            f = result.frames
-            action = f["action"].astype(np.float64)  # (T, 6 + J) targets, the last repeated
-            n_wrist = f["observation.wrist"].shape[1]
-            commanded = np.concatenate(
-                [
-                    np.concatenate(
-                        [f["observation.wrist"][:1], f["observation.finger_joints"][:1]], 1
-                    ),
-                    action[:-1],
-                ]
-            )
-            rec = dict(f)
-            rec["observation.wrist"] = commanded[:, :n_wrist]
-            rec["observation.finger_joints"] = commanded[:, n_wrist:]
+            rec = commanded_frames(result.frames)
             for key in SEQ_FEATURES:
                 frames[key].append(np.asarray(rec[key]))
-            lengths.append(len(action))
+            lengths.append(len(result.frames["action"]))
     if not lengths:
         return Demos({k: np.zeros((0,)) for k in SEQ_FEATURES}, np.zeros(0, np.int64), tried)
     out = {k: np.concatenate(v).astype(np.float32) for k, v in frames.items()}
     out["observation.contact"] = out["observation.contact"].astype(np.uint8)
     return Demos(out, np.asarray(lengths, np.int64), tried)
+
+
+def commanded_frames(frames: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """A rollout's frames with the hand state replaced by the commanded one: frame k >= 1
+    holds the target executed at frame k - 1, frame 0 the measured placement."""
+    f = dict(frames)
+    action = f["action"].astype(np.float64)  # (T, 6 + J) targets, the last repeated
+    n_wrist = f["observation.wrist"].shape[1]
+    first = np.concatenate([f["observation.wrist"][:1], f["observation.finger_joints"][:1]], 1)
+    commanded = np.concatenate([first, action[:-1]])
+    f["observation.wrist"] = commanded[:, :n_wrist]
+    f["observation.finger_joints"] = commanded[:, n_wrist:]
+    return f
 
 
 def fitted_placement(
@@ -322,14 +324,19 @@ def expert_placements(
 
 def merge_demos(seq, demos: Demos, history: int, future: int):
     """``seq`` (:class:`~stages.train.data.SequenceArrays`) with the demonstrations' frames
-    and windows appended (their episode index is -1)."""
+    and windows appended (their episode index is -1); with ``demos.first``, only the windows
+    whose current frame is at or after it (the earlier frames are history only)."""
     if len(demos.lengths) == 0:
         return seq
     n0 = len(next(iter(seq.frames.values())))
     frames = {
         k: np.concatenate([v, demos.frames[k].astype(v.dtype)]) for k, v in seq.frames.items()
     }
-    w, _ = window_indices(demos.lengths, history, future)
+    w, ep = window_indices(demos.lengths, history, future)
+    if demos.first is not None:  # windows whose future is another controller's are dropped
+        starts = np.cumsum(demos.lengths) - demos.lengths
+        current = w[:, history - 1] - starts[ep]
+        w = w[current >= np.asarray(demos.first)[ep]]
     return SequenceArrays(
         frames,
         np.concatenate([seq.windows, w + n0]),

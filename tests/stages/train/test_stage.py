@@ -194,3 +194,35 @@ def test_tafonet_trains_on_the_shared_demonstrations(upstream, tmp_path):
     n_on = len(model_arrays("tafonet", cfg, views, tmp_path)["goal"])
     n_off = len(model_arrays("tafonet", off, views, tmp_path)["goal"])
     assert n_on - n_off == int(np.sum(np.maximum(demo.lengths - 1, 0)))
+
+
+def test_dagger_round_fine_tunes_after_the_first_training_and_resumes(upstream, tmp_path):
+    import dataclasses
+    import shutil
+
+    cfg, views = _views(upstream)
+    cache = tmp_path / "cache"
+    plain = train_model("dexmove", cfg, views, tmp_path / "plain", cache)
+    on = dataclasses.replace(
+        cfg, dexmove=dataclasses.replace(cfg.dexmove, dagger_per_object=2, dagger_steps=2)
+    )
+    first = train_model("dexmove", on, views, tmp_path / "dagger", cache)
+    # the first training is the plain one, reused from its checkpoint; then 2 more steps
+    assert first["resumed_from_step"] == plain["steps"] == 4 and first["steps"] == 6
+    assert first["dagger_rollouts"] == 0  # no pinchable object upstream: nothing to add
+    assert first["dagger_kept"] == first["dagger_windows"] == 0
+    curve = (tmp_path / "dagger" / "plots" / "dexmove_loss.csv").read_text().splitlines()
+    assert len(curve) == 1 + 3  # 6 steps, a point per 2
+    wa = _weights(tmp_path / "plain" / "models" / "dexmove")
+    wb = _weights(tmp_path / "dagger" / "models" / "dexmove")
+    assert any(not torch.equal(wa[k], wb[k]) for k in wa)  # fine-tuned
+    (rolled,) = cache.rglob("dexmove.dagger-*.npz")
+    (last,) = [p for p in cache.rglob("step_00000002") if ".dagger-" in str(p)]
+    shutil.rmtree(last)  # a kill during the fine-tuning: it starts over from the first training
+    again = train_model("dexmove", on, views, tmp_path / "again", cache)
+    assert again["steps"] == 6 and rolled.exists()
+    wc = _weights(tmp_path / "again" / "models" / "dexmove")
+    assert all(torch.equal(wb[k], wc[k]) for k in wb)
+    fresh = train_model("dexmove", on, views, tmp_path / "fresh", None)
+    wd = _weights(tmp_path / "fresh" / "models" / "dexmove")
+    assert fresh["steps"] == 6 and all(torch.equal(wb[k], wd[k]) for k in wb)

@@ -1,0 +1,177 @@
+"""DAgger for DexMove-Policy: the scripted expert takes over from the states the policy reaches.
+
+The scripted demonstrations (:mod:`stages.train.demos`) start from the expert's own placements
+and stay on the expert's path; a policy trained on them drifts off it from the varied
+placements the contact-building policy makes, and then meets states it never saw (a can
+squeezed too high, the wrist lagging behind the object, the pinch half closed). Here the
+trained policy itself relocates every training object from randomized pinch placements, and at
+a random re-plan the scripted expert (:class:`~stages.relocation.carry.CarryPlanner`, resumed
+from the commanded hand state the policy left: :meth:`~stages.relocation.carry.CarryPlanner.
+take_over`) finishes the rollout. The successful rollouts are kept with the policy's part as
+history only (:attr:`~stages.train.demos.Demos.first`): their windows teach the expert's way
+back from the policy's own mistakes, and the policy is fine-tuned on them together with its
+original data (one DAgger round, Ross et al. 2011, with the expert's takeover in place of
+relabelling every state: the expert is a stateful tracker, so its actions are only defined
+along its own rollout).
+
+The policy's desired forces come from the heuristic rule (a constant force on every finger in
+contact, the ``heuristic_force`` method of the evaluation): TaFo-Net trains in another shard.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pipeline.registry import item_rng, item_seed
+from stages.contacts.config import scene_from_config
+from stages.policies import DexMovePolicy
+from stages.relocation.carry import CarryPlanner, grasp_placement
+from stages.relocation.contact import planar_yaw
+from stages.relocation.geometry import goal_offset
+from stages.relocation.harness import (
+    Chunk,
+    Planner,
+    Rollout,
+    Simulation,
+    Task,
+    TaskSpec,
+    sample_goal,
+)
+from stages.relocation.scripted import PINCH_SQUEEZE
+from stages.synthesize.config import SynthesizeConfig
+from stages.train.data import SEQ_FEATURES
+from stages.train.demos import Demos, commanded_frames, fitted_placement, grasp_configs
+
+__all__ = ["TakeoverPlanner", "dagger_rollouts"]
+
+_SEED_OFFSET = 104_729  # DAgger goals and placements never repeat the demonstrations'
+
+
+class TakeoverPlanner:
+    """``policy`` for its first ``calls`` re-plans, then ``expert`` from the state it reached.
+
+    Args:
+        policy: the learned planner.
+        expert: the scripted carry of the same placement (resumed at the takeover).
+        calls: re-plans left to the policy (>= 1).
+    """
+
+    def __init__(self, policy: Planner, expert: CarryPlanner, calls: int):
+        if calls < 1:
+            raise ValueError(f"the policy needs >= 1 re-plan before the takeover, got {calls}")
+        self.policy, self.expert, self.calls = policy, expert, calls
+        self.takeover_frame: int | None = None  # frame the expert's first target executes at
+        self._last: tuple[int, Chunk] | None = None
+
+    def __call__(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
+        t = len(history) - 1
+        if self.takeover_frame is None and self.calls > 0:
+            self.calls -= 1
+            chunk = self.policy(history, goal)
+            self._last = (t, chunk)
+            return chunk
+        if self.takeover_frame is None:
+            start, chunk = self._last  # type: ignore[misc]
+            i = min(t - 1 - start, len(chunk.joints) - 1)  # the target executed at frame t - 1
+            self.expert.take_over(chunk.wrist[i], chunk.joints[i], t)
+            self.takeover_frame = t
+        return self.expert(history, goal)
+
+
+def dagger_rollouts(
+    policy: DexMovePolicy,
+    objects: Mapping[str, Path],
+    contacts_cfg,
+    contacts_dirs: Sequence[Path],
+    synth_cfg: SynthesizeConfig,
+    heldout: Sequence[str],
+    per_object: int,
+    seed: int,
+    force_rule: float,
+    max_calls: int,
+    max_time: float = 2.0,
+    replan_every: int = 2,
+) -> Demos:
+    """Policy rollouts finished by the scripted expert on every pinchable training object.
+
+    Rollout k of an object: a goal from every yaw bin in turn (:func:`sample_goal`, friction A);
+    the expert's pinch of a random grasp configuration for it, turned, shifted and refitted as
+    the contact-building policy's placements are (:func:`~stages.train.demos.fitted_placement`;
+    the unfitted pinch where the fit fails); the policy for U{1, ``max_calls``} re-plans, then
+    the expert. Only successes are kept, with ``first`` at the takeover frame.
+
+    Args:
+        policy: the trained DexMove-Policy.
+        objects: object id -> decompose object directory (with object.xml).
+        contacts_cfg: the contacts stage config (scene, table friction A).
+        contacts_dirs: contacts shard directories (the grasp-mode configurations).
+        synth_cfg: the synthesize config (frame rate, contact tolerance).
+        heldout: object ids never used.
+        per_object: rollouts per object.
+        seed: base seed; rollout k of an object draws from (seed, k).
+        force_rule: the desired force on every finger in contact [the force unit of the data].
+        max_calls: most re-plans before the takeover.
+        max_time: rollout time limit [s].
+        replan_every: frames per chunk.
+    """
+    from stages.evaluate.policies import make_planner  # the evaluation's DexMove planner
+
+    if max_calls < 1:
+        raise ValueError(f"train.dexmove.dagger_takeover must be >= 1, got {max_calls}")
+    spec = TaskSpec(max_time=max_time, replan_every=replan_every)
+    grasps = grasp_configs(contacts_dirs)
+    frames: dict[str, list[np.ndarray]] = {k: [] for k in SEQ_FEATURES}
+    lengths, first, tried = [], [], 0
+    models = {"dexmove": policy}
+    for obj in sorted(objects):
+        mine = [c for c in grasps if c.object_id == obj]
+        if obj in heldout or not mine or per_object == 0:
+            continue
+        xml = objects[obj] / "object.xml"
+        scene = scene_from_config(contacts_cfg, xml)
+        sim = Simulation(scene, synth_cfg.fps, synth_cfg.contact_tolerance)
+        rest = scene.object_rest_pose
+        start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
+        for k in range(per_object):
+            b = k % spec.n_bins
+            goal = sample_goal(start, b, spec, item_rng(seed + _SEED_OFFSET, k))
+            rng = item_rng(seed + _SEED_OFFSET + 1, k)
+            config = mine[int(rng.integers(len(mine)))]
+            hand = grasp_placement(scene, [config], start, goal)
+            if hand is None:
+                continue
+            offset = goal_offset(start, goal)[0]
+            fitted = fitted_placement(sim, xml, hand, offset, rng)
+            hand = hand if fitted is None else fitted
+            learned = make_planner(
+                "heuristic_force",
+                models,
+                None,  # type: ignore[arg-type]  (no library: not the open-loop baseline)
+                offset,
+                hand[6:],
+                force_rule,
+                torch.Generator().manual_seed(item_seed(seed + _SEED_OFFSET, k)),
+                True,
+                0.0,
+            )
+            expert = CarryPlanner(scene, hand, synth_cfg.fps, replan_every, PINCH_SQUEEZE)
+            planner = TakeoverPlanner(learned, expert, int(rng.integers(1, max_calls + 1)))
+            result = Rollout(sim, spec).run(Task(obj, "A", b, goal, start), hand, planner)
+            tried += 1
+            if not result.success or planner.takeover_frame is None:
+                continue
+            rec = commanded_frames(result.frames)
+            for key in SEQ_FEATURES:
+                frames[key].append(np.asarray(rec[key]))
+            lengths.append(len(result.frames["action"]))
+            first.append(planner.takeover_frame)
+    if not lengths:
+        empty = {k: np.zeros((0,)) for k in SEQ_FEATURES}
+        return Demos(empty, np.zeros(0, np.int64), tried, np.zeros(0, np.int64))
+    out = {k: np.concatenate(v).astype(np.float32) for k, v in frames.items()}
+    out["observation.contact"] = out["observation.contact"].astype(np.uint8)
+    return Demos(out, np.asarray(lengths, np.int64), tried, np.asarray(first, np.int64))
