@@ -104,6 +104,14 @@ class EvaluateConfig:
         "fewer cans: 42 vs 50-58 % closed-loop success at 0-1.5 mm, 24 rollouts each).",
         range=(0.0, 0.02),
     )
+    rim_clearance: float = param(
+        0.01,
+        "Pinch placements whose pinching pads are at least this far below the object's top "
+        "(its cloud's highest point) beat pinches nearer the rim, which push on the edge and "
+        "tip the object [m] (0: no such criterion; 0 -> 0.01: held-out 95 -> 109 and "
+        "validation 109 -> 121 of 144 closed-loop successes over 3 DexMove training seeds).",
+        range=(0.0, 0.1),
+    )
     command_history: bool = param(
         True,
         "DexMove's planners see the commanded hand states (the position targets; the "

@@ -84,6 +84,7 @@ def place_hand(
     projector: PadProjector | None = None,
     fitter: PinchFitter | None = None,
     penetration_step: float = 0.0,
+    rim_clearance: float = 0.0,
 ) -> np.ndarray:
     """The best of ``candidates`` sampled placements (wrist 6 + joints), approached.  # (28,)
 
@@ -96,7 +97,9 @@ def place_hand(
     kinematic check: thumb and a finger on the surface, opposed) whose wrist can make the turn
     the goal needs (:func:`~stages.relocation.carry.wrist_turn_feasible`) and whose fingers
     push within 45 deg of the goal direction (from the fingers toward the thumb, the carry of
-    the demonstrations); then those whose afforded push points within 45 deg of the goal
+    the demonstrations); then (with a ``rim_clearance`` > 0) pinches whose pinching pads are at
+    least that far below the top of the object's cloud (a pinch at the rim pushes on the edge
+    and tips the object); then those whose afforded push points within 45 deg of the goal
     direction (:meth:`Simulation.push_alignment`); then (with a ``penetration_step`` > 0)
     shallower ones, in steps of ``penetration_step`` [m]; then more touching fingertips, then
     better alignment, then a smaller fingertip-object gap, then less penetration
@@ -124,14 +127,18 @@ def place_hand(
         fitted = fitter.fit(np.concatenate(aimed))
         retreated = np.stack([sim.retreat(h, penetration_limit) for h in fitted])
         hands = np.concatenate([retreated, hands])
+    top = float(points[:, 2].max()) + sim.scene.table_top  # the cloud's top, world z [m]
     scores = []
     for h in hands:
         touching, pen = sim.check_placement(h)
         cos = sim.push_alignment(h, want) if np.any(want) else 1.0
         gap = sim.placement_gap(h)
         pinch = fitter is not None and _carry_ready(fitter, h, want, float(goal_rel[2]))
+        clear = not pinch or rim_clearance <= 0 or _rim_clear(fitter, h, top, rim_clearance)
         scores.append(
-            placement_rank(pen, penetration_limit, penetration_step, pinch, cos, touching, gap)
+            placement_rank(
+                pen, penetration_limit, penetration_step, pinch, cos, touching, gap, clear
+            )
         )
     k = max(range(len(hands)), key=lambda i: scores[i])
     if scores[k][1]:
@@ -147,6 +154,7 @@ def placement_rank(
     alignment: float,
     touching: int,
     gap: float,
+    clear: bool = True,
 ) -> tuple:
     """The sort key of a candidate placement in :func:`place_hand` (larger is better).
 
@@ -159,11 +167,13 @@ def placement_rank(
         alignment: cosine of its afforded push with the goal direction.
         touching: touching fingertips.
         gap: smallest fingertip-object distance [m].
+        clear: whether its pinching pads keep the rim clearance (:func:`_rim_clear`).
     """
     depth = -round(penetration / step) if step > 0 else 0
     return (
         penetration <= limit,
         pinch,
+        clear,
         alignment >= 0.7,
         depth,
         touching,
@@ -171,6 +181,15 @@ def placement_rank(
         -gap,
         -penetration,
     )
+
+
+def _rim_clear(fitter: PinchFitter, hand: np.ndarray, top: float, clearance: float) -> bool:
+    """Whether every pad of ``hand`` on the object is at least ``clearance`` [m] below the
+    object's top ``top`` (world z [m]): a pinch at the rim pushes on its edge and tips the
+    object over."""
+    pads = fitter.proj.pads(hand)
+    on = np.append(fitter.pinch_fingers(hand), True)  # the pinching fingers and the thumb
+    return bool(np.all(pads[on, 2] <= top - clearance))
 
 
 def _carry_ready(fitter: PinchFitter, hand: np.ndarray, want: np.ndarray, turn: float) -> bool:

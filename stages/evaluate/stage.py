@@ -249,6 +249,7 @@ class Evaluate(Stage):
                 _projector(sim, xml) if cfg.project_pads else None,
                 _fitter(sim, xml, cfg.pinch_standoff) if cfg.fit_pinch else None,
                 cfg.penetration_step,
+                cfg.rim_clearance,
             )
         if method == "scripted":
             planner = scripted

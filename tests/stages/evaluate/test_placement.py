@@ -135,3 +135,7 @@ def test_placement_rank_prefers_shallow_pinches_then_touching_fingertips():
     assert rank(0.0049, 3) > rank(0.0, 5, pinch=False)
     # step 0: touching fingertips before depth (the ranking without the depth criterion)
     assert rank(0.0049, 4, step=0.0) > rank(0.001, 3, step=0.0)
+    # a pinch clear of the rim beats one at the rim whatever else; any pinch beats none
+    at_rim = placement_rank(0.0, 0.005, 0.0, True, 1.0, 5, 0.0, False)
+    clear = placement_rank(0.0049, 0.005, 0.0, True, 0.71, 2, 0.002, True)
+    assert clear > at_rim > placement_rank(0.0, 0.005, 0.0, False, 1.0, 5, 0.0, True)

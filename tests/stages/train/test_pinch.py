@@ -63,3 +63,22 @@ def test_fitter_rejects_bad_settings(can):
         PinchFitter(proj, fingers=0)
     with pytest.raises(ValueError, match="standoff"):
         PinchFitter(proj, standoff=-0.001)
+
+
+def test_rim_clearance_measures_the_pinching_pads_below_the_objects_top(can):
+    from stages.evaluate.policies import _rim_clear
+
+    proj, hand = can
+    fitter = PinchFitter(proj)
+    pads = proj.pads(hand)
+    on = np.append(fitter.pinch_fingers(hand), True)
+    assert on[-1] and on[:-1].any()
+    top = float(proj.scene.object_rest_pose[2]) * 2 - proj.scene.table_top  # an upright can
+    margin = top - float(pads[on, 2].max())
+    assert 0.0 < margin < 0.05  # the expert pinches the can's wall below its rim
+    assert _rim_clear(fitter, hand, top, margin - 1e-4)
+    assert not _rim_clear(fitter, hand, top, margin + 1e-4)
+    up = hand.copy()
+    up[2] += 0.002  # 2 mm higher: 2 mm less clearance, still on the wall
+    assert fitter.pinch(up).ok
+    assert not _rim_clear(fitter, up, top, margin - 1e-3)
