@@ -346,7 +346,7 @@ def _dagger_round(
     expert-finished rollouts on the training objects, then ``dagger_steps`` of fine-tuning on
     them and ``arrays`` together. Returns (the aggregate arrays, the fine-tuning result, its
     metrics). With a resume ``root`` the rollouts are stored beside it and the fine-tuning
-    checkpoints under ``<root>.dagger``."""
+    checkpoints under ``<root>.dagger-<hash of the DAgger params>``."""
     s = cfg.dexmove
     held = held_out_ids(cfg.heldout_objects, upstream["decompose"].shard_dirs)
     contact = arrays["contacts"] > 0
