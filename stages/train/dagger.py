@@ -44,7 +44,13 @@ from stages.relocation.harness import (
 from stages.relocation.scripted import PINCH_SQUEEZE
 from stages.synthesize.config import SynthesizeConfig
 from stages.train.data import SEQ_FEATURES
-from stages.train.demos import Demos, commanded_frames, fitted_placement, grasp_configs
+from stages.train.demos import (
+    Demos,
+    commanded_frames,
+    fitted_placement,
+    grasp_configs,
+    pack_demos,
+)
 
 __all__ = ["TakeoverPlanner", "dagger_rollouts"]
 
@@ -169,9 +175,4 @@ def dagger_rollouts(
                 frames[key].append(np.asarray(rec[key]))
             lengths.append(len(result.frames["action"]))
             first.append(planner.takeover_frame)
-    if not lengths:
-        empty = {k: np.zeros((0,)) for k in SEQ_FEATURES}
-        return Demos(empty, np.zeros(0, np.int64), tried, np.zeros(0, np.int64))
-    out = {k: np.concatenate(v).astype(np.float32) for k, v in frames.items()}
-    out["observation.contact"] = out["observation.contact"].astype(np.uint8)
-    return Demos(out, np.asarray(lengths, np.int64), tried, np.asarray(first, np.int64))
+    return pack_demos(frames, lengths, tried, first)

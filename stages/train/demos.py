@@ -55,7 +55,10 @@ __all__ = [
     "expert_placements",
     "fitted_placement",
     "grasp_configs",
+    "load_demos",
     "merge_demos",
+    "pack_demos",
+    "save_demos",
     "scripted_demos",
 ]
 
@@ -185,11 +188,42 @@ def scripted_demos(
             for key in SEQ_FEATURES:
                 frames[key].append(np.asarray(rec[key]))
             lengths.append(len(result.frames["action"]))
+    return pack_demos(frames, lengths, tried)
+
+
+def pack_demos(
+    frames: Mapping[str, list[np.ndarray]],
+    lengths: Sequence[int],
+    tried: int,
+    first: Sequence[int] | None = None,
+) -> Demos:
+    """Recorded rollouts (per feature, one frame array per rollout) as :class:`Demos`."""
+    f0 = None if first is None else np.asarray(first, np.int64)
     if not lengths:
-        return Demos({k: np.zeros((0,)) for k in SEQ_FEATURES}, np.zeros(0, np.int64), tried)
+        empty = {k: np.zeros((0,)) for k in SEQ_FEATURES}
+        return Demos(empty, np.zeros(0, np.int64), tried, f0)
     out = {k: np.concatenate(v).astype(np.float32) for k, v in frames.items()}
     out["observation.contact"] = out["observation.contact"].astype(np.uint8)
-    return Demos(out, np.asarray(lengths, np.int64), tried)
+    return Demos(out, np.asarray(lengths, np.int64), tried, f0)
+
+
+def save_demos(path: Path, demos: Demos) -> None:
+    """Store ``demos`` as ``path`` (.npz), atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+    arrays = {f"f:{k}": v for k, v in demos.frames.items()}
+    if demos.first is not None:
+        arrays["first"] = demos.first
+    np.savez(tmp, lengths=demos.lengths, tried=np.int64(demos.tried), **arrays)
+    os.replace(tmp, path)
+
+
+def load_demos(path: Path) -> Demos:
+    """:class:`Demos` stored by :func:`save_demos`."""
+    with np.load(path) as z:
+        frames = {k[2:]: z[k] for k in z.files if k.startswith("f:")}
+        first = z["first"] if "first" in z.files else None
+        return Demos(frames, z["lengths"], int(z["tried"]), first)
 
 
 def commanded_frames(frames: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -379,9 +413,7 @@ def dexmove_demos(cfg, upstream: Mapping[str, Any], cache_dir: Path | None = Non
     if cache_dir is not None:
         path = Path(cache_dir) / "demos" / f"{demos_key(cfg, upstream)}.npz"
         if path.exists():
-            with np.load(path) as z:
-                frames = {k[2:]: z[k] for k in z.files if k.startswith("f:")}
-                return Demos(frames, z["lengths"], int(z["tried"]))
+            return load_demos(path)
     out = scripted_demos(
         object_dirs(upstream["decompose"].shard_dirs),
         upstream["contacts"].config,
@@ -395,9 +427,5 @@ def dexmove_demos(cfg, upstream: Mapping[str, Any], cache_dir: Path | None = Non
         start_grasps=cfg.dexmove.demo_grasps,
     )
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-        arrays = {f"f:{k}": v for k, v in out.frames.items()}
-        np.savez(tmp, lengths=out.lengths, tried=np.int64(out.tried), **arrays)
-        os.replace(tmp, path)
+        save_demos(path, out)
     return out

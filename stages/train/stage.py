@@ -27,7 +27,6 @@ import dataclasses
 import hashlib
 import io
 import json
-import os
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -355,9 +354,7 @@ def _dagger_round(
     tag = f"{root.name if root else ''}.dagger-{hashlib.sha256(key.encode()).hexdigest()[:8]}"
     path = None if root is None else root.with_name(f"{tag}.npz")
     if path is not None and path.exists():
-        with np.load(path) as z:
-            frames = {k[2:]: z[k] for k in z.files if k.startswith("f:")}
-            rolled = demos.Demos(frames, z["lengths"], int(z["tried"]), z["first"])
+        rolled = demos.load_demos(path)
     else:
         rolled = dagger.dagger_rollouts(
             model,
@@ -373,13 +370,7 @@ def _dagger_round(
             s.demo_max_time,
         )
         if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-            f = {f"f:{k}": v for k, v in rolled.frames.items()}
-            np.savez(
-                tmp, lengths=rolled.lengths, tried=np.int64(rolled.tried), first=rolled.first, **f
-            )
-            os.replace(tmp, path)
+            demos.save_demos(path, rolled)
     empty = data.SequenceArrays(
         {k: np.zeros((0, *v.shape[1:]), v.dtype) for k, v in rolled.frames.items()},
         np.zeros((0, cfg.history + cfg.future), np.int64),
