@@ -20,15 +20,20 @@ contact, the ``heuristic_force`` method of the evaluation): TaFo-Net trains in a
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from pipeline.registry import item_rng, item_seed
 from stages.contacts.config import scene_from_config
-from stages.policies import DexMovePolicy
+from stages.decompose.stage import held_out_ids, object_dirs
+from stages.policies import DexMovePolicy, TrainConfig, Trainer
+from stages.policies.common import config_to_dict
 from stages.relocation.carry import CarryPlanner, grasp_placement
 from stages.relocation.contact import planar_yaw
 from stages.relocation.geometry import goal_offset
@@ -43,6 +48,8 @@ from stages.relocation.harness import (
 )
 from stages.relocation.scripted import PINCH_SQUEEZE
 from stages.synthesize.config import SynthesizeConfig
+from stages.train import data, demos
+from stages.train.config import TrainStageConfig
 from stages.train.data import SEQ_FEATURES
 from stages.train.demos import (
     Demos,
@@ -52,7 +59,10 @@ from stages.train.demos import (
     pack_demos,
 )
 
-__all__ = ["TakeoverPlanner", "dagger_rollouts"]
+__all__ = ["DAGGER_PARAMS", "TakeoverPlanner", "dagger_round", "dagger_rollouts"]
+
+DAGGER_PARAMS = ("dagger_per_object", "dagger_takeover", "dagger_steps")
+"""DexMove-Policy params of the DAgger round only (not part of the first training's key)."""
 
 _SEED_OFFSET = 104_729  # DAgger goals and placements never repeat the demonstrations'
 
@@ -176,3 +186,68 @@ def dagger_rollouts(
             lengths.append(len(result.frames["action"]))
             first.append(planner.takeover_frame)
     return pack_demos(frames, lengths, tried, first)
+
+
+def dagger_round(
+    model: DexMovePolicy,
+    arrays: dict[str, np.ndarray],
+    cfg: TrainStageConfig,
+    upstream: Mapping[str, Any],
+    tc: TrainConfig,
+    root: Path | None,
+    hand_pos: np.ndarray,
+) -> tuple[dict[str, np.ndarray], Any, dict[str, Any]]:
+    """One DAgger round of the trained DexMove-Policy: its expert-finished rollouts on the
+    training objects (:func:`dagger_rollouts`), then ``dagger_steps`` of fine-tuning on them
+    and ``arrays`` together (turned copies as the first training's, about ``hand_pos``, the
+    scene's wrist origin). Returns (the aggregate arrays, the fine-tuning result, its
+    metrics). With a resume ``root`` the rollouts are stored beside it and the fine-tuning
+    checkpoints under ``<root>.dagger-<hash of the DAgger params>``."""
+    s = cfg.dexmove
+    held = held_out_ids(cfg.heldout_objects, upstream["decompose"].shard_dirs)
+    contact = arrays["contacts"] > 0
+    force = float(arrays["forces"][contact].mean()) if contact.any() else 0.0
+    key = json.dumps([getattr(s, k) for k in DAGGER_PARAMS])
+    tag = f"{root.name if root else ''}.dagger-{hashlib.sha256(key.encode()).hexdigest()[:8]}"
+    path = None if root is None else root.with_name(f"{tag}.npz")
+    if path is not None and path.exists():
+        rolled = demos.load_demos(path)
+    else:
+        rolled = dagger_rollouts(
+            model,
+            object_dirs(upstream["decompose"].shard_dirs),
+            upstream["contacts"].config,
+            upstream["contacts"].shard_dirs,
+            upstream["synthesize"].config,
+            held,
+            s.dagger_per_object,
+            cfg.seed,
+            force,
+            s.dagger_takeover,
+            s.demo_max_time,
+        )
+        if path is not None:
+            demos.save_demos(path, rolled)
+    empty = data.SequenceArrays(
+        {k: np.zeros((0, *v.shape[1:]), v.dtype) for k, v in rolled.frames.items()},
+        np.zeros((0, cfg.history + cfg.future), np.int64),
+        np.zeros(0, np.int64),
+    )
+    seq = demos.merge_demos(empty, rolled, cfg.history, cfg.future)
+    added = data.dexmove_arrays(seq, cfg.history) if len(seq.windows) else {}
+    if added and s.rotations > 1:
+        added = data.with_rotations(added, s.rotations, hand_pos)
+    if added:
+        arrays = {k: np.concatenate([v, added[k].astype(v.dtype)]) for k, v in arrays.items()}
+    fine = TrainConfig(**{**config_to_dict(tc), "steps": s.dagger_steps, "seed": cfg.seed + 1})
+    droot = None if root is None else root.with_name(tag)
+    trainer = Trainer(model, arrays, fine, droot)
+    trainer.resume()
+    result = trainer.run()
+    info = {
+        "dagger_rollouts": int(rolled.tried),
+        "dagger_kept": int(len(rolled.lengths)),
+        "dagger_windows": int(len(seq.windows)),
+        "dagger_force_rule": round(force, 6),
+    }
+    return arrays, result, info

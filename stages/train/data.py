@@ -26,7 +26,7 @@ import numpy as np
 from stages.contacts.surface import ObjectSurface
 from stages.contacts.table import read_contacts, to_numpy
 from stages.datasets import EpisodeDataset
-from stages.relocation.geometry import goal_offset, rotate_sample
+from stages.relocation.geometry import goal_offset, rotate_sample, rotate_windows
 
 __all__ = [
     "SEQ_FEATURES",
@@ -40,6 +40,7 @@ __all__ = [
     "push_goal",
     "tafonet_arrays",
     "window_indices",
+    "with_rotations",
 ]
 
 SEQ_FEATURES = (
@@ -327,3 +328,13 @@ def contact_arrays(
         np.asarray(ids),
         np.asarray(synth, dtype=bool),
     )
+
+
+def with_rotations(arrays: dict[str, np.ndarray], rotations: int, hand_pos: np.ndarray):
+    """DexMove-Policy ``arrays`` with ``rotations - 1`` turned copies appended: the scene turned
+    about the vertical through the wrist origin ``hand_pos`` by 2 pi k / rotations
+    (:func:`~stages.relocation.geometry.rotate_windows`)."""
+    turned = [
+        rotate_windows(arrays, 2 * np.pi * k / rotations, hand_pos) for k in range(1, rotations)
+    ]
+    return {key: np.concatenate([arrays[key], *(t[key] for t in turned)]) for key in arrays}

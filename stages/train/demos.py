@@ -13,8 +13,8 @@ configuration where the object has one, else a push-mode push). Only successful 
 kept, up to their success frame. TaFo-Net and its ablations train on them too
 (``train.tafonet.demos``): trained on the synthesized pushes alone, TaFo-Net forecast push-level
 forces for a pinch, and DexMove-Policy, conditioned on that forecast, hardly closed its fingers.
-:func:`expert_placements` gives the contact-building policy the expert's pinch placements of
-the same objects.
+:func:`~stages.train.expert.expert_placements` gives the contact-building policy the expert's
+pinch placements of the same objects.
 
 The hand states of a demonstration are the *commanded* ones (frame k >= 1 holds the target
 executed at frame k - 1; frame 0 the measured placement): the synthesized episodes' hand states
@@ -44,15 +44,13 @@ from stages.relocation.harness import Rollout, Simulation, Task, TaskSpec, sampl
 from stages.relocation.scripted import PINCH_SQUEEZE, scripted_controller
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.stage import push_configs
-from stages.train.data import SEQ_FEATURES, SequenceArrays, object_points, window_indices
+from stages.train.data import SEQ_FEATURES, SequenceArrays, window_indices
 
 __all__ = [
     "Demos",
     "commanded_frames",
     "demos_key",
     "dexmove_demos",
-    "ExpertPlacements",
-    "expert_placements",
     "fitted_placement",
     "grasp_configs",
     "load_demos",
@@ -135,8 +133,8 @@ def scripted_demos(
             configuration (:func:`~stages.relocation.carry.grasp_placement` over all of
             them); ``each``: rollout k of an object from its grasp configuration
             ``(k // yaw bins) mod count`` (every yaw bin sees every configuration), turned
-            onto the goal the same way, as :func:`expert_placements` turns each one for the
-            contact-building policy.
+            onto the goal the same way, as :func:`~stages.train.expert.expert_placements`
+            turns each one for the contact-building policy.
 
     Returns:
         The kept demonstrations.
@@ -277,83 +275,6 @@ def fitted_placement(
     if sim.check_placement(out)[1] > penetration_limit or not fitter.pinch(out).ok:
         return None
     return out if wrist_turn_feasible(out, float(goal[2])) else None
-
-
-class ExpertPlacements(NamedTuple):
-    """Contact-policy samples of the scripted expert's caging pinches."""
-
-    points: np.ndarray  # (N, P, 3) object clouds, table frame [m]
-    goal: np.ndarray  # (N, 3) goal offsets (:func:`~stages.relocation.geometry.goal_offset`)
-    hand: np.ndarray  # (N, 6 + J) the expert's placements
-    objects: tuple[str, ...]  # objects covered (their push configurations are not needed)
-
-
-def expert_placements(
-    objects: Mapping[str, Path],
-    contacts_cfg,
-    contacts_dirs: Sequence[Path],
-    heldout: Sequence[str],
-    per_config: int,
-    n_points: int,
-    seed: int,
-    grasp_choice: str = "each",
-) -> ExpertPlacements:
-    """The placements :func:`~stages.relocation.carry.grasp_placement` makes for random goals
-    (:func:`~stages.relocation.harness.sample_goal`, every yaw bin cycled) from each grasp
-    configuration of each training object: what the contact-building policy must learn where
-    the expert (and so every demonstration) pinches instead of pushing.
-
-    Args:
-        objects: object id -> decompose object directory (with object.xml).
-        contacts_cfg: the contacts stage config (scene).
-        contacts_dirs: contacts shard directories.
-        heldout: object ids never used.
-        per_config: goals per grasp configuration.
-        n_points: points per object cloud.
-        seed: base seed; goal k of an object comes from (seed, k).
-        grasp_choice: ``each``: goal k's placement from the configuration it was drawn for;
-            ``best``: from the expert's choice among all of the object's configurations
-            (what :func:`~stages.relocation.scripted.scripted_controller` and so the
-            demonstrations start from), for as many goals.
-    """
-    spec = TaskSpec()
-    pts, goals, hands, covered = [], [], [], []
-    grasps = grasp_configs(contacts_dirs)
-    for obj in sorted(objects):
-        mine = [c for c in grasps if c.object_id == obj]
-        if obj in heldout or not mine or per_config == 0:
-            continue
-        scene = scene_from_config(contacts_cfg, objects[obj] / "object.xml")
-        rest = scene.object_rest_pose
-        start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
-        cloud = object_points(
-            objects[obj] / "object.xml", n_points, rest, contacts_cfg.table.height
-        )
-        k = 0
-        for c in mine:
-            for _ in range(per_config):
-                goal = sample_goal(start, k % spec.n_bins, spec, item_rng(seed, k))
-                k += 1
-                hand = grasp_placement(scene, [c] if grasp_choice == "each" else mine, start, goal)
-                if hand is None:
-                    continue
-                pts.append(cloud)
-                goals.append(goal_offset(start, goal)[0])
-                hands.append(hand)
-        covered.append(obj)
-    if not pts:
-        return ExpertPlacements(
-            np.zeros((0, n_points, 3), np.float32),
-            np.zeros((0, 3), np.float32),
-            np.zeros((0, 0), np.float32),
-            (),
-        )
-    return ExpertPlacements(
-        np.stack(pts).astype(np.float32),
-        np.stack(goals).astype(np.float32),
-        np.stack(hands).astype(np.float32),
-        tuple(covered),
-    )
 
 
 def merge_demos(seq, demos: Demos, history: int, future: int):

@@ -52,10 +52,10 @@ from stages.policies import (
 )
 from stages.policies.common import config_to_dict
 from stages.policies.training import lr_at
-from stages.relocation import geometry
 from stages.sim.hand_spec import load_hand_spec
 from stages.train import dagger, data, demos
 from stages.train.config import TrainStageConfig
+from stages.train.expert import expert_placements
 
 __all__ = [
     "MODELS_DIR",
@@ -68,8 +68,6 @@ __all__ = [
 ]
 
 MODELS_DIR = "models"
-DAGGER_PARAMS = ("dagger_per_object", "dagger_takeover", "dagger_steps")
-"""DexMove-Policy params of the DAgger round only (not part of the first training's key)."""
 PLOTS_DIR = "plots"
 
 
@@ -173,7 +171,7 @@ def model_arrays(
         contacts = upstream["contacts"]
         objects = object_dirs(upstream["decompose"].shard_dirs)
         hand_pos = scene_wrist_origin(upstream) if cfg.contact.rotations > 1 else None
-        expert = demos.expert_placements(
+        expert = expert_placements(
             objects,
             contacts.config,
             contacts.shard_dirs,
@@ -213,12 +211,7 @@ def model_arrays(
     if name == "dexmove":
         arr = data.dexmove_arrays(seq, cfg.history)
         if cfg.dexmove.rotations > 1:
-            hand_pos = scene_wrist_origin(upstream)
-            turned = [
-                geometry.rotate_windows(arr, 2 * np.pi * k / cfg.dexmove.rotations, hand_pos)
-                for k in range(1, cfg.dexmove.rotations)
-            ]
-            arr = {key: np.concatenate([arr[key], *(t[key] for t in turned)]) for key in arr}
+            arr = data.with_rotations(arr, cfg.dexmove.rotations, scene_wrist_origin(upstream))
         return arr
     return data.tafonet_arrays(seq, cfg.history)
 
@@ -234,8 +227,10 @@ def _resume_key(
     # them) is part of its key, and the rest of DexMove's section (its network, its steps) not.
     if name == "contact":
         section: Any = config_to_dict(cfg.contact)
-    elif name == "dexmove":  # the DAgger round keys its own files (:func:`_dagger_round`)
-        mine = {k: v for k, v in config_to_dict(cfg.dexmove).items() if k not in DAGGER_PARAMS}
+    elif name == "dexmove":  # the DAgger round keys its own files (:func:`dagger.dagger_round`)
+        mine = {
+            k: v for k, v in config_to_dict(cfg.dexmove).items() if k not in dagger.DAGGER_PARAMS
+        }
         section = [mine, cfg.tafonet.demos]
     elif cfg.tafonet.demos and cfg.dexmove.demos_per_object:
         section = ["demos", demos.demos_key(cfg, upstream)]
@@ -295,7 +290,8 @@ def train_model(
     result = trainer.run()
     losses, steps, extra = list(result.losses), int(result.step), {}
     if name == "dexmove" and cfg.dexmove.dagger_per_object:
-        arrays, more, extra = _dagger_round(model, arrays, cfg, upstream, tc, root)  # type: ignore[arg-type]
+        hand_pos = scene_wrist_origin(upstream)
+        arrays, more, extra = dagger.dagger_round(model, arrays, cfg, upstream, tc, root, hand_pos)  # type: ignore[arg-type]
         losses, steps = losses + list(more.losses), steps + int(more.step)
         tc = TrainConfig(**{**config_to_dict(tc), "steps": steps})  # the curve's lr axis
     n = len(next(iter(arrays.values())))
@@ -331,74 +327,6 @@ def train_model(
     (out_dir / PLOTS_DIR).mkdir(parents=True, exist_ok=True)
     (out_dir / PLOTS_DIR / f"{name}_loss.csv").write_text(buf.getvalue())
     return metrics
-
-
-def _dagger_round(
-    model: DexMovePolicy,
-    arrays: dict[str, np.ndarray],
-    cfg: TrainStageConfig,
-    upstream: Mapping[str, Any],
-    tc: TrainConfig,
-    root: Path | None,
-) -> tuple[dict[str, np.ndarray], Any, dict[str, Any]]:
-    """One DAgger round of the trained DexMove-Policy (:mod:`stages.train.dagger`): its
-    expert-finished rollouts on the training objects, then ``dagger_steps`` of fine-tuning on
-    them and ``arrays`` together. Returns (the aggregate arrays, the fine-tuning result, its
-    metrics). With a resume ``root`` the rollouts are stored beside it and the fine-tuning
-    checkpoints under ``<root>.dagger-<hash of the DAgger params>``."""
-    s = cfg.dexmove
-    held = held_out_ids(cfg.heldout_objects, upstream["decompose"].shard_dirs)
-    contact = arrays["contacts"] > 0
-    force = float(arrays["forces"][contact].mean()) if contact.any() else 0.0
-    key = json.dumps([getattr(s, k) for k in DAGGER_PARAMS])
-    tag = f"{root.name if root else ''}.dagger-{hashlib.sha256(key.encode()).hexdigest()[:8]}"
-    path = None if root is None else root.with_name(f"{tag}.npz")
-    if path is not None and path.exists():
-        rolled = demos.load_demos(path)
-    else:
-        rolled = dagger.dagger_rollouts(
-            model,
-            object_dirs(upstream["decompose"].shard_dirs),
-            upstream["contacts"].config,
-            upstream["contacts"].shard_dirs,
-            upstream["synthesize"].config,
-            held,
-            s.dagger_per_object,
-            cfg.seed,
-            force,
-            s.dagger_takeover,
-            s.demo_max_time,
-        )
-        if path is not None:
-            demos.save_demos(path, rolled)
-    empty = data.SequenceArrays(
-        {k: np.zeros((0, *v.shape[1:]), v.dtype) for k, v in rolled.frames.items()},
-        np.zeros((0, cfg.history + cfg.future), np.int64),
-        np.zeros(0, np.int64),
-    )
-    seq = demos.merge_demos(empty, rolled, cfg.history, cfg.future)
-    added = data.dexmove_arrays(seq, cfg.history) if len(seq.windows) else {}
-    if added and s.rotations > 1:
-        hand_pos = scene_wrist_origin(upstream)
-        turned = [
-            geometry.rotate_windows(added, 2 * np.pi * k / s.rotations, hand_pos)
-            for k in range(1, s.rotations)
-        ]
-        added = {key: np.concatenate([added[key], *(t[key] for t in turned)]) for key in added}
-    if added:
-        arrays = {k: np.concatenate([v, added[k].astype(v.dtype)]) for k, v in arrays.items()}
-    fine = TrainConfig(**{**config_to_dict(tc), "steps": s.dagger_steps, "seed": cfg.seed + 1})
-    droot = None if root is None else root.with_name(tag)
-    trainer = Trainer(model, arrays, fine, droot)
-    trainer.resume()
-    result = trainer.run()
-    info = {
-        "dagger_rollouts": int(rolled.tried),
-        "dagger_kept": int(len(rolled.lengths)),
-        "dagger_windows": int(len(seq.windows)),
-        "dagger_force_rule": round(force, 6),
-    }
-    return arrays, result, info
 
 
 @register

@@ -8,7 +8,8 @@ from stages.contacts.config import ContactsConfig
 from stages.decompose.stage import object_dirs
 from stages.synthesize.config import SynthesizeConfig
 from stages.train.data import load_sequences
-from stages.train.demos import expert_placements, grasp_configs, merge_demos, scripted_demos
+from stages.train.demos import grasp_configs, merge_demos, scripted_demos
+from stages.train.expert import expert_placements
 from tests.stages.relocation.pinch import SECS as PINCH
 from tests.stages.relocation.pinch import pinch_artifacts
 from tests.stages.train.upstream import SECTIONS

@@ -226,3 +226,22 @@ def test_dagger_round_fine_tunes_after_the_first_training_and_resumes(upstream, 
     fresh = train_model("dexmove", on, views, tmp_path / "fresh", None)
     wd = _weights(tmp_path / "fresh" / "models" / "dexmove")
     assert fresh["steps"] == 6 and all(torch.equal(wb[k], wd[k]) for k in wb)
+
+
+def test_dexmove_rotations_append_turned_copies_of_every_window(upstream):
+    import dataclasses
+
+    from stages.train.stage import model_arrays
+
+    cfg, views = _views(upstream)
+    one = model_arrays("dexmove", cfg, views)
+    three = model_arrays(
+        "dexmove",
+        dataclasses.replace(cfg, dexmove=dataclasses.replace(cfg.dexmove, rotations=3)),
+        views,
+    )
+    n = len(one["goal"])
+    assert all(len(v) == 3 * n for v in three.values())
+    for key, value in one.items():
+        np.testing.assert_array_equal(three[key][:n], value)
+    assert not np.allclose(three["goal"][n : 2 * n], one["goal"])  # turned, not copied
