@@ -149,6 +149,22 @@ class ContactsConfig:
         "Posture weight of contacting finger joints toward neutral [1/rad].",
         range=(0.0, 1.0),
     )
+    thumb_posture_weight: float = param(
+        3e-4,
+        "Posture weight of the contacting thumb's joints toward neutral [1/rad] (push mode; "
+        "grasp mode uses grasp_thumb_posture_weight).",
+        range=(0.0, 1.0),
+    )
+    grasp_thumb_posture_weight: float = param(
+        3e-4,
+        "Grasp mode: posture weight of the thumb's joints toward neutral [1/rad] (a pinch's "
+        "fit keeps finger_posture_weight). Near 0 the IK often reaches the thumb's target "
+        "with its opposition joint at the limit and its tip joints bent back, where a squeeze "
+        "presses no harder; 0.02 keeps the thumb flexed: held_states then retains PickCan "
+        "58/94 contacts grasps instead of 5/76, GraspBall 92/95 instead of 52/96, but PourMug "
+        "12/35 instead of 37/53 (issue 4).",
+        range=(0.0, 1.0),
+    )
     repair_iters: int = param(
         8, "Collision-repair iterations (penetration penalties) after the IK.", range=(0, 100)
     )
@@ -189,10 +205,15 @@ class ContactsConfig:
                 raise ValueError(f"contacts.{key}={(lo, hi)} must be (low, high) with low <= high")
 
     def for_mode(self, mode: str) -> ContactsConfig:
-        """The config the IK and repair of a mode use (grasp: its own iteration limit)."""
+        """The config the IK and repair of a mode use (grasp: its own iteration limit and thumb
+        posture weight)."""
         if mode != "grasp":
             return self
-        return dataclasses.replace(self, max_iters=self.grasp_max_iters)
+        return dataclasses.replace(
+            self,
+            max_iters=self.grasp_max_iters,
+            thumb_posture_weight=self.grasp_thumb_posture_weight,
+        )
 
     def samples(self, mode: str) -> int:
         """Samples per object of a mode."""

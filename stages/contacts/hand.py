@@ -78,6 +78,7 @@ def ik_problem(
     wrist_weight: float,
     wrist_rot_weight: float,
     finger_posture_weight: float,
+    thumb_posture_weight: float | None = None,
 ) -> IKProblem:
     """The IK problem of one set of contacting fingers (cached per process).
 
@@ -90,6 +91,8 @@ def ik_problem(
         wrist_rot_weight: posture weight of the wrist hinges toward the sampled wrist [1/rad].
         finger_posture_weight: posture weight of the optimised finger joints toward the
             neutral pose [1/rad].
+        thumb_posture_weight: the same for the thumb's joints (the last finger); None:
+            ``finger_posture_weight``.
 
     Returns:
         The problem; optimised joints: the 6 wrist joints and the contacting fingers' joints;
@@ -114,7 +117,10 @@ def ik_problem(
     names = [joints[k] for k in order]
     reference = np.array([neutral.get(j, 0.0) for j in names])
     wrist_w = dict(zip(wrist_names, [wrist_weight] * 3 + [wrist_rot_weight] * 3, strict=True))
-    posture = np.array([wrist_w.get(j, finger_posture_weight) for j in names])
+    finger_w = {j: finger_posture_weight for j in spec.finger_joints}
+    if thumb_posture_weight is not None:
+        finger_w.update({j: thumb_posture_weight for j in spec.fingers[-1].joints})
+    posture = np.array([wrist_w.get(j, finger_w.get(j, finger_posture_weight)) for j in names])
     return IKProblem(
         model=model,
         qpos_indices=model.jnt_qposadr[np.asarray(ids)[order]],

@@ -166,8 +166,6 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     a flat face the placement first, on a round object the closure first; every start pose's
     first fit is tried before any second one).
     """
-    from stages.contacts.solve import solve_samples
-
     spec = scene.hand
     thumb = len(spec.fingers) - 1
     obj_pos = scene.object_rest_pose[:3]
@@ -199,7 +197,7 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     # every start pose's first fit in turn, then the second ones
     keep = [k for _, k in sorted(order)]
     draws, direct = [draws[k] for k in keep], [direct[k] for k in keep]
-    sol = solve_samples(cfg.for_mode("grasp"), draws)
+    sol = _solve_fits(cfg, draws)
     for k, fit in enumerate(draws):
         placed, pinch = fit.contact, not fit.contact.all()
         wrist, q_fit = sol.wrist[k], sol.q[k]
@@ -221,6 +219,30 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
         if pinch:  # a thumb and one finger pinching a thin object pivot it out: no grasp
             on_tip[:thumb] = False  # (rejected as no_opposition)
     return _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
+
+
+def _solve_fits(cfg, draws):
+    """Solve the fits: a pinch's (not every finger placed) with the thumb as free as the
+    fingers (it closes onto the index and middle finger across a thin object, far from its
+    neutral pose), the others with the grasp mode's thumb posture weight. Rows are
+    independent, so splitting the batch changes no result."""
+    import dataclasses
+
+    from stages.contacts.solve import Solution, solve_samples
+
+    grasp_cfg = cfg.for_mode("grasp")
+    pinch_cfg = dataclasses.replace(grasp_cfg, thumb_posture_weight=cfg.finger_posture_weight)
+    pinch = np.array([not d.contact.all() for d in draws], dtype=bool)
+    parts = {}
+    for flag, mode_cfg in ((False, grasp_cfg), (True, pinch_cfg)):
+        rows = np.flatnonzero(pinch == flag)
+        if len(rows):
+            parts[flag] = (rows, solve_samples(mode_cfg, [draws[k] for k in rows]))
+    out = [np.zeros((len(draws),) + f.shape[1:], f.dtype) for f in next(iter(parts.values()))[1]]
+    for rows, sol in parts.values():
+        for field, part in zip(out, sol, strict=True):
+            field[rows] = part
+    return Solution(*out)
 
 
 def _grasp_start_pose(cfg, scene, surface, rng, axes):

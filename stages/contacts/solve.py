@@ -52,6 +52,7 @@ def problem_for(cfg, contact: np.ndarray) -> IKProblem:
         float(cfg.wrist_weight),
         float(cfg.wrist_rot_weight),
         float(cfg.finger_posture_weight),
+        float(cfg.thumb_posture_weight),
     )
 
 

@@ -53,3 +53,36 @@ def test_grasp_samples_oppose_the_thumb_on_side_walls(name, ball_xml, can_xml):
     assert opposed >= 3, opposed
     if name == "ball":  # the fitted hand closes every finger on a ball
         assert fingers_placed >= 4 * 4, fingers_placed
+
+
+def _closing_room(scene, q, finger):
+    """How far (in path units of neutral - open) a finger can close from q before a limit."""
+    spec = scene.hand
+    idx = spec.finger_joint_indices(spec.fingers[finger].name)
+    ids = [scene.model.joint(spec.finger_joints[i]).id for i in idx]
+    lo, hi = scene.model.jnt_range[ids].T
+    curl = (spec.pose_vector("neutral") - spec.pose_vector("open"))[idx]
+    room = np.where(curl > 0, (hi - q[idx]) / np.where(curl > 0, curl, 1.0), np.inf)
+    room = np.where(curl < 0, (lo - q[idx]) / np.where(curl < 0, curl, -1.0), room)
+    return float(room.min())
+
+
+@pytest.mark.parametrize("name", ["ball", "can"])
+def test_a_thumb_posture_weight_keeps_the_grasping_thumb_free_to_squeeze(name, ball_xml, can_xml):
+    """With the default (near-zero) weight the IK leaves the thumb's opposition joint at its
+    limit; with grasp_thumb_posture_weight the thumb can still close past contact."""
+    xml = {"ball": ball_xml, "can": can_xml}[name]
+    rooms = {}
+    for w in (3e-4, 0.02):
+        cfg = ContactsConfig(grasp_thumb_posture_weight=w)
+        scene = scene_from_config(cfg, xml)
+        surface = ObjectSurface(xml)
+        acc = Acceptor(cfg, scene, surface)
+        rooms[w] = []
+        for i in range(6):
+            rng = item_rng(2, i)
+            s = sample_targets(cfg, "grasp", scene, surface, rng, acc.blocked, acceptor=acc)
+            assert s.contact[4] and s.contact[:4].any()
+            rooms[w].append(_closing_room(scene, s.q, 4))
+    assert min(rooms[0.02]) > 0.2, rooms
+    assert np.median(rooms[3e-4]) < 0.05, rooms

@@ -63,3 +63,19 @@ def test_batched_rows_do_not_depend_on_the_chunk(can_xml):
         for field, want in zip(whole._fields, whole, strict=True):
             got = np.concatenate([getattr(p, field) for p in parts])
             assert np.array_equal(got, want), (field, sizes)
+
+
+def test_thumb_posture_weight_applies_to_the_thumb_joints_only():
+    from stages.contacts.hand import ik_problem
+
+    cfg = ContactsConfig()
+    p = ik_problem(cfg.hand, (0, 4), 0.02, 0.5, 0.02, 0.002, 3e-4, 0.02)
+    adr = p.model.jnt_qposadr
+    names = [p.model.joint(int(np.flatnonzero(adr == a)[0])).name for a in p.qpos_indices]
+    w = dict(zip(names, p.posture_weights, strict=True))
+    thumb = [n for n in names if n.startswith("TH")]
+    index = [n for n in names if n.startswith("FF")]
+    assert thumb and index
+    assert all(w[n] == 0.02 for n in thumb) and all(w[n] == 3e-4 for n in index)
+    assert cfg.for_mode("grasp").thumb_posture_weight == cfg.grasp_thumb_posture_weight
+    assert cfg.for_mode("push").thumb_posture_weight == cfg.thumb_posture_weight
