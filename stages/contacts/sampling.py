@@ -173,6 +173,7 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     open_q = spec.pose_vector("open")
     draws: list[Sample] = []
     direct: list[bool] = []
+    wrap: list[bool] = []  # a fit around a round object (not a pinch, not a flat face)
     order: list[tuple[int, int]] = []
     for attempt in range(tries):
         wrist, q, placed, point, normal, flat = _grasp_start_pose(cfg, scene, surface, rng, axes)
@@ -193,11 +194,12 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
             goal = point + standoff * normal + noise + obj_pos
             draws.append(Sample(wrist, q, placed, goal, normal))
             direct.append(how)
+            wrap.append(not (pinch or flat))
             order.append((rank, len(order)))
     # every start pose's first fit in turn, then the second ones
     keep = [k for _, k in sorted(order)]
     draws, direct = [draws[k] for k in keep], [direct[k] for k in keep]
-    sol = _solve_fits(cfg, draws)
+    sol = _solve_fits(cfg, draws, np.array([wrap[k] for k in keep], dtype=bool))
     for k, fit in enumerate(draws):
         placed, pinch = fit.contact, not fit.contact.all()
         wrist, q_fit = sol.wrist[k], sol.q[k]
@@ -221,25 +223,25 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     return _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
 
 
-def _solve_fits(cfg, draws):
-    """Solve the fits: a pinch's (not every finger placed) with the thumb as free as the
-    fingers (it closes onto the index and middle finger across a thin object, far from its
-    neutral pose), the others with the grasp mode's thumb posture weight. Rows are
-    independent, so splitting the batch changes no result."""
+def _solve_fits(cfg, draws, wrap):
+    """Solve the fits: those around a round object with the grasp mode's thumb posture weight,
+    a pinch's or a flat face's with the thumb as free as the fingers (a pinch's thumb closes
+    onto the index and middle finger across a thin object, far from its neutral pose; on a
+    flat face a held thumb collides with the fingers). Rows are independent, so splitting the
+    batch changes no result."""
     import dataclasses
 
     from stages.contacts.solve import Solution, solve_samples
 
     grasp_cfg = cfg.for_mode("grasp")
-    pinch_cfg = dataclasses.replace(grasp_cfg, thumb_posture_weight=cfg.finger_posture_weight)
-    pinch = np.array([not d.contact.all() for d in draws], dtype=bool)
-    parts = {}
-    for flag, mode_cfg in ((False, grasp_cfg), (True, pinch_cfg)):
-        rows = np.flatnonzero(pinch == flag)
+    free_cfg = dataclasses.replace(grasp_cfg, thumb_posture_weight=cfg.finger_posture_weight)
+    parts = []
+    for flag, mode_cfg in ((True, grasp_cfg), (False, free_cfg)):
+        rows = np.flatnonzero(wrap == flag)
         if len(rows):
-            parts[flag] = (rows, solve_samples(mode_cfg, [draws[k] for k in rows]))
-    out = [np.zeros((len(draws),) + f.shape[1:], f.dtype) for f in next(iter(parts.values()))[1]]
-    for rows, sol in parts.values():
+            parts.append((rows, solve_samples(mode_cfg, [draws[k] for k in rows])))
+    out = [np.zeros((len(draws),) + f.shape[1:], f.dtype) for f in parts[0][1]]
+    for rows, sol in parts:
         for field, part in zip(out, sol, strict=True):
             field[rows] = part
     return Solution(*out)
