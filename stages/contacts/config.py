@@ -156,13 +156,14 @@ class ContactsConfig:
         range=(0.0, 1.0),
     )
     grasp_thumb_posture_weight: float = param(
-        0.02,
-        "Grasp mode: posture weight of the thumb's joints toward neutral [1/rad] (a pinch's "
-        "fit keeps finger_posture_weight). Near 0 (the fingers' 3e-4) the IK often reaches "
-        "the thumb's target with its opposition joint at the limit and its tip joints bent "
-        "back, where a squeeze presses no harder: held_states then retains PickCan 5/76 "
-        "contacts grasps instead of 58/94, GraspBall 52/96 instead of 92/95, PourMug 37/53 "
-        "instead of 12/35 (issue 4).",
+        3e-4,
+        "Grasp mode: posture weight of the thumb's joints toward neutral [1/rad] in the fits "
+        "around round objects (a pinch's or a flat face's fit keeps finger_posture_weight). "
+        "Near 0 the IK often reaches the thumb's target with its opposition joint at the "
+        "limit and its tip joints bent back, where a squeeze presses no harder; 0.02 keeps "
+        "the thumb flexed: held_states then retains PickCan 58/94 contacts grasps instead of "
+        "5/76, GraspBall 92/95 instead of 52/96, but PourMug 12/35 instead of 37/53, and the "
+        "relocation expert's caging pinches get worse (issue 4).",
         range=(0.0, 1.0),
     )
     repair_iters: int = param(

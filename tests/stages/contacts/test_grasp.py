@@ -115,12 +115,14 @@ def stick_xml(tmp_path_factory):
     return next((data / "decompose").glob("shard-*/objects/stick/object.xml"))
 
 
-def test_a_stick_pinch_takes_two_fingers_straddling_the_thumb(stick_xml):
+@pytest.mark.parametrize("thumb_w", [None, 0.02])  # a held thumb must not reach the pinch's fit
+def test_a_stick_pinch_takes_two_fingers_straddling_the_thumb(stick_xml, thumb_w):
     # a thumb and one finger let a lifted stick pivot out (issue 4): an accepted pinch has the
     # index and middle finger on the far side, one on each side of the thumb along the stick
     from stages.contacts.chunk import WorkItem, run_chunk
 
-    res = run_chunk(ContactsConfig(), WorkItem("stick", str(stick_xml), "grasp", 0, 12, 0))
+    cfg = ContactsConfig(**({} if thumb_w is None else {"grasp_thumb_posture_weight": thumb_w}))
+    res = run_chunk(cfg, WorkItem("stick", str(stick_xml), "grasp", 0, 12, 0))
     rows = res.rows
     assert len(rows["config_id"]) >= 2, res.rejected
     for contact, point, normal in zip(
@@ -141,12 +143,13 @@ def box_xml(tmp_path_factory):
     return next((data / "decompose").glob("shard-*/objects/box/object.xml"))
 
 
-def test_flat_faces_are_grasped_with_pads_inside_their_tactile_grid(box_xml):
+@pytest.mark.parametrize("thumb_w", [None, 0.02])  # a held thumb must not reach a flat fit
+def test_flat_faces_are_grasped_with_pads_inside_their_tactile_grid(box_xml, thumb_w):
     # a finger curling onto a flat face touches it with its pad's tip edge, outside the
     # tactile grid (the box had no accepted grasp that way); placing the pads by the IK does
     from stages.contacts.chunk import WorkItem, run_chunk
 
-    cfg = ContactsConfig()
+    cfg = ContactsConfig(**({} if thumb_w is None else {"grasp_thumb_posture_weight": thumb_w}))
     res = run_chunk(cfg, WorkItem("box", str(box_xml), "grasp", 0, 16, 0))
     rows = res.rows
     assert len(rows["config_id"]) >= 4, res.rejected
