@@ -38,7 +38,7 @@ synthesize:
   mcap_episodes: 1
 
 held_states:
-  grasp_source: ik_seed       # contacts' grasps hold ball 54 %, mug 70 %, can 7 %, stick 4 % vs ik_seed 92/80/64/88 %; with contacts.grasp_thumb_posture_weight=0.02 ball 97 %, can 62 %, mug 34 % (issue 4)
+  grasp_source: ik_seed       # contacts' grasps hold ball 99 %, can 55 %, mug 52 %, stick 4 % vs ik_seed 92/80/64/88 % (issue 4)
   skills: [GraspBall, PickStick, PickCan, PourMug]
   max_attempts: 64
   chunk_size: 8

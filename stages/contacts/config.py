@@ -151,19 +151,18 @@ class ContactsConfig:
     )
     thumb_posture_weight: float = param(
         3e-4,
-        "Posture weight of the contacting thumb's joints toward neutral [1/rad] (push mode; "
-        "grasp mode uses grasp_thumb_posture_weight).",
+        "Posture weight of the contacting thumb's joints toward neutral [1/rad] (every IK "
+        "solve but the grasp mode's fits around round objects).",
         range=(0.0, 1.0),
     )
     grasp_thumb_posture_weight: float = param(
-        3e-4,
+        0.02,
         "Grasp mode: posture weight of the thumb's joints toward neutral [1/rad] in the fits "
-        "around round objects (a pinch's or a flat face's fit keeps finger_posture_weight). "
-        "Near 0 the IK often reaches the thumb's target with its opposition joint at the "
-        "limit and its tip joints bent back, where a squeeze presses no harder; 0.02 keeps "
-        "the thumb flexed: held_states then retains PickCan 58/94 contacts grasps instead of "
-        "5/76, GraspBall 92/95 instead of 52/96, but PourMug 12/35 instead of 37/53, and the "
-        "relocation expert's caging pinches get worse (issue 4).",
+        "around round objects; where such a fit's closed hand self-collides, the sample falls "
+        "back to a fit with thumb_posture_weight. Near 0 the IK often reaches the thumb's "
+        "target with its opposition joint at the limit and its tip joints bent back, where a "
+        "squeeze presses no harder: held_states then retained 5/76 PickCan contacts grasps, "
+        "52/96 GraspBall (0.02: 51/92, 95/96; issue 4).",
         range=(0.0, 1.0),
     )
     repair_iters: int = param(
@@ -206,15 +205,10 @@ class ContactsConfig:
                 raise ValueError(f"contacts.{key}={(lo, hi)} must be (low, high) with low <= high")
 
     def for_mode(self, mode: str) -> ContactsConfig:
-        """The config the IK and repair of a mode use (grasp: its own iteration limit and thumb
-        posture weight)."""
+        """The config the IK and repair of a mode use (grasp: its own iteration limit)."""
         if mode != "grasp":
             return self
-        return dataclasses.replace(
-            self,
-            max_iters=self.grasp_max_iters,
-            thumb_posture_weight=self.grasp_thumb_posture_weight,
-        )
+        return dataclasses.replace(self, max_iters=self.grasp_max_iters)
 
     def samples(self, mode: str) -> int:
         """Samples per object of a mode."""

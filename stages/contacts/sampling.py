@@ -164,7 +164,11 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     the sample, exactly as if each had been solved when its turn came. A start pose that is
     no pinch has two fits: its pads placed on the surface by the IK and the curl closure (on
     a flat face the placement first, on a round object the closure first; every start pose's
-    first fit is tried before any second one).
+    first fit is tried before any second one). Around a round object both fits are first
+    solved with the thumb held near neutral (``grasp_thumb_posture_weight``: a thumb left at
+    its opposition limit cannot squeeze) and kept only if the grasp passes the acceptance
+    check as it stands; then both again with the free thumb (a held thumb cannot reach across
+    a wide object: it collides with the fingers or presses a pad too deep).
     """
     spec = scene.hand
     thumb = len(spec.fingers) - 1
@@ -173,7 +177,8 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     open_q = spec.pose_vector("open")
     draws: list[Sample] = []
     direct: list[bool] = []
-    wrap: list[bool] = []  # a fit around a round object (not a pinch, not a flat face)
+    wrap: list[bool] = []  # a fit with the held thumb (around a round object)
+    held_thumb = cfg.grasp_thumb_posture_weight != cfg.thumb_posture_weight
     order: list[tuple[int, int]] = []
     for attempt in range(tries):
         wrist, q, placed, point, normal, flat = _grasp_start_pose(cfg, scene, surface, rng, axes)
@@ -190,16 +195,21 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
             fits = [(PINCH_STANDOFF, True)]
         else:
             fits = [(FLAT_STANDOFF, True), curl] if flat else [curl, (FLAT_STANDOFF, True)]
-        for rank, (standoff, how) in enumerate(fits):
-            goal = point + standoff * normal + noise + obj_pos
-            draws.append(Sample(wrist, q, placed, goal, normal))
-            direct.append(how)
-            wrap.append(not (pinch or flat))
-            order.append((rank, len(order)))
+        # around a round object a held thumb first, then a free one (see _solve_fits)
+        for held in (True, False) if held_thumb and not (pinch or flat) else (False,):
+            for rank, (standoff, how) in enumerate(fits, start=0 if held else len(fits)):
+                goal = point + standoff * normal + noise + obj_pos
+                draws.append(Sample(wrist, q, placed, goal, normal))
+                direct.append(how)
+                wrap.append(held)
+                order.append((rank, len(order)))
     # every start pose's first fit in turn, then the second ones
     keep = [k for _, k in sorted(order)]
     draws, direct = [draws[k] for k in keep], [direct[k] for k in keep]
-    sol = _solve_fits(cfg, draws, np.array([wrap[k] for k in keep], dtype=bool))
+    wrap = np.array([wrap[k] for k in keep], dtype=bool)
+    from stages.contacts.solve import solve_grasp_fits
+
+    sol = solve_grasp_fits(cfg, draws, wrap)
     for k, fit in enumerate(draws):
         placed, pinch = fit.contact, not fit.contact.all()
         wrist, q_fit = sol.wrist[k], sol.q[k]
@@ -216,35 +226,17 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
         on_tip &= np.array([acceptor.on_pad(f) for f in range(len(on_tip))])
         need = max(cfg.grasp_fingers[0], PINCH_FINGERS if pinch else 1)
         if on_tip[thumb] and on_tip[:thumb].sum() >= need:
-            break
-    else:
-        if pinch:  # a thumb and one finger pinching a thin object pivot it out: no grasp
-            on_tip[:thumb] = False  # (rejected as no_opposition)
+            sample = _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
+            if not wrap[k]:
+                return sample
+            # a held thumb that cannot reach (a wide object) collides with the fingers left
+            # fitted, or presses a pad too deep: the free thumb's fits follow
+            check = acceptor.check("grasp", sample.wrist, sample.q, sample.contact, sample.normal)
+            if check[0] is None:
+                return sample
+    if pinch:  # a thumb and one finger pinching a thin object pivot it out: no grasp
+        on_tip[:thumb] = False  # (rejected as no_opposition)
     return _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
-
-
-def _solve_fits(cfg, draws, wrap):
-    """Solve the fits: those around a round object with the grasp mode's thumb posture weight,
-    a pinch's or a flat face's with the thumb as free as the fingers (a pinch's thumb closes
-    onto the index and middle finger across a thin object, far from its neutral pose; on a
-    flat face a held thumb collides with the fingers). Rows are independent, so splitting the
-    batch changes no result."""
-    import dataclasses
-
-    from stages.contacts.solve import Solution, solve_samples
-
-    grasp_cfg = cfg.for_mode("grasp")
-    free_cfg = dataclasses.replace(grasp_cfg, thumb_posture_weight=cfg.finger_posture_weight)
-    parts = []
-    for flag, mode_cfg in ((True, grasp_cfg), (False, free_cfg)):
-        rows = np.flatnonzero(wrap == flag)
-        if len(rows):
-            parts.append((rows, solve_samples(mode_cfg, [draws[k] for k in rows])))
-    out = [np.zeros((len(draws),) + f.shape[1:], f.dtype) for f in parts[0][1]]
-    for rows, sol in parts:
-        for field, part in zip(out, sol, strict=True):
-            field[rows] = part
-    return Solution(*out)
 
 
 def _grasp_start_pose(cfg, scene, surface, rng, axes):

@@ -13,6 +13,7 @@ fingers are not optimised and keep their sampled joint values.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -22,7 +23,7 @@ from stages.contacts.hand import hand_scene, ik_problem
 from stages.contacts.sampling import Sample
 from stages.ik import IKProblem, solve_batched, solve_mink
 
-__all__ = ["Solution", "problem_for", "solve_samples", "targets_for"]
+__all__ = ["Solution", "problem_for", "solve_grasp_fits", "solve_samples", "targets_for"]
 
 
 class Solution(NamedTuple):
@@ -149,3 +150,24 @@ def _solve_batched(cfg, spec, samples, wrist, q, residual, iterations) -> None:
     err = np.where(contact, res.tip_error[:, pad], 0.0)
     residual[:] = err.max(axis=1)
     iterations[:] = res.iterations
+
+
+def solve_grasp_fits(cfg, draws: Sequence[Sample], held: np.ndarray) -> Solution:
+    """Solve grasp-mode fits: those with ``held`` set with the thumb held near neutral
+    (``grasp_thumb_posture_weight``), the others with ``thumb_posture_weight``. The sampler
+    holds the thumb only in fits around round objects: a pinch's thumb closes onto the index
+    and middle finger across a thin object, far from its neutral pose, and on a flat face a
+    held thumb collides with the fingers. Rows are independent, so splitting the batch
+    changes no result."""
+    grasp_cfg = cfg.for_mode("grasp")
+    held_cfg = dataclasses.replace(grasp_cfg, thumb_posture_weight=cfg.grasp_thumb_posture_weight)
+    parts = []
+    for flag, mode_cfg in ((True, held_cfg), (False, grasp_cfg)):
+        rows = np.flatnonzero(held == flag)
+        if len(rows):
+            parts.append((rows, solve_samples(mode_cfg, [draws[k] for k in rows])))
+    out = [np.zeros((len(draws),) + f.shape[1:], f.dtype) for f in parts[0][1]]
+    for rows, sol in parts:
+        for field, part in zip(out, sol, strict=True):
+            field[rows] = part
+    return Solution(*out)

@@ -77,5 +77,5 @@ def test_thumb_posture_weight_applies_to_the_thumb_joints_only():
     index = [n for n in names if n.startswith("FF")]
     assert thumb and index
     assert all(w[n] == 0.02 for n in thumb) and all(w[n] == 3e-4 for n in index)
-    assert cfg.for_mode("grasp").thumb_posture_weight == cfg.grasp_thumb_posture_weight
-    assert cfg.for_mode("push").thumb_posture_weight == cfg.thumb_posture_weight
+    # only the grasp fits around round objects hold the thumb (stages.contacts.sampling)
+    assert cfg.for_mode("grasp").thumb_posture_weight == cfg.thumb_posture_weight
