@@ -17,6 +17,7 @@ from stages.contacts.grasp import (
 )
 from stages.contacts.hand import hand_scene
 from stages.contacts.surface import ObjectSurface
+from tests.stages.contacts.conftest import run
 
 
 def test_fit_pose_recovers_a_rigid_transform_and_keeps_the_palm_down():
@@ -191,3 +192,23 @@ def test_on_pad_rejects_a_pad_pressed_deeper_than_the_pad_depth(ball_xml):
             break
     else:
         raise AssertionError("the thumb pad never got deeper than the pad depth")
+
+
+@pytest.fixture(scope="module")
+def can_large_xml(tmp_path_factory):
+    data = tmp_path_factory.mktemp("can_large_data")
+    run("decompose", data, {"decompose": {"objects": ["can_large"]}})
+    return next((data / "decompose").glob("shard-*/objects/can_large/object.xml"))
+
+
+def test_a_held_thumb_falls_back_to_the_free_thumb_across_a_wide_can(can_large_xml):
+    # across the 102 mm can a thumb held near neutral collides with the fingers or presses a
+    # pad too deep (0 of 48 accepted without the fallback, against 12 with a free thumb)
+    from stages.contacts.chunk import WorkItem, run_chunk
+
+    item = WorkItem("can_large", str(can_large_xml), "grasp", 0, 16, 0)
+    held = run_chunk(ContactsConfig(grasp_thumb_posture_weight=0.02), item)
+    free = run_chunk(ContactsConfig(grasp_thumb_posture_weight=3e-4), item)
+    n_held, n_free = len(held.rows["config_id"]), len(free.rows["config_id"])
+    assert n_free >= 3, free.rejected
+    assert n_held >= n_free - 1, (held.rejected, free.rejected)
