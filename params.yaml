@@ -38,7 +38,7 @@ synthesize:
   mcap_episodes: 1
 
 held_states:
-  grasp_source: ik_seed       # contacts' grasps hold ball 99 %, can 55 %, mug 52 %, stick 4 % vs ik_seed 92/80/64/88 % (issue 4)
+  grasp_source: ik_seed       # contacts' grasps hold ball 21/32, can 0/24, mug 14/17, stick 0/8 vs ik_seed 92/64/80/88 %; with contacts.grasp_thumb_posture_weight=0.02 31/32, 19/30, 17/26, 0/8 (issue 4)
   skills: [GraspBall, PickStick, PickCan, PourMug]
   max_attempts: 64
   chunk_size: 8

@@ -156,13 +156,14 @@ class ContactsConfig:
         range=(0.0, 1.0),
     )
     grasp_thumb_posture_weight: float = param(
-        0.02,
+        3e-4,
         "Grasp mode: posture weight of the thumb's joints toward neutral [1/rad] in the fits "
-        "around round objects; where such a fit's closed hand self-collides, the sample falls "
-        "back to a fit with thumb_posture_weight. Near 0 the IK often reaches the thumb's "
-        "target with its opposition joint at the limit and its tip joints bent back, where a "
-        "squeeze presses no harder: held_states then retained 5/76 PickCan contacts grasps, "
-        "52/96 GraspBall (0.02: 51/92, 95/96; issue 4).",
+        "around round objects; where such a fit's grasp fails the acceptance check, the "
+        "sample falls back to fits with thumb_posture_weight (equal to it: off). Near 0 the "
+        "IK often reaches the thumb's target with its opposition joint at the limit and its "
+        "tip joints bent back, where a squeeze presses no harder; at 0.02 held_states "
+        "retains 67/96 contacts grasps instead of 35/81, but the contact-building policy "
+        "trained on them places worse (issue 4).",
         range=(0.0, 1.0),
     )
     repair_iters: int = param(

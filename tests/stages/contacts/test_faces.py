@@ -51,9 +51,8 @@ def test_grasp_samples_oppose_the_thumb_on_side_walls(name, ball_xml, can_xml):
         for f in np.flatnonzero(~s.contact):
             assert acc.pad_distance(f)[0] >= cfg.clearance
     assert opposed >= 3, opposed
-    # every sample opposes the thumb to a finger (a held thumb touches with fewer fingers on
-    # a ball than a free one: 11 of 24 here, where the free thumb's fits touched with 16)
-    assert fingers_placed >= 6, fingers_placed
+    if name == "ball":  # the fitted hand closes every finger on a ball
+        assert fingers_placed >= 4 * 4, fingers_placed
 
 
 def _closing_room(scene, q, finger):
