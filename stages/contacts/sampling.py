@@ -170,6 +170,8 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     check as it stands; then both again with the free thumb (a held thumb cannot reach across
     a wide object: it collides with the fingers or presses a pad too deep).
     """
+    from stages.contacts.solve import solve_grasp_fits
+
     spec = scene.hand
     thumb = len(spec.fingers) - 1
     obj_pos = scene.object_rest_pose[:3]
@@ -177,7 +179,7 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
     open_q = spec.pose_vector("open")
     draws: list[Sample] = []
     direct: list[bool] = []
-    wrap: list[bool] = []  # a fit with the held thumb (around a round object)
+    held_fit: list[bool] = []  # the fit holds the thumb (around a round object)
     held_thumb = cfg.grasp_thumb_posture_weight != cfg.thumb_posture_weight
     order: list[tuple[int, int]] = []
     for attempt in range(tries):
@@ -195,21 +197,19 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
             fits = [(PINCH_STANDOFF, True)]
         else:
             fits = [(FLAT_STANDOFF, True), curl] if flat else [curl, (FLAT_STANDOFF, True)]
-        # around a round object a held thumb first, then a free one (see _solve_fits)
+        # around a round object a held thumb first, then a free one (solve_grasp_fits)
         for held in (True, False) if held_thumb and not (pinch or flat) else (False,):
             for rank, (standoff, how) in enumerate(fits, start=0 if held else len(fits)):
                 goal = point + standoff * normal + noise + obj_pos
                 draws.append(Sample(wrist, q, placed, goal, normal))
                 direct.append(how)
-                wrap.append(held)
+                held_fit.append(held)
                 order.append((rank, len(order)))
     # every start pose's first fit in turn, then the second ones
     keep = [k for _, k in sorted(order)]
     draws, direct = [draws[k] for k in keep], [direct[k] for k in keep]
-    wrap = np.array([wrap[k] for k in keep], dtype=bool)
-    from stages.contacts.solve import solve_grasp_fits
-
-    sol = solve_grasp_fits(cfg, draws, wrap)
+    held = np.array([held_fit[k] for k in keep], dtype=bool)
+    sol = solve_grasp_fits(cfg, draws, held)
     for k, fit in enumerate(draws):
         placed, pinch = fit.contact, not fit.contact.all()
         wrist, q_fit = sol.wrist[k], sol.q[k]
@@ -227,7 +227,7 @@ def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
         need = max(cfg.grasp_fingers[0], PINCH_FINGERS if pinch else 1)
         if on_tip[thumb] and on_tip[:thumb].sum() >= need:
             sample = _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
-            if not wrap[k]:
+            if not held[k]:
                 return sample
             # a held thumb that cannot reach (a wide object) collides with the fingers left
             # fitted, or presses a pad too deep: the free thumb's fits follow
