@@ -124,15 +124,6 @@ class Acceptor:
                 return True
         return False
 
-    def self_collides(self) -> bool:
-        """Whether two hand geoms penetrate, as :meth:`check` rejects (after :meth:`set`)."""
-        hand = self._geoms[0]
-        d = self.data
-        return any(
-            hand[int(c.geom[0])] and hand[int(c.geom[1])] and c.dist < -1e-5
-            for c in d.contact[: d.ncon]
-        )
-
     @cached_property
     def _geom_finger(self) -> np.ndarray:
         """Finger index of every geom (-1: not a finger geom).  # (ngeom,)"""
