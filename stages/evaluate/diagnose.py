@@ -4,7 +4,7 @@ The modes, checked in this order (the first that applies names the failure):
 
 - ``tipped``: the object tipped over;
 - ``placement_penetrates``: the placement sinks a hand geom deeper than the penetration limit
-  into the object or the table;
+  into the object, the table or another hand geom;
 - ``placement_miss``: no fingertip is within ``placement_reach`` of the object after placing;
 - ``placement_wrong_side``: the fingertips nearest the object would push it more than 60 deg
   away from the goal direction (``alignment`` < 0.5);
@@ -54,6 +54,7 @@ class Placement(NamedTuple):
     penetration: float  # deepest hand penetration into object or table [m]
     gap: float  # smallest fingertip-object distance [m] (negative: penetrating)
     alignment: float  # cos of the angle between the push the nearest pads afford and the goal
+    self_penetration: float = 0.0  # deepest penetration of one hand geom into another [m]
 
 
 def placement_report(sim: Simulation, hand: np.ndarray, goal: np.ndarray) -> Placement:
@@ -67,7 +68,7 @@ def placement_report(sim: Simulation, hand: np.ndarray, goal: np.ndarray) -> Pla
     centre = sim.scene.object_rest_pose[:2]
     cos = sim.push_alignment(hand, np.asarray(goal[:2]) - centre)
     dist = sim.tip_distances(sim._pose_hand(hand))
-    return Placement(int(touching), float(pen), float(dist.min()), cos)
+    return Placement(int(touching), float(pen), float(dist.min()), cos, sim.self_penetration(hand))
 
 
 def rollout_diagnostics(result: RolloutResult, task: Task, fps: float) -> dict[str, float]:
@@ -112,7 +113,7 @@ def failure_mode(
         return "success"
     if result.reason == "tipped":
         return "tipped"
-    if placement.penetration > cfg.penetration_limit:
+    if max(placement.penetration, placement.self_penetration) > cfg.penetration_limit:
         return "placement_penetrates"
     if placement.gap > placement_reach:
         return "placement_miss"

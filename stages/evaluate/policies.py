@@ -93,7 +93,8 @@ def place_hand(
     off until no hand link sinks deeper than ``penetration_limit``. With a ``fitter`` every
     sample is also refitted into a thumb-versus-fingers pinch
     (:class:`~stages.train.pinch.PinchFitter`) and backed off alike; both versions compete.
-    Placements within ``penetration_limit`` beat deeper ones; then pinches (the fitter's
+    Placements within ``penetration_limit`` (into the object, the table, or one finger into
+    another: :meth:`Simulation.self_penetration`) beat deeper ones; then pinches (the fitter's
     kinematic check: thumb and a finger on the surface, opposed) whose wrist can make the turn
     the goal needs (:func:`~stages.relocation.carry.wrist_turn_feasible`) and whose fingers
     push within 45 deg of the goal direction (from the fingers toward the thumb, the carry of
@@ -131,6 +132,7 @@ def place_hand(
     scores = []
     for h in hands:
         touching, pen = sim.check_placement(h)
+        pen = max(pen, sim.self_penetration(h))  # fingers inside each other are no placement
         cos = sim.push_alignment(h, want) if np.any(want) else 1.0
         gap = sim.placement_gap(h)
         pinch = fitter is not None and _carry_ready(fitter, h, want, float(goal_rel[2]))

@@ -285,6 +285,7 @@ class Evaluate(Stage):
             "plan_ms": [round(1000 * t, 3) for t in result.plan_times],
             "placement_touching": placement.touching,
             "placement_penetration": round(placement.penetration, 5),
+            "placement_self_penetration": round(placement.self_penetration, 5),
             "placement_gap": round(placement.gap, 5),
             "placement_alignment": round(placement.alignment, 4),
             **{k: round(v, 5) for k, v in diag.items()},

@@ -137,6 +137,17 @@ class Simulation:
         )
         return float(np.maximum(0.0, -dist[sel]).max()) if sel.any() else 0.0
 
+    def self_penetration(self, hand: np.ndarray) -> float:
+        """Deepest penetration of one hand geom into another (a finger into its neighbour or
+        the palm) of a placement (kinematics only) [m]."""
+        d = self._pose_hand(hand)
+        n = d.ncon
+        if not n:
+            return 0.0
+        geom, dist = d.contact.geom[:n], d.contact.dist[:n]
+        sel = self.is_hand[geom[:, 0]] & self.is_hand[geom[:, 1]]
+        return float(np.maximum(0.0, -dist[sel]).max()) if sel.any() else 0.0
+
     def check_placement(self, hand: np.ndarray) -> tuple[int, float]:
         """Touching fingertips and hand penetration of a placement (kinematics only)."""
         d = self._pose_hand(hand)

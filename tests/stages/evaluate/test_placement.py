@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 
 from pipeline.config import build_config
 from stages.contacts.config import ContactsConfig, scene_from_config
@@ -9,6 +10,7 @@ from stages.contacts.table import read_contacts, to_numpy
 from stages.decompose.stage import object_dirs
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import Placement, failure_breakdown, failure_mode
+from stages.evaluate.policies import place_hand, placement_rank
 from stages.relocation.contact import planar_yaw
 from stages.relocation.harness import Rollout, RolloutResult, Simulation, Task
 from stages.relocation.scripted import ScriptedPlanner, scripted_placement
@@ -139,3 +141,60 @@ def test_placement_rank_prefers_shallow_pinches_then_touching_fingertips():
     at_rim = placement_rank(0.0, 0.005, 0.0, True, 1.0, 5, 0.0, False)
     clear = placement_rank(0.0049, 0.005, 0.0, True, 0.71, 2, 0.002, True)
     assert clear > at_rim > placement_rank(0.0, 0.005, 0.0, False, 1.0, 5, 0.0, True)
+
+
+def _cross_index_and_middle(sim, hand):
+    """``hand`` with the index spread to one side and the middle finger to the other (their
+    proximal joints bent alike if need be): the two fingers pass through each other."""
+    m = sim.model
+    for ff_side in (0, 1):
+        for bend in (None, 0.0, 0.6, 1.2):
+            out = hand.copy()
+            for a, side in ((6, ff_side), (10, 1 - ff_side)):  # FFJ4 and MFJ4 to opposite limits
+                out[a] = m.jnt_range[m.actuator_trnid[a, 0], side]
+            if bend is not None:
+                out[7] = out[11] = bend  # FFJ3, MFJ3
+            if sim.self_penetration(out) > 0.005:
+                return out
+    raise AssertionError("no crossing of the index and middle fingers collides")
+
+
+def test_self_penetration_measures_fingers_inside_each_other(trained):
+    sim, _, hand = _scene(trained)
+    assert sim.self_penetration(hand) < 0.001  # an accepted contacts configuration
+    assert sim.self_penetration(_cross_index_and_middle(sim, hand)) > 0.005
+    deep = Placement(2, 0.0, 0.0, 1.0, self_penetration=0.01)
+    moved = {"object_travel": 0.05, "progress": 0.03}
+    assert failure_mode(_result(False, "timeout", 0.1, 1), deep, moved, EvaluateConfig()) == (
+        "placement_penetrates"
+    )
+
+
+class _FixedPolicy:
+    """A contact policy stand-in that proposes the given placements, in order."""
+
+    def __init__(self, hands):
+        self.hands = torch.as_tensor(np.asarray(hands), dtype=torch.float32)
+
+    def sample(self, batch, generator=None):
+        assert len(batch["points"]) == len(self.hands)
+        return self.hands.clone()
+
+
+def test_place_hand_rejects_fingers_inside_each_other(trained):
+    sim, _, hand = _scene(trained)
+    push = _shift_toward(sim, hand, 1.0)[:2] - hand[:2]  # toward the object: unit length
+    goal = np.array([0.05 * push[0], 0.05 * push[1], 0.0], np.float32)
+    off = _shift_toward(sim, hand, -0.02)  # clear of the object: only the fingers collide
+    crossed = _cross_index_and_middle(sim, off).astype(np.float32).astype(np.float64)
+    backed = _shift_toward(sim, hand, -0.025).astype(np.float32).astype(np.float64)
+
+    def rank(h):  # place_hand's key without the fingers' penetration of each other
+        touching, pen = sim.check_placement(h)
+        cos = sim.push_alignment(h, goal[:2])
+        return placement_rank(pen, 0.005, 0.0, False, cos, touching, sim.placement_gap(h))
+
+    assert rank(crossed) > rank(backed)  # so only the self-penetration can rule it out
+    policy = _FixedPolicy(np.stack([crossed, backed]))
+    out = place_hand(policy, sim, np.zeros((8, 3), np.float32), goal, 2, 0.005, torch.Generator())
+    np.testing.assert_allclose(out, backed, atol=1e-6)
