@@ -72,7 +72,7 @@ train:
 evaluate:
   num_shards: 1
   seed: 0
-  episodes_per_cell: 8         # 48 rollouts per method
+  episodes_per_cell: 24        # 144 rollouts per method (95 % CI about +-7 points; 8 per cell: +-12)
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
   friction_unseen: 0.4        # friction B (A is the contacts/synthesize table friction)
   goal_distance: [0.05, 0.09]
