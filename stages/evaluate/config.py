@@ -76,7 +76,9 @@ class EvaluateConfig:
         8, "Hand placements sampled by the contact policy; the best is used.", range=(1, 1024)
     )
     penetration_limit: float = param(
-        0.005, "A placement may penetrate object or table by at most [m].", range=(0.0, 0.1)
+        0.005,
+        "A placement may penetrate object or table, or one hand geom another, by at most [m].",
+        range=(0.0, 0.1),
     )
     penetration_step: float = param(
         0.0,
