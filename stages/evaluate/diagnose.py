@@ -24,6 +24,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from stages.evaluate.config import EvaluateConfig
+from stages.relocation.contact import quat_to_mat, rest_up, tilt_cos
 from stages.relocation.harness import RolloutResult, Simulation, Task, goal_errors
 
 __all__ = [
@@ -31,6 +32,7 @@ __all__ = [
     "Placement",
     "failure_breakdown",
     "failure_mode",
+    "max_tilt",
     "placement_report",
     "rollout_diagnostics",
 ]
@@ -71,10 +73,14 @@ def placement_report(sim: Simulation, hand: np.ndarray, goal: np.ndarray) -> Pla
     return Placement(int(touching), float(pen), float(dist.min()), cos, sim.self_penetration(hand))
 
 
-def rollout_diagnostics(result: RolloutResult, task: Task, fps: float) -> dict[str, float]:
+def rollout_diagnostics(
+    result: RolloutResult, task: Task, fps: float, rest_quat: np.ndarray | None = None
+) -> dict[str, float]:
     """Object travel [m], progress toward the goal [m] and in yaw [deg], mean commanded wrist
-    speed [m/s], and the cosines between the goal direction and the commanded wrist's / the
-    object's net planar displacement."""
+    speed [m/s], the cosines between the goal direction and the commanded wrist's / the
+    object's net planar displacement, and (given the object's rest orientation ``rest_quat``,
+    w x y z) ``max_tilt``: the largest tilt [deg] from rest over the recorded frames
+    (:func:`max_tilt`; a success may drag the object partly tipped)."""
     pose = result.frames["observation.object_pose_planar"]  # (T, 3)
     p0, _ = goal_errors(pose[0], task.goal)
     y0 = goal_errors(pose[0], task.goal)[1]
@@ -97,7 +103,18 @@ def rollout_diagnostics(result: RolloutResult, task: Task, fps: float) -> dict[s
         "progress": float(p0 - p1),
         "yaw_progress": float(y0 - y1),
         "wrist_speed": speed,
+        **({} if rest_quat is None else {"max_tilt": max_tilt(result.frames, rest_quat)}),
     }
+
+
+def max_tilt(frames: Mapping[str, np.ndarray], rest_quat: np.ndarray) -> float:
+    """The largest tilt [deg] from the rest orientation ``rest_quat`` (w x y z) over
+    ``frames["observation.object_pose"]`` (T, 7: position, quaternion w x y z), as
+    :meth:`Simulation.tilt` measures it (:func:`~stages.relocation.contact.tilt_cos`)."""
+    up = rest_up(np.asarray(rest_quat, dtype=np.float64))
+    quats = np.asarray(frames["observation.object_pose"], dtype=np.float64)[:, 3:7]
+    cos = [tilt_cos(quat_to_mat(q / np.linalg.norm(q)), up) for q in quats]
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max()) if cos else 0.0
 
 
 def failure_mode(
@@ -145,6 +162,8 @@ def failure_breakdown(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             "mean_wrist_speed_m_s": _avg(mine, "wrist_speed"),
             "mean_wrist_alignment": _avg(mine, "wrist_alignment"),
             "mean_object_alignment": _avg(mine, "object_alignment"),
+            "mean_max_tilt_deg": _avg(mine, "max_tilt"),
+            "mean_max_tilt_deg_success": _avg([r for r in mine if r.get("success")], "max_tilt"),
         }
     return out
 

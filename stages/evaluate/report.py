@@ -74,6 +74,9 @@ def aggregate(
             "success_rate_A": _mean(valid["A"]),
             "success_rate_B": _mean(valid["B"]),
             "completion_time_s": _mean([r["completion_time"] for r in mine if r["success"]]),
+            "max_tilt_deg_success": _mean(
+                [r["max_tilt"] for r in mine if r["success"] and "max_tilt" in r]
+            ),
             "plan_ms_mean": _mean(plan),
             "plan_ms_p95": float(np.percentile(plan, 95)) if plan else None,
         }
@@ -116,18 +119,21 @@ def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
         "Avg",
         "95 % CI",
         "Time [s]",
+        "Tilt [deg]",
         "Plan [ms]",
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m, v in metrics["methods"].items():
         t = v["completion_time_s"]
         p = v["plan_ms_mean"]
+        tilt = v.get("max_tilt_deg_success")
         row = [
             m,
             *[_pct(v["cells"][c]["success_rate"]) for c in cols],
             _pct(v["success_rate"]),
             _interval(v.get("success_ci95")),
             "-" if t is None else f"{t:.2f}",
+            "-" if tilt is None else f"{tilt:.1f}",
             "-" if p is None else f"{p:.1f}",
         ]
         lines.append("| " + " | ".join(row) + " |")
@@ -143,8 +149,10 @@ def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
     lines.append(
         f"Success [%] of closed-loop relocation on {where} ({per_cell}"
         " rollouts per cell); friction A seen in training, B unseen. Time: mean completion time of"
-        " successful rollouts. Plan: mean wall time of one re-plan. 95 % CI: Wilson interval of"
-        " Avg over the method's rollouts (sampling noise only, not the training seed's)."
+        " successful rollouts. Tilt: their mean largest tilt of the object from upright (a"
+        " rollout fails once it tilts past max_tilt). Plan: mean wall time of one re-plan."
+        " 95 % CI: Wilson interval of Avg over the method's rollouts (sampling noise only, not"
+        " the training seed's)."
     )
     return "\n".join(lines) + "\n"
 

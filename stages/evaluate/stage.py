@@ -267,7 +267,7 @@ class Evaluate(Stage):
             )
         placement = placement_report(sim, hand, goal)
         result = Rollout(sim, cfg.task_spec()).run(task, hand, planner)
-        diag = rollout_diagnostics(result, task, synth_cfg.fps)
+        diag = rollout_diagnostics(result, task, synth_cfg.fps, rest[3:])
         record = {
             "method": method,
             "friction": fric,

@@ -38,6 +38,22 @@ def quat_to_mat(quat: np.ndarray) -> np.ndarray:
     return out.reshape(3, 3)
 
 
+def rest_up(rest_quat: np.ndarray) -> np.ndarray:
+    """The object-frame direction that points up at the rest orientation ``rest_quat`` (wxyz).
+    # (3,)
+
+    An object's tilt is how far its rotation from rest carries this direction off the world
+    vertical (:func:`tilt_cos`): turning about the vertical is no tilt whatever the rest pose
+    (comparing the body z axes instead counts a lying object's yaw as tilt)."""
+    return quat_to_mat(rest_quat)[2].copy()
+
+
+def tilt_cos(rot: np.ndarray, up: np.ndarray) -> float:
+    """Cosine of the tilt of an object at orientation ``rot`` (3, 3) whose :func:`rest_up`
+    direction is ``up``."""
+    return float(rot[2] @ up)
+
+
 def push_direction(cfg: ContactConfig, spread_deg: float, rng: np.random.Generator) -> np.ndarray:
     """A planar push direction around the contacting pads' mean inward normal.  # (2,)"""
     rot = quat_to_mat(cfg.object_pose[3:])

@@ -19,7 +19,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from stages.relocation.contact import planar_yaw
+from stages.relocation.contact import planar_yaw, quat_to_mat, rest_up, tilt_cos
 from stages.relocation.task import (
     EvaluationError,
     Task,
@@ -289,12 +289,9 @@ class Simulation:
         mujoco.mj_forward(self.model, self.data)
 
     def tilt(self) -> float:
-        """Object tilt from upright [deg]."""
-        rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rot, self.data.qpos[self.oadr + 3 : self.oadr + 7])
-        up0 = np.zeros(9)
-        mujoco.mju_quat2Mat(up0, self.scene.object_rest_pose[3:])
-        c = float(rot.reshape(3, 3)[:, 2] @ up0.reshape(3, 3)[:, 2])
+        """Object tilt from its rest orientation [deg] (:func:`.contact.tilt_cos`)."""
+        rot = quat_to_mat(self.data.qpos[self.oadr + 3 : self.oadr + 7])
+        c = tilt_cos(rot, rest_up(self.scene.object_rest_pose[3:]))
         return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 

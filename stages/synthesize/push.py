@@ -14,7 +14,14 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from stages.relocation.contact import ContactConfig, planar_yaw, push_direction, quat_to_mat
+from stages.relocation.contact import (
+    ContactConfig,
+    planar_yaw,
+    push_direction,
+    quat_to_mat,
+    rest_up,
+    tilt_cos,
+)
 from stages.sim.scene import Scene
 from stages.synthesize.config import SynthesizeConfig
 
@@ -181,7 +188,7 @@ class PushSimulator:
         }
         steps = 0
         ref = None  # (object pose, pad positions in the object frame) at the push start
-        up0 = quat_to_mat(cfg.object_pose[3:])[:, 2]
+        up0 = rest_up(cfg.object_pose[3:])
         for a, b in zip(bounds[:-1], bounds[1:], strict=True):
             if b <= a:
                 continue
@@ -197,7 +204,7 @@ class PushSimulator:
                     continue
                 hq, obj, pads, touching = self._frame(states[k - a])
                 rot = quat_to_mat(obj[3:])
-                if np.degrees(np.arccos(np.clip(rot[:, 2] @ up0, -1, 1))) > c.max_tilt:
+                if np.degrees(np.arccos(np.clip(tilt_cos(rot, up0), -1, 1))) > c.max_tilt:
                     return PushResult(False, "tipped", direction, steps, None, yaw)
                 if not touching[contacting].all():
                     reason = "no_contact" if ref is None else "lost_contact"

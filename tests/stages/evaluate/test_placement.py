@@ -198,3 +198,34 @@ def test_place_hand_rejects_fingers_inside_each_other(trained):
     policy = _FixedPolicy(np.stack([crossed, backed]))
     out = place_hand(policy, sim, np.zeros((8, 3), np.float32), goal, 2, 0.005, torch.Generator())
     np.testing.assert_allclose(out, backed, atol=1e-6)
+
+
+def test_max_tilt_is_the_largest_angle_from_the_rest_orientation():
+    from stages.evaluate.diagnose import max_tilt
+
+    def quat(axis, deg):
+        h = np.radians(deg) / 2
+        return np.concatenate([[np.cos(h)], np.sin(h) * np.asarray(axis, dtype=float)])
+
+    upright = quat([0, 0, 1], 0.0)
+    # turning about the vertical is no tilt; tipping 10 deg then 25 deg about x peaks at 25
+    poses = [
+        quat([0, 0, 1], 40.0),
+        quat([1, 0, 0], 10.0),
+        quat([1, 0, 0], 25.0),
+        quat([1, 0, 0], 5.0),
+    ]
+    frames = {"observation.object_pose": np.array([np.r_[0, 0, 0.05, q] for q in poses])}
+    assert abs(max_tilt(frames, upright) - 25.0) < 1e-6
+    # relative to a rest pose lying on its side (90 deg about y), spinning about the world
+    # vertical is no tilt of that pose, tipping it back upright is 90 deg
+    side = quat([0, 1, 0], 90.0)
+    spun = np.array([np.r_[0, 0, 0.05, _qmul(quat([0, 0, 1], a), side)] for a in (0, 30, 60)])
+    assert max_tilt({"observation.object_pose": spun}, side) < 1e-6
+    back = {"observation.object_pose": np.array([np.r_[0, 0, 0.05, upright]])}
+    assert abs(max_tilt(back, side) - 90.0) < 1e-6
+
+
+def _qmul(a, b):
+    w1, v1, w2, v2 = a[0], a[1:], b[0], b[1:]
+    return np.concatenate([[w1 * w2 - v1 @ v2], w1 * v2 + w2 * v1 + np.cross(v1, v2)])

@@ -58,3 +58,20 @@ def test_success_interval_is_wilsons_and_shown_in_the_table():
     table = markdown_table(metrics, (0.0, 30.0))
     assert "| 95 % CI |" in table.splitlines()[0]
     assert f"| 60 | {100 * ci[0]:.0f}-{100 * ci[1]:.0f} |" in table
+
+
+def test_table_reports_the_mean_largest_tilt_of_successful_rollouts():
+    from stages.evaluate.report import markdown_table
+
+    recs = _records("closed_loop", 0.5, 0.5)
+    for r in recs:  # successes tilt 4 deg (A) and 8 deg (B); failures 40 deg, not counted
+        r["max_tilt"] = (4.0 if r["friction"] == "A" else 8.0) if r["success"] else 40.0
+    metrics = aggregate(recs, ["closed_loop"], (0.0, 30.0))
+    assert metrics["methods"]["closed_loop"]["max_tilt_deg_success"] == 6.0
+    head, _, row = markdown_table(metrics, (0.0, 30.0)).splitlines()[:3]
+    cols = [c.strip() for c in head.strip("|").split("|")]
+    vals = [c.strip() for c in row.strip("|").split("|")]
+    assert vals[cols.index("Tilt [deg]")] == "6.0"
+    # records without the diagnostic (older rollouts) leave the column empty
+    old = aggregate(_records("closed_loop", 0.5, 0.5), ["closed_loop"], (0.0, 30.0))
+    assert old["methods"]["closed_loop"]["max_tilt_deg_success"] is None
