@@ -113,12 +113,27 @@ def test_failure_modes_follow_the_documented_order():
     assert failure_mode(_result(False, "timeout", 0.01, 30), good, moved, cfg) == "yaw_short"
     assert failure_mode(_result(False, "timeout", 0.04, 3), good, moved, cfg) == "position_short"
     recs = [
-        {"method": "m", "failure": "success", "placement_touching": 1, "progress": 0.05},
-        {"method": "m", "failure": "no_motion", "placement_touching": 0, "progress": 0.0},
+        {
+            "method": "m",
+            "failure": "success",
+            "success": True,
+            "placement_touching": 1,
+            "progress": 0.05,
+            "max_tilt": 4.0,
+        },
+        {
+            "method": "m",
+            "failure": "no_motion",
+            "success": False,
+            "placement_touching": 0,
+            "progress": 0.0,
+            "max_tilt": 30.0,
+        },
     ]
     out = failure_breakdown(recs)["m"]
     assert out["modes"]["success"] == 1 and out["modes"]["no_motion"] == 1
     assert out["placement_touching_rate"] == 0.5 and out["mean_progress_m"] == 0.025
+    assert out["mean_max_tilt_deg"] == 17.0 and out["mean_max_tilt_deg_success"] == 4.0
 
 
 def test_placement_rank_prefers_shallow_pinches_then_touching_fingertips():

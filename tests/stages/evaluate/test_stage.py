@@ -27,8 +27,11 @@ def test_evaluate_writes_the_grid_table_and_mcap(trained):
         assert 0.0 <= m["success_rate"] <= 1.0
     assert "| closed_loop |" in (shard / "table.md").read_text()
     assert len(list((shard / "mcap").glob("closed_loop-bin*-0.mcap"))) == 3
-    rows = (shard / "rollouts.csv").read_text().splitlines()
-    assert len(rows) == 1 + 3 * 6
+    rows = list(csv.DictReader(io.StringIO((shard / "rollouts.csv").read_text())))
+    assert len(rows) == 3 * 6
+    for r in rows:  # every rollout's largest tilt; a tipped one was seen past the limit
+        assert 0.0 <= float(r["max_tilt"]) <= 180.0
+        assert r["reason"] != "tipped" or float(r["max_tilt"]) > 30.0
 
 
 def test_unknown_method_and_missing_model_are_clear_errors(trained):
