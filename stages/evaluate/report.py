@@ -149,7 +149,7 @@ def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
     lines.append(
         f"Success [%] of closed-loop relocation on {where} ({per_cell}"
         " rollouts per cell); friction A seen in training, B unseen. Time: mean completion time of"
-        " successful rollouts. Tilt: their mean largest tilt of the object from upright (a"
+        " successful rollouts. Tilt: their mean largest tilt of the object from its rest pose (a"
         " rollout fails once it tilts past max_tilt). Plan: mean wall time of one re-plan."
         " 95 % CI: Wilson interval of Avg over the method's rollouts (sampling noise only, not"
         " the training seed's)."
