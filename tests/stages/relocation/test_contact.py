@@ -23,10 +23,6 @@ def test_turning_about_the_vertical_is_no_tilt_for_any_rest_pose():
         for yaw in (0.0, 30.0, 90.0, 170.0):
             turned = Rotation.from_euler("z", yaw, degrees=True) * rest
             assert _tilt(turned, rest) < 1e-6
-    # comparing body z axes instead would call a lying stick's 60 deg turn a 60 deg tilt
-    turned = Rotation.from_euler("z", 60, degrees=True) * lying
-    body_z = quat_to_mat(_wxyz(turned))[:, 2] @ quat_to_mat(_wxyz(lying))[:, 2]
-    assert abs(np.degrees(np.arccos(body_z)) - 60.0) < 1e-6
 
 
 def test_tipping_from_rest_is_measured_whatever_the_heading():
