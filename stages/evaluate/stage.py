@@ -53,6 +53,7 @@ from stages.evaluate.diagnose import (
 )
 from stages.evaluate.report import FRICTIONS, aggregate, markdown_table, plot_rows
 from stages.policies import load_model
+from stages.relocation import planners
 from stages.relocation.contact import ContactConfig, planar_yaw
 from stages.relocation.geometry import goal_in_start_frame, goal_offset
 from stages.relocation.harness import EvaluationError, Rollout, Simulation, Task, sample_goal
@@ -84,7 +85,7 @@ def _models(dirs: tuple[tuple[str, str], ...]) -> dict[str, Any]:
 
 
 @functools.lru_cache(maxsize=4)
-def _library(synth: tuple[str, ...], heldout: tuple[str, ...]) -> tuple[policies.Library, float]:
+def _library(synth: tuple[str, ...], heldout: tuple[str, ...]) -> tuple[planners.Library, float]:
     ds = EpisodeDataset([Path(p) for p in synth])
     meta = ds.episodes()
     keep = ~np.isin(meta["object_id"].astype(str), list(heldout))
@@ -102,7 +103,7 @@ def _library(synth: tuple[str, ...], heldout: tuple[str, ...]) -> tuple[policies
     frames = {k: ds.frames(k)[rows] for k in names}
     force, contact = ds.frames("observation.force")[rows], ds.frames("observation.contact")[rows]
     mean_force = float(force[contact > 0].mean()) if (contact > 0).any() else 0.0
-    return policies.library_from_sequences(frames, lengths[keep]), mean_force
+    return planners.library_from_sequences(frames, lengths[keep]), mean_force
 
 
 @functools.lru_cache(maxsize=8)
@@ -254,7 +255,7 @@ class Evaluate(Stage):
         if method == "scripted":
             planner = scripted
         else:  # a learned method's planner (oracle_placement: from the expert's placement)
-            planner = policies.make_planner(
+            planner = planners.make_planner(
                 method,
                 models,
                 library,

@@ -46,6 +46,7 @@ from stages.relocation.harness import (
     TaskSpec,
     sample_goal,
 )
+from stages.relocation.planners import make_planner
 from stages.relocation.scripted import PINCH_SQUEEZE
 from stages.synthesize.config import SynthesizeConfig
 from stages.train import data, demos
@@ -134,8 +135,6 @@ def dagger_rollouts(
         max_time: rollout time limit [s].
         replan_every: frames per chunk.
     """
-    from stages.evaluate.policies import make_planner  # the evaluation's DexMove planner
-
     if max_calls < 1:
         raise ValueError(f"train.dexmove.dagger_takeover must be >= 1, got {max_calls}")
     spec = TaskSpec(max_time=max_time, replan_every=replan_every)

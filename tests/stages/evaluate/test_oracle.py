@@ -9,8 +9,8 @@ from stages.contacts.table import read_contacts, to_numpy
 from stages.datasets import EpisodeDataset
 from stages.decompose.stage import object_dirs
 from stages.evaluate.config import EvaluateConfig
-from stages.evaluate.policies import library_from_sequences, make_planner
 from stages.relocation.harness import Rollout, Simulation, Task
+from stages.relocation.planners import library_from_sequences, make_planner
 from stages.synthesize.config import SynthesizeConfig
 from tests.stages.train.upstream import SECTIONS
 
