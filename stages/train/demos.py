@@ -251,7 +251,8 @@ def fitted_placement(
     expert's ``hand``: turned about the object's axis by U(-turn, turn) [rad] and shifted by
     N(0, shift) [m] per axis (a sample's error), aimed along the goal offset ``goal`` (3,) and
     refitted by :class:`~stages.train.pinch.PinchFitter`, backed off to
-    ``penetration_limit`` [m]; None unless it is a pinch whose wrist can make the goal's turn
+    ``penetration_limit`` [m]; None unless it keeps that limit (into the object, the table or
+    one finger into another) and is a pinch whose wrist can make the goal's turn
     (:func:`~stages.evaluate.policies.place_hand`'s first criteria)."""
     from stages.train.pinch import PinchFitter
     from stages.train.placement import PadProjector
@@ -272,7 +273,8 @@ def fitted_placement(
     if np.any(goal[:2]):
         h = fitter.aim(h[None], np.asarray(goal[:2], dtype=np.float64))[0]
     out = sim.retreat(fitter.fit(h[None])[0], penetration_limit)
-    if sim.check_placement(out)[1] > penetration_limit or not fitter.pinch(out).ok:
+    deepest = max(sim.check_placement(out)[1], sim.self_penetration(out))  # one finger in another
+    if deepest > penetration_limit or not fitter.pinch(out).ok:
         return None
     return out if wrist_turn_feasible(out, float(goal[2])) else None
 

@@ -108,6 +108,7 @@ def test_fitted_demonstrations_start_from_pinch_fitted_placements(tmp_path_facto
     ok = [h for h in made if h is not None]
     assert ok and all(fitter.pinch(h).ok for h in ok)
     assert all(sim.check_placement(h)[1] <= 0.005 for h in ok)
+    assert all(sim.self_penetration(h) <= 0.005 for h in ok)  # no finger inside another
     assert all(np.abs(h - hand).max() > 1e-3 for h in ok)  # not the expert's own placement
     again = fitted_placement(sim, xml, hand, goal, np.random.default_rng(0))
     assert (again is None) == (made[0] is None)
