@@ -72,7 +72,7 @@ def main() -> None:
         0.008 * np.sqrt(k / 33)[:, None] * np.stack([np.cos(k * 2.39996), np.sin(k * 2.39996)], -1)
     )
     tafo = TaFoNet(TaFoNetConfig(), markers)
-    policy = DexMovePolicy(DexMoveConfig())
+    policy = DexMovePolicy(DexMoveConfig(wrist_rotation="world"))  # the train stage's default
     contact = ContactPolicy(ContactPolicyConfig())
     models = {"tafonet": tafo, "dexmove": policy, "contact": contact}
     data = {name: random_arrays(m.batch_spec(), 256, seed=1) for name, m in models.items()}

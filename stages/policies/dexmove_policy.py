@@ -44,7 +44,10 @@ from stages.policies.common import (
 from stages.policies.layers import TimeEmbedding, transformer_encoder
 from stages.policies.normalize import Normalizer
 
-__all__ = ["CONDITION_KEYS", "DexMoveAction", "DexMoveConfig", "DexMovePolicy"]
+__all__ = ["CONDITION_KEYS", "WRIST_ROTATIONS", "DexMoveAction", "DexMoveConfig", "DexMovePolicy"]
+
+WRIST_ROTATIONS = ("euler", "world")
+"""How generated wrist rotations are offset from the last state (``wrist_rotation``)."""
 
 CONDITION_KEYS = ("joints", "wrist", "object_pose", "contacts", "forces", "goal", "desired_forces")
 TARGET_KEYS = ("future_joints", "future_wrist")
@@ -71,6 +74,14 @@ class DexMoveConfig:
         dropout: dropout probability in the transformer layers.
         init_seed: seed of the parameter initialization.
         object_frame: express poses and the generated wrist states in the current object frame.
+        wrist_rotation: how a generated wrist state's rotation is offset from the last one:
+            ``"euler"``, as differences of its x-y-z hinge angles (in the object frame with
+            ``object_frame``), or ``"world"`` (needs ``object_frame``), as the rotation vector
+            of the turn that carries the last orientation to it, in the object frame's axes
+            (its z part is the turn about the vertical, its x and y parts tilt the hand).
+            Hinge-angle differences couple: a pure turn about the vertical of a tilted hand
+            changes all three, so their errors tilt the hand; the rotation vector keeps a
+            vertical turn in one coordinate.
         hand_history: condition on the hand-state history; false: every history token holds
             the current hand state (object poses, contacts and forces keep their history), so
             the policy cannot just extrapolate the hand's own motion.
@@ -94,6 +105,7 @@ class DexMoveConfig:
     dropout: float = 0.0
     init_seed: int = 0
     object_frame: bool = True
+    wrist_rotation: str = "euler"
     hand_history: bool = True
     wrist_origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
@@ -132,6 +144,13 @@ class DexMoveConfig:
             "DexMoveConfig.object_frame",
             self.object_frame,
             "true or false",
+        )
+        require_choice("DexMoveConfig.wrist_rotation", self.wrist_rotation, WRIST_ROTATIONS)
+        require(
+            self.object_frame or self.wrist_rotation == "euler",
+            "DexMoveConfig.wrist_rotation",
+            self.wrist_rotation,
+            "'euler' without object_frame",
         )
         require(
             len(self.wrist_origin) == 3,
@@ -174,7 +193,9 @@ class DexMovePolicy(PolicyModel):
             self.history_norm = Normalizer((c.history_feature_dim,), "history_features")
             self.goal_norm = Normalizer((4,), "goal_features")
             self.force_norm = Normalizer((c.n_fingers,), "desired_forces")
-            self.offset_norm = Normalizer((c.future, c.state_dim), "future_offsets")
+            # offsets that never vary (a turn-free wrist's tilt) stay constant: their float32
+            # rounding noise (~1e-7) must not be normalized up to unit scale
+            self.offset_norm = Normalizer((c.future, c.state_dim), "future_offsets", min_std=1e-5)
             self.history_in = nn.Linear(c.history_feature_dim, d)
             self.goal_in = nn.Linear(4, d)
             self.force_in = nn.Linear(c.n_fingers, d)
@@ -285,6 +306,11 @@ class DexMovePolicy(PolicyModel):
         if self.config.object_frame:
             ref = batch["object_pose"][:, -1:]  # (B, 1, 3)
             pos, rot = frames.wrist_in_frame(wrist, ref, self._origin())
+            if self.config.wrist_rotation == "world":
+                turn = rot @ frames.euler_to_matrix(last[:, -3:])[:, None].transpose(-1, -2)
+                joints = batch["future_joints"] - last[:, None, : self.config.n_joints]
+                moved = pos - last[:, None, -6:-3]
+                return torch.cat([joints, moved, frames.rotation_log(turn)], dim=-1)
             wrist = torch.cat([pos, frames.matrix_to_euler(rot)], dim=-1)
         future = torch.cat([batch["future_joints"], wrist], dim=-1)
         offsets = future - last[:, None]  # (B, Tf, Ds)
@@ -365,7 +391,15 @@ class DexMovePolicy(PolicyModel):
             steps or c.sampler_steps,
             method or c.sampler,
         )
-        states = self.offset_norm.denormalize(x1) + last[:, None]
+        offsets = self.offset_norm.denormalize(x1)
+        if c.object_frame and c.wrist_rotation == "world":  # turn the last orientation
+            turn = frames.rotation_exp(offsets[..., -3:])
+            rot = turn @ frames.euler_to_matrix(last[:, -3:])[:, None]
+            states = torch.cat(
+                [offsets[..., :-3] + last[:, None, :-3], frames.matrix_to_euler(rot)], dim=-1
+            )
+        else:
+            states = offsets + last[:, None]
         joints, wrist = states[..., : c.n_joints], states[..., c.n_joints :]
         if c.object_frame:
             ref = batch["object_pose"][:, -1:]  # (B, 1, 3)

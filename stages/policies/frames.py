@@ -24,6 +24,8 @@ __all__ = [
     "matrix_to_euler",
     "planar_in_frame",
     "rotation_6d",
+    "rotation_exp",
+    "rotation_log",
     "wrist_from_frame",
     "wrist_in_frame",
 ]
@@ -56,6 +58,45 @@ def matrix_to_euler(rot: torch.Tensor) -> torch.Tensor:
 def rotation_6d(rot: torch.Tensor) -> torch.Tensor:
     """The first two columns of rotation matrices, a continuous encoding.  # (..., 6)"""
     return torch.cat([rot[..., :, 0], rot[..., :, 1]], dim=-1)
+
+
+def rotation_log(rot: torch.Tensor) -> torch.Tensor:
+    """Rotation vectors (axis times angle [rad], angle in [0, pi)) of rotation matrices, the
+    inverse of :func:`rotation_exp`.  # (..., 3, 3) -> (..., 3)"""
+    axis = torch.stack(
+        [
+            rot[..., 2, 1] - rot[..., 1, 2],
+            rot[..., 0, 2] - rot[..., 2, 0],
+            rot[..., 1, 0] - rot[..., 0, 1],
+        ],
+        dim=-1,
+    )  # 2 sin(angle) * unit axis
+    trace = rot[..., 0, 0] + rot[..., 1, 1] + rot[..., 2, 2]
+    angle = torch.atan2(torch.linalg.norm(axis, dim=-1), trace - 1.0)
+    s = torch.sin(angle)
+    small = s.abs() < 1e-6  # angle near 0: the factor angle / (2 sin angle) tends to 1/2
+    factor = torch.where(small, 0.5 + angle**2 / 12.0, angle / (2.0 * torch.where(small, 1.0, s)))
+    return factor[..., None] * axis
+
+
+def rotation_exp(vec: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices of rotation vectors (Rodrigues).  # (..., 3) -> (..., 3, 3)"""
+    angle = torch.linalg.norm(vec, dim=-1)[..., None, None]
+    zero = torch.zeros_like(vec[..., 0])
+    k = torch.stack(
+        [
+            torch.stack([zero, -vec[..., 2], vec[..., 1]], dim=-1),
+            torch.stack([vec[..., 2], zero, -vec[..., 0]], dim=-1),
+            torch.stack([-vec[..., 1], vec[..., 0], zero], dim=-1),
+        ],
+        dim=-2,
+    )  # the cross-product matrix of vec
+    small = angle < 1e-6
+    safe = torch.where(small, torch.ones_like(angle), angle)
+    a = torch.where(small, 1.0 - angle**2 / 6.0, torch.sin(safe) / safe)
+    b = torch.where(small, 0.5 - angle**2 / 24.0, (1.0 - torch.cos(safe)) / safe**2)
+    eye = torch.eye(3, dtype=vec.dtype, device=vec.device).expand_as(k)
+    return eye + a * k + b * (k @ k)
 
 
 def _turn_xy(xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:

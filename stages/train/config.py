@@ -59,6 +59,14 @@ class DexMoveSection:
         "Express poses and the generated wrist states in the current object frame (false: "
         "positions relative to the object, world axes).",
     )
+    wrist_rotation: str = param(
+        "world",
+        "How generated wrist rotations are offset from the last state: world (the rotation "
+        "vector of the turn, object-frame axes: a turn about the vertical is one coordinate) "
+        "or euler (x-y-z hinge-angle differences, which couple a vertical turn of a tilted "
+        "hand into all three, so their errors tilt it; needs object_frame for world).",
+        choices=("world", "euler"),
+    )
     demos_per_object: int = param(
         0,
         "Closed-loop demonstrations of the scripted privileged controller per training object "
@@ -194,4 +202,9 @@ class TrainStageConfig:
             raise ValueError(
                 f"train.num_shards={self.num_shards} exceeds the {len(self.models)} models; "
                 f"valid: 1..{len(self.models)}"
+            )
+        if self.dexmove.wrist_rotation == "world" and not self.dexmove.object_frame:
+            raise ValueError(
+                "train.dexmove.wrist_rotation=world needs train.dexmove.object_frame=true; "
+                "valid without the object frame: euler"
             )

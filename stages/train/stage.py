@@ -114,6 +114,7 @@ def build_model(
                 sampler_steps=s.sampler_steps,
                 init_seed=cfg.seed,
                 object_frame=s.object_frame,
+                wrist_rotation=s.wrist_rotation,
                 hand_history=s.hand_history,
                 wrist_origin=tuple(float(x) for x in wrist_origin),
             )

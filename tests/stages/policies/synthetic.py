@@ -74,8 +74,12 @@ def tafonet_arrays(n: int, history: int, future: int, seed: int = 0) -> dict[str
     }
 
 
-def dexmove_arrays(n: int, config: DexMoveConfig, seed: int = 0) -> dict[str, np.ndarray]:
-    """Hand states moving with constant per-sample velocity plus a goal-directed wrist drift."""
+def dexmove_arrays(
+    n: int, config: DexMoveConfig, seed: int = 0, turn: float = 0.0
+) -> dict[str, np.ndarray]:
+    """Hand states moving with constant per-sample velocity plus a goal-directed wrist drift
+    (and, with ``turn``, wrist hinge angles drifting at per-sample rates of that scale [rad
+    per frame])."""
     rng = np.random.default_rng(seed)
     h, tf, nj, f = config.history, config.future, config.n_joints, config.n_fingers
     t = np.arange(h + tf, dtype=np.float64)[None, :, None]
@@ -94,6 +98,8 @@ def dexmove_arrays(n: int, config: DexMoveConfig, seed: int = 0) -> dict[str, np
         ],
         -1,
     )
+    if turn:
+        wrist[..., 3:] += rng.normal(size=(n, 1, 3)) * turn * t
     obj_traj = np.repeat(obj, h, axis=1)
     obj_traj[..., :2] += vel[:, :, :2] * t[:, :h]
     forces = np.abs(rng.normal(size=(n, h + tf, f))) * 0.001

@@ -1,5 +1,7 @@
 """Tests of DexMove-Policy: shapes, conditioning, invariance, determinism, learning."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -10,9 +12,9 @@ from stages.policies.training import TrainConfig, Trainer
 from tests.stages.policies.synthetic import dexmove_arrays, tiny_dexmove_config
 
 
-def fitted(n: int = 8, randomize_head: bool = True, **kw):
+def fitted(n: int = 8, randomize_head: bool = True, turn: float = 0.0, **kw):
     config = tiny_dexmove_config(**kw)
-    arrays = dexmove_arrays(n, config, seed=1)
+    arrays = dexmove_arrays(n, config, seed=1, turn=turn)
     model = DexMovePolicy(config)
     model.fit_normalization(arrays)
     if randomize_head:  # the output layer starts at zero; make the condition visible
@@ -101,6 +103,10 @@ def test_bad_configs_and_batches_raise_clear_errors():
         DexMoveConfig(sampler="rk45")
     with pytest.raises(PolicyConfigError, match="n_joints"):
         DexMoveConfig(n_joints=0)
+    with pytest.raises(PolicyConfigError, match="wrist_rotation"):
+        DexMoveConfig(wrist_rotation="quaternion")
+    with pytest.raises(PolicyConfigError, match="euler' without object_frame"):
+        DexMoveConfig(wrist_rotation="world", object_frame=False)
     model, batch = fitted()
     with pytest.raises(BatchError, match="joints"):
         model.sample(dict(batch, joints=batch["joints"][..., :-1]))
@@ -139,9 +145,10 @@ def g():
     return torch.Generator().manual_seed(0)
 
 
-def test_object_frame_sample_is_equivariant_to_turning_the_scene():
+@pytest.mark.parametrize("wrist_rotation", ["euler", "world"])
+def test_object_frame_sample_is_equivariant_to_turning_the_scene(wrist_rotation):
     origin = np.array([-0.15, 0.02, 0.3])
-    model, batch = fitted(wrist_origin=tuple(origin))
+    model, batch = fitted(wrist_origin=tuple(origin), wrist_rotation=wrist_rotation, turn=0.05)
     angle = 1.1
     turned = _turned(batch, angle, origin)
     torch.testing.assert_close(model.loss(turned, g()), model.loss(batch, g()), atol=1e-4, rtol=0)
@@ -173,3 +180,43 @@ def test_without_hand_history_only_the_current_hand_state_conditions():
     changed["wrist"][:, :-1] += 0.05
     changed["joints"][:, :-1] += 0.2
     torch.testing.assert_close(sample(model, changed).wrist, sample(model, batch).wrist)
+
+
+def _vertical_turn_batch(turn: float):
+    """A batch whose hand is tilted (roll 0.4, pitch -0.3 rad) and whose future wrist states
+    turn it about the world vertical by ``turn`` [rad] per frame, in place."""
+    origin = np.array([-0.15, 0.02, 0.3])
+    model, batch = fitted(wrist_origin=tuple(origin), wrist_rotation="world", turn=0.05)
+    b = {k: v.clone() for k, v in batch.items()}
+    b["wrist"][..., 3:] = torch.tensor([0.4, -0.3, 0.1])
+    start = Rotation.from_euler("XYZ", [0.4, -0.3, 0.1])
+    for k in range(b["future_wrist"].shape[1]):
+        turned = Rotation.from_euler("z", turn * (k + 1)) * start
+        b["future_wrist"][:, k, :3] = b["wrist"][:, -1, :3]
+        b["future_wrist"][:, k, 3:] = torch.tensor(turned.as_euler("XYZ"), dtype=torch.float32)
+    return model, b
+
+
+def test_world_wrist_rotation_keeps_a_vertical_turn_in_one_coordinate():
+    model, b = _vertical_turn_batch(0.2)
+    _, _, last = model._features(b)
+    world = model._targets(b, last)[..., -3:]
+    turns = 0.2 * torch.arange(1, b["future_wrist"].shape[1] + 1, dtype=torch.float32)
+    torch.testing.assert_close(world[..., 2], turns.expand_as(world[..., 2]), atol=1e-5, rtol=0)
+    assert world[..., :2].abs().max() < 1e-5  # no tilt: the turn is about the vertical
+    euler = DexMovePolicy(dataclasses.replace(model.config, wrist_rotation="euler"))
+    coupled = euler._targets(b, last)[..., -3:]
+    assert coupled[..., :2].abs().max() > 0.03  # the hinge angles all change
+
+
+def test_world_wrist_rotation_sample_inverts_the_training_targets():
+    model, b = _vertical_turn_batch(0.1)
+    with torch.no_grad():  # zero velocity: the sample is the prior's draw x0, mapped back
+        model.velocity_out.weight.zero_()
+        model.velocity_out.bias.zero_()
+    x0 = torch.randn((len(b["goal"]), model.config.future, model.config.state_dim), generator=g())
+    action = sample(model, b)
+    again = dict(b, future_joints=action.joints, future_wrist=action.wrist)
+    _, _, last = model._features(again)
+    back = model.offset_norm.normalize(model._targets(again, last))
+    torch.testing.assert_close(back, x0, atol=2e-3, rtol=0)

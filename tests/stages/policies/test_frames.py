@@ -36,3 +36,22 @@ def test_wrist_round_trip_and_unwrap_toward_near():
     near = wrist[:, 3:] + 2 * torch.pi
     far = frames.wrist_from_frame(pos, frames.matrix_to_euler(rot), ref, origin, near)
     torch.testing.assert_close(far[:, 3:], wrist[:, 3:] + 2 * torch.pi)
+
+
+def test_rotation_log_and_exp_are_scipy_rotation_vectors_and_inverse():
+    rng = np.random.default_rng(2)
+    axis = rng.normal(size=(50, 3))
+    vec = axis / np.linalg.norm(axis, axis=1, keepdims=True) * rng.uniform(0, 3.0, (50, 1))
+    vec[0] = 0.0  # the identity
+    vec[1] = [1e-9, -2e-9, 0.0]  # below the small-angle switch
+    r = torch.tensor(vec)
+    np.testing.assert_allclose(
+        frames.rotation_exp(r).numpy(), Rotation.from_rotvec(vec).as_matrix(), atol=1e-12
+    )
+    mats = torch.tensor(Rotation.from_rotvec(vec).as_matrix())
+    np.testing.assert_allclose(frames.rotation_log(mats).numpy(), vec, atol=1e-10)
+    # float32, as in training: a 1 mrad tilt is resolved, not lost to rounding
+    small = torch.tensor([[1e-3, 0.0, 0.2]], dtype=torch.float32)
+    torch.testing.assert_close(
+        frames.rotation_log(frames.rotation_exp(small)), small, atol=2e-6, rtol=0
+    )

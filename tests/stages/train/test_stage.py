@@ -86,6 +86,9 @@ def test_heldout_objects_are_left_out_and_all_heldout_is_an_error(upstream, tmp_
 def test_bad_params_and_missing_upstream_are_clear_errors(tmp_path):
     with pytest.raises((ConfigError, ValueError), match="train.models"):
         run("train", tmp_path, sections(train={"models": ["tafonet", "nope"]}))
+    bad = {"dexmove": {"object_frame": False, "wrist_rotation": "world"}}
+    with pytest.raises((ConfigError, ValueError), match="wrist_rotation=world needs"):
+        run("train", tmp_path, sections(train=bad))
     with pytest.raises(Exception, match="decompose|contacts|synthesize"):
         run("train", tmp_path / "empty", {k: v for k, v in SECTIONS.items()})
 
