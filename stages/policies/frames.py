@@ -61,8 +61,8 @@ def rotation_6d(rot: torch.Tensor) -> torch.Tensor:
 
 
 def rotation_log(rot: torch.Tensor) -> torch.Tensor:
-    """Rotation vectors (axis times angle [rad], angle in [0, pi)) of rotation matrices, the
-    inverse of :func:`rotation_exp`.  # (..., 3, 3) -> (..., 3)"""
+    """Rotation vectors (axis times angle [rad], angle in [0, pi]) of rotation matrices, the
+    inverse of :func:`rotation_exp` (at pi either axis sign).  # (..., 3, 3) -> (..., 3)"""
     axis = torch.stack(
         [
             rot[..., 2, 1] - rot[..., 1, 2],
@@ -76,7 +76,18 @@ def rotation_log(rot: torch.Tensor) -> torch.Tensor:
     s = torch.sin(angle)
     small = s.abs() < 1e-6  # angle near 0: the factor angle / (2 sin angle) tends to 1/2
     factor = torch.where(small, 0.5 + angle**2 / 12.0, angle / (2.0 * torch.where(small, 1.0, s)))
-    return factor[..., None] * axis
+    vec = factor[..., None] * axis
+    # near pi the antisymmetric part vanishes: the axis u comes from the symmetric part,
+    # (R + R^T) / 2 = cos(angle) I + (1 - cos(angle)) u u^T, its largest column, signed as axis
+    cos = torch.cos(angle)[..., None, None]
+    eye = torch.eye(3, dtype=rot.dtype, device=rot.device)
+    uu = ((rot + rot.transpose(-1, -2)) / 2 - cos * eye) / torch.clamp(1 - cos, min=1e-12)
+    k = torch.diagonal(uu, dim1=-2, dim2=-1).argmax(dim=-1)
+    col = torch.gather(uu, -1, k[..., None, None].expand(*uu.shape[:-1], 1))[..., 0]
+    u = col / torch.clamp(torch.linalg.norm(col, dim=-1, keepdim=True), min=1e-12)
+    u = torch.where((u * axis).sum(-1, keepdim=True) < 0, -u, u)
+    near_pi = (angle > torch.pi - 1e-3)[..., None]
+    return torch.where(near_pi, angle[..., None] * u, vec)
 
 
 def rotation_exp(vec: torch.Tensor) -> torch.Tensor:

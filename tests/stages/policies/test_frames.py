@@ -55,3 +55,16 @@ def test_rotation_log_and_exp_are_scipy_rotation_vectors_and_inverse():
     torch.testing.assert_close(
         frames.rotation_log(frames.rotation_exp(small)), small, atol=2e-6, rtol=0
     )
+
+
+def test_rotation_log_is_exact_near_half_a_turn():
+    rng = np.random.default_rng(3)
+    axis = rng.normal(size=(20, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    angle = np.concatenate([np.full(10, np.pi), np.pi - rng.uniform(1e-7, 2e-3, 10)])
+    mats = Rotation.from_rotvec(axis * angle[:, None]).as_matrix()
+    vec = frames.rotation_log(torch.tensor(mats))
+    np.testing.assert_allclose(vec.norm(dim=-1).numpy(), angle, atol=1e-7)
+    np.testing.assert_allclose(frames.rotation_exp(vec).numpy(), mats, atol=1e-7)
+    # short of pi the sign of the axis is the rotation's own
+    np.testing.assert_allclose(vec[10:].numpy(), axis[10:] * angle[10:, None], atol=1e-6)

@@ -132,7 +132,13 @@ def test_resume_key_covers_the_demonstrations_and_frame(upstream):
         )
 
     base = key(cfg)
-    for change in ({"demos_per_object": 3}, {"demo_max_time": 1.0}, {"object_frame": False}):
+    changes = (
+        {"demos_per_object": 3},
+        {"demo_max_time": 1.0},
+        {"object_frame": False, "wrist_rotation": "euler"},
+        {"wrist_rotation": "euler"},
+    )
+    for change in changes:
         other = dataclasses.replace(cfg, dexmove=dataclasses.replace(cfg.dexmove, **change))
         assert key(other) != base, change
     # another model's section does not shape DexMove's arrays: its checkpoints stay valid
