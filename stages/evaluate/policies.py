@@ -71,10 +71,13 @@ def place_hand(
     kinematic check: thumb and a finger on the surface, opposed) whose wrist can make the turn
     the goal needs (:func:`~stages.relocation.carry.wrist_turn_feasible`) and whose fingers
     push within 45 deg of the goal direction (from the fingers toward the thumb, the carry of
-    the demonstrations); then (with a ``rim_clearance`` > 0) pinches whose pinching pads are at
-    least that far below the top of the object's cloud (a pinch at the rim pushes on the edge
-    and tips the object); then those whose afforded push points within 45 deg of the goal
-    direction (:meth:`Simulation.push_alignment`); then (with a ``penetration_step`` > 0)
+    the demonstrations), then such pinches whose thumb pushes instead (within 45 deg of it,
+    from the thumb toward the fingers: the demonstrator's own choice,
+    :func:`~stages.relocation.carry.grasp_placement`, when the wrist hinges cannot make the
+    turn with the fingers behind); then (with a ``rim_clearance`` > 0) pinches whose pinching
+    pads are at least that far below the top of the object's cloud (a pinch at the rim pushes
+    on the edge and tips the object); then those whose afforded push points within 45 deg of
+    the goal direction (:meth:`Simulation.push_alignment`); then (with a ``penetration_step`` > 0)
     shallower ones, in steps of ``penetration_step`` [m]; then more touching fingertips, then
     better alignment, then a smaller fingertip-object gap, then less penetration
     (:func:`placement_rank`). The fitter also
@@ -108,7 +111,7 @@ def place_hand(
         pen = max(pen, sim.self_penetration(h))  # fingers inside each other are no placement
         cos = sim.push_alignment(h, want) if np.any(want) else 1.0
         gap = sim.placement_gap(h)
-        pinch = fitter is not None and _carry_ready(fitter, h, want, float(goal_rel[2]))
+        pinch = _carry_ready(fitter, h, want, float(goal_rel[2])) if fitter is not None else 0
         clear = not pinch or rim_clearance <= 0 or _rim_clear(fitter, h, top, rim_clearance)
         scores.append(
             placement_rank(
@@ -125,7 +128,7 @@ def placement_rank(
     penetration: float,
     limit: float,
     step: float,
-    pinch: bool,
+    pinch: int,
     alignment: float,
     touching: int,
     gap: float,
@@ -138,7 +141,8 @@ def placement_rank(
         limit: the penetration limit [m].
         step: penetration ranked, rounded to steps of this size, before ``touching`` [m]
             (0: not ranked so).
-        pinch: whether it is a carry-ready pinch.
+        pinch: its carry-ready pinch grade (:func:`_carry_ready`): 2 fingers push, 1 the
+            thumb pushes, 0 (or False) no carry-ready pinch.
         alignment: cosine of its afforded push with the goal direction.
         touching: touching fingertips.
         gap: smallest fingertip-object distance [m].
@@ -167,13 +171,16 @@ def _rim_clear(fitter: PinchFitter, hand: np.ndarray, top: float, clearance: flo
     return bool(np.all(pads[on, 2] <= top - clearance))
 
 
-def _carry_ready(fitter: PinchFitter, hand: np.ndarray, want: np.ndarray, turn: float) -> bool:
-    """Whether ``hand`` pinches the object, its wrist can turn by ``turn`` [rad] and its
-    fingers push within 45 deg of the planar direction ``want``."""
+def _carry_ready(fitter: PinchFitter, hand: np.ndarray, want: np.ndarray, turn: float) -> int:
+    """How ``hand`` can carry the object toward the planar direction ``want``: 2 if it pinches
+    the object, its wrist can turn by ``turn`` [rad] and its fingers push within 45 deg of
+    ``want`` (the fingers behind the object, the thumb in front); 1 if it is such a pinch
+    whose thumb pushes instead (the reverse within 45 deg); 0 otherwise."""
     if not fitter.pinch(hand).ok or not wrist_turn_feasible(hand, turn):
-        return False
+        return 0
     if not np.any(want):
-        return True
+        return 2
     pads = fitter.proj.pads(hand)
     push = pads[-1, :2] - pads[:-1, :2][fitter.pinch_fingers(hand)].mean(axis=0)
-    return float(push @ want) >= 0.7 * float(np.linalg.norm(push) * np.linalg.norm(want))
+    cos = float(push @ want) / max(float(np.linalg.norm(push) * np.linalg.norm(want)), 1e-12)
+    return 2 if cos >= 0.7 else 1 if cos <= -0.7 else 0

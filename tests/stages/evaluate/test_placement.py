@@ -11,6 +11,7 @@ from stages.decompose.stage import object_dirs
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import Placement, failure_breakdown, failure_mode
 from stages.evaluate.policies import place_hand, placement_rank
+from stages.relocation.carry import wrist_turn_feasible
 from stages.relocation.contact import planar_yaw
 from stages.relocation.harness import Rollout, RolloutResult, Simulation, Task
 from stages.relocation.scripted import ScriptedPlanner, scripted_placement
@@ -244,3 +245,39 @@ def test_max_tilt_is_the_largest_angle_from_the_rest_orientation():
 def _qmul(a, b):
     w1, v1, w2, v2 = a[0], a[1:], b[0], b[1:]
     return np.concatenate([[w1 * w2 - v1 @ v2], w1 * v2 + w2 * v1 + np.cross(v1, v2)])
+
+
+def test_carry_ready_grades_fingers_then_thumb_pushes_and_ranks_them_so(tmp_path_factory):
+    from stages.evaluate.policies import _carry_ready
+    from stages.train.demos import grasp_configs
+    from stages.train.pinch import PinchFitter
+    from tests.stages.relocation.pinch import SECS, pinch_artifacts
+
+    data = pinch_artifacts(tmp_path_factory)
+    xml = object_dirs(sorted((data / "decompose").glob("shard-*")))["can_large"] / "object.xml"
+    scene = scene_from_config(build_config(ContactsConfig, SECS["contacts"], "contacts"), xml)
+    fitter = PinchFitter(PadProjector(scene, xml))
+    hand = np.asarray(grasp_configs(sorted((data / "contacts").glob("shard-*")))[0].hand_q)
+    assert fitter.pinch(hand).ok
+    pads = fitter.proj.pads(hand)
+    ahead = pads[-1, :2] - pads[:-1, :2][fitter.pinch_fingers(hand)].mean(axis=0)  # to thumb
+    ahead /= np.linalg.norm(ahead)
+    side = np.array([-ahead[1], ahead[0]])
+    turn = next(t for t in (0.0, -0.3, 0.3) if wrist_turn_feasible(hand, t))
+    assert _carry_ready(fitter, hand, ahead, turn) == 2  # the fingers push toward the thumb
+    assert _carry_ready(fitter, hand, 0.05 * (ahead + 0.3 * side), turn) == 2  # within 45 deg
+    assert _carry_ready(fitter, hand, -ahead, turn) == 1  # the thumb pushes
+    assert _carry_ready(fitter, hand, side, turn) == 0  # a sideways carry is no pinch's
+    assert _carry_ready(fitter, hand, np.zeros(2), turn) == 2  # no translation: any pinch
+    away = hand.copy()
+    away[2] += 0.03
+    assert _carry_ready(fitter, away, ahead, turn) == 0  # off the wall: no pinch
+    # a turn past the wrist's hinge limits rules the pinch out whichever way it pushes
+    turns = np.concatenate([np.linspace(0.5, 6.0, 56), -np.linspace(0.5, 6.0, 56)])
+    blocked = next(t for t in turns if not wrist_turn_feasible(hand, t))
+    assert _carry_ready(fitter, hand, ahead, blocked) == 0
+    assert _carry_ready(fitter, hand, -ahead, blocked) == 0
+    # a fingers-push pinch beats a thumb-push one, which beats any placement without a pinch
+    fingers, thumb, none = (placement_rank(0.0, 0.005, 0.0, g, 1.0, 3, 0.0) for g in (2, 1, 0))
+    assert fingers > thumb > none
+    assert placement_rank(0.004, 0.005, 0.0, 1, 0.0, 2, 0.003) > none
