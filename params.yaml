@@ -83,7 +83,7 @@ evaluate:
   temperature: 0.0            # DexMove sampler noise scale (0: deterministic, mode-seeking)
   contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check
   fit_pinch: true             # also refit each sample into a thumb-vs-fingers pinch of the surface (aimed along the goal)
-  pinch_standoff: 0.0015      # [m] the fitted pads' distance off the surface
+  pinch_standoff: 0.003       # [m] the fitted pads' distance off the surface (the contacts stage's, which the demos start from; 1.5 mm: held-out 743 vs 781 of 864 over 2 train x 3 evaluate seeds)
   rim_clearance: 0.01          # [m] pinches with their pads this far below the object's top first (held-out 66 -> 76 %, 3 train seeds)
   penetration_step: 0.0       # 0.001 (shallower placements first): can_small + mug 51 -> 79 %, held-out can_large 50 -> 40 %
 

@@ -100,10 +100,11 @@ class EvaluateConfig:
         "the goal's turn win the selection (false: pad projection only).",
     )
     pinch_standoff: float = param(
-        0.0015,
+        0.003,
         "Distance of the pinch fitter's pad targets outside the surface [m] (the squeeze "
-        "closes it; from 3 mm, the contacts stage's pinch standoff, DexMove's squeeze held "
-        "fewer cans: 42 vs 50-58 % closed-loop success at 0-1.5 mm, 24 rollouts each).",
+        "closes it). 3 mm is the contacts stage's pinch standoff, which DexMove's "
+        "demonstrations start from; held-out closed-loop success over 2 training x 3 "
+        "evaluation seeds: 1.5 mm 743, 3 mm 781 of 864 rollouts.",
         range=(0.0, 0.02),
     )
     rim_clearance: float = param(
