@@ -66,7 +66,7 @@ train:
   checkpoint_every: 100
   log_every: 10
   tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 600, batch_size: 32, lr: 0.001, demos: true}   # demos: also DexMove's scripted demonstrations (the pinch forces it must forecast)
-  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, demo_grasps: best, demo_fitted_every: 2, dagger_per_object: 0, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects, every 2nd pinch from a pinch-fitted placement (demo_grasps each + fitted_every 1: held-out 56 vs 60 %, 3 train seeds: no gain; dagger_per_object 64: 33 vs 35 of 48, seed 0: no gain; with world wrist rotations, 3 evaluation seeds: train seed 0 366 vs 354, train seed 1 322 vs 349 of 432: no gain)
+  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, demo_grasps: best, demo_fitted_every: 2, dagger_per_object: 0, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects, every 2nd pinch from a pinch-fitted placement (demo_grasps each + fitted_every 1: held-out 56 vs 60 %, 3 train seeds: no gain; dagger_per_object 64: 33 vs 35 of 48, seed 0: no gain; with world wrist rotations, 3 evaluation seeds: train seed 0 366 vs 354, train seed 1 322 vs 349 of 432: no gain; steps 8000, 3 evaluation seeds: train seed 0 398 vs 388, train seed 1 385 vs 393 of 432: no gain)
   contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8, expert_placements: 8, expert_grasps: best, anchor: top}   # expert placements: the scripted expert's pinches (its own choice of grasp config, as DexMove's demos start from) replace the pushes of objects that have one; anchor top: wrist relative to the cloud's top
 
 evaluate:
@@ -81,10 +81,10 @@ evaluate:
   max_time: 2.0
   replan_every: 2
   temperature: 0.0            # DexMove sampler noise scale (0: deterministic, mode-seeking)
-  contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check
+  contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check (32, 3 evaluation seeds: train seed 0 393 vs 388, train seed 1 390 vs 393 of 432: no gain)
   fit_pinch: true             # also refit each sample into a thumb-vs-fingers pinch of the surface (aimed along the goal)
   pinch_standoff: 0.003       # [m] the fitted pads' distance off the surface (the contacts stage's, which the demos start from; 1.5 mm: held-out 743 vs 781 of 864 over 2 train x 3 evaluate seeds)
-  rim_clearance: 0.01          # [m] pinches with their pads this far below the object's top first (held-out 66 -> 76 %, 3 train seeds)
+  rim_clearance: 0.01          # [m] pinches with their pads this far below the object's top first (held-out 66 -> 76 %, 3 train seeds; 0.015, 3 evaluation seeds: 376 vs 388 of 432)
   penetration_step: 0.0       # 0.001 (shallower placements first): can_small + mug 51 -> 79 %, held-out can_large 50 -> 40 %
 
 profiles:
