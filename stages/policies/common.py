@@ -23,6 +23,7 @@ __all__ = [
     "require",
     "require_choice",
     "se2_pose_features",
+    "shift_history",
     "wrap_angle",
 ]
 
@@ -161,3 +162,15 @@ def se2_pose_features(pose: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         ],
         dim=-1,
     )
+
+
+def shift_history(
+    x: torch.Tensor, std: float, generator: torch.Generator | None = None
+) -> torch.Tensor:
+    """``x`` (B, H, D) shifted by one N(0, ``std``) offset per window and feature (the same at
+    every frame: a drifted state, not jitter) plus N(0, ``std`` / 5) per frame (DART-style
+    noise: a policy trained on it, with its targets relative to the shifted state, learns to
+    steer back from its own drift).  # (B, H, D)"""
+    offset = torch.randn((x.shape[0], 1, x.shape[2]), generator=generator, dtype=x.dtype)
+    jitter = torch.randn(x.shape, generator=generator, dtype=x.dtype)
+    return x + std * offset + (std / 5.0) * jitter

@@ -39,6 +39,7 @@ from stages.policies.common import (
     require,
     require_choice,
     se2_pose_features,
+    shift_history,
     wrap_angle,
 )
 from stages.policies.layers import TimeEmbedding, transformer_encoder
@@ -87,6 +88,9 @@ class DexMoveConfig:
             the policy cannot just extrapolate the hand's own motion.
         wrist_origin: world position of the wrist at zero wrist action [m] (the scene's
             ``hand_pos``; needed to turn wrist slides into the object frame).
+        history_noise: training only: the history's finger joints shifted by
+            :func:`~stages.policies.common.shift_history` with this std [rad]; the targets are
+            offsets from the shifted last state, so they include the way back (0: off).
     """
 
     n_joints: int = 22
@@ -108,6 +112,7 @@ class DexMoveConfig:
     wrist_rotation: str = "euler"
     hand_history: bool = True
     wrist_origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    history_noise: float = 0.0
 
     def __post_init__(self) -> None:
         for key in (
@@ -152,6 +157,7 @@ class DexMoveConfig:
             self.wrist_rotation,
             "'euler' without object_frame",
         )
+        require(self.history_noise >= 0, "DexMoveConfig.history_noise", self.history_noise, ">= 0")
         require(
             len(self.wrist_origin) == 3,
             "DexMoveConfig.wrist_origin",
@@ -353,6 +359,9 @@ class DexMovePolicy(PolicyModel):
     ) -> torch.Tensor:
         """Flow-matching loss of a batch keyed as :meth:`batch_spec`."""
         self.check_batch(batch, tuple(self.batch_spec()))
+        if self.config.history_noise > 0:
+            joints = shift_history(batch["joints"], self.config.history_noise, generator)
+            batch = {**batch, "joints": joints}
         memory, last = self.encode(batch)
         x1 = self.offset_norm.normalize(self._targets(batch, last))
         return flow.flow_matching_loss(

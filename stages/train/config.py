@@ -112,6 +112,13 @@ class DexMoveSection:
         "Condition on the hand-state history (false: only the current hand state; object "
         "poses, contacts and forces keep their history).",
     )
+    history_noise: float = param(
+        0.0,
+        "DART-style training noise [rad]: each window's history finger joints shifted by one "
+        "N(0, std) offset per joint plus N(0, std / 5) per frame, the targets taken from the "
+        "shifted state, so the policy learns to steer back from its own drift (0: off).",
+        range=(0.0, 1.0),
+    )
     steps: int = param(800, "Optimizer steps.", range=(1, 10_000_000))
     batch_size: int = param(64, "Windows per step.", range=(1, 65_536))
     lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))

@@ -117,6 +117,7 @@ def build_model(
                 wrist_rotation=s.wrist_rotation,
                 hand_history=s.hand_history,
                 wrist_origin=tuple(float(x) for x in wrist_origin),
+                history_noise=s.history_noise,
             )
         )
     if name == "contact":

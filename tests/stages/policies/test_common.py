@@ -12,6 +12,7 @@ from stages.policies.common import (
     config_from_dict,
     config_to_dict,
     se2_pose_features,
+    shift_history,
     wrap_angle,
 )
 from stages.policies.tafonet import TaFoNetConfig
@@ -78,3 +79,16 @@ def test_check_batch_messages():
         check_batch({"a": ok["a"], "b": torch.zeros(4, 3, 1)}, spec, "m")
     with pytest.raises(BatchError, match="float tensor"):
         check_batch({"a": torch.zeros(5, 2, dtype=torch.long), "b": ok["b"]}, spec, "m")
+
+
+def test_shift_history_is_one_offset_per_window_and_feature_plus_a_fifth_per_frame():
+    x = torch.zeros(4000, 6, 3)
+    out = shift_history(x, 0.1, torch.Generator().manual_seed(0))
+    assert out.shape == x.shape
+    offset = out.mean(dim=1)  # (B, D): the per-window part (plus the mean of 6 jitters)
+    jitter = out - offset[:, None]
+    assert abs(float(offset.std()) - math.sqrt(0.1**2 + 0.02**2 / 6)) < 0.005
+    assert abs(float(jitter.std()) - 0.02 * math.sqrt(5 / 6)) < 0.001  # about its window mean
+    again = shift_history(x, 0.1, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(again, out, rtol=0, atol=0)
+    torch.testing.assert_close(shift_history(x + 1.0, 0.0), x + 1.0)

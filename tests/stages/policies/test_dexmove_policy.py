@@ -220,3 +220,28 @@ def test_world_wrist_rotation_sample_inverts_the_training_targets():
     _, _, last = model._features(again)
     back = model.offset_norm.normalize(model._targets(again, last))
     torch.testing.assert_close(back, x0, atol=2e-3, rtol=0)
+
+
+def test_history_noise_trains_on_a_shifted_joint_history_with_targets_from_it():
+    from stages.policies.common import shift_history
+
+    noisy, batch = fitted(history_noise=0.05)
+    clean = DexMovePolicy(dataclasses.replace(noisy.config, history_noise=0.0))
+    clean.load_state_dict(noisy.state_dict())
+
+    def gen():
+        return torch.Generator().manual_seed(3)
+
+    # exactly the clean loss on the history shifted by the same draw (the targets are then
+    # offsets from the shifted last state), and not the clean loss on the recorded history
+    g = gen()
+    shifted = dict(batch, joints=shift_history(batch["joints"], 0.05, g))
+    want = clean.loss(shifted, g)
+    got = noisy.loss(batch, gen())
+    torch.testing.assert_close(got, want, rtol=0, atol=0)
+    assert not torch.allclose(got, clean.loss(batch, gen()))
+    torch.testing.assert_close(noisy.loss(batch, gen()), got, rtol=0, atol=0)  # deterministic
+    # sampling never adds it
+    torch.testing.assert_close(sample(noisy, batch).joints, sample(clean, batch).joints)
+    with pytest.raises(PolicyConfigError, match="history_noise"):
+        DexMoveConfig(history_noise=-0.01)

@@ -137,10 +137,13 @@ def test_resume_key_covers_the_demonstrations_and_frame(upstream):
         {"demo_max_time": 1.0},
         {"object_frame": False, "wrist_rotation": "euler"},
         {"wrist_rotation": "euler"},
+        {"history_noise": 0.02},
     )
     for change in changes:
         other = dataclasses.replace(cfg, dexmove=dataclasses.replace(cfg.dexmove, **change))
         assert key(other) != base, change
+    noisy = dataclasses.replace(cfg, dexmove=dataclasses.replace(cfg.dexmove, history_noise=0.02))
+    assert build_model("dexmove", noisy, views["contacts"].config.hand).config.history_noise == 0.02
     # another model's section does not shape DexMove's arrays: its checkpoints stay valid
     other = dataclasses.replace(cfg, contact=dataclasses.replace(cfg.contact, anchor="none"))
     assert key(other) == base
@@ -169,7 +172,7 @@ def test_tafonet_resume_key_follows_the_demonstrations_not_dexmoves_network(upst
 
     base = key(cfg)
     # retuning DexMove-Policy's network or schedule keeps TaFo-Net's checkpoints ...
-    for change in ({"steps": 7}, {"d_model": 24}, {"rotations": 2}):
+    for change in ({"steps": 7}, {"d_model": 24}, {"rotations": 2}, {"history_noise": 0.02}):
         other = dataclasses.replace(cfg, dexmove=dataclasses.replace(cfg.dexmove, **change))
         assert key(other) == base, change
         assert key(other, "dexmove") != key(cfg, "dexmove"), change
