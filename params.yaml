@@ -16,9 +16,10 @@ decompose:
 
 contacts:
   hand: dexforge_right
-  modes: [push, grasp]
+  modes: [push, grasp, hold]
   push_samples: 32            # per object
   grasp_samples: 32
+  hold_samples: 32            # DexCompose's retention grasps (held_states.contacts_mode hold)
   chunk_size: 256
   num_shards: 1
   seed: 0
@@ -38,7 +39,8 @@ synthesize:
   mcap_episodes: 1
 
 held_states:
-  grasp_source: ik_seed       # contacts' grasps hold ball 21/32, can 0/24, mug 14/17, stick 0/8 vs ik_seed 92/64/80/88 %; with contacts.grasp_thumb_posture_weight=0.02 31/32, 19/30, 17/26, 0/8 (issue 4)
+  grasp_source: ik_seed       # per attempt, ik_seed holds ball 92, stick 88, can 64, mug 80 %; contacts' hold rows (contacts_mode hold) 31/32, 1/9, 20/31, 17/24; its grasp rows 21/32, 0/8, 0/24, 14/17 (issue 4)
+  contacts_mode: hold         # with grasp_source contacts: the hold rows (DexCompose's retention grasps)
   skills: [GraspBall, PickStick, PickCan, PourMug]
   max_attempts: 64
   chunk_size: 8
@@ -97,6 +99,7 @@ profiles:
     contacts:
       push_samples: 7500        # 88 objects x 15k samples -> ~412k accepted at ~31 % acceptance
       grasp_samples: 7500       # (projected ~16.5 CPU-h: 0.008 / 0.082 CPU-s per push / grasp sample)
+      hold_samples: 1000        # retention grasps for held_states: 88k samples, ~2 CPU-h more
       num_shards: 64
     synthesize:
       num_shards: 1000

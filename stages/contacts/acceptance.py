@@ -27,6 +27,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from stages.contacts.config import GRASP_MODES
 from stages.contacts.quality import epsilon_quality
 from stages.contacts.surface import ObjectSurface
 from stages.sim.scene import Scene
@@ -253,7 +254,7 @@ class Acceptor:
         """Check one configuration.
 
         Args:
-            mode: "push" or "grasp".
+            mode: "push", "grasp" or "hold" (checked as a grasp).
             wrist: wrist joint values.  # (6,)
             q: finger joints [rad].  # (J,)
             contact: contacting fingers.  # (F,)
@@ -315,7 +316,7 @@ class Acceptor:
             normal[f] = self.surface.nearest((point[f] + 0.005 * normals[f])[None]).normal[0]
         if mode == "push" and np.any(normal[contact, 2] > _SIDE_NZ):
             return "not_side", None
-        if mode == "grasp":
+        if mode in GRASP_MODES:
             thumb = n_f - 1
             fingers = contact.copy()
             fingers[thumb] = False

@@ -19,7 +19,7 @@ import numpy as np
 
 from pipeline.registry import item_rng
 from stages.contacts.acceptance import Acceptor
-from stages.contacts.config import ContactsConfig, scene_from_config
+from stages.contacts.config import GRASP_MODES, ContactsConfig, scene_from_config
 from stages.contacts.repair import repair
 from stages.contacts.sampling import sample_targets
 from stages.contacts.solve import solve_samples
@@ -80,7 +80,7 @@ def run_chunk(cfg: ContactsConfig, item: WorkItem, solver: str | None = None) ->
         wrist, q, extra = sol.wrist[b], sol.q[b], 0
         reason, info = acc.check(item.mode, wrist, q, s.contact, s.normal)
         if reason in _REPAIRABLE and cfg.repair_iters > 0:
-            extra_kw = _GRASP_REPAIR if item.mode == "grasp" else {}
+            extra_kw = _GRASP_REPAIR if item.mode in GRASP_MODES else {}
             wrist, q, extra = repair(
                 acc, mode_cfg, wrist, q, s.contact, s.target, s.normal, **extra_kw
             )

@@ -16,6 +16,8 @@ from stages.sim.hand_spec import load_hand_spec
 from stages.sim.scene import Scene, SimParams, TableParams, build_scene
 
 __all__ = [
+    "GRASP_MODES",
+    "LATE_MODES",
     "MODES",
     "ContactsConfig",
     "SceneConfig",
@@ -24,7 +26,16 @@ __all__ = [
     "scene_from_config",
 ]
 
-MODES = ("push", "grasp")
+MODES = ("push", "grasp", "hold")
+"""Sampling modes: ``push`` (DexMove's pushes), ``grasp`` (thumb-versus-fingers grasps with
+the thumb free: the pinches DexMove's demonstrations carry objects with) and ``hold``
+(DexCompose's retention grasps: the same sampler with the thumb held near its opposing
+posture, ``hold_thumb_posture_weight``, so that a squeeze presses it against the fingers)."""
+GRASP_MODES = ("grasp", "hold")
+"""Modes sampled by the grasp sampler (:mod:`stages.contacts.grasp`) and checked for opposition."""
+LATE_MODES = ("hold",)
+"""Modes whose samples follow every object's samples of the other modes (their config_ids and
+draws come after them), so enabling one leaves the other modes' rows bit for bit unchanged."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +98,7 @@ class ContactsConfig:
     modes: tuple[str, ...] = param(MODES, "Sampling modes to run.", choices=MODES)
     push_samples: int = param(32, "Push-mode samples per object.", range=(0, 10_000_000))
     grasp_samples: int = param(32, "Grasp-mode samples per object.", range=(0, 10_000_000))
+    hold_samples: int = param(32, "Hold-mode samples per object.", range=(0, 10_000_000))
     chunk_size: int = param(
         256,
         "Samples per work item (does not change results); the batched IK solves a chunk at once.",
@@ -161,9 +173,16 @@ class ContactsConfig:
         "around round objects; where such a fit's grasp fails the acceptance check, the "
         "sample falls back to fits with thumb_posture_weight (equal to it: off). Near 0 the "
         "IK often reaches the thumb's target with its opposition joint at the limit and its "
-        "tip joints bent back, where a squeeze presses no harder; at 0.02 held_states "
-        "retains 67/96 contacts grasps instead of 35/81, but the contact-building policy "
-        "trained on them places worse (issue 4).",
+        "tip joints bent back, where a squeeze presses no harder; the contact-building policy "
+        "trained on such held-thumb grasps places worse (issue 4), so the held thumb is the "
+        "hold mode's (hold_thumb_posture_weight).",
+        range=(0.0, 1.0),
+    )
+    hold_thumb_posture_weight: float = param(
+        0.02,
+        "Hold mode: grasp_thumb_posture_weight of its samples [1/rad] (the thumb held near "
+        "its opposing posture; held_states retains 69/96 of its grasps, ball 31/32, can "
+        "20/31, mug 17/24, stick 1/9, against 35/81 of the grasp mode's free-thumb ones).",
         range=(0.0, 1.0),
     )
     repair_iters: int = param(
@@ -205,15 +224,25 @@ class ContactsConfig:
             if lo > hi:
                 raise ValueError(f"contacts.{key}={(lo, hi)} must be (low, high) with low <= high")
 
-    def for_mode(self, mode: str) -> ContactsConfig:
-        """The config the IK and repair of a mode use (grasp: its own iteration limit)."""
-        if mode != "grasp":
+    def sampling(self, mode: str) -> ContactsConfig:
+        """The config a mode's samples are drawn with (hold: the grasp sampler's parameters
+        with the hold mode's values)."""
+        if mode != "hold":
             return self
-        return dataclasses.replace(self, max_iters=self.grasp_max_iters)
+        return dataclasses.replace(self, grasp_thumb_posture_weight=self.hold_thumb_posture_weight)
+
+    def for_mode(self, mode: str) -> ContactsConfig:
+        """The config the IK and repair of a mode use (grasp and hold: the grasp iteration
+        limit)."""
+        if mode not in GRASP_MODES:
+            return self
+        return dataclasses.replace(self.sampling(mode), max_iters=self.grasp_max_iters)
 
     def samples(self, mode: str) -> int:
         """Samples per object of a mode."""
-        return {"push": self.push_samples, "grasp": self.grasp_samples}[mode]
+        return {"push": self.push_samples, "grasp": self.grasp_samples, "hold": self.hold_samples}[
+            mode
+        ]
 
     @property
     def scene(self) -> SceneConfig:

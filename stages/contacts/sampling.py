@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stages.contacts.config import GRASP_MODES
 from stages.contacts.faces import flat_axes
 from stages.contacts.grasp import (
     FLAT_STANDOFF,
@@ -123,7 +124,8 @@ def sample_targets(
 
     Args:
         cfg: the contacts config.
-        mode: "push" or "grasp".
+        mode: "push", "grasp" or "hold" (the grasp sampler with the hold mode's parameters:
+            :meth:`~stages.contacts.config.ContactsConfig.sampling`).
         scene: the object scene (object at rest; defines the object frame).
         surface: surface queries of the object.
         rng: the sample's generator.
@@ -133,12 +135,12 @@ def sample_targets(
         acceptor: the object scene's :class:`stages.contacts.acceptance.Acceptor` (grasp mode
             closes the fingers with its collision queries); built here if None.
     """
-    if mode == "grasp":
+    if mode in GRASP_MODES:
         if acceptor is None:
             from stages.contacts.acceptance import Acceptor
 
             acceptor = Acceptor(cfg, scene, surface)
-        return _grasp(cfg, scene, surface, rng, blocked, tries, acceptor)
+        return _grasp(cfg.sampling(mode), scene, surface, rng, blocked, tries, acceptor)
     for _ in range(tries):
         wrist, q = _push_start_pose(cfg, scene, surface, rng)
         if blocked is None or not blocked(wrist, q):

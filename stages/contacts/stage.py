@@ -1,9 +1,11 @@
-"""The contacts stage: IK contact configurations (push and grasp modes) as sharded Parquet.
+"""The contacts stage: IK contact configurations (push, grasp and hold modes) as sharded Parquet.
 
 Work items are chunks of ``chunk_size`` samples over (object, mode, sample index) in a fixed
-global order: objects sorted by id, then ``cfg.modes`` in order, then sample index. Shard files:
-``contacts.parquet`` + ``meta.json`` (:mod:`stages.contacts.table`); the manifest summary holds
-accepted / rejected-by-reason counts per object and mode.
+global order: objects sorted by id, then ``cfg.modes`` in order, then sample index; the modes of
+:data:`~stages.contacts.config.LATE_MODES` (hold) follow every object's other modes, again per
+object, so that enabling them leaves every other row (its config_id, its draws) unchanged.
+Shard files: ``contacts.parquet`` + ``meta.json`` (:mod:`stages.contacts.table`); the manifest
+summary holds accepted / rejected-by-reason counts per object and mode.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 from pipeline.config import config_to_dict
 from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
 from stages.contacts.chunk import WorkItem, run_chunk
-from stages.contacts.config import ContactsConfig
+from stages.contacts.config import GRASP_MODES, LATE_MODES, ContactsConfig
 from stages.contacts.table import write_contacts
 from stages.decompose.stage import INDEX_FILE, object_dirs
 from stages.sim.hand_spec import load_hand_spec
@@ -31,20 +33,27 @@ class ContactsInputError(ValueError):
 
 
 def plan_items(cfg: ContactsConfig, objects: Mapping[str, Path]) -> list[WorkItem]:
-    """Global work items: per object (sorted), per mode, chunks of samples."""
-    items, base = [], 0
+    """Global work items: per object (sorted), per mode, chunks of samples; the late modes'
+    after all of the others (see the module docstring)."""
+    xmls = {}
     for object_id in sorted(objects):
         xml = Path(objects[object_id]) / "object.xml"
         if not xml.is_file():
             raise ContactsInputError(
                 f"decompose artifact lacks {str(xml)!r} for object {object_id!r}; rerun decompose"
             )
-        for mode in cfg.modes:
-            n = cfg.samples(mode)
-            for start in range(0, n, cfg.chunk_size):
-                stop = min(n, start + cfg.chunk_size)
-                items.append(WorkItem(object_id, str(xml), mode, start, stop, base))
-            base += n
+        xmls[object_id] = str(xml)
+    early = [m for m in cfg.modes if m not in LATE_MODES]
+    late = [m for m in cfg.modes if m in LATE_MODES]
+    items, base = [], 0
+    for modes in (early, late):
+        for object_id, xml in xmls.items():
+            for mode in modes:
+                n = cfg.samples(mode)
+                for start in range(0, n, cfg.chunk_size):
+                    stop = min(n, start + cfg.chunk_size)
+                    items.append(WorkItem(object_id, xml, mode, start, stop, base))
+                base += n
     return items
 
 
@@ -150,28 +159,39 @@ class Contacts(Stage):
         }
 
     def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
-        samples, accepted, grasps, closed = Counter(), Counter(), Counter(), Counter()
+        samples, accepted = Counter(), Counter()
+        mode_samples, mode_accepted = Counter(), Counter()
+        grasps: dict[str, Counter] = {m: Counter() for m in GRASP_MODES}
+        closed: dict[str, Counter] = {m: Counter() for m in GRASP_MODES}
         reasons: Counter[str] = Counter()
         for s in summaries:
             for obj, modes in s.get("objects", {}).items():
                 for mode, e in modes.items():
                     samples[obj] += e["samples"]
                     accepted[obj] += e["accepted"]
+                    mode_samples[mode] += e["samples"]
+                    mode_accepted[mode] += e["accepted"]
                     reasons.update(e["rejected"])
-                    if mode == "grasp":
-                        grasps[obj] += e["accepted"]
-                        closed[obj] += e.get("force_closure", 0)
+                    if mode in GRASP_MODES:
+                        grasps[mode][obj] += e["accepted"]
+                        closed[mode][obj] += e.get("force_closure", 0)
         total, acc = sum(samples.values()), sum(accepted.values())
-        return {
+        out = {
             "samples": total,
             "accepted": acc,
             "acceptance_rate": round(acc / total, 4) if total else 0.0,
+            "acceptance_rate_per_mode": {
+                m: round(mode_accepted[m] / n, 4) for m, n in mode_samples.items() if n
+            },
             "rejected": dict(sorted(reasons.items())),
             "acceptance_rate_per_object": {
                 o: round(accepted[o] / samples[o], 4) for o in sorted(samples) if samples[o]
             },
-            # fraction of accepted grasps whose contacting pads are in force closure
-            "grasp_force_closure_per_object": {
-                o: round(closed[o] / grasps[o], 4) for o in sorted(grasps) if grasps[o]
-            },
         }
+        # fraction of accepted grasps whose contacting pads are in force closure
+        for mode in GRASP_MODES:
+            if mode in mode_samples:
+                out[f"{mode}_force_closure_per_object"] = {
+                    o: round(closed[mode][o] / n, 4) for o, n in sorted(grasps[mode].items()) if n
+                }
+        return out

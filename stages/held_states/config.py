@@ -94,9 +94,15 @@ class HeldStatesConfig:
     )
     grasp_source: str = param(
         "contacts",
-        "Where grasps come from: the contacts artifact's grasp-mode configurations, or "
+        "Where grasps come from: the contacts artifact's configurations of contacts_mode, or "
         "thumb-opposed IK seed grasps (stages.held_states.seed_grasps) in the same scene.",
         choices=("contacts", "ik_seed"),
+    )
+    contacts_mode: str = param(
+        "hold",
+        "With grasp_source contacts: the contacts mode whose rows are the grasps (hold: the "
+        "retention grasps, thumb held opposing; grasp: DexMove's free-thumb pinches).",
+        choices=("hold", "grasp"),
     )
     max_attempts: int = param(
         64,

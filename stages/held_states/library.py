@@ -1,6 +1,6 @@
 """What the held_states and release stages read: grasp configurations, scenes, held states.
 
-- :func:`read_grasp_configs` reads the grasp-mode rows of a contacts artifact (columns
+- :func:`read_grasp_configs` reads the hold- or grasp-mode rows of a contacts artifact (columns
   ``config_id, object_id, mode, hand_q, object_pose, in_contact``) with the contacts stage's
   reader.
 - :func:`skill_scene` builds (and caches per process) the scene of one object exactly as the
@@ -49,8 +49,9 @@ class GraspConfigs(NamedTuple):
     in_contact: np.ndarray
 
 
-def read_grasp_configs(shard_dirs: Sequence[Path]) -> dict[str, GraspConfigs]:
-    """Grasp-mode configurations per object id from a contacts artifact's shards.
+def read_grasp_configs(shard_dirs: Sequence[Path], mode: str = "hold") -> dict[str, GraspConfigs]:
+    """Configurations of one grasp mode (``hold`` or ``grasp``) per object id from a contacts
+    artifact's shards.
 
     Uses the contacts stage's reader (:func:`stages.contacts.table.read_contacts`).
 
@@ -64,7 +65,7 @@ def read_grasp_configs(shard_dirs: Sequence[Path]) -> dict[str, GraspConfigs]:
     except ContactsTableError as exc:
         raise LibraryError(str(exc)) from None
     modes = np.asarray(table.column("mode").to_pylist())
-    keep = np.flatnonzero(modes == "grasp")
+    keep = np.flatnonzero(modes == mode)
     if keep.size == 0:
         return {}
     objects = np.asarray(table.column("object_id").to_pylist())[keep]

@@ -131,8 +131,8 @@ def plan_items(
         configs = grasps.get(skill.object_id)
         if configs is None or len(configs.config_id) == 0:
             raise HeldStatesInputError(
-                f"the contacts artifact has no grasp-mode configuration of {skill.object_id!r} "
-                f"(skill {name}); objects with grasps: {sorted(grasps)}"
+                f"the contacts artifact has no {cfg.contacts_mode}-mode configuration of "
+                f"{skill.object_id!r} (skill {name}); objects with some: {sorted(grasps)}"
             )
         n = min(cfg.max_attempts, len(configs.config_id))
         xml = str(Path(objects[skill.object_id]) / "object.xml")
@@ -267,7 +267,14 @@ class HeldStates(Stage):
         if cfg.grasp_source == "ik_seed":
             grasps = seed_configs(cfg, objects, scene_cfg)
         else:
-            grasps = read_grasp_configs(contacts.shard_dirs)
+            modes = tuple(contacts.config.modes)
+            if cfg.contacts_mode not in modes:
+                raise HeldStatesInputError(
+                    f"held_states.contacts_mode={cfg.contacts_mode!r} but the contacts artifact "
+                    f"was made with contacts.modes={list(modes)}; add it there or choose one of "
+                    f"{[m for m in modes if m in ('hold', 'grasp')]}"
+                )
+            grasps = read_grasp_configs(contacts.shard_dirs, cfg.contacts_mode)
         wrap = cfg.grasp_source == "contacts"
         return plan_items(cfg, objects, grasps, scene_cfg, wrap=wrap)
 

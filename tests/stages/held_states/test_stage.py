@@ -15,18 +15,19 @@ from stages.sim.mcap_check import check_mcap
 
 
 def write_contacts(path, grasps):
-    """A contacts shard (the contacts stage's writer) with grasp and push rows per grasp."""
+    """A contacts shard (the contacts stage's writer) with hold, grasp and push rows per grasp
+    (the grasp rows' wrists 1 m off, so that a reader of the wrong mode shows)."""
     from stages.contacts.table import write_contacts as write
 
     cols = {
         k: [] for k in ("config_id", "object_id", "mode", "hand_q", "object_pose", "in_contact")
     }
     for object_id, g in grasps.items():
-        for mode, offset in (("grasp", 0), ("push", 500)):
+        for mode, offset in (("hold", 0), ("grasp", 250), ("push", 500)):
             cols["config_id"] += list(g.config_id + offset)
             cols["object_id"] += [object_id] * len(g.config_id)
             cols["mode"] += [mode] * len(g.config_id)
-            cols["hand_q"] += list(g.hand_q)
+            cols["hand_q"] += list(g.hand_q + np.eye(g.hand_q.shape[1])[0] * (mode == "grasp"))
             cols["object_pose"] += list(g.object_pose)
             cols["in_contact"] += list(g.in_contact)
     n = len(cols["config_id"])
@@ -47,13 +48,18 @@ def write_contacts(path, grasps):
     return path
 
 
-def test_reader_keeps_grasp_mode_rows_in_config_order(tmp_path, grasps):
+def test_reader_keeps_one_modes_rows_in_config_order(tmp_path, grasps):
     shard = write_contacts(tmp_path / "shard-00000", grasps)
-    got = read_grasp_configs([shard])
+    got = read_grasp_configs([shard])  # the hold mode's rows by default
     assert sorted(got) == sorted(grasps)
     for object_id, g in grasps.items():
         assert np.array_equal(got[object_id].config_id, g.config_id)
         assert np.allclose(got[object_id].hand_q, g.hand_q)
+    other = read_grasp_configs([shard], "grasp")
+    for object_id, g in grasps.items():
+        assert np.array_equal(other[object_id].config_id, g.config_id + 250)
+        assert np.allclose(other[object_id].hand_q[:, 0], g.hand_q[:, 0] + 1.0)
+    assert read_grasp_configs([shard], "neither") == {}
     (tmp_path / "empty").mkdir()
     with pytest.raises(LibraryError, match="meta.json"):
         read_grasp_configs([tmp_path / "empty"])
@@ -133,8 +139,32 @@ def test_bad_inputs_give_clear_errors(decomposed, grasps, scene_cfg):
     with pytest.raises(HeldStatesInputError, match="lacks; decomposed objects"):
         plan_items(cfg, decomposed[1], grasps, scene_cfg)
     cfg = HeldStatesConfig(skills=("GraspBall",))
-    with pytest.raises(HeldStatesInputError, match="no grasp-mode configuration of 'ball'"):
+    with pytest.raises(HeldStatesInputError, match="no hold-mode configuration of 'ball'"):
         plan_items(cfg, decomposed[1], {"mug": grasps["mug"]}, scene_cfg)
+    from stages.held_states.config import HeldStatesConfigError
+
+    bad = r"contacts_mode='push' is invalid; valid values: \('hold', 'grasp'\)"
+    with pytest.raises(HeldStatesConfigError, match=bad):
+        HeldStatesConfig(contacts_mode="push")
+
+
+def test_a_contacts_mode_the_artifact_lacks_is_a_clear_error(tmp_path, decomposed, grasps):
+    from stages.contacts.config import ContactsConfig
+
+    contacts = write_contacts(tmp_path / "contacts" / "shard-00000", grasps)
+    upstream = {
+        "decompose": UpstreamView("decompose", (decomposed[0],), ({},), None),
+        "contacts": UpstreamView(
+            "contacts", (contacts,), ({},), ContactsConfig(modes=("push", "grasp"))
+        ),
+    }
+    cfg = HeldStatesConfig(skills=("GraspBall",), max_attempts=2)
+    lacks = r"contacts_mode='hold' but .*\['push', 'grasp'\]"
+    with pytest.raises(HeldStatesInputError, match=lacks):
+        HeldStates().plan(cfg, upstream, tmp_path)
+    grasp = HeldStatesConfig(skills=("GraspBall",), max_attempts=2, contacts_mode="grasp")
+    (item,) = HeldStates().plan(grasp, upstream, tmp_path)
+    assert np.array_equal(item.config_id, grasps["ball"].config_id[:2] + 250)
 
 
 def test_ik_seed_source_plans_seed_grasps_without_contacts_rows(decomposed, tmp_path):
