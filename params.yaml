@@ -19,7 +19,7 @@ contacts:
   modes: [push, grasp, hold]
   push_samples: 32            # per object
   grasp_samples: 32
-  hold_samples: 32            # DexCompose's retention grasps (held_states.contacts_mode hold)
+  hold_samples: 64            # DexCompose's retention grasps (held_states: grasp_source contacts, contacts_mode hold; 64 = its max_attempts)
   chunk_size: 256
   num_shards: 1
   seed: 0
@@ -39,8 +39,9 @@ synthesize:
   mcap_episodes: 1
 
 held_states:
-  grasp_source: ik_seed       # per attempt, ik_seed holds ball 92, stick 88, can 64, mug 80 %; contacts' hold rows (contacts_mode hold) 31/32, 1/9, 20/31, 17/24; its grasp rows 21/32, 0/8, 0/24, 14/17 (issue 4)
+  grasp_source: ik_seed       # per attempt: ik_seed holds ball 59/64, stick 56/64, can 41/64, mug 51/64; contacts (hold rows, seed_skills seeded) 61/64, 56/64, 36/64, 27/50; the grasp rows 21/32, 0/8, 0/24, 14/17 (issue 4)
   contacts_mode: hold         # with grasp_source contacts: the hold rows (DexCompose's retention grasps)
+  seed_skills: [PickStick]    # with grasp_source contacts: IK seed grasps for these (the stick: 1/9 of the hold rows hold it pad to pad)
   skills: [GraspBall, PickStick, PickCan, PourMug]
   max_attempts: 64
   chunk_size: 8

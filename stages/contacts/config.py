@@ -181,8 +181,9 @@ class ContactsConfig:
     hold_thumb_posture_weight: float = param(
         0.02,
         "Hold mode: grasp_thumb_posture_weight of its samples [1/rad] (the thumb held near "
-        "its opposing posture; held_states retains 69/96 of its grasps, ball 31/32, can "
-        "20/31, mug 17/24, stick 1/9, against 35/81 of the grasp mode's free-thumb ones).",
+        "its opposing posture; held_states retains 124/178 of its grasps at 64 samples, ball "
+        "61/64, can 36/64, mug 27/50, and the stick 1/9 at 32, against 35/81 of the grasp "
+        "mode's free-thumb ones).",
         range=(0.0, 1.0),
     )
     repair_iters: int = param(

@@ -104,6 +104,13 @@ class HeldStatesConfig:
         "retention grasps, thumb held opposing; grasp: DexMove's free-thumb pinches).",
         choices=("hold", "grasp"),
     )
+    seed_skills: tuple[str, ...] = param(
+        ("PickStick",),
+        "Skills whose grasps are IK seed grasps even with grasp_source contacts: a grasp the "
+        "hand cannot make pad to pad (the seeds hold the 18 mm stick with the thumb's distal "
+        "side, off its tactile pad, which the contacts stage's acceptance rules out: 1/9 of "
+        "its hold rows retain it, 88 % of the seeds).",
+    )
     max_attempts: int = param(
         64,
         "Grasp configurations tried per skill (the first ones contacts has); every one "
@@ -131,6 +138,11 @@ class HeldStatesConfig:
         for name in self.skills:
             if name not in SKILLS:
                 raise SkillError(f"unknown Task-A skill {name!r}; valid skills: {sorted(SKILLS)}")
+        for name in self.seed_skills:
+            if name not in SKILLS:
+                raise SkillError(
+                    f"seed_skills: unknown skill {name!r}; valid skills: {sorted(SKILLS)}"
+                )
         for name in self.objects:
             if name not in SKILLS:
                 raise SkillError(f"objects: unknown skill {name!r}; valid skills: {sorted(SKILLS)}")

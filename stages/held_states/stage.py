@@ -90,6 +90,8 @@ class HeldItem(NamedTuple):
         free: fingers each grasp does not place, closed onto the object by
             ``phases.wrap_free_fingers`` (contacts grasps); None: the grasps are used as
             they are (IK seeds).  # (n, F)
+        source: where the grasps come from: ``contacts:<mode>`` (config_id: the contacts
+            row) or ``ik_seed`` (config_id: the seed's index).
     """
 
     skill: str
@@ -102,6 +104,7 @@ class HeldItem(NamedTuple):
     hand_q: np.ndarray
     object_pose: np.ndarray
     free: np.ndarray | None = None
+    source: str = ""
 
 
 def plan_items(
@@ -110,6 +113,7 @@ def plan_items(
     grasps: Mapping,
     scene_cfg,
     wrap: bool = False,
+    seeded: Mapping | None = None,
 ) -> list[HeldItem]:
     """The global work items (skills in config order, attempts in config_id order).
 
@@ -118,7 +122,10 @@ def plan_items(
         objects: object id -> decompose object directory.
         grasps: object id -> :class:`GraspConfigs`.
         scene_cfg: the contacts stage's scene config.
-        wrap: give the items the grasps' free fingers (``~in_contact``) to wrap.
+        wrap: give the items the grasps' free fingers (``~in_contact``) to wrap (contacts
+            grasps).
+        seeded: object id -> IK seed grasps of the skills in ``cfg.seed_skills``, which take
+            these (unwrapped) instead of ``grasps``; None: every skill takes ``grasps``.
     """
     items, base = [], 0
     for name in cfg.skills:
@@ -128,7 +135,9 @@ def plan_items(
                 f"skill {name} holds object {skill.object_id!r}, which the decompose artifact "
                 f"lacks; decomposed objects: {sorted(objects)}"
             )
-        configs = grasps.get(skill.object_id)
+        seed = seeded is not None and name in cfg.seed_skills
+        configs = (seeded if seed else grasps).get(skill.object_id)
+        source = "ik_seed" if seed or not wrap else f"contacts:{cfg.contacts_mode}"
         if configs is None or len(configs.config_id) == 0:
             raise HeldStatesInputError(
                 f"the contacts artifact has no {cfg.contacts_mode}-mode configuration of "
@@ -149,21 +158,25 @@ def plan_items(
                     configs.config_id[sl],
                     configs.hand_q[sl],
                     configs.object_pose[sl],
-                    ~configs.in_contact[sl] if wrap else None,
+                    ~configs.in_contact[sl] if wrap and not seed else None,
+                    source,
                 )
             )
         base += n
     return items
 
 
-def seed_configs(cfg: HeldStatesConfig, objects: Mapping[str, Path], scene_cfg) -> dict:
+def seed_configs(cfg: HeldStatesConfig, objects: Mapping[str, Path], scene_cfg, only=None) -> dict:
     """IK seed grasps (``grasp_source: ik_seed``): ``max_attempts`` per skill's object.
 
-    The seed of skill ``k`` is ``item_rng(cfg.seed, 2**40 + k)``, apart from every attempt seed.
+    The seed of skill ``k`` is ``item_rng(cfg.seed, 2**40 + k)``, apart from every attempt seed;
+    ``only``: the skills to make them for (None: all), each with the same seed as in a full run.
     """
     out = {}
     for k, name in enumerate(cfg.skills):
         skill = get_skill(name, cfg.objects.get(name))
+        if only is not None and name not in only:
+            continue
         if skill.object_id not in objects or skill.object_id in out:
             continue
         d = Path(objects[skill.object_id])
@@ -207,6 +220,7 @@ def run_attempts(cfg: HeldStatesConfig, item: HeldItem) -> tuple[list[dict], lis
             "skill": item.skill,
             "object_id": item.object_id,
             "config_id": int(item.config_id[k]),
+            "grasp_source": item.source,
             "attempt": item.first_attempt + k,
         }
         free = None if item.free is None else item.free[k]
@@ -275,8 +289,9 @@ class HeldStates(Stage):
                     f"{[m for m in modes if m in ('hold', 'grasp')]}"
                 )
             grasps = read_grasp_configs(contacts.shard_dirs, cfg.contacts_mode)
-        wrap = cfg.grasp_source == "contacts"
-        return plan_items(cfg, objects, grasps, scene_cfg, wrap=wrap)
+            seeded = seed_configs(cfg, objects, scene_cfg, only=cfg.seed_skills)
+            return plan_items(cfg, objects, grasps, scene_cfg, wrap=True, seeded=seeded)
+        return plan_items(cfg, objects, grasps, scene_cfg)
 
     def process(self, item: HeldItem, ctx: ItemContext) -> ItemResult:
         attempts, stored = run_attempts(ctx.cfg, item)
@@ -303,6 +318,7 @@ class HeldStates(Stage):
         for skill in by_skill:
             mine = [r for r in rows if r["skill"] == skill]
             summary["skills"][skill] = {
+                "grasp_source": mine[0]["grasp_source"] if mine else "",
                 "attempts": len(mine),
                 "stored": sum(r["stored"] for r in mine),
                 "recheck_passed": sum(r["recheck_passed"] for r in mine),

@@ -1,5 +1,7 @@
 """The held_states stage: contacts Parquet in, held-state libraries out, physics checked."""
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -146,6 +148,33 @@ def test_bad_inputs_give_clear_errors(decomposed, grasps, scene_cfg):
     bad = r"contacts_mode='push' is invalid; valid values: \('hold', 'grasp'\)"
     with pytest.raises(HeldStatesConfigError, match=bad):
         HeldStatesConfig(contacts_mode="push")
+
+
+def test_seed_skills_take_ik_seed_grasps_beside_the_contacts_ones(tmp_path, decomposed, grasps):
+    from stages.contacts.config import ContactsConfig
+    from stages.held_states.stage import seed_configs
+
+    contacts = write_contacts(tmp_path / "contacts" / "shard-00000", grasps)
+    upstream = {
+        "decompose": UpstreamView("decompose", (decomposed[0],), ({},), None),
+        "contacts": UpstreamView("contacts", (contacts,), ({},), ContactsConfig()),
+    }
+    cfg = HeldStatesConfig(
+        skills=("GraspBall", "PourMug"), seed_skills=("PourMug",), max_attempts=3, chunk_size=3
+    )
+    ball, mug = HeldStates().plan(cfg, upstream, tmp_path)
+    assert (ball.skill, ball.source, mug.skill, mug.source) == (
+        "GraspBall", "contacts:hold", "PourMug", "ik_seed"
+    )  # fmt: skip
+    assert np.array_equal(ball.config_id, grasps["ball"].config_id[:3])
+    assert np.array_equal(ball.free, ~grasps["ball"].in_contact[:3])  # contacts grasps wrap
+    # the seeds a pure ik_seed run makes for the skill (same seed), used as they are
+    pure = dataclasses.replace(cfg, grasp_source="ik_seed")
+    seeds = seed_configs(pure, decomposed[1], ContactsConfig().scene)
+    assert mug.free is None and np.array_equal(mug.config_id, [0, 1, 2])
+    np.testing.assert_array_equal(mug.hand_q, seeds["mug"].hand_q[:3])
+    with pytest.raises(SkillError, match="seed_skills: unknown skill 'Juggle'"):
+        HeldStatesConfig(seed_skills=("Juggle",))
 
 
 def test_a_contacts_mode_the_artifact_lacks_is_a_clear_error(tmp_path, decomposed, grasps):
