@@ -22,6 +22,7 @@ import argparse  # noqa: E402
 import importlib.util  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from collections import Counter  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -266,7 +267,8 @@ def _stage_benchmark(args) -> None:
         sections = {"decompose": {"objects": list(args.objects)}}
         run_stage(RunSpec("decompose", sections, Path(tmp), root))
         objects = object_dirs(sorted((Path(tmp) / "decompose").glob("shard-*")))
-        cfg = ContactsConfig(push_samples=args.stage_samples, grasp_samples=args.stage_samples)
+        n = args.stage_samples
+        cfg = ContactsConfig(push_samples=n, grasp_samples=n, hold_samples=n)
         # 1. solvers on identical contact targets (first object), per mode at the stage's own
         # iteration cap of that mode (cfg.for_mode): the batched solver on the benchmark's
         # samples and on a batch of the stage's chunk size, mink on a subset of the former;
@@ -282,17 +284,18 @@ def _stage_benchmark(args) -> None:
             "\nobject       mode   samples  accepted  rate   pads<=2mm&depth<=1mm  closure  "
             "s/config  main rejections"
         )
-        total_s, total_n, accepted_total = 0.0, 0, 0
+        total_s, total_n, accepted_total = Counter(), Counter(), Counter()
         for obj in sorted(objects):
             xml = str(objects[obj] / "object.xml")
             for mode in cfg.modes:
                 t = time.process_time()
                 res = run_chunk(cfg, WorkItem(obj, xml, mode, 0, cfg.samples(mode), 0))
                 dt = time.process_time() - t
-                total_s, total_n = total_s + dt, total_n + cfg.samples(mode)
+                total_s[mode] += dt
+                total_n[mode] += cfg.samples(mode)
                 rows = res.rows
                 n = len(rows["config_id"])
-                accepted_total += n
+                accepted_total[mode] += n
                 ok = np.all(
                     np.where(rows["in_contact"], np.abs(rows["surface_distance"]) <= 2e-3, True),
                     axis=1,
@@ -305,14 +308,22 @@ def _stage_benchmark(args) -> None:
                     f"{n / cfg.samples(mode):4.2f}  {frac:>20s}  {closed:>7s}  "
                     f"{dt / cfg.samples(mode):8.4f}  " + ", ".join(f"{r} {k}" for r, k in top)
                 )
-        per = total_s / total_n
-        print(f"stage cost {per * 1e3:.1f} ms CPU per sampled configuration")
-        acc_rate = accepted_total / total_n
+        for mode in total_n:
+            print(
+                f"{mode}: {1e3 * total_s[mode] / total_n[mode]:.1f} ms CPU per sampled "
+                f"configuration, {100 * accepted_total[mode] / total_n[mode]:.1f} % accepted"
+            )
+        # DexMove's 412k are push and grasp configurations (the hold mode is DexCompose's)
+        dexmove = [m for m in ("push", "grasp") if m in total_n]
+        n_all = sum(total_n[m] for m in dexmove)
+        per = sum(total_s[m] for m in dexmove) / max(n_all, 1)
+        acc_rate = sum(accepted_total[m] for m in dexmove) / max(n_all, 1)
+        print(f"stage cost {per * 1e3:.1f} ms CPU per sampled push or grasp configuration")
         if acc_rate > 0:
             hours = 412_000 / acc_rate * per / 3600
             print(
-                f"acceptance {100 * acc_rate:.1f} %; full profile 412k accepted configurations "
-                f"projected at {hours:.1f} CPU-hours ({hours / 2:.1f} h on 2 cores)"
+                f"acceptance {100 * acc_rate:.1f} %; full profile 412k accepted push and grasp "
+                f"configurations projected at {hours:.1f} CPU-hours ({hours / 2:.1f} h on 2 cores)"
             )
 
 
