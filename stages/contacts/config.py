@@ -98,7 +98,11 @@ class ContactsConfig:
     modes: tuple[str, ...] = param(MODES, "Sampling modes to run.", choices=MODES)
     push_samples: int = param(32, "Push-mode samples per object.", range=(0, 10_000_000))
     grasp_samples: int = param(32, "Grasp-mode samples per object.", range=(0, 10_000_000))
-    hold_samples: int = param(32, "Hold-mode samples per object.", range=(0, 10_000_000))
+    hold_samples: int = param(
+        64,
+        "Hold-mode samples per object (held_states.max_attempts per skill's object).",
+        range=(0, 10_000_000),
+    )
     chunk_size: int = param(
         256,
         "Samples per work item (does not change results); the batched IK solves a chunk at once.",

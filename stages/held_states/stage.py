@@ -35,6 +35,7 @@ from pipeline.registry import (
     item_rng,
     register,
 )
+from stages.contacts.config import GRASP_MODES
 from stages.decompose.stage import object_dirs
 from stages.held_states.config import HeldStatesConfig
 from stages.held_states.library import (
@@ -286,7 +287,7 @@ class HeldStates(Stage):
                 raise HeldStatesInputError(
                     f"held_states.contacts_mode={cfg.contacts_mode!r} but the contacts artifact "
                     f"was made with contacts.modes={list(modes)}; add it there or choose one of "
-                    f"{[m for m in modes if m in ('hold', 'grasp')]}"
+                    f"{[m for m in modes if m in GRASP_MODES]}"
                 )
             grasps = read_grasp_configs(contacts.shard_dirs, cfg.contacts_mode)
             seeded = seed_configs(cfg, objects, scene_cfg, only=cfg.seed_skills)
