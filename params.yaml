@@ -100,7 +100,7 @@ profiles:
     contacts:
       push_samples: 7500        # 88 objects x 15k samples -> ~412k accepted at ~31 % acceptance
       grasp_samples: 7500       # (projected ~16.5 CPU-h: 0.008 / 0.082 CPU-s per push / grasp sample)
-      hold_samples: 1000        # retention grasps for held_states: 88k samples, ~2 CPU-h more
+      hold_samples: 1000        # retention grasps for held_states: 88k samples, ~4.5 CPU-h more (185 ms each)
       num_shards: 64
     synthesize:
       num_shards: 1000
