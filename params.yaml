@@ -88,6 +88,7 @@ evaluate:
   fit_pinch: true             # also refit each sample into a thumb-vs-fingers pinch of the surface (aimed along the goal)
   pinch_standoff: 0.003       # [m] the fitted pads' distance off the surface (the contacts stage's, which the demos start from; 1.5 mm: held-out 743 vs 781 of 864 over 2 train x 3 evaluate seeds)
   rim_clearance: 0.01          # [m] pinches with their pads this far below the object's top first (held-out 66 -> 76 %, 3 train seeds; 0.015, 3 evaluation seeds: 376 vs 388 of 432)
+  close_frames: 4             # DexMove's planners start after the demos' pinch closure (fingers 0.25 rad past the placement, wrist held); 0: the policy closes by itself, moving the wrist 5-13 mm meanwhile (3 evaluation seeds, friction A: 198 vs 182 of 216, B 212 vs 215)
   penetration_step: 0.0       # 0.001 (shallower placements first): can_small + mug 51 -> 79 %, held-out can_large 50 -> 40 %
 
 profiles:

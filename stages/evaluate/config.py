@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from pipeline.config import param
 from stages.relocation.harness import TaskSpec
+from stages.relocation.scripted import PINCH_SQUEEZE
 
 __all__ = ["METHODS", "EvaluateConfig"]
 
@@ -107,6 +108,12 @@ class EvaluateConfig:
         "evaluation seeds: 1.5 mm 743, 3 mm 781 of 864 rollouts.",
         range=(0.0, 0.02),
     )
+    pinch_fingers: int = param(
+        2,
+        "Fingers the pinch fitter puts on the far wall against the thumb (the sample's nearest "
+        "to the surface).",
+        range=(1, 4),
+    )
     rim_clearance: float = param(
         0.01,
         "Pinch placements whose pinching pads are at least this far below the object's top "
@@ -114,6 +121,20 @@ class EvaluateConfig:
         "tip the object [m] (0: no such criterion; 0 -> 0.01: held-out 95 -> 109 and "
         "validation 109 -> 121 of 144 closed-loop successes over 3 DexMove training seeds).",
         range=(0.0, 0.1),
+    )
+    close_frames: int = param(
+        4,
+        "DexMove's planners (closed_loop, its ablations, oracle_placement) start after the "
+        "demonstrations' pinch closure: the fingers close close_squeeze past the placement "
+        "over this many frames, the wrist held (0: the policy closes by itself; 3 evaluation "
+        "seeds, friction A: 182 of 216 without, 198 with).",
+        range=(0, 64),
+    )
+    close_squeeze: float = param(
+        PINCH_SQUEEZE,
+        "Finger closing of that closure past the placement [rad] (the demonstrations' "
+        "stages.relocation.scripted.PINCH_SQUEEZE; 0.35: 68 of 72 as 0.25 at friction A).",
+        range=(0.0, 1.0),
     )
     command_history: bool = param(
         True,

@@ -2,7 +2,8 @@
 
 Every method places the hand with the contact-building policy (best of ``contact_candidates``
 samples by a kinematic check: :func:`place_hand`) and then plans with its own planner
-(:func:`stages.relocation.planners.make_planner`):
+(:func:`stages.relocation.planners.make_planner`); DexMove's planners that move the fingers
+(:data:`CLOSING_METHODS`) start after the demonstrations' pinch closure (:class:`CloseFirst`):
 
 - ``closed_loop``: TaFo-Net forecasts the desired finger forces from the live tactile history;
   DexMove-Policy samples the next action chunk conditioned on them;
@@ -26,13 +27,25 @@ import numpy as np
 import torch
 
 from stages.policies import ContactPolicy
-from stages.relocation.carry import wrist_turn_feasible
-from stages.relocation.harness import EvaluationError, Simulation
+from stages.relocation.carry import CarryPlanner, wrist_turn_feasible
+from stages.relocation.harness import Chunk, EvaluationError, Planner, Simulation
 from stages.relocation.planners import METHOD_MODELS
+from stages.sim.scene import Scene
 from stages.train.pinch import PinchFitter
 from stages.train.placement import PadProjector
 
-__all__ = ["place_hand", "placement_rank", "required_models"]
+__all__ = ["CLOSING_METHODS", "CloseFirst", "place_hand", "placement_rank", "required_models"]
+
+CLOSING_METHODS = (
+    "closed_loop",
+    "no_cross_finger",
+    "no_shear",
+    "heuristic_force",
+    "oracle_placement",
+)
+"""The methods whose planner (DexMove-Policy, moving wrist and fingers) starts after the pinch
+closure (:class:`CloseFirst`). ``wrist_only`` keeps its fingers locked at the placement,
+``open_loop`` replays a synthesized push's own finger motion, ``scripted`` closes itself."""
 
 
 def required_models(methods: Sequence[str]) -> list[str]:
@@ -43,6 +56,56 @@ def required_models(methods: Sequence[str]) -> list[str]:
             raise EvaluationError(f"unknown method {m!r}; valid methods: {list(METHOD_MODELS)}")
         out += [x for x in METHOD_MODELS[m] if x not in out]
     return out
+
+
+class CloseFirst:
+    """The pinch closure of DexMove's demonstrations, then the method's planner.
+
+    The demonstrations (:class:`~stages.relocation.carry.CarryPlanner`) open with
+    ``close_frames`` frames in which the fingers close ``squeeze`` [rad] past the placement,
+    each along its own curl, while the wrist holds still; only then does the wrist move. The
+    learned policy imitates that phase poorly (its training data also holds the synthesized
+    pushes, whose wrist moves from the first frame): its first chunks move the wrist 5-13 mm
+    while the fingers are still closing, and a tall object tips before the squeeze holds it.
+    This runs those frames exactly, then hands over; the planner's commanded history
+    (``chunks``, DexMove's ``command_history``) records them, so it sees the demonstrations'
+    own history at the hand-over frame.
+
+    Args:
+        planner: the method's planner.
+        scene: the evaluation scene.
+        hand: the placement (wrist 6 + joints).  # (6 + J,)
+        fps: control rate [Hz].
+        frames: frames per re-plan (the harness's ``replan_every``).
+        squeeze: finger closing past the placement [rad].
+        close_frames: frames of the closure (0: the planner closes by itself).
+    """
+
+    def __init__(
+        self,
+        planner: Planner,
+        scene: Scene,
+        hand: np.ndarray,
+        fps: float,
+        frames: int,
+        squeeze: float,
+        close_frames: int,
+    ):
+        self.planner = planner
+        self.left = int(close_frames)
+        self.closing = CarryPlanner(scene, hand, fps, frames, squeeze, max(1, self.left))
+
+    def __call__(self, history: list[dict[str, np.ndarray]], goal: np.ndarray) -> Chunk:
+        if self.left <= 0:
+            return self.planner(history, goal)
+        chunk = self.closing(history, goal)
+        n = min(self.left, len(chunk.joints))
+        chunk = Chunk(chunk.joints[:n], chunk.wrist[:n])
+        self.left -= n
+        record = getattr(self.planner, "chunks", None)
+        if record is not None:
+            record.append((len(history) - 1, chunk))
+        return chunk
 
 
 def place_hand(

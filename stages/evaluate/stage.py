@@ -126,8 +126,8 @@ def _projector(sim: Simulation, object_xml: str) -> PadProjector:
 
 
 @functools.lru_cache(maxsize=8)
-def _fitter(sim: Simulation, object_xml: str, standoff: float) -> PinchFitter:
-    return PinchFitter(_projector(sim, object_xml), standoff=standoff)
+def _fitter(sim: Simulation, object_xml: str, standoff: float, fingers: int) -> PinchFitter:
+    return PinchFitter(_projector(sim, object_xml), fingers=fingers, standoff=standoff)
 
 
 @functools.lru_cache(maxsize=4)
@@ -248,7 +248,7 @@ class Evaluate(Stage):
                 gen,
                 cfg.approach_travel,
                 _projector(sim, xml) if cfg.project_pads else None,
-                _fitter(sim, xml, cfg.pinch_standoff) if cfg.fit_pinch else None,
+                _fitter(sim, xml, cfg.pinch_standoff, cfg.pinch_fingers) if cfg.fit_pinch else None,
                 cfg.penetration_step,
                 cfg.rim_clearance,
             )
@@ -265,6 +265,16 @@ class Evaluate(Stage):
                 gen,
                 cfg.command_history,
                 cfg.temperature,
+            )
+        if method in policies.CLOSING_METHODS and cfg.close_frames > 0:
+            planner = policies.CloseFirst(
+                planner,
+                sim.scene,
+                hand,
+                synth_cfg.fps,
+                cfg.replan_every,
+                cfg.close_squeeze,
+                cfg.close_frames,
             )
         placement = placement_report(sim, hand, goal)
         result = Rollout(sim, cfg.task_spec()).run(task, hand, planner)
