@@ -111,7 +111,8 @@ class EvaluateConfig:
     pinch_fingers: int = param(
         2,
         "Fingers the pinch fitter puts on the far wall against the thumb (the sample's nearest "
-        "to the surface).",
+        "to the surface). Friction A, evaluation seed 0, before the closure: 3 fingers 57, 2 "
+        "fingers 60 of 72.",
         range=(1, 4),
     )
     rim_clearance: float = param(
@@ -133,7 +134,8 @@ class EvaluateConfig:
     close_squeeze: float = param(
         PINCH_SQUEEZE,
         "Finger closing of that closure past the placement [rad] (the demonstrations' "
-        "stages.relocation.scripted.PINCH_SQUEEZE; 0.35: 68 of 72 as 0.25 at friction A).",
+        "stages.relocation.scripted.PINCH_SQUEEZE; friction A, evaluation seed 0: 0.35 and 0.25 "
+        "both 68 of 72).",
         range=(0.0, 1.0),
     )
     command_history: bool = param(
