@@ -64,9 +64,10 @@ class CloseFirst:
     The demonstrations (:class:`~stages.relocation.carry.CarryPlanner`) open with
     ``close_frames`` frames in which the fingers close ``squeeze`` [rad] past the placement,
     each along its own curl, while the wrist holds still; only then does the wrist move. The
-    learned policy imitates that phase poorly (its training data also holds the synthesized
-    pushes, whose wrist moves from the first frame): its first chunks move the wrist 5-13 mm
-    while the fingers are still closing, and a tall object tips before the squeeze holds it.
+    learned policy imitates that phase poorly (likely because its training data also holds the
+    synthesized pushes, whose wrist moves from the first frame): its first chunks move the
+    wrist 5-13 mm while the fingers are still closing, and a tall object tips before the
+    squeeze holds it.
     This runs those frames exactly, then hands over; the planner's commanded history
     (``chunks``, DexMove's ``command_history``) records them, so it sees the demonstrations'
     own history at the hand-over frame.
