@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import ArtifactError
+from pipeline.manifest_check import check_against_events, check_schema
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -48,7 +49,7 @@ __all__ = [
     "write_json_atomic",
 ]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: the artifact id covers counts, params and summary
 MANIFEST = "manifest.json"
 EVENTS = "events.jsonl"
 _TMP_PREFIX = ".tmp-"
@@ -79,22 +80,37 @@ def file_table(root: Path) -> dict[str, dict[str, Any]]:
     return table
 
 
+#: Manifest fields that describe *how* a shard was made, not *what* it holds: they are not
+#: part of the artifact id (the code's identity enters through ``code_version.stage_code``).
+NON_IDENTITY_FIELDS = ("artifact_id", "timings", "code_version", "failures", "files")
+
+
+def identity_files(manifest: Mapping[str, Any]) -> dict[str, str]:
+    """{path: sha256} of the files that define a shard's content: all but the events log and
+    the stage's declared ``timing_files`` (which hold wall-clock measurements)."""
+    skip = {EVENTS, *manifest.get("timing_files", ())}
+    return {k: v["sha256"] for k, v in manifest["files"].items() if k not in skip}
+
+
 def artifact_id(manifest: Mapping[str, Any]) -> str:
-    """Content id of a shard: stage, shard, params, upstream ids and file hashes (not timings)."""
-    core = {
-        "stage": manifest["stage"],
-        "shard": manifest["shard"],
-        "params_hash": manifest["params_hash"],
-        "upstream": manifest.get("upstream", []),
-        "files": {k: v["sha256"] for k, v in manifest["files"].items() if k != EVENTS},
-    }
-    text = json.dumps(core, sort_keys=True, separators=(",", ":"))
+    """Content id of a shard: a pure function of its inputs, params, code and content.
+
+    Covers every manifest field but :data:`NON_IDENTITY_FIELDS` (so ``counts``, ``params``,
+    ``summary`` and ``rejected_by_reason`` are covered), the stage's code hash and the hashes of
+    its content files; never wall-clock data, host names or paths of the run.
+    """
+    core = {k: v for k, v in manifest.items() if k not in NON_IDENTITY_FIELDS}
+    core["stage_code"] = (manifest.get("code_version") or {}).get("stage_code", "")
+    core["files"] = identity_files(manifest)
+    text = json.dumps(core, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
 def write_manifest(root: Path, **fields: Any) -> dict[str, Any]:
     """Writes ``root/manifest.json`` listing every file in ``root``; returns the manifest."""
     manifest = {"schema_version": SCHEMA_VERSION, **fields, "files": file_table(root)}
+    # the id is computed on what a reader will load (tuples as lists, numpy scalars as JSON)
+    manifest = json.loads(json.dumps(manifest, sort_keys=True, default=str))
     manifest["artifact_id"] = artifact_id(manifest)
     write_json_atomic(root / MANIFEST, manifest)
     return manifest
@@ -139,6 +155,7 @@ def verify_shard(root: Path) -> dict[str, Any]:
     if not root.is_dir():
         raise ArtifactError(f"{root}: artifact directory missing")
     manifest = read_manifest(root)
+    check_schema(root / MANIFEST, manifest)
     listed = manifest["files"]
     present = {p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()}
     present.discard(MANIFEST)
@@ -158,6 +175,7 @@ def verify_shard(root: Path) -> dict[str, Any]:
         raise ArtifactError(f"{root / extra[0]}: file not listed in the manifest (tampered)")
     if manifest.get("artifact_id") != artifact_id(manifest):
         raise ArtifactError(f"{root / MANIFEST}: artifact id does not match its contents")
+    check_against_events(root, manifest, EVENTS)
     return manifest
 
 
@@ -173,7 +191,15 @@ def verify_tree(root: Path) -> list[dict[str, Any]]:
         raise ArtifactError(f"{root}: no shard directories (the stage has not run)")
     manifests = [verify_shard(p) for p in shards]
     if (root / "gathered").is_dir():
-        verify_shard(root / "gathered")
+        gathered = verify_shard(root / "gathered")
+        by_index = sorted(manifests, key=lambda m: m["shard"]["index"])
+        if [u["artifact_id"] for u in gathered.get("upstream", [])] != [
+            m["artifact_id"] for m in by_index
+        ]:
+            raise ArtifactError(
+                f"{root / 'gathered' / MANIFEST}: gathered from other shards than those present "
+                f"(stale); rerun the stage's --gather"
+            )
     counts = {m["shard"]["count"] for m in manifests}
     if len(counts) != 1:
         raise ArtifactError(
@@ -278,31 +304,88 @@ class ContentCache:
     """A content-addressed directory cache: ``root/<key>/`` holds one finished result.
 
     Stages use it to skip recomputing an item whose inputs (content hash + params) are unchanged,
-    even when the shard around it must be rebuilt.
+    even when the shard around it must be rebuilt. Each entry carries the size and sha256 of its
+    files (in ``.complete``, written last); a restore checks them, and an entry that is corrupt,
+    truncated or from before entries were checked is discarded (with a log line) so that the
+    caller recomputes it. ``--force`` does not bypass the check: restores always verify.
     """
+
+    MARKER = ".complete"
 
     def __init__(self, root: Path):
         self.root = Path(root)
 
+    def _table(self, entry: Path) -> dict[str, dict[str, Any]]:
+        return {
+            p.relative_to(entry).as_posix(): {"size": p.stat().st_size, "sha256": sha256_file(p)}
+            for p in sorted(entry.rglob("*"))
+            if p.is_file() and p.relative_to(entry).as_posix() != self.MARKER
+        }
+
+    def _problem(self, entry: Path) -> str | None:
+        """Why an entry cannot be trusted (None: it matches its recorded table)."""
+        try:
+            listed = json.loads((entry / self.MARKER).read_text())["files"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return "unverifiable (no file table)"
+        present = {p.relative_to(entry).as_posix() for p in entry.rglob("*") if p.is_file()}
+        present.discard(self.MARKER)
+        for rel, meta in sorted(listed.items()):
+            path = entry / rel
+            if rel not in present:
+                return f"missing {rel}"
+            if path.stat().st_size != meta["size"]:
+                size = path.stat().st_size
+                return f"truncated or resized ({rel}: {size} bytes, stored {meta['size']})"
+            if sha256_file(path) != meta["sha256"]:
+                return f"corrupted ({rel}: sha256 differs)"
+        extra = sorted(present - set(listed))
+        return f"tampered (unlisted {extra[0]})" if extra else None
+
     def lookup(self, key: str, dest: Path) -> bool:
-        """Copies the cached result for ``key`` into ``dest`` (created); False when absent."""
+        """Copies the cached result for ``key`` into ``dest`` (created); False when absent or
+        when the entry fails its check (then it is discarded)."""
+        from pipeline.logging import info
+
         src = self.root / key
-        if not (src / ".complete").is_file():
+        if not (src / self.MARKER).is_file():
             return False
-        shutil.copytree(src, dest, dirs_exist_ok=True, ignore=shutil.ignore_patterns(".complete"))
+        problem = self._problem(src)
+        if problem is not None:
+            info(f"content cache {self.root}: entry {key} is {problem}; discarded, recomputing")
+            self._discard(src)
+            return False
+        existed = Path(dest).exists()
+        try:
+            shutil.copytree(
+                src, dest, dirs_exist_ok=True, ignore=shutil.ignore_patterns(self.MARKER)
+            )
+        except OSError:  # discarded by another process meanwhile: recompute
+            if not existed:
+                shutil.rmtree(dest, ignore_errors=True)
+            return False
         return True
+
+    def _discard(self, entry: Path) -> None:
+        aside = self.root / f"{_TMP_PREFIX}bad-{entry.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        try:
+            os.replace(entry, aside)
+        except OSError:  # another process discarded or replaced it first
+            return
+        shutil.rmtree(aside, ignore_errors=True)
 
     def store(self, key: str, src: Path) -> None:
         """Stores a finished result directory under ``key`` (atomic; racing writers are fine)."""
         final = self.root / key
-        if (final / ".complete").is_file():
+        if (final / self.MARKER).is_file() and self._problem(final) is None:
             return
         self.root.mkdir(parents=True, exist_ok=True)
         tmp = self.root / f"{_TMP_PREFIX}{key}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         shutil.copytree(src, tmp)
-        (tmp / ".complete").write_text(str(time.time()))
-        if final.exists():  # an interrupted earlier store: never complete, safe to drop
-            shutil.rmtree(final, ignore_errors=True)
+        marker = {"files": self._table(tmp), "stored": time.time()}
+        (tmp / self.MARKER).write_text(json.dumps(marker, sort_keys=True))
+        if final.exists():  # an interrupted or a corrupt earlier store: safe to drop
+            self._discard(final)
         try:
             os.replace(tmp, final)
         except OSError:  # another process stored it first

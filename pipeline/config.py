@@ -89,6 +89,28 @@ def check_metadata(cfg: Any, section: str, error: type[Exception] = ValueError) 
                     raise error(f"{section}.{f.name}={value!r} is out of range [{lo}, {hi}]")
 
 
+class UniqueKeyLoader(yaml.SafeLoader):
+    """The safe YAML loader, refusing a mapping that repeats a key (at any depth): plain YAML
+    keeps the last value silently, so a duplicated section or key would hide a setting."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            try:
+                first = seen.get(key)
+                seen.setdefault(key, line)
+            except TypeError:  # an unhashable key: the base class reports it
+                continue
+            if first is not None:
+                raise ConfigError(
+                    f"duplicate key '{key}' on line {line} (first on line {first}); "
+                    "each key may appear once per mapping"
+                )
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_params(path: Path, profile: str = "default") -> dict[str, dict[str, Any]]:
     """Reads a params file and applies a profile.
 
@@ -103,13 +125,20 @@ def load_params(path: Path, profile: str = "default") -> dict[str, dict[str, Any
     if not path.is_file():
         raise ConfigError(f"params file not found: {path}")
     try:
-        raw = yaml.safe_load(path.read_text()) or {}
+        raw = yaml.load(path.read_text(), Loader=UniqueKeyLoader) or {}
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
         first = str(exc).splitlines()[0]
         raise ConfigError(f"{path}: not valid YAML ({first})") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: the top level must be a mapping of stage sections")
     profiles = raw.pop(PROFILES_KEY, {}) or {}
+    if not isinstance(profiles, dict):
+        raise ConfigError(
+            f"{path}: '{PROFILES_KEY}' must be a mapping of profile names to section overrides, "
+            f"got {type(profiles).__name__}"
+        )
     sections: dict[str, dict[str, Any]] = {}
     for name, body in raw.items():
         if body is None:
@@ -124,9 +153,18 @@ def load_params(path: Path, profile: str = "default") -> dict[str, dict[str, Any
     valid = ["default", *sorted(profiles)]
     if profile not in profiles:
         raise ConfigError(f"unknown profile '{profile}'; valid profiles: {', '.join(valid)}")
-    for name, body in (profiles[profile] or {}).items():
+    overrides = profiles[profile] or {}
+    if not isinstance(overrides, dict):
+        raise ConfigError(
+            f"{path}: profile '{profile}' must be a mapping of sections "
+            f"({PROFILES_KEY}.{profile}.<section>: {{key: value}}), got {type(overrides).__name__}"
+        )
+    for name, body in overrides.items():
         if not isinstance(body, dict):
-            raise ConfigError(f"{path}: profiles.{profile}.{name} must be a mapping")
+            raise ConfigError(
+                f"{path}: {PROFILES_KEY}.{profile}.{name} must be a mapping, "
+                f"got {type(body).__name__}"
+            )
         sections[name] = _deep_merge(sections.get(name, {}), body)
     return sections
 

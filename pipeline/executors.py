@@ -15,6 +15,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from typing import Any
 
 from pipeline.errors import UsageError
+from pipeline.lifeline import die_with_parent
 
 __all__ = ["Executor", "SerialExecutor", "LocalExecutor", "make_executor", "EXECUTORS"]
 
@@ -62,7 +63,10 @@ class LocalExecutor(Executor):
     def _ensure_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
             self._pool = ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=mp.get_context("spawn")
+                max_workers=self.workers,
+                mp_context=mp.get_context("spawn"),
+                initializer=die_with_parent,  # no orphans after a kill -9 of this process
+                initargs=(os.getpid(),),
             )
         return self._pool
 

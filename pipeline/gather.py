@@ -7,6 +7,7 @@ from pathlib import Path
 
 from pipeline import artifacts
 from pipeline.errors import DexforgeError, InputError
+from pipeline.locks import shard_lock
 from pipeline.registry import Stage, get_stage, upstream_closure
 from pipeline.upstream import (
     GATHERED,
@@ -35,6 +36,14 @@ def gather_stage(spec) -> Path | None:  # spec: pipeline.runner.RunSpec
         for dep in stage_cls.inputs
     }
     stage_root = spec.data_root / spec.stage
+    with shard_lock(spec.data_root, spec.stage, GATHERED):
+        final = _gather_locked(stage, spec, cfg, own_hash, view, upstream, stage_root)
+    if spec.metrics_dir is not None:
+        write_metrics(stage, spec.metrics_dir, stage_root, len(view.shard_dirs))
+    return final
+
+
+def _gather_locked(stage, spec, cfg, own_hash, view, upstream, stage_root) -> Path | None:
     final: Path | None = stage_root / GATHERED
     tmp = artifacts.new_temp_dir(stage_root, GATHERED)
     try:
@@ -63,12 +72,24 @@ def gather_stage(spec) -> Path | None:  # spec: pipeline.runner.RunSpec
             artifacts.publish_dir(tmp, stage_root / GATHERED)
     except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        # the previous gathered output belongs to other shards: never leave it looking valid
+        _remove_stale(stage_root / GATHERED, view.manifests)
         if isinstance(exc, ValueError) and not isinstance(exc, DexforgeError):
             raise InputError(f"{spec.stage} gather: {exc}") from exc
         raise
-    if spec.metrics_dir is not None:
-        write_metrics(stage, spec.metrics_dir, stage_root, len(view.shard_dirs))
     return final
+
+
+def _remove_stale(gathered: Path, manifests) -> None:
+    """Removes ``gathered`` unless it was gathered from exactly these shard manifests."""
+    if not gathered.exists():
+        return
+    try:
+        ids = [u["artifact_id"] for u in artifacts.read_manifest(gathered).get("upstream", [])]
+    except DexforgeError:
+        ids = None
+    if ids != [m["artifact_id"] for m in manifests]:
+        shutil.rmtree(gathered, ignore_errors=True)
 
 
 def write_metrics(stage: Stage, metrics_dir: Path, stage_root: Path, n_shards: int) -> None:
@@ -76,6 +97,8 @@ def write_metrics(stage: Stage, metrics_dir: Path, stage_root: Path, n_shards: i
         artifacts.read_manifest(stage_root / artifacts.shard_dir_name(k)) for k in range(n_shards)
     ]
     metrics = dict(stage.metrics([m.get("summary", {}) for m in manifests]))
+    timed = stage.timing_metrics([m.get("timings", {}).get("stage", {}) for m in manifests])
+    metrics = _merge(metrics, timed)
     totals: dict[str, int] = {}
     for m in manifests:
         for key, val in m.get("counts", {}).items():
@@ -83,3 +106,14 @@ def write_metrics(stage: Stage, metrics_dir: Path, stage_root: Path, n_shards: i
                 totals[key] = totals.get(key, 0) + val
     metrics = {"counts": totals, **metrics}
     artifacts.write_json_atomic(metrics_dir / f"{stage.name}.json", metrics)
+
+
+def _merge(base: dict, over) -> dict:
+    """``base`` with ``over`` merged in, nested mappings key by key."""
+    out = dict(base)
+    for key, value in dict(over).items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out

@@ -8,7 +8,8 @@ methods the runner calls:
 - ``process(item, ctx)`` does one item in a worker process and returns an :class:`ItemResult`;
   it may write files under ``ctx.out_dir`` (the shard's temporary directory);
 - ``write_shard(results, ctx)`` runs in the main process with every item's result in global
-  order and writes the shard-level files (tables, indexes) under ``ctx.out_dir``.
+  order and writes the shard-level files (tables, indexes) under ``ctx.out_dir``; items whose
+  ``process`` raised are not among them (see :mod:`pipeline.failures`).
 
 Stages never see the CLI, manifests or renames: the runner owns storage.
 """
@@ -20,6 +21,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -64,10 +66,20 @@ class ItemResult(NamedTuple):
 
 
 class ShardOutput(NamedTuple):
-    """What ``write_shard`` reports: record counts and a JSON-ready summary for the manifest."""
+    """What ``write_shard`` reports for the manifest.
+
+    Attributes:
+        counts: record counts (part of the artifact id).
+        summary: JSON-ready facts about the content (part of the artifact id: no wall-clock
+            data, host names or run paths here).
+        timings: JSON-ready wall-clock measurements (re-plan latency, training time): stored
+            in the manifest's ``timings.stage``, outside the artifact id; see
+            :meth:`Stage.timing_metrics`.
+    """
 
     counts: Mapping[str, int]
     summary: Mapping[str, Any]
+    timings: Mapping[str, Any] = MappingProxyType({})
 
 
 def item_seed(base_seed: int, index: int) -> int:
@@ -171,6 +183,9 @@ class Stage:
     #: its own package, its input stages' packages and the shared code the stages package
     #: declares (:func:`declare_shared_code`): a change there makes a rerun recompute.
     code_paths: ClassVar[tuple[str, ...]] = ()
+    #: Shard files (relative paths) that hold wall-clock measurements, e.g. a report table
+    #: with a latency column: verified like every file but left out of the artifact id.
+    timing_files: ClassVar[tuple[str, ...]] = ()
 
     @classmethod
     def code_dirs(cls, repo_root: Path) -> list[Path]:
@@ -203,8 +218,20 @@ class Stage:
         accepted = sum(1 for r in results if r.accepted)
         return ShardOutput({"items": len(results), "accepted": accepted}, {})
 
+    def item_key(self, item: Any, index: int) -> str:
+        """A short name of a work item for messages about it (a failed item is named so)."""
+        if isinstance(item, str | int):
+            return str(item)
+        text = " ".join(repr(item).split())
+        return f"item {index} ({text[:77] + '...' if len(text) > 80 else text})"
+
     def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
         """Stage-level metrics (for ``dvc metrics show``) from every shard's summary."""
+        return {}
+
+    def timing_metrics(self, timings: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+        """Wall-clock metrics from every shard's :attr:`ShardOutput.timings`; merged (nested
+        mappings key by key) into :meth:`metrics`' output in ``metrics/<stage>.json``."""
         return {}
 
     def gather(

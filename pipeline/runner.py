@@ -17,7 +17,9 @@ from pipeline import artifacts
 from pipeline.config import config_to_dict
 from pipeline.errors import ArtifactError, DexforgeError, InputError, UsageError
 from pipeline.executors import Executor, SerialExecutor
+from pipeline.failures import ItemFailure, error_bucket, failure_entries, run_item
 from pipeline.gather import gather_stage
+from pipeline.locks import shard_lock
 from pipeline.logging import EventLog, info, progress
 from pipeline.registry import (
     ItemContext,
@@ -126,7 +128,7 @@ class _ItemTask:
             stage_code=self.base.get("stage_code", ""),
         )
         t0 = time.perf_counter()
-        result = stage.process(item, ctx)
+        result = run_item(stage, item, ctx)  # an ordinary exception rejects only this item
         return result, time.perf_counter() - t0
 
 
@@ -192,6 +194,65 @@ def _run_shard(
     spec: RunSpec,
     executor: Executor,
 ) -> ShardReport:
+    """One shard, under its inter-process lock (a concurrent run of it waits, then skips)."""
+    with shard_lock(spec.data_root, spec.stage, artifacts.shard_dir_name(k)):
+        return _run_shard_locked(
+            stage, cfg, configs, own_hash, upstream, up_ids, items, k, n_shards, spec, executor
+        )
+
+
+def _log_item(
+    events: EventLog,
+    index: int,
+    result: ItemResult,
+    secs: float,
+    rejected: dict[str, int],
+) -> None:
+    """Emits one item's event and counts its rejection (a failure under ``error: <type>``)."""
+    if result.accepted:
+        events.emit(
+            "item", index=index, key=result.key, seconds=round(secs, 4), **dict(result.record or {})
+        )
+        return
+    if isinstance(result, ItemFailure):
+        reason = error_bucket(result)
+        fields = {"detail": result.reason, **dict(result.record or {})}
+    else:
+        reason = result.reason or "unspecified"
+        fields = dict(result.record or {})
+    rejected[reason] = rejected.get(reason, 0) + 1
+    events.emit(
+        "rejected",
+        index=index,
+        key=result.key,
+        seconds=round(secs, 4),
+        **{**fields, "reason": reason},
+    )
+
+
+def _check_not_all_failed(name: str, k: int, done: list[tuple[int, ItemResult]]) -> None:
+    """A shard whose every item raised is a systematic error: abort, publish nothing."""
+    failed = [r for _, r in done if isinstance(r, ItemFailure)]
+    if done and len(failed) == len(done):
+        raise InputError(
+            f"{name} shard {k}: all {len(done)} items failed, nothing published "
+            f"(first: {failed[0].reason})"
+        )
+
+
+def _run_shard_locked(
+    stage: Stage,
+    cfg: Any,
+    configs: Mapping[str, Any],
+    own_hash: str,
+    upstream: Mapping[str, UpstreamView],
+    up_ids: list[dict[str, Any]],
+    items: list[Any],
+    k: int,
+    n_shards: int,
+    spec: RunSpec,
+    executor: Executor,
+) -> ShardReport:
     stage_root = spec.data_root / spec.stage
     final = stage_root / artifacts.shard_dir_name(k)
     stage_code = artifacts.source_hash(type(stage).code_dirs(spec.repo_root))
@@ -226,6 +287,7 @@ def _run_shard(
             },
         )
         results: list[ItemResult] = []
+        done: list[tuple[int, ItemResult]] = []
         rejected: dict[str, int] = {}
         item_seconds = 0.0
         with EventLog(tmp / artifacts.EVENTS) as events:
@@ -242,35 +304,21 @@ def _run_shard(
             jobs = [(i, items[i]) for i in range(start, stop)]
             for (index, _), (result, secs) in zip(jobs, executor.map(task, jobs), strict=True):
                 item_seconds += secs
-                results.append(result)
-                if result.accepted:
-                    events.emit(
-                        "item",
-                        index=index,
-                        key=result.key,
-                        seconds=round(secs, 4),
-                        **dict(result.record or {}),
-                    )
-                else:
-                    reason = result.reason or "unspecified"
-                    rejected[reason] = rejected.get(reason, 0) + 1
-                    events.emit(
-                        "rejected",
-                        index=index,
-                        key=result.key,
-                        reason=reason,
-                        seconds=round(secs, 4),
-                        **dict(result.record or {}),
-                    )
+                done.append((index, result))
+                if not isinstance(result, ItemFailure):
+                    results.append(result)
+                _log_item(events, index, result, secs, rejected)
                 bar.update(1)
             bar.close()
+            _check_not_all_failed(spec.stage, k, done)
             shard_ctx = ShardContext(
                 spec.stage, cfg, k, n_shards, (start, stop), tmp, upstream, spec.repo_root
             )
             out = stage.write_shard(results, shard_ctx)
+            counts = {**dict(out.counts), "rejected": sum(rejected.values())}
             events.emit(
                 "end",
-                counts=dict(out.counts),
+                counts=counts,
                 rejected=rejected,
                 seconds=round(time.perf_counter() - t0, 3),
             )
@@ -286,13 +334,16 @@ def _run_shard(
                 "stage_code": stage_code,
             },
             upstream=up_ids,
-            counts={**dict(out.counts), "rejected": sum(rejected.values())},
+            counts=counts,
             rejected_by_reason=rejected,
             summary=dict(out.summary),
+            timing_files=sorted(type(stage).timing_files),
+            failures=failure_entries(done),
             timings={
                 "started": t_start,
                 "wall_s": round(time.perf_counter() - t0, 3),
-                "item_cpu_s": round(item_seconds, 3),
+                "item_s": round(item_seconds, 3),  # wall time summed over items
+                "stage": dict(out.timings),
             },
         )
         artifacts.publish_dir(tmp, final)
