@@ -153,6 +153,7 @@ class Evaluate(Stage):
     config = EvaluateConfig
     inputs = ("decompose", "contacts", "synthesize", "train")
     outputs = "metrics.json, table.md, plots/success.csv, rollouts.csv, mcap/*.mcap"
+    timing_files = ("table.md",)  # its Plan [ms] column is wall clock
 
     def plan(self, cfg: EvaluateConfig, upstream: Mapping, repo_root: Path) -> list[tuple]:
         train_cfg = upstream["train"].config
@@ -293,7 +294,6 @@ class Evaluate(Stage):
             "completion_time": round(result.completion_time, 4),
             "position_error": round(result.position_error, 5),
             "yaw_error": round(result.yaw_error, 3),
-            "plan_ms": [round(1000 * t, 3) for t in result.plan_times],
             "placement_touching": placement.touching,
             "placement_penetration": round(placement.penetration, 5),
             "placement_self_penetration": round(placement.self_penetration, 5),
@@ -304,20 +304,27 @@ class Evaluate(Stage):
         }
         if method in cfg.mcap_methods and fric == "A" and j < cfg.mcap_per_cell:
             path = ctx.out_dir / "mcap" / f"{method}-bin{b}-{j}.mcap"
-            meta = {k: str(v) for k, v in record.items() if k != "plan_ms"}
+            meta = {k: str(v) for k, v in record.items()}
             write_episode_mcap(path, sim.scene, result.frames, synth_cfg.fps, meta)
-        return ItemResult(f"{method}/{fric}/{b}/{j}", True, None, record=None, payload=record)
+        plan_ms = [round(1000 * t, 3) for t in result.plan_times]  # wall clock: timings only
+        return ItemResult(f"{method}/{fric}/{b}/{j}", True, None, {"plan_ms": plan_ms}, record)
 
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
         cfg: EvaluateConfig = ctx.cfg
         records = [r.payload for r in results]
+        plan_ms = [list((r.record or {}).get("plan_ms", [])) for r in results]
         metrics = aggregate(records, cfg.methods, cfg.yaw_bins)
+        for v in metrics["methods"].values():  # latency: wall clock, not content
+            for key in ("plan_ms_mean", "plan_ms_p95"):
+                v.pop(key, None)
         metrics["failures"] = failure_breakdown(records)
         metrics["objects"] = sorted({str(r["object_id"]) for r in records})
         metrics["held_out"] = not cfg.validation_objects
         out = ctx.out_dir
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
-        (out / "table.md").write_text(markdown_table(metrics, cfg.yaw_bins))
+        timed = [{**r, "plan_ms": p} for r, p in zip(records, plan_ms, strict=True)]
+        table = {**metrics, **aggregate(timed, cfg.methods, cfg.yaw_bins)}  # a timing file
+        (out / "table.md").write_text(markdown_table(table, cfg.yaw_bins))
         (out / "plots").mkdir(exist_ok=True)
         _write_csv(out / "plots" / "success.csv", plot_rows(metrics))
         flat = [{k: v for k, v in r.items() if k not in ("plan_ms", "goal")} for r in records]
@@ -332,7 +339,25 @@ class Evaluate(Stage):
             "methods": list(cfg.methods),
             "yaw_bins": list(cfg.yaw_bins),
         }
-        return ShardOutput(counts, summary)
+        by_method: dict[str, list[float]] = {}
+        for r, p in zip(records, plan_ms, strict=True):
+            by_method.setdefault(r["method"], []).extend(p)
+        return ShardOutput(counts, summary, {"plan_ms": by_method})
+
+    def timing_metrics(self, timings: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+        """Re-plan latency per method (p95 [ms]) and its target, from the shards' timings."""
+        plan: dict[str, list[float]] = {}
+        for t in timings:
+            for m, ms in t.get("plan_ms", {}).items():
+                plan.setdefault(m, []).extend(ms)
+        out: dict[str, Any] = {
+            m: {"plan_ms_p95": float(np.percentile(ms, 95)) if ms else None}
+            for m, ms in plan.items()
+        }
+        p95 = out.get("closed_loop", {}).get("plan_ms_p95")
+        if p95 is not None:
+            out["targets"] = {"replan_10hz_one_core": p95 < 100.0}
+        return out
 
     def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
         records = [r for s in summaries for r in s.get("records", [])]
@@ -347,9 +372,7 @@ class Evaluate(Stage):
             "success_rate_B",
             "completion_time_s",
         )
-        out: dict[str, Any] = {
-            m: {k: v[k] for k in (*keys, "plan_ms_p95")} for m, v in metrics["methods"].items()
-        }
+        out: dict[str, Any] = {m: {k: v[k] for k in keys} for m, v in metrics["methods"].items()}
         out["targets"] = metrics["targets"]
         out["objects"] = sorted({str(r["object_id"]) for r in records})
         out["failures"] = {m: v["modes"] for m, v in failure_breakdown(records).items()}

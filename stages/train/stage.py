@@ -276,7 +276,6 @@ def train_model(
 ) -> dict[str, Any]:
     """Train one model, write its checkpoint and loss curve under ``out_dir``; its metrics."""
     torch.set_num_threads(cfg.threads)
-    t0 = time.perf_counter()
     arrays = model_arrays(name, cfg, upstream, cache_dir)
     model = build_model(name, cfg, upstream["contacts"].config.hand, scene_wrist_origin(upstream))
     model.fit_normalization(arrays)
@@ -305,7 +304,6 @@ def train_model(
         "first_loss": float(losses[0]),
         "final_loss": float(sum(tail) / len(tail)),
         "resumed_from_step": int(resumed_step),
-        "train_time_s": round(time.perf_counter() - t0, 3),
         **extra,
     }
     save_checkpoint(
@@ -347,14 +345,17 @@ class Train(Stage):
         cache = ctx.cache_dir
         if cache is not None and ctx.stage_code:  # entries of other code are never reused
             cache = cache / "code" / ctx.stage_code[:16]
+        t0 = time.perf_counter()
         metrics = train_model(item, ctx.cfg, ctx.upstream, ctx.out_dir, cache)
-        return ItemResult(item, True, None, record=metrics, payload=metrics)
+        seconds = round(time.perf_counter() - t0, 3)  # wall clock: events and timings only
+        return ItemResult(item, True, None, {**metrics, "train_time_s": seconds}, metrics)
 
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
         models = {r.key: r.payload for r in results}
         (ctx.out_dir / "metrics.json").write_text(json.dumps(models, indent=2, sort_keys=True))
         counts = {"models": len(models), "samples": sum(m["samples"] for m in models.values())}
-        return ShardOutput(counts, {"models": models})
+        timings = {"train_time_s": {r.key: (r.record or {}).get("train_time_s") for r in results}}
+        return ShardOutput(counts, {"models": models}, timings)
 
     def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
         out: dict[str, Any] = {}
