@@ -50,7 +50,9 @@ def test_run_verify_and_bad_input(toy, tmp_path):
     (data / "toy_numbers" / "shard-00000" / "values.json").write_text("{}")
     bad = cli("--verify", str(data / "toy_numbers"))
     assert bad.returncode == 1 and "values.json" in bad.stderr
-    fail = cli("toy_numbers", "--set", "toy_numbers.fail_on=2", "--force", params=toy,
+    # every item failing is a systematic error: exit 1, one line, nothing published
+    fail = cli("toy_numbers", "--set", "toy_numbers.fail_on=-2", "--force", params=toy,
                data=tmp_path / "d2")
-    assert fail.returncode == 1 and "bad input on purpose" in fail.stderr
+    assert fail.returncode == 1 and "all 10 items failed" in fail.stderr
+    assert "Traceback" not in fail.stderr
     assert not list((tmp_path / "d2" / "toy_numbers").glob("shard-*"))

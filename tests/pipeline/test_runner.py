@@ -80,10 +80,10 @@ def test_rejections_are_counted_by_reason(toy, tmp_path):
     assert events[0]["event"] == "start" and events[-1]["event"] == "end"
 
 
-def test_failed_item_leaves_nothing_and_keeps_old_output(toy, tmp_path):
+def test_all_items_failing_leaves_nothing_and_keeps_old_output(toy, tmp_path):
     good = run_stage(spec(toy, tmp_path))[0]
-    with pytest.raises(InputError, match="item-4: bad input on purpose"):
-        run_stage(spec(toy, tmp_path, set={"fail_on": 4}, force=True))
+    with pytest.raises(InputError, match="all 10 items failed.*item-0: bad input on purpose"):
+        run_stage(spec(toy, tmp_path, set={"fail_on": -2}, force=True))
     assert artifacts.verify_shard(good.path)["artifact_id"] == good.manifest["artifact_id"]
     assert not [p for p in (tmp_path / "toy_numbers").iterdir() if p.name.startswith(".tmp")]
 
