@@ -107,3 +107,32 @@ def test_param_and_check_metadata_for_directly_built_configs():
         Direct(pair=(0.5, 2.0))
     with pytest.raises(ValueError, match="direct.mode='c' is invalid; valid values"):
         Direct(mode="c")
+
+
+@pytest.mark.parametrize("text, message", [
+    ("a:\n  count: 2\n  count: 3\n", "duplicate key 'count' on line 3 (first on line 2)"),
+    ("a: {}\nb: {}\na: {count: 1}\n", "duplicate key 'a' on line 3 (first on line 1)"),
+    ("a:\n  inner: {threshold: 0.1, threshold: 0.2}\n", "duplicate key 'threshold' on line 2"),
+    ("a: {}\nprofiles:\n  full:\n    a: {count: 1}\n    a: {count: 2}\n",
+     "duplicate key 'a' on line 5 (first on line 4)"),
+])
+def test_duplicate_yaml_keys_are_refused_naming_key_and_line(tmp_path, text, message):
+    p = tmp_path / "params.yaml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_params(p, "full" if "profiles" in text else "default")
+    assert message in str(err.value) and str(p) in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("a: {}\nprofiles:\n  full: [1, 2]\n", "profile 'full' must be a mapping of sections"),
+    ("a: {}\nprofiles:\n  full: 3\n", "profile 'full' must be a mapping of sections"),
+    ("a: {}\nprofiles:\n  full:\n    a: [1]\n", "profiles.full.a must be a mapping, got list"),
+    ("a: {}\nprofiles: [full]\n", "'profiles' must be a mapping of profile names"),
+])
+def test_a_profile_that_is_not_a_mapping_is_a_one_line_error(tmp_path, text, message):
+    p = tmp_path / "params.yaml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load_params(p, "full")
