@@ -14,6 +14,7 @@ from pathlib import Path
 from pipeline import artifacts
 from pipeline.config import build_config
 from pipeline.errors import DexforgeError, UsageError
+from pipeline.failures import debug_enabled
 from pipeline.registry import get_stage, load_stage_package, upstream_closure
 from pipeline.runner import load_upstream, stage_params_hash
 
@@ -62,6 +63,11 @@ def main(argv: list[str] | None = None) -> int:
     except DexforgeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except Exception as exc:  # unforeseen: one line (DEXFORGE_DEBUG=1: the full traceback)
+        if debug_enabled():
+            raise
+        print(f"error: {type(exc).__name__}: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
     print(path)
     return 0
 

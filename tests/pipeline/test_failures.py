@@ -40,7 +40,8 @@ def test_failures_do_not_depend_on_the_worker_count(toy, tmp_path):
     assert one["failures"] == two["failures"] and len(one["failures"]) == 1
 
 
-@pytest.mark.parametrize("error, raised", [("MemoryError", MemoryError), ("UsageError", UsageError)])
+@pytest.mark.parametrize("error, raised",
+                         [("MemoryError", MemoryError), ("UsageError", UsageError)])
 def test_memory_and_usage_errors_still_abort(toy, tmp_path, error, raised):
     with pytest.raises(raised):
         run_stage(spec(toy, tmp_path, set={"fail_on": 2, "fail_with": error}))

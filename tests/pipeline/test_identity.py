@@ -67,7 +67,8 @@ def test_an_edited_manifest_field_fails_verify(toy, tmp_path, field, change):
 @pytest.mark.parametrize("change, message", [
     (lambda m: m["counts"].update(rejected=2), "counts.rejected' is 2, but rejected_by_reason"),
     (lambda m: m["counts"].update(accepted=99), "differ from those the run reported"),
-    (lambda m: m.update(item_range=[0, 12]), "covers 12 items, events.jsonl records 6 accepted and 4 rejected"),
+    (lambda m: m.update(item_range=[0, 12]),
+     "covers 12 items, events.jsonl records 6 accepted and 4 rejected"),
     (lambda m: m.update(rejected_by_reason={"divisible": 3}, counts={**m["counts"], "rejected": 3}),
      "differs from the rejections in events.jsonl"),
     (lambda m: m["shard"].update(index="0"), "manifest field 'shard' must be"),

@@ -9,7 +9,6 @@ from dataclasses import dataclass, field
 from pipeline.errors import InputError, UsageError
 from pipeline.registry import ItemResult, ShardOutput, Stage, register
 
-
 _ERRORS = {"InputError": InputError, "ZeroDivisionError": ZeroDivisionError,
            "MemoryError": MemoryError, "UsageError": UsageError}
 

@@ -27,6 +27,17 @@ def test_evaluate_writes_the_grid_table_and_mcap(trained):
         assert 0.0 <= m["success_rate"] <= 1.0
     assert "| closed_loop |" in (shard / "table.md").read_text()
     assert len(list((shard / "mcap").glob("closed_loop-bin*-0.mcap"))) == 3
+    # re-plan latency is wall clock: in the timings, the timing file table.md and the metrics
+    # (through timing_metrics), never in the content (metrics.json, summary)
+    from stages.evaluate.stage import Evaluate
+
+    manifest = json.loads((shard / "manifest.json").read_text())
+    assert "plan_ms" not in json.dumps(metrics) + json.dumps(manifest["summary"])
+    assert manifest["timing_files"] == ["table.md"]
+    timed = Evaluate().timing_metrics([manifest["timings"]["stage"]])
+    assert timed["closed_loop"]["plan_ms_p95"] > 0
+    plan_col = (shard / "table.md").read_text().splitlines()[2].split("|")[-2]
+    assert float(plan_col) > 0
     rows = list(csv.DictReader(io.StringIO((shard / "rollouts.csv").read_text())))
     assert len(rows) == 3 * 6
     for r in rows:  # every rollout's largest tilt; a tipped one was seen past the limit

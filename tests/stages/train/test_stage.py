@@ -50,6 +50,11 @@ def test_stage_writes_every_model_deterministically(upstream, tmp_path):
         assert curve[0] == "step,loss,lr" and len(curve) == 1 + 2  # 4 steps, a point per 2
     # normalization statistics travel with the model
     assert load_model(shard_a / "models" / "dexmove").history_norm.fitted.item()
+    # no wall clock in the content: both runs give one artifact id; the time is in timings
+    ma, mb = (json.loads((s / "manifest.json").read_text()) for s in (shard_a, shard_b))
+    assert ma["artifact_id"] == mb["artifact_id"]
+    assert "train_time_s" not in metrics["dexmove"]
+    assert ma["timings"]["stage"]["train_time_s"]["dexmove"] > 0
 
 
 def test_resume_equals_uninterrupted(upstream, tmp_path):
