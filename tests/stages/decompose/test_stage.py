@@ -10,7 +10,6 @@ import pytest
 
 import stages.decompose.stage  # noqa: F401  (registers the stage)
 from pipeline import artifacts
-from pipeline.errors import InputError
 from pipeline.runner import RunSpec, run_stage
 from stages.decompose.stage import held_out_ids, object_dirs
 
@@ -103,16 +102,18 @@ CUBE = "".join(f"v {x} {y} {z}\n" for x in (0, 0.05) for y in (0, 0.05) for z in
         (CUBE.replace("v 0 0 0", "v nan 0 0"), "NaN"),
     ],
 )
-def test_bad_mesh_fails_cleanly_and_writes_nothing(tmp_path, text, message):
+def test_bad_mesh_is_rejected_and_the_good_object_published(tmp_path, text, message):
+    # issue 25: one bad mesh is a rejection naming it; the other objects are published
     ycb = tmp_path / "ycb"
     make_ycb(ycb, "001_good", CUBE)
     make_ycb(ycb, "002_bad", text)
     data = tmp_path / "data"
-    with pytest.raises(InputError) as err:
-        run(data, source="ycb", ycb_root=str(ycb), objects=[])
-    assert "002_bad" in str(err.value) and message.lower() in str(err.value).lower()
-    assert "\n" not in str(err.value)
-    assert not list((data / "decompose").glob("shard-*"))
+    (rep,) = run(data, source="ycb", ycb_root=str(ycb), objects=[])
+    (failure,) = rep.manifest["failures"]
+    assert "002_bad" in failure["reason"] and message.lower() in failure["reason"].lower()
+    assert "\n" not in failure["reason"]
+    assert rep.manifest["counts"]["objects"] == 1
+    assert sorted(object_dirs([rep.path])) == ["001_good"]
     assert not list((data / "decompose").glob(".tmp-*"))
 
 
