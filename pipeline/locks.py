@@ -13,7 +13,7 @@ from __future__ import annotations
 import fcntl
 import os
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 
 from pipeline.logging import info
@@ -45,7 +45,7 @@ def exclusive_lock(path: Path, what: str) -> Iterator[None]:
         os.close(fd)  # closing the descriptor releases the lock
 
 
-def shard_lock(data_root: Path, stage: str, shard_name: str) -> contextmanager:
+def shard_lock(data_root: Path, stage: str, shard_name: str) -> AbstractContextManager[None]:
     """The lock of one shard (or of ``gathered``) of a stage under ``data_root``."""
     path = Path(data_root) / LOCKS_DIR / stage / f"{shard_name}.lock"
     return exclusive_lock(path, f"{stage} {shard_name}")
