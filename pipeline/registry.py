@@ -194,6 +194,13 @@ class Stage:
         """Returns the global work items (picklable, deterministic order)."""
         raise NotImplementedError
 
+    def input_fingerprint(self, items: Sequence[Any]) -> str:
+        """A hash of the content of the inputs a shard's ``items`` are made from that params,
+        code and upstream ids do not cover (files the items name, e.g. source meshes). The
+        runner stores it in the manifest and recomputes a shard whose fingerprint changed.
+        Default: '' (no such inputs)."""
+        return ""
+
     def process(self, item: Any, ctx: ItemContext) -> ItemResult:
         """Processes one work item in a worker process."""
         raise NotImplementedError

@@ -195,6 +195,8 @@ def _run_shard(
     stage_root = spec.data_root / spec.stage
     final = stage_root / artifacts.shard_dir_name(k)
     stage_code = artifacts.source_hash(type(stage).code_dirs(spec.repo_root))
+    start, stop = shard_range(len(items), k, n_shards)
+    inputs_fp = stage.input_fingerprint(items[start:stop])
     if final.exists() and not spec.force:
         try:
             m = artifacts.verify_shard(final)
@@ -203,12 +205,12 @@ def _run_shard(
                 and m.get("code_version", {}).get("stage_code") == stage_code
                 and m["upstream"] == up_ids
                 and m["shard"] == {"index": k, "count": n_shards}
+                and m.get("input_fingerprint", "") == inputs_fp
             ):
                 info(f"{spec.stage} shard {k}/{n_shards}: up to date ({final})")
                 return ShardReport(k, True, final, m)
         except ArtifactError as exc:
             info(f"{spec.stage} shard {k}/{n_shards}: recomputing ({exc})")
-    start, stop = shard_range(len(items), k, n_shards)
     tmp = artifacts.new_temp_dir(stage_root, final.name)
     t_start = time.time()
     t0 = time.perf_counter()
@@ -286,6 +288,7 @@ def _run_shard(
                 "stage_code": stage_code,
             },
             upstream=up_ids,
+            **({"input_fingerprint": inputs_fp} if inputs_fp else {}),
             counts={**dict(out.counts), "rejected": sum(rejected.values())},
             rejected_by_reason=rejected,
             summary=dict(out.summary),

@@ -63,6 +63,13 @@ class DecomposeConfig:
         "Target face count of the mesh given to CoACD (0 = no decimation).",
         range=(0, 1_000_000),
     )
+    visual_faces: int = param(
+        50_000,
+        "Most faces of an object's stored mesh (visual.obj, which every scene loads; also the "
+        "mesh its mass properties come from): a larger scan is reduced to it (vertex "
+        "clustering, then quadric decimation) and props.json records its source_faces.",
+        range=(1000, 5_000_000),
+    )
     fill_grid: int = param(
         24,
         "Samples per axis of the winding-number grid used for open meshes' filled volume.",

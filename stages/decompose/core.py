@@ -8,7 +8,6 @@ import json
 import shutil
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -17,43 +16,73 @@ from .convex import decompose_convex, hull_union_volume
 from .mesh import MeshError, check_units, clean_mesh, decimate, load_mesh, mass_properties
 from .mjcf import hull_name, self_check, write_obj, write_object_mjcf
 from .procedural import TriMesh, generate
-from .sources import ObjectSource
+from .simplify import cluster_to
+from .sources import ObjectSource, source_digest
 
-__all__ = ["CODE_VERSION", "SelfCheckError", "decompose_object", "load_object_mesh", "source_key"]
+__all__ = [
+    "CODE_VERSION",
+    "SelfCheckError",
+    "decompose_object",
+    "load_object_mesh",
+    "object_digest",
+    "source_key",
+]
 
 #: Bump when a code change alters the files decompose_object writes (invalidates caches).
-CODE_VERSION = "decompose-4"
+CODE_VERSION = "decompose-5"
 
 _PARTIAL = ".partial"
+
+#: A mesh over visual_faces is first vertex-clustered to at most this many times that many
+#: faces before cleaning (cleaning a 2M-face scan with trimesh alone needs ~600 MB).
+_PRE_CLUSTER = 4
 
 
 class SelfCheckError(MeshError):
     """The produced MJCF failed the drop-on-a-plane self-check."""
 
+    def __init__(self, message: str, reason: str = "self_check_failed"):
+        super().__init__(message, reason)
 
-def _spec_json(spec: dict[str, Any]) -> str:
-    return json.dumps(spec, sort_keys=True, separators=(",", ":"))
+
+def _name(source: ObjectSource) -> str:
+    if source.name:
+        return source.name
+    return str(source.path_or_spec) if source.kind == "ycb" else f"catalog:{source.object_id}"
+
+
+def object_digest(source: ObjectSource) -> str:
+    """sha256 of what the object is made from now; a mesh file's is checked against the
+    planned one (the catalog entry travels inside the item, so it cannot change underfoot).
+
+    Raises:
+        MeshError: the mesh file cannot be read, or it changed since the run was planned.
+    """
+    try:
+        digest = source_digest(source)
+    except OSError as exc:
+        raise MeshError(
+            f"{_name(source)}: cannot read mesh file ({exc.strerror})", "unreadable_mesh"
+        ) from None
+    if source.kind == "ycb" and source.sha256 and digest != source.sha256:
+        raise MeshError(
+            f"{_name(source)}: mesh file changed while the run was going on; rerun",
+            "source_changed",
+        )
+    return digest
 
 
 def source_key(source: ObjectSource, cfg: DecomposeConfig) -> str:
-    """Cache key of one object: sha256 over the mesh content (or the procedural spec), the
-    object id and every config field that shapes the output (not the selection fields).
+    """Cache key of one object: sha256 over the code version, the object id and scale, the
+    sha256 of the mesh content (or the procedural spec) and every config field that shapes
+    the output (not the selection fields).
 
     Raises:
-        MeshError: the mesh file cannot be read.
+        MeshError: the mesh file cannot be read or changed since planning.
     """
     h = hashlib.sha256()
     h.update(f"{CODE_VERSION}\0{source.kind}\0{source.object_id}\0".encode())
-    if source.scale != 1.0:  # (unscaled objects keep their earlier keys)
-        h.update(f"scale={source.scale!r}\0".encode())
-    if source.kind == "ycb":
-        path = Path(source.path_or_spec)
-        try:
-            h.update(hashlib.sha256(path.read_bytes()).digest())
-        except OSError as exc:
-            raise MeshError(f"{path}: cannot read mesh file ({exc.strerror})") from None
-    else:
-        h.update(_spec_json(source.path_or_spec).encode())
+    h.update(f"scale={source.scale!r}\0source={object_digest(source)}\0".encode())
     params = {f: getattr(cfg, f) for f in SHAPE_FIELDS}
     h.update(json.dumps(params, sort_keys=True).encode())
     return h.hexdigest()
@@ -75,24 +104,34 @@ def _physical(source: ObjectSource, cfg: DecomposeConfig, volume: float) -> tupl
     return (cfg.mass * cube if cfg.mass > 0 else cfg.density * volume), friction
 
 
-def _load(source: ObjectSource) -> tuple[TriMesh, str]:
+def _load(source: ObjectSource, visual_faces: int) -> tuple[TriMesh, str, int]:
+    """(cleaned mesh of at most ``visual_faces`` faces, its name, the source's face count)."""
+    name = _name(source)
     if source.kind == "ycb":
-        return load_mesh(source.path_or_spec), str(source.path_or_spec)
-    name = f"catalog:{source.object_id}"
-    try:
-        return generate(source.path_or_spec["shape"], source.path_or_spec["dims"]), name
-    except ValueError as exc:
-        raise MeshError(f"{name}: {exc}") from None
+        raw = load_mesh(source.path_or_spec, name)
+    else:
+        try:
+            raw = generate(source.path_or_spec["shape"], source.path_or_spec["dims"])
+        except ValueError as exc:
+            raise MeshError(f"{name}: {exc}", "bad_mesh") from None
+    n_faces = len(raw.faces)
+    if n_faces <= visual_faces:
+        return clean_mesh(raw, name), name, n_faces
+    # huge scan: cluster before cleaning (memory), then decimate to the visual bound
+    mesh = clean_mesh(cluster_to(raw, _PRE_CLUSTER * visual_faces), name)
+    del raw
+    return decimate(mesh, visual_faces), name, n_faces
 
 
 def load_object_mesh(source: ObjectSource, cfg: DecomposeConfig) -> TriMesh:
-    """The object's mesh as decompose_object sees it: loaded, cleaned, unit-checked, in [m].
+    """The object's mesh as decompose_object sees it: loaded, cleaned, bounded to
+    ``visual_faces`` faces, unit-checked, in [m].
 
     Raises:
         MeshError: bad input mesh.
     """
-    raw, name = _load(source)
-    mesh = check_units(clean_mesh(raw, name), cfg.units, cfg.min_extent, cfg.max_extent, name).mesh
+    mesh, name, _ = _load(source, cfg.visual_faces)
+    mesh = check_units(mesh, cfg.units, cfg.min_extent, cfg.max_extent, name).mesh
     return _scaled(mesh, source.scale)
 
 
@@ -100,34 +139,44 @@ def _scaled(mesh: TriMesh, scale: float) -> TriMesh:
     return mesh if scale == 1.0 else TriMesh(mesh.vertices * scale, mesh.faces)
 
 
-def decompose_object(source: ObjectSource, cfg: DecomposeConfig, out_dir: Path) -> dict:
+def decompose_object(
+    source: ObjectSource,
+    cfg: DecomposeConfig,
+    out_dir: Path,
+    timings: dict[str, float] | None = None,
+) -> dict:
     """Decomposes one object and writes object.xml, visual.obj, hull_*.obj and props.json.
 
     Files are written to ``out_dir/.partial`` and moved into ``out_dir`` only after the
-    self-check passed; on any error nothing is left in ``out_dir``.
+    self-check passed; on any error nothing is left in ``out_dir``. The files depend on the
+    source's content, the config and the code only (no clock, no absolute path).
 
     Args:
         source: the object (from list_sources).
         cfg: decompose config.
         out_dir: existing, empty directory.
+        timings: if given, filled with the wall-clock seconds of each step and "total"
+            (kept out of the files: they are not part of the object's content).
 
     Returns:
-        The props dict (also written as props.json), including "self_check".
+        The props dict (also written as props.json), including "self_check" and
+        "source_sha256".
 
     Raises:
-        MeshError: bad input mesh (one line naming the file and the problem).
+        MeshError: bad input mesh, CoACD failure (one line naming the file and the problem;
+            ``reason`` says which kind).
         SelfCheckError: the produced MJCF does not compile or does not settle on a plane.
     """
     t0 = time.perf_counter()
-    timings: dict[str, float] = {}
+    timings = {} if timings is None else timings
 
     def lap(name: str, since: float) -> float:
         now = time.perf_counter()
         timings[name] = round(now - since, 4)
         return now
 
-    raw, name = _load(source)
-    mesh = clean_mesh(raw, name)
+    digest = object_digest(source)
+    mesh, name, source_faces = _load(source, cfg.visual_faces)
     units = check_units(mesh, cfg.units, cfg.min_extent, cfg.max_extent, name)
     mesh = _scaled(units.mesh, source.scale)
     lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
@@ -138,14 +187,19 @@ def decompose_object(source: ObjectSource, cfg: DecomposeConfig, out_dir: Path) 
     mp = mass_properties(mesh, grid=cfg.fill_grid)
     if not mp.volume > 1e-6 * float(np.prod(np.maximum(extents, 1e-9))):
         raise MeshError(
-            f"{name}: zero filled volume ({mp.volume:.3g} m^3; flat or open surface), need a solid"
+            f"{name}: zero filled volume ({mp.volume:.3g} m^3; flat or open surface), need a solid",
+            "degenerate_mesh",
         )
     t = lap("filled_volume", t)
     coarse = decimate(mesh, cfg.decimate_faces)
     t = lap("decimate", t)
-    hulls, parts = decompose_convex(coarse, cfg)
+    try:
+        hulls, parts = decompose_convex(coarse, cfg)
+    except Exception as exc:  # CoACD raises RuntimeError (and others) on meshes it cannot take
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise MeshError(f"{name}: CoACD failed ({msg})", "coacd_failed") from None
     if not hulls:
-        raise MeshError(f"{name}: CoACD produced no non-degenerate convex hull")
+        raise MeshError(f"{name}: CoACD produced no non-degenerate convex hull", "coacd_failed")
     t = lap("coacd", t)
     hull_volume = hull_union_volume(hulls)
     parts_volume = hull_volume if parts is hulls else hull_union_volume(parts)
@@ -197,14 +251,16 @@ def decompose_object(source: ObjectSource, cfg: DecomposeConfig, out_dir: Path) 
             "bbox_centre_in_source": [float(x) for x in centre],
             "coacd": {f: getattr(cfg, f) for f in _COACD_FIELDS},
             "self_check": check.as_dict(),
-            "seconds": round(time.perf_counter() - t0, 4),
-            "timings": timings,
+            "source_sha256": digest,
         }
+        if source_faces != len(mesh.faces) and source_faces > cfg.visual_faces:
+            props["source_faces"] = source_faces  # reduced to visual_faces
         (partial / "props.json").write_text(json.dumps(props, indent=2, sort_keys=True) + "\n")
         for f in sorted(partial.iterdir()):
             f.rename(out_dir / f.name)
     finally:
         shutil.rmtree(partial, ignore_errors=True)
+    timings["total"] = round(time.perf_counter() - t0, 4)
     return props
 
 

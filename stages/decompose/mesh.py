@@ -23,11 +23,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import NamedTuple
 
-import fast_simplification
 import numpy as np
 import trimesh
 
 from .procedural import TriMesh
+from .simplify import reduce_faces
 
 __all__ = [
     "MassProps",
@@ -46,7 +46,16 @@ _MM_SCALE = 1e-3
 
 
 class MeshError(ValueError):
-    """Bad input mesh; the message is one line naming the file and what is wrong."""
+    """Bad input mesh; the message is one line naming the file and what is wrong.
+
+    ``reason`` is the kind of problem, the rejection reason the decompose stage records:
+    unreadable_mesh, empty_mesh, bad_mesh, degenerate_mesh, bad_units, coacd_failed,
+    self_check_failed, source_changed.
+    """
+
+    def __init__(self, message: str, reason: str = "bad_mesh"):
+        super().__init__(message)
+        self.reason = reason
 
 
 class UnitResult(NamedTuple):
@@ -66,34 +75,60 @@ class MassProps(NamedTuple):
     method: str  # "closed", "hole_filled" or "winding"
 
 
-def _parse_obj(path: Path) -> TriMesh:
+#: Records converted to arrays at a time while parsing an OBJ (bounds the parser's memory).
+_BATCH = 100_000
+
+
+def _parse_obj(path: Path, name: str) -> TriMesh:
+    """Geometry of an OBJ file; records go to arrays in batches (a 2M-face scan needs a few
+    hundred MB as Python lists, ~30 bytes a number, against 8 in an array)."""
+    vert_blocks: list[np.ndarray] = []
+    face_blocks: list[np.ndarray] = []
     vertices: list[list[bytes]] = []
     faces: list[tuple[int, int, int]] = []
+    n_before = 0  # vertices in earlier blocks
+
+    def flush_vertices() -> None:
+        nonlocal n_before
+        try:
+            vert_blocks.append(np.array(vertices, dtype=np.float64).reshape(-1, 3))
+        except ValueError:
+            raise MeshError(
+                f"{name}: malformed vertex record (need 3 numbers per 'v')", "unreadable_mesh"
+            ) from None
+        n_before += len(vertices)
+        vertices.clear()
+
     with path.open("rb") as fh:
         for lineno, line in enumerate(fh, 1):
             if line.startswith(b"v "):
                 vertices.append(line.split()[1:4])
+                if len(vertices) >= _BATCH:
+                    flush_vertices()
             elif line.startswith(b"f "):
                 try:
                     idx = [int(tok.split(b"/")[0]) for tok in line.split()[1:]]
                 except ValueError:
-                    raise MeshError(f"{path}: malformed face record on line {lineno}") from None
-                n = len(vertices)
+                    raise MeshError(
+                        f"{name}: malformed face record on line {lineno}", "unreadable_mesh"
+                    ) from None
+                n = n_before + len(vertices)
                 idx = [i - 1 if i > 0 else n + i for i in idx]
                 faces.extend((idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1))
-    try:
-        v = np.array(vertices, dtype=np.float64).reshape(-1, 3)
-    except ValueError:
-        raise MeshError(f"{path}: malformed vertex record (need 3 numbers per 'v')") from None
-    f = np.array(faces, dtype=np.int64).reshape(-1, 3)
-    return TriMesh(v, f)
+                if len(faces) >= _BATCH:
+                    face_blocks.append(np.array(faces, dtype=np.int64).reshape(-1, 3))
+                    faces.clear()
+    flush_vertices()
+    face_blocks.append(np.array(faces, dtype=np.int64).reshape(-1, 3))
+    return TriMesh(np.concatenate(vert_blocks), np.concatenate(face_blocks))
 
 
-def load_mesh(path: str | Path) -> TriMesh:
+def load_mesh(path: str | Path, name: str | None = None) -> TriMesh:
     """Loads the geometry of a mesh file (OBJ parsed here; STL/PLY/OFF/GLB via trimesh).
 
     Args:
         path: mesh file.
+        name: how messages name the file (default: the path).
 
     Returns:
         The raw triangle mesh, coordinates as stored in the file.
@@ -102,35 +137,39 @@ def load_mesh(path: str | Path) -> TriMesh:
         MeshError: missing, empty or unreadable file, no triangles, bad indices, NaN/inf vertices.
     """
     path = Path(path)
+    name = str(path) if name is None else name
     if not path.is_file():
-        raise MeshError(f"{path}: mesh file does not exist")
+        raise MeshError(f"{name}: mesh file does not exist", "unreadable_mesh")
     if path.stat().st_size == 0:
-        raise MeshError(f"{path}: mesh file is empty")
+        raise MeshError(f"{name}: mesh file is empty", "empty_mesh")
     if path.suffix.lower() == ".obj":
         try:
-            mesh = _parse_obj(path)
+            mesh = _parse_obj(path, name)
         except UnicodeDecodeError:
-            raise MeshError(f"{path}: not a text OBJ file") from None
+            raise MeshError(f"{name}: not a text OBJ file", "unreadable_mesh") from None
+        except OSError as exc:
+            raise MeshError(f"{name}: cannot read ({exc.strerror})", "unreadable_mesh") from None
     else:
         try:
             loaded = trimesh.load(path, force="mesh", process=False, skip_materials=True)
         except Exception as exc:  # trimesh raises many types for garbage input
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise MeshError(f"{path}: not a readable mesh ({msg})") from None
+            raise MeshError(f"{name}: not a readable mesh ({msg})", "unreadable_mesh") from None
         mesh = TriMesh(
             np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64),
             np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64),
         )
     if len(mesh.vertices) == 0 or len(mesh.faces) == 0:
         raise MeshError(
-            f"{path}: not a mesh (found {len(mesh.vertices)} vertices, "
-            f"{len(mesh.faces)} triangles; need both)"
+            f"{name}: not a mesh (found {len(mesh.vertices)} vertices, "
+            f"{len(mesh.faces)} triangles; need both)",
+            "empty_mesh",
         )
     if not np.isfinite(mesh.vertices).all():
         bad = int((~np.isfinite(mesh.vertices)).any(axis=1).sum())
-        raise MeshError(f"{path}: {bad} vertices have NaN or infinite coordinates")
+        raise MeshError(f"{name}: {bad} vertices have NaN or infinite coordinates")
     if mesh.faces.min() < 0 or mesh.faces.max() >= len(mesh.vertices):
-        raise MeshError(f"{path}: face indices out of range [1, {len(mesh.vertices)}]")
+        raise MeshError(f"{name}: face indices out of range [1, {len(mesh.vertices)}]")
     return mesh
 
 
@@ -146,15 +185,21 @@ def clean_mesh(mesh: TriMesh, name: str = "mesh") -> TriMesh:
     Raises:
         MeshError: nothing is left after cleaning.
     """
-    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True, validate=True)
-    tm.remove_unreferenced_vertices()
-    if len(tm.faces) == 0:
-        raise MeshError(f"{name}: all faces are degenerate (zero area)")
-    trimesh.repair.fix_winding(tm)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        flipped = tm.volume < 0
-    if flipped:
-        tm.invert()
+    try:
+        tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True, validate=True)
+        tm.remove_unreferenced_vertices()
+        if len(tm.faces) == 0:
+            raise MeshError(f"{name}: all faces are degenerate (zero area)", "degenerate_mesh")
+        trimesh.repair.fix_winding(tm)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            flipped = tm.volume < 0
+        if flipped:
+            tm.invert()
+    except MeshError:
+        raise
+    except Exception as exc:  # trimesh/networkx on a mesh beyond repair
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise MeshError(f"{name}: mesh cannot be repaired ({msg})", "bad_mesh") from None
     return TriMesh(np.asarray(tm.vertices, dtype=np.float64), np.asarray(tm.faces, np.int64))
 
 
@@ -184,33 +229,33 @@ def check_units(
                 raise MeshError(
                     f"{name}: largest extent {extent:.4g} is implausible in metres (max "
                     f"{max_extent} m) and looks like millimetres; set units='mm' or "
-                    "'auto_convert'"
+                    "'auto_convert'",
+                    "bad_units",
                 )
             scale, note = _MM_SCALE, f"converted from mm (extent {extent:.4g} > {max_extent} m)"
     size = extent * scale
     if units != "m" and not (min_extent <= size <= max_extent):
         raise MeshError(
             f"{name}: largest extent {size:.4g} m is outside the plausible range "
-            f"[{min_extent}, {max_extent}] m (units={units!r})"
+            f"[{min_extent}, {max_extent}] m (units={units!r})",
+            "bad_units",
         )
     return UnitResult(TriMesh(mesh.vertices * scale, mesh.faces), scale, note)
 
 
 def decimate(mesh: TriMesh, target_faces: int) -> TriMesh:
-    """Quadric-edge-collapse decimation to about ``target_faces`` faces (no-op when smaller).
+    """Reduces a cleaned mesh to at most ``target_faces`` faces (no-op when it has no more).
+
+    Quadric edge collapse; where that stalls above the target, vertex clustering first
+    (:func:`stages.decompose.simplify.reduce_faces`).
 
     Args:
         mesh: cleaned mesh.
-        target_faces: wanted face count; 0 = off.
+        target_faces: bound on the face count; 0 = off.
     """
     if target_faces <= 0 or len(mesh.faces) <= target_faces:
         return mesh
-    v, f = fast_simplification.simplify(
-        mesh.vertices.astype(np.float64),
-        mesh.faces.astype(np.int64),
-        target_reduction=1.0 - target_faces / len(mesh.faces),
-    )
-    return clean_mesh(TriMesh(np.asarray(v, np.float64), np.asarray(f, np.int64)), "decimated")
+    return reduce_faces(mesh, target_faces, lambda m: clean_mesh(m, "decimated"))
 
 
 def _is_closed(faces: np.ndarray) -> bool:

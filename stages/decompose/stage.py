@@ -3,14 +3,20 @@
 Shard layout::
 
     objects/<object_id>/{object.xml, visual.obj, hull_*.obj, props.json}
-    objects.json            index: object id -> props (hull count, mass, errors, seconds, ...)
+    objects.json            index: object id -> props (hull count, mass, errors, source sha256)
 
-Objects whose mesh content and shaping params are unchanged are restored from the stage's
-content cache instead of being decomposed again.
+The files hold no wall-clock data (timings go to the events log) and no absolute paths, so
+the artifact id is a function of the sources' content, the params and the code. Objects whose
+mesh content and shaping params are unchanged are restored from the stage's content cache
+instead of being decomposed again. An object that cannot be made (unreadable, empty or
+degenerate mesh, implausible size, CoACD failure, failed self-check) is a rejection with a
+one-line reason naming it; the other objects are published and the summary lists every
+failed one.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import statistics
@@ -21,7 +27,8 @@ from typing import Any
 
 from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
 from stages.decompose.config import DecomposeConfig
-from stages.decompose.core import SelfCheckError, decompose_object, source_key
+from stages.decompose.core import decompose_object, source_key
+from stages.decompose.mesh import MeshError
 from stages.decompose.sources import ObjectSource, list_sources
 
 __all__ = ["Decompose", "OBJECTS_DIR", "INDEX_FILE", "held_out_ids", "object_dirs"]
@@ -42,26 +49,36 @@ class Decompose(Stage):
     def plan(self, cfg: DecomposeConfig, upstream: Mapping, repo_root: Path) -> list[ObjectSource]:
         return list_sources(cfg, repo_root)
 
+    def input_fingerprint(self, items: Sequence[ObjectSource]) -> str:
+        # the sources' content: a mesh edited in place makes the shard stale
+        h = hashlib.sha256()
+        for item in items:
+            h.update(f"{item.object_id}\0{item.sha256}\n".encode())
+        return h.hexdigest()
+
     def process(self, item: ObjectSource, ctx: ItemContext) -> ItemResult:
         out = ctx.out_dir / OBJECTS_DIR / item.object_id
         out.mkdir(parents=True)
-        key = source_key(item, ctx.cfg)
         t0 = time.perf_counter()
-        cached = ctx.restore(key, out)
-        if cached:
-            props = json.loads((out / "props.json").read_text())
-        else:
-            try:
-                props = decompose_object(item, ctx.cfg, out)
-            except SelfCheckError as exc:
-                shutil.rmtree(out, ignore_errors=True)
-                return ItemResult(item.object_id, False, "self_check_failed", {"error": str(exc)})
-            ctx.remember(key, out)
+        timings: dict[str, float] = {}
+        try:
+            key = source_key(item, ctx.cfg)
+            cached = ctx.restore(key, out)
+            if cached:
+                props = json.loads((out / "props.json").read_text())
+            else:
+                props = decompose_object(item, ctx.cfg, out, timings)
+                ctx.remember(key, out)
+        except MeshError as exc:
+            shutil.rmtree(out, ignore_errors=True)
+            error = _one_line(item.object_id, exc)
+            return ItemResult(item.object_id, False, exc.reason, {"error": error})
         record = {
             "hulls": props.get("hull_count"),
             "volume_error": props.get("volume_error"),
-            "decompose_seconds": props.get("seconds"),
             "cached": cached,
+            "decompose_seconds": timings.get("total"),
+            "timings": timings,
             "wall_seconds": round(time.perf_counter() - t0, 4),
         }
         return ItemResult(item.object_id, True, None, record, payload=props)
@@ -76,7 +93,6 @@ class Decompose(Stage):
                     "hulls": p.get("hull_count"),
                     "volume_error": p.get("volume_error"),
                     "mass": p.get("mass"),
-                    "seconds": p.get("seconds"),
                 }
                 for k, p in index.items()
             },
@@ -98,8 +114,13 @@ class Decompose(Stage):
             "hulls_max": max(hulls),
             "volume_error_mean": round(statistics.fmean(errors), 4),
             "volume_error_max": round(max(errors), 4),
-            "decompose_seconds": round(sum(v["seconds"] or 0 for v in objs.values()), 2),
         }
+
+
+def _one_line(object_id: str, exc: Exception) -> str:
+    """'<object id>: <problem>' on one line (the problem names the file)."""
+    msg = " ".join(str(exc).split())
+    return msg if msg.startswith(f"{object_id}/") else f"{object_id}: {msg}"
 
 
 def object_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:

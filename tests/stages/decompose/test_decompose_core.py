@@ -1,6 +1,7 @@
 """End-to-end decompose_object, sources and cache keys (stages/decompose/core.py, sources.py)."""
 
 import dataclasses
+import hashlib
 import json
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from pipeline.errors import ConfigError
 from stages.decompose import (
     DecomposeConfig,
     MeshError,
@@ -92,18 +94,18 @@ def test_concave_objects_get_several_hulls(procedural):
 def test_determinism(tmp_path):
     cfg = dataclasses.replace(CHEAP, objects=("bowl",), max_convex_hull=4, threshold=0.2)
     (src,) = list_sources(cfg, REPO)
+    timings = {}
     for name in ("a", "b"):
         (tmp_path / name).mkdir()
-        decompose_object(src, cfg, tmp_path / name)
+        decompose_object(src, cfg, tmp_path / name, timings)
+    # every file byte for byte, props.json included: it holds no wall-clock data
     for f in sorted((tmp_path / "a").iterdir()):
-        other = tmp_path / "b" / f.name
-        if f.name == "props.json":
-            a, b = (json.loads(p.read_text()) for p in (f, other))
-            for timing in ("seconds", "timings"):
-                a.pop(timing), b.pop(timing)
-            assert a == b
-        else:
-            assert f.read_bytes() == other.read_bytes(), f.name
+        assert f.read_bytes() == (tmp_path / "b" / f.name).read_bytes(), f.name
+    props = json.loads((tmp_path / "a" / "props.json").read_text())
+    assert not {"seconds", "timings"} & set(props)
+    assert props["source_sha256"] == src.sha256 and len(src.sha256) == 64
+    # the timings go to the caller instead
+    assert {"coacd", "self_check", "total"} <= set(timings) and timings["total"] > 0
 
 
 @pytest.mark.slow
@@ -149,6 +151,18 @@ def test_source_key_changes_with_params_and_content(tmp_path):
     assert key == source_key(src, dataclasses.replace(cfg, objects=("obj_a",)))
     _box_obj(tmp_path / "obj_a.obj", size=(0.05, 0.04, 0.031))
     assert key != source_key(src, cfg)
+    # a planned source carries its content hash; a file edited after planning is refused
+    root = tmp_path / "ycb"
+    (root / "001_box" / "google_16k").mkdir(parents=True)
+    mesh = root / "001_box" / "google_16k" / "textured.obj"
+    _box_obj(mesh)
+    (planned,) = list_sources(DecomposeConfig(source="ycb", ycb_root=str(root)), REPO)
+    assert planned.sha256 == hashlib.sha256(mesh.read_bytes()).hexdigest()
+    assert planned.name == "001_box/google_16k/textured.obj"
+    _box_obj(mesh, size=(0.05, 0.04, 0.032))
+    with pytest.raises(MeshError, match="changed while the run") as info:
+        source_key(planned, cfg)
+    assert info.value.reason == "source_changed"
     spec = list_sources(cfg, REPO)[0]
     bigger = spec._replace(path_or_spec={**spec.path_or_spec, "mass": 1.0})
     assert source_key(spec, cfg) != source_key(bigger, cfg)
@@ -159,17 +173,18 @@ def _flat(path: Path):
 
 
 @pytest.mark.parametrize(
-    ("make", "needle"),
+    ("make", "needle", "reason"),
     [
-        (lambda p: p.write_text(""), "empty"),
-        (lambda p: p.write_text("not a mesh at all\n"), "not a mesh"),
-        (_flat, "zero filled volume"),
-        (lambda p: p.write_text("v 0 0 0\nv 1 0 0\nv 0 nan 1\nf 1 2 3\n"), "NaN"),
-        (lambda p: _box_obj(p, scale=1000.0), "millimetres"),
+        (lambda p: p.write_text(""), "empty", "empty_mesh"),
+        (lambda p: p.write_text("not a mesh at all\n"), "not a mesh", "empty_mesh"),
+        (_flat, "zero filled volume", "degenerate_mesh"),
+        (lambda p: p.write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n"), "degenerate", None),
+        (lambda p: p.write_text("v 0 0 0\nv 1 0 0\nv 0 nan 1\nf 1 2 3\n"), "NaN", "bad_mesh"),
+        (lambda p: _box_obj(p, scale=1000.0), "millimetres", "bad_units"),
     ],
-    ids=["empty", "not_a_mesh", "zero_volume", "nan", "millimetres"],
+    ids=["empty", "not_a_mesh", "zero_volume", "collinear", "nan", "millimetres"],
 )
-def test_bad_meshes_raise_and_write_nothing(tmp_path, make, needle):
+def test_bad_meshes_raise_and_write_nothing(tmp_path, make, needle, reason):
     path = tmp_path / "bad.obj"
     make(path)
     out = tmp_path / "out"
@@ -177,6 +192,23 @@ def test_bad_meshes_raise_and_write_nothing(tmp_path, make, needle):
     with pytest.raises(MeshError, match=needle) as info:
         decompose_object(ObjectSource("bad", "ycb", str(path)), CHEAP, out)
     assert str(path) in str(info.value) and "\n" not in str(info.value)
+    assert info.value.reason == (reason or "degenerate_mesh")
+    assert list(out.iterdir()) == []
+
+
+def test_coacd_failure_is_a_mesh_error_naming_the_file(tmp_path, monkeypatch):
+    import coacd
+
+    def broken(*args, **kwargs):  # what CoACD raises on input it cannot take
+        raise RuntimeError("CoACD: mesh is not 2-manifold\n(details)")
+
+    monkeypatch.setattr(coacd, "run_coacd", broken)
+    src = _box_obj(tmp_path / "box.obj")
+    out = tmp_path / "out"
+    out.mkdir()
+    with pytest.raises(MeshError, match=r"box.obj: CoACD failed \(CoACD: mesh is not") as info:
+        decompose_object(src, CHEAP, out)
+    assert info.value.reason == "coacd_failed" and "\n" not in str(info.value)
     assert list(out.iterdir()) == []
 
 
@@ -192,11 +224,11 @@ def test_self_check_failure_writes_nothing(tmp_path):
 
 
 def test_sources_errors(tmp_path):
-    with pytest.raises(ValueError, match="does not exist"):
+    with pytest.raises(ConfigError, match="does not exist"):
         list_sources(DecomposeConfig(source="ycb", ycb_root=str(tmp_path / "nope")), REPO)
-    with pytest.raises(ValueError, match="no scans found"):
+    with pytest.raises(ConfigError, match="no scans found"):
         list_sources(DecomposeConfig(source="ycb", ycb_root=str(tmp_path)), REPO)
-    with pytest.raises(ValueError, match="valid:"):
+    with pytest.raises(ConfigError, match="unknown catalog id 'teapot'; the 9 valid ids: can_l"):
         list_sources(DecomposeConfig(objects=("teapot",)), REPO)
     scan = tmp_path / "077_rubiks_cube" / "google_16k"
     scan.mkdir(parents=True)
@@ -204,6 +236,15 @@ def test_sources_errors(tmp_path):
     (tmp_path / "notes").mkdir()
     (src,) = list_sources(DecomposeConfig(source="ycb", ycb_root=str(tmp_path)), REPO)
     assert src.object_id == "077_rubiks_cube" and src.kind == "ycb"
+    cfg = DecomposeConfig(source="ycb", ycb_root=str(tmp_path), objects=("001_x", "077_rubik"))
+    with pytest.raises(ConfigError, match="unknown YCB ids '001_x', '077_rubik'; the 1 valid"):
+        list_sources(cfg, REPO)
+    # a long list is cut, saying how many there are and how to list them
+    for i in range(30):
+        (tmp_path / f"1{i:02d}_scan" / "google_16k").mkdir(parents=True)
+        (tmp_path / f"1{i:02d}_scan" / "google_16k" / "textured.obj").write_text("v 0 0 0\n")
+    with pytest.raises(ConfigError, match=r"the 31 valid ids: .*, \.\.\. \(31 in all; list them"):
+        list_sources(cfg, REPO)
 
 
 def test_config_validation():
