@@ -317,3 +317,29 @@ def test_scales_are_validated():
             DecomposeConfig(scales=bad)
     with pytest.raises(ValueError, match="decompose.scales"):
         DecomposeConfig(scales=(10.0,))
+
+
+@pytest.mark.slow
+def test_huge_scan_is_stored_with_a_bounded_visual_mesh(tmp_path):
+    """A 200k-face UV ellipsoid with a flat base (quadric decimation alone stalls on its pole
+    fans): the stored mesh and CoACD's input keep to their stated face counts."""
+    k = 223
+    m = trimesh.creation.uv_sphere(radius=1.0, count=[k, k])
+    v = np.asarray(m.vertices) * [0.04, 0.03, 0.05]
+    v[:, 2] = np.maximum(v[:, 2], -0.03)
+    path = tmp_path / "scan.obj"
+    trimesh.Trimesh(v, m.faces, process=False).export(path)
+    n_faces = len(m.faces)
+    assert n_faces > 190_000
+    cfg = dataclasses.replace(CHEAP, visual_faces=20_000, decimate_faces=1000)
+    (tmp_path / "out").mkdir()
+    props = decompose_object(ObjectSource("scan", "ycb", str(path)), cfg, tmp_path / "out")
+    visual = (tmp_path / "out" / "visual.obj").read_text().splitlines()
+    n_visual = sum(1 for line in visual if line.startswith("f "))
+    assert 15_000 <= n_visual <= 20_000 and props["faces"] == n_visual
+    assert props["source_faces"] == n_faces
+    assert props["faces_decimated"] <= 1000
+    assert props["self_check"]["ok"]
+    cut = np.pi * 0.4**2 * (3 - 0.4) / 3  # the unit sphere's cap below z = -0.6
+    solid = (4 / 3 * np.pi - cut) * 0.04 * 0.03 * 0.05
+    assert props["volume"] == pytest.approx(solid, rel=0.03)

@@ -120,6 +120,7 @@ def test_bad_meshes_are_rejected_and_the_good_object_is_published(tmp_path):
     assert rejected["004_flat"]["error"] == failed["004_flat"]
 
 
+@pytest.mark.slow
 def test_cli_bad_mesh_is_a_rejection_not_a_crash(tmp_path):
     ycb = tmp_path / "ycb"
     make_ycb(ycb, "002_bad", "")
