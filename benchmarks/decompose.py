@@ -142,12 +142,12 @@ def main(argv: list[str] | None = None) -> int:
     for cfg, src in sources:
         t = time.perf_counter()
         try:
-            props, hit = _cached(src, cfg, cache)
+            props, _ = _cached(src, cfg, cache)
         except MeshError as exc:
             print(f"{src.object_id:22s} FAILED: {exc}")
             rows.append({"object": src.object_id, "kind": src.kind, "error": str(exc)})
             continue
-        ours = props["seconds"] if not hit else time.perf_counter() - t
+        ours = time.perf_counter() - t  # decompose (or cache lookup) wall time
         row = {
             "object": src.object_id,
             "kind": src.kind,

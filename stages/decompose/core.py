@@ -184,7 +184,13 @@ def decompose_object(
     mesh = TriMesh(mesh.vertices - centre, mesh.faces)  # body origin = bbox centre
     extents = hi - lo
     t = lap("load_clean", t0)
-    mp = mass_properties(mesh, grid=cfg.fill_grid)
+    try:
+        mp = mass_properties(mesh, grid=cfg.fill_grid)
+    except MeshError:
+        raise
+    except (ValueError, FloatingPointError, MemoryError) as exc:  # numpy/trimesh on a bad mesh
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise MeshError(f"{name}: no filled volume ({msg})", "degenerate_mesh") from None
     if not mp.volume > 1e-6 * float(np.prod(np.maximum(extents, 1e-9))):
         raise MeshError(
             f"{name}: zero filled volume ({mp.volume:.3g} m^3; flat or open surface), need a solid",
