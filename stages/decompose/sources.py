@@ -44,7 +44,7 @@ class ObjectSource(NamedTuple):
     #: '' when the file could not be read (the object is then rejected, not the run)
     sha256: str = ""
     #: name used in props and messages: '<folder>/<ycb_mesh>/textured.obj' relative to the YCB
-    #: root (no absolute paths in outputs) or 'catalog:<id>'
+    #: root (no absolute paths in outputs); '' = the path, or 'catalog:<object id>'
     name: str = ""
 
 
@@ -169,11 +169,7 @@ def list_sources(cfg: DecomposeConfig, repo_root: Path) -> list[ObjectSource]:
         path = repo_root / CATALOG_PATH
         entries = load_catalog(path)
         keep = _select([e["id"] for e in entries], cfg.objects, "catalog", f"see {path}")
-        chosen = [
-            ObjectSource(e["id"], "procedural", e, name=f"catalog:{e['id']}")
-            for e in entries
-            if e["id"] in keep
-        ]
+        chosen = [ObjectSource(e["id"], "procedural", e) for e in entries if e["id"] in keep]
         return [_planned(s) for s in _with_variants(chosen, cfg.scales)]
     root = Path(cfg.ycb_root)
     root = root if root.is_absolute() else repo_root / root
