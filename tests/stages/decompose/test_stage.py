@@ -159,9 +159,10 @@ def cli(tmp_path, *args):
 @pytest.mark.parametrize(
     ("sets", "needle"),
     [
-        (
+        pytest.param(  # (run as a subprocess: slow)
             ["decompose.objects=[001_cube, 009_nope]"],
             "decompose.objects: unknown YCB id '009_nope'; the 2 valid ids: 001_cube, 002_box",
+            marks=pytest.mark.slow,
         ),
         (["decompose.ycb_root={root}/missing"], "missing does not exist"),
         (["decompose.ycb_root={root}/empty"], "no scans found (expected <id>_<name>/"),
