@@ -23,7 +23,11 @@ from stages.decompose import (
 )
 
 REPO = Path(__file__).resolve().parents[3]
-YCB = REPO.parent / "shared" / "ycb"
+#: the real scans beside the checkout (../shared/ycb; from a worktree in wt/, ../../shared/ycb)
+YCB = next(
+    (p for p in (REPO.parent / "shared" / "ycb", REPO.parents[1] / "shared" / "ycb") if p.is_dir()),
+    REPO.parent / "shared" / "ycb",
+)
 
 #: Cheap CoACD settings so the whole procedural set runs in seconds.
 CHEAP = DecomposeConfig(
