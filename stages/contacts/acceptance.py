@@ -21,6 +21,7 @@ Ferrari–Canny epsilon of :mod:`stages.contacts.quality` with MuJoCo's pad–ob
 
 from __future__ import annotations
 
+import copy
 from functools import cached_property
 from typing import NamedTuple
 
@@ -29,7 +30,7 @@ import numpy as np
 
 from stages.contacts.config import GRASP_MODES
 from stages.contacts.quality import epsilon_quality
-from stages.contacts.surface import ObjectSurface
+from stages.contacts.surface import ObjectSurface, nearest_hulls
 from stages.sim.scene import Scene
 
 __all__ = ["REASONS", "Acceptor", "ContactInfo"]
@@ -47,6 +48,7 @@ REASONS = (
     "no_opposition",
 )
 _SIDE_NZ = 0.7
+_SHIFT = 16  # bits the per-finger collision filters move masks by
 
 
 class ContactInfo(NamedTuple):
@@ -74,13 +76,20 @@ class Acceptor:
         cfg: the contacts config (tolerances).
         scene: the object scene built by :func:`stages.contacts.config.scene_from_config`.
         surface: surface queries of the same object.
+        reference: :meth:`first_touch` queries contacts with :meth:`set` (the full position
+            stage) rather than :meth:`collide` (same contacts, less work): the reference path.
     """
 
-    def __init__(self, cfg, scene: Scene, surface: ObjectSurface):
+    def __init__(self, cfg, scene: Scene, surface: ObjectSurface, reference: bool = False):
         self.cfg, self.scene, self.surface = cfg, scene, surface
         self.model = scene.model
         self.data = mujoco.MjData(self.model)
+        self.reference = reference
         self._fromto = np.zeros(6)
+        self._probe = mujoco.MjData(self.model)  # first_touch's collision queries
+        self._rest_qpos = self.model.qpos0.copy()
+        adr = scene.object_qpos_adr
+        self._rest_qpos[adr : adr + 7] = scene.object_rest_pose
 
     @cached_property
     def _geoms(self):
@@ -108,11 +117,69 @@ class Acceptor:
         mujoco.mj_fwdPosition(self.model, d)
         return d
 
+    def collide(self, wrist: np.ndarray, q: np.ndarray) -> mujoco.MjData:
+        """The contacts of a configuration (object at rest), as :meth:`set` finds them, in a
+        data of their own: only the kinematics and the collision detection (``mj_kinematics``,
+        ``mj_collision``; ``mj_fwdPosition`` also runs the inertia, constraint and actuator
+        stages, which no contact depends on). The contact list is bit for bit the one of
+        :meth:`set` (tests/stages/contacts/test_acceptance.py)."""
+        d, sc = self._probe, self.scene
+        d.qpos[:] = self._rest_qpos
+        d.qpos[sc.wrist_qpos_adr] = wrist
+        d.qpos[sc.finger_qpos_adr] = q
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_collision(self.model, d)
+        return d
+
+    @cached_property
+    def _finger_scenes(self) -> list[tuple[mujoco.MjModel, mujoco.MjData]] | None:
+        """Per finger, a copy of the model whose collision filter keeps only the pairs of that
+        finger's geoms with every other geom (None where the masks use the high bits).
+
+        The filter collides a pair when ``contype1 & conaffinity2 or contype2 & conaffinity1``.
+        With the finger's contype and everyone else's conaffinity moved 16 bits up, a pair of
+        two other geoms never collides, a pair of the finger with another geom exactly as
+        before, and two of the finger's own geoms never (:meth:`first_touch` ignores those).
+        The narrow phase of the kept pairs is unchanged, so their contacts are bit for bit the
+        full model's (tests/stages/contacts/test_acceptance.py)."""
+        m = self.model
+        ct, ca = m.geom_contype.astype(np.int64), m.geom_conaffinity.astype(np.int64)
+        if max(ct.max(), ca.max()) >= 1 << _SHIFT:
+            return None
+        out = []
+        for f in range(len(self.scene.hand.fingers)):
+            mine = self._geom_finger == f
+            mf = copy.copy(m)
+            mf.geom_contype[:] = np.where(mine, ct << _SHIFT, ct)
+            mf.geom_conaffinity[:] = np.where(mine, ca, ca << _SHIFT)
+            for b in range(m.nbody):  # the bodies' filter: the OR of their geoms'
+                geoms = m.geom_bodyid == b
+                mf.body_contype[b] = np.bitwise_or.reduce(mf.geom_contype[geoms], initial=0)
+                mf.body_conaffinity[b] = np.bitwise_or.reduce(mf.geom_conaffinity[geoms], initial=0)
+            out.append((mf, mujoco.MjData(mf)))
+        return out
+
+    def collide_finger(self, finger: int, wrist: np.ndarray, q: np.ndarray) -> mujoco.MjData:
+        """The contacts of one finger's geoms with any other geom, as :meth:`collide` finds
+        them (its own geoms' contacts with each other left out); :meth:`collide`'s data where
+        the per-finger models are not available."""
+        scenes = self._finger_scenes
+        if scenes is None:
+            return self.collide(wrist, q)
+        m, d = scenes[finger]
+        sc = self.scene
+        d.qpos[:] = self._rest_qpos
+        d.qpos[sc.wrist_qpos_adr] = wrist
+        d.qpos[sc.finger_qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        return d
+
     def blocked(self, wrist: np.ndarray, q: np.ndarray, object_depth: float = 0.005) -> bool:
         """Whether a start pose is plainly infeasible: any hand geom in the table, or a geom
         deeper than ``object_depth`` [m] in the object (the IK moves fingertips a few mm only).
         """
-        d = self.set(wrist, q)
+        d = self.set(wrist, q) if self.reference else self.collide(wrist, q)
         hand, obj, _, _, _ = self._geoms
         for c in d.contact[: d.ncon]:
             g1, g2 = int(c.geom[0]), int(c.geom[1])
@@ -170,7 +237,7 @@ class Acceptor:
             the object, or the finger hits the table or another finger)."""
             qq = q.copy()
             qq[idx] = q[idx] + t * (closed[idx] - q[idx])
-            d = self.set(wrist, qq)
+            d = self.set(wrist, qq) if self.reference else self.collide_finger(finger, wrist, qq)
             n = d.ncon
             if n == 0:
                 return 0
@@ -227,7 +294,10 @@ class Acceptor:
         """Signed distance of a finger's pad to the object and the nearest object point (world)."""
         _, _, hulls, pads, _ = self._geoms
         best, point = distmax, None
-        for h in hulls:
+        m, d, pad = self.model, self.data, int(pads[finger])
+        lower = np.linalg.norm(d.geom_xpos[hulls] - d.geom_xpos[pad], axis=1)
+        lower -= m.geom_rbound[hulls] + m.geom_rbound[pad]
+        for h in nearest_hulls(m, d, hulls, pad, lower, distmax, self._fromto):
             dist = mujoco.mj_geomDistance(
                 self.model, self.data, int(pads[finger]), int(h), distmax, self._fromto
             )

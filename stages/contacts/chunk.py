@@ -4,7 +4,8 @@ Sample ``i`` of (object, mode) has the global ``config_id = base + i`` and draws
 ``item_rng(cfg.seed, config_id)``; the IK of a chunk is batched, but every configuration's
 result depends only on its own sample (the batched solver's rows are bit for bit independent of
 the batch they are solved in, see tests/stages/ik/test_batch_independence.py), so the chunking
-never changes the output.
+never changes the output. The grasp modes' fits are solved in batches shared by the chunk's
+samples too (:mod:`stages.contacts.grasp_sampler`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 from pipeline.registry import item_rng
 from stages.contacts.acceptance import Acceptor
 from stages.contacts.config import GRASP_MODES, ContactsConfig, scene_from_config
+from stages.contacts.grasp_sampler import sample_grasps
 from stages.contacts.repair import repair
 from stages.contacts.sampling import sample_targets
 from stages.contacts.solve import solve_samples
@@ -58,19 +60,26 @@ def object_context(cfg: ContactsConfig, object_xml: str):
     return scene, surface, Acceptor(cfg, scene, surface)
 
 
-def run_chunk(cfg: ContactsConfig, item: WorkItem, solver: str | None = None) -> ChunkResult:
-    """Process one chunk (see the module docstring)."""
+def run_chunk(
+    cfg: ContactsConfig, item: WorkItem, solver: str | None = None, reference: bool = False
+) -> ChunkResult:
+    """Process one chunk (see the module docstring). ``reference``: the reference path of
+    the grasp sampler and the collision queries (same result, slower; for benchmarks and
+    tests)."""
     import time
 
     t0 = time.perf_counter()
     scene, surface, acc = object_context(cfg, item.object_xml)
+    if reference:
+        acc = Acceptor(cfg, scene, surface, reference=True)
     ids = np.arange(item.start, item.stop) + item.base
-    samples = [
-        sample_targets(
-            cfg, item.mode, scene, surface, item_rng(cfg.seed, int(i)), acc.blocked, acceptor=acc
+    rngs = [item_rng(cfg.seed, int(i)) for i in ids]
+    if item.mode in GRASP_MODES:  # the chunk's grasp fits share batched IK solves
+        samples = sample_grasps(
+            cfg, item.mode, scene, surface, rngs, acc.blocked, acc, eager=reference
         )
-        for i in ids
-    ]
+    else:
+        samples = [sample_targets(cfg, item.mode, scene, surface, r, acc.blocked) for r in rngs]
     mode_cfg = cfg.for_mode(item.mode)
     sol = solve_samples(mode_cfg, samples, solver)  # one batch; rows are bit-independent
     rejected: Counter[str] = Counter()

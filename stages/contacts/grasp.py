@@ -67,6 +67,8 @@ __all__ = [
     "closed_pose",
     "fit_pose",
     "grasp_site",
+    "min_horizontal_width",
+    "rim_sites",
     "site_targets",
     "squeezable",
 ]
@@ -214,10 +216,7 @@ def grasp_site(
         The site; after ``_TRIES`` failed draws the last across site regardless of its walls.
     """
     lo, hi = surface.bbox
-    too_wide = (
-        not axes
-        and min(_width(surface, _horizontal(p)) for p in np.linspace(0, np.pi, 13)) > APERTURE
-    )
+    too_wide = rim_sites(surface, axes)
     for _ in range(_TRIES):
         site = _rim(surface, rng) if too_wide else _across(surface, rng, axes)
         if site is not None:
@@ -225,6 +224,35 @@ def grasp_site(
     a = _horizontal(rng.uniform(0.0, 2 * np.pi))
     centre = (lo + hi) / 2
     return GraspSite(a, centre, surface.support(a), surface.support(-a), False, False)
+
+
+def rim_sites(surface: ObjectSurface, axes: list[tuple[int, float]]) -> bool:
+    """Whether :func:`grasp_site` draws rim sites on this object (too wide for the hand at
+    every sampled azimuth and no flat-face axes); otherwise it draws across sites."""
+    return (
+        not axes
+        and min(_width(surface, _horizontal(p)) for p in np.linspace(0, np.pi, 13)) > APERTURE
+    )
+
+
+def min_horizontal_width(surface: ObjectSurface) -> float:
+    """Smallest width of the object across any horizontal direction [m] (a lower bound of
+    ``support(a) + support(-a)`` for every horizontal unit ``a``).
+
+    The widths are those of the hull vertices projected onto the table plane; the smallest
+    width of a convex polygon is taken across one of its edges (rotating calipers), so the
+    minimum over the 2-D hull's edge normals is exact. 0 for a degenerate (flat) projection.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    xy = np.asarray(surface.vertices[:, :2], dtype=np.float64)
+    try:
+        hull = ConvexHull(xy)
+    except (QhullError, ValueError):
+        return 0.0
+    normals = hull.equations[:, :2]  # unit edge normals
+    proj = xy[hull.vertices] @ normals.T  # (V, E)
+    return float((proj.max(axis=0) - proj.min(axis=0)).min())
 
 
 def squeezable(normal: np.ndarray, up: float = _WALL_UP) -> np.ndarray:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Callable
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -27,17 +28,11 @@ from scipy.spatial.transform import Rotation
 from stages.contacts.config import GRASP_MODES
 from stages.contacts.faces import flat_axes
 from stages.contacts.grasp import (
-    FLAT_STANDOFF,
     PINCH_ELEVATION,
-    PINCH_FINGERS,
-    PINCH_STANDOFF,
-    PINCH_UP,
     PINCH_WIDTH,
-    closed_pose,
     fit_pose,
     grasp_site,
     site_targets,
-    squeezable,
 )
 from stages.contacts.grasp import STANDOFFS as GRASP_STANDOFFS
 from stages.contacts.grasp import TWIST as GRASP_TWIST
@@ -140,7 +135,9 @@ def sample_targets(
             from stages.contacts.acceptance import Acceptor
 
             acceptor = Acceptor(cfg, scene, surface)
-        return _grasp(cfg.sampling(mode), scene, surface, rng, blocked, tries, acceptor)
+        from stages.contacts.grasp_sampler import sample_grasps
+
+        return sample_grasps(cfg, mode, scene, surface, [rng], blocked, acceptor, tries)[0]
     for _ in range(tries):
         wrist, q = _push_start_pose(cfg, scene, surface, rng)
         if blocked is None or not blocked(wrist, q):
@@ -157,88 +154,14 @@ def _flat_axes(surface: ObjectSurface) -> list[tuple[int, float]]:
     return _FLAT_AXES[surface]
 
 
-def _grasp(cfg, scene, surface, rng, blocked, tries, acceptor) -> Sample:
-    """A grasp sample (see :mod:`stages.contacts.grasp`): fit, close, keep what touches.
-
-    Every start pose of the sample is drawn first (the generator's draws in the order a
-    one-by-one loop makes them) and their fits are solved in one batch (the batched IK's rows
-    do not depend on each other); then they are closed in order and the first that grasps is
-    the sample, exactly as if each had been solved when its turn came. A start pose that is
-    no pinch has two fits: its pads placed on the surface by the IK and the curl closure (on
-    a flat face the placement first, on a round object the closure first; every start pose's
-    first fit is tried before any second one). Around a round object both fits are first
-    solved with the thumb held near neutral (``grasp_thumb_posture_weight``: a thumb left at
-    its opposition limit cannot squeeze) and kept only if the grasp passes the acceptance
-    check as it stands; then both again with the free thumb (a held thumb cannot reach across
-    a wide object: it collides with the fingers or presses a pad too deep).
-    """
-    from stages.contacts.solve import solve_grasp_fits
-
-    spec = scene.hand
-    thumb = len(spec.fingers) - 1
-    obj_pos = scene.object_rest_pose[:3]
-    axes = _flat_axes(surface)
-    open_q = spec.pose_vector("open")
-    draws: list[Sample] = []
-    direct: list[bool] = []
-    held_fit: list[bool] = []  # the fit holds the thumb (around a round object)
-    held_thumb = cfg.grasp_thumb_posture_weight != cfg.thumb_posture_weight
-    order: list[tuple[int, int]] = []
-    for attempt in range(tries):
-        wrist, q, placed, point, normal, flat = _grasp_start_pose(cfg, scene, surface, rng, axes)
-        last = attempt == tries - 1
-        if not last and blocked is not None and blocked(wrist, open_q):
-            continue
-        # the placed pads a few mm off the surface, facing it (the IK seed recipe)
-        noise = rng.normal(0.0, cfg.grasp_noise_sigma, size=point.shape)
-        pinch = not placed.all()
-        # (standoff, placed directly): a pinch is placed; a flat face is placed first and
-        # closed onto where that fails, a round object the other way round
-        curl = (GRASP_STANDOFFS[attempt % len(GRASP_STANDOFFS)], False)
-        if pinch:
-            fits = [(PINCH_STANDOFF, True)]
-        else:
-            fits = [(FLAT_STANDOFF, True), curl] if flat else [curl, (FLAT_STANDOFF, True)]
-        # around a round object a held thumb first, then a free one (solve_grasp_fits)
-        for held in (True, False) if held_thumb and not (pinch or flat) else (False,):
-            for rank, (standoff, how) in enumerate(fits, start=0 if held else len(fits)):
-                goal = point + standoff * normal + noise + obj_pos
-                draws.append(Sample(wrist, q, placed, goal, normal))
-                direct.append(how)
-                held_fit.append(held)
-                order.append((rank, len(order)))
-    # every start pose's first fit in turn, then the second ones
-    keep = [k for _, k in sorted(order)]
-    draws, direct = [draws[k] for k in keep], [direct[k] for k in keep]
-    held = np.array([held_fit[k] for k in keep], dtype=bool)
-    sol = solve_grasp_fits(cfg, draws, held)
-    for k, fit in enumerate(draws):
-        placed, pinch = fit.contact, not fit.contact.all()
-        wrist, q_fit = sol.wrist[k], sol.q[k]
-        if direct[k]:
-            # a pinch's or a flat face's pads go (almost) onto the surface by the IK itself:
-            # closing along the curl from a standoff drives a fingertip's end into the table
-            # beside a thin object, and onto a flat face the pad's tip edge touches first
-            q, reach, on_tip = q_fit.copy(), np.zeros(len(placed)), placed.copy()
-        else:
-            # then every placed finger closes along its curl until it first touches
-            q, reach, on_tip = _close(scene, acceptor, wrist, q_fit, placed)
-        on_tip &= _on_side(cfg, scene, surface, wrist, q, pinch=pinch)
-        acceptor.set(wrist, q)
-        on_tip &= np.array([acceptor.on_pad(f) for f in range(len(on_tip))])
-        need = max(cfg.grasp_fingers[0], PINCH_FINGERS if pinch else 1)
-        if on_tip[thumb] and on_tip[:thumb].sum() >= need:
-            sample = _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
-            if not held[k]:
-                return sample
-            # a held thumb that cannot reach (a wide object) collides with the fingers left
-            # fitted, or presses a pad too deep: the free thumb's fits follow
-            check = acceptor.check("grasp", sample.wrist, sample.q, sample.contact, sample.normal)
-            if check[0] is None:
-                return sample
-    if pinch:  # a thumb and one finger pinching a thin object pivot it out: no grasp
-        on_tip[:thumb] = False  # (rejected as no_opposition)
-    return _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
+@lru_cache(maxsize=8)
+def _neutral_pads(hand: str) -> np.ndarray:
+    """Pad centres of the neutral hand with the wrist at zero (world) [m].  # (F, 3)"""
+    spec = hand_scene(hand).hand
+    pads, _ = pad_frames(hand, np.zeros((1, 6)), spec.pose_vector("neutral")[None])
+    pads = pads[0]
+    pads.flags.writeable = False
+    return pads
 
 
 def _grasp_start_pose(cfg, scene, surface, rng, axes):
@@ -266,8 +189,8 @@ def _grasp_start_pose(cfg, scene, surface, rng, axes):
     for i in np.flatnonzero(~placed):
         idx = spec.finger_joint_indices(spec.fingers[i].name)
         q[idx] = spec.pose_vector("open")[idx]
-    pads0, _ = pad_frames(cfg.hand, np.zeros((1, 6)), spec.pose_vector("neutral")[None])
-    local = pads0[0] - scene.hand_pos  # wrist frame, x along the fingers, y toward the thumb
+    local = _neutral_pads(cfg.hand) - scene.hand_pos  # wrist frame, x along the fingers, y
+    # toward the thumb
     across = np.cross(site.a, [0.0, 0.0, 1.0])  # hand y when the fingers point along -a
     point, normal = site_targets(surface, site, across, local[:thumb, 1], placed[:thumb])
     goal = point + GRASP_STANDOFFS[0] * normal + obj_pos
@@ -278,63 +201,6 @@ def _grasp_start_pose(cfg, scene, surface, rng, axes):
     rot, pos = spin @ rot, centre + spin @ (pos - centre)
     wrist = wrist_from_pose(scene, rot[None], pos[None])[0]
     return wrist, q, placed, point, normal, site.flat
-
-
-def _close(scene, acceptor, wrist, q, placed):
-    """Close every placed finger from ``q`` until it touches (in finger order).
-
-    Returns:
-        Finger joints (J,), each finger's path fraction at the touch (F,) and whether the
-        tip body touched first (F,).
-    """
-    spec = scene.hand
-    n_f = len(spec.fingers)
-    limits = scene.model.jnt_range[[scene.model.joint(j).id for j in spec.finger_joints]]
-    closed = closed_pose(spec, limits)
-    q = q.copy()
-    reach = np.ones(n_f)
-    on_tip = np.zeros(n_f, dtype=bool)
-    for i in np.flatnonzero(placed):
-        reach[i], on_tip[i] = acceptor.first_touch(wrist, q, i, closed)
-        idx = spec.finger_joint_indices(spec.fingers[i].name)
-        q[idx] = q[idx] + reach[i] * (closed[idx] - q[idx])
-    return q, reach, on_tip
-
-
-def _on_side(cfg, scene, surface, wrist, q, pinch: bool) -> np.ndarray:
-    """Whether each pad's nearest surface point is on a squeezable wall (a pinch: also the
-    shoulders).  # (F,)"""
-    pads, _ = pad_frames(cfg.hand, wrist[None], q[None])
-    near = surface.nearest(pads[0] - scene.object_rest_pose[:3])
-    return squeezable(near.normal, PINCH_UP) if pinch else squeezable(near.normal)
-
-
-def _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip) -> Sample:
-    """The closed hand as the grasp: the thumb and the fingers whose tips touched a side wall
-    (at most ``grasp_fingers[1]``, the first to touch) contact; their targets are their pads'
-    own centres (moved along the surface by the noise), so the IK keeps the closed pose. A
-    placed finger that did not touch goes back to the fitted pose (pad about ``STANDOFF`` off,
-    where the held_states stage wraps it on) or opens where that pose is not clear."""
-    spec = scene.hand
-    n_f = len(spec.fingers)
-    thumb = n_f - 1
-    q = q.copy()
-    fingers = np.flatnonzero(on_tip[:thumb])
-    fingers = fingers[np.argsort(reach[fingers], kind="stable")][: cfg.grasp_fingers[1]]
-    contact = np.zeros(n_f, dtype=bool)
-    contact[fingers] = True
-    contact[thumb] = True
-    for i in np.flatnonzero(~contact):
-        idx = spec.finger_joint_indices(spec.fingers[i].name)
-        q[idx] = q_fit[idx]
-    acceptor.set(wrist, q)
-    for i in np.flatnonzero(~contact):
-        if acceptor.pad_distance(i)[0] < cfg.clearance + _CLEAR_MARGIN:
-            idx = spec.finger_joint_indices(spec.fingers[i].name)
-            q[idx] = spec.pose_vector("open")[idx]
-    pads, pad_n = pad_frames(cfg.hand, wrist[None], q[None])
-    facing = -pad_n[0]  # the alignment points stay where the pads face: the IK keeps the pose
-    return Sample(wrist=wrist, q=q, contact=contact, target=pads[0], normal=facing)
 
 
 def _push_start_pose(cfg, scene, surface, rng) -> tuple[np.ndarray, np.ndarray]:

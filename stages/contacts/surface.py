@@ -17,10 +17,12 @@ import numpy as np
 
 from stages.sim.object_mjcf import SceneError, load_object_spec
 
-__all__ = ["ObjectSurface", "SurfaceError", "SurfacePoint"]
+__all__ = ["PRUNE_MARGIN", "ObjectSurface", "SurfaceError", "SurfacePoint", "nearest_hulls"]
 
 _PROBE_RADIUS = 1e-5  # [m]
 _NORMAL_EPS = 1e-7  # [m]
+PRUNE_MARGIN = 1e-4
+"""Slack [m] of the hull pruning (:func:`nearest_hulls`) over the distance queries' accuracy."""
 
 
 class SurfaceError(ValueError):
@@ -39,6 +41,31 @@ class SurfacePoint(NamedTuple):
     point: np.ndarray
     normal: np.ndarray
     distance: np.ndarray
+
+
+def nearest_hulls(m, d, hulls, geom, lower, distmax, fromto) -> np.ndarray:
+    """The hulls, in their order, that can be the nearest to ``geom`` (or within ``distmax``
+    of it): all but those whose bounding-sphere lower bound ``lower`` on the distance exceeds
+    the distance of the hull with the smallest bound (by :data:`PRUNE_MARGIN`). A loop over
+    these keeping the first strictly nearest hull, as over all hulls, picks the same hull with
+    the same distance: a skipped hull is farther than that one, so it never was the first
+    nearest. ``fromto`` is scratch.  # (K,) hull geom ids
+
+    Args:
+        m, d: the model and data (``d``'s geom poses set).
+        hulls: candidate geom ids.  # (H,)
+        geom: the other geom.
+        lower: lower bounds of the distance of each hull to ``geom`` [m].  # (H,)
+        distmax: the queries' search radius [m].
+        fromto: scratch (6,).
+    """
+    if len(hulls) < 3:
+        return hulls
+    first = int(np.argmin(lower))
+    bound = min(
+        mujoco.mj_geomDistance(m, d, int(hulls[first]), int(geom), distmax, fromto), distmax
+    )
+    return hulls[lower <= bound + PRUNE_MARGIN]
 
 
 def _object_spec(object_xml: Path) -> mujoco.MjSpec:
@@ -129,10 +156,13 @@ class ObjectSurface:
         n = len(points)
         out_p, out_n, out_d = np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, np.inf)
         m, d, ft = self.model, self.data, self._fromto
+        centres = d.geom_xpos[self.hulls]
+        radii = m.geom_rbound[self.hulls] + m.geom_rbound[self.probe]
         for i, x in enumerate(points):
             d.geom_xpos[self.probe] = x
             best, best_to = np.inf, None
-            for g in self.hulls:
+            lower = np.linalg.norm(centres - x, axis=1) - radii
+            for g in nearest_hulls(m, d, self.hulls, self.probe, lower, distmax, ft):
                 dist = mujoco.mj_geomDistance(m, d, int(g), self.probe, distmax, ft)
                 if dist < best:
                     best, best_to = dist, ft[:3].copy()  # point on the hull

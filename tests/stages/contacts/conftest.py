@@ -32,3 +32,11 @@ def ball_xml(tmp_path_factory):
     data = tmp_path_factory.mktemp("ball_data")
     run("decompose", data, {"decompose": {"objects": ["ball"]}})
     return next((data / "decompose").glob("shard-*/objects/ball/object.xml"))
+
+
+@pytest.fixture(scope="session")
+def mug_xml(tmp_path_factory):
+    """A many-hull object (the mug: 23 convex hulls), where the hull pruning acts."""
+    data = tmp_path_factory.mktemp("mug_data")
+    run("decompose", data, {"decompose": {"objects": ["mug"]}})
+    return next((data / "decompose").glob("shard-*/objects/mug/object.xml"))

@@ -1,0 +1,72 @@
+"""The lazy, batched grasp sampler returns exactly the eager reference's samples and rows."""
+
+import numpy as np
+import pytest
+
+from pipeline.registry import item_rng
+from stages.contacts.acceptance import Acceptor
+from stages.contacts.chunk import WorkItem, run_chunk
+from stages.contacts.config import ContactsConfig, scene_from_config
+from stages.contacts.grasp_sampler import min_rank, sample_grasps
+from stages.contacts.sampling import _flat_axes, _grasp_start_pose
+from stages.contacts.surface import ObjectSurface
+
+
+def _context(xml):
+    cfg = ContactsConfig()
+    scene = scene_from_config(cfg, xml)
+    surface = ObjectSurface(xml)
+    return cfg, scene, surface
+
+
+@pytest.mark.parametrize("mode", ["grasp", "hold"])
+def test_lazy_samples_are_the_eager_ones_bit_for_bit(can_xml, mode):
+    cfg, scene, surface = _context(can_xml)
+    ids = range(3)
+    fast_acc = Acceptor(cfg, scene, surface)
+    ref_acc = Acceptor(cfg, scene, surface, reference=True)
+    fast = sample_grasps(
+        cfg, mode, scene, surface, [item_rng(3, i) for i in ids], fast_acc.blocked, fast_acc
+    )
+    ref = sample_grasps(
+        cfg,
+        mode,
+        scene,
+        surface,
+        [item_rng(3, i) for i in ids],
+        ref_acc.blocked,
+        ref_acc,
+        eager=True,
+    )
+    for a, b in zip(fast, ref, strict=True):
+        for x, y in zip(a, b, strict=True):
+            assert np.array_equal(x, y)
+
+
+@pytest.mark.slow
+def test_fast_chunk_accepts_exactly_what_the_reference_accepts(mug_xml):
+    """The whole chunk (sampling, IK, repair, the unchanged MuJoCo acceptance check): the
+    fast path's rows and rejection counts equal the reference path's, so it can neither
+    accept a configuration the reference rejects nor lose one it accepts."""
+    cfg = ContactsConfig()
+    for mode in ("grasp", "hold"):
+        item = WorkItem("mug", str(mug_xml), mode, 0, 3, 100)
+        ref = run_chunk(cfg, item, reference=True)
+        new = run_chunk(cfg, item)
+        assert new.rejected == ref.rejected
+        assert set(new.rows) == set(ref.rows)
+        for key, col in ref.rows.items():
+            assert np.array_equal(new.rows[key], col), key
+        assert len(ref.rows["config_id"]) + sum(ref.rejected.values()) == 3
+
+
+def test_min_rank_is_a_bound_of_the_drawn_start_poses(can_xml):
+    """The can: no site is narrower than a pinch, so no free-thumb start pose has a fit
+    before rank 2; with the hold mode's held thumb the bound is 0."""
+    cfg, scene, surface = _context(can_xml)
+    assert min_rank(cfg.sampling("grasp"), surface) == 2
+    assert min_rank(cfg.sampling("hold"), surface) == 0
+    axes = _flat_axes(surface)
+    for i in range(40):
+        placed = _grasp_start_pose(cfg, scene, surface, item_rng(5, i), axes)[2]
+        assert placed.all()  # no pinch
