@@ -6,9 +6,14 @@ from forward kinematics of random feasible configurations, and the same start po
 spec's neutral pose, wrist at zero). Everything runs on one thread; the table reports
 configurations per second per core, fingertip (pad) errors, iterations and the throughput ratio.
 Then the whole stage per object and mode: acceptance, an independent tolerance check, the share
-of accepted configurations in force closure (``closure_quality`` > 0) and CPU time.
+of accepted configurations in force closure (``closure_quality`` > 0) and CPU time, of the
+stage's path and of the reference path in the same run (the grasp sampler's eager draws and
+the full ``mj_fwdPosition`` collision queries; the rows must be identical); then per mode the
+acceptance, mean Ferrari-Canny epsilon, CPU-s per sample and the full profile's projected
+CPU-hours of both paths.
 
 Run from the repository root:  python -m benchmarks.contacts [--batch 512] [--mink 50] [--seed 0]
+    [--stage-samples 32] [--objects ball mug ...] [--no-reference]
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from stages.ik import IKProblem, IKResult, forward_points, solve_batched, solve_
 
 HAND = "dexforge_right"
 TOL = 1e-3  # [m]
+FULL_OBJECTS = 88  # the full profile's YCB objects (params.yaml, profiles.full)
 WRIST_SLIDE_WEIGHT = 3e-3  # [1/m]
 WRIST_HINGE_WEIGHT = 1e-3  # [1/rad]
 FINGER_WEIGHT = 3e-4  # [1/rad]
@@ -120,6 +126,12 @@ def main() -> int:
         nargs="*",
         default=["ball", "book", "bowl", "box", "brick", "can_large", "can_small", "mug", "stick"],
         help="procedural objects of the stage benchmark",
+    )
+    parser.add_argument(
+        "--no-reference",
+        dest="reference",
+        action="store_false",
+        help="skip the reference path of the stage benchmark (eager grasp sampling)",
     )
     args = parser.parse_args()
     if args.mink > args.batch or args.mink < 1:
@@ -279,23 +291,41 @@ def _stage_benchmark(args) -> None:
         scene, surface, acc = object_context(cfg, first)
         for mode in ("push", "grasp"):
             _solver_table(args, cfg, mode, sorted(objects)[0], scene, surface, acc)
-        # 2. the whole stage per object: acceptance, independent tolerance check, time
+        # 2. the whole stage per object: acceptance, independent tolerance check, CPU time of
+        # the stage's path and (unless --no-reference) of the reference path in the same run
+        # (eager grasp sampling, full mj_fwdPosition collision queries), rows compared
         print(
             "\nobject       mode   samples  accepted  rate   pads<=2mm&depth<=1mm  closure  "
-            "s/config  main rejections"
+            "s/config  ref s/config  speed-up  same rows  main rejections"
         )
-        total_s, total_n, accepted_total = Counter(), Counter(), Counter()
+        total_s, total_ref, total_n = Counter(), Counter(), Counter()
+        accepted_total, eps_sum = Counter(), Counter()
+        identical = True
         for obj in sorted(objects):
             xml = str(objects[obj] / "object.xml")
             for mode in cfg.modes:
+                item = WorkItem(obj, xml, mode, 0, cfg.samples(mode), 0)
                 t = time.process_time()
-                res = run_chunk(cfg, WorkItem(obj, xml, mode, 0, cfg.samples(mode), 0))
+                res = run_chunk(cfg, item)
                 dt = time.process_time() - t
+                ref_col, ratio_col, same_col = "-", "-", "-"
+                if args.reference:
+                    t = time.process_time()
+                    ref = run_chunk(cfg, item, reference=True)
+                    rt = time.process_time() - t
+                    total_ref[mode] += rt
+                    same = ref.rejected == res.rejected and all(
+                        np.array_equal(ref.rows[k], res.rows[k]) for k in ref.rows
+                    )
+                    identical &= same
+                    ref_col = f"{rt / cfg.samples(mode):.4f}"
+                    ratio_col, same_col = f"{rt / dt:.1f}x", "yes" if same else "NO"
                 total_s[mode] += dt
                 total_n[mode] += cfg.samples(mode)
                 rows = res.rows
                 n = len(rows["config_id"])
                 accepted_total[mode] += n
+                eps_sum[mode] += float(rows["closure_quality"].sum())
                 ok = np.all(
                     np.where(rows["in_contact"], np.abs(rows["surface_distance"]) <= 2e-3, True),
                     axis=1,
@@ -306,25 +336,49 @@ def _stage_benchmark(args) -> None:
                 print(
                     f"{obj:12s} {mode:5s}  {cfg.samples(mode):7d}  {n:8d}  "
                     f"{n / cfg.samples(mode):4.2f}  {frac:>20s}  {closed:>7s}  "
-                    f"{dt / cfg.samples(mode):8.4f}  " + ", ".join(f"{r} {k}" for r, k in top)
+                    f"{dt / cfg.samples(mode):8.4f}  {ref_col:>12s}  {ratio_col:>8s}  "
+                    f"{same_col:>9s}  " + ", ".join(f"{r} {k}" for r, k in top),
+                    flush=True,
                 )
-        for mode in total_n:
-            print(
-                f"{mode}: {1e3 * total_s[mode] / total_n[mode]:.1f} ms CPU per sampled "
-                f"configuration, {100 * accepted_total[mode] / total_n[mode]:.1f} % accepted"
-            )
-        # DexMove's 412k are push and grasp configurations (the hold mode is DexCompose's)
-        dexmove = [m for m in ("push", "grasp") if m in total_n]
-        n_all = sum(total_n[m] for m in dexmove)
-        per = sum(total_s[m] for m in dexmove) / max(n_all, 1)
-        acc_rate = sum(accepted_total[m] for m in dexmove) / max(n_all, 1)
-        print(f"stage cost {per * 1e3:.1f} ms CPU per sampled push or grasp configuration")
-        if acc_rate > 0:
-            hours = 412_000 / acc_rate * per / 3600
-            print(
-                f"acceptance {100 * acc_rate:.1f} %; full profile 412k accepted push and grasp "
-                f"configurations projected at {hours:.1f} CPU-hours ({hours / 2:.1f} h on 2 cores)"
-            )
+        _projection(args, total_s, total_ref, total_n, accepted_total, eps_sum, identical)
+
+
+def _projection(args, total_s, total_ref, total_n, accepted, eps_sum, identical) -> None:
+    """Per-mode table and the full profile's projected CPU-hours (params.yaml's sample counts
+    per object, :data:`FULL_OBJECTS` objects), for the stage's and the reference path."""
+    import yaml
+
+    root = Path(__file__).resolve().parents[1]
+    full = yaml.safe_load((root / "params.yaml").read_text())["profiles"]["full"]["contacts"]
+    print(
+        "\nmode   accepted/attempted  mean epsilon  CPU-s/sample  ref CPU-s/sample  speed-up  "
+        "full samples  full CPU-h  ref full CPU-h"
+    )
+    hours = ref_hours = 0.0
+    for mode in total_n:
+        n = total_n[mode]
+        per, ref = total_s[mode] / n, total_ref[mode] / n
+        count = FULL_OBJECTS * full.get(f"{mode}_samples", 0)
+        hours += count * per / 3600
+        ref_hours += count * ref / 3600
+        mean_eps = eps_sum[mode] / max(accepted[mode], 1)
+        ref_cols = f"{ref:16.4f}  {ref / per:7.1f}x" if args.reference else f"{'-':>16s}  {'-':>8s}"
+        print(
+            f"{mode:5s}  {accepted[mode]:8d}/{n:<9d}  {mean_eps:12.4f}  {per:12.4f}  {ref_cols}  "
+            f"{count:12d}  {count * per / 3600:9.2f}  "
+            + (f"{count * ref / 3600:14.2f}" if args.reference else f"{'-':>14s}")
+        )
+    print(
+        f"full profile contacts ({FULL_OBJECTS} objects x {full.get('push_samples')} push + "
+        f"{full.get('grasp_samples')} grasp + {full.get('hold_samples')} hold samples): "
+        f"{hours:.1f} CPU-h projected ({hours / 2:.1f} h on 2 cores)"
+        + (
+            f"; reference path {ref_hours:.1f} CPU-h, ratio {ref_hours / hours:.1f}x; "
+            f"rows {'identical' if identical else 'DIFFERENT'}"
+            if args.reference
+            else ""
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -21,7 +21,6 @@ Ferrari–Canny epsilon of :mod:`stages.contacts.quality` with MuJoCo's pad–ob
 
 from __future__ import annotations
 
-import copy
 from functools import cached_property
 from typing import NamedTuple
 
@@ -29,6 +28,7 @@ import mujoco
 import numpy as np
 
 from stages.contacts.config import GRASP_MODES
+from stages.contacts.filters import finger_models
 from stages.contacts.quality import epsilon_quality
 from stages.contacts.surface import ObjectSurface, nearest_hulls
 from stages.sim.scene import Scene
@@ -48,7 +48,6 @@ REASONS = (
     "no_opposition",
 )
 _SIDE_NZ = 0.7
-_SHIFT = 16  # bits the per-finger collision filters move masks by
 
 
 class ContactInfo(NamedTuple):
@@ -76,8 +75,9 @@ class Acceptor:
         cfg: the contacts config (tolerances).
         scene: the object scene built by :func:`stages.contacts.config.scene_from_config`.
         surface: surface queries of the same object.
-        reference: :meth:`first_touch` queries contacts with :meth:`set` (the full position
-            stage) rather than :meth:`collide` (same contacts, less work): the reference path.
+        reference: the reference path (same results, more work): :meth:`first_touch` and
+            :meth:`blocked` query contacts with :meth:`set` (the full position stage) rather
+            than :meth:`collide`, :meth:`pad_distance` queries every hull.
     """
 
     def __init__(self, cfg, scene: Scene, surface: ObjectSurface, reference: bool = False):
@@ -133,31 +133,10 @@ class Acceptor:
 
     @cached_property
     def _finger_scenes(self) -> list[tuple[mujoco.MjModel, mujoco.MjData]] | None:
-        """Per finger, a copy of the model whose collision filter keeps only the pairs of that
-        finger's geoms with every other geom (None where the masks use the high bits).
-
-        The filter collides a pair when ``contype1 & conaffinity2 or contype2 & conaffinity1``.
-        With the finger's contype and everyone else's conaffinity moved 16 bits up, a pair of
-        two other geoms never collides, a pair of the finger with another geom exactly as
-        before, and two of the finger's own geoms never (:meth:`first_touch` ignores those).
-        The narrow phase of the kept pairs is unchanged, so their contacts are bit for bit the
-        full model's (tests/stages/contacts/test_acceptance.py)."""
-        m = self.model
-        ct, ca = m.geom_contype.astype(np.int64), m.geom_conaffinity.astype(np.int64)
-        if max(ct.max(), ca.max()) >= 1 << _SHIFT:
-            return None
-        out = []
-        for f in range(len(self.scene.hand.fingers)):
-            mine = self._geom_finger == f
-            mf = copy.copy(m)
-            mf.geom_contype[:] = np.where(mine, ct << _SHIFT, ct)
-            mf.geom_conaffinity[:] = np.where(mine, ca, ca << _SHIFT)
-            for b in range(m.nbody):  # the bodies' filter: the OR of their geoms'
-                geoms = m.geom_bodyid == b
-                mf.body_contype[b] = np.bitwise_or.reduce(mf.geom_contype[geoms], initial=0)
-                mf.body_conaffinity[b] = np.bitwise_or.reduce(mf.geom_conaffinity[geoms], initial=0)
-            out.append((mf, mujoco.MjData(mf)))
-        return out
+        """Per finger, a model that collides only that finger's geoms with the others
+        (:func:`stages.contacts.filters.finger_models`) and its data."""
+        models = finger_models(self.model, self._geom_finger, len(self.scene.hand.fingers))
+        return None if models is None else [(m, mujoco.MjData(m)) for m in models]
 
     def collide_finger(self, finger: int, wrist: np.ndarray, q: np.ndarray) -> mujoco.MjData:
         """The contacts of one finger's geoms with any other geom, as :meth:`collide` finds
@@ -297,7 +276,9 @@ class Acceptor:
         m, d, pad = self.model, self.data, int(pads[finger])
         lower = np.linalg.norm(d.geom_xpos[hulls] - d.geom_xpos[pad], axis=1)
         lower -= m.geom_rbound[hulls] + m.geom_rbound[pad]
-        for h in nearest_hulls(m, d, hulls, pad, lower, distmax, self._fromto):
+        if not self.reference:
+            hulls = nearest_hulls(m, d, hulls, pad, lower, distmax, self._fromto)
+        for h in hulls:
             dist = mujoco.mj_geomDistance(
                 self.model, self.data, int(pads[finger]), int(h), distmax, self._fromto
             )

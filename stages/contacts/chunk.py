@@ -71,6 +71,8 @@ def run_chunk(
     t0 = time.perf_counter()
     scene, surface, acc = object_context(cfg, item.object_xml)
     if reference:
+        surface = ObjectSurface(item.object_xml)
+        surface.prune = False
         acc = Acceptor(cfg, scene, surface, reference=True)
     ids = np.arange(item.start, item.stop) + item.base
     rngs = [item_rng(cfg.seed, int(i)) for i in ids]

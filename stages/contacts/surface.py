@@ -132,6 +132,7 @@ class ObjectSurface:
         self._lo, self._hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         self._centred = self.vertices - (self._lo + self._hi) / 2
         self._fromto = np.zeros(6)
+        self.prune = True  # False: every hull queried (the reference path, same result)
         self.com = self.data.xipos[bid].copy()  # centre of mass, object frame
         self.com.flags.writeable = False
         self.radius = float(np.linalg.norm(self.vertices - self.com, axis=1).max())
@@ -162,7 +163,10 @@ class ObjectSurface:
             d.geom_xpos[self.probe] = x
             best, best_to = np.inf, None
             lower = np.linalg.norm(centres - x, axis=1) - radii
-            for g in nearest_hulls(m, d, self.hulls, self.probe, lower, distmax, ft):
+            hulls = self.hulls
+            if self.prune:
+                hulls = nearest_hulls(m, d, hulls, self.probe, lower, distmax, ft)
+            for g in hulls:
                 dist = mujoco.mj_geomDistance(m, d, int(g), self.probe, distmax, ft)
                 if dist < best:
                     best, best_to = dist, ft[:3].copy()  # point on the hull
