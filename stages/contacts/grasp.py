@@ -43,6 +43,7 @@ grasps, generalised by geometry:
 
 from __future__ import annotations
 
+import weakref
 from typing import NamedTuple
 
 import numpy as np
@@ -160,6 +161,24 @@ def _band(lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
     return max(z_lo, z_hi - _REACH), z_hi
 
 
+_SAMPLED_WIDTHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _sampled_widths(surface: ObjectSurface) -> np.ndarray:
+    """Widths across 13 azimuths in [0, pi] (computed once per surface).  # (13,)"""
+    if surface not in _SAMPLED_WIDTHS:
+        widths = np.array([_width(surface, _horizontal(p)) for p in np.linspace(0, np.pi, 13)])
+        widths.flags.writeable = False
+        _SAMPLED_WIDTHS[surface] = widths
+    return _SAMPLED_WIDTHS[surface]
+
+
+def _across_limit(surface: ObjectSurface) -> float:
+    """Widest across site drawn on a non-flat object [m]."""
+    widths = _sampled_widths(surface)
+    return min(APERTURE, widths.min() + _NARROW * (APERTURE - widths.min()))
+
+
 def _across(surface, rng, axes) -> GraspSite | None:
     lo, hi = surface.bbox
     centre = (lo + hi) / 2
@@ -167,8 +186,7 @@ def _across(surface, rng, axes) -> GraspSite | None:
         axis, sign = axes[rng.integers(len(axes))]
         a = sign * np.eye(3)[axis]
     else:
-        widths = np.array([_width(surface, _horizontal(p)) for p in np.linspace(0, np.pi, 13)])
-        limit = min(APERTURE, widths.min() + _NARROW * (APERTURE - widths.min()))
+        limit = _across_limit(surface)
         a = _horizontal(rng.uniform(0.0, 2 * np.pi))
         if _width(surface, a) > limit:
             return None
@@ -229,10 +247,7 @@ def grasp_site(
 def rim_sites(surface: ObjectSurface, axes: list[tuple[int, float]]) -> bool:
     """Whether :func:`grasp_site` draws rim sites on this object (too wide for the hand at
     every sampled azimuth and no flat-face axes); otherwise it draws across sites."""
-    return (
-        not axes
-        and min(_width(surface, _horizontal(p)) for p in np.linspace(0, np.pi, 13)) > APERTURE
-    )
+    return not axes and _sampled_widths(surface).min() > APERTURE
 
 
 def min_horizontal_width(surface: ObjectSurface) -> float:
