@@ -303,6 +303,7 @@ def _stage_benchmark(args) -> None:
         identical = True
         for obj in sorted(objects):
             xml = str(objects[obj] / "object.xml")
+            object_context(cfg, xml)  # the scene is built once per object, outside the timing
             for mode in cfg.modes:
                 item = WorkItem(obj, xml, mode, 0, cfg.samples(mode), 0)
                 t = time.process_time()

@@ -46,6 +46,8 @@ def mug(mug_xml):
 
 def test_collide_and_the_per_finger_filters_find_the_reference_contacts(mug):
     _, scene, _, acc = mug
+    m = scene.model
+    masks = [a.copy() for a in (m.geom_contype, m.geom_conaffinity, m.body_contype)]
     rng = np.random.default_rng(0)
     seen = 0
     for wrist, q in _random_configs(scene, rng, 60):
@@ -65,6 +67,10 @@ def test_collide_and_the_per_finger_filters_find_the_reference_contacts(mug):
             assert got == want
             seen += len(want)
     assert seen > 200  # the random poses do touch
+    for before, now in zip(
+        masks, (m.geom_contype, m.geom_conaffinity, m.body_contype), strict=True
+    ):
+        assert np.array_equal(before, now)  # the filtered copies leave the scene's model alone
 
 
 def _nearest_all_hulls(surface, points, distmax=1.0):
