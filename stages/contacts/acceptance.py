@@ -28,8 +28,9 @@ import mujoco
 import numpy as np
 
 from stages.contacts.config import GRASP_MODES
+from stages.contacts.filters import finger_models
 from stages.contacts.quality import epsilon_quality
-from stages.contacts.surface import ObjectSurface
+from stages.contacts.surface import ObjectSurface, nearest_hulls
 from stages.sim.scene import Scene
 
 __all__ = ["REASONS", "Acceptor", "ContactInfo"]
@@ -74,13 +75,21 @@ class Acceptor:
         cfg: the contacts config (tolerances).
         scene: the object scene built by :func:`stages.contacts.config.scene_from_config`.
         surface: surface queries of the same object.
+        reference: the reference path (same results, more work): :meth:`first_touch` and
+            :meth:`blocked` query contacts with :meth:`set` (the full position stage) rather
+            than :meth:`collide`, :meth:`pad_distance` queries every hull.
     """
 
-    def __init__(self, cfg, scene: Scene, surface: ObjectSurface):
+    def __init__(self, cfg, scene: Scene, surface: ObjectSurface, reference: bool = False):
         self.cfg, self.scene, self.surface = cfg, scene, surface
         self.model = scene.model
         self.data = mujoco.MjData(self.model)
+        self.reference = reference
         self._fromto = np.zeros(6)
+        self._probe = mujoco.MjData(self.model)  # first_touch's collision queries
+        self._rest_qpos = self.model.qpos0.copy()
+        adr = scene.object_qpos_adr
+        self._rest_qpos[adr : adr + 7] = scene.object_rest_pose
 
     @cached_property
     def _geoms(self):
@@ -108,11 +117,48 @@ class Acceptor:
         mujoco.mj_fwdPosition(self.model, d)
         return d
 
+    def collide(self, wrist: np.ndarray, q: np.ndarray) -> mujoco.MjData:
+        """The contacts of a configuration (object at rest), as :meth:`set` finds them, in a
+        data of their own: only the kinematics and the collision detection (``mj_kinematics``,
+        ``mj_collision``; ``mj_fwdPosition`` also runs the inertia, constraint and actuator
+        stages, which no contact depends on). The contact list is bit for bit the one of
+        :meth:`set` (tests/stages/contacts/test_acceptance.py)."""
+        d, sc = self._probe, self.scene
+        d.qpos[:] = self._rest_qpos
+        d.qpos[sc.wrist_qpos_adr] = wrist
+        d.qpos[sc.finger_qpos_adr] = q
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_collision(self.model, d)
+        return d
+
+    @cached_property
+    def _finger_scenes(self) -> list[tuple[mujoco.MjModel, mujoco.MjData]] | None:
+        """Per finger, a model that collides only that finger's geoms with the others
+        (:func:`stages.contacts.filters.finger_models`) and its data."""
+        models = finger_models(self.model, self._geom_finger, len(self.scene.hand.fingers))
+        return None if models is None else [(m, mujoco.MjData(m)) for m in models]
+
+    def collide_finger(self, finger: int, wrist: np.ndarray, q: np.ndarray) -> mujoco.MjData:
+        """The contacts of one finger's geoms with any other geom, as :meth:`collide` finds
+        them (its own geoms' contacts with each other left out); :meth:`collide`'s data where
+        the per-finger models are not available."""
+        scenes = self._finger_scenes
+        if scenes is None:
+            return self.collide(wrist, q)
+        m, d = scenes[finger]
+        sc = self.scene
+        d.qpos[:] = self._rest_qpos
+        d.qpos[sc.wrist_qpos_adr] = wrist
+        d.qpos[sc.finger_qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        return d
+
     def blocked(self, wrist: np.ndarray, q: np.ndarray, object_depth: float = 0.005) -> bool:
         """Whether a start pose is plainly infeasible: any hand geom in the table, or a geom
         deeper than ``object_depth`` [m] in the object (the IK moves fingertips a few mm only).
         """
-        d = self.set(wrist, q)
+        d = self.set(wrist, q) if self.reference else self.collide(wrist, q)
         hand, obj, _, _, _ = self._geoms
         for c in d.contact[: d.ncon]:
             g1, g2 = int(c.geom[0]), int(c.geom[1])
@@ -170,7 +216,7 @@ class Acceptor:
             the object, or the finger hits the table or another finger)."""
             qq = q.copy()
             qq[idx] = q[idx] + t * (closed[idx] - q[idx])
-            d = self.set(wrist, qq)
+            d = self.set(wrist, qq) if self.reference else self.collide_finger(finger, wrist, qq)
             n = d.ncon
             if n == 0:
                 return 0
@@ -227,6 +273,11 @@ class Acceptor:
         """Signed distance of a finger's pad to the object and the nearest object point (world)."""
         _, _, hulls, pads, _ = self._geoms
         best, point = distmax, None
+        m, d, pad = self.model, self.data, int(pads[finger])
+        lower = np.linalg.norm(d.geom_xpos[hulls] - d.geom_xpos[pad], axis=1)
+        lower -= m.geom_rbound[hulls] + m.geom_rbound[pad]
+        if not self.reference:
+            hulls = nearest_hulls(m, d, hulls, pad, lower, distmax, self._fromto)
         for h in hulls:
             dist = mujoco.mj_geomDistance(
                 self.model, self.data, int(pads[finger]), int(h), distmax, self._fromto

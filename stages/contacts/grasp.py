@@ -43,6 +43,7 @@ grasps, generalised by geometry:
 
 from __future__ import annotations
 
+import weakref
 from typing import NamedTuple
 
 import numpy as np
@@ -67,6 +68,8 @@ __all__ = [
     "closed_pose",
     "fit_pose",
     "grasp_site",
+    "min_horizontal_width",
+    "rim_sites",
     "site_targets",
     "squeezable",
 ]
@@ -158,6 +161,24 @@ def _band(lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
     return max(z_lo, z_hi - _REACH), z_hi
 
 
+_SAMPLED_WIDTHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _sampled_widths(surface: ObjectSurface) -> np.ndarray:
+    """Widths across 13 azimuths in [0, pi] (computed once per surface).  # (13,)"""
+    if surface not in _SAMPLED_WIDTHS:
+        widths = np.array([_width(surface, _horizontal(p)) for p in np.linspace(0, np.pi, 13)])
+        widths.flags.writeable = False
+        _SAMPLED_WIDTHS[surface] = widths
+    return _SAMPLED_WIDTHS[surface]
+
+
+def _across_limit(surface: ObjectSurface) -> float:
+    """Widest across site drawn on a non-flat object [m]."""
+    widths = _sampled_widths(surface)
+    return min(APERTURE, widths.min() + _NARROW * (APERTURE - widths.min()))
+
+
 def _across(surface, rng, axes) -> GraspSite | None:
     lo, hi = surface.bbox
     centre = (lo + hi) / 2
@@ -165,8 +186,7 @@ def _across(surface, rng, axes) -> GraspSite | None:
         axis, sign = axes[rng.integers(len(axes))]
         a = sign * np.eye(3)[axis]
     else:
-        widths = np.array([_width(surface, _horizontal(p)) for p in np.linspace(0, np.pi, 13)])
-        limit = min(APERTURE, widths.min() + _NARROW * (APERTURE - widths.min()))
+        limit = _across_limit(surface)
         a = _horizontal(rng.uniform(0.0, 2 * np.pi))
         if _width(surface, a) > limit:
             return None
@@ -214,10 +234,7 @@ def grasp_site(
         The site; after ``_TRIES`` failed draws the last across site regardless of its walls.
     """
     lo, hi = surface.bbox
-    too_wide = (
-        not axes
-        and min(_width(surface, _horizontal(p)) for p in np.linspace(0, np.pi, 13)) > APERTURE
-    )
+    too_wide = rim_sites(surface, axes)
     for _ in range(_TRIES):
         site = _rim(surface, rng) if too_wide else _across(surface, rng, axes)
         if site is not None:
@@ -225,6 +242,32 @@ def grasp_site(
     a = _horizontal(rng.uniform(0.0, 2 * np.pi))
     centre = (lo + hi) / 2
     return GraspSite(a, centre, surface.support(a), surface.support(-a), False, False)
+
+
+def rim_sites(surface: ObjectSurface, axes: list[tuple[int, float]]) -> bool:
+    """Whether :func:`grasp_site` draws rim sites on this object (too wide for the hand at
+    every sampled azimuth and no flat-face axes); otherwise it draws across sites."""
+    return not axes and _sampled_widths(surface).min() > APERTURE
+
+
+def min_horizontal_width(surface: ObjectSurface) -> float:
+    """Smallest width of the object across any horizontal direction [m] (a lower bound of
+    ``support(a) + support(-a)`` for every horizontal unit ``a``).
+
+    The widths are those of the hull vertices projected onto the table plane; the smallest
+    width of a convex polygon is taken across one of its edges (rotating calipers), so the
+    minimum over the 2-D hull's edge normals is exact. 0 for a degenerate (flat) projection.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    xy = np.asarray(surface.vertices[:, :2], dtype=np.float64)
+    try:
+        hull = ConvexHull(xy)
+    except (QhullError, ValueError):
+        return 0.0
+    normals = hull.equations[:, :2]  # unit edge normals
+    proj = xy[hull.vertices] @ normals.T  # (V, E)
+    return float((proj.max(axis=0) - proj.min(axis=0)).min())
 
 
 def squeezable(normal: np.ndarray, up: float = _WALL_UP) -> np.ndarray:
