@@ -173,7 +173,13 @@ def verify_tree(root: Path) -> list[dict[str, Any]]:
         raise ArtifactError(f"{root}: no shard directories (the stage has not run)")
     manifests = [verify_shard(p) for p in shards]
     if (root / "gathered").is_dir():
-        verify_shard(root / "gathered")
+        g = verify_shard(root / "gathered")
+        made_from = [u.get("artifact_id") for u in g.get("upstream", [])]
+        if made_from != [m["artifact_id"] for m in manifests]:
+            raise ArtifactError(
+                f"{root / 'gathered' / MANIFEST}: gathered from other shards than those present "
+                f"(stale); rerun `python -m pipeline.stage {g['stage']} --gather`"
+            )
     counts = {m["shard"]["count"] for m in manifests}
     if len(counts) != 1:
         raise ArtifactError(
@@ -239,6 +245,13 @@ def publish_dir(tmp: Path, final: Path) -> None:
     os.replace(tmp, final)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+
+
+def remove_dir(path: Path) -> None:
+    """Deletes a published directory: renamed aside first (atomic), then removed."""
+    aside = path.with_name(f"{_TMP_PREFIX}old-{path.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    os.replace(path, aside)
+    shutil.rmtree(aside, ignore_errors=True)
 
 
 def source_hash(roots: Iterable[Path]) -> str:

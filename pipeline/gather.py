@@ -6,7 +6,7 @@ import shutil
 from pathlib import Path
 
 from pipeline import artifacts
-from pipeline.errors import DexforgeError, InputError
+from pipeline.errors import ArtifactError, DexforgeError, InputError
 from pipeline.registry import Stage, get_stage, upstream_closure
 from pipeline.upstream import (
     GATHERED,
@@ -36,9 +36,10 @@ def gather_stage(spec) -> Path | None:  # spec: pipeline.runner.RunSpec
     }
     stage_root = spec.data_root / spec.stage
     final: Path | None = stage_root / GATHERED
+    _drop_stale_gathered(stage_root / GATHERED, view.manifests)
     tmp = artifacts.new_temp_dir(stage_root, GATHERED)
     try:
-        summary = stage.gather(view.shard_dirs, cfg, upstream, tmp)
+        summary = stage.gather(view.shard_dirs, cfg, upstream, tmp, repo_root=spec.repo_root)
         if summary is None:
             shutil.rmtree(tmp, ignore_errors=True)
             final = None
@@ -69,6 +70,19 @@ def gather_stage(spec) -> Path | None:  # spec: pipeline.runner.RunSpec
     if spec.metrics_dir is not None:
         write_metrics(stage, spec.metrics_dir, stage_root, len(view.shard_dirs))
     return final
+
+
+def _drop_stale_gathered(gathered: Path, manifests) -> None:
+    """Removes a ``gathered/`` made from other shards than those present, so a gather that
+    fails leaves none that belongs to earlier shards (one of these shards stays)."""
+    if not gathered.exists():
+        return
+    try:
+        ids = [u["artifact_id"] for u in artifacts.read_manifest(gathered).get("upstream", [])]
+    except ArtifactError:
+        ids = None
+    if ids != [m["artifact_id"] for m in manifests]:
+        artifacts.remove_dir(gathered)
 
 
 def write_metrics(stage: Stage, metrics_dir: Path, stage_root: Path, n_shards: int) -> None:

@@ -213,9 +213,11 @@ class Stage:
         cfg: Any,
         upstream: Mapping[str, UpstreamView],
         out_dir: Path,
+        repo_root: Path | None = None,
     ) -> Mapping[str, Any] | None:
         """Optional stage-level outputs computed from every verified shard (tables over all
         shards, final choices), written under ``out_dir``; returns a JSON-ready summary.
+        ``repo_root`` is the project root (as ``plan`` gets it), for paths relative to it.
 
         The runner calls it after a full run (or ``--gather``) and publishes ``out_dir`` as
         ``data/<stage>/gathered/`` with its own manifest. ``None`` (the default) gathers nothing.

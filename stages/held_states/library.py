@@ -18,7 +18,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from stages.held_states.states import HeldStateLibrary, LibraryError, load_library
+from stages.held_states.states import (
+    ARRAY_FIELDS,
+    HeldStateLibrary,
+    LibraryError,
+    load_library,
+)
 from stages.sim.scene import Scene
 
 __all__ = [
@@ -128,8 +133,7 @@ def load_held_states(shard_dirs: Sequence[Path], skill: str) -> HeldStateLibrary
     if len(prints) != 1:
         raise LibraryError(f"held states of {skill!r} come from different models: {prints}")
     first = libs[0]
-    arrays = {
-        name: np.concatenate([getattr(lib, name) for lib in libs])
-        for name in HeldStateLibrary._fields[3:]
-    }
-    return HeldStateLibrary(first.skill, first.object_id, first.fingerprint, **arrays)
+    arrays = {name: np.concatenate([getattr(lib, name) for lib in libs]) for name in ARRAY_FIELDS}
+    return HeldStateLibrary(
+        first.skill, first.object_id, first.fingerprint, **arrays, parts=first.parts
+    )

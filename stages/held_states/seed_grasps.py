@@ -30,15 +30,29 @@ Layouts (:data:`LAYOUTS`):
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
+from pathlib import Path
 from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
+from pipeline.registry import item_rng
+from stages.held_states.library import GraspConfigs, skill_scene
+from stages.held_states.skills import get_skill
 from stages.ik import IKProblem, TipTarget, solve_batched
 from stages.sim.scene import Scene
 
-__all__ = ["LAYOUTS", "SHAPES", "GraspLayout", "SeedGrasp", "seed_grasps", "shape_size"]
+__all__ = [
+    "LAYOUTS",
+    "SHAPES",
+    "GraspLayout",
+    "SeedGrasp",
+    "seed_configs",
+    "seed_grasps",
+    "shape_size",
+]
 
 SHAPES = ("sphere", "cylinder", "lying_cylinder")
 """Grasped shapes: a sphere, an upright (z-axis) cylinder, a cylinder lying along x."""
@@ -282,3 +296,30 @@ def _finger_joint_ids(scene: Scene) -> np.ndarray:
     model = scene.model
     adr = np.asarray(scene.finger_qpos_adr)
     return np.array([int(np.flatnonzero(model.jnt_qposadr == a)[0]) for a in adr])
+
+
+def seed_configs(cfg, objects: Mapping[str, Path], scene_cfg, only=None) -> dict:
+    """IK seed grasps (``grasp_source: ik_seed``): ``max_attempts`` per skill's object.
+
+    The seed of skill ``k`` is ``item_rng(cfg.seed, 2**40 + k)``, apart from every attempt seed;
+    ``only``: the skills to make them for (None: all), each with the same seed as in a full run.
+    """
+    out = {}
+    for k, name in enumerate(cfg.skills):
+        skill = get_skill(name, cfg.objects.get(name))
+        if only is not None and name not in only:
+            continue
+        if skill.object_id not in objects or skill.object_id in out:
+            continue
+        d = Path(objects[skill.object_id])
+        extents = json.loads((d / "props.json").read_text())["extents"]
+        scene = skill_scene(scene_cfg, str(d / "object.xml"))
+        size = shape_size(skill.seed_shape, extents)
+        rng = item_rng(cfg.seed, 2**40 + k)
+        layout = LAYOUTS[skill.seed_layout or skill.seed_shape]
+        g = seed_grasps(
+            scene, skill.seed_shape, size, cfg.max_attempts, rng, standoff=0.006, layout=layout
+        )
+        ids = np.arange(cfg.max_attempts)
+        out[skill.object_id] = GraspConfigs(ids, g.hand_q, g.object_pose, g.in_contact)
+    return out

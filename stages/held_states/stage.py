@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 import mujoco
 import numpy as np
 
+from pipeline.errors import InputError
 from pipeline.registry import (
     ItemContext,
     ItemResult,
@@ -40,18 +41,19 @@ from stages.decompose.stage import object_dirs
 from stages.held_states.config import HeldStatesConfig
 from stages.held_states.library import (
     LIBRARY_DIR,
-    GraspConfigs,
     fresh_scene,
     read_grasp_configs,
     skill_scene,
 )
-from stages.held_states.seed_grasps import LAYOUTS, seed_grasps, shape_size
+from stages.held_states.seed_grasps import seed_configs
 from stages.held_states.simulate import FingerMap, disturbance_test, execute_grasp, object_pose
 from stages.held_states.skills import get_skill
 from stages.held_states.states import (
+    ARRAY_FIELDS,
     HeldStateLibrary,
     capture_state,
-    model_fingerprint,
+    fingerprint_of_parts,
+    model_parts,
     restore_state,
     save_library,
 )
@@ -64,6 +66,7 @@ __all__ = [
     "HeldStatesInputError",
     "plan_items",
     "run_attempts",
+    "scene_parts",
     "seed_configs",
 ]
 
@@ -71,7 +74,7 @@ ATTEMPTS_FILE = "attempts.parquet"
 DIRECTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
-class HeldStatesInputError(ValueError):
+class HeldStatesInputError(InputError):
     """The upstream artifacts cannot serve the configured skills."""
 
 
@@ -167,37 +170,17 @@ def plan_items(
     return items
 
 
-def seed_configs(cfg: HeldStatesConfig, objects: Mapping[str, Path], scene_cfg, only=None) -> dict:
-    """IK seed grasps (``grasp_source: ik_seed``): ``max_attempts`` per skill's object.
-
-    The seed of skill ``k`` is ``item_rng(cfg.seed, 2**40 + k)``, apart from every attempt seed;
-    ``only``: the skills to make them for (None: all), each with the same seed as in a full run.
-    """
-    out = {}
-    for k, name in enumerate(cfg.skills):
-        skill = get_skill(name, cfg.objects.get(name))
-        if only is not None and name not in only:
-            continue
-        if skill.object_id not in objects or skill.object_id in out:
-            continue
-        d = Path(objects[skill.object_id])
-        extents = json.loads((d / "props.json").read_text())["extents"]
-        scene = skill_scene(scene_cfg, str(d / "object.xml"))
-        size = shape_size(skill.seed_shape, extents)
-        rng = item_rng(cfg.seed, 2**40 + k)
-        layout = LAYOUTS[skill.seed_layout or skill.seed_shape]
-        g = seed_grasps(
-            scene, skill.seed_shape, size, cfg.max_attempts, rng, standoff=0.006, layout=layout
-        )
-        ids = np.arange(cfg.max_attempts)
-        out[skill.object_id] = GraspConfigs(ids, g.hand_q, g.object_pose, g.in_contact)
-    return out
+@functools.lru_cache(maxsize=16)
+def scene_parts(scene_cfg, object_xml: str) -> str:
+    """JSON of a skill scene's :func:`~stages.held_states.states.model_parts` (cached)."""
+    return json.dumps(model_parts(skill_scene(scene_cfg, object_xml).model), sort_keys=True)
 
 
 @functools.lru_cache(maxsize=16)
 def _scene_tools(scene_cfg, object_xml: str):
     scene = skill_scene(scene_cfg, object_xml)
-    return scene, FingerMap(scene), model_fingerprint(scene.model)
+    parts = json.loads(scene_parts(scene_cfg, object_xml))
+    return scene, FingerMap(scene), fingerprint_of_parts(parts)
 
 
 def run_attempts(cfg: HeldStatesConfig, item: HeldItem) -> tuple[list[dict], list[dict]]:
@@ -314,8 +297,10 @@ class HeldStates(Stage):
             by_skill.setdefault(skill, []).extend(stored)
             rows.extend(attempts)
         summary: dict[str, Any] = {"skills": {}}
+        parts = {r.payload[0]: scene_parts(r.payload[4], r.payload[3]) for r in results}
         for skill, stored in by_skill.items():
-            save_library(ctx.out_dir / LIBRARY_DIR / f"{skill}.npz", _library(skill, stored, rows))
+            lib = _library(skill, stored, rows)._replace(parts=parts[skill] if stored else "")
+            save_library(ctx.out_dir / LIBRARY_DIR / f"{skill}.npz", lib)
         for skill in by_skill:
             mine = [r for r in rows if r["skill"] == skill]
             summary["skills"][skill] = {
@@ -383,7 +368,7 @@ def _library(skill: str, stored: list[dict], rows: list[dict]) -> HeldStateLibra
     object_id = next((r["object_id"] for r in rows if r["skill"] == skill), "")
     fingerprint = stored[0]["fingerprint"] if stored else ""
     arrays = {}
-    for name in HeldStateLibrary._fields[3:]:
+    for name in ARRAY_FIELDS:
         values = [s[name] for s in stored]
         arrays[name] = np.asarray(values) if values else np.zeros((0,))
     return HeldStateLibrary(skill, object_id, fingerprint, **arrays)

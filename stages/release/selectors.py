@@ -28,6 +28,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pipeline.errors import InputError
+from stages.held_states.skills import SKILLS
 from stages.release.config import TASK_B, SelectorConfig
 from stages.release.masks import MaskError, parse_mask
 from stages.release.trials import MaskStats
@@ -45,8 +47,9 @@ __all__ = [
 ]
 
 
-class SelectorError(ValueError):
-    """No mask can be selected, or an external choice file is missing or malformed."""
+class SelectorError(InputError):
+    """No mask can be selected, or an external choice file is missing, malformed or picks a
+    mask the rules exclude (a one-line error for the CLI)."""
 
 
 class Selection(NamedTuple):
@@ -142,7 +145,14 @@ class TaskAwareSelector:
 
 
 class ExternalSelector:
-    """Read the choice of a person or language model from a JSON file."""
+    """Read the choice of a person or language model from a JSON file.
+
+    A relative ``choices_file`` is relative to the repository root (``repo_root``), whatever
+    the working directory. Every entry is checked: its key must name a pair of known Task-A
+    and Task-B skills (entries for known pairs this run does not test are allowed and unused),
+    its mask must be one of the tested candidates and release at least ``min_released``
+    fingers, as for every other selector.
+    """
 
     name = "external"
 
@@ -152,25 +162,61 @@ class ExternalSelector:
                 "selector.kind=external needs selector.choices_file: a JSON file "
                 '{"<TaskA>/<TaskB>": "<mask digits>"}; the release prompts list the candidates'
             )
+        self.min_released = cfg.min_released
         self.path = (Path(repo_root) / cfg.choices_file).resolve()
         self.choices = _read_choices(self.path)
 
-    def select(self, task_a: str, task_b: str, table: Sequence[MaskStats]) -> Selection:
-        pair = pair_key(task_a, task_b)
+    def validate(self, pairs: Sequence[str], candidates: Sequence[str]) -> None:
+        """Check the whole file before any trial runs (the release plan calls this).
+
+        Args:
+            pairs: the pairs this run chooses masks for ("GraspBall/OpenDoor", ...).
+            candidates: the mask digits the trials test.
+
+        Raises:
+            SelectorError: an entry names no known pair, a pair of ``pairs`` has no entry, or
+                an entry's mask is malformed, untested or releases too few fingers.
+        """
+        known = {pair_key(a, b) for a in SKILLS for b in TASK_B}
+        unknown = sorted(set(self.choices) - known)
+        if unknown:
+            raise SelectorError(
+                f"choice file {str(self.path)!r} names unknown pair {unknown[0]!r}; valid pairs "
+                f"of this run: {list(pairs)}"
+            )
+        for pair in pairs:
+            self._check(pair, list(candidates))
+
+    def _check(self, pair: str, candidates: list[str]) -> str:
         if pair not in self.choices:
             raise SelectorError(
                 f"choice file {str(self.path)!r} has no entry for {pair!r}; it has "
                 f"{sorted(self.choices)}"
             )
         mask = self.choices[pair]
-        n = len(table[0].mask) if table else 5
+        n = len(candidates[0]) if candidates else 5
         try:
             parse_mask(mask, n)
         except MaskError as exc:
             raise SelectorError(f"choice file {str(self.path)!r}, {pair!r}: {exc}") from None
+        if mask not in candidates:
+            raise SelectorError(
+                f"choice file {str(self.path)!r} picks {mask!r} for {pair!r}, which was not "
+                f"tested; tested masks: {candidates}"
+            )
+        released = mask.count("0")
+        if released < self.min_released:
+            eligible = [m for m in candidates if m.count("0") >= self.min_released]
+            raise SelectorError(
+                f"choice file {str(self.path)!r} picks {mask!r} for {pair!r}, which releases "
+                f"{released} finger(s); selector.min_released is {self.min_released}: choose "
+                f"one of {eligible}"
+            )
+        return mask
+
+    def select(self, task_a: str, task_b: str, table: Sequence[MaskStats]) -> Selection:
         stats = {s.mask: s for s in table}
-        if mask not in stats:
-            raise SelectorError(f"choice file picks {mask!r} for {pair!r}, not a tested mask")
+        mask = self._check(pair_key(task_a, task_b), list(stats))
         return Selection(mask, stats[mask].retention, f"external choice from {self.path.name}")
 
 

@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 import mujoco
 import numpy as np
 
+from pipeline.errors import InputError
 from pipeline.registry import (
     ItemContext,
     ItemResult,
@@ -43,7 +44,7 @@ from stages.decompose.stage import object_dirs
 from stages.held_states.library import load_held_states
 from stages.held_states.skills import SKILLS
 from stages.held_states.stage import _scene_tools
-from stages.held_states.states import FingerprintMismatch
+from stages.held_states.states import FingerprintMismatch, mismatch_message
 from stages.release.config import ReleaseConfig
 from stages.release.masks import all_masks, expand_mask, mask_name
 from stages.release.selectors import make_selector, pair_key, render_prompt
@@ -62,9 +63,11 @@ __all__ = [
 
 TRIALS_FILE = "trials.parquet"
 MASK_TABLE = "mask_table.parquet"
+REPO_ROOT = Path(__file__).resolve().parents[2]
+"""The repository this code lies in (base of relative paths when no repo_root is given)."""
 
 
-class ReleaseInputError(ValueError):
+class ReleaseInputError(InputError):
     """A release shard is missing what the gather step needs."""
 
 
@@ -103,13 +106,9 @@ class Release(Stage):
         for skill in cfg.skills:
             lib = _library(held_dirs, skill)  # a skill without states fails here, clearly
             xml = str(Path(objects[lib.object_id]) / "object.xml")
-            _, _, fingerprint = _scene_tools(scene_cfg, xml)
+            scene, _, fingerprint = _scene_tools(scene_cfg, xml)
             if fingerprint != lib.fingerprint:
-                raise FingerprintMismatch(
-                    f"held states of {skill} belong to model {lib.fingerprint[:12]}, but the "
-                    f"current decompose/contacts artifacts build {fingerprint[:12]}; rerun "
-                    "held_states"
-                )
+                raise FingerprintMismatch(mismatch_message(skill, lib.parts, scene.model))
             for start in range(0, per_skill, cfg.chunk_size):
                 stop = min(per_skill, start + cfg.chunk_size)
                 items.append(
@@ -125,6 +124,8 @@ class Release(Stage):
                     )
                 )
             base += per_skill
+        if cfg.selector.kind == "external":
+            _check_choices(cfg, upstream["contacts"].config.hand, repo_root)
         return items
 
     def process(self, item: ReleaseItem, ctx: ItemContext) -> ItemResult:
@@ -150,10 +151,16 @@ class Release(Stage):
         cfg: ReleaseConfig,
         upstream: Mapping,
         out_dir: Path,
+        repo_root: Path | None = None,
     ) -> Mapping[str, Any]:
-        """Mask table, prompts and one mask.json per task pair from every shard's trials."""
+        """Mask table, prompts and one mask.json per task pair from every shard's trials.
+
+        ``repo_root``: base of a relative external ``choices_file`` (None: the repository this
+        code lies in).
+        """
         rows = gather_rows(shard_dirs)
-        chosen = finalize(cfg, rows, upstream["contacts"].config.hand, out_dir, Path.cwd())
+        root = Path(repo_root) if repo_root is not None else REPO_ROOT
+        chosen = finalize(cfg, rows, upstream["contacts"].config.hand, out_dir, root)
         return {"trials": len(rows), "chosen": chosen}
 
     def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
@@ -174,6 +181,16 @@ class Release(Stage):
         return out
 
 
+def _check_choices(cfg: ReleaseConfig, hand_name: str, repo_root: Path) -> None:
+    """Validate an external choice file before any trial runs (pairs, masks, min_released)."""
+    from stages.sim.hand_spec import load_hand_spec
+
+    hand = load_hand_spec(hand_name)
+    selector = make_selector(cfg.selector, hand.finger_names, repo_root)
+    pairs = [pair_key(a, b) for a in cfg.skills for b in cfg.task_b]
+    selector.validate(pairs, [mask_name(m) for m in all_masks(len(hand.fingers))])
+
+
 def run_item_trial(cfg: ReleaseConfig, item: ReleaseItem, t: int, on_step=None) -> dict:
     """Run skill-local trial ``t`` of an item (seeded by its global index) and return its row.
 
@@ -184,7 +201,7 @@ def run_item_trial(cfg: ReleaseConfig, item: ReleaseItem, t: int, on_step=None) 
         on_step: per-step callback passed to :func:`stages.release.trials.run_trial`.
     """
     lib = _library(item.held_dirs, item.skill)
-    scene, fmap, _ = _scene_tools(item.scene_cfg, item.object_xml)
+    scene, fmap, model_print = _scene_tools(item.scene_cfg, item.object_xml)
     masks = all_masks(len(scene.hand.fingers))
     rng = item_rng(cfg.seed, item.global_base + t - item.start)
     mask = masks[t // item.trials_per_mask]
@@ -201,6 +218,7 @@ def run_item_trial(cfg: ReleaseConfig, item: ReleaseItem, t: int, on_step=None) 
         cfg.trial,
         rng,
         on_step=on_step,
+        model_print=model_print,
     )
     return {
         "skill": item.skill,

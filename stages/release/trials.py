@@ -80,6 +80,7 @@ def run_trial(
     params: TrialParams,
     rng: np.random.Generator,
     on_step: Callable[[mujoco.MjData], None] | None = None,
+    model_print: str | None = None,
 ) -> TrialOutcome:
     """Run one release trial from a held state.
 
@@ -95,14 +96,15 @@ def run_trial(
         rng: the trial's random generator (pushes).
         on_step: called with ``data`` after every simulation step (e.g. an MCAP recorder);
             it must not change ``data``.
+        model_print: ``scene.model``'s fingerprint if known (skips hashing the model).
     """
     model, hand = scene.model, scene.hand
     mask = np.asarray(mask, dtype=bool)
-    restore_state(model, data, state, fingerprint)
+    restore_state(model, data, state, fingerprint, model_print)
     held = object_pose(scene, data)
     released = ~hand.finger_mask_to_action_mask(mask, wrist=False)
     released[:6] = False
-    open_action = scene.pose_ctrl(mujoco.MjData(model), hand.pose_vector("open"), reference[:6])
+    open_action = scene.pose_ctrl(scratch_data(model), hand.pose_vector("open"), reference[:6])
     goal = np.where(released, open_action, reference)
     dt = model.opt.timestep
     steps = max(1, int(round(params.horizon_seconds / dt)))
@@ -110,28 +112,34 @@ def run_trial(
     body = scene.object_body_id
     weight = float(model.body_subtreemass[body]) * float(np.linalg.norm(model.opt.gravity))
     window = max(1, int(round(params.clean_window * steps)))
+    # everything the loop applies, computed up front: the pushes (drawn in the order the
+    # steps need them) and the ctrl of every step (smoothstep from reference to goal)
+    pushes = []
+    for _ in range(0, steps, every):
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        pushes.append(params.disturbance_scale * weight * rng.uniform() * direction)
+    s = np.arange(1, steps + 1) / steps
+    s = s * s * (3.0 - 2.0 * s)
+    ctrl = np.repeat(data.ctrl[None], steps, axis=0)
+    ctrl[:, scene.actuator_ids] = reference + s[:, None] * (goal - reference)
     peak = np.zeros(len(hand.fingers))  # released fingers' peak force late in the horizon
+    late = steps - window
     for k in range(steps):
         if k % every == 0:
-            direction = rng.normal(size=3)
-            direction /= np.linalg.norm(direction)
-            data.xfrc_applied[body, :3] = (
-                params.disturbance_scale * weight * rng.uniform() * direction
-            )
-        s = (k + 1) / steps
-        s = s * s * (3.0 - 2.0 * s)
-        scene.set_action(data, reference + s * (goal - reference))
+            data.xfrc_applied[body, :3] = pushes[k // every]
+        data.ctrl[:] = ctrl[k]
         mujoco.mj_step(model, data)
         if on_step is not None:
             on_step(data)
-        if k >= steps - window:
-            peak = np.maximum(peak, finger_forces(scene, data, fmap))
+        if k >= late:
+            np.maximum(peak, finger_forces(scene, data, fmap), out=peak)
     data.xfrc_applied[body] = 0.0
     for _ in range(int(round(params.settle_seconds / dt))):
         mujoco.mj_step(model, data)
         if on_step is not None:
             on_step(data)
-        peak = np.maximum(peak, finger_forces(scene, data, fmap))
+        np.maximum(peak, finger_forces(scene, data, fmap), out=peak)
     end = object_pose(scene, data)
     displacement = float(np.linalg.norm(end[:3] - held[:3]))
     forces = finger_forces(scene, data, fmap)
@@ -158,6 +166,20 @@ def run_trial(
     return TrialOutcome(retained, clean, displacement, forces, open_fraction, free_frac)
 
 
+_SCRATCH: dict[int, tuple[mujoco.MjModel, mujoco.MjData]] = {}
+
+
+def scratch_data(model: mujoco.MjModel) -> mujoco.MjData:
+    """A scratch ``MjData`` of ``model``, made once per model and process (kinematics sweeps
+    and pose targets overwrite the qpos they use, so its earlier contents do not matter)."""
+    hit = _SCRATCH.get(id(model))
+    if hit is None or hit[0] is not model:
+        if len(_SCRATCH) >= 16:
+            _SCRATCH.clear()
+        hit = _SCRATCH[id(model)] = (model, mujoco.MjData(model))
+    return hit[1]
+
+
 def free_range(scene: Scene, fmap: FingerMap, data: mujoco.MjData, joints: np.ndarray) -> float:
     """Mean fraction of each joint's range over which its finger clears object and table.
 
@@ -172,7 +194,7 @@ def free_range(scene: Scene, fmap: FingerMap, data: mujoco.MjData, joints: np.nd
         evenly over the joint's range [0, 1].
     """
     model = scene.model
-    scratch = mujoco.MjData(model)
+    scratch = scratch_data(model)
     scratch.qpos[:] = data.qpos
     adr = scene.finger_qpos_adr
     jids = [int(np.flatnonzero(model.jnt_qposadr == adr[j])[0]) for j in joints]
@@ -181,6 +203,8 @@ def free_range(scene: Scene, fmap: FingerMap, data: mujoco.MjData, joints: np.nd
         for i, f in enumerate(scene.hand.fingers)
         for j in scene.hand.finger_joint_indices(f.name)
     }
+    outside = fmap.object_geom.copy()
+    outside[scene.table_geom_id] = True
     fracs = []
     for j, jid in zip(joints, jids, strict=True):
         finger = owner[int(j)]
@@ -190,25 +214,22 @@ def free_range(scene: Scene, fmap: FingerMap, data: mujoco.MjData, joints: np.nd
             scratch.qpos[adr[j]] = value
             mujoco.mj_kinematics(model, scratch)
             mujoco.mj_collision(model, scratch)
-            free += not _finger_blocked(scene, scratch, fmap, finger)
+            free += not _finger_blocked(scratch, fmap, outside, finger)
         scratch.qpos[adr[j]] = data.qpos[adr[j]]
         fracs.append(free / FREE_RANGE_SAMPLES)
     return float(np.mean(fracs))
 
 
-def _finger_blocked(scene: Scene, data: mujoco.MjData, fmap: FingerMap, finger: int) -> bool:
-    """Whether one finger penetrates the object or the table."""
+def _finger_blocked(data: mujoco.MjData, fmap: FingerMap, outside: np.ndarray, finger: int) -> bool:
+    """Whether one finger penetrates a geom of ``outside`` (the object's and the table)."""
     ncon = int(data.ncon)
     if ncon == 0:
         return False
-    g1 = np.asarray(data.contact.geom1[:ncon])
-    g2 = np.asarray(data.contact.geom2[:ncon])
-    dist = np.asarray(data.contact.dist[:ncon])
-    outside = fmap.object_geom.copy()
-    outside[scene.table_geom_id] = True
+    con = data.contact
+    g1, g2 = con.geom1[:ncon], con.geom2[:ncon]
     f1, f2 = fmap.geom_finger[g1], fmap.geom_finger[g2]
     hit = ((f1 == finger) & outside[g2]) | ((f2 == finger) & outside[g1])
-    return bool(np.any(hit & (dist < 0)))
+    return bool(np.any(hit & (con.dist[:ncon] < 0)))
 
 
 def fmap_touching(scene: Scene, data: mujoco.MjData, fmap: FingerMap) -> np.ndarray:

@@ -49,13 +49,14 @@ class ToyNumbers(Stage):
     def write_shard(self, results, ctx):
         values = {r.key: r.payload for r in results if r.accepted}
         (ctx.out_dir / "values.json").write_text(json.dumps(values, sort_keys=True))
-        return ShardOutput({"items": len(results), "accepted": len(values)},
-                           {"sum": sum(values.values())})
+        return ShardOutput(
+            {"items": len(results), "accepted": len(values)}, {"sum": sum(values.values())}
+        )
 
     def metrics(self, summaries):
         return {"sum": sum(s["sum"] for s in summaries)}
 
-    def gather(self, shard_dirs, cfg, upstream, out_dir):
+    def gather(self, shard_dirs, cfg, upstream, out_dir, repo_root=None):
         values = {}
         for d in shard_dirs:
             values.update(json.loads((d / "values.json").read_text()))

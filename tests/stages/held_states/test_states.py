@@ -10,6 +10,7 @@ from stages.held_states.library import fresh_scene, skill_scene
 from stages.held_states.simulate import FingerMap, execute_grasp
 from stages.held_states.skills import SKILLS
 from stages.held_states.states import (
+    ARRAY_FIELDS,
     STATE_SPEC,
     FingerprintMismatch,
     HeldStateLibrary,
@@ -100,7 +101,7 @@ def test_library_roundtrip_and_empty_library_error(tmp_path, held):
     save_library(tmp_path / "a.npz", lib)
     back = load_library(tmp_path / "a.npz")
     assert back.fingerprint == lib.fingerprint and np.array_equal(back.state, lib.state)
-    empty = lib._replace(**{k: getattr(lib, k)[:0] for k in HeldStateLibrary._fields[3:]})
+    empty = lib._replace(**{k: getattr(lib, k)[:0] for k in ARRAY_FIELDS})
     save_library(tmp_path / "e.npz", empty)
     with pytest.raises(LibraryError, match="is empty"):
         load_library(tmp_path / "e.npz")

@@ -104,3 +104,45 @@ def test_external_reads_a_choice_file_and_refuses_malformed_ones(tmp_path):
         make_selector(SelectorConfig(kind="external"), FINGERS)
     with pytest.raises(SelectorError, match="does not exist"):
         make_selector(SelectorConfig(kind="external", choices_file="nope.json"), FINGERS, tmp_path)
+
+
+def test_external_choices_are_checked_against_the_candidates_and_min_released(tmp_path):
+    """Issue 25 #5: a choice of 11111 released nothing and unknown pair names were ignored."""
+    t = table({"00111": 0.9, "11111": 1.0})
+    candidates = [s.mask for s in t]
+    pairs = ["GraspBall/OpenDoor", "GraspBall/PushButton"]
+    choice = tmp_path / "choice.json"
+    cfg = SelectorConfig(kind="external", choices_file=str(choice), min_released=2)
+
+    def write(doc):
+        choice.write_text(json.dumps(doc))
+        return make_selector(cfg, FINGERS, tmp_path)
+
+    good = {"GraspBall/OpenDoor": "00111", "GraspBall/PushButton": "01011"}
+    write(good).validate(pairs, candidates)  # a valid file passes
+    # an entry for a known pair this run does not test is allowed
+    write({**good, "PourMug/OpenDoor": "00011"}).validate(pairs, candidates)
+    keeps_all = write({**good, "GraspBall/OpenDoor": "11111"})
+    for check in (
+        lambda: keeps_all.validate(pairs, candidates),
+        lambda: keeps_all.select("GraspBall", "OpenDoor", t),
+    ):
+        with pytest.raises(SelectorError, match=r"'11111'.*releases 0 finger.*min_released is 2"):
+            check()
+    with pytest.raises(SelectorError, match=r"picks '10111'.*releases 1 finger"):
+        write({**good, "GraspBall/PushButton": "10111"}).validate(pairs, candidates)
+    typo = write({**good, "GraspBall/OpenDor": "00111"})
+    with pytest.raises(
+        SelectorError,
+        match=r"unknown pair 'GraspBall/OpenDor'; valid pairs of this run: "
+        r"\['GraspBall/OpenDoor', 'GraspBall/PushButton'\]",
+    ):
+        typo.validate(pairs, candidates)
+    with pytest.raises(SelectorError, match="no entry for 'GraspBall/PushButton'"):
+        write({"GraspBall/OpenDoor": "00111"}).validate(pairs, candidates)
+    with pytest.raises(SelectorError, match="was not tested"):
+        write(good).validate(pairs, [m for m in candidates if m != "00111"])
+    # the errors are one-line errors of the CLI (DexforgeError), not tracebacks
+    from pipeline.errors import DexforgeError
+
+    assert issubclass(SelectorError, DexforgeError)
