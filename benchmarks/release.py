@@ -3,13 +3,16 @@
 Builds the procedural ball (decompose, in a temporary directory), makes held states from IK
 seed grasps (:mod:`stages.held_states.seed_grasps`), then runs release trials over all 32
 finger masks (:func:`stages.release.trials.run_trial`: exact restore, finger opening, random
-pushes, judging). In the same run it measures plain ``mj_step`` on the same model from a held
-state with the controls fixed. The ratio ``trial steps/s / raw steps/s`` is the share of the
-raw physics rate the trial loop keeps (restore, control updates, contact-force evaluation
-and the end-of-trial free-range sweep of the released joints are the overhead).
+pushes, judging). In the same run, back to back in each repetition, it measures plain
+``mj_step`` on the same model from the same held states with the controls fixed, for as
+many steps. The ratio ``trial steps/s / raw steps/s`` is the share of the raw physics rate
+the trial loop keeps (restore, control updates, contact-force evaluation and the
+end-of-trial free-range sweep of the released joints are the overhead). Times are CPU
+seconds of this process (``time.process_time``), so other load on the machine moves both
+numbers alike; the median over the repetitions is reported.
 
 Usage:
-    python -m benchmarks.release [--trials 64] [--states 4]
+    python -m benchmarks.release [--trials 32] [--states 4] [--reps 5]
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from stages.held_states.config import HeldStatesConfig
 from stages.held_states.library import GraspConfigs
 from stages.held_states.seed_grasps import seed_grasps
 from stages.held_states.stage import _scene_tools, plan_items, run_attempts
+from stages.held_states.states import restore_state
 from stages.release.config import TrialParams
 from stages.release.masks import all_masks
 from stages.release.trials import run_trial
@@ -54,58 +58,137 @@ def held_states(tmp: Path, count: int):
     return scene, fmap, fingerprint, stored
 
 
+class _Inputs:
+    """on_step recorder of the ctrl and applied forces each step of a trial ran with."""
+
+    def __init__(self):
+        self.rows: list[np.ndarray] = []
+
+    def __call__(self, data: mujoco.MjData) -> None:
+        self.rows.append(np.concatenate([data.ctrl, data.xfrc_applied.reshape(-1)]))
+
+
+def _run(scene, fmap, fingerprint, stored, n, params, masks, record=False):
+    """``n`` release trials as the stage runs them: (CPU s, wall s, retained, inputs, ends)."""
+    data = mujoco.MjData(scene.model)
+    rng = np.random.default_rng(0)
+    retained, inputs, ends = 0, [], []
+    c0, t0 = time.process_time(), time.perf_counter()
+    for k in range(n):
+        s = stored[k % len(stored)]
+        rec = _Inputs() if record else None
+        out = run_trial(
+            scene,
+            fmap,
+            data,
+            s["state"],
+            s["reference"],
+            fingerprint,
+            masks[k % len(masks)],
+            params,
+            rng,
+            on_step=rec,
+            model_print=fingerprint,  # the stage passes its cached scene's fingerprint
+        )
+        retained += out.retained
+        if record:
+            inputs.append(np.array(rec.rows))
+            ends.append(data.qpos.copy())
+    return time.process_time() - c0, time.perf_counter() - t0, retained, inputs, ends
+
+
+def _replay_setup(scene, stored, n, inputs):
+    """Initial states, warm starts and per-step inputs of the ``n`` trials for ``rollout``."""
+    model = scene.model
+    data = mujoco.MjData(model)
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states, warm = [], []
+    for k in range(n):
+        restore_state(model, data, stored[k % len(stored)]["state"])
+        x = np.empty(mujoco.mj_stateSize(model, full))
+        mujoco.mj_getState(model, data, x, full)
+        states.append(x)
+        warm.append(data.qacc_warmstart.copy())
+    return np.array(states), np.array(warm), np.array(inputs)
+
+
+def _replay(scene, setup) -> tuple[float, float, np.ndarray]:
+    """The same trials' physics, stepped by ``mujoco.rollout`` (C, no Python per step): CPU s,
+    wall s and the final states."""
+    from mujoco import rollout
+
+    model = scene.model
+    states, warm, control = setup
+    spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+    data = mujoco.MjData(model)
+    c0, t0 = time.process_time(), time.perf_counter()
+    out, _ = rollout.rollout(
+        model, data, states, control, control_spec=spec, initial_warmstart=warm
+    )
+    return time.process_time() - c0, time.perf_counter() - t0, out[:, -1, 1 : 1 + model.nq]
+
+
+def _held(scene, stored, n, steps) -> tuple[float, float]:
+    """CPU and wall seconds of ``n * steps`` plain ``mj_step`` calls from the held states with
+    the controls fixed and no pushes (the fingers keep holding; restoring is not timed)."""
+    model = scene.model
+    raw = mujoco.MjData(model)
+    cpu = wall = 0.0
+    for k in range(n):
+        restore_state(model, raw, stored[k % len(stored)]["state"])
+        c0, t0 = time.process_time(), time.perf_counter()
+        for _ in range(steps):
+            mujoco.mj_step(model, raw)
+        cpu += time.process_time() - c0
+        wall += time.perf_counter() - t0
+    return cpu, wall
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trials", type=int, default=64, help="release trials to time")
+    parser.add_argument("--trials", type=int, default=32, help="release trials per repetition")
     parser.add_argument("--states", type=int, default=4, help="grasps tried for held states")
+    parser.add_argument("--reps", type=int, default=5, help="repetitions (the median is reported)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         scene, fmap, fingerprint, stored = held_states(Path(tmp), args.states)
-    model = scene.model
     params = TrialParams()
     masks = all_masks()
-    dt = model.opt.timestep
-    steps_per_trial = int(round(params.horizon_seconds / dt)) + int(
-        round(params.settle_seconds / dt)
+    n = args.trials
+    *_, inputs, ends = _run(scene, fmap, fingerprint, stored, n, params, masks, record=True)
+    steps = len(inputs[0])
+    setup = _replay_setup(scene, stored, n, inputs)
+    if not np.array_equal(_replay(scene, setup)[2], np.array(ends)):
+        raise SystemExit("the rollout replay does not reproduce the trials; no fair baseline")
+    print(
+        f"release benchmark: {n} trials x {args.reps} repetitions, {len(stored)} held states, "
+        f"{steps} steps per trial, 1 core. CPU seconds (process_time), all three back to back "
+        "in each repetition. replay: the same trials' physics (same states, ctrl and pushes, "
+        "bit for bit) stepped by mujoco.rollout; held: mj_step from the held states, controls "
+        "fixed"
     )
-    data = mujoco.MjData(model)
-    rng = np.random.default_rng(0)
+    cols = ("rep", "trials/s", "trial steps/s", "replay steps/s", "ratio", "held steps/s", "ratio")
+    print("  " + "  ".join(f"{c:>14}" for c in cols))
+    table = []
     retained = 0
-    t0 = time.perf_counter()
-    for k in range(args.trials):
-        s = stored[k % len(stored)]
-        out = run_trial(
-            scene, fmap, data, s["state"], s["reference"], fingerprint, masks[k % 32], params, rng
-        )
-        retained += out.retained
-    trial_seconds = time.perf_counter() - t0
-
-    from stages.held_states.states import restore_state
-
-    raw = mujoco.MjData(model)
-    n_raw = steps_per_trial * max(1, args.trials // 4)
-    restore_state(model, raw, stored[0]["state"])
-    t0 = time.perf_counter()
-    for _ in range(n_raw):
-        mujoco.mj_step(model, raw)
-    raw_seconds = time.perf_counter() - t0
-
-    trial_rate = args.trials / trial_seconds
-    trial_steps = trial_rate * steps_per_trial
-    raw_rate = n_raw / raw_seconds
-    rows = [
-        ("release trials / s", f"{trial_rate:10.1f}"),
-        ("steps per trial", f"{steps_per_trial:10d}"),
-        ("trial-loop steps / s", f"{trial_steps:10.0f}"),
-        ("raw mj_step / s (same scene, held)", f"{raw_rate:10.0f}"),
-        ("ratio trial-loop / raw", f"{trial_steps / raw_rate:10.3f}"),
-        ("raw-rate bound on trials / s", f"{raw_rate / steps_per_trial:10.1f}"),
-        ("retained (all masks mixed)", f"{retained / args.trials:10.2f}"),
-    ]
-    width = max(len(r[0]) for r in rows)
-    print(f"release benchmark: {args.trials} trials, {len(stored)} held states, 1 core")
-    for name, value in rows:
-        print(f"  {name:<{width}}  {value}")
+    for rep in range(args.reps):
+        cpu, wall, retained, *_ = _run(scene, fmap, fingerprint, stored, n, params, masks)
+        r_cpu, r_wall, _ = _replay(scene, setup)
+        h_cpu, _ = _held(scene, stored, n, steps)
+        total = n * steps
+        row = (n / cpu, total / cpu, total / r_cpu, r_cpu / cpu, total / h_cpu, h_cpu / cpu)
+        table.append(row + (r_wall / wall,))
+        print(f"  {rep:>14}  " + "  ".join(f"{v:14.3f}" if v < 10 else f"{v:14.0f}" for v in row))
+    med = np.median(np.array(table), axis=0)
+    print(
+        f"  {'median':>14}  " + "  ".join(f"{v:14.3f}" if v < 10 else f"{v:14.0f}" for v in med[:6])
+    )
+    print(
+        f"  ratio trial loop / raw mj_step of the same trials (median of {args.reps}): {med[3]:.3f}"
+    )
+    print(f"  same ratio in wall-clock time (median): {med[6]:.3f}")
+    print(f"  ratio trial loop / held-state mj_step (the older baseline): {med[5]:.3f}")
+    print(f"  retained (all masks mixed): {retained / n:.2f}")
 
 
 if __name__ == "__main__":

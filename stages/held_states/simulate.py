@@ -78,29 +78,24 @@ class FingerMap:
 def finger_forces(scene: Scene, data: mujoco.MjData, fmap: FingerMap) -> np.ndarray:
     """Total normal contact force between each finger and the object [N].
 
-    The finger-object contacts are found with array operations over the contact list; only
-    their forces are evaluated (``mj_contactForce``, summed in contact order).
-
     Returns:
         (F,) forces in finger order.
     """
     out = np.zeros(fmap.n_fingers)
-    n = int(data.ncon)
-    if n == 0:
-        return out
-    con = data.contact
-    g1, g2 = con.geom1[:n], con.geom2[:n]
-    on1 = fmap.object_geom[g1]
-    finger = np.where(
-        on1, fmap.geom_finger[g2], np.where(fmap.object_geom[g2], fmap.geom_finger[g1], -1)
-    )
-    hits = np.flatnonzero((finger >= 0) & (con.efc_address[:n] >= 0))
-    if hits.size == 0:
-        return out
     wrench = np.zeros(6)
-    for i in hits.tolist():
+    for i in range(data.ncon):
+        c = data.contact[i]
+        g1, g2 = c.geom1, c.geom2
+        if fmap.object_geom[g1]:
+            finger = fmap.geom_finger[g2]
+        elif fmap.object_geom[g2]:
+            finger = fmap.geom_finger[g1]
+        else:
+            continue
+        if finger < 0 or c.efc_address < 0:
+            continue
         mujoco.mj_contactForce(scene.model, data, i, wrench)
-        out[finger[i]] += wrench[0]
+        out[finger] += wrench[0]
     return out
 
 

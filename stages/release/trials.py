@@ -123,30 +123,51 @@ def run_trial(
     s = s * s * (3.0 - 2.0 * s)
     ctrl = np.repeat(data.ctrl[None], steps, axis=0)
     ctrl[:, scene.actuator_ids] = reference + s[:, None] * (goal - reference)
-    peak = np.zeros(len(hand.fingers))  # released fingers' peak force late in the horizon
+    # clean release needs every released finger's normal force on the object below clean_force
+    # at every step late in the horizon and while settling; once one reaches it the answer is
+    # known and the remaining steps are not checked (no finger released: nothing to check)
+    check = _PushCheck(scene, fmap, ~mask, params.clean_force)
     late = steps - window
-    for k in range(steps):
+    xfrc = np.repeat(data.xfrc_applied[None], steps, axis=0)
+    xfrc[:, body, :3] = np.repeat(np.array(pushes), every, axis=0)[:steps]
+    ctrl_now, xfrc_now = data.ctrl, data.xfrc_applied  # views into data
+    k = 0
+    while k < steps:
+        if on_step is None and not (k >= late and check.open):
+            # nothing to look at until the late window (or the end, once the check is closed):
+            # those steps run in C with the same per-step inputs
+            stop = late if k < late and check.open else steps
+            _step_inputs(model, data, ctrl[k:stop], xfrc[k:stop])
+            k = stop
+            continue
         if k % every == 0:
-            data.xfrc_applied[body, :3] = pushes[k // every]
-        data.ctrl[:] = ctrl[k]
+            xfrc_now[body, :3] = pushes[k // every]
+        ctrl_now[:] = ctrl[k]
         mujoco.mj_step(model, data)
         if on_step is not None:
             on_step(data)
-        if k >= late:
-            np.maximum(peak, finger_forces(scene, data, fmap), out=peak)
+        if k >= late and check.open:
+            check(data)
+        k += 1
     data.xfrc_applied[body] = 0.0
-    for _ in range(int(round(params.settle_seconds / dt))):
+    settle = int(round(params.settle_seconds / dt))
+    while settle > 0:
+        if on_step is None and not check.open:
+            mujoco.mj_step(model, data, settle)  # the same steps, in C
+            break
         mujoco.mj_step(model, data)
         if on_step is not None:
             on_step(data)
-        np.maximum(peak, finger_forces(scene, data, fmap), out=peak)
+        if check.open:
+            check(data)
+        settle -= 1
     end = object_pose(scene, data)
     displacement = float(np.linalg.norm(end[:3] - held[:3]))
     forces = finger_forces(scene, data, fmap)
     # clean: no released finger pushes on the object late in the horizon or while settling,
     # and none still touches it at the end (any contact, however light)
     touching = fmap_touching(scene, data, fmap)
-    free = bool(np.all(peak[~mask] < params.clean_force) and not np.any(touching[~mask]))
+    free = bool(not check.pushed and not np.any(touching[~mask]))
     released_fingers = [f.name for f, m in zip(hand.fingers, mask, strict=True) if not m]
     joints = np.concatenate(
         [hand.finger_joint_indices(name) for name in released_fingers] or [[]]
@@ -164,6 +185,80 @@ def run_trial(
     clean = free and bool(displacement < params.clean_displacement) and retained
     free_frac = free_range(scene, fmap, data, joints) if joints.size else float("nan")
     return TrialOutcome(retained, clean, displacement, forces, open_fraction, free_frac)
+
+
+def _step_inputs(
+    model: mujoco.MjModel, data: mujoco.MjData, ctrl: np.ndarray, xfrc: np.ndarray
+) -> None:
+    """Step ``data`` once per row of ``ctrl`` (n, nu) and ``xfrc`` (n, nbody, 6), each step
+    with its row as ``data.ctrl`` and ``data.xfrc_applied``, in C (``mujoco.rollout``: the same
+    ``mj_step`` calls a Python loop makes, bit for bit); ``data`` ends in the last step's state.
+    """
+    from mujoco import rollout
+
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    x0 = np.empty(mujoco.mj_stateSize(model, full))
+    mujoco.mj_getState(model, data, x0, full)
+    control = np.concatenate([ctrl, xfrc.reshape(len(xfrc), -1)], axis=1)
+    rollout.rollout(
+        model,
+        data,
+        x0[None],
+        control[None],
+        control_spec=_INPUTS,
+        initial_warmstart=data.qacc_warmstart[None].copy(),
+    )
+
+
+_INPUTS = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+
+
+class _PushCheck:
+    """Whether a released finger pushed on the object: at some checked step its total normal
+    force on the object (summed over its contacts in contact order, as
+    :func:`stages.held_states.simulate.finger_forces` sums it) was not below ``threshold``.
+
+    ``open`` is False once the answer is known (a push seen, or no finger released).
+    """
+
+    def __init__(self, scene: Scene, fmap: FingerMap, released: np.ndarray, threshold: float):
+        self.model = scene.model
+        fingers = set(np.flatnonzero(released).tolist())
+        self.threshold = threshold
+        # a released finger off the object has force 0, which must be below the threshold too
+        self.pushed = bool(fingers) and not 0.0 < threshold
+        self.open = bool(fingers) and not self.pushed
+        self.wrench = np.zeros(6)
+        # (geom, geom) pair (coded a * ngeom + b, either order) of the object and a released
+        # finger -> that finger (plain Python: per step this beats small-array numpy calls)
+        self.ngeom = ng = int(self.model.ngeom)
+        finger_of = fmap.geom_finger.tolist()
+        self.pair_finger = {}
+        for o in np.flatnonzero(fmap.object_geom).tolist():
+            for g, f in enumerate(finger_of):
+                if f in fingers:
+                    self.pair_finger[o * ng + g] = f
+                    self.pair_finger[g * ng + o] = f
+
+    def __call__(self, data: mujoco.MjData) -> None:
+        if data.ncon == 0:
+            return
+        con = data.contact
+        pair_finger, ng = self.pair_finger, self.ngeom
+        sums: dict[int, float] = {}
+        adr = None
+        for i, (a, b) in enumerate(con.geom.tolist()):
+            f = pair_finger.get(a * ng + b)
+            if f is None:
+                continue
+            if adr is None:
+                adr = con.efc_address.tolist()
+            if adr[i] < 0:
+                continue
+            mujoco.mj_contactForce(self.model, data, i, self.wrench)
+            sums[f] = sums.get(f, 0.0) + self.wrench[0]
+        if any(not v < self.threshold for v in sums.values()):
+            self.pushed, self.open = True, False
 
 
 _SCRATCH: dict[int, tuple[mujoco.MjModel, mujoco.MjData]] = {}
@@ -193,43 +288,91 @@ def free_range(scene: Scene, fmap: FingerMap, data: mujoco.MjData, joints: np.nd
         The mean over ``joints`` of the free share of ``FREE_RANGE_SAMPLES`` values spread
         evenly over the joint's range [0, 1].
     """
-    model = scene.model
-    scratch = scratch_data(model)
-    scratch.qpos[:] = data.qpos
+    tools = _sweep_tools(scene, fmap)
     adr = scene.finger_qpos_adr
-    jids = [int(np.flatnonzero(model.jnt_qposadr == adr[j])[0]) for j in joints]
-    owner = {
-        int(j): i
-        for i, f in enumerate(scene.hand.fingers)
-        for j in scene.hand.finger_joint_indices(f.name)
-    }
-    outside = fmap.object_geom.copy()
-    outside[scene.table_geom_id] = True
     fracs = []
-    for j, jid in zip(joints, jids, strict=True):
-        finger = owner[int(j)]
-        lo, hi = model.jnt_range[jid]
+    current = -1
+    for j in np.asarray(joints, dtype=int).tolist():
+        finger = tools.owner[j]
+        model, scratch = tools.finger_models[finger]
+        if finger != current:
+            scratch.qpos[:] = data.qpos
+            current = finger
         free = 0
-        for value in np.linspace(lo, hi, FREE_RANGE_SAMPLES):
+        for value in tools.samples[j]:
             scratch.qpos[adr[j]] = value
             mujoco.mj_kinematics(model, scratch)
             mujoco.mj_collision(model, scratch)
-            free += not _finger_blocked(scratch, fmap, outside, finger)
+            free += not _finger_blocked(scratch, tools.geom_finger, tools.outside, finger)
         scratch.qpos[adr[j]] = data.qpos[adr[j]]
         fracs.append(free / FREE_RANGE_SAMPLES)
     return float(np.mean(fracs))
 
 
-def _finger_blocked(data: mujoco.MjData, fmap: FingerMap, outside: np.ndarray, finger: int) -> bool:
+class _SweepTools(NamedTuple):
+    """What :func:`free_range` needs of a scene, made once per scene and process.
+
+    ``finger_models[f]``: a copy of the model in which only finger ``f``'s geoms, the object's
+    and the table collide (every other geom has contype and conaffinity 0), with a scratch
+    data. Kinematics are the same as the model's, and the contacts of finger ``f`` with the
+    object and the table are the same pairs computed the same way, so the sweep's answer is
+    the full model's; the collision pass only skips the pairs the answer does not read.
+    """
+
+    owner: dict[int, int]
+    samples: dict[int, np.ndarray]
+    outside: list
+    geom_finger: list
+    finger_models: list
+
+
+_SWEEP: dict[int, tuple[mujoco.MjModel, _SweepTools]] = {}
+
+
+def _sweep_tools(scene: Scene, fmap: FingerMap) -> _SweepTools:
+    import copy
+
+    model = scene.model
+    hit = _SWEEP.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    hand = scene.hand
+    owner = {
+        int(j): i for i, f in enumerate(hand.fingers) for j in hand.finger_joint_indices(f.name)
+    }
+    adr = scene.finger_qpos_adr
+    samples = {}
+    for j in owner:
+        jid = int(np.flatnonzero(model.jnt_qposadr == adr[j])[0])
+        lo, hi = model.jnt_range[jid]
+        samples[j] = np.linspace(lo, hi, FREE_RANGE_SAMPLES)
+    outside = fmap.object_geom.copy()
+    outside[scene.table_geom_id] = True
+    models = []
+    for f in range(len(hand.fingers)):
+        m = copy.copy(model)
+        off = ~((fmap.geom_finger == f) | outside)
+        m.geom_contype[off] = 0
+        m.geom_conaffinity[off] = 0
+        models.append((m, mujoco.MjData(m)))
+    tools = _SweepTools(owner, samples, outside.tolist(), fmap.geom_finger.tolist(), models)
+    if len(_SWEEP) >= 16:
+        _SWEEP.clear()
+    _SWEEP[id(model)] = (model, tools)
+    return tools
+
+
+def _finger_blocked(data: mujoco.MjData, geom_finger: list, outside: list, finger: int) -> bool:
     """Whether one finger penetrates a geom of ``outside`` (the object's and the table)."""
-    ncon = int(data.ncon)
-    if ncon == 0:
+    if data.ncon == 0:
         return False
     con = data.contact
-    g1, g2 = con.geom1[:ncon], con.geom2[:ncon]
-    f1, f2 = fmap.geom_finger[g1], fmap.geom_finger[g2]
-    hit = ((f1 == finger) & outside[g2]) | ((f2 == finger) & outside[g1])
-    return bool(np.any(hit & (con.dist[:ncon] < 0)))
+    for (a, b), dist in zip(con.geom.tolist(), con.dist.tolist(), strict=True):
+        if dist < 0 and (
+            (geom_finger[a] == finger and outside[b]) or (geom_finger[b] == finger and outside[a])
+        ):
+            return True
+    return False
 
 
 def fmap_touching(scene: Scene, data: mujoco.MjData, fmap: FingerMap) -> np.ndarray:
