@@ -1,0 +1,62 @@
+"""The release trial's fast paths (steps in C, the early-stopped push check, the filtered
+free-range sweep) against the plain step-by-step loop (issue 31 #3: results must not move)."""
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from stages.decompose.stage import object_dirs
+from stages.held_states.library import load_held_states
+from stages.held_states.stage import _scene_tools
+from stages.release.config import TrialParams
+from stages.release.masks import parse_mask
+from stages.release.trials import run_trial
+
+
+def _both(scene, fmap, fp, lib, k, mask, params, seed):
+    """(fast outcome, its end qpos, step-by-step outcome, its end qpos, steps seen)."""
+    out = []
+    for on_step in (None, _Count()):
+        data = mujoco.MjData(scene.model)
+        rng = np.random.default_rng(seed)
+        o = run_trial(
+            scene, fmap, data, lib.state[k], lib.reference[k], fp, mask, params, rng, on_step
+        )
+        out += [o, data.qpos.copy()]
+    return (*out, on_step.n)
+
+
+class _Count:
+    """An on_step callback that only counts (it forces the step-by-step loop)."""
+
+    def __init__(self):
+        self.n = 0
+
+    def __call__(self, data):
+        self.n += 1
+
+
+def test_fast_trial_equals_the_step_by_step_loop_bit_for_bit(held_upstream):
+    upstream, _ = held_upstream
+    objects = object_dirs(upstream["decompose"].shard_dirs)
+    lib = load_held_states(upstream["held_states"].shard_dirs, "GraspBall")
+    xml = str(objects[lib.object_id] / "object.xml")
+    scene, fmap, fp = _scene_tools(upstream["contacts"].config.scene, xml)
+    params = TrialParams(horizon_seconds=0.2, settle_seconds=0.1)
+    cases = [("00000", params), ("11111", params), ("00111", params), ("11100", params)]
+    cases.append(("00111", dataclasses.replace(params, clean_force=0.0)))  # never clean
+    cases.append(("00011", dataclasses.replace(params, clean_force=50.0)))  # check stays open
+    seen = set()
+    for i, (name, p) in enumerate(cases):
+        fast, q_fast, slow, q_slow, n = _both(
+            scene, fmap, fp, lib, i % lib.size, parse_mask(name), p, seed=i
+        )
+        assert n == 150  # the slow path stepped every step (0.3 s at 2 ms)
+        assert np.array_equal(q_fast, q_slow), name
+        for a, b in zip(fast, slow, strict=True):
+            assert np.array_equal(a, b, equal_nan=True), (name, fast, slow)
+        seen.add(fast.clean)
+        if p.clean_force == 0.0:
+            assert not fast.clean
+    assert seen == {True, False}  # both answers of the early-stopped check were exercised
