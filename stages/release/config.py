@@ -106,7 +106,9 @@ class SelectorConfig:
         dict(_DEFAULT_NEEDS), "Fingers each Task B needs released (finger names)."
     )
     choices_file: str = param(
-        "", 'external: JSON file {"<TaskA>/<TaskB>": "<mask digits>"} (relative to repo).'
+        "",
+        'external: JSON file {"<TaskA>/<TaskB>": "<mask digits>"}; a relative path is relative '
+        "to the repository root (not the working directory).",
     )
 
     def __post_init__(self):
