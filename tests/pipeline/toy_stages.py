@@ -49,9 +49,8 @@ class ToyNumbers(Stage):
     def write_shard(self, results, ctx):
         values = {r.key: r.payload for r in results if r.accepted}
         (ctx.out_dir / "values.json").write_text(json.dumps(values, sort_keys=True))
-        return ShardOutput(
-            {"items": len(results), "accepted": len(values)}, {"sum": sum(values.values())}
-        )
+        return ShardOutput({"items": len(results), "accepted": len(values)},
+                           {"sum": sum(values.values())})
 
     def metrics(self, summaries):
         return {"sum": sum(s["sum"] for s in summaries)}
