@@ -193,12 +193,12 @@ def verify_tree(root: Path) -> list[dict[str, Any]]:
     if (root / "gathered").is_dir():
         gathered = verify_shard(root / "gathered")
         by_index = sorted(manifests, key=lambda m: m["shard"]["index"])
-        if [u["artifact_id"] for u in gathered.get("upstream", [])] != [
+        if [u.get("artifact_id") for u in gathered.get("upstream", [])] != [
             m["artifact_id"] for m in by_index
         ]:
             raise ArtifactError(
                 f"{root / 'gathered' / MANIFEST}: gathered from other shards than those present "
-                f"(stale); rerun the stage's --gather"
+                f"(stale); rerun `python -m pipeline.stage {gathered['stage']} --gather`"
             )
     counts = {m["shard"]["count"] for m in manifests}
     if len(counts) != 1:
@@ -265,6 +265,13 @@ def publish_dir(tmp: Path, final: Path) -> None:
     os.replace(tmp, final)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+
+
+def remove_dir(path: Path) -> None:
+    """Deletes a published directory: renamed aside first (atomic), then removed."""
+    aside = path.with_name(f"{_TMP_PREFIX}old-{path.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    os.replace(path, aside)
+    shutil.rmtree(aside, ignore_errors=True)
 
 
 def source_hash(roots: Iterable[Path]) -> str:

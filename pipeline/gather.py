@@ -45,9 +45,10 @@ def gather_stage(spec) -> Path | None:  # spec: pipeline.runner.RunSpec
 
 def _gather_locked(stage, spec, cfg, own_hash, view, upstream, stage_root) -> Path | None:
     final: Path | None = stage_root / GATHERED
+    _drop_stale_gathered(stage_root / GATHERED, view.manifests)
     tmp = artifacts.new_temp_dir(stage_root, GATHERED)
     try:
-        summary = stage.gather(view.shard_dirs, cfg, upstream, tmp)
+        summary = stage.gather(view.shard_dirs, cfg, upstream, tmp, repo_root=spec.repo_root)
         if summary is None:
             shutil.rmtree(tmp, ignore_errors=True)
             final = None
@@ -73,15 +74,16 @@ def _gather_locked(stage, spec, cfg, own_hash, view, upstream, stage_root) -> Pa
     except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
         # the previous gathered output belongs to other shards: never leave it looking valid
-        _remove_stale(stage_root / GATHERED, view.manifests)
+        _drop_stale_gathered(stage_root / GATHERED, view.manifests)
         if isinstance(exc, ValueError) and not isinstance(exc, DexforgeError):
             raise InputError(f"{spec.stage} gather: {exc}") from exc
         raise
     return final
 
 
-def _remove_stale(gathered: Path, manifests) -> None:
-    """Removes ``gathered`` unless it was gathered from exactly these shard manifests."""
+def _drop_stale_gathered(gathered: Path, manifests) -> None:
+    """Removes a ``gathered/`` made from other shards than those present, so a gather that
+    fails leaves none that belongs to earlier shards (one of these shards stays)."""
     if not gathered.exists():
         return
     try:
@@ -89,7 +91,7 @@ def _remove_stale(gathered: Path, manifests) -> None:
     except DexforgeError:
         ids = None
     if ids != [m["artifact_id"] for m in manifests]:
-        shutil.rmtree(gathered, ignore_errors=True)
+        artifacts.remove_dir(gathered)
 
 
 def write_metrics(stage: Stage, metrics_dir: Path, stage_root: Path, n_shards: int) -> None:

@@ -33,6 +33,7 @@ import numpy as np
 from stages.held_states.simulate import FingerMap, finger_forces, object_pose
 from stages.held_states.states import restore_state
 from stages.release.config import TrialParams
+from stages.release.sweep import FREE_RANGE_SAMPLES, free_range, scratch_data
 from stages.sim.scene import Scene
 
 __all__ = [
@@ -43,9 +44,6 @@ __all__ = [
     "mask_statistics",
     "run_trial",
 ]
-
-FREE_RANGE_SAMPLES = 9
-"""Values per released joint at which :func:`free_range` checks for contact."""
 
 
 class TrialOutcome(NamedTuple):
@@ -80,6 +78,7 @@ def run_trial(
     params: TrialParams,
     rng: np.random.Generator,
     on_step: Callable[[mujoco.MjData], None] | None = None,
+    model_print: str | None = None,
 ) -> TrialOutcome:
     """Run one release trial from a held state.
 
@@ -95,14 +94,15 @@ def run_trial(
         rng: the trial's random generator (pushes).
         on_step: called with ``data`` after every simulation step (e.g. an MCAP recorder);
             it must not change ``data``.
+        model_print: ``scene.model``'s fingerprint if known (skips hashing the model).
     """
     model, hand = scene.model, scene.hand
     mask = np.asarray(mask, dtype=bool)
-    restore_state(model, data, state, fingerprint)
+    restore_state(model, data, state, fingerprint, model_print)
     held = object_pose(scene, data)
     released = ~hand.finger_mask_to_action_mask(mask, wrist=False)
     released[:6] = False
-    open_action = scene.pose_ctrl(mujoco.MjData(model), hand.pose_vector("open"), reference[:6])
+    open_action = scene.pose_ctrl(scratch_data(model), hand.pose_vector("open"), reference[:6])
     goal = np.where(released, open_action, reference)
     dt = model.opt.timestep
     steps = max(1, int(round(params.horizon_seconds / dt)))
@@ -110,35 +110,62 @@ def run_trial(
     body = scene.object_body_id
     weight = float(model.body_subtreemass[body]) * float(np.linalg.norm(model.opt.gravity))
     window = max(1, int(round(params.clean_window * steps)))
-    peak = np.zeros(len(hand.fingers))  # released fingers' peak force late in the horizon
-    for k in range(steps):
+    # everything the loop applies, computed up front: the pushes (drawn in the order the
+    # steps need them) and the ctrl of every step (smoothstep from reference to goal)
+    pushes = []
+    for _ in range(0, steps, every):
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        pushes.append(params.disturbance_scale * weight * rng.uniform() * direction)
+    s = np.arange(1, steps + 1) / steps
+    s = s * s * (3.0 - 2.0 * s)
+    ctrl = np.repeat(data.ctrl[None], steps, axis=0)
+    ctrl[:, scene.actuator_ids] = reference + s[:, None] * (goal - reference)
+    # clean release needs every released finger's normal force on the object below clean_force
+    # at every step late in the horizon and while settling; once one reaches it the answer is
+    # known and the remaining steps are not checked (no finger released: nothing to check)
+    check = _PushCheck(scene, fmap, ~mask, params.clean_force)
+    late = steps - window
+    xfrc = np.repeat(data.xfrc_applied[None], steps, axis=0)
+    xfrc[:, body, :3] = np.repeat(np.array(pushes), every, axis=0)[:steps]
+    ctrl_now, xfrc_now = data.ctrl, data.xfrc_applied  # views into data
+    k = 0
+    while k < steps:
+        if on_step is None and not (k >= late and check.open):
+            # nothing to look at until the late window (or the end, once the check is closed):
+            # those steps run in C with the same per-step inputs
+            stop = late if k < late and check.open else steps
+            _step_inputs(model, data, ctrl[k:stop], xfrc[k:stop])
+            k = stop
+            continue
         if k % every == 0:
-            direction = rng.normal(size=3)
-            direction /= np.linalg.norm(direction)
-            data.xfrc_applied[body, :3] = (
-                params.disturbance_scale * weight * rng.uniform() * direction
-            )
-        s = (k + 1) / steps
-        s = s * s * (3.0 - 2.0 * s)
-        scene.set_action(data, reference + s * (goal - reference))
+            xfrc_now[body, :3] = pushes[k // every]
+        ctrl_now[:] = ctrl[k]
         mujoco.mj_step(model, data)
         if on_step is not None:
             on_step(data)
-        if k >= steps - window:
-            peak = np.maximum(peak, finger_forces(scene, data, fmap))
+        if k >= late and check.open:
+            check(data)
+        k += 1
     data.xfrc_applied[body] = 0.0
-    for _ in range(int(round(params.settle_seconds / dt))):
+    settle = int(round(params.settle_seconds / dt))
+    while settle > 0:
+        if on_step is None and not check.open:
+            mujoco.mj_step(model, data, settle)  # the same steps, in C
+            break
         mujoco.mj_step(model, data)
         if on_step is not None:
             on_step(data)
-        peak = np.maximum(peak, finger_forces(scene, data, fmap))
+        if check.open:
+            check(data)
+        settle -= 1
     end = object_pose(scene, data)
     displacement = float(np.linalg.norm(end[:3] - held[:3]))
     forces = finger_forces(scene, data, fmap)
     # clean: no released finger pushes on the object late in the horizon or while settling,
     # and none still touches it at the end (any contact, however light)
     touching = fmap_touching(scene, data, fmap)
-    free = bool(np.all(peak[~mask] < params.clean_force) and not np.any(touching[~mask]))
+    free = bool(not check.pushed and not np.any(touching[~mask]))
     released_fingers = [f.name for f, m in zip(hand.fingers, mask, strict=True) if not m]
     joints = np.concatenate(
         [hand.finger_joint_indices(name) for name in released_fingers] or [[]]
@@ -158,57 +185,78 @@ def run_trial(
     return TrialOutcome(retained, clean, displacement, forces, open_fraction, free_frac)
 
 
-def free_range(scene: Scene, fmap: FingerMap, data: mujoco.MjData, joints: np.ndarray) -> float:
-    """Mean fraction of each joint's range over which its finger clears object and table.
-
-    Args:
-        scene: the scene.
-        fmap: its finger map.
-        data: the state to sweep from (not changed; a copy is swept).
-        joints: finger-joint indices (spec.finger_joints order) to sweep.  # (K,)
-
-    Returns:
-        The mean over ``joints`` of the free share of ``FREE_RANGE_SAMPLES`` values spread
-        evenly over the joint's range [0, 1].
+def _step_inputs(
+    model: mujoco.MjModel, data: mujoco.MjData, ctrl: np.ndarray, xfrc: np.ndarray
+) -> None:
+    """Step ``data`` once per row of ``ctrl`` (n, nu) and ``xfrc`` (n, nbody, 6), each step
+    with its row as ``data.ctrl`` and ``data.xfrc_applied``, in C (``mujoco.rollout``: the same
+    ``mj_step`` calls a Python loop makes, bit for bit); ``data`` ends in the last step's state.
     """
-    model = scene.model
-    scratch = mujoco.MjData(model)
-    scratch.qpos[:] = data.qpos
-    adr = scene.finger_qpos_adr
-    jids = [int(np.flatnonzero(model.jnt_qposadr == adr[j])[0]) for j in joints]
-    owner = {
-        int(j): i
-        for i, f in enumerate(scene.hand.fingers)
-        for j in scene.hand.finger_joint_indices(f.name)
-    }
-    fracs = []
-    for j, jid in zip(joints, jids, strict=True):
-        finger = owner[int(j)]
-        lo, hi = model.jnt_range[jid]
-        free = 0
-        for value in np.linspace(lo, hi, FREE_RANGE_SAMPLES):
-            scratch.qpos[adr[j]] = value
-            mujoco.mj_kinematics(model, scratch)
-            mujoco.mj_collision(model, scratch)
-            free += not _finger_blocked(scene, scratch, fmap, finger)
-        scratch.qpos[adr[j]] = data.qpos[adr[j]]
-        fracs.append(free / FREE_RANGE_SAMPLES)
-    return float(np.mean(fracs))
+    from mujoco import rollout
+
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    x0 = np.empty(mujoco.mj_stateSize(model, full))
+    mujoco.mj_getState(model, data, x0, full)
+    control = np.concatenate([ctrl, xfrc.reshape(len(xfrc), -1)], axis=1)
+    rollout.rollout(
+        model,
+        data,
+        x0[None],
+        control[None],
+        control_spec=_INPUTS,
+        initial_warmstart=data.qacc_warmstart[None].copy(),
+    )
 
 
-def _finger_blocked(scene: Scene, data: mujoco.MjData, fmap: FingerMap, finger: int) -> bool:
-    """Whether one finger penetrates the object or the table."""
-    ncon = int(data.ncon)
-    if ncon == 0:
-        return False
-    g1 = np.asarray(data.contact.geom1[:ncon])
-    g2 = np.asarray(data.contact.geom2[:ncon])
-    dist = np.asarray(data.contact.dist[:ncon])
-    outside = fmap.object_geom.copy()
-    outside[scene.table_geom_id] = True
-    f1, f2 = fmap.geom_finger[g1], fmap.geom_finger[g2]
-    hit = ((f1 == finger) & outside[g2]) | ((f2 == finger) & outside[g1])
-    return bool(np.any(hit & (dist < 0)))
+_INPUTS = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+
+
+class _PushCheck:
+    """Whether a released finger pushed on the object: at some checked step its total normal
+    force on the object (summed over its contacts in contact order, as
+    :func:`stages.held_states.simulate.finger_forces` sums it) was not below ``threshold``.
+
+    ``open`` is False once the answer is known (a push seen, or no finger released).
+    """
+
+    def __init__(self, scene: Scene, fmap: FingerMap, released: np.ndarray, threshold: float):
+        self.model = scene.model
+        fingers = set(np.flatnonzero(released).tolist())
+        self.threshold = threshold
+        # a released finger off the object has force 0, which must be below the threshold too
+        self.pushed = bool(fingers) and not 0.0 < threshold
+        self.open = bool(fingers) and not self.pushed
+        self.wrench = np.zeros(6)
+        # (geom, geom) pair (coded a * ngeom + b, either order) of the object and a released
+        # finger -> that finger (plain Python: per step this beats small-array numpy calls)
+        self.ngeom = ng = int(self.model.ngeom)
+        finger_of = fmap.geom_finger.tolist()
+        self.pair_finger = {}
+        for o in np.flatnonzero(fmap.object_geom).tolist():
+            for g, f in enumerate(finger_of):
+                if f in fingers:
+                    self.pair_finger[o * ng + g] = f
+                    self.pair_finger[g * ng + o] = f
+
+    def __call__(self, data: mujoco.MjData) -> None:
+        if data.ncon == 0:
+            return
+        con = data.contact
+        pair_finger, ng = self.pair_finger, self.ngeom
+        sums: dict[int, float] = {}
+        adr = None
+        for i, (a, b) in enumerate(con.geom.tolist()):
+            f = pair_finger.get(a * ng + b)
+            if f is None:
+                continue
+            if adr is None:
+                adr = con.efc_address.tolist()
+            if adr[i] < 0:
+                continue
+            mujoco.mj_contactForce(self.model, data, i, self.wrench)
+            sums[f] = sums.get(f, 0.0) + self.wrench[0]
+        if any(not v < self.threshold for v in sums.values()):
+            self.pushed, self.open = True, False
 
 
 def fmap_touching(scene: Scene, data: mujoco.MjData, fmap: FingerMap) -> np.ndarray:

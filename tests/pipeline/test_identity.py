@@ -98,7 +98,7 @@ def test_a_failed_gather_leaves_no_stale_gathered_output(toy, tmp_path, monkeypa
     for k in (0, 1):  # per-shard reruns (a DVC matrix) leave the old gathered output behind
         run_stage(spec(toy, tmp_path, set={"num_shards": 2, "seed": 3}, shard=k))
     assert (tmp_path / "toy_numbers" / "gathered").exists()
-    monkeypatch.setattr(ToyNumbers, "gather", lambda *a: (_ for _ in ()).throw(ValueError("x")))
+    monkeypatch.setattr(ToyNumbers, "gather", lambda *a, **k: (_ for _ in ()).throw(ValueError("x")))
     with pytest.raises(Exception, match="toy_numbers gather: x"):
         gather_stage(spec(toy, tmp_path, set={"num_shards": 2, "seed": 3}))
     assert not (tmp_path / "toy_numbers" / "gathered").exists()

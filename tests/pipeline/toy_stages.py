@@ -90,7 +90,7 @@ class ToyNumbers(Stage):
     def metrics(self, summaries):
         return {"sum": sum(s["sum"] for s in summaries)}
 
-    def gather(self, shard_dirs, cfg, upstream, out_dir):
+    def gather(self, shard_dirs, cfg, upstream, out_dir, repo_root=None):
         values = {}
         for d in shard_dirs:
             values.update(json.loads((d / "values.json").read_text()))
