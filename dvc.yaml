@@ -37,9 +37,9 @@ stages:
       - metrics/contacts.json:
           cache: false
   synthesize:
-    matrix:
-      shard: ["00000", "00001", "00002", "00003"]   # synthesize.num_shards shards
-    cmd: python -m pipeline.stage synthesize --shard ${item.shard}
+    # all synthesize.num_shards shards in one run: the items of each shard spread over every
+    # core, and the workers (their imports, compiled scenes) live across the shards
+    cmd: python -m pipeline.stage synthesize
     deps:
       - pipeline
       - stages/synthesize
@@ -47,22 +47,17 @@ stages:
       - stages/decompose
       - stages/datasets
       - stages/relocation
+      - stages/policies
       - stages/sim
       - stages/ik
+      - assets/hands
       - data/decompose
       - data/contacts
     params:
       - synthesize
     outs:
-      - data/synthesize/shard-${item.shard}:
+      - data/synthesize:
           persist: true
-  synthesize_metrics:
-    cmd: python -m pipeline.stage synthesize --gather
-    deps:
-      - data/synthesize/shard-00000
-      - data/synthesize/shard-00001
-      - data/synthesize/shard-00002
-      - data/synthesize/shard-00003
     metrics:
       - metrics/synthesize.json:
           cache: false
@@ -96,6 +91,8 @@ stages:
       - stages/contacts
       - stages/decompose
       - stages/sim
+      - stages/ik
+      - assets/hands
       - data/decompose
       - data/contacts
       - data/held_states
@@ -110,9 +107,10 @@ stages:
       - metrics/release.json:
           cache: false
   train:
-    matrix:
-      shard: ["00000", "00001", "00002", "00003", "00004"]   # models: tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact
-    cmd: python -m pipeline.stage train --shard ${item.shard}
+    # one shard per model (tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact), the
+    # shards side by side on every core, longest first (each model single-threaded, so every
+    # model is bit-identical to a one-worker run)
+    cmd: python -m pipeline.stage train
     deps:
       - pipeline
       - stages/train
@@ -124,22 +122,15 @@ stages:
       - stages/sim
       - stages/ik
       - stages/datasets
+      - assets/hands
       - data/decompose
       - data/contacts
       - data/synthesize
     params:
       - train
     outs:
-      - data/train/shard-${item.shard}:
+      - data/train:
           persist: true
-  train_metrics:
-    cmd: python -m pipeline.stage train --gather
-    deps:
-      - data/train/shard-00000
-      - data/train/shard-00001
-      - data/train/shard-00002
-      - data/train/shard-00003
-      - data/train/shard-00004
     metrics:
       - metrics/train.json:
           cache: false
@@ -157,6 +148,7 @@ stages:
       - stages/datasets
       - stages/sim
       - stages/policies
+      - assets/hands
       - data/decompose
       - data/contacts
       - data/synthesize

@@ -198,6 +198,12 @@ class Stage:
         """Processes one work item in a worker process."""
         raise NotImplementedError
 
+    def item_cost(self, item: Any, cfg: Any) -> float:
+        """The expected relative cost of one work item (any unit, the same for every item of
+        the stage). The runner only schedules with it (:mod:`pipeline.shard_pool`: whole
+        shards side by side, longest first); results never depend on it."""
+        return 1.0
+
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
         """Writes shard-level files from the items' results (global order)."""
         accepted = sum(1 for r in results if r.accepted)

@@ -10,6 +10,7 @@ import shutil
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,7 @@ from pipeline.registry import (
     item_seed,
     upstream_closure,
 )
+from pipeline.shard_pool import run_shards
 from pipeline.upstream import (
     GATHERED,
     load_configs,
@@ -166,13 +168,12 @@ def run_stage(spec: RunSpec, executor: Executor | None = None) -> list[ShardRepo
     artifacts.clean_stale_temp_dirs(stage_root)
     shards = range(n_shards) if spec.shard is None else [spec.shard]
     up_ids = _upstream_ids(upstream)
-    reports = []
-    for k in shards:
-        reports.append(
-            _run_shard(
-                stage, cfg, configs, own_hash, upstream, up_ids, items, k, n_shards, spec, executor
-            )
-        )
+    run_one = partial(_run_shard, stage, cfg, configs, own_hash, upstream, up_ids, items)
+    costs = {
+        k: [stage.item_cost(items[i], cfg) for i in range(*shard_range(len(items), k, n_shards))]
+        for k in shards
+    }
+    reports = run_shards(run_one, (n_shards, spec), costs, executor)
     if spec.shard is None:
         _drop_surplus_shards(stage_root, n_shards)
         gather_stage(spec)

@@ -23,6 +23,7 @@ are kinematic labels too, and the evaluation planners condition on commanded sta
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -330,15 +331,56 @@ def dexmove_demos(cfg, upstream: Mapping[str, Any], cache_dir: Path | None = Non
     With a ``cache_dir`` they are computed once and shared by the models that train on them
     (DexMove-Policy and TaFo-Net with its ablations, each in its own shard): stored as
     ``<cache_dir>/demos/<key>.npz`` (written atomically; the key covers every param and
-    upstream artifact that shapes them).
+    upstream artifact that shapes them). They are computed object by object
+    (``<key>/<object>.npz``, each under a file lock), so shards training side by side share
+    the work: each takes the objects nobody is computing, then waits for the rest. An object's
+    rollouts depend on nothing but the object and (seed, rollout index), so the merged
+    demonstrations equal one pass over every object.
     """
-    path = None
-    if cache_dir is not None:
-        path = Path(cache_dir) / "demos" / f"{demos_key(cfg, upstream)}.npz"
+    objects = object_dirs(upstream["decompose"].shard_dirs)
+    if cache_dir is None:
+        return _compute_demos(cfg, upstream, objects)
+    key = demos_key(cfg, upstream)
+    path = Path(cache_dir) / "demos" / f"{key}.npz"
+    if path.exists():
+        return load_demos(path)
+    parts = path.parent / key
+    parts.mkdir(parents=True, exist_ok=True)
+    names = [o for o in sorted(objects) if o not in cfg.heldout_objects]
+    pending = list(names)
+    for wait in (False, True):  # first the free objects, then wait for the others' ones
+        for obj in list(pending):
+            with open(parts / f"{obj}.lock", "a") as lock:
+                try:
+                    fcntl.flock(lock, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    continue
+                part = parts / f"{obj}.npz"
+                if not part.exists():
+                    save_demos(part, _compute_demos(cfg, upstream, {obj: objects[obj]}))
+            pending.remove(obj)
+    with open(path.with_suffix(".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
         if path.exists():
             return load_demos(path)
-    out = scripted_demos(
-        object_dirs(upstream["decompose"].shard_dirs),
+        out = merge_demos_parts([load_demos(parts / f"{o}.npz") for o in names])
+        save_demos(path, out)
+        return out
+
+
+def merge_demos_parts(parts: Sequence[Demos]) -> Demos:
+    """Per-object demonstrations (in object order) as one :class:`Demos`."""
+    tried = sum(int(p.tried) for p in parts)
+    kept = [p for p in parts if len(p.lengths)]
+    if not kept:
+        return pack_demos({k: [] for k in SEQ_FEATURES}, [], tried)
+    frames = {k: np.concatenate([p.frames[k] for p in kept]) for k in kept[0].frames}
+    return Demos(frames, np.concatenate([p.lengths for p in kept]), tried)
+
+
+def _compute_demos(cfg, upstream: Mapping[str, Any], objects: Mapping[str, Path]) -> Demos:
+    return scripted_demos(
+        objects,
         upstream["contacts"].config,
         upstream["contacts"].shard_dirs,
         upstream["synthesize"].config,
@@ -349,6 +391,3 @@ def dexmove_demos(cfg, upstream: Mapping[str, Any], cache_dir: Path | None = Non
         fitted_every=cfg.dexmove.demo_fitted_every,
         start_grasps=cfg.dexmove.demo_grasps,
     )
-    if path is not None:
-        save_demos(path, out)
-    return out

@@ -343,6 +343,12 @@ class Train(Stage):
     def plan(self, cfg: TrainStageConfig, upstream: Mapping, repo_root: Path) -> list[str]:
         return list(cfg.models)
 
+    def item_cost(self, item: str, cfg: TrainStageConfig) -> float:
+        """Training samples drawn (steps x batch size): the runner trains the costliest
+        models first when the shards run side by side."""
+        tc = train_config(item, cfg)
+        return float(tc.steps * tc.batch_size)
+
     def process(self, item: str, ctx: ItemContext) -> ItemResult:
         cache = ctx.cache_dir
         if cache is not None and ctx.stage_code:  # entries of other code are never reused

@@ -20,6 +20,7 @@ class NumbersConfig:
     fail_on: int = -1
     mode: str = field(default="uniform", metadata={"choices": ("uniform", "normal")})
     scale: tuple[float, ...] = (1.0,)
+    costs: tuple[float, ...] = ()  # item_cost of item i: costs[i % len(costs)] (else 1)
 
 
 @register
@@ -31,6 +32,10 @@ class ToyNumbers(Stage):
 
     def plan(self, cfg, upstream, repo_root):
         return [f"item-{i}" for i in range(cfg.n_items)]
+
+    def item_cost(self, item, cfg):
+        i = int(item.split("-")[1])
+        return float(cfg.costs[i % len(cfg.costs)]) if cfg.costs else 1.0
 
     def process(self, item, ctx):
         if ctx.index == ctx.cfg.fail_on:
@@ -49,8 +54,10 @@ class ToyNumbers(Stage):
     def write_shard(self, results, ctx):
         values = {r.key: r.payload for r in results if r.accepted}
         (ctx.out_dir / "values.json").write_text(json.dumps(values, sort_keys=True))
-        return ShardOutput({"items": len(results), "accepted": len(values)},
-                           {"sum": sum(values.values())})
+        (ctx.out_dir / "order.txt").write_text("".join(f"{r.key}\n" for r in results))
+        return ShardOutput(
+            {"items": len(results), "accepted": len(values)}, {"sum": sum(values.values())}
+        )
 
     def metrics(self, summaries):
         return {"sum": sum(s["sum"] for s in summaries)}

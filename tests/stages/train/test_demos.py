@@ -198,3 +198,61 @@ def test_expert_placements_from_the_experts_choice_are_the_demonstrations_starts
         np.testing.assert_allclose(goal_offset(start, goal)[0], best.goal[k], atol=1e-6)
         want = grasp_placement(scene, configs, start, goal)
         np.testing.assert_allclose(best.hand[k], want, atol=1e-5)
+
+
+def _same(a, b):
+    assert a.tried == b.tried
+    np.testing.assert_array_equal(a.lengths, b.lengths)
+    assert sorted(a.frames) == sorted(b.frames)
+    for k, v in a.frames.items():
+        assert v.dtype == b.frames[k].dtype
+        np.testing.assert_array_equal(v, b.frames[k])
+
+
+def test_demonstrations_made_object_by_object_merge_into_one_pass(upstream):
+    from stages.train.demos import merge_demos_parts
+
+    whole = _demos(upstream, heldout=())
+    objects = object_dirs(sorted((upstream / "decompose").glob("shard-*")))
+    contacts = build_config(ContactsConfig, SECTIONS["contacts"], "contacts")
+    synth = build_config(SynthesizeConfig, SECTIONS["synthesize"], "synthesize")
+    contacts_dirs = sorted((upstream / "contacts").glob("shard-*"))
+    parts = [
+        scripted_demos({o: objects[o]}, contacts, contacts_dirs, synth, (), 3, seed=0)
+        for o in sorted(objects)
+    ]
+    assert [len(p.lengths) for p in parts].count(0) >= 1  # an object without a kept rollout
+    _same(merge_demos_parts(parts), whole)
+
+
+def test_shards_computing_the_demonstrations_side_by_side_share_them(upstream, tmp_path):
+    import dataclasses
+    import threading
+
+    from stages.train.demos import dexmove_demos
+    from tests.stages.train.test_stage import _views
+
+    cfg, views = _views(upstream)
+    cfg = dataclasses.replace(
+        cfg, dexmove=dataclasses.replace(cfg.dexmove, demos_per_object=2, demo_max_time=0.5)
+    )
+    alone = dexmove_demos(cfg, views, None)
+    got = [None, None]
+
+    def shard(i):
+        got[i] = dexmove_demos(cfg, views, tmp_path)
+
+    threads = [threading.Thread(target=shard, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for g in got:
+        _same(g, alone)
+    (key_dir,) = [p for p in (tmp_path / "demos").iterdir() if p.is_dir()]
+    trained = [
+        o
+        for o in sorted(object_dirs(views["decompose"].shard_dirs))
+        if o not in cfg.heldout_objects
+    ]
+    assert sorted(p.stem for p in key_dir.glob("*.npz")) == trained  # each object made once

@@ -1,0 +1,295 @@
+"""Benchmark: CPU-seconds per work item of every stage, projected to each profile's item counts.
+
+Runs every stage of the graph through the framework (:func:`pipeline.runner.run_stage`) on tiny
+inputs in a temporary directory, in this process with one worker, timing each work item in CPU
+seconds (``time.process_time``). The tiny runs keep a profile's per-item settings (model sizes,
+push distance, rollout length, mesh settings) and shrink only its counts (objects, samples,
+attempts, trials, steps, episodes), so a unit's cost is measured at that profile's settings;
+profiles whose per-item settings equal the default's reuse its measurement. The projection
+multiplies each stage's CPU-s per unit (a contacts sample per mode, a synthesize push
+configuration, a held_states attempt, a release trial, a training step per model, an evaluate
+rollout, a decomposed object) by the unit count the profile's params give.
+
+Train is measured at two step counts (``--steps``, after a warm-up run): the difference is the
+CPU per training step of each model at that profile's size; the scripted demonstrations (made
+by the first model that needs them) are projected per demonstration.
+
+In the same run it measures the raw ``mj_step`` rate of the contacts scene (the hand over the
+table with ``can_small``): the ``mj_step`` column is a unit's cost in raw steps of that scene,
+comparable across machines and loads.
+
+    python -m benchmarks.profile_cost [--profiles default study full] [--ycb-objects 88]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import tempfile
+import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import mujoco  # noqa: E402
+
+from pipeline.config import load_params  # noqa: E402
+from pipeline.executors import SerialExecutor  # noqa: E402
+from pipeline.registry import load_stage_package  # noqa: E402
+from pipeline.runner import RunSpec, run_stage  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+STAGES = ("decompose", "contacts", "synthesize", "held_states", "release", "train", "evaluate")
+OBJECTS = ["can_small", "can_large", "ball"]  # can_large: train's held-out object
+MASKS = 32  # release: every finger mask
+FRICTIONS = 2  # evaluate: friction A and B
+
+# counts only: every other key keeps the profile's value
+TINY = {
+    "decompose": {"source": "procedural", "ycb_root": "", "objects": OBJECTS, "scales": []},
+    "contacts": {
+        "push_samples": 32,
+        "grasp_samples": 8,
+        "hold_samples": 8,
+        "chunk_size": 8,
+        "num_shards": 1,
+    },
+    "synthesize": {"configs_per_object": 1, "num_shards": 1, "mcap_episodes": 0},
+    "held_states": {"skills": ["GraspBall"], "max_attempts": 8, "chunk_size": 8},
+    "release": {"skills": ["GraspBall"], "trials_per_mask": 1, "chunk_size": 32},
+    "train": {
+        "num_shards": 1,
+        "heldout_objects": ["can_large"],
+        "threads": 1,
+        "dexmove": {"demos_per_object": 2},
+        "contact": {"expert_placements": 2},
+    },
+    "evaluate": {"episodes_per_cell": 1, "num_shards": 1},
+}
+COUNT_KEYS = {
+    "decompose": {"source", "ycb_root", "objects", "scales"},
+    "contacts": {"push_samples", "grasp_samples", "hold_samples", "chunk_size", "num_shards"},
+    "synthesize": {"configs_per_object", "num_shards", "mcap_episodes"},
+    "held_states": {"skills", "max_attempts", "chunk_size", "mcap_samples"},
+    "release": {"skills", "trials_per_mask", "chunk_size", "mcap_samples"},
+    "train": {
+        "num_shards",
+        "heldout_objects",
+        "threads",
+        "checkpoint_every",
+        "log_every",
+        "steps",
+        "demos_per_object",
+        "expert_placements",
+    },
+    "evaluate": {"episodes_per_cell", "num_shards"},
+}
+
+
+class CpuTimer(SerialExecutor):
+    """Runs items in this process and keeps each item's CPU seconds and result."""
+
+    def __init__(self) -> None:
+        self.log: list[tuple[Any, Any, float]] = []
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
+        for item in items:
+            t0 = time.process_time()
+            out = fn(item)
+            self.log.append((item, out[0], time.process_time() - t0))
+            yield out
+
+
+def merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = merge(out.get(k) or {}, v) if isinstance(v, dict) else v
+    return out
+
+
+def per_item_settings(sections: dict) -> dict:
+    """A profile's sections without their count keys (what a unit's cost depends on)."""
+
+    def strip(d: Any, drop: set) -> Any:
+        if not isinstance(d, dict):
+            return d
+        return {k: strip(v, drop) for k, v in d.items() if k not in drop}
+
+    return {s: strip(sections.get(s, {}), COUNT_KEYS[s]) for s in STAGES}
+
+
+def raw_step_rate(xml: Path, sections: dict) -> float:
+    """Raw mj_step per CPU-second of the contacts scene (hand, table, object), at rest."""
+    from pipeline.runner import load_configs
+    from stages.contacts.config import scene_from_config
+
+    cfg = load_configs(sections, ["contacts"])["contacts"]
+    model = scene_from_config(cfg, str(xml)).model
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    n, t0 = 0, time.process_time()
+    while time.process_time() - t0 < 1.0:
+        for _ in range(200):
+            mujoco.mj_step(model, data)
+        n += 200
+    return n / (time.process_time() - t0)
+
+
+def run(stage: str, sections: dict, data: Path) -> list[tuple[Any, Any, float]]:
+    timer = CpuTimer()
+    run_stage(RunSpec(stage, sections, data, REPO, force=True), timer)
+    return timer.log
+
+
+def measure(profile: str, params: Path, steps: tuple[int, int]) -> dict[str, Any]:
+    """CPU-s per unit of every stage at ``profile``'s per-item settings (tiny counts)."""
+    sections = merge(load_params(params, profile), TINY)
+    data = Path(tempfile.mkdtemp(prefix=f"dexforge-cost-{profile}-"))
+    unit: dict[str, tuple[float, float]] = {}  # row -> (cpu seconds, units)
+
+    def add(row: str, cpu: float, units: float) -> None:
+        c, u = unit.get(row, (0.0, 0.0))
+        unit[row] = (c + cpu, u + units)
+
+    try:
+        for stage in STAGES[:5]:
+            for _, res, cpu in run(stage, sections, data):
+                rec = res.record or {}
+                if stage == "contacts":
+                    add(f"contacts:{rec['mode']}", cpu, rec["samples"])
+                    add(f"accept:{rec['mode']}", rec["accepted"], rec["samples"])
+                else:
+                    field = {
+                        "synthesize": "configs",
+                        "held_states": "attempts",
+                        "release": "trials",
+                    }.get(stage)
+                    add(stage, cpu, rec[field] if field else 1)
+        train = {}
+        for n in (steps[0], *steps):  # the first run warms up (imports, torch kernels)
+            shutil.rmtree(data / ".cache", ignore_errors=True)  # demos computed in both runs
+            s = merge(
+                sections, {"train": {m: {"steps": n} for m in ("tafonet", "dexmove", "contact")}}
+            )
+            train[n] = {res.key: cpu for _, res, cpu in run("train", s, data)}
+        a, b = steps
+        demo_users = [m for m in train[a] if m.startswith("tafonet") or m == "dexmove"]
+        for m in train[a]:
+            add(f"train:{m}", train[b][m] - train[a][m], b - a)
+        if len(demo_users) > 1:  # the first demo user computed them, the next one loaded them
+            n_demos = 2 * (len(OBJECTS) - 1)
+            add("train:demos", train[a][demo_users[0]] - train[a][demo_users[1]], n_demos)
+        setup = min(train[a][m] - a * unit[f"train:{m}"][0] for m in train[a])
+        add("train:setup", max(setup, 0.0), 1)
+        for _, _, cpu in run("evaluate", s, data):  # on the models of the last train run
+            add("evaluate", cpu, 1)
+        xml = next((data / "decompose").glob("shard-*/objects/can_small/object.xml"))
+        rate = raw_step_rate(xml, sections)
+    finally:
+        shutil.rmtree(data, ignore_errors=True)
+    return {"per_unit": {k: c / max(u, 1e-9) for k, (c, u) in unit.items()}, "rate": rate}
+
+
+def unit_counts(sections: dict, accept_push: float, ycb_objects: int) -> dict[str, float]:
+    """How many units of each row the profile's params ask for."""
+    from pipeline.runner import load_configs
+
+    cfg = load_configs(sections, list(STAGES))
+    dec = cfg["decompose"]
+    if dec.objects:
+        n_obj = len(dec.objects)
+    elif dec.source == "procedural":
+        import yaml
+
+        n_obj = len(yaml.safe_load((REPO / "assets/objects/catalog.yaml").read_text())["objects"])
+    else:
+        n_obj = ycb_objects
+    n_obj *= 1 + len(dec.scales)
+    con, syn, tr, ev = cfg["contacts"], cfg["synthesize"], cfg["train"], cfg["evaluate"]
+    out = {"decompose": n_obj}
+    for mode in con.modes:
+        out[f"contacts:{mode}"] = n_obj * con.samples(mode)
+    per_obj = con.samples("push") * accept_push if "push" in con.modes else 0.0
+    if syn.configs_per_object:
+        per_obj = min(per_obj, syn.configs_per_object)
+    out["synthesize"] = n_obj * per_obj
+    out["held_states"] = len(cfg["held_states"].skills) * cfg["held_states"].max_attempts
+    out["release"] = len(cfg["release"].skills) * MASKS * cfg["release"].trials_per_mask
+    for m in tr.models:
+        sec = tr.contact if m == "contact" else tr.dexmove if m == "dexmove" else tr.tafonet
+        out[f"train:{m}"] = sec.steps
+    n_train = max(0, n_obj - 2 * len(tr.heldout_objects))  # a held-out object and its scale
+    out["train:demos"] = tr.dexmove.demos_per_object * n_train
+    out["train:setup"] = len(tr.models)
+    out["evaluate"] = len(ev.methods) * FRICTIONS * ev.n_bins * ev.episodes_per_cell
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--profiles", nargs="+", default=["default", "study", "full"])
+    p.add_argument("--params", type=Path, default=REPO / "params.yaml")
+    p.add_argument("--steps", type=int, nargs=2, default=[2, 8], help="train steps of the 2 runs")
+    p.add_argument("--ycb-objects", type=int, default=88, help="objects of a YCB source")
+    args = p.parse_args()
+    load_stage_package()
+    measured: dict[str, dict] = {}
+    rows: dict[str, dict[str, tuple[float, float]]] = defaultdict(dict)
+    rates = {}
+    for prof in args.profiles:
+        sections = load_params(args.params, prof)
+        key = repr(per_item_settings(sections))
+        t0 = time.perf_counter()
+        if key not in measured:
+            measured[key] = measure(prof, args.params, tuple(args.steps))
+            print(f"measured {prof}: {time.perf_counter() - t0:.0f} s wall", flush=True)
+        m = measured[key]
+        rates[prof] = m["rate"]
+        counts = unit_counts(sections, m["per_unit"].get("accept:push", 0.0), args.ycb_objects)
+        for row, n in counts.items():
+            rows[row][prof] = (n, m["per_unit"].get(row, float("nan")))
+    load = os.getloadavg()
+    print(
+        f"\nmachine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"load average {load[0]:.1f}; CPU seconds (process_time), 1 worker"
+    )
+    print(
+        "raw mj_step of the contacts scene: "
+        + ", ".join(f"{p} {r:,.0f}/CPU-s" for p, r in rates.items())
+    )
+    profs = args.profiles
+    head = "| stage (unit) | " + " | ".join(f"{p} units | {p} CPU-s/unit" for p in profs)
+    head += " | mj_step/unit (default) | " + " | ".join(f"{p} CPU-h" for p in profs) + " |"
+    print(head)
+    print("|" + "---|" * (2 + 3 * len(profs)))
+    totals = dict.fromkeys(profs, 0.0)
+    for row, per in rows.items():
+        cells = []
+        for p in profs:
+            n, c = per[p]
+            cells.append(f"{n:,.0f} | {c:.4g}")
+        steps_eq = per[profs[0]][1] * rates[profs[0]]
+        hours = []
+        for p in profs:
+            n, c = per[p]
+            totals[p] += n * c / 3600
+            hours.append(f"{n * c / 3600:.3g}")
+        print(
+            f"| {row} | " + " | ".join(cells) + f" | {steps_eq:,.0f} | " + " | ".join(hours) + " |"
+        )
+    print(
+        "| **total** | "
+        + " | ".join(" | " for _ in profs)
+        + " | "
+        + " | ".join(f"**{totals[p]:.3g}**" for p in profs)
+        + " |"
+    )
+
+
+if __name__ == "__main__":
+    main()
