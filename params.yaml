@@ -1,6 +1,8 @@
 # dexforge parameters: one section per stage. The top level is the `default` profile (small:
-# the whole graph runs in minutes on 2 cores; `dvc repro` runs it). `profiles.full` states the
-# paper-scale settings (`python -m pipeline.stage NAME --profile full`).
+# the whole graph runs in minutes on 2 cores; `dvc repro` runs it). `profiles.study` is the scale
+# of the seed studies quoted in the comments below (hours on 2 cores); `profiles.full` states
+# the paper-scale settings (`python -m pipeline.stage NAME --profile full`). Projected CPU-hours
+# of each: README "Profile cost" (`python -m benchmarks.profile_cost`).
 # Every key is documented by `python -m pipeline.stage NAME --describe`.
 
 decompose:
@@ -19,7 +21,7 @@ contacts:
   modes: [push, grasp, hold]
   push_samples: 32            # per object
   grasp_samples: 32
-  hold_samples: 64            # DexCompose's retention grasps (held_states: grasp_source contacts, contacts_mode hold; 64 = its max_attempts)
+  hold_samples: 16            # DexCompose's retention grasps (held_states: grasp_source contacts, contacts_mode hold). The default held_states seeds from IK (grasp_source ik_seed), so nothing downstream reads them: 16 keeps the mode made and checked at a quarter of its cost (it was 76 % of the stage's CPU at 64); with grasp_source contacts use 64 (= max_attempts; the study profile does)
   chunk_size: 256
   num_shards: 1
   seed: 0
@@ -92,6 +94,14 @@ evaluate:
   penetration_step: 0.0       # 0.001 (shallower placements first): can_small + mug 51 -> 79 %, held-out can_large 50 -> 40 %
 
 profiles:
+  study:
+    # the seed studies' scale: the graph the comments' comparisons ran on, evaluated on 3x the
+    # rollouts (72 per cell = the comments' "3 evaluation seeds", 432 per method, 95 % CI about
+    # +-4 points); a training seed is `--set train.seed=N`
+    contacts:
+      hold_samples: 64          # held_states with grasp_source contacts needs max_attempts of them
+    evaluate:
+      episodes_per_cell: 72
   full:
     decompose:
       source: ycb

@@ -59,7 +59,7 @@ TINY = {
         "chunk_size": 8,
         "num_shards": 1,
     },
-    "synthesize": {"configs_per_object": 1, "num_shards": 1, "mcap_episodes": 0},
+    "synthesize": {"configs_per_object": 4, "num_shards": 1, "mcap_episodes": 0},
     "held_states": {"skills": ["GraspBall"], "max_attempts": 8, "chunk_size": 8},
     "release": {"skills": ["GraspBall"], "trials_per_mask": 1, "chunk_size": 32},
     "train": {
