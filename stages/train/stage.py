@@ -354,7 +354,10 @@ class Train(Stage):
         if cache is not None and ctx.stage_code:  # entries of other code are never reused
             cache = cache / "code" / ctx.stage_code[:16]
         metrics = train_model(item, ctx.cfg, ctx.upstream, ctx.out_dir, cache)
-        return ItemResult(item, True, None, record=metrics, payload=metrics)
+        # the wall time goes to the events log only: the artifact (its id) stays a function
+        # of the inputs, whatever the load or the worker count
+        payload = {k: v for k, v in metrics.items() if k != "train_time_s"}
+        return ItemResult(item, True, None, record=metrics, payload=payload)
 
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
         models = {r.key: r.payload for r in results}

@@ -1,3 +1,4 @@
+import contextlib
 import json
 from pathlib import Path
 
@@ -50,6 +51,30 @@ def test_stage_writes_every_model_deterministically(upstream, tmp_path):
         assert curve[0] == "step,loss,lr" and len(curve) == 1 + 2  # 4 steps, a point per 2
     # normalization statistics travel with the model
     assert load_model(shard_a / "models" / "dexmove").history_norm.fitted.item()
+    ids = [json.loads((d / "manifest.json").read_text())["artifact_id"] for d in (shard_a, shard_b)]
+    assert ids[0] == ids[1]  # no wall time (or anything else of the run) in the artifact
+
+
+def test_models_trained_side_by_side_equal_one_worker_runs(upstream, tmp_path):
+    import shutil
+
+    from pipeline.executors import LocalExecutor
+    from pipeline.runner import RunSpec, run_stage
+    from tests.stages.train.upstream import REPO
+
+    secs = sections(train={"num_shards": 5})  # one model per shard
+    reports = {}
+    for workers in (1, 2):
+        data = tmp_path / f"w{workers}"
+        shutil.copytree(upstream, data, ignore=shutil.ignore_patterns(".cache"))
+        with LocalExecutor(workers) if workers > 1 else contextlib.nullcontext() as ex:
+            spec = RunSpec(stage="train", sections=secs, data_root=data, repo_root=REPO)
+            reports[workers] = run_stage(spec, ex)
+    starts = [json.loads((r.path / "events.jsonl").read_text().splitlines()[0]) for r in reports[2]]
+    assert [e["workers"] for e in starts] == [1] * 5  # whole shards ran in the two workers
+    assert [r.manifest["artifact_id"] for r in reports[2]] == [
+        r.manifest["artifact_id"] for r in reports[1]
+    ]
 
 
 def test_resume_equals_uninterrupted(upstream, tmp_path):
