@@ -184,8 +184,6 @@ def measure(profile: str, params: Path, steps: tuple[int, int]) -> dict[str, Any
         if len(demo_users) > 1:  # the first demo user computed them, the next one loaded them
             n_demos = 2 * (len(OBJECTS) - 1)
             add("train:demos", train[a][demo_users[0]] - train[a][demo_users[1]], n_demos)
-        setup = min(train[a][m] - a * unit[f"train:{m}"][0] for m in train[a])
-        add("train:setup", max(setup, 0.0), 1)
         for _, _, cpu in run("evaluate", s, data):  # on the models of the last train run
             add("evaluate", cpu, 1)
         xml = next((data / "decompose").glob("shard-*/objects/can_small/object.xml"))
@@ -225,7 +223,6 @@ def unit_counts(sections: dict, accept_push: float, ycb_objects: int) -> dict[st
         out[f"train:{m}"] = sec.steps
     n_train = max(0, n_obj - 2 * len(tr.heldout_objects))  # a held-out object and its scale
     out["train:demos"] = tr.dexmove.demos_per_object * n_train
-    out["train:setup"] = len(tr.models)
     out["evaluate"] = len(ev.methods) * FRICTIONS * ev.n_bins * ev.episodes_per_cell
     return out
 
@@ -285,7 +282,7 @@ def main() -> None:
     print(
         "| **total** | "
         + " | ".join(" | " for _ in profs)
-        + " | "
+        + " | | "
         + " | ".join(f"**{totals[p]:.3g}**" for p in profs)
         + " |"
     )
