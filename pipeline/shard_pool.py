@@ -54,13 +54,19 @@ class _ShardInWorker:
     """Picklable job: runs one whole shard in a worker process, its items serially."""
 
     def __init__(self, run_one: Callable[..., Any], args: tuple):
+        from pipeline import registry
+
         self.run_one = run_one
         self.args = args
+        self.shared_code = registry._SHARED_CODE  # this process's view of the stages' code
 
     def __call__(self, k: int) -> Any:
-        from pipeline.registry import load_stage_package
+        from pipeline import registry
 
-        load_stage_package()  # the upstream stages and shared code that version the stage
+        # the upstream stages and shared code that version the stage, as the parent sees them,
+        # so the worker writes the stage code version (and caches keyed on it) the parent would
+        registry.load_stage_package()
+        registry.declare_shared_code(*self.shared_code)
         return self.run_one(k, *self.args, SerialExecutor())
 
 

@@ -27,9 +27,10 @@ def events(path):
 
 
 def test_shards_side_by_side_give_the_serial_artifacts_longest_first(toy, tmp_path):
-    sec = {"n_items": 4, "num_shards": 4, "costs": [1, 2, 3, 4], "sleep": 0.3}
+    sec = {"n_items": 4, "num_shards": 4, "costs": [1, 2, 3, 4], "sleep": 0.5}
     serial = run_stage(spec(toy, tmp_path / "serial", set=sec))
     with LocalExecutor(2) as ex:
+        assert list(ex.map(abs, [-1, -2])) == [1, 2]  # both workers started before the shards
         pooled = run_stage(spec(toy, tmp_path / "pooled", set=sec), ex)
     assert [r.shard for r in pooled] == [0, 1, 2, 3]  # reports in shard order, none lost
     assert [r.manifest["artifact_id"] for r in pooled] == [
