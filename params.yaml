@@ -1,6 +1,8 @@
 # dexforge parameters: one section per stage. The top level is the `default` profile (small:
-# the whole graph runs in minutes on 2 cores; `dvc repro` runs it). `profiles.full` states the
-# paper-scale settings (`python -m pipeline.stage NAME --profile full`).
+# the whole graph runs in minutes on 2 cores; `dvc repro` runs it). `profiles.study` is the scale
+# of the seed studies quoted in the comments below (hours on 2 cores); `profiles.full` states
+# the paper-scale settings (`python -m pipeline.stage NAME --profile full`). Projected CPU-hours
+# of each: README "Profile cost" (`python -m benchmarks.profile_cost`).
 # Every key is documented by `python -m pipeline.stage NAME --describe`.
 
 decompose:
@@ -19,7 +21,7 @@ contacts:
   modes: [push, grasp, hold]
   push_samples: 32            # per object
   grasp_samples: 32
-  hold_samples: 64            # DexCompose's retention grasps (held_states: grasp_source contacts, contacts_mode hold; 64 = its max_attempts)
+  hold_samples: 16            # DexCompose's retention grasps (read by held_states with grasp_source contacts, which needs max_attempts of them; the default seeds from IK, so 16 only keeps the mode made and checked)
   chunk_size: 256
   num_shards: 1
   seed: 0
@@ -39,7 +41,7 @@ synthesize:
   mcap_episodes: 1
 
 held_states:
-  grasp_source: ik_seed       # per attempt: ik_seed holds ball 59/64, stick 56/64, can 41/64, mug 51/64; contacts (hold rows, seed_skills seeded) 61/64, 56/64, 36/64, 27/50; the grasp rows 21/32, 0/8, 0/24, 14/17 (issue 4)
+  grasp_source: ik_seed       # where each attempt's grasp comes from: ik_seed | contacts (the contacts stage's rows); per-skill hold rates: docs/experiments.md
   contacts_mode: hold         # with grasp_source contacts: the hold rows (DexCompose's retention grasps)
   seed_skills: [PickStick]    # with grasp_source contacts: IK seed grasps for these (the stick: 1/9 of the hold rows hold it pad to pad)
   skills: [GraspBall, PickStick, PickCan, PourMug]
@@ -69,13 +71,13 @@ train:
   checkpoint_every: 100
   log_every: 10
   tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 600, batch_size: 32, lr: 0.001, demos: true}   # demos: also DexMove's scripted demonstrations (the pinch forces it must forecast)
-  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, demo_grasps: best, demo_fitted_every: 2, dagger_per_object: 0, history_noise: 0.01, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects, every 2nd pinch from a pinch-fitted placement (demo_grasps each + fitted_every 1: held-out 56 vs 60 %, 3 train seeds: no gain; dagger_per_object 64: 33 vs 35 of 48, seed 0: no gain; with world wrist rotations, 3 evaluation seeds: train seed 0 366 vs 354, train seed 1 322 vs 349 of 432: no gain; steps 8000, 3 evaluation seeds: train seed 0 398 vs 388, train seed 1 385 vs 393 of 432: no gain; history_noise 0.01 (3 evaluation seeds, vs 0): train seed 0 397 vs 388, train seed 1 405 vs 393 of 432, friction A +8 / +13; 0.03: 109 / 110 vs 131 / 129 of 144 at evaluation seeds 0 / 1; 0.015, 3 evaluation seeds: 394 vs 397 of 432)
+  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, demo_grasps: best, demo_fitted_every: 2, dagger_per_object: 0, history_noise: 0.01, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects; measurements behind these values: docs/experiments.md
   contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8, expert_placements: 8, expert_grasps: best, anchor: top}   # expert placements: the scripted expert's pinches (its own choice of grasp config, as DexMove's demos start from) replace the pushes of objects that have one; anchor top: wrist relative to the cloud's top
 
 evaluate:
   num_shards: 1
   seed: 0
-  episodes_per_cell: 24        # 144 rollouts per method (95 % CI about +-7 points; 8 per cell: +-12)
+  episodes_per_cell: 12        # 72 rollouts per method (95 % CI about +-10 points); the study profile runs 72 per cell
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
   friction_unseen: 0.4        # friction B (A is the contacts/synthesize table friction)
   goal_distance: [0.05, 0.09]
@@ -84,14 +86,22 @@ evaluate:
   max_time: 2.0
   replan_every: 2
   temperature: 0.0            # DexMove sampler noise scale (0: deterministic, mode-seeking)
-  contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check (32, 3 evaluation seeds: train seed 0 393 vs 388, train seed 1 390 vs 393 of 432: no gain)
+  contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check
   fit_pinch: true             # also refit each sample into a thumb-vs-fingers pinch of the surface (aimed along the goal)
-  pinch_standoff: 0.003       # [m] the fitted pads' distance off the surface (the contacts stage's, which the demos start from; 1.5 mm: held-out 743 vs 781 of 864 over 2 train x 3 evaluate seeds)
-  rim_clearance: 0.01          # [m] pinches with their pads this far below the object's top first (held-out 66 -> 76 %, 3 train seeds; 0.015, 3 evaluation seeds: 376 vs 388 of 432)
-  close_frames: 4             # DexMove's planners start after the demos' pinch closure (fingers 0.25 rad past the placement, wrist held); 0: the policy closes by itself, moving the wrist 5-13 mm meanwhile (3 evaluation seeds, friction A: 198 vs 182 of 216, B 212 vs 215)
-  penetration_step: 0.0       # 0.001 (shallower placements first): can_small + mug 51 -> 79 %, held-out can_large 50 -> 40 %
+  pinch_standoff: 0.003       # [m] the fitted pads' distance off the surface (the contacts stage's, which the demos start from)
+  rim_clearance: 0.01         # [m] pinches with their pads this far below the object's top first
+  close_frames: 4             # DexMove's planners start after the demos' pinch closure (fingers 0.25 rad past the placement, wrist held); 0: the policy closes by itself
+  penetration_step: 0.0       # [m] rank placements by penetration in steps of this size first (0: off)
 
 profiles:
+  study:
+    # the seed studies' scale: the graph the comments' comparisons ran on, evaluated on 3x the
+    # rollouts (72 per cell = the comments' "3 evaluation seeds", 432 per method, 95 % CI about
+    # +-4 points); a training seed is `--set train.seed=N`
+    contacts:
+      hold_samples: 64          # held_states with grasp_source contacts needs max_attempts of them
+    evaluate:
+      episodes_per_cell: 72
   full:
     decompose:
       source: ycb
@@ -101,7 +111,7 @@ profiles:
     contacts:
       push_samples: 7500        # 88 objects x 15k samples -> ~412k accepted at ~31 % acceptance
       grasp_samples: 7500       # (projected ~16.5 CPU-h: 0.008 / 0.082 CPU-s per push / grasp sample)
-      hold_samples: 1000        # retention grasps for held_states: 88k samples, ~4.5 CPU-h more (185 ms each)
+      hold_samples: 1000        # retention grasps for held_states
       num_shards: 64
     synthesize:
       num_shards: 1000

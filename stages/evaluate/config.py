@@ -84,9 +84,7 @@ class EvaluateConfig:
     penetration_step: float = param(
         0.0,
         "Rank placements by penetration, rounded to steps of this size [m], before the number "
-        "of touching fingertips (0: touching fingertips first). Measured, 1 mm vs 0: the "
-        "training objects can_small + mug 79 vs 51 % closed-loop success (96 rollouts each), "
-        "the held-out can_large 40 vs 50 % (48 each): it does not transfer, so it is off.",
+        "of touching fingertips (0: touching fingertips first).",
         range=(0.0, 0.1),
     )
     project_pads: bool = param(
@@ -104,38 +102,33 @@ class EvaluateConfig:
         0.003,
         "Distance of the pinch fitter's pad targets outside the surface [m] (the squeeze "
         "closes it). 3 mm is the contacts stage's pinch standoff, which DexMove's "
-        "demonstrations start from; held-out closed-loop success over 2 training x 3 "
-        "evaluation seeds: 1.5 mm 743, 3 mm 781 of 864 rollouts.",
+        "demonstrations start from.",
         range=(0.0, 0.02),
     )
     pinch_fingers: int = param(
         2,
         "Fingers the pinch fitter puts on the far wall against the thumb (the sample's nearest "
-        "to the surface). Friction A, evaluation seed 0, before the closure: 3 fingers 57, 2 "
-        "fingers 60 of 72.",
+        "to the surface).",
         range=(1, 4),
     )
     rim_clearance: float = param(
         0.01,
         "Pinch placements whose pinching pads are at least this far below the object's top "
         "(its cloud's highest point) beat pinches nearer the rim, which push on the edge and "
-        "tip the object [m] (0: no such criterion; 0 -> 0.01: held-out 95 -> 109 and "
-        "validation 109 -> 121 of 144 closed-loop successes over 3 DexMove training seeds).",
+        "tip the object [m] (0: no such criterion).",
         range=(0.0, 0.1),
     )
     close_frames: int = param(
         4,
         "DexMove's planners (closed_loop, its ablations, oracle_placement) start after the "
         "demonstrations' pinch closure: the fingers close close_squeeze past the placement "
-        "over this many frames, the wrist held (0: the policy closes by itself; 3 evaluation "
-        "seeds, friction A: 182 of 216 without, 198 with).",
+        "over this many frames, the wrist held (0: the policy closes by itself).",
         range=(0, 64),
     )
     close_squeeze: float = param(
         PINCH_SQUEEZE,
         "Finger closing of that closure past the placement [rad] (the demonstrations' "
-        "stages.relocation.scripted.PINCH_SQUEEZE; friction A, evaluation seed 0: 0.35 and 0.25 "
-        "both 68 of 72).",
+        "stages.relocation.scripted.PINCH_SQUEEZE).",
         range=(0.0, 1.0),
     )
     command_history: bool = param(

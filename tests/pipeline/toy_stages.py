@@ -28,6 +28,7 @@ class NumbersConfig:
     cached: bool = False  # keep each item's value in the stage's content cache
     mode: str = field(default="uniform", metadata={"choices": ("uniform", "normal")})
     scale: tuple[float, ...] = (1.0,)
+    costs: tuple[float, ...] = ()  # item_cost of item i: costs[i % len(costs)] (else 1)
 
 
 @register
@@ -42,6 +43,10 @@ class ToyNumbers(Stage):
 
     uses_cache = True
     timing_files = ("report.txt",)
+
+    def item_cost(self, item, cfg):
+        i = int(item.split("-")[1])
+        return float(cfg.costs[i % len(cfg.costs)]) if cfg.costs else 1.0
 
     def process(self, item, ctx):
         if ctx.cfg.fail_on in (ctx.index, -2):
@@ -81,6 +86,7 @@ class ToyNumbers(Stage):
             raise KeyError("no such column")
         values = {r.key: r.payload for r in results if r.accepted}
         (ctx.out_dir / "values.json").write_text(json.dumps(values, sort_keys=True))
+        (ctx.out_dir / "order.txt").write_text("".join(f"{r.key}\n" for r in results))
         # a wall-clock report: a declared timing file, outside the artifact id
         (ctx.out_dir / "report.txt").write_text(f"written at {time.time()}\n")
         return ShardOutput({"items": len(results), "accepted": len(values)},
