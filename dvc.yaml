@@ -1,6 +1,9 @@
 # dexforge stage graph. `dvc repro` runs the default profile of params.yaml.
 # Every stage writes data/<stage>/shard-*/ with a manifest; `persist` keeps finished shards so a
 # rerun resumes (the stage itself skips shards whose manifest verifies).
+# tests/test_dvc_yaml.py checks every entry against the stage registry and the code: deps are
+# the import closure (+ assets read, data/<input>), params the sections of the params hash (the
+# stage's own and every upstream one), outs data/<stage> and metrics/<stage>.json.
 stages:
   decompose:
     cmd: python -m pipeline.stage decompose --strict
@@ -30,6 +33,7 @@ stages:
       - data/decompose
     params:
       - contacts
+      - decompose
     outs:
       - data/contacts:
           persist: true
@@ -47,7 +51,6 @@ stages:
       - stages/decompose
       - stages/datasets
       - stages/relocation
-      - stages/policies
       - stages/sim
       - stages/ik
       - assets/hands
@@ -55,6 +58,8 @@ stages:
       - data/contacts
     params:
       - synthesize
+      - decompose
+      - contacts
     outs:
       - data/synthesize:
           persist: true
@@ -75,6 +80,7 @@ stages:
       - data/contacts
     params:
       - held_states
+      - decompose
       - contacts
     outs:
       - data/held_states:
@@ -98,8 +104,9 @@ stages:
       - data/held_states
     params:
       - release
-      - held_states
+      - decompose
       - contacts
+      - held_states
     outs:
       - data/release:
           persist: true
@@ -128,6 +135,9 @@ stages:
       - data/synthesize
     params:
       - train
+      - decompose
+      - contacts
+      - synthesize
     outs:
       - data/train:
           persist: true
@@ -155,8 +165,10 @@ stages:
       - data/train
     params:
       - evaluate
-      - train
+      - decompose
+      - contacts
       - synthesize
+      - train
     outs:
       - data/evaluate:
           persist: true
