@@ -173,3 +173,11 @@ def test_only_a_source_stage_may_list_a_root_outside_the_repository(dvc, expecte
         "reads nor takes as input (an edit there would rerun it for nothing); remove it, or "
         "add it to UNSEEN_DEPS with why"
     ]
+
+
+def test_code_versions_cover_every_package_dvc_watches(expected):
+    """A stage package that DVC reruns a stage for but its code version (Stage.code_dirs)
+    missed would let a stale shard verify as current when the stage is run without DVC."""
+    for name, cls in expected.stages.items():
+        versioned = {str(p.relative_to(REPO)) for p in cls.code_dirs(REPO)}
+        assert expected.code[name] - {"pipeline"} <= versioned, name
