@@ -129,36 +129,24 @@ def run_trial(
     xfrc = np.repeat(data.xfrc_applied[None], steps, axis=0)
     xfrc[:, body, :3] = np.repeat(np.array(pushes), every, axis=0)[:steps]
     ctrl_now, xfrc_now = data.ctrl, data.xfrc_applied  # views into data
-    k = 0
-    while k < steps:
-        if on_step is None and not (k >= late and check.open):
-            # nothing to look at until the late window (or the end, once the check is closed):
-            # those steps run in C with the same per-step inputs
-            stop = late if k < late and check.open else steps
-            _step_inputs(model, data, ctrl[k:stop], xfrc[k:stop])
-            k = stop
-            continue
-        if k % every == 0:
-            xfrc_now[body, :3] = pushes[k // every]
-        ctrl_now[:] = ctrl[k]
-        mujoco.mj_step(model, data)
-        if on_step is not None:
-            on_step(data)
-        if k >= late and check.open:
-            check(data)
-        k += 1
-    data.xfrc_applied[body] = 0.0
     settle = int(round(params.settle_seconds / dt))
-    while settle > 0:
-        if on_step is None and not check.open:
-            mujoco.mj_step(model, data, settle)  # the same steps, in C
-            break
-        mujoco.mj_step(model, data)
-        if on_step is not None:
+    if on_step is None:
+        _run_fast(model, data, ctrl, xfrc, pushes, every, body, late, settle, check)
+    else:
+        for k in range(steps):
+            if k % every == 0:
+                xfrc_now[body, :3] = pushes[k // every]
+            ctrl_now[:] = ctrl[k]
+            mujoco.mj_step(model, data)
             on_step(data)
-        if check.open:
-            check(data)
-        settle -= 1
+            if k >= late and check.open:
+                check(data)
+        data.xfrc_applied[body] = 0.0
+        for _ in range(settle):
+            mujoco.mj_step(model, data)
+            on_step(data)
+            if check.open:
+                check(data)
     end = object_pose(scene, data)
     displacement = float(np.linalg.norm(end[:3] - held[:3]))
     forces = finger_forces(scene, data, fmap)
@@ -183,6 +171,34 @@ def run_trial(
     clean = free and bool(displacement < params.clean_displacement) and retained
     free_frac = free_range(scene, fmap, data, joints) if joints.size else float("nan")
     return TrialOutcome(retained, clean, displacement, forces, open_fraction, free_frac)
+
+
+def _run_fast(model, data, ctrl, xfrc, pushes, every, body, late, settle, check) -> None:
+    """The horizon and the settle time of :func:`run_trial` without ``on_step``: the same
+    ``mj_step`` calls with the same inputs, in C (``mujoco.rollout``) wherever the push check
+    has nothing to look at (before the late window, and once the check is closed)."""
+    steps = len(ctrl)
+    k = 0
+    if check.open and late > 0:
+        _step_inputs(model, data, ctrl[:late], xfrc[:late])
+        k = late
+    ctrl_now, xfrc_now, step = data.ctrl, data.xfrc_applied, mujoco.mj_step
+    while k < steps and check.open:  # the late window: the check looks at every step
+        if k % every == 0:
+            xfrc_now[body, :3] = pushes[k // every]
+        ctrl_now[:] = ctrl[k]
+        step(model, data)
+        check(data)
+        k += 1
+    if k < steps:
+        _step_inputs(model, data, ctrl[k:], xfrc[k:])
+    xfrc_now[body] = 0.0
+    while settle > 0 and check.open:
+        step(model, data)
+        check(data)
+        settle -= 1
+    if settle > 0:
+        step(model, data, settle)  # the same steps, in C
 
 
 def _step_inputs(

@@ -47,12 +47,18 @@ def test_fast_trial_equals_the_step_by_step_loop_bit_for_bit(held_upstream):
     cases = [("00000", params), ("11111", params), ("00111", params), ("11100", params)]
     cases.append(("00111", dataclasses.replace(params, clean_force=0.0)))  # never clean
     cases.append(("00011", dataclasses.replace(params, clean_force=50.0)))  # check stays open
+    # the late window over the whole horizon, no settle; a one-step window, pushes every step
+    cases.append(("01011", dataclasses.replace(params, clean_window=1.0, settle_seconds=0.0)))
+    every_step = dataclasses.replace(params, clean_window=0.0, disturbance_interval=0.002)
+    cases.append(("10100", every_step))
+    cases.append(("00110", dataclasses.replace(every_step, clean_force=50.0)))
     seen = set()
     for i, (name, p) in enumerate(cases):
         fast, q_fast, slow, q_slow, n = _both(
             scene, fmap, fp, lib, i % lib.size, parse_mask(name), p, seed=i
         )
-        assert n == 150  # the slow path stepped every step (0.3 s at 2 ms)
+        # the slow path stepped every step (2 ms each)
+        assert n == round((p.horizon_seconds + p.settle_seconds) / 0.002)
         assert np.array_equal(q_fast, q_slow), name
         for a, b in zip(fast, slow, strict=True):
             assert np.array_equal(a, b, equal_nan=True), (name, fast, slow)
