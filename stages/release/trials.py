@@ -253,15 +253,20 @@ class _PushCheck:
                 if f in fingers:
                     self.pair_finger[o * ng + g] = f
                     self.pair_finger[g * ng + o] = f
+        # the released fingers' geoms: a step whose contacts name none of them has no pair
+        self.released_geoms = frozenset(g for g, f in enumerate(finger_of) if f in fingers)
 
     def __call__(self, data: mujoco.MjData) -> None:
         if data.ncon == 0:
             return
         con = data.contact
+        geoms = con.geom
+        if self.released_geoms.isdisjoint(geoms.ravel().tolist()):
+            return
         pair_finger, ng = self.pair_finger, self.ngeom
         sums: dict[int, float] = {}
         adr = None
-        for i, (a, b) in enumerate(con.geom.tolist()):
+        for i, (a, b) in enumerate(geoms.tolist()):
             f = pair_finger.get(a * ng + b)
             if f is None:
                 continue
