@@ -66,3 +66,34 @@ def test_fast_trial_equals_the_step_by_step_loop_bit_for_bit(held_upstream):
         if p.clean_force == 0.0:
             assert not fast.clean
     assert seen == {True, False}  # both answers of the early-stopped check were exercised
+
+
+def test_push_check_matches_finger_forces_on_every_released_set(held_upstream):
+    """The check's verdict (with its shortcut for steps whose contacts name no released geom)
+    equals thresholding finger_forces, for each single finger and pairs, in held states."""
+    from stages.held_states.simulate import finger_forces
+    from stages.held_states.states import restore_state
+    from stages.release.trials import _PushCheck
+
+    upstream, _ = held_upstream
+    objects = object_dirs(upstream["decompose"].shard_dirs)
+    lib = load_held_states(upstream["held_states"].shard_dirs, "GraspBall")
+    xml = str(objects[lib.object_id] / "object.xml")
+    scene, fmap, fp = _scene_tools(upstream["contacts"].config.scene, xml)
+    data = mujoco.MjData(scene.model)
+    verdicts = set()
+    for k in range(lib.size):
+        restore_state(scene.model, data, lib.state[k], fp)
+        mujoco.mj_step(scene.model, data)
+        forces = finger_forces(scene, data, fmap)
+        for f in range(fmap.n_fingers):
+            for g in (f, (f + 1) % fmap.n_fingers):
+                released = np.zeros(fmap.n_fingers, dtype=bool)
+                released[[f, g]] = True
+                for threshold in (1e-3, 0.2, 5.0):
+                    check = _PushCheck(scene, fmap, released, threshold)
+                    check(data)
+                    expect = bool(np.any(forces[released] >= threshold))
+                    assert check.pushed == expect and check.open == (not expect)
+                    verdicts.add(expect)
+    assert verdicts == {True, False}
