@@ -119,19 +119,25 @@ def run_trial(
         pushes.append(params.disturbance_scale * weight * rng.uniform() * direction)
     s = np.arange(1, steps + 1) / steps
     s = s * s * (3.0 - 2.0 * s)
-    ctrl = np.repeat(data.ctrl[None], steps, axis=0)
+    # one (steps, nu + nbody * 6) array of every step's ctrl and applied forces: the layout
+    # mujoco.rollout reads (mjSTATE_CTRL then mjSTATE_XFRC_APPLIED), ctrl and xfrc views of it
+    nu = int(model.nu)
+    inputs = np.empty((steps, nu + data.xfrc_applied.size))
+    ctrl = inputs[:, :nu]
+    xfrc = inputs[:, nu:].reshape(steps, *data.xfrc_applied.shape)
+    ctrl[:] = data.ctrl
     ctrl[:, scene.actuator_ids] = reference + s[:, None] * (goal - reference)
     # clean release needs every released finger's normal force on the object below clean_force
     # at every step late in the horizon and while settling; once one reaches it the answer is
     # known and the remaining steps are not checked (no finger released: nothing to check)
     check = _PushCheck(scene, fmap, ~mask, params.clean_force)
     late = steps - window
-    xfrc = np.repeat(data.xfrc_applied[None], steps, axis=0)
+    xfrc[:] = data.xfrc_applied
     xfrc[:, body, :3] = np.repeat(np.array(pushes), every, axis=0)[:steps]
     ctrl_now, xfrc_now = data.ctrl, data.xfrc_applied  # views into data
     settle = int(round(params.settle_seconds / dt))
     if on_step is None:
-        _run_fast(model, data, ctrl, xfrc, pushes, every, body, late, settle, check)
+        _run_fast(model, data, inputs, pushes, every, body, late, settle, check)
     else:
         for k in range(steps):
             if k % every == 0:
@@ -173,14 +179,15 @@ def run_trial(
     return TrialOutcome(retained, clean, displacement, forces, open_fraction, free_frac)
 
 
-def _run_fast(model, data, ctrl, xfrc, pushes, every, body, late, settle, check) -> None:
+def _run_fast(model, data, inputs, pushes, every, body, late, settle, check) -> None:
     """The horizon and the settle time of :func:`run_trial` without ``on_step``: the same
     ``mj_step`` calls with the same inputs, in C (``mujoco.rollout``) wherever the push check
     has nothing to look at (before the late window, and once the check is closed)."""
-    steps = len(ctrl)
+    steps, nu = len(inputs), int(model.nu)
+    ctrl = inputs[:, :nu]
     k = 0
     if check.open and late > 0:
-        _step_inputs(model, data, ctrl[:late], xfrc[:late])
+        _step_inputs(model, data, inputs[:late])
         k = late
     ctrl_now, xfrc_now, step = data.ctrl, data.xfrc_applied, mujoco.mj_step
     while k < steps and check.open:  # the late window: the check looks at every step
@@ -191,7 +198,7 @@ def _run_fast(model, data, ctrl, xfrc, pushes, every, body, late, settle, check)
         check(data)
         k += 1
     if k < steps:
-        _step_inputs(model, data, ctrl[k:], xfrc[k:])
+        _step_inputs(model, data, inputs[k:])
     xfrc_now[body] = 0.0
     while settle > 0 and check.open:
         step(model, data)
@@ -201,11 +208,9 @@ def _run_fast(model, data, ctrl, xfrc, pushes, every, body, late, settle, check)
         step(model, data, settle)  # the same steps, in C
 
 
-def _step_inputs(
-    model: mujoco.MjModel, data: mujoco.MjData, ctrl: np.ndarray, xfrc: np.ndarray
-) -> None:
-    """Step ``data`` once per row of ``ctrl`` (n, nu) and ``xfrc`` (n, nbody, 6), each step
-    with its row as ``data.ctrl`` and ``data.xfrc_applied``, in C (``mujoco.rollout``: the same
+def _step_inputs(model: mujoco.MjModel, data: mujoco.MjData, inputs: np.ndarray) -> None:
+    """Step ``data`` once per row of ``inputs`` (n, nu + nbody * 6), each step with its row
+    as ``data.ctrl`` then ``data.xfrc_applied`` (flattened), in C (``mujoco.rollout``: the same
     ``mj_step`` calls a Python loop makes, bit for bit); ``data`` ends in the last step's state.
     """
     from mujoco import rollout
@@ -213,12 +218,11 @@ def _step_inputs(
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     x0 = np.empty(mujoco.mj_stateSize(model, full))
     mujoco.mj_getState(model, data, x0, full)
-    control = np.concatenate([ctrl, xfrc.reshape(len(xfrc), -1)], axis=1)
     rollout.rollout(
         model,
         data,
         x0[None],
-        control[None],
+        inputs[None],
         control_spec=_INPUTS,
         initial_warmstart=data.qacc_warmstart[None].copy(),
     )
