@@ -25,6 +25,7 @@ acts throughout. After ``settle_seconds`` without pushes the trial is judged:
 from __future__ import annotations
 
 from collections.abc import Callable
+from itertools import chain
 from typing import NamedTuple
 
 import mujoco
@@ -264,13 +265,13 @@ class _PushCheck:
         if data.ncon == 0:
             return
         con = data.contact
-        geoms = con.geom
-        if self.released_geoms.isdisjoint(geoms.ravel().tolist()):
+        pairs = con.geom.tolist()
+        if self.released_geoms.isdisjoint(chain.from_iterable(pairs)):
             return
         pair_finger, ng = self.pair_finger, self.ngeom
         sums: dict[int, float] = {}
         adr = None
-        for i, (a, b) in enumerate(geoms.tolist()):
+        for i, (a, b) in enumerate(pairs):
             f = pair_finger.get(a * ng + b)
             if f is None:
                 continue
