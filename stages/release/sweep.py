@@ -98,6 +98,11 @@ class _SweepTools(NamedTuple):
     data. Kinematics are the same as the model's, and the contacts of finger ``f`` with the
     object and the table are the same pairs computed the same way, so the sweep's answer is
     the full model's; the collision pass only skips the pairs the answer does not read.
+
+    The prefilter's part (:func:`_clear_table`): ``boxable`` (every outside geom has a box;
+    no plane, height field or SDF), the outside geoms' ids, ``geom_aabb`` rows and margins;
+    per joint ``joint_geoms`` (:func:`_joint_geoms`) and ``qpos_adr``; ``plans``, the row
+    layout per tuple of swept joints (filled on first use).
     """
 
     owner: dict[int, int]
