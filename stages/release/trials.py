@@ -25,6 +25,7 @@ acts throughout. After ``settle_seconds`` without pushes the trial is judged:
 from __future__ import annotations
 
 from collections.abc import Callable
+from itertools import chain
 from typing import NamedTuple
 
 import mujoco
@@ -119,46 +120,40 @@ def run_trial(
         pushes.append(params.disturbance_scale * weight * rng.uniform() * direction)
     s = np.arange(1, steps + 1) / steps
     s = s * s * (3.0 - 2.0 * s)
-    ctrl = np.repeat(data.ctrl[None], steps, axis=0)
+    # one (steps, nu + nbody * 6) array of every step's ctrl and applied forces: the layout
+    # mujoco.rollout reads (mjSTATE_CTRL then mjSTATE_XFRC_APPLIED), ctrl and xfrc views of it
+    nu = int(model.nu)
+    inputs = np.empty((steps, nu + data.xfrc_applied.size))
+    ctrl = inputs[:, :nu]
+    xfrc = inputs[:, nu:].reshape(steps, *data.xfrc_applied.shape)
+    ctrl[:] = data.ctrl
     ctrl[:, scene.actuator_ids] = reference + s[:, None] * (goal - reference)
     # clean release needs every released finger's normal force on the object below clean_force
     # at every step late in the horizon and while settling; once one reaches it the answer is
     # known and the remaining steps are not checked (no finger released: nothing to check)
     check = _PushCheck(scene, fmap, ~mask, params.clean_force)
     late = steps - window
-    xfrc = np.repeat(data.xfrc_applied[None], steps, axis=0)
+    xfrc[:] = data.xfrc_applied
     xfrc[:, body, :3] = np.repeat(np.array(pushes), every, axis=0)[:steps]
     ctrl_now, xfrc_now = data.ctrl, data.xfrc_applied  # views into data
-    k = 0
-    while k < steps:
-        if on_step is None and not (k >= late and check.open):
-            # nothing to look at until the late window (or the end, once the check is closed):
-            # those steps run in C with the same per-step inputs
-            stop = late if k < late and check.open else steps
-            _step_inputs(model, data, ctrl[k:stop], xfrc[k:stop])
-            k = stop
-            continue
-        if k % every == 0:
-            xfrc_now[body, :3] = pushes[k // every]
-        ctrl_now[:] = ctrl[k]
-        mujoco.mj_step(model, data)
-        if on_step is not None:
-            on_step(data)
-        if k >= late and check.open:
-            check(data)
-        k += 1
-    data.xfrc_applied[body] = 0.0
     settle = int(round(params.settle_seconds / dt))
-    while settle > 0:
-        if on_step is None and not check.open:
-            mujoco.mj_step(model, data, settle)  # the same steps, in C
-            break
-        mujoco.mj_step(model, data)
-        if on_step is not None:
+    if on_step is None:
+        _run_fast(model, data, inputs, pushes, every, body, late, settle, check)
+    else:
+        for k in range(steps):
+            if k % every == 0:
+                xfrc_now[body, :3] = pushes[k // every]
+            ctrl_now[:] = ctrl[k]
+            mujoco.mj_step(model, data)
             on_step(data)
-        if check.open:
-            check(data)
-        settle -= 1
+            if k >= late and check.open:
+                check(data)
+        data.xfrc_applied[body] = 0.0
+        for _ in range(settle):
+            mujoco.mj_step(model, data)
+            on_step(data)
+            if check.open:
+                check(data)
     end = object_pose(scene, data)
     displacement = float(np.linalg.norm(end[:3] - held[:3]))
     forces = finger_forces(scene, data, fmap)
@@ -185,11 +180,38 @@ def run_trial(
     return TrialOutcome(retained, clean, displacement, forces, open_fraction, free_frac)
 
 
-def _step_inputs(
-    model: mujoco.MjModel, data: mujoco.MjData, ctrl: np.ndarray, xfrc: np.ndarray
-) -> None:
-    """Step ``data`` once per row of ``ctrl`` (n, nu) and ``xfrc`` (n, nbody, 6), each step
-    with its row as ``data.ctrl`` and ``data.xfrc_applied``, in C (``mujoco.rollout``: the same
+def _run_fast(model, data, inputs, pushes, every, body, late, settle, check) -> None:
+    """The horizon and the settle time of :func:`run_trial` without ``on_step``: the same
+    ``mj_step`` calls with the same inputs, in C (``mujoco.rollout``) wherever the push check
+    has nothing to look at (before the late window, and once the check is closed)."""
+    steps, nu = len(inputs), int(model.nu)
+    ctrl = inputs[:, :nu]
+    k = 0
+    if check.open and late > 0:
+        _step_inputs(model, data, inputs[:late])
+        k = late
+    ctrl_now, xfrc_now, step = data.ctrl, data.xfrc_applied, mujoco.mj_step
+    while k < steps and check.open:  # the late window: the check looks at every step
+        if k % every == 0:
+            xfrc_now[body, :3] = pushes[k // every]
+        ctrl_now[:] = ctrl[k]
+        step(model, data)
+        check(data)
+        k += 1
+    if k < steps:
+        _step_inputs(model, data, inputs[k:])
+    xfrc_now[body] = 0.0
+    while settle > 0 and check.open:
+        step(model, data)
+        check(data)
+        settle -= 1
+    if settle > 0:
+        step(model, data, settle)  # the same steps, in C
+
+
+def _step_inputs(model: mujoco.MjModel, data: mujoco.MjData, inputs: np.ndarray) -> None:
+    """Step ``data`` once per row of ``inputs`` (n, nu + nbody * 6), each step with its row
+    as ``data.ctrl`` then ``data.xfrc_applied`` (flattened), in C (``mujoco.rollout``: the same
     ``mj_step`` calls a Python loop makes, bit for bit); ``data`` ends in the last step's state.
     """
     from mujoco import rollout
@@ -197,12 +219,11 @@ def _step_inputs(
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     x0 = np.empty(mujoco.mj_stateSize(model, full))
     mujoco.mj_getState(model, data, x0, full)
-    control = np.concatenate([ctrl, xfrc.reshape(len(xfrc), -1)], axis=1)
     rollout.rollout(
         model,
         data,
         x0[None],
-        control[None],
+        inputs[None],
         control_spec=_INPUTS,
         initial_warmstart=data.qacc_warmstart[None].copy(),
     )
@@ -237,15 +258,20 @@ class _PushCheck:
                 if f in fingers:
                     self.pair_finger[o * ng + g] = f
                     self.pair_finger[g * ng + o] = f
+        # the released fingers' geoms: a step whose contacts name none of them has no pair
+        self.released_geoms = frozenset(g for g, f in enumerate(finger_of) if f in fingers)
 
     def __call__(self, data: mujoco.MjData) -> None:
         if data.ncon == 0:
             return
         con = data.contact
+        pairs = con.geom.tolist()
+        if self.released_geoms.isdisjoint(chain.from_iterable(pairs)):
+            return
         pair_finger, ng = self.pair_finger, self.ngeom
         sums: dict[int, float] = {}
         adr = None
-        for i, (a, b) in enumerate(con.geom.tolist()):
+        for i, (a, b) in enumerate(pairs):
             f = pair_finger.get(a * ng + b)
             if f is None:
                 continue

@@ -47,12 +47,18 @@ def test_fast_trial_equals_the_step_by_step_loop_bit_for_bit(held_upstream):
     cases = [("00000", params), ("11111", params), ("00111", params), ("11100", params)]
     cases.append(("00111", dataclasses.replace(params, clean_force=0.0)))  # never clean
     cases.append(("00011", dataclasses.replace(params, clean_force=50.0)))  # check stays open
+    # the late window over the whole horizon, no settle; a one-step window, pushes every step
+    cases.append(("01011", dataclasses.replace(params, clean_window=1.0, settle_seconds=0.0)))
+    every_step = dataclasses.replace(params, clean_window=0.0, disturbance_interval=0.002)
+    cases.append(("10100", every_step))
+    cases.append(("00110", dataclasses.replace(every_step, clean_force=50.0)))
     seen = set()
     for i, (name, p) in enumerate(cases):
         fast, q_fast, slow, q_slow, n = _both(
             scene, fmap, fp, lib, i % lib.size, parse_mask(name), p, seed=i
         )
-        assert n == 150  # the slow path stepped every step (0.3 s at 2 ms)
+        # the slow path stepped every step (2 ms each)
+        assert n == round((p.horizon_seconds + p.settle_seconds) / 0.002)
         assert np.array_equal(q_fast, q_slow), name
         for a, b in zip(fast, slow, strict=True):
             assert np.array_equal(a, b, equal_nan=True), (name, fast, slow)
@@ -60,3 +66,34 @@ def test_fast_trial_equals_the_step_by_step_loop_bit_for_bit(held_upstream):
         if p.clean_force == 0.0:
             assert not fast.clean
     assert seen == {True, False}  # both answers of the early-stopped check were exercised
+
+
+def test_push_check_matches_finger_forces_on_every_released_set(held_upstream):
+    """The check's verdict (with its shortcut for steps whose contacts name no released geom)
+    equals thresholding finger_forces, for each single finger and pairs, in held states."""
+    from stages.held_states.simulate import finger_forces
+    from stages.held_states.states import restore_state
+    from stages.release.trials import _PushCheck
+
+    upstream, _ = held_upstream
+    objects = object_dirs(upstream["decompose"].shard_dirs)
+    lib = load_held_states(upstream["held_states"].shard_dirs, "GraspBall")
+    xml = str(objects[lib.object_id] / "object.xml")
+    scene, fmap, fp = _scene_tools(upstream["contacts"].config.scene, xml)
+    data = mujoco.MjData(scene.model)
+    verdicts = set()
+    for k in range(lib.size):
+        restore_state(scene.model, data, lib.state[k], fp)
+        mujoco.mj_step(scene.model, data)
+        forces = finger_forces(scene, data, fmap)
+        for f in range(fmap.n_fingers):
+            for g in (f, (f + 1) % fmap.n_fingers):
+                released = np.zeros(fmap.n_fingers, dtype=bool)
+                released[[f, g]] = True
+                for threshold in (1e-3, 0.2, 5.0):
+                    check = _PushCheck(scene, fmap, released, threshold)
+                    check(data)
+                    expect = bool(np.any(forces[released] >= threshold))
+                    assert check.pushed == expect and check.open == (not expect)
+                    verdicts.add(expect)
+    assert verdicts == {True, False}
