@@ -43,7 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
     p.add_argument("--executor", default="local", help=f"one of {', '.join(EXECUTORS)}")
     p.add_argument("--params", type=Path, default=None, help="params file (default params.yaml)")
-    p.add_argument("--profile", default="default", help="params profile: default or full")
+    p.add_argument(
+        "--profile",
+        default="default",
+        help="params profile: default, or a name under params.yaml's profiles (study, full)",
+    )
     p.add_argument(
         "--set",
         dest="overrides",
