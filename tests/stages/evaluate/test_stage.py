@@ -36,8 +36,12 @@ def test_evaluate_writes_the_grid_table_and_mcap(trained):
     assert manifest["timing_files"] == ["table.md"]
     timed = Evaluate().timing_metrics([manifest["timings"]["stage"]])
     assert timed["closed_loop"]["plan_ms_p95"] > 0
+    # the table's Plan column is the mean of the same timings (the closure's scripted frames
+    # plan in microseconds, so the mean may round to 0.0 on a fast machine: compare, not > 0)
     plan_col = (shard / "table.md").read_text().splitlines()[2].split("|")[-2]
-    assert float(plan_col) > 0
+    times = manifest["timings"]["stage"]["plan_ms"]["closed_loop"]
+    assert times and min(times) >= 0
+    assert float(plan_col) == pytest.approx(sum(times) / len(times), abs=0.051)
     rows = list(csv.DictReader(io.StringIO((shard / "rollouts.csv").read_text())))
     assert len(rows) == 3 * 6
     for r in rows:  # every rollout's largest tilt; a tipped one was seen past the limit
