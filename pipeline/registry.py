@@ -191,8 +191,10 @@ class Stage:
     def code_dirs(cls, repo_root: Path) -> list[Path]:
         """The code whose hash versions this stage's output: its package directory, the
         packages of its input stages (a stage reads its upstreams with their own readers, so
-        a change there can change its output), the shared code the stages package declares
-        (:func:`declare_shared_code`) and its ``code_paths``; those that exist."""
+        a change there can change its output), those packages of the shared code the stages
+        package declares (:func:`declare_shared_code`) that the stage's package really
+        imports (transitively, :mod:`pipeline.imports`: an edit of a package the stage never
+        imports does not recompute it), and its ``code_paths``; those that exist."""
         import sys
 
         def package(stage: type[Stage]) -> Path:
@@ -200,7 +202,9 @@ class Stage:
 
         dirs = [package(cls)]
         dirs += [package(_REGISTRY[n]) for n in cls.inputs if n in _REGISTRY]
-        dirs += [repo_root / p for p in (*_SHARED_CODE, *cls.code_paths)]
+        imported = _imported_units(cls.__module__, repo_root)
+        dirs += [repo_root / p for p in _SHARED_CODE if imported is None or p in imported]
+        dirs += [repo_root / p for p in cls.code_paths]
         return [d for d in dict.fromkeys(dirs) if d.is_dir()]
 
     def plan(
@@ -342,3 +346,20 @@ def upstream_closure(name: str) -> list[str]:
 
     visit(name)
     return out
+
+
+def _imported_units(module: str, repo_root: Path) -> set[str] | None:
+    """Every ``/``-joined package path (``stages``, ``stages/sim``, ...) of the first-party
+    modules the package of stage module ``module`` imports, transitively; None when that
+    package is not source under ``repo_root`` (then every declared shared package counts)."""
+    from pipeline.imports import import_closure, package_modules
+
+    package = module.rpartition(".")[0]
+    if not package:
+        return None
+    try:
+        roots = package_modules(package, repo_root)
+    except ValueError:
+        return None
+    mods = import_closure(roots, repo_root, (module.split(".")[0],))
+    return {"/".join(m.split(".")[:k]) for m in mods for k in range(1, m.count(".") + 2)}

@@ -4,7 +4,8 @@ Importing this package registers every stage with :mod:`pipeline.registry`. Shar
 lives in subpackages that register nothing: ``stages.sim`` (hand spec, scene builder, tactile
 pads, MCAP episodes), ``stages.ik`` (IK solvers), ``stages.policies`` (networks),
 ``stages.datasets`` (the episode format) and ``stages.relocation`` (the tabletop relocation task:
-harness, scripted controller, planar geometry); they are part of every stage's code version.
+harness, scripted controller, planar geometry); each is part of the code version of every
+stage whose package imports it (transitively).
 """
 
 import importlib

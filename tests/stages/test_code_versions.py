@@ -29,10 +29,36 @@ def test_code_dirs_cover_own_and_input_stage_packages():
     assert REPO / "stages" / "decompose" not in stages["decompose"].code_dirs(REPO)[1:]
 
 
-def test_shared_domain_packages_are_in_every_code_version():
+def test_shared_packages_version_exactly_the_stages_that_import_them():
     import stages
+    from pipeline.imports import import_closure, package_modules
 
     for cls in _dexforge_stages().values():
         dirs = cls.code_dirs(REPO)
+        pkg = cls.__module__.rpartition(".")[0]
+        mods = import_closure(package_modules(pkg, REPO), REPO, ("stages",))
+        used = {"/".join(m.split(".")[:2]) for m in mods}
         for shared in stages.SHARED_CODE:
-            assert REPO / shared in dirs, (cls.name, shared)
+            assert (REPO / shared in dirs) == (shared in used), (cls.name, shared)
+    by_name = _dexforge_stages()
+    # issue 24: a policy edit recomputes train and evaluate, never decompose or contacts
+    assert REPO / "stages" / "policies" not in by_name["decompose"].code_dirs(REPO)
+    assert REPO / "stages" / "policies" not in by_name["contacts"].code_dirs(REPO)
+    assert REPO / "stages" / "policies" in by_name["train"].code_dirs(REPO)
+    assert by_name["decompose"].code_dirs(REPO) == [REPO / "stages" / "decompose"]
+
+
+def test_an_edit_of_an_unimported_shared_package_keeps_the_stage_code(tmp_path):
+    import shutil
+
+    from pipeline import artifacts
+
+    repo = tmp_path / "repo"
+    shutil.copytree(REPO / "stages", repo / "stages", ignore=shutil.ignore_patterns("__pycache__"))
+    cls = _dexforge_stages()
+    before = {n: artifacts.source_hash(c.code_dirs(repo)) for n, c in cls.items()}
+    with open(repo / "stages" / "policies" / "tafonet.py", "a") as f:
+        f.write("\n# an edit\n")
+    after = {n: artifacts.source_hash(c.code_dirs(repo)) for n, c in cls.items()}
+    changed = {n for n in cls if before[n] != after[n]}
+    assert changed == {"train", "evaluate"}
