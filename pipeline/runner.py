@@ -134,6 +134,30 @@ class _ItemTask:
         return result, time.perf_counter() - t0
 
 
+@dataclass(frozen=True)
+class _StagePlan:
+    """What every shard of one invocation shares (picklable: whole shards may run in workers).
+
+    Attributes:
+        stage, cfg: the stage instance and its validated config.
+        configs: the validated configs of the stage and its upstream closure.
+        own_hash: the stage's params hash.
+        upstream: verified views of the input stages' artifacts; up_ids: their artifact ids.
+        items: the global, ordered work items; n_shards: how many shards they are cut into.
+        spec: the invocation.
+    """
+
+    stage: Stage
+    cfg: Any
+    configs: Mapping[str, Any]
+    own_hash: str
+    upstream: Mapping[str, UpstreamView]
+    up_ids: list[dict[str, Any]]
+    items: list[Any]
+    n_shards: int
+    spec: RunSpec
+
+
 def run_stage(spec: RunSpec, executor: Executor | None = None) -> list[ShardReport]:
     """Runs (or resumes) a stage; returns one report per shard it was asked for."""
     executor = executor or SerialExecutor()
@@ -170,36 +194,22 @@ def run_stage(spec: RunSpec, executor: Executor | None = None) -> list[ShardRepo
     artifacts.clean_stale_temp_dirs(stage_root)
     shards = range(n_shards) if spec.shard is None else [spec.shard]
     up_ids = _upstream_ids(upstream)
-    run_one = partial(_run_shard, stage, cfg, configs, own_hash, upstream, up_ids, items)
+    plan = _StagePlan(stage, cfg, configs, own_hash, upstream, up_ids, items, n_shards, spec)
     costs = {
         k: [stage.item_cost(items[i], cfg) for i in range(*shard_range(len(items), k, n_shards))]
         for k in shards
     }
-    reports = run_shards(run_one, (n_shards, spec), costs, executor)
+    reports = run_shards(partial(_run_shard, plan), (), costs, executor)
     if spec.shard is None:
         _drop_surplus_shards(stage_root, n_shards)
         gather_stage(spec)
     return reports
 
 
-def _run_shard(
-    stage: Stage,
-    cfg: Any,
-    configs: Mapping[str, Any],
-    own_hash: str,
-    upstream: Mapping[str, UpstreamView],
-    up_ids: list[dict[str, Any]],
-    items: list[Any],
-    k: int,
-    n_shards: int,
-    spec: RunSpec,
-    executor: Executor,
-) -> ShardReport:
+def _run_shard(plan: _StagePlan, k: int, executor: Executor) -> ShardReport:
     """One shard, under its inter-process lock (a concurrent run of it waits, then skips)."""
-    with shard_lock(spec.data_root, spec.stage, artifacts.shard_dir_name(k)):
-        return _run_shard_locked(
-            stage, cfg, configs, own_hash, upstream, up_ids, items, k, n_shards, spec, executor
-        )
+    with shard_lock(plan.spec.data_root, plan.spec.stage, artifacts.shard_dir_name(k)):
+        return _run_shard_locked(plan, k, executor)
 
 
 def _log_item(
@@ -241,19 +251,10 @@ def _check_not_all_failed(name: str, k: int, done: list[tuple[int, ItemResult]])
         )
 
 
-def _run_shard_locked(
-    stage: Stage,
-    cfg: Any,
-    configs: Mapping[str, Any],
-    own_hash: str,
-    upstream: Mapping[str, UpstreamView],
-    up_ids: list[dict[str, Any]],
-    items: list[Any],
-    k: int,
-    n_shards: int,
-    spec: RunSpec,
-    executor: Executor,
-) -> ShardReport:
+def _run_shard_locked(plan: _StagePlan, k: int, executor: Executor) -> ShardReport:
+    stage, cfg, configs, spec = plan.stage, plan.cfg, plan.configs, plan.spec
+    own_hash, upstream, up_ids, items = plan.own_hash, plan.upstream, plan.up_ids, plan.items
+    n_shards = plan.n_shards
     stage_root = spec.data_root / spec.stage
     final = stage_root / artifacts.shard_dir_name(k)
     stage_code = artifacts.source_hash(type(stage).code_dirs(spec.repo_root))
