@@ -1,20 +1,30 @@
-"""Episode datasets in a LeRobot-v3-like layout: Parquet frames, episode table, ``info.json``.
+"""Episode datasets in the LeRobot v3.0 layout (``LeRobotDataset`` of lerobot 0.4.4 opens them).
 
-Layout under a root directory (one per shard)::
+Layout under a root directory (one dataset per shard)::
 
-    meta/info.json                           features (dtype, shape, names), fps, totals, paths
-    meta/episodes/chunk-000/file-000.parquet one row per episode (index, length, range, metadata)
-    data/chunk-000/file-000.parquet          one row per frame; vectors as fixed-size lists
+    meta/info.json                           codebase_version "v3.0", robot_type, fps, totals,
+                                             chunk/file sizes, path templates, features
+    meta/stats.json                          per-feature min/max/mean/std/count/q01..q99
+    meta/tasks.parquet                       task strings (pandas index) -> task_index
+    meta/episodes/chunk-000/file-000.parquet one row per episode: episode_index, tasks, length,
+                                             data/meta file indices, dataset_from/to_index,
+                                             stats/<feature>/<stat>, and the caller's metadata
+    data/chunk-000/file-000.parquet          one row per frame: every feature (vectors as
+                                             fixed-size lists), timestamp, frame_index,
+                                             episode_index, index, task_index
 
-Frames of one episode are contiguous; ``episode_ends`` (exclusive frame index where each episode
-ends) indexes the flat frame arrays. Reading back memory-maps the Parquet files and returns numpy
-views of the Arrow buffers (zero-copy for numeric features).
+``episode_index`` is the episode's position (0..N-1) and ``index`` the frame's position in the
+dataset, as LeRobot requires; stable ids that must be unique across shards go in the caller's
+metadata (synthesize's ``episode_id``). Frames of one episode are contiguous. dexforge-specific
+data (tactile arrays, contact labels, object ids, provenance) are ordinary features or episode
+columns, which LeRobot carries through.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Mapping, Sequence
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,11 +33,53 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["Feature", "CODEBASE_VERSION", "write_episodes", "EpisodeDataset", "DatasetError"]
+from stages.datasets.stats import feature_stats, stats_to_json
 
-CODEBASE_VERSION = "v3.0-dexforge1"
+__all__ = [
+    "CODEBASE_VERSION",
+    "DEFAULT_FEATURES",
+    "DatasetError",
+    "Feature",
+    "write_episodes",
+]
+
+CODEBASE_VERSION = "v3.0"
+CHUNKS_SIZE = 1000  # LeRobot's default: files per chunk directory
+DATA_FILES_SIZE_IN_MB = 100  # LeRobot's default file size before a writer starts a new file
+VIDEO_FILES_SIZE_IN_MB = 200
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+INFO_PATH = "meta/info.json"
+STATS_PATH = "meta/stats.json"
+TASKS_PATH = "meta/tasks.parquet"
+RESERVED_EPISODE_COLUMNS = (
+    "episode_index",
+    "tasks",
+    "length",
+    "data/chunk_index",
+    "data/file_index",
+    "dataset_from_index",
+    "dataset_to_index",
+    "meta/episodes/chunk_index",
+    "meta/episodes/file_index",
+)
+
+
+INFO_KEYS = (
+    "codebase_version",
+    "robot_type",
+    "total_episodes",
+    "total_frames",
+    "total_tasks",
+    "chunks_size",
+    "data_files_size_in_mb",
+    "video_files_size_in_mb",
+    "fps",
+    "splits",
+    "data_path",
+    "video_path",
+    "features",
+)
 
 
 class DatasetError(ValueError):
@@ -36,33 +88,129 @@ class DatasetError(ValueError):
 
 @dataclass(frozen=True)
 class Feature:
-    """One per-frame feature: numpy dtype name, per-frame shape, optional axis names."""
+    """One per-frame feature: numpy dtype name, per-frame shape, optional axis names.
+
+    Shape ``()`` is a per-frame scalar; info.json spells it ``[1]`` and the data file stores it as
+    a plain column, as LeRobot does.
+    """
 
     dtype: str
     shape: tuple[int, ...]
     names: tuple[str, ...] | None = None
 
-    def arrow_type(self) -> pa.DataType:
-        t = pa.from_numpy_dtype(np.dtype(self.dtype))
-        for n in reversed(self.shape):
-            t = pa.list_(t, n)
-        return t
+    @property
+    def scalar(self) -> bool:
+        return self.shape in ((), (1,))
 
     def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"dtype": self.dtype, "shape": list(self.shape)}
-        if self.names is not None:
-            out["names"] = list(self.names)
-        return out
+        shape = [1] if self.scalar else list(self.shape)
+        return {
+            "dtype": self.dtype,
+            "shape": shape,
+            "names": list(self.names) if self.names is not None else None,
+        }
+
+    @staticmethod
+    def from_json(spec: Mapping[str, Any]) -> Feature:
+        names = spec.get("names")
+        return Feature(spec["dtype"], tuple(spec["shape"]), tuple(names) if names else None)
+
+
+DEFAULT_FEATURES = {  # what LeRobot adds to every dataset, in its order
+    "timestamp": Feature("float32", (1,)),
+    "frame_index": Feature("int64", (1,)),
+    "episode_index": Feature("int64", (1,)),
+    "index": Feature("int64", (1,)),
+    "task_index": Feature("int64", (1,)),
+}
 
 
 def _column(values: np.ndarray, feature: Feature, name: str) -> pa.Array:
     arr = np.ascontiguousarray(values, dtype=np.dtype(feature.dtype))
+    if feature.scalar:
+        if arr.shape[1:] not in ((), (1,)):
+            raise DatasetError(f"feature '{name}': per-frame shape {arr.shape[1:]} is not scalar")
+        return pa.array(arr.reshape(-1))
     if arr.shape[1:] != feature.shape:
         raise DatasetError(f"feature '{name}': per-frame shape {arr.shape[1:]} != {feature.shape}")
     flat = pa.array(arr.reshape(-1))
     for n in reversed(feature.shape):
         flat = pa.FixedSizeListArray.from_arrays(flat, n)
     return flat
+
+
+def _integer_fps(fps: float) -> int:
+    if not (math.isfinite(fps) and fps > 0 and float(fps).is_integer()):
+        raise DatasetError(f"fps must be a positive whole number (LeRobot stores an int): {fps}")
+    return int(fps)
+
+
+def _task_table(tasks: Sequence[str]) -> tuple[list[str], np.ndarray]:
+    """Distinct tasks in order of first use, and each episode's task_index."""
+    order: dict[str, int] = {}
+    for t in tasks:
+        if not isinstance(t, str) or not t:
+            raise DatasetError(f"every episode needs a non-empty task string, got {t!r}")
+        order.setdefault(t, len(order))
+    return list(order), np.array([order[t] for t in tasks], dtype=np.int64)
+
+
+def _write_tasks(path: Path, tasks: list[str]) -> None:
+    """meta/tasks.parquet as ``pandas.DataFrame({"task_index": ...}, index=tasks).to_parquet``
+    writes it: the task strings are the (unnamed) pandas index, so ``tasks.iloc[i].name`` is the
+    task of task_index ``i``."""
+    index_col = "__index_level_0__"
+    pandas_meta = {
+        "index_columns": [index_col],
+        "column_indexes": [
+            {
+                "name": None,
+                "field_name": None,
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": {"encoding": "UTF-8"},
+            }
+        ],
+        "columns": [
+            {
+                "name": "task_index",
+                "field_name": "task_index",
+                "pandas_type": "int64",
+                "numpy_type": "int64",
+                "metadata": None,
+            },
+            {
+                "name": None,
+                "field_name": index_col,
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": None,
+            },
+        ],
+        "creator": {"library": "pyarrow", "version": pa.__version__},
+        "pandas_version": "2.2.3",
+    }
+    table = pa.table(
+        {
+            "task_index": pa.array(np.arange(len(tasks), dtype=np.int64)),
+            index_col: pa.array(tasks, pa.string()),
+        }
+    ).replace_schema_metadata({"pandas": json.dumps(pandas_meta)})
+    pq.write_table(table, path)
+
+
+def _episode_stats(
+    columns: Mapping[str, np.ndarray], lengths: np.ndarray
+) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, list]]:
+    """Dataset statistics and the per-episode ``stats/<feature>/<stat>`` columns."""
+    dataset = {name: feature_stats(v) for name, v in columns.items()} if lengths.sum() else {}
+    per_episode: dict[str, list] = {}
+    starts = np.cumsum(lengths) - lengths
+    for name, values in columns.items():
+        for s, n in zip(starts, lengths, strict=True):
+            for key, v in feature_stats(values[s : s + n]).items():
+                per_episode.setdefault(f"stats/{name}/{key}", []).append(v.tolist())
+    return dataset, per_episode
 
 
 def write_episodes(
@@ -72,157 +220,111 @@ def write_episodes(
     episode_lengths: Sequence[int],
     episodes: Mapping[str, Sequence[Any]],
     fps: float,
+    tasks: Sequence[str],
+    robot_type: str | None = None,
     extra_info: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Writes one dataset (a single chunk/file pair, as one shard holds).
+    """Writes one LeRobot v3.0 dataset (a single chunk/file pair, as one shard holds).
 
     Args:
         root: output directory (created).
-        features: per-frame feature specs.
+        features: per-frame feature specs (not the LeRobot defaults, which are added).
         frames: name -> (n_frames, *shape) array for every feature.
-        episode_lengths: frames per episode, in storage order.
-        episodes: per-episode metadata columns (each of length n_episodes); must hold
-            ``episode_index`` (a stable id, unique across shards).
-        fps: frames per second of the stored data.
+        episode_lengths: frames per episode (each >= 1), in storage order.
+        episodes: per-episode metadata columns (each of length n_episodes), stored beside
+            LeRobot's own episode columns; none may use a reserved name (``episode_index`` is
+            the position, assigned here).
+        fps: frames per second of the stored data (a whole number, as LeRobot stores an int).
+        tasks: the task string of each episode (LeRobot's language instruction).
+        robot_type: info.json's robot_type.
         extra_info: more keys for info.json.
 
     Returns:
         The info.json content.
     """
     lengths = np.asarray(episode_lengths, dtype=np.int64)
-    n = int(lengths.sum())
+    n, n_eps = int(lengths.sum()), len(lengths)
+    fps_int = _integer_fps(fps)
+    if (lengths < 1).any():
+        empty = np.flatnonzero(lengths < 1).tolist()
+        raise DatasetError(
+            f"episodes {empty} have no frames; every episode needs at least one frame"
+        )
     if set(frames) != set(features):
         raise DatasetError(f"frames {sorted(frames)} do not match features {sorted(features)}")
-    if "episode_index" not in episodes:
-        raise DatasetError("episodes need an 'episode_index' column")
-    ends = np.cumsum(lengths)
-    episode_of_frame = np.repeat(np.asarray(episodes["episode_index"], dtype=np.int64), lengths)
+    clash = sorted(set(features) & set(DEFAULT_FEATURES))
+    clash += sorted(set(episodes) & set(RESERVED_EPISODE_COLUMNS))
+    clash += [k for k in [*features, *episodes] if "/" in k]
+    if clash:
+        raise DatasetError(
+            f"names {clash} are reserved by LeRobot v3.0 (or contain '/'); reserved: "
+            f"{', '.join([*DEFAULT_FEATURES, *RESERVED_EPISODE_COLUMNS])}"
+        )
+    for k, v in episodes.items():
+        if len(v) != n_eps:
+            raise DatasetError(f"episode column '{k}' has {len(v)} rows, expected {n_eps}")
+    if len(tasks) != n_eps:
+        raise DatasetError(f"{len(tasks)} tasks given for {n_eps} episodes (one task per episode)")
+    task_names, episode_task = _task_table(tasks)
+    if clash := sorted(set(extra_info or {}) & set(INFO_KEYS)):
+        raise DatasetError(f"extra_info keys {clash} are info.json keys that LeRobot defines")
     frame_index = np.concatenate([np.arange(k) for k in lengths]) if n else np.zeros(0, np.int64)
-    cols = {
-        "episode_index": pa.array(episode_of_frame),
-        "frame_index": pa.array(frame_index.astype(np.int64)),
-        "timestamp": pa.array((frame_index / fps).astype(np.float32)),
+    defaults = {
+        "timestamp": (frame_index / fps_int).astype(np.float32),
+        "frame_index": frame_index.astype(np.int64),
+        "episode_index": np.repeat(np.arange(n_eps, dtype=np.int64), lengths),
+        "index": np.arange(n, dtype=np.int64),
+        "task_index": np.repeat(episode_task, lengths),
     }
+    cols = {}
     for name, feat in features.items():
         if len(frames[name]) != n:
             raise DatasetError(f"feature '{name}' has {len(frames[name])} frames, expected {n}")
         cols[name] = _column(frames[name], feat, name)
+    cols.update({name: pa.array(v) for name, v in defaults.items()})
+    numeric = {name: np.asarray(frames[name]) for name in features} | defaults
+    stats, ep_stats = _episode_stats(numeric, lengths)
+
     root = Path(root)
     data_path = root / DATA_PATH.format(chunk_index=0, file_index=0)
     data_path.parent.mkdir(parents=True, exist_ok=True)
     pq.write_table(pa.table(cols), data_path, compression="zstd")
-    ep_cols = {k: pa.array(list(v)) for k, v in episodes.items()}
-    ep_cols["length"] = pa.array(lengths)
-    ep_cols["dataset_from_index"] = pa.array(ends - lengths)
-    ep_cols["dataset_to_index"] = pa.array(ends)
+    ends = np.cumsum(lengths)
+    zeros = np.zeros(n_eps, dtype=np.int64)
+    ep_cols = {
+        "episode_index": pa.array(np.arange(n_eps, dtype=np.int64)),
+        "tasks": pa.array([[t] for t in tasks], pa.list_(pa.string())),
+        "length": pa.array(lengths),
+        "data/chunk_index": pa.array(zeros),
+        "data/file_index": pa.array(zeros),
+        "dataset_from_index": pa.array(ends - lengths),
+        "dataset_to_index": pa.array(ends),
+        "meta/episodes/chunk_index": pa.array(zeros),
+        "meta/episodes/file_index": pa.array(zeros),
+        **{k: pa.array(list(v)) for k, v in episodes.items()},
+        **{k: pa.array(v) for k, v in ep_stats.items()},
+    }
     ep_path = root / EPISODES_PATH.format(chunk_index=0, file_index=0)
     ep_path.parent.mkdir(parents=True, exist_ok=True)
     pq.write_table(pa.table(ep_cols), ep_path, compression="zstd")
+    _write_tasks(root / TASKS_PATH, task_names)
+    (root / STATS_PATH).write_text(json.dumps(stats_to_json(stats), indent=2))
+    data_mb = math.ceil(data_path.stat().st_size / 2**20)
     info = {
         "codebase_version": CODEBASE_VERSION,
-        "fps": fps,
-        "total_episodes": len(lengths),
+        "robot_type": robot_type,
+        "total_episodes": n_eps,
         "total_frames": n,
+        "total_tasks": len(task_names),
+        "chunks_size": CHUNKS_SIZE,
+        "data_files_size_in_mb": max(DATA_FILES_SIZE_IN_MB, data_mb),
+        "video_files_size_in_mb": VIDEO_FILES_SIZE_IN_MB,
+        "fps": fps_int,
+        "splits": {"train": f"0:{n_eps}"},
         "data_path": DATA_PATH,
-        "episodes_path": EPISODES_PATH,
-        "features": {k: f.to_json() for k, f in features.items()},
-        **dict(extra_info or {}),
+        "video_path": None,
+        "features": {k: f.to_json() for k, f in {**features, **DEFAULT_FEATURES}.items()},
     }
-    (root / "meta" / "info.json").write_text(json.dumps(info, indent=2, sort_keys=True))
+    info.update(extra_info or {})
+    (root / INFO_PATH).write_text(json.dumps(info, indent=2))
     return info
-
-
-def _read(path: Path) -> pa.Table:
-    return pq.read_table(path, memory_map=True)
-
-
-def _to_numpy(col: pa.ChunkedArray, feat: Feature) -> np.ndarray:
-    arr = col.combine_chunks() if col.num_chunks != 1 else col.chunk(0)
-    for _ in feat.shape:
-        arr = arr.flatten()  # a slice of the child buffer: no copy
-    out = arr.to_numpy(zero_copy_only=True)
-    return out.reshape((-1, *feat.shape)) if feat.shape else out
-
-
-class EpisodeDataset:
-    """Reads one or more dataset roots (e.g. every shard of a stage) as one dataset.
-
-    Args:
-        roots: dataset root directories, in order.
-    """
-
-    def __init__(self, roots: Sequence[Path]):
-        self.roots = [Path(r) for r in roots]
-        if not self.roots:
-            raise DatasetError("no dataset roots given")
-        infos = []
-        for r in self.roots:
-            path = r / "meta" / "info.json"
-            if not path.is_file():
-                raise DatasetError(f"{path}: missing dataset info")
-            info = json.loads(path.read_text())
-            if info.get("codebase_version") != CODEBASE_VERSION:
-                raise DatasetError(
-                    f"{path}: codebase version {info.get('codebase_version')!r} is not "
-                    f"{CODEBASE_VERSION!r}"
-                )
-            infos.append(info)
-        self.info = infos[0]
-        self.features = {
-            k: Feature(v["dtype"], tuple(v["shape"]), tuple(v["names"]) if "names" in v else None)
-            for k, v in self.info["features"].items()
-        }
-        for r, info in zip(self.roots, infos, strict=True):
-            if info["features"] != self.info["features"]:
-                raise DatasetError(f"{r}: features differ from {self.roots[0]}")
-        self._tables = [
-            _read(r / DATA_PATH.format(chunk_index=0, file_index=0)) for r in self.roots
-        ]
-        self._episodes = [
-            _read(r / EPISODES_PATH.format(chunk_index=0, file_index=0)) for r in self.roots
-        ]
-        self.fps = float(self.info["fps"])
-
-    @property
-    def num_episodes(self) -> int:
-        return sum(t.num_rows for t in self._episodes)
-
-    @property
-    def num_frames(self) -> int:
-        return sum(t.num_rows for t in self._tables)
-
-    def episodes(self) -> dict[str, np.ndarray]:
-        """Episode metadata columns over all roots (numpy arrays; strings as object arrays)."""
-        table = pa.concat_tables(self._episodes, promote_options="default")
-        return {name: table.column(name).to_numpy() for name in table.column_names}
-
-    @property
-    def episode_ends(self) -> np.ndarray:
-        """Exclusive end frame of each episode in the flat frame arrays."""
-        return np.cumsum(self.episodes()["length"])
-
-    def frames(self, name: str) -> np.ndarray:
-        """All frames of a feature (or of episode_index/frame_index/timestamp): (N, *shape).
-
-        Zero-copy when the dataset has a single root; concatenated otherwise.
-        """
-        feat = self.features.get(name, Feature("float64", ()))
-        if name not in self.features and name not in ("episode_index", "frame_index", "timestamp"):
-            raise DatasetError(f"unknown feature '{name}'; features: {', '.join(self.features)}")
-        parts = [_to_numpy(t.column(name), feat) for t in self._tables]
-        return parts[0] if len(parts) == 1 else np.concatenate(parts)
-
-    def episode(self, i: int) -> dict[str, np.ndarray]:
-        """Every feature of episode ``i`` (position in storage order)."""
-        ends = self.episode_ends
-        if not 0 <= i < len(ends):
-            raise DatasetError(f"episode {i} out of range; the dataset has {len(ends)} episodes")
-        start = 0 if i == 0 else int(ends[i - 1])
-        return {name: self.frames(name)[start : ends[i]] for name in self.features}
-
-    def __iter__(self) -> Iterator[dict[str, np.ndarray]]:
-        arrays = {name: self.frames(name) for name in self.features}
-        start = 0
-        for end in self.episode_ends:
-            yield {name: a[start:end] for name, a in arrays.items()}
-            start = int(end)

@@ -16,6 +16,7 @@ from stages.synthesize.push import ContactConfig, PushResult, planar_yaw
 
 __all__ = [
     "EPISODE_META_KEYS",
+    "episode_task",
     "features_for",
     "FEATURES",
     "episode_arrays",
@@ -24,7 +25,7 @@ __all__ = [
 ]
 
 EPISODE_META_KEYS = (
-    "episode_index",
+    "episode_id",
     "object_id",
     "config_id",
     "config_index",
@@ -68,6 +69,11 @@ def features_for(hand: str = "dexforge_right") -> dict[str, Feature]:
 FEATURES = features_for()
 
 
+def episode_task(meta: dict[str, Any]) -> str:
+    """The LeRobot task string of an episode (its language instruction)."""
+    return f"push {meta['object_id']} to the goal pose"
+
+
 def episode_arrays(
     contact: ContactConfig,
     push: PushResult,
@@ -102,7 +108,7 @@ def episode_arrays(
     }
     n_aug = len(cfg.augment_sigmas)
     meta = {
-        "episode_index": (int(contact.config_id) * cfg.pushes_per_config + push_index) * n_aug + k,
+        "episode_id": (int(contact.config_id) * cfg.pushes_per_config + push_index) * n_aug + k,
         "object_id": contact.object_id,
         "config_id": int(contact.config_id),
         "config_index": int(index),
@@ -143,7 +149,7 @@ def write_sample_mcaps(ctx, episodes: list[dict[str, Any]]) -> list[Path]:
     for ep in episodes:
         meta = ep["meta"]
         scene = scene_from_config(contacts_cfg, objects[meta["object_id"]] / "object.xml")
-        path = ctx.out_dir / "mcap" / f"episode-{meta['episode_index']:08d}.mcap"
+        path = ctx.out_dir / "mcap" / f"episode-{meta['episode_id']:08d}.mcap"
         write_episode_mcap(
             path,
             scene,

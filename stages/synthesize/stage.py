@@ -41,6 +41,7 @@ from stages.synthesize.episodes import (
     EPISODE_META_KEYS,
     FEATURES,
     episode_arrays,
+    episode_task,
     write_sample_mcaps,
 )
 from stages.synthesize.labels import hand_ik_problem, label_push
@@ -186,7 +187,9 @@ class Synthesize(Stage):
             [e["length"] for e in episodes],
             meta,
             ctx.cfg.fps,
-            {"robot": "dexforge_hand", "stage": "synthesize"},
+            tasks=[episode_task(e["meta"]) for e in episodes],
+            robot_type="dexforge_hand",
+            extra_info={"stage": "synthesize"},
         )
         write_sample_mcaps(ctx, episodes[: ctx.cfg.mcap_episodes])
         per_object: dict[str, dict[str, Any]] = defaultdict(
