@@ -14,6 +14,7 @@ from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.labels import non_slip_tips, rot_z
 from stages.synthesize.push import PushSimulator, planar_yaw, push_direction
 from stages.synthesize.stage import push_configs
+from tests.stages.datasets.lerobot_layout import layout_problems
 
 from .conftest import run, sections
 
@@ -57,6 +58,12 @@ def test_episodes_follow_physics_and_labels_are_consistent(upstream, tmp_path):
     ds = EpisodeDataset([rep.path])
     assert ds.num_episodes >= 2, rep.manifest["counts"]
     eps = ds.episodes()
+    # a LeRobot v3.0 root: stable ids beside LeRobot's positional episode_index
+    assert layout_problems(rep.path) == []
+    assert ds.info["robot_type"] == "dexforge_hand" and ds.info["stage"] == "synthesize"
+    assert len(set(eps["episode_id"])) == ds.num_episodes
+    tasks = [t[0] for t in eps["tasks"]]
+    assert tasks == [f"push {o} to the goal pose" for o in eps["object_id"]]
     cfg = SynthesizeConfig(**{k: v for k, v in secs["synthesize"].items()})
     for i, ep in enumerate(ds):
         force, contact = ep["observation.force"], ep["observation.contact"]
