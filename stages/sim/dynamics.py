@@ -1,0 +1,174 @@
+"""Joint-torque features of a hand from its inverse dynamics (Pinocchio ``rnea``).
+
+DexCompose's Task-A stabilizer observes *torque features for the preserved joints* (issue 27):
+what the fingers' joints must exert for the motion they make, so that the difference to the
+torque the actuators really apply tells the policy how hard the object pushes back. This module
+computes them with Pinocchio on the tree of the compiled MuJoCo model
+(:func:`stages.ik.pin_model.pin_tree`), one configuration per ``pin.rnea`` call.
+
+Which part of the hand (``root``): the subtree of one body. With the world (or the hand's own
+wrist body under the world) every wrist and finger joint is a dof and gravity is the world's;
+with a body below the wrist (the palm) only the joints from there down are dofs and the model
+is a fixed-base tree in the frame of the root's parent (the mount): a caller gives that frame's
+orientation (and, optionally, its linear acceleration) per configuration, and gravity is turned
+into it. A fixed mount that *rotates* is not modelled (its angular velocity/acceleration act on
+the fingers); use the wrist-rooted model for that.
+
+The features (:class:`TorqueFeatures`, per dof of the subtree, MuJoCo dof order) and what they
+include, in MuJoCo's terms:
+
+- ``gravity``: ``g(q)`` (``pin.computeGeneralizedGravity``), the torque that holds the joints
+  against gravity; MuJoCo's ``qfrc_bias`` at zero velocity.
+- ``inverse``: ``M(q) qdd + C(q, qd) qd + g(q)`` with the rotor inertia: ``pin.rnea``, which
+  adds ``model.armature * qdd`` (set from ``dof_armature``; MuJoCo adds it to ``M``'s diagonal).
+- ``passive``: the joint-space passive forces MuJoCo applies at ``(q, qd)``: joint damping
+  ``-dof_damping qd``, joint springs ``-jnt_stiffness (q - qpos_spring)`` and gravity compensation
+  (``body_gravcomp``: the gravity torque of the compensated part of each body's mass, minus
+  joints whose ``jnt_actgravcomp`` routes it through the actuators instead).
+- ``actuation``: ``inverse - passive``, the torque the actuators must supply for this motion in
+  free space: MuJoCo's ``qfrc_inverse`` with constraints disabled. The stabilizer's contact
+  signal is the applied torque minus this (``qfrc_actuator - actuation``: what contacts, joint
+  limits and frictionloss take up).
+
+Not included (each is a constraint or a tendon in MuJoCo, not a term of the tree): contacts,
+joint limits, ``frictionloss``, equality constraints, tendon springs/damping/actuation. A
+coupled pair (the Menagerie Shadow hand's J1/J2, driven through one fixed tendon) has one
+feature per joint; the tendon's actuator supplies the same torque to both.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from stages.ik.pin_model import PinTree, pin_tree
+
+__all__ = ["HandDynamics", "TorqueFeatures"]
+
+_HINGE_SLIDE = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+
+
+class TorqueFeatures(NamedTuple):
+    """Per-dof torques [N m | N] of a batch of states (MuJoCo dof order).  # each (B, nv)"""
+
+    gravity: np.ndarray
+    inverse: np.ndarray
+    passive: np.ndarray
+    actuation: np.ndarray
+
+
+class HandDynamics:
+    """Inverse dynamics of the subtree of one body of a MuJoCo model.
+
+    Args:
+        model: The compiled MuJoCo model (e.g. a hand-only :func:`stages.sim.scene.build_scene`).
+        root: The subtree's root body (name or id); the world (0) by default.
+
+    Attributes:
+        dofs: MuJoCo dof address of each feature column.  # (nv,)
+        joint_names: The dofs' joint names.
+    """
+
+    def __init__(self, model: mujoco.MjModel, root: str | int = 0):
+        if isinstance(root, str):
+            body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, root)
+            if body < 0:
+                names = [model.body(b).name for b in range(model.nbody)]
+                raise ValueError(f"no body {root!r} in the model; valid: {names}")
+            root = body
+        self.mj = model
+        self.root = int(root)
+        self.tree: PinTree = pin_tree(model, self.root)
+        if any(int(model.jnt_type[j]) not in _HINGE_SLIDE for j in self.tree.mj_joints):
+            raise ValueError("HandDynamics supports hinge and slide joints only")
+        self._data = self.tree.model.createData()
+        self._gravcomp: PinTree | None = None  # the compensated masses (gravity off: no torque)
+        if np.any(model.body_gravcomp):
+            self._gravcomp = pin_tree(model, self.root, mass_scale=model.body_gravcomp)
+            self._gravcomp_data = self._gravcomp.model.createData()
+        joints = self.tree.mj_joints
+        self.dofs = self.tree.dof_rows
+        self.joint_names = tuple(model.joint(int(j)).name for j in joints)
+        self._damping = model.dof_damping[self.dofs].copy()
+        self._stiffness = model.jnt_stiffness[joints].copy()
+        self._spring = model.qpos_spring[model.jnt_qposadr[joints]].copy()
+        self._passive_gravcomp = ~model.jnt_actgravcomp[joints].astype(bool)
+        self._qpos_rows = model.jnt_qposadr[joints]
+
+    @property
+    def nv(self) -> int:
+        """Number of dofs of the subtree."""
+        return int(self.tree.model.nv)
+
+    def _gravity_local(self, batch: int, mount_rot, mount_acc) -> np.ndarray:
+        """Gravity (minus the mount's linear acceleration) in the universe frame.  # (B, 3)"""
+        g = np.broadcast_to(self.mj.opt.gravity, (batch, 3)).astype(float)
+        if self.mj.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_GRAVITY:
+            g = np.zeros((batch, 3))
+        if mount_acc is not None:
+            g = g - np.broadcast_to(np.asarray(mount_acc, dtype=float), (batch, 3))
+        if mount_rot is None:
+            if self.root != 0:
+                raise ValueError("a subtree below the world needs mount_rot (its parent's frame)")
+            return g
+        rot = np.broadcast_to(np.asarray(mount_rot, dtype=float), (batch, 3, 3))
+        return np.einsum("bji,bj->bi", rot, g)  # R^T g
+
+    def features(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        qdd: np.ndarray,
+        mount_rot: np.ndarray | None = None,
+        mount_acc: np.ndarray | None = None,
+    ) -> TorqueFeatures:
+        """Torque features of a batch of joint states.
+
+        Args:
+            q: Joint positions of the subtree's dofs, :attr:`dofs` order [rad | m].  # (B, nv)
+            qd: Joint velocities.  # (B, nv)
+            qdd: Joint accelerations.  # (B, nv)
+            mount_rot: Orientation of the root's parent frame in the world (MuJoCo ``xmat`` of
+                the root's parent body); required unless the root is the world.  # (B, 3, 3)
+            mount_acc: That frame's linear acceleration in the world [m/s^2] (a translating
+                mount); default none.  # (B, 3) or (3,)
+
+        Returns:
+            Gravity, inverse-dynamics, passive and actuation torques.
+        """
+        q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, qd, qdd))
+        for name, a in (("q", q), ("qd", qd), ("qdd", qdd)):
+            if a.ndim != 2 or a.shape[1] != self.nv or len(a) != len(q):
+                raise ValueError(f"{name} must have shape (B, {self.nv}), got {a.shape}")
+        batch = len(q)
+        gravity = self._gravity_local(batch, mount_rot, mount_acc)
+        model, data = self.tree.model, self._data
+        qpin = q - self.mj.qpos0[self._qpos_rows]  # Pinocchio's hinge/slide coordinate
+        out_g, out_id, out_gc = (np.empty((batch, self.nv)) for _ in range(3))
+        for b in range(batch):
+            model.gravity.linear = gravity[b]
+            out_g[b] = pin.computeGeneralizedGravity(model, data, qpin[b])
+            out_id[b] = pin.rnea(model, data, qpin[b], qd[b], qdd[b])
+            if self._gravcomp is not None:
+                gc = self._gravcomp.model
+                gc.gravity.linear = gravity[b]
+                out_gc[b] = pin.computeGeneralizedGravity(gc, self._gravcomp_data, qpin[b])
+        inverse = out_id  # rnea includes the armature term
+        passive = -self._damping * qd - self._stiffness * (q - self._spring)
+        if self._gravcomp is not None:
+            passive += np.where(self._passive_gravcomp, out_gc, 0.0)
+        return TorqueFeatures(
+            gravity=out_g, inverse=inverse, passive=passive, actuation=inverse - passive
+        )
+
+    def state_of(self, data: mujoco.MjData) -> tuple[np.ndarray, ...]:
+        """``(q, qd, qdd, mount_rot)`` of the subtree from a MuJoCo state (one row each);
+        ``mount_rot`` is None for the world-rooted model."""
+        q = data.qpos[self._qpos_rows][None]
+        qd, qdd = data.qvel[self.dofs][None], data.qacc[self.dofs][None]
+        parent = int(self.mj.body_parentid[self.root])
+        rot = None if self.root == 0 else data.xmat[parent].reshape(1, 3, 3).copy()
+        return q, qd, qdd, rot
