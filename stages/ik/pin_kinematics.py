@@ -6,17 +6,17 @@ uses): :func:`forward_kinematics` returns the same :class:`~stages.ik.kinematics
 :func:`~stages.ik.kinematics.jacobians_from` builds Jacobians from it unchanged;
 :func:`points_and_jacobians` (and :func:`point_jacobians`) take points and Jacobians from one
 ``computeJointJacobians`` call per configuration (the world-frame joint twists ``data.J``), and
-:func:`frame_jacobians` from Pinocchio's frame API (``getFrameJacobian``, ``LOCAL_WORLD_ALIGNED``). The model is :func:`stages.ik.pin_model.pin_tree`
-of the problem's MuJoCo model with one operational frame per tip point, built once per problem
-(cached). Pinocchio evaluates one configuration per call, so a batch is a Python loop over rows;
-``benchmarks/ik_pinocchio.py`` measures what that costs against the vectorised NumPy pass.
+:func:`frame_jacobians` from Pinocchio's frame API (``getFrameJacobian``, ``LOCAL_WORLD_ALIGNED``).
+The model is :func:`stages.ik.pin_model.pin_tree` of the problem's MuJoCo model with one
+operational frame per tip point, built once per problem (cached). Pinocchio evaluates one
+configuration per call, so a batch is a Python loop over rows; ``benchmarks/ik_pinocchio.py``
+measures what that costs against the vectorised NumPy pass.
 """
 
 from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
-
 from typing import NamedTuple
 
 import mujoco
