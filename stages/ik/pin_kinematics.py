@@ -137,7 +137,8 @@ def forward_kinematics(problem: IKProblem, q: np.ndarray) -> Kinematics:
     Returns:
         World points, joint axes and joint anchors, as
         :func:`stages.ik.kinematics.forward_kinematics` (a slide's anchor is where it is before
-        it moves, as MuJoCo's ``xanchor``).
+        it moves, as MuJoCo's ``xanchor``); a dof that moves no tip point gets its real axis
+        and anchor here, zeros there (neither enters a Jacobian).
     """
     kin, qs = _configurations(problem, q)
     model, data = kin.tree.model, kin.data

@@ -16,12 +16,13 @@ Pinocchio's as follows:
 - each body's mass, centre of mass ``body_ipos`` and principal inertia ``body_inertia`` about
   ``body_iquat`` become its ``pin.Inertia``; ``dof_armature`` becomes ``model.armature``.
 
-Only a subtree is converted (``root``: a body id; the world, 0, by default). Its root body's
-parent frame is the Pinocchio universe: for ``root = 0`` that is the MuJoCo world; otherwise the
-subtree is a fixed-base model in its parent body's frame (the frame of a hand's mount), and a
-caller gives gravity in that frame. Tendons, equality constraints (coupled joints), contacts,
-joint limits, damping, springs, frictionloss and gravity compensation are *not* part of the
-tree: :mod:`stages.sim.dynamics` documents which of them its torque features include.
+Only the bodies below a *base* body are converted (a body id; the world, 0, by default). The
+base's frame is the Pinocchio universe: for ``base = 0`` that is the MuJoCo world; otherwise the
+model is a fixed-base tree in that body's frame (a hand's palm, with the wrist as its mount; the
+base's own joints and mass are not part of it), and a caller gives gravity in that frame.
+Tendons, equality constraints (coupled joints), contacts, joint limits, damping, springs,
+frictionloss and gravity compensation are *not* part of the tree: :mod:`stages.sim.dynamics`
+documents which of them its torque features include (``pin.rnea`` adds ``model.armature``).
 """
 
 from __future__ import annotations
@@ -42,12 +43,12 @@ _FREE = int(mujoco.mjtJoint.mjJNT_FREE)
 
 @dataclass(frozen=True, eq=False)
 class PinTree:
-    """A Pinocchio model of a MuJoCo subtree and the maps between the two.
+    """A Pinocchio model of the bodies below a MuJoCo body and the maps between the two.
 
     Attributes:
-        model: The Pinocchio model (universe: the root body's parent frame).
+        model: The Pinocchio model (universe: the base body's frame).
         mj_joints: MuJoCo joint id of each Pinocchio joint 1.., in Pinocchio order.  # (njoints-1,)
-        body_joint: Pinocchio joint each MuJoCo body of the subtree moves with (0: universe).
+        body_joint: Pinocchio joint each converted MuJoCo body (and the base) moves with.
         body_in_joint: Pose of each such MuJoCo body's frame in its joint's frame.
         qpos_rows: MuJoCo qpos address of each Pinocchio q row.  # (nq,)
         dof_rows: MuJoCo dof address of each Pinocchio v row (== MuJoCo order).  # (nv,)
@@ -85,7 +86,7 @@ class PinTree:
         return self.body_in_joint[body] * pin.SE3(rot, np.asarray(pos, dtype=float))
 
     def site_pose(self, mj: mujoco.MjModel, site: int) -> tuple[int, pin.SE3]:
-        """Pinocchio joint and placement of a MuJoCo site of the subtree."""
+        """Pinocchio joint and placement of a MuJoCo site on a converted body (or the base)."""
         body = int(mj.site_bodyid[site])
         return self.body_joint[body], self.frame_pose(body, mj.site_pos[site], mj.site_quat[site])
 
@@ -114,41 +115,38 @@ def _joint_model(mj: mujoco.MjModel, jnt: int):
     return pin.JointModelSpherical() if jtype == _BALL else pin.JointModelFreeFlyer()
 
 
-def pin_tree(mj: mujoco.MjModel, root: int = 0, mass_scale: np.ndarray | None = None) -> PinTree:
-    """Convert the subtree of MuJoCo body ``root`` (the whole model for the world, 0).
+def pin_tree(mj: mujoco.MjModel, base: int = 0, mass_scale: np.ndarray | None = None) -> PinTree:
+    """Convert the bodies below MuJoCo body ``base`` (the whole model for the world, 0).
 
     Args:
         mj: The compiled MuJoCo model.
-        root: Body id of the subtree's root.
+        base: Body id of the fixed base: its frame is the Pinocchio universe, its descendants
+            (not the base itself, nor its own joints) are converted.
         mass_scale: Per-body factor on mass and inertia (e.g. ``body_gravcomp``: a model whose
             gravity torque is MuJoCo's gravity compensation); default 1.  # (nbody,)
 
     Returns:
         The Pinocchio model and its maps (see :class:`PinTree`).
     """
-    if not 0 <= root < mj.nbody:
-        raise ValueError(f"root body {root} out of range; valid: 0..{mj.nbody - 1}")
+    if not 0 <= base < mj.nbody:
+        raise ValueError(f"base body {base} out of range; valid: 0..{mj.nbody - 1}")
     model = pin.Model()
-    body_joint: dict[int, int] = {root: 0}
-    body_in_joint: dict[int, pin.SE3] = {root: pin.SE3.Identity()}
+    body_joint: dict[int, int] = {base: 0}
+    body_in_joint: dict[int, pin.SE3] = {base: pin.SE3.Identity()}
     mj_joints, qpos_rows, dof_rows, qpos0, quat_rows = [], [], [], [], []
     scale = np.ones(mj.nbody) if mass_scale is None else np.asarray(mass_scale, dtype=float)
-    subtree = [b for b in range(mj.nbody) if _in_subtree(mj, b, root)]
-    for body in subtree:
-        if body == 0:
-            continue
-        if body == root:
-            parent_joint, parent_pose = 0, pin.SE3.Identity()
-        else:
-            parent = int(mj.body_parentid[body])
-            parent_joint, parent_pose = body_joint[parent], body_in_joint[parent]
+    for body in range(base + 1, mj.nbody):  # MuJoCo numbers every parent before its children
+        parent = int(mj.body_parentid[body])
+        if parent not in body_joint:
+            continue  # not below the base
+        parent_joint, parent_pose = body_joint[parent], body_in_joint[parent]
         pose = parent_pose * pin.SE3(_quat_mat(mj.body_quat[body]), mj.body_pos[body].copy())
         joint, anchor = parent_joint, None
         start, count = int(mj.body_jntadr[body]), int(mj.body_jntnum[body])
         for jnt in range(start, start + count):
             offset = mj.jnt_pos[jnt].copy()
             if int(mj.jnt_type[jnt]) == _FREE:
-                if int(mj.body_parentid[body]) != 0 or root != 0:
+                if parent != 0:
                     raise ValueError("a free joint is supported only on a child of the world")
                 placement = pin.SE3.Identity()  # MuJoCo's free qpos is the world pose
             elif anchor is None:
@@ -185,9 +183,3 @@ def pin_tree(mj: mujoco.MjModel, root: int = 0, mass_scale: np.ndarray | None = 
         _qpos0=np.array(qpos0, dtype=float),
         _quat_rows=tuple(quat_rows),
     )
-
-
-def _in_subtree(mj: mujoco.MjModel, body: int, root: int) -> bool:
-    while body != root and body != 0:
-        body = int(mj.body_parentid[body])
-    return body == root

@@ -6,13 +6,13 @@ torque the actuators really apply tells the policy how hard the object pushes ba
 computes them with Pinocchio on the tree of the compiled MuJoCo model
 (:func:`stages.ik.pin_model.pin_tree`), one configuration per ``pin.rnea`` call.
 
-Which part of the hand (``root``): the subtree of one body. With the world (or the hand's own
-wrist body under the world) every wrist and finger joint is a dof and gravity is the world's;
-with a body below the wrist (the palm) only the joints from there down are dofs and the model
-is a fixed-base tree in the frame of the root's parent (the mount): a caller gives that frame's
-orientation (and, optionally, its linear acceleration) per configuration, and gravity is turned
-into it. A fixed mount that *rotates* is not modelled (its angular velocity/acceleration act on
-the fingers); use the wrist-rooted model for that.
+Which part of the hand (``base``): the bodies below one body. With the world every wrist and
+finger joint is a dof and gravity is the world's; with the palm only the finger joints are dofs
+and the model is a fixed-base tree in the palm's frame (the wrist is its mount, the palm's own
+joints are not dofs): a caller gives the palm's orientation (and, optionally, its linear
+acceleration) per configuration, and gravity is turned into that frame. A mount that *rotates*
+is not modelled that way (its angular velocity and acceleration act on the fingers too); the
+world-based model covers it.
 
 The features (:class:`TorqueFeatures`, per dof of the subtree, MuJoCo dof order) and what they
 include, in MuJoCo's terms:
@@ -61,33 +61,33 @@ class TorqueFeatures(NamedTuple):
 
 
 class HandDynamics:
-    """Inverse dynamics of the subtree of one body of a MuJoCo model.
+    """Inverse dynamics of the bodies below one body of a MuJoCo model.
 
     Args:
         model: The compiled MuJoCo model (e.g. a hand-only :func:`stages.sim.scene.build_scene`).
-        root: The subtree's root body (name or id); the world (0) by default.
+        base: The fixed base (a body name or id; e.g. the palm); the world (0) by default.
 
     Attributes:
         dofs: MuJoCo dof address of each feature column.  # (nv,)
         joint_names: The dofs' joint names.
     """
 
-    def __init__(self, model: mujoco.MjModel, root: str | int = 0):
-        if isinstance(root, str):
-            body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, root)
+    def __init__(self, model: mujoco.MjModel, base: str | int = 0):
+        if isinstance(base, str):
+            body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, base)
             if body < 0:
                 names = [model.body(b).name for b in range(model.nbody)]
-                raise ValueError(f"no body {root!r} in the model; valid: {names}")
-            root = body
+                raise ValueError(f"no body {base!r} in the model; valid: {names}")
+            base = body
         self.mj = model
-        self.root = int(root)
-        self.tree: PinTree = pin_tree(model, self.root)
+        self.base = int(base)
+        self.tree: PinTree = pin_tree(model, self.base)
         if any(int(model.jnt_type[j]) not in _HINGE_SLIDE for j in self.tree.mj_joints):
             raise ValueError("HandDynamics supports hinge and slide joints only")
         self._data = self.tree.model.createData()
         self._gravcomp: PinTree | None = None  # the compensated masses (gravity off: no torque)
         if np.any(model.body_gravcomp):
-            self._gravcomp = pin_tree(model, self.root, mass_scale=model.body_gravcomp)
+            self._gravcomp = pin_tree(model, self.base, mass_scale=model.body_gravcomp)
             self._gravcomp_data = self._gravcomp.model.createData()
         joints = self.tree.mj_joints
         self.dofs = self.tree.dof_rows
@@ -100,7 +100,7 @@ class HandDynamics:
 
     @property
     def nv(self) -> int:
-        """Number of dofs of the subtree."""
+        """Number of dofs below the base."""
         return int(self.tree.model.nv)
 
     def _gravity_local(self, batch: int, mount_rot, mount_acc) -> np.ndarray:
@@ -111,8 +111,8 @@ class HandDynamics:
         if mount_acc is not None:
             g = g - np.broadcast_to(np.asarray(mount_acc, dtype=float), (batch, 3))
         if mount_rot is None:
-            if self.root != 0:
-                raise ValueError("a subtree below the world needs mount_rot (its parent's frame)")
+            if self.base != 0:
+                raise ValueError("a base other than the world needs mount_rot (its orientation)")
             return g
         rot = np.broadcast_to(np.asarray(mount_rot, dtype=float), (batch, 3, 3))
         return np.einsum("bji,bj->bi", rot, g)  # R^T g
@@ -128,13 +128,13 @@ class HandDynamics:
         """Torque features of a batch of joint states.
 
         Args:
-            q: Joint positions of the subtree's dofs, :attr:`dofs` order [rad | m].  # (B, nv)
+            q: Joint positions of the dofs, :attr:`dofs` order [rad | m].  # (B, nv)
             qd: Joint velocities.  # (B, nv)
             qdd: Joint accelerations.  # (B, nv)
-            mount_rot: Orientation of the root's parent frame in the world (MuJoCo ``xmat`` of
-                the root's parent body); required unless the root is the world.  # (B, 3, 3)
-            mount_acc: That frame's linear acceleration in the world [m/s^2] (a translating
-                mount); default none.  # (B, 3) or (3,)
+            mount_rot: The base's orientation in the world (its MuJoCo ``xmat``); required
+                unless the base is the world.  # (B, 3, 3)
+            mount_acc: The base origin's linear acceleration in the world [m/s^2] (a
+                translating mount); default none.  # (B, 3) or (3,)
 
         Returns:
             Gravity, inverse-dynamics, passive and actuation torques.
@@ -165,10 +165,9 @@ class HandDynamics:
         )
 
     def state_of(self, data: mujoco.MjData) -> tuple[np.ndarray, ...]:
-        """``(q, qd, qdd, mount_rot)`` of the subtree from a MuJoCo state (one row each);
-        ``mount_rot`` is None for the world-rooted model."""
+        """``(q, qd, qdd, mount_rot)`` of the dofs from a MuJoCo state after ``mj_forward`` (or
+        with ``qacc`` set), one row each; ``mount_rot`` is None for the world-based model."""
         q = data.qpos[self._qpos_rows][None]
         qd, qdd = data.qvel[self.dofs][None], data.qacc[self.dofs][None]
-        parent = int(self.mj.body_parentid[self.root])
-        rot = None if self.root == 0 else data.xmat[parent].reshape(1, 3, 3).copy()
+        rot = None if self.base == 0 else data.xmat[self.base].reshape(1, 3, 3).copy()
         return q, qd, qdd, rot
