@@ -18,13 +18,16 @@ The features (:class:`TorqueFeatures`, per dof of the subtree, MuJoCo dof order)
 include, in MuJoCo's terms:
 
 - ``gravity``: ``g(q)`` (``pin.computeGeneralizedGravity``), the torque that holds the joints
-  against gravity; MuJoCo's ``qfrc_bias`` at zero velocity.
-- ``inverse``: ``M(q) qdd + C(q, qd) qd + g(q)`` with the rotor inertia: ``pin.rnea``, which
+  against gravity (the mount's acceleration not included); MuJoCo's ``qfrc_bias`` at zero
+  velocity.
+- ``inverse``: ``M(q) qdd + C(q, qd) qd + g(q)`` with the rotor inertia (gravity minus the
+  mount's linear acceleration, for a palm-based model given one): ``pin.rnea``, which
   adds ``model.armature * qdd`` (set from ``dof_armature``; MuJoCo adds it to ``M``'s diagonal).
 - ``passive``: the joint-space passive forces MuJoCo applies at ``(q, qd)``: joint damping
   ``-dof_damping qd``, joint springs ``-jnt_stiffness (q - qpos_spring)`` and gravity compensation
-  (``body_gravcomp``: the gravity torque of the compensated part of each body's mass, minus
-  joints whose ``jnt_actgravcomp`` routes it through the actuators instead).
+  (``body_gravcomp``: the gravity torque, of gravity alone, of the compensated part of each
+  body's mass, minus joints whose ``jnt_actgravcomp`` routes it through the actuators); the model's
+  ``mjDSBL_DAMPER``/``mjDSBL_SPRING``/``mjDSBL_GRAVITY`` flags are honoured, as MuJoCo does.
 - ``actuation``: ``inverse - passive``, the torque the actuators must supply for this motion in
   free space: MuJoCo's ``qfrc_inverse`` with constraints disabled. The stabilizer's contact
   signal is the applied torque minus this (``qfrc_actuator - actuation``: what contacts, joint
@@ -92,8 +95,11 @@ class HandDynamics:
         joints = self.tree.mj_joints
         self.dofs = self.tree.dof_rows
         self.joint_names = tuple(model.joint(int(j)).name for j in joints)
-        self._damping = model.dof_damping[self.dofs].copy()
-        self._stiffness = model.jnt_stiffness[joints].copy()
+        off = model.opt.disableflags
+        damper = not off & mujoco.mjtDisableBit.mjDSBL_DAMPER
+        spring = not off & mujoco.mjtDisableBit.mjDSBL_SPRING
+        self._damping = model.dof_damping[self.dofs] * damper
+        self._stiffness = model.jnt_stiffness[joints] * spring
         self._spring = model.qpos_spring[model.jnt_qposadr[joints]].copy()
         self._passive_gravcomp = ~model.jnt_actgravcomp[joints].astype(bool)
         self._qpos_rows = model.jnt_qposadr[joints]
@@ -144,13 +150,18 @@ class HandDynamics:
             if a.ndim != 2 or a.shape[1] != self.nv or len(a) != len(q):
                 raise ValueError(f"{name} must have shape (B, {self.nv}), got {a.shape}")
         batch = len(q)
-        gravity = self._gravity_local(batch, mount_rot, mount_acc)
+        gravity = self._gravity_local(batch, mount_rot, None)
+        # in the mount's frame a translating mount is gravity minus its acceleration
+        effective = (
+            gravity if mount_acc is None else self._gravity_local(batch, mount_rot, mount_acc)
+        )
         model, data = self.tree.model, self._data
         qpin = q - self.mj.qpos0[self._qpos_rows]  # Pinocchio's hinge/slide coordinate
         out_g, out_id, out_gc = (np.empty((batch, self.nv)) for _ in range(3))
         for b in range(batch):
             model.gravity.linear = gravity[b]
             out_g[b] = pin.computeGeneralizedGravity(model, data, qpin[b])
+            model.gravity.linear = effective[b]
             out_id[b] = pin.rnea(model, data, qpin[b], qd[b], qdd[b])
             if self._gravcomp is not None:
                 gc = self._gravcomp.model
