@@ -11,7 +11,10 @@ Pinocchio's as follows:
   with the body's orientation (``RevoluteUnaligned``/``PrismaticUnaligned`` about the same axis),
   so the Pinocchio coordinate is ``q - qpos0`` and its velocity/acceleration are MuJoCo's;
 - a ball joint is ``Spherical`` (quaternion ``wxyz`` -> ``xyzw``), a free joint ``FreeFlyer``
-  (position, then quaternion ``xyzw``), MuJoCo's quaternion used as it is (normalised);
+  (position, then quaternion ``xyzw``), MuJoCo's quaternion used as it is (normalised). Their
+  velocities are angular velocities in the body frame in both, but a free joint's *linear*
+  velocity is MuJoCo's in the world frame and Pinocchio's in the body frame (velocity-level
+  quantities of those rows differ by that rotation; IK keeps such joints fixed);
 - a body without joints is welded to the joint it hangs from (its inertia is appended there);
 - each body's mass, centre of mass ``body_ipos`` and principal inertia ``body_inertia`` about
   ``body_iquat`` become its ``pin.Inertia``; ``dof_armature`` becomes ``model.armature``.
