@@ -25,7 +25,8 @@ model is a fixed-base tree in that body's frame (a hand's palm, with the wrist a
 base's own joints and mass are not part of it), and a caller gives gravity in that frame.
 Tendons, equality constraints (coupled joints), contacts, joint limits, damping, springs,
 frictionloss and gravity compensation are *not* part of the tree: :mod:`stages.sim.dynamics`
-documents which of them its torque features include (``pin.rnea`` adds ``model.armature``).
+documents which of them its torque features include (Pinocchio 4.1's ``rnea`` and ``crba`` add
+``model.armature``).
 """
 
 from __future__ import annotations

@@ -21,8 +21,8 @@ include, in MuJoCo's terms:
   against gravity (the mount's acceleration not included); MuJoCo's ``qfrc_bias`` at zero
   velocity.
 - ``inverse``: ``M(q) qdd + C(q, qd) qd + g(q)`` with the rotor inertia (gravity minus the
-  mount's linear acceleration, for a palm-based model given one): ``pin.rnea``, which
-  adds ``model.armature * qdd`` (set from ``dof_armature``; MuJoCo adds it to ``M``'s diagonal).
+  mount's linear acceleration, for a palm-based model given one): ``pin.rnea`` of the tree
+  plus ``dof_armature * qdd`` (MuJoCo adds the armature to ``M``'s diagonal).
 - ``passive``: the joint-space passive forces MuJoCo applies at ``(q, qd)``: joint damping
   ``-dof_damping qd``, joint springs ``-jnt_stiffness (q - qpos_spring)`` and gravity compensation
   (``body_gravcomp``: the gravity torque, of gravity alone, of the compensated part of each
@@ -85,6 +85,10 @@ class HandDynamics:
         self.mj = model
         self.base = int(base)
         self.tree: PinTree = pin_tree(model, self.base)
+        # the rotor inertia is added here, not left to rnea (whether pin.rnea adds
+        # model.armature depends on the Pinocchio version; 4.1 does)
+        self._armature = self.tree.model.armature.copy()
+        self.tree.model.armature[:] = 0.0
         if any(int(model.jnt_type[j]) not in _HINGE_SLIDE for j in self.tree.mj_joints):
             raise ValueError("HandDynamics supports hinge and slide joints only")
         self._data = self.tree.model.createData()
@@ -167,7 +171,7 @@ class HandDynamics:
                 gc = self._gravcomp.model
                 gc.gravity.linear = gravity[b]
                 out_gc[b] = pin.computeGeneralizedGravity(gc, self._gravcomp_data, qpin[b])
-        inverse = out_id  # rnea includes the armature term
+        inverse = out_id + self._armature * qdd
         passive = -self._damping * qd - self._stiffness * (q - self._spring)
         if self._gravcomp is not None:
             passive += np.where(self._passive_gravcomp, out_gc, 0.0)
