@@ -58,7 +58,7 @@ from stages.relocation.contact import ContactConfig, planar_yaw
 from stages.relocation.geometry import goal_in_start_frame, goal_offset
 from stages.relocation.harness import EvaluationError, Rollout, Simulation, Task, sample_goal
 from stages.relocation.scripted import scripted_controller
-from stages.sim.episode_mcap import write_episode_mcap
+from stages.sim.mcap.episode import write_episode_mcap
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.stage import push_configs
 from stages.train.data import object_points

@@ -20,8 +20,8 @@ import mujoco
 import numpy as np
 
 from stages.held_states.simulate import FingerMap, finger_forces, object_pose, rotation_angle
-from stages.sim.mcap_contacts import contacts_from_data
-from stages.sim.mcap_writer import EpisodeWriter
+from stages.sim.mcap.contacts import contacts_from_data
+from stages.sim.mcap.writer import EpisodeWriter
 from stages.sim.scene import Scene
 
 __all__ = ["MCAP_DIR", "EpisodeRecorder", "RecorderError"]

@@ -135,7 +135,7 @@ def write_sample_mcaps(ctx, episodes: list[dict[str, Any]]) -> list[Path]:
         return []
     from stages.contacts.config import scene_from_config
     from stages.decompose.stage import object_dirs
-    from stages.sim.episode_mcap import write_episode_mcap
+    from stages.sim.mcap.episode import write_episode_mcap
 
     objects = object_dirs(ctx.upstream["decompose"].shard_dirs)
     contacts_cfg = ctx.upstream["contacts"].config

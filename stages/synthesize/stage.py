@@ -34,7 +34,7 @@ from stages.contacts.config import scene_from_config
 from stages.contacts.table import read_contacts, to_numpy
 from stages.datasets import EpisodeDataset, write_episodes
 from stages.decompose.stage import object_dirs
-from stages.sim.episode_mcap import write_episode_mcap
+from stages.sim.mcap.episode import write_episode_mcap
 from stages.sim.tactile import TactilePads
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.episodes import (

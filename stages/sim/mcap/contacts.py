@@ -1,6 +1,6 @@
 """Contact markers: MuJoCo contacts as points and force arrows in a ``foxglove.SceneUpdate``.
 
-Used by :mod:`stages.sim.mcap_writer` for the ``/contacts`` topic. Any force proxy (for example
+Used by :mod:`stages.sim.mcap.writer` for the ``/contacts`` topic. Any force proxy (for example
 fingertip penetration depth) can be drawn by filling :class:`ContactMarkers` directly.
 """
 

@@ -1,7 +1,7 @@
 """MCAP export of a stored hand-object episode (frames in the synthesize feature layout).
 
 Replays each stored frame kinematically in the episode's scene (hand joints, wrist, object pose)
-and writes it with :class:`stages.sim.mcap_writer.EpisodeWriter`: ``/tf`` for every body, the
+and writes it with :class:`stages.sim.mcap.writer.EpisodeWriter`: ``/tf`` for every body, the
 hand, object and table geometry, contact arrows scaled by the force proxy, and numeric channels
 for Foxglove's Plot panel (forces, contact flags, tactile summaries and fields, joints, goal
 error). Message times are simulation times (frame index / fps).
@@ -15,8 +15,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from stages.sim.mcap_contacts import ContactMarkers
-from stages.sim.mcap_writer import EpisodeWriter
+from stages.sim.mcap.contacts import ContactMarkers
+from stages.sim.mcap.writer import EpisodeWriter
 from stages.sim.scene import Scene
 
 __all__ = ["write_episode_mcap"]

@@ -1,20 +1,19 @@
 """A tiny MuJoCo episode written through EpisodeWriter, and readers for it (not a test module).
 
-Shared by test_mcap_writer.py (what a written episode contains) and test_mcap_writer_robustness.py
+Shared by test_writer.py (what a written episode contains) and test_writer_robustness.py
 (errors, options, processes).
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import mujoco
 import numpy as np
-from mcap.reader import make_reader
 
-from stages.sim.mcap_proto import decode_message, parse_descriptor_set
-from stages.sim.mcap_writer import EpisodeWriter, contacts_from_data
+from stages.sim.mcap.contacts import contacts_from_data
+from stages.sim.mcap.writer import EpisodeWriter
+from tests.stages.sim.mcap.checks import read_messages
 
 __all__ = [
     "FINGERS",
@@ -74,7 +73,7 @@ XML = f"""
 """
 FRAMES, SUBSTEPS = 60, 5
 FINGERS = ("ff", "mf", "rf", "lf", "th")  # the hand spec's finger names, used by the layout
-LAYOUT = Path(__file__).parents[3] / "assets" / "foxglove" / "dexforge_layout.json"
+LAYOUT = Path(__file__).parents[4] / "assets" / "foxglove" / "dexforge_layout.json"
 GOAL = ([0.2, 0.1, 0.12], [np.cos(0.3), 0.0, 0.0, np.sin(0.3)])
 
 
@@ -94,21 +93,6 @@ def apply(pos: np.ndarray, quat: np.ndarray, point: np.ndarray) -> np.ndarray:
     out = np.zeros(3)
     mujoco.mju_rotVecQuat(out, point, quat)
     return pos + out
-
-
-def read_messages(path: Path) -> list[tuple[str, int, dict]]:
-    """(topic, log time [ns], decoded message) in file order."""
-    out, types = [], {}
-    with path.open("rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            if channel.message_encoding == "json":
-                out.append((channel.topic, message.log_time, json.loads(message.data)))
-                continue
-            if schema.id not in types:
-                types[schema.id] = parse_descriptor_set(schema.data)
-            decoded = decode_message(types[schema.id], schema.name, message.data)
-            out.append((channel.topic, message.log_time, decoded))
-    return out
 
 
 def simulate_episode(path: Path, seed: int = 0, **writer_kwargs) -> dict:
@@ -134,7 +118,7 @@ def simulate_episode(path: Path, seed: int = 0, **writer_kwargs) -> dict:
                 numeric={
                     "/fingers/force": force,
                     "/fingers/contact": {f: float(v > 0) for f, v in force.items()},
-                    # The channel shapes of stages/sim/episode_mcap.py, which the layout plots.
+                    # The channel shapes of stages/sim/mcap/episode.py, which the layout plots.
                     "/tactile/summary": {
                         f"{f}_depth_max": float(v.max()) for f, v in field.items()
                     },

@@ -1,4 +1,4 @@
-"""MuJoCo geoms as Foxglove scene primitives, for :mod:`stages.sim.mcap_writer`.
+"""MuJoCo geoms as Foxglove scene primitives, for :mod:`stages.sim.mcap.writer`.
 
 Each drawn body becomes one frame-locked ``foxglove.SceneEntity`` on the body's frame holding its
 geoms: box -> cube, sphere -> sphere, capsule -> cylinder + two spheres, cylinder -> cylinder,

@@ -1,4 +1,4 @@
-"""Tests of stages.sim.mcap_contacts: contact forces from MuJoCo and their arrows."""
+"""Tests of stages.sim.mcap.contacts: contact forces from MuJoCo and their arrows."""
 
 from __future__ import annotations
 
@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from foxglove.messages import SceneUpdate
 
-from stages.sim.mcap_contacts import (
+from stages.sim.mcap.contacts import (
     ContactMarkerError,
     ContactMarkers,
     arrow_quaternions,
     contact_update,
     contacts_from_data,
 )
-from stages.sim.mcap_proto import decode_message, parse_descriptor_set
+from tests.stages.sim.mcap.checks import decode_as
 
 XML = """
 <mujoco>
@@ -94,8 +94,7 @@ def test_contact_update_draws_dots_and_scaled_arrows():
         magnitudes=np.array([2.0, 0.0, 1.0]),
     )
     update = contact_update(markers, "world", 1_000_000_005, arrow_scale=0.05)
-    types = parse_descriptor_set(SceneUpdate.get_schema().data)
-    (entity,) = decode_message(types, "foxglove.SceneUpdate", update)["entities"]
+    (entity,) = decode_as(SceneUpdate, update)["entities"]
     assert entity["frame_id"] == "world" and entity["id"] == "contacts"
     assert entity["timestamp"] == {"seconds": 1, "nanos": 5}
     assert len(entity["spheres"]) == 2  # the NaN contact is dropped
@@ -107,7 +106,7 @@ def test_contact_update_draws_dots_and_scaled_arrows():
     assert arrow["head_length"] == pytest.approx(0.01)
     assert arrow["pose"]["orientation"]["y"] == pytest.approx(-np.sqrt(0.5))  # +x turned to +z
     assert arrow["color"] == {"r": 1.0, "g": 0.45, "a": 1.0}  # zero fields are omitted
-    empty = decode_message(types, "foxglove.SceneUpdate", contact_update(None, "world", 0, 0.05))
+    empty = decode_as(SceneUpdate, contact_update(None, "world", 0, 0.05))
     assert empty["entities"] == [{"timestamp": {}, "frame_id": "world", "id": "contacts"}]
     with pytest.raises(ContactMarkerError, match="equal lengths"):
         contact_update(markers._replace(magnitudes=np.ones(2)), "world", 0, 0.05)

@@ -1,4 +1,4 @@
-"""Tests of stages.sim.mcap_writer: bad arguments, options, failures, processes, big meshes."""
+"""Tests of stages.sim.mcap.writer: bad arguments, options, failures, processes, big meshes."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from stages.sim.mcap_check import check_mcap
-from stages.sim.mcap_json import JsonChannelError
-from stages.sim.mcap_scene import SceneGeometryError
-from stages.sim.mcap_writer import EpisodeWriter, McapWriterError
-from tests.stages.sim.mcap_episode import (
+from stages.sim.mcap.json_channels import JsonChannelError
+from stages.sim.mcap.scene import SceneGeometryError
+from stages.sim.mcap.writer import EpisodeWriter, McapWriterError
+from tests.stages.sim.mcap.checks import check_episode
+from tests.stages.sim.mcap.episode import (
     FRAMES,
     GOAL,
     XML,
@@ -43,12 +43,13 @@ def test_nan_becomes_null_and_fields_are_fixed(tmp_path):
     messages = [(topic, m) for topic, _, m in read_messages(path) if not topic.startswith("/s")]
     assert ("/f", {"a": None, "b": [1.0, None]}) in messages
     assert ("/events", {"phase": "lift", "ok": True, "pose": {"x": 1.0}}) in messages
-    check_mcap(path)
+    check_episode(path)
 
 
 def test_bad_arguments_raise_clear_errors(tmp_path):
     model = make_model()
     data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)  # without it xquat is all zeros: the check refuses such a /tf
     with pytest.raises(McapWriterError, match="'lz4'"):
         EpisodeWriter(tmp_path / "a.mcap", model, compression="gzip")
     with pytest.raises(McapWriterError, match=r"\[1, 5\]"):
@@ -68,7 +69,7 @@ def test_bad_arguments_raise_clear_errors(tmp_path):
             w.write_frame(0.0, data)
         with pytest.raises(McapWriterError, match="clashes"):
             w.write_frame(0.1, data, frames={"tip": GOAL})
-    check_mcap(tmp_path / "b.mcap")
+    check_episode(tmp_path / "b.mcap")
 
 
 def test_frames_added_later_compression_options_and_no_channel_leak(tmp_path):
@@ -84,7 +85,7 @@ def test_frames_added_later_compression_options_and_no_channel_leak(tmp_path):
                 mujoco.mj_step(model, data)
                 extra = {"marker": ([0.0, 0.0, 0.1 * k], [1.0, 0.0, 0.0, 0.0])} if k >= 3 else None
                 w.write_frame(data.time, data, frames=extra, numeric={"/n": {"k": float(k)}})
-        report = check_mcap(path)
+        report = check_episode(path)
         assert report.compression == ({"lz4"} if compression else {""})
         tfs = [m for topic, _, m in read_messages(path) if topic == "/tf"]
         assert [len(m["transforms"]) for m in tfs] == [5, 5, 5, 6, 6, 6]
@@ -112,7 +113,7 @@ def test_two_writers_in_one_process_do_not_share_channels(tmp_path):
             wa.write_frame(data.time, data, numeric={"/only/a": {"x": float(k)}})
             if k % 2:
                 wb.write_frame(data.time, data, numeric={"/only/b": {"y": float(k)}})
-    ra, rb = check_mcap(a), check_mcap(b)
+    ra, rb = check_episode(a), check_episode(b)
     assert "/only/b" not in ra.channels and "/only/a" not in rb.channels
     assert ra.channels["/tf"].message_count == 10 and rb.channels["/tf"].message_count == 5
     assert set(ra.frame_ids) == {"base", "link1"}
@@ -122,7 +123,7 @@ def test_two_writers_in_one_process_do_not_share_channels(tmp_path):
 def _worker_episode(path: str) -> int:
     seed = int(Path(path).stem.split("_")[1])
     simulate_episode(Path(path), seed=seed)
-    return check_mcap(path).channels["/tf"].message_count
+    return check_episode(path).channels["/tf"].message_count
 
 
 def test_writes_from_worker_processes(tmp_path):
@@ -130,7 +131,7 @@ def test_writes_from_worker_processes(tmp_path):
     ctx = multiprocessing.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(2, mp_context=ctx) as pool:
         assert list(pool.map(_worker_episode, paths)) == [FRAMES] * 3
-    reports = [check_mcap(p) for p in paths]
+    reports = [check_episode(p) for p in paths]
     assert [r.metadata["episode"]["seed"] for r in reports] == ["0", "1", "2"]
 
 
@@ -169,7 +170,7 @@ def test_goal_ghost_can_ride_on_a_mocap_goal_body(tmp_path):
             data.mocap_pos[model.body_mocapid[goal]] = [0.2, 0.01 * k, 0.12]
             mujoco.mj_step(model, data)
             w.write_frame(data.time, data)
-    report = check_mcap(path)
+    report = check_episode(path)
     entities, _ = static_scene(path)
     assert entities["goal"]["frame_id"] == "goal" and "goal" in report.frame_ids
     last_tf = [m for topic, _, m in read_messages(path) if topic == "/tf"][-1]

@@ -1,4 +1,4 @@
-"""JSON channels with inferred JSON Schemas, for :mod:`stages.sim.mcap_writer`.
+"""JSON channels with inferred JSON Schemas, for :mod:`stages.sim.mcap.writer`.
 
 Foxglove's Plot panel picks fields from a channel's declared ``jsonschema``, so every topic gets a
 schema inferred from its first message (numbers, booleans, strings, flat number lists, nested

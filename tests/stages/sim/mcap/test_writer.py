@@ -1,4 +1,4 @@
-"""Tests of stages.sim.mcap_writer: a tiny MuJoCo episode written, read back and compared."""
+"""Tests of stages.sim.mcap.writer: a tiny MuJoCo episode written, read back and compared."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from stages.sim.mcap_check import check_mcap
-from stages.sim.mcap_scene import PLANE_THICKNESS
-from tests.stages.sim.mcap_episode import (
+from stages.sim.mcap.scene import PLANE_THICKNESS
+from tests.stages.sim.mcap.checks import check_episode
+from tests.stages.sim.mcap.episode import (
     FINGERS,
     FRAMES,
     GOAL,
@@ -38,7 +38,7 @@ def episode(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
 def test_channels_schemas_counts_and_metadata(episode):
     path, _ = episode
-    report = check_mcap(path, require_metadata=["artifact_id", "object", "seed", "outcome"])
+    report = check_episode(path, require_metadata=["artifact_id", "object", "seed", "outcome"])
     ch = report.channels
     assert ch["/tf"] == ("foxglove.FrameTransforms", "protobuf", "protobuf", FRAMES)
     assert ch["/contacts"] == ("foxglove.SceneUpdate", "protobuf", "protobuf", FRAMES)

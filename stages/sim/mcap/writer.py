@@ -34,10 +34,9 @@ from foxglove.channels import SceneUpdateChannel
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import FrameTransforms, SceneUpdate, Timestamp
 
-from stages.sim import mcap_json
-from stages.sim import mcap_scene as scene
-from stages.sim.mcap_contacts import ContactMarkers, contact_update, contacts_from_data
-from stages.sim.mcap_proto import FrameTransformsEncoder
+from stages.sim.mcap import json_channels, scene
+from stages.sim.mcap.contacts import ContactMarkers, contact_update, contacts_from_data
+from stages.sim.mcap.tf import FrameTransformsEncoder
 
 __all__ = [
     "COMPRESSIONS",
@@ -162,7 +161,7 @@ class EpisodeWriter:
         self._extra_frames: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._body_index = np.array(self.bodies, dtype=int)
         self._tf_encoder = self._encoder()
-        self._json = mcap_json.JsonChannels(reserved=_RESERVED)
+        self._json = json_channels.JsonChannels(reserved=_RESERVED)
         self._last_ns = -1
         self._metadata_sent: dict[str, str] = {}
         self.frames_written = 0
@@ -285,8 +284,8 @@ class EpisodeWriter:
             self._writer.write_metadata("dexforge.writer", self._writer_info())
         self._writer.close()
         self._json.release()
-        mcap_json.release_channel(self._tf)
-        mcap_json.release_channel(self._contacts)
+        json_channels.release_channel(self._tf)
+        json_channels.release_channel(self._contacts)
         if discard:
             self._partial.unlink(missing_ok=True)
         else:
