@@ -1,7 +1,7 @@
 """Benchmark: writing an episode to MCAP vs. simulating it, and bytes per frame.
 
 Simulates N frames of a hand-on-table scene (``substeps`` x ``mj_step`` per frame) and, in the
-same loop, writes each frame with :class:`stages.sim.mcap_writer.EpisodeWriter` (``/tf``,
+same loop, writes each frame with :class:`stages.sim.mcap.writer.EpisodeWriter` (``/tf``,
 ``/contacts`` from ``contacts_from_data`` and the per-finger force / contact / tactile / joint /
 pose-error JSON channels a stage writes). Simulation and writing are timed separately per frame
 with ``time.process_time`` (CPU time of this process, so other load on a shared machine does not
@@ -27,8 +27,8 @@ import mujoco
 import numpy as np
 from mcap.reader import make_reader
 
-from stages.sim.mcap_check import check_mcap
-from stages.sim.mcap_writer import EpisodeWriter, contacts_from_data
+from stages.sim.mcap.contacts import contacts_from_data
+from stages.sim.mcap.writer import EpisodeWriter
 
 FINGERS = ("th", "ff", "mf", "rf", "lf")  # procedural hand
 MARKERS = 33  # tactile markers per fingertip
@@ -160,7 +160,7 @@ def finger_payload(model, data, tips: list[int], obj: int) -> dict[str, dict]:
     goal = np.array([0.1, 0.0, 0.02])
     err = data.xpos[obj] - goal if obj >= 0 else np.zeros(3)
     q, target = data.qpos[-model.nu :], data.ctrl
-    # The channel shapes of stages/sim/episode_mcap.py (the synthesize stage's export).
+    # The channel shapes of stages/sim/mcap/episode.py (the synthesize stage's export).
     return {
         "/fingers/force": force,
         "/fingers/contact": {f: float(v > 0) for f, v in force.items()},
@@ -242,7 +242,8 @@ def main() -> None:
         size = (Path(tmp) / "episode.mcap").stat().st_size
         run(model, 1, args.substeps, Path(tmp) / "one.mcap", procedural)
         static = (Path(tmp) / "one.mcap").stat().st_size
-        report = check_mcap(Path(tmp) / "episode.mcap")
+        with (Path(tmp) / "episode.mcap").open("rb") as stream:
+            summary = make_reader(stream).get_summary()
         raw = raw_bytes_per_topic(Path(tmp) / "episode.mcap")
     write = t["open"] + t["contacts"] + t["write"] + t["close"]
     n = args.frames
@@ -250,7 +251,7 @@ def main() -> None:
     print(
         f"model: {name} (nbody={model.nbody}, nu={model.nu}, timestep={model.opt.timestep} s), "
         f"{n} frames x {args.substeps} substeps, {t['ncon']:.1f} contacts/frame, "
-        f"{len(report.channels)} channels, {report.message_count} messages"
+        f"{len(summary.channels)} channels, {summary.statistics.message_count} messages"
     )
     rows = [
         ("simulate (mj_step x substeps)", t["simulate"]),

@@ -13,7 +13,7 @@ from stages.held_states.simulate import disturbance_test
 from stages.held_states.skills import SkillError
 from stages.held_states.stage import HeldStates, HeldStatesInputError, plan_items
 from stages.held_states.states import LibraryError
-from stages.sim.mcap_check import check_mcap
+from tests.stages.sim.mcap.checks import check_episode
 
 
 def write_contacts(path, grasps):
@@ -118,7 +118,7 @@ def test_stage_writes_libraries_and_counts(ball_run, tmp_path, decomposed, grasp
     assert lib.size == skills["GraspBall"]["stored"] > 0 and lib.object_id == "ball"
     # the shard's first stored state's disturbance test as a valid Foxglove MCAP
     (name,) = shard.summary["mcap"]
-    report = check_mcap(
+    report = check_episode(
         out / name,
         require_topics=("/tf", "/contacts", "/fingers/force", "/object/displacement"),
         require_metadata=("skill", "config_id", "passed"),

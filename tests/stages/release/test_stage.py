@@ -77,11 +77,11 @@ def test_residual_dexterity_is_the_free_share_of_the_released_joint_ranges(relea
 
 
 def test_first_trial_of_each_shard_is_a_valid_mcap_that_replays_the_row(release_run):
-    from stages.sim.mcap_check import check_mcap
+    from tests.stages.sim.mcap.checks import check_episode
 
     cfg, items, results, shard, out, _ = release_run
     (name,) = shard.summary["mcap"]
-    report = check_mcap(
+    report = check_episode(
         out / name,
         require_topics=("/tf", "/contacts", "/fingers/force", "/object/displacement"),
         require_metadata=("skill", "mask", "retained", "clean"),

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from stages.datasets import EpisodeDataset
-from stages.sim.mcap_check import check_mcap
+from tests.stages.sim.mcap.checks import check_episode
 
 from .conftest import REPO, run, sections
 
@@ -37,7 +37,7 @@ def test_inspect_exports_a_valid_log_of_any_episode(upstream, tmp_path):
     ]
     res = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
-    report = check_mcap(
+    report = check_episode(
         out,
         require_topics=("/tf", "/contacts", "/fingers/force", "/tactile/field", "/scene/collision"),
         require_metadata=("object_id", "seed", "reason", "artifact_id"),

@@ -9,11 +9,11 @@ from pipeline.runner import load_configs, load_upstream, stage_params_hash
 from stages.contacts.config import scene_from_config
 from stages.datasets import EpisodeDataset
 from stages.decompose.stage import object_dirs
-from stages.sim.mcap_check import check_mcap
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.labels import non_slip_tips, rot_z
 from stages.synthesize.push import PushSimulator, planar_yaw, push_direction
 from stages.synthesize.stage import push_configs
+from tests.stages.sim.mcap.checks import check_episode
 
 from .conftest import run, sections
 
@@ -83,7 +83,7 @@ def test_episodes_follow_physics_and_labels_are_consistent(upstream, tmp_path):
     assert sum(v["configs"] for v in summary.values()) == rep.manifest["counts"]["configs"]
     mcaps = list((rep.path / "mcap").glob("*.mcap"))
     assert len(mcaps) == 1
-    report = check_mcap(mcaps[0])
+    report = check_episode(mcaps[0])
     assert report.message_count > 0
 
 
