@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 from google.protobuf.message import DecodeError
 from google.protobuf.message import Message as ProtoMessage
 from google.protobuf.unknown_fields import UnknownFieldSet
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
@@ -47,13 +48,9 @@ __all__ = [
     "to_dict",
 ]
 
-EXPECTED_SCHEMAS = {
-    "/tf": "foxglove.FrameTransforms",
-    "/contacts": "foxglove.SceneUpdate",
-    "/scene/collision": "foxglove.SceneUpdate",
-    "/scene/visual": "foxglove.SceneUpdate",
-    "/scene/goal": "foxglove.SceneUpdate",
-}
+_SCENE = "foxglove.SceneUpdate"
+EXPECTED_SCHEMAS = {"/tf": "foxglove.FrameTransforms", "/contacts": _SCENE}
+EXPECTED_SCHEMAS |= {f"/scene/{name}": _SCENE for name in ("collision", "visual", "goal")}
 QUAT_TOL = 1e-6  # |norm - 1| allowed for a unit quaternion
 _ENCODINGS = {("protobuf", "protobuf"), ("jsonschema", "json")}
 _REQUIRED_STRUCTURE = (  # info by default in the doctor; errors for an episode log
@@ -64,14 +61,8 @@ _REQUIRED_STRUCTURE = (  # info by default in the doctor; errors for an episode 
     FindingCode.MISSING_SUMMARY_OFFSETS,
     FindingCode.NON_MONOTONIC_LOG_TIME,
 )
-_JSON_TYPES = {
-    "number": (int, float),
-    "integer": (int,),
-    "boolean": (bool,),
-    "string": (str,),
-    "object": (dict,),
-    "array": (list,),
-}
+_JSON_TYPES = {"number": (int, float), "integer": (int,), "boolean": (bool,), "string": (str,)}
+_JSON_TYPES |= {"object": (dict,), "array": (list,)}
 
 
 class McapCheckError(AssertionError):
@@ -300,6 +291,8 @@ def check_episode(
         return _check_content(path, world_frame, require_topics, require_metadata)
     except McapCheckError as err:
         raise McapCheckError(f"{path}: {err}") from None
+    except (McapError, EOFError, OSError, ValueError, KeyError) as err:  # past the doctor
+        raise McapCheckError(f"{path}: unreadable MCAP ({type(err).__name__}: {err})") from err
 
 
 def _check_content(
@@ -313,7 +306,9 @@ def _check_content(
         raise McapCheckError("no summary with statistics and chunk indexes")
     json_schemas: dict[int, dict] = {}
     for channel in summary.channels.values():
-        schema = summary.schemas[channel.schema_id]
+        schema = summary.schemas.get(channel.schema_id)
+        if schema is None:
+            raise McapCheckError(f"channel {channel.topic} has no schema")
         pair = (schema.encoding, channel.message_encoding)
         if pair not in _ENCODINGS:
             raise McapCheckError(f"channel {channel.topic}: encoding {pair} not in {_ENCODINGS}")
@@ -358,6 +353,11 @@ def _check_content(
                 for prim, pose in _primitive_poses(entity):
                     _check_unit(pose.get("orientation", {}), f"{where}: entity {eid!r} {prim}")
                 scene_events.append((t, channel.topic, eid, entity.get("frame_id", "")))
+    for cid, count in counts.items():
+        expected = summary.statistics.channel_message_counts.get(cid, 0)
+        if count != expected:
+            topic = summary.channels[cid].topic
+            raise McapCheckError(f"{topic}: read {count} messages, statistics say {expected}")
     _check_frames(world, tf_events, scene_events)
 
     by_topic = {

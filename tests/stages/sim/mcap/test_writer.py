@@ -224,8 +224,7 @@ def test_passes_mcap_doctor(episode):
     path, _ = episode
     exe = Path(sys.executable).with_name("pymcap-cli")
     exe = str(exe) if exe.exists() else shutil.which("pymcap-cli")
-    if exe is None:
-        pytest.skip("pymcap-cli is not installed (pip install dexforge[test])")
+    assert exe, "pymcap-cli is not installed (pip install -e '.[test]')"
     done = subprocess.run(
         [exe, "doctor", str(path), "--format", "jsonl"], capture_output=True, text=True
     )
