@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from tests.stages.sim.mcap.checks import check_episode
 from tests.stages.train.upstream import run, sections
 
 pytestmark = pytest.mark.slow
@@ -26,7 +27,11 @@ def test_evaluate_writes_the_grid_table_and_mcap(trained):
         assert len(m["cells"]) == 6 and all(c["episodes"] == 1 for c in m["cells"].values())
         assert 0.0 <= m["success_rate"] <= 1.0
     assert "| closed_loop |" in (shard / "table.md").read_text()
-    assert len(list((shard / "mcap").glob("closed_loop-bin*-0.mcap"))) == 3
+    mcaps = sorted((shard / "mcap").glob("closed_loop-bin*-0.mcap"))
+    assert len(mcaps) == 3
+    for path in mcaps:  # valid Foxglove episode logs (structure, messages, frames)
+        report = check_episode(path, require_topics=("/tf", "/contacts", "/fingers/force"))
+        assert report.metadata["episode"]["method"] == "closed_loop"
     # re-plan latency is wall clock: in the timings, the timing file table.md and the metrics
     # (through timing_metrics), never in the content (metrics.json, summary)
     from stages.evaluate.stage import Evaluate
