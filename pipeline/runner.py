@@ -18,20 +18,17 @@ from pipeline import artifacts
 from pipeline.config import config_to_dict
 from pipeline.errors import ArtifactError, DexforgeError, InputError, UsageError
 from pipeline.executors import Executor, SerialExecutor
-from pipeline.failures import ItemFailure, error_bucket, failure_entries, run_item
+from pipeline.failures import failure_entries
 from pipeline.gather import gather_stage
 from pipeline.locks import shard_lock
-from pipeline.logging import EventLog, info, progress
+from pipeline.logging import info
 from pipeline.registry import (
-    ItemContext,
-    ItemResult,
-    ShardContext,
     Stage,
     UpstreamView,
     get_stage,
-    item_seed,
     upstream_closure,
 )
+from pipeline.shard_items import ShardRun, run_items
 from pipeline.shard_pool import run_shards
 from pipeline.upstream import (
     GATHERED,
@@ -98,40 +95,6 @@ def _upstream_ids(upstream: Mapping[str, UpstreamView]) -> list[dict[str, Any]]:
         for v in upstream.values()
         for m in v.manifests
     ]
-
-
-class _ItemTask:
-    """Picklable callable run in workers: looks the stage up and processes one item."""
-
-    def __init__(self, stage_name: str, base: Mapping[str, Any]):
-        self.stage_name = stage_name
-        self.base = dict(base)
-
-    def __call__(self, job: tuple[int, Any]) -> tuple[ItemResult, float]:
-        from pipeline.registry import load_stage_package
-
-        index, item = job
-        try:
-            stage_cls = get_stage(self.stage_name)
-        except UsageError:
-            load_stage_package()
-            stage_cls = get_stage(self.stage_name)
-        stage = stage_instance(stage_cls)
-        cfg = self.base["cfg"]
-        ctx = ItemContext(
-            stage=self.stage_name,
-            cfg=cfg,
-            index=index,
-            seed=item_seed(getattr(cfg, "seed", 0), index),
-            out_dir=self.base["out_dir"],
-            upstream=self.base["upstream"],
-            cache_dir=self.base["cache_dir"],
-            repo_root=self.base["repo_root"],
-            stage_code=self.base.get("stage_code", ""),
-        )
-        t0 = time.perf_counter()
-        result = run_item(stage, item, ctx)  # an ordinary exception rejects only this item
-        return result, time.perf_counter() - t0
 
 
 @dataclass(frozen=True)
@@ -212,143 +175,31 @@ def _run_shard(plan: _StagePlan, k: int, executor: Executor) -> ShardReport:
         return _run_shard_locked(plan, k, executor)
 
 
-def _log_item(
-    events: EventLog,
-    index: int,
-    result: ItemResult,
-    secs: float,
-    rejected: dict[str, int],
-) -> None:
-    """Emits one item's event and counts its rejection (a failure under ``error: <type>``)."""
-    if result.accepted:
-        events.emit(
-            "item", index=index, key=result.key, seconds=round(secs, 4), **dict(result.record or {})
-        )
-        return
-    if isinstance(result, ItemFailure):
-        reason = error_bucket(result)
-        fields = {"detail": result.reason, **dict(result.record or {})}
-    else:
-        reason = result.reason or "unspecified"
-        fields = dict(result.record or {})
-    rejected[reason] = rejected.get(reason, 0) + 1
-    events.emit(
-        "rejected",
-        index=index,
-        key=result.key,
-        seconds=round(secs, 4),
-        **{**fields, "reason": reason},
-    )
-
-
-def _check_not_all_failed(name: str, k: int, done: list[tuple[int, ItemResult]]) -> None:
-    """A shard whose every item raised is a systematic error: abort, publish nothing."""
-    failed = [r for _, r in done if isinstance(r, ItemFailure)]
-    if done and len(failed) == len(done):
-        raise InputError(
-            f"{name} shard {k}: all {len(done)} items failed, nothing published "
-            f"(first: {failed[0].reason})"
-        )
-
-
 def _run_shard_locked(plan: _StagePlan, k: int, executor: Executor) -> ShardReport:
-    stage, cfg, configs, spec = plan.stage, plan.cfg, plan.configs, plan.spec
-    own_hash, upstream, up_ids, items = plan.own_hash, plan.upstream, plan.up_ids, plan.items
-    n_shards = plan.n_shards
+    spec, n_shards = plan.spec, plan.n_shards
     stage_root = spec.data_root / spec.stage
     final = stage_root / artifacts.shard_dir_name(k)
-    stage_code = artifacts.source_hash(type(stage).code_dirs(spec.repo_root))
-    start, stop = shard_range(len(items), k, n_shards)
-    inputs_fp = stage.input_fingerprint(items[start:stop])
+    stage_code = artifacts.source_hash(type(plan.stage).code_dirs(spec.repo_root))
+    start, stop = shard_range(len(plan.items), k, n_shards)
+    inputs_fp = plan.stage.input_fingerprint(plan.items[start:stop])
     if final.exists() and not spec.force:
-        try:
-            m = artifacts.verify_shard(final)
-            if (
-                m["params_hash"] == own_hash
-                and m.get("code_version", {}).get("stage_code") == stage_code
-                and m["upstream"] == up_ids
-                and m["shard"] == {"index": k, "count": n_shards}
-                and m.get("input_fingerprint", "") == inputs_fp
-            ):
-                info(f"{spec.stage} shard {k}/{n_shards}: up to date ({final})")
-                return ShardReport(k, True, final, m)
-        except ArtifactError as exc:
-            info(f"{spec.stage} shard {k}/{n_shards}: recomputing ({exc})")
+        current = _current_manifest(plan, k, final, stage_code, inputs_fp)
+        if current is not None:
+            return ShardReport(k, True, final, current)
     tmp = artifacts.new_temp_dir(stage_root, final.name)
     t_start = time.time()
     t0 = time.perf_counter()
     try:
-        cache_dir = spec.data_root / ".cache" / spec.stage if stage.uses_cache else None
-        task = _ItemTask(
-            spec.stage,
-            {
-                "cfg": cfg,
-                "out_dir": tmp,
-                "upstream": upstream,
-                "cache_dir": cache_dir,
-                "repo_root": spec.repo_root,
-                "stage_code": stage_code,
-            },
-        )
-        results: list[ItemResult] = []
-        done: list[tuple[int, ItemResult]] = []
-        rejected: dict[str, int] = {}
-        item_seconds = 0.0
-        with EventLog(tmp / artifacts.EVENTS) as events:
-            events.emit(
-                "start",
-                stage=spec.stage,
-                shard=k,
-                num_shards=n_shards,
-                items=stop - start,
-                first_item=start,
-                workers=executor.workers,
-            )
-            bar = progress(stop - start, f"{spec.stage} {k}/{n_shards}")
-            jobs = [(i, items[i]) for i in range(start, stop)]
-            for (index, _), (result, secs) in zip(jobs, executor.map(task, jobs), strict=True):
-                item_seconds += secs
-                done.append((index, result))
-                if not isinstance(result, ItemFailure):
-                    results.append(result)
-                _log_item(events, index, result, secs, rejected)
-                bar.update(1)
-            bar.close()
-            _check_not_all_failed(spec.stage, k, done)
-            shard_ctx = ShardContext(
-                spec.stage, cfg, k, n_shards, (start, stop), tmp, upstream, spec.repo_root
-            )
-            out = stage.write_shard(results, shard_ctx)
-            counts = {**dict(out.counts), "rejected": sum(rejected.values())}
-            events.emit(
-                "end",
-                counts=counts,
-                rejected=rejected,
-                seconds=round(time.perf_counter() - t0, 3),
-            )
+        run = run_items(plan, k, (start, stop), tmp, stage_code, executor, t0)
+        fields = _manifest_fields(plan, k, (start, stop), stage_code, inputs_fp, run)
         manifest = artifacts.write_manifest(
             tmp,
-            stage=spec.stage,
-            shard={"index": k, "count": n_shards},
-            item_range=[start, stop],
-            params_hash=own_hash,
-            params={n: config_to_dict(configs[n]) for n in configs},
-            code_version={
-                **artifacts.code_version([spec.repo_root / "pipeline", spec.repo_root / "stages"]),
-                "stage_code": stage_code,
-            },
-            upstream=up_ids,
-            **({"input_fingerprint": inputs_fp} if inputs_fp else {}),
-            counts=counts,
-            rejected_by_reason=rejected,
-            summary=dict(out.summary),
-            timing_files=sorted(type(stage).timing_files),
-            failures=failure_entries(done),
+            **fields,
             timings={
                 "started": t_start,
                 "wall_s": round(time.perf_counter() - t0, 3),
-                "item_s": round(item_seconds, 3),  # wall time summed over items
-                "stage": dict(out.timings),
+                "item_s": round(run.item_seconds, 3),  # wall time summed over items
+                "stage": dict(run.out.timings),
             },
         )
         artifacts.publish_dir(tmp, final)
@@ -364,6 +215,57 @@ def _run_shard_locked(plan: _StagePlan, k: int, executor: Executor) -> ShardRepo
         f"({manifest['counts']}, {manifest['timings']['wall_s']} s)"
     )
     return ShardReport(k, False, final, manifest)
+
+
+def _current_manifest(
+    plan: _StagePlan, k: int, final: Path, stage_code: str, inputs_fp: str
+) -> dict[str, Any] | None:
+    """The published shard's manifest if it verifies and matches this run (resume), else None."""
+    spec, n_shards = plan.spec, plan.n_shards
+    try:
+        m = artifacts.verify_shard(final)
+        if (
+            m["params_hash"] == plan.own_hash
+            and m.get("code_version", {}).get("stage_code") == stage_code
+            and m["upstream"] == plan.up_ids
+            and m["shard"] == {"index": k, "count": n_shards}
+            and m.get("input_fingerprint", "") == inputs_fp
+        ):
+            info(f"{spec.stage} shard {k}/{n_shards}: up to date ({final})")
+            return m
+    except ArtifactError as exc:
+        info(f"{spec.stage} shard {k}/{n_shards}: recomputing ({exc})")
+    return None
+
+
+def _manifest_fields(
+    plan: _StagePlan,
+    k: int,
+    item_range: tuple[int, int],
+    stage_code: str,
+    inputs_fp: str,
+    run: ShardRun,
+) -> dict[str, Any]:
+    """The manifest fields of a computed shard, in their published order (timings excluded)."""
+    spec, configs = plan.spec, plan.configs
+    return dict(
+        stage=spec.stage,
+        shard={"index": k, "count": plan.n_shards},
+        item_range=list(item_range),
+        params_hash=plan.own_hash,
+        params={n: config_to_dict(configs[n]) for n in configs},
+        code_version={
+            **artifacts.code_version([spec.repo_root / "pipeline", spec.repo_root / "stages"]),
+            "stage_code": stage_code,
+        },
+        upstream=plan.up_ids,
+        **({"input_fingerprint": inputs_fp} if inputs_fp else {}),
+        counts=run.counts,
+        rejected_by_reason=run.rejected,
+        summary=dict(run.out.summary),
+        timing_files=sorted(type(plan.stage).timing_files),
+        failures=failure_entries(run.done),
+    )
 
 
 def _drop_surplus_shards(stage_root: Path, n_shards: int) -> None:
