@@ -17,11 +17,13 @@ coordinates live. The planar frames and scene turns of the samples are
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import mujoco
 import numpy as np
+import pyarrow as pa
 
 from stages.contacts.surface import ObjectSurface
 from stages.contacts.table import read_contacts, to_numpy
@@ -31,6 +33,7 @@ from stages.relocation.geometry import goal_offset, rotate_sample, rotate_window
 __all__ = [
     "SEQ_FEATURES",
     "ContactArrays",
+    "ContactSampling",
     "DataError",
     "SequenceArrays",
     "contact_arrays",
@@ -215,23 +218,52 @@ def push_goal(
     return np.array([xy[0], xy[1], yaw])
 
 
+@dataclass(frozen=True)
+class ContactSampling:
+    """How :func:`contact_arrays` turns configurations into samples.
+
+    Attributes:
+        n_points: points per cloud.
+        table_height: height of the table top [m].
+        rotations: turned copies per configuration (1: the data as recorded).
+        hand_pos: world position of the wrist origin at zero wrist action [m] (needed when
+            ``rotations`` > 1).  # (3,)
+        all_push_configs: also use the push configurations that were not synthesized.
+        push_distance: object travel of their afforded pushes [m] (the synthesize distance).
+    """
+
+    n_points: int
+    table_height: float
+    rotations: int = 1
+    hand_pos: np.ndarray | None = None
+    all_push_configs: bool = False
+    push_distance: float = 0.10
+
+    def __post_init__(self) -> None:
+        if self.rotations < 1:
+            raise DataError(f"rotations must be >= 1, got {self.rotations}")
+        if self.rotations > 1 and self.hand_pos is None:
+            raise DataError("rotations > 1 needs hand_pos, the wrist origin at zero action")
+        if self.push_distance <= 0:
+            raise DataError(f"push_distance must be > 0 [m], got {self.push_distance}")
+
+
+# (contacts row, object id, goal offset, synthesized) of one configuration
+_Sample = tuple[int, str, np.ndarray, bool]
+
+
 def contact_arrays(
     synth_dirs: Sequence[Path],
     contacts_dirs: Sequence[Path],
     objects: Mapping[str, Path],
     heldout: Sequence[str],
-    n_points: int,
-    table_height: float,
-    rotations: int = 1,
-    hand_pos: np.ndarray | None = None,
-    all_push_configs: bool = False,
-    push_distance: float = 0.10,
+    sampling: ContactSampling,
 ) -> ContactArrays:
     """Contact-policy samples of the push configurations not on a held-out object.
 
     The samples come from every synthesized push configuration and, with
-    ``all_push_configs``, from every other push-mode configuration of the contacts artifact
-    too. Their goals (:func:`goal_offset`, table-frame axes) are:
+    ``sampling.all_push_configs``, from every other push-mode configuration of the contacts
+    artifact too. Their goals (:func:`goal_offset`, table-frame axes) are:
 
     - synthesized configurations: the synthesized episode's goal (its final object pose)
       relative to the episode's first frame, as recorded;
@@ -251,31 +283,27 @@ def contact_arrays(
         contacts_dirs: contacts shard directories.
         objects: object id -> decompose object directory (with object.xml).
         heldout: object ids to leave out.
-        n_points: points per cloud.
-        table_height: height of the table top [m].
-        rotations: turned copies per configuration (1: the data as recorded).
-        hand_pos: world position of the wrist origin at zero wrist action [m] (needed when
-            ``rotations`` > 1).  # (3,)
-        all_push_configs: also use the push configurations that were not synthesized.
-        push_distance: object travel of their afforded pushes [m] (the synthesize distance).
+        sampling: clouds, turned copies and which configurations (:class:`ContactSampling`).
     """
-    if rotations < 1:
-        raise DataError(f"rotations must be >= 1, got {rotations}")
-    if rotations > 1 and hand_pos is None:
-        raise DataError("rotations > 1 needs hand_pos, the wrist origin at zero action")
-    if push_distance <= 0:
-        raise DataError(f"push_distance must be > 0 [m], got {push_distance}")
-    ds = EpisodeDataset(synth_dirs)
+    episodes = EpisodeDataset(synth_dirs)
+    table = read_contacts(contacts_dirs)
+    samples = _synthesized_samples(episodes, table, heldout)
+    if sampling.all_push_configs:
+        seen = {int(to_numpy(table, "config_id")[row]) for row, *_ in samples}
+        samples += _afforded_samples(table, heldout, seen, sampling.push_distance)
+    return _stack_samples(samples, table, objects, heldout, sampling)
+
+
+def _synthesized_samples(
+    ds: EpisodeDataset, table: pa.Table, heldout: Sequence[str]
+) -> list[_Sample]:
+    """One sample per synthesized configuration (its first episode's recorded goal)."""
     meta = ds.episodes()
     planar = ds.frames("observation.object_pose_planar")
     goal = ds.frames("observation.goal_pose")
     starts = np.r_[0, np.cumsum(meta["length"])[:-1]].astype(int)
-    table = read_contacts(contacts_dirs)
-    cid = to_numpy(table, "config_id")
-    row_of = {int(c): i for i, c in enumerate(cid)}
-    hand_q, pose = to_numpy(table, "hand_q"), to_numpy(table, "object_pose")
-    # (row, object, goal offset, synthesized) per configuration, synthesized ones first
-    samples: list[tuple[int, str, np.ndarray, bool]] = []
+    row_of = {int(c): i for i, c in enumerate(to_numpy(table, "config_id"))}
+    samples: list[_Sample] = []
     seen: set[int] = set()
     for e, (obj, config) in enumerate(zip(meta["object_id"], meta["config_id"], strict=True)):
         obj, config = str(obj), int(config)
@@ -286,18 +314,40 @@ def contact_arrays(
         seen.add(config)
         g = goal_offset(planar[starts[e]], goal[starts[e]])[0]
         samples.append((row_of[config], obj, g, True))
-    if all_push_configs:
-        modes, owner = to_numpy(table, "mode"), to_numpy(table, "object_id")
-        contact = to_numpy(table, "in_contact")
-        normal = to_numpy(table, "contact_normal_obj")
-        for row, (config, mode, obj) in enumerate(zip(cid, modes, owner, strict=True)):
-            if str(mode) != "push" or str(obj) in heldout or int(config) in seen:
-                continue
-            target = push_goal(pose[row], contact[row], normal[row], push_distance)
-            if target is None:
-                continue
-            start = np.append(pose[row][:2], target[2])  # same yaw as the goal
-            samples.append((row, str(obj), goal_offset(start, target)[0], False))
+    return samples
+
+
+def _afforded_samples(
+    table: pa.Table, heldout: Sequence[str], seen: set[int], distance: float
+) -> list[_Sample]:
+    """One sample per other push configuration: the push it affords (:func:`push_goal`)."""
+    cid, pose = to_numpy(table, "config_id"), to_numpy(table, "object_pose")
+    modes, owner = to_numpy(table, "mode"), to_numpy(table, "object_id")
+    contact = to_numpy(table, "in_contact")
+    normal = to_numpy(table, "contact_normal_obj")
+    samples: list[_Sample] = []
+    for row, (config, mode, obj) in enumerate(zip(cid, modes, owner, strict=True)):
+        if str(mode) != "push" or str(obj) in heldout or int(config) in seen:
+            continue
+        target = push_goal(pose[row], contact[row], normal[row], distance)
+        if target is None:
+            continue
+        start = np.append(pose[row][:2], target[2])  # same yaw as the goal
+        samples.append((row, str(obj), goal_offset(start, target)[0], False))
+    return samples
+
+
+def _stack_samples(
+    samples: list[_Sample],
+    table: pa.Table,
+    objects: Mapping[str, Path],
+    heldout: Sequence[str],
+    sampling: ContactSampling,
+) -> ContactArrays:
+    """The samples' clouds, goals and hand configurations, with their turned copies."""
+    cid = to_numpy(table, "config_id")
+    hand_q, pose = to_numpy(table, "hand_q"), to_numpy(table, "object_pose")
+    rotations = sampling.rotations
     clouds: dict[str, np.ndarray] = {}
     pts, goals, hands, ids, synth = [], [], [], [], []
     for row, obj, g, synthesized in samples:
@@ -305,14 +355,19 @@ def contact_arrays(
             if obj not in objects:
                 raise DataError(f"object {obj!r} is not in the decompose artifact")
             clouds[obj] = object_points(
-                objects[obj] / "object.xml", n_points, pose[row], table_height
+                objects[obj] / "object.xml", sampling.n_points, pose[row], sampling.table_height
             )
         for k in range(rotations):
             if k == 0:
                 p, gk, h = clouds[obj], g.astype(np.float32), hand_q[row].astype(np.float32)
             else:
                 p, gk, h = rotate_sample(
-                    clouds[obj], g, hand_q[row], 2 * np.pi * k / rotations, pose[row][:2], hand_pos
+                    clouds[obj],
+                    g,
+                    hand_q[row],
+                    2 * np.pi * k / rotations,
+                    pose[row][:2],
+                    sampling.hand_pos,
                 )
             pts.append(p)
             goals.append(gk)

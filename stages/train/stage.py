@@ -191,12 +191,14 @@ def model_arrays(
             contacts.shard_dirs,
             objects,
             skip,
-            cfg.contact.n_points,
-            contacts.config.table.height,
-            cfg.contact.rotations,
-            hand_pos,
-            all_push_configs=cfg.contact.all_push_configs,
-            push_distance=upstream["synthesize"].config.distance,
+            data.ContactSampling(
+                cfg.contact.n_points,
+                contacts.config.table.height,
+                cfg.contact.rotations,
+                hand_pos,
+                all_push_configs=cfg.contact.all_push_configs,
+                push_distance=upstream["synthesize"].config.distance,
+            ),
         )
         return {
             "points": np.concatenate([arr.points, expert.points]),

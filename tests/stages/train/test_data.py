@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from stages.train.data import (
+    ContactSampling,
     DataError,
     contact_arrays,
     push_goal,
@@ -51,9 +52,9 @@ def test_contact_arrays_add_unsynthesized_push_configs_outside_heldout(upstream)
     synth = sorted((upstream / "synthesize").glob("shard-*"))
     cont = sorted((upstream / "contacts").glob("shard-*"))
     objects = object_dirs(sorted((upstream / "decompose").glob("shard-*")))
-    args = (synth, cont, objects, ("box",), 16, 0.7)
-    old = contact_arrays(*args)
-    new = contact_arrays(*args, all_push_configs=True, push_distance=0.07)
+    args = (synth, cont, objects, ("box",))
+    old = contact_arrays(*args, ContactSampling(16, 0.7))
+    new = contact_arrays(*args, ContactSampling(16, 0.7, all_push_configs=True, push_distance=0.07))
     n = len(old.config_id)
     assert old.synthesized.all() and new.synthesized[:n].all()
     for a, b in zip(old, new, strict=True):  # the synthesized samples are unchanged
@@ -77,7 +78,5 @@ def test_contact_arrays_add_unsynthesized_push_configs_outside_heldout(upstream)
             cont,
             objects,
             ("box", "can_small", "book"),
-            16,
-            0.7,
-            **{"all_push_configs": True},
+            ContactSampling(16, 0.7, all_push_configs=True),
         )
