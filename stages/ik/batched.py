@@ -155,20 +155,9 @@ def solve_batched(
         )
     q, targets = _check_inputs(problem, q0, targets_world)
     batch = q.shape[0]
-    if posture_reference is None:
-        ref = np.broadcast_to(problem.posture_reference, q.shape)
-    else:
-        ref = np.asarray(posture_reference, dtype=np.float64)
-        if ref.shape != q.shape:
-            raise IKProblemError(f"posture_reference must have shape {q.shape}, got {ref.shape}")
-    tw = _per_config(
-        target_weights, problem.target_weights, (batch, problem.n_targets), "target_weights"
+    ref, tw, frozen, cmask = _overrides(
+        problem, q, posture_reference, target_weights, dof_mask, converge_mask
     )
-    if np.any(tw < 0) or not np.all(np.isfinite(tw)):
-        raise IKProblemError("target_weights must be finite and >= 0")
-    frozen = ~_per_config(dof_mask, True, q.shape, "dof_mask").astype(bool)
-    cmask = _per_config(converge_mask, True, (batch, problem.n_targets), "converge_mask")
-    cmask = cmask.astype(bool)
     kin = forward_kinematics(problem, q)
     jac = jacobians_from(problem, kin)
     points = kin.points
@@ -185,29 +174,9 @@ def solve_batched(
     for iteration in range(1, max_iters):
         if active.size == 0:
             break
-        dq = _step(problem, w.jac, w.points, w.targets, w.q, w.ref, w.lam, w.tw, w.frozen)
-        q_try = np.where(w.frozen, w.q, problem.clip(w.q + dq))
-        kin_try = forward_kinematics(problem, q_try)
-        cost_try, err_try = _cost(problem, kin_try.points, w.targets, q_try, w.ref, w.tw)
         iterations[active] += 1
-        accept = cost_try < w.cost
-        step_size = np.abs(q_try - w.q).max(axis=1)
-        w.lam[:] = np.where(accept, np.maximum(w.lam / 3.0, _DAMPING_MIN), w.lam * 5.0)
-        conv = accept & (_worst(err_try, w.cmask) < tol)
-        stalled = (accept & (step_size < step_tol)) | (w.lam > _DAMPING_MAX)
-        w.q[accept] = q_try[accept]
-        w.points[accept] = kin_try.points[accept]
-        w.cost[accept] = cost_try[accept]
-        w.tip_error[accept] = err_try[accept]
-        if stall_rel > 0.0 and iteration % stall_window == 0:
-            stalled |= w.cost > (1.0 - stall_rel) * w.checkpoint
-            w.checkpoint[:] = w.cost
-        done = conv | stalled
-        moved = accept & ~done  # rows that go on from a new point need its Jacobian
-        if moved.any():
-            w.jac[moved] = jacobians_from(
-                problem, kin_try._replace(**{k: v[moved] for k, v in kin_try._asdict().items()})
-            )
+        check_stall = stall_rel > 0.0 and iteration % stall_window == 0
+        conv, done = _iterate(problem, w, tol, step_tol, stall_rel if check_stall else 0.0)
         if done.any():
             rows = active[done]
             q[rows], tip_error[rows], converged[rows] = w.q[done], w.tip_error[done], conv[done]
@@ -233,3 +202,56 @@ class _Work(NamedTuple):
     tip_error: np.ndarray
     lam: np.ndarray
     checkpoint: np.ndarray
+
+
+def _overrides(problem: IKProblem, q, posture_reference, target_weights, dof_mask, converge_mask):
+    """The per-configuration regulariser reference, target weights, frozen dofs and
+    convergence targets: the arguments' arrays, or the problem's defaults broadcast."""
+    batch = q.shape[0]
+    if posture_reference is None:
+        ref = np.broadcast_to(problem.posture_reference, q.shape)
+    else:
+        ref = np.asarray(posture_reference, dtype=np.float64)
+        if ref.shape != q.shape:
+            raise IKProblemError(f"posture_reference must have shape {q.shape}, got {ref.shape}")
+    tw = _per_config(
+        target_weights, problem.target_weights, (batch, problem.n_targets), "target_weights"
+    )
+    if np.any(tw < 0) or not np.all(np.isfinite(tw)):
+        raise IKProblemError("target_weights must be finite and >= 0")
+    frozen = ~_per_config(dof_mask, True, q.shape, "dof_mask").astype(bool)
+    cmask = _per_config(converge_mask, True, (batch, problem.n_targets), "converge_mask")
+    return ref, tw, frozen, cmask.astype(bool)
+
+
+def _iterate(
+    problem: IKProblem, w: _Work, tol: float, step_tol: float, stall_rel: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """One Levenberg-Marquardt iteration of the active rows, updating ``w`` in place.
+
+    ``stall_rel`` > 0 also checks this iteration's progress against ``w.checkpoint``.
+    Returns which rows converged and which are done (converged or stopped).  # (b,), (b,)
+    """
+    dq = _step(problem, w.jac, w.points, w.targets, w.q, w.ref, w.lam, w.tw, w.frozen)
+    q_try = np.where(w.frozen, w.q, problem.clip(w.q + dq))
+    kin_try = forward_kinematics(problem, q_try)
+    cost_try, err_try = _cost(problem, kin_try.points, w.targets, q_try, w.ref, w.tw)
+    accept = cost_try < w.cost
+    step_size = np.abs(q_try - w.q).max(axis=1)
+    w.lam[:] = np.where(accept, np.maximum(w.lam / 3.0, _DAMPING_MIN), w.lam * 5.0)
+    conv = accept & (_worst(err_try, w.cmask) < tol)
+    stalled = (accept & (step_size < step_tol)) | (w.lam > _DAMPING_MAX)
+    w.q[accept] = q_try[accept]
+    w.points[accept] = kin_try.points[accept]
+    w.cost[accept] = cost_try[accept]
+    w.tip_error[accept] = err_try[accept]
+    if stall_rel > 0.0:
+        stalled |= w.cost > (1.0 - stall_rel) * w.checkpoint
+        w.checkpoint[:] = w.cost
+    done = conv | stalled
+    moved = accept & ~done  # rows that go on from a new point need its Jacobian
+    if moved.any():
+        w.jac[moved] = jacobians_from(
+            problem, kin_try._replace(**{k: v[moved] for k, v in kin_try._asdict().items()})
+        )
+    return conv, done
