@@ -170,33 +170,13 @@ def solve_mink(
     Returns:
         Joint values, tip errors [m], QP solves used and the convergence flag (0-d arrays).
     """
-    q0 = np.asarray(q0, dtype=float)
-    targets_world = np.asarray(targets_world, dtype=float)
-    if q0.shape != (problem.n_dof,):
-        raise IKProblemError(f"q0 must have shape ({problem.n_dof},), got {q0.shape}")
-    if targets_world.shape != (problem.n_targets, 3):
-        raise IKProblemError(
-            f"targets_world must have shape ({problem.n_targets}, 3), got {targets_world.shape}"
-        )
+    q0, targets_world = _check_arrays(problem, q0, targets_world)
     if max_iters < 1 or tol <= 0.0 or dt <= 0.0 or not 0.0 < limit_gain <= 1.0:
         raise IKProblemError(
             "need max_iters >= 1, tol > 0, dt > 0, 0 < limit_gain <= 1; got "
             f"{max_iters}, {tol}, {dt}, {limit_gain}"
         )
-    reference = problem.posture_reference
-    if posture_reference is not None:
-        reference = np.asarray(posture_reference, dtype=float)
-        if reference.shape != (problem.n_dof,) or not np.all(np.isfinite(reference)):
-            raise IKProblemError(
-                f"posture_reference must be {problem.n_dof} finite numbers, got {reference.shape}"
-            )
-    mask = np.ones(problem.n_targets, dtype=bool)
-    if converge_mask is not None:
-        mask = np.asarray(converge_mask, dtype=bool)
-        if mask.shape != (problem.n_targets,):
-            raise IKProblemError(
-                f"converge_mask must have shape ({problem.n_targets},), got {mask.shape}"
-            )
+    reference, mask = _overrides(problem, posture_reference, converge_mask)
     ctx = _context(problem, limit_gain)
     configuration, tip_tasks = ctx.configuration, ctx.tip_tasks
     ctx.posture.set_target(problem.full_qpos(reference))  # the context is shared: set every call
@@ -212,10 +192,7 @@ def solve_mink(
         converged = bool(np.where(mask, tip_error, 0.0).max() < tol)
         if converged or iterations >= max_iters:
             break
-        for target, task, goal in zip(problem.targets, tip_tasks, targets_world, strict=True):
-            if isinstance(task, mink.FrameTask):
-                frame = configuration.get_transform_frame_to_world(target.id, target.kind)
-                task.set_target(mink.SE3(np.concatenate([frame.wxyz_xyz[:4], goal])))
+        _aim_frame_tasks(configuration, problem, tip_tasks, targets_world)
         velocity = mink.solve_ik(
             configuration,
             tasks,
@@ -236,3 +213,53 @@ def solve_mink(
         iterations=np.asarray(iterations),
         converged=np.asarray(converged),
     )
+
+
+def _check_arrays(
+    problem: IKProblem, q0: np.ndarray, targets_world: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``q0`` and ``targets_world`` as float arrays of the problem's shapes."""
+    q0 = np.asarray(q0, dtype=float)
+    targets_world = np.asarray(targets_world, dtype=float)
+    if q0.shape != (problem.n_dof,):
+        raise IKProblemError(f"q0 must have shape ({problem.n_dof},), got {q0.shape}")
+    if targets_world.shape != (problem.n_targets, 3):
+        raise IKProblemError(
+            f"targets_world must have shape ({problem.n_targets}, 3), got {targets_world.shape}"
+        )
+    return q0, targets_world
+
+
+def _overrides(
+    problem: IKProblem, posture_reference: np.ndarray | None, converge_mask: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The regulariser reference and the targets that decide convergence of this call."""
+    reference = problem.posture_reference
+    if posture_reference is not None:
+        reference = np.asarray(posture_reference, dtype=float)
+        if reference.shape != (problem.n_dof,) or not np.all(np.isfinite(reference)):
+            raise IKProblemError(
+                f"posture_reference must be {problem.n_dof} finite numbers, got {reference.shape}"
+            )
+    mask = np.ones(problem.n_targets, dtype=bool)
+    if converge_mask is not None:
+        mask = np.asarray(converge_mask, dtype=bool)
+        if mask.shape != (problem.n_targets,):
+            raise IKProblemError(
+                f"converge_mask must have shape ({problem.n_targets},), got {mask.shape}"
+            )
+    return reference, mask
+
+
+def _aim_frame_tasks(
+    configuration: mink.Configuration,
+    problem: IKProblem,
+    tip_tasks: list[mink.Task],
+    targets_world: np.ndarray,
+) -> None:
+    """Points each frame task at its target, keeping the frame's current orientation (so the
+    task's error is the plain position offset)."""
+    for target, task, goal in zip(problem.targets, tip_tasks, targets_world, strict=True):
+        if isinstance(task, mink.FrameTask):
+            frame = configuration.get_transform_frame_to_world(target.id, target.kind)
+            task.set_target(mink.SE3(np.concatenate([frame.wxyz_xyz[:4], goal])))
