@@ -35,7 +35,7 @@ from stages.held_states.stage import _scene_tools, plan_items, run_attempts
 from stages.held_states.states import restore_state
 from stages.release.config import TrialParams
 from stages.release.masks import all_masks
-from stages.release.trials import run_trial
+from stages.release.trials import HeldStart, TrialScene, run_trial
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -78,17 +78,14 @@ def _run(scene, fmap, fingerprint, stored, n, params, masks, record=False):
         s = stored[k % len(stored)]
         rec = _Inputs() if record else None
         out = run_trial(
-            scene,
-            fmap,
+            # the stage passes its cached scene's fingerprint as the model's
+            TrialScene(scene, fmap, model_print=fingerprint),
             data,
-            s["state"],
-            s["reference"],
-            fingerprint,
+            HeldStart(s["state"], s["reference"], fingerprint),
             masks[k % len(masks)],
             params,
             rng,
             on_step=rec,
-            model_print=fingerprint,  # the stage passes its cached scene's fingerprint
         )
         retained += out.retained
         if record:

@@ -48,7 +48,7 @@ from stages.held_states.states import FingerprintMismatch, mismatch_message
 from stages.release.config import ReleaseConfig
 from stages.release.masks import all_masks, expand_mask, mask_name
 from stages.release.selectors import make_selector, pair_key, render_prompt
-from stages.release.trials import MaskStats, run_trial
+from stages.release.trials import HeldStart, MaskStats, TrialScene, run_trial
 
 __all__ = [
     "MASK_TABLE",
@@ -208,17 +208,13 @@ def run_item_trial(cfg: ReleaseConfig, item: ReleaseItem, t: int, on_step=None) 
     k = int(rng.integers(lib.size))
     data = mujoco.MjData(scene.model)
     out = run_trial(
-        scene,
-        fmap,
+        TrialScene(scene, fmap, model_print),
         data,
-        lib.state[k],
-        lib.reference[k],
-        lib.fingerprint,
+        HeldStart(lib.state[k], lib.reference[k], lib.fingerprint),
         mask,
         cfg.trial,
         rng,
         on_step=on_step,
-        model_print=model_print,
     )
     return {
         "skill": item.skill,

@@ -25,7 +25,6 @@ acts throughout. After ``settle_seconds`` without pushes the trial is judged:
 from __future__ import annotations
 
 from collections.abc import Callable
-from itertools import chain
 from typing import NamedTuple
 
 import mujoco
@@ -34,13 +33,16 @@ import numpy as np
 from stages.held_states.simulate import FingerMap, finger_forces, object_pose
 from stages.held_states.states import restore_state
 from stages.release.config import TrialParams
+from stages.release.stepping import PushCheck, run_fast, run_stepwise, schedule
 from stages.release.sweep import FREE_RANGE_SAMPLES, free_range, scratch_data
 from stages.sim.scene import Scene
 
 __all__ = [
     "FREE_RANGE_SAMPLES",
+    "HeldStart",
     "MaskStats",
     "TrialOutcome",
+    "TrialScene",
     "free_range",
     "mask_statistics",
     "run_trial",
@@ -68,92 +70,74 @@ class TrialOutcome(NamedTuple):
     free_range: float = float("nan")
 
 
+class HeldStart(NamedTuple):
+    """The held state a trial starts from.
+
+    Attributes:
+        state: held state vector.  # (n_state,)
+        reference: the held reference action.  # (n_action,)
+        fingerprint: the state's model fingerprint (checked on restore).
+    """
+
+    state: np.ndarray
+    reference: np.ndarray
+    fingerprint: str
+
+
+class TrialScene(NamedTuple):
+    """The scene a trial runs in.
+
+    Attributes:
+        scene: the scene the held states belong to.
+        fmap: its finger map.
+        model_print: ``scene.model``'s fingerprint if known (skips hashing the model).
+    """
+
+    scene: Scene
+    fmap: FingerMap
+    model_print: str | None = None
+
+
 def run_trial(
-    scene: Scene,
-    fmap: FingerMap,
+    world: TrialScene,
     data: mujoco.MjData,
-    state: np.ndarray,
-    reference: np.ndarray,
-    fingerprint: str,
+    start: HeldStart,
     mask: np.ndarray,
     params: TrialParams,
     rng: np.random.Generator,
     on_step: Callable[[mujoco.MjData], None] | None = None,
-    model_print: str | None = None,
 ) -> TrialOutcome:
     """Run one release trial from a held state.
 
     Args:
-        scene: the scene the state belongs to.
-        fmap: its finger map.
+        world: the scene, its finger map and (if known) its model fingerprint.
         data: scratch data (overwritten).
-        state: held state vector.  # (n_state,)
-        reference: the held reference action.  # (n_action,)
-        fingerprint: the state's model fingerprint (checked).
+        start: the held state, its reference action and model fingerprint.
         mask: finger mask, True = preserved.  # (F,)
         params: trial parameters.
         rng: the trial's random generator (pushes).
         on_step: called with ``data`` after every simulation step (e.g. an MCAP recorder);
             it must not change ``data``.
-        model_print: ``scene.model``'s fingerprint if known (skips hashing the model).
     """
-    model, hand = scene.model, scene.hand
+    scene, fmap = world.scene, world.fmap
+    model, hand, reference = scene.model, scene.hand, start.reference
     mask = np.asarray(mask, dtype=bool)
-    restore_state(model, data, state, fingerprint, model_print)
+    restore_state(model, data, start.state, start.fingerprint, world.model_print)
     held = object_pose(scene, data)
     released = ~hand.finger_mask_to_action_mask(mask, wrist=False)
     released[:6] = False
     open_action = scene.pose_ctrl(scratch_data(model), hand.pose_vector("open"), reference[:6])
     goal = np.where(released, open_action, reference)
-    dt = model.opt.timestep
-    steps = max(1, int(round(params.horizon_seconds / dt)))
-    every = max(1, int(round(params.disturbance_interval / dt)))
-    body = scene.object_body_id
-    weight = float(model.body_subtreemass[body]) * float(np.linalg.norm(model.opt.gravity))
-    window = max(1, int(round(params.clean_window * steps)))
-    # everything the loop applies, computed up front: the pushes (drawn in the order the
-    # steps need them) and the ctrl of every step (smoothstep from reference to goal)
-    pushes = []
-    for _ in range(0, steps, every):
-        direction = rng.normal(size=3)
-        direction /= np.linalg.norm(direction)
-        pushes.append(params.disturbance_scale * weight * rng.uniform() * direction)
-    s = np.arange(1, steps + 1) / steps
-    s = s * s * (3.0 - 2.0 * s)
-    # one (steps, nu + nbody * 6) array of every step's ctrl and applied forces: the layout
-    # mujoco.rollout reads (mjSTATE_CTRL then mjSTATE_XFRC_APPLIED), ctrl and xfrc views of it
-    nu = int(model.nu)
-    inputs = np.empty((steps, nu + data.xfrc_applied.size))
-    ctrl = inputs[:, :nu]
-    xfrc = inputs[:, nu:].reshape(steps, *data.xfrc_applied.shape)
-    ctrl[:] = data.ctrl
-    ctrl[:, scene.actuator_ids] = reference + s[:, None] * (goal - reference)
+    plan = schedule(scene, data, reference, goal, params, rng)
     # clean release needs every released finger's normal force on the object below clean_force
     # at every step late in the horizon and while settling; once one reaches it the answer is
     # known and the remaining steps are not checked (no finger released: nothing to check)
-    check = _PushCheck(scene, fmap, ~mask, params.clean_force)
-    late = steps - window
-    xfrc[:] = data.xfrc_applied
-    xfrc[:, body, :3] = np.repeat(np.array(pushes), every, axis=0)[:steps]
-    ctrl_now, xfrc_now = data.ctrl, data.xfrc_applied  # views into data
-    settle = int(round(params.settle_seconds / dt))
+    check = PushCheck(scene, fmap, ~mask, params.clean_force)
+    body = scene.object_body_id
     if on_step is None:
-        _run_fast(model, data, inputs, pushes, every, body, late, settle, check)
+        run_fast(model, data, plan, body, check)
     else:
-        for k in range(steps):
-            if k % every == 0:
-                xfrc_now[body, :3] = pushes[k // every]
-            ctrl_now[:] = ctrl[k]
-            mujoco.mj_step(model, data)
-            on_step(data)
-            if k >= late and check.open:
-                check(data)
-        data.xfrc_applied[body] = 0.0
-        for _ in range(settle):
-            mujoco.mj_step(model, data)
-            on_step(data)
-            if check.open:
-                check(data)
+        run_stepwise(model, data, plan, body, check, on_step)
     end = object_pose(scene, data)
     displacement = float(np.linalg.norm(end[:3] - held[:3]))
     forces = finger_forces(scene, data, fmap)
@@ -161,128 +145,30 @@ def run_trial(
     # and none still touches it at the end (any contact, however light)
     touching = fmap_touching(scene, data, fmap)
     free = bool(not check.pushed and not np.any(touching[~mask]))
-    released_fingers = [f.name for f, m in zip(hand.fingers, mask, strict=True) if not m]
-    joints = np.concatenate(
-        [hand.finger_joint_indices(name) for name in released_fingers] or [[]]
-    ).astype(int)
-    if joints.size:
-        q_end = data.qpos[scene.finger_qpos_adr[joints]]
-        q_open = hand.pose_vector("open")[joints]
-        q_ref = reference[6:][joints]
-        span = np.abs(q_ref - q_open).sum()
-        frac = 1.0 - np.abs(q_end - q_open).sum() / span if span > 1e-9 else 1.0
-        open_fraction = float(np.clip(frac, 0.0, 1.0))
-    else:
-        open_fraction = float("nan")
+    joints, open_fraction = _opening(scene, data, reference, mask)
     retained = bool(displacement < params.retain_translation and np.all(np.isfinite(end)))
     clean = free and bool(displacement < params.clean_displacement) and retained
     free_frac = free_range(scene, fmap, data, joints) if joints.size else float("nan")
     return TrialOutcome(retained, clean, displacement, forces, open_fraction, free_frac)
 
 
-def _run_fast(model, data, inputs, pushes, every, body, late, settle, check) -> None:
-    """The horizon and the settle time of :func:`run_trial` without ``on_step``: the same
-    ``mj_step`` calls with the same inputs, in C (``mujoco.rollout``) wherever the push check
-    has nothing to look at (before the late window, and once the check is closed)."""
-    steps, nu = len(inputs), int(model.nu)
-    ctrl = inputs[:, :nu]
-    k = 0
-    if check.open and late > 0:
-        _step_inputs(model, data, inputs[:late])
-        k = late
-    ctrl_now, xfrc_now, step = data.ctrl, data.xfrc_applied, mujoco.mj_step
-    while k < steps and check.open:  # the late window: the check looks at every step
-        if k % every == 0:
-            xfrc_now[body, :3] = pushes[k // every]
-        ctrl_now[:] = ctrl[k]
-        step(model, data)
-        check(data)
-        k += 1
-    if k < steps:
-        _step_inputs(model, data, inputs[k:])
-    xfrc_now[body] = 0.0
-    while settle > 0 and check.open:
-        step(model, data)
-        check(data)
-        settle -= 1
-    if settle > 0:
-        step(model, data, settle)  # the same steps, in C
-
-
-def _step_inputs(model: mujoco.MjModel, data: mujoco.MjData, inputs: np.ndarray) -> None:
-    """Step ``data`` once per row of ``inputs`` (n, nu + nbody * 6), each step with its row
-    as ``data.ctrl`` then ``data.xfrc_applied`` (flattened), in C (``mujoco.rollout``: the same
-    ``mj_step`` calls a Python loop makes, bit for bit); ``data`` ends in the last step's state.
-    """
-    from mujoco import rollout
-
-    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    x0 = np.empty(mujoco.mj_stateSize(model, full))
-    mujoco.mj_getState(model, data, x0, full)
-    rollout.rollout(
-        model,
-        data,
-        x0[None],
-        inputs[None],
-        control_spec=_INPUTS,
-        initial_warmstart=data.qacc_warmstart[None].copy(),
-    )
-
-
-_INPUTS = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
-
-
-class _PushCheck:
-    """Whether a released finger pushed on the object: at some checked step its total normal
-    force on the object (summed over its contacts in contact order, as
-    :func:`stages.held_states.simulate.finger_forces` sums it) was not below ``threshold``.
-
-    ``open`` is False once the answer is known (a push seen, or no finger released).
-    """
-
-    def __init__(self, scene: Scene, fmap: FingerMap, released: np.ndarray, threshold: float):
-        self.model = scene.model
-        fingers = set(np.flatnonzero(released).tolist())
-        self.threshold = threshold
-        # a released finger off the object has force 0, which must be below the threshold too
-        self.pushed = bool(fingers) and not 0.0 < threshold
-        self.open = bool(fingers) and not self.pushed
-        self.wrench = np.zeros(6)
-        # (geom, geom) pair (coded a * ngeom + b, either order) of the object and a released
-        # finger -> that finger (plain Python: per step this beats small-array numpy calls)
-        self.ngeom = ng = int(self.model.ngeom)
-        finger_of = fmap.geom_finger.tolist()
-        self.pair_finger = {}
-        for o in np.flatnonzero(fmap.object_geom).tolist():
-            for g, f in enumerate(finger_of):
-                if f in fingers:
-                    self.pair_finger[o * ng + g] = f
-                    self.pair_finger[g * ng + o] = f
-        # the released fingers' geoms: a step whose contacts name none of them has no pair
-        self.released_geoms = frozenset(g for g, f in enumerate(finger_of) if f in fingers)
-
-    def __call__(self, data: mujoco.MjData) -> None:
-        if data.ncon == 0:
-            return
-        con = data.contact
-        pairs = con.geom.tolist()
-        if self.released_geoms.isdisjoint(chain.from_iterable(pairs)):
-            return
-        pair_finger, ng = self.pair_finger, self.ngeom
-        sums: dict[int, float] = {}
-        adr = None
-        for i, (a, b) in enumerate(pairs):
-            f = pair_finger.get(a * ng + b)
-            if f is None:
-                continue
-            if adr is None:
-                adr = con.efc_address.tolist()
-            if adr[i] < 0:
-                continue
-            mujoco.mj_contactForce(self.model, data, i, self.wrench)
-            sums[f] = sums.get(f, 0.0) + self.wrench[0]
-        if any(not v < self.threshold for v in sums.values()):
-            self.pushed, self.open = True, False
+def _opening(
+    scene: Scene, data: mujoco.MjData, reference: np.ndarray, mask: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """The released finger joints and how far they got toward the open pose (nan: none)."""
+    hand = scene.hand
+    released_fingers = [f.name for f, m in zip(hand.fingers, mask, strict=True) if not m]
+    joints = np.concatenate(
+        [hand.finger_joint_indices(name) for name in released_fingers] or [[]]
+    ).astype(int)
+    if not joints.size:
+        return joints, float("nan")
+    q_end = data.qpos[scene.finger_qpos_adr[joints]]
+    q_open = hand.pose_vector("open")[joints]
+    q_ref = reference[6:][joints]
+    span = np.abs(q_ref - q_open).sum()
+    frac = 1.0 - np.abs(q_end - q_open).sum() / span if span > 1e-9 else 1.0
+    return joints, float(np.clip(frac, 0.0, 1.0))
 
 
 def fmap_touching(scene: Scene, data: mujoco.MjData, fmap: FingerMap) -> np.ndarray:

@@ -11,7 +11,7 @@ from stages.held_states.library import load_held_states
 from stages.held_states.stage import _scene_tools
 from stages.release.config import TrialParams
 from stages.release.masks import parse_mask
-from stages.release.trials import run_trial
+from stages.release.trials import HeldStart, TrialScene, run_trial
 
 
 def _both(scene, fmap, fp, lib, k, mask, params, seed):
@@ -20,9 +20,8 @@ def _both(scene, fmap, fp, lib, k, mask, params, seed):
     for on_step in (None, _Count()):
         data = mujoco.MjData(scene.model)
         rng = np.random.default_rng(seed)
-        o = run_trial(
-            scene, fmap, data, lib.state[k], lib.reference[k], fp, mask, params, rng, on_step
-        )
+        start = HeldStart(lib.state[k], lib.reference[k], fp)
+        o = run_trial(TrialScene(scene, fmap), data, start, mask, params, rng, on_step)
         out += [o, data.qpos.copy()]
     return (*out, on_step.n)
 
@@ -73,7 +72,7 @@ def test_push_check_matches_finger_forces_on_every_released_set(held_upstream):
     equals thresholding finger_forces, for each single finger and pairs, in held states."""
     from stages.held_states.simulate import finger_forces
     from stages.held_states.states import restore_state
-    from stages.release.trials import _PushCheck
+    from stages.release.stepping import PushCheck
 
     upstream, _ = held_upstream
     objects = object_dirs(upstream["decompose"].shard_dirs)
@@ -91,7 +90,7 @@ def test_push_check_matches_finger_forces_on_every_released_set(held_upstream):
                 released = np.zeros(fmap.n_fingers, dtype=bool)
                 released[[f, g]] = True
                 for threshold in (1e-3, 0.2, 5.0):
-                    check = _PushCheck(scene, fmap, released, threshold)
+                    check = PushCheck(scene, fmap, released, threshold)
                     check(data)
                     expect = bool(np.any(forces[released] >= threshold))
                     assert check.pushed == expect and check.open == (not expect)
