@@ -32,15 +32,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from stages.policies import flow, frames
+from stages.policies import dexmove_features, flow
 from stages.policies.base import PolicyModel, as_tensor_dict, seeded
 from stages.policies.common import (
     check_batch,
     require,
     require_choice,
-    se2_pose_features,
     shift_history,
-    wrap_angle,
 )
 from stages.policies.layers import TimeEmbedding, transformer_encoder
 from stages.policies.normalize import Normalizer
@@ -244,85 +242,11 @@ class DexMovePolicy(PolicyModel):
         self, batch: Mapping[str, torch.Tensor]
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Raw history features (B, H, Dh), goal features (B, 4) and last state (B, Ds)."""
-        if not self.config.hand_history:
-            batch = dict(batch)
-            for key in ("joints", "wrist"):
-                batch[key] = batch[key][:, -1:].expand_as(batch[key])
-        if self.config.object_frame:
-            return self._object_frame_features(batch)
-        pose = batch["object_pose"]
-        ref = pose[:, -1:, :2]  # current object position (B, 1, 2)
-        wrist = batch["wrist"].clone()
-        wrist[..., :2] = wrist[..., :2] - ref
-        yaw = pose[..., 2]
-        hist = torch.cat(
-            [
-                batch["joints"],
-                wrist,
-                pose[..., :2] - ref,
-                torch.sin(yaw)[..., None],
-                torch.cos(yaw)[..., None],
-                se2_pose_features(pose, batch["goal"]),
-                batch["contacts"],
-                batch["forces"],
-            ],
-            dim=-1,
-        )
-        dgoal = batch["goal"] - pose[:, -1]
-        goal = torch.stack(
-            [dgoal[:, 0], dgoal[:, 1], torch.sin(dgoal[:, 2]), torch.cos(dgoal[:, 2])], dim=-1
-        )
-        last = torch.cat([batch["joints"][:, -1], batch["wrist"][:, -1]], dim=-1)
-        return hist, goal, last
-
-    def _origin(self) -> torch.Tensor:
-        return torch.tensor(self.config.wrist_origin, dtype=torch.float32)
-
-    def _object_frame_features(
-        self, batch: Mapping[str, torch.Tensor]
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """:meth:`_features` in the current object frame; the last state's wrist part is its
-        object-frame position and x-y-z angles."""
-        pose = batch["object_pose"]
-        ref = pose[:, -1]  # (B, 3)
-        local = frames.planar_in_frame(pose, ref[:, None])  # (B, H, 3)
-        pos, rot = frames.wrist_in_frame(batch["wrist"], ref[:, None], self._origin())
-        hist = torch.cat(
-            [
-                batch["joints"],
-                pos,
-                frames.rotation_6d(rot),
-                local[..., :2],
-                torch.sin(local[..., 2:3]),
-                torch.cos(local[..., 2:3]),
-                se2_pose_features(pose, batch["goal"]),
-                batch["contacts"],
-                batch["forces"],
-            ],
-            dim=-1,
-        )
-        g = frames.planar_in_frame(batch["goal"], ref)  # (B, 3)
-        goal = torch.stack([g[:, 0], g[:, 1], torch.sin(g[:, 2]), torch.cos(g[:, 2])], dim=-1)
-        euler = frames.matrix_to_euler(rot[:, -1])
-        last = torch.cat([batch["joints"][:, -1], pos[:, -1], euler], dim=-1)
-        return hist, goal, last
+        return dexmove_features.condition_features(self.config, batch)
 
     def _targets(self, batch: Mapping[str, torch.Tensor], last: torch.Tensor) -> torch.Tensor:
-        wrist = batch["future_wrist"]
-        if self.config.object_frame:
-            ref = batch["object_pose"][:, -1:]  # (B, 1, 3)
-            pos, rot = frames.wrist_in_frame(wrist, ref, self._origin())
-            if self.config.wrist_rotation == "world":
-                turn = rot @ frames.euler_to_matrix(last[:, -3:])[:, None].transpose(-1, -2)
-                joints = batch["future_joints"] - last[:, None, : self.config.n_joints]
-                moved = pos - last[:, None, -6:-3]
-                return torch.cat([joints, moved, frames.rotation_log(turn)], dim=-1)
-            wrist = torch.cat([pos, frames.matrix_to_euler(rot)], dim=-1)
-        future = torch.cat([batch["future_joints"], wrist], dim=-1)
-        offsets = future - last[:, None]  # (B, Tf, Ds)
-        # wrist roll, pitch, yaw offsets across the +-pi seam are small turns, not 2 pi jumps
-        angles = wrap_angle(offsets[..., -3:])
-        return torch.cat([offsets[..., :-3], angles], dim=-1)
+        """The generated quantity of a batch: future offsets from ``last``.  # (B, Tf, Ds)"""
+        return dexmove_features.future_offsets(self.config, batch, last)
 
     def fit_normalization(self, arrays: Mapping[str, np.ndarray]) -> None:
         """Fit history, goal, desired-force and future-offset statistics from training arrays."""
@@ -401,19 +325,4 @@ class DexMovePolicy(PolicyModel):
             method or c.sampler,
         )
         offsets = self.offset_norm.denormalize(x1)
-        if c.object_frame and c.wrist_rotation == "world":  # turn the last orientation
-            turn = frames.rotation_exp(offsets[..., -3:])
-            rot = turn @ frames.euler_to_matrix(last[:, -3:])[:, None]
-            states = torch.cat(
-                [offsets[..., :-3] + last[:, None, :-3], frames.matrix_to_euler(rot)], dim=-1
-            )
-        else:
-            states = offsets + last[:, None]
-        joints, wrist = states[..., : c.n_joints], states[..., c.n_joints :]
-        if c.object_frame:
-            ref = batch["object_pose"][:, -1:]  # (B, 1, 3)
-            near = batch["wrist"][:, -1:, 3:]
-            wrist = frames.wrist_from_frame(
-                wrist[..., :3], wrist[..., 3:], ref, self._origin(), near
-            )
-        return DexMoveAction(joints, wrist)
+        return DexMoveAction(*dexmove_features.future_states(c, batch, offsets, last))
