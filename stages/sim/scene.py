@@ -260,6 +260,32 @@ def build_scene(
     # the hand MJCF is the base spec, so hand names stay as the hand spec gives them
     scene = mujoco.MjSpec.from_file(str(hand.mjcf))
     scene.modelname = f"tabletop_{hand.name}"
+    _mount_hand(scene, hand, sim, hand_pos, wrist_gains)
+    _set_options(scene.option, sim)
+    scene.stat.center = [0.0, 0.0, top]
+    scene.stat.extent = 0.6
+    _add_table(scene.worldbody, table)
+    rest = np.zeros(7)
+    if object_xml is not None:
+        obj = load_object_spec(Path(object_xml))
+        zmin = lowest_point(obj)
+        rest = np.array([object_xy[0], object_xy[1], top - zmin, 1.0, 0.0, 0.0, 0.0])
+        obj_frame = scene.worldbody.add_frame(pos=rest[:3].tolist())
+        scene.attach(obj, frame=obj_frame, prefix=OBJECT_PREFIX)
+    if goal:
+        _add_goal_marker(scene.worldbody, top)
+    try:
+        model = scene.compile()
+    except ValueError as exc:
+        raise SceneError(f"scene for hand {hand.name!r} does not compile: {exc}") from None
+    return _index(model, hand, rest, np.asarray(hand_pos, dtype=np.float64))
+
+
+def _mount_hand(
+    scene: mujoco.MjSpec, hand: HandSpec, sim: SimParams, hand_pos: tuple, gains: WristGains
+) -> None:
+    """Gravity compensation of the hand's bodies (``sim.hand_gravcomp``), and the hand placed
+    at ``hand_pos`` [m]: by its own wrist's root body, or on an added wrist mount."""
     if sim.hand_gravcomp:
         for body in scene.bodies:
             if body.name != "world":
@@ -269,8 +295,11 @@ def build_scene(
         root.pos = (np.asarray(root.pos) + np.asarray(hand_pos)).tolist()
     else:
         quat = _quat_mul(_PALM_DOWN_QUAT, hand.mount_quat)
-        add_wrist_mount(scene, hand.root_body, hand_pos, hand.mount_pos, quat, wrist_gains)
-    opt = scene.option
+        add_wrist_mount(scene, hand.root_body, hand_pos, hand.mount_pos, quat, gains)
+
+
+def _set_options(opt: mujoco.MjOption, sim: SimParams) -> None:
+    """The simulation options of ``sim`` on the spec's ``opt``."""
     opt.timestep = sim.timestep
     opt.cone = _CONES[sim.cone]
     opt.impratio = sim.impratio
@@ -280,9 +309,11 @@ def build_scene(
     opt.integrator = _INTEGRATORS[sim.integrator]
     if sim.multiccd:
         opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_MULTICCD)
-    scene.stat.center = [0.0, 0.0, top]
-    scene.stat.extent = 0.6
-    world = scene.worldbody
+
+
+def _add_table(world: mujoco.MjsBody, table: TableParams) -> None:
+    """A light, the floor and the table (its top at ``table.height``) in the world body."""
+    top = table.height
     world.add_light(name="key", pos=[0, -0.5, top + 1.2], dir=[0, 0.4, -1])
     world.add_geom(
         name="floor",
@@ -304,30 +335,20 @@ def build_scene(
         conaffinity=1,
     )
 
-    rest = np.zeros(7)
-    if object_xml is not None:
-        obj = load_object_spec(Path(object_xml))
-        zmin = lowest_point(obj)
-        rest = np.array([object_xy[0], object_xy[1], top - zmin, 1.0, 0.0, 0.0, 0.0])
-        obj_frame = world.add_frame(pos=rest[:3].tolist())
-        scene.attach(obj, frame=obj_frame, prefix=OBJECT_PREFIX)
-    if goal:
-        body = world.add_body(name="goal", mocap=True, pos=[0, 0, top + 0.05])
-        body.add_geom(
-            name="goal_marker",
-            type=mujoco.mjtGeom.mjGEOM_SPHERE,
-            size=[0.01, 0, 0],
-            rgba=[0.1, 0.8, 0.2, 0.4],
-            contype=0,
-            conaffinity=0,
-            group=2,
-            density=0,
-        )
-    try:
-        model = scene.compile()
-    except ValueError as exc:
-        raise SceneError(f"scene for hand {hand.name!r} does not compile: {exc}") from None
-    return _index(model, hand, rest, np.asarray(hand_pos, dtype=np.float64))
+
+def _add_goal_marker(world: mujoco.MjsBody, top: float) -> None:
+    """The mocap goal marker (visual only, collides with nothing) above the table top [m]."""
+    body = world.add_body(name="goal", mocap=True, pos=[0, 0, top + 0.05])
+    body.add_geom(
+        name="goal_marker",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[0.01, 0, 0],
+        rgba=[0.1, 0.8, 0.2, 0.4],
+        contype=0,
+        conaffinity=0,
+        group=2,
+        density=0,
+    )
 
 
 def _quat_mul(a, b) -> np.ndarray:
