@@ -35,6 +35,7 @@ __all__ = [
     "max_tilt",
     "placement_report",
     "rollout_diagnostics",
+    "rollout_record",
 ]
 
 FAILURE_MODES = (
@@ -104,6 +105,30 @@ def rollout_diagnostics(
         "yaw_progress": float(y0 - y1),
         "wrist_speed": speed,
         **({} if rest_quat is None else {"max_tilt": max_tilt(result.frames, rest_quat)}),
+    }
+
+
+def rollout_record(
+    task: Task, result: RolloutResult, placement: Placement, diag: Mapping[str, float]
+) -> dict[str, Any]:
+    """A rollout's row of ``rollouts.csv`` after its method, friction, bin and episode columns
+    and before its failure mode: task, outcome, placement and (rounded) diagnostics."""
+    goal, start = task.goal, task.start
+    return {
+        "object_id": task.object_id,
+        "goal": [round(float(x), 5) for x in goal],
+        "initial_yaw_error": round(float(np.degrees(abs(goal[2] - start[2]))), 3),
+        "success": bool(result.success),
+        "reason": result.reason,
+        "completion_time": round(result.completion_time, 4),
+        "position_error": round(result.position_error, 5),
+        "yaw_error": round(result.yaw_error, 3),
+        "placement_touching": placement.touching,
+        "placement_penetration": round(placement.penetration, 5),
+        "placement_self_penetration": round(placement.self_penetration, 5),
+        "placement_gap": round(placement.gap, 5),
+        "placement_alignment": round(placement.alignment, 4),
+        **{k: round(v, 5) for k, v in diag.items()},
     }
 
 

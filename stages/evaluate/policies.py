@@ -22,6 +22,7 @@ samples by a kinematic check: :func:`place_hand`) and then plans with its own pl
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -34,7 +35,14 @@ from stages.sim.scene import Scene
 from stages.train.pinch import PinchFitter
 from stages.train.placement import PadProjector
 
-__all__ = ["CLOSING_METHODS", "CloseFirst", "place_hand", "placement_rank", "required_models"]
+__all__ = [
+    "CLOSING_METHODS",
+    "CloseFirst",
+    "PlacementSearch",
+    "place_hand",
+    "placement_rank",
+    "required_models",
+]
 
 CLOSING_METHODS = (
     "closed_loop",
@@ -109,21 +117,41 @@ class CloseFirst:
         return chunk
 
 
+@dataclass(frozen=True)
+class PlacementSearch:
+    """How :func:`place_hand` samples, post-processes and ranks placements.
+
+    Attributes:
+        candidates: placements sampled from the contact policy.
+        penetration_limit: deepest allowed hand penetration into object or table [m].
+        approach_travel: most slide toward the object of a winner that is no pinch [m]
+            (0: keep the placement).
+        penetration_step: penetration ranked in steps of this size before touching fingertips
+            [m] (0: not ranked so).
+        rim_clearance: pinching pads at least this far below the top of the cloud rank higher
+            [m] (0: not ranked so).
+        projector: projects every sample's pads onto the object (None: not projected).
+        fitter: refits every sample into a thumb-versus-fingers pinch (None: not refitted).
+    """
+
+    candidates: int
+    penetration_limit: float
+    approach_travel: float = 0.0
+    penetration_step: float = 0.0
+    rim_clearance: float = 0.0
+    projector: PadProjector | None = None
+    fitter: PinchFitter | None = None
+
+
 def place_hand(
     policy: ContactPolicy,
     sim: Simulation,
     points: np.ndarray,
     goal_rel: np.ndarray,
-    candidates: int,
-    penetration_limit: float,
+    search: PlacementSearch,
     generator: torch.Generator,
-    approach_travel: float = 0.0,
-    projector: PadProjector | None = None,
-    fitter: PinchFitter | None = None,
-    penetration_step: float = 0.0,
-    rim_clearance: float = 0.0,
 ) -> np.ndarray:
-    """The best of ``candidates`` sampled placements (wrist 6 + joints), approached.  # (28,)
+    """The best of ``search.candidates`` sampled placements (wrist 6 + joints), approached.  # (28,)
 
     With a ``projector`` every sample's pads are first projected onto the object by IK
     (:class:`~stages.train.placement.PadProjector`, the method's post-processing) and backed
@@ -150,42 +178,82 @@ def place_hand(
     at another azimuth of the object; a wrist hinge limit may rule one of them out). A winner
     that is no pinch then slides toward the object until a fingertip touches
     (:meth:`Simulation.approach`, at most ``approach_travel`` [m]; 0 keeps the placement).
+
+    Args:
+        policy: the contact-building policy.
+        sim: the evaluation simulation.
+        points: the object's cloud, table frame [m].  # (P, 3)
+        goal_rel: the goal relative to the object's start (x, y [m], yaw [rad]).  # (3,)
+        search: the candidates, limits and post-processing (:class:`PlacementSearch`).
+        generator: source of the policy's samples.
     """
+    want = np.asarray(goal_rel[:2], dtype=np.float64)
+    hands = _candidate_hands(policy, sim, points, goal_rel, search, generator)
+    top = float(points[:, 2].max()) + sim.scene.table_top  # the cloud's top, world z [m]
+    scores = [_score(sim, h, want, float(goal_rel[2]), top, search) for h in hands]
+    k = max(range(len(hands)), key=lambda i: scores[i])
+    if scores[k][1]:
+        return hands[k]
+    return sim.approach(hands[k], search.approach_travel, search.penetration_limit)
+
+
+def _candidate_hands(
+    policy: ContactPolicy,
+    sim: Simulation,
+    points: np.ndarray,
+    goal_rel: np.ndarray,
+    search: PlacementSearch,
+    generator: torch.Generator,
+) -> np.ndarray:
+    """The sampled placements after the search's post-processing: the fitter's pinches (of
+    the samples as drawn and aimed both ways along the goal) first, then the (projected)
+    samples.  # (n, 6 + J)"""
+    n, limit, projector, fitter = (
+        search.candidates,
+        search.penetration_limit,
+        search.projector,
+        search.fitter,
+    )
     batch = {
-        "points": torch.as_tensor(np.repeat(points[None], candidates, axis=0)),
-        "goal": torch.as_tensor(np.repeat(goal_rel[None], candidates, axis=0), dtype=torch.float32),
+        "points": torch.as_tensor(np.repeat(points[None], n, axis=0)),
+        "goal": torch.as_tensor(np.repeat(goal_rel[None], n, axis=0), dtype=torch.float32),
     }
     raw = policy.sample(batch, generator=generator).numpy().astype(np.float64)
     hands = raw
     if projector is not None:
         hands = projector.project(raw).hands
-        hands = np.stack([sim.retreat(h, penetration_limit) for h in hands])
+        hands = np.stack([sim.retreat(h, limit) for h in hands])
     want = np.asarray(goal_rel[:2], dtype=np.float64)
     if fitter is not None:
         aimed = [raw]
         if np.any(want):
             aimed += [fitter.aim(raw, want), fitter.aim(raw, want, flip=True)]
         fitted = fitter.fit(np.concatenate(aimed))
-        retreated = np.stack([sim.retreat(h, penetration_limit) for h in fitted])
+        retreated = np.stack([sim.retreat(h, limit) for h in fitted])
         hands = np.concatenate([retreated, hands])
-    top = float(points[:, 2].max()) + sim.scene.table_top  # the cloud's top, world z [m]
-    scores = []
-    for h in hands:
-        touching, pen = sim.check_placement(h)
-        pen = max(pen, sim.self_penetration(h))  # fingers inside each other are no placement
-        cos = sim.push_alignment(h, want) if np.any(want) else 1.0
-        gap = sim.placement_gap(h)
-        pinch = _carry_ready(fitter, h, want, float(goal_rel[2])) if fitter is not None else 0
-        clear = not pinch or rim_clearance <= 0 or _rim_clear(fitter, h, top, rim_clearance)
-        scores.append(
-            placement_rank(
-                pen, penetration_limit, penetration_step, pinch, cos, touching, gap, clear
-            )
-        )
-    k = max(range(len(hands)), key=lambda i: scores[i])
-    if scores[k][1]:
-        return hands[k]
-    return sim.approach(hands[k], approach_travel, penetration_limit)
+    return hands
+
+
+def _score(
+    sim: Simulation,
+    hand: np.ndarray,
+    want: np.ndarray,
+    turn: float,
+    top: float,
+    search: PlacementSearch,
+) -> tuple:
+    """:func:`placement_rank` of one candidate ``hand`` for the planar goal direction ``want``
+    and yaw change ``turn`` [rad], the cloud's top at world z ``top`` [m]."""
+    fitter, rim = search.fitter, search.rim_clearance
+    touching, pen = sim.check_placement(hand)
+    pen = max(pen, sim.self_penetration(hand))  # fingers inside each other are no placement
+    cos = sim.push_alignment(hand, want) if np.any(want) else 1.0
+    gap = sim.placement_gap(hand)
+    pinch = _carry_ready(fitter, hand, want, turn) if fitter is not None else 0
+    clear = not pinch or rim <= 0 or _rim_clear(fitter, hand, top, rim)
+    return placement_rank(
+        pen, search.penetration_limit, search.penetration_step, pinch, cos, touching, gap, clear
+    )
 
 
 def placement_rank(

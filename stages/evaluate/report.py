@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import csv
+import io
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["FRICTIONS", "aggregate", "bin_label", "markdown_table", "plot_rows", "wilson_interval"]
+__all__ = [
+    "FRICTIONS",
+    "aggregate",
+    "bin_label",
+    "markdown_table",
+    "plot_rows",
+    "wilson_interval",
+    "write_csv",
+]
 
 FRICTIONS = ("A", "B")
 
@@ -165,3 +176,13 @@ def plot_rows(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
             rate = c["success_rate"]
             rows.append({"method": m, "cell": cell, "success_rate": 0.0 if rate is None else rate})
     return rows
+
+
+def write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    """Writes ``rows`` as CSV (the first row's keys are the header; no rows: an empty file)."""
+    buf = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    path.write_text(buf.getvalue())

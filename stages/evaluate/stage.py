@@ -17,10 +17,8 @@ Shard layout::
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import functools
-import io
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -50,8 +48,9 @@ from stages.evaluate.diagnose import (
     failure_mode,
     placement_report,
     rollout_diagnostics,
+    rollout_record,
 )
-from stages.evaluate.report import FRICTIONS, aggregate, markdown_table, plot_rows
+from stages.evaluate.report import FRICTIONS, aggregate, markdown_table, plot_rows, write_csv
 from stages.policies import load_model
 from stages.relocation import planners
 from stages.relocation.contact import ContactConfig, planar_yaw
@@ -146,6 +145,106 @@ def _object_grasps(contacts_dirs: tuple[Path, ...], object_id: str) -> tuple[Con
     return tuple(c for c in grasp_configs(contacts_dirs) if c.object_id == object_id)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Episode:
+    """What one rollout item runs on (the loaded inputs are cached per process)."""
+
+    sim: Simulation
+    xml: str  # the object's MJCF
+    friction: float  # the table's sliding friction
+    fps: float  # control rate [Hz]
+    task: Task
+    models: dict[str, Any]  # model name -> loaded policy
+    library: planners.Library
+    mean_force: float  # mean contact force of the training pushes [N]
+    points: np.ndarray  # the object's cloud, table frame [m]  # (P, 3)
+    gen: torch.Generator  # the item's sampling generator (placement, then planner)
+
+
+def _episode(item: tuple, cfg: EvaluateConfig, up: Mapping) -> _Episode:
+    """The simulation, task (its goal from the item's seed) and inputs of one rollout item."""
+    _, fric, b, _, task_index, object_id = item
+    contacts_cfg = up["contacts"].config
+    synth_cfg = up["synthesize"].config
+    train_cfg = up["train"].config
+    xml = str(object_dirs(up["decompose"].shard_dirs)[object_id] / "object.xml")
+    seen = float(contacts_cfg.table.friction[0])
+    friction = seen if fric == "A" else cfg.friction_unseen
+    sim = _simulation(contacts_cfg, xml, friction, synth_cfg.fps, synth_cfg.contact_tolerance)
+    dirs = model_dirs(up["train"].shard_dirs)
+    models = _models(tuple((k, str(v)) for k, v in sorted(dirs.items())))
+    library, mean_force = _library(
+        tuple(str(p) for p in up["synthesize"].shard_dirs),
+        held_out_ids(train_cfg.heldout_objects, up["decompose"].shard_dirs),
+    )
+    rest = sim.scene.object_rest_pose
+    start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
+    goal = sample_goal(start, b, cfg.task_spec(), item_rng(cfg.seed, task_index))
+    task = Task(object_id, fric, b, goal, start)
+    gen = torch.Generator().manual_seed(item_seed(cfg.seed, task_index))
+    points = _points(xml, models["contact"].config.n_points, tuple(rest), contacts_cfg.table.height)
+    return _Episode(
+        sim, xml, friction, synth_cfg.fps, task, models, library, mean_force, points, gen
+    )
+
+
+def _hand_and_planner(
+    method: str, ep: _Episode, cfg: EvaluateConfig, up: Mapping
+) -> tuple[np.ndarray, Any]:
+    """The method's placement (wrist 6 + joints) and planner for the episode."""
+    sim, xml, gen, models = ep.sim, ep.xml, ep.gen, ep.models
+    start, goal = ep.task.start, ep.task.goal
+    goal_rel = goal_in_start_frame(start, goal)[0].astype(np.float32)
+    force_rule = cfg.heuristic_force or ep.mean_force
+    if method in ("scripted", "oracle_placement"):
+        dirs_c = tuple(up["contacts"].shard_dirs)
+        hand, scripted, _ = scripted_controller(
+            sim.scene,
+            _object_configs(dirs_c, ep.task.object_id),
+            _object_grasps(dirs_c, ep.task.object_id),
+            start,
+            goal,
+            ep.fps,
+            cfg.replan_every,
+        )
+    else:
+        hand = policies.place_hand(
+            models["contact"],
+            sim,
+            ep.points,
+            goal_offset(start, goal)[0].astype(np.float32),
+            policies.PlacementSearch(
+                cfg.contact_candidates,
+                cfg.penetration_limit,
+                cfg.approach_travel,
+                cfg.penetration_step,
+                cfg.rim_clearance,
+                _projector(sim, xml) if cfg.project_pads else None,
+                _fitter(sim, xml, cfg.pinch_standoff, cfg.pinch_fingers) if cfg.fit_pinch else None,
+            ),
+            gen,
+        )
+    if method == "scripted":
+        planner = scripted
+    else:  # a learned method's planner (oracle_placement: from the expert's placement)
+        planner = planners.make_planner(
+            method,
+            models,
+            ep.library,
+            goal_rel,
+            hand[6:],
+            force_rule,
+            gen,
+            cfg.command_history,
+            cfg.temperature,
+        )
+    if method in policies.CLOSING_METHODS and cfg.close_frames > 0:
+        planner = policies.CloseFirst(
+            planner, sim.scene, hand, ep.fps, cfg.replan_every, cfg.close_squeeze, cfg.close_frames
+        )
+    return hand, planner
+
+
 @register
 class Evaluate(Stage):
     name = "evaluate"
@@ -201,111 +300,27 @@ class Evaluate(Stage):
         return items
 
     def process(self, item: tuple, ctx: ItemContext) -> ItemResult:
-        method, fric, b, j, task_index, object_id = item
+        method, fric, b, j, _, _ = item
         cfg: EvaluateConfig = ctx.cfg
-        up = ctx.upstream
-        contacts_cfg = up["contacts"].config
-        synth_cfg = up["synthesize"].config
-        train_cfg = up["train"].config
-        xml = str(object_dirs(up["decompose"].shard_dirs)[object_id] / "object.xml")
-        seen = float(contacts_cfg.table.friction[0])
-        friction = seen if fric == "A" else cfg.friction_unseen
-        sim = _simulation(contacts_cfg, xml, friction, synth_cfg.fps, synth_cfg.contact_tolerance)
-        dirs = model_dirs(up["train"].shard_dirs)
-        models = _models(tuple((k, str(v)) for k, v in sorted(dirs.items())))
-        library, mean_force = _library(
-            tuple(str(p) for p in up["synthesize"].shard_dirs),
-            held_out_ids(train_cfg.heldout_objects, up["decompose"].shard_dirs),
-        )
-        rest = sim.scene.object_rest_pose
-        start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
-        goal = sample_goal(start, b, cfg.task_spec(), item_rng(cfg.seed, task_index))
-        task = Task(object_id, fric, b, goal, start)
-        gen = torch.Generator().manual_seed(item_seed(cfg.seed, task_index))
-        points = _points(
-            xml, models["contact"].config.n_points, tuple(rest), contacts_cfg.table.height
-        )
-        goal_rel = goal_in_start_frame(start, goal)[0].astype(np.float32)
-        force_rule = cfg.heuristic_force or mean_force
-        if method in ("scripted", "oracle_placement"):
-            dirs_c = tuple(up["contacts"].shard_dirs)
-            hand, scripted, _ = scripted_controller(
-                sim.scene,
-                _object_configs(dirs_c, object_id),
-                _object_grasps(dirs_c, object_id),
-                start,
-                goal,
-                synth_cfg.fps,
-                cfg.replan_every,
-            )
-        else:
-            hand = policies.place_hand(
-                models["contact"],
-                sim,
-                points,
-                goal_offset(start, goal)[0].astype(np.float32),
-                cfg.contact_candidates,
-                cfg.penetration_limit,
-                gen,
-                cfg.approach_travel,
-                _projector(sim, xml) if cfg.project_pads else None,
-                _fitter(sim, xml, cfg.pinch_standoff, cfg.pinch_fingers) if cfg.fit_pinch else None,
-                cfg.penetration_step,
-                cfg.rim_clearance,
-            )
-        if method == "scripted":
-            planner = scripted
-        else:  # a learned method's planner (oracle_placement: from the expert's placement)
-            planner = planners.make_planner(
-                method,
-                models,
-                library,
-                goal_rel,
-                hand[6:],
-                force_rule,
-                gen,
-                cfg.command_history,
-                cfg.temperature,
-            )
-        if method in policies.CLOSING_METHODS and cfg.close_frames > 0:
-            planner = policies.CloseFirst(
-                planner,
-                sim.scene,
-                hand,
-                synth_cfg.fps,
-                cfg.replan_every,
-                cfg.close_squeeze,
-                cfg.close_frames,
-            )
-        placement = placement_report(sim, hand, goal)
-        result = Rollout(sim, cfg.task_spec()).run(task, hand, planner)
-        diag = rollout_diagnostics(result, task, synth_cfg.fps, rest[3:])
+        ep = _episode(item, cfg, ctx.upstream)
+        hand, planner = _hand_and_planner(method, ep, cfg, ctx.upstream)
+        placement = placement_report(ep.sim, hand, ep.task.goal)
+        result = Rollout(ep.sim, cfg.task_spec()).run(ep.task, hand, planner)
+        rest_quat = ep.sim.scene.object_rest_pose[3:]
+        diag = rollout_diagnostics(result, ep.task, ep.fps, rest_quat)
         record = {
             "method": method,
             "friction": fric,
-            "friction_value": friction,
+            "friction_value": ep.friction,
             "bin": b,
             "episode": j,
-            "object_id": object_id,
-            "goal": [round(float(x), 5) for x in goal],
-            "initial_yaw_error": round(float(np.degrees(abs(goal[2] - start[2]))), 3),
-            "success": bool(result.success),
-            "reason": result.reason,
-            "completion_time": round(result.completion_time, 4),
-            "position_error": round(result.position_error, 5),
-            "yaw_error": round(result.yaw_error, 3),
-            "placement_touching": placement.touching,
-            "placement_penetration": round(placement.penetration, 5),
-            "placement_self_penetration": round(placement.self_penetration, 5),
-            "placement_gap": round(placement.gap, 5),
-            "placement_alignment": round(placement.alignment, 4),
-            **{k: round(v, 5) for k, v in diag.items()},
+            **rollout_record(ep.task, result, placement, diag),
             "failure": failure_mode(result, placement, diag, cfg),
         }
         if method in cfg.mcap_methods and fric == "A" and j < cfg.mcap_per_cell:
             path = ctx.out_dir / "mcap" / f"{method}-bin{b}-{j}.mcap"
             meta = {k: str(v) for k, v in record.items()}
-            write_episode_mcap(path, sim.scene, result.frames, synth_cfg.fps, meta)
+            write_episode_mcap(path, ep.sim.scene, result.frames, ep.fps, meta)
         plan_ms = [round(1000 * t, 3) for t in result.plan_times]  # wall clock: timings only
         return ItemResult(f"{method}/{fric}/{b}/{j}", True, None, {"plan_ms": plan_ms}, record)
 
@@ -326,9 +341,9 @@ class Evaluate(Stage):
         table = {**metrics, **aggregate(timed, cfg.methods, cfg.yaw_bins)}  # a timing file
         (out / "table.md").write_text(markdown_table(table, cfg.yaw_bins))
         (out / "plots").mkdir(exist_ok=True)
-        _write_csv(out / "plots" / "success.csv", plot_rows(metrics))
+        write_csv(out / "plots" / "success.csv", plot_rows(metrics))
         flat = [{k: v for k, v in r.items() if k not in ("plan_ms", "goal")} for r in records]
-        _write_csv(out / "rollouts.csv", flat)
+        write_csv(out / "rollouts.csv", flat)
         counts = {
             "rollouts": len(records),
             "successes": sum(r["success"] for r in records),
@@ -377,12 +392,3 @@ class Evaluate(Stage):
         out["objects"] = sorted({str(r["object_id"]) for r in records})
         out["failures"] = {m: v["modes"] for m, v in failure_breakdown(records).items()}
         return out
-
-
-def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
-    buf = io.StringIO()
-    if rows:
-        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
-    path.write_text(buf.getvalue())

@@ -10,7 +10,7 @@ from stages.contacts.table import read_contacts, to_numpy
 from stages.decompose.stage import object_dirs
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import Placement, failure_breakdown, failure_mode
-from stages.evaluate.policies import place_hand, placement_rank
+from stages.evaluate.policies import PlacementSearch, place_hand, placement_rank
 from stages.relocation.carry import wrist_turn_feasible
 from stages.relocation.contact import planar_yaw
 from stages.relocation.harness import Rollout, RolloutResult, Simulation, Task
@@ -212,7 +212,8 @@ def test_place_hand_rejects_fingers_inside_each_other(trained):
 
     assert rank(crossed) > rank(backed)  # so only the self-penetration can rule it out
     policy = _FixedPolicy(np.stack([crossed, backed]))
-    out = place_hand(policy, sim, np.zeros((8, 3), np.float32), goal, 2, 0.005, torch.Generator())
+    search = PlacementSearch(candidates=2, penetration_limit=0.005)
+    out = place_hand(policy, sim, np.zeros((8, 3), np.float32), goal, search, torch.Generator())
     np.testing.assert_allclose(out, backed, atol=1e-6)
 
 
