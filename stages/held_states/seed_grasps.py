@@ -228,39 +228,11 @@ def seed_grasps(
     points = points + np.asarray(centre_offset)
     rest = scene.object_rest_pose
     world_pts = points + rest[:3]  # object at rest, identity orientation
-    targets = []
-    for sid in scene.pad_site_ids:
-        targets.append(TipTarget("site", int(sid)))
-        targets.append(TipTarget("site", int(sid), np.array([0.0, 0.0, -_BEHIND])))
+    targets, goal, tw = _tip_goals(scene, layout, world_pts, normals, standoff)
     weight = np.asarray(layout.weight[:n_f], dtype=np.float64)
-    guide = np.asarray(layout.guide[:n_f], dtype=np.float64)
-    goal = np.empty((count, 3 * n_f, 3))
-    goal[:, 0 : 2 * n_f : 2] = world_pts + standoff * normals
-    goal[:, 1 : 2 * n_f : 2] = world_pts + (standoff + _BEHIND) * normals
-    goal[:, 2 * n_f :] = world_pts + layout.guide_out * normals
-    goal[:, 2 * n_f :, 2] += layout.guide_up
-    for finger in hand.fingers:
-        tip = model.body(finger.tip_body).id
-        targets.append(TipTarget("body", int(model.body_parentid[tip])))
-    tw = np.stack([weight, np.asarray(layout.orient[:n_f]) * (weight > 0)], axis=1).reshape(-1)
-    tw = np.concatenate([tw, guide * (weight > 0)])
     qpos_idx = np.concatenate([scene.wrist_qpos_adr, scene.finger_qpos_adr])
     order = np.argsort(qpos_idx)
-    neutral = hand.pose_vector("neutral")
-    posture = neutral.copy()
-    if layout.curl != 0:
-        lo_hi = model.jnt_range[_finger_joint_ids(scene)]
-        end = lo_hi[:, 1] if layout.curl > 0 else hand.pose_vector("open")
-        for i, finger in enumerate(hand.fingers):
-            if weight[i] == 0:
-                idx = hand.finger_joint_indices(finger.name)
-                posture[idx] = neutral[idx] + abs(layout.curl) * (end[idx] - neutral[idx])
-    reference = np.concatenate([np.zeros(6), posture])
-    reference[3:6] = layout.wrist_rot
-    weights = np.concatenate([np.full(6, 0.02), np.full(neutral.size, 0.05)])
-    for i, finger in enumerate(hand.fingers):
-        if weight[i] == 0:  # an unplaced finger holds its posture firmly
-            weights[6 + hand.finger_joint_indices(finger.name)] = 1.0
+    reference, weights = _posture(scene, layout, weight)
     fixed = model.qpos0.copy()
     fixed[scene.object_qpos_adr : scene.object_qpos_adr + 7] = rest
     problem = IKProblem(
@@ -289,6 +261,70 @@ def seed_grasps(
         contact_normal_obj=normals,
         tip_error=result.tip_error[:, : 2 * n_f],
     )
+
+
+def _tip_goals(
+    scene: Scene,
+    layout: GraspLayout,
+    world_pts: np.ndarray,
+    normals: np.ndarray,
+    standoff: float,
+) -> tuple[list[TipTarget], np.ndarray, np.ndarray]:
+    """The IK targets of the grasps, their world goals and weights.
+
+    Per finger, its pad centre at ``standoff`` off the surface point and a point behind the pad
+    further out along the normal (the pad's orientation), then per finger its tip's parent body
+    at the layout's guide point (out and up from the surface point). Unplaced fingers (weight
+    0) get zero weights.
+
+    Returns:
+        Targets (3 F), goals (B, 3 F, 3) [m] and target weights (3 F,) [1/m].
+    """
+    model, hand = scene.model, scene.hand
+    n_f = len(hand.fingers)
+    count = len(world_pts)
+    targets = []
+    for sid in scene.pad_site_ids:
+        targets.append(TipTarget("site", int(sid)))
+        targets.append(TipTarget("site", int(sid), np.array([0.0, 0.0, -_BEHIND])))
+    weight = np.asarray(layout.weight[:n_f], dtype=np.float64)
+    guide = np.asarray(layout.guide[:n_f], dtype=np.float64)
+    goal = np.empty((count, 3 * n_f, 3))
+    goal[:, 0 : 2 * n_f : 2] = world_pts + standoff * normals
+    goal[:, 1 : 2 * n_f : 2] = world_pts + (standoff + _BEHIND) * normals
+    goal[:, 2 * n_f :] = world_pts + layout.guide_out * normals
+    goal[:, 2 * n_f :, 2] += layout.guide_up
+    for finger in hand.fingers:
+        tip = model.body(finger.tip_body).id
+        targets.append(TipTarget("body", int(model.body_parentid[tip])))
+    tw = np.stack([weight, np.asarray(layout.orient[:n_f]) * (weight > 0)], axis=1).reshape(-1)
+    tw = np.concatenate([tw, guide * (weight > 0)])
+    return targets, goal, tw
+
+
+def _posture(
+    scene: Scene, layout: GraspLayout, weight: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The regulariser reference (wrist 6 + joints; unplaced fingers curled by ``layout.curl``
+    toward their upper limits, or toward open when negative) and its weights (unplaced fingers
+    held firmly), in wrist-then-finger order.  # (6 + J,) x2"""
+    model, hand = scene.model, scene.hand
+    neutral = hand.pose_vector("neutral")
+    posture = neutral.copy()
+    if layout.curl != 0:
+        lo_hi = model.jnt_range[_finger_joint_ids(scene)]
+        end = lo_hi[:, 1] if layout.curl > 0 else hand.pose_vector("open")
+        for i, finger in enumerate(hand.fingers):
+            if weight[i] == 0:
+                idx = hand.finger_joint_indices(finger.name)
+                posture[idx] = neutral[idx] + abs(layout.curl) * (end[idx] - neutral[idx])
+    reference = np.concatenate([np.zeros(6), posture])
+    reference[3:6] = layout.wrist_rot
+    weights = np.concatenate([np.full(6, 0.02), np.full(neutral.size, 0.05)])
+    for i, finger in enumerate(hand.fingers):
+        if weight[i] == 0:  # an unplaced finger holds its posture firmly
+            weights[6 + hand.finger_joint_indices(finger.name)] = 1.0
+    return reference, weights
 
 
 def _finger_joint_ids(scene: Scene) -> np.ndarray:
