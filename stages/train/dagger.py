@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,12 +36,13 @@ from stages.decompose.stage import held_out_ids, object_dirs
 from stages.policies import DexMovePolicy, TrainConfig, Trainer
 from stages.policies.common import config_to_dict
 from stages.relocation.carry import CarryPlanner, grasp_placement
-from stages.relocation.contact import planar_yaw
+from stages.relocation.contact import ContactConfig, planar_yaw
 from stages.relocation.geometry import goal_offset
 from stages.relocation.harness import (
     Chunk,
     Planner,
     Rollout,
+    RolloutResult,
     Simulation,
     Task,
     TaskSpec,
@@ -60,7 +62,13 @@ from stages.train.demos import (
     pack_demos,
 )
 
-__all__ = ["DAGGER_PARAMS", "TakeoverPlanner", "dagger_round", "dagger_rollouts"]
+__all__ = [
+    "DAGGER_PARAMS",
+    "DaggerSettings",
+    "TakeoverPlanner",
+    "dagger_round",
+    "dagger_rollouts",
+]
 
 DAGGER_PARAMS = ("dagger_per_object", "dagger_takeover", "dagger_steps")
 """DexMove-Policy params of the DAgger round only (not part of the first training's key)."""
@@ -99,6 +107,27 @@ class TakeoverPlanner:
         return self.expert(history, goal)
 
 
+@dataclass(frozen=True)
+class DaggerSettings:
+    """How many expert-finished policy rollouts of each object, and how they run.
+
+    Attributes:
+        per_object: rollouts per object.
+        seed: base seed; rollout k of an object draws from (seed, k).
+        force_rule: the desired force on every finger in contact [the force unit of the data].
+        max_calls: most re-plans before the takeover (>= 1).
+        max_time: rollout time limit [s].
+        replan_every: frames per chunk.
+    """
+
+    per_object: int
+    seed: int
+    force_rule: float
+    max_calls: int
+    max_time: float = 2.0
+    replan_every: int = 2
+
+
 def dagger_rollouts(
     policy: DexMovePolicy,
     objects: Mapping[str, Path],
@@ -106,12 +135,7 @@ def dagger_rollouts(
     contacts_dirs: Sequence[Path],
     synth_cfg: SynthesizeConfig,
     heldout: Sequence[str],
-    per_object: int,
-    seed: int,
-    force_rule: float,
-    max_calls: int,
-    max_time: float = 2.0,
-    replan_every: int = 2,
+    settings: DaggerSettings,
 ) -> Demos:
     """Policy rollouts finished by the scripted expert on every pinchable training object.
 
@@ -128,54 +152,21 @@ def dagger_rollouts(
         contacts_dirs: contacts shard directories (the grasp-mode configurations).
         synth_cfg: the synthesize config (frame rate, contact tolerance).
         heldout: object ids never used.
-        per_object: rollouts per object.
-        seed: base seed; rollout k of an object draws from (seed, k).
-        force_rule: the desired force on every finger in contact [the force unit of the data].
-        max_calls: most re-plans before the takeover.
-        max_time: rollout time limit [s].
-        replan_every: frames per chunk.
+        settings: rollouts per object, seed, force rule and takeover (:class:`DaggerSettings`).
     """
-    if max_calls < 1:
-        raise ValueError(f"train.dexmove.dagger_takeover must be >= 1, got {max_calls}")
-    spec = TaskSpec(max_time=max_time, replan_every=replan_every)
+    if settings.max_calls < 1:
+        raise ValueError(f"train.dexmove.dagger_takeover must be >= 1, got {settings.max_calls}")
     grasps = grasp_configs(contacts_dirs)
     frames: dict[str, list[np.ndarray]] = {k: [] for k in SEQ_FEATURES}
     lengths, first, tried = [], [], 0
-    models = {"dexmove": policy}
     for obj in sorted(objects):
         mine = [c for c in grasps if c.object_id == obj]
-        if obj in heldout or not mine or per_object == 0:
+        if obj in heldout or not mine or settings.per_object == 0:
             continue
         xml = objects[obj] / "object.xml"
         scene = scene_from_config(contacts_cfg, xml)
         sim = Simulation(scene, synth_cfg.fps, synth_cfg.contact_tolerance)
-        rest = scene.object_rest_pose
-        start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
-        for k in range(per_object):
-            b = k % spec.n_bins
-            goal = sample_goal(start, b, spec, item_rng(seed + _SEED_OFFSET, k))
-            rng = item_rng(seed + _SEED_OFFSET + 1, k)
-            config = mine[int(rng.integers(len(mine)))]
-            hand = grasp_placement(scene, [config], start, goal)
-            if hand is None:
-                continue
-            offset = goal_offset(start, goal)[0]
-            fitted = fitted_placement(sim, xml, hand, offset, rng)
-            hand = hand if fitted is None else fitted
-            learned = make_planner(
-                "heuristic_force",
-                models,
-                None,  # type: ignore[arg-type]  (no library: not the open-loop baseline)
-                offset,
-                hand[6:],
-                force_rule,
-                torch.Generator().manual_seed(item_seed(seed + _SEED_OFFSET, k)),
-                True,
-                0.0,
-            )
-            expert = CarryPlanner(scene, hand, synth_cfg.fps, replan_every, PINCH_SQUEEZE)
-            planner = TakeoverPlanner(learned, expert, int(rng.integers(1, max_calls + 1)))
-            result = Rollout(sim, spec).run(Task(obj, "A", b, goal, start), hand, planner)
+        for result, planner in _object_rollouts(policy, sim, xml, obj, mine, settings):
             tried += 1
             if not result.success or planner.takeover_frame is None:
                 continue
@@ -185,6 +176,47 @@ def dagger_rollouts(
             lengths.append(len(result.frames["action"]))
             first.append(planner.takeover_frame)
     return pack_demos(frames, lengths, tried, first)
+
+
+def _object_rollouts(
+    policy: DexMovePolicy,
+    sim: Simulation,
+    xml: Path,
+    obj: str,
+    grasps: Sequence[ContactConfig],
+    settings: DaggerSettings,
+) -> Iterator[tuple[RolloutResult, TakeoverPlanner]]:
+    """The rollouts of one object with its grasp-mode configurations ``grasps``, in order
+    (a rollout whose goal no configuration can pinch is skipped), with their planners."""
+    s, scene, fps = settings, sim.scene, sim.fps
+    spec = TaskSpec(max_time=s.max_time, replan_every=s.replan_every)
+    rest = scene.object_rest_pose
+    start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
+    for k in range(s.per_object):
+        b = k % spec.n_bins
+        goal = sample_goal(start, b, spec, item_rng(s.seed + _SEED_OFFSET, k))
+        rng = item_rng(s.seed + _SEED_OFFSET + 1, k)
+        config = grasps[int(rng.integers(len(grasps)))]
+        hand = grasp_placement(scene, [config], start, goal)
+        if hand is None:
+            continue
+        offset = goal_offset(start, goal)[0]
+        fitted = fitted_placement(sim, xml, hand, offset, rng)
+        hand = hand if fitted is None else fitted
+        learned = make_planner(
+            "heuristic_force",
+            {"dexmove": policy},
+            None,  # type: ignore[arg-type]  (no library: not the open-loop baseline)
+            offset,
+            hand[6:],
+            s.force_rule,
+            torch.Generator().manual_seed(item_seed(s.seed + _SEED_OFFSET, k)),
+            True,
+            0.0,
+        )
+        expert = CarryPlanner(scene, hand, fps, s.replan_every, PINCH_SQUEEZE)
+        planner = TakeoverPlanner(learned, expert, int(rng.integers(1, s.max_calls + 1)))
+        yield Rollout(sim, spec).run(Task(obj, "A", b, goal, start), hand, planner), planner
 
 
 def dagger_round(
@@ -219,11 +251,9 @@ def dagger_round(
             upstream["contacts"].shard_dirs,
             upstream["synthesize"].config,
             held,
-            s.dagger_per_object,
-            cfg.seed,
-            force,
-            s.dagger_takeover,
-            s.demo_max_time,
+            DaggerSettings(
+                s.dagger_per_object, cfg.seed, force, s.dagger_takeover, s.demo_max_time
+            ),
         )
         if path is not None:
             demos.save_demos(path, rolled)

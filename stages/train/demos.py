@@ -34,20 +34,23 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from pipeline.registry import item_rng
 from stages.contacts.config import scene_from_config
 from stages.contacts.table import read_contacts, to_numpy
 from stages.decompose.stage import object_dirs
-from stages.relocation.carry import CarryPlanner, grasp_placement, wrist_turn_feasible
-from stages.relocation.contact import ContactConfig, planar_yaw
-from stages.relocation.geometry import goal_offset, rotate_sample
-from stages.relocation.harness import Rollout, Simulation, Task, TaskSpec, sample_goal
-from stages.relocation.scripted import PINCH_SQUEEZE, scripted_controller
+from stages.relocation.contact import ContactConfig
+from stages.relocation.harness import Simulation
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.stage import push_configs
 from stages.train.data import SEQ_FEATURES, SequenceArrays, window_indices
+from stages.train.demo_rollouts import (
+    DemoSettings,
+    commanded_frames,
+    fitted_placement,
+    object_rollouts,
+)
 
 __all__ = [
+    "DemoSettings",
     "Demos",
     "commanded_frames",
     "demos_key",
@@ -102,21 +105,17 @@ def scripted_demos(
     contacts_dirs: Sequence[Path],
     synth_cfg: SynthesizeConfig,
     heldout: Sequence[str],
-    per_object: int,
-    seed: int,
-    max_time: float = 2.0,
-    replan_every: int = 2,
-    fitted_every: int = 0,
-    start_grasps: str = "best",
+    settings: DemoSettings,
 ) -> Demos:
     """Successful scripted relocations of every object not in ``heldout``.
 
-    With ``fitted_every`` = n > 0, every n-th pinch rollout of an object starts instead from a
-    placement made the way the evaluation makes the learned one (:func:`fitted_placement`):
-    the starting pinch (``start_grasps``) turned and shifted at random, then refitted onto the
-    surface by the contact-building method's pinch fitter, so DexMove-Policy also learns to
-    close and carry from the fitter's pinches (pads a standoff off the wall, other fingers
-    where the sample left them), not only from the contacts artifact's.
+    With ``settings.fitted_every`` = n > 0, every n-th pinch rollout of an object starts
+    instead from a placement made the way the evaluation makes the learned one
+    (:func:`fitted_placement`): the starting pinch (``settings.start_grasps``) turned and
+    shifted at random, then refitted onto the surface by the contact-building method's pinch
+    fitter, so DexMove-Policy also learns to close and carry from the fitter's pinches (pads a
+    standoff off the wall, other fingers where the sample left them), not only from the
+    contacts artifact's.
 
     Args:
         objects: object id -> decompose object directory (with object.xml).
@@ -124,23 +123,11 @@ def scripted_demos(
         contacts_dirs: contacts shard directories (the push-mode configurations).
         synth_cfg: the synthesize config (frame rate, contact tolerance).
         heldout: object ids never used.
-        per_object: rollouts per object (goals cycle through the evaluation's yaw bins).
-        seed: base seed; rollout k of an object draws its goal from (seed, k).
-        max_time: rollout time limit [s].
-        replan_every: frames per scripted chunk.
-        fitted_every: every this many rollouts of an object start from a fitted placement
-            (0: never).
-        start_grasps: ``best``: pinch rollouts start from the expert's choice of grasp
-            configuration (:func:`~stages.relocation.carry.grasp_placement` over all of
-            them); ``each``: rollout k of an object from its grasp configuration
-            ``(k // yaw bins) mod count`` (every yaw bin sees every configuration), turned
-            onto the goal the same way, as :func:`~stages.train.expert.expert_placements`
-            turns each one for the contact-building policy.
+        settings: rollouts per object, their seed, limits and starts (:class:`DemoSettings`).
 
     Returns:
         The kept demonstrations.
     """
-    ecfg = TaskSpec(max_time=max_time, replan_every=replan_every)
     every = push_configs(
         {"contacts": SimpleNamespace(shard_dirs=list(contacts_dirs))},
         SynthesizeConfig(configs_per_object=0),
@@ -151,35 +138,12 @@ def scripted_demos(
     for obj in sorted(objects):
         configs = [c for c in every if c.object_id == obj]
         grasp = [c for c in grasps if c.object_id == obj]
-        if obj in heldout or not (configs or grasp) or per_object == 0:
+        if obj in heldout or not (configs or grasp) or settings.per_object == 0:
             continue
         scene = scene_from_config(contacts_cfg, objects[obj] / "object.xml")
         sim = Simulation(scene, synth_cfg.fps, synth_cfg.contact_tolerance)
-        rest = scene.object_rest_pose
-        start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
-        for k in range(per_object):
-            b = k % ecfg.n_bins
-            goal = sample_goal(start, b, ecfg, item_rng(seed, k))
-            hand, planner, mode = scripted_controller(
-                scene, configs, grasp, start, goal, synth_cfg.fps, replan_every
-            )
-            if start_grasps == "each" and mode == "grasp":
-                one = grasp_placement(scene, [grasp[(k // ecfg.n_bins) % len(grasp)]], start, goal)
-                if one is not None:
-                    hand = one
-                    planner = CarryPlanner(scene, hand, synth_cfg.fps, replan_every, PINCH_SQUEEZE)
-            if fitted_every and mode == "grasp" and k % fitted_every == fitted_every - 1:
-                fitted = fitted_placement(
-                    sim,
-                    objects[obj] / "object.xml",
-                    hand,
-                    goal_offset(start, goal)[0],
-                    item_rng(seed + 1, k),
-                )
-                if fitted is not None:
-                    hand = fitted
-                    planner = CarryPlanner(scene, hand, synth_cfg.fps, replan_every, PINCH_SQUEEZE)
-            result = Rollout(sim, ecfg).run(Task(obj, "A", b, goal, start), hand, planner)
+        xml = objects[obj] / "object.xml"
+        for result in object_rollouts(sim, xml, obj, configs, grasp, settings):
             tried += 1
             if not result.success:
                 continue
@@ -223,61 +187,6 @@ def load_demos(path: Path) -> Demos:
         frames = {k[2:]: z[k] for k in z.files if k.startswith("f:")}
         first = z["first"] if "first" in z.files else None
         return Demos(frames, z["lengths"], int(z["tried"]), first)
-
-
-def commanded_frames(frames: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """A rollout's frames with the hand state replaced by the commanded one: frame k >= 1
-    holds the target executed at frame k - 1, frame 0 the measured placement."""
-    f = dict(frames)
-    action = f["action"].astype(np.float64)  # (T, 6 + J) targets, the last repeated
-    n_wrist = f["observation.wrist"].shape[1]
-    first = np.concatenate([f["observation.wrist"][:1], f["observation.finger_joints"][:1]], 1)
-    commanded = np.concatenate([first, action[:-1]])
-    f["observation.wrist"] = commanded[:, :n_wrist]
-    f["observation.finger_joints"] = commanded[:, n_wrist:]
-    return f
-
-
-def fitted_placement(
-    sim: Simulation,
-    object_xml: Path,
-    hand: np.ndarray,
-    goal: np.ndarray,
-    rng: np.random.Generator,
-    turn: float = 0.5,
-    shift: float = 0.01,
-    penetration_limit: float = 0.005,
-) -> np.ndarray | None:
-    """A pinch placement as the evaluation's contact-building method makes it, from the
-    expert's ``hand``: turned about the object's axis by U(-turn, turn) [rad] and shifted by
-    N(0, shift) [m] per axis (a sample's error), aimed along the goal offset ``goal`` (3,) and
-    refitted by :class:`~stages.train.pinch.PinchFitter`, backed off to
-    ``penetration_limit`` [m]; None unless it keeps that limit (into the object, the table or
-    one finger into another) and is a pinch whose wrist can make the goal's turn
-    (:func:`~stages.evaluate.policies.place_hand`'s first criteria)."""
-    from stages.train.pinch import PinchFitter
-    from stages.train.placement import PadProjector
-
-    scene = sim.scene
-    empty = np.zeros((1, 3), np.float32)
-    _, _, h = rotate_sample(
-        empty,
-        np.zeros(3),
-        hand,
-        float(rng.uniform(-turn, turn)),
-        scene.object_rest_pose[:2],
-        scene.hand_pos,
-    )
-    h = np.asarray(h, dtype=np.float64)
-    h[:3] += rng.normal(0.0, shift, 3)
-    fitter = PinchFitter(PadProjector(scene, object_xml))
-    if np.any(goal[:2]):
-        h = fitter.aim(h[None], np.asarray(goal[:2], dtype=np.float64))[0]
-    out = sim.retreat(fitter.fit(h[None])[0], penetration_limit)
-    deepest = max(sim.check_placement(out)[1], sim.self_penetration(out))  # one finger in another
-    if deepest > penetration_limit or not fitter.pinch(out).ok:
-        return None
-    return out if wrist_turn_feasible(out, float(goal[2])) else None
 
 
 def merge_demos(seq, demos: Demos, history: int, future: int):
@@ -385,9 +294,11 @@ def _compute_demos(cfg, upstream: Mapping[str, Any], objects: Mapping[str, Path]
         upstream["contacts"].shard_dirs,
         upstream["synthesize"].config,
         cfg.heldout_objects,
-        cfg.dexmove.demos_per_object,
-        cfg.seed,
-        cfg.dexmove.demo_max_time,
-        fitted_every=cfg.dexmove.demo_fitted_every,
-        start_grasps=cfg.dexmove.demo_grasps,
+        DemoSettings(
+            cfg.dexmove.demos_per_object,
+            cfg.seed,
+            cfg.dexmove.demo_max_time,
+            fitted_every=cfg.dexmove.demo_fitted_every,
+            start_grasps=cfg.dexmove.demo_grasps,
+        ),
     )

@@ -13,9 +13,15 @@ from stages.relocation.contact import planar_yaw
 from stages.relocation.harness import Chunk, Rollout, Simulation, Task, TaskSpec
 from stages.relocation.scripted import PINCH_SQUEEZE
 from stages.synthesize.config import SynthesizeConfig
-from stages.train.dagger import TakeoverPlanner, dagger_rollouts
+from stages.train.dagger import DaggerSettings, TakeoverPlanner, dagger_rollouts
 from stages.train.data import SequenceArrays, dexmove_arrays
-from stages.train.demos import Demos, grasp_configs, merge_demos, scripted_demos
+from stages.train.demos import (
+    Demos,
+    DemoSettings,
+    grasp_configs,
+    merge_demos,
+    scripted_demos,
+)
 from tests.stages.relocation.pinch import SECS as PINCH
 from tests.stages.relocation.pinch import pinch_artifacts
 from tests.stages.train.upstream import SECTIONS
@@ -104,14 +110,14 @@ def test_dagger_rollouts_are_expert_finished_successes_of_the_policy(can):
     cfg = replace(cfg, history=2, future=2)
     scene = scene_from_config(contacts, objects["can_large"] / "object.xml")
     policy = build_model("dexmove", cfg, contacts.hand, scene.hand_pos)  # untrained: it drifts
-    shown = scripted_demos(objects, contacts, dirs, synth, (), 2, 0)
+    shown = scripted_demos(objects, contacts, dirs, synth, (), DemoSettings(2, 0))
     empty = SequenceArrays(
         {k: np.zeros((0, *v.shape[1:]), v.dtype) for k, v in shown.frames.items()},
         np.zeros((0, 4), np.int64),
         np.zeros(0, np.int64),
     )
     policy.fit_normalization(dexmove_arrays(merge_demos(empty, shown, 2, 2), 2))
-    out = dagger_rollouts(policy, objects, contacts, dirs, synth, (), 4, 0, 1.0, 3)
+    out = dagger_rollouts(policy, objects, contacts, dirs, synth, (), DaggerSettings(4, 0, 1.0, 3))
     assert out.tried == 4 and 1 <= len(out.lengths) <= 4
     assert np.all((out.first >= 2) & (out.first <= 6) & (out.first % 2 == 0))
     n = int(out.lengths.sum())
@@ -120,14 +126,18 @@ def test_dagger_rollouts_are_expert_finished_successes_of_the_policy(can):
     last = starts + out.lengths - 1
     pose, goal = out.frames["observation.object_pose_planar"], out.frames["observation.goal_pose"]
     assert np.all(np.hypot(*(goal[last, :2] - pose[last, :2]).T) < 0.02)  # kept: successes
-    again = dagger_rollouts(policy, objects, contacts, dirs, synth, (), 4, 0, 1.0, 3)
+    again = dagger_rollouts(
+        policy, objects, contacts, dirs, synth, (), DaggerSettings(4, 0, 1.0, 3)
+    )
     np.testing.assert_array_equal(again.first, out.first)
     np.testing.assert_array_equal(
         again.frames["observation.wrist"], out.frames["observation.wrist"]
     )
     assert (
-        dagger_rollouts(policy, objects, contacts, dirs, synth, ("can_large",), 4, 0, 1.0, 3).tried
+        dagger_rollouts(
+            policy, objects, contacts, dirs, synth, ("can_large",), DaggerSettings(4, 0, 1.0, 3)
+        ).tried
         == 0
     )
     with pytest.raises(ValueError, match="dagger_takeover"):
-        dagger_rollouts(policy, objects, contacts, dirs, synth, (), 4, 0, 1.0, 0)
+        dagger_rollouts(policy, objects, contacts, dirs, synth, (), DaggerSettings(4, 0, 1.0, 0))

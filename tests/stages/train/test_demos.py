@@ -8,7 +8,7 @@ from stages.contacts.config import ContactsConfig
 from stages.decompose.stage import object_dirs
 from stages.synthesize.config import SynthesizeConfig
 from stages.train.data import load_sequences
-from stages.train.demos import grasp_configs, merge_demos, scripted_demos
+from stages.train.demos import DemoSettings, grasp_configs, merge_demos, scripted_demos
 from stages.train.expert import expert_placements
 from tests.stages.relocation.pinch import SECS as PINCH
 from tests.stages.relocation.pinch import pinch_artifacts
@@ -20,7 +20,9 @@ def _demos(upstream, per_object=3, heldout=("box",)):
     synth = build_config(SynthesizeConfig, SECTIONS["synthesize"], "synthesize")
     objects = object_dirs(sorted((upstream / "decompose").glob("shard-*")))
     contacts_dirs = sorted((upstream / "contacts").glob("shard-*"))
-    return scripted_demos(objects, contacts, contacts_dirs, synth, heldout, per_object, seed=0)
+    return scripted_demos(
+        objects, contacts, contacts_dirs, synth, heldout, DemoSettings(per_object, seed=0)
+    )
 
 
 def test_demonstrations_are_successful_commanded_relocations_of_training_objects(upstream):
@@ -78,7 +80,7 @@ def test_expert_placements_and_demos_use_the_pinch_where_the_object_has_one(tmp_
         expert_placements(objects, contacts, contacts_dirs, ("can_large",), 3, 16, 0).objects == ()
     )
     synth = build_config(SynthesizeConfig, SECTIONS["synthesize"], "synthesize")
-    demos = scripted_demos(objects, contacts, contacts_dirs, synth, (), 6, seed=0)
+    demos = scripted_demos(objects, contacts, contacts_dirs, synth, (), DemoSettings(6, seed=0))
     assert demos.tried == 6 and len(demos.lengths) >= 4  # the pinch carries most of them
     joints = demos.frames["observation.finger_joints"]
     first = np.cumsum(demos.lengths) - demos.lengths
@@ -117,7 +119,7 @@ def test_fitted_demonstrations_start_from_pinch_fitted_placements(tmp_path_facto
     starts = []
     for every in (0, 2):
         demos = scripted_demos(
-            objects, contacts, contacts_dirs, synth, (), 4, 0, fitted_every=every
+            objects, contacts, contacts_dirs, synth, (), DemoSettings(4, 0, fitted_every=every)
         )
         assert demos.tried == 4 and len(demos.lengths) >= 2
         first = np.cumsum(demos.lengths) - demos.lengths
@@ -147,7 +149,7 @@ def test_demonstrations_from_each_grasp_configuration_cover_the_policys_placemen
     used = {}
     for choice in ("best", "each"):
         demos = scripted_demos(
-            objects, contacts, contacts_dirs, synth, (), n, 0, start_grasps=choice
+            objects, contacts, contacts_dirs, synth, (), DemoSettings(n, 0, start_grasps=choice)
         )
         assert demos.tried == n and len(demos.lengths) > 0
         first = np.cumsum(demos.lengths) - demos.lengths
@@ -218,7 +220,7 @@ def test_demonstrations_made_object_by_object_merge_into_one_pass(upstream):
     synth = build_config(SynthesizeConfig, SECTIONS["synthesize"], "synthesize")
     contacts_dirs = sorted((upstream / "contacts").glob("shard-*"))
     parts = [
-        scripted_demos({o: objects[o]}, contacts, contacts_dirs, synth, (), 3, seed=0)
+        scripted_demos({o: objects[o]}, contacts, contacts_dirs, synth, (), DemoSettings(3, seed=0))
         for o in sorted(objects)
     ]
     assert [len(p.lengths) for p in parts].count(0) >= 1  # an object without a kept rollout
