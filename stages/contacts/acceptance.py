@@ -314,9 +314,33 @@ class Acceptor:
         Returns:
             (reason, None) for a rejection, (None, info) for an acceptance.
         """
-        cfg, sc = self.cfg, self.scene
         d = self.set(wrist, q)
-        hand, obj, _, pads, tips = self._geoms
+        worst, depth = self._collision(d, contact)
+        if worst:
+            return worst, None
+        reason, pads = self._pad_contacts(d, contact, normals)
+        if reason:
+            return reason, None
+        point, normal, dist_out, uv = pads
+        if mode == "push" and np.any(normal[contact, 2] > _SIDE_NZ):
+            return "not_side", None
+        if mode in GRASP_MODES:
+            thumb = len(contact) - 1
+            fingers = contact.copy()
+            fingers[thumb] = False
+            if not fingers.any():
+                return "no_opposition", None
+            mean = normal[fingers].mean(axis=0)
+            mean /= max(np.linalg.norm(mean), 1e-9)
+            if float(normal[thumb] @ mean) > self.cfg.opposition:
+                return "no_opposition", None
+        return None, ContactInfo(point, normal, dist_out, uv, depth)
+
+    def _collision(self, d: mujoco.MjData, contact: np.ndarray) -> tuple[str | None, float]:
+        """The hand contacts' worst collision reason (the earliest of :data:`REASONS`; None)
+        and the deepest penetration of a non-contacting hand geom [m]."""
+        cfg = self.cfg
+        hand, obj, _, pads, _ = self._geoms
         allowed = set(pads[contact].tolist())
         depth = 0.0
         worst: str | None = None
@@ -342,8 +366,12 @@ class Acceptor:
                     reason = "table_penetration"
             if reason and (worst is None or order[reason] < order[worst]):
                 worst = reason
-        if worst:
-            return worst, None
+        return worst, depth
+
+    def _pad_contacts(self, d: mujoco.MjData, contact: np.ndarray, normals):
+        """(reason, None) for a pad off its contract, else (None, (points from the object's
+        rest position, normals, pad distances, pad uv)).  # (F, 3), (F, 3), (F,), (F, 2)"""
+        cfg, sc = self.cfg, self.scene
         n_f = len(contact)
         obj_pos = sc.object_rest_pose[:3]
         point, normal = np.zeros((n_f, 3)), np.zeros((n_f, 3))
@@ -365,16 +393,4 @@ class Acceptor:
             uv[f] = rel[:2]
             point[f] = p - obj_pos
             normal[f] = self.surface.nearest((point[f] + 0.005 * normals[f])[None]).normal[0]
-        if mode == "push" and np.any(normal[contact, 2] > _SIDE_NZ):
-            return "not_side", None
-        if mode in GRASP_MODES:
-            thumb = n_f - 1
-            fingers = contact.copy()
-            fingers[thumb] = False
-            if not fingers.any():
-                return "no_opposition", None
-            mean = normal[fingers].mean(axis=0)
-            mean /= max(np.linalg.norm(mean), 1e-9)
-            if float(normal[thumb] @ mean) > cfg.opposition:
-                return "no_opposition", None
-        return None, ContactInfo(point, normal, dist_out, uv, depth)
+        return None, (point, normal, dist_out, uv)

@@ -66,7 +66,7 @@ def repair(
         Repaired wrist, finger joints and the number of steps taken.
     """
     sc, m = acceptor.scene, acceptor.model
-    hand, obj, _, pads, _ = acceptor._geoms
+    pads = acceptor._geoms[3]
     dofs = np.concatenate([sc.wrist_dof_adr, sc.finger_dof_adr])
     jids = np.array([m.dof_jntid[i] for i in dofs])
     lo = np.where(m.jnt_limited[jids], m.jnt_range[jids, 0], -np.inf)
@@ -76,41 +76,14 @@ def repair(
     steps = 0
     for _ in range(cfg.repair_iters if iters is None else iters):
         d = acceptor.set(x[:6], x[6:])
-        rows, res, wts = [], [], []
-        for c in d.contact[: d.ncon]:
-            g1, g2 = int(c.geom[0]), int(c.geom[1])
-            if not (hand[g1] or hand[g2]):
-                continue
-            mine = g1 if hand[g1] else g2
-            other = g2 if hand[g1] else g1
-            margin = -cfg.pad_depth / 2 if (mine in allowed and obj[other]) else _CLEAR
-            if c.dist >= margin:
-                continue
-            n = c.frame[:3]
-            j1 = _point_jac(m, d, int(m.geom_bodyid[g1]), c.pos, dofs)
-            j2 = _point_jac(m, d, int(m.geom_bodyid[g2]), c.pos, dofs)
-            rows.append(n @ (j2 - j1))
-            res.append(margin - c.dist)
-            wts.append(_PENALTY_WEIGHT)
+        rows, res, wts = _penetration_rows(acceptor, cfg, d, allowed, dofs)
         pad_error = 0.0
         for f in np.flatnonzero(contact):
             site = int(sc.pad_site_ids[f])
             pad_error = max(pad_error, float(np.linalg.norm(d.site_xpos[site] - target[f])))
         if not rows and pad_error < _PAD_SETTLED:
             break
-        for f in np.flatnonzero(contact):
-            site = int(sc.pad_site_ids[f])
-            body = int(m.site_bodyid[site])
-            pos, z = d.site_xpos[site], d.site_xmat[site].reshape(3, 3)[:, 2]
-            behind = pos - cfg.align_depth * z
-            for point, goal, w in (
-                (pos, target[f], 1.0),
-                (behind, target[f] + cfg.align_depth * normal[f], cfg.align_weight),
-            ):
-                jac = _point_jac(m, d, body, point, dofs)
-                rows.extend(jac)
-                res.extend(goal - point)
-                wts.extend([w] * 3)
+        _add_pad_rows(acceptor, cfg, d, (contact, target, normal), dofs, (rows, res, wts))
         jac, r, w2 = np.asarray(rows), np.asarray(res), np.asarray(wts) ** 2
         h = jac.T @ (w2[:, None] * jac) + _DAMPING * np.eye(len(dofs))
         dx = np.linalg.solve(h, jac.T @ (w2 * r))
@@ -119,3 +92,52 @@ def repair(
         x = np.clip(x + dx, lo, hi)
         steps += 1
     return x[:6], x[6:], steps
+
+
+def _penetration_rows(
+    acceptor: Acceptor, cfg, d: mujoco.MjData, allowed: set[int], dofs: np.ndarray
+) -> tuple[list, list, list]:
+    """Jacobian rows, residuals [m] and weights of the hand contacts below their margins:
+    ``-pad_depth / 2`` for an ``allowed`` (contacting) pad geom on the object, ``_CLEAR``
+    for every other hand contact."""
+    m = acceptor.model
+    hand, obj = acceptor._geoms[0], acceptor._geoms[1]
+    rows, res, wts = [], [], []
+    for c in d.contact[: d.ncon]:
+        g1, g2 = int(c.geom[0]), int(c.geom[1])
+        if not (hand[g1] or hand[g2]):
+            continue
+        mine = g1 if hand[g1] else g2
+        other = g2 if hand[g1] else g1
+        margin = -cfg.pad_depth / 2 if (mine in allowed and obj[other]) else _CLEAR
+        if c.dist >= margin:
+            continue
+        n = c.frame[:3]
+        j1 = _point_jac(m, d, int(m.geom_bodyid[g1]), c.pos, dofs)
+        j2 = _point_jac(m, d, int(m.geom_bodyid[g2]), c.pos, dofs)
+        rows.append(n @ (j2 - j1))
+        res.append(margin - c.dist)
+        wts.append(_PENALTY_WEIGHT)
+    return rows, res, wts
+
+
+def _add_pad_rows(acceptor: Acceptor, cfg, d: mujoco.MjData, pads, dofs, system) -> None:
+    """Appends to ``system`` (rows, residuals, weights) the rows that pull every contacting
+    pad onto its target and a point behind it onto the target's normal line (alignment);
+    ``pads`` is (contacting fingers (F,), targets (F, 3), normals (F, 3))."""
+    sc, m = acceptor.scene, acceptor.model
+    contact, target, normal = pads
+    rows, res, wts = system
+    for f in np.flatnonzero(contact):
+        site = int(sc.pad_site_ids[f])
+        body = int(m.site_bodyid[site])
+        pos, z = d.site_xpos[site], d.site_xmat[site].reshape(3, 3)[:, 2]
+        behind = pos - cfg.align_depth * z
+        for point, goal, w in (
+            (pos, target[f], 1.0),
+            (behind, target[f] + cfg.align_depth * normal[f], cfg.align_weight),
+        ):
+            jac = _point_jac(m, d, body, point, dofs)
+            rows.extend(jac)
+            res.extend(goal - point)
+            wts.extend([w] * 3)

@@ -47,8 +47,9 @@ from stages.held_states.stage import _scene_tools
 from stages.held_states.states import FingerprintMismatch, mismatch_message
 from stages.release.config import ReleaseConfig
 from stages.release.masks import all_masks, expand_mask, mask_name
-from stages.release.selectors import make_selector, pair_key, render_prompt
+from stages.release.selectors import Selection, make_selector, pair_key, render_prompt
 from stages.release.trials import HeldStart, MaskStats, TrialScene, run_trial
+from stages.sim.hand_spec import HandSpec
 
 __all__ = [
     "MASK_TABLE",
@@ -340,33 +341,47 @@ def finalize(
             (out_dir / "prompts").mkdir(exist_ok=True)
             (out_dir / "prompts" / f"{name}.md").write_text(prompt)
             pick = selector.select(task_a, task_b, mine)
-            finger_mask = np.array([c == "1" for c in pick.mask])
-            am = expand_mask(hand, finger_mask)
-            layout = hand.action_layout()
-            stats = next(s for s in mine if s.mask == pick.mask)
-            doc = {
-                "task_a": task_a,
-                "task_b": task_b,
-                "selector": cfg.selector.kind,
-                "mask": pick.mask,
-                "score": pick.score,
-                "why": pick.why,
-                "fingers": list(fingers),
-                "task_a_fingers": [f for f, m in zip(fingers, finger_mask, strict=True) if m],
-                "task_b_fingers": [f for f, m in zip(fingers, finger_mask, strict=True) if not m],
-                "action_layout": list(layout),
-                "task_a_action_mask": am.task_a.astype(int).tolist(),
-                "task_b_action_mask": am.task_b.astype(int).tolist(),
-                "task_a_actions": [n for n, m in zip(layout, am.task_a, strict=True) if m],
-                "task_b_actions": [n for n, m in zip(layout, am.task_b, strict=True) if m],
-                "stats": {
-                    k: (None if isinstance(v, float) and not np.isfinite(v) else v)
-                    for k, v in stats._asdict().items()
-                    if k not in ("skill", "mask")
-                },
-            }
+            doc = _mask_doc(cfg, hand, task_a, task_b, pick, mine)
             path = out_dir / "masks" / name / "mask.json"
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(doc, indent=2, allow_nan=False))
             chosen[pair_key(task_a, task_b)] = pick.mask
     return chosen
+
+
+def _mask_doc(
+    cfg: ReleaseConfig,
+    hand: HandSpec,
+    task_a: str,
+    task_b: str,
+    pick: Selection,
+    mine: Sequence[MaskStats],
+) -> dict[str, Any]:
+    """The mask.json of a task pair: the selector's ``pick`` among the (skill ``task_a``)
+    statistics ``mine``, as fingers, action layout and action masks of ``hand``."""
+    fingers = hand.finger_names
+    finger_mask = np.array([c == "1" for c in pick.mask])
+    am = expand_mask(hand, finger_mask)
+    layout = hand.action_layout()
+    stats = next(s for s in mine if s.mask == pick.mask)
+    return {
+        "task_a": task_a,
+        "task_b": task_b,
+        "selector": cfg.selector.kind,
+        "mask": pick.mask,
+        "score": pick.score,
+        "why": pick.why,
+        "fingers": list(fingers),
+        "task_a_fingers": [f for f, m in zip(fingers, finger_mask, strict=True) if m],
+        "task_b_fingers": [f for f, m in zip(fingers, finger_mask, strict=True) if not m],
+        "action_layout": list(layout),
+        "task_a_action_mask": am.task_a.astype(int).tolist(),
+        "task_b_action_mask": am.task_b.astype(int).tolist(),
+        "task_a_actions": [n for n, m in zip(layout, am.task_a, strict=True) if m],
+        "task_b_actions": [n for n, m in zip(layout, am.task_b, strict=True) if m],
+        "stats": {
+            k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+            for k, v in stats._asdict().items()
+            if k not in ("skill", "mask")
+        },
+    }

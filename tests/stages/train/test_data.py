@@ -80,3 +80,17 @@ def test_contact_arrays_add_unsynthesized_push_configs_outside_heldout(upstream)
             ("box", "can_small", "book"),
             ContactSampling(16, 0.7, all_push_configs=True),
         )
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"rotations": 0}, "rotations must be >= 1"),
+        ({"rotations": 2}, "needs hand_pos"),
+        ({"push_distance": 0.0}, "push_distance must be > 0"),
+    ],
+)
+def test_contact_sampling_rejects_bad_options_before_reading_anything(kw, match):
+    with pytest.raises(DataError, match=match):
+        ContactSampling(16, 0.7, **kw)
+    assert ContactSampling(16, 0.7, rotations=2, hand_pos=np.zeros(3)).rotations == 2

@@ -58,6 +58,7 @@ def test_stage_writes_every_model_deterministically(upstream, tmp_path):
     assert ma["timings"]["stage"]["train_time_s"]["dexmove"] > 0
 
 
+
 def test_models_trained_side_by_side_equal_one_worker_runs(upstream, tmp_path):
     import shutil
 
