@@ -25,6 +25,7 @@ acts throughout. After ``settle_seconds`` without pushes the trial is judged:
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import mujoco
@@ -70,7 +71,8 @@ class TrialOutcome(NamedTuple):
     free_range: float = float("nan")
 
 
-class HeldStart(NamedTuple):
+@dataclass(frozen=True)
+class HeldStart:
     """The held state a trial starts from.
 
     Attributes:
@@ -84,7 +86,8 @@ class HeldStart(NamedTuple):
     fingerprint: str
 
 
-class TrialScene(NamedTuple):
+@dataclass(frozen=True)
+class TrialScene:
     """The scene a trial runs in.
 
     Attributes:
