@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from stages.train.data import (
+    ContactSampling,
     DataError,
     contact_arrays,
     push_goal,
@@ -51,9 +52,9 @@ def test_contact_arrays_add_unsynthesized_push_configs_outside_heldout(upstream)
     synth = sorted((upstream / "synthesize").glob("shard-*"))
     cont = sorted((upstream / "contacts").glob("shard-*"))
     objects = object_dirs(sorted((upstream / "decompose").glob("shard-*")))
-    args = (synth, cont, objects, ("box",), 16, 0.7)
-    old = contact_arrays(*args)
-    new = contact_arrays(*args, all_push_configs=True, push_distance=0.07)
+    args = (synth, cont, objects, ("box",))
+    old = contact_arrays(*args, ContactSampling(16, 0.7))
+    new = contact_arrays(*args, ContactSampling(16, 0.7, all_push_configs=True, push_distance=0.07))
     n = len(old.config_id)
     assert old.synthesized.all() and new.synthesized[:n].all()
     for a, b in zip(old, new, strict=True):  # the synthesized samples are unchanged
@@ -77,7 +78,19 @@ def test_contact_arrays_add_unsynthesized_push_configs_outside_heldout(upstream)
             cont,
             objects,
             ("box", "can_small", "book"),
-            16,
-            0.7,
-            **{"all_push_configs": True},
+            ContactSampling(16, 0.7, all_push_configs=True),
         )
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"rotations": 0}, "rotations must be >= 1"),
+        ({"rotations": 2}, "needs hand_pos"),
+        ({"push_distance": 0.0}, "push_distance must be > 0"),
+    ],
+)
+def test_contact_sampling_rejects_bad_options_before_reading_anything(kw, match):
+    with pytest.raises(DataError, match=match):
+        ContactSampling(16, 0.7, **kw)
+    assert ContactSampling(16, 0.7, rotations=2, hand_pos=np.zeros(3)).rotations == 2
