@@ -71,6 +71,7 @@ stages:
     deps:
       - pipeline
       - stages/held_states
+      - stages/held
       - stages/sim
       - stages/contacts
       - stages/decompose
@@ -94,10 +95,10 @@ stages:
       - pipeline
       - stages/release
       - stages/held_states
+      - stages/held
       - stages/contacts
       - stages/decompose
       - stages/sim
-      - stages/ik
       - assets/hands
       - data/decompose
       - data/contacts

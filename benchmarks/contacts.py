@@ -205,7 +205,8 @@ def _grasp_fit(cfg, scene, surface, rng):
     ``PINCH_STANDOFF`` off the surface, a flat face's ``FLAT_STANDOFF``, otherwise ``STANDOFF``
     (where the curl closure starts)."""
     from stages.contacts.grasp import FLAT_STANDOFF, PINCH_STANDOFF, STANDOFF
-    from stages.contacts.sampling import Sample, _flat_axes, _grasp_start_pose
+    from stages.contacts.sample import Sample
+    from stages.contacts.sampling import _flat_axes, _grasp_start_pose
 
     wrist, q, placed, point, normal, flat = _grasp_start_pose(
         cfg, scene, surface, rng, _flat_axes(surface)
@@ -218,7 +219,7 @@ def _grasp_fit(cfg, scene, surface, rng):
 def _solver_table(args, cfg, mode, name, scene, surface, acc) -> None:
     """Batched vs mink on identical sampled targets of one mode, at that mode's iteration cap."""
     from pipeline.registry import item_rng
-    from stages.contacts.sampling import sample_targets
+    from stages.contacts.draw import sample_targets
     from stages.contacts.solve import solve_samples
 
     mcfg = cfg.for_mode(mode)
@@ -272,7 +273,7 @@ def _stage_benchmark(args) -> None:
     from stages.contacts.chunk import WorkItem, object_context, run_chunk
     from stages.contacts.config import ContactsConfig
     from stages.decompose import stage as _decompose  # noqa: F401  (registers it)
-    from stages.decompose.stage import object_dirs
+    from stages.decompose.reader import object_dirs
 
     root = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:

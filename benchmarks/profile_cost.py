@@ -126,7 +126,7 @@ def per_item_settings(sections: dict) -> dict:
 def raw_step_rate(xml: Path, sections: dict) -> float:
     """Raw mj_step per CPU-second of the contacts scene (hand, table, object), at rest."""
     from pipeline.runner import load_configs
-    from stages.contacts.config import scene_from_config
+    from stages.sim.scene_config import scene_from_config
 
     cfg = load_configs(sections, ["contacts"])["contacts"]
     model = scene_from_config(cfg, str(xml)).model

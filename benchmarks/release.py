@@ -27,12 +27,13 @@ import numpy as np
 
 from pipeline.runner import RunSpec, run_stage
 from stages.contacts.config import SceneConfig
-from stages.decompose.stage import object_dirs
+from stages.decompose.reader import object_dirs
+from stages.held.scene import scene_tools
+from stages.held.states import restore_state
 from stages.held_states.config import HeldStatesConfig
 from stages.held_states.library import GraspConfigs
 from stages.held_states.seed_grasps import seed_grasps
-from stages.held_states.stage import _scene_tools, plan_items, run_attempts
-from stages.held_states.states import restore_state
+from stages.held_states.stage import plan_items, run_attempts
 from stages.release.config import TrialParams
 from stages.release.masks import all_masks
 from stages.release.trials import run_trial
@@ -47,7 +48,7 @@ def held_states(tmp: Path, count: int):
     objects = object_dirs([rep.path])
     scene_cfg = SceneConfig()
     xml = str(objects["ball"] / "object.xml")
-    scene, fmap, fingerprint = _scene_tools(scene_cfg, xml)
+    scene, fmap, fingerprint = scene_tools(scene_cfg, xml)
     g = seed_grasps(scene, "sphere", (0.0365,), count, np.random.default_rng(0), standoff=0.006)
     grasps = {"ball": GraspConfigs(np.arange(count), g.hand_q, g.object_pose, g.in_contact)}
     cfg = HeldStatesConfig(skills=("GraspBall",), max_attempts=count, chunk_size=count)

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 import stages.synthesize.stage as synth  # noqa: E402
 from pipeline.executors import LocalExecutor, SerialExecutor  # noqa: E402
 from pipeline.runner import RunSpec, load_configs, load_upstream, run_stage, stage_params_hash  # noqa: E402
-from stages.decompose.stage import object_dirs  # noqa: E402
+from stages.decompose.reader import object_dirs  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 FULL_TRAJECTORIES = 2_000_000

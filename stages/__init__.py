@@ -3,9 +3,10 @@
 Importing this package registers every stage with :mod:`pipeline.registry`. Shared domain code
 lives in subpackages that register nothing: ``stages.sim`` (hand spec, scene builder, tactile
 pads, MCAP episodes), ``stages.ik`` (IK solvers), ``stages.policies`` (networks),
-``stages.datasets`` (the episode format) and ``stages.relocation`` (the tabletop relocation task:
-harness, scripted controller, planar geometry); each is part of the code version of every
-stage whose package imports it (transitively).
+``stages.datasets`` (the episode format), ``stages.relocation`` (the tabletop relocation task:
+harness, scripted controller, planar geometry, placement and pinch fits) and ``stages.held``
+(held states: skills, scenes, fingerprints, exact restore, recording); each is part of the
+code version of every stage whose package imports it (transitively).
 """
 
 import importlib
@@ -18,6 +19,7 @@ SHARED_CODE = (
     "stages/datasets",
     "stages/policies",
     "stages/relocation",
+    "stages/held",
 )
 declare_shared_code(*SHARED_CODE)
 

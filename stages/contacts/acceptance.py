@@ -30,8 +30,8 @@ import numpy as np
 from stages.contacts.config import GRASP_MODES
 from stages.contacts.filters import finger_models
 from stages.contacts.quality import epsilon_quality
-from stages.contacts.surface import ObjectSurface, nearest_hulls
 from stages.sim.scene import Scene
+from stages.sim.surface import ObjectSurface, nearest_hulls
 
 __all__ = ["REASONS", "Acceptor", "ContactInfo"]
 
@@ -73,7 +73,7 @@ class Acceptor:
 
     Args:
         cfg: the contacts config (tolerances).
-        scene: the object scene built by :func:`stages.contacts.config.scene_from_config`.
+        scene: the object scene built by :func:`stages.sim.scene_config.scene_from_config`.
         surface: surface queries of the same object.
         reference: the reference path (same results, more work): :meth:`first_touch` and
             :meth:`blocked` query contacts with :meth:`set` (the full position stage) rather

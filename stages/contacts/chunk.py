@@ -10,6 +10,7 @@ samples too (:mod:`stages.contacts.grasp_sampler`).
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from functools import lru_cache
 from pathlib import Path
@@ -20,12 +21,13 @@ import numpy as np
 
 from pipeline.registry import item_rng
 from stages.contacts.acceptance import Acceptor
-from stages.contacts.config import GRASP_MODES, ContactsConfig, scene_from_config
+from stages.contacts.config import GRASP_MODES, ContactsConfig
+from stages.contacts.draw import sample_targets
 from stages.contacts.grasp_sampler import sample_grasps
 from stages.contacts.repair import repair
-from stages.contacts.sampling import sample_targets
 from stages.contacts.solve import solve_samples
-from stages.contacts.surface import ObjectSurface
+from stages.sim.scene_config import scene_from_config
+from stages.sim.surface import ObjectSurface
 
 __all__ = ["ChunkResult", "WorkItem", "object_context", "run_chunk"]
 
@@ -66,8 +68,6 @@ def run_chunk(
     """Process one chunk (see the module docstring). ``reference``: the reference path of
     the grasp sampler and the collision queries (same result, slower; for benchmarks and
     tests)."""
-    import time
-
     t0 = time.perf_counter()
     scene, surface, acc = object_context(cfg, item.object_xml)
     if reference:

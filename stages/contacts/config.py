@@ -1,19 +1,17 @@
 """Configuration of the contacts stage (frozen dataclasses validated by field metadata).
 
 The nested ``table`` and ``sim`` sections mirror :class:`stages.sim.scene.TableParams` and
-:class:`stages.sim.scene.SimParams`; downstream stages rebuild the same scene with
-:func:`scene_from_config`.
+:class:`stages.sim.scene.SimParams`; downstream stages rebuild the same scene from
+:attr:`ContactsConfig.scene` with :func:`stages.sim.scene_config.scene_from_config`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from pathlib import Path
 
 from pipeline.config import check_metadata, param
-from stages.sim.hand_spec import load_hand_spec
-from stages.sim.scene import Scene, SimParams, TableParams, build_scene
+from stages.sim.scene import SimParams, TableParams
 
 __all__ = [
     "GRASP_MODES",
@@ -23,7 +21,6 @@ __all__ = [
     "SceneConfig",
     "SimConfig",
     "TableConfig",
-    "scene_from_config",
 ]
 
 MODES = ("push", "grasp", "hold")
@@ -253,15 +250,3 @@ class ContactsConfig:
     def scene(self) -> SceneConfig:
         """The scene part of this config."""
         return SceneConfig(hand=self.hand, table=self.table, sim=self.sim)
-
-
-def scene_from_config(cfg: ContactsConfig | SceneConfig, object_xml: Path | None) -> Scene:
-    """Build the contacts stage's scene (object at rest at the table centre, no goal marker).
-
-    Args:
-        cfg: the contacts config (or its :attr:`ContactsConfig.scene`).
-        object_xml: object.xml of a decompose artifact, or None for the empty table.
-    """
-    return build_scene(
-        load_hand_spec(cfg.hand), object_xml, cfg.table.params(), cfg.sim.params(), goal=False
-    )

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stages.contacts.surface import ObjectSurface
+from stages.sim.surface import ObjectSurface
 
 __all__ = ["flat_axes"]
 

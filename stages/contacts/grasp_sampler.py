@@ -39,9 +39,9 @@ from stages.contacts.grasp import (
     squeezable,
 )
 from stages.contacts.grasp import STANDOFFS as GRASP_STANDOFFS
+from stages.contacts.sample import Sample
 from stages.contacts.sampling import (
     _CLEAR_MARGIN,
-    Sample,
     _flat_axes,
     _grasp_start_pose,
     pad_frames,

@@ -20,12 +20,10 @@ from __future__ import annotations
 import weakref
 from collections.abc import Callable
 from functools import lru_cache
-from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stages.contacts.config import GRASP_MODES
 from stages.contacts.faces import flat_axes
 from stages.contacts.grasp import (
     PINCH_ELEVATION,
@@ -36,35 +34,18 @@ from stages.contacts.grasp import (
 )
 from stages.contacts.grasp import STANDOFFS as GRASP_STANDOFFS
 from stages.contacts.grasp import TWIST as GRASP_TWIST
-from stages.contacts.hand import hand_scene, ik_problem, wrist_from_pose
-from stages.contacts.surface import ObjectSurface
+from stages.contacts.sample import Sample
 from stages.ik import forward_points
+from stages.ik.hand import hand_scene, ik_problem, wrist_from_pose
 from stages.sim.scene import Scene
+from stages.sim.surface import ObjectSurface
 
-__all__ = ["Sample", "sample_targets"]
+__all__ = ["pad_frames", "sample_push"]
 
 _PUSH_ELEVATION = (0.0, np.radians(35.0))
 _MIN_SPACING = 0.02  # [m] between two contacting pads' targets (pads are 13 mm wide)
 _CLEAR_MARGIN = 0.001  # [m] a free finger's pad this much beyond the clearance stays fitted
 _PROJECT_OUT = 0.02  # [m] step out along the normal before projecting a perturbed target
-
-
-class Sample(NamedTuple):
-    """One sampled contact problem.
-
-    Attributes:
-        wrist: sampled wrist joint values (start and regulariser reference).  # (6,)
-        q: finger joints at the start, spec.finger_joints order [rad].  # (J,)
-        contact: which fingers must touch.  # (F,)
-        target: pad-centre target per finger, world [m] (unused where not contacting).  # (F, 3)
-        normal: outward surface normal at the target, world.  # (F, 3)
-    """
-
-    wrist: np.ndarray
-    q: np.ndarray
-    contact: np.ndarray
-    target: np.ndarray
-    normal: np.ndarray
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -105,39 +86,15 @@ def pad_frames(hand: str, wrist: np.ndarray, q: np.ndarray) -> tuple[np.ndarray,
     return centre, (centre - behind) / 0.02
 
 
-def sample_targets(
+def sample_push(
     cfg,
-    mode: str,
     scene: Scene,
     surface: ObjectSurface,
     rng: np.random.Generator,
     blocked: Callable[[np.ndarray, np.ndarray], bool] | None = None,
     tries: int = 16,
-    acceptor=None,
 ) -> Sample:
-    """Draw one sample (see the module docstring).
-
-    Args:
-        cfg: the contacts config.
-        mode: "push", "grasp" or "hold" (the grasp sampler with the hold mode's parameters:
-            :meth:`~stages.contacts.config.ContactsConfig.sampling`).
-        scene: the object scene (object at rest; defines the object frame).
-        surface: surface queries of the object.
-        rng: the sample's generator.
-        blocked: ``blocked(wrist, q)`` is True for a start pose that is plainly infeasible
-            (the hand in the table or deep in the object); such wrist poses are redrawn.
-        tries: most wrist poses drawn before the last one is kept anyway.
-        acceptor: the object scene's :class:`stages.contacts.acceptance.Acceptor` (grasp mode
-            closes the fingers with its collision queries); built here if None.
-    """
-    if mode in GRASP_MODES:
-        if acceptor is None:
-            from stages.contacts.acceptance import Acceptor
-
-            acceptor = Acceptor(cfg, scene, surface)
-        from stages.contacts.grasp_sampler import sample_grasps
-
-        return sample_grasps(cfg, mode, scene, surface, [rng], blocked, acceptor, tries)[0]
+    """Draw one push-mode sample (:func:`stages.contacts.draw.sample_targets` with ``push``)."""
     for _ in range(tries):
         wrist, q = _push_start_pose(cfg, scene, surface, rng)
         if blocked is None or not blocked(wrist, q):

@@ -1,7 +1,7 @@
 """IK of sampled contact problems: the batched solver or the mink loop, on the same objective.
 
 Per sample the objective has a pad-centre and an alignment target per contacting finger (see
-:mod:`stages.contacts.hand`) and a posture regulariser: wrist toward the sample's sampled wrist,
+:mod:`stages.ik.hand`) and a posture regulariser: wrist toward the sample's sampled wrist,
 contacting finger joints toward neutral. Only the pad targets decide convergence. Non-contacting
 fingers are not optimised and keep their sampled joint values.
 
@@ -19,9 +19,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from stages.contacts.hand import hand_scene, ik_problem
-from stages.contacts.sampling import Sample
+from stages.contacts.sample import Sample
 from stages.ik import IKProblem, solve_batched, solve_mink
+from stages.ik.hand import hand_scene, ik_problem
 
 __all__ = ["Solution", "problem_for", "solve_grasp_fits", "solve_samples", "targets_for"]
 

@@ -22,7 +22,7 @@ from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput
 from stages.contacts.chunk import WorkItem, run_chunk
 from stages.contacts.config import GRASP_MODES, LATE_MODES, ContactsConfig
 from stages.contacts.table import write_contacts
-from stages.decompose.stage import INDEX_FILE, object_dirs
+from stages.decompose.reader import INDEX_FILE, object_dirs
 from stages.sim.hand_spec import load_hand_spec
 
 __all__ = ["Contacts", "ContactsInputError", "plan_items"]

@@ -29,12 +29,10 @@ from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput
 from stages.decompose.config import DecomposeConfig
 from stages.decompose.core import decompose_object, source_key
 from stages.decompose.mesh import MeshError
+from stages.decompose.reader import INDEX_FILE, OBJECTS_DIR
 from stages.decompose.sources import ObjectSource, list_sources
 
-__all__ = ["Decompose", "OBJECTS_DIR", "INDEX_FILE", "held_out_ids", "object_dirs"]
-
-OBJECTS_DIR = "objects"
-INDEX_FILE = "objects.json"
+__all__ = ["Decompose"]
 
 
 @register
@@ -121,26 +119,3 @@ def _one_line(object_id: str, exc: Exception) -> str:
     """'<object id>: <problem>' on one line (the problem names the file)."""
     msg = " ".join(str(exc).split())
     return msg if msg.startswith(f"{object_id}/") else f"{object_id}: {msg}"
-
-
-def object_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:
-    """Object id -> its directory, across an upstream decompose artifact's shards."""
-    out: dict[str, Path] = {}
-    for d in shard_dirs:
-        index = json.loads((d / INDEX_FILE).read_text())
-        for object_id in sorted(index):
-            out[object_id] = d / OBJECTS_DIR / object_id
-    return out
-
-
-def held_out_ids(heldout: Sequence[str], shard_dirs: Sequence[Path]) -> tuple[str, ...]:
-    """The held-out objects and every scaled variant of one (``decompose.scales``): what no
-    model may train on. ``heldout`` first, then the variants in index order."""
-    base = set(heldout)
-    out = list(heldout)
-    for d in shard_dirs:
-        index = json.loads((d / INDEX_FILE).read_text())
-        for object_id in sorted(index):
-            if index[object_id].get("base_id", object_id) in base and object_id not in out:
-                out.append(object_id)
-    return tuple(out)

@@ -29,10 +29,10 @@ import torch
 from stages.policies import ContactPolicy
 from stages.relocation.carry import CarryPlanner, wrist_turn_feasible
 from stages.relocation.harness import Chunk, EvaluationError, Planner, Simulation
+from stages.relocation.pinch import PinchFitter
+from stages.relocation.placement import PadProjector
 from stages.relocation.planners import METHOD_MODELS
 from stages.sim.scene import Scene
-from stages.train.pinch import PinchFitter
-from stages.train.placement import PadProjector
 
 __all__ = ["CLOSING_METHODS", "CloseFirst", "place_hand", "placement_rank", "required_models"]
 
@@ -126,10 +126,10 @@ def place_hand(
     """The best of ``candidates`` sampled placements (wrist 6 + joints), approached.  # (28,)
 
     With a ``projector`` every sample's pads are first projected onto the object by IK
-    (:class:`~stages.train.placement.PadProjector`, the method's post-processing) and backed
+    (:class:`~stages.relocation.placement.PadProjector`, the method's post-processing) and backed
     off until no hand link sinks deeper than ``penetration_limit``. With a ``fitter`` every
     sample is also refitted into a thumb-versus-fingers pinch
-    (:class:`~stages.train.pinch.PinchFitter`) and backed off alike; both versions compete.
+    (:class:`~stages.relocation.pinch.PinchFitter`) and backed off alike; both versions compete.
     Placements within ``penetration_limit`` (into the object, the table, or one finger into
     another: :meth:`Simulation.self_penetration`) beat deeper ones; then pinches (the fitter's
     kinematic check: thumb and a finger on the surface, opposed) whose wrist can make the turn

@@ -40,9 +40,8 @@ from pipeline.registry import (
     item_seed,
     register,
 )
-from stages.contacts.config import scene_from_config
 from stages.datasets import EpisodeDataset
-from stages.decompose.stage import held_out_ids, object_dirs
+from stages.decompose.reader import held_out_ids, object_dirs
 from stages.evaluate import policies
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import (
@@ -57,25 +56,16 @@ from stages.relocation import planners
 from stages.relocation.contact import ContactConfig, planar_yaw
 from stages.relocation.geometry import goal_in_start_frame, goal_offset
 from stages.relocation.harness import EvaluationError, Rollout, Simulation, Task, sample_goal
+from stages.relocation.pinch import PinchFitter
+from stages.relocation.placement import PadProjector
 from stages.relocation.scripted import scripted_controller
 from stages.sim.episode_mcap import write_episode_mcap
-from stages.synthesize.config import SynthesizeConfig
-from stages.synthesize.stage import push_configs
-from stages.train.data import object_points
-from stages.train.demos import grasp_configs
-from stages.train.pinch import PinchFitter
-from stages.train.placement import PadProjector
+from stages.sim.scene_config import scene_from_config
+from stages.sim.surface import object_points
+from stages.synthesize.reader import SynthesizeConfig, push_configs
+from stages.train.reader import grasp_configs, model_dirs
 
-__all__ = ["Evaluate", "model_dirs"]
-
-
-def model_dirs(train_shards: Sequence[Path]) -> dict[str, Path]:
-    """Model name -> checkpoint directory over the train artifact's shards."""
-    out = {}
-    for d in train_shards:
-        for cfg in sorted((Path(d) / "models").glob("*/config.json")):
-            out[cfg.parent.name] = cfg.parent
-    return out
+__all__ = ["Evaluate"]
 
 
 @functools.lru_cache(maxsize=8)

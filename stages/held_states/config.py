@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.config import check_metadata, param
-from stages.held_states.skills import SKILLS, SkillError
+from stages.held.skills import SKILLS, SkillError
 
 __all__ = ["DisturbanceParams", "GraspPhases", "HeldStatesConfig", "HeldStatesConfigError"]
 

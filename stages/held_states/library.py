@@ -1,37 +1,33 @@
-"""What the held_states and release stages read: grasp configurations, scenes, held states.
+"""What the held_states and release stages read: grasp configurations and held states.
 
 - :func:`read_grasp_configs` reads the hold- or grasp-mode rows of a contacts artifact (columns
   ``config_id, object_id, mode, hand_q, object_pose, in_contact``) with the contacts stage's
   reader.
-- :func:`skill_scene` builds (and caches per process) the scene of one object exactly as the
-  contacts stage built it, so grasps and held states belong to the same model.
 - :func:`load_held_states` gathers one skill's held states across the shards of a held_states
   artifact.
 """
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from stages.held_states.states import (
+from stages.contacts.reader import ContactsTableError, read_contacts, to_numpy
+from stages.held.states import (
     ARRAY_FIELDS,
     HeldStateLibrary,
     LibraryError,
     load_library,
 )
-from stages.sim.scene import Scene
 
 __all__ = [
     "LIBRARY_DIR",
     "GraspConfigs",
     "load_held_states",
     "read_grasp_configs",
-    "skill_scene",
 ]
 
 LIBRARY_DIR = "held_states"
@@ -58,13 +54,11 @@ def read_grasp_configs(shard_dirs: Sequence[Path], mode: str = "hold") -> dict[s
     """Configurations of one grasp mode (``hold`` or ``grasp``) per object id from a contacts
     artifact's shards.
 
-    Uses the contacts stage's reader (:func:`stages.contacts.table.read_contacts`).
+    Uses the contacts stage's reader (:func:`stages.contacts.reader.read_contacts`).
 
     Raises:
         LibraryError: a shard is missing its table or meta, or has another schema version.
     """
-    from stages.contacts.table import ContactsTableError, read_contacts, to_numpy
-
     try:
         table = read_contacts([Path(d) for d in shard_dirs])
     except ContactsTableError as exc:
@@ -89,24 +83,6 @@ def read_grasp_configs(shard_dirs: Sequence[Path], mode: str = "hold") -> dict[s
             contact[sel].astype(bool),
         )
     return out
-
-
-@functools.lru_cache(maxsize=16)
-def skill_scene(scene_cfg, object_xml: str) -> Scene:
-    """The contacts stage's scene for one object (cached per process).
-
-    Args:
-        scene_cfg: a :class:`stages.contacts.config.SceneConfig` (hashable, frozen).
-        object_xml: the object's object.xml.
-    """
-    from stages.contacts.config import scene_from_config
-
-    return scene_from_config(scene_cfg, Path(object_xml))
-
-
-def fresh_scene(scene_cfg, object_xml: str) -> Scene:
-    """A newly built (uncached) scene; used by the exact-restore and re-check paths."""
-    return skill_scene.__wrapped__(scene_cfg, object_xml)
 
 
 def load_held_states(shard_dirs: Sequence[Path], skill: str) -> HeldStateLibrary:

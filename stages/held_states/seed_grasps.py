@@ -39,8 +39,9 @@ import mujoco
 import numpy as np
 
 from pipeline.registry import item_rng
-from stages.held_states.library import GraspConfigs, skill_scene
-from stages.held_states.skills import get_skill
+from stages.held.scene import skill_scene
+from stages.held.skills import get_skill
+from stages.held_states.library import GraspConfigs
 from stages.ik import IKProblem, TipTarget, solve_batched
 from stages.sim.scene import Scene
 

@@ -7,17 +7,15 @@ tilts), holds and runs the disturbance test (:mod:`stages.held_states.simulate`)
 passes is stored and re-checked in a freshly built model with a jittered push (the re-check is
 recorded, not used to filter). Shard layout::
 
-    held_states/<skill>.npz     states of the shard (stages.held_states.states)
+    held_states/<skill>.npz     states of the shard (stages.held.states)
     attempts.parquet            one row per attempt: skill, config_id, outcome, test results
     mcap/<skill>_<config>.mcap  the disturbance tests of the shard's first ``mcap_samples``
-                                stored states, replayed exactly (stages.held_states.recording)
+                                stored states, replayed exactly (stages.held.recording)
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-import json
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -25,6 +23,8 @@ from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from pipeline.errors import InputError
 from pipeline.registry import (
@@ -36,27 +36,26 @@ from pipeline.registry import (
     item_rng,
     register,
 )
-from stages.contacts.config import GRASP_MODES
-from stages.decompose.stage import object_dirs
-from stages.held_states.config import HeldStatesConfig
-from stages.held_states.library import (
-    LIBRARY_DIR,
-    fresh_scene,
-    read_grasp_configs,
-    skill_scene,
-)
-from stages.held_states.seed_grasps import seed_configs
-from stages.held_states.simulate import FingerMap, disturbance_test, execute_grasp, object_pose
-from stages.held_states.skills import get_skill
-from stages.held_states.states import (
+from stages.contacts.reader import GRASP_MODES
+from stages.decompose.reader import object_dirs
+from stages.held.fingers import object_pose
+from stages.held.recording import MCAP_DIR, EpisodeRecorder
+from stages.held.scene import fresh_scene, scene_parts, scene_tools
+from stages.held.skills import get_skill
+from stages.held.states import (
     ARRAY_FIELDS,
     HeldStateLibrary,
     capture_state,
-    fingerprint_of_parts,
-    model_parts,
     restore_state,
     save_library,
 )
+from stages.held_states.config import HeldStatesConfig
+from stages.held_states.library import (
+    LIBRARY_DIR,
+    read_grasp_configs,
+)
+from stages.held_states.seed_grasps import seed_configs
+from stages.held_states.simulate import disturbance_test, execute_grasp
 
 __all__ = [
     "ATTEMPTS_FILE",
@@ -66,7 +65,6 @@ __all__ = [
     "HeldStatesInputError",
     "plan_items",
     "run_attempts",
-    "scene_parts",
     "seed_configs",
 ]
 
@@ -170,19 +168,6 @@ def plan_items(
     return items
 
 
-@functools.lru_cache(maxsize=16)
-def scene_parts(scene_cfg, object_xml: str) -> str:
-    """JSON of a skill scene's :func:`~stages.held_states.states.model_parts` (cached)."""
-    return json.dumps(model_parts(skill_scene(scene_cfg, object_xml).model), sort_keys=True)
-
-
-@functools.lru_cache(maxsize=16)
-def _scene_tools(scene_cfg, object_xml: str):
-    scene = skill_scene(scene_cfg, object_xml)
-    parts = json.loads(scene_parts(scene_cfg, object_xml))
-    return scene, FingerMap(scene), fingerprint_of_parts(parts)
-
-
 def run_attempts(cfg: HeldStatesConfig, item: HeldItem) -> tuple[list[dict], list[dict]]:
     """Run a chunk of attempts.
 
@@ -190,7 +175,7 @@ def run_attempts(cfg: HeldStatesConfig, item: HeldItem) -> tuple[list[dict], lis
         (attempt rows, stored-state rows): one row per attempt (outcome and test results) and
         one per stored state (arrays for the library).
     """
-    scene, fmap, fingerprint = _scene_tools(item.scene_cfg, item.object_xml)
+    scene, fmap, fingerprint = scene_tools(item.scene_cfg, item.object_xml)
     skill = get_skill(item.skill, cfg.objects.get(item.skill))
     model = scene.model
     phases = cfg.phases
@@ -287,9 +272,6 @@ class HeldStates(Stage):
         return ItemResult(key, bool(stored), reason, record, payload=payload)
 
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
         by_skill: dict[str, list[dict]] = {}
         rows: list[dict] = []
         for r in results:
@@ -338,14 +320,12 @@ class HeldStates(Stage):
 def _write_samples(cfg: HeldStatesConfig, payloads, out_dir: Path) -> list[str]:
     """Re-run the disturbance tests of the shard's first ``cfg.mcap_samples`` stored states
     with an MCAP recorder (exact restore: the same test as the stored one)."""
-    from stages.held_states.recording import MCAP_DIR, EpisodeRecorder
-
     written: list[str] = []
     for skill, _, stored, object_xml, scene_cfg in payloads:
         for s in stored:
             if len(written) >= cfg.mcap_samples:
                 return written
-            scene, fmap, _ = _scene_tools(scene_cfg, object_xml)
+            scene, fmap, _ = scene_tools(scene_cfg, object_xml)
             name = f"{skill}_{s['config_id']:06d}.mcap"
             meta = {
                 "stage": "held_states",

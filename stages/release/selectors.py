@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pipeline.errors import InputError
-from stages.held_states.skills import SKILLS
+from stages.held.skills import SKILLS
 from stages.release.config import TASK_B, SelectorConfig
 from stages.release.masks import MaskError, parse_mask
 from stages.release.trials import MaskStats

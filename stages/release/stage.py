@@ -29,6 +29,8 @@ from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from pipeline.errors import InputError
 from pipeline.registry import (
@@ -40,15 +42,17 @@ from pipeline.registry import (
     item_rng,
     register,
 )
-from stages.decompose.stage import object_dirs
-from stages.held_states.library import load_held_states
-from stages.held_states.skills import SKILLS
-from stages.held_states.stage import _scene_tools
-from stages.held_states.states import FingerprintMismatch, mismatch_message
+from stages.decompose.reader import object_dirs
+from stages.held.recording import MCAP_DIR, EpisodeRecorder
+from stages.held.scene import scene_tools
+from stages.held.skills import SKILLS
+from stages.held.states import FingerprintMismatch, mismatch_message
+from stages.held_states.reader import load_held_states
 from stages.release.config import ReleaseConfig
 from stages.release.masks import all_masks, expand_mask, mask_name
 from stages.release.selectors import make_selector, pair_key, render_prompt
-from stages.release.trials import MaskStats, run_trial
+from stages.release.trials import MaskStats, mask_statistics, run_trial
+from stages.sim.hand_spec import load_hand_spec
 
 __all__ = [
     "MASK_TABLE",
@@ -106,7 +110,7 @@ class Release(Stage):
         for skill in cfg.skills:
             lib = _library(held_dirs, skill)  # a skill without states fails here, clearly
             xml = str(Path(objects[lib.object_id]) / "object.xml")
-            scene, _, fingerprint = _scene_tools(scene_cfg, xml)
+            scene, _, fingerprint = scene_tools(scene_cfg, xml)
             if fingerprint != lib.fingerprint:
                 raise FingerprintMismatch(mismatch_message(skill, lib.parts, scene.model))
             for start in range(0, per_skill, cfg.chunk_size):
@@ -136,9 +140,6 @@ class Release(Stage):
         return ItemResult(key, True, None, record, payload=(item, rows))
 
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
         rows = [row for r in results for row in r.payload[1]]
         pq.write_table(pa.Table.from_pylist(rows), ctx.out_dir / TRIALS_FILE)
         written = _write_samples(ctx.cfg, [r.payload for r in results], ctx.out_dir)
@@ -183,8 +184,6 @@ class Release(Stage):
 
 def _check_choices(cfg: ReleaseConfig, hand_name: str, repo_root: Path) -> None:
     """Validate an external choice file before any trial runs (pairs, masks, min_released)."""
-    from stages.sim.hand_spec import load_hand_spec
-
     hand = load_hand_spec(hand_name)
     selector = make_selector(cfg.selector, hand.finger_names, repo_root)
     pairs = [pair_key(a, b) for a in cfg.skills for b in cfg.task_b]
@@ -201,7 +200,7 @@ def run_item_trial(cfg: ReleaseConfig, item: ReleaseItem, t: int, on_step=None) 
         on_step: per-step callback passed to :func:`stages.release.trials.run_trial`.
     """
     lib = _library(item.held_dirs, item.skill)
-    scene, fmap, model_print = _scene_tools(item.scene_cfg, item.object_xml)
+    scene, fmap, model_print = scene_tools(item.scene_cfg, item.object_xml)
     masks = all_masks(len(scene.hand.fingers))
     rng = item_rng(cfg.seed, item.global_base + t - item.start)
     mask = masks[t // item.trials_per_mask]
@@ -240,14 +239,12 @@ def _write_samples(cfg: ReleaseConfig, payloads: Sequence, out_dir: Path) -> lis
 
     The re-run is the same trial (same seed, exact restore), so its outcome is the row's.
     """
-    from stages.held_states.recording import MCAP_DIR, EpisodeRecorder
-
     written: list[str] = []
     for item, rows in payloads:
         for t, row in zip(range(item.start, item.stop), rows, strict=True):
             if len(written) >= cfg.mcap_samples:
                 return written
-            scene, fmap, _ = _scene_tools(item.scene_cfg, item.object_xml)
+            scene, fmap, _ = scene_tools(item.scene_cfg, item.object_xml)
             name = f"{item.skill}_{row['mask']}_{t:06d}.mcap"
             meta = {
                 "stage": "release",
@@ -284,8 +281,6 @@ def gather_rows(shard_dirs: Sequence[Path]) -> list[dict]:
     Raises:
         ReleaseInputError: a shard lacks its trials table.
     """
-    import pyarrow.parquet as pq
-
     rows: list[dict] = []
     for d in shard_dirs:
         path = Path(d) / TRIALS_FILE
@@ -297,8 +292,6 @@ def gather_rows(shard_dirs: Sequence[Path]) -> list[dict]:
 
 def tables_from_rows(rows: Sequence[dict], joints_per_finger: Sequence[int]) -> list[MaskStats]:
     """Per (skill, mask) statistics from per-trial rows (see :func:`mask_statistics`)."""
-    from stages.release.trials import mask_statistics
-
     return mask_statistics(list(rows), tuple(joints_per_finger))
 
 
@@ -317,11 +310,6 @@ def finalize(
     Returns:
         Pair name -> chosen mask digits.
     """
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    from stages.sim.hand_spec import load_hand_spec
-
     hand = load_hand_spec(hand_name)
     fingers = hand.finger_names
     table = tables_from_rows(rows, [len(f.joints) for f in hand.fingers])

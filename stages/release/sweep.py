@@ -13,7 +13,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from stages.held_states.simulate import FingerMap
+from stages.held.fingers import FingerMap
 from stages.sim.scene import Scene
 
 __all__ = ["FREE_RANGE_SAMPLES", "free_range", "scratch_data"]

@@ -30,9 +30,10 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
-from stages.held_states.simulate import FingerMap, finger_forces, object_pose
-from stages.held_states.states import restore_state
+from stages.held.fingers import FingerMap, finger_forces, object_pose
+from stages.held.states import restore_state
 from stages.release.config import TrialParams
 from stages.release.sweep import FREE_RANGE_SAMPLES, free_range, scratch_data
 from stages.sim.scene import Scene
@@ -214,8 +215,6 @@ def _step_inputs(model: mujoco.MjModel, data: mujoco.MjData, inputs: np.ndarray)
     as ``data.ctrl`` then ``data.xfrc_applied`` (flattened), in C (``mujoco.rollout``: the same
     ``mj_step`` calls a Python loop makes, bit for bit); ``data`` ends in the last step's state.
     """
-    from mujoco import rollout
-
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     x0 = np.empty(mujoco.mj_stateSize(model, full))
     mujoco.mj_getState(model, data, x0, full)
@@ -235,7 +234,7 @@ _INPUTS = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIE
 class _PushCheck:
     """Whether a released finger pushed on the object: at some checked step its total normal
     force on the object (summed over its contacts in contact order, as
-    :func:`stages.held_states.simulate.finger_forces` sums it) was not below ``threshold``.
+    :func:`stages.held.fingers.finger_forces` sums it) was not below ``threshold``.
 
     ``open`` is False once the answer is known (a push seen, or no finger released).
     """

@@ -11,5 +11,8 @@ importing a stage itself:
   carried in the plane while the object slides on the table);
 - :mod:`~stages.relocation.scripted`: the privileged scripted controller (the reference row of
   the evaluation and the expert of train's closed-loop demonstrations): the pinch where the
-  object has a grasp configuration, else a push.
+  object has a grasp configuration, else a push;
+- :mod:`~stages.relocation.placement` and :mod:`~stages.relocation.pinch`: the contact-building
+  policy's placement post-processing (pads projected onto the object; pinch refits), used by
+  train's demonstrations and by evaluate.
 """

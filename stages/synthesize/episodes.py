@@ -9,7 +9,10 @@ import mujoco
 import numpy as np
 
 from stages.datasets import Feature
+from stages.decompose.reader import object_dirs
+from stages.sim.episode_mcap import write_episode_mcap
 from stages.sim.hand_spec import load_hand_spec
+from stages.sim.scene_config import scene_from_config
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.labels import Labels
 from stages.synthesize.push import ContactConfig, PushResult, planar_yaw
@@ -133,10 +136,6 @@ def write_sample_mcaps(ctx, episodes: list[dict[str, Any]]) -> list[Path]:
     """MCAP logs of some episodes under ``ctx.out_dir/mcap`` (for Foxglove)."""
     if not episodes:
         return []
-    from stages.contacts.config import scene_from_config
-    from stages.decompose.stage import object_dirs
-    from stages.sim.episode_mcap import write_episode_mcap
-
     objects = object_dirs(ctx.upstream["decompose"].shard_dirs)
     contacts_cfg = ctx.upstream["contacts"].config
     out = []

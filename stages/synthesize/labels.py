@@ -21,13 +21,12 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from stages.ik import IKProblem, TipTarget, solve_batched
-from stages.sim.scene import Scene
+from stages.ik import solve_batched
+from stages.ik.hand import HandIK
 from stages.sim.tactile import TactilePads
-from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.push import ContactConfig, PushSimulator, planar_yaw
 
-__all__ = ["HandIK", "Labels", "non_slip_tips", "rot_z", "label_push", "hand_ik_problem"]
+__all__ = ["Labels", "non_slip_tips", "rot_z", "label_push"]
 
 
 class Labels(NamedTuple):
@@ -66,32 +65,6 @@ def non_slip_tips(tip0: np.ndarray, obj_pos: np.ndarray, yaw: np.ndarray) -> np.
     rel = tip0 - obj_pos[0]  # (F, 3)
     rz = rot_z(yaw - yaw[0])  # (T, 3, 3)
     return obj_pos[:, None, :] + np.einsum("tij,fj->tfi", rz, rel)
-
-
-class HandIK(NamedTuple):
-    """The IK problem of a scene's hand and the permutations between its dof order and the
-    action-coordinate order (wrist 6 + finger joints) of ``hand_q``."""
-
-    problem: IKProblem
-    qpos_order: np.ndarray  # action coordinate index of each problem dof
-    action_order: np.ndarray  # problem dof index of each action coordinate
-
-
-def hand_ik_problem(scene: Scene, cfg: SynthesizeConfig) -> HandIK:
-    """IK over wrist + finger joints with the pad sites as targets."""
-    m = scene.model
-    qadr = np.concatenate([scene.wrist_qpos_adr, scene.finger_qpos_adr])
-    weights = np.full(len(qadr), cfg.finger_weight)
-    weights[: len(scene.wrist_qpos_adr)] = cfg.wrist_weight
-    targets = tuple(TipTarget("site", int(s)) for s in scene.pad_site_ids)
-    order = np.argsort(qadr)  # the problem wants dof (qpos) order
-    problem = IKProblem(
-        model=m,
-        qpos_indices=qadr[order],
-        targets=targets,
-        posture_weights=weights[order],
-    )
-    return HandIK(problem, order, np.argsort(order))
 
 
 def label_push(

@@ -14,6 +14,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
+from stages.ik.hand import wrist_from_pose, wrist_pose
 from stages.relocation.contact import (
     ContactConfig,
     planar_yaw,
@@ -150,8 +151,6 @@ class PushSimulator:
             ctrl[:, self.wrist_x] += offset * direction[0]
             ctrl[:, self.wrist_y] += offset * direction[1]
             return ctrl
-        from stages.contacts.hand import wrist_from_pose, wrist_pose
-
         wrist0 = np.asarray(start.hand_q[:6], dtype=np.float64)
         rot0, pos0 = wrist_pose(self.scene, wrist0[None])
         pivot0 = np.asarray(start.object_pose[:3], dtype=np.float64)

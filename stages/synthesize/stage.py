@@ -30,11 +30,11 @@ from pipeline.registry import (
     item_rng,
     register,
 )
-from stages.contacts.config import scene_from_config
-from stages.contacts.table import read_contacts, to_numpy
 from stages.datasets import EpisodeDataset, write_episodes
-from stages.decompose.stage import object_dirs
+from stages.decompose.reader import object_dirs
+from stages.ik.hand import hand_ik_problem
 from stages.sim.episode_mcap import write_episode_mcap
+from stages.sim.scene_config import scene_from_config
 from stages.sim.tactile import TactilePads
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.episodes import (
@@ -43,41 +43,11 @@ from stages.synthesize.episodes import (
     episode_arrays,
     write_sample_mcaps,
 )
-from stages.synthesize.labels import hand_ik_problem, label_push
+from stages.synthesize.labels import label_push
 from stages.synthesize.push import ContactConfig, PushSimulator, push_direction
+from stages.synthesize.reader import push_configs
 
-__all__ = ["Synthesize", "Workbench", "push_configs"]
-
-
-def push_configs(upstream: Mapping, cfg: SynthesizeConfig) -> list[ContactConfig]:
-    """Push-mode configurations of the contacts artifact, ``configs_per_object`` per object."""
-    table = read_contacts(upstream["contacts"].shard_dirs)
-    cols = {name: table.column(name).to_pylist() for name in ("config_id", "object_id", "mode")}
-    hand_q = to_numpy(table, "hand_q")
-    pose = to_numpy(table, "object_pose")
-    contact = to_numpy(table, "in_contact").astype(bool)
-    normal = to_numpy(table, "contact_normal_obj")
-    order = np.argsort(np.asarray(cols["config_id"]), kind="stable")
-    taken: Counter = Counter()
-    out = []
-    for i in order:
-        if cols["mode"][i] != "push" or not contact[i].any():
-            continue
-        obj = cols["object_id"][i]
-        if cfg.configs_per_object and taken[obj] >= cfg.configs_per_object:
-            continue
-        taken[obj] += 1
-        out.append(
-            ContactConfig(
-                int(cols["config_id"][i]),
-                obj,
-                hand_q[i],
-                pose[i],
-                contact[i],
-                normal[i].reshape(-1, 3),
-            )
-        )
-    return out
+__all__ = ["Synthesize", "Workbench"]
 
 
 class Workbench:

@@ -30,8 +30,7 @@ import numpy as np
 import torch
 
 from pipeline.registry import item_rng, item_seed
-from stages.contacts.config import scene_from_config
-from stages.decompose.stage import held_out_ids, object_dirs
+from stages.decompose.reader import held_out_ids, object_dirs
 from stages.policies import DexMovePolicy, TrainConfig, Trainer
 from stages.policies.common import config_to_dict
 from stages.relocation.carry import CarryPlanner, grasp_placement
@@ -48,7 +47,8 @@ from stages.relocation.harness import (
 )
 from stages.relocation.planners import make_planner
 from stages.relocation.scripted import PINCH_SQUEEZE
-from stages.synthesize.config import SynthesizeConfig
+from stages.sim.scene_config import scene_from_config
+from stages.synthesize.reader import SynthesizeConfig
 from stages.train import data, demos
 from stages.train.config import TrainStageConfig
 from stages.train.data import SEQ_FEATURES
@@ -56,9 +56,9 @@ from stages.train.demos import (
     Demos,
     commanded_frames,
     fitted_placement,
-    grasp_configs,
     pack_demos,
 )
+from stages.train.reader import grasp_configs
 
 __all__ = ["DAGGER_PARAMS", "TakeoverPlanner", "dagger_round", "dagger_rollouts"]
 

@@ -23,10 +23,10 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from stages.contacts.surface import ObjectSurface
-from stages.contacts.table import read_contacts, to_numpy
+from stages.contacts.reader import read_contacts, to_numpy
 from stages.datasets import EpisodeDataset
 from stages.relocation.geometry import goal_offset, rotate_sample, rotate_windows
+from stages.sim.surface import object_points
 
 __all__ = [
     "SEQ_FEATURES",
@@ -36,7 +36,6 @@ __all__ = [
     "contact_arrays",
     "dexmove_arrays",
     "load_sequences",
-    "object_points",
     "push_goal",
     "tafonet_arrays",
     "window_indices",
@@ -162,26 +161,6 @@ def dexmove_arrays(seq: SequenceArrays, history: int) -> dict[str, np.ndarray]:
         "future_joints": f["observation.finger_joints"][fut],
         "future_wrist": f["observation.wrist"][fut],
     }
-
-
-def object_points(
-    object_xml: Path, n_points: int, rest_pose: np.ndarray, table_height: float
-) -> np.ndarray:
-    """A fixed subset of hull vertices at ``rest_pose``, in the table frame [m].  # (P, 3)
-
-    Args:
-        object_xml: the object's MJCF (decompose artifact).
-        n_points: points to return (drawn without replacement when there are enough).
-        rest_pose: the object pose on the table (x, y, z [m], qw, qx, qy, qz).  # (7,)
-        table_height: height of the table top [m].
-    """
-    verts = ObjectSurface(object_xml).vertices
-    rng = np.random.default_rng(0)  # the same cloud in training and evaluation
-    idx = rng.choice(len(verts), n_points, replace=len(verts) < n_points)
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, np.asarray(rest_pose[3:], dtype=np.float64))
-    pts = verts[np.sort(idx)] @ rot.reshape(3, 3).T + rest_pose[:3]
-    return (pts - np.array([0.0, 0.0, table_height])).astype(np.float32)
 
 
 def push_goal(

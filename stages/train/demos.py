@@ -35,17 +35,18 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from pipeline.registry import item_rng
-from stages.contacts.config import scene_from_config
-from stages.contacts.table import read_contacts, to_numpy
-from stages.decompose.stage import object_dirs
+from stages.decompose.reader import object_dirs
 from stages.relocation.carry import CarryPlanner, grasp_placement, wrist_turn_feasible
-from stages.relocation.contact import ContactConfig, planar_yaw
+from stages.relocation.contact import planar_yaw
 from stages.relocation.geometry import goal_offset, rotate_sample
 from stages.relocation.harness import Rollout, Simulation, Task, TaskSpec, sample_goal
+from stages.relocation.pinch import PinchFitter
+from stages.relocation.placement import PadProjector
 from stages.relocation.scripted import PINCH_SQUEEZE, scripted_controller
-from stages.synthesize.config import SynthesizeConfig
-from stages.synthesize.stage import push_configs
+from stages.sim.scene_config import scene_from_config
+from stages.synthesize.reader import SynthesizeConfig, push_configs
 from stages.train.data import SEQ_FEATURES, SequenceArrays, window_indices
+from stages.train.reader import grasp_configs
 
 __all__ = [
     "Demos",
@@ -53,7 +54,6 @@ __all__ = [
     "demos_key",
     "dexmove_demos",
     "fitted_placement",
-    "grasp_configs",
     "load_demos",
     "merge_demos",
     "pack_demos",
@@ -69,31 +69,6 @@ class Demos(NamedTuple):
     lengths: np.ndarray  # (E,) frames per demonstration
     tried: int  # rollouts run (kept ones are ``len(lengths)``)
     first: np.ndarray | None = None  # (E,) first frame a window may be current at (None: 0)
-
-
-def grasp_configs(contacts_dirs: Sequence[Path]) -> list[ContactConfig]:
-    """Grasp-mode configurations of the contacts artifact with the thumb (the last pad) and at
-    least one finger touching (a pinch), in config-id order."""
-    table = read_contacts(list(contacts_dirs))
-    cols = {k: table.column(k).to_pylist() for k in ("config_id", "object_id", "mode")}
-    hand_q, pose = to_numpy(table, "hand_q"), to_numpy(table, "object_pose")
-    contact = to_numpy(table, "in_contact").astype(bool)
-    normal = to_numpy(table, "contact_normal_obj")
-    out = []
-    for i in np.argsort(np.asarray(cols["config_id"]), kind="stable"):
-        if cols["mode"][i] != "grasp" or not (contact[i][-1] and contact[i][:-1].any()):
-            continue
-        out.append(
-            ContactConfig(
-                int(cols["config_id"][i]),
-                cols["object_id"][i],
-                hand_q[i],
-                pose[i],
-                contact[i],
-                normal[i].reshape(-1, 3),
-            )
-        )
-    return out
 
 
 def scripted_demos(
@@ -251,13 +226,10 @@ def fitted_placement(
     """A pinch placement as the evaluation's contact-building method makes it, from the
     expert's ``hand``: turned about the object's axis by U(-turn, turn) [rad] and shifted by
     N(0, shift) [m] per axis (a sample's error), aimed along the goal offset ``goal`` (3,) and
-    refitted by :class:`~stages.train.pinch.PinchFitter`, backed off to
+    refitted by :class:`~stages.relocation.pinch.PinchFitter`, backed off to
     ``penetration_limit`` [m]; None unless it keeps that limit (into the object, the table or
     one finger into another) and is a pinch whose wrist can make the goal's turn
     (:func:`~stages.evaluate.policies.place_hand`'s first criteria)."""
-    from stages.train.pinch import PinchFitter
-    from stages.train.placement import PadProjector
-
     scene = sim.scene
     empty = np.zeros((1, 3), np.float32)
     _, _, h = rotate_sample(

@@ -11,13 +11,13 @@ from typing import NamedTuple
 import numpy as np
 
 from pipeline.registry import item_rng
-from stages.contacts.config import scene_from_config
 from stages.relocation.carry import grasp_placement
 from stages.relocation.contact import planar_yaw
 from stages.relocation.geometry import goal_offset
 from stages.relocation.harness import TaskSpec, sample_goal
-from stages.train.data import object_points
-from stages.train.demos import grasp_configs
+from stages.sim.scene_config import scene_from_config
+from stages.sim.surface import object_points
+from stages.train.reader import grasp_configs
 
 __all__ = ["ExpertPlacements", "expert_placements"]
 

@@ -36,8 +36,7 @@ import numpy as np
 import torch
 
 from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
-from stages.contacts.config import scene_from_config
-from stages.decompose.stage import held_out_ids, object_dirs
+from stages.decompose.reader import held_out_ids, object_dirs
 from stages.policies import (
     ContactPolicy,
     ContactPolicyConfig,
@@ -53,8 +52,9 @@ from stages.policies import (
 from stages.policies.common import config_to_dict
 from stages.policies.training import lr_at
 from stages.sim.hand_spec import load_hand_spec
+from stages.sim.scene_config import scene_from_config
 from stages.train import dagger, data, demos
-from stages.train.config import TrainStageConfig
+from stages.train.config import MODELS, TrainStageConfig
 from stages.train.expert import expert_placements
 
 __all__ = [
@@ -134,8 +134,6 @@ def build_model(
                 anchor=s.anchor,
             )
         )
-    from stages.train.config import MODELS
-
     raise ValueError(f"unknown model {name!r}; valid models: {list(MODELS)}")
 
 

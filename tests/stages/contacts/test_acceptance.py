@@ -2,10 +2,11 @@ import numpy as np
 
 from pipeline.registry import item_rng
 from stages.contacts.acceptance import Acceptor
-from stages.contacts.config import ContactsConfig, scene_from_config
-from stages.contacts.sampling import sample_targets
+from stages.contacts.config import ContactsConfig
+from stages.contacts.draw import sample_targets
 from stages.contacts.solve import solve_samples
-from stages.contacts.surface import ObjectSurface
+from stages.sim.scene_config import scene_from_config
+from stages.sim.surface import ObjectSurface
 
 
 def _setup(can_xml):

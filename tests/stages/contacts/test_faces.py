@@ -3,11 +3,12 @@ import pytest
 
 from pipeline.registry import item_rng
 from stages.contacts.acceptance import Acceptor
-from stages.contacts.config import ContactsConfig, scene_from_config
+from stages.contacts.config import ContactsConfig
+from stages.contacts.draw import sample_targets
 from stages.contacts.faces import flat_axes
 from stages.contacts.grasp import squeezable
-from stages.contacts.sampling import sample_targets
-from stages.contacts.surface import ObjectSurface
+from stages.sim.scene_config import scene_from_config
+from stages.sim.surface import ObjectSurface
 from tests.stages.contacts.conftest import run
 
 

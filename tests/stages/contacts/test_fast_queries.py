@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from stages.contacts.acceptance import Acceptor
-from stages.contacts.config import ContactsConfig, scene_from_config
+from stages.contacts.config import ContactsConfig
 from stages.contacts.grasp import min_horizontal_width
-from stages.contacts.surface import ObjectSurface, SurfacePoint
+from stages.sim.scene_config import scene_from_config
+from stages.sim.surface import ObjectSurface, SurfacePoint
 
 
 def _random_configs(scene, rng, n):

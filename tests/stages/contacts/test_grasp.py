@@ -4,7 +4,7 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.registry import item_rng
 from stages.contacts.acceptance import Acceptor
-from stages.contacts.config import ContactsConfig, scene_from_config
+from stages.contacts.config import ContactsConfig
 from stages.contacts.grasp import (
     FLAT_PITCH,
     PINCH_UP,
@@ -15,8 +15,9 @@ from stages.contacts.grasp import (
     site_targets,
     squeezable,
 )
-from stages.contacts.hand import hand_scene
-from stages.contacts.surface import ObjectSurface
+from stages.ik.hand import hand_scene
+from stages.sim.scene_config import scene_from_config
+from stages.sim.surface import ObjectSurface
 from tests.stages.contacts.conftest import run
 
 

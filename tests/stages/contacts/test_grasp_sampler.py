@@ -6,10 +6,11 @@ import pytest
 from pipeline.registry import item_rng
 from stages.contacts.acceptance import Acceptor
 from stages.contacts.chunk import WorkItem, run_chunk
-from stages.contacts.config import ContactsConfig, scene_from_config
+from stages.contacts.config import ContactsConfig
 from stages.contacts.grasp_sampler import min_rank, sample_grasps
 from stages.contacts.sampling import _flat_axes, _grasp_start_pose
-from stages.contacts.surface import ObjectSurface
+from stages.sim.scene_config import scene_from_config
+from stages.sim.surface import ObjectSurface
 
 
 def _context(xml):

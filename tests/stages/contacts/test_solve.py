@@ -2,10 +2,11 @@ import numpy as np
 
 from pipeline.registry import item_rng
 from stages.contacts.acceptance import Acceptor
-from stages.contacts.config import ContactsConfig, scene_from_config
-from stages.contacts.sampling import sample_targets
+from stages.contacts.config import ContactsConfig
+from stages.contacts.draw import sample_targets
 from stages.contacts.solve import solve_samples
-from stages.contacts.surface import ObjectSurface
+from stages.sim.scene_config import scene_from_config
+from stages.sim.surface import ObjectSurface
 
 
 def test_batched_and_mink_agree_on_identical_targets(can_xml):
@@ -66,7 +67,7 @@ def test_batched_rows_do_not_depend_on_the_chunk(can_xml):
 
 
 def test_thumb_posture_weight_applies_to_the_thumb_joints_only():
-    from stages.contacts.hand import ik_problem
+    from stages.ik.hand import ik_problem
 
     cfg = ContactsConfig()
     p = ik_problem(cfg.hand, (0, 4), 0.02, 0.5, 0.02, 0.002, 3e-4, 0.02)

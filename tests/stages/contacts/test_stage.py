@@ -6,9 +6,9 @@ import pytest
 
 from pipeline.errors import ArtifactError, InputError
 from stages.contacts.quality import epsilon_quality
-from stages.contacts.surface import ObjectSurface
 from stages.contacts.table import read_contacts, read_meta, to_numpy
 from stages.sim.hand_spec import HandSpecError
+from stages.sim.surface import ObjectSurface
 from tests.stages.contacts.conftest import run
 
 

@@ -12,7 +12,7 @@ import pytest
 import stages.decompose.stage  # noqa: F401  (registers the stage)
 from pipeline import artifacts
 from pipeline.runner import RunSpec, run_stage
-from stages.decompose.stage import held_out_ids, object_dirs
+from stages.decompose.reader import held_out_ids, object_dirs
 
 REPO = Path(__file__).resolve().parents[3]
 CHEAP = ["can_small", "box", "ball"]

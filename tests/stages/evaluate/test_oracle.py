@@ -4,13 +4,14 @@ import numpy as np
 import pytest
 
 from pipeline.config import build_config
-from stages.contacts.config import ContactsConfig, scene_from_config
-from stages.contacts.table import read_contacts, to_numpy
+from stages.contacts.config import ContactsConfig
+from stages.contacts.reader import read_contacts, to_numpy
 from stages.datasets import EpisodeDataset
-from stages.decompose.stage import object_dirs
+from stages.decompose.reader import object_dirs
 from stages.evaluate.config import EvaluateConfig
 from stages.relocation.harness import Rollout, Simulation, Task
 from stages.relocation.planners import library_from_sequences, make_planner
+from stages.sim.scene_config import scene_from_config
 from stages.synthesize.config import SynthesizeConfig
 from tests.stages.train.upstream import SECTIONS
 

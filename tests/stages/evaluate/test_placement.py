@@ -5,19 +5,20 @@ import pytest
 import torch
 
 from pipeline.config import build_config
-from stages.contacts.config import ContactsConfig, scene_from_config
-from stages.contacts.table import read_contacts, to_numpy
-from stages.decompose.stage import object_dirs
+from stages.contacts.config import ContactsConfig
+from stages.contacts.reader import read_contacts, to_numpy
+from stages.decompose.reader import object_dirs
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import Placement, failure_breakdown, failure_mode
 from stages.evaluate.policies import place_hand, placement_rank
 from stages.relocation.carry import wrist_turn_feasible
 from stages.relocation.contact import planar_yaw
 from stages.relocation.harness import Rollout, RolloutResult, Simulation, Task
+from stages.relocation.placement import PadProjector
 from stages.relocation.scripted import ScriptedPlanner, scripted_placement
+from stages.sim.scene_config import scene_from_config
 from stages.synthesize.config import SynthesizeConfig
-from stages.synthesize.stage import push_configs
-from stages.train.placement import PadProjector
+from stages.synthesize.reader import push_configs
 from tests.stages.train.upstream import SECTIONS
 
 pytestmark = pytest.mark.slow
@@ -249,8 +250,8 @@ def _qmul(a, b):
 
 def test_carry_ready_grades_fingers_then_thumb_pushes_and_ranks_them_so(tmp_path_factory):
     from stages.evaluate.policies import _carry_ready
-    from stages.train.demos import grasp_configs
-    from stages.train.pinch import PinchFitter
+    from stages.relocation.pinch import PinchFitter
+    from stages.train.reader import grasp_configs
     from tests.stages.relocation.pinch import SECS, pinch_artifacts
 
     data = pinch_artifacts(tmp_path_factory)

@@ -7,7 +7,7 @@ import pytest
 import stages.decompose.stage  # noqa: F401  (registers the stage)
 from pipeline.runner import RunSpec, run_stage
 from stages.contacts.config import SceneConfig
-from stages.decompose.stage import object_dirs
+from stages.decompose.reader import object_dirs
 from stages.held_states.config import HeldStatesConfig
 from stages.held_states.stage import plan_items, run_attempts
 from tests.stages.held_states.grasp_helpers import make_grasps

@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from stages.held_states.library import GraspConfigs, skill_scene
+from stages.held.scene import skill_scene
+from stages.held_states.library import GraspConfigs
 from stages.held_states.seed_grasps import seed_grasps
 
 SHAPES = {"ball": ("sphere", (0.0365,)), "mug": ("cylinder", (0.04, 0.041))}

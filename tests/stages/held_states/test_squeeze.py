@@ -3,7 +3,7 @@
 import mujoco
 import numpy as np
 
-from stages.held_states.library import skill_scene
+from stages.held.scene import skill_scene
 from stages.held_states.simulate import squeeze_targets
 
 

@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from pipeline.registry import ItemContext, ShardContext, UpstreamView
+from stages.held.scene import skill_scene
+from stages.held.skills import SkillError
+from stages.held.states import LibraryError
 from stages.held_states.config import HeldStatesConfig
-from stages.held_states.library import load_held_states, read_grasp_configs, skill_scene
+from stages.held_states.library import load_held_states, read_grasp_configs
 from stages.held_states.simulate import disturbance_test
-from stages.held_states.skills import SkillError
 from stages.held_states.stage import HeldStates, HeldStatesInputError, plan_items
-from stages.held_states.states import LibraryError
 from stages.sim.mcap_check import check_mcap
 
 

@@ -5,11 +5,10 @@ import numpy as np
 import pytest
 
 from stages.contacts.config import SceneConfig, SimConfig
-from stages.held_states.config import GraspPhases
-from stages.held_states.library import fresh_scene, skill_scene
-from stages.held_states.simulate import FingerMap, execute_grasp
-from stages.held_states.skills import SKILLS
-from stages.held_states.states import (
+from stages.held.fingers import FingerMap
+from stages.held.scene import fresh_scene, skill_scene
+from stages.held.skills import SKILLS
+from stages.held.states import (
     ARRAY_FIELDS,
     STATE_SPEC,
     FingerprintMismatch,
@@ -21,6 +20,8 @@ from stages.held_states.states import (
     restore_state,
     save_library,
 )
+from stages.held_states.config import GraspPhases
+from stages.held_states.simulate import execute_grasp
 
 
 def _rollout(model, data, steps):

@@ -3,8 +3,9 @@
 import mujoco
 import numpy as np
 
+from stages.held.scene import skill_scene
 from stages.held_states.config import HeldStatesConfig
-from stages.held_states.library import GraspConfigs, skill_scene
+from stages.held_states.library import GraspConfigs
 from stages.held_states.simulate import _self_collides, wrap_targets
 from stages.held_states.stage import plan_items
 

@@ -8,7 +8,7 @@ import stages.decompose.stage  # noqa: F401  (registers the stage)
 from pipeline.registry import ItemContext, ShardContext, UpstreamView
 from pipeline.runner import RunSpec, run_stage
 from stages.contacts.config import ContactsConfig
-from stages.decompose.stage import object_dirs
+from stages.decompose.reader import object_dirs
 from stages.held_states.config import HeldStatesConfig
 from stages.held_states.stage import HeldStates, plan_items
 from stages.release.config import ReleaseConfig

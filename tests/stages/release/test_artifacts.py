@@ -17,8 +17,8 @@ from pipeline import artifacts
 from pipeline.errors import ArtifactError, DexforgeError
 from pipeline.gather import gather_stage
 from pipeline.runner import RunSpec, run_stage
-from stages.held_states.library import LIBRARY_DIR
-from stages.held_states.states import FingerprintMismatch, load_library, save_library
+from stages.held.states import FingerprintMismatch, load_library, save_library
+from stages.held_states.reader import LIBRARY_DIR
 
 REPO = Path(__file__).resolve().parents[3]
 

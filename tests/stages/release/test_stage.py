@@ -8,8 +8,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.registry import ItemContext, UpstreamView
-from stages.held_states.skills import SkillError
-from stages.held_states.states import LibraryError
+from stages.held.skills import SkillError
+from stages.held.states import LibraryError
 from stages.release.config import TASK_B, ReleaseConfig
 from stages.release.stage import Release
 

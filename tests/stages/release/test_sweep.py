@@ -4,10 +4,10 @@ full collision pass finds no contact of the swept finger with the object or the 
 import mujoco
 import numpy as np
 
-from stages.decompose.stage import object_dirs
-from stages.held_states.library import load_held_states
-from stages.held_states.stage import _scene_tools
-from stages.held_states.states import restore_state
+from stages.decompose.reader import object_dirs
+from stages.held.scene import scene_tools
+from stages.held.states import restore_state
+from stages.held_states.reader import load_held_states
 from stages.release.sweep import _clear_table, _sweep_tools, free_range
 
 
@@ -37,7 +37,7 @@ def test_prefilter_never_skips_a_sample_the_full_check_finds_in_contact(held_ups
     for skill in ("GraspBall", "PourMug"):
         lib = load_held_states(upstream["held_states"].shard_dirs, skill)
         xml = str(objects[lib.object_id] / "object.xml")
-        scene, fmap, fp = _scene_tools(upstream["contacts"].config.scene, xml)
+        scene, fmap, fp = scene_tools(upstream["contacts"].config.scene, xml)
         tools = _sweep_tools(scene, fmap)
         joints = sorted(tools.owner)
         adr = scene.finger_qpos_adr

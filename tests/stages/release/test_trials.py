@@ -6,9 +6,9 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from stages.decompose.stage import object_dirs
-from stages.held_states.library import load_held_states
-from stages.held_states.stage import _scene_tools
+from stages.decompose.reader import object_dirs
+from stages.held.scene import scene_tools
+from stages.held_states.reader import load_held_states
 from stages.release.config import TrialParams
 from stages.release.masks import parse_mask
 from stages.release.trials import run_trial
@@ -42,7 +42,7 @@ def test_fast_trial_equals_the_step_by_step_loop_bit_for_bit(held_upstream):
     objects = object_dirs(upstream["decompose"].shard_dirs)
     lib = load_held_states(upstream["held_states"].shard_dirs, "GraspBall")
     xml = str(objects[lib.object_id] / "object.xml")
-    scene, fmap, fp = _scene_tools(upstream["contacts"].config.scene, xml)
+    scene, fmap, fp = scene_tools(upstream["contacts"].config.scene, xml)
     params = TrialParams(horizon_seconds=0.2, settle_seconds=0.1)
     cases = [("00000", params), ("11111", params), ("00111", params), ("11100", params)]
     cases.append(("00111", dataclasses.replace(params, clean_force=0.0)))  # never clean
@@ -71,15 +71,15 @@ def test_fast_trial_equals_the_step_by_step_loop_bit_for_bit(held_upstream):
 def test_push_check_matches_finger_forces_on_every_released_set(held_upstream):
     """The check's verdict (with its shortcut for steps whose contacts name no released geom)
     equals thresholding finger_forces, for each single finger and pairs, in held states."""
-    from stages.held_states.simulate import finger_forces
-    from stages.held_states.states import restore_state
+    from stages.held.fingers import finger_forces
+    from stages.held.states import restore_state
     from stages.release.trials import _PushCheck
 
     upstream, _ = held_upstream
     objects = object_dirs(upstream["decompose"].shard_dirs)
     lib = load_held_states(upstream["held_states"].shard_dirs, "GraspBall")
     xml = str(objects[lib.object_id] / "object.xml")
-    scene, fmap, fp = _scene_tools(upstream["contacts"].config.scene, xml)
+    scene, fmap, fp = scene_tools(upstream["contacts"].config.scene, xml)
     data = mujoco.MjData(scene.model)
     verdicts = set()
     for k in range(lib.size):

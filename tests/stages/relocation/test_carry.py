@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from pipeline.config import build_config
-from stages.contacts.config import ContactsConfig, scene_from_config
-from stages.decompose.stage import object_dirs
+from stages.contacts.config import ContactsConfig
+from stages.decompose.reader import object_dirs
 from stages.relocation.carry import (
     CarryPlanner,
     grasp_placement,
@@ -19,8 +19,9 @@ from stages.relocation.carry import (
 from stages.relocation.contact import ContactConfig, planar_yaw
 from stages.relocation.harness import Rollout, Simulation, Task, TaskSpec
 from stages.relocation.scripted import scripted_controller
+from stages.sim.scene_config import scene_from_config
 from stages.synthesize.config import SynthesizeConfig
-from stages.train.demos import grasp_configs
+from stages.train.reader import grasp_configs
 from tests.stages.relocation.pinch import SECS, pinch_artifacts
 from tests.stages.train.upstream import run
 

@@ -6,14 +6,14 @@ import pytest
 from pipeline import artifacts
 from pipeline.errors import ArtifactError, UsageError
 from pipeline.runner import load_configs, load_upstream, stage_params_hash
-from stages.contacts.config import scene_from_config
 from stages.datasets import EpisodeDataset
-from stages.decompose.stage import object_dirs
+from stages.decompose.reader import object_dirs
 from stages.sim.mcap_check import check_mcap
+from stages.sim.scene_config import scene_from_config
 from stages.synthesize.config import SynthesizeConfig
 from stages.synthesize.labels import non_slip_tips, rot_z
 from stages.synthesize.push import PushSimulator, planar_yaw, push_direction
-from stages.synthesize.stage import push_configs
+from stages.synthesize.reader import push_configs
 
 from .conftest import run, sections
 
@@ -88,8 +88,9 @@ def test_episodes_follow_physics_and_labels_are_consistent(upstream, tmp_path):
 
 
 def test_inward_perturbation_increases_force(data):
+    from stages.ik.hand import hand_ik_problem
     from stages.sim.tactile import TactilePads
-    from stages.synthesize.labels import hand_ik_problem, label_push
+    from stages.synthesize.labels import label_push
 
     secs = sections()
     views, configs = upstream_views(data, secs)
@@ -174,7 +175,7 @@ def test_bad_inputs_write_nothing(data):
 
 
 def test_yaw_controls_turn_the_wrist_about_the_object(data):
-    from stages.contacts.hand import wrist_pose
+    from stages.ik.hand import wrist_pose
 
     secs = sections()
     views, configs = upstream_views(data, secs)

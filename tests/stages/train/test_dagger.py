@@ -6,16 +6,18 @@ import numpy as np
 import pytest
 
 from pipeline.config import build_config
-from stages.contacts.config import ContactsConfig, scene_from_config
-from stages.decompose.stage import object_dirs
+from stages.contacts.config import ContactsConfig
+from stages.decompose.reader import object_dirs
 from stages.relocation.carry import CarryPlanner, grasp_placement
 from stages.relocation.contact import planar_yaw
 from stages.relocation.harness import Chunk, Rollout, Simulation, Task, TaskSpec
 from stages.relocation.scripted import PINCH_SQUEEZE
+from stages.sim.scene_config import scene_from_config
 from stages.synthesize.config import SynthesizeConfig
 from stages.train.dagger import TakeoverPlanner, dagger_rollouts
 from stages.train.data import SequenceArrays, dexmove_arrays
-from stages.train.demos import Demos, grasp_configs, merge_demos, scripted_demos
+from stages.train.demos import Demos, merge_demos, scripted_demos
+from stages.train.reader import grasp_configs
 from tests.stages.relocation.pinch import SECS as PINCH
 from tests.stages.relocation.pinch import pinch_artifacts
 from tests.stages.train.upstream import SECTIONS

@@ -45,8 +45,8 @@ def test_push_goal_moves_along_the_mean_inward_normal_at_the_same_yaw():
 
 @pytest.mark.slow
 def test_contact_arrays_add_unsynthesized_push_configs_outside_heldout(upstream):
-    from stages.contacts.table import read_contacts, to_numpy
-    from stages.decompose.stage import object_dirs
+    from stages.contacts.reader import read_contacts, to_numpy
+    from stages.decompose.reader import object_dirs
 
     synth = sorted((upstream / "synthesize").glob("shard-*"))
     cont = sorted((upstream / "contacts").glob("shard-*"))

@@ -5,11 +5,12 @@ import pytest
 
 from pipeline.config import build_config
 from stages.contacts.config import ContactsConfig
-from stages.decompose.stage import object_dirs
+from stages.decompose.reader import object_dirs
 from stages.synthesize.config import SynthesizeConfig
 from stages.train.data import load_sequences
-from stages.train.demos import grasp_configs, merge_demos, scripted_demos
+from stages.train.demos import merge_demos, scripted_demos
 from stages.train.expert import expert_placements
+from stages.train.reader import grasp_configs
 from tests.stages.relocation.pinch import SECS as PINCH
 from tests.stages.relocation.pinch import pinch_artifacts
 from tests.stages.train.upstream import SECTIONS
@@ -88,9 +89,9 @@ def test_expert_placements_and_demos_use_the_pinch_where_the_object_has_one(tmp_
 @pytest.mark.slow
 def test_fitted_demonstrations_start_from_pinch_fitted_placements(tmp_path_factory):
     from stages.relocation.harness import Simulation
+    from stages.relocation.pinch import PinchFitter
+    from stages.relocation.placement import PadProjector
     from stages.train.demos import fitted_placement
-    from stages.train.pinch import PinchFitter
-    from stages.train.placement import PadProjector
 
     data = pinch_artifacts(tmp_path_factory)
     contacts = build_config(ContactsConfig, PINCH["contacts"], "contacts")
@@ -98,7 +99,7 @@ def test_fitted_demonstrations_start_from_pinch_fitted_placements(tmp_path_facto
     objects = object_dirs(sorted((data / "decompose").glob("shard-*")))
     contacts_dirs = sorted((data / "contacts").glob("shard-*"))
     xml = objects["can_large"] / "object.xml"
-    from stages.contacts.config import scene_from_config
+    from stages.sim.scene_config import scene_from_config
 
     sim = Simulation(scene_from_config(contacts, xml), synth.fps, synth.contact_tolerance)
     hand = np.asarray(grasp_configs(contacts_dirs)[0].hand_q, dtype=np.float64)
@@ -167,11 +168,11 @@ def test_expert_placements_from_the_experts_choice_are_the_demonstrations_starts
     every pinch demonstration) takes for that goal, out of all the object's configurations;
     ``each`` spreads them over every configuration."""
     from pipeline.registry import item_rng
-    from stages.contacts.config import scene_from_config
     from stages.relocation.carry import grasp_placement
     from stages.relocation.contact import planar_yaw
     from stages.relocation.geometry import goal_offset
     from stages.relocation.harness import TaskSpec, sample_goal
+    from stages.sim.scene_config import scene_from_config
 
     data = pinch_artifacts(tmp_path_factory)
     contacts = build_config(ContactsConfig, PINCH["contacts"], "contacts")

@@ -1,21 +1,29 @@
-"""The hand as the contacts stage sees it: wrist-pose conversions and per-finger-set IK problems.
+"""Hand IK problems and wrist-pose conversions of a dexforge scene (shared by the stages).
 
 The wrist of every dexforge scene is 3 world-axis slides from ``scene.hand_pos`` and 3 hinges
 (intrinsic x-y-z), so a wrist pose (rotation ``R``, origin ``p``) maps to joint values
-``(p - hand_pos, euler_xyz(R))``. The IK problems are built on the hand-only scene (the object's
-free joint would only be held fixed), one per set of contacting fingers, and cached per process.
+``(p - hand_pos, euler_xyz(R))`` (:func:`wrist_from_pose`, :func:`wrist_pose`).
 
-Targets of a problem, in order: per contacting finger its pad-site origin (the pad centre) and an
-*alignment point* ``align_depth`` behind the pad (inside the finger, on the pad normal) whose
-target lies ``align_depth`` outside the surface along the outward normal, which turns the pad to
-face the surface. The wrist is regularised by the posture term toward each configuration's
-sampled wrist (the solvers' per-configuration ``posture_reference``), so only the pad targets
-need to reach their tolerance for a solve to converge.
+Two IK problems, which differ on purpose (their targets and joints are not the same):
+
+- :func:`ik_problem` (the contacts stage's sampling): built on the hand-only scene (the
+  object's free joint would only be held fixed), one per set of contacting fingers, cached per
+  process. Targets, in order: per contacting finger its pad-site origin (the pad centre) and an
+  *alignment point* ``align_depth`` behind the pad (inside the finger, on the pad normal) whose
+  target lies ``align_depth`` outside the surface along the outward normal, which turns the pad
+  to face the surface. The wrist is regularised by the posture term toward each
+  configuration's sampled wrist (the solvers' per-configuration ``posture_reference``), so only
+  the pad targets need to reach their tolerance for a solve to converge.
+- :func:`hand_ik_problem` (synthesize's labels, the relocation placement and pinch fits): every
+  wrist and finger joint of a given scene, the pad sites of all fingers as targets, posture
+  weights per wrist and finger joint (:class:`PostureWeights`), with the permutations between
+  the problem's dof order and the action order (:class:`HandIK`).
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import NamedTuple, Protocol
 
 import mujoco
 import numpy as np
@@ -26,6 +34,10 @@ from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, load_hand_spec
 from stages.sim.scene import Scene, build_scene
 
 __all__ = [
+    "HandIK",
+    "HandWeights",
+    "PostureWeights",
+    "hand_ik_problem",
     "hand_scene",
     "ik_problem",
     "wrist_from_pose",
@@ -129,3 +141,51 @@ def ik_problem(
         posture_weights=posture,
         posture_reference=reference,
     )
+
+
+class PostureWeights(Protocol):
+    """The posture weights of :func:`hand_ik_problem`: :class:`HandWeights` or any object with
+    these two attributes (e.g. synthesize's config)."""
+
+    @property
+    def wrist_weight(self) -> float:
+        """Posture weight of the wrist joints."""
+        ...
+
+    @property
+    def finger_weight(self) -> float:
+        """Posture weight of the finger joints."""
+        ...
+
+
+class HandWeights(NamedTuple):
+    """Posture weights of :func:`hand_ik_problem` given as values."""
+
+    wrist_weight: float
+    finger_weight: float
+
+
+class HandIK(NamedTuple):
+    """The IK problem of a scene's hand and the permutations between its dof order and the
+    action-coordinate order (wrist 6 + finger joints) of ``hand_q``."""
+
+    problem: IKProblem
+    qpos_order: np.ndarray  # action coordinate index of each problem dof
+    action_order: np.ndarray  # problem dof index of each action coordinate
+
+
+def hand_ik_problem(scene: Scene, cfg: PostureWeights) -> HandIK:
+    """IK over wrist + finger joints with the pad sites as targets."""
+    m = scene.model
+    qadr = np.concatenate([scene.wrist_qpos_adr, scene.finger_qpos_adr])
+    weights = np.full(len(qadr), cfg.finger_weight)
+    weights[: len(scene.wrist_qpos_adr)] = cfg.wrist_weight
+    targets = tuple(TipTarget("site", int(s)) for s in scene.pad_site_ids)
+    order = np.argsort(qadr)  # the problem wants dof (qpos) order
+    problem = IKProblem(
+        model=m,
+        qpos_indices=qadr[order],
+        targets=targets,
+        posture_weights=weights[order],
+    )
+    return HandIK(problem, order, np.argsort(order))

@@ -5,8 +5,9 @@ The contact policy samples a whole hand configuration; a few millimetres to cent
 policy's choice of *which* pads touch and *where* (the pads within ``reach`` of the surface, or
 the nearest one), moves each of those pad targets to the nearest point of the actual object's
 surface (``press`` inside it, so the pad carries a small normal force), and re-solves the hand
-with the batched IK of the contacts/synthesize stages, regularised toward the sampled
-configuration (the wrist weighs more than the fingers, so mostly the fingers move). Pads that
+with the batched IK of synthesize's labels (:func:`stages.ik.hand.hand_ik_problem`),
+regularised toward the sampled configuration (the wrist weighs more than the fingers, so
+mostly the fingers move). Pads that
 are not meant to touch are free. It is part of the contact-building method, not of the harness.
 """
 
@@ -19,13 +20,16 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from stages.contacts.surface import ObjectSurface
 from stages.ik import solve_batched
+from stages.ik.hand import HandIK, HandWeights, hand_ik_problem
 from stages.sim.scene import Scene
-from stages.synthesize.config import SynthesizeConfig
-from stages.synthesize.labels import HandIK, hand_ik_problem
+from stages.sim.surface import ObjectSurface
 
-__all__ = ["PadProjector", "Pinch", "Projection"]
+__all__ = ["PLACEMENT_WEIGHTS", "PadProjector", "Pinch", "Projection"]
+
+PLACEMENT_WEIGHTS = HandWeights(wrist_weight=0.05, finger_weight=1e-3)
+"""The IK regulariser of the placement (synthesize's default ``wrist_weight`` and
+``finger_weight``, which the placement was tuned with; not read from the synthesize config)."""
 
 
 class Projection(NamedTuple):
@@ -82,7 +86,7 @@ class PadProjector:
             )
         self.scene, self.reach, self.press, self.iterations = scene, reach, press, iterations
         self.surface = _surface(str(object_xml))
-        self.ik: HandIK = hand_ik_problem(scene, SynthesizeConfig())
+        self.ik: HandIK = hand_ik_problem(scene, PLACEMENT_WEIGHTS)
         self.data = mujoco.MjData(scene.model)
         rest = np.asarray(scene.object_rest_pose, dtype=np.float64)
         rot = np.zeros(9)

@@ -19,7 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from stages.held_states.simulate import FingerMap, finger_forces, object_pose, rotation_angle
+from stages.held.fingers import FingerMap, finger_forces, object_pose, rotation_angle
 from stages.sim.mcap_contacts import contacts_from_data
 from stages.sim.mcap_writer import EpisodeWriter
 from stages.sim.scene import Scene

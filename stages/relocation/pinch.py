@@ -4,12 +4,12 @@ The contact policy is trained on few objects that are pinched (the scripted expe
 pinches), so on an object of another size its sample is a pinch *for that other size*: the
 thumb on the near side, roughly where it belongs, the fingers short of the far side by the
 difference in width, or the whole hand too low. Projecting each pad onto its nearest surface
-point (:class:`~stages.train.placement.PadProjector`) cannot repair that: the fingers are
+point (:class:`~stages.relocation.placement.PadProjector`) cannot repair that: the fingers are
 centimetres off, so they are left hovering and the placement touches with one pad.
 
 This post-processing keeps what the sample chose, its wrist orientation, the side the thumb is
 on and which fingers oppose it, and refits the pads with the geometry of the contacts stage's
-grasp sampler (:func:`stages.contacts.grasp.site_targets`, the same recipe as its pinches):
+grasp sampler (:func:`stages.sim.grasp_sites.site_targets`, the same recipe as its pinches):
 
 1. the pinch: the thumb (the last pad) and the ``fingers`` other pads nearest to the surface;
 2. the grasp site: the horizontal thumb direction ``a`` from those fingers' centroid to the
@@ -20,7 +20,7 @@ grasp sampler (:func:`stages.contacts.grasp.site_targets`, the same recipe as it
    surface (as the contacts stage's pinches: the fingertips' links around the pad sites stay
    clear of the object, and the squeeze that follows closes the gap);
 4. the hand moves rigidly (a turn about the vertical and a translation, the best fit of its
-   pinch pads onto the targets: :func:`stages.contacts.grasp.fit_pose`), then the batched IK
+   pinch pads onto the targets: :func:`stages.sim.grasp_sites.fit_pose`), then the batched IK
    of the contacts/synthesize stages fits the pinch pads (the other fingers are free),
    regularised toward the moved sample with a lighter wrist weight than the pad projector's
    (``wrist_weight``: the wrist may travel the centimetres a size difference takes).
@@ -36,12 +36,11 @@ import math
 
 import numpy as np
 
-from stages.contacts.grasp import PINCH_STANDOFF, GraspSite, fit_pose, site_targets
 from stages.ik import solve_batched
+from stages.ik.hand import HandWeights, hand_ik_problem
 from stages.relocation.geometry import rotate_sample
-from stages.synthesize.config import SynthesizeConfig
-from stages.synthesize.labels import hand_ik_problem
-from stages.train.placement import PadProjector, Pinch
+from stages.relocation.placement import PLACEMENT_WEIGHTS, PadProjector, Pinch
+from stages.sim.grasp_sites import PINCH_STANDOFF, GraspSite, fit_pose, site_targets
 
 __all__ = ["PinchFitter"]
 
@@ -57,10 +56,10 @@ class PinchFitter:
         projector: the object's pad projector (scene, surface, IK problem, rest pose).
         fingers: fingers opposing the thumb.
         standoff: distance of the pad targets outside the surface [m]
-            (:data:`stages.contacts.grasp.PINCH_STANDOFF`).
+            (:data:`stages.sim.grasp_sites.PINCH_STANDOFF`).
         iterations: IK iterations.
-        wrist_weight: IK regulariser weight of the wrist (the fingers keep the synthesize
-            stage's ``finger_weight``).
+        wrist_weight: IK regulariser weight of the wrist (the fingers keep the placement's
+            ``finger_weight``, :data:`~stages.relocation.placement.PLACEMENT_WEIGHTS`).
     """
 
     def __init__(
@@ -79,7 +78,8 @@ class PinchFitter:
             )
         self.proj, self.fingers, self.iterations = projector, fingers, iterations
         self.standoff = standoff
-        self.ik = hand_ik_problem(projector.scene, SynthesizeConfig(wrist_weight=wrist_weight))
+        weights = HandWeights(wrist_weight, PLACEMENT_WEIGHTS.finger_weight)
+        self.ik = hand_ik_problem(projector.scene, weights)
         lo, hi = projector.surface.bbox
         self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
         top = self.hi[2] - min(_TOP_CLEAR, 0.25 * (self.hi[2] - self.lo[2]))

@@ -17,7 +17,14 @@ import numpy as np
 
 from stages.sim.object_mjcf import SceneError, load_object_spec
 
-__all__ = ["PRUNE_MARGIN", "ObjectSurface", "SurfaceError", "SurfacePoint", "nearest_hulls"]
+__all__ = [
+    "PRUNE_MARGIN",
+    "ObjectSurface",
+    "SurfaceError",
+    "SurfacePoint",
+    "nearest_hulls",
+    "object_points",
+]
 
 _PROBE_RADIUS = 1e-5  # [m]
 _NORMAL_EPS = 1e-7  # [m]
@@ -188,3 +195,23 @@ class ObjectSurface:
                 again = self.nearest(points[i] + 1e-3 * away, distmax)
                 out_n[i] = again.normal[0]
         return SurfacePoint(out_p, out_n, out_d + _PROBE_RADIUS * (out_d < distmax))
+
+
+def object_points(
+    object_xml: Path, n_points: int, rest_pose: np.ndarray, table_height: float
+) -> np.ndarray:
+    """A fixed subset of hull vertices at ``rest_pose``, in the table frame [m].  # (P, 3)
+
+    Args:
+        object_xml: the object's MJCF (decompose artifact).
+        n_points: points to return (drawn without replacement when there are enough).
+        rest_pose: the object pose on the table (x, y, z [m], qw, qx, qy, qz).  # (7,)
+        table_height: height of the table top [m].
+    """
+    verts = ObjectSurface(object_xml).vertices
+    rng = np.random.default_rng(0)  # the same cloud in training and evaluation
+    idx = rng.choice(len(verts), n_points, replace=len(verts) < n_points)
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(rest_pose[3:], dtype=np.float64))
+    pts = verts[np.sort(idx)] @ rot.reshape(3, 3).T + rest_pose[:3]
+    return (pts - np.array([0.0, 0.0, table_height])).astype(np.float32)

@@ -1,14 +1,15 @@
-"""Pinch fitting of contact-policy placements (stages/train/pinch.py) on the real can."""
+"""Pinch fitting of contact-policy placements (stages/relocation/pinch.py) on the real can."""
 
 import numpy as np
 import pytest
 
 from pipeline.config import build_config
-from stages.contacts.config import ContactsConfig, scene_from_config
-from stages.decompose.stage import object_dirs
-from stages.train.demos import grasp_configs
-from stages.train.pinch import PinchFitter
-from stages.train.placement import PadProjector
+from stages.contacts.config import ContactsConfig
+from stages.decompose.reader import object_dirs
+from stages.relocation.pinch import PinchFitter
+from stages.relocation.placement import PadProjector
+from stages.sim.scene_config import scene_from_config
+from stages.train.reader import grasp_configs
 from tests.stages.relocation.pinch import SECS, pinch_artifacts
 
 pytestmark = pytest.mark.slow

@@ -1,0 +1,40 @@
+"""The decompose artifact as other stages read it: object directories and held-out ids.
+
+A decompose shard holds ``objects/<id>/`` (``object.xml``, hulls, ``props.json``) and the index
+``objects.json`` (object id -> its properties, ``base_id`` for a scaled variant). This module is
+the decompose stage's public reader: other stages import nothing else of ``stages.decompose``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["INDEX_FILE", "OBJECTS_DIR", "held_out_ids", "object_dirs"]
+
+OBJECTS_DIR = "objects"
+INDEX_FILE = "objects.json"
+
+
+def object_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:
+    """Object id -> its directory, across an upstream decompose artifact's shards."""
+    out: dict[str, Path] = {}
+    for d in shard_dirs:
+        index = json.loads((d / INDEX_FILE).read_text())
+        for object_id in sorted(index):
+            out[object_id] = d / OBJECTS_DIR / object_id
+    return out
+
+
+def held_out_ids(heldout: Sequence[str], shard_dirs: Sequence[Path]) -> tuple[str, ...]:
+    """The held-out objects and every scaled variant of one (``decompose.scales``): what no
+    model may train on. ``heldout`` first, then the variants in index order."""
+    base = set(heldout)
+    out = list(heldout)
+    for d in shard_dirs:
+        index = json.loads((d / INDEX_FILE).read_text())
+        for object_id in sorted(index):
+            if index[object_id].get("base_id", object_id) in base and object_id not in out:
+                out.append(object_id)
+    return tuple(out)
