@@ -7,7 +7,8 @@ closure), ``draw`` (one sample of any mode), ``solve`` (batched / mink IK), ``re
 (Parquet layout), ``reader`` (what other stages read) and ``stage`` (the registered stage).
 Surfaces, grasp-site geometry, wrist conversions and IK problems are shared code
 (:mod:`stages.sim.surface`, :mod:`stages.sim.grasp_sites`, :mod:`stages.ik.hand`); the scene
-is rebuilt with :func:`stages.sim.scene_config.scene_from_config`. Importing the package imports nothing heavy; import ``stages.contacts.stage`` to register.
+is rebuilt with :func:`stages.sim.scene_config.scene_from_config`. Importing the package
+imports nothing heavy; import ``stages.contacts.stage`` to register.
 """
 
 __all__: list[str] = []
