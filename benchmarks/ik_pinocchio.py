@@ -45,8 +45,8 @@ SOLVES = {"contacts": (256, 60), "synthesize": (20, 50)}  # rows, iterations per
 
 def _problems():
     from stages.contacts.config import ContactsConfig
-    from stages.contacts.hand import hand_scene
     from stages.contacts.solve import problem_for
+    from stages.ik.hand import hand_scene
     from stages.synthesize.config import SynthesizeConfig
     from stages.synthesize.labels import hand_ik_problem
 
@@ -198,7 +198,7 @@ def solver_table(problems, rng, runs):
 
 
 def dynamics_line(rng, budget):
-    from stages.contacts.hand import hand_scene
+    from stages.ik.hand import hand_scene
     from stages.sim.dynamics import HandDynamics
 
     scene = hand_scene(HAND)

@@ -10,7 +10,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from pipeline import artifacts
 from pipeline.errors import InputError, UsageError
@@ -24,10 +24,8 @@ from pipeline.registry import (
     get_stage,
     item_seed,
 )
+from pipeline.stage_plan import _StagePlan
 from pipeline.upstream import stage_instance
-
-if TYPE_CHECKING:
-    from pipeline.runner import _StagePlan
 
 
 class ItemTask:

@@ -12,7 +12,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from stages.held_states.simulate import FingerMap
+from stages.held.fingers import FingerMap
 from stages.release.config import TrialParams
 from stages.sim.scene import Scene
 
@@ -153,7 +153,7 @@ _INPUTS = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIE
 class PushCheck:
     """Whether a released finger pushed on the object: at some checked step its total normal
     force on the object (summed over its contacts in contact order, as
-    :func:`stages.held_states.simulate.finger_forces` sums it) was not below ``threshold``.
+    :func:`stages.held.fingers.finger_forces` sums it) was not below ``threshold``.
 
     ``open`` is False once the answer is known (a push seen, or no finger released).
     """

@@ -31,8 +31,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from stages.held_states.simulate import FingerMap, finger_forces, object_pose
-from stages.held_states.states import restore_state
+from stages.held.fingers import FingerMap, finger_forces, object_pose
+from stages.held.states import restore_state
 from stages.release.config import TrialParams
 from stages.release.stepping import PushCheck, run_fast, run_stepwise, schedule
 from stages.release.sweep import FREE_RANGE_SAMPLES, free_range, scratch_data

@@ -23,6 +23,8 @@ from stages.relocation.harness import (
     TaskSpec,
     sample_goal,
 )
+from stages.relocation.pinch import PinchFitter
+from stages.relocation.placement import PadProjector
 from stages.relocation.scripted import PINCH_SQUEEZE, scripted_controller
 
 __all__ = ["DemoSettings", "commanded_frames", "fitted_placement", "object_rollouts"]
@@ -117,12 +119,10 @@ def fitted_placement(
     """A pinch placement as the evaluation's contact-building method makes it, from the
     expert's ``hand``: turned about the object's axis by U(-turn, turn) [rad] and shifted by
     N(0, shift) [m] per axis (a sample's error), aimed along the goal offset ``goal`` (3,) and
-    refitted by :class:`~stages.train.pinch.PinchFitter`, backed off to
+    refitted by :class:`~stages.relocation.pinch.PinchFitter`, backed off to
     ``penetration_limit`` [m]; None unless it keeps that limit (into the object, the table or
     one finger into another) and is a pinch whose wrist can make the goal's turn
     (:func:`~stages.evaluate.policies.place_hand`'s first criteria)."""
-    from stages.train.pinch import PinchFitter
-    from stages.train.placement import PadProjector
 
     scene = sim.scene
     empty = np.zeros((1, 3), np.float32)

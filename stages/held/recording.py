@@ -2,9 +2,9 @@
 
 :class:`EpisodeRecorder` is an ``on_step`` callback for
 :func:`stages.held_states.simulate.disturbance_test` and :func:`stages.release.trials.run_trial`:
-every ``every`` simulation steps it writes one frame with :class:`stages.sim.mcap_writer.
+every ``every`` simulation steps it writes one frame with :class:`stages.sim.mcap.writer.
 EpisodeWriter`: the bodies on ``/tf``, the object's contacts with their normal forces on
-``/contacts`` (:func:`stages.sim.mcap_contacts.contacts_from_data`), the normal force of each
+``/contacts`` (:func:`stages.sim.mcap.contacts.contacts_from_data`), the normal force of each
 finger on the object on ``/fingers/force`` [N] and the object's displacement from its pose at
 the start of the recording on ``/object/displacement`` (translation [m], rotation [deg]).
 Message times are the recorder's own clock (steps x timestep), so an episode made of several
@@ -19,7 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from stages.held_states.simulate import FingerMap, finger_forces, object_pose, rotation_angle
+from stages.held.fingers import FingerMap, finger_forces, object_pose, rotation_angle
 from stages.sim.mcap.contacts import contacts_from_data
 from stages.sim.mcap.writer import EpisodeWriter
 from stages.sim.scene import Scene
