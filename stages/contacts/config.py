@@ -99,7 +99,7 @@ class ContactsConfig:
     push_samples: int = param(32, "Push-mode samples per object.", range=(0, 10_000_000))
     grasp_samples: int = param(32, "Grasp-mode samples per object.", range=(0, 10_000_000))
     hold_samples: int = param(
-        64,
+        16,
         "Hold-mode samples per object (held_states.max_attempts per skill's object).",
         range=(0, 10_000_000),
     )

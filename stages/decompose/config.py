@@ -30,7 +30,7 @@ class DecomposeConfig:
     )
     objects: tuple[str, ...] = param((), "Object ids to include (empty = all, in catalog order).")
     scales: tuple[float, ...] = param(
-        (),
+        (1.25,),
         "Size augmentation: every selected object also at each of these uniform scale factors "
         "(same density, so mass grows with the cube), as object '<id>_x<percent>' (1.2 -> "
         "'_x120'); the train stage never trains on a variant of a held-out object. Empty: the "

@@ -47,7 +47,7 @@ class EvaluateConfig:
         "empty: the held-out objects).",
     )
     episodes_per_cell: int = param(
-        4, "Rollouts per (yaw bin, friction) cell and method.", range=(1, 100_000)
+        12, "Rollouts per (yaw bin, friction) cell and method.", range=(1, 100_000)
     )
     yaw_bins: tuple[float, ...] = param(
         (0.0, 30.0, 60.0, 90.0), "Edges of the initial yaw-error bins [deg].", range=(0.0, 180.0)
@@ -67,14 +67,14 @@ class EvaluateConfig:
         2, "Frames between re-plans (2 at 20 fps: 10 Hz); <= train.future.", range=(1, 256)
     )
     temperature: float = param(
-        1.0,
+        0.0,
         "Scale of DexMove-Policy's initial sampler noise (0: the flow's deterministic, "
         "mode-seeking sample; 1: the trained prior).",
         range=(0.0, 10.0),
     )
     settle_time: float = param(0.1, "Hold time after placing the hand [s].", range=(0.0, 5.0))
     contact_candidates: int = param(
-        8, "Hand placements sampled by the contact policy; the best is used.", range=(1, 1024)
+        16, "Hand placements sampled by the contact policy; the best is used.", range=(1, 1024)
     )
     penetration_limit: float = param(
         0.005,

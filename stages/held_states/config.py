@@ -93,7 +93,7 @@ class HeldStatesConfig:
         {}, "Per-skill object override, e.g. {PickCan: can_large} or a YCB id (default: catalog)."
     )
     grasp_source: str = param(
-        "contacts",
+        "ik_seed",
         "Where grasps come from: the contacts artifact's configurations of contacts_mode, or "
         "thumb-opposed IK seed grasps (stages.held_states.seed_grasps) in the same scene.",
         choices=("contacts", "ik_seed"),

@@ -18,14 +18,14 @@ class SynthesizeConfig:
     )
     seed: int = param(0, "Base seed; per-configuration seeds derive from (seed, config index).")
     configs_per_object: int = param(
-        12,
+        0,
         "Push configurations used per object (0 = all in the contacts artifact).",
         range=(0, 10_000_000),
     )
     chunk_size: int = param(4, "Contact configurations per work item.", range=(1, 4096))
     # --- the push ---------------------------------------------------------------------------
     distance: float = param(
-        0.10, "Travel distance of the wrist [m] (paper: 0.5).", range=(0.01, 2.0)
+        0.09, "Travel distance of the wrist [m] (paper: 0.5).", range=(0.01, 2.0)
     )
     speed: float = param(0.20, "Wrist speed during the push [m/s].", range=(0.01, 2.0))
     settle_time: float = param(0.10, "Hold time before the push [s].", range=(0.0, 2.0))
@@ -40,16 +40,16 @@ class SynthesizeConfig:
         range=(0.0, 180.0),
     )
     yaw_range: float = param(
-        0.0,
+        90.0,
         "Wrist yaw over the push, drawn per attempt from U(-this, this) [deg]; the hand "
         "turns about the object's vertical axis while it translates (0 = translation only).",
         range=(0.0, 180.0),
     )
     attempts: int = param(
-        4, "Push directions tried per configuration (rejection sampling).", range=(1, 256)
+        32, "Push directions tried per configuration (rejection sampling).", range=(1, 256)
     )
     pushes_per_config: int = param(
-        1,
+        8,
         "Accepted pushes kept per configuration (each its own direction and yaw; the attempts "
         "stop once this many are accepted).",
         range=(1, 256),

@@ -28,8 +28,8 @@ class TaFoSection:
     spatial_heads: int = param(2, "Attention heads of the spatial encoder.", range=(1, 64))
     spatial_layers: int = param(1, "Transformer layers over the markers of a pad.", range=(1, 16))
     fusion_layers: int = param(1, "(cross-finger, temporal) layer pairs.", range=(1, 16))
-    steps: int = param(150, "Optimizer steps.", range=(1, 10_000_000))
-    batch_size: int = param(16, "Windows per step.", range=(1, 65_536))
+    steps: int = param(600, "Optimizer steps.", range=(1, 10_000_000))
+    batch_size: int = param(32, "Windows per step.", range=(1, 65_536))
     lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
     demos: bool = param(
         True,
@@ -68,7 +68,7 @@ class DexMoveSection:
         choices=("world", "euler"),
     )
     demos_per_object: int = param(
-        0,
+        256,
         "Closed-loop demonstrations of the scripted privileged controller per training object "
         "added to the synthesized windows (successful rollouts only; 0: none).",
         range=(0, 100_000),
@@ -113,13 +113,13 @@ class DexMoveSection:
         "poses, contacts and forces keep their history).",
     )
     history_noise: float = param(
-        0.0,
+        0.01,
         "DART-style training noise [rad]: each window's history finger joints shifted by one "
         "N(0, std) offset per joint plus N(0, std / 5) per frame, the targets taken from the "
         "shifted state, so the policy learns to steer back from its own drift (0: off).",
         range=(0.0, 1.0),
     )
-    steps: int = param(800, "Optimizer steps.", range=(1, 10_000_000))
+    steps: int = param(4000, "Optimizer steps.", range=(1, 10_000_000))
     batch_size: int = param(64, "Windows per step.", range=(1, 65_536))
     lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
 
@@ -133,11 +133,11 @@ class ContactSection:
     d_model: int = param(64, "Condition and velocity-MLP width.", range=(4, 4096))
     n_blocks: int = param(2, "Residual FiLM blocks.", range=(1, 32))
     sampler_steps: int = param(10, "Euler steps of the flow sampler at inference.", range=(1, 256))
-    steps: int = param(500, "Optimizer steps.", range=(1, 10_000_000))
+    steps: int = param(1500, "Optimizer steps.", range=(1, 10_000_000))
     batch_size: int = param(64, "Samples per step.", range=(1, 65_536))
     lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
     rotations: int = param(
-        1,
+        8,
         "Turned copies of each push configuration about the object's vertical axis "
         "(1: the data as recorded).",
         range=(1, 360),
@@ -182,7 +182,7 @@ class TrainStageConfig:
     """
 
     num_shards: int = param(
-        1, "Shards over the models (len(models): one model per shard).", range=(1, len(MODELS))
+        len(MODELS), "Shards over the models (len(models): one model per shard).", range=(1, len(MODELS))
     )
     seed: int = param(
         0, "Seed of initialization, batch sampling and flow noise.", range=(0, 2**31 - 1)

@@ -7,12 +7,15 @@ import pytest
 import stages.contacts.stage  # noqa: F401  (registers the stage)
 import stages.decompose.stage  # noqa: F401
 from pipeline.runner import RunSpec, run_stage
+from tests.settings import fast
 
 REPO = Path(__file__).resolve().parents[3]
 
 
 def run(stage, data, sections, **kw):
-    return run_stage(RunSpec(stage=stage, sections=sections, data_root=data, repo_root=REPO, **kw))
+    return run_stage(
+        RunSpec(stage=stage, sections=fast(sections), data_root=data, repo_root=REPO, **kw)
+    )
 
 
 @pytest.fixture(scope="session")

@@ -54,7 +54,7 @@ def procedural(tmp_path_factory):
 
 
 def test_catalog_has_the_required_shapes():
-    ids = [s.object_id for s in list_sources(DecomposeConfig(), REPO)]
+    ids = [s.object_id for s in list_sources(DecomposeConfig(scales=()), REPO)]
     assert ids == ["can_large", "can_small", "box", "book", "mug", "bowl", "ball", "stick", "brick"]
 
 

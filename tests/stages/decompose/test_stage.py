@@ -13,6 +13,7 @@ import stages.decompose.stage  # noqa: F401  (registers the stage)
 from pipeline import artifacts
 from pipeline.runner import RunSpec, run_stage
 from stages.decompose.stage import held_out_ids, object_dirs
+from tests.settings import fast
 
 REPO = Path(__file__).resolve().parents[3]
 CHEAP = ["can_small", "box", "ball"]
@@ -20,7 +21,7 @@ CHEAP = ["can_small", "box", "ball"]
 
 def run(data, **section):
     section.setdefault("objects", CHEAP)
-    spec = RunSpec("decompose", {"decompose": section}, data, REPO)
+    spec = RunSpec("decompose", fast({"decompose": section}), data, REPO)
     return run_stage(spec)
 
 
@@ -62,7 +63,9 @@ def test_shards_union_equals_single_run_and_cache_is_used(tmp_path):
     assert objects(files_two) == objects(files_one) and len(objects(files_one)) >= 12
     # A forced rebuild restores every object from the content cache.
     (forced,) = run_stage(
-        RunSpec("decompose", {"decompose": {"objects": CHEAP}}, tmp_path / "one", REPO, force=True)
+        RunSpec(
+            "decompose", fast({"decompose": {"objects": CHEAP}}), tmp_path / "one", REPO, force=True
+        )
     )
     events = [json.loads(x) for x in (forced.path / "events.jsonl").read_text().splitlines()]
     assert [e["cached"] for e in events if e["event"] == "item"] == [True, True, True]

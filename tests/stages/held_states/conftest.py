@@ -10,6 +10,7 @@ from stages.contacts.config import SceneConfig
 from stages.decompose.stage import object_dirs
 from stages.held_states.config import HeldStatesConfig
 from stages.held_states.stage import plan_items, run_attempts
+from tests.settings import fast
 from tests.stages.held_states.grasp_helpers import make_grasps
 
 REPO = Path(__file__).resolve().parents[3]
@@ -21,7 +22,7 @@ def decomposed(tmp_path_factory):
     (rep,) = run_stage(
         RunSpec(
             "decompose",
-            {"decompose": {"objects": ["ball", "mug", "can_small", "stick"]}},
+            fast({"decompose": {"objects": ["ball", "mug", "can_small", "stick"]}}),
             data,
             REPO,
         )

@@ -92,7 +92,9 @@ def test_disturbance_test_fails_a_grasp_pushed_too_hard(ball_run, scene_cfg):
 
 
 def test_stage_writes_libraries_and_counts(ball_run, tmp_path, decomposed, grasps):
-    cfg = HeldStatesConfig(skills=("GraspBall", "PourMug"), max_attempts=2, chunk_size=2)
+    cfg = HeldStatesConfig(
+        skills=("GraspBall", "PourMug"), grasp_source="contacts", max_attempts=2, chunk_size=2
+    )
     contacts = write_contacts(tmp_path / "contacts" / "shard-00000", grasps)
     from stages.contacts.config import ContactsConfig
 
@@ -160,7 +162,11 @@ def test_seed_skills_take_ik_seed_grasps_beside_the_contacts_ones(tmp_path, deco
         "contacts": UpstreamView("contacts", (contacts,), ({},), ContactsConfig()),
     }
     cfg = HeldStatesConfig(
-        skills=("GraspBall", "PourMug"), seed_skills=("PourMug",), max_attempts=3, chunk_size=3
+        skills=("GraspBall", "PourMug"),
+        grasp_source="contacts",
+        seed_skills=("PourMug",),
+        max_attempts=3,
+        chunk_size=3,
     )
     ball, mug = HeldStates().plan(cfg, upstream, tmp_path)
     assert (ball.skill, ball.source, mug.skill, mug.source) == (
@@ -187,11 +193,11 @@ def test_a_contacts_mode_the_artifact_lacks_is_a_clear_error(tmp_path, decompose
             "contacts", (contacts,), ({},), ContactsConfig(modes=("push", "grasp"))
         ),
     }
-    cfg = HeldStatesConfig(skills=("GraspBall",), max_attempts=2)
+    cfg = HeldStatesConfig(skills=("GraspBall",), grasp_source="contacts", max_attempts=2)
     lacks = r"contacts_mode='hold' but .*\['push', 'grasp'\]"
     with pytest.raises(HeldStatesInputError, match=lacks):
         HeldStates().plan(cfg, upstream, tmp_path)
-    grasp = HeldStatesConfig(skills=("GraspBall",), max_attempts=2, contacts_mode="grasp")
+    grasp = dataclasses.replace(cfg, contacts_mode="grasp")
     (item,) = HeldStates().plan(grasp, upstream, tmp_path)
     assert np.array_equal(item.config_id, grasps["ball"].config_id[:2] + 250)
 

@@ -13,6 +13,7 @@ from stages.held_states.config import HeldStatesConfig
 from stages.held_states.stage import HeldStates, plan_items
 from stages.release.config import ReleaseConfig
 from stages.release.stage import Release
+from tests.settings import fast
 from tests.stages.held_states.grasp_helpers import make_grasps
 
 REPO = Path(__file__).resolve().parents[3]
@@ -32,7 +33,7 @@ def run_items(stage, cfg, items, upstream, out: Path, num_shards: int = 1):
 def held_upstream(tmp_path_factory):
     root = tmp_path_factory.mktemp("release_data")
     (rep,) = run_stage(
-        RunSpec("decompose", {"decompose": {"objects": ["ball", "mug"]}}, root, REPO)
+        RunSpec("decompose", fast({"decompose": {"objects": ["ball", "mug"]}}), root, REPO)
     )
     objects = object_dirs([rep.path])
     contacts_cfg = ContactsConfig()

@@ -6,12 +6,15 @@ only, 16 samples: a thumb + index pinch and a thumb + index + ring one) of ``can
 
 from pathlib import Path
 
+from tests.settings import fast
 from tests.stages.train.upstream import run
 
-SECS = {
-    "decompose": {"objects": ["can_large"]},
-    "contacts": {"push_samples": 0, "grasp_samples": 16, "modes": ["grasp"]},
-}
+SECS = fast(
+    {
+        "decompose": {"objects": ["can_large"]},
+        "contacts": {"push_samples": 0, "grasp_samples": 16, "modes": ["grasp"]},
+    }
+)
 _BUILT: dict[str, Path] = {}
 
 

@@ -7,13 +7,21 @@ import pytest
 
 import stages.synthesize.stage  # noqa: F401  (registers decompose, contacts, synthesize)
 from pipeline.runner import RunSpec, run_stage
+from tests.settings import fast
 
 REPO = Path(__file__).resolve().parents[3]
-SECTIONS = {
-    "decompose": {"objects": ["can_small", "can_large"]},
-    "contacts": {"push_samples": 32, "grasp_samples": 0, "modes": ["push"]},
-    "synthesize": {"num_shards": 1, "configs_per_object": 8, "chunk_size": 2, "mcap_episodes": 1},
-}
+SECTIONS = fast(
+    {
+        "decompose": {"objects": ["can_small", "can_large"]},
+        "contacts": {"push_samples": 32, "grasp_samples": 0, "modes": ["push"]},
+        "synthesize": {
+            "num_shards": 1,
+            "configs_per_object": 8,
+            "chunk_size": 2,
+            "mcap_episodes": 1,
+        },
+    }
+)
 
 
 def sections(**synth):
@@ -23,7 +31,9 @@ def sections(**synth):
 
 
 def run(stage, data, secs, **kw):
-    return run_stage(RunSpec(stage=stage, sections=secs, data_root=data, repo_root=REPO, **kw))
+    return run_stage(
+        RunSpec(stage=stage, sections=fast(secs), data_root=data, repo_root=REPO, **kw)
+    )
 
 
 @pytest.fixture(scope="session")

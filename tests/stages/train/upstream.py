@@ -8,6 +8,7 @@ from pathlib import Path
 import stages.evaluate.stage  # noqa: F401  (registers every stage it reads)
 import stages.train.stage  # noqa: F401
 from pipeline.runner import RunSpec, run_stage
+from tests.settings import fast
 
 REPO = Path(__file__).resolve().parents[3]
 TINY_TRAIN = {
@@ -36,12 +37,19 @@ TINY_TRAIN = {
         "batch_size": 4,
     },
 }
-SECTIONS = {
-    "decompose": {"objects": ["can_small", "book", "box"]},
-    "contacts": {"push_samples": 32, "grasp_samples": 0, "modes": ["push"]},
-    "synthesize": {"num_shards": 1, "configs_per_object": 8, "chunk_size": 2, "mcap_episodes": 0},
-    "train": TINY_TRAIN,
-}
+SECTIONS = fast(
+    {
+        "decompose": {"objects": ["can_small", "book", "box"]},
+        "contacts": {"push_samples": 32, "grasp_samples": 0, "modes": ["push"]},
+        "synthesize": {
+            "num_shards": 1,
+            "configs_per_object": 8,
+            "chunk_size": 2,
+            "mcap_episodes": 0,
+        },
+        "train": TINY_TRAIN,
+    }
+)
 
 
 def sections(**over):
@@ -53,7 +61,9 @@ def sections(**over):
 
 
 def run(stage, data, secs, **kw):
-    return run_stage(RunSpec(stage=stage, sections=secs, data_root=data, repo_root=REPO, **kw))
+    return run_stage(
+        RunSpec(stage=stage, sections=fast(secs), data_root=data, repo_root=REPO, **kw)
+    )
 
 
 def build_upstream(data: Path) -> Path:
