@@ -10,22 +10,15 @@ sections (for example ``full``, the paper-scale settings)::
       full:
         decompose: {threshold: 0.03}
 
-Each stage declares a frozen dataclass. Field types come from the annotations (``int``,
-``float``, ``bool``, ``str``, ``tuple[T, ...]``, ``Literal[...]``, nested dataclasses,
-``dict[str, T]``); ranges and choices from field metadata::
-
-    threshold: float = field(default=0.05, metadata={"help": "CoACD concavity", "range": (0.01, 1)})
-
-Unknown keys, wrong types and out-of-range values raise :class:`ConfigError` naming the key.
+Each stage declares a config class (:mod:`pipeline.schema`: a frozen dataclass deriving from
+``Validated``, fields declared with ``param``), re-exported here. Unknown keys, wrong types and
+out-of-range values raise :class:`ConfigError` naming the key.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
-import types
-import typing
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -33,11 +26,12 @@ from typing import Any
 import yaml
 
 from pipeline.errors import ConfigError
+from pipeline.schema import Validated, build_config, config_to_dict, describe_config, param
 
 __all__ = [
     "ConfigError",
+    "Validated",
     "param",
-    "check_metadata",
     "build_config",
     "config_to_dict",
     "load_params",
@@ -48,45 +42,6 @@ __all__ = [
 ]
 
 PROFILES_KEY = "profiles"
-
-
-def param(default: Any, help: str, **meta: Any) -> Any:
-    """A config field with a default, its help text and validation metadata.
-
-    Args:
-        default: the default value; lists, dicts and dataclass instances get a factory.
-        help: one line of documentation (shown by ``--describe``).
-        **meta: ``range=(lo, hi)`` and/or ``choices=(...)``.
-    """
-    metadata = {"help": help, **meta}
-    if isinstance(default, list | dict) or dataclasses.is_dataclass(default):
-        value = default
-        return dataclasses.field(default_factory=lambda: value, metadata=metadata)
-    return dataclasses.field(default=default, metadata=metadata)
-
-
-def check_metadata(cfg: Any, section: str, error: type[Exception] = ValueError) -> None:
-    """Checks every field's ``choices`` and numeric ``range`` (tuples element by element).
-
-    For dataclasses built directly in code (``build_config`` checks the same for params files).
-
-    Raises:
-        error: naming ``section.field``, the value and what is valid.
-    """
-    for f in dataclasses.fields(cfg):
-        value = getattr(cfg, f.name)
-        items = value if isinstance(value, tuple) else (value,)
-        choices = f.metadata.get("choices")
-        if choices is not None and any(v not in choices for v in items):
-            raise error(f"{section}.{f.name}={value!r} is invalid; valid values: {tuple(choices)}")
-        lo_hi = f.metadata.get("range")
-        if lo_hi is None:
-            continue
-        lo, hi = lo_hi
-        for v in items:
-            if isinstance(v, int | float) and not isinstance(v, bool):
-                if (lo is not None and v < lo) or (hi is not None and v > hi):
-                    raise error(f"{section}.{f.name}={value!r} is out of range [{lo}, {hi}]")
 
 
 class UniqueKeyLoader(yaml.SafeLoader):
@@ -217,167 +172,8 @@ def apply_overrides(
     return out
 
 
-def build_config(cls: type, raw: Mapping[str, Any] | None, section: str) -> Any:
-    """Validates a raw mapping against a frozen dataclass and builds it.
-
-    Args:
-        cls: the dataclass type.
-        raw: values from params.yaml (missing keys take the field defaults).
-        section: the dotted name used in error messages (e.g. ``decompose``).
-    """
-    raw = dict(raw or {})
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(raw) - set(fields))
-    if unknown:
-        raise ConfigError(
-            f"unknown key '{section}.{unknown[0]}'; valid keys in '{section}': "
-            + ", ".join(sorted(fields))
-        )
-    hints = typing.get_type_hints(cls)
-    values = {}
-    for name, value in raw.items():
-        key = f"{section}.{name}"
-        values[name] = _check_value(hints[name], value, key, fields[name].metadata)
-    try:
-        return cls(**values)
-    except ConfigError:
-        raise
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{section}: {exc}") from None
-
-
-def _type_name(tp: Any) -> str:
-    return getattr(tp, "__name__", str(tp).replace("typing.", ""))
-
-
-def _check_value(tp: Any, value: Any, key: str, meta: Mapping[str, Any]) -> Any:
-    value = _coerce(tp, value, key)
-    if "choices" in meta:
-        choices = tuple(meta["choices"])
-        items = value if isinstance(value, tuple) else (value,)
-        for item in items:
-            if item not in choices:
-                raise ConfigError(
-                    f"{key}: {item!r} is not valid; valid values: "
-                    + ", ".join(repr(c) for c in choices)
-                )
-    if "range" in meta:
-        lo, hi = meta["range"]
-        items = value if isinstance(value, tuple) else (value,)
-        for item in items:
-            if (lo is not None and item < lo) or (hi is not None and item > hi):
-                raise ConfigError(f"{key}: {item!r} is out of range; valid range: [{lo}, {hi}]")
-    return value
-
-
-def _coerce(tp: Any, value: Any, key: str) -> Any:
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if tp is Any:
-        return value
-    if origin in (typing.Union, types.UnionType):
-        errors = []
-        if value is None and type(None) in args:
-            return None
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _coerce(arg, value, key)
-            except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(errors[0] if errors else f"{key}: invalid value {value!r}")
-    if origin is typing.Literal:
-        if value not in args:
-            raise ConfigError(
-                f"{key}: {value!r} is not valid; valid values: " + ", ".join(repr(a) for a in args)
-            )
-        return value
-    if dataclasses.is_dataclass(tp):
-        if isinstance(value, tp):
-            return value
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{key}: expected a mapping, got {type(value).__name__}")
-        return build_config(tp, value, key)
-    if origin is tuple or tp is tuple:
-        if isinstance(value, tuple | list):
-            seq = list(value)
-        else:
-            raise ConfigError(f"{key}: expected a list, got {type(value).__name__} {value!r}")
-        if args and len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(args[0], v, f"{key}[{i}]") for i, v in enumerate(seq))
-        if args:
-            if len(seq) != len(args):
-                raise ConfigError(f"{key}: expected {len(args)} values, got {len(seq)}")
-            pairs = enumerate(zip(args, seq, strict=True))
-            return tuple(_coerce(a, v, f"{key}[{i}]") for i, (a, v) in pairs)
-        return tuple(seq)
-    if origin in (dict, Mapping) or tp is dict:
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{key}: expected a mapping, got {type(value).__name__}")
-        vt = args[1] if len(args) == 2 else Any
-        return types.MappingProxyType(
-            {str(k): _coerce(vt, v, f"{key}.{k}") for k, v in value.items()}
-        )
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        raise ConfigError(f"{key}: expected true or false, got {value!r}")
-    if tp is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-        if isinstance(value, float) and value.is_integer():
-            return int(value)
-        raise ConfigError(f"{key}: expected an integer, got {value!r}")
-    if tp is float:
-        if isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
-        raise ConfigError(f"{key}: expected a number, got {value!r}")
-    if tp is str:
-        if isinstance(value, str):
-            return value
-        raise ConfigError(f"{key}: expected a string, got {value!r}")
-    if isinstance(tp, type) and isinstance(value, tp):
-        return value
-    raise ConfigError(f"{key}: cannot read {value!r} as {_type_name(tp)}")
-
-
-def config_to_dict(cfg: Any) -> Any:
-    """A JSON-ready plain representation of a (nested) config dataclass."""
-    if dataclasses.is_dataclass(cfg) and not isinstance(cfg, type):
-        return {f.name: config_to_dict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
-    if isinstance(cfg, Mapping):
-        return {str(k): config_to_dict(v) for k, v in cfg.items()}
-    if isinstance(cfg, tuple | list):
-        return [config_to_dict(v) for v in cfg]
-    return cfg
-
-
 def params_hash(sections: Mapping[str, Any]) -> str:
     """sha256 of the canonical JSON of {section: config}; stable across runs and machines."""
     plain = {name: config_to_dict(cfg) for name, cfg in sorted(sections.items())}
     text = json.dumps(plain, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()
-
-
-def describe_config(cls: type, indent: str = "  ") -> list[str]:
-    """Lines documenting each field of a config dataclass: name, type, default, help."""
-    lines = []
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        default = f.default
-        if default is dataclasses.MISSING and f.default_factory is not dataclasses.MISSING:
-            default = f.default_factory()
-        extra = ""
-        if "range" in f.metadata:
-            extra = f" range {list(f.metadata['range'])}"
-        if "choices" in f.metadata:
-            extra = f" one of {list(f.metadata['choices'])}"
-        help_text = f.metadata.get("help", "")
-        tname = _type_name(hints[f.name])
-        if dataclasses.is_dataclass(default):
-            lines.append(f"{indent}{f.name}: {tname}  {help_text}")
-            lines.extend(describe_config(type(default), indent + "  "))
-        else:
-            lines.append(f"{indent}{f.name}: {tname} = {default!r}{extra}  {help_text}".rstrip())
-    return lines

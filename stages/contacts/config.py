@@ -11,7 +11,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.config import check_metadata, param
+from pipeline.config import Validated, param
 from stages.sim.hand_spec import load_hand_spec
 from stages.sim.scene import Scene, SimParams, TableParams, build_scene
 
@@ -39,7 +39,7 @@ draws come after them), so enabling one leaves the other modes' rows bit for bit
 
 
 @dataclass(frozen=True)
-class TableConfig:
+class TableConfig(Validated, section="contacts.table"):
     """The table (mirrors :class:`stages.sim.scene.TableParams`)."""
 
     size: tuple[float, float] = param((0.8, 0.8), "Table top extents along x, y in [m].")
@@ -48,8 +48,7 @@ class TableConfig:
         (0.8, 0.005, 0.0001), "Sliding, torsional, rolling friction of the table."
     )
 
-    def __post_init__(self) -> None:
-        check_metadata(self, "contacts.table")
+    def check(self) -> None:
         self.params()  # the scene's own checks
 
     def params(self) -> TableParams:
@@ -58,7 +57,7 @@ class TableConfig:
 
 
 @dataclass(frozen=True)
-class SimConfig:
+class SimConfig(Validated, section="contacts.sim"):
     """Simulation options (mirrors :class:`stages.sim.scene.SimParams`)."""
 
     timestep: float = param(0.002, "Physics timestep in [s].", range=(1e-5, 0.02))
@@ -73,16 +72,13 @@ class SimConfig:
     hand_gravcomp: bool = param(True, "Compensate gravity on every hand body.")
     multiccd: bool = param(False, "Multiple contact points for convex-convex collisions.")
 
-    def __post_init__(self) -> None:
-        check_metadata(self, "contacts.sim")
-
     def params(self) -> SimParams:
         """As the scene builder's parameters."""
         return SimParams(**dataclasses.asdict(self))
 
 
 @dataclass(frozen=True)
-class SceneConfig:
+class SceneConfig(Validated, section="contacts"):
     """What any stage needs to rebuild the contacts stage's scene."""
 
     hand: str = param("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
@@ -91,7 +87,7 @@ class SceneConfig:
 
 
 @dataclass(frozen=True)
-class ContactsConfig:
+class ContactsConfig(Validated, section="contacts"):
     """Every parameter of the contacts stage. Defaults form the small default profile."""
 
     hand: str = param("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
@@ -220,8 +216,7 @@ class ContactsConfig:
     table: TableConfig = param(TableConfig(), "The table.")
     sim: SimConfig = param(SimConfig(), "Simulation options.")
 
-    def __post_init__(self) -> None:
-        check_metadata(self, "contacts")
+    def check(self) -> None:
         if not self.modes or len(set(self.modes)) != len(self.modes):
             raise ValueError(f"contacts.modes must be distinct values of {MODES}, got {self.modes}")
         for key in ("standoff", "push_fingers", "grasp_fingers"):

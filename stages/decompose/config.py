@@ -10,13 +10,13 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from pipeline.config import check_metadata, param
+from pipeline.config import Validated, param
 
 __all__ = ["DecomposeConfig", "SHAPE_FIELDS"]
 
 
 @dataclass(frozen=True)
-class DecomposeConfig:
+class DecomposeConfig(Validated, section="decompose"):
     """Every parameter of the decompose stage. Defaults form the small default profile."""
 
     # --- which objects -------------------------------------------------------------------
@@ -127,8 +127,7 @@ class DecomposeConfig:
         0.05, "Largest linear speed in [m/s] counted as settled.", range=(1e-4, 1.0)
     )
 
-    def __post_init__(self) -> None:
-        check_metadata(self, "decompose")
+    def check(self) -> None:
         if not isinstance(self.objects, tuple) or not all(isinstance(o, str) for o in self.objects):
             raise ValueError(f"decompose.objects must be a tuple of ids, got {self.objects!r}")
         if not isinstance(self.scales, tuple) or len(set(self.scales)) != len(self.scales):

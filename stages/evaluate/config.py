@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.config import param
+from pipeline.config import Validated, param
 from stages.relocation.harness import TaskSpec
 from stages.relocation.scripted import PINCH_SQUEEZE
 
@@ -27,7 +27,7 @@ controller (the harness's feasibility reference)."""
 
 
 @dataclass(frozen=True)
-class EvaluateConfig:
+class EvaluateConfig(Validated, section="evaluate"):
     """Every parameter of the evaluate stage; defaults are the small default profile.
 
     The held-out objects are the train stage's ``heldout_objects`` (one source of truth).
@@ -159,7 +159,7 @@ class EvaluateConfig:
         choices=METHODS,
     )
 
-    def __post_init__(self) -> None:
+    def check(self) -> None:
         if not self.methods or len(set(self.methods)) != len(self.methods):
             raise ValueError(
                 f"evaluate.methods must be distinct values of {METHODS}, got {self.methods}"

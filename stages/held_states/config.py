@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.config import check_metadata, param
+from pipeline.config import Validated, param
 from stages.held_states.skills import SKILLS, SkillError
 
 __all__ = ["DisturbanceParams", "GraspPhases", "HeldStatesConfig", "HeldStatesConfigError"]
@@ -15,7 +15,7 @@ class HeldStatesConfigError(ValueError):
 
 
 @dataclass(frozen=True)
-class GraspPhases:
+class GraspPhases(Validated, section="held_states.phases", error=HeldStatesConfigError):
     """Timing and shaping of approach, close and squeeze, lift, tilt and hold."""
 
     approach: tuple[float, float, float] = param(
@@ -54,12 +54,9 @@ class GraspPhases:
         0.01, "Most object motion during the final hold [m].", range=(0.0, 0.5)
     )
 
-    def __post_init__(self):
-        check_metadata(self, type(self).__name__, HeldStatesConfigError)
-
 
 @dataclass(frozen=True)
-class DisturbanceParams:
+class DisturbanceParams(Validated, section="held_states.disturbance", error=HeldStatesConfigError):
     """The disturbance test (DexGraspBench style): one push along each of +-x, +-y, +-z."""
 
     force_scale: float = param(
@@ -76,12 +73,9 @@ class DisturbanceParams:
         0.1, "Re-check: push magnitude jittered by up to this fraction.", range=(0.0, 1.0)
     )
 
-    def __post_init__(self):
-        check_metadata(self, type(self).__name__, HeldStatesConfigError)
-
 
 @dataclass(frozen=True)
-class HeldStatesConfig:
+class HeldStatesConfig(Validated, section="held_states", error=HeldStatesConfigError):
     """Every parameter of the held_states stage. Defaults form the small default profile.
 
     The scene (hand, table, simulation options) is the contacts stage's (``contacts.hand``,
@@ -129,12 +123,7 @@ class HeldStatesConfig:
     num_shards: int = param(1, "Shards the attempt chunks are split into.", range=(1, 10_000))
     seed: int = param(0, "Base seed.", range=(0, 2**31 - 1))
 
-    def __post_init__(self):
-        check_metadata(self, type(self).__name__, HeldStatesConfigError)
-        if self.grasp_source not in ("contacts", "ik_seed"):
-            raise HeldStatesConfigError(
-                f"grasp_source must be 'contacts' or 'ik_seed', got {self.grasp_source!r}"
-            )
+    def check(self) -> None:
         for name in self.skills:
             if name not in SKILLS:
                 raise SkillError(f"unknown Task-A skill {name!r}; valid skills: {sorted(SKILLS)}")

@@ -3,6 +3,7 @@
 Modules (imports point downwards only):
 
 - :mod:`~stages.policies.common` - errors, strict config dicts, batch checks, pose features;
+- :mod:`~stages.policies.settings` - the network settings the train stage exposes, declared once;
 - :mod:`~stages.policies.normalize` - per-feature statistics stored in the state dict;
 - :mod:`~stages.policies.layers` - small nn building blocks;
 - :mod:`~stages.policies.flow` - generic conditional flow matching: loss and K-step sampler;
@@ -13,7 +14,8 @@ Modules (imports point downwards only):
 - :mod:`~stages.policies.checkpoint` - state dict + JSON config, atomic, resumable;
 - :mod:`~stages.policies.training` - a seeded, resumable AdamW loop over numpy arrays.
 
-Nothing here imports :mod:`pipeline`; the train and evaluate stages import this package.
+Nothing here imports :mod:`pipeline` but :mod:`pipeline.schema` (the config classes' one
+validator); the train and evaluate stages import this package.
 """
 
 from stages.policies.base import MODEL_KINDS, PolicyModel, model_class

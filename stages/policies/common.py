@@ -1,17 +1,19 @@
 """Shared plumbing of the policy networks: errors, strict config dicts, batch checks, pose features.
 
-Everything here is framework-free torch/numpy so that the train and evaluate stages (and tests)
-can use the networks without the pipeline.
+Everything here is torch/numpy plus :mod:`pipeline.schema` (the validator every config class
+shares), so that the train and evaluate stages (and tests) can use the networks without the
+rest of the pipeline.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
 import torch
+
+from pipeline import schema
 
 __all__ = [
     "BatchError",
@@ -61,27 +63,19 @@ def require_choice(name: str, value: Any, choices: tuple[Any, ...]) -> None:
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:
-    """A frozen config dataclass as a JSON-ready dict (tuples become lists)."""
-    out = dataclasses.asdict(config)
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+    """A config dataclass as a JSON-ready dict (tuples become lists)."""
+    return schema.config_to_dict(config)
 
 
 def config_from_dict(cls: type[C], data: Mapping[str, Any]) -> C:
-    """Build config dataclass ``cls`` from a dict, refusing unknown keys.
-
-    Lists are turned back into tuples for tuple-typed fields, so a JSON round trip is exact.
+    """Build config class ``cls`` from a dict (a checkpoint's JSON) with the one validator of
+    every config (:func:`pipeline.schema.build_config`): unknown keys are refused, lists become
+    tuples, so a JSON round trip is exact.
 
     Raises:
-        PolicyConfigError: on an unknown key (the message lists the valid keys).
+        PolicyConfigError: naming the key and what is valid.
     """
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise PolicyConfigError(
-            f"unknown {cls.__name__} key(s) {unknown}; valid keys are {sorted(fields)}"
-        )
-    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-    return cls(**kwargs)
+    return schema.build_config(cls, data, cls.__name__, error=PolicyConfigError)
 
 
 def check_batch(

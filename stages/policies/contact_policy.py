@@ -25,54 +25,28 @@ import numpy as np
 import torch
 from torch import nn
 
+from pipeline.schema import param
 from stages.policies import flow
 from stages.policies.base import PolicyModel, as_tensor_dict, seeded
-from stages.policies.common import check_batch, require, require_choice
+from stages.policies.common import PolicyConfigError, check_batch, require
 from stages.policies.layers import TimeEmbedding, mlp
 from stages.policies.normalize import Normalizer
+from stages.policies.settings import ANCHORS, ContactSettings
 
 __all__ = ["ANCHORS", "ContactPolicy", "ContactPolicyConfig"]
 
-ANCHORS = ("none", "top")
-"""Frames of the generated wrist position: the cloud's frame as given, or its top anchor."""
-
 
 @dataclass(frozen=True)
-class ContactPolicyConfig:
-    """Contact-building policy hyperparameters.
+class ContactPolicyConfig(ContactSettings, section="ContactPolicyConfig", error=PolicyConfigError):
+    """Contact-building policy hyperparameters: the train stage's settings
+    (:class:`ContactSettings`) and what the stage fills in."""
 
-    Attributes:
-        n_points: points per object cloud.
-        n_joints: finger joints of the hand.
-        point_width: width of the PointNet per-point features.
-        d_model: width of the condition and of the velocity MLP.
-        n_blocks: residual FiLM blocks of the velocity MLP.
-        sampler_steps: default K of the ODE sampler.
-        sampler: ``"euler"`` or ``"heun"``.
-        time_sampling: flow-time distribution in training, one of ``flow.TIME_SAMPLINGS``.
-        init_seed: seed of the parameter initialization.
-        anchor: one of :data:`ANCHORS`: ``"top"`` generates the wrist position relative to
-            the cloud's bounding-box centre (x, y) and highest point (z); ``"none"`` as given.
-    """
-
-    n_points: int = 256
-    n_joints: int = 22
-    point_width: int = 128
-    d_model: int = 128
-    n_blocks: int = 3
-    sampler_steps: int = 10
-    sampler: str = "euler"
-    time_sampling: str = "uniform"
-    init_seed: int = 0
-    anchor: str = "none"
-
-    def __post_init__(self) -> None:
-        for key in ("n_points", "n_joints", "point_width", "d_model", "n_blocks", "sampler_steps"):
-            v = getattr(self, key)
-            require(isinstance(v, int) and v >= 1, f"ContactPolicyConfig.{key}", v, "an int >= 1")
-        require_choice("ContactPolicyConfig.sampler", self.sampler, flow.SAMPLERS)
-        require_choice("ContactPolicyConfig.time_sampling", self.time_sampling, flow.TIME_SAMPLINGS)
-        require_choice("ContactPolicyConfig.anchor", self.anchor, ANCHORS)
+    n_joints: int = param(22, "Finger joints of the hand.", range=(1, None))
+    sampler: str = param("euler", "ODE sampler.", choices=flow.SAMPLERS)
+    time_sampling: str = param(
+        "uniform", "Flow-time distribution in training.", choices=flow.TIME_SAMPLINGS
+    )
+    init_seed: int = param(0, "Seed of the parameter initialization.", range=(0, None))
 
     @property
     def hand_dim(self) -> int:

@@ -32,138 +32,57 @@ import numpy as np
 import torch
 from torch import nn
 
+from pipeline.schema import param
 from stages.policies import flow, frames
 from stages.policies.base import PolicyModel, as_tensor_dict, seeded
 from stages.policies.common import (
+    PolicyConfigError,
     check_batch,
     require,
-    require_choice,
     se2_pose_features,
     shift_history,
     wrap_angle,
 )
 from stages.policies.layers import TimeEmbedding, transformer_encoder
 from stages.policies.normalize import Normalizer
+from stages.policies.settings import WRIST_ROTATIONS, DexMoveSettings
 
 __all__ = ["CONDITION_KEYS", "WRIST_ROTATIONS", "DexMoveAction", "DexMoveConfig", "DexMovePolicy"]
-
-WRIST_ROTATIONS = ("euler", "world")
-"""How generated wrist rotations are offset from the last state (``wrist_rotation``)."""
 
 CONDITION_KEYS = ("joints", "wrist", "object_pose", "contacts", "forces", "goal", "desired_forces")
 TARGET_KEYS = ("future_joints", "future_wrist")
 
 
 @dataclass(frozen=True)
-class DexMoveConfig:
-    """DexMove-Policy hyperparameters.
+class DexMoveConfig(DexMoveSettings, section="DexMoveConfig", error=PolicyConfigError):
+    """DexMove-Policy hyperparameters: the train stage's settings (:class:`DexMoveSettings`)
+    and what the stage fills in."""
 
-    Attributes:
-        n_joints: finger joints of the hand (16 or 22 for the hands in assets/).
-        n_fingers: fingers with a contact flag and a force.
-        history: H, history frames.
-        future: Tf, frames per action chunk.
-        d_model: token width.
-        n_heads: attention heads (divides ``d_model``).
-        encoder_layers: layers of the condition encoder.
-        decoder_layers: layers of the velocity decoder.
-        ff_mult: feed-forward width as a multiple of ``d_model``.
-        use_desired_forces: condition on TaFo-Net's desired forces.
-        sampler_steps: default K of the ODE sampler.
-        sampler: ``"euler"`` or ``"heun"``.
-        time_sampling: flow-time distribution in training, one of ``flow.TIME_SAMPLINGS``.
-        dropout: dropout probability in the transformer layers.
-        init_seed: seed of the parameter initialization.
-        object_frame: express poses and the generated wrist states in the current object frame.
-        wrist_rotation: how a generated wrist state's rotation is offset from the last one:
-            ``"euler"``, as differences of its x-y-z hinge angles (in the object frame with
-            ``object_frame``), or ``"world"`` (needs ``object_frame``), as the rotation vector
-            of the turn that carries the last orientation to it, in the object frame's axes
-            (its z part is the turn about the vertical, its x and y parts tilt the hand).
-            Hinge-angle differences couple: a pure turn about the vertical of a tilted hand
-            changes all three, so their errors tilt the hand; the rotation vector keeps a
-            vertical turn in one coordinate.
-        hand_history: condition on the hand-state history; false: every history token holds
-            the current hand state (object poses, contacts and forces keep their history), so
-            the policy cannot just extrapolate the hand's own motion.
-        wrist_origin: world position of the wrist at zero wrist action [m] (the scene's
-            ``hand_pos``; needed to turn wrist slides into the object frame).
-        history_noise: training only: the history's finger joints shifted by
-            :func:`~stages.policies.common.shift_history` with this std [rad]; the targets are
-            offsets from the shifted last state, so they include the way back (0: off).
-    """
+    n_joints: int = param(
+        22, "Finger joints of the hand (16 or 22 for the hands in assets/).", range=(1, None)
+    )
+    n_fingers: int = param(5, "Fingers with a contact flag and a force.", range=(1, None))
+    history: int = param(8, "H, history frames.", range=(1, None))
+    future: int = param(8, "Tf, frames per action chunk.", range=(1, None))
+    ff_mult: int = param(2, "Feed-forward width as a multiple of d_model.", range=(1, None))
+    use_desired_forces: bool = param(True, "Condition on TaFo-Net's desired forces.")
+    sampler: str = param("euler", "ODE sampler.", choices=flow.SAMPLERS)
+    time_sampling: str = param(
+        "uniform", "Flow-time distribution in training.", choices=flow.TIME_SAMPLINGS
+    )
+    dropout: float = param(
+        0.0, "Dropout probability in the transformer layers, below 1.", range=(0.0, 1.0)
+    )
+    init_seed: int = param(0, "Seed of the parameter initialization.", range=(0, None))
+    wrist_origin: tuple[float, float, float] = param(
+        (0.0, 0.0, 0.0),
+        "World position of the wrist at zero wrist action [m] (the scene's hand_pos; turns "
+        "wrist slides into the object frame).",
+    )
 
-    n_joints: int = 22
-    n_fingers: int = 5
-    history: int = 8
-    future: int = 8
-    d_model: int = 64
-    n_heads: int = 4
-    encoder_layers: int = 2
-    decoder_layers: int = 2
-    ff_mult: int = 2
-    use_desired_forces: bool = True
-    sampler_steps: int = 10
-    sampler: str = "euler"
-    time_sampling: str = "uniform"
-    dropout: float = 0.0
-    init_seed: int = 0
-    object_frame: bool = True
-    wrist_rotation: str = "euler"
-    hand_history: bool = True
-    wrist_origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    history_noise: float = 0.0
-
-    def __post_init__(self) -> None:
-        for key in (
-            "n_joints",
-            "n_fingers",
-            "history",
-            "future",
-            "d_model",
-            "n_heads",
-            "encoder_layers",
-            "decoder_layers",
-            "ff_mult",
-            "sampler_steps",
-        ):
-            v = getattr(self, key)
-            require(isinstance(v, int) and v >= 1, f"DexMoveConfig.{key}", v, "an int >= 1")
-        require(
-            self.d_model % self.n_heads == 0,
-            "DexMoveConfig.d_model",
-            self.d_model,
-            f"a multiple of n_heads={self.n_heads}",
-        )
-        require_choice("DexMoveConfig.sampler", self.sampler, flow.SAMPLERS)
-        require_choice("DexMoveConfig.time_sampling", self.time_sampling, flow.TIME_SAMPLINGS)
-        require(0.0 <= self.dropout < 1.0, "DexMoveConfig.dropout", self.dropout, "in [0, 1)")
-        require(
-            isinstance(self.use_desired_forces, bool),
-            "DexMoveConfig.use_desired_forces",
-            self.use_desired_forces,
-            "true or false",
-        )
-        require(
-            isinstance(self.object_frame, bool),
-            "DexMoveConfig.object_frame",
-            self.object_frame,
-            "true or false",
-        )
-        require_choice("DexMoveConfig.wrist_rotation", self.wrist_rotation, WRIST_ROTATIONS)
-        require(
-            self.object_frame or self.wrist_rotation == "euler",
-            "DexMoveConfig.wrist_rotation",
-            self.wrist_rotation,
-            "'euler' without object_frame",
-        )
-        require(self.history_noise >= 0, "DexMoveConfig.history_noise", self.history_noise, ">= 0")
-        require(
-            len(self.wrist_origin) == 3,
-            "DexMoveConfig.wrist_origin",
-            self.wrist_origin,
-            "three coordinates [m]",
-        )
+    def check(self) -> None:
+        super().check()
+        require(self.dropout < 1.0, "DexMoveConfig.dropout", self.dropout, "in [0, 1)")
 
     @property
     def state_dim(self) -> int:

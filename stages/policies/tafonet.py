@@ -32,10 +32,18 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from pipeline.schema import param
 from stages.policies.base import PolicyModel, as_tensor_dict, seeded
-from stages.policies.common import BatchError, check_batch, require, se2_pose_features
+from stages.policies.common import (
+    BatchError,
+    PolicyConfigError,
+    check_batch,
+    require,
+    se2_pose_features,
+)
 from stages.policies.layers import FourierEmbedding, causal_mask, encoder_layer, transformer_encoder
 from stages.policies.normalize import Normalizer
+from stages.policies.settings import TaFoNetSettings
 
 __all__ = [
     "TACTILE_CHANNELS",
@@ -53,87 +61,38 @@ _N_POSE_FEATURES = 7
 
 
 @dataclass(frozen=True)
-class TaFoNetConfig:
-    """TaFo-Net hyperparameters.
+class TaFoNetConfig(TaFoNetSettings, section="TaFoNetConfig", error=PolicyConfigError):
+    """TaFo-Net hyperparameters: the train stage's settings (:class:`TaFoNetSettings`) and what
+    the stage fills in."""
 
-    Attributes:
-        n_fingers: tactile pads (finger tokens per frame).
-        n_markers: markers per pad.
-        history: H, the most history frames the model takes.
-        future: Tf, forecast horizon [frames].
-        d_model: finger-token width.
-        n_heads: attention heads of the finger-token layers (divides ``d_model``).
-        spatial_dim: marker-token width (the spatial encoder sees F * M tokens per frame, so
-            it dominates the cost; kept narrower than ``d_model``).
-        spatial_heads: attention heads of the spatial encoder (divides ``spatial_dim``).
-        spatial_layers: transformer layers over the markers of one pad.
-        fusion_layers: (cross-finger, causal temporal) layer pairs.
-        ff_mult: feed-forward width as a multiple of ``d_model``.
-        n_pos_freqs: octaves of the geometric marker-position embedding.
-        cross_finger: cross-finger attention on (False: the "without cross-finger" ablation,
-            each finger's output depends on its own pad only).
-        use_shear: feed the two shear channels (False: the "without shear" ablation).
-        dropout: dropout probability in the transformer layers.
-        tactile_weight: weight of the tactile-field reconstruction loss.
-        force_weight: weight of the finger-force loss.
-        init_seed: seed of the parameter initialization.
-    """
+    n_fingers: int = param(5, "Tactile pads (finger tokens per frame).", range=(1, None))
+    n_markers: int = param(33, "Markers per pad.", range=(1, None))
+    history: int = param(8, "H, the most history frames the model takes.", range=(1, None))
+    future: int = param(8, "Tf, forecast horizon [frames].", range=(1, None))
+    ff_mult: int = param(2, "Feed-forward width as a multiple of d_model.", range=(1, None))
+    n_pos_freqs: int = param(
+        4, "Octaves of the geometric marker-position embedding.", range=(1, None)
+    )
+    cross_finger: bool = param(
+        True,
+        "Cross-finger attention (false: the 'without cross-finger' ablation, each finger's "
+        "output depends on its own pad only).",
+    )
+    use_shear: bool = param(
+        True, "Feed the two shear channels (false: the 'without shear' ablation)."
+    )
+    dropout: float = param(
+        0.0, "Dropout probability in the transformer layers, below 1.", range=(0.0, 1.0)
+    )
+    tactile_weight: float = param(
+        1.0, "Weight of the tactile-field reconstruction loss.", range=(0.0, None)
+    )
+    force_weight: float = param(1.0, "Weight of the finger-force loss.", range=(0.0, None))
+    init_seed: int = param(0, "Seed of the parameter initialization.", range=(0, None))
 
-    n_fingers: int = 5
-    n_markers: int = 33
-    history: int = 8
-    future: int = 8
-    d_model: int = 64
-    n_heads: int = 4
-    spatial_dim: int = 32
-    spatial_heads: int = 2
-    spatial_layers: int = 1
-    fusion_layers: int = 2
-    ff_mult: int = 2
-    n_pos_freqs: int = 4
-    cross_finger: bool = True
-    use_shear: bool = True
-    dropout: float = 0.0
-    tactile_weight: float = 1.0
-    force_weight: float = 1.0
-    init_seed: int = 0
-
-    def __post_init__(self) -> None:
-        for key in (
-            "n_fingers",
-            "n_markers",
-            "history",
-            "future",
-            "d_model",
-            "n_heads",
-            "spatial_dim",
-            "spatial_heads",
-            "spatial_layers",
-            "fusion_layers",
-            "ff_mult",
-            "n_pos_freqs",
-        ):
-            v = getattr(self, key)
-            require(isinstance(v, int) and v >= 1, f"TaFoNetConfig.{key}", v, "an int >= 1")
-        require(
-            self.d_model % self.n_heads == 0,
-            "TaFoNetConfig.d_model",
-            self.d_model,
-            f"a multiple of n_heads={self.n_heads}",
-        )
-        require(
-            self.spatial_dim % self.spatial_heads == 0,
-            "TaFoNetConfig.spatial_dim",
-            self.spatial_dim,
-            f"a multiple of spatial_heads={self.spatial_heads}",
-        )
-        require(0.0 <= self.dropout < 1.0, "TaFoNetConfig.dropout", self.dropout, "in [0, 1)")
-        for key in ("tactile_weight", "force_weight"):
-            v = getattr(self, key)
-            require(v >= 0.0, f"TaFoNetConfig.{key}", v, "a weight >= 0")
-        for key in ("cross_finger", "use_shear"):
-            v = getattr(self, key)
-            require(isinstance(v, bool), f"TaFoNetConfig.{key}", v, "true or false")
+    def check(self) -> None:
+        super().check()
+        require(self.dropout < 1.0, "TaFoNetConfig.dropout", self.dropout, "in [0, 1)")
 
     @property
     def channels(self) -> tuple[int, ...]:

@@ -22,14 +22,15 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
+from pipeline.schema import Validated, param
 from stages.policies import checkpoint as ckpt
 from stages.policies.base import PolicyModel
 from stages.policies.common import (
+    PolicyConfigError,
     PolicyError,
     config_from_dict,
     config_to_dict,
     require,
-    require_choice,
 )
 
 __all__ = ["SCHEDULES", "ArrayDataset", "TrainConfig", "TrainResult", "Trainer", "lr_at"]
@@ -40,55 +41,41 @@ _RESUMABLE_CHANGES = ("steps", "checkpoint_every", "keep_checkpoints", "log_ever
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """Training-loop parameters.
+class TrainConfig(Validated, section="TrainConfig", error=PolicyConfigError):
+    """Training-loop parameters."""
 
-    Attributes:
-        steps: optimizer steps in total.
-        batch_size: samples per step.
-        lr: peak learning rate.
-        weight_decay: AdamW weight decay (matrices only; not biases, norms, embeddings' bias).
-        schedule: ``"constant"`` or ``"cosine"`` (decays to ``min_lr_ratio * lr`` at ``steps``).
-        warmup_steps: linear warm-up steps from 0 to ``lr``.
-        min_lr_ratio: final learning rate of the cosine schedule as a fraction of ``lr``.
-        grad_clip: max global gradient norm (0 disables clipping).
-        seed: seed of batch sampling and of the loss noise.
-        checkpoint_every: write a checkpoint every this many steps (0: only at the end); needs
-            a checkpoint root.
-        keep_checkpoints: most recent training checkpoints kept on disk.
-        log_every: call the log callback every this many steps (0: never).
-    """
-
-    steps: int = 1000
-    batch_size: int = 64
-    lr: float = 3e-4
-    weight_decay: float = 1e-4
-    schedule: str = "cosine"
-    warmup_steps: int = 0
-    min_lr_ratio: float = 0.1
-    grad_clip: float = 1.0
-    seed: int = 0
-    checkpoint_every: int = 0
-    keep_checkpoints: int = 2
-    log_every: int = 0
-
-    def __post_init__(self) -> None:
-        for key in ("steps", "batch_size", "keep_checkpoints"):
-            v = getattr(self, key)
-            require(isinstance(v, int) and v >= 1, f"TrainConfig.{key}", v, "an int >= 1")
-        for key in ("warmup_steps", "checkpoint_every", "log_every", "seed"):
-            v = getattr(self, key)
-            require(isinstance(v, int) and v >= 0, f"TrainConfig.{key}", v, "an int >= 0")
-        require(self.lr > 0.0, "TrainConfig.lr", self.lr, "a value > 0")
-        require(self.weight_decay >= 0.0, "TrainConfig.weight_decay", self.weight_decay, ">= 0")
-        require(
-            0.0 <= self.min_lr_ratio <= 1.0,
-            "TrainConfig.min_lr_ratio",
-            self.min_lr_ratio,
-            "in [0, 1]",
-        )
-        require(self.grad_clip >= 0.0, "TrainConfig.grad_clip", self.grad_clip, ">= 0")
-        require_choice("TrainConfig.schedule", self.schedule, SCHEDULES)
+    steps: int = param(1000, "Optimizer steps.", range=(1, 10_000_000))
+    batch_size: int = param(64, "Samples per step.", range=(1, 65_536))
+    lr: float = param(3e-4, "Peak learning rate.", range=(1e-7, 1.0))
+    weight_decay: float = param(
+        1e-4,
+        "AdamW weight decay (matrices only; not biases, norms, embeddings' bias).",
+        range=(0.0, None),
+    )
+    schedule: str = param(
+        "cosine",
+        "Learning-rate schedule: constant, or cosine (decays to min_lr_ratio * lr at steps).",
+        choices=SCHEDULES,
+    )
+    warmup_steps: int = param(0, "Linear warm-up steps from 0 to lr.", range=(0, None))
+    min_lr_ratio: float = param(
+        0.1, "Final learning rate of the cosine schedule as a fraction of lr.", range=(0.0, 1.0)
+    )
+    grad_clip: float = param(
+        1.0, "Largest global gradient norm (0: no clipping).", range=(0.0, None)
+    )
+    seed: int = param(0, "Seed of batch sampling and of the loss noise.", range=(0, None))
+    checkpoint_every: int = param(
+        0,
+        "Write a checkpoint every this many steps (0: only at the end); needs a checkpoint root.",
+        range=(0, None),
+    )
+    keep_checkpoints: int = param(
+        2, "Most recent training checkpoints kept on disk.", range=(1, None)
+    )
+    log_every: int = param(
+        0, "Call the log callback every this many steps (0: never).", range=(0, None)
+    )
 
 
 def lr_at(config: TrainConfig, step: int) -> float:

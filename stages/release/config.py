@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.config import check_metadata, param
+from pipeline.config import Validated, param
 from stages.held_states.skills import SKILLS, SkillError
 
 __all__ = [
@@ -36,7 +36,7 @@ class ReleaseConfigError(ValueError):
 
 
 @dataclass(frozen=True)
-class TrialParams:
+class TrialParams(Validated, section="release.trial", error=ReleaseConfigError):
     """One release trial: restore, open the released fingers over a horizon, disturb, judge."""
 
     horizon_seconds: float = param(
@@ -73,12 +73,9 @@ class TrialParams:
         range=(0.0, 1.0),
     )
 
-    def __post_init__(self):
-        check_metadata(self, type(self).__name__, ReleaseConfigError)
-
 
 @dataclass(frozen=True)
-class SelectorConfig:
+class SelectorConfig(Validated, section="release.selector", error=ReleaseConfigError):
     """Mask selection per (Task A, Task B) pair."""
 
     kind: str = param(
@@ -111,8 +108,7 @@ class SelectorConfig:
         "to the repository root (not the working directory).",
     )
 
-    def __post_init__(self):
-        check_metadata(self, type(self).__name__, ReleaseConfigError)
+    def check(self) -> None:
         unknown = sorted(set(self.task_b_needs) - set(TASK_B))
         if unknown:
             raise ReleaseConfigError(
@@ -121,7 +117,7 @@ class SelectorConfig:
 
 
 @dataclass(frozen=True)
-class ReleaseConfig:
+class ReleaseConfig(Validated, section="release", error=ReleaseConfigError):
     """Every parameter of the release stage. Defaults form the small default profile."""
 
     skills: tuple[str, ...] = param(tuple(SKILLS), "Task-A skills to test (need held states).")
@@ -140,8 +136,7 @@ class ReleaseConfig:
         0, "Base seed; trial seeds come from (seed, global trial index).", range=(0, 2**31 - 1)
     )
 
-    def __post_init__(self):
-        check_metadata(self, type(self).__name__, ReleaseConfigError)
+    def check(self) -> None:
         for name in self.skills:
             if name not in SKILLS:
                 raise SkillError(f"unknown Task-A skill {name!r}; valid skills: {sorted(SKILLS)}")

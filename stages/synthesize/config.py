@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.config import param
+from pipeline.config import Validated, param
 
 __all__ = ["SynthesizeConfig"]
 
 
 @dataclass(frozen=True)
-class SynthesizeConfig:
+class SynthesizeConfig(Validated, section="synthesize"):
     """Every parameter of the synthesize stage; defaults are the small default profile."""
 
     num_shards: int = param(

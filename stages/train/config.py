@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.config import param
+from pipeline.config import Validated, param
+from pipeline.schema import retuned
+from stages.policies.settings import ContactSettings, DexMoveSettings, TaFoNetSettings
+from stages.policies.training import TrainConfig
 
 __all__ = [
     "MODELS",
@@ -19,18 +22,12 @@ MODELS = ("tafonet", "tafonet_no_cross", "tafonet_no_shear", "dexmove", "contact
 
 
 @dataclass(frozen=True)
-class TaFoSection:
-    """TaFo-Net size and optimization (the two ablations share it)."""
+class TaFoSection(TaFoNetSettings, section="train.tafonet"):
+    """TaFo-Net (the two ablations share it): its size, optimization and data."""
 
-    d_model: int = param(32, "Finger-token width.", range=(4, 4096))
-    n_heads: int = param(2, "Attention heads of the finger-token layers.", range=(1, 64))
-    spatial_dim: int = param(16, "Marker-token width.", range=(4, 1024))
-    spatial_heads: int = param(2, "Attention heads of the spatial encoder.", range=(1, 64))
-    spatial_layers: int = param(1, "Transformer layers over the markers of a pad.", range=(1, 16))
-    fusion_layers: int = param(1, "(cross-finger, temporal) layer pairs.", range=(1, 16))
-    steps: int = param(600, "Optimizer steps.", range=(1, 10_000_000))
-    batch_size: int = param(32, "Windows per step.", range=(1, 65_536))
-    lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
+    steps: int = retuned(TrainConfig, "steps", 600)
+    batch_size: int = retuned(TrainConfig, "batch_size", 32)
+    lr: float = retuned(TrainConfig, "lr", 1e-3)
     demos: bool = param(
         True,
         "Also train on DexMove-Policy's scripted demonstrations (dexmove.demos_per_object): "
@@ -40,32 +37,17 @@ class TaFoSection:
 
 
 @dataclass(frozen=True)
-class DexMoveSection:
-    """DexMove-Policy size and optimization."""
+class DexMoveSection(DexMoveSettings, section="train.dexmove"):
+    """DexMove-Policy: its size, optimization, demonstrations and DAgger round."""
 
-    d_model: int = param(64, "Token width.", range=(4, 4096))
-    n_heads: int = param(4, "Attention heads.", range=(1, 64))
-    encoder_layers: int = param(2, "Condition-encoder layers.", range=(1, 32))
-    decoder_layers: int = param(2, "Velocity-decoder layers.", range=(1, 32))
-    sampler_steps: int = param(8, "Euler steps of the flow sampler at inference.", range=(1, 256))
+    steps: int = retuned(TrainConfig, "steps", 4000)
+    batch_size: int = retuned(TrainConfig, "batch_size", 64)
+    lr: float = retuned(TrainConfig, "lr", 1e-3)
     rotations: int = param(
         1,
         "Copies of every window with the scene turned about the vertical by 2 pi k / rotations "
         "(1: the data as recorded; with object_frame the policy is invariant to such turns).",
         range=(1, 360),
-    )
-    object_frame: bool = param(
-        True,
-        "Express poses and the generated wrist states in the current object frame (false: "
-        "positions relative to the object, world axes).",
-    )
-    wrist_rotation: str = param(
-        "world",
-        "How generated wrist rotations are offset from the last state: world (the rotation "
-        "vector of the turn, object-frame axes: a turn about the vertical is one coordinate) "
-        "or euler (x-y-z hinge-angle differences, which couple a vertical turn of a tilted "
-        "hand into all three, so their errors tilt it; needs object_frame for world).",
-        choices=("world", "euler"),
     )
     demos_per_object: int = param(
         256,
@@ -107,35 +89,15 @@ class DexMoveSection:
     dagger_steps: int = param(
         2000, "Fine-tuning optimizer steps of the DAgger round.", range=(1, 10_000_000)
     )
-    hand_history: bool = param(
-        True,
-        "Condition on the hand-state history (false: only the current hand state; object "
-        "poses, contacts and forces keep their history).",
-    )
-    history_noise: float = param(
-        0.01,
-        "DART-style training noise [rad]: each window's history finger joints shifted by one "
-        "N(0, std) offset per joint plus N(0, std / 5) per frame, the targets taken from the "
-        "shifted state, so the policy learns to steer back from its own drift (0: off).",
-        range=(0.0, 1.0),
-    )
-    steps: int = param(4000, "Optimizer steps.", range=(1, 10_000_000))
-    batch_size: int = param(64, "Windows per step.", range=(1, 65_536))
-    lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
 
 
 @dataclass(frozen=True)
-class ContactSection:
-    """Contact-building policy size and optimization."""
+class ContactSection(ContactSettings, section="train.contact"):
+    """The contact-building policy: its size, optimization and training placements."""
 
-    n_points: int = param(128, "Points per object cloud (hull vertices).", range=(8, 65_536))
-    point_width: int = param(64, "PointNet feature width.", range=(4, 4096))
-    d_model: int = param(64, "Condition and velocity-MLP width.", range=(4, 4096))
-    n_blocks: int = param(2, "Residual FiLM blocks.", range=(1, 32))
-    sampler_steps: int = param(10, "Euler steps of the flow sampler at inference.", range=(1, 256))
-    steps: int = param(1500, "Optimizer steps.", range=(1, 10_000_000))
-    batch_size: int = param(64, "Samples per step.", range=(1, 65_536))
-    lr: float = param(1e-3, "Peak learning rate.", range=(1e-7, 1.0))
+    steps: int = retuned(TrainConfig, "steps", 1500)
+    batch_size: int = retuned(TrainConfig, "batch_size", 64)
+    lr: float = retuned(TrainConfig, "lr", 1e-3)
     rotations: int = param(
         8,
         "Turned copies of each push configuration about the object's vertical axis "
@@ -147,13 +109,6 @@ class ContactSection:
         "Also train on the contacts artifact's push configurations that were not synthesized "
         "(goal: the push they afford, synthesize.distance along the mean inward contact "
         "normal); false: synthesized configurations only.",
-    )
-    anchor: str = param(
-        "top",
-        "Frame of the generated wrist position: 'top' relative to the object cloud's "
-        "bounding-box centre (x, y) and highest point (z), so placements follow the object's "
-        "size; 'none' the table frame as recorded.",
-        choices=("none", "top"),
     )
     expert_placements: int = param(
         8,
@@ -174,7 +129,7 @@ class ContactSection:
 
 
 @dataclass(frozen=True)
-class TrainStageConfig:
+class TrainStageConfig(Validated, section="train"):
     """Every parameter of the train stage; defaults are the small default profile.
 
     One work item trains one model of ``models``; with ``num_shards = len(models)`` shard k
@@ -182,7 +137,9 @@ class TrainStageConfig:
     """
 
     num_shards: int = param(
-        len(MODELS), "Shards over the models (len(models): one model per shard).", range=(1, len(MODELS))
+        len(MODELS),
+        "Shards over the models (len(models): one model per shard).",
+        range=(1, len(MODELS)),
     )
     seed: int = param(
         0, "Seed of initialization, batch sampling and flow noise.", range=(0, 2**31 - 1)
@@ -202,16 +159,11 @@ class TrainStageConfig:
     dexmove: DexMoveSection = param(DexMoveSection(), "DexMove-Policy.")
     contact: ContactSection = param(ContactSection(), "Contact-building policy.")
 
-    def __post_init__(self) -> None:
+    def check(self) -> None:
         if not self.models or len(set(self.models)) != len(self.models):
             raise ValueError(f"train.models must be distinct values of {MODELS}, got {self.models}")
         if self.num_shards > len(self.models):
             raise ValueError(
                 f"train.num_shards={self.num_shards} exceeds the {len(self.models)} models; "
                 f"valid: 1..{len(self.models)}"
-            )
-        if self.dexmove.wrist_rotation == "world" and not self.dexmove.object_frame:
-            raise ValueError(
-                "train.dexmove.wrist_rotation=world needs train.dexmove.object_frame=true; "
-                "valid without the object frame: euler"
             )

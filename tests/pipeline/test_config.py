@@ -87,26 +87,48 @@ def test_params_hash_changes_with_values_only():
     assert a != params_hash({"s": Cfg(inner=Inner(0.06))})
 
 
-def test_param_and_check_metadata_for_directly_built_configs():
-    from pipeline.config import check_metadata, param
+class DirectError(ValueError):
+    pass
+
+
+def test_directly_built_configs_are_checked_like_parsed_ones():
+    import dataclasses
+
+    from pipeline.config import Validated, param
 
     @dataclass(frozen=True)
-    class Direct:
+    class Direct(Validated, section="direct", error=DirectError):
         n: int = param(2, "a count", range=(1, 5))
         pair: tuple[float, float] = param((0.1, 0.2), "two numbers", range=(0.0, 1.0))
         mode: str = param("a", "a mode", choices=("a", "b"))
+        inner: Inner = param(Inner(), "nested")
 
-        def __post_init__(self):
-            check_metadata(self, "direct")
+        def check(self):
+            if self.n == 4 and self.mode == "b":
+                raise DirectError("direct.n=4 needs direct.mode=a")
 
     assert Direct().n == 2
-    assert [f.metadata["help"] for f in __import__("dataclasses").fields(Direct)][0] == "a count"
-    with pytest.raises(ValueError, match=r"direct.n=9 is out of range \[1, 5\]"):
-        Direct(n=9)
-    with pytest.raises(ValueError, match="direct.pair"):
-        Direct(pair=(0.5, 2.0))
-    with pytest.raises(ValueError, match="direct.mode='c' is invalid; valid values"):
-        Direct(mode="c")
+    assert [f.metadata["help"] for f in dataclasses.fields(Direct)][0] == "a count"
+    cases = {
+        "direct.n: 9 is out of range; valid range: [1, 5]": {"n": 9},
+        "direct.pair: 2.0 is out of range; valid range: [0.0, 1.0]": {"pair": (0.5, 2.0)},
+        "direct.pair: expected 2 values, got 1": {"pair": (0.5,)},
+        "direct.mode: 'c' is not valid; valid values: 'a', 'b'": {"mode": "c"},
+        "direct.n: expected an integer, got 'x'": {"n": "x"},
+        "direct.n=4 needs direct.mode=a": {"n": 4, "mode": "b"},
+    }
+    for message, values in cases.items():
+        with pytest.raises(DirectError) as err:
+            Direct(**values)
+        assert str(err.value) == message
+        # the params path gives the same message (as a ConfigError)
+        with pytest.raises(ConfigError) as parsed:
+            build_config(Direct, values, "direct")
+        assert str(parsed.value) == message
+    with pytest.raises(DirectError, match="direct.inner.threshold: 2.0 is out of range"):
+        build_config(Direct, {"inner": {"threshold": 2.0}}, "direct", error=DirectError)
+    with pytest.raises(DirectError, match="direct.n"):
+        dataclasses.replace(Direct(), n=0)
 
 
 @pytest.mark.parametrize("text, message", [

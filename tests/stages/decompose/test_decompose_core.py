@@ -31,6 +31,7 @@ YCB = next(
 
 #: Cheap CoACD settings so the whole procedural set runs in seconds.
 CHEAP = DecomposeConfig(
+    scales=(),
     decimate_faces=300,
     threshold=0.15,
     max_convex_hull=6,
@@ -160,7 +161,7 @@ def test_source_key_changes_with_params_and_content(tmp_path):
     (root / "001_box" / "google_16k").mkdir(parents=True)
     mesh = root / "001_box" / "google_16k" / "textured.obj"
     _box_obj(mesh)
-    (planned,) = list_sources(DecomposeConfig(source="ycb", ycb_root=str(root)), REPO)
+    (planned,) = list_sources(DecomposeConfig(scales=(), source="ycb", ycb_root=str(root)), REPO)
     assert planned.sha256 == hashlib.sha256(mesh.read_bytes()).hexdigest()
     assert planned.name == "001_box/google_16k/textured.obj"
     _box_obj(mesh, size=(0.05, 0.04, 0.032))
@@ -229,18 +230,22 @@ def test_self_check_failure_writes_nothing(tmp_path):
 
 def test_sources_errors(tmp_path):
     with pytest.raises(ConfigError, match="does not exist"):
-        list_sources(DecomposeConfig(source="ycb", ycb_root=str(tmp_path / "nope")), REPO)
+        list_sources(
+            DecomposeConfig(scales=(), source="ycb", ycb_root=str(tmp_path / "nope")), REPO
+        )
     with pytest.raises(ConfigError, match="no scans found"):
-        list_sources(DecomposeConfig(source="ycb", ycb_root=str(tmp_path)), REPO)
+        list_sources(DecomposeConfig(scales=(), source="ycb", ycb_root=str(tmp_path)), REPO)
     with pytest.raises(ConfigError, match="unknown catalog id 'teapot'; the 9 valid ids: can_l"):
-        list_sources(DecomposeConfig(objects=("teapot",)), REPO)
+        list_sources(DecomposeConfig(scales=(), objects=("teapot",)), REPO)
     scan = tmp_path / "077_rubiks_cube" / "google_16k"
     scan.mkdir(parents=True)
     _box_obj(scan / "textured.obj")
     (tmp_path / "notes").mkdir()
-    (src,) = list_sources(DecomposeConfig(source="ycb", ycb_root=str(tmp_path)), REPO)
+    (src,) = list_sources(DecomposeConfig(scales=(), source="ycb", ycb_root=str(tmp_path)), REPO)
     assert src.object_id == "077_rubiks_cube" and src.kind == "ycb"
-    cfg = DecomposeConfig(source="ycb", ycb_root=str(tmp_path), objects=("001_x", "077_rubik"))
+    cfg = DecomposeConfig(
+        scales=(), source="ycb", ycb_root=str(tmp_path), objects=("001_x", "077_rubik")
+    )
     with pytest.raises(ConfigError, match="unknown YCB ids '001_x', '077_rubik'; the 1 valid"):
         list_sources(cfg, REPO)
     # a long list is cut, saying how many there are and how to list them
@@ -264,6 +269,7 @@ def test_config_validation():
 @pytest.mark.skipif(not YCB.is_dir(), reason="no real YCB scans at ../shared/ycb")
 def test_real_scan_decomposes(tmp_path):
     cfg = DecomposeConfig(
+        scales=(),
         source="ycb",
         ycb_root=str(YCB),
         objects=("061_foam_brick",),

@@ -147,7 +147,7 @@ def test_bad_inputs_give_clear_errors(decomposed, grasps, scene_cfg):
         plan_items(cfg, decomposed[1], {"mug": grasps["mug"]}, scene_cfg)
     from stages.held_states.config import HeldStatesConfigError
 
-    bad = r"contacts_mode='push' is invalid; valid values: \('hold', 'grasp'\)"
+    bad = r"held_states.contacts_mode: 'push' is not valid; valid values: 'hold', 'grasp'"
     with pytest.raises(HeldStatesConfigError, match=bad):
         HeldStatesConfig(contacts_mode="push")
 

@@ -32,12 +32,14 @@ def tiny_dexmove_config(**kw) -> DexMoveConfig:
         encoder_layers=1,
         decoder_layers=1,
         sampler_steps=4,
+        wrist_rotation="euler",
+        history_noise=0.0,
     )
     return DexMoveConfig(**{**base, **kw})
 
 
 def tiny_contact_config(**kw) -> ContactPolicyConfig:
-    base = dict(n_points=32, n_joints=16, point_width=16, d_model=32, n_blocks=2)
+    base = dict(n_points=32, n_joints=16, point_width=16, d_model=32, n_blocks=2, anchor="none")
     return ContactPolicyConfig(**{**base, **kw})
 
 

@@ -110,7 +110,7 @@ def test_broken_checkpoints_raise_errors_naming_the_file(tmp_path):
     with pytest.raises(CheckpointError, match=MODEL_FILE):
         load_model(path)
     (path / CONFIG_FILE).write_text(json.dumps({**meta, "config": {**meta["config"], "x": 1}}))
-    with pytest.raises(ValueError, match="unknown DexMoveConfig key"):
+    with pytest.raises(ValueError, match="unknown key 'DexMoveConfig.x'; valid keys"):
         load_model(path)
     (path / CONFIG_FILE).write_text(json.dumps(meta))
     (path / MODEL_FILE).write_bytes(b"garbage")
