@@ -41,6 +41,7 @@ __all__ = [
     "config_to_dict",
     "describe_config",
     "param",
+    "required",
     "retuned",
 ]
 
@@ -59,6 +60,11 @@ def param(default: Any, help: str, **meta: Any) -> Any:
         value = default
         return dataclasses.field(default_factory=lambda: value, metadata=metadata)
     return dataclasses.field(default=default, metadata=metadata)
+
+
+def required(help: str, **meta: Any) -> Any:
+    """A config field without a default (a raw mapping must give it), its help and metadata."""
+    return dataclasses.field(metadata={"help": help, **meta})
 
 
 def retuned(cls: type, name: str, default: Any) -> Any:
@@ -132,14 +138,18 @@ def _build(cls: type, raw: Mapping[str, Any] | None, section: str) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(raw) - set(fields))
     if unknown:
+        where = f" in '{section}'" if section else ""
         raise ConfigError(
-            f"unknown key '{section}.{unknown[0]}'; valid keys in '{section}': "
+            f"unknown key '{_join(section, unknown[0])}'; valid keys{where}: "
             + ", ".join(sorted(fields))
         )
+    missing = [n for n, f in fields.items() if n not in raw and _is_required(f)]
+    if missing:
+        raise ConfigError(f"missing required key '{_join(section, missing[0])}'")
     hints = _hints(cls)
     values = {}
     for name, value in raw.items():
-        values[name] = check_value(hints[name], value, f"{section}.{name}", fields[name].metadata)
+        values[name] = check_value(hints[name], value, _join(section, name), fields[name].metadata)
     try:
         return cls(**values)
     except ConfigError:
@@ -147,6 +157,14 @@ def _build(cls: type, raw: Mapping[str, Any] | None, section: str) -> Any:
     except (TypeError, ValueError) as exc:
         text = str(exc)
         raise ConfigError(text if text.startswith(section) else f"{section}: {text}") from None
+
+
+def _join(section: str, name: str) -> str:
+    return f"{section}.{name}" if section else name
+
+
+def _is_required(f: dataclasses.Field) -> bool:
+    return f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
 
 
 def _type_name(tp: Any) -> str:

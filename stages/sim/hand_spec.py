@@ -17,12 +17,15 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import mujoco
 import numpy as np
 import yaml
+
+from pipeline.schema import Validated, build_config, param, required
 
 from .hand_types import (
     HAND_ROOT,
@@ -38,16 +41,12 @@ __all__ = [
     "MOUNT_WRIST_JOINTS",
     "FingerSpec",
     "HandSpec",
+    "HandFile",
     "HandSpecError",
     "PadSpec",
     "available_hands",
     "load_hand_spec",
 ]
-
-_TOP_KEYS = {"name", "mjcf", "side", "root_body", "palm_body", "wrist", "mount", "fingers", "poses"}
-_TOP_KEYS |= {"pad"}
-_FINGER_KEYS = {"name", "joints", "tip_body", "pad_site", "actuators"}
-_PAD_KEYS = {"half_size", "row_counts", "contact_radius", "max_shear"}
 
 
 def available_hands() -> list[str]:
@@ -113,35 +112,168 @@ class _Checker:
         )
 
 
-def _check_keys(data: Any, allowed: set[str], where: str) -> dict:
-    if not isinstance(data, dict):
-        raise HandSpecError(f"{where}: expected a mapping, got {type(data).__name__}")
-    unknown = sorted(set(data) - allowed)
-    if unknown:
-        raise HandSpecError(f"{where}: unknown key(s) {unknown}; valid keys: {sorted(allowed)}")
-    return data
+@dataclass(frozen=True)
+class WristEntry(Validated, section="wrist", error=HandSpecError):
+    """A hand.yaml's ``wrist``: the MJCF's own 6-DoF wrist, or none."""
 
-
-def _floats(value: Any, n: int, key: str, where: str) -> tuple[float, ...]:
-    arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    if arr.size != n or not np.all(np.isfinite(arr)):
-        raise HandSpecError(f"{where}: {key} must be {n} finite numbers, got {value!r}")
-    return tuple(float(v) for v in arr)
-
-
-def _pad(data: Any, where: str) -> PadSpec:
-    data = _check_keys(data or {}, _PAD_KEYS, f"{where}: pad")
-    pad = PadSpec(
-        half_size=_floats(data.get("half_size", PadSpec.half_size), 2, "pad.half_size", where),
-        row_counts=tuple(int(k) for k in data.get("row_counts", PadSpec.row_counts)),
-        contact_radius=float(data.get("contact_radius", PadSpec.contact_radius)),
-        max_shear=float(data.get("max_shear", PadSpec.max_shear)),
+    joints: tuple[str, ...] = param(
+        (),
+        "The wrist joints tx, ty, tz, rx, ry, rz; none: the scene builder mounts the hand on an "
+        "actuated 6-DoF wrist.",
     )
-    if min(pad.half_size) <= 0 or pad.contact_radius <= 0 or pad.max_shear <= 0:
-        raise HandSpecError(f"{where}: pad sizes, contact_radius and max_shear must be > 0")
-    if not pad.row_counts or min(pad.row_counts) < 1:
-        raise HandSpecError(f"{where}: pad.row_counts must be positive integers")
-    return pad
+    actuators: tuple[str, ...] = param(
+        (), "Their actuators (default: each joint's joint actuator)."
+    )
+
+    def check(self) -> None:
+        if self.joints and len(self.joints) != 6:
+            raise HandSpecError(
+                "wrist.joints must list 6 joints (tx, ty, tz, rx, ry, rz) or none, "
+                f"got {len(self.joints)}"
+            )
+
+
+@dataclass(frozen=True)
+class FingerEntry(Validated, section="finger", error=HandSpecError):
+    """One entry of a hand.yaml's ``fingers``."""
+
+    name: str = required("Short finger name (ff, mf, rf, lf, th).")
+    joints: tuple[str, ...] = required("The finger's joints, proximal to distal.")
+    tip_body: str = required("The distal body that carries the tactile pad.")
+    pad_site: str = required("Site on tip_body whose frame is the pad frame.")
+    actuators: tuple[str, ...] | None = param(
+        None, "The finger's actuators in action order (default: each joint's joint actuator)."
+    )
+
+
+@dataclass(frozen=True)
+class MountEntry(Validated, section="mount", error=HandSpecError):
+    """A hand.yaml's ``mount``: where a wrist-less hand sits in the mounted wrist frame."""
+
+    pos: tuple[float, float, float] = param((0.0, 0.0, 0.0), "Position of root_body [m].")
+    quat: tuple[float, float, float, float] = param(
+        (1.0, 0.0, 0.0, 0.0), "Orientation (w, x, y, z) of root_body (normalized on load)."
+    )
+
+    def check(self) -> None:
+        for key in ("pos", "quat"):
+            value = getattr(self, key)
+            if not np.all(np.isfinite(value)):
+                raise HandSpecError(f"mount.{key} must be finite numbers, got {value!r}")
+        if not np.any(self.quat):
+            raise HandSpecError(f"mount.quat must not be zero, got {self.quat!r}")
+
+
+@dataclass(frozen=True)
+class PosesEntry(Validated, section="poses", error=HandSpecError):
+    """A hand.yaml's ``poses``: finger joint -> angle [rad]; joints not listed are 0."""
+
+    open: dict[str, float] = param({}, "The open hand.")
+    neutral: dict[str, float] = param({}, "The relaxed hand.")
+
+
+@dataclass(frozen=True)
+class HandFile(Validated, section="hand", error=HandSpecError):
+    """The schema of a hand.yaml (checked by :func:`pipeline.schema.build_config`)."""
+
+    name: str = required("Hand name.")
+    mjcf: str = required("The hand MJCF, relative to the hand.yaml.")
+    root_body: str = required("The hand's outermost body.")
+    palm_body: str = required("The palm body.")
+    fingers: tuple[FingerEntry, ...] = required("Fingers in tactile-field and action order.")
+    side: str = param("right", "Which hand.", choices=("right", "left"))
+    wrist: WristEntry = param(WristEntry(), "The MJCF's own wrist, if any.")
+    mount: MountEntry = param(MountEntry(), "Mounting of a wrist-less hand.")
+    poses: PosesEntry = param(PosesEntry(), "Open and neutral poses.")
+    pad: PadSpec = param(PadSpec(), "Tactile pad geometry.")
+
+    def check(self) -> None:
+        if not self.fingers:
+            raise HandSpecError("fingers must be a non-empty list")
+        names = [f.name for f in self.fingers]
+        if len(set(names)) != len(names):
+            raise HandSpecError(f"finger names must be unique, got {names}")
+        joints = [j for f in self.fingers for j in f.joints]
+        if len(set(joints)) != len(joints):
+            raise HandSpecError(f"a joint is listed under two fingers: {joints}")
+
+
+def _read(path: Path, where: str) -> HandFile:
+    """The hand.yaml at ``path`` parsed and checked against :class:`HandFile`."""
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise HandSpecError(f"{where}: invalid YAML ({exc})") from None
+    if not isinstance(raw, dict):
+        raise HandSpecError(f"{where}: expected a mapping, got {type(raw).__name__}")
+    optional = {"wrist", "mount", "poses", "pad"}  # an empty section (null) takes the defaults
+    raw = {k: v for k, v in raw.items() if not (k in optional and v is None)}
+    try:
+        return build_config(HandFile, raw, "", error=HandSpecError)
+    except HandSpecError as exc:
+        raise HandSpecError(f"{where}: {exc}") from None
+
+
+def _compile(path: Path, hand: HandFile, where: str) -> tuple[Path, mujoco.MjModel]:
+    mjcf = (path.parent / hand.mjcf).resolve()
+    if not mjcf.is_file():
+        raise HandSpecError(f"{where}: mjcf file {str(mjcf)!r} does not exist")
+    try:
+        return mjcf, mujoco.MjModel.from_xml_path(str(mjcf))
+    except ValueError as exc:
+        raise HandSpecError(f"{where}: MJCF does not compile: {exc}") from None
+
+
+def _wrist_actuators(wrist: WristEntry, check: _Checker) -> tuple[str, ...]:
+    acts = wrist.actuators
+    if wrist.joints and not acts:
+        acts = tuple(check.joint_actuator(j, "wrist.joints") for j in wrist.joints)
+    for a in acts:
+        check.need("actuator", a, "wrist.actuators")
+    return acts
+
+
+def _finger(i: int, entry: FingerEntry, check: _Checker) -> FingerSpec:
+    for j in entry.joints:
+        check.need("joint", j, f"fingers[{i}].joints")
+    tip = check.need("body", entry.tip_body, f"fingers[{i}].tip_body")
+    site = check.need("site", entry.pad_site, f"fingers[{i}].pad_site")
+    if check.model.site_bodyid[site] != tip:
+        raise HandSpecError(
+            f"{check.where}: fingers[{i}]: pad_site {entry.pad_site!r} is not on tip_body "
+            f"{entry.tip_body!r}"
+        )
+    acts = entry.actuators
+    if acts is None:
+        acts = tuple(check.joint_actuator(j, f"fingers[{i}].joints") for j in entry.joints)
+    for a in acts:
+        check.need("actuator", a, f"fingers[{i}].actuators")
+    return FingerSpec(entry.name, entry.joints, entry.tip_body, entry.pad_site, acts)
+
+
+def _joint_ranges(joints: list[str], check: _Checker) -> dict[str, tuple[float, float]]:
+    """Finger joint -> (low, high) [rad] from the MJCF (unlimited: +-pi)."""
+    m, ranges = check.model, {}
+    for j in joints:
+        jid = check.need("joint", j, "fingers")
+        lo, hi = m.jnt_range[jid] if m.jnt_limited[jid] else (-np.pi, np.pi)
+        ranges[j] = (float(lo), float(hi))
+    return ranges
+
+
+def _pose(name: str, table: Mapping[str, float], ranges: Mapping, where: str) -> dict:
+    unknown = sorted(set(table) - set(ranges))
+    if unknown:
+        raise HandSpecError(
+            f"{where}: poses.{name}: unknown key(s) {unknown}; valid keys: {sorted(ranges)}"
+        )
+    for j, v in table.items():
+        lo, hi = ranges[j]
+        if not lo - 1e-9 <= v <= hi + 1e-9:
+            raise HandSpecError(
+                f"{where}: poses.{name}.{j} = {v} is outside the joint range [{lo}, {hi}]"
+            )
+    return dict(table)
 
 
 def load_hand_spec(path_or_name: str | Path) -> HandSpec:
@@ -159,114 +291,28 @@ def load_hand_spec(path_or_name: str | Path) -> HandSpec:
     """
     path = _resolve(path_or_name)
     where = f"hand spec {str(path)!r}"
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise HandSpecError(f"{where}: invalid YAML ({exc})") from None
-    raw = _check_keys(raw, _TOP_KEYS, where)
-    for key in ("name", "mjcf", "fingers", "root_body", "palm_body"):
-        if key not in raw:
-            raise HandSpecError(f"{where}: missing required key {key!r}")
-    mjcf = (path.parent / raw["mjcf"]).resolve()
-    if not mjcf.is_file():
-        raise HandSpecError(f"{where}: mjcf file {str(mjcf)!r} does not exist")
-    try:
-        model = mujoco.MjModel.from_xml_path(str(mjcf))
-    except ValueError as exc:
-        raise HandSpecError(f"{where}: MJCF does not compile: {exc}") from None
+    hand = _read(path, where)
+    mjcf, model = _compile(path, hand, where)
     check = _Checker(model, where)
-    side = str(raw.get("side", "right"))
-    if side not in ("right", "left"):
-        raise HandSpecError(f"{where}: side must be 'right' or 'left', got {side!r}")
-    check.need("body", raw["root_body"], "root_body")
-    check.need("body", raw["palm_body"], "palm_body")
-
-    wrist = _check_keys(raw.get("wrist") or {}, {"joints", "actuators"}, f"{where}: wrist")
-    wrist_joints = tuple(str(j) for j in wrist.get("joints", ()))
-    if wrist_joints and len(wrist_joints) != 6:
-        raise HandSpecError(
-            f"{where}: wrist.joints must list 6 joints (tx, ty, tz, rx, ry, rz) or none, "
-            f"got {len(wrist_joints)}"
-        )
-    wrist_acts = tuple(str(a) for a in wrist.get("actuators", ()))
-    if wrist_joints and not wrist_acts:
-        wrist_acts = tuple(check.joint_actuator(j, "wrist.joints") for j in wrist_joints)
-    for a in wrist_acts:
-        check.need("actuator", a, "wrist.actuators")
-
-    fingers = []
-    if not isinstance(raw["fingers"], list) or not raw["fingers"]:
-        raise HandSpecError(f"{where}: fingers must be a non-empty list")
-    for i, fraw in enumerate(raw["fingers"]):
-        fw = f"{where}: fingers[{i}]"
-        fraw = _check_keys(fraw, _FINGER_KEYS, fw)
-        for key in ("name", "joints", "tip_body", "pad_site"):
-            if key not in fraw:
-                raise HandSpecError(f"{fw}: missing required key {key!r}")
-        joints = tuple(str(j) for j in fraw["joints"])
-        for j in joints:
-            check.need("joint", j, f"fingers[{i}].joints")
-        tip = check.need("body", fraw["tip_body"], f"fingers[{i}].tip_body")
-        site = check.need("site", fraw["pad_site"], f"fingers[{i}].pad_site")
-        if model.site_bodyid[site] != tip:
-            raise HandSpecError(
-                f"{fw}: pad_site {fraw['pad_site']!r} is not on tip_body {fraw['tip_body']!r}"
-            )
-        acts = fraw.get("actuators")
-        if acts is None:
-            acts = [check.joint_actuator(j, f"fingers[{i}].joints") for j in joints]
-        for a in acts:
-            check.need("actuator", a, f"fingers[{i}].actuators")
-        fingers.append(
-            FingerSpec(
-                str(fraw["name"]),
-                joints,
-                str(fraw["tip_body"]),
-                str(fraw["pad_site"]),
-                tuple(str(a) for a in acts),
-            )
-        )
-    names = [f.name for f in fingers]
-    if len(set(names)) != len(names):
-        raise HandSpecError(f"{where}: finger names must be unique, got {names}")
-    all_joints = [j for f in fingers for j in f.joints]
-    if len(set(all_joints)) != len(all_joints):
-        raise HandSpecError(f"{where}: a joint is listed under two fingers: {all_joints}")
-
-    ranges = {}
-    for j in all_joints:
-        jid = check.need("joint", j, "fingers")
-        lo, hi = model.jnt_range[jid] if model.jnt_limited[jid] else (-np.pi, np.pi)
-        ranges[j] = (float(lo), float(hi))
-    poses = _check_keys(raw.get("poses") or {}, {"open", "neutral"}, f"{where}: poses")
-    pose_tables = {}
-    for pname in ("open", "neutral"):
-        table = _check_keys(poses.get(pname) or {}, set(all_joints), f"{where}: poses.{pname}")
-        values = {str(k): float(v) for k, v in table.items()}
-        for j, v in values.items():
-            lo, hi = ranges[j]
-            if not lo - 1e-9 <= v <= hi + 1e-9:
-                raise HandSpecError(
-                    f"{where}: poses.{pname}.{j} = {v} is outside the joint range [{lo}, {hi}]"
-                )
-        pose_tables[pname] = values
-
-    mount = _check_keys(raw.get("mount") or {}, {"pos", "quat"}, f"{where}: mount")
-    quat = np.asarray(_floats(mount.get("quat", (1, 0, 0, 0)), 4, "mount.quat", where))
-    quat = quat / np.linalg.norm(quat)
+    check.need("body", hand.root_body, "root_body")
+    check.need("body", hand.palm_body, "palm_body")
+    wrist_acts = _wrist_actuators(hand.wrist, check)
+    fingers = tuple(_finger(i, f, check) for i, f in enumerate(hand.fingers))
+    ranges = _joint_ranges([j for f in fingers for j in f.joints], check)
+    quat = np.asarray(hand.mount.quat) / np.linalg.norm(hand.mount.quat)
     return HandSpec(
-        name=str(raw["name"]),
+        name=hand.name,
         mjcf=mjcf,
-        side=side,
-        root_body=str(raw["root_body"]),
-        palm_body=str(raw["palm_body"]),
-        fingers=tuple(fingers),
-        wrist_joints=wrist_joints,
+        side=hand.side,
+        root_body=hand.root_body,
+        palm_body=hand.palm_body,
+        fingers=fingers,
+        wrist_joints=hand.wrist.joints,
         wrist_actuators=wrist_acts,
-        mount_pos=_floats(mount.get("pos", (0, 0, 0)), 3, "mount.pos", where),
+        mount_pos=hand.mount.pos,
         mount_quat=tuple(float(v) for v in quat),
-        open_pose=pose_tables["open"],
-        neutral_pose=pose_tables["neutral"],
-        pad=_pad(raw.get("pad"), where),
+        open_pose=_pose("open", hand.poses.open, ranges, where),
+        neutral_pose=_pose("neutral", hand.poses.neutral, ranges, where),
+        pad=hand.pad,
         joint_ranges=ranges,
     )

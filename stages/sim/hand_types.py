@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.schema import Validated, param
+
 __all__ = [
     "HAND_ROOT",
     "MOUNT_WRIST_JOINTS",
@@ -53,21 +55,32 @@ class FingerSpec:
 
 
 @dataclass(frozen=True)
-class PadSpec:
-    """Geometry of one tactile pad (the same for every finger).
+class PadSpec(Validated, section="pad", error=HandSpecError):
+    """Geometry of one tactile pad (the same for every finger): a hand.yaml's ``pad``."""
 
-    Attributes:
-        half_size: half extents of the marker grid along pad x (finger axis) and y [m].
-        row_counts: markers per row; rows are spaced evenly along pad x and rows shorter than
-            the longest are centred (a hexagonal grid). Their sum is the marker count.
-        contact_radius: a contact influences markers within this tangential distance [m].
-        max_shear: marker displacement at which the pad slips and re-anchors [m].
-    """
+    half_size: tuple[float, float] = param(
+        (0.0085, 0.0058),
+        "Half extents of the marker grid along pad x (finger axis) and y [m].",
+        range=(0.0, None),
+    )
+    row_counts: tuple[int, ...] = param(
+        (6, 5, 6, 5, 6, 5),
+        "Markers per row; rows are spaced evenly along pad x and rows shorter than the longest "
+        "are centred (a hexagonal grid). Their sum is the marker count.",
+        range=(1, None),
+    )
+    contact_radius: float = param(
+        0.012, "A contact influences markers within this tangential distance [m].", range=(0, None)
+    )
+    max_shear: float = param(
+        0.002, "Marker displacement at which the pad slips and re-anchors [m].", range=(0, None)
+    )
 
-    half_size: tuple[float, float] = (0.0085, 0.0058)
-    row_counts: tuple[int, ...] = (6, 5, 6, 5, 6, 5)
-    contact_radius: float = 0.012
-    max_shear: float = 0.002
+    def check(self) -> None:
+        if min(self.half_size) <= 0 or self.contact_radius <= 0 or self.max_shear <= 0:
+            raise HandSpecError("pad sizes, contact_radius and max_shear must be > 0")
+        if not self.row_counts:
+            raise HandSpecError("pad.row_counts must list at least one row")
 
     @property
     def n_markers(self) -> int:

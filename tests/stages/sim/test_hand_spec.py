@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 import yaml
 
-from stages.sim.hand_spec import HAND_ROOT, HandSpecError, available_hands, load_hand_spec
+from stages.sim.hand_spec import (
+    HAND_ROOT,
+    HandSpecError,
+    PadSpec,
+    available_hands,
+    load_hand_spec,
+)
 from stages.sim.scene import build_scene
 
 SHADOW_FINGER_JOINTS = (
@@ -86,7 +92,7 @@ def test_missing_body_is_named_with_the_available_ones(tmp_path):
 
 
 def test_other_spec_errors(tmp_path):
-    with pytest.raises(HandSpecError, match="unknown key\\(s\\) \\['colour'\\]"):
+    with pytest.raises(HandSpecError, match="unknown key 'colour'; valid keys: fingers, mjcf"):
         load_hand_spec(_spec_copy(tmp_path, colour="red"))
     with pytest.raises(HandSpecError, match="joint 'XXJ1'.*available joints: wrist_tx"):
         load_hand_spec(_spec_copy(tmp_path, wrist={"joints": ["XXJ1"] * 6}))
@@ -156,3 +162,47 @@ def test_wristless_tendon_coupled_hand_is_mounted(tmp_path):
     for _ in range(500):
         mujoco.mj_step(model, data)
     np.testing.assert_allclose(data.xpos[scene.palm_body_id] - start, [0, 0, 0.05], atol=2e-3)
+
+
+def _fingers_with(index: int, **changes) -> list[dict]:
+    raw = yaml.safe_load((HAND_ROOT / "dexforge_right" / "hand.yaml").read_text())
+    fingers = raw["fingers"]
+    fingers[index] = {k: v for k, v in {**fingers[index], **changes}.items() if v is not None}
+    return fingers
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        (
+            {"fingers": _fingers_with(1, pad_site=None)},
+            "missing required key 'fingers[1].pad_site'",
+        ),
+        ({"fingers": _fingers_with(0, joints="FFJ4")}, "fingers[0].joints: expected a list"),
+        ({"fingers": _fingers_with(0, nail=1)}, "unknown key 'fingers[0].nail'; valid keys in"),
+        ({"side": "middle"}, "side: 'middle' is not valid; valid values: 'right', 'left'"),
+        (
+            {"pad": {"row_counts": [6, 0]}},
+            "pad.row_counts: 0 is out of range; valid range",
+        ),
+        ({"pad": {"max_shear": 0.0}}, "max_shear must be > 0"),
+        ({"mount": {"pos": [0, 0]}}, "mount.pos: expected 3 values, got 2"),
+        ({"wrist": {"joints": ["wrist_tx"]}}, "wrist.joints must list 6 joints"),
+        ({"poses": {"open": {"FFJ3": "wide"}}}, "poses.open.FFJ3: expected a number, got 'wide'"),
+        ({"poses": {"open": {"XXJ9": 0.1}}}, "poses.open: unknown key(s) ['XXJ9']"),
+    ],
+)
+def test_malformed_spec_entries_are_one_line_errors_naming_the_key(tmp_path, changes, message):
+    """The hand.yaml is checked by the config validator (pipeline.schema) before its MJCF."""
+    with pytest.raises(HandSpecError) as err:
+        load_hand_spec(_spec_copy(tmp_path, **changes))
+    assert message in str(err.value) and "hand.yaml" in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_empty_optional_sections_take_their_defaults(tmp_path):
+    spec = load_hand_spec(_spec_copy(tmp_path, pad=None, mount=None, wrist=None))
+    shipped = load_hand_spec("dexforge_right")
+    assert spec.pad == PadSpec() and spec.pad.n_markers == 33
+    assert spec.mount_pos == (0.0, 0.0, 0.0) and spec.mount_quat == (1.0, 0.0, 0.0, 0.0)
+    assert spec.wrist_joints == () and spec.fingers == shipped.fingers
