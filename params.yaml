@@ -1,9 +1,11 @@
 # dexforge parameters: one section per stage. The top level is the `default` profile (small:
 # the whole graph runs in minutes on 2 cores; `dvc repro` runs it). `profiles.study` is the scale
-# of the seed studies quoted in the comments below (hours on 2 cores); `profiles.full` states
+# of the seed studies in docs/experiments.md (hours on 2 cores); `profiles.full` states
 # the paper-scale settings (`python -m pipeline.stage NAME --profile full`). Projected CPU-hours
 # of each: README "Profile cost" (`python -m benchmarks.profile_cost`).
-# Every key is documented by `python -m pipeline.stage NAME --describe`.
+# Every key is documented by `python -m pipeline.stage NAME --describe`; the stage config classes'
+# defaults are this default profile (tests/test_params_defaults.py), so a key left out here takes
+# the same value. The measurements behind the chosen values: docs/experiments.md.
 
 decompose:
   source: procedural          # procedural catalog in assets/objects/ | ycb
@@ -21,7 +23,7 @@ contacts:
   modes: [push, grasp, hold]
   push_samples: 32            # per object
   grasp_samples: 32
-  hold_samples: 16            # DexCompose's retention grasps (read by held_states with grasp_source contacts, which needs max_attempts of them; the default seeds from IK, so 16 only keeps the mode made and checked)
+  hold_samples: 16            # DexCompose's retention grasps (held_states with grasp_source contacts reads max_attempts of them)
   chunk_size: 256
   num_shards: 1
   seed: 0
@@ -41,9 +43,9 @@ synthesize:
   mcap_episodes: 1
 
 held_states:
-  grasp_source: ik_seed       # where each attempt's grasp comes from: ik_seed | contacts (the contacts stage's rows); per-skill hold rates: docs/experiments.md
+  grasp_source: ik_seed       # where each attempt's grasp comes from: ik_seed | contacts (the contacts stage's rows)
   contacts_mode: hold         # with grasp_source contacts: the hold rows (DexCompose's retention grasps)
-  seed_skills: [PickStick]    # with grasp_source contacts: IK seed grasps for these (the stick: 1/9 of the hold rows hold it pad to pad)
+  seed_skills: [PickStick]    # with grasp_source contacts: IK seed grasps for these skills
   skills: [GraspBall, PickStick, PickCan, PourMug]
   max_attempts: 64
   chunk_size: 8
@@ -71,13 +73,13 @@ train:
   checkpoint_every: 100
   log_every: 10
   tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 600, batch_size: 32, lr: 0.001, demos: true}   # demos: also DexMove's scripted demonstrations (the pinch forces it must forecast)
-  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, demo_grasps: best, demo_fitted_every: 2, dagger_per_object: 0, history_noise: 0.01, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects; measurements behind these values: docs/experiments.md
+  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, demo_grasps: best, demo_fitted_every: 2, dagger_per_object: 0, history_noise: 0.01, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects
   contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8, expert_placements: 8, expert_grasps: best, anchor: top}   # expert placements: the scripted expert's pinches (its own choice of grasp config, as DexMove's demos start from) replace the pushes of objects that have one; anchor top: wrist relative to the cloud's top
 
 evaluate:
   num_shards: 1
   seed: 0
-  episodes_per_cell: 12        # 72 rollouts per method (95 % CI about +-10 points); the study profile runs 72 per cell
+  episodes_per_cell: 12        # rollouts per (yaw bin, friction) cell and method; the study profile runs 72
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
   friction_unseen: 0.4        # friction B (A is the contacts/synthesize table friction)
   goal_distance: [0.05, 0.09]
@@ -95,9 +97,8 @@ evaluate:
 
 profiles:
   study:
-    # the seed studies' scale: the graph the comments' comparisons ran on, evaluated on 3x the
-    # rollouts (72 per cell = the comments' "3 evaluation seeds", 432 per method, 95 % CI about
-    # +-4 points); a training seed is `--set train.seed=N`
+    # the seed studies' scale (docs/experiments.md): 72 rollouts per cell, 432 per method;
+    # a training seed is `--set train.seed=N`
     contacts:
       hold_samples: 64          # held_states with grasp_source contacts needs max_attempts of them
     evaluate:

@@ -88,7 +88,7 @@ class SceneConfig(Validated, section="contacts"):
 
 @dataclass(frozen=True)
 class ContactsConfig(Validated, section="contacts"):
-    """Every parameter of the contacts stage. Defaults form the small default profile."""
+    """Every parameter of the contacts stage; the defaults are params.yaml's default profile."""
 
     hand: str = param("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
     modes: tuple[str, ...] = param(MODES, "Sampling modes to run.", choices=MODES)
@@ -173,17 +173,14 @@ class ContactsConfig(Validated, section="contacts"):
         "around round objects; where such a fit's grasp fails the acceptance check, the "
         "sample falls back to fits with thumb_posture_weight (equal to it: off). Near 0 the "
         "IK often reaches the thumb's target with its opposition joint at the limit and its "
-        "tip joints bent back, where a squeeze presses no harder; the contact-building policy "
-        "trained on such held-thumb grasps places worse (issue 4), so the held thumb is the "
-        "hold mode's (hold_thumb_posture_weight).",
+        "tip joints bent back, where a squeeze presses no harder; a thumb held near its "
+        "opposing posture is the hold mode's (hold_thumb_posture_weight).",
         range=(0.0, 1.0),
     )
     hold_thumb_posture_weight: float = param(
         0.02,
         "Hold mode: grasp_thumb_posture_weight of its samples [1/rad] (the thumb held near "
-        "its opposing posture; held_states retains 124/178 of its grasps at 64 samples, ball "
-        "61/64, can 36/64, mug 27/50, and the stick 1/9 at 32, against 35/81 of the grasp "
-        "mode's free-thumb ones).",
+        "its opposing posture, so that a squeeze presses it against the fingers).",
         range=(0.0, 1.0),
     )
     repair_iters: int = param(

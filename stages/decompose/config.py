@@ -1,8 +1,8 @@
 """Configuration of the decompose stage: one frozen dataclass, validated by field metadata.
 
-The framework validates types from the annotations and the ``range``/``choices`` metadata keys
-and uses ``help`` as documentation; ``__post_init__`` repeats those checks (so the dataclass is
-safe to build directly) and adds the cross-field constraints.
+The framework (:mod:`pipeline.schema`) validates types from the annotations and the
+``range``/``choices`` metadata keys, whether the config is parsed or built directly, and uses
+``help`` as documentation; :meth:`DecomposeConfig.check` adds the cross-field constraints.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ __all__ = ["DecomposeConfig", "SHAPE_FIELDS"]
 
 @dataclass(frozen=True)
 class DecomposeConfig(Validated, section="decompose"):
-    """Every parameter of the decompose stage. Defaults form the small default profile."""
+    """Every parameter of the decompose stage; the defaults are params.yaml's default profile."""
 
     # --- which objects -------------------------------------------------------------------
     source: str = param(

@@ -28,7 +28,7 @@ controller (the harness's feasibility reference)."""
 
 @dataclass(frozen=True)
 class EvaluateConfig(Validated, section="evaluate"):
-    """Every parameter of the evaluate stage; defaults are the small default profile.
+    """Every parameter of the evaluate stage; the defaults are params.yaml's default profile.
 
     The held-out objects are the train stage's ``heldout_objects`` (one source of truth).
     Friction A is the contacts stage's table friction (seen in training), B is
@@ -101,8 +101,7 @@ class EvaluateConfig(Validated, section="evaluate"):
     pinch_standoff: float = param(
         0.003,
         "Distance of the pinch fitter's pad targets outside the surface [m] (the squeeze "
-        "closes it). 3 mm is the contacts stage's pinch standoff, which DexMove's "
-        "demonstrations start from.",
+        "closes it).",
         range=(0.0, 0.02),
     )
     pinch_fingers: int = param(

@@ -76,7 +76,7 @@ class DisturbanceParams(Validated, section="held_states.disturbance", error=Held
 
 @dataclass(frozen=True)
 class HeldStatesConfig(Validated, section="held_states", error=HeldStatesConfigError):
-    """Every parameter of the held_states stage. Defaults form the small default profile.
+    """Every parameter of the held_states stage; the defaults are params.yaml's default profile.
 
     The scene (hand, table, simulation options) is the contacts stage's (``contacts.hand``,
     ``contacts.table``, ``contacts.sim``), so the grasps run in the model they were made in.
@@ -100,10 +100,9 @@ class HeldStatesConfig(Validated, section="held_states", error=HeldStatesConfigE
     )
     seed_skills: tuple[str, ...] = param(
         ("PickStick",),
-        "Skills whose grasps are IK seed grasps even with grasp_source contacts: a grasp the "
-        "hand cannot make pad to pad (the seeds hold the 18 mm stick with the thumb's distal "
-        "side, off its tactile pad, which the contacts stage's acceptance rules out: 1/9 of "
-        "its hold rows retain it, 88 % of the seeds).",
+        "Skills whose grasps are IK seed grasps even with grasp_source contacts: for objects "
+        "the hand cannot hold pad to pad (the seeds may grip with the thumb's distal side, off "
+        "its tactile pad, which the contacts stage's acceptance rules out).",
     )
     max_attempts: int = param(
         64,

@@ -118,7 +118,7 @@ class SelectorConfig(Validated, section="release.selector", error=ReleaseConfigE
 
 @dataclass(frozen=True)
 class ReleaseConfig(Validated, section="release", error=ReleaseConfigError):
-    """Every parameter of the release stage. Defaults form the small default profile."""
+    """Every parameter of the release stage; the defaults are params.yaml's default profile."""
 
     skills: tuple[str, ...] = param(tuple(SKILLS), "Task-A skills to test (need held states).")
     task_b: tuple[str, ...] = param(tuple(TASK_B), "Task-B skills to pair with.")

@@ -11,7 +11,7 @@ __all__ = ["SynthesizeConfig"]
 
 @dataclass(frozen=True)
 class SynthesizeConfig(Validated, section="synthesize"):
-    """Every parameter of the synthesize stage; defaults are the small default profile."""
+    """Every parameter of the synthesize stage; the defaults are params.yaml's default profile."""
 
     num_shards: int = param(
         4, "Shards over the push-mode contact configurations.", range=(1, 100_000)

@@ -130,7 +130,7 @@ class ContactSection(ContactSettings, section="train.contact"):
 
 @dataclass(frozen=True)
 class TrainStageConfig(Validated, section="train"):
-    """Every parameter of the train stage; defaults are the small default profile.
+    """Every parameter of the train stage; the defaults are params.yaml's default profile.
 
     One work item trains one model of ``models``; with ``num_shards = len(models)`` shard k
     trains ``models[k]`` (one DVC sub-stage per model).
