@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from pipeline.config import check_metadata, param
+from pipeline.config import Validated, param
 from stages.sim.scene import SimParams, TableParams
 
 __all__ = [
@@ -36,7 +36,7 @@ draws come after them), so enabling one leaves the other modes' rows bit for bit
 
 
 @dataclass(frozen=True)
-class TableConfig:
+class TableConfig(Validated, section="contacts.table"):
     """The table (mirrors :class:`stages.sim.scene.TableParams`)."""
 
     size: tuple[float, float] = param((0.8, 0.8), "Table top extents along x, y in [m].")
@@ -45,8 +45,7 @@ class TableConfig:
         (0.8, 0.005, 0.0001), "Sliding, torsional, rolling friction of the table."
     )
 
-    def __post_init__(self) -> None:
-        check_metadata(self, "contacts.table")
+    def check(self) -> None:
         self.params()  # the scene's own checks
 
     def params(self) -> TableParams:
@@ -55,7 +54,7 @@ class TableConfig:
 
 
 @dataclass(frozen=True)
-class SimConfig:
+class SimConfig(Validated, section="contacts.sim"):
     """Simulation options (mirrors :class:`stages.sim.scene.SimParams`)."""
 
     timestep: float = param(0.002, "Physics timestep in [s].", range=(1e-5, 0.02))
@@ -70,16 +69,13 @@ class SimConfig:
     hand_gravcomp: bool = param(True, "Compensate gravity on every hand body.")
     multiccd: bool = param(False, "Multiple contact points for convex-convex collisions.")
 
-    def __post_init__(self) -> None:
-        check_metadata(self, "contacts.sim")
-
     def params(self) -> SimParams:
         """As the scene builder's parameters."""
         return SimParams(**dataclasses.asdict(self))
 
 
 @dataclass(frozen=True)
-class SceneConfig:
+class SceneConfig(Validated, section="contacts"):
     """What any stage needs to rebuild the contacts stage's scene."""
 
     hand: str = param("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
@@ -88,15 +84,15 @@ class SceneConfig:
 
 
 @dataclass(frozen=True)
-class ContactsConfig:
-    """Every parameter of the contacts stage. Defaults form the small default profile."""
+class ContactsConfig(Validated, section="contacts"):
+    """Every parameter of the contacts stage; the defaults are params.yaml's default profile."""
 
     hand: str = param("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
     modes: tuple[str, ...] = param(MODES, "Sampling modes to run.", choices=MODES)
     push_samples: int = param(32, "Push-mode samples per object.", range=(0, 10_000_000))
     grasp_samples: int = param(32, "Grasp-mode samples per object.", range=(0, 10_000_000))
     hold_samples: int = param(
-        64,
+        16,
         "Hold-mode samples per object (held_states.max_attempts per skill's object).",
         range=(0, 10_000_000),
     )
@@ -174,17 +170,14 @@ class ContactsConfig:
         "around round objects; where such a fit's grasp fails the acceptance check, the "
         "sample falls back to fits with thumb_posture_weight (equal to it: off). Near 0 the "
         "IK often reaches the thumb's target with its opposition joint at the limit and its "
-        "tip joints bent back, where a squeeze presses no harder; the contact-building policy "
-        "trained on such held-thumb grasps places worse (issue 4), so the held thumb is the "
-        "hold mode's (hold_thumb_posture_weight).",
+        "tip joints bent back, where a squeeze presses no harder; a thumb held near its "
+        "opposing posture is the hold mode's (hold_thumb_posture_weight).",
         range=(0.0, 1.0),
     )
     hold_thumb_posture_weight: float = param(
         0.02,
         "Hold mode: grasp_thumb_posture_weight of its samples [1/rad] (the thumb held near "
-        "its opposing posture; held_states retains 124/178 of its grasps at 64 samples, ball "
-        "61/64, can 36/64, mug 27/50, and the stick 1/9 at 32, against 35/81 of the grasp "
-        "mode's free-thumb ones).",
+        "its opposing posture, so that a squeeze presses it against the fingers).",
         range=(0.0, 1.0),
     )
     repair_iters: int = param(
@@ -217,8 +210,7 @@ class ContactsConfig:
     table: TableConfig = param(TableConfig(), "The table.")
     sim: SimConfig = param(SimConfig(), "Simulation options.")
 
-    def __post_init__(self) -> None:
-        check_metadata(self, "contacts")
+    def check(self) -> None:
         if not self.modes or len(set(self.modes)) != len(self.modes):
             raise ValueError(f"contacts.modes must be distinct values of {MODES}, got {self.modes}")
         for key in ("standoff", "push_fingers", "grasp_fingers"):

@@ -1,8 +1,8 @@
 """Configuration of the decompose stage: one frozen dataclass, validated by field metadata.
 
-The framework validates types from the annotations and the ``range``/``choices`` metadata keys
-and uses ``help`` as documentation; ``__post_init__`` repeats those checks (so the dataclass is
-safe to build directly) and adds the cross-field constraints.
+The framework (:mod:`pipeline.schema`) validates types from the annotations and the
+``range``/``choices`` metadata keys, whether the config is parsed or built directly, and uses
+``help`` as documentation; :meth:`DecomposeConfig.check` adds the cross-field constraints.
 """
 
 from __future__ import annotations
@@ -10,14 +10,14 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from pipeline.config import check_metadata, param
+from pipeline.config import Validated, param
 
 __all__ = ["DecomposeConfig", "SHAPE_FIELDS"]
 
 
 @dataclass(frozen=True)
-class DecomposeConfig:
-    """Every parameter of the decompose stage. Defaults form the small default profile."""
+class DecomposeConfig(Validated, section="decompose"):
+    """Every parameter of the decompose stage; the defaults are params.yaml's default profile."""
 
     # --- which objects -------------------------------------------------------------------
     source: str = param(
@@ -30,7 +30,7 @@ class DecomposeConfig:
     )
     objects: tuple[str, ...] = param((), "Object ids to include (empty = all, in catalog order).")
     scales: tuple[float, ...] = param(
-        (),
+        (1.25,),
         "Size augmentation: every selected object also at each of these uniform scale factors "
         "(same density, so mass grows with the cube), as object '<id>_x<percent>' (1.2 -> "
         "'_x120'); the train stage never trains on a variant of a held-out object. Empty: the "
@@ -127,8 +127,7 @@ class DecomposeConfig:
         0.05, "Largest linear speed in [m/s] counted as settled.", range=(1e-4, 1.0)
     )
 
-    def __post_init__(self) -> None:
-        check_metadata(self, "decompose")
+    def check(self) -> None:
         if not isinstance(self.objects, tuple) or not all(isinstance(o, str) for o in self.objects):
             raise ValueError(f"decompose.objects must be a tuple of ids, got {self.objects!r}")
         if not isinstance(self.scales, tuple) or len(set(self.scales)) != len(self.scales):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.config import param
+from pipeline.config import Validated, param
 from stages.relocation.harness import TaskSpec
 from stages.relocation.scripted import PINCH_SQUEEZE
 
@@ -27,8 +27,8 @@ controller (the harness's feasibility reference)."""
 
 
 @dataclass(frozen=True)
-class EvaluateConfig:
-    """Every parameter of the evaluate stage; defaults are the small default profile.
+class EvaluateConfig(Validated, section="evaluate"):
+    """Every parameter of the evaluate stage; the defaults are params.yaml's default profile.
 
     The held-out objects are the train stage's ``heldout_objects`` (one source of truth).
     Friction A is the contacts stage's table friction (seen in training), B is
@@ -47,7 +47,7 @@ class EvaluateConfig:
         "empty: the held-out objects).",
     )
     episodes_per_cell: int = param(
-        4, "Rollouts per (yaw bin, friction) cell and method.", range=(1, 100_000)
+        12, "Rollouts per (yaw bin, friction) cell and method.", range=(1, 100_000)
     )
     yaw_bins: tuple[float, ...] = param(
         (0.0, 30.0, 60.0, 90.0), "Edges of the initial yaw-error bins [deg].", range=(0.0, 180.0)
@@ -67,14 +67,14 @@ class EvaluateConfig:
         2, "Frames between re-plans (2 at 20 fps: 10 Hz); <= train.future.", range=(1, 256)
     )
     temperature: float = param(
-        1.0,
+        0.0,
         "Scale of DexMove-Policy's initial sampler noise (0: the flow's deterministic, "
         "mode-seeking sample; 1: the trained prior).",
         range=(0.0, 10.0),
     )
     settle_time: float = param(0.1, "Hold time after placing the hand [s].", range=(0.0, 5.0))
     contact_candidates: int = param(
-        8, "Hand placements sampled by the contact policy; the best is used.", range=(1, 1024)
+        16, "Hand placements sampled by the contact policy; the best is used.", range=(1, 1024)
     )
     penetration_limit: float = param(
         0.005,
@@ -101,8 +101,7 @@ class EvaluateConfig:
     pinch_standoff: float = param(
         0.003,
         "Distance of the pinch fitter's pad targets outside the surface [m] (the squeeze "
-        "closes it). 3 mm is the contacts stage's pinch standoff, which DexMove's "
-        "demonstrations start from.",
+        "closes it).",
         range=(0.0, 0.02),
     )
     pinch_fingers: int = param(
@@ -159,7 +158,7 @@ class EvaluateConfig:
         choices=METHODS,
     )
 
-    def __post_init__(self) -> None:
+    def check(self) -> None:
         if not self.methods or len(set(self.methods)) != len(self.methods):
             raise ValueError(
                 f"evaluate.methods must be distinct values of {METHODS}, got {self.methods}"

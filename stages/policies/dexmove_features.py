@@ -8,15 +8,12 @@ from the last one); :func:`future_states` inverts them into physical action chun
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING
 
 import torch
 
 from stages.policies import frames
 from stages.policies.common import se2_pose_features, wrap_angle
-
-if TYPE_CHECKING:
-    from stages.policies.dexmove_policy import DexMoveConfig
+from stages.policies.dexmove_config import DexMoveConfig
 
 __all__ = ["condition_features", "future_offsets", "future_states"]
 

@@ -37,144 +37,20 @@ from stages.policies.base import PolicyModel, as_tensor_dict, seeded
 from stages.policies.common import (
     check_batch,
     require,
-    require_choice,
     shift_history,
 )
+from stages.policies.dexmove_config import DexMoveConfig
 from stages.policies.layers import TimeEmbedding, transformer_encoder
 from stages.policies.normalize import Normalizer
+from stages.policies.settings import WRIST_ROTATIONS
 
 __all__ = ["CONDITION_KEYS", "WRIST_ROTATIONS", "DexMoveAction", "DexMoveConfig", "DexMovePolicy"]
-
-WRIST_ROTATIONS = ("euler", "world")
-"""How generated wrist rotations are offset from the last state (``wrist_rotation``)."""
 
 CONDITION_KEYS = ("joints", "wrist", "object_pose", "contacts", "forces", "goal", "desired_forces")
 TARGET_KEYS = ("future_joints", "future_wrist")
 
 
 @dataclass(frozen=True)
-class DexMoveConfig:
-    """DexMove-Policy hyperparameters.
-
-    Attributes:
-        n_joints: finger joints of the hand (16 or 22 for the hands in assets/).
-        n_fingers: fingers with a contact flag and a force.
-        history: H, history frames.
-        future: Tf, frames per action chunk.
-        d_model: token width.
-        n_heads: attention heads (divides ``d_model``).
-        encoder_layers: layers of the condition encoder.
-        decoder_layers: layers of the velocity decoder.
-        ff_mult: feed-forward width as a multiple of ``d_model``.
-        use_desired_forces: condition on TaFo-Net's desired forces.
-        sampler_steps: default K of the ODE sampler.
-        sampler: ``"euler"`` or ``"heun"``.
-        time_sampling: flow-time distribution in training, one of ``flow.TIME_SAMPLINGS``.
-        dropout: dropout probability in the transformer layers.
-        init_seed: seed of the parameter initialization.
-        object_frame: express poses and the generated wrist states in the current object frame.
-        wrist_rotation: how a generated wrist state's rotation is offset from the last one:
-            ``"euler"``, as differences of its x-y-z hinge angles (in the object frame with
-            ``object_frame``), or ``"world"`` (needs ``object_frame``), as the rotation vector
-            of the turn that carries the last orientation to it, in the object frame's axes
-            (its z part is the turn about the vertical, its x and y parts tilt the hand).
-            Hinge-angle differences couple: a pure turn about the vertical of a tilted hand
-            changes all three, so their errors tilt the hand; the rotation vector keeps a
-            vertical turn in one coordinate.
-        hand_history: condition on the hand-state history; false: every history token holds
-            the current hand state (object poses, contacts and forces keep their history), so
-            the policy cannot just extrapolate the hand's own motion.
-        wrist_origin: world position of the wrist at zero wrist action [m] (the scene's
-            ``hand_pos``; needed to turn wrist slides into the object frame).
-        history_noise: training only: the history's finger joints shifted by
-            :func:`~stages.policies.common.shift_history` with this std [rad]; the targets are
-            offsets from the shifted last state, so they include the way back (0: off).
-    """
-
-    n_joints: int = 22
-    n_fingers: int = 5
-    history: int = 8
-    future: int = 8
-    d_model: int = 64
-    n_heads: int = 4
-    encoder_layers: int = 2
-    decoder_layers: int = 2
-    ff_mult: int = 2
-    use_desired_forces: bool = True
-    sampler_steps: int = 10
-    sampler: str = "euler"
-    time_sampling: str = "uniform"
-    dropout: float = 0.0
-    init_seed: int = 0
-    object_frame: bool = True
-    wrist_rotation: str = "euler"
-    hand_history: bool = True
-    wrist_origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    history_noise: float = 0.0
-
-    def __post_init__(self) -> None:
-        for key in (
-            "n_joints",
-            "n_fingers",
-            "history",
-            "future",
-            "d_model",
-            "n_heads",
-            "encoder_layers",
-            "decoder_layers",
-            "ff_mult",
-            "sampler_steps",
-        ):
-            v = getattr(self, key)
-            require(isinstance(v, int) and v >= 1, f"DexMoveConfig.{key}", v, "an int >= 1")
-        require(
-            self.d_model % self.n_heads == 0,
-            "DexMoveConfig.d_model",
-            self.d_model,
-            f"a multiple of n_heads={self.n_heads}",
-        )
-        require_choice("DexMoveConfig.sampler", self.sampler, flow.SAMPLERS)
-        require_choice("DexMoveConfig.time_sampling", self.time_sampling, flow.TIME_SAMPLINGS)
-        require(0.0 <= self.dropout < 1.0, "DexMoveConfig.dropout", self.dropout, "in [0, 1)")
-        require(
-            isinstance(self.use_desired_forces, bool),
-            "DexMoveConfig.use_desired_forces",
-            self.use_desired_forces,
-            "true or false",
-        )
-        require(
-            isinstance(self.object_frame, bool),
-            "DexMoveConfig.object_frame",
-            self.object_frame,
-            "true or false",
-        )
-        require_choice("DexMoveConfig.wrist_rotation", self.wrist_rotation, WRIST_ROTATIONS)
-        require(
-            self.object_frame or self.wrist_rotation == "euler",
-            "DexMoveConfig.wrist_rotation",
-            self.wrist_rotation,
-            "'euler' without object_frame",
-        )
-        require(self.history_noise >= 0, "DexMoveConfig.history_noise", self.history_noise, ">= 0")
-        require(
-            len(self.wrist_origin) == 3,
-            "DexMoveConfig.wrist_origin",
-            self.wrist_origin,
-            "three coordinates [m]",
-        )
-
-    @property
-    def state_dim(self) -> int:
-        """Hand-state width: finger joints + wrist pose (6)."""
-        return self.n_joints + 6
-
-    @property
-    def history_feature_dim(self) -> int:
-        """Width of one history token's raw features."""
-        wrist = 9 if self.object_frame else 6  # position + 6D rotation, or the joint values
-        return self.n_joints + wrist + 2 + 2 + 7 + 2 * self.n_fingers
-
-
 class DexMoveAction(NamedTuple):
     """One sampled action chunk in physical units."""
 

@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from stages.held.fingers import FingerMap
 from stages.release.config import TrialParams
@@ -132,8 +133,6 @@ def step_inputs(model: mujoco.MjModel, data: mujoco.MjData, inputs: np.ndarray) 
     as ``data.ctrl`` then ``data.xfrc_applied`` (flattened), in C (``mujoco.rollout``: the same
     ``mj_step`` calls a Python loop makes, bit for bit); ``data`` ends in the last step's state.
     """
-    from mujoco import rollout
-
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     x0 = np.empty(mujoco.mj_stateSize(model, full))
     mujoco.mj_getState(model, data, x0, full)
