@@ -3,6 +3,8 @@ plus what the stage fills in; read by the policy and by its features (:mod:`.dex
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from pipeline.schema import param
 from stages.policies import flow
 from stages.policies.common import PolicyConfigError, require
@@ -11,6 +13,7 @@ from stages.policies.settings import DexMoveSettings
 __all__ = ["DexMoveConfig"]
 
 
+@dataclass(frozen=True)
 class DexMoveConfig(DexMoveSettings, section="DexMoveConfig", error=PolicyConfigError):
     """DexMove-Policy hyperparameters: the train stage's settings (:class:`DexMoveSettings`)
     and what the stage fills in."""

@@ -25,7 +25,6 @@ pass and K (Euler) or 2K (Heun) decoder passes.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -50,7 +49,6 @@ CONDITION_KEYS = ("joints", "wrist", "object_pose", "contacts", "forces", "goal"
 TARGET_KEYS = ("future_joints", "future_wrist")
 
 
-@dataclass(frozen=True)
 class DexMoveAction(NamedTuple):
     """One sampled action chunk in physical units."""
 
