@@ -160,16 +160,12 @@ class Acceptor:
         """
         d = self.set(wrist, q) if self.reference else self.collide(wrist, q)
         hand, obj, _, _, _ = self._geoms
-        for c in d.contact[: d.ncon]:
-            g1, g2 = int(c.geom[0]), int(c.geom[1])
-            if hand[g1] == hand[g2]:
-                continue
-            other = g2 if hand[g1] else g1
-            if obj[other] and c.dist < -object_depth:
-                return True
-            if not obj[other] and c.dist < 0.0:
-                return True
-        return False
+        n = d.ncon
+        geom, dist = d.contact.geom[:n], d.contact.dist[:n]
+        h1 = hand[geom[:, 0]]
+        other = np.where(h1, geom[:, 1], geom[:, 0])  # the geom that is not the hand's
+        deep = np.where(obj[other], dist < -object_depth, dist < 0.0)
+        return bool((deep & (h1 != hand[geom[:, 1]])).any())
 
     @cached_property
     def _geom_finger(self) -> np.ndarray:

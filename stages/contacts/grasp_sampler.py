@@ -23,10 +23,12 @@ test_grasp_sampler.py compares them).
 from __future__ import annotations
 
 import heapq
+import weakref
 from collections.abc import Callable, Generator, Sequence
 
 import numpy as np
 
+from stages.contacts.filters import FingerCloser
 from stages.contacts.grasp import (
     FLAT_STANDOFF,
     PINCH_FINGERS,
@@ -200,11 +202,10 @@ def _grasp_steps(
         else:
             # then every placed finger closes along its curl until it first touches
             q, reach, on_tip = _close(scene, acceptor, wrist, q_fit, placed)
-        on_tip &= _on_side(cfg, scene, surface, wrist, q, pinch=pinch)
-        acceptor.set(wrist, q)
-        on_tip &= np.array([acceptor.on_pad(f) for f in range(len(on_tip))])
         need = max(cfg.grasp_fingers[0], PINCH_FINGERS if pinch else 1)
-        if on_tip[thumb] and on_tip[:thumb].sum() >= need:
+        touched = on_tip  # before the side and pad filters (which only clear fingers)
+        on_tip = _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need)
+        if on_tip is not None:
             sample = _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
             if not held:
                 return sample
@@ -213,9 +214,28 @@ def _grasp_steps(
             check = acceptor.check("grasp", sample.wrist, sample.q, sample.contact, sample.normal)
             if check[0] is None:
                 return sample
+    # the last fit tried makes the sample: its fingers filtered in full
+    on_tip = _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, full=True)
     if pinch:  # a thumb and one finger pinching a thin object pivot it out: no grasp
         on_tip[:thumb] = False  # (rejected as no_opposition)
     return _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
+
+
+_CLOSERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _closer(scene, acceptor):
+    """The acceptor's end of the closure path and its first-touch query (the fast
+    :class:`stages.contacts.filters.FingerCloser`, or the acceptor's own on the reference path
+    or where the per-finger models are not available), built once per acceptor."""
+    if acceptor not in _CLOSERS:
+        spec, m = scene.hand, scene.model
+        closed = closed_pose(spec, m.jnt_range[[m.joint(j).id for j in spec.finger_joints]])
+        closed.flags.writeable = False
+        fast = not acceptor.reference and acceptor._finger_scenes is not None
+        touch = FingerCloser(acceptor).first_touch if fast else acceptor.first_touch
+        _CLOSERS[acceptor] = (closed, touch)
+    return _CLOSERS[acceptor]
 
 
 def _close(scene, acceptor, wrist, q, placed):
@@ -227,16 +247,40 @@ def _close(scene, acceptor, wrist, q, placed):
     """
     spec = scene.hand
     n_f = len(spec.fingers)
-    limits = scene.model.jnt_range[[scene.model.joint(j).id for j in spec.finger_joints]]
-    closed = closed_pose(spec, limits)
+    closed, first_touch = _closer(scene, acceptor)
     q = q.copy()
     reach = np.ones(n_f)
     on_tip = np.zeros(n_f, dtype=bool)
     for i in np.flatnonzero(placed):
-        reach[i], on_tip[i] = acceptor.first_touch(wrist, q, i, closed)
+        reach[i], on_tip[i] = first_touch(wrist, q, i, closed)
         idx = spec.finger_joint_indices(spec.fingers[i].name)
         q[idx] = q[idx] + reach[i] * (closed[idx] - q[idx])
     return q, reach, on_tip
+
+
+def _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, full=False):
+    """The fingers that touch on a squeezable wall inside their pad region (:func:`_on_side`,
+    :meth:`stages.contacts.acceptance.Acceptor.on_pad`), of those that ``touched`` (F,).
+
+    A grasp needs the thumb and at least ``need`` fingers; each filter only clears fingers, so
+    once they cannot be met the rest is skipped and None returned (unless ``full``): the
+    sample's result is the same, it only needs the full filtering of the fit it ends with.
+    """
+    thumb = len(touched) - 1
+
+    def enough(t) -> bool:
+        return bool(t[thumb]) and int(t[:thumb].sum()) >= need
+
+    if not (full or enough(touched)):
+        return None
+    on_tip = touched & _on_side(cfg, scene, surface, wrist, q, pinch=pinch)
+    if not (full or enough(on_tip)):
+        return None
+    acceptor.set(wrist, q)
+    if not (full or acceptor.on_pad(thumb)):
+        return None
+    on_tip &= np.array([acceptor.on_pad(f) for f in range(len(on_tip))])
+    return on_tip if full or enough(on_tip) else None
 
 
 def _on_side(cfg, scene, surface, wrist, q, pinch: bool) -> np.ndarray:

@@ -11,7 +11,8 @@ import pytest
 
 from stages.contacts.acceptance import Acceptor
 from stages.contacts.config import ContactsConfig, scene_from_config
-from stages.contacts.grasp import min_horizontal_width
+from stages.contacts.filters import FingerCloser
+from stages.contacts.grasp import closed_pose, min_horizontal_width
 from stages.contacts.surface import ObjectSurface, SurfacePoint
 
 
@@ -134,3 +135,52 @@ def test_min_horizontal_width_bounds_every_horizontal_width(mug, can_xml):
         widths = np.array([surface.support(v) + surface.support(-v) for v in a])
         assert widths.min() >= low - 1e-12  # a lower bound of every width ...
         assert widths.min() - low < 1e-4  # ... and the minimum (dense sampling is above it)
+
+
+def test_finger_closer_touches_exactly_where_the_acceptor_does(mug):
+    cfg, scene, surface, acc = mug
+    ref = Acceptor(cfg, scene, surface, reference=True)
+    closer = FingerCloser(acc)
+    m, spec = scene.model, scene.hand
+    closed = closed_pose(spec, m.jnt_range[[m.joint(j).id for j in spec.finger_joints]])
+    rng = np.random.default_rng(3)
+    outcomes = set()
+    for wrist, q in _random_configs(scene, rng, 30):
+        for f in range(len(spec.fingers)):
+            got = closer.first_touch(wrist, q, f, closed)
+            assert got == acc.first_touch(wrist, q, f, closed)
+            assert got == ref.first_touch(wrist, q, f, closed)
+            assert type(got[0]) is float and type(got[1]) is bool
+            outcomes.add((got[0] == 1.0, got[0] == 0.0, got[1]))
+        steps = int(rng.integers(2, 9))  # another grid
+        assert closer.first_touch(wrist, q, 0, closed, steps) == ref.first_touch(
+            wrist, q, 0, closed, steps
+        )
+    assert len(outcomes) >= 3  # never touching, touching on the tip and blocked all occur
+    with pytest.raises(ValueError, match="per-finger models"):
+        FingerCloser(ref)
+
+
+def test_blocked_is_the_per_contact_rule(mug):
+    """The vectorised ``blocked`` against the per-contact loop it replaced."""
+    _, scene, _, acc = mug
+    hand, obj, _, _, _ = acc._geoms
+
+    def loop(d, object_depth):
+        for c in d.contact[: d.ncon]:
+            g1, g2 = int(c.geom[0]), int(c.geom[1])
+            if hand[g1] == hand[g2]:
+                continue
+            other = g2 if hand[g1] else g1
+            if (obj[other] and c.dist < -object_depth) or (not obj[other] and c.dist < 0.0):
+                return True
+        return False
+
+    rng = np.random.default_rng(4)
+    seen = set()
+    for wrist, q in _random_configs(scene, rng, 80):
+        for depth in (0.0, 0.005):
+            want = loop(acc.set(wrist, q), depth)
+            assert acc.blocked(wrist, q, depth) is want
+            seen.add(want)
+    assert seen == {True, False}

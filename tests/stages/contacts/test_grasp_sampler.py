@@ -70,3 +70,42 @@ def test_min_rank_is_a_bound_of_the_drawn_start_poses(can_xml):
     for i in range(40):
         placed = _grasp_start_pose(cfg, scene, surface, item_rng(5, i), axes)[2]
         assert placed.all()  # no pinch
+
+
+def test_touching_skips_only_fits_that_cannot_grasp(mug_xml):
+    """The early-out filter (``full=False``) returns the full filter's fingers whenever those
+    make a grasp (the thumb and ``need`` fingers) and None otherwise; the full filter is the
+    side check and then every pad checked (the sampler's original order)."""
+    from stages.contacts.grasp import STANDOFF
+    from stages.contacts.grasp_sampler import _close, _on_side, _touching
+    from stages.contacts.sampling import Sample
+    from stages.contacts.solve import solve_grasp_fits
+
+    cfg, scene, surface = _context(mug_xml)
+    acc = Acceptor(cfg, scene, surface)
+    axes = _flat_axes(surface)
+    thumb = len(scene.hand.fingers) - 1
+    results = set()
+    for i in range(24):
+        wrist, q, placed, point, normal, _ = _grasp_start_pose(
+            cfg, scene, surface, item_rng(7, i), axes
+        )
+        goal = point + STANDOFF * normal + scene.object_rest_pose[:3]
+        fit = Sample(wrist, q, placed, goal, normal)
+        sol = solve_grasp_fits(cfg.sampling("grasp"), [fit], np.array([False]))
+        wrist, q = sol.wrist[0], sol.q[0]
+        q, _, touched = _close(scene, acc, wrist, q, placed)
+        pinch = not placed.all()
+        want = touched & _on_side(cfg, scene, surface, wrist, q, pinch=pinch)
+        acc.set(wrist, q)
+        want &= np.array([acc.on_pad(f) for f in range(len(want))])
+        for need in (1, 2, 3):
+            full = _touching(cfg, scene, surface, acc, wrist, q, touched, pinch, need, full=True)
+            assert np.array_equal(full, want)
+            quick = _touching(cfg, scene, surface, acc, wrist, q, touched, pinch, need)
+            grasps = bool(want[thumb]) and want[:thumb].sum() >= need
+            assert (quick is not None) == grasps
+            if grasps:
+                assert np.array_equal(quick, want)
+            results.add(grasps)
+    assert results == {True, False}
