@@ -350,7 +350,15 @@ def _projection(args, total_s, total_ref, total_n, accepted, eps_sum, identical)
     import yaml
 
     root = Path(__file__).resolve().parents[1]
-    full = yaml.safe_load((root / "params.yaml").read_text())["profiles"]["full"]["contacts"]
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    full = params["profiles"]["full"]["contacts"]
+    # the full profile's decompose keeps the default's scales unless it sets its own: every
+    # object again at each scale (the stage's object count; FULL_OBJECTS counts YCB objects)
+    scales = (
+        params["profiles"]["full"]
+        .get("decompose", {})
+        .get("scales", params["decompose"].get("scales", []))
+    )
     print(
         "\nmode   accepted/attempted  mean epsilon  CPU-s/sample  ref CPU-s/sample  speed-up  "
         "full samples  full CPU-h  ref full CPU-h"
@@ -372,7 +380,9 @@ def _projection(args, total_s, total_ref, total_n, accepted, eps_sum, identical)
     print(
         f"full profile contacts ({FULL_OBJECTS} objects x {full.get('push_samples')} push + "
         f"{full.get('grasp_samples')} grasp + {full.get('hold_samples')} hold samples): "
-        f"{hours:.1f} CPU-h projected ({hours / 2:.1f} h on 2 cores)"
+        f"{hours:.1f} CPU-h projected ({hours / 2:.1f} h on 2 cores); with the full profile's "
+        f"decompose.scales {scales} ({FULL_OBJECTS * (1 + len(scales))} objects): "
+        f"{hours * (1 + len(scales)):.1f} CPU-h"
         + (
             f"; reference path {ref_hours:.1f} CPU-h, ratio {ref_hours / hours:.1f}x; "
             f"rows {'identical' if identical else 'DIFFERENT'}"

@@ -19,6 +19,7 @@ table with ``can_small``): the ``mj_step`` column is a unit's cost in raw steps 
 comparable across machines and loads.
 
     python -m benchmarks.profile_cost [--profiles default study full] [--ycb-objects 88]
+        [--stages decompose contacts]   (a prefix of the graph: only those stages' rows)
 """
 
 from __future__ import annotations
@@ -146,8 +147,11 @@ def run(stage: str, sections: dict, data: Path) -> list[tuple[Any, Any, float]]:
     return timer.log
 
 
-def measure(profile: str, params: Path, steps: tuple[int, int]) -> dict[str, Any]:
-    """CPU-s per unit of every stage at ``profile``'s per-item settings (tiny counts)."""
+def measure(
+    profile: str, params: Path, steps: tuple[int, int], stages: Sequence[str] = STAGES
+) -> dict[str, Any]:
+    """CPU-s per unit of ``stages`` (a prefix of :data:`STAGES`) at ``profile``'s per-item
+    settings (tiny counts)."""
     sections = merge(load_params(params, profile), TINY)
     data = Path(tempfile.mkdtemp(prefix=f"dexforge-cost-{profile}-"))
     unit: dict[str, tuple[float, float]] = {}  # row -> (cpu seconds, units)
@@ -157,7 +161,7 @@ def measure(profile: str, params: Path, steps: tuple[int, int]) -> dict[str, Any
         unit[row] = (c + cpu, u + units)
 
     try:
-        for stage in STAGES[:5]:
+        for stage in [s for s in STAGES[:5] if s in stages]:
             for _, res, cpu in run(stage, sections, data):
                 rec = res.record or {}
                 if stage == "contacts":
@@ -171,21 +175,22 @@ def measure(profile: str, params: Path, steps: tuple[int, int]) -> dict[str, Any
                     }.get(stage)
                     add(stage, cpu, rec[field] if field else 1)
         train = {}
-        for n in (steps[0], *steps):  # the first run warms up (imports, torch kernels)
+        # the first run warms up (imports, torch kernels)
+        for n in (steps[0], *steps) if "train" in stages else ():
             shutil.rmtree(data / ".cache", ignore_errors=True)  # demos computed in both runs
             s = merge(
                 sections, {"train": {m: {"steps": n} for m in ("tafonet", "dexmove", "contact")}}
             )
             train[n] = {res.key: cpu for _, res, cpu in run("train", s, data)}
         a, b = steps
-        demo_users = [m for m in train[a] if m.startswith("tafonet") or m == "dexmove"]
-        for m in train[a]:
+        demo_users = [m for m in train.get(a, ()) if m.startswith("tafonet") or m == "dexmove"]
+        for m in train.get(a, ()):
             add(f"train:{m}", train[b][m] - train[a][m], b - a)
         if len(demo_users) > 1:  # the first demo user computed them, the next one loaded them
             n_demos = 2 * (len(OBJECTS) - 1)
             add("train:demos", train[a][demo_users[0]] - train[a][demo_users[1]], n_demos)
-        for _, _, cpu in run("evaluate", s, data):  # on the models of the last train run
-            add("evaluate", cpu, 1)
+        for _, _, cpu in run("evaluate", s, data) if "evaluate" in stages else ():
+            add("evaluate", cpu, 1)  # on the models of the last train run
         xml = next((data / "decompose").glob("shard-*/objects/can_small/object.xml"))
         rate = raw_step_rate(xml, sections)
     finally:
@@ -233,7 +238,12 @@ def main() -> None:
     p.add_argument("--params", type=Path, default=REPO / "params.yaml")
     p.add_argument("--steps", type=int, nargs=2, default=[2, 8], help="train steps of the 2 runs")
     p.add_argument("--ycb-objects", type=int, default=88, help="objects of a YCB source")
+    p.add_argument(
+        "--stages", nargs="+", default=list(STAGES), help="a prefix of the graph to measure"
+    )
     args = p.parse_args()
+    if list(args.stages) != list(STAGES[: len(args.stages)]):
+        p.error(f"--stages must be a prefix of {' '.join(STAGES)}, got {' '.join(args.stages)}")
     load_stage_package()
     measured: dict[str, dict] = {}
     rows: dict[str, dict[str, tuple[float, float]]] = defaultdict(dict)
@@ -243,12 +253,14 @@ def main() -> None:
         key = repr(per_item_settings(sections))
         t0 = time.perf_counter()
         if key not in measured:
-            measured[key] = measure(prof, args.params, tuple(args.steps))
+            measured[key] = measure(prof, args.params, tuple(args.steps), args.stages)
             print(f"measured {prof}: {time.perf_counter() - t0:.0f} s wall", flush=True)
         m = measured[key]
         rates[prof] = m["rate"]
         counts = unit_counts(sections, m["per_unit"].get("accept:push", 0.0), args.ycb_objects)
         for row, n in counts.items():
+            if row.split(":")[0] not in args.stages:
+                continue
             rows[row][prof] = (n, m["per_unit"].get(row, float("nan")))
     load = os.getloadavg()
     print(
