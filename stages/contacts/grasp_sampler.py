@@ -16,6 +16,11 @@ sample's time although the first fit usually grasps. Here each sample is a gener
   batched solver's rows are bit for bit independent of their batch: tests/stages/ik/
   test_batch_independence.py).
 
+A fit's closure runs on the per-finger models (:class:`stages.contacts.filters.FingerCloser`),
+and the side and pad filters of a closed fit stop once it cannot grasp any more (the thumb and
+enough fingers are needed; each filter only clears fingers): only the fit a sample ends with
+needs them in full (:func:`_touching`).
+
 So every sample is bit for bit the one the eager path returns (tests/stages/contacts/
 test_grasp_sampler.py compares them).
 """
