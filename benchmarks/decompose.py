@@ -30,6 +30,7 @@ import shutil  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+from importlib import metadata  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from stages.decompose import (  # noqa: E402
@@ -46,7 +47,11 @@ from stages.decompose.core import load_object_mesh  # noqa: E402
 from stages.decompose.mesh import load_mesh  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-DEFAULT_YCB = REPO.parent / "shared" / "ycb"
+#: the real scans beside the checkout (../shared/ycb; from a worktree in wt/, ../../shared/ycb)
+DEFAULT_YCB = next(
+    (p for p in (REPO.parent / "shared" / "ycb", REPO.parents[1] / "shared" / "ycb") if p.is_dir()),
+    REPO.parent / "shared" / "ycb",
+)
 
 
 def _cached(source: ObjectSource, cfg: DecomposeConfig, cache: Path) -> tuple[dict, bool]:
@@ -61,17 +66,29 @@ def _cached(source: ObjectSource, cfg: DecomposeConfig, cache: Path) -> tuple[di
     return props, False
 
 
-def _baseline(source: ObjectSource, filled_volume: float) -> dict:
+def _baseline(source: ObjectSource, cache: Path | None) -> dict:
+    """Plain CoACD (its defaults) on the raw scan: wall and CPU seconds, hull count, and its
+    hulls' volume. With ``cache`` (a JSON file) a result is kept per scan content and coacd
+    version and reused, so a rerun on a loaded machine need not pay minutes per scan again."""
+    key = f"{source.sha256}:coacd-{metadata.version('coacd')}"
+    known = json.loads(cache.read_text()) if cache and cache.is_file() else {}
+    if key in known:
+        return {**known[key], "cached": True}
     mesh = load_mesh(source.path_or_spec)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     hulls = run_coacd_default(mesh)
-    seconds = time.perf_counter() - t
-    vol = hull_union_volume(hulls)
-    return {
-        "seconds": seconds,
+    out = {
+        "seconds": time.perf_counter() - t,
+        "cpu_seconds": time.process_time() - c,
         "hulls": len(hulls),
-        "volume_error": abs(vol - filled_volume) / filled_volume,
+        "hull_volume": hull_union_volume(hulls),
+        "object": source.object_id,
     }
+    if cache:
+        known = json.loads(cache.read_text()) if cache.is_file() else {}
+        known[key] = out
+        cache.write_text(json.dumps(known, indent=2, sort_keys=True))
+    return {**out, "cached": False}
 
 
 def _shell_bounds(

@@ -79,7 +79,39 @@ class DecomposeConfig:
     threshold: float = param(
         0.05, "CoACD concavity threshold (fraction of the bbox diagonal).", range=(0.01, 1.0)
     )
-    max_convex_hull: int = param(24, "Most convex hulls per object.", range=(1, 256))
+    max_convex_hull: int = param(
+        24,
+        "Convex hulls per object of the fixed pipeline (CoACD parts merged down to it); kept "
+        "when their collision surface is within the fidelity bound, else the adaptive budget "
+        "(up to hull_cap) takes over.",
+        range=(1, 256),
+    )
+    fidelity_p95: float = param(
+        2.0,
+        "Fidelity bound: 95th percentile [mm] of the collision surface's distance to the scan "
+        "surface, each way (props.json 'fidelity'; stages/decompose/fidelity.py).",
+        range=(0.05, 100.0),
+    )
+    fidelity_max: float = param(
+        6.0, "Fidelity bound: largest such distance [mm], each way.", range=(0.1, 500.0)
+    )
+    hull_cap: int = param(
+        64,
+        "Most convex hulls of an object the adaptive budget refines (merge='volume' only): "
+        "merges that would add surface farther than fidelity_p95 from the scan are skipped "
+        "while at most this many hulls remain.",
+        range=(1, 256),
+    )
+    min_threshold: float = param(
+        0.02,
+        "Lowest CoACD threshold the adaptive budget re-decomposes an out-of-bound object at.",
+        range=(0.005, 1.0),
+    )
+    threshold_step: float = param(
+        0.7,
+        "Factor the adaptive budget lowers the CoACD threshold by per refinement round.",
+        range=(0.1, 0.95),
+    )
     merge: str = param(
         "volume",
         "How hulls are merged down to max_convex_hull: 'volume' runs CoACD uncapped and without "
@@ -148,6 +180,16 @@ class DecomposeConfig:
         if self.min_extent >= self.max_extent:
             raise ValueError(
                 f"decompose.min_extent={self.min_extent} must be < max_extent={self.max_extent}"
+            )
+        if self.hull_cap < self.max_convex_hull:
+            raise ValueError(
+                f"decompose.hull_cap={self.hull_cap} must be >= max_convex_hull="
+                f"{self.max_convex_hull}"
+            )
+        if self.fidelity_max < self.fidelity_p95:
+            raise ValueError(
+                f"decompose.fidelity_max={self.fidelity_max} must be >= fidelity_p95="
+                f"{self.fidelity_p95}"
             )
         if 0 < self.decimate_faces < 200:
             raise ValueError(

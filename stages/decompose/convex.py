@@ -10,10 +10,17 @@ import numpy as np
 import trimesh
 
 from .config import DecomposeConfig
-from .merge import merge_by_volume
+from .merge import Guard, merge_by_volume
 from .procedural import TriMesh
 
-__all__ = ["ConvexResult", "decompose_convex", "hull_union_volume", "run_coacd_default"]
+__all__ = [
+    "ConvexResult",
+    "coacd_parts",
+    "decompose_convex",
+    "hull_union_volume",
+    "merge_parts",
+    "run_coacd_default",
+]
 
 #: Hulls smaller than this fraction of the total hull volume are dropped (slivers that only
 #: make MuJoCo's mesh inertia ill-conditioned and add no contact surface of note).
@@ -57,6 +64,12 @@ def decompose_convex(mesh: TriMesh, cfg: DecomposeConfig) -> ConvexResult:
         outward wound, ordered as CoACD returned them, a merged hull in its first part's
         place, slivers removed) and CoACD's parts before the volume merge.
     """
+    pieces = coacd_parts(mesh, cfg)
+    return ConvexResult(merge_parts(pieces, cfg), pieces)
+
+
+def coacd_parts(mesh: TriMesh, cfg: DecomposeConfig) -> list[TriMesh]:
+    """CoACD's parts (uncapped and unmerged with merge='volume'), re-hulled, slivers dropped."""
     by_volume = cfg.merge == "volume"
     parts = coacd.run_coacd(
         coacd.Mesh(mesh.vertices, mesh.faces),
@@ -72,14 +85,24 @@ def decompose_convex(mesh: TriMesh, cfg: DecomposeConfig) -> ConvexResult:
         merge=not by_volume,
         seed=cfg.seed,
     )
-    pieces = _drop_slivers([h for h in (_convex(np.asarray(v)) for v, _ in parts) if h is not None])
-    hulls = pieces
-    if by_volume and len(pieces) > cfg.max_convex_hull:
-        merged = merge_by_volume(
-            [h.vertices for h in pieces], cfg.max_convex_hull, cfg.max_ch_vertex
-        )
-        hulls = _drop_slivers([h for h in (_convex(p) for p in merged.hulls) if h is not None])
-    return ConvexResult(hulls, pieces)
+    return _drop_slivers([h for h in (_convex(np.asarray(v)) for v, _ in parts) if h is not None])
+
+
+def merge_parts(
+    pieces: list[TriMesh], cfg: DecomposeConfig, guard: Guard | None = None
+) -> list[TriMesh]:
+    """The parts merged by least added volume down to max_convex_hull (merge='volume'); with a
+    guard, blocked merges only while more than hull_cap remain (merge.merge_by_volume)."""
+    if cfg.merge != "volume" or len(pieces) <= cfg.max_convex_hull:
+        return pieces
+    merged = merge_by_volume(
+        [h.vertices for h in pieces],
+        cfg.max_convex_hull,
+        cfg.max_ch_vertex,
+        guard=guard,
+        limit=cfg.hull_cap if guard is not None else 0,
+    )
+    return _drop_slivers([h for h in (_convex(p) for p in merged.hulls) if h is not None])
 
 
 def _drop_slivers(hulls: list[TriMesh]) -> list[TriMesh]:

@@ -8,12 +8,23 @@ import json
 import shutil
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
+from .adaptive import AdaptiveResult, adaptive_hulls
 from .config import SHAPE_FIELDS, DecomposeConfig
 from .convex import decompose_convex, hull_union_volume
-from .mesh import MeshError, check_units, clean_mesh, decimate, load_mesh, mass_properties
+from .mesh import (
+    MassProps,
+    MeshError,
+    UnitResult,
+    check_units,
+    clean_mesh,
+    decimate,
+    load_mesh,
+    mass_properties,
+)
 from .mjcf import hull_name, self_check, write_obj, write_object_mjcf
 from .procedural import TriMesh, generate
 from .simplify import cluster_to
@@ -29,7 +40,7 @@ __all__ = [
 ]
 
 #: Bump when a code change alters the files decompose_object writes (invalidates caches).
-CODE_VERSION = "decompose-5"
+CODE_VERSION = "decompose-6"
 
 _PARTIAL = ".partial"
 
@@ -139,6 +150,69 @@ def _scaled(mesh: TriMesh, scale: float) -> TriMesh:
     return mesh if scale == 1.0 else TriMesh(mesh.vertices * scale, mesh.faces)
 
 
+class _Prepared(NamedTuple):
+    """An object's mesh ready for decomposition (body frame) and what props say about it."""
+
+    mesh: TriMesh  # cleaned, unit-checked, scaled, origin at the bbox centre [m]
+    name: str
+    digest: str
+    source_faces: int
+    units: UnitResult
+    centre: np.ndarray
+    extents: np.ndarray
+    mass_props: MassProps
+
+
+def _prepare(source: ObjectSource, cfg: DecomposeConfig) -> _Prepared:
+    """Loads, cleans, unit-checks, scales and centres the mesh and takes its filled volume.
+
+    Raises:
+        MeshError: bad input mesh, no filled volume.
+    """
+    digest = object_digest(source)
+    mesh, name, source_faces = _load(source, cfg.visual_faces)
+    units = check_units(mesh, cfg.units, cfg.min_extent, cfg.max_extent, name)
+    mesh = _scaled(units.mesh, source.scale)
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    centre = (lo + hi) / 2
+    mesh = TriMesh(mesh.vertices - centre, mesh.faces)  # body origin = bbox centre
+    extents = hi - lo
+    try:
+        mp = mass_properties(mesh, grid=cfg.fill_grid)
+    except MeshError:
+        raise
+    except (ValueError, FloatingPointError, MemoryError) as exc:  # numpy/trimesh on a bad mesh
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise MeshError(f"{name}: no filled volume ({msg})", "degenerate_mesh") from None
+    if not mp.volume > 1e-6 * float(np.prod(np.maximum(extents, 1e-9))):
+        raise MeshError(
+            f"{name}: zero filled volume ({mp.volume:.3g} m^3; flat or open surface), need a solid",
+            "degenerate_mesh",
+        )
+    return _Prepared(mesh, name, digest, source_faces, units, centre, extents, mp)
+
+
+def _decompose(mesh: TriMesh, coarse: TriMesh, cfg: DecomposeConfig, name: str) -> AdaptiveResult:
+    """CoACD hulls of the fixed pipeline, refined by the adaptive budget where out of bound.
+
+    Raises:
+        MeshError: CoACD failed or produced no hull.
+    """
+    try:
+        hulls, parts = decompose_convex(coarse, cfg)
+        if not hulls:
+            raise MeshError(f"{name}: CoACD produced no non-degenerate convex hull", "coacd_failed")
+        result = adaptive_hulls(mesh, coarse, cfg, (hulls, parts))
+    except MeshError:
+        raise
+    except Exception as exc:  # CoACD raises RuntimeError (and others) on meshes it cannot take
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise MeshError(f"{name}: CoACD failed ({msg})", "coacd_failed") from None
+    if not result.hulls:
+        raise MeshError(f"{name}: CoACD produced no non-degenerate convex hull", "coacd_failed")
+    return result
+
+
 def decompose_object(
     source: ObjectSource,
     cfg: DecomposeConfig,
@@ -159,8 +233,8 @@ def decompose_object(
             (kept out of the files: they are not part of the object's content).
 
     Returns:
-        The props dict (also written as props.json), including "self_check" and
-        "source_sha256".
+        The props dict (also written as props.json), including "self_check", "fidelity"
+        and "source_sha256".
 
     Raises:
         MeshError: bad input mesh, CoACD failure (one line naming the file and the problem;
@@ -175,40 +249,15 @@ def decompose_object(
         timings[name] = round(now - since, 4)
         return now
 
-    digest = object_digest(source)
-    mesh, name, source_faces = _load(source, cfg.visual_faces)
-    units = check_units(mesh, cfg.units, cfg.min_extent, cfg.max_extent, name)
-    mesh = _scaled(units.mesh, source.scale)
-    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
-    centre = (lo + hi) / 2
-    mesh = TriMesh(mesh.vertices - centre, mesh.faces)  # body origin = bbox centre
-    extents = hi - lo
-    t = lap("load_clean", t0)
-    try:
-        mp = mass_properties(mesh, grid=cfg.fill_grid)
-    except MeshError:
-        raise
-    except (ValueError, FloatingPointError, MemoryError) as exc:  # numpy/trimesh on a bad mesh
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise MeshError(f"{name}: no filled volume ({msg})", "degenerate_mesh") from None
-    if not mp.volume > 1e-6 * float(np.prod(np.maximum(extents, 1e-9))):
-        raise MeshError(
-            f"{name}: zero filled volume ({mp.volume:.3g} m^3; flat or open surface), need a solid",
-            "degenerate_mesh",
-        )
-    t = lap("filled_volume", t)
-    coarse = decimate(mesh, cfg.decimate_faces)
+    prep = _prepare(source, cfg)
+    t = lap("prepare", t0)
+    coarse = decimate(prep.mesh, cfg.decimate_faces)
     t = lap("decimate", t)
-    try:
-        hulls, parts = decompose_convex(coarse, cfg)
-    except Exception as exc:  # CoACD raises RuntimeError (and others) on meshes it cannot take
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise MeshError(f"{name}: CoACD failed ({msg})", "coacd_failed") from None
-    if not hulls:
-        raise MeshError(f"{name}: CoACD produced no non-degenerate convex hull", "coacd_failed")
+    result = _decompose(prep.mesh, coarse, cfg, prep.name)
     t = lap("coacd", t)
-    hull_volume = hull_union_volume(hulls)
-    parts_volume = hull_volume if parts is hulls else hull_union_volume(parts)
+    mp = prep.mass_props
+    hull_volume = hull_union_volume(result.hulls)
+    parts_volume = hull_union_volume(result.parts)
     mass, friction = _physical(source, cfg, mp.volume)
     density = mass / mp.volume
     inertia = mp.inertia * density
@@ -218,23 +267,23 @@ def decompose_object(
     partial = out_dir / _PARTIAL
     partial.mkdir()
     try:
-        write_obj(partial / "visual.obj", mesh)
-        for i, hull in enumerate(hulls):
+        write_obj(partial / "visual.obj", prep.mesh)
+        for i, hull in enumerate(result.hulls):
             write_obj(partial / f"{hull_name(i)}.obj", hull)
         xml = write_object_mjcf(
-            partial, source.object_id, len(hulls), mass, mp.com, inertia, friction
+            partial, source.object_id, len(result.hulls), mass, mp.com, inertia, friction
         )
         check = self_check(xml, cfg.settle_time, cfg.timestep, cfg.sink_tolerance, cfg.settle_speed)
         t = lap("self_check", t)
         if not check.ok:
-            raise SelfCheckError(f"{name}: self-check failed: {check.reason}")
+            raise SelfCheckError(f"{prep.name}: self-check failed: {check.reason}")
         props = {
             "object_id": source.object_id,
             "base_id": source.base_id or source.object_id,
             "scale": source.scale,
             "source": source.kind if source.kind == "ycb" else "procedural",
-            "mesh": name,
-            "extents": [float(x) for x in extents],
+            "mesh": prep.name,
+            "extents": [float(x) for x in prep.extents],
             "volume": mp.volume,
             "volume_method": mp.method,
             "hull_volume": hull_volume,
@@ -246,21 +295,27 @@ def decompose_object(
                 float(inertia[i, j]) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
             ],
             "friction": friction,
-            "hull_count": len(hulls),
+            "hull_count": len(result.hulls),
             # CoACD's own hulls before merge_by_volume: where the volume error comes from
-            "coacd_parts": len(parts),
+            "coacd_parts": len(result.parts),
             "coacd_parts_volume_error": abs(parts_volume - mp.volume) / mp.volume,
-            "faces": len(mesh.faces),
+            "fidelity": {
+                **result.fidelity.as_dict(),
+                "within": result.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max),
+                "rounds": result.rounds,
+                "threshold": result.threshold,
+            },
+            "faces": len(prep.mesh.faces),
             "faces_decimated": len(coarse.faces),
-            "unit_scale": units.scale,
-            "unit_note": units.note,
-            "bbox_centre_in_source": [float(x) for x in centre],
+            "unit_scale": prep.units.scale,
+            "unit_note": prep.units.note,
+            "bbox_centre_in_source": [float(x) for x in prep.centre],
             "coacd": {f: getattr(cfg, f) for f in _COACD_FIELDS},
             "self_check": check.as_dict(),
-            "source_sha256": digest,
+            "source_sha256": prep.digest,
         }
-        if source_faces != len(mesh.faces) and source_faces > cfg.visual_faces:
-            props["source_faces"] = source_faces  # reduced to visual_faces
+        if prep.source_faces != len(prep.mesh.faces) and prep.source_faces > cfg.visual_faces:
+            props["source_faces"] = prep.source_faces  # reduced to visual_faces
         (partial / "props.json").write_text(json.dumps(props, indent=2, sort_keys=True) + "\n")
         for f in sorted(partial.iterdir()):
             f.rename(out_dir / f.name)
@@ -287,5 +342,10 @@ _COACD_FIELDS = tuple(
         "max_ch_vertex",
         "seed",
         "decimate_faces",
+        "fidelity_p95",
+        "fidelity_max",
+        "hull_cap",
+        "min_threshold",
+        "threshold_step",
     )
 )

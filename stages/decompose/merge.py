@@ -13,11 +13,18 @@ Hull volumes are exact (qhull); the pairwise intersection is exact (manifold3d) 
 computed for hulls whose bounding boxes overlap. Only pairs whose boxes, padded by a small gap,
 overlap are candidates (neighbours), unless no candidates remain. Ties break on hull indices,
 so the result is deterministic.
+
+With a ``guard`` (the adaptive hull budget, stages/decompose/adaptive.py) a merge the guard
+blocks (its merged hull would add surface too far from the object's) is taken only after every
+unblocked one, and not at all while at most ``limit`` hulls remain: the count then stops above
+``cap`` where the surface needs the pieces. Without a guard, or where the guard blocks none of
+the merges taken, the merges are exactly those of the unguarded run.
 """
 
 from __future__ import annotations
 
 import heapq
+from collections.abc import Callable
 from typing import NamedTuple
 
 import manifold3d as m3d
@@ -38,8 +45,17 @@ class MergeResult(NamedTuple):
     merges: int  # number of pair merges done
 
 
+#: guard(merged hull, its members' hulls, the other live hulls) -> True to block the merge;
+#: each hull a scipy ConvexHull
+Guard = Callable[[ConvexHull, tuple[ConvexHull, ConvexHull], list[ConvexHull]], bool]
+
+
+def _qhull(points: np.ndarray) -> ConvexHull:
+    return ConvexHull(points, qhull_options="Qt")
+
+
 def _hull(points: np.ndarray) -> tuple[np.ndarray, float]:
-    hull = ConvexHull(points, qhull_options="Qt")
+    hull = _qhull(points)
     return np.ascontiguousarray(points[hull.vertices]), float(hull.volume)
 
 
@@ -47,14 +63,23 @@ def _boxes_overlap(lo_a, hi_a, lo_b, hi_b) -> bool:
     return bool(np.all(lo_a <= hi_b) and np.all(lo_b <= hi_a))
 
 
-def merge_by_volume(hulls: list[np.ndarray], cap: int, max_vertices: int = 0) -> MergeResult:
+def merge_by_volume(
+    hulls: list[np.ndarray],
+    cap: int,
+    max_vertices: int = 0,
+    guard: Guard | None = None,
+    limit: int = 0,
+) -> MergeResult:
     """Merges convex hulls pairwise until at most ``cap`` remain.
 
     Args:
         hulls: convex point sets, each (V_k, 3) [m], non-degenerate.
-        cap: most hulls to return (>= 1).
+        cap: most hulls to return (>= 1) without a guard; with one, the count merging aims at.
         max_vertices: merges whose hull has more vertices than this are taken only when no
             other candidate is left (0 = no limit).
+        guard: blocks merges (module docstring); None = none blocked.
+        limit: with a guard, most hulls to return (blocked merges are taken while more remain;
+            at least ``cap``).
 
     Returns:
         The hulls (merged ones as their hull vertices), ordered by first appearance of their
@@ -75,6 +100,7 @@ def merge_by_volume(hulls: list[np.ndarray], cap: int, max_vertices: int = 0) ->
         vols.append(v)
     if len(pts) <= cap:
         return MergeResult(pts, 0.0, 0)
+    limit = max(limit, cap)
     solids: list[m3d.Manifold | None] = [None] * len(pts)
     every = np.concatenate(pts)
     pad = _GAP_FRACTION * float(np.linalg.norm(np.ptp(every, axis=0)))
@@ -88,7 +114,24 @@ def merge_by_volume(hulls: list[np.ndarray], cap: int, max_vertices: int = 0) ->
             solids[k] = m3d.Manifold.hull_points(pts[k])
         return solids[k]
 
-    heap: list[tuple[int, float, int, int]] = []
+    heap: list[tuple[int, int, float, int, int]] = []
+    qhulls: dict[int, ConvexHull] = {}
+
+    def qhull(k: int) -> ConvexHull:
+        if k not in qhulls:
+            qhulls[k] = _qhull(pts[k])
+        return qhulls[k]
+
+    def blocked(i: int, j: int, merged: np.ndarray) -> int:
+        if guard is None:
+            return 0
+        m_lo, m_hi = merged.min(axis=0), merged.max(axis=0)
+        others = [
+            qhull(k)
+            for k in range(len(pts))
+            if alive[k] and k not in (i, j) and _boxes_overlap(m_lo, m_hi, lo[k], hi[k])
+        ]
+        return int(guard(_qhull(merged), (qhull(i), qhull(j)), others))
 
     def push(i: int, j: int, force: bool = False) -> None:
         if not force and not _boxes_overlap(lo[i] - pad, hi[i] + pad, lo[j], hi[j]):
@@ -99,7 +142,7 @@ def merge_by_volume(hulls: list[np.ndarray], cap: int, max_vertices: int = 0) ->
             overlap = float((solid(i) ^ solid(j)).volume())
         added = volume - (vols[i] + vols[j] - overlap)
         too_big = int(max_vertices > 0 and len(merged) > max_vertices)
-        heapq.heappush(heap, (too_big, added, i, j))
+        heapq.heappush(heap, (blocked(i, j, merged), too_big, added, i, j))
 
     for i in range(len(pts)):
         for j in range(i + 1, len(pts)):
@@ -111,7 +154,12 @@ def merge_by_volume(hulls: list[np.ndarray], cap: int, max_vertices: int = 0) ->
             for a, i in enumerate(live):
                 for j in live[a + 1 :]:
                     push(i, j, force=True)
-        _, added, i, j = heapq.heappop(heap)
+        if heap[0][0] and count <= limit:
+            if not (alive[heap[0][3]] and alive[heap[0][4]]):
+                heapq.heappop(heap)
+                continue
+            break  # every merge left is blocked and the count is within the limit
+        _, _, added, i, j = heapq.heappop(heap)
         if not (alive[i] and alive[j]):
             continue
         merged, volume = _hull(np.concatenate([pts[i], pts[j]]))

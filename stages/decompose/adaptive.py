@@ -1,0 +1,119 @@
+"""Adaptive hull budget: more convex pieces where the collision surface needs them.
+
+The fixed pipeline (CoACD at ``threshold``, then merge_by_volume down to ``max_convex_hull``)
+is run first; when its collision surface is within the fidelity bound (``fidelity_p95``,
+``fidelity_max``, stages/decompose/fidelity.py) its hulls are kept as they are. Otherwise:
+
+1. the same CoACD parts are merged again with a surface guard: a merge whose merged hull adds
+   exposed surface farther than ``fidelity_p95`` from the scan (a lid over a cavity, a bridge
+   across a handle's hole) is taken only after every other, and not at all while at most
+   ``hull_cap`` hulls remain;
+2. while the result is still out of bound, CoACD runs again at a lower concavity threshold
+   (times ``threshold_step``, down to ``min_threshold``): its parts follow thin walls and
+   cavities more closely, and the guarded merge takes them down again.
+
+The first result within bound is kept, else the last one (props.json records whether it is
+within). Every step is deterministic (fixed seeds), so the hulls are a function of the mesh,
+the config and the code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+import trimesh
+from scipy.spatial import ConvexHull, cKDTree
+
+from .config import DecomposeConfig
+from .convex import coacd_parts, merge_parts
+from .fidelity import ON_TOLERANCE, Fidelity, measure_fidelity
+from .procedural import TriMesh
+
+__all__ = ["AdaptiveResult", "SurfaceGuard", "adaptive_hulls"]
+
+#: Scan samples the guard's nearest-point tree holds, and samples per merged hull it checks.
+_SCAN_SAMPLES = 100_000
+_HULL_SAMPLES = 128
+
+
+class AdaptiveResult(NamedTuple):
+    """Outcome of adaptive_hulls."""
+
+    hulls: list[TriMesh]
+    parts: list[TriMesh]  # the CoACD parts the hulls were merged from
+    fidelity: Fidelity
+    threshold: float  # CoACD threshold of those parts
+    rounds: int  # 0: the fixed pipeline's hulls were within bound; k: k-th refinement
+
+
+def _depth(eq: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Signed distance lower bound of points to a qhull hull (equations n.x + d, outward)."""
+    return (pts @ eq[:, :3].T + eq[:, 3]).max(axis=1)
+
+
+class SurfaceGuard:
+    """Blocks a merge whose merged hull adds exposed surface far from the scan.
+
+    The merged hull's surface is sampled; samples on or inside either member, or inside
+    another live hull, are not new collision surface and are dropped; the merge is blocked
+    when a remaining sample lies farther than ``limit`` [m] from the scan (nearest of dense
+    scan samples, which reads at most half their spacing high: the guard errs strict).
+    """
+
+    def __init__(self, scan: TriMesh, limit: float, seed: int = 0):
+        tm = trimesh.Trimesh(scan.vertices, scan.faces, process=False)
+        pts, _ = trimesh.sample.sample_surface(tm, _SCAN_SAMPLES, seed=seed)
+        self.tree = cKDTree(np.asarray(pts, np.float64))
+        self.limit = limit
+
+    def __call__(
+        self, merged: ConvexHull, members: tuple[ConvexHull, ConvexHull], others: list[ConvexHull]
+    ) -> bool:
+        tri = merged.points[merged.simplices]  # (F, 3, 3)
+        area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        rng = np.random.default_rng(0)
+        pick = rng.choice(len(tri), _HULL_SAMPLES, p=area / area.sum())
+        u, v = rng.random((2, _HULL_SAMPLES, 1))
+        flip = (u + v) > 1
+        u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
+        t = tri[pick]
+        pts = t[:, 0] + u * (t[:, 1] - t[:, 0]) + v * (t[:, 2] - t[:, 0])
+        for hull in (*members, *others):
+            pts = pts[_depth(hull.equations, pts) > ON_TOLERANCE]
+            if len(pts) == 0:
+                return False
+        d, _ = self.tree.query(pts)
+        return bool(d.max() > self.limit)
+
+
+def adaptive_hulls(
+    scan: TriMesh, coarse: TriMesh, cfg: DecomposeConfig, first: tuple[list, list]
+) -> AdaptiveResult:
+    """The hulls of the fixed pipeline if within bound, else refined ones (module doc).
+
+    Args:
+        scan: the object's surface (the fidelity reference), [m], body frame.
+        coarse: the mesh CoACD is given (same frame).
+        cfg: decompose config.
+        first: (hulls, parts) of the fixed pipeline at cfg.threshold.
+
+    Raises:
+        RuntimeError (and others from CoACD): CoACD failed on a refinement.
+    """
+    hulls, parts = first
+    fid = measure_fidelity(scan, hulls)
+    if fid.within(cfg.fidelity_p95, cfg.fidelity_max) or cfg.merge != "volume":
+        return AdaptiveResult(hulls, parts, fid, cfg.threshold, 0)
+    guard = SurfaceGuard(scan, cfg.fidelity_p95 * 1e-3)
+    threshold, rounds = cfg.threshold, 0
+    while True:
+        if rounds:
+            parts = coacd_parts(coarse, dataclasses.replace(cfg, threshold=threshold))
+        rounds += 1
+        hulls = merge_parts(parts, cfg, guard)
+        fid = measure_fidelity(scan, hulls)
+        if fid.within(cfg.fidelity_p95, cfg.fidelity_max) or threshold <= cfg.min_threshold:
+            return AdaptiveResult(hulls, parts, fid, threshold, rounds)
+        threshold = max(cfg.min_threshold, round(threshold * cfg.threshold_step, 6))
