@@ -8,9 +8,11 @@ is run first; when its collision surface is within the fidelity bound (``fidelit
    exposed surface farther than ``fidelity_p95`` from the scan (a lid over a cavity, a bridge
    across a handle's hole) is taken only after every other, and not at all while at most
    ``hull_cap`` hulls remain;
+   (skipped when the parts are already at most ``max_convex_hull``: nothing to merge);
 2. while the result is still out of bound, CoACD runs again at a lower concavity threshold
-   (times ``threshold_step``, down to ``min_threshold``): its parts follow thin walls and
-   cavities more closely, and the guarded merge takes them down again.
+   (times ``threshold_step``, down to ``min_threshold``; ``refine_mcts_iterations`` MCTS
+   iterations): its parts follow thin walls and cavities more closely, and the guarded merge
+   takes them down again.
 
 The first result within bound is kept, else the last one (props.json records whether it is
 within). Every step is deterministic (fixed seeds), so the hulls are a function of the mesh,
@@ -108,12 +110,20 @@ def adaptive_hulls(
         return AdaptiveResult(hulls, parts, fid, cfg.threshold, 0)
     guard = SurfaceGuard(scan, cfg.fidelity_p95 * 1e-3)
     threshold, rounds = cfg.threshold, 0
-    while True:
-        if rounds:
-            parts = coacd_parts(coarse, dataclasses.replace(cfg, threshold=threshold))
-        rounds += 1
+    if len(parts) > cfg.max_convex_hull:  # round 1: the same parts, merged with the guard
+        rounds = 1
         hulls = merge_parts(parts, cfg, guard)
         fid = measure_fidelity(scan, hulls)
-        if fid.within(cfg.fidelity_p95, cfg.fidelity_max) or threshold <= cfg.min_threshold:
-            return AdaptiveResult(hulls, parts, fid, threshold, rounds)
-        threshold = max(cfg.min_threshold, round(threshold * cfg.threshold_step, 6))
+    while not fid.within(cfg.fidelity_p95, cfg.fidelity_max) and threshold > cfg.min_threshold:
+        threshold, rounds = _lower(threshold, cfg), rounds + 1
+        step = dataclasses.replace(
+            cfg, threshold=threshold, mcts_iterations=cfg.refine_mcts_iterations
+        )
+        parts = coacd_parts(coarse, step)
+        hulls = merge_parts(parts, cfg, guard)
+        fid = measure_fidelity(scan, hulls)
+    return AdaptiveResult(hulls, parts, fid, threshold, rounds)
+
+
+def _lower(threshold: float, cfg: DecomposeConfig) -> float:
+    return max(cfg.min_threshold, round(threshold * cfg.threshold_step, 6))

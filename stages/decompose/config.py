@@ -107,6 +107,12 @@ class DecomposeConfig:
         "Lowest CoACD threshold the adaptive budget re-decomposes an out-of-bound object at.",
         range=(0.005, 1.0),
     )
+    refine_mcts_iterations: int = param(
+        20,
+        "CoACD MCTS iterations of the adaptive budget's re-decompositions (a lower threshold "
+        "gives more, smaller parts, which need less search each).",
+        range=(10, 2000),
+    )
     threshold_step: float = param(
         0.7,
         "Factor the adaptive budget lowers the CoACD threshold by per refinement round.",

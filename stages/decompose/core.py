@@ -346,6 +346,7 @@ _COACD_FIELDS = tuple(
         "fidelity_max",
         "hull_cap",
         "min_threshold",
+        "refine_mcts_iterations",
         "threshold_step",
     )
 )

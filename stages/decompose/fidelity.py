@@ -38,8 +38,9 @@ __all__ = [
     "measure_fidelity",
 ]
 
-#: Surface samples per direction (exact distances: ~1 CPU-s per 20k on a 16k-face scan).
-SAMPLES = 20_000
+#: Surface samples per direction (exact distances: ~0.5 CPU-s per 10k on a 16k-face scan;
+#: ~1.3 mm apart on a 159 mm bowl).
+SAMPLES = 10_000
 
 #: A hull-surface point within this distance [m] of another hull counts as covered by it (cut
 #: faces, and slits between hulls no fingertip fits in).

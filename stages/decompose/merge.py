@@ -122,27 +122,26 @@ def merge_by_volume(
             qhulls[k] = _qhull(pts[k])
         return qhulls[k]
 
-    def blocked(i: int, j: int, merged: np.ndarray) -> int:
+    def blocked(i: int, j: int, merged: ConvexHull) -> int:
         if guard is None:
             return 0
-        m_lo, m_hi = merged.min(axis=0), merged.max(axis=0)
-        others = [
-            qhull(k)
-            for k in range(len(pts))
-            if alive[k] and k not in (i, j) and _boxes_overlap(m_lo, m_hi, lo[k], hi[k])
-        ]
-        return int(guard(_qhull(merged), (qhull(i), qhull(j)), others))
+        corners = merged.points[merged.vertices]
+        m_lo, m_hi = corners.min(axis=0), corners.max(axis=0)
+        los, his = np.asarray(lo), np.asarray(hi)
+        near = np.all(los <= m_hi, axis=1) & np.all(m_lo <= his, axis=1)
+        others = [qhull(k) for k in np.flatnonzero(near) if alive[k] and k not in (i, j)]
+        return int(guard(merged, (qhull(i), qhull(j)), others))
 
     def push(i: int, j: int, force: bool = False) -> None:
         if not force and not _boxes_overlap(lo[i] - pad, hi[i] + pad, lo[j], hi[j]):
             return
-        merged, volume = _hull(np.concatenate([pts[i], pts[j]]))
+        hull = _qhull(np.concatenate([pts[i], pts[j]]))
         overlap = 0.0
         if _boxes_overlap(lo[i], hi[i], lo[j], hi[j]):
             overlap = float((solid(i) ^ solid(j)).volume())
-        added = volume - (vols[i] + vols[j] - overlap)
-        too_big = int(max_vertices > 0 and len(merged) > max_vertices)
-        heapq.heappush(heap, (blocked(i, j, merged), too_big, added, i, j))
+        added = float(hull.volume) - (vols[i] + vols[j] - overlap)
+        too_big = int(max_vertices > 0 and len(hull.vertices) > max_vertices)
+        heapq.heappush(heap, (blocked(i, j, hull), too_big, added, i, j))
 
     for i in range(len(pts)):
         for j in range(i + 1, len(pts)):

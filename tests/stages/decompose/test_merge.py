@@ -93,3 +93,38 @@ def test_vertex_limit_defers_merges_that_grow_too_many_vertices():
     assert max(len(h) for h in limited.hulls) <= 8
     assert unlimited.added_volume == pytest.approx(0.0392, abs=1e-3)  # frustum minus b
     assert limited.added_volume == pytest.approx(0.06, abs=1e-9)
+
+
+def _row(n: int) -> list[np.ndarray]:
+    return [_box([k, 0, 0], [k + 1, 1, 1]) for k in range(n)]
+
+
+def test_a_guard_that_blocks_nothing_changes_nothing():
+    hulls = _row(5) + [_box([0, 1, 0], [2, 1.2, 1])]
+    plain = merge_by_volume(hulls, cap=2)
+    guarded = merge_by_volume(hulls, cap=2, guard=lambda m, pair, others: False, limit=6)
+    assert guarded.merges == plain.merges
+    for a, b in zip(plain.hulls, guarded.hulls, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_blocked_merges_stop_at_the_limit_not_the_cap():
+    hulls = _row(6)
+    block = lambda merged, pair, others: True  # noqa: E731
+    assert len(merge_by_volume(hulls, cap=2, guard=block, limit=6).hulls) == 6
+    res = merge_by_volume(hulls, cap=2, guard=block, limit=4)
+    assert len(res.hulls) == 4 and res.merges == 2  # forced down to the limit only
+
+
+def test_the_guard_sees_the_merged_hull_and_keeps_the_blocked_piece_apart():
+    """A guard blocking every merge whose hull reaches x > 4: the last box stays on its own."""
+    seen = []
+
+    def guard(merged, pair, others):
+        seen.append((merged.points[merged.vertices][:, 0].max(), len(pair), len(others)))
+        return merged.points[merged.vertices][:, 0].max() > 4.5
+
+    res = merge_by_volume(_row(5), cap=1, guard=guard, limit=2)
+    assert len(res.hulls) == 2
+    assert sorted(h[:, 0].max() for h in res.hulls) == [4.0, 5.0]
+    assert all(n == 2 for _, n, _ in seen)

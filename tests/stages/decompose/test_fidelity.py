@@ -1,0 +1,130 @@
+"""Collision-fidelity measure on shapes with a known answer (stages/decompose/fidelity.py)."""
+
+import itertools
+
+import manifold3d as m3d
+import numpy as np
+import pytest
+import trimesh
+
+from stages.decompose.fidelity import exposed_samples, measure_fidelity
+from stages.decompose.procedural import TriMesh, generate
+
+#: samples per direction (a quarter of the stage's: fast, and still ~1 mm apart on the bowl)
+SAMPLES = 5000
+
+BOWL = {"diameter": 0.159, "height": 0.053, "wall": 0.004, "foot_cut": 0.002}
+
+
+def _hull(points: np.ndarray) -> TriMesh:
+    h = trimesh.convex.convex_hull(points)
+    return TriMesh(np.asarray(h.vertices, float), np.asarray(h.faces, np.int64))
+
+
+def _solid(mesh: TriMesh) -> m3d.Manifold:
+    return m3d.Manifold(
+        m3d.Mesh(
+            vert_properties=mesh.vertices.astype(np.float32),
+            tri_verts=mesh.faces.astype(np.uint32),
+        )
+    )
+
+
+def _cells(mesh: TriMesh, n: int) -> list[TriMesh]:
+    """Convex hulls of the connected pieces of the solid cut by an n x n x 1 grid of boxes."""
+    solid = _solid(mesh)
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    step = (hi - lo) / [n, n, 1]
+    hulls = []
+    for i, j in itertools.product(range(n), range(n)):
+        cell = m3d.Manifold.cube(tuple(step + [0, 0, 0.01]), center=False).translate(
+            tuple(lo + step * [i, j, 0] - [0, 0, 0.005])
+        )
+        for piece in (solid ^ cell).decompose():
+            if piece.volume() > 1e-12:
+                hulls.append(_hull(np.asarray(piece.to_mesh().vert_properties[:, :3], float)))
+    return hulls
+
+
+def test_a_box_and_its_own_hull_are_exact():
+    box = generate("box", {"size": [0.06, 0.16, 0.21]})
+    fid = measure_fidelity(box, [_hull(box.vertices)])
+    assert fid.max < 1e-6 and fid.p95 < 1e-6  # [mm]
+    assert fid.within(0.001, 0.001)
+
+
+def test_cut_faces_between_pieces_are_not_collision_surface():
+    """The box cut into 8 cells: the cut faces lie up to 30 mm inside, but are not measured."""
+    box = generate("box", {"size": [0.06, 0.16, 0.21]})
+    pieces = _cells(box, 2)
+    assert len(pieces) == 4
+    pts, owner = exposed_samples(pieces, 4000)
+    area = 2 * (0.06 * 0.16 + 0.06 * 0.21 + 0.16 * 0.21)
+    cut = 0.16 * 0.21 + 0.06 * 0.21  # both cut planes (one face each way is dropped)
+    assert len(pts) / 4000 == pytest.approx(area / (area + 2 * cut), abs=0.03)
+    assert set(owner) == {0, 1, 2, 3}
+    fid = measure_fidelity(box, pieces, samples=SAMPLES)
+    assert fid.max < 1e-3  # [mm]
+
+
+def test_a_bowl_with_an_open_cavity_is_within_bound():
+    bowl = generate("bowl", BOWL)
+    pieces = _cells(bowl, 8)  # small curved wall patches: sagitta well under a millimetre
+    fid = measure_fidelity(bowl, pieces, samples=SAMPLES)
+    assert fid.p95 <= 2.0 and fid.max <= 6.0
+    assert fid.p50 < 0.5
+
+
+def test_a_bowl_capped_by_one_hull_scores_the_depth_of_its_cavity():
+    """One convex hull over the bowl: its lid lies over the cavity, the inner bottom under it.
+
+    The lid's centre is as far from the bowl as the cavity is deep (height - wall, 49 mm): the
+    extra direction. The inner wall stays within a wall thickness of the outer wall, which is
+    collision surface, so the missing direction reads at most the wall (4 mm)."""
+    bowl = generate("bowl", BOWL)
+    fid = measure_fidelity(bowl, [_hull(bowl.vertices)], samples=SAMPLES)
+    depth = (BOWL["height"] - BOWL["wall"]) * 1e3  # [mm]
+    assert fid.extra.max == pytest.approx(depth, rel=0.05)
+    assert fid.extra.p95 > 10 * 2.0  # an order of magnitude over the bound
+    assert fid.missing.max <= BOWL["wall"] * 1e3 + 0.1
+    assert not fid.within(2.0, 6.0)
+    # blame: the only hull carries the error
+    assert fid.hull_error[0] * 1e3 == pytest.approx(depth, rel=0.05)
+
+
+def test_a_missing_part_shows_in_the_scan_direction_only():
+    """Hulls of a mug's cup without its handle: against the mug, the handle is missing (the
+    scan direction reads its far side, ~25 mm out); the extra direction reads as against the
+    cup alone."""
+    mug = generate(
+        "mug",
+        {
+            "diameter": 0.08,
+            "height": 0.09,
+            "wall": 0.005,
+            "bottom": 0.006,
+            "handle_span": 0.05,
+            "handle_thickness": 0.01,
+        },
+    )
+    cup = _solid(mug) ^ m3d.Manifold.cylinder(0.1, 0.04, circular_segments=96).translate(
+        (0, 0, -0.005)
+    )
+    cup_mesh = cup.to_mesh()
+    cup_mesh = TriMesh(
+        np.asarray(cup_mesh.vert_properties[:, :3], float), np.asarray(cup_mesh.tri_verts, int)
+    )
+    hulls = _cells(cup_mesh, 4)
+    on_mug = measure_fidelity(mug, hulls, samples=SAMPLES)
+    on_cup = measure_fidelity(cup_mesh, hulls, samples=SAMPLES)
+    assert on_mug.missing.max > 20.0 and on_cup.missing.max < 10.0
+    assert on_mug.extra.p95 == pytest.approx(on_cup.extra.p95, abs=0.3)
+
+
+def test_sampling_is_deterministic_and_needs_hulls():
+    box = generate("box", {"size": [0.05, 0.05, 0.05]})
+    a = measure_fidelity(box, _cells(box, 2), samples=2000)
+    b = measure_fidelity(box, _cells(box, 2), samples=2000)
+    assert a.as_dict() == b.as_dict()
+    with pytest.raises(ValueError, match="at least one hull"):
+        measure_fidelity(box, [])
