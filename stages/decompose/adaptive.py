@@ -15,8 +15,10 @@ is run first; when its collision surface is within the fidelity bound (``fidelit
    takes them down again.
 
 The first result within bound is kept, else the last one (props.json records whether it is
-within). Every step is deterministic (fixed seeds), so the hulls are a function of the mesh,
-the config and the code.
+within). With ``hull_cap = max_convex_hull`` and ``min_threshold >= threshold`` there is no
+room to adapt: the fixed pipeline's hulls are kept (and measured) whatever their fidelity.
+Every step is deterministic (fixed seeds), so the hulls are a function of the mesh, the config
+and the code.
 """
 
 from __future__ import annotations
@@ -106,7 +108,8 @@ def adaptive_hulls(
     """
     hulls, parts = first
     fid = measure_fidelity(scan, hulls)
-    if fid.within(cfg.fidelity_p95, cfg.fidelity_max) or cfg.merge != "volume":
+    fixed = cfg.hull_cap <= cfg.max_convex_hull and cfg.min_threshold >= cfg.threshold
+    if fid.within(cfg.fidelity_p95, cfg.fidelity_max) or cfg.merge != "volume" or fixed:
         return AdaptiveResult(hulls, parts, fid, cfg.threshold, 0)
     guard = SurfaceGuard(scan, cfg.fidelity_p95 * 1e-3)
     threshold, rounds = cfg.threshold, 0

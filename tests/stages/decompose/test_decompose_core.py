@@ -29,11 +29,14 @@ YCB = next(
     REPO.parent / "shared" / "ycb",
 )
 
-#: Cheap CoACD settings so the whole procedural set runs in seconds.
+#: Cheap CoACD settings so the whole procedural set runs in seconds (no room to adapt: the
+#: fixed pipeline's hulls, measured; tests/stages/decompose/test_adaptive.py adapts).
 CHEAP = DecomposeConfig(
     decimate_faces=300,
     threshold=0.15,
     max_convex_hull=6,
+    hull_cap=6,
+    min_threshold=0.15,
     resolution=500,
     mcts_nodes=5,
     mcts_iterations=10,
