@@ -12,7 +12,10 @@ decompose:
   scales: [1.25]              # size augmentation: every object also at 1.25x (<id>_x125, same density; never trained on for a held-out object)
   decimate_faces: 2000
   threshold: 0.05
-  max_convex_hull: 24
+  max_convex_hull: 24         # hulls of the fixed pipeline, kept where their collision surface is within the fidelity bound
+  hull_cap: 64                # adaptive budget: most hulls where the surface needs more (cavities, thin walls; props.json "fidelity")
+  fidelity_p95: 2.0           # [mm] bound on the collision surface's distance to the scan, each way: p95
+  fidelity_max: 6.0           # [mm] and largest
   preprocess_resolution: 50
   seed: 0
 

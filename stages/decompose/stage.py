@@ -34,6 +34,8 @@ from stages.decompose.sources import ObjectSource, list_sources
 __all__ = ["Decompose", "OBJECTS_DIR", "INDEX_FILE", "held_out_ids", "object_dirs"]
 
 OBJECTS_DIR = "objects"
+#: props.json "fidelity" entries the shard summary keeps per object
+_FIDELITY_KEYS = ("p95_mm", "max_mm", "within")
 INDEX_FILE = "objects.json"
 
 
@@ -76,6 +78,7 @@ class Decompose(Stage):
         record = {
             "hulls": props.get("hull_count"),
             "volume_error": props.get("volume_error"),
+            "fidelity_p95_mm": props.get("fidelity", {}).get("p95_mm"),
             "cached": cached,
             "decompose_seconds": timings.get("total"),
             "timings": timings,
@@ -93,6 +96,7 @@ class Decompose(Stage):
                     "hulls": p.get("hull_count"),
                     "volume_error": p.get("volume_error"),
                     "mass": p.get("mass"),
+                    "fidelity": {k: p.get("fidelity", {}).get(k) for k in _FIDELITY_KEYS},
                 }
                 for k, p in index.items()
             },
@@ -107,6 +111,9 @@ class Decompose(Stage):
             return {"objects": 0}
         hulls = [v["hulls"] for v in objs.values()]
         errors = [v["volume_error"] for v in objs.values()]
+        fid = [v.get("fidelity") or {} for v in objs.values()]
+        p95 = [f["p95_mm"] for f in fid if f.get("p95_mm") is not None]
+        far = [f["max_mm"] for f in fid if f.get("max_mm") is not None]
         return {
             "objects": len(objs),
             "failed": sum(len(s.get("failed", {})) for s in summaries),
@@ -114,6 +121,16 @@ class Decompose(Stage):
             "hulls_max": max(hulls),
             "volume_error_mean": round(statistics.fmean(errors), 4),
             "volume_error_max": round(max(errors), 4),
+            **(
+                {
+                    "fidelity_p95_mm_median": round(statistics.median(p95), 3),
+                    "fidelity_p95_mm_max": round(max(p95), 3),
+                    "fidelity_max_mm_max": round(max(far), 3),
+                    "fidelity_within": sum(bool(f.get("within")) for f in fid),
+                }
+                if p95
+                else {}
+            ),
         }
 
 

@@ -350,3 +350,16 @@ def test_huge_scan_is_stored_with_a_bounded_visual_mesh(tmp_path):
     cut = np.pi * 0.4**2 * (3 - 0.4) / 3  # the unit sphere's cap below z = -0.6
     solid = (4 / 3 * np.pi - cut) * 0.04 * 0.03 * 0.05
     assert props["volume"] == pytest.approx(solid, rel=0.03)
+
+
+def test_props_report_the_collision_fidelity(tmp_path):
+    """A box is its own hull: exact; the entry says which bound it was held to."""
+    cfg = dataclasses.replace(CHEAP, objects=("box",))
+    (src,) = list_sources(cfg, REPO)
+    props = decompose_object(src, cfg, tmp_path)
+    fid = props["fidelity"]
+    assert fid["within"] is True and fid["rounds"] == 0 and fid["threshold"] == cfg.threshold
+    assert 0 <= fid["p50_mm"] <= fid["p95_mm"] <= fid["max_mm"] < 0.1
+    for way in ("extra_mm", "missing_mm"):
+        assert set(fid[way]) == {"p50", "p95", "max"} and fid[way]["max"] <= fid["max_mm"]
+    assert props["coacd"]["hull_cap"] == cfg.hull_cap
