@@ -15,8 +15,12 @@ between surface samples (area-weighted, fixed seed) and the other surface:
   Geometry that cannot be touched: the inside of a capped cavity lies under the cap, a thin
   part no hull covers lies outside every hull.
 
-A capped cavity scores badly both ways. The reported p50/p95/max (``Fidelity.p50`` etc.) are
-each the worse of the two directions; both directions are kept in props.json.
+A capped cavity scores its depth in the extra direction (the lid over a 53 mm bowl: ~49 mm);
+in the missing direction it scores only what lies deeper than the nearest exposed surface: for
+a thin wall the outer wall under the inner one (a wall thickness), for a thick solid with a
+capped hole the hole's depth. The reported p50/p95/max (``Fidelity.p50`` etc.) are each the
+worse of the two directions, so both kinds of error count; both directions are kept in
+props.json ("extra_mm", "missing_mm").
 """
 
 from __future__ import annotations
