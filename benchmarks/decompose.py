@@ -60,13 +60,16 @@ DEFAULT_YCB = next(
 
 
 def _cached(source: ObjectSource, cfg: DecomposeConfig, cache: Path) -> tuple[dict, bool, Path]:
-    """Looks the object up by its content key; decomposes it on a miss."""
+    """Looks the object up by its content key; decomposes it on a miss (its CPU seconds are
+    kept beside it in bench.json, so a rerun on the cache reports the cold run's)."""
     slot = cache / source_key(source, cfg)
     props_path = slot / "props.json"
     if props_path.is_file():
         return json.loads(props_path.read_text()), True, slot
     tmp = Path(tempfile.mkdtemp(dir=cache))
+    c = time.process_time()
     props = decompose_object(source, cfg, tmp)
+    (tmp / "bench.json").write_text(json.dumps({"cpu_seconds": time.process_time() - c}))
     tmp.rename(slot)
     return props, False, slot
 
@@ -267,7 +270,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{src.object_id:22s} FAILED: {exc}")
             rows.append({"object": src.object_id, "kind": src.kind, "error": str(exc)})
             continue
-        cpu = time.process_time() - c  # decompose (or cache lookup) CPU time
+        cpu = time.process_time() - c  # decompose CPU time
+        if hit and (slot / "bench.json").is_file():  # the cold run's
+            cpu = json.loads((slot / "bench.json").read_text())["cpu_seconds"]
         base = None
         if src.kind == "ycb" and (base_cache or not args.skip_baseline):
             base = _baseline(src, base_cache, run=not args.skip_baseline)

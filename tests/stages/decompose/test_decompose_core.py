@@ -117,7 +117,9 @@ def test_determinism(tmp_path):
 
 @pytest.mark.slow
 def test_volume_merge_fills_less_of_a_thin_mug_than_coacd_merge(tmp_path):
-    base = dataclasses.replace(CHEAP, objects=("mug",), max_convex_hull=8, threshold=0.1)
+    base = dataclasses.replace(
+        CHEAP, objects=("mug",), max_convex_hull=8, hull_cap=8, threshold=0.1, min_threshold=0.1
+    )
     (src,) = list_sources(base, REPO)
     props = {}
     for merge in ("volume", "coacd"):
