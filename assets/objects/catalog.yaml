@@ -5,6 +5,8 @@
 # dimensions and masses (Calli et al., "Benchmarking in Manipulation Research Using the
 # Yale-CMU-Berkeley Object and Model Set", IEEE RAM 2015, Table 1; "ycb" names the YCB object).
 # Details the table does not give (wall thickness, handle size, studs) are marked "assumed".
+# The box and the mug follow the YCB google_16k scans' measured dimensions instead (the scans
+# are 12 mm thicker and 6 mm wider than the published box, and the mug's wall is 3 mm).
 # Physical keys: mass [kg] (published) or density [kg/m^3]; friction = sliding coefficient.
 schema: 1
 objects:
@@ -21,9 +23,9 @@ objects:
     mass: 0.349
     friction: 0.8
   - id: box
-    ycb: 003_cracker_box            # 60 x 158 x 210 mm, 411 g (standing upright)
+    ycb: 003_cracker_box            # 411 g (standing upright); 60 x 158 x 210 mm published
     shape: box
-    dims: {size: [0.060, 0.158, 0.210]}
+    dims: {size: [0.072, 0.164, 0.214]}   # measured on the google_16k scan (oriented box)
     mass: 0.411
     friction: 0.7
   - id: book
@@ -33,15 +35,15 @@ objects:
     mass: 0.187
     friction: 0.7
   - id: mug
-    ycb: 025_mug                    # 80 x 82 mm, 118 g
+    ycb: 025_mug                    # 118 g; 80 x 82 mm published
     shape: mug
-    dims:
-      diameter: 0.080
-      height: 0.082
-      wall: 0.005                   # assumed
-      bottom: 0.006                 # assumed
-      handle_span: 0.050            # assumed: outer-to-outer height of the handle loop
-      handle_thickness: 0.010       # assumed
+    dims:                           # measured on the google_16k scan, except bottom
+      diameter: 0.082               # body below the flared lip
+      height: 0.081
+      wall: 0.003
+      bottom: 0.006                 # assumed (the scan's inside is not seen to the floor)
+      handle_span: 0.046            # centreline diameter of the loop: outer height 55 mm = span + thickness
+      handle_thickness: 0.009       # radial; the scan's handle is 14 mm wide
     mass: 0.118
     friction: 0.8
   - id: bowl
