@@ -29,12 +29,15 @@ YCB = next(
     REPO.parent / "shared" / "ycb",
 )
 
-#: Cheap CoACD settings so the whole procedural set runs in seconds.
+#: Cheap CoACD settings so the whole procedural set runs in seconds (no room to adapt: the
+#: fixed pipeline's hulls, measured; tests/stages/decompose/test_adaptive.py adapts).
 CHEAP = DecomposeConfig(
     scales=(),
     decimate_faces=300,
     threshold=0.15,
     max_convex_hull=6,
+    hull_cap=6,
+    min_threshold=0.15,
     resolution=500,
     mcts_nodes=5,
     mcts_iterations=10,
@@ -115,7 +118,9 @@ def test_determinism(tmp_path):
 
 @pytest.mark.slow
 def test_volume_merge_fills_less_of_a_thin_mug_than_coacd_merge(tmp_path):
-    base = dataclasses.replace(CHEAP, objects=("mug",), max_convex_hull=8, threshold=0.1)
+    base = dataclasses.replace(
+        CHEAP, objects=("mug",), max_convex_hull=8, hull_cap=8, threshold=0.1, min_threshold=0.1
+    )
     (src,) = list_sources(base, REPO)
     props = {}
     for merge in ("volume", "coacd"):
@@ -353,3 +358,16 @@ def test_huge_scan_is_stored_with_a_bounded_visual_mesh(tmp_path):
     cut = np.pi * 0.4**2 * (3 - 0.4) / 3  # the unit sphere's cap below z = -0.6
     solid = (4 / 3 * np.pi - cut) * 0.04 * 0.03 * 0.05
     assert props["volume"] == pytest.approx(solid, rel=0.03)
+
+
+def test_props_report_the_collision_fidelity(tmp_path):
+    """A box is its own hull: exact; the entry says which bound it was held to."""
+    cfg = dataclasses.replace(CHEAP, objects=("box",))
+    (src,) = list_sources(cfg, REPO)
+    props = decompose_object(src, cfg, tmp_path)
+    fid = props["fidelity"]
+    assert fid["within"] is True and fid["rounds"] == 0 and fid["threshold"] == cfg.threshold
+    assert 0 <= fid["p50_mm"] <= fid["p95_mm"] <= fid["max_mm"] < 0.1
+    for way in ("extra_mm", "missing_mm"):
+        assert set(fid[way]) == {"p50", "p95", "max"} and fid[way]["max"] <= fid["max_mm"]
+    assert props["coacd"]["hull_cap"] == cfg.hull_cap
