@@ -245,26 +245,7 @@ def write_episodes(
     lengths = np.asarray(episode_lengths, dtype=np.int64)
     n, n_eps = int(lengths.sum()), len(lengths)
     fps_int = _integer_fps(fps)
-    if (lengths < 1).any():
-        empty = np.flatnonzero(lengths < 1).tolist()
-        raise DatasetError(
-            f"episodes {empty} have no frames; every episode needs at least one frame"
-        )
-    if set(frames) != set(features):
-        raise DatasetError(f"frames {sorted(frames)} do not match features {sorted(features)}")
-    clash = sorted(set(features) & set(DEFAULT_FEATURES))
-    clash += sorted(set(episodes) & set(RESERVED_EPISODE_COLUMNS))
-    clash += [k for k in [*features, *episodes] if "/" in k]
-    if clash:
-        raise DatasetError(
-            f"names {clash} are reserved by LeRobot v3.0 (or contain '/'); reserved: "
-            f"{', '.join([*DEFAULT_FEATURES, *RESERVED_EPISODE_COLUMNS])}"
-        )
-    for k, v in episodes.items():
-        if len(v) != n_eps:
-            raise DatasetError(f"episode column '{k}' has {len(v)} rows, expected {n_eps}")
-    if len(tasks) != n_eps:
-        raise DatasetError(f"{len(tasks)} tasks given for {n_eps} episodes (one task per episode)")
+    _check_inputs(features, frames, lengths, episodes, tasks)
     task_names, episode_task = _task_table(tasks)
     if clash := sorted(set(extra_info or {}) & set(INFO_KEYS)):
         raise DatasetError(f"extra_info keys {clash} are info.json keys that LeRobot defines")
@@ -289,24 +270,10 @@ def write_episodes(
     data_path = root / DATA_PATH.format(chunk_index=0, file_index=0)
     data_path.parent.mkdir(parents=True, exist_ok=True)
     pq.write_table(pa.table(cols), data_path, compression="zstd")
-    ends = np.cumsum(lengths)
-    zeros = np.zeros(n_eps, dtype=np.int64)
-    ep_cols = {
-        "episode_index": pa.array(np.arange(n_eps, dtype=np.int64)),
-        "tasks": pa.array([[t] for t in tasks], pa.list_(pa.string())),
-        "length": pa.array(lengths),
-        "data/chunk_index": pa.array(zeros),
-        "data/file_index": pa.array(zeros),
-        "dataset_from_index": pa.array(ends - lengths),
-        "dataset_to_index": pa.array(ends),
-        "meta/episodes/chunk_index": pa.array(zeros),
-        "meta/episodes/file_index": pa.array(zeros),
-        **{k: pa.array(list(v)) for k, v in episodes.items()},
-        **{k: pa.array(v) for k, v in ep_stats.items()},
-    }
     ep_path = root / EPISODES_PATH.format(chunk_index=0, file_index=0)
     ep_path.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.table(ep_cols), ep_path, compression="zstd")
+    ep_table = pa.table(_episode_columns(lengths, tasks, episodes, ep_stats))
+    pq.write_table(ep_table, ep_path, compression="zstd")
     _write_tasks(root / TASKS_PATH, task_names)
     (root / STATS_PATH).write_text(json.dumps(stats_to_json(stats), indent=2))
     data_mb = math.ceil(data_path.stat().st_size / 2**20)
@@ -328,3 +295,59 @@ def write_episodes(
     info.update(extra_info or {})
     (root / INFO_PATH).write_text(json.dumps(info, indent=2))
     return info
+
+
+def _check_inputs(
+    features: Mapping[str, Feature],
+    frames: Mapping[str, np.ndarray],
+    lengths: np.ndarray,
+    episodes: Mapping[str, Sequence[Any]],
+    tasks: Sequence[str],
+) -> None:
+    """Raises DatasetError on the first inconsistency of write_episodes' arguments."""
+    n_eps = len(lengths)
+    if (lengths < 1).any():
+        empty = np.flatnonzero(lengths < 1).tolist()
+        raise DatasetError(
+            f"episodes {empty} have no frames; every episode needs at least one frame"
+        )
+    if set(frames) != set(features):
+        raise DatasetError(f"frames {sorted(frames)} do not match features {sorted(features)}")
+    clash = sorted(set(features) & set(DEFAULT_FEATURES))
+    clash += sorted(set(episodes) & set(RESERVED_EPISODE_COLUMNS))
+    clash += [k for k in [*features, *episodes] if "/" in k]
+    if clash:
+        raise DatasetError(
+            f"names {clash} are reserved by LeRobot v3.0 (or contain '/'); reserved: "
+            f"{', '.join([*DEFAULT_FEATURES, *RESERVED_EPISODE_COLUMNS])}"
+        )
+    for k, v in episodes.items():
+        if len(v) != n_eps:
+            raise DatasetError(f"episode column '{k}' has {len(v)} rows, expected {n_eps}")
+    if len(tasks) != n_eps:
+        raise DatasetError(f"{len(tasks)} tasks given for {n_eps} episodes (one task per episode)")
+
+
+def _episode_columns(
+    lengths: np.ndarray,
+    tasks: Sequence[str],
+    episodes: Mapping[str, Sequence[Any]],
+    ep_stats: Mapping[str, list],
+) -> dict[str, pa.Array]:
+    """The episodes parquet's columns: LeRobot's own, then the metadata and stats columns."""
+    n_eps = len(lengths)
+    ends = np.cumsum(lengths)
+    zeros = np.zeros(n_eps, dtype=np.int64)
+    return {
+        "episode_index": pa.array(np.arange(n_eps, dtype=np.int64)),
+        "tasks": pa.array([[t] for t in tasks], pa.list_(pa.string())),
+        "length": pa.array(lengths),
+        "data/chunk_index": pa.array(zeros),
+        "data/file_index": pa.array(zeros),
+        "dataset_from_index": pa.array(ends - lengths),
+        "dataset_to_index": pa.array(ends),
+        "meta/episodes/chunk_index": pa.array(zeros),
+        "meta/episodes/file_index": pa.array(zeros),
+        **{k: pa.array(list(v)) for k, v in episodes.items()},
+        **{k: pa.array(v) for k, v in ep_stats.items()},
+    }

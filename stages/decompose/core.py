@@ -255,73 +255,117 @@ def decompose_object(
     t = lap("decimate", t)
     result = _decompose(prep.mesh, coarse, cfg, prep.name)
     t = lap("coacd", t)
-    mp = prep.mass_props
-    hull_volume = hull_union_volume(result.hulls)
-    parts_volume = hull_union_volume(result.parts)
-    mass, friction = _physical(source, cfg, mp.volume)
-    density = mass / mp.volume
-    inertia = mp.inertia * density
+    phys = _physics(source, cfg, prep.mass_props, result)
     t = lap("hull_volume", t)
 
     out_dir = Path(out_dir)
     partial = out_dir / _PARTIAL
     partial.mkdir()
     try:
-        write_obj(partial / "visual.obj", prep.mesh)
-        for i, hull in enumerate(result.hulls):
-            write_obj(partial / f"{hull_name(i)}.obj", hull)
-        xml = write_object_mjcf(
-            partial, source.object_id, len(result.hulls), mass, mp.com, inertia, friction
-        )
+        xml = _write_object(partial, source, prep, result, phys)
         check = self_check(xml, cfg.settle_time, cfg.timestep, cfg.sink_tolerance, cfg.settle_speed)
         t = lap("self_check", t)
         if not check.ok:
             raise SelfCheckError(f"{prep.name}: self-check failed: {check.reason}")
-        props = {
-            "object_id": source.object_id,
-            "base_id": source.base_id or source.object_id,
-            "scale": source.scale,
-            "source": source.kind if source.kind == "ycb" else "procedural",
-            "mesh": prep.name,
-            "extents": [float(x) for x in prep.extents],
-            "volume": mp.volume,
-            "volume_method": mp.method,
-            "hull_volume": hull_volume,
-            "volume_error": abs(hull_volume - mp.volume) / mp.volume,
-            "mass": mass,
-            "density": density,
-            "com": [float(x) for x in mp.com],
-            "inertia": [
-                float(inertia[i, j]) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
-            ],
-            "friction": friction,
-            "hull_count": len(result.hulls),
-            # CoACD's own hulls before merge_by_volume: where the volume error comes from
-            "coacd_parts": len(result.parts),
-            "coacd_parts_volume_error": abs(parts_volume - mp.volume) / mp.volume,
-            "fidelity": {
-                **result.fidelity.as_dict(),
-                "within": result.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max),
-                "rounds": result.rounds,
-                "threshold": result.threshold,
-            },
-            "faces": len(prep.mesh.faces),
-            "faces_decimated": len(coarse.faces),
-            "unit_scale": prep.units.scale,
-            "unit_note": prep.units.note,
-            "bbox_centre_in_source": [float(x) for x in prep.centre],
-            "coacd": {f: getattr(cfg, f) for f in _COACD_FIELDS},
-            "self_check": check.as_dict(),
-            "source_sha256": prep.digest,
-        }
-        if prep.source_faces != len(prep.mesh.faces) and prep.source_faces > cfg.visual_faces:
-            props["source_faces"] = prep.source_faces  # reduced to visual_faces
+        props = _props(source, cfg, prep, len(coarse.faces), result, phys, check.as_dict())
         (partial / "props.json").write_text(json.dumps(props, indent=2, sort_keys=True) + "\n")
         for f in sorted(partial.iterdir()):
             f.rename(out_dir / f.name)
     finally:
         shutil.rmtree(partial, ignore_errors=True)
     timings["total"] = round(time.perf_counter() - t0, 4)
+    return props
+
+
+class _Physics(NamedTuple):
+    """The object's physical properties and hull volumes (SI units)."""
+
+    mass: float  # [kg]
+    friction: float
+    density: float  # [kg/m^3]
+    inertia: np.ndarray  # (3, 3) about the centre of mass [kg m^2]
+    hull_volume: float  # union volume of the hulls [m^3]
+    parts_volume: float  # union volume of CoACD's own hulls [m^3]
+
+
+def _physics(
+    source: ObjectSource, cfg: DecomposeConfig, mp: MassProps, result: AdaptiveResult
+) -> _Physics:
+    mass, friction = _physical(source, cfg, mp.volume)
+    density = mass / mp.volume
+    return _Physics(
+        mass,
+        friction,
+        density,
+        mp.inertia * density,
+        hull_union_volume(result.hulls),
+        hull_union_volume(result.parts),
+    )
+
+
+def _write_object(
+    partial: Path, source: ObjectSource, prep: _Prepared, result: AdaptiveResult, phys: _Physics
+) -> Path:
+    """Writes visual.obj, the hulls and object.xml into ``partial``; returns the MJCF path."""
+    write_obj(partial / "visual.obj", prep.mesh)
+    for i, hull in enumerate(result.hulls):
+        write_obj(partial / f"{hull_name(i)}.obj", hull)
+    mp = prep.mass_props
+    return write_object_mjcf(
+        partial, source.object_id, len(result.hulls), phys.mass, mp.com, phys.inertia, phys.friction
+    )
+
+
+def _props(
+    source: ObjectSource,
+    cfg: DecomposeConfig,
+    prep: _Prepared,
+    faces_decimated: int,
+    result: AdaptiveResult,
+    phys: _Physics,
+    check: dict,
+) -> dict:
+    """The object's props.json content."""
+    mp, inertia = prep.mass_props, phys.inertia
+    props = {
+        "object_id": source.object_id,
+        "base_id": source.base_id or source.object_id,
+        "scale": source.scale,
+        "source": source.kind if source.kind == "ycb" else "procedural",
+        "mesh": prep.name,
+        "extents": [float(x) for x in prep.extents],
+        "volume": mp.volume,
+        "volume_method": mp.method,
+        "hull_volume": phys.hull_volume,
+        "volume_error": abs(phys.hull_volume - mp.volume) / mp.volume,
+        "mass": phys.mass,
+        "density": phys.density,
+        "com": [float(x) for x in mp.com],
+        "inertia": [
+            float(inertia[i, j]) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+        ],
+        "friction": phys.friction,
+        "hull_count": len(result.hulls),
+        # CoACD's own hulls before merge_by_volume: where the volume error comes from
+        "coacd_parts": len(result.parts),
+        "coacd_parts_volume_error": abs(phys.parts_volume - mp.volume) / mp.volume,
+        "fidelity": {
+            **result.fidelity.as_dict(),
+            "within": result.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max),
+            "rounds": result.rounds,
+            "threshold": result.threshold,
+        },
+        "faces": len(prep.mesh.faces),
+        "faces_decimated": faces_decimated,
+        "unit_scale": prep.units.scale,
+        "unit_note": prep.units.note,
+        "bbox_centre_in_source": [float(x) for x in prep.centre],
+        "coacd": {f: getattr(cfg, f) for f in _COACD_FIELDS},
+        "self_check": check,
+        "source_sha256": prep.digest,
+    }
+    if prep.source_faces != len(prep.mesh.faces) and prep.source_faces > cfg.visual_faces:
+        props["source_faces"] = prep.source_faces  # reduced to visual_faces
     return props
 
 

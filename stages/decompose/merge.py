@@ -63,6 +63,111 @@ def _boxes_overlap(lo_a, hi_a, lo_b, hi_b) -> bool:
     return bool(np.all(lo_a <= hi_b) and np.all(lo_b <= hi_a))
 
 
+class _Merger:
+    """The live hulls of one merge_by_volume run and the heap of candidate pair merges.
+
+    Hulls are never removed: a merge appends the merged hull and marks its two members dead,
+    so indices stay stable and ties break on them deterministically.
+    """
+
+    def __init__(
+        self, pts: list[np.ndarray], vols: list[float], max_vertices: int, guard: Guard | None
+    ) -> None:
+        self.pts = pts
+        self.vols = vols
+        self.max_vertices = max_vertices
+        self.guard = guard
+        self.solids: list[m3d.Manifold | None] = [None] * len(pts)
+        every = np.concatenate(pts)
+        self.pad = _GAP_FRACTION * float(np.linalg.norm(np.ptp(every, axis=0)))
+        self.lo = [p.min(axis=0) for p in pts]
+        self.hi = [p.max(axis=0) for p in pts]
+        self.order = list(range(len(pts)))  # first-appearance rank of each hull's oldest member
+        self.alive = [True] * len(pts)
+        self.heap: list[tuple[int, int, float, int, int]] = []
+        self.qhulls: dict[int, ConvexHull] = {}
+
+    def solid(self, k: int) -> m3d.Manifold:
+        if self.solids[k] is None:
+            self.solids[k] = m3d.Manifold.hull_points(self.pts[k])
+        return self.solids[k]
+
+    def qhull(self, k: int) -> ConvexHull:
+        if k not in self.qhulls:
+            self.qhulls[k] = _qhull(self.pts[k])
+        return self.qhulls[k]
+
+    def blocked(self, i: int, j: int, merged: ConvexHull) -> int:
+        if self.guard is None:
+            return 0
+        corners = merged.points[merged.vertices]
+        m_lo, m_hi = corners.min(axis=0), corners.max(axis=0)
+        los, his = np.asarray(self.lo), np.asarray(self.hi)
+        near = np.all(los <= m_hi, axis=1) & np.all(m_lo <= his, axis=1)
+        alive = self.alive
+        others = [self.qhull(k) for k in np.flatnonzero(near) if alive[k] and k not in (i, j)]
+        return int(self.guard(merged, (self.qhull(i), self.qhull(j)), others))
+
+    def push(self, i: int, j: int, force: bool = False) -> None:
+        """Adds the candidate merge of hulls i and j (only neighbours unless ``force``)."""
+        lo, hi = self.lo, self.hi
+        if not force and not _boxes_overlap(lo[i] - self.pad, hi[i] + self.pad, lo[j], hi[j]):
+            return
+        hull = _qhull(np.concatenate([self.pts[i], self.pts[j]]))
+        overlap = 0.0
+        if _boxes_overlap(lo[i], hi[i], lo[j], hi[j]):
+            overlap = float((self.solid(i) ^ self.solid(j)).volume())
+        added = float(hull.volume) - (self.vols[i] + self.vols[j] - overlap)
+        too_big = int(self.max_vertices > 0 and len(hull.vertices) > self.max_vertices)
+        heapq.heappush(self.heap, (self.blocked(i, j, hull), too_big, added, i, j))
+
+    def live(self) -> list[int]:
+        return [k for k in range(len(self.pts)) if self.alive[k]]
+
+    def push_all(self, live: list[int], force: bool) -> None:
+        for a, i in enumerate(live):
+            for j in live[a + 1 :]:
+                self.push(i, j, force=force)
+
+    def merge(self, i: int, j: int) -> None:
+        """Replaces hulls i and j by their hull and pushes its candidate merges."""
+        merged, volume = _hull(np.concatenate([self.pts[i], self.pts[j]]))
+        self.alive[i] = self.alive[j] = False
+        k = len(self.pts)
+        self.pts.append(merged)
+        self.vols.append(volume)
+        self.solids.append(None)
+        self.lo.append(merged.min(axis=0))
+        self.hi.append(merged.max(axis=0))
+        self.order.append(min(self.order[i], self.order[j]))
+        self.alive.append(True)
+        for m in range(k):
+            if self.alive[m]:
+                self.push(m, k)
+
+    def run(self, cap: int, limit: int) -> tuple[float, int]:
+        """Merges down to ``cap`` hulls (module docstring); returns (added volume, merges)."""
+        heap, alive = self.heap, self.alive
+        self.push_all(list(range(len(self.pts))), force=False)
+        count, total, merges = len(self.pts), 0.0, 0
+        while count > cap:
+            if not heap:  # the neighbour graph is disconnected: every pair becomes a candidate
+                self.push_all(self.live(), force=True)
+            if heap[0][0] and count <= limit:
+                if not (alive[heap[0][3]] and alive[heap[0][4]]):
+                    heapq.heappop(heap)
+                    continue
+                break  # every merge left is blocked and the count is within the limit
+            _, _, added, i, j = heapq.heappop(heap)
+            if not (alive[i] and alive[j]):
+                continue
+            self.merge(i, j)
+            count -= 1
+            merges += 1
+            total += added
+        return total, merges
+
+
 def merge_by_volume(
     hulls: list[np.ndarray],
     cap: int,
@@ -100,82 +205,7 @@ def merge_by_volume(
         vols.append(v)
     if len(pts) <= cap:
         return MergeResult(pts, 0.0, 0)
-    limit = max(limit, cap)
-    solids: list[m3d.Manifold | None] = [None] * len(pts)
-    every = np.concatenate(pts)
-    pad = _GAP_FRACTION * float(np.linalg.norm(np.ptp(every, axis=0)))
-    lo = [p.min(axis=0) for p in pts]
-    hi = [p.max(axis=0) for p in pts]
-    order = list(range(len(pts)))  # first-appearance rank of each hull's oldest member
-    alive = [True] * len(pts)
-
-    def solid(k: int) -> m3d.Manifold:
-        if solids[k] is None:
-            solids[k] = m3d.Manifold.hull_points(pts[k])
-        return solids[k]
-
-    heap: list[tuple[int, int, float, int, int]] = []
-    qhulls: dict[int, ConvexHull] = {}
-
-    def qhull(k: int) -> ConvexHull:
-        if k not in qhulls:
-            qhulls[k] = _qhull(pts[k])
-        return qhulls[k]
-
-    def blocked(i: int, j: int, merged: ConvexHull) -> int:
-        if guard is None:
-            return 0
-        corners = merged.points[merged.vertices]
-        m_lo, m_hi = corners.min(axis=0), corners.max(axis=0)
-        los, his = np.asarray(lo), np.asarray(hi)
-        near = np.all(los <= m_hi, axis=1) & np.all(m_lo <= his, axis=1)
-        others = [qhull(k) for k in np.flatnonzero(near) if alive[k] and k not in (i, j)]
-        return int(guard(merged, (qhull(i), qhull(j)), others))
-
-    def push(i: int, j: int, force: bool = False) -> None:
-        if not force and not _boxes_overlap(lo[i] - pad, hi[i] + pad, lo[j], hi[j]):
-            return
-        hull = _qhull(np.concatenate([pts[i], pts[j]]))
-        overlap = 0.0
-        if _boxes_overlap(lo[i], hi[i], lo[j], hi[j]):
-            overlap = float((solid(i) ^ solid(j)).volume())
-        added = float(hull.volume) - (vols[i] + vols[j] - overlap)
-        too_big = int(max_vertices > 0 and len(hull.vertices) > max_vertices)
-        heapq.heappush(heap, (blocked(i, j, hull), too_big, added, i, j))
-
-    for i in range(len(pts)):
-        for j in range(i + 1, len(pts)):
-            push(i, j)
-    count, total, merges = len(pts), 0.0, 0
-    while count > cap:
-        if not heap:  # the neighbour graph is disconnected: every pair becomes a candidate
-            live = [k for k in range(len(pts)) if alive[k]]
-            for a, i in enumerate(live):
-                for j in live[a + 1 :]:
-                    push(i, j, force=True)
-        if heap[0][0] and count <= limit:
-            if not (alive[heap[0][3]] and alive[heap[0][4]]):
-                heapq.heappop(heap)
-                continue
-            break  # every merge left is blocked and the count is within the limit
-        _, _, added, i, j = heapq.heappop(heap)
-        if not (alive[i] and alive[j]):
-            continue
-        merged, volume = _hull(np.concatenate([pts[i], pts[j]]))
-        alive[i] = alive[j] = False
-        k = len(pts)
-        pts.append(merged)
-        vols.append(volume)
-        solids.append(None)
-        lo.append(merged.min(axis=0))
-        hi.append(merged.max(axis=0))
-        order.append(min(order[i], order[j]))
-        alive.append(True)
-        count -= 1
-        merges += 1
-        total += added
-        for m in range(k):
-            if alive[m]:
-                push(m, k)
-    live = sorted((k for k in range(len(pts)) if alive[k]), key=lambda k: order[k])
-    return MergeResult([pts[k] for k in live], total, merges)
+    merger = _Merger(pts, vols, max_vertices, guard)
+    total, merges = merger.run(cap, max(limit, cap))
+    live = sorted(merger.live(), key=lambda k: merger.order[k])
+    return MergeResult([merger.pts[k] for k in live], total, merges)

@@ -10,7 +10,7 @@ optimised get their values from ``problem.fixed_qpos``.
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -130,18 +130,7 @@ def plan_of(problem: IKProblem) -> Plan:
 
 def _build_plan(problem: IKProblem) -> Plan:
     model = problem.model
-    column_of_joint = {int(j): c for c, j in enumerate(problem.joint_ids)}
-    target_bodies, target_local = [], []
-    for target in problem.targets:
-        if target.kind == "site":
-            body = int(model.site_bodyid[target.id])
-            rot = _quat_to_mat(model.site_quat[target.id])
-            local = model.site_pos[target.id] + rot @ target.local_offset
-        else:
-            body, local = target.id, target.local_offset
-        target_bodies.append(body)
-        target_local.append(local)
-
+    target_bodies, target_local = _target_points(problem)
     needed: set[int] = set()
     for body in target_bodies:
         while body != 0:
@@ -149,45 +138,7 @@ def _build_plan(problem: IKProblem) -> Plan:
             body = int(model.body_parentid[body])
     order = sorted(needed)  # MuJoCo numbers every parent before its children
     slot_of = {b: s for s, b in enumerate(order)}
-
-    bodies = []
-    ancestor_cols: dict[int, set[int]] = {}
-    for body in order:
-        parent = int(model.body_parentid[body])
-        cols = set(ancestor_cols.get(parent, set()))
-        joints = []
-        start, count = model.body_jntadr[body], model.body_jntnum[body]
-        for jnt in range(start, start + count):
-            jtype, padr = int(model.jnt_type[jnt]), int(model.jnt_qposadr[jnt])
-            width = {_FREE: 7, BALL: 4}.get(jtype, 1)
-            column = column_of_joint.get(jnt, -1)
-            if column >= 0:
-                cols.add(column)
-            axis = model.jnt_axis[jnt].copy()
-            skew = _skew(axis)
-            joints.append(
-                _Joint(
-                    type=jtype,
-                    axis=axis,
-                    pos=model.jnt_pos[jnt].copy(),
-                    column=column,
-                    value=problem.fixed_qpos[padr : padr + width].copy(),
-                    qpos0=float(model.qpos0[padr]),
-                    has_offset=bool(np.any(model.jnt_pos[jnt])),
-                    skew=skew,
-                    skew2=skew @ skew,
-                )
-            )
-        ancestor_cols[body] = cols
-        rot = _quat_to_mat(model.body_quat[body])
-        bodies.append(
-            _Body(
-                parent_slot=slot_of.get(parent, -1),
-                pos=model.body_pos[body].copy(),
-                rot=rot,
-                joints=tuple(joints),
-            )
-        )
+    bodies, ancestor_cols = _plan_bodies(problem, order, slot_of)
     n_dof = problem.n_dof
     ancestor = np.zeros((problem.n_targets, n_dof), dtype=bool)
     for t, body in enumerate(target_bodies):
@@ -217,36 +168,98 @@ def _build_plan(problem: IKProblem) -> Plan:
     )
 
 
+def _target_points(problem: IKProblem) -> tuple[list[int], list[np.ndarray]]:
+    """Each target's body and its point in that body's frame [m]."""
+    model = problem.model
+    target_bodies, target_local = [], []
+    for target in problem.targets:
+        if target.kind == "site":
+            body = int(model.site_bodyid[target.id])
+            rot = _quat_to_mat(model.site_quat[target.id])
+            local = model.site_pos[target.id] + rot @ target.local_offset
+        else:
+            body, local = target.id, target.local_offset
+        target_bodies.append(body)
+        target_local.append(local)
+    return target_bodies, target_local
+
+
+def _plan_bodies(
+    problem: IKProblem, order: list[int], slot_of: dict[int, int]
+) -> tuple[list[_Body], dict[int, set[int]]]:
+    """The plan's bodies (``order``, parents first) and, per body, the q_ext columns of the
+    optimised joints that move it."""
+    model = problem.model
+    column_of_joint = {int(j): c for c, j in enumerate(problem.joint_ids)}
+    bodies = []
+    ancestor_cols: dict[int, set[int]] = {}
+    for body in order:
+        parent = int(model.body_parentid[body])
+        cols = set(ancestor_cols.get(parent, set()))
+        joints = []
+        start, count = model.body_jntadr[body], model.body_jntnum[body]
+        for jnt in range(start, start + count):
+            column = column_of_joint.get(jnt, -1)
+            if column >= 0:
+                cols.add(column)
+            joints.append(_joint(problem, jnt, column))
+        ancestor_cols[body] = cols
+        rot = _quat_to_mat(model.body_quat[body])
+        bodies.append(
+            _Body(
+                parent_slot=slot_of.get(parent, -1),
+                pos=model.body_pos[body].copy(),
+                rot=rot,
+                joints=tuple(joints),
+            )
+        )
+    return bodies, ancestor_cols
+
+
+def _joint(problem: IKProblem, jnt: int, column: int) -> _Joint:
+    model = problem.model
+    jtype, padr = int(model.jnt_type[jnt]), int(model.jnt_qposadr[jnt])
+    width = {_FREE: 7, BALL: 4}.get(jtype, 1)
+    axis = model.jnt_axis[jnt].copy()
+    skew = _skew(axis)
+    return _Joint(
+        type=jtype,
+        axis=axis,
+        pos=model.jnt_pos[jnt].copy(),
+        column=column,
+        value=problem.fixed_qpos[padr : padr + width].copy(),
+        qpos0=float(model.qpos0[padr]),
+        has_offset=bool(np.any(model.jnt_pos[jnt])),
+        skew=skew,
+        skew2=skew @ skew,
+    )
+
+
+@dataclass
+class _JointValues:
+    """The joint-value arrays _build_levels fills, group by group."""
+
+    n_dof: int
+    fixed_values: list[float] = field(default_factory=list)
+    joint_values: list[int] = field(default_factory=list)  # q_ext column of each hinge/slide
+    joint_qpos0: list[float] = field(default_factory=list)
+    rodrigues: list[np.ndarray] = field(default_factory=list)
+
+
 def _build_levels(bodies: list[_Body], n_dof: int):
     """Group the bodies by tree depth and their joints by (slot, kind) for batched passes."""
     depth: list[int] = []
     for body in bodies:
         depth.append(0 if body.parent_slot < 0 else depth[body.parent_slot] + 1)
     world = len(bodies)
-    fixed_values: list[float] = []
-    joint_values: list[int] = []  # column of q_ext of every hinge/slide joint, group order
-    joint_qpos0: list[float] = []
-    rodrigues: list[np.ndarray] = []
+    acc = _JointValues(n_dof)
     levels = []
     frame_of = {world: world}  # plan slot -> frame in the pass, numbered level by level
     for d in range(max(depth) + 1):
         slots = [s for s, dd in enumerate(depth) if dd == d]
         frame_of.update((s, len(frame_of) - 1) for s in slots)
         members = [bodies[s] for s in slots]
-        parents, pos, rot, joint_lists = [], [], [], []
-        for body in members:
-            joints = list(body.joints)
-            if joints and joints[0].type == _FREE:  # a (fixed) free joint sets the pose outright
-                value = joints[0].value
-                parents.append(world)
-                pos.append(value[:3])
-                rot.append(_quat_to_mat(value[3:] / np.linalg.norm(value[3:])))
-                joints = joints[1:]
-            else:
-                parents.append(world if body.parent_slot < 0 else body.parent_slot)
-                pos.append(body.pos)
-                rot.append(body.rot)
-            joint_lists.append(joints)
+        parents, pos, rot, joint_lists = _level_frames(members, world)
         groups = []
         for slot in range(max(len(j) for j in joint_lists)):
             for kind in (SLIDE, HINGE, BALL):
@@ -255,47 +268,8 @@ def _build_levels(bodies: list[_Body], n_dof: int):
                     for i, j in enumerate(joint_lists)
                     if len(j) > slot and j[slot].type == kind
                 ]
-                if not picked:
-                    continue
-                value_index = []
-                for _, joint in picked:
-                    if joint.column >= 0 or kind == BALL:
-                        value_index.append(max(joint.column, 0))
-                    else:
-                        value_index.append(n_dof + len(fixed_values))
-                        fixed_values.append(float(joint.value[0]))
-                start = len(joint_values)
-                if kind != BALL:
-                    joint_values.extend(value_index)
-                    joint_qpos0.extend(j.qpos0 for _, j in picked)
-                    rodrigues.extend(
-                        np.stack([np.eye(3), j.skew, j.skew2]) * (kind == HINGE) for _, j in picked
-                    )
-                axis = np.array([j.axis for _, j in picked])
-                pos_j = np.array([j.pos for _, j in picked])
-                groups.append(
-                    JointGroup(
-                        kind=kind,
-                        local=np.array([i for i, _ in picked]),
-                        axis=axis,
-                        pos=pos_j,
-                        axis_terms=terms_of(axis),
-                        pos_terms=terms_of(pos_j),
-                        has_offset=any(j.has_offset for _, j in picked),
-                        columns=np.array([j.column for _, j in picked]),
-                        all_optimised=all(j.column >= 0 for _, j in picked),
-                        whole=[i for i, _ in picked] == list(range(len(members))),
-                        start=start,
-                        fixed_rot=np.array(
-                            [
-                                _quat_to_mat(j.value / np.linalg.norm(j.value))
-                                if kind == BALL
-                                else np.eye(3)
-                                for _, j in picked
-                            ]
-                        ),
-                    )
-                )
+                if picked:
+                    groups.append(_joint_group(kind, picked, len(members), acc))
         rot_arr = np.array(rot)
         levels.append(
             Level(
@@ -311,11 +285,73 @@ def _build_levels(bodies: list[_Body], n_dof: int):
             )
         )
     joints = (
-        np.array(joint_values, dtype=int),
-        np.array(joint_qpos0, dtype=float),
-        np.array(rodrigues, dtype=float).reshape(-1, 3, 3, 3),
+        np.array(acc.joint_values, dtype=int),
+        np.array(acc.joint_qpos0, dtype=float),
+        np.array(acc.rodrigues, dtype=float).reshape(-1, 3, 3, 3),
     )
-    return tuple(levels), np.array(fixed_values), joints, frame_of
+    return tuple(levels), np.array(acc.fixed_values), joints, frame_of
+
+
+def _level_frames(members: list[_Body], world: int):
+    """Parent slot, body position and rotation of each member of a level, and its joints
+    (a fixed free joint sets the body pose outright and is dropped)."""
+    parents, pos, rot, joint_lists = [], [], [], []
+    for body in members:
+        joints = list(body.joints)
+        if joints and joints[0].type == _FREE:
+            value = joints[0].value
+            parents.append(world)
+            pos.append(value[:3])
+            rot.append(_quat_to_mat(value[3:] / np.linalg.norm(value[3:])))
+            joints = joints[1:]
+        else:
+            parents.append(world if body.parent_slot < 0 else body.parent_slot)
+            pos.append(body.pos)
+            rot.append(body.rot)
+        joint_lists.append(joints)
+    return parents, pos, rot, joint_lists
+
+
+def _joint_group(
+    kind: int, picked: list[tuple[int, _Joint]], n_members: int, acc: _JointValues
+) -> JointGroup:
+    """The group of ``picked`` (level-local index, joint) pairs of one kind; appends their
+    values to ``acc``."""
+    value_index = []
+    for _, joint in picked:
+        if joint.column >= 0 or kind == BALL:
+            value_index.append(max(joint.column, 0))
+        else:
+            value_index.append(acc.n_dof + len(acc.fixed_values))
+            acc.fixed_values.append(float(joint.value[0]))
+    start = len(acc.joint_values)
+    if kind != BALL:
+        acc.joint_values.extend(value_index)
+        acc.joint_qpos0.extend(j.qpos0 for _, j in picked)
+        acc.rodrigues.extend(
+            np.stack([np.eye(3), j.skew, j.skew2]) * (kind == HINGE) for _, j in picked
+        )
+    axis = np.array([j.axis for _, j in picked])
+    pos_j = np.array([j.pos for _, j in picked])
+    return JointGroup(
+        kind=kind,
+        local=np.array([i for i, _ in picked]),
+        axis=axis,
+        pos=pos_j,
+        axis_terms=terms_of(axis),
+        pos_terms=terms_of(pos_j),
+        has_offset=any(j.has_offset for _, j in picked),
+        columns=np.array([j.column for _, j in picked]),
+        all_optimised=all(j.column >= 0 for _, j in picked),
+        whole=[i for i, _ in picked] == list(range(n_members)),
+        start=start,
+        fixed_rot=np.array(
+            [
+                _quat_to_mat(j.value / np.linalg.norm(j.value)) if kind == BALL else np.eye(3)
+                for _, j in picked
+            ]
+        ),
+    )
 
 
 def _index(rows: list[int]) -> slice | np.ndarray:
