@@ -82,56 +82,72 @@ def write_episode_mcap(
         path, model, metadata=dict(metadata or {}), overwrite=True, goal_body=scene.object_body_id
     ) as writer:
         for t in range(n):
-            data.qpos[scene.wrist_qpos_adr] = frames["observation.wrist"][t]
-            data.qpos[scene.finger_qpos_adr] = frames["observation.finger_joints"][t]
-            a = scene.object_qpos_adr
-            data.qpos[a : a + 7] = frames["observation.object_pose"][t]
-            goal = frames["observation.goal_pose"][t]
-            goal_pos = np.array([goal[0], goal[1], frames["observation.object_pose"][t][2]])
-            if mocap_goal:
-                data.mocap_pos[scene.goal_mocap_id] = goal_pos
-                data.mocap_quat[scene.goal_mocap_id] = _yaw_quat(float(goal[2]))
+            goal_pos, goal_quat = _set_pose(scene, data, frames, t)
             mujoco.mj_kinematics(model, data)
             mujoco.mj_collision(model, data)
             force = np.asarray(frames["observation.force"][t], dtype=np.float64)
-            tactile = np.asarray(frames["observation.tactile"][t], dtype=np.float64)
-            planar = frames["observation.object_pose_planar"][t]
-            err = np.array(goal[:2] - planar[:2])
-            dyaw = float(np.arctan2(np.sin(goal[2] - planar[2]), np.cos(goal[2] - planar[2])))
-            numeric = {
-                "/fingers/force": {f: float(v) for f, v in zip(names, force, strict=True)},
-                "/fingers/contact": {
-                    f: float(v)
-                    for f, v in zip(names, frames["observation.contact"][t], strict=True)
-                },
-                "/tactile/summary": {
-                    **{
-                        f"{f}_depth_max": float(tactile[i, :, 0].max()) for i, f in enumerate(names)
-                    },
-                    **{
-                        f"{f}_shear_mean": float(np.linalg.norm(tactile[i, :, 1:3], axis=1).mean())
-                        for i, f in enumerate(names)
-                    },
-                    **{f"{f}_markers": float(tactile[i, :, 3].sum()) for i, f in enumerate(names)},
-                },
-                "/tactile/field": {
-                    f: [float(x) for x in tactile[i, :, 0]] for i, f in enumerate(names)
-                },
-                "/joints/position": {
-                    j: float(v)
-                    for j, v in zip(joints, frames["observation.finger_joints"][t], strict=True)
-                },
-                "/joints/target": {
-                    j: float(v) for j, v in zip(joints, frames["action"][t][6:], strict=True)
-                },
-                "/object/goal_error": {
-                    "dx": float(err[0]),
-                    "dy": float(err[1]),
-                    "dyaw": dyaw,
-                    "distance": float(np.linalg.norm(err)),
-                },
-            }
+            numeric = _numeric(frames, t, names, joints, force)
             contacts = _contacts(scene, data, force * force_scale)
-            extra = None if mocap_goal else {"goal": (goal_pos, _yaw_quat(float(goal[2])))}
+            extra = None if mocap_goal else {"goal": (goal_pos, goal_quat)}
             writer.write_frame(t / fps, data, contacts=contacts, numeric=numeric, frames=extra)
     return path
+
+
+def _set_pose(
+    scene: Scene, data: mujoco.MjData, frames: Mapping[str, np.ndarray], t: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sets frame ``t``'s hand and object pose (and the goal body's, if the scene has one) in
+    ``data``; returns the goal position [m] and yaw quaternion."""
+    data.qpos[scene.wrist_qpos_adr] = frames["observation.wrist"][t]
+    data.qpos[scene.finger_qpos_adr] = frames["observation.finger_joints"][t]
+    a = scene.object_qpos_adr
+    data.qpos[a : a + 7] = frames["observation.object_pose"][t]
+    goal = frames["observation.goal_pose"][t]
+    goal_pos = np.array([goal[0], goal[1], frames["observation.object_pose"][t][2]])
+    goal_quat = _yaw_quat(float(goal[2]))
+    if scene.goal_mocap_id >= 0:
+        data.mocap_pos[scene.goal_mocap_id] = goal_pos
+        data.mocap_quat[scene.goal_mocap_id] = goal_quat
+    return goal_pos, goal_quat
+
+
+def _numeric(
+    frames: Mapping[str, np.ndarray],
+    t: int,
+    names: tuple[str, ...],
+    joints: tuple[str, ...],
+    force: np.ndarray,
+) -> dict[str, dict]:
+    """Frame ``t``'s numeric channels for Foxglove's Plot panel."""
+    tactile = np.asarray(frames["observation.tactile"][t], dtype=np.float64)
+    goal = frames["observation.goal_pose"][t]
+    planar = frames["observation.object_pose_planar"][t]
+    err = np.array(goal[:2] - planar[:2])
+    dyaw = float(np.arctan2(np.sin(goal[2] - planar[2]), np.cos(goal[2] - planar[2])))
+    return {
+        "/fingers/force": {f: float(v) for f, v in zip(names, force, strict=True)},
+        "/fingers/contact": {
+            f: float(v) for f, v in zip(names, frames["observation.contact"][t], strict=True)
+        },
+        "/tactile/summary": {
+            **{f"{f}_depth_max": float(tactile[i, :, 0].max()) for i, f in enumerate(names)},
+            **{
+                f"{f}_shear_mean": float(np.linalg.norm(tactile[i, :, 1:3], axis=1).mean())
+                for i, f in enumerate(names)
+            },
+            **{f"{f}_markers": float(tactile[i, :, 3].sum()) for i, f in enumerate(names)},
+        },
+        "/tactile/field": {f: [float(x) for x in tactile[i, :, 0]] for i, f in enumerate(names)},
+        "/joints/position": {
+            j: float(v) for j, v in zip(joints, frames["observation.finger_joints"][t], strict=True)
+        },
+        "/joints/target": {
+            j: float(v) for j, v in zip(joints, frames["action"][t][6:], strict=True)
+        },
+        "/object/goal_error": {
+            "dx": float(err[0]),
+            "dy": float(err[1]),
+            "dyaw": dyaw,
+            "distance": float(np.linalg.norm(err)),
+        },
+    }

@@ -78,6 +78,23 @@ def _timestamp(t_ns: int) -> Timestamp:
     return Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
 
 
+def _checked_bodies(
+    model: mujoco.MjModel, bodies: Sequence[int] | None, goal_body: int | None
+) -> tuple[int, ...]:
+    """The published body ids (default: all but the world); raises on bad ids."""
+    if bodies is None:
+        bodies = range(1, model.nbody)
+    bodies_t = tuple(int(b) for b in bodies)
+    bad = [b for b in bodies_t if not 1 <= b < model.nbody]
+    if bad or len(set(bodies_t)) != len(bodies_t):
+        raise McapWriterError(
+            f"bodies must be distinct ids in [1, {model.nbody - 1}] (0 is the world), got {bad}"
+        )
+    if goal_body is not None and not 0 < goal_body < model.nbody:
+        raise McapWriterError(f"goal_body must be in [1, {model.nbody - 1}], got {goal_body}")
+    return bodies_t
+
+
 class EpisodeWriter:
     """Writes one simulated episode of a MuJoCo model to an MCAP file for Foxglove.
 
@@ -133,16 +150,7 @@ class EpisodeWriter:
             raise McapWriterError("world_frame must be a non-empty string")
         if not (np.isfinite(arrow_scale) and arrow_scale > 0):
             raise McapWriterError(f"arrow_scale must be > 0 [m/N], got {arrow_scale}")
-        if bodies is None:
-            bodies = range(1, model.nbody)
-        self.bodies = tuple(int(b) for b in bodies)
-        bad = [b for b in self.bodies if not 1 <= b < model.nbody]
-        if bad or len(set(self.bodies)) != len(self.bodies):
-            raise McapWriterError(
-                f"bodies must be distinct ids in [1, {model.nbody - 1}] (0 is the world), got {bad}"
-            )
-        if goal_body is not None and not 0 < goal_body < model.nbody:
-            raise McapWriterError(f"goal_body must be in [1, {model.nbody - 1}], got {goal_body}")
+        self.bodies = _checked_bodies(model, bodies, goal_body)
         self.model = model
         self.world_frame = world_frame
         self.frame_ids = scene.body_frame_ids(model, world_frame)  # index = body id
@@ -168,6 +176,10 @@ class EpisodeWriter:
         self._closed = False
         self._partial = self.path.with_name(self.path.name + ".partial")
         self._partial.parent.mkdir(parents=True, exist_ok=True)
+        self._open(compression)
+
+    def _open(self, compression: str | None) -> None:
+        """Opens the .partial file and the channels, in a context of this writer's own."""
         # Own context: channels of two writers in one process never mix.
         self._context = foxglove.Context()
         options = MCAPWriteOptions(
