@@ -30,6 +30,8 @@ from __future__ import annotations
 import heapq
 import weakref
 from collections.abc import Callable, Generator, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -101,10 +103,8 @@ def sample_grasps(
     scfg = cfg.sampling(mode)
     rank0 = -1 if eager else min_rank(scfg, surface)
     ahead = 1 << 30 if eager else 1
-    gens = [
-        _grasp_steps(scfg, scene, surface, rng, blocked, tries, acceptor, rank0, ahead)
-        for rng in rngs
-    ]
+    job = _GraspJob(scfg, scene, surface, acceptor, blocked, tries, rank0, ahead)
+    gens = [_grasp_steps(job, rng) for rng in rngs]
     out: list[Sample | None] = [None] * len(gens)
     pending: dict[int, Request] = {}
 
@@ -135,9 +135,24 @@ def _rows(request: Request) -> tuple[list[Sample], np.ndarray]:
     return [s for s, _ in request], np.array([h for _, h in request], dtype=bool)
 
 
-def _grasp_steps(
-    cfg, scene, surface, rng, blocked, tries, acceptor, rank0: int, ahead: int
-) -> Generator[Request, Solution, Sample]:
+@dataclass(frozen=True)
+class _GraspJob:
+    """What the grasp samples of one :func:`sample_grasps` call share."""
+
+    cfg: Any  # the mode's sampling config
+    scene: Any
+    surface: Any
+    acceptor: Any
+    blocked: Callable[[np.ndarray, np.ndarray], bool] | None
+    tries: int  # most start poses per sample
+    rank0: int  # smallest rank of any fit (:func:`min_rank`; -1: draw every start pose first)
+    ahead: int  # fits asked for at first
+
+
+_Fit = tuple[Sample, bool, bool]  # (fit, placed directly, thumb held)
+
+
+def _grasp_steps(job: _GraspJob, rng: np.random.Generator) -> Generator[Request, Solution, Sample]:
     """One grasp sample: fit, close, keep what touches (see :mod:`stages.contacts.grasp`).
 
     Start poses that are no pinch have two fits: the pads placed on the surface by the IK and
@@ -149,41 +164,18 @@ def _grasp_steps(
     or presses a pad too deep). Yields the fits to solve, receives their solutions, returns
     the sample.
     """
-    spec = scene.hand
-    thumb = len(spec.fingers) - 1
-    obj_pos = scene.object_rest_pose[:3]
-    axes = _flat_axes(surface)
-    open_q = spec.pose_vector("open")
-    held_thumb = cfg.grasp_thumb_posture_weight != cfg.thumb_posture_weight
-    fits: list[tuple[Sample, bool, bool]] = []  # (fit, placed directly, thumb held)
+    cfg, scene, surface, acceptor = job.cfg, job.scene, job.surface, job.acceptor
+    tries, rank0, ahead = job.tries, job.rank0, job.ahead
+    thumb = len(scene.hand.fingers) - 1
+    draw = _start_pose_drawer(job, rng)
+    fits: list[_Fit] = []
     heap: list[tuple[int, int]] = []  # (rank, index) of the drawn fits not yet tried
     solved: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     drawn = 0
-
-    def draw(attempt: int) -> None:
-        wrist, q, placed, point, normal, flat = _grasp_start_pose(cfg, scene, surface, rng, axes)
-        if attempt != tries - 1 and blocked is not None and blocked(wrist, open_q):
-            return
-        # the placed pads a few mm off the surface, facing it (the IK seed recipe)
-        noise = rng.normal(0.0, cfg.grasp_noise_sigma, size=point.shape)
-        pinch = not placed.all()
-        # (standoff, placed directly): a pinch is placed; a flat face is placed first and
-        # closed onto where that fails, a round object the other way round
-        curl = (GRASP_STANDOFFS[attempt % len(GRASP_STANDOFFS)], False)
-        if pinch:
-            order = [(PINCH_STANDOFF, True)]
-        else:
-            order = [(FLAT_STANDOFF, True), curl] if flat else [curl, (FLAT_STANDOFF, True)]
-        for held in (True, False) if held_thumb and not (pinch or flat) else (False,):
-            for rank, (standoff, how) in enumerate(order, start=0 if held else len(order)):
-                goal = point + standoff * normal + noise + obj_pos
-                heapq.heappush(heap, (rank, len(fits)))
-                fits.append((Sample(wrist, q, placed, goal, normal), how, held))
-
     while True:
         # the next fit in order is known once no start pose still to draw can precede it
         while drawn < tries and (not heap or heap[0][0] > rank0):
-            draw(drawn)
+            draw(drawn, fits, heap)
             drawn += 1
         if not heap:
             break
@@ -224,6 +216,41 @@ def _grasp_steps(
     if pinch:  # a thumb and one finger pinching a thin object pivot it out: no grasp
         on_tip[:thumb] = False  # (rejected as no_opposition)
     return _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
+
+
+def _start_pose_drawer(
+    job: _GraspJob, rng: np.random.Generator
+) -> Callable[[int, list[_Fit], list[tuple[int, int]]], None]:
+    """``draw(attempt, fits, heap)``: draws the sample's next start pose from ``rng`` and
+    appends its fits, in their order, to ``fits`` and their (rank, index) to ``heap`` (none
+    where ``blocked`` rules the pose out, except on the last attempt)."""
+    cfg, scene, surface, blocked, tries = job.cfg, job.scene, job.surface, job.blocked, job.tries
+    obj_pos = scene.object_rest_pose[:3]
+    axes = _flat_axes(surface)
+    open_q = scene.hand.pose_vector("open")
+    held_thumb = cfg.grasp_thumb_posture_weight != cfg.thumb_posture_weight
+
+    def draw(attempt: int, fits: list[_Fit], heap: list[tuple[int, int]]) -> None:
+        wrist, q, placed, point, normal, flat = _grasp_start_pose(cfg, scene, surface, rng, axes)
+        if attempt != tries - 1 and blocked is not None and blocked(wrist, open_q):
+            return
+        # the placed pads a few mm off the surface, facing it (the IK seed recipe)
+        noise = rng.normal(0.0, cfg.grasp_noise_sigma, size=point.shape)
+        pinch = not placed.all()
+        # (standoff, placed directly): a pinch is placed; a flat face is placed first and
+        # closed onto where that fails, a round object the other way round
+        curl = (GRASP_STANDOFFS[attempt % len(GRASP_STANDOFFS)], False)
+        if pinch:
+            order = [(PINCH_STANDOFF, True)]
+        else:
+            order = [(FLAT_STANDOFF, True), curl] if flat else [curl, (FLAT_STANDOFF, True)]
+        for held in (True, False) if held_thumb and not (pinch or flat) else (False,):
+            for rank, (standoff, how) in enumerate(order, start=0 if held else len(order)):
+                goal = point + standoff * normal + noise + obj_pos
+                heapq.heappush(heap, (rank, len(fits)))
+                fits.append((Sample(wrist, q, placed, goal, normal), how, held))
+
+    return draw
 
 
 _CLOSERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
