@@ -11,6 +11,7 @@ explodes (not converged).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -171,12 +172,37 @@ def solve_batched(
         jac[active], points[active], cost[active], tip_error[active],
         np.full(active.size, max(damping, _DAMPING_MIN)), cost[active].copy(),
     )  # fmt: skip
-    for iteration in range(1, max_iters):
+    result = IKResult(q=q, tip_error=tip_error, iterations=iterations, converged=converged)
+    _iterate_active(
+        problem, w, active, result, _Stop(max_iters, tol, step_tol, stall_window, stall_rel)
+    )
+    return result
+
+
+@dataclass(frozen=True)
+class _Stop:
+    """solve_batched's stopping settings (see its arguments)."""
+
+    max_iters: int
+    tol: float
+    step_tol: float
+    stall_window: int
+    stall_rel: float
+
+
+def _iterate_active(
+    problem: IKProblem, w: _Work, active: np.ndarray, result: IKResult, stop: _Stop
+) -> None:
+    """Iterates the ``active`` configurations (``w``'s rows) until each is done, writing
+    each one's outcome into ``result``'s arrays as it finishes."""
+    q, tip_error, iterations, converged = result
+    for iteration in range(1, stop.max_iters):
         if active.size == 0:
             break
         iterations[active] += 1
-        check_stall = stall_rel > 0.0 and iteration % stall_window == 0
-        conv, done = _iterate(problem, w, tol, step_tol, stall_rel if check_stall else 0.0)
+        check_stall = stop.stall_rel > 0.0 and iteration % stop.stall_window == 0
+        stall_rel = stop.stall_rel if check_stall else 0.0
+        conv, done = _iterate(problem, w, stop.tol, stop.step_tol, stall_rel)
         if done.any():
             rows = active[done]
             q[rows], tip_error[rows], converged[rows] = w.q[done], w.tip_error[done], conv[done]
@@ -184,7 +210,6 @@ def solve_batched(
             active = active[keep]
             w = _Work(*(field[keep] for field in w))
     q[active], tip_error[active] = w.q, w.tip_error
-    return IKResult(q=q, tip_error=tip_error, iterations=iterations, converged=converged)
 
 
 class _Work(NamedTuple):

@@ -177,13 +177,8 @@ def solve_mink(
             f"{max_iters}, {tol}, {dt}, {limit_gain}"
         )
     reference, mask = _overrides(problem, posture_reference, converge_mask)
-    ctx = _context(problem, limit_gain)
+    ctx = _prepared_context(problem, limit_gain, reference, problem.clip(q0), targets_world)
     configuration, tip_tasks = ctx.configuration, ctx.tip_tasks
-    ctx.posture.set_target(problem.full_qpos(reference))  # the context is shared: set every call
-    configuration.update(problem.full_qpos(problem.clip(q0)))
-    for task, target in zip(tip_tasks, targets_world, strict=True):
-        if isinstance(task, _PointTask):
-            task.target = target.copy()
     tasks = [*tip_tasks, ctx.posture]
     iterations, converged = 0, False
     while True:
@@ -193,18 +188,7 @@ def solve_mink(
         if converged or iterations >= max_iters:
             break
         _aim_frame_tasks(configuration, problem, tip_tasks, targets_world)
-        velocity = mink.solve_ik(
-            configuration,
-            tasks,
-            dt,
-            solver,
-            damping=damping,
-            limits=ctx.limits,
-            constraints=ctx.constraints,
-        )
-        q_full = configuration.integrate(velocity, dt)
-        q_full[ctx.fixed_mask] = problem.fixed_qpos[ctx.fixed_mask]
-        configuration.update(q_full)
+        _qp_step(problem, ctx, tasks, dt, solver, damping)
         iterations += 1
     q = configuration.q[problem.qpos_indices].copy()
     return IKResult(
@@ -213,6 +197,49 @@ def solve_mink(
         iterations=np.asarray(iterations),
         converged=np.asarray(converged),
     )
+
+
+def _prepared_context(
+    problem: IKProblem,
+    limit_gain: float,
+    reference: np.ndarray,
+    q0: np.ndarray,
+    targets_world: np.ndarray,
+) -> _Context:
+    """The problem's shared context, set to this call's posture reference, start
+    configuration ``q0`` (clipped) and point-task targets."""
+    ctx = _context(problem, limit_gain)
+    ctx.posture.set_target(problem.full_qpos(reference))  # the context is shared: set every call
+    ctx.configuration.update(problem.full_qpos(q0))
+    for task, target in zip(ctx.tip_tasks, targets_world, strict=True):
+        if isinstance(task, _PointTask):
+            task.target = target.copy()
+    return ctx
+
+
+def _qp_step(
+    problem: IKProblem,
+    ctx: _Context,
+    tasks: list[mink.Task],
+    dt: float,
+    solver: str,
+    damping: float,
+) -> None:
+    """One differential-IK QP solve, integrated into the context's configuration with the
+    joints that are not optimised held at their fixed values."""
+    configuration = ctx.configuration
+    velocity = mink.solve_ik(
+        configuration,
+        tasks,
+        dt,
+        solver,
+        damping=damping,
+        limits=ctx.limits,
+        constraints=ctx.constraints,
+    )
+    q_full = configuration.integrate(velocity, dt)
+    q_full[ctx.fixed_mask] = problem.fixed_qpos[ctx.fixed_mask]
+    configuration.update(q_full)
 
 
 def _check_arrays(
