@@ -219,6 +219,7 @@ def write_episodes(
     frames: Mapping[str, np.ndarray],
     episode_lengths: Sequence[int],
     episodes: Mapping[str, Sequence[Any]],
+    *,
     fps: float,
     tasks: Sequence[str],
     robot_type: str | None = None,

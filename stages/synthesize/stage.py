@@ -156,7 +156,7 @@ class Synthesize(Stage):
             frames,
             [e["length"] for e in episodes],
             meta,
-            ctx.cfg.fps,
+            fps=ctx.cfg.fps,
             tasks=[episode_task(e["meta"]) for e in episodes],
             robot_type="dexforge_hand",
             extra_info={"stage": "synthesize"},
