@@ -250,22 +250,7 @@ def write_episodes(
     task_names, episode_task = _task_table(tasks)
     if clash := sorted(set(extra_info or {}) & set(INFO_KEYS)):
         raise DatasetError(f"extra_info keys {clash} are info.json keys that LeRobot defines")
-    frame_index = np.concatenate([np.arange(k) for k in lengths]) if n else np.zeros(0, np.int64)
-    defaults = {
-        "timestamp": (frame_index / fps_int).astype(np.float32),
-        "frame_index": frame_index.astype(np.int64),
-        "episode_index": np.repeat(np.arange(n_eps, dtype=np.int64), lengths),
-        "index": np.arange(n, dtype=np.int64),
-        "task_index": np.repeat(episode_task, lengths),
-    }
-    cols = {}
-    for name, feat in features.items():
-        if len(frames[name]) != n:
-            raise DatasetError(f"feature '{name}' has {len(frames[name])} frames, expected {n}")
-        cols[name] = _column(frames[name], feat, name)
-    cols.update({name: pa.array(v) for name, v in defaults.items()})
-    numeric = {name: np.asarray(frames[name]) for name in features} | defaults
-    stats, ep_stats = _episode_stats(numeric, lengths)
+    cols, stats, ep_stats = _frame_columns(features, frames, lengths, fps_int, episode_task)
 
     root = Path(root)
     data_path = root / DATA_PATH.format(chunk_index=0, file_index=0)
@@ -296,6 +281,35 @@ def write_episodes(
     info.update(extra_info or {})
     (root / INFO_PATH).write_text(json.dumps(info, indent=2))
     return info
+
+
+def _frame_columns(
+    features: Mapping[str, Feature],
+    frames: Mapping[str, np.ndarray],
+    lengths: np.ndarray,
+    fps: int,
+    episode_task: np.ndarray,
+) -> tuple[dict[str, pa.Array], dict[str, dict[str, np.ndarray]], dict[str, list]]:
+    """The data parquet's columns (the features, then LeRobot's defaults), the dataset
+    statistics and the per-episode stats columns."""
+    n, n_eps = int(lengths.sum()), len(lengths)
+    frame_index = np.concatenate([np.arange(k) for k in lengths]) if n else np.zeros(0, np.int64)
+    defaults = {
+        "timestamp": (frame_index / fps).astype(np.float32),
+        "frame_index": frame_index.astype(np.int64),
+        "episode_index": np.repeat(np.arange(n_eps, dtype=np.int64), lengths),
+        "index": np.arange(n, dtype=np.int64),
+        "task_index": np.repeat(episode_task, lengths),
+    }
+    cols = {}
+    for name, feat in features.items():
+        if len(frames[name]) != n:
+            raise DatasetError(f"feature '{name}' has {len(frames[name])} frames, expected {n}")
+        cols[name] = _column(frames[name], feat, name)
+    cols.update({name: pa.array(v) for name, v in defaults.items()})
+    numeric = {name: np.asarray(frames[name]) for name in features} | defaults
+    stats, ep_stats = _episode_stats(numeric, lengths)
+    return cols, stats, ep_stats
 
 
 def _check_inputs(
