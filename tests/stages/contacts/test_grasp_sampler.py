@@ -87,7 +87,9 @@ def test_touching_skips_only_fits_that_cannot_grasp(mug_xml):
     axes = _flat_axes(surface)
     thumb = len(scene.hand.fingers) - 1
     results = set()
-    for i in range(24):
+    for i in range(240):  # at least 24 samples, and on until both outcomes occurred
+        if i >= 24 and results == {True, False}:
+            break
         wrist, q, placed, point, normal, _ = _grasp_start_pose(
             cfg, scene, surface, item_rng(7, i), axes
         )
