@@ -97,7 +97,8 @@ def write_contacts(out_dir: Path, rows: Mapping[str, np.ndarray], meta: Mapping[
     Returns:
         Rows written.
     """
-    sch = schema(int(meta["n_action"]), int(meta["n_joints"]))
+    n_fingers = len(meta["fingers"]) if "fingers" in meta else N_FINGERS
+    sch = schema(int(meta["n_action"]), int(meta["n_joints"]), n_fingers)
     missing = [n for n in sch.names if n not in rows]
     if missing:
         raise ContactsTableError(f"contacts rows lack columns {missing}; schema: {sch.names}")

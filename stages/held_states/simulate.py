@@ -73,13 +73,9 @@ def squeeze_targets(
 
     Returns:
         (n_action,) action with squeezed finger targets (wrist unchanged), clipped into the
-        actuators' control ranges.
+        action ranges (:meth:`Scene.action_range`).
     """
-    model = scene.model
-    ids = scene.actuator_ids
-    limited = model.actuator_ctrllimited[ids].astype(bool)
-    lo = np.where(limited, model.actuator_ctrlrange[ids, 0], -np.inf)
-    hi = np.where(limited, model.actuator_ctrlrange[ids, 1], np.inf)
+    lo, hi = scene.action_range()
     out = np.array(grasp, dtype=np.float64)
     for finger in scene.hand.fingers:
         idx = scene.hand.finger_action_indices(finger.name)
@@ -245,16 +241,9 @@ def execute_grasp(
 
 
 def _finger_q(scene: Scene, data: mujoco.MjData, action: np.ndarray) -> np.ndarray:
-    """Finger joint angles that realise a finger action (joint actuators: the targets)."""
-    q = np.zeros(len(scene.finger_qpos_adr))
-    model = scene.model
-    for k, aid in enumerate(scene.actuator_ids[6:]):
-        if model.actuator_trntype[aid] == mujoco.mjtTrn.mjTRN_JOINT:
-            jid = model.actuator_trnid[aid, 0]
-            where = np.flatnonzero(scene.finger_qpos_adr == model.jnt_qposadr[jid])
-            if where.size:
-                q[where[0]] = action[6 + k] * model.actuator_gear[aid, 0]
-    return q
+    """Finger joint angles that realise a finger action: its joint targets (the action is joint
+    space for every hand, tendon-coupled joints included)."""
+    return np.array(action[6:], dtype=np.float64)
 
 
 class DisturbanceResult(NamedTuple):

@@ -61,7 +61,7 @@ def schedule(
     ctrl = inputs[:, :nu]
     xfrc = inputs[:, nu:].reshape(steps, *data.xfrc_applied.shape)
     ctrl[:] = data.ctrl
-    ctrl[:, scene.actuator_ids] = reference + s[:, None] * (goal - reference)
+    ctrl[:, scene.actuator_ids] = scene.action_ctrl(reference + s[:, None] * (goal - reference))
     xfrc[:] = data.xfrc_applied
     xfrc[:, body, :3] = np.repeat(np.array(pushes), every, axis=0)[:steps]
     settle = int(round(params.settle_seconds / dt))

@@ -7,7 +7,10 @@ neutral poses and the pad's marker grid. :func:`load_hand_spec` validates it aga
 MJCF, so a misspelt body fails at load time with the list of valid names.
 
 The action vector is ``a = (p, r, q)``: wrist translation (3) [m], wrist rotation (3) [rad], then
-the finger actuator targets in finger order (22 joint targets for the Shadow-like hands).
+one target per finger joint in finger order (22 for a Shadow hand), whatever drives the joints:
+the spec's ``coupling`` (read from the MJCF's transmissions) maps the joint targets onto the
+hand's actuators (identity for a hand with one joint actuator per joint; Menagerie's Shadow Hand
+drives J1 + J2 of four fingers through one fixed-tendon actuator).
 
 Example:
     >>> spec = load_hand_spec("dexforge_right")
@@ -17,16 +20,22 @@ Example:
 
 from __future__ import annotations
 
+import os
+import re
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
-import yaml
 
-from pipeline.schema import Validated, build_config, param, required
-
+from .hand_file import (
+    MAX_FINGERS,
+    MIN_FINGERS,
+    FingerEntry,
+    HandFile,
+    WristEntry,
+    read_hand_file,
+)
 from .hand_types import (
     HAND_ROOT,
     MOUNT_WRIST_JOINTS,
@@ -38,6 +47,8 @@ from .hand_types import (
 
 __all__ = [
     "HAND_ROOT",
+    "MAX_FINGERS",
+    "MIN_FINGERS",
     "MOUNT_WRIST_JOINTS",
     "FingerSpec",
     "HandSpec",
@@ -45,6 +56,7 @@ __all__ = [
     "HandSpecError",
     "PadSpec",
     "available_hands",
+    "hand_mjspec",
     "load_hand_spec",
 ]
 
@@ -112,115 +124,55 @@ class _Checker:
         )
 
 
-@dataclass(frozen=True)
-class WristEntry(Validated, section="wrist", error=HandSpecError):
-    """A hand.yaml's ``wrist``: the MJCF's own 6-DoF wrist, or none."""
+def _mjcf_path(path: Path, hand: HandFile, where: str) -> Path:
+    """The MJCF path: relative to the hand.yaml, ``~`` and ``$VARS`` expanded; ``$DEXFORGE_SHARED``
+    defaults to the ``shared`` folder beside the repository (where the project keeps hands)."""
+    env = dict(os.environ)
+    env.setdefault("DEXFORGE_SHARED", str(HAND_ROOT.parents[2] / "shared"))
+    text = re.sub(r"\$\{(\w+)\}|\$(\w+)", lambda m: env.get(m[1] or m[2], m[0]), hand.mjcf)
+    if "$" in text:
+        raise HandSpecError(f"{where}: mjcf: {hand.mjcf!r} names an unset environment variable")
+    mjcf = (path.parent / Path(text).expanduser()).resolve()
+    if not mjcf.is_file():
+        raise HandSpecError(f"{where}: mjcf file {str(mjcf)!r} does not exist")
+    return mjcf
 
-    joints: tuple[str, ...] = param(
-        (),
-        "The wrist joints tx, ty, tz, rx, ry, rz; none: the scene builder mounts the hand on an "
-        "actuated 6-DoF wrist.",
+
+def hand_mjspec(mjcf: Path, added_sites=()) -> mujoco.MjSpec:
+    """The hand MJCF as an editable spec, with the spec's added pad sites on their bodies.
+
+    Args:
+        mjcf: the hand MJCF.
+        added_sites: (site, body, pos, quat) of each pad site the hand.yaml adds.
+    """
+    spec = mujoco.MjSpec.from_file(str(mjcf))
+    for name, body, pos, quat in added_sites:
+        spec.body(body).add_site(name=name, pos=list(pos), quat=list(quat), group=4)
+    return spec
+
+
+def _added_sites(hand: HandFile) -> tuple:
+    return tuple(
+        (f.pad_site, f.tip_body, tuple(f.pad_pos), tuple(f.pad_quat))
+        for f in hand.fingers
+        if f.pad_pos is not None
     )
-    actuators: tuple[str, ...] = param(
-        (), "Their actuators (default: each joint's joint actuator)."
-    )
-
-    def check(self) -> None:
-        if self.joints and len(self.joints) != 6:
-            raise HandSpecError(
-                "wrist.joints must list 6 joints (tx, ty, tz, rx, ry, rz) or none, "
-                f"got {len(self.joints)}"
-            )
-
-
-@dataclass(frozen=True)
-class FingerEntry(Validated, section="finger", error=HandSpecError):
-    """One entry of a hand.yaml's ``fingers``."""
-
-    name: str = required("Short finger name (ff, mf, rf, lf, th).")
-    joints: tuple[str, ...] = required("The finger's joints, proximal to distal.")
-    tip_body: str = required("The distal body that carries the tactile pad.")
-    pad_site: str = required("Site on tip_body whose frame is the pad frame.")
-    actuators: tuple[str, ...] | None = param(
-        None, "The finger's actuators in action order (default: each joint's joint actuator)."
-    )
-
-
-@dataclass(frozen=True)
-class MountEntry(Validated, section="mount", error=HandSpecError):
-    """A hand.yaml's ``mount``: where a wrist-less hand sits in the mounted wrist frame."""
-
-    pos: tuple[float, float, float] = param((0.0, 0.0, 0.0), "Position of root_body [m].")
-    quat: tuple[float, float, float, float] = param(
-        (1.0, 0.0, 0.0, 0.0), "Orientation (w, x, y, z) of root_body (normalized on load)."
-    )
-
-    def check(self) -> None:
-        for key in ("pos", "quat"):
-            value = getattr(self, key)
-            if not np.all(np.isfinite(value)):
-                raise HandSpecError(f"mount.{key} must be finite numbers, got {value!r}")
-        if not np.any(self.quat):
-            raise HandSpecError(f"mount.quat must not be zero, got {self.quat!r}")
-
-
-@dataclass(frozen=True)
-class PosesEntry(Validated, section="poses", error=HandSpecError):
-    """A hand.yaml's ``poses``: finger joint -> angle [rad]; joints not listed are 0."""
-
-    open: dict[str, float] = param({}, "The open hand.")
-    neutral: dict[str, float] = param({}, "The relaxed hand.")
-
-
-@dataclass(frozen=True)
-class HandFile(Validated, section="hand", error=HandSpecError):
-    """The schema of a hand.yaml (checked by :func:`pipeline.schema.build_config`)."""
-
-    name: str = required("Hand name.")
-    mjcf: str = required("The hand MJCF, relative to the hand.yaml.")
-    root_body: str = required("The hand's outermost body.")
-    palm_body: str = required("The palm body.")
-    fingers: tuple[FingerEntry, ...] = required("Fingers in tactile-field and action order.")
-    side: str = param("right", "Which hand.", choices=("right", "left"))
-    wrist: WristEntry = param(WristEntry(), "The MJCF's own wrist, if any.")
-    mount: MountEntry = param(MountEntry(), "Mounting of a wrist-less hand.")
-    poses: PosesEntry = param(PosesEntry(), "Open and neutral poses.")
-    pad: PadSpec = param(PadSpec(), "Tactile pad geometry.")
-
-    def check(self) -> None:
-        if not self.fingers:
-            raise HandSpecError("fingers must be a non-empty list")
-        names = [f.name for f in self.fingers]
-        if len(set(names)) != len(names):
-            raise HandSpecError(f"finger names must be unique, got {names}")
-        joints = [j for f in self.fingers for j in f.joints]
-        if len(set(joints)) != len(joints):
-            raise HandSpecError(f"a joint is listed under two fingers: {joints}")
-
-
-def _read(path: Path, where: str) -> HandFile:
-    """The hand.yaml at ``path`` parsed and checked against :class:`HandFile`."""
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise HandSpecError(f"{where}: invalid YAML ({exc})") from None
-    if not isinstance(raw, dict):
-        raise HandSpecError(f"{where}: expected a mapping, got {type(raw).__name__}")
-    optional = {"wrist", "mount", "poses", "pad"}  # an empty section (null) takes the defaults
-    raw = {k: v for k, v in raw.items() if not (k in optional and v is None)}
-    try:
-        return build_config(HandFile, raw, "", error=HandSpecError)
-    except HandSpecError as exc:
-        raise HandSpecError(f"{where}: {exc}") from None
 
 
 def _compile(path: Path, hand: HandFile, where: str) -> tuple[Path, mujoco.MjModel]:
-    mjcf = (path.parent / hand.mjcf).resolve()
-    if not mjcf.is_file():
-        raise HandSpecError(f"{where}: mjcf file {str(mjcf)!r} does not exist")
+    mjcf = _mjcf_path(path, hand, where)
+    added = _added_sites(hand)
     try:
-        return mjcf, mujoco.MjModel.from_xml_path(str(mjcf))
+        if not added:
+            return mjcf, mujoco.MjModel.from_xml_path(str(mjcf))
+        spec = mujoco.MjSpec.from_file(str(mjcf))
+        for i, f in enumerate(hand.fingers):
+            if f.pad_pos is not None and spec.body(f.tip_body) is None:
+                raise HandSpecError(f"{where}: fingers[{i}].tip_body names no body {f.tip_body!r}")
+        return mjcf, hand_mjspec(mjcf, added).compile()
     except ValueError as exc:
+        if isinstance(exc, HandSpecError):
+            raise
         raise HandSpecError(f"{where}: MJCF does not compile: {exc}") from None
 
 
@@ -249,6 +201,57 @@ def _finger(i: int, entry: FingerEntry, check: _Checker) -> FingerSpec:
     for a in acts:
         check.need("actuator", a, f"fingers[{i}].actuators")
     return FingerSpec(entry.name, entry.joints, entry.tip_body, entry.pad_site, acts)
+
+
+def _coupling(fingers: tuple[FingerSpec, ...], check: _Checker) -> tuple:
+    """Per finger actuator, the (finger joint index, coefficient) terms of its target: a joint
+    actuator's joint, or a fixed tendon's joints (the coupling the MJCF defines)."""
+    m = check.model
+    qadr = {
+        int(m.jnt_qposadr[check.need("joint", j, "fingers")]): k
+        for k, j in enumerate(j for f in fingers for j in f.joints)
+    }
+    out = []
+    for i, f in enumerate(fingers):
+        for act in f.actuators:
+            aid = check.need("actuator", act, f"fingers[{i}].actuators")
+            key = f"{check.where}: fingers[{i}].actuators: {act!r}"
+            trn, tid = m.actuator_trntype[aid], int(m.actuator_trnid[aid, 0])
+            if trn == mujoco.mjtTrn.mjTRN_JOINT:
+                joints = [(tid, 1.0)]
+            elif trn == mujoco.mjtTrn.mjTRN_TENDON:
+                adr, num = int(m.tendon_adr[tid]), int(m.tendon_num[tid])
+                if any(
+                    m.wrap_type[w] != mujoco.mjtWrap.mjWRAP_JOINT for w in range(adr, adr + num)
+                ):
+                    raise HandSpecError(
+                        f"{key} drives a spatial tendon; only joint actuators "
+                        "and fixed (joint) tendons are supported"
+                    )
+                joints = [
+                    (int(m.wrap_objid[w]), float(m.wrap_prm[w])) for w in range(adr, adr + num)
+                ]
+            else:
+                raise HandSpecError(
+                    f"{key} has transmission {mujoco.mjtTrn(trn).name}; valid: "
+                    "a joint or a fixed tendon"
+                )
+            terms = []
+            for jid, coef in joints:
+                k = qadr.get(int(m.jnt_qposadr[jid]))
+                if k is None:
+                    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, jid)
+                    raise HandSpecError(f"{key} drives joint {name!r}, which no finger lists")
+                terms.append((k, coef))
+            out.append(tuple(terms))
+    driven = {k for terms in out for k, _ in terms}
+    undriven = [j for k, j in enumerate(x for f in fingers for x in f.joints) if k not in driven]
+    if undriven:
+        raise HandSpecError(
+            f"{check.where}: fingers: joints {undriven} have no actuator; list "
+            "the actuators that drive them under the finger's actuators"
+        )
+    return tuple(out)
 
 
 def _joint_ranges(joints: list[str], check: _Checker) -> dict[str, tuple[float, float]]:
@@ -291,7 +294,7 @@ def load_hand_spec(path_or_name: str | Path) -> HandSpec:
     """
     path = _resolve(path_or_name)
     where = f"hand spec {str(path)!r}"
-    hand = _read(path, where)
+    hand = read_hand_file(path, where)
     mjcf, model = _compile(path, hand, where)
     check = _Checker(model, where)
     check.need("body", hand.root_body, "root_body")
@@ -315,4 +318,7 @@ def load_hand_spec(path_or_name: str | Path) -> HandSpec:
         neutral_pose=_pose("neutral", hand.poses.neutral, ranges, where),
         pad=hand.pad,
         joint_ranges=ranges,
+        coupling=_coupling(fingers, check),
+        thumb=hand.thumb,
+        added_sites=_added_sites(hand),
     )

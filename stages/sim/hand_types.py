@@ -120,11 +120,19 @@ class HandSpec:
         wrist_joints: the 6 wrist joints (tx, ty, tz, rx, ry, rz), or () when the MJCF has none.
         wrist_actuators: actuators of the wrist joints, or () when the MJCF has none.
         mount_pos: position of ``root_body`` in the mounted wrist frame [m] (wrist-less hands).
+            That frame is the hand's palm-down frame at zero action: its x is world y, its y
+            world z, its z world x (the direction the fingers point).
         mount_quat: orientation (w, x, y, z) of ``root_body`` in the mounted wrist frame.
         open_pose: finger joint -> angle [rad]; joints not listed are 0.
         neutral_pose: finger joint -> angle [rad]; joints not listed are 0.
         pad: tactile pad geometry.
         joint_ranges: finger joint -> (low, high) [rad] read from the MJCF.
+        coupling: per finger actuator (``finger_actuators`` order), the (index into
+            ``finger_joints``, coefficient) pairs whose weighted sum is its target: a joint
+            actuator drives one joint with coefficient 1, a fixed-tendon actuator (Menagerie's
+            Shadow Hand couples J1 + J2 of four fingers) the tendon's joints with its coefficients.
+        thumb: name of the thumb (the last finger; "" on construction: the last finger).
+        added_sites: (site, body, pos, quat) of the pad sites the spec adds to its MJCF.
     """
 
     name: str
@@ -141,6 +149,18 @@ class HandSpec:
     neutral_pose: dict[str, float] = field(hash=False)
     pad: PadSpec
     joint_ranges: dict[str, tuple[float, float]] = field(hash=False)
+    coupling: tuple[tuple[tuple[int, float], ...], ...] = ()
+    thumb: str = ""
+    added_sites: tuple = ()
+
+    def __post_init__(self):
+        if not self.thumb:
+            object.__setattr__(self, "thumb", self.fingers[-1].name)
+        if not self.coupling:  # no coupling given: one joint actuator per joint, in joint order
+            identity = tuple(((j, 1.0),) for j in range(len(self.finger_joints)))
+            object.__setattr__(self, "coupling", identity)
+        identity = tuple(((j, 1.0),) for j in range(len(self.finger_joints)))
+        object.__setattr__(self, "_direct", self.coupling == identity)
 
     @property
     def has_wrist(self) -> bool:
@@ -170,27 +190,62 @@ class HandSpec:
 
     @property
     def n_action(self) -> int:
-        """Length of the action vector."""
-        return 6 + len(self.finger_actuators)
+        """Length of the action vector: 6 wrist dimensions and one target per finger joint."""
+        return 6 + len(self.finger_joints)
 
     def action_layout(self) -> tuple[str, ...]:
-        """Names of the action dimensions: 3 wrist translations, 3 wrist rotations, fingers.
-
-        Finger dimensions are named after the joint a joint actuator drives (``FFJ3``) or after
-        the actuator itself when it drives a tendon.
-        """
+        """Names of the action dimensions: 3 wrist translations, 3 wrist rotations, then the
+        finger joints (the action is joint space for every hand; :meth:`finger_ctrl` maps it
+        onto the actuators)."""
         wrist = self.wrist_joints or MOUNT_WRIST_JOINTS
-        return tuple(wrist) + tuple(self._finger_action_names)
+        return tuple(wrist) + self.finger_joints
 
     @property
-    def _finger_action_names(self) -> tuple[str, ...]:
-        names = []
-        for f in self.fingers:
-            for act in f.actuators:
-                # joint actuators are named A_<joint> in dexforge hands; fall back to the actuator
-                joint = act[2:] if act.startswith("A_") and act[2:] in f.joints else act
-                names.append(joint)
-        return tuple(names)
+    def direct(self) -> bool:
+        """Whether every finger joint has its own joint actuator, in joint order (identity map)."""
+        return self._direct
+
+    def coupling_matrix(self) -> np.ndarray:
+        """The joint -> actuator map as a matrix: ``ctrl = M @ q``.  # (A, J)"""
+        m = np.zeros((len(self.coupling), len(self.finger_joints)))
+        for a, terms in enumerate(self.coupling):
+            for j, coef in terms:
+                m[a, j] += coef
+        return m
+
+    def finger_ctrl(self, q: np.ndarray) -> np.ndarray:
+        """Finger actuator targets that realise joint targets ``q`` (direct hands: ``q`` itself).
+
+        Args:
+            q: joint targets in :attr:`finger_joints` order [rad].  # (..., J)
+
+        Returns:
+            Actuator targets in :attr:`finger_actuators` order.  # (..., A)
+        """
+        q = np.asarray(q, dtype=np.float64)
+        if self.direct:
+            return q
+        return q @ self.coupling_matrix().T
+
+    def finger_q(self, ctrl: np.ndarray) -> np.ndarray:
+        """Joint targets of actuator targets: the least-norm ``q`` with ``finger_ctrl(q) == ctrl``
+        (a coupled tendon's target is shared out in proportion to its coefficients).
+
+        Args:
+            ctrl: actuator targets in :attr:`finger_actuators` order.  # (..., A)
+
+        Returns:
+            Joint targets [rad].  # (..., J)
+        """
+        ctrl = np.asarray(ctrl, dtype=np.float64)
+        if self.direct:
+            return ctrl
+        return ctrl @ np.linalg.pinv(self.coupling_matrix()).T
+
+    @property
+    def thumb_index(self) -> int:
+        """Index of the thumb in finger order (validated to be the last finger)."""
+        return self.finger_index(self.thumb)
 
     def finger_index(self, finger: str) -> int:
         """Index of a finger by name.
@@ -212,10 +267,8 @@ class HandSpec:
         return np.arange(start, start + len(self.fingers[i].joints))
 
     def finger_action_indices(self, finger: str) -> np.ndarray:
-        """Indices of a finger's actuators in the action vector."""
-        i = self.finger_index(finger)
-        start = 6 + sum(len(f.actuators) for f in self.fingers[:i])
-        return np.arange(start, start + len(self.fingers[i].actuators))
+        """Indices of a finger's joint targets in the action vector."""
+        return 6 + self.finger_joint_indices(finger)
 
     def finger_mask_to_action_mask(self, mask, wrist: bool = False) -> np.ndarray:
         """Expand a per-finger mask to a per-action-dimension mask.

@@ -4,7 +4,7 @@
 so the same arguments always give an identical model. The object is placed so that its lowest
 collision point rests on the table top. A hand without its own wrist is mounted on the actuated
 6-DoF wrist of :mod:`stages.sim.wrist_mount`. The returned :class:`Scene` holds the model and the
-index arrays every stage needs (action-ordered actuator ids, joint addresses, fingertip bodies,
+index arrays every stage needs (wrist and finger actuator ids, joint addresses, fingertip bodies,
 pad sites, object and table ids).
 
 World frame: z up, the table top centred at (0, 0, ``table.height``); the hand starts above the
@@ -19,9 +19,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, HandSpec
+from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, HandSpec, hand_mjspec
 from stages.sim.object_mjcf import SceneError, load_object_spec, lowest_point
-from stages.sim.wrist_mount import DEFAULT_WRIST_GAINS, WristGains, add_wrist_mount
+from stages.sim.scene_parts import add_goal_marker, add_table, check_clear_at_reset, mount_hand
+from stages.sim.wrist_mount import DEFAULT_WRIST_GAINS, WristGains
 
 __all__ = [
     "OBJECT_PREFIX",
@@ -41,8 +42,6 @@ _INTEGRATORS = {
     "rk4": mujoco.mjtIntegrator.mjINT_RK4,
 }
 _SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
-# palm down, fingers along +x: hand x -> world y, hand y -> world z, hand z -> world x
-_PALM_DOWN_QUAT = (0.5, 0.5, 0.5, 0.5)
 OBJECT_PREFIX = "object/"
 """Prefix of every name that comes from the object MJCF (its body is ``object/object``)."""
 
@@ -124,7 +123,8 @@ class Scene:
     Attributes:
         model: the compiled model.
         hand: the hand spec it was built from.
-        actuator_ids: actuator id of each action dimension, in action order.  # (n_action,)
+        actuator_ids: actuator ids, the 6 wrist actuators then the finger actuators (in
+            spec.finger_actuators order; :meth:`action_ctrl` gives their targets).  # (6 + A,)
         wrist_qpos_adr: qpos addresses of the 6 wrist joints.  # (6,)
         wrist_dof_adr: dof addresses of the 6 wrist joints.  # (6,)
         finger_qpos_adr: qpos addresses of the finger joints (spec.finger_joints order).  # (J,)
@@ -166,10 +166,11 @@ class Scene:
         return float(self.model.geom_pos[gid, 2] + self.model.geom_size[gid, 2])
 
     def pose_ctrl(self, data: mujoco.MjData, q: np.ndarray, wrist=None) -> np.ndarray:
-        """Action that holds a hand configuration (targets equal the actuator lengths).
+        """Action that holds a hand configuration: the wrist values then the joint angles (the
+        action is joint space for every hand).
 
-        Works for tendon-coupled actuators too. Uses ``data`` as scratch: it leaves the hand
-        at ``q`` and calls ``mj_kinematics``/``mj_transmission``.
+        Uses ``data`` as scratch: it leaves the hand at ``q`` and calls
+        ``mj_kinematics``/``mj_transmission``.
 
         Args:
             data: data of this scene.
@@ -179,23 +180,63 @@ class Scene:
         Returns:
             (n_action,) action vector.
         """
+        wrist = np.zeros(6) if wrist is None else np.asarray(wrist, dtype=np.float64)
+        q = np.asarray(q, dtype=np.float64)
+        self._place(data, q, wrist)
+        return np.concatenate([wrist, q])
+
+    def _place(self, data: mujoco.MjData, q: np.ndarray, wrist: np.ndarray) -> None:
         data.qpos[self.finger_qpos_adr] = q
-        data.qpos[self.wrist_qpos_adr] = np.zeros(6) if wrist is None else wrist
+        data.qpos[self.wrist_qpos_adr] = wrist
         mujoco.mj_kinematics(self.model, data)
         mujoco.mj_comPos(self.model, data)
         mujoco.mj_tendon(self.model, data)
         mujoco.mj_transmission(self.model, data)
-        gear = self.model.actuator_gear[self.actuator_ids, 0]
-        return data.actuator_length[self.actuator_ids] / gear
+
+    def action_ctrl(self, action: np.ndarray) -> np.ndarray:
+        """Actuator targets (``actuator_ids`` order) of actions: the wrist dimensions as they
+        are, the finger joint targets mapped by the spec's coupling.
+
+        Args:
+            action: actions in the spec's layout.  # (..., n_action)
+
+        Returns:
+            Targets of ``actuator_ids``.  # (..., 6 + A)
+        """
+        action = np.asarray(action, dtype=np.float64)
+        if self.hand.direct:
+            return action
+        fingers = self.hand.finger_ctrl(action[..., 6:])
+        return np.concatenate([action[..., :6], fingers], axis=-1)
+
+    def action_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per action dimension, the (low, high) its target is clipped to: the control range of
+        the actuator that drives it alone (wrist, direct joints; +-inf when unlimited), or the
+        joint's range for a joint driven through a coupled tendon.  # (n_action,), (n_action,)"""
+        m, ids = self.model, self.actuator_ids
+        limited = m.actuator_ctrllimited[ids].astype(bool)
+        lo = np.where(limited, m.actuator_ctrlrange[ids, 0], -np.inf)
+        hi = np.where(limited, m.actuator_ctrlrange[ids, 1], np.inf)
+        if self.hand.direct:
+            return lo, hi
+        out_lo, out_hi = np.empty(self.hand.n_action), np.empty(self.hand.n_action)
+        out_lo[:6], out_hi[:6] = lo[:6], hi[:6]
+        ranges = self.hand.joint_ranges
+        for k, joint in enumerate(self.hand.finger_joints):
+            out_lo[6 + k], out_hi[6 + k] = ranges[joint]
+        for a, terms in enumerate(self.hand.coupling):
+            if len(terms) == 1 and terms[0][1] == 1.0:  # a joint actuator of its own
+                out_lo[6 + terms[0][0]], out_hi[6 + terms[0][0]] = lo[6 + a], hi[6 + a]
+        return out_lo, out_hi
 
     def set_action(self, data: mujoco.MjData, action: np.ndarray) -> None:
-        """Write an action vector (p [m], r [rad], q targets) into ``data.ctrl``.
+        """Write an action vector (p [m], r [rad], q joint targets) into ``data.ctrl``.
 
         Args:
             data: data of this scene.
             action: (n_action,) action in the spec's layout.
         """
-        data.ctrl[self.actuator_ids] = action
+        data.ctrl[self.actuator_ids] = self.action_ctrl(action)
 
     def reset(
         self,
@@ -217,7 +258,7 @@ class Scene:
         target = self.pose_ctrl(data, q, wrist)
         # actuators outside the action (e.g. a hand's own wrist) hold their current length
         data.ctrl[:] = data.actuator_length / self.model.actuator_gear[:, 0]
-        data.ctrl[self.actuator_ids] = target
+        self.set_action(data, target)
         if self.object_qpos_adr >= 0:
             pose = self.object_rest_pose if object_pose is None else object_pose
             data.qpos[self.object_qpos_adr : self.object_qpos_adr + 7] = pose
@@ -258,13 +299,13 @@ def build_scene(
     if hand_pos is None:
         hand_pos = (-0.15, 0.0, top + 0.12)
     # the hand MJCF is the base spec, so hand names stay as the hand spec gives them
-    scene = mujoco.MjSpec.from_file(str(hand.mjcf))
+    scene = hand_mjspec(hand.mjcf, hand.added_sites)
     scene.modelname = f"tabletop_{hand.name}"
-    _mount_hand(scene, hand, sim, hand_pos, wrist_gains)
+    mount_hand(scene, hand, sim.hand_gravcomp, hand_pos, wrist_gains)
     _set_options(scene.option, sim)
     scene.stat.center = [0.0, 0.0, top]
     scene.stat.extent = 0.6
-    _add_table(scene.worldbody, table)
+    add_table(scene.worldbody, table)
     rest = np.zeros(7)
     if object_xml is not None:
         obj = load_object_spec(Path(object_xml))
@@ -273,29 +314,14 @@ def build_scene(
         obj_frame = scene.worldbody.add_frame(pos=rest[:3].tolist())
         scene.attach(obj, frame=obj_frame, prefix=OBJECT_PREFIX)
     if goal:
-        _add_goal_marker(scene.worldbody, top)
+        add_goal_marker(scene.worldbody, top)
     try:
         model = scene.compile()
     except ValueError as exc:
         raise SceneError(f"scene for hand {hand.name!r} does not compile: {exc}") from None
-    return _index(model, hand, rest, np.asarray(hand_pos, dtype=np.float64))
-
-
-def _mount_hand(
-    scene: mujoco.MjSpec, hand: HandSpec, sim: SimParams, hand_pos: tuple, gains: WristGains
-) -> None:
-    """Gravity compensation of the hand's bodies (``sim.hand_gravcomp``), and the hand placed
-    at ``hand_pos`` [m]: by its own wrist's root body, or on an added wrist mount."""
-    if sim.hand_gravcomp:
-        for body in scene.bodies:
-            if body.name != "world":
-                body.gravcomp = 1.0
-    if hand.has_wrist:
-        root = scene.body(hand.root_body)
-        root.pos = (np.asarray(root.pos) + np.asarray(hand_pos)).tolist()
-    else:
-        quat = _quat_mul(_PALM_DOWN_QUAT, hand.mount_quat)
-        add_wrist_mount(scene, hand.root_body, hand_pos, hand.mount_pos, quat, gains)
+    out = _index(model, hand, rest, np.asarray(hand_pos, dtype=np.float64))
+    check_clear_at_reset(out)
+    return out
 
 
 def _set_options(opt: mujoco.MjOption, sim: SimParams) -> None:
@@ -309,52 +335,6 @@ def _set_options(opt: mujoco.MjOption, sim: SimParams) -> None:
     opt.integrator = _INTEGRATORS[sim.integrator]
     if sim.multiccd:
         opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_MULTICCD)
-
-
-def _add_table(world: mujoco.MjsBody, table: TableParams) -> None:
-    """A light, the floor and the table (its top at ``table.height``) in the world body."""
-    top = table.height
-    world.add_light(name="key", pos=[0, -0.5, top + 1.2], dir=[0, 0.4, -1])
-    world.add_geom(
-        name="floor",
-        type=mujoco.mjtGeom.mjGEOM_PLANE,
-        size=[2, 2, 0.05],
-        rgba=[0.8, 0.8, 0.8, 1],
-        contype=1,
-        conaffinity=1,
-    )
-    world.add_geom(
-        name="table",
-        type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[table.size[0] / 2, table.size[1] / 2, top / 2],
-        pos=[0, 0, top / 2],
-        friction=list(table.friction),
-        priority=1,
-        rgba=[0.55, 0.42, 0.3, 1],
-        contype=1,
-        conaffinity=1,
-    )
-
-
-def _add_goal_marker(world: mujoco.MjsBody, top: float) -> None:
-    """The mocap goal marker (visual only, collides with nothing) above the table top [m]."""
-    body = world.add_body(name="goal", mocap=True, pos=[0, 0, top + 0.05])
-    body.add_geom(
-        name="goal_marker",
-        type=mujoco.mjtGeom.mjGEOM_SPHERE,
-        size=[0.01, 0, 0],
-        rgba=[0.1, 0.8, 0.2, 0.4],
-        contype=0,
-        conaffinity=0,
-        group=2,
-        density=0,
-    )
-
-
-def _quat_mul(a, b) -> np.ndarray:
-    out = np.zeros(4)
-    mujoco.mju_mulQuat(out, np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
-    return out
 
 
 def _index(model: mujoco.MjModel, hand: HandSpec, rest: np.ndarray, hand_pos) -> Scene:

@@ -14,6 +14,7 @@ fingers:
   - {name: rf, joints: [RFJ4, RFJ3, RFJ2, RFJ1], tip_body: rfdistal, pad_site: rfpad_site}
   - {name: lf, joints: [LFJ5, LFJ4, LFJ3, LFJ2, LFJ1], tip_body: lfdistal, pad_site: lfpad_site}
   - {name: th, joints: [THJ5, THJ4, THJ3, THJ2, THJ1], tip_body: thdistal, pad_site: thpad_site}
+thumb: th   # the finger the others oppose (listed last)
 poses:
   # fingers straight, thumb abducted away from the palm
   open: {THJ4: 0.35}

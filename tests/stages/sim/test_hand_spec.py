@@ -145,17 +145,26 @@ def test_wristless_tendon_coupled_hand_is_mounted(tmp_path):
                     }
                 ],
                 "poses": {"neutral": {"J1": 0.3, "J2": 0.3}},
+                "thumb": "ff",
             }
         )
     )
     spec = load_hand_spec(spec_path)
-    assert spec.n_action == 7 and spec.action_layout()[6] == "A_J0"
+    # the action is joint space: one target per joint, the tendon's target their sum
+    assert spec.n_action == 8 and spec.action_layout()[6:] == ("J2", "J1")
+    assert not spec.direct and spec.coupling_matrix().tolist() == [[1.0, 1.0]]
     scene = build_scene(spec, None, goal=False)
     model, data = scene.model, mujoco.MjData(scene.model)
     assert model.nu == 7
     scene.reset(data, q=spec.pose_vector("neutral"))
+    # the start pose puts both tendon-driven joints where the spec says, not at 0
+    np.testing.assert_allclose(data.qpos[scene.finger_qpos_adr], [0.3, 0.3])
+    assert data.ctrl[scene.actuator_ids[6]] == pytest.approx(0.6)
     action = scene.pose_ctrl(mujoco.MjData(model), spec.pose_vector("neutral"))
-    assert action[6] == pytest.approx(0.6)  # the tendon target holds J1 + J2
+    np.testing.assert_allclose(action[6:], [0.3, 0.3])
+    assert scene.action_ctrl(action)[6] == pytest.approx(0.6)  # the tendon target: J1 + J2
+    lo, hi = scene.action_range()  # coupled joints clip to their joint ranges
+    np.testing.assert_allclose([lo[6:], hi[6:]], [[0, 0], [np.pi / 2] * 2])
     action[2] = 0.05  # lift the mounted wrist by 5 cm
     start = data.xpos[scene.palm_body_id].copy()
     scene.set_action(data, action)
@@ -206,3 +215,38 @@ def test_empty_optional_sections_take_their_defaults(tmp_path):
     assert spec.pad == PadSpec() and spec.pad.n_markers == 33
     assert spec.mount_pos == (0.0, 0.0, 0.0) and spec.mount_quat == (1.0, 0.0, 0.0, 0.0)
     assert spec.wrist_joints == () and spec.fingers == shipped.fingers
+
+
+def test_joint_actuator_mapping_round_trips_for_a_coupled_and_a_direct_hand(tmp_path):
+    """Coupled: actuator targets -> joints -> actuators is exact and shares a tendon's target
+    evenly; joints -> actuators keeps J1 + J2. Direct: both ways are the identity, bit for bit."""
+    (tmp_path / "finger.xml").write_text(TENDON_HAND)
+    finger = {"name": "ff", "joints": ["J2", "J1"], "tip_body": "dist", "pad_site": "pad"}
+    raw = {"name": "t", "mjcf": "finger.xml", "root_body": "base", "palm_body": "base"}
+    raw["thumb"] = "ff"
+    raw["fingers"] = [{**finger, "actuators": ["A_J0"]}]
+    (tmp_path / "hand.yaml").write_text(yaml.safe_dump(raw))
+    coupled = load_hand_spec(tmp_path / "hand.yaml")
+    ctrl = np.array([[0.6], [1.9], [0.0]])
+    q = coupled.finger_q(ctrl)
+    np.testing.assert_allclose(q, [[0.3, 0.3], [0.95, 0.95], [0, 0]])
+    np.testing.assert_allclose(coupled.finger_ctrl(q), ctrl)
+    np.testing.assert_allclose(coupled.finger_ctrl(np.array([0.1, 0.7])), [0.8])
+    direct = load_hand_spec("dexforge_right")
+    assert direct.direct and direct.n_action == 28
+    assert direct.action_layout()[6:] == direct.finger_joints
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, size=(4, 22))
+    assert np.array_equal(direct.finger_ctrl(q), q) and np.array_equal(direct.finger_q(q), q)
+    np.testing.assert_array_equal(direct.coupling_matrix(), np.eye(22))
+
+
+def test_a_joint_no_actuator_drives_is_named(tmp_path):
+    (tmp_path / "finger.xml").write_text(TENDON_HAND.replace('<joint joint="J2" coef="1"/>', ""))
+    finger = {"name": "ff", "joints": ["J2", "J1"], "tip_body": "dist", "pad_site": "pad"}
+    raw = {"name": "t", "mjcf": "finger.xml", "root_body": "base", "palm_body": "base"}
+    raw["thumb"] = "ff"
+    raw["fingers"] = [{**finger, "actuators": ["A_J0"]}]
+    (tmp_path / "hand.yaml").write_text(yaml.safe_dump(raw))
+    with pytest.raises(HandSpecError, match=r"fingers: joints \['J2'\] have no actuator"):
+        load_hand_spec(tmp_path / "hand.yaml")
