@@ -21,6 +21,7 @@ from .hand_types import HandSpecError, PadSpec
 __all__ = [
     "MAX_FINGERS",
     "MIN_FINGERS",
+    "ControlEntry",
     "FingerEntry",
     "HandFile",
     "MountEntry",
@@ -108,6 +109,24 @@ class PosesEntry(Validated, section="poses", error=HandSpecError):
 
 
 @dataclass(frozen=True)
+class ControlEntry(Validated, section="control", error=HandSpecError):
+    """A hand.yaml's ``control``: per-hand gains of its finger position actuators, as factors
+    on the MJCF's (a hand whose fingers are too weak to hold what the stages grasp)."""
+
+    kp_scale: float = param(1.0, "Factor on every finger actuator's kp.", range=(0.0, None))
+    force_scale: float = param(
+        1.0, "Factor on every finger actuator's force limit.", range=(0.0, None)
+    )
+
+    def check(self) -> None:
+        if self.kp_scale <= 0 or self.force_scale <= 0:
+            raise HandSpecError(
+                f"control.kp_scale and control.force_scale must be > 0, got {self.kp_scale}, "
+                f"{self.force_scale}"
+            )
+
+
+@dataclass(frozen=True)
 class HandFile(Validated, section="hand", error=HandSpecError):
     """The schema of a hand.yaml (checked by :func:`pipeline.schema.build_config`)."""
 
@@ -125,6 +144,7 @@ class HandFile(Validated, section="hand", error=HandSpecError):
     mount: MountEntry = param(MountEntry(), "Mounting of a wrist-less hand.")
     poses: PosesEntry = param(PosesEntry(), "Open and neutral poses.")
     pad: PadSpec = param(PadSpec(), "Tactile pad geometry.")
+    control: ControlEntry = param(ControlEntry(), "Finger actuator gain factors.")
 
     def check(self) -> None:
         names = [f.name for f in self.fingers]
@@ -155,7 +175,13 @@ def read_hand_file(path: Path, where: str) -> HandFile:
         raise HandSpecError(f"{where}: invalid YAML ({exc})") from None
     if not isinstance(raw, dict):
         raise HandSpecError(f"{where}: expected a mapping, got {type(raw).__name__}")
-    optional = {"wrist", "mount", "poses", "pad"}  # an empty section (null) takes the defaults
+    optional = {
+        "wrist",
+        "mount",
+        "poses",
+        "pad",
+        "control",
+    }  # an empty section (null) takes the defaults
     raw = {k: v for k, v in raw.items() if not (k in optional and v is None)}
     try:
         return build_config(HandFile, raw, "", error=HandSpecError)

@@ -138,16 +138,27 @@ def _mjcf_path(path: Path, hand: HandFile, where: str) -> Path:
     return mjcf
 
 
-def hand_mjspec(mjcf: Path, added_sites=()) -> mujoco.MjSpec:
-    """The hand MJCF as an editable spec, with the spec's added pad sites on their bodies.
+def hand_mjspec(
+    mjcf: Path, added_sites=(), finger_actuators=(), gain_scale: tuple[float, float] = (1.0, 1.0)
+) -> mujoco.MjSpec:
+    """The hand MJCF as an editable spec: the spec's added pad sites on their bodies, and its
+    finger actuators' gains scaled (``control`` in the hand.yaml).
 
     Args:
         mjcf: the hand MJCF.
         added_sites: (site, body, pos, quat) of each pad site the hand.yaml adds.
+        finger_actuators: the finger actuators whose gains ``gain_scale`` scales.
+        gain_scale: (kp factor, force-limit factor) of the finger position actuators.
     """
     spec = mujoco.MjSpec.from_file(str(mjcf))
     for name, body, pos, quat in added_sites:
         spec.body(body).add_site(name=name, pos=list(pos), quat=list(quat), group=4)
+    kp, force = gain_scale
+    for name in finger_actuators if (kp, force) != (1.0, 1.0) else ():
+        act = spec.actuator(name)
+        act.gainprm[0] *= kp
+        act.biasprm[1] *= kp  # a position actuator's bias is -kp * length
+        act.forcerange = [v * force for v in act.forcerange]
     return spec
 
 
@@ -321,4 +332,5 @@ def load_hand_spec(path_or_name: str | Path) -> HandSpec:
         coupling=_coupling(fingers, check),
         thumb=hand.thumb,
         added_sites=_added_sites(hand),
+        gain_scale=(hand.control.kp_scale, hand.control.force_scale),
     )

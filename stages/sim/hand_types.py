@@ -133,6 +133,7 @@ class HandSpec:
             Shadow Hand couples J1 + J2 of four fingers) the tendon's joints with its coefficients.
         thumb: name of the thumb (the last finger; "" on construction: the last finger).
         added_sites: (site, body, pos, quat) of the pad sites the spec adds to its MJCF.
+        gain_scale: (kp, force limit) factors on the finger actuators (the spec's ``control``).
     """
 
     name: str
@@ -152,6 +153,7 @@ class HandSpec:
     coupling: tuple[tuple[tuple[int, float], ...], ...] = ()
     thumb: str = ""
     added_sites: tuple = ()
+    gain_scale: tuple[float, float] = (1.0, 1.0)
 
     def __post_init__(self):
         if not self.thumb:

@@ -299,7 +299,7 @@ def build_scene(
     if hand_pos is None:
         hand_pos = (-0.15, 0.0, top + 0.12)
     # the hand MJCF is the base spec, so hand names stay as the hand spec gives them
-    scene = hand_mjspec(hand.mjcf, hand.added_sites)
+    scene = hand_mjspec(hand.mjcf, hand.added_sites, hand.finger_actuators, hand.gain_scale)
     scene.modelname = f"tabletop_{hand.name}"
     mount_hand(scene, hand, sim.hand_gravcomp, hand_pos, wrist_gains)
     _set_options(scene.option, sim)

@@ -1,0 +1,65 @@
+# Hand spec of MuJoCo Menagerie's Shadow Hand E3M5, right (Apache-2.0; not shipped with dexforge).
+# The model is read from where you keep it: set DEXFORGE_SHARED to the folder that holds
+# hands/menagerie_shadow_hand/ (default: the `shared` folder beside this repository), or put the
+# path to your right_hand.xml here. See docs/bring_your_hand.md.
+name: menagerie_shadow_right
+mjcf: ${DEXFORGE_SHARED}/hands/menagerie_shadow_hand/right_hand.xml
+side: right
+root_body: rh_forearm          # no 6-DoF wrist in the MJCF: the scene mounts the forearm
+palm_body: rh_palm
+mount:
+  # forearm pose in the mounted wrist frame (x: world y, y: world z, z: world x at zero action)
+  # that puts the palm origin at the wrist origin, fingers along +z, palm facing -y, as in
+  # dexforge's hands: the palm is rotated +90 deg about z and lies 0.24701 m along the forearm
+  pos: [0.0, 0.01, -0.24701]
+  quat: [0.70710678, 0.0, 0.0, -0.70710678]
+fingers:
+  # J1 + J2 of ff, mf, rf and lf are one tendon actuator (rh_A_xxJ0): list it under the finger
+  - name: ff
+    joints: [rh_FFJ4, rh_FFJ3, rh_FFJ2, rh_FFJ1]
+    actuators: [rh_A_FFJ4, rh_A_FFJ3, rh_A_FFJ0]
+    tip_body: rh_ffdistal
+    pad_site: ffpad_site
+    # the MJCF has no pad sites: one on the distal link's palmar (-y) surface, pad x along the
+    # finger (+z), pad z out of the pad (-y)
+    pad_pos: [0.0, -0.0068, 0.018]
+    pad_quat: [0.5, 0.5, -0.5, 0.5]
+  - name: mf
+    joints: [rh_MFJ4, rh_MFJ3, rh_MFJ2, rh_MFJ1]
+    actuators: [rh_A_MFJ4, rh_A_MFJ3, rh_A_MFJ0]
+    tip_body: rh_mfdistal
+    pad_site: mfpad_site
+    pad_pos: [0.0, -0.0068, 0.018]
+    pad_quat: [0.5, 0.5, -0.5, 0.5]
+  - name: rf
+    joints: [rh_RFJ4, rh_RFJ3, rh_RFJ2, rh_RFJ1]
+    actuators: [rh_A_RFJ4, rh_A_RFJ3, rh_A_RFJ0]
+    tip_body: rh_rfdistal
+    pad_site: rfpad_site
+    pad_pos: [0.0, -0.0068, 0.018]
+    pad_quat: [0.5, 0.5, -0.5, 0.5]
+  - name: lf
+    joints: [rh_LFJ5, rh_LFJ4, rh_LFJ3, rh_LFJ2, rh_LFJ1]
+    actuators: [rh_A_LFJ5, rh_A_LFJ4, rh_A_LFJ3, rh_A_LFJ0]
+    tip_body: rh_lfdistal
+    pad_site: lfpad_site
+    pad_pos: [0.0, -0.0068, 0.018]
+    pad_quat: [0.5, 0.5, -0.5, 0.5]
+  - name: th
+    joints: [rh_THJ5, rh_THJ4, rh_THJ3, rh_THJ2, rh_THJ1]
+    tip_body: rh_thdistal
+    pad_site: thpad_site
+    pad_pos: [0.0, -0.008, 0.02]
+    pad_quat: [0.5, 0.5, -0.5, 0.5]
+thumb: th
+poses:
+  open: {rh_THJ4: 0.35}
+  neutral:
+    {rh_FFJ3: 0.35, rh_FFJ2: 0.35, rh_FFJ1: 0.25, rh_MFJ3: 0.35, rh_MFJ2: 0.35, rh_MFJ1: 0.25,
+     rh_RFJ3: 0.35, rh_RFJ2: 0.35, rh_RFJ1: 0.25, rh_LFJ5: 0.2, rh_LFJ3: 0.35, rh_LFJ2: 0.35,
+     rh_LFJ1: 0.25, rh_THJ5: 0.5, rh_THJ4: 0.8, rh_THJ2: 0.2, rh_THJ1: 0.3}
+control:
+  # Menagerie's finger position actuators are 2-4x weaker than dexforge's (kp 0.5-1 vs 1-3,
+  # force limits 1 N m): scaled to hold what the stages grasp
+  kp_scale: 3.0
+  force_scale: 2.0
