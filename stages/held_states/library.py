@@ -39,7 +39,7 @@ class GraspConfigs(NamedTuple):
 
     Attributes:
         config_id: configuration ids.  # (N,)
-        hand_q: wrist (6) + finger actuator targets, action order.  # (N, n_action)
+        hand_q: wrist (6) + finger joint targets, action order.  # (N, n_action)
         object_pose: object pose (x, y, z, qw, qx, qy, qz).  # (N, 7)
         in_contact: per-finger contact flags.  # (N, 5)
     """

@@ -138,7 +138,7 @@ class SeedGrasp(NamedTuple):
     """IK grasp seeds on one object (object frame = the object body at its resting pose).
 
     Attributes:
-        hand_q: wrist (6) + finger actuator targets, action order.  # (B, n_action)
+        hand_q: wrist (6) + finger joint targets, action order.  # (B, n_action)
         object_pose: object pose (x, y, z, qw, qx, qy, qz) the grasp was made for.  # (B, 7)
         in_contact: which fingers are placed on the object.  # (B, 5)
         contact_point_obj: pad contact points in the object frame [m].  # (B, 5, 3)

@@ -3,7 +3,7 @@
 A finger mask has one entry per finger (hand finger order, ff mf rf lf th for the Shadow-like
 hands): 1 = the finger stays with Task A (it keeps holding), 0 = it is released to Task B. A
 mask is named by its digits in finger order ("11001": ff, mf and th hold). Expanded over the
-action vector (wrist 6 + finger actuators), Task A owns the actuators of its fingers and Task B
+action vector (wrist 6 + finger joint targets), Task A owns the joints of its fingers and Task B
 owns every other dimension, the wrist always.
 """
 

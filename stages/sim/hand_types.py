@@ -181,7 +181,7 @@ class HandSpec:
 
     @property
     def finger_actuators(self) -> tuple[str, ...]:
-        """All finger actuators in action order."""
+        """All finger actuators, finger by finger (the order of :meth:`finger_ctrl`'s output)."""
         return tuple(a for f in self.fingers for a in f.actuators)
 
     @property
