@@ -92,7 +92,9 @@ def test_missing_body_is_named_with_the_available_ones(tmp_path):
 
 
 def test_other_spec_errors(tmp_path):
-    with pytest.raises(HandSpecError, match="unknown key 'colour'; valid keys: fingers, mjcf"):
+    with pytest.raises(
+        HandSpecError, match="unknown key 'colour'; valid keys: control, fingers, mjcf"
+    ):
         load_hand_spec(_spec_copy(tmp_path, colour="red"))
     with pytest.raises(HandSpecError, match="joint 'XXJ1'.*available joints: wrist_tx"):
         load_hand_spec(_spec_copy(tmp_path, wrist={"joints": ["XXJ1"] * 6}))
