@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from pipeline.config import build_config
+from pipeline.config import _deep_merge, build_config
 
 __all__ = ["FAST", "fast", "fast_config"]
 
@@ -37,22 +37,12 @@ FAST: dict[str, dict[str, Any]] = {
 """Per stage: the test-sized values of the settings whose defaults are large."""
 
 
-def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in over.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = _merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
 def fast(sections: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
     """``sections`` (stage -> raw params) over :data:`FAST`, for every stage of either."""
     names = [*FAST, *(n for n in sections if n not in FAST)]
-    return {n: _merge(FAST.get(n, {}), sections.get(n, {})) for n in names}
+    return {n: _deep_merge(FAST.get(n, {}), sections.get(n, {})) for n in names}
 
 
 def fast_config(cls: type, section: str, **values: Any) -> Any:
     """Config ``cls`` of stage ``section`` built from :data:`FAST` and ``values``."""
-    return build_config(cls, _merge(FAST.get(section, {}), values), section)
+    return build_config(cls, _deep_merge(FAST.get(section, {}), values), section)
