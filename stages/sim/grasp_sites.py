@@ -70,14 +70,22 @@ class GraspSite(NamedTuple):
 
 def _march(surface: ObjectSurface, start: np.ndarray, direction: np.ndarray, depth: np.ndarray):
     """First surface points along rays (sphere tracing on the hulls' distance), queried just
-    outside (on the surface the normal is vague); the nearest point where a ray misses."""
+    outside (on the surface the normal is vague); the nearest point where a ray misses.
+
+    A ray that has stopped stays where it is, so it would get the same answer again: only the
+    rays still going are queried (the same ``t`` as querying every ray every step)."""
     t = np.zeros(len(start))
+    live = np.ones(len(start), dtype=bool)
     for _ in range(_MARCH_STEPS):
-        near = surface.nearest(start + t[:, None] * direction)
-        live = (near.distance > _MARCH_TOL) & (t < depth)
-        if not live.any():
+        idx = np.flatnonzero(live)
+        near = surface.nearest(start[idx] + t[idx, None] * direction[idx])
+        go = (near.distance > _MARCH_TOL) & (t[idx] < depth[idx])
+        live[idx] = go
+        if not go.any():
             break
-        t = np.where(live, np.minimum(t + np.maximum(near.distance, 0.0), depth), t)
+        t[idx] = np.where(
+            go, np.minimum(t[idx] + np.maximum(near.distance, 0.0), depth[idx]), t[idx]
+        )
     near = surface.nearest(start + np.maximum(t - _MARCH_BACK, 0.0)[:, None] * direction)
     return near.point, near.normal
 

@@ -140,6 +140,7 @@ class ObjectSurface:
         self._centred = self.vertices - (self._lo + self._hi) / 2
         self._fromto = np.zeros(6)
         self.prune = True  # False: every hull queried (the reference path, same result)
+        self._hull_ids = self.hulls.tolist()
         self.com = self.data.xipos[bid].copy()  # centre of mass, object frame
         self.com.flags.writeable = False
         self.radius = float(np.linalg.norm(self.vertices - self.com, axis=1).max())
@@ -156,10 +157,70 @@ class ObjectSurface:
     def nearest(self, points: np.ndarray, distmax: float = 1.0) -> SurfacePoint:
         """Nearest surface point, outward normal and signed distance of each query point.
 
+        The per-point work is only the ``mj_geomDistance`` calls (the same calls, in the same
+        order, as :meth:`nearest_serial`, the reference); the hulls' lower bounds, the normals
+        and the step-out of on-surface queries are computed for all points at once, with the
+        same floating-point operations per element, so the result is bit for bit the
+        reference's (tests/stages/contacts/test_fast_queries.py).
+
         Args:
             points: query points in the object frame [m].  # (N, 3)
             distmax: search radius [m]; farther queries report ``distmax``.
         """
+        if not self.prune:
+            return self.nearest_serial(points, distmax)
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        n = len(points)
+        out_p, out_d = np.zeros((n, 3)), np.full(n, np.inf)
+        found = np.zeros(n, dtype=bool)
+        m, d, ft = self.model, self.data, self._fromto
+        probe, hulls = self.probe, self._hull_ids
+        xpos = d.geom_xpos
+        geom_distance = mujoco.mj_geomDistance
+        prune = len(hulls) >= 3  # (as nearest_hulls: fewer are all queried)
+        if prune:
+            centres = xpos[self.hulls]
+            radii = m.geom_rbound[self.hulls] + m.geom_rbound[probe]
+            lower = np.linalg.norm(centres[None] - points[:, None], axis=2) - radii  # (N, H)
+            first = np.argmin(lower, axis=1).tolist()
+        for i in range(n):
+            xpos[probe] = points[i]
+            cand = hulls
+            if prune:  # nearest_hulls on this point's row
+                bound = min(geom_distance(m, d, hulls[first[i]], probe, distmax, ft), distmax)
+                cand = [hulls[k] for k in np.flatnonzero(lower[i] <= bound + PRUNE_MARGIN)]
+            best = np.inf
+            for g in cand:
+                dist = geom_distance(m, d, g, probe, distmax, ft)
+                if dist < best:
+                    best = dist
+                    out_p[i] = ft[:3]  # point on the hull
+            if best < np.inf:
+                found[i] = True
+                out_d[i] = best
+            else:  # beyond distmax
+                out_d[i] = distmax
+        out_n = np.zeros((n, 3))
+        delta = points - out_p
+        norm = np.linalg.norm(delta, axis=1)
+        ok = found & (norm > _NORMAL_EPS)
+        sign = np.where(out_d >= 0, 1.0, -1.0)
+        out_n[ok] = delta[ok] / norm[ok, None] * sign[ok, None]
+        bad = np.linalg.norm(out_n, axis=1) < 0.5
+        if bad.any():  # query on the surface: step out along the direction from the centre
+            out_n[bad] = self.nearest(self._stepped_out(points[bad]), distmax).normal
+        return SurfacePoint(out_p, out_n, out_d + _PROBE_RADIUS * (out_d < distmax))
+
+    def _stepped_out(self, points: np.ndarray) -> np.ndarray:
+        """Points moved 1 mm away from the bbox centre (on-surface queries' normals).  # (N, 3)"""
+        lo, hi = self.bbox
+        away = points - (lo + hi) / 2
+        away /= np.maximum(np.linalg.norm(away, axis=1), _NORMAL_EPS)[:, None]
+        return points + 1e-3 * away
+
+    def nearest_serial(self, points: np.ndarray, distmax: float = 1.0) -> SurfacePoint:
+        """:meth:`nearest` one point at a time (the reference the fast path must equal; with
+        ``prune`` False every hull is queried)."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         n = len(points)
         out_p, out_n, out_d = np.zeros((n, 3)), np.zeros((n, 3)), np.full(n, np.inf)
@@ -192,7 +253,7 @@ class ObjectSurface:
             for i in np.flatnonzero(bad):
                 away = points[i] - centre
                 away /= max(np.linalg.norm(away), _NORMAL_EPS)
-                again = self.nearest(points[i] + 1e-3 * away, distmax)
+                again = self.nearest_serial(points[i] + 1e-3 * away, distmax)
                 out_n[i] = again.normal[0]
         return SurfacePoint(out_p, out_n, out_d + _PROBE_RADIUS * (out_d < distmax))
 
