@@ -103,20 +103,25 @@ def _penetration_rows(
     m = acceptor.model
     hand, obj = acceptor._geoms[0], acceptor._geoms[1]
     rows, res, wts = [], [], []
-    for c in d.contact[: d.ncon]:
-        g1, g2 = int(c.geom[0]), int(c.geom[1])
+    n_con = d.ncon
+    if n_con == 0:
+        return rows, res, wts
+    con = d.contact
+    geom, dist = con.geom[:n_con], con.dist[:n_con]
+    frame, pos = con.frame[:n_con], con.pos[:n_con]
+    # the contact arrays read once (a view per contact costs more than its classification)
+    for i, ((g1, g2), dist_i) in enumerate(zip(geom.tolist(), dist.tolist(), strict=True)):
         if not (hand[g1] or hand[g2]):
             continue
         mine = g1 if hand[g1] else g2
         other = g2 if hand[g1] else g1
         margin = -cfg.pad_depth / 2 if (mine in allowed and obj[other]) else _CLEAR
-        if c.dist >= margin:
+        if dist_i >= margin:
             continue
-        n = c.frame[:3]
-        j1 = _point_jac(m, d, int(m.geom_bodyid[g1]), c.pos, dofs)
-        j2 = _point_jac(m, d, int(m.geom_bodyid[g2]), c.pos, dofs)
-        rows.append(n @ (j2 - j1))
-        res.append(margin - c.dist)
+        j1 = _point_jac(m, d, int(m.geom_bodyid[g1]), pos[i], dofs)
+        j2 = _point_jac(m, d, int(m.geom_bodyid[g2]), pos[i], dofs)
+        rows.append(frame[i, :3] @ (j2 - j1))
+        res.append(margin - dist[i])
         wts.append(_PENALTY_WEIGHT)
     return rows, res, wts
 
