@@ -141,6 +141,9 @@ class ObjectSurface:
         self._fromto = np.zeros(6)
         self.prune = True  # False: every hull queried (the reference path, same result)
         self._hull_ids = self.hulls.tolist()
+        # the hulls' bounding spheres (the object does not move; only the probe does)
+        self._centres = self.data.geom_xpos[self.hulls].copy()
+        self._radii = m.geom_rbound[self.hulls] + m.geom_rbound[self.probe]
         self.com = self.data.xipos[bid].copy()  # centre of mass, object frame
         self.com.flags.writeable = False
         self.radius = float(np.linalg.norm(self.vertices - self.com, axis=1).max())
@@ -179,9 +182,8 @@ class ObjectSurface:
         geom_distance = mujoco.mj_geomDistance
         prune = len(hulls) >= 3  # (as nearest_hulls: fewer are all queried)
         if prune:
-            centres = xpos[self.hulls]
-            radii = m.geom_rbound[self.hulls] + m.geom_rbound[probe]
-            lower = np.linalg.norm(centres[None] - points[:, None], axis=2) - radii  # (N, H)
+            diff = self._centres[None] - points[:, None]
+            lower = np.linalg.norm(diff, axis=2) - self._radii  # (N, H)
             first = np.argmin(lower, axis=1).tolist()
         for i in range(n):
             xpos[probe] = points[i]
