@@ -388,5 +388,8 @@ class Acceptor:
                 return "contact_off_pad", None
             uv[f] = rel[:2]
             point[f] = p - obj_pos
-            normal[f] = self.surface.nearest((point[f] + 0.005 * normals[f])[None]).normal[0]
+        # the contact normals in one query (each point's answer is its own: the same numbers)
+        sel = np.asarray(contact, dtype=bool)
+        hint = np.asarray(normals, dtype=np.float64)[sel]
+        normal[sel] = self.surface.nearest(point[sel] + 0.005 * hint).normal
         return None, (point, normal, dist_out, uv)
