@@ -118,21 +118,29 @@ def sample_grasps(
         advance(i, None)
         if eager:  # the reference: each sample solved alone, as it was
             while i in pending:
-                advance(i, solve_grasp_fits(scfg, *_rows(pending.pop(i))))
+                advance(i, _solve(scfg, pending.pop(i)))
     while pending:
         items = sorted(pending.items())
         pending = {}
-        sol = solve_grasp_fits(scfg, *_rows([row for _, req in items for row in req]))
+        sol, pads = _solve(scfg, [row for _, req in items for row in req])
         start = 0
         for i, req in items:
             part = Solution(*(field[start : start + len(req)] for field in sol))
+            advance(i, (part, pads[start : start + len(req)]))
             start += len(req)
-            advance(i, part)
     return out  # type: ignore[return-value]
 
 
 def _rows(request: Request) -> tuple[list[Sample], np.ndarray]:
     return [s for s, _ in request], np.array([h for _, h in request], dtype=bool)
+
+
+def _solve(cfg, request: Request) -> tuple[Solution, np.ndarray]:
+    """The fits' IK and their pads' centres there (world; a directly placed fit is filtered
+    at its solution: :func:`_on_side`). Rows of both are bit for bit independent of their
+    batch (the batched solver's and the batched kinematics' rows).  # (B,), (B, F, 3)"""
+    sol = solve_grasp_fits(cfg, *_rows(request))
+    return sol, pad_frames(cfg.hand, sol.wrist, sol.q)[0]
 
 
 @dataclass(frozen=True)
@@ -152,7 +160,9 @@ class _GraspJob:
 _Fit = tuple[Sample, bool, bool]  # (fit, placed directly, thumb held)
 
 
-def _grasp_steps(job: _GraspJob, rng: np.random.Generator) -> Generator[Request, Solution, Sample]:
+def _grasp_steps(
+    job: _GraspJob, rng: np.random.Generator
+) -> Generator[Request, tuple[Solution, np.ndarray], Sample]:
     """One grasp sample: fit, close, keep what touches (see :mod:`stages.contacts.grasp`).
 
     Start poses that are no pinch have two fits: the pads placed on the surface by the IK and
@@ -170,7 +180,7 @@ def _grasp_steps(job: _GraspJob, rng: np.random.Generator) -> Generator[Request,
     draw = _start_pose_drawer(job, rng)
     fits: list[_Fit] = []
     heap: list[tuple[int, int]] = []  # (rank, index) of the drawn fits not yet tried
-    solved: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    solved: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     drawn = 0
     while True:
         # the next fit in order is known once no start pose still to draw can precede it
@@ -183,13 +193,13 @@ def _grasp_steps(job: _GraspJob, rng: np.random.Generator) -> Generator[Request,
         if k not in solved:
             known = [e for e in heap if (drawn == tries or e[0] <= rank0) and e[1] not in solved]
             want = [j for _, j in heapq.nsmallest(ahead, known)]
-            sol = yield [(fits[j][0], fits[j][2]) for j in want]
+            sol, sol_pads = yield [(fits[j][0], fits[j][2]) for j in want]
             for row, j in enumerate(want):
-                solved[j] = (sol.wrist[row], sol.q[row])
+                solved[j] = (sol.wrist[row], sol.q[row], sol_pads[row])
             ahead = min(2 * ahead, max(ahead, _AHEAD))
         heapq.heappop(heap)
         fit, direct, held = fits[k]
-        wrist, q_fit = solved.pop(k)
+        wrist, q_fit, pads = solved.pop(k)
         placed, pinch = fit.contact, not fit.contact.all()
         if direct:
             # a pinch's or a flat face's pads go (almost) onto the surface by the IK itself:
@@ -199,9 +209,10 @@ def _grasp_steps(job: _GraspJob, rng: np.random.Generator) -> Generator[Request,
         else:
             # then every placed finger closes along its curl until it first touches
             q, reach, on_tip = _close(scene, acceptor, wrist, q_fit, placed)
+            pads = None  # the closed pads are elsewhere
         need = max(cfg.grasp_fingers[0], PINCH_FINGERS if pinch else 1)
         touched = on_tip  # before the side and pad filters (which only clear fingers)
-        on_tip = _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need)
+        on_tip = _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, pads)
         if on_tip is not None:
             sample = _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
             if not held:
@@ -212,7 +223,9 @@ def _grasp_steps(job: _GraspJob, rng: np.random.Generator) -> Generator[Request,
             if check[0] is None:
                 return sample
     # the last fit tried makes the sample: its fingers filtered in full
-    on_tip = _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, full=True)
+    on_tip = _touching(
+        cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, pads, full=True
+    )
     if pinch:  # a thumb and one finger pinching a thin object pivot it out: no grasp
         on_tip[:thumb] = False  # (rejected as no_opposition)
     return _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
@@ -290,13 +303,14 @@ def _close(scene, acceptor, wrist, q, placed):
     return q, reach, on_tip
 
 
-def _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, full=False):
+def _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, pads=None, full=False):
     """The fingers that touch on a squeezable wall inside their pad region (:func:`_on_side`,
     :meth:`stages.contacts.acceptance.Acceptor.on_pad`), of those that ``touched`` (F,).
 
     A grasp needs the thumb and at least ``need`` fingers; each filter only clears fingers, so
     once they cannot be met the rest is skipped and None returned (unless ``full``): the
     sample's result is the same, it only needs the full filtering of the fit it ends with.
+    ``pads``: the pads' centres at (wrist, q) where already known (a direct fit's).
     """
     thumb = len(touched) - 1
 
@@ -305,7 +319,7 @@ def _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, ful
 
     if not (full or enough(touched)):
         return None
-    on_tip = touched & _on_side(cfg, scene, surface, wrist, q, pinch=pinch)
+    on_tip = touched & _on_side(cfg, scene, surface, wrist, q, pinch, pads)
     if not (full or enough(on_tip)):
         return None
     acceptor.set(wrist, q)
@@ -315,11 +329,12 @@ def _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, ful
     return on_tip if full or enough(on_tip) else None
 
 
-def _on_side(cfg, scene, surface, wrist, q, pinch: bool) -> np.ndarray:
+def _on_side(cfg, scene, surface, wrist, q, pinch: bool, pads=None) -> np.ndarray:
     """Whether each pad's nearest surface point is on a squeezable wall (a pinch: also the
-    shoulders).  # (F,)"""
-    pads, _ = pad_frames(cfg.hand, wrist[None], q[None])
-    near = surface.nearest(pads[0] - scene.object_rest_pose[:3])
+    shoulders); ``pads``: the pads' centres at (wrist, q) where already known.  # (F,)"""
+    if pads is None:
+        pads = pad_frames(cfg.hand, wrist[None], q[None])[0][0]
+    near = surface.nearest(pads - scene.object_rest_pose[:3])
     return squeezable(near.normal, PINCH_UP) if pinch else squeezable(near.normal)
 
 

@@ -8,7 +8,7 @@ from stages.contacts.acceptance import Acceptor
 from stages.contacts.chunk import WorkItem, run_chunk
 from stages.contacts.config import ContactsConfig
 from stages.contacts.grasp_sampler import min_rank, sample_grasps
-from stages.contacts.sampling import _flat_axes, _grasp_start_pose
+from stages.contacts.sampling import _flat_axes, _grasp_start_pose, pad_frames
 from stages.sim.scene_config import scene_from_config
 from stages.sim.surface import ObjectSurface
 
@@ -112,3 +112,18 @@ def test_touching_skips_only_fits_that_cannot_grasp(mug_xml):
                 assert np.array_equal(quick, want)
             results.add(grasps)
     assert results == {True, False}
+
+
+def test_pad_frames_rows_do_not_depend_on_their_batch(can_xml):
+    """The sampler filters a directly placed fit at the pad centres computed for its whole IK
+    batch: each row must be the one computed alone."""
+    cfg, scene, _ = _context(can_xml)
+    rng = np.random.default_rng(0)
+    n_j = len(scene.hand.finger_joints)
+    wrist = rng.uniform(-1, 1, (37, 6)) * np.array([0.05, 0.05, 0.05, 0.6, 0.6, 0.6])
+    q = rng.uniform(-0.3, 1.2, (37, n_j))
+    pads, normals = pad_frames(cfg.hand, wrist, q)
+    for b in range(0, 37, 5):
+        one, one_n = pad_frames(cfg.hand, wrist[b : b + 1], q[b : b + 1])
+        assert np.array_equal(one[0], pads[b]) and np.array_equal(one_n[0], normals[b])
+    assert len({round(float(x), 6) for x in pads[:, 0, 0]}) > 30  # the rows differ
