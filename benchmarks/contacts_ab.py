@@ -1,8 +1,8 @@
 """Benchmark: the contacts stage's CPU per sample, this tree against a baseline source tree.
 
 Runs the same chunks (procedural objects x modes, one chunk of ``--samples`` samples each) with
-both trees' code, alternating baseline / this tree per chunk so that both see the same load,
-each in a child process of its own (``python -c`` with the tree first on ``sys.path``; only
+both trees' code, in two child processes side by side (one per tree, so that both see the same
+load on a shared machine; ``python -c`` with the tree first on ``sys.path``; only
 ``stages.contacts.chunk.run_chunk`` and the contacts config are used, which both trees have).
 A chunk's CPU time (``time.process_time`` around ``run_chunk``; the object's scene is built
 before the timing) is per sample; the rows of both trees are compared (the cut is meant to
@@ -12,6 +12,7 @@ copies).
 
     git archive main | tar -x -C /tmp/main_src      # a baseline tree (or a git worktree)
     python -m benchmarks.contacts_ab --baseline /tmp/main_src [--samples 32] [--objects ...]
+        [--modes push grasp hold] [--decompose data/decompose]
 """
 
 from __future__ import annotations
@@ -37,32 +38,39 @@ for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[v] = "1"
 from stages.contacts.chunk import WorkItem, object_context, run_chunk
 from stages.contacts.config import ContactsConfig
-name, xml, mode, n, out = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
+with open(sys.argv[1], "rb") as f:
+    chunks, n = pickle.load(f)
 cfg = ContactsConfig(push_samples=n, grasp_samples=n, hold_samples=n)
-object_context(cfg, xml)
-t = time.process_time()
-res = run_chunk(cfg, WorkItem(name, xml, mode, 0, n, 0))
-dt = time.process_time() - t
-with open(out, "wb") as f:
-    pickle.dump((dt, res.rows, res.rejected), f)
+out = []
+for name, xml, mode in chunks:
+    object_context(cfg, xml)
+    t = time.process_time()
+    res = run_chunk(cfg, WorkItem(name, xml, mode, 0, n, 0))
+    out.append((time.process_time() - t, res.rows, res.rejected))
+with open(sys.argv[2], "wb") as f:
+    pickle.dump(out, f)
 """
 
 
-def _run(tree: Path, args: list[str], out: Path):
+def _start(tree: Path, job: Path, out: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
-    subprocess.run([sys.executable, "-c", CHILD, *args, str(out)], cwd=tree, env=env, check=True)
-    with open(out, "rb") as f:
-        return pickle.load(f)
+    return subprocess.Popen([sys.executable, "-c", CHILD, str(job), str(out)], cwd=tree, env=env)
 
 
-def _objects(names: list[str], tmp: Path) -> dict[str, str]:
-    """This tree's decompose artifact of the procedural objects (the same input for both)."""
+def _objects(names: list[str], tmp: Path, artifact: Path | None) -> dict[str, str]:
+    """The objects of a decompose artifact (``artifact``, or this tree's decompose of the
+    procedural objects in ``tmp``): the same input for both trees."""
     from pipeline.runner import RunSpec, run_stage
     from stages.decompose import stage as _decompose  # noqa: F401  (registers it)
     from stages.decompose.reader import object_dirs
 
-    run_stage(RunSpec("decompose", {"decompose": {"objects": names}}, tmp, ROOT))
-    dirs = object_dirs(sorted((tmp / "decompose").glob("shard-*")))
+    if artifact is None:
+        run_stage(RunSpec("decompose", {"decompose": {"objects": names}}, tmp, ROOT))
+        artifact = tmp / "decompose"
+    dirs = object_dirs(sorted(artifact.glob("shard-*")))
+    missing = sorted(set(names) - set(dirs))
+    if missing:
+        raise SystemExit(f"decompose artifact {str(artifact)!r} lacks objects {missing}")
     return {k: str(dirs[k] / "object.xml") for k in sorted(dirs) if k in names}
 
 
@@ -72,6 +80,9 @@ def main() -> int:
     parser.add_argument("--samples", type=int, default=32, help="samples per object and mode")
     parser.add_argument("--objects", nargs="*", default=OBJECTS)
     parser.add_argument("--modes", nargs="*", default=["push", "grasp", "hold"])
+    parser.add_argument(
+        "--decompose", type=Path, help="an existing decompose artifact (default: decompose here)"
+    )
     args = parser.parse_args()
     base = args.baseline.resolve()
     if not (base / "stages" / "contacts" / "chunk.py").is_file():
@@ -83,24 +94,32 @@ def main() -> int:
     count, accepted, identical = Counter(), Counter(), True
     print("object       mode   base CPU-s/sample  this CPU-s/sample  speed-up  accepted  same rows")
     with tempfile.TemporaryDirectory() as tmp:
-        xmls = _objects(list(args.objects), Path(tmp))
-        out = Path(tmp) / "chunk.pkl"
-        for name, xml in xmls.items():
-            for mode in args.modes:
-                argv = [name, xml, mode, str(n)]
-                tb, rows_b, rej_b = _run(base, argv, out)
-                tn, rows_n, rej_n = _run(ROOT, argv, out)
-                same = rej_b == rej_n and all(np.array_equal(rows_b[k], rows_n[k]) for k in rows_b)
-                identical &= same
-                cpu["base"][mode] += tb
-                cpu["new"][mode] += tn
-                count[mode] += n
-                accepted[mode] += len(rows_n["config_id"])
-                print(
-                    f"{name:12s} {mode:5s}  {tb / n:17.4f}  {tn / n:17.4f}  {tb / tn:7.2f}x  "
-                    f"{len(rows_n['config_id']):4d}/{n:<4d} {'yes' if same else 'NO':>9s}",
-                    flush=True,
-                )
+        xmls = _objects(list(args.objects), Path(tmp), args.decompose)
+        chunks = [(name, xml, mode) for name, xml in xmls.items() for mode in args.modes]
+        job = Path(tmp) / "job.pkl"
+        with open(job, "wb") as f:
+            pickle.dump((chunks, n), f)
+        outs = {tree: Path(tmp) / f"{tree}.pkl" for tree in ("base", "new")}
+        procs = [_start(t, job, outs[k]) for k, t in (("base", base), ("new", ROOT))]
+        if any(p.wait() != 0 for p in procs):
+            raise SystemExit("a child run failed (its traceback is above)")
+        results = {}
+        for tree, path in outs.items():
+            with open(path, "rb") as f:
+                results[tree] = pickle.load(f)
+    for (name, _, mode), (tb, rows_b, rej_b), (tn, rows_n, rej_n) in zip(
+        chunks, results["base"], results["new"], strict=True
+    ):
+        same = rej_b == rej_n and all(np.array_equal(rows_b[k], rows_n[k]) for k in rows_b)
+        identical &= same
+        cpu["base"][mode] += tb
+        cpu["new"][mode] += tn
+        count[mode] += n
+        accepted[mode] += len(rows_n["config_id"])
+        print(
+            f"{name:12s} {mode:5s}  {tb / n:17.4f}  {tn / n:17.4f}  {tb / tn:7.2f}x  "
+            f"{len(rows_n['config_id']):4d}/{n:<4d} {'yes' if same else 'NO':>9s}"
+        )
     _projection(cpu, count, accepted, identical)
     return 0
 
