@@ -50,6 +50,7 @@ __all__ = [
     "SHAPES",
     "GraspLayout",
     "SeedGrasp",
+    "hand_layout",
     "seed_configs",
     "seed_grasps",
     "shape_size",
@@ -102,6 +103,36 @@ class GraspLayout(NamedTuple):
     guide: tuple[float, ...] = (0.0,) * 5
     guide_out: float = 0.012
     guide_up: float = 0.025
+
+
+_ROLE_FIELDS = ("azimuth", "height", "along", "side", "weight", "orient", "guide")
+"""Layout fields with one value per finger role (ff, mf, rf, lf, th)."""
+
+
+def hand_layout(layout: GraspLayout, hand, name: str = "") -> GraspLayout:
+    """``layout`` with its per-finger values in the hand's finger order, by role: the hand's
+    thumb (``hand.thumb``, wherever it is listed) takes the layout's thumb values, the other
+    fingers the layout's finger values in order (a fifth non-thumb finger repeats the
+    little finger's); then the hand spec's overrides of layout ``name`` (``seeds`` in its
+    hand.yaml, already in finger order).
+
+    Raises:
+        ValueError: the spec overrides a layout that :data:`LAYOUTS` does not have.
+    """
+    for key in hand.seeds:
+        if key not in LAYOUTS:
+            raise ValueError(
+                f"hand spec {hand.name}: seeds.{key} is not a seed layout; layouts: "
+                f"{sorted(LAYOUTS)}"
+            )
+    thumb = hand.thumb_index
+    rows, k = [], 0
+    for i in range(len(hand.fingers)):
+        rows.append(4 if i == thumb else min(k, 3))
+        k += i != thumb
+    values = {f: tuple(float(getattr(layout, f)[r]) for r in rows) for f in _ROLE_FIELDS}
+    values.update(hand.seeds.get(name, {}))
+    return layout._replace(**values)
 
 
 _FAN = (0.85, 0.28, -0.28, -0.85, np.pi - 0.35)
@@ -201,6 +232,7 @@ def seed_grasps(
     standoff: float = 0.002,
     centre_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
     layout: GraspLayout | None = None,
+    layout_name: str = "",
 ) -> SeedGrasp:
     """Solve ``count`` randomised grasps of the scene's object.
 
@@ -213,17 +245,22 @@ def seed_grasps(
         rng: random generator (placement jitter).
         standoff: distance of the pad centres from the surface along the normal [m].
         centre_offset: centre of the grasped shape in the object frame [m].  # (3,)
-        layout: the pad layout; the shape's default (:data:`LAYOUTS`) if None.
+        layout: the pad layout, per finger role (:func:`hand_layout` puts it into the hand's
+            finger order); the shape's default (:data:`LAYOUTS`) if None.
+        layout_name: the :data:`LAYOUTS` name whose hand-spec overrides (``seeds``) apply
+            ("": none; the shape's name when ``layout`` is None).
 
     Returns:
         The solved grasps (not filtered: callers check ``tip_error``).
     """
     if shape not in SHAPES:
         raise ValueError(f"shape must be one of {SHAPES}, got {shape!r}")
-    layout = LAYOUTS[shape] if layout is None else layout
+    if layout is None:
+        layout, layout_name = LAYOUTS[shape], layout_name or shape
     if layout.shape != shape:
         raise ValueError(f"layout is for shape {layout.shape!r}, not {shape!r}")
     model, hand = scene.model, scene.hand
+    layout = hand_layout(layout, hand, layout_name)
     n_f = len(hand.fingers)
     points, normals = _pad_surface(layout, size, count, rng, n_f)
     points = points + np.asarray(centre_offset)
@@ -353,9 +390,16 @@ def seed_configs(cfg, objects: Mapping[str, Path], scene_cfg, only=None) -> dict
         scene = skill_scene(scene_cfg, str(d / "object.xml"))
         size = shape_size(skill.seed_shape, extents)
         rng = item_rng(cfg.seed, 2**40 + k)
-        layout = LAYOUTS[skill.seed_layout or skill.seed_shape]
+        name_of_layout = skill.seed_layout or skill.seed_shape
         g = seed_grasps(
-            scene, skill.seed_shape, size, cfg.max_attempts, rng, standoff=0.006, layout=layout
+            scene,
+            skill.seed_shape,
+            size,
+            cfg.max_attempts,
+            rng,
+            standoff=0.006,
+            layout=LAYOUTS[name_of_layout],
+            layout_name=name_of_layout,
         )
         ids = np.arange(cfg.max_attempts)
         out[skill.object_id] = GraspConfigs(ids, g.hand_q, g.object_pose, g.in_contact)

@@ -154,19 +154,23 @@ class GraspOutcome(NamedTuple):
     forces: np.ndarray
 
 
-def _ramp(scene, data, start, end, seconds):
+def _ramp(scene, data, start, end, seconds, on_step=None):
     steps = max(1, int(round(seconds / scene.model.opt.timestep)))
     for k in range(1, steps + 1):
         s = k / steps
         s = s * s * (3.0 - 2.0 * s)  # smoothstep: zero velocity at both ends
         scene.set_action(data, (1.0 - s) * start + s * end)
         mujoco.mj_step(scene.model, data)
+        if on_step is not None:
+            on_step(data)
 
 
-def _hold(scene, data, action, seconds):
+def _hold(scene, data, action, seconds, on_step=None):
     scene.set_action(data, action)
     for _ in range(max(0, int(round(seconds / scene.model.opt.timestep)))):
         mujoco.mj_step(scene.model, data)
+        if on_step is not None:
+            on_step(data)
 
 
 def execute_grasp(
@@ -178,6 +182,7 @@ def execute_grasp(
     fmap: FingerMap,
     start_pose: np.ndarray | None = None,
     free: np.ndarray | None = None,
+    on_step=None,
 ) -> GraspOutcome:
     """Run approach, close and squeeze, lift, tilt and hold from a grasp configuration.
 
@@ -191,6 +196,8 @@ def execute_grasp(
         start_pose: the object's start pose (x, y, z, qw, qx, qy, qz); resting if None.
         free: fingers the grasp does not place (F,); with ``phases.wrap_free_fingers`` their
             targets become the neutral pose (:func:`wrap_targets`). None: all placed.
+        on_step: called with ``data`` after every simulation step (e.g. an MCAP recorder of
+            a grasp); it must not change ``data``.
 
     Returns:
         The outcome; on rejection ``reason`` is one of "start_penetration",
@@ -210,24 +217,24 @@ def execute_grasp(
     scene.reset(data, q=_finger_q(scene, data, start), wrist=start[:6], object_pose=start_pose)
     if data.ncon and min(data.contact[i].dist for i in range(data.ncon)) < -phases.max_start_depth:
         return GraspOutcome(False, "start_penetration", grasp, np.zeros(fmap.n_fingers))
-    _ramp(scene, data, start, preshape, phases.approach_seconds)
+    _ramp(scene, data, start, preshape, phases.approach_seconds, on_step)
     squeezed = squeeze_targets(scene, grasp, preshape, phases.squeeze, curl)
-    _ramp(scene, data, preshape, squeezed, phases.close_seconds)
-    _hold(scene, data, squeezed, phases.settle_seconds)
+    _ramp(scene, data, preshape, squeezed, phases.close_seconds, on_step)
+    _hold(scene, data, squeezed, phases.settle_seconds, on_step)
     forces = finger_forces(scene, data, fmap)
     if int(np.sum(forces > phases.contact_force)) < phases.min_fingers:
         return GraspOutcome(False, "too_few_contacts", squeezed, forces)
     z0 = object_pose(scene, data)[2]
     lifted = squeezed.copy()
     lifted[2] += skill.lift_height
-    _ramp(scene, data, squeezed, lifted, phases.lift_seconds)
+    _ramp(scene, data, squeezed, lifted, phases.lift_seconds, on_step)
     final = lifted
     if skill.tilt != 0.0:
         final = lifted.copy()
         final[3] += skill.tilt
-        _ramp(scene, data, lifted, final, phases.tilt_seconds)
+        _ramp(scene, data, lifted, final, phases.tilt_seconds, on_step)
     before = object_pose(scene, data)
-    _hold(scene, data, final, phases.hold_seconds)
+    _hold(scene, data, final, phases.hold_seconds, on_step)
     after = object_pose(scene, data)
     forces = finger_forces(scene, data, fmap)
     if not np.all(np.isfinite(data.qpos)) or data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:

@@ -26,6 +26,7 @@ __all__ = [
     "HandFile",
     "MountEntry",
     "PosesEntry",
+    "SeedEntry",
     "WristEntry",
     "read_hand_file",
 ]
@@ -127,6 +128,18 @@ class ControlEntry(Validated, section="control", error=HandSpecError):
 
 
 @dataclass(frozen=True)
+class SeedEntry(Validated, section="seeds", error=HandSpecError):
+    """A hand.yaml's override of one IK seed layout (``seeds.<layout>``,
+    :data:`stages.held_states.seed_grasps.LAYOUTS`): per finger, in the spec's finger order,
+    where its pad goes; an empty list keeps the layout's value."""
+
+    height: tuple[float, ...] = param(
+        (), "Pad height per finger (the layout's units: elevation or fraction of half height)."
+    )
+    azimuth: tuple[float, ...] = param((), "Pad azimuth per finger about the shape's axis [rad].")
+
+
+@dataclass(frozen=True)
 class HandFile(Validated, section="hand", error=HandSpecError):
     """The schema of a hand.yaml (checked by :func:`pipeline.schema.build_config`)."""
 
@@ -145,6 +158,9 @@ class HandFile(Validated, section="hand", error=HandSpecError):
     poses: PosesEntry = param(PosesEntry(), "Open and neutral poses.")
     pad: PadSpec = param(PadSpec(), "Tactile pad geometry.")
     control: ControlEntry = param(ControlEntry(), "Finger actuator gain factors.")
+    seeds: dict[str, SeedEntry] = param(
+        {}, "Per IK seed layout name: where this hand's pads go (overrides; see SeedEntry)."
+    )
 
     def check(self) -> None:
         names = [f.name for f in self.fingers]
@@ -162,6 +178,14 @@ class HandFile(Validated, section="hand", error=HandSpecError):
                 f"thumb: {self.thumb!r} must be the last finger listed (the stages keep the "
                 f"thumb last); fingers: {names}"
             )
+        for key, entry in self.seeds.items():
+            for field_name in ("height", "azimuth"):
+                values = getattr(entry, field_name)
+                if values and len(values) != len(names):
+                    raise HandSpecError(
+                        f"seeds.{key}.{field_name}: one value per finger ({names}), got "
+                        f"{len(values)}"
+                    )
         joints = [j for f in self.fingers for j in f.joints]
         if len(set(joints)) != len(joints):
             raise HandSpecError(f"a joint is listed under two fingers: {joints}")
@@ -181,6 +205,7 @@ def read_hand_file(path: Path, where: str) -> HandFile:
         "poses",
         "pad",
         "control",
+        "seeds",
     }  # an empty section (null) takes the defaults
     raw = {k: v for k, v in raw.items() if not (k in optional and v is None)}
     try:

@@ -333,4 +333,8 @@ def load_hand_spec(path_or_name: str | Path) -> HandSpec:
         thumb=hand.thumb,
         added_sites=_added_sites(hand),
         gain_scale=(hand.control.kp_scale, hand.control.force_scale),
+        seeds={
+            key: {k: tuple(v) for k, v in (("height", e.height), ("azimuth", e.azimuth)) if v}
+            for key, e in hand.seeds.items()
+        },
     )

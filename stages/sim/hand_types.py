@@ -134,6 +134,8 @@ class HandSpec:
         thumb: name of the thumb (the last finger; "" on construction: the last finger).
         added_sites: (site, body, pos, quat) of the pad sites the spec adds to its MJCF.
         gain_scale: (kp, force limit) factors on the finger actuators (the spec's ``control``).
+        seeds: IK seed layout name -> {"height" | "azimuth": per-finger values in finger
+            order}: the spec's overrides of where its pads go (``seeds`` in the hand.yaml).
     """
 
     name: str
@@ -154,6 +156,7 @@ class HandSpec:
     thumb: str = ""
     added_sites: tuple = ()
     gain_scale: tuple[float, float] = (1.0, 1.0)
+    seeds: dict[str, dict[str, tuple[float, ...]]] = field(default_factory=dict, hash=False)
 
     def __post_init__(self):
         if not self.thumb:
@@ -246,7 +249,7 @@ class HandSpec:
 
     @property
     def thumb_index(self) -> int:
-        """Index of the thumb in finger order (validated to be the last finger)."""
+        """Index of the thumb (``thumb``, the spec names it) in finger order."""
         return self.finger_index(self.thumb)
 
     def finger_index(self, finger: str) -> int:

@@ -63,3 +63,11 @@ control:
   # force limits 1 N m): scaled to hold what the stages grasp
   kp_scale: 3.0
   force_scale: 2.0
+seeds:
+  # PickCan's IK seeds ("can" layout) with the pads higher on the can (fractions of its half
+  # height, finger order): with the layout's 0.3 the can swings 30-36 deg about the thumb-little
+  # finger pinch while lifting (Menagerie's J1+J2 share one tendon, so a pad pushed back curls the
+  # distal link in and the first and middle fingers, which resist the swing, press 0.5-4 N
+  # against dexforge's 3-14 N) and 13/16 lifts fail; at 0.6 the distal links close over the
+  # upper rim and the can rises with the hand
+  can: {height: [0.6, 0.6, 0.6, 0.4, 0.6]}
