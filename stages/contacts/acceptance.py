@@ -321,7 +321,7 @@ class Acceptor:
         if mode == "push" and np.any(normal[contact, 2] > _SIDE_NZ):
             return "not_side", None
         if mode in GRASP_MODES:
-            thumb = len(contact) - 1
+            thumb = self.scene.hand.thumb_index
             fingers = contact.copy()
             fingers[thumb] = False
             if not fingers.any():

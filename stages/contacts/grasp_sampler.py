@@ -166,7 +166,7 @@ def _grasp_steps(job: _GraspJob, rng: np.random.Generator) -> Generator[Request,
     """
     cfg, scene, surface, acceptor = job.cfg, job.scene, job.surface, job.acceptor
     tries, rank0, ahead = job.tries, job.rank0, job.ahead
-    thumb = len(scene.hand.fingers) - 1
+    thumb = scene.hand.thumb_index
     draw = _start_pose_drawer(job, rng)
     fits: list[_Fit] = []
     heap: list[tuple[int, int]] = []  # (rank, index) of the drawn fits not yet tried
@@ -214,7 +214,7 @@ def _grasp_steps(job: _GraspJob, rng: np.random.Generator) -> Generator[Request,
     # the last fit tried makes the sample: its fingers filtered in full
     on_tip = _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, full=True)
     if pinch:  # a thumb and one finger pinching a thin object pivot it out: no grasp
-        on_tip[:thumb] = False  # (rejected as no_opposition)
+        on_tip[np.arange(len(on_tip)) != thumb] = False  # (rejected as no_opposition)
     return _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip)
 
 
@@ -298,10 +298,10 @@ def _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, ful
     once they cannot be met the rest is skipped and None returned (unless ``full``): the
     sample's result is the same, it only needs the full filtering of the fit it ends with.
     """
-    thumb = len(touched) - 1
+    thumb = scene.hand.thumb_index
 
     def enough(t) -> bool:
-        return bool(t[thumb]) and int(t[:thumb].sum()) >= need
+        return bool(t[thumb]) and int(t.sum()) - 1 >= need
 
     if not (full or enough(touched)):
         return None
@@ -331,9 +331,9 @@ def _grasp_sample(cfg, scene, acceptor, wrist, q, q_fit, reach, on_tip) -> Sampl
     where the held_states stage wraps it on) or opens where that pose is not clear."""
     spec = scene.hand
     n_f = len(spec.fingers)
-    thumb = n_f - 1
+    thumb = spec.thumb_index
     q = q.copy()
-    fingers = np.flatnonzero(on_tip[:thumb])
+    fingers = np.flatnonzero(on_tip & (np.arange(n_f) != thumb))
     fingers = fingers[np.argsort(reach[fingers], kind="stable")][: cfg.grasp_fingers[1]]
     contact = np.zeros(n_f, dtype=bool)
     contact[fingers] = True

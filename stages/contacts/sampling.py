@@ -63,6 +63,16 @@ def _frame(u: np.ndarray, phi: float) -> np.ndarray:
     return np.stack([f, s, -n], axis=1)
 
 
+@lru_cache(maxsize=16)
+def _model_order(hand: str) -> np.ndarray:
+    """Columns of spec.finger_joints in the model's joint order (the IK problems' order; the
+    spec may list the fingers otherwise, e.g. its thumb first).  # (J,)"""
+    scene = hand_scene(hand)
+    model = scene.model
+    adr = [model.jnt_qposadr[model.joint(j).id] for j in scene.hand.finger_joints]
+    return np.argsort(adr, kind="stable")
+
+
 def _all_fingers(hand: str):
     spec = hand_scene(hand).hand
     return ik_problem(hand, tuple(range(len(spec.fingers))), 0.02, 1.0, 1.0, 1.0, 0.0)
@@ -80,7 +90,7 @@ def pad_frames(hand: str, wrist: np.ndarray, q: np.ndarray) -> tuple[np.ndarray,
         Pad centres (B, F, 3) [m] and unit normals (B, F, 3).
     """
     problem = _all_fingers(hand)
-    pts = forward_points(problem, np.concatenate([wrist, q], axis=1))
+    pts = forward_points(problem, np.concatenate([wrist, q[:, _model_order(hand)]], axis=1))
     n_f = problem.n_targets // 2
     centre, behind = pts[:, 0 : 2 * n_f : 2], pts[:, 1 : 2 * n_f : 2]
     return centre, (centre - behind) / 0.02
@@ -132,12 +142,13 @@ def _grasp_start_pose(cfg, scene, surface, rng, axes):
     """
     spec = scene.hand
     n_f = len(spec.fingers)
-    thumb = n_f - 1
+    thumb = spec.thumb_index
+    others = np.flatnonzero(np.arange(n_f) != thumb)  # the fingers, thumb excluded
     obj_pos = scene.object_rest_pose[:3]
     site = grasp_site(surface, rng, axes)
     placed = np.ones(n_f, dtype=bool)
     if site.thumb_depth + site.finger_depth < PINCH_WIDTH:
-        placed[2:thumb] = False  # a pinch: thumb, index and middle, on the upper shoulders
+        placed[others[2:]] = False  # a pinch: thumb, index and middle, on the upper shoulders
         lo, hi = surface.bbox
         centre = site.centre.copy()
         centre[2] = 0.5 * (lo[2] + hi[2]) + 0.5 * (hi[2] - lo[2]) * np.sin(PINCH_ELEVATION)
@@ -149,7 +160,9 @@ def _grasp_start_pose(cfg, scene, surface, rng, axes):
     local = _neutral_pads(cfg.hand) - scene.hand_pos  # wrist frame, x along the fingers, y
     # toward the thumb
     across = np.cross(site.a, [0.0, 0.0, 1.0])  # hand y when the fingers point along -a
-    point, normal = site_targets(surface, site, across, local[:thumb, 1], placed[:thumb])
+    point, normal = site_targets(surface, site, across, local[others, 1], placed[others])
+    order = np.argsort(np.r_[others, thumb])  # site_targets lists the thumb last
+    point, normal = point[order], normal[order]
     goal = point + GRASP_STANDOFFS[0] * normal + obj_pos
     rot, pos = fit_pose(local[placed], goal[placed])
     twist = rng.normal(0.0, GRASP_TWIST)  # [rad] palm tilt about the grasp axis

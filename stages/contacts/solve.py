@@ -66,9 +66,12 @@ def targets_for(cfg, sample: Sample, fingers: np.ndarray) -> np.ndarray:
     return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
 
 
-def _dof_columns(spec, fingers) -> np.ndarray:
-    """Finger-joint columns (spec.finger_joints order) of the fingers, problem dof order."""
-    return np.concatenate([spec.finger_joint_indices(spec.fingers[i].name) for i in fingers])
+def _dof_columns(spec, fingers, model) -> np.ndarray:
+    """Finger-joint columns (spec.finger_joints order) of the fingers, problem dof order (the
+    model's joint order, which need not be the spec's finger order: a thumb listed first)."""
+    cols = np.concatenate([spec.finger_joint_indices(spec.fingers[i].name) for i in fingers])
+    adr = [model.jnt_qposadr[model.joint(spec.finger_joints[c]).id] for c in cols]
+    return cols[np.argsort(adr, kind="stable")]
 
 
 def solve_samples(cfg, samples: Sequence[Sample], solver: str | None = None) -> Solution:
@@ -96,7 +99,7 @@ def solve_samples(cfg, samples: Sequence[Sample], solver: str | None = None) -> 
     for b, s in enumerate(samples):
         fingers = np.flatnonzero(s.contact)
         problem = problem_for(cfg, s.contact)
-        cols = _dof_columns(spec, fingers)
+        cols = _dof_columns(spec, fingers, problem.model)
         q0 = np.concatenate([wrist[b], q[b, cols]])
         ref = problem.posture_reference.copy()
         ref[:6] = wrist[b]
@@ -122,16 +125,16 @@ def _solve_batched(cfg, spec, samples, wrist, q, residual, iterations) -> None:
     n, n_f = len(samples), len(spec.fingers)
     every = np.arange(n_f)
     problem = problem_for(cfg, np.ones(n_f, dtype=bool))
-    cols = _dof_columns(spec, every)
+    cols = _dof_columns(spec, every, problem.model)
     contact = np.stack([s.contact for s in samples])  # (B, F)
     q0 = np.concatenate([wrist, q[:, cols]], axis=1)
     ref = np.tile(problem.posture_reference, (n, 1))
     ref[:, :6] = wrist
     targets = np.stack([targets_for(cfg, s, every) for s in samples])  # (B, 2F, 3)
     weights = np.tile(problem.target_weights, (n, 1)) * np.repeat(contact, 2, axis=1)
-    finger_of_col = np.concatenate(
-        [np.full(len(spec.fingers[i].joints), i) for i in every]
-    )  # finger of each finger dof, problem order
+    finger_of_col = np.concatenate([np.full(len(spec.fingers[i].joints), i) for i in every])[
+        cols
+    ]  # finger of each finger dof, problem order
     dof_mask = np.concatenate([np.ones((n, 6), bool), contact[:, finger_of_col]], axis=1)
     pad = np.arange(2 * n_f) % 2 == 0
     res = solve_batched(

@@ -103,7 +103,7 @@ def ik_problem(
         wrist_rot_weight: posture weight of the wrist hinges toward the sampled wrist [1/rad].
         finger_posture_weight: posture weight of the optimised finger joints toward the
             neutral pose [1/rad].
-        thumb_posture_weight: the same for the thumb's joints (the last finger); None:
+        thumb_posture_weight: the same for the thumb's joints (the spec's thumb); None:
             ``finger_posture_weight``.
 
     Returns:
@@ -131,7 +131,7 @@ def ik_problem(
     wrist_w = dict(zip(wrist_names, [wrist_weight] * 3 + [wrist_rot_weight] * 3, strict=True))
     finger_w = {j: finger_posture_weight for j in spec.finger_joints}
     if thumb_posture_weight is not None:
-        finger_w.update({j: thumb_posture_weight for j in spec.fingers[-1].joints})
+        finger_w.update({j: thumb_posture_weight for j in spec.fingers[spec.thumb_index].joints})
     posture = np.array([wrist_w.get(j, finger_w.get(j, finger_posture_weight)) for j in names])
     return IKProblem(
         model=model,

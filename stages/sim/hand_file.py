@@ -149,8 +149,8 @@ class HandFile(Validated, section="hand", error=HandSpecError):
     palm_body: str = required("The palm body.")
     fingers: tuple[FingerEntry, ...] = required("Fingers in tactile-field and action order.")
     thumb: str = required(
-        "Name of the thumb: the finger the others oppose (grasp modes, contact normals). The "
-        "stages keep the thumb last in the finger order, so it must be the last finger listed."
+        "Name of the thumb: the finger the others oppose (grasp modes, contact normals, IK "
+        "seed layouts); any finger of the list."
     )
     side: str = param("right", "Which hand.", choices=("right", "left"))
     wrist: WristEntry = param(WristEntry(), "The MJCF's own wrist, if any.")
@@ -173,11 +173,6 @@ class HandFile(Validated, section="hand", error=HandSpecError):
             raise HandSpecError(f"finger names must be unique, got {names}")
         if self.thumb not in names:
             raise HandSpecError(f"thumb: {self.thumb!r} is not a finger; fingers: {names}")
-        if names[-1] != self.thumb:
-            raise HandSpecError(
-                f"thumb: {self.thumb!r} must be the last finger listed (the stages keep the "
-                f"thumb last); fingers: {names}"
-            )
         for key, entry in self.seeds.items():
             for field_name in ("height", "azimuth"):
                 values = getattr(entry, field_name)

@@ -131,7 +131,7 @@ class HandSpec:
             ``finger_joints``, coefficient) pairs whose weighted sum is its target: a joint
             actuator drives one joint with coefficient 1, a fixed-tendon actuator (Menagerie's
             Shadow Hand couples J1 + J2 of four fingers) the tendon's joints with its coefficients.
-        thumb: name of the thumb (the last finger; "" on construction: the last finger).
+        thumb: name of the thumb, any finger ("" on construction: the last finger).
         added_sites: (site, body, pos, quat) of the pad sites the spec adds to its MJCF.
         gain_scale: (kp, force limit) factors on the finger actuators (the spec's ``control``).
         seeds: IK seed layout name -> {"height" | "azimuth": per-finger values in finger

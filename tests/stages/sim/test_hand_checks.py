@@ -30,7 +30,6 @@ def _fingers(name: str = "dexforge_left") -> list[dict]:
     ("changes", "message"),
     [
         ({"thumb": "thumb"}, "thumb: 'thumb' is not a finger; fingers: ['ff', 'mf'"),
-        ({"fingers": _fingers()[::-1]}, "thumb: 'th' must be the last finger listed"),
         ({"fingers": _fingers()[:2] + _fingers()}, "fingers: a hand needs 1 to 6 fingers"),
     ],
 )
@@ -45,6 +44,8 @@ def test_the_thumb_is_named_not_positional(tmp_path):
     fingers[-1]["name"] = "pollex"
     spec = load_hand_spec(_spec(tmp_path, fingers=fingers, thumb="pollex"))
     assert spec.thumb == "pollex" and spec.thumb_index == 4
+    first = load_hand_spec(_spec(tmp_path, fingers=_fingers()[4:] + _fingers()[:4]))
+    assert first.finger_names[0] == "th" and first.thumb_index == 0  # any place in the list
     assert load_hand_spec("dexforge_right").thumb == "th"
 
 
