@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+import yaml
 
 import stages.release.stage  # noqa: F401  (registers the stages)
 import stages.synthesize.stage  # noqa: F401
@@ -67,6 +68,24 @@ def test_seed_layouts_follow_the_named_thumb(tmp_path):
     assert hand_layout(can, first).side[0] == -1.0  # the thumb's side of a lying stick
     assert hand_layout(can, four).azimuth == (*can.azimuth[:3], can.azimuth[4])
     assert hand_layout(can, four).weight == (*can.weight[:3], can.weight[4])
+
+
+def test_a_spec_overrides_a_seed_layout_per_finger(tmp_path):
+    """``seeds.<layout>`` replaces the layout's values in the spec's finger order (after the
+    role mapping); a layout name the seeds do not know is a one-line error."""
+    path = thumb_first_hand(tmp_path)
+    raw = yaml.safe_load(path.read_text())
+    raw["seeds"] = {"can": {"height": [0.6, 0.1, 0.2, 0.3, 0.4]}}
+    path.write_text(yaml.safe_dump(raw))
+    spec = load_hand_spec(path)
+    can = hand_layout(LAYOUTS["can"], spec, "can")
+    assert can.height == (0.6, 0.1, 0.2, 0.3, 0.4) and can.azimuth[0] == LAYOUTS["can"].azimuth[4]
+    assert hand_layout(LAYOUTS["can"], spec, "sphere").height[0] == LAYOUTS["can"].height[4]
+    raw["seeds"] = {"bowl": {"height": [0.5] * 5}}
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ValueError, match="seeds.bowl is not a seed layout; layouts: ") as err:
+        hand_layout(LAYOUTS["can"], load_hand_spec(path), "can")
+    assert "\n" not in str(err.value)
 
 
 @pytest.mark.slow

@@ -31,6 +31,7 @@ def _fingers(name: str = "dexforge_left") -> list[dict]:
     [
         ({"thumb": "thumb"}, "thumb: 'thumb' is not a finger; fingers: ['ff', 'mf'"),
         ({"fingers": _fingers()[:2] + _fingers()}, "fingers: a hand needs 1 to 6 fingers"),
+        ({"seeds": {"can": {"height": [0.5]}}}, "seeds.can.height: one value per finger"),
     ],
 )
 def test_finger_roles_and_count_are_one_line_errors_naming_the_key(tmp_path, changes, message):
