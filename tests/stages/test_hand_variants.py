@@ -111,9 +111,10 @@ def test_a_thumb_first_hand_grasps_and_holds_with_its_thumb(tmp_path):
 
 @pytest.mark.slow
 def test_a_four_finger_hand_runs_every_simulating_stage(tmp_path):
-    """Every stage runs on a four-fingered hand (4-finger tables and tactile field); at these
-    counts it holds no can yet, so release stops with its one-line error (the hold rate of a
-    four-fingered hand is open)."""
+    """Every stage runs on a four-fingered hand: 4-finger contacts tables, synthesize, held
+    states, and release over its 2^4 = 16 finger masks once it holds a can. (It does not yet:
+    of 16 PickCan seeds 9 fail the lift and 7 the disturbance push along x, so release stops
+    with its one-line error; the four-fingered hold rate is open.)"""
     hand = four_finger_hand(tmp_path)
     data = tmp_path / "data"
     sections = fast(_sections(hand, modes=("push", "grasp")))
@@ -131,4 +132,4 @@ def test_a_four_finger_hand_runs_every_simulating_stage(tmp_path):
         masks = set()
         for path in sorted((data / "release").glob("shard-*/trials.parquet")):
             masks |= {r["mask"] for r in pq.read_table(path).to_pylist()}
-        assert len(masks) == 16, sorted(masks)  # release evaluates every one of the 2^4 masks
+        assert len(masks) == 16, sorted(masks)  # release tries every one of the 2^4 masks

@@ -5,6 +5,7 @@ Skipped when ../shared/hands/menagerie_shadow_hand is absent."""
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 import stages.release.stage  # noqa: F401  (registers the stages)
@@ -12,7 +13,6 @@ import stages.synthesize.stage  # noqa: F401
 from pipeline.artifacts import read_manifest
 from pipeline.runner import RunSpec, run_stage
 from stages.contacts.table import read_contacts, read_meta, to_numpy
-from stages.held.states import LibraryError
 from tests.settings import fast
 from tests.stages.shadow_hand import shadow_hand_dir
 
@@ -52,14 +52,12 @@ def test_menagerie_hand_runs_every_simulating_stage(tmp_path, monkeypatch):
     for stage in ("decompose", "contacts", "synthesize", "held_states"):
         run_stage(RunSpec(stage, fast(SECTIONS), data, REPO))
     (held,) = sorted((data / "held_states").glob("shard-*"))
-    if read_manifest(held)["counts"]["states"] == 0:
-        # Menagerie's fingers (3x kp) still lift nothing at these counts (issue 26's open
-        # hold-rate target): release then stops with its one-line error, not a crash
-        with pytest.raises(LibraryError, match="no held state for skill 'PickCan'"):
-            run_stage(RunSpec("release", fast(SECTIONS), data, REPO))
-    else:
-        run_stage(RunSpec("release", fast(SECTIONS), data, REPO))
-        assert any((data / "release").glob("shard-*/manifest.json"))
+    # the spec's own can seeds (seeds.can in its hand.yaml) lift the can: 13/16 at 16 attempts
+    assert read_manifest(held)["counts"]["states"] >= 1
+    run_stage(RunSpec("release", fast(SECTIONS), data, REPO))
+    (release,) = sorted((data / "release").glob("shard-*"))
+    masks = {r["mask"] for r in pq.read_table(release / "trials.parquet").to_pylist()}
+    assert len(masks) == 32  # every 2^5 finger mask tried on a Menagerie held state
     shards = sorted((data / "contacts").glob("shard-*"))
     meta, table = read_meta(shards[0]), read_contacts(shards)
     assert meta["n_action"] == 28 and meta["action_layout"][-1] == "rh_THJ1"
