@@ -26,6 +26,7 @@ __all__ = [
     "HandFile",
     "MountEntry",
     "PosesEntry",
+    "SeedEntry",
     "WristEntry",
     "read_hand_file",
 ]
@@ -127,6 +128,18 @@ class ControlEntry(Validated, section="control", error=HandSpecError):
 
 
 @dataclass(frozen=True)
+class SeedEntry(Validated, section="seeds", error=HandSpecError):
+    """A hand.yaml's override of one IK seed layout (``seeds.<layout>``,
+    :data:`stages.held_states.seed_grasps.LAYOUTS`): per finger, in the spec's finger order,
+    where its pad goes; an empty list keeps the layout's value."""
+
+    height: tuple[float, ...] = param(
+        (), "Pad height per finger (the layout's units: elevation or fraction of half height)."
+    )
+    azimuth: tuple[float, ...] = param((), "Pad azimuth per finger about the shape's axis [rad].")
+
+
+@dataclass(frozen=True)
 class HandFile(Validated, section="hand", error=HandSpecError):
     """The schema of a hand.yaml (checked by :func:`pipeline.schema.build_config`)."""
 
@@ -136,8 +149,8 @@ class HandFile(Validated, section="hand", error=HandSpecError):
     palm_body: str = required("The palm body.")
     fingers: tuple[FingerEntry, ...] = required("Fingers in tactile-field and action order.")
     thumb: str = required(
-        "Name of the thumb: the finger the others oppose (grasp modes, contact normals). The "
-        "stages keep the thumb last in the finger order, so it must be the last finger listed."
+        "Name of the thumb: the finger the others oppose (grasp modes, contact normals, IK "
+        "seed layouts); any finger of the list."
     )
     side: str = param("right", "Which hand.", choices=("right", "left"))
     wrist: WristEntry = param(WristEntry(), "The MJCF's own wrist, if any.")
@@ -145,6 +158,9 @@ class HandFile(Validated, section="hand", error=HandSpecError):
     poses: PosesEntry = param(PosesEntry(), "Open and neutral poses.")
     pad: PadSpec = param(PadSpec(), "Tactile pad geometry.")
     control: ControlEntry = param(ControlEntry(), "Finger actuator gain factors.")
+    seeds: dict[str, SeedEntry] = param(
+        {}, "Per IK seed layout name: where this hand's pads go (overrides; see SeedEntry)."
+    )
 
     def check(self) -> None:
         names = [f.name for f in self.fingers]
@@ -157,11 +173,14 @@ class HandFile(Validated, section="hand", error=HandSpecError):
             raise HandSpecError(f"finger names must be unique, got {names}")
         if self.thumb not in names:
             raise HandSpecError(f"thumb: {self.thumb!r} is not a finger; fingers: {names}")
-        if names[-1] != self.thumb:
-            raise HandSpecError(
-                f"thumb: {self.thumb!r} must be the last finger listed (the stages keep the "
-                f"thumb last); fingers: {names}"
-            )
+        for key, entry in self.seeds.items():
+            for field_name in ("height", "azimuth"):
+                values = getattr(entry, field_name)
+                if values and len(values) != len(names):
+                    raise HandSpecError(
+                        f"seeds.{key}.{field_name}: one value per finger ({names}), got "
+                        f"{len(values)}"
+                    )
         joints = [j for f in self.fingers for j in f.joints]
         if len(set(joints)) != len(joints):
             raise HandSpecError(f"a joint is listed under two fingers: {joints}")
@@ -181,6 +200,7 @@ def read_hand_file(path: Path, where: str) -> HandFile:
         "poses",
         "pad",
         "control",
+        "seeds",
     }  # an empty section (null) takes the defaults
     raw = {k: v for k, v in raw.items() if not (k in optional and v is None)}
     try:

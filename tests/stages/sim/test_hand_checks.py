@@ -30,8 +30,8 @@ def _fingers(name: str = "dexforge_left") -> list[dict]:
     ("changes", "message"),
     [
         ({"thumb": "thumb"}, "thumb: 'thumb' is not a finger; fingers: ['ff', 'mf'"),
-        ({"fingers": _fingers()[::-1]}, "thumb: 'th' must be the last finger listed"),
         ({"fingers": _fingers()[:2] + _fingers()}, "fingers: a hand needs 1 to 6 fingers"),
+        ({"seeds": {"can": {"height": [0.5]}}}, "seeds.can.height: one value per finger"),
     ],
 )
 def test_finger_roles_and_count_are_one_line_errors_naming_the_key(tmp_path, changes, message):
@@ -45,6 +45,8 @@ def test_the_thumb_is_named_not_positional(tmp_path):
     fingers[-1]["name"] = "pollex"
     spec = load_hand_spec(_spec(tmp_path, fingers=fingers, thumb="pollex"))
     assert spec.thumb == "pollex" and spec.thumb_index == 4
+    first = load_hand_spec(_spec(tmp_path, fingers=_fingers()[4:] + _fingers()[:4]))
+    assert first.finger_names[0] == "th" and first.thumb_index == 0  # any place in the list
     assert load_hand_spec("dexforge_right").thumb == "th"
 
 
