@@ -13,12 +13,14 @@ table at ``hand_pos`` with the palm facing down and the fingers pointing along +
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from stages.sim.fixture_mjcf import FIXTURE_ROOT, attach_fixtures, fixture_prefix
 from stages.sim.hand_spec import MOUNT_WRIST_JOINTS, HandSpec, hand_mjspec
 from stages.sim.object_mjcf import SceneError, load_object_spec, lowest_point
 from stages.sim.scene_parts import add_goal_marker, add_table, check_clear_at_reset, mount_hand
@@ -139,6 +141,8 @@ class Scene:
         object_rest_pose: (x, y, z, qw, qx, qy, qz) of the object resting on the table.  # (7,)
         goal_mocap_id: mocap index of the goal marker, or -1.
         hand_pos: world position of the wrist origin at zero wrist action [m].  # (3,)
+        fixture_body_ids: root body id of each attached fixture (``build_scene``'s
+            ``fixtures`` order; empty without fixtures).  # (K,)
     """
 
     model: mujoco.MjModel
@@ -158,6 +162,7 @@ class Scene:
     object_rest_pose: np.ndarray
     goal_mocap_id: int
     hand_pos: np.ndarray
+    fixture_body_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
     @property
     def table_top(self) -> float:
@@ -278,6 +283,7 @@ def build_scene(
     object_xy: tuple[float, float] = (0.0, 0.0),
     hand_pos: tuple[float, float, float] | None = None,
     wrist_gains: WristGains = DEFAULT_WRIST_GAINS,
+    fixtures: Sequence[tuple[Path, Sequence[float]]] = (),
 ) -> Scene:
     """Build the tabletop scene.
 
@@ -291,6 +297,8 @@ def build_scene(
         hand_pos: wrist origin at zero wrist action [m]; default 0.15 m behind and 0.12 m above
             the table centre.
         wrist_gains: gains of the mounted wrist (used only when the hand has no wrist).
+        fixtures: (fixture MJCF, world pose) pairs attached under ``fixture/``, ``fixture1/``,
+            ... (:mod:`stages.sim.fixture_mjcf`).
 
     Returns:
         The compiled scene.
@@ -313,13 +321,14 @@ def build_scene(
         rest = np.array([object_xy[0], object_xy[1], top - zmin, 1.0, 0.0, 0.0, 0.0])
         obj_frame = scene.worldbody.add_frame(pos=rest[:3].tolist())
         scene.attach(obj, frame=obj_frame, prefix=OBJECT_PREFIX)
+    attach_fixtures(scene, fixtures)
     if goal:
         add_goal_marker(scene.worldbody, top)
     try:
         model = scene.compile()
     except ValueError as exc:
         raise SceneError(f"scene for hand {hand.name!r} does not compile: {exc}") from None
-    out = _index(model, hand, rest, np.asarray(hand_pos, dtype=np.float64))
+    out = _index(model, hand, rest, np.asarray(hand_pos, dtype=np.float64), len(fixtures))
     check_clear_at_reset(out)
     return out
 
@@ -337,7 +346,9 @@ def _set_options(opt: mujoco.MjOption, sim: SimParams) -> None:
         opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_MULTICCD)
 
 
-def _index(model: mujoco.MjModel, hand: HandSpec, rest: np.ndarray, hand_pos) -> Scene:
+def _index(
+    model: mujoco.MjModel, hand: HandSpec, rest: np.ndarray, hand_pos, n_fixtures: int = 0
+) -> Scene:
     def oid(objtype, name):
         i = mujoco.mj_name2id(model, objtype, name)
         if i < 0:
@@ -374,4 +385,7 @@ def _index(model: mujoco.MjModel, hand: HandSpec, rest: np.ndarray, hand_pos) ->
         object_rest_pose=rest,
         goal_mocap_id=int(model.body_mocapid[goal]) if goal >= 0 else -1,
         hand_pos=hand_pos,
+        fixture_body_ids=np.array(
+            [oid(B, fixture_prefix(k) + FIXTURE_ROOT) for k in range(n_fixtures)], dtype=int
+        ),
     )
