@@ -19,7 +19,7 @@ import numpy as np
 
 from stages.primitives.skill import Expert, SkillEnv, SkillError
 
-__all__ = ["Episode", "Noise", "rollout"]
+__all__ = ["CLEAN", "Episode", "Noise", "rollout"]
 
 
 class Noise(NamedTuple):
@@ -68,7 +68,11 @@ class Episode(NamedTuple):
     cpu_s: float
 
 
-def rollout(env: SkillEnv, expert: Expert, seed: int, noise: Noise = Noise()) -> Episode:
+CLEAN = Noise()
+"""No noise: the clean expert."""
+
+
+def rollout(env: SkillEnv, expert: Expert, seed: int, noise: Noise = CLEAN) -> Episode:
     """Run ``expert`` on ``env`` from the episode of ``seed`` until success or timeout.
 
     Args:

@@ -81,7 +81,8 @@ class FixtureEnv(SkillEnv):
         n_sub = control_dt / sim.timestep
         if control_dt <= 0 or abs(n_sub - round(n_sub)) > 1e-6:
             raise SkillError(
-                f"{name}: control_dt must be a positive multiple of the timestep {sim.timestep}, got {control_dt}"
+                f"{name}: control_dt must be a positive multiple of the timestep "
+                f"{sim.timestep} s, got {control_dt}"
             )
         if max_steps < 1:
             raise SkillError(f"{name}: max_steps must be >= 1, got {max_steps}")

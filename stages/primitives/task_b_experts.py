@@ -7,9 +7,10 @@ middle-distal joints) along waypoints at a bounded speed.
 
 - :class:`PressExpert` (PushButton, TurnOnSwitch): index finger pointing down, the others
   curled; the fingertip goes above the press site, then down past the click/over-centre point.
-- :class:`HookExpert` (OpenDoor, OpenMicrowave): three fingers curled into a hook (the little finger curled away); the hook goes
-  above the gap behind the bar pull, drops into it, then pulls the handle along the hinge's arc
-  (the hand yawing with the door) a little ahead of the door's current angle.
+- :class:`HookExpert` (OpenDoor, OpenMicrowave): three fingers curled into a hook (the little
+  finger curled away); the hook goes above the gap behind the bar pull, drops into it, then
+  pulls the handle along the hinge's arc (the hand yawing with the door) a little ahead of the
+  door's current angle.
 """
 
 from __future__ import annotations
