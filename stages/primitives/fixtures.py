@@ -94,24 +94,25 @@ class FixtureSpec:
     def mjcf(self) -> Path:
         return FIXTURE_DIR / self.name / "fixture.xml"
 
-    def ids(self, model: mujoco.MjModel, k: int = 0) -> tuple[int, int, int]:
-        """(qpos address, dof address, site id) of the joint and site of fixture ``k``."""
-        prefix = fixture_prefix(k)
+    def ids(self, model: mujoco.MjModel, k: int | None = 0) -> tuple[int, int, int]:
+        """(qpos address, dof address, site id) of the joint and site of the scene's fixture
+        ``k`` (None: the fixture's own model, names without a prefix)."""
+        prefix = "" if k is None else fixture_prefix(k)
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, prefix + self.joint)
         sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, prefix + self.site)
         if jid < 0 or sid < 0:
             raise SkillError(f"scene has no fixture {self.name!r} under prefix {prefix!r}")
         return int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid]), int(sid)
 
-    def state(self, model: mujoco.MjModel, data: mujoco.MjData, k: int = 0) -> float:
+    def state(self, model: mujoco.MjModel, data: mujoco.MjData, k: int | None = 0) -> float:
         """The fixture's joint coordinate."""
         return float(data.qpos[self.ids(model, k)[0]])
 
-    def success(self, model: mujoco.MjModel, data: mujoco.MjData, k: int = 0) -> bool:
+    def success(self, model: mujoco.MjModel, data: mujoco.MjData, k: int | None = 0) -> bool:
         """The fixture's success test: the joint coordinate has reached the goal."""
         return self.state(model, data, k) >= self.goal
 
-    def progress(self, model: mujoco.MjModel, data: mujoco.MjData, k: int = 0) -> float:
+    def progress(self, model: mujoco.MjModel, data: mujoco.MjData, k: int | None = 0) -> float:
         """Joint coordinate from reset (0) to goal (1), clipped."""
         q = self.state(model, data, k)
         return float(np.clip((q - self.reset_q) / (self.goal - self.reset_q), 0.0, 1.0))

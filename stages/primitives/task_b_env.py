@@ -20,6 +20,7 @@ import numpy as np
 
 from stages.primitives.fixtures import FixtureSpec, PoseRange, fixture_spec
 from stages.primitives.skill import SkillEnv, SkillError
+from stages.sim.fixture_mjcf import fixture_prefix
 from stages.sim.hand_spec import load_hand_spec
 from stages.sim.scene import SceneError, SimParams, TableParams, build_scene
 
@@ -92,15 +93,12 @@ class FixtureEnv(SkillEnv):
             int(round(n_sub)),
         )
         self._table = table
-        pose0 = np.array([np.mean(self.poses.x), np.mean(self.poses.y), 0.0])
+        # compiled with the fixture parked 5 m above the table (where it touches nothing):
+        # every episode places it, and _check_reach checks its range against the start pose
+        parked = (0.0, 0.0, 5.0)
         try:
             self.scene = build_scene(
-                hand,
-                None,
-                table,
-                sim,
-                goal=False,
-                fixtures=[(self.fixture.mjcf, self._pose7(pose0))],
+                hand, None, table, sim, goal=False, fixtures=[(self.fixture.mjcf, parked)]
             )
         except SceneError as exc:
             raise SkillError(f"{name}: {exc}") from None
@@ -108,7 +106,7 @@ class FixtureEnv(SkillEnv):
         self._qadr, self._dadr, self._site = self.fixture.ids(self.scene.model)
         self._root = int(self.scene.fixture_body_ids[0])
         self._check_reach()
-        self.pose = pose0
+        self._start(np.array([np.mean(self.poses.x), np.mean(self.poses.y), 0.0]))
         self.t = 0
 
     # ---- placement ------------------------------------------------------------------------
@@ -125,27 +123,38 @@ class FixtureEnv(SkillEnv):
         mujoco.mj_forward(self.scene.model, self.data)
 
     def _check_reach(self) -> None:
-        """Every corner of the pose ranges must keep the fixture on the table and its action
-        site inside the wrist's reach."""
+        """Every corner of the pose ranges must keep the fixture on the table, clear of the hand
+        at its start pose, and its action site inside the wrist's reach."""
         m = self.scene.model
-        lo = m.jnt_range[m.dof_jntid[self.scene.wrist_dof_adr[:3]], 0] + REACH_MARGIN
-        hi = m.jnt_range[m.dof_jntid[self.scene.wrist_dof_adr[:3]], 1] - REACH_MARGIN
+        slides = m.dof_jntid[self.scene.wrist_dof_adr[:3]]
+        lo, hi = m.jnt_range[slides, 0] + REACH_MARGIN, m.jnt_range[slides, 1] - REACH_MARGIN
         half = np.asarray(self._table.size) / 2
+        names = [m.geom(g).name for g in range(m.ngeom)]
+        fixture_geom = np.array([n.startswith(fixture_prefix(0)) for n in names])
         for corner in self.poses.corners():
+            where = f"{self.name}: fixture pose {np.round(corner, 3).tolist()}"
             if np.any(np.abs(corner[:2]) > half):
-                raise SkillError(
-                    f"{self.name}: fixture pose {np.round(corner, 3).tolist()} is off the table "
-                    f"(|x|, |y| <= {half.tolist()} m)"
-                )
-            self.place(corner)
+                raise SkillError(f"{where} is off the table (|x|, |y| <= {half.tolist()} m)")
+            self._start(corner)
+            for c in self.data.contact[: self.data.ncon]:
+                if c.dist < 0 and fixture_geom[c.geom1] != fixture_geom[c.geom2]:
+                    raise SkillError(
+                        f"{where} overlaps the hand's start pose ({names[c.geom1]!r} touches "
+                        f"{names[c.geom2]!r})"
+                    )
             need = self.data.site_xpos[self._site] - self.scene.hand_pos - [_FINGER_REACH, 0, 0]
             if np.any(need < lo) or np.any(need > hi):
                 raise SkillError(
-                    f"{self.name}: fixture pose {np.round(corner, 3).tolist()} puts its "
-                    f"{self.fixture.site} site out of the hand's reach (wrist translation "
-                    f"{np.round(need, 3).tolist()} m outside [{lo.round(3).tolist()}, "
-                    f"{hi.round(3).tolist()}])"
+                    f"{where} puts its {self.fixture.site} site out of the hand's reach (wrist "
+                    f"translation {np.round(need, 3).tolist()} m outside "
+                    f"[{lo.round(3).tolist()}, {hi.round(3).tolist()}])"
                 )
+
+    def _start(self, pose: np.ndarray) -> None:
+        """The episode start: hand open at :data:`START_WRIST`, fixture at rest at ``pose``."""
+        self.scene.reset(self.data, wrist=START_WRIST)
+        self.data.qpos[self._qadr] = self.fixture.reset_q
+        self.place(pose)
 
     # ---- episode --------------------------------------------------------------------------
 
@@ -154,10 +163,7 @@ class FixtureEnv(SkillEnv):
         return 6 + len(self.scene.finger_qpos_adr) + 5
 
     def reset(self, rng: np.random.Generator) -> np.ndarray:
-        pose = self.poses.sample(rng)
-        self.scene.reset(self.data, wrist=START_WRIST)
-        self.data.qpos[self._qadr] = self.fixture.reset_q
-        self.place(pose)
+        self._start(self.poses.sample(rng))
         self.t = 0
         return self.observation()
 
