@@ -11,6 +11,7 @@ and the goal, clipped to [0, 1].
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, NamedTuple
@@ -54,6 +55,31 @@ class PoseRange(NamedTuple):
     def corners(self) -> np.ndarray:
         """The 8 extreme poses (x, y, yaw).  # (8, 3)"""
         return np.array([(x, y, w) for x in self.x for y in self.y for w in self.yaw])
+
+    @classmethod
+    def of(cls, value, what: str) -> PoseRange:
+        """A pose range from a PoseRange, a mapping ``{x, y, yaw}`` or three (low, high)
+        pairs (as params.yaml gives them), checked.
+
+        Raises:
+            SkillError: not three finite (low <= high) pairs.
+        """
+        if isinstance(value, Mapping):
+            extra = sorted(set(value) - set(cls._fields))
+            if extra:
+                raise SkillError(f"{what}: unknown pose range keys {extra}; valid: x, y, yaw")
+        try:
+            if isinstance(value, Mapping):
+                value = [value[k] for k in cls._fields]
+            out = cls(*(tuple(float(v) for v in pair) for pair in value))
+            if any(len(pair) != 2 for pair in out):
+                raise ValueError
+        except (TypeError, ValueError, KeyError):
+            raise SkillError(
+                f"{what}: poses must be (low, high) ranges of x, y [m] and yaw [rad], got {value!r}"
+            ) from None
+        out.check(what)
+        return out
 
     def check(self, what: str) -> None:
         for key, (lo, hi) in zip(("x", "y", "yaw"), self, strict=True):

@@ -13,6 +13,7 @@ coordinate and velocity (2).
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import mujoco
@@ -47,7 +48,8 @@ class FixtureEnv(SkillEnv):
         fixture: fixture name (a key of :data:`stages.primitives.fixtures.FIXTURES`).
         scene_cfg: the scene settings (``hand``, ``table``, ``sim`` with ``params()``, e.g. the
             contacts config's ``scene``), or None for dexforge_right on the default table.
-        poses: per-episode pose ranges of the fixture; the fixture's defaults if None.
+        poses: per-episode pose ranges of the fixture (a PoseRange, a mapping ``{x, y, yaw}`` or
+            three (low, high) pairs); the fixture's defaults if None.
         control_dt: seconds per action (a multiple of the timestep) [s].
         max_steps: control steps per episode.
 
@@ -63,14 +65,13 @@ class FixtureEnv(SkillEnv):
         name: str,
         fixture: str,
         scene_cfg: Any = None,
-        poses: PoseRange | None = None,
+        poses: PoseRange | Mapping | Sequence | None = None,
         control_dt: float = 0.02,
         max_steps: int = 300,
     ):
         self.name = name
         self.fixture: FixtureSpec = fixture_spec(fixture)
-        self.poses = self.fixture.poses if poses is None else PoseRange(*poses)
-        self.poses.check(name)
+        self.poses = PoseRange.of(self.fixture.poses if poses is None else poses, name)
         if scene_cfg is None:
             hand, table, sim = load_hand_spec("dexforge_right"), TableParams(), SimParams()
         else:

@@ -118,6 +118,17 @@ def test_out_of_reach_overlapping_and_off_table_poses_are_one_line_errors():
     task_b.ENVS["PushButton"](big, poses=at(0.35, -0.35))
 
 
+def test_pose_ranges_from_params():
+    env = task_b.ENVS["PushButton"](None, poses={"x": [0.0, 0.01], "y": [0.0, 0.0], "yaw": [0, 1]})
+    assert env.poses == PoseRange(x=(0.0, 0.01), y=(0.0, 0.0), yaw=(0.0, 1.0))
+    with pytest.raises(SkillError, match="unknown pose range keys \\['z'\\]"):
+        task_b.ENVS["PushButton"](None, poses={"x": [0, 0], "y": [0, 0], "yaw": [0, 0], "z": 1})
+    with pytest.raises(SkillError, match="poses must be \\(low, high\\) ranges"):
+        task_b.ENVS["PushButton"](None, poses=[[0, 0.1], [0, 0]])
+    with pytest.raises(SkillError, match="pose range yaw must be finite"):
+        task_b.ENVS["PushButton"](None, poses=[[0, 0.1], [0, 0], [1, 0]])
+
+
 def test_bad_settings_and_actions_are_one_line_errors(envs):
     with pytest.raises(SkillError, match="unknown settings \\['speed'\\]; valid: poses"):
         task_b.ENVS["OpenDoor"](None, speed=2)
