@@ -4,7 +4,7 @@ Each is a :class:`~stages.primitives.task_b_env.FixtureEnv` on one fixture of
 :mod:`stages.primitives.fixtures`, with a privileged scripted expert of
 :mod:`stages.primitives.task_b_experts`. Factories take ``(scene_cfg, **settings)``; settings
 are ``poses`` (a :class:`~stages.primitives.fixtures.PoseRange` or ``(x, y, yaw)`` ranges),
-``control_dt`` [s] and ``max_steps``; anything else is a :class:`SkillError`.
+``control_dt`` [s], ``max_steps`` and ``start_jitter`` [m]; anything else is a :class:`SkillError`.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ SKILL_FIXTURES: dict[str, tuple[str, int]] = {
 }
 """Skill name -> (fixture name, default max_steps at 50 Hz control)."""
 
-_SETTINGS = ("poses", "control_dt", "max_steps")
+_SETTINGS = ("poses", "control_dt", "max_steps", "start_jitter")
 
 
 def _make(skill: str, scene_cfg=None, **settings) -> FixtureEnv:

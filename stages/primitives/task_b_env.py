@@ -3,7 +3,8 @@
 :class:`FixtureEnv` builds the scene once (hand, table, the fixture attached under ``fixture/``)
 and moves the fixture's fixed root body between episodes (``model.body_pos``/``body_quat`` of
 its root, then ``mj_forward``), so an episode is a pure function of the ``rng`` it is reset
-with. The hand starts free above the table, open, at :data:`START_WRIST`.
+with. The hand starts free above the table, open, at :data:`START_WRIST` shifted by a uniform
+offset of up to ``start_jitter`` per axis (drawn after the fixture pose).
 
 Observation (33 numbers for dexforge's hand; the seed's 32-37): the 6 wrist joint values
 (tx, ty, tz [m], rx, ry, rz [rad]), the 22 finger joint angles [rad], the fixture's action
@@ -13,6 +14,7 @@ coordinate and velocity (2).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -52,6 +54,7 @@ class FixtureEnv(SkillEnv):
             three (low, high) pairs); the fixture's defaults if None.
         control_dt: seconds per action (a multiple of the timestep) [s].
         max_steps: control steps per episode.
+        start_jitter: half-width of the uniform offset of the hand's start translation [m].
 
     Raises:
         SkillError: unknown fixture, a pose range off the table or out of the hand's reach,
@@ -68,6 +71,7 @@ class FixtureEnv(SkillEnv):
         poses: PoseRange | Mapping | Sequence | None = None,
         control_dt: float = 0.02,
         max_steps: int = 300,
+        start_jitter: float = 0.03,
     ):
         self.name = name
         self.fixture: FixtureSpec = fixture_spec(fixture)
@@ -93,6 +97,9 @@ class FixtureEnv(SkillEnv):
             int(max_steps),
             int(round(n_sub)),
         )
+        if not 0 <= start_jitter <= 0.05:
+            raise SkillError(f"{name}: start_jitter must be in [0, 0.05] m, got {start_jitter}")
+        self.start_jitter = float(start_jitter)
         self._table = table
         # compiled with the fixture parked 5 m above the table (where it touches nothing):
         # every episode places it, and _check_reach checks its range against the start pose
@@ -136,13 +143,14 @@ class FixtureEnv(SkillEnv):
             where = f"{self.name}: fixture pose {np.round(corner, 3).tolist()}"
             if np.any(np.abs(corner[:2]) > half):
                 raise SkillError(f"{where} is off the table (|x|, |y| <= {half.tolist()} m)")
-            self._start(corner)
-            for c in self.data.contact[: self.data.ncon]:
-                if c.dist < 0 and fixture_geom[c.geom1] != fixture_geom[c.geom2]:
-                    raise SkillError(
-                        f"{where} overlaps the hand's start pose ({names[c.geom1]!r} touches "
-                        f"{names[c.geom2]!r})"
-                    )
+            for shift in self.start_jitter * np.array(list(itertools.product((-1, 1), repeat=3))):
+                self._start(corner, shift)
+                for c in self.data.contact[: self.data.ncon]:
+                    if c.dist < 0 and fixture_geom[c.geom1] != fixture_geom[c.geom2]:
+                        raise SkillError(
+                            f"{where} overlaps the hand's start pose ({names[c.geom1]!r} "
+                            f"touches {names[c.geom2]!r})"
+                        )
             need = self.data.site_xpos[self._site] - self.scene.hand_pos - [_FINGER_REACH, 0, 0]
             if np.any(need < lo) or np.any(need > hi):
                 raise SkillError(
@@ -151,9 +159,13 @@ class FixtureEnv(SkillEnv):
                     f"[{lo.round(3).tolist()}, {hi.round(3).tolist()}])"
                 )
 
-    def _start(self, pose: np.ndarray) -> None:
-        """The episode start: hand open at :data:`START_WRIST`, fixture at rest at ``pose``."""
-        self.scene.reset(self.data, wrist=START_WRIST)
+    def _start(self, pose: np.ndarray, shift: np.ndarray | None = None) -> None:
+        """The episode start: hand open at :data:`START_WRIST` (its translation plus ``shift``
+        [m]), fixture at rest at ``pose``."""
+        wrist = START_WRIST.copy()
+        if shift is not None:
+            wrist[:3] += shift
+        self.scene.reset(self.data, wrist=wrist)
         self.data.qpos[self._qadr] = self.fixture.reset_q
         self.place(pose)
 
@@ -164,7 +176,9 @@ class FixtureEnv(SkillEnv):
         return 6 + len(self.scene.finger_qpos_adr) + 5
 
     def reset(self, rng: np.random.Generator) -> np.ndarray:
-        self._start(self.poses.sample(rng))
+        pose = self.poses.sample(rng)
+        shift = self.start_jitter * (2 * rng.random(3) - 1)
+        self._start(pose, shift)
         self.t = 0
         return self.observation()
 
