@@ -105,6 +105,7 @@ class FixtureSpec:
         poses: default per-episode pose ranges (reachable by the hand from its start pose).
         detent: coordinate past which a detent has been overcome (microwave latch, rocker
             centre); None without a detent. Only refines the failure reason.
+        reasons: failure reasons (not started or held by the detent, under way).
     """
 
     name: str
@@ -115,6 +116,7 @@ class FixtureSpec:
     goal: float
     poses: PoseRange
     detent: float | None = None
+    reasons: tuple[str, str] = ("closed", "partly_open")
 
     @property
     def mjcf(self) -> Path:
@@ -140,8 +142,18 @@ class FixtureSpec:
 
     def progress(self, model: mujoco.MjModel, data: mujoco.MjData, k: int | None = 0) -> float:
         """Joint coordinate from reset (0) to goal (1), clipped."""
-        q = self.state(model, data, k)
+        return self.progress_at(self.state(model, data, k))
+
+    def progress_at(self, q: float) -> float:
+        """Progress of joint coordinate ``q``."""
         return float(np.clip((q - self.reset_q) / (self.goal - self.reset_q), 0.0, 1.0))
+
+    def failure_at(self, q: float) -> str:
+        """Why joint coordinate ``q`` is not a success (``""`` when it is)."""
+        if q >= self.goal:
+            return ""
+        held = self.detent is not None and q < self.detent
+        return self.reasons[0] if held or self.progress_at(q) < 0.05 else self.reasons[1]
 
 
 FIXTURES: dict[str, FixtureSpec] = {
@@ -153,6 +165,7 @@ FIXTURES: dict[str, FixtureSpec] = {
         reset_q=0.0,
         goal=0.6,
         poses=PoseRange(x=(0.06, 0.12), y=(0.06, 0.14), yaw=(-0.2, 0.2)),
+        reasons=("door_closed", "door_partly_open"),
     ),
     "push_button": FixtureSpec(
         name="push_button",
@@ -162,6 +175,7 @@ FIXTURES: dict[str, FixtureSpec] = {
         reset_q=0.0,
         goal=0.006,
         poses=PoseRange(x=(-0.02, 0.08), y=(-0.08, 0.08), yaw=(-np.pi, np.pi)),
+        reasons=("not_pressed", "not_clicked"),
     ),
     "microwave": FixtureSpec(
         name="microwave",
@@ -172,6 +186,7 @@ FIXTURES: dict[str, FixtureSpec] = {
         goal=0.7,
         poses=PoseRange(x=(0.05, 0.08), y=(0.12, 0.2), yaw=(-0.15, 0.15)),
         detent=0.12,
+        reasons=("latched", "door_partly_open"),
     ),
     "rocker_switch": FixtureSpec(
         name="rocker_switch",
@@ -182,6 +197,7 @@ FIXTURES: dict[str, FixtureSpec] = {
         goal=0.2,
         poses=PoseRange(x=(-0.02, 0.08), y=(-0.08, 0.08), yaw=(-0.4, 0.4)),
         detent=0.0,
+        reasons=("switch_off", "switch_between"),
     ),
 }
 """Fixture name -> spec."""

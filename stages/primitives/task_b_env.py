@@ -215,10 +215,10 @@ class FixtureEnv(SkillEnv):
         return self.data.site_xpos[self._site].copy()
 
     def progress(self) -> float:
-        return self.fixture.progress(self.scene.model, self.data)
+        return self.fixture.progress_at(self.q)
 
     def success(self) -> bool:
-        return self.fixture.success(self.scene.model, self.data)
+        return self.q >= self.fixture.goal
 
     def done(self) -> bool:
         """Success, a timeout, or a diverged simulation."""
@@ -231,13 +231,6 @@ class FixtureEnv(SkillEnv):
         )
 
     def failure_reason(self) -> str:
-        if self.success():
-            return ""
-        if self.unstable():
+        if not self.success() and self.unstable():
             return "unstable"
-        f = self.fixture
-        if f.detent is not None and self.q < f.detent:
-            return {"microwave": "latched", "rocker_switch": "switch_off"}.get(f.name, "detent")
-        if self.progress() < 0.05:
-            return {"door": "door_closed", "push_button": "not_pressed"}.get(f.name, "untouched")
-        return {"push_button": "not_clicked"}.get(f.name, "partly_open")
+        return self.fixture.failure_at(self.q)

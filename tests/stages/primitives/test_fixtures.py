@@ -119,3 +119,21 @@ def test_pose_range_samples_inside_and_reproducibly():
     assert len({tuple(c) for c in r.corners()}) == 8
     with pytest.raises(SkillError, match="pose range x"):
         PoseRange(x=(0.1, 0.0), y=(0, 0), yaw=(0, 0)).check("OpenDoor")
+
+
+def test_failure_reasons_follow_the_state():
+    door, button, micro, rocker = (
+        FIXTURES[n] for n in ("door", "push_button", "microwave", "rocker_switch")
+    )
+    assert [door.failure_at(q) for q in (0.0, 0.3, 0.6)] == ["door_closed", "door_partly_open", ""]
+    assert [button.failure_at(q) for q in (0.0, 0.004, 0.0061)] == [
+        "not_pressed",
+        "not_clicked",
+        "",
+    ]
+    # the microwave counts as latched until the detent is passed, however far it is pulled
+    assert [micro.failure_at(q) for q in (0.1, 0.3, 0.7)] == ["latched", "door_partly_open", ""]
+    assert [rocker.failure_at(q) for q in (-0.26, -0.01, 0.1, 0.25)] == [
+        "switch_off", "switch_off", "switch_between", ""
+    ]  # fmt: skip
+    assert rocker.progress_at(-0.26) == 0.0 and rocker.progress_at(0.2) == 1.0
