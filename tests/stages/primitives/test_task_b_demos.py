@@ -47,3 +47,11 @@ def test_noisy_rollout_records_clean_labels_and_is_reproducible(env):
 def test_negative_noise_is_a_one_line_error(env):
     with pytest.raises(SkillError, match="noise standard deviations must be finite and >= 0"):
         rollout(env, task_b.EXPERTS["PushButton"](), seed=0, noise=Noise(fingers=-0.1))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("skill", tuple(task_b.ENVS))
+def test_experts_recover_from_dart_noise_on_randomized_episodes(skill):
+    env, expert = task_b.ENVS[skill](None), task_b.EXPERTS[skill]()
+    episodes = [rollout(env, expert, seed, NOISE) for seed in range(100, 112)]
+    assert sum(e.success for e in episodes) >= 11, [e.failure_reason for e in episodes]
