@@ -137,3 +137,24 @@ def test_failure_reasons_follow_the_state():
         "switch_off", "switch_off", "switch_between", ""
     ]  # fmt: skip
     assert rocker.progress_at(-0.26) == 0.0 and rocker.progress_at(0.2) == 1.0
+
+
+BOX = """<mujoco model="box"><worldbody><body name="object"><freejoint name="object_free"/>
+<geom name="hull_000" type="box" size="0.03 0.02 0.04" mass="0.2"/></body></worldbody></mujoco>"""
+
+
+def test_scene_holds_an_object_and_a_fixture_for_composition(tmp_path):
+    obj = tmp_path / "object.xml"
+    obj.write_text(BOX)
+    hand = load_hand_spec("dexforge_right")
+    scene = build_scene(
+        hand, obj, goal=False, object_xy=(0.0, -0.2),
+        fixtures=[(FIXTURES["door"].mjcf, (0.1, 0.1, 0.4))],
+    )  # fmt: skip
+    m, data = scene.model, mujoco.MjData(scene.model)
+    scene.reset(data)
+    mujoco.mj_step(m, data, nstep=250)
+    assert scene.object_body_id >= 0 and len(scene.fixture_body_ids) == 1
+    assert m.body(scene.object_body_id).name == "object/object"
+    assert abs(data.qpos[m.joint("fixture/hinge").qposadr[0]]) < 2e-3  # the door stays shut
+    assert [w.number for w in data.warning] == [0] * len(data.warning)
