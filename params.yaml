@@ -69,7 +69,9 @@ train:
   num_shards: 5               # = len(models): shard k trains models[k] (one DVC sub-stage each)
   seed: 0
   models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact]
-  heldout_objects: [can_large]   # never trained on; evaluate uses them
+  split:                      # the one object split (docs/experiments.md); every other object trains; scaled copies follow their base
+    validation: [bowl]        # tuning: evaluate.split validation
+    test: [brick, mouse, book_hardcover, keyboard, can_large, can_small]   # the paper's six categories; evaluated once per change
   history: 4
   future: 4
   threads: 1
@@ -82,13 +84,16 @@ train:
 evaluate:
   num_shards: 1
   seed: 0
-  episodes_per_cell: 12        # rollouts per (yaw bin, friction) cell and method; the study profile runs 72
+  split: validation           # train.split part evaluated: validation (tuning) | test (once per change)
+  episodes_per_cell: 12        # rollouts per (yaw bin, friction) cell and method (test split: 2 per object); the study profile runs 72
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
+  distance_bins: [0.0, 0.15, 0.30, 0.45]   # goal distance bins [m] (the paper's); goals drawn where they overlap goal_distance
   friction_unseen: 0.4        # friction B (A is the contacts/synthesize table friction)
-  goal_distance: [0.05, 0.09]
+  goal_distance: [0.05, 0.09] # the default keeps the short goals (the models are trained on 9 cm pushes); the study profile: the paper's 0-45 cm
   success_position: 0.02      # [m]
   success_yaw: 10.0           # [deg]
-  max_time: 2.0
+  max_time: 2.0               # [s] time limit at zero distance ...
+  time_per_meter: 0.0         # [s/m] ... plus this per metre of goal distance (study: 3 s + 20 s/m = 12 s at 45 cm)
   replan_every: 2
   temperature: 0.0            # DexMove sampler noise scale (0: deterministic, mode-seeking)
   contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check
@@ -105,7 +110,12 @@ profiles:
     contacts:
       hold_samples: 64          # held_states with grasp_source contacts needs max_attempts of them
     evaluate:
-      episodes_per_cell: 72
+      # the closing tables: the test objects, the paper's 0-45 cm goals and time limit
+      split: test
+      episodes_per_cell: 72     # 12 per object per cell, 4 per (object, distance bin)
+      goal_distance: [0.02, 0.45]
+      max_time: 3.0
+      time_per_meter: 20.0      # 12 s at 45 cm (the paper's completion: 8.3 / 10.9 / 12.4 s per bin)
   full:
     decompose:
       source: ycb
@@ -133,4 +143,4 @@ profiles:
       tafonet: {d_model: 128, n_heads: 8, spatial_dim: 64, spatial_heads: 4, spatial_layers: 2, fusion_layers: 4, steps: 200000, batch_size: 256, lr: 0.0003}
       dexmove: {d_model: 256, n_heads: 8, encoder_layers: 4, decoder_layers: 4, sampler_steps: 10, demo_max_time: 10.0, steps: 300000, batch_size: 256, lr: 0.0003}
       contact: {n_points: 1024, point_width: 256, d_model: 256, n_blocks: 4, steps: 200000, batch_size: 256, lr: 0.0003, expert_placements: 64}
-    evaluate: {episodes_per_cell: 50, max_time: 10.0, num_shards: 8}
+    evaluate: {split: test, episodes_per_cell: 30, goal_distance: [0.02, 0.45], max_time: 3.0, time_per_meter: 20.0, num_shards: 8}   # the paper: 30 rollouts per cell

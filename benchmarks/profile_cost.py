@@ -46,7 +46,7 @@ from pipeline.runner import RunSpec, run_stage  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 STAGES = ("decompose", "contacts", "synthesize", "held_states", "release", "train", "evaluate")
-OBJECTS = ["can_small", "can_large", "ball"]  # can_large: train's held-out object
+OBJECTS = ["can_small", "can_large", "ball"]  # can_large, ball: train's held-out objects
 MASKS = 32  # release: every finger mask
 FRICTIONS = 2  # evaluate: friction A and B
 
@@ -65,7 +65,7 @@ TINY = {
     "release": {"skills": ["GraspBall"], "trials_per_mask": 1, "chunk_size": 32},
     "train": {
         "num_shards": 1,
-        "heldout_objects": ["can_large"],
+        "split": {"validation": ["can_large"], "test": ["ball"]},
         "threads": 1,
         "dexmove": {"demos_per_object": 2},
         "contact": {"expert_placements": 2},
@@ -80,7 +80,7 @@ COUNT_KEYS = {
     "release": {"skills", "trials_per_mask", "chunk_size", "mcap_samples"},
     "train": {
         "num_shards",
-        "heldout_objects",
+        "split",
         "threads",
         "checkpoint_every",
         "log_every",

@@ -75,3 +75,27 @@ objects:
       stud_height: 0.0045           # assumed
     density: 1050.0                 # ABS plastic; YCB gives no single mass for the Duplo set
     friction: 0.6
+  # The paper's six test categories (DexMove: Lego, mouse, book, keyboard, large can, small can)
+  # are `train.split.test` in params.yaml: brick (the Duplo 2x4 above, YCB 073-a), the three
+  # entries below, can_large and can_small. The YCB cans match standard can sizes: can_small is
+  # the 211 x 400 condensed-soup can (2 11/16 x 4 in = 68.3 x 101.6 mm over the double seams;
+  # YCB measures the 66 mm body), can_large's 102 mm body a 401-diameter (4 1/16 in = 103.2 mm)
+  # can. The entries below have no YCB counterpart: typical retail dimensions, masses from
+  # effective densities (stated per entry). None of them is trained on.
+  - id: mouse
+    shape: shell                    # rounded low shell: elliptic footprint, straight skirt, dome
+    dims:
+      size: [0.115, 0.060, 0.038]   # a corded office mouse (e.g. Logitech M100: 113 x 62 x 38 mm)
+      base: 0.012                   # assumed: skirt height below the dome
+    density: 580.0                  # effective (hollow ABS shell + electronics): ~ 90 g
+    friction: 0.5                   # PTFE feet on the table: assumed lower than the others
+  - id: book_hardcover
+    shape: box
+    dims: {size: [0.230, 0.155, 0.025]}   # a trade hardcover, lying flat (~ 9 x 6 in, 1 in thick)
+    density: 700.0                  # bound book paper + board: ~ 0.62 kg
+    friction: 0.6
+  - id: keyboard
+    shape: box
+    dims: {size: [0.440, 0.130, 0.030]}   # a full-size keyboard, a wide flat slab (keys not modelled)
+    density: 330.0                  # effective (hollow housing + keys): ~ 0.57 kg (office keyboards weigh 0.5-0.7 kg)
+    friction: 0.6

@@ -110,6 +110,18 @@ def _brick(d: Mapping[str, Any]) -> m3d.Manifold:
     return m3d.Manifold.batch_boolean([shell, *studs], m3d.OpType.Add)
 
 
+def _shell(d: Mapping[str, Any]) -> m3d.Manifold:
+    """A rounded low shell (computer-mouse-like): an elliptic footprint ``size[0] x size[1]``,
+    straight sides up to ``base``, then a half-ellipsoid dome up to ``size[2]``."""
+    (sx, sy, sz), base = d["size"], d["base"]
+    if not 0 < base < sz:
+        raise ValueError(f"shell base={base} must be in (0, height={sz})")
+    foot = m3d.Manifold.cylinder(base, 1.0, circular_segments=_SEGMENTS).scale((sx / 2, sy / 2, 1))
+    dome = m3d.Manifold.sphere(1.0, circular_segments=_SEGMENTS).scale((sx / 2, sy / 2, sz - base))
+    upper = m3d.Manifold.cube((sx, sy, sz), center=True).translate((0, 0, sz / 2))
+    return (foot + dome.translate((0, 0, base))) ^ upper
+
+
 _GENERATORS: dict[str, Callable[[Mapping[str, Any]], m3d.Manifold]] = {
     "cylinder": _cylinder,
     "box": _box,
@@ -118,6 +130,7 @@ _GENERATORS: dict[str, Callable[[Mapping[str, Any]], m3d.Manifold]] = {
     "mug": _mug,
     "bowl": _bowl,
     "brick": _brick,
+    "shell": _shell,
 }
 
 #: Shape kinds the catalog may use.

@@ -11,7 +11,7 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["INDEX_FILE", "OBJECTS_DIR", "held_out_ids", "object_dirs"]
+__all__ = ["INDEX_FILE", "OBJECTS_DIR", "base_ids", "held_out_ids", "object_dirs"]
 
 OBJECTS_DIR = "objects"
 INDEX_FILE = "objects.json"
@@ -27,14 +27,23 @@ def object_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:
     return out
 
 
+def base_ids(shard_dirs: Sequence[Path]) -> dict[str, str]:
+    """Object id -> the id of the object it is a scaled copy of (itself for a base object),
+    across an upstream decompose artifact's shards, in index order."""
+    out: dict[str, str] = {}
+    for d in shard_dirs:
+        index = json.loads((d / INDEX_FILE).read_text())
+        for object_id in sorted(index):
+            out[object_id] = str(index[object_id].get("base_id", object_id))
+    return out
+
+
 def held_out_ids(heldout: Sequence[str], shard_dirs: Sequence[Path]) -> tuple[str, ...]:
     """The held-out objects and every scaled variant of one (``decompose.scales``): what no
     model may train on. ``heldout`` first, then the variants in index order."""
     base = set(heldout)
     out = list(heldout)
-    for d in shard_dirs:
-        index = json.loads((d / INDEX_FILE).read_text())
-        for object_id in sorted(index):
-            if index[object_id].get("base_id", object_id) in base and object_id not in out:
-                out.append(object_id)
+    for object_id, base_id in base_ids(shard_dirs).items():
+        if base_id in base and object_id not in out:
+            out.append(object_id)
     return tuple(out)

@@ -30,7 +30,8 @@ controller (the harness's feasibility reference)."""
 class EvaluateConfig(Validated, section="evaluate"):
     """Every parameter of the evaluate stage; the defaults are params.yaml's default profile.
 
-    The held-out objects are the train stage's ``heldout_objects`` (one source of truth).
+    The objects are ``train.split``'s validation or test part (``split``; one source of
+    truth, read through :func:`stages.train.reader.object_split`).
     Friction A is the contacts stage's table friction (seen in training), B is
     ``friction_unseen``.
     """
@@ -40,17 +41,27 @@ class EvaluateConfig(Validated, section="evaluate"):
         0, "Base seed; a task's goal comes from (seed, task index).", range=(0, 2**31 - 1)
     )
     methods: tuple[str, ...] = param(METHODS, "Methods to evaluate.", choices=METHODS)
-    validation_objects: tuple[str, ...] = param(
-        (),
-        "Evaluate on these objects instead of the held-out ones: training objects, to tune "
-        "evaluation settings without looking at the held-out objects (the table says so; "
-        "empty: the held-out objects).",
+    split: str = param(
+        "validation",
+        "Which objects of train.split to evaluate: validation (every tuning run) or test (once "
+        "per change, the closing tables; docs/experiments.md).",
+        choices=("validation", "test"),
     )
     episodes_per_cell: int = param(
-        12, "Rollouts per (yaw bin, friction) cell and method.", range=(1, 100_000)
+        12,
+        "Rollouts per (yaw bin, friction) cell and method; episode j of a cell runs object "
+        "j mod (objects) of the split, in distance bin (j div objects) mod (distance bins "
+        "within goal_distance).",
+        range=(1, 100_000),
     )
     yaw_bins: tuple[float, ...] = param(
         (0.0, 30.0, 60.0, 90.0), "Edges of the initial yaw-error bins [deg].", range=(0.0, 180.0)
+    )
+    distance_bins: tuple[float, ...] = param(
+        (0.0, 0.15, 0.30, 0.45),
+        "Edges of the goal-distance bins [m] (the paper's 0-15, 15-30, 30-45 cm); goals are "
+        "drawn in the bins' overlap with goal_distance, completion times reported per bin.",
+        range=(0.0, 2.0),
     )
     friction_unseen: float = param(
         0.4, "Sliding friction B of the table (unseen).", range=(0.01, 5.0)
@@ -62,7 +73,17 @@ class EvaluateConfig(Validated, section="evaluate"):
         0.02, "Success: final position error below [m].", range=(1e-4, 1.0)
     )
     success_yaw: float = param(10.0, "Success: final yaw error below [deg].", range=(0.1, 180.0))
-    max_time: float = param(2.0, "Rollout time limit [s].", range=(0.05, 120.0))
+    max_time: float = param(
+        2.0,
+        "Rollout time limit [s] at zero goal distance; the limit grows with time_per_meter.",
+        range=(0.05, 120.0),
+    )
+    time_per_meter: float = param(
+        0.0,
+        "Time limit growth with the goal's distance [s/m]: limit = max_time + time_per_meter "
+        "x distance (the study profile: 3 s + 20 s/m, 12 s at 45 cm; 0: max_time for all).",
+        range=(0.0, 1000.0),
+    )
     replan_every: int = param(
         2, "Frames between re-plans (2 at 20 fps: 10 Hz); <= train.future.", range=(1, 256)
     )
@@ -169,11 +190,40 @@ class EvaluateConfig(Validated, section="evaluate"):
         lo, hi = self.goal_distance
         if lo > hi:
             raise ValueError(f"evaluate.goal_distance={(lo, hi)} must be (low, high), low <= high")
+        d = self.distance_bins
+        if len(d) < 2 or any(b <= a for a, b in zip(d[:-1], d[1:], strict=True)):
+            raise ValueError(
+                f"evaluate.distance_bins={d} must be at least two increasing edges [m]"
+            )
+        if not self.distance_bins_used:
+            raise ValueError(
+                f"evaluate.goal_distance={(lo, hi)} overlaps none of evaluate.distance_bins={d}"
+            )
 
     @property
     def n_bins(self) -> int:
         """Number of yaw bins."""
         return len(self.yaw_bins) - 1
+
+    @property
+    def distance_bins_used(self) -> tuple[int, ...]:
+        """The distance bins that overlap goal_distance (where goals are drawn)."""
+        lo, hi = self.goal_distance
+        d = self.distance_bins
+        return tuple(
+            i
+            for i in range(len(d) - 1)
+            if min(hi, d[i + 1]) > max(lo, d[i]) or (lo == hi and d[i] <= lo <= d[i + 1])
+        )
+
+    def distance_range(self, i: int) -> tuple[float, float]:
+        """Distance bin ``i``'s overlap with goal_distance [m]."""
+        lo, hi = self.goal_distance
+        return max(lo, self.distance_bins[i]), min(hi, self.distance_bins[i + 1])
+
+    def time_limit(self, distance: float) -> float:
+        """The rollout time limit for a goal ``distance`` [m] away [s]."""
+        return self.max_time + self.time_per_meter * float(distance)
 
     def task_spec(self) -> TaskSpec:
         """The relocation task these params define (for :mod:`stages.relocation.harness`)."""

@@ -1,9 +1,9 @@
 """The evaluate stage: closed-loop relocation in MuJoCo on objects held out from training.
 
-Work items are rollouts ``(method, friction, yaw bin, episode)``. The task of a
-(friction, bin, episode) cell, its object and its goal, comes from ``(seed, task index)`` and
-is the same for every method, so methods are compared on identical tasks. The held-out objects
-are the train stage's ``heldout_objects``.
+Work items are rollouts ``(method, friction, yaw bin, episode)`` (:mod:`.tasks`). The task of a
+(friction, bin, episode) cell, its object, distance bin and goal, comes from ``(seed, task
+index)`` in the ``evaluate.*`` seed streams and is the same for every method, so methods are
+compared on identical tasks. The objects are ``train.split``'s ``evaluate.split`` part.
 
 Shard layout::
 
@@ -34,13 +34,11 @@ from pipeline.registry import (
     ShardContext,
     ShardOutput,
     Stage,
-    item_rng,
-    item_seed,
     register,
 )
 from stages.datasets import EpisodeDataset
-from stages.decompose.reader import held_out_ids, object_dirs
-from stages.evaluate import policies
+from stages.decompose.reader import object_dirs
+from stages.evaluate import policies, tasks
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import (
     failure_breakdown,
@@ -49,12 +47,12 @@ from stages.evaluate.diagnose import (
     rollout_diagnostics,
     rollout_record,
 )
-from stages.evaluate.report import FRICTIONS, aggregate, markdown_table, plot_rows, write_csv
+from stages.evaluate.report import aggregate, markdown_table, plot_rows, write_csv
 from stages.policies import load_model
 from stages.relocation import planners
 from stages.relocation.contact import ContactConfig, planar_yaw
 from stages.relocation.geometry import goal_in_start_frame, goal_offset
-from stages.relocation.harness import EvaluationError, Rollout, Simulation, Task, sample_goal
+from stages.relocation.harness import EvaluationError, Rollout, Simulation, Task
 from stages.relocation.pinch import PinchFitter
 from stages.relocation.placement import PadProjector
 from stages.relocation.scripted import scripted_controller
@@ -62,7 +60,7 @@ from stages.sim.mcap.episode import write_episode_mcap
 from stages.sim.scene_config import scene_from_config
 from stages.sim.surface import object_points
 from stages.synthesize.reader import SynthesizeConfig, push_configs
-from stages.train.reader import grasp_configs, model_dirs
+from stages.train.reader import grasp_configs, model_dirs, with_variants
 
 __all__ = ["Evaluate"]
 
@@ -151,9 +149,9 @@ class _Episode:
     gen: torch.Generator  # the item's sampling generator (placement, then planner)
 
 
-def _episode(item: tuple, cfg: EvaluateConfig, up: Mapping) -> _Episode:
+def _episode(item: tasks.Item, cfg: EvaluateConfig, up: Mapping) -> _Episode:
     """The simulation, task (its goal from the item's seed) and inputs of one rollout item."""
-    _, fric, b, _, task_index, object_id = item
+    fric, b, object_id = item.friction, item.bin, item.object_id
     contacts_cfg = up["contacts"].config
     synth_cfg = up["synthesize"].config
     train_cfg = up["train"].config
@@ -165,13 +163,13 @@ def _episode(item: tuple, cfg: EvaluateConfig, up: Mapping) -> _Episode:
     models = _models(tuple((k, str(v)) for k, v in sorted(dirs.items())))
     library, mean_force = _library(
         tuple(str(p) for p in up["synthesize"].shard_dirs),
-        held_out_ids(train_cfg.heldout_objects, up["decompose"].shard_dirs),
+        with_variants(train_cfg.split, up["decompose"].shard_dirs).held_out,
     )
     rest = sim.scene.object_rest_pose
     start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
-    goal = sample_goal(start, b, cfg.task_spec(), item_rng(cfg.seed, task_index))
+    goal = tasks.task_goal(cfg, start, item)
     task = Task(object_id, fric, b, goal, start)
-    gen = torch.Generator().manual_seed(item_seed(cfg.seed, task_index))
+    gen = tasks.task_generator(cfg, item)
     points = _points(xml, models["contact"].config.n_points, tuple(rest), contacts_cfg.table.height)
     return _Episode(
         sim, xml, friction, synth_cfg.fps, task, models, library, mean_force, points, gen
@@ -244,29 +242,10 @@ class Evaluate(Stage):
     outputs = "metrics.json, table.md, plots/success.csv, rollouts.csv, mcap/*.mcap"
     timing_files = ("table.md",)  # its Plan [ms] column is wall clock
 
-    def plan(self, cfg: EvaluateConfig, upstream: Mapping, repo_root: Path) -> list[tuple]:
+    def plan(self, cfg: EvaluateConfig, upstream: Mapping, repo_root: Path) -> list[tasks.Item]:
         train_cfg = upstream["train"].config
-        heldout = tuple(train_cfg.heldout_objects)
-        if not heldout:
-            raise EvaluationError(
-                "train.heldout_objects is empty; evaluation needs held-out objects"
-            )
-        objects = object_dirs(upstream["decompose"].shard_dirs)
-        missing = [o for o in heldout if o not in objects]
-        if missing:
-            raise EvaluationError(
-                f"held-out objects {missing} are not in the decompose artifact; "
-                f"valid objects: {sorted(objects)}"
-            )
-        evaluated = tuple(cfg.validation_objects) or heldout
-        held = held_out_ids(heldout, upstream["decompose"].shard_dirs)  # with their variants
-        bad = [o for o in cfg.validation_objects if o not in objects or o in held]
-        if bad:
-            valid = sorted(o for o in objects if o not in held)
-            raise EvaluationError(
-                f"evaluate.validation_objects {bad} must be training objects of the decompose "
-                f"artifact (not held out); valid: {valid}"
-            )
+        dirs = upstream["decompose"].shard_dirs
+        evaluated = tasks.evaluated_objects(cfg, train_cfg.split, dirs, object_dirs(dirs))
         have = model_dirs(upstream["train"].shard_dirs)
         need = [m for m in policies.required_models(cfg.methods) if m not in have]
         if need:
@@ -279,23 +258,17 @@ class Evaluate(Stage):
                 f"evaluate.replan_every={cfg.replan_every} exceeds the action chunk "
                 f"train.future={train_cfg.future}"
             )
-        items = []
-        for method in cfg.methods:
-            for fi, fric in enumerate(FRICTIONS):
-                for b in range(cfg.n_bins):
-                    for j in range(cfg.episodes_per_cell):
-                        task = (fi * cfg.n_bins + b) * cfg.episodes_per_cell + j
-                        obj = evaluated[j % len(evaluated)]
-                        items.append((method, fric, b, j, task, obj))
-        return items
+        return tasks.plan_items(cfg, evaluated)
 
     def process(self, item: tuple, ctx: ItemContext) -> ItemResult:
-        method, fric, b, j, _, _ = item
+        item = tasks.Item(*item)
+        method, fric, b, j = item.method, item.friction, item.bin, item.episode
         cfg: EvaluateConfig = ctx.cfg
         ep = _episode(item, cfg, ctx.upstream)
         hand, planner = _hand_and_planner(method, ep, cfg, ctx.upstream)
         placement = placement_report(ep.sim, hand, ep.task.goal)
-        result = Rollout(ep.sim, cfg.task_spec()).run(ep.task, hand, planner)
+        spec = tasks.task_spec(cfg, ep.task.start, ep.task.goal)
+        result = Rollout(ep.sim, spec).run(ep.task, hand, planner)
         rest_quat = ep.sim.scene.object_rest_pose[3:]
         diag = rollout_diagnostics(result, ep.task, ep.fps, rest_quat)
         record = {
@@ -304,6 +277,9 @@ class Evaluate(Stage):
             "friction_value": ep.friction,
             "bin": b,
             "episode": j,
+            "distance_bin": item.distance_bin,
+            "goal_distance": round(float(np.hypot(*(ep.task.goal[:2] - ep.task.start[:2]))), 5),
+            "time_limit": round(spec.max_time, 4),
             **rollout_record(ep.task, result, placement, diag),
             "failure": failure_mode(result, placement, diag, cfg),
         }
@@ -318,17 +294,18 @@ class Evaluate(Stage):
         cfg: EvaluateConfig = ctx.cfg
         records = [r.payload for r in results]
         plan_ms = [list((r.record or {}).get("plan_ms", [])) for r in results]
-        metrics = aggregate(records, cfg.methods, cfg.yaw_bins)
+        metrics = aggregate(records, cfg.methods, cfg.yaw_bins, cfg.distance_bins)
         for v in metrics["methods"].values():  # latency: wall clock, not content
             for key in ("plan_ms_mean", "plan_ms_p95"):
                 v.pop(key, None)
         metrics["failures"] = failure_breakdown(records)
         metrics["objects"] = sorted({str(r["object_id"]) for r in records})
-        metrics["held_out"] = not cfg.validation_objects
+        metrics["split"] = cfg.split
         out = ctx.out_dir
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
         timed = [{**r, "plan_ms": p} for r, p in zip(records, plan_ms, strict=True)]
-        table = {**metrics, **aggregate(timed, cfg.methods, cfg.yaw_bins)}  # a timing file
+        timed_metrics = aggregate(timed, cfg.methods, cfg.yaw_bins, cfg.distance_bins)
+        table = {**metrics, **timed_metrics}  # a timing file
         (out / "table.md").write_text(markdown_table(table, cfg.yaw_bins))
         (out / "plots").mkdir(exist_ok=True)
         write_csv(out / "plots" / "success.csv", plot_rows(metrics))
@@ -343,6 +320,8 @@ class Evaluate(Stage):
             "records": records,
             "methods": list(cfg.methods),
             "yaw_bins": list(cfg.yaw_bins),
+            "distance_bins": list(cfg.distance_bins),
+            "split": cfg.split,
         }
         by_method: dict[str, list[float]] = {}
         for r, p in zip(records, plan_ms, strict=True):
@@ -369,7 +348,9 @@ class Evaluate(Stage):
         if not summaries or not records:
             return {}
         first = summaries[0]
-        metrics = aggregate(records, first["methods"], first["yaw_bins"])
+        metrics = aggregate(
+            records, first["methods"], first["yaw_bins"], first.get("distance_bins", ())
+        )
         keys = (
             "success_rate",
             "success_ci95",
@@ -379,6 +360,12 @@ class Evaluate(Stage):
         )
         out: dict[str, Any] = {m: {k: v[k] for k in keys} for m, v in metrics["methods"].items()}
         out["targets"] = metrics["targets"]
+        for m, v in metrics["methods"].items():
+            out[m]["objects"] = {o: c["success_rate"] for o, c in v["objects"].items()}
+            out[m]["completion_time_by_distance_s"] = {
+                d: c["completion_time_s"] for d, c in v["distance"].items()
+            }
         out["objects"] = sorted({str(r["object_id"]) for r in records})
+        out["split"] = first.get("split")
         out["failures"] = {m: v["modes"] for m, v in failure_breakdown(records).items()}
         return out

@@ -30,7 +30,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from pipeline.registry import item_rng, item_seed
 from stages.decompose.reader import held_out_ids, object_dirs
 from stages.policies import DexMovePolicy, TrainConfig, Trainer
 from stages.policies.common import config_to_dict
@@ -61,6 +60,7 @@ from stages.train.demos import (
     pack_demos,
 )
 from stages.train.reader import grasp_configs
+from stages.train.streams import stream_rng, stream_seed
 
 __all__ = [
     "DAGGER_PARAMS",
@@ -72,8 +72,6 @@ __all__ = [
 
 DAGGER_PARAMS = ("dagger_per_object", "dagger_takeover", "dagger_steps")
 """DexMove-Policy params of the DAgger round only (not part of the first training's key)."""
-
-_SEED_OFFSET = 104_729  # DAgger goals and placements never repeat the demonstrations'
 
 
 class TakeoverPlanner:
@@ -194,8 +192,8 @@ def _object_rollouts(
     start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
     for k in range(s.per_object):
         b = k % spec.n_bins
-        goal = sample_goal(start, b, spec, item_rng(s.seed + _SEED_OFFSET, k))
-        rng = item_rng(s.seed + _SEED_OFFSET + 1, k)
+        goal = sample_goal(start, b, spec, stream_rng(s.seed, "dagger.goal", k))
+        rng = stream_rng(s.seed, "dagger.place", k)
         config = grasps[int(rng.integers(len(grasps)))]
         hand = grasp_placement(scene, [config], start, goal)
         if hand is None:
@@ -210,7 +208,7 @@ def _object_rollouts(
             offset,
             hand[6:],
             s.force_rule,
-            torch.Generator().manual_seed(item_seed(s.seed + _SEED_OFFSET, k)),
+            torch.Generator().manual_seed(stream_seed(s.seed, "dagger.sample", k)),
             True,
             0.0,
         )

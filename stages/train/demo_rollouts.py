@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.registry import item_rng
 from stages.relocation.carry import CarryPlanner, grasp_placement, wrist_turn_feasible
 from stages.relocation.contact import ContactConfig, planar_yaw
 from stages.relocation.geometry import goal_offset, rotate_sample
@@ -26,6 +25,7 @@ from stages.relocation.harness import (
 from stages.relocation.pinch import PinchFitter
 from stages.relocation.placement import PadProjector
 from stages.relocation.scripted import PINCH_SQUEEZE, scripted_controller
+from stages.train.streams import stream_rng
 
 __all__ = ["DemoSettings", "commanded_frames", "fitted_placement", "object_rollouts"]
 
@@ -74,7 +74,7 @@ def object_rollouts(
     start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
     for k in range(s.per_object):
         b = k % ecfg.n_bins
-        goal = sample_goal(start, b, ecfg, item_rng(s.seed, k))
+        goal = sample_goal(start, b, ecfg, stream_rng(s.seed, "demo.goal", k))
         hand, planner, mode = scripted_controller(
             scene, configs, grasps, start, goal, fps, s.replan_every
         )
@@ -84,9 +84,8 @@ def object_rollouts(
                 hand = one
                 planner = CarryPlanner(scene, hand, fps, s.replan_every, PINCH_SQUEEZE)
         if s.fitted_every and mode == "grasp" and k % s.fitted_every == s.fitted_every - 1:
-            fitted = fitted_placement(
-                sim, object_xml, hand, goal_offset(start, goal)[0], item_rng(s.seed + 1, k)
-            )
+            rng = stream_rng(s.seed, "demo.fit", k)
+            fitted = fitted_placement(sim, object_xml, hand, goal_offset(start, goal)[0], rng)
             if fitted is not None:
                 hand = fitted
                 planner = CarryPlanner(scene, hand, fps, s.replan_every, PINCH_SQUEEZE)

@@ -10,7 +10,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pipeline.registry import item_rng
 from stages.relocation.carry import grasp_placement
 from stages.relocation.contact import planar_yaw
 from stages.relocation.geometry import goal_offset
@@ -18,6 +17,7 @@ from stages.relocation.harness import TaskSpec, sample_goal
 from stages.sim.scene_config import scene_from_config
 from stages.sim.surface import object_points
 from stages.train.reader import grasp_configs
+from stages.train.streams import stream_rng
 
 __all__ = ["ExpertPlacements", "expert_placements"]
 
@@ -75,7 +75,7 @@ def expert_placements(
         k = 0
         for c in mine:
             for _ in range(per_config):
-                goal = sample_goal(start, k % spec.n_bins, spec, item_rng(seed, k))
+                goal = sample_goal(start, k % spec.n_bins, spec, stream_rng(seed, "expert.goal", k))
                 k += 1
                 hand = grasp_placement(scene, [c] if grasp_choice == "each" else mine, start, goal)
                 if hand is None:

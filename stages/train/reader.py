@@ -2,6 +2,7 @@
 
 The train artifact is one shard per model, ``models/<name>/{config.json, model.pt}``:
 :func:`model_dirs` finds them, :func:`stages.policies.checkpoint.load_model` loads one.
+:func:`object_split` is the three-way object split (``train.split``) every stage reads.
 Evaluation also needs the configurations train's pinches were made from: :func:`grasp_configs`, the
 grasp-mode rows of the contacts artifact that train's demonstrations and scripted expert
 carry objects with (and evaluate's scripted reference). Other stages import nothing else of
@@ -10,15 +11,84 @@ carry objects with (and evaluate's scripted reference). Other stages import noth
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from stages.contacts.reader import read_contacts, to_numpy
+from stages.decompose.reader import base_ids
 from stages.relocation.contact import ContactConfig
+from stages.train.config import SplitSection
 
-__all__ = ["grasp_configs", "model_dirs"]
+__all__ = [
+    "ObjectSplit",
+    "SplitError",
+    "grasp_configs",
+    "model_dirs",
+    "object_split",
+    "with_variants",
+]
+
+PARTS = ("train", "validation", "test")
+
+
+class SplitError(ValueError):
+    """An object split that overlaps; the message names the object and both parts."""
+
+
+class ObjectSplit(NamedTuple):
+    """The objects of a decompose artifact in the three parts (index order; scaled copies in
+    their base object's part)."""
+
+    train: tuple[str, ...]
+    validation: tuple[str, ...]
+    test: tuple[str, ...]
+
+    def part_of(self, object_id: str) -> str:
+        """``train``, ``validation`` or ``test``; KeyError for an object not in the artifact."""
+        for name in PARTS:
+            if object_id in getattr(self, name):
+                return name
+        raise KeyError(object_id)
+
+
+def object_split(split: SplitSection, decompose_dirs: Sequence[Path]) -> ObjectSplit:
+    """The split ``split`` (``train.split``) applied to the decompose artifact's objects: a
+    scaled copy goes where its base object goes.
+
+    Raises:
+        SplitError: an object listed in one part whose scaled-copy base is in another (e.g.
+            ``can_large`` in validation and ``can_large_x125`` in test).
+    """
+    listed = {o: "validation" for o in split.validation} | {o: "test" for o in split.test}
+    parts: dict[str, list[str]] = {p: [] for p in PARTS}
+    for object_id, base in base_ids(decompose_dirs).items():
+        own, inherited = listed.get(object_id), listed.get(base)
+        if own and inherited and own != inherited:
+            raise SplitError(
+                f"train.split: {object_id} is in {own} but its base object {base} is in "
+                f"{inherited}; a scaled copy belongs to its base object's part"
+            )
+        parts[own or inherited or "train"].append(object_id)
+    return ObjectSplit(*(tuple(parts[p]) for p in PARTS))
+
+
+def with_variants(split: SplitSection, decompose_dirs: Sequence[Path]) -> SplitSection:
+    """``split`` with every scaled copy of a validation or test object added to its part
+    (what training must leave out); the listed objects first, in their order."""
+    parts = object_split(split, decompose_dirs)
+
+    def grown(listed: tuple[str, ...], found: tuple[str, ...]) -> tuple[str, ...]:
+        return (*listed, *(o for o in found if o not in listed))
+
+    return dataclasses.replace(
+        split,
+        validation=grown(split.validation, parts.validation),
+        test=grown(split.test, parts.test),
+    )
 
 
 def grasp_configs(contacts_dirs: Sequence[Path]) -> list[ContactConfig]:

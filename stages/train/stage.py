@@ -36,7 +36,7 @@ import numpy as np
 import torch
 
 from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
-from stages.decompose.reader import held_out_ids, object_dirs
+from stages.decompose.reader import object_dirs
 from stages.policies import (
     ContactPolicy,
     ContactPolicyConfig,
@@ -56,6 +56,7 @@ from stages.sim.scene_config import scene_from_config
 from stages.train import dagger, data, demos
 from stages.train.config import MODELS, TrainStageConfig
 from stages.train.expert import expert_placements
+from stages.train.reader import object_split, with_variants
 
 __all__ = [
     "MODELS_DIR",
@@ -165,8 +166,7 @@ def model_arrays(
     """Training arrays of model ``name`` from the upstream views (``cache_dir``: where the
     demonstrations are shared, :func:`~stages.train.demos.dexmove_demos`). Scaled variants of
     a held-out object (``decompose.scales``) are held out with it."""
-    held = held_out_ids(cfg.heldout_objects, upstream["decompose"].shard_dirs)
-    cfg = dataclasses.replace(cfg, heldout_objects=held)
+    cfg = dataclasses.replace(cfg, split=with_variants(cfg.split, upstream["decompose"].shard_dirs))
     if name == "contact":
         contacts = upstream["contacts"]
         objects = object_dirs(upstream["decompose"].shard_dirs)
@@ -339,6 +339,7 @@ class Train(Stage):
     uses_cache = True
 
     def plan(self, cfg: TrainStageConfig, upstream: Mapping, repo_root: Path) -> list[str]:
+        object_split(cfg.split, upstream["decompose"].shard_dirs)  # SplitError on an overlap
         return list(cfg.models)
 
     def item_cost(self, item: str, cfg: TrainStageConfig) -> float:

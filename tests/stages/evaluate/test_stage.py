@@ -15,6 +15,7 @@ EVAL = {
     "max_time": 0.2,
     "contact_candidates": 2,
     "mcap_methods": ["closed_loop"],
+    "split": "test",
 }
 
 
@@ -59,21 +60,24 @@ def test_unknown_method_and_missing_model_are_clear_errors(trained):
         run("evaluate", trained, sections(evaluate={**EVAL, "methods": ["teleport"]}))
 
 
-def test_validation_objects_replace_the_held_out_ones_and_must_be_training_objects(trained):
+def test_split_picks_the_validation_or_the_test_objects_and_the_tables_say_which(trained):
     from tests.stages.train.upstream import sections as secs
 
-    base = secs()
-    heldout = base["train"]["heldout_objects"]
-    training = [o for o in base["decompose"]["objects"] if o not in heldout]
-    cfg = {**EVAL, "methods": ["open_loop"], "validation_objects": training[:1]}
-    run("evaluate", trained, secs(evaluate=cfg))
-    shard = trained / "evaluate" / "shard-00000"
-    metrics = json.loads((shard / "metrics.json").read_text())
-    assert metrics["objects"] == training[:1] and metrics["held_out"] is False
-    assert "VALIDATION objects seen in training" in (shard / "table.md").read_text()
-    for bad in (heldout[:1], ["teapot"]):
-        with pytest.raises(Exception, match="validation_objects"):
-            run("evaluate", trained, secs(evaluate={**cfg, "validation_objects": bad}))
+    split = secs()["train"]["split"]
+    for part in ("validation", "test"):
+        cfg = {**EVAL, "methods": ["open_loop"], "split": part, "episodes_per_cell": 2}
+        run("evaluate", trained, secs(evaluate=cfg))
+        shard = trained / "evaluate" / "shard-00000"
+        metrics = json.loads((shard / "metrics.json").read_text())
+        assert metrics["objects"] == split[part] and metrics["split"] == part
+        table = (shard / "table.md").read_text()
+        assert f"the {part} objects ({', '.join(split[part])})" in table
+        assert "Success [%] per object:" in table and "Completion time [s]" in table
+        rows = list(csv.DictReader(io.StringIO((shard / "rollouts.csv").read_text())))
+        assert {r["object_id"] for r in rows} == set(split[part])
+        for r in rows:  # the default goals lie in the first distance bin; limit = max_time
+            assert r["distance_bin"] == "0" and 0.05 <= float(r["goal_distance"]) <= 0.09
+            assert float(r["time_limit"]) == pytest.approx(EVAL["max_time"])
 
 
 def test_oracle_placement_is_the_scripted_placement_with_dexmoves_planner(trained):

@@ -58,7 +58,6 @@ def test_stage_writes_every_model_deterministically(upstream, tmp_path):
     assert ma["timings"]["stage"]["train_time_s"]["dexmove"] > 0
 
 
-
 def test_models_trained_side_by_side_equal_one_worker_runs(upstream, tmp_path):
     import shutil
 
@@ -103,13 +102,18 @@ def test_heldout_objects_are_left_out_and_all_heldout_is_an_error(upstream, tmp_
     cfg, views = _views(upstream)
     from dataclasses import replace
 
+    from stages.train.config import SplitSection
     from stages.train.stage import model_arrays
 
-    n_all = len(model_arrays("tafonet", replace(cfg, heldout_objects=()), views)["goal"])
-    n_kept = len(model_arrays("tafonet", cfg, views)["goal"])
-    assert 0 < n_kept < n_all
+    def split(validation, test):
+        return replace(cfg, split=SplitSection(validation=validation, test=test))
+
+    n_all = len(model_arrays("tafonet", split((), ()), views)["goal"])
+    n_val = len(model_arrays("tafonet", split(("book",), ()), views)["goal"])
+    n_kept = len(model_arrays("tafonet", cfg, views)["goal"])  # book validation, box test
+    assert 0 < n_kept < n_val < n_all  # validation and test objects are both left out
     with pytest.raises(DataError, match="held-out objects"):
-        model_arrays("dexmove", replace(cfg, heldout_objects=("box", "book", "can_small")), views)
+        model_arrays("dexmove", split(("book",), ("box", "can_small")), views)
 
 
 def test_bad_params_and_missing_upstream_are_clear_errors(tmp_path):
