@@ -59,7 +59,18 @@ def procedural(tmp_path_factory):
 
 def test_catalog_has_the_required_shapes():
     ids = [s.object_id for s in list_sources(DecomposeConfig(scales=()), REPO)]
-    assert ids == ["can_large", "can_small", "box", "book", "mug", "bowl", "ball", "stick", "brick"]
+    assert ids[:9] == [
+        "can_large",
+        "can_small",
+        "box",
+        "book",
+        "mug",
+        "bowl",
+        "ball",
+        "stick",
+        "brick",
+    ]
+    assert ids[9:] == ["mouse", "book_hardcover", "keyboard"]  # issue 30's test categories
 
 
 @pytest.mark.slow
@@ -240,7 +251,7 @@ def test_sources_errors(tmp_path):
         )
     with pytest.raises(ConfigError, match="no scans found"):
         list_sources(DecomposeConfig(scales=(), source="ycb", ycb_root=str(tmp_path)), REPO)
-    with pytest.raises(ConfigError, match="unknown catalog id 'teapot'; the 9 valid ids: can_l"):
+    with pytest.raises(ConfigError, match="unknown catalog id 'teapot'; the 12 valid ids: can_l"):
         list_sources(DecomposeConfig(scales=(), objects=("teapot",)), REPO)
     scan = tmp_path / "077_rubiks_cube" / "google_16k"
     scan.mkdir(parents=True)

@@ -114,7 +114,9 @@ def test_distance_and_object_tables_carry_counts_and_intervals():
     assert near["completion_time_s"] == pytest.approx(2.15)
     assert far["completion_time_s"] == pytest.approx(4.15)
     lo, hi = far["completion_time_ci95"]
-    assert lo < 4.15 < hi and (lo, hi) == pytest.approx(mean_interval([4.0, 4.1, 4.2, 4.3]), abs=1e-4)
+    assert lo < 4.15 < hi and (lo, hi) == pytest.approx(
+        mean_interval([4.0, 4.1, 4.2, 4.3]), abs=1e-4
+    )
     assert empty["episodes"] == 0 and empty["completion_time_s"] is None
     # t interval, textbook: mean 2, sd 1, n 4 -> 2 +- 3.182 * 0.5
     assert mean_interval([1.0, 2.0, 2.0, 3.0]) == pytest.approx(

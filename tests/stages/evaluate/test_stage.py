@@ -64,7 +64,9 @@ def test_split_picks_the_validation_or_the_test_objects_and_the_tables_say_which
     from tests.stages.train.upstream import sections as secs
 
     split = secs()["train"]["split"]
-    for part in ("validation", "test"):
+    with pytest.raises(Exception, match="train.split.validation is empty"):
+        run("evaluate", trained, secs(evaluate={**EVAL, "split": "validation"}))
+    for part in ("test",):
         cfg = {**EVAL, "methods": ["open_loop"], "split": part, "episodes_per_cell": 2}
         run("evaluate", trained, secs(evaluate=cfg))
         shard = trained / "evaluate" / "shard-00000"

@@ -109,8 +109,8 @@ def test_heldout_objects_are_left_out_and_all_heldout_is_an_error(upstream, tmp_
         return replace(cfg, split=SplitSection(validation=validation, test=test))
 
     n_all = len(model_arrays("tafonet", split((), ()), views)["goal"])
-    n_val = len(model_arrays("tafonet", split(("book",), ()), views)["goal"])
-    n_kept = len(model_arrays("tafonet", cfg, views)["goal"])  # book validation, box test
+    n_val = len(model_arrays("tafonet", split((), ("box",)), views)["goal"])
+    n_kept = len(model_arrays("tafonet", split(("book",), ("box",)), views)["goal"])
     assert 0 < n_kept < n_val < n_all  # validation and test objects are both left out
     with pytest.raises(DataError, match="held-out objects"):
         model_arrays("dexmove", split(("book",), ("box", "can_small")), views)

@@ -12,7 +12,7 @@ from tests.settings import fast
 
 REPO = Path(__file__).resolve().parents[3]
 TINY_TRAIN = {
-    "split": {"validation": ["book"], "test": ["box"]},
+    "split": {"validation": [], "test": ["box"]},
     "history": 2,
     "future": 2,
     "checkpoint_every": 2,
