@@ -23,8 +23,7 @@ import torch
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.report import FRICTIONS
 from stages.relocation.harness import EvaluationError, TaskSpec, sample_goal
-from stages.train.reader import SplitError, object_split
-from stages.train.streams import stream_rng, stream_seed
+from stages.train.reader import SplitError, object_split, stream_rng, stream_seed
 
 __all__ = ["Item", "evaluated_objects", "plan_items", "task_generator", "task_goal", "task_spec"]
 

@@ -2,7 +2,9 @@
 
 The train artifact is one shard per model, ``models/<name>/{config.json, model.pt}``:
 :func:`model_dirs` finds them, :func:`stages.policies.checkpoint.load_model` loads one.
-:func:`object_split` is the three-way object split (``train.split``) every stage reads.
+:func:`object_split` is the three-way object split (``train.split``) every stage reads;
+:func:`stream_rng` / :func:`stream_seed` the named seed streams (:mod:`stages.train.streams`)
+that keep evaluation goals apart from every training stream.
 Evaluation also needs the configurations train's pinches were made from: :func:`grasp_configs`, the
 grasp-mode rows of the contacts artifact that train's demonstrations and scripted expert
 carry objects with (and evaluate's scripted reference). Other stages import nothing else of
@@ -22,6 +24,7 @@ from stages.contacts.reader import read_contacts, to_numpy
 from stages.decompose.reader import base_ids
 from stages.relocation.contact import ContactConfig
 from stages.train.config import SplitSection
+from stages.train.streams import stream_rng, stream_seed
 
 __all__ = [
     "ObjectSplit",
@@ -29,6 +32,8 @@ __all__ = [
     "grasp_configs",
     "model_dirs",
     "object_split",
+    "stream_rng",
+    "stream_seed",
     "with_variants",
 ]
 

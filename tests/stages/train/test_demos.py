@@ -169,12 +169,12 @@ def test_expert_placements_from_the_experts_choice_are_the_demonstrations_starts
     """``grasp_choice='best'``: every expert placement is the grasp the scripted expert (and so
     every pinch demonstration) takes for that goal, out of all the object's configurations;
     ``each`` spreads them over every configuration."""
-    from pipeline.registry import item_rng
     from stages.relocation.carry import grasp_placement
     from stages.relocation.contact import planar_yaw
     from stages.relocation.geometry import goal_offset
     from stages.relocation.harness import TaskSpec, sample_goal
     from stages.sim.scene_config import scene_from_config
+    from stages.train.streams import stream_rng
 
     data = pinch_artifacts(tmp_path_factory)
     contacts = build_config(ContactsConfig, PINCH["contacts"], "contacts")
@@ -197,7 +197,7 @@ def test_expert_placements_from_the_experts_choice_are_the_demonstrations_starts
     start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
     spec = TaskSpec()
     for k in range(0, 3 * n, max(1, n // 2)):
-        goal = sample_goal(start, k % spec.n_bins, spec, item_rng(0, k))
+        goal = sample_goal(start, k % spec.n_bins, spec, stream_rng(0, "expert.goal", k))
         np.testing.assert_allclose(goal_offset(start, goal)[0], best.goal[k], atol=1e-6)
         want = grasp_placement(scene, configs, start, goal)
         np.testing.assert_allclose(best.hand[k], want, atol=1e-5)
