@@ -109,11 +109,11 @@ def test_heldout_objects_are_left_out_and_all_heldout_is_an_error(upstream, tmp_
         return replace(cfg, split=SplitSection(validation=validation, test=test))
 
     n_all = len(model_arrays("tafonet", split((), ()), views)["goal"])
-    n_val = len(model_arrays("tafonet", split((), ("box",)), views)["goal"])
-    n_kept = len(model_arrays("tafonet", split(("book",), ("box",)), views)["goal"])
-    assert 0 < n_kept < n_val < n_all  # validation and test objects are both left out
-    with pytest.raises(DataError, match="held-out objects"):
-        model_arrays("dexmove", split(("book",), ("box", "can_small")), views)
+    n_test = len(model_arrays("tafonet", split((), ("box",)), views)["goal"])
+    n_val = len(model_arrays("tafonet", split(("box",), ()), views)["goal"])
+    assert 0 < n_test == n_val < n_all  # a validation object is left out as a test one is
+    with pytest.raises(DataError, match="held-out objects"):  # book validation, box test
+        model_arrays("dexmove", split(("book",), ("box",)), views)
 
 
 def test_bad_params_and_missing_upstream_are_clear_errors(tmp_path):
