@@ -14,9 +14,12 @@ is run first; when its collision surface is within the fidelity bound (``fidelit
    iterations): its parts follow thin walls and cavities more closely, and the guarded merge
    takes them down again.
 
-The first result within bound is kept, else the last one (props.json records whether it is
-within). With ``hull_cap = max_convex_hull`` and ``min_threshold >= threshold`` there is no
-room to adapt: the fixed pipeline's hulls are kept (and measured) whatever their fidelity.
+The first result within bound is kept, else the one least out of bound (``excess``;
+props.json records whether it is within). A re-decomposition that does not cut the excess to
+at most ``_PROGRESS`` of the best so far ends the refinement: the error it leaves is below what
+a finer threshold resolves (the rounds left would cost whole CoACD runs for nothing). With
+``hull_cap = max_convex_hull`` and ``min_threshold >= threshold`` there is no room to adapt:
+the fixed pipeline's hulls are kept (and measured) whatever their fidelity.
 Every step is deterministic (fixed seeds), so the hulls are a function of the mesh, the config
 and the code.
 """
@@ -32,10 +35,15 @@ from scipy.spatial import ConvexHull, cKDTree
 
 from .config import DecomposeConfig
 from .convex import coacd_parts, merge_parts
-from .fidelity import ON_TOLERANCE, Fidelity, measure_fidelity
+from .fidelity import ON_TOLERANCE, Fidelity, ScanSurface, measure_fidelity
 from .procedural import TriMesh
 
-__all__ = ["AdaptiveResult", "SurfaceGuard", "adaptive_hulls"]
+__all__ = ["AdaptiveResult", "SurfaceGuard", "adaptive_hulls", "excess"]
+
+#: A re-decomposition that leaves more than this fraction of the best excess over the bound
+#: (``excess``) ends the refinement: lowering the threshold further is not reaching the error
+#: (e.g. 4 mm screw holes under a drill's hull, narrower than CoACD's surface sampling).
+_PROGRESS = 0.9
 
 #: Scan samples the guard's nearest-point tree holds, and samples per merged hull it checks.
 _SCAN_SAMPLES = 100_000
@@ -107,7 +115,8 @@ def adaptive_hulls(
         RuntimeError (and others from CoACD): CoACD failed on a refinement.
     """
     hulls, parts = first
-    fid = measure_fidelity(scan, hulls)
+    surface = ScanSurface(scan)  # one proximity tree and one set of scan samples for all rounds
+    fid = measure_fidelity(surface, hulls)
     fixed = cfg.hull_cap <= cfg.max_convex_hull and cfg.min_threshold >= cfg.threshold
     if fid.within(cfg.fidelity_p95, cfg.fidelity_max) or cfg.merge != "volume" or fixed:
         return AdaptiveResult(hulls, parts, fid, cfg.threshold, 0)
@@ -116,16 +125,30 @@ def adaptive_hulls(
     if len(parts) > cfg.max_convex_hull:  # round 1: the same parts, merged with the guard
         rounds = 1
         hulls = merge_parts(parts, cfg, guard)
-        fid = measure_fidelity(scan, hulls)
-    while not fid.within(cfg.fidelity_p95, cfg.fidelity_max) and threshold > cfg.min_threshold:
+        fid = measure_fidelity(surface, hulls)
+    best = AdaptiveResult(hulls, parts, fid, threshold, rounds)
+    while not best.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max):
+        if threshold <= cfg.min_threshold:
+            break
         threshold, rounds = _lower(threshold, cfg), rounds + 1
         step = dataclasses.replace(
             cfg, threshold=threshold, mcts_iterations=cfg.refine_mcts_iterations
         )
         parts = coacd_parts(coarse, step)
         hulls = merge_parts(parts, cfg, guard)
-        fid = measure_fidelity(scan, hulls)
-    return AdaptiveResult(hulls, parts, fid, threshold, rounds)
+        fid = measure_fidelity(surface, hulls)
+        before = excess(best.fidelity, cfg)
+        if excess(fid, cfg) < before:
+            best = AdaptiveResult(hulls, parts, fid, threshold, rounds)
+        if excess(fid, cfg) > _PROGRESS * before:
+            break  # no real progress: a finer threshold does not reach what is out of bound
+    return best
+
+
+def excess(fid: Fidelity, cfg: DecomposeConfig) -> float:
+    """How far [mm] a fidelity lies outside the bound: the larger of p95's and max's
+    excess over their bounds (0 when within)."""
+    return max(fid.p95 - cfg.fidelity_p95, fid.max - cfg.fidelity_max, 0.0)
 
 
 def _lower(threshold: float, cfg: DecomposeConfig) -> float:

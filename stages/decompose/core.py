@@ -40,7 +40,7 @@ __all__ = [
 ]
 
 #: Bump when a code change alters the files decompose_object writes (invalidates caches).
-CODE_VERSION = "decompose-6"
+CODE_VERSION = "decompose-7"
 
 _PARTIAL = ".partial"
 

@@ -37,6 +37,7 @@ __all__ = [
     "SAMPLES",
     "Distances",
     "Fidelity",
+    "ScanSurface",
     "exposed_samples",
     "hull_planes",
     "measure_fidelity",
@@ -115,16 +116,32 @@ def _signed(planes: list[np.ndarray], pts: np.ndarray) -> np.ndarray:
     return np.stack([(homo @ p.T).max(axis=1) for p in planes], axis=1)
 
 
+class ScanSurface:
+    """A scan prepared for repeated measures: its trimesh (whose proximity tree is built on the
+    first query and then kept) and its surface samples per (count, seed). Measuring against it
+    gives the same numbers as against the TriMesh; the adaptive budget measures one scan
+    several times."""
+
+    def __init__(self, scan: TriMesh):
+        self.scan = scan
+        self.mesh = trimesh.Trimesh(scan.vertices, scan.faces, process=False)
+        self._samples: dict[tuple[int, int], np.ndarray] = {}
+
+    def samples(self, count: int, seed: int) -> np.ndarray:
+        key = (count, seed)
+        if key not in self._samples:
+            self._samples[key] = _sample(self.scan, count, seed)
+        return self._samples[key]
+
+    def distance(self, pts: np.ndarray) -> np.ndarray:
+        _, d, _ = trimesh.proximity.closest_point(self.mesh, pts)
+        return np.asarray(d, np.float64)
+
+
 def _sample(mesh: TriMesh, count: int, seed: int) -> np.ndarray:
     tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
     pts, _ = trimesh.sample.sample_surface(tm, count, seed=seed)
     return np.asarray(pts, np.float64)
-
-
-def _distance(mesh: TriMesh, pts: np.ndarray) -> np.ndarray:
-    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-    _, d, _ = trimesh.proximity.closest_point(tm, pts)
-    return np.asarray(d, np.float64)
 
 
 def _soup(hulls: list[TriMesh]) -> tuple[trimesh.Trimesh, np.ndarray]:
@@ -153,12 +170,13 @@ def exposed_samples(
 
 
 def measure_fidelity(
-    scan: TriMesh, hulls: list[TriMesh], samples: int = SAMPLES, seed: int = 0
+    scan: TriMesh | ScanSurface, hulls: list[TriMesh], samples: int = SAMPLES, seed: int = 0
 ) -> Fidelity:
     """Distances between the hulls' collision surface and the scan, both ways (module doc).
 
     Args:
-        scan: the object's surface in [m] (open scans are fine).
+        scan: the object's surface in [m] (open scans are fine), or a ScanSurface of it (same
+            result, cheaper when one scan is measured repeatedly).
         hulls: convex hulls in the same frame, each non-degenerate and outward wound.
         samples: surface samples per direction.
         seed: sampling seed.
@@ -168,10 +186,11 @@ def measure_fidelity(
     """
     if not hulls:
         raise ValueError("measure_fidelity needs at least one hull")
+    surface = scan if isinstance(scan, ScanSurface) else ScanSurface(scan)
     planes = [hull_planes(h) for h in hulls]
     on_c, owner = exposed_samples(hulls, samples, seed)
-    extra = _distance(scan, on_c)
-    on_s = _sample(scan, samples, seed + 1)
+    extra = surface.distance(on_c)
+    on_s = surface.samples(samples, seed + 1)
     sd = _signed(planes, on_s)  # (S, H)
     deepest = sd.argmin(axis=1)
     missing = -sd[np.arange(len(on_s)), deepest]  # depth inside, where inside some hull

@@ -4,11 +4,13 @@ import dataclasses
 
 import pytest
 
-from stages.decompose.adaptive import adaptive_hulls
+from stages.decompose import adaptive
+from stages.decompose.adaptive import adaptive_hulls, excess
 from stages.decompose.config import DecomposeConfig
 from stages.decompose.convex import decompose_convex
+from stages.decompose.fidelity import measure_fidelity
 from stages.decompose.mesh import clean_mesh, decimate
-from stages.decompose.procedural import generate
+from stages.decompose.procedural import TriMesh, generate
 
 BOWL = {"diameter": 0.159, "height": 0.053, "wall": 0.004, "foot_cut": 0.002}
 
@@ -75,3 +77,48 @@ def test_the_budget_is_validated():
         DecomposeConfig(max_convex_hull=24, hull_cap=12)
     with pytest.raises(ValueError, match="decompose.fidelity_max"):
         DecomposeConfig(fidelity_p95=3.0, fidelity_max=2.0)
+
+
+def test_refinement_stops_when_a_re_decomposition_does_not_get_closer(monkeypatch):
+    """A sphere decomposed from a 200-face decimation: every threshold gives the same single
+    hull, so a bound tighter than the decimation's chord error (~0.5 mm) is out of reach. One
+    re-decomposition shows no progress and ends the refinement (not three down to the floor);
+    the fixed pipeline's hulls, the least out of bound, are kept."""
+    sphere = clean_mesh(generate("sphere", {"diameter": 0.07}))
+    coarse = decimate(sphere, 200)
+    cfg = dataclasses.replace(
+        CFG,
+        threshold=0.16,
+        min_threshold=0.02,
+        threshold_step=0.5,
+        fidelity_p95=0.05,
+        fidelity_max=0.1,
+    )
+    first = decompose_convex(coarse, cfg)
+    assert len(first.hulls) == 1
+    calls = []
+    real = adaptive.coacd_parts
+    monkeypatch.setattr(
+        adaptive, "coacd_parts", lambda m, c: calls.append(c.threshold) or real(m, c)
+    )
+    res = adaptive_hulls(sphere, coarse, cfg, first)
+    assert calls == [0.08]  # not 0.08, 0.04, 0.02
+    assert res.hulls is first.hulls and res.rounds == 0 and res.threshold == 0.16
+    assert not res.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max)
+    assert excess(res.fidelity, cfg) == pytest.approx(res.fidelity.max - 0.1)
+
+
+def test_excess_is_the_larger_overshoot_and_zero_within():
+    fid = measure_fidelity(*_box_and_hull())
+    assert excess(fid, CFG) == 0.0
+    tight = dataclasses.replace(CFG, fidelity_p95=0.05, fidelity_max=0.1)
+    loose = measure_fidelity(_box_and_hull()[0], [_box_and_hull(grow=0.003)[1][0]])
+    assert loose.max > 2.9  # [mm]: the hull stands 3 mm off the box
+    assert excess(loose, tight) == pytest.approx(max(loose.p95 - 0.05, loose.max - 0.1))
+
+
+def _box_and_hull(grow: float = 0.0):
+    box = clean_mesh(generate("box", {"size": [0.06, 0.1, 0.2]}))
+    big = clean_mesh(generate("box", {"size": [0.06 + 2 * grow, 0.1 + 2 * grow, 0.2 + 2 * grow]}))
+    hull = TriMesh(big.vertices - [0, 0, grow], big.faces)
+    return box, [hull]

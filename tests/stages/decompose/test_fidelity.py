@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from stages.decompose.fidelity import exposed_samples, measure_fidelity
+from stages.decompose.fidelity import ScanSurface, exposed_samples, measure_fidelity
 from stages.decompose.procedural import TriMesh, generate
 
 #: samples per direction (a quarter of the stage's: fast, and still ~1 mm apart on the bowl)
@@ -128,3 +128,17 @@ def test_sampling_is_deterministic_and_needs_hulls():
     assert a.as_dict() == b.as_dict()
     with pytest.raises(ValueError, match="at least one hull"):
         measure_fidelity(box, [])
+
+
+def test_a_scan_surface_measures_the_same_and_keeps_its_tree_and_samples():
+    """ScanSurface (one proximity tree and sample set for repeated measures) changes nothing."""
+    bowl = generate("bowl", BOWL)
+    pieces = _cells(bowl, 2)
+    surface = ScanSurface(bowl)
+    a = measure_fidelity(bowl, pieces, SAMPLES)
+    b = measure_fidelity(surface, pieces, SAMPLES)
+    c = measure_fidelity(surface, pieces[:3], SAMPLES)  # a second measure on the same surface
+    assert a.extra == b.extra and a.missing == b.missing
+    assert np.array_equal(a.hull_error, b.hull_error)
+    assert c.missing.max > a.missing.max  # one piece fewer leaves a quarter of the bowl bare
+    assert surface.samples(SAMPLES, 1) is surface.samples(SAMPLES, 1)
