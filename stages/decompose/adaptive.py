@@ -14,6 +14,10 @@ is run first; when its collision surface is within the fidelity bound (``fidelit
    iterations): its parts follow thin walls and cavities more closely, and the guarded merge
    takes them down again.
 
+3. if the result is still out of bound with the cap forcing blocked merges, its parts are
+   merged again taking the blocked merges least far from the scan first (not by least added
+   volume), and that is kept if less out of bound.
+
 The first result within bound is kept, else the one least out of bound (``excess``;
 props.json records whether it is within). A re-decomposition that does not cut the excess to
 at most ``_PROGRESS`` of the best so far ends the refinement: the error it leaves is below what
@@ -70,7 +74,8 @@ class SurfaceGuard:
 
     The merged hull's surface is sampled; samples on or inside either member, or inside
     another live hull, are not new collision surface and are dropped; the merge is blocked
-    when a remaining sample lies farther than ``limit`` [m] from the scan (nearest of dense
+    when a remaining sample lies farther than ``limit`` [m] from the scan (the call returns
+    that farthest distance, 0 when not blocked) (nearest of dense
     scan samples, which reads at most half their spacing high: the guard errs strict).
     """
 
@@ -82,7 +87,9 @@ class SurfaceGuard:
 
     def __call__(
         self, merged: ConvexHull, members: tuple[ConvexHull, ConvexHull], others: list[ConvexHull]
-    ) -> bool:
+    ) -> float:
+        """0 where the merge adds no exposed surface beyond ``limit``, else the farthest such
+        sample's distance [m] (the merger takes blocked merges least far first)."""
         tri = merged.points[merged.simplices]  # (F, 3, 3)
         area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         rng = np.random.default_rng(0)
@@ -95,9 +102,9 @@ class SurfaceGuard:
         for hull in (*members, *others):
             pts = pts[_depth(hull.equations, pts) > ON_TOLERANCE]
             if len(pts) == 0:
-                return False
-        d, _ = self.tree.query(pts)
-        return bool(d.max() > self.limit)
+                return 0.0
+        far = float(self.tree.query(pts)[0].max())
+        return far if far > self.limit else 0.0
 
 
 def adaptive_hulls(
@@ -142,6 +149,13 @@ def adaptive_hulls(
             best = AdaptiveResult(hulls, parts, fid, threshold, rounds)
         if excess(fid, cfg) > _PROGRESS * before:
             break  # no real progress: a finer threshold does not reach what is out of bound
+    if not best.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max) and (
+        len(best.hulls) >= cfg.hull_cap and len(best.parts) > cfg.hull_cap
+    ):  # the cap forced blocked merges: take those adding the least far surface instead
+        hulls = merge_parts(best.parts, cfg, guard, least_far=True)
+        fid = measure_fidelity(surface, hulls)
+        if excess(fid, cfg) < excess(best.fidelity, cfg):
+            best = best._replace(hulls=hulls, fidelity=fid, rounds=best.rounds + 1)
     return best
 
 

@@ -89,10 +89,14 @@ def coacd_parts(mesh: TriMesh, cfg: DecomposeConfig) -> list[TriMesh]:
 
 
 def merge_parts(
-    pieces: list[TriMesh], cfg: DecomposeConfig, guard: Guard | None = None
+    pieces: list[TriMesh],
+    cfg: DecomposeConfig,
+    guard: Guard | None = None,
+    least_far: bool = False,
 ) -> list[TriMesh]:
     """The parts merged by least added volume down to max_convex_hull (merge='volume'); with a
-    guard, blocked merges only while more than hull_cap remain (merge.merge_by_volume)."""
+    guard, blocked merges only while more than hull_cap remain, with ``least_far`` those least
+    far from the scan first (merge.merge_by_volume)."""
     if cfg.merge != "volume" or len(pieces) <= cfg.max_convex_hull:
         return pieces
     merged = merge_by_volume(
@@ -101,6 +105,7 @@ def merge_parts(
         cfg.max_ch_vertex,
         guard=guard,
         limit=cfg.hull_cap if guard is not None else 0,
+        least_far=least_far,
     )
     return _drop_slivers([h for h in (_convex(p) for p in merged.hulls) if h is not None])
 

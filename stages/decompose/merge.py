@@ -16,8 +16,10 @@ so the result is deterministic.
 
 With a ``guard`` (the adaptive hull budget, stages/decompose/adaptive.py) a merge the guard
 blocks (its merged hull would add surface too far from the object's) is taken only after every
-unblocked one, and not at all while at most ``limit`` hulls remain: the count then stops above
-``cap`` where the surface needs the pieces. Without a guard, or where the guard blocks none of
+unblocked one (with ``least_far``, blocked ones least bad first: the guard says how bad), and
+not at all while
+at most ``limit`` hulls remain: the count then stops above ``cap`` where the surface needs the
+pieces. Without a guard, or where the guard blocks none of
 the merges taken, the merges are exactly those of the unguarded run.
 """
 
@@ -45,9 +47,10 @@ class MergeResult(NamedTuple):
     merges: int  # number of pair merges done
 
 
-#: guard(merged hull, its members' hulls, the other live hulls) -> True to block the merge;
+#: guard(merged hull, its members' hulls, the other live hulls) -> > 0 (or True) to block the
+#: merge, the larger the worse (blocked merges are taken least bad first); 0 (False): not blocked;
 #: each hull a scipy ConvexHull
-Guard = Callable[[ConvexHull, tuple[ConvexHull, ConvexHull], list[ConvexHull]], bool]
+Guard = Callable[[ConvexHull, tuple[ConvexHull, ConvexHull], list[ConvexHull]], float]
 
 
 def _qhull(points: np.ndarray) -> ConvexHull:
@@ -71,12 +74,18 @@ class _Merger:
     """
 
     def __init__(
-        self, pts: list[np.ndarray], vols: list[float], max_vertices: int, guard: Guard | None
+        self,
+        pts: list[np.ndarray],
+        vols: list[float],
+        max_vertices: int,
+        guard: Guard | None,
+        least_far: bool = False,
     ) -> None:
         self.pts = pts
         self.vols = vols
         self.max_vertices = max_vertices
         self.guard = guard
+        self.least_far = least_far
         self.solids: list[m3d.Manifold | None] = [None] * len(pts)
         every = np.concatenate(pts)
         self.pad = _GAP_FRACTION * float(np.linalg.norm(np.ptp(every, axis=0)))
@@ -97,16 +106,16 @@ class _Merger:
             self.qhulls[k] = _qhull(self.pts[k])
         return self.qhulls[k]
 
-    def blocked(self, i: int, j: int, merged: ConvexHull) -> int:
+    def blocked(self, i: int, j: int, merged: ConvexHull) -> float:
         if self.guard is None:
-            return 0
+            return 0.0
         corners = merged.points[merged.vertices]
         m_lo, m_hi = corners.min(axis=0), corners.max(axis=0)
         los, his = np.asarray(self.lo), np.asarray(self.hi)
         near = np.all(los <= m_hi, axis=1) & np.all(m_lo <= his, axis=1)
         alive = self.alive
         others = [self.qhull(k) for k in np.flatnonzero(near) if alive[k] and k not in (i, j)]
-        return int(self.guard(merged, (self.qhull(i), self.qhull(j)), others))
+        return float(self.guard(merged, (self.qhull(i), self.qhull(j)), others))
 
     def push(self, i: int, j: int, force: bool = False) -> None:
         """Adds the candidate merge of hulls i and j (only neighbours unless ``force``)."""
@@ -119,7 +128,9 @@ class _Merger:
             overlap = float((self.solid(i) ^ self.solid(j)).volume())
         added = float(hull.volume) - (self.vols[i] + self.vols[j] - overlap)
         too_big = int(self.max_vertices > 0 and len(hull.vertices) > self.max_vertices)
-        heapq.heappush(self.heap, (self.blocked(i, j, hull), too_big, added, i, j))
+        far = self.blocked(i, j, hull)
+        rank = far if self.least_far else 0.0
+        heapq.heappush(self.heap, (int(far > 0), rank, too_big, added, i, j))
 
     def live(self) -> list[int]:
         return [k for k in range(len(self.pts)) if self.alive[k]]
@@ -154,11 +165,11 @@ class _Merger:
             if not heap:  # the neighbour graph is disconnected: every pair becomes a candidate
                 self.push_all(self.live(), force=True)
             if heap[0][0] and count <= limit:
-                if not (alive[heap[0][3]] and alive[heap[0][4]]):
+                if not (alive[heap[0][4]] and alive[heap[0][5]]):
                     heapq.heappop(heap)
                     continue
                 break  # every merge left is blocked and the count is within the limit
-            _, _, added, i, j = heapq.heappop(heap)
+            _, _, _, added, i, j = heapq.heappop(heap)
             if not (alive[i] and alive[j]):
                 continue
             self.merge(i, j)
@@ -174,6 +185,7 @@ def merge_by_volume(
     max_vertices: int = 0,
     guard: Guard | None = None,
     limit: int = 0,
+    least_far: bool = False,
 ) -> MergeResult:
     """Merges convex hulls pairwise until at most ``cap`` remain.
 
@@ -185,6 +197,8 @@ def merge_by_volume(
         guard: blocks merges (module docstring); None = none blocked.
         limit: with a guard, most hulls to return (blocked merges are taken while more remain;
             at least ``cap``).
+        least_far: blocked merges are taken least bad first (the guard's value), instead of
+            by least added volume like the others.
 
     Returns:
         The hulls (merged ones as their hull vertices), ordered by first appearance of their
@@ -205,7 +219,7 @@ def merge_by_volume(
         vols.append(v)
     if len(pts) <= cap:
         return MergeResult(pts, 0.0, 0)
-    merger = _Merger(pts, vols, max_vertices, guard)
+    merger = _Merger(pts, vols, max_vertices, guard, least_far)
     total, merges = merger.run(cap, max(limit, cap))
     live = sorted(merger.live(), key=lambda k: merger.order[k])
     return MergeResult([merger.pts[k] for k in live], total, merges)

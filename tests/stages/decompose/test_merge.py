@@ -128,3 +128,21 @@ def test_the_guard_sees_the_merged_hull_and_keeps_the_blocked_piece_apart():
     assert len(res.hulls) == 2
     assert sorted(h[:, 0].max() for h in res.hulls) == [4.0, 5.0]
     assert all(n == 2 for _, n, _ in seen)
+
+
+def test_blocked_merges_are_taken_least_bad_first():
+    """Every merge blocked (a guard's value in (0, 1) blocks), worse the farther left its hull
+    starts: forced from 6 boxes down to 4 with least_far, the two merges taken are the
+    rightmost (boxes 3-5), not the leftmost that index order takes among these equal added
+    volumes (0: the boxes touch) without it."""
+
+    def guard(merged, pair, others):
+        return 0.9 - float(merged.points[merged.vertices][:, 0].min()) / 10
+
+    by_volume = merge_by_volume(_row(6), cap=2, guard=guard, limit=4)
+    spans = sorted((h[:, 0].min(), h[:, 0].max()) for h in by_volume.hulls)
+    assert spans == [(0.0, 2.0), (2.0, 4.0), (4.0, 5.0), (5.0, 6.0)]  # index order
+    res = merge_by_volume(_row(6), cap=2, guard=guard, limit=4, least_far=True)
+    assert len(res.hulls) == 4 and res.merges == 2
+    spans = sorted((h[:, 0].min(), h[:, 0].max()) for h in res.hulls)
+    assert spans == [(0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 6.0)]
