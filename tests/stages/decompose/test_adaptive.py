@@ -7,7 +7,7 @@ import pytest
 from stages.decompose import adaptive
 from stages.decompose.adaptive import adaptive_hulls, excess
 from stages.decompose.config import DecomposeConfig
-from stages.decompose.convex import decompose_convex
+from stages.decompose.convex import decompose_convex, merge_parts
 from stages.decompose.fidelity import measure_fidelity
 from stages.decompose.mesh import clean_mesh, decimate
 from stages.decompose.procedural import TriMesh, generate
@@ -122,3 +122,26 @@ def _box_and_hull(grow: float = 0.0):
     big = clean_mesh(generate("box", {"size": [0.06 + 2 * grow, 0.1 + 2 * grow, 0.2 + 2 * grow]}))
     hull = TriMesh(big.vertices - [0, 0, grow], big.faces)
     return box, [hull]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cap", [4, 6])
+def test_at_the_cap_the_least_far_re_merge_is_kept_only_where_it_is_less_out_of_bound(cap):
+    """The bowl's 52 CoACD parts forced down to 4 (or 6) hulls: blocked merges must be taken,
+    the bound is out of reach, no re-decomposition (floor = threshold). The parts are merged
+    again taking the blocked merges least far first; the result is whichever of the two is
+    less out of bound (at 4 hulls the least-far one, at 6 the least-volume one, measured)."""
+    mesh, coarse = _bowl()
+    cfg = dataclasses.replace(CFG, hull_cap=cap)
+    first = decompose_convex(coarse, cfg)
+    assert len(first.parts) > cap
+    guard = adaptive.SurfaceGuard(mesh, cfg.fidelity_p95 * 1e-3)
+    by_volume = merge_parts(first.parts, cfg, guard)
+    least_far = merge_parts(first.parts, cfg, guard, least_far=True)
+    e_volume = excess(measure_fidelity(mesh, by_volume), cfg)
+    e_far = excess(measure_fidelity(mesh, least_far), cfg)
+    assert (e_far < e_volume) == (cap == 4)
+    res = adaptive_hulls(mesh, coarse, cfg, first)
+    assert len(res.hulls) == cap
+    assert excess(res.fidelity, cfg) == min(e_volume, e_far)
+    assert res.rounds == (2 if e_far < e_volume else 1)
