@@ -14,9 +14,16 @@ is run first; when its collision surface is within the fidelity bound (``fidelit
    iterations): its parts follow thin walls and cavities more closely, and the guarded merge
    takes them down again.
 
-The first result within bound is kept, else the last one (props.json records whether it is
-within). With ``hull_cap = max_convex_hull`` and ``min_threshold >= threshold`` there is no
-room to adapt: the fixed pipeline's hulls are kept (and measured) whatever their fidelity.
+3. if the result is still out of bound with the cap forcing blocked merges, its parts are
+   merged again taking the blocked merges least far from the scan first (not by least added
+   volume), and that is kept if less out of bound.
+
+The first result within bound is kept, else the one least out of bound (``excess``;
+props.json records whether it is within). A re-decomposition that does not cut the excess to
+at most ``_PROGRESS`` of the best so far ends the refinement: the error it leaves is below what
+a finer threshold resolves (the rounds left would cost whole CoACD runs for nothing). With
+``hull_cap = max_convex_hull`` and ``min_threshold >= threshold`` there is no room to adapt:
+the fixed pipeline's hulls are kept (and measured) whatever their fidelity.
 Every step is deterministic (fixed seeds), so the hulls are a function of the mesh, the config
 and the code.
 """
@@ -32,10 +39,15 @@ from scipy.spatial import ConvexHull, cKDTree
 
 from .config import DecomposeConfig
 from .convex import coacd_parts, merge_parts
-from .fidelity import ON_TOLERANCE, Fidelity, measure_fidelity
+from .fidelity import ON_TOLERANCE, Fidelity, ScanSurface, measure_fidelity
 from .procedural import TriMesh
 
-__all__ = ["AdaptiveResult", "SurfaceGuard", "adaptive_hulls"]
+__all__ = ["AdaptiveResult", "SurfaceGuard", "adaptive_hulls", "excess"]
+
+#: A re-decomposition that leaves more than this fraction of the best excess over the bound
+#: (``excess``) ends the refinement: lowering the threshold further is not reaching the error
+#: (e.g. 4 mm screw holes under a drill's hull, narrower than CoACD's surface sampling).
+_PROGRESS = 0.9
 
 #: Scan samples the guard's nearest-point tree holds, and samples per merged hull it checks.
 _SCAN_SAMPLES = 100_000
@@ -62,7 +74,8 @@ class SurfaceGuard:
 
     The merged hull's surface is sampled; samples on or inside either member, or inside
     another live hull, are not new collision surface and are dropped; the merge is blocked
-    when a remaining sample lies farther than ``limit`` [m] from the scan (nearest of dense
+    when a remaining sample lies farther than ``limit`` [m] from the scan (the call returns
+    that farthest distance, 0 when not blocked) (nearest of dense
     scan samples, which reads at most half their spacing high: the guard errs strict).
     """
 
@@ -74,7 +87,9 @@ class SurfaceGuard:
 
     def __call__(
         self, merged: ConvexHull, members: tuple[ConvexHull, ConvexHull], others: list[ConvexHull]
-    ) -> bool:
+    ) -> float:
+        """0 where the merge adds no exposed surface beyond ``limit``, else the farthest such
+        sample's distance [m] (the merger takes blocked merges least far first)."""
         tri = merged.points[merged.simplices]  # (F, 3, 3)
         area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         rng = np.random.default_rng(0)
@@ -87,9 +102,9 @@ class SurfaceGuard:
         for hull in (*members, *others):
             pts = pts[_depth(hull.equations, pts) > ON_TOLERANCE]
             if len(pts) == 0:
-                return False
-        d, _ = self.tree.query(pts)
-        return bool(d.max() > self.limit)
+                return 0.0
+        far = float(self.tree.query(pts)[0].max())
+        return far if far > self.limit else 0.0
 
 
 def adaptive_hulls(
@@ -107,7 +122,8 @@ def adaptive_hulls(
         RuntimeError (and others from CoACD): CoACD failed on a refinement.
     """
     hulls, parts = first
-    fid = measure_fidelity(scan, hulls)
+    surface = ScanSurface(scan)  # one proximity tree and one set of scan samples for all rounds
+    fid = measure_fidelity(surface, hulls)
     fixed = cfg.hull_cap <= cfg.max_convex_hull and cfg.min_threshold >= cfg.threshold
     if fid.within(cfg.fidelity_p95, cfg.fidelity_max) or cfg.merge != "volume" or fixed:
         return AdaptiveResult(hulls, parts, fid, cfg.threshold, 0)
@@ -116,16 +132,37 @@ def adaptive_hulls(
     if len(parts) > cfg.max_convex_hull:  # round 1: the same parts, merged with the guard
         rounds = 1
         hulls = merge_parts(parts, cfg, guard)
-        fid = measure_fidelity(scan, hulls)
-    while not fid.within(cfg.fidelity_p95, cfg.fidelity_max) and threshold > cfg.min_threshold:
+        fid = measure_fidelity(surface, hulls)
+    best = AdaptiveResult(hulls, parts, fid, threshold, rounds)
+    while not best.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max):
+        if threshold <= cfg.min_threshold:
+            break
         threshold, rounds = _lower(threshold, cfg), rounds + 1
         step = dataclasses.replace(
             cfg, threshold=threshold, mcts_iterations=cfg.refine_mcts_iterations
         )
         parts = coacd_parts(coarse, step)
         hulls = merge_parts(parts, cfg, guard)
-        fid = measure_fidelity(scan, hulls)
-    return AdaptiveResult(hulls, parts, fid, threshold, rounds)
+        fid = measure_fidelity(surface, hulls)
+        before = excess(best.fidelity, cfg)
+        if excess(fid, cfg) < before:
+            best = AdaptiveResult(hulls, parts, fid, threshold, rounds)
+        if excess(fid, cfg) > _PROGRESS * before:
+            break  # no real progress: a finer threshold does not reach what is out of bound
+    if not best.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max) and (
+        len(best.hulls) >= cfg.hull_cap and len(best.parts) > cfg.hull_cap
+    ):  # the cap forced blocked merges: take those adding the least far surface instead
+        hulls = merge_parts(best.parts, cfg, guard, least_far=True)
+        fid = measure_fidelity(surface, hulls)
+        if excess(fid, cfg) < excess(best.fidelity, cfg):
+            best = best._replace(hulls=hulls, fidelity=fid, rounds=best.rounds + 1)
+    return best
+
+
+def excess(fid: Fidelity, cfg: DecomposeConfig) -> float:
+    """How far [mm] a fidelity lies outside the bound: the larger of p95's and max's
+    excess over their bounds (0 when within)."""
+    return max(fid.p95 - cfg.fidelity_p95, fid.max - cfg.fidelity_max, 0.0)
 
 
 def _lower(threshold: float, cfg: DecomposeConfig) -> float:

@@ -4,11 +4,13 @@ import dataclasses
 
 import pytest
 
-from stages.decompose.adaptive import adaptive_hulls
+from stages.decompose import adaptive
+from stages.decompose.adaptive import adaptive_hulls, excess
 from stages.decompose.config import DecomposeConfig
-from stages.decompose.convex import decompose_convex
+from stages.decompose.convex import decompose_convex, merge_parts
+from stages.decompose.fidelity import measure_fidelity
 from stages.decompose.mesh import clean_mesh, decimate
-from stages.decompose.procedural import generate
+from stages.decompose.procedural import TriMesh, generate
 
 BOWL = {"diameter": 0.159, "height": 0.053, "wall": 0.004, "foot_cut": 0.002}
 
@@ -75,3 +77,71 @@ def test_the_budget_is_validated():
         DecomposeConfig(max_convex_hull=24, hull_cap=12)
     with pytest.raises(ValueError, match="decompose.fidelity_max"):
         DecomposeConfig(fidelity_p95=3.0, fidelity_max=2.0)
+
+
+def test_refinement_stops_when_a_re_decomposition_does_not_get_closer(monkeypatch):
+    """A sphere decomposed from a 200-face decimation: every threshold gives the same single
+    hull, so a bound tighter than the decimation's chord error (~0.5 mm) is out of reach. One
+    re-decomposition shows no progress and ends the refinement (not three down to the floor);
+    the fixed pipeline's hulls, the least out of bound, are kept."""
+    sphere = clean_mesh(generate("sphere", {"diameter": 0.07}))
+    coarse = decimate(sphere, 200)
+    cfg = dataclasses.replace(
+        CFG,
+        threshold=0.16,
+        min_threshold=0.02,
+        threshold_step=0.5,
+        fidelity_p95=0.05,
+        fidelity_max=0.1,
+    )
+    first = decompose_convex(coarse, cfg)
+    assert len(first.hulls) == 1
+    calls = []
+    real = adaptive.coacd_parts
+    monkeypatch.setattr(
+        adaptive, "coacd_parts", lambda m, c: calls.append(c.threshold) or real(m, c)
+    )
+    res = adaptive_hulls(sphere, coarse, cfg, first)
+    assert calls == [0.08]  # not 0.08, 0.04, 0.02
+    assert res.hulls is first.hulls and res.rounds == 0 and res.threshold == 0.16
+    assert not res.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max)
+    assert excess(res.fidelity, cfg) == pytest.approx(res.fidelity.max - 0.1)
+
+
+def test_excess_is_the_larger_overshoot_and_zero_within():
+    fid = measure_fidelity(*_box_and_hull())
+    assert excess(fid, CFG) == 0.0
+    tight = dataclasses.replace(CFG, fidelity_p95=0.05, fidelity_max=0.1)
+    loose = measure_fidelity(_box_and_hull()[0], [_box_and_hull(grow=0.003)[1][0]])
+    assert loose.max > 2.9  # [mm]: the hull stands 3 mm off the box
+    assert excess(loose, tight) == pytest.approx(max(loose.p95 - 0.05, loose.max - 0.1))
+
+
+def _box_and_hull(grow: float = 0.0):
+    box = clean_mesh(generate("box", {"size": [0.06, 0.1, 0.2]}))
+    big = clean_mesh(generate("box", {"size": [0.06 + 2 * grow, 0.1 + 2 * grow, 0.2 + 2 * grow]}))
+    hull = TriMesh(big.vertices - [0, 0, grow], big.faces)
+    return box, [hull]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cap", [4, 6])
+def test_at_the_cap_the_least_far_re_merge_is_kept_only_where_it_is_less_out_of_bound(cap):
+    """The bowl's 52 CoACD parts forced down to 4 (or 6) hulls: blocked merges must be taken,
+    the bound is out of reach, no re-decomposition (floor = threshold). The parts are merged
+    again taking the blocked merges least far first; the result is whichever of the two is
+    less out of bound (at 4 hulls the least-far one, at 6 the least-volume one, measured)."""
+    mesh, coarse = _bowl()
+    cfg = dataclasses.replace(CFG, hull_cap=cap)
+    first = decompose_convex(coarse, cfg)
+    assert len(first.parts) > cap
+    guard = adaptive.SurfaceGuard(mesh, cfg.fidelity_p95 * 1e-3)
+    by_volume = merge_parts(first.parts, cfg, guard)
+    least_far = merge_parts(first.parts, cfg, guard, least_far=True)
+    e_volume = excess(measure_fidelity(mesh, by_volume), cfg)
+    e_far = excess(measure_fidelity(mesh, least_far), cfg)
+    assert (e_far < e_volume) == (cap == 4)
+    res = adaptive_hulls(mesh, coarse, cfg, first)
+    assert len(res.hulls) == cap
+    assert excess(res.fidelity, cfg) == min(e_volume, e_far)
+    assert res.rounds == (2 if e_far < e_volume else 1)
