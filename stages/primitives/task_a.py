@@ -1,11 +1,37 @@
-"""Task-A primitive skills (issue 27): filled in by the skill library work."""
+"""Task-A primitive skills (issue 27): GraspBall, PickStick, PickCan, PourMug.
+
+Each skill's environment is a :class:`~stages.primitives.task_a_env.TaskAEnv` on the skill's
+object (:data:`stages.held.skills.SKILLS`); its expert is the scripted
+:class:`~stages.primitives.task_a_expert.TaskAExpert`. A factory takes the contacts scene
+config and the settings of :class:`TaskAEnv` (``object_dir``, the decompose directory of the
+skill's object, is required).
+"""
 
 from __future__ import annotations
 
-__all__ = ["ENVS", "EXPERTS"]
+import functools
 
-ENVS: dict = {}
+from stages.held.skills import SKILLS, get_skill
+from stages.primitives.skill import SkillError
+from stages.primitives.task_a_env import TaskAEnv
+from stages.primitives.task_a_expert import TaskAExpert
+
+__all__ = ["ENVS", "EXPERTS", "make_env"]
+
+
+def make_env(name: str, scene_cfg, **settings) -> TaskAEnv:
+    """The environment of Task-A skill ``name``; ``settings``: :class:`TaskAEnv`'s keywords,
+    ``object_dir`` required, ``object_id`` optional (another object to hold)."""
+    if "object_dir" not in settings:
+        raise SkillError(
+            f"{name}: settings need object_dir (the decompose directory of its object)"
+        )
+    object_id = settings.pop("object_id", None)
+    return TaskAEnv(scene_cfg, get_skill(name, object_id), **settings)
+
+
+ENVS: dict = {name: functools.partial(make_env, name) for name in SKILLS}
 """Skill name -> environment factory."""
 
-EXPERTS: dict = {}
+EXPERTS: dict = {name: TaskAExpert for name in SKILLS}
 """Skill name -> scripted expert class."""
