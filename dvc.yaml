@@ -176,6 +176,34 @@ stages:
     metrics:
       - metrics/evaluate.json:
           cache: false
+  primitives:
+    # one shard per skill (primitives.skills), side by side on every core; each skill's
+    # policy trains single-threaded, so it is bit-identical to a one-worker run
+    cmd: python -m pipeline.stage primitives --strict
+    deps:
+      - pipeline
+      - stages/primitives
+      - stages/held_states
+      - stages/held
+      - stages/decompose
+      - stages/contacts
+      - stages/datasets
+      - stages/policies
+      - stages/sim
+      - stages/ik
+      - assets/hands
+      - data/decompose
+      - data/contacts
+    params:
+      - primitives
+      - decompose
+      - contacts
+    outs:
+      - data/primitives:
+          persist: true
+    metrics:
+      - metrics/primitives.json:
+          cache: false
 plots:
   - data/train/shard-00000/plots/tafonet_loss.csv:
       x: step

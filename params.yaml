@@ -97,6 +97,16 @@ evaluate:
   rim_clearance: 0.01         # [m] pinches with their pads this far below the object's top first
   close_frames: 4             # DexMove's planners start after the demos' pinch closure (fingers 0.25 rad past the placement, wrist held); 0: the policy closes by itself
   penetration_step: 0.0       # [m] rank placements by penetration in steps of this size first (0: off)
+primitives:
+  skills: [GraspBall, PickStick, PickCan, PourMug]   # Task B (OpenDoor, ...) once its fixtures are registered
+  num_shards: 4               # = len(skills): shard k builds skills[k] (one DVC sub-stage each)
+  demos: 64                   # DART-noised expert demonstrations per skill
+  eval_episodes: 64           # randomized episodes per skill, expert and frozen policy alike (study: 256)
+  mcap_samples: 1
+  dart: {wrist_pos: 0.001, wrist_rot: 0.0075, joints: 0.0125, rho: 0.9}
+  policy: {history: 2, horizon: 8, width: 256, depth: 3, sampler_steps: 4, steps: 3000, batch_size: 256, lr: 0.001}
+  threads: 1
+  seed: 0
 
 profiles:
   study:
@@ -106,6 +116,8 @@ profiles:
       hold_samples: 64          # held_states with grasp_source contacts needs max_attempts of them
     evaluate:
       episodes_per_cell: 72
+    primitives:
+      eval_episodes: 256
   full:
     decompose:
       source: ycb

@@ -30,6 +30,7 @@ STAGE_MODULES = (
     "held_states.stage",
     "release.stage",
     "train.stage",
+    "primitives.stage",
     "evaluate.stage",
 )
 

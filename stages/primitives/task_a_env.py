@@ -6,7 +6,8 @@ offset from the table centre (``object_range``) and the hand starts open, at its
 (12 cm above the table, 15 cm behind the centre) jittered by ``start_range``. One action (the
 hand's 28-D ``(p, r, q)`` joint targets) is held for ``control_dt``.
 
-The observation (:data:`OBS_DIM` = 36 numbers) is the joint state and the task geometry:
+The observation (:data:`OBS_DIM` = 37 numbers) is the joint state, the task geometry and the
+episode clock:
 
 =========  =====================================================================
 0:6        wrist joints (tx, ty, tz [m], rx, ry, rz [rad])
@@ -14,6 +15,9 @@ The observation (:data:`OBS_DIM` = 36 numbers) is the joint state and the task g
 28:31      object position in the palm frame [m]
 31:35      object orientation in the palm frame (quaternion w, x, y, z; w >= 0)
 35         object height above its resting height [m]
+36         seconds since the episode began (the phase clock: the expert's phases are
+           timed, and without it a two-observation policy cannot tell a hand that has
+           to start moving, or to lift after the squeeze, from one that has to wait)
 =========  =====================================================================
 
 Success (:meth:`TaskAEnv.success`): the object is at least ``lift_fraction`` of the skill's lift
@@ -42,7 +46,7 @@ from stages.primitives.skill import SkillEnv, SkillError
 
 __all__ = ["OBS_DIM", "TaskAEnv", "grasp_library"]
 
-OBS_DIM = 36
+OBS_DIM = 37
 
 
 def skill_phases(skill: Skill, phases: GraspPhases | None = None) -> GraspPhases:
@@ -246,7 +250,13 @@ class TaskAEnv(SkillEnv):
         if quat[0] < 0:
             quat = -quat
         return np.concatenate(
-            [d.qpos[s.wrist_qpos_adr], d.qpos[s.finger_qpos_adr], rel_pos, quat, [self.height()]]
+            [
+                d.qpos[s.wrist_qpos_adr],
+                d.qpos[s.finger_qpos_adr],
+                rel_pos,
+                quat,
+                [self.height(), self.t * self.control_dt],
+            ]
         )
 
     def _touching(self) -> int:

@@ -1,8 +1,8 @@
 """The Task-A scripted expert: held_states' phase pipeline as a per-step controller.
 
-Privileged: it knows the object's true position. Per episode it draws one grasp of the
-environment's grasp library (IK seed grasps that hold at rest,
-:func:`stages.primitives.task_a_env.grasp_library`) and shifts it with the object. Its action
+Privileged: it knows the object's true position. It uses one grasp of the environment's grasp
+library (IK seed grasps that hold at rest, :func:`stages.primitives.task_a_env.grasp_library`;
+by default the first, or one drawn per episode) and shifts it with the object. Its action
 at control step ``t`` follows the phases of :func:`stages.held_states.simulate.execute_grasp`,
 preceded by a reach from the start pose:
 
@@ -42,17 +42,24 @@ class TaskAExpert(Expert):
     Args:
         reach_seconds: duration of the reach from the start pose [s].
         clearance: extra height above the approach pose the reach ends at [m].
+        grasp: which library grasp every episode uses (an index), or -1: one drawn per episode
+            (multimodal demonstrations: a two-observation policy cannot tell which grasp an
+            episode goes for, so the default is one grasp).
     """
 
-    def __init__(self, reach_seconds: float = 0.4, clearance: float = 0.04):
+    def __init__(self, reach_seconds: float = 0.4, clearance: float = 0.04, grasp: int = 0):
         self.reach_seconds = float(reach_seconds)
         self.clearance = float(clearance)
+        self.grasp = int(grasp)
         self.grasp_index = -1
 
     def reset(self, env: TaskAEnv) -> None:
         scene, ph = env.scene, env.phases
         grasps = env.grasps
-        self.grasp_index = int(env.expert_rng.integers(len(grasps)))
+        if self.grasp < 0:
+            self.grasp_index = int(env.expert_rng.integers(len(grasps)))
+        else:
+            self.grasp_index = self.grasp % len(grasps)
         grasp = grasps[self.grasp_index].copy()
         hand = scene.hand
         scratch = mujoco.MjData(scene.model)

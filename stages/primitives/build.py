@@ -1,0 +1,192 @@
+"""One skill's share of the primitives stage: expert evaluation, demonstrations, behaviour
+cloning, the frozen policy's evaluation and MCAP samples.
+
+Random streams (independent of shard and worker counts): every episode's generator is
+:func:`episode_rng` of (seed, skill, stream, episode index); the expert and the policy are
+evaluated on the same episodes (stream ``EVAL``), demonstrations on their own (``DEMO``, with
+the noise from ``NOISE``).
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+
+from stages.held.recording import EpisodeRecorder
+from stages.held.skills import get_skill
+from stages.policies.training import TrainConfig
+from stages.primitives import registry
+from stages.primitives.config import PrimitivesConfig
+from stages.primitives.demos import (
+    Episode,
+    dart_sigma,
+    expert_episode,
+    policy_episode,
+)
+from stages.primitives.policy import FlowSkillPolicy, SkillFlowConfig, load_policy, save_policy
+from stages.primitives.policy_train import train_policy
+
+__all__ = ["DEMO", "EVAL", "NOISE", "SkillItem", "build_skill", "episode_rng", "make_env"]
+
+DEMO, NOISE, EVAL = 0, 1, 2
+POLICIES_DIR = "policies"
+MCAP_DIR = "mcap"
+
+
+class SkillItem(NamedTuple):
+    """One skill to build.
+
+    Attributes:
+        skill: skill name.
+        scene_cfg: the contacts stage's scene config.
+        object_dir: the decompose directory of a Task-A skill's object ("" for Task B).
+    """
+
+    skill: str
+    scene_cfg: Any
+    object_dir: str
+
+
+def episode_rng(seed: int, skill: str, stream: int, index: int) -> np.random.Generator:
+    """The generator of one episode (PCG64 over seed, the skill name's CRC-32, stream, index)."""
+    key = [int(seed), zlib.crc32(skill.encode()), int(stream), int(index)]
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(key)))
+
+
+def make_env(cfg: PrimitivesConfig, item: SkillItem):
+    """The skill's environment with the stage's settings."""
+    factory = registry.env_factory(item.skill)
+    if item.skill in registry.TASK_A:
+        e = cfg.env
+        return factory(
+            item.scene_cfg,
+            object_dir=item.object_dir,
+            control_dt=e.control_dt,
+            max_steps=e.max_steps,
+            hold_steps=e.hold_steps,
+            object_range=e.object_range,
+            start_range=e.start_range,
+            grasp_candidates=e.grasp_candidates,
+        )
+    return factory(item.scene_cfg)
+
+
+def _row(skill: str, controller: str, k: int, e: Episode) -> dict[str, Any]:
+    return {
+        "skill": skill,
+        "controller": controller,
+        "episode": k,
+        "success": bool(e.success),
+        "steps": int(e.steps),
+        "time_to_success": float(e.time_to_success),
+        "failure_reason": e.failure_reason,
+        "progress": float(e.progress),
+    }
+
+
+def _net_config(cfg: PrimitivesConfig, env) -> SkillFlowConfig:
+    p = cfg.policy
+    return SkillFlowConfig(
+        obs_dim=env.obs_dim,
+        action_dim=env.action_dim,
+        history=p.history,
+        horizon=p.horizon,
+        width=p.width,
+        depth=p.depth,
+        sampler_steps=p.sampler_steps,
+    )
+
+
+def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[str, Any]:
+    """Build one skill: writes ``policies/<skill>/`` and ``mcap/<skill>_*.mcap`` under
+    ``out_dir`` and returns the demonstrations and evaluation rows (for ``write_shard``)."""
+    torch.set_num_threads(cfg.threads)
+    env = make_env(cfg, item)
+    expert = registry.expert_class(item.skill)()
+    name, seed = item.skill, cfg.seed
+    t0 = time.process_time()
+    rows = [
+        _row(name, "expert", k, expert_episode(env, expert, episode_rng(seed, name, EVAL, k)))
+        for k in range(cfg.eval_episodes)
+    ]
+    d = cfg.dart
+    sigma = dart_sigma(env.action_dim, d.wrist_pos, d.wrist_rot, d.joints)
+    demos = [
+        expert_episode(
+            env,
+            expert,
+            episode_rng(seed, name, DEMO, k),
+            sigma,
+            episode_rng(seed, name, NOISE, k),
+            rho=d.rho,
+        )
+        for k in range(cfg.demos)
+    ]
+    t1 = time.process_time()
+    p = cfg.policy
+    train_cfg = TrainConfig(steps=p.steps, batch_size=p.batch_size, lr=p.lr, seed=seed)
+    net, losses = train_policy(demos, _net_config(cfg, env), train_cfg, threads=cfg.threads)
+    path = save_policy(
+        out_dir / POLICIES_DIR / name,
+        name,
+        net,
+        extra={"final_loss": float(np.mean(losses[-50:])), "demos": cfg.demos},
+    )
+    t2 = time.process_time()
+    policy = load_policy(path)  # evaluate what was stored
+    rows += [
+        _row(name, "policy", k, policy_episode(env, policy, episode_rng(seed, name, EVAL, k)))
+        for k in range(cfg.eval_episodes)
+    ]
+    t3 = time.process_time()
+    mcaps = _write_mcaps(cfg, env, expert, policy, item, out_dir)
+    cpu = {"demos_and_expert_eval": t1 - t0, "train": t2 - t1, "policy_eval": t3 - t2}
+    return {
+        "skill": name,
+        "demos": demos,
+        "rows": rows,
+        "losses": losses,
+        "mcap": mcaps,
+        "cpu_s": cpu,
+        "dt": env.control_dt,
+        "obs_dim": env.obs_dim,
+    }
+
+
+def _write_mcaps(cfg, env, expert, policy: FlowSkillPolicy, item, out_dir: Path) -> list[str]:
+    """Re-run the first ``mcap_samples`` evaluation episodes of the expert and the policy with
+    a recorder (the same generators: the same episodes)."""
+    fmap = getattr(env, "fmap", None)
+    written: list[str] = []
+    if fmap is None:
+        return written
+    for k in range(cfg.mcap_samples):
+        for controller in ("expert", "policy"):
+            rel = f"{MCAP_DIR}/{item.skill}_{controller}_{k:04d}.mcap"
+            meta = {"stage": "primitives", "skill": item.skill, "controller": controller}
+            with EpisodeRecorder(Path(out_dir) / rel, env.scene, fmap, meta) as rec:
+                env.on_substep = rec
+                try:
+                    rng = episode_rng(cfg.seed, item.skill, EVAL, k)
+                    if controller == "expert":
+                        e = expert_episode(env, expert, rng)
+                    else:
+                        e = policy_episode(env, policy, rng)
+                finally:
+                    env.on_substep = None
+                rec.update_metadata({"success": str(e.success), "reason": e.failure_reason})
+            written.append(rel)
+    return written
+
+
+def object_dir_of(skill: str, objects) -> str:
+    """The decompose directory of a Task-A skill's object ("" for other skills)."""
+    if skill not in registry.TASK_A:
+        return ""
+    object_id = get_skill(skill).object_id
+    return str(objects[object_id]) if object_id in objects else ""

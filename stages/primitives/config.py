@@ -1,0 +1,111 @@
+"""Configuration of the primitives stage (frozen dataclasses validated by field metadata)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pipeline.config import Validated, param
+from stages.held.skills import SKILLS
+
+__all__ = [
+    "DartParams",
+    "PolicyParams",
+    "PrimitivesConfig",
+    "PrimitivesConfigError",
+    "SkillEnvParams",
+]
+
+
+class PrimitivesConfigError(ValueError):
+    """A primitives parameter out of range or an unknown skill."""
+
+
+@dataclass(frozen=True)
+class SkillEnvParams(Validated, section="primitives.env", error=PrimitivesConfigError):
+    """Episode randomization and timing of the Task-A environments."""
+
+    control_dt: float = param(0.02, "Seconds per action.", range=(0.002, 1.0))
+    max_steps: int = param(150, "Control steps before an episode times out.", range=(1, 100_000))
+    hold_steps: int = param(
+        10, "Control steps success must last for an episode to count.", range=(1, 10_000)
+    )
+    object_range: tuple[float, float] = param(
+        (0.04, 0.04), "Half-widths of the object's uniform x, y offset on the table [m]."
+    )
+    start_range: tuple[float, float, float] = param(
+        (0.02, 0.02, 0.01), "Half-widths of the hand's start offset (x, y, z) [m]."
+    )
+    grasp_candidates: int = param(
+        16, "IK seed grasps tried for the expert's grasp library.", range=(1, 4096)
+    )
+
+
+@dataclass(frozen=True)
+class DartParams(Validated, section="primitives.dart", error=PrimitivesConfigError):
+    """DART noise of the demonstrations (executed = expert + AR(1) noise; label = expert)."""
+
+    wrist_pos: float = param(0.001, "Noise std of the wrist translation [m].", range=(0.0, 0.1))
+    wrist_rot: float = param(0.0075, "Noise std of the wrist rotation [rad].", range=(0.0, 1.0))
+    joints: float = param(0.0125, "Noise std of the finger joint targets [rad].", range=(0, 1))
+    rho: float = param(0.9, "Step-to-step correlation of the noise.", range=(0.0, 0.999))
+
+
+@dataclass(frozen=True)
+class PolicyParams(Validated, section="primitives.policy", error=PrimitivesConfigError):
+    """The base policy's network and its training (stages.primitives.policy)."""
+
+    history: int = param(2, "Observations the policy reads (the seed: 2).", range=(1, 16))
+    horizon: int = param(8, "Actions per predicted chunk.", range=(1, 64))
+    width: int = param(256, "Hidden width of the velocity MLP.", range=(8, 4096))
+    depth: int = param(3, "Hidden layers.", range=(1, 16))
+    sampler_steps: int = param(4, "Euler steps of the flow ODE per action.", range=(1, 100))
+    steps: int = param(3000, "Optimizer steps.", range=(1, 10_000_000))
+    batch_size: int = param(256, "Samples per step.", range=(1, 65_536))
+    lr: float = param(0.001, "Peak learning rate (cosine schedule).", range=(1e-7, 1.0))
+
+
+@dataclass(frozen=True)
+class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigError):
+    """Every parameter of the primitives stage; the defaults are params.yaml's default profile.
+
+    The scene (hand, table, simulation options) is the contacts stage's, the objects the
+    decompose stage's (the Task-A skills' catalog objects).
+    """
+
+    skills: tuple[str, ...] = param(
+        tuple(SKILLS),
+        "Skills to build (registered ones: stages.primitives.registry; Task B once its "
+        "fixtures are registered).",
+    )
+    demos: int = param(64, "Expert demonstrations per skill.", range=(1, 1_000_000))
+    eval_episodes: int = param(
+        64,
+        "Randomized evaluation episodes per skill, for the expert and the policy.",
+        range=(1, 1_000_000),
+    )
+    mcap_samples: int = param(
+        1,
+        "Expert and policy evaluation rollouts per skill also written as MCAP.",
+        range=(0, 1000),
+    )
+    env: SkillEnvParams = param(SkillEnvParams(), "Environment settings.")
+    dart: DartParams = param(DartParams(), "Demonstration noise.")
+    policy: PolicyParams = param(PolicyParams(), "Base policy.")
+    threads: int = param(1, "Torch threads per skill (results depend on it).", range=(1, 256))
+    num_shards: int = param(4, "Shards over the skills (one per skill).", range=(1, 10_000))
+    seed: int = param(0, "Base seed.", range=(0, 2**31 - 1))
+
+    def check(self) -> None:
+        from stages.primitives.registry import skill_names
+
+        known = skill_names()
+        for name in self.skills:
+            if name not in known:
+                raise PrimitivesConfigError(
+                    f"primitives.skills: unknown skill {name!r}; registered skills: "
+                    f"{', '.join(known)}"
+                )
+        if not self.skills:
+            raise PrimitivesConfigError(f"primitives.skills must name one of {', '.join(known)}")
+        if len(set(self.skills)) != len(self.skills):
+            raise PrimitivesConfigError(f"primitives.skills repeats a skill: {list(self.skills)}")

@@ -1,0 +1,169 @@
+"""The frozen base policy of a primitive skill: a conditional flow-matching action-chunk policy.
+
+As in DexCompose, the policy reads the last ``history`` (2) observations and predicts a horizon
+of ``horizon`` 28-D actions, of which the first is executed (receding horizon: it replans every
+control step). The network (:class:`SkillFlowNet`) is a velocity MLP conditioned on the
+normalized observation history and the flow time; the chunk it generates is the normalized
+joint targets minus the current joint state (``relative``; or the absolute targets). Training is
+:func:`stages.policies.flow.flow_matching_loss`; sampling integrates
+:func:`stages.policies.flow.sample_flow` in ``sampler_steps`` Euler steps from noise drawn by a
+generator seeded at :meth:`FlowSkillPolicy.reset` (``temperature`` scales it; 0: from the noise
+mean, deterministic).
+
+A trained policy is a checkpoint directory (:mod:`stages.policies.checkpoint`: ``config.json``
+with the network config and the skill, ``model.pt``) loaded with :func:`load_policy`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pipeline.schema import Validated, param
+from stages.policies import flow
+from stages.policies.base import PolicyModel, seeded
+from stages.policies.checkpoint import CheckpointError, load_model, read_config, save_checkpoint
+from stages.policies.common import PolicyConfigError, PolicyError
+from stages.policies.layers import TimeEmbedding, mlp
+from stages.policies.normalize import Normalizer
+from stages.primitives.skill import BasePolicy, SkillError
+
+__all__ = ["FlowSkillPolicy", "SkillFlowConfig", "SkillFlowNet", "load_policy", "save_policy"]
+
+
+@dataclass(frozen=True)
+class SkillFlowConfig(Validated, section="SkillFlowConfig", error=PolicyConfigError):
+    """The base policy's network."""
+
+    obs_dim: int = param(37, "Numbers per observation.", range=(1, None))
+    action_dim: int = param(28, "Numbers per action (p, r, q).", range=(1, None))
+    history: int = param(2, "Observations the policy reads (the seed: 2).", range=(1, None))
+    horizon: int = param(8, "Actions per predicted chunk.", range=(1, None))
+    width: int = param(256, "Hidden width of the velocity MLP.", range=(8, None))
+    depth: int = param(3, "Hidden layers of the velocity MLP.", range=(1, None))
+    time_dim: int = param(32, "Flow-time embedding width.", range=(2, None))
+    sampler_steps: int = param(4, "Euler steps of the flow ODE per action.", range=(1, None))
+    temperature: float = param(0.0, "Scale of the sampler's initial noise.", range=(0.0, None))
+    relative: bool = param(
+        True,
+        "Chunks relative to the current joint state (more precise where the joints move "
+        "little per step) instead of absolute joint targets.",
+    )
+    init_seed: int = param(0, "Seed of the parameter initialization.", range=(0, None))
+
+
+class SkillFlowNet(PolicyModel):
+    """Velocity field ``u(x_t, t | obs history)`` over normalized action chunks."""
+
+    kind = "skill_flow"
+    config_cls = SkillFlowConfig
+
+    def __init__(self, config: SkillFlowConfig) -> None:
+        super().__init__()
+        self.config = c = config
+        with seeded(c.init_seed):
+            self.obs_norm = Normalizer((c.obs_dim,), "obs")
+            self.chunk_norm = Normalizer((c.horizon, c.action_dim), "chunk")
+            self.time = TimeEmbedding(c.time_dim)
+            n_in = c.history * c.obs_dim + c.horizon * c.action_dim + c.time_dim
+            self.net = mlp([n_in, *([c.width] * c.depth), c.horizon * c.action_dim])
+
+    def batch_spec(self) -> dict[str, tuple[int, ...]]:
+        c = self.config
+        return {"obs": (c.history, c.obs_dim), "actions": (c.horizon, c.action_dim)}
+
+    def _chunk(self, obs: torch.Tensor | np.ndarray, actions):
+        """The chunk the flow generates: the actions, minus the newest observation's joint
+        state when ``relative``."""
+        if not self.config.relative:
+            return actions
+        return actions - obs[:, -1:, : self.config.action_dim]
+
+    def fit_normalization(self, arrays: Mapping[str, np.ndarray]) -> None:
+        obs = np.asarray(arrays["obs"], dtype=np.float64)
+        self.obs_norm.fit(obs)
+        self.chunk_norm.fit(self._chunk(obs, np.asarray(arrays["actions"], dtype=np.float64)))
+
+    def velocity(self, obs: torch.Tensor):
+        """The velocity field with the condition ``obs`` (B, history, obs_dim) baked in."""
+        cond = self.obs_norm.normalize(obs).flatten(1)
+        c = self.config
+
+        def u(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            h = torch.cat([cond, x.flatten(1), self.time(t)], dim=-1)
+            return self.net(h).view(-1, c.horizon, c.action_dim)
+
+        return u
+
+    def loss(self, batch, generator=None) -> torch.Tensor:
+        self.check_batch(batch, ("obs", "actions"))
+        x1 = self.chunk_norm.normalize(self._chunk(batch["obs"], batch["actions"]))
+        return flow.flow_matching_loss(self.velocity(batch["obs"]), x1, generator)
+
+    @torch.no_grad()
+    def sample(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """Action chunks (absolute actions) from noise.  # (B, horizon, action_dim)"""
+        z = flow.sample_flow(self.velocity(obs), noise, self.config.sampler_steps)
+        out = self.chunk_norm.denormalize(z)
+        return out + obs[:, -1:, : self.config.action_dim] if self.config.relative else out
+
+
+class FlowSkillPolicy(BasePolicy):
+    """A frozen :class:`SkillFlowNet` behind the :class:`BasePolicy` interface.
+
+    Args:
+        skill: the skill it was trained for.
+        net: the trained network (eval mode).
+        seed: seed of the sampler noise stream (restarted by :meth:`reset`).
+    """
+
+    def __init__(self, skill: str, net: SkillFlowNet, seed: int = 0) -> None:
+        self.skill = skill
+        self.net = net.eval()
+        self.history = net.config.history
+        self.seed = int(seed)
+        self.reset()
+
+    def reset(self) -> None:
+        self.noise = torch.Generator().manual_seed(self.seed)
+
+    def act_chunk(self, obs_history: np.ndarray) -> np.ndarray:
+        """The whole predicted horizon.  # (horizon, action_dim)"""
+        c = self.net.config
+        h = np.asarray(obs_history, dtype=np.float32)
+        if h.shape != (c.history, c.obs_dim):
+            raise SkillError(
+                f"{self.skill}: obs_history shape {h.shape}, expected ({c.history}, {c.obs_dim})"
+            )
+        noise = torch.randn((1, c.horizon, c.action_dim), generator=self.noise) * c.temperature
+        return self.net.sample(torch.from_numpy(h)[None], noise)[0].numpy().astype(np.float64)
+
+    def act(self, obs_history: np.ndarray) -> np.ndarray:
+        return self.act_chunk(obs_history)[0]
+
+
+def save_policy(path: str | Path, skill: str, net: SkillFlowNet, extra=None) -> Path:
+    """Write a trained policy as a checkpoint directory (config + state dict)."""
+    return save_checkpoint(path, net, extra={"skill": skill, **dict(extra or {})})
+
+
+def load_policy(path: str | Path, seed: int = 0) -> FlowSkillPolicy:
+    """Load a frozen base policy from its checkpoint directory.
+
+    Raises:
+        SkillError: one line naming the path, for a missing, corrupt or foreign checkpoint.
+    """
+    try:
+        meta = read_config(path)
+        if meta.get("kind") != SkillFlowNet.kind:
+            raise CheckpointError(
+                f"checkpoint {path} holds a {meta.get('kind')!r} model, not a skill_flow policy"
+            )
+        net = load_model(path)
+    except (CheckpointError, PolicyError) as exc:
+        raise SkillError(str(exc).splitlines()[0]) from None
+    return FlowSkillPolicy(str(meta.get("extra", {}).get("skill", "")), net, seed)

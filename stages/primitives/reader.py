@@ -1,0 +1,43 @@
+"""The primitives artifact as other stages read it (the primitives stage's public reader).
+
+A primitives shard holds the frozen base policy of each of its skills under
+``policies/<skill>/`` (:func:`stages.primitives.policy.load_policy`), the demonstrations as a
+LeRobot v3.0 dataset and ``evaluation.parquet``. :func:`policy_dirs` finds every skill's policy
+over the shards; composition loads one with :func:`load_base_policy`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from stages.primitives.build import POLICIES_DIR
+from stages.primitives.policy import FlowSkillPolicy, load_policy
+from stages.primitives.skill import SkillError
+
+__all__ = ["load_base_policy", "policy_dirs"]
+
+
+def policy_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:
+    """Skill name -> its policy checkpoint directory, over the shards in shard order."""
+    out: dict[str, Path] = {}
+    for d in shard_dirs:
+        root = Path(d) / POLICIES_DIR
+        if root.is_dir():
+            for p in sorted(root.iterdir()):
+                if p.is_dir():
+                    out[p.name] = p
+    return out
+
+
+def load_base_policy(shard_dirs: Sequence[Path], skill: str) -> FlowSkillPolicy:
+    """The frozen base policy of ``skill``.
+
+    Raises:
+        SkillError: the artifact has no policy of that skill (names the ones it has), or the
+            checkpoint is corrupt.
+    """
+    dirs = policy_dirs(shard_dirs)
+    if skill not in dirs:
+        raise SkillError(f"no base policy of skill {skill!r}; the artifact has: {sorted(dirs)}")
+    return load_policy(dirs[skill])
