@@ -190,14 +190,15 @@ stages:
       - stages/datasets
       - stages/policies
       - stages/sim
-      - stages/ik
       - assets/hands
       - data/decompose
       - data/contacts
+      - data/held_states
     params:
       - primitives
       - decompose
       - contacts
+      - held_states
     outs:
       - data/primitives:
           persist: true

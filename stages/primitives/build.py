@@ -45,11 +45,13 @@ class SkillItem(NamedTuple):
         skill: skill name.
         scene_cfg: the contacts stage's scene config.
         object_dir: the decompose directory of a Task-A skill's object ("" for Task B).
+        references: a Task-A skill's held-state reference actions (None for Task B).
     """
 
     skill: str
     scene_cfg: Any
     object_dir: str
+    references: Any = None
 
 
 def episode_rng(seed: int, skill: str, stream: int, index: int) -> np.random.Generator:
@@ -66,12 +68,12 @@ def make_env(cfg: PrimitivesConfig, item: SkillItem):
         return factory(
             item.scene_cfg,
             object_dir=item.object_dir,
+            references=item.references,
             control_dt=e.control_dt,
             max_steps=e.max_steps,
             hold_steps=e.hold_steps,
             object_range=e.object_range,
             start_range=e.start_range,
-            grasp_candidates=e.grasp_candidates,
         )
     return factory(item.scene_cfg)
 

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from pipeline.config import Validated, param
 from stages.held.skills import SKILLS
+from stages.primitives.registry import skill_names
 
 __all__ = [
     "DartParams",
@@ -34,9 +35,6 @@ class SkillEnvParams(Validated, section="primitives.env", error=PrimitivesConfig
     )
     start_range: tuple[float, float, float] = param(
         (0.02, 0.02, 0.01), "Half-widths of the hand's start offset (x, y, z) [m]."
-    )
-    grasp_candidates: int = param(
-        16, "IK seed grasps tried for the expert's grasp library.", range=(1, 4096)
     )
 
 
@@ -96,8 +94,6 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
     seed: int = param(0, "Base seed.", range=(0, 2**31 - 1))
 
     def check(self) -> None:
-        from stages.primitives.registry import skill_names
-
         known = skill_names()
         for name in self.skills:
             if name not in known:

@@ -1,6 +1,7 @@
 """The primitives stage: DexCompose's primitive skill library, one work item per skill.
 
-Per skill (:func:`stages.primitives.build.build_skill`): the scripted expert's standalone
+Per skill (:func:`stages.primitives.build.build_skill`; a Task-A expert grasps as the
+held_states artifact's held states of the skill do): the scripted expert's standalone
 evaluation, DART-noised demonstrations, a flow-matching action-chunk base policy trained on
 them by behaviour cloning and frozen, and that policy's standalone evaluation on the same
 randomized episodes as the expert. With ``num_shards = len(skills)`` every shard builds one
@@ -32,9 +33,11 @@ from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput
 from stages.datasets import Feature, write_episodes
 from stages.decompose.reader import object_dirs
 from stages.held.skills import get_skill
+from stages.held_states.reader import load_held_states
 from stages.primitives.build import SkillItem, build_skill, object_dir_of
 from stages.primitives.config import PrimitivesConfig
 from stages.primitives.demos import wilson
+from stages.primitives.registry import TASK_A
 
 __all__ = ["EVALUATION_FILE", "Primitives", "PrimitivesInputError", "skill_metrics"]
 
@@ -80,8 +83,7 @@ class Primitives(Stage):
     name = "primitives"
     summary = "per skill: scripted expert, DART demonstrations, frozen flow-matching base policy"
     config = PrimitivesConfig
-    inputs = ("decompose", "contacts")
-    code_paths = ("stages/held_states",)  # the seed grasps and grasp phases the experts run
+    inputs = ("decompose", "contacts", "held_states")
     outputs = "LeRobot demonstrations, policies/<skill>/, evaluation.parquet, mcap/"
 
     def plan(self, cfg: PrimitivesConfig, upstream: Mapping, repo_root: Path) -> list[SkillItem]:
@@ -90,12 +92,15 @@ class Primitives(Stage):
         items = []
         for name in cfg.skills:
             d = object_dir_of(name, objects)
-            if name in _task_a() and not d:
+            if name in TASK_A and not d:
                 raise PrimitivesInputError(
                     f"skill {name} holds object {get_skill(name).object_id!r}, which the "
                     f"decompose artifact lacks; decomposed objects: {sorted(objects)}"
                 )
-            items.append(SkillItem(name, scene_cfg, d))
+            refs = None
+            if name in TASK_A:
+                refs = load_held_states(upstream["held_states"].shard_dirs, name).reference
+            items.append(SkillItem(name, scene_cfg, d, refs))
         return items
 
     def process(self, item: SkillItem, ctx: ItemContext) -> ItemResult:
@@ -130,7 +135,7 @@ class Primitives(Stage):
                 [e.steps for _, _, e in demos],
                 meta,
                 fps=round(1.0 / outs[0]["dt"]),
-                tasks=[get_skill(s).description if s in _task_a() else s for s, _, _ in demos],
+                tasks=[get_skill(s).description if s in TASK_A else s for s, _, _ in demos],
                 robot_type="dexforge_hand",
                 extra_info={"stage": "primitives"},
             )
@@ -149,9 +154,3 @@ class Primitives(Stage):
         for s in summaries:
             out.update(s.get("skills", {}))
         return out
-
-
-def _task_a() -> tuple[str, ...]:
-    from stages.primitives.registry import TASK_A
-
-    return TASK_A

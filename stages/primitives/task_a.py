@@ -4,7 +4,7 @@ Each skill's environment is a :class:`~stages.primitives.task_a_env.TaskAEnv` on
 object (:data:`stages.held.skills.SKILLS`); its expert is the scripted
 :class:`~stages.primitives.task_a_expert.TaskAExpert`. A factory takes the contacts scene
 config and the settings of :class:`TaskAEnv` (``object_dir``, the decompose directory of the
-skill's object, is required).
+skill's object, and ``references``, the reference actions of its held states, are required).
 """
 
 from __future__ import annotations

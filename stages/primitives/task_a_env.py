@@ -28,9 +28,6 @@ episode is *held* (:attr:`TaskAEnv.held`) once success has lasted ``hold_steps``
 
 from __future__ import annotations
 
-import dataclasses
-import functools
-import json
 from pathlib import Path
 
 import mujoco
@@ -39,69 +36,11 @@ import numpy as np
 from stages.held.fingers import finger_forces, object_pose
 from stages.held.scene import scene_tools
 from stages.held.skills import Skill
-from stages.held_states.config import GraspPhases
-from stages.held_states.seed_grasps import LAYOUTS, seed_grasps, shape_size
-from stages.held_states.simulate import execute_grasp
 from stages.primitives.skill import SkillEnv, SkillError
 
-__all__ = ["OBS_DIM", "TaskAEnv", "grasp_library"]
+__all__ = ["OBS_DIM", "TaskAEnv"]
 
 OBS_DIM = 37
-
-
-def skill_phases(skill: Skill, phases: GraspPhases | None = None) -> GraspPhases:
-    """The grasp phases of a skill (its own squeeze where it has one)."""
-    phases = GraspPhases() if phases is None else phases
-    if skill.squeeze is not None:
-        return dataclasses.replace(phases, squeeze=skill.squeeze)
-    return phases
-
-
-@functools.lru_cache(maxsize=32)
-def grasp_library(
-    scene_cfg, object_xml: str, skill: Skill, candidates: int, seed: int
-) -> np.ndarray:
-    """IK seed grasps of the skill's object that pass held_states' phase pipeline at rest.
-
-    ``candidates`` seed grasps (:func:`stages.held_states.seed_grasps.seed_grasps`, the skill's
-    shape and layout, ``seed``) are each run through
-    :func:`stages.held_states.simulate.execute_grasp` with the object at rest at the table
-    centre; those that end up held are the library (cached per process).
-
-    Returns:
-        Grasp actions (wrist 6 + finger targets, object at rest).  # (n, n_action)
-
-    Raises:
-        SkillError: when no candidate holds.
-    """
-    scene, fmap, _ = scene_tools(scene_cfg, object_xml)
-    props = Path(object_xml).parent / "props.json"
-    extents = json.loads(props.read_text())["extents"]
-    layout = LAYOUTS[skill.seed_layout or skill.seed_shape]
-    g = seed_grasps(
-        scene,
-        skill.seed_shape,
-        shape_size(skill.seed_shape, extents),
-        candidates,
-        np.random.default_rng(seed),
-        standoff=0.006,
-        layout=layout,
-    )
-    data = mujoco.MjData(scene.model)
-    phases = skill_phases(skill)
-    ok = [
-        k
-        for k in range(candidates)
-        if execute_grasp(scene, data, g.hand_q[k], skill, phases, fmap, g.object_pose[k]).ok
-    ]
-    if not ok:
-        raise SkillError(
-            f"{skill.name}: none of {candidates} seed grasps of {skill.object_id!r} holds; "
-            "raise grasp_candidates"
-        )
-    out = g.hand_q[ok]
-    out.flags.writeable = False
-    return out
 
 
 class TaskAEnv(SkillEnv):
@@ -119,8 +58,10 @@ class TaskAEnv(SkillEnv):
         lift_fraction: fraction of lift height (and tilt) success needs.
         min_fingers: fingers that must touch the object.
         max_speed: object speed below which it counts as held still [m/s].
-        grasp_candidates: IK seed grasps tried for the expert's grasp library.
-        grasp_seed: seed of those grasps.
+        references: privileged, for the expert: the reference actions (final targets of
+            grasp, squeeze, lift and tilt, object at rest at the table centre) of held states
+            of the skill (the held_states stage's library).  # (n, n_action)
+        contact_force: normal force above which a finger touches [N].
     """
 
     task = "A"
@@ -130,6 +71,7 @@ class TaskAEnv(SkillEnv):
         scene_cfg,
         skill: Skill,
         object_dir: str | Path,
+        references: np.ndarray,
         *,
         control_dt: float = 0.02,
         max_steps: int = 150,
@@ -139,8 +81,7 @@ class TaskAEnv(SkillEnv):
         lift_fraction: float = 0.7,
         min_fingers: int = 2,
         max_speed: float = 0.05,
-        grasp_candidates: int = 16,
-        grasp_seed: int = 0,
+        contact_force: float = 0.05,
     ):
         object_xml = Path(object_dir) / "object.xml"
         if not object_xml.is_file():
@@ -161,9 +102,14 @@ class TaskAEnv(SkillEnv):
         self.lift_fraction = float(lift_fraction)
         self.min_fingers = int(min_fingers)
         self.max_speed = float(max_speed)
-        self.grasp_candidates = int(grasp_candidates)
-        self.grasp_seed = int(grasp_seed)
-        self.phases = skill_phases(skill)
+        refs = np.asarray(references, dtype=np.float64)
+        if refs.ndim != 2 or len(refs) == 0 or refs.shape[1] != self.action_dim:
+            raise SkillError(
+                f"{skill.name}: references must be (n >= 1, {self.action_dim}) held-state "
+                f"reference actions, got shape {refs.shape}"
+            )
+        self.references = refs
+        self.contact_force = float(contact_force)
         self.lo, self.hi = self.scene.action_range()
         self._scratch = mujoco.MjData(self.scene.model)
         self.on_substep = None  # called with data after every simulation step (a recorder)
@@ -177,13 +123,6 @@ class TaskAEnv(SkillEnv):
     @property
     def obs_dim(self) -> int:
         return OBS_DIM
-
-    @property
-    def grasps(self) -> np.ndarray:
-        """Privileged: the expert's grasp library for this object at rest.  # (n, n_action)"""
-        return grasp_library(
-            self.scene_cfg, self.object_xml, self.skill, self.grasp_candidates, self.grasp_seed
-        )
 
     @property
     def rest_pose(self) -> np.ndarray:
@@ -261,7 +200,7 @@ class TaskAEnv(SkillEnv):
 
     def _touching(self) -> int:
         forces = finger_forces(self.scene, self.data, self.fmap)
-        return int(np.sum(forces > self.phases.contact_force))
+        return int(np.sum(forces > self.contact_force))
 
     def _speed(self) -> float:
         adr = self.scene.object_dof_adr
