@@ -21,10 +21,12 @@ __all__ = ["ENVS", "EXPERTS", "make_env"]
 
 def make_env(name: str, scene_cfg, **settings) -> TaskAEnv:
     """The environment of Task-A skill ``name``; ``settings``: :class:`TaskAEnv`'s keywords,
-    ``object_dir`` required, ``object_id`` optional (another object to hold)."""
-    if "object_dir" not in settings:
+    ``object_dir`` and ``references`` required, ``object_id`` optional (another object)."""
+    missing = [k for k in ("object_dir", "references") if k not in settings]
+    if missing:
         raise SkillError(
-            f"{name}: settings need object_dir (the decompose directory of its object)"
+            f"{name}: settings need {missing} (the decompose directory of its object, the "
+            "reference actions of its held states)"
         )
     object_id = settings.pop("object_id", None)
     return TaskAEnv(scene_cfg, get_skill(name, object_id), **settings)
