@@ -1,0 +1,94 @@
+"""The primitives stage on one skill with tiny counts, and its bad inputs."""
+
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.config import build_config
+from pipeline.registry import ItemContext, ShardContext, UpstreamView
+from stages.contacts.config import ContactsConfig
+from stages.datasets import EpisodeDataset
+from stages.held.states import LibraryError
+from stages.primitives.config import PrimitivesConfig, PrimitivesConfigError
+from stages.primitives.reader import load_base_policy, policy_dirs
+from stages.primitives.skill import SkillError
+from stages.primitives.stage import EVALUATION_FILE, Primitives, PrimitivesInputError
+
+
+def _upstream(decomposed, held_dir):
+    return {
+        "decompose": UpstreamView("decompose", (decomposed[0],), ({},), None),
+        "contacts": UpstreamView("contacts", (), (), ContactsConfig()),
+        "held_states": UpstreamView("held_states", (held_dir,), ({},), None),
+    }
+
+
+TINY = dict(
+    skills=("GraspBall",),
+    demos=2,
+    eval_episodes=2,
+    mcap_samples=1,
+    policy={"steps": 20, "batch_size": 16, "width": 32, "depth": 1},
+    env={"max_steps": 40},
+    num_shards=1,
+)
+
+
+@pytest.mark.slow
+def test_stage_writes_demos_policy_evaluation_and_mcaps(decomposed, held, tmp_path):
+    cfg = build_config(PrimitivesConfig, TINY, "primitives")
+    upstream = _upstream(decomposed, held[0])
+    stage = Primitives()
+    (item,) = stage.plan(cfg, upstream, tmp_path)
+    assert item.skill == "GraspBall" and item.references.shape[1] == 28
+    out = tmp_path / "shard-00000"
+    out.mkdir()
+    ictx = ItemContext("primitives", cfg, 0, 0, out, upstream)
+    result = stage.process(item, ictx)
+    sctx = ShardContext("primitives", cfg, 0, 1, (0, 1), out, upstream)
+    shard = stage.write_shard([result], sctx)
+    assert shard.counts == {"skills": 1, "demos": 2, "evaluation_episodes": 4}
+    rows = pq.read_table(out / EVALUATION_FILE).to_pylist()
+    assert [r["controller"] for r in rows] == ["expert", "expert", "policy", "policy"]
+    # 40 steps are too few to lift: every episode fails with a reason, none succeeds
+    assert all(not r["success"] and r["failure_reason"] for r in rows)
+    ds = EpisodeDataset([out])
+    assert ds.num_episodes == 2
+    info = json.loads((out / "meta" / "info.json").read_text())
+    assert info["features"]["observation.state"]["shape"] == [37]
+    assert sorted(p.name for p in (out / "mcap").iterdir()) == [
+        "GraspBall_expert_0000.mcap",
+        "GraspBall_policy_0000.mcap",
+    ]
+    metrics = stage.metrics([shard.summary])
+    assert metrics["GraspBall"]["expert"]["episodes"] == 2
+    assert metrics["GraspBall"]["policy"]["ci95"][0] == 0.0
+    assert set(policy_dirs([out])) == {"GraspBall"}
+    policy = load_base_policy([out], "GraspBall")
+    assert policy.act(np.zeros((2, 37))).shape == (28,)
+    with pytest.raises(SkillError, match="no base policy of skill 'PickCan'"):
+        load_base_policy([out], "PickCan")
+    # the same item again: the same demonstrations and evaluation (pure function of inputs)
+    again = tmp_path / "again"
+    again.mkdir()
+    r2 = stage.process(item, ItemContext("primitives", cfg, 0, 0, again, upstream))
+    for a, b in zip(result.payload["demos"], r2.payload["demos"], strict=True):
+        np.testing.assert_array_equal(a.obs, b.obs)
+    assert json.dumps(result.payload["rows"]) == json.dumps(r2.payload["rows"])
+
+
+def test_unknown_skill_and_missing_held_states_are_one_line_errors(decomposed, held, tmp_path):
+    with pytest.raises(PrimitivesConfigError, match="unknown skill 'OpenDoorX'") as e:
+        build_config(PrimitivesConfig, {"skills": ["OpenDoorX"]}, "primitives")
+    assert "\n" not in str(e.value) and "GraspBall" in str(e.value)
+    cfg = build_config(PrimitivesConfig, {"skills": ["PickCan"]}, "primitives")
+    empty = tmp_path / "held" / "shard-00000"
+    empty.mkdir(parents=True)
+    with pytest.raises(LibraryError, match="no held state for skill 'PickCan'"):
+        Primitives().plan(cfg, _upstream(decomposed, empty), tmp_path)
+    no_objects = {**_upstream(decomposed, held[0])}
+    no_objects["decompose"] = UpstreamView("decompose", (tmp_path,), ({},), None)
+    with pytest.raises(PrimitivesInputError, match="lacks"):
+        Primitives().plan(cfg, no_objects, tmp_path)
