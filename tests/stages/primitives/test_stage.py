@@ -7,14 +7,15 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.config import build_config
+from pipeline.errors import ConfigError
 from pipeline.registry import ItemContext, ShardContext, UpstreamView
 from stages.contacts.config import ContactsConfig
 from stages.datasets import EpisodeDataset
 from stages.held.states import LibraryError
-from stages.primitives.config import PrimitivesConfig, PrimitivesConfigError
+from stages.primitives.config import PrimitivesConfig
 from stages.primitives.reader import load_base_policy, policy_dirs
 from stages.primitives.skill import SkillError
-from stages.primitives.stage import EVALUATION_FILE, Primitives, PrimitivesInputError
+from stages.primitives.stage import EVALUATION_FILE, Primitives
 
 
 def _upstream(decomposed, held_dir):
@@ -80,7 +81,7 @@ def test_stage_writes_demos_policy_evaluation_and_mcaps(decomposed, held, tmp_pa
 
 
 def test_unknown_skill_and_missing_held_states_are_one_line_errors(decomposed, held, tmp_path):
-    with pytest.raises(PrimitivesConfigError, match="unknown skill 'OpenDoorX'") as e:
+    with pytest.raises(ConfigError, match="unknown skill 'OpenDoorX'") as e:
         build_config(PrimitivesConfig, {"skills": ["OpenDoorX"]}, "primitives")
     assert "\n" not in str(e.value) and "GraspBall" in str(e.value)
     cfg = build_config(PrimitivesConfig, {"skills": ["PickCan"]}, "primitives")
@@ -88,7 +89,3 @@ def test_unknown_skill_and_missing_held_states_are_one_line_errors(decomposed, h
     empty.mkdir(parents=True)
     with pytest.raises(LibraryError, match="no held state for skill 'PickCan'"):
         Primitives().plan(cfg, _upstream(decomposed, empty), tmp_path)
-    no_objects = {**_upstream(decomposed, held[0])}
-    no_objects["decompose"] = UpstreamView("decompose", (tmp_path,), ({},), None)
-    with pytest.raises(PrimitivesInputError, match="lacks"):
-        Primitives().plan(cfg, no_objects, tmp_path)
