@@ -197,7 +197,7 @@ def cli(tmp_path, *args):
         (["decompose.ycb_root="], "decompose.ycb_root must be set when decompose.source='ycb'"),
         (
             ["decompose.source=procedural", "decompose.objects=[teapot]"],
-            "unknown catalog id 'teapot'; the 9 valid ids: can_large, can_small, box, book, mug",
+            "unknown catalog id 'teapot'; the 12 valid ids: can_large, can_small, box, book, mug",
         ),
     ],
     ids=["unknown_ycb_id", "missing_root", "empty_root", "unset_root", "unknown_procedural_id"],
