@@ -191,6 +191,7 @@ stages:
       - stages/policies
       - stages/sim
       - assets/hands
+      - assets/fixtures
       - data/decompose
       - data/contacts
       - data/held_states

@@ -103,8 +103,8 @@ evaluate:
   close_frames: 4             # DexMove's planners start after the demos' pinch closure (fingers 0.25 rad past the placement, wrist held); 0: the policy closes by itself
   penetration_step: 0.0       # [m] rank placements by penetration in steps of this size first (0: off)
 primitives:
-  skills: [GraspBall, PickStick, PickCan, PourMug]   # Task B (OpenDoor, ...) once its fixtures are registered
-  num_shards: 4               # = len(skills): shard k builds skills[k] (one DVC sub-stage each)
+  skills: [GraspBall, PickStick, PickCan, PourMug, OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
+  num_shards: 8               # = len(skills): shard k builds skills[k]
   demos: 64                   # DART-noised expert demonstrations per skill
   eval_episodes: 64           # randomized episodes per skill, expert and frozen policy alike (study: 256)
   mcap_samples: 1

@@ -17,7 +17,6 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from stages.held.recording import EpisodeRecorder
 from stages.held.skills import get_skill
 from stages.policies.training import TrainConfig
 from stages.primitives import registry
@@ -163,15 +162,12 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
 def _write_mcaps(cfg, env, expert, policy: FlowSkillPolicy, item, out_dir: Path) -> list[str]:
     """Re-run the first ``mcap_samples`` evaluation episodes of the expert and the policy with
     a recorder (the same generators: the same episodes)."""
-    fmap = getattr(env, "fmap", None)
     written: list[str] = []
-    if fmap is None:
-        return written
     for k in range(cfg.mcap_samples):
         for controller in ("expert", "policy"):
             rel = f"{MCAP_DIR}/{item.skill}_{controller}_{k:04d}.mcap"
             meta = {"stage": "primitives", "skill": item.skill, "controller": controller}
-            with EpisodeRecorder(Path(out_dir) / rel, env.scene, fmap, meta) as rec:
+            with env.recorder(Path(out_dir) / rel, meta) as rec:
                 env.on_substep = rec
                 try:
                     rng = episode_rng(cfg.seed, item.skill, EVAL, k)

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.config import Validated, param
-from stages.held.skills import SKILLS
 from stages.primitives.registry import skill_names
 
 __all__ = [
@@ -71,9 +70,8 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
     """
 
     skills: tuple[str, ...] = param(
-        tuple(SKILLS),
-        "Skills to build (registered ones: stages.primitives.registry; Task B once its "
-        "fixtures are registered).",
+        skill_names(),
+        "Skills to build, Task A then Task B (registered ones: stages.primitives.registry).",
     )
     demos: int = param(64, "Expert demonstrations per skill.", range=(1, 1_000_000))
     eval_episodes: int = param(
@@ -90,7 +88,7 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
     dart: DartParams = param(DartParams(), "Demonstration noise.")
     policy: PolicyParams = param(PolicyParams(), "Base policy.")
     threads: int = param(1, "Torch threads per skill (results depend on it).", range=(1, 256))
-    num_shards: int = param(4, "Shards over the skills (one per skill).", range=(1, 10_000))
+    num_shards: int = param(8, "Shards over the skills (one per skill).", range=(1, 10_000))
     seed: int = param(0, "Base seed.", range=(0, 2**31 - 1))
 
     def check(self) -> None:

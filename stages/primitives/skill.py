@@ -86,6 +86,12 @@ class SkillEnv(ABC):
         """The skill's success test on the current state."""
 
     @abstractmethod
+    def recorder(self, path, metadata):
+        """An MCAP recorder of this environment's episodes: a context manager that is also the
+        ``on_substep`` callback (called with ``data`` after every simulation step), with
+        ``update_metadata(mapping)``."""
+
+    @abstractmethod
     def failure_reason(self) -> str:
         """Why the current state is not a success (``""`` when it is), one short token such as
         ``"dropped"`` or ``"door_closed"``."""

@@ -28,12 +28,14 @@ episode is *held* (:attr:`TaskAEnv.held`) once success has lasted ``hold_steps``
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from stages.held.fingers import finger_forces, object_pose
+from stages.held.recording import EpisodeRecorder
 from stages.held.scene import scene_tools
 from stages.held.skills import Skill
 from stages.primitives.skill import SkillEnv, SkillError
@@ -176,6 +178,10 @@ class TaskAEnv(SkillEnv):
         """Angle of the object's z axis from the world's [rad]."""
         mat = self.data.xmat[self.scene.object_body_id].reshape(3, 3)
         return float(np.arccos(np.clip(mat[2, 2], -1.0, 1.0)))
+
+    def recorder(self, path: Path, metadata: Mapping[str, str]) -> EpisodeRecorder:
+        """An MCAP recorder of this environment's episodes (set it as ``on_substep``)."""
+        return EpisodeRecorder(path, self.scene, self.fmap, metadata)
 
     def observation(self) -> np.ndarray:
         d, s = self.data, self.scene

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
 
 from stages.primitives.fixtures import FixtureSpec, PoseRange, fixture_spec
+from stages.primitives.recording import FixtureRecorder
 from stages.primitives.skill import SkillEnv, SkillError
 from stages.sim.fixture_mjcf import fixture_prefix
 from stages.sim.hand_spec import load_hand_spec
@@ -113,6 +115,7 @@ class FixtureEnv(SkillEnv):
         self.data = mujoco.MjData(self.scene.model)
         self._qadr, self._dadr, self._site = self.fixture.ids(self.scene.model)
         self._root = int(self.scene.fixture_body_ids[0])
+        self.on_substep = None  # called with data after every simulation step (a recorder)
         self._check_reach()
         self._start(np.array([np.mean(self.poses.x), np.mean(self.poses.y), 0.0]))
         self.t = 0
@@ -189,9 +192,18 @@ class FixtureEnv(SkillEnv):
                 f"{self.name}: action must have shape ({self.action_dim},), got {action.shape}"
             )
         self.scene.set_action(self.data, action)
-        mujoco.mj_step(self.scene.model, self.data, nstep=self._n_sub)
+        if self.on_substep is None:
+            mujoco.mj_step(self.scene.model, self.data, nstep=self._n_sub)
+        else:
+            for _ in range(self._n_sub):
+                mujoco.mj_step(self.scene.model, self.data)
+                self.on_substep(self.data)
         self.t += 1
         return self.observation()
+
+    def recorder(self, path: Path, metadata: Mapping[str, str]) -> FixtureRecorder:
+        """An MCAP recorder of this environment's episodes (set it as ``on_substep``)."""
+        return FixtureRecorder(path, self.scene, lambda: (self.q, self.progress()), metadata)
 
     def observation(self) -> np.ndarray:
         d, s = self.data, self.scene

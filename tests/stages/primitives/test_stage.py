@@ -89,3 +89,31 @@ def test_unknown_skill_and_missing_held_states_are_one_line_errors(decomposed, h
     empty.mkdir(parents=True)
     with pytest.raises(LibraryError, match="no held state for skill 'PickCan'"):
         Primitives().plan(cfg, _upstream(decomposed, empty), tmp_path)
+
+
+@pytest.mark.slow
+def test_a_task_b_skill_needs_no_object_and_writes_a_checked_mcap(decomposed, held, tmp_path):
+    """A Task-B shard: the fixture world (no object, no held states read), demonstrations,
+    policy, evaluation and Foxglove MCAP samples with the fixture's state and contacts."""
+    from tests.stages.sim.mcap.checks import check_episode
+
+    settings = dict(TINY, skills=("PushButton",), demos=2, env={"max_steps": 100})
+    cfg = build_config(PrimitivesConfig, settings, "primitives")
+    upstream = _upstream(decomposed, held[0])
+    stage = Primitives()
+    (item,) = stage.plan(cfg, upstream, tmp_path)
+    out = tmp_path / "shard-00000"
+    out.mkdir()
+    result = stage.process(item, ItemContext("primitives", cfg, 0, 0, out, upstream))
+    stage.write_shard([result], ShardContext("primitives", cfg, 0, 1, (0, 1), out, upstream))
+    rows = pq.read_table(out / EVALUATION_FILE).to_pylist()
+    experts = [r for r in rows if r["controller"] == "expert"]
+    assert len(experts) == 2 and all(r["success"] for r in experts), experts
+    for controller in ("expert", "policy"):
+        report = check_episode(
+            out / "mcap" / f"PushButton_{controller}_0000.mcap",
+            require_topics=("/tf", "/fixture/state", "/contacts"),
+            require_metadata=("skill", "controller", "success"),
+        )
+        assert report.channels["/fixture/state"].message_count > 0
+    assert EpisodeDataset([out]).num_episodes == 2
