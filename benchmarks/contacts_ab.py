@@ -92,6 +92,7 @@ def main() -> int:
     n = args.samples
     cpu = {tree: Counter() for tree in ("base", "new")}
     count, accepted, identical = Counter(), Counter(), True
+    rows = {tree: {} for tree in ("base", "new")}  # mode -> that tree's accepted rows
     print("object       mode   base CPU-s/sample  this CPU-s/sample  speed-up  accepted  same rows")
     with tempfile.TemporaryDirectory() as tmp:
         xmls = _objects(list(args.objects), Path(tmp), args.decompose)
@@ -116,12 +117,43 @@ def main() -> int:
         cpu["new"][mode] += tn
         count[mode] += n
         accepted[mode] += len(rows_n["config_id"])
+        for tree, r in (("base", rows_b), ("new", rows_n)):
+            rows[tree].setdefault(mode, []).append(r)
         print(
             f"{name:12s} {mode:5s}  {tb / n:17.4f}  {tn / n:17.4f}  {tb / tn:7.2f}x  "
             f"{len(rows_n['config_id']):4d}/{n:<4d} {'yes' if same else 'NO':>9s}"
         )
     _projection(cpu, count, accepted, identical)
+    _quality(cpu, rows)
     return 0
+
+
+def _quality(cpu, rows) -> None:
+    """Per mode and tree: accepted rows, CPU-s per accepted row and the rows' quality
+    measures (means over accepted rows): max_depth [mm] (deepest non-pad penetration),
+    closure_quality, contacting fingers, |surface_distance| of the contacting pads [mm],
+    IK residual [mm] and iterations."""
+    print(
+        "\nmode   tree  accepted  CPU-s/accepted  max_depth_mm  closure_q  fingers  "
+        "|pad dist|_mm  residual_mm  iterations"
+    )
+    for mode in rows["base"]:
+        for tree in ("base", "new"):
+            parts = rows[tree][mode]
+            col = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+            a = len(col["config_id"])
+            if a == 0:
+                print(f"{mode:5s}  {tree:4s}  {a:8d}")
+                continue
+            contact = col["in_contact"]
+            pad = np.abs(col["surface_distance"])[contact].mean() * 1e3
+            closure = np.nanmean(col["closure_quality"])
+            print(
+                f"{mode:5s}  {tree:4s}  {a:8d}  {cpu[tree][mode] / a:14.4f}  "
+                f"{col['max_depth'].mean() * 1e3:12.3f}  {closure:9.4f}  "
+                f"{contact.sum(axis=1).mean():7.2f}  {pad:13.3f}  "
+                f"{col['residual'].mean() * 1e3:11.3f}  {col['iterations'].mean():10.1f}"
+            )
 
 
 def _projection(cpu, count, accepted, identical) -> None:

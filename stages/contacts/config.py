@@ -143,6 +143,26 @@ class ContactsConfig(Validated, section="contacts"):
     )
     align_weight: float = param(0.5, "Weight of the pad-normal alignment targets.", range=(0.0, 10))
     grasp_max_iters: int = param(150, "Grasp mode: most IK iterations.", range=(1, 10_000))
+    fit_stall_rel: float = param(
+        0.03,
+        "Grasp modes: a sampler fit's IK stops (not converged) once its objective fell by "
+        "less than this fraction over fit_stall_window iterations (every other solve: 0.01 "
+        "over 5). Most fits stall short of their targets; the sampler's filters and the "
+        "final solve, repair and acceptance check decide what is kept.",
+        range=(0.0, 1.0),
+    )
+    grasp_place_first: bool = param(
+        False,
+        "Grasp modes: around a round object a start pose's pads are first placed onto the "
+        "surface by the IK and closed along the curl only where that fails, as on a flat "
+        "face (False: the curl closure first). Placed fits pass the sampler's filters far "
+        "more often on round objects, so a grasp sample costs ~2.4x less CPU per accepted "
+        "row, but fewer are accepted and they have fewer contacts and lower closure quality "
+        "(README, Profile cost); the hold mode gains nothing.",
+    )
+    fit_stall_window: int = param(
+        3, "Grasp modes: iterations over which a sampler fit's progress is checked.", range=(1, 100)
+    )
     wrist_weight: float = param(
         0.02,
         "Posture weight of the wrist slides toward the sampled wrist [1/m].",

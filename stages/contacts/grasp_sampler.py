@@ -166,13 +166,13 @@ def _grasp_steps(
     """One grasp sample: fit, close, keep what touches (see :mod:`stages.contacts.grasp`).
 
     Start poses that are no pinch have two fits: the pads placed on the surface by the IK and
-    the curl closure (on a flat face the placement first, on a round object the closure
-    first). Around a round object both fits are first solved with the thumb held near neutral
-    (``grasp_thumb_posture_weight``: a thumb left at its opposition limit cannot squeeze) and
-    kept only if the grasp passes the acceptance check as it stands; then both again with the
-    free thumb (a held thumb cannot reach across a wide object: it collides with the fingers
-    or presses a pad too deep). Yields the fits to solve, receives their solutions, returns
-    the sample.
+    the curl closure (the placement first; on a round object the closure first unless
+    ``grasp_place_first``). Around a round object both fits are first solved with the thumb
+    held near neutral (``grasp_thumb_posture_weight``: a thumb left at its opposition limit
+    cannot squeeze) and kept only if the grasp passes the acceptance check as it stands; then
+    both again with the free thumb (a held thumb cannot reach across a wide object: it
+    collides with the fingers or presses a pad too deep). Yields the fits to solve, receives
+    their solutions, returns the sample.
     """
     cfg, scene, surface, acceptor = job.cfg, job.scene, job.surface, job.acceptor
     tries, rank0, ahead = job.tries, job.rank0, job.ahead
@@ -250,13 +250,16 @@ def _start_pose_drawer(
         # the placed pads a few mm off the surface, facing it (the IK seed recipe)
         noise = rng.normal(0.0, cfg.grasp_noise_sigma, size=point.shape)
         pinch = not placed.all()
-        # (standoff, placed directly): a pinch is placed; a flat face is placed first and
-        # closed onto where that fails, a round object the other way round
+        # (standoff, placed directly): a pinch is placed; a flat face (and a round object
+        # with grasp_place_first) is placed first and closed onto where that fails, a round
+        # object otherwise the other way round
         curl = (GRASP_STANDOFFS[attempt % len(GRASP_STANDOFFS)], False)
         if pinch:
             order = [(PINCH_STANDOFF, True)]
+        elif flat or cfg.grasp_place_first:
+            order = [(FLAT_STANDOFF, True), curl]
         else:
-            order = [(FLAT_STANDOFF, True), curl] if flat else [curl, (FLAT_STANDOFF, True)]
+            order = [curl, (FLAT_STANDOFF, True)]
         for held in (True, False) if held_thumb and not (pinch or flat) else (False,):
             for rank, (standoff, how) in enumerate(order, start=0 if held else len(order)):
                 goal = point + standoff * normal + noise + obj_pos

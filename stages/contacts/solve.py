@@ -23,6 +23,8 @@ from stages.contacts.sample import Sample
 from stages.ik import IKProblem, solve_batched, solve_mink
 from stages.ik.hand import hand_scene, ik_problem
 
+_STALL = (1e-2, 5)  # (stall_rel, stall_window) of every solve but the grasp sampler's fits
+
 __all__ = ["Solution", "problem_for", "solve_grasp_fits", "solve_samples", "targets_for"]
 
 
@@ -71,13 +73,16 @@ def _dof_columns(spec, fingers) -> np.ndarray:
     return np.concatenate([spec.finger_joint_indices(spec.fingers[i].name) for i in fingers])
 
 
-def solve_samples(cfg, samples: Sequence[Sample], solver: str | None = None) -> Solution:
+def solve_samples(
+    cfg, samples: Sequence[Sample], solver: str | None = None, stall: tuple[float, int] = _STALL
+) -> Solution:
     """Solve every sample's IK.
 
     Args:
         cfg: the contacts config (solver, iterations, tolerance, weights).
         samples: sampled problems.
         solver: "batched" or "mink"; default ``cfg.solver``.
+        stall: the batched solver's (stall_rel, stall_window) (the mink loop has its own).
 
     Returns:
         Per-sample solution in the order of ``samples``.
@@ -91,7 +96,7 @@ def solve_samples(cfg, samples: Sequence[Sample], solver: str | None = None) -> 
     if n == 0:
         return Solution(wrist, q, residual, iterations)
     if solver == "batched":
-        _solve_batched(cfg, spec, samples, wrist, q, residual, iterations)
+        _solve_batched(cfg, spec, samples, wrist, q, residual, iterations, stall)
         return Solution(wrist, q, residual, iterations)
     for b, s in enumerate(samples):
         fingers = np.flatnonzero(s.contact)
@@ -117,7 +122,7 @@ def solve_samples(cfg, samples: Sequence[Sample], solver: str | None = None) -> 
     return Solution(wrist, q, residual, iterations)
 
 
-def _solve_batched(cfg, spec, samples, wrist, q, residual, iterations) -> None:
+def _solve_batched(cfg, spec, samples, wrist, q, residual, iterations, stall) -> None:
     """The batched branch of :func:`solve_samples` (fills its arrays in place)."""
     n, n_f = len(samples), len(spec.fingers)
     every = np.arange(n_f)
@@ -144,6 +149,8 @@ def _solve_batched(cfg, spec, samples, wrist, q, residual, iterations) -> None:
         target_weights=weights,
         dof_mask=dof_mask,
         converge_mask=pad & (weights > 0),
+        stall_rel=stall[0],
+        stall_window=stall[1],
     )
     wrist[:] = res.q[:, :6]
     q[:, cols] = res.q[:, 6:]
@@ -158,14 +165,18 @@ def solve_grasp_fits(cfg, draws: Sequence[Sample], held: np.ndarray) -> Solution
     holds the thumb only in fits around round objects: a pinch's thumb closes onto the index
     and middle finger across a thin object, far from its neutral pose, and on a flat face a
     held thumb collides with the fingers. Rows are independent, so splitting the batch
-    changes no result."""
+    changes no result. Their IK stops stalling fits sooner (``fit_stall_rel`` over
+    ``fit_stall_window`` iterations): most fits stall short of their targets, and the
+    sampler's filters, not the fit's residual, decide what a fit is worth."""
     grasp_cfg = cfg.for_mode("grasp")
     held_cfg = dataclasses.replace(grasp_cfg, thumb_posture_weight=cfg.grasp_thumb_posture_weight)
+    stall = (cfg.fit_stall_rel, cfg.fit_stall_window)
     parts = []
     for flag, mode_cfg in ((True, held_cfg), (False, grasp_cfg)):
         rows = np.flatnonzero(held == flag)
         if len(rows):
-            parts.append((rows, solve_samples(mode_cfg, [draws[k] for k in rows])))
+            fits = [draws[k] for k in rows]
+            parts.append((rows, solve_samples(mode_cfg, fits, stall=stall)))
     out = [np.zeros((len(draws),) + f.shape[1:], f.dtype) for f in parts[0][1]]
     for rows, sol in parts:
         for field, part in zip(out, sol, strict=True):
