@@ -322,11 +322,13 @@ def _touching(cfg, scene, surface, acceptor, wrist, q, touched, pinch, need, pad
 
     if not (full or enough(touched)):
         return None
-    on_tip = touched & _on_side(cfg, scene, surface, wrist, q, pinch, pads)
-    if not (full or enough(on_tip)):
-        return None
+    # the thumb's pad first: it is what most fits fail on, and one pad query is cheaper than
+    # the side filter's (the filters only clear fingers, so their order changes no result)
     acceptor.set(wrist, q)
     if not (full or acceptor.on_pad(thumb)):
+        return None
+    on_tip = touched & _on_side(cfg, scene, surface, wrist, q, pinch, pads)
+    if not (full or enough(on_tip)):
         return None
     on_tip &= np.array([acceptor.on_pad(f) for f in range(len(on_tip))])
     return on_tip if full or enough(on_tip) else None

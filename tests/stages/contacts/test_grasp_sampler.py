@@ -127,3 +127,28 @@ def test_pad_frames_rows_do_not_depend_on_their_batch(can_xml):
         one, one_n = pad_frames(cfg.hand, wrist[b : b + 1], q[b : b + 1])
         assert np.array_equal(one[0], pads[b]) and np.array_equal(one_n[0], normals[b])
     assert len({round(float(x), 6) for x in pads[:, 0, 0]}) > 30  # the rows differ
+
+
+@pytest.mark.parametrize("place_first", [False, True])
+def test_grasp_place_first_orders_a_round_objects_fits(can_xml, place_first):
+    """Around a round object a start pose's two fits are the curl closure then the placement,
+    or with grasp_place_first the placement (the one the IK puts onto the surface) first."""
+    from stages.contacts.grasp_sampler import _GraspJob, _start_pose_drawer
+
+    cfg, scene, surface = _context(can_xml)
+    cfg = ContactsConfig(grasp_place_first=place_first)
+    job = _GraspJob(cfg, scene, surface, None, None, 16, min_rank(cfg, surface), 1)
+    draw = _start_pose_drawer(job, item_rng(0, 0))
+    fits, heap, rounds = [], [], 0
+    for attempt in range(16):
+        start = len(fits)
+        draw(attempt, fits, heap)
+        mine = fits[start:]
+        if len(mine) != 2:  # a pinch: one placed fit
+            assert len(mine) == 1 and mine[0][1]
+            continue
+        rounds += 1
+        ranks = sorted((r, j) for r, j in heap if j >= start)
+        first, second = (fits[j][1] for _, j in ranks)
+        assert (first, second) == ((True, False) if place_first else (False, True))
+    assert rounds >= 4

@@ -80,3 +80,45 @@ def test_thumb_posture_weight_applies_to_the_thumb_joints_only():
     assert all(w[n] == 0.02 for n in thumb) and all(w[n] == 3e-4 for n in index)
     # only the grasp fits around round objects hold the thumb (stages.contacts.sampling)
     assert cfg.for_mode("grasp").thumb_posture_weight == cfg.thumb_posture_weight
+
+
+def _grasp_fits(cfg, can_xml, n):
+    """``n`` grasp-sampler fits (start poses, pads a standoff off the surface) of the can."""
+    from stages.contacts.grasp import STANDOFF
+    from stages.contacts.sample import Sample
+    from stages.contacts.sampling import _flat_axes, _grasp_start_pose
+
+    scene = scene_from_config(cfg, can_xml)
+    surface = ObjectSurface(can_xml)
+    axes = _flat_axes(surface)
+    fits = []
+    for i in range(n):
+        wrist, q, placed, point, normal, _ = _grasp_start_pose(
+            cfg, scene, surface, item_rng(11, i), axes
+        )
+        goal = point + STANDOFF * normal + scene.object_rest_pose[:3]
+        fits.append(Sample(wrist, q, placed, goal, normal))
+    return fits
+
+
+def test_grasp_fits_stop_stalling_sooner_and_only_they_do(can_xml):
+    """The sampler's fits use fit_stall_rel / fit_stall_window; set to the solver's 0.01 over
+    5 they are bit for bit the plain solve of the grasp mode (what every other solve, the
+    sampled grasps' final one included, still uses); the default stops stalled fits sooner,
+    and its rows stay independent of their batch (the chunking relies on it)."""
+    from stages.contacts.solve import solve_grasp_fits
+
+    cfg = ContactsConfig()
+    fits = _grasp_fits(cfg, can_xml, 10)
+    free = np.zeros(len(fits), dtype=bool)
+    old = ContactsConfig(fit_stall_rel=0.01, fit_stall_window=5)
+    plain = solve_samples(cfg.for_mode("grasp"), fits)
+    for want, got in zip(plain, solve_grasp_fits(old, fits, free), strict=True):
+        assert np.array_equal(want, got)
+    quick = solve_grasp_fits(cfg, fits, free)
+    assert quick.iterations.sum() < plain.iterations.sum()
+    assert np.all(quick.iterations <= plain.iterations + cfg.fit_stall_window)
+    for k in (0, 3, 7):
+        alone = solve_grasp_fits(cfg, fits[k : k + 1], free[k : k + 1])
+        for field, want in zip(quick, alone, strict=True):
+            assert np.array_equal(field[k : k + 1], want)
