@@ -151,6 +151,14 @@ class ContactsConfig(Validated, section="contacts"):
         "final solve, repair and acceptance check decide what is kept.",
         range=(0.0, 1.0),
     )
+    grasp_tries: int = param(
+        8,
+        "Grasp modes: most start poses a sample draws (its fits walked in order until one "
+        "grasps; the last one tried makes the sample). Fits of late start poses rarely grasp: "
+        "8 instead of 16 cut the CPU per accepted grasp row ~1.5x for ~8 % fewer accepted "
+        "rows of the same quality (README, Profile cost).",
+        range=(1, 1000),
+    )
     grasp_place_first: bool = param(
         False,
         "Grasp modes: around a round object a start pose's pads are first placed onto the "
