@@ -78,7 +78,7 @@ def run_chunk(
     rngs = [item_rng(cfg.seed, int(i)) for i in ids]
     if item.mode in GRASP_MODES:  # the chunk's grasp fits share batched IK solves
         samples = sample_grasps(
-            cfg, item.mode, scene, surface, rngs, acc.blocked, acc, cfg.grasp_tries, reference
+            cfg, item.mode, scene, surface, rngs, acc.blocked, acc, cfg.tries(item.mode), reference
         )
     else:
         samples = [sample_targets(cfg, item.mode, scene, surface, r, acc.blocked) for r in rngs]

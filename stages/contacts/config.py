@@ -153,10 +153,17 @@ class ContactsConfig(Validated, section="contacts"):
     )
     grasp_tries: int = param(
         8,
-        "Grasp modes: most start poses a sample draws (its fits walked in order until one "
+        "Grasp mode: most start poses a sample draws (its fits walked in order until one "
         "grasps; the last one tried makes the sample). Fits of late start poses rarely grasp: "
         "8 instead of 16 cut the CPU per accepted grasp row ~1.5x for ~8 % fewer accepted "
         "rows of the same quality (README, Profile cost).",
+        range=(1, 1000),
+    )
+    hold_tries: int = param(
+        16,
+        "Hold mode: grasp_tries of its samples. Around round objects its fits first hold the "
+        "thumb and fall back to the free thumb (which cannot squeeze) only after every held "
+        "fit failed; fewer start poses leave more samples with the free thumb's fits.",
         range=(1, 1000),
     )
     grasp_place_first: bool = param(
@@ -259,6 +266,10 @@ class ContactsConfig(Validated, section="contacts"):
         if mode not in GRASP_MODES:
             return self
         return dataclasses.replace(self.sampling(mode), max_iters=self.grasp_max_iters)
+
+    def tries(self, mode: str) -> int:
+        """Most start poses a sample of a grasp mode draws."""
+        return self.hold_tries if mode == "hold" else self.grasp_tries
 
     def samples(self, mode: str) -> int:
         """Samples per object of a mode."""

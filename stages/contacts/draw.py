@@ -42,13 +42,13 @@ def sample_targets(
         blocked: ``blocked(wrist, q)`` is True for a start pose that is plainly infeasible
             (the hand in the table or deep in the object); such wrist poses are redrawn.
         tries: most wrist poses drawn before the last one is kept anyway (default: 16 for a
-            push, ``cfg.grasp_tries`` for the grasp modes, as the stage draws them).
+            push, ``cfg.tries(mode)`` for the grasp modes, as the stage draws them).
         acceptor: the object scene's :class:`stages.contacts.acceptance.Acceptor` (grasp mode
             closes the fingers with its collision queries); built here if None.
     """
     if mode in GRASP_MODES:
         if acceptor is None:
             acceptor = Acceptor(cfg, scene, surface)
-        tries = cfg.grasp_tries if tries is None else tries
+        tries = cfg.tries(mode) if tries is None else tries
         return sample_grasps(cfg, mode, scene, surface, [rng], blocked, acceptor, tries)[0]
     return sample_push(cfg, scene, surface, rng, blocked, 16 if tries is None else tries)

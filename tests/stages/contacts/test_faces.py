@@ -71,18 +71,19 @@ def _closing_room(scene, q, finger):
 @pytest.mark.parametrize("name", ["ball", "can"])
 def test_a_thumb_posture_weight_keeps_the_grasping_thumb_free_to_squeeze(name, ball_xml, can_xml):
     """With the default (near-zero) weight the IK leaves the thumb's opposition joint at its
-    limit; with grasp_thumb_posture_weight the thumb can still close past contact."""
+    limit; with a held thumb (the hold mode's hold_thumb_posture_weight, with its hold_tries
+    start poses for the held fits) the thumb can still close past contact."""
     xml = {"ball": ball_xml, "can": can_xml}[name]
     rooms = {}
     for w in (3e-4, 0.02):
-        cfg = ContactsConfig(grasp_thumb_posture_weight=w)
+        cfg = ContactsConfig(hold_thumb_posture_weight=w)
         scene = scene_from_config(cfg, xml)
         surface = ObjectSurface(xml)
         acc = Acceptor(cfg, scene, surface)
         rooms[w] = []
         for i in range(6):
             rng = item_rng(2, i)
-            s = sample_targets(cfg, "grasp", scene, surface, rng, acc.blocked, acceptor=acc)
+            s = sample_targets(cfg, "hold", scene, surface, rng, acc.blocked, acceptor=acc)
             assert s.contact[4] and s.contact[:4].any()
             rooms[w].append(_closing_room(scene, s.q, 4))
     assert min(rooms[0.02]) > 0.2, rooms

@@ -152,3 +152,25 @@ def test_grasp_place_first_orders_a_round_objects_fits(can_xml, place_first):
         first, second = (fits[j][1] for _, j in ranks)
         assert (first, second) == ((True, False) if place_first else (False, True))
     assert rounds >= 4
+
+
+def test_a_chunk_draws_at_most_its_modes_tries_start_poses(can_xml, monkeypatch):
+    """run_chunk's grasp samples draw at most grasp_tries start poses (the hold mode's:
+    hold_tries), and samples whose fits keep failing use them all."""
+    import collections
+
+    import stages.contacts.grasp_sampler as sampler
+
+    draws = collections.Counter()
+    real = sampler._grasp_start_pose
+
+    def counted(cfg, scene, surface, rng, axes):
+        draws[id(rng)] += 1
+        return real(cfg, scene, surface, rng, axes)
+
+    monkeypatch.setattr(sampler, "_grasp_start_pose", counted)
+    cfg = ContactsConfig(grasp_tries=3, hold_tries=5)
+    for mode, tries in (("grasp", 3), ("hold", 5)):
+        draws.clear()
+        run_chunk(cfg, WorkItem("can_small", str(can_xml), mode, 0, 8, 0))
+        assert len(draws) == 8 and max(draws.values()) == tries, (mode, draws)
