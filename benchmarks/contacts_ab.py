@@ -12,7 +12,7 @@ copies).
 
     git archive main | tar -x -C /tmp/main_src      # a baseline tree (or a git worktree)
     python -m benchmarks.contacts_ab --baseline /tmp/main_src [--samples 32] [--objects ...]
-        [--modes push grasp hold] [--decompose data/decompose]
+        [--modes push grasp hold] [--decompose data/decompose] [--set grasp_tries=8 ...]
 """
 
 from __future__ import annotations
@@ -39,8 +39,8 @@ for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 from stages.contacts.chunk import WorkItem, object_context, run_chunk
 from stages.contacts.config import ContactsConfig
 with open(sys.argv[1], "rb") as f:
-    chunks, n = pickle.load(f)
-cfg = ContactsConfig(push_samples=n, grasp_samples=n, hold_samples=n)
+    chunks, n, extra = pickle.load(f)
+cfg = ContactsConfig(push_samples=n, grasp_samples=n, hold_samples=n, **extra)
 out = []
 for name, xml, mode in chunks:
     object_context(cfg, xml)
@@ -55,6 +55,17 @@ with open(sys.argv[2], "wb") as f:
 def _start(tree: Path, job: Path, out: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
     return subprocess.Popen([sys.executable, "-c", CHILD, str(job), str(out)], cwd=tree, env=env)
+
+
+def _settings(pairs: list[str]) -> dict:
+    """``KEY=VALUE`` contacts settings (values read as YAML) for this tree's runs."""
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set {pair!r}: expected KEY=VALUE (a contacts setting)")
+        out[key] = yaml.safe_load(value)
+    return out
 
 
 def _objects(names: list[str], tmp: Path, artifact: Path | None) -> dict[str, str]:
@@ -83,6 +94,13 @@ def main() -> int:
     parser.add_argument(
         "--decompose", type=Path, help="an existing decompose artifact (default: decompose here)"
     )
+    parser.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="contacts settings of this tree's runs only (e.g. grasp_tries=8)",
+    )
     args = parser.parse_args()
     base = args.baseline.resolve()
     if not (base / "stages" / "contacts" / "chunk.py").is_file():
@@ -97,11 +115,12 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         xmls = _objects(list(args.objects), Path(tmp), args.decompose)
         chunks = [(name, xml, mode) for name, xml in xmls.items() for mode in args.modes]
-        job = Path(tmp) / "job.pkl"
-        with open(job, "wb") as f:
-            pickle.dump((chunks, n), f)
+        jobs = {tree: Path(tmp) / f"{tree}-job.pkl" for tree in ("base", "new")}
+        for tree, extra in (("base", {}), ("new", _settings(args.set))):
+            with open(jobs[tree], "wb") as f:
+                pickle.dump((chunks, n, extra), f)
         outs = {tree: Path(tmp) / f"{tree}.pkl" for tree in ("base", "new")}
-        procs = [_start(t, job, outs[k]) for k, t in (("base", base), ("new", ROOT))]
+        procs = [_start(t, jobs[k], outs[k]) for k, t in (("base", base), ("new", ROOT))]
         if any(p.wait() != 0 for p in procs):
             raise SystemExit("a child run failed (its traceback is above)")
         results = {}

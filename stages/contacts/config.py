@@ -144,19 +144,20 @@ class ContactsConfig(Validated, section="contacts"):
     align_weight: float = param(0.5, "Weight of the pad-normal alignment targets.", range=(0.0, 10))
     grasp_max_iters: int = param(150, "Grasp mode: most IK iterations.", range=(1, 10_000))
     fit_stall_rel: float = param(
-        0.03,
+        0.01,
         "Grasp modes: a sampler fit's IK stops (not converged) once its objective fell by "
         "less than this fraction over fit_stall_window iterations (every other solve: 0.01 "
-        "over 5). Most fits stall short of their targets; the sampler's filters and the "
-        "final solve, repair and acceptance check decide what is kept.",
+        "over 5). Most fits stall short of their targets: 0.03 over 3 iterations cut the CPU "
+        "per accepted grasp ~1.15x but let pinches through whose thumb is no longer between "
+        "the two fingers (README, Profile cost).",
         range=(0.0, 1.0),
     )
     grasp_tries: int = param(
-        8,
+        16,
         "Grasp mode: most start poses a sample draws (its fits walked in order until one "
         "grasps; the last one tried makes the sample). Fits of late start poses rarely grasp: "
-        "8 instead of 16 cut the CPU per accepted grasp row ~1.5x for ~8 % fewer accepted "
-        "rows of the same quality (README, Profile cost).",
+        "8 cut the CPU per accepted grasp row for fewer accepted rows of the same quality "
+        "(the full profile's setting; README, Profile cost).",
         range=(1, 1000),
     )
     hold_tries: int = param(
@@ -176,7 +177,7 @@ class ContactsConfig(Validated, section="contacts"):
         "(README, Profile cost); the hold mode gains nothing.",
     )
     fit_stall_window: int = param(
-        3, "Grasp modes: iterations over which a sampler fit's progress is checked.", range=(1, 100)
+        5, "Grasp modes: iterations over which a sampler fit's progress is checked.", range=(1, 100)
     )
     wrist_weight: float = param(
         0.02,

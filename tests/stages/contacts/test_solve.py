@@ -102,19 +102,18 @@ def _grasp_fits(cfg, can_xml, n):
 
 
 def test_grasp_fits_stop_stalling_sooner_and_only_they_do(can_xml):
-    """The sampler's fits use fit_stall_rel / fit_stall_window; set to the solver's 0.01 over
-    5 they are bit for bit the plain solve of the grasp mode (what every other solve, the
-    sampled grasps' final one included, still uses); the default stops stalled fits sooner,
-    and its rows stay independent of their batch (the chunking relies on it)."""
+    """The sampler's fits use fit_stall_rel / fit_stall_window; at their defaults (the
+    solver's 0.01 over 5) they are bit for bit the plain solve of the grasp mode (what every
+    other solve, the sampled grasps' final one included, uses); a looser stall stops stalled
+    fits sooner, and its rows stay independent of their batch (the chunking relies on it)."""
     from stages.contacts.solve import solve_grasp_fits
 
-    cfg = ContactsConfig()
-    fits = _grasp_fits(cfg, can_xml, 10)
+    fits = _grasp_fits(ContactsConfig(), can_xml, 10)
     free = np.zeros(len(fits), dtype=bool)
-    old = ContactsConfig(fit_stall_rel=0.01, fit_stall_window=5)
-    plain = solve_samples(cfg.for_mode("grasp"), fits)
-    for want, got in zip(plain, solve_grasp_fits(old, fits, free), strict=True):
+    plain = solve_samples(ContactsConfig().for_mode("grasp"), fits)
+    for want, got in zip(plain, solve_grasp_fits(ContactsConfig(), fits, free), strict=True):
         assert np.array_equal(want, got)
+    cfg = ContactsConfig(fit_stall_rel=0.03, fit_stall_window=3)
     quick = solve_grasp_fits(cfg, fits, free)
     assert quick.iterations.sum() < plain.iterations.sum()
     assert np.all(quick.iterations <= plain.iterations + cfg.fit_stall_window)
