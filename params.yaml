@@ -114,7 +114,8 @@ profiles:
       threshold: 0.04
     contacts:
       push_samples: 7500        # 88 objects x 15k samples -> ~412k accepted at ~31 % acceptance
-      grasp_samples: 7500       # (projected ~16.5 CPU-h: 0.008 / 0.082 CPU-s per push / grasp sample)
+      grasp_samples: 8500       # 7500 at 16 tries; 8 tries accept ~12 % fewer per sample at 1.3x less CPU
+      grasp_tries: 8            # per accepted row: 8500 keep the accepted count (README, Profile cost)
       hold_samples: 1000        # retention grasps for held_states
       num_shards: 64
     synthesize:
