@@ -143,6 +143,42 @@ class ContactsConfig(Validated, section="contacts"):
     )
     align_weight: float = param(0.5, "Weight of the pad-normal alignment targets.", range=(0.0, 10))
     grasp_max_iters: int = param(150, "Grasp mode: most IK iterations.", range=(1, 10_000))
+    fit_stall_rel: float = param(
+        0.01,
+        "Grasp modes: a sampler fit's IK stops (not converged) once its objective fell by "
+        "less than this fraction over fit_stall_window iterations (every other solve: 0.01 "
+        "over 5). Most fits stall short of their targets: 0.03 over 3 iterations cut the CPU "
+        "per accepted grasp ~1.15x but let pinches through whose thumb is no longer between "
+        "the two fingers (README, Profile cost).",
+        range=(0.0, 1.0),
+    )
+    grasp_tries: int = param(
+        16,
+        "Grasp mode: most start poses a sample draws (its fits walked in order until one "
+        "grasps; the last one tried makes the sample). Fits of late start poses rarely grasp: "
+        "8 cut the CPU per accepted grasp row for fewer accepted rows of the same quality "
+        "(the full profile's setting; README, Profile cost).",
+        range=(1, 1000),
+    )
+    hold_tries: int = param(
+        16,
+        "Hold mode: grasp_tries of its samples. Around round objects its fits first hold the "
+        "thumb and fall back to the free thumb (which cannot squeeze) only after every held "
+        "fit failed; fewer start poses leave more samples with the free thumb's fits.",
+        range=(1, 1000),
+    )
+    grasp_place_first: bool = param(
+        False,
+        "Grasp modes: around a round object a start pose's pads are first placed onto the "
+        "surface by the IK and closed along the curl only where that fails, as on a flat "
+        "face (False: the curl closure first). Placed fits pass the sampler's filters far "
+        "more often on round objects, so a grasp sample costs ~2.4x less CPU per accepted "
+        "row, but fewer are accepted and they have fewer contacts and lower closure quality "
+        "(README, Profile cost); the hold mode gains nothing.",
+    )
+    fit_stall_window: int = param(
+        5, "Grasp modes: iterations over which a sampler fit's progress is checked.", range=(1, 100)
+    )
     wrist_weight: float = param(
         0.02,
         "Posture weight of the wrist slides toward the sampled wrist [1/m].",
@@ -231,6 +267,10 @@ class ContactsConfig(Validated, section="contacts"):
         if mode not in GRASP_MODES:
             return self
         return dataclasses.replace(self.sampling(mode), max_iters=self.grasp_max_iters)
+
+    def tries(self, mode: str) -> int:
+        """Most start poses a sample of a grasp mode draws."""
+        return self.hold_tries if mode == "hold" else self.grasp_tries
 
     def samples(self, mode: str) -> int:
         """Samples per object of a mode."""
