@@ -91,6 +91,12 @@ class MountEntry(Validated, section="mount", error=HandSpecError):
     quat: tuple[float, float, float, float] = param(
         (1.0, 0.0, 0.0, 0.0), "Orientation (w, x, y, z) of root_body (normalized on load)."
     )
+    body: str = param(
+        "",
+        "Mount the hand at this body of its tree instead of at root_body (e.g. the palm of a "
+        "hand rooted at its forearm): the bodies above it lose their geoms, joints (with their "
+        "actuators) and mass; pos and quat are then this body's pose in the mounted wrist frame.",
+    )
 
     def check(self) -> None:
         for key in ("pos", "quat"):

@@ -36,6 +36,7 @@ from .hand_file import (
     WristEntry,
     read_hand_file,
 )
+from .hand_mount import mount_chain, root_pose
 from .hand_types import (
     HAND_ROOT,
     MOUNT_WRIST_JOINTS,
@@ -314,6 +315,14 @@ def load_hand_spec(path_or_name: str | Path) -> HandSpec:
     fingers = tuple(_finger(i, f, check) for i, f in enumerate(hand.fingers))
     ranges = _joint_ranges([j for f in fingers for j in f.joints], check)
     quat = np.asarray(hand.mount.quat) / np.linalg.norm(hand.mount.quat)
+    pos, strip = np.asarray(hand.mount.pos, dtype=np.float64), ()
+    if hand.mount.body:
+        if hand.wrist.joints:
+            raise HandSpecError(f"{where}: mount.body is for hands without wrist.joints")
+        keep = [hand.palm_body, *(f.tip_body for f in fingers)]
+        chain = mount_chain(model, hand.root_body, hand.mount.body, keep, where)
+        strip = (*chain, hand.mount.body) if chain else ()
+        pos, quat = root_pose(model, hand.root_body, hand.mount.body, pos, quat)
     return HandSpec(
         name=hand.name,
         mjcf=mjcf,
@@ -323,7 +332,7 @@ def load_hand_spec(path_or_name: str | Path) -> HandSpec:
         fingers=fingers,
         wrist_joints=hand.wrist.joints,
         wrist_actuators=wrist_acts,
-        mount_pos=hand.mount.pos,
+        mount_pos=tuple(float(v) for v in pos),
         mount_quat=tuple(float(v) for v in quat),
         open_pose=_pose("open", hand.poses.open, ranges, where),
         neutral_pose=_pose("neutral", hand.poses.neutral, ranges, where),
@@ -337,4 +346,5 @@ def load_hand_spec(path_or_name: str | Path) -> HandSpec:
             key: {k: tuple(v) for k, v in (("height", e.height), ("azimuth", e.azimuth)) if v}
             for key, e in hand.seeds.items()
         },
+        mount_strip=strip,
     )

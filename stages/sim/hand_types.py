@@ -123,6 +123,9 @@ class HandSpec:
             That frame is the hand's palm-down frame at zero action: its x is world y, its y
             world z, its z world x (the direction the fingers point).
         mount_quat: orientation (w, x, y, z) of ``root_body`` in the mounted wrist frame.
+        mount_strip: the bodies from ``root_body`` down to the spec's ``mount.body``, then that
+            body: the scene strips all of joints, and all but the last of geoms and mass
+            (:mod:`stages.sim.hand_mount`); () when the hand is mounted at its root body.
         open_pose: finger joint -> angle [rad]; joints not listed are 0.
         neutral_pose: finger joint -> angle [rad]; joints not listed are 0.
         pad: tactile pad geometry.
@@ -157,6 +160,7 @@ class HandSpec:
     added_sites: tuple = ()
     gain_scale: tuple[float, float] = (1.0, 1.0)
     seeds: dict[str, dict[str, tuple[float, ...]]] = field(default_factory=dict, hash=False)
+    mount_strip: tuple[str, ...] = ()
 
     def __post_init__(self):
         if not self.thumb:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from stages.sim.hand_mount import strip_chain
 from stages.sim.hand_spec import HandSpec
 from stages.sim.object_mjcf import SceneError
 from stages.sim.wrist_mount import WristGains, add_wrist_mount
@@ -30,6 +31,7 @@ def mount_hand(
         root = scene.body(hand.root_body)
         root.pos = (np.asarray(root.pos) + np.asarray(hand_pos)).tolist()
     else:
+        strip_chain(scene, hand.mount_strip)  # mount.body: the bodies above it carry nothing
         # mount.pos and mount.quat are in the mounted wrist frame (palm down at zero action)
         quat = quat_mul(_PALM_DOWN_QUAT, hand.mount_quat)
         pos = np.zeros(3)

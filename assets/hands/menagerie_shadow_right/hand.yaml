@@ -5,14 +5,19 @@
 name: menagerie_shadow_right
 mjcf: ${DEXFORGE_SHARED}/hands/menagerie_shadow_hand/right_hand.xml
 side: right
-root_body: rh_forearm          # no 6-DoF wrist in the MJCF: the scene mounts the forearm
+root_body: rh_forearm          # no 6-DoF wrist in the MJCF: the scene mounts the hand
 palm_body: rh_palm
 mount:
-  # forearm pose in the mounted wrist frame (x: world y, y: world z, z: world x at zero action)
-  # that puts the palm origin at the wrist origin, fingers along +z, palm facing -y, as in
-  # dexforge's hands: the palm is rotated +90 deg about z and lies 0.24701 m along the forearm
-  pos: [0.0, 0.01, -0.24701]
-  quat: [0.70710678, 0.0, 0.0, -0.70710678]
+  # mounted at the palm, not the forearm: the 3 kg forearm and the hand's own wrist (WRJ2 on
+  # rh_wrist, WRJ1 on rh_palm, 5-10 N m position actuators) are dropped, so the mounted wrist
+  # carries 0.69 kg rigidly, as it carries dexforge's 0.8 kg hand. Mounted at the forearm
+  # (3.8 kg) the wrist lagged its push targets by 12-21 mm (dexforge: 8-10 mm), the hand's own
+  # wrist gave 5 deg under a push, and 0 of 12 synthesize configurations pushed the can.
+  # The palm origin at the wrist origin, fingers along +z, palm facing -y, as in dexforge's
+  # hands (the palm frame already is that frame)
+  body: rh_palm
+  pos: [0.0, 0.0, 0.0]
+  quat: [1.0, 0.0, 0.0, 0.0]
 fingers:
   # J1 + J2 of ff, mf, rf and lf are one tendon actuator (rh_A_xxJ0): list it under the finger
   - name: ff

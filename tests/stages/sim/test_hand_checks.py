@@ -112,3 +112,18 @@ def test_a_hand_that_touches_the_table_at_reset_is_an_error(tmp_path):
     msg = str(err.value)
     assert "touches something at reset" in msg and "'table'" in msg and "mount.pos" in msg
     assert "\n" not in msg
+
+
+def test_mount_body_at_the_root_changes_nothing_and_bad_bodies_are_one_line_errors(tmp_path):
+    """mount.body naming root_body is the plain mount; a body that does not carry the palm and
+    fingertips, or that the MJCF lacks, is an error naming mount.body."""
+    base = load_hand_spec("dexforge_left")
+    same = load_hand_spec(_spec(tmp_path, mount={"body": base.root_body}))
+    assert same.mount_strip == () and same.mount_pos == base.mount_pos
+    assert same.mount_quat == pytest.approx(base.mount_quat)
+    tip = base.fingers[0].tip_body
+    for body, message in ((tip, f"must carry {base.palm_body!r}"), ("nope", "MJCF lacks")):
+        with pytest.raises(HandSpecError) as err:
+            load_hand_spec(_spec(tmp_path, mount={"body": body}))
+        assert "mount.body" in str(err.value) and message in str(err.value)
+        assert "\n" not in str(err.value)

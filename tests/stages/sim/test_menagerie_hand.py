@@ -4,8 +4,9 @@
 import mujoco
 import numpy as np
 import pytest
+import yaml
 
-from stages.sim.hand_spec import load_hand_spec
+from stages.sim.hand_spec import HAND_ROOT, load_hand_spec
 from stages.sim.scene import build_scene
 from tests.stages.shadow_hand import shadow_hand_dir
 
@@ -69,3 +70,37 @@ def test_reset_puts_tendon_driven_joints_at_the_pose_and_holds_it(spec):
     for _ in range(250):
         mujoco.mj_step(scene.model, d)
     np.testing.assert_allclose(d.qpos[scene.finger_qpos_adr], q, atol=0.02)
+
+
+def test_mounted_at_the_palm_the_wrist_carries_the_hand_without_forearm_or_own_wrist(
+    spec, tmp_path
+):
+    """mount.body: rh_palm drops the forearm's geoms and mass and the hand's WRJ1/WRJ2 (and
+    their actuators); the palm sits where the forearm mount put it (mount.pos/quat of the
+    palm turned into the forearm's pose)."""
+    assert spec.mount_strip == ("rh_forearm", "rh_wrist", "rh_palm")
+    scene = build_scene(spec, None)
+    m = scene.model
+    raw = mujoco.MjModel.from_xml_path(str(FOLDER / "right_hand.xml"))
+    root = m.body("rh_forearm").id
+    assert m.body_subtreemass[root] == pytest.approx(raw.body("rh_palm").subtreemass[0], abs=1e-3)
+    assert raw.body("rh_forearm").subtreemass[0] > 3.5  # what the wrist carried before
+    names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)}
+    assert not names & {"rh_WRJ1", "rh_WRJ2"}
+    acts = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in range(m.nu)}
+    assert not acts & {"rh_A_WRJ1", "rh_A_WRJ2"} and m.nu == 6 + 18
+    for body in ("rh_forearm", "rh_wrist"):
+        assert m.body_geomnum[m.body(body).id] == 0
+    raw_yaml = yaml.safe_load((HAND_ROOT / "menagerie_shadow_right" / "hand.yaml").read_text())
+    raw_yaml["mjcf"] = str(FOLDER / "right_hand.xml")
+    raw_yaml["mount"] = {"pos": [0.0, 0.01, -0.24701], "quat": [0.70710678, 0, 0, -0.70710678]}
+    path = tmp_path / "hand.yaml"
+    path.write_text(yaml.safe_dump(raw_yaml))
+    forearm = build_scene(load_hand_spec(path), None)
+    d, d_f = mujoco.MjData(m), mujoco.MjData(forearm.model)
+    scene.reset(d)
+    forearm.reset(d_f)
+    palm, palm_f = scene.palm_body_id, forearm.palm_body_id
+    np.testing.assert_allclose(d.xpos[palm], d_f.xpos[palm_f], atol=1e-6)
+    np.testing.assert_allclose(d.xmat[palm], d_f.xmat[palm_f], atol=1e-6)
+    np.testing.assert_allclose(spec.mount_pos, [0.0, 0.01, -0.24701], atol=1e-9)
