@@ -66,8 +66,11 @@ def test_seed_layouts_follow_the_named_thumb(tmp_path):
     can = LAYOUTS["can"]
     assert hand_layout(can, first).azimuth == (can.azimuth[4], *can.azimuth[:4])
     assert hand_layout(can, first).side[0] == -1.0  # the thumb's side of a lying stick
-    assert hand_layout(can, four).azimuth == (*can.azimuth[:3], can.azimuth[4])
+    # three fingers besides the thumb: spread over the layout's first-to-little finger span,
+    # so that they straddle the thumb's opposite (0.9, 0, -0.9 on the can, not 0.9, 0.3, -0.3)
+    assert hand_layout(can, four).azimuth == pytest.approx((0.9, 0.0, -0.9, can.azimuth[4]))
     assert hand_layout(can, four).weight == (*can.weight[:3], can.weight[4])
+    assert hand_layout(can, load_hand_spec("dexforge_right")).azimuth == can.azimuth
 
 
 def test_a_spec_overrides_a_seed_layout_per_finger(tmp_path):
