@@ -1,7 +1,8 @@
 """The release stage: release tests of every finger mask on every Task-A skill, mask selection.
 
 Work items are chunks of ``chunk_size`` trials over (skill, mask, trial): skills in config
-order, then the 32 masks in :func:`stages.release.masks.all_masks` order, then trial index.
+order, then the 2^F masks of an F-fingered hand in :func:`stages.release.masks.all_masks`
+order, then trial index.
 Trial ``t`` of a skill tests mask ``t // N`` (``N = trials_per_mask``) and restores a held state
 drawn by its own seed (``item_seed(seed, global trial index)``). Shard layout::
 
@@ -106,13 +107,13 @@ class Release(Stage):
         scene_cfg = upstream["contacts"].config.scene
         held_dirs = tuple(str(d) for d in upstream["held_states"].shard_dirs)
         items, base = [], 0
-        per_skill = 32 * cfg.trials_per_mask
         for skill in cfg.skills:
             lib = _library(held_dirs, skill)  # a skill without states fails here, clearly
             xml = str(Path(objects[lib.object_id]) / "object.xml")
             scene, _, fingerprint = scene_tools(scene_cfg, xml)
             if fingerprint != lib.fingerprint:
                 raise FingerprintMismatch(mismatch_message(skill, lib.parts, scene.model))
+            per_skill = 2 ** len(scene.hand.fingers) * cfg.trials_per_mask  # every finger mask
             for start in range(0, per_skill, cfg.chunk_size):
                 stop = min(per_skill, start + cfg.chunk_size)
                 items.append(

@@ -14,7 +14,6 @@ import stages.synthesize.stage  # noqa: F401
 from pipeline.artifacts import read_manifest
 from pipeline.runner import RunSpec, run_stage
 from stages.contacts.table import read_contacts, to_numpy
-from stages.held.states import LibraryError
 from stages.held_states.seed_grasps import LAYOUTS, hand_layout
 from stages.sim.hand_spec import load_hand_spec
 from tests.settings import fast
@@ -115,9 +114,9 @@ def test_a_thumb_first_hand_grasps_and_holds_with_its_thumb(tmp_path):
 @pytest.mark.slow
 def test_a_four_finger_hand_runs_every_simulating_stage(tmp_path):
     """Every stage runs on a four-fingered hand: 4-finger contacts tables, synthesize, held
-    states, and release over its 2^4 = 16 finger masks once it holds a can. (It does not yet:
-    of 16 PickCan seeds 9 fail the lift and 7 the disturbance push along x, so release stops
-    with its one-line error; the four-fingered hold rate is open.)"""
+    states, and release over its 2^4 = 16 finger masks (PickCan's can seeds spread the three
+    fingers over the layout's span: 8 of 16 seeds held, against 0 of 16 before, and release
+    planned 32 masks' trials for any hand before, failing at mask 16)."""
     hand = four_finger_hand(tmp_path)
     data = tmp_path / "data"
     sections = fast(_sections(hand, modes=("push", "grasp")))
@@ -127,12 +126,9 @@ def test_a_four_finger_hand_runs_every_simulating_stage(tmp_path):
     assert to_numpy(table, "in_contact").shape[1] == 4 and table.num_rows > 0
     (syn,) = sorted((data / "synthesize").glob("shard-*"))
     assert read_manifest(syn)["counts"]["configs"] == 4
-    if sum(r["stored"] for r in _held(data)) == 0:
-        with pytest.raises(LibraryError, match="no held state for skill 'PickCan'"):
-            run_stage(RunSpec("release", sections, data, REPO))
-    else:
-        run_stage(RunSpec("release", sections, data, REPO))
-        masks = set()
-        for path in sorted((data / "release").glob("shard-*/trials.parquet")):
-            masks |= {r["mask"] for r in pq.read_table(path).to_pylist()}
-        assert len(masks) == 16, sorted(masks)  # release tries every one of the 2^4 masks
+    assert sum(r["stored"] for r in _held(data)) >= 1
+    run_stage(RunSpec("release", sections, data, REPO))
+    masks = set()
+    for path in sorted((data / "release").glob("shard-*/trials.parquet")):
+        masks |= {r["mask"] for r in pq.read_table(path).to_pylist()}
+    assert len(masks) == 16, sorted(masks)  # release tries every one of the 2^4 masks
