@@ -10,9 +10,9 @@ palm_body: rh_palm
 mount:
   # mounted at the palm, not the forearm: the 3 kg forearm and the hand's own wrist (WRJ2 on
   # rh_wrist, WRJ1 on rh_palm, 5-10 N m position actuators) are dropped, so the mounted wrist
-  # carries 0.69 kg rigidly, as it carries dexforge's 0.8 kg hand. Mounted at the forearm
+  # carries 0.69 kg rigidly, as it carries dexforge's 1.16 kg hand. Mounted at the forearm
   # (3.8 kg) the wrist lagged its push targets by 12-21 mm (dexforge: 8-10 mm), the hand's own
-  # wrist gave 5 deg under a push, and 0 of 12 synthesize configurations pushed the can.
+  # wrist gave up to 6 deg under a push, and 0 of 12 synthesize configurations pushed the can.
   # The palm origin at the wrist origin, fingers along +z, palm facing -y, as in dexforge's
   # hands (the palm frame already is that frame)
   body: rh_palm
