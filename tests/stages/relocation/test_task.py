@@ -62,6 +62,8 @@ def test_grid_shape_and_unknown_method():
     assert len(cl["cells"]) == 6 and cl["success_rate"] == pytest.approx(1 / 3)
     assert metrics["targets"]["closed_loop_at_least_80pct"] is False
     table = markdown_table(metrics, (0, 30, 60, 90)).splitlines()
-    assert table[0].count("|") == 13 and table[2].startswith("| closed_loop | 100 | 100 | 0")
+    # each cell: the rate, its Wilson 95 % interval and its rollout count
+    assert table[0].count("|") == 13
+    assert table[2].startswith("| closed_loop | 100 [21-100] n=1 | 100 [21-100] n=1 | 0 [0-79] n=1")
     with pytest.raises(EvaluationError, match="unknown method"):
         required_models(["closed_loop", "teleport"])

@@ -226,7 +226,7 @@ def test_tafonet_trains_on_the_shared_demonstrations(upstream, tmp_path):
 
     cfg, views = _views(upstream)
     cfg = dataclasses.replace(
-        cfg, dexmove=dataclasses.replace(cfg.dexmove, demos_per_object=1, demo_max_time=0.5)
+        cfg, dexmove=dataclasses.replace(cfg.dexmove, demos_per_object=1, demo_max_time=2.0)
     )
     off = dataclasses.replace(cfg, tafonet=dataclasses.replace(cfg.tafonet, demos=False))
     demo = dexmove_demos(cfg, views, tmp_path)
