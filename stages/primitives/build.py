@@ -137,6 +137,7 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
         name,
         net,
         extra={"final_loss": float(np.mean(losses[-50:])), "demos": cfg.demos},
+        execute=p.execute,
     )
     t2 = time.process_time()
     policy = load_policy(path)  # evaluate what was stored

@@ -55,7 +55,10 @@ class PolicyParams(Validated, section="primitives.policy", error=PrimitivesConfi
     horizon: int = param(8, "Actions per predicted chunk.", range=(1, 64))
     width: int = param(256, "Hidden width of the velocity MLP.", range=(8, 4096))
     depth: int = param(3, "Hidden layers.", range=(1, 16))
-    sampler_steps: int = param(4, "Euler steps of the flow ODE per action.", range=(1, 100))
+    sampler_steps: int = param(4, "Euler steps of the flow ODE per chunk.", range=(1, 100))
+    execute: int = param(
+        4, "Actions of every chunk executed before the policy replans (<= horizon).", range=(1, 64)
+    )
     steps: int = param(3000, "Optimizer steps.", range=(1, 10_000_000))
     batch_size: int = param(256, "Samples per step.", range=(1, 65_536))
     lr: float = param(0.001, "Peak learning rate (cosine schedule).", range=(1e-7, 1.0))
@@ -92,6 +95,11 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
     seed: int = param(0, "Base seed.", range=(0, 2**31 - 1))
 
     def check(self) -> None:
+        if self.policy.execute > self.policy.horizon:
+            raise PrimitivesConfigError(
+                f"primitives.policy.execute ({self.policy.execute}) must be <= "
+                f"primitives.policy.horizon ({self.policy.horizon})"
+            )
         known = skill_names()
         for name in self.skills:
             if name not in known:

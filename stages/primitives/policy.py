@@ -1,8 +1,10 @@
 """The frozen base policy of a primitive skill: a conditional flow-matching action-chunk policy.
 
 As in DexCompose, the policy reads the last ``history`` (2) observations and predicts a horizon
-of ``horizon`` 28-D actions, of which the first is executed (receding horizon: it replans every
-control step). The network (:class:`SkillFlowNet`) is a velocity MLP conditioned on the
+of ``horizon`` 28-D actions, of which the first ``execute`` are executed before it replans
+(receding horizon; ``execute = 1``: it replans every control step). Executing a few actions of
+a chunk keeps the chunk's own smoothness: replanning every step lets the first action's
+training error (of the order of one step's motion) change direction from step to step. The network (:class:`SkillFlowNet`) is a velocity MLP conditioned on the
 normalized observation history and the flow time; the chunk it generates is the normalized
 joint targets minus the current joint state (``relative``; or the absolute targets). Training is
 :func:`stages.policies.flow.flow_matching_loss`; sampling integrates
@@ -119,17 +121,27 @@ class FlowSkillPolicy(BasePolicy):
         skill: the skill it was trained for.
         net: the trained network (eval mode).
         seed: seed of the sampler noise stream (restarted by :meth:`reset`).
+        execute: actions of every predicted chunk executed before the next prediction, in
+            ``1 .. horizon``; :meth:`act` then returns the stored chunk's next action and
+            reads its history only when it predicts.
     """
 
-    def __init__(self, skill: str, net: SkillFlowNet, seed: int = 0) -> None:
+    def __init__(self, skill: str, net: SkillFlowNet, seed: int = 0, execute: int = 1) -> None:
         self.skill = skill
         self.net = net.eval()
         self.history = net.config.history
         self.seed = int(seed)
+        self.execute = int(execute)
+        if not 1 <= self.execute <= net.config.horizon:
+            raise SkillError(
+                f"{skill}: execute {execute} must be in 1 .. horizon ({net.config.horizon})"
+            )
         self.reset()
 
     def reset(self) -> None:
+        """Restart the sampler noise stream and drop the stored chunk (a new episode)."""
         self.noise = torch.Generator().manual_seed(self.seed)
+        self._pending: list[np.ndarray] = []
 
     def act_chunk(self, obs_history: np.ndarray) -> np.ndarray:
         """The whole predicted horizon.  # (horizon, action_dim)"""
@@ -143,16 +155,24 @@ class FlowSkillPolicy(BasePolicy):
         return self.net.sample(torch.from_numpy(h)[None], noise)[0].numpy().astype(np.float64)
 
     def act(self, obs_history: np.ndarray) -> np.ndarray:
-        return self.act_chunk(obs_history)[0]
+        if not self._pending:
+            self._pending = list(self.act_chunk(obs_history)[: self.execute])
+        return self._pending.pop(0)
 
 
-def save_policy(path: str | Path, skill: str, net: SkillFlowNet, extra=None) -> Path:
-    """Write a trained policy as a checkpoint directory (config + state dict)."""
-    return save_checkpoint(path, net, extra={"skill": skill, **dict(extra or {})})
+def save_policy(
+    path: str | Path, skill: str, net: SkillFlowNet, extra=None, execute: int = 1
+) -> Path:
+    """Write a trained policy as a checkpoint directory (config + state dict; ``execute``, the
+    actions executed per chunk, rides in the config's ``extra``)."""
+    return save_checkpoint(
+        path, net, extra={"skill": skill, "execute": int(execute), **dict(extra or {})}
+    )
 
 
 def load_policy(path: str | Path, seed: int = 0) -> FlowSkillPolicy:
-    """Load a frozen base policy from its checkpoint directory.
+    """Load a frozen base policy from its checkpoint directory (``execute`` as saved; 1 for a
+    checkpoint that does not say).
 
     Raises:
         SkillError: one line naming the path, for a missing, corrupt or foreign checkpoint.
@@ -166,4 +186,11 @@ def load_policy(path: str | Path, seed: int = 0) -> FlowSkillPolicy:
         net = load_model(path)
     except (CheckpointError, PolicyError) as exc:
         raise SkillError(str(exc).splitlines()[0]) from None
-    return FlowSkillPolicy(str(meta.get("extra", {}).get("skill", "")), net, seed)
+    extra = meta.get("extra", {})
+    try:
+        execute = int(extra.get("execute", 1))
+    except (TypeError, ValueError):
+        raise SkillError(
+            f"checkpoint {path}: execute {extra.get('execute')!r} is not an int"
+        ) from None
+    return FlowSkillPolicy(str(extra.get("skill", "")), net, seed, execute)

@@ -5,7 +5,7 @@ import pytest
 
 from stages.policies.training import TrainConfig
 from stages.primitives.demos import Episode
-from stages.primitives.policy import SkillFlowConfig, load_policy, save_policy
+from stages.primitives.policy import FlowSkillPolicy, SkillFlowConfig, load_policy, save_policy
 from stages.primitives.policy_train import demo_arrays, train_policy
 from stages.primitives.skill import SkillError
 
@@ -76,3 +76,23 @@ def test_corrupt_or_missing_checkpoint_is_a_one_line_error(trained, tmp_path):
     (bad / "config.json").write_text("{not json")
     with pytest.raises(SkillError, match="not valid JSON"):
         load_policy(bad)
+
+
+def test_execute_k_plays_the_chunk_then_replans(tmp_path):
+    cfg = SkillFlowConfig(width=32, depth=1, horizon=4)
+    net, _ = train_policy(_episodes(), cfg, TrainConfig(steps=20, batch_size=16))
+    path = save_policy(tmp_path / "GraspBall", "GraspBall", net, execute=3)
+    policy = load_policy(path)
+    assert policy.execute == 3
+    h1, h2 = _episodes(n=1)[0].obs[4:6], _episodes(n=1)[0].obs[14:16]
+    chunk1, chunk2 = policy.act_chunk(h1), policy.act_chunk(h2)
+    policy.reset()
+    got = [policy.act(h1)] + [policy.act(h2) for _ in range(3)]
+    # three actions of h1's chunk (the later histories unread), then h2's first
+    np.testing.assert_array_equal(np.array(got[:3]), chunk1[:3])
+    np.testing.assert_array_equal(got[3], chunk2[0])
+    policy.reset()  # a new episode drops the rest of the chunk
+    np.testing.assert_array_equal(policy.act(h2), chunk2[0])
+    assert load_policy(save_policy(tmp_path / "old", "GraspBall", net)).execute == 1
+    with pytest.raises(SkillError, match="execute 5 must be in 1 .. horizon"):
+        FlowSkillPolicy("GraspBall", net, execute=5)
