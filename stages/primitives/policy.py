@@ -4,7 +4,9 @@ As in DexCompose, the policy reads the last ``history`` (2) observations and pre
 of ``horizon`` 28-D actions, of which the first ``execute`` are executed before it replans
 (receding horizon; ``execute = 1``: it replans every control step). Executing a few actions of
 a chunk keeps the chunk's own smoothness: replanning every step lets the first action's
-training error (of the order of one step's motion) change direction from step to step. The network (:class:`SkillFlowNet`) is a velocity MLP conditioned on the
+training error (of the order of one step's motion) change direction from step to step.
+
+The network (:class:`SkillFlowNet`) is a velocity MLP conditioned on the
 normalized observation history and the flow time; the chunk it generates is the normalized
 joint targets minus the current joint state (``relative``; or the absolute targets). Training is
 :func:`stages.policies.flow.flow_matching_loss`; sampling integrates
