@@ -84,6 +84,8 @@ def test_unknown_skill_and_missing_held_states_are_one_line_errors(decomposed, h
     with pytest.raises(ConfigError, match="unknown skill 'OpenDoorX'") as e:
         build_config(PrimitivesConfig, {"skills": ["OpenDoorX"]}, "primitives")
     assert "\n" not in str(e.value) and "GraspBall" in str(e.value)
+    with pytest.raises(ConfigError, match=r"execute \(9\) must be <= .*horizon \(8\)"):
+        build_config(PrimitivesConfig, {"policy": {"execute": 9}}, "primitives")
     cfg = build_config(PrimitivesConfig, {"skills": ["PickCan"]}, "primitives")
     empty = tmp_path / "held" / "shard-00000"
     empty.mkdir(parents=True)
