@@ -105,7 +105,7 @@ evaluate:
 primitives:
   skills: [GraspBall, PickStick, PickCan, PourMug, OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
   num_shards: 8               # = len(skills): shard k builds skills[k]
-  demos: 64                   # DART-noised expert demonstrations per skill
+  demos: 256                  # DART-noised expert demonstrations per skill (docs/experiments.md)
   eval_episodes: 64           # randomized episodes per skill, expert and frozen policy alike (study: 256)
   mcap_samples: 1
   dart: {wrist_pos: 0.001, wrist_rot: 0.0075, joints: 0.0125, rho: 0.9}

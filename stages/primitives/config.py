@@ -76,7 +76,7 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
         skill_names(),
         "Skills to build, Task A then Task B (registered ones: stages.primitives.registry).",
     )
-    demos: int = param(64, "Expert demonstrations per skill.", range=(1, 1_000_000))
+    demos: int = param(256, "Expert demonstrations per skill.", range=(1, 1_000_000))
     eval_episodes: int = param(
         64,
         "Randomized evaluation episodes per skill, for the expert and the policy.",
