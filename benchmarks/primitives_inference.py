@@ -1,8 +1,10 @@
 """Benchmark of the primitive base policy's inference: CPU milliseconds per action on one core.
 
 One action is one :meth:`stages.primitives.policy.FlowSkillPolicy.act` call on a two-observation
-history: the flow ODE's ``sampler_steps`` Euler steps over the velocity MLP (batch 1), then the
-first action of the chunk (receding horizon). The target (issue 27): <= 5 ms per action on one
+history: the flow ODE's ``sampler_steps`` Euler steps over the velocity MLP (batch 1) when the
+policy replans, else the stored chunk's next action (``execute`` actions per chunk: the stage's
+default 4 is timed as the mean over its calls; the variants with ``execute 1`` time one
+prediction per call, the worst step's cost). The target (issue 27): <= 5 ms per action on one
 core, so composition can run the policies at the 50 Hz control rate. A trained checkpoint is
 timed when given (``--policy data/primitives/shard-00000/policies/GraspBall``); otherwise
 networks of the stage's default size and of a few variants, with normalizers fitted on random
@@ -34,10 +36,11 @@ from stages.primitives.policy import (  # noqa: E402
 )
 
 VARIANTS = (
-    ("default (stage)", {}),
-    ("sampler_steps 8", {"sampler_steps": 8}),
-    ("width 512", {"width": 512}),
-    ("horizon 16", {"horizon": 16}),
+    ("default, execute 4 (stage)", {}, 4),
+    ("default, execute 1", {}, 1),
+    ("sampler_steps 8", {"sampler_steps": 8}, 1),
+    ("width 512", {"width": 512}, 1),
+    ("horizon 16", {"horizon": 16}, 1),
 )
 
 
@@ -79,16 +82,22 @@ def main() -> None:
     for path in args.policy:
         p = load_policy(path)
         rows.append((f"{p.skill} ({path})", p))
-    for name, kw in VARIANTS:
+    for name, kw, execute in VARIANTS:
         cfg = SkillFlowConfig(**kw)
-        rows.append((name, FlowSkillPolicy("bench", _fitted(cfg))))
+        rows.append((name, FlowSkillPolicy("bench", _fitted(cfg), execute=execute)))
     print(f"one core (torch threads 1), {args.calls} calls each, batch 1; target <= 5 ms/action")
-    print(f"{'policy':<40} {'params':>8} {'steps':>5} {'CPU ms':>7} {'wall ms':>8} {'p95 ms':>7}")
+    print(
+        f"{'policy':<40} {'params':>8} {'steps':>5} {'exec':>4} {'CPU ms':>7} {'wall ms':>8} "
+        f"{'p95 ms':>7}"
+    )
     for name, p in rows:
         c = p.net.config
         cpu, p95, wall = time_policy(p, args.calls)
         n = p.net.n_parameters()
-        print(f"{name:<40} {n:>8d} {c.sampler_steps:>5d} {cpu:>7.3f} {wall:>8.3f} {p95:>7.3f}")
+        print(
+            f"{name:<40} {n:>8d} {c.sampler_steps:>5d} {p.execute:>4d} {cpu:>7.3f} {wall:>8.3f} "
+            f"{p95:>7.3f}"
+        )
 
 
 if __name__ == "__main__":
