@@ -105,11 +105,11 @@ evaluate:
 primitives:
   skills: [GraspBall, PickStick, PickCan, PourMug, OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
   num_shards: 8               # = len(skills): shard k builds skills[k]
-  demos: 64                   # DART-noised expert demonstrations per skill
+  demos: 256                  # DART-noised expert demonstrations per skill (docs/experiments.md)
   eval_episodes: 64           # randomized episodes per skill, expert and frozen policy alike (study: 256)
   mcap_samples: 1
   dart: {wrist_pos: 0.001, wrist_rot: 0.0075, joints: 0.0125, rho: 0.9}
-  policy: {history: 2, horizon: 8, width: 256, depth: 3, sampler_steps: 4, steps: 3000, batch_size: 256, lr: 0.001}
+  policy: {history: 2, horizon: 8, execute: 4, width: 256, depth: 3, sampler_steps: 4, steps: 3000, batch_size: 256, lr: 0.001}
   threads: 1
   seed: 0
 
