@@ -132,5 +132,6 @@ class BasePolicy(ABC):
             obs_history: observations.  # (history, obs_dim)
 
         Returns:
-            The first action of the predicted horizon.  # (action_dim,)
+            The action to execute now (a policy may execute several actions of one predicted
+            chunk before it predicts again).  # (action_dim,)
         """
