@@ -21,6 +21,7 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
+from scipy.stats import binomtest
 
 from stages.primitives.skill import BasePolicy, Expert, SkillEnv
 
@@ -155,12 +156,9 @@ def policy_episode(env: SkillEnv, policy: BasePolicy, rng: np.random.Generator) 
     return rollout(env, rng, act, on_reset=policy.reset)
 
 
-def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """The Wilson score 95 % interval of a success rate (0, 0 for n = 0)."""
+def wilson(successes: int, n: int) -> tuple[float, float]:
+    """The Wilson score 95 % interval of a success rate (SciPy's; 0, 0 for n = 0)."""
     if n == 0:
         return 0.0, 0.0
-    p = successes / n
-    den = 1.0 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return float(max(0.0, mid - half)), float(min(1.0, mid + half))
+    ci = binomtest(int(successes), int(n)).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(ci.low), float(ci.high)
