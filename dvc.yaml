@@ -90,10 +90,13 @@ stages:
       - metrics/held_states.json:
           cache: false
   release:
+    # both held-state libraries are deps (the graph is static); release.held_source picks the
+    # one the trials start from (a run loads only that one)
     cmd: python -m pipeline.stage release --strict
     deps:
       - pipeline
       - stages/release
+      - stages/held_policy
       - stages/held_states
       - stages/held
       - stages/contacts
@@ -103,11 +106,14 @@ stages:
       - data/decompose
       - data/contacts
       - data/held_states
+      - data/held_policy
     params:
       - release
       - decompose
       - contacts
       - held_states
+      - primitives
+      - held_policy
     outs:
       - data/release:
           persist: true
@@ -205,6 +211,37 @@ stages:
           persist: true
     metrics:
       - metrics/primitives.json:
+          cache: false
+  held_policy:
+    # held states from rollouts of the frozen Task-A policies (the held_states layout); release
+    # starts from them with release.held_source: policy
+    cmd: python -m pipeline.stage held_policy --strict
+    deps:
+      - pipeline
+      - stages/held_policy
+      - stages/primitives
+      - stages/held_states
+      - stages/held
+      - stages/decompose
+      - stages/contacts
+      - stages/policies
+      - stages/sim
+      - assets/hands
+      - data/decompose
+      - data/contacts
+      - data/held_states
+      - data/primitives
+    params:
+      - held_policy
+      - decompose
+      - contacts
+      - held_states
+      - primitives
+    outs:
+      - data/held_policy:
+          persist: true
+    metrics:
+      - metrics/held_policy.json:
           cache: false
 plots:
   - data/train/shard-00000/plots/tafonet_loss.csv:

@@ -57,6 +57,7 @@ held_states:
 
 release:
   skills: [GraspBall, PickStick, PickCan, PourMug]
+  held_source: policy         # the held states the trials start from: policy (held_policy: the frozen Task-A policies' end states) | ik (held_states)
   task_b: [OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
   trials_per_mask: 4
   chunk_size: 32
@@ -113,6 +114,14 @@ primitives:
   threads: 1
   seed: 0
 
+held_policy:
+  # held states from rollouts of the frozen Task-A policies (after primitives; same layout as held_states)
+  skills: [GraspBall, PickStick, PickCan, PourMug]
+  attempts: 32                # randomized policy rollouts per skill (~0.3 CPU-s each with the test; study: 256)
+  chunk_size: 8
+  recheck: false              # held_states' fresh-model re-check of each stored state (doubles the test's cost)
+  seed: 0
+
 profiles:
   study:
     # the seed studies' scale (docs/experiments.md): 72 rollouts per cell, 432 per method;
@@ -128,6 +137,7 @@ profiles:
       time_per_meter: 20.0      # 12 s at 45 cm (the paper's completion: 8.3 / 10.9 / 12.4 s per bin)
     primitives:
       eval_episodes: 256
+    held_policy: {attempts: 256, recheck: true}
   full:
     decompose:
       source: ycb
@@ -148,6 +158,7 @@ profiles:
       attempts: 8
       augment_sigmas: [0.0, 0.001, 0.002, 0.003, 0.004]   # 412k configs x 5 -> ~2M trajectories
     held_states: {max_attempts: 5120, chunk_size: 64}   # ~4096 states per skill at 80-92 % success
+    held_policy: {attempts: 5120, chunk_size: 64, recheck: true}   # as held_states' full max_attempts
     release: {trials_per_mask: 64, chunk_size: 256}
     train:
       history: 8

@@ -33,7 +33,7 @@ def gather_stage(spec) -> Path | None:  # spec: pipeline.runner.RunSpec
     view = load_upstream(spec.stage, cfg, spec.data_root, own_hash, check_gathered=False)
     upstream = {
         dep: load_upstream(dep, configs[dep], spec.data_root, stage_params_hash(dep, configs))
-        for dep in stage_cls.inputs
+        for dep in stage_cls.reads(cfg)
     }
     stage_root = spec.data_root / spec.stage
     with shard_lock(spec.data_root, spec.stage, GATHERED):

@@ -35,7 +35,7 @@ def export(artifact: Path, episode: int, output: Path | None = None) -> Path:
     }
     upstream = {
         dep: load_upstream(dep, configs[dep], data_root, stage_params_hash(dep, configs))
-        for dep in stage_cls.inputs
+        for dep in stage_cls.reads(configs[name])
     }
     shard_dirs = sorted(
         stage_root / artifacts.shard_dir_name(m["shard"]["index"]) for m in manifests

@@ -207,6 +207,13 @@ class Stage:
         dirs += [repo_root / p for p in cls.code_paths]
         return [d for d in dict.fromkeys(dirs) if d.is_dir()]
 
+    @classmethod
+    def reads(cls, cfg: Any) -> tuple[str, ...]:
+        """The inputs a run with ``cfg`` loads (verified upstream views): ``inputs`` unless a
+        param switches between upstream artifacts, then the one it picks (the other need not
+        exist). The graph (order, params hash, code version, dvc.yaml deps) is ``inputs``."""
+        return cls.inputs
+
     def plan(
         self, cfg: Any, upstream: Mapping[str, UpstreamView], repo_root: Path
     ) -> Sequence[Any]:

@@ -101,7 +101,7 @@ def run_stage(spec: RunSpec, executor: Executor | None = None) -> list[ShardRepo
     own_hash = stage_params_hash(spec.stage, configs)
     upstream = {
         dep: load_upstream(dep, configs[dep], spec.data_root, stage_params_hash(dep, configs))
-        for dep in stage_cls.inputs
+        for dep in stage_cls.reads(cfg)
     }
     items = list(stage.plan(cfg, upstream, spec.repo_root))
     stage_root = spec.data_root / spec.stage

@@ -31,6 +31,7 @@ STAGE_MODULES = (
     "release.stage",
     "train.stage",
     "primitives.stage",
+    "held_policy.stage",
     "evaluate.stage",
 )
 

@@ -41,6 +41,7 @@ __all__ = [
     "LibraryError",
     "capture_state",
     "fingerprint_of_parts",
+    "library_from_states",
     "load_library",
     "model_fingerprint",
     "model_parts",
@@ -251,6 +252,19 @@ class HeldStateLibrary(NamedTuple):
     def size(self) -> int:
         """Number of states."""
         return int(self.state.shape[0])
+
+
+def library_from_states(
+    skill: str, object_id: str, stored: list[Mapping[str, Any]], parts: str = ""
+) -> HeldStateLibrary:
+    """A library of stored states: each a mapping with the :data:`ARRAY_FIELDS` and
+    ``fingerprint`` (that of the first; none: an empty library)."""
+    fingerprint = stored[0]["fingerprint"] if stored else ""
+    arrays = {}
+    for name in ARRAY_FIELDS:
+        values = [s[name] for s in stored]
+        arrays[name] = np.asarray(values) if values else np.zeros((0,))
+    return HeldStateLibrary(skill, object_id, fingerprint, **arrays, parts=parts)
 
 
 def save_library(path: Path, lib: HeldStateLibrary) -> None:

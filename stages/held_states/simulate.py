@@ -12,10 +12,10 @@ held-state pipeline of one configuration is:
 3. **lift** the wrist by the skill's lift height, then (PourMug) **tilt** it about the world x
    axis into the pouring pose, then **hold** with the final targets (the reference grasp).
 
-The **disturbance test** (as in DexGraspBench) restores the held state and pushes the object
-with an external force along +x, -x, +y, -y, +z, -z in turn (each from the held state) for a
-fixed time; the grasp passes when in every direction the object moves less than
-``max_translation`` and turns less than ``max_rotation``.
+The **disturbance test** (:mod:`stages.held.disturbance`, as in DexGraspBench) restores the
+held state and pushes the object with an external force along +x, -x, +y, -y, +z, -z in turn
+(each from the held state) for a fixed time; the grasp passes when in every direction the
+object moves less than ``max_translation`` and turns less than ``max_rotation``.
 
 Gravity acts on the object; the hand is gravity-compensated (the scene's ``hand_gravcomp``).
 """
@@ -27,10 +27,10 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from stages.held.fingers import FingerMap, finger_forces, object_pose, rotation_angle
+from stages.held.disturbance import DIRECTIONS, DisturbanceResult, disturbance_test
+from stages.held.fingers import FingerMap, finger_forces, object_pose
 from stages.held.skills import Skill
-from stages.held.states import restore_state
-from stages.held_states.config import DisturbanceParams, GraspPhases
+from stages.held_states.config import GraspPhases
 from stages.sim.scene import Scene
 
 __all__ = [
@@ -42,11 +42,6 @@ __all__ = [
     "squeeze_targets",
     "wrap_targets",
 ]
-
-DIRECTIONS = np.array(
-    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
-)
-"""The six disturbance directions (world frame), in test order."""
 
 
 def squeeze_targets(
@@ -251,64 +246,3 @@ def _finger_q(scene: Scene, data: mujoco.MjData, action: np.ndarray) -> np.ndarr
     """Finger joint angles that realise a finger action: its joint targets (the action is joint
     space for every hand, tendon-coupled joints included)."""
     return np.array(action[6:], dtype=np.float64)
-
-
-class DisturbanceResult(NamedTuple):
-    """Result of :func:`disturbance_test`.
-
-    Attributes:
-        passed: every direction passed.
-        translation: object displacement per direction [m].  # (6,)
-        rotation: object rotation per direction [rad].  # (6,)
-        failed_direction: index into :data:`DIRECTIONS` of the first failure, or -1.
-    """
-
-    passed: bool
-    translation: np.ndarray
-    rotation: np.ndarray
-    failed_direction: int
-
-
-def disturbance_test(
-    scene: Scene,
-    data: mujoco.MjData,
-    state: np.ndarray,
-    params: DisturbanceParams,
-    force_scale: float = 1.0,
-    on_step=None,
-) -> DisturbanceResult:
-    """Push the held object along each of the six directions from a held state.
-
-    Args:
-        scene: the scene the state belongs to.
-        data: scratch data of the scene (overwritten).
-        state: held state (:data:`stages.held.states.STATE_SPEC`).  # (n_state,)
-        params: force, duration and pass thresholds.
-        force_scale: multiplies the force (the re-check uses a slightly different force).
-        on_step: called with ``data`` after every simulation step (e.g. an MCAP recorder);
-            it must not change ``data``.
-
-    Returns:
-        Translation and rotation per direction and whether all passed. Directions are all
-        run (no early exit), so the result table is complete.
-    """
-    body = scene.object_body_id
-    mass = float(scene.model.body_subtreemass[body])
-    magnitude = params.force_scale * mass * float(np.linalg.norm(scene.model.opt.gravity))
-    steps = max(1, int(round(params.seconds / scene.model.opt.timestep)))
-    trans, rot = np.zeros(len(DIRECTIONS)), np.zeros(len(DIRECTIONS))
-    for k, direction in enumerate(DIRECTIONS):
-        restore_state(scene.model, data, state)
-        start = object_pose(scene, data)
-        data.xfrc_applied[body, :3] = force_scale * magnitude * direction
-        for _ in range(steps):
-            mujoco.mj_step(scene.model, data)
-            if on_step is not None:
-                on_step(data)
-        end = object_pose(scene, data)
-        data.xfrc_applied[body] = 0.0
-        trans[k] = np.linalg.norm(end[:3] - start[:3])
-        rot[k] = rotation_angle(start[3:], end[3:])
-    ok = (trans < params.max_translation) & (rot < np.deg2rad(params.max_rotation_deg))
-    failed = int(np.argmin(ok)) if not ok.all() else -1
-    return DisturbanceResult(bool(ok.all()), trans, rot, failed)

@@ -38,14 +38,15 @@ from pipeline.registry import (
 )
 from stages.contacts.reader import GRASP_MODES
 from stages.decompose.reader import object_dirs
+from stages.held.disturbance import DIRECTION_NAMES
 from stages.held.fingers import object_pose
 from stages.held.recording import MCAP_DIR, EpisodeRecorder
 from stages.held.scene import fresh_scene, scene_parts, scene_tools
 from stages.held.skills import get_skill
 from stages.held.states import (
-    ARRAY_FIELDS,
     HeldStateLibrary,
     capture_state,
+    library_from_states,
     restore_state,
     save_library,
 )
@@ -69,7 +70,6 @@ __all__ = [
 ]
 
 ATTEMPTS_FILE = "attempts.parquet"
-DIRECTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
 class HeldStatesInputError(InputError):
@@ -346,9 +346,4 @@ def _write_samples(cfg: HeldStatesConfig, payloads, out_dir: Path) -> list[str]:
 
 def _library(skill: str, stored: list[dict], rows: list[dict]) -> HeldStateLibrary:
     object_id = next((r["object_id"] for r in rows if r["skill"] == skill), "")
-    fingerprint = stored[0]["fingerprint"] if stored else ""
-    arrays = {}
-    for name in ARRAY_FIELDS:
-        values = [s[name] for s in stored]
-        arrays[name] = np.asarray(values) if values else np.zeros((0,))
-    return HeldStateLibrary(skill, object_id, fingerprint, **arrays)
+    return library_from_states(skill, object_id, stored)

@@ -3,7 +3,10 @@
 A primitives shard holds the frozen base policy of each of its skills under
 ``policies/<skill>/`` (:func:`stages.primitives.policy.load_policy`), the demonstrations as a
 LeRobot v3.0 dataset and ``evaluation.parquet``. :func:`policy_dirs` finds every skill's policy
-over the shards; composition loads one with :func:`load_base_policy`.
+over the shards; composition loads one with :func:`load_base_policy`. A stage that rolls a
+policy out (held_policy) builds the skill's environment as this stage does with
+:func:`make_env` (a :class:`SkillItem` and the artifact's config) and runs an episode with
+:func:`policy_episode`.
 """
 
 from __future__ import annotations
@@ -11,11 +14,19 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from stages.primitives.build import POLICIES_DIR
+from stages.primitives.build import POLICIES_DIR, SkillItem, make_env, object_dir_of
+from stages.primitives.demos import policy_episode
 from stages.primitives.policy import FlowSkillPolicy, load_policy
 from stages.primitives.skill import SkillError
 
-__all__ = ["load_base_policy", "policy_dirs"]
+__all__ = [
+    "SkillItem",
+    "load_base_policy",
+    "make_env",
+    "object_dir_of",
+    "policy_dirs",
+    "policy_episode",
+]
 
 
 def policy_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:

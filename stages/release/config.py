@@ -121,6 +121,13 @@ class ReleaseConfig(Validated, section="release", error=ReleaseConfigError):
     """Every parameter of the release stage; the defaults are params.yaml's default profile."""
 
     skills: tuple[str, ...] = param(tuple(SKILLS), "Task-A skills to test (need held states).")
+    held_source: str = param(
+        "policy",
+        "The held-state library the trials start from: ik (the held_states stage's scripted IK "
+        "seed grasps) or policy (the held_policy stage's end states of the frozen Task-A "
+        "policies).",
+        choices=("ik", "policy"),
+    )
     task_b: tuple[str, ...] = param(tuple(TASK_B), "Task-B skills to pair with.")
     trials_per_mask: int = param(4, "N: release trials per skill and mask.", range=(1, 100_000))
     chunk_size: int = param(32, "Trials per work item (does not change results).", range=(1, 4096))

@@ -48,6 +48,7 @@ from stages.held.recording import MCAP_DIR, EpisodeRecorder
 from stages.held.scene import scene_tools
 from stages.held.skills import SKILLS
 from stages.held.states import FingerprintMismatch, mismatch_message
+from stages.held_policy.reader import load_policy_held_states
 from stages.held_states.reader import load_held_states
 from stages.release.config import ReleaseConfig
 from stages.release.masks import all_masks, expand_mask, mask_name
@@ -87,11 +88,17 @@ class ReleaseItem(NamedTuple):
     stop: int
     global_base: int
     trials_per_mask: int
+    held_source: str = "ik"
+
+
+HELD_STAGES = {"ik": "held_states", "policy": "held_policy"}
+"""``release.held_source`` -> the stage whose held-state library the trials start from."""
 
 
 @functools.lru_cache(maxsize=8)
-def _library(held_dirs: tuple[str, ...], skill: str):
-    return load_held_states([Path(d) for d in held_dirs], skill)
+def _library(held_dirs: tuple[str, ...], skill: str, source: str = "ik"):
+    load = load_policy_held_states if source == "policy" else load_held_states
+    return load([Path(d) for d in held_dirs], skill)
 
 
 @register
@@ -99,16 +106,24 @@ class Release(Stage):
     name = "release"
     summary = "release tests of all finger masks per Task-A skill; one chosen mask per task pair"
     config = ReleaseConfig
-    inputs = ("decompose", "contacts", "held_states")
+    # both libraries are inputs (the graph is static); release.held_source picks one
+    inputs = ("decompose", "contacts", "held_states", "held_policy")
     outputs = "trials.parquet, mask_table.parquet, prompts/*.md, masks/<A>__<B>/mask.json"
+
+    @classmethod
+    def reads(cls, cfg: ReleaseConfig) -> tuple[str, ...]:
+        """The library ``held_source`` picks, not the other (which need not exist)."""
+        other = {"ik": "held_policy", "policy": "held_states"}[cfg.held_source]
+        return tuple(n for n in cls.inputs if n != other)
 
     def plan(self, cfg: ReleaseConfig, upstream: Mapping, repo_root: Path) -> list[ReleaseItem]:
         objects = object_dirs(upstream["decompose"].shard_dirs)
         scene_cfg = upstream["contacts"].config.scene
-        held_dirs = tuple(str(d) for d in upstream["held_states"].shard_dirs)
+        held = upstream[HELD_STAGES[cfg.held_source]]
+        held_dirs = tuple(str(d) for d in held.shard_dirs)
         items, base = [], 0
         for skill in cfg.skills:
-            lib = _library(held_dirs, skill)  # a skill without states fails here, clearly
+            lib = _library(held_dirs, skill, cfg.held_source)  # no states: a clear error
             xml = str(Path(objects[lib.object_id]) / "object.xml")
             scene, _, fingerprint = scene_tools(scene_cfg, xml)
             if fingerprint != lib.fingerprint:
@@ -126,6 +141,7 @@ class Release(Stage):
                         stop,
                         base + start,
                         cfg.trials_per_mask,
+                        cfg.held_source,
                     )
                 )
             base += per_skill
@@ -200,7 +216,7 @@ def run_item_trial(cfg: ReleaseConfig, item: ReleaseItem, t: int, on_step=None) 
         t: skill-local trial index in [item.start, item.stop).
         on_step: per-step callback passed to :func:`stages.release.trials.run_trial`.
     """
-    lib = _library(item.held_dirs, item.skill)
+    lib = _library(item.held_dirs, item.skill, item.held_source)
     scene, fmap, model_print = scene_tools(item.scene_cfg, item.object_xml)
     masks = all_masks(len(scene.hand.fingers))
     rng = item_rng(cfg.seed, item.global_base + t - item.start)

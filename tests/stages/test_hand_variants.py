@@ -44,6 +44,7 @@ def _sections(hand: Path, modes=("grasp",)) -> dict:
             "mcap_samples": 0,
         },
         "release": {
+            "held_source": "ik",
             "skills": ["PickCan"],
             "task_b": ["OpenDoor"],
             "trials_per_mask": 1,

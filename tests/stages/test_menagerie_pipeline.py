@@ -35,6 +35,7 @@ SECTIONS = {
         "mcap_samples": 0,
     },
     "release": {
+        "held_source": "ik",
         "skills": ["PickCan"],
         "task_b": ["OpenDoor", "PushButton"],
         "trials_per_mask": 1,

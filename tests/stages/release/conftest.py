@@ -52,7 +52,7 @@ def held_upstream(tmp_path_factory):
 @pytest.fixture(scope="session")
 def release_run(held_upstream):
     upstream, root = held_upstream
-    cfg = ReleaseConfig(skills=("GraspBall", "PourMug"), trials_per_mask=2)
+    cfg = ReleaseConfig(skills=("GraspBall", "PourMug"), trials_per_mask=2, held_source="ik")
     stage = Release()
     items = stage.plan(cfg, upstream, REPO)
     results, shard = run_items(stage, cfg, items, upstream, root / "release" / "shard-00000")

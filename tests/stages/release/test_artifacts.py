@@ -32,6 +32,7 @@ TINY = {
         "mcap_samples": 1,
     },
     "release": {
+        "held_source": "ik",  # the held_states library (held_policy needs trained policies)
         "skills": ["GraspBall"],
         "task_b": ["OpenDoor", "PushButton"],
         "trials_per_mask": 1,

@@ -138,7 +138,9 @@ def test_trials_do_not_depend_on_the_chunking(release_run, held_upstream):
     cfg, items, results, *_ = release_run
     upstream, root = held_upstream
     stage = Release()
-    rechunked = ReleaseConfig(skills=cfg.skills, trials_per_mask=cfg.trials_per_mask, chunk_size=7)
+    rechunked = ReleaseConfig(
+        skills=cfg.skills, trials_per_mask=cfg.trials_per_mask, chunk_size=7, held_source="ik"
+    )
     other = stage.plan(rechunked, upstream, REPO)
     assert len(other) > len(items)
     rows = []
@@ -155,4 +157,4 @@ def test_bad_inputs_give_clear_errors(held_upstream, tmp_path):
         ReleaseConfig(skills=("Juggle",))
     empty = {**upstream, "held_states": UpstreamView("held_states", (tmp_path,), ({},), None)}
     with pytest.raises(LibraryError, match="no held state for skill 'GraspBall'"):
-        Release().plan(ReleaseConfig(skills=("GraspBall",)), empty, REPO)
+        Release().plan(ReleaseConfig(skills=("GraspBall",), held_source="ik"), empty, REPO)
