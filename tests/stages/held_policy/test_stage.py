@@ -1,6 +1,7 @@
 """The held_policy stage: held states from frozen-policy rollouts restore exactly, its ids do not
 depend on the worker count, its bad inputs are one-line errors, its starts are its own."""
 
+import dataclasses
 import shutil
 import subprocess
 import sys
@@ -136,7 +137,7 @@ def _set_args(section: str, body, prefix: str = "") -> list[str]:
 @pytest.mark.slow
 def test_a_skill_without_a_frozen_policy_is_a_one_line_error(chain, tmp_path):
     upstream = _upstream(chain)
-    empty = upstream["primitives"]._replace(shard_dirs=(tmp_path,))
+    empty = dataclasses.replace(upstream["primitives"], shard_dirs=(tmp_path,))
     with pytest.raises(HeldPolicyInputError) as err:
         plan_items(_cfg(), {**upstream, "primitives": empty})
     msg = str(err.value)
