@@ -58,6 +58,7 @@ held_states:
 release:
   skills: [GraspBall, PickStick, PickCan, PourMug]
   held_source: policy         # the held states the trials start from: policy (held_policy: the frozen Task-A policies' end states) | ik (held_states)
+                              # policy stores 113/128 attempts (88 %) on this profile, the IK seeds 212/256 (83 %); per skill PickStick is lower (17/32 vs 56/64)
   task_b: [OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
   trials_per_mask: 4
   chunk_size: 32
