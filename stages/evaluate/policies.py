@@ -299,7 +299,7 @@ def _rim_clear(fitter: PinchFitter, hand: np.ndarray, top: float, clearance: flo
     object's top ``top`` (world z [m]): a pinch at the rim pushes on its edge and tips the
     object over."""
     pads = fitter.proj.pads(hand)
-    on = np.append(fitter.pinch_fingers(hand), True)  # the pinching fingers and the thumb
+    on = np.insert(fitter.pinch_fingers(hand), fitter.thumb, True)  # the pinching ones + thumb
     return bool(np.all(pads[on, 2] <= top - clearance))
 
 
@@ -313,6 +313,6 @@ def _carry_ready(fitter: PinchFitter, hand: np.ndarray, want: np.ndarray, turn: 
     if not np.any(want):
         return 2
     pads = fitter.proj.pads(hand)
-    push = pads[-1, :2] - pads[:-1, :2][fitter.pinch_fingers(hand)].mean(axis=0)
+    push = pads[fitter.thumb, :2] - pads[fitter.others, :2][fitter.pinch_fingers(hand)].mean(0)
     cos = float(push @ want) / max(float(np.linalg.norm(push) * np.linalg.norm(want)), 1e-12)
     return 2 if cos >= 0.7 else 1 if cos <= -0.7 else 0

@@ -81,13 +81,14 @@ def is_revolution(scene: Scene, tol: float = 0.002) -> bool:
     return bool(many)
 
 
-def pinch_axis(cfg: ContactConfig) -> float:
+def pinch_axis(cfg: ContactConfig, thumb: int) -> float:
     """Planar direction [rad] the fingers push along (their mean inward normal minus the
-    thumb's), world axes at the configuration's object pose. The thumb is the last pad."""
+    thumb's), world axes at the configuration's object pose. ``thumb`` is the thumb's pad
+    index (the hand spec's ``thumb_index``)."""
     n = cfg.contact_normal_obj @ quat_to_mat(cfg.object_pose[3:]).T
     touch = np.asarray(cfg.in_contact, bool)
-    fingers = -n[:-1][touch[:-1], :2].mean(axis=0)
-    v = fingers + n[-1, :2]
+    fingers = -np.delete(n, thumb, axis=0)[np.delete(touch, thumb), :2].mean(axis=0)
+    v = fingers + n[thumb, :2]
     return math.atan2(v[1], v[0])
 
 
@@ -114,15 +115,16 @@ def grasp_placement(
 
     Args:
         scene: the evaluation scene.
-        configs: grasp-mode configurations of the object (thumb and a finger touching), at
-            its rest pose.
+        configs: grasp-mode configurations of the object (those with the thumb, the scene's
+            hand spec's, and a finger touching are usable), at its rest pose.
         start: the object's planar start pose (x, y [m], yaw [rad]).  # (3,)
         goal: the planar goal pose.  # (3,)
 
     Returns:
         The placement (wrist 6 + finger joints) or None.  # (6 + J,)
     """
-    usable = [c for c in configs if c.in_contact[-1] and np.any(c.in_contact[:-1])]
+    thumb = scene.hand.thumb_index  # the spec's thumb, wherever it is listed
+    usable = [c for c in configs if c.in_contact[thumb] and np.any(np.delete(c.in_contact, thumb))]
     if not usable:
         return None
     want = math.atan2(goal[1] - start[1], goal[0] - start[0])
@@ -137,7 +139,7 @@ def grasp_placement(
     for c in usable:
         turns = [0.0]
         if revolution:
-            d = float(np.angle(np.exp(1j * (want - pinch_axis(c)))))
+            d = float(np.angle(np.exp(1j * (want - pinch_axis(c, thumb)))))
             turns = [d, float(np.angle(np.exp(1j * (d + math.pi))))]  # fingers, then thumb push
         for rank, d in enumerate(turns):
             centre = np.asarray(c.object_pose[:2], dtype=np.float64)

@@ -11,7 +11,8 @@ This post-processing keeps what the sample chose, its wrist orientation, the sid
 on and which fingers oppose it, and refits the pads with the geometry of the contacts stage's
 grasp sampler (:func:`stages.sim.grasp_sites.site_targets`, the same recipe as its pinches):
 
-1. the pinch: the thumb (the last pad) and the ``fingers`` other pads nearest to the surface;
+1. the pinch: the thumb (the hand spec's, wherever it is listed) and the ``fingers`` other
+   pads nearest to the surface;
 2. the grasp site: the horizontal thumb direction ``a`` from those fingers' centroid to the
    thumb, centred on the object's bounding-box axis at the pads' mean height (kept in the
    object's upper band, where both walls are squeezable and the palm stays above it);
@@ -60,6 +61,10 @@ class PinchFitter:
         iterations: IK iterations.
         wrist_weight: IK regulariser weight of the wrist (the fingers keep the placement's
             ``finger_weight``, :data:`~stages.relocation.placement.PLACEMENT_WEIGHTS`).
+
+    Attributes:
+        thumb: the thumb's pad index (the projector's: the hand spec's ``thumb_index``).
+        others: the other fingers' pad indices, in finger order.  # (F-1,)
     """
 
     def __init__(
@@ -77,6 +82,7 @@ class PinchFitter:
                 f"wrist_weight >= 0; got {fingers}, {standoff}, {iterations}, {wrist_weight}"
             )
         self.proj, self.fingers, self.iterations = projector, fingers, iterations
+        self.thumb, self.others = projector.thumb, projector.others  # the spec's thumb
         self.standoff = standoff
         weights = HandWeights(wrist_weight, PLACEMENT_WEIGHTS.finger_weight)
         self.ik = hand_ik_problem(projector.scene, weights)
@@ -97,24 +103,25 @@ class PinchFitter:
         when its thumb and fingers do not define a horizontal pinch axis."""
         pads = self._local(self.proj.pads(hand))  # (F, 3) object frame
         dist = np.abs(self.proj.surface.nearest(pads, distmax=1.0).distance)
-        n_f = len(pads)
-        chosen = np.argsort(dist[:-1])[: self.fingers]
-        placed = np.zeros(n_f - 1, dtype=bool)
+        thumb, others = self.thumb, self.others
+        chosen = np.argsort(dist[others])[: self.fingers]  # into ``others``
+        placed = np.zeros(len(others), dtype=bool)
         placed[chosen] = True
-        a = pads[-1] - pads[:-1][placed].mean(axis=0)
+        a = pads[thumb] - pads[others][placed].mean(axis=0)
         a[2] = 0.0
         if np.linalg.norm(a) < 1e-6:
             return None
         a /= np.linalg.norm(a)
         across = np.array([-a[1], a[0], 0.0])
         centre = 0.5 * (self.lo + self.hi)
-        centre[2] = np.clip(pads[np.r_[chosen, n_f - 1], 2].mean(), *self.band)
+        centre[2] = np.clip(pads[np.r_[others[chosen], thumb], 2].mean(), *self.band)
         surf = self.proj.surface
         site = GraspSite(a, centre, surf.support(a), surf.support(-a), False, False)
-        offsets = pads[:-1] @ across
+        offsets = pads[others] @ across
         points, normals = site_targets(surf, site, across, offsets, placed)
-        mask = np.r_[placed, True]
-        local = points + self.standoff * normals
+        order = np.argsort(np.r_[others, thumb])  # site_targets lists the thumb last
+        mask = np.r_[placed, True][order]
+        local = (points + self.standoff * normals)[order]
         return self._world(local), mask
 
     def fit(self, hands: np.ndarray) -> np.ndarray:
@@ -162,7 +169,8 @@ class PinchFitter:
         for i, h in enumerate(out):
             pads = self.proj.pads(h)
             dist = np.abs(self.proj.surface.nearest(self._local(pads), distmax=1.0).distance)
-            push = pads[-1, :2] - pads[np.argsort(dist[:-1])[: self.fingers], :2].mean(axis=0)
+            near = self.others[np.argsort(dist[self.others])[: self.fingers]]
+            push = pads[self.thumb, :2] - pads[near, :2].mean(axis=0)
             turn = want - math.atan2(push[1], push[0])
             turn = math.atan2(math.sin(turn), math.cos(turn))
             _, _, out[i] = rotate_sample(empty, np.zeros(3), h, turn, self.proj.obj_pos[:2], hp)
@@ -183,9 +191,10 @@ class PinchFitter:
         return out
 
     def pinch_fingers(self, hand: np.ndarray, touch: float = 0.005) -> np.ndarray:
-        """Fingers (thumb excluded) whose pads are within ``touch`` [m] of the surface.  # (F-1,)"""
+        """Fingers (thumb excluded, in :attr:`others` order) whose pads are within ``touch``
+        [m] of the surface.  # (F-1,)"""
         pads = self._local(self.proj.pads(np.asarray(hand, dtype=np.float64)))
-        return np.abs(self.proj.surface.nearest(pads, distmax=1.0).distance[:-1]) < touch
+        return np.abs(self.proj.surface.nearest(pads, distmax=1.0).distance[self.others]) < touch
 
     def pinch(self, hand: np.ndarray) -> Pinch:
         """The kinematic pinch check of ``hand`` (:meth:`PadProjector.pinch`)."""

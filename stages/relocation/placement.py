@@ -43,7 +43,7 @@ class Projection(NamedTuple):
 class Pinch(NamedTuple):
     """Kinematic pinch check of a placement (object at rest)."""
 
-    thumb: bool  # the thumb pad (the last pad) is on the surface
+    thumb: bool  # the thumb's pad (the spec's thumb, wherever it is listed) is on the surface
     fingers: int  # other pads on the surface
     opposition: float  # cos between the thumb's outward normal and the touching fingers' mean
     #                    (-1: squeezing straight at each other; 1 without a thumb or finger)
@@ -69,6 +69,10 @@ class PadProjector:
         reach: pads closer to the surface than this are meant to touch [m].
         press: depth of the pad targets inside the surface [m].
         iterations: IK iterations.
+
+    Attributes:
+        thumb: the thumb's pad index (the scene's hand spec's ``thumb_index``: any finger).
+        others: the other fingers' pad indices, in finger order.  # (F-1,)
     """
 
     def __init__(
@@ -87,6 +91,9 @@ class PadProjector:
         self.scene, self.reach, self.press, self.iterations = scene, reach, press, iterations
         self.surface = _surface(str(object_xml))
         self.ik: HandIK = hand_ik_problem(scene, PLACEMENT_WEIGHTS)
+        n_f = len(scene.pad_site_ids)
+        self.thumb = scene.hand.thumb_index  # the spec's thumb, in pad (finger) order
+        self.others = np.delete(np.arange(n_f), self.thumb)  # the other fingers, in order
         self.data = mujoco.MjData(scene.model)
         rest = np.asarray(scene.object_rest_pose, dtype=np.float64)
         rot = np.zeros(9)
@@ -102,16 +109,16 @@ class PadProjector:
 
     def pinch(self, hand: np.ndarray, touch: float = 0.005) -> Pinch:
         """Whether placement ``hand`` pinches the object: pads within ``touch`` [m] of its
-        surface (either side) count as on it; the thumb is the last pad."""
+        surface (either side) count as on it; the thumb is the spec's (:attr:`thumb`)."""
         local = (self.pads(np.asarray(hand, dtype=np.float64)) - self.obj_pos) @ self.obj_rot
         near = self.surface.nearest(local, distmax=1.0)
         on = np.abs(near.distance) < touch
-        fingers = on[:-1]
-        if not (on[-1] and fingers.any()):
-            return Pinch(bool(on[-1]), int(fingers.sum()), 1.0)
-        n_f = near.normal[:-1][fingers].mean(axis=0)
+        thumb, fingers = on[self.thumb], on[self.others]
+        if not (thumb and fingers.any()):
+            return Pinch(bool(thumb), int(fingers.sum()), 1.0)
+        n_f = near.normal[self.others][fingers].mean(axis=0)
         n_f = n_f / max(float(np.linalg.norm(n_f)), 1e-9)
-        return Pinch(True, int(fingers.sum()), float(near.normal[-1] @ n_f))
+        return Pinch(True, int(fingers.sum()), float(near.normal[self.thumb] @ n_f))
 
     def project(self, hands: np.ndarray) -> Projection:
         """Projected placements of ``hands`` (B, 6 + J)."""

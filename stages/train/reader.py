@@ -7,28 +7,32 @@ The train artifact is one shard per model, ``models/<name>/{config.json, model.p
 that keep evaluation goals apart from every training stream.
 Evaluation also needs the configurations train's pinches were made from: :func:`grasp_configs`, the
 grasp-mode rows of the contacts artifact that train's demonstrations and scripted expert
-carry objects with (and evaluate's scripted reference). Other stages import nothing else of
-``stages.train``.
+carry objects with (and evaluate's scripted reference), whose thumb is the hand spec's
+(:func:`contacts_thumb`: the artifact's own hand's, when the caller gives none). Other
+stages import nothing else of ``stages.train``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from stages.contacts.reader import read_contacts, to_numpy
+from stages.contacts.reader import ContactsTableError, read_contacts, read_meta, to_numpy
 from stages.decompose.reader import base_ids
 from stages.relocation.contact import ContactConfig
+from stages.sim.hand_spec import HandSpec, load_hand_spec
 from stages.train.config import SplitSection
 from stages.train.streams import stream_rng, stream_seed
 
 __all__ = [
     "ObjectSplit",
     "SplitError",
+    "contacts_thumb",
     "grasp_configs",
     "model_dirs",
     "object_split",
@@ -96,9 +100,17 @@ def with_variants(split: SplitSection, decompose_dirs: Sequence[Path]) -> SplitS
     )
 
 
-def grasp_configs(contacts_dirs: Sequence[Path]) -> list[ContactConfig]:
-    """Grasp-mode configurations of the contacts artifact with the thumb (the last pad) and at
-    least one finger touching (a pinch), in config-id order."""
+def grasp_configs(contacts_dirs: Sequence[Path], thumb: int | None = None) -> list[ContactConfig]:
+    """Grasp-mode configurations of the contacts artifact with the thumb and at least one
+    finger touching (a pinch), in config-id order.
+
+    Args:
+        contacts_dirs: the contacts artifact's shard directories.
+        thumb: the thumb's pad index (the hand spec's ``thumb_index``: any finger); None: that
+            of the hand the artifact was made with (:func:`contacts_thumb`).
+    """
+    if thumb is None:
+        thumb = contacts_thumb(contacts_dirs)
     table = read_contacts(list(contacts_dirs))
     cols = {k: table.column(k).to_pylist() for k in ("config_id", "object_id", "mode")}
     hand_q, pose = to_numpy(table, "hand_q"), to_numpy(table, "object_pose")
@@ -106,7 +118,9 @@ def grasp_configs(contacts_dirs: Sequence[Path]) -> list[ContactConfig]:
     normal = to_numpy(table, "contact_normal_obj")
     out = []
     for i in np.argsort(np.asarray(cols["config_id"]), kind="stable"):
-        if cols["mode"][i] != "grasp" or not (contact[i][-1] and contact[i][:-1].any()):
+        if cols["mode"][i] != "grasp" or not (
+            contact[i][thumb] and np.delete(contact[i], thumb).any()
+        ):
             continue
         out.append(
             ContactConfig(
@@ -119,6 +133,31 @@ def grasp_configs(contacts_dirs: Sequence[Path]) -> list[ContactConfig]:
             )
         )
     return out
+
+
+def contacts_thumb(contacts_dirs: Sequence[Path]) -> int:
+    """The thumb's pad index of the hand a contacts artifact was made with: the hand its meta
+    names (``scene.hand``, loaded as the contacts stage loaded it), checked against the
+    meta's finger order.
+
+    Raises:
+        ContactsTableError: no shard, or the hand's fingers are not the artifact's.
+    """
+    if not contacts_dirs:
+        raise ContactsTableError("no contacts shards given")
+    meta = read_meta(Path(contacts_dirs[0]))
+    spec = _hand(str(meta["scene"]["hand"]))
+    if list(spec.finger_names) != list(meta["fingers"]):
+        raise ContactsTableError(
+            f"contacts artifact {str(contacts_dirs[0])!r}: hand {meta['scene']['hand']!r} has "
+            f"fingers {list(spec.finger_names)}, the artifact {meta['fingers']}; pass thumb="
+        )
+    return spec.thumb_index
+
+
+@functools.lru_cache(maxsize=4)
+def _hand(name: str) -> HandSpec:
+    return load_hand_spec(name)
 
 
 def model_dirs(train_shards: Sequence[Path]) -> dict[str, Path]:

@@ -52,9 +52,9 @@ def test_pinch_axis_points_where_the_fingers_push():
     normals[4] = (1.0, 0.0, 0.0)  # thumb on the +x side
     cfg = ContactConfig(0, "o", np.zeros(28), np.array([0, 0, 0, 1.0, 0, 0, 0]),
                         np.array([1, 0, 0, 0, 1], bool), normals)  # fmt: skip
-    assert pinch_axis(cfg) == pytest.approx(0.0)
+    assert pinch_axis(cfg, 4) == pytest.approx(0.0)
     turned = cfg._replace(object_pose=np.array([0, 0, 0, math.cos(0.5), 0, 0, math.sin(0.5)]))
-    assert pinch_axis(turned) == pytest.approx(1.0)
+    assert pinch_axis(turned, 4) == pytest.approx(1.0)
 
 
 @pytest.mark.slow
@@ -124,7 +124,7 @@ def test_grasp_placement_is_the_smallest_key_over_every_configuration(pinch):
             want = math.atan2(goal[1] - start[1], goal[0] - start[0])
             best = None
             for c in configs:
-                d = float(np.angle(np.exp(1j * (want - pinch_axis(c)))))
+                d = float(np.angle(np.exp(1j * (want - pinch_axis(c, 4)))))
                 for rank, turn in enumerate((d, float(np.angle(np.exp(1j * (d + math.pi)))))):
                     centre = np.asarray(c.object_pose[:2], dtype=np.float64)
                     _, _, h = rotate_sample(
