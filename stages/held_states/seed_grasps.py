@@ -138,7 +138,8 @@ def seed_grasps(
             half_length) for a lying cylinder [m].
         count: number of grasps.
         rng: random generator (placement jitter).
-        standoff: distance of the pad centres from the surface along the normal [m].
+        standoff: distance of the pad centres from the surface along the normal [m] (a hand
+            spec's per-finger ``seeds.<layout>.standoff`` replaces it).
         centre_offset: centre of the grasped shape in the object frame [m].  # (3,)
         layout: the pad layout, per finger role (:func:`hand_layout` puts it into the hand's
             finger order); the shape's default (:data:`LAYOUTS`) if None.
@@ -161,6 +162,8 @@ def seed_grasps(
     points = points + np.asarray(centre_offset)
     rest = scene.object_rest_pose
     world_pts = points + rest[:3]  # object at rest, identity orientation
+    if layout.standoff:  # the spec's per-finger standoffs (F, 1), else the one for every pad
+        standoff = np.asarray(layout.standoff, dtype=np.float64)[:, None]
     targets, goal, tw = _tip_goals(scene, layout, world_pts, normals, standoff)
     weight = np.asarray(layout.weight[:n_f], dtype=np.float64)
     qpos_idx = np.concatenate([scene.wrist_qpos_adr, scene.finger_qpos_adr])
@@ -201,14 +204,14 @@ def _tip_goals(
     layout: GraspLayout,
     world_pts: np.ndarray,
     normals: np.ndarray,
-    standoff: float,
+    standoff: float | np.ndarray,
 ) -> tuple[list[TipTarget], np.ndarray, np.ndarray]:
     """The IK targets of the grasps, their world goals and weights.
 
-    Per finger, its pad centre at ``standoff`` off the surface point and a point behind the pad
-    further out along the normal (the pad's orientation), then per finger its tip's parent body
-    at the layout's guide point (out and up from the surface point). Unplaced fingers (weight
-    0) get zero weights.
+    Per finger, its pad centre at ``standoff`` (one, or (F, 1) per finger) off the surface
+    point and a point behind the pad further out along the normal (the pad's orientation),
+    then per finger its tip's parent body at the layout's guide point (out and up from the
+    surface point). Unplaced fingers (weight 0) get zero weights.
 
     Returns:
         Targets (3 F), goals (B, 3 F, 3) [m] and target weights (3 F,) [1/m].

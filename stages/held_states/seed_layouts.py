@@ -38,6 +38,8 @@ class GraspLayout(NamedTuple):
             passing through it (the IK knows no collisions); 0: no guide.
         guide_out: radial clearance of the guide point [m].
         guide_up: height of the guide point above the pad [m].
+        standoff: per finger, the pad centre's distance off the surface [m] (a hand spec's
+            ``seeds.<layout>.standoff``); empty: the caller's one standoff for every pad.
     """
 
     shape: str
@@ -55,6 +57,7 @@ class GraspLayout(NamedTuple):
     guide: tuple[float, ...] = (0.0,) * 5
     guide_out: float = 0.012
     guide_up: float = 0.025
+    standoff: tuple[float, ...] = ()
 
 
 _ROLE_FIELDS = ("azimuth", "height", "along", "side", "weight", "orient", "guide")

@@ -143,6 +143,11 @@ class SeedEntry(Validated, section="seeds", error=HandSpecError):
         (), "Pad height per finger (the layout's units: elevation or fraction of half height)."
     )
     azimuth: tuple[float, ...] = param((), "Pad azimuth per finger about the shape's axis [rad].")
+    standoff: tuple[float, ...] = param(
+        (),
+        "Pad standoff per finger: the IK puts the pad centre this far off the surface along its "
+        "normal [m] (the layout's default: 0.006); the squeeze closes the rest.",
+    )
 
 
 @dataclass(frozen=True)
@@ -180,7 +185,7 @@ class HandFile(Validated, section="hand", error=HandSpecError):
         if self.thumb not in names:
             raise HandSpecError(f"thumb: {self.thumb!r} is not a finger; fingers: {names}")
         for key, entry in self.seeds.items():
-            for field_name in ("height", "azimuth"):
+            for field_name in ("height", "azimuth", "standoff"):
                 values = getattr(entry, field_name)
                 if values and len(values) != len(names):
                     raise HandSpecError(

@@ -343,7 +343,11 @@ def load_hand_spec(path_or_name: str | Path) -> HandSpec:
         added_sites=_added_sites(hand),
         gain_scale=(hand.control.kp_scale, hand.control.force_scale),
         seeds={
-            key: {k: tuple(v) for k, v in (("height", e.height), ("azimuth", e.azimuth)) if v}
+            key: {
+                k: tuple(v)
+                for k, v in (("height", e.height), ("azimuth", e.azimuth), ("standoff", e.standoff))
+                if v
+            }
             for key, e in hand.seeds.items()
         },
         mount_strip=strip,

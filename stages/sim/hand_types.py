@@ -137,8 +137,8 @@ class HandSpec:
         thumb: name of the thumb, any finger ("" on construction: the last finger).
         added_sites: (site, body, pos, quat) of the pad sites the spec adds to its MJCF.
         gain_scale: (kp, force limit) factors on the finger actuators (the spec's ``control``).
-        seeds: IK seed layout name -> {"height" | "azimuth": per-finger values in finger
-            order}: the spec's overrides of where its pads go (``seeds`` in the hand.yaml).
+        seeds: IK seed layout name -> {"height" | "azimuth" | "standoff": per-finger values in
+            finger order}: the spec's overrides of where its pads go (``seeds`` in the hand.yaml).
     """
 
     name: str

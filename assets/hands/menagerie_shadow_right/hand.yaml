@@ -76,3 +76,10 @@ seeds:
   # against dexforge's 3-14 N) and 13/16 lifts fail; at 0.6 the distal links close over the
   # upper rim and the can rises with the hand
   can: {height: [0.6, 0.6, 0.6, 0.4, 0.6]}
+  # PickStick's pinch ("stick_pinch": ff, mf and th on a lying 18 mm marker): the pads on the
+  # stick's equator (height 0 rad) and 2 mm off it (the stage's standoff is 6 mm). With the
+  # layout's 6 mm the skill's 0.1 rad squeeze only just closes the gap on this hand (actuator
+  # errors at hold 0.003-0.03 rad against dexforge's 0.01-0.04, each joint with 0.01 N m of
+  # friction loss): the pads press 0.15-0.5 N (dexforge: 0.4-2 N), the stick slips out under
+  # the 0.08 N disturbance pushes and 1/64 held states pass (47 fail +x); at 2 mm, 47/64
+  stick_pinch: {height: [0.0, 0.0, 0.0, 0.0, 0.0], standoff: [0.002, 0.002, 0.002, 0.002, 0.002]}
