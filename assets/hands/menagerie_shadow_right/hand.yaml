@@ -81,5 +81,6 @@ seeds:
   # layout's 6 mm the skill's 0.1 rad squeeze only just closes the gap on this hand (actuator
   # errors at hold 0.003-0.03 rad against dexforge's 0.01-0.04, each joint with 0.01 N m of
   # friction loss): the pads press 0.15-0.5 N (dexforge: 0.4-2 N), the stick slips out under
-  # the 0.08 N disturbance pushes and 1/64 held states pass (47 fail +x); at 2 mm, 47/64
+  # the 0.08 N disturbance pushes and 1/64 held states pass (47 fail +x); at 2 mm 51/64 pass
+  # (dexforge_right: 56/64), the pads pressing 0.5-1.6 N
   stick_pinch: {height: [0.0, 0.0, 0.0, 0.0, 0.0], standoff: [0.002, 0.002, 0.002, 0.002, 0.002]}
