@@ -11,7 +11,10 @@ decompose:
   source: procedural          # procedural catalog in assets/objects/ | ycb
   ycb_root: ""                # e.g. /data/ycb (<id>_<name>/google_16k/textured.obj)
   objects: []                 # empty = every object of the source
-  scales: [1.25]              # size augmentation: every object also at 1.25x (<id>_x125, same density; never trained on for a held-out object)
+  scales: [1.25]              # size augmentation: every training object also at 1.25x (<id>_x125, same density); held-out objects get no copy
+  split:                      # the one object split (docs/experiments.md), read by train and evaluate; every other object trains
+    validation: [bowl]        # tuning: evaluate.split validation
+    test: [brick, mouse, book_hardcover, keyboard, can_large, can_small]   # the paper's six categories; evaluated once per change
   decimate_faces: 2000
   threshold: 0.05
   max_convex_hull: 24         # hulls of the fixed pipeline, kept where their collision surface is within the fidelity bound
@@ -69,9 +72,6 @@ train:
   num_shards: 5               # = len(models): shard k trains models[k] (one DVC sub-stage each)
   seed: 0
   models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact]
-  split:                      # the one object split (docs/experiments.md); every other object trains; scaled copies follow their base
-    validation: [bowl]        # tuning: evaluate.split validation
-    test: [brick, mouse, book_hardcover, keyboard, can_large, can_small]   # the paper's six categories; evaluated once per change
   history: 4
   future: 4
   threads: 1
@@ -84,7 +84,7 @@ train:
 evaluate:
   num_shards: 1
   seed: 0
-  split: validation           # train.split part evaluated: validation (tuning) | test (once per change)
+  split: validation           # decompose.split part evaluated: validation (tuning) | test (once per change)
   episodes_per_cell: 12        # rollouts per (yaw bin, friction) cell and method (test split: 2 per object); the study profile runs 72
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
   distance_bins: [0.0, 0.15, 0.30, 0.45]   # goal distance bins [m] (the paper's); goals drawn where they overlap goal_distance

@@ -212,7 +212,8 @@ def unit_counts(sections: dict, accept_push: float, ycb_objects: int) -> dict[st
         n_obj = len(yaml.safe_load((REPO / "assets/objects/catalog.yaml").read_text())["objects"])
     else:
         n_obj = ycb_objects
-    n_obj *= 1 + len(dec.scales)
+    n_held = len(dec.split.held_out) if dec.source == "procedural" else 0
+    n_obj += (n_obj - n_held) * len(dec.scales)  # copies of the training objects only
     con, syn, tr, ev = cfg["contacts"], cfg["synthesize"], cfg["train"], cfg["evaluate"]
     out = {"decompose": n_obj}
     for mode in con.modes:
@@ -226,7 +227,7 @@ def unit_counts(sections: dict, accept_push: float, ycb_objects: int) -> dict[st
     for m in tr.models:
         sec = tr.contact if m == "contact" else tr.dexmove if m == "dexmove" else tr.tafonet
         out[f"train:{m}"] = sec.steps
-    n_train = max(0, n_obj - 2 * len(tr.heldout_objects))  # a held-out object and its scale
+    n_train = max(0, n_obj - n_held)
     out["train:demos"] = tr.dexmove.demos_per_object * n_train
     out["evaluate"] = len(ev.methods) * FRICTIONS * ev.n_bins * ev.episodes_per_cell
     return out

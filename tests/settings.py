@@ -16,7 +16,9 @@ from pipeline.config import _deep_merge, build_config
 __all__ = ["FAST", "fast", "fast_config"]
 
 FAST: dict[str, dict[str, Any]] = {
-    "decompose": {"scales": []},
+    # every object trains unless a test splits them (decompose.split: held-out objects are
+    # not synthesized)
+    "decompose": {"scales": [], "split": {"validation": [], "test": []}},
     "contacts": {"hold_samples": 64},
     "synthesize": {
         "configs_per_object": 12,

@@ -11,6 +11,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from pipeline.config import Validated, param
+from stages.decompose.split import SplitSection
 
 __all__ = ["DecomposeConfig", "SHAPE_FIELDS"]
 
@@ -33,9 +34,14 @@ class DecomposeConfig(Validated, section="decompose"):
         (1.25,),
         "Size augmentation: every selected object also at each of these uniform scale factors "
         "(same density, so mass grows with the cube), as object '<id>_x<percent>' (1.2 -> "
-        "'_x120'); the train stage never trains on a variant of a held-out object. Empty: the "
-        "objects as they are.",
+        "'_x120'), of the training objects only (split: a copy of a held-out object would "
+        "serve nobody). Empty: the objects as they are.",
         range=(0.25, 4.0),
+    )
+    split: SplitSection = param(
+        SplitSection(),
+        "Object split, the one source train and evaluate read: validation and test objects "
+        "(the rest trains; docs/experiments.md).",
     )
     num_shards: int = param(
         1, "Shards the object list is split into (objects are work items).", range=(1, 10_000)
@@ -203,7 +209,7 @@ class DecomposeConfig(Validated, section="decompose"):
 
 
 #: Fields that select objects but do not shape any object's output (excluded from cache keys).
-_SELECTION_FIELDS = frozenset({"source", "ycb_root", "objects", "scales", "num_shards"})
+_SELECTION_FIELDS = frozenset({"source", "ycb_root", "objects", "scales", "split", "num_shards"})
 
 #: Fields that shape an object's output files (part of its cache key).
 SHAPE_FIELDS: tuple[str, ...] = tuple(

@@ -1,5 +1,8 @@
 """The decompose artifact as other stages read it: object directories and held-out ids.
 
+The object split (``decompose.split``, :class:`SplitSection`) is part of the decompose
+config: downstream stages read it as ``upstream["decompose"].config.split``.
+
 A decompose shard holds ``objects/<id>/`` (``object.xml``, hulls, ``props.json``) and the index
 ``objects.json`` (object id -> its properties, ``base_id`` for a scaled variant). This module is
 the decompose stage's public reader: other stages import nothing else of ``stages.decompose``.
@@ -11,7 +14,17 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["INDEX_FILE", "OBJECTS_DIR", "base_ids", "held_out_ids", "object_dirs"]
+from stages.decompose.split import TEST_OBJECTS, SplitSection
+
+__all__ = [
+    "INDEX_FILE",
+    "OBJECTS_DIR",
+    "TEST_OBJECTS",
+    "SplitSection",
+    "base_ids",
+    "held_out_ids",
+    "object_dirs",
+]
 
 OBJECTS_DIR = "objects"
 INDEX_FILE = "objects.json"

@@ -81,14 +81,19 @@ def variant_id(object_id: str, scale: float) -> str:
     return f"{object_id}_x{round(100 * scale)}"
 
 
-def _with_variants(sources: list[ObjectSource], scales: tuple[float, ...]) -> list[ObjectSource]:
-    """The sources, then their scaled variants (per scale in ``scales`` order, the objects in
-    theirs). Appended, so the originals keep their decompose work items; later stages that
+def _with_variants(
+    sources: list[ObjectSource], scales: tuple[float, ...], held_out: tuple[str, ...] = ()
+) -> list[ObjectSource]:
+    """The sources, then the scaled variants of those not ``held_out`` (per scale in
+    ``scales`` order, the objects in theirs; a validation or test object has no copy: nobody
+    trains on one). Appended, so the originals keep their decompose work items; later stages that
     order objects by id (contacts) interleave the variants, so their samples change."""
     ids = {s.object_id for s in sources}
     out = list(sources)
     for k in scales:
         for src in sources:
+            if src.object_id in held_out:
+                continue
             vid = variant_id(src.object_id, k)
             if vid in ids:
                 raise ConfigError(
@@ -170,7 +175,7 @@ def list_sources(cfg: DecomposeConfig, repo_root: Path) -> list[ObjectSource]:
         entries = load_catalog(path)
         keep = _select([e["id"] for e in entries], cfg.objects, "catalog", f"see {path}")
         chosen = [ObjectSource(e["id"], "procedural", e) for e in entries if e["id"] in keep]
-        return [_planned(s) for s in _with_variants(chosen, cfg.scales)]
+        return [_planned(s) for s in _with_variants(chosen, cfg.scales, cfg.split.held_out)]
     root = Path(cfg.ycb_root)
     root = root if root.is_absolute() else repo_root / root
     if not root.is_dir():
@@ -194,4 +199,4 @@ def list_sources(cfg: DecomposeConfig, repo_root: Path) -> list[ObjectSource]:
         for k, p in found.items()
         if k in keep
     ]
-    return [_planned(s) for s in _with_variants(chosen, cfg.scales)]
+    return [_planned(s) for s in _with_variants(chosen, cfg.scales, cfg.split.held_out)]

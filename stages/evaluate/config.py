@@ -30,7 +30,7 @@ controller (the harness's feasibility reference)."""
 class EvaluateConfig(Validated, section="evaluate"):
     """Every parameter of the evaluate stage; the defaults are params.yaml's default profile.
 
-    The objects are ``train.split``'s validation or test part (``split``; one source of
+    The objects are ``decompose.split``'s validation or test part (``split``; one source of
     truth, read through :func:`stages.train.reader.object_split`).
     Friction A is the contacts stage's table friction (seen in training), B is
     ``friction_unseen``.
@@ -43,7 +43,7 @@ class EvaluateConfig(Validated, section="evaluate"):
     methods: tuple[str, ...] = param(METHODS, "Methods to evaluate.", choices=METHODS)
     split: str = param(
         "validation",
-        "Which objects of train.split to evaluate: validation (every tuning run) or test (once "
+        "Which objects of decompose.split to evaluate: validation (every tuning run) or test (once "
         "per change, the closing tables; docs/experiments.md).",
         choices=("validation", "test"),
     )

@@ -3,7 +3,7 @@
 Work items are rollouts ``(method, friction, yaw bin, episode)`` (:mod:`.tasks`). The task of a
 (friction, bin, episode) cell, its object, distance bin and goal, comes from ``(seed, task
 index)`` in the ``evaluate.*`` seed streams and is the same for every method, so methods are
-compared on identical tasks. The objects are ``train.split``'s ``evaluate.split`` part.
+compared on identical tasks. The objects are ``decompose.split``'s ``evaluate.split`` part.
 
 Shard layout::
 
@@ -60,7 +60,7 @@ from stages.sim.mcap.episode import write_episode_mcap
 from stages.sim.scene_config import scene_from_config
 from stages.sim.surface import object_points
 from stages.synthesize.reader import SynthesizeConfig, push_configs
-from stages.train.reader import grasp_configs, model_dirs, with_variants
+from stages.train.reader import grasp_configs, held_out, model_dirs
 
 __all__ = ["Evaluate"]
 
@@ -154,7 +154,6 @@ def _episode(item: tasks.Item, cfg: EvaluateConfig, up: Mapping) -> _Episode:
     fric, b, object_id = item.friction, item.bin, item.object_id
     contacts_cfg = up["contacts"].config
     synth_cfg = up["synthesize"].config
-    train_cfg = up["train"].config
     xml = str(object_dirs(up["decompose"].shard_dirs)[object_id] / "object.xml")
     seen = float(contacts_cfg.table.friction[0])
     friction = seen if fric == "A" else cfg.friction_unseen
@@ -163,7 +162,7 @@ def _episode(item: tasks.Item, cfg: EvaluateConfig, up: Mapping) -> _Episode:
     models = _models(tuple((k, str(v)) for k, v in sorted(dirs.items())))
     library, mean_force = _library(
         tuple(str(p) for p in up["synthesize"].shard_dirs),
-        with_variants(train_cfg.split, up["decompose"].shard_dirs).held_out,
+        held_out(up),
     )
     rest = sim.scene.object_rest_pose
     start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
@@ -245,7 +244,8 @@ class Evaluate(Stage):
     def plan(self, cfg: EvaluateConfig, upstream: Mapping, repo_root: Path) -> list[tasks.Item]:
         train_cfg = upstream["train"].config
         dirs = upstream["decompose"].shard_dirs
-        evaluated = tasks.evaluated_objects(cfg, train_cfg.split, dirs, object_dirs(dirs))
+        split = upstream["decompose"].config.split
+        evaluated = tasks.evaluated_objects(cfg, split, dirs, object_dirs(dirs))
         have = model_dirs(upstream["train"].shard_dirs)
         need = [m for m in policies.required_models(cfg.methods) if m not in have]
         if need:

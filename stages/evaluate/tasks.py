@@ -1,6 +1,6 @@
 """The evaluation's tasks: which objects, the grid of rollout items, each task's goal and limit.
 
-The objects are ``train.split``'s validation or test part (``evaluate.split``), the listed base
+The objects are ``decompose.split``'s validation or test part (``evaluate.split``), the listed base
 objects (their scaled copies are only kept out of training). A task is a (friction, yaw bin,
 episode) cell entry; episode ``j`` runs object ``j mod n_objects`` in distance bin
 ``(j div n_objects) mod n_bins`` (the bins that overlap ``goal_distance``), so the objects and
@@ -44,7 +44,7 @@ def evaluated_objects(
     cfg: EvaluateConfig, split_section, decompose_dirs: Sequence[Path], objects: Mapping
 ) -> tuple[str, ...]:
     """The listed objects of the evaluated part of the split (``split_section``:
-    ``train.split``), each checked to be in the decompose artifact (``objects``).
+    ``decompose.split``), each checked to be in the decompose artifact (``objects``).
 
     Raises:
         EvaluationError: an empty part, an overlapping split, or a listed object missing.
@@ -56,12 +56,12 @@ def evaluated_objects(
     listed = tuple(getattr(split_section, cfg.split))
     if not listed:
         raise EvaluationError(
-            f"train.split.{cfg.split} is empty; evaluate.split={cfg.split} needs objects"
+            f"decompose.split.{cfg.split} is empty; evaluate.split={cfg.split} needs objects"
         )
     missing = [o for o in listed if o not in objects]
     if missing:
         raise EvaluationError(
-            f"train.split.{cfg.split} objects {missing} are not in the decompose artifact; "
+            f"decompose.split.{cfg.split} objects {missing} are not in the decompose artifact; "
             f"valid objects: {sorted(objects)}"
         )
     return listed

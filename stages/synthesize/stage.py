@@ -117,7 +117,10 @@ class Synthesize(Stage):
     outputs = "meta/info.json, meta/episodes/..., data/chunk-000/file-000.parquet, mcap/*.mcap"
 
     def plan(self, cfg: SynthesizeConfig, upstream: Mapping, repo_root: Path) -> list[tuple]:
-        configs = push_configs(upstream, cfg)
+        # the training set: validation and test objects (decompose.split) are never trained
+        # on, so they are not synthesized (evaluate reads their contacts, not their pushes)
+        held = set(upstream["decompose"].config.split.held_out)
+        configs = [c for c in push_configs(upstream, cfg) if c.object_id not in held]
         chunks = []
         for start in range(0, len(configs), cfg.chunk_size):
             chunks.append((start, tuple(configs[start : start + cfg.chunk_size])))

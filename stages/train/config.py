@@ -13,7 +13,6 @@ __all__ = [
     "MODELS",
     "ContactSection",
     "DexMoveSection",
-    "SplitSection",
     "TaFoSection",
     "TrainStageConfig",
 ]
@@ -129,46 +128,6 @@ class ContactSection(ContactSettings, section="train.contact"):
     )
 
 
-TEST_OBJECTS = ("brick", "mouse", "book_hardcover", "keyboard", "can_large", "can_small")
-"""The paper's six test categories (Lego, mouse, book, keyboard, large can, small can) as
-objects of the procedural catalog (assets/objects/catalog.yaml)."""
-
-
-@dataclass(frozen=True)
-class SplitSection(Validated, section="train.split"):
-    """The three-way object split, the one source every stage reads (through
-    :func:`stages.train.reader.object_split`): ``validation`` and ``test`` objects are never
-    trained on, every other object of the decompose artifact is a training object. A scaled
-    copy (``<id>_x125``, decompose.scales) belongs to its base object's part."""
-
-    validation: tuple[str, ...] = param(
-        ("bowl",),
-        "Validation objects: never trained on; every evaluation setting is tuned on these "
-        "(evaluate.split validation).",
-    )
-    test: tuple[str, ...] = param(
-        TEST_OBJECTS,
-        "Test objects: never trained on, never tuned on; evaluated once per change "
-        "(evaluate.split test; docs/experiments.md).",
-    )
-
-    def check(self) -> None:
-        for part in ("validation", "test"):
-            ids = getattr(self, part)
-            if len(set(ids)) != len(ids):
-                raise ValueError(f"train.split.{part}={list(ids)} lists an object twice")
-        both = sorted(set(self.validation) & set(self.test))
-        if both:
-            raise ValueError(
-                f"train.split: {both} in both validation and test; the parts must be disjoint"
-            )
-
-    @property
-    def held_out(self) -> tuple[str, ...]:
-        """Every object no model trains on (validation, then test)."""
-        return (*self.validation, *self.test)
-
-
 @dataclass(frozen=True)
 class TrainStageConfig(Validated, section="train"):
     """Every parameter of the train stage; the defaults are params.yaml's default profile.
@@ -186,9 +145,6 @@ class TrainStageConfig(Validated, section="train"):
         0, "Seed of initialization, batch sampling and flow noise.", range=(0, 2**31 - 1)
     )
     models: tuple[str, ...] = param(MODELS, "Models to train.", choices=MODELS)
-    split: SplitSection = param(
-        SplitSection(), "Object split: validation and test objects (the rest trains)."
-    )
     history: int = param(4, "H: history frames of TaFo-Net and DexMove-Policy.", range=(1, 256))
     future: int = param(4, "Tf: forecast / action-chunk frames.", range=(1, 256))
     threads: int = param(1, "Torch CPU threads per model (results depend on it).", range=(1, 256))
@@ -199,12 +155,6 @@ class TrainStageConfig(Validated, section="train"):
     tafonet: TaFoSection = param(TaFoSection(), "TaFo-Net (and its ablations).")
     dexmove: DexMoveSection = param(DexMoveSection(), "DexMove-Policy.")
     contact: ContactSection = param(ContactSection(), "Contact-building policy.")
-
-    @property
-    def heldout_objects(self) -> tuple[str, ...]:
-        """Objects no model trains on: ``split``'s validation and test objects (with their
-        scaled copies once :func:`stages.train.reader.with_variants` has expanded it)."""
-        return self.split.held_out
 
     def check(self) -> None:
         if not self.models or len(set(self.models)) != len(self.models):

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from stages.decompose.reader import held_out_ids, object_dirs
+from stages.decompose.reader import object_dirs
 from stages.policies import DexMovePolicy, TrainConfig, Trainer
 from stages.policies.common import config_to_dict
 from stages.relocation.carry import CarryPlanner, grasp_placement
@@ -59,7 +59,7 @@ from stages.train.demos import (
     fitted_placement,
     pack_demos,
 )
-from stages.train.reader import grasp_configs
+from stages.train.reader import grasp_configs, held_out
 from stages.train.streams import stream_rng, stream_seed
 
 __all__ = [
@@ -233,7 +233,7 @@ def dagger_round(
     metrics). With a resume ``root`` the rollouts are stored beside it and the fine-tuning
     checkpoints under ``<root>.dagger-<hash of the DAgger params>``."""
     s = cfg.dexmove
-    held = held_out_ids(cfg.heldout_objects, upstream["decompose"].shard_dirs)
+    held = held_out(upstream)
     contact = arrays["contacts"] > 0
     force = float(arrays["forces"][contact].mean()) if contact.any() else 0.0
     key = json.dumps([getattr(s, k) for k in DAGGER_PARAMS])

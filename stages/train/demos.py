@@ -45,7 +45,7 @@ from stages.train.demo_rollouts import (
     fitted_placement,
     object_rollouts,
 )
-from stages.train.reader import grasp_configs
+from stages.train.reader import grasp_configs, held_out
 
 __all__ = [
     "DemoSettings",
@@ -194,7 +194,7 @@ def demos_key(cfg, upstream: Mapping[str, Any]) -> str:
     text = json.dumps(
         [
             ids,
-            list(cfg.heldout_objects),
+            list(held_out(upstream)),
             d.demos_per_object,
             d.demo_max_time,
             d.demo_fitted_every,
@@ -227,7 +227,8 @@ def dexmove_demos(cfg, upstream: Mapping[str, Any], cache_dir: Path | None = Non
         return load_demos(path)
     parts = path.parent / key
     parts.mkdir(parents=True, exist_ok=True)
-    names = [o for o in sorted(objects) if o not in cfg.heldout_objects]
+    held = held_out(upstream)
+    names = [o for o in sorted(objects) if o not in held]
     pending = list(names)
     for wait in (False, True):  # first the free objects, then wait for the others' ones
         for obj in list(pending):
@@ -265,7 +266,7 @@ def _compute_demos(cfg, upstream: Mapping[str, Any], objects: Mapping[str, Path]
         upstream["contacts"].config,
         upstream["contacts"].shard_dirs,
         upstream["synthesize"].config,
-        cfg.heldout_objects,
+        held_out(upstream),
         DemoSettings(
             cfg.dexmove.demos_per_object,
             cfg.seed,

@@ -2,7 +2,8 @@
 
 The train artifact is one shard per model, ``models/<name>/{config.json, model.pt}``:
 :func:`model_dirs` finds them, :func:`stages.policies.checkpoint.load_model` loads one.
-:func:`object_split` is the three-way object split (``train.split``) every stage reads;
+:func:`object_split` applies the three-way object split (``decompose.split``) to the decompose
+artifact's objects; :func:`held_out` is what no model trains on;
 :func:`stream_rng` / :func:`stream_seed` the named seed streams (:mod:`stages.train.streams`)
 that keep evaluation goals apart from every training stream.
 Evaluation also needs the configurations train's pinches were made from: :func:`grasp_configs`, the
@@ -14,22 +15,22 @@ carry objects with (and evaluate's scripted reference). Other stages import noth
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from stages.contacts.reader import read_contacts, to_numpy
-from stages.decompose.reader import base_ids
+from stages.decompose.reader import SplitSection, base_ids, held_out_ids
 from stages.relocation.contact import ContactConfig
-from stages.train.config import SplitSection
 from stages.train.streams import stream_rng, stream_seed
 
 __all__ = [
     "ObjectSplit",
     "SplitError",
     "grasp_configs",
+    "held_out",
     "model_dirs",
     "object_split",
     "stream_rng",
@@ -61,7 +62,7 @@ class ObjectSplit(NamedTuple):
 
 
 def object_split(split: SplitSection, decompose_dirs: Sequence[Path]) -> ObjectSplit:
-    """The split ``split`` (``train.split``) applied to the decompose artifact's objects: a
+    """The split ``split`` (``decompose.split``) applied to the decompose artifact's objects: a
     scaled copy goes where its base object goes.
 
     Raises:
@@ -74,11 +75,18 @@ def object_split(split: SplitSection, decompose_dirs: Sequence[Path]) -> ObjectS
         own, inherited = listed.get(object_id), listed.get(base)
         if own and inherited and own != inherited:
             raise SplitError(
-                f"train.split: {object_id} is in {own} but its base object {base} is in "
+                f"decompose.split: {object_id} is in {own} but its base object {base} is in "
                 f"{inherited}; a scaled copy belongs to its base object's part"
             )
         parts[own or inherited or "train"].append(object_id)
     return ObjectSplit(*(tuple(parts[p]) for p in PARTS))
+
+
+def held_out(upstream: Mapping[str, Any]) -> tuple[str, ...]:
+    """The objects no model trains on: the upstream decompose artifact's split
+    (``decompose.split``) validation and test objects, then any scaled copy of one."""
+    view = upstream["decompose"]
+    return held_out_ids(view.config.split.held_out, view.shard_dirs)
 
 
 def with_variants(split: SplitSection, decompose_dirs: Sequence[Path]) -> SplitSection:

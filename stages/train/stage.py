@@ -23,7 +23,6 @@ once per key into ``<data>/.cache/train/code/<code>/demos/`` and shared by the s
 from __future__ import annotations
 
 import csv
-import dataclasses
 import hashlib
 import io
 import json
@@ -56,7 +55,7 @@ from stages.sim.scene_config import scene_from_config
 from stages.train import dagger, data, demos
 from stages.train.config import MODELS, TrainStageConfig
 from stages.train.expert import expert_placements
-from stages.train.reader import object_split, with_variants
+from stages.train.reader import held_out, object_split
 
 __all__ = [
     "MODELS_DIR",
@@ -166,7 +165,7 @@ def model_arrays(
     """Training arrays of model ``name`` from the upstream views (``cache_dir``: where the
     demonstrations are shared, :func:`~stages.train.demos.dexmove_demos`). Scaled variants of
     a held-out object (``decompose.scales``) are held out with it."""
-    cfg = dataclasses.replace(cfg, split=with_variants(cfg.split, upstream["decompose"].shard_dirs))
+    held = held_out(upstream)
     if name == "contact":
         contacts = upstream["contacts"]
         objects = object_dirs(upstream["decompose"].shard_dirs)
@@ -175,13 +174,13 @@ def model_arrays(
             objects,
             contacts.config,
             contacts.shard_dirs,
-            cfg.heldout_objects,
+            held,
             cfg.contact.expert_placements,
             cfg.contact.n_points,
             cfg.seed,
             cfg.contact.expert_grasps,
         )
-        skip = (*cfg.heldout_objects, *expert.objects)
+        skip = (*held, *expert.objects)
         if expert.objects and all(o in skip for o in objects):  # every one pinched: no pushes
             return {"points": expert.points, "goal": expert.goal, "hand": expert.hand}
         arr = data.contact_arrays(
@@ -203,9 +202,7 @@ def model_arrays(
             "goal": np.concatenate([arr.goal, expert.goal]),
             "hand": np.concatenate([arr.hand, expert.hand.reshape(-1, arr.hand.shape[1])]),
         }
-    seq = data.load_sequences(
-        upstream["synthesize"].shard_dirs, cfg.heldout_objects, cfg.history, cfg.future
-    )
+    seq = data.load_sequences(upstream["synthesize"].shard_dirs, held, cfg.history, cfg.future)
     with_demos = cfg.dexmove.demos_per_object and (name == "dexmove" or cfg.tafonet.demos)
     if with_demos:
         demo = demos.dexmove_demos(cfg, upstream, cache_dir)
@@ -240,7 +237,7 @@ def _resume_key(
         section = None
     arrays = [
         section,
-        list(cfg.heldout_objects),
+        list(held_out(upstream)),
         cfg.history,
         cfg.future,
     ]
@@ -314,7 +311,7 @@ def train_model(
             "train_config": config_to_dict(tc),
             "history": cfg.history,
             "future": cfg.future,
-            "heldout_objects": list(cfg.heldout_objects),
+            "heldout_objects": list(held_out(upstream)),
             "samples": int(n),
             "final_loss": metrics["final_loss"],
         },
@@ -339,7 +336,8 @@ class Train(Stage):
     uses_cache = True
 
     def plan(self, cfg: TrainStageConfig, upstream: Mapping, repo_root: Path) -> list[str]:
-        object_split(cfg.split, upstream["decompose"].shard_dirs)  # SplitError on an overlap
+        dec = upstream["decompose"]
+        object_split(dec.config.split, dec.shard_dirs)  # SplitError on an overlap
         return list(cfg.models)
 
     def item_cost(self, item: str, cfg: TrainStageConfig) -> float:

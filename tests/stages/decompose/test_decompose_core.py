@@ -21,6 +21,7 @@ from stages.decompose import (
     list_sources,
     source_key,
 )
+from stages.decompose.split import SplitSection
 
 REPO = Path(__file__).resolve().parents[3]
 #: the real scans beside the checkout (../shared/ycb; from a worktree in wt/, ../../shared/ycb)
@@ -302,7 +303,9 @@ def test_real_scan_decomposes(tmp_path):
 
 
 def test_scaled_variants_follow_each_object_at_the_same_density(tmp_path):
-    cfg = dataclasses.replace(CHEAP, objects=("can_small", "box"), scales=(0.8, 1.25))
+    cfg = dataclasses.replace(
+        CHEAP, objects=("can_small", "box"), scales=(0.8, 1.25), split=SplitSection((), ())
+    )
     sources = list_sources(cfg, REPO)
     assert [s.object_id for s in sources] == [
         "can_small",

@@ -8,7 +8,7 @@ import trimesh
 import yaml
 
 from stages.decompose.procedural import generate
-from stages.train.config import TEST_OBJECTS
+from stages.decompose.split import TEST_OBJECTS
 
 REPO = Path(__file__).resolve().parents[3]
 CATALOG = {

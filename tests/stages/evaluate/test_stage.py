@@ -63,8 +63,8 @@ def test_unknown_method_and_missing_model_are_clear_errors(trained):
 def test_split_picks_the_validation_or_the_test_objects_and_the_tables_say_which(trained):
     from tests.stages.train.upstream import sections as secs
 
-    split = secs()["train"]["split"]
-    with pytest.raises(Exception, match="train.split.validation is empty"):
+    split = secs()["decompose"]["split"]
+    with pytest.raises(Exception, match="decompose.split.validation is empty"):
         run("evaluate", trained, secs(evaluate={**EVAL, "split": "validation"}))
     for part in ("test",):
         cfg = {**EVAL, "methods": ["open_loop"], "split": part, "episodes_per_cell": 2}

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from pipeline.config import load_params
+from stages.decompose.reader import TEST_OBJECTS, SplitSection
 from stages.evaluate import tasks
 from stages.evaluate.config import EvaluateConfig
 from stages.relocation.harness import EvaluationError
-from stages.train.config import TEST_OBJECTS, SplitSection
 from tests.stages.train.upstream import REPO
 
 START = np.array([0.1, -0.05, 0.3])
@@ -74,11 +74,11 @@ def test_evaluated_objects_are_the_split_part_checked_against_the_artifact(tmp_p
     assert tasks.evaluated_objects(EvaluateConfig(), split, dirs, objects) == ("bowl",)
     test = EvaluateConfig(split="test")
     assert tasks.evaluated_objects(test, split, dirs, objects) == ("mouse",)
-    with pytest.raises(EvaluationError, match=r"train.split.test objects \['keyboard'\] are not"):
+    with pytest.raises(EvaluationError, match=r"split.test objects \['keyboard'\] are not"):
         tasks.evaluated_objects(
             test, SplitSection(validation=(), test=("keyboard",)), dirs, objects
         )
-    with pytest.raises(EvaluationError, match="train.split.validation is empty"):
+    with pytest.raises(EvaluationError, match="decompose.split.validation is empty"):
         tasks.evaluated_objects(
             EvaluateConfig(), SplitSection(validation=(), test=()), dirs, objects
         )

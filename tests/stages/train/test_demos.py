@@ -10,7 +10,7 @@ from stages.synthesize.config import SynthesizeConfig
 from stages.train.data import load_sequences
 from stages.train.demos import DemoSettings, merge_demos, scripted_demos
 from stages.train.expert import expert_placements
-from stages.train.reader import grasp_configs
+from stages.train.reader import grasp_configs, held_out
 from tests.stages.relocation.pinch import SECS as PINCH
 from tests.stages.relocation.pinch import pinch_artifacts
 from tests.stages.train.upstream import SECTIONS
@@ -254,8 +254,6 @@ def test_shards_computing_the_demonstrations_side_by_side_share_them(upstream, t
         _same(g, alone)
     (key_dir,) = [p for p in (tmp_path / "demos").iterdir() if p.is_dir()]
     trained = [
-        o
-        for o in sorted(object_dirs(views["decompose"].shard_dirs))
-        if o not in cfg.heldout_objects
+        o for o in sorted(object_dirs(views["decompose"].shard_dirs)) if o not in held_out(views)
     ]
     assert sorted(p.stem for p in key_dir.glob("*.npz")) == trained  # each object made once

@@ -1,12 +1,15 @@
 """The three-way object split: one source, scaled copies follow their base, no overlap."""
 
 import json
+from types import SimpleNamespace
 
 import pytest
 
 from pipeline.config import load_params
-from stages.train.config import TEST_OBJECTS, SplitSection, TrainStageConfig
-from stages.train.reader import SplitError, object_split, with_variants
+from stages.decompose.config import DecomposeConfig
+from stages.decompose.reader import TEST_OBJECTS, SplitSection
+from stages.decompose.sources import list_sources
+from stages.train.reader import SplitError, held_out, object_split, with_variants
 from tests.stages.train.upstream import REPO
 
 
@@ -29,8 +32,21 @@ def test_scaled_copies_follow_their_base_and_the_rest_trains(tmp_path):
     assert parts.part_of("mouse_x125") == "test"
     grown = with_variants(split, dirs)
     assert grown.validation == ("bowl", "bowl_x125") and grown.test == ("mouse", "mouse_x125")
-    cfg = TrainStageConfig(split=grown)
-    assert set(cfg.heldout_objects) == {"bowl", "bowl_x125", "mouse", "mouse_x125"}
+    view = SimpleNamespace(config=DecomposeConfig(split=split), shard_dirs=dirs)
+    assert set(held_out({"decompose": view})) == {"bowl", "bowl_x125", "mouse", "mouse_x125"}
+
+
+def test_decompose_copies_training_objects_only():
+    """The size copies (decompose.scales) of validation and test objects would serve nobody:
+    decompose makes none; every training object keeps its copy."""
+    cfg = DecomposeConfig()
+    ids = [s.object_id for s in list_sources(cfg, REPO)]
+    base = [i for i in ids if "_x" not in i]
+    held = set(cfg.split.held_out)
+    assert held <= set(base)
+    assert {f"{o}_x125" for o in base if o not in held} == {i for i in ids if "_x" in i}
+    everything = DecomposeConfig(split=SplitSection(validation=(), test=()))
+    assert len(list_sources(everything, REPO)) == 2 * len(base)
 
 
 def test_overlap_is_a_one_line_error(tmp_path):
@@ -49,7 +65,8 @@ def test_overlap_is_a_one_line_error(tmp_path):
 
 def test_default_split_is_the_papers_six_categories_none_trained_or_validated():
     params = load_params(REPO / "params.yaml")
-    split = params["train"]["split"]
+    split = params["decompose"]["split"]
+    assert "split" not in params["train"]  # one source
     assert tuple(split["test"]) == TEST_OBJECTS
     assert not set(split["validation"]) & set(split["test"])
     catalog = (REPO / "assets" / "objects" / "catalog.yaml").read_text()

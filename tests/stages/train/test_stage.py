@@ -102,18 +102,20 @@ def test_heldout_objects_are_left_out_and_all_heldout_is_an_error(upstream, tmp_
     cfg, views = _views(upstream)
     from dataclasses import replace
 
-    from stages.train.config import SplitSection
+    from stages.decompose.reader import SplitSection
     from stages.train.stage import model_arrays
 
-    def split(validation, test):
-        return replace(cfg, split=SplitSection(validation=validation, test=test))
+    def split(validation, test):  # the decompose artifact's split (decompose.split)
+        dec = views["decompose"]
+        section = SplitSection(validation=validation, test=test)
+        return {**views, "decompose": replace(dec, config=replace(dec.config, split=section))}
 
-    n_all = len(model_arrays("tafonet", split((), ()), views)["goal"])
-    n_test = len(model_arrays("tafonet", split((), ("box",)), views)["goal"])
-    n_val = len(model_arrays("tafonet", split(("box",), ()), views)["goal"])
+    n_all = len(model_arrays("tafonet", cfg, split((), ()))["goal"])
+    n_test = len(model_arrays("tafonet", cfg, split((), ("box",)))["goal"])
+    n_val = len(model_arrays("tafonet", cfg, split(("box",), ()))["goal"])
     assert 0 < n_test == n_val < n_all  # a validation object is left out as a test one is
     with pytest.raises(DataError, match="held-out objects"):  # book validation, box test
-        model_arrays("dexmove", split(("book",), ("box",)), views)
+        model_arrays("dexmove", cfg, split(("book",), ("box",)))
 
 
 def test_bad_params_and_missing_upstream_are_clear_errors(tmp_path):

@@ -5,6 +5,7 @@ import pytest
 
 from pipeline.config import load_params
 from pipeline.registry import item_rng
+from stages.decompose.config import DecomposeConfig
 from stages.evaluate import tasks
 from stages.evaluate.config import EvaluateConfig
 from stages.relocation.harness import TaskSpec, sample_goal
@@ -57,7 +58,7 @@ def test_no_evaluation_goal_repeats_a_training_goal_for_the_default_settings():
     params = load_params(REPO / "params.yaml")
     ecfg, tcfg = EvaluateConfig(**_plain(params["evaluate"])), TrainStageConfig()
     assert tcfg.seed == ecfg.seed == 0  # the defaults: the case the old scheme got wrong
-    objects = tuple(tcfg.split.test)
+    objects = tuple(DecomposeConfig().split.test)
     items = [it for it in tasks.plan_items(ecfg, objects) if it.method == ecfg.methods[0]]
     assert len(items) == 2 * ecfg.n_bins * ecfg.episodes_per_cell  # every task, once
     evaluation = [tasks.task_goal(ecfg, START, it) for it in items]

@@ -12,7 +12,6 @@ from tests.settings import fast
 
 REPO = Path(__file__).resolve().parents[3]
 TINY_TRAIN = {
-    "split": {"validation": [], "test": ["box"]},
     "history": 2,
     "future": 2,
     "checkpoint_every": 2,
@@ -39,7 +38,10 @@ TINY_TRAIN = {
 }
 SECTIONS = fast(
     {
-        "decompose": {"objects": ["can_small", "book", "box"]},
+        "decompose": {
+            "objects": ["can_small", "book", "box"],
+            "split": {"validation": [], "test": ["box"]},
+        },
         "contacts": {"push_samples": 32, "grasp_samples": 0, "modes": ["push"]},
         "synthesize": {
             "num_shards": 1,
