@@ -111,7 +111,7 @@ primitives:
   eval_episodes: 64           # randomized episodes per skill, expert and frozen policy alike (study: 256)
   mcap_samples: 1
   dart: {wrist_pos: 0.001, wrist_rot: 0.0075, joints: 0.0125, rho: 0.9}
-  policy: {history: 2, horizon: 8, execute: 4, width: 256, depth: 3, sampler_steps: 4, steps: 3000, batch_size: 256, lr: 0.001}
+  policy: {history: 2, horizon: 8, execute: 4, width: 256, depth: 3, sampler_steps: 4, steps: 3000, batch_size: 128, lr: 0.001}
   threads: 1
   seed: 0
 

@@ -60,7 +60,7 @@ class PolicyParams(Validated, section="primitives.policy", error=PrimitivesConfi
         4, "Actions of every chunk executed before the policy replans (<= horizon).", range=(1, 64)
     )
     steps: int = param(3000, "Optimizer steps.", range=(1, 10_000_000))
-    batch_size: int = param(256, "Samples per step.", range=(1, 65_536))
+    batch_size: int = param(128, "Samples per step.", range=(1, 65_536))
     lr: float = param(0.001, "Peak learning rate (cosine schedule).", range=(1e-7, 1.0))
 
 
