@@ -46,13 +46,19 @@ from pipeline.runner import RunSpec, run_stage  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 STAGES = ("decompose", "contacts", "synthesize", "held_states", "release", "train", "evaluate")
-OBJECTS = ["can_small", "can_large", "ball"]  # can_large, ball: train's held-out objects
+OBJECTS = ["can_small", "can_large", "ball"]  # can_large, ball: the held-out objects (split)
 MASKS = 32  # release: every finger mask
 FRICTIONS = 2  # evaluate: friction A and B
 
 # counts only: every other key keeps the profile's value
 TINY = {
-    "decompose": {"source": "procedural", "ycb_root": "", "objects": OBJECTS, "scales": []},
+    "decompose": {
+        "source": "procedural",
+        "ycb_root": "",
+        "objects": OBJECTS,
+        "scales": [],
+        "split": {"validation": ["can_large"], "test": ["ball"]},
+    },
     "contacts": {
         "push_samples": 32,
         "grasp_samples": 8,
@@ -65,7 +71,6 @@ TINY = {
     "release": {"skills": ["GraspBall"], "trials_per_mask": 1, "chunk_size": 32},
     "train": {
         "num_shards": 1,
-        "split": {"validation": ["can_large"], "test": ["ball"]},
         "threads": 1,
         "dexmove": {"demos_per_object": 2},
         "contact": {"expert_placements": 2},
@@ -73,14 +78,13 @@ TINY = {
     "evaluate": {"episodes_per_cell": 1, "num_shards": 1},
 }
 COUNT_KEYS = {
-    "decompose": {"source", "ycb_root", "objects", "scales"},
+    "decompose": {"source", "ycb_root", "objects", "scales", "split"},
     "contacts": {"push_samples", "grasp_samples", "hold_samples", "chunk_size", "num_shards"},
     "synthesize": {"configs_per_object", "num_shards", "mcap_episodes"},
     "held_states": {"skills", "max_attempts", "chunk_size", "mcap_samples"},
     "release": {"skills", "trials_per_mask", "chunk_size", "mcap_samples"},
     "train": {
         "num_shards",
-        "split",
         "threads",
         "checkpoint_every",
         "log_every",
@@ -187,7 +191,7 @@ def measure(
         for m in train.get(a, ()):
             add(f"train:{m}", train[b][m] - train[a][m], b - a)
         if len(demo_users) > 1:  # the first demo user computed them, the next one loaded them
-            n_demos = 2 * (len(OBJECTS) - 1)
+            n_demos = 2 * (len(OBJECTS) - 2)  # demos_per_object 2 on the one training object
             add("train:demos", train[a][demo_users[0]] - train[a][demo_users[1]], n_demos)
         for _, _, cpu in run("evaluate", s, data) if "evaluate" in stages else ():
             add("evaluate", cpu, 1)  # on the models of the last train run
