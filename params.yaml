@@ -26,10 +26,10 @@ decompose:
 
 contacts:
   hand: dexforge_right
-  modes: [push, grasp, hold]
+  modes: [push, grasp]        # + hold for held_states' grasp_source contacts (off: nothing else reads hold rows)
   push_samples: 32            # per object
   grasp_samples: 32
-  hold_samples: 16            # DexCompose's retention grasps (held_states with grasp_source contacts reads max_attempts of them)
+  hold_samples: 16            # with mode hold: DexCompose's retention grasps (held_states with grasp_source contacts reads max_attempts of them)
   chunk_size: 256
   num_shards: 1
   seed: 0
@@ -127,8 +127,6 @@ profiles:
   study:
     # the seed studies' scale (docs/experiments.md): 72 rollouts per cell, 432 per method;
     # a training seed is `--set train.seed=N`
-    contacts:
-      hold_samples: 64          # held_states with grasp_source contacts needs max_attempts of them
     evaluate:
       # the closing tables: the test objects, the paper's 0-45 cm goals and time limit
       split: test
@@ -149,7 +147,7 @@ profiles:
       push_samples: 7500        # 88 objects x 15k samples -> ~412k accepted at ~31 % acceptance
       grasp_samples: 8500       # 7500 at 16 tries; 8 tries accept ~12 % fewer per sample at 1.3x less CPU
       grasp_tries: 8            # per accepted row: 8500 keep the accepted count (README, Profile cost)
-      hold_samples: 1000        # retention grasps for held_states
+      hold_samples: 1000        # with mode hold (contacts.modes): retention grasps for held_states with grasp_source contacts
       num_shards: 64
     synthesize:
       num_shards: 1000

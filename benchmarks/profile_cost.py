@@ -225,13 +225,13 @@ def unit_counts(sections: dict, accept_push: float, ycb_objects: int) -> dict[st
     per_obj = con.samples("push") * accept_push if "push" in con.modes else 0.0
     if syn.configs_per_object:
         per_obj = min(per_obj, syn.configs_per_object)
-    out["synthesize"] = n_obj * per_obj
+    n_train = max(0, n_obj - n_held)  # synthesize and the demonstrations: training objects
+    out["synthesize"] = n_train * per_obj
     out["held_states"] = len(cfg["held_states"].skills) * cfg["held_states"].max_attempts
     out["release"] = len(cfg["release"].skills) * MASKS * cfg["release"].trials_per_mask
     for m in tr.models:
         sec = tr.contact if m == "contact" else tr.dexmove if m == "dexmove" else tr.tafonet
         out[f"train:{m}"] = sec.steps
-    n_train = max(0, n_obj - n_held)
     out["train:demos"] = tr.dexmove.demos_per_object * n_train
     out["evaluate"] = len(ev.methods) * FRICTIONS * ev.n_bins * ev.episodes_per_cell
     return out

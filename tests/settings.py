@@ -19,7 +19,7 @@ FAST: dict[str, dict[str, Any]] = {
     # every object trains unless a test splits them (decompose.split: held-out objects are
     # not synthesized)
     "decompose": {"scales": [], "split": {"validation": [], "test": []}},
-    "contacts": {"hold_samples": 64},
+    "contacts": {"hold_samples": 64, "modes": ["push", "grasp", "hold"]},  # grasp_source contacts
     "synthesize": {
         "configs_per_object": 12,
         "distance": 0.1,

@@ -88,7 +88,13 @@ class ContactsConfig(Validated, section="contacts"):
     """Every parameter of the contacts stage; the defaults are params.yaml's default profile."""
 
     hand: str = param("dexforge_right", "Hand name (assets/hands/<name>) or hand.yaml path.")
-    modes: tuple[str, ...] = param(MODES, "Sampling modes to run.", choices=MODES)
+    modes: tuple[str, ...] = param(
+        ("push", "grasp"),
+        "Sampling modes to run. hold (DexCompose's retention grasps) is read only by held_states "
+        "with grasp_source contacts; the held-state libraries come from IK seeds and the "
+        "policies (held_policy), so it is off unless asked for.",
+        choices=MODES,
+    )
     push_samples: int = param(32, "Push-mode samples per object.", range=(0, 10_000_000))
     grasp_samples: int = param(32, "Grasp-mode samples per object.", range=(0, 10_000_000))
     hold_samples: int = param(
