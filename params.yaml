@@ -68,7 +68,7 @@ release:
 train:
   num_shards: 5               # = len(models): shard k trains models[k] (one DVC sub-stage each)
   seed: 0
-  models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact]
+  models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact]   # study/full add dexmove_no_force, dexmove_no_tactile (~150 CPU-s each)
   split:                      # the one object split (docs/experiments.md); every other object trains; scaled copies follow their base
     validation: [bowl]        # tuning: evaluate.split validation
     test: [brick, mouse, book_hardcover, keyboard, can_large, can_small]   # the paper's six categories; evaluated once per change
@@ -85,6 +85,11 @@ evaluate:
   num_shards: 1
   seed: 0
   split: validation           # train.split part evaluated: validation (tuning) | test (once per change)
+  # closed_loop: the paper's learned chain only (one contact-policy sample from a noisy observed
+  # cloud, TaFo-Net, DexMove-Policy); closed_loop+refine: the disclosed privileged variant
+  # (stages/evaluate/methods.py). study/full add no_desired_force, no_tactile (their models).
+  methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, oracle_placement, scripted]
+  cloud_noise: 0.002          # [m] Gaussian noise of the observed cloud (sampled on the visual mesh)
   episodes_per_cell: 12        # rollouts per (yaw bin, friction) cell and method (test split: 2 per object); the study profile runs 72
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
   distance_bins: [0.0, 0.15, 0.30, 0.45]   # goal distance bins [m] (the paper's); goals drawn where they overlap goal_distance
@@ -96,11 +101,11 @@ evaluate:
   time_per_meter: 0.0         # [s/m] ... plus this per metre of goal distance (study: 3 s + 20 s/m = 12 s at 45 cm)
   replan_every: 2
   temperature: 0.0            # DexMove sampler noise scale (0: deterministic, mode-seeking)
-  contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check
+  contact_candidates: 16      # closed_loop+refine: placements sampled; the best by a kinematic contact + push-direction check (learned methods: one sample)
   fit_pinch: true             # also refit each sample into a thumb-vs-fingers pinch of the surface (aimed along the goal)
   pinch_standoff: 0.003       # [m] the fitted pads' distance off the surface (the contacts stage's, which the demos start from)
   rim_clearance: 0.01         # [m] pinches with their pads this far below the object's top first
-  close_frames: 4             # DexMove's planners start after the demos' pinch closure (fingers 0.25 rad past the placement, wrist held); 0: the policy closes by itself
+  close_frames: 4             # closed_loop+refine only: a scripted pinch closure first (fingers 0.25 rad past the placement, wrist held); the learned methods close by themselves
   penetration_step: 0.0       # [m] rank placements by penetration in steps of this size first (0: off)
 primitives:
   skills: [GraspBall, PickStick, PickCan, PourMug, OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
@@ -119,9 +124,13 @@ profiles:
     # a training seed is `--set train.seed=N`
     contacts:
       hold_samples: 64          # held_states with grasp_source contacts needs max_attempts of them
+    train:
+      num_shards: 7
+      models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact, dexmove_no_force, dexmove_no_tactile]
     evaluate:
       # the closing tables: the test objects, the paper's 0-45 cm goals and time limit
       split: test
+      methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile, oracle_placement, scripted]
       episodes_per_cell: 72     # 12 per object per cell, 4 per (object, distance bin)
       goal_distance: [0.02, 0.45]
       max_time: 3.0
@@ -150,10 +159,12 @@ profiles:
     held_states: {max_attempts: 5120, chunk_size: 64}   # ~4096 states per skill at 80-92 % success
     release: {trials_per_mask: 64, chunk_size: 256}
     train:
+      num_shards: 7
+      models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact, dexmove_no_force, dexmove_no_tactile]
       history: 8
       future: 8
       threads: 16
       tafonet: {d_model: 128, n_heads: 8, spatial_dim: 64, spatial_heads: 4, spatial_layers: 2, fusion_layers: 4, steps: 200000, batch_size: 256, lr: 0.0003}
       dexmove: {d_model: 256, n_heads: 8, encoder_layers: 4, decoder_layers: 4, sampler_steps: 10, demo_max_time: 10.0, steps: 300000, batch_size: 256, lr: 0.0003}
       contact: {n_points: 1024, point_width: 256, d_model: 256, n_blocks: 4, steps: 200000, batch_size: 256, lr: 0.0003, expert_placements: 64}
-    evaluate: {split: test, episodes_per_cell: 30, goal_distance: [0.02, 0.45], max_time: 3.0, time_per_meter: 20.0, num_shards: 8}   # the paper: 30 rollouts per cell
+    evaluate: {methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile, oracle_placement, scripted], split: test, episodes_per_cell: 30, goal_distance: [0.02, 0.45], max_time: 3.0, time_per_meter: 20.0, num_shards: 8}   # the paper: 30 rollouts per cell

@@ -5,25 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.config import Validated, param
+from stages.evaluate.methods import DEFAULT_METHODS, METHODS
 from stages.relocation.harness import TaskSpec
 from stages.relocation.scripted import PINCH_SQUEEZE
 
 __all__ = ["METHODS", "EvaluateConfig"]
-
-METHODS = (
-    "closed_loop",
-    "open_loop",
-    "wrist_only",
-    "no_cross_finger",
-    "no_shear",
-    "heuristic_force",
-    "oracle_placement",
-    "scripted",
-)
-"""Methods of the grid: DexMove (TaFo-Net + DexMove-Policy), the baselines, the ablations,
-``oracle_placement`` (DexMove from the scripted expert's privileged placement: the share of the
-failures that is the contact-building policy's), and ``scripted``, a privileged scripted
-controller (the harness's feasibility reference)."""
 
 
 @dataclass(frozen=True)
@@ -40,7 +26,13 @@ class EvaluateConfig(Validated, section="evaluate"):
     seed: int = param(
         0, "Base seed; a task's goal comes from (seed, task index).", range=(0, 2**31 - 1)
     )
-    methods: tuple[str, ...] = param(METHODS, "Methods to evaluate.", choices=METHODS)
+    methods: tuple[str, ...] = param(
+        DEFAULT_METHODS,
+        "Methods to evaluate (stages.evaluate.methods: closed_loop is the paper's learned "
+        "chain, closed_loop+refine the disclosed privileged variant; no_desired_force and "
+        "no_tactile need their models in train.models).",
+        choices=METHODS,
+    )
     split: str = param(
         "validation",
         "Which objects of train.split to evaluate: validation (every tuning run) or test (once "
@@ -93,56 +85,68 @@ class EvaluateConfig(Validated, section="evaluate"):
         "mode-seeking sample; 1: the trained prior).",
         range=(0.0, 10.0),
     )
+    cloud_noise: float = param(
+        0.002,
+        "The learned placement's observed cloud: points sampled on the object's visual mesh, "
+        "each displaced by Gaussian noise of this std per coordinate [m] (never the collision "
+        "hulls' vertices).",
+        range=(0.0, 0.05),
+    )
     settle_time: float = param(0.1, "Hold time after placing the hand [s].", range=(0.0, 5.0))
     contact_candidates: int = param(
-        16, "Hand placements sampled by the contact policy; the best is used.", range=(1, 1024)
+        16,
+        "closed_loop+refine: hand placements sampled by the contact policy; the best is used (the "
+        "learned methods take one sample).",
+        range=(1, 1024),
     )
     penetration_limit: float = param(
         0.005,
-        "A placement may penetrate object or table, or one hand geom another, by at most [m].",
+        "closed_loop+refine: a placement may penetrate object or table, or one hand geom another, "
+        "by at most [m].",
         range=(0.0, 0.1),
     )
     penetration_step: float = param(
         0.0,
-        "Rank placements by penetration, rounded to steps of this size [m], before the number "
-        "of touching fingertips (0: touching fingertips first).",
+        "closed_loop+refine: rank placements by penetration, rounded to steps of this size [m], "
+        "before the number of touching fingertips (0: touching fingertips first).",
         range=(0.0, 0.1),
     )
     project_pads: bool = param(
         True,
-        "Post-process the contact policy's placements: project the pads meant to touch onto "
-        "the object's surface with the contacts IK (false: the sampled placements as they are).",
+        "closed_loop+refine: post-process the contact policy's placements: project the pads meant "
+        "to touch onto the object's surface with the contacts IK (false: the sampled placements as"
+        " they are).",
     )
     fit_pinch: bool = param(
         True,
-        "Post-process the contact policy's placements: also refit each into a thumb-versus-"
-        "fingers pinch of the object's surface (stages.relocation.pinch); pinches that can make "
-        "the goal's turn win the selection (false: pad projection only).",
+        "closed_loop+refine: post-process the contact policy's placements: also refit each into a "
+        "thumb-versus-fingers pinch of the object's surface (stages.relocation.pinch); pinches "
+        "that can make the goal's turn win the selection (false: pad projection only).",
     )
     pinch_standoff: float = param(
         0.003,
-        "Distance of the pinch fitter's pad targets outside the surface [m] (the squeeze "
-        "closes it).",
+        "closed_loop+refine: distance of the pinch fitter's pad targets outside the surface [m] "
+        "(the squeeze closes it).",
         range=(0.0, 0.02),
     )
     pinch_fingers: int = param(
         2,
-        "Fingers the pinch fitter puts on the far wall against the thumb (the sample's nearest "
-        "to the surface).",
+        "closed_loop+refine: fingers the pinch fitter puts on the far wall against the thumb (the "
+        "sample's nearest to the surface).",
         range=(1, 4),
     )
     rim_clearance: float = param(
         0.01,
-        "Pinch placements whose pinching pads are at least this far below the object's top "
-        "(its cloud's highest point) beat pinches nearer the rim, which push on the edge and "
-        "tip the object [m] (0: no such criterion).",
+        "closed_loop+refine: pinch placements whose pinching pads are at least this far below the "
+        "object's top (its cloud's highest point) beat pinches nearer the rim, which push on the "
+        "edge and tip the object [m] (0: no such criterion).",
         range=(0.0, 0.1),
     )
     close_frames: int = param(
         4,
-        "DexMove's planners (closed_loop, its ablations, oracle_placement) start after the "
-        "demonstrations' pinch closure: the fingers close close_squeeze past the placement "
-        "over this many frames, the wrist held (0: the policy closes by itself).",
+        "closed_loop+refine only: DexMove-Policy starts after the demonstrations' pinch "
+        "closure: the fingers close close_squeeze past the placement over this many frames, "
+        "the wrist held (0: the policy closes by itself, as every learned method does).",
         range=(0, 64),
     )
     close_squeeze: float = param(
@@ -158,8 +162,8 @@ class EvaluateConfig(Validated, section="evaluate"):
     )
     approach_travel: float = param(
         0.15,
-        "Guarded approach after placement: the hand slides toward the object until a fingertip "
-        "touches, at most this far [m] (0: use the sampled placement as is).",
+        "closed_loop+refine: guarded approach after placement: the hand slides toward the object "
+        "until a fingertip touches, at most this far [m] (0: use the sampled placement as is).",
         range=(0.0, 0.5),
     )
     heuristic_force: float = param(

@@ -1,69 +1,50 @@
-"""The evaluated methods: DexMove (TaFo-Net + DexMove-Policy), baselines and ablations.
+"""How the evaluated methods place the hand, and the scripted closure of the refined variant.
 
-Every method places the hand with the contact-building policy (best of ``contact_candidates``
-samples by a kinematic check: :func:`place_hand`) and then plans with its own planner
-(:func:`stages.relocation.planners.make_planner`); DexMove's planners that move the fingers
-(:data:`CLOSING_METHODS`) start after the demonstrations' pinch closure (:class:`CloseFirst`):
-
-- ``closed_loop``: TaFo-Net forecasts the desired finger forces from the live tactile history;
-  DexMove-Policy samples the next action chunk conditioned on them;
-- ``no_cross_finger`` / ``no_shear``: the same with the TaFo-Net ablation trained without
-  cross-finger attention / without the shear channels;
-- ``heuristic_force``: a constant desired force on every finger in contact instead of TaFo-Net;
-- ``wrist_only``: DexMove's wrist chunk, finger joints locked at the placement;
-- ``open_loop``: replay of the synthesized training trajectory whose goal (relative to its start)
-  is nearest to the task's, as offsets from the placed hand, without feedback;
-- ``oracle_placement``: ``closed_loop``'s planner from the scripted expert's privileged
-  placement instead of the contact-building policy's (a diagnostic, not a method: the gap to
-  ``closed_loop`` is the placement's share of the failures, the gap to ``scripted`` the
-  policy's).
+:data:`stages.evaluate.methods.SPECS` says which method uses which placement and planner.
+:func:`learned_placement` is the paper's contact-building step: one sample of the contact
+policy from the observed cloud and the goal, used as it is. :func:`place_hand` is the
+disclosed ``closed_loop+refine`` variant's privileged placement (best of several samples by
+MuJoCo checks against the true object, exact-mesh pad projection, pinch refit, approach), and
+:class:`CloseFirst` its scripted pinch closure before DexMove-Policy takes over.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
+from stages.evaluate.methods import required_models
 from stages.policies import ContactPolicy
 from stages.relocation.carry import CarryPlanner, wrist_turn_feasible
-from stages.relocation.harness import Chunk, EvaluationError, Planner, Simulation
+from stages.relocation.harness import Chunk, Planner, Simulation
 from stages.relocation.pinch import PinchFitter
 from stages.relocation.placement import PadProjector
-from stages.relocation.planners import METHOD_MODELS
 from stages.sim.scene import Scene
 
 __all__ = [
-    "CLOSING_METHODS",
     "CloseFirst",
     "PlacementSearch",
+    "learned_placement",
     "place_hand",
     "placement_rank",
     "required_models",
 ]
 
-CLOSING_METHODS = (
-    "closed_loop",
-    "no_cross_finger",
-    "no_shear",
-    "heuristic_force",
-    "oracle_placement",
-)
-"""The methods whose planner (DexMove-Policy, moving wrist and fingers) starts after the pinch
-closure (:class:`CloseFirst`). ``wrist_only`` keeps its fingers locked at the placement,
-``open_loop`` replays a synthesized push's own finger motion, ``scripted`` closes itself."""
 
-
-def required_models(methods: Sequence[str]) -> list[str]:
-    """Model names the methods need (the contact policy always)."""
-    out = ["contact"]
-    for m in methods:
-        if m not in METHOD_MODELS:
-            raise EvaluationError(f"unknown method {m!r}; valid methods: {list(METHOD_MODELS)}")
-        out += [x for x in METHOD_MODELS[m] if x not in out]
-    return out
+def learned_placement(
+    policy: ContactPolicy, points: np.ndarray, goal_rel: np.ndarray, generator: torch.Generator
+) -> np.ndarray:
+    """The contact-building policy's placement (wrist 6 + joints) for the observed cloud
+    ``points`` (table frame [m], (P, 3)) and the goal relative to the object's start
+    ``goal_rel`` (x, y [m], yaw [rad]): one sample, used as it is (no projection, refit,
+    ranking, approach or retreat).  # (6 + J,)"""
+    batch = {
+        "points": torch.as_tensor(np.asarray(points, np.float32)[None]),
+        "goal": torch.as_tensor(np.asarray(goal_rel, np.float32)[None]),
+    }
+    return policy.sample(batch, generator=generator).numpy().astype(np.float64)[0]
 
 
 class CloseFirst:

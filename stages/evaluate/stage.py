@@ -38,7 +38,7 @@ from pipeline.registry import (
 )
 from stages.datasets import EpisodeDataset
 from stages.decompose.reader import object_dirs
-from stages.evaluate import policies, tasks
+from stages.evaluate import methods, policies, tasks
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import (
     failure_breakdown,
@@ -47,6 +47,7 @@ from stages.evaluate.diagnose import (
     rollout_diagnostics,
     rollout_record,
 )
+from stages.evaluate.open_loop import OpenLoopPlan
 from stages.evaluate.report import aggregate, markdown_table, plot_rows, write_csv
 from stages.policies import load_model
 from stages.relocation import planners
@@ -60,7 +61,7 @@ from stages.sim.mcap.episode import write_episode_mcap
 from stages.sim.scene_config import scene_from_config
 from stages.sim.surface import object_points
 from stages.synthesize.reader import SynthesizeConfig, push_configs
-from stages.train.reader import grasp_configs, model_dirs, with_variants
+from stages.train.reader import grasp_configs, model_dirs, stream_rng, with_variants
 
 __all__ = ["Evaluate"]
 
@@ -107,6 +108,16 @@ def _points(object_xml: str, n_points: int, rest: tuple[float, ...], height: flo
     return object_points(Path(object_xml), n_points, np.asarray(rest), height)
 
 
+def _observed_cloud(
+    object_xml: str, n_points: int, rest: np.ndarray, height: float, cfg: EvaluateConfig, task: int
+) -> np.ndarray:
+    """Task ``task``'s observed cloud (:func:`~stages.evaluate.methods.observed_cloud`): the
+    same for every method of the task, drawn from the ``evaluate.cloud`` stream."""
+    visual = Path(object_xml).with_name("visual.obj")
+    rng = stream_rng(cfg.seed, "evaluate.cloud", task)
+    return methods.observed_cloud(visual, n_points, rest, height, cfg.cloud_noise, rng)
+
+
 @functools.lru_cache(maxsize=8)
 def _projector(sim: Simulation, object_xml: str) -> PadProjector:
     return PadProjector(sim.scene, object_xml)
@@ -145,7 +156,10 @@ class _Episode:
     models: dict[str, Any]  # model name -> loaded policy
     library: planners.Library
     mean_force: float  # mean contact force of the training pushes [N]
-    points: np.ndarray  # the object's cloud, table frame [m]  # (P, 3)
+    points: (
+        np.ndarray
+    )  # the collision hulls' vertex cloud (refined placement), table frame [m]  # (P, 3)
+    cloud: np.ndarray  # the observed cloud (learned placement), table frame [m]  # (P, 3)
     gen: torch.Generator  # the item's sampling generator (placement, then planner)
 
 
@@ -170,21 +184,24 @@ def _episode(item: tasks.Item, cfg: EvaluateConfig, up: Mapping) -> _Episode:
     goal = tasks.task_goal(cfg, start, item)
     task = Task(object_id, fric, b, goal, start)
     gen = tasks.task_generator(cfg, item)
-    points = _points(xml, models["contact"].config.n_points, tuple(rest), contacts_cfg.table.height)
+    n_points, height = models["contact"].config.n_points, contacts_cfg.table.height
+    points = _points(xml, n_points, tuple(rest), height)
+    cloud = _observed_cloud(xml, n_points, rest, height, cfg, item.task)
     return _Episode(
-        sim, xml, friction, synth_cfg.fps, task, models, library, mean_force, points, gen
+        sim, xml, friction, synth_cfg.fps, task, models, library, mean_force, points, cloud, gen
     )
 
 
-def _hand_and_planner(
+def _placement(
     method: str, ep: _Episode, cfg: EvaluateConfig, up: Mapping
 ) -> tuple[np.ndarray, Any]:
-    """The method's placement (wrist 6 + joints) and planner for the episode."""
+    """The method's placement (wrist 6 + joints) and, for an expert placement, the scripted
+    controller that comes with it (None otherwise)."""
     sim, xml, gen, models = ep.sim, ep.xml, ep.gen, ep.models
     start, goal = ep.task.start, ep.task.goal
-    goal_rel = goal_in_start_frame(start, goal)[0].astype(np.float32)
-    force_rule = cfg.heuristic_force or ep.mean_force
-    if method in ("scripted", "oracle_placement"):
+    offset = goal_offset(start, goal)[0].astype(np.float32)
+    kind = methods.spec(method).placement
+    if kind == "expert":
         dirs_c = tuple(up["contacts"].shard_dirs)
         hand, scripted, _ = scripted_controller(
             sim.scene,
@@ -195,40 +212,60 @@ def _hand_and_planner(
             ep.fps,
             cfg.replan_every,
         )
-    else:
-        hand = policies.place_hand(
-            models["contact"],
-            sim,
-            ep.points,
-            goal_offset(start, goal)[0].astype(np.float32),
-            policies.PlacementSearch(
-                cfg.contact_candidates,
-                cfg.penetration_limit,
-                cfg.approach_travel,
-                cfg.penetration_step,
-                cfg.rim_clearance,
-                _projector(sim, xml) if cfg.project_pads else None,
-                _fitter(sim, xml, cfg.pinch_standoff, cfg.pinch_fingers) if cfg.fit_pinch else None,
-            ),
-            gen,
-        )
-    if method == "scripted":
-        planner = scripted
-    else:  # a learned method's planner (oracle_placement: from the expert's placement)
-        planner = planners.make_planner(
-            method,
-            models,
-            ep.library,
-            goal_rel,
-            hand[6:],
-            force_rule,
-            gen,
-            cfg.command_history,
-            cfg.temperature,
-        )
-    if method in policies.CLOSING_METHODS and cfg.close_frames > 0:
+        return hand, scripted
+    if kind == "learned":
+        return policies.learned_placement(models["contact"], ep.cloud, offset, gen), None
+    search = policies.PlacementSearch(
+        cfg.contact_candidates,
+        cfg.penetration_limit,
+        cfg.approach_travel,
+        cfg.penetration_step,
+        cfg.rim_clearance,
+        _projector(sim, xml) if cfg.project_pads else None,
+        _fitter(sim, xml, cfg.pinch_standoff, cfg.pinch_fingers) if cfg.fit_pinch else None,
+    )
+    return policies.place_hand(models["contact"], sim, ep.points, offset, search, gen), None
+
+
+def _hand_and_planner(
+    method: str, ep: _Episode, cfg: EvaluateConfig, up: Mapping
+) -> tuple[np.ndarray, Any]:
+    """The method's placement (wrist 6 + joints) and planner for the episode
+    (:data:`stages.evaluate.methods.SPECS`)."""
+    spec = methods.spec(method)
+    hand, scripted = _placement(method, ep, cfg, up)
+    if spec.dexmove is None:
+        return hand, scripted
+    models = {**ep.models, "dexmove": ep.models[spec.dexmove]}
+    if spec.tafonet is not None:
+        models["tafonet"] = ep.models[spec.tafonet]
+        base = "wrist_only" if spec.lock_fingers else "closed_loop"
+    else:  # no TaFo-Net: the constant rule (ignored by a policy trained without forces)
+        base = "heuristic_force"
+    start, goal = ep.task.start, ep.task.goal
+    planner = planners.make_planner(
+        base,
+        models,
+        ep.library,
+        goal_in_start_frame(start, goal)[0].astype(np.float32),
+        hand[6:],
+        cfg.heuristic_force or ep.mean_force,
+        ep.gen,
+        cfg.command_history,
+        cfg.temperature,
+    )
+    if spec.open_loop:
+        limit = tasks.task_spec(cfg, start, goal).max_time
+        planner = OpenLoopPlan(planner, round(limit * ep.fps), cfg.replan_every)
+    if spec.scripted_closure and cfg.close_frames > 0:
         planner = policies.CloseFirst(
-            planner, sim.scene, hand, ep.fps, cfg.replan_every, cfg.close_squeeze, cfg.close_frames
+            planner,
+            ep.sim.scene,
+            hand,
+            ep.fps,
+            cfg.replan_every,
+            cfg.close_squeeze,
+            cfg.close_frames,
         )
     return hand, planner
 
@@ -247,7 +284,7 @@ class Evaluate(Stage):
         dirs = upstream["decompose"].shard_dirs
         evaluated = tasks.evaluated_objects(cfg, train_cfg.split, dirs, object_dirs(dirs))
         have = model_dirs(upstream["train"].shard_dirs)
-        need = [m for m in policies.required_models(cfg.methods) if m not in have]
+        need = [m for m in methods.required_models(cfg.methods) if m not in have]
         if need:
             raise EvaluationError(
                 f"the train artifact lacks model(s) {need} for methods {list(cfg.methods)}; "

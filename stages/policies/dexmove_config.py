@@ -26,6 +26,11 @@ class DexMoveConfig(DexMoveSettings, section="DexMoveConfig", error=PolicyConfig
     future: int = param(8, "Tf, frames per action chunk.", range=(1, None))
     ff_mult: int = param(2, "Feed-forward width as a multiple of d_model.", range=(1, None))
     use_desired_forces: bool = param(True, "Condition on TaFo-Net's desired forces.")
+    tactile_history: bool = param(
+        True,
+        "Condition on the measured contact flags and finger forces of the history (false: "
+        "they are zeroed, the policy sees no tactile measurement).",
+    )
     sampler: str = param("euler", "ODE sampler.", choices=flow.SAMPLERS)
     time_sampling: str = param(
         "uniform", "Flow-time distribution in training.", choices=flow.TIME_SAMPLINGS

@@ -30,6 +30,9 @@ def condition_features(
         batch = dict(batch)
         for key in ("joints", "wrist"):
             batch[key] = batch[key][:, -1:].expand_as(batch[key])
+    if not config.tactile_history:
+        batch = {**batch, "contacts": torch.zeros_like(batch["contacts"])}
+        batch["forces"] = torch.zeros_like(batch["forces"])
     if config.object_frame:
         return _object_frame_features(config, batch)
     pose = batch["object_pose"]

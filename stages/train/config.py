@@ -10,6 +10,8 @@ from stages.policies.settings import ContactSettings, DexMoveSettings, TaFoNetSe
 from stages.policies.training import TrainConfig
 
 __all__ = [
+    "DEFAULT_MODELS",
+    "DEXMOVE_VARIANTS",
     "MODELS",
     "ContactSection",
     "DexMoveSection",
@@ -18,8 +20,30 @@ __all__ = [
     "TrainStageConfig",
 ]
 
-MODELS = ("tafonet", "tafonet_no_cross", "tafonet_no_shear", "dexmove", "contact")
-"""Trainable model names: TaFo-Net, its two ablations, DexMove-Policy, the contact policy."""
+MODELS = (
+    "tafonet",
+    "tafonet_no_cross",
+    "tafonet_no_shear",
+    "dexmove",
+    "contact",
+    "dexmove_no_force",
+    "dexmove_no_tactile",
+)
+"""Trainable model names: TaFo-Net, its two ablations, DexMove-Policy, the contact policy, and
+DexMove-Policy's two ablations (trained on the same data with the same ``train.dexmove``
+section): without TaFo-Net's desired forces, and without any tactile input (no desired
+forces, the history's contact flags and forces zeroed)."""
+
+DEFAULT_MODELS = MODELS[:5]
+"""The models of the default profile (the DexMove ablations cost a DexMove training each:
+params.yaml's study and full profiles add them)."""
+
+DEXMOVE_VARIANTS = {
+    "dexmove": {"use_desired_forces": True, "tactile_history": True},
+    "dexmove_no_force": {"use_desired_forces": False, "tactile_history": True},
+    "dexmove_no_tactile": {"use_desired_forces": False, "tactile_history": False},
+}
+"""DexMove-Policy's model names and the inputs each conditions on."""
 
 
 @dataclass(frozen=True)
@@ -178,14 +202,19 @@ class TrainStageConfig(Validated, section="train"):
     """
 
     num_shards: int = param(
-        len(MODELS),
+        len(DEFAULT_MODELS),
         "Shards over the models (len(models): one model per shard).",
         range=(1, len(MODELS)),
     )
     seed: int = param(
         0, "Seed of initialization, batch sampling and flow noise.", range=(0, 2**31 - 1)
     )
-    models: tuple[str, ...] = param(MODELS, "Models to train.", choices=MODELS)
+    models: tuple[str, ...] = param(
+        DEFAULT_MODELS,
+        "Models to train (dexmove_no_force, dexmove_no_tactile: DexMove-Policy trained without "
+        "desired forces / without tactile input, for evaluate's no_desired_force / no_tactile).",
+        choices=MODELS,
+    )
     split: SplitSection = param(
         SplitSection(), "Object split: validation and test objects (the rest trains)."
     )

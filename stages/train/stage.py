@@ -54,7 +54,7 @@ from stages.policies.training import lr_at
 from stages.sim.hand_spec import load_hand_spec
 from stages.sim.scene_config import scene_from_config
 from stages.train import dagger, data, demos
-from stages.train.config import MODELS, TrainStageConfig
+from stages.train.config import DEXMOVE_VARIANTS, MODELS, TrainStageConfig
 from stages.train.expert import expert_placements
 from stages.train.reader import object_split, with_variants
 
@@ -100,7 +100,7 @@ def build_model(
             init_seed=cfg.seed,
         )
         return TaFoNet(config, spec.pad.marker_positions()[:, :2])
-    if name == "dexmove":
+    if name in DEXMOVE_VARIANTS:
         s = cfg.dexmove
         return DexMovePolicy(
             DexMoveConfig(
@@ -119,6 +119,7 @@ def build_model(
                 hand_history=s.hand_history,
                 wrist_origin=tuple(float(x) for x in wrist_origin),
                 history_noise=s.history_noise,
+                **DEXMOVE_VARIANTS[name],
             )
         )
     if name == "contact":
@@ -140,7 +141,8 @@ def build_model(
 
 def train_config(name: str, cfg: TrainStageConfig) -> TrainConfig:
     """The training-loop parameters of model ``name``."""
-    s = cfg.contact if name == "contact" else cfg.dexmove if name == "dexmove" else cfg.tafonet
+    dexmove = name in DEXMOVE_VARIANTS
+    s = cfg.contact if name == "contact" else cfg.dexmove if dexmove else cfg.tafonet
     return TrainConfig(
         steps=s.steps,
         batch_size=s.batch_size,
@@ -206,11 +208,12 @@ def model_arrays(
     seq = data.load_sequences(
         upstream["synthesize"].shard_dirs, cfg.heldout_objects, cfg.history, cfg.future
     )
-    with_demos = cfg.dexmove.demos_per_object and (name == "dexmove" or cfg.tafonet.demos)
+    dexmove = name in DEXMOVE_VARIANTS
+    with_demos = cfg.dexmove.demos_per_object and (dexmove or cfg.tafonet.demos)
     if with_demos:
         demo = demos.dexmove_demos(cfg, upstream, cache_dir)
         seq = demos.merge_demos(seq, demo, cfg.history, cfg.future)
-    if name == "dexmove":
+    if dexmove:
         arr = data.dexmove_arrays(seq, cfg.history)
         if cfg.dexmove.rotations > 1:
             arr = data.with_rotations(arr, cfg.dexmove.rotations, scene_wrist_origin(upstream))
@@ -229,7 +232,7 @@ def _resume_key(
     # them) is part of its key, and the rest of DexMove's section (its network, its steps) not.
     if name == "contact":
         section: Any = config_to_dict(cfg.contact)
-    elif name == "dexmove":  # the DAgger round keys its own files (:func:`dagger.dagger_round`)
+    elif name in DEXMOVE_VARIANTS:  # the DAgger round keys its own files (:func:`dagger.dagger_round`)
         mine = {
             k: v for k, v in config_to_dict(cfg.dexmove).items() if k not in dagger.DAGGER_PARAMS
         }
@@ -290,7 +293,7 @@ def train_model(
     resumed_step = trainer.step if resumed else 0
     result = trainer.run()
     losses, steps, extra = list(result.losses), int(result.step), {}
-    if name == "dexmove" and cfg.dexmove.dagger_per_object:
+    if name in DEXMOVE_VARIANTS and cfg.dexmove.dagger_per_object:
         hand_pos = scene_wrist_origin(upstream)
         arrays, more, extra = dagger.dagger_round(model, arrays, cfg, upstream, tc, root, hand_pos)  # type: ignore[arg-type]
         losses, steps = losses + list(more.losses), steps + int(more.step)

@@ -27,6 +27,7 @@ STREAMS = (
     "dagger.sample",  # ... the policy's sampler noise
     "evaluate.goal",  # evaluation: the goal of task k (the same for every method)
     "evaluate.sample",  # ... the placement and planner sampling of task k
+    "evaluate.cloud",  # ... the observed point cloud of task k (learned placement)
 )
 """Every stream name (a new purpose gets a new name here, never a seed offset)."""
 

@@ -99,3 +99,79 @@ def test_oracle_placement_is_the_scripted_placement_with_dexmoves_planner(traine
         by[("oracle_placement", *c)]["wrist_speed"] != by[("scripted", *c)]["wrist_speed"]
         for c in cells
     )
+
+
+def test_each_method_runs_on_its_named_models_and_the_learned_ones_on_no_privileged_helper(
+    trained, monkeypatch
+):
+    """Spies on the privileged helpers (MuJoCo-ranked candidates, exact-mesh projection,
+    pinch refit, retreat, approach, the scripted closure, the expert placement) and on the
+    planners' models: a learned row calls none of the helpers and plans with the models its
+    name says; closed_loop+refine calls them."""
+    from stages.evaluate import methods, policies
+    from stages.evaluate import stage as evaluate_stage
+    from stages.relocation import harness, planners
+    from stages.relocation.pinch import PinchFitter
+    from stages.relocation.placement import PadProjector
+
+    calls: dict[str, int] = {}
+    built: list[tuple[str, object]] = []
+
+    def spy(name, fn):
+        def wrapped(*a, **k):
+            calls[name] = calls.get(name, 0) + 1
+            return fn(*a, **k)
+
+        return wrapped
+
+    monkeypatch.setattr(policies, "place_hand", spy("place_hand", policies.place_hand))
+    monkeypatch.setattr(policies, "CloseFirst", spy("CloseFirst", policies.CloseFirst))
+    monkeypatch.setattr(
+        evaluate_stage, "scripted_controller", spy("expert", evaluate_stage.scripted_controller)
+    )
+    for cls, attr in (
+        (PadProjector, "project"),
+        (PinchFitter, "fit"),
+        (harness.Simulation, "retreat"),
+        (harness.Simulation, "approach"),
+    ):
+        monkeypatch.setattr(cls, attr, spy(attr, getattr(cls, attr)))
+    monkeypatch.setattr(policies, "_score", spy("rank", policies._score))
+    make = planners.make_planner
+
+    def make_spy(method, models, *a, **k):
+        planner = make(method, models, *a, **k)
+        built.append((method, planner))
+        return planner
+
+    monkeypatch.setattr(planners, "make_planner", make_spy)
+    from stages.policies import load_model
+    from stages.train.reader import model_dirs
+
+    loaded = {n: load_model(p) for n, p in model_dirs(
+        sorted((trained / "train").glob("shard-*"))).items()}
+    cfg = {**EVAL, "yaw_bins": [0.0, 30.0], "mcap_methods": [], "max_time": 0.1}
+    for method in methods.METHODS:
+        calls.clear()
+        built.clear()
+        run("evaluate", trained, sections(evaluate={**cfg, "methods": [method]}))
+        spec = methods.spec(method)
+        privileged = {k: v for k, v in calls.items() if k != "expert"}
+        if spec.placement == "learned":
+            assert not calls, (method, calls)
+        elif spec.placement == "refined":
+            assert calls["place_hand"] == 2 and calls["CloseFirst"] == 2, calls
+            assert privileged["project"] and privileged["fit"] and privileged["rank"]
+        else:
+            assert calls["expert"] == 2 and "place_hand" not in calls, (method, calls)
+        if spec.dexmove is None:
+            assert not built
+            continue
+        assert len(built) == 2
+        for _, planner in built:
+            inner = planner
+            dex = inner.dexmove
+            assert dex.config == loaded[spec.dexmove].config, method
+            want_taf = loaded[spec.tafonet].config if spec.tafonet else None
+            assert (inner.tafonet.config if inner.tafonet else None) == want_taf, method
+            assert (inner.lock is not None) == spec.lock_fingers, method

@@ -30,9 +30,12 @@ def test_sections_and_network_configs_derive_from_the_same_settings():
         assert set(TINY[name]) == {f.name for f in dataclasses.fields(settings)}
 
 
-@pytest.mark.parametrize("model", ["tafonet", "tafonet_no_shear", "dexmove", "contact"])
+@pytest.mark.parametrize(
+    "model",
+    ["tafonet", "tafonet_no_shear", "dexmove", "dexmove_no_force", "dexmove_no_tactile", "contact"],
+)
 def test_build_model_hands_every_shared_setting_to_the_network(model):
-    section = "tafonet" if model.startswith("tafonet") else model
+    section = "tafonet" if model.startswith("tafonet") else model.split("_no_")[0]
     cfg = build_config(TrainStageConfig, {section: TINY[section]}, "train")
     net = build_model(model, cfg, "dexforge_right")
     for key, value in TINY[section].items():
