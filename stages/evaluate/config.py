@@ -92,6 +92,12 @@ class EvaluateConfig(Validated, section="evaluate"):
         "hulls' vertices).",
         range=(0.0, 0.05),
     )
+    contact_temperature: float = param(
+        1.0,
+        "The learned placement's sampler noise scale of the contact-building policy (1: its "
+        "trained prior; 0: the flow's deterministic sample from the prior's mean).",
+        range=(0.0, 10.0),
+    )
     settle_time: float = param(0.1, "Hold time after placing the hand [s].", range=(0.0, 5.0))
     contact_candidates: int = param(
         16,

@@ -34,17 +34,22 @@ __all__ = [
 
 
 def learned_placement(
-    policy: ContactPolicy, points: np.ndarray, goal_rel: np.ndarray, generator: torch.Generator
+    policy: ContactPolicy,
+    points: np.ndarray,
+    goal_rel: np.ndarray,
+    generator: torch.Generator,
+    temperature: float = 1.0,
 ) -> np.ndarray:
     """The contact-building policy's placement (wrist 6 + joints) for the observed cloud
     ``points`` (table frame [m], (P, 3)) and the goal relative to the object's start
     ``goal_rel`` (x, y [m], yaw [rad]): one sample, used as it is (no projection, refit,
-    ranking, approach or retreat).  # (6 + J,)"""
+    ranking, approach or retreat); ``temperature`` scales the sampler's noise.  # (6 + J,)"""
     batch = {
         "points": torch.as_tensor(np.asarray(points, np.float32)[None]),
         "goal": torch.as_tensor(np.asarray(goal_rel, np.float32)[None]),
     }
-    return policy.sample(batch, generator=generator).numpy().astype(np.float64)[0]
+    hand = policy.sample(batch, generator=generator, temperature=temperature)
+    return hand.numpy().astype(np.float64)[0]
 
 
 class CloseFirst:

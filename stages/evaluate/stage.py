@@ -214,7 +214,10 @@ def _placement(
         )
         return hand, scripted
     if kind == "learned":
-        return policies.learned_placement(models["contact"], ep.cloud, offset, gen), None
+        hand = policies.learned_placement(
+            models["contact"], ep.cloud, offset, gen, cfg.contact_temperature
+        )
+        return hand, None
     search = policies.PlacementSearch(
         cfg.contact_candidates,
         cfg.penetration_limit,

@@ -158,6 +158,7 @@ class ContactPolicy(PolicyModel):
         steps: int | None = None,
         method: str | None = None,
         generator: torch.Generator | None = None,
+        temperature: float = 1.0,
     ) -> torch.Tensor:
         """Sample initial hand configurations (wrist pose, finger joints).  # (B, 6 + n_joints)
 
@@ -166,10 +167,13 @@ class ContactPolicy(PolicyModel):
             steps: sampler steps K (default ``config.sampler_steps``).
             method: ``"euler"`` or ``"heun"`` (default ``config.sampler``).
             generator: source of the initial noise.
+            temperature: scale of the initial noise (0: the flow's deterministic sample from
+                the prior's mean).
         """
         c = self.config
         cond = self.encode(batch)
-        x0 = torch.randn((cond.shape[0], c.hand_dim), generator=generator)
+        require(temperature >= 0.0, "temperature", temperature, "a value >= 0")
+        x0 = temperature * torch.randn((cond.shape[0], c.hand_dim), generator=generator)
         x1 = flow.sample_flow(
             lambda x, t: self.velocity(x, t, cond),
             x0,

@@ -98,6 +98,18 @@ class DexMoveSection(DexMoveSettings, section="train.dexmove"):
         "sample: DexMove-Policy then learns to carry from every one of them).",
         choices=("best", "each"),
     )
+    opening_frames: int = param(
+        4,
+        "Frames at the start of each demonstration whose windows count opening_weight times "
+        "(the pinch closure: stages/train/opening.py).",
+        range=(0, 10_000),
+    )
+    opening_weight: int = param(
+        1,
+        "How often a demonstration's opening window counts in DexMove-Policy's training (1: "
+        "as every other window; the learned chain closes the fingers itself).",
+        range=(1, 1000),
+    )
     dagger_per_object: int = param(
         0,
         "DAgger round (stages/train/dagger.py): rollouts per pinchable training object of the "

@@ -56,6 +56,7 @@ from stages.sim.scene_config import scene_from_config
 from stages.train import dagger, data, demos
 from stages.train.config import DEXMOVE_VARIANTS, MODELS, TrainStageConfig
 from stages.train.expert import expert_placements
+from stages.train.opening import weight_openings
 from stages.train.reader import object_split, with_variants
 
 __all__ = [
@@ -213,6 +214,9 @@ def model_arrays(
     if with_demos:
         demo = demos.dexmove_demos(cfg, upstream, cache_dir)
         seq = demos.merge_demos(seq, demo, cfg.history, cfg.future)
+        if dexmove:
+            d = cfg.dexmove
+            seq = weight_openings(seq, demo.lengths, cfg.history, d.opening_frames, d.opening_weight)
     if dexmove:
         arr = data.dexmove_arrays(seq, cfg.history)
         if cfg.dexmove.rotations > 1:
@@ -232,7 +236,9 @@ def _resume_key(
     # them) is part of its key, and the rest of DexMove's section (its network, its steps) not.
     if name == "contact":
         section: Any = config_to_dict(cfg.contact)
-    elif name in DEXMOVE_VARIANTS:  # the DAgger round keys its own files (:func:`dagger.dagger_round`)
+    elif (
+        name in DEXMOVE_VARIANTS
+    ):  # the DAgger round keys its own files (:func:`dagger.dagger_round`)
         mine = {
             k: v for k, v in config_to_dict(cfg.dexmove).items() if k not in dagger.DAGGER_PARAMS
         }
