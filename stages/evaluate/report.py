@@ -204,9 +204,14 @@ def _grid(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     return lines + ["| " + " | ".join(r) + " |" for r in rows]
 
 
-def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
+def markdown_table(
+    metrics: Mapping[str, Any],
+    edges: Sequence[float],
+    notes: Mapping[str, str] | None = None,
+) -> str:
     """The paper's tables: success [%] per yaw bin x friction (with the average, its interval,
-    time, tilt and plan latency), completion time per goal-distance bin, success per object."""
+    time, tilt and plan latency), completion time per goal-distance bin, success per object;
+    ``notes`` (method -> its placement and planner in words) are listed under the first."""
     cols = [f"{bin_label(edges, b)}/{f}" for b in range(len(edges) - 1) for f in FRICTIONS]
     head = [
         "Method",
@@ -246,6 +251,9 @@ def markdown_table(metrics: Mapping[str, Any], edges: Sequence[float]) -> str:
         " the method's rollouts (sampling noise only, not the training seed's: see"
         " benchmarks/evaluate_seeds.py for the spread over training seeds)."
     )
+    if notes:
+        lines += ["", "Methods (the headline row is closed_loop, the learned chain only):", ""]
+        lines += [f"- `{m}`: {notes[m]}" for m in metrics["methods"] if m in notes]
     methods = metrics["methods"]
     first = next(iter(methods.values()), {})
     dist = list(first.get("distance", {}))

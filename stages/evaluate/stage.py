@@ -346,7 +346,8 @@ class Evaluate(Stage):
         timed = [{**r, "plan_ms": p} for r, p in zip(records, plan_ms, strict=True)]
         timed_metrics = aggregate(timed, cfg.methods, cfg.yaw_bins, cfg.distance_bins)
         table = {**metrics, **timed_metrics}  # a timing file
-        (out / "table.md").write_text(markdown_table(table, cfg.yaw_bins))
+        notes = methods.method_notes(cfg.methods)
+        (out / "table.md").write_text(markdown_table(table, cfg.yaw_bins, notes))
         (out / "plots").mkdir(exist_ok=True)
         write_csv(out / "plots" / "success.csv", plot_rows(metrics))
         flat = [{k: v for k, v in r.items() if k not in ("plan_ms", "goal")} for r in records]

@@ -216,7 +216,9 @@ def model_arrays(
         seq = demos.merge_demos(seq, demo, cfg.history, cfg.future)
         if dexmove:
             d = cfg.dexmove
-            seq = weight_openings(seq, demo.lengths, cfg.history, d.opening_frames, d.opening_weight)
+            seq = weight_openings(
+                seq, demo.lengths, cfg.history, d.opening_frames, d.opening_weight
+            )
     if dexmove:
         arr = data.dexmove_arrays(seq, cfg.history)
         if cfg.dexmove.rotations > 1:

@@ -154,3 +154,19 @@ def test_seed_spread_needs_three_seeds_of_one_grid_and_reports_mean_and_sd():
     other = run(0.5)._replace(split="validation")
     with pytest.raises(ValueError, match="differ in methods, bins or split"):
         seed_spread({**runs, "s3": other})
+
+
+def test_the_table_discloses_each_rows_placement_and_names_the_learned_headline():
+    from stages.evaluate.methods import method_notes
+    from stages.evaluate.report import markdown_table
+
+    recs = _records("closed_loop", 0.5, 0.5) + _records("closed_loop+refine", 0.9, 0.9)
+    metrics = aggregate(recs, ["closed_loop", "closed_loop+refine"], (0.0, 30.0))
+    table = markdown_table(
+        metrics, (0.0, 30.0), method_notes(["closed_loop", "closed_loop+refine"])
+    )
+    assert "- `closed_loop`: learned placement; the paper's chain" in table
+    assert "- `closed_loop+refine`: refined placement; disclosed variant, not the headline" in table
+    assert "the headline row is closed_loop" in table
+    # the targets are the learned chain's, never the refined variant's
+    assert metrics["targets"]["closed_loop_at_least_80pct"] is False

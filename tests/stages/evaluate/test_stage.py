@@ -5,7 +5,8 @@ import json
 import pytest
 
 from tests.stages.sim.mcap.checks import check_episode
-from tests.stages.train.upstream import run, sections
+from tests.stages.train.upstream import evaluate_sections as sections
+from tests.stages.train.upstream import run
 
 pytestmark = pytest.mark.slow
 
@@ -61,7 +62,7 @@ def test_unknown_method_and_missing_model_are_clear_errors(trained):
 
 
 def test_split_picks_the_validation_or_the_test_objects_and_the_tables_say_which(trained):
-    from tests.stages.train.upstream import sections as secs
+    from tests.stages.train.upstream import evaluate_sections as secs
 
     split = secs()["train"]["split"]
     with pytest.raises(Exception, match="train.split.validation is empty"):

@@ -70,3 +70,12 @@ def build_upstream(data: Path) -> Path:
     for stage in ("decompose", "contacts", "synthesize"):
         run(stage, data, SECTIONS)
     return data
+
+
+def evaluate_sections(**over):
+    """:func:`sections` of the evaluate tests: their train artifact holds every model (the
+    DexMove ablations too), so the evaluate runs name the same train params."""
+    from stages.train.config import MODELS
+
+    train = {"models": list(MODELS), **over.pop("train", {})}
+    return sections(train=train, **over)
