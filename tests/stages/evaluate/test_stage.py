@@ -110,7 +110,7 @@ def test_each_method_runs_on_its_named_models_and_the_learned_ones_on_no_privile
     planners' models: a learned row calls none of the helpers and plans with the models its
     name says; closed_loop+refine calls them."""
     from stages.evaluate import methods, policies
-    from stages.evaluate import stage as evaluate_stage
+    from stages.evaluate import episode as evaluate_stage
     from stages.relocation import harness, planners
     from stages.relocation.pinch import PinchFitter
     from stages.relocation.placement import PadProjector
