@@ -26,7 +26,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
+import trimesh
 
 from stages.relocation.harness import EvaluationError
 
@@ -171,9 +173,6 @@ def observed_cloud(
     collision hulls' vertices the privileged steps use, each displaced by isotropic Gaussian
     noise of ``noise`` [m] per coordinate (a depth camera's), from ``rng``.
     """
-    import mujoco
-    import trimesh
-
     mesh = trimesh.load(str(visual_obj), force="mesh", process=False)
     if len(mesh.faces) == 0 or mesh.area <= 0:
         raise EvaluationError(f"visual mesh {str(visual_obj)!r} has no surface to sample")

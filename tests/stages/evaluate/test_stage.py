@@ -109,8 +109,8 @@ def test_each_method_runs_on_its_named_models_and_the_learned_ones_on_no_privile
     pinch refit, retreat, approach, the scripted closure, the expert placement) and on the
     planners' models: a learned row calls none of the helpers and plans with the models its
     name says; closed_loop+refine calls them."""
+    from stages.evaluate import episode as episode_mod
     from stages.evaluate import methods, policies
-    from stages.evaluate import episode as evaluate_stage
     from stages.relocation import harness, planners
     from stages.relocation.pinch import PinchFitter
     from stages.relocation.placement import PadProjector
@@ -128,7 +128,7 @@ def test_each_method_runs_on_its_named_models_and_the_learned_ones_on_no_privile
     monkeypatch.setattr(policies, "place_hand", spy("place_hand", policies.place_hand))
     monkeypatch.setattr(policies, "CloseFirst", spy("CloseFirst", policies.CloseFirst))
     monkeypatch.setattr(
-        evaluate_stage, "scripted_controller", spy("expert", evaluate_stage.scripted_controller)
+        episode_mod, "scripted_controller", spy("expert", episode_mod.scripted_controller)
     )
     for cls, attr in (
         (PadProjector, "project"),
