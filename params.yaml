@@ -78,7 +78,7 @@ train:
   checkpoint_every: 100
   log_every: 10
   tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 600, batch_size: 32, lr: 0.001, demos: true}   # demos: also DexMove's scripted demonstrations (the pinch forces it must forecast)
-  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, demo_grasps: best, demo_fitted_every: 2, dagger_per_object: 0, history_noise: 0.01, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects
+  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, demo_grasps: best, demo_fitted_every: 2, opening_weight: 4, dagger_per_object: 0, history_noise: 0.01, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects; opening_weight: their closure windows count 4x (docs/experiments.md)
   contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8, expert_placements: 8, expert_grasps: best, anchor: top}   # expert placements: the scripted expert's pinches (its own choice of grasp config, as DexMove's demos start from) replace the pushes of objects that have one; anchor top: wrist relative to the cloud's top
 
 evaluate:

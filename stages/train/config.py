@@ -105,9 +105,10 @@ class DexMoveSection(DexMoveSettings, section="train.dexmove"):
         range=(0, 10_000),
     )
     opening_weight: int = param(
-        1,
+        4,
         "How often a demonstration's opening window counts in DexMove-Policy's training (1: "
-        "as every other window; the learned chain closes the fingers itself).",
+        "as every other window; the learned chain closes the fingers itself: "
+        "docs/experiments.md).",
         range=(1, 1000),
     )
     dagger_per_object: int = param(
