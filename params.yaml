@@ -73,21 +73,26 @@ release:
 train:
   num_shards: 5               # = len(models): shard k trains models[k] (one DVC sub-stage each)
   seed: 0
-  models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact]
+  models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact]   # study/full add dexmove_no_force, dexmove_no_tactile (~150 CPU-s each)
   history: 4
   future: 4
   threads: 1
   checkpoint_every: 100
   log_every: 10
   tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 600, batch_size: 32, lr: 0.001, demos: true}   # demos: also DexMove's scripted demonstrations (the pinch forces it must forecast)
-  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 256, demo_grasps: best, demo_fitted_every: 2, dagger_per_object: 0, history_noise: 0.01, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects
+  dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 128, demo_grasps: best, demo_fitted_every: 2, opening_weight: 4, dagger_per_object: 0, history_noise: 0.01, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects; opening_weight: their closure windows count 4x (docs/experiments.md)
   contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8, expert_placements: 8, expert_grasps: best, anchor: top}   # expert placements: the scripted expert's pinches (its own choice of grasp config, as DexMove's demos start from) replace the pushes of objects that have one; anchor top: wrist relative to the cloud's top
 
 evaluate:
   num_shards: 1
   seed: 0
   split: validation           # decompose.split part evaluated: validation (tuning) | test (once per change)
-  episodes_per_cell: 12        # rollouts per (yaw bin, friction) cell and method (test split: 2 per object); the study profile runs 72
+  # closed_loop: the paper's learned chain only (one contact-policy sample from a noisy observed
+  # cloud, TaFo-Net, DexMove-Policy); closed_loop+refine: the disclosed privileged variant
+  # (stages/evaluate/methods.py). study/full add no_desired_force, no_tactile (their models).
+  methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, oracle_placement, scripted]
+  cloud_noise: 0.002          # [m] Gaussian noise of the observed cloud (sampled on the visual mesh)
+  episodes_per_cell: 8         # rollouts per (yaw bin, friction) cell and method (64 per method; the time budget); the study profile runs 72
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
   distance_bins: [0.0, 0.15, 0.30, 0.45]   # goal distance bins [m] (the paper's); goals drawn where they overlap goal_distance
   friction_unseen: 0.4        # friction B (A is the contacts/synthesize table friction)
@@ -98,11 +103,11 @@ evaluate:
   time_per_meter: 0.0         # [s/m] ... plus this per metre of goal distance (study: 3 s + 20 s/m = 12 s at 45 cm)
   replan_every: 2
   temperature: 0.0            # DexMove sampler noise scale (0: deterministic, mode-seeking)
-  contact_candidates: 16      # placements sampled; the best by a kinematic contact + push-direction check
+  contact_candidates: 16      # closed_loop+refine: placements sampled; the best by a kinematic contact + push-direction check (learned methods: one sample)
   fit_pinch: true             # also refit each sample into a thumb-vs-fingers pinch of the surface (aimed along the goal)
   pinch_standoff: 0.003       # [m] the fitted pads' distance off the surface (the contacts stage's, which the demos start from)
   rim_clearance: 0.01         # [m] pinches with their pads this far below the object's top first
-  close_frames: 4             # DexMove's planners start after the demos' pinch closure (fingers 0.25 rad past the placement, wrist held); 0: the policy closes by itself
+  close_frames: 4             # closed_loop+refine only: a scripted pinch closure first (fingers 0.25 rad past the placement, wrist held); the learned methods close by themselves
   penetration_step: 0.0       # [m] rank placements by penetration in steps of this size first (0: off)
 primitives:
   skills: [GraspBall, PickStick, PickCan, PourMug, OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
@@ -127,9 +132,14 @@ profiles:
   study:
     # the seed studies' scale (docs/experiments.md): 72 rollouts per cell, 432 per method;
     # a training seed is `--set train.seed=N`
+    train:
+      num_shards: 7
+      models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact, dexmove_no_force, dexmove_no_tactile]
+      dexmove: {demos_per_object: 256}   # the default's 128 is for its time budget
     evaluate:
       # the closing tables: the test objects, the paper's 0-45 cm goals and time limit
       split: test
+      methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile, oracle_placement, scripted]
       episodes_per_cell: 72     # 12 per object per cell, 4 per (object, distance bin)
       goal_distance: [0.02, 0.45]
       max_time: 3.0
@@ -160,10 +170,12 @@ profiles:
     held_policy: {attempts: 5120, chunk_size: 64, recheck: true}   # as held_states' full max_attempts
     release: {trials_per_mask: 64, chunk_size: 256}
     train:
+      num_shards: 7
+      models: [tafonet, tafonet_no_cross, tafonet_no_shear, dexmove, contact, dexmove_no_force, dexmove_no_tactile]
       history: 8
       future: 8
       threads: 16
       tafonet: {d_model: 128, n_heads: 8, spatial_dim: 64, spatial_heads: 4, spatial_layers: 2, fusion_layers: 4, steps: 200000, batch_size: 256, lr: 0.0003}
-      dexmove: {d_model: 256, n_heads: 8, encoder_layers: 4, decoder_layers: 4, sampler_steps: 10, demo_max_time: 10.0, steps: 300000, batch_size: 256, lr: 0.0003}
+      dexmove: {d_model: 256, n_heads: 8, encoder_layers: 4, decoder_layers: 4, sampler_steps: 10, demo_max_time: 10.0, demos_per_object: 256, steps: 300000, batch_size: 256, lr: 0.0003}
       contact: {n_points: 1024, point_width: 256, d_model: 256, n_blocks: 4, steps: 200000, batch_size: 256, lr: 0.0003, expert_placements: 64}
-    evaluate: {split: test, episodes_per_cell: 30, goal_distance: [0.02, 0.45], max_time: 3.0, time_per_meter: 20.0, num_shards: 8}   # the paper: 30 rollouts per cell
+    evaluate: {methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile, oracle_placement, scripted], split: test, episodes_per_cell: 30, goal_distance: [0.02, 0.45], max_time: 3.0, time_per_meter: 20.0, num_shards: 8}   # the paper: 30 rollouts per cell

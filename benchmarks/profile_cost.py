@@ -45,9 +45,21 @@ from pipeline.registry import load_stage_package  # noqa: E402
 from pipeline.runner import RunSpec, run_stage  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-STAGES = ("decompose", "contacts", "synthesize", "held_states", "release", "train", "evaluate")
+STAGES = (
+    "decompose",
+    "contacts",
+    "synthesize",
+    "held_states",
+    "primitives",
+    "held_policy",
+    "release",
+    "train",
+    "evaluate",
+)
 OBJECTS = ["can_small", "can_large", "ball"]  # can_large, ball: the held-out objects (split)
 MASKS = 32  # release: every finger mask
+DEMOS_UNITS = 4 + 2  # primitives: a skill's demonstrations + its expert's evaluation episodes
+EVAL_UNITS = 2  # primitives: a skill's policy evaluation episodes
 FRICTIONS = 2  # evaluate: friction A and B
 
 # counts only: every other key keeps the profile's value
@@ -68,7 +80,24 @@ TINY = {
     },
     "synthesize": {"configs_per_object": 4, "num_shards": 1, "mcap_episodes": 0},
     "held_states": {"skills": ["GraspBall"], "max_attempts": 8, "chunk_size": 8},
-    "release": {"skills": ["GraspBall"], "trials_per_mask": 1, "chunk_size": 32},
+    # a Task-A and a Task-B skill; the policy's steps are set per run (two runs, as train's)
+    "primitives": {
+        "skills": ["GraspBall", "PushButton"],
+        "num_shards": 1,
+        "demos": 4,
+        "eval_episodes": 2,
+        "mcap_samples": 0,
+    },
+    # rollouts of the tiny (barely trained) policy: most run to the time limit, an upper
+    # bound of a real policy's attempt, which stops once the hold has lasted
+    "held_policy": {"skills": ["GraspBall"], "attempts": 4, "chunk_size": 4},
+    # the IK library: the tiny policy holds too few states; a trial costs the same on either
+    "release": {
+        "skills": ["GraspBall"],
+        "trials_per_mask": 1,
+        "chunk_size": 32,
+        "held_source": "ik",
+    },
     "train": {
         "num_shards": 1,
         "threads": 1,
@@ -82,7 +111,9 @@ COUNT_KEYS = {
     "contacts": {"push_samples", "grasp_samples", "hold_samples", "chunk_size", "num_shards"},
     "synthesize": {"configs_per_object", "num_shards", "mcap_episodes"},
     "held_states": {"skills", "max_attempts", "chunk_size", "mcap_samples"},
-    "release": {"skills", "trials_per_mask", "chunk_size", "mcap_samples"},
+    "primitives": {"skills", "num_shards", "demos", "eval_episodes", "mcap_samples", "steps"},
+    "held_policy": {"skills", "attempts", "chunk_size", "num_shards"},
+    "release": {"skills", "trials_per_mask", "chunk_size", "mcap_samples", "held_source"},
     "train": {
         "num_shards",
         "threads",
@@ -165,7 +196,18 @@ def measure(
         unit[row] = (c + cpu, u + units)
 
     try:
-        for stage in [s for s in STAGES[:5] if s in stages]:
+        for stage in [s for s in STAGES[:7] if s in stages]:
+            if stage == "primitives":  # two policy lengths: the difference is per step
+                by_steps = {}
+                for n in (steps[0], *steps):
+                    s = merge(sections, {"primitives": {"policy": {"steps": n}}})
+                    by_steps[n] = [res.payload["cpu_s"] for _, res, _ in run(stage, s, data)]
+                a, b = steps
+                for ca, cb in zip(by_steps[a], by_steps[b], strict=True):
+                    add("primitives:train", cb["train"] - ca["train"], b - a)
+                    add("primitives:demos", cb["demos_and_expert_eval"], DEMOS_UNITS)
+                    add("primitives:eval", cb["policy_eval"], EVAL_UNITS)
+                continue
             for _, res, cpu in run(stage, sections, data):
                 rec = res.record or {}
                 if stage == "contacts":
@@ -175,6 +217,7 @@ def measure(
                     field = {
                         "synthesize": "configs",
                         "held_states": "attempts",
+                        "held_policy": "attempts",
                         "release": "trials",
                     }.get(stage)
                     add(stage, cpu, rec[field] if field else 1)
@@ -228,6 +271,11 @@ def unit_counts(sections: dict, accept_push: float, ycb_objects: int) -> dict[st
     n_train = max(0, n_obj - n_held)  # synthesize and the demonstrations: training objects
     out["synthesize"] = n_train * per_obj
     out["held_states"] = len(cfg["held_states"].skills) * cfg["held_states"].max_attempts
+    pr, hp = cfg["primitives"], cfg["held_policy"]
+    out["primitives:demos"] = len(pr.skills) * (pr.demos + pr.eval_episodes)
+    out["primitives:train"] = len(pr.skills) * pr.policy.steps
+    out["primitives:eval"] = len(pr.skills) * pr.eval_episodes
+    out["held_policy"] = len(hp.skills) * hp.attempts
     out["release"] = len(cfg["release"].skills) * MASKS * cfg["release"].trials_per_mask
     for m in tr.models:
         sec = tr.contact if m == "contact" else tr.dexmove if m == "dexmove" else tr.tafonet

@@ -10,6 +10,8 @@ from stages.policies.settings import ContactSettings, DexMoveSettings, TaFoNetSe
 from stages.policies.training import TrainConfig
 
 __all__ = [
+    "DEFAULT_MODELS",
+    "DEXMOVE_VARIANTS",
     "MODELS",
     "ContactSection",
     "DexMoveSection",
@@ -17,8 +19,30 @@ __all__ = [
     "TrainStageConfig",
 ]
 
-MODELS = ("tafonet", "tafonet_no_cross", "tafonet_no_shear", "dexmove", "contact")
-"""Trainable model names: TaFo-Net, its two ablations, DexMove-Policy, the contact policy."""
+MODELS = (
+    "tafonet",
+    "tafonet_no_cross",
+    "tafonet_no_shear",
+    "dexmove",
+    "contact",
+    "dexmove_no_force",
+    "dexmove_no_tactile",
+)
+"""Trainable model names: TaFo-Net, its two ablations, DexMove-Policy, the contact policy, and
+DexMove-Policy's two ablations (trained on the same data with the same ``train.dexmove``
+section): without TaFo-Net's desired forces, and without any tactile input (no desired
+forces, the history's contact flags and forces zeroed)."""
+
+DEFAULT_MODELS = MODELS[:5]
+"""The models of the default profile (the DexMove ablations cost a DexMove training each:
+params.yaml's study and full profiles add them)."""
+
+DEXMOVE_VARIANTS = {
+    "dexmove": {"use_desired_forces": True, "tactile_history": True},
+    "dexmove_no_force": {"use_desired_forces": False, "tactile_history": True},
+    "dexmove_no_tactile": {"use_desired_forces": False, "tactile_history": False},
+}
+"""DexMove-Policy's model names and the inputs each conditions on."""
 
 
 @dataclass(frozen=True)
@@ -50,7 +74,7 @@ class DexMoveSection(DexMoveSettings, section="train.dexmove"):
         range=(1, 360),
     )
     demos_per_object: int = param(
-        256,
+        128,
         "Closed-loop demonstrations of the scripted privileged controller per training object "
         "added to the synthesized windows (successful rollouts only; 0: none).",
         range=(0, 100_000),
@@ -72,6 +96,19 @@ class DexMoveSection(DexMoveSettings, section="train.dexmove"):
         "configurations in turn, the placements the contact-building policy is trained to "
         "sample: DexMove-Policy then learns to carry from every one of them).",
         choices=("best", "each"),
+    )
+    opening_frames: int = param(
+        4,
+        "Frames at the start of each demonstration whose windows count opening_weight times "
+        "(the pinch closure: stages/train/opening.py).",
+        range=(0, 10_000),
+    )
+    opening_weight: int = param(
+        4,
+        "How often a demonstration's opening window counts in DexMove-Policy's training (1: "
+        "as every other window; the learned chain closes the fingers itself: "
+        "docs/experiments.md).",
+        range=(1, 1000),
     )
     dagger_per_object: int = param(
         0,
@@ -137,14 +174,19 @@ class TrainStageConfig(Validated, section="train"):
     """
 
     num_shards: int = param(
-        len(MODELS),
+        len(DEFAULT_MODELS),
         "Shards over the models (len(models): one model per shard).",
         range=(1, len(MODELS)),
     )
     seed: int = param(
         0, "Seed of initialization, batch sampling and flow noise.", range=(0, 2**31 - 1)
     )
-    models: tuple[str, ...] = param(MODELS, "Models to train.", choices=MODELS)
+    models: tuple[str, ...] = param(
+        DEFAULT_MODELS,
+        "Models to train (dexmove_no_force, dexmove_no_tactile: DexMove-Policy trained without "
+        "desired forces / without tactile input, for evaluate's no_desired_force / no_tactile).",
+        choices=MODELS,
+    )
     history: int = param(4, "H: history frames of TaFo-Net and DexMove-Policy.", range=(1, 256))
     future: int = param(4, "Tf: forecast / action-chunk frames.", range=(1, 256))
     threads: int = param(1, "Torch CPU threads per model (results depend on it).", range=(1, 256))

@@ -100,7 +100,13 @@ def test_plan_puts_the_late_modes_after_every_object(tmp_path):
         (tmp_path / name).mkdir()
         (tmp_path / name / "object.xml").write_text("<mujoco/>")
         objects[name] = tmp_path / name
-    cfg = ContactsConfig(push_samples=3, grasp_samples=2, hold_samples=4, chunk_size=3)
+    cfg = ContactsConfig(
+        modes=("push", "grasp", "hold"),
+        push_samples=3,
+        grasp_samples=2,
+        hold_samples=4,
+        chunk_size=3,
+    )
     got = [(i.object_id, i.mode, i.start, i.stop, i.base) for i in plan_items(cfg, objects)]
     assert got == [
         ("a", "push", 0, 3, 0), ("a", "grasp", 0, 2, 3),
