@@ -83,7 +83,7 @@ TINY = {
     # a Task-A and a Task-B skill; the policy's steps are set per run (two runs, as train's)
     "primitives": {
         "skills": ["GraspBall", "PushButton"],
-        "num_shards": 1,
+        "num_shards": 2,  # one per skill (a shard's demonstrations share one width)
         "demos": 4,
         "eval_episodes": 2,
         "mcap_samples": 0,

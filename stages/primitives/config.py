@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.config import Validated, param
-from stages.primitives.registry import skill_names
+from stages.primitives.registry import TASK_A, skill_names
 
 __all__ = [
     "DartParams",
@@ -111,3 +111,10 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
             raise PrimitivesConfigError(f"primitives.skills must name one of {', '.join(known)}")
         if len(set(self.skills)) != len(self.skills):
             raise PrimitivesConfigError(f"primitives.skills repeats a skill: {list(self.skills)}")
+        kinds = {name in TASK_A for name in self.skills}
+        if len(kinds) > 1 and self.num_shards != len(self.skills):
+            raise PrimitivesConfigError(
+                f"primitives.num_shards={self.num_shards} with Task-A and Task-B skills: a "
+                "shard's demonstrations share one observation width (Task A 37, Task B 33), so "
+                f"use num_shards = len(skills) = {len(self.skills)}"
+            )

@@ -86,6 +86,10 @@ def test_unknown_skill_and_missing_held_states_are_one_line_errors(decomposed, h
     assert "\n" not in str(e.value) and "GraspBall" in str(e.value)
     with pytest.raises(ConfigError, match=r"execute \(9\) must be <= .*horizon \(8\)"):
         build_config(PrimitivesConfig, {"policy": {"execute": 9}}, "primitives")
+    mixed = {"skills": ["GraspBall", "PushButton"], "num_shards": 1}  # 37- and 33-D demos
+    with pytest.raises(ConfigError, match=r"num_shards=1 with Task-A and Task-B .* = 2") as e:
+        build_config(PrimitivesConfig, mixed, "primitives")
+    assert "\n" not in str(e.value)
     cfg = build_config(PrimitivesConfig, {"skills": ["PickCan"]}, "primitives")
     empty = tmp_path / "held" / "shard-00000"
     empty.mkdir(parents=True)
