@@ -54,7 +54,7 @@ def test_default_grid_keeps_the_short_goals_and_todays_cost():
     assert cfg.distance_bins_used == (0,) and cfg.time_limit(0.09) == cfg.max_time
     n_test = len(tasks.plan_items(cfg, TEST_OBJECTS))
     assert n_test == len(tasks.plan_items(cfg, ("bowl",)))  # six objects: no more rollouts
-    assert n_test == len(cfg.methods) * 2 * 3 * 12
+    assert n_test == len(cfg.methods) * 2 * 3 * cfg.episodes_per_cell
     with pytest.raises(ValueError, match="overlaps none of evaluate.distance_bins"):
         EvaluateConfig(goal_distance=(0.3, 0.4), distance_bins=(0.0, 0.15, 0.3))
     with pytest.raises(ValueError, match="distance_bins"):

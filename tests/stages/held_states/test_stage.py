@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from pipeline.registry import ItemContext, ShardContext, UpstreamView
+from stages.contacts.config import MODES  # the hold rows these tests read
 from stages.held.scene import skill_scene
 from stages.held.skills import SkillError
 from stages.held.states import LibraryError
@@ -101,7 +102,7 @@ def test_stage_writes_libraries_and_counts(ball_run, tmp_path, decomposed, grasp
 
     upstream = {
         "decompose": UpstreamView("decompose", (decomposed[0],), ({},), None),
-        "contacts": UpstreamView("contacts", (contacts,), ({},), ContactsConfig()),
+        "contacts": UpstreamView("contacts", (contacts,), ({},), ContactsConfig(modes=MODES)),
     }
     stage = HeldStates()
     items = stage.plan(cfg, upstream, tmp_path)
@@ -160,7 +161,7 @@ def test_seed_skills_take_ik_seed_grasps_beside_the_contacts_ones(tmp_path, deco
     contacts = write_contacts(tmp_path / "contacts" / "shard-00000", grasps)
     upstream = {
         "decompose": UpstreamView("decompose", (decomposed[0],), ({},), None),
-        "contacts": UpstreamView("contacts", (contacts,), ({},), ContactsConfig()),
+        "contacts": UpstreamView("contacts", (contacts,), ({},), ContactsConfig(modes=MODES)),
     }
     cfg = HeldStatesConfig(
         skills=("GraspBall", "PourMug"),

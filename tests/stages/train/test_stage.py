@@ -111,11 +111,12 @@ def test_heldout_objects_are_left_out_and_all_heldout_is_an_error(upstream, tmp_
         return {**views, "decompose": replace(dec, config=replace(dec.config, split=section))}
 
     n_all = len(model_arrays("tafonet", cfg, split((), ()))["goal"])
-    n_test = len(model_arrays("tafonet", cfg, split((), ("box",)))["goal"])
-    n_val = len(model_arrays("tafonet", cfg, split(("box",), ()))["goal"])
+    # book: synthesized (box, the artifact's test object, is not: synthesize skips held-out ones)
+    n_test = len(model_arrays("tafonet", cfg, split((), ("book",)))["goal"])
+    n_val = len(model_arrays("tafonet", cfg, split(("book",), ()))["goal"])
     assert 0 < n_test == n_val < n_all  # a validation object is left out as a test one is
-    with pytest.raises(DataError, match="held-out objects"):  # book validation, box test
-        model_arrays("dexmove", cfg, split(("book",), ("box",)))
+    with pytest.raises(DataError, match="held-out objects"):  # every object held out
+        model_arrays("dexmove", cfg, split(("book",), ("box", "can_small")))
 
 
 def test_bad_params_and_missing_upstream_are_clear_errors(tmp_path):
