@@ -92,7 +92,7 @@ evaluate:
   # (stages/evaluate/methods.py). study/full add no_desired_force, no_tactile (their models).
   methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, oracle_placement, scripted]
   cloud_noise: 0.002          # [m] Gaussian noise of the observed cloud (sampled on the visual mesh)
-  episodes_per_cell: 8         # rollouts per (yaw bin, friction) cell and method (64 per method; the time budget); the study profile runs 72
+  episodes_per_cell: 8         # rollouts per (yaw bin, friction) cell and method (48 per method; the time budget); the study profile runs 72
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
   distance_bins: [0.0, 0.15, 0.30, 0.45]   # goal distance bins [m] (the paper's); goals drawn where they overlap goal_distance
   friction_unseen: 0.4        # friction B (A is the contacts/synthesize table friction)
