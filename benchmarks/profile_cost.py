@@ -78,7 +78,9 @@ TINY = {
         "chunk_size": 8,
         "num_shards": 1,
     },
-    "synthesize": {"configs_per_object": 4, "num_shards": 1, "mcap_episodes": 0},
+    # one training object (synthesize skips held-out ones): 12 configurations, so that the
+    # full profile's 50 cm pushes accept a few
+    "synthesize": {"configs_per_object": 12, "num_shards": 1, "mcap_episodes": 0},
     "held_states": {"skills": ["GraspBall"], "max_attempts": 8, "chunk_size": 8},
     # a Task-A and a Task-B skill; the policy's steps are set per run (two runs, as train's)
     "primitives": {
@@ -207,6 +209,7 @@ def measure(
                     add("primitives:train", cb["train"] - ca["train"], b - a)
                     add("primitives:demos", cb["demos_and_expert_eval"], DEMOS_UNITS)
                     add("primitives:eval", cb["policy_eval"], EVAL_UNITS)
+                sections = s  # the artifact held_policy and release read: the last run's
                 continue
             for _, res, cpu in run(stage, sections, data):
                 rec = res.record or {}
@@ -332,13 +335,13 @@ def main() -> None:
     totals = dict.fromkeys(profs, 0.0)
     for row, per in rows.items():
         cells = []
-        for p in profs:
-            n, c = per[p]
+        for p in profs:  # a row a profile lacks (a model only study/full train): 0 units
+            n, c = per.get(p, (0.0, 0.0))
             cells.append(f"{n:,.0f} | {c:.4g}")
-        steps_eq = per[profs[0]][1] * rates[profs[0]]
+        steps_eq = per.get(profs[0], (0.0, 0.0))[1] * rates[profs[0]]
         hours = []
         for p in profs:
-            n, c = per[p]
+            n, c = per.get(p, (0.0, 0.0))
             totals[p] += n * c / 3600
             hours.append(f"{n * c / 3600:.3g}")
         print(
