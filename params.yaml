@@ -154,9 +154,9 @@ profiles:
       decimate_faces: 4000
       threshold: 0.04
     contacts:
-      push_samples: 7500        # 88 objects x 15k samples -> ~412k accepted at ~31 % acceptance
-      grasp_samples: 8500       # 7500 at 16 tries; 8 tries accept ~12 % fewer per sample at 1.3x less CPU
-      grasp_tries: 8            # per accepted row: 8500 keep the accepted count (README, Profile cost)
+      push_samples: 7500        # 176 objects (88 scans + their 1.25x copies) -> ~400k push rows at ~30 %: the paper's 412k
+      grasp_samples: 1024       # ~300 grasp rows per object at ~31 %; pinch demos start from <= 86 distinct ones (256 demos / 3 yaw bins)
+      grasp_tries: 8            # 1.3x less CPU per accepted row than 16 (README, Profile cost)
       hold_samples: 1000        # with mode hold (contacts.modes): retention grasps for held_states with grasp_source contacts
       num_shards: 64
     synthesize:

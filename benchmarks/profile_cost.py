@@ -14,12 +14,19 @@ Train is measured at two step counts (``--steps``, after a warm-up run): the dif
 CPU per training step of each model at that profile's size; the scripted demonstrations (made
 by the first model that needs them) are projected per demonstration.
 
+Contacts is measured at the profile's ``chunk_size`` with one full chunk per object and mode
+(the batched IK and the lazy grasp fits share a chunk: a smaller one costs more per sample).
+A profile whose objects are YCB scans (``full``) has its decompose and contacts rows measured
+on real scans when ``--ycb-root`` names some (e.g. ``../shared/ycb``: every scan there,
+decomposed with that profile's settings); without it they come from the procedural objects
+and the table says so.
+
 In the same run it measures the raw ``mj_step`` rate of the contacts scene (the hand over the
 table with ``can_small``): the ``mj_step`` column is a unit's cost in raw steps of that scene,
 comparable across machines and loads.
 
     python -m benchmarks.profile_cost [--profiles default study full] [--ycb-objects 88]
-        [--stages decompose contacts]   (a prefix of the graph: only those stages' rows)
+        [--ycb-root ../shared/ycb] [--stages decompose contacts]   (a prefix of the graph)
 """
 
 from __future__ import annotations
@@ -71,13 +78,8 @@ TINY = {
         "scales": [],
         "split": {"validation": ["can_large"], "test": ["ball"]},
     },
-    "contacts": {
-        "push_samples": 32,
-        "grasp_samples": 8,
-        "hold_samples": 8,
-        "chunk_size": 8,
-        "num_shards": 1,
-    },
+    # contacts: one chunk of the profile's chunk_size per object and mode (contacts_counts)
+    "contacts": {"num_shards": 1},
     # one training object (synthesize skips held-out ones): 12 configurations, so that the
     # full profile's 50 cm pushes accept a few
     "synthesize": {"configs_per_object": 12, "num_shards": 1, "mcap_episodes": 0},
@@ -110,7 +112,7 @@ TINY = {
 }
 COUNT_KEYS = {
     "decompose": {"source", "ycb_root", "objects", "scales", "split"},
-    "contacts": {"push_samples", "grasp_samples", "hold_samples", "chunk_size", "num_shards"},
+    "contacts": {"push_samples", "grasp_samples", "hold_samples", "num_shards"},
     "synthesize": {"configs_per_object", "num_shards", "mcap_episodes"},
     "held_states": {"skills", "max_attempts", "chunk_size", "mcap_samples"},
     "primitives": {"skills", "num_shards", "demos", "eval_episodes", "mcap_samples", "steps"},
@@ -178,6 +180,45 @@ def raw_step_rate(xml: Path, sections: dict) -> float:
     return n / (time.process_time() - t0)
 
 
+CHUNK_CAP = 256  # most contacts samples per object and mode a measurement runs
+
+
+def contacts_counts(sections: dict) -> dict:
+    """The contacts section's sample counts for a measurement: one chunk of the profile's
+    ``chunk_size`` (at most :data:`CHUNK_CAP`) per object and mode."""
+    from pipeline.runner import load_configs
+
+    n = min(load_configs(sections, ["contacts"])["contacts"].chunk_size, CHUNK_CAP)
+    return {"contacts": {f"{m}_samples": n for m in ("push", "grasp", "hold")}}
+
+
+def measure_scans(profile: str, params: Path, ycb_root: Path) -> dict[str, float]:
+    """CPU-s per unit of decompose and contacts (and contacts' acceptance) on the YCB scans
+    under ``ycb_root``, at ``profile``'s per-item settings."""
+    sections = merge(load_params(params, profile), TINY)
+    scans = {"source": "ycb", "ycb_root": str(ycb_root.resolve()), "objects": []}
+    sections = merge(sections, {"decompose": {**scans, "split": {"validation": [], "test": []}}})
+    sections = merge(sections, contacts_counts(sections))
+    data = Path(tempfile.mkdtemp(prefix=f"dexforge-cost-{profile}-ycb-"))
+    unit: dict[str, tuple[float, float]] = {}
+    try:
+        for stage in ("decompose", "contacts"):
+            for _, res, cpu in run(stage, sections, data):
+                rec = res.record or {}
+                rows = [(stage, cpu, 1)]
+                if stage == "contacts":
+                    rows = [
+                        (f"contacts:{rec['mode']}", cpu, rec["samples"]),
+                        (f"accept:{rec['mode']}", rec["accepted"], rec["samples"]),
+                    ]
+                for row, c, u in rows:
+                    c0, u0 = unit.get(row, (0.0, 0.0))
+                    unit[row] = (c0 + c, u0 + u)
+    finally:
+        shutil.rmtree(data, ignore_errors=True)
+    return {k: c / max(u, 1e-9) for k, (c, u) in unit.items()}
+
+
 def run(stage: str, sections: dict, data: Path) -> list[tuple[Any, Any, float]]:
     timer = CpuTimer()
     run_stage(RunSpec(stage, sections, data, REPO, force=True), timer)
@@ -190,6 +231,7 @@ def measure(
     """CPU-s per unit of ``stages`` (a prefix of :data:`STAGES`) at ``profile``'s per-item
     settings (tiny counts)."""
     sections = merge(load_params(params, profile), TINY)
+    sections = merge(sections, contacts_counts(sections))
     data = Path(tempfile.mkdtemp(prefix=f"dexforge-cost-{profile}-"))
     unit: dict[str, tuple[float, float]] = {}  # row -> (cpu seconds, units)
 
@@ -295,6 +337,12 @@ def main() -> None:
     p.add_argument("--steps", type=int, nargs=2, default=[2, 8], help="train steps of the 2 runs")
     p.add_argument("--ycb-objects", type=int, default=88, help="objects of a YCB source")
     p.add_argument(
+        "--ycb-root",
+        type=Path,
+        default=None,
+        help="YCB scans for a YCB profile's decompose and contacts rows (e.g. ../shared/ycb)",
+    )
+    p.add_argument(
         "--stages", nargs="+", default=list(STAGES), help="a prefix of the graph to measure"
     )
     args = p.parse_args()
@@ -304,6 +352,7 @@ def main() -> None:
     measured: dict[str, dict] = {}
     rows: dict[str, dict[str, tuple[float, float]]] = defaultdict(dict)
     rates = {}
+    on_scans: list[str] = []
     for prof in args.profiles:
         sections = load_params(args.params, prof)
         key = repr(per_item_settings(sections))
@@ -312,6 +361,12 @@ def main() -> None:
             measured[key] = measure(prof, args.params, tuple(args.steps), args.stages)
             print(f"measured {prof}: {time.perf_counter() - t0:.0f} s wall", flush=True)
         m = measured[key]
+        if args.ycb_root and sections.get("decompose", {}).get("source") == "ycb":
+            t0 = time.perf_counter()
+            scans = measure_scans(prof, args.params, args.ycb_root)
+            m = {**m, "per_unit": {**m["per_unit"], **scans}}
+            on_scans.append(prof)
+            print(f"measured {prof} on scans: {time.perf_counter() - t0:.0f} s wall", flush=True)
         rates[prof] = m["rate"]
         counts = unit_counts(sections, m["per_unit"].get("accept:push", 0.0), args.ycb_objects)
         for row, n in counts.items():
@@ -323,6 +378,11 @@ def main() -> None:
         f"\nmachine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"load average {load[0]:.1f}; CPU seconds (process_time), 1 worker"
     )
+    for p in args.profiles:
+        if load_params(args.params, p).get("decompose", {}).get("source") != "ycb":
+            continue
+        where = f"the scans under {args.ycb_root}" if p in on_scans else "procedural objects"
+        print(f"{p}: decompose and contacts rows measured on {where}")
     print(
         "raw mj_step of the contacts scene: "
         + ", ".join(f"{p} {r:,.0f}/CPU-s" for p, r in rates.items())

@@ -185,18 +185,26 @@ class ObjectSurface:
             diff = self._centres[None] - points[:, None]
             lower = np.linalg.norm(diff, axis=2) - self._radii  # (N, H)
             first = np.argmin(lower, axis=1).tolist()
+        known_g, known_d, known_p = -1, 0.0, ft[:3].copy()
         for i in range(n):
             xpos[probe] = points[i]
             cand = hulls
             if prune:  # nearest_hulls on this point's row
-                bound = min(geom_distance(m, d, hulls[first[i]], probe, distmax, ft), distmax)
+                known_g = hulls[first[i]]
+                known_d = geom_distance(m, d, known_g, probe, distmax, ft)
+                known_p[:] = ft[:3]
+                bound = min(known_d, distmax)
                 cand = [hulls[k] for k in np.flatnonzero(lower[i] <= bound + PRUNE_MARGIN)]
             best = np.inf
             for g in cand:
-                dist = geom_distance(m, d, g, probe, distmax, ft)
+                if g == known_g:  # the bound's query: the same call, its answer kept
+                    dist, point = known_d, known_p
+                else:
+                    dist = geom_distance(m, d, g, probe, distmax, ft)
+                    point = ft[:3]
                 if dist < best:
                     best = dist
-                    out_p[i] = ft[:3]  # point on the hull
+                    out_p[i] = point  # point on the hull
             if best < np.inf:
                 found[i] = True
                 out_d[i] = best
