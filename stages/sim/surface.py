@@ -41,7 +41,7 @@ class SurfacePoint(NamedTuple):
 
     Attributes:
         point: nearest point on the surface [m].  # (N, 3)
-        normal: outward unit normal there.  # (N, 3)
+        normal: outward unit normal there (zero for a query beyond the search radius).  # (N, 3)
         distance: signed distance of the query to the surface [m] (negative inside).  # (N,)
     """
 
@@ -205,19 +205,22 @@ class ObjectSurface:
                 if dist < best:
                     best = dist
                     out_p[i] = point  # point on the hull
-            if best < np.inf:
+            if best < distmax:
                 found[i] = True
                 out_d[i] = best
-            else:  # beyond distmax
+            else:  # beyond distmax (MuJoCo then reports distmax and a zero segment)
                 out_d[i] = distmax
+                out_p[i] = 0.0
         out_n = np.zeros((n, 3))
         delta = points - out_p
         norm = np.linalg.norm(delta, axis=1)
         ok = found & (norm > _NORMAL_EPS)
         sign = np.where(out_d >= 0, 1.0, -1.0)
         out_n[ok] = delta[ok] / norm[ok, None] * sign[ok, None]
-        bad = np.linalg.norm(out_n, axis=1) < 0.5
-        if bad.any():  # query on the surface: step out along the direction from the centre
+        # a query on the surface: its normal from a point stepped out along the direction from
+        # the centre (a query beyond distmax has none: its normal stays zero)
+        bad = found & (np.linalg.norm(out_n, axis=1) < 0.5)
+        if bad.any():
             out_n[bad] = self.nearest(self._stepped_out(points[bad]), distmax).normal
         return SurfacePoint(out_p, out_n, out_d + _PROBE_RADIUS * (out_d < distmax))
 
@@ -225,7 +228,10 @@ class ObjectSurface:
         """Points moved 1 mm away from the bbox centre (on-surface queries' normals).  # (N, 3)"""
         lo, hi = self.bbox
         away = points - (lo + hi) / 2
-        away /= np.maximum(np.linalg.norm(away, axis=1), _NORMAL_EPS)[:, None]
+        norm = np.linalg.norm(away, axis=1)
+        centre = norm <= _NORMAL_EPS  # the centre itself: up
+        away[centre], norm[centre] = (0.0, 0.0, 1.0), 1.0
+        away /= norm[:, None]
         return points + 1e-3 * away
 
     def nearest_serial(self, points: np.ndarray, distmax: float = 1.0) -> SurfacePoint:
@@ -248,7 +254,7 @@ class ObjectSurface:
                 dist = mujoco.mj_geomDistance(m, d, int(g), self.probe, distmax, ft)
                 if dist < best:
                     best, best_to = dist, ft[:3].copy()  # point on the hull
-            if best_to is None:  # beyond distmax
+            if best_to is None or best >= distmax:  # beyond distmax
                 out_d[i] = distmax
                 continue
             out_p[i], out_d[i] = best_to, best
@@ -256,13 +262,14 @@ class ObjectSurface:
             norm = np.linalg.norm(delta)
             if norm > _NORMAL_EPS:
                 out_n[i] = delta / norm * (1.0 if best >= 0 else -1.0)
-        bad = np.linalg.norm(out_n, axis=1) < 0.5
+        bad = (out_d < distmax) & (np.linalg.norm(out_n, axis=1) < 0.5)
         if bad.any():  # query on the surface: step out along the direction from the centre
             lo, hi = self.bbox
             centre = (lo + hi) / 2
             for i in np.flatnonzero(bad):
                 away = points[i] - centre
-                away /= max(np.linalg.norm(away), _NORMAL_EPS)
+                norm = np.linalg.norm(away)
+                away = away / norm if norm > _NORMAL_EPS else np.array([0.0, 0.0, 1.0])
                 again = self.nearest_serial(points[i] + 1e-3 * away, distmax)
                 out_n[i] = again.normal[0]
         return SurfacePoint(out_p, out_n, out_d + _PROBE_RADIUS * (out_d < distmax))

@@ -96,3 +96,32 @@ def test_single_and_two_hull_objects_take_the_unpruned_branch(tmp_path_factory):
     pts = _queries(two, np.random.default_rng(2))
     assert _equal(two.nearest(pts), two.nearest_serial(pts))
     assert two.nearest(np.zeros((0, 3))).point.shape == (0, 3)
+
+
+def test_queries_beyond_the_radius_and_at_the_centre_end(tmp_path_factory):
+    """A hollow object (a box shell: its bbox centre is in the cavity, far from every wall) with
+    a search radius shorter than that: both rules report the radius and a zero normal instead
+    of stepping out without end, and agree bit for bit."""
+    walls = [("0.05 0.05 0.005", "0 0 -0.045"), ("0.05 0.05 0.005", "0 0 0.045")]
+    walls += [("0.005 0.05 0.05", "0.045 0 0"), ("0.005 0.05 0.05", "-0.045 0 0")]
+    geoms = "".join(
+        f'<geom name="hull_{i:03d}" type="box" size="{s}" pos="{p}" density="0"/>'
+        for i, (s, p) in enumerate(walls)
+    )
+    shell = _surface(
+        tmp_path_factory,
+        '<mujoco model="shell"><worldbody><body name="object"><freejoint/>'
+        '<inertial pos="0 0 0" mass="0.2" diaginertia="2e-4 2e-4 2e-4"/>'
+        f"{geoms}</body></worldbody></mujoco>",
+    )
+    lo, hi = shell.bbox
+    centre = (lo + hi) / 2
+    pts = np.stack([centre, centre + [0.0, 0.0, 0.01], centre + [0.0, 0.5, 0.0]])
+    for distmax in (0.01, 0.02):
+        got = shell.nearest(pts, distmax)
+        assert _equal(got, shell.nearest_serial(pts, distmax))
+        assert np.array_equal(got.distance, np.full(3, distmax))
+        assert np.array_equal(got.normal, np.zeros((3, 3)))
+    near = shell.nearest(pts)  # within the default radius: the walls are found
+    assert np.allclose(near.distance[:2], [0.04, 0.03], atol=1e-4) and near.distance[2] > 0.4
+    assert np.allclose(np.linalg.norm(near.normal, axis=1), 1.0)
