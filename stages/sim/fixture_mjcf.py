@@ -16,7 +16,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from stages.sim.object_mjcf import SceneError
+from stages.sim.object_mjcf import SceneError, load_mjcf_spec
 
 __all__ = ["FIXTURE_ROOT", "attach_fixtures", "fixture_prefix", "load_fixture_spec"]
 
@@ -35,18 +35,7 @@ def load_fixture_spec(path: Path) -> mujoco.MjSpec:
     Raises:
         SceneError: the file is missing, does not parse, or has no fixed root body ``base``.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise SceneError(f"fixture MJCF {str(path)!r} does not exist")
-    try:
-        spec = mujoco.MjSpec.from_file(str(path))
-    except ValueError as exc:
-        raise SceneError(f"fixture MJCF {str(path)!r} does not parse: {exc}") from None
-    meshdir = (path.parent / (spec.meshdir or ".")).resolve()
-    for mesh in spec.meshes:
-        if mesh.file:
-            mesh.file = str((meshdir / mesh.file).resolve())
-    spec.meshdir = ""
+    spec = load_mjcf_spec(path, "fixture")
     root = spec.body(FIXTURE_ROOT)
     if root is None or root.parent.name != "world" or root.first_joint() is not None:
         raise SceneError(

@@ -11,11 +11,33 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-__all__ = ["SceneError", "load_object_spec", "lowest_point"]
+__all__ = ["SceneError", "load_mjcf_spec", "load_object_spec", "lowest_point"]
 
 
 class SceneError(ValueError):
     """Invalid scene parameters or object file."""
+
+
+def load_mjcf_spec(path: Path, what: str) -> mujoco.MjSpec:
+    """An MJCF file as an MjSpec with its mesh paths made absolute (its ``meshdir`` resolved
+    against the file's folder), for attaching into another spec.
+
+    Raises:
+        SceneError: the file is missing or does not parse (``what`` names it: "object", ...).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(f"{what} MJCF {str(path)!r} does not exist")
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except ValueError as exc:
+        raise SceneError(f"{what} MJCF {str(path)!r} does not parse: {exc}") from None
+    meshdir = (path.parent / (spec.meshdir or ".")).resolve()
+    for mesh in spec.meshes:
+        if mesh.file:
+            mesh.file = str((meshdir / mesh.file).resolve())
+    spec.meshdir = ""
+    return spec
 
 
 def load_object_spec(object_xml: Path) -> mujoco.MjSpec:
@@ -24,21 +46,10 @@ def load_object_spec(object_xml: Path) -> mujoco.MjSpec:
     Raises:
         SceneError: the file is missing, does not parse or has no body ``object``.
     """
-    path = Path(object_xml)
-    if not path.is_file():
-        raise SceneError(f"object MJCF {str(path)!r} does not exist")
-    try:
-        spec = mujoco.MjSpec.from_file(str(path))
-    except ValueError as exc:
-        raise SceneError(f"object MJCF {str(path)!r} does not parse: {exc}") from None
-    meshdir = (path.parent / (spec.meshdir or ".")).resolve()
-    for mesh in spec.meshes:
-        if mesh.file:
-            mesh.file = str((meshdir / mesh.file).resolve())
-    spec.meshdir = ""
+    spec = load_mjcf_spec(object_xml, "object")
     if spec.body("object") is None:
         names = [b.name for b in spec.bodies if b.name and b.name != "world"]
-        raise SceneError(f"object MJCF {str(path)!r} has no body 'object'; bodies: {names}")
+        raise SceneError(f"object MJCF {str(object_xml)!r} has no body 'object'; bodies: {names}")
     return spec
 
 
