@@ -145,13 +145,16 @@ def parts_differing(stored: Mapping[str, str], model: mujoco.MjModel) -> list[st
     return sorted(k for k in set(stored) | set(now) if stored.get(k) != now.get(k))
 
 
-def mismatch_message(skill: str, stored_parts: str, model: mujoco.MjModel) -> str:
+def mismatch_message(
+    skill: str, stored_parts: str, model: mujoco.MjModel, stage: str = "held_states"
+) -> str:
     """One line for a library whose fingerprint is not ``model``'s: what differs, the remedy.
 
     Args:
         skill: the library's skill.
         stored_parts: the library's :attr:`HeldStateLibrary.parts` (JSON; may be empty).
         model: the model the current upstream artifacts build.
+        stage: the stage that wrote the library (the one to rerun).
     """
     if stored_parts:
         what = "it differs in: " + ", ".join(parts_differing(json.loads(stored_parts), model))
@@ -160,7 +163,7 @@ def mismatch_message(skill: str, stored_parts: str, model: mujoco.MjModel) -> st
     return (
         f"held states of {skill} were captured in another MuJoCo model than the current "
         f"decompose/contacts artifacts and hand assets build ({what}); rerun "
-        "`python -m pipeline.stage held_states --force`"
+        f"`python -m pipeline.stage {stage} --force`"
     )
 
 

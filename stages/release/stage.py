@@ -127,7 +127,9 @@ class Release(Stage):
             xml = str(Path(objects[lib.object_id]) / "object.xml")
             scene, _, fingerprint = scene_tools(scene_cfg, xml)
             if fingerprint != lib.fingerprint:
-                raise FingerprintMismatch(mismatch_message(skill, lib.parts, scene.model))
+                raise FingerprintMismatch(
+                    mismatch_message(skill, lib.parts, scene.model, HELD_STAGES[cfg.held_source])
+                )
             per_skill = 2 ** len(scene.hand.fingers) * cfg.trials_per_mask  # every finger mask
             for start in range(0, per_skill, cfg.chunk_size):
                 stop = min(per_skill, start + cfg.chunk_size)

@@ -6,6 +6,7 @@ import os
 import shutil
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -17,8 +18,9 @@ from pipeline import artifacts
 from pipeline.errors import ArtifactError, DexforgeError
 from pipeline.gather import gather_stage
 from pipeline.runner import RunSpec, run_stage
-from stages.held.states import FingerprintMismatch, load_library, save_library
+from stages.held.states import FingerprintMismatch, load_library, mismatch_message, save_library
 from stages.held_states.reader import LIBRARY_DIR
+from stages.release.stage import HELD_STAGES
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -140,3 +142,14 @@ def test_stale_gathered_is_refused_and_a_failed_gather_leaves_none(data_a, tmp_p
         doc = json.loads((gathered / "masks" / pair.replace("/", "__") / "mask.json").read_text())
         assert doc["mask"] == mask and doc["selector"] == "external"
         assert np.sum(doc["task_b_action_mask"][6:]) > 0
+
+
+def test_the_mismatch_names_the_stage_that_wrote_the_library():
+    """release.held_source policy: the library to rebuild is held_policy's, not held_states'."""
+    model = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>"
+    )
+    assert HELD_STAGES == {"ik": "held_states", "policy": "held_policy"}
+    for stage in HELD_STAGES.values():
+        msg = mismatch_message("PickCan", "", model, stage)
+        assert f"`python -m pipeline.stage {stage} --force`" in msg and "\n" not in msg
