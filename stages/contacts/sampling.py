@@ -52,14 +52,24 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors, the same operations without its per-call overhead."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+_UP = np.array([0.0, 0.0, 1.0])
+
+
 def _frame(u: np.ndarray, phi: float) -> np.ndarray:
     """Wrist rotation: palm facing -u, fingers at angle phi about u. Columns (f, s, -n)."""
     n = -u
-    a = np.cross([0.0, 0.0, 1.0], u)
+    a = _cross3(_UP, u)
     a = _unit(a) if np.linalg.norm(a) > 1e-6 else np.array([1.0, 0.0, 0.0])
-    b = _unit(np.cross(n, a))
+    b = _unit(_cross3(n, a))
     f = np.cos(phi) * a + np.sin(phi) * b
-    s = np.cross(-n, f)
+    s = _cross3(-n, f)
     return np.stack([f, s, -n], axis=1)
 
 
