@@ -41,7 +41,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shard", type=int, help="run only this shard index (0-based)")
     p.add_argument("--num-shards", type=int, help="override the stage's num_shards param")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
-    p.add_argument("--executor", default="local", help=f"one of {', '.join(EXECUTORS)}")
+    p.add_argument(
+        "--executor",
+        default="local",
+        help=f"one of {', '.join(EXECUTORS)} (ray: every shard's items as tasks on a Ray "
+        "cluster, docs/cluster.md)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="the Ray cluster's HOST:PORT for --executor ray (default: $RAY_ADDRESS)",
+    )
     p.add_argument("--params", type=Path, default=None, help="params file (default params.yaml)")
     p.add_argument(
         "--profile",
@@ -173,6 +183,6 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if args.gather:
         gather_stage(spec)
         return 0
-    with make_executor(args.executor, args.workers) as executor:
+    with make_executor(args.executor, args.workers, args.address) as executor:
         reports = run_stage(spec, executor)
     return _report_failures(reports, args.name, args.strict)

@@ -8,6 +8,7 @@ distributed engine plugs in by implementing :class:`Executor` and registering it
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -24,9 +25,25 @@ class Executor:
     """Runs ``fn(item)`` for each item and yields the results in item order."""
 
     workers: int = 1
+    #: True when the executor runs every shard of a stage at once (the driver keeps all of
+    #: them open and the cluster schedules their items together); then the runner hands it
+    #: the shards through :meth:`run_shards` instead of running them one after another.
+    fans_out_shards: bool = False
 
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
         raise NotImplementedError
+
+    def run_shards(self, run_one: Callable[[int], Any], order: Sequence[int]) -> dict[int, Any]:
+        """Runs ``run_one(k)`` for every shard ``k`` of ``order`` (started in that order) in
+        this process, side by side; returns the results by shard. Only when
+        :attr:`fans_out_shards`."""
+        raise NotImplementedError
+
+    def driver_section(self) -> contextlib.AbstractContextManager[None]:
+        """Held around the driver-side stage code of a shard (``write_shard``): an executor
+        that runs shards side by side in driver threads makes it exclusive, so stage code in
+        the driver never runs concurrently, exactly as with one shard at a time."""
+        return contextlib.nullcontext()
 
     def close(self) -> None:
         """Releases workers."""
@@ -99,17 +116,32 @@ class LocalExecutor(Executor):
             self._pool = None
 
 
-EXECUTORS: dict[str, Callable[[int], Executor]] = {
-    "local": lambda workers: SerialExecutor() if workers == 1 else LocalExecutor(workers),
+def _local(workers: int | None, address: str | None) -> Executor:
+    if address:
+        raise UsageError("--address is for --executor ray; drop it or add --executor ray")
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    return SerialExecutor() if workers == 1 else LocalExecutor(workers)
+
+
+def _ray(workers: int | None, address: str | None) -> Executor:
+    from pipeline.ray_executor import RayExecutor  # ray itself is imported only here
+
+    return RayExecutor(workers, address)
+
+
+#: name -> factory(workers or None (the default: every core / every CPU of the cluster),
+#: cluster address or None)
+EXECUTORS: dict[str, Callable[[int | None, str | None], Executor]] = {
+    "local": _local,
+    "ray": _ray,
 }
 
 
-def make_executor(name: str, workers: int | None) -> Executor:
-    """Builds a registered executor; ``workers=None`` means one per CPU core."""
+def make_executor(name: str, workers: int | None, address: str | None = None) -> Executor:
+    """Builds a registered executor; ``workers=None`` means one per CPU core (of the cluster,
+    for ``ray``); ``address`` is a cluster's (``ray``: ``HOST:PORT``, else ``RAY_ADDRESS``)."""
     if name not in EXECUTORS:
         raise UsageError(f"unknown executor '{name}'; valid executors: {', '.join(EXECUTORS)}")
-    if workers is None:
-        workers = os.cpu_count() or 1
-    if workers < 1:
+    if workers is not None and workers < 1:
         raise UsageError(f"--workers must be at least 1, got {workers}")
-    return EXECUTORS[name](workers)
+    return EXECUTORS[name](workers, address)

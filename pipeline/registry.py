@@ -237,6 +237,12 @@ class Stage:
         shards side by side, longest first); results never depend on it."""
         return 1.0
 
+    def resources(self, cfg: Any) -> Mapping[str, float]:
+        """What processing one item needs on a cluster: ``CPU`` cores, ``GPU`` devices, or a
+        custom resource of the cluster's nodes. The Ray executor asks the cluster for them per
+        item; local executors ignore them. Results never depend on them."""
+        return {"CPU": 1.0}
+
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
         """Writes shard-level files from the items' results (global order)."""
         accepted = sum(1 for r in results if r.accepted)

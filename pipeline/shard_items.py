@@ -6,7 +6,10 @@ module runs one shard's items into its temporary directory and writes the stage'
 
 from __future__ import annotations
 
+import os
+import shutil
 import time
+import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +30,9 @@ from pipeline.registry import (
 from pipeline.stage_plan import _StagePlan
 from pipeline.upstream import stage_instance
 
+#: Under a shard's temporary directory: the private directories of item attempts in flight.
+ATTEMPTS_DIR = ".attempts"
+
 
 class ItemTask:
     """Picklable callable run in workers: looks the stage up and processes one item."""
@@ -35,7 +41,19 @@ class ItemTask:
         self.stage_name = stage_name
         self.base = dict(base)
 
+    @property
+    def resources(self) -> dict[str, float]:
+        """What one item needs on a cluster (:meth:`~pipeline.registry.Stage.resources`)."""
+        return dict(stage_instance(get_stage(self.stage_name)).resources(self.base["cfg"]))
+
     def __call__(self, job: tuple[int, Any]) -> tuple[ItemResult, float]:
+        return self._run(job, self.base["out_dir"])
+
+    def retryable(self) -> RetryableItemTask:
+        """This task for an executor that retries an item whose worker was lost."""
+        return RetryableItemTask(self.stage_name, self.base)
+
+    def _run(self, job: tuple[int, Any], out_dir: Path) -> tuple[ItemResult, float]:
         from pipeline.registry import load_stage_package
 
         index, item = job
@@ -51,7 +69,7 @@ class ItemTask:
             cfg=cfg,
             index=index,
             seed=item_seed(getattr(cfg, "seed", 0), index),
-            out_dir=self.base["out_dir"],
+            out_dir=out_dir,
             upstream=self.base["upstream"],
             cache_dir=self.base["cache_dir"],
             repo_root=self.base["repo_root"],
@@ -60,6 +78,33 @@ class ItemTask:
         t0 = time.perf_counter()
         result = run_item(stage, item, ctx)  # an ordinary exception rejects only this item
         return result, time.perf_counter() - t0
+
+
+class RetryableItemTask(ItemTask):
+    """An item task whose every attempt writes into a private directory under the shard's
+    (``.attempts/``), moved into the shard's directory file by file only once the attempt
+    finished. An attempt killed with its worker (the cluster then retries the item) leaves only
+    its private directory, which :meth:`discard_attempts` removes before the shard is written;
+    a kill during the move is repaired by the retry's move (same files, replaced)."""
+
+    def __call__(self, job: tuple[int, Any]) -> tuple[ItemResult, float]:
+        final = Path(self.base["out_dir"])
+        attempt = final / ATTEMPTS_DIR / f"{job[0]}-{uuid.uuid4().hex[:12]}"
+        attempt.mkdir(parents=True)
+        out = self._run(job, attempt)
+        for src in sorted(attempt.rglob("*")):
+            if src.is_file() or src.is_symlink():
+                dest = final / src.relative_to(attempt)
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(src, dest)
+            elif src.is_dir():
+                (final / src.relative_to(attempt)).mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(attempt, ignore_errors=True)
+        return out
+
+    def discard_attempts(self) -> None:
+        """Removes what attempts killed with their workers left (call after every item)."""
+        shutil.rmtree(Path(self.base["out_dir"]) / ATTEMPTS_DIR, ignore_errors=True)
 
 
 def log_item(
@@ -164,7 +209,8 @@ def run_items(
         shard_ctx = ShardContext(
             spec.stage, plan.cfg, k, n_shards, (start, stop), tmp, plan.upstream, spec.repo_root
         )
-        out = stage.write_shard(results, shard_ctx)
+        with executor.driver_section():  # stage code in the driver: one shard at a time
+            out = stage.write_shard(results, shard_ctx)
         counts = {**dict(out.counts), "rejected": sum(rejected.values())}
         events.emit(
             "end",

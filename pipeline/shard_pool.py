@@ -5,7 +5,9 @@ spread over the workers. When a stage's shards hold fewer items than there are w
 one model per shard), that leaves workers idle; then the runner hands *whole shards* to the
 workers instead, longest-expected first, and each worker runs its shard's items serially in
 their global order, exactly as ``--workers 1`` does. A shard's bytes therefore never depend on
-the worker count or on which shards ran beside it.
+the worker count or on which shards ran beside it. An executor that fans out shards (Ray:
+:attr:`~pipeline.executors.Executor.fans_out_shards`) gets every shard at once instead, longest
+first, each one's items as cluster tasks, assembled and published by this process.
 
 Which way is chosen is a pure function of the items' expected costs
 (:meth:`~pipeline.registry.Stage.item_cost`) and the worker count, never of timings.
@@ -80,6 +82,10 @@ def run_shards(
     returns the reports in shard order: whole shards side by side on the executor's workers
     when :func:`side_by_side` says so, else one after another on ``executor``."""
     shards = sorted(shard_item_costs)
+    if executor.fans_out_shards:  # a cluster: every shard open at once, items as its work
+        order = lpt_order({k: float(sum(shard_item_costs[k])) for k in shards})
+        done = executor.run_shards(lambda k: run_one(k, *args, executor), order)
+        return [done[k] for k in shards]
     if not side_by_side([shard_item_costs[k] for k in shards], executor.workers):
         return [run_one(k, *args, executor) for k in shards]
     order = lpt_order({k: float(sum(shard_item_costs[k])) for k in shards})

@@ -29,6 +29,7 @@ class NumbersConfig:
     mode: str = field(default="uniform", metadata={"choices": ("uniform", "normal")})
     scale: tuple[float, ...] = (1.0,)
     costs: tuple[float, ...] = ()  # item_cost of item i: costs[i % len(costs)] (else 1)
+    gpus: int = field(default=0, metadata={"range": (0, 8)})  # GPUs an item asks a cluster for
 
 
 @register
@@ -43,6 +44,9 @@ class ToyNumbers(Stage):
 
     uses_cache = True
     timing_files = ("report.txt",)
+
+    def resources(self, cfg):
+        return {"CPU": 1.0, **({"GPU": float(cfg.gpus)} if cfg.gpus else {})}
 
     def item_cost(self, item, cfg):
         i = int(item.split("-")[1])
