@@ -17,10 +17,13 @@ starts the same raylet binary in the same way.
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import os
 import secrets
+import shutil
 import signal
+import tempfile
 import time
 import uuid
 from pathlib import Path
@@ -53,6 +56,7 @@ class LoopbackCluster:
         self._saved: dict[str, str | None] = {}
         self.cluster = None
         self.workers: list = []
+        self._temp = ""
 
     @property
     def address(self) -> str:
@@ -69,9 +73,11 @@ class LoopbackCluster:
 
     def start(self) -> LoopbackCluster:
         self.root.mkdir(parents=True, exist_ok=True)
+        # Ray's sockets live under its temp dir: a short path (AF_UNIX paths: < 108 bytes)
+        self._temp = tempfile.mkdtemp(prefix="dxray-", dir="/tmp")
         self.token.write_text(secrets.token_hex(32) + "\n")
         self.token.chmod(0o600)
-        for k, v in {**ray_env(self.token), MARK_ENV: self.mark}.items():
+        for k, v in ray_env(self.token).items():
             self._saved[k] = os.environ.get(k)
             os.environ[k] = v
         import ray
@@ -81,21 +87,33 @@ class LoopbackCluster:
         if ray_constants.ENABLE_RAY_CLUSTER:
             raise RuntimeError("ray was imported before RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0")
         args = dict(node_ip_address="127.0.0.1", num_cpus=self.cpus, include_dashboard=False)
-        self.cluster = Cluster(
-            initialize_head=True,
-            head_node_args={**args, "temp_dir": str(self.root / "ray")},
-            shutdown_at_exit=True,
-        )
-        for _ in range(self.nodes - 1):
-            self.workers.append(self.cluster.add_node(**args))
+        with self._marked():
+            self.cluster = Cluster(
+                initialize_head=True,
+                head_node_args={**args, "temp_dir": self._temp},
+                shutdown_at_exit=True,
+            )
+            for _ in range(self.nodes - 1):
+                self.workers.append(self.cluster.add_node(**args))
         self.cluster.wait_for_nodes()
         assert not ray.is_initialized()
         return self
 
+    @contextlib.contextmanager
+    def _marked(self):
+        """The mark in this process's environment only while Ray's node processes start (they
+        and their workers inherit it), not for other children of this process."""
+        os.environ[MARK_ENV] = self.mark
+        try:
+            yield
+        finally:
+            os.environ.pop(MARK_ENV, None)
+
     def add_node(self):
-        node = self.cluster.add_node(
-            node_ip_address="127.0.0.1", num_cpus=self.cpus, include_dashboard=False
-        )
+        with self._marked():
+            node = self.cluster.add_node(
+                node_ip_address="127.0.0.1", num_cpus=self.cpus, include_dashboard=False
+            )
         self.cluster.wait_for_nodes()
         self.workers.append(node)
         return node
@@ -158,6 +176,7 @@ class LoopbackCluster:
                 p.send_signal(signal.SIGKILL)
             except psutil.NoSuchProcess:
                 continue
+        shutil.rmtree(self._temp, ignore_errors=True)
         for k, v in self._saved.items():
             if v is None:
                 os.environ.pop(k, None)
