@@ -17,7 +17,10 @@ from pipeline.failures import DEBUG_ENV, debug_enabled, failure_lines
 from pipeline.registry import all_stages, get_stage, load_stage_package
 from pipeline.runner import RunSpec, ShardReport, gather_stage, load_configs, run_stage
 
-__all__ = ["build_parser", "run", "repo_root"]
+__all__ = ["build_parser", "run", "repo_root", "EXECUTOR_ENV"]
+
+#: The default of ``--executor`` (``DEXFORGE_EXECUTOR=ray RAY_ADDRESS=HOST:PORT dvc repro``).
+EXECUTOR_ENV = "DEXFORGE_EXECUTOR"
 
 
 def repo_root() -> Path:
@@ -43,9 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
     p.add_argument(
         "--executor",
-        default="local",
+        default=os.environ.get(EXECUTOR_ENV, "local"),
         help=f"one of {', '.join(EXECUTORS)} (ray: every shard's items as tasks on a Ray "
-        "cluster, docs/cluster.md)",
+        f"cluster, docs/cluster.md; default: ${EXECUTOR_ENV}, else local)",
     )
     p.add_argument(
         "--address",

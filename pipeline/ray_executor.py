@@ -25,6 +25,7 @@ import os
 import socket
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from pathlib import Path
@@ -107,12 +108,42 @@ def _worker_env() -> dict[str, str]:
     return env
 
 
+class _Slots:
+    """Counts the tasks in flight across every shard's thread, up to ``limit()`` (re-read at
+    most every few seconds: a cluster may grow or shrink during a run)."""
+
+    REFRESH_S = 5.0
+
+    def __init__(self, limit: Callable[[], int]):
+        self._limit_fn = limit
+        self._limit = limit()
+        self._read_at = time.monotonic()
+        self._used = 0
+        self._cond = threading.Condition()
+
+    def acquire(self, timeout: float) -> bool:
+        with self._cond:
+            if time.monotonic() - self._read_at > self.REFRESH_S:
+                self._limit, self._read_at = self._limit_fn(), time.monotonic()
+            if self._used >= self._limit and timeout > 0:
+                self._cond.wait(timeout)
+            if self._used >= self._limit:
+                return False
+            self._used += 1
+            return True
+
+    def release(self) -> None:
+        with self._cond:
+            self._used -= 1
+            self._cond.notify()
+
+
 class RayExecutor(Executor):
     """Items as Ray tasks, in item order; every shard of a stage open at once.
 
     Args:
-        workers: how many items run at once at most (the driver keeps ``2 * workers`` tasks
-            queued on the cluster); None: the cluster's CPUs at connection time.
+        workers: the driver keeps at most ``2 * workers`` tasks on the cluster (running or
+            queued at a node); None: the cluster's CPUs, re-read during the run.
         address: the cluster's ``HOST:PORT`` (or ``auto``); None: ``$RAY_ADDRESS``.
     """
 
@@ -131,9 +162,9 @@ class RayExecutor(Executor):
         _probe(address)
         self.address = address
         self._connect()
-        cpus = int(self._ray.cluster_resources().get("CPU", 0))
-        self.workers = workers or max(1, cpus)
-        self._slots = threading.BoundedSemaphore(2 * self.workers)
+        self._fixed = workers
+        self._slots = _Slots(self._in_flight_limit)
+        self.workers = workers or self._cluster_cpus()
         self._cancel = threading.Event()
         self._driver_lock = threading.Lock()
         self._remote = self._ray.remote(_call)
@@ -150,6 +181,14 @@ class RayExecutor(Executor):
         except Exception as exc:  # connection, authentication, version mismatch
             msg = " ".join(str(exc).split())
             raise UsageError(f"cannot join the Ray cluster at {self.address}: {msg}") from None
+
+    def _cluster_cpus(self) -> int:
+        return max(1, int(self._ray.cluster_resources().get("CPU", 0)))
+
+    def _in_flight_limit(self) -> int:
+        """``2 * workers``; without ``--workers`` the cluster's CPUs now (nodes that join
+        during the run get work)."""
+        return 2 * (self._fixed or self._cluster_cpus())
 
     # ---- items -------------------------------------------------------------------------
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
@@ -223,7 +262,7 @@ class RayExecutor(Executor):
         """Every shard side by side in driver threads (started in ``order``), their items on
         the cluster; the first failure cancels the others (their partial work discarded)."""
         self._cancel.clear()
-        threads = max(1, min(len(order), max(2, self.workers)))
+        threads = max(1, min(len(order), max(4, self.workers)))
         results: dict[int, Any] = {}
         with ThreadPoolExecutor(threads, thread_name_prefix="dexforge-shard") as pool:
             futures = {pool.submit(run_one, k): k for k in order}
