@@ -14,6 +14,7 @@ from pipeline.config import apply_overrides, describe_config, load_params
 from pipeline.errors import DexforgeError
 from pipeline.executors import EXECUTORS, make_executor
 from pipeline.failures import DEBUG_ENV, debug_enabled, failure_lines
+from pipeline.ray_executor import RayExecutor  # noqa: F401  (registers --executor ray)
 from pipeline.registry import all_stages, get_stage, load_stage_package
 from pipeline.runner import RunSpec, ShardReport, gather_stage, load_configs, run_stage
 

@@ -123,17 +123,11 @@ def _local(workers: int | None, address: str | None) -> Executor:
     return SerialExecutor() if workers == 1 else LocalExecutor(workers)
 
 
-def _ray(workers: int | None, address: str | None) -> Executor:
-    from pipeline.ray_executor import RayExecutor  # ray itself is imported only here
-
-    return RayExecutor(workers, address)
-
-
 #: name -> factory(workers or None (the default: every core / every CPU of the cluster),
-#: cluster address or None)
+#: cluster address or None). ``ray`` is added by :mod:`pipeline.ray_executor` when imported
+#: (the CLI does; ray itself is imported only when a Ray executor is made).
 EXECUTORS: dict[str, Callable[[int | None, str | None], Executor]] = {
     "local": _local,
-    "ray": _ray,
 }
 
 

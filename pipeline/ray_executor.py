@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import DexforgeError, UsageError
-from pipeline.executors import Executor
+from pipeline.executors import EXECUTORS, Executor
 
 __all__ = ["RayExecutor", "ClusterError", "MAX_RETRIES", "ADDRESS_ENV", "task_options"]
 
@@ -291,3 +291,6 @@ class RayExecutor(Executor):
         if self._ray.is_initialized():
             self._ray.shutdown()
         sys.stderr.flush()
+
+
+EXECUTORS["ray"] = RayExecutor
