@@ -14,10 +14,14 @@ from pipeline.config import apply_overrides, describe_config, load_params
 from pipeline.errors import DexforgeError
 from pipeline.executors import EXECUTORS, make_executor
 from pipeline.failures import DEBUG_ENV, debug_enabled, failure_lines
+from pipeline.ray_executor import RayExecutor  # noqa: F401  (registers --executor ray)
 from pipeline.registry import all_stages, get_stage, load_stage_package
 from pipeline.runner import RunSpec, ShardReport, gather_stage, load_configs, run_stage
 
-__all__ = ["build_parser", "run", "repo_root"]
+__all__ = ["build_parser", "run", "repo_root", "EXECUTOR_ENV"]
+
+#: The default of ``--executor`` (``DEXFORGE_EXECUTOR=ray RAY_ADDRESS=HOST:PORT dvc repro``).
+EXECUTOR_ENV = "DEXFORGE_EXECUTOR"
 
 
 def repo_root() -> Path:
@@ -41,7 +45,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shard", type=int, help="run only this shard index (0-based)")
     p.add_argument("--num-shards", type=int, help="override the stage's num_shards param")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
-    p.add_argument("--executor", default="local", help=f"one of {', '.join(EXECUTORS)}")
+    p.add_argument(
+        "--executor",
+        default=os.environ.get(EXECUTOR_ENV, "local"),
+        help=f"one of {', '.join(EXECUTORS)} (ray: every shard's items as tasks on a Ray "
+        f"cluster, docs/cluster.md; default: ${EXECUTOR_ENV}, else local)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="the Ray cluster's HOST:PORT for --executor ray (default: $RAY_ADDRESS)",
+    )
     p.add_argument("--params", type=Path, default=None, help="params file (default params.yaml)")
     p.add_argument(
         "--profile",
@@ -173,6 +187,6 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if args.gather:
         gather_stage(spec)
         return 0
-    with make_executor(args.executor, args.workers) as executor:
+    with make_executor(args.executor, args.workers, args.address) as executor:
         reports = run_stage(spec, executor)
     return _report_failures(reports, args.name, args.strict)
