@@ -3,8 +3,11 @@ cloning, the frozen policy's evaluation and MCAP samples.
 
 Random streams (independent of shard and worker counts): every episode's generator is
 :func:`episode_rng` of (seed, skill, stream, episode index); the expert and the policy are
-evaluated on the same episodes (stream ``EVAL``), demonstrations on their own (``DEMO``, with
-the noise from ``NOISE``).
+evaluated on the same episodes (stream ``EVAL`` of ``seed``), demonstrations on their own
+(``DEMO``, with the noise from ``NOISE``) and DAgger rollouts on theirs (``DAGGER``, index
+``round * 1_000_000 + k``), all three of the training seed ``cfg.training_seed``, which also
+seeds the network's initialization and its training batches. A stream is part of every key, so
+no evaluation episode is a demonstration's or a DAgger rollout's, whatever the two seeds.
 """
 
 from __future__ import annotations
@@ -23,16 +26,17 @@ from stages.primitives import registry
 from stages.primitives.config import PrimitivesConfig
 from stages.primitives.demos import (
     Episode,
+    dagger_episode,
     dart_sigma,
     expert_episode,
     policy_episode,
 )
 from stages.primitives.policy import FlowSkillPolicy, SkillFlowConfig, load_policy, save_policy
-from stages.primitives.policy_train import train_policy
+from stages.primitives.policy_train import fine_tune, train_policy
 
-__all__ = ["DEMO", "EVAL", "NOISE", "SkillItem", "build_skill", "episode_rng", "make_env"]
+__all__ = ["DAGGER", "DEMO", "EVAL", "NOISE", "SkillItem", "build_skill", "episode_rng", "make_env"]
 
-DEMO, NOISE, EVAL = 0, 1, 2
+DEMO, NOISE, EVAL, DAGGER = 0, 1, 2, 3
 POLICIES_DIR = "policies"
 MCAP_DIR = "mcap"
 
@@ -93,6 +97,7 @@ def _row(skill: str, controller: str, k: int, e: Episode) -> dict[str, Any]:
 def _net_config(cfg: PrimitivesConfig, env) -> SkillFlowConfig:
     p = cfg.policy
     return SkillFlowConfig(
+        init_seed=cfg.training_seed,
         obs_dim=env.obs_dim,
         action_dim=env.action_dim,
         history=p.history,
@@ -109,7 +114,7 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
     torch.set_num_threads(cfg.threads)
     env = make_env(cfg, item)
     expert = registry.expert_class(item.skill)()
-    name, seed = item.skill, cfg.seed
+    name, seed, train_seed = item.skill, cfg.seed, cfg.training_seed
     t0 = time.process_time()
     rows = [
         _row(name, "expert", k, expert_episode(env, expert, episode_rng(seed, name, EVAL, k)))
@@ -121,23 +126,31 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
         expert_episode(
             env,
             expert,
-            episode_rng(seed, name, DEMO, k),
+            episode_rng(train_seed, name, DEMO, k),
             sigma,
-            episode_rng(seed, name, NOISE, k),
+            episode_rng(train_seed, name, NOISE, k),
             rho=d.rho,
+            tail=cfg.demo_tail,
         )
         for k in range(cfg.demos)
     ]
     t1 = time.process_time()
     p = cfg.policy
-    train_cfg = TrainConfig(steps=p.steps, batch_size=p.batch_size, lr=p.lr, seed=seed)
+    train_cfg = TrainConfig(steps=p.steps, batch_size=p.batch_size, lr=p.lr, seed=train_seed)
     net, losses = train_policy(demos, _net_config(cfg, env), train_cfg, threads=cfg.threads)
+    net, losses, dagger_rows = _dagger(cfg, env, expert, item.skill, demos, net, losses)
     path = save_policy(
         out_dir / POLICIES_DIR / name,
         name,
         net,
-        extra={"final_loss": float(np.mean(losses[-50:])), "demos": cfg.demos},
+        extra={
+            "final_loss": float(np.mean(losses[-50:])),
+            "demos": cfg.demos,
+            "dagger_rounds": cfg.dagger.rounds,
+        },
         execute=p.execute,
+        ensemble=p.ensemble,
+        ensemble_decay=p.ensemble_decay,
     )
     t2 = time.process_time()
     policy = load_policy(path)  # evaluate what was stored
@@ -152,12 +165,38 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
         "skill": name,
         "demos": demos,
         "rows": rows,
+        "dagger": dagger_rows,
         "losses": losses,
         "mcap": mcaps,
         "cpu_s": cpu,
         "dt": env.control_dt,
         "obs_dim": env.obs_dim,
     }
+
+
+def _dagger(cfg: PrimitivesConfig, env, expert, name: str, demos, net, losses):
+    """``cfg.dagger.rounds`` DAgger rounds: the current policy drives ``episodes`` rollouts on
+    stream DAGGER, the expert labels them, and the network goes on training on the
+    demonstrations and every round's rollouts. Returns the network, all losses and one row per
+    rollout (round, episode, the driving policy's success)."""
+    g, p = cfg.dagger, cfg.policy
+    data, rows = list(demos), []
+    for r in range(g.rounds):
+        policy = FlowSkillPolicy(name, net, 0, p.execute, p.ensemble, p.ensemble_decay)
+        for k in range(g.episodes):
+            rng = episode_rng(cfg.training_seed, name, DAGGER, r * 1_000_000 + k)
+            e = dagger_episode(env, expert, policy, rng)
+            data.append(e)
+            rows.append({"round": r, "episode": k, "success": bool(e.success)})
+        tune = TrainConfig(
+            steps=g.steps,
+            batch_size=p.batch_size,
+            lr=g.lr,
+            seed=cfg.training_seed * 1000 + r + 1,
+        )
+        net, more = fine_tune(net, data, tune, threads=cfg.threads)
+        losses = [*losses, *more]
+    return net, losses, rows
 
 
 def _write_mcaps(cfg, env, expert, policy: FlowSkillPolicy, item, out_dir: Path) -> list[str]:

@@ -8,6 +8,7 @@ from pipeline.config import Validated, param
 from stages.primitives.registry import TASK_A, skill_names
 
 __all__ = [
+    "DaggerParams",
     "DartParams",
     "PolicyParams",
     "PrimitivesConfig",
@@ -59,9 +60,31 @@ class PolicyParams(Validated, section="primitives.policy", error=PrimitivesConfi
     execute: int = param(
         4, "Actions of every chunk executed before the policy replans (<= horizon).", range=(1, 64)
     )
+    ensemble: bool = param(
+        False,
+        "Temporal ensembling: execute the mean of every stored chunk's action for the step "
+        "(a prediction every `execute` steps) instead of one chunk's actions in turn.",
+    )
+    ensemble_decay: float = param(
+        0.0,
+        "Ensemble weight exp(-decay * age) of a chunk predicted `age` steps ago (0: uniform).",
+        range=(0.0, 10.0),
+    )
     steps: int = param(3000, "Optimizer steps.", range=(1, 10_000_000))
     batch_size: int = param(128, "Samples per step.", range=(1, 65_536))
     lr: float = param(0.001, "Peak learning rate (cosine schedule).", range=(1e-7, 1.0))
+
+
+@dataclass(frozen=True)
+class DaggerParams(Validated, section="primitives.dagger", error=PrimitivesConfigError):
+    """DAgger rounds after behaviour cloning: the policy drives, the expert labels the states
+    it visits, and the policy goes on training on the demonstrations and every round's
+    episodes together."""
+
+    rounds: int = param(0, "DAgger rounds (0: behaviour cloning only).", range=(0, 100))
+    episodes: int = param(32, "Policy rollouts per round (stream DAGGER).", range=(1, 100_000))
+    steps: int = param(1000, "Optimizer steps per round.", range=(1, 10_000_000))
+    lr: float = param(0.0003, "Peak learning rate of a round (cosine).", range=(1e-7, 1.0))
 
 
 @dataclass(frozen=True)
@@ -90,9 +113,29 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
     env: SkillEnvParams = param(SkillEnvParams(), "Environment settings.")
     dart: DartParams = param(DartParams(), "Demonstration noise.")
     policy: PolicyParams = param(PolicyParams(), "Base policy.")
+    dagger: DaggerParams = param(DaggerParams(), "DAgger rounds after behaviour cloning.")
+    demo_tail: int = param(
+        0,
+        "Control steps a demonstration goes on past the held success that ends an evaluation "
+        "episode (the expert keeps holding; capped at the episode's max_steps): the policy "
+        "learns to stay put after its own success, which may come later than the expert's.",
+        range=(0, 100_000),
+    )
     threads: int = param(1, "Torch threads per skill (results depend on it).", range=(1, 256))
     num_shards: int = param(8, "Shards over the skills (one per skill).", range=(1, 10_000))
-    seed: int = param(0, "Base seed.", range=(0, 2**31 - 1))
+    seed: int = param(0, "Seed of the evaluation episodes (stream EVAL).", range=(0, 2**31 - 1))
+    train_seed: int = param(
+        -1,
+        "Training seed: the demonstrations' episodes and noise (streams DEMO, NOISE), the "
+        "network's initialization and the training batches; -1: the same as seed. The "
+        "evaluation episodes stay those of seed, on their own stream (never a demonstration's).",
+        range=(-1, 2**31 - 1),
+    )
+
+    @property
+    def training_seed(self) -> int:
+        """The seed of demonstrations and training (``train_seed``, or ``seed`` if -1)."""
+        return self.seed if self.train_seed < 0 else self.train_seed
 
     def check(self) -> None:
         if self.policy.execute > self.policy.horizon:

@@ -12,7 +12,10 @@ moves the state off the expert's path.
 
 An episode ends when the skill's success has lasted ``hold_steps`` control steps (held), at
 ``env.max_steps``, or when the simulation becomes non-finite. Time to success is the start of
-the held streak.
+the held streak. A demonstration may go on for a ``tail`` of steps past the held success (the
+expert keeps control; success and time to success are those of the held streak): without it a
+demonstration never shows the states after success, which a policy that succeeds later than
+the expert reaches with nothing to imitate.
 """
 
 from __future__ import annotations
@@ -25,7 +28,15 @@ from scipy.stats import binomtest
 
 from stages.primitives.skill import BasePolicy, Expert, SkillEnv
 
-__all__ = ["Episode", "dart_sigma", "expert_episode", "policy_episode", "rollout", "wilson"]
+__all__ = [
+    "Episode",
+    "dagger_episode",
+    "dart_sigma",
+    "expert_episode",
+    "policy_episode",
+    "rollout",
+    "wilson",
+]
 
 
 class Episode(NamedTuple):
@@ -69,6 +80,8 @@ def rollout(
     rho: float = 0.0,
     hold_steps: int | None = None,
     on_reset: Callable[[], None] | None = None,
+    tail: int = 0,
+    apply: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Episode:
     """Run one episode of ``env`` (reset with ``rng``) under a controller.
 
@@ -81,17 +94,24 @@ def rollout(
         rho: the noise's correlation from one step to the next, in [0, 1).
         hold_steps: steps success must last; ``env.hold_steps`` or 10 if None.
         on_reset: called right after the reset (the controller plans its episode).
+        tail: control steps run past the held success (at most up to ``env.max_steps``).
+        apply: another controller whose action is executed (the same history), while ``act``
+            still labels every state (DAgger: the policy drives, the expert labels); None:
+            ``act``'s own action (plus the noise) is executed.
     """
     hold = int(hold_steps if hold_steps is not None else getattr(env, "hold_steps", 10))
     obs = [env.reset(rng)]
     if on_reset is not None:
         on_reset()
     executed, labels = [], []
-    streak, start = 0, -1
+    streak, start, held_at = 0, -1, -1
     eps = np.zeros(env.action_dim)
     for t in range(env.max_steps):
-        label = np.asarray(act(np.asarray(obs)), dtype=np.float64)
-        action = label
+        if held_at >= 0 and t >= held_at + tail:
+            break
+        history = np.asarray(obs)
+        label = np.asarray(act(history), dtype=np.float64)
+        action = label if apply is None else np.asarray(apply(history), dtype=np.float64)
         if sigma is not None:
             fresh = noise_rng.normal(0.0, 1.0, label.shape) * sigma
             eps = rho * eps + np.sqrt(1.0 - rho * rho) * fresh if t else fresh
@@ -101,14 +121,16 @@ def rollout(
         labels.append(label)
         if not np.all(np.isfinite(obs[-1])):
             break
+        if held_at >= 0:
+            continue
         if env.success():
             start = t + 1 if streak == 0 else start
             streak += 1
             if streak >= hold:
-                break
+                held_at = t + 1
         else:
             streak = 0
-    held = streak >= hold
+    held = held_at >= 0
     a_dim = env.action_dim
     return Episode(
         np.asarray(obs),
@@ -129,8 +151,10 @@ def expert_episode(
     sigma: np.ndarray | None = None,
     noise_rng: np.random.Generator | None = None,
     rho: float = 0.0,
+    tail: int = 0,
 ) -> Episode:
-    """A (noisy) demonstration of ``expert``: executed = clean + noise, labels = clean."""
+    """A (noisy) demonstration of ``expert``: executed = clean + noise, labels = clean; it goes
+    on ``tail`` steps past a held success."""
     return rollout(
         env,
         rng,
@@ -139,12 +163,13 @@ def expert_episode(
         noise_rng=noise_rng,
         rho=rho,
         on_reset=lambda: expert.reset(env),
+        tail=tail,
     )
 
 
-def policy_episode(env: SkillEnv, policy: BasePolicy, rng: np.random.Generator) -> Episode:
-    """An evaluation rollout of a frozen base policy on its last ``history`` observations
-    (the first repeated until there are enough)."""
+def _policy_controller(policy: BasePolicy) -> Callable[[np.ndarray], np.ndarray]:
+    """The policy on its last ``history`` observations (the first repeated until there are
+    enough)."""
 
     def act(obs: np.ndarray) -> np.ndarray:
         window = obs[-policy.history :]
@@ -153,7 +178,33 @@ def policy_episode(env: SkillEnv, policy: BasePolicy, rng: np.random.Generator) 
             window = np.concatenate([pad, window])
         return policy.act(window)
 
-    return rollout(env, rng, act, on_reset=policy.reset)
+    return act
+
+
+def policy_episode(env: SkillEnv, policy: BasePolicy, rng: np.random.Generator) -> Episode:
+    """An evaluation rollout of a frozen base policy on its last ``history`` observations
+    (the first repeated until there are enough)."""
+    return rollout(env, rng, _policy_controller(policy), on_reset=policy.reset)
+
+
+def dagger_episode(
+    env: SkillEnv, expert: Expert, policy: BasePolicy, rng: np.random.Generator
+) -> Episode:
+    """A DAgger rollout (Ross et al., 2011): the policy drives (``executed``), the expert
+    labels every state the policy visits (``labels``), its plan following the episode as in
+    a demonstration; success and failure are the policy's."""
+
+    def on_reset() -> None:
+        expert.reset(env)
+        policy.reset()
+
+    return rollout(
+        env,
+        rng,
+        lambda _obs: expert.act(env),
+        on_reset=on_reset,
+        apply=_policy_controller(policy),
+    )
 
 
 def wilson(successes: int, n: int) -> tuple[float, float]:

@@ -6,6 +6,13 @@ of ``horizon`` 28-D actions, of which the first ``execute`` are executed before 
 a chunk keeps the chunk's own smoothness: replanning every step lets the first action's
 training error (of the order of one step's motion) change direction from step to step.
 
+With ``ensemble`` (temporal ensembling, Zhao et al., 2023, ACT) the policy still predicts every
+``execute`` steps but executes, at each step, the weighted mean of every stored chunk's action
+for that step (weight ``exp(-ensemble_decay * age)``, age in steps since the chunk was
+predicted): a chunk boundary then no longer jumps from an old chunk's far, open-loop action to a
+new chunk's first one. A held thin stick moves with the wrist, and a 1 mm jump of the wrist
+target in one 20 ms step is the 5 cm/s that a hold's stillness test allows.
+
 The network (:class:`SkillFlowNet`) is a velocity MLP conditioned on the
 normalized observation history and the flow time; the chunk it generates is the normalized
 joint targets minus the current joint state (``relative``; or the absolute targets). Training is
@@ -128,22 +135,36 @@ class FlowSkillPolicy(BasePolicy):
             reads its history only when it predicts.
     """
 
-    def __init__(self, skill: str, net: SkillFlowNet, seed: int = 0, execute: int = 1) -> None:
+    def __init__(
+        self,
+        skill: str,
+        net: SkillFlowNet,
+        seed: int = 0,
+        execute: int = 1,
+        ensemble: bool = False,
+        ensemble_decay: float = 0.0,
+    ) -> None:
         self.skill = skill
         self.net = net.eval()
         self.history = net.config.history
         self.seed = int(seed)
         self.execute = int(execute)
+        self.ensemble = bool(ensemble)
+        self.ensemble_decay = float(ensemble_decay)
         if not 1 <= self.execute <= net.config.horizon:
             raise SkillError(
                 f"{skill}: execute {execute} must be in 1 .. horizon ({net.config.horizon})"
             )
+        if not (np.isfinite(self.ensemble_decay) and self.ensemble_decay >= 0.0):
+            raise SkillError(f"{skill}: ensemble_decay {ensemble_decay} must be >= 0")
         self.reset()
 
     def reset(self) -> None:
-        """Restart the sampler noise stream and drop the stored chunk (a new episode)."""
+        """Restart the sampler noise stream and drop the stored chunks (a new episode)."""
         self.noise = torch.Generator().manual_seed(self.seed)
         self._pending: list[np.ndarray] = []
+        self._chunks: list[tuple[int, np.ndarray]] = []  # (step predicted at, chunk)
+        self._step = 0
 
     def act_chunk(self, obs_history: np.ndarray) -> np.ndarray:
         """The whole predicted horizon.  # (horizon, action_dim)"""
@@ -157,19 +178,36 @@ class FlowSkillPolicy(BasePolicy):
         return self.net.sample(torch.from_numpy(h)[None], noise)[0].numpy().astype(np.float64)
 
     def act(self, obs_history: np.ndarray) -> np.ndarray:
-        if not self._pending:
-            self._pending = list(self.act_chunk(obs_history)[: self.execute])
-        return self._pending.pop(0)
+        if not self.ensemble:
+            if not self._pending:
+                self._pending = list(self.act_chunk(obs_history)[: self.execute])
+            return self._pending.pop(0)
+        t, horizon = self._step, self.net.config.horizon
+        if t % self.execute == 0:
+            self._chunks = [(s, c) for s, c in self._chunks if t - s < horizon]
+            self._chunks.append((t, self.act_chunk(obs_history)))
+        ages = np.array([t - s for s, _ in self._chunks], dtype=np.float64)
+        weights = np.exp(-self.ensemble_decay * ages)
+        actions = np.stack([c[t - s] for s, c in self._chunks])
+        self._step += 1
+        return weights @ actions / weights.sum()
 
 
 def save_policy(
-    path: str | Path, skill: str, net: SkillFlowNet, extra=None, execute: int = 1
+    path: str | Path,
+    skill: str,
+    net: SkillFlowNet,
+    extra=None,
+    execute: int = 1,
+    ensemble: bool = False,
+    ensemble_decay: float = 0.0,
 ) -> Path:
-    """Write a trained policy as a checkpoint directory (config + state dict; ``execute``, the
-    actions executed per chunk, rides in the config's ``extra``)."""
-    return save_checkpoint(
-        path, net, extra={"skill": skill, "execute": int(execute), **dict(extra or {})}
-    )
+    """Write a trained policy as a checkpoint directory (config + state dict; how it executes
+    its chunks, ``execute``, ``ensemble`` and ``ensemble_decay``, rides in the config's
+    ``extra``)."""
+    run = {"execute": int(execute), "ensemble": bool(ensemble)}
+    run["ensemble_decay"] = float(ensemble_decay)
+    return save_checkpoint(path, net, extra={"skill": skill, **run, **dict(extra or {})})
 
 
 def load_policy(path: str | Path, seed: int = 0) -> FlowSkillPolicy:
@@ -191,8 +229,13 @@ def load_policy(path: str | Path, seed: int = 0) -> FlowSkillPolicy:
     extra = meta.get("extra", {})
     try:
         execute = int(extra.get("execute", 1))
+        decay = float(extra.get("ensemble_decay", 0.0))
     except (TypeError, ValueError):
         raise SkillError(
-            f"checkpoint {path}: execute {extra.get('execute')!r} is not an int"
+            f"checkpoint {path}: execute {extra.get('execute')!r} / ensemble_decay "
+            f"{extra.get('ensemble_decay')!r} is not a number"
         ) from None
-    return FlowSkillPolicy(str(extra.get("skill", "")), net, seed, execute)
+    ensemble = extra.get("ensemble", False)
+    if not isinstance(ensemble, bool):
+        raise SkillError(f"checkpoint {path}: ensemble {ensemble!r} is not true or false")
+    return FlowSkillPolicy(str(extra.get("skill", "")), net, seed, execute, ensemble, decay)

@@ -17,7 +17,7 @@ from stages.primitives.demos import Episode
 from stages.primitives.policy import SkillFlowConfig, SkillFlowNet
 from stages.primitives.skill import SkillError
 
-__all__ = ["demo_arrays", "train_policy"]
+__all__ = ["demo_arrays", "fine_tune", "train_policy"]
 
 
 def demo_arrays(episodes: Sequence[Episode], history: int, horizon: int) -> dict[str, np.ndarray]:
@@ -56,6 +56,24 @@ def train_policy(
     torch.set_num_threads(threads)
     try:
         result = Trainer(net, arrays, train_cfg).run()
+    finally:
+        torch.set_num_threads(before)
+    return net.eval(), result.losses
+
+
+def fine_tune(
+    net: SkillFlowNet,
+    episodes: Sequence[Episode],
+    train_cfg: TrainConfig,
+    threads: int = 1,
+) -> tuple[SkillFlowNet, list[float]]:
+    """Go on training a trained :class:`SkillFlowNet` on (more) episodes, its normalization
+    kept (DAgger's aggregated data); returns it (eval mode) and the losses."""
+    arrays = demo_arrays(episodes, net.config.history, net.config.horizon)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        result = Trainer(net.train(), arrays, train_cfg).run()
     finally:
         torch.set_num_threads(before)
     return net.eval(), result.losses

@@ -96,3 +96,36 @@ def test_execute_k_plays_the_chunk_then_replans(tmp_path):
     assert load_policy(save_policy(tmp_path / "old", "GraspBall", net)).execute == 1
     with pytest.raises(SkillError, match="execute 5 must be in 1 .. horizon"):
         FlowSkillPolicy("GraspBall", net, execute=5)
+
+
+def test_ensemble_executes_the_mean_of_the_overlapping_chunks(tmp_path):
+    """execute 2, horizon 4: every step's action is the (weighted) mean of the stored chunks'
+    actions for that step; a chunk drops out once the horizon has passed."""
+    cfg = SkillFlowConfig(width=32, depth=1, horizon=4)
+    net, _ = train_policy(_episodes(), cfg, TrainConfig(steps=20, batch_size=16))
+    obs = _episodes(n=1)[0].obs
+    hs = [obs[2 * k : 2 * k + 2] for k in range(4)]
+    plain = FlowSkillPolicy("GraspBall", net, execute=2)
+    c0, c2, c4 = (plain.act_chunk(hs[k]) for k in range(3))
+    for decay in (0.0, 0.5):
+        path = save_policy(
+            tmp_path / f"p{decay}", "GraspBall", net, execute=2, ensemble=True, ensemble_decay=decay
+        )
+        policy = load_policy(path)
+        assert policy.ensemble and policy.ensemble_decay == decay and policy.execute == 2
+        got = [policy.act(hs[t // 2]) for t in range(6)]
+
+        def mix(old, new, age_new, decay=decay):  # the older chunk: 2 steps older
+            w_new, w_old = np.exp(-decay * age_new), np.exp(-decay * (age_new + 2))
+            return (w_old * old + w_new * new) / (w_old + w_new)
+
+        np.testing.assert_allclose(got[0], c0[0], atol=1e-12)
+        np.testing.assert_allclose(got[1], c0[1], atol=1e-12)
+        np.testing.assert_allclose(got[2], mix(c0[2], c2[0], 0), atol=1e-12)
+        np.testing.assert_allclose(got[3], mix(c0[3], c2[1], 1), atol=1e-12)
+        np.testing.assert_allclose(got[4], mix(c2[2], c4[0], 0), atol=1e-12)  # c0 expired
+        policy.reset()  # a new episode forgets the chunks
+        np.testing.assert_allclose(policy.act(hs[2]), c4[0], atol=1e-12)
+    assert not load_policy(save_policy(tmp_path / "old", "GraspBall", net)).ensemble
+    with pytest.raises(SkillError, match="ensemble_decay -1.0 must be >= 0"):
+        FlowSkillPolicy("GraspBall", net, ensemble=True, ensemble_decay=-1.0)

@@ -123,3 +123,36 @@ def test_a_task_b_skill_needs_no_object_and_writes_a_checked_mcap(decomposed, he
         )
         assert report.channels["/fixture/state"].message_count > 0
     assert EpisodeDataset([out]).num_episodes == 2
+
+
+@pytest.mark.slow
+def test_the_training_seed_moves_demos_and_training_not_the_evaluation_episodes(
+    decomposed, held, tmp_path
+):
+    """train_seed draws the demonstrations, DAgger rollouts and training; the evaluation
+    episodes stay seed's (the expert's rows are the same), so seeds can be compared on them."""
+    base = build_config(
+        PrimitivesConfig, dict(TINY, dagger={"rounds": 1, "episodes": 1, "steps": 5}), "primitives"
+    )
+    assert base.train_seed == -1 and base.training_seed == base.seed == 0
+    other = build_config(
+        PrimitivesConfig,
+        dict(TINY, train_seed=3, dagger={"rounds": 1, "episodes": 1, "steps": 5}),
+        "primitives",
+    )
+    assert other.training_seed == 3
+    upstream = _upstream(decomposed, held[0])
+    stage = Primitives()
+    (item,) = stage.plan(base, upstream, tmp_path)
+    outs = []
+    for name, cfg in (("base", base), ("other", other)):
+        d = tmp_path / name
+        d.mkdir()
+        outs.append(stage.process(item, ItemContext("primitives", cfg, 0, 0, d, upstream)).payload)
+    a, b = outs
+    expert = [[r for r in o["rows"] if r["controller"] == "expert"] for o in outs]
+    assert json.dumps(expert[0]) == json.dumps(expert[1])
+    assert not np.array_equal(a["demos"][0].obs[0], b["demos"][0].obs[0])
+    assert len(a["dagger"]) == len(b["dagger"]) == 1
+    assert len(a["losses"]) == len(b["losses"]) == 20 + 5  # the round's steps follow BC's
+    assert a["losses"] != b["losses"]
