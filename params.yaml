@@ -116,9 +116,13 @@ primitives:
   eval_episodes: 64           # randomized episodes per skill, expert and frozen policy alike (study: 256)
   mcap_samples: 1
   dart: {wrist_pos: 0.001, wrist_rot: 0.0075, joints: 0.0125, rho: 0.9}
-  policy: {history: 2, horizon: 8, execute: 4, width: 256, depth: 3, sampler_steps: 4, steps: 3000, batch_size: 128, lr: 0.001}
+  # a prediction every 2 steps, each step the mean of the overlapping chunks (docs/experiments.md)
+  policy: {history: 2, horizon: 8, execute: 2, ensemble: true, ensemble_decay: 0.0, width: 256, depth: 3, sampler_steps: 4, steps: 3000, batch_size: 128, lr: 0.001}
+  dagger: {rounds: 0, episodes: 32, steps: 1000, lr: 0.0003}   # tried, not kept (docs/experiments.md)
+  demo_tail: 0
   threads: 1
-  seed: 0
+  seed: 0                     # the evaluation episodes
+  train_seed: -1              # demonstrations and training; -1: seed's. Seeds 0, 1, 2 reported
 
 held_policy:
   # held states from rollouts of the frozen Task-A policies (after primitives; same layout as held_states)

@@ -58,10 +58,10 @@ class PolicyParams(Validated, section="primitives.policy", error=PrimitivesConfi
     depth: int = param(3, "Hidden layers.", range=(1, 16))
     sampler_steps: int = param(4, "Euler steps of the flow ODE per chunk.", range=(1, 100))
     execute: int = param(
-        4, "Actions of every chunk executed before the policy replans (<= horizon).", range=(1, 64)
+        2, "Actions of every chunk executed before the policy replans (<= horizon).", range=(1, 64)
     )
     ensemble: bool = param(
-        False,
+        True,
         "Temporal ensembling: execute the mean of every stored chunk's action for the step "
         "(a prediction every `execute` steps) instead of one chunk's actions in turn.",
     )
