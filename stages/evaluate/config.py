@@ -98,6 +98,13 @@ class EvaluateConfig(Validated, section="evaluate"):
         "trained prior; 0: the flow's deterministic sample from the prior's mean).",
         range=(0.0, 10.0),
     )
+    contact_samples: int = param(
+        1,
+        "The learned placement: samples of the contact-building policy, of which the one its "
+        "own learned score ranks highest is used (1: one sample as drawn; more needs a policy "
+        "trained with train.contact.score_weight > 0). Nothing is checked against the object.",
+        range=(1, 256),
+    )
     settle_time: float = param(0.1, "Hold time after placing the hand [s].", range=(0.0, 5.0))
     contact_candidates: int = param(
         16,

@@ -186,7 +186,7 @@ def _placement(
         return hand, scripted
     if kind == "learned":
         hand = policies.learned_placement(
-            models["contact"], ep.cloud, offset, gen, cfg.contact_temperature
+            models["contact"], ep.cloud, offset, gen, cfg.contact_temperature, cfg.contact_samples
         )
         return hand, None
     search = policies.PlacementSearch(

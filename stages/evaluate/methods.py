@@ -26,11 +26,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import mujoco
 import numpy as np
-import trimesh
 
 from stages.relocation.harness import EvaluationError
+from stages.train import reader as train_reader
 
 __all__ = [
     "DEFAULT_METHODS",
@@ -171,16 +170,13 @@ def observed_cloud(
 
     ``n_points`` points drawn uniformly (by area) on the *visual* mesh's surface, never the
     collision hulls' vertices the privileged steps use, each displaced by isotropic Gaussian
-    noise of ``noise`` [m] per coordinate (a depth camera's), from ``rng``.
+    noise of ``noise`` [m] per coordinate (a depth camera's), from ``rng``: the train stage's
+    :func:`~stages.train.clouds.observed_cloud`, so the contact policy can be trained on the
+    clouds it is evaluated on (``train.contact.cloud``).
     """
-    mesh = trimesh.load(str(visual_obj), force="mesh", process=False)
-    if len(mesh.faces) == 0 or mesh.area <= 0:
-        raise EvaluationError(f"visual mesh {str(visual_obj)!r} has no surface to sample")
-    pts, _ = trimesh.sample.sample_surface(mesh, n_points, seed=rng)
-    pts = np.asarray(pts, dtype=np.float64)
-    if noise > 0:
-        pts = pts + rng.normal(0.0, noise, pts.shape)
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, np.asarray(rest_pose[3:], dtype=np.float64))
-    world = pts @ rot.reshape(3, 3).T + np.asarray(rest_pose[:3], dtype=np.float64)
-    return (world - np.array([0.0, 0.0, table_height])).astype(np.float32)
+    try:
+        return train_reader.observed_cloud(
+            visual_obj, n_points, rest_pose, table_height, noise, rng
+        )
+    except train_reader.CloudError as exc:
+        raise EvaluationError(str(exc)) from None

@@ -39,16 +39,19 @@ def learned_placement(
     goal_rel: np.ndarray,
     generator: torch.Generator,
     temperature: float = 1.0,
+    samples: int = 1,
 ) -> np.ndarray:
     """The contact-building policy's placement (wrist 6 + joints) for the observed cloud
     ``points`` (table frame [m], (P, 3)) and the goal relative to the object's start
     ``goal_rel`` (x, y [m], yaw [rad]): one sample, used as it is (no projection, refit,
-    ranking, approach or retreat); ``temperature`` scales the sampler's noise.  # (6 + J,)"""
+    MuJoCo ranking, approach or retreat), or with ``samples`` > 1 the one of that many that
+    the policy's own learned score ranks highest (:meth:`ContactPolicy.sample_best`);
+    ``temperature`` scales the sampler's noise.  # (6 + J,)"""
     batch = {
         "points": torch.as_tensor(np.asarray(points, np.float32)[None]),
         "goal": torch.as_tensor(np.asarray(goal_rel, np.float32)[None]),
     }
-    hand = policy.sample(batch, generator=generator, temperature=temperature)
+    hand = policy.sample_best(batch, samples, generator=generator, temperature=temperature)
     return hand.numpy().astype(np.float64)[0]
 
 

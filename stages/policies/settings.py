@@ -14,12 +14,22 @@ from dataclasses import dataclass
 from pipeline.schema import Validated, param
 from stages.policies.common import PolicyConfigError
 
-__all__ = ["ANCHORS", "WRIST_ROTATIONS", "ContactSettings", "DexMoveSettings", "TaFoNetSettings"]
+__all__ = [
+    "ANCHORS",
+    "CONTACT_FRAMES",
+    "WRIST_ROTATIONS",
+    "ContactSettings",
+    "DexMoveSettings",
+    "TaFoNetSettings",
+]
 
 WRIST_ROTATIONS = ("euler", "world")
 """How DexMove-Policy offsets a generated wrist rotation from the last state."""
 ANCHORS = ("none", "top")
 """Frames of the contact policy's generated wrist position: the cloud's as given, or its top."""
+CONTACT_FRAMES = ("table", "goal")
+"""The contact policy's scene frame: the table's axes as given, or turned so the goal points
+along +x (``ContactPolicy`` module docstring)."""
 
 
 def _divides(section: str, width: str, heads: str, cfg: object) -> None:
@@ -114,4 +124,20 @@ class ContactSettings(Validated, section="contact", error=PolicyConfigError):
         "bounding-box centre (x, y) and highest point (z), so placements follow the object's "
         "size; 'none' the table frame as recorded.",
         choices=ANCHORS,
+    )
+    frame: str = param(
+        "table",
+        "Scene frame of cloud, goal and hand: 'table' the table's axes as recorded; 'goal' "
+        "the scene turned about the vertical through the cloud's centroid so the goal "
+        "direction points along +x (the policy is then equivariant to turns of the scene, "
+        "and every push or pinch toward a goal is one canonical placement).",
+        choices=CONTACT_FRAMES,
+    )
+    score_weight: float = param(
+        0.0,
+        "Weight of the learned placement score's loss (a classifier of the policy's own "
+        "training placements against copies of them pushed into the object, pulled off it, "
+        "lifted or turned around it, trained with the flow; 0: no score). Evaluation may then "
+        "draw several samples and keep the best scored (evaluate.contact_samples).",
+        range=(0.0, 100.0),
     )

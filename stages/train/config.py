@@ -8,6 +8,7 @@ from pipeline.config import Validated, param
 from pipeline.schema import retuned
 from stages.policies.settings import ContactSettings, DexMoveSettings, TaFoNetSettings
 from stages.policies.training import TrainConfig
+from stages.train.clouds import CLOUD_KINDS
 
 __all__ = [
     "DEFAULT_MODELS",
@@ -162,6 +163,19 @@ class ContactSection(ContactSettings, section="train.contact"):
         "expert's own choice for the goal, the grasp DexMove's demonstrations start from; the "
         "same number of goals).",
         choices=("each", "best"),
+    )
+    cloud: str = param(
+        "hull",
+        "Training clouds: hull (the collision hulls' vertices, one fixed cloud per object) or "
+        "observed (a fresh cloud per sample drawn as evaluate draws its observed one: by area "
+        "on the visual mesh, with cloud_noise; stages/train/clouds.py).",
+        choices=CLOUD_KINDS,
+    )
+    cloud_noise: float = param(
+        0.002,
+        "Gaussian noise per coordinate of the observed training clouds [m] (evaluate's "
+        "cloud_noise is the evaluation's).",
+        range=(0.0, 0.05),
     )
 
 

@@ -29,6 +29,7 @@ from stages.contacts.reader import read_contacts, to_numpy
 from stages.datasets import EpisodeDataset
 from stages.relocation.geometry import goal_offset, rotate_sample, rotate_windows
 from stages.sim.surface import object_points
+from stages.train.clouds import CloudSource
 
 __all__ = [
     "SEQ_FEATURES",
@@ -209,6 +210,8 @@ class ContactSampling:
             ``rotations`` > 1).  # (3,)
         all_push_configs: also use the push configurations that were not synthesized.
         push_distance: object travel of their afforded pushes [m] (the synthesize distance).
+        clouds: the samples' clouds (a fresh observed one per sample and turned copy,
+            :class:`~stages.train.clouds.CloudSource`); None: each object's hull cloud.
     """
 
     n_points: int
@@ -217,6 +220,7 @@ class ContactSampling:
     hand_pos: np.ndarray | None = None
     all_push_configs: bool = False
     push_distance: float = 0.10
+    clouds: CloudSource | None = None
 
     def __post_init__(self) -> None:
         if self.rotations < 1:
@@ -337,11 +341,12 @@ def _stack_samples(
                 objects[obj] / "object.xml", sampling.n_points, pose[row], sampling.table_height
             )
         for k in range(rotations):
+            cloud = clouds[obj] if sampling.clouds is None else sampling.clouds(obj, pose[row])
             if k == 0:
-                p, gk, h = clouds[obj], g.astype(np.float32), hand_q[row].astype(np.float32)
+                p, gk, h = cloud, g.astype(np.float32), hand_q[row].astype(np.float32)
             else:
                 p, gk, h = rotate_sample(
-                    clouds[obj],
+                    cloud,
                     g,
                     hand_q[row],
                     2 * np.pi * k / rotations,

@@ -15,7 +15,7 @@ from stages.relocation.contact import planar_yaw
 from stages.relocation.geometry import goal_offset
 from stages.relocation.harness import TaskSpec, sample_goal
 from stages.sim.scene_config import scene_from_config
-from stages.sim.surface import object_points
+from stages.train.clouds import CloudSource
 from stages.train.reader import grasp_configs
 from stages.train.streams import stream_rng
 
@@ -40,6 +40,7 @@ def expert_placements(
     n_points: int,
     seed: int,
     grasp_choice: str = "each",
+    clouds: CloudSource | None = None,
 ) -> ExpertPlacements:
     """The placements :func:`~stages.relocation.carry.grasp_placement` makes for random goals
     (:func:`~stages.relocation.harness.sample_goal`, every yaw bin cycled) from each grasp
@@ -58,6 +59,8 @@ def expert_placements(
             ``best``: from the expert's choice among all of the object's configurations
             (what :func:`~stages.relocation.scripted.scripted_controller` and so the
             demonstrations start from), for as many goals.
+        clouds: each placement's cloud (:class:`~stages.train.clouds.CloudSource`: a fresh
+            observed one per placement); None: the object's hull cloud.
     """
     spec = TaskSpec()
     pts, goals, hands, covered = [], [], [], []
@@ -69,9 +72,8 @@ def expert_placements(
         scene = scene_from_config(contacts_cfg, objects[obj] / "object.xml")
         rest = scene.object_rest_pose
         start = np.array([rest[0], rest[1], float(planar_yaw(rest[3:]))])
-        cloud = object_points(
-            objects[obj] / "object.xml", n_points, rest, contacts_cfg.table.height
-        )
+        if clouds is None:
+            clouds = CloudSource(objects, n_points, contacts_cfg.table.height)
         k = 0
         for c in mine:
             for _ in range(per_config):
@@ -80,7 +82,7 @@ def expert_placements(
                 hand = grasp_placement(scene, [c] if grasp_choice == "each" else mine, start, goal)
                 if hand is None:
                     continue
-                pts.append(cloud)
+                pts.append(clouds(obj, rest))
                 goals.append(goal_offset(start, goal)[0])
                 hands.append(hand)
         covered.append(obj)

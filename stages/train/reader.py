@@ -27,9 +27,12 @@ from stages.contacts.reader import ContactsTableError, read_contacts, read_meta,
 from stages.decompose.reader import SplitSection, base_ids, held_out_ids
 from stages.relocation.contact import ContactConfig
 from stages.sim.hand_spec import HandSpec, load_hand_spec
+from stages.train.clouds import CloudError, observed_cloud
 from stages.train.streams import stream_rng, stream_seed
 
 __all__ = [
+    "CloudError",
+    "observed_cloud",
     "ObjectSplit",
     "SplitError",
     "contacts_thumb",

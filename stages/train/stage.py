@@ -53,6 +53,7 @@ from stages.policies.training import lr_at
 from stages.sim.hand_spec import load_hand_spec
 from stages.sim.scene_config import scene_from_config
 from stages.train import dagger, data, demos
+from stages.train.clouds import CloudSource
 from stages.train.config import DEXMOVE_VARIANTS, MODELS, TrainStageConfig
 from stages.train.expert import expert_placements
 from stages.train.opening import weight_openings
@@ -134,6 +135,9 @@ def build_model(
                 sampler_steps=s.sampler_steps,
                 init_seed=cfg.seed,
                 anchor=s.anchor,
+                frame=s.frame,
+                score_weight=s.score_weight,
+                wrist_origin=tuple(float(x) for x in wrist_origin),
             )
         )
     raise ValueError(f"unknown model {name!r}; valid models: {list(MODELS)}")
@@ -173,6 +177,10 @@ def model_arrays(
         contacts = upstream["contacts"]
         objects = object_dirs(upstream["decompose"].shard_dirs)
         hand_pos = scene_wrist_origin(upstream) if cfg.contact.rotations > 1 else None
+        c = cfg.contact
+        clouds = CloudSource(
+            objects, c.n_points, contacts.config.table.height, c.cloud, c.cloud_noise, cfg.seed
+        )
         expert = expert_placements(
             objects,
             contacts.config,
@@ -182,6 +190,7 @@ def model_arrays(
             cfg.contact.n_points,
             cfg.seed,
             cfg.contact.expert_grasps,
+            clouds,
         )
         skip = (*held, *expert.objects)
         if expert.objects and all(o in skip for o in objects):  # every one pinched: no pushes
@@ -198,6 +207,7 @@ def model_arrays(
                 hand_pos,
                 all_push_configs=cfg.contact.all_push_configs,
                 push_distance=upstream["synthesize"].config.distance,
+                clouds=clouds if c.cloud == "observed" else None,
             ),
         )
         return {

@@ -22,6 +22,7 @@ STREAMS = (
     "demo.goal",  # scripted demonstrations: goal of rollout k of an object
     "demo.fit",  # ... and the random turn/shift of its refitted start placement
     "expert.goal",  # the contact-building policy's expert placements: goal k of an object
+    "contact.cloud",  # ... the observed training cloud of its sample k (train.contact.cloud)
     "dagger.goal",  # DAgger round: goal of rollout k
     "dagger.place",  # ... its randomized pinch placement and takeover
     "dagger.sample",  # ... the policy's sampler noise

@@ -91,3 +91,76 @@ def test_top_anchor_reads_the_cloud_and_carries_placements_to_a_taller_object():
     assert errors["top"] < 0.01 < errors["none"]
     with pytest.raises(ValueError, match="anchor"):
         tiny_contact_config(anchor="bottom")
+
+
+def test_goal_frame_turns_a_sample_as_rotate_sample_does():
+    from stages.relocation.geometry import rotate_sample
+
+    config = tiny_contact_config(n_joints=4, frame="goal", wrist_origin=(0.1, -0.2, 0.3))
+    model = ContactPolicy(config)
+    rng = np.random.default_rng(0)
+    pts = (0.03 * rng.normal(size=(32, 3))).astype(np.float32)
+    goal = np.array([0.05, 0.03, 0.4], np.float32)
+    hand = np.r_[0.05 * rng.normal(size=3), rng.uniform(-1, 1, 3), rng.normal(size=4)]
+    hand = hand.astype(np.float32)
+    centre = pts[:, :2].mean(0)
+    want = rotate_sample(pts, goal, hand, 0.7, centre, np.array(config.wrist_origin))
+    t = [torch.as_tensor(x[None]) for x in (pts, goal, hand)]
+    got = model.turn(*t, torch.tensor([0.7]), torch.as_tensor(centre[None]))
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g[0].numpy(), w, atol=1e-6)
+    # the goal's direction is turned onto +x; a goal without one is not turned
+    turn = model.goal_turn(t[0], torch.tensor([[0.0, 0.05, 0.0], [0.0, 0.0, 0.3]]))
+    torch.testing.assert_close(turn, torch.tensor([-np.pi / 2, 0.0]))
+
+
+def test_goal_frame_policy_is_equivariant_to_turns_of_the_scene():
+    """The same noise on a scene turned by 1 rad gives the placement turned by 1 rad: the
+    policy need not learn the turn (a table-frame policy does not have this property)."""
+    from stages.relocation.geometry import rotate_sample
+
+    for frame, equivariant in (("goal", True), ("table", False)):
+        model, batch = fitted(frame=frame, wrist_origin=(0.2, 0.0, 0.1))
+        a = model.sample(batch, generator=torch.Generator().manual_seed(0)).numpy()
+        turned = [
+            rotate_sample(p, g, h, 1.0, p[:, :2].mean(0), np.array([0.2, 0.0, 0.1]))
+            for p, g, h in zip(batch["points"].numpy(), batch["goal"].numpy(), a, strict=True)
+        ]
+        tb = {
+            "points": torch.as_tensor(np.stack([t[0] for t in turned])),
+            "goal": torch.as_tensor(np.stack([t[1] for t in turned])),
+        }
+        b = model.sample(tb, generator=torch.Generator().manual_seed(0)).numpy()
+        want = np.stack([t[2] for t in turned])
+        err = np.abs(b[:, :3] - want[:, :3]).max()
+        assert (err < 1e-4) == equivariant, (frame, err)
+
+
+def test_learned_score_separates_placements_from_their_failures_and_picks_the_best():
+    """Trained with score_weight, the score ranks the training placements above copies moved
+    into / off / around the object; sample_best keeps the highest scored of n draws, and
+    n = 1 is sample itself."""
+    config = tiny_contact_config(score_weight=1.0, wrist_origin=(0.0, 0.0, 0.0))
+    arrays = contact_arrays(512, config, seed=0)
+    model = ContactPolicy(config)
+    model.fit_normalization(arrays)
+    Trainer(model, arrays, TrainConfig(steps=300, batch_size=64, lr=3e-3)).run()
+    test = contact_arrays(64, config, seed=9)
+    batch = {k: torch.from_numpy(v.astype(np.float32)) for k, v in test.items()}
+    gen = torch.Generator().manual_seed(1)
+    neg = model.negatives(batch["points"], batch["hand"], gen)
+    assert (neg - batch["hand"]).abs().amax(dim=1).min() > 5e-3  # every copy is moved
+    pos_s, neg_s = model.score(batch), model.score({**batch, "hand": neg})
+    assert (pos_s > neg_s).float().mean() > 0.8
+    one = {k: v[:2] for k, v in batch.items() if k != "hand"}
+    a = model.sample_best(one, 1, generator=torch.Generator().manual_seed(0))
+    b = model.sample(one, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(a, b)
+    many = {k: v.repeat_interleave(8, dim=0) for k, v in one.items()}
+    drawn = model.sample(many, generator=torch.Generator().manual_seed(0))
+    best = model.sample_best(one, 8, generator=torch.Generator().manual_seed(0))
+    scores = model.score({**many, "hand": drawn}).reshape(2, 8)
+    for i in range(2):
+        torch.testing.assert_close(best[i], drawn[i * 8 + int(scores[i].argmax())])
+    with pytest.raises(ValueError, match="score_weight"):
+        ContactPolicy(tiny_contact_config()).score({**one, "hand": a})
