@@ -81,7 +81,7 @@ train:
   log_every: 10
   tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 600, batch_size: 32, lr: 0.001, demos: true}   # demos: also DexMove's scripted demonstrations (the pinch forces it must forecast)
   dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 128, demo_grasps: best, demo_fitted_every: 2, opening_weight: 4, dagger_per_object: 0, history_noise: 0.01, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects; opening_weight: their closure windows count 4x (docs/experiments.md)
-  contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8, expert_placements: 8, expert_grasps: best, anchor: top}   # expert placements: the scripted expert's pinches (its own choice of grasp config, as DexMove's demos start from) replace the pushes of objects that have one; anchor top: wrist relative to the cloud's top
+  contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 1500, batch_size: 64, lr: 0.001, rotations: 8, expert_placements: 8, expert_grasps: best, anchor: top, frame: table, cloud: hull, score_weight: 0.0}   # expert placements: the scripted expert's pinches (its own choice of grasp config, as DexMove's demos start from) replace the pushes of objects that have one; anchor top: wrist relative to the cloud's top; frame goal / cloud observed / score_weight: tried for issue 30, none better on validation (docs/experiments.md)
 
 evaluate:
   num_shards: 1
@@ -92,6 +92,7 @@ evaluate:
   # (stages/evaluate/methods.py). study/full add no_desired_force, no_tactile (their models).
   methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, oracle_placement, scripted]
   cloud_noise: 0.002          # [m] Gaussian noise of the observed cloud (sampled on the visual mesh)
+  contact_samples: 1          # learned placement: 1 sample as drawn (>1: the best by the contact policy's learned score; needs train.contact.score_weight > 0)
   episodes_per_cell: 8         # rollouts per (yaw bin, friction) cell and method (48 per method; the time budget); the study profile runs 72
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
   distance_bins: [0.0, 0.15, 0.30, 0.45]   # goal distance bins [m] (the paper's); goals drawn where they overlap goal_distance

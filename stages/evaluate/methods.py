@@ -9,8 +9,9 @@ Placements (:data:`PLACEMENTS`):
 
 - ``learned``: the paper's contact-building policy alone: one sample from the *observed* cloud
   (points drawn on the object's visual mesh with ``evaluate.cloud_noise``,
-  :func:`observed_cloud`) and the goal; nothing projected, refitted, ranked, approached or
-  backed off;
+  :func:`observed_cloud`) and the goal; nothing projected, refitted, approached or backed
+  off, nothing checked against the object (``evaluate.contact_samples`` > 1 keeps the best of
+  several samples by the policy's own learned score, :meth:`ContactPolicy.sample_best`);
 - ``refined``: the earlier pipeline, a disclosed variant: ``contact_candidates`` samples from
   the collision hulls' vertices, projected onto the exact mesh, refitted into pinches, ranked
   by MuJoCo checks against the true object, approached (``stages.evaluate.policies.place_hand``);
@@ -83,7 +84,10 @@ class MethodSpec:
 
 SPECS: dict[str, MethodSpec] = {
     "closed_loop": MethodSpec(
-        "learned", note="the paper's chain: learned placement, TaFo-Net, DexMove-Policy"
+        "learned",
+        note="the paper's chain: learned placement (one sample; with evaluate.contact_samples "
+        "> 1 the best of that many by the contact policy's own learned score), TaFo-Net, "
+        "DexMove-Policy",
     ),
     "closed_loop+refine": MethodSpec(
         "refined",

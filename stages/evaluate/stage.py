@@ -73,6 +73,18 @@ class Evaluate(Stage):
                 f"the train artifact lacks model(s) {need} for methods {list(cfg.methods)}; "
                 f"it holds {sorted(have)} (add them to train.models)"
             )
+        if (
+            cfg.contact_samples > 1
+            and "contact" in have
+            and any(methods.spec(m).placement == "learned" for m in cfg.methods)
+        ):
+            saved = json.loads((have["contact"] / "config.json").read_text())["config"]
+            if not saved.get("score_weight", 0.0) > 0:
+                raise EvaluationError(
+                    f"evaluate.contact_samples={cfg.contact_samples} needs a contact policy "
+                    "trained with a learned score (train.contact.score_weight > 0); this one "
+                    "has none (valid here: contact_samples 1)"
+                )
         if cfg.replan_every > train_cfg.future:
             raise EvaluationError(
                 f"evaluate.replan_every={cfg.replan_every} exceeds the action chunk "

@@ -150,10 +150,13 @@ class ContactPolicy(PolicyModel):
 
     def anchor(self, points: torch.Tensor) -> torch.Tensor:
         """The wrist-position anchor of clouds ``points`` (B, N, 3) [m]: bounding-box centre
-        x, y and highest z with ``anchor = "top"``, else zeros.  # (B, 3)"""
+        x, y and highest z with ``anchor = "top"``; lowest x, centre y, highest z with
+        ``"back"`` (in the goal frame); else zeros.  # (B, 3)"""
         if self.config.anchor == "none":
             return torch.zeros(points.shape[0], 3, dtype=points.dtype)
         lo, hi = points.amin(dim=1), points.amax(dim=1)
+        if self.config.anchor == "back":  # the goal frame's back: lowest x
+            return torch.stack([lo[:, 0], 0.5 * (lo[:, 1] + hi[:, 1]), hi[:, 2]], dim=-1)
         return torch.cat([0.5 * (lo[:, :2] + hi[:, :2]), hi[:, 2:]], dim=-1)
 
     def goal_turn(self, points: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:

@@ -25,8 +25,9 @@ __all__ = [
 
 WRIST_ROTATIONS = ("euler", "world")
 """How DexMove-Policy offsets a generated wrist rotation from the last state."""
-ANCHORS = ("none", "top")
-"""Frames of the contact policy's generated wrist position: the cloud's as given, or its top."""
+ANCHORS = ("none", "top", "back")
+"""Frames of the contact policy's generated wrist position: the cloud's as given, its top, or
+(with the goal frame) its back: the side a push toward the goal starts from."""
 CONTACT_FRAMES = ("table", "goal")
 """The contact policy's scene frame: the table's axes as given, or turned so the goal points
 along +x (``ContactPolicy`` module docstring)."""
@@ -122,6 +123,8 @@ class ContactSettings(Validated, section="contact", error=PolicyConfigError):
         "top",
         "Frame of the generated wrist position: 'top' relative to the object cloud's "
         "bounding-box centre (x, y) and highest point (z), so placements follow the object's "
+        "size; 'back' (frame 'goal' only) as top but x at the cloud's lowest x, the side a "
+        "push toward the goal starts from, so a push sits at the object's back whatever its "
         "size; 'none' the table frame as recorded.",
         choices=ANCHORS,
     )
@@ -141,3 +144,10 @@ class ContactSettings(Validated, section="contact", error=PolicyConfigError):
         "draw several samples and keep the best scored (evaluate.contact_samples).",
         range=(0.0, 100.0),
     )
+
+    def check(self) -> None:
+        if self.anchor == "back" and self.frame != "goal":
+            raise PolicyConfigError(
+                f"{self._section}.anchor=back needs {self._section}.frame=goal (the goal's side "
+                f"of the cloud); got frame {self.frame!r} (valid anchors there: none, top)"
+            )

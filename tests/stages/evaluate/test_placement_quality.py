@@ -114,3 +114,12 @@ def test_sample_zero_is_closed_loops_placement_and_the_rollout_is_the_stages(tra
     for it, row in zip(items[:2], rows, strict=True):
         r = stage[(it.friction, str(it.bin))]
         assert (r["success"] == "True") == row["success"] and r["failure"] == row["failure"]
+
+
+@pytest.mark.slow
+def test_best_of_n_without_a_learned_score_is_a_one_line_error(trained):
+    from tests.stages.train.upstream import evaluate_sections, run
+
+    ev = {"methods": ["closed_loop"], "episodes_per_cell": 1, "split": "test", "contact_samples": 4}
+    with pytest.raises(Exception, match="contact_samples=4 needs a contact policy trained with"):
+        run("evaluate", trained, evaluate_sections(evaluate=ev))

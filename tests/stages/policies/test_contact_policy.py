@@ -164,3 +164,11 @@ def test_learned_score_separates_placements_from_their_failures_and_picks_the_be
         torch.testing.assert_close(best[i], drawn[i * 8 + int(scores[i].argmax())])
     with pytest.raises(ValueError, match="score_weight"):
         ContactPolicy(tiny_contact_config()).score({**one, "hand": a})
+
+
+def test_back_anchor_is_the_goal_frames_back_of_the_cloud_and_needs_that_frame():
+    model = ContactPolicy(tiny_contact_config(frame="goal", anchor="back"))
+    pts = torch.tensor([[[0.0, 0.0, 0.0], [0.04, 0.02, 0.1], [-0.03, -0.02, 0.05]]])
+    torch.testing.assert_close(model.anchor(pts), torch.tensor([[-0.03, 0.0, 0.1]]))
+    with pytest.raises(ValueError, match="anchor=back needs .*frame=goal"):
+        tiny_contact_config(anchor="back")
