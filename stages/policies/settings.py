@@ -129,7 +129,7 @@ class ContactSettings(Validated, section="contact", error=PolicyConfigError):
         choices=ANCHORS,
     )
     frame: str = param(
-        "table",
+        "goal",
         "Scene frame of cloud, goal and hand: 'table' the table's axes as recorded; 'goal' "
         "the scene turned about the vertical through the cloud's centroid so the goal "
         "direction points along +x (the policy is then equivariant to turns of the scene, "

@@ -133,7 +133,7 @@ class DexMoveSection(DexMoveSettings, section="train.dexmove"):
 class ContactSection(ContactSettings, section="train.contact"):
     """The contact-building policy: its size, optimization and training placements."""
 
-    steps: int = retuned(TrainConfig, "steps", 1500)
+    steps: int = retuned(TrainConfig, "steps", 4000)
     batch_size: int = retuned(TrainConfig, "batch_size", 64)
     lr: float = retuned(TrainConfig, "lr", 1e-3)
     rotations: int = param(

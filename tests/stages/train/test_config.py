@@ -19,7 +19,7 @@ TINY = {
                 "sampler_steps": 3, "object_frame": False, "wrist_rotation": "euler",
                 "hand_history": False, "history_noise": 0.2},
     "contact": {"n_points": 24, "point_width": 12, "d_model": 20, "n_blocks": 3,
-                "sampler_steps": 3, "anchor": "none"},
+                "sampler_steps": 3, "anchor": "none", "frame": "goal", "score_weight": 0.5},
 }  # fmt: skip
 
 
