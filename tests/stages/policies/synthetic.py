@@ -39,7 +39,15 @@ def tiny_dexmove_config(**kw) -> DexMoveConfig:
 
 
 def tiny_contact_config(**kw) -> ContactPolicyConfig:
-    base = dict(n_points=32, n_joints=16, point_width=16, d_model=32, n_blocks=2, anchor="none")
+    base = dict(
+        n_points=32,
+        n_joints=16,
+        point_width=16,
+        d_model=32,
+        n_blocks=2,
+        anchor="none",
+        frame="table",
+    )
     return ContactPolicyConfig(**{**base, **kw})
 
 
