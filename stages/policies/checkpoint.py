@@ -15,6 +15,7 @@ complete one.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -141,6 +142,16 @@ def load_model(directory: str | Path) -> PolicyModel:
     directory = Path(directory)
     meta = read_config(directory)
     cls = model_class(meta["kind"])
+    # save() writes every field of the config: one missing was written by older code, whose
+    # meaning of the missing setting this code's default need not be (a silent misload)
+    missing = sorted(
+        f.name for f in dataclasses.fields(cls.config_cls) if f.name not in meta["config"]
+    )
+    if missing:
+        raise CheckpointError(
+            f"checkpoint {directory} predates the settings {missing} of its {meta['kind']} "
+            "config (written by older code); retrain it (python -m pipeline.stage train --force)"
+        )
     config = config_from_dict(cls.config_cls, meta["config"])
     state = _load(directory / MODEL_FILE)
     try:

@@ -127,3 +127,20 @@ def test_latest_checkpoint_ignores_incomplete_directories(tmp_path):
         save_checkpoint(step_dir(tmp_path, step), model, train_state={"step": step})
     step_dir(tmp_path, 20).mkdir()  # a crashed write: no files
     assert latest_checkpoint(tmp_path) == step_dir(tmp_path, 10)
+
+
+@pytest.mark.parametrize("kind", ["contact", "dexmove"])
+def test_a_checkpoint_from_older_code_is_refused_not_misread(tmp_path, kind):
+    """A config.json lacking a setting this code's config has (e.g. a contact model saved
+    before ``frame`` existed, meant in the table frame) would load with today's default
+    (the goal frame): a silent misload. It is a one-line error naming the settings."""
+    model, _ = build(kind)
+    path = save_checkpoint(tmp_path / "ckpt", model)
+    meta = json.loads((path / CONFIG_FILE).read_text())
+    assert load_model(path) is not None  # everything saved: loads
+    key = "frame" if kind == "contact" else "d_model"
+    old = {**meta, "config": {k: v for k, v in meta["config"].items() if k != key}}
+    (path / CONFIG_FILE).write_text(json.dumps(old))
+    with pytest.raises(CheckpointError, match=rf"predates the settings \['{key}'\]") as err:
+        load_model(path)
+    assert "\n" not in str(err.value) and "train --force" in str(err.value)
