@@ -2,13 +2,14 @@
 
 One action is one :meth:`stages.primitives.policy.FlowSkillPolicy.act` call on a two-observation
 history: the flow ODE's ``sampler_steps`` Euler steps over the velocity MLP (batch 1) when the
-policy replans, else the stored chunk's next action (``execute`` actions per chunk: the stage's
-default 4 is timed as the mean over its calls; the variants with ``execute 1`` time one
-prediction per call, the worst step's cost). The target (issue 27): <= 5 ms per action on one
-core, so composition can run the policies at the 50 Hz control rate. A trained checkpoint is
-timed when given (``--policy data/primitives/shard-00000/policies/GraspBall``); otherwise
-networks of the stage's default size and of a few variants, with normalizers fitted on random
-data (the time does not depend on the weights). CPU time (``time.process_time``) is reported
+policy replans, else the stored chunks' next action (a prediction every ``execute`` steps; the
+stage's default, ``execute 2`` with temporal ensembling, is timed as the mean over its calls;
+the variants with ``execute 1`` time one prediction per call, the worst step's cost). The
+target (issue 27): <= 5 ms per action on one core, so composition can run the policies at the
+50 Hz control rate. A trained checkpoint is timed when given
+(``--policy data/primitives/shard-00000/policies/GraspBall``); otherwise networks of the
+stage's default size and of a few variants, with normalizers fitted on random data (the time
+does not depend on the weights). CPU time (``time.process_time``) is reported
 beside wall time: the machine may be shared.
 
 Run from the repository root:  python -m benchmarks.primitives_inference [--calls 300]
@@ -35,12 +36,14 @@ from stages.primitives.policy import (  # noqa: E402
     load_policy,
 )
 
+# (name, network overrides, execute, temporal ensembling)
 VARIANTS = (
-    ("default, execute 4 (stage)", {}, 4),
-    ("default, execute 1", {}, 1),
-    ("sampler_steps 8", {"sampler_steps": 8}, 1),
-    ("width 512", {"width": 512}, 1),
-    ("horizon 16", {"horizon": 16}, 1),
+    ("default, execute 2 + ensemble (stage)", {}, 2, True),
+    ("execute 4, no ensemble", {}, 4, False),
+    ("default, execute 1", {}, 1, False),
+    ("sampler_steps 8", {"sampler_steps": 8}, 1, False),
+    ("width 512", {"width": 512}, 1, False),
+    ("horizon 16", {"horizon": 16}, 1, False),
 )
 
 
@@ -82,9 +85,10 @@ def main() -> None:
     for path in args.policy:
         p = load_policy(path)
         rows.append((f"{p.skill} ({path})", p))
-    for name, kw, execute in VARIANTS:
+    for name, kw, execute, ensemble in VARIANTS:
         cfg = SkillFlowConfig(**kw)
-        rows.append((name, FlowSkillPolicy("bench", _fitted(cfg), execute=execute)))
+        net = _fitted(cfg)
+        rows.append((name, FlowSkillPolicy("bench", net, execute=execute, ensemble=ensemble)))
     print(f"one core (torch threads 1), {args.calls} calls each, batch 1; target <= 5 ms/action")
     print(
         f"{'policy':<40} {'params':>8} {'steps':>5} {'exec':>4} {'CPU ms':>7} {'wall ms':>8} "
