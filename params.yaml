@@ -81,7 +81,7 @@ train:
   log_every: 10
   tafonet: {d_model: 32, n_heads: 2, spatial_dim: 16, spatial_heads: 2, spatial_layers: 1, fusion_layers: 1, steps: 600, batch_size: 32, lr: 0.001, demos: true}   # demos: also DexMove's scripted demonstrations (the pinch forces it must forecast)
   dexmove: {d_model: 64, n_heads: 4, encoder_layers: 2, decoder_layers: 2, sampler_steps: 8, rotations: 1, object_frame: true, demos_per_object: 128, demo_grasps: best, demo_fitted_every: 2, opening_weight: 4, dagger_per_object: 0, history_noise: 0.01, steps: 4000, batch_size: 64, lr: 0.001}   # object frame: turn-invariant (rotations 1); demos: scripted closed-loop relocations of the training objects; opening_weight: their closure windows count 4x (docs/experiments.md)
-  contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 4000, batch_size: 64, lr: 0.001, rotations: 8, expert_placements: 8, expert_grasps: best, anchor: top, frame: goal, cloud: hull, score_weight: 0.0}   # expert placements: the scripted expert's pinches (its own choice of grasp config, as DexMove's demos start from) replace the pushes of objects that have one; anchor top: wrist relative to the cloud's top; frame goal + 4000 steps: issue 30, chosen on validation (bowl), docs/experiments.md; cloud observed / score_weight: tried, not better
+  contact: {n_points: 128, point_width: 64, d_model: 64, n_blocks: 2, sampler_steps: 10, steps: 4000, batch_size: 64, lr: 0.001, rotations: 8, expert_placements: 8, expert_grasps: best, anchor: top, frame: goal, cloud: hull, score_weight: 0.0}   # expert placements: the scripted expert's pinches (its own choice of grasp config, as DexMove's demos start from) replace the pushes of objects that have one; anchor top: wrist relative to the cloud's top; frame goal: cloud, goal and hand turned so the goal points along +x; cloud hull: the hull vertices (observed: a fresh noisy cloud per sample); score_weight 0: no learned placement score
 
 evaluate:
   num_shards: 1
@@ -119,11 +119,11 @@ primitives:
   dart: {wrist_pos: 0.001, wrist_rot: 0.0075, joints: 0.0125, rho: 0.9}
   # a prediction every 2 steps, each step the mean of the overlapping chunks (docs/experiments.md)
   policy: {history: 2, horizon: 8, execute: 2, ensemble: true, ensemble_decay: 0.0, width: 256, depth: 3, sampler_steps: 4, steps: 3000, batch_size: 128, lr: 0.001}
-  dagger: {rounds: 0, episodes: 32, steps: 1000, lr: 0.0003}   # tried, not kept (docs/experiments.md)
+  dagger: {rounds: 0, episodes: 32, steps: 1000, lr: 0.0003}   # rounds of expert-relabelled policy rollouts (0: none)
   demo_tail: 0
   threads: 1
   seed: 0                     # the evaluation episodes
-  train_seed: -1              # demonstrations and training; -1: seed's. Seeds 0, 1, 2 reported
+  train_seed: -1              # demonstrations and training; -1: the same as seed
 
 held_policy:
   # held states from rollouts of the frozen Task-A policies (after primitives; same layout as held_states)
