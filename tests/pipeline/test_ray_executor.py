@@ -157,22 +157,18 @@ def cluster(tmp_path_factory):
     assert leaked == [], f"processes of the test cluster outlived it: {leaked}"
 
 
+def on_ray(stage: str, params, data) -> tuple[str, ...]:
+    """The CLI arguments that run ``stage`` through the Ray executor."""
+    return (stage, "--executor", "ray", "--params", str(params), "--data", str(data))
+
+
 @needs_ray
 def test_a_stage_on_ray_is_byte_identical_to_serial_and_local_pool(toy, cluster, tmp_path):
     serial = in_process(TOY_SECTIONS, "toy_numbers", tmp_path / "serial", SerialExecutor())
     pool = in_process(TOY_SECTIONS, "toy_numbers", tmp_path / "pool", LocalExecutor(2))
     params = write_params(tmp_path / "params.yaml", TOY_SECTIONS)
     data = tmp_path / "ray"
-    out = cli(
-        "toy_numbers",
-        "--executor",
-        "ray",
-        "--params",
-        str(params),
-        "--data",
-        str(data),
-        env=cluster.env(),
-    )
+    out = cli(*on_ray("toy_numbers", params, data), env=cluster.env())
     assert out.returncode == 0, out.stderr
     assert ids(data, "toy_numbers") == serial == pool and len(serial) == 3
     assert "shard 1 item 5: item-5: InputError: item-5: bad input on purpose" in out.stderr
@@ -185,16 +181,7 @@ def test_a_stage_on_ray_is_byte_identical_to_serial_and_local_pool(toy, cluster,
     assert [e.get("index") for e in events[1:-1]] == [3, 4, 5]  # item order, once each
     assert (data / "toy_numbers/gathered").is_dir()
     # a downstream stage reads it through Ray too
-    out = cli(
-        "toy_total",
-        "--executor",
-        "ray",
-        "--params",
-        str(params),
-        "--data",
-        str(data),
-        env=cluster.env(),
-    )
+    out = cli(*on_ray("toy_total", params, data), env=cluster.env())
     assert out.returncode == 0, out.stderr
     in_process(TOY_SECTIONS, "toy_total", tmp_path / "serial", SerialExecutor())
     assert ids(data, "toy_total") == ids(tmp_path / "serial", "toy_total")
@@ -204,16 +191,7 @@ def test_a_stage_on_ray_is_byte_identical_to_serial_and_local_pool(toy, cluster,
 def test_an_item_asking_for_a_gpu_the_cluster_lacks_is_a_one_line_error(toy, cluster, tmp_path):
     params = write_params(tmp_path / "params.yaml", {"toy_numbers": {"n_items": 2, "gpus": 1}})
     data = tmp_path / "data"
-    out = cli(
-        "toy_numbers",
-        "--executor",
-        "ray",
-        "--params",
-        str(params),
-        "--data",
-        str(data),
-        env=cluster.env(),
-    )
+    out = cli(*on_ray("toy_numbers", params, data), env=cluster.env())
     assert out.returncode == 2, out.stderr
     assert "an item needs {'GPU': 1.0} but the Ray cluster" in out.stderr
     assert not list((data / "toy_numbers").glob("shard-*"))
@@ -243,7 +221,7 @@ def test_a_killed_driver_leaves_nothing_partial_and_the_rerun_resumes(toy, clust
     serial = in_process(sections, "toy_numbers", tmp_path / "serial", SerialExecutor())
     params = write_params(tmp_path / "params.yaml", sections)
     data = tmp_path / "ray"
-    args = ("toy_numbers", "--executor", "ray", "--params", str(params), "--data", str(data))
+    args = on_ray("toy_numbers", params, data)
     driver = popen(*args, env=cluster.env())
     stage_root = data / "toy_numbers"
     # two shards run side by side (2 CPUs), the cheapest one waits: kill the driver once the
@@ -273,13 +251,7 @@ def test_decompose_on_ray_with_a_worker_killed_matches_the_local_run(cluster, tm
     params = write_params(tmp_path / "params.yaml", {"decompose": sections["decompose"]})
     data = tmp_path / "ray"
     driver = popen(
-        "decompose",
-        "--executor",
-        "ray",
-        "--params",
-        str(params),
-        "--data",
-        str(data),
+        *on_ray("decompose", params, data),
         env=cluster.env(),
         stages=None,
     )
@@ -298,16 +270,7 @@ def test_a_killed_worker_and_a_lost_node_are_retried_same_ids_loopback_only(toy,
     serial = in_process(sections, "toy_numbers", tmp_path / "serial", SerialExecutor())
     params = write_params(tmp_path / "params.yaml", sections)
     data = tmp_path / "ray"
-    driver = popen(
-        "toy_numbers",
-        "--executor",
-        "ray",
-        "--params",
-        str(params),
-        "--data",
-        str(data),
-        env=cluster.env(),
-    )
+    driver = popen(*on_ray("toy_numbers", params, data), env=cluster.env())
     victim = _wait_for(cluster.task_processes, 120, "an item running on the cluster")[0]
     # while it runs: every socket of the cluster and of the driver is on loopback
     listening = cluster.listening()
