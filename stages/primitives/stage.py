@@ -86,6 +86,10 @@ class Primitives(Stage):
     inputs = ("decompose", "contacts", "held_states")
     outputs = "LeRobot demonstrations, policies/<skill>/, evaluation.parquet, mcap/"
 
+    def resources(self, cfg: PrimitivesConfig) -> Mapping[str, float]:
+        """A skill trains on ``threads`` torch threads: as many CPUs on a cluster."""
+        return {"CPU": float(cfg.threads)}
+
     def plan(self, cfg: PrimitivesConfig, upstream: Mapping, repo_root: Path) -> list[SkillItem]:
         objects = object_dirs(upstream["decompose"].shard_dirs)
         scene_cfg = upstream["contacts"].config.scene

@@ -367,6 +367,10 @@ class Train(Stage):
         tc = train_config(item, cfg)
         return float(tc.steps * tc.batch_size)
 
+    def resources(self, cfg: TrainStageConfig) -> Mapping[str, float]:
+        """A model trains on ``threads`` torch threads: as many CPUs on a cluster."""
+        return {"CPU": float(cfg.threads)}
+
     def process(self, item: str, ctx: ItemContext) -> ItemResult:
         cache = ctx.cache_dir
         if cache is not None and ctx.stage_code:  # entries of other code are never reused

@@ -48,3 +48,19 @@ def test_a_shared_setting_is_checked_the_same_way_in_both_places():
         build_config(TrainStageConfig, {"dexmove": {"d_model": 10, "n_heads": 4}}, "train")
     with pytest.raises(ConfigError, match="train.contact.anchor: 'side' is not valid"):
         build_config(TrainStageConfig, {"contact": {"anchor": "side"}}, "train")
+
+
+def test_a_model_asks_a_cluster_for_as_many_cpus_as_its_torch_threads():
+    from pipeline.ray_executor import task_options
+    from stages.primitives.config import PrimitivesConfig
+    from stages.primitives.stage import Primitives
+    from stages.train.stage import Train
+
+    for stage, config, section in (
+        (Train, TrainStageConfig, "train"),
+        (Primitives, PrimitivesConfig, "primitives"),
+    ):
+        cfg = build_config(config, {"threads": 3}, section)
+        assert stage().resources(cfg) == {"CPU": 3.0}
+        assert task_options(stage().resources(cfg))["num_cpus"] == 3.0
+        assert stage().resources(config()) == {"CPU": 1.0}  # the default: one thread
