@@ -15,7 +15,7 @@ from pipeline.errors import DexforgeError
 from pipeline.executors import EXECUTORS, make_executor
 from pipeline.failures import DEBUG_ENV, debug_enabled, failure_lines
 from pipeline.ray_executor import RayExecutor  # noqa: F401  (registers --executor ray)
-from pipeline.registry import all_stages, get_stage, load_stage_package
+from pipeline.registry import all_stages, get_stage, load_stage_package, stage_names
 from pipeline.runner import RunSpec, ShardReport, gather_stage, load_configs, run_stage
 
 __all__ = ["build_parser", "run", "repo_root", "EXECUTOR_ENV"]
@@ -164,7 +164,7 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     root = repo_root()
     params_path = args.params or root / "params.yaml"
     sections = load_params(params_path, args.profile)
-    known = list(all_stages())
+    known = stage_names()
     unknown = sorted(set(sections) - set(known))
     if unknown:
         from pipeline.errors import ConfigError

@@ -201,7 +201,7 @@ class Stage:
             return Path(sys.modules[stage.__module__].__file__).resolve().parent
 
         dirs = [package(cls)]
-        dirs += [package(_REGISTRY[n]) for n in cls.inputs if n in _REGISTRY]
+        dirs += [package(get_stage(n)) for n in cls.inputs if n in _REGISTRY or n in _LAZY]
         imported = _imported_units(cls.__module__, repo_root)
         dirs += [repo_root / p for p in _SHARED_CODE if imported is None or p in imported]
         dirs += [repo_root / p for p in cls.code_paths]
@@ -295,6 +295,20 @@ class Stage:
 
 _REGISTRY: dict[str, type[Stage]] = {}
 _SHARED_CODE: tuple[str, ...] = ()
+_LAZY: dict[str, str] = {}  # stage name -> module that registers it, imported when first asked
+
+
+def declare_stages(modules: Mapping[str, str]) -> None:
+    """Declares stages by name and the module that registers each (``{"train":
+    "stages.train.stage"}``), imported only when the stage is first looked up, so one stage's
+    run imports its own code and its upstreams' (not every stage's libraries). Called by the
+    stages package."""
+    _LAZY.update(modules)
+
+
+def stage_names() -> list[str]:
+    """Every registered or declared stage name (nothing imported)."""
+    return sorted({*_REGISTRY, *_LAZY})
 
 
 def declare_shared_code(*paths: str) -> None:
@@ -334,6 +348,8 @@ def all_stages() -> dict[str, type[Stage]]:
                 visit(dep)
         order.append(name)
 
+    for name in list(_LAZY):
+        get_stage(name)
     for name in sorted(_REGISTRY):
         visit(name)
     return {name: _REGISTRY[name] for name in order}
@@ -341,6 +357,8 @@ def all_stages() -> dict[str, type[Stage]]:
 
 def get_stage(name: str) -> type[Stage]:
     """Looks a stage up by name; an unknown name lists the valid ones."""
+    if name not in _REGISTRY and name in _LAZY:
+        importlib.import_module(_LAZY[name])
     if name not in _REGISTRY:
         valid = ", ".join(all_stages()) or "(none registered)"
         raise UsageError(f"unknown stage '{name}'; valid stages: {valid}")

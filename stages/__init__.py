@@ -1,17 +1,16 @@
 """dexforge's stages: one module (or small package) per stage of the pipeline graph.
 
-Importing this package registers every stage with :mod:`pipeline.registry`. Shared domain code
-lives in subpackages that register nothing: ``stages.sim`` (hand spec, scene builder, tactile
-pads, MCAP episodes), ``stages.ik`` (IK solvers), ``stages.policies`` (networks),
+Importing this package declares every stage to :mod:`pipeline.registry` (each registers when
+first looked up). Shared domain code lives in subpackages that register nothing:
+``stages.sim`` (hand spec, scene builder, tactile pads, MCAP episodes), ``stages.ik`` (IK
+solvers), ``stages.policies`` (networks),
 ``stages.datasets`` (the episode format), ``stages.relocation`` (the tabletop relocation task:
 harness, scripted controller, planar geometry, placement and pinch fits) and ``stages.held``
 (held states: skills, scenes, fingerprints, exact restore, recording); each is part of the
 code version of every stage whose package imports it (transitively).
 """
 
-import importlib
-
-from pipeline.registry import declare_shared_code
+from pipeline.registry import declare_shared_code, declare_stages
 
 SHARED_CODE = (
     "stages/sim",
@@ -34,6 +33,8 @@ STAGE_MODULES = (
     "held_policy.stage",
     "evaluate.stage",
 )
+"""The module of every stage (its package is the stage's name); each is imported when its
+stage is first looked up (:func:`pipeline.registry.get_stage`), so a stage's run imports only
+its own and its upstreams' code."""
 
-for _module in STAGE_MODULES:
-    importlib.import_module(f"stages.{_module}")
+declare_stages({m.split(".")[0]: f"stages.{m}" for m in STAGE_MODULES})
