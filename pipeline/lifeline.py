@@ -11,11 +11,17 @@ the *thread* that started the worker exits, not the process, and the pool starts
 whichever thread submits work; a shard run from a short-lived thread would kill its pool. The
 watchdog is portable and thread-agnostic; its one limit is that a worker busy in a C call that
 holds the GIL notices its parent's death when that call returns.
+
+A worker also exits without tearing its interpreter down (:func:`_exit_now`, the last exit
+handler to run): it has sent every result by then, and the module teardown of torch, scipy and
+the rest costs ~1-2.5 s per worker at the end of every stage run, for nothing.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
+import sys
 import threading
 import time
 
@@ -30,6 +36,16 @@ def _watch(parent_pid: int, poll_s: float) -> None:
     os._exit(70)  # the parent is gone: nobody will read this worker's results
 
 
+def _exit_now() -> None:
+    """Ends the worker at once (streams flushed) instead of finalizing its interpreter."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(0)
+
+
 def die_with_parent(parent_pid: int, poll_s: float = POLL_S) -> None:
     """Worker initializer: exits this process when ``parent_pid`` is no longer its parent.
 
@@ -39,6 +55,7 @@ def die_with_parent(parent_pid: int, poll_s: float = POLL_S) -> None:
     """
     if os.getppid() != parent_pid:  # the parent died before this worker started
         os._exit(70)
+    atexit.register(_exit_now)  # registered first, so it runs after every later exit handler
     threading.Thread(
         target=_watch, args=(parent_pid, poll_s), name="die-with-parent", daemon=True
     ).start()

@@ -37,3 +37,26 @@ def test_kill_9_of_a_pool_run_leaves_no_worker_and_no_resource_tracker(toy, tmp_
     for p in alive:  # don't leave them behind even when the test fails
         p.kill()
     assert not alive, [p.cmdline() for p in alive]
+
+
+def _register_marker(path: str) -> int:
+    import atexit
+
+    def write() -> None:
+        Path(path).write_text(str(os.getpid()))
+
+    atexit.register(write)  # registered after the lifeline's fast exit: must still run
+    return os.getpid()
+
+
+def test_a_pool_worker_exits_at_once_after_every_exit_handler_ran(tmp_path):
+    from pipeline.executors import LocalExecutor
+
+    ex = LocalExecutor(1)
+    markers = [tmp_path / f"m{i}" for i in range(2)]
+    pids = list(ex.map(_register_marker, [str(m) for m in markers]))
+    procs = [psutil.Process(p) for p in set(pids)]
+    ex.close()  # the worker runs the handlers, then os._exit(0) instead of finalizing
+    gone, alive = psutil.wait_procs(procs, timeout=10)
+    assert not alive
+    assert all(m.read_text() == str(pids[0]) for m in markers)
