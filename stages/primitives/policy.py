@@ -43,7 +43,14 @@ from stages.policies.layers import TimeEmbedding, mlp
 from stages.policies.normalize import Normalizer
 from stages.primitives.skill import BasePolicy, SkillError
 
-__all__ = ["FlowSkillPolicy", "SkillFlowConfig", "SkillFlowNet", "load_policy", "save_policy"]
+__all__ = [
+    "BatchedFlowPolicy",
+    "FlowSkillPolicy",
+    "SkillFlowConfig",
+    "SkillFlowNet",
+    "load_policy",
+    "save_policy",
+]
 
 
 @dataclass(frozen=True)
@@ -190,6 +197,121 @@ class FlowSkillPolicy(BasePolicy):
         weights = np.exp(-self.ensemble_decay * ages)
         actions = np.stack([c[t - s] for s, c in self._chunks])
         self._step += 1
+        return weights @ actions / weights.sum()
+
+
+class BatchedFlowPolicy:
+    """``num_envs`` episodes of one frozen policy acted together (composition's vectorized
+    environments): per environment the state of a :class:`FlowSkillPolicy` (its own noise
+    generator, stored chunks and step counter), and one network call for every environment
+    that predicts at a step.
+
+    Per environment the chunking and ensembling are :meth:`FlowSkillPolicy.act`'s and the
+    noise is drawn from the environment's own generator as there. With ``exact`` the network
+    runs on each predicting row alone (batch 1, as the single-environment path does), so the
+    actions are bit-identical to a :class:`FlowSkillPolicy` with the same seed. Otherwise the
+    predicting rows go through the network in blocks of ``block`` rows (the last padded with
+    zeros): a batch-1 matrix product uses another BLAS kernel than a batched one, whose float32
+    results differ in the last bits (~1e-6), so bit identity with the single path needs
+    ``exact``; a fixed block size keeps every row's result independent of how many and which
+    other environments predict with it (tests/stages/primitives/test_policy_batched.py).
+
+    Args:
+        policy: the frozen policy (network and execution settings).
+        num_envs: environments.
+        block: rows per network call (>= 8; small batches take yet another kernel).
+        exact: run every prediction at batch 1 (bit-identical to the single path; slower).
+    """
+
+    def __init__(
+        self, policy: FlowSkillPolicy, num_envs: int, block: int = 16, exact: bool = False
+    ) -> None:
+        if block < 8:
+            raise SkillError(f"{policy.skill}: block {block} must be >= 8")
+        self.policy, self.net = policy, policy.net
+        self.history = policy.history
+        self.num_envs, self.block, self.exact = int(num_envs), int(block), bool(exact)
+        self._envs = [
+            FlowSkillPolicy(
+                policy.skill, policy.net, 0, policy.execute, policy.ensemble, policy.ensemble_decay
+            )
+            for _ in range(self.num_envs)
+        ]
+
+    def reset(self, env: int, seed: int) -> None:
+        """Start environment ``env``'s episode with sampler seed ``seed``."""
+        p = self._envs[env]
+        p.seed = int(seed)
+        p.reset()
+
+    def _needs_chunk(self, p: FlowSkillPolicy) -> bool:
+        return (p._step % p.execute == 0) if p.ensemble else not p._pending
+
+    def _predict(self, histories: np.ndarray, noise: torch.Tensor) -> np.ndarray:
+        obs = torch.from_numpy(np.asarray(histories, dtype=np.float32))
+        if self.exact:
+            out = [self.net.sample(obs[i : i + 1], noise[i : i + 1]) for i in range(len(obs))]
+            return torch.cat(out).numpy().astype(np.float64)
+        chunks, b = [], self.block
+        for s in range(0, len(obs), b):
+            o, z = obs[s : s + b], noise[s : s + b]
+            pad = b - len(o)
+            if pad:
+                o = torch.cat([o, torch.zeros((pad, *o.shape[1:]), dtype=o.dtype)])
+                z = torch.cat([z, torch.zeros((pad, *z.shape[1:]), dtype=z.dtype)])
+            chunks.append(self.net.sample(o, z)[: b - pad])
+        return torch.cat(chunks).numpy().astype(np.float64)
+
+    def act(self, histories: np.ndarray, envs) -> np.ndarray:
+        """The actions of environments ``envs`` now.
+
+        Args:
+            histories: each listed environment's last ``history`` observations, oldest
+                first.  # (len(envs), history, obs_dim)
+            envs: environment indices (each at most once).
+
+        Returns:
+            (len(envs), action_dim) actions.
+        """
+        c = self.net.config
+        envs = [int(e) for e in envs]
+        histories = np.asarray(histories)
+        if histories.shape != (len(envs), c.history, c.obs_dim):
+            raise SkillError(
+                f"{self.policy.skill}: histories shape {histories.shape}, expected "
+                f"({len(envs)}, {c.history}, {c.obs_dim})"
+            )
+        need = [k for k, e in enumerate(envs) if self._needs_chunk(self._envs[e])]
+        if need:
+            noise = torch.cat(
+                [
+                    torch.randn((1, c.horizon, c.action_dim), generator=self._envs[envs[k]].noise)
+                    * c.temperature
+                    for k in need
+                ]
+            )
+            new = self._predict(histories[need], noise)
+        out = np.empty((len(envs), c.action_dim))
+        fresh = dict(zip(need, new, strict=True)) if need else {}
+        for k, e in enumerate(envs):
+            out[k] = self._advance(self._envs[e], fresh.get(k))
+        return out
+
+    @staticmethod
+    def _advance(p: FlowSkillPolicy, chunk) -> np.ndarray:
+        """:meth:`FlowSkillPolicy.act` with the chunk already predicted (when one was due)."""
+        if not p.ensemble:
+            if not p._pending:
+                p._pending = list(chunk[: p.execute])
+            return p._pending.pop(0)
+        t, horizon = p._step, p.net.config.horizon
+        if t % p.execute == 0:
+            p._chunks = [(s, ch) for s, ch in p._chunks if t - s < horizon]
+            p._chunks.append((t, chunk))
+        ages = np.array([t - s for s, _ in p._chunks], dtype=np.float64)
+        weights = np.exp(-p.ensemble_decay * ages)
+        actions = np.stack([ch[t - s] for s, ch in p._chunks])
+        p._step += 1
         return weights @ actions / weights.sum()
 
 
