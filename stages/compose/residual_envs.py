@@ -31,6 +31,7 @@ from stages.compose.terms import (
     Disturbance,
     RewardWeights,
     object_terms,
+    phase,
     stabilizer_obs,
     stabilizer_reward,
 )
@@ -137,7 +138,7 @@ class StabilizerEnv:
         return self._obs(i)
 
     def _phase(self, i: int) -> tuple[float, float]:
-        return float(self.t[i] < self.transition_steps), self.t[i] / self.max_episode_steps
+        return phase(self.t[i] < self.transition_steps, self.t[i] * self.pool.control_dt)
 
     def _obs(self, i: int) -> np.ndarray:
         p = self.pool

@@ -21,7 +21,8 @@ P            torque features: the actuator force on each preserved joint
 P            the previous residual (in [-1, 1])
 28           the executed base action (the action written to the actuators before this
              step's residual: Task B's or the disturbance's wrist and released fingers, q_hold)
-2            phase: (in the transition: 1/0, fraction of the episode's time limit elapsed)
+2            phase (:func:`phase`): in the transition (1/0), seconds since the held state
+             over :data:`PHASE_SECONDS`, saturating at 1
 ===========  ==============================================================================
 
 Task-B observation (:func:`task_b_obs`): :meth:`FixtureEnv.observation`'s layout (wrist 6,
@@ -75,6 +76,9 @@ import numpy as np
 from stages.held.fingers import finger_forces, rotation_angle
 
 __all__ = [
+    "PHASE_SECONDS",
+    "phase",
+    "held_offsets",
     "Disturbance",
     "RewardWeights",
     "TaskBWeights",
@@ -88,6 +92,15 @@ __all__ = [
     "task_b_reward",
     "tip_distances",
 ]
+
+
+PHASE_SECONDS = 3.0
+"""The phase clock saturates after this long since the held state [s]."""
+
+
+def phase(in_transition: bool, seconds: float) -> tuple[float, float]:
+    """The stabilizer's phase indicator: (in the transition 1/0, min(seconds / 3 s, 1))."""
+    return float(bool(in_transition)), min(float(seconds) / PHASE_SECONDS, 1.0)
 
 
 def _palm(cs, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:

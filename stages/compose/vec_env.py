@@ -182,6 +182,7 @@ class CompositeVecEnv:
         self.held_pos = np.zeros((self.num_envs, 3))
         self.held_quat = np.tile([1.0, 0.0, 0.0, 0.0], (self.num_envs, 1))
         self.held_index = np.full(self.num_envs, -1)
+        self.held_time = np.zeros(self.num_envs)
         self.transition_from = np.zeros((self.num_envs, n_action))
         weight = float(self.cs.model.body_subtreemass[self.cs.scene.object_body_id])
         self.object_weight = weight * float(np.linalg.norm(self.cs.model.opt.gravity))
@@ -200,6 +201,7 @@ class CompositeVecEnv:
         """Environment ``i`` is held now: store ``q_hold`` and the object's palm-frame pose."""
         self.q_hold[i] = q_hold
         self.held_pos[i], self.held_quat[i] = palm_offset(self.cs, self.datas[i])
+        self.held_time[i] = self.datas[i].time
 
     def place_fixture(self, i: int, pose) -> None:
         self.cs.place_fixture(self.models[i], self.datas[i], pose)
