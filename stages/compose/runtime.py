@@ -43,6 +43,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from pipeline.registry import item_rng
 from stages.compose.protocol import ResidualPolicy
@@ -62,15 +63,18 @@ from stages.primitives.skill import SkillError
 from stages.primitives.task_b import SKILL_FIXTURES
 
 __all__ = [
+    "CONTACT_FORCE",
     "FAILURE_MODES",
     "RECORD_FIELDS",
     "ResidualBounds",
     "compose_actions",
     "composite_success",
+    "residual_dims",
     "run_composite",
 ]
 
 CONTACT_FORCE = 0.05
+"""A finger touches the object above this normal force [N] (the held states' threshold)."""
 FAILURE_MODES = ("init_fail", "transition_fail", "dropped_during_b", "b_fail", "")
 RECORD_FIELDS = (
     "pair",
@@ -252,6 +256,7 @@ def run_composite(
         raise SkillError(f"method {m.name} needs a Task-B residual (none given)")
     if world.policy_a is None or world.policy_b is None:
         raise SkillError("run_composite needs the pair's base policies (load_pair with primitives)")
+    torch.set_num_threads(int(getattr(primitives_cfg, "threads", 1)))  # as held_policy does
     n = max(1, min(int(num_envs), len(indices)))
     pool = CompositeVecEnv(world, n, primitives_cfg.env.control_dt, m.finger_mask or None)
     b_max = int(task_b_max_steps or SKILL_FIXTURES[world.task_b][1])

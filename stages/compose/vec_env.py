@@ -27,6 +27,11 @@ step from a cold warm start and no longer reproduce the skill scene's steps bit 
 copies the full state out every physics step. The pool steps in place; a second worker is a
 second process (benchmarks/compose_env.py measures both).
 
+Threads: the base policies run on torch; a worker that steps these environments should call
+``torch.set_num_threads(1)`` (the primitives config's ``threads``; :func:`~stages.compose.
+runtime.run_composite` does): torch's default thread pool on a loaded 2-core machine made one
+batched step 10x slower in a measurement.
+
 Retention: the object is retained while its palm-frame position stays within
 ``retain_translation`` (0.05 m, the release trials' threshold) of its palm-frame position at
 the held state.
