@@ -1,0 +1,59 @@
+"""The runtime composition: S_A·S_B success, records, reproducibility over num_envs."""
+
+import numpy as np
+import pytest
+
+from stages.compose.runtime import (
+    FAILURE_MODES,
+    RECORD_FIELDS,
+    composite_success,
+    run_composite,
+)
+from stages.primitives.config import PrimitivesConfig, SkillEnvParams
+from stages.primitives.policy import FlowSkillPolicy, SkillFlowConfig, SkillFlowNet
+from stages.primitives.skill import SkillError
+from tests.stages.compose.cenv_fixtures import compose_inputs, world  # noqa: F401
+
+
+def test_success_is_the_product_not_either_alone():
+    assert composite_success(True, True)
+    assert not composite_success(True, False)  # Task A kept, Task B not done
+    assert not composite_success(False, True)  # Task B done, object dropped
+    assert not composite_success(False, False)
+
+
+def _random_policy(name: str, obs_dim: int) -> FlowSkillPolicy:
+    cfg = SkillFlowConfig(obs_dim=obs_dim, action_dim=28, width=32, depth=1)
+    net = SkillFlowNet(cfg)
+    rng = np.random.default_rng(0)
+    net.fit_normalization(
+        {"obs": rng.normal(size=(32, 2, obs_dim)), "actions": 0.01 * rng.normal(size=(32, 8, 28))}
+    )
+    return FlowSkillPolicy(name, net, 0, 2, True, 0.0)
+
+
+@pytest.mark.slow
+def test_records_are_consistent_and_do_not_depend_on_num_envs(world):  # noqa: F811
+    w = world._replace(
+        policy_a=_random_policy("GraspBall", 37), policy_b=_random_policy("PushButton", 33)
+    )
+    cfg = PrimitivesConfig(env=SkillEnvParams(max_steps=6))
+    one = run_composite(w, "Decomp.", [4, 0, 2], 3, cfg, num_envs=1)
+    three = run_composite(w, "Decomp.", [4, 0, 2], 3, cfg, num_envs=3)
+    assert one == three
+    assert [r["rollout"] for r in one] == [4, 0, 2]
+    for r in one:
+        assert set(r) == set(RECORD_FIELDS)
+        assert r["failure_mode"] in FAILURE_MODES
+        assert r["success"] == (r["retained_throughout"] and r["task_b_success"])
+        # an untrained Task-A policy does not hold the ball in 6 steps
+        assert r["failure_mode"] == "init_fail" and not r["init_ok"] and not r["success"]
+        assert r["task_a_steps"] == 6 and r["task_b_steps"] == 0
+
+
+def test_a_row_without_its_residual_policy_is_refused(world):  # noqa: F811
+    cfg = PrimitivesConfig()
+    with pytest.raises(SkillError, match="method Ours-ZS needs a Task-A stabilizer"):
+        run_composite(world, "Ours-ZS", [0], 0, cfg)
+    with pytest.raises(SkillError, match="needs the pair's base policies"):
+        run_composite(world, "Decomp.", [0], 0, cfg)
