@@ -28,6 +28,11 @@ API (what the composite evaluation calls):
 
   Composite success = ``retained_throughout and task_b_success`` (S_A·S_B).
 
+  The residual policies must act on the row's dimensions: the stabilizer on the preserved
+  joints of the row's mask, the Task-B residual on the row's residual dimensions (a one-line
+  error otherwise); −Finger (mask 11111) therefore needs a stabilizer and a wrist-only
+  residual trained with ``finger_mask="11111"``.
+
 - :func:`compose_actions` the concurrent stage's action synthesis (shared with the Task-B
   residual environments).
 
@@ -259,6 +264,7 @@ def run_composite(
     torch.set_num_threads(int(getattr(primitives_cfg, "threads", 1)))  # as held_policy does
     n = max(1, min(int(num_envs), len(indices)))
     pool = CompositeVecEnv(world, n, primitives_cfg.env.control_dt, m.finger_mask or None)
+    _check_dims(m, pool, stabilizer, b_residual)
     b_max = int(task_b_max_steps or SKILL_FIXTURES[world.task_b][1])
     pol_a = BatchedFlowPolicy(world.policy_a, n, exact=exact_policy)
     pol_b = BatchedFlowPolicy(world.policy_b, n, exact=exact_policy)
@@ -433,6 +439,23 @@ def run_composite(
                 elif s.t >= b_max:
                     finish(i, "b_fail")
     return [records[g] for g in indices]
+
+
+def _check_dims(m: Method, pool: CompositeVecEnv, stabilizer, b_residual) -> None:
+    """The residual policies must act on the row's dimensions (−Finger's, mask 11111, are
+    not the pair's: that row needs policies trained with ``finger_mask="11111"``)."""
+    if m.stabilizer and stabilizer.act_dim != len(pool.preserved):
+        raise SkillError(
+            f"method {m.name}: the stabilizer acts on {stabilizer.act_dim} joints, mask "
+            f"{pool.finger_mask} preserves {len(pool.preserved)} (train it with that mask)"
+        )
+    if m.b_residual:
+        want = len(residual_dims(pool, m.b_residual))
+        if b_residual.act_dim != want:
+            raise SkillError(
+                f"method {m.name}: the Task-B residual acts on {b_residual.act_dim} dimensions,"
+                f" the row's residual owns {want} (mask {pool.finger_mask}, {m.b_residual})"
+            )
 
 
 def _window(history: list, size: int) -> np.ndarray:

@@ -62,6 +62,8 @@ class TaskBResidualEnv:
         transition_steps: the scripted transition's length.
         weights: the reward weights.
         control_dt: seconds per control step.
+        finger_mask: a finger mask overriding the pair's (the −Finger row's policies are
+            trained with "11111"); None: the pair's.
     """
 
     def __init__(
@@ -75,12 +77,18 @@ class TaskBResidualEnv:
         transition_steps: int = 25,
         weights: TaskBWeights | None = None,
         control_dt: float = 0.02,
+        finger_mask: str | None = None,
     ):
         if world.policy_b is None:
             raise SkillError("TaskBResidualEnv needs the pair's Task-B base policy")
-        self.pool = p = CompositeVecEnv(world, num_envs, control_dt)
+        self.pool = p = CompositeVecEnv(world, num_envs, control_dt, finger_mask)
         self.method = METHODS["FullRes."] if full else METHODS["Ours"]
         self.stabilizer = None if full else stabilizer
+        if self.stabilizer is not None and self.stabilizer.act_dim != len(p.preserved):
+            raise SkillError(
+                f"the stabilizer acts on {self.stabilizer.act_dim} joints; mask "
+                f"{p.finger_mask} preserves {len(p.preserved)}"
+            )
         self.bounds = bounds or ResidualBounds()
         self.weights = weights or TaskBWeights()
         self.dims = residual_dims(p, self.method.b_residual)

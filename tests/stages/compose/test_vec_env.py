@@ -94,3 +94,43 @@ def test_stabilizer_env_protocol_bounds_and_auto_reset(world):  # noqa: F811
     # the same seed gives the same episodes
     again = StabilizerEnv(world, 2, beta=0.1, max_episode_steps=30, transition_steps=5)
     assert np.array_equal(again.reset(0), obs)
+
+
+class _Zero:
+    """A residual policy that never corrects (the protocol's shape)."""
+
+    def __init__(self, obs_dim, act_dim):
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+
+    def act(self, obs):
+        return np.zeros((len(obs), self.act_dim))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("full", [False, True])
+def test_task_b_residual_env_masked_and_full(world, full):  # noqa: F811
+    from stages.compose.task_b_env import TaskBResidualEnv
+    from tests.stages.compose.test_runtime import _random_policy
+
+    w = world._replace(policy_b=_random_policy("PushButton", 33))
+    stab = _Zero(4 * 9 + 53, 9)
+    env = TaskBResidualEnv(
+        w, 2, full=full, stabilizer=stab, max_episode_steps=8, transition_steps=3
+    )
+    assert isinstance(env, ResidualEnv)
+    # masked: the wrist and the released fingers (ff, mf, lf: 13 joints); full: all 28
+    assert env.act_dim == (28 if full else 6 + 13)
+    obs = env.reset(1)
+    assert obs.shape == (2, env.obs_dim) == (2, 33 + 13 + 3 + 5 + env.act_dim + 28)
+    pool = env.pool
+    assert np.allclose(pool.models[0].body_pos[pool.cs.fixture_root][2], pool.cs.table.height)
+    ended = 0
+    for _ in range(10):
+        r = env.step(np.ones((2, env.act_dim)))
+        assert r.obs.shape == obs.shape and np.isfinite(r.reward).all()
+        ended += int((r.terminated | r.truncated).sum())
+        total = sum(v for k, v in r.info.items() if k.startswith("reward/"))
+        assert np.allclose(r.reward, total, atol=1e-5)
+    assert ended >= 2
+    with pytest.raises(SkillError, match="the stabilizer acts on 3 joints"):
+        TaskBResidualEnv(w, 1, stabilizer=_Zero(65, 3))

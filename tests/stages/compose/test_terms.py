@@ -1,0 +1,48 @@
+"""Observation terms: the frozen Task-B policy reads the composite scene as FixtureEnv."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from stages.compose.terms import phase, stabilizer_obs, task_b_obs
+from stages.primitives.task_b import ENVS
+from tests.stages.compose.cenv_fixtures import compose_inputs, world  # noqa: F401
+
+pytestmark = pytest.mark.slow  # uses the decompose/held-state fixture
+
+
+def test_task_b_observation_has_fixture_envs_layout(world):  # noqa: F811
+    cs = world.scene
+    env = ENVS["PushButton"](world.scene_cfg)
+    env.reset(np.random.default_rng(3))
+    model = cs.model_copy()
+    data = mujoco.MjData(model)
+    # the hand where FixtureEnv's is, the fixture at its pose, the object out of the way
+    s_env, s = env.scene, cs.scene
+    data.qpos[s.wrist_qpos_adr] = env.data.qpos[s_env.wrist_qpos_adr]
+    data.qpos[s.finger_qpos_adr] = env.data.qpos[s_env.finger_qpos_adr]
+    data.qpos[cs.fixture_qadr] = env.q
+    data.qpos[s.object_qpos_adr : s.object_qpos_adr + 3] = (1.0, 1.0, 1.0)
+    data.qpos[s.object_qpos_adr + 3] = 1.0
+    cs.place_fixture(model, data, env.pose)
+    assert np.allclose(task_b_obs(cs, data), env.observation(), atol=1e-12)
+
+
+def test_stabilizer_observation_layout(world):  # noqa: F811
+    from stages.compose.vec_env import CompositeVecEnv
+
+    pool = CompositeVecEnv(world, 1)
+    pool.restore(0, 0)
+    p = len(pool.preserved)
+    prev_u, base = np.full(p, 0.5), np.arange(28.0)
+    obs = stabilizer_obs(
+        pool.cs, pool.datas[0], pool.preserved, prev_u, base, phase(True, 9.0), 0.05
+    )
+    assert obs.shape == (4 * p + 53,)
+    d, s = pool.datas[0], pool.cs.scene
+    assert np.array_equal(obs[:p], d.qpos[s.finger_qpos_adr[pool.preserved]])
+    assert np.allclose(obs[2 * p : 2 * p + 3], pool.held_pos[0])  # object in the palm frame
+    assert np.array_equal(obs[-(p + 30) : -30], prev_u) and np.array_equal(obs[-30:-2], base)
+    assert tuple(obs[-2:]) == (1.0, 1.0)  # in the transition; the clock saturates at 3 s
+    contacts = obs[2 * p + 18 : 2 * p + 23]
+    assert set(np.unique(contacts)) <= {0.0, 1.0} and contacts.sum() >= 2  # a held grasp
