@@ -350,6 +350,7 @@ def run_composite(
                     s.init_ok = True
                     pool.cs.copy_from_skill(s.env_a.data, pool.models[i], pool.datas[i])
                     pool.mark_held(i, np.clip(acts[k], pool.lo, pool.hi))
+                    base[i] = pool.q_hold[i]  # what the stabilizer sees before any base action
                     if m.transition:
                         pool.begin_transition(i)
                         s.stage, s.t = "transition", 0

@@ -124,6 +124,7 @@ class TaskBResidualEnv:
             rng = item_rng(int(self._seeds[i]), int(self.episode[i]))
             k, s_b, s_pose = int(rng.integers(p.world.library.size)), *rng.integers(0, 2**62, 2)
             p.restore(i, k)
+            self.prev_ua[i], self.base[i] = 0.0, p.q_hold[i]
             if self._transition(i):
                 break
             self.episode[i] += 1

@@ -57,3 +57,36 @@ def test_a_row_without_its_residual_policy_is_refused(world):  # noqa: F811
         run_composite(world, "Ours-ZS", [0], 0, cfg)
     with pytest.raises(SkillError, match="needs the pair's base policies"):
         run_composite(world, "Decomp.", [0], 0, cfg)
+
+
+@pytest.mark.slow
+def test_compose_actions_per_row(world):  # noqa: F811
+    from stages.compose.runtime import ResidualBounds, compose_actions
+    from stages.compose.synthesis import METHODS
+    from stages.compose.vec_env import CompositeVecEnv
+
+    pool = CompositeVecEnv(world, 2)
+    pool.restore(0, 0)
+    pool.restore(1, min(1, world.library.size - 1))
+    rng = np.random.default_rng(0)
+    a_b = rng.normal(size=(2, 28))
+    pres, owned = 6 + pool.preserved, np.flatnonzero(pool.m_b)
+    bounds = ResidualBounds()
+    u_a = np.full((2, len(pres)), 1.0)
+    u_b = np.full((2, len(owned)), -1.0)
+    out, base = compose_actions(pool, [0, 1], METHODS["Ours"], a_b, u_b, u_a, bounds)
+    # Task B (with its residual) on its dims only, the stabilizer on the preserved ones
+    assert np.allclose(
+        out[:, pres], np.clip(pool.q_hold[:, pres] + 0.15, pool.lo[pres], pool.hi[pres])
+    )
+    beta = bounds.task_b(owned, 28)[owned]
+    assert np.allclose(out[:, owned], a_b[:, owned] - beta)
+    assert np.array_equal(base[:, pres], pool.q_hold[:, pres])
+    out, _ = compose_actions(pool, [0, 1], METHODS["Frozen"], a_b, None, None, bounds)
+    assert np.array_equal(out, a_b)  # no masks: Task B writes everything
+    out, _ = compose_actions(pool, [0, 1], METHODS["Decomp."], a_b, None, None, bounds)
+    assert np.array_equal(out[:, pres], pool.q_hold[:, pres])
+    assert np.array_equal(out[:, owned], a_b[:, owned])
+    out, _ = compose_actions(pool, [0, 1], METHODS["-Mask"], a_b, None, None, bounds)
+    assert np.allclose(out[:, 6:], 0.5 * (pool.q_hold[:, 6:] + a_b[:, 6:]))
+    assert np.array_equal(out[:, :6], a_b[:, :6])
