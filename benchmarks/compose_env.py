@@ -14,13 +14,16 @@ measured in CPU-seconds (``time.process_time``; the machine is shared):
 * **2 workers**: the no-policy environment in 2 processes at once against 1 process, wall
   time (the ratio the issue targets; on a loaded machine it is bounded by the free cores);
 
-then, with ``--rollouts``, the CPU-seconds per composite rollout of the runtime
+``--geometry`` prints instead, per pair, how often the fixture (its pose range's corners)
+touches the held hand or object when placed at the Task-A pose vs at Task B's start wrist (the
+measurement behind the runtime's placement at the transition's end). Then, with
+``--rollouts``, the CPU-seconds per composite rollout of the runtime
 (:func:`~stages.compose.runtime.run_composite`, rows Frozen and Decomp., default settings).
 The ratio column is each row's rate over the raw rate of the same run.
 
 Run from the repository root (``--data``: a copy of a default run's data directory):
     python -m benchmarks.compose_env --data /tmp/me/data [--pair GraspBall+PushButton]
-        [--envs 16] [--steps 100] [--rollouts 4]
+        [--envs 16] [--steps 100] [--rollouts 4] [--geometry]
 """
 
 from __future__ import annotations
@@ -135,6 +138,44 @@ def _workers(data, pair, envs, steps, k: int) -> tuple[int, float, float]:
     return sum(o[0] for o in out), sum(o[1] for o in out), wall
 
 
+def _geometry(data: Path, states: int = 4) -> None:
+    """Per pair: of the fixture's 8 pose-range corners x ``states`` held states, how many
+    touch the hand or object when placed at the held (Task-A) pose, how many at the end of
+    the transition (Task B's start wrist, where the runtime places it), and how many
+    transitions end without the object (q_hold on every preserved finger, no stabilizer)."""
+    from stages.compose.vec_env import CompositeVecEnv
+    from stages.primitives.task_b import SKILL_FIXTURES
+
+    print(
+        f"\n{'pair':28s} {'mask':>5s} {'trials':>6s} {'touch@held':>10s} "
+        f"{'touch@start':>11s} {'dropped':>7s}"
+    )
+    for task_a in ("GraspBall", "PickStick", "PickCan", "PourMug"):
+        for task_b in SKILL_FIXTURES:
+            world, _ = _world(data, f"{task_a}+{task_b}", policies=False)
+            pool, cs = CompositeVecEnv(world, 1), world.scene
+            held = start = dropped = n = 0
+            step = max(1, world.library.size // states)
+            for k in range(0, world.library.size, step)[:states]:
+                for pose in cs.fixture.poses.corners():
+                    n += 1
+                    pool.restore(0, k)
+                    pool.place_fixture(0, pose)
+                    held += bool(cs.fixture_touches(pool.datas[0]))
+                    pool.restore(0, k)
+                    pool.begin_transition(0)
+                    for t in range(25):
+                        pool.apply([0], pool.transition_action(0, (t + 1) / 25)[None])
+                        pool.step([0])
+                    pool.place_fixture(0, pose)
+                    start += bool(cs.fixture_touches(pool.datas[0]))
+                    dropped += not pool.retained(0)
+            print(
+                f"{task_a + '+' + task_b:28s} {world.mask.mask:>5s} {n:6d} {held:10d} "
+                f"{start:11d} {dropped:7d}"
+            )
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=Path("data"))
@@ -143,8 +184,12 @@ def main(argv=None) -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--rollouts", type=int, default=0)
     ap.add_argument("--no-workers", action="store_true")
+    ap.add_argument("--geometry", action="store_true", help="only the fixture placement table")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
+    if args.geometry:
+        _geometry(args.data)
+        return
     world, prim_cfg = _world(args.data, args.pair)
     print(
         f"pair {args.pair}, {args.envs} envs, {args.steps} control steps, load avg "
