@@ -28,10 +28,12 @@ API (what the composite evaluation calls):
 
   Composite success = ``retained_throughout and task_b_success`` (S_A·S_B).
 
-  The residual policies must act on the row's dimensions: the stabilizer on the preserved
-  joints of the row's mask, the Task-B residual on the row's residual dimensions (a one-line
-  error otherwise); −Finger (mask 11111) therefore needs a stabilizer and a wrist-only
-  residual trained with ``finger_mask="11111"``.
+  The residual policies act on the dimensions of the masks they were trained with
+  (``stabilizer_mask``, ``residual_mask``; the row's by default): a stabilizer trained on the
+  union of a Task-A skill's masks, or used in −Finger (mask 11111), corrects the joints the row
+  preserves too and the row's other preserved joints hold ``q_hold``; a masked Task-B
+  residual corrects only the dimensions the row gives Task B (−Finger: the wrist). A policy
+  whose size does not fit its mask is a one-line error.
 
 - :func:`compose_actions` the concurrent stage's action synthesis (shared with the Task-B
   residual environments).
@@ -66,6 +68,7 @@ from stages.primitives.policy import BatchedFlowPolicy
 from stages.primitives.reader import SkillItem, make_env
 from stages.primitives.skill import SkillError
 from stages.primitives.task_b import SKILL_FIXTURES
+from stages.release.masks import expand_mask, parse_mask
 
 __all__ = [
     "CONTACT_FORCE",
@@ -75,6 +78,7 @@ __all__ = [
     "compose_actions",
     "composite_success",
     "residual_dims",
+    "stabilizer_joints",
     "run_composite",
 ]
 
@@ -136,9 +140,24 @@ def composite_success(retained_throughout: bool, task_b_success: bool) -> bool:
     return bool(retained_throughout) and bool(task_b_success)
 
 
-def residual_dims(pool: CompositeVecEnv, kind: str) -> np.ndarray:
-    """The action dimensions a Task-B residual of ``kind`` ("masked"/"full") writes."""
-    return np.flatnonzero(pool.m_b) if kind == "masked" else np.arange(len(pool.m_b))
+def residual_dims(pool: CompositeVecEnv, kind: str, mask: str | None = None) -> np.ndarray:
+    """The action dimensions a Task-B residual of ``kind`` ("masked"/"full") trained with
+    finger mask ``mask`` (None: the row's) acts on: the wrist and the released joints, or all."""
+    if kind != "masked":
+        return np.arange(len(pool.m_b))
+    if mask is None or mask == pool.finger_mask:
+        return np.flatnonzero(pool.m_b)
+    hand = pool.cs.scene.hand
+    return np.flatnonzero(expand_mask(hand, parse_mask(mask, len(hand.fingers))).task_b)
+
+
+def stabilizer_joints(pool: CompositeVecEnv, mask: str | None = None) -> np.ndarray:
+    """The finger-joint indices a stabilizer trained with finger mask ``mask`` (None: the
+    row's) acts on: that mask's preserved joints."""
+    if mask is None or mask == pool.finger_mask:
+        return pool.preserved
+    hand = pool.cs.scene.hand
+    return np.flatnonzero(expand_mask(hand, parse_mask(mask, len(hand.fingers))).task_a[6:])
 
 
 def compose_actions(
@@ -149,17 +168,27 @@ def compose_actions(
     u_b: np.ndarray | None,
     u_a: np.ndarray | None,
     bounds: ResidualBounds,
+    a_joints: np.ndarray | None = None,
+    b_dims: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The concurrent stage's actions and the base actions the stabilizer observes.
+
+    A stabilizer trained on other preserved joints than the row's (a Task-A skill's stabilizer
+    on the union of its pairs' masks; −Finger's 11111) corrects only the joints the row
+    preserves too; the row's other preserved joints hold ``q_hold``. A masked Task-B residual
+    trained on other dimensions corrects only those the row gives Task B (−Finger: the wrist).
 
     Args:
         pool: the environments.
         rows: environment indices.
         method: the row's switches.
         a_b: the frozen Task-B actions.  # (R, n_action)
-        u_b: the Task-B residuals on :func:`residual_dims` (None: no residual).  # (R, D)
-        u_a: the stabilizer's residuals on the preserved joints (None: q_hold).  # (R, P)
+        u_b: the Task-B residuals on ``b_dims`` (None: no residual).  # (R, D)
+        u_a: the stabilizer's residuals on ``a_joints`` (None: q_hold).  # (R, P)
         bounds: the β's.
+        a_joints: finger-joint indices ``u_a`` refers to (None: the row's preserved joints,
+            :func:`stabilizer_joints`).
+        b_dims: action dimensions ``u_b`` refers to (None: :func:`residual_dims` of the row).
 
     Returns:
         (actions, base): the synthesized actions and, per row, the Task-B side with the
@@ -168,19 +197,23 @@ def compose_actions(
     n_action = len(pool.m_a)
     b = np.asarray(a_b, dtype=np.float64).copy()
     if u_b is not None:
-        dims = residual_dims(pool, method.b_residual)
+        dims = residual_dims(pool, method.b_residual) if b_dims is None else np.asarray(b_dims)
         beta = bounds.task_b(dims, n_action)
+        if method.b_residual == "masked":
+            beta[~pool.m_b] = 0.0  # never on a dimension the row gives Task A
         full_u = np.zeros_like(b)
         full_u[:, dims] = u_b
         b = residual_command(b, full_u, beta)
-    pres = 6 + pool.preserved
+    joints = pool.preserved if a_joints is None else np.asarray(a_joints)
+    keep = np.isin(joints, pool.preserved)  # the stabilizer's joints the row preserves
+    pres = 6 + joints[keep]
     out, base = np.empty_like(b), np.empty_like(b)
     for k, i in enumerate(rows):
         a_a = pool.q_hold[i].copy()
-        if u_a is not None:
+        if u_a is not None and len(pres):
             beta_a = np.full(len(pres), bounds.stabilizer)
             a_a[pres] = stabilizer_command(
-                pool.q_hold[i, pres], u_a[k], beta_a, pool.lo[pres], pool.hi[pres]
+                pool.q_hold[i, pres], np.asarray(u_a[k])[keep], beta_a, pool.lo[pres], pool.hi[pres]
             )
         base[k] = synthesize(pool.q_hold[i], b[k], pool.m_a, pool.m_b)
         if method.masked == "mask":
@@ -233,6 +266,8 @@ def run_composite(
     task_b_max_steps: int | None = None,
     bounds: ResidualBounds = ResidualBounds(),
     exact_policy: bool = False,
+    stabilizer_mask: str | None = None,
+    residual_mask: str | None = None,
 ) -> list[dict]:
     """Composite rollouts of one pair under one row's switches (module docstring).
 
@@ -250,6 +285,11 @@ def run_composite(
         task_b_max_steps: Task B's time limit (None: the skill's default).
         bounds: the residuals' β.
         exact_policy: base policies at batch 1 (bit-identical to their single-env path).
+        stabilizer_mask: the finger mask the stabilizer was trained with (its observation and
+            action are that mask's preserved joints; it corrects those the row preserves too);
+            None: the row's mask.
+        residual_mask: the finger mask the masked Task-B residual was trained with (it
+            corrects the dimensions the row gives Task B too); None: the row's mask.
 
     Raises:
         SkillError: a row needs a residual policy that was not given, or no base policies.
@@ -264,14 +304,16 @@ def run_composite(
     torch.set_num_threads(int(getattr(primitives_cfg, "threads", 1)))  # as held_policy does
     n = max(1, min(int(num_envs), len(indices)))
     pool = CompositeVecEnv(world, n, primitives_cfg.env.control_dt, m.finger_mask or None)
-    _check_dims(m, pool, stabilizer, b_residual)
+    a_joints = stabilizer_joints(pool, stabilizer_mask)
+    b_dims = residual_dims(pool, m.b_residual or "masked", residual_mask)
+    _check_dims(m, pool, stabilizer, b_residual, len(a_joints), len(b_dims))
     b_max = int(task_b_max_steps or SKILL_FIXTURES[world.task_b][1])
     pol_a = BatchedFlowPolicy(world.policy_a, n, exact=exact_policy)
     pol_b = BatchedFlowPolicy(world.policy_b, n, exact=exact_policy)
     item = SkillItem(world.task_a, world.scene_cfg, world.object_dir, world.library.reference)
     envs_a = [make_env(primitives_cfg, item) for _ in range(n)]
-    prev_ua = np.zeros((n, len(pool.preserved)))
-    prev_ub = np.zeros((n, len(residual_dims(pool, m.b_residual or "masked"))))
+    prev_ua = np.zeros((n, len(a_joints)))
+    prev_ub = np.zeros((n, len(b_dims)))
     base = np.zeros((n, len(pool.m_a)))
     queue = list(indices)[::-1]
     slots: list[_Slot | None] = [None] * n
@@ -363,7 +405,9 @@ def run_composite(
         # ---- transition -------------------------------------------------------------------
         rows = [i for i, s in enumerate(slots) if s is not None and s.stage == "transition"]
         if rows:
-            u_a = _stabilize(stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, True)
+            u_a = _stabilize(
+                stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, True, a_joints
+            )
             acts = np.stack(
                 [
                     pool.transition_action(
@@ -374,11 +418,12 @@ def run_composite(
             )
             base[rows] = acts
             if u_a is not None:
-                pres = 6 + pool.preserved
+                keep = np.isin(a_joints, pool.preserved)
+                pres = 6 + a_joints[keep]
                 for k, i in enumerate(rows):
                     beta = np.full(len(pres), bounds.stabilizer)
                     acts[k, pres] = stabilizer_command(
-                        pool.q_hold[i, pres], u_a[k], beta, pool.lo[pres], pool.hi[pres]
+                        pool.q_hold[i, pres], u_a[k][keep], beta, pool.lo[pres], pool.hi[pres]
                     )
                 prev_ua[rows] = np.clip(np.nan_to_num(u_a), -1, 1)
             pool.apply(rows, acts)
@@ -399,7 +444,9 @@ def run_composite(
         if rows:
             hist = np.stack([_window(slots[i].history_b, pol_b.history) for i in rows])
             a_b = pol_b.act(hist, rows)
-            u_a = _stabilize(stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, False)
+            u_a = _stabilize(
+                stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, False, a_joints
+            )
             u_b = None
             if m.b_residual:
                 obs = np.stack(
@@ -417,7 +464,9 @@ def run_composite(
                 )
                 u_b = np.clip(np.nan_to_num(b_residual.act(obs.astype(np.float32))), -1, 1)
                 prev_ub[rows] = u_b
-            acts, base_rows = compose_actions(pool, rows, m, a_b, u_b, u_a, bounds)
+            acts, base_rows = compose_actions(
+                pool, rows, m, a_b, u_b, u_a, bounds, a_joints, b_dims
+            )
             base[rows] = base_rows
             if u_a is not None:
                 prev_ua[rows] = np.clip(np.nan_to_num(u_a), -1, 1)
@@ -442,21 +491,21 @@ def run_composite(
     return [records[g] for g in indices]
 
 
-def _check_dims(m: Method, pool: CompositeVecEnv, stabilizer, b_residual) -> None:
-    """The residual policies must act on the row's dimensions (−Finger's, mask 11111, are
-    not the pair's: that row needs policies trained with ``finger_mask="11111"``)."""
-    if m.stabilizer and stabilizer.act_dim != len(pool.preserved):
+def _check_dims(
+    m: Method, pool: CompositeVecEnv, stabilizer, b_residual, n_joints: int, n_dims: int
+) -> None:
+    """The residual policies must act on as many joints/dimensions as the masks they were
+    trained with give them (``stabilizer_mask``/``residual_mask``; the row's by default)."""
+    if m.stabilizer and stabilizer.act_dim != n_joints:
         raise SkillError(
-            f"method {m.name}: the stabilizer acts on {stabilizer.act_dim} joints, mask "
-            f"{pool.finger_mask} preserves {len(pool.preserved)} (train it with that mask)"
+            f"method {m.name}: the stabilizer acts on {stabilizer.act_dim} joints, its mask "
+            f"preserves {n_joints} (pass the mask it was trained with as stabilizer_mask)"
         )
-    if m.b_residual:
-        want = len(residual_dims(pool, m.b_residual))
-        if b_residual.act_dim != want:
-            raise SkillError(
-                f"method {m.name}: the Task-B residual acts on {b_residual.act_dim} dimensions,"
-                f" the row's residual owns {want} (mask {pool.finger_mask}, {m.b_residual})"
-            )
+    if m.b_residual and b_residual.act_dim != n_dims:
+        raise SkillError(
+            f"method {m.name}: the Task-B residual acts on {b_residual.act_dim} dimensions, "
+            f"its mask gives it {n_dims} ({m.b_residual}; pass residual_mask)"
+        )
 
 
 def _window(history: list, size: int) -> np.ndarray:
@@ -467,7 +516,7 @@ def _window(history: list, size: int) -> np.ndarray:
     return np.asarray(window)
 
 
-def _stabilize(policy, pool, rows, prev_u, base, in_transition: bool):
+def _stabilize(policy, pool, rows, prev_u, base, in_transition: bool, joints=None):
     """The stabilizer's residuals for ``rows`` (None without a stabilizer)."""
     if policy is None:
         return None
@@ -476,7 +525,7 @@ def _stabilize(policy, pool, rows, prev_u, base, in_transition: bool):
             stabilizer_obs(
                 pool.cs,
                 pool.datas[i],
-                pool.preserved,
+                pool.preserved if joints is None else joints,
                 prev_u[i],
                 base[i],
                 phase(in_transition, _since_held(pool, i)),

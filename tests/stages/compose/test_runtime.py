@@ -90,3 +90,38 @@ def test_compose_actions_per_row(world):  # noqa: F811
     out, _ = compose_actions(pool, [0, 1], METHODS["-Mask"], a_b, None, None, bounds)
     assert np.allclose(out[:, 6:], 0.5 * (pool.q_hold[:, 6:] + a_b[:, 6:]))
     assert np.array_equal(out[:, :6], a_b[:, :6])
+
+
+@pytest.mark.slow
+def test_policies_trained_on_other_masks_touch_only_the_rows_dims(world):  # noqa: F811
+    from stages.compose.runtime import (
+        ResidualBounds,
+        compose_actions,
+        residual_dims,
+        stabilizer_joints,
+    )
+    from stages.compose.synthesis import METHODS
+    from stages.compose.vec_env import CompositeVecEnv
+
+    pool = CompositeVecEnv(world, 1)  # the pair's mask 00101: rf and th preserved
+    pool.restore(0, 0)
+    a_b = np.random.default_rng(1).normal(size=(1, 28))
+    joints = stabilizer_joints(pool, "11111")  # a stabilizer trained on every finger
+    assert len(joints) == 22
+    out, _ = compose_actions(
+        pool, [0], METHODS["Ours-ZS"], a_b, None, np.ones((1, 22)), ResidualBounds(), joints
+    )
+    owned = np.flatnonzero(pool.m_b)
+    assert np.array_equal(out[:, owned], a_b[:, owned])  # released joints stay Task B's
+    pres = 6 + pool.preserved
+    assert np.all(out[0, pres] > pool.q_hold[0, pres] - 1e-12)
+    # −Finger: every finger Task A's; the pair's residual (19 dims) corrects the wrist only
+    fin = CompositeVecEnv(world, 1, finger_mask="11111")
+    fin.restore(0, 0)
+    dims = residual_dims(fin, "masked", "00101")
+    assert len(dims) == 19
+    out, _ = compose_actions(
+        fin, [0], METHODS["-Finger"], a_b, np.ones((1, 19)), None, ResidualBounds(), None, dims
+    )
+    assert np.allclose(out[0, :3], a_b[0, :3] + 0.02)
+    assert np.array_equal(out[0, 6:], fin.q_hold[0, 6:])
