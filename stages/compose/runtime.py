@@ -492,10 +492,19 @@ def run_composite(
 
 
 def _check_dims(
-    m: Method, pool: CompositeVecEnv, stabilizer, b_residual, n_joints: int, n_dims: int
+    m: Method,
+    pool: CompositeVecEnv,
+    stabilizer,
+    b_residual,
+    n_joints: int | None = None,
+    n_dims: int | None = None,
 ) -> None:
     """The residual policies must act on as many joints/dimensions as the masks they were
-    trained with give them (``stabilizer_mask``/``residual_mask``; the row's by default)."""
+    trained with give them (``stabilizer_mask``/``residual_mask``; None: the row's)."""
+    if n_joints is None:
+        n_joints = len(pool.preserved)
+    if n_dims is None:
+        n_dims = len(residual_dims(pool, m.b_residual or "masked"))
     if m.stabilizer and stabilizer.act_dim != n_joints:
         raise SkillError(
             f"method {m.name}: the stabilizer acts on {stabilizer.act_dim} joints, its mask "
