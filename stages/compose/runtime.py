@@ -46,7 +46,7 @@ BatchedFlowPolicy`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,6 +54,7 @@ import torch
 
 from pipeline.registry import item_rng
 from stages.compose.protocol import ResidualPolicy
+from stages.compose.residual_envs import beta_vector
 from stages.compose.synthesis import (
     Method,
     blend,
@@ -115,16 +116,23 @@ class ResidualBounds:
     """The residuals' per-dimension bounds.
 
     Attributes:
-        stabilizer: β of the preserved joints [rad] (one number for every joint).
+        stabilizer: β of the preserved joints [rad]: one number for every joint, or a
+            mapping joint name -> β with a ``"default"`` (as
+            :func:`~stages.compose.residual_envs.beta_vector` reads it).
         wrist_translation: β of the Task-B residual on the wrist slides [m].
         wrist_rotation: β on the wrist rotations [rad].
         fingers: β on the finger joints [rad].
     """
 
-    stabilizer: float = 0.15
+    stabilizer: float | Mapping[str, float] = 0.15
     wrist_translation: float = 0.02
     wrist_rotation: float = 0.1
     fingers: float = 0.2
+
+    def stabilizer_beta(self, pool: CompositeVecEnv, joints: np.ndarray) -> np.ndarray:
+        """β of finger joints ``joints`` (indices into the hand's finger joints).  # (P,)"""
+        names = list(pool.cs.scene.hand.finger_joints)
+        return beta_vector(self.stabilizer, [names[j] for j in joints])
 
     def task_b(self, dims: np.ndarray, n_action: int) -> np.ndarray:
         """β over the whole action, 0 outside ``dims`` (the residual's dimensions)."""
@@ -207,11 +215,11 @@ def compose_actions(
     joints = pool.preserved if a_joints is None else np.asarray(a_joints)
     keep = np.isin(joints, pool.preserved)  # the stabilizer's joints the row preserves
     pres = 6 + joints[keep]
+    beta_a = bounds.stabilizer_beta(pool, joints[keep])
     out, base = np.empty_like(b), np.empty_like(b)
     for k, i in enumerate(rows):
         a_a = pool.q_hold[i].copy()
         if u_a is not None and len(pres):
-            beta_a = np.full(len(pres), bounds.stabilizer)
             a_a[pres] = stabilizer_command(
                 pool.q_hold[i, pres], np.asarray(u_a[k])[keep], beta_a, pool.lo[pres], pool.hi[pres]
             )
@@ -420,8 +428,8 @@ def run_composite(
             if u_a is not None:
                 keep = np.isin(a_joints, pool.preserved)
                 pres = 6 + a_joints[keep]
+                beta = bounds.stabilizer_beta(pool, a_joints[keep])
                 for k, i in enumerate(rows):
-                    beta = np.full(len(pres), bounds.stabilizer)
                     acts[k, pres] = stabilizer_command(
                         pool.q_hold[i, pres], u_a[k][keep], beta, pool.lo[pres], pool.hi[pres]
                     )

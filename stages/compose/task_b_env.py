@@ -156,7 +156,7 @@ class TaskBResidualEnv:
                 u = np.asarray(self.stabilizer.act(obs[None].astype(np.float32)))[0]
                 u = np.clip(np.nan_to_num(u), -1.0, 1.0)
                 self.base[i] = a.copy()
-                beta = np.full(len(pres), self.bounds.stabilizer)
+                beta = self.bounds.stabilizer_beta(p, p.preserved)
                 a[pres] = stabilizer_command(p.q_hold[i, pres], u, beta, p.lo[pres], p.hi[pres])
                 self.prev_ua[i] = u
             p.apply([i], a[None])
