@@ -35,8 +35,8 @@ API (what the composite evaluation calls):
   residual corrects only the dimensions the row gives Task B (−Finger: the wrist). A policy
   whose size does not fit its mask is a one-line error.
 
-- :func:`compose_actions` the concurrent stage's action synthesis (shared with the Task-B
-  residual environments).
+- :func:`compose_actions`, :class:`ResidualBounds`, :func:`residual_dims`,
+  :func:`composite_success`: from :mod:`stages.compose.acting` (re-exported here).
 
 Seeds: rollout ``g`` draws everything (Task-A start, policy sampler seeds, fixture pose, in that
 order) from ``item_rng(seed, g)``, so a record depends on neither ``num_envs`` nor the worker
@@ -46,30 +46,36 @@ BatchedFlowPolicy`).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from pipeline.registry import item_rng
-from stages.compose.protocol import ResidualPolicy
-from stages.compose.residual_envs import beta_vector
-from stages.compose.synthesis import (
-    Method,
-    blend,
-    get_method,
-    residual_command,
+from stages.compose.acting import (
+    CONTACT_FORCE,
+    ResidualBounds,
+    check_dims,
+    compose_actions,
+    composite_success,
+    residual_dims,
+    stabilize,
     stabilizer_command,
-    synthesize,
+    stabilizer_joints,
+    window,
 )
-from stages.compose.terms import phase, stabilizer_obs, task_b_obs, task_b_residual_obs
+from stages.compose.protocol import ResidualPolicy
+from stages.compose.synthesis import Method, get_method
+from stages.compose.terms import task_b_obs, task_b_residual_obs
 from stages.compose.vec_env import CompositeVecEnv, PairWorld
 from stages.primitives.policy import BatchedFlowPolicy
 from stages.primitives.reader import SkillItem, make_env
 from stages.primitives.skill import SkillError
 from stages.primitives.task_b import SKILL_FIXTURES
-from stages.release.masks import expand_mask, parse_mask
+
+# the helpers' earlier names here (the composite stage's reuse module imports them)
+_check_dims, _stabilize, _window = check_dims, stabilize, window
 
 __all__ = [
     "CONTACT_FORCE",
@@ -83,8 +89,6 @@ __all__ = [
     "run_composite",
 ]
 
-CONTACT_FORCE = 0.05
-"""A finger touches the object above this normal force [N] (the held states' threshold)."""
 FAILURE_MODES = ("init_fail", "transition_fail", "dropped_during_b", "b_fail", "")
 RECORD_FIELDS = (
     "pair",
@@ -109,129 +113,6 @@ RECORD_FIELDS = (
 """Keys of a rollout record: ``task_b_progress`` is the fixture's maximum progress (0..1) reached,
 ``retained_fraction`` the fraction of post-held control steps the object was retained in,
 ``max_displacement`` its largest palm-frame displacement [m] (nan before init)."""
-
-
-@dataclass(frozen=True)
-class ResidualBounds:
-    """The residuals' per-dimension bounds.
-
-    Attributes:
-        stabilizer: β of the preserved joints [rad]: one number for every joint, or a
-            mapping joint name -> β with a ``"default"`` (as
-            :func:`~stages.compose.residual_envs.beta_vector` reads it).
-        wrist_translation: β of the Task-B residual on the wrist slides [m].
-        wrist_rotation: β on the wrist rotations [rad].
-        fingers: β on the finger joints [rad].
-    """
-
-    stabilizer: float | Mapping[str, float] = 0.15
-    wrist_translation: float = 0.02
-    wrist_rotation: float = 0.1
-    fingers: float = 0.2
-
-    def stabilizer_beta(self, pool: CompositeVecEnv, joints: np.ndarray) -> np.ndarray:
-        """β of finger joints ``joints`` (indices into the hand's finger joints).  # (P,)"""
-        names = list(pool.cs.scene.hand.finger_joints)
-        return beta_vector(self.stabilizer, [names[j] for j in joints])
-
-    def task_b(self, dims: np.ndarray, n_action: int) -> np.ndarray:
-        """β over the whole action, 0 outside ``dims`` (the residual's dimensions)."""
-        full = np.full(n_action, self.fingers)
-        full[:3], full[3:6] = self.wrist_translation, self.wrist_rotation
-        out = np.zeros(n_action)
-        out[dims] = full[dims]
-        return out
-
-
-def composite_success(retained_throughout: bool, task_b_success: bool) -> bool:
-    """S_A · S_B: Task B done with Task A's outcome kept throughout (neither alone counts)."""
-    return bool(retained_throughout) and bool(task_b_success)
-
-
-def residual_dims(pool: CompositeVecEnv, kind: str, mask: str | None = None) -> np.ndarray:
-    """The action dimensions a Task-B residual of ``kind`` ("masked"/"full") trained with
-    finger mask ``mask`` (None: the row's) acts on: the wrist and the released joints, or all."""
-    if kind != "masked":
-        return np.arange(len(pool.m_b))
-    if mask is None or mask == pool.finger_mask:
-        return np.flatnonzero(pool.m_b)
-    hand = pool.cs.scene.hand
-    return np.flatnonzero(expand_mask(hand, parse_mask(mask, len(hand.fingers))).task_b)
-
-
-def stabilizer_joints(pool: CompositeVecEnv, mask: str | None = None) -> np.ndarray:
-    """The finger-joint indices a stabilizer trained with finger mask ``mask`` (None: the
-    row's) acts on: that mask's preserved joints."""
-    if mask is None or mask == pool.finger_mask:
-        return pool.preserved
-    hand = pool.cs.scene.hand
-    return np.flatnonzero(expand_mask(hand, parse_mask(mask, len(hand.fingers))).task_a[6:])
-
-
-def compose_actions(
-    pool: CompositeVecEnv,
-    rows: Sequence[int],
-    method: Method,
-    a_b: np.ndarray,
-    u_b: np.ndarray | None,
-    u_a: np.ndarray | None,
-    bounds: ResidualBounds,
-    a_joints: np.ndarray | None = None,
-    b_dims: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The concurrent stage's actions and the base actions the stabilizer observes.
-
-    A stabilizer trained on other preserved joints than the row's (a Task-A skill's stabilizer
-    on the union of its pairs' masks; −Finger's 11111) corrects only the joints the row
-    preserves too; the row's other preserved joints hold ``q_hold``. A masked Task-B residual
-    trained on other dimensions corrects only those the row gives Task B (−Finger: the wrist).
-
-    Args:
-        pool: the environments.
-        rows: environment indices.
-        method: the row's switches.
-        a_b: the frozen Task-B actions.  # (R, n_action)
-        u_b: the Task-B residuals on ``b_dims`` (None: no residual).  # (R, D)
-        u_a: the stabilizer's residuals on ``a_joints`` (None: q_hold).  # (R, P)
-        bounds: the β's.
-        a_joints: finger-joint indices ``u_a`` refers to (None: the row's preserved joints,
-            :func:`stabilizer_joints`).
-        b_dims: action dimensions ``u_b`` refers to (None: :func:`residual_dims` of the row).
-
-    Returns:
-        (actions, base): the synthesized actions and, per row, the Task-B side with the
-        preserved joints at q_hold (the stabilizer's "executed base action").
-    """
-    n_action = len(pool.m_a)
-    b = np.asarray(a_b, dtype=np.float64).copy()
-    if u_b is not None:
-        dims = residual_dims(pool, method.b_residual) if b_dims is None else np.asarray(b_dims)
-        beta = bounds.task_b(dims, n_action)
-        if method.b_residual == "masked":
-            beta[~pool.m_b] = 0.0  # never on a dimension the row gives Task A
-        full_u = np.zeros_like(b)
-        full_u[:, dims] = u_b
-        b = residual_command(b, full_u, beta)
-    joints = pool.preserved if a_joints is None else np.asarray(a_joints)
-    keep = np.isin(joints, pool.preserved)  # the stabilizer's joints the row preserves
-    pres = 6 + joints[keep]
-    beta_a = bounds.stabilizer_beta(pool, joints[keep])
-    out, base = np.empty_like(b), np.empty_like(b)
-    for k, i in enumerate(rows):
-        a_a = pool.q_hold[i].copy()
-        if u_a is not None and len(pres):
-            a_a[pres] = stabilizer_command(
-                pool.q_hold[i, pres], np.asarray(u_a[k])[keep], beta_a, pool.lo[pres], pool.hi[pres]
-            )
-        base[k] = synthesize(pool.q_hold[i], b[k], pool.m_a, pool.m_b)
-        if method.masked == "mask":
-            a_a[:6] = 0.0  # Task A commands no wrist motion (the mask gives the wrist to B)
-            out[k] = synthesize(a_a, b[k], pool.m_a, pool.m_b)
-        elif method.masked == "blend":
-            out[k] = blend(a_a, b[k])
-        else:
-            out[k] = b[k]
-    return out, base
 
 
 @dataclass
@@ -272,7 +153,7 @@ def run_composite(
     num_envs: int = 16,
     transition_steps: int = 25,
     task_b_max_steps: int | None = None,
-    bounds: ResidualBounds = ResidualBounds(),
+    bounds: ResidualBounds | None = None,
     exact_policy: bool = False,
     stabilizer_mask: str | None = None,
     residual_mask: str | None = None,
@@ -291,7 +172,7 @@ def run_composite(
         num_envs: environments stepped together (does not change the records).
         transition_steps: control steps of the transition.
         task_b_max_steps: Task B's time limit (None: the skill's default).
-        bounds: the residuals' β.
+        bounds: the residuals' β (None: the defaults).
         exact_policy: base policies at batch 1 (bit-identical to their single-env path).
         stabilizer_mask: the finger mask the stabilizer was trained with (its observation and
             action are that mask's preserved joints; it corrects those the row preserves too);
@@ -303,6 +184,7 @@ def run_composite(
         SkillError: a row needs a residual policy that was not given, or no base policies.
     """
     m = get_method(method) if isinstance(method, str) else method
+    bounds = bounds or ResidualBounds()
     if m.stabilizer and stabilizer is None:
         raise SkillError(f"method {m.name} needs a Task-A stabilizer (none given)")
     if m.b_residual and b_residual is None:
@@ -314,7 +196,7 @@ def run_composite(
     pool = CompositeVecEnv(world, n, primitives_cfg.env.control_dt, m.finger_mask or None)
     a_joints = stabilizer_joints(pool, stabilizer_mask)
     b_dims = residual_dims(pool, m.b_residual or "masked", residual_mask)
-    _check_dims(m, pool, stabilizer, b_residual, len(a_joints), len(b_dims))
+    check_dims(m, pool, stabilizer, b_residual, len(a_joints), len(b_dims))
     b_max = int(task_b_max_steps or SKILL_FIXTURES[world.task_b][1])
     pol_a = BatchedFlowPolicy(world.policy_a, n, exact=exact_policy)
     pol_b = BatchedFlowPolicy(world.policy_b, n, exact=exact_policy)
@@ -388,7 +270,7 @@ def run_composite(
         # ---- stage A: the frozen Task-A policy in its own environment --------------------
         rows = [i for i, s in enumerate(slots) if s is not None and s.stage == "a"]
         if rows:
-            hist = np.stack([_window(slots[i].history_a, pol_a.history) for i in rows])
+            hist = np.stack([window(slots[i].history_a, pol_a.history) for i in rows])
             acts = pol_a.act(hist, rows)
             for k, i in enumerate(rows):
                 s = slots[i]
@@ -413,7 +295,7 @@ def run_composite(
         # ---- transition -------------------------------------------------------------------
         rows = [i for i, s in enumerate(slots) if s is not None and s.stage == "transition"]
         if rows:
-            u_a = _stabilize(
+            u_a = stabilize(
                 stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, True, a_joints
             )
             acts = np.stack(
@@ -450,9 +332,9 @@ def run_composite(
         # ---- concurrent -------------------------------------------------------------------
         rows = [i for i, s in enumerate(slots) if s is not None and s.stage == "b"]
         if rows:
-            hist = np.stack([_window(slots[i].history_b, pol_b.history) for i in rows])
+            hist = np.stack([window(slots[i].history_b, pol_b.history) for i in rows])
             a_b = pol_b.act(hist, rows)
-            u_a = _stabilize(
+            u_a = stabilize(
                 stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, False, a_joints
             )
             u_b = None
@@ -497,62 +379,3 @@ def run_composite(
                 elif s.t >= b_max:
                     finish(i, "b_fail")
     return [records[g] for g in indices]
-
-
-def _check_dims(
-    m: Method,
-    pool: CompositeVecEnv,
-    stabilizer,
-    b_residual,
-    n_joints: int | None = None,
-    n_dims: int | None = None,
-) -> None:
-    """The residual policies must act on as many joints/dimensions as the masks they were
-    trained with give them (``stabilizer_mask``/``residual_mask``; None: the row's)."""
-    if n_joints is None:
-        n_joints = len(pool.preserved)
-    if n_dims is None:
-        n_dims = len(residual_dims(pool, m.b_residual or "masked"))
-    if m.stabilizer and stabilizer.act_dim != n_joints:
-        raise SkillError(
-            f"method {m.name}: the stabilizer acts on {stabilizer.act_dim} joints, its mask "
-            f"preserves {n_joints} (pass the mask it was trained with as stabilizer_mask)"
-        )
-    if m.b_residual and b_residual.act_dim != n_dims:
-        raise SkillError(
-            f"method {m.name}: the Task-B residual acts on {b_residual.act_dim} dimensions, "
-            f"its mask gives it {n_dims} ({m.b_residual}; pass residual_mask)"
-        )
-
-
-def _window(history: list, size: int) -> np.ndarray:
-    """The last ``size`` observations, the first repeated until there are enough."""
-    window = history[-size:]
-    if len(window) < size:
-        window = [window[0]] * (size - len(window)) + window
-    return np.asarray(window)
-
-
-def _stabilize(policy, pool, rows, prev_u, base, in_transition: bool, joints=None):
-    """The stabilizer's residuals for ``rows`` (None without a stabilizer)."""
-    if policy is None:
-        return None
-    obs = np.stack(
-        [
-            stabilizer_obs(
-                pool.cs,
-                pool.datas[i],
-                pool.preserved if joints is None else joints,
-                prev_u[i],
-                base[i],
-                phase(in_transition, _since_held(pool, i)),
-                CONTACT_FORCE,
-            )
-            for i in rows
-        ]
-    )
-    return np.asarray(policy.act(obs.astype(np.float32)), dtype=np.float64)
-
-
-def _since_held(pool: CompositeVecEnv, i: int) -> float:
-    return float(pool.datas[i].time - pool.held_time[i])

@@ -8,7 +8,7 @@ range, and hands over: from then on every step the frozen Task-B policy acts on 
 observation and the residual ``u ∈ [-1, 1]^D`` is added to its action on the residual's
 dimensions (``a_B + β ⊙ u``; D = the Task-B-owned dimensions, the wrist and the released
 fingers, or all 28 with ``full``), the action synthesized as the runtime does
-(:func:`~stages.compose.runtime.compose_actions`: masked rows ``M_A ⊙ a_A + M_B ⊙ a_B``;
+(:func:`~stages.compose.acting.compose_actions`: masked rows ``M_A ⊙ a_A + M_B ⊙ a_B``;
 ``full`` is the FullRes. baseline: no masks, no stabilizer, Task B writes every dimension).
 
 Observation: :func:`~stages.compose.terms.task_b_residual_obs` (33 + 13 + 3 + 5 + D + 28).
@@ -24,13 +24,13 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.registry import item_rng, item_seed
-from stages.compose.protocol import ResidualPolicy, StepResult
-from stages.compose.runtime import (
+from stages.compose.acting import (
     CONTACT_FORCE,
     ResidualBounds,
     compose_actions,
     residual_dims,
 )
+from stages.compose.protocol import ResidualPolicy, StepResult
 from stages.compose.synthesis import METHODS, stabilizer_command
 from stages.compose.terms import (
     TaskBWeights,

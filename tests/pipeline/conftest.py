@@ -10,6 +10,8 @@ def toy(monkeypatch, tmp_path):
     import tests.pipeline.toy_stages  # noqa: F401
 
     params = tmp_path / "params.yaml"
-    params.write_text("toy_numbers:\n  n_items: 10\ntoy_total: {}\n"
-                      "profiles:\n  full:\n    toy_numbers: {n_items: 50}\n")
+    params.write_text(
+        "toy_numbers:\n  n_items: 10\ntoy_total: {}\n"
+        "profiles:\n  full:\n    toy_numbers: {n_items: 50}\n"
+    )
     return params

@@ -11,8 +11,14 @@ def make_shard(root, index=0, count=1):
     (tmp / "a.txt").write_text("hello")
     (tmp / "sub").mkdir()
     (tmp / "sub" / "b.bin").write_bytes(b"\x00\x01")
-    artifacts.write_manifest(tmp, stage="s", shard={"index": index, "count": count},
-                             params_hash="p", upstream=[], counts={})
+    artifacts.write_manifest(
+        tmp,
+        stage="s",
+        shard={"index": index, "count": count},
+        params_hash="p",
+        upstream=[],
+        counts={},
+    )
     final = root / artifacts.shard_dir_name(index)
     artifacts.publish_dir(tmp, final)
     return final
@@ -27,14 +33,17 @@ def test_manifest_lists_every_file(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp-")]
 
 
-@pytest.mark.parametrize("tamper, expect", [
-    (lambda d: (d / "a.txt").write_text("HELLO"), "a.txt: sha256 differs"),
-    (lambda d: (d / "a.txt").write_text("hello!"), "a.txt: size 6 differs"),
-    (lambda d: (d / "sub" / "b.bin").unlink(), "b.bin: listed in the manifest but missing"),
-    (lambda d: (d / "extra.txt").write_text("x"), "extra.txt: file not listed"),
-    (lambda d: (d / "manifest.json").unlink(), "manifest.json: missing manifest"),
-    (lambda d: (d / "manifest.json").write_text("{"), "unreadable manifest"),
-])
+@pytest.mark.parametrize(
+    "tamper, expect",
+    [
+        (lambda d: (d / "a.txt").write_text("HELLO"), "a.txt: sha256 differs"),
+        (lambda d: (d / "a.txt").write_text("hello!"), "a.txt: size 6 differs"),
+        (lambda d: (d / "sub" / "b.bin").unlink(), "b.bin: listed in the manifest but missing"),
+        (lambda d: (d / "extra.txt").write_text("x"), "extra.txt: file not listed"),
+        (lambda d: (d / "manifest.json").unlink(), "manifest.json: missing manifest"),
+        (lambda d: (d / "manifest.json").write_text("{"), "unreadable manifest"),
+    ],
+)
 def test_tampering_is_refused_naming_the_file(tmp_path, tamper, expect):
     shard = make_shard(tmp_path)
     tamper(shard)
@@ -64,8 +73,9 @@ def test_publish_replaces_old_and_stale_temp_cleanup(tmp_path):
     old_id = artifacts.verify_shard(first)["artifact_id"]
     tmp = artifacts.new_temp_dir(tmp_path, "shard-00000")
     (tmp / "c.txt").write_text("new")
-    artifacts.write_manifest(tmp, stage="s", shard={"index": 0, "count": 1}, params_hash="q",
-                             upstream=[], counts={})
+    artifacts.write_manifest(
+        tmp, stage="s", shard={"index": 0, "count": 1}, params_hash="q", upstream=[], counts={}
+    )
     artifacts.publish_dir(tmp, first)
     assert artifacts.verify_shard(first)["artifact_id"] != old_id
     dead = tmp_path / ".tmp-shard-00000-999999999-deadbeef"

@@ -24,14 +24,20 @@ def test_list_prints_graph():
     assert "toy_numbers" in out.stdout and "reads: toy_numbers" in out.stdout
 
 
-@pytest.mark.parametrize("args, message", [
-    (["nope"], "error: unknown stage 'nope'; valid stages: toy_numbers, toy_total"),
-    (["toy_numbers", "--shard", "3"], "error: shard 3 is out of range; valid shards"),
-    (["toy_numbers", "--set", "toy_numbers.n_item=3"], "unknown key 'toy_numbers.n_item'"),
-    (["toy_numbers", "--set", "toy_numbers.n_items=x"], "toy_numbers.n_items: expected an int"),
-    (["toy_numbers", "--set", "other.a=1"], "unknown section 'other'"),
-    (["toy_numbers", "--profile", "huge"], "unknown profile 'huge'; valid profiles: default, full"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["nope"], "error: unknown stage 'nope'; valid stages: toy_numbers, toy_total"),
+        (["toy_numbers", "--shard", "3"], "error: shard 3 is out of range; valid shards"),
+        (["toy_numbers", "--set", "toy_numbers.n_item=3"], "unknown key 'toy_numbers.n_item'"),
+        (["toy_numbers", "--set", "toy_numbers.n_items=x"], "toy_numbers.n_items: expected an int"),
+        (["toy_numbers", "--set", "other.a=1"], "unknown section 'other'"),
+        (
+            ["toy_numbers", "--profile", "huge"],
+            "unknown profile 'huge'; valid profiles: default, full",
+        ),
+    ],
+)
 def test_usage_errors_exit_2_one_line_nothing_written(toy, tmp_path, args, message):
     data = tmp_path / "data"
     out = cli(*args, params=toy, data=data)
@@ -51,8 +57,14 @@ def test_run_verify_and_bad_input(toy, tmp_path):
     bad = cli("--verify", str(data / "toy_numbers"))
     assert bad.returncode == 1 and "values.json" in bad.stderr
     # every item failing is a systematic error: exit 1, one line, nothing published
-    fail = cli("toy_numbers", "--set", "toy_numbers.fail_on=-2", "--force", params=toy,
-               data=tmp_path / "d2")
+    fail = cli(
+        "toy_numbers",
+        "--set",
+        "toy_numbers.fail_on=-2",
+        "--force",
+        params=toy,
+        data=tmp_path / "d2",
+    )
     assert fail.returncode == 1 and "all 10 items failed" in fail.stderr
     assert "Traceback" not in fail.stderr
     assert not list((tmp_path / "d2" / "toy_numbers").glob("shard-*"))

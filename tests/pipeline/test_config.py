@@ -57,8 +57,10 @@ def test_errors_name_the_key(raw, message):
 
 def test_profiles_and_overrides(tmp_path):
     p = tmp_path / "params.yaml"
-    p.write_text("a:\n  count: 2\n  inner: {threshold: 0.2}\nprofiles:\n  full:\n"
-                 "    a: {inner: {threshold: 0.5}}\n")
+    p.write_text(
+        "a:\n  count: 2\n  inner: {threshold: 0.2}\nprofiles:\n  full:\n"
+        "    a: {inner: {threshold: 0.5}}\n"
+    )
     assert load_params(p)["a"] == {"count": 2, "inner": {"threshold": 0.2}}
     assert load_params(p, "full")["a"] == {"count": 2, "inner": {"threshold": 0.5}}
     with pytest.raises(ConfigError, match="unknown profile 'huge'; valid profiles: default, full"):
@@ -131,13 +133,18 @@ def test_directly_built_configs_are_checked_like_parsed_ones():
         dataclasses.replace(Direct(), n=0)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("a:\n  count: 2\n  count: 3\n", "duplicate key 'count' on line 3 (first on line 2)"),
-    ("a: {}\nb: {}\na: {count: 1}\n", "duplicate key 'a' on line 3 (first on line 1)"),
-    ("a:\n  inner: {threshold: 0.1, threshold: 0.2}\n", "duplicate key 'threshold' on line 2"),
-    ("a: {}\nprofiles:\n  full:\n    a: {count: 1}\n    a: {count: 2}\n",
-     "duplicate key 'a' on line 5 (first on line 4)"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("a:\n  count: 2\n  count: 3\n", "duplicate key 'count' on line 3 (first on line 2)"),
+        ("a: {}\nb: {}\na: {count: 1}\n", "duplicate key 'a' on line 3 (first on line 1)"),
+        ("a:\n  inner: {threshold: 0.1, threshold: 0.2}\n", "duplicate key 'threshold' on line 2"),
+        (
+            "a: {}\nprofiles:\n  full:\n    a: {count: 1}\n    a: {count: 2}\n",
+            "duplicate key 'a' on line 5 (first on line 4)",
+        ),
+    ],
+)
 def test_duplicate_yaml_keys_are_refused_naming_key_and_line(tmp_path, text, message):
     p = tmp_path / "params.yaml"
     p.write_text(text)
@@ -147,12 +154,15 @@ def test_duplicate_yaml_keys_are_refused_naming_key_and_line(tmp_path, text, mes
     assert "\n" not in str(err.value)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("a: {}\nprofiles:\n  full: [1, 2]\n", "profile 'full' must be a mapping of sections"),
-    ("a: {}\nprofiles:\n  full: 3\n", "profile 'full' must be a mapping of sections"),
-    ("a: {}\nprofiles:\n  full:\n    a: [1]\n", "profiles.full.a must be a mapping, got list"),
-    ("a: {}\nprofiles: [full]\n", "'profiles' must be a mapping of profile names"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("a: {}\nprofiles:\n  full: [1, 2]\n", "profile 'full' must be a mapping of sections"),
+        ("a: {}\nprofiles:\n  full: 3\n", "profile 'full' must be a mapping of sections"),
+        ("a: {}\nprofiles:\n  full:\n    a: [1]\n", "profiles.full.a must be a mapping, got list"),
+        ("a: {}\nprofiles: [full]\n", "'profiles' must be a mapping of profile names"),
+    ],
+)
 def test_a_profile_that_is_not_a_mapping_is_a_one_line_error(tmp_path, text, message):
     p = tmp_path / "params.yaml"
     p.write_text(text)

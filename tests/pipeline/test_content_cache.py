@@ -19,13 +19,19 @@ def stored(tmp_path):
     return cache, cache.root / "k"
 
 
-@pytest.mark.parametrize("damage, why", [
-    (lambda e: (e / "x.txt").write_text("12346"), "corrupted (x.txt: sha256 differs)"),
-    (lambda e: (e / "sub" / "y.bin").write_bytes(b"\x00" * 10), "truncated or resized (sub/y.bin"),
-    (lambda e: (e / "x.txt").unlink(), "missing x.txt"),
-    (lambda e: (e / "z.txt").write_text("?"), "tampered (unlisted z.txt)"),
-    (lambda e: (e / ".complete").write_text("1735000000.0"), "unverifiable"),  # an old entry
-])
+@pytest.mark.parametrize(
+    "damage, why",
+    [
+        (lambda e: (e / "x.txt").write_text("12346"), "corrupted (x.txt: sha256 differs)"),
+        (
+            lambda e: (e / "sub" / "y.bin").write_bytes(b"\x00" * 10),
+            "truncated or resized (sub/y.bin",
+        ),
+        (lambda e: (e / "x.txt").unlink(), "missing x.txt"),
+        (lambda e: (e / "z.txt").write_text("?"), "tampered (unlisted z.txt)"),
+        (lambda e: (e / ".complete").write_text("1735000000.0"), "unverifiable"),  # an old entry
+    ],
+)
 def test_a_damaged_entry_is_discarded_with_a_log_line(tmp_path, capsys, damage, why):
     cache, entry = stored(tmp_path)
     assert cache.lookup("k", tmp_path / "ok")

@@ -40,8 +40,9 @@ def test_failures_do_not_depend_on_the_worker_count(toy, tmp_path):
     assert one["failures"] == two["failures"] and len(one["failures"]) == 1
 
 
-@pytest.mark.parametrize("error, raised",
-                         [("MemoryError", MemoryError), ("UsageError", UsageError)])
+@pytest.mark.parametrize(
+    "error, raised", [("MemoryError", MemoryError), ("UsageError", UsageError)]
+)
 def test_memory_and_usage_errors_still_abort(toy, tmp_path, error, raised):
     with pytest.raises(raised):
         run_stage(spec(toy, tmp_path, set={"fail_on": 2, "fail_with": error}))
@@ -51,15 +52,30 @@ def test_memory_and_usage_errors_still_abort(toy, tmp_path, error, raised):
 
 def test_cli_summary_names_every_failed_item_and_strict_exits_1(toy, tmp_path):
     data = tmp_path / "data"
-    out = cli("toy_numbers", "--set", "toy_numbers.fail_on=2", "--set", "toy_numbers.num_shards=2",
-              params=toy, data=data)
+    out = cli(
+        "toy_numbers",
+        "--set",
+        "toy_numbers.fail_on=2",
+        "--set",
+        "toy_numbers.num_shards=2",
+        params=toy,
+        data=data,
+    )
     assert out.returncode == 0, out.stderr
     assert "toy_numbers: 1 item(s) failed" in out.stderr
     assert "shard 0 item 2: item-2: InputError: item-2: bad input on purpose" in out.stderr
     assert "Traceback" not in out.stderr
     assert len(artifacts.verify_tree(data / "toy_numbers")) == 2
-    strict = cli("toy_numbers", "--set", "toy_numbers.fail_on=2", "--set",
-                 "toy_numbers.num_shards=2", "--strict", params=toy, data=data)
+    strict = cli(
+        "toy_numbers",
+        "--set",
+        "toy_numbers.fail_on=2",
+        "--set",
+        "toy_numbers.num_shards=2",
+        "--strict",
+        params=toy,
+        data=data,
+    )
     # the shards are up to date, yet their failures are reported again and fail a strict run
     assert strict.returncode == 1 and "up to date" in strict.stderr
     assert "shard 0 item 2: item-2" in strict.stderr
@@ -70,8 +86,14 @@ def test_cli_summary_names_every_failed_item_and_strict_exits_1(toy, tmp_path):
 def test_traceback_flag_and_debug_env_print_the_full_trace(toy, tmp_path, monkeypatch):
     quiet = cli("toy_numbers", "--set", "toy_numbers.fail_on=-2", params=toy, data=tmp_path / "a")
     assert quiet.returncode == 1 and "Traceback" not in quiet.stderr
-    loud = cli("toy_numbers", "--set", "toy_numbers.fail_on=-2", "--traceback", params=toy,
-               data=tmp_path / "b")
+    loud = cli(
+        "toy_numbers",
+        "--set",
+        "toy_numbers.fail_on=-2",
+        "--traceback",
+        params=toy,
+        data=tmp_path / "b",
+    )
     assert loud.returncode == 1 and "Traceback (most recent call last)" in loud.stderr
     assert "toy_stages.py" in loud.stderr and "all 10 items failed" in loud.stderr
     # a bug outside any item (here in write_shard): one line naming the place, not a trace

@@ -48,13 +48,18 @@ def edit_manifest(shard, change, fix_id=False):
     path.write_text(json.dumps(m))
 
 
-@pytest.mark.parametrize("field, change", [
-    ("counts", lambda m: m["counts"].update(accepted=99)),
-    ("summary", lambda m: m["summary"].update(sum=1.5)),
-    ("params", lambda m: m["params"]["toy_numbers"].update(n_items=3)),
-    ("rejected_by_reason", lambda m: (m["rejected_by_reason"].update(other=1),
-                                      m["counts"].update(rejected=1))),
-])
+@pytest.mark.parametrize(
+    "field, change",
+    [
+        ("counts", lambda m: m["counts"].update(accepted=99)),
+        ("summary", lambda m: m["summary"].update(sum=1.5)),
+        ("params", lambda m: m["params"]["toy_numbers"].update(n_items=3)),
+        (
+            "rejected_by_reason",
+            lambda m: (m["rejected_by_reason"].update(other=1), m["counts"].update(rejected=1)),
+        ),
+    ],
+)
 def test_an_edited_manifest_field_fails_verify(toy, tmp_path, field, change):
     data = tmp_path / "data"
     run_stage(spec(toy, data))
@@ -64,18 +69,27 @@ def test_an_edited_manifest_field_fails_verify(toy, tmp_path, field, change):
     assert "manifest.json: artifact id does not match its contents" in out.stderr
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda m: m["counts"].update(rejected=2), "counts.rejected' is 2, but rejected_by_reason"),
-    (lambda m: m["counts"].update(accepted=99), "differ from those the run reported"),
-    (lambda m: m.update(item_range=[0, 12]),
-     "covers 12 items, events.jsonl records 6 accepted and 4 rejected"),
-    (lambda m: m.update(rejected_by_reason={"divisible": 3}, counts={**m["counts"], "rejected": 3}),
-     "differs from the rejections in events.jsonl"),
-    (lambda m: m["shard"].update(index="0"), "manifest field 'shard' must be"),
-    (lambda m: m["files"]["values.json"].update(size=-1), "'files.values.json' must be"),
-    (lambda m: m.update(timing_files=["nope.txt"]), "names 'nope.txt'"),
-    (lambda m: m.update(failures=[{"index": 1}]), "'failures' lists 1 items"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda m: m["counts"].update(rejected=2), "counts.rejected' is 2, but rejected_by_reason"),
+        (lambda m: m["counts"].update(accepted=99), "differ from those the run reported"),
+        (
+            lambda m: m.update(item_range=[0, 12]),
+            "covers 12 items, events.jsonl records 6 accepted and 4 rejected",
+        ),
+        (
+            lambda m: m.update(
+                rejected_by_reason={"divisible": 3}, counts={**m["counts"], "rejected": 3}
+            ),
+            "differs from the rejections in events.jsonl",
+        ),
+        (lambda m: m["shard"].update(index="0"), "manifest field 'shard' must be"),
+        (lambda m: m["files"]["values.json"].update(size=-1), "'files.values.json' must be"),
+        (lambda m: m.update(timing_files=["nope.txt"]), "names 'nope.txt'"),
+        (lambda m: m.update(failures=[{"index": 1}]), "'failures' lists 1 items"),
+    ],
+)
 def test_manifest_fields_are_checked_against_the_files(toy, tmp_path, change, message):
     """Even a manifest whose id was recomputed after the edit is refused."""
     rep = run_stage(spec(toy, tmp_path, set={"reject_every": 3}))[0]
@@ -98,6 +112,7 @@ def test_a_failed_gather_leaves_no_stale_gathered_output(toy, tmp_path, monkeypa
     for k in (0, 1):  # per-shard reruns (a DVC matrix) leave the old gathered output behind
         run_stage(spec(toy, tmp_path, set={"num_shards": 2, "seed": 3}, shard=k))
     assert (tmp_path / "toy_numbers" / "gathered").exists()
+
     def failing_gather(*args, **kwargs):
         raise ValueError("x")
 

@@ -18,8 +18,20 @@ REPO = Path(__file__).resolve().parents[2]
 def test_kill_9_of_a_pool_run_leaves_no_worker_and_no_resource_tracker(toy, tmp_path):
     data = tmp_path / "data"
     env = {**os.environ, "DEXFORGE_STAGES": "tests.pipeline.toy_stages", "PYTHONPATH": str(REPO)}
-    cmd = [sys.executable, "-m", "pipeline.stage", "toy_numbers", "--params", str(toy),
-           "--data", str(data), "--workers", "2", "--set", "toy_numbers.sleep=2"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pipeline.stage",
+        "toy_numbers",
+        "--params",
+        str(toy),
+        "--data",
+        str(data),
+        "--workers",
+        "2",
+        "--set",
+        "toy_numbers.sleep=2",
+    ]
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stderr=subprocess.DEVNULL)
     parent = psutil.Process(proc.pid)
     deadline = time.time() + 60

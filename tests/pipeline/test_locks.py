@@ -34,8 +34,13 @@ for i in range(150):
 def publishers(data, locked):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     procs = [
-        subprocess.Popen([sys.executable, "-c", PUBLISHER, str(data), tag, locked], cwd=REPO,
-                         env=env, stderr=subprocess.PIPE, text=True)
+        subprocess.Popen(
+            [sys.executable, "-c", PUBLISHER, str(data), tag, locked],
+            cwd=REPO,
+            env=env,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         for tag in ("a", "b")
     ]
     return [(p.wait(timeout=120), p.stderr.read()) for p in procs]
@@ -53,8 +58,20 @@ def test_two_processes_publishing_one_shard_under_the_lock_never_crash(tmp_path)
 def test_a_second_run_of_a_shard_waits_for_the_first_and_finds_it_up_to_date(toy, tmp_path):
     data = tmp_path / "data"
     env = {**os.environ, "DEXFORGE_STAGES": "tests.pipeline.toy_stages", "PYTHONPATH": str(REPO)}
-    cmd = [sys.executable, "-m", "pipeline.stage", "toy_numbers", "--params", str(toy),
-           "--data", str(data), "--workers", "1", "--set", "toy_numbers.sleep=0.1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pipeline.stage",
+        "toy_numbers",
+        "--params",
+        str(toy),
+        "--data",
+        str(data),
+        "--workers",
+        "1",
+        "--set",
+        "toy_numbers.sleep=0.1",
+    ]
     first = subprocess.Popen(cmd, cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
     while not list((data / "toy_numbers").glob(".tmp-shard-*")) and time.time() < deadline:

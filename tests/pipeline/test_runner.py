@@ -21,8 +21,13 @@ def spec(params, data, **kw):
     sections = load_params(params)
     for key, value in kw.pop("set", {}).items():
         sections.setdefault("toy_numbers", {})[key] = value
-    return RunSpec(stage=kw.pop("stage", "toy_numbers"), sections=sections, data_root=data,
-                   repo_root=REPO, **kw)
+    return RunSpec(
+        stage=kw.pop("stage", "toy_numbers"),
+        sections=sections,
+        data_root=data,
+        repo_root=REPO,
+        **kw,
+    )
 
 
 def all_values(data):
@@ -129,12 +134,22 @@ def test_serial_and_pool_executors_keep_order():
 @pytest.mark.slow
 def test_kill_mid_shard_leaves_nothing_partial_and_rerun_completes(toy, tmp_path):
     data = tmp_path / "data"
-    env = {**os.environ, "DEXFORGE_STAGES": "tests.pipeline.toy_stages",
-           "PYTHONPATH": str(REPO)}
-    cmd = [sys.executable, "-m", "pipeline.stage", "toy_numbers", "--params", str(toy),
-           "--data", str(data), "--workers", "2", "--set", "toy_numbers.sleep=0.3"]
-    proc = subprocess.Popen(cmd, cwd=REPO, env=env, start_new_session=True,
-                            stderr=subprocess.PIPE)
+    env = {**os.environ, "DEXFORGE_STAGES": "tests.pipeline.toy_stages", "PYTHONPATH": str(REPO)}
+    cmd = [
+        sys.executable,
+        "-m",
+        "pipeline.stage",
+        "toy_numbers",
+        "--params",
+        str(toy),
+        "--data",
+        str(data),
+        "--workers",
+        "2",
+        "--set",
+        "toy_numbers.sleep=0.3",
+    ]
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, start_new_session=True, stderr=subprocess.PIPE)
     deadline = time.time() + 60
     while time.time() < deadline:
         tmps = list((data / "toy_numbers").glob(".tmp-*/items/*.txt")) if data.exists() else []

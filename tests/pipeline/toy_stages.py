@@ -9,8 +9,12 @@ from dataclasses import dataclass, field
 from pipeline.errors import InputError, UsageError
 from pipeline.registry import ItemResult, ShardOutput, Stage, register
 
-_ERRORS = {"InputError": InputError, "ZeroDivisionError": ZeroDivisionError,
-           "MemoryError": MemoryError, "UsageError": UsageError}
+_ERRORS = {
+    "InputError": InputError,
+    "ZeroDivisionError": ZeroDivisionError,
+    "MemoryError": MemoryError,
+    "UsageError": UsageError,
+}
 
 
 @dataclass(frozen=True)
@@ -93,9 +97,11 @@ class ToyNumbers(Stage):
         (ctx.out_dir / "order.txt").write_text("".join(f"{r.key}\n" for r in results))
         # a wall-clock report: a declared timing file, outside the artifact id
         (ctx.out_dir / "report.txt").write_text(f"written at {time.time()}\n")
-        return ShardOutput({"items": len(results), "accepted": len(values)},
-                           {"sum": sum(values.values())},
-                           {"write_s": time.perf_counter() - t0, "at": time.time()})
+        return ShardOutput(
+            {"items": len(results), "accepted": len(values)},
+            {"sum": sum(values.values())},
+            {"write_s": time.perf_counter() - t0, "at": time.time()},
+        )
 
     def metrics(self, summaries):
         return {"sum": sum(s["sum"] for s in summaries)}
