@@ -1,0 +1,308 @@
+"""PPO for the residual policies: rsl-rl-lib's ``OnPolicyRunner`` and ``PPO`` on a
+:class:`~stages.compose.protocol.ResidualEnv`.
+
+Nothing of PPO is written here. This module is the glue rsl-rl expects from a user:
+
+- :class:`RslVecEnv`, rsl-rl's ``VecEnv`` over a numpy ``ResidualEnv``: observations as a
+  ``TensorDict`` with one group ``policy`` (actor and critic both read it), rewards, ``dones =
+  terminated | truncated`` and ``extras["time_outs"] = truncated & ~terminated``. rsl-rl
+  bootstraps a time-out with ``gamma * V(s_t)`` of the step's *own* observation
+  (``PPO.process_env_step``), not with ``V(final_obs)``: the library has no hook for the
+  final observation, so ``info["final_obs"]`` goes unused (the approximation the library
+  makes for Isaac Lab and mjlab alike). ``extras["log"]`` carries the episodes' success and
+  the reward terms, which rsl-rl's logger averages per iteration.
+- :class:`PPOParams`, the typed settings, mapped onto rsl-rl's train-config dict by
+  :func:`rsl_config`.
+- :func:`train`: ``runner.learn`` in chunks of ``checkpoint_every`` iterations, a checkpoint
+  after each (:mod:`stages.compose.ppo_log`): rsl-rl's own ``runner.save`` dict plus what it
+  leaves out (the torch RNG, the environment's state, the logger's episode buffers, the curve
+  rows), so a run killed at any point resumes from its last checkpoint and ends bit-identical
+  to an uninterrupted one (tests/stages/compose/test_ppo.py).
+
+Determinism: the seed sets torch's generator (network initialization, action sampling,
+minibatch order) and the environment's reset; ``threads`` pins torch's intra-op threads, so a
+run does not depend on the machine's core count.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from rsl_rl.runners import OnPolicyRunner
+from tensordict import TensorDict
+
+from pipeline.schema import Validated, param
+from stages.compose.ppo_log import (
+    WRITER_CLASS,
+    load_checkpoint,
+    save_checkpoint,
+    write_curves,
+)
+from stages.compose.protocol import ResidualEnv
+
+__all__ = [
+    "OBS_GROUP",
+    "PPOConfigError",
+    "PPOParams",
+    "RslVecEnv",
+    "TrainResult",
+    "rsl_config",
+    "train",
+]
+
+OBS_GROUP = "policy"
+"""The one observation group the adapter exposes (actor and critic read it)."""
+
+
+class PPOConfigError(ValueError):
+    """A PPO setting out of range."""
+
+
+@dataclass(frozen=True)
+class PPOParams(Validated, section="compose.ppo", error=PPOConfigError):
+    """rsl-rl PPO settings of one residual's training (names follow rsl-rl's config keys)."""
+
+    num_envs: int = param(16, "Environments stepped together.", range=(1, 65_536))
+    num_steps_per_env: int = param(
+        16, "Steps per environment per iteration (rollout length).", range=(1, 100_000)
+    )
+    iterations: int = param(8, "PPO iterations (rollouts + updates).", range=(1, 10_000_000))
+    hidden_dims: tuple[int, ...] = param(
+        (64, 64), "Hidden widths of the actor and critic MLPs.", range=(1, 8192)
+    )
+    activation: str = param("elu", "MLP activation.", choices=("elu", "relu", "tanh", "selu"))
+    init_std: float = param(0.5, "Initial std of the Gaussian actions.", range=(1e-4, 10.0))
+    obs_normalization: bool = param(True, "Empirical observation normalization (rsl-rl's).")
+    learning_rate: float = param(1e-3, "Initial Adam learning rate.", range=(1e-7, 1.0))
+    schedule: str = param(
+        "adaptive", "Learning-rate schedule (adaptive: KL-driven).", choices=("adaptive", "fixed")
+    )
+    desired_kl: float = param(0.01, "Target KL of the adaptive schedule.", range=(1e-6, 1.0))
+    num_learning_epochs: int = param(5, "Epochs over each rollout.", range=(1, 100))
+    num_mini_batches: int = param(4, "Minibatches per epoch.", range=(1, 4096))
+    clip_param: float = param(0.2, "PPO ratio clip.", range=(0.0, 1.0))
+    gamma: float = param(0.99, "Discount.", range=(0.0, 1.0))
+    lam: float = param(0.95, "GAE lambda.", range=(0.0, 1.0))
+    value_loss_coef: float = param(1.0, "Value-loss weight.", range=(0.0, 100.0))
+    entropy_coef: float = param(0.0, "Entropy bonus weight.", range=(0.0, 1.0))
+    max_grad_norm: float = param(1.0, "Gradient-norm clip.", range=(1e-6, 1e6))
+    checkpoint_every: int = param(
+        4, "Iterations between resume checkpoints.", range=(1, 10_000_000)
+    )
+    threads: int = param(1, "Torch threads (results depend on it).", range=(1, 256))
+
+    @property
+    def steps_per_iteration(self) -> int:
+        """Environment steps per PPO iteration."""
+        return self.num_envs * self.num_steps_per_env
+
+    @property
+    def total_steps(self) -> int:
+        """Environment steps of the whole run."""
+        return self.steps_per_iteration * self.iterations
+
+    def check(self) -> None:
+        if self.steps_per_iteration % self.num_mini_batches:
+            raise PPOConfigError(
+                f"compose.ppo.num_mini_batches={self.num_mini_batches} must divide num_envs * "
+                f"num_steps_per_env = {self.steps_per_iteration}"
+            )
+
+
+def actor_config(p: PPOParams) -> dict[str, Any]:
+    """rsl-rl's ``actor`` entry: an MLP with a state-independent Gaussian head."""
+    return {
+        "class_name": "MLPModel",
+        "hidden_dims": list(p.hidden_dims),
+        "activation": p.activation,
+        "obs_normalization": p.obs_normalization,
+        "distribution_cfg": {
+            "class_name": "GaussianDistribution",
+            "init_std": p.init_std,
+            "std_type": "scalar",
+        },
+    }
+
+
+def rsl_config(p: PPOParams) -> dict[str, Any]:
+    """The train-config dict ``OnPolicyRunner`` reads."""
+    return {
+        "num_steps_per_env": p.num_steps_per_env,
+        "save_interval": 10**9,  # the runner's own model_<it>.pt: only at it 0 and chunk ends
+        "obs_groups": {"actor": [OBS_GROUP], "critic": [OBS_GROUP]},
+        "check_for_nan": True,
+        "logger": {"class_name": WRITER_CLASS},
+        "algorithm": {
+            "class_name": "PPO",
+            "num_learning_epochs": p.num_learning_epochs,
+            "num_mini_batches": p.num_mini_batches,
+            "clip_param": p.clip_param,
+            "gamma": p.gamma,
+            "lam": p.lam,
+            "value_loss_coef": p.value_loss_coef,
+            "entropy_coef": p.entropy_coef,
+            "learning_rate": p.learning_rate,
+            "max_grad_norm": p.max_grad_norm,
+            "schedule": p.schedule,
+            "desired_kl": p.desired_kl,
+            "use_clipped_value_loss": True,
+        },
+        "actor": actor_config(p),
+        "critic": {
+            "class_name": "MLPModel",
+            "hidden_dims": list(p.hidden_dims),
+            "activation": p.activation,
+            "obs_normalization": p.obs_normalization,
+        },
+    }
+
+
+def _obs(obs: np.ndarray) -> TensorDict:
+    x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
+    return TensorDict({OBS_GROUP: x}, batch_size=[x.shape[0]])
+
+
+class RslVecEnv(VecEnv):
+    """rsl-rl's ``VecEnv`` over a numpy :class:`ResidualEnv` (CPU tensors)."""
+
+    def __init__(self, env: ResidualEnv, seed: int):
+        self.env = env
+        self.num_envs = int(env.num_envs)
+        self.num_actions = int(env.act_dim)
+        self.max_episode_length = int(env.max_episode_steps)
+        self.device = "cpu"
+        self.cfg = {"obs_dim": int(env.obs_dim), "act_dim": self.num_actions}
+        self._obs = np.asarray(env.reset(int(seed)), dtype=np.float32)
+        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long)
+
+    def get_observations(self) -> TensorDict:
+        return _obs(self._obs)
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        res = self.env.step(np.clip(actions.detach().cpu().numpy(), -1.0, 1.0))
+        self._obs = np.asarray(res.obs, dtype=np.float32)
+        terminated = np.asarray(res.terminated, dtype=bool)
+        truncated = np.asarray(res.truncated, dtype=bool)
+        done = terminated | truncated
+        self.episode_length_buf += 1
+        self.episode_length_buf[torch.from_numpy(done)] = 0
+        log: dict[str, torch.Tensor] = {}
+        if "success" in res.info:
+            ended = np.asarray(res.info["success"], dtype=np.float32)[done]
+            log["/episode/success"] = torch.from_numpy(ended)
+        for key, value in res.info.items():
+            if key.startswith("reward/"):
+                log[f"/{key}"] = torch.tensor(float(np.mean(value)))
+        extras = {
+            "time_outs": torch.from_numpy(truncated & ~terminated),
+            "log": log,
+        }
+        reward = torch.from_numpy(np.asarray(res.reward, dtype=np.float32))
+        return self.get_observations(), reward, torch.from_numpy(done.astype(np.uint8)), extras
+
+    # the resume state: the environment (its own get_state/set_state if it has them, else the
+    # object itself, pickled by torch.save) and the current observation
+    def get_state(self) -> dict[str, Any]:
+        getter = getattr(self.env, "get_state", None)
+        env_state = getter() if callable(getter) else self.env
+        return {"env": env_state, "obs": self._obs.copy(), "len": self.episode_length_buf.clone()}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        setter = getattr(self.env, "set_state", None)
+        if callable(setter):
+            setter(state["env"])
+        else:
+            self.env = state["env"]
+        self._obs = np.asarray(state["obs"], dtype=np.float32)
+        self.episode_length_buf = state["len"].clone()
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """A finished (or paused) training run.
+
+    Attributes:
+        actor_state: the actor's state dict (rsl-rl ``MLPModel``: normalizer, MLP, std).
+        rows: one dict per iteration (the learning curves, deterministic values only).
+        iterations: iterations done.
+        resumed_from: the iteration the run resumed at (0: a fresh start).
+        wall_s, cpu_s: this process's time spent in training (not part of any result).
+    """
+
+    actor_state: dict[str, torch.Tensor]
+    rows: list[dict[str, float]]
+    iterations: int
+    resumed_from: int
+    wall_s: float
+    cpu_s: float
+
+
+def train(
+    make_env: Callable[[], ResidualEnv],
+    params: PPOParams,
+    seed: int,
+    run_dir: Path,
+    *,
+    until: int | None = None,
+    quiet: bool = True,
+) -> TrainResult:
+    """Trains (or resumes) one residual with rsl-rl's PPO.
+
+    Args:
+        make_env: builds the environment (called once).
+        params: PPO settings.
+        seed: torch's seed and the environment's reset seed.
+        run_dir: the run's scratch directory: ``checkpoint.pt`` (resumed from when present) and
+            rsl-rl's own log directory ``rsl_rl/``.
+        until: stop after this many iterations (a checkpoint there); None: ``params.iterations``.
+        quiet: swallow rsl-rl's per-iteration console print.
+    """
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    torch.set_num_threads(params.threads)
+    torch.manual_seed(int(seed) & 0xFFFFFFFF)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    sink = io.StringIO()
+    with contextlib.redirect_stdout(sink) if quiet else contextlib.nullcontext():
+        vec = RslVecEnv(make_env(), seed)
+        runner = OnPolicyRunner(vec, rsl_config(params), log_dir=str(run_dir / "rsl_rl"))
+    # rsl-rl writes a git diff of the repository around its own install into the log dir (here:
+    # whatever checkout holds the virtualenv): not part of a run, and not deterministic
+    runner.logger.git_status_repos.clear()
+    rows: list[dict[str, float]] = []
+    done = 0
+    ckpt = run_dir / "checkpoint.pt"
+    if ckpt.is_file():
+        done, rows = load_checkpoint(ckpt, runner, vec)
+    resumed_from = done
+    stop = params.iterations if until is None else min(until, params.iterations)
+    while done < stop:
+        n = min(params.checkpoint_every, stop - done)
+        with contextlib.redirect_stdout(sink) if quiet else contextlib.nullcontext():
+            runner.learn(num_learning_iterations=n)
+        sink.seek(0)
+        sink.truncate()
+        rows += runner.logger.writer.take_rows(params.steps_per_iteration)
+        done += n
+        # rsl-rl leaves current_learning_iteration at the last iteration run, so a second
+        # learn() would repeat its number: count the iterations done instead
+        runner.current_learning_iteration = done
+        save_checkpoint(ckpt, runner, vec, done, rows)
+    actor = {k: v.detach().clone() for k, v in runner.alg.get_policy().state_dict().items()}
+    return TrainResult(
+        actor, rows, done, resumed_from, time.perf_counter() - wall0, time.process_time() - cpu0
+    )
+
+
+def finish(result: TrainResult, out_dir: Path) -> None:
+    """Writes a run's learning curves (CSV and a TensorBoard event file) under ``out_dir``."""
+    write_curves(result.rows, out_dir)
