@@ -112,8 +112,8 @@ class PPOParams(Validated, section="compose.ppo", error=PPOConfigError):
 
     def check(self) -> None:
         if self.steps_per_iteration % self.num_mini_batches:
-            raise PPOConfigError(
-                f"compose.ppo.num_mini_batches={self.num_mini_batches} must divide num_envs * "
+            raise type(self)._error(
+                f"{type(self)._section}.num_mini_batches={self.num_mini_batches} must divide num_envs * "
                 f"num_steps_per_env = {self.steps_per_iteration}"
             )
 
@@ -236,6 +236,7 @@ class TrainResult:
         iterations: iterations done.
         resumed_from: the iteration the run resumed at (0: a fresh start).
         wall_s, cpu_s: this process's time spent in training (not part of any result).
+        obs_dim, act_dim: the environment's sizes (the residual's input and output).
     """
 
     actor_state: dict[str, torch.Tensor]
@@ -244,6 +245,8 @@ class TrainResult:
     resumed_from: int
     wall_s: float
     cpu_s: float
+    obs_dim: int
+    act_dim: int
 
 
 def train(
@@ -298,9 +301,9 @@ def train(
         runner.current_learning_iteration = done
         save_checkpoint(ckpt, runner, vec, done, rows)
     actor = {k: v.detach().clone() for k, v in runner.alg.get_policy().state_dict().items()}
-    return TrainResult(
-        actor, rows, done, resumed_from, time.perf_counter() - wall0, time.process_time() - cpu0
-    )
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    env = vec.env
+    return TrainResult(actor, rows, done, resumed_from, wall, cpu, env.obs_dim, env.act_dim)
 
 
 def finish(result: TrainResult, out_dir: Path) -> None:

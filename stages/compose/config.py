@@ -1,0 +1,89 @@
+"""Configuration of the compose stage (residual training; frozen dataclasses validated by field
+metadata). The defaults are params.yaml's default profile."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pipeline.config import Validated, param
+from stages.compose.ppo import PPOConfigError, PPOParams
+from stages.held.skills import SKILLS
+
+__all__ = [
+    "KINDS",
+    "ComposeConfig",
+    "ComposeConfigError",
+    "FullResPPO",
+    "StabilizerPPO",
+    "TaskBPPO",
+    "TASK_A_SKILLS",
+    "TASK_B_SKILLS",
+]
+
+TASK_A_SKILLS = ("GraspBall", "PickStick", "PickCan", "PourMug")
+TASK_B_SKILLS = ("OpenDoor", "PushButton", "OpenMicrowave", "TurnOnSwitch")
+KINDS = ("stabilizer", "task_b", "fullres")
+"""The residuals the stage trains: the Task-A stabilizer (one per Task-A skill), the masked
+Task-B residual and the unmasked FullRes. residual (one per pair each)."""
+
+
+class ComposeConfigError(PPOConfigError):
+    """A compose parameter out of range, or an unknown skill or kind."""
+
+
+@dataclass(frozen=True)
+class StabilizerPPO(PPOParams, section="compose.stabilizer", error=ComposeConfigError):
+    """PPO of a Task-A stabilizer (one per Task-A skill)."""
+
+
+@dataclass(frozen=True)
+class TaskBPPO(PPOParams, section="compose.task_b", error=ComposeConfigError):
+    """PPO of a Task-B residual (one per pair)."""
+
+
+@dataclass(frozen=True)
+class FullResPPO(PPOParams, section="compose.fullres", error=ComposeConfigError):
+    """PPO of a FullRes. residual (one per pair; every action dimension, no masks)."""
+
+
+@dataclass(frozen=True)
+class ComposeConfig(Validated, section="compose", error=ComposeConfigError):
+    """Every parameter of the compose stage.
+
+    Work items, in order: the stabilizers of ``task_a`` (if ``stabilizer`` is in ``kinds``),
+    then per pair (``task_a`` x ``task_b``, Task A major) the Task-B residuals, then the FullRes.
+    residuals; with ``num_shards`` = the item count every shard trains one residual.
+    """
+
+    task_a: tuple[str, ...] = param(TASK_A_SKILLS, "Task-A (retention) skills.")
+    task_b: tuple[str, ...] = param(TASK_B_SKILLS, "Task-B (interaction) skills.")
+    kinds: tuple[str, ...] = param(KINDS, "Residuals to train.", choices=KINDS)
+    stabilizer: StabilizerPPO = param(StabilizerPPO(), "PPO of the Task-A stabilizers.")
+    task_b_ppo: TaskBPPO = param(TaskBPPO(), "PPO of the Task-B residuals.")
+    fullres: FullResPPO = param(FullResPPO(), "PPO of the FullRes. residuals.")
+    num_shards: int = param(36, "Shards over the residuals (one per residual).", range=(1, 10_000))
+    seed: int = param(0, "Training seed (item k trains with item_seed(seed, k)).", range=(0, 2**31 - 1))
+
+    def check(self) -> None:
+        for key, names, valid in (
+            ("task_a", self.task_a, TASK_A_SKILLS),
+            ("task_b", self.task_b, TASK_B_SKILLS),
+        ):
+            for name in names:
+                if name not in valid or (key == "task_a" and name not in SKILLS):
+                    raise ComposeConfigError(
+                        f"compose.{key}: unknown skill {name!r}; valid: {', '.join(valid)}"
+                    )
+            if len(set(names)) != len(names):
+                raise ComposeConfigError(f"compose.{key} repeats a skill: {list(names)}")
+        if not self.kinds or len(set(self.kinds)) != len(self.kinds):
+            raise ComposeConfigError(
+                f"compose.kinds must name each of {', '.join(KINDS)} at most once, got "
+                f"{list(self.kinds)}"
+            )
+
+    def ppo(self, kind: str) -> PPOParams:
+        """The PPO settings of residual ``kind``."""
+        return {"stabilizer": self.stabilizer, "task_b": self.task_b_ppo, "fullres": self.fullres}[
+            kind
+        ]

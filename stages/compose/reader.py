@@ -1,0 +1,116 @@
+"""The compose artifact as other stages read it (the compose stage's public reader).
+
+A compose shard holds trained residuals under ``residuals/<name>/`` (:mod:`stages.compose.stage`).
+The composite evaluation loads them with::
+
+    load_stabilizer(shard_dirs, "GraspBall")                 # Task-A stabilizer pi_A^res
+    load_task_b_residual(shard_dirs, "GraspBall", "OpenDoor")  # masked Task-B residual pi_B^res
+    load_fullres(shard_dirs, "GraspBall", "OpenDoor")        # FullRes.: every dimension, no masks
+
+each a :class:`~stages.compose.protocol.ResidualPolicy` (``act(obs) -> u`` in ``[-1, 1]``,
+deterministic, batched numpy; ``obs_dim``, ``act_dim``; ``meta`` says what it was trained
+for). The environment that made the observations and that scales ``u`` is the one the residual
+was trained in (:mod:`stages.compose`'s residual environments). :func:`residual_dirs` lists
+what an artifact holds, :func:`residual_summary` a residual's final training figures,
+:func:`residual_curves` its learning curves.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import InputError
+from stages.compose.ppo_log import CURVES_FILE, read_curves
+from stages.compose.residual import ResidualCheckpointError, TrainedResidual, load_residual
+
+__all__ = [
+    "ComposeArtifactError",
+    "ResidualCheckpointError",
+    "TrainedResidual",
+    "load_fullres",
+    "load_residual_of",
+    "load_stabilizer",
+    "load_task_b_residual",
+    "residual_curves",
+    "residual_dirs",
+    "residual_name",
+    "residual_summary",
+]
+
+RESIDUALS_DIR = "residuals"
+SUMMARY_FILE = "summary.json"
+KINDS = ("stabilizer", "task_b", "fullres")
+
+
+class ComposeArtifactError(InputError):
+    """The compose artifact lacks a residual (names the ones it has)."""
+
+
+def residual_name(kind: str, task_a: str, task_b: str | None = None) -> str:
+    """A residual's directory name (``stabilizer__GraspBall``, ``task_b__GraspBall__OpenDoor``)."""
+    if kind not in KINDS:
+        raise ComposeArtifactError(f"unknown residual kind {kind!r}; valid: {', '.join(KINDS)}")
+    if (kind == "stabilizer") != (task_b is None):
+        need = "no Task B" if kind == "stabilizer" else "a Task B"
+        raise ComposeArtifactError(f"a {kind} residual takes {need}, got task_b={task_b!r}")
+    return "__".join([kind, task_a] + ([task_b] if task_b else []))
+
+
+def residual_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:
+    """Residual name -> its directory, over the shards in shard order."""
+    out: dict[str, Path] = {}
+    for d in shard_dirs:
+        root = Path(d) / RESIDUALS_DIR
+        if root.is_dir():
+            for p in sorted(root.iterdir()):
+                if p.is_dir():
+                    out[p.name] = p
+    return out
+
+
+def _dir(shard_dirs: Sequence[Path], name: str) -> Path:
+    dirs = residual_dirs(shard_dirs)
+    if name not in dirs:
+        have = ", ".join(sorted(dirs)) or "none"
+        raise ComposeArtifactError(f"the compose artifact has no residual {name!r}; it has: {have}")
+    return dirs[name]
+
+
+def load_residual_of(
+    shard_dirs: Sequence[Path], kind: str, task_a: str, task_b: str | None = None
+) -> TrainedResidual:
+    """The residual of ``kind`` for Task A (and Task B).
+
+    Raises:
+        ComposeArtifactError: no such residual in the artifact.
+        ResidualCheckpointError: its files are corrupt or do not match.
+    """
+    return load_residual(_dir(shard_dirs, residual_name(kind, task_a, task_b)))
+
+
+def load_stabilizer(shard_dirs: Sequence[Path], task_a: str) -> TrainedResidual:
+    """The Task-A stabilizer of skill ``task_a``."""
+    return load_residual_of(shard_dirs, "stabilizer", task_a)
+
+
+def load_task_b_residual(shard_dirs: Sequence[Path], task_a: str, task_b: str) -> TrainedResidual:
+    """The masked Task-B residual of pair (``task_a``, ``task_b``)."""
+    return load_residual_of(shard_dirs, "task_b", task_a, task_b)
+
+
+def load_fullres(shard_dirs: Sequence[Path], task_a: str, task_b: str) -> TrainedResidual:
+    """The FullRes. residual (every action dimension, no masks) of the pair."""
+    return load_residual_of(shard_dirs, "fullres", task_a, task_b)
+
+
+def residual_summary(shard_dirs: Sequence[Path], name: str) -> dict[str, Any]:
+    """A residual's training summary (final return and success, steps, iterations)."""
+    return json.loads((_dir(shard_dirs, name) / SUMMARY_FILE).read_text())
+
+
+def residual_curves(shard_dirs: Sequence[Path], name: str) -> list[dict[str, float | None]]:
+    """A residual's learning curves (one row per PPO iteration)."""
+    return read_curves(_dir(shard_dirs, name) / CURVES_FILE)
