@@ -243,6 +243,44 @@ stages:
     metrics:
       - metrics/held_policy.json:
           cache: false
+  compose:
+    # DexCompose's residuals (rsl-rl PPO): 4 Task-A stabilizers, 16 Task-B and 16 FullRes.
+    # residuals, one per shard, side by side on every core; each single-threaded, so every
+    # residual is bit-identical to a one-worker run
+    cmd: python -m pipeline.stage compose --strict
+    deps:
+      - pipeline
+      - stages/compose
+      - stages/held_policy
+      - stages/release
+      - stages/primitives
+      - stages/held_states
+      - stages/held
+      - stages/decompose
+      - stages/contacts
+      - stages/policies
+      - stages/sim
+      - assets/hands
+      - data/decompose
+      - data/contacts
+      - data/held_states
+      - data/held_policy
+      - data/release
+      - data/primitives
+    params:
+      - compose
+      - decompose
+      - contacts
+      - held_states
+      - primitives
+      - held_policy
+      - release
+    outs:
+      - data/compose:
+          persist: true
+    metrics:
+      - metrics/compose.json:
+          cache: false
 plots:
   - data/train/shard-00000/plots/tafonet_loss.csv:
       x: step
@@ -257,3 +295,12 @@ plots:
       x: cell
       y: success_rate
       template: bar_horizontal
+  - data/compose/shard-00000/residuals/stabilizer__GraspBall/curves.csv:
+      x: env_steps
+      y: mean_return
+  - data/compose/shard-00004/residuals/task_b__GraspBall__OpenDoor/curves.csv:
+      x: env_steps
+      y: mean_return
+  - data/compose/shard-00020/residuals/fullres__GraspBall__OpenDoor/curves.csv:
+      x: env_steps
+      y: mean_return

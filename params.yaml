@@ -133,6 +133,20 @@ held_policy:
   recheck: false              # held_states' fresh-model re-check of each stored state (doubles the test's cost)
   seed: 0
 
+compose:
+  # DexCompose's residuals with rsl-rl PPO (docs/experiments.md, "compose"): shard k trains
+  # item k: the 4 stabilizers, then 16 Task-B residuals, then 16 FullRes. (Task A major)
+  task_a: [GraspBall, PickStick, PickCan, PourMug]
+  task_b: [OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
+  kinds: [stabilizer, task_b, fullres]
+  num_shards: 36
+  env: {beta: 0.15, max_episode_steps: 40, transition_steps: 10}
+  # the default's budget: all 36 in <= ~70 s wall on 2 cores, so a few thousand steps each
+  stabilizer: {num_envs: 8, num_steps_per_env: 40, iterations: 4, checkpoint_every: 2, hidden_dims: [64, 64]}
+  task_b_ppo: {num_envs: 8, num_steps_per_env: 40, iterations: 4, checkpoint_every: 2, hidden_dims: [64, 64]}
+  fullres: {num_envs: 8, num_steps_per_env: 40, iterations: 4, checkpoint_every: 2, hidden_dims: [64, 64]}
+  seed: 0
+
 profiles:
   study:
     # the seed studies' scale (docs/experiments.md): 72 rollouts per cell, 432 per method;

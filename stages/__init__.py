@@ -33,6 +33,7 @@ STAGE_MODULES = (
     "primitives.stage",
     "held_policy.stage",
     "evaluate.stage",
+    "compose.stage",
 )
 
 for _module in STAGE_MODULES:

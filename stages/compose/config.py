@@ -13,6 +13,7 @@ __all__ = [
     "KINDS",
     "ComposeConfig",
     "ComposeConfigError",
+    "EnvParams",
     "FullResPPO",
     "StabilizerPPO",
     "TaskBPPO",
@@ -29,6 +30,25 @@ Task-B residual and the unmasked FullRes. residual (one per pair each)."""
 
 class ComposeConfigError(PPOConfigError):
     """A compose parameter out of range, or an unknown skill or kind."""
+
+
+@dataclass(frozen=True)
+class EnvParams(Validated, section="compose.env", error=ComposeConfigError):
+    """The residual environments' settings (stages.compose.residual_envs; recorded in every
+    residual's meta, so an evaluation runs it as trained)."""
+
+    beta: float = param(0.15, "Per-joint bound of a residual's correction [rad].", range=(0, 2))
+    max_episode_steps: int = param(40, "Control steps per episode.", range=(2, 100_000))
+    transition_steps: int = param(
+        10, "Scripted transition steps at an episode's start.", range=(0, 100_000)
+    )
+
+    def check(self) -> None:
+        if self.max_episode_steps <= self.transition_steps:
+            raise ComposeConfigError(
+                f"compose.env.max_episode_steps={self.max_episode_steps} must exceed "
+                f"transition_steps={self.transition_steps}"
+            )
 
 
 @dataclass(frozen=True)
@@ -58,6 +78,7 @@ class ComposeConfig(Validated, section="compose", error=ComposeConfigError):
     task_a: tuple[str, ...] = param(TASK_A_SKILLS, "Task-A (retention) skills.")
     task_b: tuple[str, ...] = param(TASK_B_SKILLS, "Task-B (interaction) skills.")
     kinds: tuple[str, ...] = param(KINDS, "Residuals to train.", choices=KINDS)
+    env: EnvParams = param(EnvParams(), "The residual environments.")
     stabilizer: StabilizerPPO = param(StabilizerPPO(), "PPO of the Task-A stabilizers.")
     task_b_ppo: TaskBPPO = param(TaskBPPO(), "PPO of the Task-B residuals.")
     fullres: FullResPPO = param(FullResPPO(), "PPO of the FullRes. residuals.")

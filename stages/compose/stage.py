@@ -80,21 +80,24 @@ class Compose(Stage):
     name = "compose"
     summary = "DexCompose's residuals with rsl-rl PPO: Task-A stabilizers, Task-B and FullRes."
     config = ComposeConfig
-    inputs = ("decompose", "contacts", "held_states", "release", "primitives")
+    inputs = ("decompose", "contacts", "held_states", "held_policy", "release", "primitives")
     outputs = "residuals/<name>/: residual.pt, residual.json, curves.csv, tb/, summary.json"
     uses_cache = True
 
     def plan(self, cfg: ComposeConfig, upstream: Mapping, repo_root: Path) -> list[ResidualItem]:
+        def source(kind: str, a: str, b: str | None) -> EnvSource:
+            return env_source(kind, a, b, cfg.task_b, upstream, cfg.env)
+
         items: list[ResidualItem] = []
         if "stabilizer" in cfg.kinds:
             items += [
-                ResidualItem("stabilizer", a, None, env_source("stabilizer", a, None, upstream))
+                ResidualItem("stabilizer", a, None, source("stabilizer", a, None))
                 for a in cfg.task_a
             ]
         for kind in ("task_b", "fullres"):
             if kind in cfg.kinds:
                 items += [
-                    ResidualItem(kind, a, b, env_source(kind, a, b, upstream))
+                    ResidualItem(kind, a, b, source(kind, a, b))
                     for a in cfg.task_a
                     for b in cfg.task_b
                 ]
@@ -130,7 +133,7 @@ class Compose(Stage):
             scratch = ctx.cache_dir or ctx.out_dir.parent / f".{ctx.out_dir.name}-runs"
             run_dir = Path(scratch) / "runs" / key
             result = train(
-                lambda: make_residual_env(item.kind, item.source, ppo.num_envs, ctx.seed),
+                lambda: make_residual_env(item.kind, item.source, ppo.num_envs),
                 ppo,
                 ctx.seed,
                 run_dir,

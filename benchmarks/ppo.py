@@ -1,0 +1,121 @@
+"""Benchmark of the compose stage's PPO: wall and CPU time per 1M environment steps.
+
+For each residual kind (the Task-A stabilizer, the Task-B residual, FullRes.) of one pair, on
+the real upstream artifacts: the environment alone (uniform random residuals, the rate the
+learner cannot beat), then rsl-rl PPO training (the stage's code path,
+:func:`stages.compose.ppo.train`) for a few iterations; per kind the table gives steps/s, wall
+and CPU seconds per 1M environment steps, PPO's share of the CPU (1 - env-only CPU / training
+CPU) and the ``full`` profile's projected cost (params.yaml ``profiles.full.compose``: its
+steps per residual times the residual count, at the measured CPU rate; torch threads 1, as
+the stage runs them). CPU time is this process's (``time.process_time``): the figure to trust
+on a loaded machine; wall time is shown beside it.
+
+Run from the repository root:  python -m benchmarks.ppo --data /tmp/ppo/data
+    [--pair GraspBall OpenDoor] [--kinds stabilizer task_b fullres] [--iterations 4]
+    [--num-envs 16] [--steps 16]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from pipeline.config import load_params  # noqa: E402
+from pipeline.registry import get_stage, load_stage_package  # noqa: E402
+from pipeline.upstream import load_configs, load_upstream, stage_params_hash  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def upstream_views(data_root: Path, profile: str = "default") -> tuple[dict, object]:
+    """The compose stage's verified upstream views and its config (params.yaml's profile)."""
+    load_stage_package()
+    sections = load_params(REPO / "params.yaml", profile)
+    stage = get_stage("compose")
+    configs = load_configs(sections, ["compose", *stage.inputs])
+    views = {}
+    for name in stage.inputs:
+        views[name] = load_upstream(
+            name, configs[name], data_root, stage_params_hash(name, configs)
+        )
+    return views, configs["compose"]
+
+
+def env_rate(make, steps: int) -> tuple[float, float]:
+    """(wall s, CPU s) of ``steps`` env steps with uniform random residuals."""
+    env = make()
+    env.reset(0)
+    rng = np.random.default_rng(0)
+    n = env.num_envs
+    w0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(max(1, steps // n)):
+        env.step(rng.uniform(-1, 1, (n, env.act_dim)))
+    return time.perf_counter() - w0, time.process_time() - c0
+
+
+def main() -> None:
+    from stages.compose.envs import env_source, make_residual_env
+    from stages.compose.ppo import train
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=REPO / "data")
+    ap.add_argument("--pair", nargs=2, default=["GraspBall", "OpenDoor"])
+    ap.add_argument("--kinds", nargs="+", default=["stabilizer", "task_b", "fullres"])
+    ap.add_argument("--iterations", type=int, default=4)
+    ap.add_argument("--num-envs", type=int, default=16)
+    ap.add_argument("--steps", type=int, default=16, help="steps per env per iteration")
+    args = ap.parse_args()
+    upstream, cfg = upstream_views(args.data)
+    sections = load_params(REPO / "params.yaml", "full")
+    full = load_configs(sections, ["compose"])["compose"]
+    a, b = args.pair
+    load = os.getloadavg()
+    print(f"machine: {os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} (1, 5 min)")
+    print(f"pair {a} + {b}; PPO {args.num_envs} envs x {args.steps} steps x {args.iterations} it")
+    head = (
+        f"{'kind':<11} {'obs':>4} {'act':>4} {'env st/s':>9} {'ppo st/s':>9} {'wall s/1M':>10} "
+        f"{'CPU s/1M':>9} {'PPO CPU':>8} {'full M st':>10} {'full CPU-h':>11}"
+    )
+    print(head)
+    print("-" * len(head))
+    for kind in args.kinds:
+        ppo = cfg.ppo(kind).__class__(
+            **{
+                **cfg.ppo(kind).__dict__,
+                "num_envs": args.num_envs,
+                "num_steps_per_env": args.steps,
+                "iterations": args.iterations,
+                "checkpoint_every": args.iterations,
+            }
+        )
+        src = env_source(kind, a, None if kind == "stabilizer" else b, cfg.task_b, upstream,
+                         cfg.env)
+        make = lambda: make_residual_env(kind, src, ppo.num_envs)  # noqa: E731
+        make()  # warm the per-process caches (scene, policies) out of the timings
+        e_wall, e_cpu = env_rate(make, ppo.total_steps)
+        with tempfile.TemporaryDirectory() as tmp:
+            r = train(make, ppo, 0, Path(tmp))
+        steps = ppo.total_steps
+        per = 1e6 / steps
+        fp = full.ppo(kind)
+        count = len(full.task_a) * (1 if kind == "stabilizer" else len(full.task_b))
+        full_steps = fp.total_steps * count
+        cpu_h = r.cpu_s * per * full_steps / 1e6 / 3600
+        print(
+            f"{kind:<11} {r.obs_dim:>4} {r.act_dim:>4} {steps / e_wall:>9.0f} "
+            f"{steps / r.wall_s:>9.0f} {r.wall_s * per:>10.0f} {r.cpu_s * per:>9.0f} "
+            f"{1 - e_cpu / r.cpu_s:>8.0%} {full_steps / 1e6:>10.1f} {cpu_h:>11.1f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
