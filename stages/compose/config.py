@@ -57,7 +57,7 @@ class StabilizerPPO(PPOParams, section="compose.stabilizer", error=ComposeConfig
 
 
 @dataclass(frozen=True)
-class TaskBPPO(PPOParams, section="compose.task_b", error=ComposeConfigError):
+class TaskBPPO(PPOParams, section="compose.task_b_ppo", error=ComposeConfigError):
     """PPO of a Task-B residual (one per pair)."""
 
 

@@ -27,7 +27,7 @@ from stages.compose.vec_env import PairWorld, load_pair
 from stages.decompose.reader import object_dirs
 from stages.release.reader import load_pair_mask
 
-__all__ = ["EnvSource", "env_source", "make_residual_env", "union_mask"]
+__all__ = ["EnvSource", "env_meta", "env_source", "make_residual_env", "union_mask"]
 
 
 class ComposeInputError(InputError):
@@ -85,6 +85,13 @@ def env_source(
         tuple(upstream["primitives"].shard_dirs),
         env,
     )
+
+
+def env_meta(env: ResidualEnv) -> dict[str, Any]:
+    """What an evaluation must know of a training environment besides the settings: the
+    fingers a stabilizer preserves."""
+    pool = getattr(env, "pool", None)
+    return {"finger_mask": pool.finger_mask} if pool is not None else {}
 
 
 def make_residual_env(kind: str, src: EnvSource, num_envs: int) -> ResidualEnv:

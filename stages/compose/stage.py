@@ -37,7 +37,7 @@ from typing import Any, NamedTuple
 from pipeline.config import config_to_dict
 from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
 from stages.compose.config import ComposeConfig
-from stages.compose.envs import EnvSource, env_source, make_residual_env
+from stages.compose.envs import EnvSource, env_meta, env_source, make_residual_env
 from stages.compose.ppo import finish, train
 from stages.compose.reader import RESIDUALS_DIR, SUMMARY_FILE, residual_name
 from stages.compose.residual import save_residual
@@ -132,17 +132,19 @@ class Compose(Stage):
         if not ctx.restore(key, dest):
             scratch = ctx.cache_dir or ctx.out_dir.parent / f".{ctx.out_dir.name}-runs"
             run_dir = Path(scratch) / "runs" / key
-            result = train(
-                lambda: make_residual_env(item.kind, item.source, ppo.num_envs),
-                ppo,
-                ctx.seed,
-                run_dir,
-            )
+            built: list[Any] = []
+
+            def make() -> Any:
+                built.append(make_residual_env(item.kind, item.source, ppo.num_envs))
+                return built[-1]
+
+            result = train(make, ppo, ctx.seed, run_dir)
             dest.mkdir(parents=True, exist_ok=True)
-            meta = {"kind": item.kind, "task_a": item.task_a, "task_b": item.task_b}
+            names = {"kind": item.kind, "task_a": item.task_a, "task_b": item.task_b}
+            meta = {**names, **env_meta(built[0]), "env": config_to_dict(ctx.cfg.env)}
             save_residual(dest, result.actor_state, ppo, result.obs_dim, result.act_dim, meta)
             finish(result, dest)
-            summary = {**meta, **_summary(result.rows, ppo.total_steps)}
+            summary = {**names, **_summary(result.rows, ppo.total_steps)}
             (dest / SUMMARY_FILE).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
             ctx.remember(key, dest)
             shutil.rmtree(run_dir, ignore_errors=True)
