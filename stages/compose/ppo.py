@@ -299,7 +299,8 @@ def train(
         # rsl-rl leaves current_learning_iteration at the last iteration run, so a second
         # learn() would repeat its number: count the iterations done instead
         runner.current_learning_iteration = done
-        save_checkpoint(ckpt, runner, vec, done, rows)
+        if done < params.iterations:  # the finished run needs none: its result is the output
+            save_checkpoint(ckpt, runner, vec, done, rows)
     actor = {k: v.detach().clone() for k, v in runner.alg.get_policy().state_dict().items()}
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     env = vec.env
