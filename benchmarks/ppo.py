@@ -1,8 +1,8 @@
 """Benchmark of the compose stage's PPO: wall and CPU time per 1M environment steps.
 
 For each residual kind (the Task-A stabilizer, the Task-B residual, FullRes.) of one pair, on
-the real upstream artifacts: the environment alone (uniform random residuals, the rate the
-learner cannot beat), then rsl-rl PPO training (the stage's code path,
+the real upstream artifacts: the environment alone (residuals drawn as PPO's initial policy
+draws them: the rate the learner cannot beat), then rsl-rl PPO training (the stage's code path,
 :func:`stages.compose.ppo.train`) for a few iterations; per kind the table gives steps/s, wall
 and CPU seconds per 1M environment steps, PPO's share of the CPU (1 - env-only CPU / training
 CPU) and the ``full`` profile's projected cost (params.yaml ``profiles.full.compose``: its
@@ -50,15 +50,16 @@ def upstream_views(data_root: Path, profile: str = "default") -> tuple[dict, obj
     return views, configs["compose"]
 
 
-def env_rate(make, steps: int) -> tuple[float, float]:
-    """(wall s, CPU s) of ``steps`` env steps with uniform random residuals."""
+def env_rate(make, steps: int, std: float) -> tuple[float, float]:
+    """(wall s, CPU s) of ``steps`` env steps with residuals drawn as PPO's initial policy
+    draws them (N(0, std), clipped)."""
     env = make()
     env.reset(0)
     rng = np.random.default_rng(0)
     n = env.num_envs
     w0, c0 = time.perf_counter(), time.process_time()
     for _ in range(max(1, steps // n)):
-        env.step(rng.uniform(-1, 1, (n, env.act_dim)))
+        env.step(np.clip(rng.normal(0.0, std, (n, env.act_dim)), -1, 1))
     return time.perf_counter() - w0, time.process_time() - c0
 
 
@@ -97,11 +98,12 @@ def main() -> None:
                 "checkpoint_every": args.iterations,
             }
         )
-        src = env_source(kind, a, None if kind == "stabilizer" else b, cfg.task_b, upstream,
-                         cfg.env)
+        src = env_source(
+            kind, a, None if kind == "stabilizer" else b, cfg.task_b, upstream, cfg.env
+        )
         make = lambda: make_residual_env(kind, src, ppo.num_envs)  # noqa: E731
         make()  # warm the per-process caches (scene, policies) out of the timings
-        e_wall, e_cpu = env_rate(make, ppo.total_steps)
+        e_wall, e_cpu = env_rate(make, ppo.total_steps, ppo.init_std)
         with tempfile.TemporaryDirectory() as tmp:
             r = train(make, ppo, 0, Path(tmp))
         steps = ppo.total_steps

@@ -34,21 +34,40 @@ class ComposeConfigError(PPOConfigError):
 
 @dataclass(frozen=True)
 class EnvParams(Validated, section="compose.env", error=ComposeConfigError):
-    """The residual environments' settings (stages.compose.residual_envs; recorded in every
-    residual's meta, so an evaluation runs it as trained)."""
+    """The residual environments' settings (stages.compose.residual_envs, .task_b_env; the
+    bounds are stages.compose.runtime.ResidualBounds). Recorded in every residual's meta, so
+    an evaluation scales and runs it as trained."""
 
-    beta: float = param(0.15, "Per-joint bound of a residual's correction [rad].", range=(0, 2))
-    max_episode_steps: int = param(40, "Control steps per episode.", range=(2, 100_000))
+    beta: float = param(
+        0.15, "The stabilizer's bound on every preserved joint [rad].", range=(0.0, 2.0)
+    )
+    beta_wrist_translation: float = param(
+        0.02, "The Task-B residual's bound on the wrist slides [m].", range=(0.0, 1.0)
+    )
+    beta_wrist_rotation: float = param(
+        0.1, "The Task-B residual's bound on the wrist rotations [rad].", range=(0.0, 2.0)
+    )
+    beta_fingers: float = param(
+        0.2, "The Task-B residual's bound on finger joints [rad].", range=(0.0, 2.0)
+    )
+    stabilizer_episode_steps: int = param(
+        40, "Control steps per stabilizer episode (transition + disturbances).", range=(2, 100_000)
+    )
+    task_b_episode_steps: int = param(
+        40, "Control steps per Task-B episode (0: the skill's own time limit).", range=(0, 100_000)
+    )
     transition_steps: int = param(
         10, "Scripted transition steps at an episode's start.", range=(0, 100_000)
     )
 
     def check(self) -> None:
-        if self.max_episode_steps <= self.transition_steps:
-            raise ComposeConfigError(
-                f"compose.env.max_episode_steps={self.max_episode_steps} must exceed "
-                f"transition_steps={self.transition_steps}"
-            )
+        for key in ("stabilizer_episode_steps", "task_b_episode_steps"):
+            steps = getattr(self, key)
+            if steps and steps <= self.transition_steps:
+                raise ComposeConfigError(
+                    f"compose.env.{key}={steps} must exceed transition_steps="
+                    f"{self.transition_steps}"
+                )
 
 
 @dataclass(frozen=True)
@@ -83,7 +102,9 @@ class ComposeConfig(Validated, section="compose", error=ComposeConfigError):
     task_b_ppo: TaskBPPO = param(TaskBPPO(), "PPO of the Task-B residuals.")
     fullres: FullResPPO = param(FullResPPO(), "PPO of the FullRes. residuals.")
     num_shards: int = param(36, "Shards over the residuals (one per residual).", range=(1, 10_000))
-    seed: int = param(0, "Training seed (item k trains with item_seed(seed, k)).", range=(0, 2**31 - 1))
+    seed: int = param(
+        0, "Training seed (item k trains with item_seed(seed, k)).", range=(0, 2**31 - 1)
+    )
 
     def check(self) -> None:
         for key, names, valid in (

@@ -11,6 +11,14 @@ A Task-A skill has one stabilizer (the seed: one per Task-A skill, trained in is
 trains on the union of the preserved fingers of the skill's pairs' masks (the release stage
 chooses a mask per pair), recorded as ``finger_mask`` in the residual's meta, so a pair whose
 mask preserves the same fingers runs it as trained.
+
+A Task-B residual trains with the pair's Task-A side holding ``q_hold`` on the preserved
+joints (``stabilizer=None``), not with the trained stabilizer: the pipeline runs a stage's
+items independently, each a function of its own index, so a Task-B item cannot read what
+another item of the same stage trains. The stabilizer's correction is bounded (``beta`` on the
+preserved joints, which the Task-B residual never writes), so the residual sees nearly the
+hand the stabilizer keeps; the composite evaluation runs both together. (Training the Task-B
+residuals against the trained stabilizers takes a second stage reading this one.)
 """
 
 from __future__ import annotations
@@ -23,6 +31,8 @@ from pipeline.errors import InputError
 from stages.compose.config import EnvParams
 from stages.compose.protocol import ResidualEnv
 from stages.compose.residual_envs import StabilizerEnv
+from stages.compose.runtime import ResidualBounds
+from stages.compose.task_b_env import TaskBResidualEnv
 from stages.compose.vec_env import PairWorld, load_pair
 from stages.decompose.reader import object_dirs
 from stages.release.reader import load_pair_mask
@@ -58,12 +68,19 @@ def stabilizer_mask(src: EnvSource, world: PairWorld) -> str:
     """The fingers a stabilizer preserves: the union over its pairs' masks."""
     hand = world.scene.scene.hand
     return union_mask(
-        [load_pair_mask(src.release_gathered, src.task_a, b, hand).mask for b in src.stabilizer_pairs]
+        [
+            load_pair_mask(src.release_gathered, src.task_a, b, hand).mask
+            for b in src.stabilizer_pairs
+        ]
     )
 
 
 def env_source(
-    kind: str, task_a: str, task_b: str | None, task_bs: tuple[str, ...], upstream: Mapping,
+    kind: str,
+    task_a: str,
+    task_b: str | None,
+    task_bs: tuple[str, ...],
+    upstream: Mapping,
     env: EnvParams,
 ) -> EnvSource:
     """The environment inputs of one residual (``task_b`` None: the stabilizer of ``task_a``,
@@ -113,7 +130,20 @@ def make_residual_env(kind: str, src: EnvSource, num_envs: int) -> ResidualEnv:
             num_envs,
             finger_mask=stabilizer_mask(src, world),
             beta=e.beta,
-            max_episode_steps=e.max_episode_steps,
+            max_episode_steps=e.stabilizer_episode_steps,
             transition_steps=e.transition_steps,
         )
-    raise ComposeInputError(f"no training environment of residual kind {kind!r} yet")
+    if kind in ("task_b", "fullres"):
+        bounds = ResidualBounds(
+            e.beta, e.beta_wrist_translation, e.beta_wrist_rotation, e.beta_fingers
+        )
+        return TaskBResidualEnv(
+            world,
+            num_envs,
+            full=kind == "fullres",
+            stabilizer=None,  # q_hold on the preserved joints: module docstring
+            bounds=bounds,
+            max_episode_steps=e.task_b_episode_steps or None,
+            transition_steps=e.transition_steps,
+        )
+    raise ComposeInputError(f"unknown residual kind {kind!r}")

@@ -73,9 +73,9 @@ class PPOParams(Validated, section="compose.ppo", error=PPOConfigError):
 
     num_envs: int = param(8, "Environments stepped together.", range=(1, 65_536))
     num_steps_per_env: int = param(
-        40, "Steps per environment per iteration (rollout length).", range=(1, 100_000)
+        24, "Steps per environment per iteration (rollout length).", range=(1, 100_000)
     )
-    iterations: int = param(4, "PPO iterations (rollouts + updates).", range=(1, 10_000_000))
+    iterations: int = param(3, "PPO iterations (rollouts + updates).", range=(1, 10_000_000))
     hidden_dims: tuple[int, ...] = param(
         (64, 64), "Hidden widths of the actor and critic MLPs.", range=(1, 8192)
     )
@@ -96,7 +96,7 @@ class PPOParams(Validated, section="compose.ppo", error=PPOConfigError):
     entropy_coef: float = param(0.0, "Entropy bonus weight.", range=(0.0, 1.0))
     max_grad_norm: float = param(1.0, "Gradient-norm clip.", range=(1e-6, 1e6))
     checkpoint_every: int = param(
-        2, "Iterations between resume checkpoints.", range=(1, 10_000_000)
+        3, "Iterations between resume checkpoints.", range=(1, 10_000_000)
     )
     threads: int = param(1, "Torch threads (results depend on it).", range=(1, 256))
 

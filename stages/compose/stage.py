@@ -175,4 +175,3 @@ class Compose(Stage):
             for name, v in t.get("train", {}).items():
                 out.setdefault(name, {})["train_wall_s"] = v["wall_s"]
         return out
-
