@@ -145,7 +145,7 @@ compose:
   # docs/experiments.md "compose": 2.4-6.8 CPU-ms per step)
   stabilizer: {num_envs: 8, num_steps_per_env: 24, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
   task_b_ppo: {num_envs: 8, num_steps_per_env: 24, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
-  fullres: {num_envs: 8, num_steps_per_env: 24, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
+  fullres: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
   seed: 0
 
 profiles:

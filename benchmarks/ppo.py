@@ -23,6 +23,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import functools  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -101,7 +102,7 @@ def main() -> None:
         src = env_source(
             kind, a, None if kind == "stabilizer" else b, cfg.task_b, upstream, cfg.env
         )
-        make = lambda: make_residual_env(kind, src, ppo.num_envs)  # noqa: E731
+        make = functools.partial(make_residual_env, kind, src, ppo.num_envs)
         make()  # warm the per-process caches (scene, policies) out of the timings
         e_wall, e_cpu = env_rate(make, ppo.total_steps, ppo.init_std)
         with tempfile.TemporaryDirectory() as tmp:

@@ -112,9 +112,10 @@ class PPOParams(Validated, section="compose.ppo", error=PPOConfigError):
 
     def check(self) -> None:
         if self.steps_per_iteration % self.num_mini_batches:
+            key = f"{type(self)._section}.num_mini_batches"
             raise type(self)._error(
-                f"{type(self)._section}.num_mini_batches={self.num_mini_batches} must divide num_envs * "
-                f"num_steps_per_env = {self.steps_per_iteration}"
+                f"{key}={self.num_mini_batches} must divide num_envs * num_steps_per_env = "
+                f"{self.steps_per_iteration}"
             )
 
 

@@ -80,6 +80,8 @@ class CurveWriter(LogWriter):
         if tag.startswith("Perf/") or tag.endswith("/time"):
             return  # wall clock: the stage's timings, not the curves
         value = float(scalar_value.item() if torch.is_tensor(scalar_value) else scalar_value)
+        if not math.isfinite(value):
+            return  # rsl-rl's mean of no values (no episode ended this iteration): no point
         self.rows.setdefault(int(global_step), {})[_column(tag)] = value
 
     def take_rows(self, steps_per_iteration: int) -> list[dict[str, float]]:
