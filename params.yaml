@@ -138,7 +138,7 @@ compose:
   # item k: the 4 stabilizers, then 16 Task-B residuals, then 16 FullRes. (Task A major)
   task_a: [GraspBall, PickStick, PickCan, PourMug]
   task_b: [OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
-  kinds: [stabilizer, task_b, fullres]
+  kinds: [stabilizer, task_b, fullres]   # the -Finger row's *_nofinger kinds: study, full (their cost)
   num_shards: 36
   env: {beta: 0.15, beta_wrist_translation: 0.02, beta_wrist_rotation: 0.1, beta_fingers: 0.2, stabilizer_episode_steps: 40, task_b_episode_steps: 40, transition_steps: 10}
   # the default's budget: all 36 in <= ~70 s wall on 2 cores: 576 steps each (a smoke run;
@@ -168,7 +168,9 @@ profiles:
       eval_episodes: 256
     held_policy: {attempts: 256, recheck: true}
     compose:
-      # ~2.7 h on 2 cores (docs/experiments.md, "compose"): 200k steps per stabilizer, 100k per
+      kinds: [stabilizer, task_b, fullres, stabilizer_nofinger, task_b_nofinger]   # + the -Finger row's
+      num_shards: 56
+      # ~3.4 h on 2 cores (docs/experiments.md, "compose"): 200k steps per stabilizer, 100k per
       # Task-B / FullRes. residual; Task B's own time limits
       env: {stabilizer_episode_steps: 150, task_b_episode_steps: 0, transition_steps: 25}
       stabilizer: {num_envs: 32, num_steps_per_env: 50, iterations: 125, checkpoint_every: 10, hidden_dims: [128, 128]}
@@ -207,6 +209,8 @@ profiles:
       contact: {n_points: 1024, point_width: 256, d_model: 256, n_blocks: 4, steps: 200000, batch_size: 256, lr: 0.0003, expert_placements: 64}
     evaluate: {methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile, oracle_placement, scripted], split: test, episodes_per_cell: 30, goal_distance: [0.02, 0.45], max_time: 3.0, time_per_meter: 20.0, num_shards: 8}   # the paper: 30 rollouts per cell
     compose:
+      kinds: [stabilizer, task_b, fullres, stabilizer_nofinger, task_b_nofinger]   # + the -Finger row's
+      num_shards: 56
       # the seed's ~24.6M steps per Task-A skill (4096 envs x 24 steps x 250 iterations =
       # 24.58M), the same per Task-B / FullRes. residual; rsl-rl's usual dexterous-hand network
       env: {stabilizer_episode_steps: 150, task_b_episode_steps: 0, transition_steps: 25}

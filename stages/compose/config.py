@@ -12,6 +12,8 @@ from stages.held.skills import SKILLS
 
 __all__ = [
     "KINDS",
+    "NO_FINGER_MASK",
+    "PER_SKILL",
     "ComposeConfig",
     "ComposeConfigError",
     "EnvParams",
@@ -24,9 +26,14 @@ __all__ = [
 
 TASK_A_SKILLS = ("GraspBall", "PickStick", "PickCan", "PourMug")
 TASK_B_SKILLS = ("OpenDoor", "PushButton", "OpenMicrowave", "TurnOnSwitch")
-KINDS = ("stabilizer", "task_b", "fullres")
+KINDS = ("stabilizer", "task_b", "fullres", "stabilizer_nofinger", "task_b_nofinger")
 """The residuals the stage trains: the Task-A stabilizer (one per Task-A skill), the masked
-Task-B residual and the unmasked FullRes. residual (one per pair each)."""
+Task-B residual and the unmasked FullRes. residual (one per pair each), and the −Finger row's
+pair (no finger allocation: mask 11111, every finger Task A's): its stabilizer on all finger
+joints (one per Task-A skill) and its wrist-only Task-B residual (one per pair)."""
+PER_SKILL = ("stabilizer", "stabilizer_nofinger")
+"""The kinds trained once per Task-A skill (the others: once per pair)."""
+NO_FINGER_MASK = "11111"
 
 
 class ComposeConfigError(PPOConfigError):
@@ -94,14 +101,19 @@ class FullResPPO(PPOParams, section="compose.fullres", error=ComposeConfigError)
 class ComposeConfig(Validated, section="compose", error=ComposeConfigError):
     """Every parameter of the compose stage.
 
-    Work items, in order: the stabilizers of ``task_a`` (if ``stabilizer`` is in ``kinds``),
-    then per pair (``task_a`` x ``task_b``, Task A major) the Task-B residuals, then the FullRes.
-    residuals; with ``num_shards`` = the item count every shard trains one residual.
+    Work items, in order: per kind of ``kinds`` in :data:`KINDS` order, one item per Task-A
+    skill (the stabilizers) or per pair (``task_a`` x ``task_b``, Task A major); with
+    ``num_shards`` = the item count every shard trains one residual.
     """
 
     task_a: tuple[str, ...] = param(TASK_A_SKILLS, "Task-A (retention) skills.")
     task_b: tuple[str, ...] = param(TASK_B_SKILLS, "Task-B (interaction) skills.")
-    kinds: tuple[str, ...] = param(KINDS, "Residuals to train.", choices=KINDS)
+    kinds: tuple[str, ...] = param(
+        KINDS[:3],
+        "Residuals to train (the *_nofinger pair serves the −Finger row; it trains with the "
+        "stabilizer's and task_b_ppo's settings).",
+        choices=KINDS,
+    )
     env: EnvParams = param(EnvParams(), "The residual environments.")
     stabilizer: StabilizerPPO = param(StabilizerPPO(), "PPO of the Task-A stabilizers.")
     task_b_ppo: TaskBPPO = param(TaskBPPO(), "PPO of the Task-B residuals.")
@@ -131,6 +143,6 @@ class ComposeConfig(Validated, section="compose", error=ComposeConfigError):
 
     def ppo(self, kind: str) -> PPOParams:
         """The PPO settings of residual ``kind``."""
-        return {"stabilizer": self.stabilizer, "task_b": self.task_b_ppo, "fullres": self.fullres}[
-            kind
-        ]
+        table = {"stabilizer": self.stabilizer, "task_b": self.task_b_ppo, "fullres": self.fullres}
+        table["stabilizer_nofinger"], table["task_b_nofinger"] = self.stabilizer, self.task_b_ppo
+        return table[kind]

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from pipeline.errors import InputError
-from stages.compose.config import EnvParams
+from stages.compose.config import NO_FINGER_MASK, PER_SKILL, EnvParams
 from stages.compose.protocol import ResidualEnv
 from stages.compose.residual_envs import StabilizerEnv
 from stages.compose.runtime import ResidualBounds
@@ -121,19 +121,20 @@ def make_residual_env(kind: str, src: EnvSource, num_envs: int) -> ResidualEnv:
         held_dirs=src.held_dirs,
         held_source=src.held_source,
         release_gathered=src.release_gathered,
-        primitives_dirs=None if kind == "stabilizer" else src.primitives_dirs,
+        primitives_dirs=None if kind in PER_SKILL else src.primitives_dirs,
     )
     e = src.env
-    if kind == "stabilizer":
+    nofinger = kind.endswith("_nofinger")
+    if kind in PER_SKILL:
         return StabilizerEnv(
             world,
             num_envs,
-            finger_mask=stabilizer_mask(src, world),
+            finger_mask=NO_FINGER_MASK if nofinger else stabilizer_mask(src, world),
             beta=e.beta,
             max_episode_steps=e.stabilizer_episode_steps,
             transition_steps=e.transition_steps,
         )
-    if kind in ("task_b", "fullres"):
+    if kind in ("task_b", "fullres", "task_b_nofinger"):
         bounds = ResidualBounds(
             e.beta, e.beta_wrist_translation, e.beta_wrist_rotation, e.beta_fingers
         )
@@ -145,5 +146,6 @@ def make_residual_env(kind: str, src: EnvSource, num_envs: int) -> ResidualEnv:
             bounds=bounds,
             max_episode_steps=e.task_b_episode_steps or None,
             transition_steps=e.transition_steps,
+            finger_mask=NO_FINGER_MASK if nofinger else None,
         )
     raise ComposeInputError(f"unknown residual kind {kind!r}")

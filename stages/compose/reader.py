@@ -6,10 +6,15 @@ The composite evaluation loads them with::
     load_stabilizer(shard_dirs, "GraspBall")                 # Task-A stabilizer pi_A^res
     load_task_b_residual(shard_dirs, "GraspBall", "OpenDoor")  # masked Task-B residual pi_B^res
     load_fullres(shard_dirs, "GraspBall", "OpenDoor")        # FullRes.: every dimension, no masks
+    load_stabilizer(shard_dirs, "GraspBall", nofinger=True)  # −Finger: mask 11111, every finger
+    load_task_b_residual(shard_dirs, "GraspBall", "OpenDoor", nofinger=True)  # −Finger: wrist only
 
 each a :class:`~stages.compose.protocol.ResidualPolicy` (``act(obs) -> u`` in ``[-1, 1]``,
 deterministic, batched numpy; ``obs_dim``, ``act_dim``; ``meta`` says what it was trained
-for). The environment that made the observations and that scales ``u`` is the one the residual
+for: ``kind``, ``task_a``, ``task_b``, ``finger_mask`` (a stabilizer's preserved fingers),
+``env`` (the compose.env settings it trained under: its bounds, episode lengths)). The
+−Finger residuals exist when ``compose.kinds`` lists the ``*_nofinger`` kinds (study, full).
+The environment that made the observations and that scales ``u`` is the one the residual
 was trained in (:mod:`stages.compose`'s residual environments). :func:`residual_dirs` lists
 what an artifact holds, :func:`residual_summary` a residual's final training figures,
 :func:`residual_curves` its learning curves.
@@ -42,7 +47,8 @@ __all__ = [
 
 RESIDUALS_DIR = "residuals"
 SUMMARY_FILE = "summary.json"
-KINDS = ("stabilizer", "task_b", "fullres")
+KINDS = ("stabilizer", "task_b", "fullres", "stabilizer_nofinger", "task_b_nofinger")
+PER_SKILL = ("stabilizer", "stabilizer_nofinger")
 
 
 class ComposeArtifactError(InputError):
@@ -53,8 +59,8 @@ def residual_name(kind: str, task_a: str, task_b: str | None = None) -> str:
     """A residual's directory name (``stabilizer__GraspBall``, ``task_b__GraspBall__OpenDoor``)."""
     if kind not in KINDS:
         raise ComposeArtifactError(f"unknown residual kind {kind!r}; valid: {', '.join(KINDS)}")
-    if (kind == "stabilizer") != (task_b is None):
-        need = "no Task B" if kind == "stabilizer" else "a Task B"
+    if (kind in PER_SKILL) != (task_b is None):
+        need = "no Task B" if kind in PER_SKILL else "a Task B"
         raise ComposeArtifactError(f"a {kind} residual takes {need}, got task_b={task_b!r}")
     return "__".join([kind, task_a] + ([task_b] if task_b else []))
 
@@ -91,14 +97,19 @@ def load_residual_of(
     return load_residual(_dir(shard_dirs, residual_name(kind, task_a, task_b)))
 
 
-def load_stabilizer(shard_dirs: Sequence[Path], task_a: str) -> TrainedResidual:
-    """The Task-A stabilizer of skill ``task_a``."""
-    return load_residual_of(shard_dirs, "stabilizer", task_a)
+def load_stabilizer(
+    shard_dirs: Sequence[Path], task_a: str, nofinger: bool = False
+) -> TrainedResidual:
+    """The Task-A stabilizer of skill ``task_a`` (``nofinger``: the −Finger row's, 11111)."""
+    return load_residual_of(shard_dirs, "stabilizer_nofinger" if nofinger else "stabilizer", task_a)
 
 
-def load_task_b_residual(shard_dirs: Sequence[Path], task_a: str, task_b: str) -> TrainedResidual:
-    """The masked Task-B residual of pair (``task_a``, ``task_b``)."""
-    return load_residual_of(shard_dirs, "task_b", task_a, task_b)
+def load_task_b_residual(
+    shard_dirs: Sequence[Path], task_a: str, task_b: str, nofinger: bool = False
+) -> TrainedResidual:
+    """The masked Task-B residual of the pair (``nofinger``: the −Finger row's, wrist only)."""
+    kind = "task_b_nofinger" if nofinger else "task_b"
+    return load_residual_of(shard_dirs, kind, task_a, task_b)
 
 
 def load_fullres(shard_dirs: Sequence[Path], task_a: str, task_b: str) -> TrainedResidual:

@@ -36,7 +36,7 @@ from typing import Any, NamedTuple
 
 from pipeline.config import config_to_dict
 from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
-from stages.compose.config import ComposeConfig
+from stages.compose.config import KINDS, PER_SKILL, ComposeConfig
 from stages.compose.envs import EnvSource, env_meta, env_source, make_residual_env
 from stages.compose.ppo import finish, train
 from stages.compose.reader import RESIDUALS_DIR, SUMMARY_FILE, residual_name
@@ -89,13 +89,10 @@ class Compose(Stage):
             return env_source(kind, a, b, cfg.task_b, upstream, cfg.env)
 
         items: list[ResidualItem] = []
-        if "stabilizer" in cfg.kinds:
-            items += [
-                ResidualItem("stabilizer", a, None, source("stabilizer", a, None))
-                for a in cfg.task_a
-            ]
-        for kind in ("task_b", "fullres"):
-            if kind in cfg.kinds:
+        for kind in (k for k in KINDS if k in cfg.kinds):
+            if kind in PER_SKILL:
+                items += [ResidualItem(kind, a, None, source(kind, a, None)) for a in cfg.task_a]
+            else:
                 items += [
                     ResidualItem(kind, a, b, source(kind, a, b))
                     for a in cfg.task_a

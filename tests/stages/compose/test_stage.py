@@ -151,3 +151,14 @@ def test_killed_item_resumes_from_its_checkpoint(tiny_envs, monkeypatch, tmp_pat
     for f in ("residual.pt", CURVES_FILE, TB_FILE, "summary.json"):
         assert (out / name / f).read_bytes() == (ref / name / f).read_bytes(), f
     assert json.loads((out / name / "summary.json").read_text())["iterations"] == 4
+
+
+def test_plan_nofinger_kinds_follow_in_kinds_order(tiny_envs):
+    cfg = _cfg(kinds=["task_b_nofinger", "stabilizer_nofinger"], task_a=["PickCan"])
+    items = Compose().plan(cfg, {}, Path("."))
+    assert [i.name for i in items] == [
+        "stabilizer_nofinger__PickCan",
+        "task_b_nofinger__PickCan__OpenDoor",
+        "task_b_nofinger__PickCan__PushButton",
+    ]
+    assert cfg.ppo("task_b_nofinger") is cfg.task_b_ppo
