@@ -141,10 +141,10 @@ compose:
   kinds: [stabilizer, task_b, fullres]   # the -Finger row's *_nofinger kinds: study, full (their cost)
   num_shards: 36
   env: {beta: 0.15, beta_wrist_translation: 0.02, beta_wrist_rotation: 0.1, beta_fingers: 0.2, stabilizer_episode_steps: 40, task_b_episode_steps: 40, transition_steps: 10}
-  # the default's budget: all 36 in <= ~70 s wall on 2 cores: 576 steps each (a smoke run;
-  # docs/experiments.md "compose": 2.4-6.8 CPU-ms per step)
-  stabilizer: {num_envs: 8, num_steps_per_env: 24, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
-  task_b_ppo: {num_envs: 8, num_steps_per_env: 24, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
+  # the default's budget: all 36 in <= ~70 s wall on 2 cores: 384 steps each, a smoke run
+  # (docs/experiments.md, "compose": 1.7-4.9 CPU-ms per step)
+  stabilizer: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
+  task_b_ppo: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
   fullres: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
   seed: 0
 

@@ -65,13 +65,18 @@ def env_rate(make, steps: int, std: float) -> tuple[float, float]:
 
 
 def main() -> None:
+    from stages.compose.config import PER_SKILL
     from stages.compose.envs import env_source, make_residual_env
     from stages.compose.ppo import train
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=REPO / "data")
     ap.add_argument("--pair", nargs=2, default=["GraspBall", "OpenDoor"])
-    ap.add_argument("--kinds", nargs="+", default=["stabilizer", "task_b", "fullres"])
+    ap.add_argument(
+        "--kinds",
+        nargs="+",
+        default=["stabilizer", "task_b", "fullres", "stabilizer_nofinger", "task_b_nofinger"],
+    )
     ap.add_argument("--iterations", type=int, default=4)
     ap.add_argument("--num-envs", type=int, default=16)
     ap.add_argument("--steps", type=int, default=16, help="steps per env per iteration")
@@ -84,11 +89,13 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} (1, 5 min)")
     print(f"pair {a} + {b}; PPO {args.num_envs} envs x {args.steps} steps x {args.iterations} it")
     head = (
-        f"{'kind':<11} {'obs':>4} {'act':>4} {'env st/s':>9} {'ppo st/s':>9} {'wall s/1M':>10} "
-        f"{'CPU s/1M':>9} {'PPO CPU':>8} {'full M st':>10} {'full CPU-h':>11}"
+        f"{'kind':<19} {'obs':>4} {'act':>4} {'env st/s':>9} {'ppo st/s':>9} {'wall s/1M':>10} "
+        f"{'CPU s/1M':>9} {'env CPU s/1M':>12} {'PPO CPU':>8} {'full M st':>10} "
+        f"{'full CPU-h':>11} {'(env only)':>10}"
     )
     print(head)
     print("-" * len(head))
+    total = np.zeros(3)
     for kind in args.kinds:
         ppo = cfg.ppo(kind).__class__(
             **{
@@ -99,9 +106,7 @@ def main() -> None:
                 "checkpoint_every": args.iterations,
             }
         )
-        src = env_source(
-            kind, a, None if kind == "stabilizer" else b, cfg.task_b, upstream, cfg.env
-        )
+        src = env_source(kind, a, None if kind in PER_SKILL else b, cfg.task_b, upstream, cfg.env)
         make = functools.partial(make_residual_env, kind, src, ppo.num_envs)
         make()  # warm the per-process caches (scene, policies) out of the timings
         e_wall, e_cpu = env_rate(make, ppo.total_steps, ppo.init_std)
@@ -110,14 +115,26 @@ def main() -> None:
         steps = ppo.total_steps
         per = 1e6 / steps
         fp = full.ppo(kind)
-        count = len(full.task_a) * (1 if kind == "stabilizer" else len(full.task_b))
+        count = len(full.task_a) * (1 if kind in PER_SKILL else len(full.task_b))
         full_steps = fp.total_steps * count
         cpu_h = r.cpu_s * per * full_steps / 1e6 / 3600
+        env_h = e_cpu * per * full_steps / 1e6 / 3600
+        total += np.array([full_steps / 1e6, cpu_h, env_h])
         print(
-            f"{kind:<11} {r.obs_dim:>4} {r.act_dim:>4} {steps / e_wall:>9.0f} "
+            f"{kind:<19} {r.obs_dim:>4} {r.act_dim:>4} {steps / e_wall:>9.0f} "
             f"{steps / r.wall_s:>9.0f} {r.wall_s * per:>10.0f} {r.cpu_s * per:>9.0f} "
-            f"{1 - e_cpu / r.cpu_s:>8.0%} {full_steps / 1e6:>10.1f} {cpu_h:>11.1f}"
+            f"{e_cpu * per:>12.0f} {1 - e_cpu / r.cpu_s:>8.0%} {full_steps / 1e6:>10.1f} "
+            f"{cpu_h:>11.1f} {env_h:>10.1f}"
         )
+    print(
+        f"{'all (full profile)':<19} {'':>4} {'':>4} {'':>9} {'':>9} {'':>10} {'':>9} {'':>12} "
+        f"{'':>8} {total[0]:>10.1f} {total[1]:>11.1f} {total[2]:>10.1f}"
+    )
+    print(
+        "full CPU-h: at the measured training rate (PPO overhead at this batch size: an upper "
+        "bound); (env only): at the environment's own rate (the lower bound at rsl-rl's 4096 "
+        "envs, where the update amortizes)"
+    )
 
 
 if __name__ == "__main__":

@@ -6,7 +6,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.config import Validated, param
-from pipeline.schema import retuned
 from stages.compose.ppo import PPOConfigError, PPOParams
 from stages.held.skills import SKILLS
 
@@ -90,11 +89,7 @@ class TaskBPPO(PPOParams, section="compose.task_b_ppo", error=ComposeConfigError
 
 @dataclass(frozen=True)
 class FullResPPO(PPOParams, section="compose.fullres", error=ComposeConfigError):
-    """PPO of a FullRes. residual (one per pair; every action dimension, no masks). Its
-    environment is the slowest (6.8 CPU-ms per step, docs/experiments.md), so the default
-    profile's rollouts are shorter."""
-
-    num_steps_per_env: int = retuned(PPOParams, "num_steps_per_env", 16)
+    """PPO of a FullRes. residual (one per pair; every action dimension, no masks)."""
 
 
 @dataclass(frozen=True)

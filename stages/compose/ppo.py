@@ -73,7 +73,7 @@ class PPOParams(Validated, section="compose.ppo", error=PPOConfigError):
 
     num_envs: int = param(8, "Environments stepped together.", range=(1, 65_536))
     num_steps_per_env: int = param(
-        24, "Steps per environment per iteration (rollout length).", range=(1, 100_000)
+        16, "Steps per environment per iteration (rollout length).", range=(1, 100_000)
     )
     iterations: int = param(3, "PPO iterations (rollouts + updates).", range=(1, 10_000_000))
     hidden_dims: tuple[int, ...] = param(
