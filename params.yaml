@@ -170,7 +170,7 @@ profiles:
     compose:
       kinds: [stabilizer, task_b, fullres, stabilizer_nofinger, task_b_nofinger]   # + the -Finger row's
       num_shards: 56
-      # ~3.4 h on 2 cores (docs/experiments.md, "compose"): 200k steps per stabilizer, 100k per
+      # ~3.1 h on 2 idle cores (docs/experiments.md, "compose"): 200k steps per stabilizer, 100k per
       # Task-B / FullRes. residual; Task B's own time limits
       env: {stabilizer_episode_steps: 150, task_b_episode_steps: 0, transition_steps: 25}
       stabilizer: {num_envs: 32, num_steps_per_env: 50, iterations: 125, checkpoint_every: 10, hidden_dims: [128, 128]}
