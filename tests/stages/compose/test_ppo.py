@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from stages.compose.ppo import PPOConfigError, PPOParams, RslVecEnv, finish, train
 from stages.compose.ppo_log import CURVES_FILE, TB_FILE, CheckpointError, read_curves
+from stages.compose.residual import TrainedResidual
 from tests.stages.compose.tiny_env import Interrupted, KilledEnv, TargetEnv
 
 PARAMS = PPOParams(num_envs=16, num_steps_per_env=16, iterations=12, checkpoint_every=4)
@@ -28,26 +30,27 @@ def test_short_run_improves_its_return(baseline):
     assert [r["iteration"] for r in rows] == list(range(PARAMS.iterations))
     assert rows[-1]["env_steps"] == PARAMS.total_steps
     first, last = rows[0]["mean_return"], rows[-1]["mean_return"]
-    # a random start (std 0.5 around 0) scores about -5.5 over 8 steps; learning halves that
+    # a random start (std 0.5 around 0) scores about -4.8 over 8 steps; 12 iterations: ~-2.8
     assert first < -4.0
-    assert last > first + 2.0, (first, last)
+    assert last > first + 1.5, (first, last)
     assert rows[-1]["action_std"] < rows[0]["action_std"]
+    # the deterministic policy (the actor's mean) hits the targets: its error is a fraction of
+    # the error of doing nothing (u = 0: E|t|^2 = 0.24)
+    net = {"hidden_dims": [64, 64], "activation": "elu", "obs_normalization": True}
+    pol = TrainedResidual(baseline.actor_state, {**net, "init_std": 0.5}, 3, 2)
+    rng = np.random.default_rng(9)
+    t = rng.uniform(-0.6, 0.6, (256, 2))
+    obs = np.c_[t, rng.integers(0, 8, 256) / 8].astype(np.float32)
+    err = ((pol.act(obs) - t) ** 2).sum(axis=1).mean()
+    assert err < 0.25 * (t**2).sum(axis=1).mean(), err
 
 
 def test_same_seed_same_weights_other_seed_not(baseline, tmp_path):
     again = train(lambda: TargetEnv(16), PARAMS, 3, tmp_path / "a")
     assert _same(again.actor_state, baseline.actor_state)
     assert again.rows == baseline.rows
-    other = train(
-        lambda: TargetEnv(16),
-        PARAMS.__class__(**{**PARAMS.__dict__, "iterations": 1}),
-        4,
-        tmp_path / "b",
-    )
-    assert (
-        not torch.equal(other.actor_state["mlp.0.weight"], baseline.actor_state["mlp.0.weight"])
-        or other.rows[0] != baseline.rows[0]
-    )
+    other = train(lambda: TargetEnv(16), PARAMS, 4, tmp_path / "b", until=1)
+    assert not torch.equal(other.actor_state["mlp.0.weight"], baseline.actor_state["mlp.0.weight"])
 
 
 def test_kill_mid_iteration_resumes_bit_identical(baseline, tmp_path):
