@@ -8,7 +8,7 @@ range, and hands over: from then on every step the frozen Task-B policy acts on 
 observation and the residual ``u ∈ [-1, 1]^D`` is added to its action on the residual's
 dimensions (``a_B + β ⊙ u``; D = the Task-B-owned dimensions, the wrist and the released
 fingers, or all 28 with ``full``), the action synthesized as the runtime does
-(:func:`~stages.compose.runtime.compose_actions`: masked rows ``M_A ⊙ a_A + M_B ⊙ a_B``;
+(:func:`~stages.compose.acting.compose_actions`: masked rows ``M_A ⊙ a_A + M_B ⊙ a_B``;
 ``full`` is the FullRes. baseline: no masks, no stabilizer, Task B writes every dimension).
 
 Observation: :func:`~stages.compose.terms.task_b_residual_obs` (33 + 13 + 3 + 5 + D + 28).
@@ -24,13 +24,13 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.registry import item_rng, item_seed
-from stages.compose.protocol import ResidualPolicy, StepResult
-from stages.compose.runtime import (
+from stages.compose.acting import (
     CONTACT_FORCE,
     ResidualBounds,
     compose_actions,
     residual_dims,
 )
+from stages.compose.protocol import ResidualPolicy, StepResult
 from stages.compose.synthesis import METHODS, stabilizer_command
 from stages.compose.terms import (
     TaskBWeights,
@@ -124,6 +124,7 @@ class TaskBResidualEnv:
             rng = item_rng(int(self._seeds[i]), int(self.episode[i]))
             k, s_b, s_pose = int(rng.integers(p.world.library.size)), *rng.integers(0, 2**62, 2)
             p.restore(i, k)
+            self.prev_ua[i], self.base[i] = 0.0, p.q_hold[i]
             if self._transition(i):
                 break
             self.episode[i] += 1
@@ -155,7 +156,7 @@ class TaskBResidualEnv:
                 u = np.asarray(self.stabilizer.act(obs[None].astype(np.float32)))[0]
                 u = np.clip(np.nan_to_num(u), -1.0, 1.0)
                 self.base[i] = a.copy()
-                beta = np.full(len(pres), self.bounds.stabilizer)
+                beta = self.bounds.stabilizer_beta(p, p.preserved)
                 a[pres] = stabilizer_command(p.q_hold[i, pres], u, beta, p.lo[pres], p.hi[pres])
                 self.prev_ua[i] = u
             p.apply([i], a[None])
