@@ -28,10 +28,10 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from pipeline.errors import InputError
+from stages.compose.acting import ResidualBounds
 from stages.compose.config import NO_FINGER_MASK, PER_SKILL, EnvParams
 from stages.compose.protocol import ResidualEnv
 from stages.compose.residual_envs import StabilizerEnv
-from stages.compose.runtime import ResidualBounds
 from stages.compose.task_b_env import TaskBResidualEnv
 from stages.compose.vec_env import PairWorld, load_pair
 from stages.decompose.reader import object_dirs
