@@ -1,10 +1,12 @@
 """The compose stage: DexCompose's residual policies, trained with rsl-rl's PPO, one work item
 per residual.
 
-Items (:meth:`Compose.plan`, global order): the Task-A stabilizers (one per ``task_a`` skill),
-then one masked Task-B residual per pair, then one FullRes. residual per pair (every action
-dimension, no masks: the paper's FullRes. baseline). With ``num_shards`` = the item count every
-shard trains one. Each item is a pure function of (params, seed, item index, upstream
+Items (:meth:`Compose.plan`, global order): per kind of ``compose.kinds`` in
+:data:`~stages.compose.config.KINDS` order, the Task-A stabilizers (one per ``task_a`` skill),
+the masked Task-B residuals and the FullRes. residuals (every action dimension, no masks: the
+paper's FullRes. baseline; one per pair each), and for the −Finger row (mask 11111) its
+stabilizers and wrist-only Task-B residuals. With ``num_shards`` = the item count every shard
+trains one. Each item is a pure function of (params, seed, item index, upstream
 artifacts): its seed is ``item_seed(seed, index)``. Shard layout::
 
     residuals/<name>/residual.pt, residual.json   the policy (stages.compose.residual)
@@ -12,17 +14,19 @@ artifacts): its seed is ``item_seed(seed, index)``. Shard layout::
     residuals/<name>/tb/events.out.tfevents.dexforge   the same curves as TensorBoard events
     residuals/<name>/summary.json                  final return and success, steps trained
 
-with ``<name>`` ``stabilizer__<TaskA>``, ``task_b__<TaskA>__<TaskB>`` or
-``fullres__<TaskA>__<TaskB>``. A Task-B residual trains with the pair's Task-A side holding
-``q_hold`` (no stabilizer): the pipeline runs a stage's items independently (every shard a
-function of its own index), so a Task-B item cannot read a stabilizer another item of the
-same stage trains; docs/experiments.md ("compose") says what this costs.
+with ``<name>`` ``<kind>__<TaskA>`` (stabilizers) or ``<kind>__<TaskA>__<TaskB>``
+(:func:`stages.compose.reader.residual_name`). A Task-B residual trains with the pair's
+Task-A side holding ``q_hold`` (no stabilizer): the pipeline runs a stage's items
+independently (every shard a function of its own index), so a Task-B item cannot read a
+stabilizer another item of the same stage trains (stages.compose.envs; docs/experiments.md,
+"compose").
 
 Resume: a run's checkpoints live in the stage's cache (``data/.cache/compose/runs/<key>``,
 ``key`` over the item, its settings, the code and the upstream artifact ids), so a killed
 ``dvc repro`` continues every unfinished residual from its last checkpoint and ends with the
 same bytes (tests/stages/compose/test_ppo.py); a finished residual is kept in the content
-cache and restored, not retrained, when only its shard must be rebuilt.
+cache and restored, not retrained, when only its shard must be rebuilt (keyed alike: a change
+of the settings, the code or an upstream artifact trains anew).
 """
 
 from __future__ import annotations
@@ -114,6 +118,8 @@ class Compose(Stage):
         blob = {
             "item": [item.kind, item.task_a, item.task_b],
             "ppo": config_to_dict(ctx.cfg.ppo(item.kind)),
+            "env": config_to_dict(ctx.cfg.env),
+            "pairs": list(getattr(item.source, "stabilizer_pairs", ())),
             "seed": ctx.seed,
             "code": ctx.stage_code,
             "upstream": ids,
