@@ -162,3 +162,18 @@ def test_plan_nofinger_kinds_follow_in_kinds_order(tiny_envs):
         "task_b_nofinger__PickCan__PushButton",
     ]
     assert cfg.ppo("task_b_nofinger") is cfg.task_b_ppo
+
+
+def test_changed_env_settings_train_anew_not_from_the_cache(tiny_envs, tmp_path):
+    stage, cache = Compose(), tmp_path / "cache"
+    cfg = _cfg()
+    item = stage.plan(cfg, {}, Path("."))[0]
+    stage.process(item, _ctx(cfg, 0, tmp_path / "a", cache))
+    n = len(tiny_envs)
+    stage.process(item, _ctx(cfg, 0, tmp_path / "b", cache))
+    assert len(tiny_envs) == n  # the same settings: restored
+    other = _cfg(env={"beta": 0.1})
+    rec = stage.process(item, _ctx(other, 0, tmp_path / "c", cache))
+    assert len(tiny_envs) == n + 1 and rec.payload["timings"]
+    meta = json.loads((tmp_path / "c/residuals/stabilizer__GraspBall/residual.json").read_text())
+    assert meta["meta"]["env"]["beta"] == 0.1
