@@ -17,6 +17,7 @@ from stages.compose.envs import union_mask
 from stages.compose.ppo_log import CURVES_FILE, TB_FILE, read_curves
 from stages.compose.reader import load_task_b_residual, residual_dirs, residual_summary
 from stages.compose.stage import Compose
+from tests.stages.compose.cenv_fixtures import compose_inputs  # noqa: F401
 from tests.stages.compose.tiny_env import Interrupted, KilledEnv, TargetEnv
 
 TINY_PPO = {"num_envs": 8, "num_steps_per_env": 8, "iterations": 4, "checkpoint_every": 2}
@@ -177,3 +178,50 @@ def test_changed_env_settings_train_anew_not_from_the_cache(tiny_envs, tmp_path)
     assert len(tiny_envs) == n + 1 and rec.payload["timings"]
     meta = json.loads((tmp_path / "c/residuals/stabilizer__GraspBall/residual.json").read_text())
     assert meta["meta"]["env"]["beta"] == 0.1
+
+
+@pytest.mark.slow
+def test_real_stabilizer_env_trains_saves_and_resumes_exactly(compose_inputs, tmp_path):  # noqa: F811
+    """The stage's env bridge on a real held-state library and mask (cenv's fixtures): the
+    stabilizer of GraspBall trains on the pair's preserved fingers, its residual stays in the
+    unit box, and a paused run resumes to the same weights (the environment pickled)."""
+    import numpy as np
+    import torch
+
+    from stages.compose.config import EnvParams
+    from stages.compose.envs import EnvSource, env_meta, make_residual_env
+    from stages.compose.ppo import PPOParams, train
+    from stages.compose.residual import TrainedResidual
+
+    scene_cfg, objects, shard, gathered = compose_inputs
+    env = EnvParams(stabilizer_episode_steps=12, transition_steps=4)
+    src = EnvSource(
+        "GraspBall",
+        "PushButton",
+        ("PushButton",),
+        scene_cfg,
+        objects,
+        (shard,),
+        "ik",
+        gathered,
+        (),
+        env,
+    )
+    ppo = PPOParams(num_envs=2, num_steps_per_env=8, iterations=2, checkpoint_every=1)
+
+    def make():
+        return make_residual_env("stabilizer", src, 2)
+
+    assert env_meta(make()) == {"finger_mask": "00101"}
+    ref = train(make, ppo, 1, tmp_path / "a")
+    train(make, ppo, 1, tmp_path / "b", until=1)
+    resumed = train(make, ppo, 1, tmp_path / "b")
+    assert resumed.resumed_from == 1 and resumed.rows == ref.rows
+    assert all(torch.equal(ref.actor_state[k], resumed.actor_state[k]) for k in ref.actor_state)
+    net = {"hidden_dims": [64, 64], "activation": "elu", "obs_normalization": True, "init_std": 0.5}
+    pol = TrainedResidual(ref.actor_state, net, ref.obs_dim, ref.act_dim)
+    fresh = make()
+    assert ref.act_dim == len(fresh.pool.preserved) > 0  # the preserved joints of 00101 only
+    obs = fresh.reset(3)
+    u = pol.act(np.repeat(obs, 50, axis=0) * np.linspace(-20, 20, 100)[:, None])
+    assert u.shape == (100, ref.act_dim) and np.abs(u).max() <= 1.0
