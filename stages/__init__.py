@@ -32,6 +32,7 @@ STAGE_MODULES = (
     "primitives.stage",
     "held_policy.stage",
     "evaluate.stage",
+    "compose.stage",
 )
 """The module of every stage (its package is the stage's name); each is imported when its
 stage is first looked up (:func:`pipeline.registry.get_stage`), so a stage's run imports only
