@@ -72,12 +72,14 @@ class CompositeConfig(Validated, section="composite", error=CompositeConfigError
         2, "Rollouts per evaluation seed and pair (the seed: 32).", range=(1, 100_000)
     )
     chunk_size: int = param(
-        4, "Rollouts per work item (one batched runtime call; does not change results).",
+        4,
+        "Rollouts per work item (one batched runtime call; does not change results).",
         range=(1, 4096),
     )
     selectors: SelectorStudy = param(SelectorStudy(), "The mask-selector comparison.")
     mcap_methods: tuple[str, ...] = param(
-        ("frozen", "ours"), "Rows whose first rollout per pair is also written as MCAP.",
+        ("frozen", "ours"),
+        "Rows whose first rollout per pair is also written as MCAP.",
         choices=METHODS,
     )
     mcap_pairs: int = param(

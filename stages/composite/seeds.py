@@ -39,12 +39,12 @@ def rollout_seed(base_seed: int, pair: str, seed_index: int, rollout: int) -> in
 
 def rollout_seeds(base_seed: int, pair: str, seeds: int, per_seed: int) -> list[tuple[int, int]]:
     """Every (seed index, rollout seed) of a pair, seed-major."""
-    return [
-        (s, rollout_seed(base_seed, pair, s, k)) for s in range(seeds) for k in range(per_seed)
-    ]
+    return [(s, rollout_seed(base_seed, pair, s, k)) for s in range(seeds) for k in range(per_seed)]
 
 
-def check_disjoint(evaluation: Iterable[int], training: Sequence[tuple[str, Iterable[int]]]) -> None:
+def check_disjoint(
+    evaluation: Iterable[int], training: Sequence[tuple[str, Iterable[int]]]
+) -> None:
     """Refuse evaluation seeds that are also training or demonstration seeds.
 
     Args:

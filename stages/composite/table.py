@@ -106,9 +106,7 @@ def markdown(
         "|---|" + "---|" * len(rows),
     ]
     for p in pairs:
-        lines.append(
-            f"| {p} | " + " | ".join(_rate(rows[m]["pairs"][p]) for m in rows) + " |"
-        )
+        lines.append(f"| {p} | " + " | ".join(_rate(rows[m]["pairs"][p]) for m in rows) + " |")
     sel = metrics.get("selectors")
     if sel:
         lines += ["", "## Mask selectors (the seed's four pairs)", ""]

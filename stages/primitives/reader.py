@@ -6,13 +6,16 @@ LeRobot v3.0 dataset and ``evaluation.parquet``. :func:`policy_dirs` finds every
 over the shards; composition loads one with :func:`load_base_policy`. A stage that rolls a
 policy out (held_policy) builds the skill's environment as this stage does with
 :func:`make_env` (a :class:`SkillItem` and the artifact's config) and runs an episode with
-:func:`policy_episode`.
+:func:`policy_episode`. :func:`standalone_success` gives each skill's standalone evaluation
+(successes and episodes per controller) from ``evaluation.parquet``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+
+import pyarrow.parquet as pq
 
 from stages.primitives.build import POLICIES_DIR, SkillItem, make_env, object_dir_of
 from stages.primitives.demos import policy_episode
@@ -26,6 +29,7 @@ __all__ = [
     "object_dir_of",
     "policy_dirs",
     "policy_episode",
+    "standalone_success",
 ]
 
 
@@ -52,3 +56,25 @@ def load_base_policy(shard_dirs: Sequence[Path], skill: str) -> FlowSkillPolicy:
     if skill not in dirs:
         raise SkillError(f"no base policy of skill {skill!r}; the artifact has: {sorted(dirs)}")
     return load_policy(dirs[skill])
+
+
+def standalone_success(
+    shard_dirs: Sequence[Path], controller: str = "policy"
+) -> dict[str, tuple[int, int]]:
+    """Skill -> (successes, episodes) of its standalone evaluation by ``controller`` (``policy``:
+    the frozen base policy; ``expert``), over the shards' ``evaluation.parquet``.
+
+    Raises:
+        SkillError: a shard without its evaluation table.
+    """
+    out: dict[str, tuple[int, int]] = {}
+    for d in shard_dirs:
+        path = Path(d) / "evaluation.parquet"
+        if not path.is_file():
+            raise SkillError(f"primitives shard {str(d)!r} has no evaluation.parquet")
+        for r in pq.read_table(path).to_pylist():
+            if r["controller"] != controller:
+                continue
+            k, n = out.get(r["skill"], (0, 0))
+            out[r["skill"]] = (k + int(bool(r["success"])), n + 1)
+    return out

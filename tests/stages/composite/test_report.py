@@ -16,7 +16,6 @@ from stages.composite.report import (
 from tests.stages.composite.records import rec
 
 
-
 def test_success_is_retention_and_task_b_not_either_alone():
     assert composite_success(rec())
     # Task B done after the object was dropped: a failure (S_B alone would count it)

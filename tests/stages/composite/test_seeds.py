@@ -15,7 +15,9 @@ def test_seeds_are_pure_and_distinct():
     assert len(set(values)) == len(values)
     other = [v for _, v in rollout_seeds(0, "GraspBall/PushButton", 3, 4)]
     assert not set(values) & set(other)
-    assert rollout_seed(1, "GraspBall/OpenDoor", 0, 0) != rollout_seed(0, "GraspBall/OpenDoor", 0, 0)
+    assert rollout_seed(1, "GraspBall/OpenDoor", 0, 0) != rollout_seed(
+        0, "GraspBall/OpenDoor", 0, 0
+    )
 
 
 def test_overlap_with_a_training_seed_is_refused():

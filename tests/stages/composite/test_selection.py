@@ -89,7 +89,12 @@ def test_missing_file_unknown_selector_and_unknown_task_a(tmp_path):
         select_masks(SelectorConfig(), ["oracle"], PAIRS, _table(), FINGERS, "", tmp_path)
     with pytest.raises(SelectorError, match="no masks of its Task A"):
         select_masks(
-            SelectorConfig(), ["heuristic"], ["PourMug/TurnOnSwitch"], _table(), FINGERS, "",
+            SelectorConfig(),
+            ["heuristic"],
+            ["PourMug/TurnOnSwitch"],
+            _table(),
+            FINGERS,
+            "",
             tmp_path,
         )
 
