@@ -3,25 +3,39 @@
 The gathered release artifact holds one ``masks/<TaskA>__<TaskB>/mask.json`` per task pair
 (:func:`stages.release.stage.finalize`): the chosen finger mask and its joint-level action
 masks over the hand's action layout. :func:`load_pair_mask` reads and checks one against the
-hand it will drive; other stages import nothing else of ``stages.release`` (except the mask
-helpers of :mod:`stages.release.masks`).
+hand it will drive; :func:`load_mask_table` reads ``mask_table.parquet``, the per-(skill, mask)
+statistics every selector chooses from (the composite stage's selector comparison); other
+stages import nothing else of ``stages.release`` (except the mask helpers of
+:mod:`stages.release.masks` and the selectors of :mod:`stages.release.selectors`).
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+import pyarrow.parquet as pq
 
 from pipeline.errors import InputError
 from stages.release.masks import MaskError, expand_mask, parse_mask
+from stages.release.trials import MaskStats
 from stages.sim.hand_spec import HandSpec
 
-__all__ = ["MASKS_DIR", "MaskFileError", "PairMask", "load_pair_mask", "mask_path"]
+__all__ = [
+    "MASKS_DIR",
+    "MASK_TABLE",
+    "MaskFileError",
+    "PairMask",
+    "load_mask_table",
+    "load_pair_mask",
+    "mask_path",
+]
 
 MASKS_DIR = "masks"
+MASK_TABLE = "mask_table.parquet"
 
 
 class MaskFileError(InputError):
@@ -86,3 +100,22 @@ def load_pair_mask(gathered: Path, task_a: str, task_b: str, hand: HandSpec) -> 
             f"over the {hand.name} hand (Task B must own the wrist and every released joint)"
         )
     return PairMask(task_a, task_b, doc["mask"], a, b, str(doc.get("selector", "")))
+
+
+def load_mask_table(gathered: Path) -> list[MaskStats]:
+    """Every (skill, mask) row of the gathered release table, in the stored order.
+
+    Raises:
+        MaskFileError: the table is missing.
+    """
+    path = Path(gathered) / MASK_TABLE
+    if not path.is_file():
+        raise MaskFileError(f"{path} does not exist (the release stage's gather writes it)")
+    rows = []
+    for r in pq.read_table(path).to_pylist():
+        vals = {k: r[k] for k in MaskStats._fields if k in r}
+        for k in ("open_fraction", "residual_dexterity"):
+            if vals.get(k) is None:
+                vals[k] = math.nan
+        rows.append(MaskStats(**vals))
+    return rows
