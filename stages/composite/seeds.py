@@ -1,9 +1,10 @@
 """Evaluation seeds of the composite rollouts, disjoint from every training and demonstration seed.
 
-Rollout ``k`` of evaluation seed ``s`` of a pair runs with the seed :func:`rollout_seed` draws
-from ``(composite.seed, pair, s, k)`` on its own stream (the SeedSequence spawn key
-:data:`STREAM_KEY`, the CRC-32 of ``"composite.eval"``): the same for every row, so rows are
-compared on identical episodes, and independent of shards, chunks and workers. The seeds are
+Rollout ``k`` of evaluation seed ``s`` runs with the seed :func:`rollout_seed` draws from
+``(composite.seed, Task A, s, k)`` on its own stream (the SeedSequence spawn key
+:data:`STREAM_KEY`, the CRC-32 of ``"composite.eval"``): the same for every row and for every
+pair of that Task A (the Task-A phase is Task A's alone), so rows and pairs are compared on
+identical episodes, and independent of shards, chunks and workers. The seeds are
 63-bit; :func:`check_disjoint` refuses a plan in which one of them is also a seed the
 upstream stages trained or demonstrated with.
 """
@@ -17,7 +18,14 @@ import numpy as np
 
 from pipeline.errors import InputError
 
-__all__ = ["STREAM_KEY", "SeedOverlapError", "check_disjoint", "rollout_seed", "rollout_seeds"]
+__all__ = [
+    "STREAM_KEY",
+    "SeedOverlapError",
+    "check_disjoint",
+    "rollout_seed",
+    "rollout_seeds",
+    "training_seeds",
+]
 
 STREAM_KEY = zlib.crc32(b"composite.eval")
 """The spawn key of the composite evaluation's seed stream."""
@@ -27,19 +35,20 @@ class SeedOverlapError(InputError):
     """An evaluation seed is also a training or demonstration seed."""
 
 
-def rollout_seed(base_seed: int, pair: str, seed_index: int, rollout: int) -> int:
-    """The 63-bit seed of rollout ``rollout`` of evaluation seed ``seed_index`` on ``pair``."""
+def rollout_seed(base_seed: int, key: str, seed_index: int, rollout: int) -> int:
+    """The 63-bit seed of rollout ``rollout`` of evaluation seed ``seed_index`` of ``key``
+    (the pair's Task A)."""
     seq = np.random.SeedSequence(
-        [int(base_seed) & 0xFFFFFFFF, zlib.crc32(pair.encode()), int(seed_index), int(rollout)],
+        [int(base_seed) & 0xFFFFFFFF, zlib.crc32(key.encode()), int(seed_index), int(rollout)],
         spawn_key=(STREAM_KEY,),
     )
     state = seq.generate_state(2)
     return int((int(state[0]) << 31) ^ int(state[1])) & ((1 << 63) - 1)
 
 
-def rollout_seeds(base_seed: int, pair: str, seeds: int, per_seed: int) -> list[tuple[int, int]]:
-    """Every (seed index, rollout seed) of a pair, seed-major."""
-    return [(s, rollout_seed(base_seed, pair, s, k)) for s in range(seeds) for k in range(per_seed)]
+def rollout_seeds(base_seed: int, key: str, seeds: int, per_seed: int) -> list[tuple[int, int]]:
+    """Every (seed index, rollout seed) of ``key`` (a Task A), seed-major."""
+    return [(s, rollout_seed(base_seed, key, s, k)) for s in range(seeds) for k in range(per_seed)]
 
 
 def check_disjoint(
@@ -63,3 +72,19 @@ def check_disjoint(
                 f"composite evaluation seed {shared[0]} is also {what}; change composite.seed "
                 "(evaluation seeds must never be training or demonstration seeds)"
             )
+
+
+def training_seeds(upstream) -> list[tuple[str, list[int]]]:
+    """The seeds the upstream stages trained and demonstrated with: the compose stage's seed
+    and its items' seeds (``item_seed(compose.seed, k)``, k < 4096: more than any profile's
+    residual count), the primitives stage's evaluation and training seeds."""
+    from pipeline.registry import item_seed
+
+    compose = upstream["compose"].config
+    prim = upstream["primitives"].config
+    return [
+        ("compose.seed", [compose.seed]),
+        ("a compose residual's training seed", [item_seed(compose.seed, k) for k in range(4096)]),
+        ("primitives.seed", [prim.seed]),
+        ("primitives.train_seed", [prim.training_seed()]),
+    ]

@@ -1,0 +1,172 @@
+"""The composite stage: DexCompose's 16-pair composite evaluation, every row in one harness.
+
+Work items (:mod:`.items`): chunks of ``chunk_size`` evaluation rollouts of one pair, each run
+for every row (Frozen, Decomp., FullRes., Ours-ZS, Ours, -Finger, -Task-A, -Mask, -Trans.)
+with the Task-A phase run once and restored for each row (:mod:`.rollouts`); then the
+mask-selector items (heuristic, task-aware, external chooser on the seed's four pairs).
+Rollout seeds (:mod:`.seeds`) come from ``composite.seed`` on their own stream and are checked
+against the training seeds. Shard layout::
+
+    rollouts.csv                  one row per rollout (this shard's)
+    mcap/<pair>_<row>_<k>.mcap    sample rollouts, finger links coloured by owner (Foxglove)
+
+Stage-level outputs (every rollout; one shard or many give the same files), under
+``data/composite/gathered/``::
+
+    table.md                      the paper's tables: rows, per pair, selectors
+    metrics.json                  the same numbers (``metrics/composite.json`` holds them too)
+    rollouts.csv                  every rollout
+    plots/success.csv             method, pair, success_rate (``dvc plots``)
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
+from stages.composite import items as planning
+from stages.composite.config import CompositeConfig
+from stages.composite.outputs import compute, csv_text, headline, write_outputs
+from stages.composite.rollouts import RolloutInputs, run_item, standalone_rates, upstream_inputs
+from stages.composite.selection import select_masks
+from stages.composite.seeds import check_disjoint, rollout_seeds, training_seeds
+
+__all__ = ["Composite"]
+
+
+@register
+class Composite(Stage):
+    name = "composite"
+    summary = "DexCompose's composite evaluation: 16 pairs x every baseline and ablation"
+    config = CompositeConfig
+    inputs = (
+        "decompose",
+        "contacts",
+        "held_states",
+        "held_policy",
+        "primitives",
+        "release",
+        "compose",
+    )
+    outputs = "rollouts.csv, mcap/; gathered/: table.md, metrics.json, rollouts.csv, plots/"
+
+    def plan(self, cfg: CompositeConfig, upstream: Mapping, repo_root: Path) -> list:
+        compose_cfg = upstream["compose"].config
+        pairs = planning.pairs_of(cfg, compose_cfg)
+        planning.check_residuals(cfg.methods, compose_cfg)
+        planning.check_residuals(cfg.selectors.methods, compose_cfg)
+        inputs: RolloutInputs = upstream_inputs(upstream)
+        picks = (
+            select_masks(
+                upstream["release"].config.selector,
+                cfg.selectors.kinds,
+                cfg.selectors.pairs,
+                inputs.mask_table(),
+                inputs.finger_names(),
+                cfg.selectors.choices_file,
+                repo_root,
+            )
+            if cfg.selectors.kinds and cfg.selectors.pairs
+            else []
+        )
+        per_pair = cfg.seeds * cfg.rollouts_per_seed
+        evaluated = [
+            v
+            for p in dict.fromkeys([*pairs, *(k.pair for k in picks)])
+            for _, v in rollout_seeds(cfg.seed, p.split("/")[0], cfg.seeds, cfg.rollouts_per_seed)
+        ]
+        check_disjoint(evaluated, training_seeds(upstream))
+        return planning.plan_items(cfg, pairs, picks, per_pair)
+
+    def item_key(self, item, index: int) -> str:
+        item = planning.Item(*item)
+        return f"{item.pair}/{item.selector}/{item.start}-{item.stop}"
+
+    def item_cost(self, item, cfg: CompositeConfig) -> float:
+        item = planning.Item(*item)
+        return float((item.stop - item.start) * (1 + len(item.methods)))
+
+    def process(self, item, ctx: ItemContext) -> ItemResult:
+        item = planning.Item(*item)
+        t0 = time.process_time()
+        records, mcap = run_item(item, ctx.cfg, ctx.upstream, ctx.out_dir)
+        cpu = time.process_time() - t0
+        key = self.item_key(item, ctx.index)
+        rollouts = (item.stop - item.start) * len(item.methods)
+        return ItemResult(
+            key,
+            True,
+            None,
+            {"rollouts": rollouts, "cpu_s": round(cpu, 3)},
+            payload={"records": records, "mcap": mcap},
+        )
+
+    def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
+        cfg: CompositeConfig = ctx.cfg
+        records = [r for res in results for r in res.payload["records"]]
+        (ctx.out_dir / "rollouts.csv").write_text(csv_text(records))
+        mcap = [m for res in results for m in res.payload["mcap"]]
+        cpu = sum(float((r.record or {}).get("cpu_s", 0.0)) for r in results)
+        rollouts = sum(int((r.record or {}).get("rollouts", 0)) for r in results)
+        counts = {"rollouts": len(records), "mcap": len(mcap)}
+        summary = {
+            "records": records,
+            "mcap": mcap,
+            "standalone": standalone_rates(ctx.upstream),
+            "settings": _settings(cfg, ctx.upstream),
+        }
+        return ShardOutput(counts, summary, {"cpu_s": round(cpu, 3), "rollouts": rollouts})
+
+    def gather(
+        self,
+        shard_dirs: Sequence[Path],
+        cfg: CompositeConfig,
+        upstream: Mapping,
+        out_dir: Path,
+        repo_root: Path | None = None,
+    ) -> Mapping[str, Any]:
+        """table.md, metrics.json, rollouts.csv and plots over every shard's rollouts."""
+        records = []
+        for d in shard_dirs:
+            records.extend(
+                json.loads((Path(d) / "manifest.json").read_text())["summary"]["records"]
+            )
+        metrics = compute(records, standalone_rates(upstream), _settings(cfg, upstream))
+        write_outputs(metrics, records, Path(out_dir))
+        return {"rollouts": len(records), "targets": metrics["targets"]}
+
+    def metrics(self, summaries: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+        records = [r for s in summaries for r in s.get("records", [])]
+        if not records:
+            return {}
+        first = summaries[0]
+        return headline(compute(records, first["standalone"], first["settings"]))
+
+    def timing_metrics(self, timings: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+        """CPU seconds per rollout (one row of one pair), over the shards."""
+        cpu = sum(float(t.get("cpu_s", 0.0)) for t in timings)
+        n = sum(int(t.get("rollouts", 0)) for t in timings)
+        return {
+            "timing": {
+                "cpu_s": round(cpu, 2),
+                "cpu_s_per_rollout": round(cpu / n, 4) if n else None,
+            }
+        }
+
+
+def _settings(cfg: CompositeConfig, upstream: Mapping) -> dict[str, Any]:
+    compose_cfg = upstream["compose"].config
+    return {
+        "seeds": cfg.seeds,
+        "rollouts_per_seed": cfg.rollouts_per_seed,
+        "methods": list(cfg.methods),
+        "selector_methods": list(cfg.selectors.methods),
+        "training": (
+            f"Residuals of one training seed (compose.seed={compose_cfg.seed}): no spread over "
+            "training seeds."
+        ),
+    }
