@@ -27,6 +27,11 @@ step from a cold warm start and no longer reproduce the skill scene's steps bit 
 copies the full state out every physics step. The pool steps in place; a second worker is a
 second process (benchmarks/compose_env.py measures both).
 
+Threads: the base policies run on torch; a worker that steps these environments should call
+``torch.set_num_threads(1)`` (the primitives config's ``threads``; :func:`~stages.compose.
+runtime.run_composite` does): torch's default thread pool on a loaded 2-core machine made one
+batched step 10x slower in a measurement.
+
 Retention: the object is retained while its palm-frame position stays within
 ``retain_translation`` (0.05 m, the release trials' threshold) of its palm-frame position at
 the held state.
@@ -182,6 +187,7 @@ class CompositeVecEnv:
         self.held_pos = np.zeros((self.num_envs, 3))
         self.held_quat = np.tile([1.0, 0.0, 0.0, 0.0], (self.num_envs, 1))
         self.held_index = np.full(self.num_envs, -1)
+        self.held_time = np.zeros(self.num_envs)
         self.transition_from = np.zeros((self.num_envs, n_action))
         weight = float(self.cs.model.body_subtreemass[self.cs.scene.object_body_id])
         self.object_weight = weight * float(np.linalg.norm(self.cs.model.opt.gravity))
@@ -200,6 +206,7 @@ class CompositeVecEnv:
         """Environment ``i`` is held now: store ``q_hold`` and the object's palm-frame pose."""
         self.q_hold[i] = q_hold
         self.held_pos[i], self.held_quat[i] = palm_offset(self.cs, self.datas[i])
+        self.held_time[i] = self.datas[i].time
 
     def place_fixture(self, i: int, pose) -> None:
         self.cs.place_fixture(self.models[i], self.datas[i], pose)
