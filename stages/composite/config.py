@@ -82,8 +82,9 @@ class CompositeConfig(Validated, section="composite", error=CompositeConfigError
         "Rows whose first rollout per pair is also written as MCAP.",
         choices=METHODS,
     )
-    mcap_pairs: int = param(
-        2, "MCAP samples for the first this many pairs (0: none).", range=(0, 1000)
+    mcap_pairs: tuple[str, ...] = param(
+        ("GraspBall/OpenDoor", "PourMug/TurnOnSwitch"),
+        "Pairs whose first rollout of mcap_methods is also written as MCAP (empty: none).",
     )
     num_shards: int = param(1, "Shards over the work items.", range=(1, 100_000))
     seed: int = param(
@@ -96,5 +97,7 @@ class CompositeConfig(Validated, section="composite", error=CompositeConfigError
     def check(self) -> None:
         for p in self.pairs:
             _check_pair(p, "composite.pairs")
+        for p in self.mcap_pairs:
+            _check_pair(p, "composite.mcap_pairs")
         if len(set(self.methods)) != len(self.methods):
             raise CompositeConfigError(f"composite.methods repeats a row: {list(self.methods)}")

@@ -1,16 +1,18 @@
 """The composite stage's work items and their checks against the upstream artifacts.
 
-An item is a chunk of evaluation rollouts ``[start, stop)`` of one pair, run for several rows
-at once: the Task-A phase (init) of a rollout is the same for every row (same seed, frozen Task
-A, fixture parked), so it runs once per rollout and every row restores its end state
-(:mod:`stages.composite.rollouts`). Main items run every row of ``composite.methods`` with the
-release stage's mask; selector items (``composite.selectors``) run the selector rows with one
-selector's mask. Items are ordered pair-major, then chunk; selector items follow.
+An item is a chunk of evaluation rollouts ``[start, stop)`` of one Task A, run for each of its
+pairs (Task B's) and several rows at once: the Task-A phase (init) of a rollout is the same for
+every row and every Task B (same seed, frozen Task A, fixture parked), so it runs once per
+rollout and every (pair, row) restores its end state (:mod:`stages.composite.reuse`). Main
+items run every row of ``composite.methods`` with the release stage's masks; selector items
+(``composite.selectors``) run the selector rows of one pair with one selector's mask. Items are
+ordered Task-A-major, then chunk; the selector items follow. A rollout index ``r`` is
+evaluation seed ``r // rollouts_per_seed``, rollout ``r % rollouts_per_seed`` of it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import NamedTuple
 
 from pipeline.errors import InputError
@@ -37,14 +39,16 @@ class CompositeInputError(InputError):
 
 
 class Item(NamedTuple):
-    """A chunk of rollouts of one pair for several rows."""
+    """A chunk of rollouts of one Task A, for its pairs and several rows."""
 
-    pair: str
-    start: int  # rollout indices [start, stop) of the pair (seed-major: s * per_seed + k)
+    task_a: str
+    task_b: tuple[str, ...]  # the pairs (task_a, b) the chunk runs
+    start: int  # rollout indices [start, stop) (seed-major: s * rollouts_per_seed + k)
     stop: int
     methods: tuple[str, ...]
-    selector: str  # "release" (the release stage's mask) or a selector kind
-    mask: str  # finger mask digits; "" = the release stage's mask of the pair
+    selector: str  # "release" (the release stage's masks) or a selector kind
+    mask: str  # finger mask digits; "" = the release stage's mask of each pair
+    retention: float = -1.0  # a selector item's mask's release retention (-1: main item)
 
 
 def pairs_of(cfg: CompositeConfig, compose_cfg) -> list[str]:
@@ -92,25 +96,18 @@ def plan_items(
         per_pair: rollouts per pair and row.
     """
     items = []
-    for p in pairs:
-        for start in range(0, per_pair, cfg.chunk_size):
-            stop = min(per_pair, start + cfg.chunk_size)
-            items.append(Item(p, start, stop, tuple(cfg.methods), "release", ""))
-    for pick in picks:
-        for start in range(0, per_pair, cfg.chunk_size):
-            stop = min(per_pair, start + cfg.chunk_size)
-            items.append(
-                Item(pick.pair, start, stop, tuple(cfg.selectors.methods), pick.selector, pick.mask)
-            )
-    return items
-
-
-def selector_pairs_known(pairs: Sequence[str], known: Mapping[str, object]) -> None:
-    """Every selector pair names skills the upstream artifacts hold."""
+    by_a: dict[str, list[str]] = {}
     for p in pairs:
         a, b = p.split("/")
-        if a not in known or b not in known:
-            raise CompositeInputError(
-                f"composite.selectors.pairs: {p!r} needs skills the primitives artifact lacks; "
-                f"it has {sorted(known)}"
-            )
+        by_a.setdefault(a, []).append(b)
+    for a, bs in by_a.items():
+        for start in range(0, per_pair, cfg.chunk_size):
+            stop = min(per_pair, start + cfg.chunk_size)
+            items.append(Item(a, tuple(bs), start, stop, tuple(cfg.methods), "release", ""))
+    for pick in picks:
+        a, b = pick.pair.split("/")
+        for start in range(0, per_pair, cfg.chunk_size):
+            stop = min(per_pair, start + cfg.chunk_size)
+            sel = tuple(cfg.selectors.methods)
+            items.append(Item(a, (b,), start, stop, sel, pick.selector, pick.mask, pick.retention))
+    return items

@@ -1,12 +1,18 @@
 """Evaluation seeds of the composite rollouts, disjoint from every training and demonstration seed.
 
-Rollout ``k`` of evaluation seed ``s`` runs with the seed :func:`rollout_seed` draws from
-``(composite.seed, Task A, s, k)`` on its own stream (the SeedSequence spawn key
-:data:`STREAM_KEY`, the CRC-32 of ``"composite.eval"``): the same for every row and for every
+The compose runtime draws rollout ``k`` of base seed ``b`` from ``item_rng(b, k)`` (PCG64 over
+``(b & 0xFFFFFFFF, k)``). Evaluation seed ``s`` of a Task A has the 32-bit base
+:func:`evaluation_seed` draws from ``(composite.seed, Task A, s)`` on its own stream (the
+SeedSequence spawn key :data:`STREAM_KEY`, the CRC-32 of ``"composite.eval"``), and its
+``rollouts_per_seed`` rollouts are ``k = 0, 1, ...``. The same seeds serve every row and every
 pair of that Task A (the Task-A phase is Task A's alone), so rows and pairs are compared on
-identical episodes, and independent of shards, chunks and workers. The seeds are
-63-bit; :func:`check_disjoint` refuses a plan in which one of them is also a seed the
-upstream stages trained or demonstrated with.
+identical episodes, independently of shards, chunks and workers.
+
+:func:`check_disjoint` refuses a plan whose base seeds (low 32 bits, what ``item_rng`` uses)
+include one the upstream stages trained with (:func:`training_seeds`): ``compose.seed``, every
+compose residual's item seed and its environments' seeds (``item_rng(item_seed(item_seed(
+compose.seed, k), i), e)``, for k < 64 residuals and i < 256 environments), and the primitives
+stage's seeds (whose episodes come from 4-word seed sequences, never ``item_rng``'s 2 words).
 """
 
 from __future__ import annotations
@@ -17,56 +23,51 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.registry import item_seed
 
 __all__ = [
     "STREAM_KEY",
     "SeedOverlapError",
     "check_disjoint",
-    "rollout_seed",
-    "rollout_seeds",
+    "evaluation_seed",
     "training_seeds",
 ]
 
 STREAM_KEY = zlib.crc32(b"composite.eval")
 """The spawn key of the composite evaluation's seed stream."""
 
+MASK = 0xFFFFFFFF
+
 
 class SeedOverlapError(InputError):
     """An evaluation seed is also a training or demonstration seed."""
 
 
-def rollout_seed(base_seed: int, key: str, seed_index: int, rollout: int) -> int:
-    """The 63-bit seed of rollout ``rollout`` of evaluation seed ``seed_index`` of ``key``
-    (the pair's Task A)."""
+def evaluation_seed(base_seed: int, task_a: str, seed_index: int) -> int:
+    """The 32-bit base seed of evaluation seed ``seed_index`` of ``task_a``'s pairs."""
     seq = np.random.SeedSequence(
-        [int(base_seed) & 0xFFFFFFFF, zlib.crc32(key.encode()), int(seed_index), int(rollout)],
+        [int(base_seed) & MASK, zlib.crc32(task_a.encode()), int(seed_index)],
         spawn_key=(STREAM_KEY,),
     )
-    state = seq.generate_state(2)
-    return int((int(state[0]) << 31) ^ int(state[1])) & ((1 << 63) - 1)
-
-
-def rollout_seeds(base_seed: int, key: str, seeds: int, per_seed: int) -> list[tuple[int, int]]:
-    """Every (seed index, rollout seed) of ``key`` (a Task A), seed-major."""
-    return [(s, rollout_seed(base_seed, key, s, k)) for s in range(seeds) for k in range(per_seed)]
+    return int(seq.generate_state(1)[0])
 
 
 def check_disjoint(
     evaluation: Iterable[int], training: Sequence[tuple[str, Iterable[int]]]
 ) -> None:
-    """Refuse evaluation seeds that are also training or demonstration seeds.
+    """Refuse evaluation base seeds that are also training or demonstration seeds (compared
+    on their low 32 bits).
 
     Args:
-        evaluation: the plan's rollout seeds.
-        training: (what, seeds) for every upstream use of seeds, e.g.
-            ``("compose.seed", [0])``.
+        evaluation: the plan's base seeds.
+        training: (what, seeds) for every upstream use of seeds, e.g. ``("compose.seed", [0])``.
 
     Raises:
         SeedOverlapError: names the first shared seed and what it is used for.
     """
-    evaluated = set(int(s) for s in evaluation)
+    evaluated = {int(s) & MASK for s in evaluation}
     for what, seeds in training:
-        shared = sorted(evaluated & {int(s) for s in seeds})
+        shared = sorted(evaluated & {int(s) & MASK for s in seeds})
         if shared:
             raise SeedOverlapError(
                 f"composite evaluation seed {shared[0]} is also {what}; change composite.seed "
@@ -74,17 +75,15 @@ def check_disjoint(
             )
 
 
-def training_seeds(upstream) -> list[tuple[str, list[int]]]:
-    """The seeds the upstream stages trained and demonstrated with: the compose stage's seed
-    and its items' seeds (``item_seed(compose.seed, k)``, k < 4096: more than any profile's
-    residual count), the primitives stage's evaluation and training seeds."""
-    from pipeline.registry import item_seed
-
-    compose = upstream["compose"].config
-    prim = upstream["primitives"].config
+def training_seeds(
+    compose_seed: int, primitives_seeds: Sequence[int], residuals: int = 64, envs: int = 256
+) -> list[tuple[str, list[int]]]:
+    """The upstream seeds (module docstring), labelled for the error message."""
+    items = [item_seed(compose_seed, k) for k in range(residuals)]
+    env_seeds = [item_seed(items[k], i) for k in range(residuals) for i in range(envs)]
     return [
-        ("compose.seed", [compose.seed]),
-        ("a compose residual's training seed", [item_seed(compose.seed, k) for k in range(4096)]),
-        ("primitives.seed", [prim.seed]),
-        ("primitives.train_seed", [prim.training_seed()]),
+        ("compose.seed", [compose_seed]),
+        ("a compose residual's item seed", items),
+        ("a compose training environment's seed", env_seeds),
+        ("a primitives seed", list(primitives_seeds)),
     ]

@@ -31,9 +31,9 @@ from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput
 from stages.composite import items as planning
 from stages.composite.config import CompositeConfig
 from stages.composite.outputs import compute, csv_text, headline, write_outputs
-from stages.composite.rollouts import RolloutInputs, run_item, standalone_rates, upstream_inputs
+from stages.composite.rollouts import run_item, standalone_rates, upstream_inputs
+from stages.composite.seeds import check_disjoint, evaluation_seed, training_seeds
 from stages.composite.selection import select_masks
-from stages.composite.seeds import check_disjoint, rollout_seeds, training_seeds
 
 __all__ = ["Composite"]
 
@@ -59,7 +59,7 @@ class Composite(Stage):
         pairs = planning.pairs_of(cfg, compose_cfg)
         planning.check_residuals(cfg.methods, compose_cfg)
         planning.check_residuals(cfg.selectors.methods, compose_cfg)
-        inputs: RolloutInputs = upstream_inputs(upstream)
+        inputs = upstream_inputs(upstream)
         picks = (
             select_masks(
                 upstream["release"].config.selector,
@@ -74,21 +74,22 @@ class Composite(Stage):
             else []
         )
         per_pair = cfg.seeds * cfg.rollouts_per_seed
-        evaluated = [
-            v
-            for p in dict.fromkeys([*pairs, *(k.pair for k in picks)])
-            for _, v in rollout_seeds(cfg.seed, p.split("/")[0], cfg.seeds, cfg.rollouts_per_seed)
-        ]
-        check_disjoint(evaluated, training_seeds(upstream))
+        task_as = dict.fromkeys(p.split("/")[0] for p in [*pairs, *(k.pair for k in picks)])
+        evaluated = [evaluation_seed(cfg.seed, a, s) for a in task_as for s in range(cfg.seeds)]
+        prim = upstream["primitives"].config
+        check_disjoint(
+            evaluated, training_seeds(compose_cfg.seed, [prim.seed, prim.training_seed()])
+        )
         return planning.plan_items(cfg, pairs, picks, per_pair)
 
     def item_key(self, item, index: int) -> str:
         item = planning.Item(*item)
-        return f"{item.pair}/{item.selector}/{item.start}-{item.stop}"
+        pairs = "+".join(item.task_b)
+        return f"{item.task_a}/{pairs}/{item.selector}/{item.start}-{item.stop}"
 
     def item_cost(self, item, cfg: CompositeConfig) -> float:
         item = planning.Item(*item)
-        return float((item.stop - item.start) * (1 + len(item.methods)))
+        return float((item.stop - item.start) * (1 + len(item.task_b) * len(item.methods)))
 
     def process(self, item, ctx: ItemContext) -> ItemResult:
         item = planning.Item(*item)
@@ -96,7 +97,7 @@ class Composite(Stage):
         records, mcap = run_item(item, ctx.cfg, ctx.upstream, ctx.out_dir)
         cpu = time.process_time() - t0
         key = self.item_key(item, ctx.index)
-        rollouts = (item.stop - item.start) * len(item.methods)
+        rollouts = len(records)
         return ItemResult(
             key,
             True,

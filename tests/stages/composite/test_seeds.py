@@ -4,24 +4,34 @@ from __future__ import annotations
 
 import pytest
 
-from stages.composite.seeds import SeedOverlapError, check_disjoint, rollout_seed, rollout_seeds
+from pipeline.registry import item_seed
+from stages.composite.seeds import (
+    SeedOverlapError,
+    check_disjoint,
+    evaluation_seed,
+    training_seeds,
+)
 
 
-def test_seeds_are_pure_and_distinct():
-    seeds = rollout_seeds(0, "GraspBall/OpenDoor", 3, 4)
-    assert seeds == rollout_seeds(0, "GraspBall/OpenDoor", 3, 4)
-    assert [s for s, _ in seeds] == [0] * 4 + [1] * 4 + [2] * 4
-    values = [v for _, v in seeds]
-    assert len(set(values)) == len(values)
-    other = [v for _, v in rollout_seeds(0, "GraspBall/PushButton", 3, 4)]
-    assert not set(values) & set(other)
-    assert rollout_seed(1, "GraspBall/OpenDoor", 0, 0) != rollout_seed(
-        0, "GraspBall/OpenDoor", 0, 0
-    )
+def test_seeds_are_pure_32_bit_and_distinct():
+    seeds = [evaluation_seed(0, "GraspBall", s) for s in range(8)]
+    assert seeds == [evaluation_seed(0, "GraspBall", s) for s in range(8)]
+    assert len(set(seeds)) == 8 and all(0 <= s < 2**32 for s in seeds)
+    assert not set(seeds) & {evaluation_seed(0, "PickCan", s) for s in range(8)}
+    assert evaluation_seed(1, "GraspBall", 0) != evaluation_seed(0, "GraspBall", 0)
+
+
+def test_the_default_seeds_do_not_meet_the_training_seeds():
+    evaluated = [evaluation_seed(1000, a, s) for a in ("GraspBall", "PickCan") for s in range(8)]
+    check_disjoint(evaluated, training_seeds(0, [0]))
 
 
 def test_overlap_with_a_training_seed_is_refused():
-    values = [v for _, v in rollout_seeds(0, "GraspBall/OpenDoor", 2, 2)]
-    check_disjoint(values, [("compose.seed", [0, 1, 2])])
-    with pytest.raises(SeedOverlapError, match=f"seed {values[1]} is also compose.train"):
-        check_disjoint(values, [("compose.seed", [0]), ("compose.train", [values[1]])])
+    env_seed = item_seed(item_seed(0, 3), 5)
+    with pytest.raises(SeedOverlapError, match="training environment's seed"):
+        check_disjoint([env_seed & 0xFFFFFFFF], training_seeds(0, [0]))
+    with pytest.raises(SeedOverlapError, match=r"seed 7 is also compose.seed"):
+        check_disjoint([7], training_seeds(7, [0]))
+    # compared on the low 32 bits, as item_rng reads a seed
+    with pytest.raises(SeedOverlapError, match="primitives seed"):
+        check_disjoint([(1 << 40) + 3], training_seeds(0, [3]))
