@@ -281,6 +281,47 @@ stages:
     metrics:
       - metrics/compose.json:
           cache: false
+  composite:
+    # DexCompose's composite evaluation: every row (Frozen ... -Trans.) in one harness, the
+    # Task-A phase of a rollout run once and restored for every (pair, row); the items (chunks
+    # of one Task A's rollouts) side by side on every core; gathered/ holds the tables
+    cmd: python -m pipeline.stage composite --strict
+    deps:
+      - pipeline
+      - stages/composite
+      - stages/compose
+      - stages/release
+      - stages/primitives
+      - stages/held_policy
+      - stages/held_states
+      - stages/held
+      - stages/decompose
+      - stages/contacts
+      - stages/policies
+      - stages/sim
+      - assets/hands
+      - data/decompose
+      - data/contacts
+      - data/held_states
+      - data/held_policy
+      - data/primitives
+      - data/release
+      - data/compose
+    params:
+      - composite
+      - decompose
+      - contacts
+      - held_states
+      - primitives
+      - held_policy
+      - release
+      - compose
+    outs:
+      - data/composite:
+          persist: true
+    metrics:
+      - metrics/composite.json:
+          cache: false
 plots:
   - data/train/shard-00000/plots/tafonet_loss.csv:
       x: step
@@ -304,3 +345,7 @@ plots:
   - data/compose/shard-00020/residuals/fullres__GraspBall__OpenDoor/curves.csv:
       x: env_steps
       y: mean_return
+  - data/composite/gathered/plots/success.csv:
+      x: pair
+      y: success_rate
+      template: bar_horizontal

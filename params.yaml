@@ -148,6 +148,25 @@ compose:
   fullres: {num_envs: 8, num_steps_per_env: 24, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
   seed: 0
 
+composite:
+  # DexCompose's composite evaluation (docs/experiments.md, "composite"): every row in one
+  # harness; rollouts per (pair, row) = seeds x rollouts_per_seed (the seed: 8 x 32 = 256);
+  # the default's 2 per pair (32 per row over the 16 pairs) is its time budget (~60 s wall)
+  methods: [frozen, decomp, fullres, ours_zs, ours, no_finger, no_task_a, no_mask, no_trans]
+  pairs: []                   # empty: every pair compose trained (16)
+  seeds: 1
+  rollouts_per_seed: 2
+  chunk_size: 2               # rollouts per item (one Task A, its 4 pairs, every row)
+  selectors:                  # the seed's four pairs, each selector's mask, Decomp. rows
+    pairs: [GraspBall/OpenDoor, GraspBall/TurnOnSwitch, PickCan/OpenMicrowave, PourMug/TurnOnSwitch]
+    kinds: [heuristic, task_aware, external]
+    methods: [decomp]
+    choices_file: stages/composite/choices/llm.json   # the external chooser (an LLM's answer to the release prompts)
+  mcap_methods: [frozen, ours]
+  mcap_pairs: [GraspBall/OpenDoor, PourMug/TurnOnSwitch]
+  num_shards: 1
+  seed: 1000                  # evaluation seeds' base (their own stream; checked against every training seed)
+
 profiles:
   study:
     # the seed studies' scale (docs/experiments.md): 72 rollouts per cell, 432 per method;

@@ -34,6 +34,7 @@ STAGE_MODULES = (
     "held_policy.stage",
     "evaluate.stage",
     "compose.stage",
+    "composite.stage",
 )
 
 for _module in STAGE_MODULES:

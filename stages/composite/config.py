@@ -67,13 +67,14 @@ class CompositeConfig(Validated, section="composite", error=CompositeConfigError
     pairs: tuple[str, ...] = param(
         (), "Pairs to evaluate ('<TaskA>/<TaskB>'); empty: every pair the compose stage trained."
     )
-    seeds: int = param(2, "Evaluation seeds per pair (the seed: 8).", range=(1, 1000))
+    seeds: int = param(1, "Evaluation seeds per pair (the seed: 8).", range=(1, 1000))
     rollouts_per_seed: int = param(
         2, "Rollouts per evaluation seed and pair (the seed: 32).", range=(1, 100_000)
     )
     chunk_size: int = param(
-        4,
-        "Rollouts per work item (one batched runtime call; does not change results).",
+        2,
+        "Rollouts per work item: one Task A's rollouts for each of its pairs and rows, batched "
+        "(does not change results).",
         range=(1, 4096),
     )
     selectors: SelectorStudy = param(SelectorStudy(), "The mask-selector comparison.")
