@@ -63,7 +63,11 @@ class CompositeConfig(Validated, section="composite", error=CompositeConfigError
     Rollouts per (pair, row) = ``seeds`` x ``rollouts_per_seed`` (the seed: 8 x 32 = 256).
     """
 
-    methods: tuple[str, ...] = param(METHODS, "Rows (stages.composite.methods).", choices=METHODS)
+    methods: tuple[str, ...] = param(
+        tuple(m for m in METHODS if m != "no_finger"),
+        "Rows (stages.composite.methods); no_finger needs mask-11111 residuals (compose.kinds).",
+        choices=METHODS,
+    )
     pairs: tuple[str, ...] = param(
         (), "Pairs to evaluate ('<TaskA>/<TaskB>'); empty: every pair the compose stage trained."
     )

@@ -26,12 +26,14 @@ NEEDS = {
     "fullres": ("fullres",),
     "ours_zs": ("stabilizer",),
     "ours": ("stabilizer", "task_b"),
-    "no_finger": ("stabilizer", "task_b"),
+    "no_finger": ("stabilizer_11111", "task_b_11111"),
     "no_task_a": ("task_b",),
     "no_mask": ("stabilizer", "task_b"),
     "no_trans": ("stabilizer", "task_b"),
 }
-"""Row -> the compose residual kinds it runs."""
+"""Row -> the compose residual kinds it runs. -Finger (mask 11111: every finger Task A's) needs a
+stabilizer of all 22 finger joints and a wrist-only Task-B residual trained with that mask
+(the runtime refuses others); the compose stage does not train them."""
 
 
 class CompositeInputError(InputError):

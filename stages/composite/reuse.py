@@ -27,6 +27,7 @@ from pipeline.registry import item_rng
 from stages.compose.runtime import (
     CONTACT_FORCE,
     ResidualBounds,
+    _check_dims,
     _stabilize,
     _window,
     compose_actions,
@@ -156,6 +157,7 @@ def run_rows(
     torch.set_num_threads(int(getattr(primitives_cfg, "threads", 1)))
     n = max(1, min(int(num_envs), len(starts)))
     pool = CompositeVecEnv(world, n, primitives_cfg.env.control_dt, m.finger_mask or None)
+    _check_dims(m, pool, stabilizer, b_residual)
     b_max = int(task_b_max_steps or SKILL_FIXTURES[world.task_b][1])
     pol_b = BatchedFlowPolicy(world.policy_b, n)
     item = SkillItem(world.task_a, world.scene_cfg, world.object_dir, world.library.reference)

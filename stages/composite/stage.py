@@ -78,7 +78,7 @@ class Composite(Stage):
         evaluated = [evaluation_seed(cfg.seed, a, s) for a in task_as for s in range(cfg.seeds)]
         prim = upstream["primitives"].config
         check_disjoint(
-            evaluated, training_seeds(compose_cfg.seed, [prim.seed, prim.training_seed()])
+            evaluated, training_seeds(compose_cfg.seed, [prim.seed, prim.training_seed])
         )
         return planning.plan_items(cfg, pairs, picks, per_pair)
 

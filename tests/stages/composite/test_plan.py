@@ -1,0 +1,106 @@
+"""The composite stage's plan on constructed upstream views: items, selector picks, and its
+one-line refusals (untrained pair, missing residuals, a bad external choice file)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.registry import UpstreamView
+from stages.compose.config import ComposeConfig
+from stages.composite.config import CompositeConfig, SelectorStudy
+from stages.composite.items import CompositeInputError, Item
+from stages.composite.stage import Composite
+from stages.contacts.config import ContactsConfig
+from stages.primitives.config import PrimitivesConfig
+from stages.release.config import ReleaseConfig
+from stages.release.masks import all_masks, mask_name
+from stages.release.selectors import SelectorError
+from stages.release.trials import MaskStats
+from tests.dvc_rules import REPO
+
+SKILLS = ("GraspBall", "PickCan", "PourMug")
+
+
+def _upstream(tmp_path, compose: ComposeConfig):
+    gathered = tmp_path / "release" / "gathered"
+    gathered.mkdir(parents=True)
+    rows = []
+    for skill in SKILLS:
+        for m in all_masks(5):
+            name = mask_name(m)
+            ret = 1.0 if name.endswith("11") and name.count("1") >= 3 else 0.25
+            rows.append(MaskStats(skill, name, 4, ret, 1.0, name.count("0"), 0, 1.0, math.nan))
+    pq.write_table(pa.Table.from_pylist([r._asdict() for r in rows]), gathered / "mask_table.parquet")
+
+    def view(stage, cfg, gathered=None):
+        return UpstreamView(stage, (), (), cfg, gathered)
+
+    return {
+        "decompose": view("decompose", None),
+        "contacts": view("contacts", ContactsConfig()),
+        "held_states": view("held_states", None),
+        "held_policy": view("held_policy", None),
+        "primitives": view("primitives", PrimitivesConfig()),
+        "release": view("release", ReleaseConfig(), gathered),
+        "compose": view("compose", compose),
+    }
+
+
+def _choices(tmp_path, doc) -> str:
+    path = tmp_path / "choices.json"
+    path.write_text(json.dumps(doc))
+    return str(path)
+
+
+def test_items_are_task_a_major_chunks_then_selector_items(tmp_path):
+    compose = ComposeConfig(task_a=("GraspBall", "PickCan"), task_b=("OpenDoor", "TurnOnSwitch"))
+    up = _upstream(tmp_path, compose)
+    study = SelectorStudy(
+        pairs=("GraspBall/OpenDoor",),
+        kinds=("heuristic", "external"),
+        choices_file=_choices(tmp_path, {"GraspBall/OpenDoor": "01011"}),
+    )
+    cfg = CompositeConfig(seeds=2, rollouts_per_seed=3, chunk_size=4, selectors=study)
+    items = [Item(*i) for i in Composite().plan(cfg, up, REPO)]
+    main = [i for i in items if i.selector == "release"]
+    assert [(i.task_a, i.start, i.stop) for i in main] == [
+        ("GraspBall", 0, 4),
+        ("GraspBall", 4, 6),
+        ("PickCan", 0, 4),
+        ("PickCan", 4, 6),
+    ]
+    assert all(i.task_b == ("OpenDoor", "TurnOnSwitch") and i.mask == "" for i in main)
+    assert set(main[0].methods) == set(cfg.methods)
+    sel = [i for i in items if i.selector != "release"]
+    assert [(i.selector, i.mask, i.start) for i in sel] == [
+        ("heuristic", "00111", 0),
+        ("heuristic", "00111", 4),
+        ("external", "01011", 0),
+        ("external", "01011", 4),
+    ]
+    assert all(i.methods == ("decomp",) and i.task_b == ("OpenDoor",) for i in sel)
+
+
+def test_refusals_are_one_line(tmp_path):
+    compose = ComposeConfig(task_a=("GraspBall",), task_b=("OpenDoor",), kinds=("stabilizer",))
+    up = _upstream(tmp_path, compose)
+    no_sel = SelectorStudy(kinds=())
+    with pytest.raises(CompositeInputError, match="were not trained by the compose stage"):
+        Composite().plan(CompositeConfig(pairs=("PickCan/OpenDoor",), selectors=no_sel), up, REPO)
+    with pytest.raises(CompositeInputError, match=r"row ours needs compose residuals \['task_b'\]"):
+        Composite().plan(CompositeConfig(methods=("ours",), selectors=no_sel), up, REPO)
+    with pytest.raises(CompositeInputError, match="row no_finger needs"):
+        Composite().plan(CompositeConfig(methods=("no_finger",), selectors=no_sel), up, REPO)
+    bad = SelectorStudy(
+        pairs=("GraspBall/OpenDoor",),
+        kinds=("external",),
+        choices_file=_choices(tmp_path, {"GraspBall/OpenDoor": "11110"}),
+    )
+    with pytest.raises(SelectorError, match="releases 1 finger") as err:
+        Composite().plan(CompositeConfig(methods=("decomp",), selectors=bad), up, REPO)
+    assert "\n" not in str(err.value)
