@@ -9,9 +9,11 @@ the skill scene's state at the held step (``mj_getState`` of the full integratio
 restored with ``mj_setState``: exact) with the last commanded action (the runtime's ``q_hold``)
 and the seeds of the later stages, and :func:`run_rows` runs the transition and concurrent
 stages of one row from those starts, the same steps in the same order as ``run_composite``
-(they reuse its action synthesis, stabilizer and observation helpers). Every record equals the
-runtime's own (tests/stages/composite/test_reuse.py checks it row by row); the runtime has no
-entry point that starts from a held state, hence this module (listed in the report).
+(they reuse its action synthesis, stabilizer and observation helpers), with the residual
+policies applied row by row (:class:`RowWise`), so a record depends on no other rollout. Every
+record equals the runtime's own at ``num_envs=1`` (tests/stages/composite/test_reuse.py checks
+it row by row); the runtime has no entry point that starts from a held state, hence this
+module.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from stages.primitives.reader import SkillItem, make_env
 from stages.primitives.skill import SkillError
 from stages.primitives.task_b import SKILL_FIXTURES
 
-__all__ = ["STATE_SPEC", "TaskAStart", "run_rows", "task_a_phase"]
+__all__ = ["STATE_SPEC", "RowWise", "TaskAStart", "run_rows", "task_a_phase"]
 
 BOUNDS = ResidualBounds()
 """The runtime's default residual bounds."""
@@ -127,6 +129,22 @@ def task_a_phase(
     return [out[g] for g in indices]
 
 
+class RowWise:
+    """A residual policy acting on one observation at a time: a batched matrix product takes
+    other float32 kernels than a batch-1 one (last-bit differences that grow over a rollout),
+    so a rollout's record would depend on which other rollouts share its step. Row by row it
+    depends on nothing else (and equals the runtime's at ``num_envs=1``)."""
+
+    def __init__(self, policy):
+        self.policy = policy
+        self.obs_dim, self.act_dim = policy.obs_dim, policy.act_dim
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return np.concatenate(
+            [np.asarray(self.policy.act(obs[k : k + 1])) for k in range(len(obs))]
+        )
+
+
 def run_rows(
     world: PairWorld,
     method: str | Method,
@@ -155,6 +173,8 @@ def run_rows(
     if m.b_residual and b_residual is None:
         raise SkillError(f"method {m.name} needs a Task-B residual (none given)")
     torch.set_num_threads(int(getattr(primitives_cfg, "threads", 1)))
+    stabilizer = None if stabilizer is None else RowWise(stabilizer)
+    b_residual = None if b_residual is None else RowWise(b_residual)
     n = max(1, min(int(num_envs), len(starts)))
     pool = CompositeVecEnv(world, n, primitives_cfg.env.control_dt, m.finger_mask or None)
     _check_dims(m, pool, stabilizer, b_residual)
@@ -218,6 +238,7 @@ def run_rows(
             mujoco.mj_setState(skill.scene.model, skill.data, st.state, STATE_SPEC)
             pool.cs.copy_from_skill(skill.data, pool.models[i], pool.datas[i])
             pool.mark_held(i, np.clip(st.last_action, pool.lo, pool.hi))
+            base[i] = pool.q_hold[i]  # what the stabilizer sees before any base action
             prev_ua[i] = 0.0
             prev_ub[i] = 0.0
             slots[i] = s

@@ -6,7 +6,9 @@ phase of its rollouts once; every (pair, row) then runs from those held states
 the runtime's (:data:`stages.compose.synthesis.METHODS`, by the paper's row name); a selector
 item replaces the row's finger mask with the selector's. The residuals come from the compose
 artifact through its reader: the Task-A stabilizer of the pair's Task A, the masked Task-B
-residual or the FullRes. residual of the pair.
+residual or the FullRes. residual of the pair; every row runs with the compose stage's
+environment settings (``compose.env``: the residual bounds and the transition length the
+residuals were trained with), so all rows share one transition.
 
 A record is the runtime's (``stages.compose.runtime.RECORD_FIELDS``) with ``pair`` as
 ``"<TaskA>/<TaskB>"``, ``method`` the row id (:mod:`stages.composite.methods`, the paper's
@@ -24,6 +26,7 @@ from typing import Any, NamedTuple
 
 import torch
 from stages.compose.reader import load_fullres, load_stabilizer, load_task_b_residual
+from stages.compose.runtime import ResidualBounds
 
 from stages.compose.synthesis import get_method
 from stages.compose.vec_env import PairWorld, load_pair
@@ -152,6 +155,10 @@ def run_item(item: Item, cfg, upstream: Mapping, out_dir: Path) -> tuple[list[di
     torch.set_num_threads(1)
     inputs = upstream_inputs(upstream)
     pcfg = upstream["primitives"].config
+    env = upstream["compose"].config.env  # the residuals' bounds and transition, as trained
+    bounds = ResidualBounds(
+        env.beta, env.beta_wrist_translation, env.beta_wrist_rotation, env.beta_fingers
+    )
     records, written = [], []
     retention = None if item.selector == "release" else item.retention
     for s, ks in _groups(item, cfg.rollouts_per_seed).items():
@@ -189,7 +196,8 @@ def run_item(item: Item, cfg, upstream: Mapping, out_dir: Path) -> tuple[list[di
                 try:
                     raw = run_rows(
                         world, method, starts, base, pcfg, stabilizer=stab, b_residual=res,
-                        num_envs=len(starts), recorders=recorders,
+                        num_envs=len(starts), transition_steps=env.transition_steps,
+                        bounds=bounds, recorders=recorders,
                     )  # fmt: skip
                 except BaseException:
                     for rec in recorders.values():

@@ -77,9 +77,7 @@ class Composite(Stage):
         task_as = dict.fromkeys(p.split("/")[0] for p in [*pairs, *(k.pair for k in picks)])
         evaluated = [evaluation_seed(cfg.seed, a, s) for a in task_as for s in range(cfg.seeds)]
         prim = upstream["primitives"].config
-        check_disjoint(
-            evaluated, training_seeds(compose_cfg.seed, [prim.seed, prim.training_seed])
-        )
+        check_disjoint(evaluated, training_seeds(compose_cfg.seed, [prim.seed, prim.training_seed]))
         return planning.plan_items(cfg, pairs, picks, per_pair)
 
     def item_key(self, item, index: int) -> str:

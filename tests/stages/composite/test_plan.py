@@ -35,7 +35,9 @@ def _upstream(tmp_path, compose: ComposeConfig):
             name = mask_name(m)
             ret = 1.0 if name.endswith("11") and name.count("1") >= 3 else 0.25
             rows.append(MaskStats(skill, name, 4, ret, 1.0, name.count("0"), 0, 1.0, math.nan))
-    pq.write_table(pa.Table.from_pylist([r._asdict() for r in rows]), gathered / "mask_table.parquet")
+    pq.write_table(
+        pa.Table.from_pylist([r._asdict() for r in rows]), gathered / "mask_table.parquet"
+    )
 
     def view(stage, cfg, gathered=None):
         return UpstreamView(stage, (), (), cfg, gathered)
