@@ -25,9 +25,9 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import torch
+
 from stages.compose.reader import load_fullres, load_stabilizer, load_task_b_residual
 from stages.compose.runtime import ResidualBounds
-
 from stages.compose.synthesis import get_method
 from stages.compose.vec_env import PairWorld, load_pair
 from stages.composite.items import CompositeInputError, Item

@@ -107,15 +107,15 @@ def test_every_row_matches_the_runtime_on_trained_artifacts():
         cfg = build_config(get_stage(name).config, params, name)
         gathered = data / name / "gathered"
         upstream[name] = UpstreamView(name, dirs, (), cfg, gathered if gathered.is_dir() else None)
-    world = _world(upstream_inputs(upstream), "GraspBall", "PushButton")
+    real = _world(upstream_inputs(upstream), "GraspBall", "PushButton")
     pcfg = upstream["primitives"].config
     dirs = upstream["compose"].shard_dirs
     stab = load_stabilizer(dirs, "GraspBall")
     res = load_task_b_residual(dirs, "GraspBall", "PushButton")
-    starts = task_a_phase(world, [0, 1], 99, pcfg)
+    starts = task_a_phase(real, [0, 1], 99, pcfg)
     assert any(s.init_ok for s in starts)
     for row in ("Frozen", "Decomp.", "Ours", "-Trans."):
         kw = {"stabilizer": stab, "b_residual": res} if row in ("Ours", "-Trans.") else {}
-        mine = run_rows(world, row, starts, 99, pcfg, **kw)
-        ref = run_composite(world, row, [0, 1], 99, pcfg, num_envs=1, **kw)
+        mine = run_rows(real, row, starts, 99, pcfg, **kw)
+        ref = run_composite(real, row, [0, 1], 99, pcfg, num_envs=1, **kw)
         assert _plain(mine) == _plain(ref), row
