@@ -193,6 +193,7 @@ profiles:
       stabilizer: {num_envs: 32, num_steps_per_env: 50, iterations: 125, checkpoint_every: 10, hidden_dims: [128, 128]}
       task_b_ppo: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
       fullres: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
+    composite: {seeds: 8, rollouts_per_seed: 8, chunk_size: 8}   # 64 per (pair, row); docs/experiments.md "composite"
   full:
     decompose:
       source: ycb
@@ -232,3 +233,4 @@ profiles:
       stabilizer: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
       task_b_ppo: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
       fullres: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
+    composite: {seeds: 8, rollouts_per_seed: 32, chunk_size: 32, num_shards: 8}   # the seed: 32 x 8 seeds = 256 per pair
