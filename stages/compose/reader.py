@@ -12,7 +12,11 @@ deterministic, batched numpy; ``obs_dim``, ``act_dim``; ``meta`` says what it wa
 for). The environment that made the observations and that scales ``u`` is the one the residual
 was trained in (:mod:`stages.compose`'s residual environments). :func:`residual_dirs` lists
 what an artifact holds, :func:`residual_summary` a residual's final training figures,
-:func:`residual_curves` its learning curves.
+:func:`residual_curves` its learning curves. The runtime composition the residuals run in
+(:mod:`stages.compose.runtime`, :mod:`stages.compose.vec_env`, the row switches of
+:mod:`stages.compose.synthesis`) is re-exported for the composite evaluation stage, which
+imports nothing else of ``stages.compose`` (its Task-A-phase reuse needs the runtime's
+stabilizer, window and dims helpers, exported here without their underscore).
 """
 
 from __future__ import annotations
@@ -25,8 +29,39 @@ from typing import Any
 from pipeline.errors import InputError
 from stages.compose.ppo_log import CURVES_FILE, read_curves
 from stages.compose.residual import ResidualCheckpointError, TrainedResidual, load_residual
+from stages.compose.runtime import (  # the runtime composition (cenv's), for the composite stage
+    CONTACT_FORCE,
+    ResidualBounds,
+    compose_actions,
+    composite_success,
+    residual_dims,
+    run_composite,
+)
+from stages.compose.runtime import _check_dims as check_dims
+from stages.compose.runtime import _stabilize as stabilize
+from stages.compose.runtime import _window as window
+from stages.compose.synthesis import Method, get_method, stabilizer_command
+from stages.compose.terms import task_b_obs, task_b_residual_obs
+from stages.compose.vec_env import CompositeVecEnv, PairWorld, load_pair
 
 __all__ = [
+    "CONTACT_FORCE",
+    "CompositeVecEnv",
+    "Method",
+    "PairWorld",
+    "ResidualBounds",
+    "check_dims",
+    "compose_actions",
+    "composite_success",
+    "get_method",
+    "load_pair",
+    "residual_dims",
+    "run_composite",
+    "stabilize",
+    "stabilizer_command",
+    "task_b_obs",
+    "task_b_residual_obs",
+    "window",
     "ComposeArtifactError",
     "ResidualCheckpointError",
     "TrainedResidual",

@@ -13,7 +13,7 @@ A rollout's failure mode is the first stage that failed, in execution order: ``i
 ``dropped_during_b`` (lost during concurrent execution), ``b_fail`` (retained, Task B not done).
 
 Intervals are Wilson 95 % intervals of the rollouts (the primitives stage's helper,
-:func:`stages.primitives.demos.wilson`): sampling noise only. The row's average is the mean of
+:func:`stages.primitives.reader.wilson`): sampling noise only. The row's average is the mean of
 the per-pair rates (the paper's "average composite success"); its interval is the Wilson
 interval of the pooled counts when every pair has the same number of rollouts (then the pooled
 rate is that mean), else a normal interval of the stratified mean.
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from stages.primitives.demos import wilson
+from stages.primitives.reader import wilson
 
 __all__ = [
     "FAILURE_MODES",

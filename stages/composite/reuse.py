@@ -26,23 +26,30 @@ import numpy as np
 import torch
 
 from pipeline.registry import item_rng
-from stages.compose.runtime import (
+from stages.compose.reader import (
     CONTACT_FORCE,
+    CompositeVecEnv,
+    Method,
+    PairWorld,
     ResidualBounds,
-    _check_dims,
-    _stabilize,
-    _window,
     compose_actions,
     composite_success,
+    get_method,
     residual_dims,
+    stabilizer_command,
+    task_b_obs,
+    task_b_residual_obs,
 )
-from stages.compose.synthesis import Method, get_method, stabilizer_command
-from stages.compose.terms import task_b_obs, task_b_residual_obs
-from stages.compose.vec_env import CompositeVecEnv, PairWorld
-from stages.primitives.policy import BatchedFlowPolicy
-from stages.primitives.reader import SkillItem, make_env
-from stages.primitives.skill import SkillError
-from stages.primitives.task_b import SKILL_FIXTURES
+from stages.compose.reader import check_dims as _check_dims
+from stages.compose.reader import stabilize as _stabilize
+from stages.compose.reader import window as _window
+from stages.primitives.reader import (
+    SKILL_FIXTURES,
+    BatchedFlowPolicy,
+    SkillError,
+    SkillItem,
+    make_env,
+)
 
 __all__ = ["STATE_SPEC", "RowWise", "TaskAStart", "run_rows", "task_a_phase"]
 

@@ -26,10 +26,15 @@ from typing import Any, NamedTuple
 
 import torch
 
-from stages.compose.reader import load_fullres, load_stabilizer, load_task_b_residual
-from stages.compose.runtime import ResidualBounds
-from stages.compose.synthesis import get_method
-from stages.compose.vec_env import PairWorld, load_pair
+from stages.compose.reader import (
+    PairWorld,
+    ResidualBounds,
+    get_method,
+    load_fullres,
+    load_pair,
+    load_stabilizer,
+    load_task_b_residual,
+)
 from stages.composite.items import CompositeInputError, Item
 from stages.composite.methods import label
 from stages.composite.recording import OwnershipRecorder

@@ -17,10 +17,15 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
-from stages.release.config import SelectorConfig
-from stages.release.masks import all_masks, mask_name
-from stages.release.selectors import ExternalSelector, SelectorError, make_selector
-from stages.release.trials import MaskStats
+from stages.release.reader import (
+    ExternalSelector,
+    MaskStats,
+    SelectorConfig,
+    SelectorError,
+    all_masks,
+    make_selector,
+    mask_name,
+)
 
 __all__ = ["SELECTOR_KINDS", "Pick", "SelectorError", "picks_by_pair", "select_masks"]
 

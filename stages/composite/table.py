@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from stages.composite.methods import NOTES, label
-from stages.composite.report import FAILURE_MODES
+from stages.composite.report import FAILURE_MODES, composite_success, mean_over_pairs, rate_cell
 
 __all__ = ["markdown", "plot_rows", "selector_rows"]
 
@@ -150,8 +150,6 @@ def selector_rows(
         records: the selector rollouts' records (with ``selector``).
         methods: the rows rolled out per selector.
     """
-    from stages.composite.report import composite_success, mean_over_pairs, rate_cell
-
     rows, cells_by_kind = [], {}
     for p in picks:
         cells = {}

@@ -7,7 +7,9 @@ over the shards; composition loads one with :func:`load_base_policy`. A stage th
 policy out (held_policy) builds the skill's environment as this stage does with
 :func:`make_env` (a :class:`SkillItem` and the artifact's config) and runs an episode with
 :func:`policy_episode`. :func:`standalone_success` gives each skill's standalone evaluation
-(successes and episodes per controller) from ``evaluation.parquet``.
+(successes and episodes per controller) from ``evaluation.parquet``; the composite evaluation
+also batches the frozen policies (:class:`BatchedFlowPolicy`), reads Task B's time limits
+(:data:`SKILL_FIXTURES`) and the stage's Wilson interval (:func:`wilson`) from here.
 """
 
 from __future__ import annotations
@@ -18,11 +20,16 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from stages.primitives.build import POLICIES_DIR, SkillItem, make_env, object_dir_of
-from stages.primitives.demos import policy_episode
-from stages.primitives.policy import FlowSkillPolicy, load_policy
+from stages.primitives.demos import policy_episode, wilson
+from stages.primitives.policy import BatchedFlowPolicy, FlowSkillPolicy, load_policy
 from stages.primitives.skill import SkillError
+from stages.primitives.task_b import SKILL_FIXTURES
 
 __all__ = [
+    "SKILL_FIXTURES",
+    "BatchedFlowPolicy",
+    "SkillError",
+    "wilson",
     "SkillItem",
     "load_base_policy",
     "make_env",

@@ -4,9 +4,9 @@ The gathered release artifact holds one ``masks/<TaskA>__<TaskB>/mask.json`` per
 (:func:`stages.release.stage.finalize`): the chosen finger mask and its joint-level action
 masks over the hand's action layout. :func:`load_pair_mask` reads and checks one against the
 hand it will drive; :func:`load_mask_table` reads ``mask_table.parquet``, the per-(skill, mask)
-statistics every selector chooses from (the composite stage's selector comparison); other
-stages import nothing else of ``stages.release`` (except the mask helpers of
-:mod:`stages.release.masks` and the selectors of :mod:`stages.release.selectors`).
+statistics every selector chooses from; the composite stage's selector comparison runs the
+release stage's own selectors (:func:`make_selector`, :class:`ExternalSelector`) on it, re-exported
+here with the mask helpers, as other stages import nothing else of ``stages.release``.
 """
 
 from __future__ import annotations
@@ -20,11 +20,20 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from pipeline.errors import InputError
-from stages.release.masks import MaskError, expand_mask, parse_mask
+from stages.release.config import SelectorConfig
+from stages.release.masks import MaskError, all_masks, expand_mask, mask_name, parse_mask
+from stages.release.selectors import ExternalSelector, SelectorError, make_selector
 from stages.release.trials import MaskStats
 from stages.sim.hand_spec import HandSpec
 
 __all__ = [
+    "ExternalSelector",
+    "MaskStats",
+    "SelectorConfig",
+    "SelectorError",
+    "all_masks",
+    "make_selector",
+    "mask_name",
     "MASKS_DIR",
     "MASK_TABLE",
     "MaskFileError",

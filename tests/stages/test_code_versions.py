@@ -61,4 +61,5 @@ def test_an_edit_of_an_unimported_shared_package_keeps_the_stage_code(tmp_path):
         f.write("\n# an edit\n")
     after = {n: artifacts.source_hash(c.code_dirs(repo)) for n, c in cls.items()}
     changed = {n for n in cls if before[n] != after[n]}
-    assert changed == {"train", "evaluate", "primitives", "held_policy"}  # they import it
+    # they import it (compose and composite through the primitives reader)
+    assert changed == {"train", "evaluate", "primitives", "held_policy", "compose", "composite"}
