@@ -28,13 +28,15 @@ API (what the composite evaluation calls):
 
   Composite success = ``retained_throughout and task_b_success`` (S_A·S_B).
 
-  The residual policies must act on the row's dimensions: the stabilizer on the preserved
-  joints of the row's mask, the Task-B residual on the row's residual dimensions (a one-line
-  error otherwise); −Finger (mask 11111) therefore needs a stabilizer and a wrist-only
-  residual trained with ``finger_mask="11111"``.
+  The residual policies act on the dimensions of the masks they were trained with
+  (``stabilizer_mask``, ``residual_mask``; the row's by default): a stabilizer trained on the
+  union of a Task-A skill's masks, or used in −Finger (mask 11111), corrects the joints the row
+  preserves too and the row's other preserved joints hold ``q_hold``; a masked Task-B
+  residual corrects only the dimensions the row gives Task B (−Finger: the wrist). A policy
+  whose size does not fit its mask is a one-line error.
 
-- :func:`compose_actions` the concurrent stage's action synthesis (shared with the Task-B
-  residual environments).
+- :func:`compose_actions`, :class:`ResidualBounds`, :func:`residual_dims`,
+  :func:`composite_success`: from :mod:`stages.compose.acting` (re-exported here).
 
 Seeds: rollout ``g`` draws everything (Task-A start, policy sampler seeds, fixture pose, in that
 order) from ``item_rng(seed, g)``, so a record depends on neither ``num_envs`` nor the worker
@@ -51,21 +53,29 @@ import numpy as np
 import torch
 
 from pipeline.registry import item_rng
-from stages.compose.protocol import ResidualPolicy
-from stages.compose.synthesis import (
-    Method,
-    blend,
-    get_method,
-    residual_command,
+from stages.compose.acting import (
+    CONTACT_FORCE,
+    ResidualBounds,
+    check_dims,
+    compose_actions,
+    composite_success,
+    residual_dims,
+    stabilize,
     stabilizer_command,
-    synthesize,
+    stabilizer_joints,
+    window,
 )
-from stages.compose.terms import phase, stabilizer_obs, task_b_obs, task_b_residual_obs
+from stages.compose.protocol import ResidualPolicy
+from stages.compose.synthesis import Method, get_method
+from stages.compose.terms import task_b_obs, task_b_residual_obs
 from stages.compose.vec_env import CompositeVecEnv, PairWorld
 from stages.primitives.policy import BatchedFlowPolicy
 from stages.primitives.reader import SkillItem, make_env
 from stages.primitives.skill import SkillError
 from stages.primitives.task_b import SKILL_FIXTURES
+
+# the helpers' earlier names here (the composite stage's reuse module imports them)
+_check_dims, _stabilize, _window = check_dims, stabilize, window
 
 __all__ = [
     "CONTACT_FORCE",
@@ -75,11 +85,10 @@ __all__ = [
     "compose_actions",
     "composite_success",
     "residual_dims",
+    "stabilizer_joints",
     "run_composite",
 ]
 
-CONTACT_FORCE = 0.05
-"""A finger touches the object above this normal force [N] (the held states' threshold)."""
 FAILURE_MODES = ("init_fail", "transition_fail", "dropped_during_b", "b_fail", "")
 RECORD_FIELDS = (
     "pair",
@@ -104,93 +113,6 @@ RECORD_FIELDS = (
 """Keys of a rollout record: ``task_b_progress`` is the fixture's maximum progress (0..1) reached,
 ``retained_fraction`` the fraction of post-held control steps the object was retained in,
 ``max_displacement`` its largest palm-frame displacement [m] (nan before init)."""
-
-
-@dataclass(frozen=True)
-class ResidualBounds:
-    """The residuals' per-dimension bounds.
-
-    Attributes:
-        stabilizer: β of the preserved joints [rad] (one number for every joint).
-        wrist_translation: β of the Task-B residual on the wrist slides [m].
-        wrist_rotation: β on the wrist rotations [rad].
-        fingers: β on the finger joints [rad].
-    """
-
-    stabilizer: float = 0.15
-    wrist_translation: float = 0.02
-    wrist_rotation: float = 0.1
-    fingers: float = 0.2
-
-    def task_b(self, dims: np.ndarray, n_action: int) -> np.ndarray:
-        """β over the whole action, 0 outside ``dims`` (the residual's dimensions)."""
-        full = np.full(n_action, self.fingers)
-        full[:3], full[3:6] = self.wrist_translation, self.wrist_rotation
-        out = np.zeros(n_action)
-        out[dims] = full[dims]
-        return out
-
-
-def composite_success(retained_throughout: bool, task_b_success: bool) -> bool:
-    """S_A · S_B: Task B done with Task A's outcome kept throughout (neither alone counts)."""
-    return bool(retained_throughout) and bool(task_b_success)
-
-
-def residual_dims(pool: CompositeVecEnv, kind: str) -> np.ndarray:
-    """The action dimensions a Task-B residual of ``kind`` ("masked"/"full") writes."""
-    return np.flatnonzero(pool.m_b) if kind == "masked" else np.arange(len(pool.m_b))
-
-
-def compose_actions(
-    pool: CompositeVecEnv,
-    rows: Sequence[int],
-    method: Method,
-    a_b: np.ndarray,
-    u_b: np.ndarray | None,
-    u_a: np.ndarray | None,
-    bounds: ResidualBounds,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The concurrent stage's actions and the base actions the stabilizer observes.
-
-    Args:
-        pool: the environments.
-        rows: environment indices.
-        method: the row's switches.
-        a_b: the frozen Task-B actions.  # (R, n_action)
-        u_b: the Task-B residuals on :func:`residual_dims` (None: no residual).  # (R, D)
-        u_a: the stabilizer's residuals on the preserved joints (None: q_hold).  # (R, P)
-        bounds: the β's.
-
-    Returns:
-        (actions, base): the synthesized actions and, per row, the Task-B side with the
-        preserved joints at q_hold (the stabilizer's "executed base action").
-    """
-    n_action = len(pool.m_a)
-    b = np.asarray(a_b, dtype=np.float64).copy()
-    if u_b is not None:
-        dims = residual_dims(pool, method.b_residual)
-        beta = bounds.task_b(dims, n_action)
-        full_u = np.zeros_like(b)
-        full_u[:, dims] = u_b
-        b = residual_command(b, full_u, beta)
-    pres = 6 + pool.preserved
-    out, base = np.empty_like(b), np.empty_like(b)
-    for k, i in enumerate(rows):
-        a_a = pool.q_hold[i].copy()
-        if u_a is not None:
-            beta_a = np.full(len(pres), bounds.stabilizer)
-            a_a[pres] = stabilizer_command(
-                pool.q_hold[i, pres], u_a[k], beta_a, pool.lo[pres], pool.hi[pres]
-            )
-        base[k] = synthesize(pool.q_hold[i], b[k], pool.m_a, pool.m_b)
-        if method.masked == "mask":
-            a_a[:6] = 0.0  # Task A commands no wrist motion (the mask gives the wrist to B)
-            out[k] = synthesize(a_a, b[k], pool.m_a, pool.m_b)
-        elif method.masked == "blend":
-            out[k] = blend(a_a, b[k])
-        else:
-            out[k] = b[k]
-    return out, base
 
 
 @dataclass
@@ -231,8 +153,10 @@ def run_composite(
     num_envs: int = 16,
     transition_steps: int = 25,
     task_b_max_steps: int | None = None,
-    bounds: ResidualBounds = ResidualBounds(),
+    bounds: ResidualBounds | None = None,
     exact_policy: bool = False,
+    stabilizer_mask: str | None = None,
+    residual_mask: str | None = None,
 ) -> list[dict]:
     """Composite rollouts of one pair under one row's switches (module docstring).
 
@@ -248,13 +172,19 @@ def run_composite(
         num_envs: environments stepped together (does not change the records).
         transition_steps: control steps of the transition.
         task_b_max_steps: Task B's time limit (None: the skill's default).
-        bounds: the residuals' β.
+        bounds: the residuals' β (None: the defaults).
         exact_policy: base policies at batch 1 (bit-identical to their single-env path).
+        stabilizer_mask: the finger mask the stabilizer was trained with (its observation and
+            action are that mask's preserved joints; it corrects those the row preserves too);
+            None: the row's mask.
+        residual_mask: the finger mask the masked Task-B residual was trained with (it
+            corrects the dimensions the row gives Task B too); None: the row's mask.
 
     Raises:
         SkillError: a row needs a residual policy that was not given, or no base policies.
     """
     m = get_method(method) if isinstance(method, str) else method
+    bounds = bounds or ResidualBounds()
     if m.stabilizer and stabilizer is None:
         raise SkillError(f"method {m.name} needs a Task-A stabilizer (none given)")
     if m.b_residual and b_residual is None:
@@ -264,14 +194,16 @@ def run_composite(
     torch.set_num_threads(int(getattr(primitives_cfg, "threads", 1)))  # as held_policy does
     n = max(1, min(int(num_envs), len(indices)))
     pool = CompositeVecEnv(world, n, primitives_cfg.env.control_dt, m.finger_mask or None)
-    _check_dims(m, pool, stabilizer, b_residual)
+    a_joints = stabilizer_joints(pool, stabilizer_mask)
+    b_dims = residual_dims(pool, m.b_residual or "masked", residual_mask)
+    check_dims(m, pool, stabilizer, b_residual, len(a_joints), len(b_dims))
     b_max = int(task_b_max_steps or SKILL_FIXTURES[world.task_b][1])
     pol_a = BatchedFlowPolicy(world.policy_a, n, exact=exact_policy)
     pol_b = BatchedFlowPolicy(world.policy_b, n, exact=exact_policy)
     item = SkillItem(world.task_a, world.scene_cfg, world.object_dir, world.library.reference)
     envs_a = [make_env(primitives_cfg, item) for _ in range(n)]
-    prev_ua = np.zeros((n, len(pool.preserved)))
-    prev_ub = np.zeros((n, len(residual_dims(pool, m.b_residual or "masked"))))
+    prev_ua = np.zeros((n, len(a_joints)))
+    prev_ub = np.zeros((n, len(b_dims)))
     base = np.zeros((n, len(pool.m_a)))
     queue = list(indices)[::-1]
     slots: list[_Slot | None] = [None] * n
@@ -338,7 +270,7 @@ def run_composite(
         # ---- stage A: the frozen Task-A policy in its own environment --------------------
         rows = [i for i, s in enumerate(slots) if s is not None and s.stage == "a"]
         if rows:
-            hist = np.stack([_window(slots[i].history_a, pol_a.history) for i in rows])
+            hist = np.stack([window(slots[i].history_a, pol_a.history) for i in rows])
             acts = pol_a.act(hist, rows)
             for k, i in enumerate(rows):
                 s = slots[i]
@@ -363,7 +295,9 @@ def run_composite(
         # ---- transition -------------------------------------------------------------------
         rows = [i for i, s in enumerate(slots) if s is not None and s.stage == "transition"]
         if rows:
-            u_a = _stabilize(stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, True)
+            u_a = stabilize(
+                stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, True, a_joints
+            )
             acts = np.stack(
                 [
                     pool.transition_action(
@@ -374,11 +308,12 @@ def run_composite(
             )
             base[rows] = acts
             if u_a is not None:
-                pres = 6 + pool.preserved
+                keep = np.isin(a_joints, pool.preserved)
+                pres = 6 + a_joints[keep]
+                beta = bounds.stabilizer_beta(pool, a_joints[keep])
                 for k, i in enumerate(rows):
-                    beta = np.full(len(pres), bounds.stabilizer)
                     acts[k, pres] = stabilizer_command(
-                        pool.q_hold[i, pres], u_a[k], beta, pool.lo[pres], pool.hi[pres]
+                        pool.q_hold[i, pres], u_a[k][keep], beta, pool.lo[pres], pool.hi[pres]
                     )
                 prev_ua[rows] = np.clip(np.nan_to_num(u_a), -1, 1)
             pool.apply(rows, acts)
@@ -397,9 +332,11 @@ def run_composite(
         # ---- concurrent -------------------------------------------------------------------
         rows = [i for i, s in enumerate(slots) if s is not None and s.stage == "b"]
         if rows:
-            hist = np.stack([_window(slots[i].history_b, pol_b.history) for i in rows])
+            hist = np.stack([window(slots[i].history_b, pol_b.history) for i in rows])
             a_b = pol_b.act(hist, rows)
-            u_a = _stabilize(stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, False)
+            u_a = stabilize(
+                stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, False, a_joints
+            )
             u_b = None
             if m.b_residual:
                 obs = np.stack(
@@ -417,7 +354,9 @@ def run_composite(
                 )
                 u_b = np.clip(np.nan_to_num(b_residual.act(obs.astype(np.float32))), -1, 1)
                 prev_ub[rows] = u_b
-            acts, base_rows = compose_actions(pool, rows, m, a_b, u_b, u_a, bounds)
+            acts, base_rows = compose_actions(
+                pool, rows, m, a_b, u_b, u_a, bounds, a_joints, b_dims
+            )
             base[rows] = base_rows
             if u_a is not None:
                 prev_ua[rows] = np.clip(np.nan_to_num(u_a), -1, 1)
@@ -440,53 +379,3 @@ def run_composite(
                 elif s.t >= b_max:
                     finish(i, "b_fail")
     return [records[g] for g in indices]
-
-
-def _check_dims(m: Method, pool: CompositeVecEnv, stabilizer, b_residual) -> None:
-    """The residual policies must act on the row's dimensions (−Finger's, mask 11111, are
-    not the pair's: that row needs policies trained with ``finger_mask="11111"``)."""
-    if m.stabilizer and stabilizer.act_dim != len(pool.preserved):
-        raise SkillError(
-            f"method {m.name}: the stabilizer acts on {stabilizer.act_dim} joints, mask "
-            f"{pool.finger_mask} preserves {len(pool.preserved)} (train it with that mask)"
-        )
-    if m.b_residual:
-        want = len(residual_dims(pool, m.b_residual))
-        if b_residual.act_dim != want:
-            raise SkillError(
-                f"method {m.name}: the Task-B residual acts on {b_residual.act_dim} dimensions,"
-                f" the row's residual owns {want} (mask {pool.finger_mask}, {m.b_residual})"
-            )
-
-
-def _window(history: list, size: int) -> np.ndarray:
-    """The last ``size`` observations, the first repeated until there are enough."""
-    window = history[-size:]
-    if len(window) < size:
-        window = [window[0]] * (size - len(window)) + window
-    return np.asarray(window)
-
-
-def _stabilize(policy, pool, rows, prev_u, base, in_transition: bool):
-    """The stabilizer's residuals for ``rows`` (None without a stabilizer)."""
-    if policy is None:
-        return None
-    obs = np.stack(
-        [
-            stabilizer_obs(
-                pool.cs,
-                pool.datas[i],
-                pool.preserved,
-                prev_u[i],
-                base[i],
-                phase(in_transition, _since_held(pool, i)),
-                CONTACT_FORCE,
-            )
-            for i in rows
-        ]
-    )
-    return np.asarray(policy.act(obs.astype(np.float32)), dtype=np.float64)
-
-
-def _since_held(pool: CompositeVecEnv, i: int) -> float:
-    return float(pool.datas[i].time - pool.held_time[i])

@@ -151,3 +151,29 @@ def test_killed_item_resumes_from_its_checkpoint(tiny_envs, monkeypatch, tmp_pat
     for f in ("residual.pt", CURVES_FILE, TB_FILE, "summary.json"):
         assert (out / name / f).read_bytes() == (ref / name / f).read_bytes(), f
     assert json.loads((out / name / "summary.json").read_text())["iterations"] == 4
+
+
+def test_plan_nofinger_kinds_follow_in_kinds_order(tiny_envs):
+    cfg = _cfg(kinds=["task_b_nofinger", "stabilizer_nofinger"], task_a=["PickCan"])
+    items = Compose().plan(cfg, {}, Path("."))
+    assert [i.name for i in items] == [
+        "stabilizer_nofinger__PickCan",
+        "task_b_nofinger__PickCan__OpenDoor",
+        "task_b_nofinger__PickCan__PushButton",
+    ]
+    assert cfg.ppo("task_b_nofinger") is cfg.task_b_ppo
+
+
+def test_changed_env_settings_train_anew_not_from_the_cache(tiny_envs, tmp_path):
+    stage, cache = Compose(), tmp_path / "cache"
+    cfg = _cfg()
+    item = stage.plan(cfg, {}, Path("."))[0]
+    stage.process(item, _ctx(cfg, 0, tmp_path / "a", cache))
+    n = len(tiny_envs)
+    stage.process(item, _ctx(cfg, 0, tmp_path / "b", cache))
+    assert len(tiny_envs) == n  # the same settings: restored
+    other = _cfg(env={"beta": 0.1})
+    rec = stage.process(item, _ctx(other, 0, tmp_path / "c", cache))
+    assert len(tiny_envs) == n + 1 and rec.payload["timings"]
+    meta = json.loads((tmp_path / "c/residuals/stabilizer__GraspBall/residual.json").read_text())
+    assert meta["meta"]["env"]["beta"] == 0.1
