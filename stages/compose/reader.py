@@ -20,8 +20,8 @@ what an artifact holds, :func:`residual_summary` a residual's final training fig
 :func:`residual_curves` its learning curves. The runtime composition the residuals run in
 (:mod:`stages.compose.runtime`, :mod:`stages.compose.vec_env`, the row switches of
 :mod:`stages.compose.synthesis`) is re-exported for the composite evaluation stage, which
-imports nothing else of ``stages.compose`` (its Task-A-phase reuse needs the runtime's
-stabilizer, window and dims helpers, exported here without their underscore).
+imports nothing else of ``stages.compose`` (its Task-A-phase reuse runs the runtime's later
+stages with the helpers of :mod:`stages.compose.acting`).
 """
 
 from __future__ import annotations
@@ -32,20 +32,22 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
-from stages.compose.ppo_log import CURVES_FILE, read_curves
-from stages.compose.residual import ResidualCheckpointError, TrainedResidual, load_residual
-from stages.compose.runtime import (  # the runtime composition (cenv's), for the composite stage
+from stages.compose.acting import (  # the runtime composition (cenv's), for the composite stage
     CONTACT_FORCE,
     ResidualBounds,
+    check_dims,
     compose_actions,
     composite_success,
     residual_dims,
-    run_composite,
+    stabilize,
+    stabilizer_command,
+    stabilizer_joints,
+    window,
 )
-from stages.compose.runtime import _check_dims as check_dims
-from stages.compose.runtime import _stabilize as stabilize
-from stages.compose.runtime import _window as window
-from stages.compose.synthesis import Method, get_method, stabilizer_command
+from stages.compose.ppo_log import CURVES_FILE, read_curves
+from stages.compose.residual import ResidualCheckpointError, TrainedResidual, load_residual
+from stages.compose.runtime import run_composite
+from stages.compose.synthesis import Method, get_method
 from stages.compose.terms import task_b_obs, task_b_residual_obs
 from stages.compose.vec_env import CompositeVecEnv, PairWorld, load_pair
 
@@ -64,6 +66,7 @@ __all__ = [
     "run_composite",
     "stabilize",
     "stabilizer_command",
+    "stabilizer_joints",
     "task_b_obs",
     "task_b_residual_obs",
     "window",

@@ -32,17 +32,18 @@ from stages.compose.reader import (
     Method,
     PairWorld,
     ResidualBounds,
+    check_dims,
     compose_actions,
     composite_success,
     get_method,
     residual_dims,
+    stabilize,
     stabilizer_command,
+    stabilizer_joints,
     task_b_obs,
     task_b_residual_obs,
+    window,
 )
-from stages.compose.reader import check_dims as _check_dims
-from stages.compose.reader import stabilize as _stabilize
-from stages.compose.reader import window as _window
 from stages.primitives.reader import (
     SKILL_FIXTURES,
     BatchedFlowPolicy,
@@ -122,7 +123,7 @@ def task_a_phase(
             start(i)
     while any(s is not None for s in slots):
         rows = [i for i, s in enumerate(slots) if s is not None]
-        hist = np.stack([_window(slots[i]["hist"], pol.history) for i in rows])
+        hist = np.stack([window(slots[i]["hist"], pol.history) for i in rows])
         acts = pol.act(hist, rows)
         for k, i in enumerate(rows):
             s, env = slots[i], envs[i]
@@ -165,6 +166,8 @@ def run_rows(
     transition_steps: int = 25,
     task_b_max_steps: int | None = None,
     bounds: ResidualBounds = BOUNDS,
+    stabilizer_mask: str | None = None,
+    residual_mask: str | None = None,
     recorders: Mapping[int, Callable] | None = None,
 ) -> list[dict]:
     """One row's records from stored Task-A phases: ``run_composite``'s records of the same
@@ -184,13 +187,15 @@ def run_rows(
     b_residual = None if b_residual is None else RowWise(b_residual)
     n = max(1, min(int(num_envs), len(starts)))
     pool = CompositeVecEnv(world, n, primitives_cfg.env.control_dt, m.finger_mask or None)
-    _check_dims(m, pool, stabilizer, b_residual)
+    a_joints = stabilizer_joints(pool, stabilizer_mask)
+    b_dims = residual_dims(pool, m.b_residual or "masked", residual_mask)
+    check_dims(m, pool, stabilizer, b_residual, len(a_joints), len(b_dims))
     b_max = int(task_b_max_steps or SKILL_FIXTURES[world.task_b][1])
     pol_b = BatchedFlowPolicy(world.policy_b, n)
     item = SkillItem(world.task_a, world.scene_cfg, world.object_dir, world.library.reference)
     skill = make_env(primitives_cfg, item)
-    prev_ua = np.zeros((n, len(pool.preserved)))
-    prev_ub = np.zeros((n, len(residual_dims(pool, m.b_residual or "masked"))))
+    prev_ua = np.zeros((n, len(a_joints)))
+    prev_ub = np.zeros((n, len(b_dims)))
     base = np.zeros((n, len(pool.m_a)))
     records: dict[int, dict] = {}
     poses = world.scene.fixture.poses
@@ -287,7 +292,9 @@ def run_rows(
     while any(s is not None for s in slots):
         rows = [i for i, s in enumerate(slots) if s is not None and s["stage"] == "transition"]
         if rows:
-            u_a = _stabilize(stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, True)
+            u_a = stabilize(
+                stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, True, a_joints
+            )
             acts = np.stack(
                 [
                     pool.transition_action(
@@ -298,11 +305,12 @@ def run_rows(
             )
             base[rows] = acts
             if u_a is not None:
-                pres = 6 + pool.preserved
+                keep = np.isin(a_joints, pool.preserved)
+                pres = 6 + a_joints[keep]
+                beta = bounds.stabilizer_beta(pool, a_joints[keep])
                 for k, i in enumerate(rows):
-                    beta = np.full(len(pres), bounds.stabilizer)
                     acts[k, pres] = stabilizer_command(
-                        pool.q_hold[i, pres], u_a[k], beta, pool.lo[pres], pool.hi[pres]
+                        pool.q_hold[i, pres], u_a[k][keep], beta, pool.lo[pres], pool.hi[pres]
                     )
                 prev_ua[rows] = np.clip(np.nan_to_num(u_a), -1, 1)
             pool.apply(rows, acts)
@@ -321,9 +329,11 @@ def run_rows(
                     begin_b(i)
         rows = [i for i, s in enumerate(slots) if s is not None and s["stage"] == "b"]
         if rows:
-            hist = np.stack([_window(slots[i]["hist"], pol_b.history) for i in rows])
+            hist = np.stack([window(slots[i]["hist"], pol_b.history) for i in rows])
             a_b = pol_b.act(hist, rows)
-            u_a = _stabilize(stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, False)
+            u_a = stabilize(
+                stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, False, a_joints
+            )
             u_b = None
             if m.b_residual:
                 obs = np.stack(
@@ -341,7 +351,9 @@ def run_rows(
                 )
                 u_b = np.clip(np.nan_to_num(b_residual.act(obs.astype(np.float32))), -1, 1)
                 prev_ub[rows] = u_b
-            acts, base_rows = compose_actions(pool, rows, m, a_b, u_b, u_a, bounds)
+            acts, base_rows = compose_actions(
+                pool, rows, m, a_b, u_b, u_a, bounds, a_joints, b_dims
+            )
             base[rows] = base_rows
             if u_a is not None:
                 prev_ua[rows] = np.clip(np.nan_to_num(u_a), -1, 1)

@@ -8,7 +8,9 @@ item replaces the row's finger mask with the selector's. The residuals come from
 artifact through its reader: the Task-A stabilizer of the pair's Task A, the masked Task-B
 residual or the FullRes. residual of the pair; every row runs with the compose stage's
 environment settings (``compose.env``: the residual bounds and the transition length the
-residuals were trained with), so all rows share one transition.
+residuals were trained with), so all rows share one transition; a residual acts on the
+dimensions of the mask it was trained with (its meta), where the row's mask gives them to its
+side (the runtime's ``stabilizer_mask``/``residual_mask``).
 
 A record is the runtime's (``stages.compose.runtime.RECORD_FIELDS``) with ``pair`` as
 ``"<TaskA>/<TaskB>"``, ``method`` the row id (:mod:`stages.composite.methods`, the paper's
@@ -121,6 +123,13 @@ def _residual(inputs: RolloutInputs, kind: str, task_a: str, task_b: str | None)
     return load_fullres(dirs, task_a, task_b)
 
 
+def _trained_mask(policy) -> str | None:
+    """The finger mask a residual was trained with (its meta; None: the row's)."""
+    if policy is None:
+        return None
+    return (getattr(policy, "meta", None) or {}).get("finger_mask") or None
+
+
 def _groups(item: Item, per_seed: int) -> dict[int, list[int]]:
     out: dict[int, list[int]] = {}
     for r in range(item.start, item.stop):
@@ -202,7 +211,8 @@ def run_item(item: Item, cfg, upstream: Mapping, out_dir: Path) -> tuple[list[di
                     raw = run_rows(
                         world, method, starts, base, pcfg, stabilizer=stab, b_residual=res,
                         num_envs=len(starts), transition_steps=env.transition_steps,
-                        bounds=bounds, recorders=recorders,
+                        bounds=bounds, stabilizer_mask=_trained_mask(stab),
+                        residual_mask=_trained_mask(res), recorders=recorders,
                     )  # fmt: skip
                 except BaseException:
                     for rec in recorders.values():
