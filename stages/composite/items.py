@@ -5,8 +5,10 @@ pairs (Task B's) and several rows at once: the Task-A phase (init) of a rollout 
 every row and every Task B (same seed, frozen Task A, fixture parked), so it runs once per
 rollout and every (pair, row) restores its end state (:mod:`stages.composite.reuse`). Main
 items run every row of ``composite.methods`` with the release stage's masks; selector items
-(``composite.selectors``) run the selector rows of one pair with one selector's mask. Items are
-ordered Task-A-major, then chunk; the selector items follow. A rollout index ``r`` is
+also run the selector rows (``composite.selectors``: each selector's mask on the seed's pairs)
+of their Task A on the same Task-A phases (``extras``); a selector row whose mask is the
+release stage's is the main row itself (copied, not rerun). Items are ordered Task-A-major,
+then chunk. A rollout index ``r`` is
 evaluation seed ``r // rollouts_per_seed``, rollout ``r % rollouts_per_seed`` of it.
 """
 
@@ -51,6 +53,8 @@ class Item(NamedTuple):
     selector: str  # "release" (the release stage's masks) or a selector kind
     mask: str  # finger mask digits; "" = the release stage's mask of each pair
     retention: float = -1.0  # a selector item's mask's release retention (-1: main item)
+    #: the selector rows run on the same Task-A phases: (task_b, selector, mask, retention)
+    extras: tuple[tuple[str, str, str, float], ...] = ()
 
 
 def pairs_of(cfg: CompositeConfig, compose_cfg) -> list[str]:
@@ -89,7 +93,7 @@ def check_residuals(methods: Sequence[str], compose_cfg) -> None:
 def plan_items(
     cfg: CompositeConfig, pairs: Sequence[str], picks: Sequence, per_pair: int
 ) -> list[Item]:
-    """Main items (pair-major, chunks of ``chunk_size``), then the selector items.
+    """Items per Task A (chunks of ``chunk_size``) with its selector rows as extras.
 
     Args:
         cfg: the composite config.
@@ -102,14 +106,15 @@ def plan_items(
     for p in pairs:
         a, b = p.split("/")
         by_a.setdefault(a, []).append(b)
-    for a, bs in by_a.items():
-        for start in range(0, per_pair, cfg.chunk_size):
-            stop = min(per_pair, start + cfg.chunk_size)
-            items.append(Item(a, tuple(bs), start, stop, tuple(cfg.methods), "release", ""))
+    extras: dict[str, list[tuple[str, str, str, float]]] = {}
     for pick in picks:
         a, b = pick.pair.split("/")
+        extras.setdefault(a, []).append((b, pick.selector, pick.mask, float(pick.retention)))
+    for a in dict.fromkeys([*by_a, *extras]):
+        bs = tuple(by_a.get(a, ()))
+        methods = tuple(cfg.methods) if bs else ()
         for start in range(0, per_pair, cfg.chunk_size):
             stop = min(per_pair, start + cfg.chunk_size)
-            sel = tuple(cfg.selectors.methods)
-            items.append(Item(a, (b,), start, stop, sel, pick.selector, pick.mask, pick.retention))
+            ex = tuple(extras.get(a, ()))
+            items.append(Item(a, bs or (ex[0][0],), start, stop, methods, "release", "", -1.0, ex))
     return items

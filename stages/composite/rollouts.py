@@ -15,7 +15,8 @@ side (the runtime's ``stabilizer_mask``/``residual_mask``).
 A record is the runtime's (``stages.compose.runtime.RECORD_FIELDS``) with ``pair`` as
 ``"<TaskA>/<TaskB>"``, ``method`` the row id (:mod:`stages.composite.methods`, the paper's
 name in ``row``), and ``selector``, ``mask``, ``mask_retention``, ``seed_index`` (evaluation
-seed), ``rollout`` (index in that seed) and ``seed`` (its 32-bit base) added; its ``success``
+seed), ``rollout`` (index in that seed), ``seed`` (its 32-bit base) and, for selector rows,
+``copied`` (the main row's record: same mask, same seeds) added; its ``success``
 is checked against :func:`stages.composite.report.composite_success`.
 """
 
@@ -137,7 +138,7 @@ def _groups(item: Item, per_seed: int) -> dict[int, list[int]]:
     return out
 
 
-def _record(raw: Mapping[str, Any], item: Item, method: str, s: int, retention) -> dict:
+def _record(raw: Mapping[str, Any], selector: str, method: str, s: int, retention) -> dict:
     r = dict(raw)
     a, b = r["pair"].split("__")
     ok = composite_success(r)
@@ -147,7 +148,7 @@ def _record(raw: Mapping[str, Any], item: Item, method: str, s: int, retention) 
         pair=f"{a}/{b}",
         method=method,
         row=label(method),
-        selector=item.selector,
+        selector=selector,
         mask=r.pop("finger_mask"),
         mask_retention=retention,
         seed_index=s,
@@ -174,59 +175,55 @@ def run_item(item: Item, cfg, upstream: Mapping, out_dir: Path) -> tuple[list[di
         env.beta, env.beta_wrist_translation, env.beta_wrist_rotation, env.beta_fingers
     )
     records, written = [], []
-    retention = None if item.selector == "release" else item.retention
+    sel_methods = tuple(cfg.selectors.methods)
+
+    def run(world, starts, b, m, mask, base, s, ks, sample):
+        pair = f"{item.task_a}/{b}"
+        method = get_method(label(m))
+        if mask:
+            method = method._replace(finger_mask=mask)
+        stab = _residual(inputs, "stabilizer", item.task_a, None) if method.stabilizer else None
+        res = _residual(inputs, method.b_residual, item.task_a, b) if method.b_residual else None
+        recorders = {}
+        if sample and starts[ks.index(0)].init_ok:
+            recorders[0] = _recorder(world, method, pair, m, base, out_dir, pcfg.env.control_dt)
+        try:
+            raw = run_rows(
+                world, method, starts, base, pcfg, stabilizer=stab, b_residual=res,
+                num_envs=len(starts), transition_steps=env.transition_steps, bounds=bounds,
+                stabilizer_mask=_trained_mask(stab), residual_mask=_trained_mask(res),
+                recorders=recorders,
+            )  # fmt: skip
+        except BaseException:
+            for rec in recorders.values():
+                rec.__exit__(RuntimeError, None, None)
+            raise
+        for rec in recorders.values():
+            r0 = raw[ks.index(0)]
+            rec.update_metadata({k: str(r0[k]) for k in ("success", "failure_mode", "steps")})
+            rec.__exit__(None, None, None)
+            written.append(f"{MCAP_DIR}/{Path(rec.writer.path).name}")
+        return raw
+
     for s, ks in _groups(item, cfg.rollouts_per_seed).items():
         base = evaluation_seed(cfg.seed, item.task_a, s)
         starts = task_a_phase(_world(inputs, item.task_a, item.task_b[0]), ks, base, pcfg, len(ks))
-        for b in item.task_b:
+        main: dict[tuple[str, str], list[dict]] = {}
+        for b in item.task_b if item.methods else ():
             world = _world(inputs, item.task_a, b)
-            pair = f"{item.task_a}/{b}"
             for m in item.methods:
-                method = get_method(label(m))
-                if item.mask:
-                    method = method._replace(finger_mask=item.mask)
-                stab = (
-                    _residual(inputs, "stabilizer", item.task_a, None)
-                    if method.stabilizer
-                    else None
-                )
-                res = (
-                    _residual(inputs, method.b_residual, item.task_a, b)
-                    if method.b_residual
-                    else None
-                )
-                recorders = {}
-                sample = (
-                    item.selector == "release"
-                    and s == 0
-                    and 0 in ks
-                    and m in cfg.mcap_methods
-                    and pair in cfg.mcap_pairs
-                )
-                if sample and starts[ks.index(0)].init_ok:
-                    recorders[0] = _recorder(
-                        world, method, pair, m, base, out_dir, pcfg.env.control_dt
-                    )
-                try:
-                    raw = run_rows(
-                        world, method, starts, base, pcfg, stabilizer=stab, b_residual=res,
-                        num_envs=len(starts), transition_steps=env.transition_steps,
-                        bounds=bounds, stabilizer_mask=_trained_mask(stab),
-                        residual_mask=_trained_mask(res), recorders=recorders,
-                    )  # fmt: skip
-                except BaseException:
-                    for rec in recorders.values():
-                        rec.__exit__(RuntimeError, None, None)
-                    raise
-                rows = [_record(x, item, m, s, retention) for x in raw]
-                for rec in recorders.values():
-                    r0 = rows[ks.index(0)]
-                    rec.update_metadata(
-                        {k: str(r0[k]) for k in ("success", "failure_mode", "steps")}
-                    )
-                    rec.__exit__(None, None, None)
-                    written.append(f"{MCAP_DIR}/{Path(rec.writer.path).name}")
-                records.extend(rows)
+                sample = s == 0 and 0 in ks and m in cfg.mcap_methods
+                sample = sample and f"{item.task_a}/{b}" in cfg.mcap_pairs
+                raw = run(world, starts, b, m, "", base, s, ks, sample)
+                main[(b, m)] = raw
+                records.extend(_record(x, "release", m, s, None) for x in raw)
+        for b, selector, mask, retention in item.extras:
+            world = _world(inputs, item.task_a, b)
+            for m in sel_methods:
+                copied = mask == world.mask.mask and (b, m) in main  # the main row itself
+                raw = main[(b, m)] if copied else run(world, starts, b, m, mask, base, s, ks, False)
+                rows = [_record(x, selector, m, s, retention) for x in raw]
+                records.extend({**r, "copied": copied} for r in rows)
     return records, written
 
 

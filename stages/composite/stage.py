@@ -2,8 +2,9 @@
 
 Work items (:mod:`.items`): chunks of ``chunk_size`` evaluation rollouts of one pair, each run
 for every row (Frozen, Decomp., FullRes., Ours-ZS, Ours, -Finger, -Task-A, -Mask, -Trans.)
-with the Task-A phase run once and restored for each row (:mod:`.rollouts`); then the
-mask-selector items (heuristic, task-aware, external chooser on the seed's four pairs).
+with the Task-A phase run once and restored for each row (:mod:`.rollouts`), and the
+mask-selector rows (heuristic, task-aware, external chooser on the seed's four pairs) of that
+Task A on the same Task-A phases.
 Rollout seeds (:mod:`.seeds`) come from ``composite.seed`` on their own stream and are checked
 against the training seeds. Shard layout::
 
@@ -95,7 +96,7 @@ class Composite(Stage):
         records, mcap = run_item(item, ctx.cfg, ctx.upstream, ctx.out_dir)
         cpu = time.process_time() - t0
         key = self.item_key(item, ctx.index)
-        rollouts = len(records)
+        rollouts = sum(not r.get("copied", False) for r in records)  # simulated ones
         return ItemResult(
             key,
             True,

@@ -69,23 +69,17 @@ def test_items_are_task_a_major_chunks_then_selector_items(tmp_path):
     )
     cfg = CompositeConfig(seeds=2, rollouts_per_seed=3, chunk_size=4, selectors=study)
     items = [Item(*i) for i in Composite().plan(cfg, up, REPO)]
-    main = [i for i in items if i.selector == "release"]
-    assert [(i.task_a, i.start, i.stop) for i in main] == [
+    assert [(i.task_a, i.start, i.stop) for i in items] == [
         ("GraspBall", 0, 4),
         ("GraspBall", 4, 6),
         ("PickCan", 0, 4),
         ("PickCan", 4, 6),
     ]
-    assert all(i.task_b == ("OpenDoor", "TurnOnSwitch") and i.mask == "" for i in main)
-    assert set(main[0].methods) == set(cfg.methods)
-    sel = [i for i in items if i.selector != "release"]
-    assert [(i.selector, i.mask, i.start) for i in sel] == [
-        ("heuristic", "00111", 0),
-        ("heuristic", "00111", 4),
-        ("external", "01011", 0),
-        ("external", "01011", 4),
-    ]
-    assert all(i.methods == ("decomp",) and i.task_b == ("OpenDoor",) for i in sel)
+    assert all(i.task_b == ("OpenDoor", "TurnOnSwitch") and i.mask == "" for i in items)
+    assert set(items[0].methods) == set(cfg.methods)
+    # the selector rows ride on their Task A's items (the same Task-A phases)
+    want = (("OpenDoor", "heuristic", "00111", 1.0), ("OpenDoor", "external", "01011", 1.0))
+    assert [i.extras for i in items] == [want, want, (), ()]
 
 
 def test_refusals_are_one_line(tmp_path):
