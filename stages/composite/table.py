@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from stages.composite.methods import NOTES, label
+from stages.composite.methods import METHODS, NOTES, label
 from stages.composite.report import FAILURE_MODES, composite_success, mean_over_pairs, rate_cell
 
 __all__ = ["markdown", "plot_rows", "selector_rows"]
@@ -100,6 +100,7 @@ def markdown(
         "",
         "Rows: " + "; ".join(f"{label(m)}: {NOTES.get(m, m)}" for m in rows) + ".",
         "",
+        *_not_run(rows),
         "## Composite success per pair [%]",
         "",
         "| Pair | " + " | ".join(label(m) for m in rows) + " |",
@@ -112,6 +113,24 @@ def markdown(
         lines += ["", "## Mask selectors (the seed's four pairs)", ""]
         lines += selector_table(sel)
     return "\n".join(lines) + "\n"
+
+
+NOT_RUN = {
+    "no_finger": "it needs a stabilizer and a wrist-only Task-B residual trained with mask "
+    "11111; compose trains none",
+}
+"""Why a row of the paper may be missing from a run."""
+
+
+def _not_run(rows: Mapping[str, Any]) -> list[str]:
+    missing = [m for m in METHODS if m not in rows]
+    if not missing:
+        return []
+    why = "; ".join(
+        f"{label(m)} ({NOTES.get(m, '')}): {NOT_RUN.get(m, 'not in composite.methods')}"
+        for m in missing
+    )
+    return [f"Not run: {why}.", ""]
 
 
 def selector_table(sel: Mapping[str, Any]) -> list[str]:
