@@ -148,6 +148,25 @@ compose:
   fullres: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
   seed: 0
 
+composite:
+  # DexCompose's composite evaluation (docs/experiments.md, "composite"): every row in one
+  # harness; rollouts per (pair, row) = seeds x rollouts_per_seed (the seed: 8 x 32 = 256);
+  # the default's 2 per pair (32 per row over the 16 pairs) is its time budget (~60 s wall)
+  methods: [frozen, decomp, fullres, ours_zs, ours, no_task_a, no_mask, no_trans]   # no_finger needs mask-11111 residuals, which compose does not train
+  pairs: []                   # empty: every pair compose trained (16)
+  seeds: 1
+  rollouts_per_seed: 2
+  chunk_size: 2               # rollouts per item (one Task A, its 4 pairs, every row)
+  selectors:                  # the seed's four pairs, each selector's mask, Decomp. rows
+    pairs: [GraspBall/OpenDoor, GraspBall/TurnOnSwitch, PickCan/OpenMicrowave, PourMug/TurnOnSwitch]
+    kinds: [heuristic, task_aware, external]
+    methods: [decomp]
+    choices_file: stages/composite/choices/llm.json   # the external chooser (an LLM's answer to the release prompts)
+  mcap_methods: [frozen, ours]
+  mcap_pairs: [GraspBall/OpenDoor, PourMug/TurnOnSwitch]
+  num_shards: 1
+  seed: 1000                  # evaluation seeds' base (their own stream; checked against every training seed)
+
 profiles:
   study:
     # the seed studies' scale (docs/experiments.md): 72 rollouts per cell, 432 per method;
@@ -176,6 +195,7 @@ profiles:
       stabilizer: {num_envs: 32, num_steps_per_env: 50, iterations: 125, checkpoint_every: 10, hidden_dims: [128, 128]}
       task_b_ppo: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
       fullres: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
+    composite: {seeds: 8, rollouts_per_seed: 8, chunk_size: 8}   # 64 per (pair, row); docs/experiments.md "composite"
   full:
     decompose:
       source: ycb
@@ -217,3 +237,4 @@ profiles:
       stabilizer: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
       task_b_ppo: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
       fullres: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
+    composite: {seeds: 8, rollouts_per_seed: 32, chunk_size: 32, num_shards: 8}   # the seed: 32 x 8 seeds = 256 per pair

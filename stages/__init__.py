@@ -33,6 +33,7 @@ STAGE_MODULES = (
     "held_policy.stage",
     "evaluate.stage",
     "compose.stage",
+    "composite.stage",
 )
 """The module of every stage (its package is the stage's name); each is imported when its
 stage is first looked up (:func:`pipeline.registry.get_stage`), so a stage's run imports only

@@ -17,7 +17,11 @@ for: ``kind``, ``task_a``, ``task_b``, ``finger_mask`` (a stabilizer's preserved
 The environment that made the observations and that scales ``u`` is the one the residual
 was trained in (:mod:`stages.compose`'s residual environments). :func:`residual_dirs` lists
 what an artifact holds, :func:`residual_summary` a residual's final training figures,
-:func:`residual_curves` its learning curves.
+:func:`residual_curves` its learning curves. The runtime composition the residuals run in
+(:mod:`stages.compose.runtime`, :mod:`stages.compose.vec_env`, the row switches of
+:mod:`stages.compose.synthesis`) is re-exported for the composite evaluation stage, which
+imports nothing else of ``stages.compose`` (its Task-A-phase reuse runs the runtime's later
+stages with the helpers of :mod:`stages.compose.acting`).
 """
 
 from __future__ import annotations
@@ -28,10 +32,44 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
+from stages.compose.acting import (  # the runtime composition (cenv's), for the composite stage
+    CONTACT_FORCE,
+    ResidualBounds,
+    check_dims,
+    compose_actions,
+    composite_success,
+    residual_dims,
+    stabilize,
+    stabilizer_command,
+    stabilizer_joints,
+    window,
+)
 from stages.compose.ppo_log import CURVES_FILE, read_curves
 from stages.compose.residual import ResidualCheckpointError, TrainedResidual, load_residual
+from stages.compose.runtime import run_composite
+from stages.compose.synthesis import Method, get_method
+from stages.compose.terms import task_b_obs, task_b_residual_obs
+from stages.compose.vec_env import CompositeVecEnv, PairWorld, load_pair
 
 __all__ = [
+    "CONTACT_FORCE",
+    "CompositeVecEnv",
+    "Method",
+    "PairWorld",
+    "ResidualBounds",
+    "check_dims",
+    "compose_actions",
+    "composite_success",
+    "get_method",
+    "load_pair",
+    "residual_dims",
+    "run_composite",
+    "stabilize",
+    "stabilizer_command",
+    "stabilizer_joints",
+    "task_b_obs",
+    "task_b_residual_obs",
+    "window",
     "ComposeArtifactError",
     "ResidualCheckpointError",
     "TrainedResidual",
