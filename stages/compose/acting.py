@@ -28,8 +28,8 @@ from stages.compose.synthesis import (
 )
 from stages.compose.terms import phase, stabilizer_obs
 from stages.compose.vec_env import CompositeVecEnv
-from stages.primitives.skill import SkillError
-from stages.release.masks import expand_mask, parse_mask
+from stages.primitives.reader import SkillError
+from stages.release.reader import expand_mask, parse_mask
 
 __all__ = [
     "CONTACT_FORCE",

@@ -36,7 +36,7 @@ from stages.compose.terms import (
     stabilizer_reward,
 )
 from stages.compose.vec_env import CompositeVecEnv, PairWorld
-from stages.primitives.skill import SkillError
+from stages.primitives.reader import SkillError
 
 __all__ = ["CONTACT_FORCE", "StabilizerEnv", "beta_vector"]
 

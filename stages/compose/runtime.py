@@ -69,10 +69,13 @@ from stages.compose.protocol import ResidualPolicy
 from stages.compose.synthesis import Method, get_method
 from stages.compose.terms import task_b_obs, task_b_residual_obs
 from stages.compose.vec_env import CompositeVecEnv, PairWorld
-from stages.primitives.policy import BatchedFlowPolicy
-from stages.primitives.reader import SkillItem, make_env
-from stages.primitives.skill import SkillError
-from stages.primitives.task_b import SKILL_FIXTURES
+from stages.primitives.reader import (
+    SKILL_FIXTURES,
+    BatchedFlowPolicy,
+    SkillError,
+    SkillItem,
+    make_env,
+)
 
 # the helpers' earlier names here (the composite stage's reuse module imports them)
 _check_dims, _stabilize, _window = check_dims, stabilize, window

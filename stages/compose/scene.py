@@ -36,9 +36,7 @@ import numpy as np
 from stages.held.fingers import FingerMap
 from stages.held.scene import scene_tools
 from stages.held.states import restore_state
-from stages.primitives.fixtures import FixtureSpec, fixture_spec
-from stages.primitives.skill import SkillError
-from stages.primitives.task_b import SKILL_FIXTURES
+from stages.primitives.reader import SKILL_FIXTURES, FixtureSpec, SkillError, fixture_spec
 from stages.sim.hand_spec import load_hand_spec
 from stages.sim.scene import Scene, SceneError, build_scene
 

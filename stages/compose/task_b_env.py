@@ -41,9 +41,7 @@ from stages.compose.terms import (
     task_b_reward,
 )
 from stages.compose.vec_env import CompositeVecEnv, PairWorld
-from stages.primitives.policy import BatchedFlowPolicy
-from stages.primitives.skill import SkillError
-from stages.primitives.task_b import SKILL_FIXTURES
+from stages.primitives.reader import SKILL_FIXTURES, BatchedFlowPolicy, SkillError
 
 __all__ = ["TaskBResidualEnv"]
 

@@ -52,12 +52,8 @@ from stages.held.skills import get_skill
 from stages.held.states import FingerprintMismatch, HeldStateLibrary, mismatch_message
 from stages.held_policy.reader import load_policy_held_states
 from stages.held_states.reader import load_held_states
-from stages.primitives.policy import FlowSkillPolicy
-from stages.primitives.reader import load_base_policy
-from stages.primitives.skill import SkillError
-from stages.primitives.task_b_env import START_WRIST
-from stages.release.masks import expand_mask, parse_mask
-from stages.release.reader import PairMask, load_pair_mask
+from stages.primitives.reader import START_WRIST, FlowSkillPolicy, SkillError, load_base_policy
+from stages.release.reader import PairMask, expand_mask, load_pair_mask, parse_mask
 
 __all__ = [
     "RETAIN_TRANSLATION",

@@ -9,7 +9,9 @@ policy out (held_policy) builds the skill's environment as this stage does with
 :func:`policy_episode`. :func:`standalone_success` gives each skill's standalone evaluation
 (successes and episodes per controller) from ``evaluation.parquet``; the composite evaluation
 also batches the frozen policies (:class:`BatchedFlowPolicy`), reads Task B's time limits
-(:data:`SKILL_FIXTURES`) and the stage's Wilson interval (:func:`wilson`) from here.
+(:data:`SKILL_FIXTURES`) and the stage's Wilson interval (:func:`wilson`) from here; the
+composite environment (stages.compose) builds Task B's fixture from its spec
+(:func:`fixture_spec`, :class:`FixtureSpec`) and starts Task B at :data:`START_WRIST`.
 """
 
 from __future__ import annotations
@@ -21,14 +23,20 @@ import pyarrow.parquet as pq
 
 from stages.primitives.build import POLICIES_DIR, SkillItem, make_env, object_dir_of
 from stages.primitives.demos import policy_episode, wilson
+from stages.primitives.fixtures import FixtureSpec, fixture_spec
 from stages.primitives.policy import BatchedFlowPolicy, FlowSkillPolicy, load_policy
 from stages.primitives.skill import SkillError
 from stages.primitives.task_b import SKILL_FIXTURES
+from stages.primitives.task_b_env import START_WRIST
 
 __all__ = [
     "SKILL_FIXTURES",
+    "START_WRIST",
     "BatchedFlowPolicy",
+    "FixtureSpec",
+    "FlowSkillPolicy",
     "SkillError",
+    "fixture_spec",
     "wilson",
     "SkillItem",
     "load_base_policy",
