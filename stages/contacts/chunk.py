@@ -31,7 +31,7 @@ from stages.sim.surface import ObjectSurface
 
 __all__ = ["ChunkResult", "WorkItem", "object_context", "run_chunk"]
 
-_GRASP_REPAIR = {"max_step": 0.02, "iters": 24}  # grasps wrap: more, trust-region steps
+_GRASP_MAX_STEP = 0.02  # grasps wrap: trust-region steps (grasp_repair_iters of them)
 _REPAIRABLE = {"self_collision", "table_penetration", "pad_too_deep", "object_penetration"}
 
 
@@ -87,13 +87,15 @@ def run_chunk(
     rejected: Counter[str] = Counter()
     keep: list[tuple] = []
     data = mujoco.MjData(scene.model)
+    grasp = item.mode in GRASP_MODES
+    iters = cfg.grasp_repair_iters if grasp else cfg.repair_iters
+    max_step = _GRASP_MAX_STEP if grasp else None
     for b, s in enumerate(samples):
         wrist, q, extra = sol.wrist[b], sol.q[b], 0
         reason, info = acc.check(item.mode, wrist, q, s.contact, s.normal)
-        if reason in _REPAIRABLE and cfg.repair_iters > 0:
-            extra_kw = _GRASP_REPAIR if item.mode in GRASP_MODES else {}
+        if reason in _REPAIRABLE and iters > 0:
             wrist, q, extra = repair(
-                acc, mode_cfg, wrist, q, s.contact, s.target, s.normal, **extra_kw
+                acc, mode_cfg, wrist, q, s.contact, s.target, s.normal, max_step, iters
             )
             reason, info = acc.check(item.mode, wrist, q, s.contact, s.normal)
         if reason is not None:

@@ -223,7 +223,17 @@ class ContactsConfig(Validated, section="contacts"):
         range=(0.0, 1.0),
     )
     repair_iters: int = param(
-        8, "Collision-repair iterations (penetration penalties) after the IK.", range=(0, 100)
+        8,
+        "Push mode: collision-repair iterations (penetration penalties) after the IK (0: no "
+        "repair). Most push repairs that succeed do so in their first step; later unbounded "
+        "steps mostly fail and cost more (README, Contacts at full scale).",
+        range=(0, 100),
+    )
+    grasp_repair_iters: int = param(
+        24,
+        "Grasp and hold modes: collision-repair iterations (trust-region steps of at most 2 cm "
+        "or 2 cm-rad per dof) after the IK (0: no repair).",
+        range=(0, 100),
     )
     # --- acceptance ------------------------------------------------------------------------
     pad_tolerance: float = param(
