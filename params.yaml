@@ -161,7 +161,6 @@ profiles:
     contacts:
       push_samples: 8100        # 176 objects (88 scans + their 1.25x copies) -> ~400k push rows at ~28 %: the paper's 412k
       repair_iters: 1           # push: 1.7x less CPU per accepted row than 8 (README, Contacts at full scale); 8100 samples keep the rows
-      grasp_repair_iters: 4     # grasp/hold: 24 steps rescue few more rows than 4 (docs/experiments.md)
       grasp_samples: 1024       # ~300 grasp rows per object at ~31 %; pinch demos start from <= 86 distinct ones (256 demos / 3 yaw bins)
       grasp_tries: 8            # 1.3x less CPU per accepted row than 16 (README, Profile cost)
       hold_samples: 1000        # with mode hold (contacts.modes): retention grasps for held_states with grasp_source contacts
