@@ -334,34 +334,32 @@ class Acceptor:
 
     def _collision(self, d: mujoco.MjData, contact: np.ndarray) -> tuple[str | None, float]:
         """The hand contacts' worst collision reason (the earliest of :data:`REASONS`; None)
-        and the deepest penetration of a non-contacting hand geom [m]."""
+        and the deepest penetration of a non-contacting hand geom [m] (the contact arrays
+        read once: a view per contact costs more than its classification)."""
         cfg = self.cfg
         hand, obj, _, pads, _ = self._geoms
-        allowed = set(pads[contact].tolist())
-        depth = 0.0
-        worst: str | None = None
-        order = {r: i for i, r in enumerate(REASONS)}
-        for c in d.contact[: d.ncon]:
-            g1, g2, dist = int(c.geom[0]), int(c.geom[1]), float(c.dist)
-            if not (hand[g1] or hand[g2]):
-                continue
-            other = g2 if hand[g1] else g1
-            mine = g1 if hand[g1] else g2
-            reason = None
-            if hand[g1] and hand[g2]:
-                reason = "self_collision" if dist < -1e-5 else None
-            elif obj[other]:
-                depth = max(depth, -dist) if mine not in allowed else depth
-                if mine in allowed:
-                    reason = "pad_too_deep" if -dist > cfg.pad_depth else None
-                elif -dist > cfg.penetration_tolerance:
-                    reason = "object_penetration"
-            else:
-                depth = max(depth, -dist)
-                if -dist > cfg.penetration_tolerance:
-                    reason = "table_penetration"
-            if reason and (worst is None or order[reason] < order[worst]):
-                worst = reason
+        n = d.ncon
+        if n == 0:
+            return None, 0.0
+        geom, dist = d.contact.geom[:n], d.contact.dist[:n]
+        h1, h2 = hand[geom[:, 0]], hand[geom[:, 1]]
+        mine = np.where(h1, geom[:, 0], geom[:, 1])
+        other = np.where(h1, geom[:, 1], geom[:, 0])
+        one = h1 != h2  # exactly one hand geom: against the object or the table/floor
+        allowed = np.zeros(len(hand), dtype=bool)
+        allowed[pads[contact]] = True
+        on_obj = one & obj[other]
+        pad = on_obj & allowed[mine]
+        elsewhere = one & ~pad  # the table, or a non-contacting hand geom on the object
+        deep = -dist
+        found = (
+            ("self_collision", h1 & h2 & (dist < -1e-5)),
+            ("table_penetration", one & ~on_obj & (deep > cfg.penetration_tolerance)),
+            ("pad_too_deep", pad & (deep > cfg.pad_depth)),
+            ("object_penetration", on_obj & ~pad & (deep > cfg.penetration_tolerance)),
+        )
+        worst = next((reason for reason, hit in found if hit.any()), None)
+        depth = max(0.0, float(deep[elsewhere].max())) if elsewhere.any() else 0.0
         return worst, depth
 
     def _pad_contacts(self, d: mujoco.MjData, contact: np.ndarray, normals):
