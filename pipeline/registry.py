@@ -359,8 +359,10 @@ def get_stage(name: str) -> type[Stage]:
     """Looks a stage up by name; an unknown name lists the valid ones."""
     if name not in _REGISTRY and name in _LAZY:
         importlib.import_module(_LAZY[name])
+        if name not in _REGISTRY:
+            raise UsageError(f"stage module {_LAZY[name]} registers no stage '{name}'")
     if name not in _REGISTRY:
-        valid = ", ".join(all_stages()) or "(none registered)"
+        valid = ", ".join(stage_names()) or "(none registered)"
         raise UsageError(f"unknown stage '{name}'; valid stages: {valid}")
     return _REGISTRY[name]
 

@@ -38,3 +38,16 @@ def test_a_stage_lookup_imports_only_that_stage_and_its_upstreams():
     assert got["torch"] is False
     assert got["dirs"] == got["dirs_all"]  # same code version inputs whatever else is loaded
     assert {"decompose", "release", "train", "evaluate"} <= set(got["names"])
+
+
+def test_a_declared_module_that_registers_no_such_stage_is_a_one_line_error(monkeypatch):
+    import pytest
+
+    from pipeline import registry
+    from pipeline.errors import UsageError
+
+    monkeypatch.setitem(registry._LAZY, "not_a_stage", "pipeline.errors")  # registers nothing
+    with pytest.raises(UsageError, match="pipeline.errors registers no stage 'not_a_stage'"):
+        registry.get_stage("not_a_stage")
+    with pytest.raises(UsageError, match="unknown stage 'nope'; valid stages: .*not_a_stage"):
+        registry.get_stage("nope")  # lists names without importing (no recursion)
