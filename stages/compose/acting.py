@@ -26,7 +26,7 @@ from stages.compose.synthesis import (
     stabilizer_command,
     synthesize,
 )
-from stages.compose.terms import phase, stabilizer_obs
+from stages.compose.terms import phase, stabilizer_obs, task_b_residual_obs
 from stages.compose.vec_env import CompositeVecEnv
 from stages.primitives.reader import SkillError
 from stages.release.reader import expand_mask, parse_mask
@@ -38,9 +38,11 @@ __all__ = [
     "check_dims",
     "compose_actions",
     "composite_success",
+    "concurrent_actions",
     "residual_dims",
     "stabilize",
     "stabilizer_joints",
+    "transition_actions",
     "window",
 ]
 
@@ -228,3 +230,58 @@ def stabilize(policy, pool, rows, prev_u, base, in_transition: bool, joints=None
 
 def _since_held(pool: CompositeVecEnv, i: int) -> float:
     return float(pool.datas[i].time - pool.held_time[i])
+
+
+def transition_actions(pool, rows, fractions, m, stabilizer, prev_u, base, bounds, joints):
+    """One transition step's actions for ``rows`` (row ``k`` ``fractions[k]`` of the way): the
+    transition motion, the preserved joints at ``q_hold`` plus the row's stabilizer (``m``'s
+    switch). Updates ``base`` (what the stabilizer sees next) and ``prev_u`` in place.
+    # (len(rows), n_action)"""
+    u_a = stabilize(stabilizer if m.stabilizer else None, pool, rows, prev_u, base, True, joints)
+    acts = np.stack(
+        [
+            pool.transition_action(i, f, m.masked != "none")
+            for i, f in zip(rows, fractions, strict=True)
+        ]
+    )
+    base[rows] = acts
+    if u_a is not None:
+        keep = np.isin(joints, pool.preserved)
+        pres = 6 + joints[keep]
+        beta = bounds.stabilizer_beta(pool, joints[keep])
+        for k, i in enumerate(rows):
+            acts[k, pres] = stabilizer_command(
+                pool.q_hold[i, pres], u_a[k][keep], beta, pool.lo[pres], pool.hi[pres]
+            )
+        prev_u[rows] = np.clip(np.nan_to_num(u_a), -1, 1)
+    return acts
+
+
+def concurrent_actions(pool, rows, m, a_b, policies, state, bounds, a_joints, b_dims):
+    """One concurrent step's actions for ``rows``: the row's stabilizer and Task-B residual
+    (``policies`` = (stabilizer, b_residual), used per ``m``'s switches) around the frozen
+    Task-B actions ``a_b``, synthesized by :func:`compose_actions`. ``state`` = (previous
+    stabilizer residuals, previous Task-B residuals, the base actions), updated in place.
+    # (len(rows), n_action)"""
+    stabilizer, b_residual = policies
+    prev_ua, prev_ub, base = state
+    u_a = stabilize(
+        stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, False, a_joints
+    )
+    u_b = None
+    if m.b_residual:
+        obs = np.stack(
+            [
+                task_b_residual_obs(
+                    pool.cs, pool.datas[i], pool.held_pos[i], prev_ub[i], a_b[k], CONTACT_FORCE
+                )
+                for k, i in enumerate(rows)
+            ]
+        )
+        u_b = np.clip(np.nan_to_num(b_residual.act(obs.astype(np.float32))), -1, 1)
+        prev_ub[rows] = u_b
+    acts, base_rows = compose_actions(pool, rows, m, a_b, u_b, u_a, bounds, a_joints, b_dims)
+    base[rows] = base_rows
+    if u_a is not None:
+        prev_ua[rows] = np.clip(np.nan_to_num(u_a), -1, 1)
+    return acts

@@ -38,10 +38,12 @@ from stages.compose.acting import (  # the runtime composition (cenv's), for the
     check_dims,
     compose_actions,
     composite_success,
+    concurrent_actions,
     residual_dims,
     stabilize,
     stabilizer_command,
     stabilizer_joints,
+    transition_actions,
     window,
 )
 from stages.compose.ppo_log import CURVES_FILE, read_curves
@@ -59,6 +61,7 @@ __all__ = [
     "ResidualBounds",
     "check_dims",
     "compose_actions",
+    "concurrent_actions",
     "composite_success",
     "get_method",
     "load_pair",
@@ -69,6 +72,7 @@ __all__ = [
     "stabilizer_joints",
     "task_b_obs",
     "task_b_residual_obs",
+    "transition_actions",
     "window",
     "ComposeArtifactError",
     "ResidualCheckpointError",

@@ -27,21 +27,18 @@ import torch
 
 from pipeline.registry import item_rng
 from stages.compose.reader import (
-    CONTACT_FORCE,
     CompositeVecEnv,
     Method,
     PairWorld,
     ResidualBounds,
     check_dims,
-    compose_actions,
     composite_success,
+    concurrent_actions,
     get_method,
     residual_dims,
-    stabilize,
-    stabilizer_command,
     stabilizer_joints,
     task_b_obs,
-    task_b_residual_obs,
+    transition_actions,
     window,
 )
 from stages.primitives.reader import (
@@ -292,27 +289,10 @@ def run_rows(
     while any(s is not None for s in slots):
         rows = [i for i, s in enumerate(slots) if s is not None and s["stage"] == "transition"]
         if rows:
-            u_a = stabilize(
-                stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, True, a_joints
+            fractions = [(slots[i]["t"] + 1) / transition_steps for i in rows]
+            acts = transition_actions(
+                pool, rows, fractions, m, stabilizer, prev_ua, base, bounds, a_joints
             )
-            acts = np.stack(
-                [
-                    pool.transition_action(
-                        i, (slots[i]["t"] + 1) / transition_steps, m.masked != "none"
-                    )
-                    for i in rows
-                ]
-            )
-            base[rows] = acts
-            if u_a is not None:
-                keep = np.isin(a_joints, pool.preserved)
-                pres = 6 + a_joints[keep]
-                beta = bounds.stabilizer_beta(pool, a_joints[keep])
-                for k, i in enumerate(rows):
-                    acts[k, pres] = stabilizer_command(
-                        pool.q_hold[i, pres], u_a[k][keep], beta, pool.lo[pres], pool.hi[pres]
-                    )
-                prev_ua[rows] = np.clip(np.nan_to_num(u_a), -1, 1)
             pool.apply(rows, acts)
             pool.step(rows)
             log(rows, "transition", acts)
@@ -331,32 +311,17 @@ def run_rows(
         if rows:
             hist = np.stack([window(slots[i]["hist"], pol_b.history) for i in rows])
             a_b = pol_b.act(hist, rows)
-            u_a = stabilize(
-                stabilizer if m.stabilizer else None, pool, rows, prev_ua, base, False, a_joints
+            acts = concurrent_actions(
+                pool,
+                rows,
+                m,
+                a_b,
+                (stabilizer, b_residual),
+                (prev_ua, prev_ub, base),
+                bounds,
+                a_joints,
+                b_dims,
             )
-            u_b = None
-            if m.b_residual:
-                obs = np.stack(
-                    [
-                        task_b_residual_obs(
-                            pool.cs,
-                            pool.datas[i],
-                            pool.held_pos[i],
-                            prev_ub[i],
-                            a_b[k],
-                            CONTACT_FORCE,
-                        )
-                        for k, i in enumerate(rows)
-                    ]
-                )
-                u_b = np.clip(np.nan_to_num(b_residual.act(obs.astype(np.float32))), -1, 1)
-                prev_ub[rows] = u_b
-            acts, base_rows = compose_actions(
-                pool, rows, m, a_b, u_b, u_a, bounds, a_joints, b_dims
-            )
-            base[rows] = base_rows
-            if u_a is not None:
-                prev_ua[rows] = np.clip(np.nan_to_num(u_a), -1, 1)
             pool.apply(rows, acts)
             pool.step(rows)
             log(rows, "concurrent", acts)
