@@ -93,7 +93,7 @@ evaluate:
   methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, oracle_placement, scripted]
   cloud_noise: 0.002          # [m] Gaussian noise of the observed cloud (sampled on the visual mesh)
   contact_samples: 1          # learned placement: 1 sample as drawn (>1: the best by the contact policy's learned score; needs train.contact.score_weight > 0)
-  episodes_per_cell: 8         # rollouts per (yaw bin, friction) cell and method (48 per method; the time budget); the study profile runs 72
+  episodes_per_cell: 6        # rollouts per (yaw bin, friction) cell and method (36 per method; the time budget); the study profile runs 72
   yaw_bins: [0, 30, 60, 90]   # initial yaw error bins [deg]
   distance_bins: [0.0, 0.15, 0.30, 0.45]   # goal distance bins [m] (the paper's); goals drawn where they overlap goal_distance
   friction_unseen: 0.4        # friction B (A is the contacts/synthesize table friction)
@@ -114,7 +114,7 @@ primitives:
   skills: [GraspBall, PickStick, PickCan, PourMug, OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
   num_shards: 8               # = len(skills): shard k builds skills[k]
   demos: 256                  # DART-noised expert demonstrations per skill (docs/experiments.md)
-  eval_episodes: 64           # randomized episodes per skill, expert and frozen policy alike (study: 256)
+  eval_episodes: 32           # randomized episodes per skill, expert and frozen policy alike (the time budget; study: 256)
   mcap_samples: 1
   dart: {wrist_pos: 0.001, wrist_rot: 0.0075, joints: 0.0125, rho: 0.9}
   # a prediction every 2 steps, each step the mean of the overlapping chunks (docs/experiments.md)

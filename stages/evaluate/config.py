@@ -40,7 +40,7 @@ class EvaluateConfig(Validated, section="evaluate"):
         choices=("validation", "test"),
     )
     episodes_per_cell: int = param(
-        8,
+        6,
         "Rollouts per (yaw bin, friction) cell and method; episode j of a cell runs object "
         "j mod (objects) of the split, in distance bin (j div objects) mod (distance bins "
         "within goal_distance).",

@@ -101,7 +101,7 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
     )
     demos: int = param(256, "Expert demonstrations per skill.", range=(1, 1_000_000))
     eval_episodes: int = param(
-        64,
+        32,
         "Randomized evaluation episodes per skill, for the expert and the policy.",
         range=(1, 1_000_000),
     )

@@ -118,6 +118,7 @@ class TaskAEnv(SkillEnv):
         self.t = 0
         self.streak = 0
         self.max_height = 0.0
+        self._verdict: tuple[int, str] | None = None
         self.start_action = np.zeros(self.action_dim)
         self.object_offset = np.zeros(2)
         self.expert_rng = np.random.default_rng(0)
@@ -142,6 +143,7 @@ class TaskAEnv(SkillEnv):
         self.scene.reset(self.data, q=open_q, wrist=wrist, object_pose=self.rest_pose)
         self.start_action = np.concatenate([wrist, open_q])
         self.t, self.streak, self.max_height = 0, 0, 0.0
+        self._verdict = None  # (t, failure_reason) of the last step
         return self.observation()
 
     def step(self, action: np.ndarray) -> np.ndarray:
@@ -157,7 +159,10 @@ class TaskAEnv(SkillEnv):
                 self.on_substep(self.data)
         self.t += 1
         self.max_height = max(self.max_height, self.height())
-        self.streak = self.streak + 1 if self.success() else 0
+        self._verdict = None
+        reason = self.failure_reason()
+        self._verdict = (self.t, reason)  # the state is fixed until the next step or reset
+        self.streak = self.streak + 1 if reason == "" else 0
         return self.observation()
 
     @property
@@ -226,6 +231,8 @@ class TaskAEnv(SkillEnv):
         return self.failure_reason() == ""
 
     def failure_reason(self) -> str:
+        if self._verdict is not None and self._verdict[0] == self.t:
+            return self._verdict[1]
         if not self._finite():
             return "unstable"
         height, need = self.height(), self.lift_fraction * self.skill.lift_height

@@ -95,10 +95,13 @@ def pinch_axis(cfg: ContactConfig, thumb: int) -> float:
 def wrist_turn_feasible(hand: np.ndarray, turn: float, margin: float = 0.15) -> bool:
     """Whether turning the wrist by ``turn`` [rad] (and 20 deg past) about the vertical keeps
     its three hinges (intrinsic x-y-z, limited to +-pi) ``margin`` [rad] inside their range."""
-    r0 = Rotation.from_euler("XYZ", hand[3:6])
     e = np.asarray(hand[3:6], dtype=np.float64)
-    for a in np.linspace(0.0, turn + math.copysign(_TURN_PAST, turn), 24):
-        new = (Rotation.from_euler("z", a) * r0).as_euler("XYZ")
+    turns = np.linspace(0.0, turn + math.copysign(_TURN_PAST, turn), 24)
+    # every intermediate orientation in one call (bit-identical to one call per angle)
+    eulers = (Rotation.from_euler("z", turns[:, None]) * Rotation.from_euler("XYZ", e)).as_euler(
+        "XYZ"
+    )
+    for new in eulers:
         e = e + np.angle(np.exp(1j * (new - e)))
         if np.abs(e).max() > math.pi - margin:
             return False
