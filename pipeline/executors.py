@@ -9,6 +9,7 @@ distributed engine plugs in by implementing :class:`Executor` and registering it
 from __future__ import annotations
 
 import contextlib
+import importlib
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -45,6 +46,12 @@ class Executor:
         the driver never runs concurrently, exactly as with one shard at a time."""
         return contextlib.nullcontext()
 
+    def warm(self, modules: Sequence[str] = ()) -> None:
+        """A start-up hint: get the workers going now, each importing ``modules`` (the stage's
+        module), while the caller does its own start-up, instead of when the first item
+        arrives. Changes no result; a failed import surfaces with the first item that needs
+        it. A no-op unless the executor has workers to start."""
+
     def close(self) -> None:
         """Releases workers."""
 
@@ -76,6 +83,7 @@ class LocalExecutor(Executor):
             raise UsageError(f"--workers must be at least 1, got {workers}")
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
+        self._warming: list[Future] = []
 
     def _ensure_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
@@ -86,6 +94,12 @@ class LocalExecutor(Executor):
                 initargs=(os.getpid(),),
             )
         return self._pool
+
+    def warm(self, modules: Sequence[str] = ()) -> None:
+        pool = self._ensure_pool()
+        # one task per worker: the pool spawns a process per submit while none is idle, so
+        # every worker starts (and imports) now, side by side with the caller's own imports
+        self._warming = [pool.submit(_import_modules, tuple(modules)) for _ in range(self.workers)]
 
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
         pool = self._ensure_pool()
@@ -114,6 +128,17 @@ class LocalExecutor(Executor):
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        self._warming = []
+
+
+def _import_modules(modules: tuple[str, ...]) -> None:
+    """A warm-up task (:meth:`LocalExecutor.warm`): imports ``modules`` in the worker; an
+    import error is left to the first real item, which reports it with its context."""
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except Exception:  # noqa: BLE001 - the item that needs the module reports it
+            return
 
 
 def _local(workers: int | None, address: str | None) -> Executor:
