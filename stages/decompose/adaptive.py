@@ -17,8 +17,17 @@ is run first; when its collision surface is within the fidelity bound (``fidelit
 3. if the result is still out of bound with the cap forcing blocked merges, its parts are
    merged again taking the blocked merges least far from the scan first (not by least added
    volume), and that is kept if less out of bound.
+4. if the result is still out of bound, the merge may have capped narrow pits that CoACD's
+   parts keep open: a hull over a pit 4-5 mm wide adds no far surface (its lid lies within
+   the pit's radius of the rim, which step 1's guard allows) and little volume, but buries the
+   pit's floor. For each threshold tried (its guarded merge's hulls), every hull over a scan
+   sample farther than ``fidelity_max`` from the union's surface (fidelity.union_distance:
+   exact) is split back into the parts it was merged from; the result is kept if no sample
+   is left that far, it has at most ``hull_cap`` hulls and it is less out of bound than the
+   best so far. (035_power_drill: CoACD's 39 parts at 0.05 leave its screw holes open, 5.85
+   mm; merged to 24 hulls they are capped, 6.6 mm.)
 
-The first result within bound is kept, else the one least out of bound (``excess``;
+Steps 1-3 keep the first result within bound, else the one least out of bound (``excess``;
 props.json records whether it is within). A re-decomposition that does not cut the excess to
 at most ``_PROGRESS`` of the best so far ends the refinement: the error it leaves is below what
 a finer threshold resolves (the rounds left would cost whole CoACD runs for nothing). With
@@ -39,19 +48,31 @@ from scipy.spatial import ConvexHull, cKDTree
 
 from .config import DecomposeConfig
 from .convex import coacd_parts, merge_parts
-from .fidelity import ON_TOLERANCE, Fidelity, ScanSurface, measure_fidelity
+from .fidelity import (
+    ON_TOLERANCE,
+    SAMPLES,
+    Fidelity,
+    ScanSurface,
+    hull_planes,
+    measure_fidelity,
+    union_distance,
+)
 from .procedural import TriMesh
 
-__all__ = ["AdaptiveResult", "SurfaceGuard", "adaptive_hulls", "excess"]
+__all__ = ["AdaptiveResult", "SurfaceGuard", "adaptive_hulls", "excess", "unmerge"]
 
 #: A re-decomposition that leaves more than this fraction of the best excess over the bound
 #: (``excess``) ends the refinement: lowering the threshold further is not reaching the error
-#: (e.g. 4 mm screw holes under a drill's hull, narrower than CoACD's surface sampling).
+#: (e.g. a drill's screw holes: its parts keep them open, the merge caps them; step 4).
 _PROGRESS = 0.9
 
 #: Scan samples the guard's nearest-point tree holds, and samples per merged hull it checks.
 _SCAN_SAMPLES = 100_000
 _HULL_SAMPLES = 128
+
+#: A part lies in a merged hull when none of its vertices is farther than this [m] outside it
+#: (the merged hull's vertices are its members' own: only rounding).
+_MEMBER_TOLERANCE = 1e-7
 
 
 class AdaptiveResult(NamedTuple):
@@ -134,6 +155,7 @@ def adaptive_hulls(
         hulls = merge_parts(parts, cfg, guard)
         fid = measure_fidelity(surface, hulls)
     best = AdaptiveResult(hulls, parts, fid, threshold, rounds)
+    tried = [best]  # each threshold's guarded merge, for step 4
     while not best.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max):
         if threshold <= cfg.min_threshold:
             break
@@ -144,6 +166,7 @@ def adaptive_hulls(
         parts = coacd_parts(coarse, step)
         hulls = merge_parts(parts, cfg, guard)
         fid = measure_fidelity(surface, hulls)
+        tried.append(AdaptiveResult(hulls, parts, fid, threshold, rounds))
         before = excess(best.fidelity, cfg)
         if excess(fid, cfg) < before:
             best = AdaptiveResult(hulls, parts, fid, threshold, rounds)
@@ -156,7 +179,51 @@ def adaptive_hulls(
         fid = measure_fidelity(surface, hulls)
         if excess(fid, cfg) < excess(best.fidelity, cfg):
             best = best._replace(hulls=hulls, fidelity=fid, rounds=best.rounds + 1)
+    if not best.fidelity.within(cfg.fidelity_p95, cfg.fidelity_max):
+        best = _uncap(best, tried, cfg, surface)
     return best
+
+
+def _uncap(
+    best: AdaptiveResult, tried: list[AdaptiveResult], cfg: DecomposeConfig, surface: ScanSurface
+) -> AdaptiveResult:
+    """Step 4 (module doc): capped pits' hulls split back into their parts, per threshold."""
+    rounds = best.rounds
+    for merged in tried:
+        far = union_distance(surface, merged.hulls) * 1e3 > cfg.fidelity_max
+        if not far.any() or len(merged.parts) <= len(merged.hulls):
+            continue  # nothing buried, or nothing was merged
+        rounds += 1
+        hulls = unmerge(merged.hulls, merged.parts, surface.samples(SAMPLES, 1)[far])
+        if (
+            len(hulls) > cfg.hull_cap
+            or (union_distance(surface, hulls) * 1e3 > cfg.fidelity_max).any()
+        ):
+            continue
+        fid = measure_fidelity(surface, hulls)
+        if excess(fid, cfg) < excess(best.fidelity, cfg):
+            best = AdaptiveResult(hulls, merged.parts, fid, merged.threshold, rounds)
+    return best
+
+
+def unmerge(hulls: list[TriMesh], parts: list[TriMesh], points: np.ndarray) -> list[TriMesh]:
+    """``hulls`` with each hull that holds one of ``points`` replaced (in its place) by the
+    parts it was merged from: those whose vertices all lie in it (the first such hull's)."""
+    planes = [hull_planes(h) for h in hulls]
+    homo = np.concatenate([points, np.ones((len(points), 1))], axis=1)
+    culprit = [bool(((homo @ p.T).max(axis=1) < 0).any()) for p in planes]
+    members: dict[int, list[TriMesh]] = {k: [] for k, c in enumerate(culprit) if c}
+    for part in parts:
+        homo = np.concatenate([part.vertices, np.ones((len(part.vertices), 1))], axis=1)
+        for k, p in enumerate(planes):
+            if (homo @ p.T).max() <= _MEMBER_TOLERANCE:
+                if k in members:
+                    members[k].append(part)
+                break
+    out: list[TriMesh] = []
+    for k, hull in enumerate(hulls):
+        out.extend(members[k] if members.get(k) else [hull])
+    return out
 
 
 def excess(fid: Fidelity, cfg: DecomposeConfig) -> float:

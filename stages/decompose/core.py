@@ -40,7 +40,7 @@ __all__ = [
 ]
 
 #: Bump when a code change alters the files decompose_object writes (invalidates caches).
-CODE_VERSION = "decompose-7"
+CODE_VERSION = "decompose-8"
 
 _PARTIAL = ".partial"
 

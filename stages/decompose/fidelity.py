@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import manifold3d as m3d
 import numpy as np
 import trimesh
 
@@ -41,6 +42,7 @@ __all__ = [
     "exposed_samples",
     "hull_planes",
     "measure_fidelity",
+    "union_distance",
 ]
 
 #: Surface samples per direction (exact distances: ~0.5 CPU-s per 10k on a 16k-face scan;
@@ -204,3 +206,23 @@ def measure_fidelity(
     np.maximum.at(hull_error, owner, extra)
     np.maximum.at(hull_error, deepest, missing)
     return Fidelity(Distances.of(extra), Distances.of(missing), hull_error)
+
+
+def union_distance(
+    scan: TriMesh | ScanSurface, hulls: list[TriMesh], samples: int = SAMPLES, seed: int = 0
+) -> np.ndarray:
+    """Each scan sample's (measure_fidelity's missing-direction samples) exact distance [m] to
+    the surface of the union of the hulls (manifold3d), inside or outside it.
+
+    measure_fidelity's missing distance of a sample inside a hull is its depth in the one
+    hull it is deepest in: where two hulls meet across a pit (a cut face through it) that
+    reads the distance to the cut face, not to the collision surface over the pit.
+    """
+    surface = scan if isinstance(scan, ScanSurface) else ScanSurface(scan)
+    solids = [m3d.Manifold.hull_points(np.asarray(h.vertices, np.float64)) for h in hulls]
+    union = m3d.Manifold.batch_boolean(solids, m3d.OpType.Add).to_mesh()
+    tm = trimesh.Trimesh(
+        np.asarray(union.vert_properties)[:, :3], np.asarray(union.tri_verts), process=False
+    )
+    _, d, _ = trimesh.proximity.closest_point(tm, surface.samples(samples, seed + 1))
+    return np.asarray(d, np.float64)
