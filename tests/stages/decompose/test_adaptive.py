@@ -1,14 +1,18 @@
 """Adaptive hull budget (stages/decompose/adaptive.py) on procedural shapes."""
 
 import dataclasses
+import itertools
 
+import manifold3d as m3d
+import numpy as np
 import pytest
+import trimesh
 
 from stages.decompose import adaptive
-from stages.decompose.adaptive import adaptive_hulls, excess
+from stages.decompose.adaptive import adaptive_hulls, excess, unmerge
 from stages.decompose.config import DecomposeConfig
 from stages.decompose.convex import decompose_convex, merge_parts
-from stages.decompose.fidelity import measure_fidelity
+from stages.decompose.fidelity import measure_fidelity, union_distance
 from stages.decompose.mesh import clean_mesh, decimate
 from stages.decompose.procedural import TriMesh, generate
 
@@ -145,3 +149,87 @@ def test_at_the_cap_the_least_far_re_merge_is_kept_only_where_it_is_less_out_of_
     assert len(res.hulls) == cap
     assert excess(res.fidelity, cfg) == min(e_volume, e_far)
     assert res.rounds == (2 if e_far < e_volume else 1)
+
+
+# --- step 4: a merge that caps a narrow deep pit is split back into its parts ----------------
+
+#: a 40 x 40 x 30 mm block with a 3 x 3 mm pit 10 mm deep in its top, and five exact convex
+#: parts whose union is the block less the pit: the base under the pit's floor, four frame
+#: blocks around the pit
+_W, _R, _H, _FLOOR = 0.02, 0.0015, 0.03, 0.02
+
+
+def _box(lo, hi) -> TriMesh:
+    corners = np.array(list(itertools.product(*zip(lo, hi, strict=True))), float)
+    h = trimesh.convex.convex_hull(corners)
+    return TriMesh(np.asarray(h.vertices, float), np.asarray(h.faces, np.int64))
+
+
+def _pit_block() -> tuple[TriMesh, list[TriMesh]]:
+    block = m3d.Manifold.cube((2 * _W, 2 * _W, _H), center=False).translate((-_W, -_W, 0))
+    pit = m3d.Manifold.cube((2 * _R, 2 * _R, _H), center=False).translate((-_R, -_R, _FLOOR))
+    m = (block - pit).to_mesh()
+    scan = TriMesh(np.asarray(m.vert_properties, float)[:, :3], np.asarray(m.tri_verts, np.int64))
+    parts = [
+        _box((-_W, -_W, 0), (_W, _W, _FLOOR)),
+        _box((-_W, -_W, _FLOOR), (-_R, _W, _H)),
+        _box((_R, -_W, _FLOOR), (_W, _W, _H)),
+        _box((-_R, -_W, _FLOOR), (_R, -_R, _H)),
+        _box((-_R, _R, _FLOOR), (_R, _W, _H)),
+    ]
+    return scan, parts
+
+
+#: one hull for the fixed pipeline (the pit capped), no re-decomposition (no CoACD run)
+PIT_CFG = DecomposeConfig(
+    max_convex_hull=1, hull_cap=8, min_threshold=CFG.threshold, threshold=CFG.threshold
+)
+
+
+def test_a_capped_pit_is_split_back_into_the_parts_that_keep_it_open():
+    scan, parts = _pit_block()
+    first = (merge_parts(parts, PIT_CFG), parts)
+    assert (
+        len(first[0]) == 1
+    )  # the pit's 1.5 mm lid passes the surface guard: it adds no far surface
+    capped = measure_fidelity(scan, first[0])
+    assert capped.missing.max > 9  # [mm]: the pit's floor under the lid
+    res = adaptive_hulls(scan, scan, PIT_CFG, first)
+    assert res.rounds == 2  # round 1 (the guarded merge: capped again), then step 4
+    assert len(res.hulls) == 5 and all(any(h is p for p in parts) for h in res.hulls)
+    assert res.fidelity.within(PIT_CFG.fidelity_p95, PIT_CFG.fidelity_max)
+    assert res.fidelity.max < 1 < capped.max
+    assert union_distance(scan, res.hulls).max() * 1e3 < 1
+
+
+def test_a_pit_within_the_bound_keeps_its_cap():
+    """The step runs only where the bound is missed: with a 12 mm bound the cap stays."""
+    scan, parts = _pit_block()
+    cfg = dataclasses.replace(PIT_CFG, fidelity_max=12.0)
+    first = (merge_parts(parts, cfg), parts)
+    res = adaptive_hulls(scan, scan, cfg, first)
+    assert res.rounds == 0 and res.hulls is first[0]
+
+
+def test_the_split_is_kept_only_where_it_uncovers_the_pit():
+    """Parts that cap the pit themselves (the top layer one block): splitting the merged hull
+    back leaves the floor buried, so the guarded merge's hull stays."""
+    scan, _ = _pit_block()
+    parts = [_box((-_W, -_W, 0), (_W, _W, _FLOOR)), _box((-_W, -_W, _FLOOR), (_W, _W, _H))]
+    first = (merge_parts(parts, PIT_CFG), parts)
+    res = adaptive_hulls(scan, scan, PIT_CFG, first)
+    assert res.rounds == 1 and len(res.hulls) == 1  # round 1 only; step 4 tried, not kept
+    assert not res.fidelity.within(PIT_CFG.fidelity_p95, PIT_CFG.fidelity_max)
+
+
+def test_unmerge_replaces_only_the_hulls_over_the_points():
+    _, parts = _pit_block()
+    top = merge_parts(parts[1:], dataclasses.replace(PIT_CFG, max_convex_hull=1))[0]
+    hulls = [parts[0], top]
+    floor = np.array([[0.0, 0.0, _FLOOR + 1e-4]])
+    out = unmerge(hulls, parts, floor)
+    assert out[0] is parts[0] and [id(h) for h in out[1:]] == [id(p) for p in parts[1:]]
+    base = unmerge(hulls, parts, np.array([[0.0, 0.0, 0.01]]))  # in the base: its one part
+    assert len(base) == 2 and base[0] is parts[0] and base[1] is top
+    above = unmerge(hulls, parts, np.array([[0.0, 0.0, 0.05]]))  # in no hull: nothing split
+    assert len(above) == 2 and above[0] is parts[0] and above[1] is top

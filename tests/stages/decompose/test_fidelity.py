@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from stages.decompose.fidelity import ScanSurface, exposed_samples, measure_fidelity
+from stages.decompose.fidelity import (
+    ScanSurface,
+    exposed_samples,
+    measure_fidelity,
+    union_distance,
+)
 from stages.decompose.procedural import TriMesh, generate
 
 #: samples per direction (a quarter of the stage's: fast, and still ~1 mm apart on the bowl)
@@ -142,3 +147,23 @@ def test_a_scan_surface_measures_the_same_and_keeps_its_tree_and_samples():
     assert np.array_equal(a.hull_error, b.hull_error)
     assert c.missing.max > a.missing.max  # one piece fewer leaves a quarter of the bowl bare
     assert surface.samples(SAMPLES, 1) is surface.samples(SAMPLES, 1)
+
+
+def test_union_distance_reads_a_pit_under_two_hulls_where_the_depth_reads_the_cut():
+    """A 3 mm pit 10 mm deep in a block, covered by two hulls that meet on a plane through the
+    pit: the measure's depth of the floor is its distance to the cut face (<= 1.5 mm), its
+    distance to the union's surface is the pit's depth."""
+    w, r, h, floor = 0.02, 0.0015, 0.03, 0.02
+    block = m3d.Manifold.cube((2 * w, 2 * w, h), center=False).translate((-w, -w, 0))
+    pit = m3d.Manifold.cube((2 * r, 2 * r, h), center=False).translate((-r, -r, floor))
+    m = (block - pit).to_mesh()
+    scan = TriMesh(np.asarray(m.vert_properties, float)[:, :3], np.asarray(m.tri_verts, np.int64))
+    halves = [
+        _hull(np.array(list(itertools.product(xs, (-w, w), (0, h))), float))
+        for xs in ((-w, 0.0), (0.0, w))
+    ]
+    fid = measure_fidelity(scan, halves, samples=SAMPLES)
+    exact = union_distance(scan, halves, samples=SAMPLES)
+    assert fid.missing.max < 2.0  # [mm]: the cut face
+    assert 9.0 < exact.max() * 1e3 < 10.01  # the floor 10 mm under the lid (float32 union)
+    assert np.percentile(exact, 95) * 1e3 < 0.1  # elsewhere the union is the block's surface
