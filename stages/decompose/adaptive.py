@@ -194,7 +194,8 @@ def _uncap(
         if not far.any() or len(merged.parts) <= len(merged.hulls):
             continue  # nothing buried, or nothing was merged
         rounds += 1
-        hulls = unmerge(merged.hulls, merged.parts, surface.samples(SAMPLES, 1)[far])
+        buried = surface.samples(SAMPLES, 1)[far]  # union_distance's scan samples
+        hulls = unmerge(merged.hulls, merged.parts, buried)
         if (
             len(hulls) > cfg.hull_cap
             or (union_distance(surface, hulls) * 1e3 > cfg.fidelity_max).any()
