@@ -19,14 +19,19 @@ from __future__ import annotations
 import importlib
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from types import MappingProxyType
-from typing import Any, ClassVar, NamedTuple
-
-import numpy as np
+from typing import Any, ClassVar
 
 from pipeline.errors import UsageError
+from pipeline.stage_types import (
+    ItemContext,
+    ItemResult,
+    ShardContext,
+    ShardOutput,
+    UpstreamView,
+    item_rng,
+    item_seed,
+)
 
 __all__ = [
     "Stage",
@@ -34,8 +39,10 @@ __all__ = [
     "ItemContext",
     "ShardContext",
     "ShardOutput",
+    "UpstreamView",
     "register",
     "get_stage",
+    "get_config",
     "all_stages",
     "declare_shared_code",
     "load_stage_package",
@@ -45,129 +52,6 @@ __all__ = [
 
 STAGES_PACKAGE_ENV = "DEXFORGE_STAGES"
 DEFAULT_STAGES_PACKAGE = "stages"
-
-
-class ItemResult(NamedTuple):
-    """The outcome of one work item.
-
-    Attributes:
-        key: a stable name of the item (object id, sample index) used in events.
-        accepted: False when the item was rejected (the reason says why).
-        reason: why it was rejected (or an optional note when accepted).
-        record: small JSON-ready facts about the item (go to the events log and summary).
-        payload: anything picklable ``write_shard`` needs (arrays, rows).
-    """
-
-    key: str
-    accepted: bool = True
-    reason: str | None = None
-    record: Mapping[str, Any] | None = None
-    payload: Any = None
-
-
-class ShardOutput(NamedTuple):
-    """What ``write_shard`` reports for the manifest.
-
-    Attributes:
-        counts: record counts (part of the artifact id).
-        summary: JSON-ready facts about the content (part of the artifact id: no wall-clock
-            data, host names or run paths here).
-        timings: JSON-ready wall-clock measurements (re-plan latency, training time): stored
-            in the manifest's ``timings.stage``, outside the artifact id; see
-            :meth:`Stage.timing_metrics`.
-    """
-
-    counts: Mapping[str, int]
-    summary: Mapping[str, Any]
-    timings: Mapping[str, Any] = MappingProxyType({})
-
-
-def item_seed(base_seed: int, index: int) -> int:
-    """A 63-bit seed for global item ``index``; independent of shard and worker counts."""
-    state = np.random.SeedSequence([int(base_seed) & 0xFFFFFFFF, int(index)]).generate_state(2)
-    return int((int(state[0]) << 31) ^ int(state[1])) & ((1 << 63) - 1)
-
-
-def item_rng(base_seed: int, index: int) -> np.random.Generator:
-    """The random generator for global item ``index`` (PCG64 over (base seed, index))."""
-    return np.random.Generator(
-        np.random.PCG64(np.random.SeedSequence([int(base_seed) & 0xFFFFFFFF, int(index)]))
-    )
-
-
-@dataclass(frozen=True)
-class UpstreamView:
-    """A verified upstream stage artifact as seen by a stage.
-
-    Attributes:
-        stage: the upstream stage's name.
-        shard_dirs: its shard directories in shard order (each verified).
-        manifests: the manifests of those shards.
-        config: the upstream stage's validated config.
-    """
-
-    stage: str
-    shard_dirs: tuple[Path, ...]
-    manifests: tuple[Mapping[str, Any], ...]
-    config: Any
-    gathered: Path | None = None  # data/<stage>/gathered when the stage gathers, else None
-
-    def glob(self, pattern: str) -> list[Path]:
-        """All paths matching ``pattern`` inside the shards, in shard order then name order."""
-        out: list[Path] = []
-        for d in self.shard_dirs:
-            out.extend(sorted(d.glob(pattern)))
-        return out
-
-
-@dataclass(frozen=True)
-class ItemContext:
-    """What a worker knows while processing one item."""
-
-    stage: str
-    cfg: Any
-    index: int  # global item index
-    seed: int  # per-item seed from (cfg.seed, index)
-    out_dir: Path  # the shard's temporary directory: write files under it
-    upstream: Mapping[str, UpstreamView]
-    cache_dir: Path | None = None  # content-addressed cache for this stage, if any
-    repo_root: Path = field(default_factory=Path.cwd)
-    #: hash of the code that versions this stage's output (:meth:`Stage.code_dirs`): caches a
-    #: stage keeps across runs key on it, so a code change never reuses a stale entry
-    stage_code: str = ""
-
-    def rng(self) -> np.random.Generator:
-        """The item's random generator; the same for this item in any shard layout."""
-        return item_rng(getattr(self.cfg, "seed", 0), self.index)
-
-    def restore(self, key: str, dest: Path) -> bool:
-        """Fills ``dest`` from the stage's content cache; False when ``key`` is not cached."""
-        if self.cache_dir is None:
-            return False
-        from pipeline.artifacts import ContentCache
-
-        return ContentCache(self.cache_dir).lookup(key, dest)
-
-    def remember(self, key: str, src: Path) -> None:
-        """Stores the finished directory ``src`` in the stage's content cache under ``key``."""
-        if self.cache_dir is not None:
-            from pipeline.artifacts import ContentCache
-
-            ContentCache(self.cache_dir).store(key, src)
-
-
-@dataclass(frozen=True)
-class ShardContext:
-    """What ``write_shard`` knows."""
-
-    stage: str
-    cfg: Any
-    shard: int
-    num_shards: int
-    item_range: tuple[int, int]  # [start, stop) in the global item list
-    out_dir: Path
-    upstream: Mapping[str, UpstreamView]
-    repo_root: Path = field(default_factory=Path.cwd)
 
 
 class Stage:
@@ -296,14 +180,26 @@ class Stage:
 _REGISTRY: dict[str, type[Stage]] = {}
 _SHARED_CODE: tuple[str, ...] = ()
 _LAZY: dict[str, str] = {}  # stage name -> module that registers it, imported when first asked
+_CONFIG_REFS: dict[str, str] = {}  # stage name -> "module:Class" of its config class
 
 
-def declare_stages(modules: Mapping[str, str]) -> None:
+def declare_stages(stages: Mapping[str, str | tuple[str, str]]) -> None:
     """Declares stages by name and the module that registers each (``{"train":
     "stages.train.stage"}``), imported only when the stage is first looked up, so one stage's
-    run imports its own code and its upstreams' (not every stage's libraries). Called by the
-    stages package."""
-    _LAZY.update(modules)
+    run imports its own code and its upstreams' (not every stage's libraries). A value may
+    also name where the stage's config class lives (``("stages.train.stage",
+    "stages.train.config:TrainStageConfig")``): :func:`get_config` then imports only that
+    module, so validating every section of params.yaml imports no stage's libraries. Called
+    by the stages package."""
+    for name, value in stages.items():
+        module, config = (value, None) if isinstance(value, str) else value
+        _LAZY[name] = module
+        if config is None:
+            _CONFIG_REFS.pop(name, None)
+        else:
+            if ":" not in config:
+                raise ValueError(f"stage '{name}': config {config!r} is not 'module:Class'")
+            _CONFIG_REFS[name] = config
 
 
 def stage_names() -> list[str]:
@@ -361,10 +257,38 @@ def get_stage(name: str) -> type[Stage]:
         importlib.import_module(_LAZY[name])
         if name not in _REGISTRY:
             raise UsageError(f"stage module {_LAZY[name]} registers no stage '{name}'")
+        _check_declared_config(name)
     if name not in _REGISTRY:
         valid = ", ".join(stage_names()) or "(none registered)"
         raise UsageError(f"unknown stage '{name}'; valid stages: {valid}")
     return _REGISTRY[name]
+
+
+def get_config(name: str) -> type:
+    """A stage's config class. When the stages package declares where it lives
+    (:func:`declare_stages`) and the stage is not imported yet, only that module is imported
+    (not the stage's own libraries); otherwise it is the stage's ``config``."""
+    ref = _CONFIG_REFS.get(name)
+    if name in _REGISTRY or ref is None:
+        return get_stage(name).config
+    module, _, attr = ref.partition(":")
+    cls = getattr(importlib.import_module(module), attr, None)
+    if not isinstance(cls, type):
+        raise UsageError(f"config module {module} defines no class {attr} (stage '{name}')")
+    return cls
+
+
+def _check_declared_config(name: str) -> None:
+    """A stage's declared config class must be its ``config`` (one source of truth)."""
+    ref = _CONFIG_REFS.get(name)
+    if ref is None:
+        return
+    cfg = _REGISTRY[name].config
+    actual = f"{cfg.__module__}:{cfg.__qualname__}"
+    if actual != ref:
+        raise UsageError(
+            f"stage '{name}' is declared with config {ref}, but its config is {actual}"
+        )
 
 
 def upstream_closure(name: str) -> list[str]:

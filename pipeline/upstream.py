@@ -9,7 +9,7 @@ from typing import Any
 from pipeline import artifacts
 from pipeline.config import build_config, params_hash
 from pipeline.errors import ArtifactError
-from pipeline.registry import Stage, UpstreamView, get_stage, upstream_closure
+from pipeline.registry import Stage, UpstreamView, get_config, upstream_closure
 
 __all__ = [
     "GATHERED",
@@ -24,8 +24,10 @@ GATHERED = "gathered"
 
 
 def load_configs(sections: Mapping[str, Mapping[str, Any]], names: Sequence[str]) -> dict[str, Any]:
-    """Validated configs for the named stages (missing sections take every default)."""
-    return {name: build_config(get_stage(name).config, sections.get(name), name) for name in names}
+    """Validated configs for the named stages (missing sections take every default). Only
+    the config classes are imported (:func:`~pipeline.registry.get_config`), not the stages'
+    own code: validating every section before a run costs no other stage's libraries."""
+    return {name: build_config(get_config(name), sections.get(name), name) for name in names}
 
 
 def stage_params_hash(name: str, configs: Mapping[str, Any]) -> str:

@@ -22,21 +22,30 @@ SHARED_CODE = (
 )
 declare_shared_code(*SHARED_CODE)
 
-STAGE_MODULES = (
-    "decompose.stage",
-    "contacts.stage",
-    "synthesize.stage",
-    "held_states.stage",
-    "release.stage",
-    "train.stage",
-    "primitives.stage",
-    "held_policy.stage",
-    "evaluate.stage",
-    "compose.stage",
-    "composite.stage",
-)
-"""The module of every stage (its package is the stage's name); each is imported when its
-stage is first looked up (:func:`pipeline.registry.get_stage`), so a stage's run imports only
-its own and its upstreams' code."""
+STAGES = {
+    "decompose": ("decompose.stage", "decompose.config:DecomposeConfig"),
+    "contacts": ("contacts.stage", "contacts.config:ContactsConfig"),
+    "synthesize": ("synthesize.stage", "synthesize.config:SynthesizeConfig"),
+    "held_states": ("held_states.stage", "held_states.config:HeldStatesConfig"),
+    "release": ("release.stage", "release.config:ReleaseConfig"),
+    "train": ("train.stage", "train.config:TrainStageConfig"),
+    "primitives": ("primitives.stage", "primitives.config:PrimitivesConfig"),
+    "held_policy": ("held_policy.stage", "held_policy.config:HeldPolicyConfig"),
+    "evaluate": ("evaluate.stage", "evaluate.config:EvaluateConfig"),
+    "compose": ("compose.stage", "compose.config:ComposeConfig"),
+    "composite": ("composite.stage", "composite.config:CompositeConfig"),
+}
+"""Every stage: the module that registers it and where its config class lives (both under
+``stages.<name>``). The stage module is imported when the stage is first looked up
+(:func:`pipeline.registry.get_stage`), so a stage's run imports only its own and its
+upstreams' code; validating every section of params.yaml imports only the config modules
+(:func:`pipeline.registry.get_config`), which import no heavy library (torch, rsl-rl, trimesh,
+CoACD, scipy.stats; tests/test_stages_configs.py checks it). A stage module's ``config`` must
+be the declared class (the registry refuses a mismatch)."""
 
-declare_stages({m.split(".")[0]: f"stages.{m}" for m in STAGE_MODULES})
+STAGE_MODULES = tuple(module for module, _ in STAGES.values())
+"""The module of every stage (its package is the stage's name)."""
+
+declare_stages(
+    {name: (f"stages.{module}", f"stages.{config}") for name, (module, config) in STAGES.items()}
+)

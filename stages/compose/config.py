@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.config import Validated, param
-from stages.compose.ppo import PPOConfigError, PPOParams
+from stages.compose.ppo_params import PPOConfigError, PPOParams
 from stages.held.skills import SKILLS
 
 __all__ = [

@@ -6,8 +6,7 @@ from dataclasses import dataclass
 
 from pipeline.config import Validated, param
 from stages.evaluate.methods import DEFAULT_METHODS, METHODS
-from stages.relocation.harness import TaskSpec
-from stages.relocation.scripted import PINCH_SQUEEZE
+from stages.relocation.task import PINCH_SQUEEZE, TaskSpec
 
 __all__ = ["METHODS", "EvaluateConfig"]
 

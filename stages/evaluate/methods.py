@@ -29,8 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stages.relocation.harness import EvaluationError
-from stages.train import reader as train_reader
+from stages.relocation.task import EvaluationError
 
 __all__ = [
     "DEFAULT_METHODS",
@@ -178,6 +177,8 @@ def observed_cloud(
     :func:`~stages.train.clouds.observed_cloud`, so the contact policy can be trained on the
     clouds it is evaluated on (``train.contact.cloud``).
     """
+    from stages.train import reader as train_reader  # trimesh: not for the config's import
+
     try:
         return train_reader.observed_cloud(
             visual_obj, n_points, rest_pose, table_height, noise, rng

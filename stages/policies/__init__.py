@@ -15,23 +15,30 @@ Modules (imports point downwards only):
 - :mod:`~stages.policies.training` - a seeded, resumable AdamW loop over numpy arrays.
 
 Nothing here imports :mod:`pipeline` but :mod:`pipeline.schema` (the config classes' one
-validator); the train and evaluate stages import this package.
+validator); the train and evaluate stages import this package. Its names below are imported
+when first used (``from stages.policies import TaFoNet`` works as before), so importing a
+light submodule (:mod:`~stages.policies.settings`, :mod:`~stages.policies.train_config`,
+:mod:`~stages.policies.errors`) does not import torch.
 """
 
-from stages.policies.base import MODEL_KINDS, PolicyModel, model_class
-from stages.policies.checkpoint import (
-    CheckpointError,
-    latest_checkpoint,
-    load_model,
-    save_checkpoint,
-)
-from stages.policies.common import BatchError, PolicyConfigError, PolicyError
-from stages.policies.contact_policy import ContactPolicy, ContactPolicyConfig
-from stages.policies.dexmove_policy import DexMoveAction, DexMoveConfig, DexMovePolicy
-from stages.policies.flow import flow_matching_loss, sample_flow
-from stages.policies.normalize import Normalizer, NormalizerNotFittedError
-from stages.policies.tafonet import TACTILE_CHANNELS, TaFoNet, TaFoNetConfig, TaFoPrediction
-from stages.policies.training import TrainConfig, Trainer, TrainResult
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from stages.policies.base import MODEL_KINDS, PolicyModel, model_class
+    from stages.policies.checkpoint import (
+        CheckpointError,
+        latest_checkpoint,
+        load_model,
+        save_checkpoint,
+    )
+    from stages.policies.common import BatchError, PolicyConfigError, PolicyError
+    from stages.policies.contact_policy import ContactPolicy, ContactPolicyConfig
+    from stages.policies.dexmove_policy import DexMoveAction, DexMoveConfig, DexMovePolicy
+    from stages.policies.flow import flow_matching_loss, sample_flow
+    from stages.policies.normalize import Normalizer, NormalizerNotFittedError
+    from stages.policies.tafonet import TACTILE_CHANNELS, TaFoNet, TaFoNetConfig, TaFoPrediction
+    from stages.policies.training import TrainConfig, Trainer, TrainResult
 
 __all__ = [
     "BatchError",
@@ -61,3 +68,32 @@ __all__ = [
     "sample_flow",
     "save_checkpoint",
 ]
+
+_EXPORTS = {
+    "stages.policies.base": ("MODEL_KINDS", "PolicyModel", "model_class"),
+    "stages.policies.checkpoint": (
+        "CheckpointError",
+        "latest_checkpoint",
+        "load_model",
+        "save_checkpoint",
+    ),
+    "stages.policies.common": ("BatchError", "PolicyConfigError", "PolicyError"),
+    "stages.policies.contact_policy": ("ContactPolicy", "ContactPolicyConfig"),
+    "stages.policies.dexmove_policy": ("DexMoveAction", "DexMoveConfig", "DexMovePolicy"),
+    "stages.policies.flow": ("flow_matching_loss", "sample_flow"),
+    "stages.policies.normalize": ("Normalizer", "NormalizerNotFittedError"),
+    "stages.policies.tafonet": ("TACTILE_CHANNELS", "TaFoNet", "TaFoNetConfig", "TaFoPrediction"),
+    "stages.policies.training": ("TrainConfig", "Trainer", "TrainResult"),
+}
+"""The names of ``__all__`` by module, in the order the package imported them eagerly."""
+
+
+def __getattr__(name: str) -> Any:
+    """The first use of any name of ``__all__`` imports every module above (in order: the
+    model modules register their kinds in ``MODEL_KINDS``), as importing the package did."""
+    if name not in __all__:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    for module, names in _EXPORTS.items():
+        mod = importlib.import_module(module)
+        globals().update({n: getattr(mod, n) for n in names})
+    return globals()[name]

@@ -14,6 +14,7 @@ from typing import Any, TypeVar
 import torch
 
 from pipeline import schema
+from stages.policies.errors import BatchError, PolicyConfigError, PolicyError
 
 __all__ = [
     "BatchError",
@@ -30,18 +31,6 @@ __all__ = [
 ]
 
 C = TypeVar("C")
-
-
-class PolicyError(ValueError):
-    """Base class of every error raised by :mod:`stages.policies`."""
-
-
-class PolicyConfigError(PolicyError):
-    """An invalid model or training configuration value (the message names the key)."""
-
-
-class BatchError(PolicyError):
-    """A batch with a missing key, a wrong shape or a wrong dtype."""
 
 
 def require(ok: bool, name: str, value: Any, valid: str) -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.schema import Validated, param
-from stages.policies.common import PolicyConfigError
+from stages.policies.errors import PolicyConfigError
 
 __all__ = [
     "ANCHORS",

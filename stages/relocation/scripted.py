@@ -32,6 +32,7 @@ from stages.relocation.carry import CarryPlanner, grasp_placement, squeeze_for
 from stages.relocation.contact import ContactConfig, push_direction
 from stages.relocation.geometry import rotate_sample
 from stages.relocation.harness import Chunk
+from stages.relocation.task import PINCH_SQUEEZE
 from stages.relocation.tracking import WristTracker
 from stages.sim.scene import Scene
 
@@ -42,17 +43,6 @@ __all__ = [
     "scripted_controller",
     "scripted_placement",
 ]
-
-
-PINCH_SQUEEZE = 0.25
-"""Finger closing past a pinch placement [rad], the same for every object. The scripted
-controller is also the demonstrator of the learned policies, and they do not know an object's
-mass: a squeeze by mass (:func:`~stages.relocation.carry.squeeze_for`, 0.05 rad for a 16 g
-stick to 0.31 rad for the 0.41 kg can) left them averaging the training objects' squeezes,
-far too little for a heavy held-out object (it slid out of the pinch and tipped). One value
-that carries every catalog object works as well for the reference (the six pinch objects, 4
-rollouts per friction x yaw cell: 96 % at 0.25 rad, 94 % at 0.3, 95 % by mass; at 0.35 the
-stick is flicked away)."""
 
 
 def _inward_angle(cfg: ContactConfig) -> float:

@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = [
+    "PINCH_SQUEEZE",
     "EvaluationError",
     "Task",
     "TaskSpec",
@@ -22,6 +23,18 @@ __all__ = [
     "sample_goal",
     "yaw_bin",
 ]
+
+
+PINCH_SQUEEZE = 0.25
+"""The scripted controller's finger closing past a pinch placement [rad], the same for every
+object (:mod:`stages.relocation.scripted` re-exports it). The scripted controller is also the
+demonstrator of the learned policies, and they do not know an object's
+mass: a squeeze by mass (:func:`~stages.relocation.carry.squeeze_for`, 0.05 rad for a 16 g
+stick to 0.31 rad for the 0.41 kg can) left them averaging the training objects' squeezes,
+far too little for a heavy held-out object (it slid out of the pinch and tipped). One value
+that carries every catalog object works as well for the reference (the six pinch objects, 4
+rollouts per friction x yaw cell: 96 % at 0.25 rad, 94 % at 0.3, 95 % by mass; at 0.35 the
+stick is flicked away)."""
 
 
 class EvaluationError(ValueError):

@@ -19,12 +19,10 @@ import numpy as np
 import trimesh
 
 from stages.sim.surface import object_points
+from stages.train.config import CLOUD_KINDS
 from stages.train.streams import stream_rng
 
 __all__ = ["CLOUD_KINDS", "CloudError", "CloudSource", "observed_cloud"]
-
-CLOUD_KINDS = ("hull", "observed")
-"""Training clouds: the collision hulls' vertices (one per object), or observed ones."""
 
 
 class CloudError(ValueError):

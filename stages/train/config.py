@@ -7,10 +7,10 @@ from dataclasses import dataclass
 from pipeline.config import Validated, param
 from pipeline.schema import retuned
 from stages.policies.settings import ContactSettings, DexMoveSettings, TaFoNetSettings
-from stages.policies.training import TrainConfig
-from stages.train.clouds import CLOUD_KINDS
+from stages.policies.train_config import TrainConfig
 
 __all__ = [
+    "CLOUD_KINDS",
     "DEFAULT_MODELS",
     "DEXMOVE_VARIANTS",
     "MODELS",
@@ -33,6 +33,10 @@ MODELS = (
 DexMove-Policy's two ablations (trained on the same data with the same ``train.dexmove``
 section): without TaFo-Net's desired forces, and without any tactile input (no desired
 forces, the history's contact flags and forces zeroed)."""
+
+CLOUD_KINDS = ("hull", "observed")
+"""Training clouds: the collision hulls' vertices (one per object), or observed ones
+(:mod:`stages.train.clouds`)."""
 
 DEFAULT_MODELS = MODELS[:5]
 """The models of the default profile (the DexMove ablations cost a DexMove training each:
