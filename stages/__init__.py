@@ -39,9 +39,9 @@ STAGES = {
 ``stages.<name>``). The stage module is imported when the stage is first looked up
 (:func:`pipeline.registry.get_stage`), so a stage's run imports only its own and its
 upstreams' code; validating every section of params.yaml imports only the config modules
-(:func:`pipeline.registry.get_config`), which import no heavy library (torch, rsl-rl, trimesh,
-CoACD, scipy.stats; tests/test_stages_configs.py checks it). A stage module's ``config`` must
-be the declared class (the registry refuses a mismatch)."""
+(:func:`pipeline.registry.get_config`), which import no heavy library (torch, rsl-rl,
+trimesh, CoACD, scipy.stats; tests/pipeline/test_lazy_stages.py checks it). A stage module's
+``config`` must be the declared class (the registry refuses a mismatch)."""
 
 STAGE_MODULES = tuple(module for module, _ in STAGES.values())
 """The module of every stage (its package is the stage's name)."""
