@@ -15,7 +15,7 @@ from pipeline import artifacts
 from pipeline.config import build_config
 from pipeline.errors import DexforgeError, UsageError
 from pipeline.failures import debug_enabled
-from pipeline.registry import get_stage, load_stage_package, upstream_closure
+from pipeline.registry import get_config, get_stage, load_stage_package, upstream_closure
 from pipeline.runner import load_upstream, stage_params_hash
 
 __all__ = ["main", "export"]
@@ -31,7 +31,7 @@ def export(artifact: Path, episode: int, output: Path | None = None) -> Path:
     data_root = stage_root.parent
     params = manifests[0]["params"]
     configs = {
-        n: build_config(get_stage(n).config, params.get(n), n) for n in upstream_closure(name)
+        n: build_config(get_config(n), params.get(n), n) for n in upstream_closure(name)
     }
     upstream = {
         dep: load_upstream(dep, configs[dep], data_root, stage_params_hash(dep, configs))

@@ -17,7 +17,9 @@ Stages never see the CLI, manifests or renames: the runner owns storage.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -43,6 +45,7 @@ __all__ = [
     "register",
     "get_stage",
     "get_config",
+    "stage_inputs",
     "all_stages",
     "declare_shared_code",
     "load_stage_package",
@@ -79,13 +82,12 @@ class Stage:
         package declares (:func:`declare_shared_code`) that the stage's package really
         imports (transitively, :mod:`pipeline.imports`: an edit of a package the stage never
         imports does not recompute it), and its ``code_paths``; those that exist."""
-        import sys
 
         def package(stage: type[Stage]) -> Path:
             return Path(sys.modules[stage.__module__].__file__).resolve().parent
 
         dirs = [package(cls)]
-        dirs += [package(get_stage(n)) for n in cls.inputs if n in _REGISTRY or n in _LAZY]
+        dirs += [_stage_package(n) for n in cls.inputs if n in _REGISTRY or n in _LAZY]
         imported = _imported_units(cls.__module__, repo_root)
         dirs += [repo_root / p for p in _SHARED_CODE if imported is None or p in imported]
         dirs += [repo_root / p for p in cls.code_paths]
@@ -181,25 +183,32 @@ _REGISTRY: dict[str, type[Stage]] = {}
 _SHARED_CODE: tuple[str, ...] = ()
 _LAZY: dict[str, str] = {}  # stage name -> module that registers it, imported when first asked
 _CONFIG_REFS: dict[str, str] = {}  # stage name -> "module:Class" of its config class
+_INPUTS: dict[str, tuple[str, ...]] = {}  # stage name -> its declared inputs
 
 
-def declare_stages(stages: Mapping[str, str | tuple[str, str]]) -> None:
+def declare_stages(stages: Mapping[str, str | tuple[str, ...]]) -> None:
     """Declares stages by name and the module that registers each (``{"train":
     "stages.train.stage"}``), imported only when the stage is first looked up, so one stage's
-    run imports its own code and its upstreams' (not every stage's libraries). A value may
-    also name where the stage's config class lives (``("stages.train.stage",
-    "stages.train.config:TrainStageConfig")``): :func:`get_config` then imports only that
-    module, so validating every section of params.yaml imports no stage's libraries. Called
-    by the stages package."""
+    run imports its own code (not every stage's libraries). A value may also name where the
+    stage's config class lives and the stages it reads (``("stages.train.stage",
+    "stages.train.config:TrainStageConfig", ("decompose", "contacts", "synthesize"))``):
+    :func:`get_config` then imports only that module, so validating every section of
+    params.yaml imports no stage's libraries, and :func:`upstream_closure` and code versions
+    need no upstream stage's module. The registry refuses a stage whose ``config`` or
+    ``inputs`` differ from its declaration. Called by the stages package."""
     for name, value in stages.items():
-        module, config = (value, None) if isinstance(value, str) else value
+        module, config, inputs = (
+            (value, None, None) if isinstance(value, str) else (*value, None)[:3]
+        )
         _LAZY[name] = module
-        if config is None:
-            _CONFIG_REFS.pop(name, None)
-        else:
+        _CONFIG_REFS.pop(name, None)
+        _INPUTS.pop(name, None)
+        if config is not None:
             if ":" not in config:
                 raise ValueError(f"stage '{name}': config {config!r} is not 'module:Class'")
             _CONFIG_REFS[name] = config
+        if inputs is not None:
+            _INPUTS[name] = tuple(inputs)
 
 
 def stage_names() -> list[str]:
@@ -257,7 +266,7 @@ def get_stage(name: str) -> type[Stage]:
         importlib.import_module(_LAZY[name])
         if name not in _REGISTRY:
             raise UsageError(f"stage module {_LAZY[name]} registers no stage '{name}'")
-        _check_declared_config(name)
+        _check_declaration(name)
     if name not in _REGISTRY:
         valid = ", ".join(stage_names()) or "(none registered)"
         raise UsageError(f"unknown stage '{name}'; valid stages: {valid}")
@@ -278,16 +287,39 @@ def get_config(name: str) -> type:
     return cls
 
 
-def _check_declared_config(name: str) -> None:
-    """A stage's declared config class must be its ``config`` (one source of truth)."""
+def stage_inputs(name: str) -> tuple[str, ...]:
+    """The stages ``name`` reads: its ``inputs``, or its declared ones while it is not
+    imported (:func:`declare_stages`)."""
+    if name in _REGISTRY or name not in _INPUTS:
+        return get_stage(name).inputs
+    return _INPUTS[name]
+
+
+def _stage_package(name: str) -> Path:
+    """The package directory of a stage's module (importing only the package, when the stage
+    is declared and not imported yet)."""
+    if name in _REGISTRY:
+        return Path(sys.modules[_REGISTRY[name].__module__].__file__).resolve().parent
+    spec = importlib.util.find_spec(_LAZY[name])
+    if spec is None or spec.origin is None:
+        raise UsageError(f"stage module {_LAZY[name]} of stage '{name}' does not exist")
+    return Path(spec.origin).resolve().parent
+
+
+def _check_declaration(name: str) -> None:
+    """A stage's declared config class and inputs must be its own (one source of truth)."""
+    cls = _REGISTRY[name]
     ref = _CONFIG_REFS.get(name)
-    if ref is None:
-        return
-    cfg = _REGISTRY[name].config
-    actual = f"{cfg.__module__}:{cfg.__qualname__}"
-    if actual != ref:
+    actual = f"{cls.config.__module__}:{cls.config.__qualname__}"
+    if ref is not None and actual != ref:
         raise UsageError(
             f"stage '{name}' is declared with config {ref}, but its config is {actual}"
+        )
+    inputs = _INPUTS.get(name)
+    if inputs is not None and tuple(cls.inputs) != inputs:
+        raise UsageError(
+            f"stage '{name}' is declared with inputs {list(inputs)}, but its inputs are "
+            f"{list(cls.inputs)}"
         )
 
 
@@ -296,7 +328,7 @@ def upstream_closure(name: str) -> list[str]:
     out: list[str] = []
 
     def visit(n: str) -> None:
-        for dep in get_stage(n).inputs:
+        for dep in stage_inputs(n):
             visit(dep)
         if n not in out:
             out.append(n)

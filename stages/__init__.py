@@ -23,29 +23,66 @@ SHARED_CODE = (
 declare_shared_code(*SHARED_CODE)
 
 STAGES = {
-    "decompose": ("decompose.stage", "decompose.config:DecomposeConfig"),
-    "contacts": ("contacts.stage", "contacts.config:ContactsConfig"),
-    "synthesize": ("synthesize.stage", "synthesize.config:SynthesizeConfig"),
-    "held_states": ("held_states.stage", "held_states.config:HeldStatesConfig"),
-    "release": ("release.stage", "release.config:ReleaseConfig"),
-    "train": ("train.stage", "train.config:TrainStageConfig"),
-    "primitives": ("primitives.stage", "primitives.config:PrimitivesConfig"),
-    "held_policy": ("held_policy.stage", "held_policy.config:HeldPolicyConfig"),
-    "evaluate": ("evaluate.stage", "evaluate.config:EvaluateConfig"),
-    "compose": ("compose.stage", "compose.config:ComposeConfig"),
-    "composite": ("composite.stage", "composite.config:CompositeConfig"),
+    "decompose": ("decompose.stage", "decompose.config:DecomposeConfig", ()),
+    "contacts": ("contacts.stage", "contacts.config:ContactsConfig", ("decompose",)),
+    "synthesize": (
+        "synthesize.stage",
+        "synthesize.config:SynthesizeConfig",
+        ("decompose", "contacts"),
+    ),
+    "held_states": (
+        "held_states.stage",
+        "held_states.config:HeldStatesConfig",
+        ("decompose", "contacts"),
+    ),
+    "release": (
+        "release.stage",
+        "release.config:ReleaseConfig",
+        ("decompose", "contacts", "held_states", "held_policy"),
+    ),
+    "train": (
+        "train.stage",
+        "train.config:TrainStageConfig",
+        ("decompose", "contacts", "synthesize"),
+    ),
+    "primitives": (
+        "primitives.stage",
+        "primitives.config:PrimitivesConfig",
+        ("decompose", "contacts", "held_states"),
+    ),
+    "held_policy": (
+        "held_policy.stage",
+        "held_policy.config:HeldPolicyConfig",
+        ("decompose", "contacts", "held_states", "primitives"),
+    ),
+    "evaluate": (
+        "evaluate.stage",
+        "evaluate.config:EvaluateConfig",
+        ("decompose", "contacts", "synthesize", "train"),
+    ),
+    "compose": (
+        "compose.stage",
+        "compose.config:ComposeConfig",
+        ("decompose", "contacts", "held_states", "held_policy", "release", "primitives"),
+    ),
+    "composite": (
+        "composite.stage",
+        "composite.config:CompositeConfig",
+        ("decompose", "contacts", "held_states", "held_policy", "primitives", "release", "compose"),
+    ),
 }
-"""Every stage: the module that registers it and where its config class lives (both under
-``stages.<name>``). The stage module is imported when the stage is first looked up
-(:func:`pipeline.registry.get_stage`), so a stage's run imports only its own and its
-upstreams' code; validating every section of params.yaml imports only the config modules
+"""Every stage: the module that registers it (its package is the stage's name), where its
+config class lives and the stages it reads (the stage class's ``inputs``; the registry refuses
+a stage whose ``config`` or ``inputs`` differ from these). The stage module is imported when
+the stage is first looked up (:func:`pipeline.registry.get_stage`), so a stage's run imports
+only its own code: validating every section of params.yaml imports only the config modules
 (:func:`pipeline.registry.get_config`), which import no heavy library (torch, rsl-rl,
-trimesh, CoACD, scipy.stats; tests/pipeline/test_lazy_stages.py checks it). A stage module's
-``config`` must be the declared class (the registry refuses a mismatch)."""
+trimesh, CoACD, scipy.stats; tests/pipeline/test_lazy_stages.py checks it), and the upstream
+closure and code version need no upstream stage's module."""
 
-STAGE_MODULES = tuple(module for module, _ in STAGES.values())
+STAGE_MODULES = tuple(module for module, _, _ in STAGES.values())
 """The module of every stage (its package is the stage's name)."""
 
 declare_stages(
-    {name: (f"stages.{module}", f"stages.{config}") for name, (module, config) in STAGES.items()}
+    {name: (f"stages.{mod}", f"stages.{cfg}", ins) for name, (mod, cfg, ins) in STAGES.items()}
 )

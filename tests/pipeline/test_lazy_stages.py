@@ -1,5 +1,6 @@
-"""Stages are imported when first looked up: a stage's run imports its own and its upstreams'
-code, not every stage's libraries, and its code version is the same either way."""
+"""Stages are imported when first looked up: a stage's run imports its own code (configs and
+the upstream closure come from the declarations), not every stage's libraries, and its code
+version is the same either way."""
 
 import json
 import subprocess
@@ -31,10 +32,10 @@ def test_a_stage_lookup_imports_only_that_stage_and_its_upstreams():
         [sys.executable, "-c", PROBE], cwd=REPO, capture_output=True, text=True, check=True
     )
     got = json.loads(out.stdout.strip().splitlines()[-1])
-    # release reads decompose, contacts, held_states and held_policy (their stage modules load
-    # for the code version), never train's or evaluate's; contacts (it reads decompose) no torch
-    assert "stages.release.stage" in got["lazy"]
-    assert not {"stages.train.stage", "stages.evaluate.stage"} & set(got["lazy"])
+    # release reads decompose, contacts, held_states and held_policy: its code version takes
+    # their packages from the declarations, so no upstream stage module loads (nor train's or
+    # evaluate's); contacts (it reads decompose) no torch
+    assert got["lazy"] == ["stages.contacts.stage", "stages.release.stage"]
     assert got["torch"] is False
     assert got["dirs"] == got["dirs_all"]  # same code version inputs whatever else is loaded
     assert {"decompose", "release", "train", "evaluate"} <= set(got["names"])
@@ -64,10 +65,15 @@ heavy = sorted(m for m in sys.modules
                if m.split(".")[0] in ("torch", "rsl_rl", "trimesh", "coacd", "tensordict")
                or m == "scipy.stats" or m.startswith("scipy.stats."))
 stage_modules = sorted(m for m in sys.modules if m.startswith("stages.") and m.endswith(".stage"))
+closure = registry.upstream_closure("composite")
+stage_modules += sorted(m for m in sys.modules if m.startswith("stages.") and m.endswith(".stage"))
 declared = {n: registry.get_config(n) for n in names}
-same = {n: declared[n] is registry.get_stage(n).config for n in names}
+inputs = {n: registry.stage_inputs(n) for n in names}
+same = {n: declared[n] is registry.get_stage(n).config and inputs[n] == registry.get_stage(n).inputs
+        for n in names}
 print(json.dumps({"names": names, "heavy": heavy, "stage_modules": stage_modules,
-                  "same": same, "built": {n: type(c).__name__ for n, c in configs.items()},
+                  "same": same, "closure": closure,
+                  "built": {n: type(c).__name__ for n, c in configs.items()},
                   "declared": {n: c.__name__ for n, c in declared.items()}}))
 """
 
@@ -79,8 +85,11 @@ def test_validating_every_section_imports_no_stage_and_no_heavy_library():
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert len(got["names"]) >= 11 and {"decompose", "compose", "composite"} <= set(got["names"])
     assert got["stage_modules"] == []  # only the config modules were imported
+    assert got["closure"][0] == "decompose" and got["closure"][-1] == "composite"
+    assert {"held_policy", "release", "compose"} <= set(got["closure"])
+    assert not {"train", "evaluate"} & set(got["closure"])
     assert got["heavy"] == []  # no torch, rsl_rl, trimesh, coacd, scipy.stats
-    # one source of truth: the declared config class is the stage's own `config`
+    # one source of truth: the declared config class and inputs are the stage's own
     assert got["same"] == {n: True for n in got["names"]}
     assert got["built"] == got["declared"]
 
@@ -124,7 +133,8 @@ def _probe_package(tmp_path, monkeypatch, config_ref: str) -> None:
     monkeypatch.setattr(registry, "_CONFIG_REFS", dict(registry._CONFIG_REFS))
     for m in ("probe_cfg", "probe_stage"):
         monkeypatch.delitem(sys.modules, m, raising=False)
-    registry.declare_stages({"probe": ("probe_stage", config_ref)})
+    monkeypatch.setattr(registry, "_INPUTS", dict(registry._INPUTS))
+    registry.declare_stages({"probe": ("probe_stage", config_ref, ())})
 
 
 def test_get_config_imports_only_the_declared_config_module(tmp_path, monkeypatch):
@@ -135,6 +145,7 @@ def test_get_config_imports_only_the_declared_config_module(tmp_path, monkeypatc
     assert cls.__name__ == "ProbeConfig" and "probe_stage" not in sys.modules
     assert registry.get_stage("probe").config is cls
     assert registry.get_config("probe") is cls  # now the registered stage's own
+    assert registry.stage_inputs("probe") == () and registry.upstream_closure("probe") == ["probe"]
 
 
 def test_a_declared_config_that_is_not_the_stages_config_is_a_one_line_error(tmp_path, monkeypatch):
@@ -145,6 +156,12 @@ def test_a_declared_config_that_is_not_the_stages_config_is_a_one_line_error(tmp
 
     _probe_package(tmp_path, monkeypatch, "probe_cfg:OtherConfig")
     with pytest.raises(UsageError, match="declared with config probe_cfg:OtherConfig, but its "):
+        registry.get_stage("probe")
+    monkeypatch.setitem(registry._CONFIG_REFS, "probe", "probe_cfg:ProbeConfig")
+    monkeypatch.setitem(registry._INPUTS, "probe", ("decompose",))
+    monkeypatch.delitem(registry._REGISTRY, "probe")
+    monkeypatch.delitem(sys.modules, "probe_stage")
+    with pytest.raises(UsageError, match=r"declared with inputs \['decompose'\], but its inputs"):
         registry.get_stage("probe")
     monkeypatch.setitem(registry._CONFIG_REFS, "probe", "probe_cfg:Nope")
     monkeypatch.delitem(registry._REGISTRY, "probe")
