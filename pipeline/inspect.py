@@ -30,9 +30,7 @@ def export(artifact: Path, episode: int, output: Path | None = None) -> Path:
     stage_root = artifact.parent if (artifact / artifacts.MANIFEST).is_file() else artifact
     data_root = stage_root.parent
     params = manifests[0]["params"]
-    configs = {
-        n: build_config(get_config(n), params.get(n), n) for n in upstream_closure(name)
-    }
+    configs = {n: build_config(get_config(n), params.get(n), n) for n in upstream_closure(name)}
     upstream = {
         dep: load_upstream(dep, configs[dep], data_root, stage_params_hash(dep, configs))
         for dep in stage_cls.reads(configs[name])
