@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
+from scipy.special import stdtrit  # Student's t quantile (scipy.stats costs ~1 s to import)
 
 __all__ = [
     "FRICTIONS",
@@ -54,7 +54,7 @@ def mean_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, 
     if n < 2:
         return None
     m, sd = float(np.mean(values)), float(np.std(values, ddof=1))
-    half = float(stats.t.ppf(0.5 + level / 2, n - 1)) * sd / np.sqrt(n)
+    half = float(stdtrit(n - 1, 0.5 + level / 2)) * sd / np.sqrt(n)
     return m - half, m + half
 
 

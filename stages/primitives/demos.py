@@ -20,11 +20,12 @@ the expert reaches with nothing to imitate.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import binomtest
+from scipy.special import ndtri
 
 from stages.primitives.skill import BasePolicy, Expert, SkillEnv
 
@@ -208,8 +209,15 @@ def dagger_episode(
 
 
 def wilson(successes: int, n: int) -> tuple[float, float]:
-    """The Wilson score 95 % interval of a success rate (SciPy's; 0, 0 for n = 0)."""
+    """The Wilson score 95 % interval of a success rate (0, 0 for n = 0): the value of SciPy's
+    ``binomtest(k, n).proportion_ci(0.95, method="wilson")`` to the bit
+    (tests/stages/primitives/test_demos.py), without importing scipy.stats (~1 s)."""
     if n == 0:
         return 0.0, 0.0
-    ci = binomtest(int(successes), int(n)).proportion_ci(confidence_level=0.95, method="wilson")
-    return float(ci.low), float(ci.high)
+    k, n = int(successes), int(n)
+    z = ndtri(0.975)  # a numpy float, as in SciPy's arithmetic
+    p = k / n
+    denom = 2 * (n + z**2)
+    centre = (2 * n * p + z**2) / denom
+    delta = z / denom * math.sqrt(4 * n * p * (1 - p) + z**2)
+    return float(0.0 if k == 0 else centre - delta), float(1.0 if k == n else centre + delta)

@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from scipy.stats import t as student_t
+from scipy.special import stdtrit  # Student's t quantile (scipy.stats costs ~1 s to import)
 
 from stages.primitives.demos import wilson
 
@@ -26,7 +26,7 @@ def _over_seeds(rates: Sequence[float]) -> dict[str, Any]:
     r = np.asarray(rates, dtype=np.float64)
     mean = float(r.mean())
     sd = float(r.std(ddof=1)) if len(r) > 1 else 0.0
-    half = float(student_t.ppf(0.975, len(r) - 1) * sd / np.sqrt(len(r))) if len(r) > 1 else 0.0
+    half = float(stdtrit(len(r) - 1, 0.975) * sd / np.sqrt(len(r))) if len(r) > 1 else 0.0
     return {
         "mean": round(mean, 4),
         "sd": round(sd, 4),

@@ -81,3 +81,12 @@ def test_a_tail_does_not_turn_a_failure_into_a_success():
     env = _Counter(at=11, max_steps=11)  # success only on the last step: never held
     e = rollout(env, np.random.default_rng(0), lambda obs: np.zeros(2), tail=5)
     assert not e.success and e.steps == 11 and e.failure_reason == "not_held"
+
+
+def test_wilson_is_scipys_interval_to_the_bit():
+    from scipy.stats import binomtest
+
+    for n in range(1, 41):
+        for k in range(n + 1):
+            ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+            assert wilson(k, n) == (float(ci.low), float(ci.high)), (k, n)

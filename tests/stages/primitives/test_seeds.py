@@ -51,3 +51,11 @@ def test_runs_must_hold_the_same_skills():
         seed_summary({0: _metrics({"A": 1}), 1: _metrics({"B": 1})})
     with pytest.raises(ValueError, match="at least one"):
         seed_summary({})
+
+
+def test_the_t_quantile_is_scipy_stats():
+    from scipy.special import stdtrit
+    from scipy.stats import t
+
+    for df in range(1, 60):
+        assert stdtrit(df, 0.975) == t.ppf(0.975, df)
