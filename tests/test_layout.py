@@ -29,6 +29,10 @@ LOCAL_IMPORTS: dict[tuple[str, str], str] = {
     ("stages.sim.mcap.scene", "fast_simplification"): (
         "only large (visual) meshes are simplified; most MCAP scenes never need it"
     ),
+    ("stages.evaluate.methods", "stages.train.reader"): (
+        "evaluate's config imports the method table; the cloud sampler's trimesh (~1 s) must not "
+        "load when a run of any stage validates every params.yaml section"
+    ),
 }
 
 

@@ -177,7 +177,7 @@ def observed_cloud(
     :func:`~stages.train.clouds.observed_cloud`, so the contact policy can be trained on the
     clouds it is evaluated on (``train.contact.cloud``).
     """
-    from stages.train import reader as train_reader  # trimesh: not for the config's import
+    from stages.train import reader as train_reader  # trimesh: not when the config imports us
 
     try:
         return train_reader.observed_cloud(
