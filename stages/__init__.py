@@ -22,21 +22,67 @@ SHARED_CODE = (
 )
 declare_shared_code(*SHARED_CODE)
 
-STAGE_MODULES = (
-    "decompose.stage",
-    "contacts.stage",
-    "synthesize.stage",
-    "held_states.stage",
-    "release.stage",
-    "train.stage",
-    "primitives.stage",
-    "held_policy.stage",
-    "evaluate.stage",
-    "compose.stage",
-    "composite.stage",
-)
-"""The module of every stage (its package is the stage's name); each is imported when its
-stage is first looked up (:func:`pipeline.registry.get_stage`), so a stage's run imports only
-its own and its upstreams' code."""
+STAGES = {
+    "decompose": ("decompose.stage", "decompose.config:DecomposeConfig", ()),
+    "contacts": ("contacts.stage", "contacts.config:ContactsConfig", ("decompose",)),
+    "synthesize": (
+        "synthesize.stage",
+        "synthesize.config:SynthesizeConfig",
+        ("decompose", "contacts"),
+    ),
+    "held_states": (
+        "held_states.stage",
+        "held_states.config:HeldStatesConfig",
+        ("decompose", "contacts"),
+    ),
+    "release": (
+        "release.stage",
+        "release.config:ReleaseConfig",
+        ("decompose", "contacts", "held_states", "held_policy"),
+    ),
+    "train": (
+        "train.stage",
+        "train.config:TrainStageConfig",
+        ("decompose", "contacts", "synthesize"),
+    ),
+    "primitives": (
+        "primitives.stage",
+        "primitives.config:PrimitivesConfig",
+        ("decompose", "contacts", "held_states"),
+    ),
+    "held_policy": (
+        "held_policy.stage",
+        "held_policy.config:HeldPolicyConfig",
+        ("decompose", "contacts", "held_states", "primitives"),
+    ),
+    "evaluate": (
+        "evaluate.stage",
+        "evaluate.config:EvaluateConfig",
+        ("decompose", "contacts", "synthesize", "train"),
+    ),
+    "compose": (
+        "compose.stage",
+        "compose.config:ComposeConfig",
+        ("decompose", "contacts", "held_states", "held_policy", "release", "primitives"),
+    ),
+    "composite": (
+        "composite.stage",
+        "composite.config:CompositeConfig",
+        ("decompose", "contacts", "held_states", "held_policy", "primitives", "release", "compose"),
+    ),
+}
+"""Every stage: the module that registers it (its package is the stage's name), where its
+config class lives and the stages it reads (the stage class's ``inputs``; the registry refuses
+a stage whose ``config`` or ``inputs`` differ from these). The stage module is imported when
+the stage is first looked up (:func:`pipeline.registry.get_stage`), so a stage's run imports
+only its own code: validating every section of params.yaml imports only the config modules
+(:func:`pipeline.registry.get_config`), which import no heavy library (torch, rsl-rl,
+trimesh, CoACD, scipy.stats; tests/pipeline/test_lazy_stages.py checks it), and the upstream
+closure and code version need no upstream stage's module."""
 
-declare_stages({m.split(".")[0]: f"stages.{m}" for m in STAGE_MODULES})
+STAGE_MODULES = tuple(module for module, _, _ in STAGES.values())
+"""The module of every stage (its package is the stage's name)."""
+
+declare_stages(
+    {name: (f"stages.{mod}", f"stages.{cfg}", ins) for name, (mod, cfg, ins) in STAGES.items()}
+)
