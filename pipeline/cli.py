@@ -15,7 +15,13 @@ from pipeline.errors import DexforgeError
 from pipeline.executors import EXECUTORS, make_executor
 from pipeline.failures import DEBUG_ENV, debug_enabled, failure_lines
 from pipeline.ray_executor import RayExecutor  # noqa: F401  (registers --executor ray)
-from pipeline.registry import all_stages, get_stage, load_stage_package, stage_names
+from pipeline.registry import (
+    all_stages,
+    get_stage,
+    load_stage_package,
+    stage_module,
+    stage_names,
+)
 from pipeline.runner import RunSpec, ShardReport, gather_stage, load_configs, run_stage
 
 __all__ = ["build_parser", "run", "repo_root", "EXECUTOR_ENV"]
@@ -156,8 +162,9 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         return 0
     if not args.name:
         parser.error("a stage name is required (or --list / --verify PATH)")
-    stage_cls = get_stage(args.name)
+    module = stage_module(args.name)  # the name checked, nothing imported yet
     if args.describe:
+        stage_cls = get_stage(args.name)
         print(f"{args.name}: {stage_cls.summary}")
         print("\n".join(describe_config(stage_cls.config)))
         return 0
@@ -188,5 +195,6 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         gather_stage(spec)
         return 0
     with make_executor(args.executor, args.workers, args.address) as executor:
+        executor.warm([module])  # workers import the stage while this process does
         reports = run_stage(spec, executor)
     return _report_failures(reports, args.name, args.strict)

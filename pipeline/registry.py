@@ -45,6 +45,7 @@ __all__ = [
     "register",
     "get_stage",
     "get_config",
+    "stage_module",
     "stage_inputs",
     "all_stages",
     "declare_shared_code",
@@ -271,6 +272,17 @@ def get_stage(name: str) -> type[Stage]:
         valid = ", ".join(stage_names()) or "(none registered)"
         raise UsageError(f"unknown stage '{name}'; valid stages: {valid}")
     return _REGISTRY[name]
+
+
+def stage_module(name: str) -> str:
+    """The module that registers stage ``name`` (nothing imported); an unknown name is the
+    same one-line error as :func:`get_stage`'s."""
+    if name in _REGISTRY:
+        return _REGISTRY[name].__module__
+    if name in _LAZY:
+        return _LAZY[name]
+    valid = ", ".join(stage_names()) or "(none registered)"
+    raise UsageError(f"unknown stage '{name}'; valid stages: {valid}")
 
 
 def get_config(name: str) -> type:

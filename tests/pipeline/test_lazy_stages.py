@@ -54,6 +54,20 @@ def test_a_declared_module_that_registers_no_such_stage_is_a_one_line_error(monk
         registry.get_stage("nope")  # lists names without importing (no recursion)
 
 
+def test_stage_module_names_the_module_without_importing_it(monkeypatch):
+    import pytest
+
+    from pipeline import registry
+    from pipeline.errors import UsageError
+
+    registry.load_stage_package()
+    monkeypatch.setitem(registry._LAZY, "probe_only", "no.such.module")  # never imported
+    assert registry.stage_module("probe_only") == "no.such.module"
+    assert registry.stage_module("train") == "stages.train.stage"
+    with pytest.raises(UsageError, match="unknown stage 'nope'; valid stages: .*probe_only"):
+        registry.stage_module("nope")
+
+
 CONFIG_PROBE = """
 import json, sys
 from pipeline import registry
