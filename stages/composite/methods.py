@@ -43,7 +43,11 @@ NOTES = {
     "no_finger": "Ours without finger allocation (the wrist alone is Task B's)",
     "no_task_a": "Ours without the Task-A stabilizer",
     "no_mask": "Ours without action masking",
-    "no_trans": "Ours without the transition stage",
+    "no_trans": (
+        "Ours without the transition stage: the fixture appears and Task B starts at once, "
+        "from the held Task-A pose, where a door or microwave fixture can overlap the hand or "
+        "the object (docs/experiments.md, composite)"
+    ),
 }
 """One line per row for the table's legend."""
 
