@@ -61,3 +61,21 @@ def test_unknown_skill_and_missing_settings_are_one_line_errors(decomposed, scen
         registry.env_factory("PickCan")(
             scene_cfg, object_dir=decomposed[1]["can_small"], references=np.zeros((0, 28))
         )
+
+
+def test_the_kept_step_verdict_equals_a_fresh_one_and_a_reset_drops_it(decomposed, scene_cfg, held):
+    env = make("GraspBall", decomposed, scene_cfg, held)
+    expert = registry.expert_class("GraspBall")()
+    env.reset(np.random.default_rng(3))
+    expert.reset(env)
+    reasons = set()
+    for _ in range(60):
+        env.step(expert.act(env))
+        kept = env.failure_reason()
+        env._verdict = None  # what the state says now, computed again
+        assert kept == env.failure_reason()
+        reasons.add(kept)
+    assert len(reasons) >= 2  # the verdict changed along the episode (a grasp, a lift)
+    env.step(expert.act(env))
+    env.reset(np.random.default_rng(4))  # same t as a fresh episode's: no stale verdict
+    assert env.t == 0 and env.failure_reason() == "not_grasped"
