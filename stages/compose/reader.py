@@ -49,6 +49,7 @@ from stages.compose.acting import (  # the runtime composition (cenv's), for the
 from stages.compose.ppo_log import CURVES_FILE, read_curves
 from stages.compose.residual import ResidualCheckpointError, TrainedResidual, load_residual
 from stages.compose.runtime import run_composite
+from stages.compose.scene import touch_label
 from stages.compose.synthesis import Method, get_method
 from stages.compose.terms import task_b_obs, task_b_residual_obs
 from stages.compose.vec_env import CompositeVecEnv, PairWorld, load_pair
@@ -72,6 +73,7 @@ __all__ = [
     "stabilizer_joints",
     "task_b_obs",
     "task_b_residual_obs",
+    "touch_label",
     "transition_actions",
     "window",
     "ComposeArtifactError",

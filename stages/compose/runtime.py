@@ -67,6 +67,7 @@ from stages.compose.acting import (
     window,
 )
 from stages.compose.protocol import ResidualPolicy
+from stages.compose.scene import touch_label
 from stages.compose.synthesis import Method, get_method
 from stages.compose.terms import task_b_obs
 from stages.compose.vec_env import CompositeVecEnv, PairWorld
@@ -112,11 +113,15 @@ RECORD_FIELDS = (
     "task_b_progress",
     "retained_fraction",
     "max_displacement",
+    "object_touched",
     "finger_mask",
 )
 """Keys of a rollout record: ``task_b_progress`` is the fixture's maximum progress (0..1) reached,
 ``retained_fraction`` the fraction of post-held control steps the object was retained in,
-``max_displacement`` its largest palm-frame displacement [m] (nan before init)."""
+``max_displacement`` its largest palm-frame displacement [m] (nan before init),
+``object_touched`` what the object touched besides the hand after Task A was held
+(transition and concurrent stages): ``""``, ``"fixture"``, ``"table"`` or ``"fixture+table"``
+(:func:`~stages.compose.scene.touch_label`)."""
 
 
 @dataclass
@@ -134,6 +139,7 @@ class _Slot:
     held_steps: int = 0
     retained_steps: int = 0
     max_disp: float = float("nan")
+    touched: int = 0  # TOUCH_* flags after the hold
     progress: float = 0.0
     init_ok: bool = False
     transition_ok: bool = False
@@ -246,6 +252,7 @@ def run_composite(
             "task_b_progress": s.progress,
             "retained_fraction": s.retained_steps / s.held_steps if s.held_steps else 0.0,
             "max_displacement": s.max_disp,
+            "object_touched": touch_label(s.touched),
             "finger_mask": pool.finger_mask if m.masked != "none" else "",
         }
         slots[i] = None
@@ -264,6 +271,7 @@ def run_composite(
         disp = pool.offsets(i)[0] if np.isfinite(pool.datas[i].qpos).all() else np.inf
         s.held_steps += 1
         s.max_disp = disp if not np.isfinite(s.max_disp) else max(s.max_disp, disp)
+        s.touched |= pool.cs.object_touches(pool.datas[i])
         ok = pool.retained(i)
         s.retained_steps += int(ok)
         return ok

@@ -40,10 +40,26 @@ from stages.primitives.reader import SKILL_FIXTURES, FixtureSpec, SkillError, fi
 from stages.sim.hand_spec import load_hand_spec
 from stages.sim.scene import Scene, SceneError, build_scene
 
-__all__ = ["PARKED", "CompositeScene", "composite_scene", "fixture_of"]
+__all__ = [
+    "PARKED",
+    "TOUCH_FIXTURE",
+    "TOUCH_TABLE",
+    "CompositeScene",
+    "composite_scene",
+    "fixture_of",
+    "touch_label",
+]
 
 PARKED = (0.0, 0.0, 5.0)
 """Where the fixture waits while Task A runs (FixtureEnv's compile-time position) [m]."""
+TOUCH_FIXTURE, TOUCH_TABLE = 1, 2
+"""Bit flags of :meth:`CompositeScene.object_touches`: the object touches the fixture, the table."""
+
+
+def touch_label(flags: int) -> str:
+    """``""``, ``"fixture"``, ``"table"`` or ``"fixture+table"`` for touch bit flags."""
+    parts = [n for f, n in ((TOUCH_FIXTURE, "fixture"), (TOUCH_TABLE, "table")) if flags & f]
+    return "+".join(parts)
 
 
 def fixture_of(task_b: str) -> FixtureSpec:
@@ -116,6 +132,8 @@ class CompositeScene:
         self.fixture_geom = np.isin(
             self.model.geom_bodyid, self._fixture_bodies(self.model, self.fixture_root)
         )
+        self.object_geom = self.model.geom_bodyid == self.scene.object_body_id
+        self.table_geom = self.model.geom_bodyid == 0  # the world body's geoms: the table
         src, dst = self.skill_scene.model, self.model
         J, A = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_ACTUATOR
         joints = _index_map(src, dst, J, src.njnt)
@@ -218,6 +236,21 @@ class CompositeScene:
             warm = data.qacc_warmstart.copy()
             mujoco.mj_forward(model, data)
             data.qacc_warmstart[:] = warm
+
+    def object_touches(self, data: mujoco.MjData) -> int:
+        """What the object touches now besides the hand, as bit flags: :data:`TOUCH_FIXTURE`
+        (any fixture geom), :data:`TOUCH_TABLE` (the table); 0 for neither."""
+        n = data.ncon
+        if not n:
+            return 0
+        g = data.contact.geom[:n]
+        o = self.object_geom[g]
+        one = o[:, 0] != o[:, 1]
+        if not one.any():
+            return 0
+        other = np.where(o[:, 0], g[:, 1], g[:, 0])[one]
+        fixture = TOUCH_FIXTURE if self.fixture_geom[other].any() else 0
+        return fixture | (TOUCH_TABLE if self.table_geom[other].any() else 0)
 
     def fixture_touches(self, data: mujoco.MjData) -> list[tuple[str, str]]:
         """Pairs of geom names (fixture, other) in penetrating contact now."""

@@ -115,11 +115,31 @@ def _modes(rs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     }
 
 
+def touches(rs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """What the held object touched besides the hand after Task A was held, over the rollouts
+    that got that far (``init_ok``): the fractions that touched the fixture and the table, and
+    of the drops during Task B the fraction that had touched the fixture by then."""
+    held = [r for r in rs if r["init_ok"]]
+    drops = [r for r in held if failure_mode(r) == "dropped_during_b"]
+
+    def frac(xs: Sequence[Mapping[str, Any]], what: str) -> float | None:
+        hits = sum(what in str(r.get("object_touched", "")).split("+") for r in xs)
+        return _round(hits / len(xs)) if xs else None
+
+    return {
+        "held": len(held),
+        "fixture": frac(held, "fixture"),
+        "table": frac(held, "table"),
+        "drops": len(drops),
+        "drops_touching_fixture": frac(drops, "fixture"),
+    }
+
+
 def aggregate(
     records: Sequence[Mapping[str, Any]], methods: Sequence[str], pairs: Sequence[str]
 ) -> dict[str, Any]:
     """Per row: composite success per pair and averaged over pairs, S_A and S_B alone (for the
-    record), the failure-mode tally.
+    record), the failure-mode tally, what the held object touched (:func:`touches`).
 
     Args:
         records: rollout records (see the module docstring).
@@ -143,5 +163,6 @@ def aggregate(
             "mean": mean_over_pairs(list(per_pair.values())),
             "pairs": per_pair,
             "failures": _modes(mine),
+            "touches": touches(mine),
         }
     return out

@@ -38,6 +38,7 @@ from stages.compose.reader import (
     residual_dims,
     stabilizer_joints,
     task_b_obs,
+    touch_label,
     transition_actions,
     window,
 )
@@ -219,6 +220,7 @@ def run_rows(
             "task_b_progress": s["progress"],
             "retained_fraction": s["kept"] / s["held"] if s["held"] else 0.0,
             "max_displacement": s["max_disp"],
+            "object_touched": touch_label(s["touch"]),
             "finger_mask": pool.finger_mask if m.masked != "none" else "",
         }
 
@@ -226,7 +228,7 @@ def run_rows(
         return {
             "g": st.g, "init_ok": st.init_ok, "transition_ok": False, "dropped": False,
             "b_success": False, "a_steps": st.a_steps, "tr_steps": 0, "b_steps": 0,
-            "progress": 0.0, "held": 0, "kept": 0, "max_disp": float("nan"), "t": 0,
+            "progress": 0.0, "held": 0, "kept": 0, "max_disp": float("nan"), "touch": 0, "t": 0,
             "stage": "", "pose": poses.sample(np.random.default_rng(st.seed_pose)),
             "seed_b": st.seed_b, "hist": None,
         }  # fmt: skip
@@ -270,6 +272,7 @@ def run_rows(
         disp = pool.offsets(i)[0] if np.isfinite(pool.datas[i].qpos).all() else np.inf
         s["held"] += 1
         s["max_disp"] = disp if not np.isfinite(s["max_disp"]) else max(s["max_disp"], disp)
+        s["touch"] |= pool.cs.object_touches(pool.datas[i])
         ok = pool.retained(i)
         s["kept"] += int(ok)
         return ok

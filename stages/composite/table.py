@@ -108,11 +108,36 @@ def markdown(
     ]
     for p in pairs:
         lines.append(f"| {p} | " + " | ".join(_rate(rows[m]["pairs"][p]) for m in rows) + " |")
+    lines += ["", *touch_table(rows)]
     sel = metrics.get("selectors")
     if sel:
         lines += ["", "## Mask selectors (the seed's four pairs)", ""]
         lines += selector_table(sel)
     return "\n".join(lines) + "\n"
+
+
+def touch_table(rows: Mapping[str, Any]) -> list[str]:
+    """What the held object touched besides the hand after Task A (each row's ``touches``)."""
+    out = [
+        "## What the held object touched after Task A [% of rollouts]",
+        "",
+        "Over the rollouts whose Task A was held (the transition and concurrent stages): the "
+        "object in contact with the Task-B fixture or the table at any control step; and of the "
+        "drops during Task B, the share that had touched the fixture by the drop.",
+        "",
+        "| Row | Held | Touched the fixture | Touched the table | Dropped during B | "
+        "of them touching the fixture |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m, v in rows.items():
+        t = v.get("touches")
+        if t is None:
+            continue
+        out.append(
+            f"| {label(m)} | {t['held']} | {_pct(t['fixture'])} | {_pct(t['table'])} | "
+            f"{t['drops']} | {_pct(t['drops_touching_fixture'])} |"
+        )
+    return out
 
 
 NOT_RUN = {

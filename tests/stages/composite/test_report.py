@@ -12,6 +12,7 @@ from stages.composite.report import (
     failure_mode,
     mean_over_pairs,
     rate_cell,
+    touches,
 )
 from tests.stages.composite.records import rec
 
@@ -86,3 +87,29 @@ def test_aggregate_per_pair_mean_and_failure_tally():
     assert ours["failures"]["counts"]["b_fail"] == 1
     assert set(frozen["failures"]["fractions"]) == set(FAILURE_MODES)
     assert frozen["failures"]["fractions"]["b_fail"] == 0.25
+
+
+def test_touches_count_held_rollouts_and_the_drops_that_touched_the_fixture():
+    records = [
+        rec(object_touched="fixture", kept=False),  # dropped during B after touching it
+        rec(object_touched="fixture+table", kept=False),  # the same, and the table
+        rec(object_touched="table", kept=False),  # dropped, never touched the fixture
+        rec(object_touched="fixture"),  # success, touching the fixture
+        rec(object_touched=""),  # success, touching nothing
+        rec(init=False, object_touched="fixture"),  # not held: not counted
+        rec(trans=False, kept=False, object_touched="table"),  # a transition drop
+    ]
+    t = touches(records)
+    assert t["held"] == 6
+    assert t["fixture"] == round(3 / 6, 4)  # "fixture+table" counts for both
+    assert t["table"] == round(3 / 6, 4)
+    assert t["drops"] == 3  # the transition drop is not a drop during B
+    assert t["drops_touching_fixture"] == round(2 / 3, 4)
+    assert touches([rec(init=False)]) == {
+        "held": 0,
+        "fixture": None,
+        "table": None,
+        "drops": 0,
+        "drops_touching_fixture": None,
+    }
+    assert aggregate(records, ["ours"], ["GraspBall/OpenDoor"])["ours"]["touches"] == t
