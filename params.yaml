@@ -110,6 +110,14 @@ evaluate:
   rim_clearance: 0.01         # [m] pinches with their pads this far below the object's top first
   close_frames: 4             # closed_loop+refine only: a scripted pinch closure first (fingers 0.25 rad past the placement, wrist held); the learned methods close by themselves
   penetration_step: 0.0       # [m] rank placements by penetration in steps of this size first (0: off)
+  # the conditions (stages/evaluate/conditions.py), each on the grid's first tasks of every cell,
+  # after the grid's rollouts; the default keeps them small for the time budget (36 rollouts)
+  mass_scales: [1.0, 3.0]     # heavy variant: object mass and inertia x3, same geometry (1: the grid)
+  heavy_methods: [closed_loop, no_shear, heuristic_force]
+  heavy_episodes_per_cell: 1  # 6 heavy rollouts per method (study 12, full 30 per cell)
+  tactile_noise: [0.0, 0.05, 0.1, 0.2]   # sigma in units of each reading's training std (0: the grid)
+  noise_methods: [closed_loop]
+  noise_episodes_per_cell: 1  # 6 rollouts per sigma (study 12, full 30 per cell)
 primitives:
   skills: [GraspBall, PickStick, PickCan, PourMug, OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
   num_shards: 8               # = len(skills): shard k builds skills[k]
@@ -183,6 +191,11 @@ profiles:
       goal_distance: [0.02, 0.45]
       max_time: 3.0
       time_per_meter: 20.0      # 12 s at 45 cm (the paper's completion: 8.3 / 10.9 / 12.4 s per bin)
+      # conditions: 2 per object per cell (12 per object and condition), +1440 rollouts (+30 %)
+      heavy_methods: [closed_loop, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile]
+      heavy_episodes_per_cell: 12
+      noise_methods: [closed_loop, no_cross_finger, no_shear, heuristic_force]
+      noise_episodes_per_cell: 12
     primitives:
       eval_episodes: 256
     held_policy: {attempts: 256, recheck: true}
@@ -228,7 +241,7 @@ profiles:
       tafonet: {d_model: 128, n_heads: 8, spatial_dim: 64, spatial_heads: 4, spatial_layers: 2, fusion_layers: 4, steps: 200000, batch_size: 256, lr: 0.0003}
       dexmove: {d_model: 256, n_heads: 8, encoder_layers: 4, decoder_layers: 4, sampler_steps: 10, demo_max_time: 10.0, demos_per_object: 256, steps: 300000, batch_size: 256, lr: 0.0003}
       contact: {n_points: 1024, point_width: 256, d_model: 256, n_blocks: 4, steps: 200000, batch_size: 256, lr: 0.0003, expert_placements: 64}
-    evaluate: {methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile, oracle_placement, scripted], split: test, episodes_per_cell: 30, goal_distance: [0.02, 0.45], max_time: 3.0, time_per_meter: 20.0, num_shards: 8}   # the paper: 30 rollouts per cell
+    evaluate: {methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile, oracle_placement, scripted], split: test, episodes_per_cell: 30, goal_distance: [0.02, 0.45], max_time: 3.0, time_per_meter: 20.0, num_shards: 8, heavy_methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile, oracle_placement, scripted], heavy_episodes_per_cell: 30, noise_methods: [closed_loop, no_cross_finger, no_shear, heuristic_force, no_desired_force], noise_episodes_per_cell: 30}   # the paper: 30 rollouts per cell, the conditions too
     compose:
       kinds: [stabilizer, task_b, fullres, stabilizer_nofinger, task_b_nofinger]   # + the -Finger row's
       num_shards: 56

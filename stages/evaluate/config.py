@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.config import Validated, param
-from stages.evaluate.methods import DEFAULT_METHODS, METHODS
+from stages.evaluate.methods import DEFAULT_METHODS, METHODS, SPECS
 from stages.relocation.task import PINCH_SQUEEZE, TaskSpec
 
 __all__ = ["METHODS", "EvaluateConfig"]
@@ -194,6 +194,44 @@ class EvaluateConfig(Validated, section="evaluate"):
         "Methods whose rollouts get MCAP.",
         choices=METHODS,
     )
+    mass_scales: tuple[float, ...] = param(
+        (1.0, 3.0),
+        "Object mass scales of the heavy condition: the evaluated object with its mass and "
+        "inertia scaled (same geometry), run for heavy_methods on the grid's tasks (1: the "
+        "grid itself; the per-object table shows a column per scale). Each > 0.",
+        range=(0.0, 100.0),
+    )
+    heavy_methods: tuple[str, ...] = param(
+        ("closed_loop", "no_shear", "heuristic_force"),
+        "Methods run on the heavy objects (each in evaluate.methods; empty: none).",
+        choices=METHODS,
+    )
+    heavy_episodes_per_cell: int = param(
+        1,
+        "Heavy rollouts per (yaw bin, friction) cell, method and scale: the grid's first "
+        "episodes of the cell (<= episodes_per_cell).",
+        range=(0, 100_000),
+    )
+    tactile_noise: tuple[float, ...] = param(
+        (0.0, 0.05, 0.1, 0.2),
+        "Tactile-noise levels sigma of the noise curve: Gaussian noise on the force proxies "
+        "and the tactile field's depth and shear that the planner's history sees, sigma in "
+        "units of each reading's training standard deviation (TaFo-Net's normalizers); run for "
+        "noise_methods on the grid's tasks (0: the grid itself). Each >= 0.",
+        range=(0.0, 10.0),
+    )
+    noise_methods: tuple[str, ...] = param(
+        ("closed_loop",),
+        "Methods run under tactile noise (each in evaluate.methods, each with a learned "
+        "planner; empty: none).",
+        choices=METHODS,
+    )
+    noise_episodes_per_cell: int = param(
+        1,
+        "Noisy rollouts per (yaw bin, friction) cell, method and sigma: the grid's first "
+        "episodes of the cell (<= episodes_per_cell; the curve's sigma 0 point uses the same).",
+        range=(0, 100_000),
+    )
 
     def check(self) -> None:
         if not self.methods or len(set(self.methods)) != len(self.methods):
@@ -214,6 +252,39 @@ class EvaluateConfig(Validated, section="evaluate"):
         if not self.distance_bins_used:
             raise ValueError(
                 f"evaluate.goal_distance={(lo, hi)} overlaps none of evaluate.distance_bins={d}"
+            )
+        self._check_conditions()
+
+    def _check_conditions(self) -> None:
+        for key, values, low in (
+            ("mass_scales", self.mass_scales, "> 0"),
+            ("tactile_noise", self.tactile_noise, ">= 0"),
+        ):
+            if len(set(values)) != len(values):
+                raise ValueError(f"evaluate.{key}={values} must be distinct values {low}")
+        bad = [s for s in self.mass_scales if not s > 0]
+        if bad:
+            raise ValueError(f"evaluate.mass_scales: {bad[0]} is not valid; each scale must be > 0")
+        for key in ("heavy_methods", "noise_methods"):
+            methods = getattr(self, key)
+            out = [m for m in methods if m not in self.methods]
+            if out or len(set(methods)) != len(methods):
+                raise ValueError(
+                    f"evaluate.{key}={methods} must be distinct methods of "
+                    f"evaluate.methods={self.methods} ({out} are not)"
+                )
+            n = getattr(self, key.replace("methods", "episodes_per_cell"))
+            if n > self.episodes_per_cell:
+                raise ValueError(
+                    f"evaluate.{key.replace('methods', 'episodes_per_cell')}={n} exceeds "
+                    f"evaluate.episodes_per_cell={self.episodes_per_cell} (condition rollouts "
+                    "run the grid's tasks)"
+                )
+        blind = [m for m in self.noise_methods if SPECS[m].dexmove is None]
+        if blind:
+            raise ValueError(
+                f"evaluate.noise_methods: {blind} have no learned planner that reads tactile "
+                "input; valid: methods with DexMove-Policy"
             )
 
     @property

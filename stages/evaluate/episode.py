@@ -20,6 +20,7 @@ import torch
 from stages.datasets import EpisodeDataset
 from stages.decompose.reader import object_dirs
 from stages.evaluate import methods, policies, tasks
+from stages.evaluate.conditions import scale_object_mass
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.open_loop import OpenLoopPlan
 from stages.policies import load_model
@@ -67,11 +68,20 @@ def _library(synth: tuple[str, ...], heldout: tuple[str, ...]) -> tuple[planners
 
 
 @functools.lru_cache(maxsize=8)
-def _simulation(contacts_cfg: Any, object_xml: str, friction: float, fps: float, tol: float):
+def _simulation(
+    contacts_cfg: Any,
+    object_xml: str,
+    friction: float,
+    fps: float,
+    tol: float,
+    mass_scale: float = 1.0,
+):
     table = dataclasses.replace(
         contacts_cfg.table, friction=(friction, *contacts_cfg.table.friction[1:])
     )
     scene = scene_from_config(dataclasses.replace(contacts_cfg, table=table), Path(object_xml))
+    if mass_scale != 1.0:  # the heavy condition (mass 1: the model as compiled, untouched)
+        scale_object_mass(scene, mass_scale)
     return Simulation(scene, fps, tol)
 
 
@@ -143,7 +153,9 @@ def episode(item: tasks.Item, cfg: EvaluateConfig, up: Mapping) -> Episode:
     xml = str(object_dirs(up["decompose"].shard_dirs)[object_id] / "object.xml")
     seen = float(contacts_cfg.table.friction[0])
     friction = seen if fric == "A" else cfg.friction_unseen
-    sim = _simulation(contacts_cfg, xml, friction, synth_cfg.fps, synth_cfg.contact_tolerance)
+    sim = _simulation(
+        contacts_cfg, xml, friction, synth_cfg.fps, synth_cfg.contact_tolerance, item.mass_scale
+    )
     dirs = model_dirs(up["train"].shard_dirs)
     models = _models(tuple((k, str(v)) for k, v in sorted(dirs.items())))
     library, mean_force = _library(

@@ -34,7 +34,7 @@ from pipeline.registry import (
     register,
 )
 from stages.decompose.reader import object_dirs
-from stages.evaluate import methods, tasks
+from stages.evaluate import condition_report, conditions, methods, tasks
 from stages.evaluate.config import EvaluateConfig
 from stages.evaluate.diagnose import (
     failure_breakdown,
@@ -90,7 +90,12 @@ class Evaluate(Stage):
                 f"evaluate.replan_every={cfg.replan_every} exceeds the action chunk "
                 f"train.future={train_cfg.future}"
             )
-        return tasks.plan_items(cfg, evaluated)
+        if any(s != 0 for s in cfg.tactile_noise) and cfg.noise_methods and "tafonet" not in have:
+            raise EvaluationError(
+                f"evaluate.tactile_noise={list(cfg.tactile_noise)} needs the tafonet model (its "
+                f"normalizers give the noise's unit); the train artifact holds {sorted(have)}"
+            )
+        return tasks.plan_items(cfg, evaluated) + conditions.condition_items(cfg, evaluated)
 
     def process(self, item: tuple, ctx: ItemContext) -> ItemResult:
         item = tasks.Item(*item)
@@ -98,6 +103,8 @@ class Evaluate(Stage):
         cfg: EvaluateConfig = ctx.cfg
         ep = episode(item, cfg, ctx.upstream)
         hand, planner = hand_and_planner(method, ep, cfg, ctx.upstream)
+        planner = conditions.noisy_planner(planner, item, cfg, ep.models)
+        condition = bool(conditions.condition_suffix(item))
         placement = placement_report(ep.sim, hand, ep.task.goal)
         spec = tasks.task_spec(cfg, ep.task.start, ep.task.goal)
         result = Rollout(ep.sim, spec).run(ep.task, hand, planner)
@@ -115,17 +122,24 @@ class Evaluate(Stage):
             **rollout_record(ep.task, result, placement, diag),
             "failure": failure_mode(result, placement, diag, cfg),
         }
-        if method in cfg.mcap_methods and fric == "A" and j < cfg.mcap_per_cell:
+        if condition:  # the grid's records keep their fields
+            record.update(mass_scale=item.mass_scale, tactile_noise=item.tactile_noise)
+        elif method in cfg.mcap_methods and fric == "A" and j < cfg.mcap_per_cell:
             path = ctx.out_dir / "mcap" / f"{method}-bin{b}-{j}.mcap"
             meta = {k: str(v) for k, v in record.items()}
             write_episode_mcap(path, ep.sim.scene, result.frames, ep.fps, meta)
         plan_ms = [round(1000 * t, 3) for t in result.plan_times]  # wall clock: timings only
-        return ItemResult(f"{method}/{fric}/{b}/{j}", True, None, {"plan_ms": plan_ms}, record)
+        key = f"{method}/{fric}/{b}/{j}{conditions.condition_suffix(item)}"
+        return ItemResult(key, True, None, {"plan_ms": plan_ms}, record)
 
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
         cfg: EvaluateConfig = ctx.cfg
-        records = [r.payload for r in results]
-        plan_ms = [list((r.record or {}).get("plan_ms", [])) for r in results]
+        grid = [r for r in results if not conditions.is_condition(r.payload)]
+        records = [r.payload for r in grid]
+        cond = [r.payload for r in results if conditions.is_condition(r.payload)]
+        plan_ms = [list((r.record or {}).get("plan_ms", [])) for r in grid]
+        settings = condition_report.settings(cfg)
+        figures = condition_report.condition_metrics(records, cond, settings)
         metrics = aggregate(records, cfg.methods, cfg.yaw_bins, cfg.distance_bins)
         for v in metrics["methods"].values():  # latency: wall clock, not content
             for key in ("plan_ms_mean", "plan_ms_p95"):
@@ -133,19 +147,33 @@ class Evaluate(Stage):
         metrics["failures"] = failure_breakdown(records)
         metrics["objects"] = sorted({str(r["object_id"]) for r in records})
         metrics["split"] = cfg.split
+        metrics["conditions"] = figures
         out = ctx.out_dir
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True))
         timed = [{**r, "plan_ms": p} for r, p in zip(records, plan_ms, strict=True)]
         timed_metrics = aggregate(timed, cfg.methods, cfg.yaw_bins, cfg.distance_bins)
         table = {**metrics, **timed_metrics}  # a timing file
         notes = methods.method_notes(cfg.methods)
-        (out / "table.md").write_text(markdown_table(table, cfg.yaw_bins, notes))
+        (out / "table.md").write_text(
+            markdown_table(table, cfg.yaw_bins, notes)
+            + condition_report.ablation_markdown(figures, settings)
+            + condition_report.noise_markdown(figures, settings)
+        )
         (out / "plots").mkdir(exist_ok=True)
         write_csv(out / "plots" / "success.csv", plot_rows(metrics))
-        flat = [{k: v for k, v in r.items() if k not in ("plan_ms", "goal")} for r in records]
-        write_csv(out / "rollouts.csv", flat)
+        write_csv(
+            out / "plots" / "tactile_noise.csv", condition_report.noise_plot_rows(figures, settings)
+        )
+        drop = ("plan_ms", "goal")
+        write_csv(
+            out / "rollouts.csv", [{k: v for k, v in r.items() if k not in drop} for r in records]
+        )
+        write_csv(
+            out / "conditions.csv", [{k: v for k, v in r.items() if k not in drop} for r in cond]
+        )
         counts = {
             "rollouts": len(records),
+            "condition_rollouts": len(cond),
             "successes": sum(r["success"] for r in records),
             "mcap": len(list((out / "mcap").glob("*.mcap"))) if (out / "mcap").exists() else 0,
         }
@@ -155,6 +183,7 @@ class Evaluate(Stage):
             "yaw_bins": list(cfg.yaw_bins),
             "distance_bins": list(cfg.distance_bins),
             "split": cfg.split,
+            "conditions": {"records": cond, "settings": settings},
         }
         by_method: dict[str, list[float]] = {}
         for r, p in zip(records, plan_ms, strict=True):
@@ -201,4 +230,17 @@ class Evaluate(Stage):
         out["objects"] = sorted({str(r["object_id"]) for r in records})
         out["split"] = first.get("split")
         out["failures"] = {m: v["modes"] for m, v in failure_breakdown(records).items()}
+        settings = first.get("conditions", {}).get("settings")
+        if settings is not None:
+            cond = [r for s in summaries for r in s.get("conditions", {}).get("records", [])]
+            figures = condition_report.condition_metrics(records, cond, settings)
+            out["heavy"] = {
+                m: {c: v["success_rate"] for c, v in row.items()}
+                for m, row in figures["heavy"].items()
+            }
+            out["tactile_noise"] = {
+                m: {x: c["success_rate"] for x, c in v["sigma"].items()}
+                for m, v in figures["tactile_noise"].items()
+            }
+            out["targets"] = {**out["targets"], **figures["targets"]}
         return out

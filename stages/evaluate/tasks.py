@@ -38,6 +38,8 @@ class Item(NamedTuple):
     task: int  # task index (the same for every method)
     object_id: str
     distance_bin: int
+    mass_scale: float = 1.0  # the object's mass and inertia scale (stages.evaluate.conditions)
+    tactile_noise: float = 0.0  # the planner's tactile noise sigma (stages.evaluate.conditions)
 
 
 def evaluated_objects(

@@ -29,6 +29,7 @@ STREAMS = (
     "evaluate.goal",  # evaluation: the goal of task k (the same for every method)
     "evaluate.sample",  # ... the placement and planner sampling of task k
     "evaluate.cloud",  # ... the observed point cloud of task k (learned placement)
+    "evaluate.tactile_noise",  # ... the tactile noise of task k's noisy rollouts
 )
 """Every stream name (a new purpose gets a new name here, never a seed offset)."""
 
