@@ -336,6 +336,9 @@ plots:
       x: cell
       y: success_rate
       template: bar_horizontal
+  - data/evaluate/shard-00000/plots/tactile_noise.csv:
+      x: sigma
+      y: closed_loop
   - data/compose/shard-00000/residuals/stabilizer__GraspBall/curves.csv:
       x: env_steps
       y: mean_return

@@ -29,10 +29,10 @@ def settings(cfg: EvaluateConfig) -> dict[str, Any]:
     return {
         "methods": list(cfg.methods),
         "mass_scales": list(cfg.mass_scales),
-        "heavy_methods": list(cfg.heavy_methods),
+        "heavy_methods": list(cfg.heavy_run),
         "heavy_episodes_per_cell": cfg.heavy_episodes_per_cell,
         "tactile_noise": list(cfg.tactile_noise),
-        "noise_methods": list(cfg.noise_methods),
+        "noise_methods": list(cfg.noise_run),
         "noise_episodes_per_cell": cfg.noise_episodes_per_cell,
     }
 

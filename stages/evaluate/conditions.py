@@ -3,12 +3,14 @@
 Besides the grid (:func:`stages.evaluate.tasks.plan_items`, mass 1, no noise) the stage runs
 condition rollouts, appended after the grid's items:
 
-- **heavy**: every ``evaluate.mass_scales`` value other than 1 for the ``heavy_methods``: the
-  evaluated object with its mass and its (principal) inertia scaled by the value, the same
-  geometry, friction and rest pose (:func:`scale_object_mass`, on the compiled model);
+- **heavy**: every ``evaluate.mass_scales`` value other than 1 for the ``heavy_methods``
+  (those in ``evaluate.methods``): the evaluated object with its mass and its (principal)
+  inertia scaled by the value, the same geometry, friction and rest pose
+  (:func:`scale_object_mass`, on the compiled model);
 - **tactile noise**: every ``evaluate.tactile_noise`` value sigma other than 0 for the
-  ``noise_methods``: zero-mean Gaussian noise on the tactile readings the planner's history
-  sees (:class:`NoisyTactile`), sigma in units of each reading's training standard deviation.
+  ``noise_methods`` (those in ``evaluate.methods``): zero-mean Gaussian noise on the tactile
+  readings the planner's history sees (:class:`NoisyTactile`), sigma in units of each
+  reading's training standard deviation.
 
 A condition rollout of cell (friction, yaw bin) and episode ``j`` runs the grid's task of that
 cell and episode (its object, distance bin, goal, observed cloud and sampling generator), so
@@ -160,11 +162,11 @@ def condition_items(cfg: EvaluateConfig, objects: Sequence[str]) -> list[tasks.I
     grid = {
         (it.method, it.friction, it.bin, it.episode): it
         for it in tasks.plan_items(cfg, objects)
-        if it.method in set(cfg.heavy_methods) | set(cfg.noise_methods)
+        if it.method in set(cfg.heavy_run) | set(cfg.noise_run)
     }
     out: list[tasks.Item] = []
-    runs = [(s, 0.0, cfg.heavy_methods, cfg.heavy_episodes_per_cell) for s in cfg.mass_scales]
-    runs += [(1.0, s, cfg.noise_methods, cfg.noise_episodes_per_cell) for s in cfg.tactile_noise]
+    runs = [(s, 0.0, cfg.heavy_run, cfg.heavy_episodes_per_cell) for s in cfg.mass_scales]
+    runs += [(1.0, s, cfg.noise_run, cfg.noise_episodes_per_cell) for s in cfg.tactile_noise]
     for mass, sigma, methods, episodes in runs:
         if mass == 1.0 and sigma == 0.0:
             continue  # the grid's own rollouts

@@ -203,7 +203,7 @@ class EvaluateConfig(Validated, section="evaluate"):
     )
     heavy_methods: tuple[str, ...] = param(
         ("closed_loop", "no_shear", "heuristic_force"),
-        "Methods run on the heavy objects (each in evaluate.methods; empty: none).",
+        "Methods run on the heavy objects (those of them in evaluate.methods; empty: none).",
         choices=METHODS,
     )
     heavy_episodes_per_cell: int = param(
@@ -222,8 +222,8 @@ class EvaluateConfig(Validated, section="evaluate"):
     )
     noise_methods: tuple[str, ...] = param(
         ("closed_loop",),
-        "Methods run under tactile noise (each in evaluate.methods, each with a learned "
-        "planner; empty: none).",
+        "Methods run under tactile noise (those of them in evaluate.methods; each with a "
+        "learned planner; empty: none).",
         choices=METHODS,
     )
     noise_episodes_per_cell: int = param(
@@ -267,12 +267,8 @@ class EvaluateConfig(Validated, section="evaluate"):
             raise ValueError(f"evaluate.mass_scales: {bad[0]} is not valid; each scale must be > 0")
         for key in ("heavy_methods", "noise_methods"):
             methods = getattr(self, key)
-            out = [m for m in methods if m not in self.methods]
-            if out or len(set(methods)) != len(methods):
-                raise ValueError(
-                    f"evaluate.{key}={methods} must be distinct methods of "
-                    f"evaluate.methods={self.methods} ({out} are not)"
-                )
+            if len(set(methods)) != len(methods):
+                raise ValueError(f"evaluate.{key}={methods} must be distinct methods")
             n = getattr(self, key.replace("methods", "episodes_per_cell"))
             if n > self.episodes_per_cell:
                 raise ValueError(
@@ -286,6 +282,16 @@ class EvaluateConfig(Validated, section="evaluate"):
                 f"evaluate.noise_methods: {blind} have no learned planner that reads tactile "
                 "input; valid: methods with DexMove-Policy"
             )
+
+    @property
+    def heavy_run(self) -> tuple[str, ...]:
+        """The methods the heavy condition runs: heavy_methods that are evaluated."""
+        return tuple(m for m in self.heavy_methods if m in self.methods)
+
+    @property
+    def noise_run(self) -> tuple[str, ...]:
+        """The methods the tactile-noise condition runs: noise_methods that are evaluated."""
+        return tuple(m for m in self.noise_methods if m in self.methods)
 
     @property
     def n_bins(self) -> int:

@@ -4,15 +4,20 @@ Work items are rollouts ``(method, friction, yaw bin, episode)`` (:mod:`.tasks`)
 (friction, bin, episode) cell, its object, distance bin and goal, comes from ``(seed, task
 index)`` in the ``evaluate.*`` seed streams and is the same for every method, so methods are
 compared on identical tasks. The objects are ``decompose.split``'s ``evaluate.split`` part.
+After the grid come the condition rollouts (heavy objects, tactile noise) on the grid's own
+tasks (:mod:`.conditions`); the grid's records and files do not change with them.
 What each method places and plans with: :mod:`.methods`; the per-rollout setup: :mod:`.episode`.
 
 Shard layout::
 
     metrics.json        aggregated success rates, errors, completion times, re-plan latency,
                         the issue's targets checked on the measured numbers
-    table.md            the paper-style success table
+    table.md            the paper-style success tables, the per-object ablation table with the
+                        heavy variants, the tactile-noise curve (:mod:`.condition_report`)
     plots/success.csv   method, cell, success_rate (``dvc plots``)
-    rollouts.csv        one row per rollout
+    plots/tactile_noise.csv   sigma, one success-rate column per noise method (``dvc plots``)
+    rollouts.csv        one row per rollout of the grid
+    conditions.csv      one row per condition rollout (heavy, tactile noise: :mod:`.conditions`)
     mcap/<method>-bin<b>-<j>.mcap   sample rollouts (friction A) for Foxglove
 """
 
@@ -58,7 +63,10 @@ class Evaluate(Stage):
     summary = "closed-loop relocation on held-out objects: DexMove vs baselines and ablations"
     config = EvaluateConfig
     inputs = ("decompose", "contacts", "synthesize", "train")
-    outputs = "metrics.json, table.md, plots/success.csv, rollouts.csv, mcap/*.mcap"
+    outputs = (
+        "metrics.json, table.md, plots/success.csv, plots/tactile_noise.csv, rollouts.csv, "
+        "conditions.csv, mcap/*.mcap"
+    )
     timing_files = ("table.md",)  # its Plan [ms] column is wall clock
 
     def plan(self, cfg: EvaluateConfig, upstream: Mapping, repo_root: Path) -> list[tasks.Item]:
@@ -90,7 +98,7 @@ class Evaluate(Stage):
                 f"evaluate.replan_every={cfg.replan_every} exceeds the action chunk "
                 f"train.future={train_cfg.future}"
             )
-        if any(s != 0 for s in cfg.tactile_noise) and cfg.noise_methods and "tafonet" not in have:
+        if any(s != 0 for s in cfg.tactile_noise) and cfg.noise_run and "tafonet" not in have:
             raise EvaluationError(
                 f"evaluate.tactile_noise={list(cfg.tactile_noise)} needs the tafonet model (its "
                 f"normalizers give the noise's unit); the train artifact holds {sorted(have)}"

@@ -213,7 +213,7 @@ def test_condition_items_rerun_the_grids_tasks_after_the_grid():
         ({"mass_scales": (-3.0,)}, "evaluate.mass_scales: -3.0 is out of range"),
         ({"heavy_methods": ("teleport",)}, "evaluate.heavy_methods: 'teleport' is not valid"),
         ({"noise_methods": ("teleport",)}, "evaluate.noise_methods: 'teleport' is not valid"),
-        ({"noise_methods": ("no_tactile",)}, r"must be distinct methods of evaluate.methods"),
+        ({"noise_methods": ("closed_loop", "closed_loop")}, r"must be distinct methods"),
         ({"noise_methods": ("scripted",)}, "have no learned planner that reads tactile input"),
         (
             {"heavy_episodes_per_cell": 7},

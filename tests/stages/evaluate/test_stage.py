@@ -153,6 +153,7 @@ def test_each_method_runs_on_its_named_models_and_the_learned_ones_on_no_privile
         n: load_model(p) for n, p in model_dirs(sorted((trained / "train").glob("shard-*"))).items()
     }
     cfg = {**EVAL, "yaw_bins": [0.0, 30.0], "mcap_methods": [], "max_time": 0.1}
+    cfg.update(heavy_methods=[], noise_methods=[])  # the grid only: two rollouts per method
     for method in methods.METHODS:
         calls.clear()
         built.clear()

@@ -124,3 +124,19 @@ def test_the_heavy_scene_has_three_times_the_mass_and_the_noise_the_tafonets_sca
     )
     with pytest.raises(ValueError, match=r"lacks tactile channels \[1, 2\]"):
         conditions.tactile_scales(no_shear)
+
+
+def test_only_the_noisy_rollouts_plan_through_the_noise(trained, monkeypatch):
+    from stages.evaluate import conditions
+
+    made = []
+    real = conditions.NoisyTactile.__init__
+
+    def spy(self, planner, sigma, scales, rng):
+        made.append((type(planner).__name__, sigma))
+        real(self, planner, sigma, scales, rng)
+
+    monkeypatch.setattr(conditions.NoisyTactile, "__init__", spy)
+    cfg = {**CONDITIONS, "heavy_methods": [], "tactile_noise": [0.0, 0.05, 0.2]}
+    run("evaluate", trained, sections(evaluate=cfg))
+    assert sorted(made) == sorted([("_DexMovePlanner", 0.05)] * 6 + [("_DexMovePlanner", 0.2)] * 6)
