@@ -242,8 +242,8 @@ class Evaluate(Stage):
         if settings is not None:
             cond = [r for s in summaries for r in s.get("conditions", {}).get("records", [])]
             figures = condition_report.condition_metrics(records, cond, settings)
-            out["heavy"] = {
-                m: {c: v["success_rate"] for c, v in row.items()}
+            out["heavy"] = {  # rates; not-run cells left out
+                m: {c: v["success_rate"] for c, v in row.items() if v["episodes"]}
                 for m, row in figures["heavy"].items()
             }
             out["tactile_noise"] = {
