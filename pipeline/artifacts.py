@@ -274,13 +274,22 @@ def remove_dir(path: Path) -> None:
     shutil.rmtree(aside, ignore_errors=True)
 
 
-def source_hash(roots: Iterable[Path]) -> str:
-    """sha256 (16 hex) of every .py file under ``roots``: relative paths and contents."""
+def source_hash(roots: Iterable[Path], assets: Iterable[Path] = ()) -> str:
+    """sha256 (16 hex) of every .py file under ``roots`` and every file under ``assets`` (model
+    files, meshes: what the code reads as data): relative paths and contents. Without assets
+    it is the hash of the sources alone."""
     h = hashlib.sha256()
     for root in roots:
         root = Path(root)
         for path in sorted(root.rglob("*.py")):
             h.update(f"{root.name}/{path.relative_to(root).as_posix()}".encode())
+            h.update(path.read_bytes())
+    for root in assets:
+        root = Path(root)
+        for path in sorted(p for p in root.rglob("*") if p.is_file()):
+            if "__pycache__" in path.parts:
+                continue
+            h.update(f"assets:{root.name}/{path.relative_to(root).as_posix()}".encode())
             h.update(path.read_bytes())
     return h.hexdigest()[:16]
 

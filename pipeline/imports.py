@@ -21,11 +21,21 @@ stage there), which is not what a submodule's importer runs for its own sake. An
 from __future__ import annotations
 
 import ast
+import re
 from collections.abc import Iterable, Mapping
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["module_file", "package_modules", "imports_of", "import_closure", "code_units"]
+__all__ = [
+    "module_file",
+    "package_modules",
+    "imports_of",
+    "import_closure",
+    "code_units",
+    "asset_literals",
+    "module_assets",
+    "asset_dirs",
+]
 
 
 def module_file(name: str, repo_root: Path) -> Path | None:
@@ -132,3 +142,49 @@ def code_units(modules: Iterable[str], depth: Mapping[str, int]) -> set[str]:
         if d is not None and len(parts) >= d:
             out.add("/".join(parts[:d]))
     return out
+
+
+def asset_literals(node: ast.AST) -> set[str]:
+    """The ``assets/<dir>`` a syntax node names as a path: a string constant
+    ``"assets/<dir>[/...]"`` or a path join ``... / "assets" / "<dir>"`` (docstrings and help
+    texts do not match the first form: it must be the whole constant)."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        m = re.fullmatch(r"assets/([\w.-]+)(/\S*)?", node.value)
+        return {f"assets/{m.group(1)}"} if m else set()
+    if not (isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div)):
+        return set()
+    leaves: list[ast.AST] = []  # the operands of a chain a / b / c, left to right
+    while isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div):
+        leaves.insert(0, node.right)
+        node = node.left
+    leaves.insert(0, node)
+    values = [n.value if isinstance(n, ast.Constant) else None for n in leaves]
+    return {
+        f"assets/{b}"
+        for a, b in zip(values, values[1:], strict=False)
+        if a == "assets" and isinstance(b, str)
+    }
+
+
+@lru_cache(maxsize=4096)
+def _file_assets(path: Path, mtime_ns: int) -> frozenset[str]:
+    tree = ast.parse(path.read_bytes(), filename=str(path))
+    return frozenset().union(*(asset_literals(node) for node in ast.walk(tree)))
+
+
+def module_assets(name: str, repo_root: Path) -> frozenset[str]:
+    """The ``assets/<dir>`` module ``name``'s source names (:func:`asset_literals`)."""
+    path = module_file(name, repo_root)
+    if path is None:
+        return frozenset()
+    return _file_assets(path, path.stat().st_mtime_ns)
+
+
+def asset_dirs(modules: Iterable[str], repo_root: Path) -> dict[str, set[str]]:
+    """``assets/<dir>`` named by the modules, mapped to the packages (``top.<pkg>``) whose
+    modules name them."""
+    found: dict[str, set[str]] = {}
+    for name in modules:
+        for d in module_assets(name, repo_root):
+            found.setdefault(d, set()).add(".".join(name.split(".")[:2]))
+    return found

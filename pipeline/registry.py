@@ -95,6 +95,40 @@ class Stage:
         return [d for d in dict.fromkeys(dirs) if d.is_dir()]
 
     @classmethod
+    def code_hash(cls, repo_root: Path) -> str:
+        """The stage's code version: a hash of its :meth:`code_dirs` sources and of every file
+        under its :meth:`asset_dirs` (:func:`pipeline.artifacts.source_hash`)."""
+        from pipeline.artifacts import source_hash
+
+        return source_hash(cls.code_dirs(repo_root), cls.asset_dirs(repo_root))
+
+    @classmethod
+    def asset_dirs(cls, repo_root: Path) -> list[Path]:
+        """The asset directories (``assets/<dir>``) this stage's output is a function of: those
+        that modules of its own package name as paths, and those named by the shared (non-stage)
+        packages it imports (:func:`pipeline.imports.asset_dirs`). A directory only another
+        stage's package names belongs to that stage: its artifact, which this stage reads,
+        carries it. The runner hashes every file under them into the stage's code version, so
+        an edited hand or fixture model recomputes the stage (dvc.yaml lists the same
+        directories as deps; tests/test_dvc_yaml.py checks both agree)."""
+        from pipeline.imports import asset_dirs
+
+        package = cls.__module__.rpartition(".")[0]
+        mods = _closure(cls.__module__, repo_root)
+        if mods is None:
+            return []
+        top = cls.__module__.split(".")[0]
+        stage_pkgs = {c.__module__.rpartition(".")[0] for c in _REGISTRY.values()}
+        stage_pkgs |= {m.rpartition(".")[0] for m in _LAZY.values()}
+        stage_pkgs = {p for p in stage_pkgs if p.split(".")[0] == top}
+        found = [
+            d
+            for d, pkgs in sorted(asset_dirs(mods, repo_root).items())
+            if package in pkgs or pkgs - stage_pkgs
+        ]
+        return [repo_root / d for d in found if (repo_root / d).is_dir()]
+
+    @classmethod
     def reads(cls, cfg: Any) -> tuple[str, ...]:
         """The inputs a run with ``cfg`` loads (verified upstream views): ``inputs`` unless a
         param switches between upstream artifacts, then the one it picks (the other need not
@@ -349,10 +383,10 @@ def upstream_closure(name: str) -> list[str]:
     return out
 
 
-def _imported_units(module: str, repo_root: Path) -> set[str] | None:
-    """Every ``/``-joined package path (``stages``, ``stages/sim``, ...) of the first-party
-    modules the package of stage module ``module`` imports, transitively; None when that
-    package is not source under ``repo_root`` (then every declared shared package counts)."""
+def _closure(module: str, repo_root: Path) -> set[str] | None:
+    """The first-party modules the package of stage module ``module`` imports, transitively
+    (its top-level package and ``pipeline``); None when that package is not source under
+    ``repo_root``."""
     from pipeline.imports import import_closure, package_modules
 
     package = module.rpartition(".")[0]
@@ -362,5 +396,16 @@ def _imported_units(module: str, repo_root: Path) -> set[str] | None:
         roots = package_modules(package, repo_root)
     except ValueError:
         return None
-    mods = import_closure(roots, repo_root, (module.split(".")[0],))
+    return import_closure(roots, repo_root, (module.split(".")[0], "pipeline"))
+
+
+def _imported_units(module: str, repo_root: Path) -> set[str] | None:
+    """Every ``/``-joined package path (``stages``, ``stages/sim``, ...) of the first-party
+    modules the package of stage module ``module`` imports, transitively; None when that
+    package is not source under ``repo_root`` (then every declared shared package counts)."""
+    mods = _closure(module, repo_root)
+    if mods is None:
+        return None
+    top = module.split(".")[0]
+    mods = {m for m in mods if m.split(".")[0] == top}
     return {"/".join(m.split(".")[:k]) for m in mods for k in range(1, m.count(".") + 2)}

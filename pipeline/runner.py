@@ -130,7 +130,7 @@ def _run_shard_locked(plan: _StagePlan, k: int, executor: Executor) -> ShardRepo
     spec, n_shards = plan.spec, plan.n_shards
     stage_root = spec.data_root / spec.stage
     final = stage_root / artifacts.shard_dir_name(k)
-    stage_code = artifacts.source_hash(type(plan.stage).code_dirs(spec.repo_root))
+    stage_code = type(plan.stage).code_hash(spec.repo_root)
     start, stop = shard_range(len(plan.items), k, n_shards)
     inputs_fp = plan.stage.input_fingerprint(plan.items[start:stop])
     if final.exists() and not spec.force:

@@ -8,10 +8,11 @@ a function of, and nothing else:
   ``--set``, ``--data``, ``--profile``, are refused: DVC would record params and outs the run
   did not use); every registered stage has a DVC stage and every DVC stage runs one;
 - ``deps``: ``pipeline`` and the ``stages/<pkg>`` directories of the stage's import closure
-  (:mod:`pipeline.imports`, from the code), the ``assets/<dir>`` it reads (see
-  :func:`asset_dirs`) and ``data/<input>`` of every stage in ``inputs``. An unneeded dep fails
-  too, not only a missing one: DVC reruns a stage when any dep changes, so a stage package the
-  stage does not import reruns it for an identical output (contacts: 16.5 CPU-h on ``full``);
+  (:mod:`pipeline.imports`, from the code), the ``assets/<dir>`` it reads
+  (:meth:`pipeline.registry.Stage.asset_dirs`, which the code version hashes too) and
+  ``data/<input>`` of every stage in ``inputs``. An unneeded dep fails too, not only a
+  missing one: DVC reruns a stage when any dep changes, so a stage package the stage does not
+  import reruns it for an identical output (contacts: 16.5 CPU-h on ``full``);
   the closure follows every static import, so an extra entry is really unused, and a warning
   would be read by nobody. A dep the code cannot show goes in :data:`UNSEEN_DEPS` with why;
 - ``params``: exactly the sections of the stage's params hash (``upstream_closure``: the stage's
@@ -27,8 +28,6 @@ above; this test names each entry that is missing or extra.
 
 from __future__ import annotations
 
-import ast
-import functools
 import re
 import shlex
 from pathlib import Path
@@ -57,44 +56,6 @@ def _dexforge_stages() -> dict[str, type[registry.Stage]]:
     return {n: c for n, c in registry.all_stages().items() if c.__module__.startswith("stages.")}
 
 
-def asset_dirs(modules: set[str]) -> dict[str, set[str]]:
-    """``assets/<dir>`` named by path literals in the modules (``"assets/objects/x.yaml"`` or
-    ``... / "assets" / "hands"``; docstrings and help texts do not match), mapped to the
-    packages (``stages.<pkg>``) whose modules name them."""
-    found: dict[str, set[str]] = {}
-    for name in modules:
-        for d in _module_assets(name):
-            found.setdefault(d, set()).add(".".join(name.split(".")[:2]))
-    return found
-
-
-@functools.cache
-def _module_assets(name: str) -> frozenset[str]:
-    path = REPO.joinpath(*name.split("."))
-    path = path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
-    tree = ast.parse(path.read_text())
-    return frozenset().union(*(asset_literals(node) for node in ast.walk(tree)))
-
-
-def asset_literals(node: ast.AST) -> set[str]:
-    if isinstance(node, ast.Constant) and isinstance(node.value, str):
-        m = re.fullmatch(r"assets/([\w.-]+)(/\S*)?", node.value)
-        return {f"assets/{m.group(1)}"} if m else set()
-    if not (isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div)):
-        return set()
-    leaves: list[ast.AST] = []  # the operands of a chain a / b / c, left to right
-    while isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div):
-        leaves.insert(0, node.right)
-        node = node.left
-    leaves.insert(0, node)
-    values = [n.value if isinstance(n, ast.Constant) else None for n in leaves]
-    return {
-        f"assets/{b}"
-        for a, b in zip(values, values[1:], strict=False)
-        if a == "assets" and isinstance(b, str)
-    }
-
-
 class Expected:
     """What the registry and the code say each stage's DVC entries must be."""
 
@@ -105,18 +66,15 @@ class Expected:
         self.configs = load_configs(self.params_sections, list(self.stages))
         self.code: dict[str, set[str]] = {}
         self.assets: dict[str, set[str]] = {}
-        stage_packages = {c.__module__.rpartition(".")[0] for c in self.stages.values()}
         for name, cls in self.stages.items():
             package = cls.__module__.rpartition(".")[0]
             mods = import_closure(package_modules(package, REPO), REPO, (top, "pipeline"))
             self.code[name] = code_units(mods, {top: 2, "pipeline": 1})
-            # a stage package's assets are its own inputs (the stages downstream read its
-            # artifact); a shared package's are read by every stage importing the module
-            self.assets[name] = {
-                d
-                for d, pkgs in asset_dirs(mods).items()
-                if package in pkgs or pkgs - stage_packages
-            }
+            # Stage.asset_dirs: a stage package's assets are its own inputs (the stages
+            # downstream read its artifact); a shared package's are read by every stage
+            # importing the module. The runner hashes the same directories into the code
+            # version, so dvc.yaml and the artifact ids rerun a stage for the same edits.
+            self.assets[name] = {str(d.relative_to(REPO)) for d in cls.asset_dirs(REPO)}
 
     def deps(self, name: str) -> set[str]:
         cls = self.stages[name]

@@ -10,7 +10,8 @@ from typing import Any
 import pytest
 import yaml
 
-from tests.dvc_rules import REPO, SHARD_ITEM, Expected, asset_literals, dvc_problems
+from pipeline.imports import asset_literals
+from tests.dvc_rules import REPO, SHARD_ITEM, Expected, dvc_problems
 
 
 @pytest.fixture(scope="module")

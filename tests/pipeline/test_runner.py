@@ -199,7 +199,9 @@ def test_code_change_of_the_stage_recomputes_instead_of_skipping(toy, tmp_path, 
     assert (first.path / "items" / "item-0.code").read_text() == code
     assert run_stage(spec(toy, tmp_path))[0].skipped
     real = artifacts.source_hash
-    monkeypatch.setattr(artifacts, "source_hash", lambda roots: "edited" + real(roots)[:10])
+    monkeypatch.setattr(
+        artifacts, "source_hash", lambda roots, assets=(): "edited" + real(roots, assets)[:10]
+    )
     again = run_stage(spec(toy, tmp_path))[0]
     assert not again.skipped
     assert toy_stages.ToyNumbers.code_dirs(REPO)[0] == Path(toy_stages.__file__).parent

@@ -63,3 +63,34 @@ def test_an_edit_of_an_unimported_shared_package_keeps_the_stage_code(tmp_path):
     changed = {n for n in cls if before[n] != after[n]}
     # they import it (composite through the compose and primitives readers)
     assert changed == {"train", "evaluate", "primitives", "held_policy", "compose", "composite"}
+
+
+def test_an_asset_edit_recomputes_exactly_the_stages_that_read_the_asset(tmp_path):
+    """The code version hashes the asset files a stage reads (Stage.asset_dirs): an edited
+    fixture MJCF recomputes primitives (compose and composite follow through its artifact id),
+    an edited hand every simulating stage, and nothing else."""
+    import shutil
+
+    repo = tmp_path / "repo"
+    for d in ("stages", "pipeline", "assets"):
+        shutil.copytree(REPO / d, repo / d, ignore=shutil.ignore_patterns("__pycache__"))
+    cls = _dexforge_stages()
+    assert {p.name for p in cls["primitives"].asset_dirs(repo)} == {"fixtures", "hands"}
+    assert [p.name for p in cls["decompose"].asset_dirs(repo)] == ["objects"]
+    assert repo / "assets" / "fixtures" not in cls["compose"].asset_dirs(repo)
+
+    def codes() -> dict[str, str]:
+        return {n: c.code_hash(repo) for n, c in cls.items()}
+
+    before = codes()
+    door = repo / "assets" / "fixtures" / "door" / "fixture.xml"
+    door.write_text(door.read_text().replace('damping="0.15"', 'damping="0.2"'))
+    after = codes()
+    assert {n for n in cls if before[n] != after[n]} == {"primitives"}
+    hand = next((repo / "assets" / "hands" / "dexforge_right").glob("*.xml"))
+    hand.write_text(hand.read_text() + "\n<!-- an edit -->\n")
+    hands = {n for n, c in cls.items() if repo / "assets" / "hands" in c.asset_dirs(repo)}
+    assert {"contacts", "primitives", "evaluate", "composite"} <= hands
+    assert "decompose" not in hands
+    again = codes()
+    assert {n for n in cls if after[n] != again[n]} == hands
