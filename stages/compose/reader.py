@@ -20,8 +20,8 @@ what an artifact holds, :func:`residual_summary` a residual's final training fig
 :func:`residual_curves` its learning curves. The runtime composition the residuals run in
 (:mod:`stages.compose.runtime`, :mod:`stages.compose.vec_env`, the row switches of
 :mod:`stages.compose.synthesis`) is re-exported for the composite evaluation stage, which
-imports nothing else of ``stages.compose`` (its Task-A-phase reuse runs the runtime's later
-stages with the helpers of :mod:`stages.compose.acting`).
+imports nothing else of ``stages.compose`` (its Task-A-phase reuse runs the runtime's slot
+loop, :mod:`stages.compose.slots`, from stored Task-A phases).
 """
 
 from __future__ import annotations
@@ -50,6 +50,7 @@ from stages.compose.ppo_log import CURVES_FILE, read_curves
 from stages.compose.residual import ResidualCheckpointError, TrainedResidual, load_residual
 from stages.compose.runtime import run_composite
 from stages.compose.scene import touch_label
+from stages.compose.slots import HeldSlots, Slot, rollout_seeds, row_method, step_task_a
 from stages.compose.synthesis import Method, get_method
 from stages.compose.terms import task_b_obs, task_b_residual_obs
 from stages.compose.vec_env import CompositeVecEnv, PairWorld, load_pair
@@ -57,9 +58,11 @@ from stages.compose.vec_env import CompositeVecEnv, PairWorld, load_pair
 __all__ = [
     "CONTACT_FORCE",
     "CompositeVecEnv",
+    "HeldSlots",
     "Method",
     "PairWorld",
     "ResidualBounds",
+    "Slot",
     "check_dims",
     "compose_actions",
     "concurrent_actions",
@@ -67,10 +70,13 @@ __all__ = [
     "get_method",
     "load_pair",
     "residual_dims",
+    "rollout_seeds",
+    "row_method",
     "run_composite",
     "stabilize",
     "stabilizer_command",
     "stabilizer_joints",
+    "step_task_a",
     "task_b_obs",
     "task_b_residual_obs",
     "touch_label",
