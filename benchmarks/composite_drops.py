@@ -94,8 +94,11 @@ def _pool_class(variant: str):
     squeeze = v.get("squeeze", 0.0)
 
     class Pool(CompositeVecEnv):
+        built = False
+
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
+            Pool.built = True
             for m in self.models:
                 if v.get("cone") == "elliptic":
                     m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
@@ -122,10 +125,11 @@ def _pool_class(variant: str):
 
 @contextlib.contextmanager
 def _variant(world, variant: str):
-    from stages.compose import runtime, terms
+    from stages.compose import slots, terms
 
-    saved = runtime.CompositeVecEnv, runtime.task_b_obs
-    runtime.CompositeVecEnv = _pool_class(variant)
+    # the slot loop (stages.compose.slots) builds the pool and the Task-B observations
+    saved = slots.CompositeVecEnv, slots.task_b_obs
+    pool_class = slots.CompositeVecEnv = _pool_class(variant)
     if parse_variant(variant).get("obs_open"):
         preserved = np.flatnonzero(world.mask.task_a_action[6:])
         open_q = world.scene.scene.hand.pose_vector("open")
@@ -135,11 +139,11 @@ def _variant(world, variant: str):
             o[6 + preserved] = open_q[preserved]
             return o
 
-        runtime.task_b_obs = obs
+        slots.task_b_obs = obs
     try:
-        yield
+        yield pool_class
     finally:
-        runtime.CompositeVecEnv, runtime.task_b_obs = saved
+        slots.CompositeVecEnv, slots.task_b_obs = saved
 
 
 def run(data: Path, pairs, variants, rollouts: int, seed: int) -> list[dict]:
@@ -152,8 +156,10 @@ def run(data: Path, pairs, variants, rollouts: int, seed: int) -> list[dict]:
         world, pcfg = _world(data, pair)
         for v in variants:
             t0 = time.process_time()
-            with _variant(world, v):
+            with _variant(world, v) as pool_class:
                 recs = run_composite(world, "Decomp.", range(rollouts), seed, pcfg, num_envs=4)
+            if not pool_class.built:  # the runtime no longer builds its pool where we patch
+                raise RuntimeError(f"variant {v!r} was not applied: the runtime built no pool")
             held = [r for r in recs if r["init_ok"]]
             modes = collections.Counter(r["failure_mode"] or "success" for r in recs)
             touched = [r["object_touched"].split("+") for r in held]
