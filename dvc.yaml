@@ -243,13 +243,13 @@ stages:
     metrics:
       - metrics/held_policy.json:
           cache: false
-  compose:
-    # DexCompose's residuals (rsl-rl PPO): 4 Task-A stabilizers, 16 Task-B and 16 FullRes.
-    # residuals, one per shard, side by side on every core; each single-threaded, so every
-    # residual is bit-identical to a one-worker run
-    cmd: python -m pipeline.stage compose --strict
+  stabilize:
+    # DexCompose's Task-A stabilizers (rsl-rl PPO): 4, one per shard, side by side on every
+    # core; each single-threaded, so every stabilizer is bit-identical to a one-worker run
+    cmd: python -m pipeline.stage stabilize --strict
     deps:
       - pipeline
+      - stages/stabilize
       - stages/compose
       - stages/held_policy
       - stages/release
@@ -266,7 +266,46 @@ stages:
       - data/held_states
       - data/held_policy
       - data/release
+    params:
+      - stabilize
+      - decompose
+      - contacts
+      - held_states
+      - primitives
+      - held_policy
+      - release
+    outs:
+      - data/stabilize:
+          persist: true
+    metrics:
+      - metrics/stabilize.json:
+          cache: false
+  compose:
+    # DexCompose's Task-B residuals (each with its Task A's trained stabilizer alongside) and
+    # FullRes. residuals (rsl-rl PPO): 16 + 16, one per shard, side by side on every core; each
+    # single-threaded, so every residual is bit-identical to a one-worker run
+    cmd: python -m pipeline.stage compose --strict
+    deps:
+      - pipeline
+      - stages/compose
+      - stages/stabilize
+      - stages/held_policy
+      - stages/release
+      - stages/primitives
+      - stages/held_states
+      - stages/held
+      - stages/decompose
+      - stages/contacts
+      - stages/policies
+      - stages/sim
+      - assets/hands
+      - data/decompose
+      - data/contacts
+      - data/held_states
+      - data/held_policy
+      - data/release
       - data/primitives
+      - data/stabilize
     params:
       - compose
       - decompose
@@ -275,6 +314,7 @@ stages:
       - primitives
       - held_policy
       - release
+      - stabilize
     outs:
       - data/compose:
           persist: true
@@ -290,6 +330,7 @@ stages:
       - pipeline
       - stages/composite
       - stages/compose
+      - stages/stabilize
       - stages/release
       - stages/primitives
       - stages/held_policy
@@ -306,6 +347,7 @@ stages:
       - data/held_policy
       - data/primitives
       - data/release
+      - data/stabilize
       - data/compose
     params:
       - composite
@@ -315,6 +357,7 @@ stages:
       - primitives
       - held_policy
       - release
+      - stabilize
       - compose
     outs:
       - data/composite:

@@ -141,17 +141,30 @@ held_policy:
   recheck: false              # held_states' fresh-model re-check of each stored state (doubles the test's cost)
   seed: 0
 
+stabilize:
+  # DexCompose's Task-A stabilizers with rsl-rl PPO (docs/experiments.md, "compose"), trained
+  # before compose's Task-B residuals (the paper's order): shard k trains item k, one per Task A
+  task_a: [GraspBall, PickStick, PickCan, PourMug]
+  task_b: [OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]   # the pairs whose masks a stabilizer unites
+  kinds: [stabilizer]          # the -Finger row's stabilizer_nofinger: study, full (its cost)
+  num_shards: 4
+  env: {beta: 0.15, episode_steps: 40, transition_steps: 10}
+  # the default's budget: 384 steps each, a smoke run (docs/experiments.md, "compose")
+  ppo: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
+  seed: 0
+
 compose:
-  # DexCompose's residuals with rsl-rl PPO (docs/experiments.md, "compose"): shard k trains
-  # item k: the 4 stabilizers, then 16 Task-B residuals, then 16 FullRes. (Task A major)
+  # DexCompose's Task-B and FullRes. residuals with rsl-rl PPO (docs/experiments.md, "compose"):
+  # shard k trains item k: 16 Task-B residuals (each with its Task A's trained stabilizer
+  # alongside), then 16 FullRes. (Task A major)
   task_a: [GraspBall, PickStick, PickCan, PourMug]
   task_b: [OpenDoor, PushButton, OpenMicrowave, TurnOnSwitch]
-  kinds: [stabilizer, task_b, fullres]   # the -Finger row's *_nofinger kinds: study, full (their cost)
-  num_shards: 36
-  env: {beta: 0.15, beta_wrist_translation: 0.02, beta_wrist_rotation: 0.1, beta_fingers: 0.2, stabilizer_episode_steps: 40, task_b_episode_steps: 40, transition_steps: 10}
-  # the default's budget: all 36 in <= ~70 s wall on 2 cores: 384 steps each, a smoke run
-  # (docs/experiments.md, "compose": 1.7-4.9 CPU-ms per step)
-  stabilizer: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
+  kinds: [task_b, fullres]     # the -Finger row's task_b_nofinger: study, full (its cost)
+  task_b_stabilizer: trained   # hold: q_hold on the preserved joints instead (the order before stabilize)
+  num_shards: 32
+  env: {beta_wrist_translation: 0.02, beta_wrist_rotation: 0.1, beta_fingers: 0.2, task_b_episode_steps: 40, transition_steps: 10}
+  # the default's budget: stabilize's 4 and these 32 in <= ~70 s wall on 2 cores: 384 steps
+  # each, a smoke run (docs/experiments.md, "compose": 1.7-4.9 CPU-ms per step)
   task_b_ppo: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
   fullres: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
   seed: 0
@@ -199,13 +212,18 @@ profiles:
     primitives:
       eval_episodes: 256
     held_policy: {attempts: 256, recheck: true}
+    stabilize:
+      kinds: [stabilizer, stabilizer_nofinger]   # + the -Finger row's
+      num_shards: 8
+      # 200k steps per stabilizer (docs/experiments.md, "compose")
+      env: {episode_steps: 150, transition_steps: 25}
+      ppo: {num_envs: 32, num_steps_per_env: 50, iterations: 125, checkpoint_every: 10, hidden_dims: [128, 128]}
     compose:
-      kinds: [stabilizer, task_b, fullres, stabilizer_nofinger, task_b_nofinger]   # + the -Finger row's
-      num_shards: 56
-      # ~3.1 h on 2 idle cores (docs/experiments.md, "compose"): 200k steps per stabilizer, 100k per
+      kinds: [task_b, fullres, task_b_nofinger]   # + the -Finger row's
+      num_shards: 48
+      # ~3.1 h on 2 idle cores with stabilize (docs/experiments.md, "compose"): 100k steps per
       # Task-B / FullRes. residual; Task B's own time limits
-      env: {stabilizer_episode_steps: 150, task_b_episode_steps: 0, transition_steps: 25}
-      stabilizer: {num_envs: 32, num_steps_per_env: 50, iterations: 125, checkpoint_every: 10, hidden_dims: [128, 128]}
+      env: {task_b_episode_steps: 0, transition_steps: 25}
       task_b_ppo: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
       fullres: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
     composite: {seeds: 8, rollouts_per_seed: 8, chunk_size: 8}   # 64 per (pair, row); docs/experiments.md "composite"
@@ -242,13 +260,18 @@ profiles:
       dexmove: {d_model: 256, n_heads: 8, encoder_layers: 4, decoder_layers: 4, sampler_steps: 10, demo_max_time: 10.0, demos_per_object: 256, steps: 300000, batch_size: 256, lr: 0.0003}
       contact: {n_points: 1024, point_width: 256, d_model: 256, n_blocks: 4, steps: 200000, batch_size: 256, lr: 0.0003, expert_placements: 64}
     evaluate: {methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile, oracle_placement, scripted], split: test, episodes_per_cell: 30, goal_distance: [0.02, 0.45], max_time: 3.0, time_per_meter: 20.0, num_shards: 8, heavy_methods: [closed_loop, closed_loop+refine, open_loop, wrist_only, no_cross_finger, no_shear, heuristic_force, no_desired_force, no_tactile, oracle_placement, scripted], heavy_episodes_per_cell: 30, noise_methods: [closed_loop, no_cross_finger, no_shear, heuristic_force, no_desired_force], noise_episodes_per_cell: 30}   # the paper: 30 rollouts per cell, the conditions too
-    compose:
-      kinds: [stabilizer, task_b, fullres, stabilizer_nofinger, task_b_nofinger]   # + the -Finger row's
-      num_shards: 56
+    stabilize:
+      kinds: [stabilizer, stabilizer_nofinger]   # + the -Finger row's
+      num_shards: 8
       # the seed's ~24.6M steps per Task-A skill (4096 envs x 24 steps x 250 iterations =
-      # 24.58M), the same per Task-B / FullRes. residual; rsl-rl's usual dexterous-hand network
-      env: {stabilizer_episode_steps: 150, task_b_episode_steps: 0, transition_steps: 25}
-      stabilizer: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
+      # 24.58M); rsl-rl's usual dexterous-hand network
+      env: {episode_steps: 150, transition_steps: 25}
+      ppo: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
+    compose:
+      kinds: [task_b, fullres, task_b_nofinger]   # + the -Finger row's
+      num_shards: 48
+      # the same steps per Task-B / FullRes. residual as per stabilizer
+      env: {task_b_episode_steps: 0, transition_steps: 25}
       task_b_ppo: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
       fullres: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
     composite: {seeds: 8, rollouts_per_seed: 32, chunk_size: 32, num_shards: 8}   # the seed: 32 x 8 seeds = 256 per pair

@@ -60,15 +60,37 @@ STAGES = {
         "evaluate.config:EvaluateConfig",
         ("decompose", "contacts", "synthesize", "train"),
     ),
+    "stabilize": (
+        "stabilize.stage",
+        "stabilize.config:StabilizeConfig",
+        ("decompose", "contacts", "held_states", "held_policy", "release"),
+    ),
     "compose": (
         "compose.stage",
         "compose.config:ComposeConfig",
-        ("decompose", "contacts", "held_states", "held_policy", "release", "primitives"),
+        (
+            "decompose",
+            "contacts",
+            "held_states",
+            "held_policy",
+            "release",
+            "primitives",
+            "stabilize",
+        ),
     ),
     "composite": (
         "composite.stage",
         "composite.config:CompositeConfig",
-        ("decompose", "contacts", "held_states", "held_policy", "primitives", "release", "compose"),
+        (
+            "decompose",
+            "contacts",
+            "held_states",
+            "held_policy",
+            "primitives",
+            "release",
+            "stabilize",
+            "compose",
+        ),
     ),
 }
 """Every stage: the module that registers it (its package is the stage's name), where its

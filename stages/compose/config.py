@@ -1,5 +1,9 @@
 """Configuration of the compose stage (residual training; frozen dataclasses validated by field
-metadata). The defaults are params.yaml's default profile."""
+metadata). The defaults are params.yaml's default profile.
+
+The residual vocabulary (:data:`KINDS`, the skills, :class:`EnvParams`) is shared with the
+stabilize stage (:mod:`stages.stabilize.config`), which trains the ``PER_SKILL`` kinds;
+compose trains the ``PER_PAIR`` kinds with the stabilize stage's stabilizers alongside."""
 
 from __future__ import annotations
 
@@ -12,26 +16,38 @@ from stages.held.skills import SKILLS
 __all__ = [
     "KINDS",
     "NO_FINGER_MASK",
+    "PAIR_KINDS",
     "PER_SKILL",
+    "STABILIZER_OF",
     "ComposeConfig",
     "ComposeConfigError",
     "EnvParams",
     "FullResPPO",
-    "StabilizerPPO",
+    "TaskBEnvParams",
     "TaskBPPO",
+    "residual_env",
     "TASK_A_SKILLS",
     "TASK_B_SKILLS",
+    "check_kinds",
+    "check_skills",
 ]
 
 TASK_A_SKILLS = ("GraspBall", "PickStick", "PickCan", "PourMug")
 TASK_B_SKILLS = ("OpenDoor", "PushButton", "OpenMicrowave", "TurnOnSwitch")
 KINDS = ("stabilizer", "task_b", "fullres", "stabilizer_nofinger", "task_b_nofinger")
-"""The residuals the stage trains: the Task-A stabilizer (one per Task-A skill), the masked
-Task-B residual and the unmasked FullRes. residual (one per pair each), and the −Finger row's
-pair (no finger allocation: mask 11111, every finger Task A's): its stabilizer on all finger
-joints (one per Task-A skill) and its wrist-only Task-B residual (one per pair)."""
+"""DexCompose's residuals: the Task-A stabilizer (one per Task-A skill), the masked Task-B
+residual and the unmasked FullRes. residual (one per pair each), and the −Finger row's pair
+(no finger allocation: mask 11111, every finger Task A's): its stabilizer on all finger joints
+(one per Task-A skill) and its wrist-only Task-B residual (one per pair)."""
 PER_SKILL = ("stabilizer", "stabilizer_nofinger")
-"""The kinds trained once per Task-A skill (the others: once per pair)."""
+"""The kinds trained once per Task-A skill, by the stabilize stage (the others: once per pair,
+by this stage)."""
+PAIR_KINDS = tuple(k for k in KINDS if k not in PER_SKILL)
+"""The kinds this stage trains."""
+STABILIZER_OF = {"task_b": "stabilizer", "task_b_nofinger": "stabilizer_nofinger"}
+"""A Task-B kind -> the stabilizer kind that runs alongside it (FullRes.: none, its
+definition)."""
+TASK_B_STABILIZER = ("trained", "hold")
 NO_FINGER_MASK = "11111"
 
 
@@ -39,11 +55,31 @@ class ComposeConfigError(PPOConfigError):
     """A compose parameter out of range, or an unknown skill or kind."""
 
 
+def check_skills(section: str, task_a, task_b, error: type[Exception]) -> None:
+    """Every skill known and listed once (``<section>.task_a`` / ``.task_b``)."""
+    for key, names, valid in (("task_a", task_a, TASK_A_SKILLS), ("task_b", task_b, TASK_B_SKILLS)):
+        for name in names:
+            if name not in valid or (key == "task_a" and name not in SKILLS):
+                raise error(f"{section}.{key}: unknown skill {name!r}; valid: {', '.join(valid)}")
+        if len(set(names)) != len(names):
+            raise error(f"{section}.{key} repeats a skill: {list(names)}")
+
+
+def check_kinds(section: str, kinds, valid, error: type[Exception]) -> None:
+    """``<section>.kinds`` names each of ``valid`` at most once, and one at least."""
+    if not kinds or len(set(kinds)) != len(kinds):
+        raise error(
+            f"{section}.kinds must name each of {', '.join(valid)} at most once, got {list(kinds)}"
+        )
+
+
 @dataclass(frozen=True)
 class EnvParams(Validated, section="compose.env", error=ComposeConfigError):
     """The residual environments' settings (stages.compose.residual_envs, .task_b_env; the
-    bounds are stages.compose.runtime.ResidualBounds). Recorded in every residual's meta, so
-    an evaluation scales and runs it as trained."""
+    bounds are stages.compose.runtime.ResidualBounds), as the environments take them: merged
+    from ``stabilize.env`` (the stabilizer's bound and episodes) and ``compose.env`` (the
+    Task-B residuals' bounds and episodes) by :func:`residual_env`. Recorded in every
+    residual's meta, so an evaluation scales and runs it as trained."""
 
     beta: float = param(
         0.15, "The stabilizer's bound on every preserved joint [rad].", range=(0.0, 2.0)
@@ -78,8 +114,60 @@ class EnvParams(Validated, section="compose.env", error=ComposeConfigError):
 
 
 @dataclass(frozen=True)
-class StabilizerPPO(PPOParams, section="compose.stabilizer", error=ComposeConfigError):
-    """PPO of a Task-A stabilizer (one per Task-A skill)."""
+class TaskBEnvParams(Validated, section="compose.env", error=ComposeConfigError):
+    """The Task-B and FullRes. residual environments' settings (the stabilizer's are
+    ``stabilize.env``; the transition is the runtime's, one for every side, so it must equal
+    ``stabilize.env.transition_steps``)."""
+
+    beta_wrist_translation: float = param(
+        0.02, "The Task-B residual's bound on the wrist slides [m].", range=(0.0, 1.0)
+    )
+    beta_wrist_rotation: float = param(
+        0.1, "The Task-B residual's bound on the wrist rotations [rad].", range=(0.0, 2.0)
+    )
+    beta_fingers: float = param(
+        0.2, "The Task-B residual's bound on finger joints [rad].", range=(0.0, 2.0)
+    )
+    task_b_episode_steps: int = param(
+        40, "Control steps per Task-B episode (0: the skill's own time limit).", range=(0, 100_000)
+    )
+    transition_steps: int = param(
+        10, "Scripted transition steps at an episode's start.", range=(0, 100_000)
+    )
+
+    def check(self) -> None:
+        steps = self.task_b_episode_steps
+        if steps and steps <= self.transition_steps:
+            raise ComposeConfigError(
+                f"compose.env.task_b_episode_steps={steps} must exceed transition_steps="
+                f"{self.transition_steps}"
+            )
+
+
+def residual_env(
+    beta: float,
+    stabilizer_episode_steps: int,
+    transition_steps: int,
+    task_b: TaskBEnvParams | None = None,
+) -> EnvParams:
+    """The environments' settings from the stabilizer's (``stabilize.env``) and, for the
+    Task-B residuals, ``compose.env`` (None: a stabilizer's environment, no Task B)."""
+    if task_b is not None and task_b.transition_steps != transition_steps:
+        raise ComposeConfigError(
+            f"compose.env.transition_steps={task_b.transition_steps} differs from "
+            f"stabilize.env.transition_steps={transition_steps}: the runtime runs one transition "
+            "for both sides, and the stabilizer runs alongside as trained; set them equal"
+        )
+    b = task_b or TaskBEnvParams(task_b_episode_steps=0, transition_steps=transition_steps)
+    return EnvParams(
+        beta=beta,
+        beta_wrist_translation=b.beta_wrist_translation,
+        beta_wrist_rotation=b.beta_wrist_rotation,
+        beta_fingers=b.beta_fingers,
+        stabilizer_episode_steps=stabilizer_episode_steps,
+        task_b_episode_steps=b.task_b_episode_steps,
+        transition_steps=transition_steps,
+    )
 
 
 @dataclass(frozen=True)
@@ -96,48 +184,41 @@ class FullResPPO(PPOParams, section="compose.fullres", error=ComposeConfigError)
 class ComposeConfig(Validated, section="compose", error=ComposeConfigError):
     """Every parameter of the compose stage.
 
-    Work items, in order: per kind of ``kinds`` in :data:`KINDS` order, one item per Task-A
-    skill (the stabilizers) or per pair (``task_a`` x ``task_b``, Task A major); with
-    ``num_shards`` = the item count every shard trains one residual.
+    Work items, in order: per kind of ``kinds`` in :data:`KINDS` order, one item per pair
+    (``task_a`` x ``task_b``, Task A major); with ``num_shards`` = the item count every shard
+    trains one residual. A Task-B residual trains with the stabilize stage's stabilizer of its
+    Task A alongside (``task_b_stabilizer``).
     """
 
     task_a: tuple[str, ...] = param(TASK_A_SKILLS, "Task-A (retention) skills.")
     task_b: tuple[str, ...] = param(TASK_B_SKILLS, "Task-B (interaction) skills.")
     kinds: tuple[str, ...] = param(
-        KINDS[:3],
-        "Residuals to train (the *_nofinger pair serves the −Finger row; it trains with the "
-        "stabilizer's and task_b_ppo's settings).",
-        choices=KINDS,
+        ("task_b", "fullres"),
+        "Residuals to train (task_b_nofinger serves the −Finger row; it trains with "
+        "task_b_ppo's settings; the stabilizers are the stabilize stage's).",
+        choices=PAIR_KINDS,
     )
-    env: EnvParams = param(EnvParams(), "The residual environments.")
-    stabilizer: StabilizerPPO = param(StabilizerPPO(), "PPO of the Task-A stabilizers.")
+    task_b_stabilizer: str = param(
+        "trained",
+        "What holds the preserved joints while a Task-B residual trains: the stabilize stage's "
+        "trained stabilizer (frozen; the paper's order) or q_hold (no stabilizer: the training "
+        "condition before the stabilize stage, for comparing the orders).",
+        choices=TASK_B_STABILIZER,
+    )
+    env: TaskBEnvParams = param(TaskBEnvParams(), "The Task-B and FullRes. environments.")
     task_b_ppo: TaskBPPO = param(TaskBPPO(), "PPO of the Task-B residuals.")
     fullres: FullResPPO = param(FullResPPO(), "PPO of the FullRes. residuals.")
-    num_shards: int = param(36, "Shards over the residuals (one per residual).", range=(1, 10_000))
+    num_shards: int = param(32, "Shards over the residuals (one per residual).", range=(1, 10_000))
     seed: int = param(
         0, "Training seed (item k trains with item_seed(seed, k)).", range=(0, 2**31 - 1)
     )
 
     def check(self) -> None:
-        for key, names, valid in (
-            ("task_a", self.task_a, TASK_A_SKILLS),
-            ("task_b", self.task_b, TASK_B_SKILLS),
-        ):
-            for name in names:
-                if name not in valid or (key == "task_a" and name not in SKILLS):
-                    raise ComposeConfigError(
-                        f"compose.{key}: unknown skill {name!r}; valid: {', '.join(valid)}"
-                    )
-            if len(set(names)) != len(names):
-                raise ComposeConfigError(f"compose.{key} repeats a skill: {list(names)}")
-        if not self.kinds or len(set(self.kinds)) != len(self.kinds):
-            raise ComposeConfigError(
-                f"compose.kinds must name each of {', '.join(KINDS)} at most once, got "
-                f"{list(self.kinds)}"
-            )
+        check_skills("compose", self.task_a, self.task_b, ComposeConfigError)
+        check_kinds("compose", self.kinds, PAIR_KINDS, ComposeConfigError)
 
     def ppo(self, kind: str) -> PPOParams:
         """The PPO settings of residual ``kind``."""
-        table = {"stabilizer": self.stabilizer, "task_b": self.task_b_ppo, "fullres": self.fullres}
-        table["stabilizer_nofinger"], table["task_b_nofinger"] = self.stabilizer, self.task_b_ppo
+        table = {"task_b": self.task_b_ppo, "fullres": self.fullres}
+        table["task_b_nofinger"] = self.task_b_ppo
         return table[kind]

@@ -12,13 +12,13 @@ trains on the union of the preserved fingers of the skill's pairs' masks (the re
 chooses a mask per pair), recorded as ``finger_mask`` in the residual's meta, so a pair whose
 mask preserves the same fingers runs it as trained.
 
-A Task-B residual trains with the pair's Task-A side holding ``q_hold`` on the preserved
-joints (``stabilizer=None``), not with the trained stabilizer: the pipeline runs a stage's
-items independently, each a function of its own index, so a Task-B item cannot read what
-another item of the same stage trains. The stabilizer's correction is bounded (``beta`` on the
-preserved joints, which the Task-B residual never writes), so the residual sees nearly the
-hand the stabilizer keeps; the composite evaluation runs both together. (Training the Task-B
-residuals against the trained stabilizers takes a second stage reading this one.)
+The stabilizers are trained by the stabilize stage (:mod:`stages.stabilize`), before this
+stage; a Task-B residual (``task_b``, ``task_b_nofinger``) trains with its Task A's trained
+stabilizer running alongside, frozen, on the preserved joints (``stabilizer``: the loaded
+policy; the paper's training order), or with the Task-A side holding ``q_hold`` (``None``:
+``compose.task_b_stabilizer: hold``). A stabilizer acts on the fingers it was trained on
+(``finger_mask`` in its meta): a pair whose mask preserves other fingers is refused. FullRes.
+never runs one (its definition).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from typing import Any, NamedTuple
 from pipeline.errors import InputError
 from stages.compose.acting import ResidualBounds
 from stages.compose.config import NO_FINGER_MASK, PER_SKILL, EnvParams
-from stages.compose.protocol import ResidualEnv
+from stages.compose.protocol import ResidualEnv, ResidualPolicy
 from stages.compose.residual_envs import StabilizerEnv
 from stages.compose.task_b_env import TaskBResidualEnv
 from stages.compose.vec_env import PairWorld, load_pair
@@ -84,7 +84,8 @@ def env_source(
     env: EnvParams,
 ) -> EnvSource:
     """The environment inputs of one residual (``task_b`` None: the stabilizer of ``task_a``,
-    trained on the union of its pairs' masks over ``task_bs``)."""
+    trained on the union of its pairs' masks over ``task_bs``; it needs no ``primitives``
+    view, the frozen Task-B policy being the Task-B residuals' only)."""
     release = upstream["release"]
     held_source = release.config.held_source
     held = upstream["held_policy" if held_source == "policy" else "held_states"]
@@ -99,7 +100,7 @@ def env_source(
         tuple(held.shard_dirs),
         held_source,
         release.gathered,
-        tuple(upstream["primitives"].shard_dirs),
+        tuple(upstream["primitives"].shard_dirs) if "primitives" in upstream else (),
         env,
     )
 
@@ -111,8 +112,19 @@ def env_meta(env: ResidualEnv) -> dict[str, Any]:
     return {"finger_mask": pool.finger_mask} if pool is not None else {}
 
 
-def make_residual_env(kind: str, src: EnvSource, num_envs: int) -> ResidualEnv:
-    """The training environment of residual ``kind`` with ``num_envs`` environments."""
+def make_residual_env(
+    kind: str, src: EnvSource, num_envs: int, stabilizer: ResidualPolicy | None = None
+) -> ResidualEnv:
+    """The training environment of residual ``kind`` with ``num_envs`` environments
+    (``stabilizer``: the frozen Task-A stabilizer running alongside a Task-B residual; None:
+    ``q_hold`` on the preserved joints).
+
+    Raises:
+        ComposeInputError: a stabilizer given to a kind that runs none, or one trained on
+            other fingers than the pair's mask preserves.
+    """
+    if stabilizer is not None and kind not in ("task_b", "task_b_nofinger"):
+        raise ComposeInputError(f"a {kind} residual trains with no stabilizer alongside")
     world = load_pair(
         src.task_a,
         src.task_b,
@@ -138,14 +150,27 @@ def make_residual_env(kind: str, src: EnvSource, num_envs: int) -> ResidualEnv:
         bounds = ResidualBounds(
             e.beta, e.beta_wrist_translation, e.beta_wrist_rotation, e.beta_fingers
         )
+        mask = NO_FINGER_MASK if nofinger else None
+        if stabilizer is not None:
+            _check_stabilizer(stabilizer, mask or world.mask.mask, src)
         return TaskBResidualEnv(
             world,
             num_envs,
             full=kind == "fullres",
-            stabilizer=None,  # q_hold on the preserved joints: module docstring
+            stabilizer=stabilizer,  # None: q_hold on the preserved joints (module docstring)
             bounds=bounds,
             max_episode_steps=e.task_b_episode_steps or None,
             transition_steps=e.transition_steps,
-            finger_mask=NO_FINGER_MASK if nofinger else None,
+            finger_mask=mask,
         )
     raise ComposeInputError(f"unknown residual kind {kind!r}")
+
+
+def _check_stabilizer(stabilizer: ResidualPolicy, mask: str, src: EnvSource) -> None:
+    trained = (getattr(stabilizer, "meta", None) or {}).get("finger_mask")
+    if trained is not None and trained != mask:
+        raise ComposeInputError(
+            f"the stabilizer of {src.task_a} was trained on finger mask {trained}; the pair "
+            f"{src.task_a}/{src.task_b} runs mask {mask}: train the stabilizer on this pair's "
+            "mask (stabilize.task_b) or use compose.task_b_stabilizer: hold"
+        )

@@ -1,19 +1,19 @@
 """The compose artifact as other stages read it (the compose stage's public reader).
 
-A compose shard holds trained residuals under ``residuals/<name>/`` (:mod:`stages.compose.stage`).
-The composite evaluation loads them with::
+A compose shard holds trained residuals under ``residuals/<name>/`` (:mod:`stages.compose.stage`,
+:mod:`stages.compose.training`). The composite evaluation loads them with::
 
-    load_stabilizer(shard_dirs, "GraspBall")                 # Task-A stabilizer pi_A^res
     load_task_b_residual(shard_dirs, "GraspBall", "OpenDoor")  # masked Task-B residual pi_B^res
     load_fullres(shard_dirs, "GraspBall", "OpenDoor")        # FullRes.: every dimension, no masks
-    load_stabilizer(shard_dirs, "GraspBall", nofinger=True)  # −Finger: mask 11111, every finger
     load_task_b_residual(shard_dirs, "GraspBall", "OpenDoor", nofinger=True)  # −Finger: wrist only
 
 each a :class:`~stages.compose.protocol.ResidualPolicy` (``act(obs) -> u`` in ``[-1, 1]``,
 deterministic, batched numpy; ``obs_dim``, ``act_dim``; ``meta`` says what it was trained
-for: ``kind``, ``task_a``, ``task_b``, ``finger_mask`` (a stabilizer's preserved fingers),
-``env`` (the compose.env settings it trained under: its bounds, episode lengths)). The
-−Finger residuals exist when ``compose.kinds`` lists the ``*_nofinger`` kinds (study, full).
+for: ``kind``, ``task_a``, ``task_b``, ``stabilizer`` (the stabilizer that ran alongside, if
+any), ``env`` (the environment settings it trained under: its bounds, episode lengths)). The
+Task-A stabilizers are the stabilize stage's (:mod:`stages.stabilize.reader`; same format and
+names, :func:`residual_name`). The −Finger residuals exist when ``compose.kinds`` lists
+``task_b_nofinger`` (study, full).
 The environment that made the observations and that scales ``u`` is the one the residual
 was trained in (:mod:`stages.compose`'s residual environments). :func:`residual_dirs` lists
 what an artifact holds, :func:`residual_summary` a residual's final training figures,
@@ -87,7 +87,6 @@ __all__ = [
     "TrainedResidual",
     "load_fullres",
     "load_residual_of",
-    "load_stabilizer",
     "load_task_b_residual",
     "residual_curves",
     "residual_dirs",
@@ -145,13 +144,6 @@ def load_residual_of(
         ResidualCheckpointError: its files are corrupt or do not match.
     """
     return load_residual(_dir(shard_dirs, residual_name(kind, task_a, task_b)))
-
-
-def load_stabilizer(
-    shard_dirs: Sequence[Path], task_a: str, nofinger: bool = False
-) -> TrainedResidual:
-    """The Task-A stabilizer of skill ``task_a`` (``nofinger``: the −Finger row's, 11111)."""
-    return load_residual_of(shard_dirs, "stabilizer_nofinger" if nofinger else "stabilizer", task_a)
 
 
 def load_task_b_residual(

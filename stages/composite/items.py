@@ -33,9 +33,10 @@ NEEDS = {
     "no_mask": ("stabilizer", "task_b"),
     "no_trans": ("stabilizer", "task_b"),
 }
-"""Row -> the compose residual kinds it runs. -Finger (mask 11111: every finger Task A's) needs a
-stabilizer of all 22 finger joints and a wrist-only Task-B residual trained with that mask
-(the runtime refuses others); the compose stage does not train them."""
+"""Row -> the residual kinds it runs (the stabilizers: the stabilize stage's; the rest: the
+compose stage's). -Finger (mask 11111: every finger Task A's) needs a stabilizer of all 22
+finger joints and a wrist-only Task-B residual trained with that mask (the runtime refuses
+others); the runtime does not run them yet."""
 
 
 class CompositeInputError(InputError):
@@ -74,19 +75,26 @@ def pairs_of(cfg: CompositeConfig, compose_cfg) -> list[str]:
     return list(cfg.pairs)
 
 
-def check_residuals(methods: Sequence[str], compose_cfg) -> None:
-    """Every row's residual kinds are among compose's ``kinds``.
+def check_residuals(methods: Sequence[str], compose_cfg, stabilize_cfg) -> None:
+    """Every row's residual kinds are among compose's and stabilize's ``kinds``, and a row
+    with a stabilizer has one for every Task A compose trained.
 
     Raises:
-        CompositeInputError: names the row and the kind compose did not train.
+        CompositeInputError: names the row and the kind (or Task A) not trained.
     """
-    kinds = set(compose_cfg.kinds)
+    kinds = set(compose_cfg.kinds) | set(stabilize_cfg.kinds)
+    trained = (
+        f"compose.kinds is {list(compose_cfg.kinds)}, stabilize.kinds {list(stabilize_cfg.kinds)}"
+    )
     for m in methods:
         lacking = [k for k in NEEDS[m] if k not in kinds]
         if lacking:
+            raise CompositeInputError(f"row {m} needs residuals {lacking}; {trained}")
+        untrained = [a for a in compose_cfg.task_a if a not in stabilize_cfg.task_a]
+        if "stabilizer" in NEEDS[m] and untrained:
             raise CompositeInputError(
-                f"row {m} needs compose residuals {lacking}; compose.kinds is "
-                f"{list(compose_cfg.kinds)}"
+                f"row {m} needs the stabilizers of {untrained}; stabilize.task_a is "
+                f"{list(stabilize_cfg.task_a)}"
             )
 
 

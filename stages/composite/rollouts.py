@@ -4,13 +4,14 @@ Per evaluation seed of the item, :func:`stages.composite.reuse.task_a_phase` run
 phase of its rollouts once; every (pair, row) then runs from those held states
 (:func:`stages.composite.reuse.run_rows`, the compose runtime's stages). A row's switches are
 the runtime's (:data:`stages.compose.synthesis.METHODS`, by the paper's row name); a selector
-item replaces the row's finger mask with the selector's. The residuals come from the compose
-artifact through its reader: the Task-A stabilizer of the pair's Task A, the masked Task-B
-residual or the FullRes. residual of the pair; every row runs with the compose stage's
-environment settings (``compose.env``: the residual bounds and the transition length the
-residuals were trained with), so all rows share one transition; a residual acts on the
-dimensions of the mask it was trained with (its meta), where the row's mask gives them to its
-side (the runtime's ``stabilizer_mask``/``residual_mask``).
+item replaces the row's finger mask with the selector's. The residuals come from their stages'
+artifacts through their readers: the Task-A stabilizer of the pair's Task A from the stabilize
+artifact, the masked Task-B residual or the FullRes. residual of the pair from the compose
+artifact; every row runs with the environment settings the residuals were trained with (the
+stabilizer's bound ``stabilize.env.beta``; ``compose.env``: the Task-B bounds and the
+transition length, equal to the stabilizer's), so all rows share one transition; a residual
+acts on the dimensions of the mask it was trained with (its meta), where the row's mask gives
+them to its side (the runtime's ``stabilizer_mask``/``residual_mask``).
 
 A record is the runtime's (``stages.compose.runtime.RECORD_FIELDS``) with ``pair`` as
 ``"<TaskA>/<TaskB>"``, ``method`` the row id (:mod:`stages.composite.methods`, the paper's
@@ -35,7 +36,6 @@ from stages.compose.reader import (
     get_method,
     load_fullres,
     load_pair,
-    load_stabilizer,
     load_task_b_residual,
 )
 from stages.composite.items import CompositeInputError, Item
@@ -48,6 +48,7 @@ from stages.decompose.reader import object_dirs
 from stages.primitives.reader import standalone_success
 from stages.release.reader import load_mask_table
 from stages.sim.hand_spec import load_hand_spec
+from stages.stabilize.reader import load_stabilizer
 
 __all__ = ["MCAP_DIR", "RolloutInputs", "run_item", "standalone_rates", "upstream_inputs"]
 
@@ -66,6 +67,7 @@ class RolloutInputs(NamedTuple):
     release_gathered: str
     primitives_dirs: tuple[str, ...]
     compose_dirs: tuple[str, ...]
+    stabilize_dirs: tuple[str, ...] = ()
 
     def mask_table(self):
         return load_mask_table(Path(self.release_gathered))
@@ -91,6 +93,7 @@ def upstream_inputs(upstream: Mapping) -> RolloutInputs:
         str(release.gathered),
         tuple(str(d) for d in upstream["primitives"].shard_dirs),
         tuple(str(d) for d in upstream["compose"].shard_dirs),
+        tuple(str(d) for d in upstream["stabilize"].shard_dirs),
     )
 
 
@@ -116,9 +119,9 @@ def _world(inputs: RolloutInputs, task_a: str, task_b: str) -> PairWorld:
 
 @functools.lru_cache(maxsize=64)
 def _residual(inputs: RolloutInputs, kind: str, task_a: str, task_b: str | None):
-    dirs = [Path(d) for d in inputs.compose_dirs]
     if kind == "stabilizer":
-        return load_stabilizer(dirs, task_a)
+        return load_stabilizer([Path(d) for d in inputs.stabilize_dirs], task_a)
+    dirs = [Path(d) for d in inputs.compose_dirs]
     if kind == "masked":
         return load_task_b_residual(dirs, task_a, task_b)
     return load_fullres(dirs, task_a, task_b)
@@ -171,8 +174,9 @@ def run_item(item: Item, cfg, upstream: Mapping, out_dir: Path) -> tuple[list[di
     inputs = upstream_inputs(upstream)
     pcfg = upstream["primitives"].config
     env = upstream["compose"].config.env  # the residuals' bounds and transition, as trained
+    beta = upstream["stabilize"].config.env.beta  # the stabilizer's, as trained
     bounds = ResidualBounds(
-        env.beta, env.beta_wrist_translation, env.beta_wrist_rotation, env.beta_fingers
+        beta, env.beta_wrist_translation, env.beta_wrist_rotation, env.beta_fingers
     )
     records, written = [], []
     sel_methods = tuple(cfg.selectors.methods)

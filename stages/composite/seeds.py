@@ -9,9 +9,10 @@ pair of that Task A (the Task-A phase is Task A's alone), so rows and pairs are 
 identical episodes, independently of shards, chunks and workers.
 
 :func:`check_disjoint` refuses a plan whose base seeds (low 32 bits, what ``item_rng`` uses)
-include one the upstream stages trained with (:func:`training_seeds`): ``compose.seed``, every
-compose residual's item seed and its environments' seeds (``item_rng(item_seed(item_seed(
-compose.seed, k), i), e)``, for k < 64 residuals and i < 256 environments), and the primitives
+include one the upstream stages trained with (:func:`training_seeds`): ``compose.seed`` and
+``stabilize.seed``, every residual's item seed and its environments' seeds
+(``item_rng(item_seed(item_seed(seed, k), i), e)``, for k < 64 residuals and i < 256
+environments), and the primitives
 stage's seeds (whose episodes come from 4-word seed sequences, never ``item_rng``'s 2 words).
 """
 
@@ -76,14 +77,19 @@ def check_disjoint(
 
 
 def training_seeds(
-    compose_seed: int, primitives_seeds: Sequence[int], residuals: int = 64, envs: int = 256
+    compose_seed: int,
+    primitives_seeds: Sequence[int],
+    residuals: int = 64,
+    envs: int = 256,
+    stage: str = "compose",
 ) -> list[tuple[str, list[int]]]:
-    """The upstream seeds (module docstring), labelled for the error message."""
+    """The upstream seeds (module docstring), labelled for the error message (``stage``: the
+    residual-training stage whose ``seed`` ``compose_seed`` is: compose or stabilize)."""
     items = [item_seed(compose_seed, k) for k in range(residuals)]
     env_seeds = [item_seed(items[k], i) for k in range(residuals) for i in range(envs)]
-    return [
-        ("compose.seed", [compose_seed]),
-        ("a compose residual's item seed", items),
-        ("a compose training environment's seed", env_seeds),
-        ("a primitives seed", list(primitives_seeds)),
+    out = [
+        (f"{stage}.seed", [compose_seed]),
+        (f"a {stage} residual's item seed", items),
+        (f"a {stage} training environment's seed", env_seeds),
     ]
+    return out + ([("a primitives seed", list(primitives_seeds))] if primitives_seeds else [])

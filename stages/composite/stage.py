@@ -51,15 +51,16 @@ class Composite(Stage):
         "held_policy",
         "primitives",
         "release",
+        "stabilize",
         "compose",
     )
     outputs = "rollouts.csv, mcap/; gathered/: table.md, metrics.json, rollouts.csv, plots/"
 
     def plan(self, cfg: CompositeConfig, upstream: Mapping, repo_root: Path) -> list:
-        compose_cfg = upstream["compose"].config
+        compose_cfg, stab_cfg = upstream["compose"].config, upstream["stabilize"].config
         pairs = planning.pairs_of(cfg, compose_cfg)
-        planning.check_residuals(cfg.methods, compose_cfg)
-        planning.check_residuals(cfg.selectors.methods, compose_cfg)
+        planning.check_residuals(cfg.methods, compose_cfg, stab_cfg)
+        planning.check_residuals(cfg.selectors.methods, compose_cfg, stab_cfg)
         inputs = upstream_inputs(upstream)
         picks = (
             select_masks(
@@ -79,6 +80,7 @@ class Composite(Stage):
         evaluated = [evaluation_seed(cfg.seed, a, s) for a in task_as for s in range(cfg.seeds)]
         prim = upstream["primitives"].config
         check_disjoint(evaluated, training_seeds(compose_cfg.seed, [prim.seed, prim.training_seed]))
+        check_disjoint(evaluated, training_seeds(stab_cfg.seed, [], stage="stabilize"))
         return planning.plan_items(cfg, pairs, picks, per_pair)
 
     def item_key(self, item, index: int) -> str:

@@ -61,8 +61,17 @@ def test_an_edit_of_an_unimported_shared_package_keeps_the_stage_code(tmp_path):
         f.write("\n# an edit\n")
     after = {n: artifacts.source_hash(c.code_dirs(repo)) for n, c in cls.items()}
     changed = {n for n in cls if before[n] != after[n]}
-    # they import it (composite through the compose and primitives readers)
-    assert changed == {"train", "evaluate", "primitives", "held_policy", "compose", "composite"}
+    # they import it (composite through the compose and primitives readers, stabilize through
+    # the compose environments)
+    assert changed == {
+        "train",
+        "evaluate",
+        "primitives",
+        "held_policy",
+        "stabilize",
+        "compose",
+        "composite",
+    }
 
 
 def test_an_asset_edit_recomputes_exactly_the_stages_that_read_the_asset(tmp_path):

@@ -1,4 +1,4 @@
-"""The compose artifact's reader: what comp loads, and its one-line errors."""
+"""The compose artifact's reader: what composite loads, and its one-line errors."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from stages.compose.reader import (
     ResidualCheckpointError,
     load_fullres,
     load_residual_of,
-    load_stabilizer,
     load_task_b_residual,
     residual_curves,
     residual_dirs,
@@ -25,15 +24,15 @@ PARAMS = PPOParams(num_envs=4, num_steps_per_env=4, iterations=1, checkpoint_eve
 
 @pytest.fixture(scope="module")
 def artifact(tmp_path_factory):
-    """Two shards: a stabilizer in the first, a Task-B, a FullRes. and a -Finger residual in
-    the second (each with its own sizes)."""
+    """Two shards: a FullRes. residual in the first, a Task-B, another FullRes. and a -Finger
+    residual in the second."""
     root = tmp_path_factory.mktemp("compose")
     run = train(lambda: TargetEnv(4), PARAMS, 0, root / "run")
     layout = {
-        "shard-00000": [("stabilizer__GraspBall", 3, 2)],
+        "shard-00000": [("fullres__GraspBall__OpenDoor", 3, 2)],
         "shard-00001": [
             ("task_b__GraspBall__OpenDoor", 3, 2),
-            ("fullres__GraspBall__OpenDoor", 3, 2),
+            ("fullres__GraspBall__PushButton", 3, 2),
             ("task_b_nofinger__GraspBall__OpenDoor", 3, 2),
         ],
     }
@@ -46,7 +45,7 @@ def artifact(tmp_path_factory):
 
 
 def test_each_kind_loads_from_whichever_shard_holds_it(artifact):
-    assert load_stabilizer(artifact, "GraspBall").meta["name"] == "stabilizer__GraspBall"
+    assert load_fullres(artifact, "GraspBall", "PushButton").meta["name"].endswith("PushButton")
     assert load_task_b_residual(artifact, "GraspBall", "OpenDoor").meta["name"].startswith("task_b")
     assert load_fullres(artifact, "GraspBall", "OpenDoor").meta["name"].startswith("fullres")
     nf = load_task_b_residual(artifact, "GraspBall", "OpenDoor", nofinger=True)
@@ -57,11 +56,12 @@ def test_each_kind_loads_from_whichever_shard_holds_it(artifact):
 
 def test_missing_residual_names_what_the_artifact_has(artifact):
     with pytest.raises(ComposeArtifactError) as e:
-        load_stabilizer(artifact, "PourMug")
+        load_task_b_residual(artifact, "PourMug", "OpenDoor")
     msg = str(e.value)
-    assert "stabilizer__PourMug" in msg and "stabilizer__GraspBall" in msg and "\n" not in msg
-    with pytest.raises(ComposeArtifactError, match="has no residual 'stabilizer_nofinger__Gr"):
-        load_stabilizer(artifact, "GraspBall", nofinger=True)
+    assert "task_b__PourMug__OpenDoor" in msg and "task_b__GraspBall__OpenDoor" in msg
+    assert "\n" not in msg
+    with pytest.raises(ComposeArtifactError, match="has no residual 'task_b_nofinger__PickCan"):
+        load_task_b_residual(artifact, "PickCan", "OpenDoor", nofinger=True)
 
 
 @pytest.mark.parametrize(
@@ -82,7 +82,8 @@ def test_corrupt_residual_is_one_line(artifact, tmp_path):
 
     shard = tmp_path / "shard-00000"
     shutil.copytree(artifact[0], shard)
-    (shard / "residuals" / "stabilizer__GraspBall" / MODEL_FILE).write_bytes(b"PK\x03\x04junk")
+    model = shard / "residuals" / "fullres__GraspBall__OpenDoor" / MODEL_FILE
+    model.write_bytes(b"PK\x03\x04junk")
     with pytest.raises(ResidualCheckpointError) as e:
-        load_residual_of([shard], "stabilizer", "GraspBall")
+        load_residual_of([shard], "fullres", "GraspBall", "OpenDoor")
     assert "unreadable" in str(e.value) and "\n" not in str(e.value)
