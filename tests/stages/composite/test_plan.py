@@ -21,12 +21,13 @@ from stages.release.config import ReleaseConfig
 from stages.release.masks import all_masks, mask_name
 from stages.release.selectors import SelectorError
 from stages.release.trials import MaskStats
+from stages.stabilize.config import StabilizeConfig
 from tests.dvc_rules import REPO
 
 SKILLS = ("GraspBall", "PickCan", "PourMug")
 
 
-def _upstream(tmp_path, compose: ComposeConfig):
+def _upstream(tmp_path, compose: ComposeConfig, stabilize: StabilizeConfig | None = None):
     gathered = tmp_path / "release" / "gathered"
     gathered.mkdir(parents=True)
     rows = []
@@ -49,6 +50,7 @@ def _upstream(tmp_path, compose: ComposeConfig):
         "held_policy": view("held_policy", None),
         "primitives": view("primitives", PrimitivesConfig()),
         "release": view("release", ReleaseConfig(), gathered),
+        "stabilize": view("stabilize", stabilize or StabilizeConfig()),
         "compose": view("compose", compose),
     }
 
@@ -83,15 +85,18 @@ def test_items_are_task_a_major_chunks_then_selector_items(tmp_path):
 
 
 def test_refusals_are_one_line(tmp_path):
-    compose = ComposeConfig(task_a=("GraspBall",), task_b=("OpenDoor",), kinds=("stabilizer",))
+    compose = ComposeConfig(task_a=("GraspBall",), task_b=("OpenDoor",), kinds=("fullres",))
     up = _upstream(tmp_path, compose)
     no_sel = SelectorStudy(kinds=())
     with pytest.raises(CompositeInputError, match="were not trained by the compose stage"):
         Composite().plan(CompositeConfig(pairs=("PickCan/OpenDoor",), selectors=no_sel), up, REPO)
-    with pytest.raises(CompositeInputError, match=r"row ours needs compose residuals \['task_b'\]"):
+    with pytest.raises(CompositeInputError, match=r"row ours needs residuals \['task_b'\]"):
         Composite().plan(CompositeConfig(methods=("ours",), selectors=no_sel), up, REPO)
-    with pytest.raises(CompositeInputError, match="row no_finger needs"):
-        Composite().plan(CompositeConfig(methods=("no_finger",), selectors=no_sel), up, REPO)
+    # a stabilizer row needs the stabilize stage's stabilizer of every Task A compose trained
+    up_b = _upstream(tmp_path / "b", compose, StabilizeConfig(task_a=("PickCan",)))
+    with pytest.raises(CompositeInputError, match=r"row ours_zs needs the stabilizers of \['Gr"):
+        Composite().plan(CompositeConfig(methods=("ours_zs",), selectors=no_sel), up_b, REPO)
+    assert Composite().plan(CompositeConfig(methods=("fullres",), selectors=no_sel), up_b, REPO)
     bad = SelectorStudy(
         pairs=("GraspBall/OpenDoor",),
         kinds=("external",),

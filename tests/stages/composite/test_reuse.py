@@ -95,8 +95,9 @@ def test_every_row_matches_the_runtime_on_trained_artifacts():
     batch-1, as RowWise's)."""
     from pipeline.registry import UpstreamView, get_stage, load_stage_package
     from pipeline.schema import build_config
-    from stages.compose.reader import load_stabilizer, load_task_b_residual
+    from stages.compose.reader import load_task_b_residual
     from stages.composite.rollouts import _world, upstream_inputs
+    from stages.stabilize.reader import load_stabilizer
 
     load_stage_package()
     data = Path(os.environ["DEXFORGE_COMPOSITE_DATA"])
@@ -110,7 +111,7 @@ def test_every_row_matches_the_runtime_on_trained_artifacts():
     real = _world(upstream_inputs(upstream), "GraspBall", "PushButton")
     pcfg = upstream["primitives"].config
     dirs = upstream["compose"].shard_dirs
-    stab = load_stabilizer(dirs, "GraspBall")
+    stab = load_stabilizer(upstream["stabilize"].shard_dirs, "GraspBall")
     res = load_task_b_residual(dirs, "GraspBall", "PushButton")
     starts = task_a_phase(real, [0, 1], 99, pcfg)
     assert any(s.init_ok for s in starts)

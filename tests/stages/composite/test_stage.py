@@ -23,6 +23,7 @@ from stages.primitives.policy import save_policy
 from stages.release.config import ReleaseConfig
 from stages.release.masks import all_masks, mask_name
 from stages.release.trials import MaskStats
+from stages.stabilize.config import StabilizeConfig
 from tests.dvc_rules import REPO
 from tests.stages.compose.cenv_fixtures import compose_inputs  # noqa: F401
 from tests.stages.compose.test_runtime import _random_policy
@@ -63,6 +64,7 @@ def upstream(compose_inputs, tmp_path_factory):  # noqa: F811
         "held_policy": view("held_policy", None),
         "primitives": view("primitives", PrimitivesConfig(env=SkillEnvParams(max_steps=6)), [prim]),
         "release": view("release", ReleaseConfig(held_source="ik"), g=gathered),
+        "stabilize": view("stabilize", StabilizeConfig(task_a=("GraspBall",))),
         "compose": view("compose", ComposeConfig(task_a=("GraspBall",), task_b=("PushButton",))),
     }
 
