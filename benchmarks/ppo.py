@@ -5,9 +5,12 @@ the real upstream artifacts: the environment alone (residuals drawn as PPO's ini
 draws them: the rate the learner cannot beat), then rsl-rl PPO training (the stage's code path,
 :func:`stages.compose.ppo.train`) for a few iterations; per kind the table gives steps/s, wall
 and CPU seconds per 1M environment steps, PPO's share of the CPU (1 - env-only CPU / training
-CPU) and the ``full`` profile's projected cost (params.yaml ``profiles.full.compose``: its
-steps per residual times the residual count, at the measured CPU rate; torch threads 1, as
-the stage runs them). CPU time is this process's (``time.process_time``): the figure to trust
+CPU) and the ``full`` profile's projected cost (params.yaml ``profiles.full.compose`` and, for
+the stabilizers, ``profiles.full.stabilize``: steps per residual times the residual count, at
+the measured CPU rate; torch threads 1, as the stages run them). The Task-B residuals run with
+``q_hold`` on the preserved joints here (no stabilizer alongside: its forward pass is a small
+share of a step), so no stabilize artifact is needed. CPU time is this process's
+(``time.process_time``): the figure to trust
 on a loaded machine; wall time is shown beside it.
 
 Run from the repository root:  python -m benchmarks.ppo --data /tmp/ppo/data
@@ -37,18 +40,19 @@ from pipeline.upstream import load_configs, load_upstream, stage_params_hash  # 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def upstream_views(data_root: Path, profile: str = "default") -> tuple[dict, object]:
-    """The compose stage's verified upstream views and its config (params.yaml's profile)."""
+def upstream_views(data_root: Path, profile: str = "default") -> tuple[dict, object, object]:
+    """The compose stage's verified upstream views but the stabilize artifact, its config and
+    the stabilize stage's (params.yaml's profile)."""
     load_stage_package()
     sections = load_params(REPO / "params.yaml", profile)
-    stage = get_stage("compose")
-    configs = load_configs(sections, ["compose", *stage.inputs])
+    names = [n for n in get_stage("compose").inputs if n != "stabilize"]
+    configs = load_configs(sections, ["compose", "stabilize", *names])
     views = {}
-    for name in stage.inputs:
+    for name in names:
         views[name] = load_upstream(
             name, configs[name], data_root, stage_params_hash(name, configs)
         )
-    return views, configs["compose"]
+    return views, configs["compose"], configs["stabilize"]
 
 
 def env_rate(make, steps: int, std: float) -> tuple[float, float]:
@@ -65,7 +69,7 @@ def env_rate(make, steps: int, std: float) -> tuple[float, float]:
 
 
 def main() -> None:
-    from stages.compose.config import PER_SKILL
+    from stages.compose.config import PER_SKILL, residual_env
     from stages.compose.envs import env_source, make_residual_env
     from stages.compose.ppo import train
 
@@ -81,9 +85,15 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, default=16)
     ap.add_argument("--steps", type=int, default=16, help="steps per env per iteration")
     args = ap.parse_args()
-    upstream, cfg = upstream_views(args.data)
+    upstream, cfg, stab = upstream_views(args.data)
     sections = load_params(REPO / "params.yaml", "full")
-    full = load_configs(sections, ["compose"])["compose"]
+    full_cfgs = load_configs(sections, ["compose", "stabilize"])
+    full, full_stab = full_cfgs["compose"], full_cfgs["stabilize"]
+    env = residual_env(stab.env.beta, stab.env.episode_steps, stab.env.transition_steps, cfg.env)
+
+    def ppo_of(compose, stabilize, kind):
+        return stabilize.ppo if kind in PER_SKILL else compose.ppo(kind)
+
     a, b = args.pair
     load = os.getloadavg()
     print(f"machine: {os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} (1, 5 min)")
@@ -97,16 +107,17 @@ def main() -> None:
     print("-" * len(head))
     total = np.zeros(3)
     for kind in args.kinds:
-        ppo = cfg.ppo(kind).__class__(
+        base = ppo_of(cfg, stab, kind)
+        ppo = base.__class__(
             **{
-                **cfg.ppo(kind).__dict__,
+                **base.__dict__,
                 "num_envs": args.num_envs,
                 "num_steps_per_env": args.steps,
                 "iterations": args.iterations,
                 "checkpoint_every": args.iterations,
             }
         )
-        src = env_source(kind, a, None if kind in PER_SKILL else b, cfg.task_b, upstream, cfg.env)
+        src = env_source(kind, a, None if kind in PER_SKILL else b, cfg.task_b, upstream, env)
         make = functools.partial(make_residual_env, kind, src, ppo.num_envs)
         make()  # warm the per-process caches (scene, policies) out of the timings
         e_wall, e_cpu = env_rate(make, ppo.total_steps, ppo.init_std)
@@ -114,7 +125,7 @@ def main() -> None:
             r = train(make, ppo, 0, Path(tmp))
         steps = ppo.total_steps
         per = 1e6 / steps
-        fp = full.ppo(kind)
+        fp = ppo_of(full, full_stab, kind)
         count = len(full.task_a) * (1 if kind in PER_SKILL else len(full.task_b))
         full_steps = fp.total_steps * count
         cpu_h = r.cpu_s * per * full_steps / 1e6 / 3600

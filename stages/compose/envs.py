@@ -1,4 +1,5 @@
-"""The residual environments the compose stage trains in, built from the upstream artifacts.
+"""The residual environments the stabilize and compose stages train in, built from the upstream
+artifacts.
 
 :func:`env_source` (in ``plan``, main process) gathers what one residual's environment is made
 from into a small picklable :class:`EnvSource` (shard directories, configs, the finger mask
