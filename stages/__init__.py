@@ -62,7 +62,7 @@ STAGES = {
     ),
     "stabilize": (
         "stabilize.stage",
-        "stabilize.config:StabilizeConfig",
+        "compose.config:StabilizeConfig",
         ("decompose", "contacts", "held_states", "held_policy", "release"),
     ),
     "compose": (

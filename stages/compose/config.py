@@ -2,8 +2,12 @@
 metadata). The defaults are params.yaml's default profile.
 
 The residual vocabulary (:data:`KINDS`, the skills, :class:`EnvParams`) is shared with the
-stabilize stage (:mod:`stages.stabilize.config`), which trains the ``PER_SKILL`` kinds;
-compose trains the ``PER_PAIR`` kinds with the stabilize stage's stabilizers alongside."""
+stabilize stage (:mod:`stages.stabilize`), which trains the ``PER_SKILL`` kinds;
+compose trains the ``PAIR_KINDS`` with the stabilize stage's stabilizers alongside. The stabilize
+stage's configuration (:class:`StabilizeConfig`, section ``stabilize``) is declared here too
+(stages/__init__.py): a config module imports no other stage's code, and the stabilizer's
+settings are this vocabulary's (its PPO is :class:`PPOParams`, its environment
+:class:`EnvParams`'s stabilizer part)."""
 
 from __future__ import annotations
 
@@ -21,6 +25,10 @@ __all__ = [
     "STABILIZER_OF",
     "ComposeConfig",
     "ComposeConfigError",
+    "StabilizeConfig",
+    "StabilizeConfigError",
+    "StabilizerEnvParams",
+    "StabilizerPPO",
     "EnvParams",
     "FullResPPO",
     "TaskBEnvParams",
@@ -222,3 +230,80 @@ class ComposeConfig(Validated, section="compose", error=ComposeConfigError):
         table = {"task_b": self.task_b_ppo, "fullres": self.fullres}
         table["task_b_nofinger"] = self.task_b_ppo
         return table[kind]
+
+
+# ---- the stabilize stage's configuration (stages.stabilize; module docstring) --------------
+
+
+class StabilizeConfigError(PPOConfigError):
+    """A stabilize parameter out of range, or an unknown skill or kind."""
+
+
+@dataclass(frozen=True)
+class StabilizerEnvParams(Validated, section="stabilize.env", error=StabilizeConfigError):
+    """The stabilizer's environment (stages.compose.residual_envs.StabilizerEnv): its bound
+    on the preserved joints, which every later use scales it by (the compose stage's Task-B
+    environments, the composite evaluation), its episodes, and the runtime's transition."""
+
+    beta: float = param(
+        0.15, "The stabilizer's bound on every preserved joint [rad].", range=(0.0, 2.0)
+    )
+    episode_steps: int = param(
+        40, "Control steps per stabilizer episode (transition + disturbances).", range=(2, 100_000)
+    )
+    transition_steps: int = param(
+        10,
+        "Scripted transition steps at an episode's start (compose.env.transition_steps must "
+        "equal it: the runtime runs one transition).",
+        range=(0, 100_000),
+    )
+
+    def check(self) -> None:
+        if self.episode_steps <= self.transition_steps:
+            raise StabilizeConfigError(
+                f"stabilize.env.episode_steps={self.episode_steps} must exceed "
+                f"transition_steps={self.transition_steps}"
+            )
+
+    def residual_env(self) -> EnvParams:
+        """The settings as the residual environments take them."""
+        return residual_env(self.beta, self.episode_steps, self.transition_steps)
+
+
+@dataclass(frozen=True)
+class StabilizerPPO(PPOParams, section="stabilize.ppo", error=StabilizeConfigError):
+    """PPO of a Task-A stabilizer (one per Task-A skill and kind)."""
+
+
+@dataclass(frozen=True)
+class StabilizeConfig(Validated, section="stabilize", error=StabilizeConfigError):
+    """Every parameter of the stabilize stage.
+
+    Work items, in order: per kind of ``kinds`` in :data:`~stages.compose.config.PER_SKILL`
+    order, one per ``task_a`` skill; with ``num_shards`` = the item count every shard trains
+    one stabilizer.
+    """
+
+    task_a: tuple[str, ...] = param(TASK_A_SKILLS, "Task-A (retention) skills.")
+    task_b: tuple[str, ...] = param(
+        TASK_B_SKILLS,
+        "The Task-B skills whose pairs' masks a stabilizer unites (it trains on the union of "
+        "their preserved fingers).",
+    )
+    kinds: tuple[str, ...] = param(
+        ("stabilizer",),
+        "Stabilizers to train (stabilizer_nofinger, mask 11111: the −Finger row's).",
+        choices=PER_SKILL,
+    )
+    env: StabilizerEnvParams = param(StabilizerEnvParams(), "The stabilizer's environment.")
+    ppo: StabilizerPPO = param(StabilizerPPO(), "PPO of the stabilizers (every kind).")
+    num_shards: int = param(
+        4, "Shards over the stabilizers (one per stabilizer).", range=(1, 10_000)
+    )
+    seed: int = param(
+        0, "Training seed (item k trains with item_seed(seed, k)).", range=(0, 2**31 - 1)
+    )
+
+    def check(self) -> None:
+        check_skills("stabilize", self.task_a, self.task_b, StabilizeConfigError)
+        check_kinds("stabilize", self.kinds, PER_SKILL, StabilizeConfigError)

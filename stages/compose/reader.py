@@ -21,7 +21,11 @@ what an artifact holds, :func:`residual_summary` a residual's final training fig
 (:mod:`stages.compose.runtime`, :mod:`stages.compose.vec_env`, the row switches of
 :mod:`stages.compose.synthesis`) is re-exported for the composite evaluation stage, which
 imports nothing else of ``stages.compose`` (its Task-A-phase reuse runs the runtime's slot
-loop, :mod:`stages.compose.slots`, from stored Task-A phases).
+loop, :mod:`stages.compose.slots`, from stored Task-A phases). The stabilize stage trains its
+stabilizers with this stage's environments and PPO and stores them in this format: the
+residual training (:mod:`stages.compose.training`, :mod:`stages.compose.envs`), the residual
+files (:func:`load_residual`) and its configuration (:class:`StabilizeConfig`) are
+re-exported for it, which imports nothing else of ``stages.compose``.
 """
 
 from __future__ import annotations
@@ -31,7 +35,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from pipeline.errors import InputError
 from stages.compose.acting import (  # the runtime composition (cenv's), for the composite stage
     CONTACT_FORCE,
     ResidualBounds,
@@ -46,17 +49,37 @@ from stages.compose.acting import (  # the runtime composition (cenv's), for the
     transition_actions,
     window,
 )
+from stages.compose.config import PER_SKILL, StabilizeConfig
+from stages.compose.envs import env_source, make_residual_env
+from stages.compose.names import (
+    RESIDUALS_DIR,
+    SUMMARY_FILE,
+    ComposeArtifactError,
+    residual_name,
+)
 from stages.compose.ppo_log import CURVES_FILE, read_curves
+from stages.compose.ppo_params import PPOParams
 from stages.compose.residual import ResidualCheckpointError, TrainedResidual, load_residual
 from stages.compose.runtime import run_composite
 from stages.compose.scene import touch_label
 from stages.compose.slots import HeldSlots, Slot, rollout_seeds, row_method, step_task_a
 from stages.compose.synthesis import Method, get_method
 from stages.compose.terms import task_b_obs, task_b_residual_obs
+from stages.compose.training import ResidualItem, ResidualStage, train_item
 from stages.compose.vec_env import CompositeVecEnv, PairWorld, load_pair
 
 __all__ = [
     "CONTACT_FORCE",
+    "PER_SKILL",
+    "PPOParams",
+    "ResidualItem",
+    "ResidualStage",
+    "StabilizeConfig",
+    "SUMMARY_FILE",
+    "env_source",
+    "load_residual",
+    "make_residual_env",
+    "train_item",
     "CompositeVecEnv",
     "HeldSlots",
     "Method",
@@ -93,25 +116,6 @@ __all__ = [
     "residual_name",
     "residual_summary",
 ]
-
-RESIDUALS_DIR = "residuals"
-SUMMARY_FILE = "summary.json"
-KINDS = ("stabilizer", "task_b", "fullres", "stabilizer_nofinger", "task_b_nofinger")
-PER_SKILL = ("stabilizer", "stabilizer_nofinger")
-
-
-class ComposeArtifactError(InputError):
-    """The compose artifact lacks a residual (names the ones it has)."""
-
-
-def residual_name(kind: str, task_a: str, task_b: str | None = None) -> str:
-    """A residual's directory name (``stabilizer__GraspBall``, ``task_b__GraspBall__OpenDoor``)."""
-    if kind not in KINDS:
-        raise ComposeArtifactError(f"unknown residual kind {kind!r}; valid: {', '.join(KINDS)}")
-    if (kind in PER_SKILL) != (task_b is None):
-        need = "no Task B" if kind in PER_SKILL else "a Task B"
-        raise ComposeArtifactError(f"a {kind} residual takes {need}, got task_b={task_b!r}")
-    return "__".join([kind, task_a] + ([task_b] if task_b else []))
 
 
 def residual_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:

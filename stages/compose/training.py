@@ -29,8 +29,8 @@ from typing import Any, NamedTuple
 from pipeline.config import config_to_dict
 from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput
 from stages.compose.envs import EnvSource, env_meta, make_residual_env
+from stages.compose.names import RESIDUALS_DIR, SUMMARY_FILE, residual_name
 from stages.compose.ppo import PPOParams, finish, train
-from stages.compose.reader import RESIDUALS_DIR, SUMMARY_FILE, residual_name
 from stages.compose.residual import load_residual, save_residual
 
 __all__ = ["ResidualItem", "ResidualStage", "run_key", "summary_of", "train_item"]

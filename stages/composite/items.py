@@ -36,7 +36,7 @@ NEEDS = {
 """Row -> the residual kinds it runs (the stabilizers: the stabilize stage's; the rest: the
 compose stage's). -Finger (mask 11111: every finger Task A's) needs a stabilizer of all 22
 finger joints and a wrist-only Task-B residual trained with that mask (the runtime refuses
-others); the runtime does not run them yet."""
+others); the stabilize and compose stages do not train them."""
 
 
 class CompositeInputError(InputError):

@@ -23,8 +23,13 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
-from stages.compose.reader import SUMMARY_FILE, residual_dirs, residual_name
-from stages.compose.residual import TrainedResidual, load_residual
+from stages.compose.reader import (
+    SUMMARY_FILE,
+    TrainedResidual,
+    load_residual,
+    residual_dirs,
+    residual_name,
+)
 
 __all__ = [
     "StabilizeArtifactError",

@@ -24,10 +24,16 @@ from pathlib import Path
 
 from pipeline.config import config_to_dict
 from pipeline.registry import ItemContext, ItemResult, Stage, register
-from stages.compose.envs import env_source, make_residual_env
-from stages.compose.ppo_params import PPOParams
-from stages.compose.training import ResidualItem, ResidualStage, train_item
-from stages.stabilize.config import PER_SKILL, StabilizeConfig
+from stages.compose.reader import (  # the residual training, shared with the compose stage
+    PER_SKILL,
+    PPOParams,
+    ResidualItem,
+    ResidualStage,
+    StabilizeConfig,
+    env_source,
+    make_residual_env,
+    train_item,
+)
 
 __all__ = ["Stabilize"]
 

@@ -14,14 +14,18 @@ import pytest
 import stages.compose.stage as stage_mod
 from pipeline.config import build_config
 from pipeline.registry import ItemContext, ShardContext, UpstreamView, item_seed
-from stages.compose.config import ComposeConfig, ComposeConfigError
+from stages.compose.config import (
+    ComposeConfig,
+    ComposeConfigError,
+    StabilizeConfig,
+    StabilizerEnvParams,
+)
 from stages.compose.envs import EnvSource, union_mask
 from stages.compose.ppo import PPOParams, train
 from stages.compose.ppo_log import CURVES_FILE, TB_FILE, read_curves
 from stages.compose.reader import load_task_b_residual, residual_dirs, residual_summary
 from stages.compose.residual import save_residual
 from stages.compose.stage import Compose
-from stages.stabilize.config import StabilizeConfig, StabilizerEnvParams
 from stages.stabilize.reader import StabilizeArtifactError, load_stabilizer
 from tests.stages.compose.tiny_env import Interrupted, KilledEnv, TargetEnv
 

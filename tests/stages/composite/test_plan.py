@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.registry import UpstreamView
-from stages.compose.config import ComposeConfig
+from stages.compose.config import ComposeConfig, StabilizeConfig
 from stages.composite.config import CompositeConfig, SelectorStudy
 from stages.composite.items import CompositeInputError, Item
 from stages.composite.stage import Composite
@@ -21,7 +21,6 @@ from stages.release.config import ReleaseConfig
 from stages.release.masks import all_masks, mask_name
 from stages.release.selectors import SelectorError
 from stages.release.trials import MaskStats
-from stages.stabilize.config import StabilizeConfig
 from tests.dvc_rules import REPO
 
 SKILLS = ("GraspBall", "PickCan", "PourMug")

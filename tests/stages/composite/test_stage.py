@@ -14,7 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.registry import ItemContext, ShardContext, UpstreamView
-from stages.compose.config import ComposeConfig
+from stages.compose.config import ComposeConfig, StabilizeConfig
 from stages.composite.config import CompositeConfig, SelectorStudy
 from stages.composite.stage import Composite
 from stages.contacts.config import ContactsConfig
@@ -23,7 +23,6 @@ from stages.primitives.policy import save_policy
 from stages.release.config import ReleaseConfig
 from stages.release.masks import all_masks, mask_name
 from stages.release.trials import MaskStats
-from stages.stabilize.config import StabilizeConfig
 from tests.dvc_rules import REPO
 from tests.stages.compose.cenv_fixtures import compose_inputs  # noqa: F401
 from tests.stages.compose.test_runtime import _random_policy

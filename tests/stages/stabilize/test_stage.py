@@ -12,10 +12,9 @@ import pytest
 import stages.stabilize.stage as stage_mod
 from pipeline.config import build_config
 from pipeline.registry import ItemContext, ShardContext, UpstreamView, item_seed
-from stages.compose.config import ComposeConfig
+from stages.compose.config import ComposeConfig, StabilizeConfig, StabilizeConfigError
 from stages.compose.envs import EnvSource
 from stages.compose.stage import Compose
-from stages.stabilize.config import StabilizeConfig, StabilizeConfigError
 from stages.stabilize.reader import load_stabilizer, stabilizer_summary
 from stages.stabilize.stage import Stabilize
 from tests.stages.compose.tiny_env import TargetEnv
