@@ -1,19 +1,19 @@
 """The compose artifact as other stages read it (the compose stage's public reader).
 
-A compose shard holds trained residuals under ``residuals/<name>/`` (:mod:`stages.compose.stage`).
-The composite evaluation loads them with::
+A compose shard holds trained residuals under ``residuals/<name>/`` (:mod:`stages.compose.stage`,
+:mod:`stages.compose.training`). The composite evaluation loads them with::
 
-    load_stabilizer(shard_dirs, "GraspBall")                 # Task-A stabilizer pi_A^res
     load_task_b_residual(shard_dirs, "GraspBall", "OpenDoor")  # masked Task-B residual pi_B^res
     load_fullres(shard_dirs, "GraspBall", "OpenDoor")        # FullRes.: every dimension, no masks
-    load_stabilizer(shard_dirs, "GraspBall", nofinger=True)  # −Finger: mask 11111, every finger
     load_task_b_residual(shard_dirs, "GraspBall", "OpenDoor", nofinger=True)  # −Finger: wrist only
 
 each a :class:`~stages.compose.protocol.ResidualPolicy` (``act(obs) -> u`` in ``[-1, 1]``,
 deterministic, batched numpy; ``obs_dim``, ``act_dim``; ``meta`` says what it was trained
-for: ``kind``, ``task_a``, ``task_b``, ``finger_mask`` (a stabilizer's preserved fingers),
-``env`` (the compose.env settings it trained under: its bounds, episode lengths)). The
-−Finger residuals exist when ``compose.kinds`` lists the ``*_nofinger`` kinds (study, full).
+for: ``kind``, ``task_a``, ``task_b``, ``stabilizer`` (the stabilizer that ran alongside, if
+any), ``env`` (the environment settings it trained under: its bounds, episode lengths)). The
+Task-A stabilizers are the stabilize stage's (:mod:`stages.stabilize.reader`; same format and
+names, :func:`residual_name`). The −Finger residuals exist when ``compose.kinds`` lists
+``task_b_nofinger`` (study, full).
 The environment that made the observations and that scales ``u`` is the one the residual
 was trained in (:mod:`stages.compose`'s residual environments). :func:`residual_dirs` lists
 what an artifact holds, :func:`residual_summary` a residual's final training figures,
@@ -21,7 +21,11 @@ what an artifact holds, :func:`residual_summary` a residual's final training fig
 (:mod:`stages.compose.runtime`, :mod:`stages.compose.vec_env`, the row switches of
 :mod:`stages.compose.synthesis`) is re-exported for the composite evaluation stage, which
 imports nothing else of ``stages.compose`` (its Task-A-phase reuse runs the runtime's slot
-loop, :mod:`stages.compose.slots`, from stored Task-A phases).
+loop, :mod:`stages.compose.slots`, from stored Task-A phases). The stabilize stage trains its
+stabilizers with this stage's environments and PPO and stores them in this format: the
+residual training (:mod:`stages.compose.training`, :mod:`stages.compose.envs`), the residual
+files (:func:`load_residual`) and its configuration (:class:`StabilizeConfig`) are
+re-exported for it, which imports nothing else of ``stages.compose``.
 """
 
 from __future__ import annotations
@@ -31,7 +35,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from pipeline.errors import InputError
 from stages.compose.acting import (  # the runtime composition (cenv's), for the composite stage
     CONTACT_FORCE,
     ResidualBounds,
@@ -46,17 +49,37 @@ from stages.compose.acting import (  # the runtime composition (cenv's), for the
     transition_actions,
     window,
 )
+from stages.compose.config import PER_SKILL, StabilizeConfig
+from stages.compose.envs import env_source, make_residual_env
+from stages.compose.names import (
+    RESIDUALS_DIR,
+    SUMMARY_FILE,
+    ComposeArtifactError,
+    residual_name,
+)
 from stages.compose.ppo_log import CURVES_FILE, read_curves
+from stages.compose.ppo_params import PPOParams
 from stages.compose.residual import ResidualCheckpointError, TrainedResidual, load_residual
 from stages.compose.runtime import run_composite
 from stages.compose.scene import touch_label
 from stages.compose.slots import HeldSlots, Slot, rollout_seeds, row_method, step_task_a
 from stages.compose.synthesis import Method, get_method
 from stages.compose.terms import task_b_obs, task_b_residual_obs
+from stages.compose.training import ResidualItem, ResidualStage, train_item
 from stages.compose.vec_env import CompositeVecEnv, PairWorld, load_pair
 
 __all__ = [
     "CONTACT_FORCE",
+    "PER_SKILL",
+    "PPOParams",
+    "ResidualItem",
+    "ResidualStage",
+    "StabilizeConfig",
+    "SUMMARY_FILE",
+    "env_source",
+    "load_residual",
+    "make_residual_env",
+    "train_item",
     "CompositeVecEnv",
     "HeldSlots",
     "Method",
@@ -87,32 +110,12 @@ __all__ = [
     "TrainedResidual",
     "load_fullres",
     "load_residual_of",
-    "load_stabilizer",
     "load_task_b_residual",
     "residual_curves",
     "residual_dirs",
     "residual_name",
     "residual_summary",
 ]
-
-RESIDUALS_DIR = "residuals"
-SUMMARY_FILE = "summary.json"
-KINDS = ("stabilizer", "task_b", "fullres", "stabilizer_nofinger", "task_b_nofinger")
-PER_SKILL = ("stabilizer", "stabilizer_nofinger")
-
-
-class ComposeArtifactError(InputError):
-    """The compose artifact lacks a residual (names the ones it has)."""
-
-
-def residual_name(kind: str, task_a: str, task_b: str | None = None) -> str:
-    """A residual's directory name (``stabilizer__GraspBall``, ``task_b__GraspBall__OpenDoor``)."""
-    if kind not in KINDS:
-        raise ComposeArtifactError(f"unknown residual kind {kind!r}; valid: {', '.join(KINDS)}")
-    if (kind in PER_SKILL) != (task_b is None):
-        need = "no Task B" if kind in PER_SKILL else "a Task B"
-        raise ComposeArtifactError(f"a {kind} residual takes {need}, got task_b={task_b!r}")
-    return "__".join([kind, task_a] + ([task_b] if task_b else []))
 
 
 def residual_dirs(shard_dirs: Sequence[Path]) -> dict[str, Path]:
@@ -145,13 +148,6 @@ def load_residual_of(
         ResidualCheckpointError: its files are corrupt or do not match.
     """
     return load_residual(_dir(shard_dirs, residual_name(kind, task_a, task_b)))
-
-
-def load_stabilizer(
-    shard_dirs: Sequence[Path], task_a: str, nofinger: bool = False
-) -> TrainedResidual:
-    """The Task-A stabilizer of skill ``task_a`` (``nofinger``: the −Finger row's, 11111)."""
-    return load_residual_of(shard_dirs, "stabilizer_nofinger" if nofinger else "stabilizer", task_a)
 
 
 def load_task_b_residual(

@@ -14,7 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.registry import ItemContext, ShardContext, UpstreamView
-from stages.compose.config import ComposeConfig
+from stages.compose.config import ComposeConfig, StabilizeConfig
 from stages.composite.config import CompositeConfig, SelectorStudy
 from stages.composite.stage import Composite
 from stages.contacts.config import ContactsConfig
@@ -63,6 +63,7 @@ def upstream(compose_inputs, tmp_path_factory):  # noqa: F811
         "held_policy": view("held_policy", None),
         "primitives": view("primitives", PrimitivesConfig(env=SkillEnvParams(max_steps=6)), [prim]),
         "release": view("release", ReleaseConfig(held_source="ik"), g=gathered),
+        "stabilize": view("stabilize", StabilizeConfig(task_a=("GraspBall",))),
         "compose": view("compose", ComposeConfig(task_a=("GraspBall",), task_b=("PushButton",))),
     }
 
