@@ -167,9 +167,12 @@ def episode(item: tasks.Item, cfg: EvaluateConfig, up: Mapping) -> Episode:
     goal = tasks.task_goal(cfg, start, item)
     task = Task(object_id, fric, b, goal, start)
     gen = tasks.task_generator(cfg, item)
-    n_points, height = models["contact"].config.n_points, contacts_cfg.table.height
-    points = _points(xml, n_points, tuple(rest), height)
-    cloud = _observed_cloud(xml, n_points, rest, height, cfg, item.task)
+    if "contact" in models:
+        n_points, height = models["contact"].config.n_points, contacts_cfg.table.height
+        points = _points(xml, n_points, tuple(rest), height)
+        cloud = _observed_cloud(xml, n_points, rest, height, cfg, item.task)
+    else:  # only expert placements (the stage's plan refuses the others without the model)
+        points = cloud = np.zeros((0, 3))
     return Episode(
         sim, xml, friction, synth_cfg.fps, task, models, library, mean_force, points, cloud, gen
     )

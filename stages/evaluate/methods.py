@@ -15,7 +15,9 @@ Placements (:data:`PLACEMENTS`):
 - ``refined``: the earlier pipeline, a disclosed variant: ``contact_candidates`` samples from
   the collision hulls' vertices, projected onto the exact mesh, refitted into pinches, ranked
   by MuJoCo checks against the true object, approached (``stages.evaluate.policies.place_hand``);
-- ``expert``: the scripted expert's privileged placement (a diagnostic).
+- ``expert``: the scripted expert's privileged placement (a diagnostic): ``oracle_placement``
+  with closed_loop's planner, and :data:`ORACLE_ABLATIONS`, each ablation's planner from it
+  (where the learned placement does not decide the rollout, the planners can be compared).
 
 Every learned method plans with DexMove-Policy from its first frame (the policy closes the
 fingers itself); only ``closed_loop+refine`` runs the scripted closure first (``close_frames``).
@@ -34,6 +36,7 @@ from stages.relocation.task import EvaluationError
 __all__ = [
     "DEFAULT_METHODS",
     "METHODS",
+    "ORACLE_ABLATIONS",
     "PLACEMENTS",
     "SPECS",
     "MethodSpec",
@@ -127,14 +130,56 @@ SPECS: dict[str, MethodSpec] = {
     "scripted": MethodSpec(
         "expert", dexmove=None, tafonet=None, note="privileged scripted controller"
     ),
+    # diagnostics, never headline rows: the planner's ablations from the expert's placement,
+    # where the learned placement does not decide the rollout (docs/experiments.md)
+    "oracle_no_cross_finger": MethodSpec(
+        "expert",
+        tafonet="tafonet_no_cross",
+        note="diagnostic: no_cross_finger's planner from the expert's privileged placement",
+    ),
+    "oracle_no_shear": MethodSpec(
+        "expert",
+        tafonet="tafonet_no_shear",
+        note="diagnostic: no_shear's planner from the expert's privileged placement",
+    ),
+    "oracle_heuristic_force": MethodSpec(
+        "expert",
+        tafonet=None,
+        heuristic=True,
+        note="diagnostic: heuristic_force's planner from the expert's privileged placement",
+    ),
+    "oracle_no_desired_force": MethodSpec(
+        "expert",
+        dexmove="dexmove_no_force",
+        tafonet=None,
+        note="diagnostic: no_desired_force's planner from the expert's privileged placement",
+    ),
+    "oracle_no_tactile": MethodSpec(
+        "expert",
+        dexmove="dexmove_no_tactile",
+        tafonet=None,
+        note="diagnostic: no_tactile's planner from the expert's privileged placement",
+    ),
 }
 """Every method (table order)."""
 
 METHODS = tuple(SPECS)
 """Every valid method name."""
 
-DEFAULT_METHODS = tuple(m for m in METHODS if m not in ("no_desired_force", "no_tactile"))
-"""The methods whose models the default train.models trains."""
+ORACLE_ABLATIONS = (
+    "oracle_no_cross_finger",
+    "oracle_no_shear",
+    "oracle_heuristic_force",
+    "oracle_no_desired_force",
+    "oracle_no_tactile",
+)
+"""Diagnostics: each learned ablation's planner from the expert's placement (compared with
+``oracle_placement``); no profile evaluates them by default."""
+
+DEFAULT_METHODS = tuple(
+    m for m in METHODS if m not in ("no_desired_force", "no_tactile", *ORACLE_ABLATIONS)
+)
+"""The methods whose models the default train.models trains (no diagnostics)."""
 
 
 def spec(method: str) -> MethodSpec:

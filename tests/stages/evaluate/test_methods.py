@@ -53,6 +53,37 @@ def test_the_table_says_which_models_and_inputs_each_method_uses():
     assert "not the headline" in notes["closed_loop+refine"]
 
 
+def test_each_oracle_ablation_is_its_learned_ablation_from_the_expert_placement():
+    """oracle_<x> = <x>'s planner (models, force rule, fingers) from oracle_placement's
+    placement; a disclosed diagnostic that no profile's default method list holds."""
+    assert set(methods.ORACLE_ABLATIONS) == {
+        "oracle_no_cross_finger",
+        "oracle_no_shear",
+        "oracle_heuristic_force",
+        "oracle_no_desired_force",
+        "oracle_no_tactile",
+    }
+    for m in methods.ORACLE_ABLATIONS:
+        s, learned = SPECS[m], SPECS[m.removeprefix("oracle_")]
+        assert s.placement == "expert" and not s.scripted_closure, m
+        planner = ("dexmove", "tafonet", "heuristic", "lock_fingers", "open_loop")
+        assert [getattr(s, k) for k in planner] == [getattr(learned, k) for k in planner], m
+        assert s.models == learned.models[1:] and learned.models[0] == "contact", m
+        assert "diagnostic" in methods.method_notes([m])[m], m
+        assert m not in methods.DEFAULT_METHODS and m not in EvaluateConfig().methods, m
+    oracle = SPECS["oracle_placement"]
+    assert oracle.models == ("dexmove", "tafonet")  # the reference the diagnostics compare to
+    assert SPECS["oracle_no_shear"].models == ("dexmove", "tafonet_no_shear")
+    assert SPECS["oracle_no_cross_finger"].models == ("dexmove", "tafonet_no_cross")
+    assert SPECS["oracle_heuristic_force"].models == ("dexmove",)
+    assert SPECS["oracle_heuristic_force"].heuristic
+    assert SPECS["oracle_no_desired_force"].models == ("dexmove_no_force",)
+    assert SPECS["oracle_no_tactile"].models == ("dexmove_no_tactile",)
+    for profile in ("default", "study", "full"):
+        listed = load_params(REPO / "params.yaml", profile)["evaluate"]["methods"]
+        assert not set(listed) & set(methods.ORACLE_ABLATIONS), profile
+
+
 @pytest.mark.parametrize("profile", ["default", "study", "full"])
 def test_every_profile_trains_the_models_its_methods_need(profile):
     params = load_params(REPO / "params.yaml", profile)

@@ -1,0 +1,397 @@
+"""How much DexMove-Policy's output depends on each input, on real planner inputs (issue 30).
+
+The ablation rows (``no_shear``, ``no_cross_finger``, ``heuristic_force``, ``no_desired_force``)
+change only what the planner is fed. Whether that can matter at all is a property of the
+trained planner, measured here without rollouts' outcome noise:
+
+1. **Inputs.** The evaluation grid's tasks (``evaluate.*``, the validation split by default)
+   are rolled out with ``--method`` (default ``oracle_placement``: the expert's placement, so
+   the histories are in contact) exactly as the evaluate stage builds them; every planning
+   call's inputs are recorded: DexMove-Policy's condition (hand, object pose, contact flags,
+   force history, goal, TaFo-Net's desired forces) and TaFo-Net's (tactile history, object
+   pose, goal). ``--mass-scale 3`` records them on the heavy objects.
+2. **Sensitivity** (:func:`sensitivity`). DexMove-Policy samples its action chunk for every
+   recorded input once as recorded and once with one input changed, with the same sampler
+   noise (the same generator seed; at ``evaluate.temperature`` 0, the default, the sampler is
+   deterministic anyway). The change of the chunk (each output dimension in units of its
+   spread over the samples) is divided by the chunk's own spread across samples (a recorded
+   sample against another one): 0 means the input is ignored, 1 that changing it moves the
+   chunk as far as moving to another situation does. Rows: desired forces zeroed / of another
+   sample / the ``heuristic_force`` rule / TaFo-Net ``no_shear``'s and ``no_cross``'s
+   forecasts; the measured force history zeroed; contact flags and forces zeroed; the object
+   pose history perturbed; and two controls: the goal of another sample (an input that must
+   matter) and, at temperature > 0, another noise seed.
+3. **TaFo-Net** (:func:`forecast_gaps`): how far ``tafonet_no_shear``'s and
+   ``tafonet_no_cross``'s desired forces lie from ``tafonet``'s on the same inputs, against
+   the spread of ``tafonet``'s across samples, and how much of the desired forces the last
+   measured force already explains (R^2 of the persistence forecast).
+
+::
+
+    python -m benchmarks.planner_inputs --data /tmp/abl/data [--mass-scale 3] \\
+        [--models /tmp/abl/nf/data/train] [--temperature 1] [--json out.json]
+
+``--models`` adds another train artifact's models (e.g. ``dexmove_no_force`` trained alone):
+its DexMove-Policy variants get a row "the other model on the same inputs". The parameters
+are read as ``python -m pipeline.stage evaluate`` reads them; the train artifacts are only
+verified intact (as ``benchmarks.placement`` does).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from benchmarks.placement import _shards
+from pipeline import artifacts
+from pipeline.config import apply_overrides, load_params
+from pipeline.registry import (
+    UpstreamView,
+    all_stages,
+    get_stage,
+    load_stage_package,
+    upstream_closure,
+)
+from pipeline.upstream import load_configs, load_upstream, stage_params_hash
+from stages.decompose.reader import object_dirs
+from stages.evaluate import episode as episodes
+from stages.evaluate.placement_quality import grid_tasks
+from stages.evaluate.tasks import Item, evaluated_objects, task_spec
+from stages.relocation.harness import Rollout
+from stages.train.reader import model_dirs
+
+ROOT = Path(__file__).resolve().parents[1]
+DEXMOVE_KEYS = ("joints", "wrist", "object_pose", "contacts", "forces", "goal", "desired_forces")
+TAFO_KEYS = ("tactile", "tafo_pose", "tafo_goal")
+
+
+class _Recorder:
+    """Stands in for a planner's DexMove-Policy or TaFo-Net: forwards every call and records
+    its inputs (TaFo-Net's are kept until the DexMove call of the same plan)."""
+
+    def __init__(self, model: Any, log: list[dict[str, np.ndarray]], pending: dict):
+        self.model, self.log, self.pending = model, log, pending
+        self.config = model.config
+
+    def predict(self, tactile, object_pose, goal):
+        self.pending.update(tactile=tactile, tafo_pose=object_pose, tafo_goal=goal)
+        return self.model.predict(tactile, object_pose, goal)
+
+    def sample(self, batch, **kw):
+        row = {k: np.asarray(batch[k][0], np.float32).copy() for k in DEXMOVE_KEYS}
+        row.update({k: np.asarray(v[0], np.float32).copy() for k, v in self.pending.items()})
+        self.pending.clear()
+        self.log.append(row)
+        return self.model.sample(batch, **kw)
+
+
+def record_inputs(
+    items: Sequence[Item], cfg: Any, up: Mapping, method: str, mass_scale: float = 1.0
+) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
+    """Every planning call's inputs along ``method``'s rollouts of ``items`` (as the evaluate
+    stage runs them, at ``mass_scale``), stacked over calls; and one outcome per rollout."""
+    log: list[dict[str, np.ndarray]] = []
+    outcomes = []
+    for it in items:
+        it = it._replace(method=method, mass_scale=mass_scale)
+        ep = episodes.episode(it, cfg, up)
+        hand, planner = episodes.hand_and_planner(method, ep, cfg, up)
+        pending: dict = {}
+        planner.dexmove = _Recorder(planner.dexmove, log, pending)
+        if planner.tafonet is not None:
+            planner.tafonet = _Recorder(planner.tafonet, log, pending)
+        n = len(log)
+        result = Rollout(ep.sim, task_spec(cfg, ep.task.start, ep.task.goal)).run(
+            ep.task, hand, planner
+        )
+        outcomes.append({"task": it.task, "success": bool(result.success), "calls": len(log) - n})
+    if not log:
+        raise ValueError("no planning call was recorded (no rollout planned with DexMove)")
+    keys = [k for k in log[0] if all(k in r for r in log)]
+    return {k: np.stack([r[k] for r in log]) for k in keys}, outcomes
+
+
+def derangement(n: int, rng: np.random.Generator) -> np.ndarray:
+    """A permutation of ``range(n)`` without fixed points (n >= 2): sample i -> another one."""
+    if n < 2:
+        raise ValueError(f"a comparison across samples needs >= 2 samples, got {n}")
+    perm = rng.permutation(n)
+    for i in np.flatnonzero(perm == np.arange(n)):  # swap each fixed point with a neighbour
+        j = (i + 1) % n
+        perm[i], perm[j] = perm[j], perm[i]
+    return perm
+
+
+def chunks(
+    dexmove: Any, inputs: Mapping[str, np.ndarray], temperature: float, seed: int
+) -> np.ndarray:
+    """DexMove-Policy's action chunks for every input row, as offsets from the last history
+    state: joints [rad], wrist position [m], wrist angles [rad] (wrapped).  # (N, Tf, J + 6)
+
+    The sampler's noise is one draw of ``seed`` for the whole batch, so two calls with the
+    same seed and number of rows give every row the same noise."""
+    batch = {k: torch.as_tensor(inputs[k]) for k in DEXMOVE_KEYS}
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        act = dexmove.sample(batch, generator=gen, temperature=temperature)
+    joints = act.joints.numpy() - inputs["joints"][:, -1:, :]
+    wrist = act.wrist.numpy() - inputs["wrist"][:, -1:, :]
+    wrist[..., 3:] = np.angle(np.exp(1j * wrist[..., 3:]))
+    return np.concatenate([joints, wrist], axis=-1).astype(np.float64)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(x.reshape(len(x), -1) ** 2, axis=1))))
+
+
+def chunk_change(base: np.ndarray, other: np.ndarray, perm: np.ndarray, n_joints: int) -> dict:
+    """How far ``other`` lies from ``base`` (both (N, Tf, D) chunks), relative to the spread of
+    ``base`` across samples (``base`` against ``base[perm]``): ``ratio`` over every output
+    dimension in units of its standard deviation over the samples, and the same per output
+    group (joints, wrist position, wrist angles), with the raw RMS change of each group
+    (rad, mm, rad) and of the wrist position at the chunk's last frame (mm)."""
+    scale = base.reshape(len(base), -1).std(axis=0)
+    scale = np.where(scale > 1e-9, scale, 1.0)
+
+    def flat(x: np.ndarray) -> np.ndarray:
+        return x.reshape(len(x), -1) / scale
+
+    spread = _rms(flat(base[perm]) - flat(base))
+    out = {"ratio": _rms(flat(other) - flat(base)) / max(spread, 1e-12)}
+    groups = {
+        "joints": slice(0, n_joints),
+        "wrist_pos": slice(n_joints, n_joints + 3),
+        "wrist_rot": slice(n_joints + 3, n_joints + 6),
+    }
+    for name, sl in groups.items():
+        d, s = other[..., sl] - base[..., sl], base[perm][..., sl] - base[..., sl]
+        unit = 1000.0 if name == "wrist_pos" else 1.0
+        out[f"{name}_ratio"] = _rms(d) / max(_rms(s), 1e-12)
+        out[f"{name}_rms"] = unit * _rms(d) / np.sqrt(d.shape[1])  # per frame
+    last = other[:, -1, n_joints : n_joints + 3] - base[:, -1, n_joints : n_joints + 3]
+    out["end_wrist_mm"] = 1000.0 * float(np.mean(np.linalg.norm(last, axis=1)))
+    return out
+
+
+Perturbation = Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]]
+
+
+def perturbations(
+    inputs: Mapping[str, np.ndarray],
+    perm: np.ndarray,
+    rng: np.random.Generator,
+    mean_force: float,
+    pose_noise: tuple[float, float],
+    forecasts: Mapping[str, np.ndarray] | None = None,
+) -> dict[str, dict[str, np.ndarray]]:
+    """The changed inputs of every row of the sensitivity table (name -> inputs).
+
+    ``forecasts`` (TaFo-Net variant -> desired forces (N, Tf, F)) adds a row per variant: its
+    forecasts in place of the recorded ones; ``pose_noise`` = (position [m], yaw [rad]) std
+    of the Gaussian noise on every frame of the object pose history."""
+    base = dict(inputs)
+    flags = inputs["contacts"][:, -1:, :]  # the heuristic rule: the last frame's contacts
+    desired = inputs["desired_forces"]
+    pose = inputs["object_pose"]
+    noise = rng.normal(size=pose.shape) * np.array([pose_noise[0], pose_noise[0], pose_noise[1]])
+    rows = {
+        "desired forces zeroed": {"desired_forces": np.zeros_like(desired)},
+        "desired forces of another sample": {"desired_forces": desired[perm]},
+        "desired forces = heuristic rule": {
+            "desired_forces": np.broadcast_to(mean_force * flags, desired.shape).copy()
+        },
+        **{
+            f"desired forces of {name}": {"desired_forces": f.astype(np.float32)}
+            for name, f in (forecasts or {}).items()
+        },
+        "measured forces zeroed": {"forces": np.zeros_like(inputs["forces"])},
+        "contacts and forces zeroed": {
+            "forces": np.zeros_like(inputs["forces"]),
+            "contacts": np.zeros_like(inputs["contacts"]),
+        },
+        "object pose history perturbed": {"object_pose": (pose + noise).astype(np.float32)},
+        "goal of another sample (control)": {"goal": inputs["goal"][perm]},
+    }
+    return {name: {**base, **change} for name, change in rows.items()}
+
+
+def sensitivity(
+    dexmove: Any,
+    inputs: Mapping[str, np.ndarray],
+    rows: Mapping[str, Mapping[str, np.ndarray]],
+    perm: np.ndarray,
+    temperature: float,
+    seed: int,
+    others: Mapping[str, Any] | None = None,
+) -> dict[str, dict]:
+    """:func:`chunk_change` of every changed input of ``rows`` against the recorded inputs,
+    the same sampler noise; at ``temperature`` > 0 also another seed (the sampler's own
+    spread); ``others`` (name -> another DexMove-Policy) each on the recorded inputs."""
+    n_joints = dexmove.config.n_joints
+    base = chunks(dexmove, inputs, temperature, seed)
+    out = {
+        name: chunk_change(base, chunks(dexmove, x, temperature, seed), perm, n_joints)
+        for name, x in rows.items()
+    }
+    if temperature > 0:
+        again = chunks(dexmove, inputs, temperature, seed + 1)
+        out["another sampler seed (control)"] = chunk_change(base, again, perm, n_joints)
+    for name, model in (others or {}).items():
+        other = chunks(model, inputs, temperature, seed)
+        out[f"model {name} (same inputs)"] = chunk_change(base, other, perm, n_joints)
+    return out
+
+
+def forecasts(tafonets: Mapping[str, Any], inputs: Mapping[str, np.ndarray]) -> dict:
+    """Every TaFo-Net's desired forces on the recorded inputs (name -> (N, Tf, F))."""
+    t = {k: torch.as_tensor(inputs[k]) for k in TAFO_KEYS}
+    with torch.no_grad():
+        return {
+            n: m.predict(t["tactile"], t["tafo_pose"], t["tafo_goal"]).forces.numpy()
+            for n, m in tafonets.items()
+        }
+
+
+def forecast_gaps(pred: Mapping[str, np.ndarray], forces: np.ndarray, perm: np.ndarray) -> dict:
+    """Each TaFo-Net variant's desired forces against ``tafonet``'s on the same inputs: the RMS
+    gap over the spread of ``tafonet``'s across samples, the RMS gap itself and the forecasts'
+    RMS (the force unit of the data); and (for every variant) the R^2 of the persistence
+    forecast, the last measured force ``forces[:, -1]`` held over the horizon; that forecast
+    is a row too (how far the desired forces are from what the history already holds)."""
+    full = pred["tafonet"]
+    spread = _rms(full[perm] - full)
+    held = np.broadcast_to(forces[:, -1:, :], full.shape)
+    out = {}
+    for name, f in {**pred, "last measured force, held": held}.items():
+        var = float(np.sum((f - f.mean(axis=0)) ** 2))
+        out[name] = {
+            "gap_ratio": _rms(f - full) / max(spread, 1e-12),
+            "gap_rms": _rms(f - full) / np.sqrt(f[0].size),
+            "rms": _rms(f) / np.sqrt(f[0].size),
+            "persistence_r2": 1.0 - float(np.sum((f - held) ** 2)) / max(var, 1e-12),
+        }
+    return out
+
+
+def _upstream(args: argparse.Namespace) -> tuple[Any, dict]:
+    load_stage_package()
+    sections = load_params(args.params, args.profile)
+    sections = apply_overrides(sections, args.overrides, list(all_stages()))
+    configs = load_configs(sections, upstream_closure("evaluate"))
+    cfg = configs["evaluate"]
+    data = args.data.resolve()
+    up = {
+        dep: load_upstream(dep, configs[dep], data, stage_params_hash(dep, configs))
+        for dep in get_stage("evaluate").reads(cfg)
+        if dep != "train"
+    }
+    shards = _shards(data / "train") + [s for m in args.models for s in _shards(m.resolve())]
+    manifests = tuple(artifacts.verify_shard(d) for d in shards)
+    up["train"] = UpstreamView("train", tuple(shards), manifests, configs["train"])
+    return cfg, up
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=ROOT / "data", help="artifact root")
+    ap.add_argument("--params", type=Path, default=ROOT / "params.yaml")
+    ap.add_argument("--profile", default="default")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="K=V")
+    ap.add_argument("--method", default="oracle_placement", help="the rollouts recorded")
+    ap.add_argument("--tasks", type=int, default=0, help="first N grid tasks only (0: all)")
+    ap.add_argument("--mass-scale", type=float, default=1.0, help="3: the heavy condition")
+    ap.add_argument("--temperature", type=float, help="sampler noise (default evaluate's)")
+    ap.add_argument("--seed", type=int, default=0, help="the sampler noise and permutations")
+    ap.add_argument(
+        "--pose-noise", type=float, nargs=2, default=(0.005, 0.05), metavar=("M", "RAD")
+    )
+    ap.add_argument("--models", type=Path, action="append", default=[], help="extra train root")
+    ap.add_argument("--json", type=Path, help="also write the tables here")
+    args = ap.parse_args(argv)
+    cfg, up = _upstream(args)
+    loaded = episodes._models(
+        tuple((k, str(v)) for k, v in sorted(model_dirs(up["train"].shard_dirs).items()))
+    )
+    need = [m for m in ("dexmove", "tafonet") if m not in loaded]
+    if need:
+        print(
+            f"error: the train artifacts lack {need}; they hold {sorted(loaded)}", file=sys.stderr
+        )
+        return 2
+    temperature = cfg.temperature if args.temperature is None else args.temperature
+    dirs = up["decompose"].shard_dirs
+    objects = evaluated_objects(cfg, up["decompose"].config.split, dirs, object_dirs(dirs))
+    items = grid_tasks(cfg, objects)[: args.tasks or None]
+    t0 = time.process_time()
+    inputs, outcomes = record_inputs(items, cfg, up, args.method, args.mass_scale)
+    t_roll = time.process_time() - t0
+    n = len(inputs["goal"])
+    rng = np.random.default_rng(args.seed)
+    perm = derangement(n, rng)
+    tafos = {k: v for k, v in loaded.items() if k.startswith("tafonet")}
+    pred = forecasts(tafos, inputs)
+    mean_force = float(episodes.episode(items[0], cfg, up).mean_force)
+    rows = perturbations(
+        inputs,
+        perm,
+        rng,
+        cfg.heuristic_force or mean_force,
+        tuple(args.pose_noise),
+        {k: v for k, v in pred.items() if k != "tafonet"},
+    )
+    others = {k: v for k, v in loaded.items() if k.startswith("dexmove") and k != "dexmove"}
+    table = sensitivity(loaded["dexmove"], inputs, rows, perm, temperature, args.seed, others)
+    gaps = forecast_gaps(pred, inputs["forces"], perm)
+    # the recorded desired forces are tafonet's (the recording planner's, one at a time)
+    recorded_gap = float(np.abs(pred["tafonet"] - inputs["desired_forces"]).max())
+    cpu = time.process_time() - t0
+    wins = sum(o["success"] for o in outcomes)
+    print(
+        f"{args.method} on {list(objects)} x{args.mass_scale:g} mass: {len(outcomes)} rollouts "
+        f"({wins} succeeded), {n} planning calls, temperature {temperature:g}; "
+        f"{t_roll:.1f} + {cpu - t_roll:.1f} CPU-s; batched tafonet vs recorded: {recorded_gap:.1e}"
+    )
+    print(
+        "| DexMove-Policy input changed | chunk change / spread | joints | wrist pos | "
+        "wrist rot | joints RMS [rad] | wrist RMS [mm] | end wrist [mm] |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for name, r in table.items():
+        print(
+            f"| {name} | {r['ratio']:.3f} | {r['joints_ratio']:.3f} | {r['wrist_pos_ratio']:.3f} "
+            f"| {r['wrist_rot_ratio']:.3f} | {r['joints_rms']:.4f} | {r['wrist_pos_rms']:.2f} "
+            f"| {r['end_wrist_mm']:.2f} |"
+        )
+    print("\n| TaFo-Net | gap to tafonet / spread | gap RMS | forecast RMS | persistence R^2 |")
+    print("|---|---|---|---|---|")
+    for name, g in gaps.items():
+        print(
+            f"| {name} | {g['gap_ratio']:.3f} | {g['gap_rms']:.2e} | {g['rms']:.2e} "
+            f"| {g['persistence_r2']:.3f} |"
+        )
+    if args.json:
+        out = {
+            "method": args.method,
+            "objects": list(objects),
+            "mass_scale": args.mass_scale,
+            "temperature": temperature,
+            "rollouts": outcomes,
+            "samples": n,
+            "sensitivity": table,
+            "tafonet": gaps,
+            "cpu_s": round(cpu, 2),
+        }
+        args.json.write_text(json.dumps(out, indent=2, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
