@@ -89,15 +89,20 @@ class _Recorder:
         row = {k: np.asarray(batch[k][0], np.float32).copy() for k in DEXMOVE_KEYS}
         row.update({k: np.asarray(v[0], np.float32).copy() for k, v in self.pending.items()})
         self.pending.clear()
+        action = self.model.sample(batch, **kw)
+        row.update(
+            out_joints=action.joints[0].numpy().copy(), out_wrist=action.wrist[0].numpy().copy()
+        )
         self.log.append(row)
-        return self.model.sample(batch, **kw)
+        return action
 
 
 def record_inputs(
     items: Sequence[Item], cfg: Any, up: Mapping, method: str, mass_scale: float = 1.0
 ) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
     """Every planning call's inputs along ``method``'s rollouts of ``items`` (as the evaluate
-    stage runs them, at ``mass_scale``), stacked over calls; and one outcome per rollout."""
+    stage runs them, at ``mass_scale``), stacked over calls, with the chunk the planner's
+    DexMove-Policy returned (``out_joints``, ``out_wrist``); and one outcome per rollout."""
     log: list[dict[str, np.ndarray]] = []
     outcomes = []
     for it in items:
@@ -124,9 +129,12 @@ def derangement(n: int, rng: np.random.Generator) -> np.ndarray:
     if n < 2:
         raise ValueError(f"a comparison across samples needs >= 2 samples, got {n}")
     perm = rng.permutation(n)
-    for i in np.flatnonzero(perm == np.arange(n)):  # swap each fixed point with a neighbour
+    fixed = np.flatnonzero(perm == np.arange(n))
+    while len(fixed):  # a swap with any other index frees i and pins nobody else
+        i = fixed[0]
         j = (i + 1) % n
         perm[i], perm[j] = perm[j], perm[i]
+        fixed = np.flatnonzero(perm == np.arange(n))
     return perm
 
 

@@ -1,0 +1,126 @@
+"""The planner input-sensitivity benchmark (benchmarks/planner_inputs.py) on tiny models."""
+
+import numpy as np
+import pytest
+
+from benchmarks.planner_inputs import (
+    chunk_change,
+    chunks,
+    derangement,
+    forecast_gaps,
+    forecasts,
+    perturbations,
+    record_inputs,
+    sensitivity,
+)
+
+
+def test_derangement_pairs_every_sample_with_another_one():
+    rng = np.random.default_rng(0)
+    for n in (2, 3, 5, 17, 200):
+        p = derangement(n, rng)
+        assert sorted(p) == list(range(n)) and not np.any(p == np.arange(n)), n
+    with pytest.raises(ValueError, match=">= 2 samples"):
+        derangement(1, rng)
+
+
+def test_chunk_change_is_zero_for_the_same_chunk_and_one_for_another_sample():
+    rng = np.random.default_rng(1)
+    base = rng.normal(size=(50, 4, 2 + 6))
+    perm = derangement(50, rng)
+    same = chunk_change(base, base.copy(), perm, n_joints=2)
+    assert same["ratio"] == 0 and same["joints_rms"] == 0 and same["end_wrist_mm"] == 0
+    swapped = chunk_change(base, base[perm], perm, n_joints=2)
+    for k in ("ratio", "joints_ratio", "wrist_pos_ratio", "wrist_rot_ratio"):
+        assert swapped[k] == pytest.approx(1.0), k
+    moved = base.copy()
+    moved[..., 2] += 0.001  # the wrist 1 mm along x, every frame: nothing else changes
+    shift = chunk_change(base, moved, perm, n_joints=2)
+    assert shift["wrist_pos_rms"] == pytest.approx(1.0) and shift["end_wrist_mm"] == pytest.approx(
+        1.0
+    )
+    assert shift["joints_ratio"] == 0 and shift["wrist_rot_ratio"] == 0 and 0 < shift["ratio"] < 1
+
+
+def test_forecast_gaps_measure_each_variant_against_the_full_model_and_the_history():
+    rng = np.random.default_rng(2)
+    full = rng.uniform(0, 1e-3, size=(40, 3, 5))
+    perm = derangement(40, rng)
+    forces = rng.uniform(0, 1e-3, size=(40, 4, 5))
+    held = np.repeat(forces[:, -1:], 3, axis=1)
+    gaps = forecast_gaps({"tafonet": full, "other": full[perm], "persist": held}, forces, perm)
+    assert gaps["tafonet"]["gap_ratio"] == 0 and gaps["other"]["gap_ratio"] == pytest.approx(1.0)
+    assert gaps["persist"]["persistence_r2"] == pytest.approx(1.0)
+    assert gaps["last measured force, held"]["gap_rms"] == pytest.approx(gaps["persist"]["gap_rms"])
+    assert gaps["tafonet"]["persistence_r2"] < 0.5  # unrelated to the history
+
+
+@pytest.mark.slow
+def test_recorded_inputs_reproduce_the_planner_and_ablated_models_ignore_what_they_lack(trained):
+    """The recorded inputs are the planner's own (re-sampling them gives its chunks, and the
+    recorded desired forces are TaFo-Net's forecasts); a model trained without desired
+    forces is exactly insensitive to them, one without tactile input to the force history
+    too, while the goal moves every model's chunk."""
+    from pipeline.runner import load_configs, load_upstream, stage_params_hash
+    from stages.evaluate import episode as episodes
+    from stages.evaluate.placement_quality import grid_tasks
+    from stages.train.reader import model_dirs
+    from tests.stages.train.upstream import evaluate_sections
+
+    ev = {
+        "methods": ["oracle_placement"],
+        "episodes_per_cell": 1,
+        "max_time": 0.3,
+        "temperature": 0.0,
+    }
+    secs = evaluate_sections(evaluate={**ev, "split": "test"})
+    names = ["decompose", "contacts", "synthesize", "train", "evaluate"]
+    configs = load_configs(secs, names)
+    up = {
+        n: load_upstream(n, configs[n], trained, stage_params_hash(n, configs)) for n in names[:4]
+    }
+    cfg = configs["evaluate"]
+    items = grid_tasks(cfg, ["box"])[:2]
+    inputs, outcomes = record_inputs(items, cfg, up, "oracle_placement", mass_scale=3.0)
+    n = len(inputs["goal"])
+    assert n == sum(o["calls"] for o in outcomes) and n >= 2
+    dirs = model_dirs(up["train"].shard_dirs)
+    models = episodes._models(tuple((k, str(v)) for k, v in sorted(dirs.items())))
+    dex = models["dexmove"]
+    again = chunks(dex, inputs, cfg.temperature, seed=0)
+    J = dex.config.n_joints
+    np.testing.assert_allclose(
+        again[..., :J] + inputs["joints"][:, -1:], inputs["out_joints"], atol=1e-5
+    )
+    np.testing.assert_allclose(
+        again[..., J : J + 3] + inputs["wrist"][:, -1:, :3], inputs["out_wrist"][..., :3], atol=1e-5
+    )
+    pred = forecasts({k: models[k] for k in ("tafonet", "tafonet_no_shear")}, inputs)
+    np.testing.assert_allclose(pred["tafonet"], inputs["desired_forces"], atol=1e-6)
+    rng = np.random.default_rng(0)
+    perm = derangement(n, rng)
+    rows = perturbations(
+        inputs, perm, rng, 1e-3, (0.005, 0.05), {"no_shear": pred["tafonet_no_shear"]}
+    )
+    assert np.array_equal(
+        rows["desired forces of no_shear"]["desired_forces"], pred["tafonet_no_shear"]
+    )
+    assert not np.any(rows["measured forces zeroed"]["forces"])
+    assert np.array_equal(rows["measured forces zeroed"]["contacts"], inputs["contacts"])
+    desired = [k for k in rows if k.startswith("desired forces")]
+    tactile = ["measured forces zeroed", "contacts and forces zeroed"]
+    for name, ignored in (
+        ("dexmove_no_force", desired),
+        ("dexmove_no_tactile", desired + tactile),
+    ):
+        table = sensitivity(models[name], inputs, rows, perm, temperature=1.0, seed=3)
+        for k in ignored:
+            assert table[k]["ratio"] == 0.0, (name, k)
+        assert table["goal of another sample (control)"]["ratio"] > 0, name
+        assert table["another sampler seed (control)"]["ratio"] > 0, name  # noise, seed 4
+    full = sensitivity(
+        dex, inputs, rows, perm, 0.0, 0, {"dexmove_no_force": models["dexmove_no_force"]}
+    )
+    assert "another sampler seed (control)" not in full  # deterministic at temperature 0
+    assert full["model dexmove_no_force (same inputs)"]["ratio"] > 0
+    assert full["desired forces zeroed"]["ratio"] > 0  # the full model reads them
