@@ -43,14 +43,22 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from benchmarks.placement import _shards
+from benchmarks.planner_measures import (
+    DEXMOVE_KEYS,
+    derangement,
+    force_persistence,
+    forecast_gaps,
+    forecasts,
+    perturbations,
+    sensitivity,
+)
 from pipeline import artifacts
 from pipeline.config import apply_overrides, load_params
 from pipeline.registry import (
@@ -69,8 +77,6 @@ from stages.relocation.harness import Rollout
 from stages.train.reader import model_dirs
 
 ROOT = Path(__file__).resolve().parents[1]
-DEXMOVE_KEYS = ("joints", "wrist", "object_pose", "contacts", "forces", "goal", "desired_forces")
-TAFO_KEYS = ("tactile", "tafo_pose", "tafo_goal")
 
 
 class _Recorder:
@@ -124,169 +130,26 @@ def record_inputs(
     return {k: np.stack([r[k] for r in log]) for k in keys}, outcomes
 
 
-def derangement(n: int, rng: np.random.Generator) -> np.ndarray:
-    """A permutation of ``range(n)`` without fixed points (n >= 2): sample i -> another one."""
-    if n < 2:
-        raise ValueError(f"a comparison across samples needs >= 2 samples, got {n}")
-    perm = rng.permutation(n)
-    fixed = np.flatnonzero(perm == np.arange(n))
-    while len(fixed):  # a swap with any other index frees i and pins nobody else
-        i = fixed[0]
-        j = (i + 1) % n
-        perm[i], perm[j] = perm[j], perm[i]
-        fixed = np.flatnonzero(perm == np.arange(n))
-    return perm
+def _training_forces(up: Mapping, horizon: int) -> dict:
+    """The synthesized training pushes' forces (held-out objects left out): their RMS and
+    the persistence R^2 per horizon frame (:func:`force_persistence`)."""
+    from stages.datasets import EpisodeDataset
+    from stages.train.reader import held_out
 
-
-def chunks(
-    dexmove: Any, inputs: Mapping[str, np.ndarray], temperature: float, seed: int
-) -> np.ndarray:
-    """DexMove-Policy's action chunks for every input row, as offsets from the last history
-    state: joints [rad], wrist position [m], wrist angles [rad] (wrapped).  # (N, Tf, J + 6)
-
-    The sampler's noise is one draw of ``seed`` for the whole batch, so two calls with the
-    same seed and number of rows give every row the same noise."""
-    batch = {k: torch.as_tensor(inputs[k]) for k in DEXMOVE_KEYS}
-    gen = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        act = dexmove.sample(batch, generator=gen, temperature=temperature)
-    joints = act.joints.numpy() - inputs["joints"][:, -1:, :]
-    wrist = act.wrist.numpy() - inputs["wrist"][:, -1:, :]
-    wrist[..., 3:] = np.angle(np.exp(1j * wrist[..., 3:]))
-    return np.concatenate([joints, wrist], axis=-1).astype(np.float64)
-
-
-def _rms(x: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.sum(x.reshape(len(x), -1) ** 2, axis=1))))
-
-
-def chunk_change(base: np.ndarray, other: np.ndarray, perm: np.ndarray, n_joints: int) -> dict:
-    """How far ``other`` lies from ``base`` (both (N, Tf, D) chunks), relative to the spread of
-    ``base`` across samples (``base`` against ``base[perm]``): ``ratio`` over every output
-    dimension in units of its standard deviation over the samples, and the same per output
-    group (joints, wrist position, wrist angles), with the raw RMS change of each group
-    (rad, mm, rad) and of the wrist position at the chunk's last frame (mm)."""
-    scale = base.reshape(len(base), -1).std(axis=0)
-    scale = np.where(scale > 1e-9, scale, 1.0)
-
-    def flat(x: np.ndarray) -> np.ndarray:
-        return x.reshape(len(x), -1) / scale
-
-    spread = _rms(flat(base[perm]) - flat(base))
-    out = {"ratio": _rms(flat(other) - flat(base)) / max(spread, 1e-12)}
-    groups = {
-        "joints": slice(0, n_joints),
-        "wrist_pos": slice(n_joints, n_joints + 3),
-        "wrist_rot": slice(n_joints + 3, n_joints + 6),
+    ds = EpisodeDataset(list(up["synthesize"].shard_dirs))
+    meta = ds.episodes()
+    keep = ~np.isin(meta["object_id"].astype(str), list(held_out(up)))
+    lengths = meta["length"].astype(int)
+    starts = np.cumsum(lengths) - lengths
+    rows = np.concatenate(
+        [np.arange(s, s + n) for s, n in zip(starts[keep], lengths[keep], strict=True)]
+    )
+    force = np.asarray(ds.frames("observation.force"))[rows]
+    return {
+        "rms": float(np.sqrt(np.mean(force**2))),
+        "persistence_r2": force_persistence(force, lengths[keep], horizon),
+        "episodes": int(keep.sum()),
     }
-    for name, sl in groups.items():
-        d, s = other[..., sl] - base[..., sl], base[perm][..., sl] - base[..., sl]
-        unit = 1000.0 if name == "wrist_pos" else 1.0
-        out[f"{name}_ratio"] = _rms(d) / max(_rms(s), 1e-12)
-        out[f"{name}_rms"] = unit * _rms(d) / np.sqrt(d.shape[1])  # per frame
-    last = other[:, -1, n_joints : n_joints + 3] - base[:, -1, n_joints : n_joints + 3]
-    out["end_wrist_mm"] = 1000.0 * float(np.mean(np.linalg.norm(last, axis=1)))
-    return out
-
-
-Perturbation = Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]]
-
-
-def perturbations(
-    inputs: Mapping[str, np.ndarray],
-    perm: np.ndarray,
-    rng: np.random.Generator,
-    mean_force: float,
-    pose_noise: tuple[float, float],
-    forecasts: Mapping[str, np.ndarray] | None = None,
-) -> dict[str, dict[str, np.ndarray]]:
-    """The changed inputs of every row of the sensitivity table (name -> inputs).
-
-    ``forecasts`` (TaFo-Net variant -> desired forces (N, Tf, F)) adds a row per variant: its
-    forecasts in place of the recorded ones; ``pose_noise`` = (position [m], yaw [rad]) std
-    of the Gaussian noise on every frame of the object pose history."""
-    base = dict(inputs)
-    flags = inputs["contacts"][:, -1:, :]  # the heuristic rule: the last frame's contacts
-    desired = inputs["desired_forces"]
-    pose = inputs["object_pose"]
-    noise = rng.normal(size=pose.shape) * np.array([pose_noise[0], pose_noise[0], pose_noise[1]])
-    rows = {
-        "desired forces zeroed": {"desired_forces": np.zeros_like(desired)},
-        "desired forces of another sample": {"desired_forces": desired[perm]},
-        "desired forces = heuristic rule": {
-            "desired_forces": np.broadcast_to(mean_force * flags, desired.shape).copy()
-        },
-        **{
-            f"desired forces of {name}": {"desired_forces": f.astype(np.float32)}
-            for name, f in (forecasts or {}).items()
-        },
-        "measured forces zeroed": {"forces": np.zeros_like(inputs["forces"])},
-        "contacts and forces zeroed": {
-            "forces": np.zeros_like(inputs["forces"]),
-            "contacts": np.zeros_like(inputs["contacts"]),
-        },
-        "object pose history perturbed": {"object_pose": (pose + noise).astype(np.float32)},
-        "goal of another sample (control)": {"goal": inputs["goal"][perm]},
-    }
-    return {name: {**base, **change} for name, change in rows.items()}
-
-
-def sensitivity(
-    dexmove: Any,
-    inputs: Mapping[str, np.ndarray],
-    rows: Mapping[str, Mapping[str, np.ndarray]],
-    perm: np.ndarray,
-    temperature: float,
-    seed: int,
-    others: Mapping[str, Any] | None = None,
-) -> dict[str, dict]:
-    """:func:`chunk_change` of every changed input of ``rows`` against the recorded inputs,
-    the same sampler noise; at ``temperature`` > 0 also another seed (the sampler's own
-    spread); ``others`` (name -> another DexMove-Policy) each on the recorded inputs."""
-    n_joints = dexmove.config.n_joints
-    base = chunks(dexmove, inputs, temperature, seed)
-    out = {
-        name: chunk_change(base, chunks(dexmove, x, temperature, seed), perm, n_joints)
-        for name, x in rows.items()
-    }
-    if temperature > 0:
-        again = chunks(dexmove, inputs, temperature, seed + 1)
-        out["another sampler seed (control)"] = chunk_change(base, again, perm, n_joints)
-    for name, model in (others or {}).items():
-        other = chunks(model, inputs, temperature, seed)
-        out[f"model {name} (same inputs)"] = chunk_change(base, other, perm, n_joints)
-    return out
-
-
-def forecasts(tafonets: Mapping[str, Any], inputs: Mapping[str, np.ndarray]) -> dict:
-    """Every TaFo-Net's desired forces on the recorded inputs (name -> (N, Tf, F))."""
-    t = {k: torch.as_tensor(inputs[k]) for k in TAFO_KEYS}
-    with torch.no_grad():
-        return {
-            n: m.predict(t["tactile"], t["tafo_pose"], t["tafo_goal"]).forces.numpy()
-            for n, m in tafonets.items()
-        }
-
-
-def forecast_gaps(pred: Mapping[str, np.ndarray], forces: np.ndarray, perm: np.ndarray) -> dict:
-    """Each TaFo-Net variant's desired forces against ``tafonet``'s on the same inputs: the RMS
-    gap over the spread of ``tafonet``'s across samples, the RMS gap itself and the forecasts'
-    RMS (the force unit of the data); and (for every variant) the R^2 of the persistence
-    forecast, the last measured force ``forces[:, -1]`` held over the horizon; that forecast
-    is a row too (how far the desired forces are from what the history already holds)."""
-    full = pred["tafonet"]
-    spread = _rms(full[perm] - full)
-    held = np.broadcast_to(forces[:, -1:, :], full.shape)
-    out = {}
-    for name, f in {**pred, "last measured force, held": held}.items():
-        var = float(np.sum((f - f.mean(axis=0)) ** 2))
-        out[name] = {
-            "gap_ratio": _rms(f - full) / max(spread, 1e-12),
-            "gap_rms": _rms(f - full) / np.sqrt(f[0].size),
-            "rms": _rms(f) / np.sqrt(f[0].size),
-            "persistence_r2": 1.0 - float(np.sum((f - held) ** 2)) / max(var, 1e-12),
-        }
-    return out
 
 
 def _upstream(args: argparse.Namespace) -> tuple[Any, dict]:
@@ -360,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     gaps = forecast_gaps(pred, inputs["forces"], perm)
     # the recorded desired forces are tafonet's (the recording planner's, one at a time)
     recorded_gap = float(np.abs(pred["tafonet"] - inputs["desired_forces"]).max())
+    train_forces = _training_forces(up, loaded["dexmove"].config.future)
     cpu = time.process_time() - t0
     wins = sum(o["success"] for o in outcomes)
     print(
@@ -385,6 +249,14 @@ def main(argv: list[str] | None = None) -> int:
             f"| {name} | {g['gap_ratio']:.3f} | {g['gap_rms']:.2e} | {g['rms']:.2e} "
             f"| {g['persistence_r2']:.3f} |"
         )
+    measured = float(np.sqrt(np.mean(inputs["forces"][:, -1] ** 2)))
+    r2 = ", ".join(f"{r:.2f}" for r in train_forces["persistence_r2"])
+    print(
+        f"\nforces RMS: training pushes {train_forces['rms']:.2e} "
+        f"({train_forces['episodes']} episodes), these rollouts measured {measured:.2e}, "
+        f"tafonet's desired {gaps['tafonet']['rms']:.2e}; training desired forces (future "
+        f"forces) explained by the last measured one, R^2 per frame ahead: {r2}"
+    )
     if args.json:
         out = {
             "method": args.method,
@@ -395,6 +267,8 @@ def main(argv: list[str] | None = None) -> int:
             "samples": n,
             "sensitivity": table,
             "tafonet": gaps,
+            "training_forces": train_forces,
+            "measured_force_rms": measured,
             "cpu_s": round(cpu, 2),
         }
         args.json.write_text(json.dumps(out, indent=2, sort_keys=True))

@@ -1,16 +1,18 @@
-"""The planner input-sensitivity benchmark (benchmarks/planner_inputs.py) on tiny models."""
+"""The planner input-sensitivity benchmark (benchmarks/planner_inputs.py, its measures
+benchmarks/planner_measures.py) on tiny models."""
 
 import numpy as np
 import pytest
 
-from benchmarks.planner_inputs import (
+from benchmarks.planner_inputs import record_inputs
+from benchmarks.planner_measures import (
     chunk_change,
     chunks,
     derangement,
+    force_persistence,
     forecast_gaps,
     forecasts,
     perturbations,
-    record_inputs,
     sensitivity,
 )
 
@@ -53,6 +55,19 @@ def test_forecast_gaps_measure_each_variant_against_the_full_model_and_the_histo
     assert gaps["persist"]["persistence_r2"] == pytest.approx(1.0)
     assert gaps["last measured force, held"]["gap_rms"] == pytest.approx(gaps["persist"]["gap_rms"])
     assert gaps["tafonet"]["persistence_r2"] < 0.5  # unrelated to the history
+
+
+def test_force_persistence_is_one_for_held_forces_and_falls_with_the_horizon():
+    held = np.repeat(np.arange(1.0, 4.0), 5)[:, None] * np.ones((1, 5))  # 3 episodes, constant
+    assert force_persistence(held, [5, 5, 5], 3) == pytest.approx([1.0, 1.0, 1.0])
+    walk = np.cumsum(np.random.default_rng(3).normal(size=(400, 5)), axis=0)
+    r2 = force_persistence(walk, [100, 100, 100, 100], 4)
+    assert all(a > b for a, b in zip(r2, r2[1:], strict=False)) and r2[0] < 1.0
+    # the horizon clamps to the episode's last frame (as the training windows): a step at
+    # its last frame is seen by every k
+    step = np.zeros((4, 1))
+    step[-1] = 1.0
+    assert force_persistence(step, [4], 2)[0] < 1.0
 
 
 @pytest.mark.slow
