@@ -40,6 +40,7 @@ verified intact (as ``benchmarks.placement`` does).
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import sys
 import time
@@ -56,6 +57,7 @@ from benchmarks.planner_measures import (
     force_persistence,
     forecast_gaps,
     forecasts,
+    paired_outcomes,
     perturbations,
     sensitivity,
 )
@@ -72,6 +74,7 @@ from pipeline.upstream import load_configs, load_upstream, stage_params_hash
 from stages.decompose.reader import object_dirs
 from stages.evaluate import episode as episodes
 from stages.evaluate.placement_quality import grid_tasks
+from stages.evaluate.report import wilson_interval
 from stages.evaluate.tasks import Item, evaluated_objects, task_spec
 from stages.relocation.harness import Rollout
 from stages.train.reader import model_dirs
@@ -170,6 +173,37 @@ def _upstream(args: argparse.Namespace) -> tuple[Any, dict]:
     return cfg, up
 
 
+def paired(dirs: Sequence[Path], reference: str) -> int:
+    """Print :func:`paired_outcomes` of the evaluate shards ``dirs`` (their ``rollouts.csv``
+    and ``conditions.csv``), the grid and each condition apart."""
+    rows = []
+    for d in dirs:
+        for name in ("rollouts.csv", "conditions.csv"):
+            if (d / name).is_file():
+                with open(d / name, newline="") as f:
+                    rows += list(csv.DictReader(f))
+    if not rows:
+        print(f"error: no rollouts.csv in {[str(d) for d in dirs]}", file=sys.stderr)
+        return 2
+    groups: dict[tuple, list] = {}
+    for r in rows:
+        groups.setdefault((r.get("mass_scale", "1.0"), r.get("tactile_noise", "0.0")), []).append(r)
+    print(
+        f"| condition | method | successes / rollouts [95 % Wilson] | only {reference} | "
+        "only the method | McNemar p |"
+    )
+    print("|---|---|---|---|---|---|")
+    for (mass, noise), part in sorted(groups.items()):
+        for method, p in paired_outcomes(part, reference).items():
+            lo, hi = wilson_interval(p["successes"], p["rollouts"]) or (0.0, 0.0)
+            print(
+                f"| mass x{mass}, noise {noise} | {method} | {p['successes']} / {p['rollouts']} "
+                f"[{100 * lo:.0f}-{100 * hi:.0f} %] | {p['only_reference']} | "
+                f"{p['only_method']} | {p['mcnemar_p']:.2f} |"
+            )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=ROOT / "data", help="artifact root")
@@ -186,7 +220,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--models", type=Path, action="append", default=[], help="extra train root")
     ap.add_argument("--json", type=Path, help="also write the tables here")
+    ap.add_argument(
+        "--paired",
+        type=Path,
+        nargs="+",
+        metavar="SHARD",
+        help="instead: compare evaluate shards' rollouts with --reference's on the same tasks",
+    )
+    ap.add_argument("--reference", default="oracle_placement", help="for --paired")
     args = ap.parse_args(argv)
+    if args.paired:
+        return paired(args.paired, args.reference)
     cfg, up = _upstream(args)
     loaded = episodes._models(
         tuple((k, str(v)) for k, v in sorted(model_dirs(up["train"].shard_dirs).items()))

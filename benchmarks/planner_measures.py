@@ -19,6 +19,7 @@ __all__ = [
     "force_persistence",
     "forecast_gaps",
     "forecasts",
+    "paired_outcomes",
     "perturbations",
     "sensitivity",
 ]
@@ -206,4 +207,40 @@ def force_persistence(force: np.ndarray, lengths: Sequence[int], horizon: int) -
         out.append(
             1.0 - float(np.sum((a - b) ** 2)) / max(float(np.sum((a - a.mean(0)) ** 2)), 1e-30)
         )
+    return out
+
+
+def paired_outcomes(rows: Sequence[Mapping[str, Any]], reference: str) -> dict[str, dict]:
+    """Each method's rollouts against ``reference``'s on the same tasks (rows of evaluate's
+    ``rollouts.csv`` / ``conditions.csv``: a task is (object, friction, yaw bin, episode,
+    mass scale, tactile noise)): successes, rollouts, the discordant pairs (only the
+    reference succeeded / only the method) and the exact two-sided McNemar p-value."""
+    from scipy.stats import binomtest
+
+    def key(r: Mapping[str, Any]) -> tuple:
+        fields = ("object_id", "friction", "bin", "episode", "mass_scale", "tactile_noise")
+        return tuple(str(r.get(k, "")) for k in fields)
+
+    def won(r: Mapping[str, Any]) -> bool:
+        return str(r["success"]) in ("True", "true", "1")
+
+    by: dict[str, dict[tuple, bool]] = {}
+    for r in rows:
+        by.setdefault(str(r["method"]), {})[key(r)] = won(r)
+    if reference not in by:
+        raise KeyError(f"no rollouts of the reference {reference!r}; methods: {sorted(by)}")
+    ref = by[reference]
+    out = {}
+    for method, got in by.items():
+        tasks = sorted(set(got) & set(ref))
+        only_ref = sum(ref[t] and not got[t] for t in tasks)
+        only_m = sum(got[t] and not ref[t] for t in tasks)
+        d = only_ref + only_m
+        out[method] = {
+            "successes": sum(got[t] for t in tasks),
+            "rollouts": len(tasks),
+            "only_reference": only_ref,
+            "only_method": only_m,
+            "mcnemar_p": float(binomtest(only_m, d, 0.5).pvalue) if d else 1.0,
+        }
     return out

@@ -139,3 +139,34 @@ def test_recorded_inputs_reproduce_the_planner_and_ablated_models_ignore_what_th
     assert "another sampler seed (control)" not in full  # deterministic at temperature 0
     assert full["model dexmove_no_force (same inputs)"]["ratio"] > 0
     assert full["desired forces zeroed"]["ratio"] > 0  # the full model reads them
+
+
+def test_paired_outcomes_count_the_discordant_tasks_per_condition():
+    from benchmarks.planner_measures import paired_outcomes
+
+    def row(method, ep, ok, mass="1.0"):
+        return {
+            "method": method,
+            "object_id": "bowl",
+            "friction": "A",
+            "bin": "0",
+            "episode": str(ep),
+            "mass_scale": mass,
+            "success": str(ok),
+        }
+
+    rows = [row("ref", j, j < 6) for j in range(10)] + [row("abl", j, j < 3) for j in range(10)]
+    rows += [row("abl", 0, False, mass="3.0")]  # another task: never paired with the grid's
+    p = paired_outcomes(rows, "ref")
+    assert p["ref"] == {
+        "successes": 6,
+        "rollouts": 10,
+        "only_reference": 0,
+        "only_method": 0,
+        "mcnemar_p": 1.0,
+    }
+    assert p["abl"]["rollouts"] == 10 and p["abl"]["successes"] == 3
+    assert (p["abl"]["only_reference"], p["abl"]["only_method"]) == (3, 0)
+    assert p["abl"]["mcnemar_p"] == pytest.approx(0.25)  # 2 * 0.5**3
+    with pytest.raises(KeyError, match="no rollouts of the reference 'none'"):
+        paired_outcomes(rows, "none")
