@@ -107,17 +107,33 @@ class _Recorder:
 
 
 def record_inputs(
-    items: Sequence[Item], cfg: Any, up: Mapping, method: str, mass_scale: float = 1.0
+    items: Sequence[Item],
+    cfg: Any,
+    up: Mapping,
+    method: str,
+    mass_scale: float = 1.0,
+    dexmove: str | None = None,
+    tafonet: str | None = None,
 ) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
     """Every planning call's inputs along ``method``'s rollouts of ``items`` (as the evaluate
     stage runs them, at ``mass_scale``), stacked over calls, with the chunk the planner's
-    DexMove-Policy returned (``out_joints``, ``out_wrist``); and one outcome per rollout."""
+    DexMove-Policy returned (``out_joints``, ``out_wrist``); and one outcome per rollout.
+
+    ``dexmove`` / ``tafonet`` (model names of the train artifacts) replace the planner's
+    DexMove-Policy / TaFo-Net (``tafonet="zero"``: desired forces 0): a design experiment's
+    planner on the same tasks and placements."""
     log: list[dict[str, np.ndarray]] = []
     outcomes = []
     for it in items:
         it = it._replace(method=method, mass_scale=mass_scale)
         ep = episodes.episode(it, cfg, up)
         hand, planner = episodes.hand_and_planner(method, ep, cfg, up)
+        if dexmove is not None:
+            planner.dexmove = ep.models[dexmove]
+        if tafonet == "zero":
+            planner.tafonet, planner.force_rule = None, 0.0
+        elif tafonet is not None:
+            planner.tafonet = ep.models[tafonet]
         pending: dict = {}
         planner.dexmove = _Recorder(planner.dexmove, log, pending)
         if planner.tafonet is not None:
@@ -126,7 +142,18 @@ def record_inputs(
         result = Rollout(ep.sim, task_spec(cfg, ep.task.start, ep.task.goal)).run(
             ep.task, hand, planner
         )
-        outcomes.append({"task": it.task, "success": bool(result.success), "calls": len(log) - n})
+        outcomes.append(
+            {
+                "task": it.task,
+                "object_id": it.object_id,
+                "friction": it.friction,
+                "bin": it.bin,
+                "episode": it.episode,
+                "mass_scale": mass_scale,
+                "success": bool(result.success),
+                "calls": len(log) - n,
+            }
+        )
     if not log:
         raise ValueError("no planning call was recorded (no rollout planned with DexMove)")
     keys = [k for k in log[0] if all(k in r for r in log)]
@@ -178,16 +205,18 @@ def paired(dirs: Sequence[Path], reference: str) -> int:
     and ``conditions.csv``), the grid and each condition apart."""
     rows = []
     for d in dirs:
-        for name in ("rollouts.csv", "conditions.csv"):
-            if (d / name).is_file():
-                with open(d / name, newline="") as f:
+        files = [d] if d.is_file() else [d / "rollouts.csv", d / "conditions.csv"]
+        for path in files:
+            if path.is_file():
+                with open(path, newline="") as f:
                     rows += list(csv.DictReader(f))
     if not rows:
         print(f"error: no rollouts.csv in {[str(d) for d in dirs]}", file=sys.stderr)
         return 2
     groups: dict[tuple, list] = {}
     for r in rows:
-        groups.setdefault((r.get("mass_scale", "1.0"), r.get("tactile_noise", "0.0")), []).append(r)
+        cond = (float(r.get("mass_scale") or 1.0), float(r.get("tactile_noise") or 0.0))
+        groups.setdefault(cond, []).append(r)
     print(
         f"| condition | method | successes / rollouts [95 % Wilson] | only {reference} | "
         "only the method | McNemar p |"
@@ -204,77 +233,7 @@ def paired(dirs: Sequence[Path], reference: str) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=ROOT / "data", help="artifact root")
-    ap.add_argument("--params", type=Path, default=ROOT / "params.yaml")
-    ap.add_argument("--profile", default="default")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="K=V")
-    ap.add_argument("--method", default="oracle_placement", help="the rollouts recorded")
-    ap.add_argument("--tasks", type=int, default=0, help="first N grid tasks only (0: all)")
-    ap.add_argument("--mass-scale", type=float, default=1.0, help="3: the heavy condition")
-    ap.add_argument("--temperature", type=float, help="sampler noise (default evaluate's)")
-    ap.add_argument("--seed", type=int, default=0, help="the sampler noise and permutations")
-    ap.add_argument(
-        "--pose-noise", type=float, nargs=2, default=(0.005, 0.05), metavar=("M", "RAD")
-    )
-    ap.add_argument("--models", type=Path, action="append", default=[], help="extra train root")
-    ap.add_argument("--json", type=Path, help="also write the tables here")
-    ap.add_argument(
-        "--paired",
-        type=Path,
-        nargs="+",
-        metavar="SHARD",
-        help="instead: compare evaluate shards' rollouts with --reference's on the same tasks",
-    )
-    ap.add_argument("--reference", default="oracle_placement", help="for --paired")
-    args = ap.parse_args(argv)
-    if args.paired:
-        return paired(args.paired, args.reference)
-    cfg, up = _upstream(args)
-    loaded = episodes._models(
-        tuple((k, str(v)) for k, v in sorted(model_dirs(up["train"].shard_dirs).items()))
-    )
-    need = [m for m in ("dexmove", "tafonet") if m not in loaded]
-    if need:
-        print(
-            f"error: the train artifacts lack {need}; they hold {sorted(loaded)}", file=sys.stderr
-        )
-        return 2
-    temperature = cfg.temperature if args.temperature is None else args.temperature
-    dirs = up["decompose"].shard_dirs
-    objects = evaluated_objects(cfg, up["decompose"].config.split, dirs, object_dirs(dirs))
-    items = grid_tasks(cfg, objects)[: args.tasks or None]
-    t0 = time.process_time()
-    inputs, outcomes = record_inputs(items, cfg, up, args.method, args.mass_scale)
-    t_roll = time.process_time() - t0
-    n = len(inputs["goal"])
-    rng = np.random.default_rng(args.seed)
-    perm = derangement(n, rng)
-    tafos = {k: v for k, v in loaded.items() if k.startswith("tafonet")}
-    pred = forecasts(tafos, inputs)
-    mean_force = float(episodes.episode(items[0], cfg, up).mean_force)
-    rows = perturbations(
-        inputs,
-        perm,
-        rng,
-        cfg.heuristic_force or mean_force,
-        tuple(args.pose_noise),
-        {k: v for k, v in pred.items() if k != "tafonet"},
-    )
-    others = {k: v for k, v in loaded.items() if k.startswith("dexmove") and k != "dexmove"}
-    table = sensitivity(loaded["dexmove"], inputs, rows, perm, temperature, args.seed, others)
-    gaps = forecast_gaps(pred, inputs["forces"], perm)
-    # the recorded desired forces are tafonet's (the recording planner's, one at a time)
-    recorded_gap = float(np.abs(pred["tafonet"] - inputs["desired_forces"]).max())
-    train_forces = _training_forces(up, loaded["dexmove"].config.future)
-    cpu = time.process_time() - t0
-    wins = sum(o["success"] for o in outcomes)
-    print(
-        f"{args.method} on {list(objects)} x{args.mass_scale:g} mass: {len(outcomes)} rollouts "
-        f"({wins} succeeded), {n} planning calls, temperature {temperature:g}; "
-        f"{t_roll:.1f} + {cpu - t_roll:.1f} CPU-s; batched tafonet vs recorded: {recorded_gap:.1e}"
-    )
+def _print_tables(table: Mapping, gaps: Mapping) -> None:
     print(
         "| DexMove-Policy input changed | chunk change / spread | joints | wrist pos | "
         "wrist rot | joints RMS [rad] | wrist RMS [mm] | end wrist [mm] |"
@@ -286,24 +245,122 @@ def main(argv: list[str] | None = None) -> int:
             f"| {r['wrist_rot_ratio']:.3f} | {r['joints_rms']:.4f} | {r['wrist_pos_rms']:.2f} "
             f"| {r['end_wrist_mm']:.2f} |"
         )
-    print("\n| TaFo-Net | gap to tafonet / spread | gap RMS | forecast RMS | persistence R^2 |")
-    print("|---|---|---|---|---|")
-    for name, g in gaps.items():
+    if gaps:
+        print("\n| TaFo-Net | gap to tafonet / spread | gap RMS | forecast RMS | persistence R^2 |")
+        print("|---|---|---|---|---|")
+        for name, g in gaps.items():
+            print(
+                f"| {name} | {g['gap_ratio']:.3f} | {g['gap_rms']:.2e} | {g['rms']:.2e} "
+                f"| {g['persistence_r2']:.3f} |"
+            )
+
+
+def _write_outcomes(path: Path, label: str, outcomes: Sequence[Mapping]) -> None:
+    """The rollouts' outcomes as ``rollouts.csv`` rows (for ``--paired``), method ``label``."""
+    keys = ("method", "object_id", "friction", "bin", "episode", "mass_scale", "success")
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, keys)
+        w.writeheader()
+        for o in outcomes:
+            w.writerow({"method": label, **{k: o[k] for k in keys[1:]}})
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=ROOT / "data", help="artifact root")
+    ap.add_argument("--params", type=Path, default=ROOT / "params.yaml")
+    ap.add_argument("--profile", default="default")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="K=V")
+    ap.add_argument("--method", default="oracle_placement", help="the rollouts recorded")
+    ap.add_argument("--dexmove", help="replace the planner's DexMove-Policy (a model name)")
+    ap.add_argument("--tafonet", help="replace the planner's TaFo-Net (a model name, or zero)")
+    ap.add_argument("--tasks", type=int, default=0, help="first N grid tasks only (0: all)")
+    ap.add_argument("--mass-scale", type=float, default=1.0, help="3: the heavy condition")
+    ap.add_argument("--temperature", type=float, help="sampler noise (default evaluate's)")
+    ap.add_argument("--seed", type=int, default=0, help="the sampler noise and permutations")
+    ap.add_argument(
+        "--pose-noise", type=float, nargs=2, default=(0.005, 0.05), metavar=("M", "RAD")
+    )
+    ap.add_argument("--models", type=Path, action="append", default=[], help="extra train root")
+    ap.add_argument("--json", type=Path, help="also write the tables here")
+    ap.add_argument("--rollouts-csv", type=Path, help="also write the outcomes here")
+    ap.add_argument(
+        "--paired",
+        type=Path,
+        nargs="+",
+        metavar="SHARD",
+        help="instead: compare evaluate shards' (or --rollouts-csv files') rollouts with "
+        "--reference's on the same tasks",
+    )
+    ap.add_argument("--reference", default="oracle_placement", help="for --paired")
+    args = ap.parse_args(argv)
+    if args.paired:
+        return paired(args.paired, args.reference)
+    cfg, up = _upstream(args)
+    loaded = episodes._models(
+        tuple((k, str(v)) for k, v in sorted(model_dirs(up["train"].shard_dirs).items()))
+    )
+    dex_name = args.dexmove or "dexmove"
+    need = [m for m in (dex_name, "tafonet", args.tafonet) if m and m != "zero"]
+    if any(m not in loaded for m in need):
         print(
-            f"| {name} | {g['gap_ratio']:.3f} | {g['gap_rms']:.2e} | {g['rms']:.2e} "
-            f"| {g['persistence_r2']:.3f} |"
+            f"error: the train artifacts hold {sorted(loaded)}, not all of {need}", file=sys.stderr
         )
+        return 2
+    temperature = cfg.temperature if args.temperature is None else args.temperature
+    dirs = up["decompose"].shard_dirs
+    objects = evaluated_objects(cfg, up["decompose"].config.split, dirs, object_dirs(dirs))
+    items = grid_tasks(cfg, objects)[: args.tasks or None]
+    t0 = time.process_time()
+    inputs, outcomes = record_inputs(
+        items, cfg, up, args.method, args.mass_scale, args.dexmove, args.tafonet
+    )
+    t_roll = time.process_time() - t0
+    n = len(inputs["goal"])
+    rng = np.random.default_rng(args.seed)
+    perm = derangement(n, rng)
+    tafos = {k: v for k, v in loaded.items() if k.startswith("tafonet")}
+    pred = forecasts(tafos, inputs) if "tactile" in inputs else {}
+    mean_force = float(episodes.episode(items[0], cfg, up).mean_force)
+    rows = perturbations(
+        inputs,
+        perm,
+        rng,
+        cfg.heuristic_force or mean_force,
+        tuple(args.pose_noise),
+        {k: v for k, v in pred.items() if k != "tafonet"},
+    )
+    dex = loaded[dex_name]
+    others = {k: v for k, v in loaded.items() if k.startswith("dexmove") and k != dex_name}
+    table = sensitivity(dex, inputs, rows, perm, temperature, args.seed, others)
+    gaps = forecast_gaps(pred, inputs["forces"], perm) if pred else {}
+    # the recorded desired forces are the planner's TaFo-Net's (one call at a time)
+    fed = args.tafonet or "tafonet"
+    recorded = float(np.abs(pred[fed] - inputs["desired_forces"]).max()) if fed in pred else None
+    train_forces = _training_forces(up, dex.config.future)
+    cpu = time.process_time() - t0
+    wins = sum(o["success"] for o in outcomes)
+    label = f"{args.method}[dexmove={dex_name},tafonet={fed}]"
+    print(
+        f"{label} on {list(objects)} x{args.mass_scale:g} mass: {len(outcomes)} rollouts "
+        f"({wins} succeeded), {n} planning calls, temperature {temperature:g}; "
+        f"{t_roll:.1f} + {cpu - t_roll:.1f} CPU-s; batched TaFo-Net vs recorded: {recorded}"
+    )
+    _print_tables(table, gaps)
     measured = float(np.sqrt(np.mean(inputs["forces"][:, -1] ** 2)))
     r2 = ", ".join(f"{r:.2f}" for r in train_forces["persistence_r2"])
     print(
         f"\nforces RMS: training pushes {train_forces['rms']:.2e} "
         f"({train_forces['episodes']} episodes), these rollouts measured {measured:.2e}, "
-        f"tafonet's desired {gaps['tafonet']['rms']:.2e}; training desired forces (future "
-        f"forces) explained by the last measured one, R^2 per frame ahead: {r2}"
+        f"desired {float(np.sqrt(np.mean(inputs['desired_forces'] ** 2))):.2e}; training "
+        f"desired forces (future forces) explained by the last measured one, R^2 per frame "
+        f"ahead: {r2}"
     )
+    if args.rollouts_csv:
+        _write_outcomes(args.rollouts_csv, label, outcomes)
     if args.json:
         out = {
-            "method": args.method,
+            "method": label,
             "objects": list(objects),
             "mass_scale": args.mass_scale,
             "temperature": temperature,

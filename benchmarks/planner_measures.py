@@ -217,9 +217,9 @@ def paired_outcomes(rows: Sequence[Mapping[str, Any]], reference: str) -> dict[s
     reference succeeded / only the method) and the exact two-sided McNemar p-value."""
     from scipy.stats import binomtest
 
-    def key(r: Mapping[str, Any]) -> tuple:
-        fields = ("object_id", "friction", "bin", "episode", "mass_scale", "tactile_noise")
-        return tuple(str(r.get(k, "")) for k in fields)
+    def key(r: Mapping[str, Any]) -> tuple:  # the grid's rows have no condition columns
+        task = tuple(str(r[k]) for k in ("object_id", "friction", "bin", "episode"))
+        return (*task, float(r.get("mass_scale") or 1.0), float(r.get("tactile_noise") or 0.0))
 
     def won(r: Mapping[str, Any]) -> bool:
         return str(r["success"]) in ("True", "true", "1")

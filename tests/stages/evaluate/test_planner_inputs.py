@@ -133,6 +133,15 @@ def test_recorded_inputs_reproduce_the_planner_and_ablated_models_ignore_what_th
             assert table[k]["ratio"] == 0.0, (name, k)
         assert table["goal of another sample (control)"]["ratio"] > 0, name
         assert table["another sampler seed (control)"]["ratio"] > 0, name  # noise, seed 4
+    # a design experiment's planner on the same tasks: another DexMove-Policy, no TaFo-Net
+    swapped, _ = record_inputs(
+        items, cfg, up, "oracle_placement", 3.0, dexmove="dexmove_no_force", tafonet="zero"
+    )
+    assert not np.any(swapped["desired_forces"]) and "tactile" not in swapped
+    nf = chunks(models["dexmove_no_force"], swapped, cfg.temperature, seed=0)
+    np.testing.assert_allclose(
+        nf[..., :J] + swapped["joints"][:, -1:], swapped["out_joints"], atol=1e-5
+    )
     full = sensitivity(
         dex, inputs, rows, perm, 0.0, 0, {"dexmove_no_force": models["dexmove_no_force"]}
     )
