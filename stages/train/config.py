@@ -28,11 +28,13 @@ MODELS = (
     "contact",
     "dexmove_no_force",
     "dexmove_no_tactile",
+    "dexmove_desired_only",
 )
 """Trainable model names: TaFo-Net, its two ablations, DexMove-Policy, the contact policy, and
 DexMove-Policy's two ablations (trained on the same data with the same ``train.dexmove``
 section): without TaFo-Net's desired forces, and without any tactile input (no desired
-forces, the history's contact flags and forces zeroed)."""
+forces, the history's contact flags and forces zeroed); and an experiment, with the desired
+forces but no measured contacts or forces (``dexmove_desired_only``)."""
 
 CLOUD_KINDS = ("hull", "observed")
 """Training clouds: the collision hulls' vertices (one per object), or observed ones
@@ -46,6 +48,9 @@ DEXMOVE_VARIANTS = {
     "dexmove": {"use_desired_forces": True, "tactile_history": True},
     "dexmove_no_force": {"use_desired_forces": False, "tactile_history": True},
     "dexmove_no_tactile": {"use_desired_forces": False, "tactile_history": False},
+    # a design experiment (docs/experiments.md, "Do the desired forces carry information"):
+    # the measured forces withheld, so TaFo-Net's desired forces are the only force input
+    "dexmove_desired_only": {"use_desired_forces": True, "tactile_history": False},
 }
 """DexMove-Policy's model names and the inputs each conditions on."""
 
