@@ -27,16 +27,18 @@ def test_each_dexmove_model_conditions_on_the_inputs_its_name_says(name):
     cfg = TrainStageConfig()
     net = build_model(name, cfg, "dexforge_right")
     c = net.config
-    assert c.use_desired_forces == (name == "dexmove")
-    assert c.tactile_history == (name != "dexmove_no_tactile")
+    desired = name in ("dexmove", "dexmove_desired_only")  # the experiment keeps them
+    measured = name in ("dexmove", "dexmove_no_force")
+    assert c.use_desired_forces == desired
+    assert c.tactile_history == measured
     # measured contacts and forces reach the history features unless the model is tactile-free
     quiet, loud = _batch(c, 0.0), _batch(c, 3.0)
     same = torch.equal(
         dexmove_features.condition_features(c, quiet)[0],
         dexmove_features.condition_features(c, loud)[0],
     )
-    assert same == (name == "dexmove_no_tactile")
-    # desired forces reach the encoded condition only for the full model
+    assert same == (not measured)
+    # desired forces reach the encoded condition only for the models that keep them
     net.eval()
     dims = (("history_norm", c.history_feature_dim), ("goal_norm", 4), ("force_norm", c.n_fingers))
     for k, v in dims:
@@ -47,7 +49,7 @@ def test_each_dexmove_model_conditions_on_the_inputs_its_name_says(name):
         if c.tactile_history is False:
             b["forces"] = torch.full_like(b["forces"], 5.0)
         differ = not torch.allclose(net.encode(a)[0], net.encode(b)[0])
-    assert differ == (name == "dexmove")
+    assert differ == desired
     assert train_config(name, cfg).steps == cfg.dexmove.steps  # one training section
 
 
