@@ -24,12 +24,20 @@ trained planner, measured here without rollouts' outcome noise:
 3. **TaFo-Net** (:func:`forecast_gaps`): how far ``tafonet_no_shear``'s and
    ``tafonet_no_cross``'s desired forces lie from ``tafonet``'s on the same inputs, against
    the spread of ``tafonet``'s across samples, and how much of the desired forces the last
-   measured force already explains (R^2 of the persistence forecast).
+   measured force already explains (R^2 of the persistence forecast); and the training
+   pushes' forces: their scale, and how much of the desired forces of training (the recorded
+   future forces) the last measured force explains.
 
 ::
 
     python -m benchmarks.planner_inputs --data /tmp/abl/data [--mass-scale 3] \\
         [--models /tmp/abl/nf/data/train] [--temperature 1] [--json out.json]
+
+``--dexmove NAME`` / ``--tafonet NAME|zero`` replace the planner's models (a design
+experiment's planner on the stage's own tasks and placements; ``zero``: desired forces 0),
+``--rollouts-csv`` writes the rollouts' outcomes, and ``--paired SHARD|CSV ...`` compares
+evaluate shards' (and such files') rollouts with ``--reference``'s on the same tasks
+(discordant tasks, exact McNemar test).
 
 ``--models`` adds another train artifact's models (e.g. ``dexmove_no_force`` trained alone):
 its DexMove-Policy variants get a row "the other model on the same inputs". The parameters
@@ -71,13 +79,15 @@ from pipeline.registry import (
     upstream_closure,
 )
 from pipeline.upstream import load_configs, load_upstream, stage_params_hash
+from stages.datasets import EpisodeDataset
 from stages.decompose.reader import object_dirs
 from stages.evaluate import episode as episodes
+from stages.evaluate.methods import METHODS, spec
 from stages.evaluate.placement_quality import grid_tasks
 from stages.evaluate.report import wilson_interval
 from stages.evaluate.tasks import Item, evaluated_objects, task_spec
 from stages.relocation.harness import Rollout
-from stages.train.reader import model_dirs
+from stages.train.reader import held_out, model_dirs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -142,18 +152,9 @@ def record_inputs(
         result = Rollout(ep.sim, task_spec(cfg, ep.task.start, ep.task.goal)).run(
             ep.task, hand, planner
         )
-        outcomes.append(
-            {
-                "task": it.task,
-                "object_id": it.object_id,
-                "friction": it.friction,
-                "bin": it.bin,
-                "episode": it.episode,
-                "mass_scale": mass_scale,
-                "success": bool(result.success),
-                "calls": len(log) - n,
-            }
-        )
+        task = {k: getattr(it, k) for k in ("task", "object_id", "friction", "bin", "episode")}
+        won = bool(result.success)
+        outcomes.append({**task, "mass_scale": mass_scale, "success": won, "calls": len(log) - n})
     if not log:
         raise ValueError("no planning call was recorded (no rollout planned with DexMove)")
     keys = [k for k in log[0] if all(k in r for r in log)]
@@ -163,9 +164,6 @@ def record_inputs(
 def _training_forces(up: Mapping, horizon: int) -> dict:
     """The synthesized training pushes' forces (held-out objects left out): their RMS and
     the persistence R^2 per horizon frame (:func:`force_persistence`)."""
-    from stages.datasets import EpisodeDataset
-    from stages.train.reader import held_out
-
     ds = EpisodeDataset(list(up["synthesize"].shard_dirs))
     meta = ds.episodes()
     keep = ~np.isin(meta["object_id"].astype(str), list(held_out(up)))
@@ -265,6 +263,20 @@ def _write_outcomes(path: Path, label: str, outcomes: Sequence[Mapping]) -> None
             w.writerow({"method": label, **{k: o[k] for k in keys[1:]}})
 
 
+def _check_args(args: argparse.Namespace) -> str | None:
+    """What is wrong with the recording arguments, in one line (None: nothing)."""
+    if args.method not in METHODS:
+        return f"--method {args.method!r} is no method; valid: {list(METHODS)}"
+    s = spec(args.method)
+    if s.dexmove is None or s.open_loop or s.scripted_closure:
+        valid = [m for m in METHODS if spec(m).dexmove and not spec(m).open_loop]
+        valid = [m for m in valid if not spec(m).scripted_closure]
+        return f"--method {args.method!r} does not re-plan with DexMove-Policy; valid: {valid}"
+    if args.tasks < 0 or args.mass_scale <= 0:
+        return f"--tasks must be >= 0 and --mass-scale > 0, got {args.tasks}, {args.mass_scale}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=ROOT / "data", help="artifact root")
@@ -295,7 +307,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference", default="oracle_placement", help="for --paired")
     args = ap.parse_args(argv)
     if args.paired:
-        return paired(args.paired, args.reference)
+        try:
+            return paired(args.paired, args.reference)
+        except KeyError as exc:
+            print(f"error: {exc.args[0]}", file=sys.stderr)
+            return 2
+    problem = _check_args(args)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     cfg, up = _upstream(args)
     loaded = episodes._models(
         tuple((k, str(v)) for k, v in sorted(model_dirs(up["train"].shard_dirs).items()))
@@ -359,19 +379,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.rollouts_csv:
         _write_outcomes(args.rollouts_csv, label, outcomes)
     if args.json:
-        out = {
-            "method": label,
-            "objects": list(objects),
-            "mass_scale": args.mass_scale,
-            "temperature": temperature,
-            "rollouts": outcomes,
-            "samples": n,
-            "sensitivity": table,
-            "tafonet": gaps,
-            "training_forces": train_forces,
-            "measured_force_rms": measured,
-            "cpu_s": round(cpu, 2),
-        }
+        out = dict(method=label, objects=list(objects), mass_scale=args.mass_scale)
+        out.update(temperature=temperature, rollouts=outcomes, samples=n, sensitivity=table)
+        out.update(tafonet=gaps, training_forces=train_forces, measured_force_rms=measured)
+        out["cpu_s"] = round(cpu, 2)
         args.json.write_text(json.dumps(out, indent=2, sort_keys=True))
     return 0
 

@@ -179,3 +179,23 @@ def test_paired_outcomes_count_the_discordant_tasks_per_condition():
     assert p["abl"]["mcnemar_p"] == pytest.approx(0.25)  # 2 * 0.5**3
     with pytest.raises(KeyError, match="no rollouts of the reference 'none'"):
         paired_outcomes(rows, "none")
+
+
+def test_bad_arguments_are_one_line_errors(tmp_path, capsys):
+    from benchmarks.planner_inputs import main
+
+    for argv, says in (
+        (["--method", "scripted"], "does not re-plan with DexMove-Policy"),
+        (["--method", "open_loop"], "does not re-plan with DexMove-Policy"),
+        (["--method", "teleport"], "is no method"),
+        (["--tasks", "-1"], "--tasks must be >= 0"),
+    ):
+        assert main(["--data", str(tmp_path), *argv]) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert says in err and len(err.splitlines()) == 1, (argv, err)
+    rows = tmp_path / "r.csv"
+    rows.write_text("method,object_id,friction,bin,episode,success\nx,bowl,A,0,0,True\n")
+    assert main(["--paired", str(rows), "--reference", "oracle_placement"]) == 2
+    assert "no rollouts of the reference 'oracle_placement'" in capsys.readouterr().err
+    assert main(["--paired", str(rows), "--reference", "x"]) == 0
+    assert "| mass x1.0, noise 0.0 | x | 1 / 1" in capsys.readouterr().out
