@@ -1,0 +1,164 @@
+"""The composite rows of one or more pairs with the residuals a data tree holds, on a
+development seed stream: how Ours, Ours-ZS and −Task-A do against Decomp. (masks, no
+learning), measured in the same run.
+
+This is the harness behind docs/experiments.md's study-size tables (compose section, "Study
+size"): the runtime (:func:`stages.compose.reader.run_composite`, the same code the composite
+stage rolls out) with the pair's stabilizer from ``stabilize`` and Task-B residual from
+``compose``. It reads one data tree for the upstream artifacts and the stabilizers, and the
+Task-B residuals from ``--compose`` (default: the same tree), so a residual trained in another
+tree (e.g. the old training order, with ``q_hold``) can run beside the same stabilizer.
+
+The seed must not be a composite evaluation seed (``composite.seed``'s stream): a development
+stream keeps the evaluation untouched.
+
+Usage::
+
+    python -m benchmarks.composite_rows --data /tmp/st/data --pairs GraspBall+PushButton \\
+        --rollouts 24
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+
+ROWS = ("Decomp.", "Ours-ZS", "-Task-A", "Ours")
+MODES = ("success", "dropped_during_b", "b_fail", "transition_fail", "init_fail")
+
+
+def _residuals(data: Path, compose: Path, task_a: str, task_b: str, rows):
+    """{row: run_composite keyword arguments} for the rows."""
+    from stages.compose.reader import load_task_b_residual
+    from stages.stabilize.reader import load_stabilizer
+
+    need_a = any(r in ("Ours-ZS", "Ours") for r in rows)
+    need_b = any(r in ("-Task-A", "Ours") for r in rows)
+    stab = load_stabilizer(sorted((data / "stabilize").glob("shard-*")), task_a) if need_a else None
+    res = (
+        load_task_b_residual(sorted((compose / "compose").glob("shard-*")), task_a, task_b)
+        if need_b
+        else None
+    )
+    kw = {
+        "Decomp.": {},
+        "Ours-ZS": {"stabilizer": stab},
+        "-Task-A": {"b_residual": res},
+        "Ours": {"stabilizer": stab, "b_residual": res},
+    }
+    return {r: kw[r] for r in rows}
+
+
+def _evaluation_seeds(pairs, seeds: int = 64) -> set[int]:
+    """The composite evaluation's base seeds of the pairs' Task As (``composite.seed`` of
+    params.yaml, the first ``seeds`` of each: more than any profile uses)."""
+    from pipeline.config import load_params
+    from stages.composite.seeds import evaluation_seed
+
+    params = load_params(Path(__file__).resolve().parents[1] / "params.yaml")
+    base = int(params["composite"].get("seed", 0))
+    return {
+        evaluation_seed(base, p.split("+")[0], s) & 0xFFFFFFFF for p in pairs for s in range(seeds)
+    }
+
+
+def run(data: Path, compose: Path, pairs, rows, rollouts: int, seed: int, transition: int):
+    from compose_env import _world
+
+    from stages.compose.reader import run_composite
+
+    out = []
+    for pair in pairs:
+        world, pcfg = _world(data, pair)
+        task_a, task_b = pair.split("+")
+        for row, kw in _residuals(data, compose, task_a, task_b, rows).items():
+            t0 = time.process_time()
+            recs = run_composite(
+                world,
+                row,
+                range(rollouts),
+                seed,
+                pcfg,
+                num_envs=4,
+                transition_steps=transition,
+                **kw,
+            )
+            modes = collections.Counter(r["failure_mode"] or "success" for r in recs)
+            out.append(
+                {
+                    "pair": pair,
+                    "row": row,
+                    "n": len(recs),
+                    **{m: modes.get(m, 0) for m in MODES},
+                    "progress": float(np.mean([r["task_b_progress"] for r in recs])),
+                    "cpu_s": time.process_time() - t0,
+                }
+            )
+    return out
+
+
+def table(rows: list[dict]) -> str:
+    """Markdown: per pair and row the outcomes, and success against Decomp. of the same pair
+    (the baseline of the same run; "-" where Decomp. had none)."""
+    base = {r["pair"]: r["success"] for r in rows if r["row"] == "Decomp."}
+    lines = [
+        "| pair | row | n | success | dropped during B | B-fail | transition drop | init fail "
+        "| B progress | success - Decomp. | CPU s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        d = r["success"] - base[r["pair"]] if r["pair"] in base else None
+        lines.append(
+            f"| {r['pair']} | {r['row']} | {r['n']} | {r['success']} | {r['dropped_during_b']} | "
+            f"{r['b_fail']} | {r['transition_fail']} | {r['init_fail']} | {r['progress']:.2f} | "
+            f"{'-' if d is None else f'{d:+d}'} | {r['cpu_s']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, required=True, help="upstream + stabilize artifacts")
+    ap.add_argument("--compose", type=Path, help="the tree whose compose artifact to use")
+    ap.add_argument("--pairs", nargs="+", required=True, help="TaskA+TaskB pairs")
+    ap.add_argument("--rows", nargs="+", default=list(ROWS), help=f"of {', '.join(ROWS)}")
+    ap.add_argument("--rollouts", type=int, default=24)
+    ap.add_argument("--seed", type=int, default=777001, help="not a composite evaluation seed")
+    ap.add_argument("--transition", type=int, default=25, help="transition steps")
+    args = ap.parse_args(argv)
+    bad = [r for r in args.rows if r not in ROWS]
+    if bad:
+        sys.exit(f"unknown rows {bad}; valid: {', '.join(ROWS)}")
+    bad = [p for p in args.pairs if p.count("+") != 1]
+    if bad:
+        sys.exit(f"pairs must be TaskA+TaskB, got {bad}")
+    if args.rollouts < 1:
+        sys.exit(f"--rollouts must be >= 1, got {args.rollouts}")
+    evaluation = _evaluation_seeds(args.pairs)
+    if args.seed & 0xFFFFFFFF in evaluation:
+        sys.exit(f"--seed {args.seed} is a composite evaluation seed; use a development seed")
+    for tree in (args.data, args.compose or args.data):
+        for stage in ("release", "stabilize", "compose") if tree == args.data else ("compose",):
+            if not (tree / stage).is_dir():
+                sys.exit(f"{tree / stage}: missing; --data needs the upstream artifacts")
+    rows = run(
+        args.data,
+        args.compose or args.data,
+        args.pairs,
+        args.rows,
+        args.rollouts,
+        args.seed,
+        args.transition,
+    )
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()
