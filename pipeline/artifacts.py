@@ -18,14 +18,13 @@ import hashlib
 import json
 import os
 import shutil
-import socket
-import subprocess
 import time
 import uuid
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from pipeline.code_version import code_version, source_hash
 from pipeline.errors import ArtifactError
 from pipeline.manifest_check import check_against_events, check_schema
 
@@ -272,48 +271,6 @@ def remove_dir(path: Path) -> None:
     aside = path.with_name(f"{_TMP_PREFIX}old-{path.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}")
     os.replace(path, aside)
     shutil.rmtree(aside, ignore_errors=True)
-
-
-def source_hash(roots: Iterable[Path], assets: Iterable[Path] = ()) -> str:
-    """sha256 (16 hex) of every .py file under ``roots`` and every file under ``assets`` (model
-    files, meshes: what the code reads as data): relative paths and contents. Without assets
-    it is the hash of the sources alone."""
-    h = hashlib.sha256()
-    for root in roots:
-        root = Path(root)
-        for path in sorted(root.rglob("*.py")):
-            h.update(f"{root.name}/{path.relative_to(root).as_posix()}".encode())
-            h.update(path.read_bytes())
-    for root in assets:
-        root = Path(root)
-        for path in sorted(p for p in root.rglob("*") if p.is_file()):
-            if "__pycache__" in path.parts:
-                continue
-            h.update(f"assets:{root.name}/{path.relative_to(root).as_posix()}".encode())
-            h.update(path.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def code_version(roots: Iterable[Path]) -> dict[str, str]:
-    """The package version, the git commit (when in a git checkout) and a hash of the sources."""
-    from pipeline import __version__
-
-    roots = list(roots)
-    out = {"package": __version__, "source_sha256": source_hash(roots)}
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=next(iter(roots), None),
-        )
-        if commit.returncode == 0:
-            out["git"] = commit.stdout.strip()
-    except (OSError, subprocess.SubprocessError, StopIteration):
-        pass
-    out["host"] = socket.gethostname()
-    return out
 
 
 class ContentCache:

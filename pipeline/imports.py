@@ -35,6 +35,8 @@ __all__ = [
     "asset_literals",
     "module_assets",
     "asset_dirs",
+    "stage_assets",
+    "stage_closure",
 ]
 
 
@@ -188,3 +190,34 @@ def asset_dirs(modules: Iterable[str], repo_root: Path) -> dict[str, set[str]]:
         for d in module_assets(name, repo_root):
             found.setdefault(d, set()).add(".".join(name.split(".")[:2]))
     return found
+
+
+def stage_assets(
+    package: str, modules: Iterable[str], stage_packages: Iterable[str], repo_root: Path
+) -> list[Path]:
+    """The asset directories a stage of ``package`` reads, given its import closure
+    ``modules``: those its own package names, and those named by packages that are not a
+    stage's (``stage_packages``: another stage's assets come with that stage's artifact);
+    the existing ones, sorted."""
+    top = package.split(".")[0]
+    stages = {p for p in stage_packages if p.split(".")[0] == top}
+    found = [
+        d
+        for d, pkgs in sorted(asset_dirs(modules, repo_root).items())
+        if package in pkgs or pkgs - stages
+    ]
+    return [repo_root / d for d in found if (repo_root / d).is_dir()]
+
+
+def stage_closure(module: str, repo_root: Path) -> set[str] | None:
+    """The first-party modules the package of stage module ``module`` imports, transitively
+    (its top-level package and ``pipeline``); None when that package is not source under
+    ``repo_root``."""
+    package = module.rpartition(".")[0]
+    if not package:
+        return None
+    try:
+        roots = package_modules(package, repo_root)
+    except ValueError:
+        return None
+    return import_closure(roots, repo_root, (module.split(".")[0], "pipeline"))

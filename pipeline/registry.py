@@ -111,22 +111,14 @@ class Stage:
         carries it. The runner hashes every file under them into the stage's code version, so
         an edited hand or fixture model recomputes the stage (dvc.yaml lists the same
         directories as deps; tests/test_dvc_yaml.py checks both agree)."""
-        from pipeline.imports import asset_dirs
+        from pipeline.imports import stage_assets, stage_closure
 
-        package = cls.__module__.rpartition(".")[0]
-        mods = _closure(cls.__module__, repo_root)
+        mods = stage_closure(cls.__module__, repo_root)
         if mods is None:
             return []
-        top = cls.__module__.split(".")[0]
         stage_pkgs = {c.__module__.rpartition(".")[0] for c in _REGISTRY.values()}
         stage_pkgs |= {m.rpartition(".")[0] for m in _LAZY.values()}
-        stage_pkgs = {p for p in stage_pkgs if p.split(".")[0] == top}
-        found = [
-            d
-            for d, pkgs in sorted(asset_dirs(mods, repo_root).items())
-            if package in pkgs or pkgs - stage_pkgs
-        ]
-        return [repo_root / d for d in found if (repo_root / d).is_dir()]
+        return stage_assets(cls.__module__.rpartition(".")[0], mods, stage_pkgs, repo_root)
 
     @classmethod
     def reads(cls, cfg: Any) -> tuple[str, ...]:
@@ -383,27 +375,13 @@ def upstream_closure(name: str) -> list[str]:
     return out
 
 
-def _closure(module: str, repo_root: Path) -> set[str] | None:
-    """The first-party modules the package of stage module ``module`` imports, transitively
-    (its top-level package and ``pipeline``); None when that package is not source under
-    ``repo_root``."""
-    from pipeline.imports import import_closure, package_modules
-
-    package = module.rpartition(".")[0]
-    if not package:
-        return None
-    try:
-        roots = package_modules(package, repo_root)
-    except ValueError:
-        return None
-    return import_closure(roots, repo_root, (module.split(".")[0], "pipeline"))
-
-
 def _imported_units(module: str, repo_root: Path) -> set[str] | None:
     """Every ``/``-joined package path (``stages``, ``stages/sim``, ...) of the first-party
     modules the package of stage module ``module`` imports, transitively; None when that
     package is not source under ``repo_root`` (then every declared shared package counts)."""
-    mods = _closure(module, repo_root)
+    from pipeline.imports import stage_closure
+
+    mods = stage_closure(module, repo_root)
     if mods is None:
         return None
     top = module.split(".")[0]
