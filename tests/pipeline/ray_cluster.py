@@ -35,13 +35,17 @@ MARK_ENV = "DEXFORGE_RAY_TEST_MARK"
 __all__ = ["LoopbackCluster", "MARK_ENV", "ray_env"]
 
 
-def ray_env(token_path: Path) -> dict[str, str]:
-    """The environment a process on this cluster needs (drivers too)."""
-    return {
+def ray_env(token_path: Path, temp_root: str | Path | None = None) -> dict[str, str]:
+    """The environment a process on this cluster needs (drivers too). ``temp_root``: Ray's
+    temp root (``RAY_TMPDIR``; Ray uses ``<root>/ray``), None: Ray's default ``/tmp``."""
+    env = {
         "RAY_AUTH_TOKEN_PATH": str(token_path),
         "RAY_USAGE_STATS_ENABLED": "0",
         "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",  # node address 127.0.0.1 (module docstring)
     }
+    if temp_root is not None:
+        env["RAY_TMPDIR"] = str(temp_root)
+    return env
 
 
 class LoopbackCluster:
@@ -66,7 +70,7 @@ class LoopbackCluster:
         """The environment of a driver subprocess: ours plus the cluster's address and mark."""
         return {
             **os.environ,
-            **ray_env(self.token),
+            **ray_env(self.token, self._temp),
             "RAY_ADDRESS": self.address,
             MARK_ENV: self.mark,
         }
@@ -75,9 +79,13 @@ class LoopbackCluster:
         self.root.mkdir(parents=True, exist_ok=True)
         # Ray's sockets live under its temp dir: a short path (AF_UNIX paths: < 108 bytes)
         self._temp = tempfile.mkdtemp(prefix="dxray-", dir="/tmp")
+        # Ray's temp root too (RAY_TMPDIR): Cluster writes the head's address to
+        # <root>/ray/ray_current_cluster, which on a fresh machine (no /tmp/ray) fails, and
+        # which would otherwise redirect another Ray user's ray.init() on this machine
+        Path(self._temp, "ray").mkdir()
         self.token.write_text(secrets.token_hex(32) + "\n")
         self.token.chmod(0o600)
-        for k, v in ray_env(self.token).items():
+        for k, v in ray_env(self.token, self._temp).items():
             self._saved[k] = os.environ.get(k)
             os.environ[k] = v
         import ray
@@ -87,15 +95,19 @@ class LoopbackCluster:
         if ray_constants.ENABLE_RAY_CLUSTER:
             raise RuntimeError("ray was imported before RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0")
         args = dict(node_ip_address="127.0.0.1", num_cpus=self.cpus, include_dashboard=False)
-        with self._marked():
-            self.cluster = Cluster(
-                initialize_head=True,
-                head_node_args={**args, "temp_dir": self._temp},
-                shutdown_at_exit=True,
-            )
-            for _ in range(self.nodes - 1):
-                self.workers.append(self.cluster.add_node(**args))
-        self.cluster.wait_for_nodes()
+        try:
+            with self._marked():
+                self.cluster = Cluster(
+                    initialize_head=True,
+                    head_node_args={**args, "temp_dir": self._temp},
+                    shutdown_at_exit=True,
+                )
+                for _ in range(self.nodes - 1):
+                    self.workers.append(self.cluster.add_node(**args))
+            self.cluster.wait_for_nodes()
+        except BaseException:
+            self.stop()  # a failed start leaves no process, temp dir or environment behind
+            raise
         assert not ray.is_initialized()
         return self
 
