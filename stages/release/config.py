@@ -16,17 +16,33 @@ __all__ = [
 ]
 
 TASK_B = {
-    "OpenDoor": "pull a door handle down and swing the door open",
-    "PushButton": "press a small button with one fingertip",
-    "OpenMicrowave": "hook the microwave door edge and pull it open",
-    "TurnOnSwitch": "flip a wall toggle switch",
+    "OpenDoor": (
+        "hook the horizontal bar pull of a cabinet door (20 cm above the table) from above with "
+        "the index, middle and ring fingers curled into a hook, the little finger curled away, "
+        "and swing the door open toward the hand"
+    ),
+    "PushButton": (
+        "press a small button from above with the index fingertip, the other fingers curled"
+    ),
+    "OpenMicrowave": (
+        "hook the horizontal bar pull of a latched microwave door (20 cm above the table, 6 cm "
+        "below the microwave's top) from above with the index, middle and ring fingers curled "
+        "into a hook, the little finger curled away, and pull it open past the latch"
+    ),
+    "TurnOnSwitch": (
+        "press the lower end of a wall toggle switch from above with the index fingertip, the "
+        "other fingers curled"
+    ),
 }
-"""The Task-B (downstream) skills and a one-line description of each."""
+"""The Task-B (downstream) skills and a description of each: what the frozen primitive does
+(its scripted expert, stages/primitives/task_b_experts.py, and the fixture), so that a mask
+chooser reading the prompt knows which fingers Task B moves and where (the seed's AgentSelect
+is given Task B's action)."""
 
 _DEFAULT_NEEDS = {
-    "OpenDoor": ("ff",),
-    "PushButton": ("ff",),
-    "OpenMicrowave": ("ff", "mf"),
+    "OpenDoor": ("ff", "mf", "rf"),  # HookExpert's hook fingers
+    "PushButton": ("ff",),  # PressExpert's pointing finger
+    "OpenMicrowave": ("ff", "mf", "rf"),
     "TurnOnSwitch": ("ff",),
 }
 

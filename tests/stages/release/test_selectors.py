@@ -146,3 +146,24 @@ def test_external_choices_are_checked_against_the_candidates_and_min_released(tm
     from pipeline.errors import DexforgeError
 
     assert issubclass(SelectorError, DexforgeError)
+
+
+def test_the_default_needs_and_descriptions_follow_the_task_b_primitives():
+    # the hook skills' needed fingers are the scripted expert's hook, the press skills' its
+    # pointing finger; a prompt tells the chooser what Task B does with the fingers it gets
+    from stages.primitives.task_b import EXPERTS
+    from stages.primitives.task_b_experts import _HOOK_FINGERS, HookExpert, PressExpert
+    from stages.release.config import TASK_B
+
+    needs = SelectorConfig().task_b_needs
+    assert set(needs) == set(TASK_B) == set(EXPERTS)
+    for task_b, expert in EXPERTS.items():
+        if issubclass(expert, HookExpert):
+            assert needs[task_b] == _HOOK_FINGERS
+            assert "hook" in TASK_B[task_b] and "little finger curled away" in TASK_B[task_b]
+        else:
+            assert issubclass(expert, PressExpert) and needs[task_b] == ("ff",)
+            assert "index fingertip" in TASK_B[task_b]
+    t = table({"00111": 0.9})
+    prompt = render_prompt("GraspBall", "hold a ball", "OpenMicrowave", t, FINGERS, needs)
+    assert TASK_B["OpenMicrowave"] in prompt and "need: ff, mf, rf." in prompt
