@@ -107,6 +107,7 @@ stages:
       - data/contacts
       - data/held_states
       - data/held_policy
+      - assets/mask_choices
     params:
       - release
       - decompose
@@ -349,6 +350,7 @@ stages:
       - data/release
       - data/stabilize
       - data/compose
+      - assets/mask_choices
     params:
       - composite
       - decompose

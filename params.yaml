@@ -66,7 +66,9 @@ release:
   trials_per_mask: 4
   chunk_size: 32
   trial: {clean_force: 0.2, clean_displacement: 0.01, clean_window: 0.25}
-  selector: {kind: heuristic, min_released: 2}
+  # the seed's AgentSelect: an LLM's answers to the release prompts (assets/mask_choices/README.md);
+  # heuristic (the seed's baseline) and task_aware are compared in composite.selectors
+  selector: {kind: external, choices_file: assets/mask_choices/llm.json, min_released: 2}
   mcap_samples: 1
   seed: 0
 
@@ -182,7 +184,7 @@ composite:
     pairs: [GraspBall/OpenDoor, GraspBall/TurnOnSwitch, PickCan/OpenMicrowave, PourMug/TurnOnSwitch]
     kinds: [heuristic, task_aware, external]
     methods: [decomp]
-    choices_file: stages/composite/choices/llm.json   # the external chooser (an LLM's answer to the release prompts)
+    choices_file: assets/mask_choices/llm.json   # the external chooser (release's, an LLM's answers to the release prompts)
   mcap_methods: [frozen, ours]
   mcap_pairs: [GraspBall/OpenDoor, PourMug/TurnOnSwitch]
   num_shards: 1

@@ -46,7 +46,7 @@ class SelectorStudy(Validated, section="composite.selectors", error=CompositeCon
         choices=("decomp", "ours_zs"),
     )
     choices_file: str = param(
-        "stages/composite/choices/llm.json",
+        "assets/mask_choices/llm.json",
         'The external chooser\'s JSON {"<TaskA>/<TaskB>": "<mask digits>"} (relative: to the '
         "repository root); written from data/release/gathered/prompts.",
     )

@@ -95,8 +95,9 @@ class SelectorConfig(Validated, section="release.selector", error=ReleaseConfigE
     """Mask selection per (Task A, Task B) pair."""
 
     kind: str = param(
-        "heuristic",
-        "Selector: heuristic, task_aware or external.",
+        "external",
+        "Selector: heuristic (the seed's baseline), task_aware or external (a chooser's file, "
+        "the seed's AgentSelect).",
         choices=("heuristic", "task_aware", "external"),
     )
     min_released: int = param(
@@ -119,9 +120,10 @@ class SelectorConfig(Validated, section="release.selector", error=ReleaseConfigE
         dict(_DEFAULT_NEEDS), "Fingers each Task B needs released (finger names)."
     )
     choices_file: str = param(
-        "",
+        "assets/mask_choices/llm.json",
         'external: JSON file {"<TaskA>/<TaskB>": "<mask digits>"}; a relative path is relative '
-        "to the repository root (not the working directory).",
+        "to the repository root (not the working directory). Under assets/ its content is in "
+        "the stage's code version (an edit recomputes release); elsewhere rerun with --force.",
     )
 
     def check(self) -> None:

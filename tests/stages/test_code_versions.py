@@ -103,3 +103,15 @@ def test_an_asset_edit_recomputes_exactly_the_stages_that_read_the_asset(tmp_pat
     assert "decompose" not in hands
     again = codes()
     assert {n for n in cls if after[n] != again[n]} == hands
+    # the external chooser's mask file: an edited answer recomputes release (stabilize,
+    # compose and composite follow through its artifact id) and the composite stage, which
+    # rolls the file's masks out in its selector comparison
+    choices = repo / "assets" / "mask_choices" / "llm.json"
+    choices.write_text(
+        choices.read_text().replace(
+            '"PickStick/OpenDoor": "01011"', '"PickStick/OpenDoor": "01001"'
+        )
+    )
+    assert '"PickStick/OpenDoor": "01001"' in choices.read_text()
+    last = codes()
+    assert {n for n in cls if again[n] != last[n]} == {"release", "composite"}

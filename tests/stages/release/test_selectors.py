@@ -1,15 +1,18 @@
 """Mask expansion and the three selectors on hand-made statistics tables."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from stages.release.config import SelectorConfig
+from stages.release.config import TASK_B, SelectorConfig
 from stages.release.masks import MaskError, all_masks, expand_mask, mask_name, parse_mask
 from stages.release.selectors import SelectorError, make_selector, render_prompt
 from stages.release.trials import MaskStats
 from stages.sim.hand_spec import load_hand_spec
+
+REPO = Path(__file__).resolve().parents[3]
 
 FINGERS = ("ff", "mf", "rf", "lf", "th")
 JOINTS = (4, 4, 4, 5, 5)
@@ -62,7 +65,7 @@ def test_heuristic_maximises_retention_releasing_at_least_two():
     t = table({"00111": 0.9, "01011": 0.9})
     t = [s._replace(clean_release=0.5) if s.mask == "00111" else s for s in t]
     assert make_selector(cfg, FINGERS).select("GraspBall", "OpenDoor", t).mask == "01011"
-    strict = SelectorConfig(min_released=5)
+    strict = SelectorConfig(kind="heuristic", min_released=5)
     assert make_selector(strict, FINGERS).select("GraspBall", "OpenDoor", t).mask == "00000"
 
 
@@ -101,7 +104,12 @@ def test_external_reads_a_choice_file_and_refuses_malformed_ones(tmp_path):
         with pytest.raises(SelectorError, match=match):
             make_selector(cfg, FINGERS, tmp_path).select("GraspBall", "OpenDoor", t)
     with pytest.raises(SelectorError, match="needs selector.choices_file"):
-        make_selector(SelectorConfig(kind="external"), FINGERS)
+        make_selector(SelectorConfig(kind="external", choices_file=""), FINGERS)
+    # the default file is the shipped chooser's answers: every pair, each mask releasing two
+    shipped = make_selector(SelectorConfig(kind="external"), FINGERS, REPO)
+    pairs = [f"{a}/{b}" for a in ("GraspBall", "PickStick", "PickCan", "PourMug") for b in TASK_B]
+    assert sorted(shipped.choices) == sorted(pairs)
+    shipped.validate(pairs, sorted(set(shipped.choices.values())))
     with pytest.raises(SelectorError, match="does not exist"):
         make_selector(SelectorConfig(kind="external", choices_file="nope.json"), FINGERS, tmp_path)
 
@@ -153,7 +161,6 @@ def test_the_default_needs_and_descriptions_follow_the_task_b_primitives():
     # pointing finger; a prompt tells the chooser what Task B does with the fingers it gets
     from stages.primitives.task_b import EXPERTS
     from stages.primitives.task_b_experts import _HOOK_FINGERS, HookExpert, PressExpert
-    from stages.release.config import TASK_B
 
     needs = SelectorConfig().task_b_needs
     assert set(needs) == set(TASK_B) == set(EXPERTS)
