@@ -98,6 +98,10 @@ class Trainer:
         checkpoint_root: directory of the ``step_XXXXXXXX`` checkpoints (None: no checkpoints).
         log: callback receiving ``{"step", "loss", "lr", "samples_per_s"}`` every
             ``config.log_every`` steps.
+        transform: applied to every training batch before the loss (e.g. input dropout),
+            inside the trainer's own RNG scope: its draws from torch's global RNG come from the
+            trainer's dropout stream, so they are seeded and resume bit for bit (None: the
+            batch as drawn).
     """
 
     def __init__(
@@ -107,6 +111,7 @@ class Trainer:
         config: TrainConfig,
         checkpoint_root: str | Path | None = None,
         log: Callable[[dict[str, float]], None] | None = None,
+        transform: Callable[[dict[str, torch.Tensor]], dict[str, torch.Tensor]] | None = None,
     ) -> None:
         require(isinstance(config, TrainConfig), "config", type(config), "a TrainConfig")
         if config.checkpoint_every and checkpoint_root is None:
@@ -119,6 +124,7 @@ class Trainer:
         self.data = ArrayDataset({k: arrays[k] for k in model.batch_spec()})
         self.checkpoint_root = None if checkpoint_root is None else Path(checkpoint_root)
         self.log = log
+        self.transform = transform
         decay = [p for p in model.parameters() if p.requires_grad and p.dim() >= 2]
         no_decay = [p for p in model.parameters() if p.requires_grad and p.dim() < 2]
         self.optimizer = torch.optim.AdamW(
@@ -147,6 +153,8 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         with torch.random.fork_rng(devices=[]):
             torch.set_rng_state(self.dropout_rng)
+            if self.transform is not None:
+                batch = self.transform(batch)
             loss = self.model.loss(batch, self.noise)
             if not torch.isfinite(loss):
                 raise PolicyError(f"training loss became {loss.item()} at step {self.step}")

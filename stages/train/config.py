@@ -13,6 +13,7 @@ __all__ = [
     "CLOUD_KINDS",
     "DEFAULT_MODELS",
     "DEXMOVE_VARIANTS",
+    "FORECAST_VARIANTS",
     "MODELS",
     "ContactSection",
     "DexMoveSection",
@@ -29,12 +30,15 @@ MODELS = (
     "dexmove_no_force",
     "dexmove_no_tactile",
     "dexmove_desired_only",
+    "dexmove_forecast",
+    "dexmove_forecast_desired_only",
 )
 """Trainable model names: TaFo-Net, its two ablations, DexMove-Policy, the contact policy, and
 DexMove-Policy's two ablations (trained on the same data with the same ``train.dexmove``
 section): without TaFo-Net's desired forces, and without any tactile input (no desired
-forces, the history's contact flags and forces zeroed); and an experiment, with the desired
-forces but no measured contacts or forces (``dexmove_desired_only``)."""
+forces, the history's contact flags and forces zeroed); and experiments: with the desired
+forces but no measured contacts or forces (``dexmove_desired_only``), and trained on
+TaFo-Net's own forecasts as desired forces (:data:`FORECAST_VARIANTS`)."""
 
 CLOUD_KINDS = ("hull", "observed")
 """Training clouds: the collision hulls' vertices (one per object), or observed ones
@@ -51,8 +55,23 @@ DEXMOVE_VARIANTS = {
     # a design experiment (docs/experiments.md, "Do the desired forces carry information"):
     # the measured forces withheld, so TaFo-Net's desired forces are the only force input
     "dexmove_desired_only": {"use_desired_forces": True, "tactile_history": False},
+    # design experiments (docs/experiments.md, "Trained on TaFo-Net's forecasts"): the inputs
+    # of dexmove / dexmove_desired_only, the desired forces of training TaFo-Net's forecasts
+    "dexmove_forecast": {"use_desired_forces": True, "tactile_history": True},
+    "dexmove_forecast_desired_only": {"use_desired_forces": True, "tactile_history": False},
 }
 """DexMove-Policy's model names and the inputs each conditions on."""
+
+FORECAST_VARIANTS = {
+    "dexmove_forecast": "tafonet",
+    "dexmove_forecast_desired_only": "tafonet",
+}
+"""DexMove-Policy variants whose training desired forces are a TaFo-Net's forecasts (the input
+the planner gives it at evaluation) instead of the recorded future forces, with
+``train.dexmove.forecast_dropout``: variant -> that TaFo-Net's model name. The variant's work
+item trains the TaFo-Net itself, exactly as that model's own work item does (the same arrays,
+``train.tafonet`` section, seed and threads: the same weights), so an artifact stays a pure
+function of its params, upstream artifacts and code (stages/train/forecasts.py)."""
 
 
 @dataclass(frozen=True)
@@ -135,6 +154,15 @@ class DexMoveSection(DexMoveSettings, section="train.dexmove"):
     )
     dagger_steps: int = param(
         2000, "Fine-tuning optimizer steps of the DAgger round.", range=(1, 10_000_000)
+    )
+    forecast_dropout: float = param(
+        0.2,
+        "The forecast variants (dexmove_forecast*) only: the probability that a training "
+        "sample's desired forces are all zeroed, drawn afresh per sample and step (0 is what "
+        "a planner without a forecast feeds, so the zero-force control is an input seen in "
+        "training; the recorded-force variants train without it). 0.2: the usual "
+        "condition-dropout rate of classifier-free guidance, set before any evaluation.",
+        range=(0.0, 0.95),
     )
 
 
@@ -224,6 +252,13 @@ class TrainStageConfig(Validated, section="train"):
     def check(self) -> None:
         if not self.models or len(set(self.models)) != len(self.models):
             raise ValueError(f"train.models must be distinct values of {MODELS}, got {self.models}")
+        forecast = [m for m in self.models if m in FORECAST_VARIANTS]
+        if forecast and self.dexmove.dagger_per_object:
+            raise ValueError(
+                f"train.models {forecast} train on TaFo-Net's forecasts, but "
+                f"train.dexmove.dagger_per_object={self.dexmove.dagger_per_object} adds windows "
+                "with recorded desired forces; set it to 0 for them"
+            )
         if self.num_shards > len(self.models):
             raise ValueError(
                 f"train.num_shards={self.num_shards} exceeds the {len(self.models)} models; "

@@ -15,7 +15,9 @@ Resume: the :class:`~stages.policies.Trainer` checkpoints every ``checkpoint_eve
 ``<data>/.cache/train/code/<code>/resume/<key>/<name>/`` (outside the artifact), keyed by the
 stage's code version, the model and training configs and the upstream artifact ids; a rerun
 after a crash continues from the last checkpoint and ends with the same weights as an
-uninterrupted run. The scripted demonstrations (DexMove-Policy's and TaFo-Net's) are computed
+uninterrupted run. A forecast variant (``FORECAST_VARIANTS``) trains its TaFo-Net first, as
+that model's own work item does, under ``resume/<key>/<tafonet>.for-<variant>/``
+(:func:`forecaster`). The scripted demonstrations (DexMove-Policy's and TaFo-Net's) are computed
 once per key into ``<data>/.cache/train/code/<code>/demos/`` and shared by the shards
 (:func:`~stages.train.demos.dexmove_demos`); a code change never reuses either.
 """
@@ -54,8 +56,9 @@ from stages.sim.hand_spec import load_hand_spec
 from stages.sim.scene_config import scene_from_config
 from stages.train import dagger, data, demos
 from stages.train.clouds import CloudSource
-from stages.train.config import DEXMOVE_VARIANTS, MODELS, TrainStageConfig
+from stages.train.config import DEXMOVE_VARIANTS, FORECAST_VARIANTS, MODELS, TrainStageConfig
 from stages.train.expert import expert_placements
+from stages.train.forecasts import desired_force_dropout, forecast_desired_forces
 from stages.train.opening import weight_openings
 from stages.train.reader import held_out, object_split
 
@@ -64,6 +67,7 @@ __all__ = [
     "PLOTS_DIR",
     "Train",
     "build_model",
+    "forecaster",
     "model_arrays",
     "scene_wrist_origin",
     "train_config",
@@ -167,11 +171,20 @@ def scene_wrist_origin(upstream: Mapping[str, Any]) -> np.ndarray:
 
 
 def model_arrays(
-    name: str, cfg: TrainStageConfig, upstream: Mapping[str, Any], cache_dir: Path | None = None
+    name: str,
+    cfg: TrainStageConfig,
+    upstream: Mapping[str, Any],
+    cache_dir: Path | None = None,
+    tafonet: TaFoNet | None = None,
 ) -> dict[str, Any]:
     """Training arrays of model ``name`` from the upstream views (``cache_dir``: where the
     demonstrations are shared, :func:`~stages.train.demos.dexmove_demos`). Scaled variants of
-    a held-out object (``decompose.scales``) are held out with it."""
+    a held-out object (``decompose.scales``) are held out with it. A forecast variant
+    (``FORECAST_VARIANTS``) needs ``tafonet``, the trained TaFo-Net whose forecasts are its
+    desired forces (:func:`forecaster`)."""
+    if (name in FORECAST_VARIANTS) != (tafonet is not None):
+        need = "needs" if name in FORECAST_VARIANTS else "takes no"
+        raise ValueError(f"model {name!r} {need} a trained TaFo-Net for its desired forces")
     held = held_out(upstream)
     if name == "contact":
         contacts = upstream["contacts"]
@@ -228,6 +241,8 @@ def model_arrays(
             )
     if dexmove:
         arr = data.dexmove_arrays(seq, cfg.history)
+        if tafonet is not None:
+            arr["desired_forces"] = forecast_desired_forces(tafonet, seq, cfg.history)
         if cfg.dexmove.rotations > 1:
             arr = data.with_rotations(arr, cfg.dexmove.rotations, scene_wrist_origin(upstream))
         return arr
@@ -252,6 +267,9 @@ def _resume_key(
             k: v for k, v in config_to_dict(cfg.dexmove).items() if k not in dagger.DAGGER_PARAMS
         }
         section = [mine, cfg.tafonet.demos]
+        if name in FORECAST_VARIANTS:  # its desired forces: everything its TaFo-Net's depend on
+            tafo = FORECAST_VARIANTS[name]
+            section.append(_tafonet_key(tafo, cfg, upstream))
     elif cfg.tafonet.demos and cfg.dexmove.demos_per_object:
         section = ["demos", demos.demos_key(cfg, upstream)]
     else:
@@ -275,6 +293,52 @@ def _resume_key(
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def _trainer(
+    name: str,
+    cfg: TrainStageConfig,
+    upstream: Mapping,
+    cache_dir: Path | None,
+    arrays: Mapping[str, np.ndarray],
+    folder: str | None = None,
+    dropout: Any = None,
+) -> tuple[PolicyModel, TrainConfig, Path | None, Trainer]:
+    """Model ``name`` with its normalization fitted on ``arrays``, its training config, its
+    resume root (``resume/<key>/<folder or name>``) and its trainer (``dropout``: the batch
+    transform, :func:`~stages.train.forecasts.desired_force_dropout`)."""
+    model = build_model(name, cfg, upstream["contacts"].config.hand, scene_wrist_origin(upstream))
+    model.fit_normalization(arrays)
+    tc = train_config(name, cfg)
+    root = None
+    if cache_dir is not None:
+        key = _resume_key(name, model, tc, upstream, cfg)
+        root = cache_dir / "resume" / key / (folder or name)
+    if root is None and tc.checkpoint_every:
+        tc = TrainConfig(**{**config_to_dict(tc), "checkpoint_every": 0})
+    return model, tc, root, Trainer(model, arrays, tc, root, transform=dropout)
+
+
+def _tafonet_key(name: str, cfg: TrainStageConfig, upstream: Mapping) -> str:
+    """The resume key of TaFo-Net ``name`` (its weights' inputs), without its arrays."""
+    model = build_model(name, cfg, upstream["contacts"].config.hand)
+    return _resume_key(name, model, train_config(name, cfg), upstream, cfg)
+
+
+def forecaster(
+    variant: str, cfg: TrainStageConfig, upstream: Mapping, cache_dir: Path | None
+) -> TaFoNet:
+    """The trained TaFo-Net whose forecasts are forecast variant ``variant``'s desired forces:
+    ``FORECAST_VARIANTS[variant]`` trained exactly as its own work item trains it (the same
+    arrays, section, seed and threads, so the same weights), in eval mode. Its resume
+    checkpoints are the variant's own (``<tafonet>.for-<variant>``): two shards never write one
+    folder."""
+    name = FORECAST_VARIANTS[variant]
+    arrays = model_arrays(name, cfg, upstream, cache_dir)
+    model, _, _, trainer = _trainer(name, cfg, upstream, cache_dir, arrays, f"{name}.for-{variant}")
+    trainer.resume()
+    trainer.run()
+    return model.eval()  # type: ignore[return-value]
+
+
 def loss_curve(losses: Sequence[float], tc: TrainConfig, every: int) -> list[dict[str, float]]:
     """Loss averaged over each block of ``every`` steps, with the lr of its last step."""
     out = []
@@ -294,16 +358,10 @@ def train_model(
 ) -> dict[str, Any]:
     """Train one model, write its checkpoint and loss curve under ``out_dir``; its metrics."""
     torch.set_num_threads(cfg.threads)
-    arrays = model_arrays(name, cfg, upstream, cache_dir)
-    model = build_model(name, cfg, upstream["contacts"].config.hand, scene_wrist_origin(upstream))
-    model.fit_normalization(arrays)
-    tc = train_config(name, cfg)
-    root = None
-    if cache_dir is not None:
-        root = cache_dir / "resume" / _resume_key(name, model, tc, upstream, cfg) / name
-    if root is None and tc.checkpoint_every:
-        tc = TrainConfig(**{**config_to_dict(tc), "checkpoint_every": 0})
-    trainer = Trainer(model, arrays, tc, root)
+    tafonet = forecaster(name, cfg, upstream, cache_dir) if name in FORECAST_VARIANTS else None
+    arrays = model_arrays(name, cfg, upstream, cache_dir, tafonet)
+    dropout = None if tafonet is None else desired_force_dropout(cfg.dexmove.forecast_dropout)
+    model, tc, root, trainer = _trainer(name, cfg, upstream, cache_dir, arrays, dropout=dropout)
     resumed = trainer.resume()
     resumed_step = trainer.step if resumed else 0
     result = trainer.run()

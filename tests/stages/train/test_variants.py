@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from stages.policies import dexmove_features
-from stages.train.config import DEXMOVE_VARIANTS, MODELS, TrainStageConfig
+from stages.train.config import DEXMOVE_VARIANTS, FORECAST_VARIANTS, MODELS, TrainStageConfig
 from stages.train.stage import build_model, train_config
 
 
@@ -27,8 +27,9 @@ def test_each_dexmove_model_conditions_on_the_inputs_its_name_says(name):
     cfg = TrainStageConfig()
     net = build_model(name, cfg, "dexforge_right")
     c = net.config
-    desired = name in ("dexmove", "dexmove_desired_only")  # the experiment keeps them
-    measured = name in ("dexmove", "dexmove_no_force")
+    # the experiments keep them
+    desired = name in ("dexmove", "dexmove_desired_only", *FORECAST_VARIANTS)
+    measured = name in ("dexmove", "dexmove_no_force", "dexmove_forecast")
     assert c.use_desired_forces == desired
     assert c.tactile_history == measured
     # measured contacts and forces reach the history features unless the model is tactile-free
