@@ -109,9 +109,9 @@ def test_an_asset_edit_recomputes_exactly_the_stages_that_read_the_asset(tmp_pat
     choices = repo / "assets" / "mask_choices" / "llm.json"
     choices.write_text(
         choices.read_text().replace(
-            '"PickStick/OpenDoor": "01011"', '"PickStick/OpenDoor": "01001"'
+            '"PickStick/OpenDoor": "01001"', '"PickStick/OpenDoor": "01011"'
         )
     )
-    assert '"PickStick/OpenDoor": "01001"' in choices.read_text()
+    assert '"PickStick/OpenDoor": "01011"' in choices.read_text()
     last = codes()
     assert {n for n in cls if again[n] != last[n]} == {"release", "composite"}
