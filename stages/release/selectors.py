@@ -195,6 +195,13 @@ class ExternalSelector:
             )
         mask = self.choices[pair]
         n = len(candidates[0]) if candidates else 5
+        if len(mask) != n and set(mask) <= {"0", "1"}:
+            raise SelectorError(
+                f"choice file {str(self.path)!r} answers {pair!r} with {mask!r}: {len(mask)} "
+                f"digits, but this hand has {n} fingers (one digit each); a file written for "
+                "another hand needs this hand's answers, from its release prompts (run release "
+                "once with --set release.selector.kind=heuristic), or use the heuristic"
+            )
         try:
             parse_mask(mask, n)
         except MaskError as exc:

@@ -15,6 +15,7 @@ from pipeline.artifacts import read_manifest
 from pipeline.runner import RunSpec, run_stage
 from stages.contacts.table import read_contacts, to_numpy
 from stages.held_states.seed_grasps import LAYOUTS, hand_layout
+from stages.release.selectors import SelectorError
 from stages.sim.hand_spec import load_hand_spec
 from tests.settings import fast
 from tests.stages.hand_variants import four_finger_hand, thumb_first_hand
@@ -50,6 +51,9 @@ def _sections(hand: Path, modes=("grasp",)) -> dict:
             "trials_per_mask": 1,
             "mcap_samples": 0,
             "trial": {"horizon_seconds": 0.1, "settle_seconds": 0.05},
+            # the shipped chooser's answers are masks of the 5-finger hand: another hand needs
+            # its own (its prompts) or a selector that reads the table
+            "selector": {"kind": "heuristic"},
         },
     }
 
@@ -128,6 +132,9 @@ def test_a_four_finger_hand_runs_every_simulating_stage(tmp_path):
     (syn,) = sorted((data / "synthesize").glob("shard-*"))
     assert read_manifest(syn)["counts"]["configs"] == 4
     assert sum(r["stored"] for r in _held(data)) >= 1
+    shipped = {**sections, "release": {**sections["release"], "selector": {"kind": "external"}}}
+    with pytest.raises(SelectorError, match="5 digits, but this hand has 4 fingers"):
+        run_stage(RunSpec("release", shipped, data, REPO))
     run_stage(RunSpec("release", sections, data, REPO))
     masks = set()
     for path in sorted((data / "release").glob("shard-*/trials.parquet")):

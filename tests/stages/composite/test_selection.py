@@ -69,7 +69,7 @@ def test_each_selector_picks_per_pair(tmp_path):
         (["00111"], "must map"),
         ({"GraspBall/OpenDoor": "00111"}, "has no entry for 'PickCan/OpenMicrowave'"),
         ({**GOOD, "GraspBall/Juggle": "00111"}, "names unknown pair 'GraspBall/Juggle'"),
-        ({**GOOD, "PickCan/OpenMicrowave": "0011"}, "must be 5 digits of 0/1"),
+        ({**GOOD, "PickCan/OpenMicrowave": "0011"}, "4 digits, but this hand has 5 fingers"),
         ({**GOOD, "PickCan/OpenMicrowave": "11110"}, "releases 1 finger"),
     ],
 )

@@ -98,7 +98,7 @@ def test_external_reads_a_choice_file_and_refuses_malformed_ones(tmp_path):
     for text, match in (
         ("{not json", "not valid JSON"),
         ('["00111"]', "must map"),
-        ('{"GraspBall/OpenDoor": "0011"}', "5 digits"),
+        ('{"GraspBall/OpenDoor": "0011"}', "4 digits, but this hand has 5 fingers"),
     ):
         choice.write_text(text)
         with pytest.raises(SelectorError, match=match):
