@@ -228,7 +228,7 @@ profiles:
       env: {task_b_episode_steps: 0, transition_steps: 25}
       task_b_ppo: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
       fullres: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
-    composite: {seeds: 8, rollouts_per_seed: 8, chunk_size: 8}   # 64 per (pair, row); docs/experiments.md "composite"
+    composite: {methods: [frozen, decomp, fullres, ours_zs, ours, no_finger, no_task_a, no_mask, no_trans], seeds: 8, rollouts_per_seed: 8, chunk_size: 8}   # 64 per (pair, row), the -Finger row too; docs/experiments.md "composite"
   full:
     decompose:
       source: ycb
@@ -276,4 +276,4 @@ profiles:
       env: {task_b_episode_steps: 0, transition_steps: 25}
       task_b_ppo: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
       fullres: {num_envs: 4096, num_steps_per_env: 24, iterations: 250, checkpoint_every: 25, hidden_dims: [512, 256, 128]}
-    composite: {seeds: 8, rollouts_per_seed: 32, chunk_size: 32, num_shards: 8}   # the seed: 32 x 8 seeds = 256 per pair
+    composite: {methods: [frozen, decomp, fullres, ours_zs, ours, no_finger, no_task_a, no_mask, no_trans], seeds: 8, rollouts_per_seed: 32, chunk_size: 32, num_shards: 8}   # the seed: 32 x 8 seeds = 256 per pair

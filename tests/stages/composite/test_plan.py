@@ -104,3 +104,17 @@ def test_refusals_are_one_line(tmp_path):
     with pytest.raises(SelectorError, match="releases 1 finger") as err:
         Composite().plan(CompositeConfig(methods=("decomp",), selectors=bad), up, REPO)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("profile", ["default", "study", "full"])
+def test_profiles_evaluate_the_finger_row_exactly_where_they_train_it(profile):
+    """A profile that trains the -Finger row's residuals (mask 11111) also evaluates the row,
+    and one that evaluates it trains them: neither an unused hour of training nor a refusal."""
+    from pipeline.config import load_params
+
+    params = load_params(REPO / "params.yaml", profile=profile)
+    trains = "task_b_nofinger" in params["compose"]["kinds"]
+    assert trains == ("stabilizer_nofinger" in params["stabilize"]["kinds"])
+    methods = params["composite"].get("methods", CompositeConfig().methods)
+    assert trains == ("no_finger" in methods)
+    assert (profile != "default") == trains  # the default's budget leaves the row out
