@@ -12,7 +12,9 @@ measured in CPU-seconds (``time.process_time``; the machine is shared):
   zero residual (the frozen Task-B flow policy in every step, batched; resets run the
   transition, counted as physics steps too);
 * **2 workers**: the no-policy environment in 2 processes at once against 1 process, wall
-  time (the ratio the issue targets; on a loaded machine it is bounded by the free cores);
+  time from a common start (a barrier after the scene builds), and raw ``mj_step`` of the same
+  scene the same way: the ratio the issue targets, beside the machine's own 2-process scaling,
+  which bounds it (on a loaded machine both are bounded by the free cores);
 
 ``--geometry`` prints instead, per pair, how often the fixture (its pose range's corners)
 touches the held hand or object when placed at the Task-A pose vs at Task B's start wrist (the
@@ -119,22 +121,33 @@ def _task_b(world, envs: int, steps: int) -> tuple[int, float]:
     return _run_env(TaskBResidualEnv(world, envs), steps)
 
 
-def _worker(args) -> tuple[int, float, float]:
-    data, pair, envs, steps = args
+def _worker(case: str, data: str, pair: str, envs: int, steps: int, barrier, queue) -> None:
+    """One process: build the scene, warm up, wait for the others, then time ``case``."""
     torch.set_num_threads(1)
     world, _ = _world(Path(data), pair, policies=False)
+    run = {"raw": _raw, "env": _stabilizer}[case]
+    run(world, 1, 1)  # warm up: first-step allocations
+    barrier.wait()  # every process starts its timed loop together (loading is not timed)
     t0 = time.time()
-    n, cpu = _stabilizer(world, envs, steps)
-    return n, cpu, time.time() - t0
+    n, cpu = run(world, envs, steps)
+    queue.put((n, cpu, t0, time.time()))
 
 
-def _workers(data, pair, envs, steps, k: int) -> tuple[int, float, float]:
+def _workers(case: str, data, pair, envs, steps, k: int) -> tuple[int, float, float]:
+    """``k`` processes of ``case`` at once: physics steps, CPU-s, and the wall time from the
+    first timed loop's start to the last one's end."""
     ctx = mp.get_context("spawn")
-    with ctx.Pool(k) as pool:
-        pool.map(_worker, [(str(data), pair, 1, 1)] * k)  # warm up: imports, scene builds
-        t0 = time.time()
-        out = pool.map(_worker, [(str(data), pair, envs, steps)] * k)
-        wall = time.time() - t0
+    barrier, queue = ctx.Barrier(k), ctx.Queue()
+    procs = [
+        ctx.Process(target=_worker, args=(case, str(data), pair, envs, steps, barrier, queue))
+        for _ in range(k)
+    ]
+    for p in procs:
+        p.start()
+    out = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    wall = max(o[3] for o in out) - min(o[2] for o in out)
     return sum(o[0] for o in out), sum(o[1] for o in out), wall
 
 
@@ -207,17 +220,27 @@ def main(argv=None) -> None:
     for name, n, cpu, rate in rows:
         print(f"{name:46s} {n:10d} {cpu:8.2f} {rate:12.0f} {rate / raw:6.2f}")
     if not args.no_workers:
-        n1, c1, w1 = _workers(args.data, args.pair, args.envs, args.steps, 1)
-        n2, c2, w2 = _workers(args.data, args.pair, args.envs, args.steps, 2)
+        # the environment against raw mj_step of the same scene in the same processes: the
+        # machine's own 2-process scaling (shared caches, memory, a VM's vCPUs) bounds both
         print(
-            f"\n{'workers':8s} {'phys steps':>10s} {'wall s':>8s} {'CPU s':>8s} "
-            f"{'steps/wall-s':>13s}"
+            f"\n{'case':5s} {'workers':>7s} {'phys steps':>10s} {'wall s':>8s} {'CPU s':>8s} "
+            f"{'steps/wall-s':>13s} {'x 1 worker':>10s}"
         )
-        print(f"{1:<8d} {n1:10d} {w1:8.2f} {c1:8.2f} {n1 / w1:13.0f}")
-        print(f"{2:<8d} {n2:10d} {w2:8.2f} {c2:8.2f} {n2 / w2:13.0f}")
+        scaling = {}
+        for case in ("raw", "env"):
+            base = None
+            for k in (1, 2):
+                n, cpu, wall = _workers(case, args.data, args.pair, args.envs, args.steps, k)
+                rate = n / wall
+                base = base or rate
+                scaling[case] = rate / base
+                print(
+                    f"{case:5s} {k:7d} {n:10d} {wall:8.2f} {cpu:8.2f} {rate:13.0f} "
+                    f"{rate / base:10.2f}"
+                )
         print(
-            f"2 workers / 1 worker throughput (wall): {(n2 / w2) / (n1 / w1):.2f}x; "
-            f"per-worker CPU rate ratio {(n2 / c2) / (n1 / c1):.2f}"
+            f"2 workers / 1 worker (wall): env {scaling['env']:.2f}x, raw mj_step "
+            f"{scaling['raw']:.2f}x; env's scaling over raw's {scaling['env'] / scaling['raw']:.2f}"
         )
     if args.rollouts:
         from stages.compose.runtime import run_composite
