@@ -28,7 +28,7 @@ NEEDS = {
     "fullres": ("fullres",),
     "ours_zs": ("stabilizer",),
     "ours": ("stabilizer", "task_b"),
-    "no_finger": ("stabilizer_11111", "task_b_11111"),
+    "no_finger": ("stabilizer_nofinger", "task_b_nofinger"),
     "no_task_a": ("task_b",),
     "no_mask": ("stabilizer", "task_b"),
     "no_trans": ("stabilizer", "task_b"),
@@ -36,7 +36,7 @@ NEEDS = {
 """Row -> the residual kinds it runs (the stabilizers: the stabilize stage's; the rest: the
 compose stage's). -Finger (mask 11111: every finger Task A's) needs a stabilizer of all 22
 finger joints and a wrist-only Task-B residual trained with that mask (the runtime refuses
-others); the stabilize and compose stages do not train them."""
+others): the ``*_nofinger`` kinds, which the study and full profiles train."""
 
 
 class CompositeInputError(InputError):
@@ -91,7 +91,7 @@ def check_residuals(methods: Sequence[str], compose_cfg, stabilize_cfg) -> None:
         if lacking:
             raise CompositeInputError(f"row {m} needs residuals {lacking}; {trained}")
         untrained = [a for a in compose_cfg.task_a if a not in stabilize_cfg.task_a]
-        if "stabilizer" in NEEDS[m] and untrained:
+        if any(k.startswith("stabilizer") for k in NEEDS[m]) and untrained:
             raise CompositeInputError(
                 f"row {m} needs the stabilizers of {untrained}; stabilize.task_a is "
                 f"{list(stabilize_cfg.task_a)}"

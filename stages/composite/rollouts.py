@@ -118,12 +118,16 @@ def _world(inputs: RolloutInputs, task_a: str, task_b: str) -> PairWorld:
 
 
 @functools.lru_cache(maxsize=64)
-def _residual(inputs: RolloutInputs, kind: str, task_a: str, task_b: str | None):
+def _residual(
+    inputs: RolloutInputs, kind: str, task_a: str, task_b: str | None, nofinger: bool = False
+):
+    """``kind``: stabilizer, masked (the Task-B residual) or full; ``nofinger``: the −Finger
+    row's (mask 11111) stabilizer and wrist-only Task-B residual."""
     if kind == "stabilizer":
-        return load_stabilizer([Path(d) for d in inputs.stabilize_dirs], task_a)
+        return load_stabilizer([Path(d) for d in inputs.stabilize_dirs], task_a, nofinger)
     dirs = [Path(d) for d in inputs.compose_dirs]
     if kind == "masked":
-        return load_task_b_residual(dirs, task_a, task_b)
+        return load_task_b_residual(dirs, task_a, task_b, nofinger=nofinger)
     return load_fullres(dirs, task_a, task_b)
 
 
@@ -186,8 +190,13 @@ def run_item(item: Item, cfg, upstream: Mapping, out_dir: Path) -> tuple[list[di
         method = get_method(label(m))
         if mask:
             method = method._replace(finger_mask=mask)
-        stab = _residual(inputs, "stabilizer", item.task_a, None) if method.stabilizer else None
-        res = _residual(inputs, method.b_residual, item.task_a, b) if method.b_residual else None
+        nof = m == "no_finger"  # its own residuals, trained with mask 11111
+        stab = (
+            _residual(inputs, "stabilizer", item.task_a, None, nof) if method.stabilizer else None
+        )
+        res = (
+            _residual(inputs, method.b_residual, item.task_a, b, nof) if method.b_residual else None
+        )
         recorders = {}
         if sample and starts[ks.index(0)].init_ok:
             recorders[0] = _recorder(world, method, pair, m, base, out_dir, pcfg.env.control_dt)

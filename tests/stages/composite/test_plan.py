@@ -118,3 +118,33 @@ def test_profiles_evaluate_the_finger_row_exactly_where_they_train_it(profile):
     methods = params["composite"].get("methods", CompositeConfig().methods)
     assert trains == ("no_finger" in methods)
     assert (profile != "default") == trains  # the default's budget leaves the row out
+    # and the composite stage accepts the profile's rows against its trained kinds
+    from pipeline.registry import load_stage_package
+    from pipeline.upstream import load_configs
+    from stages.composite.items import check_residuals
+
+    load_stage_package()
+    cfgs = load_configs(params, ["compose", "stabilize", "composite"])
+    check_residuals(cfgs["composite"].methods, cfgs["compose"], cfgs["stabilize"])
+
+
+def test_the_finger_row_needs_the_nofinger_kinds():
+    """-Finger runs the mask-11111 stabilizer and wrist-only Task-B residual, the kinds the
+    stabilize and compose stages train as *_nofinger; without them it is refused."""
+    from stages.composite.items import check_residuals
+
+    plain = ComposeConfig(kinds=("task_b", "fullres")), StabilizeConfig(kinds=("stabilizer",))
+    with pytest.raises(CompositeInputError, match=r"\['stabilizer_nofinger', 'task_b_nofinger'\]"):
+        check_residuals(("no_finger",), *plain)
+    check_residuals(
+        ("ours", "no_finger"),
+        ComposeConfig(kinds=("task_b", "task_b_nofinger")),
+        StabilizeConfig(kinds=("stabilizer", "stabilizer_nofinger")),
+    )
+    # a stabilizer row of the -Finger kind needs it for every Task A compose trained too
+    with pytest.raises(CompositeInputError, match="needs the stabilizers of"):
+        check_residuals(
+            ("no_finger",),
+            ComposeConfig(task_a=("GraspBall",), kinds=("task_b_nofinger",)),
+            StabilizeConfig(task_a=("PickCan",), kinds=("stabilizer_nofinger",)),
+        )
