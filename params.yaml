@@ -223,7 +223,7 @@ profiles:
     compose:
       kinds: [task_b, fullres, task_b_nofinger]   # + the -Finger row's
       num_shards: 48
-      # ~3.1 h on 2 idle cores with stabilize (docs/experiments.md, "compose"): 100k steps per
+      # ~2.1 h on 2 idle cores with stabilize, measured (docs/experiments.md, "The composite stage at study size"): 100k steps per
       # Task-B / FullRes. residual; Task B's own time limits
       env: {task_b_episode_steps: 0, transition_steps: 25}
       task_b_ppo: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
