@@ -141,8 +141,8 @@ def touch_table(rows: Mapping[str, Any]) -> list[str]:
 
 
 NOT_RUN = {
-    "no_finger": "it needs a stabilizer and a wrist-only Task-B residual trained with mask "
-    "11111; compose trains none",
+    "no_finger": "not in composite.methods; it needs the stabilizer_nofinger and task_b_nofinger "
+    "residuals (mask 11111), which the default profile does not train",
 }
 """Why a row of the paper may be missing from a run."""
 
