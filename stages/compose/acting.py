@@ -61,21 +61,25 @@ class ResidualBounds:
         wrist_translation: β of the Task-B residual on the wrist slides [m].
         wrist_rotation: β on the wrist rotations [rad].
         fingers: β on the finger joints [rad].
+        fingers_full: β of the FullRes. residual on the finger joints [rad] (wider: with no
+            masks it must undo the frozen Task-B action on the holding fingers).
     """
 
     stabilizer: float | Mapping[str, float] = 0.15
     wrist_translation: float = 0.02
     wrist_rotation: float = 0.1
     fingers: float = 0.2
+    fingers_full: float = 1.0
 
     def stabilizer_beta(self, pool: CompositeVecEnv, joints: np.ndarray) -> np.ndarray:
         """β of finger joints ``joints`` (indices into the hand's finger joints).  # (P,)"""
         names = list(pool.cs.scene.hand.finger_joints)
         return beta_vector(self.stabilizer, [names[j] for j in joints])
 
-    def task_b(self, dims: np.ndarray, n_action: int) -> np.ndarray:
-        """β over the whole action, 0 outside ``dims`` (the residual's dimensions)."""
-        full = np.full(n_action, self.fingers)
+    def task_b(self, dims: np.ndarray, n_action: int, full_res: bool = False) -> np.ndarray:
+        """β over the whole action, 0 outside ``dims`` (the residual's dimensions);
+        ``full_res``: the FullRes. residual's finger bound."""
+        full = np.full(n_action, self.fingers_full if full_res else self.fingers)
         full[:3], full[3:6] = self.wrist_translation, self.wrist_rotation
         out = np.zeros(n_action)
         out[dims] = full[dims]
@@ -145,7 +149,7 @@ def compose_actions(
     b = np.asarray(a_b, dtype=np.float64).copy()
     if u_b is not None:
         dims = residual_dims(pool, method.b_residual) if b_dims is None else np.asarray(b_dims)
-        beta = bounds.task_b(dims, n_action)
+        beta = bounds.task_b(dims, n_action, full_res=method.b_residual == "full")
         if method.b_residual == "masked":
             beta[~pool.m_b] = 0.0  # never on a dimension the row gives Task A
         full_u = np.zeros_like(b)

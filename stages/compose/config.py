@@ -101,6 +101,12 @@ class EnvParams(Validated, section="compose.env", error=ComposeConfigError):
     beta_fingers: float = param(
         0.2, "The Task-B residual's bound on finger joints [rad].", range=(0.0, 2.0)
     )
+    beta_fingers_full: float = param(
+        1.0,
+        "The FullRes. residual's bound on finger joints [rad] (no masks: on the holding "
+        "fingers it must undo the frozen Task-B action to keep the grasp).",
+        range=(0.0, 3.5),
+    )
     stabilizer_episode_steps: int = param(
         40, "Control steps per stabilizer episode (transition + disturbances).", range=(2, 100_000)
     )
@@ -135,6 +141,12 @@ class TaskBEnvParams(Validated, section="compose.env", error=ComposeConfigError)
     )
     beta_fingers: float = param(
         0.2, "The Task-B residual's bound on finger joints [rad].", range=(0.0, 2.0)
+    )
+    beta_fingers_full: float = param(
+        1.0,
+        "The FullRes. residual's bound on finger joints [rad] (no masks: on the holding "
+        "fingers it must undo the frozen Task-B action to keep the grasp).",
+        range=(0.0, 3.5),
     )
     task_b_episode_steps: int = param(
         40, "Control steps per Task-B episode (0: the skill's own time limit).", range=(0, 100_000)
@@ -172,6 +184,7 @@ def residual_env(
         beta_wrist_translation=b.beta_wrist_translation,
         beta_wrist_rotation=b.beta_wrist_rotation,
         beta_fingers=b.beta_fingers,
+        beta_fingers_full=b.beta_fingers_full,
         stabilizer_episode_steps=stabilizer_episode_steps,
         task_b_episode_steps=b.task_b_episode_steps,
         transition_steps=transition_steps,

@@ -149,7 +149,11 @@ def make_residual_env(
         )
     if kind in ("task_b", "fullres", "task_b_nofinger"):
         bounds = ResidualBounds(
-            e.beta, e.beta_wrist_translation, e.beta_wrist_rotation, e.beta_fingers
+            e.beta,
+            e.beta_wrist_translation,
+            e.beta_wrist_rotation,
+            e.beta_fingers,
+            e.beta_fingers_full,
         )
         mask = NO_FINGER_MASK if nofinger else None
         if stabilizer is not None:

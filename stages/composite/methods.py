@@ -37,7 +37,10 @@ LABELS = {
 NOTES = {
     "frozen": "frozen Task A until success, then frozen Task B on the whole action (no masks)",
     "decomp": "masked synthesis of the frozen policies, no residuals",
-    "fullres": "both residuals, no masks (each side writes every dimension)",
+    "fullres": (
+        "no masks: the frozen Task-B policy plus a residual on all 28 dimensions (its own finger "
+        "bound, compose.env.beta_fingers_full), no stabilizer"
+    ),
     "ours_zs": "masks + Task-A stabilizer, no Task-B residual",
     "ours": "masks + Task-A stabilizer + Task-B residual + transition",
     "no_finger": "Ours without finger allocation (the wrist alone is Task B's)",

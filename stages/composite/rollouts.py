@@ -180,7 +180,11 @@ def run_item(item: Item, cfg, upstream: Mapping, out_dir: Path) -> tuple[list[di
     env = upstream["compose"].config.env  # the residuals' bounds and transition, as trained
     beta = upstream["stabilize"].config.env.beta  # the stabilizer's, as trained
     bounds = ResidualBounds(
-        beta, env.beta_wrist_translation, env.beta_wrist_rotation, env.beta_fingers
+        beta,
+        env.beta_wrist_translation,
+        env.beta_wrist_rotation,
+        env.beta_fingers,
+        env.beta_fingers_full,
     )
     records, written = [], []
     sel_methods = tuple(cfg.selectors.methods)

@@ -142,7 +142,7 @@ def touch_table(rows: Mapping[str, Any]) -> list[str]:
 
 NOT_RUN = {
     "no_finger": "not in composite.methods; it needs the stabilizer_nofinger and task_b_nofinger "
-    "residuals (mask 11111), which the default profile does not train",
+    "residuals (mask 11111), which the default profile does not train (study and full do)",
 }
 """Why a row of the paper may be missing from a run."""
 

@@ -4,6 +4,8 @@ resumes exactly; a Task-B residual's environment runs the stabilizer it is given
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -96,6 +98,10 @@ def test_task_b_env_runs_the_given_stabilizer_not_q_hold(compose_inputs, tmp_pat
     # FullRes. runs none, and a stabilizer of other fingers is refused in one line
     with pytest.raises(ComposeInputError, match="no stabilizer alongside"):
         make_residual_env("fullres", src, 1, stabilizer=stab)
+    full = make_residual_env(
+        "fullres", src._replace(env=dataclasses.replace(src.env, beta_fingers_full=0.7)), 1
+    )
+    assert full.act_dim == 28 and full.bounds.fingers_full == 0.7  # its own bound, as configured
     other = _stabilizer(probe.obs_dim, probe.act_dim, "00111")
     with pytest.raises(ComposeInputError, match="trained on finger mask 00111") as e:
         make_residual_env("task_b", src, 1, stabilizer=other)

@@ -90,6 +90,14 @@ def test_compose_actions_per_row(world):  # noqa: F811
     out, _ = compose_actions(pool, [0, 1], METHODS["-Mask"], a_b, None, None, bounds)
     assert np.allclose(out[:, 6:], 0.5 * (pool.q_hold[:, 6:] + a_b[:, 6:]))
     assert np.array_equal(out[:, :6], a_b[:, :6])
+    # FullRes.: a residual on all 28 dims, its own (wider) finger bound, the wrist's as Ours'
+    wide = ResidualBounds(fingers=0.2, fingers_full=0.9)
+    out, _ = compose_actions(pool, [0, 1], METHODS["FullRes."], a_b, np.ones((2, 28)), None, wide)
+    assert np.allclose(out[:, 6:], a_b[:, 6:] + 0.9)
+    assert np.allclose(out[:, :3], a_b[:, :3] + 0.02)
+    assert np.allclose(out[:, 3:6], a_b[:, 3:6] + 0.1)
+    out, _ = compose_actions(pool, [0, 1], METHODS["Ours"], a_b, u_b, u_a, wide)
+    assert np.allclose(out[:, owned[owned >= 6]], a_b[:, owned[owned >= 6]] - 0.2)
 
 
 @pytest.mark.slow

@@ -110,6 +110,7 @@ def test_plan_pairs_task_a_major_with_their_stabilizers(tiny_envs, upstream):
     # the environments: the stabilizer's bound from stabilize.env, the rest from compose.env
     env = items[0].source.env
     assert (env.beta, env.beta_fingers, env.transition_steps) == (0.15, 0.2, 10)
+    assert env.beta_fingers_full == 1.0  # FullRes.'s own finger bound
     nofinger = Compose().plan(
         _cfg(kinds=["task_b_nofinger", "fullres"], task_a=["PickCan"]), upstream, Path(".")
     )
