@@ -175,7 +175,7 @@ composite:
   # DexCompose's composite evaluation (docs/experiments.md, "composite"): every row in one
   # harness; rollouts per (pair, row) = seeds x rollouts_per_seed (the seed: 8 x 32 = 256);
   # the default's 2 per pair (32 per row over the 16 pairs) is its time budget (~60 s wall)
-  methods: [frozen, decomp, fullres, ours_zs, ours, no_task_a, no_mask, no_trans]   # no_finger needs mask-11111 residuals, which compose does not train
+  methods: [frozen, decomp, fullres, ours_zs, ours, no_task_a, no_mask, no_trans]   # no_finger needs the stabilizer_nofinger and task_b_nofinger residuals, which the default does not train
   pairs: []                   # empty: every pair compose trained (16)
   seeds: 1
   rollouts_per_seed: 2
