@@ -114,16 +114,11 @@ def env_meta(env: ResidualEnv) -> dict[str, Any]:
 
 
 def make_residual_env(
-    kind: str,
-    src: EnvSource,
-    num_envs: int,
-    stabilizer: ResidualPolicy | None = None,
-    gamma: float = 0.99,
+    kind: str, src: EnvSource, num_envs: int, stabilizer: ResidualPolicy | None = None
 ) -> ResidualEnv:
     """The training environment of residual ``kind`` with ``num_envs`` environments
     (``stabilizer``: the frozen Task-A stabilizer running alongside a Task-B residual; None:
-    ``q_hold`` on the preserved joints; ``gamma``: the learner's discount, which a Task-B
-    environment's drop charge uses).
+    ``q_hold`` on the preserved joints).
 
     Raises:
         ComposeInputError: a stabilizer given to a kind that runs none, or one trained on
@@ -172,7 +167,6 @@ def make_residual_env(
             max_episode_steps=e.task_b_episode_steps or None,
             transition_steps=e.transition_steps,
             finger_mask=mask,
-            gamma=gamma,
         )
     raise ComposeInputError(f"unknown residual kind {kind!r}")
 

@@ -13,8 +13,7 @@ fingers, or all 28 with ``full``), the action synthesized as the runtime does
 
 Observation: :func:`~stages.compose.terms.task_b_residual_obs` (33 + 13 + 3 + 5 + D + 28).
 Reward: :func:`~stages.compose.terms.task_b_reward` (fixture progress increase, success bonus,
-object-to-palm distance penalty, residual regularizer, drop penalty with the rest of the
-episode's charge, :func:`~stages.compose.terms.drop_rest`). Terminates on a drop or
+object-to-palm distance penalty, residual regularizer, drop penalty). Terminates on a drop or
 at Task B's success (``info["success"]``); truncates at ``max_episode_steps`` (Task B's time
 limit by default). Episode ``e`` of environment ``i`` draws from ``item_rng(item_seed(seed, i),
 e)``.
@@ -35,14 +34,13 @@ from stages.compose.protocol import ResidualPolicy, StepResult
 from stages.compose.synthesis import METHODS, stabilizer_command
 from stages.compose.terms import (
     TaskBWeights,
-    drop_rest,
     phase,
     stabilizer_obs,
     task_b_obs,
     task_b_residual_obs,
     task_b_reward,
 )
-from stages.compose.vec_env import RETAIN_TRANSLATION, CompositeVecEnv, PairWorld
+from stages.compose.vec_env import CompositeVecEnv, PairWorld
 from stages.primitives.reader import SKILL_FIXTURES, BatchedFlowPolicy, SkillError
 
 __all__ = ["TaskBResidualEnv"]
@@ -64,8 +62,6 @@ class TaskBResidualEnv:
         control_dt: seconds per control step.
         finger_mask: a finger mask overriding the pair's (the −Finger row's policies are
             trained with "11111"); None: the pair's.
-        gamma: the learner's discount (a drop's charge for the rest of the episode,
-            :func:`~stages.compose.terms.drop_rest`).
     """
 
     def __init__(
@@ -80,7 +76,6 @@ class TaskBResidualEnv:
         weights: TaskBWeights | None = None,
         control_dt: float = 0.02,
         finger_mask: str | None = None,
-        gamma: float = 0.99,
     ):
         if world.policy_b is None:
             raise SkillError("TaskBResidualEnv needs the pair's Task-B base policy")
@@ -99,7 +94,6 @@ class TaskBResidualEnv:
         self.obs_dim = 33 + 13 + 3 + len(p.cs.scene.hand.fingers) + self.act_dim + 28
         self.max_episode_steps = int(max_episode_steps or SKILL_FIXTURES[world.task_b][1])
         self.transition_steps = int(transition_steps)
-        self.gamma = float(gamma)
         self.policy_b = BatchedFlowPolicy(world.policy_b, p.num_envs)
         n, a = p.num_envs, len(p.m_a)
         self.t = np.zeros(n, dtype=int)
@@ -225,18 +219,8 @@ class TaskBResidualEnv:
             dropped = not p.retained(i)
             prog = p.fixture_progress(i) if finite else self.progress[i]
             success = finite and p.fixture_success(i) and not dropped
-            rest = (
-                drop_rest(
-                    self.weights,
-                    RETAIN_TRANSLATION,
-                    self.max_episode_steps - int(self.t[i]),
-                    self.gamma,
-                )
-                if dropped
-                else 0.0
-            )
             terms = task_b_reward(
-                self.weights, prog - self.progress[i], success, disp, u[i], dropped, rest
+                self.weights, prog - self.progress[i], success, disp, u[i], dropped
             )
             self.progress[i] = prog
             reward[i] = sum(terms.values())

@@ -56,12 +56,6 @@ Rewards (:class:`RewardWeights`; exact terms, per control step):
   goal); 10 per unit progress makes the whole task worth 15; the distance penalty (10/m:
   -0.5 per step at the 5 cm drop threshold) makes every millimetre of slip cost, and a drop
   costs as much as a third of the task, so the residual cannot buy progress with the grasp.
-  A drop ends the episode, so it is also charged what holding at the drop threshold until the
-  time limit would have cost (:func:`drop_rest`: ``w_dist * 0.05`` per remaining step,
-  discounted by PPO's γ): without it every per-step term but progress is a penalty, and once
-  the grasp has slipped and Task B's success is out of reach, letting go is the cheaper
-  return. Measured (docs/experiments.md, "FullRes.'s finger bound"): PPO learned to drop
-  sooner on 15 of 16 FullRes. pairs and on PickCan + OpenMicrowave's Task-B residual.
 
 Disturbances (:class:`Disturbance`, stabilizer training): the wrist target follows a piecewise
 linear path through random offsets from the held wrist (a new offset, uniform within
@@ -88,7 +82,6 @@ __all__ = [
     "Disturbance",
     "RewardWeights",
     "TaskBWeights",
-    "drop_rest",
     "contacts",
     "object_terms",
     "palm_offset",
@@ -268,29 +261,15 @@ def task_b_reward(
     displacement: float,
     u: np.ndarray,
     dropped: bool,
-    rest: float = 0.0,
 ) -> dict[str, float]:
-    """The Task-B residual's reward terms by name (their sum is the reward); ``rest``: the
-    drop's charge for the rest of the episode (:func:`drop_rest`)."""
+    """The Task-B residual's reward terms by name (their sum is the reward)."""
     return {
         "progress": w.w_progress * d_progress,
         "success": w.w_success * float(success),
         "dist": -w.w_dist * displacement,
         "res": -w.w_res * float(np.mean(u * u)),
-        "drop": -(w.w_drop + rest) * float(dropped),
+        "drop": -w.w_drop * float(dropped),
     }
-
-
-def drop_rest(w: TaskBWeights, threshold: float, remaining: int, gamma: float) -> float:
-    """What holding the object at the drop threshold until the time limit would have cost:
-    the distance penalty there (``w_dist * threshold`` per step) over the ``remaining`` steps,
-    discounted by the learner's ``gamma``. Charged at a drop, it makes letting go never
-    cheaper than holding on (module docstring)."""
-    n = max(int(remaining), 0)
-    per_step = w.w_dist * threshold
-    if gamma >= 1.0:
-        return per_step * n
-    return per_step * (1.0 - gamma**n) / (1.0 - gamma)
 
 
 def held_offsets(cs, data: mujoco.MjData, held_pos: np.ndarray, held_quat: np.ndarray):

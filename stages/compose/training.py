@@ -110,8 +110,7 @@ def train_item(
         ctx: the worker's context (seed, shard directory, cache, upstream views).
         ppo: its PPO settings.
         recorded_env: the settings recorded as ``env`` in the residual's meta and keyed on.
-        make_env: ``make_env(kind, source, num_envs, stabilizer=..., gamma=...)`` (the stage
-            module's).
+        make_env: ``make_env(kind, source, num_envs, stabilizer=...)`` (the stage module's).
     """
     key = run_key(item, ctx, ppo, recorded_env)
     dest = ctx.out_dir / RESIDUALS_DIR / item.name
@@ -123,11 +122,7 @@ def train_item(
         built: list[Any] = []
 
         def make() -> Any:
-            built.append(
-                make_env(
-                    item.kind, item.source, ppo.num_envs, stabilizer=stabilizer, gamma=ppo.gamma
-                )
-            )
+            built.append(make_env(item.kind, item.source, ppo.num_envs, stabilizer=stabilizer))
             return built[-1]
 
         result = train(make, ppo, ctx.seed, run_dir)

@@ -102,7 +102,6 @@ def test_task_b_env_runs_the_given_stabilizer_not_q_hold(compose_inputs, tmp_pat
         "fullres", src._replace(env=dataclasses.replace(src.env, beta_fingers_full=0.7)), 1
     )
     assert full.act_dim == 28 and full.bounds.fingers_full == 0.7  # its own bound, as configured
-    assert make_residual_env("task_b", src, 1, gamma=0.9).gamma == 0.9  # the drop charge's
     other = _stabilizer(probe.obs_dim, probe.act_dim, "00111")
     with pytest.raises(ComposeInputError, match="trained on finger mask 00111") as e:
         make_residual_env("task_b", src, 1, stabilizer=other)

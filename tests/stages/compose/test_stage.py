@@ -69,7 +69,7 @@ def tiny_envs(monkeypatch):
     def source(kind, a, b, task_bs, upstream, env):
         return EnvSource(a, b, (), None, {}, (), "ik", Path("."), (), env)
 
-    def make(kind, src, num_envs, stabilizer=None, gamma=0.99):
+    def make(kind, src, num_envs, stabilizer=None):
         made.append((src, stabilizer))
         return TargetEnv(num_envs)
 
@@ -248,7 +248,7 @@ def test_killed_item_resumes_from_its_checkpoint(tiny_envs, upstream, monkeypatc
     stage.process(items[0], _ctx(cfg, 0, ref, tmp_path / "c0", upstream))
     kill = {"at": 8 * 3 + 5}  # in iteration 4 of 4 (8 envs x 8 steps): after the it-2 checkpoint
 
-    def make(kind, src, num_envs, stabilizer=None, gamma=0.99):
+    def make(kind, src, num_envs, stabilizer=None):
         return KilledEnv(kill["at"], num_envs=num_envs)
 
     monkeypatch.setattr(stage_mod, "make_residual_env", make)

@@ -4,14 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from stages.compose.terms import (
-    TaskBWeights,
-    drop_rest,
-    phase,
-    stabilizer_obs,
-    task_b_obs,
-    task_b_reward,
-)
+from stages.compose.terms import phase, stabilizer_obs, task_b_obs
 from stages.primitives.task_b import ENVS
 from tests.stages.compose.cenv_fixtures import compose_inputs, world  # noqa: F401
 
@@ -53,20 +46,3 @@ def test_stabilizer_observation_layout(world):  # noqa: F811
     assert tuple(obs[-2:]) == (1.0, 1.0)  # in the transition; the clock saturates at 3 s
     contacts = obs[2 * p + 18 : 2 * p + 23]
     assert set(np.unique(contacts)) <= {0.0, 1.0} and contacts.sum() >= 2  # a held grasp
-
-
-def test_a_drop_is_never_cheaper_than_holding_on():
-    w = TaskBWeights()
-    assert drop_rest(w, 0.05, 0, 0.99) == 0.0 and drop_rest(w, 0.05, -3, 0.99) == 0.0
-    assert drop_rest(w, 0.05, 7, 1.0) == pytest.approx(7 * 0.5)
-    for n in (1, 10, 200):
-        # holding at or inside the threshold for the n remaining steps costs at most the
-        # charge (discounted as the learner sees it), whatever happens to progress
-        held = sum(0.99**k * w.w_dist * 0.05 for k in range(n))
-        assert drop_rest(w, 0.05, n, 0.99) == pytest.approx(held)
-    rest = drop_rest(w, 0.05, 120, 0.99)
-    u = np.zeros(3)
-    dropped = task_b_reward(w, 0.0, False, 0.06, u, True, rest)
-    kept = task_b_reward(w, 0.0, False, 0.04, u, False, rest)
-    assert dropped["drop"] == pytest.approx(-(w.w_drop + rest)) and rest > 30
-    assert kept["drop"] == 0.0  # the charge only where the object was dropped

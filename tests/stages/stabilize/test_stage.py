@@ -34,7 +34,7 @@ def tiny_envs(monkeypatch):
     def source(kind, a, b, task_bs, upstream, env):
         return EnvSource(a, task_bs[0], tuple(task_bs), None, {}, (), "ik", Path("."), (), env)
 
-    def make(kind, src, num_envs, stabilizer=None, gamma=0.99):
+    def make(kind, src, num_envs, stabilizer=None):
         made.append((kind, src, stabilizer))
         return TargetEnv(num_envs)
 
