@@ -14,7 +14,8 @@ TaskBResidualEnv` with ``full=True``), on the pair's held states and fixture pos
   0 elsewhere: the best any residual within the bound can do for the grasp without giving up
   Task B's wrist and released fingers) and the same ``hold`` with wider ``β_fingers``
   (``--wide``; 3.2 rad reaches ``q_hold`` from anywhere in the joint range, which makes
-  ``hold`` the Decomp. row: ``q_hold`` on the preserved joints, Task B on the rest).
+  ``hold`` nearly the Decomp. row: ``q_hold`` on the preserved joints, Task B on the rest, but
+  FullRes.'s unmasked transition, which does not open the released fingers).
 
 If ``hold`` at the trained β still drops the object in most episodes while ``hold`` at the wide
 bound keeps it, the bound, not PPO's step budget, is what caps FullRes. in this harness.
