@@ -63,7 +63,8 @@ def run_pair(data: Path, pair: str, episodes: int, seed: int, wide, env_cfg) -> 
     world, _ = _world(data, pair)
     rows = []
     trained = env_cfg.get("beta_fingers_full", env_cfg["beta_fingers"])
-    for policy, beta_f in [("zero", trained), ("hold", trained)] + [("hold", w) for w in wide]:
+    wider = [w for w in wide if w != trained]  # the trained bound's hold row is already there
+    for policy, beta_f in [("zero", trained), ("hold", trained)] + [("hold", w) for w in wider]:
         bounds = ResidualBounds(
             0.15,
             env_cfg["beta_wrist_translation"],
