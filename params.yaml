@@ -164,7 +164,7 @@ compose:
   kinds: [task_b, fullres]     # the -Finger row's task_b_nofinger: study, full (its cost)
   task_b_stabilizer: trained   # hold: q_hold on the preserved joints instead (the order before stabilize)
   num_shards: 32
-  env: {beta_wrist_translation: 0.02, beta_wrist_rotation: 0.1, beta_fingers: 0.2, beta_fingers_full: 1.0, task_b_episode_steps: 40, transition_steps: 10}
+  env: {beta_wrist_translation: 0.02, beta_wrist_rotation: 0.1, beta_fingers: 0.2, beta_fingers_full: 1.0, task_b_episode_steps: 40, transition_steps: 10, task_b_view: measured}
   # the default's budget: stabilize's 4 and these 32 in <= ~70 s wall on 2 cores: 384 steps
   # each, a smoke run (docs/experiments.md, "compose": 1.7-4.9 CPU-ms per step)
   task_b_ppo: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}

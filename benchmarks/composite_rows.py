@@ -16,12 +16,17 @@ Usage::
 
     python -m benchmarks.composite_rows --data /tmp/st/data --pairs GraspBall+PushButton \\
         --rollouts 24
+
+``--views measured commanded`` runs every row under each of the frozen Task-B policy's views
+of the preserved fingers (``compose.env.task_b_view``, :class:`stages.compose.terms.TaskBView`;
+default: the view the compose artifact's residuals were trained with).
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import itertools
 import sys
 import time
 from pathlib import Path
@@ -69,7 +74,18 @@ def _evaluation_seeds(pairs, seeds: int = 64) -> set[int]:
     }
 
 
-def run(data: Path, compose: Path, pairs, rows, rollouts: int, seed: int, transition: int):
+def trained_view(compose: Path) -> str:
+    """The ``compose.env.task_b_view`` a compose artifact was trained with ("measured" before
+    the setting existed)."""
+    import json
+
+    for m in sorted((compose / "compose").glob("shard-*/manifest.json")):
+        env = json.loads(m.read_text())["params"].get("compose", {}).get("env", {})
+        return env.get("task_b_view", "measured")
+    return "measured"
+
+
+def run(data: Path, compose: Path, pairs, rows, rollouts: int, seed: int, transition: int, views):
     from compose_env import _world
 
     from stages.compose.reader import run_composite
@@ -78,7 +94,9 @@ def run(data: Path, compose: Path, pairs, rows, rollouts: int, seed: int, transi
     for pair in pairs:
         world, pcfg = _world(data, pair)
         task_a, task_b = pair.split("+")
-        for row, kw in _residuals(data, compose, task_a, task_b, rows).items():
+        for (row, kw), view in itertools.product(
+            _residuals(data, compose, task_a, task_b, rows).items(), views
+        ):
             t0 = time.process_time()
             recs = run_composite(
                 world,
@@ -88,6 +106,7 @@ def run(data: Path, compose: Path, pairs, rows, rollouts: int, seed: int, transi
                 pcfg,
                 num_envs=4,
                 transition_steps=transition,
+                task_b_view=view,
                 **kw,
             )
             modes = collections.Counter(r["failure_mode"] or "success" for r in recs)
@@ -95,6 +114,7 @@ def run(data: Path, compose: Path, pairs, rows, rollouts: int, seed: int, transi
                 {
                     "pair": pair,
                     "row": row,
+                    "view": view,
                     "n": len(recs),
                     **{m: modes.get(m, 0) for m in MODES},
                     "progress": float(np.mean([r["task_b_progress"] for r in recs])),
@@ -106,17 +126,19 @@ def run(data: Path, compose: Path, pairs, rows, rollouts: int, seed: int, transi
 
 def table(rows: list[dict]) -> str:
     """Markdown: per pair and row the outcomes, and success against Decomp. of the same pair
-    (the baseline of the same run; "-" where Decomp. had none)."""
-    base = {r["pair"]: r["success"] for r in rows if r["row"] == "Decomp."}
+    and view (the baseline of the same run; "-" where Decomp. had none)."""
+    base = {(r["pair"], r["view"]): r["success"] for r in rows if r["row"] == "Decomp."}
     lines = [
-        "| pair | row | n | success | dropped during B | B-fail | transition drop | init fail "
-        "| B progress | success - Decomp. | CPU s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| pair | row | Task-B view | n | success | dropped during B | B-fail | transition drop "
+        "| init fail | B progress | success - Decomp. | CPU s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        d = r["success"] - base[r["pair"]] if r["pair"] in base else None
+        k = (r["pair"], r["view"])
+        d = r["success"] - base[k] if k in base else None
         lines.append(
-            f"| {r['pair']} | {r['row']} | {r['n']} | {r['success']} | {r['dropped_during_b']} | "
+            f"| {r['pair']} | {r['row']} | {r['view']} | {r['n']} | {r['success']} | "
+            f"{r['dropped_during_b']} | "
             f"{r['b_fail']} | {r['transition_fail']} | {r['init_fail']} | {r['progress']:.2f} | "
             f"{'-' if d is None else f'{d:+d}'} | {r['cpu_s']:.1f} |"
         )
@@ -132,6 +154,9 @@ def main(argv=None) -> None:
     ap.add_argument("--rollouts", type=int, default=24)
     ap.add_argument("--seed", type=int, default=777001, help="not a composite evaluation seed")
     ap.add_argument("--transition", type=int, default=25, help="transition steps")
+    ap.add_argument(
+        "--views", nargs="+", help="Task-B views (measured, commanded); default: as trained"
+    )
     args = ap.parse_args(argv)
     bad = [r for r in args.rows if r not in ROWS]
     if bad:
@@ -139,6 +164,12 @@ def main(argv=None) -> None:
     bad = [p for p in args.pairs if p.count("+") != 1]
     if bad:
         sys.exit(f"pairs must be TaskA+TaskB, got {bad}")
+    from stages.compose.config import TASK_B_VIEWS
+
+    views = args.views or [trained_view(args.compose or args.data)]
+    bad = [v for v in views if v not in TASK_B_VIEWS]
+    if bad:
+        sys.exit(f"unknown --views {bad}; valid: {', '.join(TASK_B_VIEWS)}")
     if args.rollouts < 1:
         sys.exit(f"--rollouts must be >= 1, got {args.rollouts}")
     evaluation = _evaluation_seeds(args.pairs)
@@ -156,6 +187,7 @@ def main(argv=None) -> None:
         args.rollouts,
         args.seed,
         args.transition,
+        views,
     )
     print(table(rows))
 

@@ -105,13 +105,22 @@ def main():
     ap.add_argument("--rollouts", type=int, default=8)
     ap.add_argument("--seed", type=int, default=777001)
     ap.add_argument("--out", type=Path, help="the whole trace as JSON")
+    ap.add_argument("--view", default="measured", help="Task-B view: measured or commanded")
     a = ap.parse_args()
     rt.HeldSlots = Traced  # the runtime's slots with the recording hook
     world, pcfg = _world(a.data, a.pair)
     ta, tb = a.pair.split("+")
     kw = _residuals(a.data, a.compose or a.data, ta, tb, [a.row])[a.row]
     recs = rt.run_composite(
-        world, a.row, range(a.rollouts), a.seed, pcfg, num_envs=4, transition_steps=25, **kw
+        world,
+        a.row,
+        range(a.rollouts),
+        a.seed,
+        pcfg,
+        num_envs=4,
+        transition_steps=25,
+        task_b_view=a.view,
+        **kw,
     )
     for r in recs:
         g = r["rollout"]

@@ -36,6 +36,7 @@ __all__ = [
     "residual_env",
     "TASK_A_SKILLS",
     "TASK_B_SKILLS",
+    "TASK_B_VIEWS",
     "check_kinds",
     "check_skills",
 ]
@@ -56,6 +57,8 @@ STABILIZER_OF = {"task_b": "stabilizer", "task_b_nofinger": "stabilizer_nofinger
 """A Task-B kind -> the stabilizer kind that runs alongside it (FullRes.: none, its
 definition)."""
 TASK_B_STABILIZER = ("trained", "hold")
+TASK_B_VIEWS = ("measured", "commanded")
+"""What the frozen Task-B policy reads of the preserved fingers (stages.compose.terms.TaskBView)."""
 NO_FINGER_MASK = "11111"
 
 
@@ -113,6 +116,12 @@ class EnvParams(Validated, section="compose.env", error=ComposeConfigError):
     task_b_episode_steps: int = param(
         40, "Control steps per Task-B episode (0: the skill's own time limit).", range=(0, 100_000)
     )
+    task_b_view: str = param(
+        "measured",
+        "What the frozen Task-B policy reads of the preserved fingers in a masked row: "
+        "measured, or commanded (its own last targets; stages.compose.terms.TaskBView).",
+        choices=TASK_B_VIEWS,
+    )
     transition_steps: int = param(
         10, "Scripted transition steps at an episode's start.", range=(0, 100_000)
     )
@@ -151,6 +160,12 @@ class TaskBEnvParams(Validated, section="compose.env", error=ComposeConfigError)
     task_b_episode_steps: int = param(
         40, "Control steps per Task-B episode (0: the skill's own time limit).", range=(0, 100_000)
     )
+    task_b_view: str = param(
+        "measured",
+        "What the frozen Task-B policy reads of the preserved fingers in a masked row: "
+        "measured, or commanded (its own last targets; stages.compose.terms.TaskBView).",
+        choices=TASK_B_VIEWS,
+    )
     transition_steps: int = param(
         10, "Scripted transition steps at an episode's start.", range=(0, 100_000)
     )
@@ -187,6 +202,7 @@ def residual_env(
         beta_fingers_full=b.beta_fingers_full,
         stabilizer_episode_steps=stabilizer_episode_steps,
         task_b_episode_steps=b.task_b_episode_steps,
+        task_b_view=b.task_b_view,
         transition_steps=transition_steps,
     )
 

@@ -167,6 +167,7 @@ def make_residual_env(
             max_episode_steps=e.task_b_episode_steps or None,
             transition_steps=e.transition_steps,
             finger_mask=mask,
+            task_b_view=e.task_b_view,
         )
     raise ComposeInputError(f"unknown residual kind {kind!r}")
 

@@ -105,6 +105,7 @@ def run_composite(
     exact_policy: bool = False,
     stabilizer_mask: str | None = None,
     residual_mask: str | None = None,
+    task_b_view: str = "measured",
 ) -> list[dict]:
     """Composite rollouts of one pair under one row's switches (module docstring).
 
@@ -127,6 +128,9 @@ def run_composite(
             None: the row's mask.
         residual_mask: the finger mask the masked Task-B residual was trained with (it
             corrects the dimensions the row gives Task B too); None: the row's mask.
+        task_b_view: what the frozen Task-B policy reads of the preserved fingers in a masked
+            row (:class:`~stages.compose.terms.TaskBView`): as trained,
+            ``compose.env.task_b_view``.
 
     Raises:
         SkillError: a row needs a residual policy that was not given, or no base policies.
@@ -150,6 +154,7 @@ def run_composite(
         exact_policy=exact_policy,
         stabilizer_mask=stabilizer_mask,
         residual_mask=residual_mask,
+        task_b_view=task_b_view,
     )
     pol_a = BatchedFlowPolicy(world.policy_a, n, exact=exact_policy)
     item = SkillItem(world.task_a, world.scene_cfg, world.object_dir, world.library.reference)

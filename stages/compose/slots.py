@@ -41,7 +41,7 @@ from stages.compose.acting import (
 )
 from stages.compose.scene import touch_label
 from stages.compose.synthesis import Method, get_method
-from stages.compose.terms import task_b_obs
+from stages.compose.terms import TaskBView
 from stages.compose.vec_env import CompositeVecEnv, PairWorld
 from stages.primitives.reader import SKILL_FIXTURES, BatchedFlowPolicy, SkillError
 
@@ -165,6 +165,8 @@ class HeldSlots:
             row's).
         on_step: called ``(rows, phase, actions)`` after every transition ("transition") and
             concurrent ("concurrent") step with the actions written (None: nothing).
+        task_b_view: what the frozen Task-B policy reads of the preserved fingers in a masked
+            row (:class:`~stages.compose.terms.TaskBView`; ``compose.env.task_b_view``).
 
     Raises:
         SkillError: a residual's size does not fit its mask.
@@ -187,6 +189,7 @@ class HeldSlots:
         stabilizer_mask: str | None = None,
         residual_mask: str | None = None,
         on_step: Callable[[Sequence[int], str, np.ndarray], None] | None = None,
+        task_b_view: str = "measured",
     ) -> None:
         self.world, self.m, self.n, self.seed = world, m, n, int(seed)
         self.stabilizer, self.b_residual = stabilizer, b_residual
@@ -198,6 +201,8 @@ class HeldSlots:
         check_dims(m, pool, stabilizer, b_residual, len(self.a_joints), len(self.b_dims))
         self.b_max = int(task_b_max_steps or SKILL_FIXTURES[world.task_b][1])
         self.pol_b = BatchedFlowPolicy(world.policy_b, n, exact=exact_policy)
+        hidden = pool.preserved if m.masked == "mask" else ()
+        self.view = TaskBView(pool.open_q, hidden, pool.lo, pool.hi, n, task_b_view)
         self.prev_ua = np.zeros((n, len(self.a_joints)))
         self.prev_ub = np.zeros((n, len(self.b_dims)))
         self.base = np.zeros((n, len(pool.m_a)))
@@ -267,7 +272,8 @@ class HeldSlots:
         self.pool.place_fixture(i, pose)
         s.stage, s.t = "b", 0
         self.pol_b.reset(i, s.seed_b)
-        s.history_b = [task_b_obs(self.pool.cs, self.pool.datas[i])]
+        self.view.start(i)
+        s.history_b = [self.view.obs(self.pool.cs, self.pool.datas[i], i)]
 
     def _after_step(self, i: int) -> bool:
         """Book-keeping after a post-held step; False when the object was dropped."""
@@ -337,6 +343,8 @@ class HeldSlots:
             return
         hist = np.stack([window(self.slots[i].history_b, self.pol_b.history) for i in rows])
         a_b = self.pol_b.act(hist, rows)
+        for j, i in enumerate(rows):
+            self.view.commanded(i, a_b[j])
         acts = concurrent_actions(
             pool,
             rows,
@@ -358,7 +366,7 @@ class HeldSlots:
             s.b_steps += 1
             s.progress = max(s.progress, pool.fixture_progress(i))
             ok = self._after_step(i)
-            s.history_b.append(task_b_obs(pool.cs, pool.datas[i]))
+            s.history_b.append(self.view.obs(pool.cs, pool.datas[i], i))
             s.history_b = s.history_b[-self.pol_b.history :]
             if not ok:
                 s.dropped = True

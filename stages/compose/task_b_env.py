@@ -33,10 +33,10 @@ from stages.compose.acting import (
 from stages.compose.protocol import ResidualPolicy, StepResult
 from stages.compose.synthesis import METHODS, stabilizer_command
 from stages.compose.terms import (
+    TaskBView,
     TaskBWeights,
     phase,
     stabilizer_obs,
-    task_b_obs,
     task_b_residual_obs,
     task_b_reward,
 )
@@ -62,6 +62,8 @@ class TaskBResidualEnv:
         control_dt: seconds per control step.
         finger_mask: a finger mask overriding the pair's (the −Finger row's policies are
             trained with "11111"); None: the pair's.
+        task_b_view: what the frozen Task-B policy reads of the preserved fingers (masked
+            variant only; :class:`~stages.compose.terms.TaskBView`), as the runtime reads it.
     """
 
     def __init__(
@@ -76,6 +78,7 @@ class TaskBResidualEnv:
         weights: TaskBWeights | None = None,
         control_dt: float = 0.02,
         finger_mask: str | None = None,
+        task_b_view: str = "measured",
     ):
         if world.policy_b is None:
             raise SkillError("TaskBResidualEnv needs the pair's Task-B base policy")
@@ -95,6 +98,8 @@ class TaskBResidualEnv:
         self.max_episode_steps = int(max_episode_steps or SKILL_FIXTURES[world.task_b][1])
         self.transition_steps = int(transition_steps)
         self.policy_b = BatchedFlowPolicy(world.policy_b, p.num_envs)
+        hidden = () if full else p.preserved
+        self.view = TaskBView(p.open_q, hidden, p.lo, p.hi, p.num_envs, task_b_view)
         n, a = p.num_envs, len(p.m_a)
         self.t = np.zeros(n, dtype=int)
         self.episode = np.zeros(n, dtype=int)
@@ -128,10 +133,12 @@ class TaskBResidualEnv:
             self.episode[i] += 1
         p.place_fixture(i, p.cs.fixture.poses.sample(np.random.default_rng(int(s_pose))))
         self.policy_b.reset(i, int(s_b))
-        self.history[i] = [task_b_obs(p.cs, p.datas[i])]
+        self.view.start(i)
+        self.history[i] = [self.view.obs(p.cs, p.datas[i], i)]
         self.t[i], self.prev_u[i] = 0, 0.0
         self.progress[i] = p.fixture_progress(i)
         self.a_b[i] = self.policy_b.act(np.stack([self._window(i)]), [i])[0]
+        self.view.commanded(i, self.a_b[i])
 
     def _transition(self, i: int) -> bool:
         """The runtime's scripted transition of env ``i``; False if the object was dropped."""
@@ -232,7 +239,7 @@ class TaskBResidualEnv:
             term[i] = dropped or success
             trunc[i] = not term[i] and self.t[i] >= self.max_episode_steps
             if finite:
-                self.history[i] = [*self.history[i], task_b_obs(p.cs, p.datas[i])][
+                self.history[i] = [*self.history[i], self.view.obs(p.cs, p.datas[i], i)][
                     -self.policy_b.history :
                 ]
             if term[i] or trunc[i]:
@@ -240,6 +247,8 @@ class TaskBResidualEnv:
         live = [i for i in rows if i not in ended]
         if live:
             self.a_b[live] = self.policy_b.act(np.stack([self._window(i) for i in live]), live)
+            for i in live:
+                self.view.commanded(i, self.a_b[i])
         final = np.zeros((n, self.obs_dim), dtype=np.float32)
         for i in ended:
             if np.isfinite(p.datas[i].qpos).all():

@@ -29,6 +29,15 @@ Task-B observation (:func:`task_b_obs`): :meth:`FixtureEnv.observation`'s layout
 fingers 22, action site relative to the palm 3, fixture joint coordinate and velocity 2), so the
 frozen Task-B policy reads the composite scene as its own.
 
+What the frozen Task-B policy reads of the joints it does not own (:class:`TaskBView`,
+``compose.env.task_b_view``): in a masked row the preserved fingers hold the object and never
+follow Task B's commands. ``measured`` shows them as they are (curled around the object, a hand
+the Task-B policy never saw in its demonstrations); ``commanded`` shows them where the Task-B
+policy last commanded them, from Task B's start pose (the open hand) on: the policy reads the
+hand it believes it drives, as if those joints tracked its targets exactly, while every joint
+it does own, the wrist and the fixture stay measured. Rows where Task B writes every dimension
+(Frozen, FullRes., −Mask's blend) always read ``measured``.
+
 Task-B residual observation (:func:`task_b_residual_obs`): the Task-B observation (33), the
 object terms (13), the object's displacement from its held palm-frame position (3), the binary
 contacts (F), the previous residual (its dimension), the frozen Task-B action (28).
@@ -73,6 +82,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from stages.compose.config import TASK_B_VIEWS
 from stages.held.fingers import finger_forces, rotation_angle
 
 __all__ = [
@@ -87,6 +97,8 @@ __all__ = [
     "palm_offset",
     "stabilizer_obs",
     "stabilizer_reward",
+    "TASK_B_VIEWS",
+    "TaskBView",
     "task_b_obs",
     "task_b_residual_obs",
     "task_b_reward",
@@ -154,6 +166,46 @@ def task_b_obs(cs, data: mujoco.MjData) -> np.ndarray:
             [data.qpos[cs.fixture_qadr], data.qvel[cs.fixture_dadr]],
         ]
     )
+
+
+class TaskBView:
+    """The frozen Task-B policy's observation per environment, with the preserved fingers as
+    ``mode`` says (module docstring).
+
+    Args:
+        open_q: Task B's start pose of the 22 finger joints (the open hand).  # (22,)
+        hidden: indices into the finger joints of the joints Task B does not own.
+        lo, hi: the 28 actuator ranges (a command is shown clipped into them).
+        n: environments.
+        mode: one of :data:`TASK_B_VIEWS`; ``measured`` (or no hidden joint) changes nothing.
+    """
+
+    def __init__(self, open_q, hidden, lo, hi, n: int, mode: str = "measured"):
+        if mode not in TASK_B_VIEWS:
+            raise ValueError(f"task_b_view {mode!r}; valid: {', '.join(TASK_B_VIEWS)}")
+        self.hidden = np.asarray(hidden, dtype=int)
+        self.active = mode == "commanded" and self.hidden.size > 0
+        self.open_q = np.asarray(open_q, dtype=float)
+        self.lo, self.hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        self.fingers = np.tile(self.open_q, (int(n), 1))
+
+    def start(self, i: int) -> None:
+        """Environment ``i`` starts Task B: the hidden joints read the open pose."""
+        self.fingers[i] = self.open_q
+
+    def commanded(self, i: int, action: np.ndarray) -> None:
+        """The Task-B policy commanded ``action`` (28) in environment ``i``."""
+        if self.active:
+            j = 6 + self.hidden
+            self.fingers[i, self.hidden] = np.clip(action[j], self.lo[j], self.hi[j])
+
+    def obs(self, cs, data: mujoco.MjData, i: int) -> np.ndarray:
+        """Environment ``i``'s Task-B observation (:func:`task_b_obs`, 33) as the policy reads
+        it."""
+        o = task_b_obs(cs, data)
+        if self.active:
+            o[6 + self.hidden] = self.fingers[i, self.hidden]
+        return o
 
 
 def stabilizer_obs(

@@ -147,6 +147,7 @@ def run_rows(
     bounds: ResidualBounds = BOUNDS,
     stabilizer_mask: str | None = None,
     residual_mask: str | None = None,
+    task_b_view: str = "measured",
     recorders: Mapping[int, Callable] | None = None,
 ) -> list[dict]:
     """One row's records from stored Task-A phases: ``run_composite``'s records of the same
@@ -180,6 +181,7 @@ def run_rows(
         bounds=bounds,
         stabilizer_mask=stabilizer_mask,
         residual_mask=residual_mask,
+        task_b_view=task_b_view,
         on_step=log if recorders else None,
     )
     owners = _owners(run.pool, m)

@@ -209,7 +209,7 @@ def run_item(item: Item, cfg, upstream: Mapping, out_dir: Path) -> tuple[list[di
                 world, method, starts, base, pcfg, stabilizer=stab, b_residual=res,
                 num_envs=len(starts), transition_steps=env.transition_steps, bounds=bounds,
                 stabilizer_mask=_trained_mask(stab), residual_mask=_trained_mask(res),
-                recorders=recorders,
+                task_b_view=env.task_b_view, recorders=recorders,
             )  # fmt: skip
         except BaseException:
             for rec in recorders.values():

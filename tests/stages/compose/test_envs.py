@@ -102,6 +102,22 @@ def test_task_b_env_runs_the_given_stabilizer_not_q_hold(compose_inputs, tmp_pat
         "fullres", src._replace(env=dataclasses.replace(src.env, beta_fingers_full=0.7)), 1
     )
     assert full.act_dim == 28 and full.bounds.fingers_full == 0.7  # its own bound, as configured
+    # the Task-B view as configured: the masked residual's policy reads its own targets on the
+    # preserved joints from the open pose on; FullRes. (Task B writes every joint) never
+    cmd = src._replace(env=dataclasses.replace(src.env, task_b_view="commanded"))
+    seen = make_residual_env("task_b", cmd, 1)
+    assert seen.view.active and not hold.view.active
+    assert not make_residual_env("fullres", cmd, 1).view.active
+    seen.reset(5)
+    pres = 6 + seen.pool.preserved
+    first = seen.history[0][0]
+    np.testing.assert_array_equal(first[pres], seen.pool.open_q[seen.pool.preserved])
+    a_b = seen.a_b[0].copy()
+    seen.step(np.zeros((1, seen.act_dim), dtype=np.float32))
+    assert seen.t[0] == 1  # still in its episode: the last observation shows the executed targets
+    np.testing.assert_array_equal(
+        seen.history[0][-1][pres], np.clip(a_b[pres], seen.pool.lo[pres], seen.pool.hi[pres])
+    )
     other = _stabilizer(probe.obs_dim, probe.act_dim, "00111")
     with pytest.raises(ComposeInputError, match="trained on finger mask 00111") as e:
         make_residual_env("task_b", src, 1, stabilizer=other)

@@ -75,3 +75,65 @@ def test_fill_and_step_hooks_see_every_rollout_and_step(world):  # noqa: F811
             assert r["transition_steps"] == 4 and 0 < r["task_b_steps"] <= 6
         assert 0.0 <= r["retained_fraction"] <= 1.0
         assert np.isfinite(r["max_displacement"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("row", ["Decomp.", "Frozen"])
+def test_task_b_policy_reads_its_own_targets_on_preserved_joints(world, row):  # noqa: F811
+    """With ``task_b_view="commanded"`` the frozen Task-B policy of a masked row reads the open
+    pose and then its own last (clipped) targets on the preserved joints, and the measured
+    state everywhere else; a row where Task B writes every joint reads the measured state."""
+    pair = world._replace(policy_b=_random_policy("PushButton", 33))
+    cfg = PrimitivesConfig()
+    item = SkillItem(pair.task_a, pair.scene_cfg, pair.object_dir, pair.library.reference)
+    skill = make_env(cfg, item)
+    run = HeldSlots(
+        pair,
+        row_method(row, None, None),
+        1,
+        3,
+        cfg.env.control_dt,
+        transition_steps=3,
+        task_b_max_steps=5,
+        task_b_view="commanded",
+    )
+    pool, act = run.pool, run.pol_b.act
+    pres = 6 + pool.preserved
+    seen, sent = [], []
+
+    def spy(hist, rows):
+        seen.append(np.array(hist[0, -1]))
+        out = act(hist, rows)
+        sent.append(np.array(out[0]))
+        return out
+
+    run.pol_b.act = spy
+    measured = []
+    run.on_step = lambda rows, phase, acts: (
+        phase == "concurrent" and measured.append(np.array(pool.datas[0].qpos))
+    )
+    done = []
+
+    def fill(i):
+        if not done:
+            done.append(i)
+            lib = pair.library
+            restore_state(skill.scene.model, skill.data, lib.state[0], lib.fingerprint)
+            run.slots[i] = Slot(0, "", a_steps=1, seed_b=11, seed_pose=5)
+            run.hold(i, skill.data, lib.reference[0])
+
+    rec = run.run(fill)[0]
+    assert rec["transition_ok"] and len(seen) >= 3
+    fingers = pool.cs.scene.finger_qpos_adr
+    for k in range(1, len(seen)):
+        q = measured[k - 1][fingers]  # the state this observation was taken in
+        if row == "Frozen":
+            np.testing.assert_allclose(seen[k][6:28], q)
+            continue
+        np.testing.assert_array_equal(
+            seen[k][pres], np.clip(sent[k - 1][pres], pool.lo[pres], pool.hi[pres])
+        )
+        own = 6 + pool.released
+        np.testing.assert_allclose(seen[k][own], q[pool.released])
+    if row == "Decomp.":
+        np.testing.assert_array_equal(seen[0][pres], pool.open_q[pool.preserved])

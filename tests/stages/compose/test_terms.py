@@ -46,3 +46,37 @@ def test_stabilizer_observation_layout(world):  # noqa: F811
     assert tuple(obs[-2:]) == (1.0, 1.0)  # in the transition; the clock saturates at 3 s
     contacts = obs[2 * p + 18 : 2 * p + 23]
     assert set(np.unique(contacts)) <= {0.0, 1.0} and contacts.sum() >= 2  # a held grasp
+
+
+def test_task_b_view_shows_the_policys_own_targets_on_the_hidden_joints_only(world):  # noqa: F811
+    from stages.compose.terms import TaskBView
+    from stages.compose.vec_env import CompositeVecEnv
+
+    pool = CompositeVecEnv(world, 2)
+    pool.restore(0, 0)
+    pool.restore(1, 1)
+    d, hidden = pool.datas[0], pool.preserved
+    assert 0 < len(hidden) < 22
+    measured = TaskBView(pool.open_q, hidden, pool.lo, pool.hi, 2, "measured")
+    np.testing.assert_array_equal(measured.obs(pool.cs, d, 0), task_b_obs(pool.cs, d))
+    view = TaskBView(pool.open_q, hidden, pool.lo, pool.hi, 2, "commanded")
+    view.start(0)
+    view.start(1)
+    truth = task_b_obs(pool.cs, d)
+    o = view.obs(pool.cs, d, 0)
+    shown = np.zeros(33, dtype=bool)
+    shown[6 + hidden] = True
+    np.testing.assert_array_equal(o[~shown], truth[~shown])  # wrist, owned fingers, fixture
+    np.testing.assert_array_equal(o[6 + hidden], pool.open_q[hidden])  # Task B's start pose
+    assert not np.allclose(truth[6 + hidden], pool.open_q[hidden])  # the grasp is not open
+    a = np.full(28, 50.0)  # out of every range: shown clipped, only in env 0
+    view.commanded(0, a)
+    np.testing.assert_array_equal(view.obs(pool.cs, d, 0)[6 + hidden], pool.hi[6 + hidden])
+    np.testing.assert_array_equal(view.obs(pool.cs, d, 1)[6 + hidden], pool.open_q[hidden])
+    view.start(0)  # a new episode shows the start pose again
+    np.testing.assert_array_equal(view.obs(pool.cs, d, 0)[6 + hidden], pool.open_q[hidden])
+    none = TaskBView(pool.open_q, (), pool.lo, pool.hi, 2, "commanded")  # Task B owns all
+    none.commanded(0, a)
+    np.testing.assert_array_equal(none.obs(pool.cs, d, 0), truth)
+    with pytest.raises(ValueError, match="valid: measured, commanded"):
+        TaskBView(pool.open_q, hidden, pool.lo, pool.hi, 2, "open")
