@@ -160,6 +160,12 @@ class Composite(Stage):
         }
 
 
+_VIEWS = {
+    "measured": "as measured",
+    "commanded": "at its own last targets, from the open pose",
+}
+
+
 def _settings(cfg: CompositeConfig, upstream: Mapping) -> dict[str, Any]:
     compose_cfg = upstream["compose"].config
     return {
@@ -169,6 +175,7 @@ def _settings(cfg: CompositeConfig, upstream: Mapping) -> dict[str, Any]:
         "selector_methods": list(cfg.selectors.methods),
         "training": (
             f"Residuals of one training seed (compose.seed={compose_cfg.seed}): no spread over "
-            "training seeds."
+            "training seeds. In the masked rows the frozen Task-B policy reads the preserved "
+            f"fingers {_VIEWS[compose_cfg.env.task_b_view]} (compose.env.task_b_view)."
         ),
     }

@@ -104,6 +104,7 @@ def test_stage_end_to_end(upstream, tmp_path):
     assert summary["rollouts"] == 6
     table = (gathered / "table.md").read_text()
     assert "| Decomp. | 0.0 [" in table and "| GraspBall/PushButton | heuristic | 00101 |" in table
+    assert "reads the preserved fingers as measured (compose.env.task_b_view)" in table
     metrics = json.loads((gathered / "metrics.json").read_text())
     assert metrics["rows"]["frozen"]["failures"]["counts"]["init_fail"] == 2
     assert Composite().metrics([shard.summary])["decomp"]["success_rate"] == 0.0
