@@ -5,16 +5,28 @@ One pair's composite scene (Task-A object + Task-B fixture) and ``--envs`` envir
 restored from a held state of the upstream library (the same contact load: a held object),
 measured in CPU-seconds (``time.process_time``; the machine is shared):
 
-* **raw**: ``mj_step(model, data, nstep)`` per environment, holding ``q_hold``, nothing else;
+* **raw**: ``mj_step(model, data, nstep)`` per environment, holding ``q_hold``, nothing else
+  (the held scene settles, so its contact load falls as it runs: a baseline easier than any
+  moving episode);
+* **replay** (the physical limit of the same work): every ``mj_step`` call an environment made,
+  replayed bare, in a tight loop: the state before the call (``mj_getState``,
+  ``mjSTATE_INTEGRATION``: positions, velocities, controls, applied forces, warm start) and the
+  fixture's pose set on a spare model/data pair, then the same ``mj_step``; only the steps are
+  timed, and each replayed step is checked bit-identical to the environment's (the table says
+  so). The environment's rate over its own replay's is the overhead of everything but physics;
 * **env (no base policy)**: :class:`~stages.compose.residual_envs.StabilizerEnv` with a zero
   residual (disturbances, synthesis, observations, rewards, auto-resets);
 * **env (frozen base policy)**: :class:`~stages.compose.task_b_env.TaskBResidualEnv` with a
   zero residual (the frozen Task-B flow policy in every step, batched; resets run the
   transition, counted as physics steps too);
 * **2 workers**: the no-policy environment in 2 processes at once against 1 process, wall
-  time from a common start (a barrier after the scene builds), and raw ``mj_step`` of the same
-  scene the same way: the ratio the issue targets, beside the machine's own 2-process scaling,
-  which bounds it (on a loaded machine both are bounded by the free cores);
+  time from a common start (a barrier after the scene builds), and raw ``mj_step`` and the
+  environment's replay the same way: the ratio the issue targets, beside the machine's own
+  2-process scaling, which bounds it (on a loaded machine both are bounded by the free cores);
+
+The VM's speed per core drifts by 2x within seconds, so ``--rounds R`` interleaves the cases:
+each round runs raw, then each environment for ``--steps`` control steps followed at once by
+its replay; the table pools the rounds and gives the median of the per-round ratios.
 
 ``--geometry`` prints instead, per pair, how often the fixture (its pose range's corners)
 touches the held hand or object when placed at the Task-A pose vs at Task B's start wrist (the
@@ -25,7 +37,7 @@ The ratio column is each row's rate over the raw rate of the same run.
 
 Run from the repository root (``--data``: a copy of a default run's data directory):
     python -m benchmarks.compose_env --data /tmp/me/data [--pair GraspBall+PushButton]
-        [--envs 16] [--steps 100] [--rollouts 4] [--geometry]
+        [--envs 16] [--steps 100] [--rounds 6] [--rollouts 4] [--geometry]
 """
 
 from __future__ import annotations
@@ -36,6 +48,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import copy  # noqa: E402
 import json  # noqa: E402
 import multiprocessing as mp  # noqa: E402
 import time  # noqa: E402
@@ -72,10 +85,10 @@ def _world(data: Path, pair: str, policies: bool = True):
     return world, cfgs["primitives"]
 
 
-def _raw(world, envs: int, steps: int) -> tuple[int, float]:
+def _raw(world, envs: int, steps: int, pool=None) -> tuple[int, float]:
     from stages.compose.vec_env import CompositeVecEnv
 
-    pool = CompositeVecEnv(world, envs)
+    pool = pool or CompositeVecEnv(world, envs)
     for i in range(envs):
         pool.restore(i, i % world.library.size)
         pool.apply([i], pool.q_hold[i][None])
@@ -84,6 +97,9 @@ def _raw(world, envs: int, steps: int) -> tuple[int, float]:
         for m, d in zip(pool.models, pool.datas, strict=True):
             mujoco.mj_step(m, d, nstep=pool.n_sub)
     return steps * envs * pool.n_sub, time.process_time() - t0
+
+
+_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 def _counted(env) -> list[int]:
@@ -98,6 +114,51 @@ def _counted(env) -> list[int]:
     return count
 
 
+class _Recorder:
+    """Wrap an environment's ``pool.step``: count its physics steps and, while ``on``, keep
+    every call's per-environment (index, fixture pose, state before, state after)."""
+
+    def __init__(self, env):
+        self.pool, self.step, self.n, self.on, self.log = env.pool, env.pool.step, 0, False, []
+        self.size = mujoco.mj_stateSize(self.pool.models[0], _SPEC)
+        self.root = self.pool.cs.fixture_root
+        env.pool.step = self
+
+    def _state(self, i: int) -> np.ndarray:
+        out = np.empty(self.size)
+        mujoco.mj_getState(self.pool.models[i], self.pool.datas[i], out, _SPEC)
+        return out
+
+    def __call__(self, rows) -> None:
+        self.n += len(rows) * self.pool.n_sub
+        if not self.on:
+            self.step(rows)
+            return
+        before = [self._state(i) for i in rows]
+        self.step(rows)
+        for i, b in zip(rows, before, strict=True):
+            m = self.pool.models[i]
+            pose = (m.body_pos[self.root].copy(), m.body_quat[self.root].copy())
+            self.log.append((i, pose, b, self._state(i)))
+
+
+def _replay(pool, log) -> tuple[int, float, int]:
+    """Replay ``log`` bare (module docstring): physics steps, CPU-s of the steps alone, and
+    how many replayed steps differ from the recorded ones."""
+    model = copy.copy(pool.models[0])
+    data = mujoco.MjData(model)
+    root, after, cpu, wrong = pool.cs.fixture_root, np.empty(len(log[0][2])), 0.0, 0
+    for _, (pos, quat), before, want in log:
+        model.body_pos[root], model.body_quat[root] = pos, quat
+        mujoco.mj_setState(model, data, before, _SPEC)
+        t0 = time.process_time()
+        mujoco.mj_step(model, data, nstep=pool.n_sub)
+        cpu += time.process_time() - t0
+        mujoco.mj_getState(model, data, after, _SPEC)
+        wrong += not np.array_equal(after, want)
+    return len(log) * pool.n_sub, cpu, wrong
+
+
 def _run_env(env, steps: int) -> tuple[int, float]:
     count = _counted(env)
     env.reset(0)
@@ -109,23 +170,48 @@ def _run_env(env, steps: int) -> tuple[int, float]:
     return count[0], time.process_time() - t0
 
 
+class _Case:
+    """One environment of the interleaved rounds: ``run`` times ``steps`` control steps of it
+    (recorded), ``replay`` replays that recording bare."""
+
+    def __init__(self, env):
+        self.env, self.rec = env, _Recorder(env)
+        env.reset(0)
+        self.zero = np.zeros((env.num_envs, env.act_dim))
+
+    def run(self, steps: int) -> tuple[int, float]:
+        self.rec.n, self.rec.log, self.rec.on = 0, [], True
+        t0 = time.process_time()
+        for _ in range(steps):
+            self.env.step(self.zero)
+        cpu = time.process_time() - t0
+        self.rec.on = False
+        return self.rec.n, cpu
+
+    def replay(self) -> tuple[int, float, int]:
+        return _replay(self.env.pool, self.rec.log)
+
+
 def _stabilizer(world, envs: int, steps: int) -> tuple[int, float]:
     from stages.compose.residual_envs import StabilizerEnv
 
     return _run_env(StabilizerEnv(world, envs), steps)
 
 
-def _task_b(world, envs: int, steps: int) -> tuple[int, float]:
-    from stages.compose.task_b_env import TaskBResidualEnv
-
-    return _run_env(TaskBResidualEnv(world, envs), steps)
-
-
 def _worker(case: str, data: str, pair: str, envs: int, steps: int, barrier, queue) -> None:
     """One process: build the scene, warm up, wait for the others, then time ``case``."""
     torch.set_num_threads(1)
     world, _ = _world(Path(data), pair, policies=False)
-    run = {"raw": _raw, "env": _stabilizer}[case]
+    if case == "replay":  # record the environment's steps untimed, then time their replay
+        from stages.compose.residual_envs import StabilizerEnv
+
+        env = _Case(StabilizerEnv(world, envs))
+        env.run(steps)
+
+        def run(world, envs, steps):
+            return env.replay()[:2]
+    else:
+        run = {"raw": _raw, "env": _stabilizer}[case]
     run(world, 1, 1)  # warm up: first-step allocations
     barrier.wait()  # every process starts its timed loop together (loading is not timed)
     t0 = time.time()
@@ -195,6 +281,7 @@ def main(argv=None) -> None:
     ap.add_argument("--pair", default="GraspBall+PushButton")
     ap.add_argument("--envs", type=int, default=16)
     ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--rounds", type=int, default=6, help="interleaved rounds of the cases")
     ap.add_argument("--rollouts", type=int, default=0)
     ap.add_argument("--no-workers", action="store_true")
     ap.add_argument("--geometry", action="store_true", help="only the fixture placement table")
@@ -208,17 +295,60 @@ def main(argv=None) -> None:
         f"pair {args.pair}, {args.envs} envs, {args.steps} control steps, load avg "
         f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
     )
-    rows = []
-    n, cpu = _raw(world, args.envs, args.steps)
-    raw = n / cpu
-    rows.append(("raw mj_step (held states, q_hold)", n, cpu, raw))
-    n, cpu = _stabilizer(world, args.envs, args.steps)
-    rows.append(("env, no base policy (StabilizerEnv)", n, cpu, n / cpu))
-    n, cpu = _task_b(world, args.envs, args.steps)
-    rows.append(("env, frozen base policy (TaskBResidualEnv)", n, cpu, n / cpu))
-    print(f"\n{'case':46s} {'phys steps':>10s} {'CPU s':>8s} {'steps/CPU-s':>12s} {'x raw':>6s}")
-    for name, n, cpu, rate in rows:
-        print(f"{name:46s} {n:10d} {cpu:8.2f} {rate:12.0f} {rate / raw:6.2f}")
+    from stages.compose.residual_envs import StabilizerEnv
+    from stages.compose.task_b_env import TaskBResidualEnv
+    from stages.compose.vec_env import CompositeVecEnv
+
+    raw_pool = CompositeVecEnv(world, args.envs)
+    cases = {
+        "stabilizer": _Case(StabilizerEnv(world, args.envs)),
+        "Task B": _Case(TaskBResidualEnv(world, args.envs)),
+    }
+    names = ["raw"] + [c for name in cases for c in (name, name + " replay")]
+    pooled = {k: [0, 0.0] for k in names}
+    ratios = {k: [] for k in ("stabilizer/raw", "stabilizer/replay", "Task B/raw", "Task B/replay")}
+    wrong = 0
+    print(f"\n{'round':>5s} " + " ".join(f"{k:>15s}" for k in names) + "   (steps/CPU-s)")
+    for r in range(args.rounds):
+        rates = {}
+        n, cpu = _raw(world, args.envs, args.steps, raw_pool)
+        rates["raw"] = n / cpu
+        pooled["raw"][0] += n
+        pooled["raw"][1] += cpu
+        for name, case in cases.items():
+            ran, replayed = case.run(args.steps), case.replay()
+            wrong += replayed[2]
+            for key, (n, cpu) in ((name, ran), (name + " replay", replayed[:2])):
+                rates[key] = n / cpu
+                pooled[key][0] += n
+                pooled[key][1] += cpu
+            ratios[name + "/raw"].append(rates[name] / rates["raw"])
+            ratios[name + "/replay"].append(rates[name] / rates[name + " replay"])
+        print(f"{r:5d} " + " ".join(f"{rates[k]:15.0f}" for k in names))
+    rate = {k: n / cpu for k, (n, cpu) in pooled.items()}
+    print(
+        f"\n{'case':46s} {'phys steps':>10s} {'CPU s':>8s} {'steps/CPU-s':>12s} "
+        f"{'x raw':>6s} {'x replay':>8s} {'median x replay':>15s}"
+    )
+    label = {
+        "raw": "raw mj_step (held states, q_hold)",
+        "stabilizer": "env, no base policy (StabilizerEnv)",
+        "stabilizer replay": "  its mj_step calls replayed bare",
+        "Task B": "env, frozen base policy (TaskBResidualEnv)",
+        "Task B replay": "  its mj_step calls replayed bare",
+    }
+    for k in names:
+        n, cpu = pooled[k]
+        base = k in cases and rate[k + " replay"]
+        rep = f"{rate[k] / base:8.2f}" if base else f"{'':8s}"
+        med = f"{np.median(ratios[k + '/replay']):15.2f}" if base else ""
+        x_raw = rate[k] / rate["raw"]
+        print(f"{label[k]:46s} {n:10d} {cpu:8.2f} {rate[k]:12.0f} {x_raw:6.2f} {rep} {med}")
+    print(
+        f"replayed steps bit-identical to the environments': {'yes' if wrong == 0 else 'NO'} "
+        f"({wrong} differ); the environments' times include the recording (2 mj_getState "
+        "per environment step)"
+    )
     if not args.no_workers:
         # the environment against raw mj_step of the same scene in the same processes: the
         # machine's own 2-process scaling (shared caches, memory, a VM's vCPUs) bounds both
@@ -227,7 +357,7 @@ def main(argv=None) -> None:
             f"{'steps/wall-s':>13s} {'x 1 worker':>10s}"
         )
         scaling = {}
-        for case in ("raw", "env"):
+        for case in ("raw", "replay", "env"):
             base = None
             for k in (1, 2):
                 n, cpu, wall = _workers(case, args.data, args.pair, args.envs, args.steps, k)
@@ -240,7 +370,9 @@ def main(argv=None) -> None:
                 )
         print(
             f"2 workers / 1 worker (wall): env {scaling['env']:.2f}x, raw mj_step "
-            f"{scaling['raw']:.2f}x; env's scaling over raw's {scaling['env'] / scaling['raw']:.2f}"
+            f"{scaling['raw']:.2f}x, the env's replay {scaling['replay']:.2f}x; env's scaling "
+            f"over raw's {scaling['env'] / scaling['raw']:.2f}, over its replay's "
+            f"{scaling['env'] / scaling['replay']:.2f}"
         )
     if args.rollouts:
         from stages.compose.runtime import run_composite

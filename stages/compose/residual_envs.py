@@ -140,7 +140,7 @@ class StabilizerEnv:
     def _phase(self, i: int) -> tuple[float, float]:
         return phase(self.t[i] < self.transition_steps, self.t[i] * self.pool.control_dt)
 
-    def _obs(self, i: int) -> np.ndarray:
+    def _obs(self, i: int, terms: np.ndarray | None = None) -> np.ndarray:
         p = self.pool
         return stabilizer_obs(
             p.cs,
@@ -150,6 +150,7 @@ class StabilizerEnv:
             self.base[i],
             self._phase(i),
             CONTACT_FORCE,
+            terms,
         )
 
     def _base_action(self, i: int) -> np.ndarray:
@@ -202,7 +203,9 @@ class StabilizerEnv:
             disp, rot = p.offsets(i)
             finite = bool(np.isfinite(p.datas[i].qpos).all())
             dropped = (not finite) or disp >= 0.05
-            speed = float(np.linalg.norm(self._rel_speed(i))) if finite else 0.0
+            # the object terms once: the speed term and the next observation share them
+            o_terms = object_terms(p.cs, p.datas[i]) if finite else None
+            speed = float(np.linalg.norm(o_terms[7:10])) if finite else 0.0
             terms = stabilizer_reward(
                 self.weights, disp if finite else 1.0, rot, speed, u[i], self.prev_u[i], dropped
             )
@@ -214,13 +217,10 @@ class StabilizerEnv:
             trunc[i] = (not dropped) and self.t[i] >= self.max_episode_steps
             info.setdefault("success", np.zeros(n, dtype=bool))[i] = trunc[i]
             info.setdefault("displacement", np.zeros(n))[i] = disp if finite else np.nan
-            obs[i] = self._obs(i) if finite else 0.0
+            obs[i] = self._obs(i, o_terms) if finite else 0.0
             if term[i] or trunc[i]:
                 final[i] = obs[i]
                 self.episode[i] += 1
                 obs[i] = self._start(i)
         info["final_obs"] = final
         return StepResult(obs.astype(np.float32), reward.astype(np.float32), term, trunc, info)
-
-    def _rel_speed(self, i: int) -> np.ndarray:
-        return object_terms(self.pool.cs, self.pool.datas[i])[7:10]

@@ -40,7 +40,7 @@ from stages.compose.terms import (
     task_b_residual_obs,
     task_b_reward,
 )
-from stages.compose.vec_env import CompositeVecEnv, PairWorld
+from stages.compose.vec_env import RETAIN_TRANSLATION, CompositeVecEnv, PairWorld
 from stages.primitives.reader import SKILL_FIXTURES, BatchedFlowPolicy, SkillError
 
 __all__ = ["TaskBResidualEnv"]
@@ -223,7 +223,7 @@ class TaskBResidualEnv:
             self.t[i] += 1
             finite = bool(np.isfinite(p.datas[i].qpos).all())
             disp = p.offsets(i)[0] if finite else 1.0
-            dropped = not p.retained(i)
+            dropped = not (finite and disp < RETAIN_TRANSLATION)  # not p.retained(i)
             prog = p.fixture_progress(i) if finite else self.progress[i]
             success = finite and p.fixture_success(i) and not dropped
             terms = task_b_reward(

@@ -135,7 +135,7 @@ def object_terms(cs, data: mujoco.MjData) -> np.ndarray:
     """Object pose and velocity relative to the palm, palm frame.  # (13,)"""
     m = cs.model
     rel_pos, quat = palm_offset(cs, data)
-    _, rot = _palm(cs, data)
+    rot = data.xmat[cs.scene.palm_body_id].reshape(3, 3)
     v_obj, v_palm = np.zeros(6), np.zeros(6)
     mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, cs.scene.object_body_id, v_obj, 0)
     mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, cs.scene.palm_body_id, v_palm, 0)
@@ -216,11 +216,13 @@ def stabilizer_obs(
     base_action: np.ndarray,
     phase: tuple[float, float],
     contact_force: float,
+    terms: np.ndarray | None = None,
 ) -> np.ndarray:
     """The stabilizer's observation (module docstring).  # (4 P + 53,)
 
     Args:
         preserved: indices into the finger joints of the preserved joints.  # (P,)
+        terms: :func:`object_terms` of ``data`` if the caller has them already.
     """
     s = cs.scene
     qadr, dadr = s.finger_qpos_adr[preserved], s.finger_dof_adr[preserved]
@@ -228,7 +230,7 @@ def stabilizer_obs(
         [
             data.qpos[qadr],
             data.qvel[dadr],
-            object_terms(cs, data),
+            object_terms(cs, data) if terms is None else terms,
             tip_distances(cs, data),
             contacts(cs, data, contact_force),
             data.qfrc_actuator[dadr],

@@ -96,3 +96,69 @@ def test_push_check_matches_finger_forces_on_every_released_set(held_upstream):
                     assert check.pushed == expect and check.open == (not expect)
                     verdicts.add(expect)
     assert verdicts == {True, False}
+
+
+def test_finger_forces_sums_the_normal_force_of_each_fingers_object_contacts(held_upstream):
+    """finger_forces (its contacts filtered all at once) equals the contact-by-contact sum of
+    mj_contactForce's normal component over the finger-object contacts, bit for bit, in held
+    states and as the hand opens over the table (contacts it must leave out: object-table,
+    hand-table); with the object on either side of a contact (a map where a finger's geoms are
+    the "object"), and with contacts in a geom gap (no constraint row: ``efc_address`` -1)."""
+    import copy
+    import types
+
+    from stages.held.fingers import finger_forces
+    from stages.held.states import restore_state
+
+    upstream, _ = held_upstream
+    objects = object_dirs(upstream["decompose"].shard_dirs)
+    lib = load_held_states(upstream["held_states"].shard_dirs, "GraspBall")
+    xml = str(objects[lib.object_id] / "object.xml")
+    scene, fmap, fp = scene_tools(upstream["contacts"].config.scene, xml)
+    # the swapped map: finger 0's geoms are the "object", the object's geoms are finger 0's
+    swapped = types.SimpleNamespace(
+        object_geom=fmap.geom_finger == 0,
+        geom_finger=np.where(fmap.object_geom, 0, -1),
+        n_fingers=fmap.n_fingers,
+    )
+    gapped = copy.copy(scene.model)  # contacts closer than 1 cm are found, only touching ones act
+    gapped.geom_margin[:] = 0.01
+    gapped.geom_gap[:] = 0.01
+    seen = {"kept": 0, "other": 0, "object first": 0, "gap": 0}
+
+    def check(m, data) -> None:
+        for fm in (fmap, swapped):
+            want, wrench = np.zeros(fm.n_fingers), np.zeros(6)
+            for i in range(data.ncon):
+                c = data.contact[i]
+                first = bool(fm.object_geom[c.geom1])
+                other = c.geom2 if first else c.geom1 if fm.object_geom[c.geom2] else None
+                finger = -1 if other is None else fm.geom_finger[other]
+                if finger < 0:
+                    seen["other"] += 1
+                elif c.efc_address < 0:
+                    seen["gap"] += 1
+                else:
+                    seen["kept"] += 1
+                    seen["object first"] += first
+                    mujoco.mj_contactForce(m, data, i, wrench)
+                    want[finger] += wrench[0]
+            got = finger_forces(types.SimpleNamespace(model=m), data, fm)
+            assert np.array_equal(got, want)
+
+    for m in (scene.model, gapped):
+        data = mujoco.MjData(m)
+        for k in range(min(lib.size, 4)):
+            restore_state(scene.model, data, lib.state[k], fp)
+            for _ in range(3):
+                mujoco.mj_step(m, data)
+                check(m, data)
+            # open the hand and lower the wrist: the object falls onto the table
+            a = np.array(lib.reference[k], dtype=float)
+            a[6:] = scene.hand.pose_vector("open")
+            a[2] -= 0.15
+            data.ctrl[scene.actuator_ids] = scene.action_ctrl(a[None])[0]
+            for _ in range(20):
+                mujoco.mj_step(m, data, nstep=25)
+                check(m, data)
+    assert all(seen.values()), seen
