@@ -278,7 +278,7 @@ class HeldSlots:
     def _after_step(self, i: int) -> bool:
         """Book-keeping after a post-held step; False when the object was dropped."""
         s, pool = self.slots[i], self.pool
-        disp = pool.offsets(i)[0] if np.isfinite(pool.datas[i].qpos).all() else np.inf
+        disp = pool.displacement(i) if np.isfinite(pool.datas[i].qpos).all() else np.inf
         s.held_steps += 1
         s.max_disp = disp if not np.isfinite(s.max_disp) else max(s.max_disp, disp)
         s.touched |= pool.cs.object_touches(pool.datas[i])

@@ -222,7 +222,7 @@ class TaskBResidualEnv:
         for i in rows:
             self.t[i] += 1
             finite = bool(np.isfinite(p.datas[i].qpos).all())
-            disp = p.offsets(i)[0] if finite else 1.0
+            disp = p.displacement(i) if finite else 1.0
             dropped = not (finite and disp < RETAIN_TRANSLATION)  # not p.retained(i)
             prog = p.fixture_progress(i) if finite else self.progress[i]
             success = finite and p.fixture_success(i) and not dropped

@@ -88,6 +88,7 @@ from stages.held.fingers import finger_forces, rotation_angle
 __all__ = [
     "PHASE_SECONDS",
     "phase",
+    "held_displacement",
     "held_offsets",
     "Disturbance",
     "RewardWeights",
@@ -120,11 +121,17 @@ def _palm(cs, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
     return data.xpos[p], data.xmat[p].reshape(3, 3)
 
 
+def _palm_position(cs, data: mujoco.MjData) -> np.ndarray:
+    """The object's position in the palm frame.  # (3,)"""
+    pos, rot = _palm(cs, data)
+    return rot.T @ (data.xpos[cs.scene.object_body_id] - pos)
+
+
 def palm_offset(cs, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
     """The object's position (3) and orientation quaternion (4, w >= 0) in the palm frame."""
     pos, rot = _palm(cs, data)
     body = cs.scene.object_body_id
-    rel_pos = rot.T @ (data.xpos[body] - pos)
+    rel_pos = rot.T @ (data.xpos[body] - pos)  # _palm_position's, the palm looked up once
     rel_mat = rot.T @ data.xmat[body].reshape(3, 3)
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, rel_mat.reshape(-1))
@@ -330,6 +337,11 @@ def held_offsets(cs, data: mujoco.MjData, held_pos: np.ndarray, held_quat: np.nd
     """(displacement [m], rotation [rad]) of the object from its held palm-frame pose."""
     pos, quat = palm_offset(cs, data)
     return float(np.linalg.norm(pos - held_pos)), rotation_angle(quat, held_quat)
+
+
+def held_displacement(cs, data: mujoco.MjData, held_pos: np.ndarray) -> float:
+    """:func:`held_offsets`' displacement alone [m]."""
+    return float(np.linalg.norm(_palm_position(cs, data) - held_pos))
 
 
 @dataclass(frozen=True)

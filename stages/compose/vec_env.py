@@ -47,7 +47,7 @@ import mujoco
 import numpy as np
 
 from stages.compose.scene import CompositeScene, composite_scene, fixture_of
-from stages.compose.terms import held_offsets, palm_offset
+from stages.compose.terms import held_displacement, held_offsets, palm_offset
 from stages.held.skills import get_skill
 from stages.held.states import FingerprintMismatch, HeldStateLibrary, mismatch_message
 from stages.held_policy.reader import load_policy_held_states
@@ -237,9 +237,13 @@ class CompositeVecEnv:
         the palm frame."""
         return held_offsets(self.cs, self.datas[i], self.held_pos[i], self.held_quat[i])
 
+    def displacement(self, i: int) -> float:
+        """``offsets(i)[0]`` alone (no orientation computed) [m]."""
+        return held_displacement(self.cs, self.datas[i], self.held_pos[i])
+
     def retained(self, i: int) -> bool:
         return bool(np.isfinite(self.datas[i].qpos).all()) and (
-            self.offsets(i)[0] < RETAIN_TRANSLATION
+            self.displacement(i) < RETAIN_TRANSLATION
         )
 
     def fixture_progress(self, i: int) -> float:

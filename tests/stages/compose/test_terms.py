@@ -80,3 +80,34 @@ def test_task_b_view_shows_the_policys_own_targets_on_the_hidden_joints_only(wor
     np.testing.assert_array_equal(none.obs(pool.cs, d, 0), truth)
     with pytest.raises(ValueError, match="valid: measured, commanded"):
         TaskBView(pool.open_q, hidden, pool.lo, pool.hi, 2, "open")
+
+
+def test_held_offsets_and_displacement_measure_the_object_in_the_palm_frame(world):  # noqa: F811
+    """The displacement alone (the drop check's) is offsets()'s, bit for bit; both measure the
+    object's move in the palm frame (a palm-fixed shift of the object by 2 cm reads 2 cm, a
+    shift of hand and object together reads 0); the stabilizer observation built from given
+    object terms is the one built from the data."""
+    from stages.compose.terms import object_terms
+    from stages.compose.vec_env import CompositeVecEnv
+
+    pool = CompositeVecEnv(world, 1)
+    pool.restore(0, 0)
+    m, d, s = pool.models[0], pool.datas[0], pool.cs.scene
+    assert pool.offsets(0) == (0.0, 0.0) and pool.displacement(0) == 0.0 and pool.retained(0)
+    palm = d.xmat[s.palm_body_id].reshape(3, 3)
+    adr = s.object_qpos_adr
+    d.qpos[adr : adr + 3] += palm @ np.array([0.0, 0.02, 0.0])  # 2 cm along the palm's y
+    mujoco.mj_kinematics(m, d)
+    disp, rot = pool.offsets(0)
+    assert disp == pool.displacement(0) and abs(disp - 0.02) < 1e-9 and rot < 1e-9
+    d.qpos[adr : adr + 3] += palm @ np.array([0.04, 0.0, 0.0])  # 4.5 cm: still held
+    mujoco.mj_kinematics(m, d)
+    assert pool.displacement(0) == pool.offsets(0)[0] and pool.retained(0)
+    d.qpos[adr : adr + 3] += palm @ np.array([0.02, 0.0, 0.0])  # sqrt(0.06^2 + 0.02^2) > 5 cm
+    mujoco.mj_kinematics(m, d)
+    assert abs(pool.displacement(0) - np.hypot(0.06, 0.02)) < 1e-9 and not pool.retained(0)
+    pool.restore(0, 1)
+    mujoco.mj_step(m, d, nstep=5)
+    args = (pool.cs, d, pool.preserved, np.zeros(len(pool.preserved)), np.zeros(28))
+    args = (*args, phase(False, 0.1), 0.05)
+    assert np.array_equal(stabilizer_obs(*args), stabilizer_obs(*args, object_terms(pool.cs, d)))
