@@ -353,7 +353,7 @@ def main(argv=None) -> None:
         # the environment against raw mj_step of the same scene in the same processes: the
         # machine's own 2-process scaling (shared caches, memory, a VM's vCPUs) bounds both
         print(
-            f"\n{'case':5s} {'workers':>7s} {'phys steps':>10s} {'wall s':>8s} {'CPU s':>8s} "
+            f"\n{'case':6s} {'workers':>7s} {'phys steps':>10s} {'wall s':>8s} {'CPU s':>8s} "
             f"{'steps/wall-s':>13s} {'x 1 worker':>10s}"
         )
         scaling = {}
@@ -365,7 +365,7 @@ def main(argv=None) -> None:
                 base = base or rate
                 scaling[case] = rate / base
                 print(
-                    f"{case:5s} {k:7d} {n:10d} {wall:8.2f} {cpu:8.2f} {rate:13.0f} "
+                    f"{case:6s} {k:7d} {n:10d} {wall:8.2f} {cpu:8.2f} {rate:13.0f} "
                     f"{rate / base:10.2f}"
                 )
         print(
