@@ -281,9 +281,12 @@ def main(argv=None) -> None:
     ap.add_argument("--pair", default="GraspBall+PushButton")
     ap.add_argument("--envs", type=int, default=16)
     ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--rounds", type=int, default=6, help="interleaved rounds of the cases")
+    ap.add_argument(
+        "--rounds", type=int, default=6, help="interleaved rounds of the cases (0: none)"
+    )
     ap.add_argument("--rollouts", type=int, default=0)
     ap.add_argument("--no-workers", action="store_true")
+    ap.add_argument("--worker-repeats", type=int, default=3, help="2-worker runs per case")
     ap.add_argument("--geometry", action="store_true", help="only the fixture placement table")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -295,6 +298,16 @@ def main(argv=None) -> None:
         f"pair {args.pair}, {args.envs} envs, {args.steps} control steps, load avg "
         f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
     )
+    if args.rounds:
+        _rounds(world, args)
+    if not args.no_workers:
+        _scaling(args)
+    if args.rollouts:
+        _rollouts(world, prim_cfg, args)
+
+
+def _rounds(world, args) -> None:
+    """The interleaved rounds of one process (module docstring) and their table."""
     from stages.compose.residual_envs import StabilizerEnv
     from stages.compose.task_b_env import TaskBResidualEnv
     from stages.compose.vec_env import CompositeVecEnv
@@ -349,43 +362,52 @@ def main(argv=None) -> None:
         f"({wrong} differ); the environments' times include the recording (2 mj_getState "
         "per environment step)"
     )
-    if not args.no_workers:
-        # the environment against raw mj_step of the same scene in the same processes: the
-        # machine's own 2-process scaling (shared caches, memory, a VM's vCPUs) bounds both
-        print(
-            f"\n{'case':6s} {'workers':>7s} {'phys steps':>10s} {'wall s':>8s} {'CPU s':>8s} "
-            f"{'steps/wall-s':>13s} {'x 1 worker':>10s}"
-        )
-        scaling = {}
-        for case in ("raw", "replay", "env"):
+
+
+def _scaling(args) -> None:
+    """1 and 2 processes of raw ``mj_step``, the environment's replay and the environment,
+    ``--worker-repeats`` times in turn (the VM drifts); the summary is the median per case."""
+    # the environment against raw mj_step of the same scene in the same processes: the
+    # machine's own 2-process scaling (shared caches, memory, a VM's vCPUs) bounds both
+    print(
+        f"\n{'case':6s} {'repeat':>6s} {'workers':>7s} {'phys steps':>10s} {'wall s':>8s} "
+        f"{'CPU s':>8s} {'steps/wall-s':>13s} {'x 1 worker':>10s}"
+    )
+    scaling: dict[str, list[float]] = {"raw": [], "replay": [], "env": []}
+    for rep in range(args.worker_repeats):
+        for case in scaling:
             base = None
             for k in (1, 2):
                 n, cpu, wall = _workers(case, args.data, args.pair, args.envs, args.steps, k)
                 rate = n / wall
                 base = base or rate
-                scaling[case] = rate / base
                 print(
-                    f"{case:6s} {k:7d} {n:10d} {wall:8.2f} {cpu:8.2f} {rate:13.0f} "
+                    f"{case:6s} {rep:6d} {k:7d} {n:10d} {wall:8.2f} {cpu:8.2f} {rate:13.0f} "
                     f"{rate / base:10.2f}"
                 )
-        print(
-            f"2 workers / 1 worker (wall): env {scaling['env']:.2f}x, raw mj_step "
-            f"{scaling['raw']:.2f}x, the env's replay {scaling['replay']:.2f}x; env's scaling "
-            f"over raw's {scaling['env'] / scaling['raw']:.2f}, over its replay's "
-            f"{scaling['env'] / scaling['replay']:.2f}"
-        )
-    if args.rollouts:
-        from stages.compose.runtime import run_composite
+            scaling[case].append(rate / base)
+    med = {k: float(np.median(v)) for k, v in scaling.items()}
+    print(
+        f"2 workers / 1 worker (wall), median of {args.worker_repeats}: env {med['env']:.2f}x, "
+        f"raw mj_step {med['raw']:.2f}x, the env's replay {med['replay']:.2f}x; env's scaling "
+        f"over raw's {med['env'] / med['raw']:.2f}, over its replay's "
+        f"{med['env'] / med['replay']:.2f}"
+    )
 
-        print(f"\n{'method':10s} {'rollouts':>8s} {'CPU s/rollout':>14s} {'success':>8s}")
-        for method in ("Frozen", "Decomp."):
-            t0 = time.process_time()
-            recs = run_composite(
-                world, method, list(range(args.rollouts)), 0, prim_cfg, num_envs=args.envs
-            )
-            cpu = (time.process_time() - t0) / args.rollouts
-            ok = np.mean([r["success"] for r in recs])
-            print(f"{method:10s} {args.rollouts:8d} {cpu:14.2f} {ok:8.2f}")
+
+def _rollouts(world, prim_cfg, args) -> None:
+    """CPU-s per composite rollout of the runtime, rows Frozen and Decomp."""
+    from stages.compose.runtime import run_composite
+
+    print(f"\n{'method':10s} {'rollouts':>8s} {'CPU s/rollout':>14s} {'success':>8s}")
+    for method in ("Frozen", "Decomp."):
+        t0 = time.process_time()
+        recs = run_composite(
+            world, method, list(range(args.rollouts)), 0, prim_cfg, num_envs=args.envs
+        )
+        cpu = (time.process_time() - t0) / args.rollouts
+        ok = np.mean([r["success"] for r in recs])
+        print(f"{method:10s} {args.rollouts:8d} {cpu:14.2f} {ok:8.2f}")
 
 
 if __name__ == "__main__":
