@@ -131,7 +131,7 @@ def palm_offset(cs, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
     """The object's position (3) and orientation quaternion (4, w >= 0) in the palm frame."""
     pos, rot = _palm(cs, data)
     body = cs.scene.object_body_id
-    rel_pos = rot.T @ (data.xpos[body] - pos)  # _palm_position's, the palm looked up once
+    rel_pos = rot.T @ (data.xpos[body] - pos)  # as _palm_position (the palm looked up once)
     rel_mat = rot.T @ data.xmat[body].reshape(3, 3)
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, rel_mat.reshape(-1))

@@ -42,19 +42,20 @@ def finger_forces(scene: Scene, data: mujoco.MjData, fmap: FingerMap) -> np.ndar
         (F,) forces in finger order.
     """
     out = np.zeros(fmap.n_fingers)
-    if data.ncon == 0:
-        return out
-    # which contacts are finger-object ones, for all contacts at once (the struct-of-arrays
-    # view of data.contact); the forces of those only, summed in contact order
-    con = data.contact
-    g1, g2 = con.geom1, con.geom2
-    on1 = fmap.object_geom[g1]
-    finger = np.where(on1, fmap.geom_finger[g2], fmap.geom_finger[g1])
-    keep = (on1 | fmap.object_geom[g2]) & (finger >= 0) & (con.efc_address >= 0)
     wrench = np.zeros(6)
-    for i in np.flatnonzero(keep):
-        mujoco.mj_contactForce(scene.model, data, int(i), wrench)
-        out[finger[i]] += wrench[0]
+    for i in range(data.ncon):
+        c = data.contact[i]
+        g1, g2 = c.geom1, c.geom2
+        if fmap.object_geom[g1]:
+            finger = fmap.geom_finger[g2]
+        elif fmap.object_geom[g2]:
+            finger = fmap.geom_finger[g1]
+        else:
+            continue
+        if finger < 0 or c.efc_address < 0:
+            continue
+        mujoco.mj_contactForce(scene.model, data, i, wrench)
+        out[finger] += wrench[0]
     return out
 
 

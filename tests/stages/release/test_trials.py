@@ -99,7 +99,7 @@ def test_push_check_matches_finger_forces_on_every_released_set(held_upstream):
 
 
 def test_finger_forces_sums_the_normal_force_of_each_fingers_object_contacts(held_upstream):
-    """finger_forces (its contacts filtered all at once) equals the contact-by-contact sum of
+    """finger_forces equals an independent contact-by-contact sum of
     mj_contactForce's normal component over the finger-object contacts, bit for bit, in held
     states and as the hand opens over the table (contacts it must leave out: object-table,
     hand-table); with the object on either side of a contact (a map where a finger's geoms are
