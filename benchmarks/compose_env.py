@@ -23,6 +23,8 @@ measured in CPU-seconds (``time.process_time``; the machine is shared):
   time from a common start (a barrier after the scene builds), and raw ``mj_step`` and the
   environment's replay the same way: the ratio the issue targets, beside the machine's own
   2-process scaling, which bounds it (on a loaded machine both are bounded by the free cores);
+  ``--worker-cases`` picks the cases (``taskb``: the Task-B environment, frozen policy in),
+  ``--worker-repeats`` how many times each runs in turn (the summary is the median);
 
 The VM's speed per core drifts by 2x within seconds, so ``--rounds R`` interleaves the cases:
 each round runs raw, then each environment for ``--steps`` control steps followed at once by
@@ -198,10 +200,16 @@ def _stabilizer(world, envs: int, steps: int) -> tuple[int, float]:
     return _run_env(StabilizerEnv(world, envs), steps)
 
 
+def _task_b(world, envs: int, steps: int) -> tuple[int, float]:
+    from stages.compose.task_b_env import TaskBResidualEnv
+
+    return _run_env(TaskBResidualEnv(world, envs), steps)
+
+
 def _worker(case: str, data: str, pair: str, envs: int, steps: int, barrier, queue) -> None:
     """One process: build the scene, warm up, wait for the others, then time ``case``."""
     torch.set_num_threads(1)
-    world, _ = _world(Path(data), pair, policies=False)
+    world, _ = _world(Path(data), pair, policies=case == "taskb")
     if case == "replay":  # record the environment's steps untimed, then time their replay
         from stages.compose.residual_envs import StabilizerEnv
 
@@ -211,7 +219,7 @@ def _worker(case: str, data: str, pair: str, envs: int, steps: int, barrier, que
         def run(world, envs, steps):
             return env.replay()[:2]
     else:
-        run = {"raw": _raw, "env": _stabilizer}[case]
+        run = {"raw": _raw, "env": _stabilizer, "taskb": _task_b}[case]
     run(world, 1, 1)  # warm up: first-step allocations
     barrier.wait()  # every process starts its timed loop together (loading is not timed)
     t0 = time.time()
@@ -287,6 +295,14 @@ def main(argv=None) -> None:
     ap.add_argument("--rollouts", type=int, default=0)
     ap.add_argument("--no-workers", action="store_true")
     ap.add_argument("--worker-repeats", type=int, default=3, help="2-worker runs per case")
+    ap.add_argument(
+        "--worker-cases",
+        nargs="+",
+        choices=("raw", "replay", "env", "taskb"),
+        default=["raw", "replay", "env"],
+        help="the 1- and 2-process cases (env: the stabilizer environment, its replay: replay; "
+        "taskb: the Task-B environment with the frozen policy)",
+    )
     ap.add_argument("--geometry", action="store_true", help="only the fixture placement table")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -373,7 +389,7 @@ def _scaling(args) -> None:
         f"\n{'case':6s} {'repeat':>6s} {'workers':>7s} {'phys steps':>10s} {'wall s':>8s} "
         f"{'CPU s':>8s} {'steps/wall-s':>13s} {'x 1 worker':>10s}"
     )
-    scaling: dict[str, list[float]] = {"raw": [], "replay": [], "env": []}
+    scaling: dict[str, list[float]] = {c: [] for c in args.worker_cases}
     for rep in range(args.worker_repeats):
         for case in scaling:
             base = None
@@ -388,10 +404,14 @@ def _scaling(args) -> None:
             scaling[case].append(rate / base)
     med = {k: float(np.median(v)) for k, v in scaling.items()}
     print(
-        f"2 workers / 1 worker (wall), median of {args.worker_repeats}: env {med['env']:.2f}x, "
-        f"raw mj_step {med['raw']:.2f}x, the env's replay {med['replay']:.2f}x; env's scaling "
-        f"over raw's {med['env'] / med['raw']:.2f}, over its replay's "
-        f"{med['env'] / med['replay']:.2f}"
+        f"2 workers / 1 worker (wall), median of {args.worker_repeats}: "
+        + ", ".join(f"{k} {v:.2f}x" for k, v in med.items())
+        + (
+            ""
+            if "raw" not in med
+            else "; over raw's: "
+            + ", ".join(f"{k} {v / med['raw']:.2f}" for k, v in med.items() if k != "raw")
+        )
     )
 
 
