@@ -50,7 +50,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
-import copy  # noqa: E402
 import json  # noqa: E402
 import multiprocessing as mp  # noqa: E402
 import time  # noqa: E402
@@ -59,6 +58,8 @@ from pathlib import Path  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+
+from benchmarks.mj_replay import Case  # noqa: E402
 
 
 def _world(data: Path, pair: str, policies: bool = True):
@@ -101,9 +102,6 @@ def _raw(world, envs: int, steps: int, pool=None) -> tuple[int, float]:
     return steps * envs * pool.n_sub, time.process_time() - t0
 
 
-_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
-
-
 def _counted(env) -> list[int]:
     """Count the physics steps an environment's pool takes."""
     pool, count, step = env.pool, [0], env.pool.step
@@ -116,51 +114,6 @@ def _counted(env) -> list[int]:
     return count
 
 
-class _Recorder:
-    """Wrap an environment's ``pool.step``: count its physics steps and, while ``on``, keep
-    every call's per-environment (index, fixture pose, state before, state after)."""
-
-    def __init__(self, env):
-        self.pool, self.step, self.n, self.on, self.log = env.pool, env.pool.step, 0, False, []
-        self.size = mujoco.mj_stateSize(self.pool.models[0], _SPEC)
-        self.root = self.pool.cs.fixture_root
-        env.pool.step = self
-
-    def _state(self, i: int) -> np.ndarray:
-        out = np.empty(self.size)
-        mujoco.mj_getState(self.pool.models[i], self.pool.datas[i], out, _SPEC)
-        return out
-
-    def __call__(self, rows) -> None:
-        self.n += len(rows) * self.pool.n_sub
-        if not self.on:
-            self.step(rows)
-            return
-        before = [self._state(i) for i in rows]
-        self.step(rows)
-        for i, b in zip(rows, before, strict=True):
-            m = self.pool.models[i]
-            pose = (m.body_pos[self.root].copy(), m.body_quat[self.root].copy())
-            self.log.append((i, pose, b, self._state(i)))
-
-
-def _replay(pool, log) -> tuple[int, float, int]:
-    """Replay ``log`` bare (module docstring): physics steps, CPU-s of the steps alone, and
-    how many replayed steps differ from the recorded ones."""
-    model = copy.copy(pool.models[0])
-    data = mujoco.MjData(model)
-    root, after, cpu, wrong = pool.cs.fixture_root, np.empty(len(log[0][2])), 0.0, 0
-    for _, (pos, quat), before, want in log:
-        model.body_pos[root], model.body_quat[root] = pos, quat
-        mujoco.mj_setState(model, data, before, _SPEC)
-        t0 = time.process_time()
-        mujoco.mj_step(model, data, nstep=pool.n_sub)
-        cpu += time.process_time() - t0
-        mujoco.mj_getState(model, data, after, _SPEC)
-        wrong += not np.array_equal(after, want)
-    return len(log) * pool.n_sub, cpu, wrong
-
-
 def _run_env(env, steps: int) -> tuple[int, float]:
     count = _counted(env)
     env.reset(0)
@@ -170,28 +123,6 @@ def _run_env(env, steps: int) -> tuple[int, float]:
     for _ in range(steps):
         env.step(zero)
     return count[0], time.process_time() - t0
-
-
-class _Case:
-    """One environment of the interleaved rounds: ``run`` times ``steps`` control steps of it
-    (recorded), ``replay`` replays that recording bare."""
-
-    def __init__(self, env):
-        self.env, self.rec = env, _Recorder(env)
-        env.reset(0)
-        self.zero = np.zeros((env.num_envs, env.act_dim))
-
-    def run(self, steps: int) -> tuple[int, float]:
-        self.rec.n, self.rec.log, self.rec.on = 0, [], True
-        t0 = time.process_time()
-        for _ in range(steps):
-            self.env.step(self.zero)
-        cpu = time.process_time() - t0
-        self.rec.on = False
-        return self.rec.n, cpu
-
-    def replay(self) -> tuple[int, float, int]:
-        return _replay(self.env.pool, self.rec.log)
 
 
 def _stabilizer(world, envs: int, steps: int) -> tuple[int, float]:
@@ -213,7 +144,7 @@ def _worker(case: str, data: str, pair: str, envs: int, steps: int, barrier, que
     if case == "replay":  # record the environment's steps untimed, then time their replay
         from stages.compose.residual_envs import StabilizerEnv
 
-        env = _Case(StabilizerEnv(world, envs))
+        env = Case(StabilizerEnv(world, envs))
         env.run(steps)
 
         def run(world, envs, steps):
@@ -330,8 +261,8 @@ def _rounds(world, args) -> None:
 
     raw_pool = CompositeVecEnv(world, args.envs)
     cases = {
-        "stabilizer": _Case(StabilizerEnv(world, args.envs)),
-        "Task B": _Case(TaskBResidualEnv(world, args.envs)),
+        "stabilizer": Case(StabilizerEnv(world, args.envs)),
+        "Task B": Case(TaskBResidualEnv(world, args.envs)),
     }
     names = ["raw"] + [c for name in cases for c in (name, name + " replay")]
     pooled = {k: [0, 0.0] for k in names}
