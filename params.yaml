@@ -131,6 +131,9 @@ primitives:
   policy: {history: 2, horizon: 8, execute: 2, ensemble: true, ensemble_decay: 0.0, width: 256, depth: 3, sampler_steps: 4, steps: 3000, batch_size: 128, lr: 0.001}
   dagger: {rounds: 0, episodes: 32, steps: 1000, lr: 0.0003}   # rounds of expert-relabelled policy rollouts (0: none)
   demo_tail: 0
+  # Task-B skills that also learn from episodes with fingers locked curled, as a mask leaves
+  # them in a composite (docs/experiments.md, "locked fingers")
+  lock: {skills: [OpenMicrowave], fraction: 0.75, curl: 0.8}
   threads: 1
   seed: 0                     # the evaluation episodes
   train_seed: -1              # demonstrations and training; -1: the same as seed

@@ -8,6 +8,13 @@ evaluated on the same episodes (stream ``EVAL`` of ``seed``), demonstrations on 
 ``round * 1_000_000 + k``), all three of the training seed ``cfg.training_seed``, which also
 seeds the network's initialization and its training batches. A stream is part of every key, so
 no evaluation episode is a demonstration's or a DAgger rollout's, whatever the two seeds.
+
+A skill in ``primitives.lock.skills`` (:mod:`stages.primitives.locking`): demonstration ``k`` is
+locked when a draw of stream ``LOCK`` (training seed, index ``k``) falls below ``lock.fraction``,
+with its fingers and curl drawn from the same generator; its ``eval_episodes`` locked evaluation
+episodes (controllers ``expert_locked`` and ``policy_locked``) are those of stream
+``EVAL_LOCKED`` of ``seed``, their locks from ``LOCK_EVAL``. Other skills draw nothing from
+these streams, so their demonstrations, policies and evaluations do not depend on the setting.
 """
 
 from __future__ import annotations
@@ -31,12 +38,14 @@ from stages.primitives.demos import (
     expert_episode,
     policy_episode,
 )
+from stages.primitives.locking import FingerLock, draw_lock
 from stages.primitives.policy import FlowSkillPolicy, SkillFlowConfig, load_policy, save_policy
 from stages.primitives.policy_train import fine_tune, train_policy
 
 __all__ = ["DAGGER", "DEMO", "EVAL", "NOISE", "SkillItem", "build_skill", "episode_rng", "make_env"]
 
-DEMO, NOISE, EVAL, DAGGER = 0, 1, 2, 3
+DEMO, NOISE, EVAL, DAGGER, LOCK, EVAL_LOCKED, LOCK_EVAL = 0, 1, 2, 3, 4, 5, 6
+LOCKED = "_locked"  # suffix of the controllers evaluated on locked episodes
 POLICIES_DIR = "policies"
 MCAP_DIR = "mcap"
 
@@ -81,11 +90,54 @@ def make_env(cfg: PrimitivesConfig, item: SkillItem):
     return factory(item.scene_cfg)
 
 
-def _row(skill: str, controller: str, k: int, e: Episode) -> dict[str, Any]:
+def _lock(cfg: PrimitivesConfig, env, expert, rng: np.random.Generator) -> FingerLock:
+    """A lock for ``env``'s hand drawn from ``rng`` (:func:`~stages.primitives.locking.
+    draw_lock` with the stage's curl)."""
+    scene = env.scene
+    upper = scene.model.jnt_range[scene.model.dof_jntid[scene.finger_dof_adr], 1]
+    return draw_lock(
+        rng, scene.hand, type(expert), scene.hand.pose_vector("open"), upper, cfg.lock.curl
+    )
+
+
+def demo_locks(cfg: PrimitivesConfig, env, expert, skill: str) -> list[FingerLock | None]:
+    """Each demonstration's lock (None: unlocked), from stream LOCK of the training seed."""
+    if skill not in cfg.lock.skills:
+        return [None] * cfg.demos
+    out: list[FingerLock | None] = []
+    for k in range(cfg.demos):
+        rng = episode_rng(cfg.training_seed, skill, LOCK, k)
+        out.append(_lock(cfg, env, expert, rng) if rng.random() < cfg.lock.fraction else None)
+    return out
+
+
+def eval_locks(cfg: PrimitivesConfig, env, expert, skill: str) -> list[FingerLock]:
+    """The locked evaluation episodes' locks (stream LOCK_EVAL of the evaluation seed)."""
+    if skill not in cfg.lock.skills:
+        return []
+    return [
+        _lock(cfg, env, expert, episode_rng(cfg.seed, skill, LOCK_EVAL, k))
+        for k in range(cfg.eval_episodes)
+    ]
+
+
+def _locked(env, lock: FingerLock | None, run):
+    """``run()`` with ``env.locked`` set to ``lock`` (reset to None after)."""
+    env.locked = lock
+    try:
+        return run()
+    finally:
+        env.locked = None
+
+
+def _row(
+    skill: str, controller: str, k: int, e: Episode, lock: FingerLock | None = None
+) -> dict[str, Any]:
     return {
         "skill": skill,
         "controller": controller,
         "episode": k,
+        "locked": "" if lock is None else lock.label(),
         "success": bool(e.success),
         "steps": int(e.steps),
         "time_to_success": float(e.time_to_success),
@@ -120,17 +172,33 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
         _row(name, "expert", k, expert_episode(env, expert, episode_rng(seed, name, EVAL, k)))
         for k in range(cfg.eval_episodes)
     ]
+    locks = eval_locks(cfg, env, expert, name)
+    rows += [
+        _row(
+            name,
+            "expert" + LOCKED,
+            k,
+            _locked(env, lock, lambda k=k: expert_episode(env, expert, _eval_locked(cfg, name, k))),
+            lock,
+        )
+        for k, lock in enumerate(locks)
+    ]
     d = cfg.dart
     sigma = dart_sigma(env.action_dim, d.wrist_pos, d.wrist_rot, d.joints)
+    demo_lock = demo_locks(cfg, env, expert, name)
     demos = [
-        expert_episode(
+        _locked(
             env,
-            expert,
-            episode_rng(train_seed, name, DEMO, k),
-            sigma,
-            episode_rng(train_seed, name, NOISE, k),
-            rho=d.rho,
-            tail=cfg.demo_tail,
+            demo_lock[k],
+            lambda k=k: expert_episode(
+                env,
+                expert,
+                episode_rng(train_seed, name, DEMO, k),
+                sigma,
+                episode_rng(train_seed, name, NOISE, k),
+                rho=d.rho,
+                tail=cfg.demo_tail,
+            ),
         )
         for k in range(cfg.demos)
     ]
@@ -158,12 +226,23 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
         _row(name, "policy", k, policy_episode(env, policy, episode_rng(seed, name, EVAL, k)))
         for k in range(cfg.eval_episodes)
     ]
+    rows += [
+        _row(
+            name,
+            "policy" + LOCKED,
+            k,
+            _locked(env, lock, lambda k=k: policy_episode(env, policy, _eval_locked(cfg, name, k))),
+            lock,
+        )
+        for k, lock in enumerate(locks)
+    ]
     t3 = time.process_time()
     mcaps = _write_mcaps(cfg, env, expert, policy, item, out_dir)
     cpu = {"demos_and_expert_eval": t1 - t0, "train": t2 - t1, "policy_eval": t3 - t2}
     return {
         "skill": name,
         "demos": demos,
+        "demo_locks": demo_lock,
         "rows": rows,
         "dagger": dagger_rows,
         "losses": losses,
@@ -172,6 +251,10 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
         "dt": env.control_dt,
         "obs_dim": env.obs_dim,
     }
+
+
+def _eval_locked(cfg: PrimitivesConfig, skill: str, k: int) -> np.random.Generator:
+    return episode_rng(cfg.seed, skill, EVAL_LOCKED, k)
 
 
 def _dagger(cfg: PrimitivesConfig, env, expert, name: str, demos, net, losses):
@@ -203,22 +286,28 @@ def _write_mcaps(cfg, env, expert, policy: FlowSkillPolicy, item, out_dir: Path)
     """Re-run the first ``mcap_samples`` evaluation episodes of the expert and the policy with
     a recorder (the same generators: the same episodes)."""
     written: list[str] = []
-    for k in range(cfg.mcap_samples):
-        for controller in ("expert", "policy"):
-            rel = f"{MCAP_DIR}/{item.skill}_{controller}_{k:04d}.mcap"
-            meta = {"stage": "primitives", "skill": item.skill, "controller": controller}
-            with env.recorder(Path(out_dir) / rel, meta) as rec:
-                env.on_substep = rec
-                try:
-                    rng = episode_rng(cfg.seed, item.skill, EVAL, k)
-                    if controller == "expert":
-                        e = expert_episode(env, expert, rng)
-                    else:
-                        e = policy_episode(env, policy, rng)
-                finally:
-                    env.on_substep = None
-                rec.update_metadata({"success": str(e.success), "reason": e.failure_reason})
-            written.append(rel)
+    locks = eval_locks(cfg, env, expert, item.skill)[: cfg.mcap_samples]
+    runs = [(c, k, None) for k in range(cfg.mcap_samples) for c in ("expert", "policy")]
+    runs += [("policy" + LOCKED, k, lock) for k, lock in enumerate(locks)]
+    for controller, k, lock in runs:
+        rel = f"{MCAP_DIR}/{item.skill}_{controller}_{k:04d}.mcap"
+        meta = {"stage": "primitives", "skill": item.skill, "controller": controller}
+        if lock is not None:
+            meta["locked"] = lock.label()
+        with env.recorder(Path(out_dir) / rel, meta) as rec:
+            env.on_substep = rec
+            try:
+                if lock is not None:
+                    rng = _eval_locked(cfg, item.skill, k)
+                    e = _locked(env, lock, lambda rng=rng: policy_episode(env, policy, rng))
+                elif controller == "expert":
+                    e = expert_episode(env, expert, episode_rng(cfg.seed, item.skill, EVAL, k))
+                else:
+                    e = policy_episode(env, policy, episode_rng(cfg.seed, item.skill, EVAL, k))
+            finally:
+                env.on_substep = None
+            rec.update_metadata({"success": str(e.success), "reason": e.failure_reason})
+        written.append(rel)
     return written
 
 

@@ -88,6 +88,25 @@ class DaggerParams(Validated, section="primitives.dagger", error=PrimitivesConfi
 
 
 @dataclass(frozen=True)
+class LockParams(Validated, section="primitives.lock", error=PrimitivesConfigError):
+    """Task-B episodes with fingers locked curled (stages.primitives.locking): a share of the
+    listed skills' demonstrations, and as many extra evaluation episodes as ``eval_episodes``
+    (controllers ``expert_locked``, ``policy_locked``), all of them locked."""
+
+    skills: tuple[str, ...] = param(
+        (), "Task-B skills whose demonstrations include locked fingers."
+    )
+    fraction: float = param(
+        0.5, "Share of those skills' demonstrations with fingers locked.", range=(0.0, 1.0)
+    )
+    curl: float = param(
+        0.8,
+        "How far toward its upper limit a locked joint's target may be drawn (0: open).",
+        range=(0.01, 1.0),
+    )
+
+
+@dataclass(frozen=True)
 class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigError):
     """Every parameter of the primitives stage; the defaults are params.yaml's default profile.
 
@@ -114,6 +133,7 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
     dart: DartParams = param(DartParams(), "Demonstration noise.")
     policy: PolicyParams = param(PolicyParams(), "Base policy.")
     dagger: DaggerParams = param(DaggerParams(), "DAgger rounds after behaviour cloning.")
+    lock: LockParams = param(LockParams(), "Demonstrations with fingers locked curled.")
     demo_tail: int = param(
         0,
         "Control steps a demonstration goes on past the held success that ends an evaluation "
@@ -149,6 +169,13 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
                 raise PrimitivesConfigError(
                     f"primitives.skills: unknown skill {name!r}; registered skills: "
                     f"{', '.join(known)}"
+                )
+        task_b = [s for s in self.skills if s not in TASK_A]
+        for name in self.lock.skills:
+            if name not in task_b:
+                raise PrimitivesConfigError(
+                    f"primitives.lock.skills: {name!r} is not a Task-B skill of "
+                    f"primitives.skills; valid: {', '.join(task_b) or 'none'}"
                 )
         if not self.skills:
             raise PrimitivesConfigError(f"primitives.skills must name one of {', '.join(known)}")

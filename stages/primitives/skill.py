@@ -108,6 +108,12 @@ class Expert(ABC):
     def act(self, env: SkillEnv) -> np.ndarray:
         """The clean expert action for the current step.  # (action_dim,)"""
 
+    @classmethod
+    def can_lock(cls, fingers: frozenset[str]) -> bool:
+        """Whether the expert still does its skill with ``fingers`` locked curled
+        (:mod:`stages.primitives.locking`); none by default."""
+        return False
+
 
 class BasePolicy(ABC):
     """A frozen primitive policy.

@@ -12,9 +12,14 @@ skill. Shard layout::
                                                 action (executed), action.expert (label)
     policies/<skill>/config.json, model.pt      the frozen policy (stages.primitives.policy)
     evaluation.parquet                          one row per evaluation episode: skill,
-                                                controller (expert | policy), success, steps,
+                                                controller (expert | policy, and
+                                                expert_locked | policy_locked for the skills
+                                                of primitives.lock), episode, locked (the
+                                                locked fingers, "" if none), success, steps,
                                                 time_to_success, failure_reason, progress
-    mcap/<skill>_<expert|policy>_<k>.mcap       sample rollouts (Foxglove)
+    mcap/<skill>_<controller>_<k>.mcap          sample rollouts (Foxglove)
+
+The demonstrations' episode metadata lists each one's locked fingers (``locked``).
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from stages.datasets import Feature, write_episodes
 from stages.decompose.reader import object_dirs
 from stages.held.skills import get_skill
 from stages.held_states.reader import load_held_states
-from stages.primitives.build import SkillItem, build_skill, object_dir_of
+from stages.primitives.build import LOCKED, SkillItem, build_skill, object_dir_of
 from stages.primitives.config import PrimitivesConfig
 from stages.primitives.demos import wilson
 from stages.primitives.registry import TASK_A
@@ -42,6 +47,8 @@ from stages.primitives.registry import TASK_A
 __all__ = ["EVALUATION_FILE", "Primitives", "PrimitivesInputError", "skill_metrics"]
 
 EVALUATION_FILE = "evaluation.parquet"
+CONTROLLERS = ("expert", "policy", "expert" + LOCKED, "policy" + LOCKED)
+"""The evaluated controllers; the ``_locked`` ones on locked episodes (``primitives.lock``)."""
 
 
 class PrimitivesInputError(InputError):
@@ -61,7 +68,7 @@ def skill_metrics(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     per skill and controller."""
     out: dict[str, Any] = {}
     for skill in dict.fromkeys(r["skill"] for r in rows):
-        for controller in ("expert", "policy"):
+        for controller in CONTROLLERS:
             mine = [r for r in rows if r["skill"] == skill and r["controller"] == controller]
             if not mine:
                 continue
@@ -111,7 +118,9 @@ class Primitives(Stage):
         out = build_skill(ctx.cfg, item, ctx.out_dir)
         rows = [r for r in out["rows"] if r["skill"] == item.skill]
         record = {
-            c: sum(r["success"] for r in rows if r["controller"] == c) for c in ("expert", "policy")
+            c: sum(r["success"] for r in rows if r["controller"] == c)
+            for c in CONTROLLERS
+            if any(r["controller"] == c for r in rows)
         }
         return ItemResult(item.skill, True, None, record, payload=out)
 
@@ -119,6 +128,7 @@ class Primitives(Stage):
         outs = [r.payload for r in results]
         rows = [row for o in outs for row in o["rows"]]
         demos = [(o["skill"], k, e) for o in outs for k, e in enumerate(o["demos"])]
+        locks = [lock for o in outs for lock in o["demo_locks"]]
         summary: dict[str, Any] = {"skills": skill_metrics(rows), "mcap": []}
         if demos:
             obs_dim, action_dim = demos[0][2].obs.shape[1], demos[0][2].labels.shape[1]
@@ -131,6 +141,7 @@ class Primitives(Stage):
                 "skill": [s for s, _, _ in demos],
                 "demo": [k for _, k, _ in demos],
                 "expert_success": [bool(e.success) for _, _, e in demos],
+                "locked": ["" if lock is None else lock.label() for lock in locks],
             }
             write_episodes(
                 ctx.out_dir,

@@ -4,7 +4,9 @@
 and moves the fixture's fixed root body between episodes (``model.body_pos``/``body_quat`` of
 its root, then ``mj_forward``), so an episode is a pure function of the ``rng`` it is reset
 with. The hand starts free above the table, open, at :data:`START_WRIST` shifted by a uniform
-offset of up to ``start_jitter`` per axis (drawn after the fixture pose).
+offset of up to ``start_jitter`` per axis (drawn after the fixture pose). With :attr:`FixtureEnv.
+locked` set (a :class:`~stages.primitives.locking.FingerLock`), the locked fingers start at, and
+are driven to, their locked targets whatever the action says (:mod:`stages.primitives.locking`).
 
 Observation (33 numbers for dexforge's hand; the seed's 32-37): the 6 wrist joint values
 (tx, ty, tz [m], rx, ry, rz [rad]), the 22 finger joint angles [rad], the fixture's action
@@ -23,6 +25,7 @@ import mujoco
 import numpy as np
 
 from stages.primitives.fixtures import FixtureSpec, PoseRange, fixture_spec
+from stages.primitives.locking import FingerLock
 from stages.primitives.recording import FixtureRecorder
 from stages.primitives.skill import SkillEnv, SkillError
 from stages.sim.fixture_mjcf import fixture_prefix
@@ -116,6 +119,7 @@ class FixtureEnv(SkillEnv):
         self._qadr, self._dadr, self._site = self.fixture.ids(self.scene.model)
         self._root = int(self.scene.fixture_body_ids[0])
         self.on_substep = None  # called with data after every simulation step (a recorder)
+        self.locked: FingerLock | None = None  # fingers held curled from the next reset on
         self._check_reach()
         self._start(np.array([np.mean(self.poses.x), np.mean(self.poses.y), 0.0]))
         self.t = 0
@@ -182,6 +186,9 @@ class FixtureEnv(SkillEnv):
         pose = self.poses.sample(rng)
         shift = self.start_jitter * (2 * rng.random(3) - 1)
         self._start(pose, shift)
+        if self.locked is not None:
+            self.data.qpos[self.scene.finger_qpos_adr[self.locked.index]] = self.locked.q
+            mujoco.mj_forward(self.scene.model, self.data)
         self.t = 0
         return self.observation()
 
@@ -191,6 +198,9 @@ class FixtureEnv(SkillEnv):
             raise SkillError(
                 f"{self.name}: action must have shape ({self.action_dim},), got {action.shape}"
             )
+        if self.locked is not None:
+            action = action.copy()
+            action[6 + self.locked.index] = self.locked.q
         self.scene.set_action(self.data, action)
         if self.on_substep is None:
             mujoco.mj_step(self.scene.model, self.data, nstep=self._n_sub)

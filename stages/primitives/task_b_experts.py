@@ -47,9 +47,12 @@ class _WaypointExpert(Expert):
 
     def reset(self, env: FixtureEnv) -> None:
         scene = env.scene
+        self.lock = env.locked  # fingers held curled this episode (None: none)
         self.q = scene.hand.pose_vector("open").copy()
         for k, joint in enumerate(scene.hand.finger_joints):
             self.q[k] = self.posture.get(joint, self.q[k])
+        if self.lock is not None:  # the labels on locked joints are what the env executes
+            self.q[self.lock.index] = self.lock.q
         scratch = mujoco.MjData(scene.model)
         scene.pose_ctrl(scratch, self.q)
         self.offset = self._point(env, scratch) - scene.hand_pos  # wrist frame at zero rotation
@@ -102,6 +105,10 @@ class PressExpert(_WaypointExpert):
     def reset(self, env: FixtureEnv) -> None:
         super().reset(env)
         self.site0 = env.site_pos()
+
+    @classmethod
+    def can_lock(cls, fingers: frozenset[str]) -> bool:
+        return "ff" not in fingers  # the index finger presses
 
     def _point(self, env, data):
         # the index fingertip: its tip site where the hand has one (dexforge's ``fftip``),
@@ -158,8 +165,15 @@ class HookExpert(_WaypointExpert):
         self.target_angle = env.q
         self.overshoot = 0.12
 
+    @classmethod
+    def can_lock(cls, fingers: frozenset[str]) -> bool:
+        return len(set(_HOOK_FINGERS) - fingers) >= 2  # a hook of two fingers pulls too
+
     def _point(self, env, data):
-        bodies = [f.tip_body for f in env.scene.hand.fingers if f.name in _HOOK_FINGERS]
+        # the free hook fingers' middle-distal joints
+        locked = () if self.lock is None else self.lock.fingers
+        hook = [f for f in env.scene.hand.fingers if f.name in _HOOK_FINGERS]
+        bodies = [f.tip_body for f in hook if f.name not in locked]
         ids = [mujoco.mj_name2id(env.scene.model, mujoco.mjtObj.mjOBJ_BODY, b) for b in bodies]
         return data.xpos[ids].mean(axis=0)
 
