@@ -11,6 +11,10 @@ middle-distal joints) along waypoints at a bounded speed.
   finger curled away); the hook goes above the gap behind the bar pull, drops into it, then
   pulls the handle along the hinge's arc (the hand yawing with the door) a little ahead of the
   door's current angle.
+
+With fingers locked (:mod:`stages.primitives.locking`, ``env.locked``), an expert labels the
+locked joints with their locked targets, and the hook's control point is the free hook fingers'
+(:meth:`HookExpert.can_lock`: two of ff, mf, rf stay free; :meth:`PressExpert.can_lock`: ff).
 """
 
 from __future__ import annotations
