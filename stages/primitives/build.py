@@ -42,7 +42,23 @@ from stages.primitives.locking import FingerLock, draw_lock
 from stages.primitives.policy import FlowSkillPolicy, SkillFlowConfig, load_policy, save_policy
 from stages.primitives.policy_train import fine_tune, train_policy
 
-__all__ = ["DAGGER", "DEMO", "EVAL", "NOISE", "SkillItem", "build_skill", "episode_rng", "make_env"]
+__all__ = [
+    "DAGGER",
+    "DEMO",
+    "EVAL",
+    "EVAL_LOCKED",
+    "LOCK",
+    "LOCK_EVAL",
+    "NOISE",
+    "SkillItem",
+    "build_skill",
+    "demo_locks",
+    "episode_rng",
+    "eval_locked_rng",
+    "eval_locks",
+    "make_env",
+    "with_lock",
+]
 
 DEMO, NOISE, EVAL, DAGGER, LOCK, EVAL_LOCKED, LOCK_EVAL = 0, 1, 2, 3, 4, 5, 6
 LOCKED = "_locked"  # suffix of the controllers evaluated on locked episodes
@@ -121,7 +137,7 @@ def eval_locks(cfg: PrimitivesConfig, env, expert, skill: str) -> list[FingerLoc
     ]
 
 
-def _locked(env, lock: FingerLock | None, run):
+def with_lock(env, lock: FingerLock | None, run):
     """``run()`` with ``env.locked`` set to ``lock`` (reset to None after)."""
     env.locked = lock
     try:
@@ -173,12 +189,18 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
         for k in range(cfg.eval_episodes)
     ]
     locks = eval_locks(cfg, env, expert, name)
+
+    def run_e(k: int) -> Episode:
+        return expert_episode(env, expert, eval_locked_rng(cfg, name, k))
+
     rows += [
         _row(
             name,
             "expert" + LOCKED,
             k,
-            _locked(env, lock, lambda k=k: expert_episode(env, expert, _eval_locked(cfg, name, k))),
+            with_lock(
+                env, lock, lambda k=k: expert_episode(env, expert, eval_locked_rng(cfg, name, k))
+            ),
             lock,
         )
         for k, lock in enumerate(locks)
@@ -187,7 +209,7 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
     sigma = dart_sigma(env.action_dim, d.wrist_pos, d.wrist_rot, d.joints)
     demo_lock = demo_locks(cfg, env, expert, name)
     demos = [
-        _locked(
+        with_lock(
             env,
             demo_lock[k],
             lambda k=k: expert_episode(
@@ -222,6 +244,10 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
     )
     t2 = time.process_time()
     policy = load_policy(path)  # evaluate what was stored
+
+    def run_p(k: int) -> Episode:
+        return policy_episode(env, policy, eval_locked_rng(cfg, name, k))
+
     rows += [
         _row(name, "policy", k, policy_episode(env, policy, episode_rng(seed, name, EVAL, k)))
         for k in range(cfg.eval_episodes)
@@ -231,7 +257,9 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
             name,
             "policy" + LOCKED,
             k,
-            _locked(env, lock, lambda k=k: policy_episode(env, policy, _eval_locked(cfg, name, k))),
+            with_lock(
+                env, lock, lambda k=k: policy_episode(env, policy, eval_locked_rng(cfg, name, k))
+            ),
             lock,
         )
         for k, lock in enumerate(locks)
@@ -253,7 +281,8 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
     }
 
 
-def _eval_locked(cfg: PrimitivesConfig, skill: str, k: int) -> np.random.Generator:
+def eval_locked_rng(cfg: PrimitivesConfig, skill: str, k: int) -> np.random.Generator:
+    """The generator of locked evaluation episode ``k`` (stream EVAL_LOCKED of the seed)."""
     return episode_rng(cfg.seed, skill, EVAL_LOCKED, k)
 
 
@@ -298,8 +327,8 @@ def _write_mcaps(cfg, env, expert, policy: FlowSkillPolicy, item, out_dir: Path)
             env.on_substep = rec
             try:
                 if lock is not None:
-                    rng = _eval_locked(cfg, item.skill, k)
-                    e = _locked(env, lock, lambda rng=rng: policy_episode(env, policy, rng))
+                    rng = eval_locked_rng(cfg, item.skill, k)
+                    e = with_lock(env, lock, lambda rng=rng: policy_episode(env, policy, rng))
                 elif controller == "expert":
                     e = expert_episode(env, expert, episode_rng(cfg.seed, item.skill, EVAL, k))
                 else:
