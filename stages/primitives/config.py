@@ -94,10 +94,12 @@ class LockParams(Validated, section="primitives.lock", error=PrimitivesConfigErr
     (controllers ``expert_locked``, ``policy_locked``), all of them locked."""
 
     skills: tuple[str, ...] = param(
-        (), "Task-B skills whose demonstrations include locked fingers."
+        ("OpenMicrowave",),
+        "Task-B skills whose demonstrations include locked fingers (those of primitives.skills "
+        "that are built).",
     )
     fraction: float = param(
-        0.5, "Share of those skills' demonstrations with fingers locked.", range=(0.0, 1.0)
+        0.75, "Share of those skills' demonstrations with fingers locked.", range=(0.0, 1.0)
     )
     curl: float = param(
         0.8,
@@ -170,12 +172,12 @@ class PrimitivesConfig(Validated, section="primitives", error=PrimitivesConfigEr
                     f"primitives.skills: unknown skill {name!r}; registered skills: "
                     f"{', '.join(known)}"
                 )
-        task_b = [s for s in self.skills if s not in TASK_A]
+        task_b = [s for s in known if s not in TASK_A]
         for name in self.lock.skills:
             if name not in task_b:
                 raise PrimitivesConfigError(
-                    f"primitives.lock.skills: {name!r} is not a Task-B skill of "
-                    f"primitives.skills; valid: {', '.join(task_b) or 'none'}"
+                    f"primitives.lock.skills: {name!r} is not a Task-B skill; valid: "
+                    f"{', '.join(task_b)}"
                 )
         if not self.skills:
             raise PrimitivesConfigError(f"primitives.skills must name one of {', '.join(known)}")

@@ -114,15 +114,14 @@ def test_the_hook_expert_opens_the_microwave_with_rf_lf_and_th_locked(microwave)
         env.locked = None
 
 
-def test_lock_skills_must_be_task_b_skills_of_the_stage():
+def test_lock_skills_must_be_task_b_skills():
     with pytest.raises(ConfigError, match="primitives.lock.skills: 'GraspBall' is not a Task-B"):
         build_config(PrimitivesConfig, {"lock": {"skills": ["GraspBall"]}}, "primitives")
-    with pytest.raises(ConfigError, match="valid: none"):
-        build_config(
-            PrimitivesConfig,
-            {"skills": ["GraspBall"], "lock": {"skills": ["OpenDoor"]}},
-            "primitives",
-        )
+    with pytest.raises(ConfigError, match="'OpenOven' is not a Task-B skill; valid: OpenDoor"):
+        build_config(PrimitivesConfig, {"lock": {"skills": ["OpenOven"]}}, "primitives")
+    # a listed skill the stage does not build is no error (it only applies where built)
+    cfg = build_config(PrimitivesConfig, {"skills": ["GraspBall"]}, "primitives")
+    assert cfg.lock.skills == ("OpenMicrowave",)
 
 
 def test_locks_are_drawn_only_for_listed_skills_and_on_their_own_streams(microwave):
