@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -162,6 +163,34 @@ def _row(
     }
 
 
+def _eval_rows(
+    cfg: PrimitivesConfig,
+    env,
+    skill: str,
+    controller: str,
+    locks: list[FingerLock],
+    run: Callable[[np.random.Generator], Episode],
+) -> list[dict[str, Any]]:
+    """``controller``'s evaluation rows: ``eval_episodes`` plain episodes (stream EVAL of the
+    evaluation seed), then one locked episode per lock of ``locks`` (``controller`` +
+    :data:`LOCKED`; stream EVAL_LOCKED). ``run(rng)`` runs one episode of the controller."""
+    rows = [
+        _row(skill, controller, k, run(episode_rng(cfg.seed, skill, EVAL, k)))
+        for k in range(cfg.eval_episodes)
+    ]
+    rows += [
+        _row(
+            skill,
+            controller + LOCKED,
+            k,
+            with_lock(env, lock, lambda k=k: run(eval_locked_rng(cfg, skill, k))),
+            lock,
+        )
+        for k, lock in enumerate(locks)
+    ]
+    return rows
+
+
 def _net_config(cfg: PrimitivesConfig, env) -> SkillFlowConfig:
     p = cfg.policy
     return SkillFlowConfig(
@@ -182,29 +211,10 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
     torch.set_num_threads(cfg.threads)
     env = make_env(cfg, item)
     expert = registry.expert_class(item.skill)()
-    name, seed, train_seed = item.skill, cfg.seed, cfg.training_seed
+    name, train_seed = item.skill, cfg.training_seed
     t0 = time.process_time()
-    rows = [
-        _row(name, "expert", k, expert_episode(env, expert, episode_rng(seed, name, EVAL, k)))
-        for k in range(cfg.eval_episodes)
-    ]
     locks = eval_locks(cfg, env, expert, name)
-
-    def run_e(k: int) -> Episode:
-        return expert_episode(env, expert, eval_locked_rng(cfg, name, k))
-
-    rows += [
-        _row(
-            name,
-            "expert" + LOCKED,
-            k,
-            with_lock(
-                env, lock, lambda k=k: expert_episode(env, expert, eval_locked_rng(cfg, name, k))
-            ),
-            lock,
-        )
-        for k, lock in enumerate(locks)
-    ]
+    rows = _eval_rows(cfg, env, name, "expert", locks, lambda rng: expert_episode(env, expert, rng))
     d = cfg.dart
     sigma = dart_sigma(env.action_dim, d.wrist_pos, d.wrist_rot, d.joints)
     demo_lock = demo_locks(cfg, env, expert, name)
@@ -245,25 +255,9 @@ def build_skill(cfg: PrimitivesConfig, item: SkillItem, out_dir: Path) -> dict[s
     t2 = time.process_time()
     policy = load_policy(path)  # evaluate what was stored
 
-    def run_p(k: int) -> Episode:
-        return policy_episode(env, policy, eval_locked_rng(cfg, name, k))
-
-    rows += [
-        _row(name, "policy", k, policy_episode(env, policy, episode_rng(seed, name, EVAL, k)))
-        for k in range(cfg.eval_episodes)
-    ]
-    rows += [
-        _row(
-            name,
-            "policy" + LOCKED,
-            k,
-            with_lock(
-                env, lock, lambda k=k: policy_episode(env, policy, eval_locked_rng(cfg, name, k))
-            ),
-            lock,
-        )
-        for k, lock in enumerate(locks)
-    ]
+    rows += _eval_rows(
+        cfg, env, name, "policy", locks, lambda rng: policy_episode(env, policy, rng)
+    )
     t3 = time.process_time()
     mcaps = _write_mcaps(cfg, env, expert, policy, item, out_dir)
     cpu = {"demos_and_expert_eval": t1 - t0, "train": t2 - t1, "policy_eval": t3 - t2}
