@@ -172,6 +172,7 @@ compose:
   # each, a smoke run (docs/experiments.md, "compose": 1.7-4.9 CPU-ms per step)
   task_b_ppo: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
   fullres: {num_envs: 8, num_steps_per_env: 16, iterations: 3, checkpoint_every: 3, hidden_dims: [64, 64]}
+  budget_scale: {}             # PPO iterations x this on a Task B's pairs, every kind alike
   seed: 0
 
 composite:
@@ -226,11 +227,14 @@ profiles:
     compose:
       kinds: [task_b, fullres, task_b_nofinger]   # + the -Finger row's
       num_shards: 48
-      # ~2.1 h on 2 idle cores with stabilize, measured (docs/experiments.md, "The composite stage at study size"): 100k steps per
-      # Task-B / FullRes. residual; Task B's own time limits
+      # ~2.1 h on 2 idle cores with stabilize at 100k steps per residual, measured (docs/experiments.md,
+      # "The composite stage at study size"); ~3 h with the microwave's 3x below (estimated); Task B's own time limits
       env: {task_b_episode_steps: 0, transition_steps: 25}
       task_b_ppo: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
       fullres: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
+      # the microwave pairs' residuals (Task-B, FullRes., -Finger alike) at 3x: 302k steps
+      # (docs/experiments.md, "locked fingers": training success still rising at 100k)
+      budget_scale: {OpenMicrowave: 3}
     composite: {methods: [frozen, decomp, fullres, ours_zs, ours, no_finger, no_task_a, no_mask, no_trans], seeds: 8, rollouts_per_seed: 8, chunk_size: 8}   # 64 per (pair, row), the -Finger row too; docs/experiments.md "composite"
   full:
     decompose:

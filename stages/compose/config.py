@@ -11,7 +11,7 @@ settings are this vocabulary's (its PPO is :class:`PPOParams`, its environment
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pipeline.config import Validated, param
 from stages.compose.ppo_params import PPOConfigError, PPOParams
@@ -245,6 +245,12 @@ class ComposeConfig(Validated, section="compose", error=ComposeConfigError):
     env: TaskBEnvParams = param(TaskBEnvParams(), "The Task-B and FullRes. environments.")
     task_b_ppo: TaskBPPO = param(TaskBPPO(), "PPO of the Task-B residuals.")
     fullres: FullResPPO = param(FullResPPO(), "PPO of the FullRes. residuals.")
+    budget_scale: dict[str, int] = param(
+        {},
+        "PPO iterations multiplier per Task-B skill, applied to every residual kind of its "
+        "pairs alike (Task-B, FullRes., -Finger: every row gets the same budget on a pair); "
+        "a skill not listed trains task_b_ppo's / fullres's iterations.",
+    )
     num_shards: int = param(32, "Shards over the residuals (one per residual).", range=(1, 10_000))
     seed: int = param(
         0, "Training seed (item k trains with item_seed(seed, k)).", range=(0, 2**31 - 1)
@@ -253,12 +259,26 @@ class ComposeConfig(Validated, section="compose", error=ComposeConfigError):
     def check(self) -> None:
         check_skills("compose", self.task_a, self.task_b, ComposeConfigError)
         check_kinds("compose", self.kinds, PAIR_KINDS, ComposeConfigError)
+        unknown = sorted(set(self.budget_scale) - set(TASK_B_SKILLS))
+        if unknown:
+            raise ComposeConfigError(
+                f"compose.budget_scale names unknown Task-B skills {unknown}; valid: "
+                f"{list(TASK_B_SKILLS)}"
+            )
+        for name, scale in self.budget_scale.items():
+            if not 1 <= scale <= 1000:
+                raise ComposeConfigError(
+                    f"compose.budget_scale.{name}: {scale} is out of range; valid range: [1, 1000]"
+                )
 
-    def ppo(self, kind: str) -> PPOParams:
-        """The PPO settings of residual ``kind``."""
+    def ppo(self, kind: str, task_b: str | None = None) -> PPOParams:
+        """The PPO settings of residual ``kind`` on a pair with Task B ``task_b`` (its
+        ``budget_scale`` times the kind's iterations; None: the kind's own settings)."""
         table = {"task_b": self.task_b_ppo, "fullres": self.fullres}
         table["task_b_nofinger"] = self.task_b_ppo
-        return table[kind]
+        base = table[kind]
+        scale = self.budget_scale.get(task_b, 1) if task_b is not None else 1
+        return base if scale == 1 else replace(base, iterations=base.iterations * scale)
 
 
 # ---- the stabilize stage's configuration (stages.stabilize; module docstring) --------------

@@ -74,4 +74,5 @@ class Compose(ResidualStage, Stage):
 
     def process(self, item: ResidualItem, ctx: ItemContext) -> ItemResult:
         recorded = config_to_dict(item.source.env)
-        return train_item(item, ctx, ctx.cfg.ppo(item.kind), recorded, make_residual_env)
+        ppo = ctx.cfg.ppo(item.kind, item.task_b)
+        return train_item(item, ctx, ppo, recorded, make_residual_env)

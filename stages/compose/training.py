@@ -153,12 +153,12 @@ class ResidualStage:
     def item_key(self, item: ResidualItem, index: int) -> str:
         return item.name
 
-    def ppo_of(self, cfg: Any, kind: str) -> PPOParams:
-        """The PPO settings of residual ``kind`` under ``cfg``."""
-        return cfg.ppo(kind)
+    def ppo_of(self, cfg: Any, item: ResidualItem) -> PPOParams:
+        """The PPO settings of residual ``item`` under ``cfg``."""
+        return cfg.ppo(item.kind, item.task_b)
 
     def item_cost(self, item: ResidualItem, cfg: Any) -> float:
-        return float(self.ppo_of(cfg, item.kind).total_steps)
+        return float(self.ppo_of(cfg, item).total_steps)
 
     def write_shard(self, results: Sequence[ItemResult], ctx: ShardContext) -> ShardOutput:
         residuals = {r.key: dict(r.record) for r in results}

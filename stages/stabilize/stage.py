@@ -58,7 +58,7 @@ class Stabilize(ResidualStage, Stage):
             for a in cfg.task_a
         ]
 
-    def ppo_of(self, cfg: StabilizeConfig, kind: str) -> PPOParams:
+    def ppo_of(self, cfg: StabilizeConfig, item: ResidualItem) -> PPOParams:
         return cfg.ppo
 
     def process(self, item: ResidualItem, ctx: ItemContext) -> ItemResult:

@@ -154,6 +154,33 @@ def test_config_rejects_unknown_skills_and_kinds():
         _cfg(task_b_ppo={**TINY_PPO, "num_envs": 3, "num_steps_per_env": 3})
 
 
+def test_budget_scale_trains_every_kind_of_a_pair_longer(tiny_envs, upstream, tmp_path):
+    """compose.budget_scale multiplies the iterations of every residual kind on that Task B's
+    pairs (the rows get the same budget), not the other pairs'; the schedule's costs follow."""
+    cfg, stage = _cfg(budget_scale={"PushButton": 3}), Compose()
+    items = stage.plan(cfg, upstream, Path("."))
+    iters = {i.name: cfg.ppo(i.kind, i.task_b).iterations for i in items}
+    assert iters == {i.name: 4 * (3 if i.task_b == "PushButton" else 1) for i in items} and {
+        i.kind for i in items if i.task_b == "PushButton"
+    } == {"task_b", "fullres"}
+    costs = {i.name: stage.item_cost(i, cfg) for i in items}
+    assert costs["fullres__PickCan__PushButton"] == 3 * costs["fullres__PickCan__OpenDoor"] == 768
+    assert cfg.ppo("task_b_nofinger", "PushButton").iterations == 12
+    assert cfg.ppo("task_b") is cfg.task_b_ppo
+    assert _cfg().ppo("task_b", "PushButton").iterations == 4
+    # the item trains its scaled budget: 12 iterations, recorded in its curves and summary
+    k = next(n for n, i in enumerate(items) if i.name == "task_b__GraspBall__PushButton")
+    shard = tmp_path / "shard"
+    res = stage.process(items[k], _ctx(cfg, k, shard, tmp_path / "cache", upstream))
+    d = shard / "residuals" / "task_b__GraspBall__PushButton"
+    assert len(read_curves(d / CURVES_FILE)) == 12 and res.record["env_steps"] == 12 * 64
+    assert residual_summary([shard], "task_b__GraspBall__PushButton")["iterations"] == 12
+    with pytest.raises(ComposeConfigError, match=r"unknown Task-B skills \['PickCan'\]"):
+        _cfg(budget_scale={"PickCan": 2})
+    with pytest.raises(ComposeConfigError, match="budget_scale.OpenDoor: 0 is out of range"):
+        _cfg(budget_scale={"OpenDoor": 0})
+
+
 def test_union_mask():
     assert union_mask(["00101", "00111", "00101"]) == "00111"
 
