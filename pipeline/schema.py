@@ -35,6 +35,7 @@ from typing import Any, ClassVar
 from pipeline.errors import ConfigError
 
 __all__ = [
+    "FrozenMapping",
     "Validated",
     "build_config",
     "check_value",
@@ -201,6 +202,37 @@ def check_value(tp: Any, value: Any, key: str, meta: Mapping[str, Any]) -> Any:
     return value
 
 
+class FrozenMapping(Mapping):
+    """A read-only mapping (a ``dict[str, T]`` field's value) that pickles, so that a config
+    holding one reaches a worker process (``types.MappingProxyType`` does not pickle)."""
+
+    __slots__ = ("_items",)
+
+    def __init__(self, items: Mapping[str, Any] = ()) -> None:
+        object.__setattr__(self, "_items", dict(items))
+
+    def __getitem__(self, key: str) -> Any:
+        return self._items[key]
+
+    def __iter__(self):
+        return iter(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"{type(self).__name__} is read-only")
+
+    def __reduce__(self):
+        return (FrozenMapping, (self._items,))
+
+    def __hash__(self) -> int:
+        return hash(tuple(sorted(self._items.items())))
+
+    def __repr__(self) -> str:
+        return repr(self._items)
+
+
 def _coerce(tp: Any, value: Any, key: str) -> Any:
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
@@ -226,9 +258,7 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{key}: expected a mapping, got {type(value).__name__}")
         vt = args[1] if len(args) == 2 else Any
-        return types.MappingProxyType(
-            {str(k): _coerce(vt, v, f"{key}.{k}") for k, v in value.items()}
-        )
+        return FrozenMapping({str(k): _coerce(vt, v, f"{key}.{k}") for k, v in value.items()})
     return _coerce_scalar(tp, value, key)
 
 

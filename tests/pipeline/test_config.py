@@ -168,3 +168,26 @@ def test_a_profile_that_is_not_a_mapping_is_a_one_line_error(tmp_path, text, mes
     p.write_text(text)
     with pytest.raises(ConfigError, match=message):
         load_params(p, "full")
+
+
+@dataclass(frozen=True)
+class WithMap:
+    scale: dict[str, int] = field(default_factory=dict)
+
+
+def test_a_mapping_field_is_read_only_and_reaches_a_worker_process():
+    """A ``dict[str, T]`` value is read-only and pickles (a config crosses to spawned
+    workers; a MappingProxyType there failed every worker run of the stage)."""
+    import pickle
+
+    cfg = build_config(WithMap, {"scale": {"OpenMicrowave": 3}}, "s")
+    assert cfg.scale == {"OpenMicrowave": 3} and cfg.scale.get("OpenDoor", 1) == 1
+    with pytest.raises(TypeError):
+        cfg.scale["OpenDoor"] = 2  # type: ignore[index]
+    back = pickle.loads(pickle.dumps(cfg))
+    assert back == cfg and dict(back.scale) == {"OpenMicrowave": 3}
+    with pytest.raises(ConfigError, match=r"s.scale.OpenDoor: expected an integer"):
+        build_config(WithMap, {"scale": {"OpenDoor": "x"}}, "s")
+    assert params_hash({"s": {"scale": cfg.scale}}) == params_hash(
+        {"s": {"scale": {"OpenMicrowave": 3}}}
+    )
