@@ -13,7 +13,8 @@ fingers, or all 28 with ``full``), the action synthesized as the runtime does
 
 Observation: :func:`~stages.compose.terms.task_b_residual_obs` (33 + 13 + 3 + 5 + D + 28).
 Reward: :func:`~stages.compose.terms.task_b_reward` (fixture progress increase, success bonus,
-object-to-palm distance penalty, residual regularizer, drop penalty). Terminates on a drop or
+object-to-palm distance penalty as its increase since the previous step, residual regularizer,
+drop penalty). Terminates on a drop or
 at Task B's success (``info["success"]``); truncates at ``max_episode_steps`` (Task B's time
 limit by default). Episode ``e`` of environment ``i`` draws from ``item_rng(item_seed(seed, i),
 e)``.
@@ -109,6 +110,7 @@ class TaskBResidualEnv:
         self.a_b = np.zeros((n, a))
         self.history: list[list[np.ndarray]] = [[] for _ in range(n)]
         self.progress = np.zeros(n)
+        self.disp = np.zeros(n)
         self._seeds = np.zeros(n, dtype=np.int64)
 
     # ---- episodes -------------------------------------------------------------------------
@@ -137,6 +139,7 @@ class TaskBResidualEnv:
         self.history[i] = [self.view.obs(p.cs, p.datas[i], i)]
         self.t[i], self.prev_u[i] = 0, 0.0
         self.progress[i] = p.fixture_progress(i)
+        self.disp[i] = p.displacement(i)
         self.a_b[i] = self.policy_b.act(np.stack([self._window(i)]), [i])[0]
         self.view.commanded(i, self.a_b[i])
 
@@ -227,9 +230,16 @@ class TaskBResidualEnv:
             prog = p.fixture_progress(i) if finite else self.progress[i]
             success = finite and p.fixture_success(i) and not dropped
             terms = task_b_reward(
-                self.weights, prog - self.progress[i], success, disp, u[i], dropped
+                self.weights,
+                prog - self.progress[i],
+                success,
+                disp,
+                u[i],
+                dropped,
+                prev_displacement=self.disp[i],
+                cap=RETAIN_TRANSLATION,
             )
-            self.progress[i] = prog
+            self.progress[i], self.disp[i] = prog, disp
             reward[i] = sum(terms.values())
             for k, v in terms.items():
                 info.setdefault(f"reward/{k}", np.zeros(n))[i] = v

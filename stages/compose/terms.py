@@ -57,14 +57,25 @@ Rewards (:class:`RewardWeights`; exact terms, per control step):
   damps slip before it becomes displacement; the residual terms (0.05, 0.02) are small enough
   that a full-scale residual (cost 0.05) is worth a 0.5 mm less displacement, so the policy
   corrects only when it helps, and the smoothness term stops chattering.
-- Task-B residual: ``r = w_progress Δprogress + w_success [success] - w_dist d - w_res
+- Task-B residual: ``r = w_progress Δprogress + w_success [success] - w_dist Δd̄ - w_res
   mean(u²) - w_drop [dropped]`` with ``Δprogress`` the increase of the fixture's progress
-  (:meth:`FixtureSpec.progress_at`, 0..1) this step and ``success`` its goal reached (the
-  episode ends). Defaults: w_progress 10, w_success 5, w_dist 10 per m, w_res 0.05, w_drop 5.
-  Why: the fixture reward is the Task-B skill's own measure (dense progress, a bonus at the
-  goal); 10 per unit progress makes the whole task worth 15; the distance penalty (10/m:
-  -0.5 per step at the 5 cm drop threshold) makes every millimetre of slip cost, and a drop
+  (:meth:`FixtureSpec.progress_at`, 0..1) this step, ``success`` its goal reached (the
+  episode ends) and ``Δd̄`` this step's increase of the object's palm-frame displacement from
+  its held position, capped at the drop threshold (``d̄ = min(d, 5 cm)``; the first step's
+  is measured from the hand-over). Defaults: w_progress 10, w_success 5, w_dist 10 per m,
+  w_res 0.05, w_drop 5. Why: the fixture reward is the Task-B skill's own measure (dense
+  progress, a bonus at the goal); 10 per unit progress makes the whole task worth 15; a drop
   costs as much as a third of the task, so the residual cannot buy progress with the grasp.
+  The object-to-palm distance penalty is the potential-based form of ``-w_dist d`` (Ng et
+  al. 1999, with potential ``-w_dist d̄``): every millimetre of slip costs when it happens
+  (10 per m), a millimetre won back earns as much, and over an episode the terms sum to
+  ``-w_dist (d̄_end - d̄_start)``, at most the 0.5 of a slip to the threshold. Charged per
+  step instead (``-w_dist d`` every step, up to -0.5 at the threshold, as through the
+  sixteenth stop), a drop ended the penalty, so once the object had slipped a few
+  centimetres, dropping it at once paid more than holding on: the residuals of PickCan +
+  OpenMicrowave learned episodes of 8 steps on two training seeds. Charging a drop the rest
+  of the episode's penalty instead made the residuals hold on and stop pulling (thirteenth
+  stop). docs/experiments.md, "The Task-B reward's distance term", has the measurements.
 
 Disturbances (:class:`Disturbance`, stabilizer training): the wrist target follows a piecewise
 linear path through random offsets from the held wrist (a new offset, uniform within
@@ -322,12 +333,19 @@ def task_b_reward(
     displacement: float,
     u: np.ndarray,
     dropped: bool,
+    prev_displacement: float,
+    cap: float,
 ) -> dict[str, float]:
-    """The Task-B residual's reward terms by name (their sum is the reward)."""
+    """The Task-B residual's reward terms by name (their sum is the reward).
+
+    ``displacement`` and ``prev_displacement`` are this step's and the previous step's
+    object-to-palm displacements [m], each capped at ``cap`` (the drop threshold) for the
+    distance term (module docstring)."""
+    d, d_prev = min(displacement, cap), min(prev_displacement, cap)
     return {
         "progress": w.w_progress * d_progress,
         "success": w.w_success * float(success),
-        "dist": -w.w_dist * displacement,
+        "dist": -w.w_dist * (d - d_prev),
         "res": -w.w_res * float(np.mean(u * u)),
         "drop": -w.w_drop * float(dropped),
     }

@@ -122,3 +122,38 @@ def test_task_b_env_runs_the_given_stabilizer_not_q_hold(compose_inputs, tmp_pat
     with pytest.raises(ComposeInputError, match="trained on finger mask 00111") as e:
         make_residual_env("task_b", src, 1, stabilizer=other)
     assert "\n" not in str(e.value)
+
+
+def test_task_b_distance_term_is_the_slip_of_the_step(compose_inputs, tmp_path):  # noqa: F811
+    """The Task-B distance penalty is potential-based: each step pays w_dist times the increase
+    of the capped displacement, so an episode's terms sum to the slip from the hand-over and
+    holding at any displacement costs nothing more (no reason to drop sooner)."""
+    from stages.compose.terms import TaskBWeights, task_b_reward
+    from stages.compose.vec_env import RETAIN_TRANSLATION as CAP
+    from stages.primitives.policy import save_policy
+
+    w, u = TaskBWeights(), np.zeros(3)
+    path = [0.004, 0.01, 0.03, 0.03, 0.03, 0.02, 0.049, 0.3]  # slips, holds, wins back, drops
+    prev, total = 0.002, 0.0
+    for d in path:
+        total += task_b_reward(w, 0.0, False, d, u, d >= CAP, prev, CAP)["dist"]
+        prev = d
+    assert total == pytest.approx(-w.w_dist * (CAP - 0.002))  # the drop's slip capped at 5 cm
+    assert task_b_reward(w, 0.0, False, 0.03, u, False, 0.03, CAP)["dist"] == 0.0
+    assert task_b_reward(w, 0.0, False, 0.02, u, False, 0.03, CAP)["dist"] == pytest.approx(0.1)
+    # in the environment: measured from the hand-over, and a drop pays its slip to the cap
+    prim = tmp_path / "primitives" / "shard-00000"
+    for skill, dim in (("GraspBall", 37), ("PushButton", 33)):
+        save_policy(prim / "policies" / skill, skill, _random_policy(skill, dim).net, execute=2)
+    env = make_residual_env("task_b", _source(compose_inputs, [prim]), 2)
+    env.reset(5)
+    start = [env.pool.displacement(i) for i in range(2)]
+    np.testing.assert_array_equal(env.disp, start)
+    env.pool.held_pos[1] = env.pool.held_pos[1] + 1.0  # env 1 now reads as dropped
+    res = env.step(np.zeros((2, env.act_dim), dtype=np.float32))
+    assert res.terminated.tolist() == [False, True]
+    d0 = env.pool.displacement(0)
+    assert res.info["reward/dist"][0] == pytest.approx(-w.w_dist * (d0 - start[0]))
+    assert res.info["reward/dist"][1] == pytest.approx(-w.w_dist * (CAP - start[1]))
+    assert res.info["reward/drop"].tolist() == [0.0, -w.w_drop]
+    assert env.disp[0] == pytest.approx(d0)
