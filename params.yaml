@@ -233,7 +233,7 @@ profiles:
       task_b_ppo: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
       fullres: {num_envs: 32, num_steps_per_env: 50, iterations: 63, checkpoint_every: 10, hidden_dims: [128, 128]}
       # the microwave pairs' residuals (Task-B, FullRes., -Finger alike) at 3x: 302k steps
-      # (docs/experiments.md, "locked fingers": training success still rising at 100k)
+      # (docs/experiments.md, "The Task-B reward's distance term": chosen on the development stream)
       budget_scale: {OpenMicrowave: 3}
     composite: {methods: [frozen, decomp, fullres, ours_zs, ours, no_finger, no_task_a, no_mask, no_trans], seeds: 8, rollouts_per_seed: 8, chunk_size: 8}   # 64 per (pair, row), the -Finger row too; docs/experiments.md "composite"
   full:
