@@ -145,6 +145,29 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def summary(rows: list[dict]) -> str:
+    """Markdown: per row and view, the successes over every pair run, their share and its
+    95 % Wilson interval (the composite stage's interval, ``stages.primitives.reader.wilson``).
+    With the same rollouts per pair the share is also the mean over the pairs."""
+    from stages.primitives.reader import wilson
+
+    totals: dict[tuple[str, str], list[int]] = {}
+    for r in rows:
+        t = totals.setdefault((r["row"], r["view"]), [0, 0, 0])
+        t[0], t[1], t[2] = t[0] + r["success"], t[1] + r["n"], t[2] + 1
+    lines = [
+        "| row | Task-B view | pairs | success | n | success [%] | 95 % interval [%] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (row, view), (k, n, pairs) in totals.items():
+        lo, hi = wilson(k, n)
+        lines.append(
+            f"| {row} | {view} | {pairs} | {k} | {n} | {100 * k / n:.1f} | "
+            f"{100 * lo:.1f}-{100 * hi:.1f} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, required=True, help="upstream + stabilize artifacts")
@@ -190,6 +213,8 @@ def main(argv=None) -> None:
         views,
     )
     print(table(rows))
+    print()
+    print(summary(rows))
 
 
 if __name__ == "__main__":
