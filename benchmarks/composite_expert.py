@@ -121,7 +121,16 @@ def main(argv=None) -> None:
         sys.exit(f"pairs must be TaskA+TaskB, got {bad}")
     if a.seed & 0xFFFFFFFF in _evaluation_seeds(a.pairs):
         sys.exit(f"--seed {a.seed} is a composite evaluation seed; use a development seed")
-    task_b_experts._HOOK_FINGERS = tuple(a.hook.split(","))
+    if a.num_envs < 1:
+        sys.exit(f"--num-envs must be >= 1, got {a.num_envs}")
+    hook = tuple(a.hook.split(","))
+    fingers = ("ff", "mf", "rf", "lf")
+    if not hook or any(f not in fingers for f in hook) or len(set(hook)) != len(hook):
+        sys.exit(f"--hook {a.hook!r}: comma-separated distinct fingers of {', '.join(fingers)}")
+    for stage in ("release", "stabilize", "primitives"):
+        if not (a.data / stage).is_dir():
+            sys.exit(f"{a.data / stage}: missing; --data needs the upstream artifacts")
+    task_b_experts._HOOK_FINGERS = hook
     torch.set_num_threads(1)
     PROBE.continue_after_drop = False
     rt.HeldSlots = ExpertSlots

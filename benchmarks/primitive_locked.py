@@ -24,7 +24,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import torch  # noqa: E402
 
-from pipeline.config import build_config  # noqa: E402
+from pipeline.config import ConfigError, build_config  # noqa: E402
 from stages.primitives.build import (  # noqa: E402
     SkillItem,
     eval_locked_rng,
@@ -46,19 +46,26 @@ def main(argv=None) -> None:
     ap.add_argument("--curl", type=float, default=0.8, help="primitives.lock.curl")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
+    if not (a.policy / "model.pt").is_file():
+        sys.exit(f"{a.policy}: no model.pt; --policy is a stored policy directory")
     policy = load_policy(a.policy)
     skill = policy.skill
     if skill not in TASK_B:
         sys.exit(f"{a.policy}: skill {skill!r} is not a Task-B skill; valid: {', '.join(TASK_B)}")
-    cfg = build_config(
-        PrimitivesConfig,
-        {
-            "eval_episodes": a.episodes,
-            "seed": a.seed,
-            "lock": {"skills": [skill], "curl": a.curl},
-        },
-        "primitives",
-    )
+    if a.episodes < 1:
+        sys.exit(f"--episodes must be >= 1, got {a.episodes}")
+    try:
+        cfg = build_config(
+            PrimitivesConfig,
+            {
+                "eval_episodes": a.episodes,
+                "seed": a.seed,
+                "lock": {"skills": [skill], "curl": a.curl},
+            },
+            "primitives",
+        )
+    except ConfigError as e:  # --seed or --curl out of range: the config's own one-line error
+        sys.exit(f"{e} (from --seed / --curl)")
     env = make_env(cfg, SkillItem(skill, None, ""))
     out = collections.Counter()
     for k, lock in enumerate(eval_locks(cfg, env, expert_class(skill)(), skill)):
