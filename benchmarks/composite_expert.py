@@ -99,7 +99,7 @@ class ExpertSlots(Probed):
 
 def main(argv=None) -> None:
     from compose_env import _world
-    from composite_rows import _evaluation_seeds
+    from composite_rows import check_development_args
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, required=True, help="upstream + stabilize artifacts")
@@ -114,13 +114,7 @@ def main(argv=None) -> None:
     ap.add_argument("--transition", type=int, default=25, help="transition steps")
     ap.add_argument("--num-envs", type=int, default=4)
     a = ap.parse_args(argv)
-    if a.rollouts < 1:
-        sys.exit(f"--rollouts must be >= 1, got {a.rollouts}")
-    bad = [p for p in a.pairs if p.count("+") != 1]
-    if bad:
-        sys.exit(f"pairs must be TaskA+TaskB, got {bad}")
-    if a.seed & 0xFFFFFFFF in _evaluation_seeds(a.pairs):
-        sys.exit(f"--seed {a.seed} is a composite evaluation seed; use a development seed")
+    check_development_args(a.pairs, a.rollouts, a.seed)
     if a.num_envs < 1:
         sys.exit(f"--num-envs must be >= 1, got {a.num_envs}")
     hook = tuple(a.hook.split(","))

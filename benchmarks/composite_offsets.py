@@ -221,7 +221,7 @@ def table(rows: list[dict], goal: float | None = None) -> str:
 
 def main(argv=None) -> None:
     from compose_env import _world
-    from composite_rows import _evaluation_seeds, trained_view
+    from composite_rows import check_development_args, trained_view
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, required=True, help="upstream + stabilize artifacts")
@@ -257,13 +257,7 @@ def main(argv=None) -> None:
     a = ap.parse_args(argv)
     if a.mask is not None and get_method(a.row).stabilizer:
         sys.exit(f"--mask is for rows without a stabilizer (Decomp., Frozen), got {a.row}")
-    if a.rollouts < 1:
-        sys.exit(f"--rollouts must be >= 1, got {a.rollouts}")
-    bad = [p for p in a.pairs if p.count("+") != 1]
-    if bad:
-        sys.exit(f"pairs must be TaskA+TaskB, got {bad}")
-    if a.seed & 0xFFFFFFFF in _evaluation_seeds(a.pairs):
-        sys.exit(f"--seed {a.seed} is a composite evaluation seed; use a development seed")
+    check_development_args(a.pairs, a.rollouts, a.seed)
     torch.set_num_threads(1)
     compose = a.compose or a.data
     a.view = a.view or trained_view(compose)

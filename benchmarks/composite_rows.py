@@ -74,6 +74,18 @@ def _evaluation_seeds(pairs, seeds: int = 64) -> set[int]:
     }
 
 
+def check_development_args(pairs, rollouts: int, seed: int) -> None:
+    """Exits with a one-line error unless every pair is TaskA+TaskB, ``rollouts`` >= 1 and
+    ``seed`` is not a composite evaluation seed of the pairs (a development stream)."""
+    bad = [p for p in pairs if p.count("+") != 1]
+    if bad:
+        sys.exit(f"pairs must be TaskA+TaskB, got {bad}")
+    if rollouts < 1:
+        sys.exit(f"--rollouts must be >= 1, got {rollouts}")
+    if seed & 0xFFFFFFFF in _evaluation_seeds(pairs):
+        sys.exit(f"--seed {seed} is a composite evaluation seed; use a development seed")
+
+
 def trained_view(compose: Path) -> str:
     """The ``compose.env.task_b_view`` a compose artifact was trained with ("measured" before
     the setting existed)."""
@@ -184,20 +196,13 @@ def main(argv=None) -> None:
     bad = [r for r in args.rows if r not in ROWS]
     if bad:
         sys.exit(f"unknown rows {bad}; valid: {', '.join(ROWS)}")
-    bad = [p for p in args.pairs if p.count("+") != 1]
-    if bad:
-        sys.exit(f"pairs must be TaskA+TaskB, got {bad}")
+    check_development_args(args.pairs, args.rollouts, args.seed)
     from stages.compose.config import TASK_B_VIEWS
 
     views = args.views or [trained_view(args.compose or args.data)]
     bad = [v for v in views if v not in TASK_B_VIEWS]
     if bad:
         sys.exit(f"unknown --views {bad}; valid: {', '.join(TASK_B_VIEWS)}")
-    if args.rollouts < 1:
-        sys.exit(f"--rollouts must be >= 1, got {args.rollouts}")
-    evaluation = _evaluation_seeds(args.pairs)
-    if args.seed & 0xFFFFFFFF in evaluation:
-        sys.exit(f"--seed {args.seed} is a composite evaluation seed; use a development seed")
     for tree in (args.data, args.compose or args.data):
         for stage in ("release", "stabilize", "compose") if tree == args.data else ("compose",):
             if not (tree / stage).is_dir():
