@@ -166,8 +166,32 @@ _VIEWS = {
 }
 
 
+_KIND_NAMES = {
+    "task_b": "Task-B residuals",
+    "fullres": "FullRes.",
+    "task_b_nofinger": "-Finger's Task-B residuals",
+}
+
+
+def budget_line(compose_cfg: Any, stab_cfg: Any) -> str:
+    """The PPO budget of every residual the rows use, in environment steps: the stabilizers
+    (one per Task-A skill) and per kind of pair residual, with ``compose.budget_scale``'s
+    exceptions by Task-B skill."""
+    parts = [f"stabilizers {stab_cfg.ppo.total_steps:,} each"]
+    for kind in compose_cfg.kinds:
+        part = f"{_KIND_NAMES[kind]} {compose_cfg.ppo(kind).total_steps:,}"
+        scaled = [
+            f"{b}: {compose_cfg.ppo(kind, b).total_steps:,}"
+            for b in compose_cfg.task_b
+            if b in compose_cfg.budget_scale
+        ]
+        parts.append(part + (f" ({', '.join(scaled)})" if scaled else ""))
+    return "PPO budget per residual [environment steps]: " + "; ".join(parts) + "."
+
+
 def _settings(cfg: CompositeConfig, upstream: Mapping) -> dict[str, Any]:
     compose_cfg = upstream["compose"].config
+    stab_cfg = upstream["stabilize"].config
     return {
         "seeds": cfg.seeds,
         "rollouts_per_seed": cfg.rollouts_per_seed,
@@ -176,6 +200,7 @@ def _settings(cfg: CompositeConfig, upstream: Mapping) -> dict[str, Any]:
         "training": (
             f"Residuals of one training seed (compose.seed={compose_cfg.seed}): no spread over "
             "training seeds. In the masked rows the frozen Task-B policy reads the preserved "
-            f"fingers {_VIEWS[compose_cfg.env.task_b_view]} (compose.env.task_b_view)."
+            f"fingers {_VIEWS[compose_cfg.env.task_b_view]} (compose.env.task_b_view). "
+            + budget_line(compose_cfg, stab_cfg)
         ),
     }

@@ -148,3 +148,19 @@ def test_the_finger_row_needs_the_nofinger_kinds():
             ComposeConfig(task_a=("GraspBall",), kinds=("task_b_nofinger",)),
             StabilizeConfig(task_a=("PickCan",), kinds=("stabilizer_nofinger",)),
         )
+
+
+def test_the_table_states_each_residual_kinds_ppo_budget():
+    from stages.composite.stage import budget_line
+
+    base = ComposeConfig(kinds=("task_b", "fullres"))
+    compose = ComposeConfig(kinds=("task_b", "fullres"), budget_scale={"OpenMicrowave": 3})
+    stab = StabilizeConfig()
+    line = budget_line(compose, stab)
+    tb, fr = base.task_b_ppo.total_steps, base.fullres.total_steps
+    assert f"stabilizers {stab.ppo.total_steps:,} each" in line
+    assert f"Task-B residuals {tb:,} (OpenMicrowave: {3 * tb:,})" in line
+    assert f"FullRes. {fr:,} (OpenMicrowave: {3 * fr:,})" in line
+    assert "-Finger" not in line
+    plain = budget_line(base, stab)
+    assert "OpenMicrowave" not in plain and f"Task-B residuals {tb:,};" in plain
