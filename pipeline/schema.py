@@ -44,6 +44,7 @@ __all__ = [
     "param",
     "required",
     "retuned",
+    "shared",
 ]
 
 
@@ -66,6 +67,15 @@ def param(default: Any, help: str, **meta: Any) -> Any:
 def required(help: str, **meta: Any) -> Any:
     """A config field without a default (a raw mapping must give it), its help and metadata."""
     return dataclasses.field(metadata={"help": help, **meta})
+
+
+def shared(cls: type, name: str) -> Any:
+    """Field ``name`` of config class ``cls`` as it is there (default, help and range), for a
+    class that carries the same setting under its own name: one source for both."""
+    f = next(f for f in dataclasses.fields(cls) if f.name == name)
+    if f.default_factory is not dataclasses.MISSING:
+        return param(f.default_factory(), **f.metadata)
+    return param(f.default, **f.metadata)
 
 
 def retuned(cls: type, name: str, default: Any) -> Any:

@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from pipeline.config import Validated, param
+from pipeline.schema import shared
 from stages.compose.ppo_params import PPOConfigError, PPOParams
 from stages.held.skills import SKILLS
 
@@ -85,58 +86,6 @@ def check_kinds(section: str, kinds, valid, error: type[Exception]) -> None:
 
 
 @dataclass(frozen=True)
-class EnvParams(Validated, section="compose.env", error=ComposeConfigError):
-    """The residual environments' settings (stages.compose.residual_envs, .task_b_env; the
-    bounds are stages.compose.runtime.ResidualBounds), as the environments take them: merged
-    from ``stabilize.env`` (the stabilizer's bound and episodes) and ``compose.env`` (the
-    Task-B residuals' bounds and episodes) by :func:`residual_env`. Recorded in every
-    residual's meta, so an evaluation scales and runs it as trained."""
-
-    beta: float = param(
-        0.15, "The stabilizer's bound on every preserved joint [rad].", range=(0.0, 2.0)
-    )
-    beta_wrist_translation: float = param(
-        0.02, "The Task-B residual's bound on the wrist slides [m].", range=(0.0, 1.0)
-    )
-    beta_wrist_rotation: float = param(
-        0.1, "The Task-B residual's bound on the wrist rotations [rad].", range=(0.0, 2.0)
-    )
-    beta_fingers: float = param(
-        0.2, "The Task-B residual's bound on finger joints [rad].", range=(0.0, 2.0)
-    )
-    beta_fingers_full: float = param(
-        1.0,
-        "The FullRes. residual's bound on finger joints [rad] (no masks: on the holding "
-        "fingers it must undo the frozen Task-B action to keep the grasp).",
-        range=(0.0, 3.5),
-    )
-    stabilizer_episode_steps: int = param(
-        40, "Control steps per stabilizer episode (transition + disturbances).", range=(2, 100_000)
-    )
-    task_b_episode_steps: int = param(
-        40, "Control steps per Task-B episode (0: the skill's own time limit).", range=(0, 100_000)
-    )
-    task_b_view: str = param(
-        "measured",
-        "What the frozen Task-B policy reads of the preserved fingers in a masked row: "
-        "measured, or commanded (its own last targets; stages.compose.terms.TaskBView).",
-        choices=TASK_B_VIEWS,
-    )
-    transition_steps: int = param(
-        10, "Scripted transition steps at an episode's start.", range=(0, 100_000)
-    )
-
-    def check(self) -> None:
-        for key in ("stabilizer_episode_steps", "task_b_episode_steps"):
-            steps = getattr(self, key)
-            if steps and steps <= self.transition_steps:
-                raise ComposeConfigError(
-                    f"compose.env.{key}={steps} must exceed transition_steps="
-                    f"{self.transition_steps}"
-                )
-
-
-@dataclass(frozen=True)
 class TaskBEnvParams(Validated, section="compose.env", error=ComposeConfigError):
     """The Task-B and FullRes. residual environments' settings (the stabilizer's are
     ``stabilize.env``; the transition is the runtime's, one for every side, so it must equal
@@ -177,34 +126,6 @@ class TaskBEnvParams(Validated, section="compose.env", error=ComposeConfigError)
                 f"compose.env.task_b_episode_steps={steps} must exceed transition_steps="
                 f"{self.transition_steps}"
             )
-
-
-def residual_env(
-    beta: float,
-    stabilizer_episode_steps: int,
-    transition_steps: int,
-    task_b: TaskBEnvParams | None = None,
-) -> EnvParams:
-    """The environments' settings from the stabilizer's (``stabilize.env``) and, for the
-    Task-B residuals, ``compose.env`` (None: a stabilizer's environment, no Task B)."""
-    if task_b is not None and task_b.transition_steps != transition_steps:
-        raise ComposeConfigError(
-            f"compose.env.transition_steps={task_b.transition_steps} differs from "
-            f"stabilize.env.transition_steps={transition_steps}: the runtime runs one transition "
-            "for both sides, and the stabilizer runs alongside as trained; set them equal"
-        )
-    b = task_b or TaskBEnvParams(task_b_episode_steps=0, transition_steps=transition_steps)
-    return EnvParams(
-        beta=beta,
-        beta_wrist_translation=b.beta_wrist_translation,
-        beta_wrist_rotation=b.beta_wrist_rotation,
-        beta_fingers=b.beta_fingers,
-        beta_fingers_full=b.beta_fingers_full,
-        stabilizer_episode_steps=stabilizer_episode_steps,
-        task_b_episode_steps=b.task_b_episode_steps,
-        task_b_view=b.task_b_view,
-        transition_steps=transition_steps,
-    )
 
 
 @dataclass(frozen=True)
@@ -317,6 +238,56 @@ class StabilizerEnvParams(Validated, section="stabilize.env", error=StabilizeCon
     def residual_env(self) -> EnvParams:
         """The settings as the residual environments take them."""
         return residual_env(self.beta, self.episode_steps, self.transition_steps)
+
+
+@dataclass(frozen=True)
+class EnvParams(TaskBEnvParams, section="compose.env", error=ComposeConfigError):
+    """The residual environments' settings (stages.compose.residual_envs, .task_b_env; the
+    bounds are stages.compose.runtime.ResidualBounds), as the environments take them: merged
+    from ``stabilize.env`` (the stabilizer's bound and episodes) and ``compose.env`` (the
+    Task-B residuals' bounds and episodes) by :func:`residual_env`. Recorded in every
+    residual's meta, so an evaluation scales and runs it as trained. Each field is its source
+    section's (default, help and range): :class:`TaskBEnvParams`' by inheritance, the
+    stabilizer's two from :class:`StabilizerEnvParams`."""
+
+    beta: float = shared(StabilizerEnvParams, "beta")
+    stabilizer_episode_steps: int = shared(StabilizerEnvParams, "episode_steps")
+
+    def check(self) -> None:
+        super().check()
+        if self.stabilizer_episode_steps <= self.transition_steps:
+            raise ComposeConfigError(
+                f"compose.env.stabilizer_episode_steps={self.stabilizer_episode_steps} must "
+                f"exceed transition_steps={self.transition_steps}"
+            )
+
+
+def residual_env(
+    beta: float,
+    stabilizer_episode_steps: int,
+    transition_steps: int,
+    task_b: TaskBEnvParams | None = None,
+) -> EnvParams:
+    """The environments' settings from the stabilizer's (``stabilize.env``) and, for the
+    Task-B residuals, ``compose.env`` (None: a stabilizer's environment, no Task B)."""
+    if task_b is not None and task_b.transition_steps != transition_steps:
+        raise ComposeConfigError(
+            f"compose.env.transition_steps={task_b.transition_steps} differs from "
+            f"stabilize.env.transition_steps={transition_steps}: the runtime runs one transition "
+            "for both sides, and the stabilizer runs alongside as trained; set them equal"
+        )
+    b = task_b or TaskBEnvParams(task_b_episode_steps=0, transition_steps=transition_steps)
+    return EnvParams(
+        beta=beta,
+        beta_wrist_translation=b.beta_wrist_translation,
+        beta_wrist_rotation=b.beta_wrist_rotation,
+        beta_fingers=b.beta_fingers,
+        beta_fingers_full=b.beta_fingers_full,
+        stabilizer_episode_steps=stabilizer_episode_steps,
+        task_b_episode_steps=b.task_b_episode_steps,
+        task_b_view=b.task_b_view,
+        transition_steps=transition_steps,
+    )
 
 
 @dataclass(frozen=True)

@@ -181,6 +181,30 @@ def test_budget_scale_trains_every_kind_of_a_pair_longer(tiny_envs, upstream, tm
         _cfg(budget_scale={"OpenDoor": 0})
 
 
+def test_the_environments_settings_have_one_source_each():
+    """EnvParams carries compose.env's fields and stabilize.env's two with their defaults,
+    help and ranges (no second copy to drift), and residual_env merges the two sections."""
+    import dataclasses
+
+    from stages.compose.config import EnvParams, TaskBEnvParams, residual_env
+
+    fields = {f.name: f for f in dataclasses.fields(EnvParams)}
+    for f in dataclasses.fields(TaskBEnvParams):
+        assert (fields[f.name].default, fields[f.name].metadata) == (f.default, f.metadata)
+    for mine, theirs in (("beta", "beta"), ("stabilizer_episode_steps", "episode_steps")):
+        src = next(f for f in dataclasses.fields(StabilizerEnvParams) if f.name == theirs)
+        assert (fields[mine].default, fields[mine].metadata) == (src.default, src.metadata)
+    stab = StabilizerEnvParams(beta=0.3, episode_steps=25, transition_steps=5)
+    task_b = TaskBEnvParams(beta_fingers=0.4, task_b_episode_steps=30, transition_steps=5)
+    env = residual_env(stab.beta, stab.episode_steps, stab.transition_steps, task_b)
+    assert (env.beta, env.stabilizer_episode_steps, env.beta_fingers) == (0.3, 25, 0.4)
+    assert env.task_b_episode_steps == 30 and env.transition_steps == 5
+    with pytest.raises(ComposeConfigError, match="stabilizer_episode_steps=5 must exceed"):
+        EnvParams(stabilizer_episode_steps=5, transition_steps=5)
+    with pytest.raises(ComposeConfigError, match="task_b_episode_steps=5 must exceed"):
+        EnvParams(task_b_episode_steps=5, transition_steps=5)
+
+
 def test_union_mask():
     assert union_mask(["00101", "00111", "00101"]) == "00111"
 
