@@ -31,6 +31,7 @@ from typing import Any
 from pipeline.registry import ItemContext, ItemResult, ShardContext, ShardOutput, Stage, register
 from stages.composite import items as planning
 from stages.composite.config import CompositeConfig
+from stages.composite.methods import label
 from stages.composite.outputs import compute, csv_text, headline, write_outputs
 from stages.composite.rollouts import run_item, standalone_rates, upstream_inputs
 from stages.composite.seeds import check_disjoint, evaluation_seed, training_seeds
@@ -168,8 +169,8 @@ _VIEWS = {
 
 _KIND_NAMES = {
     "task_b": "Task-B residuals",
-    "fullres": "FullRes.",
-    "task_b_nofinger": "-Finger's Task-B residuals",
+    "fullres": label("fullres"),
+    "task_b_nofinger": f"{label('no_finger')}'s Task-B residuals",
 }
 
 
